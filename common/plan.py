@@ -493,10 +493,11 @@ def _q(pose: Pose | Sequence[float]) -> tuple[float, float, float, float, float]
     return (p[0], p[1], p[2], p[3], pitch)
 
 
-def _navigation_line(
-    q0: Sequence[float], q1: Sequence[float], vehicle: Vehicle, task: str | None, step_m: float,
+def navigation_line(
+    q0: Sequence[float], q1: Sequence[float], vehicle: Vehicle, task: str | None = None, step_m: float = 5.0,
 ) -> Line:
-    """A navigation line along the 3D Dubins path from pose ``q0`` to pose ``q1`` (5-tuples)."""
+    """A navigation line along the 3D Dubins path from pose ``q0`` to pose ``q1`` (x, y, z, heading
+    and optionally pitch; pitch 0 if left out)."""
     a, b = _q(q0), _q(q1)
     start: Vec3 = (a[0], a[1], a[2])
     end: Vec3 = (b[0], b[1], b[2])
@@ -540,10 +541,10 @@ def build_vehicle_plan(
         first = layout.lines[0]
         if math.dist(first.start_m, entry[:3]) > JOINT_TOLERANCE_M:
             raise PlanError(f"layouts[{k}].entry_pose: is not the start of its first line")
-        lines.append(_navigation_line(here, (*entry[:4], 0.0), vehicle, task, step_m))
+        lines.append(navigation_line(here, (*entry[:4], 0.0), vehicle, task, step_m))
         lines.extend(layout.lines)
         here = (*layout.exit_pose[:4], 0.0)
-    lines.append(_navigation_line(here, start, vehicle, None, step_m))
+    lines.append(navigation_line(here, start, vehicle, None, step_m))
     return VehiclePlan(vehicle.id, tuple(lines), vehicle.speed_m_s)
 
 
@@ -736,8 +737,8 @@ def insert_point_task(
         vehicle, n_entry,
     )
     orbit = _orbit_line(task_id, centre, radius, arc, float(theta[0]), float(direction[0]), step_m)
-    to_orbit = _navigation_line(q0, (*orbit.start_m, orbit.start_heading_rad, 0.0), vehicle, task_id, step_m)
-    from_orbit = _navigation_line((*orbit.end_m, orbit.end_heading_rad, 0.0), q1, vehicle, leg.task, step_m)
+    to_orbit = navigation_line(q0, (*orbit.start_m, orbit.start_heading_rad, 0.0), vehicle, task_id, step_m)
+    from_orbit = navigation_line((*orbit.end_m, orbit.end_heading_rad, 0.0), q1, vehicle, leg.task, step_m)
     pieces = [*before, (to_orbit, q0[4]), (orbit, 0.0), (from_orbit, 0.0), *_pieces(plan, leg_index + 1, n)]
     return _assemble(plan, pieces, plan.point_tasks | {task_id})
 
@@ -783,7 +784,7 @@ def remove_point_task(
             stub = _truncated(lines[p.line_index], p.along_m, plan, p.line_index, after.task, here)
             before.append((stub, plan.start_pitch_rad[p.line_index]))
             q0 = here
-    leg = _navigation_line(q0, q1, vehicle, after.task, step_m)
+    leg = navigation_line(q0, q1, vehicle, after.task, step_m)
     pieces = [*before, (leg, q0.pitch_rad), *_pieces(plan, k + 2, len(lines))]
     return _assemble(plan, pieces, plan.point_tasks - {task_id})
 

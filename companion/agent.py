@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,7 +62,7 @@ from common.messages import (
     VehicleState,
 )
 from common.messages import Command as GcsCommand
-from common.plan import Progress, VehiclePlan, insert_point_task, locate, remove_point_task
+from common.plan import Progress, VehiclePlan, insert_point_task, locate, navigation_line, remove_point_task
 from common.types import Vec3, Vehicle
 from common.valuation import (
     Bid,
@@ -78,6 +78,7 @@ from common.valuation import (
 )
 from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector
+from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 _ALL_TYPES = (*_MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand)
@@ -112,6 +113,14 @@ class AgentParams:
     auction: AuctionParams = field(default_factory=_default_auction)
     correction: bool = True  # joint trajectory correction (Alg. 2); False: fly the plan blindly (Fig. 9)
     correction_params: CorrectionParams = field(default_factory=CorrectionParams)  # docs/safety.md
+    # radio islands (companion.fleet; used once the agent knows its fleet, Agent.know_fleet)
+    defer_to_sweeper: bool = True  # leave a found target to the designated sweeper out of radio reach
+    sweep_reach_frac: float = 0.7  # ... whose pre-planned area lines pass within this x its R^p
+    contact_timeout_s: float = 5.0  # a vehicle heard (VehicleState) this recently is in radio reach
+    courier: bool = True  # finished holding a task it cannot fly: fly to an able vehicle's radio reach
+    courier_wait_s: float = 10.0  # ... after this long finished with no able vehicle in reach
+    courier_reach_frac: float = 0.8  # ... to this fraction of the two radio ranges from its home
+    courier_loiter_s: float = 900.0  # ... and circle there at most this long (endurance permitting)
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m")
@@ -120,10 +129,15 @@ class AgentParams:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
-                     "locate_behind_m", "locate_ahead_m"):
+                     "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
+                     "courier_loiter_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
+        for name in ("sweep_reach_frac", "courier_reach_frac"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 < value <= 1.0):
+                raise ValueError(f"{name}: must be in (0, 1], got {value}")
         self.valuation_params()  # validates valuation, cost_method, margin, n_entry
 
     def valuation_params(self) -> ValuationParams:
@@ -213,6 +227,12 @@ def _message_fault(msg: Msg) -> str | None:
     return None
 
 
+@dataclass(frozen=True)
+class _Courier:
+    peer: str
+    until_s: float  # turn home at this time if nothing was handed over
+
+
 class Agent:
     """One vehicle's online planner: follows its plan, trades key targets, inserts what it wins."""
 
@@ -227,6 +247,7 @@ class Agent:
         self.params = params or AgentParams()
         self._vparams = self.params.valuation_params()
         self.plan = plan
+        self.preplan = plan  # as given: the common knowledge of companion.fleet
         self._progress = Progress(0, 0.0)
         self._finished = False  # the plan is flown (returning or landed); see ``done``
         self._recalled = False  # a ground-station return: never sent out again
@@ -260,7 +281,26 @@ class Agent:
         self._rem: Remaining | None = None
         self._own: OwnState | None = None
         self._was_airborne = False
+        self._finished_at: float | None = None
+        self.peers: dict[str, Peer] = {}
+        self._sweeps: dict[str, Sweep] = {}
+        self._heard_at: dict[str, float] = {}  # neighbour -> when its last VehicleState arrived (own clock)
+        self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
+        self._courier: _Courier | None = None
+        self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
+
+    def know_fleet(self, peers: Iterable[Peer]) -> None:
+        """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
+        turns on the designated-sweeper and courier rules for radio islands. Call before the first step."""
+        self.peers = {p.vehicle.id: p for p in peers if p.vehicle.id != self.id}
+        self._sweeps = {pid: Sweep.of(p.preplan) for pid, p in self.peers.items()}
+        self._sweeps[self.id] = Sweep.of(self.preplan)
+
+    def in_contact(self, vehicle_id: str) -> bool:
+        """Heard from ``vehicle_id`` within ``contact_timeout_s``."""
+        t = self._heard_at.get(vehicle_id)
+        return t is not None and self._now - t <= self.params.contact_timeout_s
 
     # ------------------------------------------------------------------------------------ queries
 
@@ -427,11 +467,14 @@ class Agent:
         self._was_airborne = self._was_airborne or observations.own.airborne
         if not self._finished and (at_end or landed):
             self._finished = True
+            self._finished_at = self._now
             commands.append(ReturnHome())
             self._log("finished", self.id, flight_time_s=self.flown_s, plan_time_s=self.plan.flight_time_s,
                       remaining_m=self.plan.remaining_length_m(self._progress), landed=landed)
         if not self._finished:
             commands.extend(self.correct_trajectory(self._now, observations))
+        elif self.peers and self.params.courier:
+            commands.extend(self._courier_step(observations.own))
         outbox.extend(self._publish(observations.own))
         return commands, outbox
 
@@ -516,6 +559,7 @@ class Agent:
             cur = self.neighbours.get(msg.sender)
             if cur is None or msg.t_s >= cur.t_s:
                 self.neighbours[msg.sender] = msg
+            self._heard_at[msg.sender] = self._now
         elif isinstance(msg, PlanSummary):
             cur_plan = self.neighbour_plans.get(msg.sender)
             if cur_plan is None or (msg.plan_rev, msg.sent_s) >= (cur_plan.plan_rev, cur_plan.sent_s):
@@ -562,6 +606,8 @@ class Agent:
             self._seen_targets.add(kt.id)
             known = kt.id in self.auction.known_tasks()
             self._log("found_key_target", kt.id, position_m=list(info.position_m), new=not known)
+            if not known and self._defer(info):
+                continue
             self.auction.on_discover(info, self._now)
             self._urgent = True
         for ob in obs.obstacles:
@@ -626,6 +672,8 @@ class Agent:
                 self._log("insert_failed", tid, error=str(exc))
                 continue
             self._finished = False
+            self._finished_at = None
+            self._courier = None
             self._was_airborne = False  # the vehicle may still be on the ground this step
             self._progress = Progress(0, 0.0)
             self._order[tid] = max(self._order.values(), default=0) + 1
@@ -636,6 +684,88 @@ class Agent:
                       added_s=new.flight_time_s)
             return True
         return False
+
+    # ------------------------------------------------------------------------------ radio islands
+
+    def _defer(self, info: TaskInfo) -> bool:
+        """Leave a newly found target to its designated sweeper if that is another vehicle this one
+        cannot hear (companion.fleet); True if left."""
+        if not (self.params.defer_to_sweeper and self.peers):
+            return False
+        vehicles = {pid: p.vehicle for pid, p in self.peers.items()}
+        vehicles[self.id] = self.vehicle
+        who = designated_sweeper(info, info.position_m, vehicles, self._sweeps, self.params.sweep_reach_frac)
+        if who is None or who == self.id or self.in_contact(who):
+            return False
+        self.deferred[info.task_id] = who
+        self._log("deferred", info.task_id, to=who)
+        return True
+
+    def _stuck(self) -> list[TaskInfo]:
+        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance)."""
+        out = []
+        for tid in self.auction.held_tasks():
+            info = self.auction.task(tid)
+            if info is None or tid in self._completed or self.auction.status(tid) != "open":
+                continue
+            if not self._standby_valuation(info).able:
+                out.append(info)
+        return out
+
+    def _courier_step(self, own: OwnState) -> list[Command]:
+        """A finished vehicle holding tasks it cannot fly, out of reach of every able vehicle, flies to
+        the radio reach of the nearest able vehicle's home and circles there until they are handed
+        over (docs/agent.md, "Radio islands")."""
+        stuck = self._stuck()
+        c = self._courier
+        if c is not None:
+            handed = not stuck
+            if handed or self._now >= c.until_s:
+                self._courier = None
+                self._log("courier_back", c.peer, handed_over=handed)
+                return [ReturnHome()]
+            return []
+        if not stuck or self._recalled or self._finished_at is None:
+            return []
+        if self._now - self._finished_at < self.params.courier_wait_s:
+            return []
+        able = {p.vehicle.id: p for info in stuck for p in able_peers(info, self.peers.values())}
+        if any(self.in_contact(pid) for pid in able):
+            return []  # the market is handing it over
+        v = self.vehicle
+        here: Vec3 = own.position_m if own.airborne else v.start_m
+        heading = own.heading_rad if own.airborne else v.start_heading_rad
+        options = sorted(
+            (math.dist(here[:2], p.vehicle.start_m[:2]), pid) for pid, p in able.items()
+            if pid not in self._courier_tried
+        )
+        for _, pid in options:
+            peer = self.peers[pid].vehicle
+            self._courier_tried.add(pid)
+            reach = self.params.courier_reach_frac * min(v.comm_range_m, peer.comm_range_m)
+            dest = rendezvous_point(here, peer.start_m, reach, v.start_m[2])
+            if dest is None:
+                continue  # already within its home's reach: it is away; nothing to fly to
+            towards = math.atan2(peer.start_m[1] - dest[1], peer.start_m[0] - dest[0])
+            try:
+                line = navigation_line((*here, heading, 0.0), (*dest, towards, 0.0), v, None,
+                                       self.params.step_m)
+            except (PlanError, ValueError) as exc:
+                self._log("courier_failed", pid, error=str(exc))
+                continue
+            out_s = line.length_m / v.speed_m_s
+            back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
+            left_s = v.endurance_s - self.flown_s - self.params.endurance_margin_s - out_s - back_s
+            loiter_s = min(self.params.courier_loiter_s, left_s)
+            if loiter_s <= 0.0:
+                self._log("courier_unable", pid, reason="endurance", left_s=left_s)
+                continue
+            self._courier = _Courier(pid, self._now + out_s + loiter_s)
+            self.revision += 1
+            self._log("courier_out", pid, tasks=[i.task_id for i in stuck], to_m=list(dest),
+                      loiter_s=loiter_s)
+            return [FollowPath((line,), self.revision)]
+        return []
 
     def _insert(self, info: TaskInfo) -> bool:
         bid = self.valuation(info)

@@ -170,6 +170,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
          stop: threading.Event) -> int:
     from companion.agent import Agent, AgentParams
     from companion.autopilot_link import MAV_COMP_ID_ONBOARD_COMPUTER, LinkError, MavlinkAutopilotLink
+    from companion.fleet import Peer
     from companion.service import CompanionService, ServiceConfig
     from companion.zenoh_bus import ZenohBus, ZenohConfigError
     from mavlink_io.link import LinkSpecError, UdpLink
@@ -214,6 +215,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             link.start(vplan.lines, StartOptions(timeout_s=args.timeout))
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
         agent = Agent(vehicle, vplan, fleet=args.fleet, params=AgentParams(valuation=args.valuation))
+        agent.know_fleet(Peer(v, plan.vehicles.get(v.id)) for v in scenario.vehicles)
         if args.events is not None:
             events_file = args.events.open("a")
 

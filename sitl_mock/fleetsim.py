@@ -45,6 +45,7 @@ from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Obstacle, Scenario, Vehicle
 from companion.bus import MemoryBus, MemoryEndpoint
+from companion.fleet import Peer
 from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, FleetFlight, TaskCodes
 
 FloatArray = NDArray[np.float64]
@@ -180,6 +181,16 @@ def _event_dict(e: Event) -> dict[str, Any]:
 
 
 # ---- the simulator ---------------------------------------------------------------------------------
+def tell_fleet(agents: Sequence[object], vehicles: Sequence[Vehicle], plan: Plan) -> None:
+    """Give each agent that can take it (``know_fleet``) the fleet's airframes and pre-plan: what every
+    companion knows before take-off (companion.fleet)."""
+    peers = [Peer(v, plan.vehicles.get(v.id)) for v in vehicles]
+    for agent in agents:
+        know = getattr(agent, "know_fleet", None)
+        if callable(know):
+            know(peers)
+
+
 class FleetSim:
     """One run in progress; :meth:`run` to the end, or :meth:`step` one ``dt``."""
 
@@ -212,6 +223,7 @@ class FleetSim:
             l1_turn_radii=p.l1_turn_radii,
         )
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
+        tell_fleet(self.agents, self.vehicles, plan)
         self.bus = MemoryBus(
             loss=p.comm_loss, delay_s=p.comm_delay_s, jitter_s=p.comm_jitter_s, duplicate=p.comm_duplicate,
             rng=np.random.default_rng([self.seed, 0xB05]), wire=p.wire,

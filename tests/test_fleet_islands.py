@@ -1,0 +1,177 @@
+"""Radio islands (companion/fleet.py): the designated sweeper and the courier, on the agent and in the
+simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_agent import make_vehicle, strip
+
+from common.agent_io import Observations, OwnState, SeenKeyTarget
+from common.messages import VehicleState
+from common.plan import Plan, VehiclePlan, build_vehicle_plan
+from common.scenario import parse_scenario_yaml
+from common.types import Scenario, Vehicle
+from companion.agent import Agent, AgentParams
+from companion.fleet import Peer, Sweep, designated_sweeper, rendezvous_point
+from sitl_mock.fleetsim import FleetSim, preplan
+from sitl_mock.report import build_report
+
+# ---- pure parts -------------------------------------------------------------------------------------
+
+
+def test_a_sweep_knows_when_its_area_lines_first_pass_a_point() -> None:
+    v = make_vehicle("U1", (-100.0, 0.0, 100.0))
+    plan = build_vehicle_plan(v, [strip("A1", 0.0, 1000.0, 0.0)])
+    sweep = Sweep.of(plan)
+    t = sweep.first_pass_s((500.0, 80.0, 0.0), 150.0)  # 128 m from the line
+    assert t is not None
+    # reach 150 m: within it from x = 500 - sqrt(150^2 - 128^2) ~ 422 m along the line
+    start = float(plan.cumulative_m[[k for k, ln in enumerate(plan.lines) if ln.kind == "mapping"][0]])
+    assert t * v.speed_m_s == pytest.approx(start + 500.0 - math.sqrt(150.0**2 - 80.0**2 - 100.0**2), abs=1.0)
+    assert sweep.first_pass_s((500.0, 200.0, 0.0), 150.0) is None  # 224 m away
+    assert Sweep.of(None).first_pass_s((0.0, 0.0, 0.0), 1e6) is None
+    # navigation lines do not count: the start leg passes (-100, 0) but no area line does
+    assert sweep.first_pass_s((-100.0, 0.0, 100.0), 20.0) is None
+
+
+def test_the_designated_sweeper_is_the_first_able_vehicle_to_pass() -> None:
+    u1 = make_vehicle("U1", (-1100.0, 0.0, 100.0))
+    u2 = make_vehicle("U2", (300.0, 150.0, 100.0))
+    u3 = make_vehicle("U3", (300.0, -150.0, 100.0), sensors=frozenset({"thermal"}))
+    sweeps = {
+        "U1": Sweep.of(build_vehicle_plan(u1, [strip("A1", -1000.0, 1000.0, 0.0)])),
+        "U2": Sweep.of(build_vehicle_plan(u2, [strip("A2", 400.0, 1400.0, 150.0)])),
+        "U3": Sweep.of(build_vehicle_plan(u3, [strip("A3", 450.0, 1400.0, -50.0)])),
+    }
+    vehicles = {"U1": u1, "U2": u2, "U3": u3}
+    rgb = SeenKeyTarget("D1", (500.0, 75.0, 0.0), frozenset({"rgb"}), 100.0, 40.0)
+    thermal = SeenKeyTarget("D2", (500.0, 75.0, 0.0), frozenset({"thermal"}), 100.0, 40.0)
+    assert designated_sweeper(rgb, rgb.position_m, vehicles, sweeps, 0.7) == "U2"  # U1 passes later
+    assert designated_sweeper(thermal, thermal.position_m, vehicles, sweeps, 0.7) == "U3"  # the only able
+    far = SeenKeyTarget("D3", (500.0, 900.0, 0.0), frozenset({"rgb"}), 100.0, 40.0)
+    assert designated_sweeper(far, far.position_m, vehicles, sweeps, 0.7) is None
+
+
+def test_the_rendezvous_is_at_radio_reach_of_the_peer_home() -> None:
+    p = rendezvous_point((0.0, 0.0, 100.0), (3000.0, 4000.0, 120.0), 800.0, 110.0)
+    assert p is not None
+    assert math.dist(p[:2], (3000.0, 4000.0)) == pytest.approx(800.0)
+    assert p[0] / p[1] == pytest.approx(0.75) and p[2] == 110.0
+    assert rendezvous_point((2900.0, 4000.0, 100.0), (3000.0, 4000.0, 120.0), 800.0, 110.0) is None
+
+
+# ---- the agent --------------------------------------------------------------------------------------
+def _pair() -> tuple[Agent, Agent]:
+    u1 = make_vehicle("U1", (-1100.0, 0.0, 100.0))
+    u2 = make_vehicle("U2", (300.0, 150.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A1", -1000.0, 1000.0, 0.0)])
+    p2 = build_vehicle_plan(u2, [strip("A2", 400.0, 1400.0, 150.0)])
+    a1, a2 = Agent(u1, p1), Agent(u2, p2)
+    peers = [Peer(u1, p1), Peer(u2, p2)]
+    a1.know_fleet(peers)
+    a2.know_fleet(peers)
+    return a1, a2
+
+
+D1 = SeenKeyTarget("D1", (500.0, 75.0, 0.0), frozenset({"rgb"}), 100.0, 40.0)
+
+
+def _see(agent: Agent, t: float, inbox: list | None = None) -> list:
+    own = OwnState(t, (500.0, 0.0, 100.0), 0.0, 0.0, 18.0)
+    _, out = agent.step(t, Observations(own, key_targets=(D1,)), inbox or [])
+    return out
+
+
+def test_a_finder_out_of_reach_leaves_the_target_to_its_designated_sweeper() -> None:
+    a1, _ = _pair()
+    _see(a1, 100.0)
+    assert a1.deferred == {"D1": "U2"}
+    assert "D1" not in a1.auction.known_tasks()  # not announced, not claimed: U2 will measure it
+    assert a1.plan.point_tasks == frozenset()
+
+
+def test_a_finder_in_reach_of_the_sweeper_announces_it_to_the_market() -> None:
+    a1, _ = _pair()
+    heard = VehicleState("U2", 1, 99.0, 99.0, (700.0, 150.0, 100.0), (18.0, 0.0, 0.0), 0.0, 0.0)
+    _see(a1, 100.0, [heard])
+    assert a1.deferred == {}
+    assert "D1" in a1.auction.known_tasks()
+
+
+def test_the_designated_sweeper_takes_what_it_finds_and_the_rule_can_be_turned_off() -> None:
+    _, a2 = _pair()
+    _see(a2, 10.0)
+    assert a2.deferred == {} and "D1" in a2.auction.known_tasks()
+    a1, _ = _pair()
+    a1.params = AgentParams(defer_to_sweeper=False)
+    _see(a1, 100.0)
+    assert a1.deferred == {} and "D1" in a1.auction.known_tasks()
+
+
+def test_agent_params_refuse_bad_island_knobs() -> None:
+    with pytest.raises(ValueError, match="sweep_reach_frac"):
+        AgentParams(sweep_reach_frac=0.0)
+    with pytest.raises(ValueError, match="courier_wait_s"):
+        AgentParams(courier_wait_s=-1.0)
+
+
+# ---- the courier, in the simulator ------------------------------------------------------------------
+ISLANDS = """
+version: 1
+name: two-islands
+seed: 5
+region: {width: 5000, height: 2000}
+vehicles:
+  - {id: U1, airframe: fixed-wing-b, start: [300, 300, 120, 0]}
+  - {id: U2, airframe: multirotor-a, start: [4700, 1700, 100, 180]}
+areas:
+  - {id: A1, polygon: [[500, 500], [1100, 500], [1100, 1000], [500, 1000]], altitude: 120, sensors: [rgb]}
+  - {id: A2, polygon: [[3900, 1000], [4400, 1000], [4400, 1400], [3900, 1400]], altitude: 100, sensors: [rgb]}
+key_targets:
+  - {id: D1, position: [800, 750, 0], sensors: [multispectral], survey_radius: 100, survey_time: 40}
+"""
+
+
+@pytest.fixture(scope="module")
+def islands() -> tuple[Scenario, Plan]:
+    sc = parse_scenario_yaml(ISLANDS)
+    plan, _ = preplan(sc, generations=10)
+    assert plan.vehicles["U1"].tasks == ("A1",) and plan.vehicles["U2"].tasks == ("A2",)
+    return sc, plan
+
+
+def _fly(sc: Scenario, plan: Plan, **params: object) -> tuple[dict, list[dict]]:
+    def make(vehicle: Vehicle, vplan: VehiclePlan, valuation: str, fleet: str) -> Agent:
+        prm = AgentParams(valuation=valuation, correction=False, **params)  # type: ignore[arg-type]
+        return Agent(vehicle, vplan, fleet=fleet, params=prm)
+
+    res = FleetSim(sc, plan, valuation="global", agent_factory=make).run()
+    return build_report(res), res.events
+
+
+def test_a_target_found_where_no_able_vehicle_can_hear_is_carried_to_one(
+    islands: tuple[Scenario, Plan],
+) -> None:
+    sc, plan = islands
+    far = math.dist(sc.vehicles[0].start_m[:2], sc.vehicles[1].start_m[:2])
+    assert far > 2 * max(v.comm_range_m for v in sc.vehicles)  # two islands, as the test needs
+    rep, events = _fly(sc, plan)
+    assert rep["unmeasured_key_targets"] == 0 and rep["conflicts"] == 0
+    assert rep["key_targets"]["D1"]["found_by"] == "U1"
+    assert rep["key_targets"]["D1"]["measured_by_all"] == ["U2"]  # the only multispectral camera
+    kinds = [(e["vehicle"], e["kind"]) for e in events if e["kind"].startswith("courier")]
+    assert kinds == [("U1", "courier_out"), ("U1", "courier_back")]
+    back = next(e for e in events if e["kind"] == "courier_back")
+    assert back["handed_over"] is True
+    assert all(rep["vehicles"][v]["home"] for v in ("U1", "U2"))  # both flew home afterwards
+
+
+def test_without_the_courier_the_target_stays_unmeasured(islands: tuple[Scenario, Plan]) -> None:
+    sc, plan = islands
+    rep, events = _fly(sc, plan, courier=False)
+    assert rep["unmeasured_key_targets"] == 1
+    assert not any(e["kind"].startswith("courier") for e in events)
+    assert np.isfinite(rep["makespan_s"])
