@@ -66,10 +66,10 @@ key_targets:                          # in the gaps between areas; D6 needs the 
   - {id: D5, position: [2050, 1950, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
   - {id: D6, position: [3000, 2000, 0], sensors: [thermal], survey_radius: 120, survey_time: 60}
   - {id: D7, position: [650, 1050, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
-  - {id: D8, position: [3400, 1150, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
+  - {id: D8, position: [3400, 1250, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
   - {id: D9, position: [2500, 2000, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
   - {id: D10, position: [600, 1950, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
-  - {id: D11, position: [3450, 1950, 0], sensors: [thermal], survey_radius: 120, survey_time: 60}
+  - {id: D11, position: [3450, 1720, 0], sensors: [thermal], survey_radius: 120, survey_time: 60}
   - {id: D12, position: [2050, 2850, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
 
 obstacles:                            # spheres at mapping altitude, cylinders (towers) from the ground
