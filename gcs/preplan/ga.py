@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from gcs.preplan import operators as ops
 from gcs.preplan.decode import Scores, Tables, decode, decode_entries, encode_routes, route_legs
 from gcs.preplan.greedy import RULES, insertion_routes
+from gcs.preplan.local_search import local_search
 
 IntArray = NDArray[np.intp]
 Progress = Callable[[int, float, float], None]  # (generation, best makespan s, fraction of budget used)
@@ -58,6 +59,11 @@ class GAParams:
     local_search: int = 48  # neighbours of the best scored per generation (0 = off)
     restart_after: int = 150  # generations without improvement before re-seeding half the population
     repair_attempts: int = 6
+    memetic: bool = True  # best-improvement local search (gcs.preplan.local_search) on each new best
+    kick_after: int = 3  # stale generations before each generation also kicks the best and descends
+    kick_moves: int = 3  # at most this many random moves per kick (1..kick_moves)
+    kicks: int = 4  # kicked descents per stale generation
+    descend_children: int = 1  # best children of each generation that also descend
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,6 +144,19 @@ def _neighbours(
             o, v = _mutate(rng, order, vehicle, allowed, near)
         orders[i], vehicles[i] = o, v
     return orders, vehicles
+
+
+def _kick(
+    rng: np.random.Generator, order: IntArray, vehicle: IntArray, scores_v: NDArray[np.float64],
+    allowed: NDArray[np.bool_], near: IntArray,
+) -> tuple[IntArray, IntArray]:
+    """One random move of an iterated local search's perturbation: mostly an area of the latest vehicle
+    to another allowed vehicle, next to its nearest area there; else any mutation."""
+    crit_areas = np.flatnonzero(vehicle == int(np.argmax(scores_v)))
+    if len(crit_areas) and rng.random() < 0.5:
+        a = int(rng.choice(crit_areas))
+        return _move_near(rng, order, vehicle, a, int(rng.choice(np.flatnonzero(allowed[:, a]))), near)
+    return _mutate(rng, order, vehicle, allowed, near)
 
 
 def _repair_batch(
@@ -306,6 +325,20 @@ def run_ga(
     reason = "generations"
     allowed = tables.allowed
     near = nearest_areas(tables)
+    descended: set[bytes] = set()  # genes the local search already started from
+
+    def out_of_time() -> bool:
+        return stop.time_limit_s is not None and clock() - t0 >= stop.time_limit_s
+
+    def descend(o: IntArray, v: IntArray) -> tuple[IntArray, IntArray, int] | None:
+        """Local search from (o, v) unless done before; the optimum's genes and the neighbours scored."""
+        k = o.tobytes() + v.tobytes()
+        if k in descended:
+            return None
+        descended.add(k)
+        lo, lv, n = local_search(tables, o, v, refine=refine, should_stop=out_of_time)
+        descended.add(lo.tobytes() + lv.tobytes())
+        return lo, lv, n
 
     def budget_used() -> float:
         fr = 0.0
@@ -373,6 +406,29 @@ def run_ga(
                 worst = int(new_s.ranking()[-1])
                 new_o[worst], new_v[worst] = nb_o[b], nb_v[b]
                 new_s = _put(new_s, worst, nb_s, b)
+
+        # memetic step: descend from the best to a local optimum; when stale, also from a kicked best
+        if prm.memetic:
+            starts = [(pop_o[0], pop_v[0])]
+            if prm.descend_children:
+                top = ch_s.ranking()[: prm.descend_children]
+                starts += [(ch_o[c], ch_v[c]) for c in top.tolist()]
+            if stale >= prm.kick_after:
+                for _ in range(prm.kicks):
+                    o, v = pop_o[0], pop_v[0]
+                    for _ in range(1 + int(rng.integers(prm.kick_moves))):
+                        o, v = _kick(rng, o, v, scores.vehicle_s[0], allowed, near)
+                    starts.append((o, v))
+            for o, v in starts:
+                got = descend(o, v)
+                if got is None:
+                    continue
+                lo, lv, n = got
+                evaluations += n
+                ls = decode(tables, lo, lv)
+                worst = int(new_s.ranking()[-1])
+                new_o[worst], new_v[worst] = lo, lv
+                new_s = _put(new_s, worst, ls, 0)
 
         # diversity: duplicates become immigrants
         keys = np.concatenate([new_o, new_v], axis=1)
