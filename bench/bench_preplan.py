@@ -6,7 +6,8 @@ Scale: cost-model and search time as the fleet and the number of areas grow.
 
 Quick by default (a few minutes). The long version of the issue (10 random scenarios, reference = best
 of 10 runs of 60 s) is ``COMAP_BENCH_FULL=1`` or ``python -m bench.bench_preplan --full``; parts of it
-can run in parallel processes (``--part i/n``) and print JSON lines.
+can run in parallel processes (``--part i/n``) and print JSON lines; ``--markdown FILE...`` turns
+those lines into the table of docs/BENCHMARKS.md's full-run section.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -126,6 +128,25 @@ def rows() -> list[Row]:
     return _rows(qual, sca, cfg)
 
 
+def quality_markdown(qual: list[dict[str, object]]) -> str:
+    """A Markdown table of quality results (JSON lines of ``--what quality``), scenarios in bench order,
+    with the max / mean gap and how often the GA lost to the greedy heuristic."""
+    rank = {sc: k for k, sc in enumerate(["paper-4x12"] + [f"random-{i}" for i in range(100)])}
+    qual = sorted(qual, key=lambda q: rank.get(str(q["scenario"]), len(rank)))
+    lines = ["| scenario | GA 5 s (s) | reference best (s) | gap | greedy (s) | lower bound (s) "
+             "| generations |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for q in qual:
+        lines.append(f"| {q['scenario']} | {_f(q, 'ga_s'):.1f} | {_f(q, 'ref_best_s'):.1f} | "
+                     f"{_f(q, 'gap_pct'):.2f} % | {_f(q, 'greedy_s'):.1f} | {_f(q, 'lower_bound_s'):.1f} | "
+                     f"{q['generations']} |")
+    gaps = [_f(q, "gap_pct") for q in qual]
+    worse = sum(1 for q in qual if _f(q, "ga_s") > _f(q, "greedy_s") + 1e-6)
+    within = sum(1 for g in gaps if g <= 2.0)
+    lines += ["", f"{len(qual)} scenarios: max gap {max(gaps):.2f} %, mean gap {float(np.mean(gaps)):.2f} %, "
+              f"{within} within 2 %; GA worse than greedy: {worse}."]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_preplan")
     ap.add_argument("--full", action="store_true")
@@ -133,7 +154,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--what", choices=("quality", "scale", "all"), default="all")
     ap.add_argument("--ref-runs", type=int, default=None)
     ap.add_argument("--ref-time", type=float, default=None)
+    ap.add_argument("--markdown", nargs="+", metavar="JSONL",
+                    help="print the quality table of earlier --what quality outputs and exit")
     args = ap.parse_args(argv)
+    if args.markdown:
+        qual = [json.loads(line) for f in args.markdown
+                for line in Path(f).read_text().splitlines() if line.strip()]
+        print(quality_markdown(qual))
+        return 0
     cfg = FULL if args.full or os.environ.get("COMAP_BENCH_FULL") else QUICK
     if args.ref_runs or args.ref_time:
         cfg = Config(cfg.n_random, cfg.ga_time_s, args.ref_runs or cfg.ref_runs,
