@@ -10,7 +10,10 @@ area (the assignment); the entry alternatives are decoded optimally by DP. Each 
    relocate) — every operator keeps the genes valid;
 4. repair children that break an endurance (move areas off the vehicle over its limit);
 5. local search around the best: a batch of moves off its critical (latest) vehicle, scored at once;
-6. replace duplicates by fresh random immigrants; after long stagnation, re-seed half the population.
+6. memetic step (:mod:`gcs.preplan.local_search`): a best-improvement descent to a local optimum from
+   the best and the best child, and, when stale, from kicked copies of the best (iterated local
+   search); each optimum replaces the worst individual;
+7. replace duplicates by fresh random immigrants; after long stagnation, re-seed half the population.
 
 Stops on ``max_generations``, ``time_limit_s`` (read from an injected clock) or
 ``stagnation_generations`` without improvement, whichever comes first. Deterministic for a seed and a
