@@ -48,14 +48,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--system-id", type=int, default=None, metavar="N",
                    help="our system id (default: the autopilot's; component 191, onboard computer)")
     p.add_argument("--tlog", type=Path, default=None, metavar="FILE", help="record the MAVLink link here")
-    p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint to connect to (repeatable)")
-    p.add_argument("--zenoh-mode", choices=("peer", "client", "router"), default="peer")
-    p.add_argument("--zenoh-config", default=None, metavar="FILE",
-                   help="Zenoh JSON5 config (deploy/zenoh/*.json5), loaded first; options above override")
-    p.add_argument("--multicast-scouting", action="store_true", help="turn Zenoh multicast scouting on")
+    from companion.zenoh_bus import add_zenoh_arguments
+
+    add_zenoh_arguments(p)  # --zenoh-listen/-connect/-mode/-config, --multicast-scouting
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--speed-factor", type=float, default=1.0, metavar="F",
@@ -133,6 +128,7 @@ def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
                 _err(f"pre-plan {msg.plan_id} from {msg.sender} is not a valid plan: {exc}")
                 continue
             if vehicle_id in plan.vehicles:
+                _err(f"pre-plan {msg.plan_id} from {msg.sender}: {len(plan.vehicles)} vehicles")
                 return plan
             _err(f"pre-plan {msg.plan_id} has no lines for {vehicle_id}")
         time.sleep(0.2)
@@ -144,14 +140,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         scenario, vehicle, plan, target = _load(args)
         from common import keys
-        from companion.zenoh_bus import ZenohConfig
+        from companion.zenoh_bus import zenoh_config_from_args
         from mavlink_io.link import parse_link
 
         keys.check_chunk(args.fleet, "fleet")
         spec = parse_link(args.mavlink)
-        zcfg = ZenohConfig(mode=args.zenoh_mode, listen=tuple(args.zenoh_listen),
-                           connect=tuple(args.zenoh_connect), multicast_scouting=args.multicast_scouting,
-                           config_file=args.zenoh_config)
+        zcfg = zenoh_config_from_args(args)
     except (ComapError, ValueError, KeyError) as exc:
         _err(str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc))
         return 2

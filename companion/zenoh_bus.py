@@ -29,6 +29,7 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import socket
@@ -45,7 +46,8 @@ import zenoh
 from common import keys
 from common.messages import MAX_MESSAGE_BYTES, Decoder, Msg, encode
 
-__all__ = ["ZenohBus", "ZenohConfig", "ZenohConfigError", "free_tcp_port", "full_mesh"]
+__all__ = ["ZenohBus", "ZenohConfig", "ZenohConfigError", "add_zenoh_arguments", "free_tcp_port", "full_mesh",
+           "zenoh_config_from_args"]
 
 MODES = ("peer", "client", "router")
 
@@ -97,6 +99,29 @@ class ZenohConfig:
         for path, value in self.extra:
             cfg.insert_json5(path, json.dumps(value))
         return cfg
+
+
+def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
+    """The Zenoh options of every command that joins the mesh (``comap-companion``, ``comap-gcs serve``);
+    :func:`zenoh_config_from_args` turns them into a :class:`ZenohConfig`."""
+    p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to (repeatable)")
+    p.add_argument("--zenoh-mode", choices=MODES, default="peer")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="Zenoh JSON5 config (deploy/zenoh/*.json5), loaded first; options above override")
+    p.add_argument("--multicast-scouting", action="store_true", help="turn Zenoh multicast scouting on")
+
+
+def zenoh_config_from_args(args: argparse.Namespace, default_listen: Sequence[str] = ()) -> ZenohConfig:
+    """The :class:`ZenohConfig` of :func:`add_zenoh_arguments`' options (:class:`ZenohConfigError` if bad);
+    ``default_listen`` when no endpoint and no config file is given (a server that must be reachable)."""
+    listen = tuple(args.zenoh_listen)
+    if not listen and not args.zenoh_connect and args.zenoh_config is None:
+        listen = tuple(default_listen)
+    return ZenohConfig(mode=args.zenoh_mode, listen=listen, connect=tuple(args.zenoh_connect),
+                       multicast_scouting=args.multicast_scouting, config_file=args.zenoh_config)
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

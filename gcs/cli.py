@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from common.errors import describe_failure
 
-COMMANDS = ("validate", "plan", "show", "export", "upload")
+COMMANDS = ("validate", "plan", "show", "export", "upload", "serve")
 
 
 def build_parser() -> argparse.ArgumentParser:
