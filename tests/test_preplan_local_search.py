@@ -85,3 +85,25 @@ def test_local_search_improves_a_random_plan_and_ends_at_a_local_optimum() -> No
     assert np.array_equal(again_o, lo) and np.array_equal(again_v, lv)
     same_o, same_v, _ = local_search(tables, order, vehicle)
     assert np.array_equal(same_o, lo) and np.array_equal(same_v, lv)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 4), st.integers(2, 10), st.integers(0, 2**32 - 1))
+def test_with_lazy_legs_the_result_is_never_worse_on_the_exact_costs(v: int, a: int, seed: int) -> None:
+    true = _costs(seed, v, a, 0.7)
+    rng = np.random.default_rng(seed)
+    # most legs start as optimistic lower bounds (as on large scenarios); refine makes them exact
+    exact = rng.random(true.transit_s.shape) < 0.3
+    lazy = replace(true, transit_s=np.where(exact, true.transit_s, 0.5 * true.transit_s), exact=exact)
+
+    def refine(legs: np.ndarray) -> int:
+        idx = tuple(legs[~exact[legs[:, 0], legs[:, 1], legs[:, 2]]].T)
+        lazy.transit_s[idx] = true.transit_s[idx]
+        exact[idx] = True
+        return len(idx[0])
+
+    order, vehicle = random_individual(rng, true.allowed)
+    lo, lv, _ = local_search(Tables.of(lazy), order, vehicle, refine=refine)
+    assert ops.is_valid(lo, lv, true.allowed)
+    exact_tables = Tables.of(true)
+    assert _key(decode(exact_tables, lo, lv)) <= _key(decode(exact_tables, order, vehicle))

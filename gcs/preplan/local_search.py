@@ -147,6 +147,20 @@ def _score(tables: Tables, times: NDArray[np.float64], moves: list[Move]) -> NDA
     return out
 
 
+def _make_exact(tables: Tables, refine: Refine, routes: Routes) -> int:
+    """Refine the legs of the routes' best decoding until that decoding uses exact legs only (then its
+    times are exact: every other value being optimistic); returns how many legs changed."""
+    o, ve = routes_to_genes(routes, tables.n_areas)
+    depot = tables.n_areas * tables.n_alternatives
+    changed = 0
+    for _ in range(100):
+        n = refine(route_legs(decode_entries(tables, o, ve)[0], tables.n_alternatives, depot))
+        changed += n
+        if n == 0:
+            break
+    return changed
+
+
 def local_search(
     tables: Tables, order: IntArray, vehicle: IntArray, *, max_passes: int = 200,
     refine: Refine | None = None, should_stop: Callable[[], bool] | None = None,
@@ -154,7 +168,8 @@ def local_search(
     """Best-improvement descent from one individual; returns its genes at a local optimum (never worse
     than the input by the GA's ranking on the cost model as it then is) and the neighbours scored.
 
-    With lazy legs (``refine`` given), each move it takes is first re-scored on exact legs.
+    With lazy legs (``refine`` given), the legs of each move's best decoding are made exact before it is
+    taken, so the result is never worse on the exact costs either (every value left is optimistic).
     ``should_stop`` (a deadline) is asked before each pass; the descent then ends where it is.
 
     A move within one route improves the ranking exactly when it shortens that route (the excess, the
@@ -202,21 +217,17 @@ def local_search(
         new = [list(r) for r in routes]
         for v, r in moves[best]:
             new[v] = r
-        if refine is not None:
-            o, ve = routes_to_genes(new, a_n)
-            k_n = tables.n_alternatives
-            legs = route_legs(decode_entries(tables, o, ve)[0], k_n, a_n * k_n)
-            if refine(legs):
-                # some legs were optimistic: re-score both (the current routes' legs may have changed
-                # too), forget the kept moves, and take this one only if it still wins
-                intra.clear()
-                times = times_of(routes)
-                key = _key(times[None, :], endurance)[0]
-                t_new = times_of(new)
-                k_new = _key(t_new[None, :], endurance)[0]
-                if _less(k_new, key):
-                    routes, times, key = new, t_new, k_new
-                continue
+        if refine is not None and _make_exact(tables, refine, new):
+            # some legs were optimistic: re-score both (the current routes' legs may have changed
+            # too), forget the kept moves, and take this one only if it still wins
+            intra.clear()
+            times = times_of(routes)
+            key = _key(times[None, :], endurance)[0]
+            t_new = times_of(new)
+            k_new = _key(t_new[None, :], endurance)[0]
+            if _less(k_new, key):
+                routes, times, key = new, t_new, k_new
+            continue
         routes, times, key = new, cand[best], keys[best]
     o, ve = routes_to_genes(routes, a_n)
     return o, ve, scored
