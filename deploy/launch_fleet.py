@@ -4,7 +4,7 @@
 ::
 
     python -m deploy.launch_fleet --scenario builtin:paper-4x12 --plan out/plan.json --out out/fleet \\
-        --speed 40 [--timeout 600] [--sitl-process]
+        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh]
 
     from deploy.launch_fleet import launch_fleet
     result = launch_fleet("builtin:paper-4x12", "out/plan.json", "out/fleet", speed_factor=40, timeout_s=600)
@@ -17,6 +17,12 @@ peers do not relay with gossip off). Logs go to ``OUT/<vehicle>.log``, events to
 ``OUT/<vehicle>.events.jsonl``, summaries to ``OUT/<vehicle>.summary.json``; ``OUT/fleet.json`` is the
 result without tracks, ``OUT/tracks_<vehicle>.csv`` the mock's flown tracks. Ctrl-C stops everything.
 
+``--plan-over-zenoh`` (``plan_over_zenoh=True``) deploys the plan as the ground station does: a
+``comap-gcs serve PLAN`` process (log ``OUT/gcs.log``) answers on ``gcs/plan``, every companion connects
+to it too and starts without ``--plan``, fetching its pre-plan from there (``result["gcs"]``: the
+server's exit code, log, endpoint and the number of queries it answered). By default each companion
+reads the plan file.
+
 By default the mock runs in this process (a :class:`sitl_mock.server.MockFleet` thread with the
 :class:`sitl_mock.world_zenoh.WorldPublisher`), so the flown tracks come back in the result;
 ``--sitl-process`` runs the ``comap-sitl`` command instead (no tracks then).
@@ -27,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -63,11 +70,13 @@ def free_udp_block(n: int, host: str = "127.0.0.1", tries: int = 200) -> int:
     raise RuntimeError(f"no block of {n} free UDP ports found")
 
 
-def _companion_cmd(scenario_arg: str, plan_path: Path, vid: str, mav_port: int, listen: str,
+def _companion_cmd(scenario_arg: str, plan_path: Path | None, vid: str, mav_port: int, listen: str,
                    connect: Sequence[str], speed: float, fleet: str, out: Path, valuation: str,
                    extra: Sequence[str]) -> list[str]:
+    """``plan_path`` None: no ``--plan``, the companion fetches its pre-plan from ``gcs/plan``."""
     cmd = [sys.executable, "-m", "companion.cli", "--scenario", scenario_arg, "--vehicle", vid,
-           "--plan", str(plan_path), "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--zenoh-listen", listen,
+           *(["--plan", str(plan_path)] if plan_path is not None else []),
+           "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--zenoh-listen", listen,
            "--speed-factor", f"{speed:g}", "--fleet", fleet, "--fleet-clock", "boot", "--start",
            "--valuation", valuation, "--events", str(out / f"{vid}.events.jsonl"),
            "--summary", str(out / f"{vid}.summary.json"), "--status-period", "5"]
@@ -76,16 +85,50 @@ def _companion_cmd(scenario_arg: str, plan_path: Path, vid: str, mav_port: int, 
     return cmd + list(extra)
 
 
+def start_plan_server(scenario_arg: str, plan_path: Path, endpoint: str, fleet: str, log_path: Path,
+                      ready_timeout_s: float = 30.0) -> subprocess.Popen[bytes]:
+    """Start ``comap-gcs serve`` on ``endpoint`` and wait until it says it serves; ``RuntimeError`` (with
+    its log) if it exits or stays silent."""
+    cmd = [sys.executable, "-m", "gcs.cli", "serve", str(plan_path), "--scenario", scenario_arg,
+           "--fleet", fleet, "--zenoh-listen", endpoint]
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + ready_timeout_s
+    while True:
+        text = log_path.read_text(errors="replace")
+        if "serving pre-plan" in text:
+            return proc
+        if proc.poll() is not None or time.monotonic() > deadline:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            raise RuntimeError(f"comap-gcs serve (exit {proc.returncode}) did not serve the plan: "
+                               f"{text.strip() or 'no output'} (log {log_path})")
+        time.sleep(0.05)
+
+
+def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def launch_fleet(
     scenario_arg: str, plan_path: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     speed_factor: float = 40.0, timeout_s: float = 600.0, *, fleet: str = "demo", valuation: str = "global",
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
-    quiet: bool = False,
+    quiet: bool = False, plan_over_zenoh: bool = False,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
     ``tracks`` (per vehicle: rows of :data:`TRACK_COLUMNS`, in-process mock only), ``first_seen`` (key
-    target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats."""
+    target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
+    ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
+    ``queries_answered``; else None)."""
     from common.scenario import resolve_scenario
     from companion.zenoh_bus import free_tcp_port
     from gcs.commands.show import read_plan
@@ -106,11 +149,13 @@ def launch_fleet(
     base = free_udp_block(len(order))
     z_world = f"tcp/127.0.0.1:{free_tcp_port()}"
     z_comp = {vid: f"tcp/127.0.0.1:{free_tcp_port()}" for vid in ids}
+    z_gcs = f"tcp/127.0.0.1:{free_tcp_port()}" if plan_over_zenoh else None
 
     mock: Any = None
     world: Any = None
     sitl: subprocess.Popen[bytes] | None = None
     sitl_log: IO[bytes] | None = None
+    gcs: subprocess.Popen[bytes] | None = None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, IO[bytes]] = {}
     t0 = time.monotonic()
@@ -137,10 +182,14 @@ def launch_fleet(
             world = WorldPublisher(mock, scenario, bus, fleet=fleet).start()
             say(f"mock autopilots in-process (x{speed_factor:g}), world on {z_world}")
         earlier = [z_world]
+        if z_gcs is not None:
+            gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log")
+            earlier.append(z_gcs)
+            say(f"comap-gcs serve pid {gcs.pid}: pre-plan on gcs/plan, zenoh {z_gcs}, log {out / 'gcs.log'}")
         for vid in ids:
             port = base + order.index(vid)
-            cmd = _companion_cmd(scenario_arg, plan_path, vid, port, z_comp[vid], list(earlier), speed_factor,
-                                 fleet, out, valuation, companion_args)
+            cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
+                                 list(earlier), speed_factor, fleet, out, valuation, companion_args)
             logs[vid] = (out / f"{vid}.log").open("wb")
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
             earlier.append(z_comp[vid])
@@ -179,10 +228,18 @@ def launch_fleet(
                 sitl.wait()
         if sitl_log is not None:
             sitl_log.close()
+        if gcs is not None:
+            _stop(gcs)
 
     result: dict[str, Any] = {"scenario": scenario.name, "plan": str(plan_path), "speed_factor": speed_factor,
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
-                              "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {}}
+                              "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
+                              "gcs": None}
+    if gcs is not None:
+        log_text = (out / "gcs.log").read_text(errors="replace")
+        m = re.search(r"stopped after answering (\d+) quer", log_text)
+        result["gcs"] = {"exit_code": gcs.returncode, "log": str(out / "gcs.log"), "endpoint": z_gcs,
+                         "queries_answered": int(m.group(1)) if m else None}
     for vid in ids:
         summary_path = out / f"{vid}.summary.json"
         try:
@@ -216,10 +273,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--fleet", default="demo")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--sitl-process", action="store_true", help="run comap-sitl as a process (no tracks)")
+    p.add_argument("--plan-over-zenoh", action="store_true",
+                   help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
     args = p.parse_args(argv)
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
-                           valuation=args.valuation, sitl_process=args.sitl_process)
+                           valuation=args.valuation, sitl_process=args.sitl_process,
+                           plan_over_zenoh=args.plan_over_zenoh)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2
@@ -227,8 +287,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         s = v["summary"] or {}
         print(f"{vid}: exit {v['exit_code']} {s.get('reason', '?')} done={s.get('done')} "
               f"measured={','.join(s.get('completed', [])) or '-'} log {v['log']}")
+    if res["gcs"] is not None:
+        g = res["gcs"]
+        print(f"gcs: comap-gcs serve exit {g['exit_code']}, answered {g['queries_answered']} queries for the "
+              f"pre-plan, log {g['log']}")
     print(f"fleet: {res['wall_s']:.1f} s wall, sim {res['sim_time_s']}, results in {args.out / 'fleet.json'}")
     ok = not res["timed_out"] and all(v["exit_code"] == 0 for v in res["vehicles"].values())
+    ok = ok and (res["gcs"] is None or res["gcs"]["exit_code"] == 0)
     return 0 if ok else 1
 
 
