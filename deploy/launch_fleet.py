@@ -20,8 +20,8 @@ result without tracks, ``OUT/tracks_<vehicle>.csv`` the mock's flown tracks. Ctr
 ``--plan-over-zenoh`` (``plan_over_zenoh=True``) deploys the plan as the ground station does: a
 ``comap-gcs serve PLAN`` process (log ``OUT/gcs.log``) answers on ``gcs/plan``, every companion connects
 to it too and starts without ``--plan``, fetching its pre-plan from there (``result["gcs"]``: the
-server's exit code, log, endpoint and the number of queries it answered). By default each companion
-reads the plan file.
+server's exit code, log, endpoint, the plan id it served and the number of queries it answered). By
+default each companion reads the plan file.
 
 By default the mock runs in this process (a :class:`sitl_mock.server.MockFleet` thread with the
 :class:`sitl_mock.world_zenoh.WorldPublisher`), so the flown tracks come back in the result;
@@ -128,7 +128,7 @@ def launch_fleet(
     ``tracks`` (per vehicle: rows of :data:`TRACK_COLUMNS`, in-process mock only), ``first_seen`` (key
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
-    ``queries_answered``; else None)."""
+    ``plan_id`` served, ``queries_answered``; else None)."""
     from common.scenario import resolve_scenario
     from companion.zenoh_bus import free_tcp_port
     from gcs.commands.show import read_plan
@@ -238,7 +238,9 @@ def launch_fleet(
     if gcs is not None:
         log_text = (out / "gcs.log").read_text(errors="replace")
         m = re.search(r"stopped after answering (\d+) quer", log_text)
+        pid = re.search(r"serving pre-plan (\S+)", log_text)
         result["gcs"] = {"exit_code": gcs.returncode, "log": str(out / "gcs.log"), "endpoint": z_gcs,
+                         "plan_id": pid.group(1) if pid else None,
                          "queries_answered": int(m.group(1)) if m else None}
     for vid in ids:
         summary_path = out / f"{vid}.summary.json"

@@ -6,10 +6,12 @@
 4. start one mock PX4 autopilot per vehicle in a separate ``comap-sitl`` process (MAVLink 2 over
    UDP on 127.0.0.1) and upload each vehicle's mission, verifying it by download
    (``comap-gcs upload``);
-5. fly the whole fleet (``deploy/launch_fleet.py``): the mock autopilots with the world's hidden
-   truth, and one ``comap-companion`` process per vehicle over a real Zenoh mesh (127.0.0.1,
-   scouting off) and MAVLink: each companion starts its mission, discovers key targets, trades them
-   in the local auction and flies them; the flown tracks are drawn over the plan;
+5. fly the whole fleet (``deploy/launch_fleet.py --plan-over-zenoh``): the ground station serves the
+   pre-plan on ``gcs/plan`` (``comap-gcs serve``), the mock autopilots hold the world's hidden truth,
+   and one ``comap-companion`` process per vehicle, started without ``--plan``, fetches its pre-plan
+   from the ground station over a real Zenoh mesh (127.0.0.1, scouting off), then over MAVLink starts
+   its mission, discovers key targets, trades them in the local auction and flies them; the flown
+   tracks are drawn over the plan;
 6. the same scenario in the in-process fleet simulator (``comap-sim run``): the run report of
    SCENARIO.md and its plots.
 """
@@ -121,7 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: upload failed; see {out / 'sitl.log'}", file=sys.stderr)
         return rc
 
-    _step(f"5. the fleet: mock autopilots + a comap-companion per vehicle over Zenoh, {args.speed_factor:g}x")
+    _step(f"5. the fleet: comap-gcs serve (the pre-plan on gcs/plan), mock autopilots, a comap-companion per "
+          f"vehicle fetching it over Zenoh, {args.speed_factor:g}x")
     rc = _fly_fleet(scenario, plan_path, args, out)
 
     _step("6. the same scenario in the in-process fleet simulator: run report and plots")
@@ -144,11 +147,18 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
 
     plan = plan_from_json(json.loads(plan_path.read_text()))
     result = launch_fleet(args.scenario, plan_path, out / "fleet", speed_factor=args.speed_factor,
-                          timeout_s=args.flight_timeout)
+                          timeout_s=args.flight_timeout, plan_over_zenoh=True)
+    gcs = result.get("gcs") or {}
+    logs = {vid: (result["vehicles"].get(vid) or {}).get("log") for vid in plan.vehicles}
+    plan_id = str(gcs.get("plan_id"))
+    fetched = [vid for vid, log in logs.items() if log and _fetched_plan(Path(log), plan_id)]
+    print(f"  ground station: comap-gcs serve exit {gcs.get('exit_code')}, answered "
+          f"{gcs.get('queries_answered')} queries for pre-plan {plan_id} on gcs/plan; companions that "
+          f"fetched it: {' '.join(fetched) or 'none'} (log {gcs.get('log')})")
     areas, region = areas_from_metadata(plan)
     fig = plan_figure(plan, areas, region)
     ax = fig.axes[0]
-    ok = not result.get("timed_out", False)
+    ok = not result.get("timed_out", False) and gcs.get("exit_code") == 0 and fetched == list(plan.vehicles)
     for vid in plan.vehicles:
         rows = result.get("tracks", {}).get(vid) or []
         tr = [(r[1], r[2]) for r in rows if r[9] > 0.5]  # airborne samples
@@ -168,6 +178,15 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
     fig.savefig(out / "flight.png", dpi=120)
     print(f"  tracks drawn on {out / 'flight.png'}; logs in {out / 'fleet'}/")
     return 0 if ok else 1
+
+
+def _fetched_plan(log: Path, plan_id: str) -> bool:
+    """The companion's log says it got pre-plan ``plan_id`` from ``gcs/plan`` (started without --plan)."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return False
+    return f"comap-companion: pre-plan {plan_id} from " in text
 
 
 if __name__ == "__main__":
