@@ -96,6 +96,18 @@ def test_a_bad_plan_file_exits_2_naming_it(
     assert str(bad) in err and message in err
 
 
+def test_a_plan_with_nan_in_it_exits_2_naming_it(
+    files: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    scenario, plan = files
+    data = json.loads(plan.read_text())
+    data["metadata"]["note"] = float("nan")  # a plan reader takes it; no JSON reader on the mesh would
+    bad = tmp_path / "nan-plan.json"
+    bad.write_text(json.dumps(data))
+    assert gcs_main(["serve", str(bad), "--scenario", str(scenario)]) == 2
+    assert str(bad) in capsys.readouterr().err
+
+
 def test_the_serve_command_with_a_missing_plan_exits_2_naming_it(files: tuple[Path, Path]) -> None:
     scenario, _ = files
     proc = subprocess.run([sys.executable, "-m", "gcs.cli", "serve", "/nonexistent/p.json", "--scenario",

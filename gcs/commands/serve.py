@@ -63,7 +63,10 @@ def register(subparsers: Any) -> None:
 
 def preplan_message(plan_path: Path, plan: Plan, sent_s: float) -> PrePlan:
     """The :class:`PrePlan` of a plan file already read by :func:`read_plan` (its text, compact)."""
-    text = json.dumps(json.loads(plan_path.read_text()), separators=(",", ":"), allow_nan=False)
+    try:
+        text = json.dumps(json.loads(plan_path.read_text()), separators=(",", ":"), allow_nan=False)
+    except ValueError as exc:  # NaN / Infinity, which JSON readers elsewhere refuse
+        raise PlanError(f"{plan_path}: cannot be sent as JSON ({exc})") from exc
     digest = hashlib.sha256(text.encode("utf-8")).hexdigest()[:12]
     return PrePlan(SENDER, 1, sent_s, f"{plan.scenario}-{digest}", text)
 
@@ -125,8 +128,9 @@ def run(args: argparse.Namespace) -> int:
             stop.wait(wait)
             now = bus.stats["queries_answered"]
             if now != answered:
-                answered = now
-                _say(f"answered a query for the pre-plan ({answered} in all)")
+                new, answered = now - answered, now
+                what = "a query" if new == 1 else f"{new} queries"
+                _say(f"answered {what} for the pre-plan ({now} in all)")
     finally:
         bus.close()
         for sig, handler in restore.items():
