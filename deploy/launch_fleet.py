@@ -18,9 +18,10 @@ peers do not relay with gossip off). Logs go to ``OUT/<vehicle>.log``, events to
 result without tracks, ``OUT/tracks_<vehicle>.csv`` the mock's flown tracks. Ctrl-C stops everything.
 
 ``--plan-over-zenoh`` (``plan_over_zenoh=True``) deploys the plan as the ground station does: a
-``comap-gcs serve PLAN`` process (log ``OUT/gcs.log``) answers on ``gcs/plan``, every companion connects
-to it too and starts without ``--plan``, fetching its pre-plan from there (``result["gcs"]``: the
-server's exit code, log, endpoint, the plan id it served and the number of queries it answered). By
+``comap-gcs serve PLAN`` process (log ``OUT/gcs.log``, started first) answers on ``gcs/plan``; every
+companion connects to it too and starts without ``--plan``, fetching its pre-plan from there. A server
+that does not serve within 30 s stops the launch (``RuntimeError`` naming its log). ``result["gcs"]``:
+the server's exit code, log, endpoint, the plan id it served and the number of queries it answered. By
 default each companion reads the plan file.
 
 By default the mock runs in this process (a :class:`sitl_mock.server.MockFleet` thread with the
@@ -85,19 +86,23 @@ def _companion_cmd(scenario_arg: str, plan_path: Path | None, vid: str, mav_port
     return cmd + list(extra)
 
 
-def start_plan_server(scenario_arg: str, plan_path: Path, endpoint: str, fleet: str, log_path: Path,
-                      ready_timeout_s: float = 30.0) -> subprocess.Popen[bytes]:
-    """Start ``comap-gcs serve`` on ``endpoint`` and wait until it says it serves; ``RuntimeError`` (with
-    its log) if it exits or stays silent."""
+def start_plan_server(scenario_arg: str, plan_path: Path, endpoint: str, fleet: str,
+                      log_path: Path) -> subprocess.Popen[bytes]:
+    """Start ``comap-gcs serve`` on ``endpoint``, its output to ``log_path`` (:func:`wait_serving` next)."""
     cmd = [sys.executable, "-m", "gcs.cli", "serve", str(plan_path), "--scenario", scenario_arg,
            "--fleet", fleet, "--zenoh-listen", endpoint]
     with log_path.open("wb") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
-    deadline = time.monotonic() + ready_timeout_s
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+
+
+def wait_serving(proc: subprocess.Popen[bytes], log_path: Path, timeout_s: float = 30.0) -> None:
+    """Wait until the server says it serves; ``RuntimeError`` (with its log) if it exits or stays silent
+    (it is killed then)."""
+    deadline = time.monotonic() + timeout_s
     while True:
         text = log_path.read_text(errors="replace")
         if "serving pre-plan" in text:
-            return proc
+            return
         if proc.poll() is not None or time.monotonic() > deadline:
             if proc.poll() is None:
                 proc.kill()
@@ -161,6 +166,8 @@ def launch_fleet(
     t0 = time.monotonic()
     timed_out = False
     try:
+        if z_gcs is not None:  # started first: it imports while the mock and the companions start
+            gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log")
         if sitl_process:
             sitl_log = (out / "sitl.log").open("wb")
             cmd = [sys.executable, "-m", "sitl_mock.cli", "--scenario", scenario_arg,
@@ -182,8 +189,7 @@ def launch_fleet(
             world = WorldPublisher(mock, scenario, bus, fleet=fleet).start()
             say(f"mock autopilots in-process (x{speed_factor:g}), world on {z_world}")
         earlier = [z_world]
-        if z_gcs is not None:
-            gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log")
+        if gcs is not None and z_gcs is not None:
             earlier.append(z_gcs)
             say(f"comap-gcs serve pid {gcs.pid}: pre-plan on gcs/plan, zenoh {z_gcs}, log {out / 'gcs.log'}")
         for vid in ids:
@@ -195,6 +201,8 @@ def launch_fleet(
             earlier.append(z_comp[vid])
             say(f"{vid}: companion pid {procs[vid].pid}, MAVLink udp {port}, zenoh {z_comp[vid]}, "
                 f"log {out / (vid + '.log')}")
+        if gcs is not None:  # the companions ask again until it answers (--plan-timeout)
+            wait_serving(gcs, out / "gcs.log")
         while any(p.poll() is None for p in procs.values()):
             if time.monotonic() - t0 > timeout_s:
                 timed_out = True
