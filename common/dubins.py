@@ -280,6 +280,53 @@ def dubins2d_length_batch(q0s: ArrayLike, q1s: ArrayLike, radius: ArrayLike) -> 
     return np.where(_same_pose(a0, a1, r), 0.0, best)
 
 
+def dubins2d_sample_batch(
+    q0s: ArrayLike, q1s: ArrayLike, radius: float, step_m: float
+) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.float64]]:
+    """The shortest path of each pair sampled as ``dubins2d(q0, q1, radius).sample(step_m)`` does, all
+    at once: ``(poses (N, 3), offsets (n + 1,), lengths (n,))``; path ``i`` is
+    ``poses[offsets[i]:offsets[i + 1]]``."""
+    a0, a1 = _batch_args(q0s, q1s, 3)
+    r = float(_check_radius(radius))
+    n = a0.shape[0]
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(1, dtype=np.intp), np.zeros(0)
+    alpha, beta, d = _normalise(a0, a1, np.full(n, r))
+    params = _words_normalised(alpha, beta, d)  # (6, 3, n)
+    best = np.argmin(params.sum(axis=1), axis=0)
+    seg = params[best, :, np.arange(n)] * r  # (n, 3)
+    same = _same_pose(a0, a1, np.full(n, r))
+    seg[same] = 0.0
+    best[same] = 0
+    lengths = seg.sum(axis=1)
+    if not step_m > 0.0 or not math.isfinite(step_m):
+        raise GeometryError(f"sampling step must be finite and > 0, got {step_m!r}")
+    counts = np.maximum(2, np.ceil(lengths / step_m - 1e-9).astype(np.intp) + 1)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.intp)
+    owner = np.repeat(np.arange(n), counts)
+    k = np.arange(offsets[-1]) - offsets[owner]
+    s = lengths[owner] * k / (counts[owner] - 1)
+    turns = np.array([_TURNS[w] for w in WORDS], dtype=float)[best]  # (n, 3)
+    x, y, h = a0[owner, 0].copy(), a0[owner, 1].copy(), a0[owner, 2].copy()
+    done = np.zeros_like(s)
+    for j in range(3):
+        ds = np.clip(s - done, 0.0, seg[owner, j])
+        t = turns[owner, j]
+        straight = t == 0.0
+        dh = np.where(straight, 0.0, t * ds / r)
+        h1 = h + dh
+        safe_t = np.where(straight, 1.0, t)
+        x = np.where(straight, x + ds * np.cos(h), x + safe_t * r * (np.sin(h1) - np.sin(h)))
+        y = np.where(straight, y + ds * np.sin(h), y - safe_t * r * (np.cos(h1) - np.cos(h)))
+        h = h1
+        done = done + seg[owner, j]
+    out = np.stack([x, y, wrap_pi(h)], axis=-1)
+    first, last = offsets[:-1], offsets[1:] - 1
+    out[first] = np.column_stack([a0[:, 0], a0[:, 1], wrap_pi(a0[:, 2])])
+    out[last] = np.column_stack([a1[:, 0], a1[:, 1], wrap_pi(a1[:, 2])])
+    return out, offsets, lengths
+
+
 # =============================================================================================
 # 3D: Vana, Alves Neto, Faigl, Macharet (ICRA 2020), with a helical extension.
 

@@ -48,7 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common.agent_io import OwnState
-from common.dubins import dubins2d, dubins3d
+from common.dubins import dubins2d, dubins2d_sample_batch, dubins3d
 from common.errors import GeometryError
 from common.kinematics import Limits, step
 from common.lines import Line
@@ -196,8 +196,11 @@ def sample_margins(
     if cols:
         m = np.concatenate(cols, axis=1)
         margin = np.min(m, axis=1)
-        arg = np.argmin(m, axis=1)
-        who = [names[int(j)] if margin[i] < 0 else None for i, j in enumerate(arg)]
+        bad = np.flatnonzero(margin < 0.0)
+        if len(bad):
+            arg = np.argmin(m[bad], axis=1)
+            for i, j in zip(bad.tolist(), arg.tolist(), strict=True):
+                who[i] = names[j]
     return margin, who
 
 
@@ -426,6 +429,7 @@ class Corrector:
         self.episodes = 0
         self.solves = 0
         self.last_detour: tuple[tuple[str | None, int], float] = ((None, 0), -math.inf)
+        self._profile: tuple[tuple[object, ...], VehiclePlan, FloatArray, FloatArray] | None = None
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -451,7 +455,10 @@ class Corrector:
             return self._finish(out, now, None)
         v = plan.speed_m_s
         s_now = plan.distance_m(progress)
-        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m)
+        if not self.active and self._clear_of_everything(
+                np.asarray(own.position_m, dtype=float), plan, s_now, obs, nbs, now):
+            return out
+        ahead = self._samples(plan, s_now, s_now + p.check_horizon_s * v, now)
         margin, who = sample_margins(ahead, obs, nbs, rs, now, p)
         bad = np.flatnonzero(margin < 0.0)
         if not len(bad):
@@ -548,6 +555,46 @@ class Corrector:
             out.events.append(("correction_blocked", who[i1] or "", {
                 "unsafe_for_s": float(now - since), "min_clearance_m": float(res.min_clearance_m)}))
         return out
+
+    def _samples(self, plan: VehiclePlan, s0_m: float, s1_m: float, t0_s: float) -> Samples:
+        return plan_samples(plan, s0_m, s1_m, t0_s, self.params.sample_step_m)
+
+    def _clear_of_everything(self, here: FloatArray, plan: VehiclePlan, s_now: float, obs: ObstacleSet,
+                             nbs: Neighbours, now: float) -> bool:
+        """A conservative test that the check ahead would find nothing (so it can be skipped; the
+        outcome is the same): every obstacle clears the plan ahead by more than the sampling could
+        miss (a clearance profile of the plan, computed once per plan and obstacle set), and every
+        neighbour stays further from here than this vehicle can fly by then (``|own(t) - nb(t)| >=
+        |here - nb(t)| - V (t - now)``)."""
+        p = self.params
+        v = plan.speed_m_s
+        horizon_m = p.check_horizon_s * v
+        rs = self.vehicle.safety_radius_m
+        if len(obs):
+            key = (id(plan), obs.ids, obs.sphere_center_m.tobytes(), obs.sphere_radius_m.tobytes(),
+                   obs.cyl_xy_m.tobytes(), obs.cyl_radius_m.tobytes(), obs.cyl_height_m.tobytes())
+            if self._profile is None or self._profile[0] != key or self._profile[1] is not plan:
+                grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
+                                                 plan.cumulative_m, [plan.length_m]]))
+                pts = plan.poses_at(grid)[:, :3]
+                prof = np.min(obs.clearance(pts), axis=1) - (rs + p.margin_m)
+                self._profile = (key, plan, grid, prof)
+            _, _, grid, prof = self._profile
+            lo = max(int(np.searchsorted(grid, s_now, side="right")) - 1, 0)
+            hi = int(np.searchsorted(grid, s_now + horizon_m, side="left")) + 1
+            if float(np.min(prof[lo:hi + 1])) <= p.sample_step_m:
+                return False
+        for tracks, window in ((nbs.give_way, p.neighbour_horizon_s), (nbs.stand_on, p.stand_on_react_s)):
+            if not tracks:
+                continue
+            dt = np.arange(0.0, min(window, p.check_horizon_s) + 1.0, 1.0)
+            for nb in tracks:
+                d = np.linalg.norm(nb.positions_at(now + dt) - here, axis=1)
+                sep = max(rs, nb.safety_radius_m) + p.margin_m
+                slack = 0.5 * (v + nb.max_speed_m_s()) + p.sample_step_m
+                if float(np.min(d - v * dt)) <= sep + slack:
+                    return False
+        return True
 
     def _tail_end(self, plan: VehiclePlan, s_r: float) -> float:
         """How far past a re-join point the plan must be safe too: ``rejoin_check_s`` of flight, but
@@ -653,24 +700,43 @@ class Corrector:
         pairs = sorted(((i + j, i, j) for i in range(n) for j in range(n)),
                        key=lambda t: (t[0], abs(t[1] - t[2])))
         v = plan.speed_m_s
-        tried = 0
+        chosen: list[tuple[float, float]] = []
         for _, i, j in pairs:
             s_d, s_r = a_end - i * step_m, b_start + j * step_m
             if s_d < lo or s_r > hi:
                 continue
-            tried += 1
-            if tried > p.maneuver_cut_tries:
+            chosen.append((s_d, s_r))
+            if len(chosen) >= p.maneuver_cut_tries:
                 break
-            q0 = plan.poses_at(np.array([s_d]))[0]
-            q1 = plan.poses_at(np.array([s_r]))[0]
-            q0[4] = q1[4] = 0.0
-            try:
-                link = dubins_points(q0, q1, self.vehicle, p.sample_step_m, p.turn_radius_factor)
-            except GeometryError:
+        if not chosen:
+            return None
+        sd_arr = np.array([c[0] for c in chosen])
+        sr_arr = np.array([c[1] for c in chosen])
+        q0s = plan.poses_at(sd_arr)
+        q1s = plan.poses_at(sr_arr)
+        q0s[:, 4] = q1s[:, 4] = 0.0
+        links = self._links(q0s, q1s)
+        # the links' own clearance from the obstacles first, all at once: most candidates fail there
+        laid = [ln for ln in links if ln is not None]
+        flat = np.vstack(laid) if laid else None
+        link_ok = [ln is not None for ln in links]
+        if flat is not None and len(obs):
+            need = self.vehicle.safety_radius_m + p.margin_m
+            clear = np.min(obs.clearance(flat), axis=1) - need
+            at = 0
+            for c, ln in enumerate(links):
+                if ln is None:
+                    continue
+                link_ok[c] = bool(np.min(clear[at:at + len(ln)]) >= 0.0)
+                at += len(ln)
+        for c, (s_d, s_r) in enumerate(chosen):
+            link = links[c]
+            if link is None or not link_ok[c]:
                 continue
+            q0, q1 = q0s[c], q1s[c]
             t0 = now + (s_d - s_now) / v
             _, t_link = _polyline_samples(link, t0, v)
-            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
+            tail = self._samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]))
             pts = np.vstack([link, tail.points_m])
             times = np.concatenate([t_link, tail.times_s])
             m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
@@ -686,6 +752,38 @@ class Corrector:
                           start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
             return new, progress, _skipped_mapping(plan, s_d, s_r)
         return None
+
+    def _links(self, q0s: FloatArray, q1s: FloatArray) -> list[FloatArray | None]:
+        """``dubins_points`` for many pose pairs: the gentle ones (altitude linear along the horizontal
+        path) sampled in one batch, the steep ones one by one in 3D; None where no path is layable."""
+        p = self.params
+        veh = self.vehicle
+        rho = veh.turn_radius_m * p.turn_radius_factor
+        out: list[FloatArray | None] = [None] * len(q0s)
+        try:
+            xy, off, lengths = dubins2d_sample_batch(q0s[:, [0, 1, 3]], q1s[:, [0, 1, 3]], rho,
+                                                     p.sample_step_m)
+        except GeometryError:
+            return [self._link_one(q0s[c], q1s[c]) for c in range(len(q0s))]
+        for c in range(len(q0s)):
+            dz = float(q1s[c, 2] - q0s[c, 2])
+            limit = math.tan(0.7 * (veh.pitch_max_rad if dz > 0 else -veh.pitch_min_rad))
+            if abs(dz) <= 0.5 or abs(dz) <= limit * float(lengths[c]):
+                seg = xy[off[c]:off[c + 1]]
+                z = q0s[c, 2] + dz * np.linspace(0.0, 1.0, len(seg))
+                pts = np.column_stack([seg[:, :2], z])
+                pts[0], pts[-1] = q0s[c, :3], q1s[c, :3]
+                out[c] = pts
+            else:
+                out[c] = self._link_one(q0s[c], q1s[c])
+        return out
+
+    def _link_one(self, q0: FloatArray, q1: FloatArray) -> FloatArray | None:
+        try:
+            p = self.params
+            return dubins_points(q0, q1, self.vehicle, p.sample_step_m, p.turn_radius_factor)
+        except GeometryError:
+            return None
 
     def _via(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, s_now: float, s_d: float,
@@ -715,7 +813,7 @@ class Corrector:
             return None
         link = np.vstack([into, arc[1:], out_of[1:]])
         s_link, t_link = _polyline_samples(link, t0, v)
-        tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
+        tail = self._samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]))
         pts = np.vstack([link, tail.points_m])
         times = np.concatenate([t_link, tail.times_s])
         m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs, self.vehicle.safety_radius_m,
@@ -785,7 +883,7 @@ class Corrector:
         safe, worst = True, math.inf
         if judge:
             t_join = float(t_link[-1])
-            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m)
+            tail = self._samples(plan, s_r, self._tail_end(plan, s_r), t_join)
             pts = np.vstack([link, tail.points_m])
             times = np.concatenate([t_link, tail.times_s])
             m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,

@@ -271,3 +271,37 @@ def test_a_tower_in_the_way_of_a_turn_between_mapping_lines_costs_only_the_line_
     _, ref = fly(replace(sc, obstacles=()), plan)
     lost = ref["areas"]["A1"]["coverage"] - rep["areas"]["A1"]["coverage"]
     assert lost < 0.04  # the two swaths' ends near the tower, not long stretches of both lines
+
+
+def test_the_quick_clear_test_never_hides_a_conflict_the_full_check_finds() -> None:
+    # Corrector._clear_of_everything lets a step skip the check ahead: it must be conservative
+    from common.safety import NeighbourTrack, ObstacleSet
+    from common.types import Obstacle
+    from companion.correction import Corrector, Neighbours, plan_samples, sample_margins
+
+    rng = np.random.default_rng(11)
+    v = fixed_wing("U1", (-200.0, 0.0, 100.0), 0.0)
+    lanes = [strip("A1", 0.0, 2000.0, 0.0, 100.0), strip("A2", 2000.0, 0.0, 300.0, 100.0)]
+    plan = build_vehicle_plan(v, lanes)
+    corr = Corrector(v)
+    p = corr.params
+    skipped = 0
+    for _ in range(300):
+        centres = [(float(rng.uniform(-500, 2500)), float(rng.uniform(-800, 800)), 0.0)
+                   for _ in range(int(rng.integers(0, 3)))]
+        obs = ObstacleSet.of([Obstacle(f"O{k}", c, float(rng.uniform(10, 60)), 200.0)
+                              for k, c in enumerate(centres)])
+        nbs_list = []
+        for k in range(int(rng.integers(0, 3))):
+            start = (float(rng.uniform(-500, 2500)), float(rng.uniform(-800, 800)), 100.0)
+            vel = (float(rng.uniform(-20, 20)), float(rng.uniform(-20, 20)), 0.0)
+            nbs_list.append(NeighbourTrack.constant_velocity(f"N{k}", 0.0, start, vel, 60.0, 60.0))
+        nbs = Neighbours(tuple(nbs_list), ())
+        s_now = float(rng.uniform(0.0, plan.length_m))
+        here = plan.poses_at(np.array([s_now]))[0, :3]
+        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * plan.speed_m_s, 0.0, p.sample_step_m)
+        margin, _ = sample_margins(ahead, obs, nbs, v.safety_radius_m, 0.0, p)
+        if corr._clear_of_everything(here, plan, s_now, obs, nbs, 0.0):
+            skipped += 1
+            assert not len(margin) or float(np.min(margin)) >= 0.0
+    assert 30 <= skipped <= 270  # both branches exercised

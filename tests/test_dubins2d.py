@@ -260,3 +260,24 @@ def test_invalid_input_raises():
         dubins2d((0, 0, 0), (1, 1, 0), 1.0).sample(0.0)
     with pytest.raises(GeometryError):
         dubins2d_length_batch(np.zeros((3, 3)), np.zeros((2, 3)), 1.0)
+
+
+def test_batch_sampling_equals_sampling_each_path() -> None:
+    from common.dubins import dubins2d_sample_batch
+
+    rng = np.random.default_rng(3)
+    q0 = np.column_stack([rng.uniform(-300, 300, (300, 2)), rng.uniform(-4, 4, 300)])
+    q1 = np.column_stack([rng.uniform(-300, 300, (300, 2)), rng.uniform(-4, 4, 300)])
+    q1[:3] = q0[:3]  # coincident poses: an empty path, sampled as its two end points
+    pts, off, lengths = dubins2d_sample_batch(q0, q1, 90.0, 5.0)
+    assert len(off) == 301 and off[-1] == len(pts)
+    for i in range(300):
+        ref = dubins2d(q0[i], q1[i], 90.0)
+        mine = pts[off[i]:off[i + 1]]
+        want = ref.sample(5.0)
+        assert mine.shape == want.shape
+        assert np.allclose(mine[:, :2], want[:, :2], atol=1e-9)
+        assert np.allclose(np.cos(mine[:, 2] - want[:, 2]), 1.0, atol=1e-12)
+        assert lengths[i] == pytest.approx(ref.length, abs=1e-9)
+    with pytest.raises(GeometryError):
+        dubins2d_sample_batch(q0, q1, 90.0, 0.0)
