@@ -465,14 +465,15 @@ def locate(
     """
     x = np.asarray(xyz_m, dtype=float).reshape(3)
     g = plan._geometry
-    mask = np.ones(len(g.a), dtype=bool)
     s_hint = 0.0
+    idx = np.arange(len(g.a))
     if hint is not None:
         s_hint = plan.distance_m(hint)
-        mask = (g.s1 >= s_hint - behind_m) & (g.s0 <= s_hint + ahead_m)
-        if not np.any(mask):
-            mask[:] = True
-    idx = np.flatnonzero(mask)
+        # segments run in plan order (s0, s1 non-decreasing): the window is one contiguous run
+        lo = int(np.searchsorted(g.s1, s_hint - behind_m, side="left"))
+        hi = int(np.searchsorted(g.s0, s_hint + ahead_m, side="right"))
+        if hi > lo:
+            idx = idx[lo:hi]
     a, b = g.a[idx], g.b[idx]
     seg = b - a
     den = np.einsum("ij,ij->i", seg, seg)
