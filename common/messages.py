@@ -9,6 +9,7 @@ schema version, :data:`SCHEMA_VERSION`). On the wire a message is one JSON objec
   ``+inf``, a locked task's ``-inf``) travel as the strings ``"inf"`` / ``"-inf"``; NaN never travels.
 - Tuples are JSON arrays; ``frozenset[str]`` a sorted array; nested values are objects.
 - Decoding is strict: unknown type, other schema version, missing or extra field, wrong type,
+  (a field with a default, added to the schema later, may be missing: the default is used),
   NaN, infinity where it is not allowed, bad UTF-8 or JSON, oversize input: each raises a typed
   :class:`MessageError`. :class:`Decoder` counts and drops them instead (a service never crashes on
   what the radio brings).
@@ -155,6 +156,7 @@ class VehicleState:
     heading_rad: float
     pitch_rad: float
     version: int = SCHEMA_VERSION
+    safety_radius_m: float | None = None  # the sender's R^s (optional: peers without it are judged by own)
 
 
 @dataclass(frozen=True)
@@ -355,6 +357,8 @@ class _Fields:
     def __init__(self, cls: type[Any]) -> None:
         hints = typing.get_type_hints(cls)
         self.names = tuple(f.name for f in dataclasses.fields(cls))
+        self.optional = {f.name for f in dataclasses.fields(cls)
+                         if f.default is not dataclasses.MISSING and f.name != "version"}
         self.hints = {n: hints[n] for n in self.names}
         self.inf_ok = {f.name for f in dataclasses.fields(cls) if f.metadata.get("inf")}
 
@@ -471,14 +475,14 @@ def _dec(raw: Any, hint: Any, path: str, inf_ok: bool) -> Any:
 
 def _dec_obj(raw: dict[str, Any], cls: type[Any], path: str) -> Any:
     meta = _Fields.of(cls)
-    missing = [n for n in meta.names if n not in raw]
+    missing = [n for n in meta.names if n not in raw and n not in meta.optional]
     extra = [k for k in raw if k not in meta.names]
     if missing:
         raise _fail(path or cls.__name__, f"missing field(s) {missing}")
     if extra:
         raise _fail(path or cls.__name__, f"unknown field(s) {extra}")
     prefix = f"{path}." if path else ""
-    values = {n: _dec(raw[n], meta.hints[n], prefix + n, n in meta.inf_ok) for n in meta.names}
+    values = {n: _dec(raw[n], meta.hints[n], prefix + n, n in meta.inf_ok) for n in meta.names if n in raw}
     return cls(**values)
 
 

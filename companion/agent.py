@@ -218,8 +218,12 @@ def _message_fault(msg: Msg) -> str | None:
         h = msg.height_m
         if not _finite(msg.center_m) or r is None or r <= 0.0 or (h is not None and (_num(h) or -1.0) <= 0.0):
             return "obstacle"
-    elif isinstance(msg, VehicleState) and not (_finite(msg.position_m) and _finite(msg.velocity_m_s)):
-        return "state"
+    elif isinstance(msg, VehicleState):
+        if not (_finite(msg.position_m) and _finite(msg.velocity_m_s)):
+            return "state"
+        rs = msg.safety_radius_m
+        if rs is not None and not ((_num(rs) or -1.0) > 0.0):
+            return "state.safety_radius_m"
     for t in tasks:
         fault = task_info_fault(t)
         if fault is not None:
@@ -856,7 +860,8 @@ class Agent:
             vel: Vec3 = (v * cw * math.cos(own.heading_rad), v * cw * math.sin(own.heading_rad),
                          v * math.sin(own.pitch_rad))
             out.append(VehicleState(self.id, self._next_seq(), self._now, own.t_s, own.position_m, vel,
-                                    own.heading_rad, own.pitch_rad))
+                                    own.heading_rad, own.pitch_rad,
+                                    safety_radius_m=float(self.vehicle.safety_radius_m)))
             self._last_state_s = self._now
         if self._now - self._last_plan_s >= self.params.plan_period_s:
             out.append(self.plan_summary())

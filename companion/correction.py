@@ -74,7 +74,7 @@ class CorrectionParams:
     neighbour_horizon_s: float = 45.0  # ... against neighbours' plans only this far (predictions age)
     stand_on_react_s: float = 8.0  # a stand-on vehicle reacts to a conflict only this close in time
     neighbour_stale_s: float = 5.0  # neighbours not heard for this long are ignored
-    neighbour_safety_radius_m: float | None = None  # R^s of neighbours (None: own; messages lack it)
+    neighbour_safety_radius_m: float | None = None  # R^s of neighbours whose state lacks it (None: own)
     sample_step_m: float = 5.0  # plan and path samples
     rejoin_step_m: float = 20.0  # re-join candidates along a mapping line
     max_candidates: int = 24  # re-join candidates tried per step
@@ -137,7 +137,8 @@ def neighbour_tracks(
         st = states[vid]
         if vid == own_id or now_s - st.t_s > params.neighbour_stale_s:
             continue
-        sep = max(safety_radius_m, safety_radius_m if rs is None else rs)
+        theirs = st.safety_radius_m if st.safety_radius_m is not None else rs
+        sep = max(safety_radius_m, safety_radius_m if theirs is None else theirs)
         plan = plans.get(vid)
         legs = [] if plan is None else [leg for leg in plan.legs if leg.t_s > st.t_s]
         if legs:

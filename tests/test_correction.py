@@ -305,3 +305,21 @@ def test_the_quick_clear_test_never_hides_a_conflict_the_full_check_finds() -> N
             skipped += 1
             assert not len(margin) or float(np.min(margin)) >= 0.0
     assert 30 <= skipped <= 270  # both branches exercised
+
+
+def test_a_neighbour_is_kept_at_the_larger_of_the_two_safety_radii_its_state_carries() -> None:
+    from common.messages import VehicleState
+    from companion.correction import neighbour_tracks
+
+    p = CorrectionParams()
+    states = {
+        "U2": VehicleState("U2", 1, 9.0, 9.0, (0.0, 0.0, 100.0), (10.0, 0.0, 0.0), 0.0, 0.0,
+                           safety_radius_m=90.0),
+        "U3": VehicleState("U3", 1, 9.0, 9.0, (500.0, 0.0, 100.0), (10.0, 0.0, 0.0), 0.0, 0.0),  # no R^s sent
+    }
+    nbs = neighbour_tracks("U1", 10.0, states, {}, 30.0, p)
+    seps = {nb.id: nb.safety_radius_m for nb in nbs.all}
+    assert seps == {"U2": 90.0, "U3": 30.0}
+    wide = CorrectionParams(neighbour_safety_radius_m=60.0)
+    fallback = neighbour_tracks("U1", 10.0, states, {}, 30.0, wide)
+    assert {nb.id: nb.safety_radius_m for nb in fallback.all} == {"U2": 90.0, "U3": 60.0}

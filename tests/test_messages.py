@@ -228,3 +228,21 @@ def test_corrupting_one_byte_of_a_valid_message_never_crashes(msg: MarketState, 
     out = dec.decode(bytes(raw))
     assert "InternalError" not in dec.dropped
     assert out is None or isinstance(out, MarketState) or type(out) in MESSAGE_TYPES.values()
+
+
+def test_vehicle_state_carries_the_senders_safety_radius_and_older_states_still_decode() -> None:
+    import json as _json
+
+    from common.messages import VehicleState, decode, encode
+
+    st = VehicleState("U2", 4, 10.0, 10.0, (1.0, 2.0, 100.0), (12.0, 0.0, 0.0), 0.0, 0.0,
+                      safety_radius_m=30.0)
+    back = decode(encode(st))
+    assert isinstance(back, VehicleState) and back.safety_radius_m == 30.0
+    old = _json.loads(encode(st))
+    del old["safety_radius_m"]  # a peer built before the field existed
+    legacy = decode(_json.dumps(old).encode())
+    assert isinstance(legacy, VehicleState) and legacy.safety_radius_m is None
+    del old["pitch_rad"]  # a field without a default is still required
+    with pytest.raises(MessageError, match="pitch_rad"):
+        decode(_json.dumps(old).encode())
