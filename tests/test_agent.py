@@ -332,6 +332,7 @@ def test_malformed_inbox_is_counted_and_dropped() -> None:
         TaskAnnouncement("U7", 3, 0.0, slashed),
         ObstacleReport("U7", 4, 0.0, "O1", (0.0, 0.0, 0.0), -5.0, None, 0.0),
         VehicleState("U7", 5, 0.0, 0.0, (math.inf, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0),
+        VehicleState("U7", 7, 0.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, safety_radius_m=-30.0),
     ]
     good = TaskInfo("D3", (900.0, 300.0, 0.0), frozenset({"rgb"}), 80.0, 30.0, "U7", 0.0)
     inbox.append(encode(TaskAnnouncement("U7", 6, 0.0, good)))
