@@ -17,10 +17,12 @@ from common.errors import describe_failure
 COMMANDS = ("validate", "plan", "show", "export", "upload", "serve")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Every subcommand's parser, or only ``only``'s (its module alone is imported: ``serve`` and
+    ``validate`` start without the GA's imports)."""
     parser = argparse.ArgumentParser(prog="comap-gcs", description="comap ground station")
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in COMMANDS:
+    for name in COMMANDS if only not in COMMANDS else (only,):
         try:
             module = importlib.import_module(f"gcs.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -32,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv else None)  # `comap-gcs CMD ...`: CMD's module only; else all
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))

@@ -35,10 +35,13 @@ from typing import Any
 from common import keys
 from common.errors import PlanError
 from common.messages import MAX_MESSAGE_BYTES, PrePlan, encode
-from common.plan import Plan
+from common.plan import Plan, plan_from_json
+from common.scenario import resolve_scenario
+from common.types import Scenario
 from companion.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
-from gcs.commands.export import scenario_of
-from gcs.commands.show import read_plan
+
+# Light imports only (no gcs.preplan / scipy): the server is up ~1 s sooner, and companions started with
+# it find it listening at their first connect instead of at Zenoh's next connect retry.
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 SENDER = "gcs"
@@ -61,12 +64,39 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def preplan_message(plan_path: Path, plan: Plan, sent_s: float) -> PrePlan:
-    """The :class:`PrePlan` of a plan file already read by :func:`read_plan` (its text, compact)."""
+def read_served_plan(path: Path) -> tuple[Plan, str]:
+    """The plan file's :class:`Plan` and its JSON text, compact; :class:`PlanError` naming the file for
+    anything that is not a plan (as ``comap-gcs show``'s reader) or cannot be sent as JSON (NaN)."""
     try:
-        text = json.dumps(json.loads(plan_path.read_text()), separators=(",", ":"), allow_nan=False)
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise PlanError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from exc
+    except UnicodeDecodeError as exc:
+        raise PlanError(f"{path}: not a text file") from exc
+    try:
+        plan = plan_from_json(data)
+    except PlanError as exc:
+        raise PlanError(f"{path}: {exc}") from exc
+    try:
+        text = json.dumps(data, separators=(",", ":"), allow_nan=False)
     except ValueError as exc:  # NaN / Infinity, which JSON readers elsewhere refuse
-        raise PlanError(f"{plan_path}: cannot be sent as JSON ({exc})") from exc
+        raise PlanError(f"{path}: cannot be sent as JSON ({exc})") from exc
+    return plan, text
+
+
+def scenario_for(plan: Plan, arg: str | None, airframe_dirs: list[Path] | None) -> Scenario:
+    """``--scenario`` (else the one the plan names); :class:`PlanError` if it lacks a vehicle of the plan."""
+    source = arg or plan.metadata.get("scenario_source") or plan.scenario
+    scenario = resolve_scenario(str(source), airframe_dirs=airframe_dirs)
+    missing = sorted(set(plan.vehicles) - {v.id for v in scenario.vehicles})
+    if missing:
+        names = ", ".join(missing)
+        raise PlanError(f"scenario {scenario.name!r} ({source}) has no vehicle {names} of the plan")
+    return scenario
+
+
+def preplan_message(plan: Plan, text: str, sent_s: float) -> PrePlan:
+    """The :class:`PrePlan` of a plan and its compact text; ``plan_id`` from the text's SHA-256."""
     digest = hashlib.sha256(text.encode("utf-8")).hexdigest()[:12]
     return PrePlan(SENDER, 1, sent_s, f"{plan.scenario}-{digest}", text)
 
@@ -76,8 +106,8 @@ def _say(line: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    plan = read_plan(args.plan)  # PlanError / OSError -> cli: exit 2 naming the file
-    scenario = scenario_of(plan, args.scenario, args.airframes)
+    plan, text = read_served_plan(args.plan)  # PlanError / OSError -> cli: exit 2 naming the file
+    scenario = scenario_for(plan, args.scenario, args.airframes)
     try:
         keys.check_chunk(args.fleet, "fleet")
         zcfg = zenoh_config_from_args(args, default_listen=(DEFAULT_LISTEN,))
@@ -87,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         print(f"error: --for must be > 0, got {args.duration:g}", file=sys.stderr)
         return 2
-    msg = preplan_message(args.plan, plan, time.time())
+    msg = preplan_message(plan, text, time.time())
     payload = encode(msg)
     if len(payload) > MAX_MESSAGE_BYTES:
         raise PlanError(f"{args.plan}: the pre-plan message is {len(payload)} bytes, over the "
