@@ -648,26 +648,44 @@ class Corrector:
         s_now = plan.distance_m(progress)
         k_c = self._line_at(plan, s_c)
         best: tuple[float, VehiclePlan, Progress, float] | None = None
-        for grow, f in ((g, f) for g in (1.0, 1.3) for f in p.detour_turn_in):
-            if grow > 1.0 and best is not None and best[1].length_m - plan.length_m < 2.0 * math.pi * r_req:
-                break  # the tight circle gave a sensible detour
+        for grow in (1.0, 1.3):
             r_req_g = r_req * grow
-            for side in sides:
-                lateral = side * e  # the centre's offset from the line towards this side (< 0: away)
-                chord = math.sqrt(max(r_req_g * r_req_g - lateral * lateral, 0.0))
-                d = chord + f * rho
-                rejoins = rejoin_candidates(plan, k_c, s_c + d, p)
-                if not rejoins:
+            specs = []
+            for f in p.detour_turn_in:
+                for side in sides:
+                    lateral = side * e  # the centre's offset from the line towards this side (< 0: away)
+                    chord = math.sqrt(max(r_req_g * r_req_g - lateral * lateral, 0.0))
+                    d = chord + f * rho
+                    rejoins = rejoin_candidates(plan, k_c, s_c + d, p)
+                    if not rejoins:
+                        continue
+                    s_r, s_d = rejoins[0], s_c - d
+                    r_arc = max(r_req_g, p.turn_radius_factor * rho)  # a circle the vehicle can hold
+                    a = np.radians(np.arange(-p.detour_arc_deg, p.detour_arc_deg + 1e-9, 5.0))
+                    xy = cxy + r_arc * (np.cos(a)[:, None] * side * normal + np.sin(a)[:, None] * tangent)
+                    arc = np.column_stack([xy, np.full(len(a), pose_c[2])])
+                    d_end = [math.cos(a[k]) * tangent - side * math.sin(a[k]) * normal for k in (0, -1)]
+                    w0 = np.array([*arc[0], math.atan2(d_end[0][1], d_end[0][0]), 0.0])
+                    w1 = np.array([*arc[-1], math.atan2(d_end[1][1], d_end[1][0]), 0.0])
+                    specs.append((f, s_d, s_r, w0, arc, w1))
+            if not specs:
+                continue
+            ends = [self._via_ends(now, plan, state, s_now, s_d, s_r) for _, s_d, s_r, *_ in specs]
+            q0s = np.array([e_[0] for e_ in ends] + [sp[5] for sp in specs])
+            q1s = np.array([sp[3] for sp in specs] + [e_[3] for e_ in ends])
+            links = self._links(q0s, q1s)
+            n = len(specs)
+            stop = False
+            for c, (f, s_d, s_r, w0, arc, w1) in enumerate(specs):
+                new_f = c == 0 or specs[c - 1][0] != f
+                if (grow > 1.0 and new_f and best is not None
+                        and best[1].length_m - plan.length_m < 2.0 * math.pi * r_req):
+                    stop = True  # the tight circle gave a sensible detour
+                    break
+                into, out_of = links[c], links[n + c]
+                if into is None or out_of is None:
                     continue
-                s_r, s_d = rejoins[0], s_c - d
-                r_arc = max(r_req_g, p.turn_radius_factor * rho)  # a circle the vehicle can hold
-                a = np.radians(np.arange(-p.detour_arc_deg, p.detour_arc_deg + 1e-9, 5.0))
-                xy = cxy + r_arc * (np.cos(a)[:, None] * side * normal + np.sin(a)[:, None] * tangent)
-                arc = np.column_stack([xy, np.full(len(a), pose_c[2])])
-                d_end = [math.cos(a[k]) * tangent - side * math.sin(a[k]) * normal for k in (0, -1)]
-                w0 = np.array([*arc[0], math.atan2(d_end[0][1], d_end[0][0]), 0.0])
-                w1 = np.array([*arc[-1], math.atan2(d_end[1][1], d_end[1][0]), 0.0])
-                cand = self._via(now, plan, progress, state, s_now, s_d, (w0, arc, w1), s_r, obs, nbs)
+                cand = self._via(now, plan, progress, ends[c], (w0, arc, w1), s_r, obs, nbs, (into, out_of))
                 if cand is None:
                     continue
                 new, prog = cand
@@ -675,6 +693,8 @@ class Corrector:
                 score = new.length_m + p.detour_skip_weight * skipped  # coverage lost weighs more
                 if best is None or score < best[0]:
                     best = (score, new, prog, skipped)
+            if stop:
+                break
         return None if best is None else (best[1], best[2], best[3])
 
     def _maneuver_cut(
@@ -786,14 +806,10 @@ class Corrector:
         except GeometryError:
             return None
 
-    def _via(
-        self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, s_now: float, s_d: float,
-        ways: tuple[FloatArray, FloatArray, FloatArray], s_r: float, obs: ObstacleSet, nbs: Neighbours,
-    ) -> tuple[VehiclePlan, Progress] | None:
-        """The plan to ``s_d`` (or from the vehicle's state if that is behind it), a Dubins path to the
-        pose ``ways[0]``, the arc ``ways[1]`` (points) to the pose ``ways[2]``, a Dubins path to the plan
-        at ``s_r``, the plan from there; None if unsafe or not layable."""
-        p = self.params
+    def _via_ends(self, now: float, plan: VehiclePlan, state: FloatArray, s_now: float, s_d: float,
+                  s_r: float) -> tuple[FloatArray, float, bool, FloatArray, float]:
+        """Where a detour leaves (the plan at ``s_d``, or the vehicle's state if that is behind it) and
+        re-joins (the plan at ``s_r``): ``(q0, t0, from_state, q1, s_d)``."""
         v = plan.speed_m_s
         from_state = s_d <= s_now + v * 2.0
         if from_state:
@@ -806,13 +822,25 @@ class Corrector:
         k_r = self._line_at(plan, s_r)
         if plan.lines[k_r].kind != "navigation":
             q1[4] = 0.0
-        w0, arc, w1 = ways
-        try:
-            into = dubins_points(q0, w0, self.vehicle, p.sample_step_m, p.turn_radius_factor)
-            out_of = dubins_points(w1, q1, self.vehicle, p.sample_step_m, p.turn_radius_factor)
-        except GeometryError:
-            return None
+        return q0, t0, from_state, q1, s_d
+
+    def _via(
+        self, now: float, plan: VehiclePlan, progress: Progress,
+        ends: tuple[FloatArray, float, bool, FloatArray, float],
+        ways: tuple[FloatArray, FloatArray, FloatArray], s_r: float, obs: ObstacleSet, nbs: Neighbours,
+        links: tuple[FloatArray, FloatArray],
+    ) -> tuple[VehiclePlan, Progress] | None:
+        """The plan to the leaving point (``ends``, :meth:`_via_ends`), the Dubins path ``links[0]`` to
+        the pose ``ways[0]``, the arc ``ways[1]`` (points) to the pose ``ways[2]``, the Dubins path
+        ``links[1]`` to the plan at ``s_r``, the plan from there; None if unsafe."""
+        p = self.params
+        v = plan.speed_m_s
+        q0, t0, from_state, q1, s_d = ends
+        into, out_of = links
+        _, arc, _ = ways
         link = np.vstack([into, arc[1:], out_of[1:]])
+        if len(obs) and float(np.min(obs.clearance(link))) < self.vehicle.safety_radius_m + p.margin_m:
+            return None  # the cheap part of the check first
         s_link, t_link = _polyline_samples(link, t0, v)
         tail = self._samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]))
         pts = np.vstack([link, tail.points_m])
@@ -826,7 +854,7 @@ class Corrector:
         det = [_path_line(task, link, float(q0[3]), float(q1[3]))]
         det_p = [float(q0[4])]
         if from_state:
-            head, head_p = _head(plan, progress, state)
+            head, head_p = _head(plan, progress, q0)
             prog = Progress(len(head), 0.0)
         else:
             head, head_p = _front(plan, s_d)
