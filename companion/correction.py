@@ -80,6 +80,7 @@ class CorrectionParams:
     max_candidates: int = 24  # re-join candidates tried per step
     rejoin_check_s: float = 20.0  # plan after the re-join point that must be safe too
     blocked_report_s: float = 60.0  # unsafe this long: report correction_blocked (once per episode)
+    give_up_after_s: float = 90.0  # unsafe this long: leave the task for the next one's start, or home
     detour: bool = True  # first try a detour round the obstacle through a waypoint abeam it
     detour_extra_m: float = 2.0  # the detour circle's clearance above R^s + margin
     turn_radius_factor: float = 1.15  # paths laid with this many turn radii: the follower keeps authority
@@ -102,7 +103,7 @@ class CorrectionParams:
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
         for name in ("check_horizon_s", "neighbour_horizon_s", "neighbour_stale_s", "sample_step_m",
-                     "rejoin_step_m", "blocked_report_s"):
+                     "rejoin_step_m", "blocked_report_s", "give_up_after_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
         if self.max_candidates < 1:
@@ -269,6 +270,23 @@ def _path_line(task: str | None, pts: FloatArray, h0: float, h1: float) -> Line:
 
 
 # -------------------------------------------------------------------------------------- re-joining
+
+
+def give_up_candidates(plan: VehiclePlan, line_index: int) -> list[float]:
+    """Where a vehicle that found no way back to its task re-joins: the first line of each later task
+    (not a navigation leg) and the plan's end (home), in order."""
+    lines = plan.lines
+    cum = plan.cumulative_m
+    here = lines[line_index].task
+    out: list[float] = []
+    seen: set[str | None] = {here}
+    for k in range(line_index + 1, len(lines)):
+        ln = lines[k]
+        if ln.kind != "navigation" and ln.task not in seen:
+            seen.add(ln.task)
+            out.append(float(cum[k]))
+    out.append(plan.length_m)
+    return out
 
 
 def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
@@ -508,7 +526,9 @@ class Corrector:
                 "line_kind": plan.lines[progress.line_index].kind}))
         out.active = True
         unsafe_end = float(ahead.s_m[i2]) + p.sample_step_m
-        cands = rejoin_candidates(plan, k1, unsafe_end, p)
+        giving_up = self.since_s is not None and now - self.since_s >= p.give_up_after_s
+        # nothing got back to the task for long: fly on to the next task, or home
+        cands = give_up_candidates(plan, k1) if giving_up else rejoin_candidates(plan, k1, unsafe_end, p)
         if not cands:
             cands = [plan.length_m]
         target = plan.poses_at(np.array([cands[0]]))[0]
@@ -531,8 +551,13 @@ class Corrector:
         self.warm = res if res.feasible else None
         dt = rhc_p.dt_s
         step_pts, step_end = rollout_points(state, res.controls[:1], dt, self.limits, p.sample_step_m)
-        best = self._try_candidates(now, plan, progress, state, step_pts, step_end, cands, obs, nbs)
+        best = self._try_candidates(now, plan, progress, state, step_pts, step_end, cands, obs, nbs,
+                                    any_skip=giving_up)
         if best is not None:
+            if giving_up:
+                out.events.append(("correction_gave_up", who[i1] or "", {
+                    "unsafe_for_s": float(now - (self.since_s or now)),
+                    "skipped_mapping_m": float(best.skipped_mapping_m)}))
             new_plan, new_prog = self._assemble(plan, progress, state, best)
             out.plan, out.progress = new_plan, new_prog
             out.events.append(("correction_done", self.vehicle.id, {
@@ -876,13 +901,14 @@ class Corrector:
     def _try_candidates(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, step_pts: FloatArray,
         step_end: FloatArray, cands: Sequence[float], obs: ObstacleSet, nbs: Neighbours,
+        any_skip: bool = False,
     ) -> Candidate | None:
         s_now = plan.distance_m(progress)
         p = self.params
         since = now if self.since_s is None else self.since_s
         allowed = _skipped_mapping(plan, s_now, cands[0]) + p.skip_slack_m + p.skip_growth_m_s * (now - since)
         for s_r in cands:
-            if _skipped_mapping(plan, s_now, s_r) > allowed:
+            if not any_skip and _skipped_mapping(plan, s_now, s_r) > allowed:
                 break
             c = self._candidate(plan, s_now, step_pts, step_end, s_r, now, obs, nbs, judge=True,
                                 pre_heading0=float(state[3]), pre_pitch0=float(state[4]))

@@ -188,6 +188,30 @@ def test_a_fence_with_no_gap_is_never_flown_through() -> None:
     assert rep["areas"]["A1"]["coverage"] == 0.0
 
 
+def test_a_vehicle_that_cannot_get_back_to_its_task_gives_it_up_for_the_next_one() -> None:
+    """A1 is fenced off; after holding off for give_up_after_s the vehicle flies on and maps A2."""
+    v = fixed_wing("U1", (0.0, 0.0, 120.0), 0.0)
+    layouts = {"U1": [strip("A1", 2500.0, 3000.0, 0.0, 120.0), strip("A2", 1500.0, 2500.0, 1500.0, 120.0)]}
+    cx, ring, n = 2750.0, 500.0, 32
+    fence = tuple(Obstacle(f"O{i + 1}", (cx + ring * math.cos(2 * math.pi * i / n),
+                                         ring * math.sin(2 * math.pi * i / n), 0.0), 60.0, 300.0)
+                  for i in range(n))
+    areas = [_box("A1", 2500.0, 3000.0, 50.0, 120.0), _box("A2", 1500.0, 2500.0, 50.0, 120.0)]
+    areas[1] = replace(areas[1], polygon_m=tuple((x, y + 1500.0) for x, y in areas[1].polygon_m))
+    sc, plan = world([v], layouts, areas, fence)
+    # the usual re-join search does not widen here (no skip growth), so only giving up gets it out
+    cp = CorrectionParams(give_up_after_s=30.0, skip_growth_m_s=0.0, neighbour_safety_radius_m=60.0)
+    res, rep = fly(sc, plan, cap_s=1500.0, correction_params=cp)
+    assert rep["safety_violations"] == 0 and rep["min_obstacle_clearance_m"] >= 60.0
+    r = np.hypot(res.log.pos_m[:, 0, 0] - cx, res.log.pos_m[:, 0, 1])
+    assert np.min(r) > ring + 60.0  # never inside the fence
+    gave_up = kinds(rep, "correction_gave_up")
+    assert gave_up and gave_up[0]["unsafe_for_s"] >= 30.0
+    assert rep["areas"]["A1"]["coverage"] == 0.0
+    assert rep["areas"]["A2"]["coverage"] > 0.9  # the next task is flown
+    assert rep["vehicles"]["U1"]["home"]
+
+
 # ---- two vehicles --------------------------------------------------------------------------------------
 
 
