@@ -93,6 +93,7 @@ class CorrectionParams:
     maneuver_cut_max_m: float = 300.0  # in these steps, at most this far from the maneuver's ends
     maneuver_cut_tries: int = 120  # Dubins paths tried at most per step
     detour_skip_weight: float = 2.0  # detours ranked by added length + this x mapping line skipped
+    turn_early: bool = True  # an obstacle near a mapping line's end: also try turning before it
     react_turn_radii: float = 1.0  # optimiser (Alg. 2) only when the conflict is within
     # react_turn_radii * (2 rho + R^s + margin) + the optimiser's reach (else wait: detours may appear)
 
@@ -499,6 +500,17 @@ class Corrector:
                 self._finish(out, now, None)
                 return out
             found = self._detour(now, plan, progress, state_of(own), ahead, i1, who[i1] or "", obs, nbs)
+            if p.turn_early and plan.lines[k1].kind == "mapping":
+                # an obstacle near the end (start) of a mapping line: turning onto the next line before
+                # it (or joining this line after it) may skip less than going round it
+                s_i1, s_i2 = float(ahead.s_m[i1]), float(ahead.s_m[i2]) + p.sample_step_m
+                turns = [self._maneuver_cut(now, plan, progress, state_of(own), k1 + 1, obs, nbs,
+                                            leave_by_m=s_i1 - p.sample_step_m),
+                         self._maneuver_cut(now, plan, progress, state_of(own), k1 - 1, obs, nbs,
+                                            join_after_m=s_i2)]
+                options = [o for o in (found, *turns) if o is not None]
+                if options:
+                    found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[2])
             if found is not None:
                 out.plan, out.progress = found[0], found[1]
                 out.events.append(("detour", who[i1] or "", {
@@ -724,7 +736,7 @@ class Corrector:
 
     def _maneuver_cut(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, k: int, obs: ObstacleSet,
-        nbs: Neighbours,
+        nbs: Neighbours, leave_by_m: float = math.inf, join_after_m: float = -math.inf,
     ) -> tuple[VehiclePlan, Progress, float] | None:
         """An obstacle in the way of maneuver line ``k`` (between two mapping lines): leave the mapping
         line before it as late as possible and re-join the one after it as early as possible by one
@@ -749,7 +761,7 @@ class Corrector:
         chosen: list[tuple[float, float]] = []
         for _, i, j in pairs:
             s_d, s_r = a_end - i * step_m, b_start + j * step_m
-            if s_d < lo or s_r > hi:
+            if s_d < lo or s_r > hi or s_d > leave_by_m or s_r < join_after_m:
                 continue
             chosen.append((s_d, s_r))
             if len(chosen) >= p.maneuver_cut_tries:

@@ -347,3 +347,40 @@ def test_a_neighbour_is_kept_at_the_larger_of_the_two_safety_radii_its_state_car
     wide = CorrectionParams(neighbour_safety_radius_m=60.0)
     fallback = neighbour_tracks("U1", 10.0, states, {}, 30.0, wide)
     assert {nb.id: nb.safety_radius_m for nb in fallback.all} == {"U2": 90.0, "U3": 60.0}
+
+
+LINE_END = """
+version: 1
+name: line-end
+seed: 2
+region: {width: 3000, height: 2000}
+vehicles:
+  - {id: U1, airframe: fixed-wing-a, start: [200, 1000, 120, 0]}
+areas:
+  - {id: A1, polygon: [[800, 700], [1800, 700], [1800, 1300], [800, 1300]], altitude: 120, sensors: [rgb]}
+"""
+
+
+def test_a_tower_near_a_mapping_lines_end_is_turned_before_rather_than_gone_round() -> None:
+    from common.scenario import parse_scenario_yaml
+    from companion.agent import Agent, AgentParams
+    from sitl_mock.fleetsim import preplan
+
+    base = parse_scenario_yaml(LINE_END)
+    plan, _ = preplan(base, generations=5)
+    first = next(ln for ln in plan.vehicles["U1"].lines if ln.kind == "mapping")
+    assert first.start_m[1] == first.end_m[1] and first.end_m[0] == pytest.approx(1800.0)
+    tower = Obstacle("O1", (1740.0, first.end_m[1], 0.0), 20.0, 200.0)  # 60 m before the line's end
+    sc = replace(base, obstacles=(tower,))
+    out = {}
+    for early in (False, True):
+        def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, early: bool = early) -> Agent:
+            cp = CorrectionParams(turn_early=early)
+            return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp))
+
+        rep = build_report(FleetSim(sc, plan, agent_factory=make).run())
+        assert rep["safety_violations"] == 0
+        out[early] = rep
+    # turning onto the next line short of the tower skips less of the area than going round it
+    assert out[True]["areas"]["A1"]["coverage"] > out[False]["areas"]["A1"]["coverage"] + 0.01
+    assert out[True]["makespan_s"] <= out[False]["makespan_s"]
