@@ -87,7 +87,7 @@ class _Setup(Exception):
 def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
     """Scenario, vehicle, plan file (or None), target system; raises on bad input."""
     from common.scenario import resolve_scenario
-    from gcs.commands.show import read_plan
+    from gcs.commands.planfile import read_plan
 
     scenario = resolve_scenario(args.scenario)
     ids = [v.id for v in scenario.vehicles]

@@ -136,7 +136,7 @@ def launch_fleet(
     ``plan_id`` served, ``queries_answered``; else None)."""
     from common.scenario import resolve_scenario
     from companion.zenoh_bus import free_tcp_port
-    from gcs.commands.show import read_plan
+    from gcs.commands.planfile import read_plan
 
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)

@@ -22,7 +22,7 @@ from common.scenario import parse_scenario_yaml
 from companion.cli import _fetch_plan
 from companion.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from gcs.cli import main as gcs_main
-from gcs.commands.show import read_plan
+from gcs.commands.planfile import read_plan
 from sitl_mock.fleetsim import preplan
 from sitl_mock.server import MockFleet, free_udp_port
 

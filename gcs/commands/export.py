@@ -24,9 +24,8 @@ from common.mission import (
     mission_to_wpl,
 )
 from common.plan import Plan
-from common.scenario import resolve_scenario
 from common.types import Scenario
-from gcs.commands.show import read_plan
+from gcs.commands.planfile import read_plan, scenario_of
 
 SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
 
@@ -45,16 +44,6 @@ def register(subparsers: Any) -> None:
     p.add_argument("--airframes", metavar="DIR", action="append", type=Path, default=None,
                    help="directory of airframe profiles (repeatable)")
     p.set_defaults(func=run)
-
-
-def scenario_of(plan: Plan, arg: str | None, airframe_dirs: list[Path] | None = None) -> Scenario:
-    source = arg or plan.metadata.get("scenario_source") or plan.scenario
-    scenario = resolve_scenario(str(source), airframe_dirs=airframe_dirs)
-    missing = sorted(set(plan.vehicles) - {v.id for v in scenario.vehicles})
-    if missing:
-        names = ", ".join(missing)
-        raise PlanError(f"scenario {scenario.name!r} ({source}) has no vehicle {names} of the plan")
-    return scenario
 
 
 def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path) -> list[Path]:

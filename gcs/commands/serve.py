@@ -35,10 +35,10 @@ from typing import Any
 from common import keys
 from common.errors import PlanError
 from common.messages import MAX_MESSAGE_BYTES, PrePlan, encode
-from common.plan import Plan, plan_from_json
-from common.scenario import resolve_scenario
+from common.plan import Plan
 from common.types import Scenario
 from companion.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
+from gcs.commands.planfile import read_plan_data, scenario_of
 
 # Light imports only (no gcs.preplan / scipy): the server is up ~1 s sooner, and companions started with
 # it find it listening at their first connect instead of at Zenoh's next connect retry.
@@ -67,16 +67,7 @@ def register(subparsers: Any) -> None:
 def read_served_plan(path: Path) -> tuple[Plan, str]:
     """The plan file's :class:`Plan` and its JSON text, compact; :class:`PlanError` naming the file for
     anything that is not a plan (as ``comap-gcs show``'s reader) or cannot be sent as JSON (NaN)."""
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise PlanError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from exc
-    except UnicodeDecodeError as exc:
-        raise PlanError(f"{path}: not a text file") from exc
-    try:
-        plan = plan_from_json(data)
-    except PlanError as exc:
-        raise PlanError(f"{path}: {exc}") from exc
+    plan, data = read_plan_data(path)
     try:
         text = json.dumps(data, separators=(",", ":"), allow_nan=False)
     except ValueError as exc:  # NaN / Infinity, which JSON readers elsewhere refuse
@@ -86,13 +77,7 @@ def read_served_plan(path: Path) -> tuple[Plan, str]:
 
 def scenario_for(plan: Plan, arg: str | None, airframe_dirs: list[Path] | None) -> Scenario:
     """``--scenario`` (else the one the plan names); :class:`PlanError` if it lacks a vehicle of the plan."""
-    source = arg or plan.metadata.get("scenario_source") or plan.scenario
-    scenario = resolve_scenario(str(source), airframe_dirs=airframe_dirs)
-    missing = sorted(set(plan.vehicles) - {v.id for v in scenario.vehicles})
-    if missing:
-        names = ", ".join(missing)
-        raise PlanError(f"scenario {scenario.name!r} ({source}) has no vehicle {names} of the plan")
-    return scenario
+    return scenario_of(plan, arg, airframe_dirs)
 
 
 def preplan_message(plan: Plan, text: str, sent_s: float) -> PrePlan:

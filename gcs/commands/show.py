@@ -4,13 +4,11 @@ chart (areas, lines coloured by kind: red navigation, green mapping, yellow mane
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
-from common.errors import PlanError
-from common.plan import Plan, plan_from_json
 from gcs.commands.plan import stdout_console
+from gcs.commands.planfile import read_plan
 from gcs.preplan.report import plan_table, summary_line
 
 
@@ -23,20 +21,6 @@ def register(subparsers: Any) -> None:
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the map and Gantt chart")
     p.set_defaults(func=run)
-
-
-def read_plan(path: Path) -> Plan:
-    """Read and validate a plan file; :class:`PlanError` for anything that is not one."""
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise PlanError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from exc
-    except UnicodeDecodeError as exc:
-        raise PlanError(f"{path}: not a text file") from exc
-    try:
-        return plan_from_json(data)
-    except PlanError as exc:
-        raise PlanError(f"{path}: {exc}") from exc
 
 
 def run(args: argparse.Namespace) -> int:
