@@ -478,7 +478,7 @@ class Corrector:
         if not self.active and self._clear_of_everything(
                 np.asarray(own.position_m, dtype=float), plan, s_now, obs, nbs, now):
             return out
-        ahead = self._samples(plan, s_now, s_now + p.check_horizon_s * v, now)
+        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m)
         margin, who = sample_margins(ahead, obs, nbs, rs, now, p)
         bad = np.flatnonzero(margin < 0.0)
         if not len(bad):
@@ -593,9 +593,6 @@ class Corrector:
             out.events.append(("correction_blocked", who[i1] or "", {
                 "unsafe_for_s": float(now - since), "min_clearance_m": float(res.min_clearance_m)}))
         return out
-
-    def _samples(self, plan: VehiclePlan, s0_m: float, s1_m: float, t0_s: float) -> Samples:
-        return plan_samples(plan, s0_m, s1_m, t0_s, self.params.sample_step_m)
 
     def _clear_of_everything(self, here: FloatArray, plan: VehiclePlan, s_now: float, obs: ObstacleSet,
                              nbs: Neighbours, now: float) -> bool:
@@ -794,7 +791,7 @@ class Corrector:
             q0, q1 = q0s[c], q1s[c]
             t0 = now + (s_d - s_now) / v
             _, t_link = _polyline_samples(link, t0, v)
-            tail = self._samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]))
+            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
             pts = np.vstack([link, tail.points_m])
             times = np.concatenate([t_link, tail.times_s])
             m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
@@ -879,7 +876,7 @@ class Corrector:
         if len(obs) and float(np.min(obs.clearance(link))) < self.vehicle.safety_radius_m + p.margin_m:
             return None  # the cheap part of the check first
         s_link, t_link = _polyline_samples(link, t0, v)
-        tail = self._samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]))
+        tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
         pts = np.vstack([link, tail.points_m])
         times = np.concatenate([t_link, tail.times_s])
         m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs, self.vehicle.safety_radius_m,
@@ -950,7 +947,7 @@ class Corrector:
         safe, worst = True, math.inf
         if judge:
             t_join = float(t_link[-1])
-            tail = self._samples(plan, s_r, self._tail_end(plan, s_r), t_join)
+            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m)
             pts = np.vstack([link, tail.points_m])
             times = np.concatenate([t_link, tail.times_s])
             m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
