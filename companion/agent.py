@@ -106,6 +106,13 @@ class AgentParams:
     finish_tolerance_m: float = 10.0  # the plan is over when less than this remains (or on landing)
     locate_behind_m: float = 50.0  # progress search window behind the last progress
     locate_ahead_m: float = 200.0  # ... and ahead (at least 3 steps of flight)
+    # lost: the vehicle farther than ``lost_offset_m`` (None: 2 turn radii + 50 m) from its progress point
+    # for ``relocate_after_s``: search ahead as far as it can have flown since its last good fix (x
+    # ``relocate_reach_frac``) for a point within that offset and ``relocate_heading_deg`` of its course
+    lost_offset_m: float | None = None
+    relocate_after_s: float = 4.0
+    relocate_reach_frac: float = 1.5
+    relocate_heading_deg: float = 60.0
     step_m: float = 5.0  # sampling of the Dubins legs laid by insertion / removal
     valuation_refresh_s: float = 2.0  # E of a task not held: cached per plan and line, refreshed this
     # often while on a navigation leg (the leg being flown changes as it is flown); 0: never cached
@@ -130,10 +137,15 @@ class AgentParams:
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
-                     "courier_loiter_s"):
+                     "courier_loiter_s", "relocate_after_s", "relocate_reach_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
+        lost = self.lost_offset_m
+        if lost is not None and not (math.isfinite(lost) and lost > 0):
+            raise ValueError(f"lost_offset_m: must be > 0 or None, got {self.lost_offset_m}")
+        if not (math.isfinite(self.relocate_heading_deg) and 0.0 < self.relocate_heading_deg <= 180.0):
+            raise ValueError(f"relocate_heading_deg: must be in (0, 180], got {self.relocate_heading_deg}")
         for name in ("sweep_reach_frac", "courier_reach_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 1.0):
@@ -158,6 +170,7 @@ class AgentStats:
     insertions: int = 0
     removals: int = 0
     plan_errors: int = 0
+    relocations: int = 0  # progress found again after the vehicle was lost off its plan (see _track)
 
 
 def _finite(v: Sequence[float], n: int = 3) -> bool:
@@ -269,6 +282,7 @@ class Agent:
         self._t0: float | None = None
         self._now = 0.0
         self._last_now: float | None = None
+        self._fix_t: float | None = None  # when the vehicle was last within lost_offset_m of its progress
         self._last_tick_s = -math.inf
         self._last_state_s = -math.inf
         self._last_plan_s = -math.inf
@@ -516,6 +530,16 @@ class Agent:
     # ------------------------------------------------------------------------------ step pieces
 
     def _track(self, own: OwnState) -> None:
+        """Progress from the observed position: :func:`locate` near the last progress, never backwards.
+
+        A live autopilot does not always fly the path the agent laid: an upload takes time and the vehicle
+        flies on meanwhile, so a corrected path can be taken up further along (the autopilot link makes
+        the item where the vehicle is current). Progress then sticks at a point the vehicle left, which
+        would make it miss an orbit it flew and be sent out again for it. So once the vehicle has been
+        lost (farther than ``lost_offset_m`` from its progress point) for ``relocate_after_s``, the plan
+        is searched ahead as far as the vehicle can have flown since its last good fix, and a point near
+        it on a stretch flown in its direction of flight is taken (event ``relocated``).
+        """
         if not _finite(own.position_m):
             self.stats.malformed["own_state"] += 1
             return
@@ -526,6 +550,30 @@ class Agent:
                    ahead_m=ahead)
         if self.plan.distance_m(p) >= self.plan.distance_m(self._progress):
             self._progress = p
+        lost_m = self.params.lost_offset_m
+        if lost_m is None:
+            lost_m = 2.0 * self.vehicle.turn_radius_m + 50.0
+        x = np.asarray(own.position_m, dtype=float)
+        here = np.asarray(self.plan.position_at(self._progress).xyz, dtype=float)
+        if self._fix_t is None or float(np.linalg.norm(here - x)) <= lost_m:
+            self._fix_t = self._now
+            return
+        lost_s = self._now - self._fix_t
+        if lost_s < self.params.relocate_after_s or own.speed_m_s < 1.0:
+            return
+        reach = (self.params.relocate_reach_frac * max(self.plan.speed_m_s, own.speed_m_s) * lost_s
+                 + 2.0 * self.vehicle.turn_radius_m + self.params.locate_ahead_m)
+        q = locate(self.plan, own.position_m, self._progress, behind_m=0.0, ahead_m=reach)
+        pose = self.plan.position_at(q)
+        turn = abs(math.remainder(pose.heading_rad - own.heading_rad, math.tau))
+        off = float(np.linalg.norm(np.asarray(pose.xyz) - x))
+        s0, s1 = self.plan.distance_m(self._progress), self.plan.distance_m(q)
+        if off <= lost_m and turn <= math.radians(self.params.relocate_heading_deg) and s1 > s0:
+            self._progress = q
+            self._fix_t = self._now
+            self.stats.relocations += 1
+            self._log("relocated", self.id, skipped_m=round(s1 - s0, 1), offset_m=round(off, 1),
+                      lost_s=round(lost_s, 1), line=q.line_index)
 
     def _read_inbox(self, inbox: Sequence[object]) -> list[Command]:
         commands: list[Command] = []
@@ -680,6 +728,7 @@ class Agent:
             self._courier = None
             self._was_airborne = False  # the vehicle may still be on the ground this step
             self._progress = Progress(0, 0.0)
+            self._fix_t = None
             self._order[tid] = max(self._order.values(), default=0) + 1
             self._set_plan(new)
             self.stats.insertions += 1

@@ -358,6 +358,49 @@ def test_progress_follows_the_vehicle_and_never_runs_backwards() -> None:
     assert agent.flown_s == 4.0
 
 
+def _detour_plan() -> tuple[Vehicle, VehiclePlan]:
+    """A1 east along y = 0, then A2 600 m north of its end, then A3 east along y = 0 again: a vehicle
+    flying straight on from A1 to A3 leaves out the loop to A2 (as an autopilot does that takes up a
+    corrected path further along)."""
+    v = make_vehicle("U1", (0.0, 0.0, 100.0))
+    a2 = Strip((Line("mapping", "A2", (1000.0, 600.0, 100.0), (1000.0, 640.0, 100.0), math.pi / 2,
+                     math.pi / 2),))
+    return v, build_vehicle_plan(v, [strip("A1", 200.0, 1000.0, 0.0), a2, strip("A3", 1300.0, 2600.0, 0.0)])
+
+
+def _fly_straight(agent: Agent, x0: float, x1: float, t0: float = 0.0, heading: float = 0.0) -> float:
+    t = t0
+    for x in np.arange(x0, x1, SPEED * (1.0 if x1 > x0 else -1.0)):
+        agent.step(t, Observations(OwnState(t, (float(x), 0.0, 100.0), heading, 0.0, SPEED)), [])
+        t += 1.0
+    return t
+
+
+def test_progress_is_found_again_further_along_when_the_vehicle_left_out_part_of_its_plan() -> None:
+    v, plan = _detour_plan()
+    a3 = [i for i, ln in enumerate(plan.lines) if ln.task == "A3"]
+    agent = Agent(v, plan, params=AgentParams(correction=False))
+    _fly_straight(agent, 0.0, 2000.0)
+    events = agent.pop_events()
+    relocated = [e for e in events if e.kind == "relocated"]
+    assert len(relocated) == 1 and relocated[0].data["line"] in a3, relocated
+    assert agent.stats.relocations == 1
+    # from there on it follows the vehicle along A3
+    here = agent.plan.position_at(agent.progress)
+    assert agent.progress.line_index in a3 and abs(here.x_m - float(np.arange(0.0, 2000.0, SPEED)[-1])) < 1.0 and abs(here.y_m) < 1.0
+
+
+def test_progress_is_not_moved_onto_a_stretch_flown_the_other_way() -> None:
+    v, plan = _detour_plan()
+    agent = Agent(v, plan, params=AgentParams(correction=False))
+    t = _fly_straight(agent, 0.0, 1000.0)
+    before = agent.progress
+    # the vehicle is seen on A3's line, but flying west: not the plan's A3 (flown east)
+    _fly_straight(agent, 2000.0, 1300.0, t, heading=math.pi)
+    assert "relocated" not in [e.kind for e in agent.pop_events()]
+    assert agent.plan.distance_m(agent.progress) - agent.plan.distance_m(before) < 300.0
+
+
 def test_parameters_are_checked() -> None:
     with pytest.raises(ValueError, match="valuation"):
         AgentParams(valuation="cheapest")

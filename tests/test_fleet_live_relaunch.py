@@ -119,8 +119,9 @@ def test_the_landed_vehicle_is_sent_out_again_and_takes_off(run: dict[str, Any])
 
 
 def test_the_flown_tracks_follow_the_plans(run: dict[str, Any]) -> None:
-    """Every mapping line of the pre-plan is flown (the track within 25 m along 95 % of it), and the
-    flight takes about the planned time plus what the inserted orbits added: no turn-backs or loops."""
+    """Every mapping line of the pre-plan is flown (the track within 25 m along 95 % of it), and each
+    flight takes about the time of the plan its companion finished (the pre-plan plus inserted orbits
+    plus what a correction round the other vehicle added): no turn-backs or loops."""
     added: dict[str, float] = {}
     for e in _events(run, "inserted"):
         added[e["vehicle"]] = added.get(e["vehicle"], 0.0) + float(e["added_s"])
@@ -134,7 +135,22 @@ def test_the_flown_tracks_follow_the_plans(run: dict[str, Any]) -> None:
             pts = np.linspace(ln.start_m, ln.end_m, max(2, int(ln.length_m / 5.0)))[:, :2]
             d, _ = tree.query(pts)
             assert np.mean(d <= 25.0) >= 0.95, (vid, ln.start_m, ln.end_m, float(np.max(d)))
-        airborne_s = sum(b - a for a, b in _flights(track))
-        planned_s = vp.flight_time_s + added.get(vid, 0.0)
-        # take-off climb and RTL landing are not in the plan: about a minute per flight
-        assert airborne_s <= planned_s + 100.0 * len(_flights(track)), (vid, airborne_s, planned_s)
+        finished = [e for e in _events(run, "finished") if e["vehicle"] == vid]
+        flights = _flights(track)
+        assert len(finished) == len(flights), (vid, finished, flights)
+        for (a, b), e in zip(flights, finished, strict=True):
+            # take-off climb and RTL landing are not in the plan (about 70 s per flight), nor are the
+            # seconds a companion running late at 40x on a loaded machine loses; a mission flown twice or
+            # a turn-back costs far more
+            assert b - a <= float(e["plan_time_s"]) + 150.0, (vid, b - a, e)
+        # the plans finished are the pre-plan and the inserted orbits, plus a loop at most for a correction
+        planned_s = sum(float(e["plan_time_s"]) for e in finished)
+        assert planned_s <= vp.flight_time_s + added.get(vid, 0.0) + 120.0, (vid, planned_s, finished)
+
+
+def test_each_companion_knows_where_its_vehicle_is(run: dict[str, Any]) -> None:
+    """When a vehicle finishes its plan its companion has followed it to the end (a companion that lost
+    track of its vehicle, e.g. after a corrected path was taken up further along, would take a flown
+    orbit for unflown and send the vehicle out again)."""
+    for e in _events(run, "finished"):
+        assert float(e["remaining_m"]) <= 50.0, e
