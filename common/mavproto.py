@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from typing import Any
 
@@ -872,7 +872,12 @@ class TelemetryTracker:
             return False
         if not changes:
             return False
-        self.value = replace(self.value, **changes)
+        # dataclasses.replace re-runs __init__ over every field (~60 us); a telemetry stream at 40x
+        # brings ~1500 messages a second, so the new value is the old one's fields updated directly
+        new = object.__new__(Telemetry)
+        new.__dict__.update(self.value.__dict__)
+        new.__dict__.update(changes)
+        self.value = new
         return True
 
     @staticmethod

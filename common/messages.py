@@ -36,6 +36,7 @@ import math
 import types
 import typing
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Union, get_args, get_origin
 
@@ -486,6 +487,142 @@ def _dec_obj(raw: dict[str, Any], cls: type[Any], path: str) -> Any:
     return cls(**values)
 
 
+class _Mismatch(Exception):
+    """The fast decoder met something it does not take: the checking decoder says what (or takes it)."""
+
+
+_FAST: dict[tuple[Any, bool], Callable[[Any], Any]] = {}
+
+
+def _fast(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:
+    """A decoder of ``hint`` built once per type: the same checks as :func:`_dec` without the error
+    paths (it raises :class:`_Mismatch`; :func:`decode` then runs :func:`_dec_obj` for the message)."""
+    key = (hint, inf_ok)
+    fn = _FAST.get(key)
+    if fn is None:
+        fn = _FAST[key] = _build_fast(hint, inf_ok)
+    return fn
+
+
+def _build_fast(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per schema type
+    origin = get_origin(hint)
+    isfinite = math.isfinite
+    if hint in (str, bool, int):
+        exact = hint
+
+        def scalar(raw: Any) -> Any:
+            if type(raw) is not exact:
+                raise _Mismatch
+            return raw
+        return scalar
+    if hint is float:
+        def number(raw: Any) -> float:
+            t = type(raw)
+            if t is float:
+                if not isfinite(raw):
+                    raise _Mismatch
+                return raw
+            if t is int:
+                return float(raw)
+            if inf_ok and t is str and raw in ("inf", "-inf"):
+                return math.inf if raw == "inf" else -math.inf
+            raise _Mismatch
+        return number
+    if hint is type(None):
+        def none(raw: Any) -> None:
+            if raw is not None:
+                raise _Mismatch
+        return none
+    if origin in (Union, types.UnionType):
+        inner = [a for a in get_args(hint) if a is not type(None)]
+        if len(inner) != 1:
+            raise _Mismatch
+        one = _fast(inner[0], inf_ok)
+        nullable = type(None) in get_args(hint)
+
+        def optional(raw: Any) -> Any:
+            if raw is None and nullable:
+                return None
+            return one(raw)
+        return optional
+    if origin is Literal:
+        allowed = frozenset(get_args(hint))
+
+        def literal(raw: Any) -> Any:
+            if type(raw) is not str or raw not in allowed:
+                raise _Mismatch
+            return raw
+        return literal
+    if origin is frozenset:
+        (arg,) = get_args(hint)
+        item = _fast(arg, inf_ok)
+
+        def fset(raw: Any) -> frozenset[Any]:
+            if type(raw) is not list:
+                raise _Mismatch
+            return frozenset(map(item, raw))
+        return fset
+    if origin is tuple:
+        args = get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            item = _fast(args[0], inf_ok)
+
+            def variadic(raw: Any) -> tuple[Any, ...]:
+                if type(raw) is not list:
+                    raise _Mismatch
+                return tuple(map(item, raw))
+            return variadic
+        items = tuple(_fast(a, inf_ok) for a in args)
+        n = len(items)
+        if all(a is float for a in args) and not inf_ok:
+            def floats(raw: Any) -> tuple[float, ...]:
+                if type(raw) is not list or len(raw) != n:
+                    raise _Mismatch
+                out = tuple(float(v) if type(v) is int else v for v in raw)
+                for v in out:
+                    if type(v) is not float or not isfinite(v):
+                        raise _Mismatch
+                return out
+            return floats
+
+        def fixed(raw: Any) -> tuple[Any, ...]:
+            if type(raw) is not list or len(raw) != n:
+                raise _Mismatch
+            return tuple(f(v) for f, v in zip(items, raw, strict=True))
+        return fixed
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        meta = _Fields.of(hint)
+        cls: Any = hint
+        names = frozenset(meta.names)
+        required = frozenset(n for n in meta.names if n not in meta.optional)
+        fields: dict[str, Callable[[Any], Any]] = {}
+        # plain frozen dataclasses (no __post_init__, no slots, defaults only by value) are filled directly
+        dfields = dataclasses.fields(cls)
+        direct = (not hasattr(cls, "__post_init__") and not hasattr(cls, "__slots__")
+                  and all(f.default_factory is dataclasses.MISSING for f in dfields))
+        defaults = {f.name: f.default for f in dfields if f.default is not dataclasses.MISSING}
+        new = object.__new__
+
+        def obj(raw: Any) -> Any:
+            if type(raw) is not dict:
+                raise _Mismatch
+            keys = raw.keys()
+            if not required <= keys or not keys <= names:
+                raise _Mismatch
+            if not fields:  # built on first use: a dataclass may name itself (or a later one)
+                fields.update({n: _fast(meta.hints[n], n in meta.inf_ok) for n in meta.names})
+            values = {k: fields[k](v) for k, v in raw.items()}
+            if direct:  # what the generated __init__ does, without its per-field object.__setattr__
+                out = new(cls)
+                d = out.__dict__
+                d.update(defaults)
+                d.update(values)
+                return out
+            return cls(**values)
+        return obj
+    raise _Mismatch
+
+
 def decode(data: bytes | bytearray | memoryview | str) -> Msg:
     """Parse one message. Raises :class:`MalformedMessage`, :class:`UnknownMessageType` or
     :class:`UnsupportedVersion`; never anything else."""
@@ -514,7 +651,11 @@ def decode(data: bytes | bytearray | memoryview | str) -> Msg:
     if version != SCHEMA_VERSION:
         raise UnsupportedVersion(f"{name} version {version} (this build speaks {SCHEMA_VERSION})")
     try:
-        msg = _dec_obj(obj, cls, "")
+        try:
+            msg = _fast(cls, False)(obj)
+        except Exception:  # noqa: BLE001 - anything the fast path does not take: the checking decoder
+            # names the field at fault (or takes the message)
+            msg = _dec_obj(obj, cls, "")
     except RecursionError:
         raise MalformedMessage("nested too deeply") from None
     if not msg.sender:

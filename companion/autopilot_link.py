@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -253,6 +253,20 @@ class _Launch:
     tries: int = 0
     not_before: float = -math.inf
     deadline: float = math.inf
+
+
+# What the companion asks its autopilot to stream (Hz of the autopilot's clock; MAV_CMD_SET_MESSAGE_INTERVAL):
+# position, velocity and attitude at 4 Hz are ample for an agent stepping once a second; the rest
+# (heartbeat, status, landed state, mission progress, time) keep the autopilot's defaults. An autopilot's
+# defaults are far higher (PX4's onboard link: tens of Hz), and with the mock at 40x every Hz costs the
+# companion 40 decoded messages a wall second.
+COMPANION_STREAM_RATES_HZ: dict[str, float] = {
+    "GLOBAL_POSITION_INT": 4.0, "LOCAL_POSITION_NED": 4.0, "ATTITUDE": 4.0,
+    "GPS_RAW_INT": 1.0, "VFR_HUD": 1.0,
+}
+_MESSAGE_IDS = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32, "ATTITUDE": 30, "GPS_RAW_INT": 24,
+                "VFR_HUD": 74, "SYS_STATUS": 1, "BATTERY_STATUS": 147, "EXTENDED_SYS_STATE": 245,
+                "MISSION_CURRENT": 42, "SYSTEM_TIME": 2, "HEARTBEAT": 0, "HOME_POSITION": 242}
 
 
 class MavlinkAutopilotLink:
@@ -522,6 +536,10 @@ class MavlinkAutopilotLink:
                 self.stats["uploads_ok"] += 1
                 self.stats["upload_wall_ms_max"] = max(self.stats["upload_wall_ms_max"],
                                                        round(1e3 * (now - job.wall0)))
+                self.stats["upload_resends"] += int(res.timeouts)
+                self._note("upload_done", f"rev {cmd.revision}: {len(items)} items in "
+                           f"{now - job.wall0:.2f} s wall ({res.elapsed_s:.2f} s exchanging), "
+                           f"{res.timeouts} resends")
                 if cmd.revision > 0 and self.airborne():
                     seq, nav = self._current_for(job, now)
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, current {seq}")
@@ -720,6 +738,24 @@ class MavlinkAutopilotLink:
         m = CommandSender(command, params, **self._kw())
         self._run(m, limit_s)
         return m.result.status if m.result is not None else CommandStatus.TIMEOUT
+
+    def set_stream_rates(self, rates_hz: Mapping[str, float] | None = None,
+                         limit_s: float = 5.0) -> dict[str, CommandStatus]:
+        """Ask the autopilot to stream each message at its rate (Hz; 0 = off, MAVLink interval -1), one
+        ``MAV_CMD_SET_MESSAGE_INTERVAL`` each; ``{name: result}``. A refusal is not an error: the
+        autopilot keeps its own rate (counted in ``stats["stream_rate_refused"]``)."""
+        out: dict[str, CommandStatus] = {}
+        for name, hz in (COMPANION_STREAM_RATES_HZ if rates_hz is None else rates_hz).items():
+            if name not in _MESSAGE_IDS:
+                raise ValueError(f"stream rate: unknown message {name!r} (known: {sorted(_MESSAGE_IDS)})")
+            if not (math.isfinite(hz) and hz >= 0.0):
+                raise ValueError(f"stream rate of {name}: must be >= 0 Hz, got {hz}")
+            interval_us = -1.0 if hz == 0.0 else 1e6 / hz
+            status = self.command(MavCmd.SET_MESSAGE_INTERVAL, (float(_MESSAGE_IDS[name]), interval_us),
+                                  limit_s)
+            out[name] = status
+            self.stats["stream_rate_set" if status is CommandStatus.ACCEPTED else "stream_rate_refused"] += 1
+        return out
 
     def upload(self, items: Sequence[MissionItem], limit_s: float = 30.0) -> None:
         m = MissionUploader(items, **self._kw())

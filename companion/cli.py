@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -57,6 +58,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="fleet seconds per wall second (the mock autopilot's --speed; default 1)")
     p.add_argument("--fleet-clock", choices=FLEET_CLOCKS, default="unix",
                    help="fleet time: the autopilot's SYSTEM_TIME unix time (default), boot time, or local")
+    p.add_argument("--telemetry-rate", action="append", default=None, metavar="MSG=HZ",
+                   help="ask the autopilot to stream MSG at HZ (0: off), repeatable; default "
+                        "GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE at 4 Hz, "
+                        "GPS_RAW_INT, VFR_HUD at 1 Hz; "
+                        "'none' keeps the autopilot's rates")
     p.add_argument("--agent-period", type=float, default=1.0, metavar="S", help="agent step, fleet seconds")
     p.add_argument("--start", action="store_true",
                    help="upload the plan, arm, take off and start the mission before the loop")
@@ -135,6 +141,30 @@ def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
     raise _Setup(f"no pre-plan on {keys.gcs_plan(fleet)} within {timeout_s:g} s")
 
 
+def _stream_rates(values: Sequence[str] | None) -> dict[str, float]:
+    """``--telemetry-rate`` values as ``{message: Hz}`` (the defaults when none, ``{}`` for 'none')."""
+    from companion.autopilot_link import _MESSAGE_IDS, COMPANION_STREAM_RATES_HZ
+
+    if not values:
+        return dict(COMPANION_STREAM_RATES_HZ)
+    if [v.strip().lower() for v in values] == ["none"]:
+        return {}
+    out: dict[str, float] = {}
+    for v in values:
+        name, sep, hz = v.partition("=")
+        name = name.strip().upper()
+        if not sep or name not in _MESSAGE_IDS:
+            raise ValueError(f"--telemetry-rate {v!r}: expected MSG=HZ, MSG one of {sorted(_MESSAGE_IDS)}")
+        try:
+            rate = float(hz)
+        except ValueError:
+            raise ValueError(f"--telemetry-rate {v!r}: {hz!r} is not a number of Hz") from None
+        if not (math.isfinite(rate) and rate >= 0.0):
+            raise ValueError(f"--telemetry-rate {v!r}: the rate must be >= 0 Hz")
+        out[name] = rate
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -146,6 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         keys.check_chunk(args.fleet, "fleet")
         spec = parse_link(args.mavlink)
         zcfg = zenoh_config_from_args(args)
+        args.rates = _stream_rates(args.telemetry_rate)
     except (ComapError, ValueError, KeyError) as exc:
         _err(str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc))
         return 2
@@ -194,6 +225,10 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                                     speed_factor=args.speed_factor, speed_m_s=vplan.speed_m_s,
                                     time_source="boot" if args.fleet_clock == "boot" else "unix")
         link.wait_heartbeat(args.timeout)
+        if args.rates:
+            refused = [k for k, v in link.set_stream_rates(args.rates).items() if v.value != "accepted"]
+            if refused:
+                _err(f"{args.vehicle}: the autopilot kept its own rate for {', '.join(refused)}")
         if args.fleet_clock != "local":
             deadline = time.monotonic() + min(args.timeout, 5.0)
             while link.fleet_time() is None and time.monotonic() < deadline:

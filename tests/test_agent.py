@@ -387,7 +387,8 @@ def test_progress_is_found_again_further_along_when_the_vehicle_left_out_part_of
     assert agent.stats.relocations == 1
     # from there on it follows the vehicle along A3
     here = agent.plan.position_at(agent.progress)
-    assert agent.progress.line_index in a3 and abs(here.x_m - float(np.arange(0.0, 2000.0, SPEED)[-1])) < 1.0 and abs(here.y_m) < 1.0
+    last_x = float(np.arange(0.0, 2000.0, SPEED)[-1])
+    assert agent.progress.line_index in a3 and abs(here.x_m - last_x) < 1.0 and abs(here.y_m) < 1.0
 
 
 def test_progress_is_not_moved_onto_a_stretch_flown_the_other_way() -> None:

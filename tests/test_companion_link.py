@@ -13,7 +13,7 @@ import pytest
 
 from common.agent_io import FollowPath, Hold, ReturnHome, Setpoint
 from common.lines import Line
-from common.mavproto import MavCmd
+from common.mavproto import MavCmd, Msg
 from common.mission import mission_waypoints_enu
 from common.plan import VehiclePlan
 from common.scenario import parse_scenario_yaml
@@ -94,6 +94,29 @@ def test_fleet_time_follows_the_autopilot_clock(live: tuple[MockFleet, MavlinkAu
     t = link.fleet_time()
     assert t is not None and abs(t - mock.sim_time_s) < 2.0
     assert link.fleet_time() >= t  # type: ignore[operator]
+
+
+def test_the_companion_sets_the_stream_rates_it_needs(live: tuple[MockFleet, MavlinkAutopilotLink]) -> None:
+    mock, link = live
+    result = link.set_stream_rates({"GLOBAL_POSITION_INT": 4.0, "ATTITUDE": 0.0, "VFR_HUD": 1.0})
+    assert {k: v.value for k, v in result.items()} == dict.fromkeys(("GLOBAL_POSITION_INT", "ATTITUDE",
+                                                                    "VFR_HUD"), "accepted")
+    counts: dict[str, int] = {}
+    real = link.tracker.feed
+
+    def count(msg: Msg, now: float) -> bool:
+        counts[msg.name] = counts.get(msg.name, 0) + 1
+        return real(msg, now)
+
+    link.tracker.feed = count  # type: ignore[method-assign]
+    t0 = mock.sim_time_s
+    _pump(link, lambda: mock.sim_time_s - t0 >= 20.0, 5.0)
+    span = mock.sim_time_s - t0
+    assert 3.0 * span <= counts.get("GLOBAL_POSITION_INT", 0) <= 5.0 * span + 2  # 4 Hz, not the default 10
+    assert counts.get("ATTITUDE", 0) <= 1  # off (one may have been on the way)
+    assert counts.get("LOCAL_POSITION_NED", 0) >= 8.0 * span  # not asked: the autopilot's 10 Hz
+    with pytest.raises(ValueError, match="unknown message"):
+        link.set_stream_rates({"ATTITUDES": 1.0})
 
 
 def test_start_then_a_new_path_is_flown_without_stopping(

@@ -85,6 +85,10 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
     (["--zenoh-listen", "127.0.0.1:7447"], "tcp/HOST:PORT"),
     (["--fleet", "a/b"], "fleet"),
     (["--speed-factor", "0"], "speed-factor"),
+    (["--telemetry-rate", "ATTITUDE"], "--telemetry-rate 'ATTITUDE': expected MSG=HZ"),
+    (["--telemetry-rate", "ATTITUD=4"], "MSG one of"),
+    (["--telemetry-rate", "ATTITUDE=fast"], "'fast' is not a number of Hz"),
+    (["--telemetry-rate", "ATTITUDE=-1"], ">= 0 Hz"),
 ])
 def test_bad_arguments_exit_2_with_a_message(
     files: tuple[Path, Path, str], extra: list[str], message: str, capsys: pytest.CaptureFixture[str],

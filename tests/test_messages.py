@@ -246,3 +246,28 @@ def test_vehicle_state_carries_the_senders_safety_radius_and_older_states_still_
     del old["pitch_rad"]  # a field without a default is still required
     with pytest.raises(MessageError, match="pitch_rad"):
         decode(_json.dumps(old).encode())
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(sorted(MESSAGE_TYPES)), st.data())
+def test_the_fast_decoder_takes_only_what_the_checking_decoder_takes(name: str, data: st.DataObject) -> None:
+    """decode() runs a decoder built per type and falls back to the field-by-field one (which names the
+    fault): on valid messages with one field replaced by a random JSON value, both agree."""
+    from common import messages as m
+
+    cls = MESSAGE_TYPES[name]
+    obj = json.loads(encode(data.draw(dataclass_strategy(cls))))
+    obj.pop("type")
+    key = data.draw(st.sampled_from(sorted(obj)))
+    if data.draw(st.booleans()):
+        obj[key] = data.draw(json_values)
+    try:
+        slow = m._dec_obj(json.loads(json.dumps(obj)), cls, "")
+    except m.MessageError:
+        slow = None
+    try:
+        fast = m._fast(cls, False)(obj)
+    except Exception:  # noqa: BLE001 - the fast path refuses with anything; decode() then asks the slow one
+        fast = None
+    if fast is not None:
+        assert slow == fast
