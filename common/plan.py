@@ -354,6 +354,19 @@ class VehiclePlan:
         pitch = np.arctan2(seg[:, 2], np.hypot(seg[:, 0], seg[:, 1]))
         return np.column_stack([xyz, heading, pitch])
 
+    def xyz_at(self, progress: Progress) -> NDArray[np.float64]:
+        """The point on the path at ``progress`` (``position_at(progress).xyz``, without the pose: a few
+        microseconds, for a check every step)."""
+        p = self.normalise(progress)
+        g = self._geometry
+        s = float(self.cumulative_m[p.line_index]) + p.along_m
+        j = int(np.searchsorted(g.s1, s, side="left"))
+        j = min(max(j, int(g.first[p.line_index])), int(g.last[p.line_index]))
+        s0, s1 = float(g.s0[j]), float(g.s1[j])
+        t = min(max((s - s0) / (s1 - s0), 0.0), 1.0) if s1 > s0 else 0.0
+        a = g.a[j]
+        return a + t * (g.b[j] - a)
+
     def position_at(self, progress: Progress) -> Pose:
         """The pose on the path at ``progress``."""
         p = self.normalise(progress)
@@ -455,7 +468,16 @@ def locate(
     plan: VehiclePlan, xyz_m: ArrayLike, hint: Progress | None = None, *,
     behind_m: float = 50.0, ahead_m: float = 1000.0,
 ) -> Progress:
-    """The progress of the point of the path nearest to ``xyz_m``.
+    """The progress of the point of the path nearest to ``xyz_m`` (see :func:`locate_offset`)."""
+    return locate_offset(plan, xyz_m, hint, behind_m=behind_m, ahead_m=ahead_m)[0]
+
+
+def locate_offset(
+    plan: VehiclePlan, xyz_m: ArrayLike, hint: Progress | None = None, *,
+    behind_m: float = 50.0, ahead_m: float = 1000.0,
+) -> tuple[Progress, float]:
+    """``(progress, offset_m)``: the progress of the point of the path nearest to ``xyz_m``, and its
+    distance from it.
 
     With a ``hint`` (the last known progress) only the stretch from ``behind_m`` before it to
     ``ahead_m`` after it is searched, so a path that crosses itself (an orbit, a leg passing over an
@@ -484,7 +506,40 @@ def locate(
     score = d + 1e-9 * np.abs(s - s_hint)
     k = int(np.argmin(score))
     line_i = int(g.line[idx[k]])
-    return plan.normalise(Progress(line_i, float(s[k] - plan.cumulative_m[line_i])))
+    return plan.normalise(Progress(line_i, float(s[k] - plan.cumulative_m[line_i]))), float(d[k])
+
+
+def find_ahead(
+    plan: VehiclePlan, xyz_m: ArrayLike, heading_rad: float, from_m: float, to_m: float, *,
+    max_offset_m: float, max_turn_rad: float,
+) -> tuple[Progress, float] | None:
+    """``(progress, offset_m)`` of the *earliest* point of the plan between distances ``from_m`` and
+    ``to_m`` that is within ``max_offset_m`` of ``xyz_m`` and whose heading is within ``max_turn_rad`` of
+    ``heading_rad`` (per segment, its point nearest to ``xyz_m``); None if there is none. For finding a
+    vehicle again that left out part of its plan: the earliest match skips no more than it must, and
+    a leg crossing the path (or flown the other way) does not match."""
+    x = np.asarray(xyz_m, dtype=float).reshape(3)
+    g = plan._geometry
+    lo = int(np.searchsorted(g.s1, from_m, side="left"))
+    hi = int(np.searchsorted(g.s0, to_m, side="right"))
+    if hi <= lo:
+        return None
+    a, b = g.a[lo:hi], g.b[lo:hi]
+    seg = b - a
+    den = np.einsum("ij,ij->i", seg, seg)
+    t = np.where(den > 0.0, np.einsum("ij,ij->i", x - a, seg) / np.where(den > 0.0, den, 1.0), 0.0)
+    s = g.s0[lo:hi] + np.clip(t, 0.0, 1.0) * (g.s1[lo:hi] - g.s0[lo:hi])
+    s = np.clip(s, from_m, to_m)  # the window's two ends cut their segments
+    span = g.s1[lo:hi] - g.s0[lo:hi]
+    t = np.where(span > 0.0, (s - g.s0[lo:hi]) / np.where(span > 0.0, span, 1.0), 0.0)
+    d = np.linalg.norm(a + t[:, None] * seg - x, axis=1)
+    heading = _wrap(g.h0[lo:hi] + t * _wrap(g.h1[lo:hi] - g.h0[lo:hi]))
+    ok = (d <= max_offset_m) & (np.abs(_wrap(heading - heading_rad)) <= max_turn_rad)
+    if not np.any(ok):
+        return None
+    k = int(np.flatnonzero(ok)[0])
+    line_i = int(g.line[lo + k])
+    return plan.normalise(Progress(line_i, float(s[k] - plan.cumulative_m[line_i]))), float(d[k])
 
 
 # ---- building --------------------------------------------------------------------------------------

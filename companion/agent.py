@@ -62,7 +62,15 @@ from common.messages import (
     VehicleState,
 )
 from common.messages import Command as GcsCommand
-from common.plan import Progress, VehiclePlan, insert_point_task, locate, navigation_line, remove_point_task
+from common.plan import (
+    Progress,
+    VehiclePlan,
+    find_ahead,
+    insert_point_task,
+    locate_offset,
+    navigation_line,
+    remove_point_task,
+)
 from common.types import Vec3, Vehicle
 from common.valuation import (
     Bid,
@@ -107,11 +115,10 @@ class AgentParams:
     locate_behind_m: float = 50.0  # progress search window behind the last progress
     locate_ahead_m: float = 200.0  # ... and ahead (at least 3 steps of flight)
     # lost: the vehicle farther than ``lost_offset_m`` (None: 2 turn radii + 50 m) from its progress point
-    # for ``relocate_after_s``: search ahead as far as it can have flown since its last good fix (x
-    # ``relocate_reach_frac``) for a point within that offset and ``relocate_heading_deg`` of its course
+    # for ``relocate_after_s``: progress moves to the earliest point ahead (not past an unmeasured orbit)
+    # within that offset and ``relocate_heading_deg`` of its course
     lost_offset_m: float | None = None
     relocate_after_s: float = 4.0
-    relocate_reach_frac: float = 1.5
     relocate_heading_deg: float = 60.0
     step_m: float = 5.0  # sampling of the Dubins legs laid by insertion / removal
     valuation_refresh_s: float = 2.0  # E of a task not held: cached per plan and line, refreshed this
@@ -137,7 +144,7 @@ class AgentParams:
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
-                     "courier_loiter_s", "relocate_after_s", "relocate_reach_frac"):
+                     "courier_loiter_s", "relocate_after_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -537,8 +544,8 @@ class Agent:
         the item where the vehicle is current). Progress then sticks at a point the vehicle left, which
         would make it miss an orbit it flew and be sent out again for it. So once the vehicle has been
         lost (farther than ``lost_offset_m`` from its progress point) for ``relocate_after_s``, the plan
-        is searched ahead as far as the vehicle can have flown since its last good fix, and a point near
-        it on a stretch flown in its direction of flight is taken (event ``relocated``).
+        is searched ahead (not past an orbit not yet measured) for the earliest point near the vehicle on
+        a stretch flown in its direction of flight (:func:`common.plan.find_ahead`; event ``relocated``).
         """
         if not _finite(own.position_m):
             self.stats.malformed["own_state"] += 1
@@ -546,29 +553,37 @@ class Agent:
         dt = 0.0 if self._last_now is None else max(self._now - self._last_now, 0.0)
         self._last_now = self._now
         ahead = max(self.params.locate_ahead_m, 3.0 * self.plan.speed_m_s * dt)
-        p = locate(self.plan, own.position_m, self._progress, behind_m=self.params.locate_behind_m,
-                   ahead_m=ahead)
+        p, offset = locate_offset(self.plan, own.position_m, self._progress,
+                                  behind_m=self.params.locate_behind_m, ahead_m=ahead)
+        x = np.asarray(own.position_m, dtype=float)
         if self.plan.distance_m(p) >= self.plan.distance_m(self._progress):
             self._progress = p
+        else:  # the nearest point is behind: how far is the vehicle from its progress point?
+            offset = float(np.linalg.norm(self.plan.xyz_at(self._progress) - x))
         lost_m = self.params.lost_offset_m
         if lost_m is None:
             lost_m = 2.0 * self.vehicle.turn_radius_m + 50.0
-        x = np.asarray(own.position_m, dtype=float)
-        here = np.asarray(self.plan.position_at(self._progress).xyz, dtype=float)
-        if self._fix_t is None or float(np.linalg.norm(here - x)) <= lost_m:
+        if self._fix_t is None or offset <= lost_m:
             self._fix_t = self._now
             return
         lost_s = self._now - self._fix_t
         if lost_s < self.params.relocate_after_s or own.speed_m_s < 1.0:
             return
-        reach = (self.params.relocate_reach_frac * max(self.plan.speed_m_s, own.speed_m_s) * lost_s
-                 + 2.0 * self.vehicle.turn_radius_m + self.params.locate_ahead_m)
-        q = locate(self.plan, own.position_m, self._progress, behind_m=0.0, ahead_m=reach)
-        pose = self.plan.position_at(q)
-        turn = abs(math.remainder(pose.heading_rad - own.heading_rad, math.tau))
-        off = float(np.linalg.norm(np.asarray(pose.xyz) - x))
-        s0, s1 = self.plan.distance_m(self._progress), self.plan.distance_m(q)
-        if off <= lost_m and turn <= math.radians(self.params.relocate_heading_deg) and s1 > s0:
+        s0 = self.plan.distance_m(self._progress)
+        # never past an orbit not yet measured: a vehicle seen beyond it skipped it (its autopilot still
+        # flew the old path while the new one was uploaded) and will be sent back to it; one seen on it
+        # is found on it and followed round it as usual
+        limit = self.plan.length_m
+        cum = self.plan.cumulative_m
+        for tid in self.plan.point_tasks - self._completed:
+            for k in self.plan.task_lines(tid):
+                if float(cum[k + 1]) > s0:
+                    limit = min(limit, float(cum[k + 1]))
+        found = find_ahead(self.plan, x, own.heading_rad, s0, limit, max_offset_m=lost_m,
+                           max_turn_rad=math.radians(self.params.relocate_heading_deg))
+        if found is not None and self.plan.distance_m(found[0]) > s0:
+            q, off = found
+            s1 = self.plan.distance_m(q)
             self._progress = q
             self._fix_t = self._now
             self.stats.relocations += 1

@@ -391,15 +391,52 @@ def test_progress_is_found_again_further_along_when_the_vehicle_left_out_part_of
     assert agent.progress.line_index in a3 and abs(here.x_m - last_x) < 1.0 and abs(here.y_m) < 1.0
 
 
-def test_progress_is_not_moved_onto_a_stretch_flown_the_other_way() -> None:
+def test_progress_is_not_moved_onto_a_leg_the_vehicle_crosses() -> None:
     v, plan = _detour_plan()
     agent = Agent(v, plan, params=AgentParams(correction=False))
     t = _fly_straight(agent, 0.0, 1000.0)
     before = agent.progress
-    # the vehicle is seen on A3's line, but flying west: not the plan's A3 (flown east)
-    _fly_straight(agent, 2000.0, 1300.0, t, heading=math.pi)
+    # the vehicle is seen crossing A3's line (and the leg home along it) northwards: neither is being flown
+    for y in np.arange(-400.0, 400.0, SPEED):
+        agent.step(t, Observations(OwnState(t, (1800.0, float(y), 100.0), math.pi / 2, 0.0, SPEED)), [])
+        t += 1.0
     assert "relocated" not in [e.kind for e in agent.pop_events()]
     assert agent.plan.distance_m(agent.progress) - agent.plan.distance_m(before) < 300.0
+
+
+def test_progress_is_not_found_again_past_an_orbit_the_vehicle_skipped() -> None:
+    # D1 is won and put into the plan on the way home; at the orbit the autopilot flies straight home
+    # instead (the new path was still being uploaded): the orbit must stay unmeasured (the link sends
+    # the vehicle back to it), and once the vehicle flies it, it is followed round it and measured
+    v, plan = east_vehicle()
+    agent = Agent(v, plan, params=AgentParams(correction=False))
+    world = World([agent], key_targets=[D1])
+    world.run(900.0, until="locked")
+    (k,) = agent.plan.task_lines("D1")
+    orbit, home_leg = agent.plan.lines[k], agent.plan.lines[k + 1]
+    t = world.t + 1.0
+
+    def fly(points: np.ndarray, t: float) -> float:
+        for a, b in zip(points[:-1], points[1:], strict=True):
+            h = math.atan2(float(b[1] - a[1]), float(b[0] - a[0]))
+            agent.step(t, Observations(OwnState(t, (float(a[0]), float(a[1]), float(a[2])), h, 0.0, SPEED)),
+                       [])
+            t += 1.0
+        return t
+
+    def along(line: Line, n: int) -> np.ndarray:
+        pts = line.points()
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        at = np.minimum(np.arange(n) * SPEED, s[-1])
+        return np.stack([np.interp(at, s, pts[:, i]) for i in range(3)], axis=1)
+
+    t = fly(along(home_leg, 40), t)  # 720 m towards home, the orbit left out
+    kinds = [e.kind for e in agent.pop_events()]
+    assert "measured_key_target" not in kinds and "D1" not in agent.completed
+    assert agent.progress.line_index <= k
+    t = fly(along(orbit, int(orbit.length_m / SPEED) + 2), t)  # sent back: it flies the orbit
+    fly(along(home_leg, 8), t)
+    assert "D1" in agent.completed
 
 
 def test_parameters_are_checked() -> None:
