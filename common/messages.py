@@ -397,12 +397,96 @@ def _enc_obj(obj: Any) -> dict[str, Any]:
     return {n: _enc(getattr(obj, n), meta.hints[n], n in meta.inf_ok) for n in meta.names}
 
 
+_FAST_ENC: dict[tuple[Any, bool], Callable[[Any], Any]] = {}
+
+
+def _fast_enc(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:
+    """An encoder of ``hint`` built once per type, giving what :func:`_enc` gives; anything it does not
+    expect raises (:func:`encode` then runs :func:`_enc_obj`, which says what is wrong)."""
+    key = (hint, inf_ok)
+    fn = _FAST_ENC.get(key)
+    if fn is None:
+        fn = _FAST_ENC[key] = _build_fast_enc(hint, inf_ok)
+    return fn
+
+
+def _build_fast_enc(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per type
+    origin = get_origin(hint)
+    isfinite = math.isfinite
+    if hint is float:
+        def number(v: Any) -> Any:
+            t = type(v)
+            if t is not float and t is not int:
+                raise _Mismatch
+            x = float(v)
+            if not isfinite(x):
+                if inf_ok and x == x:
+                    return "inf" if x > 0 else "-inf"
+                raise _Mismatch
+            return x
+        return number
+    if hint in (str, int, bool) or origin is Literal:
+        def plain(v: Any) -> Any:
+            t = type(v)
+            if t is not str and t is not int and t is not bool:
+                raise _Mismatch
+            return v
+        return plain
+    if origin in (Union, types.UnionType):
+        inner = [a for a in get_args(hint) if a is not type(None)]
+        if len(inner) != 1:
+            raise _Mismatch
+        one = _fast_enc(inner[0], inf_ok)
+        return lambda v: None if v is None else one(v)
+    if origin is frozenset:
+        def fset(v: Any) -> list[Any]:
+            if type(v) is not frozenset:
+                raise _Mismatch
+            return sorted(v)
+        return fset
+    if origin is tuple:
+        args = get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            item = _fast_enc(args[0], inf_ok)
+
+            def variadic(v: Any) -> list[Any]:
+                if type(v) is not tuple:
+                    raise _Mismatch
+                return [item(x) for x in v]
+            return variadic
+        items = tuple(_fast_enc(a, inf_ok) for a in args)
+        n = len(items)
+
+        def fixed(v: Any) -> list[Any]:
+            if type(v) is not tuple or len(v) != n:
+                raise _Mismatch
+            return [f(x) for f, x in zip(items, v, strict=True)]
+        return fixed
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        meta = _Fields.of(hint)
+        cls: Any = hint
+        fields: list[tuple[str, Callable[[Any], Any]]] = []
+
+        def obj(v: Any) -> dict[str, Any]:
+            if type(v) is not cls:
+                raise _Mismatch
+            if not fields:  # built on first use (a dataclass may name a later one)
+                fields.extend((n, _fast_enc(meta.hints[n], n in meta.inf_ok)) for n in meta.names)
+            d = v.__dict__
+            return {n: f(d[n]) for n, f in fields}
+        return obj
+    raise _Mismatch
+
+
 def encode(msg: Msg) -> bytes:
     """A message as compact UTF-8 JSON. Raises :class:`MalformedMessage` on NaN or misplaced infinity."""
     name = _TYPE_NAME.get(type(msg))
     if name is None:
         raise UnknownMessageType(f"not a comap message: {type(msg).__name__}")
-    body = _enc_obj(msg)
+    try:
+        body = _fast_enc(type(msg), False)(msg)
+    except Exception:  # noqa: BLE001 - anything the fast path does not take: the checking encoder
+        body = _enc_obj(msg)
     out = {"type": name, "version": body.pop("version")}
     out.update(body)
     return json.dumps(out, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")

@@ -252,11 +252,14 @@ def test_vehicle_state_carries_the_senders_safety_radius_and_older_states_still_
 @given(st.sampled_from(sorted(MESSAGE_TYPES)), st.data())
 def test_the_fast_decoder_takes_only_what_the_checking_decoder_takes(name: str, data: st.DataObject) -> None:
     """decode() runs a decoder built per type and falls back to the field-by-field one (which names the
-    fault): on valid messages with one field replaced by a random JSON value, both agree."""
+    fault): on valid messages with one field replaced by a random JSON value, both agree (and so do the
+    two encoders on the valid message)."""
     from common import messages as m
 
     cls = MESSAGE_TYPES[name]
-    obj = json.loads(encode(data.draw(dataclass_strategy(cls))))
+    msg = data.draw(dataclass_strategy(cls))
+    assert m._fast_enc(cls, False)(msg) == m._enc_obj(msg)  # the encoders agree too
+    obj = json.loads(encode(msg))
     obj.pop("type")
     key = data.draw(st.sampled_from(sorted(obj)))
     if data.draw(st.booleans()):
