@@ -115,9 +115,11 @@ class AgentParams:
     locate_behind_m: float = 50.0  # progress search window behind the last progress
     locate_ahead_m: float = 200.0  # ... and ahead (at least 3 steps of flight)
     # lost: the vehicle farther than ``lost_offset_m`` (None: 2 turn radii + 50 m) from its progress point
-    # for ``relocate_after_s``: progress moves to the earliest point ahead (not past an unmeasured orbit)
-    # within that offset and ``relocate_heading_deg`` of its course
+    # for ``relocate_after_s``: progress moves to the earliest point ahead (not past the first half of an
+    # unmeasured orbit) within ``relocate_offset_m`` (None: half a turn radius + 30 m) of it and
+    # ``relocate_heading_deg`` of its course
     lost_offset_m: float | None = None
+    relocate_offset_m: float | None = None
     relocate_after_s: float = 4.0
     relocate_heading_deg: float = 60.0
     step_m: float = 5.0  # sampling of the Dubins legs laid by insertion / removal
@@ -573,13 +575,19 @@ class Agent:
         # never past an orbit not yet measured: a vehicle seen beyond it skipped it (its autopilot still
         # flew the old path while the new one was uploaded) and will be sent back to it; one seen on it
         # is found on it and followed round it as usual
+        # (an orbit ends about where it starts: one found near its end may as well have skipped it, so
+        # only its first half is searched)
         limit = self.plan.length_m
         cum = self.plan.cumulative_m
         for tid in self.plan.point_tasks - self._completed:
             for k in self.plan.task_lines(tid):
-                if float(cum[k + 1]) > s0:
-                    limit = min(limit, float(cum[k + 1]))
-        found = find_ahead(self.plan, x, own.heading_rad, s0, limit, max_offset_m=lost_m,
+                half = float(cum[k]) + 0.5 * float(self.plan.line_lengths_m[k])
+                if half > s0:
+                    limit = min(limit, half)
+        near_m = self.params.relocate_offset_m
+        if near_m is None:
+            near_m = 0.5 * self.vehicle.turn_radius_m + 30.0
+        found = find_ahead(self.plan, x, own.heading_rad, s0, limit, max_offset_m=min(near_m, lost_m),
                            max_turn_rad=math.radians(self.params.relocate_heading_deg))
         if found is not None and self.plan.distance_m(found[0]) > s0:
             q, off = found
