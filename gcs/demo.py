@@ -61,8 +61,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO)
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--plan-time", type=float, default=5.0, help="GA time limit, s (default 5)")
-    parser.add_argument("--speed-factor", type=float, default=40.0,
-                        help="mock autopilots' simulated seconds per wall second (default 40)")
+    parser.add_argument("--speed-factor", type=float, default=20.0,
+                        help="mock autopilots' simulated seconds per wall second (default 20: a re-plan's "
+                             "upload takes ~0.3-1.5 s wall on 2 cores, 40x flies an outdated path 4x longer "
+                             "in fleet time than 10x; docs/companion.md)")
     parser.add_argument("--flight-timeout", type=float, default=600.0,
                         help="give up on the fleet's flight after this many wall seconds (default 600)")
     args = parser.parse_args(argv)
@@ -170,6 +172,10 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
         ok = ok and code == 0
         keys = ("completed", "tasks", "steps", "messages_published")
         facts = ", ".join(f"{k} {summary[k]}" for k in keys if k in summary)
+        done_at = [float(e["t"]) for e in summary.get("events", []) if e.get("kind") == "finished"]
+        if done_at:
+            pre = plan.vehicles[vid].flight_time_s
+            facts += f"; plan flown by t={done_at[-1]:.0f} s (pre-plan {pre:.0f} s)"
         print(f"  {vid}: companion exit {code}; {facts}")
     for tid, seen in sorted(result.get("first_seen", {}).items()):
         t, vid = seen[0]
