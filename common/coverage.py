@@ -630,7 +630,7 @@ def _in_polygon(x: FloatArray, y: FloatArray, poly: FloatArray) -> NDArray[np.bo
     xj, yj = poly[-1]
     for xi, yi in poly:
         crosses = (yi > y) != (yj > y)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # used only where it crosses
             xc = (xj - xi) * (y - yi) / (yj - yi) + xi
         inside ^= crosses & (x < xc)
         xj, yj = xi, yi
