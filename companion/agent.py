@@ -111,6 +111,10 @@ class AgentParams:
     plan_sample_s: float = 10.0  # PlanSummary: one time-stamped point every this many seconds ...
     plan_horizon_s: float = 300.0  # ... over this horizon (beyond it: line ends only)
     lock_lead_s: float = 5.0  # lock a task this long before its orbit starts
+    # a new path takes effect this long after it is laid (a live mission upload; 0 in the simulator): an
+    # orbit inserted into the leg being flown leaves it no sooner, so the autopilot does not pass the
+    # turn-off while the path is still uploading (comap-companion: --replan-lead x the speed factor)
+    replan_lead_s: float = 0.0
     finish_tolerance_m: float = 10.0  # the plan is over when less than this remains (or on landing)
     locate_behind_m: float = 50.0  # progress search window behind the last progress
     locate_ahead_m: float = 200.0  # ... and ahead (at least 3 steps of flight)
@@ -146,7 +150,7 @@ class AgentParams:
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
-                     "courier_loiter_s", "relocate_after_s"):
+                     "courier_loiter_s", "relocate_after_s", "replan_lead_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -847,10 +851,18 @@ class Agent:
         bid = self.valuation(info)
         if not bid.able or bid.leg_index is None:
             return False
+        at = self._progress
+        lead_m = self.params.replan_lead_s * self.plan.speed_m_s
+        if lead_m > 0.0 and bid.leg_index == at.line_index:
+            ahead = self.plan.progress_at(self.plan.distance_m(at) + lead_m)
+            # still on that leg, with room left to turn off it
+            if ahead.line_index == at.line_index and self.plan.distance_m(ahead) < float(
+                    self.plan.cumulative_m[at.line_index + 1]) - 1.0:
+                at = ahead
         try:
             new = insert_point_task(
                 self.plan, self.vehicle, info.task_id, info.position_m, info.survey_radius_m,
-                info.survey_time_s, bid.leg_index, self._progress, step_m=self.params.step_m,
+                info.survey_time_s, bid.leg_index, at, step_m=self.params.step_m,
                 n_entry=self.params.n_entry,
             )
         except PlanError as exc:

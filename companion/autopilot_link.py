@@ -173,7 +173,7 @@ def first_seq_after_start(items: Sequence[MissionItem]) -> tuple[int, int]:
 def seq_at_position(
     items: Sequence[MissionItem], origin: Origin, home_z_m: float, position_m: Sequence[float], *,
     reach_m: float = math.inf, margin_m: float = 0.0, last_leg: int | None = None,
-    max_offset_m: float = math.inf,
+    max_offset_m: float = math.inf, on_leg_m: float = 0.0,
 ) -> tuple[int, int]:
     """``(seq, nav_seq)`` as :func:`first_seq_after_start`, for a vehicle at ``position_m`` (scenario ENU)
     somewhere along the mission's waypoints: the leg (waypoint to waypoint) nearest to it horizontally,
@@ -183,7 +183,10 @@ def seq_at_position(
     of it left is taken as flown (the next one is current). Legs after ``last_leg`` (counted from 0 at
     the first waypoint) are not candidates: the vehicle is sent back rather than skip past there. A
     vehicle farther than ``max_offset_m`` from every candidate is not on the path: it flies it from its
-    start (:func:`first_seq_after_start`).
+    start (:func:`first_seq_after_start`). The *earliest* candidate leg within ``on_leg_m`` of the vehicle
+    wins over a nearer later one: a vehicle in a turn between two mapping lines can be nearer to a line
+    further on (lines closer than its turn diameter) than to the one it turns onto, and taking that
+    one would leave the lines between unflown.
 
     An upload takes time (a few hundred round trips); the vehicle flies on meanwhile, so the item after
     the *first* waypoint can be well behind it when the upload is done -- turning back there is a loop.
@@ -205,7 +208,9 @@ def seq_at_position(
     den = np.where(length[cand] > 0, length[cand] ** 2, 1.0)
     t = np.clip(np.einsum("ij,ij->i", x - a[cand], seg[cand]) / den, 0.0, 1.0)
     d = np.linalg.norm(a[cand] + t[:, None] * seg[cand] - x, axis=1)
-    j = int(np.argmin(d))
+    # close to it and not flown to its end (a leg whose end the vehicle has just passed is close too)
+    close = np.flatnonzero((d <= on_leg_m) & ((1.0 - t) * length[cand] > margin_m))
+    j = int(close[0]) if len(close) else int(np.argmin(d))
     if float(d[j]) > max_offset_m:
         return first_seq_after_start(items)
     k = int(cand[j])
@@ -609,7 +614,8 @@ class MavlinkAutopilotLink:
                      0.5 * self.vehicle.turn_radius_m if self.vehicle.kind != "multirotor" else 2.0)
         return seq_at_position(job.items, self.origin, self.vehicle.home_m[2], pos, reach_m=reach,
                                margin_m=margin, last_leg=self._orbit_leg(job),
-                               max_offset_m=2.0 * self.vehicle.turn_radius_m + 50.0)
+                               max_offset_m=2.0 * self.vehicle.turn_radius_m + 50.0,
+                               on_leg_m=0.5 * self.vehicle.turn_radius_m + 30.0)
 
     def _orbit_leg(self, job: _PathJob) -> int | None:
         """The leg (as :func:`seq_at_position` counts them) that ends where the path's first orbit

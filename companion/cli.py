@@ -63,6 +63,10 @@ def _parser() -> argparse.ArgumentParser:
                         "GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE at 4 Hz, "
                         "GPS_RAW_INT, VFR_HUD at 1 Hz; "
                         "'none' keeps the autopilot's rates")
+    p.add_argument("--replan-lead", type=float, default=0.5, metavar="S",
+                   help="wall seconds a new path takes to reach the autopilot (its upload); an orbit "
+                        "inserted into the leg being flown turns off no sooner (x --speed-factor in fleet "
+                        "time; default 0.5)")
     p.add_argument("--agent-period", type=float, default=1.0, metavar="S", help="agent step, fleet seconds")
     p.add_argument("--start", action="store_true",
                    help="upload the plan, arm, take off and start the mission before the loop")
@@ -115,6 +119,8 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
         v = getattr(args, name)
         if not v > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if not (math.isfinite(args.replan_lead) and args.replan_lead >= 0):
+        raise ValueError(f"--replan-lead must be >= 0, got {args.replan_lead}")
     return scenario, vehicle, plan, target
 
 
@@ -243,7 +249,9 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
 
             link.start(vplan.lines, StartOptions(timeout_s=args.timeout))
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
-        agent = Agent(vehicle, vplan, fleet=args.fleet, params=AgentParams(valuation=args.valuation))
+        agent = Agent(vehicle, vplan, fleet=args.fleet,
+                      params=AgentParams(valuation=args.valuation,
+                                         replan_lead_s=args.replan_lead * args.speed_factor))
         agent.know_fleet(Peer(v, plan.vehicles.get(v.id)) for v in scenario.vehicles)
         if args.events is not None:
             events_file = args.events.open("a")

@@ -439,6 +439,29 @@ def test_progress_is_not_found_again_past_an_orbit_the_vehicle_skipped() -> None
     assert "D1" in agent.completed
 
 
+def test_an_orbit_inserted_into_the_leg_being_flown_turns_off_after_the_replan_lead() -> None:
+    # K is found beside the outbound leg (the way home is far from it): the orbit goes into the leg
+    # being flown. A live path takes replan_lead_s to reach the autopilot, so the turn-off is laid that
+    # far ahead; the simulator's 0 turns off from where the vehicle is
+    v = make_vehicle("U1", (0.0, 0.0, 100.0))
+    a2 = Strip((Line("mapping", "A2", (2500.0, 1000.0, 100.0), (2000.0, 1000.0, 100.0), math.pi, math.pi),))
+    plan = build_vehicle_plan(v, [strip("A1", 2000.0, 2500.0, 0.0), a2])
+    k = KeyTarget("K", (1200.0, 100.0, 0.0), frozenset({"rgb"}), 100.0, 20.0)
+    turn_off_ahead = {}
+    for lead_s in (0.0, 20.0):
+        agent = Agent(v, plan, params=AgentParams(correction=False, replan_lead_s=lead_s))
+        world = World([agent], key_targets=[k])
+        world.run(600.0, until="inserted")
+        (ev,) = [e for e in world.events if e.kind == "inserted"]
+        assert ev.data["leg"] == 0
+        here_m = agent.plan.distance_m(agent.progress)
+        turn_off_ahead[lead_s] = float(agent.plan.cumulative_m[1]) - here_m  # end of the stub kept
+        world.run(900.0, until="measured_key_target")
+        assert "K" in agent.completed
+    assert turn_off_ahead[0.0] == pytest.approx(0.0, abs=1.0)
+    assert turn_off_ahead[20.0] == pytest.approx(20.0 * SPEED, abs=1.0)
+
+
 def test_parameters_are_checked() -> None:
     with pytest.raises(ValueError, match="valuation"):
         AgentParams(valuation="cheapest")

@@ -14,7 +14,7 @@ import pytest
 from common.agent_io import FollowPath, Hold, ReturnHome, Setpoint
 from common.lines import Line
 from common.mavproto import MavCmd, Msg
-from common.mission import mission_waypoints_enu
+from common.mission import mission_from_lines, mission_waypoints_enu
 from common.plan import VehiclePlan
 from common.scenario import parse_scenario_yaml
 from common.types import Scenario
@@ -23,6 +23,7 @@ from companion.autopilot_link import (
     MavlinkAutopilotLink,
     densify_lines,
     first_seq_after_start,
+    seq_at_position,
 )
 from mavlink_io.link import UdpLink
 from sitl_mock.fleetsim import preplan
@@ -261,3 +262,28 @@ def test_first_seq_after_start_skips_to_the_navigation_item() -> None:
              MissionItem(2, MavCmd.DO_SET_CAM_TRIGG_DIST), MissionItem(3, MavCmd.NAV_WAYPOINT),
              MissionItem(4, MavCmd.NAV_RETURN_TO_LAUNCH)]
     assert first_seq_after_start(items) == (2, 3)
+
+
+def test_a_vehicle_in_a_turn_takes_up_the_line_it_turns_onto_not_a_nearer_one_further_on(
+    world: tuple[Scenario, VehiclePlan],
+) -> None:
+    """Mapping lines 100 m apart, a fixed wing overshooting its turn onto the second: it is nearer to
+    the third line, but the second is the one to fly (taking up the third leaves the second unflown)."""
+    sc, _ = world
+    v = sc.vehicle("U1")
+    z = v.home_m[2] + 120.0
+    corners = [(0.0, 0.0), (500.0, 0.0), (500.0, 100.0), (0.0, 100.0), (0.0, 200.0), (500.0, 200.0)]
+    lines = []
+    for i, (a, b) in enumerate(zip(corners[:-1], corners[1:], strict=True)):
+        h = math.atan2(b[1] - a[1], b[0] - a[0])
+        lines.append(Line("mapping" if i % 2 == 0 else "maneuver", "A1", (*a, z), (*b, z), h, h))
+    items = mission_from_lines(lines, v, sc.origin)
+    wps = mission_waypoints_enu(items, sc.origin, v.home_m[2])
+    at = (450.0, 170.0, z)  # 70 m from the second line, 30 m from the third
+    seq, nav = seq_at_position(items, sc.origin, v.home_m[2], at, on_leg_m=0.5 * v.turn_radius_m + 30.0)
+    wp_items = [i for i, it in enumerate(items) if it.command == MavCmd.NAV_WAYPOINT]
+    target = wps[wp_items.index(next(i for i in wp_items if i >= nav))]
+    assert np.allclose(target[:2], (0.0, 100.0), atol=0.05)  # flying the second line, westwards
+    seq, nav = seq_at_position(items, sc.origin, v.home_m[2], at)  # nearest leg only: the third line
+    target = wps[wp_items.index(next(i for i in wp_items if i >= nav))]
+    assert np.allclose(target[:2], (500.0, 200.0), atol=0.05)

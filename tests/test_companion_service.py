@@ -89,6 +89,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
     (["--telemetry-rate", "ATTITUD=4"], "MSG one of"),
     (["--telemetry-rate", "ATTITUDE=fast"], "'fast' is not a number of Hz"),
     (["--telemetry-rate", "ATTITUDE=-1"], ">= 0 Hz"),
+    (["--replan-lead", "-1"], "--replan-lead must be >= 0"),
 ])
 def test_bad_arguments_exit_2_with_a_message(
     files: tuple[Path, Path, str], extra: list[str], message: str, capsys: pytest.CaptureFixture[str],
