@@ -75,6 +75,22 @@ def _setup_signing(mav: Any, key: bytes, link_id: int, sign_outgoing: bool,
     mav.signing.timestamp = signing_timestamp()
 
 
+def _unsigned_v2_frames(data: bytes) -> list[bytes] | None:
+    """``data`` cut into MAVLink 2 frames if it is exactly a run of whole unsigned ones, else None (then
+    pymavlink's parser takes the datagram: MAVLink 1, signed frames, garbage, a frame cut short)."""
+    out: list[bytes] = []
+    i, n = 0, len(data)
+    while i < n:
+        if data[i] != 0xFD or i + 12 > n or data[i + 2] != 0:  # marker; incompat flags (1 = signed)
+            return None
+        size = 12 + data[i + 1]  # header 10, payload, CRC 2
+        if i + size > n:
+            return None
+        out.append(data[i:i + size])
+        i += size
+    return out
+
+
 class UdpLink:
     """Send and receive :class:`Msg` over one UDP socket (see the module docstring)."""
 
@@ -192,11 +208,24 @@ class UdpLink:
 
     def _decode(self, data: bytes, addr: tuple[str, int]) -> list[Msg]:
         parser = self._parser(addr)
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception:  # pymavlink raises bare MAVError / struct.error on some garbage
-            self.malformed += 1
-            return []
+        msgs: list[Any] | None = None
+        frames = _unsigned_v2_frames(data) if self._signing[0] is None else None
+        if frames is not None:
+            # whole unsigned MAVLink 2 frames (what a UDP datagram from PX4 or the mock carries): decoded
+            # one by one, without pymavlink's byte-at-a-time framing (~40 % of the receive cost at
+            # 40x); CRC and length are checked by decode as by the parser
+            msgs = []
+            for frame in frames:
+                try:
+                    msgs.append(parser.decode(bytearray(frame)))
+                except Exception:  # noqa: BLE001 - a bad CRC or length: counted, the rest still taken
+                    self.malformed += 1
+        if msgs is None:
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception:  # pymavlink raises bare MAVError / struct.error on some garbage
+                self.malformed += 1
+                return []
         out = []
         for m in msgs:
             if m.get_type() == "BAD_DATA":

@@ -164,3 +164,26 @@ def test_garbage_datagrams_are_counted_not_raised(gcs_link: UdpLink) -> None:
         time.sleep(0.1)
         assert gcs_link.receive(0.2) == []
     assert gcs_link.malformed >= 2
+
+
+def test_a_datagram_with_a_bad_frame_gives_the_good_ones_and_counts_the_bad(gcs_link: UdpLink) -> None:
+    """A datagram is cut into whole MAVLink 2 frames and each decoded (the fast path); one with a bad CRC
+    is counted and the others still taken, as pymavlink's parser does (which takes a cut-short one)."""
+    import socket
+
+    tx = MAVLink(None, 7, 1)
+    beat = Msg("HEARTBEAT", {"type": 2, "autopilot": 12, "base_mode": 0, "custom_mode": 0,
+                             "system_status": 4, "mavlink_version": 3})
+    good = [bytes(to_pymavlink(beat).pack(tx)) for _ in range(2)]
+    bad = bytearray(good[0])
+    bad[-1] ^= 0xFF
+    m0 = gcs_link.malformed
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.sendto(good[0] + bytes(bad) + good[1], gcs_link.local_address)
+        s.sendto(good[0] + good[1][:-3], gcs_link.local_address)  # the second frame cut short
+        deadline = time.monotonic() + 2.0
+        got: list[Msg] = []
+        while time.monotonic() < deadline and len(got) < 3:
+            got += gcs_link.receive(0.1)
+    assert [m.name for m in got] == ["HEARTBEAT"] * 3 and all(m.src_system == 7 for m in got)
+    assert gcs_link.malformed - m0 >= 1
