@@ -77,6 +77,25 @@ def canonical_frame(frame: int) -> int:
     return _FRAME_CANON.get(int(frame), int(frame))
 
 
+# Ids of the messages an autopilot streams or sends on request (MAV_CMD_SET_MESSAGE_INTERVAL,
+# MAV_CMD_REQUEST_MESSAGE): the mock autopilot answers for these, the companion asks for them.
+MESSAGE_IDS: Mapping[str, int] = {
+    "HEARTBEAT": 0,
+    "SYS_STATUS": 1,
+    "SYSTEM_TIME": 2,
+    "GPS_RAW_INT": 24,
+    "ATTITUDE": 30,
+    "LOCAL_POSITION_NED": 32,
+    "GLOBAL_POSITION_INT": 33,
+    "MISSION_CURRENT": 42,
+    "VFR_HUD": 74,
+    "BATTERY_STATUS": 147,
+    "AUTOPILOT_VERSION": 148,
+    "HOME_POSITION": 242,
+    "EXTENDED_SYS_STATE": 245,
+}
+
+
 class MavCmd(IntEnum):
     NAV_WAYPOINT = 16
     NAV_LOITER_UNLIM = 17

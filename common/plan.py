@@ -488,25 +488,37 @@ def locate_offset(
     x = np.asarray(xyz_m, dtype=float).reshape(3)
     g = plan._geometry
     s_hint = 0.0
-    idx = np.arange(len(g.a))
+    lo, hi = 0, len(g.a)
     if hint is not None:
         s_hint = plan.distance_m(hint)
-        # segments run in plan order (s0, s1 non-decreasing): the window is one contiguous run
-        lo = int(np.searchsorted(g.s1, s_hint - behind_m, side="left"))
-        hi = int(np.searchsorted(g.s0, s_hint + ahead_m, side="right"))
-        if hi > lo:
-            idx = idx[lo:hi]
-    a, b = g.a[idx], g.b[idx]
-    seg = b - a
+        wlo, whi = _window(g, s_hint - behind_m, s_hint + ahead_m)
+        if whi > wlo:
+            lo, hi = wlo, whi
+    _, d, s = _project(g, lo, hi, x)
+    score = d + 1e-9 * np.abs(s - s_hint)
+    k = int(np.argmin(score))
+    line_i = int(g.line[lo + k])
+    return plan.normalise(Progress(line_i, float(s[k] - plan.cumulative_m[line_i]))), float(d[k])
+
+
+def _window(g: _Geometry, from_m: float, to_m: float) -> tuple[int, int]:
+    """The segments ``lo:hi`` that overlap plan distances ``[from_m, to_m]`` (segments run in plan order,
+    ``s0``, ``s1`` non-decreasing: the window is one contiguous run)."""
+    return (int(np.searchsorted(g.s1, from_m, side="left")), int(np.searchsorted(g.s0, to_m, side="right")))
+
+
+def _project(
+    g: _Geometry, lo: int, hi: int, x: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(t, d, s)`` of the point of each segment ``lo:hi`` nearest to ``x``: its fraction along the
+    segment, its distance from ``x`` and its plan distance."""
+    a, seg = g.a[lo:hi], g.b[lo:hi] - g.a[lo:hi]
     den = np.einsum("ij,ij->i", seg, seg)
     t = np.where(den > 0.0, np.einsum("ij,ij->i", x - a, seg) / np.where(den > 0.0, den, 1.0), 0.0)
     t = np.clip(t, 0.0, 1.0)
     d = np.linalg.norm(a + t[:, None] * seg - x, axis=1)
-    s = g.s0[idx] + t * (g.s1[idx] - g.s0[idx])
-    score = d + 1e-9 * np.abs(s - s_hint)
-    k = int(np.argmin(score))
-    line_i = int(g.line[idx[k]])
-    return plan.normalise(Progress(line_i, float(s[k] - plan.cumulative_m[line_i]))), float(d[k])
+    s = g.s0[lo:hi] + t * (g.s1[lo:hi] - g.s0[lo:hi])
+    return t, d, s
 
 
 def find_ahead(
@@ -520,19 +532,16 @@ def find_ahead(
     a leg crossing the path (or flown the other way) does not match."""
     x = np.asarray(xyz_m, dtype=float).reshape(3)
     g = plan._geometry
-    lo = int(np.searchsorted(g.s1, from_m, side="left"))
-    hi = int(np.searchsorted(g.s0, to_m, side="right"))
+    lo, hi = _window(g, from_m, to_m)
     if hi <= lo:
         return None
-    a, b = g.a[lo:hi], g.b[lo:hi]
-    seg = b - a
-    den = np.einsum("ij,ij->i", seg, seg)
-    t = np.where(den > 0.0, np.einsum("ij,ij->i", x - a, seg) / np.where(den > 0.0, den, 1.0), 0.0)
-    s = g.s0[lo:hi] + np.clip(t, 0.0, 1.0) * (g.s1[lo:hi] - g.s0[lo:hi])
+    _, _, s = _project(g, lo, hi, x)
     s = np.clip(s, from_m, to_m)  # the window's two ends cut their segments
-    span = g.s1[lo:hi] - g.s0[lo:hi]
-    t = np.where(span > 0.0, (s - g.s0[lo:hi]) / np.where(span > 0.0, span, 1.0), 0.0)
-    d = np.linalg.norm(a + t[:, None] * seg - x, axis=1)
+    s0, s1 = g.s0[lo:hi], g.s1[lo:hi]
+    span = s1 - s0
+    t = np.where(span > 0.0, (s - s0) / np.where(span > 0.0, span, 1.0), 0.0)
+    a = g.a[lo:hi]
+    d = np.linalg.norm(a + t[:, None] * (g.b[lo:hi] - a) - x, axis=1)
     heading = _wrap(g.h0[lo:hi] + t * _wrap(g.h1[lo:hi] - g.h0[lo:hi]))
     ok = (d <= max_offset_m) & (np.abs(_wrap(heading - heading_rad)) <= max_turn_rad)
     if not np.any(ok):

@@ -54,6 +54,7 @@ from common.agent_io import Command, FollowPath, Hold, OwnState, ReturnHome, Set
 from common.frames import enu_to_geodetic, geodetic_to_enu
 from common.lines import Line
 from common.mavproto import (
+    MESSAGE_IDS,
     CommandSender,
     CommandStatus,
     LandedState,
@@ -269,10 +270,6 @@ COMPANION_STREAM_RATES_HZ: dict[str, float] = {
     "GLOBAL_POSITION_INT": 4.0, "LOCAL_POSITION_NED": 4.0, "ATTITUDE": 4.0,
     "GPS_RAW_INT": 1.0, "VFR_HUD": 1.0,
 }
-_MESSAGE_IDS = {"GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32, "ATTITUDE": 30, "GPS_RAW_INT": 24,
-                "VFR_HUD": 74, "SYS_STATUS": 1, "BATTERY_STATUS": 147, "EXTENDED_SYS_STATE": 245,
-                "MISSION_CURRENT": 42, "SYSTEM_TIME": 2, "HEARTBEAT": 0, "HOME_POSITION": 242}
-
 
 class MavlinkAutopilotLink:
     """The agent's autopilot over one MAVLink link (see the module docstring)."""
@@ -752,12 +749,12 @@ class MavlinkAutopilotLink:
         autopilot keeps its own rate (counted in ``stats["stream_rate_refused"]``)."""
         out: dict[str, CommandStatus] = {}
         for name, hz in (COMPANION_STREAM_RATES_HZ if rates_hz is None else rates_hz).items():
-            if name not in _MESSAGE_IDS:
-                raise ValueError(f"stream rate: unknown message {name!r} (known: {sorted(_MESSAGE_IDS)})")
+            if name not in MESSAGE_IDS:
+                raise ValueError(f"stream rate: unknown message {name!r} (known: {sorted(MESSAGE_IDS)})")
             if not (math.isfinite(hz) and hz >= 0.0):
                 raise ValueError(f"stream rate of {name}: must be >= 0 Hz, got {hz}")
             interval_us = -1.0 if hz == 0.0 else 1e6 / hz
-            status = self.command(MavCmd.SET_MESSAGE_INTERVAL, (float(_MESSAGE_IDS[name]), interval_us),
+            status = self.command(MavCmd.SET_MESSAGE_INTERVAL, (float(MESSAGE_IDS[name]), interval_us),
                                   limit_s)
             out[name] = status
             self.stats["stream_rate_set" if status is CommandStatus.ACCEPTED else "stream_rate_refused"] += 1

@@ -149,7 +149,8 @@ def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
 
 def _stream_rates(values: Sequence[str] | None) -> dict[str, float]:
     """``--telemetry-rate`` values as ``{message: Hz}`` (the defaults when none, ``{}`` for 'none')."""
-    from companion.autopilot_link import _MESSAGE_IDS, COMPANION_STREAM_RATES_HZ
+    from common.mavproto import MESSAGE_IDS
+    from companion.autopilot_link import COMPANION_STREAM_RATES_HZ
 
     if not values:
         return dict(COMPANION_STREAM_RATES_HZ)
@@ -159,8 +160,8 @@ def _stream_rates(values: Sequence[str] | None) -> dict[str, float]:
     for v in values:
         name, sep, hz = v.partition("=")
         name = name.strip().upper()
-        if not sep or name not in _MESSAGE_IDS:
-            raise ValueError(f"--telemetry-rate {v!r}: expected MSG=HZ, MSG one of {sorted(_MESSAGE_IDS)}")
+        if not sep or name not in MESSAGE_IDS:
+            raise ValueError(f"--telemetry-rate {v!r}: expected MSG=HZ, MSG one of {sorted(MESSAGE_IDS)}")
         try:
             rate = float(hz)
         except ValueError:

@@ -63,8 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--plan-time", type=float, default=5.0, help="GA time limit, s (default 5)")
     parser.add_argument("--speed-factor", type=float, default=20.0,
                         help="mock autopilots' simulated seconds per wall second (default 20: a re-plan's "
-                             "upload takes ~0.3-1.5 s wall on 2 cores, 40x flies an outdated path 4x longer "
-                             "in fleet time than 10x; docs/companion.md)")
+                             "upload takes ~0.3-1.5 s wall on 2 cores, flown on the old path for that long "
+                             "x this factor; docs/companion.md)")
     parser.add_argument("--flight-timeout", type=float, default=600.0,
                         help="give up on the fleet's flight after this many wall seconds (default 600)")
     args = parser.parse_args(argv)

@@ -23,6 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from common.mavproto import MESSAGE_IDS  # noqa: E402
 from common.types import Origin, Vec3, Vehicle  # noqa: E402
 from sitl_mock import params as P  # noqa: E402
 from sitl_mock.geo import LocalFrame  # noqa: E402
@@ -112,21 +113,6 @@ DEFAULT_RATES_HZ: Mapping[str, float] = {
     "HOME_POSITION": 0.5,
     "SYSTEM_TIME": 1.0,
     "VFR_HUD": 2.0,
-}
-MESSAGE_IDS: Mapping[str, int] = {
-    "HEARTBEAT": 0,
-    "SYS_STATUS": 1,
-    "SYSTEM_TIME": 2,
-    "GPS_RAW_INT": 24,
-    "ATTITUDE": 30,
-    "LOCAL_POSITION_NED": 32,
-    "GLOBAL_POSITION_INT": 33,
-    "MISSION_CURRENT": 42,
-    "VFR_HUD": 74,
-    "BATTERY_STATUS": 147,
-    "AUTOPILOT_VERSION": 148,
-    "HOME_POSITION": 242,
-    "EXTENDED_SYS_STATE": 245,
 }
 NAME_OF_ID = {v: k for k, v in MESSAGE_IDS.items()}
 
