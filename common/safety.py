@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal, Protocol
 
 import numpy as np
@@ -222,13 +223,26 @@ class NeighbourTrack:
     ) -> NeighbourTrack:
         """From ``common.messages.PlanLeg`` values (``position_m``, ``t_s``), optionally prefixed by the
         neighbour's latest reported position at ``now_t_s`` (legs before it are dropped)."""
-        ts = [float(leg.t_s) for leg in legs]  # type: ignore[attr-defined]
-        ps = [tuple(leg.position_m) for leg in legs]  # type: ignore[attr-defined]
+        ts, ps = legs_arrays(legs)
+        return cls.from_arrays(vehicle_id, ts, ps, now_t_s, now_position_m, safety_radius_m)
+
+    @classmethod
+    def from_arrays(
+        cls,
+        vehicle_id: str,
+        times_s: FloatArray,
+        points_m: FloatArray,
+        now_t_s: float | None = None,
+        now_position_m: Sequence[float] | None = None,
+        safety_radius_m: float = 0.0,
+    ) -> NeighbourTrack:
+        """:meth:`from_legs` from the legs' times ``(m,)`` and positions ``(m, 3)`` (:func:`legs_arrays`;
+        a receiver converts a broadcast plan once and re-cuts it at every new state report)."""
         if now_t_s is not None and now_position_m is not None:
-            keep = [i for i, t in enumerate(ts) if t > now_t_s]
-            ts = [float(now_t_s)] + [ts[i] for i in keep]
-            ps = [tuple(now_position_m)] + [ps[i] for i in keep]
-        return cls(vehicle_id, np.array(ts, dtype=float), np.array(ps, dtype=float), safety_radius_m)
+            keep = times_s > now_t_s
+            times_s = np.concatenate([[float(now_t_s)], times_s[keep]])
+            points_m = np.vstack([np.asarray(now_position_m, dtype=float).reshape(1, 3), points_m[keep]])
+        return cls(vehicle_id, times_s, points_m, safety_radius_m)
 
     @classmethod
     def constant_velocity(
@@ -264,12 +278,24 @@ class NeighbourTrack:
         return (p[i + 1] - p[i]) / dt if dt > 0 else np.zeros(3)
 
     def max_speed_m_s(self) -> float:
+        """The fastest segment's speed (computed once: the track is immutable)."""
+        return self._max_speed_m_s
+
+    @cached_property
+    def _max_speed_m_s(self) -> float:
         if len(self.times_s) < 2:
             return 0.0
         dt = np.diff(self.times_s)
         dp = np.linalg.norm(np.diff(self.points_m, axis=0), axis=1)
         ok = dt > 0
         return float(np.max(dp[ok] / dt[ok])) if np.any(ok) else 0.0
+
+
+def legs_arrays(legs: Sequence[object]) -> tuple[FloatArray, FloatArray]:
+    """Times ``(m,)`` and positions ``(m, 3)`` of ``common.messages.PlanLeg`` values."""
+    ts = np.array([float(leg.t_s) for leg in legs], dtype=np.float64)  # type: ignore[attr-defined]
+    ps = np.array([tuple(leg.position_m) for leg in legs], dtype=np.float64)  # type: ignore[attr-defined]
+    return ts, ps.reshape(-1, 3)
 
 
 def _point_polyline_distance(points: FloatArray, poly: FloatArray) -> FloatArray:

@@ -293,10 +293,17 @@ def value_held(
     earlier one and the two vehicles to trade back and forth). The endurance check counts everything.
     ``PlanError`` if the orbit is not ahead in the remaining plan.
     """
-    sub = remaining.plan
-    total_s = float(flown_s) + sub.flight_time_s
+    total_s = float(flown_s) + remaining.plan.flight_time_s
     if not can_sense(vehicle, target):
         return unable("sensor", total_s)
     extra_s = held_extra_s(remaining, vehicle, task_id, params.method)
+    return held_bid(extra_s, total_s, vehicle, params, later_s=later_s)
+
+
+def held_bid(
+    extra_s: float, total_s: float, vehicle: Vehicle, params: ValuationParams = ValuationParams(), *,
+    later_s: float = 0.0,
+) -> Bid:
+    """:func:`value_held` from its parts: ``E`` of the held task and ``total_s`` = flown + remaining."""
     later = max(float(later_s), 0.0)
     return make_bid(extra_s, total_s - extra_s - later, None, vehicle, params, committed_s=later)

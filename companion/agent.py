@@ -77,11 +77,11 @@ from common.valuation import (
     Remaining,
     ValuationParams,
     can_sense,
+    held_bid,
     held_extra_s,
     make_bid,
     remaining_plan,
     unable,
-    value_held,
     value_insertion,
 )
 from companion.auction import Auction, AuctionParams, Lost, Won
@@ -310,6 +310,8 @@ class Agent:
         self._order: dict[str, int] = {}  # insertion order of point tasks (sequential valuation)
         self._rem_key: tuple[int, Progress] | None = None
         self._rem: Remaining | None = None
+        # task -> (the plan, index of its orbit's first line or in-leg, E once computed): _held_extra_s
+        self._held_cache: dict[str, tuple[VehiclePlan, int, float | None]] = {}
         self._own: OwnState | None = None
         self._was_airborne = False
         self._finished_at: float | None = None
@@ -389,18 +391,25 @@ class Agent:
         return self._rem
 
     def valuation(self, task: TaskInfo) -> Bid:
-        """This vehicle's bid for ``task`` now (eqs. 3-5): held tasks against the plan without them."""
+        """This vehicle's bid for ``task`` now (eqs. 3-5): held tasks against the plan without them.
+
+        Only a fresh insertion valuation (and the ``E`` of a held task whose in-leg is being flown)
+        needs the remaining plan from the vehicle's pose; everything else is cached per plan, and the
+        remaining time ``P`` is the plan's length ahead over the speed (the remaining plan's own)."""
         self.stats.valuations += 1
         if self._finished:
             return self._standby_valuation(task)
         tid = task.task_id
-        rem = self.remaining()
         if tid in self.plan.point_tasks and tid not in self._completed and tid not in self._skip:
+            if not can_sense(self.vehicle, task):
+                return unable("sensor", self.flown_s + self.plan.remaining_time_s(self._progress))
             try:
-                return value_held(rem, self.vehicle, tid, task, self.flown_s, self._vparams,
-                                  later_s=self._later_s(rem, tid))
+                extra_s = self._held_extra_s(tid)
+                later_s = self._later_s(tid)
             except PlanError:
                 return unable("behind")
+            total_s = self.flown_s + self.plan.remaining_time_s(self._progress)
+            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s)
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         key = (tid, id(self.plan), self._progress.line_index)
@@ -408,12 +417,36 @@ class Agent:
         on_leg = self.plan.lines[self._progress.line_index].kind == "navigation"
         refresh = self.params.valuation_refresh_s
         if hit is not None and hit[0] == key and not (on_leg and self._now - hit[1] >= refresh):
-            plan_s = self.flown_s + rem.plan.flight_time_s
+            plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
             return make_bid(hit[2], plan_s, hit[3], self.vehicle, self._vparams)
-        bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
+        bid = value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams)
         if refresh > 0.0 and bid.reason in ("", "endurance"):
             self._bid_cache[tid] = (key, self._now, bid.extra_s, bid.leg_index)
         return bid
+
+    def _held_extra_s(self, tid: str) -> float:
+        """``E`` of a point task in the plan (:func:`held_extra_s`). While the vehicle has not reached
+        the task's in-leg, the detour's lines and the direct leg are the full plan's, so ``E`` is
+        computed once per plan; on the in-leg it is from the vehicle's pose (the remaining plan).
+        ``PlanError`` if the orbit is not ahead."""
+        line = self.plan.normalise(self._progress).line_index
+        hit = self._held_cache.get(tid)
+        if hit is None or hit[0] is not self.plan:
+            idx = self.plan.task_lines(tid)
+            first = -1
+            if len(idx) == 1:
+                k = idx[0]
+                first = k - 1 if k >= 1 and self.plan.lines[k - 1].kind == "navigation" else k
+            hit = (self.plan, first, None)
+            self._held_cache[tid] = hit
+        plan, first, extra = hit
+        if first <= line:
+            return held_extra_s(self.remaining(), self.vehicle, tid, self._vparams.method)
+        if extra is None:
+            whole = Remaining(plan, 0, plan.line_start_pose(0))
+            extra = held_extra_s(whole, self.vehicle, tid, self._vparams.method)
+            self._held_cache[tid] = (plan, first, extra)
+        return extra
 
     def standby_plan(self) -> VehiclePlan:
         """What a finished vehicle would fly: one zero-length navigation line at its start pose (home),
@@ -433,7 +466,7 @@ class Agent:
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
         return value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
 
-    def _later_s(self, rem: Remaining, tid: str) -> float:
+    def _later_s(self, tid: str) -> float:
         """Extra time of the point tasks inserted after ``tid`` (sequential valuation, docs/agent.md)."""
         if not self.params.sequential_prices:
             return 0.0
@@ -442,7 +475,7 @@ class Agent:
         for other in self.plan.point_tasks - self._completed - self._skip - {tid}:
             if self._order.get(other, 0) > mine:
                 try:
-                    total += held_extra_s(rem, self.vehicle, other, self._vparams.method)
+                    total += self._held_extra_s(other)
                 except PlanError:
                     continue
         return total

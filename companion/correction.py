@@ -54,7 +54,7 @@ from common.kinematics import Limits, step
 from common.lines import Line
 from common.messages import PlanSummary, VehicleState
 from common.plan import Progress, VehiclePlan
-from common.safety import NeighbourTrack, ObstacleLike, ObstacleSet
+from common.safety import NeighbourTrack, ObstacleLike, ObstacleSet, legs_arrays
 from common.types import Vec3, Vehicle
 from companion.rhc import RhcParams, RhcResult, gives_way, solve
 
@@ -129,9 +129,11 @@ class Neighbours:
 def neighbour_tracks(
     own_id: str, now_s: float, states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary],
     safety_radius_m: float, params: CorrectionParams,
+    cache: dict[str, tuple[PlanSummary, FloatArray, FloatArray]] | None = None,
 ) -> Neighbours:
     """Each neighbour heard within ``neighbour_stale_s``: its broadcast plan after its latest state
-    (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan."""
+    (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan. ``cache`` (kept by
+    the caller) holds each neighbour's plan as arrays, converted once per plan received."""
     rs = params.neighbour_safety_radius_m
     give: list[NeighbourTrack] = []
     stand: list[NeighbourTrack] = []
@@ -142,9 +144,16 @@ def neighbour_tracks(
         theirs = st.safety_radius_m if st.safety_radius_m is not None else rs
         sep = max(safety_radius_m, safety_radius_m if theirs is None else theirs)
         plan = plans.get(vid)
-        legs = [] if plan is None else [leg for leg in plan.legs if leg.t_s > st.t_s]
-        if legs:
-            track = NeighbourTrack.from_legs(vid, legs, st.t_s, st.position_m, sep)
+        ts = ps = None
+        if plan is not None:
+            hit = None if cache is None else cache.get(vid)
+            if hit is None or hit[0] is not plan:
+                hit = (plan, *legs_arrays(plan.legs))
+                if cache is not None:
+                    cache[vid] = hit
+            ts, ps = hit[1], hit[2]
+        if ts is not None and ps is not None and bool(np.any(ts > st.t_s)):
+            track = NeighbourTrack.from_arrays(vid, ts, ps, st.t_s, st.position_m, sep)
         else:
             track = NeighbourTrack.constant_velocity(vid, st.t_s, st.position_m, st.velocity_m_s,
                                                      params.neighbour_horizon_s, sep)
@@ -450,6 +459,7 @@ class Corrector:
         self.solves = 0
         self.last_detour: tuple[tuple[str | None, int], float] = ((None, 0), -math.inf)
         self._profile: tuple[tuple[object, ...], VehiclePlan, FloatArray, FloatArray] | None = None
+        self._plan_arrays: dict[str, tuple[PlanSummary, FloatArray, FloatArray]] = {}
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -470,7 +480,7 @@ class Corrector:
         out = CorrectionOutcome()
         rs = self.vehicle.safety_radius_m
         obs = ObstacleSet.of(list(obstacles))
-        nbs = neighbour_tracks(self.vehicle.id, now, states, plans, rs, p)
+        nbs = neighbour_tracks(self.vehicle.id, now, states, plans, rs, p, self._plan_arrays)
         if not len(obs) and not nbs.all:
             return self._finish(out, now, None)
         v = plan.speed_m_s

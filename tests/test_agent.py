@@ -208,6 +208,40 @@ def test_a_lone_vehicle_finds_wins_inserts_flies_and_measures_a_target() -> None
     assert finished.t_s == pytest.approx(agent.plan.flight_time_s, abs=3.0)
 
 
+def test_a_held_targets_bid_is_the_one_valued_against_the_remaining_plan_at_every_step() -> None:
+    """The agent caches a held task's E per plan; its bids must equal those valued afresh from the
+    remaining plan (value_held, with the later task's E left out) all the way to the orbit."""
+    from common.valuation import held_extra_s, remaining_plan, value_held
+
+    d2 = KeyTarget("D2", (1700.0, -150.0, 0.0), frozenset({"rgb"}), 100.0, 40.0)
+    v, plan = east_vehicle()
+    agent = Agent(v, plan)
+    world = World([agent], key_targets=[D1, d2])
+    compared = 0
+    for _ in range(600):
+        held = [t for t in ("D1", "D2") if t in agent.plan.point_tasks and t not in agent.completed]
+        rem = remaining_plan(agent.plan, v, agent.progress, exact_pose=False)
+        for tid in held:
+            info = agent.auction.task(tid)
+            assert info is not None
+            order = sorted(held, key=lambda t: agent._order[t])
+            later = sum(held_extra_s(rem, v, t) for t in order[order.index(tid) + 1:])
+            try:
+                want = value_held(rem, v, tid, info, agent.flown_s, agent._vparams, later_s=later)
+            except Exception:  # behind: the agent says unable
+                assert not agent.valuation(info).able
+                continue
+            got = agent.valuation(info)
+            assert got.value_s == pytest.approx(want.value_s, rel=1e-9)
+            assert got.extra_s == pytest.approx(want.extra_s, rel=1e-9)
+            compared += 1
+        world.step()
+        if agent.done:
+            break
+    assert compared > 100  # both orbits were held for a while
+    assert {"D1", "D2"} <= agent.completed
+
+
 def test_follow_path_revisions_and_one_return_home() -> None:
     v, plan = east_vehicle()
     agent = Agent(v, plan)
