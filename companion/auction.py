@@ -162,6 +162,9 @@ class Auction:
         self._seq = 0
         self._info: dict[str, TaskInfo] = {}
         self._chains: dict[str, dict[str, TaskRecord]] = {}
+        # derived from _chains, dropped by _write (the only place that changes it)
+        self._record_cache: dict[str, TaskRecord | None] = {}
+        self._held_list: list[str] | None = None
         self._claims: dict[tuple[str, str], ClaimRecord] = {}  # best live claim per (task, origin)
         self._claim_seen: dict[tuple[str, str, str], float] = {}  # newest t_s per (task, origin, claimant)
         self._my_claims: dict[str, ClaimRecord] = {}  # my outstanding claim per task
@@ -186,8 +189,12 @@ class Auction:
 
     def record(self, task_id: str) -> TaskRecord | None:
         """The winning (effective) chain's latest record this vehicle knows, or None."""
+        if task_id in self._record_cache:
+            return self._record_cache[task_id]
         live = [r for r in self._chains.get(task_id, {}).values() if r.status != "abandoned"]
-        return min(live, key=chain_rank) if live else None
+        rec = min(live, key=chain_rank) if live else None
+        self._record_cache[task_id] = rec
+        return rec
 
     def chains(self, task_id: str) -> dict[str, TaskRecord]:
         """Every chain of the task this vehicle knows (origin -> latest record), released ones included."""
@@ -208,7 +215,9 @@ class Auction:
 
     def held_tasks(self) -> list[str]:
         """Tasks this vehicle holds (open or locked; done ones are no longer held)."""
-        return sorted(t for t in self._chains if self._mine(t))
+        if self._held_list is None:
+            self._held_list = sorted(t for t in self._chains if self._mine(t))
+        return list(self._held_list)
 
     def is_locked(self, task_id: str) -> bool:
         return any(r.status == "locked" for r in self._mine(task_id))
@@ -358,6 +367,8 @@ class Auction:
 
     def _write(self, rec: TaskRecord) -> None:
         self._chains.setdefault(rec.task_id, {})[rec.origin] = rec
+        self._record_cache.pop(rec.task_id, None)
+        self._held_list = None
         self._dirty = True
 
     def _merge_record(self, rec: TaskRecord) -> None:

@@ -129,7 +129,7 @@ class Neighbours:
 def neighbour_tracks(
     own_id: str, now_s: float, states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary],
     safety_radius_m: float, params: CorrectionParams,
-    cache: dict[str, tuple[PlanSummary, FloatArray, FloatArray]] | None = None,
+    cache: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] | None = None,
 ) -> Neighbours:
     """Each neighbour heard within ``neighbour_stale_s``: its broadcast plan after its latest state
     (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan. ``cache`` (kept by
@@ -146,12 +146,7 @@ def neighbour_tracks(
         plan = plans.get(vid)
         ts = ps = None
         if plan is not None:
-            hit = None if cache is None else cache.get(vid)
-            if hit is None or hit[0] is not plan:
-                hit = (plan, *legs_arrays(plan.legs))
-                if cache is not None:
-                    cache[vid] = hit
-            ts, ps = hit[1], hit[2]
+            ts, ps, _ = plan_arrays(vid, plan, cache)
         if ts is not None and ps is not None and bool(np.any(ts > st.t_s)):
             track = NeighbourTrack.from_arrays(vid, ts, ps, st.t_s, st.position_m, sep)
         else:
@@ -159,6 +154,25 @@ def neighbour_tracks(
                                                      params.neighbour_horizon_s, sep)
         (give if gives_way(own_id, vid) else stand).append(track)
     return Neighbours(tuple(give), tuple(stand))
+
+
+def plan_arrays(
+    vid: str, plan: PlanSummary, cache: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] | None,
+) -> tuple[FloatArray, FloatArray, float]:
+    """A broadcast plan's leg times, positions and fastest leg speed, converted once per plan."""
+    hit = None if cache is None else cache.get(vid)
+    if hit is None or hit[0] is not plan:
+        ts, ps = legs_arrays(plan.legs)
+        vmax = 0.0
+        if len(ts) > 1:
+            dt = np.diff(ts)
+            ok = dt > 0
+            if np.any(ok):
+                vmax = float(np.max(np.linalg.norm(np.diff(ps, axis=0), axis=1)[ok] / dt[ok]))
+        hit = (plan, ts, ps, vmax)
+        if cache is not None:
+            cache[vid] = hit
+    return hit[1], hit[2], hit[3]
 
 
 # ----------------------------------------------------------------------------------------- judging
@@ -459,7 +473,8 @@ class Corrector:
         self.solves = 0
         self.last_detour: tuple[tuple[str | None, int], float] = ((None, 0), -math.inf)
         self._profile: tuple[tuple[object, ...], VehiclePlan, FloatArray, FloatArray] | None = None
-        self._plan_arrays: dict[str, tuple[PlanSummary, FloatArray, FloatArray]] = {}
+        self._plan_arrays: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] = {}
+        self._obstacles: tuple[list[ObstacleLike], ObstacleSet] | None = None
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -468,7 +483,7 @@ class Corrector:
             return (0.0, 0.0)
         rate = math.remainder(own.heading_rad - prev[1], 2.0 * math.pi) / (now - prev[0])
         tr = self.vehicle.max_turn_rate_rad_s
-        return (float(np.clip(rate, -tr, tr)), 0.0)
+        return (min(max(rate, -tr), tr), 0.0)
 
     def step(
         self, now: float, own: OwnState, plan: VehiclePlan, progress: Progress,
@@ -479,14 +494,17 @@ class Corrector:
         u0 = self._control(now, own)
         out = CorrectionOutcome()
         rs = self.vehicle.safety_radius_m
-        obs = ObstacleSet.of(list(obstacles))
+        obs = self._obstacle_set(obstacles)
+        v = plan.speed_m_s
+        s_now = plan.distance_m(progress)
+        here = np.asarray(own.position_m, dtype=float)
+        if not self.active and self._clear_of_obstacles(plan, s_now, obs) and self._far_from_neighbours(
+                here, v, now, states, plans):
+            return out  # nothing can be in the way: the tracks below need not even be built
         nbs = neighbour_tracks(self.vehicle.id, now, states, plans, rs, p, self._plan_arrays)
         if not len(obs) and not nbs.all:
             return self._finish(out, now, None)
-        v = plan.speed_m_s
-        s_now = plan.distance_m(progress)
-        if not self.active and self._clear_of_everything(
-                np.asarray(own.position_m, dtype=float), plan, s_now, obs, nbs, now):
+        if not self.active and self._clear_of_everything(here, plan, s_now, obs, nbs, now):
             return out
         ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m)
         margin, who = sample_margins(ahead, obs, nbs, rs, now, p)
@@ -604,6 +622,16 @@ class Corrector:
                 "unsafe_for_s": float(now - since), "min_clearance_m": float(res.min_clearance_m)}))
         return out
 
+    def _obstacle_set(self, obstacles: Sequence[ObstacleLike]) -> ObstacleSet:
+        """The known obstacles as arrays, built again only when the list holds other objects."""
+        obstacles = list(obstacles)
+        hit = self._obstacles
+        if hit is None or len(hit[0]) != len(obstacles) or any(
+                a is not b for a, b in zip(hit[0], obstacles, strict=True)):
+            hit = (obstacles, ObstacleSet.of(obstacles))
+            self._obstacles = hit
+        return hit[1]
+
     def _clear_of_everything(self, here: FloatArray, plan: VehiclePlan, s_now: float, obs: ObstacleSet,
                              nbs: Neighbours, now: float) -> bool:
         """A conservative test that the check ahead would find nothing (so it can be skipped; the
@@ -613,22 +641,9 @@ class Corrector:
         |here - nb(t)| - V (t - now)``)."""
         p = self.params
         v = plan.speed_m_s
-        horizon_m = p.check_horizon_s * v
         rs = self.vehicle.safety_radius_m
-        if len(obs):
-            key = (id(plan), obs.ids, obs.sphere_center_m.tobytes(), obs.sphere_radius_m.tobytes(),
-                   obs.cyl_xy_m.tobytes(), obs.cyl_radius_m.tobytes(), obs.cyl_height_m.tobytes())
-            if self._profile is None or self._profile[0] != key or self._profile[1] is not plan:
-                grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
-                                                 plan.cumulative_m, [plan.length_m]]))
-                pts = plan.poses_at(grid)[:, :3]
-                prof = np.min(obs.clearance(pts), axis=1) - (rs + p.margin_m)
-                self._profile = (key, plan, grid, prof)
-            _, _, grid, prof = self._profile
-            lo = max(int(np.searchsorted(grid, s_now, side="right")) - 1, 0)
-            hi = int(np.searchsorted(grid, s_now + horizon_m, side="left")) + 1
-            if float(np.min(prof[lo:hi + 1])) <= p.sample_step_m:
-                return False
+        if not self._clear_of_obstacles(plan, s_now, obs):
+            return False
         for tracks, window in ((nbs.give_way, p.neighbour_horizon_s), (nbs.stand_on, p.stand_on_react_s)):
             if not tracks:
                 continue
@@ -639,6 +654,56 @@ class Corrector:
                 slack = 0.5 * (v + nb.max_speed_m_s()) + p.sample_step_m
                 if float(np.min(d - v * dt)) <= sep + slack:
                     return False
+        return True
+
+    def _clear_of_obstacles(self, plan: VehiclePlan, s_now: float, obs: ObstacleSet) -> bool:
+        """The obstacle half of :meth:`_clear_of_everything` (True without obstacles)."""
+        if not len(obs):
+            return True
+        p = self.params
+        rs = self.vehicle.safety_radius_m
+        prof_hit = self._profile
+        if prof_hit is None or prof_hit[0][0] is not obs or prof_hit[1] is not plan:
+            grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
+                                             plan.cumulative_m, [plan.length_m]]))
+            pts = plan.poses_at(grid)[:, :3]
+            prof = np.min(obs.clearance(pts), axis=1) - (rs + p.margin_m)
+            prof_hit = ((obs,), plan, grid, prof)
+            self._profile = prof_hit
+        _, _, grid, prof = prof_hit
+        lo = max(int(np.searchsorted(grid, s_now, side="right")) - 1, 0)
+        hi = int(np.searchsorted(grid, s_now + p.check_horizon_s * plan.speed_m_s, side="left")) + 1
+        return float(np.min(prof[lo:hi + 1])) > p.sample_step_m
+
+    def _far_from_neighbours(self, here: FloatArray, v: float, now: float,
+                             states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary]) -> bool:
+        """A cheaper bound of the neighbour half of :meth:`_clear_of_everything`, from the state reports
+        alone (no track built): a neighbour reported at ``p0`` at ``t0`` is within ``V_n (t - t0)`` of it,
+        ``V_n`` its track's fastest segment; True only if that passes for every neighbour."""
+        p = self.params
+        rs = self.vehicle.safety_radius_m
+        own_id = self.vehicle.id
+        for vid, st in states.items():
+            if vid == own_id or now - st.t_s > p.neighbour_stale_s:
+                continue
+            theirs = st.safety_radius_m if st.safety_radius_m is not None else p.neighbour_safety_radius_m
+            sep = max(rs, rs if theirs is None else theirs) + p.margin_m
+            p0 = np.asarray(st.position_m, dtype=float)
+            vb = math.nan
+            plan = plans.get(vid)
+            if plan is not None:
+                ts, ps, vmax = plan_arrays(vid, plan, self._plan_arrays)
+                i = int(np.searchsorted(ts, st.t_s, side="right"))
+                if i < len(ts):
+                    vb = max(vmax, float(np.linalg.norm(ps[i] - p0)) / float(ts[i] - st.t_s))
+            if math.isnan(vb):  # no plan ahead of the report: straight on at its velocity
+                vb = float(np.linalg.norm(np.asarray(st.velocity_m_s, dtype=float)))
+            window = p.neighbour_horizon_s if gives_way(own_id, vid) else p.stand_on_react_s
+            w = min(window, p.check_horizon_s) + 1.0
+            age = max(now - st.t_s, 0.0)
+            bound = float(np.linalg.norm(p0 - here)) - vb * (age + w) - v * w
+            if not bound > sep + 0.5 * (v + vb) + p.sample_step_m:
+                return False
         return True
 
     def _tail_end(self, plan: VehiclePlan, s_r: float) -> float:

@@ -331,6 +331,46 @@ def test_the_quick_clear_test_never_hides_a_conflict_the_full_check_finds() -> N
     assert 30 <= skipped <= 270  # both branches exercised
 
 
+def test_the_bound_from_state_reports_never_passes_a_neighbour_the_track_test_would_not() -> None:
+    # Corrector._far_from_neighbours skips even building the tracks: it must imply the neighbour half
+    # of _clear_of_everything (which the test above holds to the full check)
+    from common.messages import PlanLeg, PlanSummary, VehicleState
+    from common.safety import ObstacleSet
+    from companion.correction import Corrector, neighbour_tracks
+
+    rng = np.random.default_rng(12)
+    v = fixed_wing("U1", (-200.0, 0.0, 100.0), 0.0)
+    plan = build_vehicle_plan(v, [strip("A1", 0.0, 2000.0, 0.0, 100.0)])
+    corr = Corrector(v)
+    p = corr.params
+    none = ObstacleSet.of([])
+    passed = 0
+    for trial in range(400):
+        now = 100.0
+        states: dict[str, VehicleState] = {}
+        plans: dict[str, PlanSummary] = {}
+        for k in range(int(rng.integers(1, 4))):
+            vid = f"U{k + 2}" if rng.random() < 0.5 else f"N{k}"  # both sides of the priority rule
+            t0 = now - float(rng.uniform(0.0, 4.0))
+            pos = (float(rng.uniform(-1500, 3500)), float(rng.uniform(-1500, 1500)), 100.0)
+            vel = (float(rng.uniform(-25, 25)), float(rng.uniform(-25, 25)), 0.0)
+            states[vid] = VehicleState(vid, trial, t0, t0, pos, vel, 0.0, 0.0,
+                                       safety_radius_m=float(rng.uniform(20, 90)))
+            if rng.random() < 0.7:
+                pts = np.cumsum(rng.uniform(-600, 600, size=(6, 3)) * [1, 1, 0], axis=0) + pos
+                ts = t0 + np.cumsum(rng.uniform(-5.0, 40.0, size=6))
+                legs = tuple(PlanLeg((float(a), float(b), float(c)), float(t), "navigation", None)
+                             for (a, b, c), t in zip(pts, np.maximum.accumulate(ts), strict=True))
+                plans[vid] = PlanSummary(vid, trial, t0, 1, (), legs, 0.0, 0.0)
+        s_now = float(rng.uniform(0.0, plan.length_m))
+        here = plan.poses_at(np.array([s_now]))[0, :3]
+        nbs = neighbour_tracks(v.id, now, states, plans, v.safety_radius_m, p)
+        if corr._far_from_neighbours(here, plan.speed_m_s, now, states, plans):
+            passed += 1
+            assert corr._clear_of_everything(here, plan, s_now, none, nbs, now)
+    assert 40 <= passed <= 360  # both branches exercised
+
+
 def test_a_neighbour_is_kept_at_the_larger_of_the_two_safety_radii_its_state_carries() -> None:
     from common.messages import VehicleState
     from companion.correction import neighbour_tracks
