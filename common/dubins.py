@@ -334,9 +334,11 @@ def dubins2d_sample_batch(
 # so 1/r_h^2 + 1/r_v^2 = 1/radius^2. Searched inside [_PHI_LO, _PHI_HI] (each radius <= 1e4 radius).
 _PHI_LO = math.asin(1e-4)
 _PHI_HI = math.acos(1e-4)
-_GRID = 12  # coarse grid over phi, then golden-section refinement around the best grid point
-_GOLDEN_ITERS = 22
-_INV_GOLD = (math.sqrt(5.0) - 1.0) / 2.0
+_GRID = 12  # coarse grid over phi, then finer grids round the best grid point
+# then _REFINE_ROUNDS grids of _REFINE_POINTS round the best: the bracket shrinks (k + 1) / 2 = 4.5x a
+# round, 7 rounds ~ 4e4x (a golden section's 22 steps: 0.618^22 ~ 1 / 4e4)
+_REFINE_POINTS = 8
+_REFINE_ROUNDS = 7
 _PITCH_TOL = 1e-9  # rad of slack on the pitch limits and on arc directions (rounding only)
 # climbs steeper than this fraction of what the shortest horizontal path allows also try a loop
 _LOOP_TRIGGER = 0.5
@@ -475,7 +477,9 @@ def _length_at(pp: _Pairs3D, phi: NDArray[np.float64], loops: NDArray[np.float64
 
 
 def _search(pp: _Pairs3D, loops: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Best ``(length, phi)`` per pair: a grid over phi, then golden section around its best point."""
+    """Best ``(length, phi)`` per pair: a grid over phi, then rounds of finer grids round the best
+    point (each over the two cells beside it, all pairs and points in one evaluation: a few calls
+    instead of a golden section's many scalar ones; the bracket shrinks to the same width)."""
     n = pp.dz.shape[0]
     cols = np.arange(n)
     grid = np.linspace(_PHI_LO, _PHI_HI, _GRID)
@@ -487,26 +491,20 @@ def _search(pp: _Pairs3D, loops: NDArray[np.float64]) -> tuple[NDArray[np.float6
     best_phi = grid[j]
     a = grid[np.maximum(j - 1, 0)]
     b = grid[np.minimum(j + 1, _GRID - 1)]
-    c = b - _INV_GOLD * (b - a)
-    d = a + _INV_GOLD * (b - a)
-    fc = _length_at(pp, c, loops)
-    fd = _length_at(pp, d, loops)
-    for phi_e, f_e in ((c, fc), (d, fd)):
-        better = f_e < best
-        best = np.where(better, f_e, best)
-        best_phi = np.where(better, phi_e, best_phi)
-    for _ in range(_GOLDEN_ITERS):
-        left = fc <= fd  # the minimum lies in [a, d]
-        a, b = np.where(left, a, c), np.where(left, d, b)
-        c_next = np.where(left, b - _INV_GOLD * (b - a), d)
-        d_next = np.where(left, c, a + _INV_GOLD * (b - a))
-        probe = np.where(left, c_next, d_next)
-        fp = _length_at(pp, probe, loops)
-        fc, fd = np.where(left, fp, fd), np.where(left, fc, fp)
-        c, d = c_next, d_next
-        better = fp < best
-        best = np.where(better, fp, best)
-        best_phi = np.where(better, probe, best_phi)
+    k = _REFINE_POINTS
+    frac = np.arange(1, k + 1) / (k + 1.0)  # interior points of [a, b]
+    tiled = pp.take(np.tile(cols, k))
+    tiled_loops = np.tile(loops, k)
+    for _ in range(_REFINE_ROUNDS):
+        phis = a[None, :] + frac[:, None] * (b - a)[None, :]  # (k, n)
+        f = _length_at(tiled, phis.reshape(-1), tiled_loops).reshape(k, n)
+        i = np.argmin(f, axis=0)
+        fi = f[i, cols]
+        better = fi < best
+        best = np.where(better, fi, best)
+        best_phi = np.where(better, phis[i, cols], best_phi)
+        width = (b - a) / (k + 1.0)
+        a, b = np.maximum(best_phi - width, a), np.minimum(best_phi + width, b)
     return best, best_phi
 
 
