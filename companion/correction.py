@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -433,6 +434,14 @@ class Candidate:
     verdict_margin_m: float
 
 
+@lru_cache(maxsize=8)
+def _cut_order(n: int) -> tuple[tuple[int, int, int], ...]:
+    """``(i + j, i, j)`` for ``i, j < n`` steps back / on from a maneuver's ends: least skipped first,
+    then the most even split."""
+    return tuple(sorted(((i + j, i, j) for i in range(n) for j in range(n)),
+                        key=lambda t: (t[0], abs(t[1] - t[2]))))
+
+
 def _skipped_mapping(plan: VehiclePlan, s0: float, s1: float) -> float:
     total = 0.0
     for k, ln in enumerate(plan.lines):
@@ -779,7 +788,7 @@ class Corrector:
                     specs.append((f, s_d, s_r, w0, arc, w1))
             if not specs:
                 continue
-            ends = [self._via_ends(now, plan, state, s_now, s_d, s_r) for _, s_d, s_r, *_ in specs]
+            ends = self._via_ends_all(now, plan, state, s_now, [(sp[1], sp[2]) for sp in specs])
             q0s = np.array([e_[0] for e_ in ends] + [sp[5] for sp in specs])
             q1s = np.array([sp[3] for sp in specs] + [e_[3] for e_ in ends])
             links = self._links(q0s, q1s)
@@ -827,8 +836,7 @@ class Corrector:
         hi = float(cum[k + 2]) - p.sample_step_m
         step_m = p.maneuver_cut_step_m
         n = int(p.maneuver_cut_max_m // step_m) + 1
-        pairs = sorted(((i + j, i, j) for i in range(n) for j in range(n)),
-                       key=lambda t: (t[0], abs(t[1] - t[2])))
+        pairs = _cut_order(n)
         v = plan.speed_m_s
         chosen: list[tuple[float, float]] = []
         for _, i, j in pairs:
@@ -848,17 +856,13 @@ class Corrector:
         links = self._links(q0s, q1s)
         # the links' own clearance from the obstacles first, all at once: most candidates fail there
         laid = [ln for ln in links if ln is not None]
-        flat = np.vstack(laid) if laid else None
         link_ok = [ln is not None for ln in links]
-        if flat is not None and len(obs):
+        if laid and len(obs):
             need = self.vehicle.safety_radius_m + p.margin_m
-            clear = np.min(obs.clearance(flat), axis=1) - need
-            at = 0
-            for c, ln in enumerate(links):
-                if ln is None:
-                    continue
-                link_ok[c] = bool(np.min(clear[at:at + len(ln)]) >= 0.0)
-                at += len(ln)
+            clear = np.min(obs.clearance(np.vstack(laid)), axis=1) - need
+            starts = np.concatenate([[0], np.cumsum([len(ln) for ln in laid])[:-1]])
+            ok_laid = iter(np.minimum.reduceat(clear, starts) >= 0.0)
+            link_ok = [ln is not None and bool(next(ok_laid)) for ln in links]
         for c, (s_d, s_r) in enumerate(chosen):
             link = links[c]
             if link is None or not link_ok[c]:
@@ -895,17 +899,18 @@ class Corrector:
                                                      p.sample_step_m)
         except GeometryError:
             return [self._link_one(q0s[c], q1s[c]) for c in range(len(q0s))]
+        # altitude linear along each horizontal path, all paths at once
+        dz = q1s[:, 2] - q0s[:, 2]
+        counts = np.diff(off)
+        owner = np.repeat(np.arange(len(q0s)), counts)
+        frac = (np.arange(len(xy)) - off[owner]) / np.maximum(counts[owner] - 1, 1)
+        flat = np.column_stack([xy[:, :2], q0s[owner, 2] + dz[owner] * frac])
+        flat[off[:-1]] = q0s[:, :3]
+        flat[off[1:] - 1] = q1s[:, :3]
+        limit = np.tan(0.7 * np.where(dz > 0, veh.pitch_max_rad, -veh.pitch_min_rad))
+        gentle = (np.abs(dz) <= 0.5) | (np.abs(dz) <= limit * lengths)
         for c in range(len(q0s)):
-            dz = float(q1s[c, 2] - q0s[c, 2])
-            limit = math.tan(0.7 * (veh.pitch_max_rad if dz > 0 else -veh.pitch_min_rad))
-            if abs(dz) <= 0.5 or abs(dz) <= limit * float(lengths[c]):
-                seg = xy[off[c]:off[c + 1]]
-                z = q0s[c, 2] + dz * np.linspace(0.0, 1.0, len(seg))
-                pts = np.column_stack([seg[:, :2], z])
-                pts[0], pts[-1] = q0s[c, :3], q1s[c, :3]
-                out[c] = pts
-            else:
-                out[c] = self._link_one(q0s[c], q1s[c])
+            out[c] = flat[off[c]:off[c + 1]] if gentle[c] else self._link_one(q0s[c], q1s[c])
         return out
 
     def _link_one(self, q0: FloatArray, q1: FloatArray) -> FloatArray | None:
@@ -915,23 +920,25 @@ class Corrector:
         except GeometryError:
             return None
 
-    def _via_ends(self, now: float, plan: VehiclePlan, state: FloatArray, s_now: float, s_d: float,
-                  s_r: float) -> tuple[FloatArray, float, bool, FloatArray, float]:
-        """Where a detour leaves (the plan at ``s_d``, or the vehicle's state if that is behind it) and
-        re-joins (the plan at ``s_r``): ``(q0, t0, from_state, q1, s_d)``."""
+    def _via_ends_all(
+        self, now: float, plan: VehiclePlan, state: FloatArray, s_now: float,
+        pairs: Sequence[tuple[float, float]],
+    ) -> list[tuple[FloatArray, float, bool, FloatArray, float]]:
+        """Where each detour of ``(s_d, s_r)`` leaves (the plan at ``s_d``, or the vehicle's state if that
+        is behind it) and re-joins (the plan at ``s_r``): ``(q0, t0, from_state, q1, s_d)`` each, the
+        plan's poses in one call."""
         v = plan.speed_m_s
-        from_state = s_d <= s_now + v * 2.0
-        if from_state:
-            q0 = state.copy()
-            t0 = now
-        else:
-            q0 = plan.poses_at(np.array([s_d]))[0]
-            t0 = now + (s_d - s_now) / v
-        q1 = plan.poses_at(np.array([s_r]))[0]
-        k_r = self._line_at(plan, s_r)
-        if plan.lines[k_r].kind != "navigation":
-            q1[4] = 0.0
-        return q0, t0, from_state, q1, s_d
+        n = len(pairs)
+        poses = plan.poses_at(np.array([a for a, _ in pairs] + [b for _, b in pairs], dtype=float))
+        out = []
+        for c, (s_d, s_r) in enumerate(pairs):
+            from_state = s_d <= s_now + v * 2.0
+            q0, t0 = (state.copy(), now) if from_state else (poses[c].copy(), now + (s_d - s_now) / v)
+            q1 = poses[n + c].copy()
+            if plan.lines[self._line_at(plan, s_r)].kind != "navigation":
+                q1[4] = 0.0
+            out.append((q0, t0, from_state, q1, s_d))
+        return out
 
     def _via(
         self, now: float, plan: VehiclePlan, progress: Progress,
