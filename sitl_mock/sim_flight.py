@@ -26,9 +26,11 @@ the line being flown, which is what the run report's time accounting reads.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,16 +73,27 @@ class Path:
     def length_m(self) -> float:
         return float(self.s[-1])
 
+    @cached_property
+    def _s_list(self) -> list[float]:
+        return [float(v) for v in self.s]
+
+    @cached_property
+    def _segments(self) -> tuple[FloatArray, FloatArray]:
+        """Each segment's vector and ``1 / |seg|^2`` (0 for a zero-length one): for :meth:`project`."""
+        seg = self.pts[1:] - self.pts[:-1]
+        den = np.einsum("ij,ij->i", seg, seg)
+        return seg, np.where(den > 0, 1.0 / np.where(den > 0, den, 1.0), 0.0)
+
     def point_at(self, s_m: float) -> FloatArray:
         s = min(max(s_m, 0.0), self.length_m)
-        j = int(np.searchsorted(self.s, s, side="right")) - 1
-        j = min(max(j, 0), len(self.pts) - 2)
-        span = self.s[j + 1] - self.s[j]
-        t = (s - self.s[j]) / span if span > 0 else 0.0
+        j = self.segment_at(s)
+        sl = self._s_list
+        span = sl[j + 1] - sl[j]
+        t = (s - sl[j]) / span if span > 0 else 0.0
         return np.asarray(self.pts[j] + t * (self.pts[j + 1] - self.pts[j]), dtype=float)
 
     def segment_at(self, s_m: float) -> int:
-        j = int(np.searchsorted(self.s, s_m, side="right")) - 1
+        j = bisect.bisect_right(self._s_list, s_m) - 1
         return min(max(j, 0), len(self.pts) - 2)
 
     def project(self, xyz: FloatArray, lo_m: float, hi_m: float) -> float:
@@ -89,14 +102,14 @@ class Path:
         j0 = self.segment_at(lo_m)
         j1 = self.segment_at(hi_m) + 1
         a = self.pts[j0:j1]
-        b = self.pts[j0 + 1:j1 + 1]
-        seg = b - a
-        den = np.einsum("ij,ij->i", seg, seg)
-        t = np.einsum("ij,ij->i", xyz - a, seg) / np.where(den > 0, den, 1.0)
-        t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
-        d = np.linalg.norm(a + t[:, None] * seg - xyz, axis=1)
-        k = int(np.argmin(d))
-        return float(self.s[j0 + k] + t[k] * (self.s[j0 + k + 1] - self.s[j0 + k]))
+        seg_all, inv_all = self._segments
+        seg = seg_all[j0:j1]
+        ap = xyz - a
+        t = np.clip(np.einsum("ij,ij->i", ap, seg) * inv_all[j0:j1], 0.0, 1.0)
+        r = ap - t[:, None] * seg
+        k = int(np.argmin(np.einsum("ij,ij->i", r, r)))
+        sl = self._s_list
+        return float(sl[j0 + k] + float(t[k]) * (sl[j0 + k + 1] - sl[j0 + k]))
 
     def project_first(self, xyz: FloatArray, slack_m: float) -> float:
         """Where a vehicle joins a new path: the earliest point within ``slack_m`` of the nearest one."""
