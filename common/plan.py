@@ -105,6 +105,13 @@ class _Geometry:
     first: NDArray[np.intp]
     last: NDArray[np.intp]
 
+    @cached_property
+    def segments(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Each segment's vector ``b - a`` and ``1 / |b - a|^2`` (0 for a zero-length one)."""
+        seg = self.b - self.a
+        den = np.einsum("ij,ij->i", seg, seg)
+        return seg, np.where(den > 0.0, 1.0 / np.where(den > 0.0, den, 1.0), 0.0)
+
 
 def _line_geometry(line: Line, s_start: float) -> tuple[NDArray[np.float64], ...]:
     p = line.points()
@@ -512,12 +519,14 @@ def _project(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """``(t, d, s)`` of the point of each segment ``lo:hi`` nearest to ``x``: its fraction along the
     segment, its distance from ``x`` and its plan distance."""
-    a, seg = g.a[lo:hi], g.b[lo:hi] - g.a[lo:hi]
-    den = np.einsum("ij,ij->i", seg, seg)
-    t = np.where(den > 0.0, np.einsum("ij,ij->i", x - a, seg) / np.where(den > 0.0, den, 1.0), 0.0)
-    t = np.clip(t, 0.0, 1.0)
-    d = np.linalg.norm(a + t[:, None] * seg - x, axis=1)
-    s = g.s0[lo:hi] + t * (g.s1[lo:hi] - g.s0[lo:hi])
+    seg_all, inv_all = g.segments
+    seg = seg_all[lo:hi]
+    ap = x - g.a[lo:hi]
+    t = np.clip(np.einsum("ij,ij->i", ap, seg) * inv_all[lo:hi], 0.0, 1.0)
+    r = ap - t[:, None] * seg
+    d = np.sqrt(np.einsum("ij,ij->i", r, r))
+    s0 = g.s0[lo:hi]
+    s = s0 + t * (g.s1[lo:hi] - s0)
     return t, d, s
 
 
