@@ -869,11 +869,12 @@ COST_METHODS = ("dubins3d", "dubins2d", "straight")
 def insertion_costs(
     plan: VehiclePlan, vehicle: Vehicle, position_m: Sequence[float], survey_radius_m: float,
     survey_time_s: float, progress: Progress | None = None, *, altitude_m: float | None = None,
-    method: str = "dubins3d", n_entry: int = 24,
+    method: str = "dubins3d", n_entry: int = 24, only: Sequence[int] | None = None,
 ) -> NDArray[np.float64]:
     """Extra length (m) of inserting a point task into each navigation leg (eq. 3's ``E`` times V).
 
-    One value per entry of ``plan.navigation_legs()``, ``+inf`` for legs already flown; the leg
+    One value per entry of ``plan.navigation_legs()``, ``+inf`` for legs already flown (and, with
+    ``only``, for legs whose line index is not in it: a leg's cost depends on that leg alone); the leg
     being flown is measured from the current pose. Vectorised over legs and orbit entries:
 
     - ``"dubins3d"`` (default): exactly what :func:`insert_point_task` would add (same orbit choice,
@@ -892,7 +893,10 @@ def insertion_costs(
     legs = np.array(plan.navigation_legs(), dtype=np.intp)
     out = np.full(len(legs), np.inf)
     first = plan.normalise(progress).line_index if progress is not None else 0
-    live = np.flatnonzero(legs >= first)
+    keep = legs >= first
+    if only is not None:
+        keep &= np.isin(legs, np.asarray(list(only), dtype=np.intp))
+    live = np.flatnonzero(keep)
     if len(live) == 0:
         return out
     lines = [plan.lines[int(i)] for i in legs[live]]

@@ -207,14 +207,16 @@ def remaining_plan(
 # ---- per-leg costs ---------------------------------------------------------------------------------
 def leg_extra_times_s(
     remaining: Remaining, vehicle: Vehicle, target: PointTarget, params: ValuationParams = ValuationParams(),
+    *, only: Sequence[int] | None = None,
 ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
     """``E`` (eq. 3, seconds) for every navigation leg still ahead: ``(line indices in the full plan,
-    extra times)``. Vectorised over legs and orbit entries (one :func:`insertion_costs` call)."""
+    extra times)``. Vectorised over legs and orbit entries (one :func:`insertion_costs` call).
+    ``only`` (line indices of ``remaining.plan``): cost those legs alone, the others ``inf``."""
     sub = remaining.plan
     legs = np.array(sub.navigation_legs(), dtype=np.intp)
     extra_m = insertion_costs(
         sub, vehicle, target.position_m, float(target.survey_radius_m), float(target.survey_time_s),
-        None, method=params.method, n_entry=params.n_entry,
+        None, method=params.method, n_entry=params.n_entry, only=only,
     )
     return legs + remaining.offset, extra_m / sub.speed_m_s
 

@@ -79,6 +79,7 @@ from common.valuation import (
     can_sense,
     held_bid,
     held_extra_s,
+    leg_extra_times_s,
     make_bid,
     remaining_plan,
     unable,
@@ -306,7 +307,9 @@ class Agent:
         self._started: set[str] = set()
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
-        self._bid_cache: dict[str, tuple[tuple[str, int, int], float, float, int | None]] = {}
+        # insertion E of tasks not held: task -> (plan, first line, legs, E) / (plan, line, when, E)
+        self._leg_costs: dict[str, tuple[VehiclePlan, int, np.ndarray, np.ndarray]] = {}
+        self._leg_now: dict[str, tuple[VehiclePlan, int, float, float]] = {}
         self._order: dict[str, int] = {}  # insertion order of point tasks (sequential valuation)
         self._rem_key: tuple[int, Progress] | None = None
         self._rem: Remaining | None = None
@@ -412,17 +415,44 @@ class Agent:
             return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s)
         if not can_sense(self.vehicle, task):
             return unable("sensor")
-        key = (tid, id(self.plan), self._progress.line_index)
-        hit = self._bid_cache.get(tid)
-        on_leg = self.plan.lines[self._progress.line_index].kind == "navigation"
         refresh = self.params.valuation_refresh_s
-        if hit is not None and hit[0] == key and not (on_leg and self._now - hit[1] >= refresh):
-            plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-            return make_bid(hit[2], plan_s, hit[3], self.vehicle, self._vparams)
-        bid = value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams)
-        if refresh > 0.0 and bid.reason in ("", "endurance"):
-            self._bid_cache[tid] = (key, self._now, bid.extra_s, bid.leg_index)
-        return bid
+        if refresh <= 0.0:
+            return value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams)
+        # E of a leg depends on that leg alone: the legs after the current line are costed once per
+        # plan; the leg being flown (its E changes as it is flown) is costed again every ``refresh``
+        plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
+        k = self.plan.normalise(self._progress).line_index
+        legs, extra = self._legs_ahead(task, k)
+        ahead = legs > k
+        best_e, best_leg = math.inf, None
+        if np.any(ahead):
+            j = int(np.argmin(np.where(ahead, extra, np.inf)))
+            best_e, best_leg = float(extra[j]), int(legs[j])
+        if self.plan.lines[k].kind == "navigation":
+            cur = self._leg_now.get(tid)
+            if cur is None or cur[0] is not self.plan or cur[1] != k or self._now - cur[2] >= refresh:
+                rem = self.remaining()
+                idx, e = leg_extra_times_s(rem, self.vehicle, task, self._vparams, only=[0])
+                e0 = float(e[0]) if len(idx) and int(idx[0]) == rem.offset else math.inf
+                cur = (self.plan, k, self._now, e0)
+                self._leg_now[tid] = cur
+            if cur[3] <= best_e and math.isfinite(cur[3]):
+                best_e, best_leg = cur[3], k
+        if best_leg is None or not math.isfinite(best_e):
+            return unable("no_leg", plan_s)
+        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams)
+
+    def _legs_ahead(self, task: TaskInfo, line: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(line indices, E in s)`` of the plan's navigation legs after ``line`` for ``task``, costed
+        once per plan (later lines of the same plan are a subset; the rest are ``inf``)."""
+        hit = self._leg_costs.get(task.task_id)
+        if hit is None or hit[0] is not self.plan or line < hit[1]:
+            legs_all = [i for i in self.plan.navigation_legs() if i > line]
+            whole = Remaining(self.plan, 0, self.plan.line_start_pose(0))
+            legs, extra = leg_extra_times_s(whole, self.vehicle, task, self._vparams, only=legs_all)
+            hit = (self.plan, line, legs, extra)
+            self._leg_costs[task.task_id] = hit
+        return hit[2], hit[3]
 
     def _held_extra_s(self, tid: str) -> float:
         """``E`` of a point task in the plan (:func:`held_extra_s`). While the vehicle has not reached
