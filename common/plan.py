@@ -694,14 +694,18 @@ def _orbit_choice(
     entries, exits = poses(theta), poses(theta_out)
     starts, ends = np.repeat(q0, k, axis=0), np.repeat(q1, k, axis=0)
     r = vehicle.turn_radius_m
+    # both halves (into the orbit, out of it) in one batched call
+    m = len(starts)
     if method == "dubins3d":
-        lo, hi = vehicle.pitch_min_rad, vehicle.pitch_max_rad
-        a = dubins3d_length_batch(starts, entries, r, lo, hi)
-        b = dubins3d_length_batch(exits, ends, r, lo, hi)
+        both = dubins3d_length_batch(np.vstack([starts, exits]), np.vstack([entries, ends]), r,
+                                     vehicle.pitch_min_rad, vehicle.pitch_max_rad)
+        a, b = both[:m], both[m:]
     else:
         xyh = [0, 1, 3]
-        a = np.hypot(dubins2d_length_batch(starts[:, xyh], entries[:, xyh], r), zz - starts[:, 2])
-        b = np.hypot(dubins2d_length_batch(exits[:, xyh], ends[:, xyh], r), ends[:, 2] - zz)
+        flat = dubins2d_length_batch(np.vstack([starts, exits])[:, xyh],
+                                     np.vstack([entries, ends])[:, xyh], r)
+        a = np.hypot(flat[:m], zz - starts[:, 2])
+        b = np.hypot(flat[m:], ends[:, 2] - zz)
     cost = (a + b).reshape(n_legs, k)
     best = np.argmin(cost, axis=1)
     return cost[np.arange(n_legs), best], theta[best], direction[best]
