@@ -75,60 +75,43 @@ def _words_trig(
     sa: NDArray[np.float64], ca: NDArray[np.float64], sb: NDArray[np.float64], cb: NDArray[np.float64],
     d: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """``_words_normalised`` with the sines and cosines of ``alpha`` and ``beta`` given."""
-    out = np.full((6, 3) + np.shape(alpha), np.inf)
+    """``_words_normalised`` with the sines and cosines of ``alpha`` and ``beta`` given.
+
+    The four centre-to-centre vectors (LSL, RSR, LSR, RSL; RLR and LRL reuse RSR's and LSL's) are
+    stacked so each function runs once over all words (few numpy calls: this runs for every batch).
+    """
+    shape = np.shape(alpha)
+    out = np.full((6, 3) + shape, np.inf)
     with np.errstate(invalid="ignore"):
-        # LSL: centres (-sa, ca) and (d - sb, cb); the straight is their difference
-        vx, vy = d - sb + sa, cb - ca
-        p = np.hypot(vx, vy)
-        th = np.where(p > _COINCIDENT, np.arctan2(vy, vx), alpha)  # one circle: a single arc
-        out[0, 0] = _mod2pi(th - alpha)
-        out[0, 1] = p
-        out[0, 2] = _mod2pi(beta - th)
-        # RSR: centres (sa, -ca) and (d + sb, -cb)
-        vx, vy = d + sb - sa, ca - cb
-        p = np.hypot(vx, vy)
-        th = np.where(p > _COINCIDENT, np.arctan2(vy, vx), alpha)
-        out[1, 0] = _mod2pi(alpha - th)
-        out[1, 1] = p
-        out[1, 2] = _mod2pi(th - beta)
-        # LSR: centres (-sa, ca) and (d + sb, -cb), inner tangent
-        vx, vy = d + sb + sa, -cb - ca
-        dc = np.hypot(vx, vy)
-        ok = dc >= 2.0 - _TANGENT_TOL
-        p = np.sqrt(np.maximum(dc * dc - 4.0, 0.0))
-        th = np.arctan2(vy, vx) - np.arctan2(-2.0, p)
-        out[2, 0] = np.where(ok, _mod2pi(th - alpha), np.inf)
-        out[2, 1] = np.where(ok, p, np.inf)
-        out[2, 2] = np.where(ok, _mod2pi(th - beta), np.inf)
-        # RSL: centres (sa, -ca) and (d - sb, cb)
-        vx, vy = d - sb - sa, cb + ca
-        dc = np.hypot(vx, vy)
-        ok = dc >= 2.0 - _TANGENT_TOL
-        p = np.sqrt(np.maximum(dc * dc - 4.0, 0.0))
-        th = np.arctan2(vy, vx) - np.arctan2(2.0, p)
-        out[3, 0] = np.where(ok, _mod2pi(alpha - th), np.inf)
-        out[3, 1] = np.where(ok, p, np.inf)
-        out[3, 2] = np.where(ok, _mod2pi(beta - th), np.inf)
-        # RLR: right centres (sa, -ca), (d + sb, -cb) and a left circle touching both; the
-        # middle arc is 2 pi - 2 asin(dc / 4) > pi (Dubins: the shorter branch is never optimal)
-        vx, vy = d + sb - sa, ca - cb
-        dc = np.hypot(vx, vy)
-        ok = (dc <= 4.0 + _TANGENT_TOL) & (dc > _COINCIDENT)
-        p = TWO_PI - 2.0 * np.arcsin(np.minimum(0.25 * dc, 1.0))
-        t = _mod2pi(alpha - np.arctan2(vy, vx) + 0.5 * p)
-        out[4, 0] = np.where(ok, t, np.inf)
-        out[4, 1] = np.where(ok, p, np.inf)
-        out[4, 2] = np.where(ok, _mod2pi(alpha - beta - t + p), np.inf)
-        # LRL: left centres (-sa, ca), (d - sb, cb)
-        vx, vy = d - sb + sa, cb - ca
-        dc = np.hypot(vx, vy)
-        ok = (dc <= 4.0 + _TANGENT_TOL) & (dc > _COINCIDENT)
-        p = TWO_PI - 2.0 * np.arcsin(np.minimum(0.25 * dc, 1.0))
-        t = _mod2pi(-alpha + np.arctan2(vy, vx) + 0.5 * p)
-        out[5, 0] = np.where(ok, t, np.inf)
-        out[5, 1] = np.where(ok, p, np.inf)
-        out[5, 2] = np.where(ok, _mod2pi(beta - alpha - t + p), np.inf)
+        # centres: left (-sa, ca) / (d - sb, cb), right (sa, -ca) / (d + sb, -cb)
+        vx = np.stack([d - sb + sa, d + sb - sa, d + sb + sa, d - sb - sa])  # LSL RSR LSR RSL
+        vy = np.stack([cb - ca, ca - cb, -cb - ca, cb + ca])
+        dist = np.hypot(vx, vy)
+        ang = np.arctan2(vy, vx)
+        # LSL, RSR: outer tangents (one circle: a single arc)
+        th_out = np.where(dist[:2] > _COINCIDENT, ang[:2], alpha)
+        # LSR, RSL: inner tangents, circles must not overlap
+        ok_in = dist[2:] >= 2.0 - _TANGENT_TOL
+        p_in = np.sqrt(np.maximum(dist[2:] * dist[2:] - 4.0, 0.0))
+        th_in = ang[2:] - np.arctan2(np.array([-2.0, 2.0]).reshape((2,) + (1,) * len(shape)), p_in)
+        # RLR (RSR's centres), LRL (LSL's): a third circle touching both; the middle arc is
+        # 2 pi - 2 asin(dc / 4) > pi (Dubins: the shorter branch is never optimal)
+        dc = dist[1::-1]  # RLR, LRL
+        ok_ccc = (dc <= 4.0 + _TANGENT_TOL) & (dc > _COINCIDENT)
+        p_ccc = TWO_PI - 2.0 * np.arcsin(np.minimum(0.25 * dc, 1.0))
+        t_ccc = _mod2pi(np.stack([alpha - ang[1], -alpha + ang[0]]) + 0.5 * p_ccc)
+        first = _mod2pi(np.stack([th_out[0] - alpha, alpha - th_out[1], th_in[0] - alpha, alpha - th_in[1]]))
+        third = _mod2pi(np.stack([beta - th_out[0], th_out[1] - beta, th_in[0] - beta, beta - th_in[1],
+                                  alpha - beta - t_ccc[0] + p_ccc[0], beta - alpha - t_ccc[1] + p_ccc[1]]))
+        out[0:2, 0] = first[0:2]
+        out[0:2, 1] = dist[0:2]
+        out[0:2, 2] = third[0:2]
+        out[2:4, 0] = np.where(ok_in, first[2:4], np.inf)
+        out[2:4, 1] = np.where(ok_in, p_in, np.inf)
+        out[2:4, 2] = np.where(ok_in, third[2:4], np.inf)
+        out[4:6, 0] = np.where(ok_ccc, t_ccc, np.inf)
+        out[4:6, 1] = np.where(ok_ccc, p_ccc, np.inf)
+        out[4:6, 2] = np.where(ok_ccc, third[4:6], np.inf)
     return out
 
 
