@@ -114,6 +114,8 @@ def clearance_matrix(pos_m: ArrayLike3, obstacles: Sequence[Obstacle]) -> FloatA
     """Distance from points ``(..., 3)`` to each obstacle's surface, ``(..., n_obstacles)`` (negative
     inside); the same as ``common.scenario.obstacle_clearance_m``, vectorised."""
     p = np.asarray(pos_m, dtype=float)
+    if len(obstacles) > 1 and (p.size // 3) * len(obstacles) <= _VECTOR_MAX:
+        return _clearance_all(p, obstacles)
     out = np.empty((*p.shape[:-1], len(obstacles)))
     for k, ob in enumerate(obstacles):
         c = np.asarray(ob.center_m, dtype=float)
@@ -129,6 +131,23 @@ def clearance_matrix(pos_m: ArrayLike3, obstacles: Sequence[Obstacle]) -> FloatA
 
 
 ArrayLike3 = Any
+_VECTOR_MAX = 65536  # points x obstacles up to which every obstacle is done in one pass (memory)
+
+
+def _clearance_all(p: FloatArray, obstacles: Sequence[Obstacle]) -> FloatArray:
+    """:func:`clearance_matrix` with every obstacle in one broadcast (the same formulas)."""
+    c = np.array([ob.center_m for ob in obstacles], dtype=float)
+    r = np.array([ob.radius_m for ob in obstacles], dtype=float)
+    sphere = np.array([ob.height_m is None for ob in obstacles])
+    h = np.array([0.0 if ob.height_m is None else ob.height_m for ob in obstacles], dtype=float)
+    d = p[..., None, :] - c
+    sph = np.linalg.norm(d, axis=-1) - r
+    radial = np.hypot(d[..., 0], d[..., 1]) - r
+    z = p[..., None, 2]
+    vertical = np.maximum(z - h, -z)
+    inside = (radial <= 0) & (vertical <= 0)
+    outside = np.hypot(np.maximum(radial, 0.0), np.maximum(vertical, 0.0))
+    return np.where(sphere, sph, np.where(inside, np.maximum(radial, vertical), outside))
 
 
 # ---- results ---------------------------------------------------------------------------------------

@@ -201,12 +201,16 @@ def test_clearance_matrix_matches_the_scalar_definition() -> None:
     from common.scenario import obstacle_clearance_m
     from common.types import Obstacle
 
-    obs = [Obstacle("S", (0, 0, 100), 50.0), Obstacle("C", (300, 0, 0), 40.0, 150.0)]
+    obs = [Obstacle("S", (0, 0, 100), 50.0), Obstacle("C", (300, 0, 0), 40.0, 150.0),
+           Obstacle("C2", (100, 50, 0), 30.0, 80.0)]
     rng = np.random.default_rng(0)
     pts = rng.uniform([-200, -200, -20], [500, 200, 300], size=(200, 3))
-    got = clearance_matrix(pts, obs)
     want = np.array([[obstacle_clearance_m(p, o) for o in obs] for p in pts])
-    np.testing.assert_allclose(got, want, atol=1e-9)
+    # every obstacle in one pass (small inputs), one at a time (large), and a single obstacle
+    np.testing.assert_allclose(clearance_matrix(pts, obs), want, atol=1e-9)
+    big = np.repeat(pts[None], 200, axis=0)  # 40 000 points x 3 obstacles: past the one-pass limit
+    np.testing.assert_allclose(clearance_matrix(big, obs)[7], want, atol=1e-9)
+    np.testing.assert_allclose(clearance_matrix(pts, obs[1:2])[:, 0], want[:, 1], atol=1e-9)
 
 
 # ---- determinism ------------------------------------------------------------------------------------
