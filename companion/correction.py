@@ -484,6 +484,8 @@ class Corrector:
         self._profile: tuple[tuple[object, ...], VehiclePlan, FloatArray, FloatArray] | None = None
         self._plan_arrays: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] = {}
         self._obstacles: tuple[list[ObstacleLike], ObstacleSet] | None = None
+        # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
+        self._cut_failed: dict[tuple[int, float, float, float, float], tuple[VehiclePlan, ObstacleSet]] = {}
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -848,6 +850,13 @@ class Corrector:
                 break
         if not chosen:
             return None
+        # the same cut of the same plan among the same obstacles failed before for obstacles alone
+        # (no neighbour was the only reason): it fails again whatever the neighbours do (they only
+        # add constraints), so it is not laid again every retry
+        fail_key = (k, leave_by_m, join_after_m, lo, hi)
+        failed = self._cut_failed.get(fail_key)
+        if failed is not None and failed[0] is plan and failed[1] is obs:
+            return None
         sd_arr = np.array([c[0] for c in chosen])
         sr_arr = np.array([c[1] for c in chosen])
         q0s = plan.poses_at(sd_arr)
@@ -863,6 +872,7 @@ class Corrector:
             starts = np.concatenate([[0], np.cumsum([len(ln) for ln in laid])[:-1]])
             ok_laid = iter(np.minimum.reduceat(clear, starts) >= 0.0)
             link_ok = [ln is not None and bool(next(ok_laid)) for ln in links]
+        by_neighbour = False  # some candidate failed for a neighbour alone
         for c, (s_d, s_r) in enumerate(chosen):
             link = links[c]
             if link is None or not link_ok[c]:
@@ -876,6 +886,10 @@ class Corrector:
             m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
                                   self.vehicle.safety_radius_m, now, p)
             if len(m) and float(np.min(m)) < 0.0:
+                if by_neighbour is False and nbs.all:
+                    alone, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs,
+                                              Neighbours((), ()), self.vehicle.safety_radius_m, now, p)
+                    by_neighbour = not (len(alone) and float(np.min(alone)) < 0.0)
                 continue
             head, head_p = _front(plan, s_d)
             tail_lines, tail_p, _ = _tail(plan, s_r)
@@ -885,6 +899,8 @@ class Corrector:
             new = replace(plan, lines=tuple([*head, det, *tail_lines]),
                           start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
             return new, progress, _skipped_mapping(plan, s_d, s_r)
+        if not by_neighbour:
+            self._cut_failed[fail_key] = (plan, obs)
         return None
 
     def _links(self, q0s: FloatArray, q1s: FloatArray) -> list[FloatArray | None]:

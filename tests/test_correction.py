@@ -297,6 +297,47 @@ def test_a_tower_in_the_way_of_a_turn_between_mapping_lines_costs_only_the_line_
     assert lost < 0.04  # the two swaths' ends near the tower, not long stretches of both lines
 
 
+def test_a_maneuver_cut_that_failed_for_neighbours_is_tried_again_one_for_obstacles_is_not() -> None:
+    # Corrector._maneuver_cut remembers a cut that failed for obstacles alone (same plan, same
+    # obstacle set); a failure a neighbour caused must not stick once the neighbour has gone
+    from common.plan import Progress
+    from common.safety import NeighbourTrack, ObstacleSet
+    from companion.correction import Corrector, Neighbours
+
+    v = fixed_wing("U1", (-300.0, 0.0, 120.0), 0.0)
+    r = 120.0
+    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
+    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
+    lines = (Line("navigation", None, (-300.0, 0.0, 120.0), (0.0, 0.0, 120.0), 0.0, 0.0),
+             Line("mapping", "A1", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
+             Line("maneuver", "A1", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
+             Line("mapping", "A1", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
+    plan = VehiclePlan("U1", lines, v.speed_m_s)
+    state = np.array([-300.0, 0.0, 120.0, 0.0, 0.0])
+    none = Neighbours((), ())
+    tower = ObstacleSet.of([Obstacle("O1", (760.0, 120.0, 0.0), 20.0, 200.0)])
+    corr = Corrector(v)
+    ok = corr._maneuver_cut(0.0, plan, Progress(0, 0.0), state, 2, tower, none)
+    assert ok is not None  # the tower beyond the turn: leave the first line late, re-join early
+    # neighbours hovering all along the second line: every cut fails ...
+    on = Progress(1, 300.0)
+    here = np.array([300.0, 0.0, 120.0, 0.0, 0.0])
+    parked = tuple(NeighbourTrack.constant_velocity(f"U{9 - i}", 0.0, (600.0 - 80.0 * i, 240.0, 120.0),
+                                                    (0.0, 0.0, 0.0), 600.0, 60.0) for i in range(8))
+    corr = Corrector(v)
+    assert corr._maneuver_cut(0.0, plan, on, here, 2, tower, Neighbours(parked, ())) is None
+    assert not corr._cut_failed  # not for obstacles alone
+    # ... and is found again once they have gone (same plan, same obstacle set)
+    assert corr._maneuver_cut(3.0, plan, on, here, 2, tower, none) is not None
+    # a wall over the whole turn fails for obstacles alone: remembered for this plan and set only
+    wall = ObstacleSet.of([Obstacle("O1", (760.0, 120.0, 0.0), 20.0, 200.0),
+                           Obstacle("W", (430.0, 120.0, 0.0), 150.0, 300.0)])
+    assert corr._maneuver_cut(6.0, plan, Progress(0, 0.0), state, 2, wall, none) is None
+    assert corr._cut_failed  # remembered
+    assert corr._maneuver_cut(9.0, plan, Progress(0, 0.0), state, 2, wall, none) is None
+    assert corr._maneuver_cut(12.0, plan, Progress(0, 0.0), state, 2, tower, none) is not None
+
+
 def test_the_quick_clear_test_never_hides_a_conflict_the_full_check_finds() -> None:
     # Corrector._clear_of_everything lets a step skip the check ahead: it must be conservative
     from common.safety import NeighbourTrack, ObstacleSet
