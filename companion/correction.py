@@ -900,6 +900,7 @@ class Corrector:
                           start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
             return new, progress, _skipped_mapping(plan, s_d, s_r)
         if not by_neighbour:
+            self._cut_failed = {key: hit for key, hit in self._cut_failed.items() if hit[0] is plan}
             self._cut_failed[fail_key] = (plan, obs)
         return None
 
