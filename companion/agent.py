@@ -37,6 +37,7 @@ import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -199,8 +200,11 @@ def _num(x: object) -> float | None:
 
 
 def _chunk(name: object) -> bool:
-    if not isinstance(name, str):
-        return False
+    return isinstance(name, str) and _valid_chunk(name)
+
+
+@lru_cache(maxsize=4096)  # the same few ids in every message
+def _valid_chunk(name: str) -> bool:
     try:
         keys.check_chunk(name)
     except keys.KeyNameError:
