@@ -912,21 +912,31 @@ def insertion_costs(
         if p.along_m > _EPS_M:
             q0[0] = plan.position_at(p) if method == "straight" else current_pose(plan, vehicle, p)
             remaining[0] -= p.along_m
-    z = q0[:, 2] if altitude_m is None else np.full(len(lines), float(altitude_m))
-    arc = plan.speed_m_s * survey_time_s
-    if method == "straight":
-        n = len(lines)
-        centre = np.column_stack([np.full(n, float(position_m[0])), np.full(n, float(position_m[1])), z])
-        extra = (
-            np.linalg.norm(centre - q0[:, :3], axis=1) + np.linalg.norm(q1[:, :3] - centre, axis=1)
-            + arc - np.linalg.norm(q1[:, :3] - q0[:, :3], axis=1)
-        )
-    else:
-        radius = orbit_radius_m(vehicle, survey_radius_m)
-        detour, _, _ = _orbit_choice(q0, q1, position_m, z, radius, arc, vehicle, n_entry, method)
-        extra = detour + arc - remaining
-    out[live] = extra
+    out[live] = leg_insertion_costs(q0, q1, remaining, vehicle, plan.speed_m_s, position_m, survey_radius_m,
+                                    survey_time_s, altitude_m=altitude_m, method=method, n_entry=n_entry)
     return out
+
+
+def leg_insertion_costs(
+    q0: NDArray[np.float64], q1: NDArray[np.float64], remaining_m: NDArray[np.float64], vehicle: Vehicle,
+    speed_m_s: float, position_m: Sequence[float], survey_radius_m: float, survey_time_s: float, *,
+    altitude_m: float | None = None, method: str = "dubins3d", n_entry: int = 24,
+) -> NDArray[np.float64]:
+    """:func:`insertion_costs` of legs given as their start and end poses ``(L, 5)`` and the length
+    still to fly of each ``(L,)`` (what the insertion replaces)."""
+    if method not in COST_METHODS:
+        raise PlanError(f"method: must be one of {list(COST_METHODS)}, got {method!r}")
+    z = q0[:, 2] if altitude_m is None else np.full(len(q0), float(altitude_m))
+    arc = speed_m_s * survey_time_s
+    if method == "straight":
+        n = len(q0)
+        centre = np.column_stack([np.full(n, float(position_m[0])), np.full(n, float(position_m[1])), z])
+        return np.asarray(
+            np.linalg.norm(centre - q0[:, :3], axis=1) + np.linalg.norm(q1[:, :3] - centre, axis=1)
+            + arc - np.linalg.norm(q1[:, :3] - q0[:, :3], axis=1), dtype=float)
+    radius = orbit_radius_m(vehicle, survey_radius_m)
+    detour, _, _ = _orbit_choice(q0, q1, position_m, z, radius, arc, vehicle, n_entry, method)
+    return np.asarray(detour + arc - remaining_m, dtype=float)
 
 
 # ---- the fleet's plan and its file -----------------------------------------------------------------

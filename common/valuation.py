@@ -43,7 +43,15 @@ from numpy.typing import NDArray
 from common.dubins import dubins2d_length_batch, dubins3d_length_batch
 from common.errors import PlanError
 from common.lines import Line
-from common.plan import COST_METHODS, Pose, Progress, VehiclePlan, current_pose, insertion_costs
+from common.plan import (
+    COST_METHODS,
+    Pose,
+    Progress,
+    VehiclePlan,
+    current_pose,
+    insertion_costs,
+    leg_insertion_costs,
+)
 from common.types import Vehicle
 
 Strategy = Callable[[float, float], float]
@@ -219,6 +227,33 @@ def leg_extra_times_s(
         None, method=params.method, n_entry=params.n_entry, only=only,
     )
     return legs + remaining.offset, extra_m / sub.speed_m_s
+
+
+def current_leg_extra_s(
+    plan: VehiclePlan, vehicle: Vehicle, progress: Progress, target: PointTarget,
+    params: ValuationParams = ValuationParams(),
+) -> float:
+    """``E`` (s) of inserting ``target`` into the navigation leg being flown, from the vehicle's
+    interpolated pose (``inf`` on another kind of line): what :func:`leg_extra_times_s` gives for
+    the first leg of ``remaining_plan(plan, vehicle, progress, exact_pose=False)``, without building
+    the remaining plan."""
+    p = plan.normalise(progress)
+    k = p.line_index
+    ln = plan.lines[k]
+    if ln.kind != "navigation":
+        return math.inf
+    if p.along_m > _EPS_M:
+        here = plan.position_at(p)
+        q0 = np.array([[*here.xyz, here.heading_rad, here.pitch_rad]], dtype=float)
+        rest = max(ln.length_m - p.along_m, 0.0)
+    else:
+        q0 = np.array([tuple(plan.line_start_pose(k))], dtype=float)
+        rest = ln.length_m
+    q1 = np.array([(*ln.end_m, ln.end_heading_rad, 0.0)], dtype=float)
+    extra_m = leg_insertion_costs(q0, q1, np.array([rest]), vehicle, plan.speed_m_s, target.position_m,
+                                  float(target.survey_radius_m), float(target.survey_time_s),
+                                  method=params.method, n_entry=params.n_entry)
+    return float(extra_m[0]) / plan.speed_m_s
 
 
 def make_bid(

@@ -78,6 +78,7 @@ from common.valuation import (
     Remaining,
     ValuationParams,
     can_sense,
+    current_leg_extra_s,
     held_bid,
     held_extra_s,
     leg_extra_times_s,
@@ -435,9 +436,7 @@ class Agent:
         if self.plan.lines[k].kind == "navigation":
             cur = self._leg_now.get(tid)
             if cur is None or cur[0] is not self.plan or cur[1] != k or self._now - cur[2] >= refresh:
-                rem = self.remaining()
-                idx, e = leg_extra_times_s(rem, self.vehicle, task, self._vparams, only=[0])
-                e0 = float(e[0]) if len(idx) and int(idx[0]) == rem.offset else math.inf
+                e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams)
                 cur = (self.plan, k, self._now, e0)
                 self._leg_now[tid] = cur
             if cur[3] <= best_e and math.isfinite(cur[3]):
