@@ -297,6 +297,14 @@ class VehiclePlan:
     def normalise(self, progress: Progress) -> Progress:
         """The same place with ``along_m`` clipped into the line, moved to the start of the next line
         when it is at the end of one (so the line of a normalised progress is the one still ahead)."""
+        last = self.__dict__.get("_normalised")  # the same progress is normalised many times a step
+        if last is not None and last[0] is progress:
+            return last[1]
+        out = self._normalise(progress)
+        self.__dict__["_normalised"] = (progress, out)
+        return out
+
+    def _normalise(self, progress: Progress) -> Progress:
         n = len(self.lines)
         i = min(progress.line_index, n - 1)
         along = progress.along_m if progress.line_index < n else self.line_lengths_m[i]
