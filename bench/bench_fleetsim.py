@@ -43,17 +43,21 @@ def rows() -> list[Row]:
     sc = builtin_scenario()
     plan, _ = preplan(sc, generations=100)
     out: list[Row] = []
-    t0 = time.perf_counter()
-    res = FleetSim(sc, plan, valuation="global").run()
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(3):  # best of 3, as the simulator alone below: this machine's speed varies
+        t0 = time.perf_counter()
+        res = FleetSim(sc, plan, valuation="global").run()
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     out.append(
         Row(
             SECTION,
             "paper-4x12, real agent: x real time",
             res.sim_time_s / wall,
             "x",
-            f"{res.sim_time_s:.0f} s simulated in {wall:.2f} s wall; dt 0.5 s, agents every 1 s, "
-            "4 vehicles (pre-plan excluded)",
+            f"{res.sim_time_s:.0f} s simulated in {wall:.2f} s wall (best of 3; all: "
+            f"{', '.join(f'{w:.2f}' for w in walls)} s); dt 0.5 s, agents every 1 s, 4 vehicles "
+            "(pre-plan excluded)",
         )
     )
     t0 = time.perf_counter()

@@ -313,7 +313,8 @@ class Agent:
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
         # insertion E of tasks not held: task -> (plan, first line, legs, E) / (plan, line, when, E)
-        self._leg_costs: dict[str, tuple[VehiclePlan, int, np.ndarray, np.ndarray]] = {}
+        self._leg_costs: dict[str, tuple[VehiclePlan, int, np.ndarray, np.ndarray,
+                                         dict[int, tuple[float, int | None]]]] = {}
         self._leg_now: dict[str, tuple[VehiclePlan, int, float, float]] = {}
         self._order: dict[str, int] = {}  # insertion order of point tasks (sequential valuation)
         self._rem_key: tuple[int, Progress] | None = None
@@ -427,12 +428,7 @@ class Agent:
         # plan; the leg being flown (its E changes as it is flown) is costed again every ``refresh``
         plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
         k = self.plan.normalise(self._progress).line_index
-        legs, extra = self._legs_ahead(task, k)
-        ahead = legs > k
-        best_e, best_leg = math.inf, None
-        if np.any(ahead):
-            j = int(np.argmin(np.where(ahead, extra, np.inf)))
-            best_e, best_leg = float(extra[j]), int(legs[j])
+        best_e, best_leg = self._best_ahead(task, k)
         if self.plan.lines[k].kind == "navigation":
             cur = self._leg_now.get(tid)
             if cur is None or cur[0] is not self.plan or cur[1] != k or self._now - cur[2] >= refresh:
@@ -445,17 +441,27 @@ class Agent:
             return unable("no_leg", plan_s)
         return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams)
 
-    def _legs_ahead(self, task: TaskInfo, line: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(line indices, E in s)`` of the plan's navigation legs after ``line`` for ``task``, costed
-        once per plan (later lines of the same plan are a subset; the rest are ``inf``)."""
+    def _best_ahead(self, task: TaskInfo, line: int) -> tuple[float, int | None]:
+        """``(E in s, line index)`` of the cheapest navigation leg after ``line`` for ``task`` (``inf``,
+        None: none). The legs are costed once per plan (later lines of the same plan need a subset),
+        the best one found once per line."""
         hit = self._leg_costs.get(task.task_id)
         if hit is None or hit[0] is not self.plan or line < hit[1]:
             legs_all = [i for i in self.plan.navigation_legs() if i > line]
             whole = Remaining(self.plan, 0, self.plan.line_start_pose(0))
             legs, extra = leg_extra_times_s(whole, self.vehicle, task, self._vparams, only=legs_all)
-            hit = (self.plan, line, legs, extra)
+            hit = (self.plan, line, legs, extra, {})
             self._leg_costs[task.task_id] = hit
-        return hit[2], hit[3]
+        best = hit[4].get(line)
+        if best is None:
+            legs, extra = hit[2], hit[3]
+            ahead = legs > line
+            best = (math.inf, None)
+            if np.any(ahead):
+                j = int(np.argmin(np.where(ahead, extra, np.inf)))
+                best = (float(extra[j]), int(legs[j]))
+            hit[4][line] = best
+        return best
 
     def _held_extra_s(self, tid: str) -> float:
         """``E`` of a point task in the plan (:func:`held_extra_s`). While the vehicle has not reached
