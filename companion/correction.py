@@ -484,6 +484,7 @@ class Corrector:
         self._profile: tuple[tuple[object, ...], VehiclePlan, FloatArray, FloatArray] | None = None
         self._plan_arrays: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] = {}
         self._obstacles: tuple[list[ObstacleLike], ObstacleSet] | None = None
+        self._obstacles_clear: tuple[VehiclePlan, ObstacleSet, float, bool] | None = None
         # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
         self._cut_failed: dict[tuple[int, float, float, float, float], tuple[VehiclePlan, ObstacleSet]] = {}
 
@@ -671,6 +672,9 @@ class Corrector:
         """The obstacle half of :meth:`_clear_of_everything` (True without obstacles)."""
         if not len(obs):
             return True
+        last = self._obstacles_clear
+        if last is not None and last[0] is plan and last[1] is obs and last[2] == s_now:
+            return last[3]
         p = self.params
         rs = self.vehicle.safety_radius_m
         prof_hit = self._profile
@@ -684,7 +688,9 @@ class Corrector:
         _, _, grid, prof = prof_hit
         lo = max(int(np.searchsorted(grid, s_now, side="right")) - 1, 0)
         hi = int(np.searchsorted(grid, s_now + p.check_horizon_s * plan.speed_m_s, side="left")) + 1
-        return float(np.min(prof[lo:hi + 1])) > p.sample_step_m
+        clear = float(np.min(prof[lo:hi + 1])) > p.sample_step_m
+        self._obstacles_clear = (plan, obs, s_now, clear)
+        return clear
 
     def _far_from_neighbours(self, here: FloatArray, v: float, now: float,
                              states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary]) -> bool:
@@ -699,20 +705,20 @@ class Corrector:
                 continue
             theirs = st.safety_radius_m if st.safety_radius_m is not None else p.neighbour_safety_radius_m
             sep = max(rs, rs if theirs is None else theirs) + p.margin_m
-            p0 = np.asarray(st.position_m, dtype=float)
+            p0 = st.position_m
             vb = math.nan
             plan = plans.get(vid)
             if plan is not None:
                 ts, ps, vmax = plan_arrays(vid, plan, self._plan_arrays)
                 i = int(np.searchsorted(ts, st.t_s, side="right"))
                 if i < len(ts):
-                    vb = max(vmax, float(np.linalg.norm(ps[i] - p0)) / float(ts[i] - st.t_s))
+                    vb = max(vmax, math.dist(ps[i], p0) / float(ts[i] - st.t_s))
             if math.isnan(vb):  # no plan ahead of the report: straight on at its velocity
-                vb = float(np.linalg.norm(np.asarray(st.velocity_m_s, dtype=float)))
+                vb = math.hypot(*st.velocity_m_s)
             window = p.neighbour_horizon_s if gives_way(own_id, vid) else p.stand_on_react_s
             w = min(window, p.check_horizon_s) + 1.0
             age = max(now - st.t_s, 0.0)
-            bound = float(np.linalg.norm(p0 - here)) - vb * (age + w) - v * w
+            bound = math.dist(p0, here) - vb * (age + w) - v * w
             if not bound > sep + 0.5 * (v + vb) + p.sample_step_m:
                 return False
         return True
