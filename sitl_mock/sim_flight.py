@@ -288,15 +288,13 @@ class FleetFlight:
         law = self._law
         aim = self.target[:, :2].copy()
         zt = self.target[:, 2].copy()
-        for i in range(n):
-            if law[i] != _LAW_L1:
-                continue
+        following = [i for i in range(n) if law[i] == _LAW_L1]
+        s_new = self._project_all(following, dt_s)
+        for i, s_i in zip(following, s_new, strict=True):
             path = self.paths[i]
             assert path is not None
-            v_dt = float(self.speed[i]) * dt_s
             l1 = float(self.l1[i])
-            s_new = path.project(st[i, :3], self.s[i] - v_dt, self.s[i] + max(l1, 3.0 * v_dt))
-            self.s[i] = max(self.s[i], s_new)
+            self.s[i] = max(self.s[i], s_i)
             p_aim = path.point_at(self.s[i] + l1)
             aim[i] = p_aim[:2]
             zt[i] = p_aim[2]
@@ -326,6 +324,52 @@ class FleetFlight:
             new[frozen] = st[frozen]
         self.state = new
         return self._progress(dt_s, t_s)
+
+    def _project_all(self, following: Sequence[int], dt_s: float) -> list[float]:
+        """:meth:`Path.project` of every path-following vehicle, their windows in one padded batch."""
+        if len(following) < 2:
+            out = []
+            for i in following:
+                path = self.paths[i]
+                assert path is not None
+                v_dt = float(self.speed[i]) * dt_s
+                out.append(path.project(self.state[i, :3], self.s[i] - v_dt,
+                                        self.s[i] + max(float(self.l1[i]), 3.0 * v_dt)))
+            return out
+        paths = [self.paths[i] for i in following]
+        wins = []
+        for i, path in zip(following, paths, strict=True):
+            assert path is not None
+            v_dt = float(self.speed[i]) * dt_s
+            j0 = path.segment_at(self.s[i] - v_dt)
+            j1 = path.segment_at(self.s[i] + max(float(self.l1[i]), 3.0 * v_dt)) + 1
+            wins.append((j0, j1))
+        width = max(j1 - j0 for j0, j1 in wins)
+        m = len(following)
+        a = np.zeros((m, width, 3))
+        seg = np.zeros((m, width, 3))
+        inv = np.zeros((m, width))
+        valid = np.zeros((m, width), dtype=bool)
+        for r, (path, (j0, j1)) in enumerate(zip(paths, wins, strict=True)):
+            assert path is not None
+            seg_all, inv_all = path._segments
+            w = j1 - j0
+            a[r, :w] = path.pts[j0:j1]
+            seg[r, :w] = seg_all[j0:j1]
+            inv[r, :w] = inv_all[j0:j1]
+            valid[r, :w] = True
+        ap = self.state[following, None, :3] - a
+        t = np.clip(np.einsum("mkj,mkj->mk", ap, seg) * inv, 0.0, 1.0)
+        res = ap - t[..., None] * seg
+        d2 = np.where(valid, np.einsum("mkj,mkj->mk", res, res), np.inf)
+        best = np.argmin(d2, axis=1)
+        out = []
+        for r, (path, (j0, _)) in enumerate(zip(paths, wins, strict=True)):
+            assert path is not None
+            k = int(best[r])
+            sl = path._s_list
+            out.append(float(sl[j0 + k] + float(t[r, k]) * (sl[j0 + k + 1] - sl[j0 + k])))
+        return out
 
     def _progress(self, dt_s: float, t_s: float) -> list[tuple[int, str]]:
         out: list[tuple[int, str]] = []
