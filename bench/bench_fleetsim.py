@@ -39,10 +39,20 @@ class _Follower:
         return []
 
 
+def _loop_s() -> float:
+    """A fixed pure-Python loop (10^7 additions), to tell this machine's speed at the time."""
+    t0 = time.process_time()
+    acc = 0
+    for i in range(10_000_000):
+        acc += i
+    return time.process_time() - t0
+
+
 def rows() -> list[Row]:
     sc = builtin_scenario()
     plan, _ = preplan(sc, generations=100)
     out: list[Row] = []
+    loops = [_loop_s()]
     walls = []
     for _ in range(3):  # best of 3, as the simulator alone below: this machine's speed varies
         t0 = time.perf_counter()
@@ -60,6 +70,7 @@ def rows() -> list[Row]:
             "(pre-plan excluded)",
         )
     )
+    loops.append(_loop_s())
     t0 = time.perf_counter()
     rep = build_report(res)
     out.append(
@@ -85,6 +96,17 @@ def rows() -> list[Row]:
             "x",
             "world, sensing, bus, path following and flight log; a follower that only flies the "
             "pre-plan (best of 3)",
+        )
+    )
+    loops.append(_loop_s())
+    out.append(
+        Row(
+            SECTION,
+            "machine speed: a pure-Python loop of 10^7 additions",
+            min(loops),
+            "s",
+            f"before / between / after the runs above: {', '.join(f'{x:.2f}' for x in loops)} s (the "
+            "x real time of the same code scales with it: this virtual machine's speed varies)",
         )
     )
     return out
