@@ -389,6 +389,18 @@ class VehiclePlan:
         row = self._poses(np.array([p.line_index], dtype=np.intp), s)[0]
         return Pose(*(float(v) for v in row))
 
+    def points_at(self, distance_m: ArrayLike) -> NDArray[np.float64]:
+        """``poses_at(distance_m)[..., :3]``: the points alone (no heading or pitch worked out)."""
+        s_in = np.asarray(distance_m, dtype=float)
+        s = np.clip(s_in.ravel(), 0.0, self.length_m)
+        li = np.clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
+        g = self._geometry
+        j = np.clip(np.searchsorted(g.s1, s, side="left"), g.first[li], g.last[li])
+        span = g.s1[j] - g.s0[j]
+        t = np.clip(np.where(span > 0.0, (s - g.s0[j]) / np.where(span > 0.0, span, 1.0), 0.0), 0.0, 1.0)
+        a = g.a[j]
+        return (a + t[:, None] * (g.b[j] - a)).reshape(*s_in.shape, 3)
+
     def poses_at(self, distance_m: ArrayLike) -> NDArray[np.float64]:
         """Poses ``(..., 5)`` = ``(x, y, z, heading, pitch)`` at plan distances (clipped to the plan).
 

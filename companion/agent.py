@@ -1036,15 +1036,16 @@ class Agent:
         samples = np.arange(d0 + step, horizon, step) if step > 0 else np.empty(0)
         dist = np.unique(np.concatenate([[d0], samples, ends]))
         dist = dist[dist >= d0]
-        poses = plan.poses_at(dist)
+        points = plan.points_at(dist).tolist()
         line_of = np.clip(np.searchsorted(plan.cumulative_m, dist, side="left") - 1, p.line_index,
                           len(plan.lines) - 1)
         line_of[0] = p.line_index
+        times = (self._now + (dist - d0) / v).tolist()
+        lines = plan.lines
         legs = []
-        for d, pose, li in zip(dist, poses, line_of, strict=True):
-            ln = plan.lines[int(li)]
-            pos: Vec3 = (float(pose[0]), float(pose[1]), float(pose[2]))
-            legs.append(PlanLeg(pos, self._now + (float(d) - d0) / v, ln.kind, ln.task))
+        for (x, y, z), t, li in zip(points, times, line_of.tolist(), strict=True):
+            ln = lines[li]
+            legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
         tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
         return PlanSummary(self.id, self._next_seq(), self._now, self.revision, tasks, tuple(legs),
                            plan.remaining_time_s(p), self.flown_s)

@@ -195,7 +195,7 @@ def plan_samples(plan: VehiclePlan, s0_m: float, s1_m: float, t0_s: float, step_
     s = np.linspace(s0_m, s1, n + 1)
     ends = plan.cumulative_m[(plan.cumulative_m > s0_m) & (plan.cumulative_m < s1)]
     s = np.unique(np.concatenate([s, ends]))
-    pts = plan.poses_at(s)[:, :3]
+    pts = plan.points_at(s)
     return Samples(pts, s, t0_s + (s - s0_m) / plan.speed_m_s)
 
 
@@ -681,7 +681,7 @@ class Corrector:
         if prof_hit is None or prof_hit[0][0] is not obs or prof_hit[1] is not plan:
             grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
                                              plan.cumulative_m, [plan.length_m]]))
-            pts = plan.poses_at(grid)[:, :3]
+            pts = plan.points_at(grid)
             prof = np.min(obs.clearance(pts), axis=1) - (rs + p.margin_m)
             prof_hit = ((obs,), plan, grid, prof)
             self._profile = prof_hit
