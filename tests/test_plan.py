@@ -146,6 +146,13 @@ def test_headings_and_positions_are_continuous_across_line_joints(plan: VehicleP
     assert np.max(np.abs(wrap_angle_rad_arr(before[:, 3] - after[:, 3]))) < 0.01
 
 
+def test_points_at_are_the_points_of_poses_at_beyond_the_ends_and_at_joints_too(plan: VehiclePlan) -> None:
+    s = np.concatenate([np.linspace(-50.0, plan.length_m + 50.0, 701), plan.cumulative_m])
+    np.testing.assert_array_equal(plan.points_at(s), plan.poses_at(s)[:, :3])
+    grid = s[: 2 * (len(s) // 2)].reshape(-1, 2)  # any shape, like poses_at
+    assert plan.points_at(grid).shape == (*grid.shape, 3)
+
+
 def wrap_angle_rad_arr(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
