@@ -200,6 +200,12 @@ def _num(x: object) -> float | None:
     return float(x) if isinstance(x, int | float) and math.isfinite(x) else None
 
 
+def _same_task(a: TaskInfo, b: TaskInfo) -> bool:
+    """The cached costs of ``a`` hold for ``b`` (the same description; usually the same object)."""
+    return a is b or (a.position_m == b.position_m and a.survey_radius_m == b.survey_radius_m
+                      and a.survey_time_s == b.survey_time_s)
+
+
 def _chunk(name: object) -> bool:
     return isinstance(name, str) and _valid_chunk(name)
 
@@ -314,8 +320,8 @@ class Agent:
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
         # insertion E of tasks not held: task -> (plan, first line, legs, E) / (plan, line, when, E)
         self._leg_costs: dict[str, tuple[VehiclePlan, int, np.ndarray, np.ndarray,
-                                         dict[int, tuple[float, int | None]]]] = {}
-        self._leg_now: dict[str, tuple[VehiclePlan, int, float, float]] = {}
+                                         dict[int, tuple[float, int | None]], TaskInfo]] = {}
+        self._leg_now: dict[str, tuple[VehiclePlan, int, float, float, TaskInfo]] = {}
         self._order: dict[str, int] = {}  # insertion order of point tasks (sequential valuation)
         self._rem_key: tuple[int, Progress] | None = None
         self._rem: Remaining | None = None
@@ -431,9 +437,10 @@ class Agent:
         best_e, best_leg = self._best_ahead(task, k)
         if self.plan.lines[k].kind == "navigation":
             cur = self._leg_now.get(tid)
-            if cur is None or cur[0] is not self.plan or cur[1] != k or self._now - cur[2] >= refresh:
+            if (cur is None or cur[0] is not self.plan or cur[1] != k or self._now - cur[2] >= refresh
+                    or not _same_task(cur[4], task)):
                 e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams)
-                cur = (self.plan, k, self._now, e0)
+                cur = (self.plan, k, self._now, e0, task)
                 self._leg_now[tid] = cur
             if cur[3] <= best_e and math.isfinite(cur[3]):
                 best_e, best_leg = cur[3], k
@@ -446,11 +453,11 @@ class Agent:
         None: none). The legs are costed once per plan (later lines of the same plan need a subset),
         the best one found once per line."""
         hit = self._leg_costs.get(task.task_id)
-        if hit is None or hit[0] is not self.plan or line < hit[1]:
+        if hit is None or hit[0] is not self.plan or line < hit[1] or not _same_task(hit[5], task):
             legs_all = [i for i in self.plan.navigation_legs() if i > line]
             whole = Remaining(self.plan, 0, self.plan.line_start_pose(0))
             legs, extra = leg_extra_times_s(whole, self.vehicle, task, self._vparams, only=legs_all)
-            hit = (self.plan, line, legs, extra, {})
+            hit = (self.plan, line, legs, extra, {}, task)
             self._leg_costs[task.task_id] = hit
         best = hit[4].get(line)
         if best is None:
