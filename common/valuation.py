@@ -231,19 +231,19 @@ def leg_extra_times_s(
 
 def current_leg_extra_s(
     plan: VehiclePlan, vehicle: Vehicle, progress: Progress, target: PointTarget,
-    params: ValuationParams = ValuationParams(),
+    params: ValuationParams = ValuationParams(), *, exact_pose: bool = False,
 ) -> float:
-    """``E`` (s) of inserting ``target`` into the navigation leg being flown, from the vehicle's
-    interpolated pose (``inf`` on another kind of line): what :func:`leg_extra_times_s` gives for
-    the first leg of ``remaining_plan(plan, vehicle, progress, exact_pose=False)``, without building
-    the remaining plan."""
+    """``E`` (s) of inserting ``target`` into the navigation leg being flown, from the vehicle's pose
+    (``inf`` on another kind of line): what :func:`leg_extra_times_s` gives for the first leg of
+    ``remaining_plan(plan, vehicle, progress, exact_pose=exact_pose)``, without building the
+    remaining plan."""
     p = plan.normalise(progress)
     k = p.line_index
     ln = plan.lines[k]
     if ln.kind != "navigation":
         return math.inf
     if p.along_m > _EPS_M:
-        here = plan.position_at(p)
+        here = current_pose(plan, vehicle, p) if exact_pose else plan.position_at(p)
         q0 = np.array([[*here.xyz, here.heading_rad, here.pitch_rad]], dtype=float)
         rest = max(ln.length_m - p.along_m, 0.0)
     else:

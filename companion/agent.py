@@ -439,7 +439,8 @@ class Agent:
             cur = self._leg_now.get(tid)
             if (cur is None or cur[0] is not self.plan or cur[1] != k or self._now - cur[2] >= refresh
                     or not _same_task(cur[4], task)):
-                e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams)
+                e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams,
+                                         exact_pose=self.params.exact_pose)
                 cur = (self.plan, k, self._now, e0, task)
                 self._leg_now[tid] = cur
             if cur[3] <= best_e and math.isfinite(cur[3]):

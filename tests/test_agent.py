@@ -242,7 +242,8 @@ def test_a_held_targets_bid_is_the_one_valued_against_the_remaining_plan_at_ever
     assert {"D1", "D2"} <= agent.completed
 
 
-def test_a_bid_for_a_target_not_held_is_the_one_valued_against_the_remaining_plan() -> None:
+@pytest.mark.parametrize("exact", [False, True])
+def test_a_bid_for_a_target_not_held_is_the_one_valued_against_the_remaining_plan(exact: bool) -> None:
     """The agent costs the legs after the current line once per plan and the leg being flown every
     ``valuation_refresh_s``; refreshed every step, its bids must equal value_insertion on the
     remaining plan at every step (legs passed drop out, the leg being flown is costed from here)."""
@@ -251,14 +252,17 @@ def test_a_bid_for_a_target_not_held_is_the_one_valued_against_the_remaining_pla
     home_leg = [strip("A1", 2000.0, 2500.0, 0.0), strip("A2", 2500.0, 2000.0, 400.0),
                 strip("A3", 200.0, 700.0, 900.0)]
     v, plan = east_vehicle(areas=home_leg)
-    agent = Agent(v, plan, params=AgentParams(valuation_refresh_s=1e-6))
+    agent = Agent(v, plan, params=AgentParams(valuation_refresh_s=1e-6, exact_pose=exact))
     world = World([agent])
     infos = [TaskInfo("D5", (1500.0, 700.0, 0.0), frozenset({"rgb"}), 100.0, 40.0, "U9", 0.0),
              TaskInfo("D6", (400.0, 300.0, 0.0), frozenset({"rgb"}), 100.0, 40.0, "U9", 0.0)]
     legs_seen: set[tuple[str, int | None]] = set()
     on_current = 0
-    for _ in range(400):
-        rem = remaining_plan(agent.plan, v, agent.progress, exact_pose=False)
+    for step in range(400):
+        if exact and step % 10:  # the exact pose is a 3D Dubins solve: every 10th step
+            world.step()
+            continue
+        rem = remaining_plan(agent.plan, v, agent.progress, exact_pose=exact)
         for info in infos:
             want = value_insertion(rem, v, info, agent.flown_s, agent._vparams)
             got = agent.valuation(info)
@@ -270,7 +274,7 @@ def test_a_bid_for_a_target_not_held_is_the_one_valued_against_the_remaining_pla
         if agent.done:
             break
     assert len(legs_seen) >= 3  # the best leg moved on as legs were flown
-    assert on_current > 10  # ... and was often the one being flown, costed from the vehicle's pose
+    assert on_current > (1 if exact else 10)  # ... and was often the one flown, costed from the pose
 
 
 def test_follow_path_revisions_and_one_return_home() -> None:
