@@ -178,8 +178,19 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
             facts += f"; plan flown by t={done_at[-1]:.0f} s (pre-plan {pre:.0f} s)"
         print(f"  {vid}: companion exit {code}; {facts}")
     for tid, seen in sorted(result.get("first_seen", {}).items()):
+        if not seen:  # no vehicle passed within its sensing range: a mission outcome, not an error
+            print(f"  key target {tid}: never seen (no vehicle came within sensing range of it)")
+            continue
         t, vid = seen[0]
         print(f"  key target {tid}: first seen by {vid} at t={float(t):.0f} s")
+    measured: set[str] = set()
+    for vid in plan.vehicles:
+        summary = (result["vehicles"].get(vid) or {}).get("summary") or {}
+        measured.update(str(t) for t in summary.get("completed") or [])
+    every = sorted(result.get("first_seen", {}))
+    missed = [t for t in every if t not in measured]
+    print(f"  key targets measured: {len(measured & set(every))} of {len(every)}"
+          + (f" (not measured: {' '.join(missed)})" if missed else ""))
     ax.set_title(ax.get_title() + "  (black: flown with the companions)")
     fig.savefig(out / "flight.png", dpi=120)
     print(f"  tracks drawn on {out / 'flight.png'}; logs in {out / 'fleet'}/")
