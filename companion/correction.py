@@ -315,11 +315,12 @@ def give_up_candidates(plan: VehiclePlan, line_index: int) -> list[float]:
 
 
 def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
-                      params: CorrectionParams) -> list[float]:
+                      params: CorrectionParams, limit: int | None = None) -> list[float]:
     """Plan distances where a detour may re-join, in order: Alg. 2's point first (see the module
     docstring), moved past ``unsafe_end_m``; then points of mapping lines every ``rejoin_step_m`` and
     the starts of other lines; never inside or past a close-in orbit (other than the one at
-    ``line_index``, the line where the plan becomes unsafe)."""
+    ``line_index``, the line where the plan becomes unsafe). At most ``max_candidates`` (or ``limit``:
+    a detour needs only the first)."""
     cum = plan.cumulative_m
     lines = plan.lines
     n = len(lines)
@@ -335,7 +336,8 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
     s = max(anchor, unsafe_end_m)
     length = plan.length_m
     out: list[float] = []
-    while len(out) < params.max_candidates:
+    most = params.max_candidates if limit is None else min(limit, params.max_candidates)
+    while len(out) < most:
         if s >= length - _EPS:
             out.append(length)
             break
@@ -782,7 +784,7 @@ class Corrector:
                     lateral = side * e  # the centre's offset from the line towards this side (< 0: away)
                     chord = math.sqrt(max(r_req_g * r_req_g - lateral * lateral, 0.0))
                     d = chord + f * rho
-                    rejoins = rejoin_candidates(plan, k_c, s_c + d, p)
+                    rejoins = rejoin_candidates(plan, k_c, s_c + d, p, limit=1)
                     if not rejoins:
                         continue
                     s_r, s_d = rejoins[0], s_c - d
