@@ -60,7 +60,7 @@ areas:
 key_targets:                          # in the gaps between areas; D6 needs the thermal camera (U4)
   - {id: D1, position: [1100, 1050, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
   - {id: D2, position: [2000, 1000, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
-  - {id: D3, position: [3000, 1050, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
+  - {id: D3, position: [2940, 1080, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}  # 200-250 m off U1's route
   - {id: D4, position: [1100, 2000, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
   - {id: D5, position: [2050, 1950, 0], sensors: [rgb], survey_radius: 120, survey_time: 60}
   - {id: D6, position: [3000, 2000, 0], sensors: [thermal], survey_radius: 120, survey_time: 60}
