@@ -318,7 +318,8 @@ class Agent:
         self._started: set[str] = set()
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
-        # insertion E of tasks not held: task -> (plan, first line, legs, E) / (plan, line, when, E)
+        # insertion E of tasks not held (valuation): task -> (plan, first line costed, legs, E, best leg
+        # per line, task) for the legs ahead; task -> (plan, line, when, E, task) for the leg being flown
         self._leg_costs: dict[str, tuple[VehiclePlan, int, np.ndarray, np.ndarray,
                                          dict[int, tuple[float, int | None]], TaskInfo]] = {}
         self._leg_now: dict[str, tuple[VehiclePlan, int, float, float, TaskInfo]] = {}
