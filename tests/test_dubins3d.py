@@ -139,6 +139,9 @@ def test_batch_equals_single_pair(probs):
 # same xy, 52 m descent: the horizontal path is LRL and, from inside its middle arc, the rest is RL
 # (two touching circles) at one exact radius, the vertical profile at the pitch limit
 @example(((0.0, 0.0, 52.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0, -0.5), 20.0, -0.5, 0.5))
+@example(((0.0, -449.0, 39.0, 2.0, 0.125), (0.0, 384.0, 262.0, 0.0, 0.375), 52.0, -0.5, 0.5))
+@example(((191.0, 100.0, 95.0, 0.5, 0.0), (5.0, -345.0, 9.0, 0.0, -0.25), 26.0, -0.5, 0.5))
+@example(((155.0, 0.0, 57.0, -1.0, -0.125), (0.0, 157.0, 0.0, -2.1875, -0.1875), 31.0, -0.5, 0.5))
 def test_the_rest_of_a_loop_free_path_is_found_from_any_point_on_it(prob):
     # re-planning from the current pose of a leg must not add a loop: from a pose inside the final
     # arc (horizontal or vertical) the rest is one arc of one exact radius, which the search alone
@@ -152,8 +155,11 @@ def test_the_rest_of_a_loop_free_path_is_found_from_any_point_on_it(prob):
     goal = np.tile(np.asarray(q1, dtype=float), (s.size, 1))
     rest = dubins3d_length_batch(poses, goal, r, pmin, pmax)
     # never longer than the rest (it may be shorter: the search is local, so the full path may
-    # be a little longer than optimal, e.g. 0.6 m of 132 m for a turn on the spot)
-    assert np.all(rest <= path.length - s + 1e-6)
+    # be a little longer than optimal, e.g. 0.6 m of 132 m for a turn on the spot). It may also be a
+    # hair longer: the local search finds the rest within tens of micrometres (63 um of 359 m seen,
+    # with the golden-section search as with the grid rounds that replaced it), so a millimetre is
+    # allowed; a loop would add a whole turn (> 100 m)
+    assert np.all(rest <= path.length - s + 1e-3)
     single = [dubins3d(p, q1, r, pmin, pmax).length for p in poses[-3:]]
     np.testing.assert_allclose(rest[-3:], single, rtol=1e-9)
 
