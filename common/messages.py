@@ -31,6 +31,7 @@ described in ``docs/auction.md``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import types
@@ -397,20 +398,18 @@ def _enc_obj(obj: Any) -> dict[str, Any]:
     return {n: _enc(getattr(obj, n), meta.hints[n], n in meta.inf_ok) for n in meta.names}
 
 
-_FAST_ENC: dict[tuple[Any, bool], Callable[[Any], Any]] = {}
+def _optional_of(hint: Any) -> Any:
+    """The one type of ``X | None`` (a union of more than one type is not in the schema)."""
+    inner = [a for a in get_args(hint) if a is not type(None)]
+    if len(inner) != 1:
+        raise _Mismatch
+    return inner[0]
 
 
-def _fast_enc(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:
+@functools.cache
+def _fast_enc(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per type
     """An encoder of ``hint`` built once per type, giving what :func:`_enc` gives; anything it does not
     expect raises (:func:`encode` then runs :func:`_enc_obj`, which says what is wrong)."""
-    key = (hint, inf_ok)
-    fn = _FAST_ENC.get(key)
-    if fn is None:
-        fn = _FAST_ENC[key] = _build_fast_enc(hint, inf_ok)
-    return fn
-
-
-def _build_fast_enc(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per type
     origin = get_origin(hint)
     isfinite = math.isfinite
     if hint is float:
@@ -433,10 +432,7 @@ def _build_fast_enc(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C
             return v
         return plain
     if origin in (Union, types.UnionType):
-        inner = [a for a in get_args(hint) if a is not type(None)]
-        if len(inner) != 1:
-            raise _Mismatch
-        one = _fast_enc(inner[0], inf_ok)
+        one = _fast_enc(_optional_of(hint), inf_ok)
         return lambda v: None if v is None else one(v)
     if origin is frozenset:
         def fset(v: Any) -> list[Any]:
@@ -575,20 +571,10 @@ class _Mismatch(Exception):
     """The fast decoder met something it does not take: the checking decoder says what (or takes it)."""
 
 
-_FAST: dict[tuple[Any, bool], Callable[[Any], Any]] = {}
-
-
-def _fast(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:
+@functools.cache
+def _fast(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per schema type
     """A decoder of ``hint`` built once per type: the same checks as :func:`_dec` without the error
     paths (it raises :class:`_Mismatch`; :func:`decode` then runs :func:`_dec_obj` for the message)."""
-    key = (hint, inf_ok)
-    fn = _FAST.get(key)
-    if fn is None:
-        fn = _FAST[key] = _build_fast(hint, inf_ok)
-    return fn
-
-
-def _build_fast(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per schema type
     origin = get_origin(hint)
     isfinite = math.isfinite
     if hint in (str, bool, int):
@@ -618,10 +604,7 @@ def _build_fast(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 
                 raise _Mismatch
         return none
     if origin in (Union, types.UnionType):
-        inner = [a for a in get_args(hint) if a is not type(None)]
-        if len(inner) != 1:
-            raise _Mismatch
-        one = _fast(inner[0], inf_ok)
+        one = _fast(_optional_of(hint), inf_ok)
         nullable = type(None) in get_args(hint)
 
         def optional(raw: Any) -> Any:
