@@ -480,7 +480,8 @@ def encode(msg: Msg) -> bytes:
     if name is None:
         raise UnknownMessageType(f"not a comap message: {type(msg).__name__}")
     try:
-        body = _fast_enc(type(msg), False)(msg)
+        kind: Any = type(msg)  # a class is hashable (functools.cache's key)
+        body = _fast_enc(kind, False)(msg)
     except Exception:  # noqa: BLE001 - anything the fast path does not take: the checking encoder
         body = _enc_obj(msg)
     out = {"type": name, "version": body.pop("version")}
@@ -719,7 +720,8 @@ def decode(data: bytes | bytearray | memoryview | str) -> Msg:
         raise UnsupportedVersion(f"{name} version {version} (this build speaks {SCHEMA_VERSION})")
     try:
         try:
-            msg = _fast(cls, False)(obj)
+            schema: Any = cls
+            msg = _fast(schema, False)(obj)
         except Exception:  # noqa: BLE001 - anything the fast path does not take: the checking decoder
             # names the field at fault (or takes the message)
             msg = _dec_obj(obj, cls, "")
