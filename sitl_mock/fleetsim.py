@@ -112,30 +112,24 @@ def default_agent_factory() -> tuple[AgentFactory, str]:
 # ---- geometry of the hidden truth ------------------------------------------------------------------
 def clearance_matrix(pos_m: ArrayLike3, obstacles: Sequence[Obstacle]) -> FloatArray:
     """Distance from points ``(..., 3)`` to each obstacle's surface, ``(..., n_obstacles)`` (negative
-    inside); the same as ``common.scenario.obstacle_clearance_m``, vectorised."""
+    inside); the same as ``common.scenario.obstacle_clearance_m``, vectorised (every obstacle in one
+    broadcast, the points in chunks of at most ``_VECTOR_MAX`` point-obstacle pairs)."""
     p = np.asarray(pos_m, dtype=float)
-    if len(obstacles) > 1 and (p.size // 3) * len(obstacles) <= _VECTOR_MAX:
-        return _clearance_all(p, obstacles)
-    out = np.empty((*p.shape[:-1], len(obstacles)))
-    for k, ob in enumerate(obstacles):
-        c = np.asarray(ob.center_m, dtype=float)
-        if ob.height_m is None:
-            out[..., k] = np.linalg.norm(p - c, axis=-1) - ob.radius_m
-            continue
-        radial = np.hypot(p[..., 0] - c[0], p[..., 1] - c[1]) - ob.radius_m
-        vertical = np.maximum(p[..., 2] - ob.height_m, -p[..., 2])
-        inside = (radial <= 0) & (vertical <= 0)
-        outside = np.hypot(np.maximum(radial, 0.0), np.maximum(vertical, 0.0))
-        out[..., k] = np.where(inside, np.maximum(radial, vertical), outside)
-    return out
+    flat = p.reshape(-1, 3)
+    out = np.empty((len(flat), len(obstacles)))
+    if obstacles:
+        step = max(1, _VECTOR_MAX // len(obstacles))
+        for i in range(0, len(flat), step):
+            out[i:i + step] = _clearance_all(flat[i:i + step], obstacles)
+    return out.reshape(*p.shape[:-1], len(obstacles))
 
 
 ArrayLike3 = Any
-_VECTOR_MAX = 65536  # points x obstacles up to which every obstacle is done in one pass (memory)
+_VECTOR_MAX = 65536  # point-obstacle pairs in one broadcast (memory)
 
 
 def _clearance_all(p: FloatArray, obstacles: Sequence[Obstacle]) -> FloatArray:
-    """:func:`clearance_matrix` with every obstacle in one broadcast (the same formulas)."""
+    """:func:`clearance_matrix` of points ``(m, 3)``, every obstacle in one broadcast."""
     c = np.array([ob.center_m for ob in obstacles], dtype=float)
     r = np.array([ob.radius_m for ob in obstacles], dtype=float)
     sphere = np.array([ob.height_m is None for ob in obstacles])

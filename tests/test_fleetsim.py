@@ -206,9 +206,9 @@ def test_clearance_matrix_matches_the_scalar_definition() -> None:
     rng = np.random.default_rng(0)
     pts = rng.uniform([-200, -200, -20], [500, 200, 300], size=(200, 3))
     want = np.array([[obstacle_clearance_m(p, o) for o in obs] for p in pts])
-    # every obstacle in one pass (small inputs), one at a time (large), and a single obstacle
+    # one chunk (small inputs), many chunks (large), and a single obstacle
     np.testing.assert_allclose(clearance_matrix(pts, obs), want, atol=1e-9)
-    big = np.repeat(pts[None], 200, axis=0)  # 40 000 points x 3 obstacles: past the one-pass limit
+    big = np.repeat(pts[None], 200, axis=0)  # 40 000 points x 3 obstacles: past one chunk
     np.testing.assert_allclose(clearance_matrix(big, obs)[7], want, atol=1e-9)
     np.testing.assert_allclose(clearance_matrix(pts, obs[1:2])[:, 0], want[:, 1], atol=1e-9)
 
