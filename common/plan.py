@@ -356,13 +356,19 @@ class VehiclePlan:
             last=last.astype(np.intp),
         )
 
-    def _poses(self, line_idx: NDArray[np.intp], s: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _segment_at(
+        self, line_idx: NDArray[np.intp], s: NDArray[np.float64],
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """The segment of each plan distance ``s`` (within its line ``line_idx``) and the fraction along."""
         g = self._geometry
-        j = np.searchsorted(g.s1, s, side="left")
-        j = np.clip(j, g.first[line_idx], g.last[line_idx])
+        j = np.clip(np.searchsorted(g.s1, s, side="left"), g.first[line_idx], g.last[line_idx])
         span = g.s1[j] - g.s0[j]
         t = np.where(span > 0.0, (s - g.s0[j]) / np.where(span > 0.0, span, 1.0), 0.0)
-        t = np.clip(t, 0.0, 1.0)
+        return j, np.clip(t, 0.0, 1.0)
+
+    def _poses(self, line_idx: NDArray[np.intp], s: NDArray[np.float64]) -> NDArray[np.float64]:
+        g = self._geometry
+        j, t = self._segment_at(line_idx, s)
         seg = g.b[j] - g.a[j]
         xyz = g.a[j] + t[:, None] * seg
         heading = _wrap(g.h0[j] + t * _wrap(g.h1[j] - g.h0[j]))
@@ -395,9 +401,7 @@ class VehiclePlan:
         s = np.clip(s_in.ravel(), 0.0, self.length_m)
         li = np.clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
         g = self._geometry
-        j = np.clip(np.searchsorted(g.s1, s, side="left"), g.first[li], g.last[li])
-        span = g.s1[j] - g.s0[j]
-        t = np.clip(np.where(span > 0.0, (s - g.s0[j]) / np.where(span > 0.0, span, 1.0), 0.0), 0.0, 1.0)
+        j, t = self._segment_at(li, s)
         a = g.a[j]
         return (a + t[:, None] * (g.b[j] - a)).reshape(*s_in.shape, 3)
 
