@@ -135,15 +135,9 @@ def neighbour_tracks(
     """Each neighbour heard within ``neighbour_stale_s``: its broadcast plan after its latest state
     (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan. ``cache`` (kept by
     the caller) holds each neighbour's plan as arrays, converted once per plan received."""
-    rs = params.neighbour_safety_radius_m
     give: list[NeighbourTrack] = []
     stand: list[NeighbourTrack] = []
-    for vid in sorted(states):
-        st = states[vid]
-        if vid == own_id or now_s - st.t_s > params.neighbour_stale_s:
-            continue
-        theirs = st.safety_radius_m if st.safety_radius_m is not None else rs
-        sep = max(safety_radius_m, safety_radius_m if theirs is None else theirs)
+    for vid, st, sep in heard_neighbours(own_id, now_s, states, safety_radius_m, params):
         plan = plans.get(vid)
         ts = ps = None
         if plan is not None:
@@ -155,6 +149,24 @@ def neighbour_tracks(
                                                      params.neighbour_horizon_s, sep)
         (give if gives_way(own_id, vid) else stand).append(track)
     return Neighbours(tuple(give), tuple(stand))
+
+
+def heard_neighbours(
+    own_id: str, now_s: float, states: Mapping[str, VehicleState], safety_radius_m: float,
+    params: CorrectionParams,
+) -> list[tuple[str, VehicleState, float]]:
+    """``(id, latest state, separation to keep)`` of each neighbour heard within ``neighbour_stale_s``,
+    by id: the separation is the larger of the two safety radii (theirs from the state, else
+    ``neighbour_safety_radius_m``, else ours)."""
+    default = params.neighbour_safety_radius_m
+    out = []
+    for vid in sorted(states):
+        st = states[vid]
+        if vid == own_id or now_s - st.t_s > params.neighbour_stale_s:
+            continue
+        theirs = st.safety_radius_m if st.safety_radius_m is not None else default
+        out.append((vid, st, max(safety_radius_m, safety_radius_m if theirs is None else theirs)))
+    return out
 
 
 def plan_arrays(
@@ -700,13 +712,9 @@ class Corrector:
         alone (no track built): a neighbour reported at ``p0`` at ``t0`` is within ``V_n (t - t0)`` of it,
         ``V_n`` its track's fastest segment; True only if that passes for every neighbour."""
         p = self.params
-        rs = self.vehicle.safety_radius_m
         own_id = self.vehicle.id
-        for vid, st in states.items():
-            if vid == own_id or now - st.t_s > p.neighbour_stale_s:
-                continue
-            theirs = st.safety_radius_m if st.safety_radius_m is not None else p.neighbour_safety_radius_m
-            sep = max(rs, rs if theirs is None else theirs) + p.margin_m
+        for vid, st, sep_nb in heard_neighbours(own_id, now, states, self.vehicle.safety_radius_m, p):
+            sep = sep_nb + p.margin_m
             p0 = st.position_m
             vb = math.nan
             plan = plans.get(vid)
@@ -1096,8 +1104,8 @@ def replace_sep(nb: NeighbourTrack, margin_m: float) -> NeighbourTrack:
 
 __all__ = [
     "Candidate", "CorrectionOutcome", "CorrectionParams", "Corrector", "Neighbours", "Samples",
-    "dubins_points", "judge_plan", "neighbour_tracks", "plan_samples", "rejoin_candidates", "rollout_points",
-    "sample_margins",
+    "dubins_points", "heard_neighbours", "judge_plan", "neighbour_tracks", "plan_arrays", "plan_samples",
+    "rejoin_candidates", "rollout_points", "sample_margins",
 ]
 
 
