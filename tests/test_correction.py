@@ -410,6 +410,15 @@ def test_the_bound_from_state_reports_never_passes_a_neighbour_the_track_test_wo
             passed += 1
             assert corr._clear_of_everything(here, plan, s_now, none, nbs, now)
     assert 40 <= passed <= 360  # both branches exercised
+    # a neighbour reported 4 s ago flying straight at us: it has come closer since its report, so a
+    # bound that forgot the report's age would pass it at some range where the track test does not
+    here = np.array([0.0, 0.0, 100.0])
+    for d0 in np.arange(300.0, 2600.0, 5.0):  # past the stand-on and the give-way reach
+        st = VehicleState("U2", 0, 96.0, 96.0, (float(d0), 0.0, 100.0), (-25.0, 0.0, 0.0), math.pi, 0.0,
+                          safety_radius_m=60.0)
+        nbs = neighbour_tracks(v.id, now, {"U2": st}, {}, v.safety_radius_m, p)
+        if corr._far_from_neighbours(here, plan.speed_m_s, 100.0, {"U2": st}, {}):
+            assert corr._clear_of_everything(here, plan, 0.0, none, nbs, 100.0), d0
 
 
 def test_a_neighbour_is_kept_at_the_larger_of_the_two_safety_radii_its_state_carries() -> None:
