@@ -96,29 +96,12 @@ class Path:
         j = bisect.bisect_right(self._s_list, s_m) - 1
         return min(max(j, 0), len(self.pts) - 2)
 
-    def project(self, xyz: FloatArray, lo_m: float, hi_m: float) -> float:
-        """Distance along the path of the point nearest ``xyz`` among the segments overlapping
-        ``[lo_m, hi_m]`` (ties: the earliest)."""
-        j0 = self.segment_at(lo_m)
-        j1 = self.segment_at(hi_m) + 1
-        a = self.pts[j0:j1]
-        seg_all, inv_all = self._segments
-        seg = seg_all[j0:j1]
-        ap = xyz - a
-        t = np.clip(np.einsum("ij,ij->i", ap, seg) * inv_all[j0:j1], 0.0, 1.0)
-        r = ap - t[:, None] * seg
-        k = int(np.argmin(np.einsum("ij,ij->i", r, r)))
-        sl = self._s_list
-        return float(sl[j0 + k] + float(t[k]) * (sl[j0 + k + 1] - sl[j0 + k]))
-
     def project_first(self, xyz: FloatArray, slack_m: float) -> float:
         """Where a vehicle joins a new path: the earliest point within ``slack_m`` of the nearest one."""
-        a, b = self.pts[:-1], self.pts[1:]
-        seg = b - a
-        den = np.einsum("ij,ij->i", seg, seg)
-        t = np.einsum("ij,ij->i", xyz - a, seg) / np.where(den > 0, den, 1.0)
-        t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
-        d = np.linalg.norm(a + t[:, None] * seg - xyz, axis=1)
+        seg, inv = self._segments
+        ap = xyz - self.pts[:-1]
+        t = np.clip(np.einsum("ij,ij->i", ap, seg) * inv, 0.0, 1.0)
+        d = np.linalg.norm(ap - t[:, None] * seg, axis=1)
         k = int(np.flatnonzero(d <= float(d.min()) + slack_m)[0])
         return float(self.s[k] + t[k] * (self.s[k + 1] - self.s[k]))
 
@@ -326,16 +309,11 @@ class FleetFlight:
         return self._progress(dt_s, t_s)
 
     def _project_all(self, following: Sequence[int], dt_s: float) -> list[float]:
-        """:meth:`Path.project` of every path-following vehicle, their windows in one padded batch."""
-        if len(following) < 2:
-            out = []
-            for i in following:
-                path = self.paths[i]
-                assert path is not None
-                v_dt = float(self.speed[i]) * dt_s
-                out.append(path.project(self.state[i, :3], self.s[i] - v_dt,
-                                        self.s[i] + max(float(self.l1[i]), 3.0 * v_dt)))
-            return out
+        """Where each path-following vehicle is along its path: the distance of the point nearest to it
+        among the segments of its window (from one step back to its L1 point; ties: the earliest), all
+        vehicles' windows in one padded batch."""
+        if not following:
+            return []
         paths = [self.paths[i] for i in following]
         wins = []
         for i, path in zip(following, paths, strict=True):
