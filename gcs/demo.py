@@ -161,6 +161,7 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
     fig = plan_figure(plan, areas, region)
     ax = fig.axes[0]
     ok = not result.get("timed_out", False) and gcs.get("exit_code") == 0 and fetched == list(plan.vehicles)
+    measured: set[str] = set()
     for vid in plan.vehicles:
         rows = result.get("tracks", {}).get(vid) or []
         tr = [(r[1], r[2]) for r in rows if r[9] > 0.5]  # airborne samples
@@ -168,6 +169,7 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
             xs, ys = zip(*tr, strict=True)
             ax.plot(xs, ys, "-", color="black", lw=0.7, alpha=0.8)
         summary = (result["vehicles"].get(vid) or {}).get("summary") or {}
+        measured.update(str(t) for t in summary.get("completed") or [])
         code = (result["vehicles"].get(vid) or {}).get("exit_code")
         ok = ok and code == 0
         keys = ("completed", "tasks", "steps", "messages_published")
@@ -183,10 +185,6 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
             continue
         t, vid = seen[0]
         print(f"  key target {tid}: first seen by {vid} at t={float(t):.0f} s")
-    measured: set[str] = set()
-    for vid in plan.vehicles:
-        summary = (result["vehicles"].get(vid) or {}).get("summary") or {}
-        measured.update(str(t) for t in summary.get("completed") or [])
     every = sorted(result.get("first_seen", {}))
     missed = [t for t in every if t not in measured]
     print(f"  key targets measured: {len(measured & set(every))} of {len(every)}"
