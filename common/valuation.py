@@ -297,6 +297,12 @@ def _direct_length_m(q0: Sequence[float], q1: Sequence[float], vehicle: Vehicle,
     return float(np.hypot(horiz[0], b[0, 2] - a[0, 2]))
 
 
+def detour_start(lines: Sequence[Line], k: int) -> int:
+    """The first line of the detour to the orbit at line ``k``: its in-leg, if a navigation line leads
+    to it, else the orbit itself."""
+    return k - 1 if k >= 1 and lines[k - 1].kind == "navigation" else k
+
+
 def held_extra_s(remaining: Remaining, vehicle: Vehicle, task_id: str, method: str = "dubins2d") -> float:
     """``E`` of a point task already in the plan: what is left of ``m1 -> orbit -> m2`` less the direct
     leg from here (or ``m1``) to ``m2``, over the speed. ``PlanError`` if its orbit is not ahead."""
@@ -309,7 +315,7 @@ def held_extra_s(remaining: Remaining, vehicle: Vehicle, task_id: str, method: s
     if k + 1 >= len(lines) or lines[k + 1].kind != "navigation":
         where = k + remaining.offset
         raise PlanError(f"lines[{where}]: the orbit of {task_id!r} is not followed by a navigation line")
-    first = k - 1 if k >= 1 and lines[k - 1].kind == "navigation" else k
+    first = detour_start(lines, k)
     detour_m = float(sum(ln.length_m for ln in lines[first:k + 2]))
     out = lines[k + 1]
     q0 = tuple(sub.line_start_pose(first))

@@ -79,6 +79,7 @@ from common.valuation import (
     ValuationParams,
     can_sense,
     current_leg_extra_s,
+    detour_start,
     held_bid,
     held_extra_s,
     leg_extra_times_s,
@@ -481,10 +482,7 @@ class Agent:
         hit = self._held_cache.get(tid)
         if hit is None or hit[0] is not self.plan:
             idx = self.plan.task_lines(tid)
-            first = -1
-            if len(idx) == 1:
-                k = idx[0]
-                first = k - 1 if k >= 1 and self.plan.lines[k - 1].kind == "navigation" else k
+            first = detour_start(self.plan.lines, idx[0]) if len(idx) == 1 else -1
             hit = (self.plan, first, None)
             self._held_cache[tid] = hit
         plan, first, extra = hit
