@@ -107,10 +107,18 @@ class _Geometry:
 
     @cached_property
     def segments(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Each segment's vector ``b - a`` and ``1 / |b - a|^2`` (0 for a zero-length one)."""
-        seg = self.b - self.a
-        den = np.einsum("ij,ij->i", seg, seg)
-        return seg, np.where(den > 0.0, 1.0 / np.where(den > 0.0, den, 1.0), 0.0)
+        """:func:`segment_vectors` of the segments."""
+        return segment_vectors(self.a, self.b)
+
+
+def segment_vectors(
+    a: NDArray[np.float64], b: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each segment's vector ``b - a`` and ``1 / |b - a|^2`` (0 for a zero-length one): what projecting
+    points onto many segments needs, computed once per polyline."""
+    seg = b - a
+    den = np.einsum("ij,ij->i", seg, seg)
+    return seg, np.where(den > 0.0, 1.0 / np.where(den > 0.0, den, 1.0), 0.0)
 
 
 def _line_geometry(line: Line, s_start: float) -> tuple[NDArray[np.float64], ...]:

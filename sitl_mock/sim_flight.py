@@ -40,6 +40,7 @@ from common.agent_io import Command, FollowPath, Hold, ReturnHome, Setpoint
 from common.kinematics import OMEGA, PHI, Limits
 from common.kinematics import step as kin_step
 from common.lines import Line
+from common.plan import segment_vectors
 from common.types import Vehicle
 
 FloatArray = NDArray[np.float64]
@@ -79,10 +80,9 @@ class Path:
 
     @cached_property
     def _segments(self) -> tuple[FloatArray, FloatArray]:
-        """Each segment's vector and ``1 / |seg|^2`` (0 for a zero-length one): for :meth:`project`."""
-        seg = self.pts[1:] - self.pts[:-1]
-        den = np.einsum("ij,ij->i", seg, seg)
-        return seg, np.where(den > 0, 1.0 / np.where(den > 0, den, 1.0), 0.0)
+        """Each segment's vector and ``1 / |seg|^2`` (``common.plan.segment_vectors``): for projecting
+        the vehicles onto the path."""
+        return segment_vectors(self.pts[:-1], self.pts[1:])
 
     def point_at(self, s_m: float) -> FloatArray:
         s = min(max(s_m, 0.0), self.length_m)
