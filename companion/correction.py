@@ -22,8 +22,10 @@ with ``max(R^s, R^s_j) + margin_m``. While it is unsafe (Alg. 2):
 An obstacle in the way of a maneuver (the turn between two mapping lines) is handled first by
 ``_maneuver_cut``: one Dubins path from the first line, left as late as possible, to the second,
 re-joined as early as possible (the pair that skips the least mapping line and is safe). Other
-obstacles get a detour round them (``detour``), ranked by added length + ``detour_skip_weight`` x the
-mapping line skipped. Conflicts (obstacles or neighbours) farther than the reach are left for later.
+obstacles get a detour round them (``detour``: a circle the vehicle can hold, or a bump that
+touches the keep-out circle when it cannot hold that one), ranked by added length + ``detour_skip_weight`` x
+the mapping line its swath leaves uncovered (``_uncovered_mapping``). Conflicts (obstacles or
+neighbours) farther than the reach are left for later.
 
 Two vehicles on a collision course: the one with the higher id gives way
 (:func:`companion.rhc.gives_way`). The vehicle that stands on ignores the conflict in its plan check
@@ -88,12 +90,15 @@ class CorrectionParams:
     detour_retry_s: float = 3.0  # a detour round the same obstacle that failed is tried again after this
     detour_turn_in: tuple[float, ...] = (0.6, 1.0, 1.6, 2.5)  # turn radii between the plan and the circle
     detour_arc_deg: float = 60.0  # the detour holds the circle round the obstacle from -this to +this deg
+    # a vehicle that cannot hold that circle (turn_radius_factor x turn radius larger than it) also tries
+    # a bump through the point abeam the obstacle on the circle: its swath then reaches nearer it
+    detour_tangent: bool = True
     skip_slack_m: float = 40.0  # optimiser mode: re-join no more than this (+ skip_growth_m_s per second
     skip_growth_m_s: float = 5.0  # of the episode) of mapping line beyond the first candidate
     maneuver_cut_step_m: float = 10.0  # an obstacle on a maneuver: leave / re-join the mapping lines
     maneuver_cut_max_m: float = 300.0  # in these steps, at most this far from the maneuver's ends
     maneuver_cut_tries: int = 120  # Dubins paths tried at most per step
-    detour_skip_weight: float = 2.0  # detours ranked by added length + this x mapping line skipped
+    detour_skip_weight: float = 4.0  # detours ranked by added length + this x mapping line left uncovered
     turn_early: bool = True  # an obstacle near a mapping line's end: also try turning before it
     react_turn_radii: float = 1.0  # optimiser (Alg. 2) only when the conflict is within
     # react_turn_radii * (2 rho + R^s + margin) + the optimiser's reach (else wait: detours may appear)
@@ -466,6 +471,39 @@ def _skipped_mapping(plan: VehiclePlan, s0: float, s1: float) -> float:
     return total
 
 
+_SWATH_PROBES = np.array([-0.8, -0.4, 0.0, 0.4, 0.8])  # across a swath, in half-widths
+
+
+def _uncovered_mapping(
+    plan: VehiclePlan, s0: float, s1: float, path_m: FloatArray, half_width_m: float, step_m: float,
+) -> float:
+    """Of the mapping lines between plan distances ``s0`` and ``s1`` (what :func:`_skipped_mapping`
+    counts as skipped), the length whose swath the path ``path_m`` (points) flown instead does not
+    cover: each stretch is probed every ``step_m`` at five points across its swath, a probe covered
+    when it is within ``half_width_m`` of a point of the path (horizontally). A detour that stays near
+    the line it leaves loses less than one that goes far round, though both skip the same stretch."""
+    s_parts, w_parts = [], []
+    cum = plan.cumulative_m
+    for k, ln in enumerate(plan.lines):
+        if ln.kind != "mapping" or ln.task in plan.point_tasks:
+            continue
+        a, b = max(float(cum[k]), s0), min(float(cum[k + 1]), s1)
+        if b > a:
+            n = max(1, math.ceil((b - a) / step_m))
+            s_parts.append(a + (np.arange(n) + 0.5) * ((b - a) / n))
+            w_parts.append(np.full(n, (b - a) / n))
+    if not s_parts:
+        return 0.0
+    poses = plan.poses_at(np.concatenate(s_parts))
+    normal = np.column_stack([-np.sin(poses[:, 3]), np.cos(poses[:, 3])])
+    probes = poses[:, None, :2] + (_SWATH_PROBES * half_width_m)[None, :, None] * normal[:, None, :]
+    flat = probes.reshape(-1, 2)
+    xy = np.asarray(path_m, dtype=float)[:, :2]
+    d2 = (flat[:, 0, None] - xy[None, :, 0]) ** 2 + (flat[:, 1, None] - xy[None, :, 1]) ** 2
+    missed = (np.min(d2, axis=1) > half_width_m * half_width_m).reshape(probes.shape[:2])
+    return float(np.sum(np.concatenate(w_parts) * missed.mean(axis=1)))
+
+
 # ------------------------------------------------------------------------------------------- agent side
 
 
@@ -550,7 +588,8 @@ class Corrector:
                 out.plan, out.progress = cut[0], cut[1]
                 out.events.append(("detour", who[i1] or "", {
                     "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
-                    "added_m": float(cut[0].length_m - plan.length_m), "skipped_mapping_m": cut[2]}))
+                    "added_m": float(cut[0].length_m - plan.length_m), "skipped_mapping_m": cut[2],
+                    "uncovered_mapping_m": cut[3]}))
                 self._finish(out, now, None)
                 return out
             found = self._detour(now, plan, progress, state_of(own), ahead, i1, who[i1] or "", obs, nbs)
@@ -564,12 +603,13 @@ class Corrector:
                                             join_after_m=s_i2)]
                 options = [o for o in (found, *turns) if o is not None]
                 if options:
-                    found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[2])
+                    found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[3])
             if found is not None:
                 out.plan, out.progress = found[0], found[1]
                 out.events.append(("detour", who[i1] or "", {
                     "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
-                    "added_m": float(found[0].length_m - plan.length_m), "skipped_mapping_m": found[2]}))
+                    "added_m": float(found[0].length_m - plan.length_m), "skipped_mapping_m": found[2],
+                    "uncovered_mapping_m": found[3]}))
                 self._finish(out, now, None)
                 return out
         rho = self.vehicle.turn_radius_m
@@ -751,7 +791,7 @@ class Corrector:
     def _detour(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, ahead: Samples, i1: int,
         oid: str, obs: ObstacleSet, nbs: Neighbours,
-    ) -> tuple[VehiclePlan, Progress, float] | None:
+    ) -> tuple[VehiclePlan, Progress, float, float] | None:
         """A detour round obstacle ``oid``: leave the plan ``D`` before its closest approach, pass a
         waypoint abeam it (either side, nearer side first), re-join ``D`` after it (Alg. 2's re-join
         rule). Shortest safe ``D`` of ``detour_lengths * D0`` wins; None if none is safe."""
@@ -783,7 +823,7 @@ class Corrector:
         tangent = np.array([math.cos(h), math.sin(h)])
         s_now = plan.distance_m(progress)
         k_c = self._line_at(plan, s_c)
-        best: tuple[float, VehiclePlan, Progress, float] | None = None
+        best: tuple[float, VehiclePlan, Progress, float, float] | None = None
         for grow in (1.0, 1.3):
             r_req_g = r_req * grow
             specs = []
@@ -804,6 +844,13 @@ class Corrector:
                     w0 = np.array([*arc[0], math.atan2(d_end[0][1], d_end[0][0]), 0.0])
                     w1 = np.array([*arc[-1], math.atan2(d_end[1][1], d_end[1][0]), 0.0])
                     specs.append((f, s_d, s_r, w0, arc, w1))
+                    if p.detour_tangent and r_arc > r_req_g + 1e-6:
+                        # the vehicle cannot hold the circle itself: a bump that touches it abeam
+                        # the obstacle (its turns, wider than the circle, stay outside it) keeps the
+                        # swath nearer the obstacle, and is shorter, than holding the wider circle
+                        ab = np.array([*(cxy + r_req_g * side * normal), pose_c[2]])
+                        wt = np.array([*ab, h, 0.0])
+                        specs.append((f, s_d, s_r, wt, ab[None, :], wt))
             if not specs:
                 continue
             ends = self._via_ends_all(now, plan, state, s_now, [(sp[1], sp[2]) for sp in specs])
@@ -826,17 +873,19 @@ class Corrector:
                     continue
                 new, prog = cand
                 skipped = _skipped_mapping(plan, max(s_d, s_now), s_r)
-                score = new.length_m + p.detour_skip_weight * skipped  # coverage lost weighs more
+                lost = _uncovered_mapping(plan, max(s_d, s_now), s_r, np.vstack([into, arc, out_of]),
+                                          0.5 * self.vehicle.swath_width_m, 2.0 * p.sample_step_m)
+                score = new.length_m + p.detour_skip_weight * lost  # coverage lost weighs more
                 if best is None or score < best[0]:
-                    best = (score, new, prog, skipped)
+                    best = (score, new, prog, skipped, lost)
             if stop:
                 break
-        return None if best is None else (best[1], best[2], best[3])
+        return None if best is None else (best[1], best[2], best[3], best[4])
 
     def _maneuver_cut(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, k: int, obs: ObstacleSet,
         nbs: Neighbours, leave_by_m: float = math.inf, join_after_m: float = -math.inf,
-    ) -> tuple[VehiclePlan, Progress, float] | None:
+    ) -> tuple[VehiclePlan, Progress, float, float] | None:
         """An obstacle in the way of maneuver line ``k`` (between two mapping lines): leave the mapping
         line before it as late as possible and re-join the one after it as early as possible by one
         Dubins path (Alg. 2's maneuver rule), the pair that skips the least mapping line first; None if
@@ -914,7 +963,9 @@ class Corrector:
             det = _path_line(lines[k].task, link, float(q0[3]), float(q1[3]))
             new = replace(plan, lines=tuple([*head, det, *tail_lines]),
                           start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
-            return new, progress, _skipped_mapping(plan, s_d, s_r)
+            lost = _uncovered_mapping(plan, s_d, s_r, link, 0.5 * self.vehicle.swath_width_m,
+                                      2.0 * p.sample_step_m)
+            return new, progress, _skipped_mapping(plan, s_d, s_r), lost
         if not by_neighbour:
             self._cut_failed = {key: hit for key, hit in self._cut_failed.items() if hit[0] is plan}
             self._cut_failed[fail_key] = (plan, obs)

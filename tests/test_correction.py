@@ -465,7 +465,9 @@ def test_a_tower_near_a_mapping_lines_end_is_turned_before_rather_than_gone_roun
     out = {}
     for early in (False, True):
         def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, early: bool = early) -> Agent:
-            cp = CorrectionParams(turn_early=early)
+            # against going round on the circle the vehicle can hold (the bump that touches the
+            # keep-out circle, detour_tangent, skips as little as turning early: tested below)
+            cp = CorrectionParams(turn_early=early, detour_tangent=False)
             return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp))
 
         rep = build_report(FleetSim(sc, plan, agent_factory=make).run())
@@ -474,3 +476,60 @@ def test_a_tower_near_a_mapping_lines_end_is_turned_before_rather_than_gone_roun
     # turning onto the next line short of the tower skips less of the area than going round it
     assert out[True]["areas"]["A1"]["coverage"] > out[False]["areas"]["A1"]["coverage"] + 0.01
     assert out[True]["makespan_s"] <= out[False]["makespan_s"]
+
+
+def test_a_fixed_wing_passes_a_tower_on_a_mapping_line_by_a_bump_that_touches_its_keep_out_circle() -> None:
+    """A fixed wing cannot hold the circle of ``R^s`` + margin round a thin tower (its turn radius is
+    larger): holding the wider circle it can fly keeps its swath far from the tower and costs a long
+    way round; the bump through the point abeam the tower on the keep-out circle (its turns, wider
+    than the circle, stay outside it) maps nearer the tower and is shorter, and still keeps ``R^s``."""
+    from common.scenario import parse_scenario_yaml
+    from companion.agent import Agent, AgentParams
+    from sitl_mock.fleetsim import preplan
+
+    base = parse_scenario_yaml(LINE_END)
+    plan, _ = preplan(base, generations=5)
+    first = next(ln for ln in plan.vehicles["U1"].lines if ln.kind == "mapping")
+    tower = Obstacle("O1", (1300.0, first.end_m[1] + 20.0, 0.0), 20.0, 200.0)  # mid-line, 20 m off it
+    sc = replace(base, obstacles=(tower,))
+    veh = sc.vehicles[0]
+    keep_out = tower.radius_m + veh.safety_radius_m + 8.0
+    assert CorrectionParams().turn_radius_factor * veh.turn_radius_m > keep_out
+    out = {}
+    for tangent in (False, True):
+        def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, tangent: bool = tangent) -> Agent:
+            cp = CorrectionParams(detour_tangent=tangent)
+            return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp))
+
+        res = FleetSim(sc, plan, agent_factory=make).run()
+        rep = build_report(res)
+        assert rep["safety_violations"] == 0
+        assert rep["min_obstacle_clearance_m"] >= veh.safety_radius_m
+        xy = res.log.pos_m[:, 0, :2]
+        closest = float(np.min(np.hypot(xy[:, 0] - tower.center_m[0], xy[:, 1] - tower.center_m[1])))
+        out[tangent] = (rep, closest)
+    (circle, near_circle), (bump, near_bump) = out[False], out[True]
+    assert near_bump < near_circle - 10.0  # its swath reaches nearer the tower
+    assert bump["makespan_s"] < circle["makespan_s"] - 10.0
+    assert bump["areas"]["A1"]["coverage"] >= circle["areas"]["A1"]["coverage"]
+
+
+def test_the_mapping_a_detour_leaves_uncovered_is_measured_from_its_own_swath() -> None:
+    from common.plan import Line
+    from companion.correction import _skipped_mapping, _uncovered_mapping
+
+    line = Line("mapping", "A1", (0.0, 0.0, 100.0), (400.0, 0.0, 100.0), 0.0, 0.0, None, 400.0)
+    plan = VehiclePlan("U1", (line,), 15.0)
+    x = np.arange(0.0, 401.0, 5.0)
+
+    def path(y: float) -> np.ndarray:
+        return np.column_stack([x, np.full(len(x), y), np.full(len(x), 100.0)])
+
+    hw = 40.0
+    assert _skipped_mapping(plan, 100.0, 300.0) == pytest.approx(200.0)
+    assert _uncovered_mapping(plan, 100.0, 300.0, path(0.0), hw, 10.0) == pytest.approx(0.0)
+    assert _uncovered_mapping(plan, 100.0, 300.0, path(500.0), hw, 10.0) == pytest.approx(200.0)
+    # a path half a swath to one side covers the probes on that side and the middle one: 3 of 5
+    assert _uncovered_mapping(plan, 100.0, 300.0, path(40.0), hw, 10.0) == pytest.approx(200.0 * 2 / 5)
+    # only the stretch asked for counts
+    assert _uncovered_mapping(plan, 350.0, 999.0, path(500.0), hw, 10.0) == pytest.approx(50.0)
