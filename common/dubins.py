@@ -263,6 +263,20 @@ def dubins2d_length_batch(q0s: ArrayLike, q1s: ArrayLike, radius: ArrayLike) -> 
     return np.where(_same_pose(a0, a1, r), 0.0, best)
 
 
+def _advance_segment(
+    q: NDArray[np.float64], ds: NDArray[np.float64], t: NDArray[np.float64], r: float,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Poses ``(m, 3)`` after ``ds`` along a segment of turn ``t`` (0 straight, +-1 left / right) at
+    radius ``r`` from poses ``q``."""
+    x, y, h = q[:, 0], q[:, 1], q[:, 2]
+    straight = t == 0.0
+    h1 = h + np.where(straight, 0.0, t * ds / r)
+    safe_t = np.where(straight, 1.0, t)
+    x1 = np.where(straight, x + ds * np.cos(h), x + safe_t * r * (np.sin(h1) - np.sin(h)))
+    y1 = np.where(straight, y + ds * np.sin(h), y - safe_t * r * (np.cos(h1) - np.cos(h)))
+    return np.column_stack([x1, y1, h1]), straight
+
+
 def dubins2d_sample_batch(
     q0s: ArrayLike, q1s: ArrayLike, radius: float, step_m: float
 ) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.float64]]:
@@ -290,20 +304,23 @@ def dubins2d_sample_batch(
     k = np.arange(offsets[-1]) - offsets[owner]
     s = lengths[owner] * k / (counts[owner] - 1)
     turns = np.array([_TURNS[w] for w in WORDS], dtype=float)[best]  # (n, 3)
-    x, y, h = a0[owner, 0].copy(), a0[owner, 1].copy(), a0[owner, 2].copy()
-    done = np.zeros_like(s)
-    for j in range(3):
-        ds = np.clip(s - done, 0.0, seg[owner, j])
-        t = turns[owner, j]
-        straight = t == 0.0
-        dh = np.where(straight, 0.0, t * ds / r)
-        h1 = h + dh
-        safe_t = np.where(straight, 1.0, t)
-        x = np.where(straight, x + ds * np.cos(h), x + safe_t * r * (np.sin(h1) - np.sin(h)))
-        y = np.where(straight, y + ds * np.sin(h), y - safe_t * r * (np.cos(h1) - np.cos(h)))
-        h = h1
-        done = done + seg[owner, j]
-    out = np.stack([x, y, wrap_pi(h)], axis=-1)
+    # each path's pose at the start of each of its three segments (a few per path), then each sample
+    # from the start of the segment it is on: the same arithmetic as advancing every sample through
+    # all three segments (a segment a sample has passed adds its full length, one it has not reached
+    # adds exactly nothing), once per sample instead of three times
+    starts = np.empty((3, n, 3))
+    starts[0] = a0
+    done_seg = np.zeros((3, n))
+    for j in range(2):
+        starts[j + 1], _ = _advance_segment(starts[j], seg[:, j], turns[:, j], r)
+        done_seg[j + 1] = done_seg[j] + seg[:, j]
+    on = np.zeros(len(s), dtype=np.intp)
+    for j in (1, 2):
+        on += s - done_seg[j][owner] > 0.0
+    base = starts[on, owner]
+    ds = np.clip(s - done_seg[on, owner], 0.0, seg[owner, on])
+    pose, _ = _advance_segment(base, ds, turns[owner, on], r)
+    out = np.column_stack([pose[:, 0], pose[:, 1], wrap_pi(pose[:, 2])])
     first, last = offsets[:-1], offsets[1:] - 1
     out[first] = np.column_stack([a0[:, 0], a0[:, 1], wrap_pi(a0[:, 2])])
     out[last] = np.column_stack([a1[:, 0], a1[:, 1], wrap_pi(a1[:, 2])])
