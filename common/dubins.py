@@ -265,7 +265,7 @@ def dubins2d_length_batch(q0s: ArrayLike, q1s: ArrayLike, radius: ArrayLike) -> 
 
 def _advance_segment(
     q: NDArray[np.float64], ds: NDArray[np.float64], t: NDArray[np.float64], r: float,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+) -> NDArray[np.float64]:
     """Poses ``(m, 3)`` after ``ds`` along a segment of turn ``t`` (0 straight, +-1 left / right) at
     radius ``r`` from poses ``q``."""
     x, y, h = q[:, 0], q[:, 1], q[:, 2]
@@ -274,7 +274,7 @@ def _advance_segment(
     safe_t = np.where(straight, 1.0, t)
     x1 = np.where(straight, x + ds * np.cos(h), x + safe_t * r * (np.sin(h1) - np.sin(h)))
     y1 = np.where(straight, y + ds * np.sin(h), y - safe_t * r * (np.cos(h1) - np.cos(h)))
-    return np.column_stack([x1, y1, h1]), straight
+    return np.column_stack([x1, y1, h1])
 
 
 def dubins2d_sample_batch(
@@ -312,14 +312,14 @@ def dubins2d_sample_batch(
     starts[0] = a0
     done_seg = np.zeros((3, n))
     for j in range(2):
-        starts[j + 1], _ = _advance_segment(starts[j], seg[:, j], turns[:, j], r)
+        starts[j + 1] = _advance_segment(starts[j], seg[:, j], turns[:, j], r)
         done_seg[j + 1] = done_seg[j] + seg[:, j]
     on = np.zeros(len(s), dtype=np.intp)
     for j in (1, 2):
         on += s - done_seg[j][owner] > 0.0
     base = starts[on, owner]
     ds = np.clip(s - done_seg[on, owner], 0.0, seg[owner, on])
-    pose, _ = _advance_segment(base, ds, turns[owner, on], r)
+    pose = _advance_segment(base, ds, turns[owner, on], r)
     out = np.column_stack([pose[:, 0], pose[:, 1], wrap_pi(pose[:, 2])])
     first, last = offsets[:-1], offsets[1:] - 1
     out[first] = np.column_stack([a0[:, 0], a0[:, 1], wrap_pi(a0[:, 2])])

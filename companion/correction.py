@@ -461,14 +461,21 @@ def _cut_order(n: int) -> tuple[tuple[int, int, int], ...]:
                         key=lambda t: (t[0], abs(t[1] - t[2]))))
 
 
-def _skipped_mapping(plan: VehiclePlan, s0: float, s1: float) -> float:
-    total = 0.0
+def _mapping_stretches(plan: VehiclePlan, s0: float, s1: float) -> list[tuple[float, float]]:
+    """The plan-distance intervals of area mapping lines (not close-in orbits) within ``[s0, s1]``."""
+    out = []
+    cum = plan.cumulative_m
     for k, ln in enumerate(plan.lines):
         if ln.kind != "mapping" or ln.task in plan.point_tasks:
             continue
-        a, b = float(plan.cumulative_m[k]), float(plan.cumulative_m[k + 1])
-        total += max(0.0, min(b, s1) - max(a, s0))
-    return total
+        a, b = max(float(cum[k]), s0), min(float(cum[k + 1]), s1)
+        if b > a:
+            out.append((a, b))
+    return out
+
+
+def _skipped_mapping(plan: VehiclePlan, s0: float, s1: float) -> float:
+    return sum(b - a for a, b in _mapping_stretches(plan, s0, s1))
 
 
 _SWATH_PROBES = np.array([-0.8, -0.4, 0.0, 0.4, 0.8])  # across a swath, in half-widths
@@ -483,15 +490,10 @@ def _uncovered_mapping(
     when it is within ``half_width_m`` of a point of the path (horizontally). A detour that stays near
     the line it leaves loses less than one that goes far round, though both skip the same stretch."""
     s_parts, w_parts = [], []
-    cum = plan.cumulative_m
-    for k, ln in enumerate(plan.lines):
-        if ln.kind != "mapping" or ln.task in plan.point_tasks:
-            continue
-        a, b = max(float(cum[k]), s0), min(float(cum[k + 1]), s1)
-        if b > a:
-            n = max(1, math.ceil((b - a) / step_m))
-            s_parts.append(a + (np.arange(n) + 0.5) * ((b - a) / n))
-            w_parts.append(np.full(n, (b - a) / n))
+    for a, b in _mapping_stretches(plan, s0, s1):
+        n = max(1, math.ceil((b - a) / step_m))
+        s_parts.append(a + (np.arange(n) + 0.5) * ((b - a) / n))
+        w_parts.append(np.full(n, (b - a) / n))
     if not s_parts:
         return 0.0
     poses = plan.poses_at(np.concatenate(s_parts))
@@ -792,9 +794,12 @@ class Corrector:
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, ahead: Samples, i1: int,
         oid: str, obs: ObstacleSet, nbs: Neighbours,
     ) -> tuple[VehiclePlan, Progress, float, float] | None:
-        """A detour round obstacle ``oid``: leave the plan ``D`` before its closest approach, pass a
-        waypoint abeam it (either side, nearer side first), re-join ``D`` after it (Alg. 2's re-join
-        rule). Shortest safe ``D`` of ``detour_lengths * D0`` wins; None if none is safe."""
+        """A detour round obstacle ``oid``: leave the plan ``D`` before its closest approach, hold a
+        circle round it (or, when the vehicle cannot hold the keep-out circle, pass the point abeam it on
+        that circle: ``detour_tangent``), either side, re-join ``D`` after it (Alg. 2's re-join rule).
+        Of the safe candidates over ``D`` = chord + ``detour_turn_in`` turn radii, the least added
+        length + ``detour_skip_weight`` x mapping left uncovered wins. Returns ``(plan, progress,
+        mapping skipped, mapping uncovered)``; None if none is safe."""
         p = self.params
         rs = self.vehicle.safety_radius_m
         rho = self.vehicle.turn_radius_m
