@@ -93,6 +93,11 @@ class CorrectionParams:
     # a vehicle that cannot hold that circle (turn_radius_factor x turn radius larger than it) also tries
     # a bump through the point abeam the obstacle on the circle: its swath then reaches nearer it
     detour_tangent: bool = True
+    # re-join points a detour tries in turn while none gives a sensible detour (indices into
+    # rejoin_candidates: Alg. 2's point, then 5 and 10 rejoin_step_m on), before a wider circle: a plan
+    # that passes the obstacle again just after the first point (a U-turn round a tower at a line's
+    # end) is re-joined past that pass
+    detour_rejoins: tuple[int, ...] = (0, 5, 10)
     skip_slack_m: float = 40.0  # optimiser mode: re-join no more than this (+ skip_growth_m_s per second
     skip_growth_m_s: float = 5.0  # of the episode) of mapping line beyond the first candidate
     maneuver_cut_step_m: float = 10.0  # an obstacle on a maneuver: leave / re-join the mapping lines
@@ -115,6 +120,8 @@ class CorrectionParams:
                 raise ValueError(f"{name} must be > 0")
         if self.max_candidates < 1:
             raise ValueError("max_candidates must be >= 1")
+        if not self.detour_rejoins or min(self.detour_rejoins) < 0:
+            raise ValueError("detour_rejoins must hold at least one index >= 0")
 
 
 # ------------------------------------------------------------------------------------------ neighbours
@@ -785,6 +792,14 @@ class Corrector:
             end = float(plan.cumulative_m[k + 2])
         return min(s_r + self.params.rejoin_check_s * plan.speed_m_s, end)
 
+    @classmethod
+    def _same_mapping_line(cls, plan: VehiclePlan, s_a: float, s_b: float) -> bool:
+        """Plan distances ``s_a`` and ``s_b`` are on one area mapping line."""
+        k = cls._line_at(plan, s_a)
+        ln = plan.lines[k]
+        return (ln.kind == "mapping" and ln.task not in plan.point_tasks
+                and s_b <= float(plan.cumulative_m[k + 1]) + _EPS)
+
     @staticmethod
     def _line_at(plan: VehiclePlan, s_m: float) -> int:
         k = int(np.searchsorted(plan.cumulative_m, s_m, side="right")) - 1
@@ -829,18 +844,25 @@ class Corrector:
         s_now = plan.distance_m(progress)
         k_c = self._line_at(plan, s_c)
         best: tuple[float, VehiclePlan, Progress, float, float] | None = None
-        for grow in (1.0, 1.3):
+        # rounds: the tight circle with Alg. 2's re-join point, then with later re-join points (a plan
+        # that passes the obstacle again just after the first point: a U-turn round a tower at a line's
+        # end), then a circle 1.3 times larger; a round is tried only while nothing sensible is found
+        picks = p.detour_rejoins
+        rounds = [(1.0, k) for k in picks] + [(1.3, picks[0])]
+        for r_i, (grow, pick) in enumerate(rounds):
             r_req_g = r_req * grow
-            specs = []
+            specs: list[tuple[float, float, float, FloatArray, FloatArray, FloatArray]] = []
             for f in p.detour_turn_in:
                 for side in sides:
                     lateral = side * e  # the centre's offset from the line towards this side (< 0: away)
                     chord = math.sqrt(max(r_req_g * r_req_g - lateral * lateral, 0.0))
                     d = chord + f * rho
-                    rejoins = rejoin_candidates(plan, k_c, s_c + d, p, limit=1)
-                    if not rejoins:
-                        continue
-                    s_r, s_d = rejoins[0], s_c - d
+                    rejoins = rejoin_candidates(plan, k_c, s_c + d, p, limit=pick + 1)
+                    if len(rejoins) <= pick or (pick > 0 and (
+                            plan.lines[k_c].kind == "navigation"
+                            or not self._same_mapping_line(plan, rejoins[0], rejoins[pick]))):
+                        continue  # a later point only in an area, further along the line re-joined
+                    s_r, s_d = rejoins[pick], s_c - d
                     r_arc = max(r_req_g, p.turn_radius_factor * rho)  # a circle the vehicle can hold
                     a = np.radians(np.arange(-p.detour_arc_deg, p.detour_arc_deg + 1e-9, 5.0))
                     xy = cxy + r_arc * (np.cos(a)[:, None] * side * normal + np.sin(a)[:, None] * tangent)
@@ -866,9 +888,9 @@ class Corrector:
             stop = False
             for c, (f, s_d, s_r, w0, arc, w1) in enumerate(specs):
                 new_f = c == 0 or specs[c - 1][0] != f
-                if (grow > 1.0 and new_f and best is not None
+                if (r_i > 0 and new_f and best is not None
                         and best[1].length_m - plan.length_m < 2.0 * math.pi * r_req):
-                    stop = True  # the tight circle gave a sensible detour
+                    stop = True  # an earlier round gave a sensible detour
                     break
                 into, out_of = links[c], links[n + c]
                 if into is None or out_of is None:

@@ -498,7 +498,8 @@ def test_a_fixed_wing_passes_a_tower_on_a_mapping_line_by_a_bump_that_touches_it
     out = {}
     for tangent in (False, True):
         def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, tangent: bool = tangent) -> Agent:
-            cp = CorrectionParams(detour_tangent=tangent)
+            # one re-join point, as in the circle's own test: the shapes compared, nothing else
+            cp = CorrectionParams(detour_tangent=tangent, detour_rejoins=(0,))
             return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp))
 
         res = FleetSim(sc, plan, agent_factory=make).run()
@@ -533,3 +534,28 @@ def test_the_mapping_a_detour_leaves_uncovered_is_measured_from_its_own_swath() 
     assert _uncovered_mapping(plan, 100.0, 300.0, path(40.0), hw, 10.0) == pytest.approx(200.0 * 2 / 5)
     # only the stretch asked for counts
     assert _uncovered_mapping(plan, 350.0, 999.0, path(500.0), hw, 10.0) == pytest.approx(50.0)
+
+
+def test_a_detour_that_would_re_join_just_before_the_plan_passes_the_tower_again_re_joins_past_it() -> None:
+    """safety-s6 of the experiment: a multirotor's mapping lines end in U-turns round a tower, so the
+    first re-join point after it is followed at once by the plan passing it again (the tail check fails
+    there). With only that point tried, each such detour took a circle 1.3 times wider (+115-267 m);
+    trying points 100 and 200 m on as well (``detour_rejoins``) re-joins past the second pass."""
+    from sitl_mock.sim_safety import SafetyConfig, safety_scenario
+
+    cfg = SafetyConfig()
+    sc, plan = safety_scenario(cfg, 6)
+    out = {}
+    for rejoins in ((0,), CorrectionParams().detour_rejoins):
+        _, rep = fly(sc, plan, correction_params=CorrectionParams(detour_rejoins=rejoins))
+        assert rep["safety_violations"] == 0
+        out[rejoins] = rep
+    first, several = out[(0,)], out[CorrectionParams().detour_rejoins]
+    assert several["makespan_s"] < 0.96 * first["makespan_s"]
+    assert several["coverage_min"] >= first["coverage_min"]
+
+    def added(rep: dict) -> float:  # what U2's detours on mapping lines added, in all
+        return sum(e["added_m"] for e in kinds(rep, "detour")
+                   if e["vehicle"] == "U2" and e["line_kind"] == "mapping")
+
+    assert added(several) < 0.6 * added(first)  # 1471 -> 512 m when written
