@@ -75,7 +75,16 @@ class UnsupportedVersion(MessageError):
 
 @dataclass(frozen=True)
 class TaskInfo:
-    """A key target as the fleet knows it once found: what a bidder needs to value it."""
+    """A key target as the fleet knows it once found: what a bidder needs to value it.
+
+    The last three fields extend the schema (defaults: a key target) for a **ring survey** (docs/agent.md
+    "Ring surveys"): an orbit round an obstacle that stands at ``position_m`` to map what detours round
+    it left unmapped. ``keep_clear_m`` > 0: the obstacle's radius; each vehicle then orbits at
+    ``keep_clear_m`` + its own ``R^s`` + a clearance (``survey_radius_m`` is the discoverer's radius, for
+    information). ``survey_laps``: the orbit lasts at least this many laps of the radius the vehicle
+    flies (``survey_time_s`` is a minimum). ``optional``: worth flying only by a vehicle that still
+    finishes before the fleet does (its bid is ``+inf`` otherwise), and never carried by a courier.
+    """
 
     task_id: str
     position_m: Vec3
@@ -84,6 +93,9 @@ class TaskInfo:
     survey_time_s: float
     discovered_by: str
     discovered_at_s: float
+    survey_laps: float = 0.0
+    keep_clear_m: float = 0.0
+    optional: bool = False
 
     @staticmethod
     def from_key_target(target: KeyTarget, discovered_by: str, discovered_at_s: float) -> TaskInfo:

@@ -72,7 +72,7 @@ from common.plan import (
     navigation_line,
     remove_point_task,
 )
-from common.types import Vec3, Vehicle
+from common.types import Area, Vec3, Vehicle
 from common.valuation import (
     Bid,
     Remaining,
@@ -91,6 +91,7 @@ from common.valuation import (
 from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
+from companion.rings import RingParams, over_deadline, own_view, ring_task
 
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 _ALL_TYPES = (*_MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand)
@@ -145,6 +146,9 @@ class AgentParams:
     courier_wait_s: float = 10.0  # ... after this long finished with no able vehicle in reach
     courier_reach_frac: float = 0.8  # ... to this fraction of the two radio ranges from its home
     courier_loiter_s: float = 900.0  # ... and circle there at most this long (endurance permitting)
+    # ring surveys round obstacles that detours left unmapped (companion.rings; used once the agent
+    # knows the areas, Agent.know_areas, and only with the correction on)
+    rings: RingParams = field(default_factory=RingParams)
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m")
@@ -339,6 +343,9 @@ class Agent:
         self._courier: _Courier | None = None
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
+        self.areas: dict[str, Area] = {}  # Agent.know_areas: the areas ring surveys are started for
+        self._fleet_finish_s = plan.flight_time_s  # the pre-plan's makespan once know_fleet is called
+        self._views: dict[str, tuple[TaskInfo, TaskInfo]] = {}  # task -> (as told, as this vehicle flies it)
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -346,6 +353,30 @@ class Agent:
         self.peers = {p.vehicle.id: p for p in peers if p.vehicle.id != self.id}
         self._sweeps = {pid: Sweep.of(p.preplan) for pid, p in self.peers.items()}
         self._sweeps[self.id] = Sweep.of(self.preplan)
+        times = [p.preplan.flight_time_s for p in self.peers.values() if p.preplan is not None]
+        self._fleet_finish_s = max([self.preplan.flight_time_s, *times])
+
+    def know_areas(self, areas: Iterable[Area]) -> None:
+        """The scenario's areas: turns on ring surveys (companion.rings) for the areas this vehicle maps."""
+        self.areas = {a.id: a for a in areas}
+
+    def deadline_s(self) -> float:
+        """When the fleet is expected to finish: the latest of the pre-plan's flight times and the
+        neighbours' announced ones (flown + remaining), x (1 + ``rings.deadline_slack``). An optional
+        task that would make this vehicle finish later is not worth its time (companion.rings)."""
+        latest = self._fleet_finish_s
+        for ps in self.neighbour_plans.values():
+            latest = max(latest, ps.flown_time_s + ps.remaining_time_s)
+        return latest * (1.0 + self.params.rings.deadline_slack)
+
+    def own_view(self, task: TaskInfo) -> TaskInfo:
+        """``task`` as this vehicle would fly it (its own ring radius and laps; companion.rings.own_view)."""
+        hit = self._views.get(task.task_id)
+        if hit is None or hit[0] is not task:
+            view = own_view(task, self.vehicle, self.plan.speed_m_s, self.params.rings.clearance_m)
+            hit = (task, view)
+            self._views[task.task_id] = hit
+        return hit[1]
 
     def in_contact(self, vehicle_id: str) -> bool:
         """Heard from ``vehicle_id`` within ``contact_timeout_s``."""
@@ -412,10 +443,16 @@ class Agent:
 
         Only a fresh insertion valuation (and the ``E`` of a held task whose in-leg is being flown)
         needs the remaining plan from the vehicle's pose; everything else is cached per plan, and the
-        remaining time ``P`` is the plan's length ahead over the speed (the remaining plan's own)."""
+        remaining time ``P`` is the plan's length ahead over the speed (the remaining plan's own). An
+        optional task (a ring survey) that would end after :meth:`deadline_s` is ``+inf``."""
         self.stats.valuations += 1
+        view = self.own_view(task)
         if self._finished:
-            return self._standby_valuation(task)
+            return self._standby_valuation(view)
+        bid = self._valuation(view)
+        return over_deadline(view, bid, self.deadline_s()) if view.optional else bid
+
+    def _valuation(self, task: TaskInfo) -> Bid:
         tid = task.task_id
         if tid in self.plan.point_tasks and tid not in self._completed and tid not in self._skip:
             if not can_sense(self.vehicle, task):
@@ -509,8 +546,10 @@ class Agent:
             return unable("finished")
         if not can_sense(self.vehicle, task):
             return unable("sensor")
+        task = self.own_view(task)
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
-        return value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
+        bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
+        return over_deadline(task, bid, self.deadline_s())
 
     def _later_s(self, tid: str) -> float:
         """Extra time of the point tasks inserted after ``tid`` (sequential valuation, docs/agent.md)."""
@@ -610,6 +649,8 @@ class Agent:
             return []
         for kind, ident, data in out.events:
             self._log(kind, ident, **data)
+            if kind == "detour":
+                self._start_ring(ident, data)
         if out.plan is None:
             return []
         self.plan = out.plan
@@ -618,6 +659,23 @@ class Agent:
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
         return [FollowPath(self.remaining().plan.lines, self.revision)]
+
+    def _start_ring(self, obstacle_id: str, detour: dict[str, object]) -> None:
+        """A detour round ``obstacle_id`` that left a mapping line's swath unmapped: start the ring
+        survey round it for that line's area (companion.rings), once per area and obstacle."""
+        rp = self.params.rings
+        lost, area = detour.get("uncovered_mapping_m"), self.areas.get(str(detour.get("task")))
+        ob = self.known_obstacles.get(obstacle_id)
+        if not (rp.enabled and area is not None and ob is not None and isinstance(lost, float | int)
+                and lost >= rp.min_uncovered_m and area.mappable_by(self.vehicle)):
+            return
+        info = ring_task(area, ob, self.vehicle, self._now, rp)
+        if info is None or info.task_id in self.auction.known_tasks():
+            return
+        self._log("found_ring", info.task_id, obstacle=ob.id, area=area.id, uncovered_m=float(lost),
+                  radius_m=info.survey_radius_m)
+        self.auction.on_discover(info, self._now)
+        self._urgent = True
 
     # ------------------------------------------------------------------------------ step pieces
 
@@ -816,6 +874,7 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
+            info = self.own_view(info)
             bid = self._standby_valuation(info)
             if not bid.able or bid.leg_index is None:
                 continue
@@ -865,7 +924,7 @@ class Agent:
         out = []
         for tid in self.auction.held_tasks():
             info = self.auction.task(tid)
-            if info is None or tid in self._completed or self.auction.status(tid) != "open":
+            if info is None or info.optional or tid in self._completed or self.auction.status(tid) != "open":
                 continue
             if not self._standby_valuation(info).able:
                 out.append(info)
@@ -927,6 +986,7 @@ class Agent:
         return []
 
     def _insert(self, info: TaskInfo) -> bool:
+        info = self.own_view(info)
         bid = self.valuation(info)
         if not bid.able or bid.leg_index is None:
             return False
@@ -1007,7 +1067,9 @@ class Agent:
                 self.auction.complete(tid, self._now)
                 self._completed.add(tid)
                 self._urgent = True
-                self._log("measured_key_target", tid)
+                info = self.auction.task(tid)
+                ring = info is not None and info.optional
+                self._log("surveyed_ring" if ring else "measured_key_target", tid)
 
     # -------------------------------------------------------------------------------- publishing
 

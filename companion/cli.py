@@ -254,6 +254,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                       params=AgentParams(valuation=args.valuation,
                                          replan_lead_s=args.replan_lead * args.speed_factor))
         agent.know_fleet(Peer(v, plan.vehicles.get(v.id)) for v in scenario.vehicles)
+        agent.know_areas(scenario.areas)
         if args.events is not None:
             events_file = args.events.open("a")
 

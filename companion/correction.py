@@ -343,7 +343,8 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
     """Plan distances where a detour may re-join, in order: Alg. 2's point first (see the module
     docstring), moved past ``unsafe_end_m``; then points of mapping lines every ``rejoin_step_m`` and
     the starts of other lines; never inside or past a close-in orbit (other than the one at
-    ``line_index``, the line where the plan becomes unsafe). At most ``max_candidates`` (or ``limit``:
+    ``line_index``, the line where the plan becomes unsafe), unless the unsafe stretch runs into it:
+    then its start and the points past it (not home at once). At most ``max_candidates`` (or ``limit``:
     a detour needs only the first)."""
     cum = plan.cumulative_m
     lines = plan.lines
@@ -372,7 +373,14 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
         if ln.kind == "mapping" and ln.task in plan.point_tasks:
             if at_start:
                 out.append(a)
-            break
+                break
+            if out:
+                break
+            out.append(a)
+            # the unsafe stretch runs into the orbit (a neighbour's track over it): its start, then
+            # past it, before home; flying home would leave every later task too
+            s = b
+            continue
         if ln.kind == "mapping":
             out.append(s)
             s = min(s + params.rejoin_step_m, b)
@@ -598,7 +606,7 @@ class Corrector:
                 out.events.append(("detour", who[i1] or "", {
                     "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
                     "added_m": float(cut[0].length_m - plan.length_m), "skipped_mapping_m": cut[2],
-                    "uncovered_mapping_m": cut[3]}))
+                    "uncovered_mapping_m": cut[3], "task": self._mapping_task(plan, k1)}))
                 self._finish(out, now, None)
                 return out
             found = self._detour(now, plan, progress, state_of(own), ahead, i1, who[i1] or "", obs, nbs)
@@ -618,7 +626,7 @@ class Corrector:
                 out.events.append(("detour", who[i1] or "", {
                     "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
                     "added_m": float(found[0].length_m - plan.length_m), "skipped_mapping_m": found[2],
-                    "uncovered_mapping_m": found[3]}))
+                    "uncovered_mapping_m": found[3], "task": self._mapping_task(plan, k1)}))
                 self._finish(out, now, None)
                 return out
         rho = self.vehicle.turn_radius_m
@@ -799,6 +807,16 @@ class Corrector:
         ln = plan.lines[k]
         return (ln.kind == "mapping" and ln.task not in plan.point_tasks
                 and s_b <= float(plan.cumulative_m[k + 1]) + _EPS)
+
+    @staticmethod
+    def _mapping_task(plan: VehiclePlan, k: int) -> str | None:
+        """The area whose lines a conflict on line ``k`` is about: ``k``'s task if it is a mapping or
+        maneuver line, else that of the first mapping line after it (a detour from a transit into an
+        area); None if there is none."""
+        for ln in plan.lines[k:]:
+            if ln.kind in ("mapping", "maneuver") and ln.task not in plan.point_tasks:
+                return ln.task
+        return None
 
     @staticmethod
     def _line_at(plan: VehiclePlan, s_m: float) -> int:

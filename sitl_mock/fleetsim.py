@@ -43,7 +43,7 @@ from common.agent_io import (
 )
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan
-from common.types import Obstacle, Scenario, Vehicle
+from common.types import Area, Obstacle, Scenario, Vehicle
 from companion.bus import MemoryBus, MemoryEndpoint
 from companion.fleet import Peer
 from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, FleetFlight, TaskCodes
@@ -194,14 +194,19 @@ def _event_dict(e: Event) -> dict[str, Any]:
 
 
 # ---- the simulator ---------------------------------------------------------------------------------
-def tell_fleet(agents: Sequence[object], vehicles: Sequence[Vehicle], plan: Plan) -> None:
-    """Give each agent that can take it (``know_fleet``) the fleet's airframes and pre-plan: what every
-    companion knows before take-off (companion.fleet)."""
+def tell_fleet(agents: Sequence[object], vehicles: Sequence[Vehicle], plan: Plan,
+               areas: Sequence[Area] = ()) -> None:
+    """Give each agent that can take it (``know_fleet``, ``know_areas``) the fleet's airframes and
+    pre-plan and the scenario's areas: what every companion knows before take-off (companion.fleet,
+    companion.rings)."""
     peers = [Peer(v, plan.vehicles.get(v.id)) for v in vehicles]
     for agent in agents:
         know = getattr(agent, "know_fleet", None)
         if callable(know):
             know(peers)
+        know_areas = getattr(agent, "know_areas", None)
+        if callable(know_areas) and areas:
+            know_areas(areas)
 
 
 class FleetSim:
@@ -236,7 +241,7 @@ class FleetSim:
             l1_turn_radii=p.l1_turn_radii,
         )
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
-        tell_fleet(self.agents, self.vehicles, plan)
+        tell_fleet(self.agents, self.vehicles, plan, scenario.areas)
         self.bus = MemoryBus(
             loss=p.comm_loss, delay_s=p.comm_delay_s, jitter_s=p.comm_jitter_s, duplicate=p.comm_duplicate,
             rng=np.random.default_rng([self.seed, 0xB05]), wire=p.wire,

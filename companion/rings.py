@@ -1,0 +1,124 @@
+"""Ring surveys: an orbit round an obstacle, to map what the detours round it left unmapped.
+
+A vehicle that detours round an obstacle on an area's mapping lines leaves a stretch of those lines'
+swath unmapped (the correction's ``uncovered_mapping_m``). When that is more than
+``RingParams.min_uncovered_m`` and the obstacle stands in or next to the area, the vehicle starts a
+**ring survey**: a task like a key target (``TaskInfo`` with ``keep_clear_m``, ``survey_laps`` and
+``optional`` set), centred on the obstacle at the area's altitude, needing the area's sensors. It is
+valued and traded like a key target, so the vehicle with the most spare time flies it, with two
+differences (docs/agent.md "Ring surveys"):
+
+- each vehicle orbits at its own radius: ``keep_clear_m`` (the obstacle's radius) + its ``R^s`` +
+  ``clearance_m`` (a multirotor, with a small ``R^s``, maps nearer the obstacle than a fixed wing), for
+  ``survey_laps`` laps at its speed (:func:`own_view`);
+- it is optional: a vehicle bids ``+inf`` for it if it would then finish after the fleet's expected
+  finish (:func:`over_deadline`), so a ring never makes the mission longer, and no courier carries one.
+
+Pure functions; the agent calls them (``Agent.correct_trajectory``, ``Agent.valuation``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from common.agent_io import SeenObstacle
+from common.messages import TaskInfo
+from common.plan import orbit_radius_m
+from common.types import Area, Vehicle
+from common.valuation import Bid, unable
+
+
+@dataclass(frozen=True)
+class RingParams:
+    """Knobs of ring surveys (docs/agent.md "Ring surveys")."""
+
+    enabled: bool = True
+    # a detour that leaves at least this much of a mapping line's swath unmapped starts a ring survey
+    min_uncovered_m: float = 40.0
+    # the ring's clearance above R^s: the correction plans R^s + margin_m (6 m) + detour_extra_m (2 m)
+    # for its own paths; 10 m keeps a ring clear of that check with room for the orbit's tracking error
+    clearance_m: float = 10.0
+    laps: float = 1.0  # one full lap maps the whole annulus the swath sweeps
+    # a ring is worth flying only if the vehicle still finishes by the fleet's expected finish (the
+    # latest of the pre-plan's and the neighbours' announced flight times) x (1 + this)
+    deadline_slack: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("min_uncovered_m", "clearance_m", "deadline_slack"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"ring {name}: must be >= 0, got {value}")
+        if not (math.isfinite(self.laps) and self.laps > 0.0):
+            raise ValueError(f"ring laps: must be > 0, got {self.laps}")
+
+
+def ring_task_id(area_id: str, obstacle_id: str) -> str:
+    """The id every vehicle gives the ring round ``obstacle_id`` in ``area_id`` (so two discoverers of
+    the same ring start the same task, which the auction merges)."""
+    return f"ring-{area_id}-{obstacle_id}"
+
+
+def polygon_distance_m(polygon: Sequence[Sequence[float]], xy: Sequence[float]) -> float:
+    """Distance from point ``xy`` to a polygon (0 inside it)."""
+    p = np.asarray(polygon, dtype=float)
+    x, y = float(xy[0]), float(xy[1])
+    a, b = p, np.roll(p, -1, axis=0)
+    ab = b - a
+    l2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    t = np.clip(((x - a[:, 0]) * ab[:, 0] + (y - a[:, 1]) * ab[:, 1]) / l2, 0.0, 1.0)
+    d = float(np.min(np.hypot(a[:, 0] + t * ab[:, 0] - x, a[:, 1] + t * ab[:, 1] - y)))
+    crosses = (a[:, 1] > y) != (b[:, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = a[:, 0] + (y - a[:, 1]) * ab[:, 0] / np.where(ab[:, 1] == 0, 1.0, ab[:, 1])
+    inside = int(np.count_nonzero(crosses & (xs > x))) % 2 == 1
+    return 0.0 if inside else d
+
+
+def ring_radius_m(task: TaskInfo, vehicle: Vehicle, clearance_m: float) -> float:
+    """The orbit radius ``vehicle`` asks for: ``keep_clear_m + R^s + clearance_m`` for a ring, else
+    the task's ``survey_radius_m`` (the radius flown is at least the turn radius: ``orbit_radius_m``)."""
+    if task.keep_clear_m > 0.0:
+        return float(task.keep_clear_m + vehicle.safety_radius_m + clearance_m)
+    return float(task.survey_radius_m)
+
+
+def own_view(task: TaskInfo, vehicle: Vehicle, speed_m_s: float, clearance_m: float) -> TaskInfo:
+    """``task`` as ``vehicle`` would fly it: its own ring radius and at least ``survey_laps`` laps at
+    ``speed_m_s`` (a key target without those extensions is returned as it is)."""
+    if task.keep_clear_m <= 0.0 and task.survey_laps <= 0.0:
+        return task
+    radius = ring_radius_m(task, vehicle, clearance_m)
+    lap_s = 2.0 * math.pi * orbit_radius_m(vehicle, radius) / max(speed_m_s, 1e-6)
+    time_s = max(float(task.survey_time_s), float(task.survey_laps) * lap_s)
+    if radius == task.survey_radius_m and time_s == task.survey_time_s:
+        return task
+    return replace(task, survey_radius_m=radius, survey_time_s=time_s)
+
+
+def over_deadline(task: TaskInfo, bid: Bid, deadline_s: float) -> Bid:
+    """An optional task's bid: ``+inf`` (reason ``deadline``) if the vehicle would finish after
+    ``deadline_s`` with it; any other bid unchanged."""
+    if task.optional and bid.able and bid.total_s > deadline_s:
+        return unable("deadline", bid.plan_s)
+    return bid
+
+
+def ring_task(
+    area: Area, obstacle: SeenObstacle, vehicle: Vehicle, now_s: float, params: RingParams
+) -> TaskInfo | None:
+    """The ring survey round ``obstacle`` for ``area``, started by ``vehicle``; None if the swath of
+    the vehicle's ring would not reach the area (an obstacle beside it, not in it)."""
+    cx, cy = float(obstacle.center_m[0]), float(obstacle.center_m[1])
+    r_ob = float(obstacle.radius_m)
+    radius = r_ob + vehicle.safety_radius_m + params.clearance_m
+    reach = orbit_radius_m(vehicle, radius) + 0.5 * vehicle.swath_width_m
+    if polygon_distance_m(area.polygon_m, (cx, cy)) >= reach:
+        return None
+    return TaskInfo(
+        ring_task_id(area.id, obstacle.id), (cx, cy, float(area.altitude_m)), frozenset(area.sensors),
+        radius, 0.0, vehicle.id, float(now_s), survey_laps=params.laps, keep_clear_m=r_ob, optional=True,
+    )

@@ -1,0 +1,147 @@
+"""Ring surveys (companion.rings): an orbit round an obstacle that detours left unmapped, traded like a
+key target and flown only by a vehicle with spare time."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.agent_io import SeenObstacle
+from common.messages import TaskAnnouncement, TaskInfo, decode, encode
+from common.plan import insert_point_task
+from common.types import Area
+from common.valuation import Bid
+from companion.agent import Agent, AgentParams
+from companion.correction import CorrectionParams, rejoin_candidates
+from companion.rings import RingParams, over_deadline, own_view, polygon_distance_m, ring_task
+from test_correction import fixed_wing, multirotor, strip, world
+
+SQUARE = ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0))
+AREA = Area("A1", SQUARE, 110.0, frozenset({"rgb"}))
+TOWER = SeenObstacle("O1", (200.0, 200.0, 0.0), 20.0, 180.0)
+
+
+def _ring() -> TaskInfo:
+    info = ring_task(AREA, TOWER, fixed_wing("U1", (0.0, 0.0, 100.0), 0.0), 12.0, RingParams())
+    assert info is not None
+    return info
+
+
+def test_a_ring_round_a_tower_in_an_area_is_an_optional_task_at_the_areas_altitude_and_sensors() -> None:
+    info = _ring()
+    assert info.task_id == "ring-A1-O1"
+    assert info.position_m == (200.0, 200.0, 110.0)
+    assert info.sensors == frozenset({"rgb"})
+    assert info.optional and info.keep_clear_m == 20.0 and info.survey_laps == 1.0
+    assert info.survey_radius_m == pytest.approx(20.0 + 60.0 + RingParams().clearance_m)
+    # it travels over the mesh like a key target, the extensions included
+    msg = TaskAnnouncement("U1", 1, 12.0, info)
+    assert decode(encode(msg)) == msg
+
+
+def test_no_ring_for_an_obstacle_whose_ring_swath_would_not_reach_the_area() -> None:
+    v = fixed_wing("U1", (0.0, 0.0, 100.0), 0.0)  # orbit max(90, turn radius 95.5) m, swath 100 m
+    near = SeenObstacle("O2", (400.0 + 120.0, 200.0, 0.0), 20.0, 180.0)
+    far = SeenObstacle("O3", (400.0 + 200.0, 200.0, 0.0), 20.0, 180.0)
+    assert ring_task(AREA, near, v, 0.0, RingParams()) is not None
+    assert ring_task(AREA, far, v, 0.0, RingParams()) is None
+    assert polygon_distance_m(SQUARE, (200.0, 200.0)) == 0.0
+    assert polygon_distance_m(SQUARE, (520.0, 200.0)) == pytest.approx(120.0)
+    assert polygon_distance_m(SQUARE, (403.0, 404.0)) == pytest.approx(5.0)
+
+
+def test_each_vehicle_orbits_at_its_own_safety_radius_for_one_full_lap() -> None:
+    info = _ring()
+    fw = fixed_wing("U1", (0.0, 0.0, 100.0), 0.0)
+    mr = multirotor("U2", (0.0, 0.0, 100.0), 0.0)
+    fw_view = own_view(info, fw, fw.speed_m_s, 10.0)
+    mr_view = own_view(info, mr, mr.speed_m_s, 10.0)
+    assert mr_view.survey_radius_m == pytest.approx(20.0 + 30.0 + 10.0)  # nearer the tower: maps more
+    assert fw_view.survey_radius_m == pytest.approx(20.0 + 60.0 + 10.0)
+    # one lap of the radius flown: the multirotor's own, the fixed wing's turn radius (larger than 90 m)
+    assert mr_view.survey_time_s == pytest.approx(2 * math.pi * 60.0 / mr.speed_m_s)
+    assert fw_view.survey_time_s == pytest.approx(2 * math.pi * max(90.0, fw.turn_radius_m) / fw.speed_m_s)
+    key = TaskInfo("K1", (0.0, 0.0, 100.0), frozenset({"rgb"}), 50.0, 30.0, "U1", 0.0)
+    assert own_view(key, mr, mr.speed_m_s, 10.0) is key  # a key target is flown as told
+
+
+def test_an_optional_task_is_worth_nothing_to_a_vehicle_that_would_finish_after_the_fleet() -> None:
+    info = _ring()
+    bid = Bid(1250.0, 3, 40.0, 1210.0)
+    assert over_deadline(info, bid, 1300.0) is bid
+    late = over_deadline(info, bid, 1240.0)
+    assert not late.able and late.reason == "deadline"
+    key = TaskInfo("K1", (0.0, 0.0, 100.0), frozenset({"rgb"}), 50.0, 30.0, "U1", 0.0)
+    assert over_deadline(key, bid, 1240.0) is bid  # key targets must be measured whatever it costs
+
+
+def test_the_agent_bids_for_a_ring_only_within_the_fleets_expected_finish() -> None:
+    v = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
+    sc, plan = world([v], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA])
+    vp = plan.vehicles["U1"]
+    agent = Agent(v, vp, params=AgentParams())
+    info = _ring()
+    assert not agent.valuation(info).able  # alone, its own planned finish is the fleet's
+    assert agent.valuation(info).reason == "deadline"
+    agent._fleet_finish_s = vp.flight_time_s + 500.0  # a peer plans to fly 500 s longer
+    bid = agent.valuation(info)
+    assert bid.able and bid.total_s <= agent.deadline_s()
+    assert agent.valuation(info).extra_s >= 2 * math.pi * v.turn_radius_m / v.speed_m_s  # a lap at least
+
+
+def test_a_rejoin_whose_unsafe_stretch_runs_into_an_orbit_does_not_send_the_vehicle_home() -> None:
+    """A neighbour's track over the in-leg and the orbit of a point task: the re-join candidates are
+    the orbit's start and the plan past it, not the plan's end (which skipped every later area)."""
+    v = fixed_wing("U1", (0.0, 0.0, 120.0), 0.0)
+    layouts = {"U1": [strip("A1", 1000.0, 1600.0, 0.0, 120.0), strip("A2", 3000.0, 3600.0, 0.0, 120.0)]}
+    areas = [Area("A1", ((1000, -50), (1600, -50), (1600, 50), (1000, 50)), 120.0, frozenset({"rgb"})),
+             Area("A2", ((3000, -50), (3600, -50), (3600, 50), (3000, 50)), 120.0, frozenset({"rgb"}))]
+    _, plan = world([v], layouts, areas)
+    vp = plan.vehicles["U1"]
+    leg = next(k for k, ln in enumerate(vp.lines) if ln.kind == "navigation" and k > 0)
+    with_orbit = insert_point_task(vp, v, "K1", (2300.0, 300.0, 120.0), 100.0, 40.0, leg)
+    (orbit,) = with_orbit.task_lines("K1")
+    cum = with_orbit.cumulative_m
+    unsafe_end = float(cum[orbit]) + 0.5 * with_orbit.lines[orbit].length_m  # inside the orbit
+    cands = rejoin_candidates(with_orbit, orbit - 1, unsafe_end, CorrectionParams())
+    assert cands[0] == pytest.approx(float(cum[orbit]))  # the orbit's start first
+    # then points past it, A2's mapping line among them, before home
+    a2 = next(k for k, ln in enumerate(with_orbit.lines) if ln.task == "A2" and ln.kind == "mapping")
+    assert float(cum[orbit + 1]) <= cands[1] < cands[-1] < with_orbit.length_m
+    assert any(float(cum[a2]) <= c < float(cum[a2 + 1]) for c in cands)
+    assert np.all(np.diff(cands) > 0)
+
+
+def test_rings_map_what_the_detours_left_in_an_experiment_scenario_without_lengthening_the_mission() -> None:
+    """safety-s17 of the experiment: the detours round towers in A5 and A10 leave them 0.94 and 0.91
+    mapped; with ring surveys the vehicles with time to spare orbit those towers and the smallest area
+    coverage rises to 0.96 (when written), the makespan unchanged and every ring flown by a vehicle
+    that carries its area's sensor."""
+    from sitl_mock.fleetsim import FleetSim
+    from sitl_mock.report import build_report
+    from sitl_mock.sim_safety import SafetyConfig, safety_scenario
+
+    sc, plan = safety_scenario(SafetyConfig(), 17)
+    rs = max(v.safety_radius_m for v in sc.vehicles)
+    reps = {}
+    for on in (False, True):
+        def make(v, vp, valuation, fleet, on=on):  # type: ignore[no-untyped-def]
+            cp = CorrectionParams(neighbour_safety_radius_m=rs)
+            return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp,
+                                                                rings=RingParams(enabled=on)))
+        reps[on] = build_report(FleetSim(sc, plan, seed=17, agent_factory=make).run())
+    off, on_ = reps[False], reps[True]
+    assert off["safety_violations"] == on_["safety_violations"] == 0
+    rings = [e for e in on_["events"] if e["kind"] == "surveyed_ring"]
+    assert not [e for e in off["events"] if e["kind"] == "surveyed_ring"]
+    assert len(rings) >= 2
+    vehicles = {v.id: v for v in sc.vehicles}
+    areas = {a.id: a for a in sc.areas}
+    for e in rings:
+        area = areas[e["id"].split("-")[1]]
+        assert area.mappable_by(vehicles[e["vehicle"]]), e
+    assert on_["coverage_min"] >= off["coverage_min"] + 0.03
+    assert all(on_["areas"][a]["coverage"] >= off["areas"][a]["coverage"] - 0.005 for a in areas)
+    assert on_["makespan_s"] <= off["makespan_s"] * 1.005
