@@ -7,16 +7,16 @@ import math
 
 import numpy as np
 import pytest
+from test_correction import fixed_wing, multirotor, strip, world
 
 from common.agent_io import SeenObstacle
 from common.messages import TaskAnnouncement, TaskInfo, decode, encode
-from common.plan import insert_point_task
-from common.types import Area
+from common.plan import VehiclePlan, insert_point_task
+from common.types import Area, Vehicle
 from common.valuation import Bid
 from companion.agent import Agent, AgentParams
 from companion.correction import CorrectionParams, rejoin_candidates
 from companion.rings import RingParams, over_deadline, own_view, polygon_distance_m, ring_task
-from test_correction import fixed_wing, multirotor, strip, world
 
 SQUARE = ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0))
 AREA = Area("A1", SQUARE, 110.0, frozenset({"rgb"}))
@@ -127,7 +127,7 @@ def test_rings_map_what_the_detours_left_in_an_experiment_scenario_without_lengt
     rs = max(v.safety_radius_m for v in sc.vehicles)
     reps = {}
     for on in (False, True):
-        def make(v, vp, valuation, fleet, on=on):  # type: ignore[no-untyped-def]
+        def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, on: bool = on) -> Agent:
             cp = CorrectionParams(neighbour_safety_radius_m=rs)
             return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp,
                                                                 rings=RingParams(enabled=on)))
