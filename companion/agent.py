@@ -650,7 +650,11 @@ class Agent:
         for kind, ident, data in out.events:
             self._log(kind, ident, **data)
             if kind == "detour":
-                self._start_ring(ident, data)
+                self._start_ring(ident, data.get("uncovered_mapping_m"), data.get("task"))
+            elif kind == "correction_gave_up":
+                self._start_ring(ident, data.get("skipped_mapping_m"), data.get("task"))
+            elif kind == "correction_done":
+                self._start_ring(str(data.get("cause")), data.get("skipped_mapping_m"), data.get("task"))
         if out.plan is None:
             return []
         self.plan = out.plan
@@ -660,11 +664,12 @@ class Agent:
         self._last_plan_s = -math.inf  # publish the new plan this step
         return [FollowPath(self.remaining().plan.lines, self.revision)]
 
-    def _start_ring(self, obstacle_id: str, detour: dict[str, object]) -> None:
-        """A detour round ``obstacle_id`` that left a mapping line's swath unmapped: start the ring
-        survey round it for that line's area (companion.rings), once per area and obstacle."""
+    def _start_ring(self, obstacle_id: str, lost: object, area_id: object) -> None:
+        """A detour (or an optimiser episode) round ``obstacle_id`` that left ``lost`` m of area
+        ``area_id``'s mapping lines unmapped: start the ring survey round it for that area
+        (companion.rings), once per area and obstacle."""
         rp = self.params.rings
-        lost, area = detour.get("uncovered_mapping_m"), self.areas.get(str(detour.get("task")))
+        area = self.areas.get(str(area_id))
         ob = self.known_obstacles.get(obstacle_id)
         if not (rp.enabled and area is not None and ob is not None and isinstance(lost, float | int)
                 and lost >= rp.min_uncovered_m and area.mappable_by(self.vehicle)):

@@ -680,13 +680,15 @@ class Corrector:
             if giving_up:
                 out.events.append(("correction_gave_up", who[i1] or "", {
                     "unsafe_for_s": float(now - (self.since_s or now)),
-                    "skipped_mapping_m": float(best.skipped_mapping_m)}))
+                    "skipped_mapping_m": float(best.skipped_mapping_m),
+                    "task": self._mapping_task(plan, progress.line_index)}))
             new_plan, new_prog = self._assemble(plan, progress, state, best)
             out.plan, out.progress = new_plan, new_prog
             out.events.append(("correction_done", self.vehicle.id, {
                 "rejoin_m": float(best.rejoin_m - s_now), "horizon_steps": self.horizon,
                 "skipped_mapping_m": float(best.skipped_mapping_m),
-                "duration_s": float(now - (self.since_s or now))}))
+                "duration_s": float(now - (self.since_s or now)),
+                "cause": who[i1] or "", "task": self._mapping_task(plan, progress.line_index)}))
             out.active = False
             self.active = False
             return out
