@@ -372,6 +372,8 @@ class Agent:
     def own_view(self, task: TaskInfo) -> TaskInfo:
         """``task`` as this vehicle would fly it (its own ring radius and laps; companion.rings.own_view)."""
         hit = self._views.get(task.task_id)
+        if hit is not None and task is hit[1]:
+            return task  # already this vehicle's view
         if hit is None or hit[0] is not task:
             view = own_view(task, self.vehicle, self.plan.speed_m_s, self.params.rings.clearance_m)
             hit = (task, view)
@@ -449,8 +451,16 @@ class Agent:
         view = self.own_view(task)
         if self._finished:
             return self._standby_valuation(view)
-        bid = self._valuation(view)
-        return over_deadline(view, bid, self.deadline_s()) if view.optional else bid
+        if not view.optional:
+            return self._valuation(view)
+        deadline = self.deadline_s()
+        if view.task_id not in self.plan.point_tasks:
+            # the orbit alone (a whole lap: its entry pose is its exit pose, so no leg gets shorter)
+            # is a lower bound of E: most vehicles, most of the time, need cost no leg to say no
+            plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
+            if plan_s + view.survey_time_s > deadline:
+                return unable("deadline", plan_s)
+        return over_deadline(view, self._valuation(view), deadline)
 
     def _valuation(self, task: TaskInfo) -> Bid:
         tid = task.task_id
@@ -547,6 +557,8 @@ class Agent:
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         task = self.own_view(task)
+        if task.optional and self.flown_s + task.survey_time_s > self.deadline_s():
+            return unable("deadline", self.flown_s)  # the orbit alone does not fit (see valuation)
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
         bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
         return over_deadline(task, bid, self.deadline_s())
