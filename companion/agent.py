@@ -486,8 +486,13 @@ class Agent:
         best_e, best_leg = self._best_ahead(task, k)
         if self.plan.lines[k].kind == "navigation":
             cur = self._leg_now.get(tid)
-            if (cur is None or cur[0] is not self.plan or cur[1] != k or self._now - cur[2] >= refresh
-                    or not _same_task(cur[4], task)):
+            # E of the leg being flown never falls as the leg is flown (from a pose further along,
+            # the way to the orbit and on is at most the way from here less the stretch flown, and
+            # the leg's own remaining length falls by exactly that): once it is above the best leg
+            # ahead it stays there, and need not be costed again on this leg
+            stale = (cur is None or cur[0] is not self.plan or cur[1] != k or not _same_task(cur[4], task)
+                     or (self._now - cur[2] >= refresh and cur[3] <= best_e))
+            if stale:
                 e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams,
                                          exact_pose=self.params.exact_pose)
                 cur = (self.plan, k, self._now, e0, task)

@@ -13,6 +13,7 @@ from common.plan import Progress, VehiclePlan, build_vehicle_plan, insert_point_
 from common.types import KeyTarget, Vehicle
 from common.valuation import (
     ValuationParams,
+    current_leg_extra_s,
     get_strategy,
     leg_extra_times_s,
     register_strategy,
@@ -231,3 +232,20 @@ def test_strategies_are_chosen_by_name() -> None:
     bid = value_insertion(rem, v, target(1000.0, RADIUS), 0.0, ValuationParams(strategy="double-detour"))
     assert bid.value_s == pytest.approx(2.0 * LAP_S, abs=1e-3)
     assert get_strategy("global")(3.0, 4.0) == 7.0
+
+
+@pytest.mark.parametrize("xy", [(900.0, 400.0), (300.0, -250.0), (1600.0, 150.0), (-400.0, 300.0)])
+def test_the_cost_of_the_leg_being_flown_never_falls_as_it_is_flown(xy: tuple[float, float]) -> None:
+    """What lets the agent stop re-costing the leg it flies once that leg is dearer than the best leg
+    ahead (Agent._valuation): from a pose further along the leg, the way to the orbit and on is at most
+    the way from here less the stretch flown, and the leg's own rest shrinks by exactly that stretch.
+    Sampled along the first leg for targets ahead, beside, behind and across it."""
+    v = make_vehicle()
+    plan = east_plan(v)
+    tgt = target(*xy)
+    leg = plan.lines[0].length_m
+    es = [current_leg_extra_s(plan, v, Progress(0, s), tgt) for s in np.linspace(0.0, leg - 1.0, 60)]
+    finite = np.isfinite(es)
+    assert finite.any()
+    e = np.asarray(es)[finite]
+    assert np.all(np.diff(e) >= -0.5), np.round(e, 1)  # half a second: the 2D estimate's rounding
