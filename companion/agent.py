@@ -492,7 +492,7 @@ class Agent:
             # ahead it stays there, and need not be costed again on this leg
             stale = (cur is None or cur[0] is not self.plan or cur[1] != k or not _same_task(cur[4], task)
                      or (self._now - cur[2] >= refresh and cur[3] <= best_e))
-            if stale:
+            if stale or cur is None:
                 e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams,
                                          exact_pose=self.params.exact_pose)
                 cur = (self.plan, k, self._now, e0, task)
