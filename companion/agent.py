@@ -904,7 +904,7 @@ class Agent:
                 new = insert_point_task(
                     self.standby_plan(), self.vehicle, tid, info.position_m, info.survey_radius_m,
                     info.survey_time_s, bid.leg_index, None, step_m=self.params.step_m,
-                    n_entry=self.params.n_entry,
+                    n_entry=self.params.n_entry, altitude_m=self._orbit_altitude(info),
                 )
             except PlanError as exc:
                 self.stats.plan_errors += 1
@@ -1024,7 +1024,7 @@ class Agent:
             new = insert_point_task(
                 self.plan, self.vehicle, info.task_id, info.position_m, info.survey_radius_m,
                 info.survey_time_s, bid.leg_index, at, step_m=self.params.step_m,
-                n_entry=self.params.n_entry,
+                n_entry=self.params.n_entry, altitude_m=self._orbit_altitude(info),
             )
         except PlanError as exc:
             self.stats.plan_errors += 1
@@ -1037,6 +1037,13 @@ class Agent:
         self._log("inserted", info.task_id, leg=bid.leg_index, bid_s=bid.value_s, extra_s=bid.extra_s,
                   added_s=added_s)
         return True
+
+    @staticmethod
+    def _orbit_altitude(info: TaskInfo) -> float | None:
+        """A ring survey is flown at its area's altitude (``position_m``'s z): only there does its
+        swath map the area (SCENARIO.md); a key target's orbit at the altitude of the leg it is
+        inserted into (None)."""
+        return float(info.position_m[2]) if info.keep_clear_m > 0.0 else None
 
     def _remove(self, tid: str, why: str) -> bool:
         try:

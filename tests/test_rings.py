@@ -145,3 +145,20 @@ def test_rings_map_what_the_detours_left_in_an_experiment_scenario_without_lengt
     assert on_["coverage_min"] >= off["coverage_min"] + 0.03
     assert all(on_["areas"][a]["coverage"] >= off["areas"][a]["coverage"] - 0.005 for a in areas)
     assert on_["makespan_s"] <= off["makespan_s"] * 1.005
+
+
+def test_a_won_ring_is_flown_at_its_areas_altitude_not_the_transit_one() -> None:
+    """The swath maps an area only at its altitude (SCENARIO.md): the orbit of a ring is laid there,
+    whatever the altitude of the leg it is inserted into (a key target's orbit keeps the leg's)."""
+    v = fixed_wing("U1", (0.0, -600.0, 150.0), 90.0)
+    far_area = Area("A2", ((-50, 1900), (50, 1900), (50, 2100), (-50, 2100)), 150.0, frozenset({"rgb"}))
+    _, plan = world([v], {"U1": [strip("A2", 0.0, 200.0, 2000.0, 150.0)]}, [far_area, AREA])
+    agent = Agent(v, plan.vehicles["U1"], params=AgentParams())
+    agent._fleet_finish_s = plan.vehicles["U1"].flight_time_s + 900.0
+    info = _ring()
+    assert agent._insert(info)
+    (k,) = agent.plan.task_lines(info.task_id)
+    orbit = agent.plan.lines[k]
+    assert orbit.start_m[2] == pytest.approx(AREA.altitude_m)
+    assert math.hypot(orbit.start_m[0] - 200.0, orbit.start_m[1] - 200.0) == pytest.approx(
+        max(20.0 + 60.0 + RingParams().clearance_m, v.turn_radius_m), abs=0.5)
