@@ -620,6 +620,20 @@ def layout_alternatives(
     return tuple(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath))
 
 
+def layouts_at_angle(
+    area: Area, vehicle: Vehicle, sweep_angle_rad: float, *, pattern: Pattern = "auto",
+    lead_in_m: float | None = None,
+) -> tuple[AreaLayout, ...]:
+    """Every entry/exit alternative of ``area`` for ``vehicle`` with its lines at ``sweep_angle_rad``
+    (an online re-layout round obstacles tries several angles: ``companion.relayout``)."""
+    if pattern not in PATTERNS:
+        raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
+    lead = _lead(lead_in_m)
+    spacing, swath = _spacing(area, vehicle)
+    sw = _sweep(_polygon(area), float(sweep_angle_rad) % math.pi, spacing, swath, lead)
+    return tuple(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath))
+
+
 # --------------------------------------------------------------------------------------- coverage
 Hole = Disc | ArrayLike
 

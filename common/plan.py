@@ -691,6 +691,40 @@ def _truncated(
     )
 
 
+def replace_area_lines(
+    plan: VehiclePlan, vehicle: Vehicle, in_leg: int, block_end: int, lines: Sequence[Line],
+    progress: Progress | None = None, *, step_m: float = DEFAULT_STEP_M,
+) -> VehiclePlan:
+    """One area's lines ``in_leg + 1 .. block_end`` replaced by ``lines`` (another layout of it): the
+    navigation line ``in_leg`` before them (from the vehicle's pose if ``progress`` is on it; the flown
+    stub is kept, so ``progress`` stays valid) and the navigation line ``block_end + 1`` after them are
+    laid again as 3D Dubins paths to the new first line and from the new last one (the latter to where
+    it ended: the next task, an orbit or home). Raises :class:`PlanError` if those are not navigation
+    lines or ``lines`` is empty."""
+    n = len(plan.lines)
+    if not lines:
+        raise PlanError("lines: a layout needs at least one line")
+    if not (0 <= in_leg < block_end < n - 1):
+        raise PlanError(f"in_leg, block_end: {in_leg}, {block_end} do not bound lines of the plan "
+                        f"(0..{n - 1})")
+    out_leg = plan.lines[block_end + 1]
+    if out_leg.kind != "navigation":
+        raise PlanError(f"block_end: line {block_end + 1} after the area is a {out_leg.kind} line, "
+                        "not navigation")
+    _check_leg(plan, in_leg, progress)
+    task = plan.lines[in_leg + 1].task
+    before, q0, _ = _leg_endpoints(plan, vehicle, in_leg, progress, plan.lines[in_leg].task)
+    first, last = lines[0], lines[-1]
+    entry = (*first.start_m, first.start_heading_rad, 0.0)
+    exit_ = (*last.end_m, last.end_heading_rad, 0.0)
+    q_next = (*out_leg.end_m, out_leg.end_heading_rad, 0.0)
+    pieces = [*before, (navigation_line(q0, entry, vehicle, task, step_m), q0[4]),
+              *((ln, 0.0) for ln in lines),
+              (navigation_line(exit_, q_next, vehicle, out_leg.task, step_m), 0.0),
+              *_pieces(plan, block_end + 2, n)]
+    return _assemble(plan, pieces, plan.point_tasks)
+
+
 # ---- point tasks: insertion and removal (post-processing, PAPER.md section 7) ----------------------
 def orbit_radius_m(vehicle: Vehicle, survey_radius_m: float) -> float:
     """The orbit actually flown: ``survey_radius_m``, or the turn radius if that is larger."""

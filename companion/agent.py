@@ -66,12 +66,15 @@ from common.messages import Command as GcsCommand
 from common.plan import (
     Progress,
     VehiclePlan,
+    current_pose,
     find_ahead,
     insert_point_task,
     locate_offset,
     navigation_line,
     remove_point_task,
+    replace_area_lines,
 )
+from common.safety import ObstacleSet
 from common.types import Area, Vec3, Vehicle
 from common.valuation import (
     Bid,
@@ -91,6 +94,7 @@ from common.valuation import (
 from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
+from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
@@ -149,6 +153,9 @@ class AgentParams:
     # ring surveys round obstacles that detours left unmapped (companion.rings; used once the agent
     # knows the areas, Agent.know_areas, and only with the correction on)
     rings: RingParams = field(default_factory=RingParams)
+    # an area laid again round the obstacles known before it is entered (companion.relayout; once the
+    # agent knows the areas, and only with the correction on)
+    relayout: RelayoutParams = field(default_factory=RelayoutParams)
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m")
@@ -346,6 +353,7 @@ class Agent:
         self.areas: dict[str, Area] = {}  # Agent.know_areas: the areas ring surveys are started for
         self._fleet_finish_s = plan.flight_time_s  # the pre-plan's makespan once know_fleet is called
         self._views: dict[str, tuple[TaskInfo, TaskInfo]] = {}  # task -> (as told, as this vehicle flies it)
+        self._relaid: set[tuple[str, frozenset[str]]] = set()  # (area, obstacles known) already weighed
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -656,6 +664,15 @@ class Agent:
         """
         if not self.params.correction or self.holding or not _finite(observations.own.position_m):
             return []
+        cmds: list[Command] = []
+        if self._relayout():
+            cmds.append(FollowPath(self.remaining().plan.lines, self.revision))
+        optional = []
+        for tid in self.plan.point_tasks:
+            info = self.auction.task(tid)
+            if info is not None and info.optional:
+                optional.append(tid)
+        self.corrector.optional_tasks = frozenset(optional)
         try:
             out = self.corrector.step(now, observations.own, self.plan, self._progress,
                                       list(self.known_obstacles.values()), self.neighbours,
@@ -663,7 +680,7 @@ class Agent:
         except (PlanError, ValueError) as exc:  # a geometry it cannot lay: keep the plan, say so
             self.stats.plan_errors += 1
             self._log("correction_error", self.id, error=f"{type(exc).__name__}: {exc}")
-            return []
+            return cmds
         for kind, ident, data in out.events:
             self._log(kind, ident, **data)
             if kind == "detour":
@@ -673,13 +690,59 @@ class Agent:
             elif kind == "correction_done":
                 self._start_ring(str(data.get("cause")), data.get("skipped_mapping_m"), data.get("task"))
         if out.plan is None:
-            return []
+            return cmds
         self.plan = out.plan
         self._progress = out.progress if out.progress is not None else self.plan.normalise(self._progress)
         self._rem = None
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
         return [FollowPath(self.remaining().plan.lines, self.revision)]
+
+    def _relayout(self) -> bool:
+        """On the way to an area whose planned lines pass inside ``R^s`` + margin of a known obstacle:
+        lay it again if another layout flies clear enough to be worth it (companion.relayout), once per
+        area and set of known obstacles. True if the plan changed (a new revision to fly)."""
+        rp = self.params.relayout
+        if not (rp.enabled and self.areas and self.known_obstacles) or self.corrector.active:
+            return False
+        p = self.plan.normalise(self._progress)
+        block = area_block(self.plan, p.line_index)
+        if block is None:
+            return False
+        in_leg, end = block
+        area = self.areas.get(str(self.plan.lines[in_leg + 1].task))
+        if area is None or not area.mappable_by(self.vehicle):
+            return False
+        key = (area.id, frozenset(self.known_obstacles))
+        if key in self._relaid:
+            return False
+        self._relaid.add(key)
+        obs = ObstacleSet.of(list(self.known_obstacles.values()))
+        need = self.vehicle.safety_radius_m + self.params.correction_params.margin_m
+        planned = self.plan.lines[in_leg + 1:end + 1]
+        if unsafe_length_m(planned, obs, need, rp.sample_step_m) <= 0.0:
+            return False
+        here = current_pose(self.plan, self.vehicle, p)
+        out_leg = self.plan.lines[end + 1]
+        found = best_layout(area, self.vehicle, (*here.xyz, here.heading_rad), planned,
+                            (*out_leg.end_m, out_leg.end_heading_rad), obs, need, rp)
+        if found is None:
+            return False
+        try:
+            new = replace_area_lines(self.plan, self.vehicle, in_leg, end, found.lines, p,
+                                     step_m=self.params.step_m)
+        except PlanError as exc:
+            self.stats.plan_errors += 1
+            self._log("relayout_failed", area.id, error=str(exc))
+            return False
+        self._log("relayout", area.id, sweep_angle_deg=found.sweep_angle_deg, unsafe_m=found.unsafe_m,
+                  planned_unsafe_m=found.planned_unsafe_m, gain_m=found.planned_score_m - found.score_m)
+        self.plan = new
+        self._progress = self.plan.normalise(p)
+        self._rem = None
+        self.revision += 1
+        self._last_plan_s = -math.inf
+        return True
 
     def _start_ring(self, obstacle_id: str, lost: object, area_id: object) -> None:
         """A detour (or an optimiser episode) round ``obstacle_id`` that left ``lost`` m of area

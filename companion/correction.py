@@ -43,7 +43,7 @@ largest clearance and reports ``correction_no_safe_rollout``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -339,12 +339,17 @@ def give_up_candidates(plan: VehiclePlan, line_index: int) -> list[float]:
 
 
 def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
-                      params: CorrectionParams, limit: int | None = None) -> list[float]:
+                      params: CorrectionParams, limit: int | None = None,
+                      skippable: Collection[str] = (), hold_for_orbit: bool = False) -> list[float]:
     """Plan distances where a detour may re-join, in order: Alg. 2's point first (see the module
     docstring), moved past ``unsafe_end_m``; then points of mapping lines every ``rejoin_step_m`` and
     the starts of other lines; never inside or past a close-in orbit (other than the one at
-    ``line_index``, the line where the plan becomes unsafe), unless the unsafe stretch runs into it:
-    then its start and the points past it (not home at once). At most ``max_candidates`` (or ``limit``:
+    ``line_index``, the line where the plan becomes unsafe). If the unsafe stretch runs into an orbit
+    (a neighbour's track over it), its start is the one candidate (the vehicle holds off until it is
+    safe: a key target must be measured), or for an orbit in ``skippable`` (an optional ring survey)
+    its start and then the points past it. ``hold_for_orbit`` (the conflict is a neighbour's, on an
+    orbit ahead that is not skippable): the orbit's start, not past it (the neighbour moves on; a key
+    target's orbit skipped is a target unmeasured). At most ``max_candidates`` (or ``limit``:
     a detour needs only the first)."""
     cum = plan.cumulative_m
     lines = plan.lines
@@ -354,6 +359,8 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
     if cur.kind == "navigation":  # the start of the next task's first line
         j = next((k for k in range(c + 1, n) if lines[k].kind != "navigation"), n)
         anchor = float(cum[j])
+    elif cur.task in plan.point_tasks and hold_for_orbit and cur.task not in skippable:
+        anchor = float(cum[c])  # a key target's orbit: hold off for it
     elif cur.kind == "maneuver" or cur.task in plan.point_tasks:  # the next mapping line / after the orbit
         anchor = float(cum[c + 1])
     else:  # a mapping line: past the unsafe stretch
@@ -376,10 +383,10 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
                 break
             if out:
                 break
-            out.append(a)
-            # the unsafe stretch runs into the orbit (a neighbour's track over it): its start, then
-            # past it, before home; flying home would leave every later task too
-            s = b
+            out.append(a)  # the unsafe stretch runs into the orbit: its start (not home at once)
+            if ln.task not in skippable:
+                break
+            s = b  # an optional orbit: then past it
             continue
         if ln.kind == "mapping":
             out.append(s)
@@ -543,6 +550,7 @@ class Corrector:
         self.limits = Limits.of(vehicle)
         self.horizon = self.params.rhc.horizon_steps
         self.active = False
+        self.optional_tasks: frozenset[str] = frozenset()  # point tasks a re-join may skip (rings)
         self.since_s: float | None = None
         self.blocked_reported = False
         self.warm: RhcResult | None = None
@@ -651,7 +659,9 @@ class Corrector:
         unsafe_end = float(ahead.s_m[i2]) + p.sample_step_m
         giving_up = self.since_s is not None and now - self.since_s >= p.give_up_after_s
         # nothing got back to the task for long: fly on to the next task, or home
-        cands = give_up_candidates(plan, k1) if giving_up else rejoin_candidates(plan, k1, unsafe_end, p)
+        hold = who[i1] not in obs.ids and k1 > progress.line_index  # a neighbour over an orbit ahead
+        cands = give_up_candidates(plan, k1) if giving_up else rejoin_candidates(
+            plan, k1, unsafe_end, p, skippable=self.optional_tasks, hold_for_orbit=hold)
         if not cands:
             cands = [plan.length_m]
         target = plan.poses_at(np.array([cands[0]]))[0]

@@ -92,8 +92,10 @@ def test_the_agent_bids_for_a_ring_only_within_the_fleets_expected_finish() -> N
 
 
 def test_a_rejoin_whose_unsafe_stretch_runs_into_an_orbit_does_not_send_the_vehicle_home() -> None:
-    """A neighbour's track over the in-leg and the orbit of a point task: the re-join candidates are
-    the orbit's start and the plan past it, not the plan's end (which skipped every later area)."""
+    """A neighbour's track over the in-leg and the orbit of a point task: the re-join candidate is the
+    orbit's start (the vehicle holds off until it is safe: a key target must be measured), and for an
+    optional orbit (a ring) the plan past it as well; never the plan's end at once (which skipped
+    every later area)."""
     v = fixed_wing("U1", (0.0, 0.0, 120.0), 0.0)
     layouts = {"U1": [strip("A1", 1000.0, 1600.0, 0.0, 120.0), strip("A2", 3000.0, 3600.0, 0.0, 120.0)]}
     areas = [Area("A1", ((1000, -50), (1600, -50), (1600, 50), (1000, 50)), 120.0, frozenset({"rgb"})),
@@ -105,7 +107,9 @@ def test_a_rejoin_whose_unsafe_stretch_runs_into_an_orbit_does_not_send_the_vehi
     (orbit,) = with_orbit.task_lines("K1")
     cum = with_orbit.cumulative_m
     unsafe_end = float(cum[orbit]) + 0.5 * with_orbit.lines[orbit].length_m  # inside the orbit
-    cands = rejoin_candidates(with_orbit, orbit - 1, unsafe_end, CorrectionParams())
+    key = rejoin_candidates(with_orbit, orbit - 1, unsafe_end, CorrectionParams())
+    assert key == [pytest.approx(float(cum[orbit]))]  # a key target's orbit start, and only that
+    cands = rejoin_candidates(with_orbit, orbit - 1, unsafe_end, CorrectionParams(), skippable={"K1"})
     assert cands[0] == pytest.approx(float(cum[orbit]))  # the orbit's start first
     # then points past it, A2's mapping line among them, before home
     a2 = next(k for k, ln in enumerate(with_orbit.lines) if ln.task == "A2" and ln.kind == "mapping")
