@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -97,18 +98,22 @@ def area_block(plan: VehiclePlan, line_index: int) -> tuple[int, int] | None:
 
 
 def _samples(lines: Sequence[Line], step_m: float) -> tuple[FloatArray, FloatArray]:
-    """Points along ``lines`` about ``step_m`` apart and the length each stands for."""
+    """Points along ``lines`` about ``step_m`` apart (a sampled path's own points) and the length
+    each stands for."""
     pts: list[FloatArray] = []
     w: list[FloatArray] = []
     for ln in lines:
-        path = ln.points()
-        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        if not len(seg) or ln.length_m <= 0.0:
+        if ln.length_m <= 0.0:
             continue
-        s = np.concatenate([[0.0], np.cumsum(seg)])
-        q = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / step_m) + 1))
-        pts.append(np.column_stack([np.interp(q, s, path[:, i]) for i in range(3)]))
-        w.append(np.full(len(q), s[-1] / len(q)))
+        if ln.path_m is None:  # a straight line: ``step_m`` apart
+            n = max(2, math.ceil(ln.length_m / step_m) + 1)
+            t = np.linspace(0.0, 1.0, n)[:, None]
+            a, b = np.asarray(ln.start_m, dtype=float), np.asarray(ln.end_m, dtype=float)
+            pts.append(a + t * (b - a))
+        else:
+            n = len(ln.path_m)
+            pts.append(np.asarray(ln.path_m, dtype=float))
+        w.append(np.full(n, ln.length_m / n))
     if not pts:
         return np.empty((0, 3)), np.empty(0)
     return np.vstack(pts), np.concatenate(w)
@@ -116,17 +121,36 @@ def _samples(lines: Sequence[Line], step_m: float) -> tuple[FloatArray, FloatArr
 
 def unsafe_length_m(lines: Sequence[Line], obstacles: ObstacleSet, need_m: float, step_m: float) -> float:
     """How much of ``lines`` passes closer than ``need_m`` to a known obstacle's surface."""
-    if not len(obstacles):
-        return 0.0
-    pts, w = _samples(lines, step_m)
-    if not len(pts):
-        return 0.0
-    clear = np.min(obstacles.clearance(pts), axis=1)
-    return float(np.sum(w[clear < need_m]))
+    return float(_unsafe_lengths([lines], obstacles, need_m, step_m)[0])
 
 
-def _pose(q: Sequence[float]) -> FloatArray:
-    return np.array([q[0], q[1], q[2]], dtype=float)
+def _unsafe_lengths(
+    layouts: Sequence[Sequence[Line]], obstacles: ObstacleSet, need_m: float, step_m: float
+) -> FloatArray:
+    """:func:`unsafe_length_m` of each of ``layouts``, with one clearance evaluation for all."""
+    out = np.zeros(len(layouts))
+    if not len(obstacles) or not layouts:
+        return out
+    parts = [_samples(ls, step_m) for ls in layouts]
+    sizes = np.array([len(p) for p, _ in parts])
+    if not sizes.sum():
+        return out
+    pts = np.vstack([p for p, _ in parts])
+    w = np.concatenate([wt for _, wt in parts])
+    bad = np.where(np.min(obstacles.clearance(pts), axis=1) < need_m, w, 0.0)
+    owner = np.repeat(np.arange(len(layouts)), sizes)
+    return np.asarray(np.bincount(owner, weights=bad, minlength=len(layouts)), dtype=float)
+
+
+@lru_cache(maxsize=512)
+def _layouts(area: Area, vehicle: Vehicle, angle_deg: float) -> tuple[tuple[Line, ...], ...]:
+    """The area's layouts at one angle (they depend on neither the obstacles nor where the vehicle is:
+    an area weighed again when another obstacle becomes known reuses them)."""
+    try:
+        alts = layouts_at_angle(area, vehicle, math.radians(angle_deg))
+        return tuple(lay.lines for lay in alts if lay.lines)
+    except GeometryError:
+        return ()
 
 
 def best_layout(
@@ -140,11 +164,7 @@ def best_layout(
     step = params.sample_step_m
     cands: list[tuple[tuple[Line, ...], float]] = [(tuple(planned), math.nan)]
     for a in np.arange(0.0, 180.0, params.angle_step_deg):
-        try:
-            alts = layouts_at_angle(area, vehicle, math.radians(float(a)))
-        except GeometryError:
-            continue
-        cands.extend((lay.lines, float(a)) for lay in alts if lay.lines)
+        cands.extend((lines, float(a)) for lines in _layouts(area, vehicle, float(a)))
     r = vehicle.turn_radius_m
     h = np.array([[here[0], here[1], here[3]]], dtype=float)
     nxt = np.array([[next_pose[0], next_pose[1], next_pose[3]]], dtype=float)
@@ -153,12 +173,11 @@ def best_layout(
     m = len(cands)
     legs = dubins2d_length_batch(np.vstack([np.repeat(h, m, axis=0), exits]),
                                  np.vstack([entries, np.repeat(nxt, m, axis=0)]), r)
-    scores, unsafe = [], []
+    unsafe = _unsafe_lengths([ls for ls, _ in cands], obstacles, need_m, step).tolist()
+    scores = []
     for j, (ls, _) in enumerate(cands):
-        bad = unsafe_length_m(ls, obstacles, need_m, step)
-        unsafe.append(bad)
         length = float(legs[j] + legs[m + j] + sum(ln.length_m for ln in ls))
-        scores.append(length + params.unsafe_weight * bad)
+        scores.append(length + params.unsafe_weight * unsafe[j])
     if unsafe[0] <= 0.0:
         return None  # the planned lines are clear: they stay (a re-layout is for obstacles only)
     limit = params.max_unsafe_ratio * unsafe[0]
