@@ -95,7 +95,7 @@ from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
-from companion.rings import RingParams, over_deadline, own_view, ring_task
+from companion.rings import RingParams, over_deadline, own_view, polygon_distance_m, ring_task
 
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 _ALL_TYPES = (*_MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand)
@@ -749,14 +749,27 @@ class Agent:
         ``area_id``'s mapping lines unmapped: start the ring survey round it for that area
         (companion.rings), once per area and obstacle."""
         rp = self.params.rings
-        area = self.areas.get(str(area_id))
         ob = self.known_obstacles.get(obstacle_id)
-        if not (rp.enabled and area is not None and ob is not None and isinstance(lost, float | int)
-                and lost >= rp.min_uncovered_m and area.mappable_by(self.vehicle)):
+        if not (rp.enabled and ob is not None and isinstance(lost, float | int)
+                and lost >= rp.min_uncovered_m):
             return
-        info = ring_task(area, ob, self.vehicle, self._now, rp)
-        if info is None or info.task_id in self.auction.known_tasks():
+        # the area the event names is the one the conflict was on; a detour on the leg into it may have
+        # cut the end of the area before, so the nearest of this vehicle's areas to the obstacle wins
+        mine = dict.fromkeys([str(area_id), *(ln.task for ln in self.preplan.lines if ln.kind == "mapping")])
+        best: tuple[float, TaskInfo, Area] | None = None
+        for aid in mine:
+            area = self.areas.get(str(aid))
+            if area is None or not area.mappable_by(self.vehicle):
+                continue
+            info = ring_task(area, ob, self.vehicle, self._now, rp)
+            if info is None:
+                continue
+            d = polygon_distance_m(area.polygon_m, ob.center_m)
+            if best is None or d < best[0]:
+                best = (d, info, area)
+        if best is None or best[1].task_id in self.auction.known_tasks():
             return
+        _, info, area = best
         self._log("found_ring", info.task_id, obstacle=ob.id, area=area.id, uncovered_m=float(lost),
                   radius_m=info.survey_radius_m)
         self.auction.on_discover(info, self._now)

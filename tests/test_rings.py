@@ -166,3 +166,19 @@ def test_a_won_ring_is_flown_at_its_areas_altitude_not_the_transit_one() -> None
     assert orbit.start_m[2] == pytest.approx(AREA.altitude_m)
     assert math.hypot(orbit.start_m[0] - 200.0, orbit.start_m[1] - 200.0) == pytest.approx(
         max(20.0 + 60.0 + RingParams().clearance_m, v.turn_radius_m), abs=0.5)
+
+
+def test_a_ring_is_started_for_the_vehicles_area_nearest_the_obstacle() -> None:
+    """A detour on the leg into one area can cut the end of the area before it: the event names the
+    area the conflict was on, the ring goes to the vehicle's area the obstacle stands in."""
+    v = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
+    far = Area("A2", ((1900, 1900), (2100, 1900), (2100, 2100), (1900, 2100)), 110.0, frozenset({"rgb"}))
+    _, plan = world([v], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0),
+                                 strip("A2", 1950.0, 2050.0, 2000.0, 110.0)]}, [AREA, far])
+    agent = Agent(v, plan.vehicles["U1"], params=AgentParams())
+    agent.know_areas([AREA, far])
+    agent.known_obstacles = {TOWER.id: TOWER}
+    agent._start_ring(TOWER.id, 120.0, "A2")
+    assert agent.auction.known_tasks() == ["ring-A1-O1"]
+    agent._start_ring(TOWER.id, 10.0, "A1")  # too little left unmapped: nothing more
+    assert agent.auction.known_tasks() == ["ring-A1-O1"]
