@@ -25,8 +25,10 @@ One step (docs/agent.md):
    valuation leg (``insert_point_task``), a task no longer held is removed (``remove_point_task``).
 6. **Commands**: ``FollowPath`` (revision 0 at the first step, then the remaining lines from the
    current position at every plan change), ``ReturnHome`` once at the end of the plan (``done``),
-   plus whatever the trajectory-correction hook returns (:meth:`Agent.correct_trajectory`, Alg. 2,
-   issue 6: not built; it sees ``known_obstacles`` and ``neighbour_plans``).
+   plus what :meth:`Agent.correct_trajectory` returns: an area re-laid round the known obstacles on
+   the way to it (:mod:`companion.relayout`), then the joint trajectory correction (Alg. 2,
+   :mod:`companion.correction`, against ``known_obstacles`` and ``neighbour_plans``), whose detours
+   that leave an area's lines unmapped start ring surveys (:mod:`companion.rings`).
 7. **Publishing**: ``VehicleState`` every ``state_period_s``; ``PlanSummary`` (time-stamped points of
    the remaining plan) on every change and every ``plan_period_s``.
 """
