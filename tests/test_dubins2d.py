@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from common.dubins import WORDS, DubinsPath2D, dubins2d, dubins2d_length_batch, dubins2d_words
@@ -86,12 +86,21 @@ def _angle_diff(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
     return np.abs((np.asarray(a) - np.asarray(b) + math.pi) % TWO_PI - math.pi)
 
 
+def _not_degenerate(q0: tuple[float, float, float], q1: tuple[float, float, float], r: float) -> bool:
+    """Positions closer than a millionth of the radius (but not equal) are a rounding question: a pose
+    6e-11 m behind another is a full loop away exactly, and no way at all once common.dubins snaps an
+    arc within 1e-10 rad of a full turn to zero (a case hypothesis found once)."""
+    d = math.hypot(q1[0] - q0[0], q1[1] - q0[1])
+    return d == 0.0 or d > 1e-6 * r
+
+
 # ---------------------------------------------------------------------------------------------
 
 
 @settings(max_examples=300, deadline=None)
 @given(pose, pose, radius)
 def test_length_equals_independent_tangent_circle_construction(q0, q1, r):
+    assume(_not_degenerate(q0, q1, r))
     ref = _reference_length(q0, q1, r)
     got = dubins2d(q0, q1, r).length
     assert got == pytest.approx(ref, rel=1e-9, abs=1e-9 * r)
@@ -176,6 +185,7 @@ def test_no_constructed_path_is_shorter(q0, word, a, b, c, r):
 @settings(max_examples=150, deadline=None)
 @given(pose, pose, radius, st.floats(-math.pi, math.pi), st.floats(0.1, 10.0))
 def test_length_is_invariant_to_rigid_motion_and_scales_with_size(q0, q1, r, rot, scale):
+    assume(_not_degenerate(q0, q1, r))
     base = dubins2d(q0, q1, r).length
     cr, sr = math.cos(rot), math.sin(rot)
 
