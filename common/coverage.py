@@ -47,6 +47,7 @@ from common.dubins import (
 )
 from common.errors import GeometryError
 from common.lines import Line
+from common.safety import _point_polyline_distance
 from common.types import Area, Vehicle
 
 Pattern = Literal["auto", "boustrophedon", "skip"]
@@ -649,6 +650,16 @@ def _in_polygon(x: FloatArray, y: FloatArray, poly: FloatArray) -> NDArray[np.bo
         inside ^= crosses & (x < xc)
         xj, yj = xi, yi
     return inside
+
+
+def polygon_distance_m(polygon: ArrayLike, xy: Sequence[float]) -> float:
+    """Distance from point ``xy`` to a polygon's boundary, 0 inside it."""
+    poly = np.asarray(polygon, dtype=float)
+    x, y = np.array([float(xy[0])]), np.array([float(xy[1])])
+    if _in_polygon(x, y, poly)[0]:
+        return 0.0
+    ring = np.column_stack([np.vstack([poly, poly[:1]]), np.zeros(len(poly) + 1)])
+    return float(_point_polyline_distance(np.array([[x[0], y[0], 0.0]]), ring)[0])
 
 
 def _tracks(track_xy: ArrayLike | Sequence[ArrayLike]) -> list[FloatArray]:

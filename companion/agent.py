@@ -45,6 +45,7 @@ import numpy as np
 
 from common import keys
 from common.agent_io import Command, Event, FollowPath, Hold, Observations, OwnState, ReturnHome, SeenObstacle
+from common.coverage import polygon_distance_m
 from common.errors import PlanError
 from common.lines import Line
 from common.messages import (
@@ -97,7 +98,7 @@ from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
-from companion.rings import RingParams, over_deadline, own_view, polygon_distance_m, ring_task
+from companion.rings import RingParams, over_deadline, own_view, ring_task
 
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 _ALL_TYPES = (*_MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand)
@@ -463,14 +464,20 @@ class Agent:
             return self._standby_valuation(view)
         if not view.optional:
             return self._valuation(view)
-        deadline = self.deadline_s()
         if view.task_id not in self.plan.point_tasks:
-            # the orbit alone (a whole lap: its entry pose is its exit pose, so no leg gets shorter)
-            # is a lower bound of E: most vehicles, most of the time, need cost no leg to say no
-            plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-            if plan_s + view.survey_time_s > deadline:
-                return unable("deadline", plan_s)
-        return over_deadline(view, self._valuation(view), deadline)
+            too_late = self._orbit_too_late(view, self.flown_s + self.plan.remaining_time_s(self._progress))
+            if too_late is not None:
+                return too_late
+        return over_deadline(view, self._valuation(view), self.deadline_s())
+
+    def _orbit_too_late(self, task: TaskInfo, plan_s: float) -> Bid | None:
+        """``+inf`` (reason ``deadline``) if the orbit of optional ``task`` alone, after ``plan_s`` of
+        flight, already ends after :meth:`deadline_s`: a whole lap's entry pose is its exit pose, so no
+        leg gets shorter and the orbit's time is a lower bound of ``E`` (most vehicles, most of the
+        time, need cost no leg to say no). None if it might fit."""
+        if task.optional and plan_s + task.survey_time_s > self.deadline_s():
+            return unable("deadline", plan_s)
+        return None
 
     def _valuation(self, task: TaskInfo) -> Bid:
         tid = task.task_id
@@ -572,8 +579,9 @@ class Agent:
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         task = self.own_view(task)
-        if task.optional and self.flown_s + task.survey_time_s > self.deadline_s():
-            return unable("deadline", self.flown_s)  # the orbit alone does not fit (see valuation)
+        too_late = self._orbit_too_late(task, self.flown_s)
+        if too_late is not None:
+            return too_late
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
         bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
         return over_deadline(task, bid, self.deadline_s())
@@ -666,15 +674,9 @@ class Agent:
         """
         if not self.params.correction or self.holding or not _finite(observations.own.position_m):
             return []
-        cmds: list[Command] = []
-        if self._relayout():
-            cmds.append(FollowPath(self.remaining().plan.lines, self.revision))
-        optional = []
-        for tid in self.plan.point_tasks:
-            info = self.auction.task(tid)
-            if info is not None and info.optional:
-                optional.append(tid)
-        self.corrector.optional_tasks = frozenset(optional)
+        relaid = self._relayout()
+        cmds: list[Command] = [] if relaid is None else [relaid]
+        self.corrector.optional_tasks = frozenset(t for t in self.plan.point_tasks if self._optional(t))
         try:
             out = self.corrector.step(now, observations.own, self.plan, self._progress,
                                       list(self.known_obstacles.values()), self.neighbours,
@@ -693,58 +695,58 @@ class Agent:
                 self._start_ring(str(data.get("cause")), data.get("skipped_mapping_m"), data.get("task"))
         if out.plan is None:
             return cmds
-        self.plan = out.plan
-        self._progress = out.progress if out.progress is not None else self.plan.normalise(self._progress)
+        return [self._fly(out.plan, out.progress)]
+
+    def _fly(self, plan: VehiclePlan, progress: Progress | None) -> FollowPath:
+        """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
+        it: a new revision, published at once."""
+        self.plan = plan
+        self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
-        return [FollowPath(self.remaining().plan.lines, self.revision)]
+        return FollowPath(self.remaining().plan.lines, self.revision)
 
-    def _relayout(self) -> bool:
+    def _relayout(self) -> FollowPath | None:
         """On the way to an area whose planned lines pass inside ``R^s`` + margin of a known obstacle:
         lay it again if another layout flies clear enough to be worth it (companion.relayout), once per
-        area and set of known obstacles. True if the plan changed (a new revision to fly)."""
+        area and set of known obstacles. The new revision to fly, if the plan changed."""
         rp = self.params.relayout
         if not (rp.enabled and self.areas and self.known_obstacles) or self.corrector.active:
-            return False
+            return None
         p = self.plan.normalise(self._progress)
         block = area_block(self.plan, p.line_index)
         if block is None:
-            return False
+            return None
         in_leg, end = block
         area = self.areas.get(str(self.plan.lines[in_leg + 1].task))
         if area is None or not area.mappable_by(self.vehicle):
-            return False
+            return None
         key = (area.id, frozenset(self.known_obstacles))
         if key in self._relaid:
-            return False
+            return None
         self._relaid.add(key)
         obs = ObstacleSet.of(list(self.known_obstacles.values()))
         need = self.vehicle.safety_radius_m + self.params.correction_params.margin_m
         planned = self.plan.lines[in_leg + 1:end + 1]
         if unsafe_length_m(planned, obs, need, rp.sample_step_m) <= 0.0:
-            return False
+            return None
         here = current_pose(self.plan, self.vehicle, p)
         out_leg = self.plan.lines[end + 1]
         found = best_layout(area, self.vehicle, (*here.xyz, here.heading_rad), planned,
                             (*out_leg.end_m, out_leg.end_heading_rad), obs, need, rp)
         if found is None:
-            return False
+            return None
         try:
             new = replace_area_lines(self.plan, self.vehicle, in_leg, end, found.lines, p,
                                      step_m=self.params.step_m)
         except PlanError as exc:
             self.stats.plan_errors += 1
             self._log("relayout_failed", area.id, error=str(exc))
-            return False
+            return None
         self._log("relayout", area.id, sweep_angle_deg=found.sweep_angle_deg, unsafe_m=found.unsafe_m,
                   planned_unsafe_m=found.planned_unsafe_m, gain_m=found.planned_score_m - found.score_m)
-        self.plan = new
-        self._progress = self.plan.normalise(p)
-        self._rem = None
-        self.revision += 1
-        self._last_plan_s = -math.inf
-        return True
+        return self._fly(new, new.normalise(p))
 
     def _start_ring(self, obstacle_id: str, lost: object, area_id: object) -> None:
         """A detour (or an optimiser episode) round ``obstacle_id`` that left ``lost`` m of area
@@ -1116,6 +1118,11 @@ class Agent:
                   added_s=added_s)
         return True
 
+    def _optional(self, tid: str) -> bool:
+        """``tid`` is an optional task (a ring survey) as the market describes it."""
+        info = self.auction.task(tid)
+        return info is not None and info.optional
+
     @staticmethod
     def _orbit_altitude(info: TaskInfo) -> float | None:
         """A ring survey is flown at its area's altitude (``position_m``'s z): only there does its
@@ -1174,9 +1181,7 @@ class Agent:
                 self.auction.complete(tid, self._now)
                 self._completed.add(tid)
                 self._urgent = True
-                info = self.auction.task(tid)
-                ring = info is not None and info.optional
-                self._log("surveyed_ring" if ring else "measured_key_target", tid)
+                self._log("surveyed_ring" if self._optional(tid) else "measured_key_target", tid)
 
     # -------------------------------------------------------------------------------- publishing
 

@@ -20,12 +20,10 @@ Pure functions; the agent calls them (``Agent.correct_trajectory``, ``Agent.valu
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 from common.agent_io import SeenObstacle
+from common.coverage import polygon_distance_m
 from common.messages import TaskInfo
 from common.plan import orbit_radius_m
 from common.types import Area, Vehicle
@@ -60,22 +58,6 @@ def ring_task_id(area_id: str, obstacle_id: str) -> str:
     """The id every vehicle gives the ring round ``obstacle_id`` in ``area_id`` (so two discoverers of
     the same ring start the same task, which the auction merges)."""
     return f"ring-{area_id}-{obstacle_id}"
-
-
-def polygon_distance_m(polygon: Sequence[Sequence[float]], xy: Sequence[float]) -> float:
-    """Distance from point ``xy`` to a polygon (0 inside it)."""
-    p = np.asarray(polygon, dtype=float)
-    x, y = float(xy[0]), float(xy[1])
-    a, b = p, np.roll(p, -1, axis=0)
-    ab = b - a
-    l2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-    t = np.clip(((x - a[:, 0]) * ab[:, 0] + (y - a[:, 1]) * ab[:, 1]) / l2, 0.0, 1.0)
-    d = float(np.min(np.hypot(a[:, 0] + t * ab[:, 0] - x, a[:, 1] + t * ab[:, 1] - y)))
-    crosses = (a[:, 1] > y) != (b[:, 1] > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xs = a[:, 0] + (y - a[:, 1]) * ab[:, 0] / np.where(ab[:, 1] == 0, 1.0, ab[:, 1])
-    inside = int(np.count_nonzero(crosses & (xs > x))) % 2 == 1
-    return 0.0 if inside else d
 
 
 def ring_radius_m(task: TaskInfo, vehicle: Vehicle, clearance_m: float) -> float:

@@ -73,18 +73,22 @@ def world(vehicles: list[Vehicle], layouts: dict[str, list[StripLayout]], areas:
 
 
 def fly(sc: Scenario, plan: Plan, correction: bool = True, cap_s: float | None = None,
-        correction_params: CorrectionParams | None = None) -> tuple[SimResult, dict]:
+        correction_params: CorrectionParams | None = None, seed: int | None = None,
+        **agent_params: object) -> tuple[SimResult, dict]:
+    """Fly ``plan`` with the real agent; ``correction_params`` and other ``AgentParams`` fields
+    (``agent_params``) replace the experiment's agent factory (``sim_safety.factory_for``)."""
     fac = factory_for(sc, correction)
-    if correction_params is not None:
+    if correction_params is not None or agent_params:
         from companion.agent import Agent, AgentParams
 
         def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str) -> Agent:
-            ap = AgentParams(valuation=valuation, correction=correction, correction_params=correction_params)
+            ap = AgentParams(valuation=valuation, correction=correction,  # type: ignore[arg-type]
+                             correction_params=correction_params or CorrectionParams(), **agent_params)
             return Agent(v, vp, fleet=fleet, params=ap)
 
-        res = FleetSim(sc, plan, params=SimParams(time_cap_s=cap_s), agent_factory=make).run()
+        res = FleetSim(sc, plan, seed=seed, params=SimParams(time_cap_s=cap_s), agent_factory=make).run()
     else:
-        res = FleetSim(sc, plan, params=SimParams(time_cap_s=cap_s), agent_factory=fac,
+        res = FleetSim(sc, plan, seed=seed, params=SimParams(time_cap_s=cap_s), agent_factory=fac,
                        agent_kind=fac.agent_kind).run()
     return res, build_report(res)
 

@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from test_correction import fixed_wing
+from test_correction import fixed_wing, fly
 
 from common.coverage import layout_area, layouts_at_angle
 from common.lines import Line
-from common.plan import Progress, VehiclePlan, build_vehicle_plan, replace_area_lines
+from common.plan import Progress, build_vehicle_plan, replace_area_lines
 from common.safety import ObstacleSet
 from common.types import Area, Obstacle, Vehicle
 from companion.agent import Agent, AgentParams
@@ -98,20 +98,12 @@ def test_safety_s14_an_area_between_two_big_obstacles_is_mapped_after_a_relayout
     """safety-s14 of the experiment: A4's planned lines turn where two big obstacles stand; the fixed
     wing mapping it was boxed in, gave it up and left it 0.70 mapped (by its circling). Laid again at
     another angle on the way there, it is mapped (0.975 when written), for a few percent more time."""
-    from sitl_mock.fleetsim import FleetSim
-    from sitl_mock.report import build_report
     from sitl_mock.sim_safety import SafetyConfig, safety_scenario
 
     sc, plan = safety_scenario(SafetyConfig(), 14)
-    rs = max(v.safety_radius_m for v in sc.vehicles)
-    reps = {}
-    for on in (False, True):
-        def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, on: bool = on) -> Agent:
-            cp = CorrectionParams(neighbour_safety_radius_m=rs)
-            ap = AgentParams(valuation=valuation, correction_params=cp, relayout=RelayoutParams(enabled=on))
-            return Agent(v, vp, fleet=fleet, params=ap)
-        reps[on] = build_report(FleetSim(sc, plan, seed=14, agent_factory=make).run())
-    off, on_ = reps[False], reps[True]
+    cp = CorrectionParams(neighbour_safety_radius_m=max(v.safety_radius_m for v in sc.vehicles))
+    off, on_ = (fly(sc, plan, correction_params=cp, seed=14, relayout=RelayoutParams(enabled=on))[1]
+                for on in (False, True))
     assert off["safety_violations"] == on_["safety_violations"] == 0
     assert off["areas"]["A4"]["coverage"] < 0.8
     assert on_["areas"]["A4"]["coverage"] >= 0.95

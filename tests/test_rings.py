@@ -7,16 +7,17 @@ import math
 
 import numpy as np
 import pytest
-from test_correction import fixed_wing, multirotor, strip, world
+from test_correction import fixed_wing, fly, multirotor, strip, world
 
 from common.agent_io import SeenObstacle
+from common.coverage import polygon_distance_m
 from common.messages import TaskAnnouncement, TaskInfo, decode, encode
-from common.plan import VehiclePlan, insert_point_task
-from common.types import Area, Vehicle
+from common.plan import insert_point_task
+from common.types import Area
 from common.valuation import Bid
 from companion.agent import Agent, AgentParams
 from companion.correction import CorrectionParams, rejoin_candidates
-from companion.rings import RingParams, over_deadline, own_view, polygon_distance_m, ring_task
+from companion.rings import RingParams, over_deadline, own_view, ring_task
 
 SQUARE = ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0))
 AREA = Area("A1", SQUARE, 110.0, frozenset({"rgb"}))
@@ -123,20 +124,12 @@ def test_rings_map_what_the_detours_left_in_an_experiment_scenario_without_lengt
     mapped; with ring surveys the vehicles with time to spare orbit those towers and the smallest area
     coverage rises to 0.96 (when written), the makespan unchanged and every ring flown by a vehicle
     that carries its area's sensor."""
-    from sitl_mock.fleetsim import FleetSim
-    from sitl_mock.report import build_report
     from sitl_mock.sim_safety import SafetyConfig, safety_scenario
 
     sc, plan = safety_scenario(SafetyConfig(), 17)
-    rs = max(v.safety_radius_m for v in sc.vehicles)
-    reps = {}
-    for on in (False, True):
-        def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, on: bool = on) -> Agent:
-            cp = CorrectionParams(neighbour_safety_radius_m=rs)
-            return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp,
-                                                                rings=RingParams(enabled=on)))
-        reps[on] = build_report(FleetSim(sc, plan, seed=17, agent_factory=make).run())
-    off, on_ = reps[False], reps[True]
+    cp = CorrectionParams(neighbour_safety_radius_m=max(v.safety_radius_m for v in sc.vehicles))
+    off, on_ = (fly(sc, plan, correction_params=cp, seed=17, rings=RingParams(enabled=on))[1]
+                for on in (False, True))
     assert off["safety_violations"] == on_["safety_violations"] == 0
     rings = [e for e in on_["events"] if e["kind"] == "surveyed_ring"]
     assert not [e for e in off["events"] if e["kind"] == "surveyed_ring"]
