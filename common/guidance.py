@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.arrays import clip
 from common.kinematics import OMEGA, PHI, Limits
 
 FloatArray = NDArray[np.float64]
@@ -70,7 +71,7 @@ def pursuit_turn_rate(
     reachable = np.abs(rate) <= tr * (1.0 + 1e-9)
     out = np.where(reachable, rate, 0.0)
     out = np.where(behind & reachable, np.sign(eta) * tr, out)
-    return np.asarray(np.clip(out, -tr, tr), dtype=float)
+    return np.asarray(clip(out, -tr, tr), dtype=float)
 
 
 def aim_turn_rate(
@@ -93,7 +94,7 @@ def aim_turn_rate(
     d = t - p
     dist = np.hypot(d[..., 0], d[..., 1])
     eta = _wrap(np.arctan2(d[..., 1], d[..., 0]) - np.asarray(heading_rad, dtype=float))
-    rate = np.clip(2.0 * v * np.sin(eta) / np.maximum(dist, 1e-6), -tr, tr)
+    rate = clip(2.0 * v * np.sin(eta) / np.maximum(dist, 1e-6), -tr, tr)
     rate = np.where(np.abs(eta) > 0.5 * np.pi, np.sign(eta) * tr, rate)
     return np.asarray(rate, dtype=float)
 
@@ -131,11 +132,11 @@ def track_turn_rate(
     far = np.abs(cross) >= l1
     ahead = along + np.sqrt(np.maximum(l1 * l1 - cross * cross, 0.0))
     s = np.where(far, along, ahead)
-    s_clip = np.clip(s, 0.0, length)
+    s_clip = clip(s, 0.0, length)
     aim = np.stack([a[..., 0] + s_clip * ux, a[..., 1] + s_clip * uy], axis=-1)
     d = aim - p
     eta = _wrap(np.arctan2(d[..., 1], d[..., 0]) - hd)
-    l1_rate = np.clip(2.0 * v * np.sin(eta) / np.maximum(l1, 1e-6), -tr, tr)
+    l1_rate = clip(2.0 * v * np.sin(eta) / np.maximum(l1, 1e-6), -tr, tr)
     l1_rate = np.where(np.abs(eta) > 0.5 * np.pi, np.sign(eta) * tr, l1_rate)
     at_end = (s >= length) | (s <= 0.0) | (length < 1e-6)
     rate = np.where(at_end, pursuit_turn_rate(p, hd, aim, v, tr), l1_rate)
@@ -173,7 +174,7 @@ def orbit_turn_rate(
     chi = gamma + dr * (0.5 * np.pi + np.arctan(field_gain * err_r))
     err = _wrap(chi - np.asarray(heading_rad, dtype=float))
     ff = dr * v / big_r * np.exp(-(err_r * err_r) * 4.0)
-    return np.asarray(np.clip(ff + gain_per_s * err, -tr, tr), dtype=float)
+    return np.asarray(clip(ff + gain_per_s * err, -tr, tr), dtype=float)
 
 
 def climb_pitch_rate(
@@ -199,11 +200,11 @@ def climb_pitch_rate(
     wmin = np.asarray(limits.pitch_min_rad, dtype=float)
     wmax = np.asarray(limits.pitch_max_rad, dtype=float)
     dz = np.asarray(z_target_m, dtype=float) - z
-    linear = np.arcsin(np.clip(np.abs(dz) / (v * time_constant_s), 0.0, 1.0))
+    linear = np.arcsin(clip(np.abs(dz) / (v * time_constant_s), 0.0, 1.0))
     braking = margin * np.sqrt(2.0 * pr * np.abs(dz) / v)
     mag = np.minimum(linear, braking)
-    w_cmd = np.clip(np.sign(dz) * mag, wmin, wmax)
-    return np.asarray(np.clip((w_cmd - w) / pitch_tau_s, -pr, pr), dtype=float)
+    w_cmd = clip(np.sign(dz) * mag, wmin, wmax)
+    return np.asarray(clip((w_cmd - w) / pitch_tau_s, -pr, pr), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -249,7 +250,7 @@ def controls(state: ArrayLike, req: Request, limits: Limits) -> FloatArray:
         r = aim_turn_rate(pos, hd, req.b_xy, v, tr)
         rate = np.where(mode == AIM, r, rate)
     if np.any(mode == HEADING):
-        r = np.clip(_wrap(req.course_rad - hd) / 1.0, -tr, tr)
+        r = clip(_wrap(req.course_rad - hd) / 1.0, -tr, tr)
         rate = np.where(mode == HEADING, r, rate)
     rate = np.where(mode == NONE, 0.0, rate)
     pitch = climb_pitch_rate(s[..., 2], s[..., OMEGA], req.z_target_m, v, limits)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.arrays import clip
 from common.types import Vehicle
 
 X, Y, Z, PHI, OMEGA = range(5)
@@ -59,7 +60,7 @@ def clip_controls(controls: ArrayLike, limits: Limits) -> NDArray[np.float64]:
     u = np.asarray(controls, dtype=float)
     tr = np.asarray(limits.max_turn_rate_rad_s, dtype=float)
     pr = np.asarray(limits.max_pitch_rate_rad_s, dtype=float)
-    return np.stack([np.clip(u[..., 0], -tr, tr), np.clip(u[..., 1], -pr, pr)], axis=-1)
+    return np.stack([clip(u[..., 0], -tr, tr), clip(u[..., 1], -pr, pr)], axis=-1)
 
 
 def derivative(state: ArrayLike, speed_m_s: ArrayLike) -> NDArray[np.float64]:
@@ -86,8 +87,8 @@ def step(state: ArrayLike, controls: ArrayLike, dt_s: float, limits: Limits) -> 
     wmax = np.asarray(limits.pitch_max_rad, dtype=float)
 
     phi0 = s[..., PHI]
-    w0 = np.clip(s[..., OMEGA], wmin, wmax)
-    w1 = np.clip(w0 + u[..., 1] * dt_s, wmin, wmax)
+    w0 = clip(s[..., OMEGA], wmin, wmax)
+    w1 = clip(w0 + u[..., 1] * dt_s, wmin, wmax)
     w_mid = 0.5 * (w0 + w1)
     dphi = u[..., 0] * dt_s
     phi1 = phi0 + dphi

@@ -31,6 +31,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.arrays import clip
 from common.dubins import dubins2d_length_batch, dubins3d, dubins3d_length_batch
 from common.errors import PlanError
 from common.lines import LINE_KINDS, Line, LineKind
@@ -369,10 +370,10 @@ class VehiclePlan:
     ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         """The segment of each plan distance ``s`` (within its line ``line_idx``) and the fraction along."""
         g = self._geometry
-        j = np.clip(np.searchsorted(g.s1, s, side="left"), g.first[line_idx], g.last[line_idx])
+        j = clip(np.searchsorted(g.s1, s, side="left"), g.first[line_idx], g.last[line_idx])
         span = g.s1[j] - g.s0[j]
         t = np.where(span > 0.0, (s - g.s0[j]) / np.where(span > 0.0, span, 1.0), 0.0)
-        return j, np.clip(t, 0.0, 1.0)
+        return j, clip(t, 0.0, 1.0)
 
     def _poses(self, line_idx: NDArray[np.intp], s: NDArray[np.float64]) -> NDArray[np.float64]:
         g = self._geometry
@@ -406,8 +407,8 @@ class VehiclePlan:
     def points_at(self, distance_m: ArrayLike) -> NDArray[np.float64]:
         """``poses_at(distance_m)[..., :3]``: the points alone (no heading or pitch worked out)."""
         s_in = np.asarray(distance_m, dtype=float)
-        s = np.clip(s_in.ravel(), 0.0, self.length_m)
-        li = np.clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
+        s = clip(s_in.ravel(), 0.0, self.length_m)
+        li = clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
         g = self._geometry
         j, t = self._segment_at(li, s)
         a = g.a[j]
@@ -420,8 +421,8 @@ class VehiclePlan:
         will be ``dt`` seconds from now (time-aligned checks against neighbours' plans).
         """
         s_in = np.asarray(distance_m, dtype=float)
-        s = np.clip(s_in.ravel(), 0.0, self.length_m)
-        li = np.clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
+        s = clip(s_in.ravel(), 0.0, self.length_m)
+        li = clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
         return self._poses(li.astype(np.intp), s).reshape(*s_in.shape, 5)
 
 
@@ -554,7 +555,7 @@ def _project(
     seg_all, inv_all = g.segments
     seg = seg_all[lo:hi]
     ap = x - g.a[lo:hi]
-    t = np.clip(np.einsum("ij,ij->i", ap, seg) * inv_all[lo:hi], 0.0, 1.0)
+    t = clip(np.einsum("ij,ij->i", ap, seg) * inv_all[lo:hi], 0.0, 1.0)
     r = ap - t[:, None] * seg
     d = np.sqrt(np.einsum("ij,ij->i", r, r))
     s0 = g.s0[lo:hi]
@@ -577,7 +578,7 @@ def find_ahead(
     if hi <= lo:
         return None
     _, _, s = _project(g, lo, hi, x)
-    s = np.clip(s, from_m, to_m)  # the window's two ends cut their segments
+    s = clip(s, from_m, to_m)  # the window's two ends cut their segments
     s0, s1 = g.s0[lo:hi], g.s1[lo:hi]
     span = s1 - s0
     t = np.where(span > 0.0, (s - s0) / np.where(span > 0.0, span, 1.0), 0.0)

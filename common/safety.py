@@ -26,6 +26,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.arrays import clip
 from common.lines import Line
 
 FloatArray = NDArray[np.float64]
@@ -245,6 +246,32 @@ class NeighbourTrack:
         return cls(vehicle_id, times_s, points_m, safety_radius_m)
 
     @classmethod
+    def cut(cls, vehicle_id: str, legs: LegArrays, now_t_s: float, now_position_m: Sequence[float],
+            safety_radius_m: float = 0.0) -> NeighbourTrack:
+        """``from_arrays(vehicle_id, legs.times_s, legs.points_m, now_t_s, now_position_m, ...)``, the
+        same track, built without re-checking the legs (:class:`LegArrays` checked them once) and with
+        its fastest segment taken from the legs' (a receiver cuts a broadcast plan at every state report
+        of its sender: this is the cheap way)."""
+        ts, ps = legs.times_s, legs.points_m
+        i0 = int(np.searchsorted(ts, now_t_s, side="right"))  # times_s > now_t_s: a suffix (sorted)
+        p0 = np.asarray(now_position_m, dtype=float).reshape(1, 3)
+        times = np.concatenate([[float(now_t_s)], ts[i0:]])
+        points = np.concatenate([p0, ps[i0:]])
+        track = object.__new__(cls)
+        object.__setattr__(track, "id", vehicle_id)
+        object.__setattr__(track, "times_s", times)
+        object.__setattr__(track, "points_m", points)
+        object.__setattr__(track, "safety_radius_m", safety_radius_m)
+        vmax = 0.0
+        if i0 < len(ts):
+            dt = ts[i0] - float(now_t_s)
+            if dt > 0:  # the first segment, from the report to the first leg after it
+                vmax = float(np.linalg.norm(points[1:2] - points[0:1], axis=1)[0] / dt)
+            vmax = max(vmax, float(legs.suffix_max_speed_m_s[i0]))
+        track.__dict__["_max_speed_m_s"] = vmax
+        return track
+
+    @classmethod
     def constant_velocity(
         cls,
         vehicle_id: str,
@@ -291,6 +318,39 @@ class NeighbourTrack:
         return float(np.max(dp[ok] / dt[ok])) if np.any(ok) else 0.0
 
 
+@dataclass(frozen=True, eq=False)
+class LegArrays:
+    """A broadcast plan as arrays, checked once (:meth:`NeighbourTrack.cut` re-cuts it cheaply):
+    leg times ``(m,)`` (non-decreasing), positions ``(m, 3)``, and for each leg ``i`` the fastest
+    segment speed from it on (``suffix_max_speed_m_s[i]``, 0 where none; ``(m,)``)."""
+
+    times_s: FloatArray
+    points_m: FloatArray
+    suffix_max_speed_m_s: FloatArray
+
+    @classmethod
+    def of(cls, times_s: ArrayLike, points_m: ArrayLike) -> LegArrays:
+        t = np.asarray(times_s, dtype=float).reshape(-1)
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if len(t) != len(p):
+            raise ValueError(f"{len(t)} leg times for {len(p)} positions")
+        if np.any(np.diff(t) < 0):
+            raise ValueError("leg times must be non-decreasing")
+        speeds = np.full(len(t), -np.inf)
+        if len(t) > 1:
+            dt = np.diff(t)
+            dp = np.linalg.norm(np.diff(p, axis=0), axis=1)
+            ok = dt > 0
+            speeds[:-1][ok] = dp[ok] / dt[ok]
+        suffix = np.maximum.accumulate(speeds[::-1])[::-1]
+        return cls(t, p, np.where(np.isfinite(suffix), suffix, 0.0))
+
+    @property
+    def max_speed_m_s(self) -> float:
+        """The fastest segment's speed (0 without one)."""
+        return float(self.suffix_max_speed_m_s[0]) if len(self.times_s) else 0.0
+
+
 def legs_arrays(legs: Sequence[object]) -> tuple[FloatArray, FloatArray]:
     """Times ``(m,)`` and positions ``(m, 3)`` of ``common.messages.PlanLeg`` values."""
     ts = np.array([float(leg.t_s) for leg in legs], dtype=np.float64)  # type: ignore[attr-defined]
@@ -306,7 +366,7 @@ def _point_polyline_distance(points: FloatArray, poly: FloatArray) -> FloatArray
     ab = b - a
     L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
     ap = points[:, None, :] - a[None]
-    s = np.clip(np.einsum("nij,ij->ni", ap, ab) / L2, 0.0, 1.0)
+    s = clip(np.einsum("nij,ij->ni", ap, ab) / L2, 0.0, 1.0)
     d = np.linalg.norm(ap - s[..., None] * ab[None], axis=-1)
     return np.asarray(np.min(d, axis=1), dtype=float)
 

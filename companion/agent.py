@@ -277,6 +277,16 @@ def _message_fault(msg: Msg) -> str | None:
         rs = msg.safety_radius_m
         if rs is not None and not ((_num(rs) or -1.0) > 0.0):
             return "state.safety_radius_m"
+    elif isinstance(msg, PlanSummary):
+        # neighbours check their separation against these legs: finite, in time order
+        last = -math.inf
+        for leg in msg.legs:
+            t = _num(leg.t_s)
+            if t is None or not _finite(leg.position_m):
+                return "plan.legs"
+            if t < last:
+                return "plan.legs.t_s"
+            last = t
     for t in tasks:
         fault = task_info_fault(t)
         if fault is not None:

@@ -57,7 +57,7 @@ from common.kinematics import Limits, step
 from common.lines import Line
 from common.messages import PlanSummary, VehicleState
 from common.plan import Progress, VehiclePlan
-from common.safety import NeighbourTrack, ObstacleLike, ObstacleSet, legs_arrays
+from common.safety import LegArrays, NeighbourTrack, ObstacleLike, ObstacleSet, legs_arrays
 from common.types import Vec3, Vehicle
 from companion.rhc import RhcParams, RhcResult, gives_way, solve
 
@@ -142,7 +142,7 @@ class Neighbours:
 def neighbour_tracks(
     own_id: str, now_s: float, states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary],
     safety_radius_m: float, params: CorrectionParams,
-    cache: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] | None = None,
+    cache: dict[str, tuple[PlanSummary, LegArrays]] | None = None,
 ) -> Neighbours:
     """Each neighbour heard within ``neighbour_stale_s``: its broadcast plan after its latest state
     (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan. ``cache`` (kept by
@@ -151,11 +151,9 @@ def neighbour_tracks(
     stand: list[NeighbourTrack] = []
     for vid, st, sep in heard_neighbours(own_id, now_s, states, safety_radius_m, params):
         plan = plans.get(vid)
-        ts = ps = None
-        if plan is not None:
-            ts, ps, _ = plan_arrays(vid, plan, cache)
-        if ts is not None and ps is not None and bool(np.any(ts > st.t_s)):
-            track = NeighbourTrack.from_arrays(vid, ts, ps, st.t_s, st.position_m, sep)
+        legs = None if plan is None else plan_arrays(vid, plan, cache)
+        if legs is not None and len(legs.times_s) and float(legs.times_s[-1]) > st.t_s:
+            track = NeighbourTrack.cut(vid, legs, st.t_s, st.position_m, sep)
         else:
             track = NeighbourTrack.constant_velocity(vid, st.t_s, st.position_m, st.velocity_m_s,
                                                      params.neighbour_horizon_s, sep)
@@ -182,22 +180,15 @@ def heard_neighbours(
 
 
 def plan_arrays(
-    vid: str, plan: PlanSummary, cache: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] | None,
-) -> tuple[FloatArray, FloatArray, float]:
-    """A broadcast plan's leg times, positions and fastest leg speed, converted once per plan."""
+    vid: str, plan: PlanSummary, cache: dict[str, tuple[PlanSummary, LegArrays]] | None,
+) -> LegArrays:
+    """A broadcast plan's leg times, positions and fastest leg speeds, converted once per plan."""
     hit = None if cache is None else cache.get(vid)
     if hit is None or hit[0] is not plan:
-        ts, ps = legs_arrays(plan.legs)
-        vmax = 0.0
-        if len(ts) > 1:
-            dt = np.diff(ts)
-            ok = dt > 0
-            if np.any(ok):
-                vmax = float(np.max(np.linalg.norm(np.diff(ps, axis=0), axis=1)[ok] / dt[ok]))
-        hit = (plan, ts, ps, vmax)
+        hit = (plan, LegArrays.of(*legs_arrays(plan.legs)))
         if cache is not None:
             cache[vid] = hit
-    return hit[1], hit[2], hit[3]
+    return hit[1]
 
 
 # ----------------------------------------------------------------------------------------- judging
@@ -559,7 +550,7 @@ class Corrector:
         self.solves = 0
         self.last_detour: tuple[tuple[str | None, int], float] = ((None, 0), -math.inf)
         self._profile: tuple[tuple[object, ...], VehiclePlan, FloatArray, FloatArray] | None = None
-        self._plan_arrays: dict[str, tuple[PlanSummary, FloatArray, FloatArray, float]] = {}
+        self._plan_arrays: dict[str, tuple[PlanSummary, LegArrays]] = {}
         self._obstacles: tuple[list[ObstacleLike], ObstacleSet] | None = None
         self._obstacles_clear: tuple[VehiclePlan, ObstacleSet, float, bool] | None = None
         # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
@@ -788,7 +779,8 @@ class Corrector:
             vb = math.nan
             plan = plans.get(vid)
             if plan is not None:
-                ts, ps, vmax = plan_arrays(vid, plan, self._plan_arrays)
+                legs = plan_arrays(vid, plan, self._plan_arrays)
+                ts, ps, vmax = legs.times_s, legs.points_m, legs.max_speed_m_s
                 i = int(np.searchsorted(ts, st.t_s, side="right"))
                 if i < len(ts):
                     vb = max(vmax, math.dist(ps[i], p0) / float(ts[i] - st.t_s))

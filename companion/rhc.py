@@ -37,6 +37,7 @@ gives way (and turns right head-on). See ``docs/safety.md``.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Sequence
@@ -123,6 +124,7 @@ class RhcParams:
 # ----------------------------------------------------------------------------------------- priority rule
 
 
+@functools.lru_cache(maxsize=1024)
 def priority_key(vehicle_id: str) -> tuple[tuple[int, int | str], ...]:
     """Natural sort key: ``U2 < U10``; the same total order on every vehicle."""
     parts = re.split(r"(\d+)", vehicle_id)

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from common import guidance
 from common.agent_io import Command, FollowPath, Hold, ReturnHome, Setpoint
+from common.arrays import clip
 from common.kinematics import OMEGA, PHI, Limits
 from common.kinematics import step as kin_step
 from common.lines import Line
@@ -100,7 +101,7 @@ class Path:
         """Where a vehicle joins a new path: the earliest point within ``slack_m`` of the nearest one."""
         seg, inv = self._segments
         ap = xyz - self.pts[:-1]
-        t = np.clip(np.einsum("ij,ij->i", ap, seg) * inv, 0.0, 1.0)
+        t = clip(np.einsum("ij,ij->i", ap, seg) * inv, 0.0, 1.0)
         d = np.linalg.norm(ap - t[:, None] * seg, axis=1)
         k = int(np.flatnonzero(d <= float(d.min()) + slack_m)[0])
         return float(self.s[k] + t[k] * (self.s[k + 1] - self.s[k]))
@@ -292,7 +293,7 @@ class FleetFlight:
         eta = (np.arctan2(d[:, 1], d[:, 0]) - hd + np.pi) % (2.0 * np.pi) - np.pi
         l1_rate = 2.0 * self.speed * np.sin(eta) / np.maximum(dist, 1e-6)
         l1_rate = np.where(np.abs(eta) > 0.5 * np.pi, np.sign(eta) * tr, l1_rate)
-        rate = np.clip(l1_rate, -tr, tr)
+        rate = clip(l1_rate, -tr, tr)
         if np.any(law == _LAW_PURSUIT):
             pr = guidance.pursuit_turn_rate(pos, hd, aim, self.speed, tr)
             rate = np.where(law == _LAW_PURSUIT, pr, rate)
@@ -337,7 +338,7 @@ class FleetFlight:
             inv[r, :w] = inv_all[j0:j1]
             valid[r, :w] = True
         ap = self.state[following, None, :3] - a
-        t = np.clip(np.einsum("mkj,mkj->mk", ap, seg) * inv, 0.0, 1.0)
+        t = clip(np.einsum("mkj,mkj->mk", ap, seg) * inv, 0.0, 1.0)
         res = ap - t[..., None] * seg
         d2 = np.where(valid, np.einsum("mkj,mkj->mk", res, res), np.inf)
         best = np.argmin(d2, axis=1)

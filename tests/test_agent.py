@@ -25,6 +25,7 @@ from common.messages import (
     MarketState,
     Msg,
     ObstacleReport,
+    PlanLeg,
     PlanSummary,
     TaskAnnouncement,
     TaskInfo,
@@ -402,6 +403,10 @@ def test_malformed_inbox_is_counted_and_dropped() -> None:
         ObstacleReport("U7", 4, 0.0, "O1", (0.0, 0.0, 0.0), -5.0, None, 0.0),
         VehicleState("U7", 5, 0.0, 0.0, (math.inf, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0),
         VehicleState("U7", 7, 0.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, safety_radius_m=-30.0),
+        PlanSummary("U7", 8, 0.0, 1, (), (PlanLeg((0.0, 0.0, 100.0), 10.0, "navigation", None),
+                                          PlanLeg((50.0, 0.0, 100.0), 5.0, "navigation", None)), 0.0, 0.0),
+        PlanSummary("U7", 9, 0.0, 1, (), (PlanLeg((math.nan, 0.0, 100.0), 10.0, "navigation", None),),
+                    0.0, 0.0),
     ]
     good = TaskInfo("D3", (900.0, 300.0, 0.0), frozenset({"rgb"}), 80.0, 30.0, "U7", 0.0)
     inbox.append(encode(TaskAnnouncement("U7", 6, 0.0, good)))
@@ -409,7 +414,7 @@ def test_malformed_inbox_is_counted_and_dropped() -> None:
     assert agent.stats.malformed.total() == len(inbox) - 1
     assert agent.auction.task("D3") == good  # the good announcement got through
     assert all(agent.auction.task(t) is None for t in ("D9", "D8", "D/7"))
-    assert "U7" not in agent.neighbours and not agent.known_obstacles
+    assert "U7" not in agent.neighbours and not agent.known_obstacles and "U7" not in agent.neighbour_plans
     assert isinstance(commands[0], FollowPath)
     # and it keeps working
     agent.step(1.0, Observations(OwnState(1.0, (18.0, 0.0, 100.0), 0.0, 0.0, SPEED)), [])

@@ -13,6 +13,7 @@ from common.agent_io import SeenObstacle
 from common.lines import Line
 from common.messages import PlanLeg
 from common.safety import (
+    LegArrays,
     NeighbourTrack,
     ObstacleSet,
     cylinder_clearance,
@@ -160,6 +161,31 @@ def test_track_from_plan_legs_starts_at_the_reported_position() -> None:
     np.testing.assert_allclose(nb.velocity_at(20.0), [0.0, 20.0, 0.0])
     with pytest.raises(ValueError):
         NeighbourTrack("bad", np.array([1.0, 0.0]), np.zeros((2, 3)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 30.0), st.floats(-500.0, 500.0), st.floats(-500.0, 500.0)),
+                min_size=1, max_size=12),
+       st.floats(-10.0, 300.0), st.floats(-200.0, 200.0))
+def test_a_track_cut_from_leg_arrays_is_the_track_from_arrays(
+        steps: list[tuple[float, float, float]], now: float, x0: float) -> None:
+    # a receiver re-cuts a neighbour's broadcast plan at every state report the cheap way: the same
+    # times, points and fastest segment (the speed bound of the cheap neighbour tests) as the checked way
+    ts = np.cumsum([s[0] for s in steps])  # repeated times (zero-length segments) included
+    ps = np.array([(s[1], s[2], 100.0) for s in steps])
+    if not ts[-1] > now:
+        return
+    slow = NeighbourTrack.from_arrays("U2", ts, ps, now, (x0, 0.0, 100.0), 30.0)
+    fast = NeighbourTrack.cut("U2", LegArrays.of(ts, ps), now, (x0, 0.0, 100.0), 30.0)
+    np.testing.assert_array_equal(fast.times_s, slow.times_s)
+    np.testing.assert_array_equal(fast.points_m, slow.points_m)
+    assert fast.max_speed_m_s() == slow.max_speed_m_s() and fast.safety_radius_m == 30.0
+
+
+def test_leg_arrays_refuse_legs_out_of_time_order() -> None:
+    with pytest.raises(ValueError, match="non-decreasing"):
+        LegArrays.of([0.0, 10.0, 5.0], np.zeros((3, 3)))
+    assert LegArrays.of([0.0, 10.0], [[0, 0, 0], [100, 0, 0]]).max_speed_m_s == 10.0
 
 
 def test_the_verdict_names_the_closest_thing_even_when_safe() -> None:
