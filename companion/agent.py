@@ -281,12 +281,12 @@ def _message_fault(msg: Msg) -> str | None:
         # neighbours check their separation against these legs: finite, in time order
         last = -math.inf
         for leg in msg.legs:
-            t = _num(leg.t_s)
-            if t is None or not _finite(leg.position_m):
+            t_leg = _num(leg.t_s)
+            if t_leg is None or not _finite(leg.position_m):
                 return "plan.legs"
-            if t < last:
+            if t_leg < last:
                 return "plan.legs.t_s"
-            last = t
+            last = t_leg
     for t in tasks:
         fault = task_info_fault(t)
         if fault is not None:

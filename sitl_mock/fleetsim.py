@@ -114,26 +114,42 @@ def clearance_matrix(pos_m: ArrayLike3, obstacles: Sequence[Obstacle]) -> FloatA
     """Distance from points ``(..., 3)`` to each obstacle's surface, ``(..., n_obstacles)`` (negative
     inside); the same as ``common.scenario.obstacle_clearance_m``, vectorised (every obstacle in one
     broadcast, the points in chunks of at most ``_VECTOR_MAX`` point-obstacle pairs)."""
+    return _clearance_matrix(pos_m, _obstacle_arrays(obstacles))
+
+
+def _clearance_matrix(pos_m: ArrayLike3, arrays: _ObstacleArrays) -> FloatArray:
     p = np.asarray(pos_m, dtype=float)
     flat = p.reshape(-1, 3)
-    out = np.empty((len(flat), len(obstacles)))
-    if obstacles:
-        step = max(1, _VECTOR_MAX // len(obstacles))
+    n_ob = len(arrays[1])
+    out = np.empty((len(flat), n_ob))
+    if n_ob:
+        step = max(1, _VECTOR_MAX // n_ob)
         for i in range(0, len(flat), step):
-            out[i:i + step] = _clearance_all(flat[i:i + step], obstacles)
-    return out.reshape(*p.shape[:-1], len(obstacles))
+            out[i:i + step] = _clearance_all(flat[i:i + step], arrays)
+    return out.reshape(*p.shape[:-1], n_ob)
 
 
 ArrayLike3 = Any
 _VECTOR_MAX = 65536  # point-obstacle pairs in one broadcast (memory)
 
 
-def _clearance_all(p: FloatArray, obstacles: Sequence[Obstacle]) -> FloatArray:
+# centre (n, 3), radius (n,), is a sphere (n,), height (n,; 0 for spheres)
+_ObstacleArrays = tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray]
+
+
+def _obstacle_arrays(obstacles: Sequence[Obstacle]) -> _ObstacleArrays:
+    """The obstacles as arrays for :func:`_clearance_all` (a simulation builds them once)."""
+    return (
+        np.array([ob.center_m for ob in obstacles], dtype=float).reshape(-1, 3),
+        np.array([ob.radius_m for ob in obstacles], dtype=float),
+        np.array([ob.height_m is None for ob in obstacles], dtype=bool),
+        np.array([0.0 if ob.height_m is None else ob.height_m for ob in obstacles], dtype=float),
+    )
+
+
+def _clearance_all(p: FloatArray, arrays: _ObstacleArrays) -> FloatArray:
     """:func:`clearance_matrix` of points ``(m, 3)``, every obstacle in one broadcast."""
-    c = np.array([ob.center_m for ob in obstacles], dtype=float)
-    r = np.array([ob.radius_m for ob in obstacles], dtype=float)
-    sphere = np.array([ob.height_m is None for ob in obstacles])
-    h = np.array([0.0 if ob.height_m is None else ob.height_m for ob in obstacles], dtype=float)
+    c, r, sphere, h = arrays
     d = p[..., None, :] - c
     sph = np.linalg.norm(d, axis=-1) - r
     radial = np.hypot(d[..., 0], d[..., 1]) - r
@@ -264,6 +280,11 @@ class FleetSim:
         self.targets = list(scenario.key_targets)
         self.obstacles = list(scenario.obstacles)
         self._kt_pos = np.array([kt.position_m for kt in self.targets], dtype=float).reshape(-1, 3)
+        self._ob_arrays = _obstacle_arrays(self.obstacles)
+        # what a sensor reports of each (immutable: one object each, handed out at every sighting)
+        self._kt_seen = [SeenKeyTarget(kt.id, kt.position_m, kt.sensors, kt.survey_radius_m, kt.survey_time_s)
+                         for kt in self.targets]
+        self._ob_seen = [SeenObstacle(ob.id, ob.center_m, ob.radius_m, ob.height_m) for ob in self.obstacles]
         self._rp = np.array([v.sensing_range_m for v in self.vehicles], dtype=float)
         self._seen_kt: list[dict[str, SeenKeyTarget]] = [{} for _ in range(n)]
         self._seen_ob: list[dict[str, SeenObstacle]] = [{} for _ in range(n)]
@@ -300,19 +321,17 @@ class FleetSim:
             seen = (d <= self._rp[:, None]) & airborne[:, None]
             for i, j in zip(*np.nonzero(seen), strict=True):
                 kt = self.targets[j]
-                self._seen_kt[i][kt.id] = SeenKeyTarget(
-                    kt.id, kt.position_m, kt.sensors, kt.survey_radius_m, kt.survey_time_s
-                )
+                self._seen_kt[i][kt.id] = self._kt_seen[j]
                 if not self._sensed_kt[i, j]:
                     self._sensed_kt[i, j] = True
                     self.first_seen[kt.id].append((t, self.ids[i]))
                     self._sim_event(t, self.ids[i], "sensed_key_target", kt.id)
         if self.obstacles:
-            c = clearance_matrix(pos, self.obstacles)
+            c = _clearance_matrix(pos, self._ob_arrays)
             seen = (c <= self._rp[:, None]) & airborne[:, None]
             for i, j in zip(*np.nonzero(seen), strict=True):
                 ob = self.obstacles[j]
-                self._seen_ob[i][ob.id] = SeenObstacle(ob.id, ob.center_m, ob.radius_m, ob.height_m)
+                self._seen_ob[i][ob.id] = self._ob_seen[j]
                 if not self._sensed_ob[i, j]:
                     self._sensed_ob[i, j] = True
                     self.obstacle_seen[ob.id].append((t, self.ids[i]))
