@@ -331,7 +331,7 @@ class VehiclePlan:
     def progress_at(self, distance_m: float) -> Progress:
         """The progress ``distance_m`` metres from the start (clipped to the plan)."""
         s = min(max(float(distance_m), 0.0), self.length_m)
-        i = int(np.searchsorted(self.cumulative_m, s, side="right")) - 1
+        i = int(self.cumulative_m.searchsorted(s, side="right")) - 1
         i = min(max(i, 0), len(self.lines) - 1)
         return self.normalise(Progress(i, s - float(self.cumulative_m[i])))
 
@@ -370,7 +370,7 @@ class VehiclePlan:
     ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         """The segment of each plan distance ``s`` (within its line ``line_idx``) and the fraction along."""
         g = self._geometry
-        j = clip(np.searchsorted(g.s1, s, side="left"), g.first[line_idx], g.last[line_idx])
+        j = clip(g.s1.searchsorted(s, side="left"), g.first[line_idx], g.last[line_idx])
         span = g.s1[j] - g.s0[j]
         t = np.where(span > 0.0, (s - g.s0[j]) / np.where(span > 0.0, span, 1.0), 0.0)
         return j, clip(t, 0.0, 1.0)
@@ -390,7 +390,7 @@ class VehiclePlan:
         p = self.normalise(progress)
         g = self._geometry
         s = float(self.cumulative_m[p.line_index]) + p.along_m
-        j = int(np.searchsorted(g.s1, s, side="left"))
+        j = int(g.s1.searchsorted(s, side="left"))
         j = min(max(j, int(g.first[p.line_index])), int(g.last[p.line_index]))
         s0, s1 = float(g.s0[j]), float(g.s1[j])
         t = min(max((s - s0) / (s1 - s0), 0.0), 1.0) if s1 > s0 else 0.0
@@ -408,7 +408,7 @@ class VehiclePlan:
         """``poses_at(distance_m)[..., :3]``: the points alone (no heading or pitch worked out)."""
         s_in = np.asarray(distance_m, dtype=float)
         s = clip(s_in.ravel(), 0.0, self.length_m)
-        li = clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
+        li = clip(self.cumulative_m.searchsorted(s, side="right") - 1, 0, len(self.lines) - 1)
         g = self._geometry
         j, t = self._segment_at(li, s)
         a = g.a[j]
@@ -422,7 +422,7 @@ class VehiclePlan:
         """
         s_in = np.asarray(distance_m, dtype=float)
         s = clip(s_in.ravel(), 0.0, self.length_m)
-        li = clip(np.searchsorted(self.cumulative_m, s, side="right") - 1, 0, len(self.lines) - 1)
+        li = clip(self.cumulative_m.searchsorted(s, side="right") - 1, 0, len(self.lines) - 1)
         return self._poses(li.astype(np.intp), s).reshape(*s_in.shape, 5)
 
 
@@ -536,7 +536,7 @@ def locate_offset(
             lo, hi = wlo, whi
     _, d, s = _project(g, lo, hi, x)
     score = d + 1e-9 * np.abs(s - s_hint)
-    k = int(np.argmin(score))
+    k = int(score.argmin())
     line_i = int(g.line[lo + k])
     return plan.normalise(Progress(line_i, float(s[k] - plan.cumulative_m[line_i]))), float(d[k])
 
@@ -544,7 +544,7 @@ def locate_offset(
 def _window(g: _Geometry, from_m: float, to_m: float) -> tuple[int, int]:
     """The segments ``lo:hi`` that overlap plan distances ``[from_m, to_m]`` (segments run in plan order,
     ``s0``, ``s1`` non-decreasing: the window is one contiguous run)."""
-    return (int(np.searchsorted(g.s1, from_m, side="left")), int(np.searchsorted(g.s0, to_m, side="right")))
+    return (int(g.s1.searchsorted(from_m, side="left")), int(g.s0.searchsorted(to_m, side="right")))
 
 
 def _project(

@@ -253,7 +253,7 @@ class NeighbourTrack:
         its fastest segment taken from the legs' (a receiver cuts a broadcast plan at every state report
         of its sender: this is the cheap way)."""
         ts, ps = legs.times_s, legs.points_m
-        i0 = int(np.searchsorted(ts, now_t_s, side="right"))  # times_s > now_t_s: a suffix (sorted)
+        i0 = int(ts.searchsorted(now_t_s, side="right"))  # times_s > now_t_s: a suffix (sorted)
         p0 = np.asarray(now_position_m, dtype=float).reshape(1, 3)
         times = np.concatenate([[float(now_t_s)], ts[i0:]])
         points = np.concatenate([p0, ps[i0:]])
@@ -292,7 +292,9 @@ class NeighbourTrack:
         """Interpolated positions ``(..., 3)`` at ``(...)`` times (held outside the track)."""
         t = np.asarray(times_s, dtype=float)
         flat = t.reshape(-1)
-        out = np.stack([np.interp(flat, self.times_s, self.points_m[:, a]) for a in range(3)], axis=-1)
+        out = np.empty((len(flat), 3))
+        for a in range(3):
+            out[:, a] = np.interp(flat, self.times_s, self.points_m[:, a])
         return out.reshape(t.shape + (3,))
 
     def velocity_at(self, t_s: float) -> FloatArray:
@@ -300,7 +302,7 @@ class NeighbourTrack:
         t, p = self.times_s, self.points_m
         if len(t) < 2 or t_s < t[0] or t_s >= t[-1]:
             return np.zeros(3)
-        i = int(np.searchsorted(t, t_s, side="right")) - 1
+        i = int(t.searchsorted(t_s, side="right")) - 1
         dt = t[i + 1] - t[i]
         return (p[i + 1] - p[i]) / dt if dt > 0 else np.zeros(3)
 

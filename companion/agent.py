@@ -1228,7 +1228,7 @@ class Agent:
         dist = np.unique(np.concatenate([[d0], samples, ends]))
         dist = dist[dist >= d0]
         points = plan.points_at(dist).tolist()
-        line_of = np.clip(np.searchsorted(plan.cumulative_m, dist, side="left") - 1, p.line_index,
+        line_of = np.clip(plan.cumulative_m.searchsorted(dist, side="left") - 1, p.line_index,
                           len(plan.lines) - 1)
         line_of[0] = p.line_index
         times = (self._now + (dist - d0) / v).tolist()

@@ -237,7 +237,7 @@ def sample_margins(
             names.append(nb.id)
     if cols:
         m = np.concatenate(cols, axis=1)
-        margin = np.min(m, axis=1)
+        margin = m.min(axis=1)
         bad = np.flatnonzero(margin < 0.0)
         if len(bad):
             arg = np.argmin(m[bad], axis=1)
@@ -364,7 +364,7 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
         if s >= length - _EPS:
             out.append(length)
             break
-        k = min(int(np.searchsorted(cum, s, side="right")) - 1, n - 1)
+        k = min(int(cum.searchsorted(s, side="right")) - 1, n - 1)
         ln = lines[k]
         a, b = float(cum[k]), float(cum[k + 1])
         at_start = s - a <= _EPS
@@ -393,7 +393,7 @@ def _tail(plan: VehiclePlan, s_m: float) -> tuple[list[Line], list[float], int]:
     """The plan from distance ``s_m`` on: the line there cut to start at ``s_m``; (lines, pitches,
     index in ``plan`` of the first line kept)."""
     cum = plan.cumulative_m
-    k = min(int(np.searchsorted(cum, s_m, side="right")) - 1, len(plan.lines) - 1)
+    k = min(int(cum.searchsorted(s_m, side="right")) - 1, len(plan.lines) - 1)
     along = s_m - float(cum[k])
     ln = plan.lines[k]
     rest = list(plan.lines[k + 1:])
@@ -419,7 +419,7 @@ def _tail(plan: VehiclePlan, s_m: float) -> tuple[list[Line], list[float], int]:
 def _front(plan: VehiclePlan, s_m: float) -> tuple[list[Line], list[float]]:
     """The plan up to distance ``s_m``: the lines before it and the line there cut at ``s_m``."""
     cum = plan.cumulative_m
-    k = min(int(np.searchsorted(cum, s_m, side="right")) - 1, len(plan.lines) - 1)
+    k = min(int(cum.searchsorted(s_m, side="right")) - 1, len(plan.lines) - 1)
     along = s_m - float(cum[k])
     lines = list(plan.lines[:k])
     pitches = list(plan.start_pitch_rad[:k])
@@ -738,7 +738,7 @@ class Corrector:
                 d = np.linalg.norm(nb.positions_at(now + dt) - here, axis=1)
                 sep = max(rs, nb.safety_radius_m) + p.margin_m
                 slack = 0.5 * (v + nb.max_speed_m_s()) + p.sample_step_m
-                if float(np.min(d - v * dt)) <= sep + slack:
+                if float((d - v * dt).min()) <= sep + slack:
                     return False
         return True
 
@@ -760,9 +760,9 @@ class Corrector:
             prof_hit = ((obs,), plan, grid, prof)
             self._profile = prof_hit
         _, _, grid, prof = prof_hit
-        lo = max(int(np.searchsorted(grid, s_now, side="right")) - 1, 0)
-        hi = int(np.searchsorted(grid, s_now + p.check_horizon_s * plan.speed_m_s, side="left")) + 1
-        clear = float(np.min(prof[lo:hi + 1])) > p.sample_step_m
+        lo = max(int(grid.searchsorted(s_now, side="right")) - 1, 0)
+        hi = int(grid.searchsorted(s_now + p.check_horizon_s * plan.speed_m_s, side="left")) + 1
+        clear = float(prof[lo:hi + 1].min()) > p.sample_step_m
         self._obstacles_clear = (plan, obs, s_now, clear)
         return clear
 
@@ -781,7 +781,7 @@ class Corrector:
             if plan is not None:
                 legs = plan_arrays(vid, plan, self._plan_arrays)
                 ts, ps, vmax = legs.times_s, legs.points_m, legs.max_speed_m_s
-                i = int(np.searchsorted(ts, st.t_s, side="right"))
+                i = int(ts.searchsorted(st.t_s, side="right"))
                 if i < len(ts):
                     vb = max(vmax, math.dist(ps[i], p0) / float(ts[i] - st.t_s))
             if math.isnan(vb):  # no plan ahead of the report: straight on at its velocity
@@ -824,7 +824,7 @@ class Corrector:
 
     @staticmethod
     def _line_at(plan: VehiclePlan, s_m: float) -> int:
-        k = int(np.searchsorted(plan.cumulative_m, s_m, side="right")) - 1
+        k = int(plan.cumulative_m.searchsorted(s_m, side="right")) - 1
         return min(max(k, 0), len(plan.lines) - 1)
 
     def _detour(
@@ -1149,7 +1149,7 @@ class Corrector:
         p = self.params
         v = plan.speed_m_s
         q1 = plan.poses_at(np.array([s_r]))[0]
-        q1[4] = 0.0 if plan.lines[min(int(np.searchsorted(plan.cumulative_m, s_r, side="right")) - 1,
+        q1[4] = 0.0 if plan.lines[min(int(plan.cumulative_m.searchsorted(s_r, side="right")) - 1,
                                         len(plan.lines) - 1)].kind != "navigation" else q1[4]
         q0 = pre_end.copy()
         try:

@@ -85,13 +85,20 @@ class Path:
         the vehicles onto the path."""
         return segment_vectors(self.pts[:-1], self.pts[1:])
 
-    def point_at(self, s_m: float) -> FloatArray:
+    @cached_property
+    def _pts_list(self) -> list[tuple[float, float, float]]:
+        return [(float(p[0]), float(p[1]), float(p[2])) for p in self.pts]
+
+    def point_at(self, s_m: float) -> tuple[float, float, float]:
+        """The point at path distance ``s_m`` (clamped to the path), in Python floats (the same
+        IEEE arithmetic as the array expression, without its per-call overhead)."""
         s = min(max(s_m, 0.0), self.length_m)
         j = self.segment_at(s)
         sl = self._s_list
         span = sl[j + 1] - sl[j]
         t = (s - sl[j]) / span if span > 0 else 0.0
-        return np.asarray(self.pts[j] + t * (self.pts[j + 1] - self.pts[j]), dtype=float)
+        p, q = self._pts_list[j], self._pts_list[j + 1]
+        return (p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2]))
 
     def segment_at(self, s_m: float) -> int:
         j = bisect.bisect_right(self._s_list, s_m) - 1
@@ -280,8 +287,7 @@ class FleetFlight:
             l1 = float(self.l1[i])
             self.s[i] = max(self.s[i], s_i)
             p_aim = path.point_at(self.s[i] + l1)
-            aim[i] = p_aim[:2]
-            zt[i] = p_aim[2]
+            aim[i, 0], aim[i, 1], zt[i] = p_aim
             line = int(path.seg_line[path.segment_at(self.s[i])])
             self.activity[i] = path.activity[line]
             self.task_code[i] = path.task_code[line]
@@ -294,17 +300,17 @@ class FleetFlight:
         l1_rate = 2.0 * self.speed * np.sin(eta) / np.maximum(dist, 1e-6)
         l1_rate = np.where(np.abs(eta) > 0.5 * np.pi, np.sign(eta) * tr, l1_rate)
         rate = clip(l1_rate, -tr, tr)
-        if np.any(law == _LAW_PURSUIT):
+        if (law == _LAW_PURSUIT).any():
             pr = guidance.pursuit_turn_rate(pos, hd, aim, self.speed, tr)
             rate = np.where(law == _LAW_PURSUIT, pr, rate)
-        if np.any(law == _LAW_ORBIT):
+        if (law == _LAW_ORBIT).any():
             orb = guidance.orbit_turn_rate(pos, hd, aim, self.loiter_r, 1.0, self.speed, tr)
             rate = np.where(law == _LAW_ORBIT, orb, rate)
         pitch = guidance.climb_pitch_rate(st[:, 2], st[:, OMEGA], zt, self.speed, self.limits)
         u = np.stack([rate, pitch], axis=-1)
         new = kin_step(st, u, dt_s, self.limits)
         frozen = law == _LAW_FROZEN
-        if np.any(frozen):
+        if frozen.any():
             new[frozen] = st[frozen]
         self.state = new
         return self._progress(dt_s, t_s)
@@ -341,7 +347,7 @@ class FleetFlight:
         t = clip(np.einsum("mkj,mkj->mk", ap, seg) * inv, 0.0, 1.0)
         res = ap - t[..., None] * seg
         d2 = np.where(valid, np.einsum("mkj,mkj->mk", res, res), np.inf)
-        best = np.argmin(d2, axis=1)
+        best = d2.argmin(axis=1)
         out = []
         for r, (path, (j0, _)) in enumerate(zip(paths, wins, strict=True)):
             assert path is not None
