@@ -250,6 +250,22 @@ def task_info_fault(t: TaskInfo) -> str | None:
     return None
 
 
+def _legs_fault(legs: Sequence[PlanLeg]) -> str | None:
+    """What is wrong with a broadcast plan's legs (neighbours check their separation against them):
+    each a finite ``(x, y, z)`` and time, in time order. One array for all legs (a plan has hundreds)."""
+    if not legs:
+        return None
+    try:
+        a = np.array([(*leg.position_m, leg.t_s) for leg in legs], dtype=float)
+    except (TypeError, ValueError):
+        return "plan.legs"
+    if a.ndim != 2 or a.shape[1] != 4 or not bool(np.isfinite(a).all()):
+        return "plan.legs"
+    if bool((a[1:, 3] < a[:-1, 3]).any()):
+        return "plan.legs.t_s"
+    return None
+
+
 def _message_fault(msg: Msg) -> str | None:
     if not _chunk(msg.sender):
         return "sender"
@@ -278,15 +294,7 @@ def _message_fault(msg: Msg) -> str | None:
         if rs is not None and not ((_num(rs) or -1.0) > 0.0):
             return "state.safety_radius_m"
     elif isinstance(msg, PlanSummary):
-        # neighbours check their separation against these legs: finite, in time order
-        last = -math.inf
-        for leg in msg.legs:
-            t_leg = _num(leg.t_s)
-            if t_leg is None or not _finite(leg.position_m):
-                return "plan.legs"
-            if t_leg < last:
-                return "plan.legs.t_s"
-            last = t_leg
+        return _legs_fault(msg.legs)
     for t in tasks:
         fault = task_info_fault(t)
         if fault is not None:
