@@ -750,21 +750,26 @@ class Corrector:
         if last is not None and last[0] is plan and last[1] is obs and last[2] == s_now:
             return last[3]
         p = self.params
-        rs = self.vehicle.safety_radius_m
-        prof_hit = self._profile
-        if prof_hit is None or prof_hit[0][0] is not obs or prof_hit[1] is not plan:
-            grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
-                                             plan.cumulative_m, [plan.length_m]]))
-            pts = plan.points_at(grid)
-            prof = np.min(obs.clearance(pts), axis=1) - (rs + p.margin_m)
-            prof_hit = ((obs,), plan, grid, prof)
-            self._profile = prof_hit
-        _, _, grid, prof = prof_hit
+        grid, prof = self._clearance_profile(plan, obs)
         lo = max(int(grid.searchsorted(s_now, side="right")) - 1, 0)
         hi = int(grid.searchsorted(s_now + p.check_horizon_s * plan.speed_m_s, side="left")) + 1
         clear = float(prof[lo:hi + 1].min()) > p.sample_step_m
         self._obstacles_clear = (plan, obs, s_now, clear)
         return clear
+
+    def _clearance_profile(self, plan: VehiclePlan, obs: ObstacleSet) -> tuple[FloatArray, FloatArray]:
+        """``(plan distances, clearance - (R^s + margin))``: the plan's clearance from the known
+        obstacles every ``sample_step_m`` and at every line end, computed once per plan and set."""
+        hit = self._profile
+        if hit is None or hit[0][0] is not obs or hit[1] is not plan:
+            p = self.params
+            grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
+                                             plan.cumulative_m, [plan.length_m]]))
+            pts = plan.points_at(grid)
+            prof = np.min(obs.clearance(pts), axis=1) - (self.vehicle.safety_radius_m + p.margin_m)
+            hit = ((obs,), plan, grid, prof)
+            self._profile = hit
+        return hit[2], hit[3]
 
     def _far_from_neighbours(self, here: FloatArray, v: float, now: float,
                              states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary]) -> bool:
@@ -954,22 +959,35 @@ class Corrector:
         n = int(p.maneuver_cut_max_m // step_m) + 1
         pairs = _cut_order(n)
         v = plan.speed_m_s
-        chosen: list[tuple[float, float]] = []
-        for _, i, j in pairs:
-            s_d, s_r = a_end - i * step_m, b_start + j * step_m
-            if s_d < lo or s_r > hi or s_d > leave_by_m or s_r < join_after_m:
-                continue
-            chosen.append((s_d, s_r))
-            if len(chosen) >= p.maneuver_cut_tries:
-                break
-        if not chosen:
-            return None
         # the same cut of the same plan among the same obstacles failed before for obstacles alone
         # (no neighbour was the only reason): it fails again whatever the neighbours do (they only
         # add constraints), so it is not laid again every retry
         fail_key = (k, leave_by_m, join_after_m, lo, hi)
         failed = self._cut_failed.get(fail_key)
         if failed is not None and failed[0] is plan and failed[1] is obs:
+            return None
+        # a re-join point whose line ahead (as far as it is checked) passes an obstacle cannot be safe:
+        # such points are not tried (when the next line passes the obstacle too, the tries would
+        # otherwise all go to the points before it, the fewest skipped first)
+        tail_bad: dict[int, bool] = {}
+        if len(obs):
+            grid, prof = self._clearance_profile(plan, obs)
+            for j in range(n):
+                s_r = b_start + j * step_m
+                g0 = int(grid.searchsorted(s_r, side="left"))
+                g1 = int(grid.searchsorted(self._tail_end(plan, s_r), side="right"))
+                tail_bad[j] = g1 > g0 and float(prof[g0:g1].min()) < 0.0
+        chosen: list[tuple[float, float]] = []
+        for _, i, j in pairs:
+            s_d, s_r = a_end - i * step_m, b_start + j * step_m
+            if (s_d < lo or s_r > hi or s_d > leave_by_m or s_r < join_after_m
+                    or tail_bad.get(j, False)):
+                continue
+            chosen.append((s_d, s_r))
+            if len(chosen) >= p.maneuver_cut_tries:
+                break
+        if not chosen:
+            self._remember_failed_cut(fail_key, plan, obs)
             return None
         sd_arr = np.array([c[0] for c in chosen])
         sr_arr = np.array([c[1] for c in chosen])
@@ -1016,9 +1034,13 @@ class Corrector:
                                       2.0 * p.sample_step_m)
             return new, progress, _skipped_mapping(plan, s_d, s_r), lost
         if not by_neighbour:
-            self._cut_failed = {key: hit for key, hit in self._cut_failed.items() if hit[0] is plan}
-            self._cut_failed[fail_key] = (plan, obs)
+            self._remember_failed_cut(fail_key, plan, obs)
         return None
+
+    def _remember_failed_cut(self, key: tuple[int, float, float, float, float], plan: VehiclePlan,
+                             obs: ObstacleSet) -> None:
+        self._cut_failed = {k: hit for k, hit in self._cut_failed.items() if hit[0] is plan}
+        self._cut_failed[key] = (plan, obs)
 
     def _links(self, q0s: FloatArray, q1s: FloatArray) -> list[FloatArray | None]:
         """``dubins_points`` for many pose pairs: the gentle ones (altitude linear along the horizontal

@@ -342,6 +342,30 @@ def test_a_maneuver_cut_that_failed_for_neighbours_is_tried_again_one_for_obstac
     assert corr._maneuver_cut(12.0, plan, Progress(0, 0.0), state, 2, tower, none) is not None
 
 
+def test_a_tower_between_two_close_lines_near_their_ends_costs_the_stretches_by_it_only() -> None:
+    """safety-s3's A8 and its tower: a fixed wing's lines 60 m apart (a long loop between them), two of
+    them passing the tower near their ends. Turning early from one line onto the next must re-join the
+    next past its own stretch by the tower: when the cut's tries all went to re-join points before it
+    (the fewest skipped first), every cut failed, and the detour that was left skipped 475 m of line
+    (coverage 0.849; in the experiment an optimiser episode of 40 s and +7 % mission time)."""
+    from common.types import Region
+    from sitl_mock.fleetsim import preplan
+
+    v = Vehicle("U3", (300.0, 2400.0, 95.0), D(-52.0), 19.6, D(10.0), D(6.0), D(-12.0), D(15.0), 255.2,
+                1541.2, 60.0, 85.9, frozenset({"rgb"}), 4800.0, kind="fixed_wing")
+    area = Area("A8", ((375.0, 1668.0), (718.0, 1582.0), (795.0, 1887.0), (452.0, 1974.0)), 100.0,
+                frozenset({"rgb"}))
+    base = Scenario("corner-tower", Region(4000.0, 3000.0), (v,), (area,), (), ())
+    plan, _ = preplan(base, generations=5)
+    _, ref = fly(base, plan)
+    sc = replace(base, obstacles=(Obstacle("O4", (679.8, 1874.8, 0.0), 19.6, 160.0),))
+    _, rep = fly(sc, plan)
+    assert rep["safety_violations"] == 0
+    assert not kinds(rep, "correction_started")  # Dubins paths round it, no optimiser episode
+    assert rep["makespan_s"] <= ref["makespan_s"]  # 316 s against 329 s: stretches skipped, none added
+    assert rep["areas"]["A8"]["coverage"] >= 0.9  # 0.923: the disc round the tower and a corner
+
+
 def test_the_quick_clear_test_never_hides_a_conflict_the_full_check_finds() -> None:
     # Corrector._clear_of_everything lets a step skip the check ahead: it must be conservative
     from common.safety import NeighbourTrack, ObstacleSet
@@ -555,11 +579,13 @@ def test_a_detour_that_would_re_join_just_before_the_plan_passes_the_tower_again
         assert rep["safety_violations"] == 0
         out[rejoins] = rep
     first, several = out[(0,)], out[CorrectionParams().detour_rejoins]
-    assert several["makespan_s"] < 0.96 * first["makespan_s"]
+    # 1241.5 -> 1214.5 s (the run without obstacles: 1216 s); before the maneuver cut skipped re-join
+    # points whose line passes the tower, the single point cost 4 % more
+    assert several["makespan_s"] < 0.985 * first["makespan_s"]
     assert several["coverage_min"] >= first["coverage_min"]
 
     def added(rep: dict) -> float:  # what U2's detours on mapping lines added, in all
         return sum(e["added_m"] for e in kinds(rep, "detour")
                    if e["vehicle"] == "U2" and e["line_kind"] == "mapping")
 
-    assert added(several) < 0.6 * added(first)  # 1471 -> 512 m when written
+    assert added(several) < 0.6 * added(first)  # 1471 -> 512 m when written, now 684 -> -21 m
