@@ -278,19 +278,27 @@ def _advance_segment(
 
 
 def dubins2d_sample_batch(
-    q0s: ArrayLike, q1s: ArrayLike, radius: float, step_m: float
+    q0s: ArrayLike, q1s: ArrayLike, radius: float, step_m: float, *, rank: int = 0,
 ) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.float64]]:
     """The shortest path of each pair sampled as ``dubins2d(q0, q1, radius).sample(step_m)`` does, all
     at once: ``(poses (N, 3), offsets (n + 1,), lengths (n,))``; path ``i`` is
-    ``poses[offsets[i]:offsets[i + 1]]``."""
+    ``poses[offsets[i]:offsets[i + 1]]``. ``rank`` > 0 takes the ``rank``-th shortest of the six words
+    instead (the shortest where fewer are feasible): another way round, when the shortest one is in the
+    way of something."""
     a0, a1 = _batch_args(q0s, q1s, 3)
     r = float(_check_radius(radius))
     n = a0.shape[0]
     if n == 0:
         return np.zeros((0, 3)), np.zeros(1, dtype=np.intp), np.zeros(0)
+    if not 0 <= rank < len(WORDS):
+        raise GeometryError(f"rank must be in [0, {len(WORDS)}), got {rank!r}")
     alpha, beta, d = _normalise(a0, a1, np.full(n, r))
     params = _words_normalised(alpha, beta, d)  # (6, 3, n)
-    best = np.argmin(params.sum(axis=1), axis=0)
+    total = params.sum(axis=1)
+    best = np.argmin(total, axis=0)
+    if rank:
+        alt = np.argsort(total, axis=0, kind="stable")[rank]
+        best = np.where(np.isfinite(total[alt, np.arange(n)]), alt, best)
     seg = params[best, :, np.arange(n)] * r  # (n, 3)
     same = _same_pose(a0, a1, np.full(n, r))
     seg[same] = 0.0

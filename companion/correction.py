@@ -103,6 +103,9 @@ class CorrectionParams:
     maneuver_cut_step_m: float = 10.0  # an obstacle on a maneuver: leave / re-join the mapping lines
     maneuver_cut_max_m: float = 300.0  # in these steps, at most this far from the maneuver's ends
     maneuver_cut_tries: int = 120  # Dubins paths tried at most per step
+    # ... with the shortest word each, then (when none will do) the next shortest ones, up to this many
+    # words (a loop the shortest one swings through a tower may clear it the other way round)
+    maneuver_cut_words: int = 3
     detour_skip_weight: float = 4.0  # detours ranked by added length + this x mapping line left uncovered
     turn_early: bool = True  # an obstacle near a mapping line's end: also try turning before it
     react_turn_radii: float = 1.0  # optimiser (Alg. 2) only when the conflict is within
@@ -120,11 +123,17 @@ class CorrectionParams:
                 raise ValueError(f"{name} must be > 0")
         if self.max_candidates < 1:
             raise ValueError("max_candidates must be >= 1")
+        if not 1 <= self.maneuver_cut_words <= 6:
+            raise ValueError("maneuver_cut_words must be in [1, 6] (a Dubins path has six words)")
         if not self.detour_rejoins or min(self.detour_rejoins) < 0:
             raise ValueError("detour_rejoins must hold at least one index >= 0")
 
 
 # ------------------------------------------------------------------------------------------ neighbours
+
+
+# a maneuver cut: (maneuver line, leave by, join after, window start, window end)
+_CutKey = tuple[int, float, float, float, float]
 
 
 @dataclass(frozen=True, eq=False)
@@ -554,7 +563,7 @@ class Corrector:
         self._obstacles: tuple[list[ObstacleLike], ObstacleSet] | None = None
         self._obstacles_clear: tuple[VehiclePlan, ObstacleSet, float, bool] | None = None
         # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
-        self._cut_failed: dict[tuple[int, float, float, float, float], tuple[VehiclePlan, ObstacleSet]] = {}
+        self._cut_failed: dict[_CutKey, tuple[VehiclePlan, ObstacleSet]] = {}
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -599,7 +608,8 @@ class Corrector:
         retry = (who[i1], len(obs)) != self.last_detour[0] or now - self.last_detour[1] >= p.detour_retry_s
         if p.detour and who[i1] in obs.ids and retry:
             self.last_detour = ((who[i1], len(obs)), now)
-            cut = self._maneuver_cut(now, plan, progress, state_of(own), k1, obs, nbs)
+            st = state_of(own)
+            cut = self._maneuver_cut(now, plan, progress, st, k1, obs, nbs)
             if cut is not None:
                 out.plan, out.progress = cut[0], cut[1]
                 out.events.append(("detour", who[i1] or "", {
@@ -608,15 +618,14 @@ class Corrector:
                     "uncovered_mapping_m": cut[3], "task": self._mapping_task(plan, k1)}))
                 self._finish(out, now, None)
                 return out
-            found = self._detour(now, plan, progress, state_of(own), ahead, i1, who[i1] or "", obs, nbs)
+            found = self._detour(now, plan, progress, st, ahead, i1, who[i1] or "", obs, nbs)
             if p.turn_early and plan.lines[k1].kind == "mapping":
                 # an obstacle near the end (start) of a mapping line: turning onto the next line before
                 # it (or joining this line after it) may skip less than going round it
                 s_i1, s_i2 = float(ahead.s_m[i1]), float(ahead.s_m[i2]) + p.sample_step_m
-                turns = [self._maneuver_cut(now, plan, progress, state_of(own), k1 + 1, obs, nbs,
+                turns = [self._maneuver_cut(now, plan, progress, st, k1 + 1, obs, nbs,
                                             leave_by_m=s_i1 - p.sample_step_m),
-                         self._maneuver_cut(now, plan, progress, state_of(own), k1 - 1, obs, nbs,
-                                            join_after_m=s_i2)]
+                         self._maneuver_cut(now, plan, progress, st, k1 - 1, obs, nbs, join_after_m=s_i2)]
                 options = [o for o in (found, *turns) if o is not None]
                 if options:
                     found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[3])
@@ -943,7 +952,9 @@ class Corrector:
         """An obstacle in the way of maneuver line ``k`` (between two mapping lines): leave the mapping
         line before it as late as possible and re-join the one after it as early as possible by one
         Dubins path (Alg. 2's maneuver rule), the pair that skips the least mapping line first; None if
-        the conflict is not on such a maneuver or nothing within ``maneuver_cut_max_m`` is safe."""
+        the conflict is not on such a maneuver or nothing within ``maneuver_cut_max_m`` is safe. The
+        paths are the shortest Dubins words; when none of them will do, the next shortest ones in turn
+        (``maneuver_cut_words``)."""
         p = self.params
         lines = plan.lines
         if not (0 < k < len(lines) - 1 and lines[k].kind == "maneuver"
@@ -994,65 +1005,79 @@ class Corrector:
         q0s = plan.poses_at(sd_arr)
         q1s = plan.poses_at(sr_arr)
         q0s[:, 4] = q1s[:, 4] = 0.0
-        links = self._links(q0s, q1s)
-        # the links' own clearance from the obstacles first, all at once: most candidates fail there
-        laid = [ln for ln in links if ln is not None]
-        link_ok = [ln is not None for ln in links]
-        if laid and len(obs):
-            need = self.vehicle.safety_radius_m + p.margin_m
-            clear = np.min(obs.clearance(np.vstack(laid)), axis=1) - need
-            starts = np.concatenate([[0], np.cumsum([len(ln) for ln in laid])[:-1]])
-            ok_laid = iter(np.minimum.reduceat(clear, starts) >= 0.0)
-            link_ok = [ln is not None and bool(next(ok_laid)) for ln in links]
         by_neighbour = False  # some candidate failed for a neighbour alone
-        for c, (s_d, s_r) in enumerate(chosen):
-            link = links[c]
-            if link is None or not link_ok[c]:
-                continue
-            q0, q1 = q0s[c], q1s[c]
-            t0 = now + (s_d - s_now) / v
-            _, t_link = _polyline_samples(link, t0, v)
-            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
-            pts = np.vstack([link, tail.points_m])
-            times = np.concatenate([t_link, tail.times_s])
-            m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
-                                  self.vehicle.safety_radius_m, now, p)
-            if len(m) and float(np.min(m)) < 0.0:
-                if by_neighbour is False and nbs.all:
-                    alone, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs,
-                                              Neighbours((), ()), self.vehicle.safety_radius_m, now, p)
-                    by_neighbour = not (len(alone) and float(np.min(alone)) < 0.0)
-                continue
-            head, head_p = _front(plan, s_d)
-            tail_lines, tail_p, _ = _tail(plan, s_r)
-            if not tail_lines or math.dist(tail_lines[0].start_m, _vec(link[-1])) > 0.005:
-                continue
-            det = _path_line(lines[k].task, link, float(q0[3]), float(q1[3]))
-            new = replace(plan, lines=tuple([*head, det, *tail_lines]),
-                          start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
-            lost = _uncovered_mapping(plan, s_d, s_r, link, 0.5 * self.vehicle.swath_width_m,
-                                      2.0 * p.sample_step_m)
-            return new, progress, _skipped_mapping(plan, s_d, s_r), lost
+        # the shortest link of each pair first; if none of them will do, the next shortest words (the
+        # other way round: a loop the shortest word swings through the obstacle may clear it the other way)
+        blocked = [True] * len(chosen)  # by an obstacle on the shortest link: worth another word
+        for rank in range(p.maneuver_cut_words):
+            links = self._links(q0s, q1s, rank=rank)
+            link_ok = self._links_clear(links, obs)
+            if rank == 0:
+                blocked = [ln is not None and not ok for ln, ok in zip(links, link_ok, strict=True)]
+            for c, (s_d, s_r) in enumerate(chosen):
+                link = links[c]
+                if link is None or not link_ok[c] or (rank and not blocked[c]):
+                    continue
+                q0, q1 = q0s[c], q1s[c]
+                t0 = now + (s_d - s_now) / v
+                _, t_link = _polyline_samples(link, t0, v)
+                tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
+                pts = np.vstack([link, tail.points_m])
+                times = np.concatenate([t_link, tail.times_s])
+                m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
+                                      self.vehicle.safety_radius_m, now, p)
+                if len(m) and float(np.min(m)) < 0.0:
+                    if by_neighbour is False and nbs.all:
+                        alone, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs,
+                                                  Neighbours((), ()), self.vehicle.safety_radius_m, now, p)
+                        by_neighbour = not (len(alone) and float(np.min(alone)) < 0.0)
+                    continue
+                head, head_p = _front(plan, s_d)
+                tail_lines, tail_p, _ = _tail(plan, s_r)
+                if not tail_lines or math.dist(tail_lines[0].start_m, _vec(link[-1])) > 0.005:
+                    continue
+                det = _path_line(lines[k].task, link, float(q0[3]), float(q1[3]))
+                new = replace(plan, lines=tuple([*head, det, *tail_lines]),
+                              start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
+                lost = _uncovered_mapping(plan, s_d, s_r, link, 0.5 * self.vehicle.swath_width_m,
+                                          2.0 * p.sample_step_m)
+                return new, progress, _skipped_mapping(plan, s_d, s_r), lost
+            if not any(blocked):
+                break  # no shortest link met an obstacle: another word is no answer to a neighbour's plan
         if not by_neighbour:
             self._remember_failed_cut(fail_key, plan, obs)
         return None
 
-    def _remember_failed_cut(self, key: tuple[int, float, float, float, float], plan: VehiclePlan,
-                             obs: ObstacleSet) -> None:
+    def _links_clear(self, links: Sequence[FloatArray | None], obs: ObstacleSet) -> list[bool]:
+        """Which links keep ``R^s`` + margin from the known obstacles (None: not laid), all at once."""
+        laid = [ln for ln in links if ln is not None]
+        if not laid or not len(obs):
+            return [ln is not None for ln in links]
+        need = self.vehicle.safety_radius_m + self.params.margin_m
+        clear = np.min(obs.clearance(np.vstack(laid)), axis=1) - need
+        starts = np.concatenate([[0], np.cumsum([len(ln) for ln in laid])[:-1]])
+        ok_laid = iter(np.minimum.reduceat(clear, starts) >= 0.0)
+        return [ln is not None and bool(next(ok_laid)) for ln in links]
+
+    def _remember_failed_cut(self, key: _CutKey, plan: VehiclePlan, obs: ObstacleSet) -> None:
         self._cut_failed = {k: hit for k, hit in self._cut_failed.items() if hit[0] is plan}
         self._cut_failed[key] = (plan, obs)
 
-    def _links(self, q0s: FloatArray, q1s: FloatArray) -> list[FloatArray | None]:
+    def _links(self, q0s: FloatArray, q1s: FloatArray, rank: int = 0) -> list[FloatArray | None]:
         """``dubins_points`` for many pose pairs: the gentle ones (altitude linear along the horizontal
-        path) sampled in one batch, the steep ones one by one in 3D; None where no path is layable."""
+        path) sampled in one batch, the steep ones one by one in 3D; None where no path is layable.
+        ``rank`` > 0: the ``rank``-th shortest horizontal word instead (gentle pairs only; None for the
+        steep ones)."""
         p = self.params
         veh = self.vehicle
         rho = veh.turn_radius_m * p.turn_radius_factor
         out: list[FloatArray | None] = [None] * len(q0s)
         try:
             xy, off, lengths = dubins2d_sample_batch(q0s[:, [0, 1, 3]], q1s[:, [0, 1, 3]], rho,
-                                                     p.sample_step_m)
+                                                     p.sample_step_m, rank=rank)
         except GeometryError:
+            if rank:
+                return out
             return [self._link_one(q0s[c], q1s[c]) for c in range(len(q0s))]
         # altitude linear along each horizontal path, all paths at once
         dz = q1s[:, 2] - q0s[:, 2]
@@ -1065,7 +1090,10 @@ class Corrector:
         limit = np.tan(0.7 * np.where(dz > 0, veh.pitch_max_rad, -veh.pitch_min_rad))
         gentle = (np.abs(dz) <= 0.5) | (np.abs(dz) <= limit * lengths)
         for c in range(len(q0s)):
-            out[c] = flat[off[c]:off[c + 1]] if gentle[c] else self._link_one(q0s[c], q1s[c])
+            if gentle[c]:
+                out[c] = flat[off[c]:off[c + 1]]
+            elif not rank:
+                out[c] = self._link_one(q0s[c], q1s[c])
         return out
 
     def _link_one(self, q0: FloatArray, q1: FloatArray) -> FloatArray | None:

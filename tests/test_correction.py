@@ -328,7 +328,9 @@ def test_a_maneuver_cut_that_failed_for_neighbours_is_tried_again_one_for_obstac
     here = np.array([300.0, 0.0, 120.0, 0.0, 0.0])
     parked = tuple(NeighbourTrack.constant_velocity(f"U{9 - i}", 0.0, (600.0 - 80.0 * i, 240.0, 120.0),
                                                     (0.0, 0.0, 0.0), 600.0, 60.0) for i in range(8))
-    corr = Corrector(v)
+    # (the shortest Dubins words only: a longer word round the tower reaches the second line after the
+    # neighbours' check window, tested below)
+    corr = Corrector(v, CorrectionParams(maneuver_cut_words=1))
     assert corr._maneuver_cut(0.0, plan, on, here, 2, tower, Neighbours(parked, ())) is None
     assert not corr._cut_failed  # not for obstacles alone
     # ... and is found again once they have gone (same plan, same obstacle set)
@@ -340,6 +342,37 @@ def test_a_maneuver_cut_that_failed_for_neighbours_is_tried_again_one_for_obstac
     assert corr._cut_failed  # remembered
     assert corr._maneuver_cut(9.0, plan, Progress(0, 0.0), state, 2, wall, none) is None
     assert corr._maneuver_cut(12.0, plan, Progress(0, 0.0), state, 2, tower, none) is not None
+
+
+def test_a_tower_inside_the_turn_is_passed_the_other_way_round_when_the_shortest_loop_meets_it() -> None:
+    # a tower just beyond two lines' ends, inside the turn between them: every shortest Dubins path from
+    # the first line to the second swings through its keep-out; the next shortest words go round it
+    from common.plan import Progress
+    from common.safety import ObstacleSet
+    from companion.correction import Corrector, Neighbours
+
+    v = fixed_wing("U1", (-300.0, 0.0, 120.0), 0.0)
+    r = 120.0
+    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
+    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
+    lines = (Line("navigation", None, (-300.0, 0.0, 120.0), (0.0, 0.0, 120.0), 0.0, 0.0),
+             Line("mapping", "A1", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
+             Line("maneuver", "A1", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
+             Line("mapping", "A1", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
+    plan = VehiclePlan("U1", lines, v.speed_m_s)
+    state = np.array([-300.0, 0.0, 120.0, 0.0, 0.0])
+    tower = ObstacleSet.of([Obstacle("O1", (680.0, 120.0, 0.0), 20.0, 200.0)])
+    none = Neighbours((), ())
+    shortest_only = Corrector(v, CorrectionParams(maneuver_cut_words=1))
+    assert shortest_only._maneuver_cut(0.0, plan, Progress(0, 0.0), state, 2, tower, none) is None
+    cut = Corrector(v)._maneuver_cut(0.0, plan, Progress(0, 0.0), state, 2, tower, none)
+    assert cut is not None
+    new, _, skipped, _ = cut
+    pts = new.points_at(np.arange(0.0, new.length_m, 5.0))
+    assert float(np.min(tower.clearance(pts))) >= v.safety_radius_m  # round it, never through
+    assert skipped < 200.0  # 120 m of line ends (the shortest loops would skip less, unsafely)
+    with pytest.raises(ValueError, match="maneuver_cut_words"):
+        CorrectionParams(maneuver_cut_words=0)
 
 
 def test_a_tower_between_two_close_lines_near_their_ends_costs_the_stretches_by_it_only() -> None:
@@ -575,7 +608,10 @@ def test_a_detour_that_would_re_join_just_before_the_plan_passes_the_tower_again
     sc, plan = safety_scenario(cfg, 6)
     out = {}
     for rejoins in ((0,), CorrectionParams().detour_rejoins):
-        _, rep = fly(sc, plan, correction_params=CorrectionParams(detour_rejoins=rejoins))
+        # (the maneuver cuts with the shortest Dubins words only, as when this was written: another
+        # word round a tower also spares some of these detours, which would blur what is measured)
+        cp = CorrectionParams(detour_rejoins=rejoins, maneuver_cut_words=1)
+        _, rep = fly(sc, plan, correction_params=cp)
         assert rep["safety_violations"] == 0
         out[rejoins] = rep
     first, several = out[(0,)], out[CorrectionParams().detour_rejoins]

@@ -177,6 +177,12 @@ def test_length_is_at_least_the_straight_line_and_matches_the_sampled_polyline(q
 def test_no_constructed_path_is_shorter(q0, word, a, b, c, r):
     """Fly any word with any segment lengths: the Dubins path to where it ends is no longer."""
     seg_b = b if word[1] == "S" else min(b / 50.0, TWO_PI - 1e-3) * r
+    # a middle arc under a millionth of a radian is a rounding-level wiggle: the flown path then ends on
+    # nearly coincident circles (for a right arc with a 2e-8 rad wiggle, 4e-8 r apart), where the
+    # direction of a straight between them is good to ~1e-16 / 4e-8 rad, and an arc can come out a
+    # rounding error short of a full turn (6.61 m for 0.33 m). Snapping such arcs to zero would in turn
+    # call poses a nanoradian apart the same pose (a full turn, exactly); the solver keeps exactness.
+    assume(word[1] == "S" or seg_b >= 1e-6 * r)
     flown = DubinsPath2D(q0, q0, r, word, (a * r, seg_b, c * r))
     end = flown.pose_at(flown.length)
     assert dubins2d(q0, tuple(end), r).length <= flown.length * (1.0 + 1e-9) + 1e-7 * r
@@ -291,3 +297,28 @@ def test_batch_sampling_equals_sampling_each_path() -> None:
         assert lengths[i] == pytest.approx(ref.length, abs=1e-9)
     with pytest.raises(GeometryError):
         dubins2d_sample_batch(q0, q1, 90.0, 0.0)
+
+
+def test_the_next_shortest_words_are_real_paths_between_the_same_poses() -> None:
+    # rank k: the k-th shortest word, another way round (the correction tries it when the shortest
+    # loop swings through a tower); each must still leave q0 and arrive at q1 along a flyable curve
+    from common.dubins import dubins2d_sample_batch
+
+    rng = np.random.default_rng(5)
+    q0 = np.column_stack([rng.uniform(-300, 300, (200, 2)), rng.uniform(-4, 4, 200)])
+    q1 = np.column_stack([rng.uniform(-300, 300, (200, 2)), rng.uniform(-4, 4, 200)])
+    r, step = 90.0, 5.0
+    _, _, shortest = dubins2d_sample_batch(q0, q1, r, step)
+    for rank in (1, 2):
+        pts, off, lengths = dubins2d_sample_batch(q0, q1, r, step, rank=rank)
+        assert np.all(lengths >= shortest - 1e-9)
+        assert np.mean(lengths > shortest + 1.0) > 0.9  # a different way, as a rule
+        for i in range(200):
+            path = pts[off[i]:off[i + 1]]
+            gaps = np.hypot(*np.diff(path[:, :2], axis=0).T)
+            assert np.all(gaps <= step + 1e-6)  # no jump, the last sample to q1 included
+            assert abs(gaps.sum() - lengths[i]) <= 0.01 * lengths[i] + 1e-6  # chords of arcs
+            turn = np.abs(np.angle(np.exp(1j * np.diff(path[:, 2]))))
+            assert np.all(turn <= step / r + 1e-6)  # never tighter than the turn radius
+    with pytest.raises(GeometryError):
+        dubins2d_sample_batch(q0, q1, r, step, rank=6)
