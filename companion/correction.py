@@ -104,7 +104,8 @@ class CorrectionParams:
     maneuver_cut_max_m: float = 300.0  # in these steps, at most this far from the maneuver's ends
     maneuver_cut_tries: int = 120  # Dubins paths tried at most per step
     # ... with the shortest word each, then (when none will do) the next shortest ones, up to this many
-    # words (a loop the shortest one swings through a tower may clear it the other way round)
+    # words (a loop the shortest one swings through a tower may clear it the other way round); a
+    # navigation leg in the way of an obstacle is also tried by its next shortest words
     maneuver_cut_words: int = 3
     detour_skip_weight: float = 4.0  # detours ranked by added length + this x mapping line left uncovered
     turn_early: bool = True  # an obstacle near a mapping line's end: also try turning before it
@@ -619,6 +620,13 @@ class Corrector:
                 self._finish(out, now, None)
                 return out
             found = self._detour(now, plan, progress, st, ahead, i1, who[i1] or "", obs, nbs)
+            if plan.lines[k1].kind == "navigation":
+                # the leg itself the other way round, skipping nothing, against going round the obstacle
+                # (whose leaving point may lie on the mapping line before the leg)
+                options = [o for o in (found, self._reroute_leg(now, plan, progress, k1, obs, nbs))
+                           if o is not None]
+                if options:
+                    found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[3])
             if p.turn_early and plan.lines[k1].kind == "mapping":
                 # an obstacle near the end (start) of a mapping line: turning onto the next line before
                 # it (or joining this line after it) may skip less than going round it
@@ -1058,6 +1066,50 @@ class Corrector:
         starts = np.concatenate([[0], np.cumsum([len(ln) for ln in laid])[:-1]])
         ok_laid = iter(np.minimum.reduceat(clear, starts) >= 0.0)
         return [ln is not None and bool(next(ok_laid)) for ln in links]
+
+    def _reroute_leg(
+        self, now: float, plan: VehiclePlan, progress: Progress, k: int, obs: ObstacleSet, nbs: Neighbours,
+    ) -> tuple[VehiclePlan, Progress, float, float] | None:
+        """An obstacle in the way of navigation leg ``k``: the same leg (from where the vehicle can still
+        leave it to its end) by the next shortest Dubins words, the other way round; nothing of the
+        mapping lines either side is skipped. The first safe one (its tail checked like a re-join), or
+        None."""
+        p = self.params
+        lines = plan.lines
+        if not (0 <= k < len(lines) and lines[k].kind == "navigation") or p.maneuver_cut_words < 2:
+            return None
+        cum = plan.cumulative_m
+        v = plan.speed_m_s
+        s_now = plan.distance_m(progress)
+        s_d, s_r = max(float(cum[k]), s_now + 2.0 * v), float(cum[k + 1])
+        if s_r - s_d < p.sample_step_m:
+            return None
+        q = plan.poses_at(np.array([s_d, s_r]))
+        q0s, q1s = q[:1].copy(), q[1:].copy()
+        q0s[:, 4] = 0.0
+        if k + 1 < len(lines) and lines[k + 1].kind != "navigation":
+            q1s[:, 4] = 0.0
+        for rank in range(1, p.maneuver_cut_words):
+            link = self._links(q0s, q1s, rank=rank)[0]
+            if link is None or not self._links_clear([link], obs)[0]:
+                continue
+            t0 = now + (s_d - s_now) / v
+            _, t_link = _polyline_samples(link, t0, v)
+            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
+            pts = np.vstack([link, tail.points_m])
+            m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), np.concatenate([t_link, tail.times_s])),
+                                  obs, nbs, self.vehicle.safety_radius_m, now, p)
+            if len(m) and float(np.min(m)) < 0.0:
+                continue
+            head, head_p = _front(plan, s_d)
+            tail_lines, tail_p, _ = _tail(plan, s_r)
+            if tail_lines and math.dist(tail_lines[0].start_m, _vec(link[-1])) > 0.005:
+                continue
+            det = _path_line(lines[k].task, link, float(q0s[0, 3]), float(q1s[0, 3]))
+            new = replace(plan, lines=tuple([*head, det, *tail_lines]),
+                          start_pitch_rad=tuple([*head_p, float(q0s[0, 4]), *tail_p]))
+            return new, progress, 0.0, 0.0
+        return None
 
     def _remember_failed_cut(self, key: _CutKey, plan: VehiclePlan, obs: ObstacleSet) -> None:
         self._cut_failed = {k: hit for k, hit in self._cut_failed.items() if hit[0] is plan}

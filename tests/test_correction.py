@@ -375,6 +375,34 @@ def test_a_tower_inside_the_turn_is_passed_the_other_way_round_when_the_shortest
         CorrectionParams(maneuver_cut_words=0)
 
 
+def test_a_leg_whose_shortest_turn_meets_a_tower_is_flown_the_other_way_round_skipping_no_line() -> None:
+    # the leg from one area's line to the next area's (a U-turn 300 m across): a tower on its outer
+    # side; the leg by the next shortest words keeps R^s and leaves both mapping lines whole
+    from common.plan import Progress
+    from common.safety import ObstacleSet
+    from companion.correction import Corrector, Neighbours
+
+    v = fixed_wing("U1", (-400.0, 0.0, 120.0), 0.0)
+    _, plan = world([v], {"U1": [strip("A1", 0.0, 600.0, 0.0, 120.0), strip("A2", 600.0, 0.0, 300.0, 120.0)]},
+                    [])
+    vp = plan.vehicles["U1"]
+    k = 2
+    assert vp.lines[k].kind == "navigation" and vp.lines[k].task == "A2"
+    tower = ObstacleSet.of([Obstacle("O1", (775.0, 100.0, 0.0), 20.0, 200.0)])
+    leg = vp.points_at(np.arange(vp.cumulative_m[k], vp.cumulative_m[k + 1], 5.0))
+    assert float(np.min(tower.clearance(leg))) < v.safety_radius_m  # the planned leg is unsafe
+    out = Corrector(v)._reroute_leg(0.0, vp, Progress(0, 0.0), k, tower, Neighbours((), ()))
+    assert out is not None
+    new, _, skipped, lost = out
+    assert skipped == lost == 0.0
+    pts = new.points_at(np.arange(0.0, new.length_m, 5.0))
+    assert float(np.min(tower.clearance(pts))) >= v.safety_radius_m
+    maps = [(ln.start_m, ln.end_m) for ln in new.lines if ln.kind == "mapping"]
+    assert maps == [(ln.start_m, ln.end_m) for ln in vp.lines if ln.kind == "mapping"]  # both lines whole
+    assert Corrector(v, CorrectionParams(maneuver_cut_words=1))._reroute_leg(
+        0.0, vp, Progress(0, 0.0), k, tower, Neighbours((), ())) is None
+
+
 def test_a_tower_between_two_close_lines_near_their_ends_costs_the_stretches_by_it_only() -> None:
     """safety-s3's A8 and its tower: a fixed wing's lines 60 m apart (a long loop between them), two of
     them passing the tower near their ends. Turning early from one line onto the next must re-join the
