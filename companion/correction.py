@@ -977,7 +977,6 @@ class Corrector:
         step_m = p.maneuver_cut_step_m
         n = int(p.maneuver_cut_max_m // step_m) + 1
         pairs = _cut_order(n)
-        v = plan.speed_m_s
         # the same cut of the same plan among the same obstacles failed before for obstacles alone
         # (no neighbour was the only reason): it fails again whatever the neighbours do (they only
         # add constraints), so it is not laid again every retry
@@ -1026,27 +1025,11 @@ class Corrector:
                 link = links[c]
                 if link is None or not link_ok[c] or (rank and not blocked[c]):
                     continue
-                q0, q1 = q0s[c], q1s[c]
-                t0 = now + (s_d - s_now) / v
-                _, t_link = _polyline_samples(link, t0, v)
-                tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
-                pts = np.vstack([link, tail.points_m])
-                times = np.concatenate([t_link, tail.times_s])
-                m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
-                                      self.vehicle.safety_radius_m, now, p)
-                if len(m) and float(np.min(m)) < 0.0:
-                    if by_neighbour is False and nbs.all:
-                        alone, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs,
-                                                  Neighbours((), ()), self.vehicle.safety_radius_m, now, p)
-                        by_neighbour = not (len(alone) and float(np.min(alone)) < 0.0)
+                new, nb_only = self._splice(now, plan, s_now, s_d, s_r, link, (q0s[c], q1s[c]), lines[k].task,
+                                            obs, nbs, neighbour_blame=not by_neighbour)
+                by_neighbour = by_neighbour or nb_only
+                if new is None:
                     continue
-                head, head_p = _front(plan, s_d)
-                tail_lines, tail_p, _ = _tail(plan, s_r)
-                if not tail_lines or math.dist(tail_lines[0].start_m, _vec(link[-1])) > 0.005:
-                    continue
-                det = _path_line(lines[k].task, link, float(q0[3]), float(q1[3]))
-                new = replace(plan, lines=tuple([*head, det, *tail_lines]),
-                              start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
                 lost = _uncovered_mapping(plan, s_d, s_r, link, 0.5 * self.vehicle.swath_width_m,
                                           2.0 * p.sample_step_m)
                 return new, progress, _skipped_mapping(plan, s_d, s_r), lost
@@ -1093,23 +1076,43 @@ class Corrector:
             link = self._links(q0s, q1s, rank=rank)[0]
             if link is None or not self._links_clear([link], obs)[0]:
                 continue
-            t0 = now + (s_d - s_now) / v
-            _, t_link = _polyline_samples(link, t0, v)
-            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
-            pts = np.vstack([link, tail.points_m])
-            m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), np.concatenate([t_link, tail.times_s])),
-                                  obs, nbs, self.vehicle.safety_radius_m, now, p)
-            if len(m) and float(np.min(m)) < 0.0:
-                continue
-            head, head_p = _front(plan, s_d)
-            tail_lines, tail_p, _ = _tail(plan, s_r)
-            if tail_lines and math.dist(tail_lines[0].start_m, _vec(link[-1])) > 0.005:
-                continue
-            det = _path_line(lines[k].task, link, float(q0s[0, 3]), float(q1s[0, 3]))
-            new = replace(plan, lines=tuple([*head, det, *tail_lines]),
-                          start_pitch_rad=tuple([*head_p, float(q0s[0, 4]), *tail_p]))
-            return new, progress, 0.0, 0.0
+            new, _ = self._splice(now, plan, s_now, s_d, s_r, link, (q0s[0], q1s[0]), lines[k].task, obs, nbs)
+            if new is not None:
+                return new, progress, 0.0, 0.0
         return None
+
+    def _splice(
+        self, now: float, plan: VehiclePlan, s_now: float, s_d: float, s_r: float, link: FloatArray,
+        poses: tuple[FloatArray, FloatArray], task: str | None, obs: ObstacleSet, nbs: Neighbours, *,
+        neighbour_blame: bool = False,
+    ) -> tuple[VehiclePlan | None, bool]:
+        """The plan up to ``s_d``, the path ``link`` (from pose ``poses[0]`` to ``poses[1]``, level at its
+        start), the plan from ``s_r`` on, if the link and the plan after it (as far as the tail check
+        looks) are safe and the link ends on the plan; else None. The flag: it failed for neighbours
+        alone (worked out only with ``neighbour_blame``, an extra check)."""
+        p = self.params
+        v = plan.speed_m_s
+        _, t_link = _polyline_samples(link, now + (s_d - s_now) / v, v)
+        tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
+        pts = np.vstack([link, tail.points_m])
+        times = np.concatenate([t_link, tail.times_s])
+        rs = self.vehicle.safety_radius_m
+        m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs, rs, now, p)
+        if len(m) and float(np.min(m)) < 0.0:
+            nb_only = False
+            if neighbour_blame and nbs.all:
+                alone, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, Neighbours((), ()),
+                                          rs, now, p)
+                nb_only = not (len(alone) and float(np.min(alone)) < 0.0)
+            return None, nb_only
+        head, head_p = _front(plan, s_d)
+        tail_lines, tail_p, _ = _tail(plan, s_r)
+        if tail_lines and math.dist(tail_lines[0].start_m, _vec(link[-1])) > 0.005:
+            return None, False  # (no tail: the link ends the plan, at home)
+        det = _path_line(task, link, float(poses[0][3]), float(poses[1][3]))
+        new = replace(plan, lines=tuple([*head, det, *tail_lines]),
+                      start_pitch_rad=tuple([*head_p, 0.0, *tail_p]))
+        return new, False
 
     def _remember_failed_cut(self, key: _CutKey, plan: VehiclePlan, obs: ObstacleSet) -> None:
         self._cut_failed = {k: hit for k, hit in self._cut_failed.items() if hit[0] is plan}
