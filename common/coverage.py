@@ -652,6 +652,12 @@ def _in_polygon(x: FloatArray, y: FloatArray, poly: FloatArray) -> NDArray[np.bo
     return inside
 
 
+def in_polygon(x: ArrayLike, y: ArrayLike, polygon: ArrayLike) -> NDArray[np.bool_]:
+    """Which of the points ``(x, y)`` (arrays of one shape) lie inside ``polygon`` (even-odd rule)."""
+    return _in_polygon(np.asarray(x, dtype=float), np.asarray(y, dtype=float),
+                       np.asarray(polygon, dtype=float).reshape(-1, 2))
+
+
 def polygon_distance_m(polygon: ArrayLike, xy: Sequence[float]) -> float:
     """Distance from point ``xy`` to a polygon's boundary, 0 inside it."""
     poly = np.asarray(polygon, dtype=float)

@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import Disc, coverage_fraction
+from common.coverage import Disc, coverage_fraction, in_polygon
 from common.plan import orbit_radius_m
 from common.types import Area, Scenario
 from sitl_mock.fleetsim import SimResult, clearance_matrix
@@ -104,19 +104,6 @@ def _runs(mask: BoolArray) -> list[tuple[int, int]]:
     starts = np.flatnonzero(d == 1)
     ends = np.flatnonzero(d == -1) - 1
     return list(zip(starts.tolist(), ends.tolist(), strict=True))
-
-
-def _in_polygon(x: NDArray[np.float64], y: NDArray[np.float64], poly: Any) -> BoolArray:
-    inside = np.zeros(x.shape, dtype=bool)
-    p = np.asarray(poly, dtype=float)
-    xj, yj = p[-1]
-    for xi, yi in p:
-        crosses = (yi > y) != (yj > y)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xc = (xj - xi) * (y - yi) / (yj - yi) + xi
-        inside ^= crosses & (x < xc)
-        xj, yj = xi, yi
-    return inside
 
 
 def _r(x: float | None, nd: int = 3) -> float | None:
@@ -188,7 +175,7 @@ class _Measure:
         on = self.flying[:, i] & (self.act[:, i] == MAP)
         if not mapping_only:
             m = self.mid[:, i]
-            inside = _in_polygon(m[:, 0], m[:, 1], area.polygon_m)
+            inside = in_polygon(m[:, 0], m[:, 1], area.polygon_m)
             at_alt = np.abs(m[:, 2] - area.altitude_m) <= params.altitude_tolerance_m
             on |= self.flying[:, i] & inside & at_alt
         return on
@@ -252,7 +239,7 @@ class _Measure:
         res = max(res, math.sqrt(float(span[0] * span[1]) / 2_000_000))
         nx, ny = max(1, math.ceil(span[0] / res)), max(1, math.ceil(span[1] / res))
         gx, gy = np.meshgrid(lo[0] + (np.arange(nx) + 0.5) * res, lo[1] + (np.arange(ny) + 0.5) * res)
-        todo = _in_polygon(gx, gy, poly)
+        todo = in_polygon(gx, gy, poly)
         for h in self.holes:
             todo &= np.hypot(gx - h.center_xy[0], gy - h.center_xy[1]) > h.radius_m
         total = int(todo.sum())

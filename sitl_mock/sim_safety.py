@@ -25,9 +25,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from common.coverage import in_polygon
 from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
-from common.types import Obstacle, Scenario, Vehicle
+from common.types import Area, Obstacle, Scenario, Vehicle
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.fleetsim import preplan as ga_preplan
 from sitl_mock.report import build_report
@@ -186,6 +187,8 @@ class SafetyRun:
     blocked: int
     time_capped: bool
     wall_s: float
+    # what the vehicle that mapped the least covered area could map of it at all (reachable_fraction)
+    coverage_min_bound: float = math.nan
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -226,6 +229,56 @@ def _obstacle_episodes(rep: dict[str, Any], scenario: Scenario) -> int:
     return sum(1 for e in rep.get("safety_episodes", []) if e["other"] in ids)
 
 
+def keep_out_radius_m(obstacle: Obstacle, altitude_m: float, safety_radius_m: float) -> float:
+    """Horizontal radius round an obstacle's axis that a vehicle at ``altitude_m`` must stay out of to
+    keep ``safety_radius_m`` from its surface (0 where it passes clear above or below)."""
+    r, rs = float(obstacle.radius_m), float(safety_radius_m)
+    if obstacle.height_m is None:  # a sphere
+        dz = altitude_m - float(obstacle.center_m[2])
+        reach = r + rs
+        return math.sqrt(reach * reach - dz * dz) if abs(dz) < reach else 0.0
+    over = altitude_m - float(obstacle.height_m)  # a cylinder from the ground
+    if over <= 0.0:
+        return r + rs
+    return r + math.sqrt(rs * rs - over * over) if over < rs else 0.0
+
+
+def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
+                       resolution_m: float = 2.0) -> float:
+    """How much of ``area``'s mappable part (its polygon less the obstacles' footprints, as the run
+    report measures it) ``vehicle`` can map at all while keeping its ``R^s``: flying at the area's
+    altitude its swath reaches no nearer an obstacle's axis than the keep-out radius there
+    (:func:`keep_out_radius_m`) less half the swath. An upper bound of the area's coverage by that
+    vehicle, whatever way round it flies (raster of ``resolution_m`` cells)."""
+    poly = np.asarray(area.polygon_m, dtype=float)
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    gx, gy = np.meshgrid(np.arange(lo[0] + 0.5 * resolution_m, hi[0], resolution_m),
+                         np.arange(lo[1] + 0.5 * resolution_m, hi[1], resolution_m))
+    mappable = in_polygon(gx, gy, poly)
+    reach = np.ones(gx.shape, dtype=bool)
+    for ob in obstacles:
+        d = np.hypot(gx - float(ob.center_m[0]), gy - float(ob.center_m[1]))
+        mappable &= d > float(ob.radius_m)
+        near = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m) - 0.5 * vehicle.swath_width_m
+        reach &= d >= near
+    n = int(mappable.sum())
+    return 1.0 if n == 0 else float((mappable & reach).sum() / n)
+
+
+def _smallest_area_bound(rep: dict[str, Any], scenario: Scenario) -> float:
+    """:func:`reachable_fraction` of the run's least covered area, for the vehicle that mapped it."""
+    areas = rep["areas"]
+    if not areas:
+        return math.nan
+    aid = min(areas, key=lambda a: areas[a]["coverage"])
+    area = next(a for a in scenario.areas if a.id == aid)
+    by = areas[aid].get("by")
+    vehicle = next((v for v in scenario.vehicles if v.id == by), None)
+    if vehicle is None:
+        return math.nan
+    return reachable_fraction(area, vehicle, scenario.obstacles)
+
+
 def safety_job(
     config: SafetyConfig, index: int, img_dir: str | None = None, params: SimParams | None = None
 ) -> SafetyRun:
@@ -260,6 +313,7 @@ def safety_job(
         coverage_min=rep["coverage_min"],
         coverage_min_ref=ref["coverage_min"],
         coverage_min_blind=blind["coverage_min"],
+        coverage_min_bound=_smallest_area_bound(rep, sc),
         corrections=sum(1 for e in ev if e["kind"] == "correction_started"),
         blocked=sum(1 for e in ev if e["kind"] == "correction_blocked"),
         time_capped=bool(rep["time_capped"]),
@@ -374,7 +428,7 @@ def safety_markdown(
         "",
         "| scenario | violations (corrected / blind) | min clearance m (corrected / blind) "
         "| min separation m (corrected / blind) | makespan s (ref / corrected / blind) | time vs ref "
-        "| coverage min (ref / corrected) | corrections | blocked |",
+        "| coverage min (ref / corrected / reachable) | corrections | blocked |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
@@ -382,7 +436,8 @@ def safety_markdown(
             f"| {r.scenario} | {r.violations} / {r.violations_blind} | {_f(r.min_clearance_m)} / "
             f"{_f(r.min_clearance_blind_m)} | {_f(r.min_separation_m)} / {_f(r.min_separation_blind_m)} | "
             f"{r.makespan_ref_s:.0f} / {r.makespan_s:.0f} / {r.makespan_blind_s:.0f} | "
-            f"{100 * (r.time_ratio - 1):+.1f} % | {r.coverage_min_ref:.3f} / {r.coverage_min:.3f} | "
+            f"{100 * (r.time_ratio - 1):+.1f} % | {r.coverage_min_ref:.3f} / {r.coverage_min:.3f} / "
+            f"{r.coverage_min_bound:.3f} | "
             f"{r.corrections} | {r.blocked} |"
         )
     n = max(len(runs), 1)
@@ -392,6 +447,7 @@ def safety_markdown(
     worst_t = max((r.time_ratio for r in runs), default=math.nan)
     mean_t = sum(r.time_ratio for r in runs) / n
     cov = min((r.coverage_min for r in runs), default=math.nan)
+    short = sum(1 for r in runs if r.coverage_min_bound < 0.97)
     clear = [r.min_clearance_m for r in runs if r.min_clearance_m is not None]
     clear_b = [r.min_clearance_blind_m for r in runs if r.min_clearance_blind_m is not None]
     lines += [
@@ -401,7 +457,10 @@ def safety_markdown(
         f"(smallest clearance {_f(min(clear_b, default=None))} m). Mission time with correction: mean "
         f"{100 * (mean_t - 1):+.1f} %, worst {100 * (worst_t - 1):+.1f} % against the same run without "
         "obstacles. "
-        f"Smallest area coverage with correction {cov:.3f}. Wall time {wall_s:.0f} s on "
+        f"Smallest area coverage with correction {cov:.3f}; in {short} of {len(runs)} runs the vehicle "
+        "that mapped the least covered area could not reach 0.97 of it at all (reachable: the part its "
+        "swath can reach while it keeps its `R^s`, flying at the area's altitude). "
+        f"Wall time {wall_s:.0f} s on "
         f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores).",
     ]
     if img_rel:

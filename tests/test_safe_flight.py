@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.types import Vehicle
 from sitl_mock.sim_safety import (
     SafetyConfig,
     SafetyRun,
@@ -44,6 +45,38 @@ def test_correction_costs_little_time_and_keeps_most_of_the_coverage(runs: list[
         assert r.time_ratio < 1.15, r
         assert r.coverage_min >= 0.6, r  # small areas flown by fixed wings lose the band round a tower
         assert r.coverage_min_ref >= 0.99
+
+
+def test_no_run_is_covered_beyond_what_its_mapper_can_reach(runs: list[SafetyRun]) -> None:
+    # the bound holds for the measured coverage (up to the two rasters' cells), and is a real bound
+    for r in runs:
+        assert 0.0 < r.coverage_min_bound <= 1.0
+        assert r.coverage_min <= r.coverage_min_bound + 0.01, r
+
+
+def test_what_a_vehicle_can_reach_round_a_tower_is_its_keep_out_less_half_its_swath() -> None:
+    import math
+
+    from common.types import Area, Obstacle
+    from sitl_mock.sim_safety import keep_out_radius_m, reachable_fraction
+
+    v = fixed_wing_like()
+    area = Area("A1", ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0)), 100.0, frozenset({"rgb"}))
+    tower = Obstacle("T", (200.0, 200.0, 0.0), 20.0, 150.0)
+    assert keep_out_radius_m(tower, 100.0, 60.0) == 80.0
+    # the ground from 20 m (the footprint, not mappable anyway) to 80 - 50 = 30 m from the axis is lost
+    want = 1.0 - math.pi * (30.0**2 - 20.0**2) / (400.0**2 - math.pi * 20.0**2)
+    assert reachable_fraction(area, v, [tower], resolution_m=1.0) == pytest.approx(want, abs=5e-4)
+    # a tower the vehicle passes above, a sphere it passes beside at another altitude, one far away
+    assert keep_out_radius_m(Obstacle("L", (200.0, 200.0, 0.0), 20.0, 30.0), 100.0, 60.0) == 0.0
+    assert keep_out_radius_m(Obstacle("S", (0.0, 0.0, 100.0), 50.0), 160.0, 60.0) == pytest.approx(
+        math.sqrt(110.0**2 - 60.0**2))
+    assert reachable_fraction(area, v, [Obstacle("F", (900.0, 900.0, 0.0), 20.0, 150.0)]) == 1.0
+
+
+def fixed_wing_like() -> Vehicle:
+    return Vehicle("U1", (0.0, 0.0, 100.0), 0.0, 20.0, 0.2, 0.1, -0.2, 0.3, 300.0, 3000.0, 60.0, 100.0,
+                   frozenset({"rgb"}), 5400.0)
 
 
 def test_obstacles_stand_on_the_plan_and_clear_of_the_starts() -> None:
