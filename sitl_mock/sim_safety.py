@@ -424,7 +424,9 @@ def safety_markdown(
         "(reference), with them and the joint correction, and with them flown blindly "
         "(`--no-correction`, the paper's Fig. 9 baseline). Violations are the run report's "
         "`safety_violations` (episodes inside `R^s` of an obstacle's surface, or of a pair closer than the "
-        "larger `R^s`); time is the makespan; coverage the smallest area coverage of the mappable part.",
+        "larger `R^s`); time is the makespan; coverage the smallest area coverage of the mappable part "
+        "(and, third, how much of that area the vehicle that mapped it could reach at all while keeping "
+        "its `R^s`: `reachable_fraction`).",
         "",
         "| scenario | violations (corrected / blind) | min clearance m (corrected / blind) "
         "| min separation m (corrected / blind) | makespan s (ref / corrected / blind) | time vs ref "
