@@ -301,13 +301,9 @@ def test_a_tower_in_the_way_of_a_turn_between_mapping_lines_costs_only_the_line_
     assert lost < 0.04  # the two swaths' ends near the tower, not long stretches of both lines
 
 
-def test_a_maneuver_cut_that_failed_for_neighbours_is_tried_again_one_for_obstacles_is_not() -> None:
-    # Corrector._maneuver_cut remembers a cut that failed for obstacles alone (same plan, same
-    # obstacle set); a failure a neighbour caused must not stick once the neighbour has gone
-    from common.plan import Progress
-    from common.safety import NeighbourTrack, ObstacleSet
-    from companion.correction import Corrector, Neighbours
-
+def two_lines_and_a_turn() -> tuple[Vehicle, VehiclePlan, np.ndarray]:
+    """A fixed wing's in-leg, a mapping line east along y = 0, a half-circle turn of 120 m beyond its end
+    and the line back along y = 240: ``(vehicle, plan, state at the start)``."""
     v = fixed_wing("U1", (-300.0, 0.0, 120.0), 0.0)
     r = 120.0
     a = np.linspace(-math.pi / 2, math.pi / 2, 37)
@@ -316,8 +312,17 @@ def test_a_maneuver_cut_that_failed_for_neighbours_is_tried_again_one_for_obstac
              Line("mapping", "A1", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
              Line("maneuver", "A1", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
              Line("mapping", "A1", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
-    plan = VehiclePlan("U1", lines, v.speed_m_s)
-    state = np.array([-300.0, 0.0, 120.0, 0.0, 0.0])
+    return v, VehiclePlan("U1", lines, v.speed_m_s), np.array([-300.0, 0.0, 120.0, 0.0, 0.0])
+
+
+def test_a_maneuver_cut_that_failed_for_neighbours_is_tried_again_one_for_obstacles_is_not() -> None:
+    # Corrector._maneuver_cut remembers a cut that failed for obstacles alone (same plan, same
+    # obstacle set); a failure a neighbour caused must not stick once the neighbour has gone
+    from common.plan import Progress
+    from common.safety import NeighbourTrack, ObstacleSet
+    from companion.correction import Corrector, Neighbours
+
+    v, plan, state = two_lines_and_a_turn()
     none = Neighbours((), ())
     tower = ObstacleSet.of([Obstacle("O1", (760.0, 120.0, 0.0), 20.0, 200.0)])
     corr = Corrector(v)
@@ -351,16 +356,7 @@ def test_a_tower_inside_the_turn_is_passed_the_other_way_round_when_the_shortest
     from common.safety import ObstacleSet
     from companion.correction import Corrector, Neighbours
 
-    v = fixed_wing("U1", (-300.0, 0.0, 120.0), 0.0)
-    r = 120.0
-    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
-    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
-    lines = (Line("navigation", None, (-300.0, 0.0, 120.0), (0.0, 0.0, 120.0), 0.0, 0.0),
-             Line("mapping", "A1", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
-             Line("maneuver", "A1", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
-             Line("mapping", "A1", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
-    plan = VehiclePlan("U1", lines, v.speed_m_s)
-    state = np.array([-300.0, 0.0, 120.0, 0.0, 0.0])
+    v, plan, state = two_lines_and_a_turn()
     tower = ObstacleSet.of([Obstacle("O1", (680.0, 120.0, 0.0), 20.0, 200.0)])
     none = Neighbours((), ())
     shortest_only = Corrector(v, CorrectionParams(maneuver_cut_words=1))
