@@ -426,6 +426,60 @@ class VehiclePlan:
         return self._poses(li.astype(np.intp), s).reshape(*s_in.shape, 5)
 
 
+def chord_distances(
+    plan: VehiclePlan, from_m: float, to_m: float, *, max_step_m: float, fine_step_m: float,
+    tolerance_m: float,
+) -> NDArray[np.float64]:
+    """Plan distances in ``[from_m, to_m]`` whose points, joined by straight chords, follow the plan
+    within about ``tolerance_m``: both ends, every line end between, at least one point every
+    ``max_step_m``, and on turns as many as the tolerance asks (what a neighbour interpolates a
+    broadcast plan by: ``PlanSummary``, ``NeighbourTrack``).
+
+    The plan is sampled every ``fine_step_m``; a chord is extended over the fine samples while its arc
+    length ``L`` times its total turn ``theta`` (angles between successive fine segments, 3D) keeps
+    ``L * theta / 4 <= tolerance_m``: a bend of ``theta`` in the middle of a chord of ``L`` lies
+    ``~L * theta / 4`` off it, an arc of the same turn half that. A fixed wing's 100 m turn radius
+    gives a point every ~28 m at 2 m; a straight line one every ``max_step_m``.
+    """
+    lo = max(float(from_m), 0.0)
+    hi = min(float(to_m), plan.length_m)
+    if hi <= lo:
+        return np.array([lo])
+    cum = plan.cumulative_m
+    ends = cum[(cum > lo) & (cum < hi)]
+    fine = np.unique(np.concatenate([np.arange(lo, hi, fine_step_m), ends, [hi]]))
+    pts = plan.points_at(fine)
+    seg = np.diff(pts, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    unit = seg / np.where(length > 0.0, length, 1.0)[:, None]
+    turn = np.zeros(len(fine))  # the turn at each fine point (between the segments either side of it)
+    if len(seg) > 1:
+        cosines = np.einsum("ij,ij->i", unit[:-1], unit[1:])
+        bent = (length[:-1] > 0.0) & (length[1:] > 0.0)
+        turn[1:-1] = np.where(bent, np.arccos(clip(cosines, -1.0, 1.0)), 0.0)
+    must = np.zeros(len(fine), dtype=bool)
+    must[fine.searchsorted(ends)] = True
+    must[-1] = True
+    keep = [0]
+    run_m = run_rad = 0.0
+    lengths, turns, musts = length.tolist(), turn.tolist(), must.tolist()
+    budget = 4.0 * tolerance_m
+    for j in range(1, len(fine)):
+        run_m += lengths[j - 1]
+        if musts[j]:
+            keep.append(j)
+            run_m = run_rad = 0.0
+            continue
+        # the chord on to the next fine point would bend at j as well
+        next_m, next_rad = run_m + lengths[j], run_rad + turns[j]
+        if next_m > max_step_m or next_m * next_rad > budget:
+            keep.append(j)
+            run_m = run_rad = 0.0
+        else:
+            run_rad = next_rad
+    return fine[np.array(keep)]
+
+
 # ---- the view relative to now (eq. 2) --------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class PlanView:

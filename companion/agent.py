@@ -69,6 +69,7 @@ from common.messages import Command as GcsCommand
 from common.plan import (
     Progress,
     VehiclePlan,
+    chord_distances,
     current_pose,
     find_ahead,
     insert_point_task,
@@ -120,8 +121,13 @@ class AgentParams:
     cycle_period_s: float = 1.0  # auction cycle (Alg. 1 "each cycle")
     state_period_s: float = 0.5  # VehicleState rate (2 Hz)
     plan_period_s: float = 10.0  # PlanSummary re-sent at least this often (late joiners)
-    plan_sample_s: float = 10.0  # PlanSummary: one time-stamped point every this many seconds ...
-    plan_horizon_s: float = 300.0  # ... over this horizon (beyond it: line ends only)
+    plan_sample_s: float = 10.0  # PlanSummary: one time-stamped point at least every this many seconds
+    plan_horizon_s: float = 300.0  # ... over this horizon (beyond it: line ends only) ...
+    # ... and on turns, points close enough that the chords between them (what a neighbour interpolates)
+    # stay within plan_chord_tol_m of the path (common.plan.chord_distances, sampled every plan_fine_s):
+    # one point every 10 s cut a fixed wing's turn or orbit by up to ~50 m, more than R^s's margin
+    plan_chord_tol_m: float = 2.0
+    plan_fine_s: float = 0.5
     lock_lead_s: float = 5.0  # lock a task this long before its orbit starts
     # a new path takes effect this long after it is laid (a live mission upload; 0 in the simulator): an
     # orbit inserted into the leg being flown leaves it no sooner, so the autopilot does not pass the
@@ -161,7 +167,8 @@ class AgentParams:
     relayout: RelayoutParams = field(default_factory=RelayoutParams)
 
     def __post_init__(self) -> None:
-        positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m")
+        positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",
+                    "plan_chord_tol_m", "plan_fine_s")
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -1224,15 +1231,18 @@ class Agent:
         return out
 
     def plan_summary(self) -> PlanSummary:
-        """The remaining plan as time-stamped points: here, one every ``plan_sample_s`` within
-        ``plan_horizon_s``, and every line end (expected times at the plan speed from now)."""
+        """The remaining plan as time-stamped points: here, within ``plan_horizon_s`` one at least every
+        ``plan_sample_s`` and as many on turns as keep the chords between them within
+        ``plan_chord_tol_m`` of the path (:func:`common.plan.chord_distances`), and every line end
+        (expected times at the plan speed from now)."""
         plan, p = self.plan, self._progress
+        prm = self.params
         v = plan.speed_m_s
         d0 = plan.distance_m(p)
         ends = plan.cumulative_m[p.line_index + 1:]
-        step = self.params.plan_sample_s * v
-        horizon = min(d0 + self.params.plan_horizon_s * v, plan.length_m)
-        samples = np.arange(d0 + step, horizon, step) if step > 0 else np.empty(0)
+        horizon = min(d0 + prm.plan_horizon_s * v, plan.length_m)
+        samples = chord_distances(plan, d0, horizon, max_step_m=prm.plan_sample_s * v,
+                                  fine_step_m=prm.plan_fine_s * v, tolerance_m=prm.plan_chord_tol_m)
         dist = np.unique(np.concatenate([[d0], samples, ends]))
         dist = dist[dist >= d0]
         points = plan.points_at(dist).tolist()

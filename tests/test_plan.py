@@ -14,6 +14,7 @@ from common.plan import (
     Progress,
     VehiclePlan,
     build_vehicle_plan,
+    chord_distances,
     insert_point_task,
     insertion_costs,
     locate,
@@ -163,6 +164,32 @@ def test_sampled_headings_follow_the_path(plan: VehiclePlan) -> None:
     ahead = plan.poses_at(s + 0.5)
     travel = np.arctan2(ahead[:, 1] - poses[:, 1], ahead[:, 0] - poses[:, 0])
     assert np.max(np.abs(wrap_angle_rad_arr(travel - poses[:, 3]))) < math.radians(3.0)
+
+
+def _chord_error(plan: VehiclePlan, dist: np.ndarray) -> float:
+    """Worst distance between the plan and the chords through ``dist``, time-aligned (at the same plan
+    distance: what a neighbour interpolating a broadcast plan predicts)."""
+    dense = np.arange(0.0, plan.length_m, 1.0)
+    chords = np.column_stack([np.interp(dense, dist, plan.points_at(dist)[:, a]) for a in range(3)])
+    return float(np.max(np.linalg.norm(chords - plan.points_at(dense), axis=1)))
+
+
+def test_chords_follow_turns_and_orbits_within_the_tolerance(plan: VehiclePlan, vehicle: Vehicle) -> None:
+    with_orbit = insert_point_task(plan, vehicle, "D1", TARGET, 100.0, 60.0, leg_index=6)
+    for p in (plan, with_orbit):
+        dist = chord_distances(p, 0.0, p.length_m, max_step_m=180.0, fine_step_m=5.0, tolerance_m=2.0)
+        assert dist[0] == 0.0 and dist[-1] == pytest.approx(p.length_m)
+        assert np.all(np.diff(dist) > 0.0) and np.all(np.diff(dist) <= 180.0 + 1e-9)
+        assert set(p.cumulative_m[1:-1].round(6)) <= set(dist.round(6))  # every line end
+        assert _chord_error(p, dist) <= 2.0
+        # one point every 10 s (180 m) alone, as the plan summary had it, cuts the turns by tens of metres
+        uniform = np.unique(np.concatenate([np.arange(0.0, p.length_m, 180.0), p.cumulative_m]))
+        assert _chord_error(p, uniform) > 20.0
+    # straight mapping lines take no more points than the step asks (500 m: 3 chords)
+    k = plan.task_lines("A1")[0]
+    on_line = chord_distances(plan, float(plan.cumulative_m[k]), float(plan.cumulative_m[k + 1]),
+                              max_step_m=180.0, fine_step_m=5.0, tolerance_m=2.0)
+    assert len(on_line) == 4 and on_line[-1] - on_line[0] == pytest.approx(500.0)
 
 
 def test_a_vehicle_without_tasks_has_one_empty_leg_home(vehicle: Vehicle) -> None:
