@@ -34,6 +34,7 @@ from common.messages import (
     encode,
 )
 from common.plan import Progress, VehiclePlan, build_vehicle_plan, insert_point_task, remove_point_task
+from common.safety import NeighbourTrack
 from common.types import KeyTarget, Obstacle, Vehicle
 from companion.agent import Agent, AgentParams
 
@@ -337,6 +338,20 @@ def test_publishes_state_plan_summary_and_announcements() -> None:
     assert times[-1] == pytest.approx(last.sent_s + last.remaining_time_s, abs=0.01)
     assert "D1" in last.tasks
     assert any(isinstance(m, MarketState) for m in sent)
+
+
+def test_a_neighbour_predicts_a_turning_and_orbiting_vehicle_from_its_plan_summary_within_metres() -> None:
+    v, plan = east_vehicle()
+    # an orbit of 100 m round D1 inserted into the first leg, then the area's U-turns: all turns
+    with_orbit = insert_point_task(plan, v, "D1", D1.position_m, 100.0, 60.0, leg_index=0)
+    agent = Agent(v, with_orbit, params=AgentParams(correction=False))
+    summary = agent.plan_summary()
+    track = NeighbourTrack.from_legs("U1", summary.legs)
+    t = np.arange(0.0, 300.0, 0.5)
+    expected = with_orbit.points_at(t * with_orbit.speed_m_s)  # where the plan has it at plan speed
+    assert np.max(np.linalg.norm(track.positions_at(summary.sent_s + t) - expected, axis=1)) <= 2.0
+    # the orbit alone, one point every 10 s, would have been ~50 m inside the circle a neighbour avoids
+    assert len(summary.legs) > 300.0 / AgentParams().plan_sample_s + 2 * len(with_orbit.lines)
 
 
 # ---- two vehicles trading ---------------------------------------------------------------------------
