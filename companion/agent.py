@@ -397,13 +397,14 @@ class Agent:
         self.areas = {a.id: a for a in areas}
 
     def deadline_s(self) -> float:
-        """When the fleet is expected to finish: the latest of the pre-plan's flight times and the
-        neighbours' announced ones (flown + remaining), x (1 + ``rings.deadline_slack``). An optional
-        task that would make this vehicle finish later is not worth its time (companion.rings)."""
-        latest = self._fleet_finish_s
+        """When the fleet is expected to finish: the latest of the pre-plan's flight times x (1 +
+        ``rings.deadline_slack``) and the neighbours' announced ones (flown + remaining; the slack is not
+        put on these, or a ring flown on the slack would raise every other vehicle's deadline). An
+        optional task that would make this vehicle finish later is not worth its time (companion.rings)."""
+        latest = self._fleet_finish_s * (1.0 + self.params.rings.deadline_slack)
         for ps in self.neighbour_plans.values():
             latest = max(latest, ps.flown_time_s + ps.remaining_time_s)
-        return latest * (1.0 + self.params.rings.deadline_slack)
+        return latest
 
     def own_view(self, task: TaskInfo) -> TaskInfo:
         """``task`` as this vehicle would fly it (its own ring radius and laps; companion.rings.own_view)."""

@@ -109,6 +109,9 @@ class CorrectionParams:
     maneuver_cut_words: int = 3
     detour_skip_weight: float = 4.0  # detours ranked by added length + this x mapping line left uncovered
     turn_early: bool = True  # an obstacle near a mapping line's end: also try turning before it
+    # a neighbour conflict on the turn at a mapping line's end: turn onto the next line just before it,
+    # rather than let the optimiser re-join past it from where the vehicle is (dropping the line's rest)
+    neighbour_turn_early: bool = True
     react_turn_radii: float = 1.0  # optimiser (Alg. 2) only when the conflict is within
     # react_turn_radii * (2 rho + R^s + margin) + the optimiser's reach (else wait: detours may appear)
 
@@ -651,6 +654,18 @@ class Corrector:
         far = float(ahead.s_m[i1]) - s_now > react_m
         c = progress.line_index
         between = _skipped_mapping(plan, s_now, float(plan.cumulative_m[k1])) if k1 > c else 0.0
+        if not self.active and not far and p.neighbour_turn_early and who[i1] not in obs.ids:
+            # a neighbour on the turn ahead: turn onto the next line just before it (even from the
+            # mapping line before the turn, where the optimiser would wait for the turn to start)
+            cut = self._neighbour_turn(now, plan, progress, state_of(own), k1, float(ahead.s_m[i1]),
+                                       float(ahead.s_m[i2]) + p.sample_step_m, obs, nbs)
+            if cut is not None:
+                out.plan, out.progress = cut[0], cut[1]
+                out.events.append(("detour", who[i1] or "", {
+                    "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
+                    "added_m": float(cut[0].length_m - plan.length_m), "skipped_mapping_m": cut[2],
+                    "uncovered_mapping_m": cut[3], "task": self._mapping_task(plan, k1)}))
+                return out
         if not self.active and (far or between > p.sample_step_m):
             # a neighbour conflict far ahead is not yet in the way either: its plan may change (it
             # re-plans too) and a swerve now leaves the mapping line for nothing
@@ -1038,6 +1053,27 @@ class Corrector:
         if not by_neighbour:
             self._remember_failed_cut(fail_key, plan, obs)
         return None
+
+    def _neighbour_turn(
+        self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, k1: int, s_i1: float,
+        s_i2: float, obs: ObstacleSet, nbs: Neighbours,
+    ) -> tuple[VehiclePlan, Progress, float, float] | None:
+        """A neighbour conflict on the turn between two mapping lines (on the maneuver ``k1``, or from
+        the end of the mapping line ``k1`` into the maneuver after it): fly the line on until just before
+        the conflict and turn onto the next line from there (:meth:`_maneuver_cut` with ``leave_by_m``),
+        where the optimiser, starting from here, would re-join past the conflict and drop the rest of
+        the line as well. None if the conflict is elsewhere or no such turn is safe."""
+        lines = plan.lines
+        cum = plan.cumulative_m
+        if lines[k1].kind == "maneuver":
+            k = k1
+        elif (lines[k1].kind == "mapping" and k1 + 1 < len(lines) and lines[k1 + 1].kind == "maneuver"
+              and s_i2 >= float(cum[k1 + 1])):
+            k = k1 + 1
+        else:
+            return None
+        return self._maneuver_cut(now, plan, progress, state, k, obs, nbs,
+                                  leave_by_m=s_i1 - self.params.sample_step_m)
 
     def _links_clear(self, links: Sequence[FloatArray | None], obs: ObstacleSet) -> list[bool]:
         """Which links keep ``R^s`` + margin from the known obstacles (None: not laid), all at once."""

@@ -41,8 +41,8 @@ class RingParams:
     # for its own paths; 10 m keeps a ring clear of that check with room for the orbit's tracking error
     clearance_m: float = 10.0
     laps: float = 1.0  # one full lap maps the whole annulus the swath sweeps
-    # a ring is worth flying only if the vehicle still finishes by the fleet's expected finish (the
-    # latest of the pre-plan's and the neighbours' announced flight times) x (1 + this)
+    # a ring is worth flying only if the vehicle still finishes by the fleet's expected finish: the
+    # latest of the pre-plan's flight times x (1 + this) and the neighbours' announced ones
     deadline_slack: float = 0.0
 
     def __post_init__(self) -> None:

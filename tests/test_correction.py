@@ -262,6 +262,39 @@ def test_crossing_encounter_keeps_separation() -> None:
     assert blind["min_separation_m"] < 60.0
 
 
+def test_a_neighbour_crossing_the_turn_ahead_is_let_by_by_turning_early_the_stand_on_flies_on() -> None:
+    """U2 (gives way: the higher id) maps two lines joined by a U-turn whose apex U1 (stands on) crosses
+    on its transit at the same time. U2 leaves its first line just before the conflict and turns onto
+    the second (a maneuver cut, CorrectionParams.neighbour_turn_early) while it is still on the line;
+    without that it waits for the turn (the optimiser re-joins from where it is) and U1, the stand-on
+    vehicle, has to swerve at the last moment."""
+    u2 = fixed_wing("U2", (-300.0, 0.0, 120.0), 0.0, swath_width_m=240.0)
+    r = 120.0
+    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
+    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
+    lines = (Line("mapping", "A2", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
+             Line("maneuver", "A2", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
+             Line("mapping", "A2", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
+    a2 = Area("A2", ((0.0, -50.0), (600.0, -50.0), (600.0, 290.0), (0.0, 290.0)), 120.0, frozenset({"rgb"}))
+    u1 = fixed_wing("U1", (720.0, -980.0, 120.0), 90.0)  # at the turn's apex (720, 120) when U2 is
+    a1 = StripLayout((Line("mapping", "A1", (720.0, 1500.0, 120.0), (720.0, 1900.0, 120.0), D(90), D(90)),))
+    b1 = Area("A1", ((670.0, 1500.0), (770.0, 1500.0), (770.0, 1900.0), (670.0, 1900.0)), 120.0,
+              frozenset({"rgb"}))
+    sc, plan = world([u1, u2], {"U1": [a1], "U2": [StripLayout(lines)]}, [b1, a2])
+    _, blind = fly(sc, plan, correction=False)
+    assert blind["min_separation_m"] < 60.0  # they do meet
+    res, rep = fly(sc, plan)
+    assert rep["safety_violations"] == 0 and rep["min_separation_m"] >= 60.0
+    (turned,) = [e for e in kinds(rep, "detour") if e["vehicle"] == "U2"]
+    assert turned["id"] == "U1" and turned["skipped_mapping_m"] < 150.0
+    assert not [e for e in rep["events"] if e["vehicle"] == "U1" and e["kind"].startswith("correction")]
+    out = res.log.t_s < 60.0  # U1 on its way north past U2's turn (at y ~ 220 m at 60 s)
+    assert np.max(np.abs(res.log.pos_m[out, 0, 0] - 720.0)) < 1.0  # the stand-on vehicle's transit, straight
+    assert rep["areas"]["A2"]["coverage"] >= 0.99
+    _, late = fly(sc, plan, correction_params=CorrectionParams(neighbour_turn_early=False))
+    assert [e["vehicle"] for e in kinds(late, "correction_started")] == ["U1"]
+
+
 # ---- pieces --------------------------------------------------------------------------------------------
 
 

@@ -11,7 +11,7 @@ from test_correction import fixed_wing, fly, multirotor, strip, world
 
 from common.agent_io import SeenObstacle
 from common.coverage import polygon_distance_m
-from common.messages import TaskAnnouncement, TaskInfo, decode, encode
+from common.messages import PlanSummary, TaskAnnouncement, TaskInfo, decode, encode
 from common.plan import insert_point_task
 from common.types import Area
 from common.valuation import Bid
@@ -90,6 +90,21 @@ def test_the_agent_bids_for_a_ring_only_within_the_fleets_expected_finish() -> N
     bid = agent.valuation(info)
     assert bid.able and bid.total_s <= agent.deadline_s()
     assert agent.valuation(info).extra_s >= 2 * math.pi * v.turn_radius_m / v.speed_m_s  # a lap at least
+
+
+def test_the_deadline_slack_is_on_the_preplan_alone_not_on_what_neighbours_announce() -> None:
+    # with the slack on announced times too, a ring one vehicle flew on the slack raised its announced
+    # finish, and so every other vehicle's deadline, ring after ring
+    v = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
+    _, plan = world([v], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA])
+    vp = plan.vehicles["U1"]
+    agent = Agent(v, vp, params=AgentParams(rings=RingParams(deadline_slack=0.05)))
+    assert agent.deadline_s() == pytest.approx(1.05 * vp.flight_time_s)
+    late = 1.2 * vp.flight_time_s
+    agent.neighbour_plans["U2"] = PlanSummary("U2", 1, 0.0, 0, ("A2",), (), late - 100.0, 100.0)
+    assert agent.deadline_s() == pytest.approx(late)  # the fleet finishes then anyway; no slack on it
+    agent.neighbour_plans["U2"] = PlanSummary("U2", 2, 0.0, 0, ("A2",), (), 1.01 * vp.flight_time_s, 0.0)
+    assert agent.deadline_s() == pytest.approx(1.05 * vp.flight_time_s)
 
 
 def test_a_rejoin_whose_unsafe_stretch_runs_into_an_orbit_does_not_send_the_vehicle_home() -> None:
