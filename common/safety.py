@@ -266,7 +266,8 @@ class NeighbourTrack:
         if i0 < len(ts):
             dt = ts[i0] - float(now_t_s)
             if dt > 0:  # the first segment, from the report to the first leg after it
-                vmax = float(np.linalg.norm(points[1:2] - points[0:1], axis=1)[0] / dt)
+                with np.errstate(over="ignore"):
+                    vmax = float(np.linalg.norm(points[1:2] - points[0:1], axis=1)[0] / dt)
             vmax = max(vmax, float(legs.suffix_max_speed_m_s[i0]))
         track.__dict__["_max_speed_m_s"] = vmax
         return track
@@ -317,7 +318,8 @@ class NeighbourTrack:
         dt = np.diff(self.times_s)
         dp = np.linalg.norm(np.diff(self.points_m, axis=0), axis=1)
         ok = dt > 0
-        return float(np.max(dp[ok] / dt[ok])) if np.any(ok) else 0.0
+        with np.errstate(over="ignore"):  # a step in a denormal time: infinitely fast
+            return float(np.max(dp[ok] / dt[ok])) if np.any(ok) else 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -343,9 +345,10 @@ class LegArrays:
             dt = np.diff(t)
             dp = np.linalg.norm(np.diff(p, axis=0), axis=1)
             ok = dt > 0
-            speeds[:-1][ok] = dp[ok] / dt[ok]
+            with np.errstate(over="ignore"):  # a step in a denormal time: infinitely fast, checked always
+                speeds[:-1][ok] = dp[ok] / dt[ok]
         suffix = np.maximum.accumulate(speeds[::-1])[::-1]
-        return cls(t, p, np.where(np.isfinite(suffix), suffix, 0.0))
+        return cls(t, p, np.where(suffix == -np.inf, 0.0, suffix))  # -inf: no segment after
 
     @property
     def max_speed_m_s(self) -> float:

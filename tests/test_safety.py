@@ -186,6 +186,10 @@ def test_leg_arrays_refuse_legs_out_of_time_order() -> None:
     with pytest.raises(ValueError, match="non-decreasing"):
         LegArrays.of([0.0, 10.0, 5.0], np.zeros((3, 3)))
     assert LegArrays.of([0.0, 10.0], [[0, 0, 0], [100, 0, 0]]).max_speed_m_s == 10.0
+    # a jump in a denormal time is infinitely fast: the speed bound must say so (never 0, "not moving")
+    jump = LegArrays.of([0.0, 1e-310, 10.0], [[0, 0, 0], [100, 0, 0], [100, 0, 0]])
+    assert jump.max_speed_m_s == math.inf
+    assert NeighbourTrack.cut("U2", jump, -1.0, (0, 0, 0)).max_speed_m_s() == math.inf
 
 
 def test_the_verdict_names_the_closest_thing_even_when_safe() -> None:
