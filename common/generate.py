@@ -11,7 +11,9 @@ Placement rules (what a test may rely on):
 
 - every area polygon lies inside its own disc; the discs are ``corridor_m`` apart, so areas never
   overlap; polygon vertices are whole metres;
-- no vehicle starts inside an area's disc; starts are at least ``2 * max(safety_radius)`` apart;
+- no vehicle starts inside an area's disc; starts are at least ``2 * max(safety_radius)`` apart, each
+  heading (the drawn one, else turned by 30-degree steps) such that any two vehicles turning away
+  from each other at their full rates stay beyond the larger ``safety_radius`` + 20 m;
 - obstacles and key targets lie outside every area's disc (never in an area's interior); obstacles
   keep clear of starts; each key target's survey orbit keeps clear of obstacles;
 - at least one area (when there are 3 or more) needs a sensor only some vehicles carry, if the
@@ -33,6 +35,54 @@ from common.types import Origin, Scenario
 DEFAULT_FLEET: tuple[str, ...] = ("fixed-wing-a", "multirotor-a", "fixed-wing-b", "multirotor-b")
 _JITTERED = ("speed", "sensing_range", "comm_range", "swath_width")
 _MAX_TRIES = 4000
+
+
+_START_APART_M = 20.0  # the room above the larger R^s two vehicles launched near each other can make
+_START_LOOK_S = 30.0
+
+
+def _turned_apart_m(d0: tuple[float, float], v_a: tuple[float, float], v_b: tuple[float, float],
+                    gain_a: tuple[float, float], gain_b: tuple[float, float]) -> float:
+    """The least separation two vehicles reach within ``_START_LOOK_S`` flying straight (relative start
+    ``d0``, velocities ``v_a``, ``v_b``), plus what both turning away from each other at their full
+    rates would add by then (``gain = (turn radius, turn rate)``: ``rho (1 - cos(min(omega t, pi/2)))``
+    sideways each)."""
+    t = np.linspace(0.0, _START_LOOK_S, 301)
+    rel = np.asarray(d0)[None, :] + t[:, None] * (np.asarray(v_b) - np.asarray(v_a))[None, :]
+    d = np.hypot(rel[:, 0], rel[:, 1])
+    turn = sum(rho * (1.0 - np.cos(np.minimum(omega * t, math.pi / 2))) for rho, omega in (gain_a, gain_b))
+    return float(np.min(d + turn))
+
+
+def _apart_heading(x: float, y: float, heading_deg: int, res: Mapping[str, Any],
+                   placed: Sequence[tuple[Sequence[float], Mapping[str, Any]]]) -> int:
+    """``heading_deg`` (drawn), or the first of it turned by 30, 60, ... 330 degrees from which this vehicle
+    and each one placed before can still turn apart before they are closer than the larger ``R^s`` +
+    ``_START_APART_M`` (:func:`_turned_apart_m`): two launched a few hundred metres apart on converging
+    courses would otherwise meet seconds after take-off, whatever the correction does."""
+
+    def motion(r: Mapping[str, Any], h_deg: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        v = float(r.get("speed", 0.0))
+        omega = math.radians(float(r.get("max_turn_rate", 0.0)))
+        rho = v / omega if omega > 0.0 else 0.0
+        return (v * math.cos(math.radians(h_deg)), v * math.sin(math.radians(h_deg))), (rho, omega)
+
+    def clear(h_deg: int) -> bool:
+        vel, gain = motion(res, h_deg)
+        for start, r in placed:
+            need = _START_APART_M + max(float(res.get("safety_radius", 0.0)),
+                                        float(r.get("safety_radius", 0.0)))
+            other_vel, other_gain = motion(r, float(start[3]))
+            d0 = (x - float(start[0]), y - float(start[1]))
+            if _turned_apart_m(d0, other_vel, vel, other_gain, gain) < need:
+                return False
+        return True
+
+    for k in range(12):
+        h = (heading_deg + 180 + 30 * k) % 360 - 180
+        if clear(h):
+            return h
+    return heading_deg
 
 
 def _hull(points: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -180,7 +230,9 @@ def random_scenario(
             raise ValueError(f"cannot place {n_vehicles} vehicle starts in a {w:g} x {h:g} m region")
         z = float(rng.integers(80, 131))
         starts.append((round(x), round(y), z))
-        vehicles[i]["start"] = [round(x), round(y), z, int(rng.integers(-180, 180))]
+        heading = _apart_heading(round(x), round(y), int(rng.integers(-180, 180)), resolved[i],
+                                 [(v["start"], r) for v, r in zip(vehicles[:i], resolved[:i], strict=True)])
+        vehicles[i]["start"] = [round(x), round(y), z, heading]
 
     # -- areas: discs packed with corridors, a convex polygon in each ---------------------------
     discs: list[tuple[float, float, float]] = []

@@ -12,7 +12,7 @@ from shapely.geometry import Point, Polygon
 
 from common.generate import key_targets_on_routes, random_scenario
 from common.scenario import parse_scenario, parse_scenario_yaml, scenario_to_dict, scenario_to_yaml
-from common.types import Scenario
+from common.types import Scenario, Vehicle
 
 
 def check_shape(s: Scenario, n_vehicles: int, n_areas: int, n_key_targets: int, n_obstacles: int) -> None:
@@ -34,12 +34,30 @@ def check_shape(s: Scenario, n_vehicles: int, n_areas: int, n_key_targets: int, 
         assert any(k.sensors & v.sensors for v in s.vehicles)
 
 
+def room_to_turn_apart_m(a: Vehicle, b: Vehicle, look_s: float = 30.0) -> float:
+    """The least of (straight-line separation + both vehicles' sideways gain turning away at full rate)
+    over the first ``look_s`` after launch."""
+    t = np.linspace(0.0, look_s, 601)
+
+    def track(v: Vehicle) -> np.ndarray:
+        h = v.start_heading_rad
+        heading = np.array([math.cos(h), math.sin(h)])
+        return np.asarray(v.start_m[:2])[None, :] + t[:, None] * v.speed_m_s * heading
+
+    gain = sum(v.turn_radius_m * (1.0 - np.cos(np.minimum(v.max_turn_rate_rad_s * t, math.pi / 2)))
+               for v in (a, b))
+    return float(np.min(np.linalg.norm(track(a) - track(b), axis=1) + gain))
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_random_scenarios_are_always_valid_and_round_trip(seed: int) -> None:
     s = random_scenario(np.random.default_rng(seed), name=f"r{seed}")
     assert parse_scenario(scenario_to_dict(s)) == s  # the validator accepts it unchanged
     check_shape(s, 4, 12, 6, 3)
+    for i, a in enumerate(s.vehicles):  # launched on courses they can still turn apart from
+        for b in s.vehicles[:i]:
+            assert room_to_turn_apart_m(a, b) >= max(a.safety_radius_m, b.safety_radius_m) + 20.0 - 0.5
     assert any(sum(a.mappable_by(v) for v in s.vehicles) < len(s.vehicles) for a in s.areas)
     assert {o.is_cylinder for o in s.obstacles} == {True, False}
 
@@ -85,6 +103,18 @@ def test_explicit_vehicle_fields() -> None:
             "sensors": ["rgb"], "endurance": 3000, "kind": "multirotor"}
     s = random_scenario(np.random.default_rng(0), fleet=[spec], n_vehicles=2, jitter=0.0)
     assert all(v.speed_m_s == 15 and v.airframe is None and v.kind == "multirotor" for v in s.vehicles)
+
+
+def test_two_planes_launched_on_converging_courses_are_turned_apart() -> None:
+    # safety-s49 as first drawn: U3 154 m from U1, heading north across U1's south-east course; they
+    # met 3 s after launch (46 m, R^s 60) in every run, with or without the correction
+    from common.generate import _apart_heading
+
+    plane = {"speed": 19.8, "max_turn_rate": 12.0, "safety_radius": 60.0}
+    placed = [((2991.0, 2910.0, 121.0, -54.0), plane)]
+    turned = _apart_heading(3034.0, 2762.0, 88, plane, placed)
+    assert turned != 88
+    assert _apart_heading(3034.0, 2762.0, -90, plane, placed) == -90  # heading away: kept as drawn
 
 
 def test_a_region_too_small_for_the_areas_is_a_value_error() -> None:
