@@ -615,13 +615,7 @@ class Corrector:
             st = state_of(own)
             cut = self._maneuver_cut(now, plan, progress, st, k1, obs, nbs)
             if cut is not None:
-                out.plan, out.progress = cut[0], cut[1]
-                out.events.append(("detour", who[i1] or "", {
-                    "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
-                    "added_m": float(cut[0].length_m - plan.length_m), "skipped_mapping_m": cut[2],
-                    "uncovered_mapping_m": cut[3], "task": self._mapping_task(plan, k1)}))
-                self._finish(out, now, None)
-                return out
+                return self._take_detour(out, now, plan, cut, who[i1], float(ahead.times_s[i1]), k1)
             found = self._detour(now, plan, progress, st, ahead, i1, who[i1] or "", obs, nbs)
             if plan.lines[k1].kind == "navigation":
                 # the leg itself the other way round, skipping nothing, against going round the obstacle
@@ -641,13 +635,7 @@ class Corrector:
                 if options:
                     found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[3])
             if found is not None:
-                out.plan, out.progress = found[0], found[1]
-                out.events.append(("detour", who[i1] or "", {
-                    "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
-                    "added_m": float(found[0].length_m - plan.length_m), "skipped_mapping_m": found[2],
-                    "uncovered_mapping_m": found[3], "task": self._mapping_task(plan, k1)}))
-                self._finish(out, now, None)
-                return out
+                return self._take_detour(out, now, plan, found, who[i1], float(ahead.times_s[i1]), k1)
         rho = self.vehicle.turn_radius_m
         react_m = p.react_turn_radii * (2.0 * rho + rs + p.margin_m) + (
             v * p.rhc.dt_s * p.max_horizon_steps)
@@ -660,12 +648,7 @@ class Corrector:
             cut = self._neighbour_turn(now, plan, progress, state_of(own), k1, float(ahead.s_m[i1]),
                                        float(ahead.s_m[i2]) + p.sample_step_m, obs, nbs)
             if cut is not None:
-                out.plan, out.progress = cut[0], cut[1]
-                out.events.append(("detour", who[i1] or "", {
-                    "in_s": float(ahead.times_s[i1] - now), "line_kind": plan.lines[k1].kind,
-                    "added_m": float(cut[0].length_m - plan.length_m), "skipped_mapping_m": cut[2],
-                    "uncovered_mapping_m": cut[3], "task": self._mapping_task(plan, k1)}))
-                return out
+                return self._take_detour(out, now, plan, cut, who[i1], float(ahead.times_s[i1]), k1)
         if not self.active and (far or between > p.sample_step_m):
             # a neighbour conflict far ahead is not yet in the way either: its plan may change (it
             # re-plans too) and a swerve now leaves the mapping line for nothing
@@ -1053,6 +1036,21 @@ class Corrector:
         if not by_neighbour:
             self._remember_failed_cut(fail_key, plan, obs)
         return None
+
+    def _take_detour(
+        self, out: CorrectionOutcome, now: float, plan: VehiclePlan,
+        found: tuple[VehiclePlan, Progress, float, float], cause: str | None, at_s: float, k1: int,
+    ) -> CorrectionOutcome:
+        """Fly ``found`` (a detour, maneuver cut or leg re-route: plan, progress, mapping skipped,
+        mapping left uncovered) in place of ``plan``, whose line ``k1`` met ``cause`` at time ``at_s``:
+        the outcome, with its ``detour`` event (an optimiser episode in course ends with it)."""
+        out.plan, out.progress = found[0], found[1]
+        out.events.append(("detour", cause or "", {
+            "in_s": at_s - now, "line_kind": plan.lines[k1].kind,
+            "added_m": float(found[0].length_m - plan.length_m), "skipped_mapping_m": found[2],
+            "uncovered_mapping_m": found[3], "task": self._mapping_task(plan, k1)}))
+        self._finish(out, now, None)
+        return out
 
     def _neighbour_turn(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, k1: int, s_i1: float,

@@ -262,6 +262,19 @@ def test_crossing_encounter_keeps_separation() -> None:
     assert blind["min_separation_m"] < 60.0
 
 
+def turn_lines(area_id: str) -> tuple[tuple[Line, Line, Line], Area]:
+    """A mapping line east along y = 0 from x = 0 to 600, a half-circle turn of 120 m beyond its end
+    and the line back along y = 240, at 120 m; and the area they map (y from -50 to 290)."""
+    r = 120.0
+    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
+    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
+    lines = (Line("mapping", area_id, (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
+             Line("maneuver", area_id, (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
+             Line("mapping", area_id, (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
+    corners = ((0.0, -50.0), (600.0, -50.0), (600.0, 290.0), (0.0, 290.0))
+    return lines, Area(area_id, corners, 120.0, frozenset({"rgb"}))
+
+
 def test_a_neighbour_crossing_the_turn_ahead_is_let_by_by_turning_early_the_stand_on_flies_on() -> None:
     """U2 (gives way: the higher id) maps two lines joined by a U-turn whose apex U1 (stands on) crosses
     on its transit at the same time. U2 leaves its first line just before the conflict and turns onto
@@ -269,13 +282,7 @@ def test_a_neighbour_crossing_the_turn_ahead_is_let_by_by_turning_early_the_stan
     without that it waits for the turn (the optimiser re-joins from where it is) and U1, the stand-on
     vehicle, has to swerve at the last moment."""
     u2 = fixed_wing("U2", (-300.0, 0.0, 120.0), 0.0, swath_width_m=240.0)
-    r = 120.0
-    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
-    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
-    lines = (Line("mapping", "A2", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
-             Line("maneuver", "A2", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
-             Line("mapping", "A2", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
-    a2 = Area("A2", ((0.0, -50.0), (600.0, -50.0), (600.0, 290.0), (0.0, 290.0)), 120.0, frozenset({"rgb"}))
+    lines, a2 = turn_lines("A2")
     u1 = fixed_wing("U1", (720.0, -980.0, 120.0), 90.0)  # at the turn's apex (720, 120) when U2 is
     a1 = StripLayout((Line("mapping", "A1", (720.0, 1500.0, 120.0), (720.0, 1900.0, 120.0), D(90), D(90)),))
     b1 = Area("A1", ((670.0, 1500.0), (770.0, 1500.0), (770.0, 1900.0), (670.0, 1900.0)), 120.0,
@@ -315,13 +322,7 @@ def test_a_tower_in_the_way_of_a_turn_between_mapping_lines_costs_only_the_line_
     the vehicle leaves the first line late and re-joins the second early (Alg. 2's maneuver rule),
     instead of looping round the tower and leaving out long stretches of both lines."""
     v = fixed_wing("U1", (-300.0, 0.0, 120.0), 0.0)
-    r = 120.0
-    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
-    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
-    lines = (Line("mapping", "A1", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
-             Line("maneuver", "A1", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
-             Line("mapping", "A1", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
-    area = Area("A1", ((0.0, -50.0), (600.0, -50.0), (600.0, 290.0), (0.0, 290.0)), 120.0, frozenset({"rgb"}))
+    lines, area = turn_lines("A1")
     tower = Obstacle("O1", (760.0, 120.0, 0.0), 20.0, 200.0)
     sc, plan = world([v], {"U1": [StripLayout(lines)]}, [area], (tower,))
     _, rep = fly(sc, plan)
@@ -338,13 +339,8 @@ def two_lines_and_a_turn() -> tuple[Vehicle, VehiclePlan, np.ndarray]:
     """A fixed wing's in-leg, a mapping line east along y = 0, a half-circle turn of 120 m beyond its end
     and the line back along y = 240: ``(vehicle, plan, state at the start)``."""
     v = fixed_wing("U1", (-300.0, 0.0, 120.0), 0.0)
-    r = 120.0
-    a = np.linspace(-math.pi / 2, math.pi / 2, 37)
-    turn = np.column_stack([600.0 + r * np.cos(a), 120.0 + r * np.sin(a), np.full(len(a), 120.0)])
-    lines = (Line("navigation", None, (-300.0, 0.0, 120.0), (0.0, 0.0, 120.0), 0.0, 0.0),
-             Line("mapping", "A1", (0.0, 0.0, 120.0), (600.0, 0.0, 120.0), 0.0, 0.0),
-             Line("maneuver", "A1", (600.0, 0.0, 120.0), (600.0, 240.0, 120.0), 0.0, math.pi, turn),
-             Line("mapping", "A1", (600.0, 240.0, 120.0), (0.0, 240.0, 120.0), math.pi, math.pi))
+    in_leg = Line("navigation", None, (-300.0, 0.0, 120.0), (0.0, 0.0, 120.0), 0.0, 0.0)
+    lines = (in_leg, *turn_lines("A1")[0])
     return v, VehiclePlan("U1", lines, v.speed_m_s), np.array([-300.0, 0.0, 120.0, 0.0, 0.0])
 
 
