@@ -51,6 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common.agent_io import OwnState
+from common.arrays import clip
 from common.dubins import dubins2d, dubins2d_sample_batch, dubins3d
 from common.errors import GeometryError
 from common.kinematics import Limits, step
@@ -73,6 +74,12 @@ class CorrectionParams:
     rhc: RhcParams = field(default_factory=RhcParams)  # M starts at rhc.horizon_steps
     max_horizon_steps: int = 6  # M grows up to this while the plan stays unsafe
     margin_m: float = 6.0  # planned clearance above R^s (path-following error, sampling)
+    # ... and up to this much more on turns tighter than tight_turn_radii turn radii (a pre-planned
+    # U-turn or Dubins arc at the vehicle's own turn radius, which the follower holds only with ~8 m of
+    # error outward; none on the correction's own paths at turn_radius_factor): 0 at tight_turn_radii,
+    # all of it at one turn radius (tight_turn_extra_m)
+    tight_turn_margin_m: float = 4.0
+    tight_turn_radii: float = 1.15
     check_horizon_s: float = 60.0  # the plan ahead is judged this far
     neighbour_horizon_s: float = 45.0  # ... against neighbours' plans only this far (predictions age)
     stand_on_react_s: float = 8.0  # a stand-on vehicle reacts to a conflict only this close in time
@@ -118,7 +125,9 @@ class CorrectionParams:
     def __post_init__(self) -> None:
         if self.max_horizon_steps < self.rhc.horizon_steps:
             raise ValueError("max_horizon_steps must be >= rhc.horizon_steps")
-        for name in ("margin_m", "stand_on_react_s", "rejoin_check_s"):
+        if not self.tight_turn_radii > 1.0:
+            raise ValueError("tight_turn_radii must be > 1")
+        for name in ("margin_m", "stand_on_react_s", "rejoin_check_s", "tight_turn_margin_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
         for name in ("check_horizon_s", "neighbour_horizon_s", "neighbour_stale_s", "sample_step_m",
@@ -214,17 +223,52 @@ class Samples:
     points_m: FloatArray
     s_m: FloatArray
     times_s: FloatArray
+    extra_m: FloatArray | None = None  # clearance to keep above R^s + margin (tight turns), per sample
 
 
-def plan_samples(plan: VehiclePlan, s0_m: float, s1_m: float, t0_s: float, step_m: float) -> Samples:
-    """Samples of ``plan`` from distance ``s0_m`` to ``s1_m``, reached at plan speed from ``t0_s``."""
+def plan_samples(plan: VehiclePlan, s0_m: float, s1_m: float, t0_s: float, step_m: float,
+                 turn: tuple[float, CorrectionParams] | None = None) -> Samples:
+    """Samples of ``plan`` from distance ``s0_m`` to ``s1_m``, reached at plan speed from ``t0_s``; with
+    ``turn`` = (the vehicle's turn radius, params), each with its :func:`tight_turn_extra_m`."""
     s1 = min(max(s1_m, s0_m), plan.length_m)
     n = max(1, math.ceil((s1 - s0_m) / step_m))
     s = np.linspace(s0_m, s1, n + 1)
     ends = plan.cumulative_m[(plan.cumulative_m > s0_m) & (plan.cumulative_m < s1)]
     s = np.unique(np.concatenate([s, ends]))
     pts = plan.points_at(s)
-    return Samples(pts, s, t0_s + (s - s0_m) / plan.speed_m_s)
+    extra = None if turn is None else tight_turn_extra_m(plan, s, turn[0], turn[1])
+    return Samples(pts, s, t0_s + (s - s0_m) / plan.speed_m_s, extra)
+
+
+def tight_turn_extra_m(plan: VehiclePlan, s_m: FloatArray, turn_radius_m: float,
+                       params: CorrectionParams) -> FloatArray:
+    """The clearance to keep above ``R^s + margin`` at plan distances ``s_m``: ``tight_turn_margin_m``
+    where the plan turns at the vehicle's turn radius, nothing where it turns no tighter than
+    ``tight_turn_radii`` of it, linear in the curvature between (measured over +-``sample_step_m``).
+    The follower holds a turn at its own radius only with an error outward (~8 m for a fixed wing in the
+    mock autopilot); a pre-planned U-turn that passes an obstacle 6 m beyond ``R^s`` was flown 1 m
+    inside it (safety-s68)."""
+    extra_max = params.tight_turn_margin_m
+    s = np.asarray(s_m, dtype=float)
+    if extra_max <= 0.0 or not len(s):
+        return np.zeros(len(s))
+    half = params.sample_step_m
+    a = clip(s - half, 0.0, plan.length_m)
+    b = clip(s + half, 0.0, plan.length_m)
+    heads = plan.poses_at(np.concatenate([a, b]))[:, 3]
+    n = len(s)
+    turn = np.abs((heads[n:] - heads[:n] + math.pi) % (2.0 * math.pi) - math.pi)
+    ds = b - a
+    kappa_rho = np.where(ds > 0.0, turn / np.where(ds > 0.0, ds, 1.0), 0.0) * turn_radius_m
+    loose = 1.0 / params.tight_turn_radii  # kappa * rho of a turn at tight_turn_radii turn radii
+    return extra_max * clip((kappa_rho - loose) / (1.0 - loose), 0.0, 1.0)
+
+
+def _joined(link: FloatArray, t_link: FloatArray, tail: Samples) -> Samples:
+    """A laid path (no extra clearance: it turns at ``turn_radius_factor``) followed by plan samples."""
+    pts = np.vstack([link, tail.points_m])
+    extra = None if tail.extra_m is None else np.concatenate([np.zeros(len(link)), tail.extra_m])
+    return Samples(pts, np.zeros(len(pts)), np.concatenate([t_link, tail.times_s]), extra)
 
 
 def sample_margins(
@@ -237,14 +281,15 @@ def sample_margins(
     who: list[str | None] = [None] * len(p)
     cols: list[FloatArray] = []
     names: list[str] = []
+    extra = np.zeros(len(p)) if samples.extra_m is None else samples.extra_m
     if len(obstacles):
-        cols.append(obstacles.clearance(p) - (safety_radius_m + params.margin_m))
+        cols.append(obstacles.clearance(p) - (safety_radius_m + params.margin_m) - extra[:, None])
         names.extend(obstacles.ids)
     for tracks, window in ((neighbours.give_way, params.neighbour_horizon_s),
                            (neighbours.stand_on, params.stand_on_react_s)):
         for nb in tracks:
             d = np.linalg.norm(p - nb.positions_at(t), axis=1)
-            gap = d - (max(safety_radius_m, nb.safety_radius_m) + params.margin_m)
+            gap = d - (max(safety_radius_m, nb.safety_radius_m) + params.margin_m) - extra
             gap = np.where(t - now_s <= window, gap, np.inf)
             cols.append(gap[:, None])
             names.append(nb.id)
@@ -555,6 +600,7 @@ class Corrector:
         self.horizon = self.params.rhc.horizon_steps
         self.active = False
         self.optional_tasks: frozenset[str] = frozenset()  # point tasks a re-join may skip (rings)
+        self._turn = (float(vehicle.turn_radius_m), self.params)  # plan samples' tight-turn clearance
         self.since_s: float | None = None
         self.blocked_reported = False
         self.warm: RhcResult | None = None
@@ -599,7 +645,7 @@ class Corrector:
             return self._finish(out, now, None)
         if not self.active and self._clear_of_everything(here, plan, s_now, obs, nbs, now):
             return out
-        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m)
+        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m, self._turn)
         margin, who = sample_margins(ahead, obs, nbs, rs, now, p)
         bad = np.flatnonzero(margin < 0.0)
         if not len(bad):
@@ -781,7 +827,8 @@ class Corrector:
             grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
                                              plan.cumulative_m, [plan.length_m]]))
             pts = plan.points_at(grid)
-            prof = np.min(obs.clearance(pts), axis=1) - (self.vehicle.safety_radius_m + p.margin_m)
+            prof = (np.min(obs.clearance(pts), axis=1) - (self.vehicle.safety_radius_m + p.margin_m)
+                    - tight_turn_extra_m(plan, grid, self.vehicle.turn_radius_m, p))
             hit = ((obs,), plan, grid, prof)
             self._profile = hit
         return hit[2], hit[3]
@@ -1127,16 +1174,15 @@ class Corrector:
         p = self.params
         v = plan.speed_m_s
         _, t_link = _polyline_samples(link, now + (s_d - s_now) / v, v)
-        tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
-        pts = np.vstack([link, tail.points_m])
-        times = np.concatenate([t_link, tail.times_s])
+        tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m,
+                            self._turn)
+        joined = _joined(link, t_link, tail)
         rs = self.vehicle.safety_radius_m
-        m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs, rs, now, p)
+        m, _ = sample_margins(joined, obs, nbs, rs, now, p)
         if len(m) and float(np.min(m)) < 0.0:
             nb_only = False
             if neighbour_blame and nbs.all:
-                alone, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, Neighbours((), ()),
-                                          rs, now, p)
+                alone, _ = sample_margins(joined, obs, Neighbours((), ()), rs, now, p)
                 nb_only = not (len(alone) and float(np.min(alone)) < 0.0)
             return None, nb_only
         head, head_p = _front(plan, s_d)
@@ -1230,11 +1276,9 @@ class Corrector:
         if len(obs) and float(np.min(obs.clearance(link))) < self.vehicle.safety_radius_m + p.margin_m:
             return None  # the cheap part of the check first
         s_link, t_link = _polyline_samples(link, t0, v)
-        tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m)
-        pts = np.vstack([link, tail.points_m])
-        times = np.concatenate([t_link, tail.times_s])
-        m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs, self.vehicle.safety_radius_m,
-                              now, p)
+        tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m,
+                            self._turn)
+        m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m, now, p)
         if len(m) and float(np.min(m)) < 0.0:
             return None
         tail_lines, tail_p, _ = _tail(plan, s_r)
@@ -1301,11 +1345,8 @@ class Corrector:
         safe, worst = True, math.inf
         if judge:
             t_join = float(t_link[-1])
-            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m)
-            pts = np.vstack([link, tail.points_m])
-            times = np.concatenate([t_link, tail.times_s])
-            m, _ = sample_margins(Samples(pts, np.zeros(len(pts)), times), obs, nbs,
-                                  self.vehicle.safety_radius_m, now, p)
+            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m, self._turn)
+            m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m, now, p)
             worst = float(np.min(m)) if len(m) else math.inf
             safe = worst >= 0.0
         task = tail_lines[0].task if tail_lines else None

@@ -79,6 +79,43 @@ def fixed_wing_like() -> Vehicle:
                    frozenset({"rgb"}), 5400.0)
 
 
+def test_a_preplanned_turn_at_the_turn_radius_keeps_room_for_the_followers_error() -> None:
+    """safety-s68: a fixed wing's pre-planned loop between two mapping lines passes a sphere 6.9 m beyond
+    R^s + 0; the mock autopilot's follower holds a turn at its own radius with up to ~9 m of error, so
+    with the plain 6 m margin the correction saw nothing to correct and the plane flew 58.8 m from the
+    sphere (R^s 60). The tight-turn margin (CorrectionParams.tight_turn_margin_m) corrects that loop."""
+    from test_correction import fly
+
+    from companion.correction import CorrectionParams
+
+    sc, plan = safety_scenario(SafetyConfig(), 68)
+    _, rep = fly(sc, plan, seed=68)
+    assert rep["safety_violations"] == 0
+    _, plain = fly(sc, plan, seed=68, correction_params=CorrectionParams(tight_turn_margin_m=0.0))
+    assert [(e["vehicle"], e["other"]) for e in plain["safety_episodes"]] == [("U1", "O1")]
+
+
+def test_the_tight_turn_margin_is_full_at_the_turn_radius_and_none_on_the_corrections_own_paths() -> None:
+    from common.lines import Line
+    from common.plan import VehiclePlan
+    from companion.correction import CorrectionParams, tight_turn_extra_m
+
+    p = CorrectionParams()
+    rho = 100.0
+    out = []
+    for radius in (rho, 1.15 * rho, 2.0 * rho):
+        a = np.linspace(-np.pi / 2, np.pi / 2, 91)
+        arc = np.column_stack([radius * np.cos(a), radius + radius * np.sin(a), np.full(len(a), 100.0)])
+        lines = (Line("mapping", "A1", (-300.0, 0.0, 100.0), (0.0, 0.0, 100.0), 0.0, 0.0),
+                 Line("maneuver", "A1", (0.0, 0.0, 100.0), (0.0, 2 * radius, 100.0), 0.0, np.pi, arc))
+        plan = VehiclePlan("U1", lines, 20.0)
+        on_arc = np.linspace(300.0 + 10.0, plan.length_m - 10.0, 20)
+        out.append(tight_turn_extra_m(plan, on_arc, rho, p))
+        assert np.all(tight_turn_extra_m(plan, np.linspace(0.0, 280.0, 20), rho, p) == 0.0)  # straight
+    assert np.allclose(out[0], p.tight_turn_margin_m, atol=0.05)
+    assert np.all(out[1] < 0.05) and np.all(out[2] == 0.0)
+
+
 def test_obstacles_stand_on_the_plan_and_clear_of_the_starts() -> None:
     sc, plan = safety_scenario(SMALL, 0)
     assert len(sc.obstacles) == SMALL.n_transit + SMALL.n_mapping
