@@ -695,7 +695,13 @@ class Corrector:
                                        float(ahead.s_m[i2]) + p.sample_step_m, obs, nbs)
             if cut is not None:
                 return self._take_detour(out, now, plan, cut, who[i1], float(ahead.times_s[i1]), k1)
-        if not self.active and (far or between > p.sample_step_m):
+        # an obstacle no detour goes round, past the end of the mapping line being flown: waiting for the
+        # line's end may leave the optimiser no room (safety-s77: the tower 30 m past it), so it starts
+        # once the conflict is within two turn radii + R^s + margin, mapping line or not
+        room_m = p.react_turn_radii * (2.0 * rho + rs + p.margin_m)
+        wait_for_line = between > p.sample_step_m and (
+            who[i1] not in obs.ids or float(ahead.s_m[i1]) - s_now > room_m)
+        if not self.active and (far or wait_for_line):
             # a neighbour conflict far ahead is not yet in the way either: its plan may change (it
             # re-plans too) and a swerve now leaves the mapping line for nothing
             return out  # not yet (or not from here, cutting mapping lines): fly on, look again next step

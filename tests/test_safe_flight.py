@@ -95,6 +95,18 @@ def test_a_preplanned_turn_at_the_turn_radius_keeps_room_for_the_followers_error
     assert [(e["vehicle"], e["other"]) for e in plain["safety_episodes"]] == [("U1", "O1")]
 
 
+def test_a_tower_just_past_a_mapping_lines_end_that_no_detour_goes_round_is_met_in_time() -> None:
+    """safety-s77: every detour round a tower 30 m past the end of the mapping line being flown failed,
+    and the optimiser waited for the line's end (it does not cut a mapping line for a conflict beyond
+    it) with the conflict 1.5 s ahead: no safe rollout, 0.1 m inside R^s. It now starts once the
+    conflict is within two turn radii + R^s + margin."""
+    from test_correction import fly
+
+    sc, plan = safety_scenario(SafetyConfig(), 77)
+    _, rep = fly(sc, plan, seed=77)
+    assert rep["safety_violations"] == 0, rep["safety_episodes"]
+
+
 def test_the_tight_turn_margin_is_full_at_the_turn_radius_and_none_on_the_corrections_own_paths() -> None:
     from common.lines import Line
     from common.plan import VehiclePlan
