@@ -43,7 +43,7 @@ largest clearance and reports ``correction_no_safe_rollout``.
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -227,17 +227,17 @@ class Samples:
 
 
 def plan_samples(plan: VehiclePlan, s0_m: float, s1_m: float, t0_s: float, step_m: float,
-                 turn: tuple[float, CorrectionParams] | None = None) -> Samples:
+                 extra: Callable[[VehiclePlan, FloatArray], FloatArray] | None = None) -> Samples:
     """Samples of ``plan`` from distance ``s0_m`` to ``s1_m``, reached at plan speed from ``t0_s``; with
-    ``turn`` = (the vehicle's turn radius, params), each with its :func:`tight_turn_extra_m`."""
+    ``extra`` (plan, distances -> clearance to keep above R^s + margin: the tight-turn margin), each
+    with its extra clearance."""
     s1 = min(max(s1_m, s0_m), plan.length_m)
     n = max(1, math.ceil((s1 - s0_m) / step_m))
     s = np.linspace(s0_m, s1, n + 1)
     ends = plan.cumulative_m[(plan.cumulative_m > s0_m) & (plan.cumulative_m < s1)]
     s = np.unique(np.concatenate([s, ends]))
     pts = plan.points_at(s)
-    extra = None if turn is None else tight_turn_extra_m(plan, s, turn[0], turn[1])
-    return Samples(pts, s, t0_s + (s - s0_m) / plan.speed_m_s, extra)
+    return Samples(pts, s, t0_s + (s - s0_m) / plan.speed_m_s, None if extra is None else extra(plan, s))
 
 
 def tight_turn_extra_m(plan: VehiclePlan, s_m: FloatArray, turn_radius_m: float,
@@ -600,7 +600,7 @@ class Corrector:
         self.horizon = self.params.rhc.horizon_steps
         self.active = False
         self.optional_tasks: frozenset[str] = frozenset()  # point tasks a re-join may skip (rings)
-        self._turn = (float(vehicle.turn_radius_m), self.params)  # plan samples' tight-turn clearance
+        self._turn_extras: tuple[VehiclePlan, FloatArray, FloatArray] | None = None  # per plan, on a grid
         self.since_s: float | None = None
         self.blocked_reported = False
         self.warm: RhcResult | None = None
@@ -645,7 +645,7 @@ class Corrector:
             return self._finish(out, now, None)
         if not self.active and self._clear_of_everything(here, plan, s_now, obs, nbs, now):
             return out
-        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m, self._turn)
+        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m, self._extra_at)
         margin, who = sample_margins(ahead, obs, nbs, rs, now, p)
         bad = np.flatnonzero(margin < 0.0)
         if not len(bad):
@@ -824,6 +824,18 @@ class Corrector:
         self._obstacles_clear = (plan, obs, s_now, clear)
         return clear
 
+    def _extra_at(self, plan: VehiclePlan, s_m: FloatArray) -> FloatArray:
+        """:func:`tight_turn_extra_m` of ``plan`` at distances ``s_m``, interpolated from its values on a
+        grid (every ``sample_step_m`` and the line ends), computed once per plan."""
+        hit = self._turn_extras
+        if hit is None or hit[0] is not plan:
+            p = self.params
+            grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
+                                             plan.cumulative_m, [plan.length_m]]))
+            hit = (plan, grid, tight_turn_extra_m(plan, grid, self.vehicle.turn_radius_m, p))
+            self._turn_extras = hit
+        return np.interp(s_m, hit[1], hit[2])
+
     def _clearance_profile(self, plan: VehiclePlan, obs: ObstacleSet) -> tuple[FloatArray, FloatArray]:
         """``(plan distances, clearance - (R^s + margin))``: the plan's clearance from the known
         obstacles every ``sample_step_m`` and at every line end, computed once per plan and set."""
@@ -834,7 +846,7 @@ class Corrector:
                                              plan.cumulative_m, [plan.length_m]]))
             pts = plan.points_at(grid)
             prof = (np.min(obs.clearance(pts), axis=1) - (self.vehicle.safety_radius_m + p.margin_m)
-                    - tight_turn_extra_m(plan, grid, self.vehicle.turn_radius_m, p))
+                    - self._extra_at(plan, grid))
             hit = ((obs,), plan, grid, prof)
             self._profile = hit
         return hit[2], hit[3]
@@ -1181,7 +1193,7 @@ class Corrector:
         v = plan.speed_m_s
         _, t_link = _polyline_samples(link, now + (s_d - s_now) / v, v)
         tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m,
-                            self._turn)
+                            self._extra_at)
         joined = _joined(link, t_link, tail)
         rs = self.vehicle.safety_radius_m
         m, _ = sample_margins(joined, obs, nbs, rs, now, p)
@@ -1283,7 +1295,7 @@ class Corrector:
             return None  # the cheap part of the check first
         s_link, t_link = _polyline_samples(link, t0, v)
         tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m,
-                            self._turn)
+                            self._extra_at)
         m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m, now, p)
         if len(m) and float(np.min(m)) < 0.0:
             return None
@@ -1351,7 +1363,7 @@ class Corrector:
         safe, worst = True, math.inf
         if judge:
             t_join = float(t_link[-1])
-            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m, self._turn)
+            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m, self._extra_at)
             m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m, now, p)
             worst = float(np.min(m)) if len(m) else math.inf
             safe = worst >= 0.0
