@@ -6,7 +6,7 @@
                            [--preplan-time S] [--preplan-generations N] [--dt S] [--loss P] [--time-cap S]
     comap-sim batch DIR|FILE ... --out results.jsonl [--valuation global|marginal|both] [--jobs N]
     comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
-    comap-sim safety [--scenarios 20] [--out docs/EXPERIMENTS.md] [--jobs N]
+    comap-sim safety [--scenarios 20] [--first 0] [--out docs/EXPERIMENTS.md] [--jobs N]
 
 ``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline).
 
@@ -63,6 +63,16 @@ def _count(text: str) -> int:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return v
+
+
+def _index(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
     return v
 
 
@@ -161,6 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
         "safety", help="Safe flight: obstacles on the pre-plan's lines, with and without joint correction"
     )
     p.add_argument("--scenarios", type=_count, default=20, metavar="N", help="random scenarios (default 20)")
+    p.add_argument("--first", type=_index, default=0, metavar="K",
+                   help="the first scenario: safety-sK (default 0; --first 20 --scenarios 80: s20 to s99)")
     p.add_argument("--out", type=Path, default=Path("docs/EXPERIMENTS.md"), metavar="FILE")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_PREPLAN_GENERATIONS, metavar="N")
@@ -344,7 +356,8 @@ def cmd_table1(args: argparse.Namespace) -> int:
 def cmd_safety(args: argparse.Namespace) -> int:
     from sitl_mock.sim_safety import SafetyConfig, timed_safety
 
-    config = SafetyConfig(scenarios=args.scenarios, generations=args.preplan_generations)
+    config = SafetyConfig(scenarios=args.scenarios, generations=args.preplan_generations,
+                          base_seed=args.first)
     path, runs = timed_safety(args.out, config, jobs=args.jobs, progress=lambda s: print(s, file=sys.stderr))
     print(f"wrote {path} ({len(runs)} scenarios)")
     return 0

@@ -125,6 +125,7 @@ def test_batch_empty_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str
         ["run", "paper-4x12", "--preplan-generations", "0"],
         ["batch", "x.yaml"],  # --out is required
         ["table1", "--seeds", "zero"],
+        ["safety", "--first", "-1"],
     ],
 )
 def test_bad_options(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
@@ -146,3 +147,13 @@ def test_experiments_page_sets_our_numbers_beside_the_papers(tmp_path: Path) -> 
     row = next(ln for ln in text.splitlines() if ln.startswith("| 9 |"))
     assert "2190" in row and "2890" in row and "24.2 %" in row  # the paper's
     assert "2000" in row and "2500" in row and "+20.0 %" in row  # ours
+
+
+def test_safety_from_another_first_scenario_names_it_in_its_table(tmp_path: Path) -> None:
+    out = tmp_path / "exp.md"
+    rc = main(["safety", "--first", "49", "--scenarios", "1", "--preplan-generations", "5",
+               "--out", str(out)])
+    assert rc == 0
+    text = out.read_text()
+    assert "| safety-s49 |" in text and "| safety-s0 |" not in text
+    assert (tmp_path / "img" / "safety_with_correction.png").exists()
