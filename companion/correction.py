@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 
 from common.agent_io import OwnState
 from common.arrays import clip
-from common.dubins import dubins2d, dubins2d_sample_batch, dubins3d
+from common.dubins import dubins2d, dubins2d_sample_batch, dubins3d, wrap_pi
 from common.errors import GeometryError
 from common.kinematics import Limits, step
 from common.lines import Line
@@ -257,11 +257,17 @@ def tight_turn_extra_m(plan: VehiclePlan, s_m: FloatArray, turn_radius_m: float,
     b = clip(s + half, 0.0, plan.length_m)
     heads = plan.poses_at(np.concatenate([a, b]))[:, 3]
     n = len(s)
-    turn = np.abs((heads[n:] - heads[:n] + math.pi) % (2.0 * math.pi) - math.pi)
+    turn = np.abs(wrap_pi(heads[n:] - heads[:n]))
     ds = b - a
     kappa_rho = np.where(ds > 0.0, turn / np.where(ds > 0.0, ds, 1.0), 0.0) * turn_radius_m
     loose = 1.0 / params.tight_turn_radii  # kappa * rho of a turn at tight_turn_radii turn radii
     return extra_max * clip((kappa_rho - loose) / (1.0 - loose), 0.0, 1.0)
+
+
+def _plan_grid(plan: VehiclePlan, step_m: float) -> FloatArray:
+    """The whole plan's distances every ``step_m`` and at every line end (per-plan profiles)."""
+    return np.unique(np.concatenate([np.arange(0.0, plan.length_m, step_m), plan.cumulative_m,
+                                     [plan.length_m]]))
 
 
 def _joined(link: FloatArray, t_link: FloatArray, tail: Samples) -> Samples:
@@ -829,10 +835,8 @@ class Corrector:
         grid (every ``sample_step_m`` and the line ends), computed once per plan."""
         hit = self._turn_extras
         if hit is None or hit[0] is not plan:
-            p = self.params
-            grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
-                                             plan.cumulative_m, [plan.length_m]]))
-            hit = (plan, grid, tight_turn_extra_m(plan, grid, self.vehicle.turn_radius_m, p))
+            grid = _plan_grid(plan, self.params.sample_step_m)
+            hit = (plan, grid, tight_turn_extra_m(plan, grid, self.vehicle.turn_radius_m, self.params))
             self._turn_extras = hit
         return np.interp(s_m, hit[1], hit[2])
 
@@ -842,8 +846,7 @@ class Corrector:
         hit = self._profile
         if hit is None or hit[0][0] is not obs or hit[1] is not plan:
             p = self.params
-            grid = np.unique(np.concatenate([np.arange(0.0, plan.length_m, p.sample_step_m),
-                                             plan.cumulative_m, [plan.length_m]]))
+            grid = _plan_grid(plan, p.sample_step_m)
             pts = plan.points_at(grid)
             prof = (np.min(obs.clearance(pts), axis=1) - (self.vehicle.safety_radius_m + p.margin_m)
                     - self._extra_at(plan, grid))
