@@ -189,6 +189,9 @@ class SafetyRun:
     wall_s: float
     # what the vehicle that mapped the least covered area could map of it at all (reachable_fraction)
     coverage_min_bound: float = math.nan
+    # what the fleet could map at all: the lowest, over the areas, of the best reachable_fraction of the
+    # airframes able to map each (fleet_reachable_fraction)
+    coverage_fleet_bound: float = math.nan
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -279,6 +282,18 @@ def _smallest_area_bound(rep: dict[str, Any], scenario: Scenario) -> float:
     return reachable_fraction(area, vehicle, scenario.obstacles)
 
 
+def fleet_reachable_fraction(scenario: Scenario) -> float:
+    """The lowest, over ``scenario``'s areas, of the largest :func:`reachable_fraction` among the vehicles
+    able to map each area: an upper bound of the smallest area coverage any flight of this fleet could
+    reach while keeping every ``R^s`` (1.0 without areas)."""
+    out = 1.0
+    for area in scenario.areas:
+        able = [v for v in scenario.vehicles if area.mappable_by(v)]
+        if able:
+            out = min(out, max(reachable_fraction(area, v, scenario.obstacles) for v in able))
+    return out
+
+
 def safety_job(
     config: SafetyConfig, index: int, img_dir: str | None = None, params: SimParams | None = None
 ) -> SafetyRun:
@@ -314,6 +329,7 @@ def safety_job(
         coverage_min_ref=ref["coverage_min"],
         coverage_min_blind=blind["coverage_min"],
         coverage_min_bound=_smallest_area_bound(rep, sc),
+        coverage_fleet_bound=fleet_reachable_fraction(sc),
         corrections=sum(1 for e in ev if e["kind"] == "correction_started"),
         blocked=sum(1 for e in ev if e["kind"] == "correction_blocked"),
         time_capped=bool(rep["time_capped"]),
@@ -426,11 +442,13 @@ def safety_markdown(
         "`safety_violations` (episodes inside `R^s` of an obstacle's surface, or of a pair closer than the "
         "larger `R^s`); time is the makespan; coverage the smallest area coverage of the mappable part "
         "(and, third, how much of that area the vehicle that mapped it could reach at all while keeping "
-        "its `R^s`: `reachable_fraction`).",
+        "its `R^s`: `reachable_fraction`; fourth, the same bound for the whole fleet: of every area, the "
+        "best fraction of the airframes able to map it, the lowest over the areas: "
+        "`fleet_reachable_fraction`).",
         "",
         "| scenario | violations (corrected / blind) | min clearance m (corrected / blind) "
         "| min separation m (corrected / blind) | makespan s (ref / corrected / blind) | time vs ref "
-        "| coverage min (ref / corrected / reachable) | corrections | blocked |",
+        "| coverage min (ref / corrected / reachable / fleet) | corrections | blocked |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
@@ -439,7 +457,7 @@ def safety_markdown(
             f"{_f(r.min_clearance_blind_m)} | {_f(r.min_separation_m)} / {_f(r.min_separation_blind_m)} | "
             f"{r.makespan_ref_s:.0f} / {r.makespan_s:.0f} / {r.makespan_blind_s:.0f} | "
             f"{100 * (r.time_ratio - 1):+.1f} % | {r.coverage_min_ref:.3f} / {r.coverage_min:.3f} / "
-            f"{r.coverage_min_bound:.3f} | "
+            f"{r.coverage_min_bound:.3f} / {r.coverage_fleet_bound:.3f} | "
             f"{r.corrections} | {r.blocked} |"
         )
     n = max(len(runs), 1)
@@ -450,6 +468,7 @@ def safety_markdown(
     mean_t = sum(r.time_ratio for r in runs) / n
     cov = min((r.coverage_min for r in runs), default=math.nan)
     short = sum(1 for r in runs if r.coverage_min_bound < 0.97)
+    short_fleet = sum(1 for r in runs if r.coverage_fleet_bound < 0.97)
     clear = [r.min_clearance_m for r in runs if r.min_clearance_m is not None]
     clear_b = [r.min_clearance_blind_m for r in runs if r.min_clearance_blind_m is not None]
     lines += [
@@ -461,7 +480,8 @@ def safety_markdown(
         "obstacles. "
         f"Smallest area coverage with correction {cov:.3f}; in {short} of {len(runs)} runs the vehicle "
         "that mapped the least covered area could not reach 0.97 of it at all (reachable: the part its "
-        "swath can reach while it keeps its `R^s`, flying at the area's altitude). "
+        "swath can reach while it keeps its `R^s`, flying at the area's altitude), and in "
+        f"{short_fleet} no airframe of the fleet could reach 0.97 of some area. "
         f"Wall time {wall_s:.0f} s on "
         f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores).",
     ]

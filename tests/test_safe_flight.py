@@ -52,6 +52,26 @@ def test_no_run_is_covered_beyond_what_its_mapper_can_reach(runs: list[SafetyRun
     for r in runs:
         assert 0.0 < r.coverage_min_bound <= 1.0
         assert r.coverage_min <= r.coverage_min_bound + 0.01, r
+        assert r.coverage_min <= r.coverage_fleet_bound + 0.01, r
+
+
+def test_the_fleet_can_reach_what_its_best_airframe_can() -> None:
+    """Round a tower a small-R^s airframe reaches nearer than a fixed wing; an area it cannot map (no
+    sensor) is bounded by the fixed wing alone."""
+    from dataclasses import replace
+
+    from common.types import Area, Obstacle, Region, Scenario
+    from sitl_mock.sim_safety import fleet_reachable_fraction, reachable_fraction
+
+    fw = fixed_wing_like()
+    mr = replace(fw, id="U2", safety_radius_m=25.0, sensors=frozenset({"rgb", "ir"}))
+    tower = Obstacle("T", (200.0, 200.0, 0.0), 20.0, 150.0)
+    a1 = Area("A1", ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0)), 100.0, frozenset({"rgb"}))
+    sc = Scenario("t", Region(1000.0, 1000.0), (fw, mr), (a1,), (), (tower,))
+    assert reachable_fraction(a1, mr, [tower]) == 1.0 > reachable_fraction(a1, fw, [tower])
+    assert fleet_reachable_fraction(sc) == 1.0
+    only_fw = replace(sc, vehicles=(fw, replace(mr, sensors=frozenset({"ir"}))))
+    assert fleet_reachable_fraction(only_fw) == reachable_fraction(a1, fw, [tower]) < 0.99
 
 
 def test_what_a_vehicle_can_reach_round_a_tower_is_its_keep_out_less_half_its_swath() -> None:
