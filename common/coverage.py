@@ -48,7 +48,7 @@ from common.dubins import (
 from common.errors import GeometryError
 from common.lines import Line
 from common.safety import _point_polyline_distance
-from common.types import Area, Vehicle
+from common.types import Area, Obstacle, Scenario, Vehicle
 
 Pattern = Literal["auto", "boustrophedon", "skip"]
 PATTERNS: tuple[str, ...] = ("auto", "boustrophedon", "skip")
@@ -783,3 +783,56 @@ def coverage_fraction(
             if win is not None:
                 covered[win] |= (gx[win] - xa) ** 2 + (gy[win] - ya) ** 2 <= hw2
     return float((covered & todo).sum()) / total
+
+
+# ---- what a vehicle can reach round obstacles ---------------------------------------------------------
+def keep_out_radius_m(obstacle: Obstacle, altitude_m: float, safety_radius_m: float) -> float:
+    """Horizontal radius round an obstacle's axis that a vehicle at ``altitude_m`` must stay out of to
+    keep ``safety_radius_m`` from its surface (0 where it passes clear above or below)."""
+    r, rs = float(obstacle.radius_m), float(safety_radius_m)
+    if obstacle.height_m is None:  # a sphere
+        dz = altitude_m - float(obstacle.center_m[2])
+        reach = r + rs
+        return math.sqrt(reach * reach - dz * dz) if abs(dz) < reach else 0.0
+    over = altitude_m - float(obstacle.height_m)  # a cylinder from the ground
+    if over <= 0.0:
+        return r + rs
+    return r + math.sqrt(rs * rs - over * over) if over < rs else 0.0
+
+
+def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
+                       resolution_m: float = 2.0) -> float:
+    """How much of ``area``'s mappable part (its polygon less the obstacles' footprints, as the run
+    report measures it) ``vehicle`` can map at all while keeping its ``R^s``: flying at the area's
+    altitude its swath reaches no nearer an obstacle's axis than the keep-out radius there
+    (:func:`keep_out_radius_m`) less half the swath. An upper bound of the area's coverage by that
+    vehicle, whatever way round it flies (raster of ``resolution_m`` cells)."""
+    poly = np.asarray(area.polygon_m, dtype=float)
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    gx, gy = np.meshgrid(np.arange(lo[0] + 0.5 * resolution_m, hi[0], resolution_m),
+                         np.arange(lo[1] + 0.5 * resolution_m, hi[1], resolution_m))
+    mappable = in_polygon(gx, gy, poly)
+    reach = np.ones(gx.shape, dtype=bool)
+    for ob in obstacles:
+        cx, cy = float(ob.center_m[0]), float(ob.center_m[1])
+        far = max(float(ob.radius_m), keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m))
+        if cx + far < lo[0] or cx - far > hi[0] or cy + far < lo[1] or cy - far > hi[1]:
+            continue  # neither its footprint nor its keep-out reaches the area
+        d = np.hypot(gx - cx, gy - cy)
+        mappable &= d > float(ob.radius_m)
+        near = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m) - 0.5 * vehicle.swath_width_m
+        reach &= d >= near
+    n = int(mappable.sum())
+    return 1.0 if n == 0 else float((mappable & reach).sum() / n)
+
+
+def fleet_reachable_fraction(scenario: Scenario) -> float:
+    """The lowest, over ``scenario``'s areas, of the largest :func:`reachable_fraction` among the vehicles
+    able to map each area: an upper bound of the smallest area coverage any flight of this fleet could
+    reach while keeping every ``R^s`` (1.0 without areas)."""
+    out = 1.0
+    for area in scenario.areas:
+        able = [v for v in scenario.vehicles if area.mappable_by(v)]
+        if able:
+            out = min(out, max(reachable_fraction(area, v, scenario.obstacles) for v in able))
+    return out

@@ -20,6 +20,10 @@ of ``SCENARIO.md`` are all there, with these definitions (every threshold is a :
   altitude; only vehicles carrying one of the area's sensors count. ``by``: the vehicle whose
   mapping-line swath covers most of the area; ``mapped_by`` (extra): every vehicle whose own
   mapping-line swath covers at least ``mapped_by_fraction`` of it; more than one is a conflict.
+  ``reachable`` / ``fleet_reachable`` (extras): how much of the mappable part the vehicle ``by``, or
+  the best of the vehicles able to map the area, could map at all while keeping its ``R^s`` at the
+  area's altitude (:func:`common.coverage.reachable_fraction`): coverage under ``reachable`` was the
+  flight's choice, under ``fleet_reachable`` only with another airframe.
 - **close-in measurement** of a key target ``D`` by vehicle ``i`` (which must carry one of ``D``'s
   sensors): a contiguous stretch of the track, at least ``survey_time - max(dt, 5 %)`` long, on the
   orbit ``i`` flies around ``D`` (radius ``max(survey_radius, turn radius)``, as
@@ -50,7 +54,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import Disc, coverage_fraction, in_polygon
+from common.coverage import Disc, coverage_fraction, in_polygon, reachable_fraction
 from common.plan import orbit_radius_m
 from common.types import Area, Scenario
 from sitl_mock.fleetsim import SimResult, clearance_matrix
@@ -359,11 +363,18 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         mapped_by = sorted(k for k, v in contrib.items() if v >= p.mapped_by_fraction)
         if len(mapped_by) > 1:
             conflicts += 1
+        able = [v for v in sc.vehicles if area.mappable_by(v)]
         areas[area.id] = {
             "by": by,
             "coverage": round(cov, 4),
             "mapped_by": mapped_by,
             "contribution": {k: round(v, 4) for k, v in contrib.items()},
+            # upper bounds while keeping R^s: for the vehicle that mapped the area, and for the best
+            # airframe able to (common.coverage.reachable_fraction)
+            "reachable": None if by is None else round(
+                reachable_fraction(area, sc.vehicles[ids.index(by)], sc.obstacles), 4),
+            "fleet_reachable": round(max((reachable_fraction(area, v, sc.obstacles) for v in able),
+                                         default=1.0), 4),
         }
 
     # key targets

@@ -25,10 +25,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import in_polygon
+from common.coverage import fleet_reachable_fraction as fleet_reachable_fraction
+from common.coverage import keep_out_radius_m as keep_out_radius_m
+from common.coverage import reachable_fraction as reachable_fraction
 from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
-from common.types import Area, Obstacle, Scenario, Vehicle
+from common.types import Obstacle, Scenario, Vehicle
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.fleetsim import preplan as ga_preplan
 from sitl_mock.report import build_report
@@ -232,42 +234,6 @@ def _obstacle_episodes(rep: dict[str, Any], scenario: Scenario) -> int:
     return sum(1 for e in rep.get("safety_episodes", []) if e["other"] in ids)
 
 
-def keep_out_radius_m(obstacle: Obstacle, altitude_m: float, safety_radius_m: float) -> float:
-    """Horizontal radius round an obstacle's axis that a vehicle at ``altitude_m`` must stay out of to
-    keep ``safety_radius_m`` from its surface (0 where it passes clear above or below)."""
-    r, rs = float(obstacle.radius_m), float(safety_radius_m)
-    if obstacle.height_m is None:  # a sphere
-        dz = altitude_m - float(obstacle.center_m[2])
-        reach = r + rs
-        return math.sqrt(reach * reach - dz * dz) if abs(dz) < reach else 0.0
-    over = altitude_m - float(obstacle.height_m)  # a cylinder from the ground
-    if over <= 0.0:
-        return r + rs
-    return r + math.sqrt(rs * rs - over * over) if over < rs else 0.0
-
-
-def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
-                       resolution_m: float = 2.0) -> float:
-    """How much of ``area``'s mappable part (its polygon less the obstacles' footprints, as the run
-    report measures it) ``vehicle`` can map at all while keeping its ``R^s``: flying at the area's
-    altitude its swath reaches no nearer an obstacle's axis than the keep-out radius there
-    (:func:`keep_out_radius_m`) less half the swath. An upper bound of the area's coverage by that
-    vehicle, whatever way round it flies (raster of ``resolution_m`` cells)."""
-    poly = np.asarray(area.polygon_m, dtype=float)
-    lo, hi = poly.min(axis=0), poly.max(axis=0)
-    gx, gy = np.meshgrid(np.arange(lo[0] + 0.5 * resolution_m, hi[0], resolution_m),
-                         np.arange(lo[1] + 0.5 * resolution_m, hi[1], resolution_m))
-    mappable = in_polygon(gx, gy, poly)
-    reach = np.ones(gx.shape, dtype=bool)
-    for ob in obstacles:
-        d = np.hypot(gx - float(ob.center_m[0]), gy - float(ob.center_m[1]))
-        mappable &= d > float(ob.radius_m)
-        near = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m) - 0.5 * vehicle.swath_width_m
-        reach &= d >= near
-    n = int(mappable.sum())
-    return 1.0 if n == 0 else float((mappable & reach).sum() / n)
-
-
 def _smallest_area_bound(rep: dict[str, Any], scenario: Scenario) -> float:
     """:func:`reachable_fraction` of the run's least covered area, for the vehicle that mapped it."""
     areas = rep["areas"]
@@ -280,18 +246,6 @@ def _smallest_area_bound(rep: dict[str, Any], scenario: Scenario) -> float:
     if vehicle is None:
         return math.nan
     return reachable_fraction(area, vehicle, scenario.obstacles)
-
-
-def fleet_reachable_fraction(scenario: Scenario) -> float:
-    """The lowest, over ``scenario``'s areas, of the largest :func:`reachable_fraction` among the vehicles
-    able to map each area: an upper bound of the smallest area coverage any flight of this fleet could
-    reach while keeping every ``R^s`` (1.0 without areas)."""
-    out = 1.0
-    for area in scenario.areas:
-        able = [v for v in scenario.vehicles if area.mappable_by(v)]
-        if able:
-            out = min(out, max(reachable_fraction(area, v, scenario.obstacles) for v in able))
-    return out
 
 
 def safety_job(

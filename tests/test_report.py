@@ -163,7 +163,27 @@ def test_an_area_nobody_flew_is_uncovered(one: tuple[Scenario, Plan]) -> None:
     )
     res.scenario = dataclasses.replace(sc, areas=(*sc.areas, extra))
     rep = build_report(res)
-    assert rep["areas"]["A2"] == {"by": None, "coverage": 0.0, "mapped_by": [], "contribution": {}}
+    assert rep["areas"]["A2"] == {"by": None, "coverage": 0.0, "mapped_by": [], "contribution": {},
+                                  "reachable": None, "fleet_reachable": 1.0}
+
+
+def test_an_area_reports_what_keeping_the_safety_radius_leaves_reachable(one: tuple[Scenario, Plan]) -> None:
+    """A tower in the middle: half the swath (30 m) reaches the footprint's edge from R^s 30, not from
+    R^s 60; the blind flight through it maps more than that bound (it breaks R^s)."""
+    import math
+
+    sc, plan = one
+    tower = Obstacle("O1", (550.0, 500.0, 0.0), 60.0, 300.0)
+    rep = build_report(_run(dataclasses.replace(sc, obstacles=(tower,)), plan))
+    assert rep["areas"]["A1"]["by"] == "U1"
+    assert rep["areas"]["A1"]["reachable"] == rep["areas"]["A1"]["fleet_reachable"] == 1.0
+    wide = dataclasses.replace(sc.vehicles[0], safety_radius_m=60.0)
+    rep = build_report(_run(dataclasses.replace(sc, vehicles=(wide,), obstacles=(tower,)), plan))
+    # the ring from the footprint (60 m) to 60 + 60 - 30 = 90 m round the axis is out of reach
+    want = 1.0 - math.pi * (90.0**2 - 60.0**2) / (500.0 * 400.0 - math.pi * 60.0**2)
+    a1 = rep["areas"]["A1"]
+    assert a1["reachable"] == pytest.approx(want, abs=0.005) and a1["fleet_reachable"] == a1["reachable"]
+    assert a1["coverage"] > a1["reachable"]
 
 
 def test_mixed_swath_union_agrees_with_coverage_fraction_for_one_width(one: tuple[Scenario, Plan]) -> None:
