@@ -786,6 +786,13 @@ def coverage_fraction(
 
 
 # ---- what a vehicle can reach round obstacles ---------------------------------------------------------
+def polygon_area_m2(polygon: ArrayLike) -> float:
+    """The area of a simple polygon (shoelace formula), whichever way round it is given."""
+    a = np.asarray(polygon, dtype=float).reshape(-1, 2)
+    x, y = a[:, 0], a[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
 def keep_out_radius_m(obstacle: Obstacle, altitude_m: float, safety_radius_m: float) -> float:
     """Horizontal radius round an obstacle's axis that a vehicle at ``altitude_m`` must stay out of to
     keep ``safety_radius_m`` from its surface (0 where it passes clear above or below)."""

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import Disc, coverage_fraction, in_polygon, reachable_fraction
+from common.coverage import Disc, coverage_fraction, in_polygon, polygon_area_m2, reachable_fraction
 from common.plan import orbit_radius_m
 from common.types import Area, Scenario
 from sitl_mock.fleetsim import SimResult, clearance_matrix
@@ -498,7 +498,7 @@ def coverage_timeline(
     sc = res.scenario
     t_end = float(res.log.t_s[-1])
     times = [t_end * k / (n_points - 1) for k in range(n_points)] if n_points > 1 else [t_end]
-    weights = [abs(_shoelace(a.polygon_m)) for a in sc.areas]
+    weights = [polygon_area_m2(a.polygon_m) for a in sc.areas]
     total = sum(weights) or 1.0
     out = []
     for tt in times:
@@ -509,12 +509,6 @@ def coverage_timeline(
         )
         out.append(cov / total)
     return times, out
-
-
-def _shoelace(poly: Sequence[Sequence[float]]) -> float:
-    a = np.asarray(poly, dtype=float)
-    x, y = a[:, 0], a[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
 def write_report(report: Mapping[str, Any], path: str | Path) -> Path:

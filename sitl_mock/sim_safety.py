@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from common.coverage import fleet_reachable_fraction as fleet_reachable_fraction
 from common.coverage import keep_out_radius_m as keep_out_radius_m
+from common.coverage import polygon_area_m2
 from common.coverage import reachable_fraction as reachable_fraction
 from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
@@ -194,6 +195,8 @@ class SafetyRun:
     # what the fleet could map at all: the lowest, over the areas, of the best reachable_fraction of the
     # airframes able to map each (fleet_reachable_fraction)
     coverage_fleet_bound: float = math.nan
+    # the fleet's coverage of all its areas together (weighted by their areas)
+    coverage_weighted: float = math.nan
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -248,6 +251,15 @@ def _smallest_area_bound(rep: dict[str, Any], scenario: Scenario) -> float:
     return reachable_fraction(area, vehicle, scenario.obstacles)
 
 
+def _weighted_coverage(rep: dict[str, Any], scenario: Scenario) -> float:
+    """The areas' coverages weighted by their polygons' areas: how much of everything was mapped."""
+    weights = {a.id: polygon_area_m2(a.polygon_m) for a in scenario.areas}
+    total = sum(weights.values())
+    if total <= 0.0:
+        return math.nan
+    return sum(weights[aid] * float(info["coverage"]) for aid, info in rep["areas"].items()) / total
+
+
 def safety_job(
     config: SafetyConfig, index: int, img_dir: str | None = None, params: SimParams | None = None
 ) -> SafetyRun:
@@ -284,6 +296,7 @@ def safety_job(
         coverage_min_blind=blind["coverage_min"],
         coverage_min_bound=_smallest_area_bound(rep, sc),
         coverage_fleet_bound=fleet_reachable_fraction(sc),
+        coverage_weighted=_weighted_coverage(rep, sc),
         corrections=sum(1 for e in ev if e["kind"] == "correction_started"),
         blocked=sum(1 for e in ev if e["kind"] == "correction_blocked"),
         time_capped=bool(rep["time_capped"]),
@@ -423,6 +436,7 @@ def safety_markdown(
     cov = min((r.coverage_min for r in runs), default=math.nan)
     short = sum(1 for r in runs if r.coverage_min_bound < 0.97)
     short_fleet = sum(1 for r in runs if r.coverage_fleet_bound < 0.97)
+    weighted = sorted(r.coverage_weighted for r in runs) or [math.nan]
     clear = [r.min_clearance_m for r in runs if r.min_clearance_m is not None]
     clear_b = [r.min_clearance_blind_m for r in runs if r.min_clearance_blind_m is not None]
     lines += [
@@ -435,7 +449,9 @@ def safety_markdown(
         f"Smallest area coverage with correction {cov:.3f}; in {short} of {len(runs)} runs the vehicle "
         "that mapped the least covered area could not reach 0.97 of it at all (reachable: the part its "
         "swath can reach while it keeps its `R^s`, flying at the area's altitude), and in "
-        f"{short_fleet} no airframe of the fleet could reach 0.97 of some area. "
+        f"{short_fleet} no airframe of the fleet could reach 0.97 of some area. All areas together "
+        f"(weighted by their areas), the fleet mapped {weighted[0]:.3f} in its worst run, "
+        f"{weighted[len(weighted) // 2]:.3f} in the median one. "
         f"Wall time {wall_s:.0f} s on "
         f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores).",
     ]

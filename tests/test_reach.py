@@ -78,3 +78,11 @@ def test_a_helper_is_judged_by_its_bound_its_news_and_its_time() -> None:
     assert short_areas(sc, far, rep, 1000.0)[0].helpers[0].verdict == "never hears"
     # covered enough already: not listed
     assert short_areas(sc, res, {**rep, "areas": {"A1": {"by": "U1", "coverage": 0.98}}}, 1000.0) == []
+
+
+def test_a_polygon_area_is_the_same_either_way_round() -> None:
+    from common.coverage import polygon_area_m2
+
+    square = [(0.0, 0.0), (400.0, 0.0), (400.0, 300.0), (0.0, 300.0)]
+    assert polygon_area_m2(square) == polygon_area_m2(square[::-1]) == 120000.0
+    assert polygon_area_m2([(0.0, 0.0), (10.0, 0.0), (0.0, 10.0)]) == 50.0
