@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 
 from common.agent_io import OwnState
 from common.arrays import clip
-from common.dubins import dubins2d, dubins2d_sample_batch, dubins3d, wrap_pi
+from common.dubins import dubins2d, dubins2d_sample_batch, dubins3d
 from common.errors import GeometryError
 from common.kinematics import Limits, step
 from common.lines import Line
@@ -79,7 +79,11 @@ class CorrectionParams:
     # error outward; none on the correction's own paths at turn_radius_factor): 0 at tight_turn_radii,
     # all of it at one turn radius (tight_turn_extra_m)
     tight_turn_margin_m: float = 4.0
-    tight_turn_radii: float = 1.15
+    tight_turn_radii: float = 1.10
+    # ... the curvature measured by the turn between the chords to the points this far either side: a
+    # laid path is a polyline sampled every sample_step_m, whose headings at a straight-to-arc join
+    # read as a turn at less than the turn radius over +-5 m (a spurious extra, then a second detour)
+    tight_turn_window_m: float = 20.0
     check_horizon_s: float = 60.0  # the plan ahead is judged this far
     neighbour_horizon_s: float = 45.0  # ... against neighbours' plans only this far (predictions age)
     stand_on_react_s: float = 8.0  # a stand-on vehicle reacts to a conflict only this close in time
@@ -127,6 +131,8 @@ class CorrectionParams:
             raise ValueError("max_horizon_steps must be >= rhc.horizon_steps")
         if not self.tight_turn_radii > 1.0:
             raise ValueError("tight_turn_radii must be > 1")
+        if not self.tight_turn_window_m > 0.0:
+            raise ValueError("tight_turn_window_m must be > 0")
         for name in ("margin_m", "stand_on_react_s", "rejoin_check_s", "tight_turn_margin_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
@@ -244,7 +250,8 @@ def tight_turn_extra_m(plan: VehiclePlan, s_m: FloatArray, turn_radius_m: float,
                        params: CorrectionParams) -> FloatArray:
     """The clearance to keep above ``R^s + margin`` at plan distances ``s_m``: ``tight_turn_margin_m``
     where the plan turns at the vehicle's turn radius, nothing where it turns no tighter than
-    ``tight_turn_radii`` of it, linear in the curvature between (measured over +-``sample_step_m``).
+    ``tight_turn_radii`` of it, linear in the curvature between (the turn between the chords to the
+    points ``tight_turn_window_m`` either side, horizontally).
     The follower holds a turn at its own radius only with an error outward (~8 m for a fixed wing in the
     mock autopilot); a pre-planned U-turn that passes an obstacle 6 m beyond ``R^s`` was flown 1 m
     inside it (safety-s68)."""
@@ -252,14 +259,18 @@ def tight_turn_extra_m(plan: VehiclePlan, s_m: FloatArray, turn_radius_m: float,
     s = np.asarray(s_m, dtype=float)
     if extra_max <= 0.0 or not len(s):
         return np.zeros(len(s))
-    half = params.sample_step_m
-    a = clip(s - half, 0.0, plan.length_m)
-    b = clip(s + half, 0.0, plan.length_m)
-    heads = plan.poses_at(np.concatenate([a, b]))[:, 3]
+    half = params.tight_turn_window_m
     n = len(s)
-    turn = np.abs(wrap_pi(heads[n:] - heads[:n]))
-    ds = b - a
-    kappa_rho = np.where(ds > 0.0, turn / np.where(ds > 0.0, ds, 1.0), 0.0) * turn_radius_m
+    pts = plan.points_at(np.concatenate([clip(s - half, 0.0, plan.length_m), s,
+                                         clip(s + half, 0.0, plan.length_m)]))[:, :2]
+    back, ahead = pts[n:2 * n] - pts[:n], pts[2 * n:] - pts[n:2 * n]
+    l_back, l_ahead = np.hypot(back[:, 0], back[:, 1]), np.hypot(ahead[:, 0], ahead[:, 1])
+    # on a circle of radius R the chords either side of a point, each of arc h, turn by h / R
+    turn = np.abs(np.arctan2(back[:, 0] * ahead[:, 1] - back[:, 1] * ahead[:, 0],
+                             back[:, 0] * ahead[:, 0] + back[:, 1] * ahead[:, 1]))
+    ok = np.minimum(l_back, l_ahead) > 0.25 * half  # not at the plan's ends
+    chord = np.where(ok, 0.5 * (l_back + l_ahead), 1.0)
+    kappa_rho = np.where(ok, turn / chord, 0.0) * turn_radius_m
     loose = 1.0 / params.tight_turn_radii  # kappa * rho of a turn at tight_turn_radii turn radii
     return extra_max * clip((kappa_rho - loose) / (1.0 - loose), 0.0, 1.0)
 

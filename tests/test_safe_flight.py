@@ -141,11 +141,40 @@ def test_the_tight_turn_margin_is_full_at_the_turn_radius_and_none_on_the_correc
         lines = (Line("mapping", "A1", (-300.0, 0.0, 100.0), (0.0, 0.0, 100.0), 0.0, 0.0),
                  Line("maneuver", "A1", (0.0, 0.0, 100.0), (0.0, 2 * radius, 100.0), 0.0, np.pi, arc))
         plan = VehiclePlan("U1", lines, 20.0)
-        on_arc = np.linspace(300.0 + 10.0, plan.length_m - 10.0, 20)
+        # the chords either side reach tight_turn_window_m: the extra ramps in over the turn's first 20 m
+        on_arc = np.linspace(300.0 + p.tight_turn_window_m, plan.length_m - p.tight_turn_window_m, 20)
         out.append(tight_turn_extra_m(plan, on_arc, rho, p))
         assert np.all(tight_turn_extra_m(plan, np.linspace(0.0, 280.0, 20), rho, p) == 0.0)  # straight
     assert np.allclose(out[0], p.tight_turn_margin_m, atol=0.05)
-    assert np.all(out[1] < 0.05) and np.all(out[2] == 0.0)
+    assert np.all(out[1] == 0.0) and np.all(out[2] == 0.0)
+
+
+def test_a_laid_detour_reads_no_tight_turn() -> None:
+    """A detour the correction lays: a Dubins link at turn_radius_factor sampled every sample_step_m,
+    then the circle round the obstacle (a little wider) every 5 degrees, one polyline. Where the two
+    spacings meet, the headings read as a turn tighter than the turn radius, and a detour just adopted
+    was unsafe at the next step (safety-s8: two more detours, +663 m each)."""
+    from common.lines import Line
+    from common.plan import VehiclePlan
+    from companion.correction import CorrectionParams, tight_turn_extra_m
+
+    p = CorrectionParams()
+    rho = 96.8
+
+    def arc(p0: np.ndarray, h0: float, radius: float, step: float, angle: float) -> tuple[np.ndarray, float]:
+        a = np.linspace(0.0, angle, max(1, round(radius * angle / step)) + 1)[1:]
+        c = p0 + radius * np.array([-np.sin(h0), np.cos(h0)])
+        return np.column_stack([c[0] + radius * np.sin(h0 + a), c[1] - radius * np.cos(h0 + a)]), h0 + angle
+
+    straight = np.column_stack([np.arange(-100.0, 0.01, 5.0), np.zeros(21)])
+    link, h1 = arc(straight[-1], 0.0, p.turn_radius_factor * rho, p.sample_step_m, np.radians(30.0))
+    circle, h2 = arc(link[-1], h1, 1.185 * rho, 10.0, np.radians(90.0))
+    xy = np.vstack([straight, link, circle])
+    pts = np.column_stack([xy, np.full(len(xy), 100.0)])
+    detour = Line("navigation", None, tuple(pts[0]), tuple(pts[-1]), 0.0, h2, pts)
+    plan = VehiclePlan("U1", (Line("mapping", "A1", (-400.0, 0.0, 100.0), tuple(pts[0]), 0.0, 0.0), detour),
+                       20.0)
+    assert np.all(tight_turn_extra_m(plan, np.arange(0.0, plan.length_m, 1.0), rho, p) == 0.0)
 
 
 def test_obstacles_stand_on_the_plan_and_clear_of_the_starts() -> None:
