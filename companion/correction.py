@@ -942,7 +942,15 @@ class Corrector:
         col = obs.ids.index(oid)
         one = obs.subset(np.arange(len(obs)) == col)
         clear = one.clearance(ahead.points_m)[:, 0]
-        ic = int(np.argmin(clear))
+        # the closest approach of the pass that conflicts first (from i1 on, until the plan is clear of
+        # this obstacle again): not a closer pass later in the horizon, whose detour would leave the
+        # plan after this one (safety-s13: a multirotor's next line passed the tower nearer)
+        need_check = rs + p.margin_m
+        j = i1
+        while j + 1 < len(clear) and clear[j + 1] < need_check + (
+                0.0 if ahead.extra_m is None else float(ahead.extra_m[j + 1])):
+            j += 1
+        ic = i1 + int(np.argmin(clear[i1:j + 1]))
         s_c = float(ahead.s_m[ic])
         pose_c = plan.poses_at(np.array([s_c]))[0]
         h = float(pose_c[3])

@@ -678,3 +678,36 @@ def test_a_detour_that_would_re_join_just_before_the_plan_passes_the_tower_again
                    if e["vehicle"] == "U2" and e["line_kind"] == "mapping")
 
     assert added(several) < 0.6 * added(first)  # 1471 -> 512 m when written, now 684 -> -21 m
+
+
+def test_a_detour_goes_round_the_pass_that_conflicts_first_not_a_closer_one_later() -> None:
+    """The plan passes a big obstacle twice within the horizon, the second time nearer. The detour is
+    laid round the first pass: laid round the nearest one (the old rule), it left the plan after the
+    first pass, which stayed unsafe, and another detour followed a step later (safety-s13)."""
+    from common.plan import Progress
+    from common.safety import ObstacleSet
+    from companion.correction import Corrector, Neighbours, plan_samples, sample_margins
+
+    v = fixed_wing("U1", (0.0, 0.0, 120.0), 0.0)
+    r = 300.0
+    a = np.linspace(-math.pi / 2, math.pi / 2, 91)
+    turn = np.column_stack([1000.0 + r * np.cos(a), r + r * np.sin(a), np.full(len(a), 120.0)])
+    lines = (Line("mapping", "A1", (0.0, 0.0, 120.0), (1000.0, 0.0, 120.0), 0.0, 0.0),
+             Line("maneuver", "A1", (1000.0, 0.0, 120.0), (1000.0, 600.0, 120.0), 0.0, math.pi, turn),
+             Line("mapping", "A1", (1000.0, 600.0, 120.0), (0.0, 600.0, 120.0), math.pi, math.pi))
+    plan = VehiclePlan("U1", lines, v.speed_m_s)
+    # 310 m from the first line (50 m of clearance), 290 m from the second (30 m): both inside R^s + 6
+    obs = ObstacleSet.of([Obstacle("O1", (400.0, 310.0, 0.0), 260.0, 300.0)])
+    p = CorrectionParams(check_horizon_s=150.0)
+    corr = Corrector(v, p)
+    ahead = plan_samples(plan, 0.0, p.check_horizon_s * v.speed_m_s, 0.0, p.sample_step_m)
+    none = Neighbours((), ())
+    margin, _ = sample_margins(ahead, obs, none, v.safety_radius_m, 0.0, p)
+    i1 = int(np.flatnonzero(margin < 0.0)[0])
+    assert ahead.s_m[i1] < 1000.0  # the first conflict is on the first line
+    state = np.array([0.0, 0.0, 120.0, 0.0, 0.0])
+    found = corr._detour(0.0, plan, Progress(0, 0.0), state, ahead, i1, "O1", obs, none)
+    assert found is not None
+    # the new plan keeps R^s + margin over its first 1200 m: past the first pass (the second is ~2500 m on)
+    clear = obs.clearance(found[0].points_at(np.arange(0.0, 1200.0, 2.0)))[:, 0]
+    assert float(clear.min()) >= v.safety_radius_m + p.margin_m - 0.5
