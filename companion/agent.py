@@ -380,6 +380,7 @@ class Agent:
         self.corrector = Corrector(vehicle, self.params.correction_params)
         self.areas: dict[str, Area] = {}  # Agent.know_areas: the areas ring surveys are started for
         self._fleet_finish_s = plan.flight_time_s  # the pre-plan's makespan once know_fleet is called
+        self._ring_deadlines: dict[str, float] = {}  # optional task -> the deadline it was worth flying by
         self._views: dict[str, tuple[TaskInfo, TaskInfo]] = {}  # task -> (as told, as this vehicle flies it)
         self._relaid: set[tuple[str, frozenset[str]]] = set()  # (area, obstacles known) already weighed
 
@@ -396,15 +397,31 @@ class Agent:
         """The scenario's areas: turns on ring surveys (companion.rings) for the areas this vehicle maps."""
         self.areas = {a.id: a for a in areas}
 
-    def deadline_s(self) -> float:
+    def deadline_s(self, task_id: str | None = None) -> float:
         """When the fleet is expected to finish: the latest of the pre-plan's flight times x (1 +
         ``rings.deadline_slack``) and the neighbours' announced ones (flown + remaining; the slack is not
         put on these, or a ring flown on the slack would raise every other vehicle's deadline). An
-        optional task that would make this vehicle finish later is not worth its time (companion.rings)."""
+        optional task that would make this vehicle finish later is not worth its time (companion.rings).
+
+        With ``task_id``, an optional task's deadline never drops below the one it was last found worth
+        flying by: a neighbour's announced finish counts the ring it holds, so when this vehicle won
+        the ring from it, that neighbour's finish (and this deadline) fell, the ring was no longer worth
+        this vehicle's time, and the two traded it back and forth (safety-s87)."""
         latest = self._fleet_finish_s * (1.0 + self.params.rings.deadline_slack)
         for ps in self.neighbour_plans.values():
             latest = max(latest, ps.flown_time_s + ps.remaining_time_s)
+        if task_id is not None:
+            latest = max(latest, self._ring_deadlines.get(task_id, -math.inf))
         return latest
+
+    def _ring_worth(self, task: TaskInfo, bid: Bid) -> Bid:
+        """``bid`` for optional ``task`` against its deadline (:meth:`deadline_s`); a bid found worth
+        flying latches that deadline for the task."""
+        deadline = self.deadline_s(task.task_id)
+        out = over_deadline(task, bid, deadline)
+        if task.optional and out.able:
+            self._ring_deadlines[task.task_id] = deadline
+        return out
 
     def own_view(self, task: TaskInfo) -> TaskInfo:
         """``task`` as this vehicle would fly it (its own ring radius and laps; companion.rings.own_view)."""
@@ -494,14 +511,14 @@ class Agent:
             too_late = self._orbit_too_late(view, self.flown_s + self.plan.remaining_time_s(self._progress))
             if too_late is not None:
                 return too_late
-        return over_deadline(view, self._valuation(view), self.deadline_s())
+        return self._ring_worth(view, self._valuation(view))
 
     def _orbit_too_late(self, task: TaskInfo, plan_s: float) -> Bid | None:
         """``+inf`` (reason ``deadline``) if the orbit of optional ``task`` alone, after ``plan_s`` of
         flight, already ends after :meth:`deadline_s`: a whole lap's entry pose is its exit pose, so no
         leg gets shorter and the orbit's time is a lower bound of ``E`` (most vehicles, most of the
         time, need cost no leg to say no). None if it might fit."""
-        if task.optional and plan_s + task.survey_time_s > self.deadline_s():
+        if task.optional and plan_s + task.survey_time_s > self.deadline_s(task.task_id):
             return unable("deadline", plan_s)
         return None
 
@@ -610,7 +627,7 @@ class Agent:
             return too_late
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
         bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
-        return over_deadline(task, bid, self.deadline_s())
+        return self._ring_worth(task, bid)
 
     def _later_s(self, tid: str) -> float:
         """Extra time of the point tasks inserted after ``tid`` (sequential valuation, docs/agent.md)."""

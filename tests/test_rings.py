@@ -107,6 +107,29 @@ def test_the_deadline_slack_is_on_the_preplan_alone_not_on_what_neighbours_annou
     assert agent.deadline_s() == pytest.approx(1.05 * vp.flight_time_s)
 
 
+def test_a_ring_found_worth_flying_stays_so_when_the_neighbour_it_was_won_from_drops_it() -> None:
+    """A neighbour's announced finish counts the ring it holds. Winning the ring from it lowers that
+    finish, and with it this vehicle's deadline: without a latch the ring was then over the deadline,
+    handed back, and the two traded it every few seconds (safety-s87)."""
+    v = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
+    _, plan = world([v], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA])
+    vp = plan.vehicles["U1"]
+    agent = Agent(v, vp, params=AgentParams())
+    info = _ring()
+    holding = vp.flight_time_s + 500.0  # the neighbour's finish with the ring
+    agent.neighbour_plans["U2"] = PlanSummary("U2", 1, 0.0, 0, ("A2",), (), holding - 100.0, 100.0)
+    bid = agent.valuation(info)
+    assert bid.able and bid.total_s <= holding
+    # it hands the ring over: its announced finish drops below this vehicle's finish with the ring
+    agent.neighbour_plans["U2"] = PlanSummary("U2", 2, 0.0, 0, ("A2",), (), vp.flight_time_s, 0.0)
+    assert agent.deadline_s() < bid.total_s  # the fleet's expected finish as such has dropped ...
+    assert agent.valuation(info).able  # ... but the ring stays worth this vehicle's time
+    assert agent.deadline_s(info.task_id) == pytest.approx(holding)
+    # another ring, never found worth flying, is judged by the deadline as it is
+    other = TaskInfo(**{**info.__dict__, "task_id": "ring-A1-O9"})
+    assert agent.valuation(other).reason == "deadline"
+
+
 def test_a_rejoin_whose_unsafe_stretch_runs_into_an_orbit_does_not_send_the_vehicle_home() -> None:
     """A neighbour's track over the in-leg and the orbit of a point task: the re-join candidate is the
     orbit's start (the vehicle holds off until it is safe: a key target must be measured), and for an
