@@ -786,13 +786,6 @@ def coverage_fraction(
 
 
 # ---- what a vehicle can reach round obstacles ---------------------------------------------------------
-def polygon_area_m2(polygon: ArrayLike) -> float:
-    """The area of a simple polygon (shoelace formula), whichever way round it is given."""
-    a = np.asarray(polygon, dtype=float).reshape(-1, 2)
-    x, y = a[:, 0], a[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
 def keep_out_radius_m(obstacle: Obstacle, altitude_m: float, safety_radius_m: float) -> float:
     """Horizontal radius round an obstacle's axis that a vehicle at ``altitude_m`` must stay out of to
     keep ``safety_radius_m`` from its surface (0 where it passes clear above or below)."""
@@ -807,6 +800,32 @@ def keep_out_radius_m(obstacle: Obstacle, altitude_m: float, safety_radius_m: fl
     return r + math.sqrt(rs * rs - over * over) if over < rs else 0.0
 
 
+def _mappable_cells(area: Area, obstacles: Sequence[Obstacle], resolution_m: float
+                    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Cell centres ``(gx, gy)`` of a ``resolution_m`` grid over ``area``'s bounding box and which of
+    them are its mappable part: inside the polygon, outside every obstacle's ground footprint (as the
+    run report measures coverage)."""
+    poly = np.asarray(area.polygon_m, dtype=float)
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    gx, gy = np.meshgrid(np.arange(lo[0] + 0.5 * resolution_m, hi[0], resolution_m),
+                         np.arange(lo[1] + 0.5 * resolution_m, hi[1], resolution_m))
+    holes = [Disc((float(ob.center_m[0]), float(ob.center_m[1])), float(ob.radius_m)) for ob in obstacles
+             if _disc_reaches(ob, float(ob.radius_m), lo, hi)]
+    return gx, gy, _in_polygon(gx, gy, poly) & ~_hole_mask(gx, gy, holes)
+
+
+def _disc_reaches(obstacle: Obstacle, radius_m: float, lo: FloatArray, hi: FloatArray) -> bool:
+    """A disc of ``radius_m`` round ``obstacle``'s axis overlaps the box ``lo``-``hi``."""
+    cx, cy = float(obstacle.center_m[0]), float(obstacle.center_m[1])
+    return radius_m > 0.0 and not (cx + radius_m < lo[0] or cx - radius_m > hi[0]
+                                   or cy + radius_m < lo[1] or cy - radius_m > hi[1])
+
+
+def mappable_area_m2(area: Area, obstacles: Sequence[Obstacle], resolution_m: float = 2.0) -> float:
+    """The area of ``area``'s mappable part (its polygon less the obstacles' footprints), on a raster."""
+    return float(_mappable_cells(area, obstacles, resolution_m)[2].sum()) * resolution_m * resolution_m
+
+
 def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
                        resolution_m: float = 2.0) -> float:
     """How much of ``area``'s mappable part (its polygon less the obstacles' footprints, as the run
@@ -814,32 +833,26 @@ def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacl
     altitude its swath reaches no nearer an obstacle's axis than the keep-out radius there
     (:func:`keep_out_radius_m`) less half the swath. An upper bound of the area's coverage by that
     vehicle, whatever way round it flies (raster of ``resolution_m`` cells)."""
-    poly = np.asarray(area.polygon_m, dtype=float)
-    lo, hi = poly.min(axis=0), poly.max(axis=0)
-    gx, gy = np.meshgrid(np.arange(lo[0] + 0.5 * resolution_m, hi[0], resolution_m),
-                         np.arange(lo[1] + 0.5 * resolution_m, hi[1], resolution_m))
-    mappable = in_polygon(gx, gy, poly)
+    gx, gy, mappable = _mappable_cells(area, obstacles, resolution_m)
+    lo, hi = np.min(area.polygon_m, axis=0), np.max(area.polygon_m, axis=0)
     reach = np.ones(gx.shape, dtype=bool)
     for ob in obstacles:
-        cx, cy = float(ob.center_m[0]), float(ob.center_m[1])
-        far = max(float(ob.radius_m), keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m))
-        if cx + far < lo[0] or cx - far > hi[0] or cy + far < lo[1] or cy - far > hi[1]:
-            continue  # neither its footprint nor its keep-out reaches the area
-        d = np.hypot(gx - cx, gy - cy)
-        mappable &= d > float(ob.radius_m)
         near = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m) - 0.5 * vehicle.swath_width_m
-        reach &= d >= near
+        if _disc_reaches(ob, near, lo, hi):
+            reach &= np.hypot(gx - float(ob.center_m[0]), gy - float(ob.center_m[1])) >= near
     n = int(mappable.sum())
     return 1.0 if n == 0 else float((mappable & reach).sum() / n)
+
+
+def reachable_fractions(area: Area, vehicles: Sequence[Vehicle], obstacles: Sequence[Obstacle]
+                        ) -> dict[str, float]:
+    """:func:`reachable_fraction` of ``area`` for each of ``vehicles`` able to map it, by id."""
+    return {v.id: reachable_fraction(area, v, obstacles) for v in vehicles if area.mappable_by(v)}
 
 
 def fleet_reachable_fraction(scenario: Scenario) -> float:
     """The lowest, over ``scenario``'s areas, of the largest :func:`reachable_fraction` among the vehicles
     able to map each area: an upper bound of the smallest area coverage any flight of this fleet could
     reach while keeping every ``R^s`` (1.0 without areas)."""
-    out = 1.0
-    for area in scenario.areas:
-        able = [v for v in scenario.vehicles if area.mappable_by(v)]
-        if able:
-            out = min(out, max(reachable_fraction(area, v, scenario.obstacles) for v in able))
-    return out
+    return min((max(reachable_fractions(a, scenario.vehicles, scenario.obstacles).values(), default=1.0)
+                for a in scenario.areas), default=1.0)

@@ -945,12 +945,10 @@ class Corrector:
         # the closest approach of the pass that conflicts first (from i1 on, until the plan is clear of
         # this obstacle again): not a closer pass later in the horizon, whose detour would leave the
         # plan after this one (safety-s13: a multirotor's next line passed the tower nearer)
-        need_check = rs + p.margin_m
-        j = i1
-        while j + 1 < len(clear) and clear[j + 1] < need_check + (
-                0.0 if ahead.extra_m is None else float(ahead.extra_m[j + 1])):
-            j += 1
-        ic = i1 + int(np.argmin(clear[i1:j + 1]))
+        keep_m = rs + p.margin_m + (0.0 if ahead.extra_m is None else ahead.extra_m)
+        clear_again = np.flatnonzero((clear >= keep_m)[i1 + 1:])
+        end = i1 + 1 + int(clear_again[0]) if len(clear_again) else len(clear)
+        ic = i1 + int(np.argmin(clear[i1:end]))
         s_c = float(ahead.s_m[ic])
         pose_c = plan.poses_at(np.array([s_c]))[0]
         h = float(pose_c[3])

@@ -24,15 +24,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import in_polygon, keep_out_radius_m, reachable_fraction
-from common.types import Area, Obstacle, Scenario
+from common.coverage import keep_out_radius_m, mappable_area_m2, reachable_fraction
+from common.types import Scenario
 
 FloatArray = NDArray[np.float64]
 
@@ -68,17 +67,6 @@ def heard_at(pos_m: FloatArray, comm_range_m: FloatArray, dt_s: float,
         if know.all():
             break
     return out
-
-
-def mappable_area_m2(area: Area, obstacles: tuple[Obstacle, ...], resolution_m: float = 2.0) -> float:
-    poly = np.asarray(area.polygon_m, dtype=float)
-    lo, hi = poly.min(axis=0), poly.max(axis=0)
-    gx, gy = np.meshgrid(np.arange(lo[0] + 0.5 * resolution_m, hi[0], resolution_m),
-                         np.arange(lo[1] + 0.5 * resolution_m, hi[1], resolution_m))
-    mask = in_polygon(gx, gy, poly)
-    for ob in obstacles:
-        mask &= np.hypot(gx - ob.center_m[0], gy - ob.center_m[1]) > ob.radius_m
-    return float(mask.sum()) * resolution_m * resolution_m
 
 
 @dataclass(frozen=True)
@@ -120,14 +108,12 @@ def short_areas(sc: Scenario, res: Any, rep: dict[str, Any], makespan_ref_s: flo
         if by is None or info["coverage"] >= target:
             continue
         mj = ids.index(by)
-        mapper = sc.vehicles[mj]
-        bound = reachable_fraction(area, replace(mapper, safety_radius_m=mapper.safety_radius_m + margin_m),
-                                   sc.obstacles)
+        mapper = replace(sc.vehicles[mj], safety_radius_m=sc.vehicles[mj].safety_radius_m + margin_m)
+        bound = reachable_fraction(area, mapper, sc.obstacles)
         if bound >= target:
             continue
         # the obstacles that take ground from the mapper: those that lower its bound
-        obs = tuple(ob for ob in sc.obstacles if reachable_fraction(
-            area, replace(mapper, safety_radius_m=mapper.safety_radius_m + margin_m), (ob,)) < 1.0)
+        obs = tuple(ob for ob in sc.obstacles if reachable_fraction(area, mapper, (ob,)) < 1.0)
         sensed = [(t, ids.index(vid)) for ob in obs for t, vid in res.obstacle_seen.get(ob.id, [])]
         heard = heard_at(pos, ranges, dt, sensed)
         need_m2 = (target - bound) * mappable_area_m2(area, sc.obstacles)
@@ -166,18 +152,16 @@ def _helper_text(h: Helper) -> str:
 def main(argv: list[str] | None = None) -> int:
     from sitl_mock.fleetsim import SimParams
     from sitl_mock.report import build_report
+    from sitl_mock.sim_cli import _count, _fraction, _index
     from sitl_mock.sim_safety import SafetyConfig, _fly, safety_scenario
 
     ap = argparse.ArgumentParser(prog="python -m sitl_mock.reach", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenarios", type=int, default=20)
-    ap.add_argument("--first", type=int, default=0)
-    ap.add_argument("--target", type=float, default=0.97)
-    ap.add_argument("--margin-m", type=float, default=6.0)
-    ap.add_argument("--budget", type=float, default=0.05)
+    ap.add_argument("--scenarios", type=_count, default=20, metavar="N")
+    ap.add_argument("--first", type=_index, default=0, metavar="K", help="from scenario safety-sK")
+    ap.add_argument("--target", type=_fraction, default=0.97, help="coverage wanted of each area")
+    ap.add_argument("--margin-m", type=float, default=6.0, help="planning margin on R^s")
+    ap.add_argument("--budget", type=_fraction, default=0.05, help="time allowed over the obstacle-free run")
     a = ap.parse_args(argv)
-    if a.scenarios < 1 or a.first < 0:
-        print("--scenarios must be >= 1 and --first >= 0", file=sys.stderr)
-        return 2
     cfg = SafetyConfig(scenarios=a.scenarios, base_seed=0)
     print("| scenario | area | coverage | mapper (bound) | budget s | the others: bound, when it hears, "
           "earliest finish |")

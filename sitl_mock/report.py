@@ -54,8 +54,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import Disc, coverage_fraction, in_polygon, polygon_area_m2, reachable_fraction
+from common.coverage import Disc, coverage_fraction, in_polygon, reachable_fractions
 from common.plan import orbit_radius_m
+from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
 from sitl_mock.fleetsim import SimResult, clearance_matrix
 from sitl_mock.sim_flight import CLOSE_IN, HOME, LOITER, MANEUVER, MAP, NAV, RETURN, SETPOINT
@@ -363,7 +364,7 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         mapped_by = sorted(k for k, v in contrib.items() if v >= p.mapped_by_fraction)
         if len(mapped_by) > 1:
             conflicts += 1
-        able = [v for v in sc.vehicles if area.mappable_by(v)]
+        bounds = reachable_fractions(area, sc.vehicles, sc.obstacles)
         areas[area.id] = {
             "by": by,
             "coverage": round(cov, 4),
@@ -371,10 +372,8 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
             "contribution": {k: round(v, 4) for k, v in contrib.items()},
             # upper bounds while keeping R^s: for the vehicle that mapped the area, and for the best
             # airframe able to (common.coverage.reachable_fraction)
-            "reachable": None if by is None else round(
-                reachable_fraction(area, sc.vehicles[ids.index(by)], sc.obstacles), 4),
-            "fleet_reachable": round(max((reachable_fraction(area, v, sc.obstacles) for v in able),
-                                         default=1.0), 4),
+            "reachable": None if by is None else round(bounds[by], 4),
+            "fleet_reachable": round(max(bounds.values(), default=1.0), 4),
         }
 
     # key targets
@@ -498,7 +497,7 @@ def coverage_timeline(
     sc = res.scenario
     t_end = float(res.log.t_s[-1])
     times = [t_end * k / (n_points - 1) for k in range(n_points)] if n_points > 1 else [t_end]
-    weights = [polygon_area_m2(a.polygon_m) for a in sc.areas]
+    weights = [abs(polygon_area_m2(a.polygon_m)) for a in sc.areas]
     total = sum(weights) or 1.0
     out = []
     for tt in times:

@@ -25,12 +25,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import fleet_reachable_fraction as fleet_reachable_fraction
-from common.coverage import keep_out_radius_m as keep_out_radius_m
-from common.coverage import polygon_area_m2
-from common.coverage import reachable_fraction as reachable_fraction
 from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
+from common.scenario import polygon_area_m2
 from common.types import Obstacle, Scenario, Vehicle
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.fleetsim import preplan as ga_preplan
@@ -237,23 +234,23 @@ def _obstacle_episodes(rep: dict[str, Any], scenario: Scenario) -> int:
     return sum(1 for e in rep.get("safety_episodes", []) if e["other"] in ids)
 
 
-def _smallest_area_bound(rep: dict[str, Any], scenario: Scenario) -> float:
-    """:func:`reachable_fraction` of the run's least covered area, for the vehicle that mapped it."""
+def _smallest_area_bound(rep: dict[str, Any]) -> float:
+    """The report's ``reachable`` of the run's least covered area (for the vehicle that mapped it)."""
     areas = rep["areas"]
     if not areas:
         return math.nan
-    aid = min(areas, key=lambda a: areas[a]["coverage"])
-    area = next(a for a in scenario.areas if a.id == aid)
-    by = areas[aid].get("by")
-    vehicle = next((v for v in scenario.vehicles if v.id == by), None)
-    if vehicle is None:
-        return math.nan
-    return reachable_fraction(area, vehicle, scenario.obstacles)
+    reach = areas[min(areas, key=lambda a: areas[a]["coverage"])]["reachable"]
+    return math.nan if reach is None else float(reach)
+
+
+def _fleet_bound(rep: dict[str, Any]) -> float:
+    """The lowest ``fleet_reachable`` of the report's areas (common.coverage.fleet_reachable_fraction)."""
+    return min((float(a["fleet_reachable"]) for a in rep["areas"].values()), default=1.0)
 
 
 def _weighted_coverage(rep: dict[str, Any], scenario: Scenario) -> float:
     """The areas' coverages weighted by their polygons' areas: how much of everything was mapped."""
-    weights = {a.id: polygon_area_m2(a.polygon_m) for a in scenario.areas}
+    weights = {a.id: abs(polygon_area_m2(a.polygon_m)) for a in scenario.areas}
     total = sum(weights.values())
     if total <= 0.0:
         return math.nan
@@ -294,8 +291,8 @@ def safety_job(
         coverage_min=rep["coverage_min"],
         coverage_min_ref=ref["coverage_min"],
         coverage_min_blind=blind["coverage_min"],
-        coverage_min_bound=_smallest_area_bound(rep, sc),
-        coverage_fleet_bound=fleet_reachable_fraction(sc),
+        coverage_min_bound=_smallest_area_bound(rep),
+        coverage_fleet_bound=_fleet_bound(rep),
         coverage_weighted=_weighted_coverage(rep, sc),
         corrections=sum(1 for e in ev if e["kind"] == "correction_started"),
         blocked=sum(1 for e in ev if e["kind"] == "correction_blocked"),

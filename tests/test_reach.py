@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from common.coverage import mappable_area_m2
 from common.types import Area, Obstacle
-from sitl_mock.reach import heard_at, mappable_area_m2
+from sitl_mock.reach import heard_at
 
 
 def test_news_passes_hop_by_hop_within_both_radio_ranges() -> None:
@@ -81,8 +82,9 @@ def test_a_helper_is_judged_by_its_bound_its_news_and_its_time() -> None:
 
 
 def test_a_polygon_area_is_the_same_either_way_round() -> None:
-    from common.coverage import polygon_area_m2
+    # the weights of the safe-flight table's area-weighted coverage (sitl_mock.sim_safety)
+    from common.scenario import polygon_area_m2
 
     square = [(0.0, 0.0), (400.0, 0.0), (400.0, 300.0), (0.0, 300.0)]
-    assert polygon_area_m2(square) == polygon_area_m2(square[::-1]) == 120000.0
-    assert polygon_area_m2([(0.0, 0.0), (10.0, 0.0), (0.0, 10.0)]) == 50.0
+    assert abs(polygon_area_m2(square)) == abs(polygon_area_m2(square[::-1])) == 120000.0
+    assert abs(polygon_area_m2([(0.0, 0.0), (10.0, 0.0), (0.0, 10.0)])) == 50.0

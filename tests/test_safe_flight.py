@@ -60,8 +60,8 @@ def test_the_fleet_can_reach_what_its_best_airframe_can() -> None:
     sensor) is bounded by the fixed wing alone."""
     from dataclasses import replace
 
+    from common.coverage import fleet_reachable_fraction, reachable_fraction
     from common.types import Area, Obstacle, Region, Scenario
-    from sitl_mock.sim_safety import fleet_reachable_fraction, reachable_fraction
 
     fw = fixed_wing_like()
     mr = replace(fw, id="U2", safety_radius_m=25.0, sensors=frozenset({"rgb", "ir"}))
@@ -77,8 +77,8 @@ def test_the_fleet_can_reach_what_its_best_airframe_can() -> None:
 def test_what_a_vehicle_can_reach_round_a_tower_is_its_keep_out_less_half_its_swath() -> None:
     import math
 
+    from common.coverage import keep_out_radius_m, reachable_fraction
     from common.types import Area, Obstacle
-    from sitl_mock.sim_safety import keep_out_radius_m, reachable_fraction
 
     v = fixed_wing_like()
     area = Area("A1", ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0)), 100.0, frozenset({"rgb"}))
