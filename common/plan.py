@@ -957,7 +957,10 @@ def remove_point_task(
     if task_id not in plan.point_tasks:
         raise PlanError(f"task_id: {task_id!r} is not a point task of {plan.vehicle_id}")
     lines = plan.lines
-    (k,) = plan.task_lines(task_id)
+    orbit = plan.task_lines(task_id)
+    if len(orbit) != 1:
+        raise PlanError(f"task_id: {task_id!r} has {len(orbit)} orbit lines in the plan of {plan.vehicle_id}")
+    (k,) = orbit
     between = 0 < k < len(lines) - 1 and lines[k - 1].kind == lines[k + 1].kind == "navigation"
     if not between:
         raise PlanError(f"lines[{k}]: the orbit of {task_id!r} is not between two navigation lines")

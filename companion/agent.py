@@ -75,6 +75,7 @@ from common.plan import (
     insert_point_task,
     locate_offset,
     navigation_line,
+    orbit_radius_m,
     remove_point_task,
     replace_area_lines,
 )
@@ -165,6 +166,16 @@ class AgentParams:
     # an area laid again round the obstacles known before it is entered (companion.relayout; once the
     # agent knows the areas, and only with the correction on)
     relayout: RelayoutParams = field(default_factory=RelayoutParams)
+    # the task ledger's bounds (docs/agent.md "Task ledger and invariants"): a point task held and in
+    # the plan for longer than (1 + watchdog_slack) x (the plan's remaining time when it was taken + its
+    # valuation's extra_s) + watchdog_margin_s without being measured is released (reason ``watchdog``)
+    watchdog: bool = True
+    watchdog_slack: float = 0.25
+    watchdog_margin_s: float = 300.0
+    max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
+    # a vehicle whose flight home (straight, x 1.2, plus a turn) would leave less than the endurance margin
+    # flies home now: the areas ahead are abandoned and the point tasks held released (beyond_endurance)
+    endurance_guard: bool = True
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",
@@ -175,7 +186,8 @@ class AgentParams:
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
-                     "courier_loiter_s", "relocate_after_s", "replan_lead_s"):
+                     "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
+                     "watchdog_margin_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -184,6 +196,9 @@ class AgentParams:
             raise ValueError(f"lost_offset_m: must be > 0 or None, got {self.lost_offset_m}")
         if not (math.isfinite(self.relocate_heading_deg) and 0.0 < self.relocate_heading_deg <= 180.0):
             raise ValueError(f"relocate_heading_deg: must be in (0, 180], got {self.relocate_heading_deg}")
+        if isinstance(self.max_relaunches, bool) or not isinstance(self.max_relaunches, int) \
+                or self.max_relaunches < 0:
+            raise ValueError(f"max_relaunches: must be an integer >= 0, got {self.max_relaunches}")
         for name in ("sweep_reach_frac", "courier_reach_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 1.0):
@@ -273,6 +288,13 @@ def _legs_fault(legs: Sequence[PlanLeg]) -> str | None:
     return None
 
 
+def _areas_ahead(plan: VehiclePlan, progress: Progress) -> set[str]:
+    """Areas (not point tasks) with a mapping line at or after ``progress``."""
+    k = plan.normalise(progress).line_index
+    return {str(ln.task) for ln in plan.lines[k:]
+            if ln.kind == "mapping" and ln.task is not None and ln.task not in plan.point_tasks}
+
+
 def _message_fault(msg: Msg) -> str | None:
     if not _chunk(msg.sender):
         return "sender"
@@ -307,6 +329,29 @@ def _message_fault(msg: Msg) -> str | None:
         if fault is not None:
             return f"task.{fault}"
     return None
+
+
+# a valuation's reason (common.valuation.unable, companion.rings) as the task ledger's reason code
+_LEDGER_REASONS = {"sensor": "no_capable_vehicle", "endurance": "beyond_endurance", "finished": "recalled",
+                   "no_leg": "plan_error", "behind": "plan_error", "relaunch_limit": "watchdog"}
+
+
+# reasons that do not pass as the vehicle flies on (a ring's deadline, a leg behind, can)
+_LASTING = frozenset({"no_capable_vehicle", "beyond_endurance", "recalled", "plan_error", "obstructed",
+                      "watchdog"})
+
+
+def ledger_reason(reason: str) -> str:
+    """The ledger's reason code (docs/agent.md "Task ledger and invariants") for a bid's reason."""
+    return _LEDGER_REASONS.get(reason, reason)
+
+
+@dataclass(frozen=True)
+class _Watch:
+    """The watchdog of one point task: taken at ``since_s`` of flight, to be measured within ``budget_s``."""
+
+    since_s: float
+    budget_s: float
 
 
 @dataclass(frozen=True)
@@ -383,6 +428,15 @@ class Agent:
         self._ring_deadlines: dict[str, float] = {}  # optional task -> the deadline it was worth flying by
         self._views: dict[str, tuple[TaskInfo, TaskInfo]] = {}  # task -> (as told, as this vehicle flies it)
         self._relaid: set[tuple[str, frozenset[str]]] = set()  # (area, obstacles known) already weighed
+        # the task ledger (docs/agent.md "Task ledger and invariants")
+        self.released: dict[str, str] = {}  # point task -> why this vehicle gave it back (never bids again)
+        self._relaunches: Counter[str] = Counter()  # point task -> times sent out again for it
+        self._watch: dict[str, _Watch] = {}  # point task held in the plan -> its watchdog
+        self._unable_said: set[tuple[str, str]] = set()  # (task, reason) already logged as ``unable``
+        self._unable_now: dict[str, str] = {}  # task -> the reason of its last bid, while that is +inf
+        self.unmeasurable: dict[str, str] = {}  # point task -> why no vehicle known can fly it (given up)
+        self.abandoned_areas: dict[str, str] = {}  # area -> why its lines were dropped
+        self._area_started: set[str] = set()  # areas whose mapping lines the vehicle has flown
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -502,6 +556,9 @@ class Agent:
         remaining time ``P`` is the plan's length ahead over the speed (the remaining plan's own). An
         optional task (a ring survey) that would end after :meth:`deadline_s` is ``+inf``."""
         self.stats.valuations += 1
+        barred = self._barred(task.task_id)
+        if barred is not None:
+            return unable(barred)
         view = self.own_view(task)
         if self._finished:
             return self._standby_valuation(view)
@@ -619,6 +676,9 @@ class Agent:
         ``P`` = the time since the start (its mission time grows from now on if it goes)."""
         if self._recalled:
             return unable("finished")
+        barred = self._barred(task.task_id)
+        if barred is not None:
+            return unable(barred)
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         task = self.own_view(task)
@@ -643,13 +703,35 @@ class Agent:
                     continue
         return total
 
+    def _barred(self, tid: str) -> str | None:
+        """Why this vehicle bids ``+inf`` for ``tid`` whatever the geometry (None: it values it): it
+        released the task before, or it is finished and was sent out for it ``max_relaunches`` times."""
+        why = self.released.get(tid)
+        if why is None and self._finished and self._relaunches[tid] >= self.params.max_relaunches:
+            why = "relaunch_limit"
+        return why
+
     def _bid(self, task: TaskInfo) -> float:
         try:
-            return self.valuation(task).value_s
+            bid = self.valuation(task)
         except Exception as exc:  # noqa: BLE001 - a bad task must not stop the market
             self.stats.valuation_errors += 1
             self._log("valuation_error", task.task_id, error=f"{type(exc).__name__}: {exc}")
             return math.inf
+        if bid.able:
+            self._unable_now.pop(task.task_id, None)
+        else:
+            self._unable_now[task.task_id] = bid.reason
+            self._say_unable(task.task_id, bid.reason)
+        return bid.value_s
+
+    def _say_unable(self, tid: str, why: str) -> None:
+        """Log ``unable`` (this vehicle valued ``tid`` and cannot fly it) once per task and reason."""
+        reason = ledger_reason(why or "plan_error")
+        if (tid, reason) in self._unable_said:
+            return
+        self._unable_said.add((tid, reason))
+        self._log("unable", tid, reason=reason, detail=why)
 
     # --------------------------------------------------------------------------------------- step
 
@@ -673,6 +755,7 @@ class Agent:
         outbox.extend(self._sense(observations))
         self._handle_auction_events()
         self._execute()
+        self._watchdog()
         if self._urgent or self._now - self._last_tick_s >= self.params.cycle_period_s:
             outbox.extend(self.auction.tick(self._now))
             self._last_tick_s = self._now
@@ -692,12 +775,16 @@ class Agent:
         at_end = self.plan.remaining_length_m(self._progress) <= self.params.finish_tolerance_m
         landed = self._was_airborne and not observations.own.airborne
         self._was_airborne = self._was_airborne or observations.own.airborne
-        if not self._finished and (at_end or landed):
+        low = not (self._finished or at_end or landed) and self._endurance_low(observations.own)
+        if not self._finished and (at_end or landed or low):
             self._finished = True
             self._finished_at = self._now
             commands.append(ReturnHome())
             self._log("finished", self.id, flight_time_s=self.flown_s, plan_time_s=self.plan.flight_time_s,
-                      remaining_m=self.plan.remaining_length_m(self._progress), landed=landed)
+                      remaining_m=self.plan.remaining_length_m(self._progress), landed=landed,
+                      **({"reason": "beyond_endurance"} if low else {}))
+            if not at_end:
+                self._drop_plan("beyond_endurance" if low else "vehicle_lost")
         if not self._finished:
             commands.extend(self.correct_trajectory(self._now, observations))
         elif self.peers and self.params.courier:
@@ -740,12 +827,15 @@ class Agent:
             return cmds
         return [self._fly(out.plan, out.progress)]
 
-    def _fly(self, plan: VehiclePlan, progress: Progress | None) -> FollowPath:
+    def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
         """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
-        it: a new revision, published at once."""
+        it: a new revision, published at once. An area whose lines it leaves out is abandoned
+        (``reason``)."""
+        before, before_at = self.plan, self._progress
         self.plan = plan
         self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
+        self._abandon_areas(before, before_at, reason)
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
         return FollowPath(self.remaining().plan.lines, self.revision)
@@ -789,7 +879,7 @@ class Agent:
             return None
         self._log("relayout", area.id, sweep_angle_deg=found.sweep_angle_deg, unsafe_m=found.unsafe_m,
                   planned_unsafe_m=found.planned_unsafe_m, gain_m=found.planned_score_m - found.score_m)
-        return self._fly(new, new.normalise(p))
+        return self._fly(new, new.normalise(p), "skipped_line")
 
     def _start_ring(self, obstacle_id: str, lost: object, area_id: object) -> None:
         """A detour (or an optimiser episode) round ``obstacle_id`` that left ``lost`` m of area
@@ -846,6 +936,9 @@ class Agent:
         x = np.asarray(own.position_m, dtype=float)
         if self.plan.distance_m(p) >= self.plan.distance_m(self._progress):
             self._progress = p
+            ln = self.plan.lines[min(p.line_index, len(self.plan.lines) - 1)]
+            if ln.kind == "mapping" and ln.task is not None and ln.task not in self.plan.point_tasks:
+                self._area_started.add(ln.task)
         else:  # the nearest point is behind: how far is the vehicle from its progress point?
             offset = float(np.linalg.norm(self.plan.xyz_at(self._progress) - x))
         lost_m = self.params.lost_offset_m
@@ -948,8 +1041,11 @@ class Agent:
             self.holding = False
             self._plan_changed = True  # a fresh FollowPath from here
         if msg.command == "return" and not self._recalled:
+            was_finished = self._finished
             self._finished = self._recalled = True
             self._log("finished", self.id, flight_time_s=self.flown_s, reason="gcs return")
+            if not was_finished:
+                self._drop_plan("recalled")
             return [ReturnHome("ground station")]
         return []
 
@@ -994,8 +1090,10 @@ class Agent:
             if isinstance(ev, Won):
                 self._log("won", ev.task_id, price_s=_num(ev.price_s))
             elif isinstance(ev, Lost):
+                self._watch.pop(ev.task_id, None)
                 self._log("lost", ev.task_id, to=ev.to)
         self._reconcile()
+        self._check_unmeasurable()
 
     def _reconcile(self) -> None:
         """Make the plan hold exactly the point tasks the market says this vehicle holds (and can fly)."""
@@ -1017,7 +1115,7 @@ class Agent:
             return False
         for tid in sorted(held - self._completed):
             info = self.auction.task(tid)
-            if info is None or self.auction.status(tid) != "open":
+            if info is None or self.auction.status(tid) != "open" or self._barred(tid) is not None:
                 continue
             info = self.own_view(info)
             bid = self._standby_valuation(info)
@@ -1032,7 +1130,14 @@ class Agent:
             except PlanError as exc:
                 self.stats.plan_errors += 1
                 self._log("insert_failed", tid, error=str(exc))
+                self._release(tid, "plan_error")
                 continue
+            if len(new.task_lines(tid)) != 1:  # a flight out that cannot measure it: none
+                self.stats.plan_errors += 1
+                self._log("plan_error", tid, error=f"{len(new.task_lines(tid))} orbit lines in the relaunch")
+                self._release(tid, "plan_error")
+                continue
+            self._relaunches[tid] += 1
             self._finished = False
             self._finished_at = None
             self._courier = None
@@ -1042,11 +1147,126 @@ class Agent:
             self._order[tid] = max(self._order.values(), default=0) + 1
             self._set_plan(new)
             self.stats.insertions += 1
-            self._log("relaunched", tid, bid_s=bid.value_s, extra_s=bid.extra_s, added_s=new.flight_time_s)
+            self._log("relaunched", tid, bid_s=bid.value_s, extra_s=bid.extra_s, added_s=new.flight_time_s,
+                      relaunches=self._relaunches[tid])
             self._log("inserted", tid, leg=0, bid_s=bid.value_s, extra_s=bid.extra_s,
                       added_s=new.flight_time_s)
+            self._watch_task(tid, 0.0, bid.extra_s)
             return True
         return False
+
+    # ------------------------------------------------------------------------------ task ledger
+
+    def _release(self, tid: str, reason: str, **data: object) -> bool:
+        """Give held point task ``tid`` back to the market (event ``released``): it is held at ``+inf``
+        until an able vehicle claims it, this vehicle never bids for it again, and its orbit leaves the
+        plan. True if the task is out of the plan."""
+        if tid in self.released or tid in self._completed:
+            return tid not in self.plan.point_tasks
+        self.released[tid] = reason
+        self._watch.pop(tid, None)
+        self._locked.discard(tid)
+        self._urgent = True
+        self._log("released", tid, reason=reason, **data)
+        self.auction.release(tid, self._now)
+        if tid in self.plan.point_tasks and tid not in self._skip and len(self.plan.task_lines(tid)) == 1:
+            return self._remove(tid, reason)
+        return tid not in self.plan.point_tasks
+
+    def _failure_reason(self, tid: str) -> str:
+        """``obstructed`` if the orbit ``tid`` asks for passes within ``R^s`` of a known obstacle (the
+        trajectory correction cuts such an orbit), else ``plan_error``."""
+        info = self.auction.task(tid)
+        if info is None or not self.known_obstacles:
+            return "plan_error"
+        info = self.own_view(info)
+        r = orbit_radius_m(self.vehicle, info.survey_radius_m)
+        a = np.linspace(0.0, 2.0 * math.pi, 72, endpoint=False)
+        x, y, z = (float(c) for c in info.position_m)
+        alt = float(self.plan.xyz_at(self._progress)[2]) if info.keep_clear_m <= 0.0 else z
+        ring = np.column_stack([x + r * np.cos(a), y + r * np.sin(a), np.full(a.shape, alt)])
+        clear = ObstacleSet.of(list(self.known_obstacles.values())).clearance(ring)
+        return "obstructed" if float(np.min(clear)) < self.vehicle.safety_radius_m else "plan_error"
+
+    def _watch_task(self, tid: str, remaining_s: float, extra_s: float) -> None:
+        """Start the watchdog of ``tid`` as it is taken (kept while it stays held): its budget is
+        ``(1 + watchdog_slack) x (remaining_s + extra_s) + watchdog_margin_s`` of flight."""
+        if tid in self._watch or not self.params.watchdog:
+            return
+        extra = extra_s if math.isfinite(extra_s) else 0.0
+        budget = (1.0 + self.params.watchdog_slack) * (remaining_s + extra) + self.params.watchdog_margin_s
+        self._watch[tid] = _Watch(self.flown_s, budget)
+
+    def _watchdog(self) -> None:
+        """Release (reason ``watchdog``) each watched task not measured within its budget."""
+        for tid in sorted(self._watch):
+            w = self._watch[tid]
+            if tid in self._completed or tid not in self.plan.point_tasks:
+                if tid in self._completed:
+                    del self._watch[tid]
+                continue
+            spent = self.flown_s - w.since_s
+            if spent <= w.budget_s or (self.auction.is_locked(tid) and tid in self._started):
+                continue
+            self._log("watchdog", tid, extra_s=spent, budget_s=w.budget_s)
+            self._release(tid, "watchdog")
+
+    def _check_unmeasurable(self) -> None:
+        """A point task this vehicle holds at ``+inf`` that every vehicle of the fleet able to sense
+        it has been seen unable to fly (holding it at ``+inf``) is given up (event ``unmeasurable``):
+        it leaves the market, and nobody is sent for it again."""
+        if not self.peers:
+            return
+        for tid in self.auction.held_tasks():
+            if tid in self.unmeasurable or self.auction.price(tid) != math.inf or self._optional(tid):
+                continue
+            info = self.auction.task(tid)
+            if info is None:
+                continue
+            fleet = [self.vehicle, *(p.vehicle for p in self.peers.values())]
+            capable = {v.id for v in fleet if can_sense(v, info)}
+            if not capable <= self.auction.unable_holders(tid) | {self.id}:
+                continue
+            mine = self._barred(tid) or self._unable_now.get(tid)
+            if self.id not in capable:
+                mine = "no_capable_vehicle"
+            elif mine is None or ledger_reason(mine) not in _LASTING:
+                continue  # valued afresh next cycle: this vehicle may still fly it
+            reason = "no_capable_vehicle" if not capable else ledger_reason(mine)
+            self.unmeasurable[tid] = reason
+            self._watch.pop(tid, None)
+            self._log("unmeasurable", tid, reason=reason, vehicles=sorted(capable))
+            self.auction.give_up(tid, self._now)
+
+    def _abandon_areas(self, before: VehiclePlan, before_at: Progress, reason: str) -> None:
+        """Areas whose mapping lines were ahead in ``before`` (at ``before_at``), none of them flown yet,
+        and none of them ahead in the plan now: log ``area_abandoned`` (once per area)."""
+        was = _areas_ahead(before, before_at)
+        if not was:
+            return
+        now = _areas_ahead(self.plan, self._progress)
+        for aid in sorted(was - now - self._area_started - set(self.abandoned_areas)):
+            self.abandoned_areas[aid] = reason
+            self._log("area_abandoned", aid, reason=reason)
+
+    def _endurance_low(self, own: OwnState) -> bool:
+        """The flight home from here (straight x 1.2, plus a full turn) would leave less than
+        ``endurance_margin_s`` of the endurance (``endurance_guard``)."""
+        if not (self.params.endurance_guard and own.airborne and _finite(own.position_m)):
+            return False
+        v = self.vehicle
+        home_s = (1.2 * math.dist(own.position_m, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
+        return self.flown_s + home_s > v.endurance_s - self.params.endurance_margin_s
+
+    def _drop_plan(self, reason: str) -> None:
+        """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
+        tasks it holds and has not flown are released (``reason``)."""
+        for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)):
+            self.abandoned_areas[aid] = reason
+            self._log("area_abandoned", aid, reason=reason)
+        for tid in sorted(set(self.auction.held_tasks()) - self._completed - set(self.released)):
+            if not (self.auction.is_locked(tid) and tid in self._started):
+                self._release(tid, reason)
 
     # ------------------------------------------------------------------------------ radio islands
 
@@ -1154,6 +1374,7 @@ class Agent:
             self._log("insert_failed", info.task_id, error=str(exc))
             return False
         added_s = new.flight_time_s - self.plan.flight_time_s
+        self._watch_task(info.task_id, self.plan.remaining_time_s(self._progress), bid.extra_s)
         self._order[info.task_id] = max(self._order.values(), default=0) + 1
         self._set_plan(new)
         self.stats.insertions += 1
@@ -1200,11 +1421,12 @@ class Agent:
         line = self._progress.line_index
         for tid in sorted(self.plan.point_tasks - self._completed - self._skip):
             orbit = self.plan.task_lines(tid)
-            if len(orbit) != 1:  # a plan replaced without its orbit (or with two): say so, leave it alone
-                self._skip.add(tid)
+            if len(orbit) != 1:  # a plan replaced without its orbit (or with two): say so, give it back
                 self.stats.plan_errors += 1
                 self._log("plan_error", tid, error=f"{len(orbit)} orbit lines of a point task in the plan")
-                continue
+                if not self._release(tid, self._failure_reason(tid)):
+                    self._skip.add(tid)
+                return self._execute()  # indices may have moved
             (k,) = orbit
             if tid not in self._locked:
                 if float(self.plan.cumulative_m[k]) - here_m > lead_m:

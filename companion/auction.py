@@ -35,6 +35,9 @@ API for the agent::
     for ev in a.pop_events(): ...      # Won / Lost: insert into / remove from the plan
     a.lock(task_id)                    # before starting the close-in measurement; False: do not start
     a.complete(task_id)                # measurement finished
+    a.release(task_id)                 # cannot fly it after all: held at +inf, any able bidder takes it
+    a.give_up(task_id)                 # nobody can: the chain is abandoned, the task leaves the market
+    a.unable_holders(task_id)          # vehicles seen holding it at +inf (and not able since)
     a.held_tasks(); a.holder(t); a.price(t); a.record(t)
 """
 
@@ -177,6 +180,8 @@ class Auction:
         self._dirty = False
         self._last_gossip_s = -math.inf
         self._bid_cache: dict[str, float] = {}
+        # task -> vehicles seen holding it at +inf and not since holding or claiming it at a finite bid
+        self._unable: dict[str, set[str]] = {}
         self.stats = _Stats()
 
     # ------------------------------------------------------------------------------------ queries
@@ -218,6 +223,11 @@ class Auction:
         if self._held_list is None:
             self._held_list = sorted(t for t in self._chains if self._mine(t))
         return list(self._held_list)
+
+    def unable_holders(self, task_id: str) -> frozenset[str]:
+        """Vehicles this one has seen holding ``task_id`` at ``+inf`` (unable to fly it), less those
+        seen holding or claiming it at a finite bid since."""
+        return frozenset(self._unable.get(task_id, ()))
 
     def is_locked(self, task_id: str) -> bool:
         return any(r.status == "locked" for r in self._mine(task_id))
@@ -329,6 +339,30 @@ class Auction:
         self._held.discard(task_id)
         return True
 
+    def release(self, task_id: str, now: float = 0.0) -> bool:
+        """This vehicle cannot fly ``task_id`` after all (a plan error, a watchdog): its chains go back
+        to ``open`` at ``+inf`` (a locked one too: it was never flown), so any able bidder takes it
+        (the owner's bid function must say ``+inf`` for it from now on). False if not held."""
+        mine = [r for r in self._mine(task_id) if r.status in ("open", "locked")]
+        if not mine:
+            return False
+        for rec in mine:
+            if rec.status != "open" or rec.price_s != math.inf:
+                self._write(replace(rec, rev=rec.rev + 1, status="open", price_s=math.inf))
+        self._bid_cache[task_id] = math.inf
+        return True
+
+    def give_up(self, task_id: str, now: float = 0.0) -> bool:
+        """No vehicle can fly ``task_id``: every chain this vehicle holds is abandoned (a ``Release``
+        names no successor), so the task leaves the market and nobody holds it. False if not held."""
+        mine = self._mine(task_id)
+        if not mine:
+            return False
+        for rec in mine:
+            self._abandon(rec, "", now)
+        self._my_claims.pop(task_id, None)
+        return True
+
     def market_state(self, now: float) -> MarketState:
         """The gossip message: every chain's latest record, the best live claims, the task descriptions."""
         records = tuple(r for tid in sorted(self._chains) for _, r in sorted(self._chains[tid].items()))
@@ -367,6 +401,11 @@ class Auction:
 
     def _write(self, rec: TaskRecord) -> None:
         self._chains.setdefault(rec.task_id, {})[rec.origin] = rec
+        if rec.holder is not None and rec.status == "open":
+            if rec.price_s == math.inf:
+                self._unable.setdefault(rec.task_id, set()).add(rec.holder)
+            else:
+                self._unable.get(rec.task_id, set()).discard(rec.holder)
         self._record_cache.pop(rec.task_id, None)
         self._held_list = None
         self._dirty = True
@@ -404,6 +443,8 @@ class Auction:
             take = c.t_s > cur.t_s
         else:
             take = (c.bid_s, c.claimant) < (cur.bid_s, cur.claimant)
+        if math.isfinite(c.bid_s):
+            self._unable.get(c.task_id, set()).discard(c.claimant)
         if take:
             self._claims[key] = c
             self._dirty = True
