@@ -305,6 +305,166 @@ def _episodes(
     return [(float(t[a]), float(t[b]), float(dist[a : b + 1].min())) for a, b in _runs(viol)]
 
 
+# ---- the task ledger -------------------------------------------------------------------------------
+LEDGER_TERMINAL = {
+    "area": ("mapped", "abandoned"),
+    "key_target": ("measured", "unmeasurable", "unfound"),
+    "ring": ("surveyed", "abandoned"),
+}
+"""Each task kind's terminal states; a task in none of them at the end is ``dropped``."""
+_FINISH_TOLERANCE_M = 10.0  # companion.agent.AgentParams.finish_tolerance_m
+LEDGER_STATES = ("mapped", "measured", "surveyed", "abandoned", "unmeasurable", "unfound", "dropped")
+# which reason names a key target's (or ring's) failure when the capable vehicles gave several
+_REASON_RANK = ("obstructed", "keep_out", "beyond_endurance", "watchdog", "plan_error", "recalled",
+                "vehicle_lost", "deadline", "skipped_line")
+
+
+def _pick_reason(reasons: Sequence[str]) -> str:
+    """The reason of ``reasons`` (one per capable vehicle) that names the task's failure: the first of
+    ``_REASON_RANK`` among them, else the most common."""
+    for r in _REASON_RANK:
+        if r in reasons:
+            return r
+    counts: dict[str, int] = {}
+    for r in reasons:
+        counts[r] = counts.get(r, 0) + 1
+    return max(sorted(counts), key=lambda r: counts[r])
+
+
+def _owners(evs: Sequence[Mapping[str, Any]], start: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """Who held a task when: ``start`` (the pre-plan's owners) from 0, then an interval per ``won``,
+    closed by the holder's ``lost``, ``released``, ``unmeasurable`` or completion (``to_s`` null: held
+    to the end)."""
+    out: list[dict[str, Any]] = [{"vehicle": v, "from_s": 0.0, "to_s": None} for v in start]
+    open_: dict[str, dict[str, Any]] = {o["vehicle"]: o for o in out}
+    for e in evs:
+        v, kind, t = e["vehicle"], e["kind"], _r(float(e["t"]))
+        if kind == "won" and v not in open_:
+            o = {"vehicle": v, "from_s": t, "to_s": None}
+            out.append(o)
+            open_[v] = o
+        elif kind in ("lost", "released", "unmeasurable", "measured_key_target", "surveyed_ring",
+                      "area_abandoned") and v in open_:
+            open_.pop(v)["to_s"] = t
+    return out
+
+
+def build_ledger(
+    sc: Scenario, preplan_tasks: Mapping[str, Sequence[str]], events: Sequence[Mapping[str, Any]],
+    areas: Mapping[str, Any], key_targets: Mapping[str, Any], flown: Mapping[str, Sequence[str]],
+    time_capped: bool,
+) -> dict[str, Any]:
+    """The task ledger (docs/simulator.md): every pre-planned area, key target and ring survey with
+    its final state, its owners over time and the reason it was not done.
+
+    ``preplan_tasks``: vehicle -> the task ids of its pre-plan; ``areas`` / ``key_targets``: the
+    report's entries (what was measured); ``flown``: vehicle -> the tasks whose lines it flew.
+
+    - area: ``abandoned`` (the first ``area_abandoned`` event's reason) or ``mapped`` (its lines were
+      flown by a vehicle whose agent finished its plan); if neither, ``abandoned`` with reason
+      ``beyond_endurance`` when the run hit its time cap (the longest endurance) and ``dropped``
+      otherwise; an area no vehicle can map is ``abandoned`` ``no_capable_vehicle``.
+    - key target: ``unfound`` (nobody sensed it), ``measured`` (the report's ``measured_by``), else
+      ``unmeasurable`` with the reason the capable vehicles gave (each one's last ``released`` or
+      ``unable`` reason: ``_REASON_RANK`` picks among them); ``out_of_radio_reach`` if a capable vehicle
+      never valued it (never heard of it); ``no_capable_vehicle`` if no vehicle has its sensors; an
+      agent's ``unmeasurable`` reason if the vehicles gave none; ``dropped`` if nothing explains it.
+    - ring (found by an agent, ``found_ring``): ``surveyed`` or ``abandoned`` with the reason its
+      vehicles gave (as a key target's; ``deadline``: it would have made the mission longer).
+    """
+    by_task: dict[str, list[Mapping[str, Any]]] = {}
+    for e in events:
+        if e.get("source") == "sim" or not isinstance(e.get("id"), str):
+            continue
+        by_task.setdefault(e["id"], []).append(e)
+    # vehicles whose agent flew its plan to the end (not recalled, not out of endurance, not landed early)
+    finished = {e["vehicle"] for e in events if e.get("kind") == "finished" and e.get("source") != "sim"
+                and "reason" not in e and float(e.get("remaining_m") or 0.0) <= 2.0 * _FINISH_TOLERANCE_M}
+    tasks: dict[str, dict[str, Any]] = {}
+
+    def failure(tid: str, capable: Sequence[str]) -> str | None:
+        evs = by_task.get(tid, [])
+        per: dict[str, str] = {}
+        heard: set[str] = set()
+        released: dict[str, str] = {}
+        for e in evs:
+            heard.add(e["vehicle"])
+            why = e.get("reason")
+            if isinstance(why, str) and e["kind"] == "unable":
+                per[e["vehicle"]] = why
+            elif isinstance(why, str) and e["kind"] == "released":
+                released[e["vehicle"]] = why
+        per.update(released)  # what a vehicle gave the task back for says more than a bid
+        if not capable:
+            return "no_capable_vehicle"
+        if any(v not in heard for v in capable):
+            return "out_of_radio_reach"
+        reasons = [per[v] for v in capable if v in per]
+        if reasons:
+            return _pick_reason(reasons)
+        said = [e["reason"] for e in evs if e["kind"] == "unmeasurable" and isinstance(e.get("reason"), str)]
+        return said[0] if said else None
+
+    for area in sc.areas:
+        owners = sorted(v for v, ts in preplan_tasks.items() if area.id in ts)
+        evs = by_task.get(area.id, [])
+        gone = [e for e in evs if e["kind"] == "area_abandoned"]
+        flown_by = sorted(v for v, ts in flown.items() if area.id in ts)
+        state, reason = "dropped", None
+        if not any(area.mappable_by(v) for v in sc.vehicles):
+            state, reason = "abandoned", "no_capable_vehicle"
+        elif gone:
+            state, reason = "abandoned", str(gone[0].get("reason"))
+        elif flown_by and (set(flown_by) & finished):
+            state = "mapped"
+        elif time_capped:
+            state, reason = "abandoned", "beyond_endurance"
+        tasks[area.id] = {
+            "kind": "area", "state": state, "reason": reason, "owners": _owners(gone, owners),
+            "coverage": areas.get(area.id, {}).get("coverage"), "flown_by": flown_by,
+        }
+
+    for kt in sc.key_targets:
+        entry = key_targets.get(kt.id, {})
+        evs = by_task.get(kt.id, [])
+        capable = [v.id for v in sc.vehicles if kt.sensors & v.sensors]
+        if entry.get("measured_by") is not None:
+            state, reason = "measured", None
+        elif entry.get("found_by") is None:
+            state, reason = "unfound", None
+        else:
+            reason = failure(kt.id, capable)
+            state = "dropped" if reason is None else "unmeasurable"
+        tasks[kt.id] = {
+            "kind": "key_target", "state": state, "reason": reason, "owners": _owners(evs),
+            "found_by": entry.get("found_by"), "measured_by": entry.get("measured_by"),
+        }
+
+    rings = sorted({str(e["id"]) for e in events if e.get("kind") == "found_ring"})
+    vehicles = {v.id: v for v in sc.vehicles}
+    area_of = {a.id: a for a in sc.areas}
+    for tid in rings:
+        evs = by_task.get(tid, [])
+        found = next(e for e in evs if e["kind"] == "found_ring")
+        ring_area = area_of.get(str(found.get("area")))
+        capable = [v for v in vehicles if ring_area is None or ring_area.mappable_by(vehicles[v])]
+        done = [e for e in evs if e["kind"] == "surveyed_ring"]
+        if done:
+            state, reason = "surveyed", None
+        else:
+            # a vehicle that never heard of an optional task was never needed: only who valued it counts
+            heard = {e["vehicle"] for e in evs}
+            reason = failure(tid, [v for v in capable if v in heard])
+            state = "dropped" if reason is None else "abandoned"
+        tasks[tid] = {"kind": "ring", "state": state, "reason": reason, "owners": _owners(evs),
+                      "area": found.get("area")}
+
+    counts = dict.fromkeys(LEDGER_STATES, 0)
+    for t in tasks.values():
+        counts[t["state"]] += 1
+    return {"tasks": tasks, "counts": counts}
+
+
 # ---- the report ------------------------------------------------------------------------------------
 def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str, Any]:
     """The run report of ``SCENARIO.md`` (plus extra fields) for a finished simulated run."""
@@ -451,6 +611,9 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
     episodes.sort(key=lambda e: e["t_start_s"])
 
     msgs = dict(res.messages)
+    preplan_tasks = {vid: list(vp.tasks) for vid, vp in res.plan.vehicles.items()}
+    flown = {vid: list(v["tasks"]) for vid, v in vehicles.items()}
+    ledger = build_ledger(sc, preplan_tasks, res.events, areas, key_targets, flown, res.time_capped)
     report: dict[str, Any] = {
         "version": REPORT_VERSION,
         "scenario": sc.name,
@@ -476,6 +639,7 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
             **{k: v for k, v in msgs.items() if k not in ("sent", "delivered", "dropped_out_of_range")},
         },
         "events": jsonable(res.events),
+        "ledger": jsonable(ledger),
         # extras
         "agent": res.agent_kind,
         "time_capped": res.time_capped,

@@ -180,6 +180,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ---- run -------------------------------------------------------------------------------------------
+def ledger_counts(report: dict[str, Any]) -> str:
+    """The ledger's counts in one cell: ``mapped/abandoned`` areas and rings, then key targets
+    ``measured/unmeasurable/unfound`` (``-`` for a report without a ledger)."""
+    ledger = report.get("ledger")
+    if not isinstance(ledger, dict):
+        return "-"
+    n: dict[str, dict[str, int]] = {}
+    for t in ledger.get("tasks", {}).values():
+        kind = n.setdefault(t["kind"], {})
+        kind[t["state"]] = kind.get(t["state"], 0) + 1
+    a, k, g = n.get("area", {}), n.get("key_target", {}), n.get("ring", {})
+    return (f"A {a.get('mapped', 0)}/{a.get('abandoned', 0)} "
+            f"K {k.get('measured', 0)}/{k.get('unmeasurable', 0)}/{k.get('unfound', 0)} "
+            f"R {g.get('surveyed', 0)}/{g.get('abandoned', 0)}")
+
+
 def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -194,6 +210,8 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
         "conflicts",
         "unmeasured",
         "min cov",
+        "ledger",
+        "dropped",
         "safety",
         "msgs sent",
         "x real time",
@@ -211,6 +229,8 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
             str(r["conflicts"]),
             str(r["unmeasured_key_targets"]),
             f"{r['coverage_min']:.3f}",
+            ledger_counts(r),
+            str(r.get("ledger", {}).get("counts", {}).get("dropped", "-")),
             str(r["safety_violations"]),
             str(r["messages"]["sent"]),
             speed,
