@@ -417,6 +417,7 @@ class Agent:
         self._was_airborne = False
         self._finished_at: float | None = None
         self.peers: dict[str, Peer] = {}
+        self._fleet_known = False  # know_fleet was called: peers is the whole fleet
         self._sweeps: dict[str, Sweep] = {}
         self._heard_at: dict[str, float] = {}  # neighbour -> when its last VehicleState arrived (own clock)
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
@@ -442,6 +443,7 @@ class Agent:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
         turns on the designated-sweeper and courier rules for radio islands. Call before the first step."""
         self.peers = {p.vehicle.id: p for p in peers if p.vehicle.id != self.id}
+        self._fleet_known = True
         self._sweeps = {pid: Sweep.of(p.preplan) for pid, p in self.peers.items()}
         self._sweeps[self.id] = Sweep.of(self.preplan)
         times = [p.preplan.flight_time_s for p in self.peers.values() if p.preplan is not None]
@@ -1215,8 +1217,8 @@ class Agent:
         """A point task this vehicle holds at ``+inf`` that every vehicle of the fleet able to sense
         it has been seen unable to fly (holding it at ``+inf``) is given up (event ``unmeasurable``):
         it leaves the market, and nobody is sent for it again."""
-        if not self.peers:
-            return
+        if not self._fleet_known:
+            return  # the fleet it knows may not be the whole fleet
         for tid in self.auction.held_tasks():
             if tid in self.unmeasurable or self.auction.price(tid) != math.inf or self._optional(tid):
                 continue

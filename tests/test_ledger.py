@@ -1,0 +1,234 @@
+"""The task ledger: no task is dropped silently, effort on a task is bounded, the report says why.
+
+Unit tests on the agent (the tiny worlds of test_agent.py) and whole-fleet runs of small hand-made
+scenarios: a key target beside a tower (its survey orbit crosses the tower's keep-out, which used to
+send a vehicle home -> target -> home until its endurance ran out), several obstacles across an
+area's lines and the routes, and the built-in scenario.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+from test_agent import D1, World, east_vehicle, make_vehicle
+from test_agent_market import Relauncher
+
+from common.agent_io import Observations, OwnState
+from common.generate import random_scenario
+from common.plan import Plan, VehiclePlan, build_vehicle_plan
+from common.scenario import builtin_scenario, parse_scenario_yaml
+from common.types import Obstacle, Scenario
+from companion.agent import Agent, AgentParams
+from sitl_mock.fleetsim import FleetSim, preplan
+from sitl_mock.report import LEDGER_TERMINAL, build_report
+from sitl_mock.sim_cli import ledger_counts
+from sitl_mock.sim_safety import factory_for
+
+TOWER = """
+version: 1
+name: target-beside-a-tower
+seed: 3
+region: {width: 2400, height: 1600}
+vehicles:
+  - {id: U1, airframe: fixed-wing-a, start: [200, 150, 120, 45]}
+  - {id: U2, airframe: multirotor-a, start: [350, 120, 100, 30]}
+areas:
+  - {id: A1, polygon: [[300, 400], [850, 400], [850, 800], [300, 800]], altitude: 120, sensors: [rgb]}
+  - {id: A2, polygon: [[1400, 450], [1950, 450], [1950, 900], [1400, 900]], altitude: 120, sensors: [rgb]}
+  - {id: A3, polygon: [[800, 1050], [1350, 1050], [1350, 1450], [800, 1450]], altitude: 120, sensors: [rgb]}
+key_targets:   # 30 m beside the tower: the 80 m orbit passes 10 m from its surface, inside every R^s
+  - {id: D1, position: [1120, 700, 0], sensors: [rgb], survey_radius: 80, survey_time: 60}
+obstacles:
+  - {id: O1, center: [1150, 700, 0], radius: 40, height: 220}
+"""
+
+
+def _orbitless(plan: VehiclePlan, tid: str) -> VehiclePlan:
+    """``plan`` with the orbit of ``tid`` turned into a navigation line (as a correction's detour that
+    cuts an orbit leaves it): the task is still in the plan, with no orbit line."""
+    lines = tuple(dataclasses.replace(ln, kind="navigation") if ln.task == tid and ln.kind == "mapping"
+                  else ln for ln in plan.lines)
+    return dataclasses.replace(plan, lines=lines)
+
+
+def _events(world: World, kind: str, tid: str | None = None) -> list[Any]:
+    return [e for e in world.events if e.kind == kind and (tid is None or e.id == tid)]
+
+
+# ---- the agent ---------------------------------------------------------------------------------------
+def test_a_plan_error_puts_the_task_back_on_the_market_and_another_vehicle_wins_it() -> None:
+    v1, p1 = east_vehicle("U1")
+    v2 = make_vehicle("U2", (600.0, -300.0, 100.0))
+    a1, a2 = Agent(v1, p1), Agent(v2, build_vehicle_plan(v2, []))
+    world = World([a1, a2], key_targets=[D1])
+    world.followers = {a.id: Relauncher(a.vehicle) for a in world.agents}
+    world.run(600.0, until="inserted")
+    assert a1.auction.holder("D1") == "U1" and "D1" in a1.plan.point_tasks
+    a1.plan = _orbitless(a1.plan, "D1")  # the orbit is gone from the plan
+    world.run(world.t + 60.0, until="won")
+    kinds = [e.kind for e in world.events if e.vehicle == "U1" and e.id == "D1"]
+    assert kinds[kinds.index("plan_error"):kinds.index("plan_error") + 2] == ["plan_error", "released"]
+    assert _events(world, "released", "D1")[0].data["reason"] == "plan_error"
+    world.run(world.t + 30.0)
+    # U2 (finished, at home) won it and was sent out for it; U1 no longer bids for it
+    assert a2.auction.holder("D1") == "U2" and a1.auction.holder("D1") == "U2"
+    assert "D1" in a2.plan.point_tasks and "relaunched" in world.kinds("U2", "D1")
+    info = a1.auction.task("D1")
+    assert info is not None and not a1.valuation(info).able
+    world.run(world.t + 900.0, until="measured_key_target")
+    assert _events(world, "measured_key_target", "D1")[0].vehicle == "U2"
+
+
+def test_a_task_no_vehicle_can_fly_after_plan_errors_is_given_up_as_unmeasurable() -> None:
+    v1, p1 = east_vehicle("U1")
+    a1 = Agent(v1, p1)
+    a1.know_fleet([])  # alone in the fleet
+    world = World([a1], key_targets=[D1])
+    world.run(600.0, until="inserted")
+    a1.plan = _orbitless(a1.plan, "D1")
+    world.run(world.t + 20.0, until="unmeasurable")
+    (ev,) = _events(world, "unmeasurable", "D1")
+    assert ev.data["reason"] == "plan_error" and ev.data["vehicles"] == ["U1"]
+    world.run(world.t + 5.0)
+    assert a1.auction.holder("D1") is None and "D1" not in a1.auction.held_tasks()
+    world.run(world.t + 2000.0)
+    assert a1.done and "relaunched" not in world.kinds("U1", "D1")
+
+
+def test_the_watchdog_releases_a_task_not_measured_within_its_budget() -> None:
+    params = AgentParams(watchdog_slack=0.0, watchdog_margin_s=20.0)
+    v, plan = east_vehicle()
+    agent = Agent(v, plan, params=params)
+    world = World([agent], key_targets=[D1])
+    world.run(600.0, until="inserted")
+    ins = _events(world, "inserted", "D1")[0]
+    remaining_s = plan.flight_time_s - ins.t_s  # the plan's rest when it took the task
+    budget_s = remaining_s + ins.data["extra_s"] + params.watchdog_margin_s
+    # the vehicle makes no progress (a stuck autopilot): it circles where it is
+    pos = world.followers["U1"].pos.copy()
+    t = world.t
+    while t < ins.t_s + budget_s + 5.0:
+        own = OwnState(t, (float(pos[0]), float(pos[1]), float(pos[2])), 0.0, 0.0, 18.0)
+        agent.step(t, Observations(own), [])
+        t += 1.0
+    events = agent.pop_events()
+    (dog,) = [e for e in events if e.kind == "watchdog"]
+    assert dog.data["budget_s"] == pytest.approx(budget_s, abs=1.0)
+    assert dog.data["extra_s"] > dog.data["budget_s"]
+    assert dog.t_s == pytest.approx(ins.t_s + budget_s, abs=2.0)
+    assert [e.data["reason"] for e in events if e.kind == "released"] == ["watchdog"]
+    assert "D1" not in agent.plan.point_tasks
+    info = agent.auction.task("D1")
+    assert info is not None and not agent.valuation(info).able
+
+
+def test_no_watchdog_on_a_task_flown_in_time_and_its_knobs_are_checked() -> None:
+    v, plan = east_vehicle()
+    agent = Agent(v, plan, params=AgentParams(watchdog_slack=0.0, watchdog_margin_s=0.0))
+    world = World([agent], key_targets=[D1])
+    world.run(900.0)
+    assert "D1" in agent.completed and not _events(world, "watchdog")
+    for bad in ({"watchdog_slack": -0.1}, {"watchdog_margin_s": math.nan}, {"max_relaunches": -1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            AgentParams(**bad)  # type: ignore[arg-type]
+
+
+# ---- whole-fleet runs -------------------------------------------------------------------------------
+def _run(sc: Scenario, plan: Plan | None = None, generations: int = 100) -> dict[str, Any]:
+    if plan is None:
+        plan, _ = preplan(sc, generations=generations)
+    return build_report(FleetSim(sc, plan, agent_factory=factory_for(sc, correction=True)).run())
+
+
+def _terminal(rep: dict[str, Any]) -> None:
+    """Every task of the ledger ends in a terminal state of its kind, a failed one with a reason."""
+    ledger = rep["ledger"]
+    dropped = {k: t for k, t in ledger["tasks"].items() if t["state"] == "dropped"}
+    assert ledger["counts"]["dropped"] == 0, dropped
+    for tid, t in ledger["tasks"].items():
+        assert t["state"] in LEDGER_TERMINAL[t["kind"]], (tid, t)
+        failed = t["state"] in ("abandoned", "unmeasurable")
+        assert (t["reason"] is not None) == failed, (tid, t)
+    assert sum(ledger["counts"].values()) == len(ledger["tasks"])
+
+
+@pytest.fixture(scope="module")
+def tower() -> dict[str, Any]:
+    return _run(parse_scenario_yaml(TOWER))
+
+
+def test_a_target_beside_a_tower_sends_no_vehicle_round_in_a_loop(tower: dict[str, Any]) -> None:
+    rep = tower
+    relaunches = [e["vehicle"] for e in rep["events"] if e["kind"] == "relaunched" and e["id"] == "D1"]
+    assert all(relaunches.count(v) <= 1 for v in set(relaunches)), relaunches
+    valued = max(e["extra_s"] for e in rep["events"] if e["kind"] == "inserted" and e["id"] == "D1")
+    assert rep["makespan_s"] <= 1.5 * (rep["preplan_makespan_s"] + valued)
+    d1 = rep["ledger"]["tasks"]["D1"]
+    assert d1["state"] in ("measured", "unmeasurable")
+    if d1["state"] == "unmeasurable":
+        assert d1["reason"] == "obstructed"
+        assert rep["key_targets"]["D1"]["measured_by"] is None
+    # each vehicle that held it gave it back (or measured it): its owners end
+    assert d1["owners"] and all(o["to_s"] is not None for o in d1["owners"])
+    # every plan error is followed by the task's release on the same vehicle
+    errors = [(e["vehicle"], e["t"]) for e in rep["events"] if e["kind"] == "plan_error" and e["id"] == "D1"]
+    released = {(e["vehicle"], e["t"]) for e in rep["events"] if e["kind"] == "released" and e["id"] == "D1"}
+    assert errors and set(errors) <= released
+    _terminal(rep)
+    assert ledger_counts(rep).startswith("A 3/0 K ")
+
+
+def test_the_builtin_scenario_maps_every_area_and_measures_every_found_target() -> None:
+    rep = _run(builtin_scenario(), generations=30)
+    _terminal(rep)
+    tasks = rep["ledger"]["tasks"]
+    assert {t["state"] for t in tasks.values() if t["kind"] == "area"} == {"mapped"}
+    found = {k for k, v in rep["key_targets"].items() if v["found_by"] is not None}
+    assert found and all(tasks[k]["state"] == "measured" for k in found)
+    assert not [e for e in rep["events"] if e["kind"] in ("released", "watchdog", "unmeasurable",
+                                                          "area_abandoned", "plan_error")]
+    # an area's owner is its pre-plan's vehicle, for the whole run
+    for aid, t in tasks.items():
+        if t["kind"] == "area":
+            assert [o["vehicle"] for o in t["owners"]] == [rep["areas"][aid]["by"]]
+
+
+def _adversarial(seed: int) -> Scenario:
+    """A random scenario whose every key target has a tower 20-40 m beside it and whose areas have
+    towers on their lines: what the tuned scenarios never show."""
+    rng = np.random.default_rng([seed, 11])
+    base = random_scenario(rng, name=f"adversarial-{seed}", n_vehicles=3, n_areas=4, n_key_targets=3,
+                           n_obstacles=0, width_m=2400.0, height_m=1800.0, area_size_m=(300.0, 500.0),
+                           survey_radius_m=80.0, seed=seed)
+    obstacles: list[Obstacle] = []
+    for kt in base.key_targets:
+        a = rng.uniform(0.0, 2.0 * math.pi)
+        d = 30.0 + rng.uniform(20.0, 40.0)  # the tower's radius is 30 m: its surface 20-40 m away
+        c = (kt.position_m[0] + d * math.cos(a), kt.position_m[1] + d * math.sin(a), 0.0)
+        obstacles.append(Obstacle(f"T{kt.id}", c, 30.0, 200.0))
+    for area in base.areas:
+        xy = np.asarray(area.polygon_m, dtype=float).mean(axis=0)
+        obstacles.append(Obstacle(f"O{area.id}", (float(xy[0]), float(xy[1]), 0.0), 35.0, 200.0))
+    width, height = base.region.width_m, base.region.height_m
+    keep = [ob for ob in obstacles if 0.0 <= ob.center_m[0] <= width and 0.0 <= ob.center_m[1] <= height
+            and all(math.dist(ob.center_m[:2], kt.position_m[:2]) > ob.radius_m for kt in base.key_targets)
+            and all(math.dist(ob.center_m[:2], v.start_m[:2]) > ob.radius_m + 2.0 * v.safety_radius_m
+                    for v in base.vehicles)]
+    return dataclasses.replace(base, obstacles=tuple(keep))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_every_task_of_an_adversarial_run_ends_in_a_terminal_state(seed: int) -> None:
+    sc = _adversarial(seed)
+    assert len(sc.obstacles) >= len(sc.key_targets)
+    rep = _run(sc, generations=20)
+    _terminal(rep)
+    assert not rep["time_capped"]
+    for v in rep["vehicles"].values():
+        assert v["home"]
+    relaunches = [(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "relaunched"]
+    assert len(relaunches) == len(set(relaunches))  # at most once per vehicle and task
