@@ -261,7 +261,8 @@ class Release:
     """``auction/<task>``: the holder gives up a chain (``record.status == "abandoned"``).
 
     Sent when two discoverers' chains meet: the chain that loses the deterministic order is
-    released in favour of ``superseded_by`` (the winning chain's origin).
+    released in favour of ``superseded_by`` (the winning chain's origin). Empty: the holder gave the
+    task up (no vehicle of the fleet can fly it; ``Auction.give_up``).
     """
 
     sender: str

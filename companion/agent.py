@@ -18,7 +18,9 @@ One step (docs/agent.md):
    obstacle seen for the first time is recorded and announced (``ObstacleReport``).
 4. **Execution**: a point task is locked (``Auction.lock``) ``lock_lead_s`` before its orbit; if the
    lock fails the task is dropped from the plan; the orbit starting is ``started_close_in``, its end
-   ``measured_key_target`` (``Auction.complete``).
+   ``measured_key_target`` (``Auction.complete``). A point task whose orbit is no longer in the plan
+   (``plan_error``), or that the watchdog finds overdue, is released to the market (docs/agent.md
+   "Task ledger and invariants").
 5. **Market**: every ``cycle_period_s`` the auction ticks (re-bids through :meth:`Agent.valuation`,
    claims, grants, gossip); its output is published. Won/Lost events are logged and the plan is
    reconciled with what the vehicle holds: a held task with a finite valuation is inserted at its

@@ -311,6 +311,10 @@ def test_a_target_the_vehicle_cannot_measure_is_held_but_not_flown() -> None:
     assert agent.auction.price("D2") == math.inf
     assert "inserted" not in world.kinds("U1", "D2") and "D2" not in agent.plan.point_tasks
     assert agent.plan.flight_time_s == pytest.approx(plan.flight_time_s)
+    # it says so once (the ledger's reason), however often the market asks
+    unable = [e for e in world.events if e.kind == "unable" and e.id == "D2"]
+    assert [e.data["reason"] for e in unable] == ["no_capable_vehicle"]
+    assert "unmeasurable" not in world.kinds("U1", "D2")  # the fleet is unknown: someone may have one
 
 
 def test_publishes_state_plan_summary_and_announcements() -> None:

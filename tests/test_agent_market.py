@@ -11,6 +11,7 @@ from common.agent_io import Command, FollowPath, OwnState
 from common.messages import Command as GcsCommand
 from common.messages import TaskInfo
 from common.plan import build_vehicle_plan
+from companion.fleet import Peer
 from common.types import KeyTarget
 from companion.agent import Agent, AgentParams
 
@@ -79,3 +80,26 @@ def test_a_finished_holder_of_a_task_it_cannot_fly_is_not_done() -> None:
     world.run(1200.0)
     assert a1.finished and a1.auction.held_tasks() == ["D1"]
     assert not a1.done
+
+
+def test_a_vehicle_is_sent_out_at_most_once_for_a_task_it_failed_and_then_gives_it_up() -> None:
+    """U2, relaunched for the thermal target only it can measure, loses the orbit from its plan (as a
+    correction's detour round a tower next to it does): it releases the target, comes home, is not sent
+    out for it again, and (knowing the fleet: U1 has no thermal camera) gives it up as unmeasurable."""
+    import dataclasses
+
+    world, a1, a2 = relaunch_world("global", [THERMAL_D1])
+    peers = [Peer(a.vehicle, a.preplan) for a in (a1, a2)]
+    a1.know_fleet(peers)
+    a2.know_fleet(peers)
+    world.run(900.0, until="relaunched")
+    assert "D1" in a2.plan.point_tasks
+    a2.plan = dataclasses.replace(a2.plan, lines=tuple(
+        dataclasses.replace(ln, kind="navigation") if ln.task == "D1" else ln for ln in a2.plan.lines))
+    world.run(world.t + 1500.0)
+    assert world.kinds("U2", "D1").count("relaunched") == 1
+    released = [e for e in world.events if e.kind == "released" and e.id == "D1"]
+    assert [(e.vehicle, e.data["reason"]) for e in released] == [("U2", "plan_error")]
+    (gone,) = [e for e in world.events if e.kind == "unmeasurable"]
+    assert gone.vehicle == "U2" and gone.data["vehicles"] == ["U2"]
+    assert a1.done and a2.done and a2.auction.holder("D1") is None
