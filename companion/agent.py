@@ -1155,6 +1155,7 @@ class Agent:
                       relaunches=self._relaunches[tid])
             self._log("inserted", tid, leg=0, bid_s=bid.value_s, extra_s=bid.extra_s,
                       added_s=new.flight_time_s)
+            self._watch.pop(tid, None)  # a new flight out: its own budget (bounded by max_relaunches)
             self._watch_task(tid, 0.0, bid.extra_s)
             return True
         return False

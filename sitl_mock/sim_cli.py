@@ -216,7 +216,7 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
         "msgs sent",
         "x real time",
     ):
-        t.add_column(col, justify="left" if col in ("scenario", "planner") else "right")
+        t.add_column(col, justify="left" if col in ("scenario", "planner", "ledger") else "right")
     for r in reports:
         wall = r.get("wall_time_s") or 0.0
         speed = f"{r['sim_time_s'] / wall:.0f}" if wall else "-"

@@ -35,6 +35,10 @@ def _check(sc: Scenario, rep: dict[str, Any]) -> None:
         entry = rep["key_targets"][kt.id]
         assert len(entry["measured_by_all"]) == 1, (kt.id, entry)
         assert kt.sensors & sc.vehicle(entry["measured_by"]).sensors
+    # the task ledger agrees: every area mapped, every key target measured, nothing unaccounted for
+    tasks = rep["ledger"]["tasks"]
+    assert {t["state"] for t in tasks.values() if t["kind"] != "ring"} == {"mapped", "measured"}, tasks
+    assert len(tasks) >= len(sc.areas) + len(sc.key_targets) and rep["ledger"]["counts"]["dropped"] == 0
 
 
 def _small(seed: int) -> tuple[Scenario, Plan]:
