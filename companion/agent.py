@@ -338,9 +338,8 @@ _LEDGER_REASONS = {"sensor": "no_capable_vehicle", "endurance": "beyond_enduranc
                    "no_leg": "plan_error", "behind": "plan_error", "relaunch_limit": "watchdog"}
 
 
-# reasons that do not pass as the vehicle flies on (a ring's deadline, a leg behind, can)
-_LASTING = frozenset({"no_capable_vehicle", "beyond_endurance", "recalled", "plan_error", "obstructed",
-                      "watchdog"})
+# a bid's reasons that do not pass as the vehicle flies on (a ring's deadline, no leg ahead, can)
+_LASTING = frozenset({"sensor", "endurance", "finished"})
 
 
 def ledger_reason(reason: str) -> str:
@@ -975,7 +974,9 @@ class Agent:
         if found is not None and self.plan.distance_m(found[0]) > s0:
             q, off = found
             s1 = self.plan.distance_m(q)
+            before = self._progress
             self._progress = q
+            self._abandon_areas(self.plan, before, "skipped_line")  # an area passed over entirely
             self._fix_t = self._now
             self.stats.relocations += 1
             self._log("relocated", self.id, skipped_m=round(s1 - s0, 1), offset_m=round(off, 1),
@@ -1232,11 +1233,14 @@ class Agent:
             capable = {v.id for v in fleet if can_sense(v, info)}
             if not capable <= self.auction.unable_holders(tid) | {self.id}:
                 continue
-            mine = self._barred(tid) or self._unable_now.get(tid)
+            mine = self._barred(tid)
             if self.id not in capable:
                 mine = "no_capable_vehicle"
-            elif mine is None or ledger_reason(mine) not in _LASTING:
-                continue  # valued afresh next cycle: this vehicle may still fly it
+            elif mine is None:
+                mine = self._unable_now.get(tid)
+                if mine not in _LASTING:
+                    continue  # valued afresh next cycle: this vehicle may still fly it
+            assert mine is not None
             reason = "no_capable_vehicle" if not capable else ledger_reason(mine)
             self.unmeasurable[tid] = reason
             self._watch.pop(tid, None)
@@ -1374,9 +1378,10 @@ class Agent:
                 info.survey_time_s, bid.leg_index, at, step_m=self.params.step_m,
                 n_entry=self.params.n_entry, altitude_m=self._orbit_altitude(info),
             )
-        except PlanError as exc:
+        except PlanError as exc:  # held, valued, and cannot be laid: back to the market
             self.stats.plan_errors += 1
             self._log("insert_failed", info.task_id, error=str(exc))
+            self._release(info.task_id, "plan_error")
             return False
         added_s = new.flight_time_s - self.plan.flight_time_s
         self._watch_task(info.task_id, self.plan.remaining_time_s(self._progress), bid.extra_s)
