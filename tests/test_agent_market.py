@@ -11,9 +11,9 @@ from common.agent_io import Command, FollowPath, OwnState
 from common.messages import Command as GcsCommand
 from common.messages import TaskInfo
 from common.plan import build_vehicle_plan
-from companion.fleet import Peer
 from common.types import KeyTarget
 from companion.agent import Agent, AgentParams
+from companion.fleet import Peer
 
 THERMAL_D1 = KeyTarget("D1", D1.position_m, frozenset({"thermal"}), 100.0, 40.0)
 

@@ -14,11 +14,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_agent import D1, World, east_vehicle, make_vehicle
+from test_agent import D1, World, east_vehicle, make_vehicle, strip
 from test_agent_market import Relauncher
 
 from common.agent_io import Observations, OwnState
 from common.generate import random_scenario
+from common.messages import Command as GcsCommand
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.scenario import builtin_scenario, parse_scenario_yaml
 from common.types import Obstacle, Scenario
@@ -135,6 +136,33 @@ def test_no_watchdog_on_a_task_flown_in_time_and_its_knobs_are_checked() -> None
     for bad in ({"watchdog_slack": -0.1}, {"watchdog_margin_s": math.nan}, {"max_relaunches": -1}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             AgentParams(**bad)  # type: ignore[arg-type]
+
+
+def test_a_recalled_vehicle_abandons_the_areas_ahead_and_releases_what_it_holds() -> None:
+    v, plan = east_vehicle(areas=[strip("A1", 300.0, 800.0, 0.0), strip("A2", 2000.0, 2500.0, 0.0)])
+    agent = Agent(v, plan)
+    world = World([agent], key_targets=[D1])
+    world.run(600.0, until="inserted")
+    world.run(world.t + 15.0)  # A1 entered by now: started, so not abandoned
+    assert world.followers["U1"].pos[0] > 300.0 and "D1" in agent.plan.point_tasks
+    agent.step(world.t, world.observe(agent), [GcsCommand("gcs", 1, world.t, "return", None)])
+    events = agent.pop_events()
+    assert [(e.id, e.data["reason"]) for e in events if e.kind == "area_abandoned"] == [("A2", "recalled")]
+    assert [(e.id, e.data["reason"]) for e in events if e.kind == "released"] == [("D1", "recalled")]
+
+
+def test_an_endurance_too_short_for_the_plan_sends_the_vehicle_home_with_reasons() -> None:
+    v, plan = east_vehicle(areas=[strip("A1", 300.0, 800.0, 0.0), strip("A2", 3000.0, 3500.0, 0.0)],
+                           endurance_s=200.0)
+    agent = Agent(v, plan)
+    world = World([agent])
+    world.run(400.0)
+    (fin,) = [e for e in world.events if e.kind == "finished"]
+    assert fin.data["reason"] == "beyond_endurance"
+    # home from where it turned: flown + the way home (x 1.2 + a turn) within the endurance margin
+    assert fin.t_s < v.endurance_s - agent.params.endurance_margin_s
+    assert [(e.id, e.data["reason"]) for e in world.events if e.kind == "area_abandoned"] == [
+        ("A2", "beyond_endurance")]
 
 
 # ---- whole-fleet runs -------------------------------------------------------------------------------
