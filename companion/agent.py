@@ -175,6 +175,9 @@ class AgentParams:
     watchdog_slack: float = 0.25
     watchdog_margin_s: float = 300.0
     max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
+    # an orbit left after less than this fraction of its survey time (a detour re-joined past it) is no
+    # measurement: a plan error, and the task is released
+    orbit_min_frac: float = 0.8
     # a vehicle whose flight home (straight, x 1.2, plus a turn) would leave less than the endurance margin
     # flies home now: the areas ahead are abandoned and the point tasks held released (beyond_endurance)
     endurance_guard: bool = True
@@ -201,7 +204,7 @@ class AgentParams:
         if isinstance(self.max_relaunches, bool) or not isinstance(self.max_relaunches, int) \
                 or self.max_relaunches < 0:
             raise ValueError(f"max_relaunches: must be an integer >= 0, got {self.max_relaunches}")
-        for name in ("sweep_reach_frac", "courier_reach_frac"):
+        for name in ("sweep_reach_frac", "courier_reach_frac", "orbit_min_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 1.0):
                 raise ValueError(f"{name}: must be in (0, 1], got {value}")
@@ -439,6 +442,7 @@ class Agent:
         self.unmeasurable: dict[str, str] = {}  # point task -> why no vehicle known can fly it (given up)
         self.abandoned_areas: dict[str, str] = {}  # area -> why its lines were dropped
         self._area_started: set[str] = set()  # areas whose mapping lines the vehicle has flown
+        self._started_at: dict[str, float] = {}  # point task -> when its orbit started
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -1194,6 +1198,18 @@ class Agent:
         clear = ObstacleSet.of(list(self.known_obstacles.values())).clearance(ring)
         return "obstructed" if float(np.min(clear)) < self.vehicle.safety_radius_m else "plan_error"
 
+    def _orbit_cut_s(self, tid: str) -> tuple[float, float] | None:
+        """``(flown, needed)`` seconds if the orbit of ``tid`` was left after less than
+        ``orbit_min_frac`` of its survey time (a detour that re-joined past it), else None."""
+        info = self.auction.task(tid)
+        if info is None:
+            return None
+        need = self.own_view(info).survey_time_s
+        flown = self._now - self._started_at.get(tid, self._now)
+        if flown >= self.params.orbit_min_frac * need - self.params.cycle_period_s:
+            return None
+        return flown, need
+
     def _watch_task(self, tid: str, remaining_s: float, extra_s: float) -> None:
         """Start the watchdog of ``tid`` as it is taken (kept while it stays held): its budget is
         ``(1 + watchdog_slack) x (remaining_s + extra_s) + watchdog_margin_s`` of flight."""
@@ -1300,6 +1316,8 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or info.optional or tid in self._completed or self.auction.status(tid) != "open":
                 continue
+            if tid in self.released:
+                continue  # tried and given back: the market has it, no courier flight for it
             if not self._standby_valuation(info).able:
                 out.append(info)
         return out
@@ -1321,7 +1339,8 @@ class Agent:
             return []
         if self._now - self._finished_at < self.params.courier_wait_s:
             return []
-        able = {p.vehicle.id: p for info in stuck for p in able_peers(info, self.peers.values())}
+        able = {p.vehicle.id: p for info in stuck for p in able_peers(info, self.peers.values())
+                if p.vehicle.id not in self.auction.unable_holders(info.task_id)}
         if any(self.in_contact(pid) for pid in able):
             return []  # the market is handing it over
         v = self.vehicle
@@ -1451,8 +1470,17 @@ class Agent:
                 self._log("locked", tid)
             if line >= k and tid not in self._started:
                 self._started.add(tid)
+                self._started_at[tid] = self._now
                 self._log("started_close_in", tid, orbit_s=self.plan.lines[k].length_m / self.plan.speed_m_s)
             if line > k:
+                cut = self._orbit_cut_s(tid)
+                if cut is not None:  # progress left the orbit long before its time: not a measurement
+                    self.stats.plan_errors += 1
+                    self._log("plan_error", tid, error=f"orbit cut short: {cut[0]:.0f} s of {cut[1]:.0f} s")
+                    self._started.discard(tid)
+                    if not self._release(tid, self._failure_reason(tid)):
+                        self._skip.add(tid)
+                    return self._execute()
                 self.auction.complete(tid, self._now)
                 self._completed.add(tid)
                 self._urgent = True

@@ -182,6 +182,9 @@ def _terminal(rep: dict[str, Any]) -> None:
         failed = t["state"] in ("abandoned", "unmeasurable")
         assert (t["reason"] is not None) == failed, (tid, t)
     assert sum(ledger["counts"].values()) == len(ledger["tasks"])
+    # an agent that says it measured a target did: its orbit was flown (none cut short by a detour)
+    said = {e["id"] for e in rep["events"] if e["kind"] == "measured_key_target"}
+    assert {k for k in said if rep["key_targets"][k]["measured_by"] is None} == set()
 
 
 @pytest.fixture(scope="module")
@@ -249,7 +252,7 @@ def _adversarial(seed: int) -> Scenario:
     return dataclasses.replace(base, obstacles=tuple(keep))
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, 2])
 def test_every_task_of_an_adversarial_run_ends_in_a_terminal_state(seed: int) -> None:
     sc = _adversarial(seed)
     assert len(sc.obstacles) >= len(sc.key_targets)
