@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-PKGS   := common gcs companion sitl_mock mavlink_io deploy
+PKGS   := common mesh mavlink_io gcs companion sitl_mock experiments deploy
 OUT    ?= out
 
 .PHONY: demo test lint typecheck unit bench experiment clean venv
@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m gcs.demo --out $(OUT)/demo
+	$(PY) -m deploy.demo --out $(OUT)/demo
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check $(PKGS) tests bench

@@ -15,7 +15,8 @@ from common.messages import Msg
 from common.plan import VehiclePlan
 from common.scenario import builtin_scenario
 from common.types import Vehicle
-from sitl_mock.fleetsim import FleetSim, preplan
+from experiments.runs import preplan
+from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import build_report
 
 SECTION = "fleet simulator (comap-sim)"

@@ -49,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--system-id", type=int, default=None, metavar="N",
                    help="our system id (default: the autopilot's; component 191, onboard computer)")
     p.add_argument("--tlog", type=Path, default=None, metavar="FILE", help="record the MAVLink link here")
-    from companion.zenoh_bus import add_zenoh_arguments
+    from mesh.zenoh_bus import add_zenoh_arguments
 
     add_zenoh_arguments(p)  # --zenoh-listen/-connect/-mode/-config, --multicast-scouting
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
@@ -96,8 +96,8 @@ class _Setup(Exception):
 
 def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
     """Scenario, vehicle, plan file (or None), target system; raises on bad input."""
+    from common.planfile import read_plan
     from common.scenario import resolve_scenario
-    from gcs.commands.planfile import read_plan
 
     scenario = resolve_scenario(args.scenario)
     ids = [v.id for v in scenario.vehicles]
@@ -177,8 +177,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         scenario, vehicle, plan, target = _load(args)
         from common import keys
-        from companion.zenoh_bus import zenoh_config_from_args
         from mavlink_io.link import parse_link
+        from mesh.zenoh_bus import zenoh_config_from_args
 
         keys.check_chunk(args.fleet, "fleet")
         spec = parse_link(args.mavlink)
@@ -204,8 +204,8 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
     from companion.autopilot_link import MAV_COMP_ID_ONBOARD_COMPUTER, LinkError, MavlinkAutopilotLink
     from companion.fleet import Peer
     from companion.service import CompanionService, ServiceConfig
-    from companion.zenoh_bus import ZenohBus, ZenohConfigError
     from mavlink_io.link import LinkSpecError, UdpLink
+    from mesh.zenoh_bus import ZenohBus, ZenohConfigError
 
     bus = None
     link = None

@@ -134,9 +134,9 @@ def launch_fleet(
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None)."""
+    from common.planfile import read_plan
     from common.scenario import resolve_scenario
-    from companion.zenoh_bus import free_tcp_port
-    from gcs.commands.planfile import read_plan
+    from mesh.zenoh_bus import free_tcp_port
 
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
@@ -177,7 +177,7 @@ def launch_fleet(
             sitl = subprocess.Popen(cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
             say(f"comap-sitl pid {sitl.pid}, log {out / 'sitl.log'}")
         else:
-            from companion.zenoh_bus import ZenohBus, ZenohConfig
+            from mesh.zenoh_bus import ZenohBus, ZenohConfig
             from sitl_mock.server import MockFleet
             from sitl_mock.world_zenoh import WorldPublisher
 

@@ -3,7 +3,7 @@
 One :class:`FleetSim` holds the world's hidden truth (key targets, obstacles), one agent per vehicle
 (``companion.agent.Agent``, built from the pre-plan's :class:`~common.plan.VehiclePlan`), the vehicles
 (model (1) and the mock autopilot's guidance, see :mod:`sitl_mock.sim_flight`; they start airborne at
-their start pose) and a :class:`companion.bus.MemoryBus` that delivers a message only within
+their start pose) and a :class:`mesh.bus.MemoryBus` that delivers a message only within
 ``min(R^c_sender, R^c_receiver)``. It runs on a fixed time step:
 
 1. every ``agent_period_s`` each agent steps: ``agent.step(now, observations, inbox)``; the inboxes of all
@@ -16,8 +16,8 @@ their start pose) and a :class:`companion.bus.MemoryBus` that delivers a message
 
 It stops when every vehicle is back home (landed) and every agent is done (or all have been home for
 ``settle_s``), or at ``time_cap_s``. Everything random derives from the seed: a run is deterministic
-for a scenario, a plan, a seed and the parameters. :func:`simulate` pre-plans (GA, :func:`preplan`)
-and runs; :mod:`sitl_mock.report` turns the :class:`SimResult` into the run report.
+for a scenario, a plan, a seed and the parameters. :mod:`sitl_mock.report` turns the :class:`SimResult`
+into the run report; ``experiments.runs.simulate`` pre-plans (GA) and runs.
 """
 
 from __future__ import annotations
@@ -44,15 +44,13 @@ from common.agent_io import (
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
-from companion.bus import MemoryBus, MemoryEndpoint
 from companion.fleet import Peer
+from mesh.bus import MemoryBus, MemoryEndpoint
 from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, FleetFlight, TaskCodes
 
 FloatArray = NDArray[np.float64]
 
 VALUATIONS = ("global", "marginal")
-DEFAULT_PREPLAN_GENERATIONS = 100
-"""The GA stops after this many generations (deterministic); a time limit instead is not repeatable."""
 
 
 @dataclass(frozen=True)
@@ -437,49 +435,7 @@ class FleetSim:
         )
 
 
-# ---- entry points ----------------------------------------------------------------------------------
-def preplan(
-    scenario: Scenario, *, seed: int | None = None, time_limit_s: float | None = None,
-    generations: int | None = DEFAULT_PREPLAN_GENERATIONS,
-) -> tuple[Plan, dict[str, Any]]:
-    """The GA pre-plan every run starts from (``gcs.preplan.plan_scenario``) and a summary of its stats.
-
-    By default the GA stops after ``generations`` (repeatable for a seed); with ``time_limit_s`` it
-    stops at whichever comes first, which is not repeatable across machines.
-    """
-    from gcs.preplan import plan_scenario
-
-    s = int(scenario.seed if seed is None else seed)
-    plan, stats = plan_scenario(scenario, seed=s, time_limit_s=time_limit_s, max_generations=generations)
-    summary = {
-        "makespan_s": round(float(stats.makespan_s), 3),
-        "lower_bound_s": round(float(stats.lower_bound_s), 3),
-        "generations": int(stats.generations), "stop_reason": stats.stop_reason,
-        "search_time_s": round(float(stats.search_time_s), 3),
-        "cost_model_time_s": round(float(stats.cost_model_time_s), 3),
-    }
-    return plan, summary
-
-
-def simulate(
-    scenario: Scenario, *, valuation: str = "global", seed: int | None = None, plan: Plan | None = None,
-    params: SimParams | None = None, preplan_time_s: float | None = None,
-    preplan_generations: int | None = DEFAULT_PREPLAN_GENERATIONS, agent_factory: AgentFactory | None = None,
-) -> SimResult:
-    """Pre-plan (unless ``plan`` is given) and fly one run; ``wall_time_s`` counts the flight only."""
-    summary: dict[str, Any] = {}
-    if plan is None:
-        plan, summary = preplan(
-            scenario, seed=seed, time_limit_s=preplan_time_s, generations=preplan_generations
-        )
-    sim = FleetSim(scenario, plan, valuation=valuation, seed=seed, params=params, agent_factory=agent_factory,
-                   agent_kind=getattr(agent_factory, "agent_kind", None))
-    res = sim.run()
-    res.preplan = summary or {"makespan_s": round(float(plan.makespan_s), 3)}
-    return res
-
-
 __all__ = [
-    "ACTIVITY_NAMES", "DEFAULT_PREPLAN_GENERATIONS", "VALUATIONS", "AgentFactory", "AgentLike", "FleetSim",
-    "FlightLog", "SimParams", "SimResult", "clearance_matrix", "default_agent_factory", "preplan", "simulate",
+    "ACTIVITY_NAMES", "VALUATIONS", "AgentFactory", "AgentLike", "FleetSim", "FlightLog", "SimParams",
+    "SimResult", "clearance_matrix", "default_agent_factory",
 ]

@@ -24,7 +24,7 @@ from common.types import Scenario, Vec3
 from sitl_mock.world import WORLD_ID, World, detection_messages
 
 if TYPE_CHECKING:
-    from companion.zenoh_bus import ZenohBus
+    from mesh.zenoh_bus import ZenohBus
     from sitl_mock.server import MockFleet
 
 __all__ = ["WorldPublisher", "add_world_arguments", "start_world"]
@@ -131,7 +131,7 @@ def start_world(args: argparse.Namespace, mock: MockFleet, scenario: Scenario) -
     if not getattr(args, "world_zenoh", None):
         return None
     from common import keys
-    from companion.zenoh_bus import ZenohBus, ZenohConfig
+    from mesh.zenoh_bus import ZenohBus, ZenohConfig
 
     keys.check_chunk(args.world_fleet, "fleet")
     cfg = ZenohConfig(listen=(args.world_zenoh,), connect=tuple(args.world_zenoh_connect))

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from common import keys
 from common.messages import VehicleState
-from companion.bus import Bus, MemoryBus, key_matches
+from mesh.bus import Bus, MemoryBus, key_matches
 
 FLEET = "sim"
 

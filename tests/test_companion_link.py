@@ -25,8 +25,8 @@ from companion.autopilot_link import (
     first_seq_after_start,
     seq_at_position,
 )
+from experiments.runs import preplan
 from mavlink_io.link import UdpLink
-from sitl_mock.fleetsim import preplan
 from sitl_mock.server import MockFleet, free_udp_port
 
 pytestmark = pytest.mark.integration

@@ -26,8 +26,8 @@ from common.plan import plan_to_json
 from common.scenario import parse_scenario_yaml
 from companion.cli import main
 from companion.service import split_inbox
-from companion.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
-from sitl_mock.fleetsim import preplan
+from experiments.runs import preplan
+from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.server import MockFleet, free_udp_port
 
 F = "t"

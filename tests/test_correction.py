@@ -17,9 +17,9 @@ from common.lines import Line
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.types import Area, Obstacle, Region, Scenario, Vehicle
 from companion.correction import CorrectionParams, rejoin_candidates
+from experiments.sim_safety import factory_for
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult
 from sitl_mock.report import build_report
-from sitl_mock.sim_safety import factory_for
 
 D = math.radians
 
@@ -435,7 +435,7 @@ def test_a_tower_between_two_close_lines_near_their_ends_costs_the_stretches_by_
     (the fewest skipped first), every cut failed, and the detour that was left skipped 475 m of line
     (coverage 0.849; in the experiment an optimiser episode of 40 s and +7 % mission time)."""
     from common.types import Region
-    from sitl_mock.fleetsim import preplan
+    from experiments.runs import preplan
 
     v = Vehicle("U3", (300.0, 2400.0, 95.0), D(-52.0), 19.6, D(10.0), D(6.0), D(-12.0), D(15.0), 255.2,
                 1541.2, 60.0, 85.9, frozenset({"rgb"}), 4800.0, kind="fixed_wing")
@@ -568,7 +568,7 @@ areas:
 def test_a_tower_near_a_mapping_lines_end_is_turned_before_rather_than_gone_round() -> None:
     from common.scenario import parse_scenario_yaml
     from companion.agent import Agent, AgentParams
-    from sitl_mock.fleetsim import preplan
+    from experiments.runs import preplan
 
     base = parse_scenario_yaml(LINE_END)
     plan, _ = preplan(base, generations=5)
@@ -599,7 +599,7 @@ def test_a_fixed_wing_passes_a_tower_on_a_mapping_line_by_a_bump_that_touches_it
     than the circle, stay outside it) maps nearer the tower and is shorter, and still keeps ``R^s``."""
     from common.scenario import parse_scenario_yaml
     from companion.agent import Agent, AgentParams
-    from sitl_mock.fleetsim import preplan
+    from experiments.runs import preplan
 
     base = parse_scenario_yaml(LINE_END)
     plan, _ = preplan(base, generations=5)
@@ -655,7 +655,7 @@ def test_a_detour_that_would_re_join_just_before_the_plan_passes_the_tower_again
     first re-join point after it is followed at once by the plan passing it again (the tail check fails
     there). With only that point tried, each such detour took a circle 1.3 times wider (+115-267 m);
     trying points 100 and 200 m on as well (``detour_rejoins``) re-joins past the second pass."""
-    from sitl_mock.sim_safety import SafetyConfig, safety_scenario
+    from experiments.sim_safety import SafetyConfig, safety_scenario
 
     cfg = SafetyConfig()
     sc, plan = safety_scenario(cfg, 6)

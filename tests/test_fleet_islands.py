@@ -16,7 +16,8 @@ from common.scenario import parse_scenario_yaml
 from common.types import Scenario, Vehicle
 from companion.agent import Agent, AgentParams
 from companion.fleet import Peer, Sweep, designated_sweeper, rendezvous_point
-from sitl_mock.fleetsim import FleetSim, preplan
+from experiments.runs import preplan
+from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import build_report
 
 # ---- pure parts -------------------------------------------------------------------------------------

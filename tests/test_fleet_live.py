@@ -15,7 +15,7 @@ import pytest
 
 from common.plan import plan_to_json
 from common.scenario import load_scenario
-from sitl_mock.fleetsim import preplan
+from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,9 +13,10 @@ from common.messages import Msg
 from common.plan import Plan, VehiclePlan, insert_point_task
 from common.scenario import builtin_scenario, parse_scenario_yaml
 from common.types import Scenario, Vehicle
-from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, clearance_matrix, preplan
+from experiments.runs import preplan
+from experiments.sim_safety import factory_for
+from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.report import build_report
-from sitl_mock.sim_safety import factory_for
 
 SMALL = """
 version: 1

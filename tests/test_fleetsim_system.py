@@ -17,10 +17,11 @@ from common.generate import key_targets_on_routes, random_scenario
 from common.plan import Plan
 from common.scenario import builtin_scenario
 from common.types import Scenario
-from sitl_mock.fleetsim import FleetSim, preplan
+from experiments.runs import preplan
+from experiments.sim_safety import factory_for
+from experiments.sim_table1 import plan_routes
+from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import build_report
-from sitl_mock.sim_safety import factory_for
-from sitl_mock.sim_table1 import plan_routes
 
 pytestmark = pytest.mark.system
 

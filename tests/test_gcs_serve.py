@@ -18,12 +18,12 @@ from typing import Any
 import pytest
 
 from common.plan import plan_to_json
+from common.planfile import read_plan
 from common.scenario import parse_scenario_yaml
 from companion.cli import _fetch_plan
-from companion.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
+from experiments.runs import preplan
 from gcs.cli import main as gcs_main
-from gcs.commands.planfile import read_plan
-from sitl_mock.fleetsim import preplan
+from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.server import MockFleet, free_udp_port
 
 F = "t"

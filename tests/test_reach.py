@@ -1,4 +1,4 @@
-"""sitl_mock.reach: how news of an obstacle spreads over the radio, and the ground an area offers."""
+"""experiments.reach: how news of an obstacle spreads over the radio, and the ground an area offers."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from common.coverage import mappable_area_m2
 from common.types import Area, Obstacle
-from sitl_mock.reach import heard_at
+from experiments.reach import heard_at
 
 
 def test_news_passes_hop_by_hop_within_both_radio_ranges() -> None:
@@ -49,7 +49,7 @@ def test_a_helper_is_judged_by_its_bound_its_news_and_its_time() -> None:
     from types import SimpleNamespace
 
     from common.types import Region, Scenario, Vehicle
-    from sitl_mock.reach import short_areas
+    from experiments.reach import short_areas
 
     fw = Vehicle("U1", (0.0, 0.0, 100.0), 0.0, 20.0, 0.2, 0.1, -0.2, 0.3, 300.0, 1000.0, 60.0, 90.0,
                  frozenset({"rgb"}), 5400.0)
@@ -82,7 +82,7 @@ def test_a_helper_is_judged_by_its_bound_its_news_and_its_time() -> None:
 
 
 def test_a_polygon_area_is_the_same_either_way_round() -> None:
-    # the weights of the safe-flight table's area-weighted coverage (sitl_mock.sim_safety)
+    # the weights of the safe-flight table's area-weighted coverage (experiments.sim_safety)
     from common.scenario import polygon_area_m2
 
     square = [(0.0, 0.0), (400.0, 0.0), (400.0, 300.0), (0.0, 300.0)]

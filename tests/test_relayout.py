@@ -98,7 +98,7 @@ def test_safety_s14_an_area_between_two_big_obstacles_is_mapped_after_a_relayout
     """safety-s14 of the experiment: A4's planned lines turn where two big obstacles stand; the fixed
     wing mapping it was boxed in, gave it up and left it 0.70 mapped (by its circling). Laid again at
     another angle on the way there, it is mapped (0.975 when written), for a few percent more time."""
-    from sitl_mock.sim_safety import SafetyConfig, safety_scenario
+    from experiments.sim_safety import SafetyConfig, safety_scenario
 
     sc, plan = safety_scenario(SafetyConfig(), 14)
     cp = CorrectionParams(neighbour_safety_radius_m=max(v.safety_radius_m for v in sc.vehicles))

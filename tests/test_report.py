@@ -15,7 +15,8 @@ from common.messages import Msg
 from common.plan import Plan, VehiclePlan, insert_point_task
 from common.scenario import parse_scenario_yaml
 from common.types import KeyTarget, Obstacle, Scenario, Vehicle
-from sitl_mock.fleetsim import FleetSim, SimResult, preplan
+from experiments.runs import preplan
+from sitl_mock.fleetsim import FleetSim, SimResult
 from sitl_mock.report import (
     REPORT_FIELDS,
     VEHICLE_FIELDS,

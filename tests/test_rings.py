@@ -162,7 +162,7 @@ def test_rings_map_what_the_detours_left_in_an_experiment_scenario_without_lengt
     mapped; with ring surveys the vehicles with time to spare orbit those towers and the smallest area
     coverage rises to 0.96 (when written), the makespan unchanged and every ring flown by a vehicle
     that carries its area's sensor."""
-    from sitl_mock.sim_safety import SafetyConfig, safety_scenario
+    from experiments.sim_safety import SafetyConfig, safety_scenario
 
     sc, plan = safety_scenario(SafetyConfig(), 17)
     cp = CorrectionParams(neighbour_safety_radius_m=max(v.safety_radius_m for v in sc.vehicles))

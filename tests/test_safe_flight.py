@@ -1,5 +1,5 @@
 """The "Safe flight" experiment in small: random scenarios with obstacles stood on the pre-plan's transit
-and mapping lines, flown with the joint correction and blindly (``sitl_mock.sim_safety``)."""
+and mapping lines, flown with the joint correction and blindly (``experiments.sim_safety``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from common.types import Vehicle
-from sitl_mock.sim_safety import (
+from experiments.sim_safety import (
     SafetyConfig,
     SafetyRun,
     obstacles_on_plan,

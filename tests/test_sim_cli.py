@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from experiments.sim_cli import main
+from experiments.sim_table1 import Run, write_experiments
 from sitl_mock.report import REPORT_FIELDS
-from sitl_mock.sim_cli import main
-from sitl_mock.sim_table1 import Run, write_experiments
 
 TINY = """
 version: 1

@@ -13,8 +13,8 @@ import pytest
 
 from common import keys
 from common.messages import Command, PrePlan, VehicleState
-from companion.bus import Bus
-from companion.zenoh_bus import ZenohBus, ZenohConfig, ZenohConfigError, free_tcp_port, full_mesh
+from mesh.bus import Bus
+from mesh.zenoh_bus import ZenohBus, ZenohConfig, ZenohConfigError, free_tcp_port, full_mesh
 
 pytestmark = pytest.mark.integration
 FLEET = "t"
@@ -145,7 +145,7 @@ CHILD = textwrap.dedent("""
     sys.path.insert(0, {root!r})
     from common import keys
     from common.messages import VehicleState
-    from companion.zenoh_bus import ZenohBus, ZenohConfig
+    from mesh.zenoh_bus import ZenohBus, ZenohConfig
     cfg = ZenohConfig(listen=({listen!r},))
     with ZenohBus("U2", fleet="t", config=cfg) as bus:
         deadline = time.monotonic() + 20

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from common import keys
 from common.messages import ObstacleReport, TaskAnnouncement
 from common.scenario import parse_scenario_yaml
-from companion.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
+from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.fleetsim import clearance_matrix
 from sitl_mock.server import MockFleet, free_udp_port
 from sitl_mock.world import WORLD_ID, World, detection_messages

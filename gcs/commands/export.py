@@ -24,8 +24,8 @@ from common.mission import (
     mission_to_wpl,
 )
 from common.plan import Plan
+from common.planfile import read_plan, scenario_of
 from common.types import Scenario
-from gcs.commands.planfile import read_plan, scenario_of
 
 SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
 

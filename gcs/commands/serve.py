@@ -36,9 +36,9 @@ from common import keys
 from common.errors import PlanError
 from common.messages import MAX_MESSAGE_BYTES, PrePlan, encode
 from common.plan import Plan
+from common.planfile import read_plan_data, scenario_of
 from common.types import Scenario
-from companion.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
-from gcs.commands.planfile import read_plan_data, scenario_of
+from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 # Light imports only (no gcs.preplan / scipy): the server is up ~1 s sooner, and companions started with
 # it find it listening at their first connect instead of at Zenoh's next connect retry.

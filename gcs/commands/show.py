@@ -7,8 +7,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from common.planfile import read_plan
 from gcs.commands.plan import stdout_console
-from gcs.commands.planfile import read_plan
 from gcs.preplan.report import plan_table, summary_line
 
 

@@ -30,8 +30,8 @@ from common.errors import PlanError
 from common.mavproto import MissionItem, MissionStatus, Timing
 from common.mission import compare_missions, home_of, mission_for_vehicle
 from common.plan import Plan, VehiclePlan
+from common.planfile import read_plan, scenario_of
 from common.types import Scenario, Vehicle
-from gcs.commands.planfile import read_plan, scenario_of
 from mavlink_io import (
     GCS_SYSTEM_ID,
     LinkSpecError,

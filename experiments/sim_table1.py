@@ -28,7 +28,8 @@ import numpy as np
 from common.generate import key_targets_on_routes, random_scenario
 from common.plan import Plan
 from common.types import Scenario
-from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, preplan
+from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, preplan
+from sitl_mock.fleetsim import FleetSim, SimParams
 from sitl_mock.report import build_report
 
 KEY_TARGET_COUNTS = (6, 9, 12)
@@ -104,7 +105,7 @@ def _job(
         rep = build_report(res)
         gantt = None
         if img_dir is not None and seed == 0:
-            from sitl_mock.plots import plot_run_gantt, plt
+            from experiments.plots import plot_run_gantt, plt
 
             fig, ax = plt.subplots(figsize=(10, 2.8))
             plot_run_gantt(

@@ -1,4 +1,4 @@
-"""The real mesh: :class:`ZenohBus`, the :class:`companion.bus.Bus` of one participant over Eclipse Zenoh.
+"""The real mesh: :class:`ZenohBus`, the :class:`mesh.bus.Bus` of one participant over Eclipse Zenoh.
 
 ::
 
@@ -13,7 +13,7 @@
   a JSON5 file (``deploy/zenoh/*.json5``, loaded first, the explicit fields override it) for TLS,
   access control and the like.
 - **Subscriptions**: everything under ``comap/v1/<fleet>/`` by default, from other sessions only
-  (``Locality.REMOTE``: like :class:`~companion.bus.MemoryBus`, a sender does not hear itself).
+  (``Locality.REMOTE``: like :class:`~mesh.bus.MemoryBus`, a sender does not hear itself).
 - **Callbacks stay short**: a subscriber callback only copies ``(key, bytes)`` into a bounded queue;
   decoding (``common.messages.Decoder``) happens in :meth:`drain`, in the caller's thread. Anything
   malformed is counted (``stats``, ``decoder.dropped``) and dropped; a callback never raises.
@@ -139,7 +139,7 @@ def full_mesh(ports: Sequence[int], host: str = "127.0.0.1") -> list[ZenohConfig
 
 
 class ZenohBus:
-    """One participant's :class:`~companion.bus.Bus` over a Zenoh session (see the module docstring)."""
+    """One participant's :class:`~mesh.bus.Bus` over a Zenoh session (see the module docstring)."""
 
     def __init__(
         self, node_id: str, *, fleet: str, config: ZenohConfig | None = None,

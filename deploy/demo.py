@@ -130,7 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rc = _fly_fleet(scenario, plan_path, args, out)
 
     _step("6. the same scenario in the in-process fleet simulator: run report and plots")
-    from sitl_mock.sim_cli import main as sim_main
+    from experiments.sim_cli import main as sim_main
 
     rc_sim = sim_main(["run", args.scenario, "--seed", str(seed), "--report", str(out / "report.json"),
                        "--plot", str(out / "sim")])

@@ -1,6 +1,6 @@
 """Could another vehicle have lifted an under-covered area to a coverage target within the time budget?
 
-``python -m sitl_mock.reach --scenarios 20`` (docs/EXPERIMENTS.md "Safe flight: reading the table")
+``python -m experiments.reach --scenarios 20`` (docs/EXPERIMENTS.md "Safe flight: reading the table")
 flies the safe-flight experiment's scenarios with the correction and, for every area under
 ``--target`` whose mapper could not reach the target at all while keeping ``R^s`` + ``--margin-m``
 (:func:`common.coverage.reachable_fraction`, the correction's planning margin on top of ``R^s``),
@@ -150,12 +150,12 @@ def _helper_text(h: Helper) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from experiments.sim_cli import _count, _fraction, _index
+    from experiments.sim_safety import SafetyConfig, _fly, safety_scenario
     from sitl_mock.fleetsim import SimParams
     from sitl_mock.report import build_report
-    from sitl_mock.sim_cli import _count, _fraction, _index
-    from sitl_mock.sim_safety import SafetyConfig, _fly, safety_scenario
 
-    ap = argparse.ArgumentParser(prog="python -m sitl_mock.reach", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.reach", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenarios", type=_count, default=20, metavar="N")
     ap.add_argument("--first", type=_index, default=0, metavar="K", help="from scenario safety-sK")
     ap.add_argument("--target", type=_fraction, default=0.97, help="coverage wanted of each area")

@@ -28,7 +28,8 @@ from typing import Any
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.scenario import resolve_scenario
 from common.types import Scenario
-from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, VALUATIONS, SimParams, simulate
+from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
+from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
 
 
@@ -219,7 +220,7 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from sitl_mock.sim_safety import factory_for
+    from experiments.sim_safety import factory_for
 
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
@@ -236,11 +237,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.report is not None:
         write_report(report, args.report)
     if args.plot is not None:
-        from sitl_mock.plots import save_run_plots
+        from experiments.plots import save_run_plots
 
         save_run_plots(res, report, args.plot)
         if scenario.obstacles:
-            from sitl_mock.sim_safety import save_min_distance
+            from experiments.sim_safety import save_min_distance
 
             save_min_distance(res, args.plot / "min_distance.png")
     _summary_table([report], f"comap-sim run {scenario.name} (agent: {report['agent']})")
@@ -271,7 +272,7 @@ def _batch_job(
     generations: int,
     correction: bool = True,
 ) -> dict[str, Any]:
-    from sitl_mock.sim_safety import factory_for
+    from experiments.sim_safety import factory_for
 
     res = simulate(
         scenario,
@@ -337,7 +338,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
 
 # ---- table1 ----------------------------------------------------------------------------------------
 def cmd_table1(args: argparse.Namespace) -> int:
-    from sitl_mock.sim_table1 import timed_table1
+    from experiments.sim_table1 import timed_table1
 
     path, runs = timed_table1(
         args.out,
@@ -353,7 +354,7 @@ def cmd_table1(args: argparse.Namespace) -> int:
 
 # ---- safety ----------------------------------------------------------------------------------------
 def cmd_safety(args: argparse.Namespace) -> int:
-    from sitl_mock.sim_safety import SafetyConfig, timed_safety
+    from experiments.sim_safety import SafetyConfig, timed_safety
 
     config = SafetyConfig(scenarios=args.scenarios, generations=args.preplan_generations,
                           base_seed=args.first)
