@@ -145,7 +145,7 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
     matplotlib.use("Agg")
     from common.plan import plan_from_json
     from deploy.launch_fleet import launch_fleet
-    from gcs.plot_plan import areas_from_metadata, plan_figure
+    from gcs.draw import areas_from_metadata, plan_figure
 
     plan = plan_from_json(json.loads(plan_path.read_text()))
     result = launch_fleet(args.scenario, plan_path, out / "fleet", speed_factor=args.speed_factor,

@@ -1,6 +1,6 @@
 """Pictures of a simulated run: the map with flown tracks, a Gantt chart, coverage over time.
 
-Colours follow the paper's Fig. 5 (``gcs.plot_plan.KIND_COLOURS``): navigation red, mapping green,
+Colours follow the paper's Fig. 5 (``gcs.draw.KIND_COLOURS``): navigation red, mapping green,
 maneuver yellow, close-in blue; loitering and setpoints grey.
 """
 
@@ -19,7 +19,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Circle, Patch  # noqa: E402
 
-from gcs.plot_plan import KIND_COLOURS, plot_areas  # noqa: E402
+from gcs.draw import KIND_COLOURS, plot_areas  # noqa: E402
 from sitl_mock.fleetsim import SimResult  # noqa: E402
 from sitl_mock.report import coverage_timeline  # noqa: E402
 from sitl_mock.sim_flight import ACTIVITY_NAMES, CLOSE_IN, HOME, MANEUVER, MAP  # noqa: E402

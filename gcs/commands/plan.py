@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         write_plan(plan, args.output)
         out.print(f"plan written to {args.output}")
     if args.plot is not None:
-        from gcs.plot_plan import areas_from_metadata, save_plan_figure
+        from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)
         save_plan_figure(plan, args.plot, areas, region)

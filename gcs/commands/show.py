@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     out.print(plan_table(plan))
     out.print(summary_line(plan))
     if args.plot is not None:
-        from gcs.plot_plan import areas_from_metadata, save_plan_figure
+        from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)
         save_plan_figure(plan, args.plot, areas, region)
