@@ -17,7 +17,7 @@ import time
 from bench.run import Row
 from common.types import Origin, Vehicle
 from sitl_mock.server import MockFleet
-from sitl_mock.vehicle import NAV_WAYPOINT, Mode, NavItem, step_fleet
+from sitl_mock.vehicle import NAV_WAYPOINT, Mode, NavItem, VehicleSim, step_fleet
 
 SECTION = "Mock autopilot (comap-sitl)"
 SPEED = 20.0
@@ -101,8 +101,6 @@ def _capacity(wall_rate: bool, candidates: list[int]) -> tuple[int, float, float
 
 
 def _pure_step_rate(n: int, steps: int = 300) -> float:
-    from sitl_mock.vehicle import VehicleSim
-
     sims = [VehicleSim(_vehicle(i)) for i in range(n)]
     for i, s in enumerate(sims):
         s.set_mission(_mission(i))

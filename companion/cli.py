@@ -28,7 +28,25 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from common import keys
 from common.errors import ComapError
+from common.mavproto import MESSAGE_IDS
+from common.messages import PrePlan
+from common.plan import plan_from_json
+from common.planfile import read_plan
+from common.scenario import resolve_scenario
+from companion.agent import Agent, AgentParams
+from companion.autopilot_link import (
+    COMPANION_STREAM_RATES_HZ,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    LinkError,
+    MavlinkAutopilotLink,
+    StartOptions,
+)
+from companion.fleet import Peer
+from companion.service import CompanionService, ServiceConfig
+from mavlink_io.link import LinkSpecError, UdpLink, parse_link
+from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 FLEET_CLOCKS = ("unix", "boot", "local")
 
@@ -49,8 +67,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--system-id", type=int, default=None, metavar="N",
                    help="our system id (default: the autopilot's; component 191, onboard computer)")
     p.add_argument("--tlog", type=Path, default=None, metavar="FILE", help="record the MAVLink link here")
-    from mesh.zenoh_bus import add_zenoh_arguments
-
     add_zenoh_arguments(p)  # --zenoh-listen/-connect/-mode/-config, --multicast-scouting
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
@@ -96,9 +112,6 @@ class _Setup(Exception):
 
 def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
     """Scenario, vehicle, plan file (or None), target system; raises on bad input."""
-    from common.planfile import read_plan
-    from common.scenario import resolve_scenario
-
     scenario = resolve_scenario(args.scenario)
     ids = [v.id for v in scenario.vehicles]
     if args.vehicle not in ids:
@@ -125,10 +138,6 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
 
 
 def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
-    from common import keys
-    from common.messages import PrePlan
-    from common.plan import plan_from_json
-
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         for msg in bus.query(keys.gcs_plan(fleet), timeout_s=min(1.0, max(deadline - time.monotonic(), 0.1))):
@@ -149,9 +158,6 @@ def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
 
 def _stream_rates(values: Sequence[str] | None) -> dict[str, float]:
     """``--telemetry-rate`` values as ``{message: Hz}`` (the defaults when none, ``{}`` for 'none')."""
-    from common.mavproto import MESSAGE_IDS
-    from companion.autopilot_link import COMPANION_STREAM_RATES_HZ
-
     if not values:
         return dict(COMPANION_STREAM_RATES_HZ)
     if [v.strip().lower() for v in values] == ["none"]:
@@ -176,10 +182,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         scenario, vehicle, plan, target = _load(args)
-        from common import keys
-        from mavlink_io.link import parse_link
-        from mesh.zenoh_bus import zenoh_config_from_args
-
         keys.check_chunk(args.fleet, "fleet")
         spec = parse_link(args.mavlink)
         zcfg = zenoh_config_from_args(args)
@@ -200,13 +202,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, target: int, spec: Any, zcfg: Any,
          stop: threading.Event) -> int:
-    from companion.agent import Agent, AgentParams
-    from companion.autopilot_link import MAV_COMP_ID_ONBOARD_COMPUTER, LinkError, MavlinkAutopilotLink
-    from companion.fleet import Peer
-    from companion.service import CompanionService, ServiceConfig
-    from mavlink_io.link import LinkSpecError, UdpLink
-    from mesh.zenoh_bus import ZenohBus, ZenohConfigError
-
     bus = None
     link = None
     events_file = None
@@ -246,8 +241,6 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             link.fleet_time = lambda: None  # type: ignore[method-assign]
         _err(f"{args.vehicle}: autopilot system {target} on {spec} ({link.telemetry.flight_mode})")
         if args.start:
-            from companion.autopilot_link import StartOptions
-
             link.start(vplan.lines, StartOptions(timeout_s=args.timeout))
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
         agent = Agent(vehicle, vplan, fleet=args.fleet,

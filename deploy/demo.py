@@ -28,7 +28,14 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from common.errors import ComapError
+from common.plan import plan_from_json
+from common.scenario import resolve_scenario
 from common.types import Scenario
+from deploy.launch_fleet import launch_fleet
+from experiments.sim_cli import main as sim_main
+from gcs.cli import main as gcs_main
+from gcs.draw import areas_from_metadata, plan_figure
 
 DEFAULT_SCENARIO = "builtin:paper-4x12"
 
@@ -68,10 +75,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--flight-timeout", type=float, default=600.0,
                         help="give up on the fleet's flight after this many wall seconds (default 600)")
     args = parser.parse_args(argv)
-
-    from common.errors import ComapError
-    from common.scenario import resolve_scenario
-    from gcs.cli import main as gcs_main
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -130,8 +133,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     rc = _fly_fleet(scenario, plan_path, args, out)
 
     _step("6. the same scenario in the in-process fleet simulator: run report and plots")
-    from experiments.sim_cli import main as sim_main
-
     rc_sim = sim_main(["run", args.scenario, "--seed", str(seed), "--report", str(out / "report.json"),
                        "--plot", str(out / "sim")])
     rc = rc or rc_sim
@@ -140,13 +141,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, out: Path) -> int:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from common.plan import plan_from_json
-    from deploy.launch_fleet import launch_fleet
-    from gcs.draw import areas_from_metadata, plan_figure
-
     plan = plan_from_json(json.loads(plan_path.read_text()))
     result = launch_fleet(args.scenario, plan_path, out / "fleet", speed_factor=args.speed_factor,
                           timeout_s=args.flight_timeout, plan_over_zenoh=True)

@@ -44,6 +44,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from common.planfile import read_plan
+from common.scenario import resolve_scenario
+from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
+from sitl_mock.server import MockFleet
+from sitl_mock.world_zenoh import WorldPublisher
+
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "heading_rad", "pitch_rad", "speed_m_s", "turn_rate_rad_s",
                  "pitch_rate_rad_s", "airborne", "mission_seq")
 
@@ -134,10 +140,6 @@ def launch_fleet(
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None)."""
-    from common.planfile import read_plan
-    from common.scenario import resolve_scenario
-    from mesh.zenoh_bus import free_tcp_port
-
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -177,10 +179,6 @@ def launch_fleet(
             sitl = subprocess.Popen(cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
             say(f"comap-sitl pid {sitl.pid}, log {out / 'sitl.log'}")
         else:
-            from mesh.zenoh_bus import ZenohBus, ZenohConfig
-            from sitl_mock.server import MockFleet
-            from sitl_mock.world_zenoh import WorldPublisher
-
             mock = MockFleet.from_scenario(scenario, ids, listen="udpin:127.0.0.1", base_port=base,
                                            speed_factor=speed_factor, record_track=True)
             bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,)), subscriptions=(),

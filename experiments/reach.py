@@ -32,6 +32,10 @@ from numpy.typing import NDArray
 
 from common.coverage import keep_out_radius_m, mappable_area_m2, reachable_fraction
 from common.types import Scenario
+from experiments.sim_cli import _count, _fraction, _index
+from experiments.sim_safety import SafetyConfig, _fly, safety_scenario
+from sitl_mock.fleetsim import SimParams
+from sitl_mock.report import build_report
 
 FloatArray = NDArray[np.float64]
 
@@ -150,11 +154,6 @@ def _helper_text(h: Helper) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.sim_cli import _count, _fraction, _index
-    from experiments.sim_safety import SafetyConfig, _fly, safety_scenario
-    from sitl_mock.fleetsim import SimParams
-    from sitl_mock.report import build_report
-
     ap = argparse.ArgumentParser(prog="python -m experiments.reach", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenarios", type=_count, default=20, metavar="N")
     ap.add_argument("--first", type=_index, default=0, metavar="K", help="from scenario safety-sK")

@@ -25,10 +25,15 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from rich.console import Console
+from rich.table import Table
+
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.scenario import resolve_scenario
 from common.types import Scenario
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
+from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
+from experiments.sim_table1 import timed_table1
 from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
 
@@ -182,9 +187,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ---- run -------------------------------------------------------------------------------------------
 def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
     t = Table(title=title)
     for col in (
         "scenario",
@@ -220,8 +222,6 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from experiments.sim_safety import factory_for
-
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
     res = simulate(
@@ -237,12 +237,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.report is not None:
         write_report(report, args.report)
     if args.plot is not None:
-        from experiments.plots import save_run_plots
+        from experiments.plots import save_run_plots  # deferred: matplotlib (~0.5 s), only with --plot
 
         save_run_plots(res, report, args.plot)
         if scenario.obstacles:
-            from experiments.sim_safety import save_min_distance
-
             save_min_distance(res, args.plot / "min_distance.png")
     _summary_table([report], f"comap-sim run {scenario.name} (agent: {report['agent']})")
     return 0
@@ -272,8 +270,6 @@ def _batch_job(
     generations: int,
     correction: bool = True,
 ) -> dict[str, Any]:
-    from experiments.sim_safety import factory_for
-
     res = simulate(
         scenario,
         valuation=valuation,
@@ -338,8 +334,6 @@ def cmd_batch(args: argparse.Namespace) -> int:
 
 # ---- table1 ----------------------------------------------------------------------------------------
 def cmd_table1(args: argparse.Namespace) -> int:
-    from experiments.sim_table1 import timed_table1
-
     path, runs = timed_table1(
         args.out,
         seeds=args.seeds,
@@ -354,8 +348,6 @@ def cmd_table1(args: argparse.Namespace) -> int:
 
 # ---- safety ----------------------------------------------------------------------------------------
 def cmd_safety(args: argparse.Namespace) -> int:
-    from experiments.sim_safety import SafetyConfig, timed_safety
-
     config = SafetyConfig(scenarios=args.scenarios, generations=args.preplan_generations,
                           base_seed=args.first)
     path, runs = timed_safety(args.out, config, jobs=args.jobs, progress=lambda s: print(s, file=sys.stderr))

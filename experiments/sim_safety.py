@@ -29,6 +29,8 @@ from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
 from common.scenario import polygon_area_m2
 from common.types import Obstacle, Scenario, Vehicle
+from companion.agent import Agent, AgentParams
+from companion.correction import CorrectionParams
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS
 from experiments.runs import preplan as ga_preplan
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, clearance_matrix
@@ -57,9 +59,6 @@ class CorrectionAgentFactory:
         return "agent" if self.correction else "agent-no-correction"
 
     def __call__(self, vehicle: Vehicle, plan: VehiclePlan, valuation: str, fleet: str) -> Any:
-        from companion.agent import Agent, AgentParams
-        from companion.correction import CorrectionParams
-
         cp = CorrectionParams(neighbour_safety_radius_m=self.neighbour_safety_radius_m)
         params = AgentParams(valuation=valuation, correction=self.correction, correction_params=cp)
         return Agent(vehicle, plan, fleet=fleet, params=params)
@@ -365,7 +364,7 @@ def plot_min_distance(ax: Any, res: SimResult, title: str, cap_m: float = 600.0)
 
 def plot_min_distance_pair(res: SimResult, blind: SimResult, out_dir: Path) -> tuple[Path, Path]:
     """``safety_without_correction.png`` (Fig. 9) and ``safety_with_correction.png`` (Fig. 10)."""
-    from experiments.plots import plt
+    from experiments.plots import plt  # deferred: matplotlib (~0.5 s), only when a figure is drawn
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -509,7 +508,7 @@ __all__ = [
 
 def save_min_distance(res: SimResult, path: Path) -> Path:
     """One run's Fig. 9 / 10 plot (``comap-sim run --plot DIR`` writes ``DIR/min_distance.png``)."""
-    from experiments.plots import plt
+    from experiments.plots import plt  # deferred: matplotlib (~0.5 s), only when a figure is drawn
 
     fig, ax = plt.subplots(figsize=(10, 3.2))
     label = "with joint correction" if res.agent_kind == "agent" else res.agent_kind

@@ -28,6 +28,7 @@ import numpy as np
 from common.generate import key_targets_on_routes, random_scenario
 from common.plan import Plan
 from common.types import Scenario
+from companion.agent import Agent, AgentParams
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, preplan
 from sitl_mock.fleetsim import FleetSim, SimParams
 from sitl_mock.report import build_report
@@ -84,8 +85,6 @@ def table1_scenario(
 
 def agent_factory(correction: bool) -> Any:
     """The real agent (``companion.agent.Agent``) with its joint trajectory correction on or off."""
-    from companion.agent import Agent, AgentParams
-
     def make(vehicle: Any, plan: Any, valuation: str, fleet: str) -> Any:
         params = AgentParams(valuation=valuation, correction=correction)
         return Agent(vehicle, plan, fleet=fleet, params=params)
@@ -105,7 +104,7 @@ def _job(
         rep = build_report(res)
         gantt = None
         if img_dir is not None and seed == 0:
-            from experiments.plots import plot_run_gantt, plt
+            from experiments.plots import plot_run_gantt, plt  # deferred: matplotlib, only with images
 
             fig, ax = plt.subplots(figsize=(10, 2.8))
             plot_run_gantt(

@@ -36,6 +36,7 @@ from common.coverage import AreaLayout, coverage_fraction, layout_area
 from common.dubins import dubins2d
 from common.lines import Line
 from common.plan import Plan, VehiclePlan
+from common.scenario import builtin_scenario
 from common.types import Area, Vehicle
 
 KIND_COLOURS: dict[str, str] = {
@@ -261,8 +262,6 @@ def _navigation(start: Sequence[float], goal: Sequence[float], radius_m: float, 
 def _demo_inputs() -> tuple[Area, list[tuple[Vehicle, Sequence[float]]]]:
     """Area A2 of the built-in scenario with its fixed-wing U1 and multirotor U2 (or stand-ins)."""
     try:
-        from common.scenario import builtin_scenario
-
         sc = builtin_scenario()
         area = sc.area("A2")
         fw = next(v for v in sc.vehicles if v.kind == "fixed_wing")

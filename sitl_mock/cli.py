@@ -20,6 +20,10 @@ from collections.abc import Sequence
 from types import FrameType
 
 from common.errors import ComapError
+from common.scenario import resolve_scenario
+from sitl_mock.params import SPEC_BY_NAME
+from sitl_mock.server import EndpointError, MockFleet, signing_key_from
+from sitl_mock.world_zenoh import add_world_arguments, start_world
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -68,8 +72,6 @@ def _parser() -> argparse.ArgumentParser:
         help="initial parameter value (repeatable), e.g. NAV_DLL_ACT=2",
     )
     p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
-    from sitl_mock.world_zenoh import add_world_arguments
-
     add_world_arguments(p)  # --world-zenoh ENDPOINT: publish each vehicle's detections (docs/companion.md)
     return p
 
@@ -77,10 +79,6 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        from common.scenario import resolve_scenario
-        from sitl_mock.params import SPEC_BY_NAME
-        from sitl_mock.server import EndpointError, MockFleet, signing_key_from
-
         scenario = resolve_scenario(args.scenario)
         params: dict[str, float] = {}
         for item in args.param:
@@ -134,8 +132,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     try:
-        from sitl_mock.world_zenoh import start_world
-
         world = start_world(args, fleet, scenario)
     except Exception as exc:  # a bad endpoint or fleet name, a port in use
         fleet.stop()

@@ -44,6 +44,7 @@ from common.agent_io import (
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
+from companion.agent import Agent, AgentParams
 from companion.fleet import Peer
 from mesh.bus import MemoryBus, MemoryEndpoint
 from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, FleetFlight, TaskCodes
@@ -98,8 +99,6 @@ AgentFactory = Callable[[Vehicle, VehiclePlan, str, str], AgentLike]
 
 def default_agent_factory() -> tuple[AgentFactory, str]:
     """The real agent (``companion.agent.Agent`` with ``AgentParams(valuation=...)``) and its name."""
-    from companion.agent import Agent, AgentParams
-
     def make(vehicle: Vehicle, plan: VehiclePlan, valuation: str, fleet: str) -> AgentLike:
         agent: AgentLike = Agent(vehicle, plan, fleet=fleet, params=AgentParams(valuation=valuation))
         return agent

@@ -20,11 +20,12 @@ import traceback
 from collections import Counter
 from typing import TYPE_CHECKING
 
+from common import keys
 from common.types import Scenario, Vec3
+from mesh.zenoh_bus import ZenohBus, ZenohConfig
 from sitl_mock.world import WORLD_ID, World, detection_messages
 
 if TYPE_CHECKING:
-    from mesh.zenoh_bus import ZenohBus
     from sitl_mock.server import MockFleet
 
 __all__ = ["WorldPublisher", "add_world_arguments", "start_world"]
@@ -130,9 +131,6 @@ def start_world(args: argparse.Namespace, mock: MockFleet, scenario: Scenario) -
     a bad endpoint or fleet name (the CLI maps it to exit code 2)."""
     if not getattr(args, "world_zenoh", None):
         return None
-    from common import keys
-    from mesh.zenoh_bus import ZenohBus, ZenohConfig
-
     keys.check_chunk(args.world_fleet, "fleet")
     cfg = ZenohConfig(listen=(args.world_zenoh,), connect=tuple(args.world_zenoh_connect))
     bus = ZenohBus(WORLD_ID, fleet=args.world_fleet, config=cfg, subscriptions=(), announce=False,

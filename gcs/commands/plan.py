@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
         write_plan(plan, args.output)
         out.print(f"plan written to {args.output}")
     if args.plot is not None:
+        # deferred: matplotlib (~0.5 s), only with --plot
         from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)

@@ -29,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
     out.print(plan_table(plan))
     out.print(summary_line(plan))
     if args.plot is not None:
+        # deferred: matplotlib (~0.5 s), only with --plot
         from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)
