@@ -19,7 +19,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import socket
 import subprocess
@@ -29,7 +28,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from common.errors import ComapError
-from common.plan import plan_from_json
+from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from common.types import Scenario
 from deploy.launch_fleet import launch_fleet
@@ -141,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, out: Path) -> int:
-    plan = plan_from_json(json.loads(plan_path.read_text()))
+    plan = read_plan(plan_path)
     result = launch_fleet(args.scenario, plan_path, out / "fleet", speed_factor=args.speed_factor,
                           timeout_s=args.flight_timeout, plan_over_zenoh=True)
     gcs = result.get("gcs") or {}

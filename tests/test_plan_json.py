@@ -177,3 +177,16 @@ def test_a_file_whose_totals_contradict_its_lines_is_refused(fleet_plan: Plan) -
 def test_a_non_object_is_refused() -> None:
     with pytest.raises(PlanError, match="must be an object"):
         plan_from_json([1, 2, 3])
+
+
+def test_plan_file_text_round_trips_and_faults_name_the_source(fleet_plan: Plan) -> None:
+    from common.planfile import plan_from_bytes, plan_to_text
+
+    text = plan_to_text(fleet_plan)
+    back, doc = plan_from_bytes(text.encode("utf-8"), "plan.json")
+    assert text.endswith("}\n") and doc == json.loads(text) == plan_to_json(fleet_plan)
+    assert set(back.vehicles) == {"U1", "U2"} and back.makespan_s == pytest.approx(fleet_plan.makespan_s)
+    for data, fault in ((b"\xff\xfe\x00garbage", "not a text file"), (b"{", "not JSON"),
+                        (b'{"version": 1}', "")):
+        with pytest.raises(PlanError, match=f"^uplink: {fault}"):
+            plan_from_bytes(data, "uplink")

@@ -9,7 +9,6 @@ area no vehicle may map, an endurance too short) ends with the reason and exit c
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from dataclasses import replace
@@ -19,7 +18,8 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from common.plan import Plan, plan_to_json
+from common.plan import Plan
+from common.planfile import plan_to_text
 from common.scenario import resolve_scenario
 from common.types import Scenario
 from gcs.preplan.api import DEFAULT_STAGNATION, DEFAULT_TIME_LIMIT_S, check_feasible, plan_problem, prepare
@@ -130,4 +130,4 @@ def stdout_console() -> Console:
 
 def write_plan(plan: Plan, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(plan_to_json(plan), indent=1) + "\n")
+    path.write_text(plan_to_text(plan))
