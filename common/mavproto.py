@@ -22,12 +22,19 @@ any progress (the next request, an item, an ack) resets the count. Machines:
   per item -> ``MISSION_ITEM_INT`` -> our ``MISSION_ACK``;
 - :class:`MissionClearer` ``MISSION_CLEAR_ALL`` -> ``MISSION_ACK``;
 - :class:`SetCurrent` ``MISSION_SET_CURRENT`` -> ``MISSION_CURRENT`` with that seq;
+- :class:`SetCurrentThrough` the same, done when ``MISSION_CURRENT`` shows any item from that seq up to
+  the next navigation item (a DO item set current runs at once);
 - :class:`CommandSender` ``COMMAND_LONG`` (confirmation counts resends) or ``COMMAND_INT`` ->
   ``COMMAND_ACK`` (``IN_PROGRESS`` keeps waiting without resending);
 - :class:`TelemetryTracker` folds telemetry messages into a frozen :class:`Telemetry`.
 
 Unknown or malformed input (a message missing a field, a stray sequence number) is counted in
 ``ignored`` and dropped, never raised.
+
+These are every machine of the ground station (``mavlink_io.client``) and the companion
+(``companion.autopilot_link``); both drive them through :class:`Machine`. The vehicle side of the
+mission protocol is the mock autopilot's (``sitl_mock.mission_server``): it answers on pymavlink's
+message objects, which ``common`` does not import.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
-from typing import Any
+from typing import Any, Protocol
 
 # --------------------------------------------------------------------------------------------- data
 
@@ -305,6 +312,16 @@ class Timing:
 
 
 DEFAULT_TIMING = Timing()
+
+
+class Machine(Protocol):
+    """What a driving loop needs of a protocol machine (every :class:`_Exchange`, and a link's own waits)."""
+
+    done: bool
+
+    def poll(self, now: float) -> list[Msg]: ...
+
+    def feed(self, msg: Msg, now: float) -> None: ...
 
 
 class _Exchange:
@@ -670,6 +687,20 @@ class SetCurrent(_Exchange):
         self.result = SetCurrentResult(False, self.seq, self.timeouts, self._elapsed())
 
 
+class SetCurrentThrough(SetCurrent):
+    """``MISSION_SET_CURRENT seq``, done when ``MISSION_CURRENT`` shows any item from ``seq`` to ``nav_seq``
+    (setting a DO item current runs it at once and the autopilot reports the next navigation item)."""
+
+    def __init__(self, seq: int, nav_seq: int, **kw: Any) -> None:
+        super().__init__(seq, **kw)
+        self.nav_seq = max(int(nav_seq), int(seq))
+
+    def _handle(self, msg: Msg, now: float) -> bool:
+        if msg.name == "MISSION_CURRENT" and self.seq <= int(msg["seq"]) <= self.nav_seq:
+            msg = Msg(msg.name, {**msg.fields, "seq": self.seq}, msg.src_system, msg.src_component)
+        return super()._handle(msg, now)
+
+
 # --------------------------------------------------------------------------------------- commands
 
 
@@ -814,6 +845,7 @@ class MissionState(IntEnum):
 
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 

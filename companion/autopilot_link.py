@@ -54,15 +54,19 @@ from common.agent_io import Command, FollowPath, Hold, OwnState, ReturnHome, Set
 from common.frames import enu_to_geodetic, geodetic_to_enu
 from common.lines import Line
 from common.mavproto import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_STATE_ACTIVE,
     MESSAGE_IDS,
     CommandSender,
     CommandStatus,
     LandedState,
+    Machine,
     MavCmd,
     MissionItem,
     MissionUploader,
     Msg,
     SetCurrent,
+    SetCurrentThrough,
     Telemetry,
     TelemetryTracker,
     Timing,
@@ -78,8 +82,6 @@ __all__ = [
 ]
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_ACTIVE = 4
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 POSITION_YAW_MASK = 0b0000_1001_1111_1000  # use x, y, z and yaw (2552, as MAVSDK sends)
@@ -101,14 +103,6 @@ class AutopilotLink(Protocol):
     def apply(self, commands: Sequence[Command]) -> None: ...
 
     def fleet_time(self) -> float | None: ...
-
-
-class _Machine(Protocol):
-    done: bool
-
-    def poll(self, now: float) -> list[Msg]: ...
-
-    def feed(self, msg: Msg, now: float) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -223,20 +217,6 @@ def seq_at_position(
     return seq, nav
 
 
-class _SetCurrentThrough(SetCurrent):
-    """``MISSION_SET_CURRENT seq``, done when ``MISSION_CURRENT`` shows any item from ``seq`` to ``nav_seq``
-    (setting a DO item current runs it at once and the autopilot reports the next navigation item)."""
-
-    def __init__(self, seq: int, nav_seq: int, **kw: Any) -> None:
-        super().__init__(seq, **kw)
-        self.nav_seq = max(int(nav_seq), int(seq))
-
-    def _handle(self, msg: Msg, now: float) -> bool:
-        if msg.name == "MISSION_CURRENT" and self.seq <= int(msg["seq"]) <= self.nav_seq:
-            msg = Msg(msg.name, {**msg.fields, "seq": self.seq}, msg.src_system, msg.src_component)
-        return super()._handle(msg, now)
-
-
 @dataclass
 class _PathJob:
     """A path to upload: the command, its items, failed tries so far, wall time it was commanded."""
@@ -324,7 +304,7 @@ class MavlinkAutopilotLink:
         self._resume_mission = False  # a FollowPath must switch back to AUTO.MISSION (after Hold/Offboard)
         self._setpoint: Setpoint | None = None
         self._next_setpoint = -math.inf
-        self._extra: list[_Machine] = []
+        self._extra: list[Machine] = []
 
     # ------------------------------------------------------------------------------ I/O
     @staticmethod
@@ -335,8 +315,8 @@ class MavlinkAutopilotLink:
     def telemetry(self) -> Telemetry:
         return self.tracker.value
 
-    def _machines(self) -> list[_Machine]:
-        out: list[_Machine] = []
+    def _machines(self) -> list[Machine]:
+        out: list[Machine] = []
         if self._upload is not None:
             out.append(self._upload[0])
         if self._set_current is not None:
@@ -545,7 +525,7 @@ class MavlinkAutopilotLink:
                 if cmd.revision > 0 and self.airborne():
                     seq, nav = self._current_for(job, now)
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, current {seq}")
-                    self._set_current = (_SetCurrentThrough(seq, nav, **self._kw()), cmd.revision)
+                    self._set_current = (SetCurrentThrough(seq, nav, **self._kw()), cmd.revision)
                 elif cmd.revision > 0 and self._flown:
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, on the ground: take off")
                     self._begin_launch(cmd, now)
@@ -717,7 +697,7 @@ class MavlinkAutopilotLink:
                     or self._launch)
 
     # ------------------------------------------------------------------------------ start-up (blocking)
-    def _run(self, machine: _Machine, limit_s: float) -> None:
+    def _run(self, machine: Machine, limit_s: float) -> None:
         self._extra.append(machine)
         deadline = self._wall() + limit_s
         try:

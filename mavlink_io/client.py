@@ -21,9 +21,13 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from common.mavproto import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_STATE_ACTIVE,
+    MAV_TYPE_GCS,
     CommandResult,
     CommandSender,
     LandedState,
+    Machine,
     MavCmd,
     MissionClearer,
     MissionDownloader,
@@ -41,9 +45,6 @@ from common.mavproto import (
 from mavlink_io.clock import Clock, WallClock
 from mavlink_io.link import UdpLink
 
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_ACTIVE = 4
 AUTOPILOT_COMPONENT = 1
 CLIENT_TIMING = Timing(timeout_s=1.0, retries=5, adaptive=True, min_timeout_s=0.05)
 
@@ -52,13 +53,7 @@ class LinkTimeout(Exception):
     """No vehicle answered in time (no heartbeat, or a condition never became true)."""
 
 
-class _Machine(Protocol):
-    done: bool
-
-    def poll(self, now: float) -> list[Msg]: ...
-
-    def feed(self, msg: Msg, now: float) -> None: ...
-
+class _Machine(Machine, Protocol):
     def next_deadline(self) -> float: ...
 
 

@@ -31,6 +31,7 @@ from common.mavproto import (
     MissionUploader,
     Msg,
     SetCurrent,
+    SetCurrentThrough,
     TelemetryTracker,
     Timing,
     decode_px4_mode,
@@ -489,6 +490,17 @@ def test_set_current_waits_for_mission_current_showing_that_seq() -> None:
     assert not sc.done
     sc.feed(Msg("MISSION_CURRENT", {"seq": 2}, src_system=VEH), 0.2)
     assert sc.done and sc.result is not None and sc.result.ok
+
+
+def test_set_current_through_a_do_item_accepts_the_next_navigation_item() -> None:
+    # setting DO item 3 current runs it at once: the autopilot reports navigation item 5 as current
+    sc = SetCurrentThrough(3, 5, target_system=VEH)
+    assert [m.name for m in sc.poll(0.0)] == ["MISSION_SET_CURRENT"]
+    sc.feed(Msg("MISSION_CURRENT", {"seq": 6}, src_system=VEH), 0.1)
+    sc.feed(Msg("MISSION_CURRENT", {"seq": 2}, src_system=VEH), 0.1)
+    assert not sc.done
+    sc.feed(Msg("MISSION_CURRENT", {"seq": 5}, src_system=VEH), 0.2)
+    assert sc.done and sc.result is not None and sc.result.ok and sc.result.seq == 3
 
 
 # ---------------------------------------------------------------------------------------- commands
