@@ -20,6 +20,7 @@ from common.plan import (
     plan_from_json,
     plan_to_json,
 )
+from common.planfile import plan_from_bytes, plan_to_text
 
 
 @pytest.fixture(scope="module")
@@ -180,8 +181,6 @@ def test_a_non_object_is_refused() -> None:
 
 
 def test_plan_file_text_round_trips_and_faults_name_the_source(fleet_plan: Plan) -> None:
-    from common.planfile import plan_from_bytes, plan_to_text
-
     text = plan_to_text(fleet_plan)
     back, doc = plan_from_bytes(text.encode("utf-8"), "plan.json")
     assert text.endswith("}\n") and doc == json.loads(text) == plan_to_json(fleet_plan)
