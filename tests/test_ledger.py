@@ -24,10 +24,11 @@ from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.scenario import builtin_scenario, parse_scenario_yaml
 from common.types import Obstacle, Scenario
 from companion.agent import Agent, AgentParams
-from sitl_mock.fleetsim import FleetSim, preplan
+from experiments.runs import preplan
+from experiments.sim_cli import ledger_counts
+from experiments.sim_safety import factory_for
+from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import LEDGER_TERMINAL, build_report
-from sitl_mock.sim_cli import ledger_counts
-from sitl_mock.sim_safety import factory_for
 
 TOWER = """
 version: 1
