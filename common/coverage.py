@@ -703,54 +703,100 @@ def _hole_mask(x: FloatArray, y: FloatArray, holes: Sequence[Hole]) -> NDArray[n
     return out
 
 
-def coverage_fraction(
-    polygon_xy: ArrayLike, track_xy: ArrayLike | Sequence[ArrayLike], swath_width_m: float, *,
-    resolution_m: float | None = None, mask: Sequence[Hole] | None = None,
-    ends: Literal["flat", "round"] = "flat", max_cells: int = 2_000_000,
-) -> float:
-    """Fraction of ``polygon_xy`` (less ``mask`` holes) within the swath swept along the track(s).
+@dataclass(frozen=True, eq=False)
+class CoverageRaster:
+    """A grid of square cells over a polygon's bounding box: which cell centres are ``mappable`` (inside
+    the polygon, outside its holes) and which a swath ``covered``. Arrays ``(ny, nx)``; cell ``(j, i)``
+    has its centre at ``(x0_m + (i + 0.5) * resolution_m, y0_m + (j + 0.5) * resolution_m)``."""
 
-    ``track_xy``: one ``(n, 2|3)`` polyline, an ``(k, n, 2|3)`` stack, or a list of polylines.
-    The swath is ``swath_width_m`` wide across each segment. ``ends="flat"`` ends every polyline
-    square (a mapping line's footprint is a rectangle) with round joins at interior vertices;
-    ``"round"`` adds half-discs at the ends too. Holes: :class:`Disc`, ``(cx, cy, r)`` or polygons.
-    Measured on cell centres of a grid of ``resolution_m`` (default ``min(swath / 20, sqrt(area) / 100)``);
-    a polygon with nothing left to map counts as fully covered.
-    """
+    x0_m: float
+    y0_m: float
+    resolution_m: float
+    mappable: NDArray[np.bool_]
+    covered: NDArray[np.bool_]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.mappable.shape[0]), int(self.mappable.shape[1]))
+
+    @property
+    def fraction(self) -> float:
+        """Covered share of the mappable cells (1.0 when nothing is mappable)."""
+        total = int(self.mappable.sum())
+        return 1.0 if total == 0 else float((self.covered & self.mappable).sum()) / total
+
+    @property
+    def unmapped(self) -> NDArray[np.bool_]:
+        """Mappable cells the swath never covered."""
+        return self.mappable & ~self.covered
+
+    def centres(self) -> tuple[FloatArray, FloatArray]:
+        """``(gx, gy)``: the cell centres, each ``(ny, nx)``."""
+        ny, nx = self.shape
+        r = self.resolution_m
+        return np.meshgrid(self.x0_m + (np.arange(nx) + 0.5) * r, self.y0_m + (np.arange(ny) + 0.5) * r)
+
+    def same_grid(self, other: CoverageRaster) -> bool:
+        return (self.shape == other.shape and self.x0_m == other.x0_m and self.y0_m == other.y0_m
+                and self.resolution_m == other.resolution_m)
+
+    def union(self, other: CoverageRaster) -> CoverageRaster:
+        """Cells covered by either raster (the same grid; the mappable cells of ``self``)."""
+        if not self.same_grid(other):
+            raise GeometryError("coverage rasters on different grids cannot be combined")
+        return CoverageRaster(self.x0_m, self.y0_m, self.resolution_m, self.mappable,
+                              self.covered | other.covered)
+
+
+def default_resolution_m(polygon_xy: ArrayLike, swath_width_m: float) -> float:
+    """:func:`coverage_fraction`'s default cell size: ``min(swath / 20, sqrt(area) / 100)``."""
+    return min(float(swath_width_m) / 20.0, math.sqrt(abs(_signed_area(_polygon(polygon_xy)))) / 100.0)
+
+
+def coverage_grid(
+    polygon_xy: ArrayLike, resolution_m: float, *, mask: Sequence[Hole] | None = None,
+    max_cells: int = 2_000_000,
+) -> CoverageRaster:
+    """An empty :class:`CoverageRaster` (nothing covered) of ``resolution_m`` cells over the polygon's
+    bounding box (coarser when it would exceed ``max_cells``), ``mask`` holes not mappable."""
     poly = _polygon(polygon_xy)
+    res = float(resolution_m)
+    if not (res > 0.0 and math.isfinite(res)):
+        raise GeometryError(f"resolution must be > 0, got {resolution_m!r}")
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    span = hi - lo
+    res = max(res, math.sqrt(float(span[0] * span[1]) / max_cells))
+    nx, ny = max(1, math.ceil(span[0] / res)), max(1, math.ceil(span[1] / res))
+    gx, gy = np.meshgrid(lo[0] + (np.arange(nx) + 0.5) * res, lo[1] + (np.arange(ny) + 0.5) * res)
+    todo = _in_polygon(gx, gy, poly)
+    if mask:
+        todo &= ~_hole_mask(gx, gy, mask)
+    return CoverageRaster(float(lo[0]), float(lo[1]), res, todo, np.zeros(todo.shape, dtype=bool))
+
+
+def paint_swath(
+    raster: CoverageRaster, track_xy: ArrayLike | Sequence[ArrayLike], swath_width_m: float, *,
+    ends: Literal["flat", "round"] = "flat",
+) -> None:
+    """Mark (in place) the cells of ``raster`` within the swath swept along the track(s): ``swath_width_m``
+    wide across each segment, round joins at interior vertices, ends square (``"flat"``) or round."""
     w = float(swath_width_m)
     if not (w > 0.0 and math.isfinite(w)):
         raise GeometryError(f"swath width must be > 0, got {swath_width_m!r}")
     if ends not in ("flat", "round"):
         raise ValueError(f"ends must be 'flat' or 'round', got {ends!r}")
-    lo, hi = poly.min(axis=0), poly.max(axis=0)
-    if resolution_m is None:
-        res = min(w / 20.0, math.sqrt(abs(_signed_area(poly))) / 100.0)
-    else:
-        res = float(resolution_m)
-    if not (res > 0.0 and math.isfinite(res)):
-        raise GeometryError(f"resolution must be > 0, got {resolution_m!r}")
-    span = hi - lo
-    res = max(res, math.sqrt(float(span[0] * span[1]) / max_cells))
-    nx, ny = max(1, math.ceil(span[0] / res)), max(1, math.ceil(span[1] / res))
-    xs = lo[0] + (np.arange(nx) + 0.5) * res
-    ys = lo[1] + (np.arange(ny) + 0.5) * res
-    gx, gy = np.meshgrid(xs, ys)  # (ny, nx)
-    todo = _in_polygon(gx, gy, poly)
-    if mask:
-        todo &= ~_hole_mask(gx, gy, mask)
-    total = int(todo.sum())
-    if total == 0:
-        return 1.0
-    covered = np.zeros(todo.shape, dtype=bool)
+    ny, nx = raster.shape
+    res, x0, y0 = raster.resolution_m, raster.x0_m, raster.y0_m
+    gx, gy = raster.centres()
+    covered = raster.covered
     hw = 0.5 * w
     hw2 = hw * hw * (1.0 + 1e-9) + 1e-9
 
     def window(xa: float, xb: float, ya: float, yb: float) -> tuple[slice, slice] | None:
-        i0 = max(0, math.floor((min(xa, xb) - hw - lo[0]) / res - 0.5))
-        i1 = min(nx, math.ceil((max(xa, xb) + hw - lo[0]) / res + 0.5))
-        j0 = max(0, math.floor((min(ya, yb) - hw - lo[1]) / res - 0.5))
-        j1 = min(ny, math.ceil((max(ya, yb) + hw - lo[1]) / res + 0.5))
+        i0 = max(0, math.floor((min(xa, xb) - hw - x0) / res - 0.5))
+        i1 = min(nx, math.ceil((max(xa, xb) + hw - x0) / res + 0.5))
+        j0 = max(0, math.floor((min(ya, yb) - hw - y0) / res - 0.5))
+        j1 = min(ny, math.ceil((max(ya, yb) + hw - y0) / res + 0.5))
         if i0 >= i1 or j0 >= j1:
             return None
         return slice(j0, j1), slice(i0, i1)
@@ -782,7 +828,40 @@ def coverage_fraction(
             win = window(xa, xa, ya, ya)
             if win is not None:
                 covered[win] |= (gx[win] - xa) ** 2 + (gy[win] - ya) ** 2 <= hw2
-    return float((covered & todo).sum()) / total
+
+
+def coverage_raster(
+    polygon_xy: ArrayLike, track_xy: ArrayLike | Sequence[ArrayLike], swath_width_m: float, *,
+    resolution_m: float | None = None, mask: Sequence[Hole] | None = None,
+    ends: Literal["flat", "round"] = "flat", max_cells: int = 2_000_000,
+) -> CoverageRaster:
+    """The :class:`CoverageRaster` :func:`coverage_fraction` measures on."""
+    w = float(swath_width_m)
+    if not (w > 0.0 and math.isfinite(w)):
+        raise GeometryError(f"swath width must be > 0, got {swath_width_m!r}")
+    res = default_resolution_m(polygon_xy, w) if resolution_m is None else float(resolution_m)
+    raster = coverage_grid(polygon_xy, res, mask=mask, max_cells=max_cells)
+    if raster.mappable.any():
+        paint_swath(raster, track_xy, w, ends=ends)
+    return raster
+
+
+def coverage_fraction(
+    polygon_xy: ArrayLike, track_xy: ArrayLike | Sequence[ArrayLike], swath_width_m: float, *,
+    resolution_m: float | None = None, mask: Sequence[Hole] | None = None,
+    ends: Literal["flat", "round"] = "flat", max_cells: int = 2_000_000,
+) -> float:
+    """Fraction of ``polygon_xy`` (less ``mask`` holes) within the swath swept along the track(s).
+
+    ``track_xy``: one ``(n, 2|3)`` polyline, an ``(k, n, 2|3)`` stack, or a list of polylines.
+    The swath is ``swath_width_m`` wide across each segment. ``ends="flat"`` ends every polyline
+    square (a mapping line's footprint is a rectangle) with round joins at interior vertices;
+    ``"round"`` adds half-discs at the ends too. Holes: :class:`Disc`, ``(cx, cy, r)`` or polygons.
+    Measured on cell centres of a grid of ``resolution_m`` (default ``min(swath / 20, sqrt(area) / 100)``);
+    a polygon with nothing left to map counts as fully covered (:func:`coverage_raster` gives the cells).
+    """
+    return coverage_raster(polygon_xy, track_xy, swath_width_m, resolution_m=resolution_m, mask=mask,
+                           ends=ends, max_cells=max_cells).fraction
 
 
 # ---- what a vehicle can reach round obstacles ---------------------------------------------------------
@@ -826,6 +905,21 @@ def mappable_area_m2(area: Area, obstacles: Sequence[Obstacle], resolution_m: fl
     return float(_mappable_cells(area, obstacles, resolution_m)[2].sum()) * resolution_m * resolution_m
 
 
+def reach_mask(gx: FloatArray, gy: FloatArray, area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle]
+               ) -> NDArray[np.bool_]:
+    """Which ground points ``(gx, gy)`` ``vehicle``'s swath can reach at ``area``'s altitude while keeping
+    its ``R^s``: no nearer an obstacle's axis than its keep-out radius there less half the swath (the
+    rest is ground no flight of this vehicle can map: :func:`reachable_fraction`)."""
+    poly = np.asarray(area.polygon_m, dtype=float)
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    reach = np.ones(np.shape(gx), dtype=bool)
+    for ob in obstacles:
+        near = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m) - 0.5 * vehicle.swath_width_m
+        if _disc_reaches(ob, near, lo, hi):
+            reach &= np.hypot(gx - float(ob.center_m[0]), gy - float(ob.center_m[1])) >= near
+    return reach
+
+
 def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
                        resolution_m: float = 2.0) -> float:
     """How much of ``area``'s mappable part (its polygon less the obstacles' footprints, as the run
@@ -834,12 +928,7 @@ def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacl
     (:func:`keep_out_radius_m`) less half the swath. An upper bound of the area's coverage by that
     vehicle, whatever way round it flies (raster of ``resolution_m`` cells)."""
     gx, gy, mappable = _mappable_cells(area, obstacles, resolution_m)
-    lo, hi = np.min(area.polygon_m, axis=0), np.max(area.polygon_m, axis=0)
-    reach = np.ones(gx.shape, dtype=bool)
-    for ob in obstacles:
-        near = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m) - 0.5 * vehicle.swath_width_m
-        if _disc_reaches(ob, near, lo, hi):
-            reach &= np.hypot(gx - float(ob.center_m[0]), gy - float(ob.center_m[1])) >= near
+    reach = reach_mask(gx, gy, area, vehicle, obstacles)
     n = int(mappable.sum())
     return 1.0 if n == 0 else float((mappable & reach).sum() / n)
 

@@ -54,7 +54,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.coverage import Disc, coverage_fraction, in_polygon, reachable_fractions
+from common.coverage import (
+    CoverageRaster,
+    Disc,
+    coverage_grid,
+    coverage_raster,
+    default_resolution_m,
+    in_polygon,
+    paint_swath,
+    reachable_fractions,
+)
 from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
@@ -212,71 +221,59 @@ class _Measure:
         mapping_only: bool,
         upto_row: int | None = None,
     ) -> float:
+        return self.coverage_raster(area, vehicles, params, mapping_only=mapping_only, upto_row=upto_row).fraction
+
+    def coverage_raster(
+        self,
+        area: Area,
+        vehicles: Sequence[int],
+        params: ReportParams,
+        *,
+        mapping_only: bool,
+        upto_row: int | None = None,
+        resolution_m: float | None = None,
+    ) -> CoverageRaster:
+        """The cells of ``area`` the swaths of ``vehicles`` covered (``resolution_m``: force the grid,
+        else ``params.coverage_resolution_m`` or the default of the swaths)."""
         parts: list[tuple[float, list[NDArray[np.float64]]]] = []
         for i in vehicles:
             tr = self.tracks(area, i, self.sensor_on(area, i, params, mapping_only), upto_row)
             if tr:
                 parts.append((self.sc.vehicles[i].swath_width_m, tr))
+        res = resolution_m or params.coverage_resolution_m
         if not parts:
-            # 0.0, or 1.0 when obstacles leave nothing to map
-            return coverage_fraction(area.polygon_m, [], 100.0, mask=self.holes)
+            # nothing covered (1.0 when obstacles leave nothing to map)
+            return coverage_grid(area.polygon_m, res or default_resolution_m(area.polygon_m, 100.0),
+                                 mask=self.holes)
         widths = {w for w, _ in parts}
         if len(widths) == 1:
-            return coverage_fraction(
+            return coverage_raster(
                 area.polygon_m,
                 [t for _, ts in parts for t in ts],
                 widths.pop(),
                 mask=self.holes,
-                resolution_m=params.coverage_resolution_m,
+                resolution_m=res,
             )
-        return self._union_coverage(area, parts, params)
+        return self._union_raster(area, parts, res)
 
     def _union_coverage(
         self, area: Area, parts: list[tuple[float, list[NDArray[np.float64]]]], params: ReportParams
     ) -> float:
-        """Coverage by swaths of different widths: coverage_fraction measures one width at a time, so
-        the union is counted on one shared grid by inclusion of each part's covered cells."""
+        return self._union_raster(area, parts, params.coverage_resolution_m).fraction
+
+    def _union_raster(
+        self, area: Area, parts: list[tuple[float, list[NDArray[np.float64]]]], resolution_m: float | None
+    ) -> CoverageRaster:
+        """Coverage by swaths of different widths, each painted on one shared grid."""
         poly = np.asarray(area.polygon_m, dtype=float)
-        lo, hi = poly.min(axis=0), poly.max(axis=0)
-        span = hi - lo
+        span = poly.max(axis=0) - poly.min(axis=0)
         min_w = min(w for w, _ in parts)
-        res = params.coverage_resolution_m or min(min_w / 20.0, math.sqrt(float(span[0] * span[1])) / 100.0)
-        res = max(res, math.sqrt(float(span[0] * span[1]) / 2_000_000))
-        nx, ny = max(1, math.ceil(span[0] / res)), max(1, math.ceil(span[1] / res))
-        gx, gy = np.meshgrid(lo[0] + (np.arange(nx) + 0.5) * res, lo[1] + (np.arange(ny) + 0.5) * res)
-        todo = in_polygon(gx, gy, poly)
-        for h in self.holes:
-            todo &= np.hypot(gx - h.center_xy[0], gy - h.center_xy[1]) > h.radius_m
-        total = int(todo.sum())
-        if total == 0:
-            return 1.0
-        covered = np.zeros(todo.shape, dtype=bool)
-
-        def window(xa: float, xb: float, ya: float, yb: float, hw: float) -> tuple[slice, slice]:
-            i0 = max(0, math.floor((min(xa, xb) - hw - lo[0]) / res - 0.5))
-            i1 = min(nx, math.ceil((max(xa, xb) + hw - lo[0]) / res + 0.5))
-            j0 = max(0, math.floor((min(ya, yb) - hw - lo[1]) / res - 0.5))
-            j1 = min(ny, math.ceil((max(ya, yb) + hw - lo[1]) / res + 0.5))
-            return slice(j0, max(j0, j1)), slice(i0, max(i0, i1))
-
-        for w, tracks in parts:
-            hw = 0.5 * w
-            hw2 = hw * hw * (1.0 + 1e-9) + 1e-9
-            for tr in tracks:
-                for k in range(len(tr) - 1):
-                    (xa, ya), (xb, yb) = tr[k], tr[k + 1]
-                    dx, dy = xb - xa, yb - ya
-                    l2 = dx * dx + dy * dy
-                    if l2 <= 0:
-                        continue
-                    win = window(xa, xb, ya, yb, hw)
-                    px, py = gx[win] - xa, gy[win] - ya
-                    t = (px * dx + py * dy) / l2
-                    covered[win] |= (t >= 0) & (t <= 1) & ((px * dy - py * dx) ** 2 <= hw2 * l2)
-                for k in range(1, len(tr) - 1):
-                    win = window(tr[k, 0], tr[k, 0], tr[k, 1], tr[k, 1], hw)
-                    covered[win] |= (gx[win] - tr[k, 0]) ** 2 + (gy[win] - tr[k, 1]) ** 2 <= hw2
-        return float((covered & todo).sum()) / total
+        res = resolution_m or min(min_w / 20.0, math.sqrt(float(span[0] * span[1])) / 100.0)
+        raster = coverage_grid(poly, res, mask=self.holes)
+        if raster.mappable.any():
+            for w, tracks in parts:
+                paint_swath(raster, tracks, w)
+        return raster
 
 
 def _orbit_runs(m: _Measure, i: int, target: Any, params: ReportParams) -> list[tuple[int, int]]:
