@@ -62,8 +62,10 @@ from common.coverage import (
     default_resolution_m,
     in_polygon,
     paint_swath,
+    reach_mask,
     reachable_fractions,
 )
+from common.gaps import GAP_MIN_AREA_M2, REASONS, gap_entry, gap_polygons
 from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
@@ -106,6 +108,8 @@ class ReportParams:
     orbit_course_tolerance_deg: float = 30.0
     survey_time_slack_frac: float = 0.05
     coverage_resolution_m: float | None = None
+    gap_min_area_m2: float = GAP_MIN_AREA_M2
+    gap_simplify_m: float | None = None  # None: common.gaps.GAP_SIMPLIFY_CELLS raster cells
 
 
 # ---- helpers ---------------------------------------------------------------------------------------
@@ -256,6 +260,53 @@ class _Measure:
             )
         return self._union_raster(area, parts, res)
 
+    def planned_mask(self, area: Area, raster: CoverageRaster) -> BoolArray:
+        """Cells of ``raster`` under the mapping lines of ``area`` in any vehicle's pre-plan or final
+        plan (each painted with its vehicle's swath)."""
+        grid = CoverageRaster(raster.x0_m, raster.y0_m, raster.resolution_m, raster.mappable,
+                              np.zeros(raster.shape, dtype=bool))
+        for i, v in enumerate(self.sc.vehicles):
+            plans = [self.res.plan.vehicles.get(v.id), self.res.final_plans.get(v.id)]
+            segs = [np.array([ln.start_m[:2], ln.end_m[:2]], dtype=float) for vp in plans if vp is not None
+                    for ln in vp.lines if ln.kind == "mapping" and ln.task == area.id]
+            if segs:
+                paint_swath(grid, segs, v.swath_width_m)
+        return grid.covered
+
+    def gaps(self, area: Area, raster: CoverageRaster, params: ReportParams, *, mapped: bool,
+             abandoned: bool) -> list[dict[str, Any]]:
+        """The unmapped cells of ``raster`` as report gaps (``common.gaps``), each cell's reason in
+        ``REASONS`` order: outside every capable vehicle's reach round obstacles -> ``keep_out``; the
+        area's task abandoned -> ``abandoned``; nobody mapped the area -> ``unflown``; under a planned
+        mapping line of the area -> ``skipped_line``; else ``unflown``."""
+        unmapped = raster.unmapped
+        if not unmapped.any():
+            return []
+        gx, gy = raster.centres()
+        reach = np.zeros(raster.shape, dtype=bool)
+        for v in self.sc.vehicles:
+            if area.mappable_by(v):
+                reach |= reach_mask(gx, gy, area, v, self.sc.obstacles)
+        label = np.full(raster.shape, -1, dtype=np.int8)
+        label[unmapped & ~reach] = REASONS.index("keep_out")
+        rest = unmapped & reach
+        if abandoned:
+            label[rest] = REASONS.index("abandoned")
+        elif not mapped:
+            label[rest] = REASONS.index("unflown")
+        elif rest.any():
+            under = self.planned_mask(area, raster)
+            label[rest & under] = REASONS.index("skipped_line")
+            label[rest & ~under] = REASONS.index("unflown")
+        out: list[dict[str, Any]] = []
+        for code, reason in enumerate(REASONS):
+            cells = label == code
+            if cells.any():
+                out.extend(gap_entry(poly, reason) for poly in gap_polygons(
+                    cells, raster.x0_m, raster.y0_m, raster.resolution_m,
+                    min_area_m2=params.gap_min_area_m2, simplify_m=params.gap_simplify_m))
+        return out
+
     def _union_coverage(
         self, area: Area, parts: list[tuple[float, list[NDArray[np.float64]]]], params: ReportParams
     ) -> float:
@@ -349,8 +400,10 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
     areas: dict[str, Any] = {}
     conflicts = 0
     all_i = range(len(ids))
+    rasters: dict[str, CoverageRaster] = {}
     for area in sc.areas:
-        cov = m.coverage(area, all_i, p, mapping_only=False)
+        rasters[area.id] = m.coverage_raster(area, all_i, p, mapping_only=False)
+        cov = rasters[area.id].fraction
         contrib = {
             ids[i]: m.coverage(area, [i], p, mapping_only=True)
             for i in all_i
@@ -482,6 +535,14 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         "preplan": jsonable(res.preplan),
         "preplan_makespan_s": _r(res.plan.makespan_s),
     }
+    # gaps: where the unmapped ground is, and why (an area abandoned in the task ledger, when there is one)
+    ledger = report.get("ledger")
+    tasks = ledger.get("tasks", {}) if isinstance(ledger, Mapping) else {}
+    for area in sc.areas:
+        entry = areas[area.id]
+        state = tasks.get(area.id, {}).get("state") if isinstance(tasks.get(area.id), Mapping) else None
+        entry["gaps"] = m.gaps(area, rasters[area.id], p, mapped=entry["by"] is not None,
+                               abandoned=state == "abandoned")
     return report
 
 

@@ -1,0 +1,213 @@
+"""Unmapped ground as polygons, and the convex pieces a follow-up mission re-flies.
+
+The run report measures an area's coverage on a :class:`~common.coverage.CoverageRaster`. Its
+**gaps** are the mappable cells no swath covered, each labelled with why (:data:`REASONS`), turned
+into polygons: the union of the unmapped cells of one reason (exact, on the cell edges), simplified
+with :data:`GAP_SIMPLIFY_CELLS` cells of tolerance, pieces and holes smaller than
+:data:`GAP_MIN_AREA_M2` dropped (slivers along swath edges; a covered island that small is re-flown
+with its surroundings).
+
+A scenario area must be convex, so a follow-up re-flies each gap as convex pieces
+(:func:`convex_pieces`): the gap grown by :data:`FOLLOWUP_MARGIN_M` (the simplification's and the
+track's tolerance), clipped to its area; a piece whose convex hull is at most
+:data:`HULL_EXCESS` larger than itself is flown as that hull, otherwise it is cut in two across its
+longer side and each half decomposed again. Pieces under :data:`FOLLOWUP_MIN_PIECE_M2` are dropped
+(the caller notes them).
+
+:func:`gaps_geojson` writes the gaps as an RFC 7946 FeatureCollection: WGS84 ``[lon, lat]``,
+closed rings, exteriors counter-clockwise and holes clockwise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry import MultiPolygon, Polygon, box
+from shapely.geometry.base import BaseGeometry
+
+from common.frames import enu_to_geodetic
+from common.types import Origin
+
+REASONS = ("keep_out", "abandoned", "skipped_line", "unflown")
+"""Why ground is unmapped, in the order a cell takes them: ``keep_out`` (no capable vehicle's swath can
+reach it while keeping its ``R^s`` round a known obstacle), ``abandoned`` (its area's task was
+abandoned), ``skipped_line`` (under a planned mapping line of the area that was not flown over it),
+``unflown`` (no mapping line of the area was planned over it, or nobody mapped the area)."""
+GAP_MIN_AREA_M2 = 50.0
+"""Gap pieces (and holes in them) smaller than this are dropped from the report."""
+GAP_SIMPLIFY_CELLS = 1.0
+"""Simplification tolerance of a gap's outline, in raster cells (the outline is exact to one cell)."""
+FOLLOWUP_MARGIN_M = 10.0
+"""A follow-up re-flies each gap grown by this much (within its area)."""
+HULL_EXCESS = 0.25
+"""A piece is flown as its convex hull when the hull is at most this fraction larger."""
+FOLLOWUP_MIN_PIECE_M2 = 100.0
+"""Convex pieces smaller than this are not worth a follow-up area; they are dropped (and noted)."""
+_MAX_DEPTH = 12
+
+BoolArray = NDArray[np.bool_]
+
+
+# ---- raster -> polygons ---------------------------------------------------------------------------
+def cells_geometry(mask: BoolArray, x0_m: float, y0_m: float, resolution_m: float) -> BaseGeometry:
+    """The union of the ``True`` cells of ``mask`` (``(ny, nx)``, cell ``(j, i)`` spanning
+    ``x0 + i r .. x0 + (i + 1) r``), exact on the cell edges, in metres."""
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return Polygon()
+    pad = np.zeros((m.shape[0], m.shape[1] + 2), dtype=np.int8)
+    pad[:, 1:-1] = m
+    d = np.diff(pad, axis=1)
+    rows, starts = np.nonzero(d == 1)
+    _, ends = np.nonzero(d == -1)  # row-major order: the k-th end closes the k-th start
+    boxes = shapely.box(starts, rows, ends, rows + 1)  # in cell units: exact integers
+    union = shapely.union_all(boxes)
+    r = float(resolution_m)
+    return shapely.affinity.affine_transform(union, [r, 0.0, 0.0, r, float(x0_m), float(y0_m)])
+
+
+def polygons_of(geom: BaseGeometry) -> list[Polygon]:
+    """The polygons of any geometry (others dropped)."""
+    if isinstance(geom, Polygon):
+        return [] if geom.is_empty else [geom]
+    if isinstance(geom, MultiPolygon):
+        return [g for g in geom.geoms if not g.is_empty]
+    if hasattr(geom, "geoms"):
+        return [p for g in geom.geoms for p in polygons_of(g)]
+    return []
+
+
+def gap_polygons(
+    mask: BoolArray, x0_m: float, y0_m: float, resolution_m: float, *,
+    min_area_m2: float = GAP_MIN_AREA_M2, simplify_m: float | None = None,
+) -> list[Polygon]:
+    """The unmapped cells ``mask`` as simplified polygons, largest first (pieces and holes under
+    ``min_area_m2`` dropped; ``simplify_m`` default :data:`GAP_SIMPLIFY_CELLS` cells)."""
+    tol = GAP_SIMPLIFY_CELLS * resolution_m if simplify_m is None else float(simplify_m)
+    out: list[Polygon] = []
+    for poly in polygons_of(cells_geometry(mask, x0_m, y0_m, resolution_m)):
+        if poly.area < min_area_m2:
+            continue
+        holes = [h for h in poly.interiors if Polygon(h).area >= min_area_m2]
+        poly = Polygon(poly.exterior, holes)
+        for p in polygons_of(poly.simplify(tol, preserve_topology=True) if tol > 0 else poly):
+            if p.area >= min_area_m2:
+                out.append(shapely.geometry.polygon.orient(p, 1.0))
+    out.sort(key=lambda p: -p.area)
+    return out
+
+
+def _ring(coords: Iterable[Sequence[float]], nd: int = 2) -> list[list[float]]:
+    pts = [[round(float(x), nd), round(float(y), nd)] for x, y, *_ in coords]
+    return pts[:-1] if len(pts) > 1 and pts[0] == pts[-1] else pts  # open, as scenario polygons are
+
+
+def gap_entry(poly: Polygon, reason: str) -> dict[str, Any]:
+    """The report's ``{"polygon", "holes", "area_m2", "reason"}`` of one gap (ENU metres, open rings,
+    exterior counter-clockwise)."""
+    if reason not in REASONS:
+        raise ValueError(f"reason must be one of {REASONS}, got {reason!r}")
+    p = shapely.geometry.polygon.orient(poly, 1.0)
+    return {
+        "polygon": _ring(p.exterior.coords),
+        "holes": [_ring(h.coords) for h in p.interiors],
+        "area_m2": round(float(p.area), 1),
+        "reason": reason,
+    }
+
+
+def gap_shape(entry: Mapping[str, Any]) -> Polygon:
+    """A report gap back as a shapely polygon (``ValueError`` if it is not one)."""
+    ext = entry.get("polygon")
+    holes = entry.get("holes") or []
+    if not isinstance(ext, list) or len(ext) < 3:
+        raise ValueError("polygon: needs at least 3 [x, y] vertices")
+    poly = Polygon([(float(x), float(y)) for x, y in ext], [[(float(x), float(y)) for x, y in h] for h in holes])
+    if not poly.is_valid or poly.area <= 0.0:
+        poly = poly.buffer(0)
+        if not isinstance(poly, Polygon) or poly.area <= 0.0:
+            raise ValueError("polygon: not a valid polygon")
+    return poly
+
+
+# ---- GeoJSON -------------------------------------------------------------------------------------
+def _lonlat_ring(coords: Sequence[Sequence[float]], origin: Origin, nd: int = 8) -> list[list[float]]:
+    xy = np.asarray(coords, dtype=float).reshape(-1, 2)
+    lat, lon, _ = enu_to_geodetic(xy[:, 0], xy[:, 1], 0.0, origin)
+    ring = [[round(float(a), nd), round(float(b), nd)] for a, b in zip(lon, lat, strict=True)]
+    if ring[0] != ring[-1]:
+        ring.append(list(ring[0]))
+    return ring
+
+
+def _ccw(ring: list[list[float]]) -> bool:
+    a = np.asarray(ring, dtype=float)
+    x, y = a[:, 0], a[:, 1]
+    return float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1])) > 0.0
+
+
+def gaps_geojson(areas: Mapping[str, Mapping[str, Any]], origin: Origin, scenario: str = "") -> dict[str, Any]:
+    """An RFC 7946 FeatureCollection of the report's gaps (``areas[id]["gaps"]``): one Polygon feature
+    per gap, ``properties`` ``area``, ``reason``, ``area_m2``; exteriors counter-clockwise, holes
+    clockwise, in ``[lon, lat]`` around ``origin``."""
+    features: list[dict[str, Any]] = []
+    for area_id, entry in areas.items():
+        for k, gap in enumerate(entry.get("gaps") or []):
+            rings = []
+            for n, ring in enumerate([gap["polygon"], *gap.get("holes", [])]):
+                lonlat = _lonlat_ring(ring, origin)
+                if _ccw(lonlat) != (n == 0):  # exterior CCW, holes CW (in lon/lat, as RFC 7946 says)
+                    lonlat.reverse()
+                rings.append(lonlat)
+            features.append({
+                "type": "Feature",
+                "id": f"{area_id}-gap{k}",
+                "geometry": {"type": "Polygon", "coordinates": rings},
+                "properties": {"area": area_id, "reason": gap["reason"], "area_m2": gap["area_m2"]},
+            })
+    return {"type": "FeatureCollection", "name": f"{scenario} gaps" if scenario else "gaps", "features": features}
+
+
+# ---- convex pieces for a follow-up ----------------------------------------------------------------------
+def _split(poly: Polygon) -> tuple[Polygon, Polygon]:
+    x0, y0, x1, y1 = poly.bounds
+    if x1 - x0 >= y1 - y0:
+        xm = 0.5 * (x0 + x1)
+        return box(x0, y0, xm, y1), box(xm, y0, x1, y1)
+    ym = 0.5 * (y0 + y1)
+    return box(x0, y0, x1, ym), box(x0, ym, x1, y1)
+
+
+def _decompose(poly: Polygon, area: Polygon, excess: float, depth: int, out: list[Polygon]) -> None:
+    hull = poly.convex_hull.intersection(area)
+    if depth >= _MAX_DEPTH or hull.area <= (1.0 + excess) * poly.area:
+        out.extend(p for p in polygons_of(hull.convex_hull if not isinstance(hull, Polygon) else hull))
+        return
+    for half in _split(poly):
+        for piece in polygons_of(poly.intersection(half)):
+            _decompose(piece, area, excess, depth + 1, out)
+
+
+def convex_pieces(
+    gap: Polygon, area: Polygon, *, margin_m: float = FOLLOWUP_MARGIN_M, excess: float = HULL_EXCESS,
+    min_area_m2: float = FOLLOWUP_MIN_PIECE_M2,
+) -> tuple[list[Polygon], list[Polygon]]:
+    """Convex polygons inside ``area`` (convex) that together cover ``gap`` grown by ``margin_m``:
+    ``(pieces, dropped)``, ``dropped`` those under ``min_area_m2``. Holes of the gap are flown over."""
+    grown = Polygon(gap.exterior).buffer(margin_m, join_style="mitre").intersection(area)
+    raw: list[Polygon] = []
+    for part in polygons_of(grown):
+        _decompose(part, area, excess, 0, raw)
+    keep: list[Polygon] = []
+    dropped: list[Polygon] = []
+    for p in raw:
+        c = shapely.geometry.polygon.orient(p.convex_hull.simplify(0.01), 1.0)
+        if not isinstance(c, Polygon) or c.area < min_area_m2:
+            dropped.append(p)
+        else:
+            keep.append(c)
+    return keep, dropped
