@@ -3,6 +3,7 @@
 ::
 
     comap-sim run SCENARIO [--valuation global|marginal] [--seed N] [--report out.json] [--plot DIR]
+                           [--gaps-geojson gaps.geojson] [--plan plan.json]
                            [--preplan-time S] [--preplan-generations N] [--dt S] [--loss P] [--time-cap S]
     comap-sim batch DIR|FILE ... --out results.jsonl [--valuation global|marginal|both] [--jobs N]
     comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
@@ -142,6 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--plot", type=Path, default=None, metavar="DIR", help="write map, Gantt and coverage PNGs"
     )
+    p.add_argument("--gaps-geojson", type=Path, default=None, metavar="FILE",
+                   help="write the areas' unmapped ground (the report's gaps) as GeoJSON (WGS84)")
+    p.add_argument("--plan", type=Path, default=None, metavar="FILE",
+                   help="fly this plan file (comap-gcs plan -o) instead of pre-planning")
     _sim_options(p)
     p.set_defaults(func=cmd_run)
 
@@ -223,10 +228,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
+    plan = None if args.plan is None else _plan_for(args.plan, scenario)
     res = simulate(
         scenario,
         valuation=args.valuation,
         seed=args.seed,
+        plan=plan,
         params=params,
         preplan_time_s=args.preplan_time,
         preplan_generations=args.preplan_generations,
@@ -235,6 +242,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     report = build_report(res)
     if args.report is not None:
         write_report(report, args.report)
+    if args.gaps_geojson is not None:
+        from common.gaps import gaps_geojson
+
+        write_report(gaps_geojson(report["areas"], scenario.origin, scenario.name), args.gaps_geojson)
     if args.plot is not None:
         from sitl_mock.plots import save_run_plots
 
@@ -245,6 +256,24 @@ def cmd_run(args: argparse.Namespace) -> int:
             save_min_distance(res, args.plot / "min_distance.png")
     _summary_table([report], f"comap-sim run {scenario.name} (agent: {report['agent']})")
     return 0
+
+
+def _plan_for(path: Path, scenario: Scenario) -> Any:
+    """The plan file at ``path``, checked to be a plan of ``scenario`` (UsageError naming the field)."""
+    from gcs.commands.planfile import read_plan
+
+    plan = read_plan(path)
+    if plan.scenario != scenario.name:
+        raise UsageError(f"--plan: {path} is a plan of scenario {plan.scenario!r}, not {scenario.name!r}")
+    missing = sorted({v.id for v in scenario.vehicles} - set(plan.vehicles))
+    if missing:
+        raise UsageError(f"--plan: {path} has no lines for vehicles {missing} of {scenario.name!r}")
+    tasks = {a.id for a in scenario.areas} | {k.id for k in scenario.key_targets}
+    unknown = sorted({ln.task for vp in plan.vehicles.values() for ln in vp.lines
+                      if ln.task is not None} - tasks)
+    if unknown:
+        raise UsageError(f"--plan: {path} has lines for tasks {unknown} that {scenario.name!r} does not have")
+    return plan
 
 
 # ---- batch -----------------------------------------------------------------------------------------

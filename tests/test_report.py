@@ -163,8 +163,13 @@ def test_an_area_nobody_flew_is_uncovered(one: tuple[Scenario, Plan]) -> None:
     )
     res.scenario = dataclasses.replace(sc, areas=(*sc.areas, extra))
     rep = build_report(res)
-    assert rep["areas"]["A2"] == {"by": None, "coverage": 0.0, "mapped_by": [], "contribution": {},
-                                  "reachable": None, "fleet_reachable": 1.0}
+    a2 = dict(rep["areas"]["A2"])
+    gaps = a2.pop("gaps")
+    assert a2 == {"by": None, "coverage": 0.0, "mapped_by": [], "contribution": {},
+                  "reachable": None, "fleet_reachable": 1.0}
+    # the whole area is one unflown gap
+    assert [g["reason"] for g in gaps] == ["unflown"]
+    assert gaps[0]["area_m2"] == pytest.approx(300.0 * 250.0, rel=0.01)
 
 
 def test_an_area_reports_what_keeping_the_safety_radius_leaves_reachable(one: tuple[Scenario, Plan]) -> None:

@@ -48,6 +48,11 @@ def register(subparsers: Any) -> None:
                    help="write the cost model (mapping and transit times) for other solvers")
     p.add_argument("--airframes", metavar="DIR", action="append", type=Path, default=None,
                    help="directory of airframe profiles (repeatable)")
+    p.add_argument("--gaps", type=Path, default=None, metavar="REPORT",
+                   help="plan a follow-up that re-flies the gaps of this run report (comap-sim run --report) "
+                   "of SCENARIO; the follow-up scenario is written too (--gaps-scenario)")
+    p.add_argument("--gaps-scenario", type=Path, default=None, metavar="YAML",
+                   help="where to write the follow-up scenario (default: beside -o, NAME.scenario.yaml)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -76,6 +81,13 @@ def run(args: argparse.Namespace) -> int:
         err.print(f"error: {exc}")
         return 2
     scenario = resolve_scenario(args.scenario, airframe_dirs=args.airframes)
+    source = str(args.scenario)
+    followup: dict[str, Any] | None = None
+    if args.gaps is not None:
+        scenario, source, followup = _followup(args, scenario, err)
+    elif args.gaps_scenario is not None:
+        err.print("error: --gaps-scenario: only with --gaps REPORT")
+        return 2
     seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     with err.status("laying coverage lines and computing transit costs", spinner="dots"):
@@ -102,8 +114,9 @@ def run(args: argparse.Namespace) -> int:
             problem, seed=seed, time_limit_s=args.time_limit, max_generations=args.generations,
             stagnation_generations=args.stagnation, progress=progress, cost_model_time_s=built_s,
         )
-    plan = replace(plan, metadata={**plan.metadata, **scenario_metadata(scenario, str(args.scenario)),
-                                   "cost_model_time_s": round(built_s, 3)})
+    plan = replace(plan, metadata={**plan.metadata, **scenario_metadata(scenario, source),
+                                   "cost_model_time_s": round(built_s, 3),
+                                   **({"followup": followup} if followup is not None else {})})
     out = stdout_console()
     out.print(plan_table(plan))
     out.print(summary_line(plan))
@@ -119,6 +132,42 @@ def run(args: argparse.Namespace) -> int:
         save_plan_figure(plan, args.plot, areas, region)
         out.print(f"plot written to {args.plot}")
     return 0
+
+
+def followup_scenario_path(output: Path | None, gaps_scenario: Path | None) -> Path | None:
+    """Where ``--gaps`` writes the follow-up scenario: ``--gaps-scenario``, else beside the plan
+    (``followup.json`` -> ``followup.scenario.yaml``)."""
+    if gaps_scenario is not None:
+        return gaps_scenario
+    return None if output is None else output.with_name(f"{output.stem}.scenario.yaml")
+
+
+def _followup(args: argparse.Namespace, scenario: Scenario, err: Console) -> tuple[Scenario, str, dict[str, Any]]:
+    """The follow-up scenario of ``--gaps REPORT`` (written to its path), its source, the plan's note."""
+    from common.errors import Fault, ScenarioError
+    from common.scenario import scenario_to_yaml
+    from gcs.followup import followup_scenario
+
+    path = followup_scenario_path(args.output, args.gaps_scenario)
+    if path is None:
+        raise ScenarioError([Fault("--gaps", "needs -o PLAN or --gaps-scenario YAML: the follow-up "
+                                             "scenario is written to a file")])
+    try:
+        report = json.loads(args.gaps.read_text())
+    except json.JSONDecodeError as exc:
+        raise ScenarioError([Fault("--gaps", f"{args.gaps}: not JSON ({exc.msg}, line {exc.lineno})")]) from None
+    except UnicodeDecodeError:
+        raise ScenarioError([Fault("--gaps", f"{args.gaps}: not a text file")]) from None
+    follow = followup_scenario(scenario, report, airframe_dirs=args.airframes)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f"# follow-up of {scenario.name}: the gaps of {args.gaps.name} (comap-gcs plan --gaps)\n"
+                    + scenario_to_yaml(follow.scenario))
+    for note in follow.notes:
+        err.print(f"note: {note}")
+    n = len(follow.scenario.areas)
+    err.print(f"follow-up scenario: {n} area{'s' if n != 1 else ''} re-flying {len(follow.gaps)} gaps, "
+              f"written to {path}")
+    return follow.scenario, str(path), follow.metadata(str(args.gaps))
 
 
 def stdout_console() -> Console:
