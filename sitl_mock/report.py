@@ -568,6 +568,46 @@ def coverage_timeline(
     return times, out
 
 
+@dataclass(frozen=True)
+class CombinedCoverage:
+    """An area's coverage after a first flight and a follow-up, on one raster grid."""
+
+    first: float  # the first flight alone
+    combined: float  # first or follow-up, of the mappable part (the report's coverage definition)
+    reachable: float  # the share of the mappable part any capable vehicle can reach (keep-outs excluded)
+    combined_of_reachable: float  # the combined coverage of that reachable part
+
+
+def combined_coverage(
+    first: SimResult, followup: SimResult, params: ReportParams | None = None
+) -> dict[str, CombinedCoverage]:
+    """Per area of ``first``'s scenario: its coverage by the first flight and by the first flight and
+    ``followup`` together (every follow-up vehicle's swath over the original area, counted as the report
+    counts it), both rasters on the first flight's grid of that area."""
+    p = params or ReportParams()
+    m1, m2 = _Measure(first), _Measure(followup)
+    ids2 = {v.id: i for i, v in enumerate(followup.scenario.vehicles)}
+    out: dict[str, CombinedCoverage] = {}
+    for area in first.scenario.areas:
+        r1 = m1.coverage_raster(area, range(m1.n), p, mapping_only=False)
+        r2 = m2.coverage_raster(area, list(ids2.values()), p, mapping_only=False, resolution_m=r1.resolution_m)
+        both = r1.union(r2)
+        gx, gy = r1.centres()
+        reach = np.zeros(r1.shape, dtype=bool)
+        for v in first.scenario.vehicles:
+            if area.mappable_by(v):
+                reach |= reach_mask(gx, gy, area, v, first.scenario.obstacles)
+        mappable = r1.mappable
+        n_map, n_reach = int(mappable.sum()), int((mappable & reach).sum())
+        out[area.id] = CombinedCoverage(
+            first=r1.fraction,
+            combined=both.fraction,
+            reachable=1.0 if n_map == 0 else n_reach / n_map,
+            combined_of_reachable=1.0 if n_reach == 0 else float((both.covered & mappable & reach).sum()) / n_reach,
+        )
+    return out
+
+
 def write_report(report: Mapping[str, Any], path: str | Path) -> Path:
     """Write the report as strict JSON (2-space indent); returns the path."""
     out = Path(path)
