@@ -83,18 +83,25 @@ def polygons_of(geom: BaseGeometry) -> list[Polygon]:
 
 def gap_polygons(
     mask: BoolArray, x0_m: float, y0_m: float, resolution_m: float, *,
-    min_area_m2: float = GAP_MIN_AREA_M2, simplify_m: float | None = None,
+    min_area_m2: float = GAP_MIN_AREA_M2, simplify_m: float | None = None, clip: Polygon | None = None,
 ) -> list[Polygon]:
     """The unmapped cells ``mask`` as simplified polygons, largest first (pieces and holes under
-    ``min_area_m2`` dropped; ``simplify_m`` default :data:`GAP_SIMPLIFY_CELLS` cells)."""
+    ``min_area_m2`` dropped; ``simplify_m`` default :data:`GAP_SIMPLIFY_CELLS` cells), within ``clip``
+    (the area's polygon: its boundary cells reach past it)."""
     tol = GAP_SIMPLIFY_CELLS * resolution_m if simplify_m is None else float(simplify_m)
     out: list[Polygon] = []
-    for poly in polygons_of(cells_geometry(mask, x0_m, y0_m, resolution_m)):
+    geom = cells_geometry(mask, x0_m, y0_m, resolution_m)
+    if clip is not None:
+        geom = geom.intersection(clip)
+    for poly in polygons_of(geom):
         if poly.area < min_area_m2:
             continue
         holes = [h for h in poly.interiors if Polygon(h).area >= min_area_m2]
-        poly = Polygon(poly.exterior, holes)
-        for p in polygons_of(poly.simplify(tol, preserve_topology=True) if tol > 0 else poly):
+        poly = Polygon(poly.exterior, holes).simplify(0.0)  # collinear cell-edge vertices first
+        simple = poly.simplify(tol, preserve_topology=True) if tol > 0 else poly
+        if clip is not None:
+            simple = simple.intersection(clip)
+        for p in polygons_of(simple):
             if p.area >= min_area_m2:
                 out.append(shapely.geometry.polygon.orient(p, 1.0))
     out.sort(key=lambda p: -p.area)
@@ -126,7 +133,8 @@ def gap_shape(entry: Mapping[str, Any]) -> Polygon:
     holes = entry.get("holes") or []
     if not isinstance(ext, list) or len(ext) < 3:
         raise ValueError("polygon: needs at least 3 [x, y] vertices")
-    poly = Polygon([(float(x), float(y)) for x, y in ext], [[(float(x), float(y)) for x, y in h] for h in holes])
+    rings = [[(float(x), float(y)) for x, y in h] for h in holes]
+    poly = Polygon([(float(x), float(y)) for x, y in ext], rings)
     if not poly.is_valid or poly.area <= 0.0:
         poly = poly.buffer(0)
         if not isinstance(poly, Polygon) or poly.area <= 0.0:
@@ -150,7 +158,8 @@ def _ccw(ring: list[list[float]]) -> bool:
     return float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1])) > 0.0
 
 
-def gaps_geojson(areas: Mapping[str, Mapping[str, Any]], origin: Origin, scenario: str = "") -> dict[str, Any]:
+def gaps_geojson(areas: Mapping[str, Mapping[str, Any]], origin: Origin, scenario: str = ""
+                 ) -> dict[str, Any]:
     """An RFC 7946 FeatureCollection of the report's gaps (``areas[id]["gaps"]``): one Polygon feature
     per gap, ``properties`` ``area``, ``reason``, ``area_m2``; exteriors counter-clockwise, holes
     clockwise, in ``[lon, lat]`` around ``origin``."""
@@ -169,7 +178,8 @@ def gaps_geojson(areas: Mapping[str, Mapping[str, Any]], origin: Origin, scenari
                 "geometry": {"type": "Polygon", "coordinates": rings},
                 "properties": {"area": area_id, "reason": gap["reason"], "area_m2": gap["area_m2"]},
             })
-    return {"type": "FeatureCollection", "name": f"{scenario} gaps" if scenario else "gaps", "features": features}
+    name = f"{scenario} gaps" if scenario else "gaps"
+    return {"type": "FeatureCollection", "name": name, "features": features}
 
 
 # ---- convex pieces for a follow-up ----------------------------------------------------------------------

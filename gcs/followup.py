@@ -120,7 +120,8 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
                 notes.append(f"{area.id} gap {k}: a piece of {d.area:.0f} m^2 (< {min_piece_m2:g}) dropped")
             for piece in keep:
                 piece = _rounded(piece)
-                pid = _unique_id(f"{area.id}-gap{len([p for p in pieces.values() if p == area.id]) + 1}", taken)
+                n_area = sum(1 for a in pieces.values() if a == area.id)
+                pid = _unique_id(f"{area.id}-gap{n_area + 1}", taken)
                 pieces[pid] = area.id
                 record["pieces"].append(pid)
                 new_areas.append(replace(area, id=pid, polygon_m=tuple(
@@ -130,5 +131,6 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
     if not new_areas:
         raise _fail("report.areas", "no gap can be re-flown: " + "; ".join(notes))
     follow = replace(scenario, name=f"{scenario.name}-followup", areas=tuple(new_areas), key_targets=())
-    follow = parse_scenario(scenario_to_dict(follow), airframe_dirs=airframe_dirs)  # the contract's checks (convex, in the region, ...)
+    # the contract's checks (convex, inside the region, ...)
+    follow = parse_scenario(scenario_to_dict(follow), airframe_dirs=airframe_dirs)
     return FollowUp(follow, pieces, gaps_out, notes)

@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from shapely.geometry import Polygon as ShapelyPolygon
 
 from common.coverage import (
     CoverageRaster,
@@ -61,6 +62,7 @@ from common.coverage import (
     coverage_raster,
     default_resolution_m,
     in_polygon,
+    keep_out_radius_m,
     paint_swath,
     reach_mask,
     reachable_fractions,
@@ -225,7 +227,8 @@ class _Measure:
         mapping_only: bool,
         upto_row: int | None = None,
     ) -> float:
-        return self.coverage_raster(area, vehicles, params, mapping_only=mapping_only, upto_row=upto_row).fraction
+        raster = self.coverage_raster(area, vehicles, params, mapping_only=mapping_only, upto_row=upto_row)
+        return raster.fraction
 
     def coverage_raster(
         self,
@@ -265,7 +268,7 @@ class _Measure:
         plan (each painted with its vehicle's swath)."""
         grid = CoverageRaster(raster.x0_m, raster.y0_m, raster.resolution_m, raster.mappable,
                               np.zeros(raster.shape, dtype=bool))
-        for i, v in enumerate(self.sc.vehicles):
+        for v in self.sc.vehicles:
             plans = [self.res.plan.vehicles.get(v.id), self.res.final_plans.get(v.id)]
             segs = [np.array([ln.start_m[:2], ln.end_m[:2]], dtype=float) for vp in plans if vp is not None
                     for ln in vp.lines if ln.kind == "mapping" and ln.task == area.id]
@@ -299,12 +302,13 @@ class _Measure:
             label[rest & under] = REASONS.index("skipped_line")
             label[rest & ~under] = REASONS.index("unflown")
         out: list[dict[str, Any]] = []
+        outline = ShapelyPolygon(area.polygon_m)
         for code, reason in enumerate(REASONS):
             cells = label == code
             if cells.any():
                 out.extend(gap_entry(poly, reason) for poly in gap_polygons(
                     cells, raster.x0_m, raster.y0_m, raster.resolution_m,
-                    min_area_m2=params.gap_min_area_m2, simplify_m=params.gap_simplify_m))
+                    min_area_m2=params.gap_min_area_m2, simplify_m=params.gap_simplify_m, clip=outline))
         return out
 
     def _union_coverage(
@@ -537,10 +541,11 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
     }
     # gaps: where the unmapped ground is, and why (an area abandoned in the task ledger, when there is one)
     ledger = report.get("ledger")
-    tasks = ledger.get("tasks", {}) if isinstance(ledger, Mapping) else {}
+    ledger_tasks = ledger.get("tasks", {}) if isinstance(ledger, Mapping) else {}
     for area in sc.areas:
         entry = areas[area.id]
-        state = tasks.get(area.id, {}).get("state") if isinstance(tasks.get(area.id), Mapping) else None
+        task = ledger_tasks.get(area.id)
+        state = task.get("state") if isinstance(task, Mapping) else None
         entry["gaps"] = m.gaps(area, rasters[area.id], p, mapped=entry["by"] is not None,
                                abandoned=state == "abandoned")
     return report
@@ -576,6 +581,8 @@ class CombinedCoverage:
     combined: float  # first or follow-up, of the mappable part (the report's coverage definition)
     reachable: float  # the share of the mappable part any capable vehicle can reach (keep-outs excluded)
     combined_of_reachable: float  # the combined coverage of that reachable part
+    unmapped_m2: float = 0.0  # mappable ground neither flight covered
+    unmapped_near_obstacles_m2: float = 0.0  # of it, within a capable vehicle's keep-out + swath of one
 
 
 def combined_coverage(
@@ -590,20 +597,30 @@ def combined_coverage(
     out: dict[str, CombinedCoverage] = {}
     for area in first.scenario.areas:
         r1 = m1.coverage_raster(area, range(m1.n), p, mapping_only=False)
-        r2 = m2.coverage_raster(area, list(ids2.values()), p, mapping_only=False, resolution_m=r1.resolution_m)
+        r2 = m2.coverage_raster(area, list(ids2.values()), p, mapping_only=False,
+                                resolution_m=r1.resolution_m)
         both = r1.union(r2)
         gx, gy = r1.centres()
         reach = np.zeros(r1.shape, dtype=bool)
+        near = np.zeros(r1.shape, dtype=bool)
         for v in first.scenario.vehicles:
             if area.mappable_by(v):
                 reach |= reach_mask(gx, gy, area, v, first.scenario.obstacles)
+                for ob in first.scenario.obstacles:
+                    band = keep_out_radius_m(ob, area.altitude_m, v.safety_radius_m) + v.swath_width_m
+                    near |= np.hypot(gx - ob.center_m[0], gy - ob.center_m[1]) <= band
         mappable = r1.mappable
+        left = both.unmapped
+        cell_m2 = r1.resolution_m**2
         n_map, n_reach = int(mappable.sum()), int((mappable & reach).sum())
         out[area.id] = CombinedCoverage(
             first=r1.fraction,
             combined=both.fraction,
             reachable=1.0 if n_map == 0 else n_reach / n_map,
-            combined_of_reachable=1.0 if n_reach == 0 else float((both.covered & mappable & reach).sum()) / n_reach,
+            combined_of_reachable=(1.0 if n_reach == 0
+                                   else float((both.covered & mappable & reach).sum()) / n_reach),
+            unmapped_m2=float(left.sum()) * cell_m2,
+            unmapped_near_obstacles_m2=float((left & near).sum()) * cell_m2,
         )
     return out
 

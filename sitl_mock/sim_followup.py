@@ -52,6 +52,12 @@ class FollowupRun:
         return min((c.combined_of_reachable for c in self.areas.values()), default=1.0)
 
     @property
+    def near_obstacle_share(self) -> float:
+        """How much of the ground left unmapped after the follow-up lies near an obstacle."""
+        left = sum(c.unmapped_m2 for c in self.areas.values())
+        return 0.0 if left == 0 else sum(c.unmapped_near_obstacles_m2 for c in self.areas.values()) / left
+
+    @property
     def below_target(self) -> list[str]:
         """Areas under :data:`TARGET` of their reachable part after the follow-up."""
         return sorted(a for a, c in self.areas.items() if c.combined_of_reachable < TARGET)
@@ -96,14 +102,15 @@ def safety_run(index: int, config: SafetyConfig | None = None) -> FollowupRun:
 def table(runs: Sequence[FollowupRun]) -> str:
     """A markdown table of the runs."""
     head = ("| scenario | gaps (keep-out) | follow-up areas | follow-up makespan s | worst area: first "
-            "| after | of reachable | areas < 0.995 of reachable | follow-up safety violations |\n"
-            "|---|---|---|---|---|---|---|---|---|")
+            "| after | of reachable | areas < 0.995 of reachable | unmapped left near obstacles "
+            "| follow-up safety violations |\n|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for r in runs:
         mk = "-" if r.followup_makespan_s is None else f"{r.followup_makespan_s:.0f}"
-        rows.append(f"| {r.scenario} | {r.gaps} ({r.keep_out_gaps}) | {r.pieces} | {mk} | {r.worst_first:.4f} "
-                    f"| {r.worst_combined:.4f} | {r.worst_of_reachable:.4f} | {', '.join(r.below_target) or '-'} "
-                    f"| {r.followup_safety_violations} |")
+        below = ", ".join(r.below_target) or "-"
+        rows.append(f"| {r.scenario} | {r.gaps} ({r.keep_out_gaps}) | {r.pieces} | {mk} "
+                    f"| {r.worst_first:.4f} | {r.worst_combined:.4f} | {r.worst_of_reachable:.4f} | {below} "
+                    f"| {100 * r.near_obstacle_share:.0f} % | {r.followup_safety_violations} |")
     return "\n".join(rows)
 
 

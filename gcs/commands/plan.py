@@ -142,7 +142,8 @@ def followup_scenario_path(output: Path | None, gaps_scenario: Path | None) -> P
     return None if output is None else output.with_name(f"{output.stem}.scenario.yaml")
 
 
-def _followup(args: argparse.Namespace, scenario: Scenario, err: Console) -> tuple[Scenario, str, dict[str, Any]]:
+def _followup(args: argparse.Namespace, scenario: Scenario, err: Console
+              ) -> tuple[Scenario, str, dict[str, Any]]:
     """The follow-up scenario of ``--gaps REPORT`` (written to its path), its source, the plan's note."""
     from common.errors import Fault, ScenarioError
     from common.scenario import scenario_to_yaml
@@ -155,7 +156,8 @@ def _followup(args: argparse.Namespace, scenario: Scenario, err: Console) -> tup
     try:
         report = json.loads(args.gaps.read_text())
     except json.JSONDecodeError as exc:
-        raise ScenarioError([Fault("--gaps", f"{args.gaps}: not JSON ({exc.msg}, line {exc.lineno})")]) from None
+        msg = f"{args.gaps}: not JSON ({exc.msg}, line {exc.lineno})"
+        raise ScenarioError([Fault("--gaps", msg)]) from None
     except UnicodeDecodeError:
         raise ScenarioError([Fault("--gaps", f"{args.gaps}: not a text file")]) from None
     follow = followup_scenario(scenario, report, airframe_dirs=args.airframes)

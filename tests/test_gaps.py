@@ -1,0 +1,298 @@
+"""Coverage gaps: where the unmapped ground is (report), in GeoJSON, and a follow-up that re-flies it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import LineString, Point, Polygon, shape
+from shapely.ops import unary_union
+
+from common.gaps import cells_geometry, convex_pieces, gap_polygons, gaps_geojson
+from common.plan import Plan
+from common.scenario import load_scenario, parse_scenario_yaml
+from common.types import Obstacle, Origin, Scenario
+from gcs.cli import main as gcs_main
+from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, preplan
+from sitl_mock.report import build_report, write_report
+from sitl_mock.sim_flight import MAP
+from sitl_mock.sim_followup import followup_run
+from sitl_mock.sim_safety import factory_for
+
+ONE = """
+version: 1
+name: one-vehicle
+seed: 1
+origin: {lat: 47.397742, lon: 8.545594, alt: 488}
+region: {width: 1600, height: 1000}
+vehicles:
+  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}
+areas:
+  - {id: A1, polygon: [[300, 300], [800, 300], [800, 700], [300, 700]], altitude: 100, sensors: [rgb]}
+"""
+AREA = Polygon([(300, 300), (800, 300), (800, 700), (300, 700)])
+
+
+@pytest.fixture(scope="module")
+def one() -> tuple[Scenario, Plan]:
+    sc = parse_scenario_yaml(ONE)
+    plan, _ = preplan(sc, generations=5)
+    return sc, plan
+
+
+def _fly(sc: Scenario, plan: Plan, time_cap_s: float | None = None) -> SimResult:
+    fac = factory_for(sc, True)
+    return FleetSim(sc, plan, params=SimParams(time_cap_s=time_cap_s), agent_factory=fac,
+                    agent_kind=fac.agent_kind).run()
+
+
+@pytest.fixture(scope="module")
+def half(one: tuple[Scenario, Plan]) -> tuple[SimResult, dict[str, Any]]:
+    """A flight stopped half way through its mapping lines, and its report."""
+    sc, plan = one
+    full = _fly(sc, plan)
+    mapping_rows = np.flatnonzero(full.log.activity[:, 0] == MAP)
+    cap = float(full.log.t_s[mapping_rows[len(mapping_rows) // 2]])
+    res = _fly(sc, plan, time_cap_s=cap)
+    return res, build_report(res)
+
+
+def _flown_swath(res: SimResult) -> Any:
+    """What the swath swept with the sensor on (on a mapping line, or over the area at its altitude),
+    with shapely: independent of the report's raster."""
+    xy = res.log.pos_m[:, 0, :2]
+    over = shapely.contains_xy(AREA, xy[:, 0], xy[:, 1])
+    rows = (res.log.activity[:, 0] == MAP) | (over & (np.abs(res.log.pos_m[:, 0, 2] - 100.0) <= 15.0))
+    w = res.scenario.vehicles[0].swath_width_m
+    pieces, run = [], []
+    for k in range(len(rows)):
+        if rows[k]:
+            run.append(tuple(xy[k]))
+        elif len(run) > 1:
+            pieces.append(LineString(run).buffer(w / 2, cap_style="flat"))
+            run = []
+        else:
+            run = []
+    if len(run) > 1:
+        pieces.append(LineString(run).buffer(w / 2, cap_style="flat"))
+    return unary_union(pieces)
+
+
+def test_a_half_flown_area_has_its_unflown_half_as_a_skipped_line_gap(half: tuple[SimResult, dict[str, Any]]
+                                                                      ) -> None:
+    res, rep = half
+    a1 = rep["areas"]["A1"]
+    assert 0.3 < a1["coverage"] < 0.7
+    gaps = a1["gaps"]
+    assert gaps and {g["reason"] for g in gaps} == {"skipped_line"}  # planned lines, not flown
+    got = unary_union([Polygon(g["polygon"], g["holes"]) for g in gaps])
+    want = AREA.difference(_flown_swath(res))
+    # the same ground: area within 3 %, the symmetric difference a thin band along the outline
+    assert got.area == pytest.approx(want.area, rel=0.03)
+    assert got.symmetric_difference(want).area < 0.05 * want.area
+    assert got.centroid.distance(want.centroid) < 10.0
+    assert sum(g["area_m2"] for g in gaps) == pytest.approx(got.area, rel=1e-3)
+    assert a1["coverage"] == pytest.approx(1.0 - got.area / AREA.area, abs=0.02)
+
+
+def test_a_fully_mapped_area_has_no_gaps(one: tuple[Scenario, Plan]) -> None:
+    sc, plan = one
+    rep = build_report(_fly(sc, plan))
+    assert rep["areas"]["A1"]["coverage"] >= 0.995 and rep["areas"]["A1"]["gaps"] == []
+
+
+def test_a_tower_in_the_area_leaves_a_keep_out_gap_round_it(one: tuple[Scenario, Plan]) -> None:
+    """R^s 60 and a 60 m swath: from the footprint (60 m) to 60 + 60 - 30 = 90 m round the tower's axis
+    no flight keeping R^s can map the ground."""
+    sc, plan = one
+    tower = Obstacle("O1", (550.0, 500.0, 0.0), 60.0, 300.0)
+    wide = dataclasses.replace(sc.vehicles[0], safety_radius_m=60.0)
+    sc2 = dataclasses.replace(sc, vehicles=(wide,), obstacles=(tower,))
+    rep = build_report(_fly(sc2, plan))
+    keep = [g for g in rep["areas"]["A1"]["gaps"] if g["reason"] == "keep_out"]
+    assert len(keep) == 1
+    ring = Polygon(keep[0]["polygon"], keep[0]["holes"])
+    assert ring.area == pytest.approx(math.pi * (90.0**2 - 60.0**2), rel=0.1)
+    assert ring.centroid.distance(Point(550, 500)) < 5.0
+    assert ring.contains(Point(550 + 75.0, 500)) and not ring.contains(Point(550 + 110.0, 500))
+    assert not ring.contains(Point(550, 500))  # the footprint itself is not mappable ground
+
+
+def test_cells_geometry_is_exact_and_slivers_are_dropped() -> None:
+    mask = np.zeros((20, 30), dtype=bool)
+    mask[2:12, 5:25] = True  # 20 x 10 cells of 2 m: 800 m^2
+    mask[15, 0] = True  # one 4 m^2 cell: a sliver
+    geom = cells_geometry(mask, 100.0, 200.0, 2.0)
+    assert geom.area == pytest.approx(804.0)
+    polys = gap_polygons(mask, 100.0, 200.0, 2.0, min_area_m2=50.0)
+    assert len(polys) == 1 and polys[0].area == pytest.approx(800.0, rel=0.02)
+    assert polys[0].bounds == pytest.approx((110.0, 204.0, 150.0, 224.0), abs=2.0)
+
+
+def test_convex_pieces_cover_a_non_convex_gap_inside_the_area() -> None:
+    area = Polygon([(0, 0), (1000, 0), (1000, 1000), (0, 1000)])
+    ell = Polygon([(100, 100), (600, 100), (600, 200), (200, 200), (200, 700), (100, 700)])
+    pieces, dropped = convex_pieces(ell, area, margin_m=10.0)
+    assert not dropped and len(pieces) >= 2
+    for p in pieces:
+        assert p.convex_hull.area == pytest.approx(p.area)
+        assert area.buffer(1e-6).contains(p)
+    assert ell.difference(unary_union(pieces)).area < 1.0
+    assert unary_union(pieces).area < 1.6 * ell.buffer(10.0).area  # not the whole hull
+
+
+# ---- GeoJSON ------------------------------------------------------------------------------------------
+def _validate_rfc7946(doc: Any) -> list[Any]:
+    """A small RFC 7946 check of a FeatureCollection of Polygons; returns the shapely geometries."""
+    assert doc["type"] == "FeatureCollection" and isinstance(doc["features"], list)
+    out = []
+    for f in doc["features"]:
+        assert f["type"] == "Feature" and isinstance(f["properties"], dict)
+        g = f["geometry"]
+        assert g["type"] == "Polygon" and isinstance(g["coordinates"], list) and g["coordinates"]
+        for n, ring in enumerate(g["coordinates"]):
+            assert len(ring) >= 4 and ring[0] == ring[-1]  # linear rings are closed
+            for pos in ring:
+                assert len(pos) == 2
+                lon, lat = pos
+                assert -180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0
+            lr = shapely.geometry.LinearRing(ring)
+            assert lr.is_ccw == (n == 0)  # exteriors counter-clockwise, holes clockwise
+        geom = shape(g)
+        assert geom.is_valid and geom.area > 0
+        out.append(geom)
+    return out
+
+
+def test_gaps_geojson_is_rfc7946_and_lies_where_the_gaps_are(half: tuple[SimResult, dict[str, Any]],
+                                                              tmp_path: Path) -> None:
+    from common.frames import enu_to_geodetic
+
+    res, rep = half
+    origin = res.scenario.origin
+    doc = json.loads(json.dumps(gaps_geojson(rep["areas"], origin, res.scenario.name)))
+    geoms = _validate_rfc7946(doc)
+    gaps = rep["areas"]["A1"]["gaps"]
+    assert len(geoms) == len(gaps)
+    for geom, gap, f in zip(geoms, gaps, doc["features"], strict=True):
+        assert f["properties"]["reason"] == gap["reason"] and f["properties"]["area"] == "A1"
+        c = Polygon(gap["polygon"]).representative_point()
+        lat, lon, _ = enu_to_geodetic(c.x, c.y, 0.0, origin)
+        assert geom.contains(Point(float(lon), float(lat)))  # [lon, lat] order, the right place
+    # a hole comes out clockwise
+    holed = {"A1": {"gaps": [{"polygon": [[0, 0], [100, 0], [100, 100], [0, 100]],
+                              "holes": [[[20, 20], [20, 80], [80, 80], [80, 20]]],
+                              "area_m2": 6400.0, "reason": "unflown"}]}}
+    (g,) = _validate_rfc7946(gaps_geojson(holed, Origin(47.0, 8.0, 400.0)))
+    assert len(g.interiors) == 1
+
+
+def test_comap_sim_run_writes_the_gaps_geojson(tmp_path: Path) -> None:
+    from sitl_mock.sim_cli import main as sim_main
+
+    scen = tmp_path / "s.yaml"
+    scen.write_text(ONE.replace("[800, 300], [800, 700]", "[1500, 300], [1500, 700]"))
+    out = tmp_path / "g.geojson"
+    # a short time cap: most of the area is left
+    assert sim_main(["run", str(scen), "--preplan-generations", "3", "--time-cap", "200",
+                     "--gaps-geojson", str(out), "--report", str(tmp_path / "r.json")]) == 0
+    geoms = _validate_rfc7946(json.loads(out.read_text()))
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert len(geoms) == len(rep["areas"]["A1"]["gaps"]) >= 1
+
+
+# ---- follow-up ----------------------------------------------------------------------------------------
+@pytest.fixture()
+def half_files(half: tuple[SimResult, dict[str, Any]], tmp_path: Path) -> tuple[Path, Path]:
+    scen = tmp_path / "one.yaml"
+    scen.write_text(ONE)
+    return scen, write_report(half[1], tmp_path / "r.json")
+
+
+def test_plan_gaps_writes_a_follow_up_plan_covering_every_gap(half_files: tuple[Path, Path], tmp_path: Path,
+                                                              half: tuple[SimResult, dict[str, Any]]) -> None:
+    scen, report = half_files
+    out = tmp_path / "fu" / "followup.json"
+    assert gcs_main(["plan", str(scen), "--gaps", str(report), "-o", str(out), "--generations", "10",
+                     "--quiet"]) == 0
+    follow = load_scenario(out.with_name("followup.scenario.yaml"))  # beside the plan
+    plan = json.loads(out.read_text())
+    assert plan["scenario"] == follow.name
+    tasks = {ln["task"] for v in plan["vehicles"].values() for ln in v["lines"] if ln["kind"] == "mapping"}
+    assert tasks == {a.id for a in follow.areas}
+    assert plan["metadata"]["scenario_source"] == str(out.with_name("followup.scenario.yaml"))
+    assert follow.vehicles == load_scenario(scen).vehicles and not follow.key_targets
+    pieces = {a.id: Polygon(a.polygon_m) for a in follow.areas}
+    for k, gap in enumerate(half[1]["areas"]["A1"]["gaps"]):
+        covering = plan["metadata"]["followup"]["gaps"][k]["pieces"]
+        assert covering and set(covering) <= tasks  # each gap's pieces are some vehicle's tasks
+        union = unary_union([pieces[p] for p in covering])
+        assert Polygon(gap["polygon"]).difference(union).area < 1.0
+    # --gaps-scenario puts it elsewhere
+    other = tmp_path / "x" / "f.yaml"
+    assert gcs_main(["plan", str(scen), "--gaps", str(report), "--gaps-scenario", str(other),
+                     "--generations", "3", "--quiet"]) == 0
+    assert load_scenario(other).areas == follow.areas
+
+
+def test_plan_gaps_refuses_a_report_of_another_scenario_or_without_gaps(
+    half_files: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scen, report = half_files
+    rep = json.loads(report.read_text())
+    out = tmp_path / "p.json"
+
+    def refused(data: Any, field: str) -> None:
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps(data))
+        capsys.readouterr()
+        assert gcs_main(["plan", str(scen), "--gaps", str(bad), "-o", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert field in err and "Traceback" not in err
+        assert not out.exists()
+
+    refused({**rep, "scenario": "another"}, "report.scenario")
+    refused({**rep, "areas": {**rep["areas"], "A9": rep["areas"]["A1"]}}, "report.areas")
+    refused({**rep, "areas": {"A1": {**rep["areas"]["A1"], "gaps": []}}}, "report.areas")
+    refused({**rep, "areas": {"A1": {k: v for k, v in rep["areas"]["A1"].items() if k != "gaps"}}},
+            "report.areas.A1.gaps")
+    refused([1, 2], "report")
+    (tmp_path / "bad.json").write_text("{not json")
+    assert gcs_main(["plan", str(scen), "--gaps", str(tmp_path / "bad.json"), "-o", str(out)]) == 2
+    assert "--gaps" in capsys.readouterr().err
+
+
+def test_a_follow_up_brings_the_half_flown_area_to_full_coverage(half: tuple[SimResult, dict[str, Any]]
+                                                                 ) -> None:
+    res, _ = half
+    run = followup_run(res.scenario, res, generations=10)
+    a1 = run.areas["A1"]
+    assert a1.first < 0.7 and run.pieces >= 1
+    assert a1.combined >= 0.995 and a1.combined_of_reachable >= 0.995
+    assert run.followup_safety_violations == 0
+
+
+def test_comap_sim_run_flies_a_plan_file_and_refuses_one_of_another_scenario(
+    half_files: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sitl_mock.sim_cli import main as sim_main
+
+    scen, report = half_files
+    out = tmp_path / "followup.json"
+    assert gcs_main(["plan", str(scen), "--gaps", str(report), "-o", str(out), "--generations", "5",
+                     "--quiet"]) == 0
+    follow = out.with_name("followup.scenario.yaml")
+    r2 = tmp_path / "r2.json"
+    assert sim_main(["run", str(follow), "--plan", str(out), "--report", str(r2)]) == 0
+    rep2 = json.loads(r2.read_text())
+    assert rep2["scenario"] == "one-vehicle-followup"
+    assert rep2["preplan_makespan_s"] == pytest.approx(json.loads(out.read_text())["makespan_s"], abs=0.01)
+    capsys.readouterr()
+    assert sim_main(["run", str(scen), "--plan", str(out)]) == 2
+    assert "--plan" in capsys.readouterr().err
