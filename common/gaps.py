@@ -9,8 +9,10 @@ with its surroundings).
 
 A scenario area must be convex, so a follow-up re-flies each gap as convex pieces
 (:func:`convex_pieces`): the gap grown by :data:`FOLLOWUP_MARGIN_M` (the simplification's and the
-track's tolerance), clipped to its area; a piece whose convex hull is at most
-:data:`HULL_EXCESS` larger than itself is flown as that hull, otherwise it is cut in two across its
+track's tolerance), clipped to its area, less the ground to avoid (the keep-out discs round
+obstacles, :func:`gcs.followup.keep_out_discs`); a piece without holes whose convex hull is at most
+:data:`HULL_EXCESS` larger than itself, and overlaps the ground to avoid by at most
+:data:`AVOID_EXCESS` of itself, is flown as that hull, otherwise it is cut in two across its
 longer side and each half decomposed again. Pieces under :data:`FOLLOWUP_MIN_PIECE_M2` are dropped
 (the caller notes them).
 
@@ -45,6 +47,8 @@ FOLLOWUP_MARGIN_M = 10.0
 """A follow-up re-flies each gap grown by this much (within its area)."""
 HULL_EXCESS = 0.25
 """A piece is flown as its convex hull when the hull is at most this fraction larger."""
+AVOID_EXCESS = 0.05
+"""... and when it overlaps the ground to avoid by at most this fraction of itself."""
 FOLLOWUP_MIN_PIECE_M2 = 100.0
 """Convex pieces smaller than this are not worth a follow-up area; they are dropped (and noted)."""
 _MAX_DEPTH = 12
@@ -192,26 +196,34 @@ def _split(poly: Polygon) -> tuple[Polygon, Polygon]:
     return box(x0, y0, x1, ym), box(x0, ym, x1, y1)
 
 
-def _decompose(poly: Polygon, area: Polygon, excess: float, depth: int, out: list[Polygon]) -> None:
+def _decompose(poly: Polygon, area: Polygon, excess: float, avoid: BaseGeometry | None, depth: int,
+               out: list[Polygon]) -> None:
     hull = poly.convex_hull.intersection(area)
-    if depth >= _MAX_DEPTH or hull.area <= (1.0 + excess) * poly.area:
+    ok = not poly.interiors and hull.area <= (1.0 + excess) * poly.area
+    if ok and avoid is not None:
+        ok = hull.intersection(avoid).area <= AVOID_EXCESS * hull.area
+    if depth >= _MAX_DEPTH or ok:
         out.extend(p for p in polygons_of(hull.convex_hull if not isinstance(hull, Polygon) else hull))
         return
     for half in _split(poly):
         for piece in polygons_of(poly.intersection(half)):
-            _decompose(piece, area, excess, depth + 1, out)
+            _decompose(piece, area, excess, avoid, depth + 1, out)
 
 
 def convex_pieces(
     gap: Polygon, area: Polygon, *, margin_m: float = FOLLOWUP_MARGIN_M, excess: float = HULL_EXCESS,
-    min_area_m2: float = FOLLOWUP_MIN_PIECE_M2,
+    min_area_m2: float = FOLLOWUP_MIN_PIECE_M2, avoid: Sequence[BaseGeometry] = (),
 ) -> tuple[list[Polygon], list[Polygon]]:
-    """Convex polygons inside ``area`` (convex) that together cover ``gap`` grown by ``margin_m``:
-    ``(pieces, dropped)``, ``dropped`` those under ``min_area_m2``. Holes of the gap are flown over."""
+    """Convex polygons inside ``area`` (convex) that together cover ``gap`` grown by ``margin_m``, less
+    ``avoid`` (up to the hulls' excess): ``(pieces, dropped)``, ``dropped`` those under
+    ``min_area_m2``. Holes of the gap are flown over."""
     grown = Polygon(gap.exterior).buffer(margin_m, join_style="mitre").intersection(area)
+    shun = shapely.union_all(list(avoid)) if avoid else None
+    if shun is not None:
+        grown = grown.difference(shun)
     raw: list[Polygon] = []
     for part in polygons_of(grown):
-        _decompose(part, area, excess, 0, raw)
+        _decompose(part, area, excess, shun, 0, raw)
     keep: list[Polygon] = []
     dropped: list[Polygon] = []
     for p in raw:

@@ -18,8 +18,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
 
+from common.coverage import keep_out_radius_m
 from common.errors import Fault, ScenarioError
 from common.gaps import FOLLOWUP_MIN_PIECE_M2, REASONS, convex_pieces, gap_shape, polygons_of
 from common.scenario import parse_scenario, scenario_to_dict
@@ -84,8 +85,20 @@ def _rounded(poly: Polygon) -> Polygon:
     return hull if isinstance(hull, Polygon) else poly
 
 
+def keep_out_discs(scenario: Scenario, area: Area) -> list[Polygon]:
+    """Round each obstacle, the disc that some vehicle able to map ``area`` must keep its centre out of
+    at the area's altitude (the largest keep-out radius among them: ``common.coverage.keep_out_radius_m``)."""
+    capable = [v for v in scenario.vehicles if area.mappable_by(v)]
+    out = []
+    for ob in scenario.obstacles:
+        r = max((keep_out_radius_m(ob, area.altitude_m, v.safety_radius_m) for v in capable), default=0.0)
+        if r > 0.0:
+            out.append(Point(ob.center_m[0], ob.center_m[1]).buffer(r, quad_segs=16))
+    return out
+
+
 def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = FOLLOWUP_MIN_PIECE_M2,
-                      airframe_dirs: Sequence[Path] | None = None) -> FollowUp:
+                      airframe_dirs: Sequence[Path] | None = None, avoid_keep_outs: bool = True) -> FollowUp:
     """The follow-up of ``scenario`` that re-flies ``report``'s gaps; :class:`ScenarioError` (a field
     named ``report....``) for a report of another scenario, without gaps, or with nothing to re-fly."""
     areas = _check_report(scenario, report)
@@ -100,6 +113,7 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
         if entry is None:
             continue
         area_poly = Polygon(area.polygon_m)
+        avoid = keep_out_discs(scenario, area) if avoid_keep_outs else []
         for k, gap in enumerate(entry["gaps"]):
             path = f"report.areas.{area.id}.gaps[{k}]"
             if not isinstance(gap, Mapping) or gap.get("reason") not in REASONS:
@@ -115,7 +129,7 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
             if gap["reason"] in NOT_REFLOWN:
                 notes.append(f"{area.id} gap {k} ({shape.area:.0f} m^2) is {gap['reason']}: not re-flown")
                 continue
-            keep, dropped = convex_pieces(shape, area_poly, min_area_m2=min_piece_m2)
+            keep, dropped = convex_pieces(shape, area_poly, min_area_m2=min_piece_m2, avoid=avoid)
             for d in dropped:
                 notes.append(f"{area.id} gap {k}: a piece of {d.area:.0f} m^2 (< {min_piece_m2:g}) dropped")
             for piece in keep:

@@ -582,6 +582,7 @@ class CombinedCoverage:
     reachable: float  # the share of the mappable part any capable vehicle can reach (keep-outs excluded)
     combined_of_reachable: float  # the combined coverage of that reachable part
     unmapped_m2: float = 0.0  # mappable ground neither flight covered
+    mappable_m2: float = 0.0  # the mappable part, on the raster
     unmapped_near_obstacles_m2: float = 0.0  # of it, within a capable vehicle's keep-out + swath of one
 
 
@@ -620,6 +621,7 @@ def combined_coverage(
             combined_of_reachable=(1.0 if n_reach == 0
                                    else float((both.covered & mappable & reach).sum()) / n_reach),
             unmapped_m2=float(left.sum()) * cell_m2,
+            mappable_m2=float(n_map) * cell_m2,
             unmapped_near_obstacles_m2=float((left & near).sum()) * cell_m2,
         )
     return out

@@ -52,6 +52,12 @@ class FollowupRun:
         return min((c.combined_of_reachable for c in self.areas.values()), default=1.0)
 
     @property
+    def unmapped_m2(self) -> tuple[float, float]:
+        """Mappable ground left unmapped: after the first flight, after the follow-up."""
+        return (sum((1.0 - c.first) * c.mappable_m2 for c in self.areas.values()),
+                sum(c.unmapped_m2 for c in self.areas.values()))
+
+    @property
     def near_obstacle_share(self) -> float:
         """How much of the ground left unmapped after the follow-up lies near an obstacle."""
         left = sum(c.unmapped_m2 for c in self.areas.values())
@@ -102,14 +108,17 @@ def safety_run(index: int, config: SafetyConfig | None = None) -> FollowupRun:
 def table(runs: Sequence[FollowupRun]) -> str:
     """A markdown table of the runs."""
     head = ("| scenario | gaps (keep-out) | follow-up areas | follow-up makespan s | worst area: first "
-            "| after | of reachable | areas < 0.995 of reachable | unmapped left near obstacles "
-            "| follow-up safety violations |\n|---|---|---|---|---|---|---|---|---|---|")
+            "| after | of reachable | areas < 0.995 of reachable "
+            "| unmapped m^2: first -> after "
+            "| of it near obstacles | follow-up safety violations |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for r in runs:
         mk = "-" if r.followup_makespan_s is None else f"{r.followup_makespan_s:.0f}"
         below = ", ".join(r.below_target) or "-"
         rows.append(f"| {r.scenario} | {r.gaps} ({r.keep_out_gaps}) | {r.pieces} | {mk} "
                     f"| {r.worst_first:.4f} | {r.worst_combined:.4f} | {r.worst_of_reachable:.4f} | {below} "
+                    f"| {r.unmapped_m2[0]:.0f} -> {r.unmapped_m2[1]:.0f} "
                     f"| {100 * r.near_obstacle_share:.0f} % | {r.followup_safety_violations} |")
     return "\n".join(rows)
 

@@ -147,6 +147,19 @@ def test_convex_pieces_cover_a_non_convex_gap_inside_the_area() -> None:
     assert unary_union(pieces).area < 1.6 * ell.buffer(10.0).area  # not the whole hull
 
 
+def test_convex_pieces_keep_out_of_an_avoided_disc() -> None:
+    area = Polygon([(0, 0), (1000, 0), (1000, 1000), (0, 1000)])
+    gap = Polygon([(300, 300), (700, 300), (700, 700), (300, 700)])
+    disc = Point(500, 500).buffer(100.0)
+    pieces, dropped = convex_pieces(gap, area, margin_m=0.0, avoid=[disc])
+    union = unary_union(pieces)
+    assert gap.difference(disc).difference(unary_union(pieces + dropped)).area < 1.0  # the rest is all there
+    assert sum(d.area for d in dropped) < 0.01 * gap.area  # slivers by the disc only
+    assert union.intersection(disc).area < 0.1 * disc.area  # the disc left out (up to the hulls)
+    plain, _ = convex_pieces(gap, area, margin_m=0.0)
+    assert unary_union(plain).intersection(disc).area == pytest.approx(disc.area, rel=0.01)
+
+
 # ---- GeoJSON ------------------------------------------------------------------------------------------
 def _validate_rfc7946(doc: Any) -> list[Any]:
     """A small RFC 7946 check of a FeatureCollection of Polygons; returns the shapely geometries."""
