@@ -14,16 +14,19 @@ import shapely
 from shapely.geometry import LineString, Point, Polygon, shape
 from shapely.ops import unary_union
 
+from common.frames import enu_to_geodetic
 from common.gaps import cells_geometry, convex_pieces, gap_polygons, gaps_geojson
 from common.plan import Plan
 from common.scenario import load_scenario, parse_scenario_yaml
 from common.types import Obstacle, Origin, Scenario
+from experiments.runs import preplan
+from experiments.sim_cli import main as sim_main
+from experiments.sim_followup import followup_run
+from experiments.sim_safety import factory_for
 from gcs.cli import main as gcs_main
-from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, preplan
+from sitl_mock.fleetsim import FleetSim, SimParams, SimResult
 from sitl_mock.report import build_report, write_report
 from sitl_mock.sim_flight import MAP
-from sitl_mock.sim_followup import followup_run
-from sitl_mock.sim_safety import factory_for
 
 ONE = """
 version: 1
@@ -185,8 +188,6 @@ def _validate_rfc7946(doc: Any) -> list[Any]:
 
 def test_gaps_geojson_is_rfc7946_and_lies_where_the_gaps_are(half: tuple[SimResult, dict[str, Any]],
                                                               tmp_path: Path) -> None:
-    from common.frames import enu_to_geodetic
-
     res, rep = half
     origin = res.scenario.origin
     doc = json.loads(json.dumps(gaps_geojson(rep["areas"], origin, res.scenario.name)))
@@ -207,8 +208,6 @@ def test_gaps_geojson_is_rfc7946_and_lies_where_the_gaps_are(half: tuple[SimResu
 
 
 def test_comap_sim_run_writes_the_gaps_geojson(tmp_path: Path) -> None:
-    from sitl_mock.sim_cli import main as sim_main
-
     scen = tmp_path / "s.yaml"
     scen.write_text(ONE.replace("[800, 300], [800, 700]", "[1500, 300], [1500, 700]"))
     out = tmp_path / "g.geojson"
@@ -294,8 +293,6 @@ def test_a_follow_up_brings_the_half_flown_area_to_full_coverage(half: tuple[Sim
 def test_comap_sim_run_flies_a_plan_file_and_refuses_one_of_another_scenario(
     half_files: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from sitl_mock.sim_cli import main as sim_main
-
     scen, report = half_files
     out = tmp_path / "followup.json"
     assert gcs_main(["plan", str(scen), "--gaps", str(report), "-o", str(out), "--generations", "5",

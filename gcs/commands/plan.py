@@ -19,9 +19,12 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from common.plan import Plan, plan_to_json
-from common.scenario import resolve_scenario
+from common.errors import Fault, ScenarioError
+from common.plan import Plan
+from common.planfile import plan_to_text
+from common.scenario import resolve_scenario, scenario_to_yaml
 from common.types import Scenario
+from gcs.followup import followup_scenario
 from gcs.preplan.api import DEFAULT_STAGNATION, DEFAULT_TIME_LIMIT_S, check_feasible, plan_problem, prepare
 from gcs.preplan.costs import write_costs
 from gcs.preplan.report import plan_table, summary_line
@@ -126,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
         write_plan(plan, args.output)
         out.print(f"plan written to {args.output}")
     if args.plot is not None:
-        from gcs.plot_plan import areas_from_metadata, save_plan_figure
+        # deferred: matplotlib (~0.5 s), only with --plot
+        from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)
         save_plan_figure(plan, args.plot, areas, region)
@@ -145,10 +149,6 @@ def followup_scenario_path(output: Path | None, gaps_scenario: Path | None) -> P
 def _followup(args: argparse.Namespace, scenario: Scenario, err: Console
               ) -> tuple[Scenario, str, dict[str, Any]]:
     """The follow-up scenario of ``--gaps REPORT`` (written to its path), its source, the plan's note."""
-    from common.errors import Fault, ScenarioError
-    from common.scenario import scenario_to_yaml
-    from gcs.followup import followup_scenario
-
     path = followup_scenario_path(args.output, args.gaps_scenario)
     if path is None:
         raise ScenarioError([Fault("--gaps", "needs -o PLAN or --gaps-scenario YAML: the follow-up "
@@ -180,4 +180,4 @@ def stdout_console() -> Console:
 
 def write_plan(plan: Plan, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(plan_to_json(plan), indent=1) + "\n")
+    path.write_text(plan_to_text(plan))

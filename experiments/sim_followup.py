@@ -6,7 +6,7 @@ with the same agents (trajectory correction on: the pre-planner does not avoid o
 measures each original area's coverage after both flights on the first flight's raster
 (:func:`sitl_mock.report.combined_coverage`).
 
-``python -m sitl_mock.sim_followup [--builtin NAME] [--safety N] [--first K]`` prints the table for the
+``python -m experiments.sim_followup [--builtin NAME] [--safety N] [--first K]`` prints the table for the
 built-in scenario and for ``comap-sim safety``'s scenarios (obstacles across the plan's lines).
 """
 
@@ -20,10 +20,11 @@ from dataclasses import dataclass
 from common.errors import ScenarioError
 from common.scenario import resolve_scenario
 from common.types import Scenario
+from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, preplan, simulate
+from experiments.sim_safety import SafetyConfig, factory_for, safety_scenario
 from gcs.followup import followup_scenario
-from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, SimResult, preplan, simulate
+from sitl_mock.fleetsim import FleetSim, SimParams, SimResult
 from sitl_mock.report import CombinedCoverage, build_report, combined_coverage
-from sitl_mock.sim_safety import SafetyConfig, factory_for, safety_scenario
 
 TARGET = 0.995
 """The coverage a follow-up aims for, per area, of the part of the mappable ground physics allows."""
@@ -124,7 +125,8 @@ def table(runs: Sequence[FollowupRun]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sitl_mock.sim_followup", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.sim_followup",
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("--builtin", action="append", default=None, metavar="NAME",
                     help="a built-in scenario (repeatable; default paper-4x12 unless --safety)")
     ap.add_argument("--safety", type=int, default=0, metavar="N", help="comap-sim safety's scenarios")
