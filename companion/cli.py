@@ -29,6 +29,7 @@ from types import FrameType
 from typing import Any
 
 from common.errors import ComapError
+from common.version import add_version_argument
 
 FLEET_CLOCKS = ("unix", "boot", "local")
 
@@ -36,6 +37,7 @@ FLEET_CLOCKS = ("unix", "boot", "local")
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="comap-companion", description="The comap companion: agent + Zenoh mesh + MAVLink autopilot.")
+    add_version_argument(p)
     p.add_argument("--scenario", required=True, help="scenario YAML path or builtin:NAME (origin, airframes)")
     p.add_argument("--vehicle", required=True, metavar="ID", help="this airframe's vehicle id")
     p.add_argument("--plan", type=Path, default=None, metavar="FILE",
@@ -43,7 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plan-timeout", type=float, default=30.0, metavar="S",
                    help="wall seconds to wait for the pre-plan over Zenoh (default 30)")
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14540", metavar="SPEC",
-                   help="autopilot link: udpout:HOST:PORT or udpin:HOST:PORT")
+                   help="autopilot link: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
+                        "serial:DEVICE:BAUD or DEVICE,BAUD (e.g. /dev/ttyACM0,921600)")
     p.add_argument("--target-system", type=int, default=None, metavar="N",
                    help="the autopilot's system id (default: scenario index + 1, as comap-sitl)")
     p.add_argument("--system-id", type=int, default=None, metavar="N",

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from common.errors import describe_failure
+from common.version import add_version_argument
 
 COMMANDS = ("validate", "plan", "show", "export", "upload", "serve")
 
@@ -21,6 +22,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """Every subcommand's parser, or only ``only``'s (its module alone is imported: ``serve`` and
     ``validate`` start without the GA's imports)."""
     parser = argparse.ArgumentParser(prog="comap-gcs", description="comap ground station")
+    add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMANDS if only not in COMMANDS else (only,):
         try:

@@ -1,8 +1,8 @@
-"""``MavlinkClient``: runs the pure protocol machines of :mod:`common.mavproto` over a :class:`UdpLink`.
+"""``MavlinkClient``: runs the pure protocol machines of :mod:`common.mavproto` over a :class:`~mavlink_io.link.Link`.
 
 Blocking helpers, one vehicle at a time (one client per thread if several run at once)::
 
-    with UdpLink("udpin:127.0.0.1:14540") as link:
+    with Link("udpin:127.0.0.1:14540") as link:          # or "serial:/dev/ttyACM0:921600", "tcp:..."
         client = MavlinkClient(link)
         sysid = client.wait_heartbeat(timeout_s=10)
         result = client.upload_mission(items)
@@ -39,7 +39,7 @@ from common.mavproto import (
     set_mode_params,
 )
 from mavlink_io.clock import Clock, WallClock
-from mavlink_io.link import UdpLink
+from mavlink_io.link import Link
 
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
@@ -65,7 +65,7 @@ class _Machine(Protocol):
 class MavlinkClient:
     """The ground side of one MAVLink link (see the module docstring)."""
 
-    def __init__(self, link: UdpLink, clock: Clock | None = None, *, timing: Timing = CLIENT_TIMING,
+    def __init__(self, link: Link, clock: Clock | None = None, *, timing: Timing = CLIENT_TIMING,
                  heartbeat_period_s: float = 1.0, target_component: int = AUTOPILOT_COMPONENT,
                  max_wait_s: float = 0.05) -> None:
         self.link = link

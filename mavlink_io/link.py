@@ -1,63 +1,135 @@
-"""A MAVLink 2 endpoint over UDP: framing, optional signing, ``.tlog`` recording, malformed input counted.
+"""A MAVLink 2 endpoint on any transport: framing, optional signing, ``.tlog``, malformed input counted.
 
-``udpin:HOST:PORT`` binds and answers whoever sent to it (several vehicles may share the port: each
-system id's address is remembered and messages with a ``target_system`` go there);
-``udpout:HOST:PORT`` sends to that address from an ephemeral port. ``udpin://HOST:PORT`` (MAVSDK's
-spelling) is accepted too.
+Link strings, as MAVProxy and MAVSDK users write them (:func:`parse_link`):
+
+- ``udpin:HOST:PORT`` binds and answers whoever sends to it (several vehicles may share the port:
+  each system id's address is remembered and messages with a ``target_system`` go there);
+  ``udpout:HOST:PORT`` sends to that address from an ephemeral port. ``udp:`` is ``udpin:``.
+- ``tcp:HOST:PORT`` connects to a TCP server (reconnecting if dropped); ``tcpin:HOST:PORT`` listens
+  and serves every client that connects (``tcpout:`` is ``tcp:``).
+- ``serial:DEVICE[:BAUD]`` or ``DEVICE[,BAUD]`` (``/dev/ttyACM0,921600``): a serial port, 57600 baud
+  unless given.
+
+``scheme://`` spellings (MAVSDK's ``udpin://0.0.0.0:14540``, ``serial:///dev/ttyACM0:57600``) are
+accepted. An empty host is ``0.0.0.0`` for the listening kinds and ``127.0.0.1`` for the others.
+The bytes move through :mod:`mavlink_io.transport`; signing and ``.tlog`` work the same on all.
 """
 
 from __future__ import annotations
 
 import os
-import select
-import socket
+import re
 import struct
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import TracebackType
 from typing import Any, BinaryIO, Literal
 
 from common.errors import ComapError
 from common.mavproto import Msg
 from mavlink_io.codec import MAVLink, from_pymavlink, to_pymavlink
+from mavlink_io.transport import Peer, Transport, open_transport
 
 GCS_SYSTEM_ID = 245
 MAV_COMP_ID_MISSIONPLANNER = 190
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01
+DEFAULT_BAUD = 57600
+LINK_FORMS = ("udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
+              "serial:DEVICE[:BAUD] or DEVICE,BAUD")
+Mode = Literal["udpin", "udpout", "tcp", "tcpin", "serial"]
+_SCHEMES: dict[str, Mode] = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcp": "tcp",
+                             "tcpout": "tcp", "tcpin": "tcpin", "serial": "serial"}
+LISTENING = ("udpin", "tcpin")
 
 
 class LinkSpecError(ComapError, ValueError):
-    """A link specification (``udpin:HOST:PORT``) that cannot be used."""
+    """A link specification (``udpin:HOST:PORT``, ``serial:/dev/ttyACM0:921600``...) that cannot be used."""
 
 
 @dataclass(frozen=True)
 class LinkSpec:
-    mode: Literal["udpin", "udpout"]
-    host: str
-    port: int
+    """A parsed link string: ``mode`` with ``host``/``port`` (network) or ``device``/``baud`` (serial)."""
+
+    mode: Mode
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
 
     def __str__(self) -> str:
+        if self.mode == "serial":
+            return f"serial:{self.device}:{self.baud}"
         return f"{self.mode}:{self.host}:{self.port}"
 
+    @property
+    def is_network(self) -> bool:
+        return self.mode != "serial"
 
-def parse_link(spec: str) -> LinkSpec:
-    """``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` (or ``udpin://...``) -> :class:`LinkSpec`."""
+    def with_port(self, port: int) -> LinkSpec:
+        return replace(self, port=port)
+
+
+def _serial_spec(spec: str, rest: str) -> LinkSpec:
+    # DEVICE,BAUD or DEVICE:BAUD; a colon followed by something with a dot or dash is part of the
+    # device's name (/dev/serial/by-path/pci-0000:00:14.0-usb-0:2:1.0)
+    device, baud_text = rest, ""
+    head, found, tail = rest.rpartition(",")
+    if not found:
+        head, found, tail = rest.rpartition(":")
+        if found and not re.fullmatch(r"\s*\w+\s*", tail):
+            found = ""
+    if found and head:
+        device, baud_text = head, tail.strip()
+        if not baud_text:
+            raise LinkSpecError(f"link {spec!r}: missing the baud rate after {device!r}")
+    device = device.strip()
+    if not device:
+        raise LinkSpecError(f"link {spec!r}: missing the serial device (e.g. serial:/dev/ttyACM0:921600)")
+    if not baud_text:
+        return LinkSpec("serial", device=device, baud=DEFAULT_BAUD)
+    try:
+        baud = int(baud_text)
+    except ValueError:
+        raise LinkSpecError(f"link {spec!r}: baud rate {baud_text!r} is not a number") from None
+    if baud <= 0:
+        raise LinkSpecError(f"link {spec!r}: baud rate {baud} must be > 0")
+    return LinkSpec("serial", device=device, baud=baud)
+
+
+def parse_link(spec: str, default_port: int | None = None) -> LinkSpec:
+    """A link string (see the module docstring) -> :class:`LinkSpec`; :class:`LinkSpecError` naming the
+    bad part otherwise. The port may be left out only when ``default_port`` is given."""
     text = spec.strip()
-    mode, sep, rest = text.partition(":")
-    if not sep or mode not in ("udpin", "udpout"):
-        raise LinkSpecError(f"link {spec!r}: must be udpin:HOST:PORT or udpout:HOST:PORT")
+    if not text:
+        raise LinkSpecError(f"link {spec!r}: empty; expected {LINK_FORMS}")
+    if text.startswith("/"):  # MAVProxy's DEVICE[,BAUD]
+        return _serial_spec(spec, text)
+    scheme, sep, rest = text.partition(":")
+    if not sep:
+        raise LinkSpecError(f"link {spec!r}: expected {LINK_FORMS}")
+    mode = _SCHEMES.get(scheme.lower())
+    if mode is None:
+        raise LinkSpecError(f"link {spec!r}: unknown link type {scheme!r}; expected {LINK_FORMS}")
     rest = rest.removeprefix("//")
+    if mode == "serial":
+        return _serial_spec(spec, rest)
     host, sep, port_text = rest.rpartition(":")
-    if not sep or not host:
-        raise LinkSpecError(f"link {spec!r}: missing HOST:PORT")
+    if not sep:
+        if default_port is None:
+            raise LinkSpecError(f"link {spec!r}: missing the port ({mode}:HOST:PORT)")
+        host, port_text = rest, str(default_port)
+    if "/" in host or " " in host:
+        raise LinkSpecError(f"link {spec!r}: host {host!r} is not a host name or address")
+    host = host or ("0.0.0.0" if mode in LISTENING else "127.0.0.1")
     try:
         port = int(port_text)
     except ValueError:
         raise LinkSpecError(f"link {spec!r}: port {port_text!r} is not a number") from None
-    if not 0 <= port <= 65535 or (mode == "udpout" and port == 0):
-        raise LinkSpecError(f"link {spec!r}: port {port} out of range")
-    return LinkSpec(mode, host, port)  # type: ignore[arg-type]
+    if not 0 <= port <= 65535 or (port == 0 and mode not in LISTENING):
+        raise LinkSpecError(f"link {spec!r}: port {port} out of range (1-65535"
+                            f"{'; 0 = any free port' if mode in LISTENING else ''})")
+    return LinkSpec(mode, host=host, port=port)
 
 
 def signing_timestamp(now_unix_s: float | None = None) -> int:
@@ -91,58 +163,55 @@ def _unsigned_v2_frames(data: bytes) -> list[bytes] | None:
     return out
 
 
-class UdpLink:
-    """Send and receive :class:`Msg` over one UDP socket (see the module docstring)."""
+class Link:
+    """Send and receive :class:`Msg` over one transport: UDP, TCP or serial (see the module docstring).
+
+    ``connect_timeout_s``: how long a ``tcp:`` link waits for the server at opening.
+    """
 
     def __init__(self, spec: str | LinkSpec, *, system_id: int = GCS_SYSTEM_ID,
                  component_id: int = MAV_COMP_ID_MISSIONPLANNER, signing_key: bytes | None = None,
                  link_id: int = 0, allow_unsigned: Callable[[Any, int], bool] | None = None,
-                 tlog: str | os.PathLike[str] | None = None) -> None:
+                 tlog: str | os.PathLike[str] | None = None, connect_timeout_s: float = 5.0) -> None:
         self.spec = spec if isinstance(spec, LinkSpec) else parse_link(spec)
         if signing_key is not None and len(signing_key) != 32:
             raise LinkSpecError(f"signing key must be 32 bytes, got {len(signing_key)}")
         self.system_id = system_id
         self.component_id = component_id
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setblocking(False)
-        try:
-            if self.spec.mode == "udpin":
-                self._sock.bind((self.spec.host, self.spec.port))  # no SO_REUSEADDR: one owner per port
-                self._fixed: tuple[str, int] | None = None
-            else:
-                self._sock.bind(("0.0.0.0", 0))
-                self._fixed = (socket.gethostbyname(self.spec.host), self.spec.port)
-        except OSError as exc:
-            self._sock.close()
-            raise LinkSpecError(f"link {self.spec}: {exc.strerror or exc}") from exc
+        # udpin: no SO_REUSEADDR, one owner per port
+        self.transport: Transport = open_transport(self.spec, connect_timeout_s=connect_timeout_s)
         self._tx = MAVLink(None, system_id, component_id)
         self._signing = (signing_key, link_id, allow_unsigned)
         if signing_key is not None:
             _setup_signing(self._tx, signing_key, link_id, True, allow_unsigned)
-        self._rx: dict[tuple[str, int], Any] = {}
-        self._peers: dict[int, tuple[str, int]] = {}  # system id -> address (udpin)
-        self._tlog: BinaryIO | None = open(tlog, "ab") if tlog is not None else None  # noqa: SIM115
+        self._rx: dict[Peer, Any] = {}
+        self._peers: dict[int, Peer] = {}  # system id -> peer (udpin, tcpin)
+        try:
+            self._tlog: BinaryIO | None = open(tlog, "ab") if tlog is not None else None  # noqa: SIM115
+        except OSError:
+            self.transport.close()
+            raise
         self.sent = 0
         self.received = 0
         self.malformed = 0  # frames that failed CRC, length, signature, or are not MAVLink at all
-        self.unsendable = 0  # messages dropped because no peer address is known yet
+        self.unsendable = 0  # messages dropped because no peer is known yet (or the stream is down)
 
     # --- plumbing
     @property
     def local_address(self) -> tuple[str, int]:
-        host, port = self._sock.getsockname()[:2]
-        return str(host), int(port)
+        return self.transport.local_address
 
     def fileno(self) -> int:
-        return self._sock.fileno()
+        fds = self.transport.filenos()
+        return fds[0] if fds else -1
 
     def close(self) -> None:
-        self._sock.close()
+        self.transport.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
 
-    def __enter__(self) -> UdpLink:
+    def __enter__(self) -> Link:
         return self
 
     def __exit__(self, t: type[BaseException] | None, e: BaseException | None,
@@ -153,63 +222,56 @@ class UdpLink:
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(frame))
 
-    def _parser(self, addr: tuple[str, int]) -> Any:
-        p = self._rx.get(addr)
+    def _parser(self, peer: Peer) -> Any:
+        p = self._rx.get(peer)
         if p is None:
             p = MAVLink(None, self.system_id, self.component_id)
             p.robust_parsing = True
             key, link_id, allow = self._signing
             if key is not None:
                 _setup_signing(p, key, link_id, False, allow)
-            self._rx[addr] = p
+            self._rx[peer] = p
         return p
 
     # --- messages
     def send(self, msg: Msg) -> None:
-        """Frame and send ``msg`` (to its ``target_system``'s address, or to every known peer)."""
+        """Frame and send ``msg`` (to its ``target_system``'s peer, or to every known peer)."""
         buf = bytes(to_pymavlink(msg).pack(self._tx))
         self._tx.seq = (self._tx.seq + 1) % 256
-        if self._fixed is not None:
-            addrs = [self._fixed]
-        else:
-            target = msg.fields.get("target_system", 0)
-            if target and target in self._peers:
-                addrs = [self._peers[target]]
-            else:
-                addrs = list(dict.fromkeys(self._peers.values()))
-        if not addrs:
+        live = self.transport.peers()
+        target = msg.fields.get("target_system", 0)
+        if not self.transport.fixed and target and self._peers.get(target) in live:
+            live = [self._peers[target]]
+        if not live:
             self.unsendable += 1
             return
-        for addr in addrs:
-            try:
-                self._sock.sendto(buf, addr)
-            except OSError:
-                self.unsendable += 1
-                continue
+        wrote = False
+        for peer in live:
+            wrote = self.transport.write(buf, peer) or wrote
+        if not wrote:
+            self.unsendable += 1
+            return
         self.sent += 1
         self._record(buf)
 
     def receive(self, timeout_s: float = 0.0) -> list[Msg]:
         """Messages that arrive within ``timeout_s`` (wall seconds): waits for the first, takes all ready."""
         out: list[Msg] = []
-        try:
-            ready, _, _ = select.select([self._sock], [], [], max(timeout_s, 0.0))
-        except (OSError, ValueError):
-            return out
-        while ready:
-            try:
-                data, addr = self._sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:  # ICMP port unreachable on Linux surfaces here: the peer is not up yet
-                break
-            out.extend(self._decode(data, addr))
+        self.transport.flush()
+        self.transport.wait_readable(timeout_s)
+        chunks = self.transport.read()
+        for peer, data in chunks:
+            out.extend(self._decode(data, peer))
+        if len(self._rx) > 64 and not self.transport.datagram:  # parsers of TCP clients long gone
+            alive = set(self.transport.peers())
+            self._rx = {p: v for p, v in self._rx.items() if p in alive}
         return out
 
-    def _decode(self, data: bytes, addr: tuple[str, int]) -> list[Msg]:
-        parser = self._parser(addr)
+    def _decode(self, data: bytes, peer: Peer) -> list[Msg]:
+        parser = self._parser(peer)
         msgs: list[Any] | None = None
-        frames = _unsigned_v2_frames(data) if self._signing[0] is None else None
+        datagram = self.transport.datagram
+        frames = _unsigned_v2_frames(data) if datagram and self._signing[0] is None else None
         if frames is not None:
             # whole unsigned MAVLink 2 frames (what a UDP datagram from PX4 or the mock carries): decoded
             # one by one, without pymavlink's byte-at-a-time framing (~40 % of the receive cost at
@@ -221,10 +283,14 @@ class UdpLink:
                 except Exception:  # noqa: BLE001 - a bad CRC or length: counted, the rest still taken
                     self.malformed += 1
         if msgs is None:
+            # a stream (TCP, serial) keeps a frame cut between two reads in the parser's buffer
             try:
                 msgs = parser.parse_buffer(data) or []
             except Exception:  # pymavlink raises bare MAVError / struct.error on some garbage
                 self.malformed += 1
+                if not datagram:
+                    parser.buf = bytearray()
+                    parser.buf_index = 0
                 return []
         out = []
         for m in msgs:
@@ -233,8 +299,11 @@ class UdpLink:
                 continue
             msg = from_pymavlink(m)
             self.received += 1
-            if self._fixed is None and msg.src_system:
-                self._peers[msg.src_system] = addr
+            if not self.transport.fixed and msg.src_system:
+                self._peers[msg.src_system] = peer
             self._record(m.get_msgbuf())
             out.append(msg)
         return out
+
+
+UdpLink = Link  # an alias: the same class serves every transport

@@ -1,10 +1,12 @@
-"""``comap-sitl``: run mock PX4-flavoured autopilots for a scenario's vehicles over MAVLink 2 / UDP.
+"""``comap-sitl``: run mock PX4-flavoured autopilots for a scenario's vehicles over MAVLink 2 (UDP, TCP, serial).
 
 Examples::
 
     comap-sitl --scenario builtin:paper-4x12 --vehicle U1                 # sends to 127.0.0.1:14540
     comap-sitl --scenario s.yaml --all --connect udpout:127.0.0.1 --base-port 14540 --speed-factor 20
     comap-sitl --scenario s.yaml --all --listen udpin:0.0.0.0:14580       # one port, system ids 1..N
+    comap-sitl --scenario s.yaml --vehicle U1 --listen serial:/dev/pts/5  # a serial port (a pty end)
+    comap-sitl --scenario s.yaml --all --listen tcpin:127.0.0.1 --base-port 5760  # U1 5760, U2 5761...
 
 Vehicle ``i`` of the scenario (0-based, in file order) has system id ``i + 1``; with
 ``--base-port B`` its endpoints use port ``B + i`` (so ``--base-port 14540`` matches PX4's
@@ -20,12 +22,14 @@ from collections.abc import Sequence
 from types import FrameType
 
 from common.errors import ComapError
+from common.version import add_version_argument
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="comap-sitl", description="Mock PX4-flavoured autopilot(s) over MAVLink 2/UDP."
+        prog="comap-sitl", description="Mock PX4-flavoured autopilot(s) over MAVLink 2 (UDP, TCP, serial)."
     )
+    add_version_argument(p)
     p.add_argument("--scenario", required=True, help="scenario YAML path or builtin:NAME")
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--vehicle", action="append", metavar="ID", help="simulate this vehicle (repeatable)")
@@ -34,21 +38,24 @@ def _parser() -> argparse.ArgumentParser:
         "--connect",
         action="append",
         default=[],
-        metavar="udpout:HOST:PORT",
-        help="send to this address (PX4 SITL style); default udpout:127.0.0.1:14540",
+        metavar="LINK",
+        help="send to this address (PX4 SITL style: udpout:HOST:PORT), connect (tcp:HOST:PORT) or open a "
+        "serial port (serial:DEVICE:BAUD); default udpout:127.0.0.1:14540",
     )
     p.add_argument(
         "--listen",
         action="append",
         default=[],
-        metavar="udpin:HOST:PORT",
-        help="bind this address and answer whoever sends to it",
+        metavar="LINK",
+        help="bind this address and answer whoever sends to it (udpin:HOST:PORT), serve TCP clients "
+        "(tcpin:HOST:PORT) or serve a serial port (serial:/dev/pts/N, DEVICE,BAUD)",
     )
     p.add_argument(
         "--base-port",
         type=int,
         default=None,
-        help="vehicle i (0-based scenario index) uses port BASE+i on every endpoint",
+        help="vehicle i (0-based scenario index) uses port BASE+i on every network endpoint "
+        "(vehicles given a serial port share it)",
     )
     p.add_argument("--speed-factor", "--speed", dest="speed", type=float, default=1.0, metavar="F",
                    help="simulated seconds per wall second (default 1; --speed is an alias)")
@@ -116,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     for ap in fleet.autopilots:
         ends = ", ".join(
-            f"{spec} (local {h}:{p})"
+            spec if spec.startswith("serial:") else f"{spec} (local {h}:{p})"
             for spec, h, p in fleet.addresses()
             if (h, p) in fleet.endpoints_of(ap.system_id)
         )

@@ -1,19 +1,24 @@
-"""The mock autopilot's I/O: UDP endpoints, the simulated clock and a background thread.
+"""The mock autopilot's I/O: its endpoints (UDP, TCP, serial), the simulated clock and a background thread.
 
 :class:`MockFleet` runs any number of :class:`~sitl_mock.autopilot.Autopilot` in one thread: it
 steps every vehicle together (one vectorised call) on simulated time, ``speed_factor`` times wall
-time, and between steps reads every socket without blocking. :class:`MockAutopilot` is the
+time, and between steps reads every endpoint without blocking. :class:`MockAutopilot` is the
 one-vehicle case. Both start with ``start()`` and end with ``stop()`` (or ``with``)::
 
     with MockAutopilot(vehicle, connect="udpout:127.0.0.1:14540", speed_factor=20) as ap:
         ...                                   # MAVSDK: await drone.connect("udpin://127.0.0.1:14540")
 
-Endpoints: ``udpout:HOST:PORT`` sends to that address from an ephemeral port and answers whatever
-comes back there (as PX4 SITL sends to 14540); ``udpin:HOST:PORT`` binds that address and sends to
-every peer heard from in the last 10 s (port 0 binds a free port, see :meth:`MockFleet.addresses`).
-Vehicles given the same endpoint share one socket (distinct system ids, replies routed by
-``target_system``); ``base_port=B`` gives vehicle ``i`` (0-based scenario index, system id
-``i + 1``) its own socket on port ``B + i`` for every endpoint given.
+Endpoints are link strings (:func:`mavlink_io.link.parse_link`, the bytes through
+:mod:`mavlink_io.transport`): ``udpout:HOST:PORT`` sends to that address from an ephemeral port and
+answers whatever comes back there (as PX4 SITL sends to 14540); ``udpin:HOST:PORT`` binds that
+address and sends to every peer heard from in the last 10 s (port 0 binds a free port, see
+:meth:`MockFleet.addresses`); ``tcpin:HOST:PORT`` listens and serves every client connected;
+``tcp:HOST:PORT`` connects to a server; ``serial:DEVICE[:BAUD]`` (or ``DEVICE,BAUD``) is a serial
+port, e.g. one side of a pseudo-terminal pair, as a flight controller's USB or telemetry port.
+Vehicles given the same endpoint share it (distinct system ids, replies routed by
+``target_system``); ``base_port=B`` gives vehicle ``i`` (0-based scenario index, system id ``i + 1``)
+its own socket on port ``B + i`` for every network endpoint given (a serial port has no port number:
+all the vehicles given it share it).
 
 Time: telemetry rates, ``time_boot_ms`` and SYSTEM_TIME follow simulated time. Freshness of what
 arrives (GCS and companion heartbeats, offboard setpoints, mission-protocol timeouts) is judged on
@@ -32,7 +37,7 @@ import hashlib
 import math
 import os
 import re
-import selectors
+import select
 import socket
 import struct
 import threading
@@ -48,6 +53,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from common.types import Origin, Scenario, Vehicle  # noqa: E402
+from mavlink_io.link import LinkSpec, LinkSpecError, parse_link  # noqa: E402
+from mavlink_io.transport import Peer, Transport, open_transport  # noqa: E402
 from sitl_mock.autopilot import Autopilot  # noqa: E402
 from sitl_mock.vehicle import step_fleet  # noqa: E402
 
@@ -55,43 +62,13 @@ SIGNING_EPOCH_UNIX_S = 1420070400.0  # 2015-01-01, MAVLink 2 signing timestamps 
 PEER_TIMEOUT_S = 10.0
 
 
-class EndpointError(ValueError):
-    """A malformed endpoint string."""
+EndpointError = LinkSpecError  # a malformed endpoint string, or one that cannot be opened
 
 
-@dataclass(frozen=True)
-class EndpointSpec:
-    mode: str  # "udpin" | "udpout"
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.mode}:{self.host}:{self.port}"
-
-    def with_port(self, port: int) -> EndpointSpec:
-        return EndpointSpec(self.mode, self.host, port)
-
-
-_ENDPOINT = re.compile(r"^(udpin|udpout|udp)(?::|://)([^:]*)(?::(\d+))?$")
-
-
-def parse_endpoint(text: str, default_port: int | None = None) -> EndpointSpec:
-    """``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` (``udpin://`` spelling too; ``udp`` = ``udpin``).
-    The port may be left out only when ``default_port`` is given (``--base-port``)."""
-    m = _ENDPOINT.match(text.strip())
-    if not m:
-        raise EndpointError(f"endpoint must look like udpout:HOST:PORT or udpin:HOST:PORT, got {text!r}")
-    mode = "udpin" if m.group(1) == "udp" else m.group(1)
-    host = m.group(2) or ("0.0.0.0" if mode == "udpin" else "127.0.0.1")
-    if m.group(3) is None:
-        if default_port is None:
-            raise EndpointError(f"endpoint {text!r} needs a port")
-        port = default_port
-    else:
-        port = int(m.group(3))
-    if not 0 <= port <= 65535:
-        raise EndpointError(f"endpoint {text!r}: port out of range")
-    return EndpointSpec(mode, host, port)
+def parse_endpoint(text: str, default_port: int | None = None) -> LinkSpec:
+    """An endpoint string (:func:`mavlink_io.link.parse_link`); the port may be left out only when
+    ``default_port`` is given (``--base-port``)."""
+    return parse_link(text, default_port)
 
 
 def signing_key_from(text: str) -> bytes:
@@ -107,38 +84,20 @@ def signing_timestamp_now() -> int:
 
 
 class _Socket:
-    """One UDP socket and the autopilots it serves."""
+    """One endpoint (a transport) and the autopilots it serves."""
 
-    def __init__(self, spec: EndpointSpec) -> None:
+    def __init__(self, spec: LinkSpec) -> None:
         self.spec = spec
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        try:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
-            if spec.mode == "udpin":
-                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                self.sock.bind((spec.host, spec.port))
-                self.remote: tuple[str, int] | None = None
-            else:
-                self.sock.bind(("0.0.0.0", 0))
-                self.remote = (socket.gethostbyname(spec.host), spec.port)
-        except OSError:
-            self.sock.close()
-            raise
+        self.transport: Transport = open_transport(spec, reuse_address=True, buffer_bytes=1 << 20)
         self.autopilots: list[Autopilot] = []
-        self.peers: dict[tuple[str, int], float] = {}
-        self.parsers: dict[tuple[str, int], Any] = {}
+        self.parsers: dict[Peer, Any] = {}
 
     @property
     def address(self) -> tuple[str, int]:
-        host, port = self.sock.getsockname()[:2]
-        return str(host), int(port)
+        return self.transport.local_address
 
-    def destinations(self, wall: float) -> list[tuple[str, int]]:
-        if self.remote is not None:
-            return [self.remote]
-        return [a for a, t in self.peers.items() if wall - t <= PEER_TIMEOUT_S]
+    def destinations(self, wall: float) -> list[Peer]:
+        return self.transport.peers(PEER_TIMEOUT_S)
 
 
 class MockFleet:
@@ -198,13 +157,13 @@ class MockFleet:
             conn = ["udpout:127.0.0.1:14540"]
         self._sockets: list[_Socket] = []
         self._by_ap: dict[int, list[_Socket]] = {id(ap): [] for ap in self.autopilots}
-        shared: dict[EndpointSpec, _Socket] = {}
+        shared: dict[LinkSpec, _Socket] = {}
         try:
             for text in conn + lst:
                 for ap in self.autopilots:
                     idx = ap.system_id - 1  # vehicle i (0-based) has system id i + 1 and port base + i
                     spec = parse_endpoint(text, None if base_port is None else base_port + idx)
-                    if base_port is not None:
+                    if base_port is not None and spec.is_network:
                         spec = spec.with_port(base_port + idx)
                     s = shared.get(spec)
                     if s is None:
@@ -215,7 +174,7 @@ class MockFleet:
                     self._by_ap[id(ap)].append(s)
         except Exception:
             for s in self._sockets:
-                s.sock.close()
+                s.transport.close()
             raise
         self._tlog: BinaryIO | None = open(tlog, "ab") if tlog is not None else None  # noqa: SIM115
         self.lock = threading.RLock()
@@ -287,7 +246,7 @@ class MockFleet:
             self._thread.join(timeout=5.0)
             self._thread = None
         for s in self._sockets:
-            s.sock.close()
+            s.transport.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
@@ -305,65 +264,71 @@ class MockFleet:
 
     # ------------------------------------------------------------------ loop
     def _run(self, duration_s: float | None = None) -> None:
-        sel = selectors.DefaultSelector()
-        for s in self._sockets:
-            sel.register(s.sock, selectors.EVENT_READ, s)
         wall0 = time.monotonic()
         sim_wall0 = wall0
         last_wall = wall0
         last_sim = 0.0
         sims = [ap.sim for ap in self.autopilots]
-        try:
-            while self._running.is_set():
-                now = time.monotonic()
-                if duration_s is not None and now - wall0 >= duration_s:
-                    break
-                target = (now - sim_wall0) * self.speed_factor
-                steps = 0
-                with self.lock:
-                    while self.sim_time_s + self.dt_s <= target + 1e-12 and self._running.is_set():
-                        self.sim_time_s += self.dt_s
-                        wall = time.monotonic()
-                        self.link_time_s += max(0.0, min(wall - last_wall, self.sim_time_s - last_sim))
-                        last_wall, last_sim = wall, self.sim_time_s
-                        try:
-                            step_fleet(sims, self.dt_s, self.link_time_s)
-                        except Exception:  # a bug must not kill the loop; it is counted
-                            self._error()
-                        self.stats["steps"] += 1
-                        beat = wall - self._last_wall_beat >= 1.0
-                        if beat:
-                            self._last_wall_beat = wall
-                        for ap in self.autopilots:
-                            self._send(ap, ap.outgoing(self.link_time_s, beat), None, None, wall)
-                        steps += 1
-                        if steps >= 50:
-                            break
-                    behind = target - self.sim_time_s
-                    if behind > max(1.0, 5 * self.dt_s) * self.speed_factor:
-                        # cannot keep up: drop the backlog rather than spiral (counted)
-                        sim_wall0 = now - self.sim_time_s / self.speed_factor
-                        self.stats["lag_resets"] += 1
-                next_step_wall = sim_wall0 + (self.sim_time_s + self.dt_s) / self.speed_factor
-                timeout = max(0.0, min(next_step_wall - time.monotonic(), 0.05))
-                for key, _ in sel.select(timeout):
-                    self._drain(key.data)
-        finally:
-            sel.close()
+        while self._running.is_set():
+            now = time.monotonic()
+            if duration_s is not None and now - wall0 >= duration_s:
+                break
+            target = (now - sim_wall0) * self.speed_factor
+            steps = 0
+            with self.lock:
+                while self.sim_time_s + self.dt_s <= target + 1e-12 and self._running.is_set():
+                    self.sim_time_s += self.dt_s
+                    wall = time.monotonic()
+                    self.link_time_s += max(0.0, min(wall - last_wall, self.sim_time_s - last_sim))
+                    last_wall, last_sim = wall, self.sim_time_s
+                    try:
+                        step_fleet(sims, self.dt_s, self.link_time_s)
+                    except Exception:  # a bug must not kill the loop; it is counted
+                        self._error()
+                    self.stats["steps"] += 1
+                    beat = wall - self._last_wall_beat >= 1.0
+                    if beat:
+                        self._last_wall_beat = wall
+                    for ap in self.autopilots:
+                        self._send(ap, ap.outgoing(self.link_time_s, beat), None, None, wall)
+                    steps += 1
+                    if steps >= 50:
+                        break
+                behind = target - self.sim_time_s
+                if behind > max(1.0, 5 * self.dt_s) * self.speed_factor:
+                    # cannot keep up: drop the backlog rather than spiral (counted)
+                    sim_wall0 = now - self.sim_time_s / self.speed_factor
+                    self.stats["lag_resets"] += 1
+            next_step_wall = sim_wall0 + (self.sim_time_s + self.dt_s) / self.speed_factor
+            timeout = max(0.0, min(next_step_wall - time.monotonic(), 0.05))
+            self._wait_and_drain(timeout)
+
+    def _wait_and_drain(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for input on any endpoint (a TCP server's clients come and go, so
+        the descriptors are gathered each time), then read every endpoint that has some."""
+        by_fd: dict[int, _Socket] = {}
+        for s in self._sockets:
+            s.transport.flush()
+            for fd in s.transport.filenos():
+                by_fd[fd] = s
+        if by_fd:
+            try:
+                ready, _, _ = select.select(list(by_fd), [], [], timeout_s)
+            except (OSError, ValueError):  # a descriptor closed under us: read everything once
+                ready = list(by_fd)
+        else:
+            time.sleep(timeout_s)
+            ready = []
+        down = [s for s in self._sockets if not s.transport.filenos()]  # a stream to reopen
+        for s in dict.fromkeys([by_fd[fd] for fd in ready if fd in by_fd] + down):
+            self._drain(s)
 
     def _drain(self, s: _Socket) -> None:
-        for _ in range(256):
-            try:
-                data, addr = s.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return
+        datagram = s.transport.datagram
+        for addr, data in s.transport.read(256):
             wall = time.monotonic()
             self.stats["datagrams_in"] += 1
             self.stats["bytes_in"] += len(data)
-            if s.remote is None:
-                s.peers[addr] = wall
             parser = s.parsers.get(addr)
             if parser is None:
                 parser = mavlink.MAVLink(None)
@@ -372,24 +337,30 @@ class MockFleet:
                     parser.signing.secret_key = self.signing_key
                     parser.signing.sign_outgoing = False
                 s.parsers[addr] = parser
-            # a UDP datagram carries whole frames: what a truncated one left behind must not swallow
-            # the next datagram's frames
-            if parser.buf_len() > 0:
-                self.stats["malformed"] += 1
-            parser.buf = bytearray()
-            parser.buf_index = 0
-            parser.expected_length = mavlink.HEADER_LEN_V1 + 2
-            parser.have_prefix_error = False
+            if datagram:
+                # a UDP datagram carries whole frames: what a truncated one left behind must not
+                # swallow the next datagram's frames (a stream keeps it: the rest is on its way)
+                if parser.buf_len() > 0:
+                    self.stats["malformed"] += 1
+                self._reset(parser)
             try:
                 msgs = parser.parse_buffer(data) or []
             except Exception:
                 self.stats["malformed"] += 1
+                self._reset(parser)
                 continue
             with self.lock:
                 for m in msgs:
                     self._dispatch(s, m, addr, wall)
 
-    def _dispatch(self, s: _Socket, msg: Any, addr: tuple[str, int], wall: float) -> None:
+    @staticmethod
+    def _reset(parser: Any) -> None:
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        parser.have_prefix_error = False
+
+    def _dispatch(self, s: _Socket, msg: Any, addr: Peer, wall: float) -> None:
         if msg.get_type() == "BAD_DATA":
             reason = str(getattr(msg, "reason", ""))
             if "signature" in reason.lower() or "unsigned" in reason.lower():
@@ -412,7 +383,7 @@ class MockFleet:
             self._send(ap, out, s, addr, wall)
 
     def _send(
-        self, ap: Autopilot, msgs: list[Any], only: _Socket | None, addr: tuple[str, int] | None, wall: float
+        self, ap: Autopilot, msgs: list[Any], only: _Socket | None, addr: Peer | None, wall: float
     ) -> None:
         if not msgs:
             return
@@ -430,11 +401,10 @@ class MockFleet:
                 if not dests:
                     self.stats["unsendable"] += 1
                 for d in dests:
-                    try:
-                        s.sock.sendto(frame, d)
+                    if s.transport.write(frame, d):
                         self.stats["messages_out"] += 1
                         self.stats["bytes_out"] += len(frame)
-                    except OSError:
+                    else:
                         self.stats["send_errors"] += 1
 
     def _error(self) -> None:
@@ -460,6 +430,13 @@ class MockAutopilot(MockFleet):
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port that is free right now (for tests and examples)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free right now (for tests and examples)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
 

@@ -28,6 +28,7 @@ from typing import Any
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.scenario import resolve_scenario
 from common.types import Scenario
+from common.version import add_version_argument
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, VALUATIONS, SimParams, simulate
 from sitl_mock.report import build_report, report_line, write_report
 
@@ -133,6 +134,7 @@ def _params(args: argparse.Namespace) -> SimParams:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="comap-sim", description="comap in-process fleet simulator")
+    add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="pre-plan and fly one scenario; write the run report and plots")

@@ -81,7 +81,9 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
 @pytest.mark.parametrize("extra, message", [
     (["--vehicle", "U9"], "U9"),
     (["--plan", "/nonexistent/plan.json"], "plan"),
-    (["--mavlink", "tcp:1.2.3.4"], "udpin"),
+    (["--mavlink", "tcp:127.0.0.1"], "missing the port (tcp:HOST:PORT)"),
+    (["--mavlink", "ftp:127.0.0.1:5760"], "unknown link type 'ftp'"),
+    (["--mavlink", "/dev/ttyACM0,fast"], "baud rate 'fast' is not a number"),
     (["--zenoh-listen", "127.0.0.1:7447"], "tcp/HOST:PORT"),
     (["--fleet", "a/b"], "fleet"),
     (["--speed-factor", "0"], "speed-factor"),

@@ -42,8 +42,8 @@ def test_codec_refuses_unknown_messages_and_fields() -> None:
         to_pymavlink(Msg("HEARTBEAT", {"colour": 3}))
 
 
-@pytest.mark.parametrize("spec", ["udp:1.2.3.4:5", "udpin:127.0.0.1", "udpout:host:notaport",
-                                  "udpout:127.0.0.1:0", "tcp:127.0.0.1:5760", "udpin::14540"])
+@pytest.mark.parametrize("spec", ["udpx:127.0.0.1:5", "udpin:127.0.0.1", "udpout:host:notaport",
+                                  "udpout:127.0.0.1:0", "tcp:127.0.0.1:0", "serial:", "14540"])
 def test_bad_link_specs_are_refused_with_the_spec_named(spec: str) -> None:
     with pytest.raises(LinkSpecError, match="link"):
         parse_link(spec)

@@ -297,6 +297,8 @@ def test_cli_runs_a_scenario_vehicle_for_a_while_and_rejects_bad_arguments(
     assert got and got[0] is not None and got[0].get_srcSystem() == 2  # U2 is the second vehicle
     assert cli.main(["--scenario", "builtin:paper-4x12", "--vehicle", "U9"]) == 2
     assert cli.main(["--scenario", "builtin:paper-4x12", "--all", "--param", "NOPE=1"]) == 2
-    assert cli.main(["--scenario", "builtin:paper-4x12", "--all", "--connect", "tcp:1.2.3.4:5"]) == 2
+    assert cli.main(["--scenario", "builtin:paper-4x12", "--all", "--connect", "ftp:127.0.0.1:5"]) == 2
+    assert cli.main(["--scenario", "builtin:paper-4x12", "--all", "--listen", "serial:/dev/ttyNONE9"]) == 2
     err = capsys.readouterr().err
     assert "U9" in err and "NOPE" in err
+    assert "unknown link type 'ftp'" in err and "serial:/dev/ttyNONE9:57600: cannot be opened" in err

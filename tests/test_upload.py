@@ -57,8 +57,9 @@ def plan_file(tmp_path: Path) -> Path:
 
 
 @pytest.mark.parametrize(("link", "message"), [
-    ("U1", "VEHICLE=udpin"),
-    ("U1=tcp:127.0.0.1:5760", "udpin:HOST:PORT or udpout"),
+    ("U1", "VEHICLE=LINK"),
+    ("U1=ftp:127.0.0.1:5760", "unknown link type 'ftp'"),
+    ("U1=serial:/dev/ttyACM0:fast", "baud rate 'fast' is not a number"),
     ("U1=udpout:127.0.0.1:notaport", "not a number"),
     ("U9=udpin:127.0.0.1:14540", "no vehicle 'U9'"),
 ])

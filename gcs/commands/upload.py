@@ -1,4 +1,4 @@
-"""``comap-gcs upload plan.json --link U1=udpin:127.0.0.1:14540 [--link U2=...] [--start]``.
+"""``comap-gcs upload plan.json --link U1=udpin:127.0.0.1:14540 [--link U2=serial:/dev/ttyACM0:921600] [--start]``.
 
 For each vehicle named by a ``--link``: wait for its heartbeat, upload the mission that
 :func:`common.mission.mission_for_vehicle` makes of its plan lines, download it back and compare
@@ -34,11 +34,11 @@ from common.types import Scenario, Vehicle
 from gcs.commands.planfile import read_plan, scenario_of
 from mavlink_io import (
     GCS_SYSTEM_ID,
+    Link,
     LinkSpecError,
     LinkTimeout,
     MavlinkClient,
     ScaledClock,
-    UdpLink,
     parse_link,
 )
 from mavlink_io.link import LinkSpec
@@ -54,7 +54,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
     p.add_argument("--link", action="append", default=[], metavar="VEHICLE=SPEC", required=True,
-                   help="a vehicle's MAVLink link: U1=udpin:127.0.0.1:14540 or U1=udpout:HOST:PORT (repeat)")
+                   help="a vehicle's MAVLink link (repeat): U1=udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                        "tcpin:HOST:PORT, serial:DEVICE:BAUD or DEVICE,BAUD")
     p.add_argument("--scenario", default=None, help="scenario of the plan (default: the one it names)")
     p.add_argument("--airframes", metavar="DIR", action="append", type=Path, default=None,
                    help="directory of airframe profiles (repeatable)")
@@ -130,7 +131,8 @@ def parse_links(specs: list[str], plan: Plan) -> dict[str, LinkSpec]:
         vid, sep, spec = text.partition("=")
         vid = vid.strip()
         if not sep or not vid:
-            raise LinkSpecError(f"--link {text!r}: must be VEHICLE=udpin:HOST:PORT")
+            raise LinkSpecError(f"--link {text!r}: must be VEHICLE=LINK, e.g. U1=udpin:127.0.0.1:14540, "
+                                "U1=tcp:HOST:PORT or U1=serial:/dev/ttyACM0:921600")
         if vid not in plan.vehicles:
             raise LinkSpecError(f"--link {text!r}: the plan has no vehicle {vid!r} "
                                 f"(it has {', '.join(sorted(plan.vehicles))})")
@@ -275,12 +277,12 @@ def run(args: argparse.Namespace) -> int:
                 for vid in links}
     if args.tlog_dir is not None:
         args.tlog_dir.mkdir(parents=True, exist_ok=True)
-    opened: dict[str, UdpLink] = {}
+    opened: dict[str, Link] = {}
     try:
         for vid, spec in links.items():
             tlog = None if args.tlog_dir is None else args.tlog_dir / f"{vid}.tlog"
             try:
-                opened[vid] = UdpLink(spec, system_id=args.system_id, signing_key=key, tlog=tlog)
+                opened[vid] = Link(spec, system_id=args.system_id, signing_key=key, tlog=tlog)
             except LinkSpecError as exc:
                 raise LinkSpecError(f"--link {vid}={spec}: {exc}") from None
         with ThreadPoolExecutor(max_workers=len(opened)) as pool:
