@@ -974,3 +974,180 @@ def _enum_name(enum: type[IntEnum], code: int) -> str:
         return enum(code).name
     except ValueError:
         return str(code)
+
+
+# ------------------------------------------------------------------------------------ MAVLink FTP
+# FILE_TRANSFER_PROTOCOL carries a 251-byte payload: seq_number (uint16 LE), session, opcode, size,
+# req_opcode, burst_complete, padding (uint8 each), offset (uint32 LE), data[239]. A reply carries
+# the request's sequence number + 1 and its opcode in req_opcode; a NAK's data[0] is the error code.
+
+
+class FtpOpcode(IntEnum):
+    NONE = 0
+    TERMINATE_SESSION = 1
+    RESET_SESSIONS = 2
+    LIST_DIRECTORY = 3
+    OPEN_FILE_RO = 4
+    READ_FILE = 5
+    CREATE_FILE = 6
+    WRITE_FILE = 7
+    REMOVE_FILE = 8
+    CREATE_DIRECTORY = 9
+    REMOVE_DIRECTORY = 10
+    OPEN_FILE_WO = 11
+    TRUNCATE_FILE = 12
+    RENAME = 13
+    CALC_FILE_CRC32 = 14
+    BURST_READ_FILE = 15
+    ACK = 128
+    NAK = 129
+
+
+class FtpError(IntEnum):
+    NONE = 0
+    FAIL = 1
+    FAIL_ERRNO = 2
+    INVALID_DATA_SIZE = 3
+    INVALID_SESSION = 4
+    NO_SESSIONS_AVAILABLE = 5
+    EOF = 6
+    UNKNOWN_COMMAND = 7
+    FILE_EXISTS = 8
+    FILE_PROTECTED = 9
+    FILE_NOT_FOUND = 10
+
+
+FTP_PAYLOAD_BYTES = 251
+FTP_HEADER_BYTES = 12
+FTP_DATA_BYTES = FTP_PAYLOAD_BYTES - FTP_HEADER_BYTES
+
+
+@dataclass(frozen=True)
+class FtpPayload:
+    """The decoded payload of one FILE_TRANSFER_PROTOCOL message."""
+
+    seq: int
+    opcode: int
+    session: int = 0
+    size: int = 0
+    req_opcode: int = 0
+    burst_complete: int = 0
+    offset: int = 0
+    data: bytes = b""
+
+    def pack(self) -> list[int]:
+        """The 251 payload bytes (data cut to 239, the rest zero)."""
+        head = [self.seq & 0xFF, (self.seq >> 8) & 0xFF, self.session & 0xFF, self.opcode & 0xFF,
+                self.size & 0xFF, self.req_opcode & 0xFF, self.burst_complete & 0xFF, 0,
+                *(int(self.offset) >> s & 0xFF for s in (0, 8, 16, 24))]
+        body = list(self.data[:FTP_DATA_BYTES])
+        return head + body + [0] * (FTP_DATA_BYTES - len(body))
+
+    @classmethod
+    def unpack(cls, payload: Sequence[int] | bytes) -> FtpPayload:
+        """From the payload bytes; ``ValueError`` if shorter than the 12-byte header. ``data`` is the
+        first ``size`` bytes of the data area."""
+        b = bytes(int(v) & 0xFF for v in payload)
+        if len(b) < FTP_HEADER_BYTES:
+            raise ValueError(f"FTP payload of {len(b)} bytes is shorter than its header")
+        size = b[4]
+        return cls(seq=b[0] | b[1] << 8, session=b[2], opcode=b[3], size=size, req_opcode=b[5],
+                   burst_complete=b[6], offset=int.from_bytes(b[8:12], "little"),
+                   data=b[FTP_HEADER_BYTES:FTP_HEADER_BYTES + size])
+
+    @property
+    def error(self) -> FtpError | None:
+        """A NAK's error code (``FAIL`` for an unknown one); None for anything else."""
+        if self.opcode != FtpOpcode.NAK:
+            return None
+        code = self.data[0] if self.data else FtpError.FAIL
+        return FtpError(code) if code in FtpError._value2member_map_ else FtpError.FAIL
+
+
+# What an FTP server without a file system answers (as PX4's MavlinkFTP would with no files and no
+# open session): names are not found, session operations have no session, writes are refused,
+# ResetSessions and None succeed; anything else is an unknown command.
+_NO_FILES_ERROR = {
+    FtpOpcode.TERMINATE_SESSION: FtpError.INVALID_SESSION,
+    FtpOpcode.LIST_DIRECTORY: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.OPEN_FILE_RO: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.READ_FILE: FtpError.INVALID_SESSION,
+    FtpOpcode.CREATE_FILE: FtpError.FILE_PROTECTED,
+    FtpOpcode.WRITE_FILE: FtpError.INVALID_SESSION,
+    FtpOpcode.REMOVE_FILE: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.CREATE_DIRECTORY: FtpError.FILE_PROTECTED,
+    FtpOpcode.REMOVE_DIRECTORY: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.OPEN_FILE_WO: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.TRUNCATE_FILE: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.RENAME: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.CALC_FILE_CRC32: FtpError.FILE_NOT_FOUND,
+    FtpOpcode.BURST_READ_FILE: FtpError.INVALID_SESSION,
+}
+_ALWAYS_ACKED = (FtpOpcode.NONE, FtpOpcode.RESET_SESSIONS)
+
+
+def ftp_reply_without_files(request: FtpPayload) -> FtpPayload | None:
+    """The answer of a server that has no files to a request (None for a reply, which is not
+    answered). A request repeated with the same sequence number gets the same answer."""
+    if request.opcode in (FtpOpcode.ACK, FtpOpcode.NAK):
+        return None
+    seq = (request.seq + 1) & 0xFFFF
+    if request.opcode in _ALWAYS_ACKED:
+        return FtpPayload(seq=seq, opcode=FtpOpcode.ACK, session=request.session, req_opcode=request.opcode)
+    error = _NO_FILES_ERROR.get(request.opcode, FtpError.UNKNOWN_COMMAND)  # type: ignore[call-overload]
+    return FtpPayload(seq=seq, opcode=FtpOpcode.NAK, session=request.session, size=1,
+                      req_opcode=request.opcode, data=bytes([error]))
+
+
+@dataclass(frozen=True)
+class FtpResult:
+    """The end of one FTP request: the reply (None on timeout) and how long it took."""
+
+    request: FtpPayload
+    reply: FtpPayload | None
+    timeouts: int = 0
+    elapsed_s: float = 0.0
+
+    @property
+    def acked(self) -> bool:
+        return self.reply is not None and self.reply.opcode == FtpOpcode.ACK
+
+    @property
+    def error(self) -> FtpError | None:
+        return None if self.reply is None else self.reply.error
+
+
+class FtpRequester(_Exchange):
+    """Send one FTP request (``OpenFileRO`` of ``path`` by default) until its ACK or NAK.
+
+    A resend keeps the sequence number, as the FTP spec asks, so the server can repeat its answer.
+    """
+
+    def __init__(self, opcode: int = FtpOpcode.OPEN_FILE_RO, path: str = "", *, target_system: int,
+                 target_component: int = 1, seq: int = 0, session: int = 0, offset: int = 0,
+                 timing: Timing = DEFAULT_TIMING, own_system: int | None = None) -> None:
+        super().__init__(target_system=target_system, target_component=target_component, timing=timing,
+                         own_system=own_system)
+        data = path.encode()[:FTP_DATA_BYTES]
+        self.request = FtpPayload(seq=seq & 0xFFFF, opcode=int(opcode), session=session, size=len(data),
+                                  offset=offset, data=data)
+        self.result: FtpResult | None = None
+
+    def _start(self, now: float) -> None:
+        self._send(Msg("FILE_TRANSFER_PROTOCOL", {"target_network": 0, **self._targets(),
+                                                  "payload": self.request.pack()}), now)
+
+    def _handle(self, msg: Msg, now: float) -> bool:
+        if msg.name != "FILE_TRANSFER_PROTOCOL":
+            return False
+        reply = FtpPayload.unpack(msg["payload"])
+        if reply.opcode not in (FtpOpcode.ACK, FtpOpcode.NAK) or reply.req_opcode != self.request.opcode \
+                or reply.seq != (self.request.seq + 1) & 0xFFFF:
+            return False
+        self._progress(now)
+        self._finish(now)
+        self.result = FtpResult(self.request, reply, self.timeouts, self._elapsed())
+        return True
+
+    def _give_up(self, now: float) -> None:
+        self.result = FtpResult(self.request, None, self.timeouts, self._elapsed())

@@ -21,6 +21,6 @@ from mavlink_io.link import (
 )
 
 __all__ = [
-    "GCS_SYSTEM_ID", "MAV_COMP_ID_MISSIONPLANNER", "Clock", "Link", "LinkSpec", "LinkSpecError", "LinkTimeout",
-    "MavlinkClient", "ScaledClock", "UdpLink", "WallClock", "parse_link",
+    "GCS_SYSTEM_ID", "MAV_COMP_ID_MISSIONPLANNER", "Clock", "Link", "LinkSpec", "LinkSpecError",
+    "LinkTimeout", "MavlinkClient", "ScaledClock", "UdpLink", "WallClock", "parse_link",
 ]

@@ -1,4 +1,4 @@
-"""``MavlinkClient``: runs the pure protocol machines of :mod:`common.mavproto` over a :class:`~mavlink_io.link.Link`.
+"""``MavlinkClient``: runs the pure protocol machines of :mod:`common.mavproto` over a ``Link``.
 
 Blocking helpers, one vehicle at a time (one client per thread if several run at once)::
 

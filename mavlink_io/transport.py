@@ -20,6 +20,7 @@ is dropped.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import select
@@ -97,7 +98,8 @@ class UdpTransport(Transport):
 
     datagram = True
 
-    def __init__(self, spec: LinkSpec, *, reuse_address: bool = False, buffer_bytes: int | None = None) -> None:
+    def __init__(self, spec: LinkSpec, *, reuse_address: bool = False,
+                 buffer_bytes: int | None = None) -> None:
         super().__init__(spec)
         self.fixed = spec.mode == "udpout"
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -140,7 +142,7 @@ class UdpTransport(Transport):
 
     def write(self, data: bytes, peer: Peer) -> bool:
         try:
-            self.sock.sendto(data, peer)  # type: ignore[arg-type]
+            self.sock.sendto(data, peer)  # type: ignore[call-overload]
         except OSError:
             self.stats["send_errors"] += 1
             return False
@@ -434,10 +436,8 @@ class SerialTransport(Transport):
 
     def _down(self) -> None:
         if self._port is not None:
-            try:
+            with contextlib.suppress(OSError):
                 self._port.close()
-            except OSError:
-                pass
         self._port = None
         self._stream = None
 

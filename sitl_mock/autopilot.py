@@ -8,7 +8,8 @@ and the clock are in :mod:`sitl_mock.server`.
 
 Emulated as PX4 does (INTEROP.md): heartbeat ``autopilot`` 12 with PX4 custom modes, the telemetry
 MAVSDK expects, COMMAND_ACK targeted at the requester, PX4's bytewise INT32 parameter encoding, the
-mission protocol (:mod:`sitl_mock.mission_server`) and offboard setpoints.
+mission protocol (:mod:`sitl_mock.mission_server`) and offboard setpoints. MAVLink FTP requests get
+a NAK at once (the mock has no files), as a PX4 without the requested file answers.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from common.mavproto import MESSAGE_IDS  # noqa: E402
+from common.mavproto import MESSAGE_IDS, FtpPayload, ftp_reply_without_files  # noqa: E402
 from common.types import Origin, Vec3, Vehicle  # noqa: E402
 from sitl_mock import params as P  # noqa: E402
 from sitl_mock.geo import LocalFrame  # noqa: E402
@@ -147,6 +148,7 @@ class Counters:
     unknown_commands: int = 0
     rejected_commands: int = 0
     bad_params: int = 0
+    ftp_replies: int = 0  # MAVLink FTP requests answered (there are no files: NAKs, see _ftp)
 
 
 class Autopilot:
@@ -298,6 +300,8 @@ class Autopilot:
         if name == "SET_POSITION_TARGET_GLOBAL_INT":
             self._setpoint_global(msg, link_t_s)
             return []
+        if name == "FILE_TRANSFER_PROTOCOL":
+            return self._ftp(msg)
         self.counters.handled -= 1
         self.counters.ignored += 1
         return []
@@ -463,6 +467,24 @@ class Autopilot:
             return [self.param_value(pid)]
         self.counters.ignored += 1
         return []
+
+    def _ftp(self, msg: Any) -> list[Any]:
+        """MAVLink FTP without files (no FTP capability bit is announced): every request is answered at
+        once, a NAK (FileNotFound for a path, InvalidSession for a session, UnknownCommand for an opcode
+        it does not know), so a ground station fetching parameters over FTP (MAVProxy) falls back to
+        the parameter protocol without waiting for its FTP timeout."""
+        try:
+            request = FtpPayload.unpack(msg.payload)
+        except (TypeError, ValueError):
+            self.counters.ignored += 1
+            return []
+        reply = ftp_reply_without_files(request)
+        if reply is None:
+            self.counters.ignored += 1
+            return []
+        self.counters.ftp_replies += 1
+        return [mavlink.MAVLink_file_transfer_protocol_message(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), reply.pack())]
 
     def _setpoint_local(self, msg: Any, link_t_s: float) -> None:
         mask = int(msg.type_mask)

@@ -1,4 +1,4 @@
-"""``comap-sitl``: run mock PX4-flavoured autopilots for a scenario's vehicles over MAVLink 2 (UDP, TCP, serial).
+"""``comap-sitl``: mock PX4-flavoured autopilots for a scenario's vehicles over MAVLink 2 (UDP, TCP, serial).
 
 Examples::
 

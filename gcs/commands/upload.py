@@ -1,4 +1,4 @@
-"""``comap-gcs upload plan.json --link U1=udpin:127.0.0.1:14540 [--link U2=serial:/dev/ttyACM0:921600] [--start]``.
+"""``comap-gcs upload plan.json --link U1=udpin:127.0.0.1:14540 [--link U2=/dev/ttyACM0,921600] [--start]``.
 
 For each vehicle named by a ``--link``: wait for its heartbeat, upload the mission that
 :func:`common.mission.mission_for_vehicle` makes of its plan lines, download it back and compare
@@ -54,8 +54,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
     p.add_argument("--link", action="append", default=[], metavar="VEHICLE=SPEC", required=True,
-                   help="a vehicle's MAVLink link (repeat): U1=udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                        "tcpin:HOST:PORT, serial:DEVICE:BAUD or DEVICE,BAUD")
+                   help="a vehicle's MAVLink link (repeat): U1=udpin:HOST:PORT, udpout:HOST:PORT, "
+                        "tcp:HOST:PORT, tcpin:HOST:PORT, serial:DEVICE:BAUD or DEVICE,BAUD")
     p.add_argument("--scenario", default=None, help="scenario of the plan (default: the one it names)")
     p.add_argument("--airframes", metavar="DIR", action="append", type=Path, default=None,
                    help="directory of airframe profiles (repeatable)")
