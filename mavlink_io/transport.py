@@ -208,8 +208,9 @@ class _Stream:
         self.flush()
         return self.alive
 
-    def read(self) -> bytes | None:
-        """Bytes ready now (b"" if none); None when the other side is gone."""
+    def read(self, zero_is_eof: bool = True) -> bytes | None:
+        """Bytes ready now (b"" if none); None when the other side is gone (a socket that reads 0
+        bytes has been closed; a tty may read 0 bytes just for having none: ``zero_is_eof``)."""
         try:
             data = self.sock.recv(READ_CHUNK_BYTES) if self.sock is not None else os.read(self.fd,
                                                                                            READ_CHUNK_BYTES)
@@ -220,8 +221,10 @@ class _Stream:
                 return b""
             self.alive = False
             return None
-        if not data:  # EOF: the peer closed the connection
-            self.alive = False
+        if not data:
+            if not zero_is_eof:
+                return b""
+            self.alive = False  # EOF: the peer closed the connection
             return None
         self.stats["bytes_in"] += len(data)
         return data
@@ -459,10 +462,19 @@ class SerialTransport(Transport):
         if self._stream is None:
             self._retry()
             return []
-        self._stream.flush()
+        stream = self._stream
+        stream.flush()
+        try:
+            readable, _, _ = select.select([stream.fd], [], [], 0)
+        except (OSError, ValueError):
+            readable = [stream.fd]
+        if not readable:
+            return []
         out: list[tuple[Peer, bytes]] = []
-        for _ in range(max_chunks):
-            data = self._stream.read()
+        for i in range(max_chunks):
+            # a raw tty (VMIN 0) reads 0 bytes when it has none: only "readable, yet nothing" at the
+            # first read is a hang-up (a USB port unplugged, the far end of a pty closed)
+            data = stream.read(zero_is_eof=i == 0)
             if data is None:
                 self._down()
                 break
