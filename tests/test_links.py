@@ -218,8 +218,9 @@ def test_a_tcp_server_serves_two_clients_and_a_client_reconnects_after_a_restart
 # ----------------------------------------------------------------------------------- flying
 
 
-def _watch_mission(spec: str) -> tuple[set[int], MissionState | None, bool]:
-    """Connect over ``spec`` and watch the mission until complete: (items reached, state, armed)."""
+def _watch_mission(spec: str) -> tuple[set[int], MissionState | None, bool, float | None]:
+    """Connect over ``spec`` and watch the mission until complete: (items reached, state, armed,
+    height above home)."""
     reached: set[int] = set()
     with Link(spec) as link:
         c = MavlinkClient(link, ScaledClock(SPEED))
@@ -227,7 +228,7 @@ def _watch_mission(spec: str) -> tuple[set[int], MissionState | None, bool]:
                            else None)
         c.wait_heartbeat(10 * SPEED)
         t = c.wait_until(lambda t: t.mission_state is MissionState.COMPLETE, 900.0)
-        return reached, t.mission_state, t.armed
+        return reached, t.mission_state, t.armed, t.rel_alt_m
 
 
 @pytest.mark.integration
@@ -238,14 +239,16 @@ def test_upload_start_and_fly_a_mission_over_a_serial_port_and_tcp(
     items = mission_for_vehicle(plan.vehicles["U1"], SCENARIO.vehicle("U1"), SCENARIO.origin)
     nav = {i for i, it in enumerate(items) if it.command in (16, 20)}  # waypoints and the RTL
     with endpoints(kind) as (vehicle, ground), mock_on(vehicle) as mock:
+        with mock.lock:
+            assert not mock.autopilot("U1").sim.airborne  # on the ground: the start includes the take-off
         code = gcs_main(["upload", str(plan_file), "--link", f"U1={ground}", "--start",
                          "--speed-factor", str(SPEED), "--timeout", "30"])
         out = capsys.readouterr().out
         assert code == 0, out
         row = out.splitlines()[1].split()
         assert row[0] == "U1" and "ok" in row and row.count("yes") == 2  # verified and started
-        reached, state, armed = _watch_mission(ground)
-        assert state is MissionState.COMPLETE and armed
+        reached, state, armed, height_m = _watch_mission(ground)
+        assert state is MissionState.COMPLETE and armed and height_m is not None and height_m > 50
         assert nav - {max(nav)} <= reached  # every waypoint reached (the RTL item ends the mission)
         with mock.lock:
             sim = mock.autopilot("U1").sim
