@@ -239,9 +239,12 @@ class Link:
         buf = bytes(to_pymavlink(msg).pack(self._tx))
         self._tx.seq = (self._tx.seq + 1) % 256
         live = self.transport.peers()
-        target = msg.fields.get("target_system", 0)
-        if not self.transport.fixed and target and self._peers.get(target) in live:
-            live = [self._peers[target]]
+        if not self.transport.fixed:  # udpin, tcpin: the peers MAVLink came from, still connected
+            target = msg.fields.get("target_system", 0)
+            if target and self._peers.get(target) in live:
+                live = [self._peers[target]]
+            else:
+                live = [p for p in dict.fromkeys(self._peers.values()) if p in live]
         if not live:
             self.unsendable += 1
             return

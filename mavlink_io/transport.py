@@ -133,7 +133,6 @@ class UdpTransport(Transport):
                 break
             except OSError:  # ICMP port unreachable surfaces here on Linux: the peer is not up yet
                 break
-            addr = (str(addr[0]), int(addr[1]))
             if self.remote is None:
                 self._heard[addr] = time.monotonic()
             self.stats["bytes_in"] += len(data)
