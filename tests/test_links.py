@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import socket
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,7 +19,7 @@ import pytest
 from pty_pair import PtyPair
 from test_upload import small_plan
 
-from common.mavproto import MissionState, Msg
+from common.mavproto import FtpError, FtpOpcode, FtpRequester, MissionState, Msg, Timing
 from common.mission import mission_for_vehicle
 from common.plan import plan_from_json
 from common.scenario import resolve_scenario
@@ -213,6 +214,30 @@ def test_a_tcp_server_serves_two_clients_and_a_client_reconnects_after_a_restart
     finally:
         link.close()
         first.stop()
+
+
+@pytest.mark.integration
+def test_comap_sitl_serves_a_serial_port(capsys: pytest.CaptureFixture[str]) -> None:
+    seen: dict[str, Any] = {}
+
+    def ground(dev: str) -> None:
+        with Link(f"serial:{dev}:115200") as link:
+            c = MavlinkClient(link)
+            seen["sysid"] = c.wait_heartbeat(5.0)
+            m = FtpRequester(FtpOpcode.LIST_DIRECTORY, "/", target_system=seen["sysid"],
+                             own_system=link.system_id, timing=Timing(timeout_s=1.0, retries=0))
+            c.run(m)
+            seen["ftp"] = m.result
+
+    with PtyPair() as (vehicle_dev, gcs_dev):
+        th = threading.Thread(target=ground, args=(gcs_dev,))
+        th.start()
+        rc = sitl_cli.main(["--scenario", "builtin:paper-4x12", "--vehicle", "U3", "--listen",
+                            f"serial:{vehicle_dev}", "--duration", "3"])
+        th.join()
+    assert rc == 0 and seen["sysid"] == 3  # U3 is the third vehicle of the scenario
+    assert seen["ftp"] is not None and seen["ftp"].error is FtpError.FILE_NOT_FOUND
+    assert f"U3 sysid 3 fixed_wing on serial:{vehicle_dev}:57600" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------------- flying
