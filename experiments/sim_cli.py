@@ -25,11 +25,17 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from rich.console import Console
+from rich.table import Table
+
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.scenario import resolve_scenario
 from common.types import Scenario
 from common.version import add_version_argument
-from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, VALUATIONS, SimParams, simulate
+from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
+from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
+from experiments.sim_table1 import timed_table1
+from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
 
 
@@ -183,9 +189,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ---- run -------------------------------------------------------------------------------------------
 def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
     t = Table(title=title)
     for col in (
         "scenario",
@@ -221,8 +224,6 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from sitl_mock.sim_safety import factory_for
-
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
     res = simulate(
@@ -238,12 +239,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.report is not None:
         write_report(report, args.report)
     if args.plot is not None:
-        from sitl_mock.plots import save_run_plots
+        from experiments.plots import save_run_plots  # deferred: matplotlib (~0.5 s), only with --plot
 
         save_run_plots(res, report, args.plot)
         if scenario.obstacles:
-            from sitl_mock.sim_safety import save_min_distance
-
             save_min_distance(res, args.plot / "min_distance.png")
     _summary_table([report], f"comap-sim run {scenario.name} (agent: {report['agent']})")
     return 0
@@ -273,8 +272,6 @@ def _batch_job(
     generations: int,
     correction: bool = True,
 ) -> dict[str, Any]:
-    from sitl_mock.sim_safety import factory_for
-
     res = simulate(
         scenario,
         valuation=valuation,
@@ -339,8 +336,6 @@ def cmd_batch(args: argparse.Namespace) -> int:
 
 # ---- table1 ----------------------------------------------------------------------------------------
 def cmd_table1(args: argparse.Namespace) -> int:
-    from sitl_mock.sim_table1 import timed_table1
-
     path, runs = timed_table1(
         args.out,
         seeds=args.seeds,
@@ -355,8 +350,6 @@ def cmd_table1(args: argparse.Namespace) -> int:
 
 # ---- safety ----------------------------------------------------------------------------------------
 def cmd_safety(args: argparse.Namespace) -> int:
-    from sitl_mock.sim_safety import SafetyConfig, timed_safety
-
     config = SafetyConfig(scenarios=args.scenarios, generations=args.preplan_generations,
                           base_seed=args.first)
     path, runs = timed_safety(args.out, config, jobs=args.jobs, progress=lambda s: print(s, file=sys.stderr))
