@@ -34,6 +34,7 @@ from common.gaps import gaps_geojson
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from common.types import Scenario
+from common.version import add_version_argument
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
 from experiments.sim_table1 import timed_table1
@@ -142,6 +143,7 @@ def _params(args: argparse.Namespace) -> SimParams:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="comap-sim", description="comap in-process fleet simulator")
+    add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="pre-plan and fly one scenario; write the run report and plots")
