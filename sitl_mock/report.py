@@ -53,8 +53,21 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from shapely.geometry import Polygon as ShapelyPolygon
 
-from common.coverage import Disc, coverage_fraction, in_polygon, reachable_fractions
+from common.coverage import (
+    CoverageRaster,
+    Disc,
+    coverage_grid,
+    coverage_raster,
+    default_resolution_m,
+    in_polygon,
+    keep_out_radius_m,
+    paint_swath,
+    reach_mask,
+    reachable_fractions,
+)
+from common.gaps import GAP_MIN_AREA_M2, REASONS, gap_entry, gap_polygons
 from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
@@ -97,6 +110,8 @@ class ReportParams:
     orbit_course_tolerance_deg: float = 30.0
     survey_time_slack_frac: float = 0.05
     coverage_resolution_m: float | None = None
+    gap_min_area_m2: float = GAP_MIN_AREA_M2
+    gap_simplify_m: float | None = None  # None: common.gaps.GAP_SIMPLIFY_CELLS raster cells
 
 
 # ---- helpers ---------------------------------------------------------------------------------------
@@ -212,71 +227,108 @@ class _Measure:
         mapping_only: bool,
         upto_row: int | None = None,
     ) -> float:
+        raster = self.coverage_raster(area, vehicles, params, mapping_only=mapping_only, upto_row=upto_row)
+        return raster.fraction
+
+    def coverage_raster(
+        self,
+        area: Area,
+        vehicles: Sequence[int],
+        params: ReportParams,
+        *,
+        mapping_only: bool,
+        upto_row: int | None = None,
+        resolution_m: float | None = None,
+    ) -> CoverageRaster:
+        """The cells of ``area`` the swaths of ``vehicles`` covered (``resolution_m``: force the grid,
+        else ``params.coverage_resolution_m`` or the default of the swaths)."""
         parts: list[tuple[float, list[NDArray[np.float64]]]] = []
         for i in vehicles:
             tr = self.tracks(area, i, self.sensor_on(area, i, params, mapping_only), upto_row)
             if tr:
                 parts.append((self.sc.vehicles[i].swath_width_m, tr))
+        res = resolution_m or params.coverage_resolution_m
         if not parts:
-            # 0.0, or 1.0 when obstacles leave nothing to map
-            return coverage_fraction(area.polygon_m, [], 100.0, mask=self.holes)
+            # nothing covered (1.0 when obstacles leave nothing to map)
+            return coverage_grid(area.polygon_m, res or default_resolution_m(area.polygon_m, 100.0),
+                                 mask=self.holes)
         widths = {w for w, _ in parts}
         if len(widths) == 1:
-            return coverage_fraction(
+            return coverage_raster(
                 area.polygon_m,
                 [t for _, ts in parts for t in ts],
                 widths.pop(),
                 mask=self.holes,
-                resolution_m=params.coverage_resolution_m,
+                resolution_m=res,
             )
-        return self._union_coverage(area, parts, params)
+        return self._union_raster(area, parts, res)
+
+    def planned_mask(self, area: Area, raster: CoverageRaster) -> BoolArray:
+        """Cells of ``raster`` under the mapping lines of ``area`` in any vehicle's pre-plan or final
+        plan (each painted with its vehicle's swath)."""
+        grid = CoverageRaster(raster.x0_m, raster.y0_m, raster.resolution_m, raster.mappable,
+                              np.zeros(raster.shape, dtype=bool))
+        for v in self.sc.vehicles:
+            plans = [self.res.plan.vehicles.get(v.id), self.res.final_plans.get(v.id)]
+            segs = [np.array([ln.start_m[:2], ln.end_m[:2]], dtype=float) for vp in plans if vp is not None
+                    for ln in vp.lines if ln.kind == "mapping" and ln.task == area.id]
+            if segs:
+                paint_swath(grid, segs, v.swath_width_m)
+        return grid.covered
+
+    def gaps(self, area: Area, raster: CoverageRaster, params: ReportParams, *, mapped: bool,
+             abandoned: bool) -> list[dict[str, Any]]:
+        """The unmapped cells of ``raster`` as report gaps (``common.gaps``), each cell's reason in
+        ``REASONS`` order: outside every capable vehicle's reach round obstacles -> ``keep_out``; the
+        area's task abandoned -> ``abandoned``; nobody mapped the area -> ``unflown``; under a planned
+        mapping line of the area -> ``skipped_line``; else ``unflown``."""
+        unmapped = raster.unmapped
+        if not unmapped.any():
+            return []
+        gx, gy = raster.centres()
+        reach = np.zeros(raster.shape, dtype=bool)
+        for v in self.sc.vehicles:
+            if area.mappable_by(v):
+                reach |= reach_mask(gx, gy, area, v, self.sc.obstacles)
+        label = np.full(raster.shape, -1, dtype=np.int8)
+        label[unmapped & ~reach] = REASONS.index("keep_out")
+        rest = unmapped & reach
+        if abandoned:
+            label[rest] = REASONS.index("abandoned")
+        elif not mapped:
+            label[rest] = REASONS.index("unflown")
+        elif rest.any():
+            under = self.planned_mask(area, raster)
+            label[rest & under] = REASONS.index("skipped_line")
+            label[rest & ~under] = REASONS.index("unflown")
+        out: list[dict[str, Any]] = []
+        outline = ShapelyPolygon(area.polygon_m)
+        for code, reason in enumerate(REASONS):
+            cells = label == code
+            if cells.any():
+                out.extend(gap_entry(poly, reason) for poly in gap_polygons(
+                    cells, raster.x0_m, raster.y0_m, raster.resolution_m,
+                    min_area_m2=params.gap_min_area_m2, simplify_m=params.gap_simplify_m, clip=outline))
+        return out
 
     def _union_coverage(
         self, area: Area, parts: list[tuple[float, list[NDArray[np.float64]]]], params: ReportParams
     ) -> float:
-        """Coverage by swaths of different widths: coverage_fraction measures one width at a time, so
-        the union is counted on one shared grid by inclusion of each part's covered cells."""
+        return self._union_raster(area, parts, params.coverage_resolution_m).fraction
+
+    def _union_raster(
+        self, area: Area, parts: list[tuple[float, list[NDArray[np.float64]]]], resolution_m: float | None
+    ) -> CoverageRaster:
+        """Coverage by swaths of different widths, each painted on one shared grid."""
         poly = np.asarray(area.polygon_m, dtype=float)
-        lo, hi = poly.min(axis=0), poly.max(axis=0)
-        span = hi - lo
+        span = poly.max(axis=0) - poly.min(axis=0)
         min_w = min(w for w, _ in parts)
-        res = params.coverage_resolution_m or min(min_w / 20.0, math.sqrt(float(span[0] * span[1])) / 100.0)
-        res = max(res, math.sqrt(float(span[0] * span[1]) / 2_000_000))
-        nx, ny = max(1, math.ceil(span[0] / res)), max(1, math.ceil(span[1] / res))
-        gx, gy = np.meshgrid(lo[0] + (np.arange(nx) + 0.5) * res, lo[1] + (np.arange(ny) + 0.5) * res)
-        todo = in_polygon(gx, gy, poly)
-        for h in self.holes:
-            todo &= np.hypot(gx - h.center_xy[0], gy - h.center_xy[1]) > h.radius_m
-        total = int(todo.sum())
-        if total == 0:
-            return 1.0
-        covered = np.zeros(todo.shape, dtype=bool)
-
-        def window(xa: float, xb: float, ya: float, yb: float, hw: float) -> tuple[slice, slice]:
-            i0 = max(0, math.floor((min(xa, xb) - hw - lo[0]) / res - 0.5))
-            i1 = min(nx, math.ceil((max(xa, xb) + hw - lo[0]) / res + 0.5))
-            j0 = max(0, math.floor((min(ya, yb) - hw - lo[1]) / res - 0.5))
-            j1 = min(ny, math.ceil((max(ya, yb) + hw - lo[1]) / res + 0.5))
-            return slice(j0, max(j0, j1)), slice(i0, max(i0, i1))
-
-        for w, tracks in parts:
-            hw = 0.5 * w
-            hw2 = hw * hw * (1.0 + 1e-9) + 1e-9
-            for tr in tracks:
-                for k in range(len(tr) - 1):
-                    (xa, ya), (xb, yb) = tr[k], tr[k + 1]
-                    dx, dy = xb - xa, yb - ya
-                    l2 = dx * dx + dy * dy
-                    if l2 <= 0:
-                        continue
-                    win = window(xa, xb, ya, yb, hw)
-                    px, py = gx[win] - xa, gy[win] - ya
-                    t = (px * dx + py * dy) / l2
-                    covered[win] |= (t >= 0) & (t <= 1) & ((px * dy - py * dx) ** 2 <= hw2 * l2)
-                for k in range(1, len(tr) - 1):
-                    win = window(tr[k, 0], tr[k, 0], tr[k, 1], tr[k, 1], hw)
-                    covered[win] |= (gx[win] - tr[k, 0]) ** 2 + (gy[win] - tr[k, 1]) ** 2 <= hw2
-        return float((covered & todo).sum()) / total
+        res = resolution_m or min(min_w / 20.0, math.sqrt(float(span[0] * span[1])) / 100.0)
+        raster = coverage_grid(poly, res, mask=self.holes)
+        if raster.mappable.any():
+            for w, tracks in parts:
+                paint_swath(raster, tracks, w)
+        return raster
 
 
 def _orbit_runs(m: _Measure, i: int, target: Any, params: ReportParams) -> list[tuple[int, int]]:
@@ -512,8 +564,10 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
     areas: dict[str, Any] = {}
     conflicts = 0
     all_i = range(len(ids))
+    rasters: dict[str, CoverageRaster] = {}
     for area in sc.areas:
-        cov = m.coverage(area, all_i, p, mapping_only=False)
+        rasters[area.id] = m.coverage_raster(area, all_i, p, mapping_only=False)
+        cov = rasters[area.id].fraction
         contrib = {
             ids[i]: m.coverage(area, [i], p, mapping_only=True)
             for i in all_i
@@ -649,6 +703,15 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         "preplan": jsonable(res.preplan),
         "preplan_makespan_s": _r(res.plan.makespan_s),
     }
+    # gaps: where the unmapped ground is, and why (an area abandoned in the task ledger, when there is one)
+    ledger = report.get("ledger")
+    ledger_tasks = ledger.get("tasks", {}) if isinstance(ledger, Mapping) else {}
+    for area in sc.areas:
+        entry = areas[area.id]
+        task = ledger_tasks.get(area.id)
+        state = task.get("state") if isinstance(task, Mapping) else None
+        entry["gaps"] = m.gaps(area, rasters[area.id], p, mapped=entry["by"] is not None,
+                               abandoned=state == "abandoned")
     return report
 
 
@@ -672,6 +735,60 @@ def coverage_timeline(
         )
         out.append(cov / total)
     return times, out
+
+
+@dataclass(frozen=True)
+class CombinedCoverage:
+    """An area's coverage after a first flight and a follow-up, on one raster grid."""
+
+    first: float  # the first flight alone
+    combined: float  # first or follow-up, of the mappable part (the report's coverage definition)
+    reachable: float  # the share of the mappable part any capable vehicle can reach (keep-outs excluded)
+    combined_of_reachable: float  # the combined coverage of that reachable part
+    unmapped_m2: float = 0.0  # mappable ground neither flight covered
+    mappable_m2: float = 0.0  # the mappable part, on the raster
+    unmapped_near_obstacles_m2: float = 0.0  # of it, within a capable vehicle's keep-out + swath of one
+
+
+def combined_coverage(
+    first: SimResult, followup: SimResult, params: ReportParams | None = None
+) -> dict[str, CombinedCoverage]:
+    """Per area of ``first``'s scenario: its coverage by the first flight and by the first flight and
+    ``followup`` together (every follow-up vehicle's swath over the original area, counted as the report
+    counts it), both rasters on the first flight's grid of that area."""
+    p = params or ReportParams()
+    m1, m2 = _Measure(first), _Measure(followup)
+    ids2 = {v.id: i for i, v in enumerate(followup.scenario.vehicles)}
+    out: dict[str, CombinedCoverage] = {}
+    for area in first.scenario.areas:
+        r1 = m1.coverage_raster(area, range(m1.n), p, mapping_only=False)
+        r2 = m2.coverage_raster(area, list(ids2.values()), p, mapping_only=False,
+                                resolution_m=r1.resolution_m)
+        both = r1.union(r2)
+        gx, gy = r1.centres()
+        reach = np.zeros(r1.shape, dtype=bool)
+        near = np.zeros(r1.shape, dtype=bool)
+        for v in first.scenario.vehicles:
+            if area.mappable_by(v):
+                reach |= reach_mask(gx, gy, area, v, first.scenario.obstacles)
+                for ob in first.scenario.obstacles:
+                    band = keep_out_radius_m(ob, area.altitude_m, v.safety_radius_m) + v.swath_width_m
+                    near |= np.hypot(gx - ob.center_m[0], gy - ob.center_m[1]) <= band
+        mappable = r1.mappable
+        left = both.unmapped
+        cell_m2 = r1.resolution_m**2
+        n_map, n_reach = int(mappable.sum()), int((mappable & reach).sum())
+        out[area.id] = CombinedCoverage(
+            first=r1.fraction,
+            combined=both.fraction,
+            reachable=1.0 if n_map == 0 else n_reach / n_map,
+            combined_of_reachable=(1.0 if n_reach == 0
+                                   else float((both.covered & mappable & reach).sum()) / n_reach),
+            unmapped_m2=float(left.sum()) * cell_m2,
+            mappable_m2=float(n_map) * cell_m2,
+            unmapped_near_obstacles_m2=float((left & near).sum()) * cell_m2,
+        )
+    return out
 
 
 def write_report(report: Mapping[str, Any], path: str | Path) -> Path:
