@@ -404,7 +404,6 @@ def _owners(evs: Sequence[Mapping[str, Any]], start: Sequence[str] = ()) -> list
 def build_ledger(
     sc: Scenario, preplan_tasks: Mapping[str, Sequence[str]], events: Sequence[Mapping[str, Any]],
     areas: Mapping[str, Any], key_targets: Mapping[str, Any], flown: Mapping[str, Sequence[str]],
-    time_capped: bool,
 ) -> dict[str, Any]:
     """The task ledger (docs/simulator.md): every pre-planned area, key target and ring survey with
     its final state, its owners over time and the reason it was not done.
@@ -413,9 +412,9 @@ def build_ledger(
     report's entries (what was measured); ``flown``: vehicle -> the tasks whose lines it flew.
 
     - area: ``abandoned`` (the first ``area_abandoned`` event's reason) or ``mapped`` (its lines were
-      flown by a vehicle whose agent finished its plan); if neither, ``abandoned`` with reason
-      ``beyond_endurance`` when the run hit its time cap (the longest endurance) and ``dropped``
-      otherwise; an area no vehicle can map is ``abandoned`` ``no_capable_vehicle``.
+      flown by a vehicle whose agent finished its plan); if neither, ``dropped`` (as in a run stopped
+      by its time cap before the plan's end); an area no vehicle can map is ``abandoned``
+      ``no_capable_vehicle``.
     - key target: ``unfound`` (nobody sensed it), ``measured`` (the report's ``measured_by``), else
       ``unmeasurable`` with the reason the capable vehicles gave (each one's last ``released`` or
       ``unable`` reason: ``_REASON_RANK`` picks among them); ``out_of_radio_reach`` if a capable vehicle
@@ -469,8 +468,6 @@ def build_ledger(
             state, reason = "abandoned", str(gone[0].get("reason"))
         elif flown_by and (set(flown_by) & finished):
             state = "mapped"
-        elif time_capped:
-            state, reason = "abandoned", "beyond_endurance"
         tasks[area.id] = {
             "kind": "area", "state": state, "reason": reason, "owners": _owners(gone, owners),
             "coverage": areas.get(area.id, {}).get("coverage"), "flown_by": flown_by,
@@ -667,7 +664,7 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
     msgs = dict(res.messages)
     preplan_tasks = {vid: list(vp.tasks) for vid, vp in res.plan.vehicles.items()}
     flown = {vid: list(v["tasks"]) for vid, v in vehicles.items()}
-    ledger = build_ledger(sc, preplan_tasks, res.events, areas, key_targets, flown, res.time_capped)
+    task_ledger = build_ledger(sc, preplan_tasks, res.events, areas, key_targets, flown)
     report: dict[str, Any] = {
         "version": REPORT_VERSION,
         "scenario": sc.name,
@@ -693,7 +690,7 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
             **{k: v for k, v in msgs.items() if k not in ("sent", "delivered", "dropped_out_of_range")},
         },
         "events": jsonable(res.events),
-        "ledger": jsonable(ledger),
+        "ledger": jsonable(task_ledger),
         # extras
         "agent": res.agent_kind,
         "time_capped": res.time_capped,
