@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from common.dubins import dubins2d_length_batch, dubins3d_length_batch
 from common.errors import PlanError
 from common.lines import Line
+from common.orbits import OrbitAt, SafeOrbit
 from common.plan import (
     COST_METHODS,
     Pose,
@@ -130,9 +131,9 @@ class Bid:
     """A vehicle's valuation of one key target.
 
     ``value_s`` is the bid (eq. 5) under the strategy, ``+inf`` when unable (``reason`` says why:
-    ``sensor``, ``endurance``, ``no_leg``); ``leg_index`` the plan line the target would be inserted
-    into (``None`` when unable or already held); ``extra_s`` is ``E`` there, ``plan_s`` is ``P`` (the
-    plan without the task), ``total_s = P + E``.
+    ``sensor``, ``endurance``, ``no_leg``, ``obstructed``: no safe orbit); ``leg_index`` the plan line
+    the target would be inserted into (``None`` when unable or already held); ``extra_s`` is ``E``
+    there, ``plan_s`` is ``P`` (the plan without the task), ``total_s = P + E``.
     """
 
     value_s: float
@@ -215,28 +216,74 @@ def remaining_plan(
 # ---- per-leg costs ---------------------------------------------------------------------------------
 def leg_extra_times_s(
     remaining: Remaining, vehicle: Vehicle, target: PointTarget, params: ValuationParams = ValuationParams(),
-    *, only: Sequence[int] | None = None,
+    *, only: Sequence[int] | None = None, orbit_at: OrbitAt | None = None,
 ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
     """``E`` (eq. 3, seconds) for every navigation leg still ahead: ``(line indices in the full plan,
     extra times)``. Vectorised over legs and orbit entries (one :func:`insertion_costs` call).
-    ``only`` (line indices of ``remaining.plan``): cost those legs alone, the others ``inf``."""
+    ``only`` (line indices of ``remaining.plan``): cost those legs alone, the others ``inf``.
+    ``orbit_at`` (:func:`common.orbits.safe_orbit` of the target at an altitude): each leg is costed
+    with the safe orbit at its altitude (one call per altitude), ``inf`` where there is none; without
+    it, the nominal orbit."""
     sub = remaining.plan
     legs = np.array(sub.navigation_legs(), dtype=np.intp)
-    extra_m = insertion_costs(
-        sub, vehicle, target.position_m, float(target.survey_radius_m), float(target.survey_time_s),
-        None, method=params.method, n_entry=params.n_entry, only=only,
-    )
+    if orbit_at is None:
+        extra_m = insertion_costs(
+            sub, vehicle, target.position_m, float(target.survey_radius_m), float(target.survey_time_s),
+            None, method=params.method, n_entry=params.n_entry, only=only,
+        )
+        return legs + remaining.offset, extra_m / sub.speed_m_s
+    extra_m = np.full(len(legs), np.inf)
+    for orbit, group in _orbit_groups(sub, legs, orbit_at, only):
+        if orbit is None:
+            continue
+        centre, radius, z = orbit_args(orbit, target)
+        part = insertion_costs(sub, vehicle, centre, radius, float(target.survey_time_s), None, altitude_m=z,
+                               method=params.method, n_entry=params.n_entry, only=group)
+        extra_m = np.minimum(extra_m, part)
     return legs + remaining.offset, extra_m / sub.speed_m_s
+
+
+def orbit_altitude_m(z_m: float) -> float:
+    """The altitude a key target's orbit inserted at height ``z_m`` is searched and flown at (to 0.1 m,
+    so one safe orbit serves every leg and pose at about that height)."""
+    return round(float(z_m), 1)
+
+
+def _orbit_groups(
+    sub: VehiclePlan, legs: NDArray[np.intp], orbit_at: OrbitAt, only: Sequence[int] | None,
+) -> list[tuple[SafeOrbit | None, list[int]]]:
+    """The navigation legs to cost (``only`` of ``legs``) grouped by the altitude their orbit is flown
+    at (the leg's start), with the safe orbit there."""
+    keep = legs if only is None else legs[np.isin(legs, np.asarray(list(only), dtype=np.intp))]
+    groups: dict[float, list[int]] = {}
+    for i in keep.tolist():
+        groups.setdefault(orbit_altitude_m(sub.lines[i].start_m[2]), []).append(i)
+    return [(orbit_at(z), group) for z, group in groups.items()]
+
+
+def orbit_args(orbit: SafeOrbit, target: PointTarget) -> tuple[Sequence[float], float, float | None]:
+    """``(centre, survey radius, altitude)`` to hand :mod:`common.plan` for ``orbit``: the target's own
+    (and the leg's altitude, as before) when the orbit is the nominal one."""
+    if orbit.nominal:
+        return target.position_m, float(target.survey_radius_m), None
+    return orbit.centre_m, orbit.radius_m, orbit.centre_m[2]
+
+
+def obstructed(remaining: Remaining, orbit_at: OrbitAt) -> bool:
+    """No navigation leg ahead has a safe orbit at its altitude."""
+    sub = remaining.plan
+    legs = np.array(sub.navigation_legs(), dtype=np.intp)
+    return all(orbit is None for orbit, _ in _orbit_groups(sub, legs, orbit_at, None))
 
 
 def current_leg_extra_s(
     plan: VehiclePlan, vehicle: Vehicle, progress: Progress, target: PointTarget,
-    params: ValuationParams = ValuationParams(), *, exact_pose: bool = False,
+    params: ValuationParams = ValuationParams(), *, exact_pose: bool = False, orbit_at: OrbitAt | None = None,
 ) -> float:
     """``E`` (s) of inserting ``target`` into the navigation leg being flown, from the vehicle's pose
-    (``inf`` on another kind of line): what :func:`leg_extra_times_s` gives for the first leg of
-    ``remaining_plan(plan, vehicle, progress, exact_pose=exact_pose)``, without building the
-    remaining plan."""
+    (``inf`` on another kind of line, or with ``orbit_at`` no safe orbit at the pose's altitude): what
+    :func:`leg_extra_times_s` gives for the first leg of ``remaining_plan(plan, vehicle, progress,
+    exact_pose=exact_pose)``, without building the remaining plan."""
     p = plan.normalise(progress)
     k = p.line_index
     ln = plan.lines[k]
@@ -250,9 +297,16 @@ def current_leg_extra_s(
         q0 = np.array([tuple(plan.line_start_pose(k))], dtype=float)
         rest = ln.length_m
     q1 = np.array([(*ln.end_m, ln.end_heading_rad, 0.0)], dtype=float)
-    extra_m = leg_insertion_costs(q0, q1, np.array([rest]), vehicle, plan.speed_m_s, target.position_m,
-                                  float(target.survey_radius_m), float(target.survey_time_s),
-                                  method=params.method, n_entry=params.n_entry)
+    centre: Sequence[float] = target.position_m
+    radius, z = float(target.survey_radius_m), None
+    if orbit_at is not None:
+        orbit = orbit_at(orbit_altitude_m(q0[0, 2]))
+        if orbit is None:
+            return math.inf
+        centre, radius, z = orbit_args(orbit, target)
+    extra_m = leg_insertion_costs(q0, q1, np.array([rest]), vehicle, plan.speed_m_s, centre, radius,
+                                  float(target.survey_time_s), altitude_m=z, method=params.method,
+                                  n_entry=params.n_entry)
     return float(extra_m[0]) / plan.speed_m_s
 
 
@@ -272,13 +326,17 @@ def make_bid(
 
 def value_insertion(
     remaining: Remaining, vehicle: Vehicle, target: PointTarget, flown_s: float,
-    params: ValuationParams = ValuationParams(),
+    params: ValuationParams = ValuationParams(), *, orbit_at: OrbitAt | None = None,
 ) -> Bid:
-    """The bid for a target not in the plan: least ``E`` over the legs ahead, and its leg."""
+    """The bid for a target not in the plan: least ``E`` over the legs ahead, and its leg. With
+    ``orbit_at`` each leg is priced with the safe orbit at its altitude (:func:`leg_extra_times_s`);
+    none anywhere: ``+inf``, reason ``obstructed``."""
     plan_s = float(flown_s) + remaining.plan.flight_time_s
     if not can_sense(vehicle, target):
         return unable("sensor", plan_s)
-    legs, extra = leg_extra_times_s(remaining, vehicle, target, params)
+    if orbit_at is not None and obstructed(remaining, orbit_at):
+        return unable("obstructed", plan_s)
+    legs, extra = leg_extra_times_s(remaining, vehicle, target, params, orbit_at=orbit_at)
     if len(legs) == 0 or not np.any(np.isfinite(extra)):
         return unable("no_leg", plan_s)
     j = int(np.argmin(extra))

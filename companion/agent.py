@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
@@ -66,6 +66,7 @@ from common.messages import (
     VehicleState,
 )
 from common.messages import Command as GcsCommand
+from common.orbits import OrbitAt, OrbitParams, SafeOrbit, safe_orbit
 from common.plan import (
     Progress,
     VehiclePlan,
@@ -91,12 +92,15 @@ from common.valuation import (
     held_extra_s,
     leg_extra_times_s,
     make_bid,
+    obstructed,
+    orbit_altitude_m,
+    orbit_args,
     remaining_plan,
     unable,
     value_insertion,
 )
 from companion.auction import Auction, AuctionParams, Lost, Won
-from companion.correction import CorrectionParams, Corrector
+from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import RingParams, over_deadline, own_view, ring_task
@@ -165,6 +169,10 @@ class AgentParams:
     # an area laid again round the obstacles known before it is entered (companion.relayout; once the
     # agent knows the areas, and only with the correction on)
     relayout: RelayoutParams = field(default_factory=RelayoutParams)
+    # a key target's orbit moved or resized to keep R^s from the known obstacles (common.orbits; the
+    # margins are taken from correction_params, the search knobs from ``orbit``); False: nominal orbits
+    safe_orbits: bool = True
+    orbit: OrbitParams = field(default_factory=OrbitParams)
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",
@@ -383,11 +391,24 @@ class Agent:
         self._ring_deadlines: dict[str, float] = {}  # optional task -> the deadline it was worth flying by
         self._views: dict[str, tuple[TaskInfo, TaskInfo]] = {}  # task -> (as told, as this vehicle flies it)
         self._relaid: set[tuple[str, frozenset[str]]] = set()  # (area, obstacles known) already weighed
+        # safe orbits (common.orbits): the correction's margins, one orbit per task and altitude until a
+        # new obstacle is known (then the orbits held in the plan are checked again)
+        cp = self.params.correction_params
+        self._orbit_params = replace(self.params.orbit, margin_m=cp.margin_m,
+                                     tight_turn_margin_m=cp.tight_turn_margin_m,
+                                     tight_turn_radii=cp.tight_turn_radii)
+        self._orbits: dict[tuple[str, tuple[float, ...], float, float, float], SafeOrbit | None] = {}
+        self._obstacle_set: ObstacleSet | None = None
+        self._orbits_stale = False
+        self._fleet_known = False
+        self._unable_logged: set[str] = set()
+        self.unmeasurable: dict[str, str] = {}  # key target -> reason no vehicle known can measure it
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
         turns on the designated-sweeper and courier rules for radio islands. Call before the first step."""
         self.peers = {p.vehicle.id: p for p in peers if p.vehicle.id != self.id}
+        self._fleet_known = True
         self._sweeps = {pid: Sweep.of(p.preplan) for pid, p in self.peers.items()}
         self._sweeps[self.id] = Sweep.of(self.preplan)
         times = [p.preplan.flight_time_s for p in self.peers.values() if p.preplan is not None]
@@ -449,7 +470,7 @@ class Agent:
     def done(self) -> bool:
         """The plan is flown and the vehicle holds nothing (a finished vehicle that holds a task it
         cannot fly is not done: it waits, on the ground, for an able vehicle to take it)."""
-        return self._finished and not self.auction.held_tasks()
+        return self._finished and not set(self.auction.held_tasks()) - set(self.unmeasurable)
 
     @done.setter
     def done(self, value: bool) -> None:  # the simulator's AgentLike protocol declares ``done`` settable
@@ -536,14 +557,19 @@ class Agent:
             return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s)
         if not can_sense(self.vehicle, task):
             return unable("sensor")
+        orbit_at = self._orbit_at(task)
+        if orbit_at is not None and obstructed(self.remaining(), orbit_at):
+            self._note_unable(tid)
+            return unable("obstructed", self.flown_s + self.plan.remaining_time_s(self._progress))
         refresh = self.params.valuation_refresh_s
         if refresh <= 0.0:
-            return value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams)
+            return value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams,
+                                   orbit_at=orbit_at)
         # E of a leg depends on that leg alone: the legs after the current line are costed once per
         # plan; the leg being flown (its E changes as it is flown) is costed again every ``refresh``
         plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
         k = self.plan.normalise(self._progress).line_index
-        best_e, best_leg = self._best_ahead(task, k)
+        best_e, best_leg = self._best_ahead(task, k, orbit_at)
         if self.plan.lines[k].kind == "navigation":
             cur = self._leg_now.get(tid)
             # E of the leg being flown never falls as the leg is flown (from a pose further along,
@@ -554,7 +580,7 @@ class Agent:
                      or (self._now - cur[2] >= refresh and cur[3] <= best_e))
             if stale or cur is None:
                 e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams,
-                                         exact_pose=self.params.exact_pose)
+                                         exact_pose=self.params.exact_pose, orbit_at=orbit_at)
                 cur = (self.plan, k, self._now, e0, task)
                 self._leg_now[tid] = cur
             if cur[3] <= best_e and math.isfinite(cur[3]):
@@ -563,15 +589,18 @@ class Agent:
             return unable("no_leg", plan_s)
         return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams)
 
-    def _best_ahead(self, task: TaskInfo, line: int) -> tuple[float, int | None]:
+    def _best_ahead(
+        self, task: TaskInfo, line: int, orbit_at: OrbitAt | None = None,
+    ) -> tuple[float, int | None]:
         """``(E in s, line index)`` of the cheapest navigation leg after ``line`` for ``task`` (``inf``,
         None: none). The legs are costed once per plan (later lines of the same plan need a subset),
-        the best one found once per line."""
+        the best one found once per line (and again once a new obstacle is known: the orbits move)."""
         hit = self._leg_costs.get(task.task_id)
         if hit is None or hit[0] is not self.plan or line < hit[1] or not _same_task(hit[5], task):
             legs_all = [i for i in self.plan.navigation_legs() if i > line]
             whole = Remaining(self.plan, 0, self.plan.line_start_pose(0))
-            legs, extra = leg_extra_times_s(whole, self.vehicle, task, self._vparams, only=legs_all)
+            legs, extra = leg_extra_times_s(whole, self.vehicle, task, self._vparams, only=legs_all,
+                                            orbit_at=orbit_at)
             hit = (self.plan, line, legs, extra, {}, task)
             self._leg_costs[task.task_id] = hit
         best = hit[4].get(line)
@@ -626,7 +655,10 @@ class Agent:
         if too_late is not None:
             return too_late
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
-        bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams)
+        bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams,
+                              orbit_at=self._orbit_at(task))
+        if bid.reason == "obstructed":
+            self._note_unable(task.task_id)
         return self._ring_worth(task, bid)
 
     def _later_s(self, tid: str) -> float:
@@ -671,6 +703,8 @@ class Agent:
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
         outbox.extend(self._sense(observations))
+        if self._orbits_stale:
+            self._recheck_orbits()
         self._handle_auction_events()
         self._execute()
         if self._urgent or self._now - self._last_tick_s >= self.params.cycle_period_s:
@@ -930,6 +964,7 @@ class Agent:
                 ob = SeenObstacle(msg.obstacle_id, msg.center_m, msg.radius_m, msg.height_m)
                 self.known_obstacles[msg.obstacle_id] = ob
                 self.obstacle_sources[msg.obstacle_id] = msg.sender
+                self._obstacles_changed()
                 self._log("heard_obstacle", msg.obstacle_id, source=msg.sender)
         elif isinstance(msg, GcsCommand):
             return self._gcs(msg)
@@ -967,6 +1002,9 @@ class Agent:
             self._seen_targets.add(kt.id)
             known = kt.id in self.auction.known_tasks()
             self._log("found_key_target", kt.id, position_m=list(info.position_m), new=not known)
+            if not known and not self._measurable(info):
+                self._declare_unmeasurable(kt.id)  # no vehicle known can orbit it: not put on the market
+                continue
             if not known and self._defer(info):
                 continue
             self.auction.on_discover(info, self._now)
@@ -980,6 +1018,8 @@ class Agent:
                 continue
             first_here = ob.id not in self.known_obstacles
             self.known_obstacles[ob.id] = ob
+            if first_here:
+                self._obstacles_changed()
             self.obstacle_sources[ob.id] = self.id
             self._log("found_obstacle", ob.id, center_m=list(ob.center_m), radius_m=ob.radius_m,
                       new=first_here)
@@ -1023,11 +1063,15 @@ class Agent:
             bid = self._standby_valuation(info)
             if not bid.able or bid.leg_index is None:
                 continue
+            standby = self.standby_plan()
+            orbit = self._insertion_orbit(standby, info, bid.leg_index, None)
+            if orbit is None:
+                continue
+            centre, radius, altitude = orbit
             try:
                 new = insert_point_task(
-                    self.standby_plan(), self.vehicle, tid, info.position_m, info.survey_radius_m,
-                    info.survey_time_s, bid.leg_index, None, step_m=self.params.step_m,
-                    n_entry=self.params.n_entry, altitude_m=self._orbit_altitude(info),
+                    standby, self.vehicle, tid, centre, radius, info.survey_time_s, bid.leg_index, None,
+                    step_m=self.params.step_m, n_entry=self.params.n_entry, altitude_m=altitude,
                 )
             except PlanError as exc:
                 self.stats.plan_errors += 1
@@ -1069,7 +1113,8 @@ class Agent:
         out = []
         for tid in self.auction.held_tasks():
             info = self.auction.task(tid)
-            if info is None or info.optional or tid in self._completed or self.auction.status(tid) != "open":
+            if (info is None or info.optional or tid in self._completed or tid in self.unmeasurable
+                    or self.auction.status(tid) != "open"):
                 continue
             if not self._standby_valuation(info).able:
                 out.append(info)
@@ -1143,11 +1188,14 @@ class Agent:
             if ahead.line_index == at.line_index and self.plan.distance_m(ahead) < float(
                     self.plan.cumulative_m[at.line_index + 1]) - 1.0:
                 at = ahead
+        orbit = self._insertion_orbit(self.plan, info, bid.leg_index, at)
+        if orbit is None:
+            return False
+        centre, radius, altitude = orbit
         try:
             new = insert_point_task(
-                self.plan, self.vehicle, info.task_id, info.position_m, info.survey_radius_m,
-                info.survey_time_s, bid.leg_index, at, step_m=self.params.step_m,
-                n_entry=self.params.n_entry, altitude_m=self._orbit_altitude(info),
+                self.plan, self.vehicle, info.task_id, centre, radius, info.survey_time_s, bid.leg_index,
+                at, step_m=self.params.step_m, n_entry=self.params.n_entry, altitude_m=altitude,
             )
         except PlanError as exc:
             self.stats.plan_errors += 1
@@ -1160,6 +1208,132 @@ class Agent:
         self._log("inserted", info.task_id, leg=bid.leg_index, bid_s=bid.value_s, extra_s=bid.extra_s,
                   added_s=added_s)
         return True
+
+    # ---------------------------------------------------------------------------------- safe orbits
+
+    def _orbit_at(self, task: TaskInfo) -> OrbitAt | None:
+        """The safe orbit of key target ``task`` at an altitude (common.orbits.safe_orbit against the
+        known obstacles, cached per task and altitude); None (the nominal orbit) for a ring survey, with
+        safe orbits off, or while no obstacle is known."""
+        if task.optional or not self.params.safe_orbits or not self.known_obstacles:
+            return None
+        if self._obstacle_set is None:
+            self._obstacle_set = ObstacleSet.of(list(self.known_obstacles.values()))
+        obs = self._obstacle_set
+        geometry = (tuple(task.position_m), float(task.survey_radius_m), float(task.survey_time_s))
+
+        def at(z_m: float) -> SafeOrbit | None:
+            key = (task.task_id, *geometry, float(z_m))
+            if key not in self._orbits:
+                self._orbits[key] = safe_orbit(task.position_m, task.survey_radius_m, task.survey_time_s,
+                                               self.vehicle, obs, z_m, self._orbit_params)
+            return self._orbits[key]
+
+        return at
+
+    def _insertion_orbit(
+        self, plan: VehiclePlan, info: TaskInfo, leg: int, at: Progress | None,
+    ) -> tuple[Sequence[float], float, float | None] | None:
+        """``(centre, survey radius, altitude)`` to insert ``info`` into line ``leg`` of ``plan`` from
+        ``at`` with: its safe orbit at the altitude it is inserted at (the valuation's), or the nominal
+        one; None if there is no safe orbit there (event ``insert_failed``)."""
+        orbit_at = self._orbit_at(info)
+        if orbit_at is None:
+            return info.position_m, info.survey_radius_m, self._orbit_altitude(info)
+        z = plan.lines[leg].start_m[2]
+        if at is not None:
+            p = plan.normalise(at)
+            if p.line_index == leg and p.along_m > 0.0:
+                z = plan.position_at(p).z_m
+        orbit = orbit_at(orbit_altitude_m(z))
+        if orbit is None:
+            self._log("insert_failed", info.task_id, error="obstructed: no safe orbit at the leg's altitude")
+            return None
+        return orbit_args(orbit, info)
+
+    def _note_unable(self, tid: str) -> None:
+        """Event ``unable`` (reason ``obstructed``) the first time this vehicle finds no safe orbit for
+        ``tid``."""
+        if tid not in self._unable_logged:
+            self._unable_logged.add(tid)
+            self._log("unable", tid, reason="obstructed")
+
+    def _obstacles_changed(self) -> None:
+        """A new obstacle is known: orbits and the insertion costs priced with them are stale, and the
+        orbits in the plan are checked again at the next step (:meth:`_recheck_orbits`)."""
+        self._obstacle_set = None
+        self._orbits.clear()
+        self._leg_costs.clear()
+        self._leg_now.clear()
+        self._orbits_stale = True
+
+    def _could_orbit(self, vehicle: Vehicle, altitudes: Iterable[float], info: TaskInfo) -> bool:
+        """``vehicle`` carries a sensor for ``info`` and has a safe orbit of it at one of ``altitudes``."""
+        if not can_sense(vehicle, info):
+            return False
+        obs = self._obstacle_set or ObstacleSet.of(list(self.known_obstacles.values()))
+        return any(safe_orbit(info.position_m, info.survey_radius_m, info.survey_time_s, vehicle, obs, z,
+                              self._orbit_params) is not None for z in sorted(set(altitudes)))
+
+    def _measurable(self, info: TaskInfo) -> bool:
+        """Some vehicle this agent knows of (itself, and its fleet once :meth:`know_fleet` is called)
+        could orbit key target ``info`` safely at an altitude it flies (its plan's navigation legs, its
+        start). True while nothing known could make it unmeasurable (no obstacle known, or the fleet
+        not known: another vehicle may be able)."""
+        if info.optional or not self.params.safe_orbits or not self.known_obstacles or not self._fleet_known:
+            return True
+
+        def altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
+            zs = [orbit_altitude_m(v.start_m[2])]
+            if plan is not None:
+                zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
+            return zs
+
+        if self._could_orbit(self.vehicle, altitudes(self.vehicle, self.plan), info):
+            return True
+        return any(self._could_orbit(p.vehicle, altitudes(p.vehicle, p.preplan), info)
+                   for p in self.peers.values())
+
+    def _declare_unmeasurable(self, tid: str) -> None:
+        """Event ``unmeasurable`` (reason ``obstructed``), once: no vehicle known can orbit ``tid``."""
+        if tid not in self.unmeasurable:
+            self.unmeasurable[tid] = "obstructed"
+            self._log("unmeasurable", tid, reason="obstructed")
+
+    def _recheck_orbits(self) -> None:
+        """After a new obstacle is known: an orbit in the plan not yet started that now comes closer to a
+        known obstacle than the correction keeps (``R^s`` + margin + its tight-turn margin) is taken out
+        and inserted again with its safe orbit (none: it stays out, priced ``+inf``, reason
+        ``obstructed``, for the market to hand over); a held key target that no vehicle known could orbit
+        safely is ``unmeasurable``."""
+        self._orbits_stale = False
+        if not self.params.safe_orbits or not self.known_obstacles:
+            return
+        cp = self.params.correction_params
+        if self._obstacle_set is None:
+            self._obstacle_set = ObstacleSet.of(list(self.known_obstacles.values()))
+        obs = self._obstacle_set
+        need = self.vehicle.safety_radius_m + cp.margin_m
+        for tid in sorted(self.plan.point_tasks - self._completed - self._skip - self._started):
+            info = self.auction.task(tid)
+            idx = self.plan.task_lines(tid)
+            if info is None or info.optional or len(idx) != 1:
+                continue
+            k = idx[0]
+            a, b = float(self.plan.cumulative_m[k]), float(self.plan.cumulative_m[k + 1])
+            s = np.linspace(a, b, max(2, math.ceil((b - a) / self.params.step_m) + 1))
+            extra = tight_turn_extra_m(self.plan, s, self.vehicle.turn_radius_m, cp)
+            clear = np.min(obs.clearance(self.plan.points_at(s)), axis=1) - need - extra
+            if float(clear.min()) >= 0.0:
+                continue
+            if self._remove(tid, "obstructed"):
+                self._insert(info)
+        for tid in sorted(self.auction.held_tasks()):
+            info = self.auction.task(tid)
+            if info is None or info.optional or tid in self._completed or tid in self.plan.point_tasks:
+                continue
+            if not self._measurable(info):
+                self._declare_unmeasurable(tid)
 
     def _optional(self, tid: str) -> bool:
         """``tid`` is an optional task (a ring survey) as the market describes it."""

@@ -28,7 +28,10 @@ of ``SCENARIO.md`` are all there, with these definitions (every threshold is a :
   sensors): a contiguous stretch of the track, at least ``survey_time - max(dt, 5 %)`` long, on the
   orbit ``i`` flies around ``D`` (radius ``max(survey_radius, turn radius)``, as
   ``common.plan.orbit_radius_m``): horizontal distance to ``D`` within ``orbit_tolerance`` of that
-  radius (``max(15 %, 10 m)``) and course within 30 degrees of the tangent. ``measured_at_s`` is when
+  radius (``max(15 %, 10 m)``) and course within 30 degrees of the tangent; or, failing that (a safe
+  orbit moved or resized to keep ``R^s`` from an obstacle, ``common.orbits``), as long a stretch flown on
+  a close-in orbit line of ``D`` (the log's activity and task) with ``D`` within ``i``'s sensing range
+  ``R^p`` (3D) at every sample. ``measured_at_s`` is when
   that stretch starts (the paper's "starts the close-in measurement"); ``measured_until_s`` (extra)
   when it ends. ``found_by`` / ``found_at_s``: the first vehicle whose sensor had ``D`` within ``R^p``.
   ``conflicts`` = key targets measured by more than one vehicle + areas mapped by more than one.
@@ -280,6 +283,35 @@ class _Measure:
 
 
 def _orbit_runs(m: _Measure, i: int, target: Any, params: ReportParams) -> list[tuple[int, int]]:
+    """Stretches of vehicle ``i``'s track that measure ``target``: on its nominal orbit, or else (a safe
+    orbit moved off an obstacle, common.orbits) on a close-in orbit of it with the target in sensing
+    range the whole time; each at least the survey time (less the slack) long."""
+    runs = _nominal_orbit_runs(m, i, target, params)
+    return runs or _sensed_orbit_runs(m, i, target, params)
+
+
+def _need_s(m: _Measure, target: Any, params: ReportParams) -> float:
+    return float(target.survey_time_s - max(m.dt, params.survey_time_slack_frac * target.survey_time_s))
+
+
+def _sensed_orbit_runs(m: _Measure, i: int, target: Any, params: ReportParams) -> list[tuple[int, int]]:
+    """Stretches flown on a close-in orbit line of ``target`` (the log's activity and task) with the
+    target within the vehicle's ``R^p`` (3D) at both ends of every interval."""
+    names = m.res.log.task_names
+    if target.id not in names:
+        return []
+    code = names.index(target.id)
+    v = m.sc.vehicles[i]
+    d = np.linalg.norm(m.pos[:, i] - np.asarray(target.position_m, dtype=float), axis=1)
+    near = d <= v.sensing_range_m
+    on = (m.act[:, i] == CLOSE_IN) & (m.task[:, i] == code) & m.flying[:, i]
+    on[1:] &= near[1:] & near[:-1]
+    on[0] = False
+    need = _need_s(m, target, params)
+    return [(a, b) for a, b in _runs(on) if (b - a + 1) * m.dt >= need]
+
+
+def _nominal_orbit_runs(m: _Measure, i: int, target: Any, params: ReportParams) -> list[tuple[int, int]]:
     v = m.sc.vehicles[i]
     radius = orbit_radius_m(v, target.survey_radius_m)
     tol = max(params.orbit_tolerance_frac * radius, params.orbit_tolerance_min_m)
@@ -295,7 +327,7 @@ def _orbit_runs(m: _Measure, i: int, target: Any, params: ReportParams) -> list[
     )
     on &= step > 0
     on = np.concatenate([[False], on]) & m.flying[:, i]
-    need = target.survey_time_s - max(m.dt, params.survey_time_slack_frac * target.survey_time_s)
+    need = _need_s(m, target, params)
     return [(a, b) for a, b in _runs(on) if (b - a + 1) * m.dt >= need]
 
 
