@@ -80,7 +80,7 @@ def test_a_target_inside_a_keep_out_with_too_short_a_sensing_range_has_no_orbit(
     _check(orbit, long_range, tower)
 
 
-def test_a_vehicle_with_a_smaller_safety_radius_and_turn_radius_gets_an_orbit_where_a_larger_one_does_not() -> None:
+def test_a_smaller_safety_radius_and_turn_radius_get_an_orbit_where_larger_ones_do_not() -> None:
     # the target 40 m from a tower's wall: inside the fixed wing's keep-out (R^s 60 m), outside the
     # multirotor's (25 m); the fixed wing cannot fit its 95 m turn circle in view of the target
     tower = [Obstacle("T", (TARGET[0] + 90.0, TARGET[1], 0.0), 50.0, 300.0)]
@@ -117,7 +117,9 @@ obstacle = st.builds(
 @settings(max_examples=60, deadline=None)
 @given(obstacles=st.lists(obstacle, min_size=1, max_size=4), multirotor=st.booleans(),
        alt=st.floats(60.0, 160.0), survey=st.floats(20.0, 200.0))
-def test_any_orbit_returned_keeps_r_s_and_sees_the_target_all_round(obstacles, multirotor, alt, survey) -> None:
+def test_any_orbit_returned_keeps_r_s_and_sees_the_target_all_round(
+    obstacles, multirotor, alt, survey,
+) -> None:
     vehicle = MULTIROTOR if multirotor else FIXED_WING
     obstacles = [Obstacle(f"O{i}", o.center_m, o.radius_m, o.height_m) for i, o in enumerate(obstacles)]
     orbit = safe_orbit(TARGET, survey, 60.0, vehicle, obstacles, alt)

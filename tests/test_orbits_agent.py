@@ -1,0 +1,86 @@
+"""The agent with safe orbits (common.orbits): priced, inserted, re-laid on a new obstacle, refused."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_agent import D1, World, east_vehicle, make_vehicle, strip
+
+from common.messages import ObstacleReport
+from common.safety import ObstacleSet
+from common.types import Obstacle
+from companion.agent import Agent, AgentParams
+from companion.fleet import Peer
+
+
+def _orbit_clearance(agent: Agent, tid: str, obstacles: list[Obstacle]) -> float:
+    (k,) = agent.plan.task_lines(tid)
+    return float(ObstacleSet.of(obstacles).clearance(agent.plan.lines[k].points()).min())
+
+
+def test_an_obstacle_heard_after_insertion_re_lays_the_orbit_clear_of_it_and_the_target_is_measured() -> None:
+    tower = Obstacle("T1", (D1.position_m[0] + 100.0, D1.position_m[1], 0.0), 20.0, 300.0)  # on the orbit
+    v, plan = east_vehicle()
+    agent = Agent(v, plan)
+    world = World([agent], key_targets=[D1])
+    world.run(600.0, until="inserted")
+    assert _orbit_clearance(agent, "D1", [tower]) < 0.0  # the nominal orbit goes through the tower
+    world.inbox["U1"].append(ObstacleReport("U9", 1, world.t, "T1", tower.center_m, tower.radius_m,
+                                            tower.height_m, world.t))
+    world.step()
+    kinds = world.kinds("U1", "D1")
+    assert "removed" in kinds and kinds[-1] == "inserted"
+    assert _orbit_clearance(agent, "D1", [tower]) >= v.safety_radius_m + 6.0
+    (k,) = agent.plan.task_lines("D1")
+    orbit = agent.plan.lines[k].points()
+    assert np.linalg.norm(orbit - np.asarray(D1.position_m), axis=1).max() <= v.sensing_range_m
+    # the moved orbit is flown whole: measured, its survey time on the orbit line
+    world.run(1200.0)
+    assert "D1" in agent.completed and agent.done
+    assert agent.plan.close_in_s == pytest.approx(D1.survey_time_s)
+    assert _orbit_clearance(agent, "D1", [tower]) >= v.safety_radius_m + 6.0
+
+
+def _pair() -> tuple[World, Agent, Agent, Obstacle]:
+    # a tower 30 m from the target's column: the fixed wing (R^s 60 m, turn radius 86 m, R^p 180 m) has
+    # no circle clear of it in view of the target; the multirotor (R^s 25 m, turn radius 29 m) has one
+    tower = Obstacle("T1", (D1.position_m[0] + 60.0, D1.position_m[1], 0.0), 30.0, 300.0)
+    v1, p1 = east_vehicle("U1", sensing_range_m=180.0)
+    v2, p2 = east_vehicle("U2", start=(900.0, 1000.0, 100.0), areas=[strip("B1", 5000.0, 5500.0, 1000.0)],
+                          max_turn_rate_rad_s=math.radians(36.0), safety_radius_m=25.0)
+    a1, a2 = Agent(v1, p1), Agent(v2, p2)
+    return World([a1, a2], key_targets=[D1], obstacles=[tower], wire=True), a1, a2, tower
+
+
+def test_a_vehicle_with_no_safe_orbit_is_unable_and_one_with_a_smaller_keep_out_measures_the_target() -> None:
+    world, a1, a2, tower = _pair()
+    world.run(1500.0, until="measured_key_target")
+    unable = [e for e in world.events if e.kind == "unable" and e.id == "D1"]
+    assert unable and unable[0].vehicle == "U1" and unable[0].data["reason"] == "obstructed"
+    assert "inserted" not in world.kinds("U1", "D1")
+    assert "measured_key_target" in world.kinds("U2", "D1")
+    assert _orbit_clearance(a2, "D1", [tower]) >= a2.vehicle.safety_radius_m + 6.0
+    assert "unmeasurable" not in world.kinds("U1", "D1")
+
+
+def test_a_target_no_vehicle_of_the_fleet_can_orbit_safely_is_unmeasurable_and_kept_off_the_market() -> None:
+    tower = Obstacle("T1", (D1.position_m[0] + 60.0, D1.position_m[1], 0.0), 30.0, 300.0)
+    v, plan = east_vehicle(sensing_range_m=180.0)
+    mate = make_vehicle("U2", (0.0, 500.0, 100.0), sensing_range_m=180.0)  # the same airframe
+    agent = Agent(v, plan)
+    agent.know_fleet([Peer(v, plan), Peer(mate, None)])
+    world = World([agent], key_targets=[D1], obstacles=[tower])
+    world.run(2000.0)
+    found = next(e for e in world.events if e.kind == "found_key_target")
+    gone = [e for e in world.events if e.kind == "unmeasurable"]
+    assert gone and gone[0].data["reason"] == "obstructed" and gone[0].t_s - found.t_s <= 1.0
+    assert "D1" not in agent.auction.known_tasks()
+    assert agent.done and "D1" not in agent.plan.point_tasks
+    # with safe orbits off the same vehicle flies its nominal orbit into the tower's keep-out
+    blind = Agent(v, plan, params=AgentParams(safe_orbits=False))
+    blind.know_fleet([Peer(v, plan), Peer(mate, None)])
+    world = World([blind], key_targets=[D1], obstacles=[tower])
+    world.run(600.0, until="inserted")
+    assert _orbit_clearance(blind, "D1", [tower]) < v.safety_radius_m
