@@ -84,3 +84,52 @@ def test_a_target_no_vehicle_of_the_fleet_can_orbit_safely_is_unmeasurable_and_k
     world = World([blind], key_targets=[D1], obstacles=[tower])
     world.run(600.0, until="inserted")
     assert _orbit_clearance(blind, "D1", [tower]) < v.safety_radius_m
+
+
+def test_bids_next_to_towers_are_the_ones_valued_afresh_with_the_safe_orbit_of_each_legs_altitude() -> None:
+    """The agent's cached insertion costs (legs ahead once per plan, the leg being flown from the pose)
+    equal value_insertion on the remaining plan with safe orbits at every step, on legs at two
+    altitudes; where the orbit had to move its price is not the nominal orbit's."""
+    from common.messages import TaskInfo
+    from common.orbits import OrbitParams, safe_orbit
+    from common.valuation import remaining_plan, value_insertion
+
+    areas = [strip("A1", 2000.0, 2500.0, 0.0), strip("A2", 2500.0, 2000.0, 400.0, z=130.0),
+             strip("A3", 200.0, 700.0, 900.0)]
+    v, plan = east_vehicle(areas=areas)
+    agent = Agent(v, plan, params=AgentParams(valuation_refresh_s=1e-6))
+    towers = [Obstacle("T5", (1500.0 + 140.0, 700.0, 0.0), 30.0, 300.0),
+              Obstacle("T6", (400.0, 300.0 - 125.0, 0.0), 20.0, 300.0)]
+    world = World([agent])
+    for i, t in enumerate(towers):
+        report = ObstacleReport("U9", i + 1, 0.0, t.id, t.center_m, t.radius_m, t.height_m, 0.0)
+        world.inbox["U1"].append(report)
+    infos = [TaskInfo("D5", (1500.0, 700.0, 0.0), frozenset({"rgb"}), 100.0, 40.0, "U9", 0.0),
+             TaskInfo("D6", (400.0, 300.0, 0.0), frozenset({"rgb"}), 100.0, 40.0, "U9", 0.0)]
+    cp = agent.params.correction_params
+    params = OrbitParams(margin_m=cp.margin_m, tight_turn_margin_m=cp.tight_turn_margin_m,
+                         tight_turn_radii=cp.tight_turn_radii)
+    world.step()
+    assert set(agent.known_obstacles) == {"T5", "T6"}
+    moved = 0
+    fresh: dict[tuple[str, float], object] = {}
+    for _ in range(400):
+        rem = remaining_plan(agent.plan, v, agent.progress, exact_pose=False)
+        for info in infos:
+            def at(z: float, info: TaskInfo = info):  # type: ignore[no-untyped-def]
+                key = (info.task_id, z)
+                if key not in fresh:
+                    fresh[key] = safe_orbit(info.position_m, info.survey_radius_m, info.survey_time_s, v,
+                                            towers, z, params)
+                return fresh[key]
+            want = value_insertion(rem, v, info, agent.flown_s, agent._vparams, orbit_at=at)
+            got = agent.valuation(info)
+            assert got.leg_index == want.leg_index and got.reason == want.reason
+            assert got.value_s == pytest.approx(want.value_s, rel=1e-9)
+            nominal = value_insertion(rem, v, info, agent.flown_s, agent._vparams)
+            if got.able and nominal.able:  # the moved orbit's detour, not the nominal one's
+                moved += abs(got.extra_s - nominal.extra_s) > 1.0
+        world.step()
+        if agent.done:
+            break
+    assert moved > 10
