@@ -926,6 +926,18 @@ class Corrector:
         k = int(plan.cumulative_m.searchsorted(s_m, side="right")) - 1
         return min(max(k, 0), len(plan.lines) - 1)
 
+    def _leave_after_orbits(self, plan: VehiclePlan, s_d: float, s_c: float) -> float:
+        """Where a detour round a conflict at ``s_c`` may leave the plan: ``s_d``, or the end of a key
+        target's orbit between the two (a detour that left inside it would cut the orbit short, and
+        the target go unmeasured; its re-join is never inside one either: :func:`rejoin_candidates`).
+        Optional orbits (ring surveys) may be cut."""
+        cum = plan.cumulative_m
+        for k in range(self._line_at(plan, s_d), self._line_at(plan, s_c)):
+            ln = plan.lines[k]
+            if ln.kind == "mapping" and ln.task in plan.point_tasks and ln.task not in self.optional_tasks:
+                s_d = max(s_d, float(cum[k + 1]))
+        return s_d
+
     def _detour(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, ahead: Samples, i1: int,
         oid: str, obs: ObstacleSet, nbs: Neighbours,
@@ -989,7 +1001,7 @@ class Corrector:
                             plan.lines[k_c].kind == "navigation"
                             or not self._same_mapping_line(plan, rejoins[0], rejoins[pick]))):
                         continue  # a later point only in an area, further along the line re-joined
-                    s_r, s_d = rejoins[pick], s_c - d
+                    s_r, s_d = rejoins[pick], self._leave_after_orbits(plan, s_c - d, s_c)
                     r_arc = max(r_req_g, p.turn_radius_factor * rho)  # a circle the vehicle can hold
                     a = np.radians(np.arange(-p.detour_arc_deg, p.detour_arc_deg + 1e-9, 5.0))
                     xy = cxy + r_arc * (np.cos(a)[:, None] * side * normal + np.sin(a)[:, None] * tangent)

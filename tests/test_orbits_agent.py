@@ -133,3 +133,24 @@ def test_bids_next_to_towers_are_the_ones_valued_afresh_with_the_safe_orbit_of_e
         if agent.done:
             break
     assert moved > 10
+
+
+def test_a_detour_leaves_the_plan_after_a_key_targets_orbit_never_inside_it() -> None:
+    """The correction's detour round a conflict on the leg after an orbit starts where the orbit ends
+    (a detour that left inside it cut the survey short: the target went unmeasured); a ring survey's
+    orbit, optional, may still be cut."""
+    from common.plan import insert_point_task
+    from companion.correction import Corrector
+
+    v, plan = east_vehicle()
+    plan = insert_point_task(plan, v, "D1", D1.position_m, D1.survey_radius_m, D1.survey_time_s,
+                             plan.navigation_legs()[0])
+    (k,) = plan.task_lines("D1")
+    a, b = float(plan.cumulative_m[k]), float(plan.cumulative_m[k + 1])
+    corrector = Corrector(v)
+    inside, conflict = 0.5 * (a + b), b + 150.0
+    assert corrector._leave_after_orbits(plan, inside, conflict) == b
+    assert corrector._leave_after_orbits(plan, b + 10.0, conflict) == b + 10.0  # after it: as asked
+    assert corrector._leave_after_orbits(plan, a - 50.0, 0.5 * (a + b)) == a - 50.0  # conflict on it
+    corrector.optional_tasks = frozenset({"D1"})
+    assert corrector._leave_after_orbits(plan, inside, conflict) == inside
