@@ -46,6 +46,7 @@ class OrbitParams:
     margin_m: float = 6.0  # planned clearance above R^s (CorrectionParams.margin_m)
     tight_turn_margin_m: float = 4.0  # ... + this on an orbit at the turn radius (CorrectionParams)
     tight_turn_radii: float = 1.10  # ... falling to 0 at this many turn radii (CorrectionParams)
+    tight_turn_window_m: float = 20.0  # ... the curvature read from chords this far either side (ditto)
     extra_clearance_m: float = 2.0  # above all that, so the orbit is not on the correction's limit
     sensing_margin_m: float = 10.0  # the target within R^p less this of every point of the orbit
     n_radii: int = 12  # candidate radii, turn radius to the largest that can still see the target
@@ -59,6 +60,8 @@ class OrbitParams:
                 raise ValueError(f"{name}: must be >= 0, got {value}")
         if not (math.isfinite(self.tight_turn_radii) and self.tight_turn_radii > 1.0):
             raise ValueError(f"tight_turn_radii: must be > 1, got {self.tight_turn_radii}")
+        if not (math.isfinite(self.tight_turn_window_m) and self.tight_turn_window_m > 0.0):
+            raise ValueError(f"tight_turn_window_m: must be > 0, got {self.tight_turn_window_m}")
         for name in ("n_radii", "n_offsets", "n_bearings"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be >= 1, got {getattr(self, name)}")
@@ -92,12 +95,17 @@ OrbitAt = Callable[[float], SafeOrbit | None]
 
 def keep_clearance_m(radius_m: ArrayLikeFloat, vehicle: Vehicle, params: OrbitParams) -> FloatArray:
     """Clearance an orbit of ``radius_m`` must keep from every obstacle's surface: ``R^s`` + margin +
-    the tight-turn margin (all of it at the turn radius, none from ``tight_turn_radii`` of it: the
-    correction's ``tight_turn_extra_m`` of a circle) + ``extra_clearance_m``."""
-    r = np.asarray(radius_m, dtype=float)
+    the tight-turn margin + ``extra_clearance_m``. The tight-turn margin is what the correction's
+    ``tight_turn_extra_m`` reads on a circle of that radius: the curvature as the turn between the
+    chords to the points ``tight_turn_window_m`` (of arc) either side over their length, which reads
+    a small circle tighter than it is (all of the margin at about the turn radius, none from
+    ``tight_turn_radii`` of it)."""
+    r = np.maximum(np.asarray(radius_m, dtype=float), 1e-9)
     rho = vehicle.turn_radius_m
     loose = 1.0 / params.tight_turn_radii
-    kappa_rho = rho / np.maximum(r, 1e-9)
+    turn = params.tight_turn_window_m / r  # the angle between the two chords
+    chord = 2.0 * r * np.sin(0.5 * np.minimum(turn, math.pi))
+    kappa_rho = np.where(turn < math.pi, turn / np.maximum(chord, 1e-9), np.inf) * rho
     tight = params.tight_turn_margin_m * np.clip((kappa_rho - loose) / (1.0 - loose), 0.0, 1.0)
     keep = vehicle.safety_radius_m + params.margin_m + params.extra_clearance_m + tight
     return np.asarray(keep, dtype=float)

@@ -396,7 +396,8 @@ class Agent:
         cp = self.params.correction_params
         self._orbit_params = replace(self.params.orbit, margin_m=cp.margin_m,
                                      tight_turn_margin_m=cp.tight_turn_margin_m,
-                                     tight_turn_radii=cp.tight_turn_radii)
+                                     tight_turn_radii=cp.tight_turn_radii,
+                                     tight_turn_window_m=cp.tight_turn_window_m)
         self._orbits: dict[tuple[str, tuple[float, ...], float, float, float], SafeOrbit | None] = {}
         self._obstacle_set: ObstacleSet | None = None
         self._orbits_stale = False

@@ -154,3 +154,24 @@ def test_a_detour_leaves_the_plan_after_a_key_targets_orbit_never_inside_it() ->
     assert corrector._leave_after_orbits(plan, a - 50.0, 0.5 * (a + b)) == a - 50.0  # conflict on it
     corrector.optional_tasks = frozenset({"D1"})
     assert corrector._leave_after_orbits(plan, inside, conflict) == inside
+
+
+def test_an_orbits_tight_turn_margin_is_the_one_the_correction_reads_on_it() -> None:
+    """keep_clearance_m holds what companion.correction.tight_turn_extra_m reads on a laid orbit of the
+    same radius (within the extra clearance), so the correction leaves a safe orbit alone."""
+    from common.orbits import OrbitParams, keep_clearance_m
+    from common.plan import insert_point_task
+    from companion.correction import CorrectionParams, tight_turn_extra_m
+
+    v = make_vehicle("U2", (0.0, 0.0, 100.0), max_turn_rate_rad_s=math.radians(36.0), safety_radius_m=25.0)
+    p, cp = OrbitParams(), CorrectionParams()
+    base = v.safety_radius_m + p.margin_m + p.extra_clearance_m
+    _, plan = east_vehicle("U2", max_turn_rate_rad_s=math.radians(36.0), safety_radius_m=25.0)
+    for factor in (1.0, 1.03, 1.06, 1.1, 1.5):
+        r = factor * v.turn_radius_m
+        laid = insert_point_task(plan, v, "D1", (1000.0, 300.0, 0.0), r, 60.0, plan.navigation_legs()[0])
+        (k,) = laid.task_lines("D1")
+        a, b = float(laid.cumulative_m[k]), float(laid.cumulative_m[k + 1])
+        read = tight_turn_extra_m(laid, np.linspace(a + 30.0, b - 30.0, 50), v.turn_radius_m, cp).max()
+        kept = float(keep_clearance_m(r, v, p)) - base
+        assert read - p.extra_clearance_m <= kept <= read + 0.5, (factor, read, kept)
