@@ -92,7 +92,6 @@ from common.valuation import (
     held_extra_s,
     leg_extra_times_s,
     make_bid,
-    obstructed,
     orbit_altitude_m,
     orbit_args,
     remaining_plan,
@@ -401,6 +400,8 @@ class Agent:
         self._orbits: dict[tuple[str, tuple[float, ...], float, float, float], SafeOrbit | None] = {}
         self._obstacle_set: ObstacleSet | None = None
         self._orbits_stale = False
+        self._alts_key: tuple[VehiclePlan, int] | None = None  # _obstructed: (plan, line) of _alts_ahead
+        self._alts_ahead: frozenset[float] = frozenset()
         self._fleet_known = False
         self._unable_logged: set[str] = set()
         self.unmeasurable: dict[str, str] = {}  # key target -> reason no vehicle known can measure it
@@ -559,7 +560,7 @@ class Agent:
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         orbit_at = self._orbit_at(task)
-        if orbit_at is not None and obstructed(self.remaining(), orbit_at):
+        if orbit_at is not None and self._obstructed(orbit_at):
             self._note_unable(tid)
             return unable("obstructed", self.flown_s + self.plan.remaining_time_s(self._progress))
         refresh = self.params.valuation_refresh_s
@@ -1251,6 +1252,22 @@ class Agent:
             self._log("insert_failed", info.task_id, error="obstructed: no safe orbit at the leg's altitude")
             return None
         return orbit_args(orbit, info)
+
+    def _obstructed(self, orbit_at: OrbitAt) -> bool:
+        """:func:`common.valuation.obstructed` of the remaining plan, the altitudes of the legs after the
+        current line kept per plan and line."""
+        rem = self.remaining()
+        key = (self.plan, rem.offset)
+        if self._alts_key is None or self._alts_key[0] is not key[0] or self._alts_key[1] != key[1]:
+            sub = rem.plan
+            self._alts_key = key
+            self._alts_ahead = frozenset(orbit_altitude_m(sub.lines[i].start_m[2])
+                                         for i in sub.navigation_legs() if i > 0)
+        zs = set(self._alts_ahead)
+        first = rem.plan.lines[0]
+        if first.kind == "navigation":
+            zs.add(orbit_altitude_m(first.start_m[2]))
+        return all(orbit_at(z) is None for z in zs)
 
     def _note_unable(self, tid: str) -> None:
         """Event ``unable`` (reason ``obstructed``) the first time this vehicle finds no safe orbit for
