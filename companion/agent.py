@@ -1254,19 +1254,19 @@ class Agent:
         return orbit_args(orbit, info)
 
     def _obstructed(self, orbit_at: OrbitAt) -> bool:
-        """:func:`common.valuation.obstructed` of the remaining plan, the altitudes of the legs after the
-        current line kept per plan and line."""
-        rem = self.remaining()
-        key = (self.plan, rem.offset)
-        if self._alts_key is None or self._alts_key[0] is not key[0] or self._alts_key[1] != key[1]:
-            sub = rem.plan
-            self._alts_key = key
-            self._alts_ahead = frozenset(orbit_altitude_m(sub.lines[i].start_m[2])
-                                         for i in sub.navigation_legs() if i > 0)
+        """:func:`common.valuation.obstructed` of the remaining plan without building it: the altitudes
+        of the navigation legs after the current line are kept per plan and line, the leg being flown
+        is taken at the (interpolated) pose, as the valuation prices it."""
+        p = self.plan.normalise(self._progress)
+        k = p.line_index
+        if self._alts_key is None or self._alts_key[0] is not self.plan or self._alts_key[1] != k:
+            self._alts_key = (self.plan, k)
+            self._alts_ahead = frozenset(orbit_altitude_m(self.plan.lines[i].start_m[2])
+                                         for i in self.plan.navigation_legs() if i > k)
         zs = set(self._alts_ahead)
-        first = rem.plan.lines[0]
-        if first.kind == "navigation":
-            zs.add(orbit_altitude_m(first.start_m[2]))
+        if self.plan.lines[k].kind == "navigation":
+            here = self.remaining().pose if self.params.exact_pose else self.plan.position_at(p)
+            zs.add(orbit_altitude_m(here.z_m))
         return all(orbit_at(z) is None for z in zs)
 
     def _note_unable(self, tid: str) -> None:
