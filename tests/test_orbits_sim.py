@@ -11,7 +11,8 @@ from common.scenario import builtin_scenario
 from common.types import Obstacle, Scenario
 from companion.agent import Agent, AgentParams
 from companion.correction import CorrectionParams
-from sitl_mock.fleetsim import FleetSim, preplan
+from experiments.runs import preplan
+from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import build_report
 
 pytestmark = pytest.mark.system
