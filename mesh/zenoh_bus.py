@@ -23,6 +23,13 @@
   noticed in milliseconds; a hung one only at lease expiry (``transport/link/tx/lease``, 10 s).
 - **Late joiners**: Zenoh keeps no history for subscribers; state a late joiner needs (the pre-plan)
   is served by a queryable (:meth:`serve`) and fetched with :meth:`query`.
+- **Security** (``security=`` a :class:`mesh.security.Channel`, docs/security.md): every payload put
+  on the mesh (published, or a queryable's reply) is sealed in a signed envelope of an identity
+  allowed to publish on that key; every one received is opened (signature, authorisation, replay
+  window, then the message's sender against its identity) before :meth:`drain_keyed` or
+  :meth:`query` hands it on. Refused ones are counted in ``stats`` as ``rejected_<reason>`` and
+  dropped. Liveliness tokens of identities that are no vehicle of the trust file are ignored.
+  ``security=None`` is the unauthenticated mesh (the callers' ``--insecure``).
 - **Close** it (``with``, or :meth:`close`): callback subscribers run on non-daemon threads and keep
   the interpreter alive otherwise.
 """
@@ -45,6 +52,7 @@ import zenoh
 
 from common import keys
 from common.messages import MAX_MESSAGE_BYTES, Decoder, Msg, encode
+from mesh.security import Channel
 
 __all__ = ["ZenohBus", "ZenohConfig", "ZenohConfigError", "add_zenoh_arguments", "free_tcp_port", "full_mesh",
            "zenoh_config_from_args"]
@@ -144,12 +152,13 @@ class ZenohBus:
     def __init__(
         self, node_id: str, *, fleet: str, config: ZenohConfig | None = None,
         subscriptions: Sequence[str] | None = None, announce: bool = True, watch_liveliness: bool = True,
-        max_queue: int = 50_000, session: zenoh.Session | None = None,
+        max_queue: int = 50_000, session: zenoh.Session | None = None, security: Channel | None = None,
     ) -> None:
         self.node_id = keys.check_chunk(node_id, "node id")
         self.fleet = keys.check_chunk(fleet, "fleet")
         self.config = config or ZenohConfig()
         self.decoder = Decoder()
+        self.security = security
         self.stats: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._queue: deque[tuple[str, bytes]] = deque()
@@ -206,6 +215,9 @@ class ZenohBus:
             if parsed.kind != "vehicle" or parsed.name is None:
                 return
             alive = sample.kind == zenoh.SampleKind.PUT
+            if self.security is not None and parsed.name not in self.security.trust.vehicles:
+                self.stats["liveliness_unknown"] += 1
+                return
             with self._lock:
                 if alive:
                     self._alive.add(parsed.name)
@@ -228,8 +240,47 @@ class ZenohBus:
             return
         self.publish_raw(key, payload)
 
+    def _seal(self, key: str, payload: bytes) -> bytes | None:
+        if self.security is None:
+            return payload
+        sealed = self.security.seal(key, payload)
+        if sealed is None:
+            self.stats["publish_unauthorised"] += 1
+        return sealed
+
+    def _open(self, key: str, data: bytes) -> tuple[str | None, bytes | None]:
+        """``(identity, payload)`` of received bytes (identity None when insecure; payload None: refused)."""
+        if self.security is None:
+            return None, data
+        opened = self.security.open(key, data)
+        if opened is None:
+            self._sync_rejections()
+            return None, None
+        return opened
+
+    def _sync_rejections(self) -> None:
+        if self.security is not None:
+            for reason, n in self.security.rejected.items():
+                self.stats[f"rejected_{reason}"] = n
+
+    def _accept(self, ident: str | None, key: str, msg: Msg) -> bool:
+        if self.security is None or ident is None:
+            return True
+        ok = self.security.check_message(ident, key, msg)
+        if not ok:
+            self._sync_rejections()
+        return ok
+
     def publish_raw(self, key: str, payload: bytes) -> None:
-        """Put raw bytes on ``key`` (tests send garbage this way)."""
+        """Put ``payload`` on ``key`` (sealed when secured; tests send garbage this way). A key none of
+        this bus's identities may publish on is counted (``publish_unauthorised``) and not sent."""
+        sealed = self._seal(key, payload)
+        if sealed is None:
+            return
+        self.put_bytes(key, sealed)
+
+    def put_bytes(self, key: str, payload: bytes) -> None:
+        """Put exactly ``payload`` on ``key``, never sealed (the attack tests forge and replay this way)."""
         try:
             pub = self._publishers.get(key)
             if pub is None:
@@ -251,9 +302,14 @@ class ZenohBus:
         """Every valid message received since the last call, with its key, oldest first."""
         out: list[tuple[str, Msg]] = []
         for key, data in self.drain_raw():
-            msg = self.decoder.decode(data)
+            ident, payload = self._open(key, data)
+            if payload is None:
+                continue
+            msg = self.decoder.decode(payload)
             if msg is None:
                 self.stats["malformed"] += 1
+                continue
+            if not self._accept(ident, key, msg):
                 continue
             self.stats["delivered"] += 1
             out.append((key, msg))
@@ -294,8 +350,9 @@ class ZenohBus:
         def on_query(query: zenoh.Query) -> None:
             try:
                 data = payload()
-                if data is not None:
-                    query.reply(key, data)
+                sealed = None if data is None else self._seal(key, data)
+                if sealed is not None:
+                    query.reply(key, sealed)
                 self.stats["queries_answered"] += 1
             except Exception:  # noqa: BLE001
                 self.stats["query_errors"] += 1
@@ -311,13 +368,17 @@ class ZenohBus:
                 if sample is None:
                     self.stats["query_errors"] += 1
                     continue
-                msg = self.decoder.decode(sample.payload.to_bytes())
+                rkey = str(sample.key_expr)
+                ident, data = self._open(rkey, sample.payload.to_bytes())
+                if data is None:
+                    continue
+                msg = self.decoder.decode(data)
             except Exception:  # noqa: BLE001
                 self.stats["query_errors"] += 1
                 continue
             if msg is None:
                 self.stats["malformed"] += 1
-            else:
+            elif self._accept(ident, rkey, msg):
                 out.append(msg)
         return out
 
