@@ -4,7 +4,7 @@
 
     comap-companion --scenario S --vehicle U1 --plan plan.json --mavlink udpout:127.0.0.1:14580 \\
         --zenoh-listen tcp/127.0.0.1:7447 --zenoh-connect tcp/127.0.0.1:7448 [--speed-factor 40] \\
-        [--fleet NAME] [--valuation global|marginal] [--start]
+        [--fleet NAME] [--valuation global|marginal] [--start] (--keys DIR | --insecure)
 
 Loads the plan (or, without ``--plan``, fetches the pre-plan from the ``gcs/plan`` queryable over
 Zenoh), waits for the autopilot's heartbeat, optionally arms / takes off / starts the mission
@@ -12,6 +12,11 @@ Zenoh), waits for the autopilot's heartbeat, optionally arms / takes off / start
 the mission is over, the vehicle has landed and no peer is flying (``--linger`` later). Exit codes:
 0 finished or stopped, 1 the autopilot or the mesh failed us (no heartbeat, start refused, no
 pre-plan), 2 bad arguments or files.
+
+The mesh is authenticated (docs/security.md): ``--keys DIR`` (``comap-gcs keys init``'s directory: the
+trust file and this vehicle's identity) or ``--identity FILE --trust FILE``; without either the companion
+refuses to start, unless ``--insecure`` (warned about on stderr). Messages refused by the mesh layer are
+counted per reason in the status line and the summary (``security``).
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from companion.autopilot_link import (
 from companion.fleet import Peer
 from companion.service import CompanionService, ServiceConfig
 from mavlink_io.link import LinkSpecError, UdpLink, parse_link
+from mesh.security import KeyFileError, add_security_arguments, rejected_summary, security_from_args
 from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 FLEET_CLOCKS = ("unix", "boot", "local")
@@ -68,6 +74,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="our system id (default: the autopilot's; component 191, onboard computer)")
     p.add_argument("--tlog", type=Path, default=None, metavar="FILE", help="record the MAVLink link here")
     add_zenoh_arguments(p)  # --zenoh-listen/-connect/-mode/-config, --multicast-scouting
+    add_security_arguments(p)  # --keys DIR | --identity FILE --trust FILE | --insecure
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--speed-factor", type=float, default=1.0, metavar="F",
@@ -186,7 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         spec = parse_link(args.mavlink)
         zcfg = zenoh_config_from_args(args)
         args.rates = _stream_rates(args.telemetry_rate)
-    except (ComapError, ValueError, KeyError) as exc:
+        args.channel = security_from_args(args, args.fleet, [args.vehicle], warn=_err)
+    except (ComapError, ValueError, KeyError, KeyFileError) as exc:
         _err(str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc))
         return 2
 
@@ -209,7 +217,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
     code = 0
     try:
         try:
-            bus = ZenohBus(args.vehicle, fleet=args.fleet, config=zcfg)
+            bus = ZenohBus(args.vehicle, fleet=args.fleet, config=zcfg, security=args.channel)
         except ZenohConfigError as exc:
             _err(f"zenoh: {exc}")
             return 2
@@ -260,11 +268,15 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                             speed_factor=args.speed_factor, linger_s=args.linger, settle_s=args.settle,
                             exit_when_done=not args.no_exit, max_time_s=args.max_time,
                             status_period_s=args.status_period)
-        svc = CompanionService(agent, link, bus, cfg, on_event=sink,
-                               status=lambda s: _err(f"{args.vehicle}: {s}"))
+        def status(s: str) -> None:
+            refused = rejected_summary(bus.stats) if bus is not None else ""
+            _err(f"{args.vehicle}: {s}" + (f" refused={refused}" if refused else ""))
+
+        svc = CompanionService(agent, link, bus, cfg, on_event=sink, status=status)
         reason = svc.run(stop)
         _err(f"{args.vehicle}: {reason} after {svc.stats['steps']} steps "
-             f"({svc.stats['step_errors']} step errors, {bus.stats['malformed']} malformed messages)")
+             f"({svc.stats['step_errors']} step errors, {bus.stats['malformed']} malformed messages"
+             + (f"; refused {rejected_summary(bus.stats)}" if rejected_summary(bus.stats) else "") + ")")
     except (LinkError, _Setup) as exc:
         _err(str(exc))
         code = 1
@@ -296,6 +308,8 @@ def _summary(svc: Any, link: Any, bus: Any) -> dict[str, Any]:
         "bus": dict(bus.stats) if bus is not None else {},
         "malformed_in_agent": dict(agent.stats.malformed), "last_error": svc.last_error,
         "alive_at_exit": sorted(bus.alive()) if bus is not None else [],
+        "security": (bus.security.stats() if bus is not None and bus.security is not None
+                     else {"insecure": True}),
     }
 
 

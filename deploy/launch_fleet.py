@@ -27,6 +27,12 @@ default each companion reads the plan file.
 By default the mock runs in this process (a :class:`sitl_mock.server.MockFleet` thread with the
 :class:`sitl_mock.world_zenoh.WorldPublisher`), so the flown tracks come back in the result;
 ``--sitl-process`` runs the ``comap-sitl`` command instead (no tracks then).
+
+The mesh is authenticated (docs/security.md): the launcher makes the run's credentials
+(``comap-gcs keys init`` into ``OUT/keys``, fresh each run) and gives each companion its vehicle's
+identity, the ground station its own and the world every vehicle's sensor identity. ``--insecure``
+(``insecure=True``) runs every participant unauthenticated, with their warnings. ``attacker`` (a
+callable, tests) is called with the run's endpoints once the companions are started.
 """
 
 from __future__ import annotations
@@ -40,12 +46,13 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
+from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.server import MockFleet
 from sitl_mock.world_zenoh import WorldPublisher
@@ -79,24 +86,24 @@ def free_udp_block(n: int, host: str = "127.0.0.1", tries: int = 200) -> int:
 
 def _companion_cmd(scenario_arg: str, plan_path: Path | None, vid: str, mav_port: int, listen: str,
                    connect: Sequence[str], speed: float, fleet: str, out: Path, valuation: str,
-                   extra: Sequence[str]) -> list[str]:
+                   extra: Sequence[str], security: Sequence[str] = ("--insecure",)) -> list[str]:
     """``plan_path`` None: no ``--plan``, the companion fetches its pre-plan from ``gcs/plan``."""
     cmd = [sys.executable, "-m", "companion.cli", "--scenario", scenario_arg, "--vehicle", vid,
            *(["--plan", str(plan_path)] if plan_path is not None else []),
            "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--zenoh-listen", listen,
            "--speed-factor", f"{speed:g}", "--fleet", fleet, "--fleet-clock", "boot", "--start",
            "--valuation", valuation, "--events", str(out / f"{vid}.events.jsonl"),
-           "--summary", str(out / f"{vid}.summary.json"), "--status-period", "5"]
+           "--summary", str(out / f"{vid}.summary.json"), "--status-period", "5", *security]
     for c in connect:
         cmd += ["--zenoh-connect", c]
     return cmd + list(extra)
 
 
 def start_plan_server(scenario_arg: str, plan_path: Path, endpoint: str, fleet: str,
-                      log_path: Path) -> subprocess.Popen[bytes]:
+                      log_path: Path, security: Sequence[str] = ("--insecure",)) -> subprocess.Popen[bytes]:
     """Start ``comap-gcs serve`` on ``endpoint``, its output to ``log_path`` (:func:`wait_serving` next)."""
     cmd = [sys.executable, "-m", "gcs.cli", "serve", str(plan_path), "--scenario", scenario_arg,
-           "--fleet", fleet, "--zenoh-listen", endpoint]
+           "--fleet", fleet, "--zenoh-listen", endpoint, *security]
     with log_path.open("wb") as log:
         return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
 
@@ -132,7 +139,8 @@ def launch_fleet(
     scenario_arg: str, plan_path: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     speed_factor: float = 40.0, timeout_s: float = 600.0, *, fleet: str = "demo", valuation: str = "global",
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
-    quiet: bool = False, plan_over_zenoh: bool = False,
+    quiet: bool = False, plan_over_zenoh: bool = False, insecure: bool = False,
+    attacker: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
@@ -157,6 +165,15 @@ def launch_fleet(
     z_world = f"tcp/127.0.0.1:{free_tcp_port()}"
     z_comp = {vid: f"tcp/127.0.0.1:{free_tcp_port()}" for vid in ids}
     z_gcs = f"tcp/127.0.0.1:{free_tcp_port()}" if plan_over_zenoh else None
+    keys_dir = out / "keys"
+    if insecure:
+        say("WARNING: --insecure: the mesh is unauthenticated (anyone reaching it can command the fleet)")
+        sec: list[str] = ["--insecure"]
+        world_channel = None
+    else:
+        init_keys(keys_dir, fleet, ids, force=True)
+        sec = ["--keys", str(keys_dir)]
+        world_channel = load_channel(fleet=fleet, keys_dir=keys_dir, names=[sensor_id(v) for v in ids])
 
     mock: Any = None
     world: Any = None
@@ -169,20 +186,21 @@ def launch_fleet(
     timed_out = False
     try:
         if z_gcs is not None:  # started first: it imports while the mock and the companions start
-            gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log")
+            gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log", sec)
         if sitl_process:
             sitl_log = (out / "sitl.log").open("wb")
             cmd = [sys.executable, "-m", "sitl_mock.cli", "--scenario", scenario_arg,
                    *sum((["--vehicle", v] for v in ids), []), "--listen", "udpin:127.0.0.1",
                    "--base-port", str(base), "--speed", f"{speed_factor:g}", "--world-zenoh", z_world,
-                   "--world-fleet", fleet]
+                   "--world-fleet", fleet,
+                   *(["--world-insecure"] if insecure else ["--world-keys", str(keys_dir)])]
             sitl = subprocess.Popen(cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
             say(f"comap-sitl pid {sitl.pid}, log {out / 'sitl.log'}")
         else:
             mock = MockFleet.from_scenario(scenario, ids, listen="udpin:127.0.0.1", base_port=base,
                                            speed_factor=speed_factor, record_track=True)
             bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,)), subscriptions=(),
-                           announce=False, watch_liveliness=False)
+                           announce=False, watch_liveliness=False, security=world_channel)
             mock.start()
             world = WorldPublisher(mock, scenario, bus, fleet=fleet).start()
             say(f"mock autopilots in-process (x{speed_factor:g}), world on {z_world}")
@@ -193,7 +211,7 @@ def launch_fleet(
         for vid in ids:
             port = base + order.index(vid)
             cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
-                                 list(earlier), speed_factor, fleet, out, valuation, companion_args)
+                                 list(earlier), speed_factor, fleet, out, valuation, companion_args, sec)
             logs[vid] = (out / f"{vid}.log").open("wb")
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
             earlier.append(z_comp[vid])
@@ -201,6 +219,9 @@ def launch_fleet(
                 f"log {out / (vid + '.log')}")
         if gcs is not None:  # the companions ask again until it answers (--plan-timeout)
             wait_serving(gcs, out / "gcs.log")
+        if attacker is not None:
+            attacker({"fleet": fleet, "endpoints": list(earlier), "keys": None if insecure else keys_dir,
+                      "vehicles": list(ids), "gcs": GCS_ID})
         while any(p.poll() is None for p in procs.values()):
             if time.monotonic() - t0 > timeout_s:
                 timed_out = True
@@ -240,7 +261,7 @@ def launch_fleet(
     result: dict[str, Any] = {"scenario": scenario.name, "plan": str(plan_path), "speed_factor": speed_factor,
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
-                              "gcs": None}
+                              "gcs": None, "secure": not insecure}
     if gcs is not None:
         log_text = (out / "gcs.log").read_text(errors="replace")
         m = re.search(r"stopped after answering (\d+) quer", log_text)
@@ -281,13 +302,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--fleet", default="demo")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--sitl-process", action="store_true", help="run comap-sitl as a process (no tracks)")
+    p.add_argument("--insecure", action="store_true",
+                   help="run every participant unauthenticated (no keys; warned about)")
     p.add_argument("--plan-over-zenoh", action="store_true",
                    help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
     args = p.parse_args(argv)
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
-                           plan_over_zenoh=args.plan_over_zenoh)
+                           plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2

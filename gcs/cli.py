@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from common.errors import describe_failure
 
-COMMANDS = ("validate", "plan", "show", "export", "upload", "serve")
+COMMANDS = ("validate", "plan", "show", "export", "upload", "serve", "keys", "command")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -9,19 +9,25 @@ nothing is published for a vehicle that senses nothing). It also keeps the truth
 ``comap-sitl --world-zenoh tcp/127.0.0.1:7447 [--world-zenoh-connect EP ...] [--world-fleet NAME]``
 starts it next to the mock autopilots (:func:`add_world_arguments` / :func:`start_world`); the world
 listens on the first endpoint and connects to the others (peers do not relay with gossip off, so in a
-full mesh the companions connect to it or it connects to them).
+full mesh the companions connect to it or it connects to them). The world is the sensor source of every
+vehicle it senses for: ``--world-keys DIR`` gives it each vehicle's ``sensor:<id>`` identity, and it signs
+each vehicle's detections with that vehicle's one (docs/security.md); ``--world-insecure`` publishes them
+unsigned (warned about).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import threading
 import traceback
 from collections import Counter
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from common import keys
 from common.types import Scenario, Vec3
+from mesh.security import INSECURE_WARNING, KeyFileError, load_channel, sensor_id
 from mesh.zenoh_bus import ZenohBus, ZenohConfig
 from sitl_mock.world import WORLD_ID, World, detection_messages
 
@@ -122,6 +128,10 @@ def add_world_arguments(p: argparse.ArgumentParser) -> None:
                    help="the world's Zenoh session also connects to ENDPOINT (repeatable)")
     p.add_argument("--world-fleet", default="demo", metavar="NAME",
                    help="fleet name of the keys (comap/v1/NAME/...); default demo")
+    p.add_argument("--world-keys", type=Path, default=None, metavar="DIR",
+                   help="`comap-gcs keys init` directory: the world signs as each vehicle's sensor source")
+    p.add_argument("--world-insecure", action="store_true",
+                   help="publish the detections unsigned (an unauthenticated mesh; warns loudly)")
     p.add_argument("--world-period", type=float, default=0.5, metavar="S",
                    help="sensing period, simulated seconds (default 0.5)")
 
@@ -133,8 +143,16 @@ def start_world(args: argparse.Namespace, mock: MockFleet, scenario: Scenario) -
         return None
     keys.check_chunk(args.world_fleet, "fleet")
     cfg = ZenohConfig(listen=(args.world_zenoh,), connect=tuple(args.world_zenoh_connect))
+    if args.world_insecure == (args.world_keys is not None):
+        raise KeyFileError("the world's detections are signed: give --world-keys DIR (or --world-insecure)")
+    channel = None
+    if args.world_keys is not None:
+        channel = load_channel(fleet=args.world_fleet, keys_dir=args.world_keys,
+                               names=[sensor_id(ap.vehicle_id) for ap in mock.autopilots])
+    else:
+        print(f"comap-sitl: {INSECURE_WARNING}", file=sys.stderr)
     bus = ZenohBus(WORLD_ID, fleet=args.world_fleet, config=cfg, subscriptions=(), announce=False,
-                   watch_liveliness=False)
+                   watch_liveliness=False, security=channel)
     try:
         return WorldPublisher(mock, scenario, bus, fleet=args.world_fleet, period_s=args.world_period).start()
     except Exception:

@@ -16,7 +16,9 @@ is how a late joiner gets it (INTEROP.md).
   companion connects to this endpoint (or all meet through a router).
 - Runs until Ctrl-C / SIGTERM, or ``--for S`` wall seconds; prints what it serves, a line per query
   answered, and the count at exit. Exit codes: 0 stopped, 2 bad input (plan, scenario, fleet name,
-  Zenoh endpoint or config, a port that cannot be listened on).
+  Zenoh endpoint or config, a port that cannot be listened on, missing credentials).
+- Security (docs/security.md): every reply is signed with the ground station's identity, ``--keys DIR``
+  (or ``--identity FILE --trust FILE``); ``--insecure`` serves it unsigned, with a warning.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from common.messages import MAX_MESSAGE_BYTES, PrePlan, encode
 from common.plan import Plan
 from common.planfile import read_plan_data, scenario_of
 from common.types import Scenario
+from mesh.security import add_security_arguments, security_from_args
 from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 # Light imports only (no gcs.preplan / scipy): the server is up ~1 s sooner, and companions started with
@@ -59,6 +62,7 @@ def register(subparsers: Any) -> None:
                    help="directory of airframe profiles (repeatable)")
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     add_zenoh_arguments(p)
+    add_security_arguments(p)
     p.add_argument("--for", dest="duration", type=float, default=None, metavar="S",
                    help="stop after S wall seconds (default: run until Ctrl-C / SIGTERM)")
     p.set_defaults(func=run)
@@ -96,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         keys.check_chunk(args.fleet, "fleet")
         zcfg = zenoh_config_from_args(args, default_listen=(DEFAULT_LISTEN,))
-    except ValueError as exc:  # KeyNameError, ZenohConfigError
+        channel = security_from_args(args, args.fleet, [SENDER], warn=lambda s: print(s, file=sys.stderr))
+    except ValueError as exc:  # KeyNameError, ZenohConfigError, KeyFileError
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.duration is not None and not args.duration > 0:
@@ -110,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     key = keys.gcs_plan(args.fleet)
     try:
         bus = ZenohBus(SENDER, fleet=args.fleet, config=zcfg, subscriptions=(), announce=False,
-                       watch_liveliness=False)
+                       watch_liveliness=False, security=channel)
     except ZenohConfigError as exc:
         print(f"error: zenoh: {exc}", file=sys.stderr)
         return 2
