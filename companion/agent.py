@@ -388,6 +388,7 @@ class Agent:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
         turns on the designated-sweeper and courier rules for radio islands. Call before the first step."""
         self.peers = {p.vehicle.id: p for p in peers if p.vehicle.id != self.id}
+        self.auction.set_fleet(self.peers)  # market messages naming a vehicle outside the fleet are refused
         self._sweeps = {pid: Sweep.of(p.preplan) for pid, p in self.peers.items()}
         self._sweeps[self.id] = Sweep.of(self.preplan)
         times = [p.preplan.flight_time_s for p in self.peers.values() if p.preplan is not None]

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
 from common.messages import (
@@ -146,6 +146,7 @@ class _Stats:
     rejects: int = 0
     bid_queries: int = 0
     takeovers: int = 0
+    refused: Counter[str] = field(default_factory=Counter)  # messages / records dropped by on_message, why
 
 
 class Auction:
@@ -177,7 +178,19 @@ class Auction:
         self._dirty = False
         self._last_gossip_s = -math.inf
         self._bid_cache: dict[str, float] = {}
+        self.fleet: frozenset[str] | None = None  # set_fleet: the vehicles a message may name
         self.stats = _Stats()
+
+    def set_fleet(self, vehicle_ids: Iterable[str]) -> None:
+        """The fleet's vehicles (this one included): from then on :meth:`on_message` drops a message from
+        any other sender, and claims, records and tasks naming a vehicle outside the fleet."""
+        self.fleet = frozenset([*vehicle_ids, self.self_id])
+
+    def _outsider(self, *names: str | None) -> bool:
+        return self.fleet is not None and any(n is not None and n not in self.fleet for n in names)
+
+    def _refuse(self, why: str) -> None:
+        self.stats.refused[why] += 1
 
     # ------------------------------------------------------------------------------------ queries
 
@@ -244,16 +257,31 @@ class Auction:
         if msg.sender == self.self_id:
             return
         self.stats.received[type_name(msg)] += 1
+        if self._outsider(msg.sender):
+            self._refuse("unknown_sender")
+            return
         if isinstance(msg, MarketState):
             for info in msg.tasks:
+                if self._outsider(info.discovered_by):
+                    self._refuse("unknown_vehicle")
+                    continue
                 self._learn(info)
             for rec in msg.records:
                 self._merge_record(rec)
             for claim in msg.claims:
+                if self._outsider(claim.claimant):
+                    self._refuse("unknown_vehicle")
+                    continue
                 self._merge_claim(claim, now)
         elif isinstance(msg, TaskAnnouncement):
-            self._learn(msg.task)
+            if self._outsider(msg.task.discovered_by):
+                self._refuse("unknown_vehicle")
+            else:
+                self._learn(msg.task)
         elif isinstance(msg, Claim):
+            if msg.claim.claimant != msg.sender:
+                self._refuse("claim_not_own")
+                return
             self._merge_claim(msg.claim, now)
             c = msg.claim
             if msg.to == self.self_id:
@@ -372,8 +400,17 @@ class Auction:
         self._dirty = True
 
     def _merge_record(self, rec: TaskRecord) -> None:
+        """Merge a record heard from another vehicle. Dropped (``stats.refused``): one naming a vehicle
+        outside the fleet, and one that would advance a chain this vehicle holds: the holder is the only
+        writer of its chain's next records, so such a record (a forged ``done`` or hand-over) is a lie."""
+        if self._outsider(rec.holder, rec.origin):
+            self._refuse("unknown_vehicle")
+            return
         cur = self._chains.get(rec.task_id, {}).get(rec.origin)
         if cur is not None and rec.stamp <= cur.stamp:
+            return
+        if cur is not None and cur.holder == self.self_id and cur.status in ("open", "locked"):
+            self._refuse("not_the_writer")
             return
         self._write(rec)
         me = self.self_id

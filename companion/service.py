@@ -14,7 +14,8 @@ One loop, one thread (the Zenoh callbacks only queue bytes):
    (``bus.drain_keyed()``) are split into the vehicle's **sensor readings** -- messages on its own
    ``vehicle/<id>/detections`` key whose sender is not a vehicle of the key (the mock's world, or a
    perception node), turned into ``SeenKeyTarget`` / ``SeenObstacle`` -- and the **inbox** (everything
-   else; readings meant for other vehicles are dropped); then
+   else; readings meant for other vehicles, and readings on its key in the name of another vehicle of
+   the fleet, which is no sensor of this one, are dropped and counted); then
    ``agent.step(now, Observations(own, seen...), inbox)``, ``link.apply(commands)``, and the outbox is
    published on ``agent.keyed(outbox)``.
 
@@ -31,7 +32,7 @@ import threading
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -87,8 +88,10 @@ def sensor_reading(msg: Msg) -> SeenKeyTarget | SeenObstacle | None:
 
 def split_inbox(
     items: Sequence[tuple[str, Msg]], vehicle_id: str, counters: Counter[str] | None = None,
+    fleet: Collection[str] = (),
 ) -> tuple[list[Msg], list[SeenKeyTarget], list[SeenObstacle]]:
-    """``(inbox, key targets seen, obstacles seen)`` of what the mesh brought (see the module docstring)."""
+    """``(inbox, key targets seen, obstacles seen)`` of what the mesh brought (see the module docstring);
+    ``fleet``: the vehicle ids whose messages on this vehicle's detections key are not readings."""
     c = counters if counters is not None else Counter()
     inbox: list[Msg] = []
     seen_kt: dict[str, SeenKeyTarget] = {}
@@ -102,6 +105,9 @@ def split_inbox(
         if parsed.kind == "vehicle" and parsed.topic == "detections" and msg.sender != parsed.name:
             if parsed.name != vehicle_id:
                 c["others_readings"] += 1
+                continue
+            if msg.sender in fleet:
+                c["foreign_readings"] += 1  # another vehicle is not this vehicle's sensor
                 continue
             reading = sensor_reading(msg)
             if isinstance(reading, SeenKeyTarget):
@@ -195,7 +201,8 @@ class CompanionService:
         except Exception:  # noqa: BLE001
             self.stats["bus_errors"] += 1
             items = []
-        inbox, kts, obs = split_inbox(items, self.config.vehicle_id, self.stats)
+        fleet = getattr(self.agent, "peers", None) or {}
+        inbox, kts, obs = split_inbox(items, self.config.vehicle_id, self.stats, fleet)
         self._liveliness(now)
         try:
             commands, outbox = self.agent.step(now, Observations(own, tuple(kts), tuple(obs)), inbox)
