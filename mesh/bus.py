@@ -11,7 +11,11 @@ are within ``min(R^c_s, R^c_r)`` of each other (positions are supplied by the si
 :meth:`MemoryBus.set_positions`; a node without a position, e.g. the ground station, hears and is heard
 by everyone). On top of range it can lose, delay (fixed + uniform jitter, so messages may reorder) and
 duplicate copies, each with a seeded ``numpy.random.Generator``, so a run is repeatable for a seed.
-``wire=True`` sends every copy through the JSON codec (``common.messages.encode`` / ``decode``).
+``wire=True`` sends every copy through the JSON codec (``common.messages.encode`` / ``decode``); an
+endpoint given a :class:`mesh.security.Channel` (``endpoint(..., security=)``, with ``wire=True``) also
+seals what it publishes and opens what it receives, exactly as :class:`~mesh.zenoh_bus.ZenohBus` does
+(refusals counted in the channel's ``rejected`` and in ``stats.rejected``). The simulator runs without:
+its participants are in one process.
 
 Counting, per copy offered to a subscriber other than the sender (so ``sent + duplicated ==
 delivered + dropped_out_of_range + dropped_loss`` once everything in flight has been drained)::
@@ -39,6 +43,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from common.messages import Msg, decode, encode
+from mesh.security import Channel
 
 __all__ = ["Bus", "BusStats", "MemoryBus", "MemoryEndpoint", "key_matches"]
 
@@ -84,12 +89,13 @@ class BusStats:
     dropped_loss: int = 0
     duplicated: int = 0
     malformed: int = 0
+    rejected: int = 0  # copies refused by a receiver's security channel
 
     def as_dict(self) -> dict[str, int]:
         return {
             "published": self.published, "sent": self.sent, "delivered": self.delivered,
             "dropped_out_of_range": self.dropped_out_of_range, "dropped_loss": self.dropped_loss,
-            "duplicated": self.duplicated, "malformed": self.malformed,
+            "duplicated": self.duplicated, "malformed": self.malformed, "rejected": self.rejected,
         }
 
 
@@ -98,12 +104,14 @@ class MemoryEndpoint:
 
     def __init__(
         self, bus: MemoryBus, node_id: str, comm_range_m: float, subscriptions: Sequence[str],
+        security: Channel | None = None,
     ) -> None:
         self.bus = bus
         self.node_id = node_id
         self.comm_range_m = float(comm_range_m)
         self.subscriptions: list[str] = list(subscriptions)
-        self._queue: list[tuple[float, int, Msg | bytes]] = []  # (deliver_at_s, order, payload) heap
+        self.security = security
+        self._queue: list[tuple[float, int, str, Msg | bytes]] = []  # (deliver_at_s, order, key, payload)
 
     def subscribe(self, key_expr: str) -> None:
         """Also receive messages on keys matching ``key_expr``."""
@@ -117,7 +125,14 @@ class MemoryEndpoint:
 
     def _pop_ready(self) -> Msg | None:
         while self._queue and self._queue[0][0] <= self.bus.now_s + 1e-12:
-            _, _, payload = heapq.heappop(self._queue)
+            _, _, key, payload = heapq.heappop(self._queue)
+            ident: str | None = None
+            if isinstance(payload, bytes) and self.security is not None:
+                opened = self.security.open(key, payload)
+                if opened is None:
+                    self.bus.stats.rejected += 1
+                    continue
+                ident, payload = opened
             if isinstance(payload, bytes):
                 try:
                     msg: Msg = decode(payload)
@@ -126,6 +141,10 @@ class MemoryEndpoint:
                     continue
             else:
                 msg = payload
+            sec = self.security
+            if ident is not None and sec is not None and not sec.check_message(ident, key, msg):
+                self.bus.stats.rejected += 1
+                continue
             self.bus.stats.delivered += 1
             return msg
         return None
@@ -174,13 +193,17 @@ class MemoryBus:
     # ---- participants and world state --------------------------------------------------------------
     def endpoint(
         self, node_id: str, comm_range_m: float = math.inf, subscriptions: Sequence[str] = ("**",),
+        security: Channel | None = None,
     ) -> MemoryEndpoint:
-        """A new participant ``node_id`` with radio range ``comm_range_m`` (``inf``: unrestricted)."""
+        """A new participant ``node_id`` with radio range ``comm_range_m`` (``inf``: unrestricted);
+        ``security`` (needs ``wire=True``): its channel, sealing and opening every copy."""
+        if security is not None and not self.wire:
+            raise ValueError("a secured endpoint needs wire=True (envelopes are bytes)")
         if node_id in self._endpoints:
             raise ValueError(f"node {node_id!r} is already on the bus")
         if not comm_range_m >= 0.0:
             raise ValueError(f"comm_range_m must be >= 0, got {comm_range_m}")
-        ep = MemoryEndpoint(self, node_id, comm_range_m, subscriptions)
+        ep = MemoryEndpoint(self, node_id, comm_range_m, subscriptions, security)
         self._endpoints[node_id] = ep
         return ep
 
@@ -212,6 +235,12 @@ class MemoryBus:
         st = self.stats
         st.published += 1
         payload: Msg | bytes = encode(msg) if self.wire else msg
+        if sender.security is not None and isinstance(payload, bytes):
+            sealed = sender.security.seal(key, payload)
+            if sealed is None:  # none of its identities may publish here: nothing leaves
+                st.rejected += 1
+                return
+            payload = sealed
         for rid, ep in self._endpoints.items():
             if ep is sender or not ep.wants(key):
                 continue
@@ -228,4 +257,4 @@ class MemoryBus:
                 st.duplicated += 1
             for _ in range(copies):
                 delay = self.delay_s + (self.rng.uniform(0.0, self.jitter_s) if self.jitter_s > 0 else 0.0)
-                heapq.heappush(ep._queue, (self.now_s + delay, next(self._order), payload))
+                heapq.heappush(ep._queue, (self.now_s + delay, next(self._order), key, payload))
