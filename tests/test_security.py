@@ -26,7 +26,9 @@ from common.messages import (
     encode,
 )
 from companion.auction import Auction
+from companion.cli import main as companion_main
 from companion.service import split_inbox
+from gcs.cli import main as gcs_main
 from mesh.bus import MemoryBus
 from mesh.security import (
     Channel,
@@ -73,7 +75,8 @@ def _state(sender: str, seq: int = 1) -> VehicleState:
 
 
 def _ann(sender: str, tid: str = "K9", by: str = "U1") -> TaskAnnouncement:
-    return TaskAnnouncement(sender, 1, 1.0, TaskInfo(tid, (5.0, 5.0, 0.0), frozenset({"rgb"}), 50.0, 10.0, by, 1.0))
+    info = TaskInfo(tid, (5.0, 5.0, 0.0), frozenset({"rgb"}), 50.0, 10.0, by, 1.0)
+    return TaskAnnouncement(sender, 1, 1.0, info)
 
 
 # ------------------------------------------------------------------------------------------ key files
@@ -110,8 +113,9 @@ def test_rotation_renews_one_identity_and_the_old_key_is_refused(tmp_path: Path)
 
 
 def test_bad_key_files_name_the_file_and_field(tmp_path: Path) -> None:
-    (tmp_path / "trust.json").write_text('{"format": "comap-trust/1", "fleet": "f", "members": '
-                                         '{"U1": {"role": "vehicle", "vehicle": "U1", "public_key": "AAAA"}}}')
+    member = {"role": "vehicle", "vehicle": "U1", "public_key": "AAAA"}
+    (tmp_path / "trust.json").write_text(json.dumps({"format": "comap-trust/1", "fleet": "f",
+                                                     "members": {"U1": member}}))
     with pytest.raises(KeyFileError, match=r"trust.json: members.U1.public_key"):
         TrustStore.load(tmp_path / "trust.json")
     with pytest.raises(KeyFileError, match="nope.json"):
@@ -282,15 +286,14 @@ def test_intake_drops_a_reading_in_another_vehicles_name() -> None:
 
 
 # ------------------------------------------------------------------------------------------ command lines
-def test_companion_refuses_an_unauthenticated_mesh_without_insecure(capsys: pytest.CaptureFixture[str]) -> None:
-    from companion.cli import main
-    code = main(["--scenario", "builtin:paper-4x12", "--vehicle", "U1", "--zenoh-listen", "tcp/127.0.0.1:1"])
+def test_companion_refuses_to_join_unauthenticated(capsys: pytest.CaptureFixture[str]) -> None:
+    code = companion_main(["--scenario", "builtin:paper-4x12", "--vehicle", "U1", "--zenoh-listen", "tcp/127.0.0.1:1"])
     assert code == 2
     assert "--keys DIR" in capsys.readouterr().err
 
 
 def test_gcs_keys_init_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from gcs.cli import main
+    main = gcs_main
     assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "U2.identity.json").exists()
     assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--out", str(tmp_path)]) == 2
