@@ -287,7 +287,8 @@ def test_intake_drops_a_reading_in_another_vehicles_name() -> None:
 
 # ------------------------------------------------------------------------------------------ command lines
 def test_companion_refuses_to_join_unauthenticated(capsys: pytest.CaptureFixture[str]) -> None:
-    code = companion_main(["--scenario", "builtin:paper-4x12", "--vehicle", "U1", "--zenoh-listen", "tcp/127.0.0.1:1"])
+    code = companion_main(["--scenario", "builtin:paper-4x12", "--vehicle", "U1",
+                           "--zenoh-listen", "tcp/127.0.0.1:1"])
     assert code == 2
     assert "--keys DIR" in capsys.readouterr().err
 
