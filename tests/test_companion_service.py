@@ -127,7 +127,7 @@ def test_cli_fetches_the_preplan_starts_the_vehicle_and_stops_on_sigterm(
                 [sys.executable, "-m", "companion.cli", "--scenario", str(scenario_path), "--vehicle", "U1",
                  "--mavlink", f"udpout:127.0.0.1:{port}", "--zenoh-connect", gcs_ep, "--fleet", F,
                  "--speed-factor", "20", "--start", "--no-exit", "--summary", str(summary),
-                 "--status-period", "0"],
+                 "--status-period", "0", "--insecure"],
                 stderr=subprocess.PIPE, text=True)
             deadline = time.monotonic() + 40
             airborne = False

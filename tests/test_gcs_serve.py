@@ -23,6 +23,7 @@ from common.scenario import parse_scenario_yaml
 from companion.cli import _fetch_plan
 from experiments.runs import preplan
 from gcs.cli import main as gcs_main
+from mesh.security import init_keys, load_channel
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.server import MockFleet, free_udp_port
 
@@ -47,13 +48,18 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     (d / "one.yaml").write_text(ONE)
     plan, _ = preplan(parse_scenario_yaml(ONE), generations=5)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan), indent=1))
+    init_keys(d / "keys", F, ["U1"])
     return d / "one.yaml", d / "plan.json"
+
+
+def _keys(files: tuple[Path, Path]) -> Path:
+    return files[1].parent / "keys"
 
 
 def _serve(plan: Path, scenario: Path, endpoint: str, *extra: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "gcs.cli", "serve", str(plan), "--scenario", str(scenario), "--fleet", F,
-         "--zenoh-listen", endpoint, *extra],
+         "--zenoh-listen", endpoint, "--keys", str(plan.parent / "keys"), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -144,9 +150,19 @@ def test_a_plan_for_other_vehicles_than_the_scenarios_exits_2(
 def test_serve_for_a_while_then_exit_0(files: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
     scenario, plan = files
     assert gcs_main(["serve", str(plan), "--scenario", str(scenario), "--fleet", F, "--zenoh-listen",
-                     f"tcp/127.0.0.1:{free_tcp_port()}", "--for", "0.3"]) == 0
-    out = capsys.readouterr().out
+                     f"tcp/127.0.0.1:{free_tcp_port()}", "--for", "0.3", "--insecure"]) == 0
+    cap = capsys.readouterr()
+    out = cap.out
     assert "serving pre-plan one-" in out and "U1" in out and "stopped after answering 0 queries" in out
+    assert "WARNING: --insecure" in cap.err
+
+
+def test_serve_without_credentials_exits_2(files: tuple[Path, Path],
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    scenario, plan = files
+    assert gcs_main(["serve", str(plan), "--scenario", str(scenario), "--fleet", F, "--zenoh-listen",
+                     f"tcp/127.0.0.1:{free_tcp_port()}", "--for", "0.3"]) == 2
+    assert "--keys DIR" in capsys.readouterr().err
 
 
 @pytest.mark.integration
@@ -155,8 +171,10 @@ def test_the_served_plan_is_the_plan_file_and_sigterm_exits_0(
 ) -> None:
     _, plan_path = files
     proc, ep, _ = server
-    with ZenohBus("U1", fleet=F, config=ZenohConfig(connect=(ep,)), announce=False) as bus:
+    channel = load_channel(fleet=F, names=["U1"], keys_dir=_keys(files))
+    with ZenohBus("U1", fleet=F, config=ZenohConfig(connect=(ep,)), announce=False, security=channel) as bus:
         plan = _fetch_plan(bus, F, "U1", 15.0)
+    assert channel.accepted == 1  # the reply was signed by the ground station
     assert plan_to_json(plan) == plan_to_json(read_plan(plan_path))
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=20)
@@ -182,7 +200,7 @@ def test_a_companion_without_plan_fetches_it_from_comap_gcs_serve_and_flies_it(
             [sys.executable, "-m", "companion.cli", "--scenario", str(scenario_path), "--vehicle", "U1",
              "--mavlink", f"udpout:127.0.0.1:{port}", "--zenoh-connect", ep, "--fleet", F,
              "--speed-factor", "20", "--start", "--no-exit", "--summary", str(summary),
-             "--status-period", "0"],
+             "--status-period", "0", "--keys", str(_keys(files))],
             stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 40
         in_area = False

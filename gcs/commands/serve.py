@@ -100,12 +100,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         keys.check_chunk(args.fleet, "fleet")
         zcfg = zenoh_config_from_args(args, default_listen=(DEFAULT_LISTEN,))
+        if args.duration is not None and not args.duration > 0:
+            raise ValueError(f"--for must be > 0, got {args.duration:g}")
         channel = security_from_args(args, args.fleet, [SENDER], warn=lambda s: print(s, file=sys.stderr))
     except ValueError as exc:  # KeyNameError, ZenohConfigError, KeyFileError
         print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if args.duration is not None and not args.duration > 0:
-        print(f"error: --for must be > 0, got {args.duration:g}", file=sys.stderr)
         return 2
     msg = preplan_message(plan, text, time.time())
     payload = encode(msg)
