@@ -401,19 +401,21 @@ class Auction:
 
     def _merge_record(self, rec: TaskRecord) -> None:
         """Merge a record heard from another vehicle. Dropped (``stats.refused``): one naming a vehicle
-        outside the fleet, and one that would advance a chain this vehicle holds: the holder is the only
-        writer of its chain's next records, so such a record (a forged ``done`` or hand-over) is a lie."""
+        outside the fleet, one that would advance a chain this vehicle holds, and a ``done`` in this
+        vehicle's name: the holder is the only writer of its chain's next records and of its ``done``, so
+        such a record (a forged ``done`` or hand-over) is a lie."""
         if self._outsider(rec.holder, rec.origin):
             self._refuse("unknown_vehicle")
             return
         cur = self._chains.get(rec.task_id, {}).get(rec.origin)
         if cur is not None and rec.stamp <= cur.stamp:
             return
-        if cur is not None and cur.holder == self.self_id and cur.status in ("open", "locked"):
-            self._refuse("not_the_writer")
+        me = self.self_id
+        if (cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
+                rec.holder == me and rec.status == "done"):
+            self._refuse("not_the_writer")  # only I write my chain's next records, and my done
             return
         self._write(rec)
-        me = self.self_id
         if rec.holder == me and rec.status == "open" and (cur is None or cur.holder != me):
             self.stats.accepted_grants += 1
 

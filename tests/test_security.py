@@ -262,9 +262,10 @@ def test_auction_refuses_outsiders_forged_done_and_claims_in_anothers_name() -> 
     a.on_message(forged, 1.0)
     a.on_message(MarketState("U9", 1, 1.0, (_rec("K2", "U9"),), (), ()), 1.0)
     a.on_message(Claim("U3", 2, 1.0, "U1", ClaimRecord("K1", "U1", 0, "U2", 1.0, 1.0)), 1.0)
+    a.on_message(MarketState("U2", 2, 1.0, (_rec("K7", "U1", "done", origin="U3"),), (), ()), 1.0)
     assert a.held_tasks() == ["K1"] and a.status("K1") == "open"  # still mine, still to measure
-    assert a.record("K2") is None
-    assert a.stats.refused == Counter({"not_the_writer": 1, "unknown_vehicle": 1, "unknown_sender": 1,
+    assert a.record("K2") is None and a.record("K7") is None  # nobody measured K7 in my name
+    assert a.stats.refused == Counter({"not_the_writer": 2, "unknown_vehicle": 1, "unknown_sender": 1,
                                        "claim_not_own": 1})
 
 
