@@ -401,9 +401,10 @@ class Auction:
 
     def _merge_record(self, rec: TaskRecord) -> None:
         """Merge a record heard from another vehicle. Dropped (``stats.refused``): one naming a vehicle
-        outside the fleet, one that would advance a chain this vehicle holds, and a ``done`` in this
-        vehicle's name: the holder is the only writer of its chain's next records and of its ``done``, so
-        such a record (a forged ``done`` or hand-over) is a lie."""
+        outside the fleet; one that would advance a chain this vehicle holds, a ``done`` in this vehicle's
+        name, or a chain it never started in its name (the holder is the only writer of its chain's next
+        records and of its ``done``, a discoverer the only one to start its chain: such a record is a
+        forged ``done`` or hand-over); and an epoch-0 record whose holder is not the chain's origin."""
         if self._outsider(rec.holder, rec.origin):
             self._refuse("unknown_vehicle")
             return
@@ -412,8 +413,11 @@ class Auction:
             return
         me = self.self_id
         if (cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
-                rec.holder == me and rec.status == "done"):
-            self._refuse("not_the_writer")  # only I write my chain's next records, and my done
+                rec.holder == me and rec.status == "done") or (rec.origin == me and cur is None):
+            self._refuse("not_the_writer")  # only I start my chains, write their next records and my done
+            return
+        if rec.epoch == 0 and rec.holder not in (None, rec.origin):
+            self._refuse("inconsistent")  # a chain's first holder is its discoverer
             return
         self._write(rec)
         if rec.holder == me and rec.status == "open" and (cur is None or cur.holder != me):

@@ -307,6 +307,7 @@ def _summary(svc: Any, link: Any, bus: Any) -> dict[str, Any]:
                      for w, what, detail in (link.log[-300:] if link is not None else [])],
         "bus": dict(bus.stats) if bus is not None else {},
         "malformed_in_agent": dict(agent.stats.malformed), "last_error": svc.last_error,
+        "refused_by_market": dict(agent.auction.stats.refused),
         "alive_at_exit": sorted(bus.alive()) if bus is not None else [],
         "security": (bus.security.stats() if bus is not None and bus.security is not None
                      else {"insecure": True}),
