@@ -79,12 +79,13 @@ def _forgeries(now_s: float, n: int) -> list[tuple[str, Any]]:
     for v in ("U1", "U2"):
         det = keys.vehicle_detections(FLEET, v)
         for i in range(6):
-            info = TaskInfo(f"FAKE{i}", (300.0 + 120 * i, 600.0, 0.0), frozenset({"rgb"}), 80.0, 30.0, "world",
-                            now_s)
+            info = TaskInfo(f"FAKE{i}", (300.0 + 120 * i, 600.0, 0.0), frozenset({"rgb"}), 80.0, 30.0,
+                            "world", now_s)
             out.append((det, TaskAnnouncement("world", 10_000 + n, now_s, info)))
         for i in range(2):
-            out.append((det, ObstacleReport("world", 10_000 + n, now_s, f"TOWER{i}", (400.0 + 300 * i, 550.0, 0.0),
-                                            40.0, 300.0, now_s)))
+            centre = (400.0 + 300 * i, 550.0, 0.0)
+            tower = ObstacleReport("world", 10_000 + n, now_s, f"TOWER{i}", centre, 40.0, 300.0, now_s)
+            out.append((det, tower))
     return out
 
 
@@ -100,7 +101,8 @@ class Attacker:
     def __call__(self, info: dict[str, Any]) -> None:
         self.bus = ZenohBus("X", fleet=info["fleet"], config=ZenohConfig(connect=tuple(info["endpoints"])),
                             subscriptions=(), announce=False, watch_liveliness=False)
-        stolen = Credentials.load(Path(info["keys"]) / identity_file_name("U2"))
+        stolen = (Credentials.load(Path(info["keys"]) / identity_file_name("U2")) if info["keys"]
+                  else Credentials.generate("U2", info["fleet"]))  # an --insecure fleet: any key will do
         self.thread = threading.Thread(target=self._run, args=(stolen,), daemon=True)
         self.thread.start()
 
@@ -144,7 +146,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 def _events(res: dict[str, Any], kind: str) -> list[dict[str, Any]]:
-    return [e for v in res["vehicles"].values() for e in (v["summary"] or {}).get("events", []) if e["kind"] == kind]
+    return [e for v in res["vehicles"].values() for e in (v["summary"] or {}).get("events", [])
+            if e["kind"] == kind]
 
 
 def test_the_fleet_finishes_its_mission_under_attack(run: dict[str, Any]) -> None:
