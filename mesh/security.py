@@ -45,7 +45,7 @@ import struct
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,6 +131,7 @@ class TrustStore:
     fleet: str
     members: dict[str, Member]
     _keys: dict[str, Ed25519PublicKey] = field(default_factory=dict, repr=False)
+    _may: dict[tuple[str, str], bool] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         self._keys = {n: Ed25519PublicKey.from_public_bytes(m.public_key) for n, m in self.members.items()}
@@ -154,6 +155,14 @@ class TrustStore:
         return []
 
     def may_publish(self, name: str, key: str) -> bool:
+        hit = self._may.get((name, key))
+        if hit is None:
+            if len(self._may) > 8192:
+                self._may.clear()
+            hit = self._may[(name, key)] = self._may_publish(name, key)
+        return hit
+
+    def _may_publish(self, name: str, key: str) -> bool:
         try:
             parsed = keys.parse(key)
         except keys.KeyNameError:
@@ -308,7 +317,8 @@ def open_envelope(data: bytes) -> tuple[str, int, bytes, bytes]:
 @dataclass
 class _Window:
     highest: int = -1
-    recent: set[int] = field(default_factory=set)
+    recent: set[int] = field(default_factory=set)  # accepted seqs within the window of ``highest``
+    order: deque[int] = field(default_factory=deque)  # the same, in arrival order (pruned from the left)
 
 
 class Channel:
@@ -398,12 +408,14 @@ class Channel:
             raise Rejected("replay", f"{name} seq {seq} is {(now_us - seq) / 1e6:+.0f} s off this clock")
         with self._lock:
             w = self._windows.setdefault(name, _Window())
-            if seq > w.highest:
-                w.highest = seq
-                w.recent = {s for s in w.recent if s > seq - self.window_us}
-            elif seq <= w.highest - self.window_us or seq in w.recent:
+            if seq <= w.highest - self.window_us or seq in w.recent:
                 raise Rejected("replay", f"{name} seq {seq} already seen or too old")
+            w.highest = max(w.highest, seq)
             w.recent.add(seq)
+            w.order.append(seq)
+            floor = w.highest - self.window_us
+            while w.order and w.order[0] <= floor:
+                w.recent.discard(w.order.popleft())
             self.accepted += 1
 
     def check_message(self, name: str, key: str, msg: Msg) -> bool:
