@@ -38,7 +38,8 @@ def _messages() -> list[tuple[str, str, Msg]]:
     recs = tuple(TaskRecord(t.task_id, "U2", 1, 3, "U2", 812.5, "open") for t in tasks)
     return [
         ("VehicleState", keys.vehicle_state(FLEET, "U2"),
-         VehicleState("U2", 41, 120.5, 120.5, (812.3, 455.1, 100.0), (17.9, 3.2, 0.0), 0.17, 0.0, 60.0)),
+         VehicleState("U2", 41, 120.5, 120.5, (812.3, 455.1, 100.0), (17.9, 3.2, 0.0), 0.17, 0.0,
+                      safety_radius_m=60.0)),
         ("MarketState (6 tasks)", keys.vehicle_market(FLEET, "U2"),
          MarketState("U2", 42, 120.5, recs, (), tasks)),
         ("TaskAnnouncement", keys.vehicle_detections(FLEET, "U2"),
