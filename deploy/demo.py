@@ -11,7 +11,9 @@
    and one ``comap-companion`` process per vehicle, started without ``--plan``, fetches its pre-plan
    from the ground station over a real Zenoh mesh (127.0.0.1, scouting off), then over MAVLink starts
    its mission, discovers key targets, trades them in the local auction and flies them; the flown
-   tracks are drawn over the plan;
+   tracks are drawn over the plan; the mesh is secured (docs/security.md): the run's credentials are
+   made in ``OUT/fleet/keys``, every message is signed and checked, and Zenoh runs over mutual TLS
+   with per-identity certificates and ACL;
 6. the same scenario in the in-process fleet simulator (``comap-sim run``): the run report of
    SCENARIO.md and its plots.
 """
@@ -128,7 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return rc
 
     _step(f"5. the fleet: comap-gcs serve (the pre-plan on gcs/plan), mock autopilots, a comap-companion per "
-          f"vehicle fetching it over Zenoh, {args.speed_factor:g}x")
+          f"vehicle fetching it over Zenoh (signed, mutual TLS), {args.speed_factor:g}x")
     rc = _fly_fleet(scenario, plan_path, args, out)
 
     _step("6. the same scenario in the in-process fleet simulator: run report and plots")
@@ -142,7 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, out: Path) -> int:
     plan = read_plan(plan_path)
     result = launch_fleet(args.scenario, plan_path, out / "fleet", speed_factor=args.speed_factor,
-                          timeout_s=args.flight_timeout, plan_over_zenoh=True)
+                          timeout_s=args.flight_timeout, plan_over_zenoh=True, tls=True)
     gcs = result.get("gcs") or {}
     logs = {vid: (result["vehicles"].get(vid) or {}).get("log") for vid in plan.vehicles}
     plan_id = str(gcs.get("plan_id"))

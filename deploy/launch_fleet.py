@@ -31,8 +31,11 @@ By default the mock runs in this process (a :class:`sitl_mock.server.MockFleet` 
 The mesh is authenticated (docs/security.md): the launcher makes the run's credentials
 (``comap-gcs keys init`` into ``OUT/keys``, fresh each run) and gives each companion its vehicle's
 identity, the ground station its own and the world every vehicle's sensor identity. ``--insecure``
-(``insecure=True``) runs every participant unauthenticated, with their warnings. ``attacker`` (a
-callable, tests) is called with the run's endpoints once the companions are started.
+(``insecure=True``) runs every participant unauthenticated, with their warnings. ``--tls`` (``tls=True``)
+also runs the mesh over Zenoh mutual TLS with the run's per-identity certificates and ACL
+(:mod:`mesh.tls`): ``tls/`` endpoints, each participant with its ``OUT/keys/zenoh/<name>.json5`` (the
+world with ``sensors.json5``). ``attacker`` (a callable, tests) is called with the run's endpoints once
+the companions are started.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ from typing import IO, Any
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
+from mesh.tls import SENSORS_CN, init_tls, zenoh_config_file
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.server import MockFleet
 from sitl_mock.world_zenoh import WorldPublisher
@@ -140,7 +144,7 @@ def launch_fleet(
     speed_factor: float = 40.0, timeout_s: float = 600.0, *, fleet: str = "demo", valuation: str = "global",
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
     quiet: bool = False, plan_over_zenoh: bool = False, insecure: bool = False,
-    attacker: Callable[[dict[str, Any]], None] | None = None,
+    attacker: Callable[[dict[str, Any]], None] | None = None, tls: bool = False,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
@@ -161,19 +165,27 @@ def launch_fleet(
     for vid in ids:
         for suffix in (".events.jsonl", ".summary.json"):
             (out / f"{vid}{suffix}").unlink(missing_ok=True)
+    if tls and insecure:
+        raise ValueError("--tls needs the run's keys: it excludes --insecure")
     base = free_udp_block(len(order))
-    z_world = f"tcp/127.0.0.1:{free_tcp_port()}"
-    z_comp = {vid: f"tcp/127.0.0.1:{free_tcp_port()}" for vid in ids}
-    z_gcs = f"tcp/127.0.0.1:{free_tcp_port()}" if plan_over_zenoh else None
+    proto = "tls" if tls else "tcp"
+    z_world = f"{proto}/127.0.0.1:{free_tcp_port()}"
+    z_comp = {vid: f"{proto}/127.0.0.1:{free_tcp_port()}" for vid in ids}
+    z_gcs = f"{proto}/127.0.0.1:{free_tcp_port()}" if plan_over_zenoh else None
     keys_dir = out / "keys"
     if insecure:
         say("WARNING: --insecure: the mesh is unauthenticated (anyone reaching it can command the fleet)")
         sec: list[str] = ["--insecure"]
         world_channel = None
     else:
-        init_keys(keys_dir, fleet, ids, force=True)
+        trust = init_keys(keys_dir, fleet, ids, force=True)
         sec = ["--keys", str(keys_dir)]
+        if tls:
+            init_tls(keys_dir, trust)
         world_channel = load_channel(fleet=fleet, keys_dir=keys_dir, names=[sensor_id(v) for v in ids])
+
+    def _zc(name: str) -> list[str]:
+        return ["--zenoh-config", str(zenoh_config_file(keys_dir, name))] if tls else []
 
     mock: Any = None
     world: Any = None
@@ -186,7 +198,7 @@ def launch_fleet(
     timed_out = False
     try:
         if z_gcs is not None:  # started first: it imports while the mock and the companions start
-            gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log", sec)
+            gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log", sec + _zc(GCS_ID))
         if sitl_process:
             sitl_log = (out / "sitl.log").open("wb")
             cmd = [sys.executable, "-m", "sitl_mock.cli", "--scenario", scenario_arg,
@@ -194,12 +206,16 @@ def launch_fleet(
                    "--base-port", str(base), "--speed", f"{speed_factor:g}", "--world-zenoh", z_world,
                    "--world-fleet", fleet,
                    *(["--world-insecure"] if insecure else ["--world-keys", str(keys_dir)])]
+            if tls:
+                raise ValueError("--tls runs the mock in this process (no --sitl-process)")
             sitl = subprocess.Popen(cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
             say(f"comap-sitl pid {sitl.pid}, log {out / 'sitl.log'}")
         else:
             mock = MockFleet.from_scenario(scenario, ids, listen="udpin:127.0.0.1", base_port=base,
                                            speed_factor=speed_factor, record_track=True)
-            bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,)), subscriptions=(),
+            wcfg = str(zenoh_config_file(keys_dir, SENSORS_CN)) if tls else None
+            bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,), config_file=wcfg),
+                           subscriptions=(),
                            announce=False, watch_liveliness=False, security=world_channel)
             mock.start()
             world = WorldPublisher(mock, scenario, bus, fleet=fleet).start()
@@ -211,7 +227,8 @@ def launch_fleet(
         for vid in ids:
             port = base + order.index(vid)
             cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
-                                 list(earlier), speed_factor, fleet, out, valuation, companion_args, sec)
+                                 list(earlier), speed_factor, fleet, out, valuation, companion_args,
+                                 sec + _zc(vid))
             logs[vid] = (out / f"{vid}.log").open("wb")
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
             earlier.append(z_comp[vid])
@@ -302,6 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--fleet", default="demo")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--sitl-process", action="store_true", help="run comap-sitl as a process (no tracks)")
+    p.add_argument("--tls", action="store_true",
+                   help="also run the mesh over Zenoh mutual TLS with per-identity certificates and ACL")
     p.add_argument("--insecure", action="store_true",
                    help="run every participant unauthenticated (no keys; warned about)")
     p.add_argument("--plan-over-zenoh", action="store_true",
@@ -310,7 +329,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
-                           plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure)
+                           plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure, tls=args.tls)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2

@@ -14,6 +14,11 @@ the ground station under ``gcs/``, a sensor source on its vehicle's ``detections
 and declare only its own liveliness token. A session without a certificate of the fleet's CA does not
 get a link at all. Endpoints are ``tls/HOST:PORT``; certificates name ``localhost`` and ``127.0.0.1``
 plus the hosts given (``hosts``), since Zenoh checks the server's name on connect.
+
+A session has one certificate, so a process that is the sensor source of several vehicles (the mock's
+world) joins with the certificate ``sensors`` (:data:`SENSORS_CN`), allowed to put on every vehicle's
+``detections`` key; each detection is still signed with its vehicle's ``sensor:<id>`` identity, which
+the receiver checks.
 """
 
 from __future__ import annotations
@@ -34,7 +39,9 @@ from cryptography.x509.oid import NameOID
 from common import keys
 from mesh.security import TrustStore
 
-__all__ = ["acl_for", "init_tls", "tls_file", "zenoh_config_file"]
+__all__ = ["SENSORS_CN", "acl_for", "init_tls", "tls_file", "zenoh_config_file"]
+
+SENSORS_CN = "sensors"
 
 VALID_DAYS = 365
 
@@ -98,7 +105,7 @@ def _san(hosts: Sequence[str]) -> x509.SubjectAlternativeName:
 def acl_for(trust: TrustStore) -> dict[str, Any]:
     """The Zenoh ``access_control`` section of the fleet (see the module docstring)."""
     fleet_all = keys.everything(trust.fleet)
-    members = sorted(trust.members)
+    members = sorted(trust.members) + [SENSORS_CN]
     rules: list[dict[str, Any]] = [
         {"id": "fleet", "permission": "allow", "flows": ["ingress", "egress"],
          "messages": ["declare_subscriber", "declare_queryable", "query", "declare_liveliness_subscriber",
@@ -109,15 +116,16 @@ def acl_for(trust: TrustStore) -> dict[str, Any]:
     subjects: list[dict[str, Any]] = [{"id": "fleet", "cert_common_names": members}]
     policies: list[dict[str, Any]] = [{"rules": ["fleet", "to-fleet"], "subjects": ["fleet"]}]
     for name in members:
-        m = trust.members[name]
+        m = trust.members.get(name)
         sid = f"id-{tls_file(name)}"
-        exprs = trust.allowed(name)
-        if m.role == "vehicle":
+        exprs = trust.allowed(name) if m is not None else [
+            keys.vehicle_detections(trust.fleet, v) for v in sorted(trust.vehicles)]
+        if m is not None and m.role == "vehicle":
             own = f"{keys.fleet_prefix(trust.fleet)}/vehicle/{m.vehicle}/**"
             exprs = [own, keys.all_auctions(trust.fleet)]
         rules.append({"id": f"pub-{tls_file(name)}", "permission": "allow", "flows": ["ingress"],
                       "messages": ["put", "delete", "reply"], "key_exprs": exprs})
-        if m.role == "vehicle" and m.vehicle:
+        if m is not None and m.role == "vehicle" and m.vehicle:
             rules.append({"id": f"live-{tls_file(name)}", "permission": "allow", "flows": ["ingress"],
                           "messages": ["liveliness_token"],
                           "key_exprs": [keys.liveliness(trust.fleet, m.vehicle)]})
@@ -138,7 +146,7 @@ def init_tls(keys_dir: str | os.PathLike[str], trust: TrustStore, names: Sequenc
     (d / "zenoh").mkdir(exist_ok=True)
     now = datetime.datetime.now(datetime.UTC)
     ca, ca_key = _ca(tls, now, new_ca)
-    for name in (sorted(trust.members) if names is None else names):
+    for name in ([*sorted(trust.members), SENSORS_CN] if names is None else names):
         key = ec.generate_private_key(ec.SECP256R1())
         cert = (x509.CertificateBuilder().subject_name(_name(name)).issuer_name(ca.subject)
                 .public_key(key.public_key()).serial_number(x509.random_serial_number())
@@ -150,7 +158,7 @@ def init_tls(keys_dir: str | os.PathLike[str], trust: TrustStore, names: Sequenc
         (tls / f"{tls_file(name)}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
         _write_key(tls / f"{tls_file(name)}-key.pem", key)
     acl = acl_for(trust)
-    for name in trust.members:
+    for name in [*trust.members, SENSORS_CN]:
         stem = str((tls / tls_file(name)).resolve())
         cfg = {
             "mode": "peer",
