@@ -12,6 +12,7 @@ import pytest
 
 from common import keys
 from common.messages import Command, TaskAnnouncement, TaskInfo, VehicleState, encode
+from gcs.cli import main as gcs_main
 from mesh.security import Credentials, identity_file_name, init_keys, load_channel, seal_envelope
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 
@@ -118,3 +119,20 @@ def test_a_signed_bus_refuses_to_publish_where_it_may_not(
     assert u2.stats["publish_unauthorised"] == 2 and u2.stats["published"] == 0
     time.sleep(0.3)
     assert rx.drain_keyed() == [] and rx.stats["received"] == 0
+
+
+def test_gcs_command_is_signed_by_the_ground_station_and_obeyed_only_so(
+    mesh: tuple[Path, ZenohBus, ZenohBus, ZenohBus], capsys: pytest.CaptureFixture[str],
+) -> None:
+    kd, rx, _, _ = mesh
+    ep = rx.config.listen[0]
+    base = ["command", "return", "--target", "U1", "--fleet", F, "--zenoh-connect", ep, "--repeat", "1.5"]
+    assert gcs_main(base) == 2 and "--keys DIR" in capsys.readouterr().err
+    assert gcs_main([*base, "--keys", str(kd)]) == 0
+    assert gcs_main([*base, "--insecure"]) == 0
+    assert "WARNING: --insecure" in capsys.readouterr().err
+    time.sleep(0.3)
+    got = rx.drain_keyed()
+    assert got and {(k, m.sender, m.command) for k, m in got if isinstance(m, Command)} == {
+        (keys.gcs_command(F), "gcs", "return")}
+    assert rx.stats["rejected_unsigned"] >= 1  # the --insecure one
