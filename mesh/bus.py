@@ -18,7 +18,8 @@ seals what it publishes and opens what it receives, exactly as :class:`~mesh.zen
 its participants are in one process.
 
 Counting, per copy offered to a subscriber other than the sender (so ``sent + duplicated ==
-delivered + dropped_out_of_range + dropped_loss`` once everything in flight has been drained)::
+delivered + dropped_out_of_range + dropped_loss + malformed + rejected`` once everything in flight has
+been drained)::
 
     published              publish() calls
     sent                   copies offered (one per subscriber other than the sender, matching the key)
@@ -26,6 +27,10 @@ delivered + dropped_out_of_range + dropped_loss`` once everything in flight has 
     dropped_out_of_range   copies not sent: receiver beyond min(R^c) at send time
     dropped_loss           copies lost by the loss model
     duplicated             extra copies made by the duplication model (delivered on top)
+    malformed              copies that do not decode (wire mode)
+    rejected               copies refused by the receiver's security channel
+    publish_refused        publish() calls of a secured endpoint none of whose identities may
+                           publish on the key (nothing sent)
 
 A Zenoh implementation of :class:`Bus` lives elsewhere; it has the same two calls.
 """
@@ -90,12 +95,14 @@ class BusStats:
     duplicated: int = 0
     malformed: int = 0
     rejected: int = 0  # copies refused by a receiver's security channel
+    publish_refused: int = 0  # publish() calls a secured sender may not make (nothing sent)
 
     def as_dict(self) -> dict[str, int]:
         return {
             "published": self.published, "sent": self.sent, "delivered": self.delivered,
             "dropped_out_of_range": self.dropped_out_of_range, "dropped_loss": self.dropped_loss,
             "duplicated": self.duplicated, "malformed": self.malformed, "rejected": self.rejected,
+            "publish_refused": self.publish_refused,
         }
 
 
@@ -238,7 +245,7 @@ class MemoryBus:
         if sender.security is not None and isinstance(payload, bytes):
             sealed = sender.security.seal(key, payload)
             if sealed is None:  # none of its identities may publish here: nothing leaves
-                st.rejected += 1
+                st.publish_refused += 1
                 return
             payload = sealed
         for rid, ep in self._endpoints.items():

@@ -242,7 +242,12 @@ def test_memory_bus_runs_the_same_envelope(keydir: Path) -> None:
     got = u1.drain()
     assert got == [_state("U2")]
     assert u1.security is not None and u1.security.rejected["unsigned"] == 1
-    assert bus.stats.rejected == 2
+    assert bus.stats.rejected == 1 and bus.stats.publish_refused == 1
+    u2.drain()
+    outsider.drain()
+    st = bus.stats
+    assert st.sent + st.duplicated == (st.delivered + st.dropped_out_of_range + st.dropped_loss
+                                       + st.malformed + st.rejected)
 
 
 # ------------------------------------------------------------------------------------------ semantics
