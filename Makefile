@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 PKGS   := common mesh mavlink_io gcs companion sitl_mock experiments deploy
 OUT    ?= out
 
-.PHONY: demo test lint typecheck unit bench experiment clean venv
+.PHONY: demo test lint typecheck unit bench experiment soak clean venv
 
 venv: $(STAMP)
 
@@ -37,6 +37,10 @@ bench: $(STAMP)
 experiment: $(STAMP)
 	$(VENV)/bin/comap-sim table1 --seeds 8 --jobs 2 --out docs/EXPERIMENTS.md
 	$(VENV)/bin/comap-sim safety --scenarios 20 --jobs 2 --out docs/EXPERIMENTS.md
+
+# Adversarial scenarios by family, flown and judged (docs/EXPERIMENTS.md "Soak"; docs/simulator.md).
+soak: $(STAMP)
+	$(VENV)/bin/comap-sim soak --scenarios 500 --jobs 2 --out docs/EXPERIMENTS.md
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

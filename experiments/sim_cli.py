@@ -7,6 +7,8 @@
     comap-sim batch DIR|FILE ... --out results.jsonl [--valuation global|marginal|both] [--jobs N]
     comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
     comap-sim safety [--scenarios 20] [--first 0] [--out docs/EXPERIMENTS.md] [--jobs N]
+    comap-sim soak [--scenarios N] [--jobs J] [--family F ...] [--seed S] [--out docs/EXPERIMENTS.md]
+                   [--json results.jsonl] [--preplan-generations N]
 
 ``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline).
 
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -28,12 +31,15 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from common.adversarial import FAMILIES
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.scenario import resolve_scenario
 from common.types import Scenario
+from experiments import soak
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
 from experiments.sim_table1 import timed_table1
+from experiments.soak import DEFAULT_GENERATIONS
 from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
 
@@ -182,6 +188,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_PREPLAN_GENERATIONS, metavar="N")
     p.set_defaults(func=cmd_safety)
+
+    p = sub.add_parser(
+        "soak", help="fly adversarial scenarios by family and count invariant violations per family"
+    )
+    p.add_argument("--scenarios", type=_count, default=len(FAMILIES), metavar="N",
+                   help=f"runs, spread evenly over the families (default {len(FAMILIES)}: one each)")
+    p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
+    p.add_argument("--family", action="extend", nargs="+", choices=tuple(FAMILIES), default=None, metavar="F",
+                   help="only these families (default all: " + ", ".join(FAMILIES) + ")")
+    p.add_argument("--seed", type=_index, default=0, metavar="S", help="seed of the scenario set (default 0)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE",
+                   help="write / replace the '## Soak' section of this markdown file")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="every run, one JSON line each")
+    p.add_argument("--preplan-generations", type=_count, default=DEFAULT_GENERATIONS, metavar="N",
+                   help=f"GA generations of each pre-plan (default {DEFAULT_GENERATIONS})")
+    p.add_argument("--replay", type=Path, default=None, metavar="FILE",
+                   help="fly nothing: the table (and --out section) of the runs in an earlier --json file")
+    p.set_defaults(func=cmd_soak)
     return parser
 
 
@@ -352,6 +376,46 @@ def cmd_safety(args: argparse.Namespace) -> int:
                           base_seed=args.first)
     path, runs = timed_safety(args.out, config, jobs=args.jobs, progress=lambda s: print(s, file=sys.stderr))
     print(f"wrote {path} ({len(runs)} scenarios)")
+    return 0
+
+
+# ---- soak ------------------------------------------------------------------------------------------
+def cmd_soak(args: argparse.Namespace) -> int:
+    families = list(dict.fromkeys(args.family or FAMILIES))
+    t0 = time.perf_counter()
+    elapsed: float | None = None
+    scenarios, seed = args.scenarios, args.seed
+    if args.replay is not None:
+        try:
+            runs = soak.runs_from_jsonl(args.replay.read_text(), str(args.replay))
+        except ValueError as exc:
+            raise UsageError(f"--replay: {exc}") from None
+        runs = [r for r in runs if r.family in families]
+        scenarios, seed = len(runs), (runs[0].seed if runs else args.seed)
+    else:
+        runs = soak.run_soak(args.scenarios, families, seed=args.seed, jobs=args.jobs,
+                             generations=args.preplan_generations,
+                             progress=lambda r: print(soak.progress_line(r), file=sys.stderr, flush=True))
+        elapsed = time.perf_counter() - t0
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(soak.runs_jsonl(runs))
+    if args.out is not None:
+        flags = f" --seed {seed}" if seed else ""
+        flags += "".join(f" --family {f}" for f in args.family or ())
+        command = f"comap-sim soak --scenarios {scenarios} --jobs {args.jobs}{flags}"
+        text = soak.soak_markdown(runs, seed=seed, generations=args.preplan_generations, jobs=args.jobs,
+                                  elapsed_s=elapsed, command=command)
+        soak.write_soak_section(args.out, text)
+    t = Table(title=f"comap-sim soak: {len(runs)} runs (a check's cell: runs with a violation (violations))")
+    for col in soak.TABLE_HEADER:
+        t.add_column(col, justify="left" if col == "family" else "right")
+    for cells in soak.table_rows(soak.soak_table(runs)):
+        t.add_row(*cells)
+    (Console() if sys.stdout.isatty() else Console(width=160)).print(t)
+    if args.out is not None:
+        print(f"wrote {args.out}")
+    print(soak.totals_line(runs, elapsed))
     return 0
 
 
