@@ -44,6 +44,7 @@ from common.errors import Fault, ScenarioError
 from common.types import (
     Area,
     KeyTarget,
+    LaunchParams,
     Obstacle,
     Origin,
     Region,
@@ -101,7 +102,9 @@ VEHICLE_FIELDS = (
     "endurance",
 )
 _OPTIONAL_VEHICLE_FIELDS = ("kind",)
-_TOP_KEYS = ("version", "name", "seed", "origin", "region", "vehicles", "areas", "key_targets", "obstacles")
+_TOP_KEYS = ("version", "name", "seed", "origin", "region", "vehicles", "areas", "key_targets", "obstacles",
+             "launch")
+_LAUNCH_KEYS = ("margin", "spacing", "climb_rate")
 _ORIGIN_KEYS = ("lat", "lon", "alt")
 _REGION_KEYS = ("width", "height")
 _VEHICLE_KEYS = ("id", "airframe", "start", *VEHICLE_FIELDS, *_OPTIONAL_VEHICLE_FIELDS)
@@ -657,6 +660,20 @@ class _ScenarioParser:
             return Origin()
         return Origin(lat, lon, alt)
 
+    def launch(self, value: Any) -> LaunchParams:
+        m = self.r.mapping(value, "launch", "a mapping {margin, spacing, climb_rate}")
+        if m is None:
+            return LaunchParams()
+        self.r.keys(m, "launch", _LAUNCH_KEYS)
+        d = LaunchParams()
+        margin = self.r.number(m["margin"], "launch.margin", ge=0.0) if "margin" in m else d.margin_m
+        spacing = self.r.number(m["spacing"], "launch.spacing", ge=0.0) if "spacing" in m else d.spacing_s
+        climb = self.r.number(m["climb_rate"], "launch.climb_rate", gt=0.0) if "climb_rate" in m \
+            else d.climb_rate_m_s
+        if margin is None or spacing is None or climb is None:
+            return d
+        return LaunchParams(margin, spacing, climb)
+
     def parse_region(self, value: Any) -> None:
         m = self.r.mapping(value, "region", "a mapping {width, height}")
         if m is None:
@@ -840,6 +857,8 @@ class _ScenarioParser:
         origin = self.origin(data["origin"]) if "origin" in data else Origin()
         if "region" in data:
             self.parse_region(data["region"])
+        launch = self.launch(data["launch"]) if "launch" in data and data["launch"] is not None \
+            else LaunchParams()
 
         vehicles: list[tuple[str, Vehicle]] = []
         fleet_sensors: set[str] = set()
@@ -879,14 +898,8 @@ class _ScenarioParser:
                     self.f.add(_join(path, "start"),
                                f"is {_fmt(round(clearance, 1))} m from obstacle {o.id}, inside the safety "
                                f"radius {_fmt(v.safety_radius_m)} m")
-        for j, (path, v) in enumerate(vehicles):
-            for _, u in vehicles[:j]:
-                gap = math.dist(v.start_m, u.start_m)
-                need = max(v.safety_radius_m, u.safety_radius_m)
-                if gap < need:
-                    self.f.add(_join(path, "start"),
-                               f"is {_fmt(round(gap, 1))} m from {u.id}'s start, closer than the safety "
-                               f"radius {_fmt(need)} m")
+        # starts closer together than their safety radii share a launch site: accepted, the fleet takes
+        # off from it in sequence (common.launch; ``comap-gcs validate`` says how)
         for path, k in key_targets:
             for o in good_obstacles:
                 if k is not None and obstacle_clearance_m(k.position_m, o) < 0.0:
@@ -904,6 +917,7 @@ class _ScenarioParser:
             seed=seed,
             origin=origin,
             version=version,
+            launch=launch,
         )
 
     def _unique_ids(self, data: Mapping[str, Any]) -> None:
@@ -1110,6 +1124,10 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
             od["height"] = _num(o.height_m)
         obstacles.append(od)
     out["obstacles"] = obstacles
+    if s.launch != LaunchParams():
+        lp = s.launch
+        out["launch"] = {"margin": _num(lp.margin_m), "spacing": _num(lp.spacing_s),
+                         "climb_rate": _num(lp.climb_rate_m_s)}
     return out
 
 

@@ -102,6 +102,16 @@ class Obstacle:
 
 
 @dataclass(frozen=True)
+class LaunchParams:
+    """How vehicles that share a launch site take off (the scenario's optional ``launch`` section;
+    ``common.launch`` computes the schedule)."""
+
+    margin_m: float = 20.0  # starts closer than max(R^s_i, R^s_j) + margin share a site
+    spacing_s: float = 10.0  # least time between two departures from one site
+    climb_rate_m_s: float = 1.5  # a multirotor's take-off climb rate (PX4's MPC_TKO_SPEED default)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole scenario file, validated."""
 
@@ -114,6 +124,7 @@ class Scenario:
     seed: int = 0
     origin: Origin = field(default_factory=Origin)
     version: int = 1
+    launch: LaunchParams = field(default_factory=LaunchParams)
 
     def vehicle(self, vehicle_id: str) -> Vehicle:
         for v in self.vehicles:

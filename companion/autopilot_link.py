@@ -768,11 +768,20 @@ class MavlinkAutopilotLink:
         self._uploaded = tuple(items)
         self.path_revision = 0
 
-    def start(self, lines: Sequence[Line], options: StartOptions | None = None) -> None:
+    def start(self, lines: Sequence[Line], options: StartOptions | None = None, *,
+              takeoff_at_s: float | None = None) -> float:
         """Upload ``lines`` as the mission, arm, take off to the first line's altitude, wait until
-        airborne, then AUTO.MISSION (like ``comap-gcs upload --start``). Blocking; :class:`LinkError`."""
+        airborne, then AUTO.MISSION (like ``comap-gcs upload --start``). With ``takeoff_at_s`` (fleet
+        time, :meth:`fleet_time`; a launch slot of ``common.launch``) the vehicle stays on the ground,
+        disarmed, with the mission uploaded, until then. Blocking; :class:`LinkError`. Returns how late
+        the take-off was for its slot (fleet seconds, 0 on time or without a slot)."""
         opt = options or StartOptions()
         self.upload(self.mission_items(lines), opt.timeout_s)
+        late_s = 0.0
+        if takeoff_at_s is not None:
+            late_s = self.wait_until(takeoff_at_s)
+            self.stats["launch_late_ms"] = round(1e3 * late_s)
+            self._note("launch_slot", f"fleet time {takeoff_at_s:.1f}, late {late_s:.1f} s")
         for attempt in range(opt.arm_tries):
             status = self.command(MavCmd.COMPONENT_ARM_DISARM, (1.0, 0.0))
             if status is CommandStatus.ACCEPTED:
@@ -798,6 +807,19 @@ class MavlinkAutopilotLink:
         status = self.command(MavCmd.DO_SET_MODE, set_mode_params("AUTO.MISSION"))
         if status is not CommandStatus.ACCEPTED:
             raise LinkError(f"AUTO.MISSION: {status.value}")
+        return late_s
+
+    def wait_until(self, fleet_t_s: float) -> float:
+        """Poll (heartbeat, telemetry) until the fleet clock reads ``fleet_t_s`` (the autopilot's, else
+        this machine's Unix time); returns how far past it the clock already was (0 if it waited)."""
+        def clock() -> float:
+            t = self.fleet_time()
+            return time.time() if t is None else t
+
+        late = clock() - fleet_t_s
+        while clock() < fleet_t_s:
+            self.poll(min(0.05, max((fleet_t_s - clock()) / self.speed_factor, 0.0)))
+        return max(late, 0.0)
 
     def close(self) -> None:
         self.link.close()

@@ -4,11 +4,12 @@
 
     comap-companion --scenario S --vehicle U1 --plan plan.json --mavlink udpout:127.0.0.1:14580 \\
         --zenoh-listen tcp/127.0.0.1:7447 --zenoh-connect tcp/127.0.0.1:7448 [--speed-factor 40] \\
-        [--fleet NAME] [--valuation global|marginal] [--start]
+        [--fleet NAME] [--valuation global|marginal] [--start [--launch-at T]]
 
 Loads the plan (or, without ``--plan``, fetches the pre-plan from the ``gcs/plan`` queryable over
 Zenoh), waits for the autopilot's heartbeat, optionally arms / takes off / starts the mission
-(``--start``), then runs :class:`companion.service.CompanionService` until SIGINT / SIGTERM, or until
+(``--start``; from a shared launch site at its slot, ``--launch-at`` + ``common.launch``), then runs
+:class:`companion.service.CompanionService` until SIGINT / SIGTERM, or until
 the mission is over, the vehicle has landed and no peer is flying (``--linger`` later). Exit codes:
 0 finished or stopped, 1 the autopilot or the mesh failed us (no heartbeat, start refused, no
 pre-plan), 2 bad arguments or files.
@@ -70,6 +71,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--agent-period", type=float, default=1.0, metavar="S", help="agent step, fleet seconds")
     p.add_argument("--start", action="store_true",
                    help="upload the plan, arm, take off and start the mission before the loop")
+    p.add_argument("--launch-at", type=float, default=None, metavar="T",
+                   help="fleet time (the --fleet-clock's seconds) of the first take-off from a shared launch "
+                        "site: with --start the vehicle takes off at T + its slot (common.launch, from the "
+                        "scenario); required with --start when it shares a launch site")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="wall seconds for the heartbeat and each start-up step (default 30)")
     p.add_argument("--linger", type=float, default=20.0, metavar="S",
@@ -121,6 +126,18 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
     if not (math.isfinite(args.replan_lead) and args.replan_lead >= 0):
         raise ValueError(f"--replan-lead must be >= 0, got {args.replan_lead}")
+    if args.launch_at is not None and not math.isfinite(args.launch_at):
+        raise ValueError(f"--launch-at must be a finite fleet time, got {args.launch_at}")
+    if args.start and args.launch_at is None:
+        from common.launch import launch_schedule
+
+        slot = launch_schedule(scenario).slot(args.vehicle)
+        if slot.group is not None:
+            group = launch_schedule(scenario).groups[slot.group]
+            others = ", ".join(v for v in group if v != args.vehicle)
+            raise ValueError(f"--launch-at is required with --start: {args.vehicle} shares a launch site "
+                             f"with {others} (scenario {scenario.name}); "
+                             "give every companion of the fleet the same fleet time of the first take-off")
     return scenario, vehicle, plan, target
 
 
@@ -248,7 +265,18 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         if args.start:
             from companion.autopilot_link import StartOptions
 
-            link.start(vplan.lines, StartOptions(timeout_s=args.timeout))
+            takeoff_at = None
+            if args.launch_at is not None:
+                from common.launch import launch_schedule
+
+                slot = launch_schedule(scenario).slot(args.vehicle)
+                takeoff_at = args.launch_at + slot.takeoff_s
+                where = "alone" if slot.group is None else f"slot {slot.order} of its shared launch site"
+                _err(f"{args.vehicle}: take-off at fleet time {takeoff_at:.1f} ({where}, "
+                     f"+{slot.takeoff_s:.0f} s; at its start pose +{slot.wait_s:.0f} s)")
+            late = link.start(vplan.lines, StartOptions(timeout_s=args.timeout), takeoff_at_s=takeoff_at)
+            if late > 0.0:
+                _err(f"{args.vehicle}: took off {late:.1f} s (fleet) after its launch slot")
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
         agent = Agent(vehicle, vplan, fleet=args.fleet,
                       params=AgentParams(valuation=args.valuation,

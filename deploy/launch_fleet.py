@@ -44,6 +44,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+LAUNCH_DELAY_S = 10.0
+"""Wall seconds from starting the companions to the first take-off from a shared launch site (each must
+have started, met its autopilot and uploaded its mission by its slot)."""
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "heading_rad", "pitch_rad", "speed_m_s", "turn_rate_rad_s",
                  "pitch_rate_rad_s", "airborne", "mission_seq")
 
@@ -126,14 +129,16 @@ def launch_fleet(
     scenario_arg: str, plan_path: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     speed_factor: float = 40.0, timeout_s: float = 600.0, *, fleet: str = "demo", valuation: str = "global",
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
-    quiet: bool = False, plan_over_zenoh: bool = False,
+    quiet: bool = False, plan_over_zenoh: bool = False, launch_delay_s: float = LAUNCH_DELAY_S,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
     ``tracks`` (per vehicle: rows of :data:`TRACK_COLUMNS`, in-process mock only), ``first_seen`` (key
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
-    ``plan_id`` served, ``queries_answered``; else None)."""
+    ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
+    first take-off given to every companion when vehicles share a launch site; else None)."""
+    from common.launch import launch_schedule
     from common.scenario import resolve_scenario
     from companion.zenoh_bus import free_tcp_port
     from gcs.commands.planfile import read_plan
@@ -189,13 +194,22 @@ def launch_fleet(
             world = WorldPublisher(mock, scenario, bus, fleet=fleet).start()
             say(f"mock autopilots in-process (x{speed_factor:g}), world on {z_world}")
         earlier = [z_world]
+        launch_at: float | None = None
+        if launch_schedule(scenario).shared:
+            # every companion takes off at its slot after one common fleet time (common.launch): far
+            # enough ahead for all of them to start, connect and upload first
+            now_sim = mock.sim_time_s if mock is not None else (time.monotonic() - t0) * speed_factor
+            launch_at = round(now_sim + launch_delay_s * speed_factor, 1)
+            say(f"shared launch site: first take-off at fleet time {launch_at:g} "
+                f"(in {launch_delay_s:g} s wall)")
         if gcs is not None and z_gcs is not None:
             earlier.append(z_gcs)
             say(f"comap-gcs serve pid {gcs.pid}: pre-plan on gcs/plan, zenoh {z_gcs}, log {out / 'gcs.log'}")
         for vid in ids:
             port = base + order.index(vid)
+            extra = [*companion_args, *(["--launch-at", f"{launch_at:g}"] if launch_at is not None else [])]
             cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
-                                 list(earlier), speed_factor, fleet, out, valuation, companion_args)
+                                 list(earlier), speed_factor, fleet, out, valuation, extra)
             logs[vid] = (out / f"{vid}.log").open("wb")
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
             earlier.append(z_comp[vid])
@@ -242,7 +256,7 @@ def launch_fleet(
     result: dict[str, Any] = {"scenario": scenario.name, "plan": str(plan_path), "speed_factor": speed_factor,
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
-                              "gcs": None}
+                              "gcs": None, "launch_at_s": launch_at}
     if gcs is not None:
         log_text = (out / "gcs.log").read_text(errors="replace")
         m = re.search(r"stopped after answering (\d+) quer", log_text)
@@ -283,13 +297,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--fleet", default="demo")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--sitl-process", action="store_true", help="run comap-sitl as a process (no tracks)")
+    p.add_argument("--launch-delay", type=float, default=LAUNCH_DELAY_S, metavar="S",
+                   help="shared launch sites: wall seconds from starting the companions to the first "
+                        "take-off "
+                        f"(default {LAUNCH_DELAY_S:g})")
     p.add_argument("--plan-over-zenoh", action="store_true",
                    help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
     args = p.parse_args(argv)
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
-                           plan_over_zenoh=args.plan_over_zenoh)
+                           plan_over_zenoh=args.plan_over_zenoh, launch_delay_s=args.launch_delay)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2

@@ -4,7 +4,10 @@ One :class:`FleetSim` holds the world's hidden truth (key targets, obstacles), o
 (``companion.agent.Agent``, built from the pre-plan's :class:`~common.plan.VehiclePlan`), the vehicles
 (model (1) and the mock autopilot's guidance, see :mod:`sitl_mock.sim_flight`; they start airborne at
 their start pose) and a :class:`companion.bus.MemoryBus` that delivers a message only within
-``min(R^c_sender, R^c_receiver)``. It runs on a fixed time step:
+``min(R^c_sender, R^c_receiver)``. Vehicles that share a launch site depart in sequence
+(:func:`common.launch.launch_schedule`; ``SimParams.launch_sequence``): until its ``wait_s`` a vehicle is
+on the ground at home, out of the safety accounting, and its agent does not run (its first step, and
+so its mission time, is at its departure from the start pose). It runs on a fixed time step:
 
 1. every ``agent_period_s`` each agent steps: ``agent.step(now, observations, inbox)``; the inboxes of all
    agents are drained before any agent steps and the outboxes published after all have stepped, so no
@@ -41,12 +44,13 @@ from common.agent_io import (
     SeenKeyTarget,
     SeenObstacle,
 )
+from common.launch import launch_schedule
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
 from companion.bus import MemoryBus, MemoryEndpoint
 from companion.fleet import Peer
-from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, FleetFlight, TaskCodes
+from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, ON_GROUND, FleetFlight, TaskCodes
 
 FloatArray = NDArray[np.float64]
 
@@ -70,6 +74,7 @@ class SimParams:
     wire: bool = False  # send every message through the JSON codec
     fleet: str = "sim"
     l1_turn_radii: float = L1_TURN_RADII  # path-following look-ahead (sitl_mock.sim_flight)
+    launch_sequence: bool = True  # shared launch sites depart in sequence (common.launch); False: all at 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
@@ -200,6 +205,9 @@ class SimResult:
     time_capped: bool
     final_plans: dict[str, VehiclePlan | None] = field(default_factory=dict)
     preplan: dict[str, Any] = field(default_factory=dict)
+    # shared launch sites (common.launch): {"groups": [[id, ...]], "wait_s": {id: s}}; empty: none
+    launch: dict[str, Any] = field(default_factory=dict)
+    departed_at_s: dict[str, float] = field(default_factory=dict)  # when each was at its start pose
 
 
 def _event_dict(e: Event) -> dict[str, Any]:
@@ -252,9 +260,18 @@ class FleetSim:
         self.ids = tuple(v.id for v in self.vehicles)
         n = len(self.vehicles)
         self.codes = TaskCodes()
+        schedule = launch_schedule(scenario)
+        self.launch: dict[str, Any] = {}
+        self.wait_s = [0.0] * n
+        if p.launch_sequence and schedule.shared:
+            self.wait_s = [schedule.wait_s(v.id) for v in self.vehicles]
+            self.launch = {"groups": [list(g) for g in schedule.groups],
+                           "wait_s": {v.id: schedule.wait_s(v.id) for v in self.vehicles}}
+        self.departed_at_s: dict[str, float] = {
+            v.id: 0.0 for v, w in zip(self.vehicles, self.wait_s, strict=True) if w <= 0.0}
         self.flight = FleetFlight(
             self.vehicles, frozenset(a.id for a in scenario.areas), self.codes, dt_s=p.dt_s,
-            l1_turn_radii=p.l1_turn_radii,
+            l1_turn_radii=p.l1_turn_radii, waiting=[w > 0.0 for w in self.wait_s],
         )
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
         tell_fleet(self.agents, self.vehicles, plan, scenario.areas)
@@ -314,7 +331,7 @@ class FleetSim:
 
     def _sense(self) -> None:
         pos = self.flight.positions
-        airborne = self.flight.activity != HOME
+        airborne = ~np.isin(self.flight.activity, ON_GROUND)
         t = self.t_s
         if self.targets:
             d = np.linalg.norm(pos[:, None, :] - self._kt_pos[None, :, :], axis=-1)
@@ -344,7 +361,8 @@ class FleetSim:
         own = OwnState(
             t_s=self.t_s, position_m=(float(st[0]), float(st[1]), float(st[2])), heading_rad=float(st[3]),
             pitch_rad=float(st[4]), speed_m_s=0.0 if home else v.speed_m_s,
-            battery_frac=max(0.0, 1.0 - self.t_s / v.endurance_s), airborne=not home,
+            battery_frac=max(0.0, 1.0 - (self.t_s - self.departed_at_s.get(v.id, 0.0)) / v.endurance_s),
+            airborne=not home,
         )
         obs = Observations(own, tuple(self._seen_kt[i].values()), tuple(self._seen_ob[i].values()))
         self._seen_kt[i] = {}
@@ -355,9 +373,13 @@ class FleetSim:
         t = self.t_s
         self.bus.advance(t)
         self.bus.set_positions({vid: self.flight.positions[i] for i, vid in enumerate(self.ids)})
-        inboxes = [ep.drain() for ep in self.endpoints]
+        # a vehicle waiting for its launch slot keeps what reaches it for its agent's first step
+        inboxes = [[] if self.flight.is_waiting(i) else ep.drain() for i, ep in enumerate(self.endpoints)]
         outboxes: list[list[Any]] = []
         for i, agent in enumerate(self.agents):
+            if self.flight.is_waiting(i):
+                outboxes.append([])
+                continue
             commands, outbox = agent.step(t, self._observations(i), inboxes[i])
             for cmd in commands:
                 if self.flight.apply(i, cmd, t):
@@ -405,6 +427,11 @@ class FleetSim:
         for i, what in happenings:
             if what == "home":
                 self._sim_event(self.t_s, self.ids[i], "back_home", "")
+        for i, wait in enumerate(self.wait_s):
+            if self.flight.is_waiting(i) and self.t_s >= wait - 1e-9:
+                self.flight.depart(i)
+                self.departed_at_s[self.ids[i]] = self.t_s
+                self._sim_event(self.t_s, self.ids[i], "departed", "", wait_s=wait)
         self._record()
         self._sense()
         return True
@@ -434,6 +461,7 @@ class FleetSim:
             first_seen=self.first_seen, obstacle_seen=self.obstacle_seen, events=events,
             messages=self.bus.stats.as_dict(), sim_time_s=self.t_s, wall_time_s=wall_time_s,
             agent_kind=self.agent_kind, time_capped=self.time_capped, final_plans=final_plans,
+            launch=self.launch, departed_at_s=dict(self.departed_at_s),
         )
 
 

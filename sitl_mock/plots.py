@@ -22,7 +22,7 @@ from matplotlib.patches import Circle, Patch  # noqa: E402
 from gcs.plot_plan import KIND_COLOURS, plot_areas  # noqa: E402
 from sitl_mock.fleetsim import SimResult  # noqa: E402
 from sitl_mock.report import coverage_timeline  # noqa: E402
-from sitl_mock.sim_flight import ACTIVITY_NAMES, CLOSE_IN, HOME, MANEUVER, MAP  # noqa: E402
+from sitl_mock.sim_flight import ACTIVITY_NAMES, CLOSE_IN, HOME, MANEUVER, MAP, ON_GROUND, WAITING  # noqa: E402
 
 _OTHER = "#999999"
 ACTIVITY_COLOURS = {
@@ -72,7 +72,7 @@ def plot_run_map(ax: Axes, res: SimResult, report: Mapping[str, Any] | None = No
     for i, vid in enumerate(log.vehicle_ids):
         xy = log.pos_m[:, i, :2]
         act = log.activity[:, i]
-        keep = act[1:] != HOME
+        keep = ~np.isin(act[1:], ON_GROUND)
         segs = np.stack([xy[:-1], xy[1:]], axis=1)[keep]
         colours = [ACTIVITY_COLOURS[ACTIVITY_NAMES[a]] for a in act[1:][keep]]
         ax.add_collection(LineCollection(list(segs), colors=colours, linewidths=1.0, zorder=4))
@@ -105,6 +105,8 @@ def gantt_blocks(res: SimResult) -> dict[str, list[tuple[float, float, str, str 
             a = int(act[k])
             if a == HOME:
                 break
+            if a == WAITING:  # on the ground before its launch slot: no block
+                continue
             kind = GANTT_KINDS.get(a, "navigation")
             code = int(log.task[k, i])
             task = names[code] if code >= 0 and kind != "navigation" else None

@@ -3,10 +3,14 @@
 :func:`build_report` turns a :class:`~sitl_mock.fleetsim.SimResult` into the report ``dict``; the fields
 of ``SCENARIO.md`` are all there, with these definitions (every threshold is a :class:`ReportParams`):
 
-- **mission time** of a vehicle: from the start (t = 0, airborne at its start pose) to landing back
-  home (the end of a path that ends above home, or a ``ReturnHome``); a vehicle still flying at the
-  end of the run counts until then and has ``"home": false``. ``makespan_s`` is the largest,
-  ``mean_mission_time_s`` the mean over vehicles.
+- **mission time** of a vehicle: from its departure from its start pose (t = 0, airborne there; or,
+  for a vehicle that shares a launch site, the end of its launch wait) to landing back home (the end
+  of a path that ends above home, or a ``ReturnHome``); a vehicle still flying at the end of the run
+  counts until then and has ``"home": false``. ``makespan_s`` is when the last vehicle is back home
+  (the largest mission time when nobody waits; launch waits included), ``mean_mission_time_s`` the
+  mean of the mission times. With shared launch sites the report also has ``launch`` (``groups``:
+  the vehicles of each site in departure order; ``wait_s``: each vehicle's wait on the ground) and
+  ``launch_wait_s`` per vehicle; without, neither.
 - **time accounting** (each ``dt`` interval of a vehicle's mission counted once, so the parts sum to
   the mission time): ``mapping_s`` is flying an area's mapping or maneuver lines (``maneuver_s`` is the
   part in maneuvers), ``close_in_s`` flying a close-in orbit, ``navigation_s`` everything else
@@ -59,7 +63,7 @@ from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
 from sitl_mock.fleetsim import SimResult, clearance_matrix
-from sitl_mock.sim_flight import CLOSE_IN, HOME, LOITER, MANEUVER, MAP, NAV, RETURN, SETPOINT
+from sitl_mock.sim_flight import CLOSE_IN, HOME, LOITER, MANEUVER, MAP, NAV, ON_GROUND, RETURN, SETPOINT
 
 REPORT_VERSION = 1
 REPORT_FIELDS = (
@@ -157,16 +161,19 @@ class _Measure:
         prev = np.vstack([act[:1], act[:-1]])
         landing = (act == HOME) & (prev != HOME)
         self.act = np.where(landing, prev, act)  # rows: activity of the interval ending there
-        self.landed = act == HOME  # at this row the vehicle is on the ground
+        self.landed = np.isin(act, ON_GROUND)  # at this row the vehicle is on the ground
         self.task = log.task
         self.end_row = np.full(n, T - 1)
+        self.start_row = np.zeros(n, dtype=int)  # the row it is at its start pose (after a launch wait)
         for i, vid in enumerate(log.vehicle_ids):
             h = res.home_at_s.get(vid)
             if h is not None:
                 self.end_row[i] = min(T - 1, round(h / self.dt))
+            d = res.departed_at_s.get(vid, None if res.launch else 0.0)  # None: still waiting at the end
+            self.start_row[i] = T - 1 if d is None else min(T - 1, round(d / self.dt))
         # flying[k, i]: interval k counts in vehicle i's mission
         rows = np.arange(T)[:, None]
-        self.flying = (rows >= 1) & (rows <= self.end_row[None, :])
+        self.flying = (rows >= self.start_row[None, :] + 1) & (rows <= self.end_row[None, :])
         mid = 0.5 * (self.pos[1:] + self.pos[:-1])
         self.mid = np.vstack([self.pos[:1], mid])  # row k: midpoint of interval k
         self.areas = {a.id: a for a in self.sc.areas}
@@ -318,6 +325,7 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
 
     vehicles: dict[str, Any] = {}
     mission: list[float] = []
+    back: list[float] = []  # when each is back home (fleet clock)
     for i, vid in enumerate(ids):
         fl = m.flying[:, i]
         a = m.act[:, i]
@@ -334,8 +342,9 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
             if nm not in tasks:
                 tasks.append(nm)
         home = res.home_at_s.get(vid)
-        mt = float(m.end_row[i]) * dt
+        mt = float(m.end_row[i] - min(m.start_row[i], m.end_row[i])) * dt
         mission.append(mt)
+        back.append(float(m.end_row[i]) * dt)
         vehicles[vid] = {
             "mission_time_s": _r(mt),
             "distance_m": _r(dist, 1),
@@ -347,6 +356,8 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
             "loiter_s": _r(secs(LOITER)),
             "home": home is not None,
         }
+        if res.launch:
+            vehicles[vid]["launch_wait_s"] = _r(float(m.start_row[i]) * dt)
 
     # areas
     areas: dict[str, Any] = {}
@@ -458,7 +469,7 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         "seed": res.seed,
         "sim_time_s": _r(res.sim_time_s),
         "wall_time_s": _r(res.wall_time_s),
-        "makespan_s": _r(max(mission) if mission else 0.0),
+        "makespan_s": _r(max(back) if back else 0.0),
         "mean_mission_time_s": _r(float(np.mean(mission)) if mission else 0.0),
         "vehicles": vehicles,
         "areas": areas,
@@ -485,6 +496,8 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         "preplan": jsonable(res.preplan),
         "preplan_makespan_s": _r(res.plan.makespan_s),
     }
+    if res.launch:
+        report["launch"] = jsonable(res.launch)
     return report
 
 

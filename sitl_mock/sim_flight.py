@@ -2,7 +2,9 @@
 
 The vehicles are the mock autopilot's (``sitl_mock.vehicle``): model (1) (``common.kinematics.step``)
 steered by the guidance laws of ``common.guidance``; here they start airborne at their start pose and
-fly at cruise speed. Commands (``common.agent_io``):
+fly at cruise speed. A vehicle given a launch wait (``wait_s``, from ``common.launch`` when it shares a
+launch site) is on the ground at home (``waiting``, frozen) until :meth:`FleetFlight.depart` puts it
+at its start pose, airborne (the take-off climb is not simulated). Commands (``common.agent_io``):
 
 - :class:`~common.agent_io.FollowPath`: the lines, as one polyline (a line's sampled Dubins path or
   orbit, or its two waypoints), followed with the L1 law of ``common.guidance.track_turn_rate``
@@ -13,7 +15,7 @@ fly at cruise speed. Commands (``common.agent_io``):
   at the aim point (``common.guidance.climb_pitch_rate``). The projection only moves forward, within a
   window, so a path that crosses itself (an orbit, a leg over an area) cannot make it jump. At the end
   of the path the vehicle loiters around its end point; a path that ends above home ends the vehicle's
-  mission there (it "lands": frozen, out of the safety accounting).
+  mission there (it "lands": out of the safety accounting, on the ground at home from the next step).
 - :class:`~common.agent_io.Setpoint`: pursuit of the point (``common.guidance.pursuit_turn_rate``),
   then a loiter around it.
 - :class:`~common.agent_io.ReturnHome`: pursuit of the point above home at the start altitude; on
@@ -46,9 +48,12 @@ from common.types import Vehicle
 
 FloatArray = NDArray[np.float64]
 
-NAV, MAP, MANEUVER, CLOSE_IN, LOITER, SETPOINT, RETURN, HOME = range(8)
-ACTIVITY_NAMES = ("navigation", "mapping", "maneuver", "close_in", "loiter", "setpoint", "return", "home")
-"""Activity codes of the flight log; ``home`` is landed (mission over)."""
+NAV, MAP, MANEUVER, CLOSE_IN, LOITER, SETPOINT, RETURN, HOME, WAITING = range(9)
+ACTIVITY_NAMES = ("navigation", "mapping", "maneuver", "close_in", "loiter", "setpoint", "return", "home",
+                  "waiting")
+"""Activity codes of the flight log; ``home`` is landed (mission over), ``waiting`` on the ground at home
+before the vehicle's launch slot (``common.launch``). Neither is airborne."""
+ON_GROUND = (HOME, WAITING)
 
 _LAW_L1, _LAW_PURSUIT, _LAW_ORBIT, _LAW_FROZEN = range(4)
 L1_TURN_RADII = 0.6
@@ -178,7 +183,7 @@ class FleetFlight:
 
     def __init__(
         self, vehicles: Sequence[Vehicle], area_ids: frozenset[str], codes: TaskCodes | None = None, *,
-        dt_s: float = 0.5, l1_turn_radii: float = L1_TURN_RADII,
+        dt_s: float = 0.5, l1_turn_radii: float = L1_TURN_RADII, waiting: Sequence[bool] | None = None,
     ) -> None:
         self.vehicles = list(vehicles)
         n = len(self.vehicles)
@@ -204,6 +209,22 @@ class FleetFlight:
             self._loiter_here(i)
         self.home_at_s: list[float | None] = [None] * n
         self.arrived: list[bool] = [False] * n  # at the end of a path / at the setpoint
+        for i, wait in enumerate(waiting or ()):
+            if wait:  # on the ground at home until its launch slot (depart)
+                self.state[i, :3] = self.vehicles[i].home_m
+                self.activity[i] = WAITING
+                self._law[i] = _LAW_FROZEN
+
+    def is_waiting(self, i: int) -> bool:
+        """On the ground before its launch slot."""
+        return bool(self.activity[i] == WAITING)
+
+    def depart(self, i: int) -> None:
+        """The launch slot of a waiting vehicle: at its start pose, airborne, loitering until commanded."""
+        v = self.vehicles[i]
+        self.state[i] = (*v.start_m, v.start_heading_rad, 0.0)
+        self.activity[i] = LOITER
+        self._loiter_here(i)
 
     # ---- commands ----------------------------------------------------------------------------------
     def _loiter_here(self, i: int) -> None:
@@ -215,6 +236,8 @@ class FleetFlight:
 
     def apply(self, i: int, cmd: Command, t_s: float) -> bool:
         """Apply one command to vehicle ``i``; returns whether anything changed."""
+        if self.activity[i] == WAITING:
+            return False  # not launched yet: its agent is not running
         if isinstance(cmd, FollowPath):
             cur = self.paths[i]
             if cur is not None and cur.revision == cmd.revision and self._law[i] == _LAW_L1:
@@ -257,8 +280,9 @@ class FleetFlight:
         raise TypeError(f"unknown command {cmd!r}")
 
     def _takeoff(self, i: int) -> None:
-        if self.activity[i] == HOME:  # sent off again after landing
+        if self.activity[i] == HOME:  # sent off again after landing: from its start pose (no climb)
             self.home_at_s[i] = None
+            self.state[i, :3] = self.vehicles[i].start_m
 
     def _land(self, i: int, t_s: float, at_m: Sequence[float]) -> None:
         """Mission over: the vehicle is put down exactly at ``at_m`` (the point above home)."""
@@ -312,6 +336,12 @@ class FleetFlight:
         frozen = law == _LAW_FROZEN
         if frozen.any():
             new[frozen] = st[frozen]
+            # landed: on the ground at home from the step after the landing (which is recorded at the
+            # point above home), as an autopilot reports it; a neighbour returning to a home close by
+            # must not take it for a vehicle hovering at its start pose
+            down = frozen & (self.activity == HOME)
+            if down.any():
+                new[down, 2] = 0.0
         self.state = new
         return self._progress(dt_s, t_s)
 

@@ -32,7 +32,7 @@ from common.types import Obstacle, Scenario, Vehicle
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.fleetsim import preplan as ga_preplan
 from sitl_mock.report import build_report
-from sitl_mock.sim_flight import HOME
+from sitl_mock.sim_flight import ON_GROUND
 
 FloatArray = NDArray[np.float64]
 
@@ -341,7 +341,7 @@ def min_distance_series(res: SimResult) -> tuple[FloatArray, FloatArray, FloatAr
     obs = list(res.scenario.obstacles)
     n = len(log.vehicle_ids)
     d = np.min(clearance_matrix(log.pos_m, obs), axis=-1) if obs else np.full((len(log.t_s), n), np.inf)
-    d = np.where(log.activity == HOME, np.nan, d)
+    d = np.where(np.isin(log.activity, ON_GROUND), np.nan, d)
     rs = np.array([res.scenario.vehicle(v).safety_radius_m for v in log.vehicle_ids], dtype=float)
     return log.t_s, d, rs
 

@@ -275,10 +275,29 @@ def test_pentagram_is_not_convex_even_though_it_always_turns_the_same_way() -> N
     assert "crosses itself" in only_fault(d).message
 
 
-def test_starts_too_close_together_are_refused() -> None:
+def test_starts_closer_than_the_safety_radius_share_a_launch_site_and_are_accepted() -> None:
+    d = base(vehicles=[vehicle(), vehicle(id="U2", start=[230, 150, 100, 45]),
+                       vehicle(id="U3", start=[200, 158, 100, 45], speed=12)])
+    s = parse_scenario(d)
+    assert [v.id for v in s.vehicles] == ["U1", "U2", "U3"]
+
+
+def test_a_shared_start_inside_an_obstacle_keep_out_is_still_refused() -> None:
     d = base(vehicles=[vehicle(), vehicle(id="U2", start=[230, 150, 100, 45])])
-    f = only_fault(d)
-    assert f.path == "vehicles[1].start" and "from U1's start" in f.message
+    d["obstacles"][0]["center"] = [280, 150, 100]  # 50 m from U2's start: inside its 60 m
+    found = {f.path: f.message for f in faults(d)}
+    assert set(found) == {"vehicles[0].start", "vehicles[1].start"}
+    assert "from obstacle O1, inside the safety radius 60 m" in found["vehicles[1].start"]
+
+
+def test_the_launch_section_is_read_checked_and_round_trips() -> None:
+    s = parse_scenario(base(launch={"margin": 35, "spacing": 20, "climb_rate": 2.5}))
+    assert (s.launch.margin_m, s.launch.spacing_s, s.launch.climb_rate_m_s) == (35.0, 20.0, 2.5)
+    assert parse_scenario(scenario_to_dict(s)) == s
+    assert "launch" not in scenario_to_dict(parse_scenario(base()))  # defaults are not written
+    bad = {f.path: f.message for f in faults(base(launch={"margin": -1, "climb_rate": 0, "spaceing": 3}))}
+    assert set(bad) == {"launch.margin", "launch.climb_rate", "launch.spaceing"}
+    assert ">= 0" in bad["launch.margin"] and "did you mean 'spacing'" in bad["launch.spaceing"]
 
 
 def test_every_fault_is_collected_at_once() -> None:

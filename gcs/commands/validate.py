@@ -2,7 +2,9 @@
 
 ``FILE`` is a path, ``builtin:NAME`` or a bare built-in name (``paper-4x12``). Faults go to stderr,
 one per line (``error: vehicles[2].speed: must be > 0, got -3 (line 31)``), exit code 2; a valid
-scenario prints its summary to stdout, exit code 0.
+scenario prints its summary to stdout, exit code 0. Vehicles that share a launch site (starts closer
+than their safety radii, ``common.launch``) are accepted with a warning on stderr per site
+(``warning: vehicles U1, U2 share a launch site ...``) saying in which order and when they depart.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from common.launch import launch_schedule, launch_warnings
 from common.scenario import airframe_search_path, polygon_area_m2, resolve_scenario
 from common.types import Scenario
 
@@ -42,6 +45,8 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.scenario, airframe_dirs=args.airframes)  # ScenarioError -> cli: 2
     print_summary(scenario, source=str(args.scenario), airframe_dirs=args.airframes)
+    for line in launch_warnings(launch_schedule(scenario), scenario.vehicles):
+        print(f"warning: {line}", file=sys.stderr)
     return 0
 
 

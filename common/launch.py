@@ -1,0 +1,182 @@
+"""Shared launch sites: which vehicles take off from one field, and when each of them departs.
+
+Two vehicles whose starts are horizontally closer than ``max(R^s_i, R^s_j) + margin``
+(``LaunchParams.margin_m``) share a launch site; a *launch group* is a connected set of such vehicles
+(A near B and B near C put A, B and C in one group). Vehicles of a group cannot all be at their
+start poses at once without violating the safety radius, so they depart one after another, fastest
+first (a slower vehicle behind never catches up with a faster one on a shared course; ties by
+scenario order):
+
+- ``wait_s``: when a vehicle is at its start pose and its mission begins, counted from the moment the
+  group's first vehicle is at its own (0 for a group's first vehicle and for every vehicle that
+  launches alone). Vehicle ``k`` of a group waits until vehicle ``k - 1`` has cleared every later
+  start of the group by their safety radius plus the margin, and then for its own climb:
+  ``wait_k = wait_{k-1} + max(spacing_s, clear_{k-1} + climb_k)``.
+- ``takeoff_s``: when it leaves the ground, counted from the group's first take-off
+  (``climb(first) + wait_k - climb_k``, never negative): what a companion waits for on the ground.
+
+``clear_s`` of a vehicle is a bound that needs no plan: from its start pose it turns at most half a
+circle (staying within two turn radii of the start) and then flies straight out at cruise speed, so
+it is ``D`` beyond its start after ``(pi r + 2 r + D) / V``, with ``D`` the largest of
+``max(R^s_u, R^s_w) + margin + |start_u - start_w|`` over the later vehicles ``w`` of its group.
+``climb_s`` is the take-off to the start altitude: a multirotor climbs on the spot at
+``climb_rate_m_s``; a fixed wing climbs straight ahead at its largest pitch and comes back to its
+start pose (half a turn and the climb-out distance back).
+
+Everything is a pure function of the scenario (its vehicles and ``Scenario.launch``): every companion,
+the simulator and the ground station compute the same schedule with no message exchanged.
+
+Public API::
+
+    launch_schedule(scenario) -> LaunchSchedule          # .groups, .slot(vid), .wait_s(vid), .shared
+    launch_groups(vehicles, margin_m) -> tuple[tuple[str, ...], ...]
+    launch_warnings(schedule) -> list[str]                # what ``comap-gcs validate`` prints
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from common.types import LaunchParams, Scenario, Vehicle
+
+__all__ = [
+    "LaunchParams", "LaunchSchedule", "Slot", "climb_s", "clear_s", "launch_groups", "launch_schedule",
+    "ground_gap_m", "launch_warnings", "shares_site",
+]
+
+
+@dataclass(frozen=True)
+class Slot:
+    """One vehicle's departure: its group (``None``: it launches alone), place in it, and times."""
+
+    vehicle: str
+    group: int | None
+    order: int
+    wait_s: float  # at its start pose, from the group's first vehicle at its own
+    takeoff_s: float  # leaves the ground, from the group's first take-off
+    climb_s: float  # take-off to the start pose (the bound the schedule assumed)
+
+
+@dataclass(frozen=True)
+class LaunchSchedule:
+    """The departures of a fleet (:func:`launch_schedule`)."""
+
+    groups: tuple[tuple[str, ...], ...]  # groups of >= 2 vehicles, each in departure order
+    slots: Mapping[str, Slot] = field(default_factory=dict)
+    params: LaunchParams = field(default_factory=LaunchParams)
+
+    @property
+    def shared(self) -> bool:
+        """Some vehicles share a launch site (some vehicle waits)."""
+        return bool(self.groups)
+
+    def slot(self, vehicle_id: str) -> Slot:
+        return self.slots[vehicle_id]
+
+    def wait_s(self, vehicle_id: str) -> float:
+        s = self.slots.get(vehicle_id)
+        return 0.0 if s is None else s.wait_s
+
+
+def ground_gap_m(u: Vehicle, w: Vehicle) -> float:
+    """Horizontal distance between two starts (both take off from the ground below them)."""
+    return math.hypot(u.start_m[0] - w.start_m[0], u.start_m[1] - w.start_m[1])
+
+
+def shares_site(u: Vehicle, w: Vehicle, margin_m: float) -> bool:
+    """Whether two starts are horizontally closer than the larger safety radius plus ``margin_m``: a
+    vehicle climbing from its home passes through every altitude below its start, so a site is shared
+    by ground distance, whatever the start altitudes."""
+    return ground_gap_m(u, w) < max(u.safety_radius_m, w.safety_radius_m) + margin_m
+
+
+def launch_groups(vehicles: Sequence[Vehicle], margin_m: float) -> tuple[tuple[str, ...], ...]:
+    """Connected sets (>= 2) of vehicles sharing a site, each in departure order (fastest first, then
+    scenario order); the groups ordered by their first vehicle's scenario index."""
+    n = len(vehicles)
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for j in range(n):
+        for i in range(j):
+            if shares_site(vehicles[i], vehicles[j], margin_m):
+                parent[root(j)] = root(i)
+    members: dict[int, list[int]] = {}
+    for i in range(n):
+        members.setdefault(root(i), []).append(i)
+    groups = [sorted(m, key=lambda i: (-vehicles[i].speed_m_s, i)) for m in members.values() if len(m) > 1]
+    groups.sort(key=min)
+    return tuple(tuple(vehicles[i].id for i in g) for g in groups)
+
+
+def climb_s(v: Vehicle, params: LaunchParams) -> float:
+    """Time from leaving the ground to being at the start pose (a bound; see the module docstring)."""
+    h = max(float(v.start_m[2]) - float(v.home_m[2]), 0.0)
+    if v.kind == "multirotor":
+        return h / params.climb_rate_m_s
+    pitch = max(v.pitch_max_rad, math.radians(1.0))
+    r = v.turn_radius_m
+    out_m = h / math.tan(pitch)
+    return h / (v.speed_m_s * math.sin(pitch)) + (math.pi * r + 2.0 * r + out_m) / v.speed_m_s
+
+
+def clear_s(v: Vehicle, distance_m: float) -> float:
+    """Time from its start pose until ``v`` is ``distance_m`` from it for good (half a turn at most,
+    then straight out at cruise speed)."""
+    r = v.turn_radius_m
+    return (math.pi * r + 2.0 * r + max(distance_m, 0.0)) / v.speed_m_s
+
+
+def launch_schedule(scenario: Scenario) -> LaunchSchedule:
+    """Every vehicle's slot (see the module docstring); pure and deterministic."""
+    params = scenario.launch
+    by_id = {v.id: v for v in scenario.vehicles}
+    groups = launch_groups(scenario.vehicles, params.margin_m)
+    slots: dict[str, Slot] = {}
+    for gi, group in enumerate(groups):
+        members = [by_id[vid] for vid in group]
+        climbs = [climb_s(v, params) for v in members]
+        wait = 0.0
+        for k, v in enumerate(members):
+            if k > 0:
+                prev = members[k - 1]
+                reach = max(
+                    max(prev.safety_radius_m, w.safety_radius_m) + params.margin_m
+                    + ground_gap_m(prev, w)
+                    for w in members[k:]
+                )
+                wait += max(params.spacing_s, clear_s(prev, reach) + climbs[k])
+            takeoff = max(climbs[0] + wait - climbs[k], 0.0)
+            slots[v.id] = Slot(v.id, gi, k, round(wait, 3), round(takeoff, 3), round(climbs[k], 3))
+    for v in scenario.vehicles:
+        if v.id not in slots:
+            slots[v.id] = Slot(v.id, None, 0, 0.0, 0.0, round(climb_s(v, params), 3))
+    return LaunchSchedule(groups, slots, params)
+
+
+def launch_warnings(schedule: LaunchSchedule, vehicles: Sequence[Vehicle]) -> list[str]:
+    """One line per launch group: who shares the site, how far apart, and how the group takes off."""
+    by_id = {v.id: v for v in vehicles}
+    out = []
+    p = schedule.params
+    for group in schedule.groups:
+        members = [by_id[vid] for vid in group]
+        gaps = [ground_gap_m(a, b) for i, a in enumerate(members) for b in members[i + 1:]]
+        order = ", ".join(
+            f"{vid} at +{schedule.slot(vid).wait_s:.0f} s (take-off +{schedule.slot(vid).takeoff_s:.0f} s)"
+            for vid in group
+        )
+        out.append(
+            f"vehicles {', '.join(sorted(group))} share a launch site (starts "
+            f"{min(gaps):.0f}-{max(gaps):.0f} m apart, closer than their safety radius + {p.margin_m:g} m): "
+            f"they depart one after another, each at its start pose when the one before has cleared the "
+            f"site: {order}"
+        )
+    return out
