@@ -100,3 +100,37 @@ def test_airframes_option_points_at_another_profile_directory(
     capsys.readouterr()
     assert main(["validate", "--airframes", str(tmp_path), str(DATA / "scenario_md_example.yaml")]) == 2
     assert "unknown airframe 'fixed-wing-a'" in capsys.readouterr().err
+
+
+# ---- shared launch sites ---------------------------------------------------------------------------
+
+SHARED = DATA / "shared_launch.yaml"
+
+
+def test_a_shared_launch_site_is_accepted_with_a_warning_saying_how_the_fleet_takes_off(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["validate", str(SHARED)]) == 0
+    out = capsys.readouterr()
+    assert out.out.startswith("shared-launch-4x12: valid scenario")
+    warnings = [ln for ln in out.err.splitlines() if ln.strip()]
+    assert len(warnings) == 1 and warnings[0].startswith("warning: vehicles U1, U2, U3, U4 share a launch site")
+    assert "starts 8-55 m apart" in warnings[0]
+    # the order (fastest first) and each one's time at its start pose
+    assert warnings[0].index("U1 at +0 s") < warnings[0].index("U3 at +") < warnings[0].index("U2 at +") \
+        < warnings[0].index("U4 at +")
+
+
+def test_a_shared_start_inside_an_obstacles_keep_out_is_refused_by_the_cli(tmp_path: Path) -> None:
+    text = SHARED.read_text().replace("obstacles:", "obstacles:\n  - {id: O9, center: [330, 280, 50], radius: 20, "
+                                                   "height: 150}", 1)
+    bad = tmp_path / "keep_out.yaml"
+    bad.write_text(text)
+    script = REPO / ".venv" / "bin" / "comap-gcs"
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "gcs.cli"]
+    proc = subprocess.run([*cmd, "validate", str(bad)], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert proc.returncode == 2 and proc.stdout == ""
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("error: vehicles[") for ln in lines), proc.stderr
+    assert any(ln.startswith("error: vehicles[3].start: is ") and "from obstacle O9, inside the safety radius 25 m"
+               in ln for ln in lines), proc.stderr
+    assert "Traceback" not in proc.stderr and "share a launch site" not in proc.stderr
