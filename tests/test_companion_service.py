@@ -100,6 +100,17 @@ def test_bad_arguments_exit_2_with_a_message(
     assert message in capsys.readouterr().err
 
 
+def test_a_vehicle_of_a_shared_launch_site_needs_the_site_s_launch_time(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Without one common fleet time the companions of a site cannot take off at their slots."""
+    shared = str(Path(__file__).parent / "data" / "shared_launch.yaml")
+    assert main(["--scenario", shared, "--vehicle", "U3", "--start"]) == 2
+    err = capsys.readouterr().err
+    assert "--launch-at is required with --start: U3 shares a launch site with U1, U2, U4" in err
+    assert main(["--scenario", shared, "--vehicle", "U3", "--start", "--launch-at", "nan"]) == 2
+    assert "--launch-at must be a finite fleet time" in capsys.readouterr().err
+
+
 def test_a_plan_file_that_is_not_a_plan_exits_2(files: tuple[Path, Path, str], tmp_path: Path) -> None:
     scenario, _, _ = files
     bad = tmp_path / "bad.json"

@@ -81,7 +81,8 @@ def layouts(draw: st.DrawFn) -> tuple[Scenario, list[tuple[float, float]]]:
         d = dict(af.defaults)
         pitch = [math.radians(x) for x in d["pitch_limits"]]
         vehicles.append(Vehicle(
-            id=f"U{i + 1}", start_m=(1500 + r * math.cos(a), 1500 + r * math.sin(a), draw(st.floats(60, 150))),
+            id=f"U{i + 1}",
+            start_m=(1500 + r * math.cos(a), 1500 + r * math.sin(a), draw(st.floats(60, 150))),
             start_heading_rad=draw(st.floats(-math.pi, math.pi)), speed_m_s=float(d["speed"]),
             max_turn_rate_rad_s=math.radians(d["max_turn_rate"]), max_pitch_rate_rad_s=1.0,
             pitch_min_rad=pitch[0], pitch_max_rad=pitch[1], sensing_range_m=float(d["sensing_range"]),

@@ -113,7 +113,8 @@ def test_a_shared_launch_site_is_accepted_with_a_warning_saying_how_the_fleet_ta
     out = capsys.readouterr()
     assert out.out.startswith("shared-launch-4x12: valid scenario")
     warnings = [ln for ln in out.err.splitlines() if ln.strip()]
-    assert len(warnings) == 1 and warnings[0].startswith("warning: vehicles U1, U2, U3, U4 share a launch site")
+    assert len(warnings) == 1
+    assert warnings[0].startswith("warning: vehicles U1, U2, U3, U4 share a launch site")
     assert "starts 8-55 m apart" in warnings[0]
     # the order (fastest first) and each one's time at its start pose
     assert warnings[0].index("U1 at +0 s") < warnings[0].index("U3 at +") < warnings[0].index("U2 at +") \
@@ -121,8 +122,8 @@ def test_a_shared_launch_site_is_accepted_with_a_warning_saying_how_the_fleet_ta
 
 
 def test_a_shared_start_inside_an_obstacles_keep_out_is_refused_by_the_cli(tmp_path: Path) -> None:
-    text = SHARED.read_text().replace("obstacles:", "obstacles:\n  - {id: O9, center: [330, 280, 50], radius: 20, "
-                                                   "height: 150}", 1)
+    tower = "\n  - {id: O9, center: [330, 280, 50], radius: 20, height: 150}"
+    text = SHARED.read_text().replace("obstacles:", "obstacles:" + tower, 1)
     bad = tmp_path / "keep_out.yaml"
     bad.write_text(text)
     script = REPO / ".venv" / "bin" / "comap-gcs"
@@ -131,6 +132,6 @@ def test_a_shared_start_inside_an_obstacles_keep_out_is_refused_by_the_cli(tmp_p
     assert proc.returncode == 2 and proc.stdout == ""
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert lines and all(ln.startswith("error: vehicles[") for ln in lines), proc.stderr
-    assert any(ln.startswith("error: vehicles[3].start: is ") and "from obstacle O9, inside the safety radius 25 m"
-               in ln for ln in lines), proc.stderr
+    assert any(ln.startswith("error: vehicles[3].start: is ")
+               and "from obstacle O9, inside the safety radius 25 m" in ln for ln in lines), proc.stderr
     assert "Traceback" not in proc.stderr and "share a launch site" not in proc.stderr
