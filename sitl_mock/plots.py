@@ -34,6 +34,7 @@ ACTIVITY_COLOURS = {
     "setpoint": "tab:purple",
     "return": KIND_COLOURS["navigation"],
     "home": _OTHER,
+    "waiting": _OTHER,
 }
 GANTT_KINDS = {MAP: "mapping", MANEUVER: "maneuver", CLOSE_IN: "close_in"}
 

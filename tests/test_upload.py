@@ -186,3 +186,13 @@ def test_client_helpers_fly_the_mission_on_the_mock_over_a_lossy_link(
         assert flying.mission_state is MissionState.ACTIVE and flying.armed
         assert flying.rel_alt_m is not None and flying.rel_alt_m > 50
         assert c.clear_mission().ok and c.download_mission().items == ()
+
+
+def test_start_refuses_vehicles_that_share_a_launch_site(plan_file: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """``--start`` arms and launches every vehicle at once: from one field that is a collision."""
+    shared = str(Path(__file__).parent / "data" / "shared_launch.yaml")
+    links = ["--link", "U1=udpin:127.0.0.1:0", "--link", "U2=udpin:127.0.0.1:0"]
+    assert main(["upload", str(plan_file), "--scenario", shared, *links, "--start"]) == 2
+    err = capsys.readouterr().err
+    assert "--start: U1, U2 share a launch site" in err and "--launch-at" in err and "Traceback" not in err

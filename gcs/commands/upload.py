@@ -13,7 +13,9 @@ clock telemetry is stamped with (the vehicles' simulated seconds for a mock auto
 
 The origin and vehicles come from the scenario (``--scenario``, else the one the plan names).
 Exit codes: 0 every vehicle verified (and started), 1 any vehicle failed, 2 bad input (plan,
-scenario, a ``--link`` that is malformed, names no vehicle of the plan, or cannot be opened).
+scenario, a ``--link`` that is malformed, names no vehicle of the plan, or cannot be opened;
+``--start`` for vehicles that share a launch site, which would all take off at once: their companions
+start them at their slots, ``comap-companion --start --launch-at``).
 """
 
 from __future__ import annotations
@@ -266,6 +268,16 @@ def run(args: argparse.Namespace) -> int:
             raise LinkSpecError(f"{name} must be > 0, got {value}")
     if args.retries < 0 or args.tries < 1:
         raise LinkSpecError("--retries must be >= 0 and --tries >= 1")
+    if args.start:
+        from common.launch import launch_schedule
+
+        for group in launch_schedule(scenario).groups:
+            here = [vid for vid in group if vid in links]
+            if len(here) > 1:
+                raise LinkSpecError(
+                    f"--start: {', '.join(here)} share a launch site and would take off together; upload "
+                    "without --start and start them with comap-companion --start --launch-at T, which "
+                    "takes each off at its slot")
     key = _read_key(args.signing_key)
     opts = UploadOptions(start=args.start, timeout_s=args.timeout,
                          timing=scaled_timing(args.retry_timeout, args.retries, not args.fixed_timing,
