@@ -189,18 +189,32 @@ def neighbour_tracks(
     return Neighbours(tuple(give), tuple(stand))
 
 
+GROUND_Z_M = 2.0
+"""A vehicle at most this high (scenario z, the origin's altitude being the ground) and slower than
+``GROUND_SPEED_M_S`` is on the ground (the companion's rule for a landed peer, ``service.peers_active``)."""
+GROUND_SPEED_M_S = 1.0
+
+
+def on_the_ground(state: VehicleState) -> bool:
+    speed = math.sqrt(sum(float(v) ** 2 for v in state.velocity_m_s))
+    return float(state.position_m[2]) <= GROUND_Z_M and speed <= GROUND_SPEED_M_S
+
+
 def heard_neighbours(
     own_id: str, now_s: float, states: Mapping[str, VehicleState], safety_radius_m: float,
     params: CorrectionParams,
 ) -> list[tuple[str, VehicleState, float]]:
     """``(id, latest state, separation to keep)`` of each neighbour heard within ``neighbour_stale_s``,
     by id: the separation is the larger of the two safety radii (theirs from the state, else
-    ``neighbour_safety_radius_m``, else ours)."""
+    ``neighbour_safety_radius_m``, else ours). A neighbour whose latest state has it on the ground
+    (:func:`on_the_ground`) is not in the way: a landed vehicle at a home next to ours (a shared launch
+    site) still broadcasts the end of its plan, the point above its home, which would otherwise keep
+    a returning vehicle circling."""
     default = params.neighbour_safety_radius_m
     out = []
     for vid in sorted(states):
         st = states[vid]
-        if vid == own_id or now_s - st.t_s > params.neighbour_stale_s:
+        if vid == own_id or now_s - st.t_s > params.neighbour_stale_s or on_the_ground(st):
             continue
         theirs = st.safety_radius_m if st.safety_radius_m is not None else default
         out.append((vid, st, max(safety_radius_m, safety_radius_m if theirs is None else theirs)))

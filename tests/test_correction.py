@@ -553,6 +553,25 @@ def test_a_neighbour_is_kept_at_the_larger_of_the_two_safety_radii_its_state_car
     assert {nb.id: nb.safety_radius_m for nb in fallback.all} == {"U2": 90.0, "U3": 60.0}
 
 
+def test_a_landed_neighbour_is_not_in_the_way_however_its_plan_ends() -> None:
+    """A vehicle on the ground at a home next to ours (a shared launch site) still broadcasts a plan
+    that ends at the point above its home; taken for a track, it kept the returning vehicle circling
+    its own home until the time cap."""
+    from common.messages import PlanLeg, PlanSummary, VehicleState
+    from companion.correction import neighbour_tracks
+
+    p = CorrectionParams()
+    above_home = (PlanLeg((8.0, 0.0, 100.0), 9.0, "navigation", None),
+                  PlanLeg((8.0, 0.0, 100.0), 60.0, "navigation", None))
+    plans = {"U2": PlanSummary("U2", 1, 9.0, 3, (), above_home, 0.0, 900.0)}
+    landed = {"U2": VehicleState("U2", 1, 9.0, 9.0, (8.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0,
+                                 safety_radius_m=60.0)}
+    assert neighbour_tracks("U1", 10.0, landed, plans, 60.0, p).all == ()
+    for pos, vel in (((8.0, 0.0, 30.0), (0.0, 0.0, 0.0)), ((8.0, 0.0, 0.5), (0.0, 0.0, 3.0))):
+        climbing = {"U2": replace(landed["U2"], position_m=pos, velocity_m_s=vel)}  # hovering / lifting off
+        assert [nb.id for nb in neighbour_tracks("U1", 10.0, climbing, plans, 60.0, p).all] == ["U2"]
+
+
 LINE_END = """
 version: 1
 name: line-end
