@@ -29,7 +29,26 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from common import keys
 from common.errors import ComapError
+from common.launch import launch_schedule
+from common.mavproto import MESSAGE_IDS
+from common.messages import PrePlan
+from common.plan import plan_from_json
+from common.planfile import read_plan
+from common.scenario import resolve_scenario
+from companion.agent import Agent, AgentParams
+from companion.autopilot_link import (
+    COMPANION_STREAM_RATES_HZ,
+    MAV_COMP_ID_ONBOARD_COMPUTER,
+    LinkError,
+    MavlinkAutopilotLink,
+    StartOptions,
+)
+from companion.fleet import Peer
+from companion.service import CompanionService, ServiceConfig
+from mavlink_io.link import LinkSpecError, UdpLink, parse_link
+from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 FLEET_CLOCKS = ("unix", "boot", "local")
 
@@ -50,8 +69,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--system-id", type=int, default=None, metavar="N",
                    help="our system id (default: the autopilot's; component 191, onboard computer)")
     p.add_argument("--tlog", type=Path, default=None, metavar="FILE", help="record the MAVLink link here")
-    from companion.zenoh_bus import add_zenoh_arguments
-
     add_zenoh_arguments(p)  # --zenoh-listen/-connect/-mode/-config, --multicast-scouting
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
@@ -101,9 +118,6 @@ class _Setup(Exception):
 
 def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
     """Scenario, vehicle, plan file (or None), target system; raises on bad input."""
-    from common.scenario import resolve_scenario
-    from gcs.commands.planfile import read_plan
-
     scenario = resolve_scenario(args.scenario)
     ids = [v.id for v in scenario.vehicles]
     if args.vehicle not in ids:
@@ -129,8 +143,6 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
     if args.launch_at is not None and not math.isfinite(args.launch_at):
         raise ValueError(f"--launch-at must be a finite fleet time, got {args.launch_at}")
     if args.start and args.launch_at is None:
-        from common.launch import launch_schedule
-
         slot = launch_schedule(scenario).slot(args.vehicle)
         if slot.group is not None:
             group = launch_schedule(scenario).groups[slot.group]
@@ -142,10 +154,6 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
 
 
 def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
-    from common import keys
-    from common.messages import PrePlan
-    from common.plan import plan_from_json
-
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         for msg in bus.query(keys.gcs_plan(fleet), timeout_s=min(1.0, max(deadline - time.monotonic(), 0.1))):
@@ -166,9 +174,6 @@ def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
 
 def _stream_rates(values: Sequence[str] | None) -> dict[str, float]:
     """``--telemetry-rate`` values as ``{message: Hz}`` (the defaults when none, ``{}`` for 'none')."""
-    from common.mavproto import MESSAGE_IDS
-    from companion.autopilot_link import COMPANION_STREAM_RATES_HZ
-
     if not values:
         return dict(COMPANION_STREAM_RATES_HZ)
     if [v.strip().lower() for v in values] == ["none"]:
@@ -193,10 +198,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         scenario, vehicle, plan, target = _load(args)
-        from common import keys
-        from companion.zenoh_bus import zenoh_config_from_args
-        from mavlink_io.link import parse_link
-
         keys.check_chunk(args.fleet, "fleet")
         spec = parse_link(args.mavlink)
         zcfg = zenoh_config_from_args(args)
@@ -217,13 +218,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, target: int, spec: Any, zcfg: Any,
          stop: threading.Event) -> int:
-    from companion.agent import Agent, AgentParams
-    from companion.autopilot_link import MAV_COMP_ID_ONBOARD_COMPUTER, LinkError, MavlinkAutopilotLink
-    from companion.fleet import Peer
-    from companion.service import CompanionService, ServiceConfig
-    from companion.zenoh_bus import ZenohBus, ZenohConfigError
-    from mavlink_io.link import LinkSpecError, UdpLink
-
     bus = None
     link = None
     events_file = None
@@ -263,12 +257,8 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             link.fleet_time = lambda: None  # type: ignore[method-assign]
         _err(f"{args.vehicle}: autopilot system {target} on {spec} ({link.telemetry.flight_mode})")
         if args.start:
-            from companion.autopilot_link import StartOptions
-
             takeoff_at = None
             if args.launch_at is not None:
-                from common.launch import launch_schedule
-
                 slot = launch_schedule(scenario).slot(args.vehicle)
                 takeoff_at = args.launch_at + slot.takeoff_s
                 where = "alone" if slot.group is None else f"slot {slot.order} of its shared launch site"

@@ -44,6 +44,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from common.launch import launch_schedule
+from common.planfile import read_plan
+from common.scenario import resolve_scenario
+from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
+from sitl_mock.server import MockFleet
+from sitl_mock.world_zenoh import WorldPublisher
+
 LAUNCH_DELAY_S = 10.0
 """Wall seconds from starting the companions to the first take-off from a shared launch site (each must
 have started, met its autopilot and uploaded its mission by its slot)."""
@@ -138,11 +145,6 @@ def launch_fleet(
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
     first take-off given to every companion when vehicles share a launch site; else None)."""
-    from common.launch import launch_schedule
-    from common.scenario import resolve_scenario
-    from companion.zenoh_bus import free_tcp_port
-    from gcs.commands.planfile import read_plan
-
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -182,10 +184,6 @@ def launch_fleet(
             sitl = subprocess.Popen(cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
             say(f"comap-sitl pid {sitl.pid}, log {out / 'sitl.log'}")
         else:
-            from companion.zenoh_bus import ZenohBus, ZenohConfig
-            from sitl_mock.server import MockFleet
-            from sitl_mock.world_zenoh import WorldPublisher
-
             mock = MockFleet.from_scenario(scenario, ids, listen="udpin:127.0.0.1", base_port=base,
                                            speed_factor=speed_factor, record_track=True)
             bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,)), subscriptions=(),

@@ -17,7 +17,8 @@ import pytest
 
 from common.launch import launch_schedule
 from common.scenario import load_scenario
-from sitl_mock.fleetsim import SimResult, simulate
+from experiments.runs import simulate
+from sitl_mock.fleetsim import SimResult
 from sitl_mock.report import build_report
 from sitl_mock.sim_flight import ACTIVITY_NAMES
 

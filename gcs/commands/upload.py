@@ -29,11 +29,12 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import PlanError
+from common.launch import launch_schedule
 from common.mavproto import MissionItem, MissionStatus, Timing
 from common.mission import compare_missions, home_of, mission_for_vehicle
 from common.plan import Plan, VehiclePlan
+from common.planfile import read_plan, scenario_of
 from common.types import Scenario, Vehicle
-from gcs.commands.planfile import read_plan, scenario_of
 from mavlink_io import (
     GCS_SYSTEM_ID,
     LinkSpecError,
@@ -269,8 +270,6 @@ def run(args: argparse.Namespace) -> int:
     if args.retries < 0 or args.tries < 1:
         raise LinkSpecError("--retries must be >= 0 and --tries >= 1")
     if args.start:
-        from common.launch import launch_schedule
-
         for group in launch_schedule(scenario).groups:
             here = [vid for vid in group if vid in links]
             if len(here) > 1:
