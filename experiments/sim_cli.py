@@ -8,7 +8,8 @@
     comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
     comap-sim safety [--scenarios 20] [--first 0] [--out docs/EXPERIMENTS.md] [--jobs N]
 
-``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline).
+``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline);
+``--no-launch-slots``: vehicles that share a launch site all start at t = 0 (``SimParams.launch_sequence``).
 
 ``SCENARIO`` is a path, ``builtin:NAME`` or a built-in's name. Bad input (an invalid scenario, a
 missing file, an infeasible pre-plan, a bad option) prints one ``error:`` line per fault to stderr and
@@ -121,6 +122,12 @@ def _sim_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="stop at this simulated time (default: the longest endurance)",
     )
+    p.add_argument(
+        "--no-launch-slots",
+        action="store_true",
+        help="vehicles that share a launch site all start at t = 0 instead of at their slots (to show "
+        "what the slots prevent)",
+    )
 
 
 def _params(args: argparse.Namespace) -> SimParams:
@@ -134,6 +141,7 @@ def _params(args: argparse.Namespace) -> SimParams:
         comm_loss=args.loss,
         comm_delay_s=args.delay,
         time_cap_s=args.time_cap,
+        launch_sequence=not args.no_launch_slots,
     )
 
 
