@@ -53,6 +53,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from common.launch import launch_schedule
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
@@ -61,6 +62,9 @@ from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.server import MockFleet
 from sitl_mock.world_zenoh import WorldPublisher
 
+LAUNCH_DELAY_S = 10.0
+"""Wall seconds from starting the companions to the first take-off from a shared launch site (each must
+have started, met its autopilot and uploaded its mission by its slot)."""
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "heading_rad", "pitch_rad", "speed_m_s", "turn_rate_rad_s",
                  "pitch_rate_rad_s", "airborne", "mission_seq")
 
@@ -145,13 +149,15 @@ def launch_fleet(
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
     quiet: bool = False, plan_over_zenoh: bool = False, insecure: bool = False,
     attacker: Callable[[dict[str, Any]], None] | None = None, tls: bool = False,
+    launch_delay_s: float = LAUNCH_DELAY_S,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
     ``tracks`` (per vehicle: rows of :data:`TRACK_COLUMNS`, in-process mock only), ``first_seen`` (key
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
-    ``plan_id`` served, ``queries_answered``; else None)."""
+    ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
+    first take-off given to every companion when vehicles share a launch site; else None)."""
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -221,13 +227,22 @@ def launch_fleet(
             world = WorldPublisher(mock, scenario, bus, fleet=fleet).start()
             say(f"mock autopilots in-process (x{speed_factor:g}), world on {z_world}")
         earlier = [z_world]
+        launch_at: float | None = None
+        if launch_schedule(scenario).shared:
+            # every companion takes off at its slot after one common fleet time (common.launch): far
+            # enough ahead for all of them to start, connect and upload first
+            now_sim = mock.sim_time_s if mock is not None else (time.monotonic() - t0) * speed_factor
+            launch_at = round(now_sim + launch_delay_s * speed_factor, 1)
+            say(f"shared launch site: first take-off at fleet time {launch_at:g} "
+                f"(in {launch_delay_s:g} s wall)")
         if gcs is not None and z_gcs is not None:
             earlier.append(z_gcs)
             say(f"comap-gcs serve pid {gcs.pid}: pre-plan on gcs/plan, zenoh {z_gcs}, log {out / 'gcs.log'}")
         for vid in ids:
             port = base + order.index(vid)
+            extra = [*companion_args, *(["--launch-at", f"{launch_at:g}"] if launch_at is not None else [])]
             cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
-                                 list(earlier), speed_factor, fleet, out, valuation, companion_args,
+                                 list(earlier), speed_factor, fleet, out, valuation, extra,
                                  sec + _zc(vid))
             logs[vid] = (out / f"{vid}.log").open("wb")
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
@@ -278,7 +293,8 @@ def launch_fleet(
     result: dict[str, Any] = {"scenario": scenario.name, "plan": str(plan_path), "speed_factor": speed_factor,
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
-                              "gcs": None, "secure": not insecure}
+                              "gcs": None, "secure": not insecure,
+                              "launch_at_s": launch_at}
     if gcs is not None:
         log_text = (out / "gcs.log").read_text(errors="replace")
         m = re.search(r"stopped after answering (\d+) quer", log_text)
@@ -323,13 +339,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="also run the mesh over Zenoh mutual TLS with per-identity certificates and ACL")
     p.add_argument("--insecure", action="store_true",
                    help="run every participant unauthenticated (no keys; warned about)")
+    p.add_argument("--launch-delay", type=float, default=LAUNCH_DELAY_S, metavar="S",
+                   help="shared launch sites: wall seconds from starting the companions to the first "
+                        "take-off "
+                        f"(default {LAUNCH_DELAY_S:g})")
     p.add_argument("--plan-over-zenoh", action="store_true",
                    help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
     args = p.parse_args(argv)
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
-                           plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure, tls=args.tls)
+                           plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure, tls=args.tls,
+                           launch_delay_s=args.launch_delay)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2
