@@ -189,18 +189,32 @@ def neighbour_tracks(
     return Neighbours(tuple(give), tuple(stand))
 
 
+GROUND_Z_M = 2.0
+"""A vehicle at most this high (scenario z, the origin's altitude being the ground) and slower than
+``GROUND_SPEED_M_S`` is on the ground (the companion's rule for a landed peer, ``service.peers_active``)."""
+GROUND_SPEED_M_S = 1.0
+
+
+def on_the_ground(state: VehicleState) -> bool:
+    speed = math.sqrt(sum(float(v) ** 2 for v in state.velocity_m_s))
+    return float(state.position_m[2]) <= GROUND_Z_M and speed <= GROUND_SPEED_M_S
+
+
 def heard_neighbours(
     own_id: str, now_s: float, states: Mapping[str, VehicleState], safety_radius_m: float,
     params: CorrectionParams,
 ) -> list[tuple[str, VehicleState, float]]:
     """``(id, latest state, separation to keep)`` of each neighbour heard within ``neighbour_stale_s``,
     by id: the separation is the larger of the two safety radii (theirs from the state, else
-    ``neighbour_safety_radius_m``, else ours)."""
+    ``neighbour_safety_radius_m``, else ours). A neighbour whose latest state has it on the ground
+    (:func:`on_the_ground`) is not in the way: a landed vehicle at a home next to ours (a shared launch
+    site) still broadcasts the end of its plan, the point above its home, which would otherwise keep
+    a returning vehicle circling."""
     default = params.neighbour_safety_radius_m
     out = []
     for vid in sorted(states):
         st = states[vid]
-        if vid == own_id or now_s - st.t_s > params.neighbour_stale_s:
+        if vid == own_id or now_s - st.t_s > params.neighbour_stale_s or on_the_ground(st):
             continue
         theirs = st.safety_radius_m if st.safety_radius_m is not None else default
         out.append((vid, st, max(safety_radius_m, safety_radius_m if theirs is None else theirs)))
@@ -926,6 +940,18 @@ class Corrector:
         k = int(plan.cumulative_m.searchsorted(s_m, side="right")) - 1
         return min(max(k, 0), len(plan.lines) - 1)
 
+    def _leave_after_orbits(self, plan: VehiclePlan, s_d: float, s_c: float) -> float:
+        """Where a detour round a conflict at ``s_c`` may leave the plan: ``s_d``, or the end of a key
+        target's orbit between the two (a detour that left inside it would cut the orbit short, and
+        the target go unmeasured; its re-join is never inside one either: :func:`rejoin_candidates`).
+        Optional orbits (ring surveys) may be cut."""
+        cum = plan.cumulative_m
+        for k in range(self._line_at(plan, s_d), self._line_at(plan, s_c)):
+            ln = plan.lines[k]
+            if ln.kind == "mapping" and ln.task in plan.point_tasks and ln.task not in self.optional_tasks:
+                s_d = max(s_d, float(cum[k + 1]))
+        return s_d
+
     def _detour(
         self, now: float, plan: VehiclePlan, progress: Progress, state: FloatArray, ahead: Samples, i1: int,
         oid: str, obs: ObstacleSet, nbs: Neighbours,
@@ -989,7 +1015,7 @@ class Corrector:
                             plan.lines[k_c].kind == "navigation"
                             or not self._same_mapping_line(plan, rejoins[0], rejoins[pick]))):
                         continue  # a later point only in an area, further along the line re-joined
-                    s_r, s_d = rejoins[pick], s_c - d
+                    s_r, s_d = rejoins[pick], self._leave_after_orbits(plan, s_c - d, s_c)
                     r_arc = max(r_req_g, p.turn_radius_factor * rho)  # a circle the vehicle can hold
                     a = np.radians(np.arange(-p.detour_arc_deg, p.detour_arc_deg + 1e-9, 5.0))
                     xy = cxy + r_arc * (np.cos(a)[:, None] * side * normal + np.sin(a)[:, None] * tangent)

@@ -102,6 +102,17 @@ def test_bad_arguments_exit_2_with_a_message(
     assert message in capsys.readouterr().err
 
 
+def test_a_vehicle_of_a_shared_launch_site_needs_the_site_s_launch_time(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Without one common fleet time the companions of a site cannot take off at their slots."""
+    shared = str(Path(__file__).parent / "data" / "shared_launch.yaml")
+    assert main(["--scenario", shared, "--vehicle", "U3", "--start"]) == 2
+    err = capsys.readouterr().err
+    assert "--launch-at is required with --start: U3 shares a launch site with U1, U2, U4" in err
+    assert main(["--scenario", shared, "--vehicle", "U3", "--start", "--launch-at", "nan"]) == 2
+    assert "--launch-at must be a finite fleet time" in capsys.readouterr().err
+
+
 def test_a_plan_file_that_is_not_a_plan_exits_2(files: tuple[Path, Path, str], tmp_path: Path) -> None:
     scenario, _, _ = files
     bad = tmp_path / "bad.json"
@@ -129,7 +140,7 @@ def test_cli_fetches_the_preplan_starts_the_vehicle_and_stops_on_sigterm(
                 [sys.executable, "-m", "companion.cli", "--scenario", str(scenario_path), "--vehicle", "U1",
                  "--mavlink", f"udpout:127.0.0.1:{port}", "--zenoh-connect", gcs_ep, "--fleet", F,
                  "--speed-factor", "20", "--start", "--no-exit", "--summary", str(summary),
-                 "--status-period", "0"],
+                 "--status-period", "0", "--insecure"],
                 stderr=subprocess.PIPE, text=True)
             deadline = time.monotonic() + 40
             airborne = False
