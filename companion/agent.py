@@ -179,8 +179,8 @@ class AgentParams:
     watchdog_margin_s: float = 300.0
     max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
     # an orbit left after less than this fraction of its survey time (a detour re-joined past it) is no
-    # measurement: a plan error, and the task is released
-    orbit_min_frac: float = 0.8
+    # measurement: a plan error, and the task is released (the run report counts 95 % on the circle)
+    orbit_min_frac: float = 0.95
     # a vehicle whose flight home (straight, x 1.2, plus a turn) would leave less than the endurance margin
     # flies home now: the areas ahead are abandoned and the point tasks held released (beyond_endurance)
     endurance_guard: bool = True

@@ -458,7 +458,8 @@ def build_ledger(
       ``unmeasurable`` with the reason the capable vehicles gave (each one's last ``released`` or
       ``unable`` reason: ``_REASON_RANK`` picks among them); ``out_of_radio_reach`` if a capable vehicle
       never valued it (never heard of it); ``no_capable_vehicle`` if no vehicle has its sensors; an
-      agent's ``unmeasurable`` reason if the vehicles gave none; ``dropped`` if nothing explains it.
+      agent's ``unmeasurable`` reason if the vehicles gave none; ``plan_error`` if an agent logged it
+      measured and the flight was no measurement; ``dropped`` if nothing explains it.
     - ring (found by an agent, ``found_ring``): ``surveyed`` or ``abandoned`` with the reason its
       vehicles gave (as a key target's; ``deadline``: it would have made the mission longer).
     """
@@ -520,6 +521,9 @@ def build_ledger(
             state, reason = "measured", None
         elif entry.get("found_by") is None:
             state, reason = "unfound", None
+        elif any(e["kind"] == "measured_key_target" for e in evs):
+            # an agent flew what its plan called the orbit, and the flight was no measurement
+            state, reason = "unmeasurable", "plan_error"
         else:
             reason = failure(kt.id, capable)
             state = "dropped" if reason is None else "unmeasurable"
