@@ -41,6 +41,35 @@ import yaml
 
 import common
 from common.errors import Fault, ScenarioError
+from common.inputs import read_bounded, scan_yaml
+from common.limits import (
+    MAX_ALTITUDE_M,
+    MAX_AREAS,
+    MAX_ENDURANCE_S,
+    MAX_KEY_TARGETS,
+    MAX_LINES_PER_AREA,
+    MAX_OBSTACLE_RADIUS_M,
+    MAX_OBSTACLES,
+    MAX_ORIGIN_ALT_M,
+    MAX_OVERLAP,
+    MAX_POLYGON_VERTICES,
+    MAX_RANGE_M,
+    MAX_REGION_M,
+    MAX_SAFETY_RADIUS_M,
+    MAX_SCENARIO_BYTES,
+    MAX_SENSOR_TAGS,
+    MAX_SPEED_M_S,
+    MAX_SURVEY_RADIUS_M,
+    MAX_SURVEY_TIME_S,
+    MAX_SWATH_M,
+    MAX_TURN_RADIUS_M,
+    MAX_VEHICLES,
+    MIN_ORIGIN_ALT_M,
+    MIN_PITCH_RATE_DEG_S,
+    MIN_SPEED_M_S,
+    MIN_SWATH_M,
+    MIN_TURN_RATE_DEG_S,
+)
 from common.types import (
     Area,
     KeyTarget,
@@ -248,7 +277,13 @@ class _Document:
 
 
 def _load_yaml(text: str, source: str) -> _Document:
-    """Parse YAML text; syntax errors and duplicate keys become faults (data is then None)."""
+    """Parse YAML text; syntax errors, duplicate keys and what exceeds the limits of
+    :mod:`common.limits` (depth, size, integer digits: scanned before anything is built) become
+    faults (data is then None)."""
+    over = scan_yaml(text)
+    if over:
+        return _Document(None, {}, [Fault(f.path, f"{f.message} in {source}" if not f.path else f.message)
+                                    for f in over])
     loader = yaml.SafeLoader(text)
     try:
         node = loader.get_single_node()
@@ -273,17 +308,15 @@ def _load_yaml(text: str, source: str) -> _Document:
     return _Document(data, lines, [Fault(p, m) for p, m in dups])
 
 
-def _read_text(path: Path) -> tuple[str | None, Fault | None]:
+def _read_text(path: Path, what: str = "scenario file") -> tuple[str | None, Fault | None]:
+    """The file's text: a regular file of at most MAX_SCENARIO_BYTES, UTF-8 (a BOM is dropped)."""
+    raw, why = read_bounded(path, MAX_SCENARIO_BYTES, what)
+    if raw is None:
+        return None, Fault("", why)
     try:
-        return path.read_text(encoding="utf-8"), None
-    except FileNotFoundError:
-        return None, Fault("", f"{path}: no such file")
-    except IsADirectoryError:
-        return None, Fault("", f"{path}: is a directory, not a scenario file")
+        return raw.decode("utf-8-sig"), None
     except UnicodeDecodeError:
         return None, Fault("", f"{path}: not a text file (not UTF-8)")
-    except OSError as exc:
-        return None, Fault("", f"{path}: cannot read: {exc.strerror or exc}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -380,13 +413,16 @@ class _Reader:
         if not isinstance(value, list | tuple) or not value:
             self.f.add(path, f"must be a non-empty list of sensor tags, got {_type_name(value)}")
             return None
+        if len(value) > MAX_SENSOR_TAGS:
+            self.f.add(path, f"has {len(value)} tags, more than the limit of {MAX_SENSOR_TAGS}")
+            return None
         good = [self.ident(v, _join(path, i)) for i, v in enumerate(value)]
         if any(g is None for g in good):
             return None
         return frozenset(g for g in good if g is not None)
 
-    def items(self, value: Any, path: str, *, required: bool) -> list[Any]:
-        """A list section; ``null`` is an empty optional section."""
+    def items(self, value: Any, path: str, *, required: bool, limit: int) -> list[Any]:
+        """A list section of at most ``limit`` entries; ``null`` is an empty optional section."""
         if value is None and not required:
             return []
         if not isinstance(value, list):
@@ -394,17 +430,27 @@ class _Reader:
             return []
         if required and not value:
             self.f.add(path, "must list at least one entry")
+        if len(value) > limit:
+            self.f.add(path, f"has {len(value)} entries, more than the limit of {limit}")
+            return []
         return value
 
     # -- vehicle fields (file units in, SI out) -------------------------------------------------
 
     def vehicle_field(self, key: str, value: Any, path: str) -> Any:
-        if key in ("speed", "sensing_range", "comm_range", "swath_width", "endurance"):
-            return self.number(value, path, gt=0.0)
+        if key == "speed":
+            return self.number(value, path, gt=0.0, ge=MIN_SPEED_M_S, le=MAX_SPEED_M_S)
+        if key in ("sensing_range", "comm_range"):
+            return self.number(value, path, gt=0.0, le=MAX_RANGE_M)
+        if key == "swath_width":
+            return self.number(value, path, gt=0.0, ge=MIN_SWATH_M, le=MAX_SWATH_M)
+        if key == "endurance":
+            return self.number(value, path, gt=0.0, le=MAX_ENDURANCE_S)
         if key == "safety_radius":
-            return self.number(value, path, ge=0.0)
+            return self.number(value, path, ge=0.0, le=MAX_SAFETY_RADIUS_M)
         if key in ("max_turn_rate", "max_pitch_rate"):
-            rate = self.number(value, path, gt=0.0, le=360.0)
+            low = MIN_TURN_RATE_DEG_S if key == "max_turn_rate" else MIN_PITCH_RATE_DEG_S
+            rate = self.number(value, path, gt=0.0, ge=low, le=360.0)
             return None if rate is None else math.radians(rate)
         if key == "pitch_limits":
             lim = self.vector(value, path, 2, "[min, max] in degrees")
@@ -556,7 +602,7 @@ def _find_airframe(name: str, dirs: Sequence[Path]) -> Path | None:
 
 def _parse_airframe(name: str, path: Path) -> tuple[Airframe | None, list[Fault]]:
     label = f"airframe[{name}]"
-    text, fault = _read_text(path)
+    text, fault = _read_text(path, "airframe profile")
     if text is None:
         return None, [Fault(label, fault.message if fault else "cannot read")]
     doc = _load_yaml(text, str(path))
@@ -652,7 +698,8 @@ class _ScenarioParser:
             lat = self.r.number(m["lat"], "origin.lat", ge=-90.0, le=90.0, rule="in [-90, 90]")
         if "lon" in m:
             lon = self.r.number(m["lon"], "origin.lon", ge=-180.0, le=180.0, rule="in [-180, 180]")
-        alt = self.r.number(m["alt"], "origin.alt") if "alt" in m else 0.0
+        alt = self.r.number(m["alt"], "origin.alt", ge=MIN_ORIGIN_ALT_M, le=MAX_ORIGIN_ALT_M) \
+            if "alt" in m else 0.0
         if lat is None or lon is None or alt is None:
             return Origin()
         return Origin(lat, lon, alt)
@@ -662,8 +709,8 @@ class _ScenarioParser:
         if m is None:
             return
         self.r.keys(m, "region", _REGION_KEYS, required=_REGION_KEYS)
-        w = self.r.number(m["width"], "region.width", gt=0.0) if "width" in m else None
-        h = self.r.number(m["height"], "region.height", gt=0.0) if "height" in m else None
+        w = self.r.number(m["width"], "region.width", gt=0.0, le=MAX_REGION_M) if "width" in m else None
+        h = self.r.number(m["height"], "region.height", gt=0.0, le=MAX_REGION_M) if "height" in m else None
         if w is not None and h is not None:
             self.region = Region(w, h)
 
@@ -713,12 +760,22 @@ class _ScenarioParser:
             elif z <= 0.0:
                 self.f.add(_join(path, "start[2]"), f"start altitude must be > 0, got {_fmt(z)}")
                 start = None
+            elif z > MAX_ALTITUDE_M:
+                self.f.add(_join(path, "start[2]"), f"start altitude must be <= {_fmt(MAX_ALTITUDE_M)}, got "
+                                                     f"{_fmt(z)}")
+                start = None
         ok = ok and start is not None
         sensing, safety = values.get("sensing_range"), values.get("safety_radius")
         if sensing is not None and safety is not None and sensing <= safety:
             self.f.add(_join(path, "sensing_range"),
                        f"must exceed safety_radius ({_fmt(safety)} m), or obstacles are sensed only "
                        f"once inside it; got {_fmt(sensing)}")
+            ok = False
+        speed, rate = values.get("speed"), values.get("max_turn_rate")
+        if speed is not None and rate is not None and speed / rate > MAX_TURN_RADIUS_M:
+            self.f.add(_join(path, "max_turn_rate"),
+                       f"gives a turn radius of {_fmt(round(speed / rate))} m at {_fmt(speed)} m/s, more than "
+                       f"the limit of {_fmt(MAX_TURN_RADIUS_M)} m")
             ok = False
         sensors = values.get("sensors")
         if not ok or vid is None or start is None:
@@ -750,11 +807,13 @@ class _ScenarioParser:
         self.r.keys(m, path, _AREA_KEYS, required=("id", "polygon", "altitude", "sensors"))
         aid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
         polygon = self.polygon(m["polygon"], _join(path, "polygon")) if "polygon" in m else None
-        altitude = self.r.number(m["altitude"], _join(path, "altitude"), gt=0.0) if "altitude" in m else None
+        altitude = self.r.number(m["altitude"], _join(path, "altitude"), gt=0.0, le=MAX_ALTITUDE_M) \
+            if "altitude" in m else None
         sensors = self.r.tags(m["sensors"], _join(path, "sensors")) if "sensors" in m else None
         overlap: float | None = _DEFAULT_OVERLAP
         if "overlap" in m:
-            overlap = self.r.number(m["overlap"], _join(path, "overlap"), ge=0.0, lt=1.0, rule="in [0, 1)")
+            overlap = self.r.number(m["overlap"], _join(path, "overlap"), ge=0.0, le=MAX_OVERLAP,
+                                    rule=f"in [0, {_fmt(MAX_OVERLAP)}]")
         if aid is None or polygon is None or altitude is None or sensors is None or overlap is None:
             return None
         return Area(aid, polygon, altitude, sensors, overlap)
@@ -763,6 +822,9 @@ class _ScenarioParser:
         if not isinstance(value, list) or len(value) < 3:
             got = f"{len(value)} vertices" if isinstance(value, list) else _type_name(value)
             self.f.add(path, f"must be a list of at least 3 [x, y] vertices, got {got}")
+            return None
+        if len(value) > MAX_POLYGON_VERTICES:
+            self.f.add(path, f"has {len(value)} vertices, more than the limit of {MAX_POLYGON_VERTICES}")
             return None
         raw = [self.r.vector(p, _join(path, i), 2, "[x, y]") for i, p in enumerate(value)]
         if any(p is None for p in raw):
@@ -785,9 +847,9 @@ class _ScenarioParser:
         kid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
         pos = self.point(m["position"], _join(path, "position")) if "position" in m else None
         sensors = self.r.tags(m["sensors"], _join(path, "sensors")) if "sensors" in m else None
-        radius = self.r.number(m["survey_radius"], _join(path, "survey_radius"), gt=0.0) \
+        radius = self.r.number(m["survey_radius"], _join(path, "survey_radius"), gt=0.0, le=MAX_SURVEY_RADIUS_M) \
             if "survey_radius" in m else _DEFAULT_SURVEY_RADIUS_M
-        survey_time = self.r.number(m["survey_time"], _join(path, "survey_time"), ge=0.0) \
+        survey_time = self.r.number(m["survey_time"], _join(path, "survey_time"), ge=0.0, le=MAX_SURVEY_TIME_S) \
             if "survey_time" in m else _DEFAULT_SURVEY_TIME_S
         if kid is None or pos is None or sensors is None or radius is None or survey_time is None:
             return None
@@ -804,6 +866,9 @@ class _ScenarioParser:
         if z < 0.0:
             self.f.add(_join(path, 2), f"must be >= 0 (above the ground), got {_fmt(z)}")
             return None
+        if z > MAX_ALTITUDE_M:
+            self.f.add(_join(path, 2), f"must be <= {_fmt(MAX_ALTITUDE_M)}, got {_fmt(z)}")
+            return None
         return (x, y, z)
 
     def obstacle(self, value: Any, path: str) -> Obstacle | None:
@@ -813,11 +878,12 @@ class _ScenarioParser:
         self.r.keys(m, path, _OBSTACLE_KEYS, required=("id", "center", "radius"))
         oid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
         center = self.point(m["center"], _join(path, "center")) if "center" in m else None
-        radius = self.r.number(m["radius"], _join(path, "radius"), gt=0.0) if "radius" in m else None
+        radius = self.r.number(m["radius"], _join(path, "radius"), gt=0.0, le=MAX_OBSTACLE_RADIUS_M) \
+            if "radius" in m else None
         height: float | None = None
         height_ok = True
         if "height" in m and m["height"] is not None:
-            height = self.r.number(m["height"], _join(path, "height"), gt=0.0)
+            height = self.r.number(m["height"], _join(path, "height"), gt=0.0, le=MAX_ALTITUDE_M)
             height_ok = height is not None
         if oid is None or center is None or radius is None or not height_ok:
             return None
@@ -844,7 +910,7 @@ class _ScenarioParser:
         vehicles: list[tuple[str, Vehicle]] = []
         fleet_sensors: set[str] = set()
         fleet_sensors_known = True
-        for i, item in enumerate(r.items(data.get("vehicles"), "vehicles", required=True)
+        for i, item in enumerate(r.items(data.get("vehicles"), "vehicles", required=True, limit=MAX_VEHICLES)
                                  if "vehicles" in data else []):
             path = f"vehicles[{i}]"
             vehicle, sensors = self.vehicle(item, path)
@@ -855,11 +921,13 @@ class _ScenarioParser:
             if vehicle is not None:
                 vehicles.append((path, vehicle))
         areas = [(f"areas[{i}]", self.area(item, f"areas[{i}]")) for i, item in
-                 enumerate(r.items(data.get("areas"), "areas", required=True) if "areas" in data else [])]
+                 enumerate(r.items(data.get("areas"), "areas", required=True, limit=MAX_AREAS) if "areas" in data else [])]
         key_targets = [(f"key_targets[{i}]", self.key_target(item, f"key_targets[{i}]")) for i, item in
-                       enumerate(r.items(data.get("key_targets"), "key_targets", required=False))]
+                       enumerate(r.items(data.get("key_targets"), "key_targets", required=False,
+                                                   limit=MAX_KEY_TARGETS))]
         obstacles = [(f"obstacles[{i}]", self.obstacle(item, f"obstacles[{i}]")) for i, item in
-                     enumerate(r.items(data.get("obstacles"), "obstacles", required=False))]
+                     enumerate(r.items(data.get("obstacles"), "obstacles", required=False,
+                                                 limit=MAX_OBSTACLES))]
 
         # cross checks ------------------------------------------------------------------------
         self._unique_ids(data)
@@ -871,6 +939,9 @@ class _ScenarioParser:
                                f"no vehicle can {verb} it: none carries any of "
                                f"[{', '.join(sorted(task.sensors))}] (the fleet carries "
                                f"[{', '.join(sorted(fleet_sensors))}])")
+        for path, area in areas:
+            if area is not None:
+                self._line_budget(area, path, [v for _, v in vehicles])
         good_obstacles = [o for _, o in obstacles if o is not None]
         for path, v in vehicles:
             for o in good_obstacles:
@@ -905,6 +976,23 @@ class _ScenarioParser:
             origin=origin,
             version=version,
         )
+
+    def _line_budget(self, area: Area, path: str, vehicles: Sequence[Vehicle]) -> None:
+        """No vehicle that may map ``area`` would lay more than MAX_LINES_PER_AREA lines over it (counted
+        across its widest extent, whatever sweep angle the planner picks), before any line is laid."""
+        pts = area.polygon_m
+        diameter = max(math.dist(p, q) for p in pts for q in pts)
+        for v in vehicles:
+            if not area.mappable_by(v):
+                continue
+            spacing = v.swath_width_m * (1.0 - area.overlap)
+            n = math.ceil(max(diameter - v.swath_width_m, 0.0) / spacing) + 1
+            if n > MAX_LINES_PER_AREA:
+                self.f.add(path, f"would take {v.id} up to {n} coverage lines (swath {_fmt(v.swath_width_m)} m "
+                                 f"at overlap {_fmt(area.overlap)}: {_fmt(round(spacing, 3))} m apart over "
+                                 f"{_fmt(round(diameter))} m), more than the limit of {MAX_LINES_PER_AREA}; "
+                                 "split the area or lower its overlap")
+                return
 
     def _unique_ids(self, data: Mapping[str, Any]) -> None:
         first: dict[str, str] = {}
@@ -1017,10 +1105,16 @@ def resolve_scenario_path(arg: str | os.PathLike[str]) -> Path:
     Anything else is returned as a path (loading it then reports that there is no such file).
     """
     text = os.fspath(arg)
+    if "\x00" in text:
+        raise ScenarioError([Fault("", f"{text!r}: a path cannot contain a NUL byte")])
     if text.startswith(BUILTIN_PREFIX):
         return builtin_scenario_path(text[len(BUILTIN_PREFIX):])
     p = Path(text)
-    if p.exists():
+    try:
+        exists = p.exists()
+    except OSError:  # a name too long, ...: loading it says why
+        exists = False
+    if exists:
         return p
     if text in builtin_scenario_names():
         return builtin_scenario_path(text)

@@ -20,7 +20,7 @@ TEN_FAULTS = [
     ("vehicles[2].airframe", "unknown airframe 'fixed-wing-z'"),
     ("vehicles[3].start", "outside the region"),
     ("areas[0].polygon[2]", "non-convex"),
-    ("areas[1].overlap", "in [0, 1)"),
+    ("areas[1].overlap", "in [0, 0.9]"),
     ("areas[2].sensors", "no vehicle can map it"),
     ("key_targets[0].position", "outside the region"),
     ("obstacles[0].radius", "finite"),

@@ -1,0 +1,1031 @@
+"""Seeded fuzzing of comap's hostile-input edges: scenario YAML, plan JSON and MAVLink datagrams.
+
+Three fuzzers, one seed each (the same seed gives the same inputs):
+
+- **scenarios**: a valid scenario is parsed, mutated (type swaps, huge / tiny / NaN / inf numbers,
+  physically absurd values of every numeric field, integers of thousands of digits, deep nesting,
+  NUL bytes, long strings, missing and extra keys, huge lists, many areas or vehicles, byte-level
+  damage, special paths such as ``/dev/zero``, a FIFO or a directory) and handed to ``comap-gcs
+  validate``; when it still validates, to ``comap-gcs plan`` (and, for some, ``comap-sim run``);
+- **plans**: a valid plan file is mutated the same way (plus a ``scenario_source`` pointing at
+  special files, huge ``path`` lists) and handed to ``comap-gcs show``, ``export`` and ``upload``;
+- **mavlink**: datagrams sent over UDP on 127.0.0.1 to a running mock autopilot: random bytes,
+  truncated and concatenated frames, valid frames with random payload bytes, and frames built field
+  by field with hostile values (NaN, inf, denormals, out-of-range parameters) for every
+  COMMAND_LONG / COMMAND_INT id the mock handles, PARAM_SET / PARAM_REQUEST_*, the mission protocol
+  (counts without items, items out of sequence, stale downloads) and offboard setpoints.
+
+Invariants: a CLI exits 0 or 2 (``upload``: 1 too, a vehicle that did not answer) with a message and
+never a traceback, within ``--timeout`` seconds and a memory limit; the mock keeps sending heartbeats
+and answering a parameter read during and after the datagrams, returns to an idle mission protocol
+(a new ground station's download is served) and exits on SIGTERM.
+
+``python tests/fuzz_inputs.py --scenarios 400 --plans 200 --datagrams 40000`` (``make fuzz``) runs
+every CLI as a subprocess; ``tests/test_fuzz.py`` runs a small subset in-process. Exit code 0 when
+no invariant broke, 1 otherwise; ``--json FILE`` writes the tallies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import io
+import json
+import math
+import os
+import random
+import resource
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+os.environ.setdefault("MAVLINK20", "1")
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_TIMEOUT_S = 20.0
+MEMORY_LIMIT_BYTES = 3 << 30  # a subprocess that tries to take more dies with MemoryError: a crash
+
+BASE_SCENARIO = """\
+version: 1
+name: fuzz-base
+seed: 3
+origin: {lat: 22.53, lon: 113.93, alt: 0.0}
+region: {width: 2400, height: 1600}
+vehicles:
+  - id: U1
+    airframe: fixed-wing-a
+    start: [150, 150, 100, 45]
+  - id: U2
+    kind: multirotor
+    start: [2250, 150, 80, 135]
+    speed: 12
+    max_turn_rate: 30
+    max_pitch_rate: 20
+    pitch_limits: [-30, 30]
+    sensing_range: 200
+    comm_range: 1000
+    safety_radius: 30
+    swath_width: 60
+    sensors: [rgb, thermal]
+    endurance: 3600
+areas:
+  - id: A1
+    polygon: [[300, 400], [800, 400], [800, 800], [300, 800]]
+    altitude: 120
+    sensors: [rgb]
+    overlap: 0.2
+  - id: A2
+    polygon: [[1400, 400], [1900, 450], [1850, 900], [1450, 850]]
+    altitude: 100
+    sensors: [rgb]
+  - id: A3
+    polygon: [[900, 1000], [1300, 1000], [1100, 1400]]
+    altitude: 110
+    sensors: [thermal]
+key_targets:
+  - id: D1
+    position: [1100, 700, 0]
+    sensors: [rgb]
+    survey_radius: 100
+    survey_time: 30
+obstacles:
+  - id: O1
+    center: [1150, 300, 100]
+    radius: 60
+  - id: O2
+    center: [600, 1200, 0]
+    radius: 50
+    height: 200
+"""
+
+# ------------------------------------------------------------------------------------------------
+# tree mutation (scenario and plan alike)
+
+HOSTILE_NUMBERS: tuple[Any, ...] = (
+    0, -1, -0.0, 1e-300, 5e-324, -1e-300, 1e-40, 1e300, -1e300, 1.7976931348623157e308, 2**63, -(2**63),
+    10**30, 1e6, 1e9, 0.9999, 1.0, 360.0, 1e-9, float("nan"), float("inf"), float("-inf"),
+)
+# physically absurd values a sign check lets through, for the numeric fields
+EXTREME_FIELD_VALUES: tuple[Any, ...] = (1e-300, 5e-324, 1e-9, 1e-3, 0.9999, 0.99, 1e6, 1e9, 1e12, 1e300)
+
+
+def _paths(node: Any, prefix: tuple[Any, ...] = ()) -> Iterator[tuple[Any, ...]]:
+    """Every path into a tree of dicts and lists (bounded: long lists are sampled at a few indices)."""
+    yield prefix
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(node, list):
+        idx = range(len(node)) if len(node) <= 8 else [0, 1, len(node) // 2, len(node) - 1]
+        for i in idx:
+            yield from _paths(node[i], (*prefix, i))
+
+
+def _get(tree: Any, path: Sequence[Any]) -> Any:
+    for k in path:
+        tree = tree[k]
+    return tree
+
+
+def _set(tree: Any, path: Sequence[Any], value: Any) -> Any:
+    if not path:
+        return value
+    _get(tree, path[:-1])[path[-1]] = value
+    return tree
+
+
+@dataclass
+class Mutant:
+    """One mutated input: its class, the text to write (or a special path) and what was done."""
+
+    cls: str
+    text: bytes | None
+    special_path: str | None = None
+    note: str = ""
+
+
+class Placeholders:
+    """Raw text substituted after serialising (numbers and nests a dumper cannot or should not write)."""
+
+    def __init__(self) -> None:
+        self.raw: dict[str, str] = {}
+
+    def add(self, raw: str) -> str:
+        token = f"__FUZZ_RAW_{len(self.raw)}__"
+        self.raw[token] = raw
+        return token
+
+    def apply(self, text: str, quote: str) -> str:
+        for token, raw in self.raw.items():
+            text = text.replace(f"{quote}{token}{quote}", raw).replace(token, raw)
+        return text
+
+
+class TreeMutator:
+    """Mutations of a parsed YAML / JSON document, each named by its class."""
+
+    CLASSES = (
+        "type_swap", "hostile_number", "field_extreme", "huge_int", "deep_nesting", "nul_byte",
+        "long_string", "missing_key", "extra_key", "huge_list", "null_value", "many_items",
+    )
+
+    def __init__(self, rng: random.Random) -> None:
+        self.rng = rng
+
+    def _numeric_paths(self, tree: Any) -> list[tuple[Any, ...]]:
+        return [p for p in _paths(tree) if isinstance(_get(tree, p), int | float)
+                and not isinstance(_get(tree, p), bool)]
+
+    def mutate(self, tree: Any, cls: str, ph: Placeholders) -> tuple[Any, str]:
+        rng = self.rng
+        paths = list(_paths(tree))[1:]
+        path = rng.choice(paths)
+        where = ".".join(str(k) for k in path)
+        if cls == "type_swap":
+            value = rng.choice(["text", 7, 2.5, True, None, [], {}, [1, 2], {"a": 1}, "", "1e3", "0x10"])
+            return _set(tree, path, value), f"{where} <- {value!r}"
+        if cls == "hostile_number":
+            nums = self._numeric_paths(tree) or paths
+            path = rng.choice(nums)
+            value = rng.choice(HOSTILE_NUMBERS)
+            return _set(tree, path, value), f"{'.'.join(map(str, path))} <- {value!r}"
+        if cls == "field_extreme":
+            nums = self._numeric_paths(tree) or paths
+            path = rng.choice(nums)
+            value = rng.choice(EXTREME_FIELD_VALUES)
+            return _set(tree, path, value), f"{'.'.join(map(str, path))} <- {value!r}"
+        if cls == "huge_int":
+            nums = self._numeric_paths(tree) or paths
+            path = rng.choice(nums)
+            digits = rng.choice([400, 4301, 5000, 100_000])
+            return _set(tree, path, ph.add(rng.choice(["", "-"]) + "9" * digits)), f"{digits}-digit int"
+        if cls == "deep_nesting":
+            depth = rng.choice([100, 1000, 20_000, 200_000])
+            style = rng.choice(["list", "map"])
+            raw = "[" * depth + "1" + "]" * depth if style == "list" else '{"a":' * depth + "1" + "}" * depth
+            return _set(tree, path, ph.add(raw)), f"{where} nested {depth} deep ({style})"
+        if cls == "nul_byte":
+            strs = [p for p in paths if isinstance(_get(tree, p), str)] or paths
+            path = rng.choice(strs)
+            old = _get(tree, path)
+            old = old if isinstance(old, str) else "x"
+            cut = rng.randrange(len(old) + 1)
+            return _set(tree, path, old[:cut] + "\x00" + old[cut:]), f"NUL in {'.'.join(map(str, path))}"
+        if cls == "long_string":
+            n = rng.choice([10_000, 1_000_000, 8_000_000])
+            return _set(tree, path, "A" * n), f"{where} <- {n}-char string"
+        if cls == "missing_key":
+            maps = [p for p in paths if isinstance(_get(tree, p[:-1]), dict)]
+            path = rng.choice(maps)
+            del _get(tree, path[:-1])[path[-1]]
+            return tree, f"deleted {'.'.join(map(str, path))}"
+        if cls == "extra_key":
+            maps = [p for p in [(), *paths] if isinstance(_get(tree, p), dict)]
+            path = rng.choice(maps)
+            _get(tree, path)[rng.choice(["extra", "x" * 300, "id", "\x00", "version"])] = rng.choice(
+                [1, "v", None, [1]])
+            return tree, f"extra key under {'.'.join(map(str, path)) or 'top'}"
+        if cls == "huge_list":
+            lists = [p for p in [(), *paths] if isinstance(_get(tree, p), list) and _get(tree, p)]
+            if not lists:
+                return _set(tree, path, [0] * 100_000), f"{where} <- list of 100000"
+            path = rng.choice(lists)
+            lst = _get(tree, path)
+            n = rng.choice([1000, 10_000, 200_000])
+            lst.extend(copy.deepcopy(lst[-1]) for _ in range(n))
+            return tree, f"{'.'.join(map(str, path))} x{n}"
+        if cls == "null_value":
+            return _set(tree, path, None), f"{where} <- null"
+        raise ValueError(cls)
+
+
+# ------------------------------------------------------------------------------------------------
+# scenario mutants
+
+
+SPECIAL_SCENARIO_PATHS = ("/dev/zero", "/dev/null", "/dev/urandom", "/", "/proc/self/mem", "<fifo>",
+                          "<huge>", "<missing>", "<dir>", "<symlink-loop>", "builtin:../../etc/passwd",
+                          "builtin:", "nul\x00byte.yaml", "<unreadable>")
+
+
+def _many_areas(data: dict[str, Any], n: int) -> None:
+    """``n`` small valid square areas in a grid over the region (the cost model grows as n^2)."""
+    w, h = float(data["region"]["width"]), float(data["region"]["height"])
+    side = max(int(math.sqrt(n)) + 1, 1)
+    cell_w, cell_h = w / side, h / side
+    areas = []
+    for i in range(n):
+        cx, cy = (i % side + 0.5) * cell_w, (i // side + 0.5) * cell_h
+        r = 0.3 * min(cell_w, cell_h)
+        areas.append({"id": f"AA{i}", "polygon": [[cx - r, cy - r], [cx + r, cy - r], [cx + r, cy + r],
+                                                  [cx - r, cy + r]], "altitude": 100, "sensors": ["rgb"]})
+    data["areas"] = areas
+    data["key_targets"] = []
+    data["obstacles"] = []
+
+
+def _many_vehicles(data: dict[str, Any], n: int) -> None:
+    w, h = float(data["region"]["width"]), float(data["region"]["height"])
+    base = copy.deepcopy(data["vehicles"][1])
+    side = int(math.sqrt(n)) + 1
+    vs = []
+    for i in range(n):
+        v = copy.deepcopy(base)
+        v["id"] = f"V{i}"
+        v["start"] = [(i % side + 0.5) * w / side, (i // side + 0.5) * h / side, 80, 0]
+        v["safety_radius"] = 1
+        vs.append(v)
+    data["vehicles"] = vs
+    data["obstacles"] = []
+
+
+def scenario_mutant(rng: random.Random, base_text: str) -> Mutant:
+    """One mutated scenario (text), or a special path in its place."""
+    roll = rng.random()
+    if roll < 0.07:
+        return Mutant("special_path", None, special_path=rng.choice(SPECIAL_SCENARIO_PATHS))
+    if roll < 0.17:
+        return _bytes_mutant(rng, base_text.encode(), "yaml")
+    data = yaml.safe_load(base_text)
+    ph = Placeholders()
+    if roll < 0.24:
+        what = rng.choice(["areas", "vehicles", "key_targets", "obstacles", "vertices"])
+        n = rng.choice([50, 200, 400, 2000])
+        if what == "areas":
+            _many_areas(data, n)
+        elif what == "vehicles":
+            _many_vehicles(data, min(n, 400))
+        elif what == "vertices":
+            k = n * 10
+            data["areas"][0]["polygon"] = [[1200 + 300 * math.cos(2 * math.pi * j / k),
+                                            800 + 300 * math.sin(2 * math.pi * j / k)] for j in range(k)]
+        else:
+            item = data[what][0]
+            data[what] = [{**copy.deepcopy(item), "id": f"{what[0].upper()}X{i}"} for i in range(n * 5)]
+        cls, note = "many_items", f"{n} {what}"
+    elif roll < 0.36:
+        # the named fuzzer findings: physically absurd values of a few fields
+        cls = "field_extreme"
+        field_paths = [("vehicles", 1, "swath_width"), ("areas", 0, "overlap"), ("vehicles", 1, "speed"),
+                       ("vehicles", 0, "speed"), ("vehicles", 1, "endurance"), ("region", "width"),
+                       ("vehicles", 1, "max_turn_rate"), ("vehicles", 1, "sensing_range"),
+                       ("key_targets", 0, "survey_time"), ("key_targets", 0, "survey_radius"),
+                       ("areas", 1, "altitude"), ("obstacles", 0, "radius"), ("vehicles", 1, "comm_range"),
+                       ("vehicles", 1, "max_pitch_rate"), ("origin", "alt"), ("vehicles", 0, "swath_width")]
+        path = rng.choice(field_paths)
+        value = rng.choice([*EXTREME_FIELD_VALUES, 0.9999999])
+        _set(data, path, value)
+        note = f"{'.'.join(map(str, path))} <- {value!r}"
+    else:
+        cls = rng.choice(TreeMutator.CLASSES[:-1])
+        data, note = TreeMutator(rng).mutate(data, cls, ph)
+    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=False, width=10_000)
+    return Mutant(cls, ph.apply(text, "'").encode(), note=note)
+
+
+def _bytes_mutant(rng: random.Random, raw: bytes, kind: str) -> Mutant:
+    how = rng.choice(["truncate", "flip", "nul", "bad_utf8", "bom", "empty", "anchors", "tag", "garbage"])
+    b = bytearray(raw)
+    if how == "truncate":
+        b = b[: rng.randrange(len(b))]
+    elif how == "flip":
+        for _ in range(rng.randint(1, 20)):
+            i = rng.randrange(len(b))
+            b[i] = rng.randrange(256)
+    elif how == "nul":
+        i = rng.randrange(len(b))
+        b[i:i] = b"\x00" * rng.randint(1, 4)
+    elif how == "bad_utf8":
+        i = rng.randrange(len(b))
+        b[i:i] = b"\xff\xfe\xc3"
+    elif how == "bom":
+        b = bytearray(b"\xef\xbb\xbf" + bytes(b))
+    elif how == "empty":
+        b = bytearray()
+    elif how == "anchors":
+        if kind == "yaml":
+            lines = ['a0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+            lines += [f"a{i}: &a{i} [*a{i - 1},*a{i - 1},*a{i - 1},*a{i - 1},*a{i - 1},*a{i - 1}]"
+                      for i in range(1, 12)]
+            b = bytearray(("\n".join(lines) + "\n").encode() + raw)
+        else:
+            b = bytearray(b'{"a":' + b"[" * 50 + b"]" * 50 + b"," + bytes(raw[1:]))
+    elif how == "tag":
+        b = bytearray(b"!!python/object/apply:os.system ['true']\n" if kind == "yaml" else b"\x00" + raw)
+    else:
+        b = bytearray(rng.randbytes(rng.randint(1, 5000)))
+    return Mutant(f"bytes_{how}", bytes(b), note=how)
+
+
+# ------------------------------------------------------------------------------------------------
+# plan mutants
+
+
+SPECIAL_SOURCES = ("/dev/zero", "/dev/urandom", "/dev/null", "/", "/proc/self/mem", "<fifo>", "<huge>",
+                   "<missing>", "/etc/shadow", "nul\x00byte.yaml", "builtin:nope", "<self>", "<dir>",
+                   "x" * 5000)
+
+
+def plan_mutant(rng: random.Random, base: dict[str, Any]) -> Mutant:
+    roll = rng.random()
+    if roll < 0.04:
+        return Mutant("special_path", None, special_path=rng.choice(SPECIAL_SCENARIO_PATHS))
+    raw = json.dumps(base, indent=1).encode()
+    if roll < 0.14:
+        return _bytes_mutant(rng, raw, "json")
+    data = copy.deepcopy(base)
+    ph = Placeholders()
+    if roll < 0.28:
+        src = rng.choice(SPECIAL_SOURCES)
+        data.setdefault("metadata", {})["scenario_source"] = src
+        cls, note = "scenario_source", repr(src[:40])
+    elif roll < 0.36:
+        v = rng.choice(list(data["vehicles"]))
+        lines = data["vehicles"][v]["lines"]
+        line = rng.choice([ln for ln in lines if ln.get("path")] or lines)
+        n = rng.choice([10_000, 300_000])
+        p0 = line["start"]
+        line["path"] = [p0] * n + [line["end"]]
+        cls, note = "huge_list", f"{v} path x{n}"
+    else:
+        cls = rng.choice(TreeMutator.CLASSES[:-1])
+        data, note = TreeMutator(rng).mutate(data, cls, ph)
+    text = json.dumps(data, indent=None, allow_nan=True)
+    return Mutant(cls, ph.apply(text, '"').encode(), note=note)
+
+
+# ------------------------------------------------------------------------------------------------
+# running the CLIs
+
+
+@dataclass
+class Result:
+    fuzzer: str
+    cls: str
+    command: str
+    rc: int | None
+    seconds: float
+    verdict: str  # "ok" | "refused" | "crash" | "hang"
+    detail: str = ""
+
+
+@dataclass
+class Tally:
+    results: list[Result] = field(default_factory=list)
+
+    def add(self, r: Result) -> None:
+        self.results.append(r)
+
+    def bad(self) -> list[Result]:
+        return [r for r in self.results if r.verdict in ("crash", "hang")]
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for fz in sorted({r.fuzzer for r in self.results}):
+            rs = [r for r in self.results if r.fuzzer == fz]
+            out[fz] = {
+                "runs": len(rs),
+                "verdicts": dict(Counter(r.verdict for r in rs)),
+                "crashes_by_class": dict(Counter(r.cls for r in rs if r.verdict == "crash")),
+                "hangs_by_class": dict(Counter(r.cls for r in rs if r.verdict == "hang")),
+                "max_seconds": round(max((r.seconds for r in rs), default=0.0), 2),
+            }
+        return out
+
+
+def _limit_memory() -> None:  # pragma: no cover - runs in the child
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT_BYTES, MEMORY_LIMIT_BYTES))
+
+
+def judge(rc: int | None, stderr: str, allowed: Sequence[int]) -> tuple[str, str]:
+    """The verdict of one run from its exit code and stderr."""
+    last = stderr.strip().splitlines()[-1:] if stderr.strip() else [""]
+    if rc is None:
+        return "hang", last[0][:200]
+    if "Traceback (most recent call last)" in stderr:
+        tail = [ln for ln in stderr.strip().splitlines() if ln and not ln.startswith(" ")]
+        return "crash", (tail[-1] if tail else "traceback")[:200]
+    if rc not in allowed:
+        return "crash", f"exit {rc}: {last[0][:160]}"
+    if rc != 0 and not stderr.strip():
+        return "crash", f"exit {rc} without a message"
+    return ("ok" if rc == 0 else "refused"), last[0][:200]
+
+
+class Runner:
+    """Runs one CLI invocation: as a subprocess (bounded in time and memory) or in this process."""
+
+    def __init__(self, *, in_process: bool, timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
+        self.in_process = in_process
+        self.timeout_s = timeout_s
+
+    def run(self, prog: str, argv: list[str]) -> tuple[int | None, str, float]:
+        t0 = time.monotonic()
+        if self.in_process or any("\x00" in a for a in argv):  # no NUL can pass through argv
+            rc, err = _run_in_process(prog, argv)
+            return rc, err, time.monotonic() - t0
+        module = {"comap-gcs": "gcs.cli", "comap-sim": "sitl_mock.sim_cli"}[prog]
+        try:
+            cp = subprocess.run(
+                [sys.executable, "-m", module, *argv], cwd=REPO, capture_output=True, timeout=self.timeout_s,
+                preexec_fn=_limit_memory, stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "120"},
+            )
+        except subprocess.TimeoutExpired as exc:
+            err = exc.stderr.decode("utf-8", "replace") if isinstance(exc.stderr, bytes) else ""
+            return None, err, time.monotonic() - t0
+        return cp.returncode, cp.stderr.decode("utf-8", "replace"), time.monotonic() - t0
+
+
+def _run_in_process(prog: str, argv: list[str]) -> tuple[int, str]:
+    if prog == "comap-gcs":
+        from gcs.cli import main
+    else:
+        from sitl_mock.sim_cli import main as sim_main
+
+        main = sim_main
+    err, out = io.StringIO(), io.StringIO()
+    import traceback
+
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            rc = main(argv)
+        except SystemExit as exc:  # argparse
+            rc = exc.code if isinstance(exc.code, int) else 2
+        except BaseException:  # noqa: BLE001 - the fuzzer's point: anything escaping is a crash
+            traceback.print_exc(file=err)
+            rc = 1
+    return int(rc), err.getvalue()
+
+
+def _special(path: str, work: Path, self_path: Path | None = None) -> str:
+    """A special path made real inside ``work`` (FIFO, huge sparse file, ...)."""
+    if path == "<fifo>":
+        p = work / "fifo.yaml"
+        if not p.exists():
+            os.mkfifo(p)
+        return str(p)
+    if path == "<huge>":
+        p = work / "huge.yaml"
+        if not p.exists():
+            with p.open("wb") as fh:
+                fh.write(b"name: x\n")
+                fh.truncate(200 << 20)  # 200 MB, sparse
+        return str(p)
+    if path == "<missing>":
+        return str(work / "does-not-exist.yaml")
+    if path == "<dir>":
+        return str(work)
+    if path == "<symlink-loop>":
+        p = work / "loop.yaml"
+        if not p.is_symlink():
+            os.symlink(p, p)
+        return str(p)
+    if path == "<unreadable>":
+        p = work / "unreadable.yaml"
+        p.write_text("name: x\n")
+        p.chmod(0)
+        return str(p)
+    if path == "<self>" and self_path is not None:
+        return str(self_path)
+    return path
+
+
+def fuzz_scenarios(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *, sim_every: int = 8,
+                   log: Callable[[str], None] = print) -> None:
+    rng = random.Random(seed)
+    for i in range(n):
+        m = scenario_mutant(rng, BASE_SCENARIO)
+        if m.special_path is not None:
+            path = _special(m.special_path, work)
+        else:
+            p = work / f"s{i}.yaml"
+            assert m.text is not None
+            p.write_bytes(m.text)
+            path = str(p)
+        rc, err, dt = runner.run("comap-gcs", ["validate", path])
+        verdict, detail = judge(rc, err, (0, 2))
+        tally.add(Result("scenario", m.cls, "validate", rc, dt, verdict, f"{m.note}: {detail}"))
+        if verdict in ("crash", "hang"):
+            log(f"scenario {i} [{m.cls}] {m.note}: validate {verdict}: {detail}")
+        if rc != 0:
+            continue
+        out = work / f"s{i}.plan.json"
+        argv = ["plan", path, "-o", str(out), "--generations", "15", "--time-limit", "5", "--quiet"]
+        if rng.random() < 0.3:
+            argv += ["--export-costs", str(work / f"s{i}.costs.json")]
+        rc, err, dt = runner.run("comap-gcs", argv)
+        verdict, detail = judge(rc, err, (0, 2))
+        tally.add(Result("scenario", m.cls, "plan", rc, dt, verdict, f"{m.note}: {detail}"))
+        if verdict in ("crash", "hang"):
+            log(f"scenario {i} [{m.cls}] {m.note}: plan {verdict}: {detail}")
+        if sim_every and i % sim_every == 0:
+            argv = ["run", path, "--time-cap", "300", "--preplan-generations", "5",
+                    "--report", str(work / f"s{i}.report.json")]
+            rc, err, dt = runner.run("comap-sim", argv)
+            verdict, detail = judge(rc, err, (0, 2))
+            tally.add(Result("scenario", m.cls, "sim run", rc, dt, verdict, f"{m.note}: {detail}"))
+            if verdict in ("crash", "hang"):
+                log(f"scenario {i} [{m.cls}] {m.note}: sim run {verdict}: {detail}")
+
+
+def base_plan(work: Path, runner: Runner) -> tuple[Path, dict[str, Any]]:
+    """The valid plan the plan fuzzer mutates (planned from the base scenario, its source recorded)."""
+    scen = work / "base.yaml"
+    scen.write_text(BASE_SCENARIO)
+    out = work / "base.plan.json"
+    rc, err, _ = Runner(in_process=True).run(
+        "comap-gcs", ["plan", str(scen), "-o", str(out), "--generations", "20", "--quiet"])
+    if rc != 0:
+        raise RuntimeError(f"the base plan failed: {err}")
+    return scen, json.loads(out.read_text())
+
+
+def fuzz_plans(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
+               log: Callable[[str], None] = print) -> None:
+    rng = random.Random(seed)
+    _, base = base_plan(work, runner)
+    for i in range(n):
+        m = plan_mutant(rng, base)
+        p = work / f"p{i}.json"
+        if m.special_path is not None:
+            path = _special(m.special_path, work)
+        else:
+            assert m.text is not None
+            text = m.text
+            if b"<fifo>" in text or b"<huge>" in text or b"<missing>" in text or b"<self>" in text \
+                    or b"<dir>" in text:
+                for token in ("<fifo>", "<huge>", "<missing>", "<self>", "<dir>"):
+                    text = text.replace(token.encode(), _special(token, work, p).encode())
+            p.write_bytes(text)
+            path = str(p)
+        cmd = rng.choice(["show", "export", "export", "upload"])
+        if cmd == "show":
+            argv = ["show", path]
+            allowed: tuple[int, ...] = (0, 2)
+        elif cmd == "export":
+            argv = ["export", path, "--format", rng.choice(["qgc", "wpl"]), "-o", str(work / f"p{i}.out")]
+            allowed = (0, 2)
+        else:
+            argv = ["upload", path, "--link", "U1=udpout:127.0.0.1:9", "--timeout", "0.3", "--tries", "1",
+                    "--retry-timeout", "0.1", "--retries", "0"]
+            allowed = (0, 1, 2)
+        rc, err, dt = runner.run("comap-gcs", argv)
+        verdict, detail = judge(rc, err, allowed)
+        tally.add(Result("plan", m.cls, cmd, rc, dt, verdict, f"{m.note}: {detail}"))
+        if verdict in ("crash", "hang"):
+            log(f"plan {i} [{m.cls}] {m.note}: {cmd} {verdict}: {detail}")
+
+
+# ------------------------------------------------------------------------------------------------
+# MAVLink datagrams
+
+
+F32_HOSTILE = (float("nan"), float("inf"), float("-inf"), 1e-40, -1e-40, 1.4e-45, 3.4e38, -3.4e38, 0.0, -0.0,
+               -1.0, 1.0, 1e9, -1e9, 21196.0, 65535.0, 1e-7, 0.5, 2.0, 4.0, 6.0)
+
+
+class DatagramFactory:
+    """Hostile datagrams for a mock autopilot of system id ``target``."""
+
+    CLASSES = ("random_bytes", "random_payload", "truncated", "concatenated", "command_long", "command_int",
+               "param_set", "param_request", "mission_abuse", "setpoint", "message_interval", "heartbeat")
+
+    def __init__(self, rng: random.Random, target: int = 1) -> None:
+        from pymavlink.dialects.v20 import common as mavlink
+
+        from sitl_mock import autopilot as ap
+        from sitl_mock.params import SPECS
+
+        self.rng = rng
+        self.target = target
+        self.mavlink = mavlink
+        self.commands = sorted({v for k, v in vars(ap).items() if k.startswith("CMD_") and isinstance(v, int)})
+        self.param_names = [s.name for s in SPECS]
+        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.msg_ids = sorted(mavlink.mavlink_map)
+
+    def f32(self) -> float:
+        rng = self.rng
+        if rng.random() < 0.6:
+            return rng.choice(F32_HOSTILE)
+        return struct.unpack("<f", rng.randbytes(4))[0]
+
+    def _encode(self, msg: Any) -> bytes:
+        rng = self.rng
+        self.mav.srcSystem = rng.choice([255, 254, 1, 0, rng.randrange(256)])
+        self.mav.srcComponent = rng.choice([190, 0, 1, 191, rng.randrange(256)])
+        return bytes(msg.pack(self.mav))
+
+    def _tgt(self) -> int:
+        return self.rng.choice([self.target, self.target, 0, self.rng.randrange(256)])
+
+    def frame_with_payload(self, msgid: int, payload: bytes) -> bytes:
+        from pymavlink.generator.mavcrc import x25crc
+
+        cls = self.mavlink.mavlink_map[msgid]
+        header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, self.rng.randrange(256),
+                             self.rng.randrange(256), self.rng.randrange(256), msgid & 0xFFFF, msgid >> 16)
+        crc = x25crc(header[1:] + payload)
+        crc.accumulate(struct.pack("B", cls.crc_extra))
+        return header + payload + struct.pack("<H", crc.crc)
+
+    def make(self, cls: str) -> bytes:  # noqa: C901 - one branch per class
+        rng, m = self.rng, self.mavlink
+        if cls == "random_bytes":
+            b = rng.randbytes(rng.randint(0, 300))
+            return (b"\xfd" + b) if rng.random() < 0.5 else b
+        if cls == "random_payload":
+            msgid = rng.choice([76, 75, 23, 20, 21, 39, 73, 44, 40, 51, 43, 45, 41, 47, 84, 86, 0,
+                                rng.choice(self.msg_ids)])
+            full_len = m.mavlink_map[msgid].unpacker.size
+            n = max(0, min(rng.choice([full_len, full_len, rng.randint(0, full_len), rng.randint(0, 255)]), 255))
+            return self.frame_with_payload(msgid, rng.randbytes(n))
+        if cls == "truncated":
+            full = self.make(rng.choice(["command_long", "param_set", "mission_abuse"]))
+            return full[: rng.randrange(len(full))]
+        if cls == "concatenated":
+            return b"".join(self.make(rng.choice(["command_long", "random_payload", "truncated",
+                                                   "mission_abuse"])) for _ in range(rng.randint(2, 6)))
+        if cls == "command_long":
+            cmd = rng.choice(self.commands) if rng.random() < 0.85 else rng.randrange(65536)
+            ps = [self.f32() for _ in range(7)]
+            if rng.random() < 0.3:
+                ps[0] = rng.choice([1e-40, -1e-40, 1.4e-45, 0.0, -5.0, 1e-30])  # CAM_TRIGG_DIST and friends
+            return self._encode(m.MAVLink_command_long_message(self._tgt(), rng.choice([1, 0, 5]), cmd,
+                                                               rng.randrange(256), *ps))
+        if cls == "command_int":
+            cmd = rng.choice(self.commands) if rng.random() < 0.85 else rng.randrange(65536)
+            x = rng.choice([0, 2**31 - 1, -(2**31), 225300000, 1139300000, rng.randrange(-(2**31), 2**31)])
+            y = rng.choice([0, 2**31 - 1, -(2**31), 1139300000, rng.randrange(-(2**31), 2**31)])
+            return self._encode(m.MAVLink_command_int_message(
+                self._tgt(), rng.choice([1, 0]), rng.randrange(256), cmd, rng.randrange(2), rng.randrange(2),
+                self.f32(), self.f32(), self.f32(), self.f32(), x, y, self.f32()))
+        if cls == "param_set":
+            name = rng.choice(self.param_names) if rng.random() < 0.85 else rng.choice(
+                ["", "X" * 16, "BAD\x00", "MAV_SYS_ID\x00junk", "nope"])
+            return self._encode(m.MAVLink_param_set_message(
+                self._tgt(), 1, name.encode()[:16], self.f32(), rng.choice([6, 9, 0, 1, 2, 3, 4, 5, 7, 8, 10, 255])))
+        if cls == "param_request":
+            if rng.random() < 0.1:
+                return self._encode(m.MAVLink_param_request_list_message(self._tgt(), 1))
+            return self._encode(m.MAVLink_param_request_read_message(
+                self._tgt(), 1, rng.choice(self.param_names).encode(), rng.choice([-1, 0, 5, 33, 34, 32767, -32768])))
+        if cls == "mission_abuse":
+            which = rng.randrange(8)
+            mt = rng.choice([0, 0, 1, 2, 255, rng.randrange(256)])
+            t = self._tgt()
+            if which == 0:
+                return self._encode(m.MAVLink_mission_count_message(
+                    t, 1, rng.choice([0, 1, 3, 9999, 10000, 10001, 65535]), mt))
+            if which == 1:
+                return self._encode(m.MAVLink_mission_item_int_message(
+                    t, 1, rng.choice([0, 1, 2, 65535]), rng.choice([0, 3, 6, 2, 99]),
+                    rng.choice([16, 22, 21, 20, 206, 178, 5000, 5100, 0, 65535]), rng.randrange(3),
+                    rng.randrange(2), self.f32(), self.f32(), self.f32(), self.f32(),
+                    rng.choice([225300000, 0, 2**31 - 1, -(2**31)]), rng.choice([1139300000, 0, -(2**31)]),
+                    self.f32(), mt))
+            if which == 2:
+                return self._encode(m.MAVLink_mission_request_list_message(t, 1, mt))
+            if which == 3:
+                return self._encode(m.MAVLink_mission_request_int_message(t, 1, rng.choice([0, 1, 65535]), mt))
+            if which == 4:
+                return self._encode(m.MAVLink_mission_ack_message(t, 1, rng.randrange(256), mt))
+            if which == 5:
+                return self._encode(m.MAVLink_mission_clear_all_message(t, 1, mt))
+            if which == 6:
+                return self._encode(m.MAVLink_mission_set_current_message(t, 1, rng.choice([0, 1, 65535])))
+            return self._encode(m.MAVLink_mission_item_message(
+                t, 1, rng.choice([0, 1]), rng.choice([0, 3, 6]), rng.choice([16, 22]), 0, 1, self.f32(),
+                self.f32(), self.f32(), self.f32(), self.f32(), self.f32(), self.f32(), mt))
+        if cls == "setpoint":
+            if rng.random() < 0.5:
+                return self._encode(m.MAVLink_set_position_target_local_ned_message(
+                    rng.randrange(2**32), self._tgt(), 1, rng.choice([1, 7, 8, 9, 0, 99]), rng.randrange(65536),
+                    *(self.f32() for _ in range(11))))
+            return self._encode(m.MAVLink_set_position_target_global_int_message(
+                rng.randrange(2**32), self._tgt(), 1, rng.choice([0, 3, 5, 6, 10, 11]), rng.randrange(65536),
+                rng.randrange(-(2**31), 2**31), rng.randrange(-(2**31), 2**31), *(self.f32() for _ in range(9))))
+        if cls == "message_interval":
+            return self._encode(m.MAVLink_command_long_message(
+                self._tgt(), 1, 511, 0, rng.choice([0.0, 33.0, 30.0, 24.0, 148.0, float("nan"), 1e9]),
+                rng.choice([1e-40, 1.0, 0.0, -1.0, float("nan"), 1e-9, 3.4e38]), 0, 0, 0, 0, 0))
+        if cls == "heartbeat":
+            return self._encode(m.MAVLink_heartbeat_message(
+                rng.choice([6, 18, 1, 2, rng.randrange(256)]), rng.randrange(256), rng.randrange(256),
+                rng.randrange(2**32), rng.randrange(256), 3))
+        raise ValueError(cls)
+
+    def datagram(self) -> tuple[str, bytes]:
+        cls = self.rng.choice(self.CLASSES)
+        return cls, self.make(cls)
+
+
+class _Listener:
+    """Reads what the mock sends back to the fuzzer's socket: heartbeats, PARAM_VALUE, MISSION_COUNT."""
+
+    def __init__(self, sock: socket.socket, target: int) -> None:
+        from pymavlink.dialects.v20 import common as mavlink
+
+        self.sock = sock
+        self.target = target
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.last_heartbeat = -math.inf
+        self.seen: Counter[str] = Counter()
+        self.param_values: list[float] = []
+        self.mission_counts: list[tuple[int, int]] = []  # (target_system, count)
+        self.mission_acks: list[tuple[int, int]] = []  # (target_system, type)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        self.sock.settimeout(0.05)
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65535)
+            except (TimeoutError, BlockingIOError):
+                continue
+            except OSError:
+                return
+            self.parser.buf = bytearray()
+            self.parser.buf_index = 0
+            try:
+                msgs = self.parser.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - what the mock sends is not under test here
+                continue
+            for msg in msgs:
+                name = msg.get_type()
+                if msg.get_srcSystem() != self.target:
+                    continue
+                self.seen[name] += 1
+                now = time.monotonic()
+                if name == "HEARTBEAT":
+                    self.last_heartbeat = now
+                elif name == "PARAM_VALUE":
+                    self.param_values.append(now)
+                elif name == "MISSION_COUNT":
+                    self.mission_counts.append((msg.target_system, msg.count))
+                elif name == "MISSION_ACK":
+                    self.mission_acks.append((msg.target_system, msg.type))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+
+
+@dataclass
+class MavReport:
+    datagrams: int = 0
+    by_class: Counter[str] = field(default_factory=Counter)
+    checks: int = 0
+    failures: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    mock_stats: dict[str, float] = field(default_factory=dict)
+    sigterm_exit_s: float | None = None
+
+
+def _alive(sock: socket.socket, listener: _Listener, addr: tuple[str, int], target: int, what: str,
+           report: MavReport, wait_s: float = 3.0) -> None:
+    """Heartbeats still flowing and a PARAM_REQUEST_READ answered within ``wait_s``."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    report.checks += 1
+    mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    t0 = time.monotonic()
+    n0 = len(listener.param_values)
+    probe = bytes(mavlink.MAVLink_param_request_read_message(target, 1, b"MAV_SYS_ID", -1).pack(mav))
+    answered = False
+    while time.monotonic() - t0 < wait_s:
+        sock.sendto(probe, addr)
+        time.sleep(0.2)
+        if len(listener.param_values) > n0 and time.monotonic() - listener.last_heartbeat < 2.5:
+            answered = True
+            break
+    if not answered:
+        hb = time.monotonic() - listener.last_heartbeat
+        report.failures.append(f"{what}: no answer to PARAM_REQUEST_READ / heartbeat {hb:.1f} s ago")
+
+
+def _fly(sock: socket.socket, addr: tuple[str, int], target: int) -> None:
+    """Arm and take off (the camera trigger, offboard and mission paths only run airborne)."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+    nan = float("nan")
+    for cmd, ps in ((400, (1.0, 21196.0, 0, 0, 0, 0, 0)), (22, (nan, 0, 0, nan, nan, nan, 60.0))):
+        sock.sendto(bytes(mavlink.MAVLink_command_long_message(target, 1, cmd, 0, *ps).pack(mav)), addr)
+
+
+def _idle(sock: socket.socket, listener: _Listener, addr: tuple[str, int], target: int, report: MavReport,
+          wait_s: float) -> None:
+    """After ``wait_s`` without fuzz, a new ground station's mission download is served (not DENIED)."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    report.checks += 1
+    time.sleep(wait_s)
+    mav = mavlink.MAVLink(None, srcSystem=249, srcComponent=190)
+    n0 = len(listener.mission_counts)
+    frame = bytes(mavlink.MAVLink_mission_request_list_message(target, 1, 0).pack(mav))
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 2.0:
+        sock.sendto(frame, addr)
+        time.sleep(0.2)
+        if any(t == 249 for t, _ in listener.mission_counts[n0:]):
+            ack = bytes(mavlink.MAVLink_mission_ack_message(target, 1, 0, 0).pack(mav))
+            sock.sendto(ack, addr)
+            return
+    denied = [a for a in listener.mission_acks if a[0] == 249]
+    report.failures.append(f"mission protocol not idle {wait_s:g} s after the fuzz (acks to the new GCS: "
+                           f"{denied[-3:]})")
+
+
+def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_every: int = 2000,
+                 rate_hz: float = 4000.0, idle_wait_s: float = 7.0, log: Callable[[str], None] = print
+                 ) -> MavReport:
+    """``n`` hostile datagrams to a mock autopilot (a ``comap-sitl`` process, or a thread here)."""
+    rng = random.Random(seed)
+    report = MavReport()
+    factory = DatagramFactory(rng, target=1)
+    scen = work / "mav.yaml"
+    scen.write_text(BASE_SCENARIO)
+    proc: subprocess.Popen[bytes] | None = None
+    fleet: Any = None
+    if subprocess_mock:
+        from sitl_mock.server import free_udp_port
+
+        port = free_udp_port()
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_mock.cli", "--scenario", str(scen), "--vehicle", "U1", "--listen",
+             f"udpin:127.0.0.1:{port}", "--speed-factor", "5"], cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, preexec_fn=_limit_memory)
+        addr = ("127.0.0.1", port)
+    else:
+        from common.scenario import load_scenario
+        from sitl_mock.server import MockAutopilot
+
+        vehicle = load_scenario(scen).vehicle("U1")
+        fleet = MockAutopilot(vehicle, listen="udpin:127.0.0.1:0", speed_factor=5.0).start()
+        addr = ("127.0.0.1", fleet.addresses()[0][2])
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.bind(("127.0.0.1", 0))
+    listener = _Listener(sock, target=1)
+    t0 = time.monotonic()
+    try:
+        _alive(sock, listener, addr, 1, "before the fuzz", report, wait_s=10.0)
+        _fly(sock, addr, 1)
+        gap = 1.0 / rate_hz
+        next_t = time.monotonic()
+        for i in range(n):
+            cls, data = factory.datagram()
+            report.by_class[cls] += 1
+            try:
+                sock.sendto(data[:65507], addr)
+            except OSError:
+                pass
+            report.datagrams += 1
+            next_t += gap
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if (i + 1) % check_every == 0:
+                _alive(sock, listener, addr, 1, f"after {i + 1} datagrams", report)
+                _fly(sock, addr, 1)
+                next_t = time.monotonic()
+                if proc is not None and proc.poll() is not None:
+                    report.failures.append(f"comap-sitl exited ({proc.returncode}) after {i + 1} datagrams")
+                    break
+        _alive(sock, listener, addr, 1, "after the fuzz", report)
+        _idle(sock, listener, addr, 1, report, idle_wait_s)
+    finally:
+        report.seconds = time.monotonic() - t0
+        if proc is not None:
+            t1 = time.monotonic()
+            proc.send_signal(signal.SIGTERM)
+            try:
+                _, err = proc.communicate(timeout=5.0)
+                report.sigterm_exit_s = time.monotonic() - t1
+                if proc.returncode != 0:
+                    report.failures.append(f"comap-sitl exit {proc.returncode} on SIGTERM: "
+                                           f"{err.decode(errors='replace')[-300:]}")
+                elif b"Traceback" in err:
+                    report.failures.append("comap-sitl printed a traceback")
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+                report.failures.append("comap-sitl ignored SIGTERM for 5 s")
+        if fleet is not None:
+            report.mock_stats = dict(fleet.stats)
+            fleet.stop()
+            if fleet.stats["errors"]:
+                report.failures.append(f"{int(fleet.stats['errors'])} internal errors in the mock; last: "
+                                       f"{fleet.last_error.strip().splitlines()[-1:]}")
+        listener.stop()
+        sock.close()
+    for f in report.failures:
+        log(f"mavlink: {f}")
+    return report
+
+
+# ------------------------------------------------------------------------------------------------
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="Seeded fuzzing of comap's scenario, plan and MAVLink inputs.")
+    p.add_argument("--scenarios", type=int, default=400)
+    p.add_argument("--plans", type=int, default=200)
+    p.add_argument("--datagrams", type=int, default=40_000)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="bound of one CLI run (s)")
+    p.add_argument("--in-process", action="store_true", help="call the CLIs' main() here (no time bound)")
+    p.add_argument("--json", type=Path, default=None, help="write the tallies here")
+    args = p.parse_args(argv)
+    runner = Runner(in_process=args.in_process, timeout_s=args.timeout)
+    tally = Tally()
+    t0 = time.monotonic()
+    summary: dict[str, Any] = {"seed": args.seed}
+    with tempfile.TemporaryDirectory(prefix="comap-fuzz-") as tmp:
+        work = Path(tmp)
+        try:
+            if args.scenarios:
+                t = time.monotonic()
+                fuzz_scenarios(args.scenarios, args.seed, runner, work, tally)
+                summary["scenario_seconds"] = round(time.monotonic() - t, 1)
+            if args.plans:
+                t = time.monotonic()
+                fuzz_plans(args.plans, args.seed + 1, runner, work, tally)
+                summary["plan_seconds"] = round(time.monotonic() - t, 1)
+            if args.datagrams:
+                rep = fuzz_mavlink(args.datagrams, args.seed + 2, subprocess_mock=not args.in_process, work=work)
+                summary["mavlink"] = {"datagrams": rep.datagrams, "by_class": dict(rep.by_class),
+                                      "checks": rep.checks, "failures": rep.failures,
+                                      "seconds": round(rep.seconds, 1), "sigterm_exit_s": rep.sigterm_exit_s}
+        finally:
+            with contextlib.suppress(OSError):
+                (work / "unreadable.yaml").chmod(0o600)
+    summary.update(tally.summary())
+    summary["seconds"] = round(time.monotonic() - t0, 1)
+    text = json.dumps(summary, indent=1)
+    print(text)
+    if args.json is not None:
+        args.json.write_text(text + "\n")
+    bad = len(tally.bad()) + len(summary.get("mavlink", {}).get("failures", []))
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
