@@ -25,7 +25,13 @@ import numpy as np
 import yaml
 
 from common.errors import Fault
-from common.limits import MAX_DOCUMENT_NODES, MAX_INT_DIGITS, MAX_NESTING_DEPTH, MAX_STRING_CHARS
+from common.limits import (
+    MAX_INT_DIGITS,
+    MAX_NESTING_DEPTH,
+    MAX_PLAN_NODES,
+    MAX_SCENARIO_NODES,
+    MAX_STRING_CHARS,
+)
 
 __all__ = ["BigInt", "load_json", "read_bounded", "scan_yaml"]
 
@@ -88,13 +94,14 @@ class _Frame:
 
 
 _INT_TAG = "tag:yaml.org,2002:int"
+_FAST_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser when built with it
 
 
 def scan_yaml(text: str) -> list[Fault]:
     """Limit faults of a YAML text (empty when within every limit). Syntax errors are not reported
     here (the loader reports them with their line); the scan stops at the first one."""
     faults: list[Fault] = []
-    loader = yaml.SafeLoader(text)
+    loader = _FAST_LOADER(text)
     stack: list[_Frame] = []
     nodes = 0
 
@@ -159,8 +166,8 @@ def scan_yaml(text: str) -> list[Fault]:
                     advance()
                 if len(faults) >= 20:
                     return faults
-            if nodes > MAX_DOCUMENT_NODES:
-                fault("", f"has more than {MAX_DOCUMENT_NODES} values, the limit of one file", ev)
+            if nodes > MAX_SCENARIO_NODES:
+                fault("", f"has more than {MAX_SCENARIO_NODES} values, the limit of one file", ev)
                 return faults
     except yaml.YAMLError:
         pass  # a syntax error: the loader reports it with its position
@@ -180,48 +187,31 @@ class BigInt(str):
         return f"<integer of {len(self)} digits>"
 
 
-def _parse_int(text: str) -> int | BigInt:
-    return BigInt(text) if len(text.lstrip("-")) > MAX_INT_DIGITS else int(text)
-
-
 _STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_OPEN, _CLOSE = np.array([ord("["), ord("{")], dtype=np.uint8), np.array([ord("]"), ord("}")], dtype=np.uint8)
 
 
-def _max_depth(text: str) -> tuple[int, int]:
-    """``(depth, offset)``: the deepest bracket nesting of a JSON text and where it first goes past
-    MAX_NESTING_DEPTH (strings blanked first). Vectorised: no recursion, no Python loop per byte."""
+def _shape(text: str) -> tuple[int, int, int]:
+    """``(depth, offset, values)``: the deepest bracket nesting of a JSON text, where it first goes
+    past MAX_NESTING_DEPTH (-1 if never) and an upper bound of its number of values (strings blanked
+    first). Vectorised: no recursion, no Python loop per byte."""
     blank = _STRING.sub('""', text)
     b = np.frombuffer(blank.encode("utf-8", "replace"), dtype=np.uint8)
-    step = np.isin(b, (ord("["), ord("{"))).astype(np.int32) - np.isin(b, (ord("]"), ord("}"))).astype(np.int32)
-    if not len(step):
-        return 0, 0
-    depth = np.cumsum(step)
+    if not len(b):
+        return 0, -1, 0
+    opens, closes = np.isin(b, _OPEN), np.isin(b, _CLOSE)
+    depth = np.cumsum(opens.astype(np.int32) - closes.astype(np.int32))
     over = np.flatnonzero(depth > MAX_NESTING_DEPTH)
-    return int(depth.max()), int(over[0]) if len(over) else -1
+    values = int(np.count_nonzero(b == ord(","))) + int(np.count_nonzero(opens)) + 1
+    return int(depth.max()), int(over[0]) if len(over) else -1, values
 
 
-def load_json(text: str, source: str) -> tuple[Any, list[str]]:
-    """``(data, [])`` or ``(None, messages)``: JSON parsed within the limits; every message names
-    ``source`` and the field path (``vehicles.U1.lines[2].start[0]: ...``)."""
-    depth, at = _max_depth(text)
-    if depth > MAX_NESTING_DEPTH:
-        line = text.count("\n", 0, at) + 1 if at >= 0 else 0
-        return None, [f"{source}: nested deeper than the limit of {MAX_NESTING_DEPTH} levels (line {line})"]
-    try:
-        data = json.loads(text, parse_int=_parse_int)
-    except json.JSONDecodeError as exc:
-        return None, [f"{source}: not JSON ({exc.msg}, line {exc.lineno})"]
-    except (ValueError, RecursionError) as exc:  # pragma: no cover - the checks above come first
-        return None, [f"{source}: not JSON ({exc})"]
+def _faults_in(data: Any, source: str) -> list[str]:
+    """Field paths of what :func:`load_json` refuses (walked only once a text check found some)."""
     problems: list[str] = []
-    nodes = 0
     todo: list[tuple[str, Any]] = [("", data)]
     while todo and len(problems) < 20:
         path, v = todo.pop()
-        nodes += 1
-        if nodes > MAX_DOCUMENT_NODES:
-            problems.append(f"{source}: has more than {MAX_DOCUMENT_NODES} values, the limit of one file")
-            break
         if isinstance(v, BigInt):
             problems.append(f"{path or 'plan'}: is an integer of {len(v)} characters, more than the limit "
                             f"of {MAX_INT_DIGITS} digits")
@@ -233,14 +223,42 @@ def load_json(text: str, source: str) -> tuple[Any, list[str]]:
                 problems.append(f"{path or 'plan'}: contains a NUL character")
         elif isinstance(v, dict):
             for k, x in v.items():
-                key = k if len(k) <= 40 else k[:40] + "..."
                 if len(k) > MAX_STRING_CHARS or "\x00" in k:
-                    problems.append(f"{_join(path, key)}: is not a usable key (too long, or a NUL "
+                    problems.append(f"{_join(path, k[:40])}: is not a usable key (too long, or a NUL "
                                     "character)")
                     continue
                 todo.append((_join(path, k), x))
         elif isinstance(v, list):
             todo.extend((_join(path, i), x) for i, x in enumerate(v))
-    if problems:
-        return None, problems
+    return problems
+
+
+def load_json(text: str, source: str) -> tuple[Any, list[str]]:
+    """``(data, [])`` or ``(None, messages)``: JSON parsed within the limits; every message names
+    ``source`` or the field path (``vehicles.U1.lines[2].start[0]: ...``)."""
+    depth, at, values = _shape(text)
+    if depth > MAX_NESTING_DEPTH:
+        line = text.count("\n", 0, at) + 1
+        return None, [f"{source}: nested deeper than the limit of {MAX_NESTING_DEPTH} levels (line {line})"]
+    if values > MAX_PLAN_NODES:
+        return None, [f"{source}: has more than {MAX_PLAN_NODES} values, the limit of one file"]
+    big: list[str] = []
+
+    def parse_int(literal: str) -> int | BigInt:
+        if len(literal.lstrip("-")) > MAX_INT_DIGITS:
+            big.append(literal)
+            return BigInt(literal)
+        return int(literal)
+
+    try:
+        data = json.loads(text, parse_int=parse_int)
+    except json.JSONDecodeError as exc:
+        return None, [f"{source}: not JSON ({exc.msg}, line {exc.lineno})"]
+    except (ValueError, RecursionError) as exc:  # pragma: no cover - the checks above come first
+        return None, [f"{source}: not JSON ({exc})"]
+    longest = max(map(len, _STRING.findall(text)), default=2) - 2  # escaped: never shorter than the string
+    if big or longest > MAX_STRING_CHARS or "\\u0000" in text:
+        problems = _faults_in(data, source)
+        if problems:
+            return None, problems
     return data, []

@@ -16,13 +16,14 @@ from __future__ import annotations
 MAX_SCENARIO_BYTES = 4 << 20  #: a scenario or airframe file (paper-4x12 is 5 KB)
 MAX_PLAN_BYTES = 32 << 20  #: a plan file (a 4-vehicle plan with sampled paths is ~1 MB)
 MAX_NESTING_DEPTH = 32  #: mappings / lists inside each other (a scenario needs 5, a plan 6)
-MAX_DOCUMENT_NODES = 2_000_000  #: scalars + mappings + lists in one file (aliases count each use)
+MAX_SCENARIO_NODES = 100_000  #: scalars + mappings + lists in a scenario file (aliases count each use)
+MAX_PLAN_NODES = 2_000_000  #: values in a plan file (JSON)
 MAX_INT_DIGITS = 30  #: digits of one integer literal (Python refuses > 4300; a seed needs <= 20)
 MAX_STRING_CHARS = 4096  #: one string (an id, a tag, a path: PATH_MAX)
 
 # -- scenario counts ---------------------------------------------------------------------------
-MAX_VEHICLES = 64
-MAX_AREAS = 200
+MAX_VEHICLES = 32
+MAX_AREAS = 100
 MAX_KEY_TARGETS = 1000
 MAX_OBSTACLES = 1000
 MAX_POLYGON_VERTICES = 256
@@ -52,7 +53,7 @@ MAX_ORIGIN_ALT_M = 10_000.0
 # -- plan files --------------------------------------------------------------------------------
 MAX_PLAN_VEHICLES = MAX_VEHICLES
 MAX_PLAN_LINES = 200_000  #: lines of one vehicle
-MAX_PLAN_POINTS = 2_000_000  #: sampled path points of one plan, all vehicles together
+MAX_PLAN_POINTS = 500_000  #: sampled path points of one vehicle (the byte limit bounds the whole file)
 MAX_PLAN_COORD_M = 1e7  #: |x|, |y|, |z| of any plan point (the local frame spans a region, not a planet)
 MAX_PLAN_LENGTH_M = 1e9  #: any length_m / distance_m
 MAX_PLAN_TIME_S = 1e8  #: any flight_time_s, makespan_s, lower_bound_s

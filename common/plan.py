@@ -34,6 +34,16 @@ from numpy.typing import ArrayLike, NDArray
 from common.arrays import clip
 from common.dubins import dubins2d_length_batch, dubins3d, dubins3d_length_batch
 from common.errors import PlanError
+from common.limits import (
+    MAX_PLAN_COORD_M,
+    MAX_PLAN_LENGTH_M,
+    MAX_PLAN_LINES,
+    MAX_PLAN_POINTS,
+    MAX_PLAN_SPEED_M_S,
+    MAX_PLAN_TIME_S,
+    MAX_PLAN_VEHICLES,
+    MIN_SPEED_M_S,
+)
 from common.lines import LINE_KINDS, Line, LineKind
 from common.types import Vec3, Vehicle, wrap_angle_rad
 
@@ -1130,6 +1140,8 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
 
 
 # -- reading, with field paths in every error
+_MAX_HEADING_DEG = 1e5  # headings are angles: any value beyond a few turns is junk
+_MAX_PITCH_DEG = 89.0
 def _fail(path: str, message: str) -> PlanError:
     return PlanError(f"{path}: {message}")
 
@@ -1140,24 +1152,49 @@ def _get(d: Mapping[str, Any], key: str, path: str) -> Any:
     return d[key]
 
 
-def _number(v: Any, path: str, *, positive: bool = False, nonneg: bool = False) -> float:
+def _show(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _number(v: Any, path: str, *, positive: bool = False, nonneg: bool = False,
+            limit: float = MAX_PLAN_COORD_M) -> float:
+    """A finite number of magnitude at most ``limit``."""
     if isinstance(v, bool) or not isinstance(v, int | float):
-        raise _fail(path, f"must be a number, got {v!r}")
-    x = float(v)
+        raise _fail(path, f"must be a number, got {_show(v)}")
+    try:
+        x = float(v)
+    except OverflowError:
+        raise _fail(path, "must be finite, got an integer beyond any float") from None
     if not math.isfinite(x):
         raise _fail(path, f"must be finite, got {v!r}")
     if positive and x <= 0.0:
         raise _fail(path, f"must be > 0, got {v!r}")
     if nonneg and x < 0.0:
         raise _fail(path, f"must be >= 0, got {v!r}")
+    if abs(x) > limit:
+        raise _fail(path, f"must be at most {limit:g} in magnitude, got {v!r}")
     return x
 
 
 def _vec3(v: Any, path: str) -> Vec3:
     if not isinstance(v, list | tuple) or len(v) != 3:
-        raise _fail(path, f"must be [x, y, z], got {v!r}")
+        raise _fail(path, f"must be [x, y, z], got {_show(v)}")
     x, y, z = (_number(c, f"{path}[{i}]") for i, c in enumerate(v))
     return (x, y, z)
+
+
+def _points(raw: list[Any], path: str) -> NDArray[np.float64]:
+    """``(n, 3)`` from a list of ``[x, y, z]``: checked in bulk, point by point only to name a fault."""
+    if all(type(p) is list and len(p) == 3 for p in raw) and all(
+            type(c) is float or type(c) is int for p in raw for c in p):
+        try:
+            pts = np.array(raw, dtype=float)
+        except OverflowError:
+            pts = None
+        if pts is not None and bool(np.all(np.abs(pts) <= MAX_PLAN_COORD_M)):  # NaN fails this too
+            return pts
+    return np.array([_vec3(p, f"{path}[{i}]") for i, p in enumerate(raw)], dtype=float)
 
 
 def _mapping(v: Any, path: str) -> Mapping[str, Any]:
@@ -1174,11 +1211,11 @@ def _direction(a: Sequence[float], b: Sequence[float]) -> float | None:
 def _line_from_json(d: Any, path: str, prev_heading: float) -> Line:
     d = _mapping(d, path)
     kind = _get(d, "kind", path)
-    if kind not in LINE_KINDS:
-        raise _fail(f"{path}.kind", f"must be one of {list(LINE_KINDS)}, got {kind!r}")
+    if not isinstance(kind, str) or kind not in LINE_KINDS:
+        raise _fail(f"{path}.kind", f"must be one of {list(LINE_KINDS)}, got {_show(kind)}")
     task = _get(d, "task", path)
     if task is not None and not (isinstance(task, str) and task):
-        raise _fail(f"{path}.task", f"must be a task id or null, got {task!r}")
+        raise _fail(f"{path}.task", f"must be a task id or null, got {_show(task)}")
     start = _vec3(_get(d, "start", path), f"{path}.start")
     end = _vec3(_get(d, "end", path), f"{path}.end")
     pts: NDArray[np.float64] | None = None
@@ -1186,12 +1223,12 @@ def _line_from_json(d: Any, path: str, prev_heading: float) -> Line:
         raw = d["path"]
         if not isinstance(raw, list) or len(raw) < 2:
             raise _fail(f"{path}.path", "must be a list of at least two [x, y, z]")
-        pts = np.array([_vec3(p, f"{path}.path[{i}]") for i, p in enumerate(raw)], dtype=float)
+        pts = _points(raw, f"{path}.path")
         if math.dist(pts[0], start) > JOINT_TOLERANCE_M or math.dist(pts[-1], end) > JOINT_TOLERANCE_M:
             raise _fail(f"{path}.path", "must begin at start and finish at end")
     length = -1.0
     if "length_m" in d:
-        length = _number(d["length_m"], f"{path}.length_m", nonneg=True)
+        length = _number(d["length_m"], f"{path}.length_m", nonneg=True, limit=MAX_PLAN_LENGTH_M)
     poly = pts if pts is not None else np.array([start, end])
     dirs = [_direction(a, b) for a, b in zip(poly[:-1], poly[1:], strict=True)]
     first_dir = next((h for h in dirs if h is not None), None)
@@ -1199,9 +1236,9 @@ def _line_from_json(d: Any, path: str, prev_heading: float) -> Line:
     h0 = first_dir if first_dir is not None else prev_heading
     h1 = last_dir if last_dir is not None else h0
     if "start_heading_deg" in d:
-        h0 = math.radians(_number(d["start_heading_deg"], f"{path}.start_heading_deg"))
+        h0 = math.radians(_number(d["start_heading_deg"], f"{path}.start_heading_deg", limit=_MAX_HEADING_DEG))
     if "end_heading_deg" in d:
-        h1 = math.radians(_number(d["end_heading_deg"], f"{path}.end_heading_deg"))
+        h1 = math.radians(_number(d["end_heading_deg"], f"{path}.end_heading_deg", limit=_MAX_HEADING_DEG))
     lk: LineKind = kind
     return Line(lk, task, start, end, h0, h1, pts, length)
 
@@ -1213,6 +1250,11 @@ def vehicle_plan_from_json(vehicle_id: str, d: Any, path: str = "") -> VehiclePl
     raw_lines = _get(d, "lines", path)
     if not isinstance(raw_lines, list) or not raw_lines:
         raise _fail(f"{path}.lines", "must be a non-empty list (at least the navigation line home)")
+    if len(raw_lines) > MAX_PLAN_LINES:
+        raise _fail(f"{path}.lines", f"has {len(raw_lines)} lines, more than the limit of {MAX_PLAN_LINES}")
+    points = sum(len(ln["path"]) for ln in raw_lines if isinstance(ln, Mapping) and isinstance(ln.get("path"), list))
+    if points > MAX_PLAN_POINTS:
+        raise _fail(f"{path}.lines", f"have {points} path points, more than the limit of {MAX_PLAN_POINTS}")
     lines: list[Line] = []
     pitch: list[float] = []
     heading = 0.0
@@ -1221,7 +1263,7 @@ def vehicle_plan_from_json(vehicle_id: str, d: Any, path: str = "") -> VehiclePl
         lines.append(ln)
         heading = ln.end_heading_rad
         w = raw.get("start_pitch_deg", 0.0)
-        pitch.append(math.radians(_number(w, f"{path}.lines[{i}].start_pitch_deg")))
+        pitch.append(math.radians(_number(w, f"{path}.lines[{i}].start_pitch_deg", limit=_MAX_PITCH_DEG)))
     faults = _joint_faults(lines, f"{path}.lines")
     if faults:
         raise PlanError(faults[0])
@@ -1233,17 +1275,21 @@ def vehicle_plan_from_json(vehicle_id: str, d: Any, path: str = "") -> VehiclePl
     for i, ln in enumerate(lines[:-1]):
         if ln.kind == "navigation" and ln.task is None:
             raise _fail(f"{path}.lines[{i}].task", "only the last navigation line (home) may have task null")
-    distance = _number(_get(d, "distance_m", path), f"{path}.distance_m", nonneg=True)
-    flight_time = _number(_get(d, "flight_time_s", path), f"{path}.flight_time_s", nonneg=True)
+    distance = _number(_get(d, "distance_m", path), f"{path}.distance_m", nonneg=True, limit=MAX_PLAN_LENGTH_M)
+    flight_time = _number(_get(d, "flight_time_s", path), f"{path}.flight_time_s", nonneg=True,
+                          limit=MAX_PLAN_TIME_S)
     if "speed_m_s" in d:
-        speed = _number(d["speed_m_s"], f"{path}.speed_m_s", positive=True)
+        speed = _number(d["speed_m_s"], f"{path}.speed_m_s", positive=True, limit=MAX_PLAN_SPEED_M_S)
     elif distance > 0.0 and flight_time > 0.0:
         speed = distance / flight_time
     else:
         raise _fail(f"{path}.speed_m_s", "missing, and distance_m / flight_time_s cannot give it")
+    if not MIN_SPEED_M_S <= speed <= MAX_PLAN_SPEED_M_S:
+        raise _fail(f"{path}.speed_m_s", f"must be in [{MIN_SPEED_M_S:g}, {MAX_PLAN_SPEED_M_S:g}] m/s, got "
+                                         f"{speed:g}")
     point_tasks = d.get("point_tasks", [])
     if not isinstance(point_tasks, list) or not all(isinstance(t, str) for t in point_tasks):
-        raise _fail(f"{path}.point_tasks", f"must be a list of task ids, got {point_tasks!r}")
+        raise _fail(f"{path}.point_tasks", f"must be a list of task ids, got {_show(point_tasks)}")
     line_tasks = {ln.task for ln in lines}
     for j, t in enumerate(point_tasks):
         if t not in line_tasks:
@@ -1254,7 +1300,7 @@ def vehicle_plan_from_json(vehicle_id: str, d: Any, path: str = "") -> VehiclePl
         raise _fail(path, str(e)) from e
     tasks = _get(d, "tasks", path)
     if not isinstance(tasks, list) or list(vp.tasks) != tasks:
-        raise _fail(f"{path}.tasks", f"{tasks!r} is not the lines' task order {list(vp.tasks)}")
+        raise _fail(f"{path}.tasks", f"{_show(tasks)} is not the lines' task order {_show(list(vp.tasks))}")
     if all("length_m" in ln for ln in raw_lines if isinstance(ln, Mapping)):
         if abs(vp.length_m - distance) > 1.0 + 1e-4 * distance:
             raise _fail(
@@ -1278,19 +1324,21 @@ def plan_from_json(data: Any) -> Plan:
     d = _mapping(data, "")
     version = _get(d, "version", "")
     if isinstance(version, bool) or not isinstance(version, int) or version != PLAN_VERSION:
-        raise _fail("version", f"must be {PLAN_VERSION}, got {version!r}")
+        raise _fail("version", f"must be {PLAN_VERSION}, got {_show(version)}")
     scenario = _get(d, "scenario", "")
     if not isinstance(scenario, str):
-        raise _fail("scenario", f"must be a string, got {scenario!r}")
+        raise _fail("scenario", f"must be a string, got {_show(scenario)}")
     seed = _get(d, "seed", "")
     if isinstance(seed, bool) or not isinstance(seed, int):
-        raise _fail("seed", f"must be an integer, got {seed!r}")
-    makespan = _number(_get(d, "makespan_s", ""), "makespan_s", nonneg=True)
-    lower_bound = _number(_get(d, "lower_bound_s", ""), "lower_bound_s", nonneg=True)
+        raise _fail("seed", f"must be an integer, got {_show(seed)}")
+    makespan = _number(_get(d, "makespan_s", ""), "makespan_s", nonneg=True, limit=MAX_PLAN_TIME_S)
+    lower_bound = _number(_get(d, "lower_bound_s", ""), "lower_bound_s", nonneg=True, limit=MAX_PLAN_TIME_S)
     metadata = d.get("metadata", {})
     if not isinstance(metadata, Mapping):
-        raise _fail("metadata", f"must be an object, got {metadata!r}")
+        raise _fail("metadata", f"must be an object, got {_show(metadata)}")
     raw_vehicles = _mapping(_get(d, "vehicles", ""), "vehicles")
+    if len(raw_vehicles) > MAX_PLAN_VEHICLES:
+        raise _fail("vehicles", f"has {len(raw_vehicles)} vehicles, more than the limit of {MAX_PLAN_VEHICLES}")
     vehicles = {}
     for vid, raw in raw_vehicles.items():
         vehicles[str(vid)] = vehicle_plan_from_json(str(vid), raw)

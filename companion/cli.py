@@ -277,10 +277,12 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         code = 1
     finally:
         if args.summary is not None and svc is not None:
+            from gcs.fileio import OutputError, write_atomic
+
             try:
-                args.summary.write_text(json.dumps(_summary(svc, link, bus), default=str, indent=1))
-            except OSError as exc:
-                _err(f"--summary {args.summary}: {exc}")
+                write_atomic(args.summary, json.dumps(_summary(svc, link, bus), default=str, indent=1))
+            except OutputError as exc:
+                _err(f"--summary: {exc}")
         if events_file is not None:
             events_file.close()
         if link is not None:

@@ -44,6 +44,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from gcs.fileio import write_atomic
+
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "heading_rad", "pitch_rad", "speed_m_s", "turn_rate_rad_s",
                  "pitch_rate_rad_s", "airborne", "mission_seq")
 
@@ -265,11 +267,11 @@ def launch_fleet(
             track = mock.autopilot(vid).sim.track or []
             result["tracks"][vid] = [list(row) for row in track]
             rows = [",".join(TRACK_COLUMNS)] + [",".join(f"{v:.3f}" for v in row) for row in track]
-            (out / f"tracks_{vid}.csv").write_text("\n".join(rows) + "\n")
+            write_atomic(out / f"tracks_{vid}.csv", "\n".join(rows) + "\n")
     if world is not None:
         result["first_seen"] = {k: list(v) for k, v in world.first_seen.items()}
-    (out / "fleet.json").write_text(json.dumps({k: v for k, v in result.items() if k != "tracks"}, indent=1,
-                                               default=str))
+    write_atomic(out / "fleet.json", json.dumps({k: v for k, v in result.items() if k != "tracks"}, indent=1,
+                                                default=str))
     return result
 
 

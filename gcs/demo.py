@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from common.types import Scenario
+from gcs.fileio import savefig_atomic
 
 DEFAULT_SCENARIO = "builtin:paper-4x12"
 
@@ -190,7 +191,7 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
     print(f"  key targets measured: {len(measured & set(every))} of {len(every)}"
           + (f" (not measured: {' '.join(missed)})" if missed else ""))
     ax.set_title(ax.get_title() + "  (black: flown with the companions)")
-    fig.savefig(out / "flight.png", dpi=120)
+    savefig_atomic(fig, out / "flight.png", dpi=120)
     print(f"  tracks drawn on {out / 'flight.png'}; logs in {out / 'fleet'}/")
     return 0 if ok else 1
 

@@ -126,7 +126,10 @@ def areas_from_metadata(plan: Plan) -> tuple[dict[str, Polygon2D] | None, tuple[
 
 def save_plan_figure(plan: Plan, path: Path, areas: Mapping[str, Polygon2D] | None = None,
                      region: tuple[float, float] | None = None) -> None:
+    from gcs.fileio import savefig_atomic
+
     fig = plan_figure(plan, areas, region)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        savefig_atomic(fig, path, dpi=120)
+    finally:
+        plt.close(fig)

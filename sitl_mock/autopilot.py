@@ -139,6 +139,55 @@ def _finite(x: float) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)
 
 
+FLT_MIN = 1.1754943508222875e-38  # the smallest normal float32: anything nearer 0 (not 0) is a denormal
+MAX_COMMAND_SPEED_M_S = 1000.0  # DO_CHANGE_SPEED / DO_REPOSITION speeds beyond this are refused
+MAX_TAKEOFF_ALT_M = 10_000.0  # NAV_TAKEOFF altitude above home
+MAX_SETPOINT_OFFSET_M = 1e6  # offboard position setpoints farther than this from home are dropped
+MAX_SETPOINT_SPEED_M_S = 1000.0  # offboard velocity setpoints faster than this are dropped
+MAX_STREAM_RATE_HZ = 100.0  # SET_MESSAGE_INTERVAL: a shorter interval is served at this rate
+POSITIONAL_COMMANDS = frozenset({CMD_NAV_TAKEOFF, CMD_NAV_LAND, CMD_DO_REPOSITION, CMD_DO_SET_HOME})
+HANDLED_COMMANDS = frozenset({
+    CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_LAND, CMD_NAV_TAKEOFF, CMD_DO_SET_MODE, CMD_DO_CHANGE_SPEED,
+    CMD_DO_SET_HOME, CMD_DO_REPOSITION, CMD_DO_PAUSE_CONTINUE, CMD_DO_SET_CAM_TRIGG_DIST,
+    CMD_DO_SET_MISSION_CURRENT, CMD_MISSION_START, CMD_COMPONENT_ARM_DISARM, CMD_GET_HOME_POSITION,
+    CMD_SET_MESSAGE_INTERVAL, CMD_REQUEST_MESSAGE, CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+})
+
+
+def _denormal(x: float) -> bool:
+    return x != 0.0 and math.isfinite(x) and abs(x) < FLT_MIN
+
+
+def _hostile(x: float) -> bool:
+    """Infinite or denormal: never a meaningful command value (NaN is MAVLink's "unset", allowed)."""
+    return math.isinf(x) or _denormal(x)
+
+
+def command_values_ok(cmd: int, p: list[float], lat: float, lon: float, alt: float) -> bool:
+    """PX4-style value checks before a handled command acts: no infinite or denormal parameter, a
+    latitude / longitude in range where the command takes a position, and each command's own
+    ranges. ``False``: MAV_RESULT_DENIED, nothing changed."""
+    if any(_hostile(x) for x in (*p, lat, lon, alt)):
+        return False
+    if cmd in POSITIONAL_COMMANDS:
+        if _finite(lat) and not -90.0 <= lat <= 90.0 or _finite(lon) and not -180.0 <= lon <= 180.0:
+            return False
+    p0, p1 = p[0], p[1]
+    if cmd in (CMD_COMPONENT_ARM_DISARM, CMD_DO_PAUSE_CONTINUE):
+        return p0 in (0.0, 1.0)
+    if cmd == CMD_DO_CHANGE_SPEED:
+        return _finite(p1) and (p1 in (-1.0, -2.0) or 0.0 <= p1 <= MAX_COMMAND_SPEED_M_S)
+    if cmd == CMD_DO_REPOSITION:
+        return not _finite(p0) or p0 == -1.0 or 0.0 <= p0 <= MAX_COMMAND_SPEED_M_S
+    if cmd == CMD_DO_SET_CAM_TRIGG_DIST:
+        return _finite(p0) and p0 >= 0.0
+    if cmd in (CMD_DO_SET_MISSION_CURRENT, CMD_MISSION_START):
+        return not _finite(p0) or p0 >= 0.0
+    if cmd == CMD_SET_MESSAGE_INTERVAL:
+        return _finite(p1) and p1 >= -1.0
+    return True
+
+
 @dataclass
 class Counters:
     received: int = 0
@@ -320,6 +369,9 @@ class Autopilot:
             frame = 0
             lat, lon, alt = float(msg.param5), float(msg.param6), float(msg.param7)
         extra: list[Any] = []
+        if cmd in HANDLED_COMMANDS and not command_values_ok(cmd, p, lat, lon, alt):
+            self.counters.rejected_commands += 1
+            return [self._ack(msg, cmd, Result.DENIED)]
         result = self._dispatch(cmd, p, frame, lat, lon, alt, extra, link_t_s)
         if result is None:
             self.counters.unknown_commands += 1
@@ -353,6 +405,8 @@ class Autopilot:
             return sim.arm(force) if _finite(p[0]) and p[0] >= 0.5 else sim.disarm(force)
         if cmd == CMD_NAV_TAKEOFF:
             rel = self._alt_amsl(frame if frame else 0, alt) - self._home_amsl_m if _finite(alt) else None
+            if rel is not None and not 0.0 < rel <= MAX_TAKEOFF_ALT_M:
+                return Result.DENIED
             return sim.takeoff(rel)
         if cmd == CMD_NAV_LAND:
             return sim.land()
@@ -379,10 +433,8 @@ class Autopilot:
         if cmd == CMD_DO_CHANGE_SPEED:
             return sim.set_speed(p[1] if _finite(p[1]) and p[1] > 0 else -1.0)
         if cmd == CMD_DO_SET_CAM_TRIGG_DIST:
-            sim.set_camera_trigger_distance(
-                p[0] if _finite(p[0]) else 0.0, trigger_now=_finite(p[2]) and p[2] >= 1
-            )
-            return Result.ACCEPTED
+            ok = sim.set_camera_trigger_distance(p[0], trigger_now=_finite(p[2]) and p[2] >= 1)
+            return Result.ACCEPTED if ok else Result.DENIED
         if cmd == CMD_DO_SET_MISSION_CURRENT:
             ok = sim.set_current(_int(p[0])) if _finite(p[0]) else False
             extra.append(self.mission_current())
@@ -415,7 +467,7 @@ class Autopilot:
             elif us == 0:
                 self.rates_hz[name] = DEFAULT_RATES_HZ.get(name, 0.0)
             else:
-                self.rates_hz[name] = 1e6 / us
+                self.rates_hz[name] = min(1e6 / us, MAX_STREAM_RATE_HZ)
             self._next_due[name] = 0.0
             return Result.ACCEPTED
         if cmd == CMD_REQUEST_MESSAGE:
@@ -496,7 +548,7 @@ class Autopilot:
             else:
                 vel = (e, n, -d)
         yaw = None if mask & TYPE_MASK_YAW or not _finite(msg.yaw) else math.pi / 2 - float(msg.yaw)
-        if pos is None and vel is None:
+        if pos is None and vel is None or not self._sane_setpoint(pos, vel):
             self.counters.ignored += 1
             return
         sim.offboard_setpoint(Setpoint(pos, vel if pos is None else None, yaw), link_t_s)
@@ -506,16 +558,26 @@ class Autopilot:
         pos: Vec3 | None = None
         vel: Vec3 | None = None
         if not mask & TYPE_MASK_POS and _finite(msg.alt):
+            if not (-90e7 <= msg.lat_int <= 90e7 and -180e7 <= msg.lon_int <= 180e7):
+                self.counters.ignored += 1
+                return
             pos = self.to_local(
                 msg.lat_int / 1e7, msg.lon_int / 1e7, self._alt_amsl(int(msg.coordinate_frame), msg.alt)
             )
         if not mask & TYPE_MASK_VEL and all(_finite(v) for v in (msg.vx, msg.vy, msg.vz)):
             vel = (float(msg.vy), float(msg.vx), -float(msg.vz))
         yaw = None if mask & TYPE_MASK_YAW or not _finite(msg.yaw) else math.pi / 2 - float(msg.yaw)
-        if pos is None and vel is None:
+        if pos is None and vel is None or not self._sane_setpoint(pos, vel):
             self.counters.ignored += 1
             return
         self.sim.offboard_setpoint(Setpoint(pos, vel if pos is None else None, yaw), link_t_s)
+
+    def _sane_setpoint(self, pos: Vec3 | None, vel: Vec3 | None) -> bool:
+        """A setpoint within MAX_SETPOINT_OFFSET_M of home and MAX_SETPOINT_SPEED_M_S (PX4 drops others)."""
+        hx, hy, hz = self.sim.home_m
+        if pos is not None and math.dist(pos, (hx, hy, hz)) > MAX_SETPOINT_OFFSET_M:
+            return False
+        return vel is None or math.hypot(*vel) <= MAX_SETPOINT_SPEED_M_S
 
     # ------------------------------------------------------------------ output
     def outgoing(self, link_t_s: float, wall_heartbeat_due: bool = False) -> list[Any]:

@@ -15,6 +15,12 @@ MISSION_REQUEST) -> the item; the GCS's MISSION_ACK ends it. MISSION_COUNT is re
 request follows within ``timeout_s``. A request for an item that does not exist gets MISSION_ACK
 INVALID_SEQUENCE.
 
+Whatever the retries, a transfer without progress (an item accepted, an item requested) for
+``transaction_timeout_s`` (5 s, PX4's ``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT``) is abandoned
+(an upload with MISSION_ACK OPERATION_CANCELLED) and the server is idle again: a ground station that
+went away in the middle of a download or an upload cannot lock the others out. Items whose
+parameters are infinite or denormal, or whose altitude is beyond ``MAX_ITEM_ALT_M``, are refused.
+
 Clear: MISSION_CLEAR_ALL -> MISSION_ACK. Set current: MISSION_SET_CURRENT -> MISSION_CURRENT.
 Every reply targets the requester's system and component.
 """
@@ -49,6 +55,9 @@ TYPE_MISSION, TYPE_FENCE, TYPE_RALLY, TYPE_ALL = 0, 1, 2, 255
 GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})  # AMSL, relative, terrain; float and _INT numbers
 MISSION_FRAME = 2
 FENCE_COMMANDS = frozenset({5000, 5001, 5002, 5003, 5004})
+TRANSACTION_TIMEOUT_S = 5.0  # PX4: MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT
+MAX_ITEM_ALT_M = 100_000.0
+FLT_MIN = 1.1754943508222875e-38
 RALLY_COMMANDS = frozenset({5100})
 
 
@@ -110,10 +119,10 @@ def check_item(item: RawItem) -> int:
             return INVALID_PARAM5_X
         if not -180e7 <= item.y <= 180e7:
             return INVALID_PARAM6_Y
-        if not math.isfinite(item.z):
+        if not math.isfinite(item.z) or abs(item.z) > MAX_ITEM_ALT_M:
             return INVALID_PARAM7
-    for p in (item.param1, item.param2, item.param3):
-        if math.isinf(p):
+    for p in (item.param1, item.param2, item.param3, item.param4, item.z):
+        if math.isinf(p) or (p != 0.0 and abs(p) < FLT_MIN):
             return mavlink.MAV_MISSION_INVALID
     return ACCEPTED
 
@@ -151,16 +160,19 @@ class _Transfer:
     retries_left: int
     items: list[RawItem]
     expected: int = 0  # upload: next seq to request
+    progress_s: float = 0.0  # when it last moved on (started, an item accepted or requested)
 
 
 class MissionServer:
     """See the module docstring. ``max_items`` bounds an upload (NO_SPACE beyond)."""
 
     def __init__(
-        self, store: MissionStore, timeout_s: float = 1.0, retries: int = 5, max_items: int = 10000
+        self, store: MissionStore, timeout_s: float = 1.0, retries: int = 5, max_items: int = 10000,
+        transaction_timeout_s: float = TRANSACTION_TIMEOUT_S,
     ) -> None:
         self.store = store
         self.timeout_s = timeout_s
+        self.transaction_timeout_s = transaction_timeout_s
         self.retries = retries
         self.max_items = max_items
         self.transfer: _Transfer | None = None
@@ -272,7 +284,7 @@ class MissionServer:
             result = self.store.install(mtype, [])
             self._last_done = (partner, mtype, 0, result)
             return [self._ack(partner, result, mtype)]
-        t = _Transfer("upload", partner, mtype, count, now + self.timeout_s, self.retries, [])
+        t = _Transfer("upload", partner, mtype, count, now + self.timeout_s, self.retries, [], progress_s=now)
         self.transfer = t
         return [self._request(t)]
 
@@ -299,6 +311,7 @@ class MissionServer:
             return [self._ack(partner, result, t.mission_type)]
         t.items.append(item)
         t.expected += 1
+        t.progress_s = now
         t.deadline_s = now + self.timeout_s
         t.retries_left = self.retries
         if t.expected < t.count:
@@ -313,7 +326,8 @@ class MissionServer:
         if self._busy_with_other(partner):
             return [self._ack(partner, DENIED, mtype)]
         items = self.store.items(mtype)
-        t = _Transfer("download", partner, mtype, len(items), now + self.timeout_s, self.retries, list(items))
+        t = _Transfer("download", partner, mtype, len(items), now + self.timeout_s, self.retries, list(items),
+                      progress_s=now)
         self.transfer = t if items else None
         return [self._count(t)]
 
@@ -326,6 +340,7 @@ class MissionServer:
             t.deadline_s = now + self.timeout_s
             t.retries_left = self.retries
             t.expected = seq + 1
+            t.progress_s = now
         elif self._busy_with_other(partner):
             return [self._ack(partner, DENIED, mtype)]
         else:
@@ -338,9 +353,12 @@ class MissionServer:
     def poll(self, now: float) -> list[Any]:
         """Retries and timeouts due at ``now``."""
         t = self.transfer
-        if t is None or now < t.deadline_s:
+        if t is None:
             return []
-        if t.retries_left <= 0:
+        stale = now - t.progress_s >= self.transaction_timeout_s
+        if not stale and now < t.deadline_s:
+            return []
+        if stale or t.retries_left <= 0:
             self.transfer = None
             self.counters["cancelled"] += 1
             if t.kind == "upload":

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
@@ -21,6 +21,8 @@ class ParamSpec:
     default: float
     is_int: bool
     doc: str
+    min: float = -math.inf  # a value outside [min, max] is refused (PX4 answers the unchanged value)
+    max: float = math.inf
 
 
 SPECS: tuple[ParamSpec, ...] = (
@@ -72,6 +74,44 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("TRIG_MODE", 0, True, "camera trigger mode (informational; triggers follow the mission)"),
 )
 
+_RANGES: dict[str, tuple[float, float]] = {
+    "MAV_SYS_ID": (1, 254),
+    "MAV_TYPE": (0, 43),
+    "SYS_AUTOSTART": (0, 9999999),
+    "MIS_TAKEOFF_ALT": (0, 10000),
+    "NAV_ACC_RAD": (0.05, 1000),
+    "NAV_FW_ALT_RAD": (0.05, 1000),
+    "NAV_MC_ALT_RAD": (0.05, 1000),
+    "NAV_LOITER_RAD": (-10000, 10000),
+    "NPFG_PERIOD": (1, 100),
+    "NPFG_DAMPING": (0.1, 1),
+    "NPFG_SW_DST_MLT": (0, 1),
+    "RTL_RETURN_ALT": (0, 10000),
+    "RTL_DESCEND_ALT": (0, 10000),
+    "RTL_LAND_DELAY": (-1, 3600),
+    "NAV_DLL_ACT": (0, 3),
+    "COM_DL_LOSS_T": (0.1, 3600),
+    "COM_OBC_LOSS_ACT": (0, 3),
+    "COM_OBC_LOSS_T": (0.1, 3600),
+    "COM_OF_LOSS_T": (0.01, 60),
+    "COM_LOW_BAT_ACT": (0, 3),
+    "BAT_LOW_THR": (0, 1),
+    "BAT_CRIT_THR": (0, 1),
+    "BAT_EMERGEN_THR": (0, 1),
+    "BAT1_N_CELLS": (1, 32),
+    "BAT1_CAPACITY": (-1, 1000000),
+    "COM_DISARM_LAND": (-1, 3600),
+    "MPC_TKO_SPEED": (0.1, 20),
+    "MPC_Z_V_AUTO_UP": (0.1, 20),
+    "MPC_Z_V_AUTO_DN": (0.1, 20),
+    "MPC_LAND_SPEED": (0.1, 20),
+    "MPC_LAND_ALT2": (0, 1000),
+    "MPC_ACC_HOR": (0.1, 30),
+    "FW_AIRSPD_MIN_F": (0.05, 1),
+    "TRIG_MODE": (0, 4),
+}
+"""The range each parameter accepts (wider than PX4's where tests or slow mocks need it)."""
+SPECS = tuple(replace(s, min=_RANGES[s.name][0], max=_RANGES[s.name][1]) for s in SPECS)
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
 
 
@@ -129,9 +169,17 @@ class ParamTable:
         return SPEC_BY_NAME[name].is_int
 
     def set(self, name: str, value: float) -> None:
-        """Set a known parameter (KeyError for an unknown name, ValueError for NaN/inf)."""
-        if name not in SPEC_BY_NAME:
+        """Set a known parameter: KeyError for an unknown name, ValueError (nothing changed) for NaN,
+        inf, a denormal, a fraction for an integer parameter or a value outside its range."""
+        spec = SPEC_BY_NAME.get(name)
+        if spec is None:
             raise KeyError(name)
         if not math.isfinite(value):
             raise ValueError(f"{name}: not a finite number")
-        self._values[name] = float(int(value)) if SPEC_BY_NAME[name].is_int else float(value)
+        if value != 0.0 and abs(value) < 1.1754943508222875e-38:
+            raise ValueError(f"{name}: a denormal number")
+        if spec.is_int and value != int(value):
+            raise ValueError(f"{name}: an integer parameter, got {value!r}")
+        if not spec.min <= value <= spec.max:
+            raise ValueError(f"{name}: must be in [{spec.min:g}, {spec.max:g}], got {value!r}")
+        self._values[name] = float(int(value)) if spec.is_int else float(value)

@@ -19,6 +19,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Circle, Patch  # noqa: E402
 
+from gcs.fileio import ensure_dir, savefig_atomic  # noqa: E402
 from gcs.plot_plan import KIND_COLOURS, plot_areas  # noqa: E402
 from sitl_mock.fleetsim import SimResult  # noqa: E402
 from sitl_mock.report import coverage_timeline  # noqa: E402
@@ -160,21 +161,20 @@ def save_run_plots(
     res: SimResult, report: Mapping[str, Any] | None, out_dir: str | Path, coverage_points: int = 16
 ) -> list[Path]:
     """``map.png``, ``gantt.png`` and ``coverage.png`` in ``out_dir``; returns their paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_dir(out_dir)
     paths = []
     fig, ax = plt.subplots(figsize=(10, 7.8))
     plot_run_map(ax, res, report)
     ax.set_title(f"{res.scenario.name}: flown tracks ({res.valuation}, seed {res.seed})", fontsize=10)
     fig.tight_layout()
     paths.append(out / "map.png")
-    fig.savefig(paths[-1], dpi=110)
+    savefig_atomic(fig, paths[-1], dpi=110)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(10, 0.6 * len(res.log.vehicle_ids) + 1.4))
     plot_run_gantt(ax, res)
     fig.tight_layout()
     paths.append(out / "gantt.png")
-    fig.savefig(paths[-1], dpi=110)
+    savefig_atomic(fig, paths[-1], dpi=110)
     plt.close(fig)
     times, cov = coverage_timeline(res, coverage_points)
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -182,6 +182,6 @@ def save_run_plots(
     ax.set_title(f"{res.scenario.name}: coverage over time", fontsize=10)
     fig.tight_layout()
     paths.append(out / "coverage.png")
-    fig.savefig(paths[-1], dpi=110)
+    savefig_atomic(fig, paths[-1], dpi=110)
     plt.close(fig)
     return paths

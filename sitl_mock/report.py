@@ -512,10 +512,10 @@ def coverage_timeline(
 
 def write_report(report: Mapping[str, Any], path: str | Path) -> Path:
     """Write the report as strict JSON (2-space indent); returns the path."""
+    from gcs.fileio import write_atomic
+
     out = Path(path)
-    if out.parent and not out.parent.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(jsonable(report), indent=2, allow_nan=False) + "\n")
+    write_atomic(out, json.dumps(jsonable(report), indent=2, allow_nan=False) + "\n")
     return out
 
 

@@ -29,6 +29,7 @@ from common.errors import ComapError, ScenarioError, describe_failure
 from common.scenario import resolve_scenario
 from common.types import Scenario
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, VALUATIONS, SimParams, simulate
+from gcs.fileio import atomic_open, refuse_clobber
 from sitl_mock.report import build_report, report_line, write_report
 
 
@@ -221,6 +222,9 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     from sitl_mock.sim_safety import factory_for
 
+    inputs = [Path(args.scenario)] if Path(args.scenario).exists() else []
+    if args.report is not None:
+        refuse_clobber(args.report, inputs, "--report")
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
     res = simulate(
@@ -302,8 +306,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     vals = list(VALUATIONS) if args.valuation == "both" else [args.valuation]
     jobs = [(sc, v) for sc in scenarios for v in vals]
     reports: list[dict[str, Any]] = []
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with args.out.open("w") as fh:
+    refuse_clobber(args.out, paths, "--out")
+    with atomic_open(args.out) as fh:
         if args.jobs <= 1:
             for sc, v in jobs:
                 correction = not args.no_correction

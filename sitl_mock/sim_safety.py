@@ -29,6 +29,7 @@ from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
 from common.scenario import polygon_area_m2
 from common.types import Obstacle, Scenario, Vehicle
+from gcs.fileio import savefig_atomic, write_atomic
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.fleetsim import preplan as ga_preplan
 from sitl_mock.report import build_report
@@ -376,7 +377,7 @@ def plot_min_distance_pair(res: SimResult, blind: SimResult, out_dir: Path) -> t
         plot_min_distance(ax, r, f"{r.scenario.name}, {title}")
         fig.tight_layout()
         path = out_dir / name
-        fig.savefig(path, dpi=110)
+        savefig_atomic(fig, path, dpi=110)
         plt.close(fig)
         paths.append(path)
     return paths[0], paths[1]
@@ -474,8 +475,7 @@ def write_safety_section(path: Path, text: str) -> Path:
     else:
         nxt = old.find("\n## ", start + len(SECTION_TITLE))
         new = old[:start] + text + ("" if nxt < 0 else old[nxt:])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(new)
+    write_atomic(path, new)
     return path
 
 
@@ -514,7 +514,8 @@ def save_min_distance(res: SimResult, path: Path) -> Path:
     label = "with joint correction" if res.agent_kind == "agent" else res.agent_kind
     plot_min_distance(ax, res, f"{res.scenario.name}, {label}")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        savefig_atomic(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
     return path

@@ -28,6 +28,7 @@ import numpy as np
 from common.generate import key_targets_on_routes, random_scenario
 from common.plan import Plan
 from common.types import Scenario
+from gcs.fileio import savefig_atomic, write_atomic
 from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, FleetSim, SimParams, preplan
 from sitl_mock.report import build_report
 
@@ -115,8 +116,7 @@ def _job(
             )
             fig.tight_layout()
             path = Path(img_dir) / f"table1_k{n_key_targets}_{valuation}.png"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fig.savefig(path, dpi=100)
+            savefig_atomic(fig, path, dpi=100)
             plt.close(fig)
             gantt = path.name
         runs.append(
@@ -356,8 +356,7 @@ def write_experiments(
     kept = other_sections(out.read_text()) if out.exists() else ""
     if kept:
         lines += [kept, ""]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines))
+    write_atomic(out, "\n".join(lines))
     return out
 
 

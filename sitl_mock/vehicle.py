@@ -57,6 +57,8 @@ NAV_DELAY = 93
 DO_JUMP = 177
 DO_CHANGE_SPEED = 178
 DO_SET_CAM_TRIGG_DIST = 206
+MIN_CAMERA_TRIGGER_DISTANCE_M = 0.5  # a shorter (denormal, 1e-40) distance is refused, not looped on
+MAX_CAMERA_TRIGGERS_PER_STEP = 50  # triggers emitted in one step at most, whatever the distance
 
 NAV_COMMANDS = frozenset(
     {
@@ -418,11 +420,16 @@ class VehicleSim:
         self.cruise_m_s = min(max(speed_m_s, low, 0.1), v)
         return Result.ACCEPTED
 
-    def set_camera_trigger_distance(self, distance_m: float, trigger_now: bool = False) -> None:
-        self.camera_trigger_dist_m = max(0.0, distance_m) if math.isfinite(distance_m) else 0.0
+    def set_camera_trigger_distance(self, distance_m: float, trigger_now: bool = False) -> bool:
+        """Trigger the camera every ``distance_m`` flown (0 stops); ``False`` (nothing changed) for a
+        distance that is not a number, negative, or below MIN_CAMERA_TRIGGER_DISTANCE_M."""
+        if not (math.isfinite(distance_m) and (distance_m == 0.0 or distance_m >= MIN_CAMERA_TRIGGER_DISTANCE_M)):
+            return False
+        self.camera_trigger_dist_m = float(distance_m)
         self.camera_dist_acc_m = 0.0
         if trigger_now:
             self._trigger_camera()
+        return True
 
     def set_mission(self, items: Sequence[NavItem], current_seq: int | None = None) -> None:
         """Install a mission, starting at ``current_seq`` (the uploaded item marked current, as PX4's
@@ -1006,8 +1013,9 @@ class VehicleSim:
         self.distance_m += step_dist
         if self.camera_trigger_dist_m > 0 and self.airborne:
             self.camera_dist_acc_m += step_dist
-            while self.camera_dist_acc_m >= self.camera_trigger_dist_m:
-                self.camera_dist_acc_m -= self.camera_trigger_dist_m
+            due = int(self.camera_dist_acc_m // self.camera_trigger_dist_m)
+            self.camera_dist_acc_m -= due * self.camera_trigger_dist_m
+            for _ in range(min(due, MAX_CAMERA_TRIGGERS_PER_STEP)):  # bounded whatever the distance
                 self._trigger_camera()
         if self.armed:
             rate = 1.0 if self.airborne else 0.05

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ from common.mission import (
 from common.plan import Plan
 from common.types import Scenario
 from gcs.commands.planfile import read_plan, scenario_of
+from gcs.fileio import ensure_dir, refuse_clobber, write_atomic
 
 SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
 
@@ -46,11 +48,15 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path) -> list[Path]:
-    """Write one mission file per vehicle of ``plan``; return the paths written."""
+def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path,
+                inputs: Sequence[Path] = ()) -> list[Path]:
+    """Write one mission file per vehicle of ``plan`` (each atomically, none over one of ``inputs``);
+    return the paths written."""
     if fmt not in SUFFIX:
         raise PlanError(f"format must be one of {sorted(SUFFIX)}, got {fmt!r}")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    for vid in plan.vehicles:
+        refuse_clobber(out_dir / f"{vid}{SUFFIX[fmt]}", inputs, "-o")
+    ensure_dir(out_dir)
     written = []
     for vid, vp in plan.vehicles.items():
         vehicle = scenario.vehicle(vid)
@@ -60,9 +66,9 @@ def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path) -> list
         if fmt == "qgc":
             vtype = MAV_TYPE_QUADROTOR if vehicle.kind == "multirotor" else MAV_TYPE_FIXED_WING
             doc = mission_to_qgc_plan(items, home, vehicle_type=vtype, cruise_speed_m_s=vehicle.speed_m_s)
-            path.write_text(json.dumps(doc, indent=1) + "\n")
+            write_atomic(path, json.dumps(doc, indent=1) + "\n")
         else:
-            path.write_text(mission_to_wpl(items, home))
+            write_atomic(path, mission_to_wpl(items, home))
         written.append(path)
     return written
 
@@ -70,6 +76,7 @@ def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path) -> list
 def run(args: argparse.Namespace) -> int:
     plan = read_plan(args.plan)
     scenario = scenario_of(plan, args.scenario, args.airframes)
-    for path in export_plan(plan, scenario, args.format, args.output):
+    inputs = [args.plan, *([Path(args.scenario)] if args.scenario else [])]
+    for path in export_plan(plan, scenario, args.format, args.output, inputs):
         print(f"wrote {path}")
     return 0

@@ -23,7 +23,9 @@ from common.plan import Plan, plan_to_json
 from common.scenario import resolve_scenario
 from common.types import Scenario
 from gcs.preplan.api import DEFAULT_STAGNATION, DEFAULT_TIME_LIMIT_S, check_feasible, plan_problem, prepare
+from gcs.fileio import refuse_clobber, write_atomic
 from gcs.preplan.costs import write_costs
+from gcs.preplan.problem import CostModelTimeout
 from gcs.preplan.report import plan_table, summary_line
 
 
@@ -38,7 +40,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", type=Path, default=None, help="write the plan file (JSON) here")
     p.add_argument("--seed", type=int, default=None, help="GA seed (default: the scenario's seed)")
     p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT_S, metavar="S",
-                   help=f"search time limit, seconds (default {DEFAULT_TIME_LIMIT_S:g})")
+                   help="time limit of the whole command, seconds: the cost model must be done by then "
+                        f"(else exit 2) and the search stops then (default {DEFAULT_TIME_LIMIT_S:g})")
     p.add_argument("--generations", type=int, default=None, metavar="N",
                    help="stop after N generations (with a seed: a reproducible plan whatever the machine)")
     p.add_argument("--stagnation", type=int, default=DEFAULT_STAGNATION, metavar="N",
@@ -67,6 +70,7 @@ def scenario_metadata(scenario: Scenario, source: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    t_start = time.perf_counter()
     err = Console(stderr=True)
     try:
         _positive_or_none(args.time_limit, "--time-limit")
@@ -75,14 +79,28 @@ def run(args: argparse.Namespace) -> int:
     except argparse.ArgumentTypeError as exc:
         err.print(f"error: {exc}")
         return 2
+    inputs = [Path(args.scenario)] if Path(args.scenario).exists() else []
+    for out_path, flag in ((args.output, "-o"), (args.plot, "--plot"), (args.export_costs, "--export-costs")):
+        if out_path is not None:
+            refuse_clobber(out_path, inputs, flag)
     scenario = resolve_scenario(args.scenario, airframe_dirs=args.airframes)
     seed = scenario.seed if args.seed is None else args.seed
+    deadline = t_start + args.time_limit
     t0 = time.perf_counter()
-    with err.status("laying coverage lines and computing transit costs", spinner="dots"):
-        problem = prepare(scenario, exact_pairs=None if args.export_costs is not None else "default")
+    try:
+        with err.status("laying coverage lines and computing transit costs", spinner="dots"):
+            problem = prepare(scenario, exact_pairs=None if args.export_costs is not None else "default",
+                              should_stop=lambda: time.perf_counter() > deadline)
+    except CostModelTimeout:
+        raise CostModelTimeout(
+            f"the cost model of {len(scenario.vehicles)} vehicles x {len(scenario.areas)} areas did not finish "
+            f"within --time-limit {args.time_limit:g} s; raise --time-limit") from None
     built_s = time.perf_counter() - t0
+    remaining_s = deadline - time.perf_counter()
+    if remaining_s <= 0.0:
+        raise CostModelTimeout(
+            f"the cost model took {built_s:.1f} s, all of --time-limit {args.time_limit:g} s; raise --time-limit")
     if args.export_costs is not None:
-        args.export_costs.parent.mkdir(parents=True, exist_ok=True)
         write_costs(problem.costs, args.export_costs)
         err.print(f"cost model written to {args.export_costs}")
     check_feasible(problem.costs)  # InfeasibleError -> cli: exit 2 with the reasons
@@ -99,11 +117,11 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(task, completed=frac, description=f"gen {gen:5d}  best makespan {best_s:8.1f} s")
 
         plan, stats = plan_problem(
-            problem, seed=seed, time_limit_s=args.time_limit, max_generations=args.generations,
+            problem, seed=seed, time_limit_s=remaining_s, max_generations=args.generations,
             stagnation_generations=args.stagnation, progress=progress, cost_model_time_s=built_s,
         )
     plan = replace(plan, metadata={**plan.metadata, **scenario_metadata(scenario, str(args.scenario)),
-                                   "cost_model_time_s": round(built_s, 3)})
+                                   "cost_model_time_s": round(built_s, 3), "time_limit_s": args.time_limit})
     out = stdout_console()
     out.print(plan_table(plan))
     out.print(summary_line(plan))
@@ -128,5 +146,4 @@ def stdout_console() -> Console:
 
 
 def write_plan(plan: Plan, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(plan_to_json(plan), indent=1) + "\n")
+    write_atomic(path, json.dumps(plan_to_json(plan), indent=1) + "\n")

@@ -9,6 +9,7 @@ from typing import Any
 
 from gcs.commands.plan import stdout_console
 from gcs.commands.planfile import read_plan
+from gcs.fileio import refuse_clobber
 from gcs.preplan.report import plan_table, summary_line
 
 
@@ -24,6 +25,8 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.plot is not None:
+        refuse_clobber(args.plot, [args.plan], "--plot")
     plan = read_plan(args.plan)
     out = stdout_console()
     out.print(plan_table(plan))

@@ -58,21 +58,25 @@ class PlanStats:
 PARALLEL_MIN_LAYOUTS = 64
 
 
-def prepare(scenario: Scenario, *, workers: int | None = None, exact_pairs: int | None | str = "default"
-            ) -> Problem:
+def prepare(scenario: Scenario, *, workers: int | None = None, exact_pairs: int | None | str = "default",
+            should_stop: Callable[[], bool] | None = None) -> Problem:
     """:func:`build_problem`, spread over ``workers`` processes (default: every core) when the scenario
-    is large enough for that to pay; the result is the same either way."""
+    is large enough for that to pay; the result is the same either way. ``should_stop``: see
+    :func:`build_problem` (the pool's pending work is cancelled when it stops)."""
     kwargs: dict[str, object] = {} if exact_pairs == "default" else {"exact_pairs": exact_pairs}
     n_jobs = sum(1 for ve in scenario.vehicles for ar in scenario.areas if ar.mappable_by(ve))
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     if n_workers <= 1 or n_jobs < PARALLEL_MIN_LAYOUTS:
-        return build_problem(scenario, **kwargs)  # type: ignore[arg-type]
-    with ProcessPoolExecutor(max_workers=n_workers) as pool:
+        return build_problem(scenario, should_stop=should_stop, **kwargs)  # type: ignore[arg-type]
+    pool = ProcessPoolExecutor(max_workers=n_workers)
+    try:
 
         def pmap(fn: Callable[..., object], items: Iterable[object]) -> Iterator[object]:
             return pool.map(fn, items, chunksize=4)
 
-        return build_problem(scenario, map_fn=pmap, **kwargs)  # type: ignore[arg-type]
+        return build_problem(scenario, map_fn=pmap, should_stop=should_stop, **kwargs)  # type: ignore[arg-type]
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def check_feasible(costs: CostModel) -> None:

@@ -184,7 +184,9 @@ def costs_from_json(data: dict[str, Any]) -> CostModel:
 
 
 def write_costs(costs: CostModel, path: Path) -> None:
-    path.write_text(json.dumps(costs_to_json(costs), separators=(",", ":")) + "\n")
+    from gcs.fileio import write_atomic
+
+    write_atomic(path, json.dumps(costs_to_json(costs), separators=(",", ":")) + "\n")
 
 
 def read_costs(path: Path) -> CostModel:

@@ -23,12 +23,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from common.coverage import AreaLayout, layout_alternatives
 from common.dubins import dubins3d_length_batch, dubins3d_lower_bound_batch
+from common.errors import ComapError
 from common.types import Area, Scenario, Vehicle
 from gcs.preplan.costs import CostModel
 
@@ -128,17 +130,42 @@ def _layouts(job: tuple[Area, Vehicle]) -> tuple[AreaLayout, ...]:
     return layout_alternatives(job[0], job[1])[:MAX_ALTERNATIVES]
 
 
+class CostModelTimeout(ComapError):
+    """The cost model was stopped by its caller's ``should_stop`` (a time limit) before it was done."""
+
+
+def _checked(map_fn: MapFn, should_stop: Callable[[], bool] | None) -> MapFn:
+    """``map_fn`` that raises :class:`CostModelTimeout` between items once ``should_stop()``."""
+    if should_stop is None:
+        return map_fn
+
+    def run(fn: Callable[..., Any], items: Iterable[Any]) -> Iterator[Any]:
+        if should_stop():
+            raise CostModelTimeout("the cost model was stopped by the time limit")
+        for x in map_fn(fn, items):
+            if should_stop():
+                raise CostModelTimeout("the cost model was stopped by the time limit")
+            yield x
+
+    return run
+
+
 def build_problem(
     scenario: Scenario,
     *,
     exact_pairs: int | None = DEFAULT_EXACT_PAIRS,
     length_batch: LengthBatch | None = None,
     map_fn: MapFn = map,
+    should_stop: Callable[[], bool] | None = None,
 ) -> Problem:
     """Lay every allowed (vehicle, area) and compute the cost model. ``exact_pairs=None``: every leg
     exact up front (what ``--export-costs`` uses). ``map_fn`` spreads the layouts and Dubins batches
-    (e.g. over a process pool); results do not depend on it. Raises what coverage raises."""
+    (e.g. over a process pool); results do not depend on it. ``should_stop`` is asked between layouts
+    and Dubins batches: once true, :class:`CostModelTimeout` (a time limit over the whole ``plan``
+    command). Raises what coverage raises."""
     lb = length_batch or dubins3d_length_batch
+    serial = _checked(map, should_stop)
+    map_fn = _checked(map_fn, should_stop)
     vehicles, areas = scenario.vehicles, scenario.areas
     v_n, a_n, k_n = len(vehicles), len(areas), MAX_ALTERNATIVES
     n = a_n * k_n
@@ -212,7 +239,7 @@ def build_problem(
             close = pair_ok & near_area[area_of[:, None], area_of[None, :]]
             far = pair_ok & ~close
             s, t = np.nonzero(far)
-            between[s, t] = _batched(dubins3d_lower_bound_batch, gc.exit[s], gc.entry[t], gc)
+            between[s, t] = _batched(dubins3d_lower_bound_batch, gc.exit[s], gc.entry[t], gc, serial)
         s, t = np.nonzero(close)
         between[s, t] = _batched(lb, gc.exit[s], gc.entry[t], gc, map_fn)
         nodes = np.flatnonzero(valid)
@@ -220,8 +247,8 @@ def build_problem(
             ve = vehicles[i]
             start = np.array(_q5((*ve.start_m, ve.start_heading_rad)))
             starts = np.repeat(start[None, :], len(nodes), axis=0)
-            out_m = _batched(lb, starts, gc.entry[nodes], gc)
-            back_m = _batched(lb, gc.exit[nodes], starts, gc)
+            out_m = _batched(lb, starts, gc.entry[nodes], gc, serial)
+            back_m = _batched(lb, gc.exit[nodes], starts, gc, serial)
             transit[i] = between / ve.speed_m_s
             transit[i, depot, nodes] = out_m / ve.speed_m_s
             transit[i, nodes, depot] = back_m / ve.speed_m_s

@@ -1,0 +1,53 @@
+"""A fast subset of ``make fuzz`` (tests/fuzz_inputs.py): seeded hostile scenarios, plans and MAVLink
+datagrams. Every CLI run in-process must end in exit 0 or 2 with a message, never a traceback; the
+mock autopilot must keep answering and hold no internal error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from fuzz_inputs import Runner, Tally, fuzz_mavlink, fuzz_plans, fuzz_scenarios, judge
+
+BOUND_S = 20.0  # a hang detector, not a speed test: a healthy run takes well under a second
+
+
+def _report(tally: Tally) -> str:
+    return "\n".join(f"{r.fuzzer} [{r.cls}] {r.command}: {r.verdict} {r.detail}" for r in tally.bad())
+
+
+def test_the_judge_calls_a_traceback_a_crash_and_a_silent_refusal_too() -> None:
+    assert judge(2, "Traceback (most recent call last):\n  x\nValueError: boom\n", (0, 2))[0] == "crash"
+    assert judge(2, "", (0, 2))[0] == "crash"
+    assert judge(1, "error: x\n", (0, 2))[0] == "crash"
+    assert judge(None, "", (0, 2))[0] == "hang"
+    assert judge(2, "error: vehicles[0].speed: must be > 0\n", (0, 2))[0] == "refused"
+
+
+def test_hostile_scenarios_are_refused_or_planned(tmp_path: Path) -> None:
+    tally = Tally()
+    fuzz_scenarios(60, 11, Runner(in_process=True), tmp_path, tally, sim_every=0, log=lambda s: None)
+    assert len([r for r in tally.results if r.command == "validate"]) == 60
+    assert not tally.bad(), _report(tally)
+    verdicts = {r.verdict for r in tally.results}
+    assert {"ok", "refused"} <= verdicts  # the mutations reach both sides of the validator
+    assert max(r.seconds for r in tally.results) < BOUND_S
+
+
+def test_hostile_plans_are_refused_or_shown(tmp_path: Path) -> None:
+    tally = Tally()
+    fuzz_plans(30, 12, Runner(in_process=True), tmp_path, tally, log=lambda s: None)
+    assert len(tally.results) == 30
+    assert not tally.bad(), _report(tally)
+    assert max(r.seconds for r in tally.results) < BOUND_S
+
+
+@pytest.mark.integration
+def test_hostile_datagrams_leave_the_mock_autopilot_answering(tmp_path: Path) -> None:
+    rep = fuzz_mavlink(3000, 13, subprocess_mock=False, work=tmp_path, check_every=1000, rate_hz=6000.0,
+                       idle_wait_s=5.5, log=lambda s: None)
+    assert rep.datagrams == 3000
+    assert rep.checks >= 5
+    assert not rep.failures, rep.failures
+    assert rep.mock_stats["messages_in"] > 1000  # the datagrams were decoded and handled, not all dropped
+    assert rep.mock_stats["malformed"] > 0
