@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 PKGS   := common gcs companion sitl_mock mavlink_io deploy
 OUT    ?= out
 
-.PHONY: demo test lint typecheck unit bench experiment clean venv
+.PHONY: demo test lint typecheck unit bench experiment clean venv fuzz soak
 
 venv: $(STAMP)
 
@@ -29,6 +29,14 @@ unit: $(STAMP)
 	$(VENV)/bin/pytest -q
 
 test: lint typecheck unit
+
+# Seeded fuzzing of every hostile-input edge (docs/security.md): CLIs as bounded subprocesses, then
+# MAVLink datagrams at a comap-sitl over 127.0.0.1; exit 1 on any crash, hang or silent mock. ~20-40 min.
+FUZZ_ARGS ?= --scenarios 400 --plans 200 --datagrams 40000
+fuzz: $(STAMP)
+	$(PY) tests/fuzz_inputs.py $(FUZZ_ARGS) --json $(OUT)/fuzz.json
+
+soak: fuzz
 
 bench: $(STAMP)
 	$(PY) -m bench.run --out docs/BENCHMARKS.md

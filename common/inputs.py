@@ -36,7 +36,8 @@ from common.limits import (
 __all__ = ["BigInt", "load_json", "read_bounded", "scan_yaml"]
 
 
-def read_bounded(path: str | os.PathLike[str], max_bytes: int, what: str = "file") -> tuple[bytes | None, str]:
+def read_bounded(path: str | os.PathLike[str], max_bytes: int, what: str = "file"
+                 ) -> tuple[bytes | None, str]:
     """``(content, "")``, or ``(None, reason)`` for a path that is not a regular file of at most
     ``max_bytes`` bytes (the reason names the path)."""
     name = os.fspath(path)
@@ -99,9 +100,21 @@ _FAST_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's p
 
 def scan_yaml(text: str) -> list[Fault]:
     """Limit faults of a YAML text (empty when within every limit). Syntax errors are not reported
-    here (the loader reports them with their line); the scan stops at the first one."""
+    here (the loader reports them with their line); the scan stops at the first one. libyaml's
+    parser scans when PyYAML has it; where it stops on an error of its own (its nesting limit is
+    1000), PyYAML's pure-Python parser scans again, so a fault is always found before the loader."""
+    try:
+        return _scan(text, _FAST_LOADER)
+    except yaml.YAMLError:
+        try:
+            return _scan(text, yaml.SafeLoader)
+        except yaml.YAMLError:
+            return []  # a syntax error: the loader reports it with its position
+
+
+def _scan(text: str, loader_class: Any) -> list[Fault]:
     faults: list[Fault] = []
-    loader = _FAST_LOADER(text)
+    loader = loader_class(text)
     stack: list[_Frame] = []
     nodes = 0
 
@@ -154,13 +167,13 @@ def scan_yaml(text: str) -> list[Fault]:
                     where = _join(path, value[:40]) if key_position else path
                     if "\x00" in value:
                         fault(where, "contains a NUL character", ev)
-                    if len(value) > MAX_STRING_CHARS:
-                        fault(where, f"is {len(value)} characters long, more than the limit of "
-                                     f"{MAX_STRING_CHARS}", ev)
-                    elif (ev.implicit[0] and len(value) > MAX_INT_DIGITS
-                          and loader.resolve(yaml.ScalarNode, value, (True, False)) == _INT_TAG):
+                    if (ev.implicit[0] and len(value) > MAX_INT_DIGITS
+                            and loader.resolve(yaml.ScalarNode, value, (True, False)) == _INT_TAG):
                         fault(where, f"is an integer of {len(value)} characters, more than the limit of "
                                      f"{MAX_INT_DIGITS} digits", ev)
+                    elif len(value) > MAX_STRING_CHARS:
+                        fault(where, f"is {len(value)} characters long, more than the limit of "
+                                     f"{MAX_STRING_CHARS}", ev)
                     advance(value[:200])
                 else:
                     advance()
@@ -169,8 +182,6 @@ def scan_yaml(text: str) -> list[Fault]:
             if nodes > MAX_SCENARIO_NODES:
                 fault("", f"has more than {MAX_SCENARIO_NODES} values, the limit of one file", ev)
                 return faults
-    except yaml.YAMLError:
-        pass  # a syntax error: the loader reports it with its position
     finally:
         loader.dispose()
     return faults

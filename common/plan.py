@@ -1236,7 +1236,8 @@ def _line_from_json(d: Any, path: str, prev_heading: float) -> Line:
     h0 = first_dir if first_dir is not None else prev_heading
     h1 = last_dir if last_dir is not None else h0
     if "start_heading_deg" in d:
-        h0 = math.radians(_number(d["start_heading_deg"], f"{path}.start_heading_deg", limit=_MAX_HEADING_DEG))
+        h0 = math.radians(_number(d["start_heading_deg"], f"{path}.start_heading_deg",
+                                  limit=_MAX_HEADING_DEG))
     if "end_heading_deg" in d:
         h1 = math.radians(_number(d["end_heading_deg"], f"{path}.end_heading_deg", limit=_MAX_HEADING_DEG))
     lk: LineKind = kind
@@ -1252,7 +1253,8 @@ def vehicle_plan_from_json(vehicle_id: str, d: Any, path: str = "") -> VehiclePl
         raise _fail(f"{path}.lines", "must be a non-empty list (at least the navigation line home)")
     if len(raw_lines) > MAX_PLAN_LINES:
         raise _fail(f"{path}.lines", f"has {len(raw_lines)} lines, more than the limit of {MAX_PLAN_LINES}")
-    points = sum(len(ln["path"]) for ln in raw_lines if isinstance(ln, Mapping) and isinstance(ln.get("path"), list))
+    points = sum(len(ln["path"]) for ln in raw_lines
+                 if isinstance(ln, Mapping) and isinstance(ln.get("path"), list))
     if points > MAX_PLAN_POINTS:
         raise _fail(f"{path}.lines", f"have {points} path points, more than the limit of {MAX_PLAN_POINTS}")
     lines: list[Line] = []
@@ -1275,7 +1277,8 @@ def vehicle_plan_from_json(vehicle_id: str, d: Any, path: str = "") -> VehiclePl
     for i, ln in enumerate(lines[:-1]):
         if ln.kind == "navigation" and ln.task is None:
             raise _fail(f"{path}.lines[{i}].task", "only the last navigation line (home) may have task null")
-    distance = _number(_get(d, "distance_m", path), f"{path}.distance_m", nonneg=True, limit=MAX_PLAN_LENGTH_M)
+    distance = _number(_get(d, "distance_m", path), f"{path}.distance_m", nonneg=True,
+                       limit=MAX_PLAN_LENGTH_M)
     flight_time = _number(_get(d, "flight_time_s", path), f"{path}.flight_time_s", nonneg=True,
                           limit=MAX_PLAN_TIME_S)
     if "speed_m_s" in d:
@@ -1338,7 +1341,8 @@ def plan_from_json(data: Any) -> Plan:
         raise _fail("metadata", f"must be an object, got {_show(metadata)}")
     raw_vehicles = _mapping(_get(d, "vehicles", ""), "vehicles")
     if len(raw_vehicles) > MAX_PLAN_VEHICLES:
-        raise _fail("vehicles", f"has {len(raw_vehicles)} vehicles, more than the limit of {MAX_PLAN_VEHICLES}")
+        raise _fail("vehicles", f"has {len(raw_vehicles)} vehicles, more than the limit of "
+                                f"{MAX_PLAN_VEHICLES}")
     vehicles = {}
     for vid, raw in raw_vehicles.items():
         vehicles[str(vid)] = vehicle_plan_from_json(str(vid), raw)

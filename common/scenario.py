@@ -774,7 +774,8 @@ class _ScenarioParser:
         speed, rate = values.get("speed"), values.get("max_turn_rate")
         if speed is not None and rate is not None and speed / rate > MAX_TURN_RADIUS_M:
             self.f.add(_join(path, "max_turn_rate"),
-                       f"gives a turn radius of {_fmt(round(speed / rate))} m at {_fmt(speed)} m/s, more than "
+                       f"gives a turn radius of {_fmt(round(speed / rate))} m at {_fmt(speed)} m/s, more "
+                       "than "
                        f"the limit of {_fmt(MAX_TURN_RADIUS_M)} m")
             ok = False
         sensors = values.get("sensors")
@@ -847,9 +848,11 @@ class _ScenarioParser:
         kid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
         pos = self.point(m["position"], _join(path, "position")) if "position" in m else None
         sensors = self.r.tags(m["sensors"], _join(path, "sensors")) if "sensors" in m else None
-        radius = self.r.number(m["survey_radius"], _join(path, "survey_radius"), gt=0.0, le=MAX_SURVEY_RADIUS_M) \
+        radius = self.r.number(m["survey_radius"], _join(path, "survey_radius"), gt=0.0,
+                               le=MAX_SURVEY_RADIUS_M) \
             if "survey_radius" in m else _DEFAULT_SURVEY_RADIUS_M
-        survey_time = self.r.number(m["survey_time"], _join(path, "survey_time"), ge=0.0, le=MAX_SURVEY_TIME_S) \
+        survey_time = self.r.number(m["survey_time"], _join(path, "survey_time"), ge=0.0,
+                                    le=MAX_SURVEY_TIME_S) \
             if "survey_time" in m else _DEFAULT_SURVEY_TIME_S
         if kid is None or pos is None or sensors is None or radius is None or survey_time is None:
             return None
@@ -921,7 +924,8 @@ class _ScenarioParser:
             if vehicle is not None:
                 vehicles.append((path, vehicle))
         areas = [(f"areas[{i}]", self.area(item, f"areas[{i}]")) for i, item in
-                 enumerate(r.items(data.get("areas"), "areas", required=True, limit=MAX_AREAS) if "areas" in data else [])]
+                 enumerate(r.items(data.get("areas"), "areas", required=True, limit=MAX_AREAS)
+                           if "areas" in data else [])]
         key_targets = [(f"key_targets[{i}]", self.key_target(item, f"key_targets[{i}]")) for i, item in
                        enumerate(r.items(data.get("key_targets"), "key_targets", required=False,
                                                    limit=MAX_KEY_TARGETS))]
@@ -988,7 +992,8 @@ class _ScenarioParser:
             spacing = v.swath_width_m * (1.0 - area.overlap)
             n = math.ceil(max(diameter - v.swath_width_m, 0.0) / spacing) + 1
             if n > MAX_LINES_PER_AREA:
-                self.f.add(path, f"would take {v.id} up to {n} coverage lines (swath {_fmt(v.swath_width_m)} m "
+                self.f.add(path, f"would take {v.id} up to {n} coverage lines (swath "
+                                 f"{_fmt(v.swath_width_m)} m "
                                  f"at overlap {_fmt(area.overlap)}: {_fmt(round(spacing, 3))} m apart over "
                                  f"{_fmt(round(diameter))} m), more than the limit of {MAX_LINES_PER_AREA}; "
                                  "split the area or lower its overlap")

@@ -58,7 +58,8 @@ def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
             return False
 
 
-def refuse_clobber(output: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str]], flag: str) -> None:
+def refuse_clobber(output: str | os.PathLike[str], inputs: Iterable[str | os.PathLike[str]], flag: str
+                   ) -> None:
     """:class:`OutputError` if writing ``output`` would replace one of ``inputs``."""
     for src in inputs:
         if same_file(output, src):
@@ -81,8 +82,8 @@ def ensure_dir(path: str | os.PathLike[str]) -> Path:
 def _failed(path: Path, exc: OSError) -> OutputError:
     hint = _HINTS.get(exc.errno or 0)
     why = exc.strerror or str(exc)
-    return OutputError(f"cannot write {path}: {why}{f' ({hint})' if hint and hint not in why.lower() else ''}; "
-                       "nothing was replaced")
+    extra = f" ({hint})" if hint and hint not in why.lower() else ""
+    return OutputError(f"cannot write {path}: {why}{extra}; nothing was replaced")
 
 
 @contextlib.contextmanager

@@ -169,9 +169,10 @@ def command_values_ok(cmd: int, p: list[float], lat: float, lon: float, alt: flo
     ranges. ``False``: MAV_RESULT_DENIED, nothing changed."""
     if any(_hostile(x) for x in (*p, lat, lon, alt)):
         return False
-    if cmd in POSITIONAL_COMMANDS:
-        if _finite(lat) and not -90.0 <= lat <= 90.0 or _finite(lon) and not -180.0 <= lon <= 180.0:
-            return False
+    lat_bad = _finite(lat) and not -90.0 <= lat <= 90.0
+    lon_bad = _finite(lon) and not -180.0 <= lon <= 180.0
+    if cmd in POSITIONAL_COMMANDS and (lat_bad or lon_bad):
+        return False
     p0, p1 = p[0], p[1]
     if cmd in (CMD_COMPONENT_ARM_DISARM, CMD_DO_PAUSE_CONTINUE):
         return p0 in (0.0, 1.0)

@@ -28,8 +28,8 @@ from typing import Any
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.scenario import resolve_scenario
 from common.types import Scenario
-from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, VALUATIONS, SimParams, simulate
 from gcs.fileio import atomic_open, refuse_clobber
+from sitl_mock.fleetsim import DEFAULT_PREPLAN_GENERATIONS, VALUATIONS, SimParams, simulate
 from sitl_mock.report import build_report, report_line, write_report
 
 

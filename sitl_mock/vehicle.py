@@ -423,7 +423,8 @@ class VehicleSim:
     def set_camera_trigger_distance(self, distance_m: float, trigger_now: bool = False) -> bool:
         """Trigger the camera every ``distance_m`` flown (0 stops); ``False`` (nothing changed) for a
         distance that is not a number, negative, or below MIN_CAMERA_TRIGGER_DISTANCE_M."""
-        if not (math.isfinite(distance_m) and (distance_m == 0.0 or distance_m >= MIN_CAMERA_TRIGGER_DISTANCE_M)):
+        usable = distance_m == 0.0 or distance_m >= MIN_CAMERA_TRIGGER_DISTANCE_M
+        if not (math.isfinite(distance_m) and usable):
             return False
         self.camera_trigger_dist_m = float(distance_m)
         self.camera_dist_acc_m = 0.0

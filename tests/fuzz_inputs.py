@@ -652,7 +652,8 @@ class DatagramFactory:
         self.rng = rng
         self.target = target
         self.mavlink = mavlink
-        self.commands = sorted({v for k, v in vars(ap).items() if k.startswith("CMD_") and isinstance(v, int)})
+        self.commands = sorted({v for k, v in vars(ap).items()
+                                if k.startswith("CMD_") and isinstance(v, int)})
         self.param_names = [s.name for s in SPECS]
         self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.msg_ids = sorted(mavlink.mavlink_map)
@@ -665,7 +666,7 @@ class DatagramFactory:
 
     def _encode(self, msg: Any) -> bytes:
         rng = self.rng
-        self.mav.srcSystem = rng.choice([255, 254, 1, 0, rng.randrange(256)])
+        self.mav.srcSystem = rng.choice([255, 254, 1, 0, rng.randrange(249)])  # 249, 250: the probes
         self.mav.srcComponent = rng.choice([190, 0, 1, 191, rng.randrange(256)])
         return bytes(msg.pack(self.mav))
 
@@ -677,7 +678,7 @@ class DatagramFactory:
 
         cls = self.mavlink.mavlink_map[msgid]
         header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, self.rng.randrange(256),
-                             self.rng.randrange(256), self.rng.randrange(256), msgid & 0xFFFF, msgid >> 16)
+                             self.rng.randrange(249), self.rng.randrange(256), msgid & 0xFFFF, msgid >> 16)
         crc = x25crc(header[1:] + payload)
         crc.accumulate(struct.pack("B", cls.crc_extra))
         return header + payload + struct.pack("<H", crc.crc)
@@ -691,7 +692,8 @@ class DatagramFactory:
             msgid = rng.choice([76, 75, 23, 20, 21, 39, 73, 44, 40, 51, 43, 45, 41, 47, 84, 86, 0,
                                 rng.choice(self.msg_ids)])
             full_len = m.mavlink_map[msgid].unpacker.size
-            n = max(0, min(rng.choice([full_len, full_len, rng.randint(0, full_len), rng.randint(0, 255)]), 255))
+            n = rng.choice([full_len, full_len, rng.randint(0, full_len), rng.randint(0, 255)])
+            n = max(0, min(n, 255))
             return self.frame_with_payload(msgid, rng.randbytes(n))
         if cls == "truncated":
             full = self.make(rng.choice(["command_long", "param_set", "mission_abuse"]))
@@ -717,12 +719,14 @@ class DatagramFactory:
             name = rng.choice(self.param_names) if rng.random() < 0.85 else rng.choice(
                 ["", "X" * 16, "BAD\x00", "MAV_SYS_ID\x00junk", "nope"])
             return self._encode(m.MAVLink_param_set_message(
-                self._tgt(), 1, name.encode()[:16], self.f32(), rng.choice([6, 9, 0, 1, 2, 3, 4, 5, 7, 8, 10, 255])))
+                self._tgt(), 1, name.encode()[:16], self.f32(),
+                rng.choice([6, 9, 0, 1, 2, 3, 4, 5, 7, 8, 10, 255])))
         if cls == "param_request":
             if rng.random() < 0.1:
                 return self._encode(m.MAVLink_param_request_list_message(self._tgt(), 1))
             return self._encode(m.MAVLink_param_request_read_message(
-                self._tgt(), 1, rng.choice(self.param_names).encode(), rng.choice([-1, 0, 5, 33, 34, 32767, -32768])))
+                self._tgt(), 1, rng.choice(self.param_names).encode(),
+                rng.choice([-1, 0, 5, 33, 34, 32767, -32768])))
         if cls == "mission_abuse":
             which = rng.randrange(8)
             mt = rng.choice([0, 0, 1, 2, 255, rng.randrange(256)])
@@ -740,7 +744,8 @@ class DatagramFactory:
             if which == 2:
                 return self._encode(m.MAVLink_mission_request_list_message(t, 1, mt))
             if which == 3:
-                return self._encode(m.MAVLink_mission_request_int_message(t, 1, rng.choice([0, 1, 65535]), mt))
+                return self._encode(m.MAVLink_mission_request_int_message(
+                    t, 1, rng.choice([0, 1, 65535]), mt))
             if which == 4:
                 return self._encode(m.MAVLink_mission_ack_message(t, 1, rng.randrange(256), mt))
             if which == 5:
@@ -753,11 +758,13 @@ class DatagramFactory:
         if cls == "setpoint":
             if rng.random() < 0.5:
                 return self._encode(m.MAVLink_set_position_target_local_ned_message(
-                    rng.randrange(2**32), self._tgt(), 1, rng.choice([1, 7, 8, 9, 0, 99]), rng.randrange(65536),
+                    rng.randrange(2**32), self._tgt(), 1, rng.choice([1, 7, 8, 9, 0, 99]),
+                    rng.randrange(65536),
                     *(self.f32() for _ in range(11))))
             return self._encode(m.MAVLink_set_position_target_global_int_message(
                 rng.randrange(2**32), self._tgt(), 1, rng.choice([0, 3, 5, 6, 10, 11]), rng.randrange(65536),
-                rng.randrange(-(2**31), 2**31), rng.randrange(-(2**31), 2**31), *(self.f32() for _ in range(9))))
+                rng.randrange(-(2**31), 2**31), rng.randrange(-(2**31), 2**31),
+                *(self.f32() for _ in range(9))))
         if cls == "message_interval":
             return self._encode(m.MAVLink_command_long_message(
                 self._tgt(), 1, 511, 0, rng.choice([0.0, 33.0, 30.0, 24.0, 148.0, float("nan"), 1e9]),
@@ -910,7 +917,8 @@ def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_
         port = free_udp_port()
         proc = subprocess.Popen(
             [sys.executable, "-m", "sitl_mock.cli", "--scenario", str(scen), "--vehicle", "U1", "--listen",
-             f"udpin:127.0.0.1:{port}", "--speed-factor", "5"], cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+             f"udpin:127.0.0.1:{port}", "--speed-factor", "5"], cwd=REPO, stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE, preexec_fn=_limit_memory)
         addr = ("127.0.0.1", port)
     else:
@@ -933,10 +941,8 @@ def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_
         for i in range(n):
             cls, data = factory.datagram()
             report.by_class[cls] += 1
-            try:
+            with contextlib.suppress(OSError):
                 sock.sendto(data[:65507], addr)
-            except OSError:
-                pass
             report.datagrams += 1
             next_t += gap
             delay = next_t - time.monotonic()
@@ -1010,7 +1016,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 fuzz_plans(args.plans, args.seed + 1, runner, work, tally)
                 summary["plan_seconds"] = round(time.monotonic() - t, 1)
             if args.datagrams:
-                rep = fuzz_mavlink(args.datagrams, args.seed + 2, subprocess_mock=not args.in_process, work=work)
+                rep = fuzz_mavlink(args.datagrams, args.seed + 2, subprocess_mock=not args.in_process,
+                                   work=work)
                 summary["mavlink"] = {"datagrams": rep.datagrams, "by_class": dict(rep.by_class),
                                       "checks": rep.checks, "failures": rep.failures,
                                       "seconds": round(rep.seconds, 1), "sigterm_exit_s": rep.sigterm_exit_s}
@@ -1022,6 +1029,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = json.dumps(summary, indent=1)
     print(text)
     if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(text + "\n")
     bad = len(tally.bad()) + len(summary.get("mavlink", {}).get("failures", []))
     return 1 if bad else 0

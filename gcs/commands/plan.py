@@ -22,8 +22,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from common.plan import Plan, plan_to_json
 from common.scenario import resolve_scenario
 from common.types import Scenario
-from gcs.preplan.api import DEFAULT_STAGNATION, DEFAULT_TIME_LIMIT_S, check_feasible, plan_problem, prepare
 from gcs.fileio import refuse_clobber, write_atomic
+from gcs.preplan.api import DEFAULT_STAGNATION, DEFAULT_TIME_LIMIT_S, check_feasible, plan_problem, prepare
 from gcs.preplan.costs import write_costs
 from gcs.preplan.problem import CostModelTimeout
 from gcs.preplan.report import plan_table, summary_line
@@ -93,13 +93,15 @@ def run(args: argparse.Namespace) -> int:
                               should_stop=lambda: time.perf_counter() > deadline)
     except CostModelTimeout:
         raise CostModelTimeout(
-            f"the cost model of {len(scenario.vehicles)} vehicles x {len(scenario.areas)} areas did not finish "
+            f"the cost model of {len(scenario.vehicles)} vehicles x {len(scenario.areas)} areas did not "
+            "finish "
             f"within --time-limit {args.time_limit:g} s; raise --time-limit") from None
     built_s = time.perf_counter() - t0
     remaining_s = deadline - time.perf_counter()
     if remaining_s <= 0.0:
         raise CostModelTimeout(
-            f"the cost model took {built_s:.1f} s, all of --time-limit {args.time_limit:g} s; raise --time-limit")
+            f"the cost model took {built_s:.1f} s, all of --time-limit {args.time_limit:g} s; raise "
+            "--time-limit")
     if args.export_costs is not None:
         write_costs(problem.costs, args.export_costs)
         err.print(f"cost model written to {args.export_costs}")
