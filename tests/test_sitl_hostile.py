@@ -180,20 +180,22 @@ def test_a_stale_upload_is_cancelled_after_the_transaction_timeout() -> None:
         t += 0.25
         out = ms.poll(t)
     assert t == pytest.approx(TRANSACTION_TIMEOUT_S, abs=0.3)
-    assert out and out[-1].get_type() == "MISSION_ACK" and out[-1].type == mavlink.MAV_MISSION_OPERATION_CANCELLED
+    assert out and out[-1].get_type() == "MISSION_ACK"
+    assert out[-1].type == mavlink.MAV_MISSION_OPERATION_CANCELLED
 
 
 def test_mission_items_with_hostile_values_are_refused() -> None:
     ms = MissionServer(_Store())
     ms.feed(_rx(mavlink.MAVLink_mission_count_message(1, 1, 1, 0), src=200), 0.0)
-    item = mavlink.MAVLink_mission_item_int_message(1, 1, 0, 3, 16, 0, 1, 1e-40, 0, 0, 0, 225300000, 1139300000,
-                                                    50.0, 0)
+    item = mavlink.MAVLink_mission_item_int_message(1, 1, 0, 3, 16, 0, 1, 1e-40, 0, 0, 0, 225300000,
+                                                    1139300000, 50.0, 0)
     out = ms.feed(_rx(item, src=200), 0.1)
     assert out[0].get_type() == "MISSION_ACK" and out[0].type != mavlink.MAV_MISSION_ACCEPTED
 
 
 @pytest.mark.integration
-def test_comap_sitl_keeps_beating_after_a_denormal_trigger_distance_and_exits_on_sigterm(tmp_path: Path) -> None:
+def test_comap_sitl_keeps_beating_after_a_denormal_trigger_distance_and_exits_on_sigterm(
+        tmp_path: Path) -> None:
     from sitl_mock.server import free_udp_port
 
     port = free_udp_port()
