@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common.coverage import Disc, coverage_fraction, in_polygon, reachable_fractions
+from common.fileio import write_atomic
 from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
@@ -512,8 +513,6 @@ def coverage_timeline(
 
 def write_report(report: Mapping[str, Any], path: str | Path) -> Path:
     """Write the report as strict JSON (2-space indent); returns the path."""
-    from gcs.fileio import write_atomic
-
     out = Path(path)
     write_atomic(out, json.dumps(jsonable(report), indent=2, allow_nan=False) + "\n")
     return out

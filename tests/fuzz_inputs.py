@@ -477,7 +477,7 @@ class Runner:
         if self.in_process or any("\x00" in a for a in argv):  # no NUL can pass through argv
             rc, err = _run_in_process(prog, argv)
             return rc, err, time.monotonic() - t0
-        module = {"comap-gcs": "gcs.cli", "comap-sim": "sitl_mock.sim_cli"}[prog]
+        module = {"comap-gcs": "gcs.cli", "comap-sim": "experiments.sim_cli"}[prog]
         try:
             cp = subprocess.run(
                 [sys.executable, "-m", module, *argv], cwd=REPO, capture_output=True, timeout=self.timeout_s,
@@ -493,7 +493,7 @@ def _run_in_process(prog: str, argv: list[str]) -> tuple[int, str]:
     if prog == "comap-gcs":
         from gcs.cli import main
     else:
-        from sitl_mock.sim_cli import main as sim_main
+        from experiments.sim_cli import main as sim_main
 
         main = sim_main
     err, out = io.StringIO(), io.StringIO()

@@ -15,7 +15,7 @@ from common import limits
 from common.errors import ScenarioError
 from common.inputs import load_json, read_bounded, scan_yaml
 from common.scenario import parse_scenario_yaml
-from gcs import fileio
+from common import fileio
 from gcs.cli import main
 from gcs.preplan.problem import CostModelTimeout, build_problem
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from common.errors import PlanError
+from common.fileio import ensure_dir, refuse_clobber, write_atomic
 from common.mission import (
     MAV_TYPE_FIXED_WING,
     MAV_TYPE_QUADROTOR,
@@ -25,9 +26,8 @@ from common.mission import (
     mission_to_wpl,
 )
 from common.plan import Plan
+from common.planfile import read_plan, scenario_of
 from common.types import Scenario
-from gcs.commands.planfile import read_plan, scenario_of
-from gcs.fileio import ensure_dir, refuse_clobber, write_atomic
 
 SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
 

@@ -9,7 +9,6 @@ area no vehicle may map, an endurance too short) ends with the reason and exit c
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from dataclasses import replace
@@ -19,10 +18,11 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from common.plan import Plan, plan_to_json
+from common.fileio import refuse_clobber, write_atomic
+from common.plan import Plan
+from common.planfile import plan_to_text
 from common.scenario import resolve_scenario
 from common.types import Scenario
-from gcs.fileio import refuse_clobber, write_atomic
 from gcs.preplan.api import DEFAULT_STAGNATION, DEFAULT_TIME_LIMIT_S, check_feasible, plan_problem, prepare
 from gcs.preplan.costs import write_costs
 from gcs.preplan.problem import CostModelTimeout
@@ -133,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
         write_plan(plan, args.output)
         out.print(f"plan written to {args.output}")
     if args.plot is not None:
-        from gcs.plot_plan import areas_from_metadata, save_plan_figure
+        # deferred: matplotlib (~0.5 s), only with --plot
+        from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)
         save_plan_figure(plan, args.plot, areas, region)
@@ -148,4 +149,4 @@ def stdout_console() -> Console:
 
 
 def write_plan(plan: Plan, path: Path) -> None:
-    write_atomic(path, json.dumps(plan_to_json(plan), indent=1) + "\n")
+    write_atomic(path, plan_to_text(plan))

@@ -7,9 +7,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from common.fileio import refuse_clobber
+from common.planfile import read_plan
 from gcs.commands.plan import stdout_console
-from gcs.commands.planfile import read_plan
-from gcs.fileio import refuse_clobber
 from gcs.preplan.report import plan_table, summary_line
 
 
@@ -32,7 +32,8 @@ def run(args: argparse.Namespace) -> int:
     out.print(plan_table(plan))
     out.print(summary_line(plan))
     if args.plot is not None:
-        from gcs.plot_plan import areas_from_metadata, save_plan_figure
+        # deferred: matplotlib (~0.5 s), only with --plot
+        from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)
         save_plan_figure(plan, args.plot, areas, region)

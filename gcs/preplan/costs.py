@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from common.fileio import write_atomic
+
 COSTS_FORMAT_VERSION = 1
 
 
@@ -184,8 +186,6 @@ def costs_from_json(data: dict[str, Any]) -> CostModel:
 
 
 def write_costs(costs: CostModel, path: Path) -> None:
-    from gcs.fileio import write_atomic
-
     write_atomic(path, json.dumps(costs_to_json(costs), separators=(",", ":")) + "\n")
 
 

@@ -8,6 +8,10 @@ never a mixture or an empty file). A failed write (ENOSPC, EIO, EDQUOT, a read-o
 removes the temporary file, keeps the old file and raises :class:`OutputError` with the reason (exit
 2 at the CLI). :func:`refuse_clobber` refuses an output that is one of the command's own inputs
 (``comap-gcs plan s.yaml -o s.yaml``) before any work is done.
+
+It sits in ``common`` because every package that writes (``gcs``, ``companion``, ``sitl_mock``,
+``experiments``, ``deploy``) may import ``common`` and no other package they all share: it is the
+one write seam, as :func:`common.inputs.read_bounded` is the one read. No socket, clock or thread.
 """
 
 from __future__ import annotations
