@@ -29,6 +29,7 @@ MAX_OBSTACLES = 1000
 MAX_POLYGON_VERTICES = 256
 MAX_SENSOR_TAGS = 32  #: tags in one sensors list
 MAX_LINES_PER_AREA = 500  #: coverage lines one vehicle would lay over one area (checked before laying)
+MAX_TOTAL_LINES = 20_000  #: the same summed over every (vehicle, area) pair: bounds the cost model's work
 
 # -- scenario physical ranges (file units: m, s, m/s, deg/s) -----------------------------------
 MAX_REGION_M = 100_000.0  #: region width and height

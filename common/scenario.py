@@ -62,6 +62,7 @@ from common.limits import (
     MAX_SURVEY_RADIUS_M,
     MAX_SURVEY_TIME_S,
     MAX_SWATH_M,
+    MAX_TOTAL_LINES,
     MAX_TURN_RADIUS_M,
     MAX_VEHICLES,
     MIN_ORIGIN_ALT_M,
@@ -943,9 +944,14 @@ class _ScenarioParser:
                                f"no vehicle can {verb} it: none carries any of "
                                f"[{', '.join(sorted(task.sensors))}] (the fleet carries "
                                f"[{', '.join(sorted(fleet_sensors))}])")
+        total_lines = 0
         for path, area in areas:
             if area is not None:
-                self._line_budget(area, path, [v for _, v in vehicles])
+                total_lines += self._line_budget(area, path, [v for _, v in vehicles])
+        if total_lines > MAX_TOTAL_LINES:
+            self.f.add("areas", f"would take up to {total_lines} coverage lines over every vehicle and "
+                                f"area it may map, more than the limit of {MAX_TOTAL_LINES}; fewer or "
+                                "smaller areas, or wider swaths")
         good_obstacles = [o for _, o in obstacles if o is not None]
         for path, v in vehicles:
             for o in good_obstacles:
@@ -981,11 +987,13 @@ class _ScenarioParser:
             version=version,
         )
 
-    def _line_budget(self, area: Area, path: str, vehicles: Sequence[Vehicle]) -> None:
+    def _line_budget(self, area: Area, path: str, vehicles: Sequence[Vehicle]) -> int:
         """No vehicle that may map ``area`` would lay more than MAX_LINES_PER_AREA lines over it (counted
-        across its widest extent, whatever sweep angle the planner picks), before any line is laid."""
+        across its widest extent, whatever sweep angle the planner picks), before any line is laid.
+        Returns the lines the vehicles would lay over it in all."""
         pts = area.polygon_m
         diameter = max(math.dist(p, q) for p in pts for q in pts)
+        total = 0
         for v in vehicles:
             if not area.mappable_by(v):
                 continue
@@ -997,7 +1005,9 @@ class _ScenarioParser:
                                  f"at overlap {_fmt(area.overlap)}: {_fmt(round(spacing, 3))} m apart over "
                                  f"{_fmt(round(diameter))} m), more than the limit of {MAX_LINES_PER_AREA}; "
                                  "split the area or lower its overlap")
-                return
+                return total
+            total += n
+        return total
 
     def _unique_ids(self, data: Mapping[str, Any]) -> None:
         first: dict[str, str] = {}

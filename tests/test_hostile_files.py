@@ -11,11 +11,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from common import limits
+from common import fileio, limits
 from common.errors import ScenarioError
 from common.inputs import load_json, read_bounded, scan_yaml
 from common.scenario import parse_scenario_yaml
-from common import fileio
 from gcs.cli import main
 from gcs.preplan.problem import CostModelTimeout, build_problem
 
@@ -196,3 +195,19 @@ def test_the_cost_model_stops_when_asked(capsys: pytest.CaptureFixture[str], tmp
     scen.write_text(BASE)
     rc, err = _cli(capsys, "plan", str(scen), "--time-limit", "1e-9", "--quiet")
     assert rc == 2 and "--time-limit" in err
+
+
+def test_the_lines_of_every_vehicle_and_area_together_are_bounded() -> None:
+    d = yaml.safe_load(BASE)
+    d["region"] = {"width": 100_000, "height": 100_000}
+    xs = range(1000, 90000, 9000)
+    d["areas"] = [{"id": f"A{i}", "polygon": [[x, 5000], [x + 8000, 5000], [x + 8000, 13000], [x, 13000]],
+                   "altitude": 100, "sensors": ["rgb"], "overlap": 0.0} for i, x in enumerate(xs)]
+    d["vehicles"][0]["swath_width"] = 30.0  # 11.3 km diagonal / 30 m: 377 lines an area, 3770 in all: fine
+    parse_scenario_yaml(yaml.safe_dump(d))
+    d["vehicles"] = [{**d["vehicles"][0], "id": f"U{j}", "start": [200 + 100 * j, 150, 100, 45]}
+                     for j in range(6)]
+    with pytest.raises(ScenarioError) as exc:  # six of them: 22 620 lines
+        parse_scenario_yaml(yaml.safe_dump(d))
+    assert [f.path for f in exc.value.faults] == ["areas"]
+    assert str(limits.MAX_TOTAL_LINES) in exc.value.faults[0].message
