@@ -478,15 +478,22 @@ class Runner:
             rc, err = _run_in_process(prog, argv)
             return rc, err, time.monotonic() - t0
         module = {"comap-gcs": "gcs.cli", "comap-sim": "experiments.sim_cli"}[prog]
+        # its own session, so that a hang is ended with every process it started (a pool's workers)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", module, *argv], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+            preexec_fn=_limit_memory, stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "120"},
+            start_new_session=True,
+        )
         try:
-            cp = subprocess.run(
-                [sys.executable, "-m", module, *argv], cwd=REPO, capture_output=True, timeout=self.timeout_s,
-                preexec_fn=_limit_memory, stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "120"},
-            )
-        except subprocess.TimeoutExpired as exc:
-            err = exc.stderr.decode("utf-8", "replace") if isinstance(exc.stderr, bytes) else ""
-            return None, err, time.monotonic() - t0
-        return cp.returncode, cp.stderr.decode("utf-8", "replace"), time.monotonic() - t0
+            _, err_b = proc.communicate(timeout=self.timeout_s)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            _, err_b = proc.communicate()
+            return None, err_b.decode("utf-8", "replace"), time.monotonic() - t0
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # anything it left behind
+        return proc.returncode, err_b.decode("utf-8", "replace"), time.monotonic() - t0
 
 
 def _run_in_process(prog: str, argv: list[str]) -> tuple[int, str]:
