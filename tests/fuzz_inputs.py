@@ -480,8 +480,8 @@ class Runner:
         module = {"comap-gcs": "gcs.cli", "comap-sim": "experiments.sim_cli"}[prog]
         # its own session, so that a hang is ended with every process it started (a pool's workers)
         proc = subprocess.Popen(
-            [sys.executable, "-m", module, *argv], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-            preexec_fn=_limit_memory, stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "120"},
+            [sys.executable, "-m", module, *argv], cwd=REPO, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, preexec_fn=_limit_memory, stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "120"},
             start_new_session=True,
         )
         try:
