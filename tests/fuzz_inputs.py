@@ -481,7 +481,8 @@ class Runner:
         # its own session, so that a hang is ended with every process it started (a pool's workers)
         proc = subprocess.Popen(
             [sys.executable, "-m", module, *argv], cwd=REPO, stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE, preexec_fn=_limit_memory, stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "120"},
+            stderr=subprocess.PIPE, preexec_fn=_limit_memory, stdin=subprocess.DEVNULL,
+            env={**os.environ, "COLUMNS": "120"},
             start_new_session=True,
         )
         try:
