@@ -285,7 +285,10 @@ def _load_yaml(text: str, source: str) -> _Document:
     if over:
         return _Document(None, {}, [Fault(f.path, f"{f.message} in {source}" if not f.path else f.message)
                                     for f in over])
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)  # its reader refuses control characters (a NUL) here already
+    except yaml.YAMLError as exc:
+        return _Document(None, {}, [Fault("", f"{source}: not valid YAML: {exc}")])
     try:
         node = loader.get_single_node()
         if node is None:

@@ -553,8 +553,8 @@ def _special(path: str, work: Path, self_path: Path | None = None) -> str:
 
 def fuzz_scenarios(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *, sim_every: int = 8,
                    log: Callable[[str], None] = print) -> None:
-    rng = random.Random(seed)
     for i in range(n):
+        rng = random.Random(seed * 1_000_003 + i)  # input i is the same whatever the code did with i - 1
         m = scenario_mutant(rng, BASE_SCENARIO)
         if m.special_path is not None:
             path = _special(m.special_path, work)
@@ -603,9 +603,9 @@ def base_plan(work: Path, runner: Runner) -> tuple[Path, dict[str, Any]]:
 
 def fuzz_plans(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
                log: Callable[[str], None] = print) -> None:
-    rng = random.Random(seed)
     _, base = base_plan(work, runner)
     for i in range(n):
+        rng = random.Random(seed * 1_000_003 + i)
         m = plan_mutant(rng, base)
         p = work / f"p{i}.json"
         if m.special_path is not None:

@@ -211,3 +211,11 @@ def test_the_lines_of_every_vehicle_and_area_together_are_bounded() -> None:
         parse_scenario_yaml(yaml.safe_dump(d))
     assert [f.path for f in exc.value.faults] == ["areas"]
     assert str(limits.MAX_TOTAL_LINES) in exc.value.faults[0].message
+
+
+def test_a_raw_nul_byte_is_a_fault_not_a_traceback(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "s.yaml"
+    p.write_bytes(BASE.encode().replace(b"paper", b"pa\x00per", 1))
+    rc, err = _cli(capsys, "validate", str(p))
+    assert rc == 2 and "not valid YAML" in err
