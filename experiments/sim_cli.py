@@ -3,6 +3,7 @@
 ::
 
     comap-sim run SCENARIO [--valuation global|marginal] [--seed N] [--report out.json] [--plot DIR]
+                           [--gaps-geojson gaps.geojson] [--plan plan.json]
                            [--preplan-time S] [--preplan-generations N] [--dt S] [--loss P] [--time-cap S]
     comap-sim batch DIR|FILE ... --out results.jsonl [--valuation global|marginal|both] [--jobs N]
     comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
@@ -30,8 +31,11 @@ from rich.table import Table
 
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.fileio import atomic_open, refuse_clobber
+from common.gaps import gaps_geojson
+from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from common.types import Scenario
+from common.version import add_version_argument
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
 from experiments.sim_table1 import timed_table1
@@ -140,6 +144,7 @@ def _params(args: argparse.Namespace) -> SimParams:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="comap-sim", description="comap in-process fleet simulator")
+    add_version_argument(parser)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="pre-plan and fly one scenario; write the run report and plots")
@@ -149,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--plot", type=Path, default=None, metavar="DIR", help="write map, Gantt and coverage PNGs"
     )
+    p.add_argument("--gaps-geojson", type=Path, default=None, metavar="FILE",
+                   help="write the areas' unmapped ground (the report's gaps) as GeoJSON (WGS84)")
+    p.add_argument("--plan", type=Path, default=None, metavar="FILE",
+                   help="fly this plan file (comap-gcs plan -o) instead of pre-planning")
     _sim_options(p)
     p.set_defaults(func=cmd_run)
 
@@ -228,10 +237,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         refuse_clobber(args.report, inputs, "--report")
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
+    plan = None if args.plan is None else _plan_for(args.plan, scenario)
     res = simulate(
         scenario,
         valuation=args.valuation,
         seed=args.seed,
+        plan=plan,
         params=params,
         preplan_time_s=args.preplan_time,
         preplan_generations=args.preplan_generations,
@@ -240,6 +251,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     report = build_report(res)
     if args.report is not None:
         write_report(report, args.report)
+    if args.gaps_geojson is not None:
+        write_report(gaps_geojson(report["areas"], scenario.origin, scenario.name), args.gaps_geojson)
     if args.plot is not None:
         from experiments.plots import save_run_plots  # deferred: matplotlib (~0.5 s), only with --plot
 
@@ -248,6 +261,22 @@ def cmd_run(args: argparse.Namespace) -> int:
             save_min_distance(res, args.plot / "min_distance.png")
     _summary_table([report], f"comap-sim run {scenario.name} (agent: {report['agent']})")
     return 0
+
+
+def _plan_for(path: Path, scenario: Scenario) -> Any:
+    """The plan file at ``path``, checked to be a plan of ``scenario`` (UsageError naming the field)."""
+    plan = read_plan(path)
+    if plan.scenario != scenario.name:
+        raise UsageError(f"--plan: {path} is a plan of scenario {plan.scenario!r}, not {scenario.name!r}")
+    missing = sorted({v.id for v in scenario.vehicles} - set(plan.vehicles))
+    if missing:
+        raise UsageError(f"--plan: {path} has no lines for vehicles {missing} of {scenario.name!r}")
+    tasks = {a.id for a in scenario.areas} | {k.id for k in scenario.key_targets}
+    unknown = sorted({ln.task for vp in plan.vehicles.values() for ln in vp.lines
+                      if ln.task is not None} - tasks)
+    if unknown:
+        raise UsageError(f"--plan: {path} has lines for tasks {unknown} that {scenario.name!r} does not have")
+    return plan
 
 
 # ---- batch -----------------------------------------------------------------------------------------

@@ -219,3 +219,15 @@ def test_a_raw_nul_byte_is_a_fault_not_a_traceback(tmp_path: Path,
     p.write_bytes(BASE.encode().replace(b"paper", b"pa\x00per", 1))
     rc, err = _cli(capsys, "validate", str(p))
     assert rc == 2 and "not valid YAML" in err
+
+
+def test_plan_gaps_refuses_to_write_over_its_run_report(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    scen = tmp_path / "s.yaml"
+    scen.write_text(BASE)
+    report = tmp_path / "r.json"
+    report.write_text("{}")
+    rc, err = _cli(capsys, "plan", str(scen), "--gaps", str(report), "-o", str(report), "--quiet")
+    assert rc == 2 and "is an input" in err and report.read_text() == "{}"
+    rc, err = _cli(capsys, "plan", str(scen), "--gaps", str(report), "--gaps-scenario", str(scen), "--quiet")
+    assert rc == 2 and "is an input" in err and scen.read_text() == BASE
