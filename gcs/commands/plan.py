@@ -9,7 +9,6 @@ area no vehicle may map, an endurance too short) ends with the reason and exit c
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from dataclasses import replace
@@ -20,6 +19,9 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from common.errors import Fault, ScenarioError
+from common.fileio import refuse_clobber, write_atomic
+from common.inputs import load_json, read_bounded
+from common.limits import MAX_PLAN_BYTES
 from common.plan import Plan
 from common.planfile import plan_to_text
 from common.scenario import resolve_scenario, scenario_to_yaml
@@ -27,6 +29,7 @@ from common.types import Scenario
 from gcs.followup import followup_scenario
 from gcs.preplan.api import DEFAULT_STAGNATION, DEFAULT_TIME_LIMIT_S, check_feasible, plan_problem, prepare
 from gcs.preplan.costs import write_costs
+from gcs.preplan.problem import CostModelTimeout
 from gcs.preplan.report import plan_table, summary_line
 
 
@@ -41,7 +44,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", type=Path, default=None, help="write the plan file (JSON) here")
     p.add_argument("--seed", type=int, default=None, help="GA seed (default: the scenario's seed)")
     p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT_S, metavar="S",
-                   help=f"search time limit, seconds (default {DEFAULT_TIME_LIMIT_S:g})")
+                   help="time limit of the whole command, seconds: the cost model must be done by then "
+                        f"(else exit 2) and the search stops then (default {DEFAULT_TIME_LIMIT_S:g})")
     p.add_argument("--generations", type=int, default=None, metavar="N",
                    help="stop after N generations (with a seed: a reproducible plan whatever the machine)")
     p.add_argument("--stagnation", type=int, default=DEFAULT_STAGNATION, metavar="N",
@@ -75,6 +79,7 @@ def scenario_metadata(scenario: Scenario, source: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    t_start = time.perf_counter()
     err = Console(stderr=True)
     try:
         _positive_or_none(args.time_limit, "--time-limit")
@@ -83,6 +88,15 @@ def run(args: argparse.Namespace) -> int:
     except argparse.ArgumentTypeError as exc:
         err.print(f"error: {exc}")
         return 2
+    inputs = [Path(args.scenario)] if Path(args.scenario).exists() else []
+    if args.gaps is not None:
+        inputs.append(args.gaps)
+    outputs = [(args.output, "-o"), (args.plot, "--plot"), (args.export_costs, "--export-costs")]
+    if args.gaps is not None:
+        outputs.append((followup_scenario_path(args.output, args.gaps_scenario), "--gaps-scenario"))
+    for out_path, flag in outputs:
+        if out_path is not None:
+            refuse_clobber(out_path, inputs, flag)
     scenario = resolve_scenario(args.scenario, airframe_dirs=args.airframes)
     source = str(args.scenario)
     followup: dict[str, Any] | None = None
@@ -92,12 +106,24 @@ def run(args: argparse.Namespace) -> int:
         err.print("error: --gaps-scenario: only with --gaps REPORT")
         return 2
     seed = scenario.seed if args.seed is None else args.seed
+    deadline = t_start + args.time_limit
     t0 = time.perf_counter()
-    with err.status("laying coverage lines and computing transit costs", spinner="dots"):
-        problem = prepare(scenario, exact_pairs=None if args.export_costs is not None else "default")
+    try:
+        with err.status("laying coverage lines and computing transit costs", spinner="dots"):
+            problem = prepare(scenario, exact_pairs=None if args.export_costs is not None else "default",
+                              should_stop=lambda: time.perf_counter() > deadline)
+    except CostModelTimeout:
+        raise CostModelTimeout(
+            f"the cost model of {len(scenario.vehicles)} vehicles x {len(scenario.areas)} areas did not "
+            "finish "
+            f"within --time-limit {args.time_limit:g} s; raise --time-limit") from None
     built_s = time.perf_counter() - t0
+    remaining_s = deadline - time.perf_counter()
+    if remaining_s <= 0.0:
+        raise CostModelTimeout(
+            f"the cost model took {built_s:.1f} s, all of --time-limit {args.time_limit:g} s; raise "
+            "--time-limit")
     if args.export_costs is not None:
-        args.export_costs.parent.mkdir(parents=True, exist_ok=True)
         write_costs(problem.costs, args.export_costs)
         err.print(f"cost model written to {args.export_costs}")
     check_feasible(problem.costs)  # InfeasibleError -> cli: exit 2 with the reasons
@@ -114,11 +140,11 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(task, completed=frac, description=f"gen {gen:5d}  best makespan {best_s:8.1f} s")
 
         plan, stats = plan_problem(
-            problem, seed=seed, time_limit_s=args.time_limit, max_generations=args.generations,
+            problem, seed=seed, time_limit_s=remaining_s, max_generations=args.generations,
             stagnation_generations=args.stagnation, progress=progress, cost_model_time_s=built_s,
         )
     plan = replace(plan, metadata={**plan.metadata, **scenario_metadata(scenario, source),
-                                   "cost_model_time_s": round(built_s, 3),
+                                   "cost_model_time_s": round(built_s, 3), "time_limit_s": args.time_limit,
                                    **({"followup": followup} if followup is not None else {})})
     out = stdout_console()
     out.print(plan_table(plan))
@@ -153,17 +179,19 @@ def _followup(args: argparse.Namespace, scenario: Scenario, err: Console
     if path is None:
         raise ScenarioError([Fault("--gaps", "needs -o PLAN or --gaps-scenario YAML: the follow-up "
                                              "scenario is written to a file")])
+    raw, why = read_bounded(args.gaps, MAX_PLAN_BYTES, "run report")
+    if raw is None:
+        raise ScenarioError([Fault("--gaps", why)])
     try:
-        report = json.loads(args.gaps.read_text())
-    except json.JSONDecodeError as exc:
-        msg = f"{args.gaps}: not JSON ({exc.msg}, line {exc.lineno})"
-        raise ScenarioError([Fault("--gaps", msg)]) from None
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise ScenarioError([Fault("--gaps", f"{args.gaps}: not a text file")]) from None
+    report, problems = load_json(text, str(args.gaps))
+    if problems:
+        raise ScenarioError([Fault("--gaps", problems[0])])
     follow = followup_scenario(scenario, report, airframe_dirs=args.airframes)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(f"# follow-up of {scenario.name}: the gaps of {args.gaps.name} (comap-gcs plan --gaps)\n"
-                    + scenario_to_yaml(follow.scenario))
+    header = f"# follow-up of {scenario.name}: the gaps of {args.gaps.name} (comap-gcs plan --gaps)\n"
+    write_atomic(path, header + scenario_to_yaml(follow.scenario))
     for note in follow.notes:
         err.print(f"note: {note}")
     n = len(follow.scenario.areas)
@@ -179,5 +207,4 @@ def stdout_console() -> Console:
 
 
 def write_plan(plan: Plan, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(plan_to_text(plan))
+    write_atomic(path, plan_to_text(plan))

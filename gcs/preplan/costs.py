@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from common.fileio import write_atomic
+
 COSTS_FORMAT_VERSION = 1
 
 
@@ -184,7 +186,7 @@ def costs_from_json(data: dict[str, Any]) -> CostModel:
 
 
 def write_costs(costs: CostModel, path: Path) -> None:
-    path.write_text(json.dumps(costs_to_json(costs), separators=(",", ":")) + "\n")
+    write_atomic(path, json.dumps(costs_to_json(costs), separators=(",", ":")) + "\n")
 
 
 def read_costs(path: Path) -> CostModel:
