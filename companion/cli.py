@@ -36,8 +36,8 @@ from typing import Any
 
 from common import keys
 from common.errors import ComapError
-from common.launch import launch_schedule
 from common.fileio import OutputError, write_atomic
+from common.launch import launch_schedule
 from common.mavproto import MESSAGE_IDS
 from common.messages import PrePlan
 from common.plan import plan_from_json

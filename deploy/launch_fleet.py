@@ -53,8 +53,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from common.launch import launch_schedule
 from common.fileio import write_atomic
+from common.launch import launch_schedule
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
