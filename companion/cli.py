@@ -36,6 +36,7 @@ from typing import Any
 
 from common import keys
 from common.errors import ComapError
+from common.fileio import OutputError, write_atomic
 from common.launch import launch_schedule
 from common.mavproto import MESSAGE_IDS
 from common.messages import PrePlan
@@ -311,9 +312,9 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
     finally:
         if args.summary is not None and svc is not None:
             try:
-                args.summary.write_text(json.dumps(_summary(svc, link, bus), default=str, indent=1))
-            except OSError as exc:
-                _err(f"--summary {args.summary}: {exc}")
+                write_atomic(args.summary, json.dumps(_summary(svc, link, bus), default=str, indent=1))
+            except OutputError as exc:
+                _err(f"--summary: {exc}")
         if events_file is not None:
             events_file.close()
         if link is not None:

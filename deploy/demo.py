@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from common.errors import ComapError
+from common.fileio import savefig_atomic
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from common.types import Scenario
@@ -185,7 +186,7 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
     print(f"  key targets measured: {len(measured & set(every))} of {len(every)}"
           + (f" (not measured: {' '.join(missed)})" if missed else ""))
     ax.set_title(ax.get_title() + "  (black: flown with the companions)")
-    fig.savefig(out / "flight.png", dpi=120)
+    savefig_atomic(fig, out / "flight.png", dpi=120)
     print(f"  tracks drawn on {out / 'flight.png'}; logs in {out / 'fleet'}/")
     return 0 if ok else 1
 

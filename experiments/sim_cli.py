@@ -35,6 +35,7 @@ from rich.table import Table
 
 from common.adversarial import FAMILIES
 from common.errors import ComapError, ScenarioError, describe_failure
+from common.fileio import atomic_open, refuse_clobber
 from common.gaps import gaps_geojson
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
@@ -283,6 +284,9 @@ def _summary_table(reports: Sequence[dict[str, Any]], title: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    inputs = [Path(args.scenario)] if Path(args.scenario).exists() else []
+    if args.report is not None:
+        refuse_clobber(args.report, inputs, "--report")
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
     plan = None if args.plan is None else _plan_for(args.plan, scenario)
@@ -380,8 +384,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     vals = list(VALUATIONS) if args.valuation == "both" else [args.valuation]
     jobs = [(sc, v) for sc in scenarios for v in vals]
     reports: list[dict[str, Any]] = []
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    with args.out.open("w") as fh:
+    refuse_clobber(args.out, paths, "--out")
+    with atomic_open(args.out) as fh:
         if args.jobs <= 1:
             for sc, v in jobs:
                 correction = not args.no_correction

@@ -34,6 +34,7 @@ from matplotlib.patches import Polygon as PolygonPatch
 
 from common.coverage import AreaLayout, coverage_fraction, layout_area
 from common.dubins import dubins2d
+from common.fileio import savefig_atomic
 from common.lines import Line
 from common.plan import Plan, VehiclePlan
 from common.scenario import builtin_scenario
@@ -243,8 +244,7 @@ def areas_from_metadata(plan: Plan) -> tuple[dict[str, Polygon2D] | None, tuple[
 def save_plan_figure(plan: Plan, path: Path, areas: Mapping[str, Polygon2D] | None = None,
                      region: tuple[float, float] | None = None) -> None:
     fig = plan_figure(plan, areas, region)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
 
 
 # ------------------------------------------------------------------------------------------ demo
@@ -314,7 +314,7 @@ def demo(out: Path) -> Path:
         draw_layout(ax, area, vehicle, layout_area(area, vehicle), start)
     kind_legend(fig.axes[0], loc="lower right")
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
+    savefig_atomic(fig, out, dpi=130)
     return out
 
 

@@ -74,6 +74,7 @@ from common.coverage import (
     reach_mask,
     reachable_fractions,
 )
+from common.fileio import write_atomic
 from common.gaps import GAP_MIN_AREA_M2, REASONS, gap_entry, gap_polygons
 from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
@@ -840,9 +841,7 @@ def combined_coverage(
 def write_report(report: Mapping[str, Any], path: str | Path) -> Path:
     """Write the report as strict JSON (2-space indent); returns the path."""
     out = Path(path)
-    if out.parent and not out.parent.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(jsonable(report), indent=2, allow_nan=False) + "\n")
+    write_atomic(out, json.dumps(jsonable(report), indent=2, allow_nan=False) + "\n")
     return out
 
 
