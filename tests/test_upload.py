@@ -137,7 +137,7 @@ def test_upload_verify_and_start_two_vehicles_over_ten_percent_loss(
         plan_file: Path, fleet_behind_lossy_links: Fleet,
         capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     links, aps, proxies = fleet_behind_lossy_links
-    argv = ["upload", str(plan_file), "--start", "--speed-factor", str(SPEED), "--timeout", "120",
+    argv = ["upload", str(plan_file), "--start", "--yes", "--speed-factor", str(SPEED), "--timeout", "120",
             "--tlog-dir", str(tmp_path / "tlogs")]
     for link in links:
         argv += ["--link", link]

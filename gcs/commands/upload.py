@@ -5,7 +5,10 @@ For each vehicle named by a ``--link``: wait for its heartbeat, upload the missi
 (the upload is verified only if the vehicle hands back the same mission). A transient failure (a
 timeout) starts the whole upload again, up to ``--tries`` times; a refusal (an error ack) does not.
 ``--start`` then arms, takes off to the start altitude, waits until airborne, and switches to
-AUTO.MISSION. Vehicles run in parallel, one thread and one link each.
+AUTO.MISSION. Vehicles run in parallel, one thread and one link each. Starting vehicles is the
+operator's decision: on a terminal ``--start`` lists the vehicles and asks ``Start N vehicles? [y/N]``
+before anything is sent; ``--yes`` skips the question; without a terminal on stdin and without
+``--yes`` it refuses (exit 2, nothing sent).
 
 Timing: ``--timeout`` and ``--retry-timeout`` are wall seconds at any ``--speed-factor`` (a round trip
 takes the same wall time however fast the vehicle's clock runs); the speed factor only sets the
@@ -60,7 +63,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--airframes", metavar="DIR", action="append", type=Path, default=None,
                    help="directory of airframe profiles (repeatable)")
     p.add_argument("--start", action="store_true",
-                   help="after verifying: arm, take off and start the mission")
+                   help="after verifying: arm, take off and start the mission (asks on a terminal)")
+    p.add_argument("--yes", action="store_true",
+                   help="with --start: start without asking (needed when stdin is not a terminal)")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="wait this long for a heartbeat, for take-off and for the mode change (default 30)")
     p.add_argument("--retry-timeout", type=float, default=1.0, metavar="S",
@@ -253,6 +258,25 @@ def print_table(rows: list[VehicleOutcome], start: bool) -> None:
         print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
 
 
+def confirm_start(vehicles: list[str], yes: bool, stdin: Any = None, out: Any = None) -> bool:
+    """The operator's go for ``--start``: True with ``yes``; on a terminal, the answer to
+    ``Start N vehicles? [y/N]`` (after listing them); raises ``LinkSpecError`` (exit 2) when stdin is
+    not a terminal and ``yes`` is not given."""
+    if yes:
+        return True
+    stdin = sys.stdin if stdin is None else stdin
+    out = sys.stderr if out is None else out
+    isatty = getattr(stdin, "isatty", None)
+    if isatty is None or not isatty():
+        raise LinkSpecError("--start: stdin is not a terminal, so nobody can confirm the launch; "
+                            "pass --yes to start the vehicles without asking")
+    print(f"vehicles to arm, take off and start: {', '.join(vehicles)}", file=out)
+    print(f"Start {len(vehicles)} vehicle{'s' if len(vehicles) != 1 else ''}? [y/N] ", end="", file=out,
+          flush=True)
+    answer = stdin.readline()
+    return answer.strip().lower() in ("y", "yes")
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         plan = read_plan(args.plan)
@@ -269,6 +293,9 @@ def run(args: argparse.Namespace) -> int:
     if args.retries < 0 or args.tries < 1:
         raise LinkSpecError("--retries must be >= 0 and --tries >= 1")
     key = _read_key(args.signing_key)
+    if args.start and not confirm_start(sorted(links), args.yes):
+        print("not started: nothing was sent (answer y to start, or pass --yes)", file=sys.stderr)
+        return 1
     opts = UploadOptions(start=args.start, timeout_s=args.timeout,
                          timing=scaled_timing(args.retry_timeout, args.retries, not args.fixed_timing,
                                               args.speed_factor),
