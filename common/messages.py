@@ -171,6 +171,7 @@ class VehicleState:
     pitch_rad: float
     version: int = SCHEMA_VERSION
     safety_radius_m: float | None = None  # the sender's R^s (optional: peers without it are judged by own)
+    paused: bool | None = None  # True: the operator is in command of the sender (it flies no plan; optional)
 
 
 @dataclass(frozen=True)

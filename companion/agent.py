@@ -105,6 +105,8 @@ from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_l
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
+# flight modes that take the vehicle home or down: an override into one gives its key targets away
+RECALL_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
 _ALL_TYPES = (*_MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand)
 
 
@@ -158,6 +160,7 @@ class AgentParams:
     defer_to_sweeper: bool = True  # leave a found target to the designated sweeper out of radio reach
     sweep_reach_frac: float = 0.7  # ... whose pre-planned area lines pass within this x its R^p
     contact_timeout_s: float = 5.0  # a vehicle heard (VehicleState) this recently is in radio reach
+    allow_relaunch: bool = True  # a finished vehicle on the ground may take off again for a task it wins
     courier: bool = True  # finished holding a task it cannot fly: fly to an able vehicle's radio reach
     courier_wait_s: float = 10.0  # ... after this long finished with no able vehicle in reach
     courier_reach_frac: float = 0.8  # ... to this fraction of the two radio ranges from its home
@@ -216,6 +219,7 @@ class AgentStats:
     removals: int = 0
     plan_errors: int = 0
     relocations: int = 0  # progress found again after the vehicle was lost off its plan (see _track)
+    paused_dropped: int = 0  # commands not sent while the operator was in command
 
 
 def _finite(v: Sequence[float], n: int = 3) -> bool:
@@ -348,6 +352,9 @@ class Agent:
         self.neighbours: dict[str, VehicleState] = {}
         self.neighbour_plans: dict[str, PlanSummary] = {}
         self.holding = False  # a ground-station hold is in force
+        self.paused: str | None = None  # the operator's flight mode while the operator is in command
+        self._released_on_pause = False
+        self._relaunch_released = False
         self._seq = 0
         self._events: list[Event] = []
         self._decoder = Decoder()
@@ -526,6 +533,8 @@ class Agent:
         optional task (a ring survey) that would end after :meth:`deadline_s` is ``+inf``."""
         self.stats.valuations += 1
         view = self.own_view(task)
+        if self.paused is not None and (self._released_on_pause or view.task_id not in self._held()):
+            return unable("operator")
         if self._finished:
             return self._standby_valuation(view)
         if not view.optional:
@@ -648,7 +657,7 @@ class Agent:
     def _standby_valuation(self, task: TaskInfo) -> Bid:
         """A finished vehicle bids as if sent out again from home: ``E`` of ``home -> orbit -> home`` and
         ``P`` = the time since the start (its mission time grows from now on if it goes)."""
-        if self._recalled:
+        if self._recalled or self._relaunch_blocked():
             return unable("finished")
         if not can_sense(self.vehicle, task):
             return unable("sensor")
@@ -738,7 +747,15 @@ class Agent:
             commands.extend(self.correct_trajectory(self._now, observations))
         elif self.peers and self.params.courier:
             commands.extend(self._courier_step(observations.own))
+        if self._finished and not self._relaunch_released and self._relaunch_blocked():
+            self._relaunch_released = True  # on the ground for good: what it holds goes back to the market
+            for tid in sorted(self._held()):
+                if self.auction.release(tid, self._now):
+                    self._log("released", tid, reason="recalled")
         outbox.extend(self._publish(observations.own))
+        if self.paused is not None:
+            self.stats.paused_dropped += len(commands)
+            commands = []
         return commands, outbox
 
     def correct_trajectory(self, now: float, observations: Observations) -> list[Command]:
@@ -981,6 +998,14 @@ class Agent:
         if msg.command == "hold" and not self._finished:
             self.holding = True
             return [Hold("ground station")]
+        if msg.command == "resume" and self.paused is not None:
+            self._log("operator_resume", self.id, mode=self.paused)
+            self.paused = None
+            self._released_on_pause = False
+            self._urgent = True  # re-price what it still holds now
+            if not self._finished:
+                self._plan_changed = True  # a fresh FollowPath from here
+            return []
         if msg.command == "resume" and self.holding and not self._finished:
             self.holding = False
             self._plan_changed = True  # a fresh FollowPath from here
@@ -989,6 +1014,32 @@ class Agent:
             self._log("finished", self.id, flight_time_s=self.flown_s, reason="gcs return")
             return [ReturnHome("ground station")]
         return []
+
+    def _held(self) -> set[str]:
+        return set(self.auction.held_tasks()) - self._completed
+
+    def _relaunch_blocked(self) -> bool:
+        """Finished and on the ground after flying, and relaunch is not allowed."""
+        own = self._own
+        return (not self.params.allow_relaunch and self._was_airborne and own is not None
+                and not own.airborne)
+
+    def operator_override(self, now: float, mode: str) -> None:
+        """The operator (or the autopilot's failsafe) took the vehicle into ``mode``: the agent stops
+        commanding it (every command of :meth:`step` is dropped until a ground-station ``resume``), bids
+        for nothing new and, returning or landing, gives its held key targets back to the market
+        (``released``, reason ``recalled``) so others can win them. docs/companion.md."""
+        self._now = max(self._now, float(now))
+        if self.paused is not None:
+            return
+        self.paused = mode
+        self._log("operator_override", self.id, mode=mode)
+        if mode in RECALL_MODES:
+            self._released_on_pause = True
+            for tid in sorted(self._held()):
+                if self.auction.release(tid, self._now):
+                    self._log("released", tid, reason="recalled")
+        self._urgent = True
 
     def _sense(self, obs: Observations) -> list[Msg]:
         out: list[Msg] = []
@@ -1433,7 +1484,8 @@ class Agent:
                          v * math.sin(own.pitch_rad))
             out.append(VehicleState(self.id, self._next_seq(), self._now, own.t_s, own.position_m, vel,
                                     own.heading_rad, own.pitch_rad,
-                                    safety_radius_m=float(self.vehicle.safety_radius_m)))
+                                    safety_radius_m=float(self.vehicle.safety_radius_m),
+                                    paused=True if self.paused is not None else None))
             self._last_state_s = self._now
         if self._now - self._last_plan_s >= self.params.plan_period_s:
             out.append(self.plan_summary())

@@ -329,6 +329,17 @@ class Auction:
         self._held.discard(task_id)
         return True
 
+    def release(self, task_id: str, now: float = 0.0) -> bool:
+        """Give a held task back to the market: my open or locked records become open at price ``+inf``
+        (unable), so any able vehicle's claim beats them and is granted. The owner's valuation must say
+        unable too (the next tick re-prices the record). False if I hold none of it."""
+        released = False
+        for rec in self._mine(task_id):
+            if rec.status in ("open", "locked"):
+                self._write(replace(rec, rev=rec.rev + 1, status="open", price_s=math.inf))
+                released = True
+        return released
+
     def market_state(self, now: float) -> MarketState:
         """The gossip message: every chain's latest record, the best live claims, the task descriptions."""
         records = tuple(r for tid in sorted(self._chains) for _, r in sorted(self._chains[tid].items()))

@@ -26,6 +26,19 @@ Commands (``common.agent_io``):
   ``FollowPath`` switches back to ``AUTO.MISSION`` after its upload.
 - :class:`ReturnHome` -> ``AUTO.RTL``; :class:`Hold` -> ``AUTO.LOITER`` (both stop a setpoint stream).
 
+The operator in command: the link watches the flight mode of the autopilot's ``HEARTBEAT`` (PX4's
+custom mode, ``common.mavproto.decode_px4_mode``). A change it did not make -- not the mode it last
+commanded, not ``AUTO.MISSION`` (the plan's own mode: the ground station starting or continuing it), not
+one the autopilot takes by itself after the companion's (take-off -> loiter, return -> land or loiter,
+land -> loiter, offboard -> loiter once its setpoints stopped, mission -> return/land/loiter once the
+mission is complete), seen while airborne and still in force ``override_grace_s`` wall seconds later --
+is the operator's (or the autopilot's failsafe): the link **pauses** (:attr:`paused`), drops what it was
+sending (uploads, mode changes, setpoints, a relaunch), ignores every later command, and hands the mode
+to :meth:`pop_override` once. Only :meth:`resume` (a ground-station ``resume``) ends the pause.
+
+Relaunch: a path (revision > 0) uploaded to a vehicle that has flown and is on the ground arms it and
+takes off again only with ``allow_relaunch``; otherwise the upload stays on the ground (``relaunch_refused``).
+
 Frames: positions come from ``GLOBAL_POSITION_INT`` and are turned into the scenario's ENU frame
 (``common.frames`` around the scenario origin; z is the height above the origin's altitude, as
 ``common.mission`` writes altitudes) -- not the autopilot's home-centred local frame. Setpoints go the
@@ -63,6 +76,7 @@ from common.mavproto import (
     Machine,
     MavCmd,
     MissionItem,
+    MissionState,
     MissionUploader,
     Msg,
     SetCurrent,
@@ -113,6 +127,14 @@ class StartOptions:
     arm_tries: int = 10  # arming is retried while TEMPORARILY_REJECTED (pre-arm checks)
     min_rel_alt_m: float = 5.0  # airborne: IN_AIR, or this high above home
 
+
+# the modes an autopilot takes by itself after one the companion commanded (not the operator's doing)
+FOLLOWS_OWN_MODE: dict[str, frozenset[str]] = {
+    "AUTO.TAKEOFF": frozenset({"AUTO.LOITER"}),
+    "AUTO.RTL": frozenset({"AUTO.LAND", "AUTO.LOITER"}),
+    "AUTO.LAND": frozenset({"AUTO.LOITER"}),
+}
+AFTER_MISSION = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"})  # once the mission is complete
 
 NAV_COMMANDS = frozenset({16, 17, 18, 19, 20, 21, 22, 31})  # waypoint, loiters, RTL, land, takeoff
 
@@ -260,7 +282,8 @@ class MavlinkAutopilotLink:
         timing: Timing = LINK_TIMING, heartbeat_period_s: float = 1.0, setpoint_period_s: float = 0.05,
         options: MissionOptions | None = None, time_source: str = "unix", upload_tries: int = 5,
         curve_spacing_m: float | None = None, exchange_budget_s: float = 0.03,
-        start_options: StartOptions | None = None,
+        start_options: StartOptions | None = None, allow_relaunch: bool = True,
+        override_grace_s: float = 2.5,
     ) -> None:
         if time_source not in ("unix", "boot"):
             raise ValueError(f"time_source must be 'unix' or 'boot', got {time_source!r}")
@@ -305,6 +328,14 @@ class MavlinkAutopilotLink:
         self._setpoint: Setpoint | None = None
         self._next_setpoint = -math.inf
         self._extra: list[Machine] = []
+        # the operator in command (module docstring)
+        self.allow_relaunch = bool(allow_relaunch)
+        self.override_grace_s = float(override_grace_s)
+        self.paused = False
+        self._override: str | None = None  # the override's mode, until popped
+        self._commanded_mode: str | None = None  # the mode this link last asked for
+        self._last_mode: str | None = None
+        self._suspect: tuple[str, str, float] | None = None  # (from, to, wall seen): judged after the grace
 
     # ------------------------------------------------------------------------------ I/O
     @staticmethod
@@ -382,6 +413,7 @@ class MavlinkAutopilotLink:
                 self.stats["bad_messages"] += 1
         if not self._flown and self.airborne():
             self._flown = True
+        self._watch_mode(now)
         self._step_jobs(now)
         for m in self._machines():
             for out in m.poll(now):
@@ -406,6 +438,67 @@ class MavlinkAutopilotLink:
         est = t + (self._wall() - wall) * self.speed_factor
         self._last_fleet_t = max(self._last_fleet_t, est)
         return self._last_fleet_t
+
+    # ------------------------------------------------------------------------------ the operator in command
+    def _own_mode_change(self, prev: str, mode: str) -> bool:
+        """A change to ``mode`` from ``prev`` that is not the operator's (see the module docstring)."""
+        if not self.airborne() or mode in ("AUTO.MISSION", self._commanded_mode) or self._launch is not None:
+            return True
+        if self._mode_cmd is not None and self._mode_cmd[1] == mode:
+            return True
+        if mode in FOLLOWS_OWN_MODE.get(prev, frozenset()):
+            return True
+        if prev == "OFFBOARD" and mode == "AUTO.LOITER" and self._setpoint is None:
+            return True  # the offboard failsafe after the companion stopped its setpoints
+        return (prev == "AUTO.MISSION" and mode in AFTER_MISSION
+                and self.telemetry.mission_state is MissionState.COMPLETE)
+
+    def _watch_mode(self, now: float) -> None:
+        mode = self.telemetry.flight_mode
+        prev, self._last_mode = self._last_mode, mode
+        if self.paused:
+            return
+        if (prev is not None and mode != prev and not self._own_mode_change(prev, mode)
+                and (self._suspect is None or self._suspect[1] != mode)):
+            self._suspect = (prev, mode, now)
+        if self._suspect is None:
+            return
+        was, sus, seen = self._suspect
+        if mode != sus or self._own_mode_change(was, mode):
+            self._suspect = None  # gone again, or explained (the mission's completion arrived late)
+        elif now - seen >= self.override_grace_s:
+            self._suspect = None
+            self._pause(mode)
+
+    def _pause(self, mode: str) -> None:
+        self.paused = True
+        self._override = mode
+        self.stats["operator_overrides"] += 1
+        self._note("operator_override", mode)
+        self._pending = None
+        self._upload = None
+        self._set_current = None
+        self._launch = None
+        self._mode_cmd = None
+        self._mode_wanted = None
+        self._setpoint = None
+        self._resume_mission = False
+
+    def pop_override(self) -> str | None:
+        """The mode of an operator's override since the last call (once), else None."""
+        mode, self._override = self._override, None
+        return mode
+
+    def resume(self) -> None:
+        """End a pause (a ground-station ``resume``): the agent's next path is flown again."""
+        if not self.paused:
+            return
+        self.paused = False
+        self._override = None
+        self._suspect = None
+        self._commanded_mode = self._last_mode
+        self.stats["operator_resumes"] += 1
+        self._note("operator_resume", self._last_mode or "")
 
     # ------------------------------------------------------------------------------ telemetry
     def position_enu(self) -> tuple[float, float, float] | None:
@@ -464,7 +557,11 @@ class MavlinkAutopilotLink:
                                   self.options, speed_m_s=self.speed_m_s)
 
     def apply(self, commands: Sequence[Command]) -> None:
-        """Queue the agent's commands; the MAVLink exchanges run in the following :meth:`poll` calls."""
+        """Queue the agent's commands; the MAVLink exchanges run in the following :meth:`poll` calls.
+        While :attr:`paused` (the operator in command) every command is dropped (counted)."""
+        if self.paused:
+            self.stats["paused_dropped"] += len(commands)
+            return
         for cmd in commands:
             try:
                 self._apply_one(cmd)
@@ -504,7 +601,8 @@ class MavlinkAutopilotLink:
             self._want_mode("AUTO.LOITER")
 
     def _want_mode(self, mode: str) -> None:
-        self._mode_wanted = mode
+        if not self.paused:
+            self._mode_wanted = mode
 
     def _step_jobs(self, now: float) -> None:
         # mission upload -> set current -> (back to AUTO.MISSION)
@@ -526,6 +624,10 @@ class MavlinkAutopilotLink:
                     seq, nav = self._current_for(job, now)
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, current {seq}")
                     self._set_current = (SetCurrentThrough(seq, nav, **self._kw()), cmd.revision)
+                elif cmd.revision > 0 and self._flown and not self.allow_relaunch:
+                    self.stats["relaunch_refused"] += 1
+                    self._note("relaunch_refused", f"rev {cmd.revision}: on the ground, relaunch not allowed")
+                    self.path_revision = cmd.revision
                 elif cmd.revision > 0 and self._flown:
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, on the ground: take off")
                     self._begin_launch(cmd, now)
@@ -565,6 +667,7 @@ class MavlinkAutopilotLink:
             else:
                 sender = CommandSender(MavCmd.DO_SET_MODE, set_mode_params(mode), **self._kw())
                 self._mode_cmd = (sender, mode)
+                self._commanded_mode = mode
 
     def _after_path(self) -> None:
         """A new path (revision > 0) is installed: it is to be flown, so an airborne vehicle in any other
@@ -761,6 +864,7 @@ class MavlinkAutopilotLink:
                 raise LinkError(f"arm: {status.value}")
             self._run(_Sleep(self._wall() + 0.5), 1.0)
         alt_amsl = self.origin.alt_m + lines[0].start_m[2]
+        self._commanded_mode = "AUTO.TAKEOFF"
         status = self.command(MavCmd.NAV_TAKEOFF, (-1.0, 0.0, 0.0, math.nan, math.nan, math.nan, alt_amsl))
         if status is not CommandStatus.ACCEPTED:
             raise LinkError(f"takeoff: {status.value}")

@@ -4,12 +4,15 @@
 
     comap-companion --scenario S --vehicle U1 --plan plan.json --mavlink udpout:127.0.0.1:14580 \\
         --zenoh-listen tcp/127.0.0.1:7447 --zenoh-connect tcp/127.0.0.1:7448 [--speed-factor 40] \\
-        [--fleet NAME] [--valuation global|marginal] [--start]
+        [--fleet NAME] [--valuation global|marginal] [--start] [--allow-relaunch]
 
 Loads the plan (or, without ``--plan``, fetches the pre-plan from the ``gcs/plan`` queryable over
 Zenoh), waits for the autopilot's heartbeat, optionally arms / takes off / starts the mission
 (``--start``), then runs :class:`companion.service.CompanionService` until SIGINT / SIGTERM, or until
-the mission is over, the vehicle has landed and no peer is flying (``--linger`` later). Exit codes:
+the mission is over, the vehicle has landed and no peer is flying (``--linger`` later). The operator is
+in command: a flight mode the companion did not set pauses it until a ground-station ``resume``
+(docs/companion.md); a vehicle that has landed is armed and sent up again only with
+``--allow-relaunch``. Exit codes:
 0 finished or stopped, 1 the autopilot or the mesh failed us (no heartbeat, start refused, no
 pre-plan), 2 bad arguments or files.
 """
@@ -89,6 +92,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--agent-period", type=float, default=1.0, metavar="S", help="agent step, fleet seconds")
     p.add_argument("--start", action="store_true",
                    help="upload the plan, arm, take off and start the mission before the loop")
+    p.add_argument("--allow-relaunch", action="store_true",
+                   help="a finished vehicle that has landed may arm and take off again for a key target "
+                        "(default: it stays on the ground and bids for nothing)")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="wall seconds for the heartbeat and each start-up step (default 30)")
     p.add_argument("--linger", type=float, default=20.0, metavar="S",
@@ -228,7 +234,8 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         vplan = plan.vehicles[args.vehicle]
         link = MavlinkAutopilotLink(udp, vehicle, scenario.origin, target_system=target,
                                     speed_factor=args.speed_factor, speed_m_s=vplan.speed_m_s,
-                                    time_source="boot" if args.fleet_clock == "boot" else "unix")
+                                    time_source="boot" if args.fleet_clock == "boot" else "unix",
+                                    allow_relaunch=args.allow_relaunch)
         link.wait_heartbeat(args.timeout)
         if args.rates:
             refused = [k for k, v in link.set_stream_rates(args.rates).items() if v.value != "accepted"]
@@ -247,7 +254,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             link.start(vplan.lines, StartOptions(timeout_s=args.timeout))
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
         agent = Agent(vehicle, vplan, fleet=args.fleet,
-                      params=AgentParams(valuation=args.valuation,
+                      params=AgentParams(valuation=args.valuation, allow_relaunch=args.allow_relaunch,
                                          replan_lead_s=args.replan_lead * args.speed_factor))
         agent.know_fleet(Peer(v, plan.vehicles.get(v.id)) for v in scenario.vehicles)
         agent.know_areas(scenario.areas)

@@ -18,6 +18,12 @@ One loop, one thread (the Zenoh callbacks only queue bytes):
    ``agent.step(now, Observations(own, seen...), inbox)``, ``link.apply(commands)``, and the outbox is
    published on ``agent.keyed(outbox)``.
 
+The operator in command: when the link reports a flight mode it did not command
+(``link.pop_override()``, see :mod:`companion.autopilot_link`), the agent is told
+(``agent.operator_override(now, mode)``: an ``operator_override`` {mode} event, no more commands, its
+key targets released if the vehicle returns or lands, ``paused`` in its ``VehicleState``); a
+ground-station ``resume`` for this vehicle (``gcs/command``) unpauses the agent, and then the link.
+
 Fleet time is the autopilot's (``MavlinkAutopilotLink.fleet_time``, from ``SYSTEM_TIME``) when it sends
 one, else this process's clock scaled by ``speed_factor``. Nothing that arrives can stop the loop: a
 failing step is counted (``stats["step_errors"]``, ``last_error``) and the next cycle runs. Liveliness
@@ -183,6 +189,17 @@ class CompanionService:
                 self._alive.discard(vid)
                 self._event({"t": now, "vehicle": self.config.vehicle_id, "kind": "peer_lost", "id": vid})
 
+    def _operator(self, now: float) -> None:
+        """An operator's mode change the link saw goes to the agent (before its step)."""
+        pop = getattr(self.link, "pop_override", None)
+        mode = pop() if pop is not None else None
+        if mode is None:
+            return
+        self.stats["operator_overrides"] += 1
+        tell = getattr(self.agent, "operator_override", None)
+        if tell is not None:
+            tell(now, mode)
+
     def cycle(self, now: float) -> None:
         """One agent step at fleet time ``now`` (errors counted, never raised)."""
         own = self.link.own_state(now)
@@ -197,6 +214,7 @@ class CompanionService:
             items = []
         inbox, kts, obs = split_inbox(items, self.config.vehicle_id, self.stats)
         self._liveliness(now)
+        self._operator(now)
         try:
             commands, outbox = self.agent.step(now, Observations(own, tuple(kts), tuple(obs)), inbox)
         except Exception:  # noqa: BLE001 - a bug in a step must not crash the vehicle's companion
@@ -204,6 +222,9 @@ class CompanionService:
             self.last_error = traceback.format_exc()
             return
         self.stats["steps"] += 1
+        if getattr(self.link, "paused", False) and getattr(self.agent, "paused", None) is None:
+            self.link.resume()  # type: ignore[attr-defined]  # the ground station's resume reached the agent
+            self.stats["operator_resumes"] += 1
         self.link.apply(commands)
         try:
             for key, msg in self.agent.keyed(outbox):

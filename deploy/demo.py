@@ -142,7 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, out: Path) -> int:
     plan = read_plan(plan_path)
     result = launch_fleet(args.scenario, plan_path, out / "fleet", speed_factor=args.speed_factor,
-                          timeout_s=args.flight_timeout, plan_over_zenoh=True)
+                          timeout_s=args.flight_timeout, plan_over_zenoh=True,
+                          companion_args=["--allow-relaunch"])  # mock autopilots: a landed one may go again
     gcs = result.get("gcs") or {}
     logs = {vid: (result["vehicles"].get(vid) or {}).get("log") for vid in plan.vehicles}
     plan_id = str(gcs.get("plan_id"))

@@ -283,11 +283,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--sitl-process", action="store_true", help="run comap-sitl as a process (no tracks)")
     p.add_argument("--plan-over-zenoh", action="store_true",
                    help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
+    p.add_argument("--allow-relaunch", action="store_true",
+                   help="companions may arm and take off a landed vehicle again (comap-companion --allow-relaunch)")
     args = p.parse_args(argv)
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
-                           plan_over_zenoh=args.plan_over_zenoh)
+                           plan_over_zenoh=args.plan_over_zenoh,
+                           companion_args=["--allow-relaunch"] if args.allow_relaunch else [])
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2
