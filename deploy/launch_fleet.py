@@ -284,7 +284,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--plan-over-zenoh", action="store_true",
                    help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
     p.add_argument("--allow-relaunch", action="store_true",
-                   help="companions may arm and take off a landed vehicle again (comap-companion --allow-relaunch)")
+                   help="companions may arm and take off a landed vehicle again "
+                        "(comap-companion --allow-relaunch)")
     args = p.parse_args(argv)
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
