@@ -1,0 +1,88 @@
+"""``comap-gcs fleet resume|hold|rtl --vehicle ID [--fleet F] [--zenoh-connect EP ...]``.
+
+The operator's word to one vehicle's companion over Zenoh: a :class:`common.messages.Command` on
+``comap/v1/<fleet>/gcs/command`` (:func:`common.keys.gcs_command`) with ``target`` the vehicle.
+
+- ``resume``: the companion flies its plan again after the operator took the vehicle over (a flight
+  mode the companion did not set pauses it; docs/companion.md "The operator in command"), or after a
+  ``hold``;
+- ``hold``: the companion holds the vehicle where it is (loiter) and changes nothing until ``resume``;
+- ``rtl``: the companion's mission is over: it returns the vehicle to launch and is never sent out again.
+
+Zenoh keeps no history, so the command goes out only once the vehicle is on the mesh (its liveliness
+token), then a few times (``--repeat``; each is idempotent at the companion). The Zenoh options are
+``comap-companion``'s. Exit codes: 0 sent, 1 the vehicle did not appear within ``--timeout`` wall
+seconds, 2 bad input (vehicle id, fleet name, Zenoh endpoint or config).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+from common import keys
+from common.messages import Command
+from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
+
+SENDER = "gcs"
+ACTIONS = {"resume": "resume", "hold": "hold", "rtl": "return"}
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "fleet", help="tell one vehicle's companion to resume, hold or return (gcs/command over Zenoh)",
+        description="Send a ground-station command to one vehicle's companion over Zenoh.",
+    )
+    p.add_argument("action", choices=sorted(ACTIONS), help="resume: fly the plan again; hold: loiter; "
+                   "rtl: return to launch, mission over")
+    p.add_argument("--vehicle", required=True, metavar="ID", help="the vehicle's id")
+    p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
+    add_zenoh_arguments(p)
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="wall seconds to wait for the vehicle on the mesh (default 10)")
+    p.add_argument("--repeat", type=int, default=3, metavar="N",
+                   help="send the command N times, 0.3 s apart (default 3)")
+    p.set_defaults(func=run)
+
+
+def command_message(action: str, vehicle: str, seq: int, sent_s: float) -> Command:
+    """The ``gcs/command`` message of a ``comap-gcs fleet`` action for one vehicle."""
+    return Command(SENDER, seq, sent_s, ACTIONS[action], vehicle)  # type: ignore[arg-type]
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        keys.check_chunk(args.fleet, "fleet")
+        keys.check_chunk(args.vehicle, "--vehicle")
+        zcfg = zenoh_config_from_args(args)
+    except ValueError as exc:  # KeyNameError, ZenohConfigError
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not args.timeout > 0 or args.repeat < 1:
+        print("error: --timeout must be > 0 and --repeat >= 1", file=sys.stderr)
+        return 2
+    try:
+        bus = ZenohBus(SENDER, fleet=args.fleet, config=zcfg, subscriptions=(), announce=False,
+                       watch_liveliness=True)
+    except ZenohConfigError as exc:
+        print(f"error: zenoh: {exc}", file=sys.stderr)
+        return 2
+    key = keys.gcs_command(args.fleet)
+    try:
+        deadline = time.monotonic() + args.timeout
+        while args.vehicle not in bus.alive():
+            if time.monotonic() >= deadline:
+                print(f"error: vehicle {args.vehicle} is not on the mesh of fleet {args.fleet} "
+                      f"(no liveliness within {args.timeout:g} s): nothing sent", file=sys.stderr)
+                return 1
+            time.sleep(0.05)
+        for i in range(args.repeat):
+            bus.publish(key, command_message(args.action, args.vehicle, i + 1, time.time()))
+            if i + 1 < args.repeat:
+                time.sleep(0.3)
+    finally:
+        bus.close()
+    print(f"sent {ACTIONS[args.action]} to {args.vehicle} on {key} ({args.repeat}x)")
+    return 0

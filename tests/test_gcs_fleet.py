@@ -1,0 +1,48 @@
+"""``comap-gcs fleet resume|hold|rtl --vehicle ID``: the ground station's command reaches that vehicle's
+companion over Zenoh as a ``gcs/command`` for it, and bad input is exit 2 naming the field."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from common import keys
+from common.messages import Command
+from gcs.cli import main
+from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
+
+F = "fleetcmd"
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(("action", "kind"), [("resume", "resume"), ("rtl", "return")])
+def test_the_command_reaches_the_vehicle_it_names(action: str, kind: str) -> None:
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with ZenohBus("U1", fleet=F, config=ZenohConfig(listen=(ep,))) as vehicle:
+        assert main(["fleet", action, "--vehicle", "U1", "--fleet", F, "--zenoh-connect", ep,
+                     "--timeout", "20"]) == 0
+        got: list[tuple[str, object]] = []
+        deadline = time.monotonic() + 10.0
+        while not got and time.monotonic() < deadline:
+            got = [(k, m) for k, m in vehicle.drain_keyed() if isinstance(m, Command)]
+            time.sleep(0.05)
+    assert got, "no gcs/command arrived"
+    key, msg = got[0]
+    assert key == keys.gcs_command(F)
+    assert isinstance(msg, Command) and msg.command == kind and msg.target == "U1" and msg.sender == "gcs"
+
+
+@pytest.mark.integration
+def test_a_vehicle_not_on_the_mesh_gets_nothing_and_it_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["fleet", "hold", "--vehicle", "U9", "--fleet", F, "--zenoh-listen",
+                 f"tcp/127.0.0.1:{free_tcp_port()}", "--timeout", "0.5"])
+    assert code == 1 and "U9 is not on the mesh" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["fleet", "hold", "--vehicle", "U*"],
+                                  ["fleet", "hold", "--vehicle", "U1/x"],
+                                  ["fleet", "hold", "--vehicle", "U1", "--fleet", "a/b"]])
+def test_a_bad_name_is_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    assert "cannot be a Zenoh key chunk" in capsys.readouterr().err
