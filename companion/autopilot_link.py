@@ -31,7 +31,8 @@ custom mode, ``common.mavproto.decode_px4_mode``). A change it did not make -- n
 commanded, not ``AUTO.MISSION`` (the plan's own mode: the ground station starting or continuing it), not
 one the autopilot takes by itself after the companion's (take-off -> loiter, return -> land or loiter,
 land -> loiter, offboard -> loiter once its setpoints stopped, mission -> return/land/loiter once the
-mission is complete), seen while airborne and still in force ``override_grace_s`` wall seconds later --
+mission is complete), seen while airborne and still in force ``override_grace_s`` seconds of the
+autopilot's clock later (``/ speed_factor`` in wall time, at least ``MIN_GRACE_WALL_S``) --
 is the operator's (or the autopilot's failsafe): the link **pauses** (:attr:`paused`), drops what it was
 sending (uploads, mode changes, setpoints, a relaunch), ignores every later command, and hands the mode
 to :meth:`pop_override` once. Only :meth:`resume` (a ground-station ``resume``) ends the pause.
@@ -135,6 +136,7 @@ FOLLOWS_OWN_MODE: dict[str, frozenset[str]] = {
     "AUTO.LAND": frozenset({"AUTO.LOITER"}),
 }
 AFTER_MISSION = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"})  # once the mission is complete
+MIN_GRACE_WALL_S = 0.3  # an override is judged no sooner than this (wall) after it is seen
 
 NAV_COMMANDS = frozenset({16, 17, 18, 19, 20, 21, 22, 31})  # waypoint, loiters, RTL, land, takeoff
 
@@ -442,7 +444,7 @@ class MavlinkAutopilotLink:
     # ------------------------------------------------------------------------------ the operator in command
     def _own_mode_change(self, prev: str, mode: str) -> bool:
         """A change to ``mode`` from ``prev`` that is not the operator's (see the module docstring)."""
-        if not self.airborne() or mode in ("AUTO.MISSION", self._commanded_mode) or self._launch is not None:
+        if mode in ("AUTO.MISSION", self._commanded_mode) or self._launch is not None:
             return True
         if self._mode_cmd is not None and self._mode_cmd[1] == mode:
             return True
@@ -458,7 +460,7 @@ class MavlinkAutopilotLink:
         prev, self._last_mode = self._last_mode, mode
         if self.paused:
             return
-        if (prev is not None and mode != prev and not self._own_mode_change(prev, mode)
+        if (prev is not None and mode != prev and self.airborne() and not self._own_mode_change(prev, mode)
                 and (self._suspect is None or self._suspect[1] != mode)):
             self._suspect = (prev, mode, now)
         if self._suspect is None:
@@ -466,7 +468,7 @@ class MavlinkAutopilotLink:
         was, sus, seen = self._suspect
         if mode != sus or self._own_mode_change(was, mode):
             self._suspect = None  # gone again, or explained (the mission's completion arrived late)
-        elif now - seen >= self.override_grace_s:
+        elif now - seen >= max(self.override_grace_s / self.speed_factor, MIN_GRACE_WALL_S):
             self._suspect = None
             self._pause(mode)
 

@@ -28,6 +28,7 @@ from companion.autopilot_link import (
 from experiments.runs import preplan
 from mavlink_io.link import UdpLink
 from sitl_mock.server import MockFleet, free_udp_port
+from sitl_mock.vehicle import Mode
 
 pytestmark = pytest.mark.integration
 
@@ -287,3 +288,29 @@ def test_a_vehicle_in_a_turn_takes_up_the_line_it_turns_onto_not_a_nearer_one_fu
     seq, nav = seq_at_position(items, sc.origin, v.home_m[2], at)  # nearest leg only: the third line
     target = wps[wp_items.index(next(i for i in wp_items if i >= nav))]
     assert np.allclose(target[:2], (500.0, 200.0), atol=0.05)
+
+
+def test_an_operator_rtl_on_the_autopilot_pauses_the_link_until_resume(
+    live: tuple[MockFleet, MavlinkAutopilotLink], world: tuple[Scenario, VehiclePlan],
+) -> None:
+    mock, link = live
+    _, vp = world
+    link.start(vp.lines)
+    assert _pump(link, lambda: link.telemetry.flight_mode == "AUTO.MISSION")
+    _pump(link, lambda: False, 1.0)
+    ap = mock.autopilot("U1")
+    with mock.lock:
+        mission_before = list(ap.missions[0])
+        ap.sim.set_mode(Mode.RTL)  # the operator's switch, as from a ground station's mode menu
+    assert _pump(link, lambda: link.paused, timeout_s=10.0), (link.telemetry.flight_mode, link.log[-5:])
+    assert link.pop_override() == "AUTO.RTL"
+    link.apply([FollowPath(vp.lines[2:], 1), Setpoint((900.0, 300.0, 150.0))])
+    _pump(link, lambda: False, 2.0)
+    assert link.telemetry.flight_mode == "AUTO.RTL"  # the companion did not take the vehicle back
+    assert link.stats["uploads_ok"] == 0 and link.stats["setpoints_sent"] == 0
+    with mock.lock:
+        assert list(ap.missions[0]) == mission_before
+    link.resume()
+    link.apply([FollowPath(vp.lines[2:], 2)])
+    assert _pump(link, lambda: link.telemetry.flight_mode == "AUTO.MISSION", timeout_s=15.0)
+    assert link.stats["uploads_ok"] == 1 and not link.paused
