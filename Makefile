@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 PKGS   := common mesh mavlink_io gcs companion sitl_mock experiments deploy
 OUT    ?= out
 
-.PHONY: demo test lint typecheck unit bench experiment clean venv
+.PHONY: demo test lint typecheck unit bench experiment clean venv fuzz soak
 
 venv: $(STAMP)
 
@@ -30,6 +30,14 @@ unit: $(STAMP)
 
 test: lint typecheck unit
 
+# Seeded fuzzing of every hostile-input edge (docs/security.md): CLIs as bounded subprocesses, then
+# MAVLink datagrams at a comap-sitl over 127.0.0.1; exit 1 on any crash, hang or silent mock. ~20-40 min.
+FUZZ_ARGS ?= --scenarios 400 --plans 200 --datagrams 40000
+fuzz: $(STAMP)
+	$(PY) tests/fuzz_inputs.py $(FUZZ_ARGS) --json $(OUT)/fuzz.json
+
+soak: fuzz
+
 bench: $(STAMP)
 	$(PY) -m bench.run --out docs/BENCHMARKS.md
 
@@ -37,6 +45,10 @@ bench: $(STAMP)
 experiment: $(STAMP)
 	$(VENV)/bin/comap-sim table1 --seeds 8 --jobs 2 --out docs/EXPERIMENTS.md
 	$(VENV)/bin/comap-sim safety --scenarios 20 --jobs 2 --out docs/EXPERIMENTS.md
+
+# Adversarial scenarios by family, flown and judged (docs/EXPERIMENTS.md "Soak"; docs/simulator.md).
+soak: $(STAMP)
+	$(VENV)/bin/comap-sim soak --scenarios 500 --jobs 2 --out docs/EXPERIMENTS.md
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

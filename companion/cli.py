@@ -4,17 +4,24 @@
 
     comap-companion --scenario S --vehicle U1 --plan plan.json --mavlink udpout:127.0.0.1:14580 \\
         --zenoh-listen tcp/127.0.0.1:7447 --zenoh-connect tcp/127.0.0.1:7448 [--speed-factor 40] \\
-        [--fleet NAME] [--valuation global|marginal] [--start] [--allow-relaunch]
+        [--fleet NAME] [--valuation global|marginal] [--start [--launch-at T]] (--keys DIR | --insecure) \\
+        [--allow-relaunch]
 
 Loads the plan (or, without ``--plan``, fetches the pre-plan from the ``gcs/plan`` queryable over
 Zenoh), waits for the autopilot's heartbeat, optionally arms / takes off / starts the mission
-(``--start``), then runs :class:`companion.service.CompanionService` until SIGINT / SIGTERM, or until
+(``--start``; from a shared launch site at its slot, ``--launch-at`` + ``common.launch``), then runs
+:class:`companion.service.CompanionService` until SIGINT / SIGTERM, or until
 the mission is over, the vehicle has landed and no peer is flying (``--linger`` later). The operator is
 in command: a flight mode the companion did not set pauses it until a ground-station ``resume``
 (docs/companion.md); a vehicle that has landed is armed and sent up again only with
 ``--allow-relaunch``. Exit codes:
 0 finished or stopped, 1 the autopilot or the mesh failed us (no heartbeat, start refused, no
 pre-plan), 2 bad arguments or files.
+
+The mesh is authenticated (docs/security.md): ``--keys DIR`` (``comap-gcs keys init``'s directory: the
+trust file and this vehicle's identity) or ``--identity FILE --trust FILE``; without either the companion
+refuses to start, unless ``--insecure`` (warned about on stderr). Messages refused by the mesh layer are
+counted per reason in the status line and the summary (``security``).
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ from typing import Any
 
 from common import keys
 from common.errors import ComapError
+from common.fileio import OutputError, write_atomic
+from common.launch import launch_schedule
 from common.mavproto import MESSAGE_IDS
 from common.messages import PrePlan
 from common.plan import plan_from_json
@@ -50,6 +59,7 @@ from companion.autopilot_link import (
 from companion.fleet import Peer
 from companion.service import CompanionService, ServiceConfig
 from mavlink_io.link import LinkSpecError, UdpLink, parse_link
+from mesh.security import KeyFileError, add_security_arguments, rejected_summary, security_from_args
 from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 FLEET_CLOCKS = ("unix", "boot", "local")
@@ -74,6 +84,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="our system id (default: the autopilot's; component 191, onboard computer)")
     p.add_argument("--tlog", type=Path, default=None, metavar="FILE", help="record the MAVLink link here")
     add_zenoh_arguments(p)  # --zenoh-listen/-connect/-mode/-config, --multicast-scouting
+    add_security_arguments(p)  # --keys DIR | --identity FILE --trust FILE | --insecure
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--speed-factor", type=float, default=1.0, metavar="F",
@@ -95,6 +106,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-relaunch", action="store_true",
                    help="a finished vehicle that has landed may arm and take off again for a key target "
                         "(default: it stays on the ground and bids for nothing)")
+    p.add_argument("--launch-at", type=float, default=None, metavar="T",
+                   help="fleet time (the --fleet-clock's seconds) of the first take-off from a shared launch "
+                        "site: with --start the vehicle takes off at T + its slot (common.launch, from the "
+                        "scenario); required with --start when it shares a launch site")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="wall seconds for the heartbeat and each start-up step (default 30)")
     p.add_argument("--linger", type=float, default=20.0, metavar="S",
@@ -143,6 +158,16 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
     if not (math.isfinite(args.replan_lead) and args.replan_lead >= 0):
         raise ValueError(f"--replan-lead must be >= 0, got {args.replan_lead}")
+    if args.launch_at is not None and not math.isfinite(args.launch_at):
+        raise ValueError(f"--launch-at must be a finite fleet time, got {args.launch_at}")
+    if args.start and args.launch_at is None:
+        slot = launch_schedule(scenario).slot(args.vehicle)
+        if slot.group is not None:
+            group = launch_schedule(scenario).groups[slot.group]
+            others = ", ".join(v for v in group if v != args.vehicle)
+            raise ValueError(f"--launch-at is required with --start: {args.vehicle} shares a launch site "
+                             f"with {others} (scenario {scenario.name}); "
+                             "give every companion of the fleet the same fleet time of the first take-off")
     return scenario, vehicle, plan, target
 
 
@@ -195,7 +220,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         spec = parse_link(args.mavlink)
         zcfg = zenoh_config_from_args(args)
         args.rates = _stream_rates(args.telemetry_rate)
-    except (ComapError, ValueError, KeyError) as exc:
+        args.channel = security_from_args(args, args.fleet, [args.vehicle], warn=_err)
+    except (ComapError, ValueError, KeyError, KeyFileError) as exc:
         _err(str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc))
         return 2
 
@@ -218,7 +244,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
     code = 0
     try:
         try:
-            bus = ZenohBus(args.vehicle, fleet=args.fleet, config=zcfg)
+            bus = ZenohBus(args.vehicle, fleet=args.fleet, config=zcfg, security=args.channel)
         except ZenohConfigError as exc:
             _err(f"zenoh: {exc}")
             return 2
@@ -251,7 +277,16 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             link.fleet_time = lambda: None  # type: ignore[method-assign]
         _err(f"{args.vehicle}: autopilot system {target} on {spec} ({link.telemetry.flight_mode})")
         if args.start:
-            link.start(vplan.lines, StartOptions(timeout_s=args.timeout))
+            takeoff_at = None
+            if args.launch_at is not None:
+                slot = launch_schedule(scenario).slot(args.vehicle)
+                takeoff_at = args.launch_at + slot.takeoff_s
+                where = "alone" if slot.group is None else f"slot {slot.order} of its shared launch site"
+                _err(f"{args.vehicle}: take-off at fleet time {takeoff_at:.1f} ({where}, "
+                     f"+{slot.takeoff_s:.0f} s; at its start pose +{slot.wait_s:.0f} s)")
+            late = link.start(vplan.lines, StartOptions(timeout_s=args.timeout), takeoff_at_s=takeoff_at)
+            if late > 0.0:
+                _err(f"{args.vehicle}: took off {late:.1f} s (fleet) after its launch slot")
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
         agent = Agent(vehicle, vplan, fleet=args.fleet,
                       params=AgentParams(valuation=args.valuation, allow_relaunch=args.allow_relaunch,
@@ -270,20 +305,24 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                             speed_factor=args.speed_factor, linger_s=args.linger, settle_s=args.settle,
                             exit_when_done=not args.no_exit, max_time_s=args.max_time,
                             status_period_s=args.status_period)
-        svc = CompanionService(agent, link, bus, cfg, on_event=sink,
-                               status=lambda s: _err(f"{args.vehicle}: {s}"))
+        def status(s: str) -> None:
+            refused = rejected_summary(bus.stats) if bus is not None else ""
+            _err(f"{args.vehicle}: {s}" + (f" refused={refused}" if refused else ""))
+
+        svc = CompanionService(agent, link, bus, cfg, on_event=sink, status=status)
         reason = svc.run(stop)
         _err(f"{args.vehicle}: {reason} after {svc.stats['steps']} steps "
-             f"({svc.stats['step_errors']} step errors, {bus.stats['malformed']} malformed messages)")
+             f"({svc.stats['step_errors']} step errors, {bus.stats['malformed']} malformed messages"
+             + (f"; refused {rejected_summary(bus.stats)}" if rejected_summary(bus.stats) else "") + ")")
     except (LinkError, _Setup) as exc:
         _err(str(exc))
         code = 1
     finally:
         if args.summary is not None and svc is not None:
             try:
-                args.summary.write_text(json.dumps(_summary(svc, link, bus), default=str, indent=1))
-            except OSError as exc:
-                _err(f"--summary {args.summary}: {exc}")
+                write_atomic(args.summary, json.dumps(_summary(svc, link, bus), default=str, indent=1))
+            except OutputError as exc:
+                _err(f"--summary: {exc}")
         if events_file is not None:
             events_file.close()
         if link is not None:
@@ -305,7 +344,10 @@ def _summary(svc: Any, link: Any, bus: Any) -> dict[str, Any]:
                      for w, what, detail in (link.log[-300:] if link is not None else [])],
         "bus": dict(bus.stats) if bus is not None else {},
         "malformed_in_agent": dict(agent.stats.malformed), "last_error": svc.last_error,
+        "refused_by_market": dict(agent.auction.stats.refused),
         "alive_at_exit": sorted(bus.alive()) if bus is not None else [],
+        "security": (bus.security.stats() if bus is not None and bus.security is not None
+                     else {"insecure": True}),
     }
 
 

@@ -19,10 +19,11 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Circle, Patch  # noqa: E402
 
+from common.fileio import ensure_dir, savefig_atomic  # noqa: E402
 from gcs.draw import KIND_COLOURS, plot_areas  # noqa: E402
 from sitl_mock.fleetsim import SimResult  # noqa: E402
 from sitl_mock.report import coverage_timeline  # noqa: E402
-from sitl_mock.sim_flight import ACTIVITY_NAMES, CLOSE_IN, HOME, MANEUVER, MAP  # noqa: E402
+from sitl_mock.sim_flight import ACTIVITY_NAMES, CLOSE_IN, HOME, MANEUVER, MAP, ON_GROUND, WAITING  # noqa: E402
 
 _OTHER = "#999999"
 ACTIVITY_COLOURS = {
@@ -34,6 +35,7 @@ ACTIVITY_COLOURS = {
     "setpoint": "tab:purple",
     "return": KIND_COLOURS["navigation"],
     "home": _OTHER,
+    "waiting": _OTHER,
 }
 GANTT_KINDS = {MAP: "mapping", MANEUVER: "maneuver", CLOSE_IN: "close_in"}
 
@@ -72,7 +74,7 @@ def plot_run_map(ax: Axes, res: SimResult, report: Mapping[str, Any] | None = No
     for i, vid in enumerate(log.vehicle_ids):
         xy = log.pos_m[:, i, :2]
         act = log.activity[:, i]
-        keep = act[1:] != HOME
+        keep = ~np.isin(act[1:], ON_GROUND)
         segs = np.stack([xy[:-1], xy[1:]], axis=1)[keep]
         colours = [ACTIVITY_COLOURS[ACTIVITY_NAMES[a]] for a in act[1:][keep]]
         ax.add_collection(LineCollection(list(segs), colors=colours, linewidths=1.0, zorder=4))
@@ -105,6 +107,8 @@ def gantt_blocks(res: SimResult) -> dict[str, list[tuple[float, float, str, str 
             a = int(act[k])
             if a == HOME:
                 break
+            if a == WAITING:  # on the ground before its launch slot: no block
+                continue
             kind = GANTT_KINDS.get(a, "navigation")
             code = int(log.task[k, i])
             task = names[code] if code >= 0 and kind != "navigation" else None
@@ -160,21 +164,20 @@ def save_run_plots(
     res: SimResult, report: Mapping[str, Any] | None, out_dir: str | Path, coverage_points: int = 16
 ) -> list[Path]:
     """``map.png``, ``gantt.png`` and ``coverage.png`` in ``out_dir``; returns their paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_dir(out_dir)
     paths = []
     fig, ax = plt.subplots(figsize=(10, 7.8))
     plot_run_map(ax, res, report)
     ax.set_title(f"{res.scenario.name}: flown tracks ({res.valuation}, seed {res.seed})", fontsize=10)
     fig.tight_layout()
     paths.append(out / "map.png")
-    fig.savefig(paths[-1], dpi=110)
+    savefig_atomic(fig, paths[-1], dpi=110)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(10, 0.6 * len(res.log.vehicle_ids) + 1.4))
     plot_run_gantt(ax, res)
     fig.tight_layout()
     paths.append(out / "gantt.png")
-    fig.savefig(paths[-1], dpi=110)
+    savefig_atomic(fig, paths[-1], dpi=110)
     plt.close(fig)
     times, cov = coverage_timeline(res, coverage_points)
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -182,6 +185,6 @@ def save_run_plots(
     ax.set_title(f"{res.scenario.name}: coverage over time", fontsize=10)
     fig.tight_layout()
     paths.append(out / "coverage.png")
-    fig.savefig(paths[-1], dpi=110)
+    savefig_atomic(fig, paths[-1], dpi=110)
     plt.close(fig)
     return paths

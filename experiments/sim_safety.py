@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from common.fileio import savefig_atomic, write_atomic
 from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
 from common.scenario import polygon_area_m2
@@ -35,7 +36,7 @@ from experiments.runs import DEFAULT_PREPLAN_GENERATIONS
 from experiments.runs import preplan as ga_preplan
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.report import build_report
-from sitl_mock.sim_flight import HOME
+from sitl_mock.sim_flight import ON_GROUND
 
 FloatArray = NDArray[np.float64]
 
@@ -341,7 +342,7 @@ def min_distance_series(res: SimResult) -> tuple[FloatArray, FloatArray, FloatAr
     obs = list(res.scenario.obstacles)
     n = len(log.vehicle_ids)
     d = np.min(clearance_matrix(log.pos_m, obs), axis=-1) if obs else np.full((len(log.t_s), n), np.inf)
-    d = np.where(log.activity == HOME, np.nan, d)
+    d = np.where(np.isin(log.activity, ON_GROUND), np.nan, d)
     rs = np.array([res.scenario.vehicle(v).safety_radius_m for v in log.vehicle_ids], dtype=float)
     return log.t_s, d, rs
 
@@ -376,7 +377,7 @@ def plot_min_distance_pair(res: SimResult, blind: SimResult, out_dir: Path) -> t
         plot_min_distance(ax, r, f"{r.scenario.name}, {title}")
         fig.tight_layout()
         path = out_dir / name
-        fig.savefig(path, dpi=110)
+        savefig_atomic(fig, path, dpi=110)
         plt.close(fig)
         paths.append(path)
     return paths[0], paths[1]
@@ -474,8 +475,7 @@ def write_safety_section(path: Path, text: str) -> Path:
     else:
         nxt = old.find("\n## ", start + len(SECTION_TITLE))
         new = old[:start] + text + ("" if nxt < 0 else old[nxt:])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(new)
+    write_atomic(path, new)
     return path
 
 
@@ -514,7 +514,8 @@ def save_min_distance(res: SimResult, path: Path) -> Path:
     label = "with joint correction" if res.agent_kind == "agent" else res.agent_kind
     plot_min_distance(ax, res, f"{res.scenario.name}, {label}")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        savefig_atomic(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
     return path

@@ -21,7 +21,7 @@ def test_the_command_reaches_the_vehicle_it_names(action: str, kind: str) -> Non
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     with ZenohBus("U1", fleet=F, config=ZenohConfig(listen=(ep,))) as vehicle:
         assert main(["fleet", action, "--vehicle", "U1", "--fleet", F, "--zenoh-connect", ep,
-                     "--timeout", "20"]) == 0
+                     "--timeout", "20", "--insecure"]) == 0
         got: list[tuple[str, object]] = []
         deadline = time.monotonic() + 10.0
         while not got and time.monotonic() < deadline:
@@ -36,7 +36,7 @@ def test_the_command_reaches_the_vehicle_it_names(action: str, kind: str) -> Non
 @pytest.mark.integration
 def test_a_vehicle_not_on_the_mesh_gets_nothing_and_it_says_so(capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["fleet", "hold", "--vehicle", "U9", "--fleet", F, "--zenoh-listen",
-                 f"tcp/127.0.0.1:{free_tcp_port()}", "--timeout", "0.5"])
+                 f"tcp/127.0.0.1:{free_tcp_port()}", "--timeout", "0.5", "--insecure"])
     assert code == 1 and "U9 is not on the mesh" in capsys.readouterr().err
 
 
@@ -44,5 +44,10 @@ def test_a_vehicle_not_on_the_mesh_gets_nothing_and_it_says_so(capsys: pytest.Ca
                                   ["fleet", "hold", "--vehicle", "U1/x"],
                                   ["fleet", "hold", "--vehicle", "U1", "--fleet", "a/b"]])
 def test_a_bad_name_is_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(argv) == 2
+    assert main([*argv, "--insecure"]) == 2
     assert "cannot be a Zenoh key chunk" in capsys.readouterr().err
+
+
+def test_without_keys_or_insecure_it_refuses(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["fleet", "resume", "--vehicle", "U1"]) == 2
+    assert "--keys" in capsys.readouterr().err

@@ -266,7 +266,7 @@ def test_upload_start_and_fly_a_mission_over_a_serial_port_and_tcp(
     with endpoints(kind) as (vehicle, ground), mock_on(vehicle) as mock:
         with mock.lock:
             assert not mock.autopilot("U1").sim.airborne  # on the ground: the start includes the take-off
-        code = gcs_main(["upload", str(plan_file), "--link", f"U1={ground}", "--start",
+        code = gcs_main(["upload", str(plan_file), "--link", f"U1={ground}", "--start", "--yes",
                          "--speed-factor", str(SPEED), "--timeout", "30"])
         out = capsys.readouterr().out
         assert code == 0, out
