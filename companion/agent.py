@@ -1000,8 +1000,11 @@ class Agent:
             self.holding = True
             return [Hold("ground station")]
         if msg.command == "resume" and self.paused is not None:
+            if msg.target != self.id:
+                return []  # the operator took this vehicle over: only a resume naming it hands it back
             self._log("operator_resume", self.id, mode=self.paused)
             self.paused = None
+            self.holding = False
             self._released_on_pause = False
             self._urgent = True  # re-price what it still holds now
             if not self._finished:

@@ -195,7 +195,9 @@ def test_operator_rtl_releases_held_targets_to_another_vehicle_and_resume_hands_
     # resume: the agent commands again and says it is no longer paused
     a2.step(world.t + 2.0, world.observe(a2), [GcsCommand("gcs", 1, world.t, "resume", "U1")])
     assert a2.paused == "AUTO.RTL"  # a resume for another vehicle
-    cmds, _ = a2.step(world.t + 3.0, world.observe(a2), [GcsCommand("gcs", 2, world.t, "resume", "U2")])
+    a2.step(world.t + 2.5, world.observe(a2), [GcsCommand("gcs", 2, world.t, "resume", None)])
+    assert a2.paused == "AUTO.RTL"  # nor a fleet-wide one: the operator hands back one vehicle at a time
+    cmds, _ = a2.step(world.t + 3.0, world.observe(a2), [GcsCommand("gcs", 3, world.t, "resume", "U2")])
     assert a2.paused is None
     assert "operator_resume" in [e.kind for e in a2.pop_events()]
 
@@ -270,3 +272,18 @@ def test_the_service_tells_the_agent_and_a_resume_unpauses_the_link() -> None:
 
 def _u1_plan() -> Any:
     return build_vehicle_plan(U1, [])
+
+
+def test_after_a_resume_the_agent_lays_its_plan_again_from_where_the_vehicle_is() -> None:
+    v1, p1 = east_vehicle("U1")
+    a1 = Agent(v1, p1)
+    world = World([a1])
+    world.followers = {a1.id: Follower(a1.vehicle)}
+    world.run(30.0)
+    a1.operator_override(world.t, "AUTO.LOITER")
+    rev = a1.revision
+    cmds, _ = a1.step(world.t + 1.0, world.observe(a1), [])
+    assert cmds == [] and a1.auction.held_tasks() == []
+    cmds, _ = a1.step(world.t + 2.0, world.observe(a1), [GcsCommand("gcs", 1, world.t, "resume", "U1")])
+    paths = [c for c in cmds if isinstance(c, FollowPath)]
+    assert a1.paused is None and len(paths) == 1 and paths[0].revision == rev + 1
