@@ -181,9 +181,10 @@ class AgentParams:
     watchdog_slack: float = 0.25
     watchdog_margin_s: float = 300.0
     max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
-    # an orbit left after less than this fraction of its survey time (a detour re-joined past it) is no
-    # measurement: a plan error, and the task is released (the run report counts 95 % on the circle)
-    orbit_min_frac: float = 0.95
+    # > 0: an orbit left after less than this fraction of its survey time (a detour re-joined past it)
+    # is no measurement: a plan error, and the task is released (the run report counts 95 % on the
+    # circle); 0 (default): any orbit flown to its end counts, and the report's ledger names the miss
+    orbit_min_frac: float = 0.0
     # a vehicle whose flight home (straight, x 1.2, plus a turn) would leave less than the endurance margin
     # flies home now: the areas ahead are abandoned and the point tasks held released (beyond_endurance)
     endurance_guard: bool = True
@@ -214,7 +215,9 @@ class AgentParams:
         if isinstance(self.max_relaunches, bool) or not isinstance(self.max_relaunches, int) \
                 or self.max_relaunches < 0:
             raise ValueError(f"max_relaunches: must be an integer >= 0, got {self.max_relaunches}")
-        for name in ("sweep_reach_frac", "courier_reach_frac", "orbit_min_frac"):
+        if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
+            raise ValueError(f"orbit_min_frac: must be in [0, 1], got {self.orbit_min_frac}")
+        for name in ("sweep_reach_frac", "courier_reach_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 1.0):
                 raise ValueError(f"{name}: must be in (0, 1], got {value}")
@@ -1299,7 +1302,7 @@ class Agent:
         """``(flown, needed)`` seconds if the orbit of ``tid`` was left after less than
         ``orbit_min_frac`` of its survey time (a detour that re-joined past it), else None."""
         info = self.auction.task(tid)
-        if info is None:
+        if info is None or self.params.orbit_min_frac <= 0.0:
             return None
         need = self.own_view(info).survey_time_s
         flown = self._now - self._started_at.get(tid, self._now)

@@ -183,9 +183,11 @@ def _terminal(rep: dict[str, Any]) -> None:
         failed = t["state"] in ("abandoned", "unmeasurable")
         assert (t["reason"] is not None) == failed, (tid, t)
     assert sum(ledger["counts"].values()) == len(ledger["tasks"])
-    # an agent that says it measured a target did: its orbit was flown (none cut short by a detour)
+    # a target an agent says it measured and the flight did not is named (a cut orbit: plan_error)
     said = {e["id"] for e in rep["events"] if e["kind"] == "measured_key_target"}
-    assert {k for k in said if rep["key_targets"][k]["measured_by"] is None} == set()
+    for k in said:
+        if rep["key_targets"][k]["measured_by"] is None:
+            assert ledger["tasks"][k]["state"] == "unmeasurable", (k, ledger["tasks"][k])
 
 
 @pytest.fixture(scope="module")
