@@ -39,14 +39,19 @@ from common.mavproto import MavCmd, MavFrame, MissionItem, canonical_frame
 from common.types import Origin, Vehicle
 
 __all__ = [
-    "Home", "MissionItem", "MissionOptions", "compare_missions", "home_of", "mission_for_vehicle",
+    "AUTOPILOTS", "Home", "MissionItem", "MissionOptions", "compare_missions", "export_mission", "home_of",
+    "mission_for_vehicle",
     "mission_from_lines", "mission_to_qgc_plan", "mission_to_wpl", "mission_waypoints_enu",
     "missions_match", "parse_qgc_plan", "parse_wpl",
 ]
 
 SPEED_AIRSPEED = 0
 SPEED_GROUND = 1
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
+FIRMWARE_TYPE = {"px4": MAV_AUTOPILOT_PX4, "ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA}
+AUTOPILOTS = tuple(FIRMWARE_TYPE)
+TAKEOFF_PITCH_FIXED_WING_DEG = 15.0  # QGroundControl's default take-off climb pitch for fixed wings
 MAV_TYPE_FIXED_WING = 1
 MAV_TYPE_QUADROTOR = 2
 WPL_HEADER = "QGC WPL 110"
@@ -256,6 +261,32 @@ def mission_waypoints_enu(items: Sequence[MissionItem], origin: Origin, home_z_m
     return np.stack([x, y, alt - origin.alt_m], axis=1)
 
 
+def export_mission(items: Sequence[MissionItem], home: Home, *, fixed_wing: bool = True
+                   ) -> tuple[MissionItem, ...]:
+    """``items`` as a mission file carries them for an autopilot that starts on the ground: a
+    ``NAV_TAKEOFF`` first (above ``home``, to the first waypoint's altitude, so nothing before the
+    landing flies below it), DO commands in ``MAV_FRAME_MISSION`` (2, as QGroundControl writes
+    them), the final ``NAV_RETURN_TO_LAUNCH`` kept last; renumbered from 0."""
+    nav_z = [it.z for it in items if it.command == MavCmd.NAV_WAYPOINT]
+    if not nav_z:
+        raise PlanError("a mission to export needs at least one waypoint")
+    if not items or items[-1].command not in (MavCmd.NAV_RETURN_TO_LAUNCH, MavCmd.NAV_LAND):
+        raise PlanError("a mission to export must end with a return to launch or a landing")
+    pitch = TAKEOFF_PITCH_FIXED_WING_DEG if fixed_wing else 0.0
+    takeoff = MissionItem(seq=0, command=int(MavCmd.NAV_TAKEOFF), frame=MavFrame.GLOBAL_RELATIVE_ALT_INT,
+                          param1=pitch, param2=0.0, param3=0.0, param4=math.nan,
+                          x=round(home.lat_deg * 1e7), y=round(home.lon_deg * 1e7), z=float(nav_z[0]))
+    out = [takeoff]
+    for it in items:
+        nav = it.command in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_TAKEOFF, MavCmd.NAV_LAND,
+                             MavCmd.NAV_RETURN_TO_LAUNCH)
+        frame = it.frame if nav else int(MavFrame.MISSION)
+        out.append(MissionItem(seq=len(out), command=it.command, frame=frame, param1=it.param1,
+                               param2=it.param2, param3=it.param3, param4=it.param4, x=it.x, y=it.y, z=it.z,
+                               autocontinue=it.autocontinue))
+    return tuple(out)
+
+
 # ------------------------------------------------------------------------------- verification
 
 
@@ -322,9 +353,13 @@ def _unnull(v: Any) -> float:
 
 
 def mission_to_qgc_plan(items: Sequence[MissionItem], home: Home, *, vehicle_type: int = MAV_TYPE_FIXED_WING,
-                        firmware_type: int = MAV_AUTOPILOT_PX4, cruise_speed_m_s: float | None = None
-                        ) -> dict[str, Any]:
-    """A QGroundControl ``.plan`` document (JSON-ready dict) holding ``items`` as SimpleItems."""
+                        firmware_type: int = MAV_AUTOPILOT_PX4, cruise_speed_m_s: float | None = None,
+                        fence_polygon: Sequence[tuple[float, float]] = (),
+                        rally_points: Sequence[tuple[float, float, float]] = ()) -> dict[str, Any]:
+    """A QGroundControl ``.plan`` document (JSON-ready dict) holding ``items`` as SimpleItems.
+
+    ``fence_polygon`` (lat, lon degrees) becomes the geofence's inclusion polygon; ``rally_points``
+    (lat, lon degrees, metres above home) the rally points."""
     qgc_items = []
     for i, it in enumerate(items):
         glob = _is_global(it.frame)
@@ -344,11 +379,15 @@ def mission_to_qgc_plan(items: Sequence[MissionItem], home: Home, *, vehicle_typ
     if cruise_speed_m_s is not None:
         mission["cruiseSpeed"] = cruise_speed_m_s
         mission["hoverSpeed"] = cruise_speed_m_s
+    polygons = []
+    if fence_polygon:
+        polygons.append({"inclusion": True, "version": 1,
+                         "polygon": [[float(a), float(b)] for a, b in fence_polygon]})
     return {
         "fileType": "Plan", "version": 1, "groundStation": "comap",
         "mission": mission,
-        "geoFence": {"version": 2, "circles": [], "polygons": []},
-        "rallyPoints": {"version": 2, "points": []},
+        "geoFence": {"version": 2, "circles": [], "polygons": polygons},
+        "rallyPoints": {"version": 2, "points": [[float(a), float(b), float(c)] for a, b, c in rally_points]},
     }
 
 
@@ -396,23 +435,41 @@ def _wpl_num(v: float) -> str:
     return repr(float(v))
 
 
-def mission_to_wpl(items: Sequence[MissionItem], home: Home) -> str:
-    """``QGC WPL 110`` text: line 0 is home (frame 0, AMSL), then the items numbered from 1."""
-    rows = [WPL_HEADER,
-            "\t".join(["0", "1", "0", str(int(MavCmd.NAV_WAYPOINT)), "0", "0", "0", "0",
-                       f"{home.lat_deg:.10f}", f"{home.lon_deg:.10f}", _wpl_num(home.alt_m), "1"])]
+def _check_autopilot(autopilot: str) -> None:
+    if autopilot not in AUTOPILOTS:
+        raise PlanError(f"autopilot must be one of {list(AUTOPILOTS)}, got {autopilot!r}")
+
+
+def mission_to_wpl(items: Sequence[MissionItem], home: Home, *, autopilot: str = "ardupilot") -> str:
+    """``QGC WPL 110`` text.
+
+    ``ardupilot``: line 0 is home (frame 0, AMSL), then the items numbered from 1 (ArduPilot keeps
+    home as mission item 0 and overwrites it on upload). ``px4``: no home line; line 0 is the first
+    item (PX4 keeps home out of the mission, so a loader that uploads every line sends line 0 as a
+    real item), meant for a mission that starts with a take-off (:func:`export_mission`).
+    """
+    _check_autopilot(autopilot)
+    rows = [WPL_HEADER]
+    first = 0
+    if autopilot == "ardupilot":
+        rows.append("\t".join(["0", "1", "0", str(int(MavCmd.NAV_WAYPOINT)), "0", "0", "0", "0",
+                               f"{home.lat_deg:.10f}", f"{home.lon_deg:.10f}", _wpl_num(home.alt_m), "1"]))
+        first = 1
     for i, it in enumerate(items):
         glob = _is_global(it.frame)
         lat = f"{it.lat_deg:.7f}" if glob else str(it.x)
         lon = f"{it.lon_deg:.7f}" if glob else str(it.y)
-        rows.append("\t".join([str(i + 1), "0", str(_file_frame(it.frame)), str(int(it.command)),
+        current = "1" if first == 0 and i == 0 else "0"
+        rows.append("\t".join([str(i + first), current, str(_file_frame(it.frame)), str(int(it.command)),
                                _wpl_num(it.param1), _wpl_num(it.param2), _wpl_num(it.param3),
                                _wpl_num(it.param4), lat, lon, _wpl_num(it.z), str(int(it.autocontinue))]))
     return "\n".join(rows) + "\n"
 
 
-def parse_wpl(text: str) -> tuple[tuple[MissionItem, ...], Home]:
-    """Items and home of a WPL file (home line dropped, renumbered from 0, global frames as ``_INT``)."""
+def parse_wpl(text: str, *, autopilot: str = "ardupilot") -> tuple[tuple[MissionItem, ...], Home | None]:
+    """Items and home of a WPL file, renumbered from 0, global frames as ``_INT``: ``ardupilot``
+    files have line 0 as home (dropped from the items); ``px4`` files have none (home is None)."""
+    _check_autopilot(autopilot)
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if not lines or not lines[0].startswith("QGC WPL"):
         raise PlanError("not a QGC WPL file (first line must be 'QGC WPL 110')")
@@ -422,13 +479,17 @@ def parse_wpl(text: str) -> tuple[tuple[MissionItem, ...], Home]:
         if len(cols) != 12:
             raise PlanError(f"line {n}: expected 12 fields, got {len(cols)}")
         rows.append((n, cols))
-    if not rows:
+    if not rows and autopilot == "ardupilot":
         raise PlanError("WPL file has no home line")
-    line_no, h = rows[0]
+    line_no = 1
     try:
-        home = Home(float(h[8]), float(h[9]), float(h[10]))
+        home: Home | None = None
+        if autopilot == "ardupilot":
+            line_no, h = rows[0]
+            home = Home(float(h[8]), float(h[9]), float(h[10]))
+            rows = rows[1:]
         items = []
-        for seq, row in enumerate(rows[1:]):
+        for seq, row in enumerate(rows):
             line_no, c = row
             frame = canonical_frame(int(c[2]))
             glob = _is_global(frame)

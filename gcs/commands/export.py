@@ -1,10 +1,14 @@
 """``comap-gcs export plan.json --format qgc|wpl -o DIR``: one mission file per vehicle.
 
 ``qgc`` writes ``<vehicle>.plan`` (QGroundControl JSON), ``wpl`` writes ``<vehicle>.waypoints``
-(``QGC WPL 110`` text). The items are :func:`common.mission.mission_for_vehicle`'s: the plan's lines
-as ``MISSION_ITEM_INT`` waypoints with the camera switched on over mapping lines, then RTL. Vehicles
-and the WGS84 origin come from the scenario: ``--scenario``, else the one the plan was made from
-(recorded in the plan's metadata), else the built-in of the plan's scenario name.
+(``QGC WPL 110`` text). The items are :func:`common.mission.mission_for_vehicle`'s as
+:func:`common.mission.export_mission` lays them out for a file: a take-off to the start altitude,
+the plan's lines as waypoints with the camera switched on over mapping lines, then RTL.
+``--autopilot`` (px4 | ardupilot, default px4) sets the ``.plan``'s firmware type and the WPL's
+line 0 (ArduPilot: home; PX4: the take-off). A ``.plan`` also carries the scenario region as an
+inclusion geofence and every vehicle's start as a rally point. Vehicles and the WGS84 origin come
+from the scenario: ``--scenario``, else the one the plan was made from (recorded in the plan's
+metadata), else the built-in of the plan's scenario name.
 """
 
 from __future__ import annotations
@@ -17,9 +21,13 @@ from typing import Any
 
 from common.errors import PlanError
 from common.fileio import ensure_dir, refuse_clobber, write_atomic
+from common.frames import enu_to_geodetic
 from common.mission import (
+    AUTOPILOTS,
+    FIRMWARE_TYPE,
     MAV_TYPE_FIXED_WING,
     MAV_TYPE_QUADROTOR,
+    export_mission,
     home_of,
     mission_for_vehicle,
     mission_to_qgc_plan,
@@ -41,6 +49,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
     p.add_argument("--format", choices=sorted(SUFFIX), required=True, help="qgc (.plan) or wpl (.waypoints)")
     p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR", help="directory to write into")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="px4",
+                   help="firmware the files are for (default px4): sets the WPL's line 0 "
+                        "(ardupilot: home; px4: the take-off) and the .plan's firmware type")
     p.add_argument("--scenario", default=None,
                    help="scenario the plan was made for (default: the one recorded in it)")
     p.add_argument("--airframes", metavar="DIR", action="append", type=Path, default=None,
@@ -48,27 +59,49 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def fence_polygon(scenario: Scenario) -> list[tuple[float, float]]:
+    """The scenario region's corners (lat, lon degrees), counter-clockwise."""
+    w, h = scenario.region.width_m, scenario.region.height_m
+    lat, lon, _ = enu_to_geodetic([0.0, w, w, 0.0], [0.0, 0.0, h, h], [0.0] * 4, scenario.origin)
+    return [(float(a), float(b)) for a, b in zip(lat, lon, strict=True)]
+
+
+def rally_points(scenario: Scenario) -> list[tuple[float, float, float]]:
+    """Every vehicle's start (launch site): lat, lon degrees and metres above its home."""
+    out = []
+    for v in scenario.vehicles:
+        lat, lon, _ = enu_to_geodetic(v.start_m[0], v.start_m[1], 0.0, scenario.origin)
+        out.append((float(lat), float(lon), float(v.start_m[2] - v.home_m[2])))
+    return out
+
+
 def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path,
-                inputs: Sequence[Path] = ()) -> list[Path]:
-    """Write one mission file per vehicle of ``plan`` (each atomically, none over one of ``inputs``);
-    return the paths written."""
+                inputs: Sequence[Path] = (), autopilot: str = "px4") -> list[Path]:
+    """Write one mission file per vehicle of ``plan`` for ``autopilot`` (each atomically, none over
+    one of ``inputs``); return the paths written."""
     if fmt not in SUFFIX:
         raise PlanError(f"format must be one of {sorted(SUFFIX)}, got {fmt!r}")
+    if autopilot not in AUTOPILOTS:
+        raise PlanError(f"autopilot must be one of {list(AUTOPILOTS)}, got {autopilot!r}")
     for vid in plan.vehicles:
         refuse_clobber(out_dir / f"{vid}{SUFFIX[fmt]}", inputs, "-o")
     ensure_dir(out_dir)
+    fence, rally = fence_polygon(scenario), rally_points(scenario)
     written = []
     for vid, vp in plan.vehicles.items():
         vehicle = scenario.vehicle(vid)
-        items = mission_for_vehicle(vp, vehicle, scenario.origin)
         home = home_of(vehicle, scenario.origin)
+        items = export_mission(mission_for_vehicle(vp, vehicle, scenario.origin), home,
+                               fixed_wing=vehicle.kind != "multirotor")
         path = out_dir / f"{vid}{SUFFIX[fmt]}"
         if fmt == "qgc":
             vtype = MAV_TYPE_QUADROTOR if vehicle.kind == "multirotor" else MAV_TYPE_FIXED_WING
-            doc = mission_to_qgc_plan(items, home, vehicle_type=vtype, cruise_speed_m_s=vehicle.speed_m_s)
+            doc = mission_to_qgc_plan(items, home, vehicle_type=vtype, firmware_type=FIRMWARE_TYPE[autopilot],
+                                      cruise_speed_m_s=vehicle.speed_m_s, fence_polygon=fence,
+                                      rally_points=rally)
             write_atomic(path, json.dumps(doc, indent=1) + "\n")
         else:
-            write_atomic(path, mission_to_wpl(items, home))
+            write_atomic(path, mission_to_wpl(items, home, autopilot=autopilot))
         written.append(path)
     return written
 
@@ -77,6 +110,6 @@ def run(args: argparse.Namespace) -> int:
     plan = read_plan(args.plan)
     scenario = scenario_of(plan, args.scenario, args.airframes)
     inputs = [args.plan, *([Path(args.scenario)] if args.scenario else [])]
-    for path in export_plan(plan, scenario, args.format, args.output, inputs):
+    for path in export_plan(plan, scenario, args.format, args.output, inputs, args.autopilot):
         print(f"wrote {path}")
     return 0
