@@ -264,9 +264,10 @@ def mission_waypoints_enu(items: Sequence[MissionItem], origin: Origin, home_z_m
 def export_mission(items: Sequence[MissionItem], home: Home, *, fixed_wing: bool = True
                    ) -> tuple[MissionItem, ...]:
     """``items`` as a mission file carries them for an autopilot that starts on the ground: a
-    ``NAV_TAKEOFF`` first (above ``home``, to the first waypoint's altitude, so nothing before the
-    landing flies below it), DO commands in ``MAV_FRAME_MISSION`` (2, as QGroundControl writes
-    them), the final ``NAV_RETURN_TO_LAUNCH`` kept last; renumbered from 0."""
+    ``NAV_TAKEOFF`` first, above ``home``, to the take-off altitude (the start altitude, or the
+    lowest waypoint when the mission maps lower than it starts, so no item before the final return
+    flies below the take-off altitude); DO commands in ``MAV_FRAME_MISSION`` (2, as QGroundControl
+    writes them); the final ``NAV_RETURN_TO_LAUNCH`` kept last; renumbered from 0."""
     nav_z = [it.z for it in items if it.command == MavCmd.NAV_WAYPOINT]
     if not nav_z:
         raise PlanError("a mission to export needs at least one waypoint")
@@ -275,7 +276,7 @@ def export_mission(items: Sequence[MissionItem], home: Home, *, fixed_wing: bool
     pitch = TAKEOFF_PITCH_FIXED_WING_DEG if fixed_wing else 0.0
     takeoff = MissionItem(seq=0, command=int(MavCmd.NAV_TAKEOFF), frame=MavFrame.GLOBAL_RELATIVE_ALT_INT,
                           param1=pitch, param2=0.0, param3=0.0, param4=math.nan,
-                          x=round(home.lat_deg * 1e7), y=round(home.lon_deg * 1e7), z=float(nav_z[0]))
+                          x=round(home.lat_deg * 1e7), y=round(home.lon_deg * 1e7), z=float(min(nav_z)))
     out = [takeoff]
     for it in items:
         nav = it.command in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_TAKEOFF, MavCmd.NAV_LAND,

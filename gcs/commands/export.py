@@ -5,10 +5,10 @@
 :func:`common.mission.export_mission` lays them out for a file: a take-off to the start altitude,
 the plan's lines as waypoints with the camera switched on over mapping lines, then RTL.
 ``--autopilot`` (px4 | ardupilot, default px4) sets the ``.plan``'s firmware type and the WPL's
-line 0 (ArduPilot: home; PX4: the take-off). A ``.plan`` also carries the scenario region as an
-inclusion geofence and every vehicle's start as a rally point. Vehicles and the WGS84 origin come
-from the scenario: ``--scenario``, else the one the plan was made from (recorded in the plan's
-metadata), else the built-in of the plan's scenario name.
+line 0 (ArduPilot: home; PX4: the take-off). A ``.plan`` also carries the scenario region (grown
+to hold the planned paths) as an inclusion geofence and every vehicle's start as a rally point.
+Vehicles and the WGS84 origin come from the scenario: ``--scenario``, else the one the plan was
+made from (recorded in the plan's metadata), else the built-in of the plan's scenario name.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from common.errors import PlanError
 from common.fileio import ensure_dir, refuse_clobber, write_atomic
@@ -59,10 +61,17 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def fence_polygon(scenario: Scenario) -> list[tuple[float, float]]:
-    """The scenario region's corners (lat, lon degrees), counter-clockwise."""
+def fence_polygon(scenario: Scenario, plan: Plan) -> list[tuple[float, float]]:
+    """The geofence's inclusion polygon (lat, lon degrees, counter-clockwise): the scenario region,
+    grown to hold every planned path (turns at an edge swing outside the region), plus the fleet's
+    largest turn radius of room, so flying the plan never breaches it."""
+    pts = [line.points()[:, :2] for vp in plan.vehicles.values() for line in vp.lines]
     w, h = scenario.region.width_m, scenario.region.height_m
-    lat, lon, _ = enu_to_geodetic([0.0, w, w, 0.0], [0.0, 0.0, h, h], [0.0] * 4, scenario.origin)
+    xy = np.concatenate([np.array([[0.0, 0.0], [w, h]]), *pts])
+    margin = max((v.turn_radius_m for v in scenario.vehicles), default=0.0)
+    x0, y0 = xy.min(axis=0) - margin
+    x1, y1 = xy.max(axis=0) + margin
+    lat, lon, _ = enu_to_geodetic([x0, x1, x1, x0], [y0, y0, y1, y1], [0.0] * 4, scenario.origin)
     return [(float(a), float(b)) for a, b in zip(lat, lon, strict=True)]
 
 
@@ -86,7 +95,7 @@ def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path,
     for vid in plan.vehicles:
         refuse_clobber(out_dir / f"{vid}{SUFFIX[fmt]}", inputs, "-o")
     ensure_dir(out_dir)
-    fence, rally = fence_polygon(scenario), rally_points(scenario)
+    fence, rally = fence_polygon(scenario, plan), rally_points(scenario)
     written = []
     for vid, vp in plan.vehicles.items():
         vehicle = scenario.vehicle(vid)
