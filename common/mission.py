@@ -261,24 +261,35 @@ def mission_waypoints_enu(items: Sequence[MissionItem], origin: Origin, home_z_m
     return np.stack([x, y, alt - origin.alt_m], axis=1)
 
 
-def export_mission(items: Sequence[MissionItem], home: Home, *, fixed_wing: bool = True
-                   ) -> tuple[MissionItem, ...]:
-    """``items`` as a mission file carries them for an autopilot that starts on the ground: a
-    ``NAV_TAKEOFF`` first, above ``home``, to the take-off altitude (the start altitude, or the
-    lowest waypoint when the mission maps lower than it starts, so no item before the final return
-    flies below the take-off altitude); DO commands in ``MAV_FRAME_MISSION`` (2, as QGroundControl
-    writes them); the final ``NAV_RETURN_TO_LAUNCH`` kept last; renumbered from 0."""
-    nav_z = [it.z for it in items if it.command == MavCmd.NAV_WAYPOINT]
-    if not nav_z:
+def export_mission(items: Sequence[MissionItem], home: Home, *, fixed_wing: bool = True,
+                   join_alt_m: float = 0.5) -> tuple[MissionItem, ...]:
+    """``items`` as a mission file carries them for an autopilot that starts on the ground.
+
+    A ``NAV_TAKEOFF`` comes first, towards the first waypoint (the start pose, above home), to the
+    take-off altitude: the start altitude, or the lowest waypoint when the mission flies lower than
+    it starts, so no item before the final return is below the take-off altitude. The first
+    waypoint is dropped when the take-off reaches it (within ``join_alt_m``): a fixed wing that
+    has just climbed out above it could only circle it. DO commands are put in
+    ``MAV_FRAME_MISSION`` (2, as QGroundControl writes them); the final ``NAV_RETURN_TO_LAUNCH``
+    stays last; items are renumbered from 0. ``home`` is where the take-off starts (its position
+    when the mission has no waypoint with a position before the first)."""
+    wps = [i for i, it in enumerate(items) if it.command == MavCmd.NAV_WAYPOINT]
+    if not wps:
         raise PlanError("a mission to export needs at least one waypoint")
-    if not items or items[-1].command not in (MavCmd.NAV_RETURN_TO_LAUNCH, MavCmd.NAV_LAND):
+    if items[-1].command not in (MavCmd.NAV_RETURN_TO_LAUNCH, MavCmd.NAV_LAND):
         raise PlanError("a mission to export must end with a return to launch or a landing")
+    first = items[wps[0]]
+    takeoff_z = float(min(items[i].z for i in wps))
     pitch = TAKEOFF_PITCH_FIXED_WING_DEG if fixed_wing else 0.0
+    glob = _is_global(first.frame)
+    x, y = (first.x, first.y) if glob else (round(home.lat_deg * 1e7), round(home.lon_deg * 1e7))
     takeoff = MissionItem(seq=0, command=int(MavCmd.NAV_TAKEOFF), frame=MavFrame.GLOBAL_RELATIVE_ALT_INT,
-                          param1=pitch, param2=0.0, param3=0.0, param4=math.nan,
-                          x=round(home.lat_deg * 1e7), y=round(home.lon_deg * 1e7), z=float(min(nav_z)))
+                          param1=pitch, param2=0.0, param3=0.0, param4=math.nan, x=x, y=y, z=takeoff_z)
+    skip = wps[0] if abs(first.z - takeoff_z) <= join_alt_m else None
     out = [takeoff]
-    for it in items:
+    for i, it in enumerate(items):
+        if i == skip:
+            continue
         nav = it.command in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_TAKEOFF, MavCmd.NAV_LAND,
                              MavCmd.NAV_RETURN_TO_LAUNCH)
         frame = it.frame if nav else int(MavFrame.MISSION)

@@ -184,13 +184,12 @@ def wpl_lines_as_uploaded(path: Path) -> list[MissionItem]:
     return items
 
 
-def fly_on_the_mock(items: list[MissionItem], scenario: Scenario, vehicle_id: str, speed_factor: float
-                    ) -> list[tuple[int, float]]:
-    """Upload ``items`` over UDP, arm and start the mission from the ground, and record (current
-    item, metres above home) until the vehicle is on its final item; the trace."""
+def fly_on_the_mock(items: list[MissionItem], scenario: Scenario, vehicle_id: str, speed_factor: float,
+                    trace: list[tuple[int, float]]) -> None:
+    """Upload ``items`` over UDP, arm and start the mission from the ground, and append (current
+    item, metres above home) to ``trace`` until the vehicle is on its final item."""
     vehicle = scenario.vehicle(vehicle_id)
     port = free_udp_port()
-    trace: list[tuple[int, float]] = []
     with UdpLink(f"udpin:127.0.0.1:{port}") as link, MockAutopilot(
             vehicle, system_id=1, origin=scenario.origin, speed_factor=speed_factor,
             connect=f"udpout:127.0.0.1:{port}") as ap:
@@ -206,8 +205,7 @@ def fly_on_the_mock(items: list[MissionItem], scenario: Scenario, vehicle_id: st
                 seq, z = sim.current_seq, sim.position_m[2] - vehicle.home_m[2]
             trace.append((seq, z))
             return seq >= len(items) - 1
-        c.wait_until(sample, 3000)
-    return trace
+        c.wait_until(sample, 1500)
 
 
 @pytest.mark.integration
@@ -217,7 +215,8 @@ def test_the_px4_wpl_export_flies_the_mock_without_descending_below_takeoff(tmp_
     items = wpl_lines_as_uploaded(path)
     takeoff_m = items[0].z
     assert items[0].command == MavCmd.NAV_TAKEOFF and takeoff_m == pytest.approx(120.0)
-    trace = fly_on_the_mock(items, scenario, "U1", speed_factor=40.0)
+    trace: list[tuple[int, float]] = []
+    fly_on_the_mock(items, scenario, "U1", 40.0, trace)
     climbed = next(i for i, (_, z) in enumerate(trace) if z >= takeoff_m - 0.5)
     lowest = min(z for _, z in trace[climbed:])
     assert lowest >= takeoff_m - 1.0, f"dived to {lowest:.1f} m above home (take-off {takeoff_m} m)"
