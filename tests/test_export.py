@@ -221,3 +221,45 @@ def test_the_px4_wpl_export_flies_the_mock_without_descending_below_takeoff(tmp_
     lowest = min(z for _, z in trace[climbed:])
     assert lowest >= takeoff_m - 1.0, f"dived to {lowest:.1f} m above home (take-off {takeoff_m} m)"
     assert trace[-1][0] == len(items) - 1  # it flew the whole mission to the final return
+
+
+@pytest.mark.integration
+def test_mavsdk_imports_the_px4_exports_with_the_takeoff_first_fence_and_rally(tmp_path: Path) -> None:
+    """MAVSDK's importers (the ones operators' scripts use) read both px4 files the way they are
+    meant: the take-off is item 0 (its WPL importer keeps line 0 as an item, which is why the px4
+    WPL has no home line), the fence and the rally points come through, and the vehicle accepts
+    the upload."""
+    mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
+    import asyncio
+
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+    scenario = builtin_scenario("paper-4x12")
+    plan = plan_from_json(_small_plan())
+    (qgc,) = export_plan(plan, scenario, "qgc", tmp_path / "q", autopilot="px4")
+    (wpl,) = export_plan(plan, scenario, "wpl", tmp_path / "w", autopilot="px4")
+    expected, _ = parse_qgc_plan(qgc.read_text())
+
+    async def session(ap: MockAutopilot, port: int) -> None:
+        gcs = mavsdk_asyncio.ComponentType.GROUND_STATION
+        async with mavsdk_asyncio.Mavsdk(mavsdk_asyncio.Configuration.create_with_component_type(gcs)) as sdk:
+            await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            system = await sdk.first_autopilot(timeout_s=10.0)
+            assert system is not None
+            raw = MissionRawAsync(system)
+            from_plan = await raw.import_qgroundcontrol_mission(str(qgc))
+            from_wpl = await raw.import_mission_planner_mission(str(wpl))
+            for data in (from_plan, from_wpl):
+                got = [(i.command, i.frame, i.z) for i in data.mission_items]
+                want = [(e.command, {6: 3}.get(e.frame, e.frame), pytest.approx(e.z)) for e in expected]
+                assert got == want
+            assert len(from_plan.geofence_items) == 4 and len(from_plan.rally_items) == len(scenario.vehicles)
+            await raw.upload_mission(from_wpl.mission_items)
+            with ap.lock:
+                held = ap.ap.items(0)
+            assert [it.command for it in held] == [e.command for e in expected]
+
+    port = free_udp_port()
+    with MockAutopilot(scenario.vehicle("U1"), system_id=1, origin=scenario.origin,
+                       connect=f"udpout:127.0.0.1:{port}") as ap:
+        asyncio.run(asyncio.wait_for(session(ap, port), 60))
