@@ -18,7 +18,9 @@ the ground below the vehicle's start, local z = 0).
 :func:`compare_missions` tells two item lists apart the way a download is checked (frames 0/5,
 3/6, 10/11 alike; float32 rounding and NaN tolerated). :func:`mission_to_qgc_plan` /
 :func:`parse_qgc_plan` and :func:`mission_to_wpl` / :func:`parse_wpl` read and write the two
-files operators use (INTEROP.md, "File formats").
+files operators use (INTEROP.md, "File formats"); :func:`export_mission` lays items out for a file
+(a take-off first, DO commands in frame 2), and ``autopilot`` picks the WPL's line 0 (ArduPilot:
+home; PX4: the first item).
 """
 
 from __future__ import annotations
