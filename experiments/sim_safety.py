@@ -466,17 +466,23 @@ def safety_markdown(
     return "\n".join(lines) + "\n"
 
 
-def write_safety_section(path: Path, text: str) -> Path:
-    """Replace the "Safe flight" section of ``path`` (up to the next ``## `` heading) or append it."""
+def replace_section(path: Path, title: str, text: str) -> Path:
+    """Replace the section ``title`` (a ``## `` heading) of the Markdown file ``path``, up to the next
+    ``## `` heading, by ``text``, or append it; written atomically."""
     old = path.read_text() if path.exists() else "# Experiments\n"
-    start = old.find(SECTION_TITLE + "\n")
+    start = old.find(title + "\n")
     if start < 0:
         new = old.rstrip("\n") + "\n\n" + text
     else:
-        nxt = old.find("\n## ", start + len(SECTION_TITLE))
+        nxt = old.find("\n## ", start + len(title))
         new = old[:start] + text + ("" if nxt < 0 else old[nxt:])
     write_atomic(path, new)
     return path
+
+
+def write_safety_section(path: Path, text: str) -> Path:
+    """Replace the "Safe flight" section of ``path`` (up to the next ``## `` heading) or append it."""
+    return replace_section(path, SECTION_TITLE, text)
 
 
 def timed_safety(
@@ -502,6 +508,7 @@ __all__ = [
     "safety_markdown",
     "safety_scenario",
     "timed_safety",
+    "replace_section",
     "write_safety_section",
 ]
 

@@ -59,7 +59,7 @@ from common.errors import ComapError, ScenarioError
 from common.plan import Plan
 from common.types import KeyTarget, Scenario, Vehicle
 from experiments.runs import preplan
-from experiments.sim_safety import factory_for
+from experiments.sim_safety import factory_for, replace_section
 from sitl_mock.fleetsim import FleetSim, SimParams, clearance_matrix
 from sitl_mock.report import build_report, jsonable
 
@@ -702,16 +702,7 @@ def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs:
 
 def write_soak_section(path: Path, text: str) -> Path:
     """Replace the ``## Soak`` section of ``path`` (up to the next ``## `` heading) or append it."""
-    old = path.read_text() if path.exists() else "# Experiments\n"
-    start = old.find(SECTION_TITLE + "\n")
-    if start < 0:
-        new = old.rstrip("\n") + "\n\n" + text
-    else:
-        nxt = old.find("\n## ", start + len(SECTION_TITLE))
-        new = old[:start] + text + ("" if nxt < 0 else old[nxt:])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(new)
-    return path
+    return replace_section(path, SECTION_TITLE, text)
 
 
 def runs_jsonl(runs: Sequence[SoakRun]) -> str:
