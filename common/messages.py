@@ -375,6 +375,8 @@ class _Fields:
         self.names = tuple(f.name for f in dataclasses.fields(cls))
         self.optional = {f.name for f in dataclasses.fields(cls)
                          if f.default is not dataclasses.MISSING and f.name != "version"}
+        self.none_default = {f.name for f in dataclasses.fields(cls)
+                             if f.default is None and f.name in self.optional}
         self.hints = {n: hints[n] for n in self.names}
         self.inf_ok = {f.name for f in dataclasses.fields(cls) if f.metadata.get("inf")}
 
@@ -499,7 +501,10 @@ def encode(msg: Msg) -> bytes:
     except Exception:  # noqa: BLE001 - anything the fast path does not take: the checking encoder
         body = _enc_obj(msg)
     out = {"type": name, "version": body.pop("version")}
-    out.update(body)
+    # an optional field left at None is not written: a peer whose schema predates the field still
+    # decodes the message (the decoder takes a missing optional field as its default)
+    meta = _Fields.of(type(msg))
+    out.update((k, v) for k, v in body.items() if not (v is None and k in meta.none_default))
     return json.dumps(out, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
 
 

@@ -274,3 +274,15 @@ def test_the_fast_decoder_takes_only_what_the_checking_decoder_takes(name: str, 
         fast = None
     if fast is not None:
         assert slow == fast
+
+
+def test_an_optional_field_left_unset_is_not_on_the_wire_so_an_older_peer_still_decodes_it() -> None:
+    bare = VehicleState("U1", 3, 5.0, 5.0, (1.0, 2.0, 100.0), (12.0, 0.0, 0.0), 0.0, 0.0)
+    wire = json.loads(encode(bare))
+    assert "paused" not in wire and "safety_radius_m" not in wire
+    # what a peer built before those fields existed sends decodes to the same state
+    assert decode(encode(bare)) == bare
+    held = dataclasses.replace(bare, paused=True, safety_radius_m=30.0)
+    wire = json.loads(encode(held))
+    assert wire["paused"] is True and wire["safety_radius_m"] == 30.0
+    assert decode(encode(held)) == held
