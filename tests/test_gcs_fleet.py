@@ -1,5 +1,6 @@
-"""``comap-gcs fleet resume|hold|rtl --vehicle ID``: the ground station's command reaches that vehicle's
-companion over Zenoh as a ``gcs/command`` for it, and bad input is exit 2 naming the field."""
+"""``comap-gcs fleet start|hold|resume|rtl [--vehicle ID]``: the ground station's command reaches the
+companions over Zenoh as a ``gcs/command`` for that vehicle (or for every vehicle), and bad input is
+exit 2 naming the field."""
 
 from __future__ import annotations
 
@@ -31,6 +32,21 @@ def test_the_command_reaches_the_vehicle_it_names(action: str, kind: str) -> Non
     key, msg = got[0]
     assert key == keys.gcs_command(F)
     assert isinstance(msg, Command) and msg.command == kind and msg.target == "U1" and msg.sender == "gcs"
+
+
+@pytest.mark.integration
+def test_without_a_vehicle_the_command_is_for_every_vehicle() -> None:
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with ZenohBus("U2", fleet=F, config=ZenohConfig(listen=(ep,))) as vehicle:
+        assert main(["fleet", "start", "--fleet", F, "--zenoh-connect", ep, "--timeout", "20",
+                     "--insecure"]) == 0
+        got: list[object] = []
+        deadline = time.monotonic() + 10.0
+        while not got and time.monotonic() < deadline:
+            got = [m for _, m in vehicle.drain_keyed() if isinstance(m, Command)]
+            time.sleep(0.05)
+    assert got, "no gcs/command arrived"
+    assert all(isinstance(m, Command) and m.command == "start" and m.target is None for m in got)
 
 
 @pytest.mark.integration

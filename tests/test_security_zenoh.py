@@ -126,7 +126,7 @@ def test_gcs_command_is_signed_by_the_ground_station_and_obeyed_only_so(
 ) -> None:
     kd, rx, _, _ = mesh
     ep = rx.config.listen[0]
-    base = ["command", "return", "--target", "U1", "--fleet", F, "--zenoh-connect", ep, "--repeat", "1.5"]
+    base = ["fleet", "rtl", "--vehicle", "U1", "--fleet", F, "--zenoh-connect", ep, "--repeat", "3"]
     assert gcs_main(base) == 2 and "--keys DIR" in capsys.readouterr().err
     assert gcs_main([*base, "--keys", str(kd)]) == 0
     assert gcs_main([*base, "--insecure"]) == 0
