@@ -229,7 +229,33 @@ class _Stream:
         return data
 
 
-class TcpClientTransport(Transport):
+class _OneStreamTransport(Transport):
+    """A transport with at most one byte stream to one peer (a TCP client, a serial port): writes,
+    peers and flush on that stream; a stream that dies on a write is taken down (``_down``)."""
+
+    PEER: Peer
+    _stream: _Stream | None
+
+    def _down(self) -> None:
+        raise NotImplementedError
+
+    def write(self, data: bytes, peer: Peer) -> bool:
+        if self._stream is None:
+            return False
+        ok = self._stream.write(data)
+        if not self._stream.alive:
+            self._down()
+        return ok
+
+    def peers(self, max_age_s: float | None = None) -> list[Peer]:
+        return [self.PEER] if self._stream is not None else []
+
+    def flush(self) -> None:
+        if self._stream is not None:
+            self._stream.flush()
+
+
+class TcpClientTransport(_OneStreamTransport):
     """``tcp:HOST:PORT``: connects at once (refused = cannot be opened), reconnects when dropped."""
 
     PEER = "tcp"
@@ -300,21 +326,6 @@ class TcpClientTransport(Transport):
                 break
             out.append((self.PEER, data))
         return out
-
-    def write(self, data: bytes, peer: Peer) -> bool:
-        if self._stream is None:
-            return False
-        ok = self._stream.write(data)
-        if not self._stream.alive:
-            self._down()
-        return ok
-
-    def peers(self, max_age_s: float | None = None) -> list[Peer]:
-        return [self.PEER] if self._stream is not None else []
-
-    def flush(self) -> None:
-        if self._stream is not None:
-            self._stream.flush()
 
     def close(self) -> None:
         self._down()
@@ -413,7 +424,7 @@ class TcpServerTransport(Transport):
         return str(host), int(port)
 
 
-class SerialTransport(Transport):
+class SerialTransport(_OneStreamTransport):
     """``serial:DEVICE:BAUD``: pyserial opens and configures the port (raw, 8N1, the baud rate, an
     exclusive lock); reads and writes go to its descriptor without blocking (POSIX)."""
 
@@ -481,21 +492,6 @@ class SerialTransport(Transport):
                 break
             out.append((self.PEER, data))
         return out
-
-    def write(self, data: bytes, peer: Peer) -> bool:
-        if self._stream is None:
-            return False
-        ok = self._stream.write(data)
-        if not self._stream.alive:
-            self._down()
-        return ok
-
-    def peers(self, max_age_s: float | None = None) -> list[Peer]:
-        return [self.PEER] if self._stream is not None else []
-
-    def flush(self) -> None:
-        if self._stream is not None:
-            self._stream.flush()
 
     def close(self) -> None:
         self._down()
