@@ -263,3 +263,56 @@ def test_mavsdk_imports_the_px4_exports_with_the_takeoff_first_fence_and_rally(t
     with MockAutopilot(scenario.vehicle("U1"), system_id=1, origin=scenario.origin,
                        connect=f"udpout:127.0.0.1:{port}") as ap:
         asyncio.run(asyncio.wait_for(session(ap, port), 60))
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("fmt", ["qgc", "wpl"])
+def test_the_px4_export_flown_via_mavsdk_never_descends_below_takeoff(tmp_path: Path, fmt: str) -> None:
+    """MAVSDK imports the px4 file (QGroundControl ``.plan`` or WPL), uploads it, arms and starts the
+    mission from the ground: once at the take-off altitude the mock vehicle stays at or above it until
+    its final return."""
+    mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
+    import asyncio
+
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+    scenario = builtin_scenario("paper-4x12")
+    vehicle = scenario.vehicle("U1")
+    (path,) = export_plan(plan_from_json(_small_plan()), scenario, fmt, tmp_path / fmt, autopilot="px4")
+    trace: list[tuple[int, float]] = []
+
+    async def session(ap: MockAutopilot, port: int) -> int:
+        gcs = mavsdk_asyncio.ComponentType.GROUND_STATION
+        async with mavsdk_asyncio.Mavsdk(mavsdk_asyncio.Configuration.create_with_component_type(gcs)) as sdk:
+            await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            system = await sdk.first_autopilot(timeout_s=10.0)
+            assert system is not None
+            raw = MissionRawAsync(system)
+            data = await (raw.import_qgroundcontrol_mission(str(path)) if fmt == "qgc"
+                          else raw.import_mission_planner_mission(str(path)))
+            items = data.mission_items
+            await raw.upload_mission(items)
+            await ActionAsync(system).arm()
+            await raw.start_mission()
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 90.0
+            while loop.time() < deadline:
+                with ap.lock:
+                    sim = ap.ap.sim
+                    seq, z = sim.current_seq, sim.position_m[2] - vehicle.home_m[2]
+                trace.append((seq, z))
+                if seq >= len(items) - 1:
+                    break
+                await asyncio.sleep(0.02)
+            return len(items)
+
+    port = free_udp_port()
+    with MockAutopilot(vehicle, system_id=1, origin=scenario.origin, speed_factor=20.0,
+                       connect=f"udpout:127.0.0.1:{port}") as ap:
+        n = asyncio.run(asyncio.wait_for(session(ap, port), 120))
+    takeoff_m = 120.0
+    assert trace and trace[-1][0] == n - 1, "the mission was not flown to its final return"
+    climbed = next(i for i, (_, z) in enumerate(trace) if z >= takeoff_m - 0.5)
+    lowest = min(z for _, z in trace[climbed:])
+    assert lowest >= takeoff_m - 1.0, f"descended to {lowest:.1f} m above home (take-off {takeoff_m} m)"

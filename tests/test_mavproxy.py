@@ -121,7 +121,8 @@ def _same_items(a: Path, b: Path) -> None:
 def _flight_from_tlog(tlog: Path) -> list[tuple[int, float, int]]:
     """(current mission item, metres above home, landed state) per position the mock sent."""
     mlog = mavutil.mavlink_connection(str(tlog))
-    seq, landed, out = 0, 0, []
+    seq, landed = 0, 0
+    out: list[tuple[int, float, int]] = []
     while True:
         m = mlog.recv_match(type=["GLOBAL_POSITION_INT", "MISSION_CURRENT", "EXTENDED_SYS_STATE"])
         if m is None:
