@@ -33,6 +33,8 @@ class OwnState:
     speed_m_s: float
     battery_frac: float = 1.0
     airborne: bool = True
+    mode: str | None = None  # the autopilot's flight mode (None: not known, e.g. in the simulator)
+    armed: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,15 @@ class ReturnHome:
     """Return to launch (mission over, or a failsafe)."""
 
     reason: str = "mission complete"
+
+
+@dataclass(frozen=True)
+class Land(ReturnHome):
+    """Land where the vehicle is (the operator's ``comap-gcs fleet land``): a :class:`ReturnHome` that
+    ends on the spot. An autopilot link sends its land mode; the in-process simulator, which lands
+    vehicles only at home, flies it as a return."""
+
+    reason: str = "ground station land"
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: anything larger is refused before parsing
 
 TaskStatus = Literal["open", "locked", "done", "abandoned"]
 TASK_STATUSES: tuple[TaskStatus, ...] = ("open", "locked", "done", "abandoned")
-CommandKind = Literal["start", "hold", "resume", "return"]
+CommandKind = Literal["start", "hold", "resume", "return", "land"]
 
 _INF = {"inf": True}  # field metadata: this float may be +inf / -inf
 
@@ -172,6 +172,14 @@ class VehicleState:
     version: int = SCHEMA_VERSION
     safety_radius_m: float | None = None  # the sender's R^s (optional: peers without it are judged by own)
     paused: bool | None = None  # True: the operator is in command of the sender (it flies no plan; optional)
+    # what the ground station's monitor shows (optional; absent from senders that do not know it)
+    mode: str | None = None  # the autopilot's flight mode, e.g. "AUTO.MISSION"
+    armed: bool | None = None
+    airborne: bool | None = None
+    battery_frac: float | None = None  # 0..1
+    task: str | None = None  # the task (area or key target) of the line being flown
+    progress_frac: float | None = None  # plan flown / (flown + remaining), 0..1
+    peers: tuple[str, ...] | None = None  # vehicles heard within contact_timeout_s (in radio reach)
 
 
 @dataclass(frozen=True)
@@ -319,7 +327,7 @@ class PrePlan:
 
 @dataclass(frozen=True)
 class Command:
-    """``gcs/command``: start, hold, resume or return; ``target`` one vehicle id, or None for all."""
+    """``gcs/command``: start, hold, resume, return or land; ``target`` one vehicle id, or None for all."""
 
     sender: str
     seq: int
@@ -402,6 +410,8 @@ def _enc(value: Any, hint: Any, inf_ok: bool) -> Any:
     if isinstance(value, frozenset):
         return sorted(value)
     if isinstance(value, tuple):
+        if get_origin(hint) in (Union, types.UnionType):
+            hint = _optional_of(hint)  # an optional tuple (X | None): the tuple's own type
         args = get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
             return [_enc(v, args[0], inf_ok) for v in value]

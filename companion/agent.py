@@ -46,7 +46,17 @@ from functools import lru_cache
 import numpy as np
 
 from common import keys
-from common.agent_io import Command, Event, FollowPath, Hold, Observations, OwnState, ReturnHome, SeenObstacle
+from common.agent_io import (
+    Command,
+    Event,
+    FollowPath,
+    Hold,
+    Land,
+    Observations,
+    OwnState,
+    ReturnHome,
+    SeenObstacle,
+)
 from common.coverage import polygon_distance_m
 from common.errors import PlanError
 from common.lines import Line
@@ -1114,13 +1124,13 @@ class Agent:
         if msg.command == "resume" and self.holding and not self._finished:
             self.holding = False
             self._plan_changed = True  # a fresh FollowPath from here
-        if msg.command == "return" and not self._recalled:
+        if msg.command in ("return", "land") and not self._recalled:
             was_finished = self._finished
             self._finished = self._recalled = True
-            self._log("finished", self.id, flight_time_s=self.flown_s, reason="gcs return")
+            self._log("finished", self.id, flight_time_s=self.flown_s, reason=f"gcs {msg.command}")
             if not was_finished:
                 self._drop_plan("recalled")
-            return [ReturnHome("ground station")]
+            return [Land("ground station") if msg.command == "land" else ReturnHome("ground station")]
         return []
 
     def _held(self) -> set[str]:
@@ -1743,15 +1753,31 @@ class Agent:
             cw = math.cos(own.pitch_rad)
             vel: Vec3 = (v * cw * math.cos(own.heading_rad), v * cw * math.sin(own.heading_rad),
                          v * math.sin(own.pitch_rad))
+            task, progress, peers = self._monitor_fields()
             out.append(VehicleState(self.id, self._next_seq(), self._now, own.t_s, own.position_m, vel,
                                     own.heading_rad, own.pitch_rad,
                                     safety_radius_m=float(self.vehicle.safety_radius_m),
-                                    paused=True if self.paused is not None else None))
+                                    paused=True if self.paused is not None else None,
+                                    mode=own.mode, armed=own.armed, airborne=bool(own.airborne),
+                                    battery_frac=min(1.0, max(0.0, float(own.battery_frac))),
+                                    task=task, progress_frac=progress, peers=peers))
             self._last_state_s = self._now
         if self._now - self._last_plan_s >= self.params.plan_period_s:
             out.append(self.plan_summary())
             self._last_plan_s = self._now
         return out
+
+    def _monitor_fields(self) -> tuple[str | None, float | None, tuple[str, ...]]:
+        """The current task, the plan's progress and the peers in reach, for the ground station's view."""
+        task: str | None = None
+        progress: float | None = None
+        if self.plan.lines:
+            k = min(self.plan.normalise(self._progress).line_index, len(self.plan.lines) - 1)
+            task = None if self._finished else self.plan.lines[k].task
+            flown, left = self.flown_s, self.plan.remaining_time_s(self._progress)
+            progress = 1.0 if self._finished else (flown / (flown + left) if flown + left > 0 else 0.0)
+        peers = tuple(sorted(v for v in self._heard_at if self.in_contact(v)))
+        return task, None if progress is None else min(1.0, max(0.0, progress)), peers
 
     def plan_summary(self) -> PlanSummary:
         """The remaining plan as time-stamped points: here, within ``plan_horizon_s`` one at least every

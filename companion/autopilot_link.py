@@ -24,7 +24,8 @@ Commands (``common.agent_io``):
 - :class:`Setpoint` -> ``SET_POSITION_TARGET_GLOBAL_INT`` (position, optional yaw) streamed every
   ``setpoint_period_s`` of wall time, and ``DO_SET_MODE OFFBOARD`` once the first one is out; a later
   ``FollowPath`` switches back to ``AUTO.MISSION`` after its upload.
-- :class:`ReturnHome` -> ``AUTO.RTL``; :class:`Hold` -> ``AUTO.LOITER`` (both stop a setpoint stream).
+- :class:`ReturnHome` -> ``AUTO.RTL`` (:class:`Land`, a ``ReturnHome`` on the spot, -> ``AUTO.LAND``);
+  :class:`Hold` -> ``AUTO.LOITER`` (all stop a setpoint stream).
 
 The operator in command: the link watches the flight mode of the autopilot's ``HEARTBEAT`` (PX4's
 custom mode, ``common.mavproto.decode_px4_mode``). A change it did not make -- not the mode it last
@@ -64,7 +65,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from common.agent_io import Command, FollowPath, Hold, OwnState, ReturnHome, Setpoint
+from common.agent_io import Command, FollowPath, Hold, Land, OwnState, ReturnHome, Setpoint
 from common.frames import enu_to_geodetic, geodetic_to_enu
 from common.lines import Line
 from common.mavproto import (
@@ -537,6 +538,7 @@ class MavlinkAutopilotLink:
             pitch_rad=float(tel.pitch_rad) if tel.pitch_rad is not None else 0.0,
             speed_m_s=float(speed), battery_frac=1.0 if battery is None else float(battery),
             airborne=self.airborne(),
+            mode=None if tel.flight_mode == "UNKNOWN" else tel.flight_mode, armed=bool(tel.armed),
         )
 
     # ------------------------------------------------------------------------------ commands
@@ -596,7 +598,7 @@ class MavlinkAutopilotLink:
         elif isinstance(cmd, ReturnHome):
             self._setpoint = None
             self._resume_mission = False
-            self._want_mode("AUTO.RTL")
+            self._want_mode("AUTO.LAND" if isinstance(cmd, Land) else "AUTO.RTL")
         elif isinstance(cmd, Hold):
             self._setpoint = None
             self._resume_mission = True
