@@ -8,11 +8,13 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from common.plan import plan_to_json
@@ -103,3 +105,126 @@ def test_an_operator_hold_pauses_the_companion_until_the_ground_station_resumes_
             proc.kill()
             proc.wait()
         mock.stop()
+
+
+# --------------------------------------------------------------------- the operator's RTL, fleet-wide
+
+RTL_SCENARIO = """
+version: 1
+name: operator-rtl
+seed: 2
+region: {width: 3000, height: 1600}
+vehicles:
+  - {id: U1, airframe: fixed-wing-a, start: [100, 300, 100, 0]}
+  - {id: U2, airframe: fixed-wing-a, start: [100, 1300, 100, 0]}
+areas:
+  - {id: A1, polygon: [[1800, 100], [2300, 100], [2300, 500], [1800, 500]], altitude: 100, sensors: [rgb]}
+  - {id: A2, polygon: [[1800, 1100], [2300, 1100], [2300, 1500], [1800, 1500]], altitude: 100, sensors: [rgb]}
+key_targets:
+  - {id: K1, position: [900, 1300, 0], sensors: [rgb], survey_radius: 100, survey_time: 120}
+"""
+
+
+def _launcher() -> Any:
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("comap_launch_fleet", root / "deploy" / "launch_fleet.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+class Operator:
+    """At the ground station while the fleet flies: once U2 has won K1 (its events), it sends
+    ``comap-gcs fleet rtl --vehicle U2`` over the signed mesh, and watches U2's states on the mesh
+    (what ``comap-gcs monitor`` shows) for the rest of the flight."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.rtl_code: int | None = None
+        # U2's states on the mesh: t_s, mode, airborne, paused
+        self.states: list[tuple[float, str | None, bool | None, bool | None]] = []
+        self.stop = threading.Event()
+        self.thread: threading.Thread | None = None
+
+    def __call__(self, info: dict[str, Any]) -> None:
+        self.thread = threading.Thread(target=self._run, args=(info,), daemon=True)
+        self.thread.start()
+
+    def _run(self, info: dict[str, Any]) -> None:
+        from common import keys
+        from common.messages import VehicleState
+        from mesh.security import GCS_ID, load_channel
+        from mesh.zenoh_bus import ZenohBus, ZenohConfig
+
+        mesh = [a for ep in info["endpoints"] for a in ("--zenoh-connect", ep)]
+        events = self.out / "U2.events.jsonl"
+        channel = load_channel(fleet=info["fleet"], keys_dir=info["keys"], names=[GCS_ID])
+        with ZenohBus("gcs", fleet=info["fleet"], config=ZenohConfig(connect=tuple(info["endpoints"])),
+                      subscriptions=[keys.vehicle_state(info["fleet"], "U2")], announce=False,
+                      security=channel) as bus:
+            while not self.stop.is_set():
+                for _, msg in bus.drain_keyed():
+                    if isinstance(msg, VehicleState):
+                        self.states.append((msg.t_s, msg.mode, msg.airborne, msg.paused))
+                if self.rtl_code is None and any(e["kind"] == "won" and e.get("id") == "K1"
+                                                 for e in _events(events)):
+                    self.rtl_code = gcs_main(["fleet", "rtl", "--vehicle", "U2", "--fleet", info["fleet"],
+                                              *mesh, "--keys", str(info["keys"]), "--timeout", "20"])
+                time.sleep(0.05)
+
+
+@pytest.fixture(scope="module")
+def rtl_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    d = tmp_path_factory.mktemp("operator_rtl")
+    (d / "s.yaml").write_text(RTL_SCENARIO)
+    sc = parse_scenario_yaml(RTL_SCENARIO)
+    plan, _ = preplan(sc, generations=5)
+    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
+    operator = Operator(d / "out")
+    try:
+        res = _launcher().launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0,
+                                       timeout_s=200.0, quiet=True, fleet="oprtl", attacker=operator)
+    finally:
+        operator.stop.set()
+        if operator.thread is not None:
+            operator.thread.join(10)
+    res["_operator"] = operator
+    return res
+
+
+def _summary_events(res: dict[str, Any], vid: str, kind: str) -> list[dict[str, Any]]:
+    return [e for e in (res["vehicles"][vid]["summary"] or {}).get("events", []) if e["kind"] == kind]
+
+
+@pytest.mark.system
+def test_the_operators_rtl_is_obeyed_and_the_vehicles_task_goes_to_another(rtl_run: dict[str, Any]) -> None:
+    res, op = rtl_run, rtl_run["_operator"]
+    assert not res["timed_out"], res
+    assert op.rtl_code == 0, "comap-gcs fleet rtl --vehicle U2 failed"
+    assert {vid: v["exit_code"] for vid, v in res["vehicles"].items()} == {"U1": 0, "U2": 0}
+    (cmd,) = [e for e in _summary_events(res, "U2", "gcs_command") if e["id"] == "return"][:1]
+    t_rtl = float(cmd["t"])
+    # U2 had won K1, gave it back when recalled; U1 won it and measured it; U2 never measured anything
+    assert any(e["id"] == "K1" for e in _summary_events(res, "U2", "won"))
+    released = _summary_events(res, "U2", "released")
+    assert any(e["id"] == "K1" and e.get("reason") == "recalled" for e in released), released
+    assert [e["id"] for e in _summary_events(res, "U1", "measured_key_target")] == ["K1"]
+    assert _summary_events(res, "U2", "measured_key_target") == []
+    # obeyed for the rest of the flight: from the RTL on U2 is never in AUTO.MISSION again (the mesh's
+    # view of it) and flies no mission item (the mock's own record)
+    after = [s for s in op.states if s[0] > t_rtl + 5.0]
+    assert len(after) > 20, "the ground station heard too little of U2 after the RTL"
+    modes = {m for _, m, _, _ in after}
+    assert modes <= {"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"}, modes
+    track = np.array(res["tracks"]["U2"])
+    later = track[track[:, 0] > t_rtl + 5.0]
+    assert len(np.unique(later[:, 10])) == 1, "U2's mission advanced after the RTL"
+    # landed once at home and never took off again (no --allow-relaunch)
+    air = later[:, 9] > 0.5
+    assert air[0] and not air[-1]
+    assert np.count_nonzero(np.diff(air.astype(int)) > 0) == 0, "U2 took off again after landing"
+    home = np.array(parse_scenario_yaml(RTL_SCENARIO).vehicle("U2").start_m[:2])
+    assert float(np.hypot(*(later[-1, 1:3] - home))) < 150.0
