@@ -43,12 +43,12 @@ bench: $(STAMP)
 
 # The paper's experiments, regenerating docs/EXPERIMENTS.md (Table 1, then safe flight): ~10-20 min.
 experiment: $(STAMP)
-	$(VENV)/bin/comap-sim table1 --seeds 8 --jobs 2 --out docs/EXPERIMENTS.md
-	$(VENV)/bin/comap-sim safety --scenarios 20 --jobs 2 --out docs/EXPERIMENTS.md
+	$(VENV)/bin/comap-sim table1 --seeds 8 --jobs 2 --output docs/EXPERIMENTS.md
+	$(VENV)/bin/comap-sim safety --scenarios 20 --jobs 2 --output docs/EXPERIMENTS.md
 
 # Adversarial scenarios by family, flown and judged (docs/EXPERIMENTS.md "Soak"; docs/simulator.md).
 soak: $(STAMP)
-	$(VENV)/bin/comap-sim soak --scenarios 500 --jobs 2 --out docs/EXPERIMENTS.md
+	$(VENV)/bin/comap-sim soak --scenarios 500 --jobs 2 --output docs/EXPERIMENTS.md
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

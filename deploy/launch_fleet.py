@@ -210,7 +210,7 @@ def launch_fleet(
             sitl_log = (out / "sitl.log").open("wb")
             cmd = [sys.executable, "-m", "sitl_mock.cli", "--scenario", scenario_arg,
                    *sum((["--vehicle", v] for v in ids), []), "--listen", "udpin:127.0.0.1",
-                   "--base-port", str(base), "--speed", f"{speed_factor:g}", "--world-zenoh", z_world,
+                   "--base-port", str(base), "--speed-factor", f"{speed_factor:g}", "--world-zenoh", z_world,
                    "--world-fleet", fleet,
                    *(["--world-insecure"] if insecure else ["--world-keys", str(keys_dir)])]
             if tls:

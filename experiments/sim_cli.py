@@ -5,11 +5,11 @@
     comap-sim run SCENARIO [--valuation global|marginal] [--seed N] [--report out.json] [--plot DIR]
                            [--gaps-geojson gaps.geojson] [--plan plan.json]
                            [--preplan-time S] [--preplan-generations N] [--dt S] [--loss P] [--time-cap S]
-    comap-sim batch DIR|FILE ... --out results.jsonl [--valuation global|marginal|both] [--jobs N]
-    comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
-    comap-sim safety [--scenarios 20] [--first 0] [--out docs/EXPERIMENTS.md] [--jobs N]
-    comap-sim soak [--scenarios N] [--jobs J] [--family F ...] [--seed S] [--out docs/EXPERIMENTS.md]
-                   [--json results.jsonl] [--preplan-generations N]
+    comap-sim batch DIR|FILE ... --output results.jsonl [--valuation global|marginal|both] [--jobs N]
+    comap-sim table1 [--seeds N] [--output docs/EXPERIMENTS.md] [--jobs N]
+    comap-sim safety [--scenarios 20] [--first 0] [--output docs/EXPERIMENTS.md] [--jobs N]
+    comap-sim soak [--scenarios N] [--jobs J] [--family F ...] [--seed S] [--output docs/EXPERIMENTS.md]
+                   [--jsonl results.jsonl] [--preplan-generations N]
 
 ``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline);
 ``--no-launch-slots``: vehicles that share a launch site all start at t = 0 (``SimParams.launch_sequence``).
@@ -34,6 +34,7 @@ from rich.console import Console
 from rich.table import Table
 
 from common.adversarial import FAMILIES
+from common.cli_options import add_deprecated_alias
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.fileio import atomic_open, refuse_clobber
 from common.gaps import gaps_geojson
@@ -178,8 +179,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("batch", help="run many scenarios; one report per line")
     p.add_argument("inputs", nargs="+", metavar="DIR|FILE", help="scenario files, or directories of *.yaml")
     p.add_argument(
-        "--out", type=Path, required=True, metavar="FILE", help="results, one JSON report per line"
+        "-o", "--output", dest="out", type=Path, required=True, metavar="FILE",
+        help="results, one JSON report per line"
     )
+    add_deprecated_alias(p, "--out", "--output")
     p.add_argument("--valuation", choices=(*VALUATIONS, "both"), default="global")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     _sim_options(p)
@@ -189,7 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
         "table1", help="the paper's Table 1: global vs marginal on random paper-like scenarios"
     )
     p.add_argument("--seeds", type=_count, default=3, metavar="N", help="scenarios per key-target count")
-    p.add_argument("--out", type=Path, default=Path("docs/EXPERIMENTS.md"), metavar="FILE")
+    p.add_argument("-o", "--output", dest="out", type=Path, default=Path("docs/EXPERIMENTS.md"),
+                   metavar="FILE")
+    add_deprecated_alias(p, "--out", "--output")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_PREPLAN_GENERATIONS, metavar="N")
     p.add_argument("--correction", action="store_true",
@@ -202,7 +207,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenarios", type=_count, default=20, metavar="N", help="random scenarios (default 20)")
     p.add_argument("--first", type=_index, default=0, metavar="K",
                    help="the first scenario: safety-sK (default 0; --first 20 --scenarios 80: s20 to s99)")
-    p.add_argument("--out", type=Path, default=Path("docs/EXPERIMENTS.md"), metavar="FILE")
+    p.add_argument("-o", "--output", dest="out", type=Path, default=Path("docs/EXPERIMENTS.md"),
+                   metavar="FILE")
+    add_deprecated_alias(p, "--out", "--output")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_PREPLAN_GENERATIONS, metavar="N")
     p.set_defaults(func=cmd_safety)
@@ -216,13 +223,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--family", action="extend", nargs="+", choices=tuple(FAMILIES), default=None, metavar="F",
                    help="only these families (default all: " + ", ".join(FAMILIES) + ")")
     p.add_argument("--seed", type=_index, default=0, metavar="S", help="seed of the scenario set (default 0)")
-    p.add_argument("--out", type=Path, default=None, metavar="FILE",
+    p.add_argument("-o", "--output", dest="out", type=Path, default=None, metavar="FILE",
                    help="write / replace the '## Soak' section of this markdown file")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="every run, one JSON line each")
+    add_deprecated_alias(p, "--out", "--output")
+    p.add_argument("--jsonl", dest="json", type=Path, default=None, metavar="FILE",
+                   help="every run, one JSON line each")
+    add_deprecated_alias(p, "--json", "--jsonl")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_GENERATIONS, metavar="N",
                    help=f"GA generations of each pre-plan (default {DEFAULT_GENERATIONS})")
     p.add_argument("--replay", type=Path, default=None, metavar="FILE",
-                   help="fly nothing: the table (and --out section) of the runs in an earlier --json file")
+                   help="fly nothing: the table (and --output section) of the runs in an earlier "
+                   "--jsonl file")
     p.set_defaults(func=cmd_soak)
     return parser
 
@@ -384,7 +395,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     vals = list(VALUATIONS) if args.valuation == "both" else [args.valuation]
     jobs = [(sc, v) for sc in scenarios for v in vals]
     reports: list[dict[str, Any]] = []
-    refuse_clobber(args.out, paths, "--out")
+    refuse_clobber(args.out, paths, "--output")
     with atomic_open(args.out) as fh:
         if args.jobs <= 1:
             for sc, v in jobs:

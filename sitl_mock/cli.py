@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 from types import FrameType
 
+from common.cli_options import add_deprecated_alias
 from common.errors import ComapError
 from common.scenario import resolve_scenario
 from common.version import add_version_argument
@@ -61,8 +62,9 @@ def _parser() -> argparse.ArgumentParser:
         help="vehicle i (0-based scenario index) uses port BASE+i on every network endpoint "
         "(vehicles given a serial port share it)",
     )
-    p.add_argument("--speed-factor", "--speed", dest="speed", type=float, default=1.0, metavar="F",
-                   help="simulated seconds per wall second (default 1; --speed is an alias)")
+    p.add_argument("--speed-factor", dest="speed", type=float, default=1.0, metavar="F",
+                   help="simulated seconds per wall second (default 1)")
+    add_deprecated_alias(p, "--speed", "--speed-factor")
     p.add_argument("--dt", type=float, default=0.1, help="simulation step, simulated seconds (default 0.1)")
     p.add_argument(
         "--signing-key",

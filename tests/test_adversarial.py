@@ -462,7 +462,7 @@ def test_cli_soak_prints_the_table_writes_the_section_and_exits_0_with_violation
     monkeypatch.setattr(soak, "soak_job", fake_job)
     out, js = tmp_path / "EXPERIMENTS.md", tmp_path / "runs.jsonl"
     code = sim_cli.main(["soak", "--scenarios", "3", "--family", "shared_launch", "mixed",
-                         "--seed", "3", "--out", str(out), "--json", str(js)])
+                         "--seed", "3", "--output", str(out), "--jsonl", str(js)])
     assert code == 0  # a measuring tool: violations are its output, not a failure
     assert asked == [("shared_launch", 0, 3), ("mixed", 0, 3), ("shared_launch", 1, 3)]
     printed = capsys.readouterr().out.strip().splitlines()

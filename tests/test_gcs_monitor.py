@@ -160,7 +160,7 @@ def vehicle_on_zenoh() -> Iterator[tuple[str, ZenohBus]]:
 def test_fleet_status_json_and_lines_over_zenoh(vehicle_on_zenoh: tuple[str, ZenohBus],
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     ep, _ = vehicle_on_zenoh
-    base = ["--fleet", F, "--zenoh-connect", ep, "--timeout", "20", "--listen", "0.5", "--insecure"]
+    base = ["--fleet", F, "--zenoh-connect", ep, "--timeout", "20", "--wait", "0.5", "--insecure"]
     assert main(["fleet", "status", "--json", *base]) == 0
     doc = json.loads(capsys.readouterr().out)
     (u1,) = doc["vehicles"]
@@ -177,7 +177,7 @@ def test_monitor_once_prints_one_frame_over_zenoh(vehicle_on_zenoh: tuple[str, Z
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     ep, _ = vehicle_on_zenoh
     assert main(["monitor", "--once", "--scenario", "builtin:paper-4x12", "--fleet", F, "--zenoh-connect", ep,
-                 "--timeout", "20", "--listen", "0.5", "--insecure"]) == 0
+                 "--timeout", "20", "--wait", "0.5", "--insecure"]) == 0
     out = capsys.readouterr().out
     rows = {ln.split()[1]: ln for ln in out.splitlines() if re.match(r"^\W+U\d", ln)}
     assert set(rows) == {"U1", "U2", "U3", "U4"}  # every vehicle of the scenario, heard or not

@@ -126,7 +126,7 @@ def test_the_serve_command_with_a_missing_plan_exits_2_naming_it(files: tuple[Pa
     (["--zenoh-listen", "127.0.0.1:7447"], "tcp/HOST:PORT"),
     (["--fleet", "a/b"], "fleet"),
     (["--zenoh-config", "/nonexistent.json5"], "does not exist"),
-    (["--for", "0"], "--for"),
+    (["--duration", "0"], "--duration"),
 ])
 def test_bad_options_exit_2_with_a_message(
     files: tuple[Path, Path], extra: list[str], message: str, capsys: pytest.CaptureFixture[str],
@@ -150,7 +150,7 @@ def test_a_plan_for_other_vehicles_than_the_scenarios_exits_2(
 def test_serve_for_a_while_then_exit_0(files: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
     scenario, plan = files
     assert gcs_main(["serve", str(plan), "--scenario", str(scenario), "--fleet", F, "--zenoh-listen",
-                     f"tcp/127.0.0.1:{free_tcp_port()}", "--for", "0.3", "--insecure"]) == 0
+                     f"tcp/127.0.0.1:{free_tcp_port()}", "--duration", "0.3", "--insecure"]) == 0
     cap = capsys.readouterr()
     out = cap.out
     assert "serving pre-plan one-" in out and "U1" in out and "stopped after answering 0 queries" in out
@@ -161,7 +161,7 @@ def test_serve_without_credentials_exits_2(files: tuple[Path, Path],
                                            capsys: pytest.CaptureFixture[str]) -> None:
     scenario, plan = files
     assert gcs_main(["serve", str(plan), "--scenario", str(scenario), "--fleet", F, "--zenoh-listen",
-                     f"tcp/127.0.0.1:{free_tcp_port()}", "--for", "0.3"]) == 2
+                     f"tcp/127.0.0.1:{free_tcp_port()}", "--duration", "0.3"]) == 2
     assert "--keys DIR" in capsys.readouterr().err
 
 

@@ -301,10 +301,10 @@ def test_companion_refuses_to_join_unauthenticated(capsys: pytest.CaptureFixture
 
 def test_gcs_keys_init_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     main = gcs_main
-    assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--out", str(tmp_path)]) == 0
+    assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--output", str(tmp_path)]) == 0
     assert (tmp_path / "U2.identity.json").exists()
-    assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--out", str(tmp_path)]) == 2
+    assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--output", str(tmp_path)]) == 2
     assert "--force" in capsys.readouterr().err
-    assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--out", str(tmp_path),
+    assert main(["keys", "init", "--fleet", "f", "--vehicles", "U1,U2", "--output", str(tmp_path),
                  "--rotate", "U7"]) == 2
     assert "U7" in capsys.readouterr().err

@@ -68,7 +68,7 @@ def test_batch_runs_both_valuations_one_report_per_line(tiny: Path, tmp_path: Pa
     d.mkdir()
     (d / "a.yaml").write_text(TINY)
     out = tmp_path / "res.jsonl"
-    rc = main(["batch", str(d), "--valuation", "both", "--out", str(out), "--preplan-generations", "5"])
+    rc = main(["batch", str(d), "--valuation", "both", "--output", str(out), "--preplan-generations", "5"])
     assert rc == 0
     lines = out.read_text().splitlines()
     assert [json.loads(x)["planner"] for x in lines] == ["global", "marginal"]
@@ -107,12 +107,12 @@ def test_batch_refuses_a_bad_file_before_running_anything(
     bad = tmp_path / "bad.yaml"
     bad.write_text("version: 1\nname: x\n")
     out = tmp_path / "res.jsonl"
-    err = _returns_2(["batch", str(tiny), str(bad), "--out", str(out)], capsys)
+    err = _returns_2(["batch", str(tiny), str(bad), "--output", str(out)], capsys)
     assert "bad.yaml" in err and not out.exists()
 
 
 def test_batch_empty_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    err = _returns_2(["batch", str(tmp_path), "--out", str(tmp_path / "r.jsonl")], capsys)
+    err = _returns_2(["batch", str(tmp_path), "--output", str(tmp_path / "r.jsonl")], capsys)
     assert "no *.yaml" in err
 
 
@@ -152,7 +152,7 @@ def test_experiments_page_sets_our_numbers_beside_the_papers(tmp_path: Path) -> 
 def test_safety_from_another_first_scenario_names_it_in_its_table(tmp_path: Path) -> None:
     out = tmp_path / "exp.md"
     rc = main(["safety", "--first", "49", "--scenarios", "1", "--preplan-generations", "5",
-               "--out", str(out)])
+               "--output", str(out)])
     assert rc == 0
     text = out.read_text()
     assert "| safety-s49 |" in text and "| safety-s0 |" not in text

@@ -42,11 +42,18 @@ from common.types import Scenario
 SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
 
 
+EPILOG = """examples:
+  comap-gcs export plan.json --format qgc -o missions/             # QGroundControl .plan, PX4
+  comap-gcs export plan.json --format wpl --autopilot ardupilot -o missions/   # MAVProxy / Mission Planner
+"""
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "export",
         help="write a plan as mission files: QGroundControl .plan or QGC WPL 110, one per vehicle",
         description="Export a plan file as one mission file per vehicle.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
     p.add_argument("--format", choices=sorted(SUFFIX), required=True, help="qgc (.plan) or wpl (.waypoints)")

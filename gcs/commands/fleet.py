@@ -69,7 +69,7 @@ def register(subparsers: Any) -> None:
                    help="wall seconds to wait for the vehicle on the mesh (default 10)")
     p.add_argument("--repeat", type=int, default=3, metavar="N",
                    help="send the command N times, 0.3 s apart (default 3)")
-    p.add_argument("--listen", type=float, default=2.0, metavar="S",
+    p.add_argument("--wait", type=float, default=2.0, metavar="S",
                    help="status: wall seconds to listen for the other vehicles once one is heard (default 2)")
     p.add_argument("--json", action="store_true", help="status: print the JSON document instead of lines")
     p.set_defaults(func=run)
@@ -133,8 +133,8 @@ def command_message(action: str, vehicle: str | None, seq: int, sent_s: float) -
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.timeout > 0 or args.repeat < 1 or not args.listen >= 0:
-        print("error: --timeout must be > 0, --repeat >= 1 and --listen >= 0", file=sys.stderr)
+    if not args.timeout > 0 or args.repeat < 1 or not args.wait >= 0:
+        print("error: --timeout must be > 0, --repeat >= 1 and --wait >= 0", file=sys.stderr)
         return 2
     status = args.action == "status"
     try:
@@ -172,7 +172,7 @@ def _status(args: argparse.Namespace, bus: ZenohBus) -> int:
     view = FleetView(only or (), only=only)
     try:
         rows, listened = collect_status(bus, view, vehicle=args.vehicle, timeout_s=args.timeout,
-                                        listen_s=args.listen)
+                                        listen_s=args.wait)
     finally:
         bus.close()
     if args.json:

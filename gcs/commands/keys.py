@@ -22,18 +22,29 @@ from pathlib import Path
 from typing import Any
 
 from common import keys
+from common.cli_options import add_deprecated_alias
 from mesh.security import KeyFileError, identity_file_name, init_keys
 from mesh.tls import init_tls, zenoh_config_file
+
+EPILOG = """examples:
+  comap-gcs keys init --fleet demo --vehicles U1,U2,U3,U4 -o keys
+  comap-gcs keys init --fleet demo --vehicles U1,U2,U3,U4 -o keys --host 10.0.0.2
+  comap-gcs keys init --fleet demo --vehicles U1,U2,U3,U4 -o keys --rotate U3
+"""
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("keys", help="make the fleet's identities and trust file (mesh security)",
-                              description="Fleet credentials for the authenticated mesh (docs/security.md).")
+                              description="Fleet credentials for the authenticated mesh (docs/security.md).",
+                              epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,)
     sub = p.add_subparsers(dest="keys_command", required=True)
-    q = sub.add_parser("init", help="make (or rotate) the trust file and every identity's private key")
+    q = sub.add_parser("init", help="make (or rotate) the trust file and every identity's private key",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,)
     q.add_argument("--fleet", required=True, help="fleet name (keys under comap/v1/FLEET/)")
     q.add_argument("--vehicles", required=True, metavar="U1,U2,...", help="the fleet's vehicle ids")
-    q.add_argument("--out", required=True, type=Path, metavar="DIR", help="directory to write the files to")
+    q.add_argument("-o", "--output", dest="out", required=True, type=Path, metavar="DIR",
+                   help="directory to write the files to")
+    add_deprecated_alias(q, "--out", "--output")
     q.add_argument("--force", action="store_true", help="overwrite existing credentials (a new fleet)")
     q.add_argument("--host", action="append", default=[], metavar="HOST",
                    help="a host name or address the TLS certificates also name (repeatable; "

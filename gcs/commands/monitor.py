@@ -3,9 +3,9 @@
 A live terminal view of the fleet from the mesh (:mod:`gcs.monitor`): one row per vehicle with its
 flight mode, armed, battery, position, speed, the task it is flying and the plan's progress, the peers it
 hears, how old its last state is, and the alarms (lost link, stale state, low battery, paused by the
-operator). It sends nothing. Redrawn every ``--refresh`` wall seconds until Ctrl-C (exit 0) or ``--for``
+operator). It sends nothing. Redrawn every ``--refresh`` wall seconds until Ctrl-C (exit 0) or ``--duration``
 seconds. ``--once`` listens like ``comap-gcs fleet status`` (until every vehicle on the mesh was heard, at
-most ``--timeout`` + ``--listen`` seconds), prints one frame and exits (``--json``: the status document).
+most ``--timeout`` + ``--wait`` seconds), prints one frame and exits (``--json``: the status document).
 ``--scenario`` lists the vehicles to expect, so one never heard shows up (``stale state``). Exit codes:
 0, 1 (``--once``: no vehicle heard), 2 bad input.
 """
@@ -54,11 +54,11 @@ def register(subparsers: Any) -> None:
                    help="with --once: the status document (as fleet status --json)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="--once: wall seconds to wait for a first vehicle (default 10)")
-    p.add_argument("--listen", type=float, default=2.0, metavar="S",
+    p.add_argument("--wait", type=float, default=2.0, metavar="S",
                    help="--once: wall seconds to listen for the others once one is heard (default 2)")
     p.add_argument("--refresh", type=float, default=0.5, metavar="S",
                    help="redraw period, wall seconds (default 0.5)")
-    p.add_argument("--for", dest="for_s", type=float, default=None, metavar="S",
+    p.add_argument("--duration", dest="for_s", type=float, default=None, metavar="S",
                    help="stop after S wall seconds (default: until Ctrl-C)")
     p.add_argument("--stale", type=float, default=STALE_S, metavar="S",
                    help=f"alarm when a vehicle's last state is older than S wall seconds "
@@ -75,11 +75,11 @@ def _bad(msg: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     for name, v, ok in (("--timeout", args.timeout, args.timeout > 0),
-                        ("--listen", args.listen, args.listen >= 0),
+                        ("--wait", args.wait, args.wait >= 0),
                         ("--refresh", args.refresh, args.refresh > 0),
                         ("--stale", args.stale, args.stale > 0),
                         ("--low-battery", args.low_battery, 0 <= args.low_battery <= 1),
-                        ("--for", args.for_s, args.for_s is None or args.for_s > 0)):
+                        ("--duration", args.for_s, args.for_s is None or args.for_s > 0)):
         if not ok:
             return _bad(f"{name} {v}: out of range")
     if args.json and not args.once:
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         if args.once:
             one = args.vehicle[0] if args.vehicle and len(args.vehicle) == 1 else None
             rows, listened = collect_status(bus, view, vehicle=one, timeout_s=args.timeout,
-                                            listen_s=args.listen)
+                                            listen_s=args.wait)
             if args.json:
                 print(json.dumps(status_json(args.fleet, rows, listened), indent=2))
             else:

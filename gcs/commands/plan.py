@@ -4,11 +4,16 @@ Shows a progress bar while it searches (on stderr), then a table per vehicle and
 the lower bound (stdout). ``-o`` writes the plan file, ``--plot`` the map and Gantt chart,
 ``--export-costs`` the cost model the GA searched on (for other solvers). An infeasible scenario (an
 area no vehicle may map, an endurance too short) ends with the reason and exit code 2.
+
+``--json`` prints, instead of the table, one JSON document (:func:`plan_json_summary`; docs/plan.md
+"comap-gcs plan --json"): the makespan, the bound, the search's statistics and per vehicle its areas in
+order, distance, flight time and time per line kind; the plan file itself is still ``-o``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import time
 from dataclasses import replace
@@ -39,6 +44,7 @@ def register(subparsers: Any) -> None:
         help="pre-plan a scenario (GA): who maps which area, in which order",
         description="Pre-plan a scenario with the genetic algorithm and print the plan per vehicle. "
         "Exit 2 if the scenario is invalid or infeasible.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML, builtin:NAME, or a built-in name")
     p.add_argument("-o", "--output", type=Path, default=None, help="write the plan file (JSON) here")
@@ -61,7 +67,35 @@ def register(subparsers: Any) -> None:
     p.add_argument("--gaps-scenario", type=Path, default=None, metavar="YAML",
                    help="where to write the follow-up scenario (default: beside -o, NAME.scenario.yaml)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON summary of the plan (stdout) instead of the table; no progress bar")
     p.set_defaults(func=run)
+
+
+EPILOG = """examples:
+  comap-gcs plan builtin:paper-4x12 -o plan.json --plot plan.png
+  comap-gcs plan site.yaml -o plan.json --seed 7 --generations 200
+  comap-gcs plan site.yaml -o plan.json --json > plan-summary.json
+  comap-gcs plan site.yaml --gaps report.json -o followup.json
+"""
+JSON_VERSION = 1
+
+
+def plan_json_summary(plan: Plan, *, output: Path | None, plot: Path | None) -> dict[str, Any]:
+    """``plan --json``: a stable shape (extended, never broken)."""
+    meta = plan.metadata
+    search = {k: meta[k] for k in ("generations", "evaluations", "search_time_s", "stop_reason",
+                                   "greedy_makespan_s", "cost_model_time_s", "time_limit_s") if k in meta}
+    return {
+        "version": JSON_VERSION, "scenario": plan.scenario, "seed": plan.seed,
+        "makespan_s": round(plan.makespan_s, 3), "lower_bound_s": round(plan.lower_bound_s, 3),
+        "search": search,
+        "vehicles": [{"id": vid, "tasks": list(vp.tasks), "distance_m": round(vp.length_m, 1),
+                      "flight_time_s": round(vp.flight_time_s, 3),
+                      "time_by_kind_s": {k: round(v, 3) for k, v in vp.times_by_kind_s.items()}}
+                     for vid, vp in plan.vehicles.items()],
+        "output": None if output is None else str(output), "plot": None if plot is None else str(plot),
+    }
 
 
 def _positive_or_none(x: float | int | None, name: str) -> None:
@@ -132,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
         TextColumn("[bold]GA[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
         TimeElapsedColumn(),
     )
-    with Progress(*columns, console=err, transient=True, disable=args.quiet) as bar:
+    with Progress(*columns, console=err, transient=True, disable=args.quiet or args.json) as bar:
         task = bar.add_task("starting", total=1.0)
 
         def progress(gen: int, best_s: float, frac: float) -> None:
@@ -147,20 +181,25 @@ def run(args: argparse.Namespace) -> int:
                                    "cost_model_time_s": round(built_s, 3), "time_limit_s": args.time_limit,
                                    **({"followup": followup} if followup is not None else {})})
     out = stdout_console()
-    out.print(plan_table(plan))
-    out.print(summary_line(plan))
-    n_v, n_a = len(scenario.vehicles), len(scenario.areas)
-    out.print(f"cost model: {n_v} vehicles x {n_a} areas in {built_s:.1f} s")
+    if not args.json:
+        out.print(plan_table(plan))
+        out.print(summary_line(plan))
+        n_v, n_a = len(scenario.vehicles), len(scenario.areas)
+        out.print(f"cost model: {n_v} vehicles x {n_a} areas in {built_s:.1f} s")
     if args.output is not None:
         write_plan(plan, args.output)
-        out.print(f"plan written to {args.output}")
+        if not args.json:
+            out.print(f"plan written to {args.output}")
     if args.plot is not None:
         # deferred: matplotlib (~0.5 s), only with --plot
         from gcs.draw import areas_from_metadata, save_plan_figure
 
         areas, region = areas_from_metadata(plan)
         save_plan_figure(plan, args.plot, areas, region)
-        out.print(f"plot written to {args.plot}")
+        if not args.json:
+            out.print(f"plot written to {args.plot}")
+    if args.json:
+        print(json.dumps(plan_json_summary(plan, output=args.output, plot=args.plot), indent=2))
     return 0
 
 

@@ -35,6 +35,7 @@ from types import FrameType
 from typing import Any
 
 from common import keys
+from common.cli_options import add_deprecated_alias
 from common.errors import PlanError
 from common.messages import MAX_MESSAGE_BYTES, PrePlan, encode
 from common.plan import Plan
@@ -50,10 +51,17 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 SENDER = "gcs"
 
 
+EPILOG = """examples:
+  comap-gcs serve plan.json --scenario builtin:paper-4x12 --zenoh-listen tcp/0.0.0.0:7447 --keys keys
+  comap-gcs serve plan.json --fleet survey2 --zenoh-listen tcp/127.0.0.1:7447 --keys keys --duration 600
+"""
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "serve", help="serve the pre-plan to the fleet on gcs/plan over Zenoh (companions without --plan)",
         description="Answer queries on comap/v1/FLEET/gcs/plan with the plan file, until Ctrl-C / SIGTERM.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON, from `comap-gcs plan -o`)")
     p.add_argument("--scenario", default=None,
@@ -63,8 +71,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     add_zenoh_arguments(p)
     add_security_arguments(p)
-    p.add_argument("--for", dest="duration", type=float, default=None, metavar="S",
+    p.add_argument("--duration", dest="duration", type=float, default=None, metavar="S",
                    help="stop after S wall seconds (default: run until Ctrl-C / SIGTERM)")
+    add_deprecated_alias(p, "--for", "--duration")
     p.set_defaults(func=run)
 
 
@@ -101,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         keys.check_chunk(args.fleet, "fleet")
         zcfg = zenoh_config_from_args(args, default_listen=(DEFAULT_LISTEN,))
         if args.duration is not None and not args.duration > 0:
-            raise ValueError(f"--for must be > 0, got {args.duration:g}")
+            raise ValueError(f"--duration must be > 0, got {args.duration:g}")
         channel = security_from_args(args, args.fleet, [SENDER], warn=lambda s: print(s, file=sys.stderr))
     except ValueError as exc:  # KeyNameError, ZenohConfigError, KeyFileError
         print(f"error: {exc}", file=sys.stderr)

@@ -12,12 +12,18 @@ from common.planfile import read_plan
 from gcs.commands.plan import stdout_console
 from gcs.preplan.report import plan_table, summary_line
 
+EPILOG = """examples:
+  comap-gcs show plan.json
+  comap-gcs show plan.json --plot plan.png
+"""
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "show",
         help="print a plan file per vehicle; --plot draws its map and Gantt chart",
         description="Print a plan file (as written by `comap-gcs plan -o`) and optionally plot it.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the map and Gantt chart")

@@ -20,18 +20,24 @@ scenario, a ``--link`` that is malformed, names no vehicle of the plan, or canno
 ``--start`` for vehicles that share a launch site, which would all take off at once: their companions
 start them at their slots, ``comap-companion --start --launch-at``; ``--start`` without a terminal on
 stdin and without ``--yes``). An operator's "no" to the question is exit 1, nothing sent.
+
+``--json`` prints, instead of the table, one JSON document (:func:`upload_json`; docs/mavlink.md
+"comap-gcs upload --json"): ``{"version": 1, "ok": ..., "started": ..., "vehicles": [...]}`` with one
+entry per vehicle (system id, items, tries, resends, upload result, verified, started, seconds, detail).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from common.cli_options import add_deprecated_alias
 from common.errors import PlanError
 from common.launch import launch_schedule
 from common.mavproto import MissionItem, MissionStatus, Timing
@@ -58,6 +64,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "upload", help="upload each vehicle's mission over MAVLink, verify it, optionally start",
         description="Upload a plan's missions to the vehicles over MAVLink and verify them by download.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
     p.add_argument("--link", action="append", default=[], metavar="VEHICLE=SPEC", required=True,
@@ -88,9 +95,25 @@ def register(subparsers: Any) -> None:
                    help=f"our system id (default {GCS_SYSTEM_ID})")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing: a file holding the 32-byte key (raw, or 64 hex digits)")
-    p.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR",
-                   help="record <vehicle>.tlog files here")
+    p.add_argument("--tlog", dest="tlog_dir", type=Path, default=None, metavar="DIR",
+                   help="record every frame in and out to DIR/<vehicle>.tlog")
+    add_deprecated_alias(p, "--tlog-dir", "--tlog")
+    p.add_argument("--json", action="store_true", help="print the outcome as one JSON document (stdout)")
     p.set_defaults(func=run)
+
+
+EPILOG = """examples:
+  comap-gcs upload plan.json --link U1=udpout:127.0.0.1:14540 --link U2=udpout:127.0.0.1:14541
+  comap-gcs upload plan.json --link U1=/dev/ttyACM0,921600 --start
+  comap-gcs upload plan.json --link U1=tcp:192.168.1.20:5760 --start --yes --json > upload.json
+"""
+JSON_VERSION = 1
+
+
+def upload_json(rows: list[VehicleOutcome], start: bool) -> dict[str, Any]:
+    """``upload --json``: a stable shape (extended, never broken)."""
+    return {"version": JSON_VERSION, "ok": all(r.ok for r in rows), "start": start,
+            "vehicles": [{**asdict(r), "time_s": round(r.time_s, 3), "ok": r.ok} for r in rows]}
 
 
 @dataclass(frozen=True)
@@ -334,7 +357,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for link in opened.values():
             link.close()
-    print_table(rows, args.start)
+    if args.json:
+        print(json.dumps(upload_json(rows, args.start), indent=2))
+    else:
+        print_table(rows, args.start)
     failed = [r.vehicle for r in rows if not r.ok]
     if failed:
         print(f"error: {len(failed)} vehicle(s) failed: {', '.join(failed)}", file=sys.stderr)

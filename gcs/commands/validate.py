@@ -5,11 +5,17 @@ one per line (``error: vehicles[2].speed: must be > 0, got -3 (line 31)``), exit
 scenario prints its summary to stdout, exit code 0. Vehicles that share a launch site (starts closer
 than their safety radii, ``common.launch``) are accepted with a warning on stderr per site
 (``warning: vehicles U1, U2 share a launch site ...``) saying in which order and when they depart.
+
+``--json`` prints one JSON document to stdout instead (:func:`validate_json`; docs/scenario.md
+"comap-gcs validate --json"): ``{"version": 1, "valid": true, "scenario": ..., "vehicles": [...],
+"areas": [...], "key_targets": N, "obstacles": N, "warnings": [...]}``, or for an invalid scenario
+``{"version": 1, "valid": false, "source": ..., "errors": [{"path": ..., "message": ...}]}`` (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from collections import Counter
@@ -17,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from common.errors import ScenarioError
 from common.launch import launch_schedule, launch_warnings
 from common.scenario import airframe_search_path, polygon_area_m2, resolve_scenario
 from common.types import Scenario
@@ -28,6 +35,7 @@ def register(subparsers: Any) -> None:
         help="check a scenario file and summarise it",
         description="Check a scenario (a path, builtin:NAME or a built-in's name). Prints every fault "
         "with its field path and exits 2, or prints a summary and exits 0.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scenario", metavar="FILE", help="scenario YAML, builtin:NAME, or a built-in name")
     p.add_argument(
@@ -39,10 +47,52 @@ def register(subparsers: Any) -> None:
         help="directory of airframe profiles (repeatable; default: $COMAP_AIRFRAME_PATH, else "
         "deploy/airframes)",
     )
+    p.add_argument("--json", action="store_true", help="print the result as one JSON document (stdout)")
     p.set_defaults(func=run)
 
 
+EPILOG = """examples:
+  comap-gcs validate builtin:paper-4x12
+  comap-gcs validate site.yaml --airframes my-airframes/
+  comap-gcs validate site.yaml --json | jq '.valid, .errors'
+"""
+JSON_VERSION = 1
+
+
+def validate_json(scenario: Scenario, source: str) -> dict[str, Any]:
+    """``validate --json`` of a valid scenario (a stable shape, extended, never broken)."""
+    return {
+        "version": JSON_VERSION, "valid": True, "scenario": scenario.name, "source": source,
+        "seed": scenario.seed,
+        "region": {"width_m": scenario.region.width_m, "height_m": scenario.region.height_m,
+                   "origin": {"lat_deg": scenario.origin.lat_deg, "lon_deg": scenario.origin.lon_deg,
+                              "alt_m": scenario.origin.alt_m}},
+        "vehicles": [{"id": v.id, "airframe": v.airframe, "kind": v.kind, "speed_m_s": v.speed_m_s,
+                      "turn_radius_m": v.turn_radius_m, "sensing_range_m": v.sensing_range_m,
+                      "comm_range_m": v.comm_range_m, "safety_radius_m": v.safety_radius_m,
+                      "swath_width_m": v.swath_width_m, "sensors": sorted(v.sensors),
+                      "endurance_s": v.endurance_s} for v in scenario.vehicles],
+        "areas": [{"id": a.id, "area_m2": polygon_area_m2(a.polygon_m), "altitude_m": a.altitude_m,
+                   "sensors": sorted(a.sensors),
+                   "mappable_by": [v.id for v in scenario.vehicles if a.mappable_by(v)]}
+                  for a in scenario.areas],
+        "key_targets": len(scenario.key_targets),
+        "obstacles": len(scenario.obstacles),
+        "warnings": launch_warnings(launch_schedule(scenario), scenario.vehicles),
+    }
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.json:
+        try:
+            scenario = resolve_scenario(args.scenario, airframe_dirs=args.airframes)
+        except ScenarioError as exc:
+            print(json.dumps({"version": JSON_VERSION, "valid": False, "source": str(args.scenario),
+                              "errors": [{"path": f.path, "message": f.message} for f in exc.faults]},
+                             indent=2))
+            return 2
+        print(json.dumps(validate_json(scenario, str(args.scenario)), indent=2))
+        return 0
     scenario = resolve_scenario(args.scenario, airframe_dirs=args.airframes)  # ScenarioError -> cli: 2
     print_summary(scenario, source=str(args.scenario), airframe_dirs=args.airframes)
     for line in launch_warnings(launch_schedule(scenario), scenario.vehicles):
