@@ -138,7 +138,7 @@ def test_upload_verify_and_start_two_vehicles_over_ten_percent_loss(
         capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     links, aps, proxies = fleet_behind_lossy_links
     argv = ["upload", str(plan_file), "--start", "--yes", "--speed-factor", str(SPEED), "--timeout", "120",
-            "--tlog-dir", str(tmp_path / "tlogs")]
+            "--tlog", str(tmp_path / "tlogs")]
     for link in links:
         argv += ["--link", link]
     code = main(argv)
