@@ -112,7 +112,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     with (out / "sitl.log").open("w") as sitl_log:
         sitl = subprocess.Popen(
             [sys.executable, "-m", "sitl_mock.cli", "--scenario", args.scenario, "--all",
-             "--listen", "udpin:127.0.0.1", "--base-port", str(base), "--speed-factor", str(args.speed_factor)],
+             "--listen", "udpin:127.0.0.1", "--base-port", str(base),
+             "--speed-factor", str(args.speed_factor)],
             stdout=sitl_log, stderr=subprocess.STDOUT, env=env,
         )
         try:

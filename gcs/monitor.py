@@ -169,7 +169,8 @@ def status_line(row: VehicleRow) -> str:
     x, y, z = st.position_m
     flags = " ".join(w for w, on in (("armed", st.armed), ("airborne", st.airborne)) if on)
     prog = "" if st.progress_frac is None else f" {_pct(st.progress_frac)}"
-    return (f"{row.id}: {st.mode or '-'} {flags or 'disarmed'} battery {_pct(st.battery_frac)}"
+    flags = flags or ("disarmed" if st.armed is False else "-")
+    return (f"{row.id}: {st.mode or '-'} {flags} battery {_pct(st.battery_frac)}"
             f" at ({x:.0f}, {y:.0f}, {z:.0f}) m task {st.task or '-'}{prog}"
             f" peers {','.join(st.peers) if st.peers else '-'} t={st.t_s:.0f} s"
             f" alarms: {', '.join(row.alarms) if row.alarms else '-'}")

@@ -216,3 +216,13 @@ def test_nothing_heard_is_exit_1_and_bad_input_exit_2(capsys: pytest.CaptureFixt
 def test_a_status_line_without_a_state_says_so() -> None:
     (row,) = FleetView(["U7"]).rows(0.0)
     assert status_line(row) == "U7: no state heard  alarms: stale state"
+
+
+@pytest.mark.integration
+def test_the_live_monitor_redraws_until_its_duration(vehicle_on_zenoh: tuple[str, ZenohBus],
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    ep, _ = vehicle_on_zenoh
+    assert main(["monitor", "--duration", "3", "--refresh", "0.2", "--fleet", F, "--zenoh-connect", ep,
+                 "--insecure"]) == 0
+    out = capsys.readouterr().out
+    assert "comap fleet mon" in out and "U1" in out and "AUTO.MISSION" in out  # heard within 3 s

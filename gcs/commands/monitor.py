@@ -68,6 +68,11 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _console() -> Console:
+    """stdout; not a terminal (a file, a pipe): wide enough for every column."""
+    return Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+
+
 def _bad(msg: str) -> int:
     print(f"error: {msg}", file=sys.stderr)
     return 2
@@ -112,13 +117,11 @@ def run(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps(status_json(args.fleet, rows, listened), indent=2))
             else:
-                # not a terminal (a file, a pipe): wide enough for every column, no colours
-                Console(highlight=False, width=None if sys.stdout.isatty() else 160).print(
-                    render(rows, title=title))
+                _console().print(render(rows, title=title))
             return 0 if view.heard() else 1
         t0 = time.monotonic()
         with Live(render(view.rows(t0), title=title), refresh_per_second=max(1.0, 1.0 / args.refresh),
-                  console=Console(highlight=False)) as live:
+                  console=_console()) as live:
             while args.for_s is None or time.monotonic() - t0 < args.for_s:
                 time.sleep(args.refresh)
                 now = time.monotonic()
