@@ -1,6 +1,10 @@
 """The operator in command, end to end: a ``comap-companion`` process flies a mock autopilot; the operator
 switches the autopilot to Hold; the companion stops commanding it (it stays in Hold) and says so in its
-events; ``comap-gcs fleet resume`` over Zenoh hands it back and the companion resumes the mission."""
+events; ``comap-gcs fleet resume`` over Zenoh hands it back and the companion resumes the mission.
+
+And fleet-wide (two companions, real Zenoh, mock autopilots at 20x, relaunch allowed): the operator's
+``comap-gcs fleet rtl --vehicle U2`` once U2 holds a key target is obeyed for the rest of the flight
+(never AUTO.MISSION again, no mission item flown, landed once, no relaunch) and U1 measures the target."""
 
 from __future__ import annotations
 
@@ -186,7 +190,8 @@ def rtl_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     operator = Operator(d / "out")
     try:
         res = _launcher().launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0,
-                                       timeout_s=200.0, quiet=True, fleet="oprtl", attacker=operator)
+                                       timeout_s=200.0, quiet=True, fleet="oprtl", attacker=operator,
+                                       companion_args=["--allow-relaunch"])
     finally:
         operator.stop.set()
         if operator.thread is not None:
@@ -222,7 +227,8 @@ def test_the_operators_rtl_is_obeyed_and_the_vehicles_task_goes_to_another(rtl_r
     track = np.array(res["tracks"]["U2"])
     later = track[track[:, 0] > t_rtl + 5.0]
     assert len(np.unique(later[:, 10])) == 1, "U2's mission advanced after the RTL"
-    # landed once at home and never took off again (no --allow-relaunch)
+    # landed once at home and never took off again: the companions may relaunch (--allow-relaunch), but
+    # the ground station recalled this one
     air = later[:, 9] > 0.5
     assert air[0] and not air[-1]
     assert np.count_nonzero(np.diff(air.astype(int)) > 0) == 0, "U2 took off again after landing"
