@@ -37,6 +37,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+import shapely
 import yaml
 
 import common
@@ -46,8 +47,10 @@ from common.limits import (
     MAX_ALTITUDE_M,
     MAX_AREAS,
     MAX_ENDURANCE_S,
+    MAX_HOLES,
     MAX_KEY_TARGETS,
     MAX_LINES_PER_AREA,
+    MAX_NO_FLY_ZONES,
     MAX_OBSTACLE_RADIUS_M,
     MAX_OBSTACLES,
     MAX_ORIGIN_ALT_M,
@@ -73,6 +76,7 @@ from common.limits import (
 )
 from common.types import (
     Area,
+    NoFlyZone,
     KeyTarget,
     LaunchParams,
     Obstacle,
@@ -133,13 +137,14 @@ VEHICLE_FIELDS = (
 )
 _OPTIONAL_VEHICLE_FIELDS = ("kind",)
 _TOP_KEYS = ("version", "name", "seed", "origin", "region", "vehicles", "areas", "key_targets", "obstacles",
-             "launch")
+             "launch", "no_fly", "known_obstacles")
 _LAUNCH_KEYS = ("margin", "spacing", "climb_rate")
 _ORIGIN_KEYS = ("lat", "lon", "alt")
 _REGION_KEYS = ("width", "height")
 _VEHICLE_KEYS = ("id", "airframe", "start", *VEHICLE_FIELDS, *_OPTIONAL_VEHICLE_FIELDS)
 _AIRFRAME_KEYS = ("kind", "description", *VEHICLE_FIELDS)
-_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap")
+_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap", "holes")
+_NO_FLY_KEYS = ("id", "polygon", "holes")
 _KEY_TARGET_KEYS = ("id", "position", "sensors", "survey_radius", "survey_time")
 _OBSTACLE_KEYS = ("id", "center", "radius", "height")
 
@@ -494,8 +499,23 @@ def polygon_area_m2(polygon: Sequence[Vec2]) -> float:
     return 0.5 * s
 
 
+def _self_crossing(pts: Sequence[Vec2]) -> tuple[float, float] | None:
+    """A point where the closed boundary through ``pts`` touches or crosses itself, or None if it is
+    simple (GEOS)."""
+    ring = shapely.LinearRing(pts)
+    if ring.is_simple:
+        return None
+    reason = shapely.is_valid_reason(shapely.Polygon(ring))
+    m = re.search(r"\[(-?[0-9.eE+-]+) (-?[0-9.eE+-]+)\]", reason)
+    if m:
+        return float(m.group(1)), float(m.group(2))
+    x, y = ring.coords[0]
+    return float(x), float(y)
+
+
 def _normalise_polygon(points: list[Vec2], path: str, f: _Faults) -> tuple[Vec2, ...] | None:
-    """Closing duplicate and straight-through vertices dropped, convexity checked, made CCW."""
+    """Closing duplicate and straight-through vertices dropped, simplicity checked (any simple polygon,
+    convex or not), made CCW."""
     if len(points) > 3 and points[0] == points[-1]:
         points = points[:-1]
     for i in range(1, len(points)):
@@ -526,21 +546,10 @@ def _normalise_polygon(points: list[Vec2], path: str, f: _Faults) -> tuple[Vec2,
         f.add(path, f"is degenerate: it encloses {abs(area):.3g} m^2")
         return None
     sign = 1.0 if area > 0 else -1.0
-    n = len(pts)
-    turning = 0.0
-    for i in range(n):
-        (ax, ay), (bx, by), (cx, cy) = pts[i - 1], pts[i], pts[(i + 1) % n]
-        e1 = (bx - ax, by - ay)
-        e2 = (cx - bx, cy - by)
-        cross = e1[0] * e2[1] - e1[1] * e2[0]
-        dot = e1[0] * e2[0] + e1[1] * e2[1]
-        if sign * cross <= 0.0:
-            f.add(_join(path, i), f"makes the polygon non-convex at vertex {i} ({_fmt(bx)}, {_fmt(by)})"
-                                  if cross != 0.0 else f"folds the polygon back on itself at vertex {i}")
-            return None
-        turning += math.atan2(abs(cross), dot)
-    if turning > 2.0 * math.pi + 1e-6:
-        f.add(path, "is not a simple convex polygon: its boundary crosses itself")
+    crossing = _self_crossing(pts)
+    if crossing is not None:
+        f.add(path, "is not a simple polygon: its boundary crosses itself near "
+                    f"({_fmt(round(crossing[0], 1))}, {_fmt(round(crossing[1], 1))})")
         return None
     if sign < 0:
         pts = [pts[0], *reversed(pts[1:])]
@@ -549,6 +558,12 @@ def _normalise_polygon(points: list[Vec2], path: str, f: _Faults) -> tuple[Vec2,
 
 # ----------------------------------------------------------------------------------------------
 # geometry used by cross checks
+
+
+def _in_zone(point_m: Sequence[float], zone: NoFlyZone) -> bool:
+    """Whether ``point_m``'s (x, y) is inside (or on the edge of) a no-fly zone."""
+    poly = shapely.Polygon(zone.polygon_m, zone.holes_m)
+    return bool(poly.intersects(shapely.Point(float(point_m[0]), float(point_m[1]))))
 
 
 def obstacle_clearance_m(point_m: Sequence[float], obstacle: Obstacle) -> float:
@@ -836,11 +851,67 @@ class _ScenarioParser:
         if "overlap" in m:
             overlap = self.r.number(m["overlap"], _join(path, "overlap"), ge=0.0, le=MAX_OVERLAP,
                                     rule=f"in [0, {_fmt(MAX_OVERLAP)}]")
-        if aid is None or polygon is None or altitude is None or sensors is None or overlap is None:
+        holes = self.holes(m.get("holes"), _join(path, "holes"), polygon) if "holes" in m else ()
+        if aid is None or polygon is None or altitude is None or sensors is None or overlap is None \
+                or holes is None:
             return None
-        return Area(aid, polygon, altitude, sensors, overlap)
+        return Area(aid, polygon, altitude, sensors, overlap, holes)
 
-    def polygon(self, value: Any, path: str) -> tuple[Vec2, ...] | None:
+    def holes(self, value: Any, path: str, polygon: tuple[Vec2, ...] | None, *, in_region: bool = True
+              ) -> tuple[tuple[Vec2, ...], ...] | None:
+        """A polygon's holes: simple polygons strictly inside it, apart from each other (stored
+        clockwise). None on a fault."""
+        if value is None:
+            return ()
+        if not isinstance(value, list):
+            self.f.add(path, f"must be a list of polygons, got {_type_name(value)}")
+            return None
+        if len(value) > MAX_HOLES:
+            self.f.add(path, f"has {len(value)} holes, more than the limit of {MAX_HOLES}")
+            return None
+        rings = [self.polygon(h, _join(path, i), in_region=in_region) for i, h in enumerate(value)]
+        if any(r is None for r in rings) or polygon is None:
+            return None
+        shell = shapely.Polygon(polygon)
+        ok = True
+        done: list[shapely.Polygon] = []
+        for i, ring in enumerate(rings):
+            assert ring is not None
+            hole = shapely.Polygon(ring)
+            if not shell.contains(hole) or hole.exterior.intersects(shell.exterior):
+                out = hole.difference(shell)
+                where = out.representative_point() if not out.is_empty else hole.representative_point()
+                self.f.add(_join(path, i), "is not strictly inside the polygon: it reaches "
+                                           f"({_fmt(round(where.x, 1))}, {_fmt(round(where.y, 1))})")
+                ok = False
+                continue
+            for j, other in enumerate(done):
+                if other is not None and hole.intersects(other):
+                    self.f.add(_join(path, i), f"overlaps or touches hole {j}")
+                    ok = False
+            done.append(hole)
+        if not ok:
+            return None
+        if shell.area - sum(h.area for h in done) < _MIN_POLYGON_AREA_M2:
+            self.f.add(path, "leave nothing of the polygon to map")
+            return None
+        return tuple((r[0], *reversed(r[1:])) for r in rings if r is not None)
+
+    def no_fly(self, value: Any, path: str) -> NoFlyZone | None:
+        m = self.r.mapping(value, path)
+        if m is None:
+            return None
+        self.r.keys(m, path, _NO_FLY_KEYS, required=("id", "polygon"))
+        zid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
+        polygon = self.polygon(m["polygon"], _join(path, "polygon"), in_region=False) \
+            if "polygon" in m else None
+        holes = self.holes(m.get("holes"), _join(path, "holes"), polygon, in_region=False) \
+            if "holes" in m else ()
+        if zid is None or polygon is None or holes is None:
+            return None
+        return NoFlyZone(zid, polygon, holes)
+
+    def polygon(self, value: Any, path: str, *, in_region: bool = True) -> tuple[Vec2, ...] | None:
         if not isinstance(value, list) or len(value) < 3:
             got = f"{len(value)} vertices" if isinstance(value, list) else _type_name(value)
             self.f.add(path, f"must be a list of at least 3 [x, y] vertices, got {got}")
@@ -853,7 +924,7 @@ class _ScenarioParser:
             return None
         points: list[Vec2] = [(p[0], p[1]) for p in raw if p is not None]
         inside = True
-        if self.region is not None:
+        if self.region is not None and in_region:
             for i, (x, y) in enumerate(points):
                 if not self._in_region(x, y):
                     self.f.add(_join(path, i), "vertex " + self._outside(x, y))
@@ -955,6 +1026,11 @@ class _ScenarioParser:
         obstacles = [(f"obstacles[{i}]", self.obstacle(item, f"obstacles[{i}]")) for i, item in
                      enumerate(r.items(data.get("obstacles"), "obstacles", required=False,
                                                  limit=MAX_OBSTACLES))]
+        known = [(f"known_obstacles[{i}]", self.obstacle(item, f"known_obstacles[{i}]")) for i, item in
+                 enumerate(r.items(data.get("known_obstacles"), "known_obstacles", required=False,
+                                   limit=MAX_OBSTACLES))]
+        no_fly = [(f"no_fly[{i}]", self.no_fly(item, f"no_fly[{i}]")) for i, item in
+                  enumerate(r.items(data.get("no_fly"), "no_fly", required=False, limit=MAX_NO_FLY_ZONES))]
 
         # cross checks ------------------------------------------------------------------------
         self._unique_ids(data)
@@ -974,8 +1050,13 @@ class _ScenarioParser:
             self.f.add("areas", f"would take up to {total_lines} coverage lines over every vehicle and "
                                 f"area it may map, more than the limit of {MAX_TOTAL_LINES}; fewer or "
                                 "smaller areas, or wider swaths")
-        good_obstacles = [o for _, o in obstacles if o is not None]
+        good_known = [o for _, o in known if o is not None]
+        good_obstacles = [o for _, o in obstacles if o is not None] + good_known
+        good_zones = [z for _, z in no_fly if z is not None]
         for path, v in vehicles:
+            for z in good_zones:
+                if _in_zone(v.start_m, z):
+                    self.f.add(_join(path, "start"), f"is inside no-fly zone {z.id}")
             for o in good_obstacles:
                 clearance = obstacle_clearance_m(v.start_m, o)
                 if clearance < v.safety_radius_m:
@@ -1002,6 +1083,8 @@ class _ScenarioParser:
             origin=origin,
             version=version,
             launch=launch,
+            no_fly=tuple(good_zones),
+            known_obstacles=tuple(good_known),
         )
 
     def _line_budget(self, area: Area, path: str, vehicles: Sequence[Vehicle]) -> int:
@@ -1028,7 +1111,7 @@ class _ScenarioParser:
 
     def _unique_ids(self, data: Mapping[str, Any]) -> None:
         first: dict[str, str] = {}
-        for section in ("vehicles", "areas", "key_targets", "obstacles"):
+        for section in ("vehicles", "areas", "key_targets", "obstacles", "known_obstacles", "no_fly"):
             items = data.get(section)
             if not isinstance(items, list):
                 continue
@@ -1038,7 +1121,7 @@ class _ScenarioParser:
                 ident, path = item["id"], f"{section}[{i}].id"
                 if ident in first:
                     self.f.add(path, f"duplicate id {_show(ident)} (also {first[ident]}); ids must be unique "
-                                     "across vehicles, areas, key targets and obstacles")
+                                     "across vehicles, areas, key targets, obstacles and no-fly zones")
                 else:
                     first[ident] = path
 
@@ -1209,16 +1292,18 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         d["endurance"] = _num(v.endurance_s)
         vehicles.append(d)
     out["vehicles"] = vehicles
-    out["areas"] = [
-        {
+    out["areas"] = []
+    for a in s.areas:
+        ad: dict[str, Any] = {
             "id": a.id,
             "polygon": [[_num(x), _num(y)] for x, y in a.polygon_m],
             "altitude": _num(a.altitude_m),
             "sensors": sorted(a.sensors),
             "overlap": _num(a.overlap),
         }
-        for a in s.areas
-    ]
+        if a.holes_m:
+            ad["holes"] = [[[_num(x), _num(y)] for x, y in h] for h in a.holes_m]
+        out["areas"].append(ad)
     out["key_targets"] = [
         {
             "id": k.id,
@@ -1229,13 +1314,23 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         }
         for k in s.key_targets
     ]
-    obstacles = []
-    for o in s.obstacles:
+    def obstacle(o: Obstacle) -> dict[str, Any]:
         od: dict[str, Any] = {"id": o.id, "center": [_num(c) for c in o.center_m], "radius": _num(o.radius_m)}
         if o.height_m is not None:
             od["height"] = _num(o.height_m)
-        obstacles.append(od)
-    out["obstacles"] = obstacles
+        return od
+
+    known = {o.id for o in s.known_obstacles}
+    out["obstacles"] = [obstacle(o) for o in s.obstacles if o.id not in known]
+    if s.known_obstacles:
+        out["known_obstacles"] = [obstacle(o) for o in s.known_obstacles]
+    if s.no_fly:
+        out["no_fly"] = []
+        for z in s.no_fly:
+            zd: dict[str, Any] = {"id": z.id, "polygon": [[_num(x), _num(y)] for x, y in z.polygon_m]}
+            if z.holes_m:
+                zd["holes"] = [[[_num(x), _num(y)] for x, y in h] for h in z.holes_m]
+            out["no_fly"].append(zd)
     if s.launch != LaunchParams():
         lp = s.launch
         out["launch"] = {"margin": _num(lp.margin_m), "spacing": _num(lp.spacing_s),

@@ -64,16 +64,28 @@ class Vehicle:
 
 @dataclass(frozen=True)
 class Area:
-    """An area target: a convex polygon to cover with mapping lines at ``altitude_m``."""
+    """An area target: a simple polygon (convex or not, with optional holes: ground not to be mapped)
+    to cover with mapping lines at ``altitude_m``."""
 
     id: str
     polygon_m: tuple[Vec2, ...]  # counter-clockwise after validation
     altitude_m: float
     sensors: frozenset[str]
     overlap: float = 0.2
+    holes_m: tuple[tuple[Vec2, ...], ...] = ()  # each clockwise after validation, inside the polygon
 
     def mappable_by(self, vehicle: Vehicle) -> bool:
         return bool(self.sensors & vehicle.sensors)
+
+
+@dataclass(frozen=True)
+class NoFlyZone:
+    """A known no-fly zone: a simple polygon (optional holes) no vehicle may enter, at any altitude.
+    The pre-plan keeps every path ``R^s`` (plus a margin) out of it (``common.keepout``)."""
+
+    id: str
+    polygon_m: tuple[Vec2, ...]  # counter-clockwise after validation
+    holes_m: tuple[tuple[Vec2, ...], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -125,6 +137,11 @@ class Scenario:
     origin: Origin = field(default_factory=Origin)
     version: int = 1
     launch: LaunchParams = field(default_factory=LaunchParams)
+    no_fly: tuple[NoFlyZone, ...] = ()
+    """Known no-fly zones (the file's ``no_fly``): the pre-plan keeps out of them."""
+    known_obstacles: tuple[Obstacle, ...] = ()
+    """Obstacles known before take-off (the file's ``known_obstacles``): the pre-plan keeps ``R^s``
+    from them. They are real, so a parsed scenario's ``obstacles`` (the world) holds them too, last."""
 
     def vehicle(self, vehicle_id: str) -> Vehicle:
         for v in self.vehicles:

@@ -232,8 +232,23 @@ def test_round_trip_of_a_wrapped_heading_and_an_origin() -> None:
         (area(polygon=[[0, 0], [10, 0], [10, 1e-9]]), "areas[0].polygon", "degenerate"),
         (area(polygon=[[0, 0], [10, 0], [10, 0], [0, 10]]), "areas[0].polygon[2]",
          "repeats"),
-        (area(polygon=[[400, 300], [900, 300], [600, 450], [900, 700], [400, 700]]),
-         "areas[0].polygon[2]", "non-convex"),
+        (area(polygon=[[400, 300], [900, 300], [600, 450], [900, 700], [400, 700]],
+              holes=[[[300, 350], [500, 350], [500, 450]]]),
+         "areas[0].holes[0]", "is not strictly inside the polygon: it reaches"),
+        (area(holes=[[[450, 350], [500, 350], [500, 420]], [[480, 340], [520, 400], [470, 420]]]),
+         "areas[0].holes[1]", "overlaps or touches hole 0"),
+        (area(holes=[[[450, 350], [550, 450], [550, 350], [450, 500]]]),
+         "areas[0].holes[0]", "crosses itself"),
+        (area(holes="x"), "areas[0].holes", "must be a list of polygons"),
+        (lambda d: d.update(no_fly=[{"id": "N1", "polygon": [[0, 0], [100, 100], [100, 0], [0, 200]]}]),
+         "no_fly[0].polygon", "is not a simple polygon: its boundary crosses itself"),
+        (lambda d: d.update(no_fly=[{"id": "N1", "polygon": [[150, 100], [300, 100], [300, 300], [150, 300]]}]),
+         "vehicles[0].start", "inside no-fly zone N1"),
+        (lambda d: d.update(no_fly=[{"id": "A1", "polygon": [[1000, 100], [1300, 100], [1300, 200]]}]),
+         "no_fly[0].id", "duplicate id 'A1'"),
+        (lambda d: d.update(known_obstacles=[{"id": "T1", "center": [250, 150, 0], "radius": 5,
+                                              "height": 120}]),
+         "vehicles[0].start", "from obstacle T1, inside the safety radius"),
         (area(polygon=[[400, 300], [900, 700], [900, 300], [400, 700]]),
          "areas[0].polygon", ""),  # a bow tie
         (area(polygon=[[400, 300], [4100, 300], [900, 700]]), "areas[0].polygon[1]",
@@ -265,6 +280,25 @@ def test_bow_tie_polygon_is_refused() -> None:
     d = base()
     d["areas"][0]["polygon"] = [[400, 300], [900, 700], [900, 300], [400, 700]]
     assert only_fault(d).path.startswith("areas[0].polygon")
+
+
+def test_non_convex_areas_with_holes_are_accepted_and_round_trip() -> None:
+    d = base()
+    ell = [[400, 300], [900, 300], [900, 450], [600, 450], [600, 700], [400, 700]]
+    hole = [[450, 350], [550, 350], [550, 420], [450, 420]]  # counter-clockwise in the file
+    d["areas"][0]["polygon"] = ell
+    d["areas"][0]["holes"] = [hole]
+    d["no_fly"] = [{"id": "N1", "polygon": [[1000, 1000], [1200, 1000], [1200, 1300]]}]
+    d["known_obstacles"] = [{"id": "T1", "center": [2000, 2000, 0], "radius": 8, "height": 150}]
+    s = parse_scenario(d)
+    a = s.areas[0]
+    assert a.polygon_m == tuple(map(tuple, ell))
+    assert a.holes_m[0][0] == (450, 350) and polygon_area_m2(a.holes_m[0]) < 0  # stored clockwise
+    assert [z.id for z in s.no_fly] == ["N1"]
+    assert [o.id for o in s.known_obstacles] == ["T1"] and s.obstacles[-1] == s.known_obstacles[0]
+    again = parse_scenario(scenario_to_dict(s))
+    assert again == s
+    assert [o["id"] for o in scenario_to_dict(s)["obstacles"]] == [o.id for o in s.obstacles[:-1]]
 
 
 def test_pentagram_is_not_convex_even_though_it_always_turns_the_same_way() -> None:

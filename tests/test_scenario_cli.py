@@ -19,7 +19,7 @@ TEN_FAULTS = [
     ("vehicles[1].pitch_limits", "min < 0 < max"),
     ("vehicles[2].airframe", "unknown airframe 'fixed-wing-z'"),
     ("vehicles[3].start", "outside the region"),
-    ("areas[0].polygon[2]", "non-convex"),
+    ("areas[0].holes[0]", "is not strictly inside the polygon"),
     ("areas[1].overlap", "in [0, 0.9]"),
     ("areas[2].sensors", "no vehicle can map it"),
     ("key_targets[0].position", "outside the region"),

@@ -21,7 +21,8 @@ vehicles:
     start: [4500, 150, 90, 150]                 # 5: vehicles[3].start outside the region
 areas:
   - id: A1
-    polygon: [[400, 300], [900, 300], [600, 450], [900, 700], [400, 700]]   # 6: not convex
+    polygon: [[400, 300], [900, 300], [600, 450], [900, 700], [400, 700]]   # non-convex: accepted
+    holes: [[[300, 350], [500, 350], [500, 450]]]   # 6: areas[0].holes[0] reaches outside the polygon
     altitude: 120
     sensors: [rgb]
   - id: A2
