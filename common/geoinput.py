@@ -211,10 +211,18 @@ def feature_entries(feature: GeoFeature, defaults: Mapping[str, Any], faults: li
                                     f"missing: give it in the feature's properties, or as the default "
                                     f"(`{key}:` beside `from:` in a scenario, {flag} for scenario new)"))
                 ok = False
-    if feature.kind == "obstacle" and feature.point is not None and "radius" not in entry and ok:
-        faults.append(Fault(feature.path("properties.radius"),
-                            "missing: an obstacle given as a point needs a radius (m)"))
-        ok = False
+    if feature.kind == "obstacle" and ok:
+        if feature.point is not None and "radius" not in entry:
+            faults.append(Fault(feature.path("properties.radius"),
+                                "missing: an obstacle given as a point needs a radius (m)"))
+            ok = False
+        elif "height" not in entry:
+            faults.append(Fault(feature.path("properties.height"),
+                                "missing: a known obstacle needs its height above the ground (m), in the "
+                                "feature's properties or as `height:` beside `from:`"))
+            ok = False
+        if feature.polygons:
+            entry.pop("radius", None)  # a default for the point obstacles of the file
     if not ok:
         return []
     out = []
@@ -251,6 +259,16 @@ def auto_origin(lonlat: np.ndarray, alt_m: float, margin_m: float) -> Origin:
         if abs(dx) < 1e-4 and abs(dy) < 1e-4:
             break
     return origin
+
+
+def _enclosing_circle(ring: Sequence[Sequence[float]]) -> tuple[float, float, float]:
+    """The smallest circle round a footprint: centre and radius (rounded up to 1 cm), metres."""
+    poly = Polygon(ring)
+    c = shapely.minimum_bounding_circle(poly)
+    centre = c.centroid
+    r = shapely.minimum_bounding_radius(poly)
+    return (round(float(centre.x), _ENU_DECIMALS), round(float(centre.y), _ENU_DECIMALS),
+            math.ceil(float(r) * 100.0) / 100.0)
 
 
 def _xy(lonlat: Sequence[Sequence[float]], origin: Origin) -> list[list[float]]:
@@ -403,14 +421,14 @@ class _Pass:
             items = data.get(section)
             if not isinstance(items, list):
                 continue
-            enu_key = {"areas": "polygon", "no_fly": "polygon", "known_obstacles": "polygon",
+            enu_key = {"areas": "polygon", "no_fly": "polygon", "known_obstacles": "center",
                        "key_targets": "position", "obstacles": "center"}[section]
             for i, it in enumerate(items):
                 if not isinstance(it, Mapping):
                     continue
                 path = f"{section}[{i}]"
                 if "lonlat" in it:
-                    both = [k for k in (enu_key, "center", "holes") if k in it]
+                    both = [k for k in (enu_key, "polygon", "holes") if k in it]
                     if both:
                         self.fault(f"{path}.{both[0]}", "give either lonlat or ENU coordinates, not both")
                         continue
@@ -418,7 +436,7 @@ class _Pass:
                     is_point = section in point_n or (section == "known_obstacles" and isinstance(v, list)
                                                       and bool(v) and not isinstance(v[0], list))
                     if is_point:
-                        n = point_n.get(section, 2)
+                        n = point_n.get(section, 3 if isinstance(v, list) and len(v) == 3 else 2)
                         pt = self._lonlat_point(v, f"{path}.lonlat", n)
                         if pt is not None:
                             points[path] = pt
@@ -428,8 +446,8 @@ class _Pass:
                         if rs is not None:
                             rings[path] = rs
                             geo_pts.extend(p for r in rs[:1] for p in r)
-                elif enu_key in it or "center" in it:
-                    enu_paths.append(f"{path}.{enu_key if enu_key in it else 'center'}")
+                elif enu_key in it:
+                    enu_paths.append(f"{path}.{enu_key}")
         vehicles = data.get("vehicles")
         if isinstance(vehicles, list):
             for i, v in enumerate(vehicles):
@@ -488,14 +506,16 @@ class _Pass:
             item = dict(data[section][i])
             xy = [_xy(r, origin) for r in rs]
             del item["lonlat"]
-            if section == "known_obstacles":
-                item.pop("radius", None)  # a default for the point obstacles of a file
-            item["polygon"] = xy[0]
-            if len(xy) > 1:
-                item["holes"] = xy[1:]
             why = polygon_fault(xy[0], xy[1:]) if all(len(r) >= 3 for r in xy) else None
             if why is not None:
                 self.fault(f"{path}.lonlat", why)
+            elif section == "known_obstacles":  # a footprint: the cylinder of the smallest circle round it
+                cx, cy, r = _enclosing_circle(xy[0])
+                item["center"], item["radius"] = [cx, cy, 0.0], r
+            else:
+                item["polygon"] = xy[0]
+                if len(xy) > 1:
+                    item["holes"] = xy[1:]
             extent.extend(xy[0])
             data[section] = list(data[section])
             data[section][i] = item
@@ -511,7 +531,7 @@ class _Pass:
             else:
                 del item["lonlat"]
                 key = {"key_targets": "position", "obstacles": "center", "known_obstacles": "center"}[section]
-                item[key] = [pxy[0], pxy[1], pt[2]] if section != "known_obstacles" else pxy
+                item[key] = [pxy[0], pxy[1], pt[2] if len(pt) > 2 else 0.0]
             data[section][i] = item
         if region_ring is not None:
             rxy = np.asarray(_xy(region_ring, origin))

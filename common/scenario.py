@@ -42,6 +42,7 @@ import yaml
 
 import common
 from common.errors import Fault, ScenarioError
+from common.geoinput import resolve_geography
 from common.inputs import read_bounded, scan_yaml
 from common.limits import (
     MAX_ALTITUDE_M,
@@ -76,9 +77,9 @@ from common.limits import (
 )
 from common.types import (
     Area,
-    NoFlyZone,
     KeyTarget,
     LaunchParams,
+    NoFlyZone,
     Obstacle,
     Origin,
     Region,
@@ -1131,7 +1132,7 @@ def _dirs(airframe_dirs: Sequence[str | os.PathLike[str]] | None) -> tuple[Path,
 
 
 def _parse(data: Any, lines: Mapping[str, int], pre_faults: Sequence[Fault], source: str,
-           airframe_dirs: Sequence[Path]) -> Scenario:
+           airframe_dirs: Sequence[Path], base_dir: str | os.PathLike[str] | None = None) -> Scenario:
     f = _Faults(lines)
     f.extend(pre_faults)
     if not isinstance(data, Mapping):
@@ -1139,10 +1140,21 @@ def _parse(data: Any, lines: Mapping[str, int], pre_faults: Sequence[Fault], sou
         f.add("", f"{source}: a scenario must be a YAML mapping (version, name, region, vehicles, ...), "
                   f"got {what}")
         raise ScenarioError(f.items)
+    geo = resolve_geography(data, base_dir)  # lon/lat entries and GeoJSON / KML files -> ENU
+    if geo.faults or geo.data is None:
+        for fault in geo.faults:
+            if ": " in fault.path or not fault.path:
+                f.extend([fault])  # in a referenced file: it names the file, feature and field
+            else:
+                f.add(fault.path, fault.message)
+        raise ScenarioError(f.items or [Fault("", f"{source}: invalid geographic input")])
+    if geo.data is not data:
+        f = _Faults(geo.remap_lines(lines))
+        f.extend(pre_faults)
     parser = _ScenarioParser(f, airframe_dirs)
-    scenario = parser.scenario(data)
+    scenario = parser.scenario(geo.data)
     if f.items or scenario is None:
-        raise ScenarioError(f.items or [Fault("", f"{source}: invalid scenario")])
+        raise ScenarioError(geo.annotate(f.items) or [Fault("", f"{source}: invalid scenario")])
     return scenario
 
 
@@ -1151,9 +1163,12 @@ def parse_scenario(
     *,
     source: str = "<memory>",
     airframe_dirs: Sequence[str | os.PathLike[str]] | None = None,
+    base_dir: str | os.PathLike[str] | None = None,
 ) -> Scenario:
-    """Validate a scenario given as plain data (the YAML's structure); raise every fault at once."""
-    return _parse(data, {}, (), source, _dirs(airframe_dirs))
+    """Validate a scenario given as plain data (the YAML's structure); raise every fault at once.
+    GeoJSON / KML files it names (``from:``) are read relative to ``base_dir`` (default: the working
+    directory)."""
+    return _parse(data, {}, (), source, _dirs(airframe_dirs), base_dir)
 
 
 def parse_scenario_yaml(
@@ -1161,12 +1176,14 @@ def parse_scenario_yaml(
     *,
     source: str = "<string>",
     airframe_dirs: Sequence[str | os.PathLike[str]] | None = None,
+    base_dir: str | os.PathLike[str] | None = None,
 ) -> Scenario:
-    """Validate scenario YAML text; faults carry the line they refer to."""
+    """Validate scenario YAML text; faults carry the line they refer to. Files it names (``from:``) are
+    relative to ``base_dir`` (default: the working directory)."""
     doc = _load_yaml(text, source)
     if doc.data is None and doc.faults and not doc.lines:
         raise ScenarioError(doc.faults)
-    return _parse(doc.data, doc.lines, doc.faults, source, _dirs(airframe_dirs))
+    return _parse(doc.data, doc.lines, doc.faults, source, _dirs(airframe_dirs), base_dir)
 
 
 def load_scenario(
@@ -1177,7 +1194,7 @@ def load_scenario(
     text, fault = _read_text(p)
     if text is None:
         raise ScenarioError([fault] if fault else [])
-    return parse_scenario_yaml(text, source=str(p), airframe_dirs=airframe_dirs)
+    return parse_scenario_yaml(text, source=str(p), airframe_dirs=airframe_dirs, base_dir=p.parent)
 
 
 # ----------------------------------------------------------------------------------------------
