@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from shapely.geometry import MultiPolygon, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
-from common.frames import enu_to_geodetic
+from common.geojson import feature_collection, gap_features
 from common.types import Origin
 
 REASONS = ("keep_out", "abandoned", "skipped_line", "unflown")
@@ -147,43 +147,13 @@ def gap_shape(entry: Mapping[str, Any]) -> Polygon:
 
 
 # ---- GeoJSON -------------------------------------------------------------------------------------
-def _lonlat_ring(coords: Sequence[Sequence[float]], origin: Origin, nd: int = 8) -> list[list[float]]:
-    xy = np.asarray(coords, dtype=float).reshape(-1, 2)
-    lat, lon, _ = enu_to_geodetic(xy[:, 0], xy[:, 1], 0.0, origin)
-    ring = [[round(float(a), nd), round(float(b), nd)] for a, b in zip(lon, lat, strict=True)]
-    if ring[0] != ring[-1]:
-        ring.append(list(ring[0]))
-    return ring
-
-
-def _ccw(ring: list[list[float]]) -> bool:
-    a = np.asarray(ring, dtype=float)
-    x, y = a[:, 0], a[:, 1]
-    return float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1])) > 0.0
-
-
 def gaps_geojson(areas: Mapping[str, Mapping[str, Any]], origin: Origin, scenario: str = ""
                  ) -> dict[str, Any]:
     """An RFC 7946 FeatureCollection of the report's gaps (``areas[id]["gaps"]``): one Polygon feature
-    per gap, ``properties`` ``area``, ``reason``, ``area_m2``; exteriors counter-clockwise, holes
-    clockwise, in ``[lon, lat]`` around ``origin``."""
-    features: list[dict[str, Any]] = []
-    for area_id, entry in areas.items():
-        for k, gap in enumerate(entry.get("gaps") or []):
-            rings = []
-            for n, ring in enumerate([gap["polygon"], *gap.get("holes", [])]):
-                lonlat = _lonlat_ring(ring, origin)
-                if _ccw(lonlat) != (n == 0):  # exterior CCW, holes CW (in lon/lat, as RFC 7946 says)
-                    lonlat.reverse()
-                rings.append(lonlat)
-            features.append({
-                "type": "Feature",
-                "id": f"{area_id}-gap{k}",
-                "geometry": {"type": "Polygon", "coordinates": rings},
-                "properties": {"area": area_id, "reason": gap["reason"], "area_m2": gap["area_m2"]},
-            })
+    per gap, ``properties`` ``kind`` (``gap``), ``area``, ``reason``, ``area_m2``; exteriors
+    counter-clockwise, holes clockwise, in ``[lon, lat]`` around ``origin`` (:mod:`common.geojson`)."""
     name = f"{scenario} gaps" if scenario else "gaps"
-    return {"type": "FeatureCollection", "name": name, "features": features}
+    return feature_collection(gap_features(areas, origin), name)
 
 
 # ---- convex pieces for a follow-up ----------------------------------------------------------------------

@@ -47,6 +47,7 @@ from common.types import Origin
 
 __all__ = [
     "GEO_REGION_MARGIN_M",
+    "apply_homes",
     "GeoResolution",
     "auto_origin",
     "feature_entries",
@@ -567,3 +568,45 @@ def resolve_geography(data: Any, base_dir: str | os.PathLike[str] | None = None)
     p = _Pass(data, None if base_dir is None else Path(base_dir))
     out = p.run()
     return GeoResolution(out, p.faults, p.provenance, p.index_map)
+
+
+def apply_homes(vehicles: list[Any], homes: Sequence[GeoFeature], faults: list[Fault]) -> list[Any]:
+    """Vehicles without ``start`` / ``start_lonlat`` take theirs from the ``home`` features: the one whose
+    ``vehicles`` property (a list, or a string ``U1, U2``) names them, else the one home without that
+    property; its ``altitude`` (m, the start height) and ``heading`` (deg, default 0)."""
+    named: dict[str, GeoFeature] = {}
+    anyone: list[GeoFeature] = []
+    for h in homes:
+        raw = h.properties.get("vehicles")
+        ids = _prop_tags(raw) if raw not in (None, "") else None
+        if ids is None:
+            anyone.append(h)
+        for vid in ids or []:
+            named.setdefault(vid, h)
+    out = []
+    for i, v in enumerate(vehicles):
+        if not isinstance(v, Mapping) or "start" in v or "start_lonlat" in v \
+                or not isinstance(v.get("id"), str):
+            out.append(v)
+            continue
+        home = named.get(v["id"]) or (anyone[0] if len(anyone) == 1 else None)
+        if home is None:
+            why = (f"{len(anyone)} homes name no vehicles: say which in their `vehicles` property" if anyone
+                   else "no home feature names it")
+            faults.append(Fault(f"vehicles[{i}].start",
+                                "missing: give start_lonlat: [lon, lat, z, heading_deg], or a home point in "
+                                f"the areas file ({why})"))
+            out.append(v)
+            continue
+        alt = _prop_number(home.properties.get("altitude"))
+        heading = _prop_number(home.properties.get("heading", 0.0))
+        if alt is None or heading is None:
+            bad = "altitude" if alt is None else "heading"
+            what = "height, m" if bad == "altitude" else "heading, deg"
+            faults.append(Fault(home.path(f"properties.{bad}"),
+                                f"must be a number (the start's {what}), got {home.properties.get(bad)!r}"))
+            out.append(v)
+            continue
+        assert home.point is not None
+        out.append({**v, "start_lonlat": [home.point[0], home.point[1], alt, heading]})
+    return out

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from common.errors import describe_failure
 from common.version import add_version_argument
 
-COMMANDS = ("validate", "plan", "show", "export", "upload", "serve", "keys", "fleet")
+COMMANDS = ("validate", "scenario", "plan", "show", "export", "upload", "serve", "keys", "fleet")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
