@@ -40,6 +40,7 @@ __all__ = [
     "feature_collection",
     "gap_features",
     "line_geometry",
+    "mission_geojson",
     "photo_features",
     "plan_features",
     "point_geometry",
@@ -258,3 +259,20 @@ def photo_features(photos: Iterable[tuple[Sequence[float], Mapping[str, Any]]], 
     """One Point per photo (``[lon, lat, alt]`` when the position has z)."""
     return [feature(point_geometry(pos, origin), {"kind": "photo", **props}, f"photo{k}")
             for k, (pos, props) in enumerate(photos)]
+
+
+def mission_geojson(scenario: Scenario, *, plan: Plan | None = None, report: Mapping[str, Any] | None = None,
+                    tracks: Sequence[Mapping[str, Any]] = (), name: str = "") -> dict[str, Any]:
+    """One FeatureCollection of a mission: the scenario, then the plan's lines, the flown ``tracks``
+    (:func:`track_features`), the report's gaps and its photos, whichever are given."""
+    o = scenario.origin
+    feats = scenario_features(scenario)
+    if plan is not None:
+        feats += plan_features(plan, o)
+    feats += list(tracks)
+    if report is not None:
+        areas = report.get("areas")
+        if isinstance(areas, Mapping):
+            feats += gap_features(areas, o)
+        feats += photo_features(report_photos(report), o)
+    return feature_collection(feats, name or scenario.name)

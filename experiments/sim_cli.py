@@ -3,7 +3,7 @@
 ::
 
     comap-sim run SCENARIO [--valuation global|marginal] [--seed N] [--report out.json] [--plot DIR]
-                           [--gaps-geojson gaps.geojson] [--plan plan.json]
+                           [--gaps-geojson gaps.geojson] [--geojson run.geojson] [--plan plan.json]
                            [--preplan-time S] [--preplan-generations N] [--dt S] [--loss P] [--time-cap S]
     comap-sim batch DIR|FILE ... --out results.jsonl [--valuation global|marginal|both] [--jobs N]
     comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
@@ -37,6 +37,7 @@ from common.adversarial import FAMILIES
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.fileio import atomic_open, refuse_clobber
 from common.gaps import gaps_geojson
+from common.geojson import mission_geojson, track_features
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from common.types import Scenario
@@ -48,6 +49,7 @@ from experiments.sim_table1 import timed_table1
 from experiments.soak import DEFAULT_GENERATIONS
 from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
+from sitl_mock.sim_flight import ACTIVITY_NAMES
 
 
 class UsageError(ComapError):
@@ -170,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--gaps-geojson", type=Path, default=None, metavar="FILE",
                    help="write the areas' unmapped ground (the report's gaps) as GeoJSON (WGS84)")
+    p.add_argument("--geojson", type=Path, default=None, metavar="FILE",
+                   help="write the scenario, plan lines, flown tracks, gaps and photos as one GeoJSON "
+                        "(WGS84)")
     p.add_argument("--plan", type=Path, default=None, metavar="FILE",
                    help="fly this plan file (comap-gcs plan -o) instead of pre-planning")
     _sim_options(p)
@@ -287,6 +292,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     inputs = [Path(args.scenario)] if Path(args.scenario).exists() else []
     if args.report is not None:
         refuse_clobber(args.report, inputs, "--report")
+    if args.geojson is not None:
+        refuse_clobber(args.geojson, inputs, "--geojson")
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
     plan = None if args.plan is None else _plan_for(args.plan, scenario)
@@ -305,6 +312,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_report(report, args.report)
     if args.gaps_geojson is not None:
         write_report(gaps_geojson(report["areas"], scenario.origin, scenario.name), args.gaps_geojson)
+    if args.geojson is not None:
+        write_report(run_geojson(res, report), args.geojson)
     if args.plot is not None:
         from experiments.plots import save_run_plots  # deferred: matplotlib (~0.5 s), only with --plot
 
@@ -313,6 +322,15 @@ def cmd_run(args: argparse.Namespace) -> int:
             save_min_distance(res, args.plot / "min_distance.png")
     _summary_table([report], f"comap-sim run {scenario.name} (agent: {report['agent']})")
     return 0
+
+
+def run_geojson(res: Any, report: dict[str, Any]) -> dict[str, Any]:
+    """The run as one GeoJSON FeatureCollection: scenario, planned lines, flown tracks, gaps, photos."""
+    log = res.log
+    tracks = track_features(log.vehicle_ids, log.t_s, log.pos_m, log.activity, ACTIVITY_NAMES,
+                            res.scenario.origin, task=log.task, task_names=log.task_names)
+    return mission_geojson(res.scenario, plan=res.plan, report=report, tracks=tracks,
+                           name=f"{res.scenario.name} run")
 
 
 def _plan_for(path: Path, scenario: Scenario) -> Any:

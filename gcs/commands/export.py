@@ -1,4 +1,4 @@
-"""``comap-gcs export plan.json --format qgc|wpl -o DIR``: one mission file per vehicle.
+"""``comap-gcs export plan.json --format qgc|wpl|geojson -o DIR|FILE``: mission files, or one GeoJSON.
 
 ``qgc`` writes ``<vehicle>.plan`` (QGroundControl JSON), ``wpl`` writes ``<vehicle>.waypoints``
 (``QGC WPL 110`` text). The items are :func:`common.mission.mission_for_vehicle`'s as
@@ -7,8 +7,12 @@ the plan's lines as waypoints with the camera switched on over mapping lines, th
 ``--autopilot`` (px4 | ardupilot, default px4) sets the ``.plan``'s firmware type and the WPL's
 line 0 (ArduPilot: home; PX4: the take-off). A ``.plan`` also carries the scenario region (grown
 to hold the planned paths) as an inclusion geofence and every vehicle's start as a rally point.
-Vehicles and the WGS84 origin come from the scenario: ``--scenario``, else the one the plan was
-made from (recorded in the plan's metadata), else the built-in of the plan's scenario name.
+``geojson`` writes one RFC 7946 FeatureCollection (``-o`` names the file; a directory gets
+``<scenario>.geojson``) for GIS: the scenario's region, areas, no-fly zones, known obstacles and homes,
+every plan line's path, and with ``--report`` the run's coverage gaps and photos
+(:mod:`common.geojson`). Vehicles and the WGS84 origin come from the scenario: ``--scenario``, else the
+one the plan was made from (recorded in the plan's metadata), else the built-in of the plan's scenario
+name.
 """
 
 from __future__ import annotations
@@ -24,6 +28,9 @@ import numpy as np
 from common.errors import PlanError
 from common.fileio import ensure_dir, refuse_clobber, write_atomic
 from common.frames import enu_to_geodetic
+from common.geojson import mission_geojson
+from common.inputs import load_json, read_bounded
+from common.limits import MAX_PLAN_BYTES
 from common.mission import (
     AUTOPILOTS,
     FIRMWARE_TYPE,
@@ -40,6 +47,7 @@ from common.planfile import read_plan, scenario_of
 from common.types import Scenario
 
 SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
+FORMATS = (*SUFFIX, "geojson")
 
 
 def register(subparsers: Any) -> None:
@@ -49,8 +57,12 @@ def register(subparsers: Any) -> None:
         description="Export a plan file as one mission file per vehicle.",
     )
     p.add_argument("plan", type=Path, metavar="PLAN", help="plan file (JSON)")
-    p.add_argument("--format", choices=sorted(SUFFIX), required=True, help="qgc (.plan) or wpl (.waypoints)")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR", help="directory to write into")
+    p.add_argument("--format", choices=sorted(FORMATS), required=True,
+                   help="qgc (.plan) or wpl (.waypoints), one per vehicle; geojson: one file for GIS")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR|FILE",
+                   help="directory to write into (geojson: the file, or a directory)")
+    p.add_argument("--report", type=Path, default=None, metavar="FILE",
+                   help="geojson: add this run report's coverage gaps and photos")
     p.add_argument("--autopilot", choices=AUTOPILOTS, default="px4",
                    help="firmware the files are for (default px4): sets the WPL's line 0 "
                         "(ardupilot: home; px4: the take-off) and the .plan's firmware type")
@@ -115,10 +127,48 @@ def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path,
     return written
 
 
+def read_report(path: Path) -> dict[str, Any]:
+    """A run report (JSON) for its gaps and photos; :class:`PlanError` naming the file if it is not one."""
+    raw, why = read_bounded(path, MAX_PLAN_BYTES, "run report")
+    if raw is None:
+        raise PlanError(f"--report: {why}")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise PlanError(f"--report: {path}: not a text file (not UTF-8)") from None
+    data, problems = load_json(text, str(path))
+    if data is None:
+        raise PlanError(f"--report: {problems[0]}")
+    if not isinstance(data, dict) or not isinstance(data.get("areas"), dict):
+        raise PlanError(f"--report: {path}: not a run report (no `areas` mapping)")
+    return data
+
+
+def export_geojson(plan: Plan, scenario: Scenario, output: Path, inputs: Sequence[Path] = (),
+                   report: dict[str, Any] | None = None) -> Path:
+    """Write the plan (and a report's gaps and photos) as one GeoJSON file; return its path."""
+    path = output / f"{plan.scenario}.geojson" if output.is_dir() else output
+    refuse_clobber(path, inputs, "-o")
+    if path.parent != Path(""):
+        ensure_dir(path.parent)
+    if report is not None and report.get("scenario") not in (None, plan.scenario):
+        raise PlanError(f"--report: a report of scenario {report.get('scenario')!r}, not {plan.scenario!r}")
+    doc = mission_geojson(scenario, plan=plan, report=report)
+    write_atomic(path, json.dumps(doc, separators=(",", ":")) + "\n")
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
     plan = read_plan(args.plan)
     scenario = scenario_of(plan, args.scenario, args.airframes)
     inputs = [args.plan, *([Path(args.scenario)] if args.scenario else [])]
+    if args.format == "geojson":
+        report = read_report(args.report) if args.report is not None else None
+        extra = [args.report] if args.report is not None else []
+        print(f"wrote {export_geojson(plan, scenario, args.output, [*inputs, *extra], report)}")
+        return 0
+    if args.report is not None:
+        raise PlanError("--report: only with --format geojson")
     for path in export_plan(plan, scenario, args.format, args.output, inputs, args.autopilot):
         print(f"wrote {path}")
     return 0
