@@ -116,16 +116,16 @@ def polygon_fault(exterior: Sequence[Sequence[float]], holes: Sequence[Sequence[
     except (ValueError, TypeError) as exc:  # pragma: no cover - callers pass >= 3 numeric vertices
         return f"is not a polygon: {exc}"
     if not outer.is_valid:
-        return f"is not a simple polygon: {shapely.validation.explain_validity(outer)}"
+        return f"is not a simple polygon: {shapely.is_valid_reason(outer)}"
     for k, h in enumerate(holes):
         hole = Polygon(h)
         if not hole.is_valid:
-            return f"hole {k} is not a simple polygon: {shapely.validation.explain_validity(hole)}"
+            return f"hole {k} is not a simple polygon: {shapely.is_valid_reason(hole)}"
         if not outer.contains(hole):
             return f"hole {k} is not inside the exterior ring"
     poly = Polygon(exterior, list(holes))
     if not poly.is_valid:
-        return f"its holes touch or overlap: {shapely.validation.explain_validity(poly)}"
+        return f"its holes touch or overlap: {shapely.is_valid_reason(poly)}"
     return None
 
 

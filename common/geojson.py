@@ -262,7 +262,7 @@ def photo_features(photos: Iterable[tuple[Sequence[float], Mapping[str, Any]]], 
 
 
 def mission_geojson(scenario: Scenario, *, plan: Plan | None = None, report: Mapping[str, Any] | None = None,
-                    tracks: Sequence[Mapping[str, Any]] = (), name: str = "") -> dict[str, Any]:
+                    tracks: Sequence[dict[str, Any]] = (), name: str = "") -> dict[str, Any]:
     """One FeatureCollection of a mission: the scenario, then the plan's lines, the flown ``tracks``
     (:func:`track_features`), the report's gaps and its photos, whichever are given."""
     o = scenario.origin

@@ -73,7 +73,8 @@ def _geometry(g: Any, where: str) -> None:
 
 def check_feature_collection(doc: Any) -> list[BaseGeometry]:
     """Raise :class:`RFC7946Error` naming the first violation; return each feature's shapely geometry."""
-    _check(isinstance(doc, dict) and doc.get("type") == "FeatureCollection", "root", "not a FeatureCollection")
+    _check(isinstance(doc, dict) and doc.get("type") == "FeatureCollection", "root",
+           "not a FeatureCollection")
     _check("crs" not in doc, "root", "RFC 7946 has no crs member")
     _check(isinstance(doc.get("features"), list), "root", "features is an array")
     out = []

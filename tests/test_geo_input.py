@@ -74,7 +74,8 @@ def test_kmz_reads_like_its_kml(tmp_path: Path) -> None:
         z.write(GEO / "beauce.kml", "doc.kml")
     a, _ = read_geo_file(GEO / "beauce.kml")
     b, faults = read_geo_file(kmz)
-    assert faults == [] and [(f.kind, f.polygons, f.point) for f in a] == [(f.kind, f.polygons, f.point) for f in b]
+    assert faults == []
+    assert [(f.kind, f.polygons, f.point) for f in a] == [(f.kind, f.polygons, f.point) for f in b]
 
 
 BAD_GEOJSON = [
@@ -130,10 +131,12 @@ def test_bad_kml_names_the_placemark_and_field() -> None:
 @settings(max_examples=40, deadline=None)
 @given(lat=st.floats(-70, 70), lon=st.floats(-180, 180), w=st.floats(100, 20_000), h=st.floats(100, 20_000),
        alt=st.floats(-100, 3000))
-def test_auto_origin_puts_the_input_at_the_margin(lat: float, lon: float, w: float, h: float, alt: float) -> None:
+def test_auto_origin_puts_the_input_at_the_margin(lat: float, lon: float, w: float, h: float, alt: float
+                                                  ) -> None:
     # a box of w x h metres round (lat, lon), across the antimeridian too
     c = Origin(lat, lon, alt)
-    la, lo, _ = enu_to_geodetic([-w / 2, w / 2, w / 2, -w / 2, 0.0], [-h / 2, -h / 2, h / 2, h / 2, 0.0], 0.0, c)
+    xs, ys = [-w / 2, w / 2, w / 2, -w / 2, 0.0], [-h / 2, -h / 2, h / 2, h / 2, 0.0]
+    la, lo, _ = enu_to_geodetic(xs, ys, 0.0, c)
     pts = np.column_stack([(np.asarray(lo) + 180.0) % 360.0 - 180.0, la])
     origin = auto_origin(pts, alt, GEO_REGION_MARGIN_M)
     xy = _enu(pts, origin)
@@ -231,7 +234,8 @@ def test_file_entries_are_relative_to_the_scenario_and_faults_name_the_feature(t
     doc["features"][1]["properties"]["altitude"] = -5
     (tmp_path / "fields.geojson").write_text(json.dumps(doc))
     scen = tmp_path / "s.yaml"
-    scen.write_text("name: x\norigin: {lat: 52.50, lon: 5.69}\nvehicles:\n" + "".join(f"  - {json.dumps(v)}\n" for v in FLEET)
+    vehicles = "".join(f"  - {json.dumps(v)}\n" for v in FLEET)
+    scen.write_text("name: x\norigin: {lat: 52.50, lon: 5.69}\nvehicles:\n" + vehicles
                     + "areas:\n  - id: E\n    polygon: [[1, 1], [2, 1], [2, 2]]\n  - from: fields.geojson\n")
     with pytest.raises(ScenarioError) as err:
         load_scenario(scen)
@@ -258,13 +262,15 @@ def test_missing_fields_and_mixed_frames_are_refused_by_name(tmp_path: Path) -> 
     with pytest.raises(ScenarioError) as err:
         parse_scenario({"name": "x", "vehicles": fleet, "areas": [{"from": "f.geojson", "altitude": 90}]},
                        base_dir=tmp_path)
-    assert err.value.faults[0].path == "vehicles[1].start" and "explicit origin" in err.value.faults[0].message
+    (fault, *_) = err.value.faults
+    assert fault.path == "vehicles[1].start" and "explicit origin" in fault.message
     # a self-crossing ring given inline
     bow = [[5.70, 52.52], [5.71, 52.53], [5.71, 52.52], [5.70, 52.53]]
     with pytest.raises(ScenarioError) as err:
         parse_scenario({"name": "x", "vehicles": FLEET,
                         "areas": [{"id": "B", "lonlat": bow, "altitude": 90, "sensors": ["rgb"]}]})
-    assert err.value.faults[0].path == "areas[0].lonlat" and "Self-intersection" in err.value.faults[0].message
+    (fault, *_) = err.value.faults
+    assert fault.path == "areas[0].lonlat" and "Self-intersection" in fault.message
 
 
 def test_an_explicit_origin_keeps_enu_and_lonlat_together() -> None:
