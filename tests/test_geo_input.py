@@ -343,3 +343,25 @@ def test_scenario_new_bad_input_exits_2_naming_file_feature_and_field(
     rc = gcs_main(["scenario", "new", "--areas", str(tmp_path / "nope.kml"), "--fleet",
                    str(GEO / "fleet.yaml"), "-o", str(tmp_path / "o.yaml")])
     assert rc == 2 and "nope.kml: no such file" in capsys.readouterr().err
+
+
+def test_inline_lonlat_region_holes_and_an_altitude_only_origin() -> None:
+    ring = [[5.69, 52.505], [5.73, 52.505], [5.73, 52.53], [5.69, 52.53]]
+    hole = [[5.703, 52.521], [5.706, 52.521], [5.706, 52.523], [5.703, 52.523]]  # counter-clockwise given
+    s = parse_scenario({
+        "name": "x", "origin": {"alt": 350}, "region": {"lonlat": ring},
+        "vehicles": [{"id": "U2", "airframe": "multirotor-a", "start_lonlat": [5.7070, 52.5115, 60, 0]}],
+        "areas": [{"id": "A", "altitude": 100, "sensors": ["rgb"],
+                   "lonlat": [[[5.70, 52.52], [5.71, 52.52], [5.71, 52.525], [5.70, 52.525]], hole]}],
+        "known_obstacles": [{"id": "K", "lonlat": [5.715, 52.52], "radius": 10, "height": 50}]})
+    # the region polygon's south-west corner is the origin; the region is its bounding box
+    assert (s.origin.lat_deg, s.origin.lon_deg, s.origin.alt_m) == (52.505, 5.69, 350.0)
+    corners = _enu(ring, s.origin)
+    assert corners.min() == pytest.approx(0.0, abs=1e-3)
+    assert (s.region.width_m, s.region.height_m) == tuple(math.ceil(c) for c in corners.max(axis=0))
+    (h,) = s.area("A").holes_m
+    assert Polygon(h).exterior.is_ccw is False  # stored clockwise whatever the input's winding
+    assert Polygon(h).hausdorff_distance(Polygon(_enu(hole, s.origin))) < 1e-3
+    (k,) = s.known_obstacles
+    assert k.center_m[2] == 0.0 and (k.radius_m, k.height_m) == (10, 50)
+    assert k in s.obstacles  # known obstacles are real
