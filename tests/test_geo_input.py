@@ -365,3 +365,60 @@ def test_inline_lonlat_region_holes_and_an_altitude_only_origin() -> None:
     (k,) = s.known_obstacles
     assert k.center_m[2] == 0.0 and (k.radius_m, k.height_m) == (10, 50)
     assert k in s.obstacles  # known obstacles are real
+
+
+_JUNK = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=5)
+    | st.dictionaries(st.sampled_from(["lat", "lon", "alt", "from"]), inner, max_size=3),
+    max_leaves=30)
+
+
+@settings(max_examples=150, deadline=None)
+@given(where=st.sampled_from(["area", "no_fly", "known", "start", "region", "origin", "from", "key_target"]),
+       junk=_JUNK)
+def test_junk_in_geographic_fields_is_a_fault_never_a_crash(where: str, junk: Any) -> None:
+    area = {"id": "A", "lonlat": [[5.70, 52.52], [5.71, 52.52], [5.71, 52.525]], "altitude": 90,
+            "sensors": ["rgb"]}
+    data: dict[str, Any] = {"name": "x", "vehicles": [dict(FLEET[1])], "areas": [area]}
+    if where == "area":
+        area["lonlat"] = junk
+    elif where == "no_fly":
+        data["no_fly"] = [{"id": "N", "lonlat": junk}]
+    elif where == "known":
+        data["known_obstacles"] = [{"id": "K", "lonlat": junk, "radius": 5, "height": 10}]
+    elif where == "start":
+        data["vehicles"][0]["start_lonlat"] = junk
+    elif where == "region":
+        data["region"] = {"lonlat": junk}
+    elif where == "origin":
+        data["origin"] = junk
+    elif where == "from":
+        data["areas"].append({"from": junk})
+    else:
+        data["key_targets"] = [{"id": "D", "lonlat": junk, "sensors": ["rgb"]}]
+    try:
+        parse_scenario(data)
+    except ScenarioError as exc:
+        assert exc.faults and all(f.message for f in exc.faults)
+
+
+def test_hostile_geo_files_are_faults(tmp_path: Path) -> None:
+    deep = tmp_path / "deep.geojson"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    (fault,) = read_geo_file(deep)[1]
+    assert "nested deeper than the limit" in fault.message
+    many = tmp_path / "many.geojson"
+    point = {"type": "Feature", "properties": {"kind": "obstacle", "radius": 1},
+             "geometry": {"type": "Point", "coordinates": [5.7, 52.5]}}
+    many.write_text(json.dumps({"type": "FeatureCollection", "features": [point] * 5001}))
+    (fault,) = read_geo_file(many)[1]
+    assert fault.path == f"{many}: features" and "limit of 5000" in fault.message
+    binary = tmp_path / "b.kml"
+    binary.write_bytes(b"\xff\xfe\x00\x01" * 10)
+    assert "not UTF-8" in read_geo_file(binary)[1][0].message
+    bad_zip = tmp_path / "z.kmz"
+    bad_zip.write_bytes(b"PK not a zip")
+    assert "not a valid KMZ" in read_geo_file(bad_zip)[1][0].message
+    assert "must end in .geojson" in read_geo_file(tmp_path / "fields.shp")[1][0].message
