@@ -28,6 +28,7 @@ later in an entry read from a file say which feature it came from (:class:`GeoRe
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
@@ -63,6 +64,8 @@ out of it; starts must lie inside)."""
 _ENU_DECIMALS = 4  # 0.1 mm: tidy files, and the scenario's 9-decimal writer round-trips them exactly
 _ORIGIN_DECIMALS = 9  # degrees: ~0.1 mm
 _SECTION_KIND = {"areas": "area", "no_fly": "no_fly", "known_obstacles": "obstacle"}
+_DEFAULT_KEYS: dict[str, tuple[str, ...]] = {"areas": ("altitude", "sensors", "overlap"), "no_fly": (),
+                                             "known_obstacles": ("radius", "height")}  # beside `from:`
 _ID_BAD = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
@@ -285,7 +288,7 @@ class _Pass:
         self.data = data
         self.base = base_dir
         self.faults: list[Fault] = []
-        self.files: dict[Path, list[GeoFeature]] = {}
+        self.files: dict[Path, list[GeoFeature] | None] = {}  # None: the file has faults (reported once)
         self.provenance: dict[str, str] = {}
         self.index_map: dict[str, list[int]] = {}
 
@@ -302,9 +305,7 @@ class _Pass:
         if p not in self.files:
             feats, faults = read_geo_file(p, source=value)
             self.faults.extend(faults)
-            self.files[p] = feats if not faults else []
-            if faults:
-                return None
+            self.files[p] = None if faults else feats
         return self.files[p]
 
     # -- expansion of {from: FILE} entries -------------------------------------------------------------
@@ -334,6 +335,14 @@ class _Pass:
                                            f"{', '.join(kinds)}; a feature's kind is its `kind` property)")
                 continue
             defaults = {k: v for k, v in item.items() if k != "from"}
+            allowed = _DEFAULT_KEYS[section]
+            unknown = [k for k in defaults if k not in allowed]
+            if unknown:
+                close = difflib.get_close_matches(str(unknown[0]), allowed, n=1, cutoff=0.6)
+                rest = f"allowed beside `from:`: {', '.join(allowed)}" if allowed else "nothing else goes"
+                hint = f"did you mean '{close[0]}'?" if close else rest
+                self.fault(f"{path}.{unknown[0]}", f"unknown key; {hint}")
+                continue
             for ft in mine:
                 for entry in feature_entries(ft, defaults, self.faults, used):
                     self.provenance[f"{section}[{len(out)}]"] = f"{ft.source} {ft.where}"

@@ -257,6 +257,10 @@ def test_missing_fields_and_mixed_frames_are_refused_by_name(tmp_path: Path) -> 
     s = parse_scenario({"name": "x", "vehicles": FLEET, "areas": [{"from": "f.geojson", "altitude": 90}]},
                        base_dir=tmp_path)
     assert [a.altitude_m for a in s.areas] == [90, 110]
+    with pytest.raises(ScenarioError) as err:  # a misspelt default is not silently dropped
+        parse_scenario({"name": "x", "vehicles": FLEET, "areas": [{"from": "f.geojson", "altitdue": 90}]},
+                       base_dir=tmp_path)
+    assert str(err.value.faults[0]) == "areas[0].altitdue: unknown key; did you mean 'altitude'?"
     # ENU coordinates with no origin to refer to
     fleet = [dict(FLEET[0]), {"id": "U2", "airframe": "multirotor-a", "start": [10, 10, 50, 0]}]
     with pytest.raises(ScenarioError) as err:
