@@ -557,7 +557,7 @@ class _Pass:
                 data["region"] = {"width": float(math.ceil(rxy[:, 0].max())),
                                   "height": float(math.ceil(rxy[:, 1].max()))}
         elif "region" not in data and extent:
-            e = np.asarray(extent)
+            e = np.asarray(extent + _enu_positions(data, enu_paths))  # ENU entries beside, with an origin
             if not auto and e.min() < 0.0:
                 k = int(np.argmin(e.min(axis=1)))
                 self.fault("origin", f"lon/lat input lies {-e[k].min():.1f} m south or west of the origin "
@@ -566,6 +566,22 @@ class _Pass:
             data["region"] = {"width": float(math.ceil(e[:, 0].max() + GEO_REGION_MARGIN_M)),
                               "height": float(math.ceil(e[:, 1].max() + GEO_REGION_MARGIN_M))}
         return None if self.faults else data
+
+
+def _enu_positions(data: Mapping[str, Any], paths: Sequence[str]) -> list[list[float]]:
+    """The ``(x, y)`` of the ENU entries at ``paths`` (``areas[2].polygon``, ``vehicles[0].start``) that
+    are well formed (the validator reports the others)."""
+    out: list[list[float]] = []
+    for path in paths:
+        head, key = path.rsplit(".", 1)
+        section, i = head.split("[")[0], int(head.split("[")[1].rstrip("]"))
+        value = data[section][i].get(key)
+        pts = value if key == "polygon" else [value]
+        for p in pts if isinstance(pts, list) else []:
+            if isinstance(p, list) and len(p) >= 2 and all(isinstance(c, int | float) and not isinstance(
+                    c, bool) and math.isfinite(c) for c in p[:2]):
+                out.append([float(p[0]), float(p[1])])
+    return out
 
 
 def resolve_geography(data: Any, base_dir: str | os.PathLike[str] | None = None) -> GeoResolution:

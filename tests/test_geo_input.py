@@ -29,7 +29,7 @@ from common.scenario import (
     scenario_to_dict,
     scenario_to_yaml,
 )
-from common.types import Origin
+from common.types import Origin, Region
 from gcs.cli import main as gcs_main
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -285,6 +285,11 @@ def test_an_explicit_origin_keeps_enu_and_lonlat_together() -> None:
                                   {"id": "E", "polygon": [[100, 100], [300, 100], [300, 300]], "altitude": 80,
                                    "sensors": ["rgb"]}]})
     assert s.origin == o and s.area("E").polygon_m == ((100, 100), (300, 100), (300, 300))
+    far = parse_scenario({"name": "x", "origin": {"lat": o.lat_deg, "lon": o.lon_deg},
+                          "vehicles": [{"id": "U2", "airframe": "multirotor-a",
+                                        "start": [5000, 4000, 60, 0]}],
+                          "areas": [{"from": str(GEO / "flevoland.geojson")}]})
+    assert far.region == Region(5000 + GEO_REGION_MARGIN_M, 4000 + GEO_REGION_MARGIN_M)  # ENU entries count
     lat, lon, _ = enu_to_geodetic(*s.area("Noordkavel").polygon_m[0], 0.0, o)
     assert (float(lon), float(lat)) == pytest.approx((5.7000, 52.5200), abs=1e-9)
     with pytest.raises(ScenarioError) as err:  # input south-west of a given origin cannot fit the region
