@@ -60,10 +60,16 @@ FloatArray = NDArray[np.float64]
 
 
 def _lonlat(points_m: Any, origin: Origin) -> list[list[float]]:
-    """ENU points ``(n, 2)`` -> ``[[lon, lat], ...]``, ``(n, 3)`` -> ``[[lon, lat, alt], ...]``."""
+    """ENU points ``(n, 3)`` -> ``[[lon, lat, alt], ...]``; ground points ``(n, 2)`` -> ``[[lon, lat], ...]``
+    of the point at the origin's altitude under ``(x, y)`` (the tangent plane rises above the Earth away
+    from the origin: ~4 m at 7 km), the inverse of how :mod:`common.geoinput` reads lon/lat."""
     a = np.atleast_2d(np.asarray(points_m, dtype=float))
     with_z = a.shape[1] > 2
-    lat, lon, alt = enu_to_geodetic(a[:, 0], a[:, 1], a[:, 2] if with_z else 0.0, origin)
+    if with_z:
+        lat, lon, alt = enu_to_geodetic(a[:, 0], a[:, 1], a[:, 2], origin)
+    else:
+        _, _, rise = enu_to_geodetic(a[:, 0], a[:, 1], 0.0, origin)
+        lat, lon, alt = enu_to_geodetic(a[:, 0], a[:, 1], origin.alt_m - rise, origin)
     lon, lat = np.round(lon, LONLAT_DECIMALS), np.round(lat, LONLAT_DECIMALS)
     alt = np.round(alt, ALT_DECIMALS)
     if with_z:

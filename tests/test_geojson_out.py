@@ -10,13 +10,22 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rfc7946 import RFC7946Error, check_feature_collection
 from shapely.geometry import LineString, Point, Polygon, shape
 from shapely.ops import unary_union
 
 from common.frames import enu_to_geodetic, geodetic_to_enu
 from common.geo import read_geo_file
-from common.geojson import mission_geojson, report_photos, track_features
+from common.geojson import (
+    feature,
+    feature_collection,
+    mission_geojson,
+    polygon_geometry,
+    report_photos,
+    track_features,
+)
 from common.scenario import load_scenario
 from common.types import Origin, Scenario
 from experiments.sim_cli import main as sim_main
@@ -247,3 +256,29 @@ def test_export_geojson_takes_the_report_gaps(
     assert gap["properties"]["area"] == a.id and gap["properties"]["reason"] == "skipped_line"
     assert shape(gap["geometry"]).contains(shape({"type": "Point", "coordinates": list(
         map(float, enu_to_geodetic(x0 + 15, y0 + 15, 0.0, s.origin)[1::-1]))}))
+
+
+@settings(max_examples=60, deadline=None)
+@given(lat=st.floats(-75, 75), lon=st.floats(-179, 179), seed=st.integers(0, 2**32 - 1),
+       clockwise=st.booleans())
+def test_any_polygon_is_written_by_the_right_hand_rule_and_comes_back(lat: float, lon: float, seed: int,
+                                                                      clockwise: bool) -> None:
+    """Random simple polygons with a hole, given in either winding anywhere on Earth: RFC 7946 rings
+    whose ENU positions come back within 1 mm."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 12))
+    ang = (np.arange(n) + rng.uniform(0.1, 0.9, n)) * 2 * np.pi / n
+    rad = rng.uniform(300, 2000, n)
+    ext = np.column_stack([rad * np.cos(ang), rad * np.sin(ang)]) + 5000.0  # star-shaped: simple
+    hole = np.array([[-50, -50], [50, -50], [50, 50], [-50, 50]]) + 5000.0
+    if clockwise:
+        ext, hole = ext[::-1], hole[::-1]
+    o = Origin(lat, lon, 100.0)
+    doc = feature_collection([feature(polygon_geometry(ext, [hole], o), {"kind": "area"})])
+    (geom,) = check_feature_collection(json.loads(json.dumps(doc)))
+    back = _enu(np.asarray(geom.exterior.coords)[:-1], o)
+    # same vertices (the writer may have reversed the order)
+    d = np.linalg.norm(back[:, None, :] - ext[None, :, :], axis=2).min(axis=1)
+    assert d.max() < 1e-3
+    hole_back = _enu(np.asarray(geom.interiors[0].coords), o)
+    assert Polygon(ext, [hole]).area == pytest.approx(Polygon(back, [hole_back]).area, rel=1e-6)
