@@ -266,11 +266,12 @@ def test_any_polygon_is_written_by_the_right_hand_rule_and_comes_back(lat: float
     """Random simple polygons with a hole, given in either winding anywhere on Earth: RFC 7946 rings
     whose ENU positions come back within 1 mm."""
     rng = np.random.default_rng(seed)
-    n = int(rng.integers(3, 12))
+    n = int(rng.integers(5, 13))  # gaps < 130 deg: the edges pass > 120 m from the centre, round the hole
     ang = (np.arange(n) + rng.uniform(0.1, 0.9, n)) * 2 * np.pi / n
     rad = rng.uniform(300, 2000, n)
     ext = np.column_stack([rad * np.cos(ang), rad * np.sin(ang)]) + 5000.0  # star-shaped: simple
     hole = np.array([[-50, -50], [50, -50], [50, 50], [-50, 50]]) + 5000.0
+    assert Polygon(ext, [hole]).is_valid
     if clockwise:
         ext, hole = ext[::-1], hole[::-1]
     o = Origin(lat, lon, 100.0)
