@@ -7,6 +7,9 @@ Three fuzzers, one seed each (the same seed gives the same inputs):
   NUL bytes, long strings, missing and extra keys, huge lists, many areas or vehicles, byte-level
   damage, special paths such as ``/dev/zero``, a FIFO or a directory) and handed to ``comap-gcs
   validate``; when it still validates, to ``comap-gcs plan`` (and, for some, ``comap-sim run``);
+- **geo**: the GeoJSON and KML fixtures of ``tests/data/geo`` are mutated (the same tree and byte
+  mutations, KML elements swapped for hostile ones) and handed to ``comap-gcs scenario new``; what it
+  writes must validate;
 - **plans**: a valid plan file is mutated the same way (plus a ``scenario_source`` pointing at
   special files, huge ``path`` lists) and handed to ``comap-gcs show``, ``export`` and ``upload``;
 - **mavlink**: datagrams sent over UDP on 127.0.0.1 to a running mock autopilot: random bytes,
@@ -589,6 +592,67 @@ def fuzz_scenarios(n: int, seed: int, runner: Runner, work: Path, tally: Tally, 
                 log(f"scenario {i} [{m.cls}] {m.note}: sim run {verdict}: {detail}")
 
 
+GEO_DIR = REPO / "tests" / "data" / "geo"
+
+
+def geo_mutant(rng: random.Random) -> tuple[Mutant, str]:
+    """One mutated GIS file (GeoJSON or KML) and its suffix, or a special path in its place."""
+    roll = rng.random()
+    if roll < 0.05:
+        return Mutant("special_path", None, special_path=rng.choice(SPECIAL_SCENARIO_PATHS)), ".geojson"
+    if roll < 0.35:  # KML: byte damage, or an element / attribute swapped for a hostile one
+        raw = (GEO_DIR / "beauce.kml").read_text()
+        if roll < 0.2:
+            return _bytes_mutant(rng, raw.encode(), "xml"), ".kml"
+        bad_xy = rng.choice(["nan,nan ", "1e999,0 ", "a,b ", "1,2,3,4 "])
+        edits = [("<coordinates>", "<coordinates>" + bad_xy),
+                 ("<value>120</value>", rng.choice(["<value>-1e9</value>", "<value>nan</value>",
+                                                    "<value/>"])),
+                 ("</outerBoundaryIs>", "</outerBoundaryIs><innerBoundaryIs><LinearRing><coordinates>"
+                                        "0,0 1,1</coordinates></LinearRing></innerBoundaryIs>"),
+                 ("<Folder>", "<Folder>" * rng.choice([50, 2000])),
+                 ("<name>Fields</name>", "<name>" + "x" * rng.choice([10, 100_000]) + "</name>"),
+                 ('<kml xmlns="http://www.opengis.net/kml/2.2"', "<kml"),
+                 ("<Polygon>", "<Point><coordinates>0,0</coordinates></Point><Polygon>")]
+        old, new = rng.choice(edits)
+        return Mutant("kml_edit", raw.replace(old, new, rng.choice([1, 100])).encode(), note=new[:40]), ".kml"
+    base = json.loads((GEO_DIR / "flevoland.geojson").read_text())
+    if roll < 0.45:
+        return _bytes_mutant(rng, json.dumps(base).encode(), "json"), ".geojson"
+    ph = Placeholders()
+    cls = rng.choice(TreeMutator.CLASSES[:-1])
+    data, note = TreeMutator(rng).mutate(base, cls, ph)
+    text = json.dumps(data, allow_nan=True)
+    return Mutant(cls, ph.apply(text, '"').encode(), note=note), ".geojson"
+
+
+def fuzz_geo(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
+             log: Callable[[str], None] = print) -> None:
+    """Hostile GeoJSON / KML handed to ``comap-gcs scenario new``; what it writes to ``validate``."""
+    for i in range(n):
+        rng = random.Random(seed * 1_000_003 + i)
+        m, suffix = geo_mutant(rng)
+        if m.special_path is not None:
+            path = _special(m.special_path, work)
+        else:
+            p = work / f"g{i}{suffix}"
+            assert m.text is not None
+            p.write_bytes(m.text)
+            path = str(p)
+        out = work / f"g{i}.yaml"
+        argv = ["scenario", "new", "--areas", path, "--fleet", str(GEO_DIR / "fleet.yaml"), "-o", str(out),
+                "--altitude", "100", "--sensors", "rgb", "--height", "30"]
+        rc, err, dt = runner.run("comap-gcs", argv)
+        verdict, detail = judge(rc, err, (0, 2))
+        tally.add(Result("geo", m.cls, "scenario new", rc, dt, verdict, f"{m.note}: {detail}"))
+        if verdict in ("crash", "hang"):
+            log(f"geo {i} [{m.cls}] {m.note}: scenario new {verdict}: {detail}")
+        if rc == 0:
+            rc, err, dt = runner.run("comap-gcs", ["validate", str(out)])
+            verdict, detail = judge(rc, err, (0,))
+            tally.add(Result("geo", m.cls, "validate", rc, dt, verdict, f"{m.note}: {detail}"))
+
+
 def base_plan(work: Path, runner: Runner) -> tuple[Path, dict[str, Any]]:
     """The valid plan the plan fuzzer mutates (planned from the base scenario, its source recorded)."""
     scen = work / "base.yaml"
@@ -1003,6 +1067,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--scenarios", type=int, default=400)
     p.add_argument("--plans", type=int, default=200)
     p.add_argument("--datagrams", type=int, default=40_000)
+    p.add_argument("--geo", type=int, default=100, help="hostile GeoJSON / KML files for scenario new")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="bound of one CLI run (s)")
     p.add_argument("--in-process", action="store_true", help="call the CLIs' main() here (no time bound)")
@@ -1023,6 +1088,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 t = time.monotonic()
                 fuzz_plans(args.plans, args.seed + 1, runner, work, tally)
                 summary["plan_seconds"] = round(time.monotonic() - t, 1)
+            if args.geo:
+                t = time.monotonic()
+                fuzz_geo(args.geo, args.seed + 3, runner, work, tally)
+                summary["geo_seconds"] = round(time.monotonic() - t, 1)
             if args.datagrams:
                 rep = fuzz_mavlink(args.datagrams, args.seed + 2, subprocess_mock=not args.in_process,
                                    work=work)

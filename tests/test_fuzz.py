@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from fuzz_inputs import Runner, Tally, fuzz_mavlink, fuzz_plans, fuzz_scenarios, judge
+from fuzz_inputs import Runner, Tally, fuzz_geo, fuzz_mavlink, fuzz_plans, fuzz_scenarios, judge
 
 BOUND_S = 20.0  # a hang detector, not a speed test: a healthy run takes well under a second
 
@@ -39,6 +39,15 @@ def test_hostile_plans_are_refused_or_shown(tmp_path: Path) -> None:
     fuzz_plans(30, 12, Runner(in_process=True), tmp_path, tally, log=lambda s: None)
     assert len(tally.results) == 30
     assert not tally.bad(), _report(tally)
+    assert max(r.seconds for r in tally.results) < BOUND_S
+
+
+def test_hostile_gis_files_are_refused_or_imported(tmp_path: Path) -> None:
+    tally = Tally()
+    fuzz_geo(40, 14, Runner(in_process=True), tmp_path, tally, log=lambda s: None)
+    assert len([r for r in tally.results if r.command == "scenario new"]) == 40
+    assert not tally.bad(), _report(tally)
+    assert {"ok", "refused"} <= {r.verdict for r in tally.results}  # both sides of the reader
     assert max(r.seconds for r in tally.results) < BOUND_S
 
 
