@@ -233,18 +233,22 @@ def _feature(kind: str | None, polys: Sequence[LonLatPolygon], points: Sequence[
     if kind is None:
         if polys:
             kind = "area"
+        elif gtype in ("LineString", "MultiLineString"):
+            f.add(f"{geometry_where}.type", f"a {gtype} is not an area: close it into a Polygon")
+            return []
         else:
             f.add(f"{where}.properties.kind" if "Placemark" not in where else f"{where}.kind",
                   f"a {gtype} needs a kind: obstacle (with a radius) or home")
             return []
+    an = "an" if kind[0] in "aeiou" else "a"
     if kind in OUTPUT_KINDS:
         return []
     if gtype in ("LineString", "MultiLineString"):
-        f.add(f"{geometry_where}.type", f"a {kind} must be a Polygon or MultiPolygon, got {gtype} (close the "
-                                        "line into a polygon)")
+        f.add(f"{geometry_where}.type", f"{an} {kind} must be a Polygon or MultiPolygon, got {gtype} (close "
+                                        "the line into a polygon)")
         return []
     if kind in ("area", "region", "no_fly") and (points or not polys):
-        f.add(f"{geometry_where}.type", f"a {kind} must be a Polygon or MultiPolygon, got {gtype}")
+        f.add(f"{geometry_where}.type", f"{an} {kind} must be a Polygon or MultiPolygon, got {gtype}")
         return []
     if kind == "home" and (polys or len(points) != 1):
         f.add(f"{geometry_where}.type", f"a home must be one Point, got {gtype}")
