@@ -93,7 +93,8 @@ from mavlink_io.link import UdpLink
 
 __all__ = [
     "AutopilotLink", "LinkError", "MAV_COMP_ID_ONBOARD_COMPUTER", "MavlinkAutopilotLink", "StartOptions",
-    "densify_lines", "first_seq_after_start", "seq_at_position",
+    "JoinLimits", "densify_lines", "first_seq_after_start", "is_orbit", "join_limits", "leg_at_position",
+    "seq_at_position",
 ]
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
@@ -109,7 +110,13 @@ class LinkError(Exception):
 
 
 class AutopilotLink(Protocol):
-    """What the service loop needs of an autopilot adapter."""
+    """The agent's autopilot, as the companion service drives it: :class:`MavlinkAutopilotLink` over
+    MAVLink, ``companion.memory_link.MemoryAutopilotLink`` in the simulator. ``apply`` queues the agent's
+    commands and ``poll`` carries them out (uploads, current item, modes, setpoints); ``paused``,
+    ``pop_override`` and ``resume``: the operator in command (module docstring)."""
+
+    @property
+    def paused(self) -> bool: ...
 
     def poll(self, wait_s: float = 0.0) -> None: ...
 
@@ -118,6 +125,10 @@ class AutopilotLink(Protocol):
     def apply(self, commands: Sequence[Command]) -> None: ...
 
     def fleet_time(self) -> float | None: ...
+
+    def pop_override(self) -> str | None: ...
+
+    def resume(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -163,7 +174,7 @@ def densify_lines(lines: Sequence[Line], spacing_m: float) -> list[Line]:
     return out
 
 
-def _is_orbit(line: Line) -> bool:
+def is_orbit(line: Line) -> bool:
     """A curved mapping line: a key target's orbit (an area's mapping lines are straight)."""
     if line.kind != "mapping" or line.path_m is None or len(line.path_m) < 3:
         return False
@@ -214,6 +225,26 @@ def seq_at_position(
     if len(wp_seq) < 2:
         return first_seq_after_start(items)
     pts = mission_waypoints_enu(items, origin, home_z_m)[:, :2]
+    k = leg_at_position(pts, position_m, reach_m=reach_m, margin_m=margin_m, last_leg=last_leg,
+                        max_offset_m=max_offset_m, on_leg_m=on_leg_m)
+    if k is None:
+        return first_seq_after_start(items)
+    seq = wp_seq[k] + 1
+    nav = next((i for i in range(seq, len(items)) if items[i].command in NAV_COMMANDS), seq)
+    return seq, nav
+
+
+def leg_at_position(
+    pts_m: np.ndarray, position_m: Sequence[float], *, reach_m: float = math.inf, margin_m: float = 0.0,
+    last_leg: int | None = None, max_offset_m: float = math.inf, on_leg_m: float = 0.0,
+) -> int | None:
+    """The leg (``pts_m[k]`` to ``pts_m[k + 1]``, horizontal) a vehicle at ``position_m`` flies on a path
+    of waypoints, by the rules of :func:`seq_at_position` (which applies it to a mission's waypoints; the
+    in-memory link, ``companion.memory_link``, to a path's); None: farther than ``max_offset_m`` from
+    every candidate leg (the path is to be flown from its start)."""
+    pts = np.asarray(pts_m, dtype=float)[:, :2]
+    if len(pts) < 2:
+        return None
     a, b = pts[:-1], pts[1:]
     seg = b - a
     length = np.linalg.norm(seg, axis=1)
@@ -231,14 +262,41 @@ def seq_at_position(
     close = np.flatnonzero((d <= on_leg_m) & ((1.0 - t) * length[cand] > margin_m))
     j = int(close[0]) if len(close) else int(np.argmin(d))
     if float(d[j]) > max_offset_m:
-        return first_seq_after_start(items)
+        return None
     k = int(cand[j])
     if (1.0 - float(t[j])) * float(length[k]) <= margin_m and k + 1 < len(a) and (
             last_leg is None or k + 1 <= last_leg):
         k += 1
-    seq = wp_seq[k] + 1
-    nav = next((i for i in range(seq, len(items)) if items[i].command in NAV_COMMANDS), seq)
-    return seq, nav
+    return k
+
+
+@dataclass(frozen=True)
+class JoinLimits:
+    """How :func:`leg_at_position` may place a vehicle on a path uploaded while it flew on."""
+
+    reach_m: float
+    margin_m: float
+    max_offset_m: float
+    on_leg_m: float
+
+
+def join_limits(vehicle: Vehicle, first_line_m: float, elapsed_s: float, *, speed_m_s: float | None = None,
+                speed_factor: float = 1.0) -> JoinLimits:
+    """The limits for a path whose first line is ``first_line_m`` long, uploaded ``elapsed_s`` (fleet
+    seconds) after it was commanded: the vehicle can be anywhere on the first line (the rest of the line
+    being flown when the path was laid) or as far past its end as it can have flown since (plus the
+    agent's step behind); a leg with less than a round trip's flight (a fixed wing: half a turn radius,
+    where it switches to the next waypoint) left is taken as flown; the earliest leg within half a turn
+    radius + 30 m wins over a nearer later one."""
+    speed = speed_m_s or vehicle.speed_m_s
+    flown_m = speed * (elapsed_s + 2.0)
+    return JoinLimits(
+        reach_m=float(first_line_m) + 1.3 * flown_m + 2.0 * vehicle.turn_radius_m,
+        margin_m=max(speed * min(1.0, 0.02 * speed_factor),
+                     0.5 * vehicle.turn_radius_m if vehicle.kind != "multirotor" else 2.0),
+        max_offset_m=2.0 * vehicle.turn_radius_m + 50.0,
+        on_leg_m=0.5 * vehicle.turn_radius_m + 30.0,
+    )
 
 
 @dataclass
@@ -551,7 +609,7 @@ class MavlinkAutopilotLink:
         # an upload is one round trip per item)
         out: list[Line] = []
         for ln in lines:
-            if _is_orbit(ln):
+            if is_orbit(ln):
                 out.extend(densify_lines([ln], self.curve_spacing_m))
             else:
                 out.append(ln)
@@ -685,25 +743,18 @@ class MavlinkAutopilotLink:
         pos = self.position_enu()
         if pos is None:
             return first_seq_after_start(job.items)
-        speed = self.speed_m_s or self.vehicle.speed_m_s
-        flown_m = speed * ((now - job.wall0) * self.speed_factor + 2.0)  # + the agent's step behind
-        # anywhere on the first line (the rest of the line being flown when the path was laid) or as far
-        # past its end as it can have flown since
-        reach = float(job.cmd.lines[0].length_m) + 1.3 * flown_m + 2.0 * self.vehicle.turn_radius_m
-        # flown during a round trip or so; a fixed-wing switches to the next waypoint about half a turn
-        # radius before it (a vehicle cutting a turn is nearer the leg it has left than the one it flies)
-        margin = max(speed * min(1.0, 0.02 * self.speed_factor),
-                     0.5 * self.vehicle.turn_radius_m if self.vehicle.kind != "multirotor" else 2.0)
-        return seq_at_position(job.items, self.origin, self.vehicle.home_m[2], pos, reach_m=reach,
-                               margin_m=margin, last_leg=self._orbit_leg(job),
-                               max_offset_m=2.0 * self.vehicle.turn_radius_m + 50.0,
-                               on_leg_m=0.5 * self.vehicle.turn_radius_m + 30.0)
+        elapsed_s = (now - job.wall0) * self.speed_factor
+        lim = join_limits(self.vehicle, float(job.cmd.lines[0].length_m), elapsed_s,
+                          speed_m_s=self.speed_m_s, speed_factor=self.speed_factor)
+        return seq_at_position(job.items, self.origin, self.vehicle.home_m[2], pos, reach_m=lim.reach_m,
+                               margin_m=lim.margin_m, last_leg=self._orbit_leg(job),
+                               max_offset_m=lim.max_offset_m, on_leg_m=lim.on_leg_m)
 
     def _orbit_leg(self, job: _PathJob) -> int | None:
         """The leg (as :func:`seq_at_position` counts them) that ends where the path's first orbit
         starts, if one comes after the first line: a vehicle that flew past it during the upload is sent
         back to fly it (a key target skipped is never measured; the agent's progress is in the orbit)."""
-        orbit = next((ln for ln in job.cmd.lines[1:] if _is_orbit(ln)), None)
+        orbit = next((ln for ln in job.cmd.lines[1:] if is_orbit(ln)), None)
         if orbit is None:
             return None
         wps = mission_waypoints_enu(job.items, self.origin, self.vehicle.home_m[2])

@@ -53,3 +53,25 @@ class ScaledClock:
     def sleep(self, dt_s: float) -> None:
         if dt_s > 0:
             time.sleep(dt_s / self.speed_factor)
+
+
+class ManualClock:
+    """Simulated time that moves only when told (:meth:`set`, :meth:`advance`, or :meth:`sleep`): the
+    in-process simulator's clock, and a fake clock for tests of the service loop."""
+
+    def __init__(self, start_s: float = 0.0, speed_factor: float = 1.0) -> None:
+        self.speed_factor = float(speed_factor)
+        self.t_s = float(start_s)
+
+    def now(self) -> float:
+        return self.t_s
+
+    def set(self, t_s: float) -> None:
+        self.t_s = float(t_s)
+
+    def advance(self, dt_s: float) -> None:
+        self.t_s += float(dt_s)
+
+    def sleep(self, dt_s: float) -> None:
+        if dt_s > 0:
+            self.t_s += float(dt_s)

@@ -38,9 +38,7 @@ from common import keys
 from common.agent_io import (
     Command,
     Event,
-    FollowPath,
     Observations,
-    OwnState,
     SeenKeyTarget,
     SeenObstacle,
 )
@@ -50,8 +48,11 @@ from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
 from companion.agent import Agent, AgentParams
 from companion.fleet import Peer
+from companion.memory_link import MemoryAutopilotLink
+from mavlink_io.clock import ManualClock
 from mesh.bus import MemoryBus, MemoryEndpoint
-from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, ON_GROUND, FleetFlight, TaskCodes
+from sitl_mock.sim_autopilot import SimAutopilot
+from sitl_mock.sim_flight import ACTIVITY_NAMES, L1_TURN_RADII, ON_GROUND, FleetFlight, TaskCodes
 
 FloatArray = NDArray[np.float64]
 
@@ -74,6 +75,7 @@ class SimParams:
     fleet: str = "sim"
     l1_turn_radii: float = L1_TURN_RADII  # path-following look-ahead (sitl_mock.sim_flight)
     launch_sequence: bool = True  # shared launch sites depart in sequence (common.launch); False: all at 0
+    upload_s: float = 0.0  # fleet seconds a mission upload takes (companion.memory_link); 0: at once
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
@@ -82,6 +84,8 @@ class SimParams:
             raise ValueError(f"agent_period_s must be >= dt_s, got {self.agent_period_s}")
         if self.time_cap_s is not None and not self.time_cap_s > 0:
             raise ValueError(f"time_cap_s must be > 0, got {self.time_cap_s}")
+        if not (math.isfinite(self.upload_s) and self.upload_s >= 0):
+            raise ValueError(f"upload_s must be >= 0, got {self.upload_s}")
 
 
 class AgentLike(Protocol):
@@ -270,6 +274,12 @@ class FleetSim:
             self.vehicles, frozenset(a.id for a in scenario.areas), self.codes, dt_s=p.dt_s,
             l1_turn_radii=p.l1_turn_radii, waiting=[w > 0.0 for w in self.wait_s],
         )
+        # every agent flies through its own in-memory autopilot link (companion.memory_link), as on an
+        # airframe through MAVLink: the flight model flies only what reached its autopilot
+        self.clock = ManualClock(0.0)
+        self.autopilots = [SimAutopilot(self.flight, i) for i in range(n)]
+        self.links = [MemoryAutopilotLink(v, ap, self.clock, upload_s=p.upload_s)
+                      for v, ap in zip(self.vehicles, self.autopilots, strict=True)]
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
         tell_fleet(self.agents, self.vehicles, plan, scenario.areas)
         self.bus = MemoryBus(
@@ -352,15 +362,8 @@ class FleetSim:
                     self._sim_event(t, self.ids[i], "sensed_obstacle", ob.id)
 
     def _observations(self, i: int) -> Observations:
-        st = self.flight.state[i]
-        v = self.vehicles[i]
-        home = self.flight.activity[i] == HOME
-        own = OwnState(
-            t_s=self.t_s, position_m=(float(st[0]), float(st[1]), float(st[2])), heading_rad=float(st[3]),
-            pitch_rad=float(st[4]), speed_m_s=0.0 if home else v.speed_m_s,
-            battery_frac=max(0.0, 1.0 - (self.t_s - self.departed_at_s.get(v.id, 0.0)) / v.endurance_s),
-            airborne=not home,
-        )
+        own = self.links[i].own_state(self.t_s)
+        assert own is not None  # an in-process autopilot always knows where its vehicle is
         obs = Observations(own, tuple(self._seen_kt[i].values()), tuple(self._seen_ob[i].values()))
         self._seen_kt[i] = {}
         self._seen_ob[i] = {}
@@ -378,10 +381,10 @@ class FleetSim:
                 outboxes.append([])
                 continue
             commands, outbox = agent.step(t, self._observations(i), inboxes[i])
-            for cmd in commands:
-                if self.flight.apply(i, cmd, t):
-                    extra = {"revision": cmd.revision} if isinstance(cmd, FollowPath) else {}
-                    self._sim_event(t, self.ids[i], "command", type(cmd).__name__, **extra)
+            link = self.links[i]
+            link.apply(commands)
+            link.poll()
+            self._command_events(i, t)
             outboxes.append(list(outbox))
             self.events.extend(_event_dict(e) for e in agent.pop_events())
         for i, outbox in enumerate(outboxes):
@@ -391,6 +394,12 @@ class FleetSim:
                 else:
                     key, msg = keys.key_for(self.params.fleet, item), item
                 self.endpoints[i].publish(key, msg)
+
+    def _command_events(self, i: int, t: float) -> None:
+        """A ``command`` event for each command that reached vehicle ``i``'s autopilot."""
+        for name, revision in self.links[i].pop_applied():
+            extra = {} if revision is None else {"revision": revision}
+            self._sim_event(t, self.ids[i], "command", name, **extra)
 
     def _all_done(self) -> bool:
         home = all(self.flight.is_home(i) for i in range(len(self.vehicles)))
@@ -407,8 +416,14 @@ class FleetSim:
         """One ``dt``: agents (on their period), flight, sensing. Returns False once the run is over."""
         if self.finished:
             return False
+        self.clock.set(self.t_s)
         if self.k % self._agent_every == 0:
             self._step_agents()
+        else:
+            for i, link in enumerate(self.links):
+                if link.busy:  # an upload under way (SimParams.upload_s)
+                    link.poll()
+                    self._command_events(i, self.t_s)
         if self._all_done():
             self.finished = True
             return False
@@ -428,6 +443,7 @@ class FleetSim:
             if self.flight.is_waiting(i) and self.t_s >= wait - 1e-9:
                 self.flight.depart(i)
                 self.departed_at_s[self.ids[i]] = self.t_s
+                self.autopilots[i].departed_at_s = self.t_s
                 self._sim_event(self.t_s, self.ids[i], "departed", "", wait_s=wait)
         self._record()
         self._sense()

@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common import guidance
-from common.agent_io import Command, FollowPath, Hold, ReturnHome, Setpoint
 from common.arrays import clip
 from common.kinematics import OMEGA, PHI, Limits
 from common.kinematics import step as kin_step
@@ -109,14 +108,19 @@ class Path:
         j = bisect.bisect_right(self._s_list, s_m) - 1
         return min(max(j, 0), len(self.pts) - 2)
 
-    def project_first(self, xyz: FloatArray, slack_m: float) -> float:
-        """Where a vehicle joins a new path: the earliest point within ``slack_m`` of the nearest one."""
+    def project_first(self, xyz: FloatArray, slack_m: float, from_line: int = 0) -> float:
+        """Where a vehicle joins a new path: the earliest point within ``slack_m`` of the nearest one, on
+        line ``from_line`` or later."""
         seg, inv = self._segments
-        ap = xyz - self.pts[:-1]
-        t = clip(np.einsum("ij,ij->i", ap, seg) * inv, 0.0, 1.0)
-        d = np.linalg.norm(ap - t[:, None] * seg, axis=1)
-        k = int(np.flatnonzero(d <= float(d.min()) + slack_m)[0])
-        return float(self.s[k] + t[k] * (self.s[k + 1] - self.s[k]))
+        j0 = 0
+        if from_line > 0:
+            after = np.flatnonzero(self.seg_line >= from_line)
+            j0 = int(after[0]) if len(after) else len(seg) - 1
+        ap = xyz - self.pts[j0:-1]
+        t = clip(np.einsum("ij,ij->i", ap, seg[j0:]) * inv[j0:], 0.0, 1.0)
+        d = np.linalg.norm(ap - t[:, None] * seg[j0:], axis=1)
+        k = j0 + int(np.flatnonzero(d <= float(d.min()) + slack_m)[0])
+        return float(self.s[k] + t[k - j0] * (self.s[k + 1] - self.s[k]))
 
 
 def line_activity(line: Line, area_ids: frozenset[str]) -> int:
@@ -234,50 +238,50 @@ class FleetFlight:
         self.target[i] = (x - r * math.sin(hd), y + r * math.cos(hd), z)
         self._law[i] = _LAW_ORBIT
 
-    def apply(self, i: int, cmd: Command, t_s: float) -> bool:
-        """Apply one command to vehicle ``i``; returns whether anything changed."""
-        if self.activity[i] == WAITING:
-            return False  # not launched yet: its agent is not running
-        if isinstance(cmd, FollowPath):
-            cur = self.paths[i]
-            if cur is not None and cur.revision == cmd.revision and self._law[i] == _LAW_L1:
-                return False
-            if not cmd.lines:
-                return False
-            path = build_path(cmd.lines, cmd.revision, self.vehicles[i], self.area_ids, self.codes)
-            self.paths[i] = path
-            self.s[i] = path.project_first(self.state[i, :3], slack_m=0.5 * float(self.l1[i]))
-            self._law[i] = _LAW_L1
-            self._takeoff(i)
-            self.arrived[i] = False
-            return True
-        if isinstance(cmd, Setpoint):
-            self.target[i] = cmd.position_m
-            self._law[i] = _LAW_PURSUIT
-            self.activity[i] = SETPOINT
-            self.task_code[i] = -1
-            self.paths[i] = None
-            self._takeoff(i)
-            self.arrived[i] = False
-            return True
-        if isinstance(cmd, ReturnHome):
-            if self.activity[i] in (HOME, RETURN):
-                return False
-            self.target[i] = self.vehicles[i].start_m
-            self._law[i] = _LAW_PURSUIT
-            self.activity[i] = RETURN
-            self.task_code[i] = -1
-            self.paths[i] = None
-            self.arrived[i] = False
-            return True
-        if isinstance(cmd, Hold):
-            if self.activity[i] == HOME:
-                return False
-            self._loiter_here(i)
-            self.activity[i] = LOITER
-            self.paths[i] = None
-            return True
-        raise TypeError(f"unknown command {cmd!r}")
+    def build_path(self, i: int, lines: Sequence[Line], revision: int) -> Path:
+        """The polyline vehicle ``i`` flies for ``lines`` (an uploaded mission)."""
+        return build_path(lines, revision, self.vehicles[i], self.area_ids, self.codes)
+
+    def follow(self, i: int, path: Path, from_line: int = 0) -> None:
+        """Fly ``path`` (the mission), joining it at the earliest point near the vehicle on or after line
+        ``from_line`` (the current item); a vehicle on the ground takes off into it (from its start pose)."""
+        self.paths[i] = path
+        self.s[i] = path.project_first(self.state[i, :3], slack_m=0.5 * float(self.l1[i]),
+                                       from_line=from_line)
+        self._law[i] = _LAW_L1
+        self._takeoff(i)
+        self.arrived[i] = False
+
+    def goto(self, i: int, position_m: Sequence[float]) -> None:
+        """Fly to a point (an offboard position target), then loiter around it."""
+        self.target[i] = position_m
+        self._law[i] = _LAW_PURSUIT
+        self.activity[i] = SETPOINT
+        self.task_code[i] = -1
+        self.paths[i] = None
+        self._takeoff(i)
+        self.arrived[i] = False
+
+    def return_home(self, i: int) -> bool:
+        """Fly to the point above home and land there; False if landed or returning already."""
+        if self.activity[i] in (HOME, RETURN):
+            return False
+        self.target[i] = self.vehicles[i].start_m
+        self._law[i] = _LAW_PURSUIT
+        self.activity[i] = RETURN
+        self.task_code[i] = -1
+        self.paths[i] = None
+        self.arrived[i] = False
+        return True
+
+    def loiter(self, i: int) -> bool:
+        """Loiter where the vehicle is; False if landed."""
+        if self.activity[i] == HOME:
+            return False
+        self._loiter_here(i)
+        self.activity[i] = LOITER
+        self.paths[i] = None
+        return True
 
     def _takeoff(self, i: int) -> None:
         if self.activity[i] == HOME:  # sent off again after landing: from its start pose (no climb)
