@@ -8,13 +8,15 @@ is visible on its own), and the report (measured coverage, orbits, safety) of th
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 from bench.run import Row
-from common.agent_io import Command, Event, FollowPath, Observations
+from common.agent_io import Command, FollowPath, Observations
 from common.messages import Msg
 from common.plan import VehiclePlan
 from common.scenario import builtin_scenario
 from common.types import Vehicle
+from companion.agent_protocol import AgentBase
 from experiments.runs import preplan
 from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import build_report
@@ -22,22 +24,19 @@ from sitl_mock.report import build_report
 SECTION = "fleet simulator (comap-sim)"
 
 
-class _Follower:
+class _Follower(AgentBase):
     def __init__(self, vehicle: Vehicle, plan: VehiclePlan, valuation: str, fleet: str) -> None:
-        self.plan = plan
-        self.done = False
+        super().__init__(plan, fleet)
         self._sent = False
 
     def step(
-        self, now: float, observations: Observations, inbox: list[Msg]
+        self, now: float, observations: Observations, inbox: Sequence[Msg]
     ) -> tuple[list[Command], list[Msg]]:
         cmds: list[Command] = [] if self._sent else [FollowPath(self.plan.lines, 0)]
         self._sent = True
         self.done = not observations.own.airborne
         return cmds, []
 
-    def pop_events(self) -> list[Event]:
-        return []
 
 
 def _loop_s() -> float:

@@ -542,10 +542,6 @@ class Agent:
         cannot fly is not done: it waits, on the ground, for an able vehicle to take it)."""
         return self._finished and not set(self.auction.held_tasks()) - set(self.unmeasurable)
 
-    @done.setter
-    def done(self, value: bool) -> None:  # the simulator's AgentLike protocol declares ``done`` settable
-        self._finished = bool(value)
-
     @property
     def finished(self) -> bool:
         """The plan is flown: the vehicle is returning or on the ground (it may still be sent out)."""

@@ -25,10 +25,13 @@ The operator in command: when the link reports a flight mode it did not command
 key targets released if the vehicle returns or lands, ``paused`` in its ``VehicleState``); a
 ground-station ``resume`` for this vehicle (``gcs/command``) unpauses the agent, and then the link.
 
-Fleet time is the autopilot's (``MavlinkAutopilotLink.fleet_time``, from ``SYSTEM_TIME``) when it sends
-one, else this process's clock scaled by ``speed_factor``. Nothing that arrives can stop the loop: a
-failing step is counted (``stats["step_errors"]``, ``last_error``) and the next cycle runs. Liveliness
-changes of the other vehicles become events (``peer_alive`` / ``peer_lost``).
+Time comes from a :class:`~mavlink_io.clock.Clock` reading fleet time: by default :class:`LinkClock`,
+the autopilot's (``MavlinkAutopilotLink.fleet_time``, from ``SYSTEM_TIME``) when it sends one, else this
+process's clock scaled by ``speed_factor``; a test gives a ``ManualClock``. The agent is driven through
+the one agent protocol (``companion.agent_protocol.AgentLike``) and the link through
+``companion.autopilot_link.AutopilotLink``: nothing else of either is read. Nothing that arrives can
+stop the loop: a failing step is counted (``stats["step_errors"]``, ``last_error``) and the next cycle
+runs. Liveliness changes of the other vehicles become events (``peer_alive`` / ``peer_lost``).
 """
 
 from __future__ import annotations
@@ -43,11 +46,13 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from common import keys
-from common.agent_io import Command, Event, Observations, OwnState, SeenKeyTarget, SeenObstacle
+from common.agent_io import Event, Observations, OwnState, SeenKeyTarget, SeenObstacle
 from common.messages import Msg, ObstacleReport, TaskAnnouncement
+from companion.agent_protocol import AgentLike
 from companion.autopilot_link import AutopilotLink
+from mavlink_io.clock import Clock
 
-__all__ = ["CompanionService", "KeyedBus", "ServiceConfig", "split_inbox", "sensor_reading"]
+__all__ = ["CompanionService", "KeyedBus", "LinkClock", "ServiceConfig", "split_inbox", "sensor_reading"]
 
 
 class KeyedBus(Protocol):
@@ -56,16 +61,26 @@ class KeyedBus(Protocol):
     def drain_keyed(self) -> list[tuple[str, Msg]]: ...
 
 
-class AgentLike(Protocol):
-    @property
-    def done(self) -> bool: ...
+class LinkClock:
+    """Fleet time of the live service (a :class:`~mavlink_io.clock.Clock`): the autopilot's
+    (``link.fleet_time()``) once it sends one, else this process's Unix time running ``speed_factor`` x
+    from the moment the clock was made."""
 
-    def step(self, now: float, observations: Observations, inbox: Sequence[Msg]
-             ) -> tuple[list[Command], list[Msg]]: ...
+    def __init__(self, link: AutopilotLink, speed_factor: float = 1.0) -> None:
+        self.link = link
+        self.speed_factor = float(speed_factor)
+        self._local0 = time.time()
+        self._wall0 = time.monotonic()
 
-    def keyed(self, outbox: Sequence[Msg]) -> list[tuple[str, Msg]]: ...
+    def now(self) -> float:
+        t = self.link.fleet_time()
+        if t is not None:
+            return t
+        return self._local0 + (time.monotonic() - self._wall0) * self.speed_factor
 
-    def pop_events(self) -> list[Event]: ...
+    def sleep(self, dt_s: float) -> None:
+        if dt_s > 0:
+            time.sleep(dt_s / self.speed_factor)
 
 
 @dataclass(frozen=True)
@@ -142,12 +157,13 @@ class CompanionService:
     def __init__(
         self, agent: AgentLike, link: AutopilotLink, bus: KeyedBus, config: ServiceConfig,
         *, on_event: Callable[[dict[str, Any]], None] | None = None,
-        status: Callable[[str], None] | None = None,
+        status: Callable[[str], None] | None = None, clock: Clock | None = None,
     ) -> None:
         self.agent = agent
         self.link = link
         self.bus = bus
         self.config = config
+        self.clock: Clock = clock if clock is not None else LinkClock(link, config.speed_factor)
         self.on_event = on_event
         self.status = status
         self.stats: Counter[str] = Counter()
@@ -155,8 +171,6 @@ class CompanionService:
         self.last_error = ""
         self.last_own: OwnState | None = None
         self.finished_reason = ""
-        self._wall0 = time.monotonic()
-        self._local0: float | None = None
         self._t_first: float | None = None
         self._quiet_since: float | None = None  # finished, landed, and no peer active since then
         self._last_status = -math.inf
@@ -164,13 +178,8 @@ class CompanionService:
 
     # ------------------------------------------------------------------------------ time
     def now(self) -> float:
-        """Fleet time: the autopilot's, else this process's clock x speed_factor."""
-        t = self.link.fleet_time()
-        if t is not None:
-            return t
-        if self._local0 is None:
-            self._local0 = time.time()
-        return self._local0 + (time.monotonic() - self._wall0) * self.config.speed_factor
+        """Fleet time (the service's clock)."""
+        return self.clock.now()
 
     # ------------------------------------------------------------------------------ one cycle
     def _event(self, d: dict[str, Any]) -> None:
@@ -197,14 +206,11 @@ class CompanionService:
 
     def _operator(self, now: float) -> None:
         """An operator's mode change the link saw goes to the agent (before its step)."""
-        pop = getattr(self.link, "pop_override", None)
-        mode = pop() if pop is not None else None
+        mode = self.link.pop_override()
         if mode is None:
             return
         self.stats["operator_overrides"] += 1
-        tell = getattr(self.agent, "operator_override", None)
-        if tell is not None:
-            tell(now, mode)
+        self.agent.operator_override(now, mode)
 
     def cycle(self, now: float) -> None:
         """One agent step at fleet time ``now`` (errors counted, never raised)."""
@@ -218,8 +224,7 @@ class CompanionService:
         except Exception:  # noqa: BLE001
             self.stats["bus_errors"] += 1
             items = []
-        fleet = getattr(self.agent, "peers", None) or {}
-        inbox, kts, obs = split_inbox(items, self.config.vehicle_id, self.stats, fleet)
+        inbox, kts, obs = split_inbox(items, self.config.vehicle_id, self.stats, self.agent.peers)
         self._liveliness(now)
         self._operator(now)
         try:
@@ -229,8 +234,8 @@ class CompanionService:
             self.last_error = traceback.format_exc()
             return
         self.stats["steps"] += 1
-        if getattr(self.link, "paused", False) and getattr(self.agent, "paused", None) is None:
-            self.link.resume()  # type: ignore[attr-defined]  # the ground station's resume reached the agent
+        if self.link.paused and self.agent.paused is None:
+            self.link.resume()  # the ground station's resume reached the agent
             self.stats["operator_resumes"] += 1
         self.link.apply(commands)
         try:
@@ -246,14 +251,13 @@ class CompanionService:
     def _print_status(self, now: float) -> None:
         if self.status is None or self.config.status_period_s <= 0:
             return
-        wall = time.monotonic()
+        wall = self.clock.now() / self.clock.speed_factor
         if wall - self._last_status < self.config.status_period_s:
             return
         self._last_status = wall
         own = self.last_own
         pos = "-" if own is None else "({:.0f}, {:.0f}, {:.0f})".format(*own.position_m)
-        plan = getattr(self.agent, "plan", None)
-        tasks = sorted(getattr(plan, "point_tasks", ()) or ())
+        tasks = sorted(self.agent.plan.point_tasks)
         self.status(f"t={now - (self._t_first or now):7.1f}s pos={pos} steps={self.stats['steps']} "
                     f"tasks={','.join(tasks) or '-'} done={self.agent.done} "
                     f"errors={self.stats['step_errors']}")
@@ -262,7 +266,7 @@ class CompanionService:
         """Neighbours that may still need this vehicle: alive (when the bus tells liveliness) and, by
         their last ``VehicleState``, in the air or moving. A landed vehicle stays available while one
         flies: a target found late can still go to it (it is sent out again), so it must not exit."""
-        neighbours = getattr(self.agent, "neighbours", None) or {}
+        neighbours = self.agent.neighbours
         watch = hasattr(self.bus, "pop_liveliness")
         out = []
         for vid, st in neighbours.items():
@@ -278,7 +282,7 @@ class CompanionService:
         finished and landed holding only tasks it cannot fly (no able vehicle took them) for ``settle_s``
         with no peer active."""
         cfg = self.config
-        finished = bool(getattr(self.agent, "finished", self.agent.done))
+        finished = self.agent.finished
         landed = self.last_own is not None and not self.last_own.airborne
         if not (cfg.exit_when_done and finished and landed) or self.peers_active():
             self._quiet_since = None

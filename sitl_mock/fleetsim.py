@@ -29,14 +29,12 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from common import keys
 from common.agent_io import (
-    Command,
     Event,
     Observations,
     SeenKeyTarget,
@@ -47,6 +45,7 @@ from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
 from companion.agent import Agent, AgentParams
+from companion.agent_protocol import AgentLike
 from companion.fleet import Peer
 from companion.memory_link import MemoryAutopilotLink
 from mavlink_io.clock import ManualClock
@@ -86,20 +85,6 @@ class SimParams:
             raise ValueError(f"time_cap_s must be > 0, got {self.time_cap_s}")
         if not (math.isfinite(self.upload_s) and self.upload_s >= 0):
             raise ValueError(f"upload_s must be >= 0, got {self.upload_s}")
-
-
-class AgentLike(Protocol):
-    """What the simulator needs of an agent (``companion.agent.Agent``)."""
-
-    done: bool
-
-    def step(
-        self, now: float, observations: Observations, inbox: list[Msg],
-    ) -> tuple[list[Command], list[Any]]:
-        ...
-
-    def pop_events(self) -> list[Event]:
-        ...
 
 
 AgentFactory = Callable[[Vehicle, VehiclePlan, str, str], AgentLike]
@@ -219,19 +204,15 @@ def _event_dict(e: Event) -> dict[str, Any]:
 
 
 # ---- the simulator ---------------------------------------------------------------------------------
-def tell_fleet(agents: Sequence[object], vehicles: Sequence[Vehicle], plan: Plan,
+def tell_fleet(agents: Sequence[AgentLike], vehicles: Sequence[Vehicle], plan: Plan,
                areas: Sequence[Area] = ()) -> None:
-    """Give each agent that can take it (``know_fleet``, ``know_areas``) the fleet's airframes and
-    pre-plan and the scenario's areas: what every companion knows before take-off (companion.fleet,
-    companion.rings)."""
+    """Give each agent the fleet's airframes and pre-plan and the scenario's areas: what every companion
+    knows before take-off (companion.fleet, companion.rings)."""
     peers = [Peer(v, plan.vehicles.get(v.id)) for v in vehicles]
     for agent in agents:
-        know = getattr(agent, "know_fleet", None)
-        if callable(know):
-            know(peers)
-        know_areas = getattr(agent, "know_areas", None)
-        if callable(know_areas) and areas:
-            know_areas(areas)
+        agent.know_fleet(peers)
+        if areas:
+            agent.know_areas(areas)
 
 
 class FleetSim:
@@ -375,7 +356,7 @@ class FleetSim:
         self.bus.set_positions({vid: self.flight.positions[i] for i, vid in enumerate(self.ids)})
         # a vehicle waiting for its launch slot keeps what reaches it for its agent's first step
         inboxes = [[] if self.flight.is_waiting(i) else ep.drain() for i, ep in enumerate(self.endpoints)]
-        outboxes: list[list[Any]] = []
+        outboxes: list[list[Msg]] = []
         for i, agent in enumerate(self.agents):
             if self.flight.is_waiting(i):
                 outboxes.append([])
@@ -388,11 +369,7 @@ class FleetSim:
             outboxes.append(list(outbox))
             self.events.extend(_event_dict(e) for e in agent.pop_events())
         for i, outbox in enumerate(outboxes):
-            for item in outbox:
-                if isinstance(item, tuple):
-                    key, msg = item
-                else:
-                    key, msg = keys.key_for(self.params.fleet, item), item
+            for key, msg in self.agents[i].keyed(outbox):
                 self.endpoints[i].publish(key, msg)
 
     def _command_events(self, i: int, t: float) -> None:
@@ -464,8 +441,7 @@ class FleetSim:
         )
         final_plans: dict[str, VehiclePlan | None] = {}
         for vid, a in zip(self.ids, self.agents, strict=True):
-            plan = getattr(a, "plan", None)
-            final_plans[vid] = plan if isinstance(plan, VehiclePlan) else None
+            final_plans[vid] = a.plan
         events = sorted(self.events, key=lambda e: float(e["t"]))
         return SimResult(
             scenario=self.scenario, plan=self.plan, valuation=self.valuation, seed=self.seed,

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
 
-from common.agent_io import Command, Event, FollowPath, Observations
+from common.agent_io import Command, FollowPath, Observations
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan, insert_point_task
 from common.scenario import builtin_scenario, parse_scenario_yaml
 from common.types import Scenario, Vehicle
+from companion.agent_protocol import AgentBase
 from experiments.runs import preplan
 from experiments.sim_safety import factory_for
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, clearance_matrix
@@ -37,16 +39,15 @@ obstacles:
 """
 
 
-class PlanFollower:
+class PlanFollower(AgentBase):
     """A test double (not the product's agent): flies its plan as given, never talks, done once landed."""
 
     def __init__(self, vehicle: Vehicle, plan: VehiclePlan, valuation: str, fleet: str) -> None:
-        self.plan = plan
-        self.done = False
+        super().__init__(plan, fleet)
         self._sent = False
 
     def step(
-        self, now: float, observations: Observations, inbox: list[Msg]
+        self, now: float, observations: Observations, inbox: Sequence[Msg]
     ) -> tuple[list[Command], list[Msg]]:
         cmds: list[Command] = []
         if not self._sent:
@@ -55,8 +56,6 @@ class PlanFollower:
         self.done = not observations.own.airborne
         return cmds, []
 
-    def pop_events(self) -> list[Event]:
-        return []
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from common.messages import Msg
 from common.plan import Plan, VehiclePlan, insert_point_task
 from common.scenario import parse_scenario_yaml
 from common.types import KeyTarget, Obstacle, Scenario, Vehicle
+from companion.agent_protocol import AgentBase
 from experiments.runs import preplan
 from sitl_mock.fleetsim import FleetSim, SimResult
 from sitl_mock.report import (
@@ -41,16 +43,15 @@ key_targets:
 """
 
 
-class PlanFollower:
+class PlanFollower(AgentBase):
     """A test double: flies its plan, done once landed."""
 
     def __init__(self, vehicle: Vehicle, plan: VehiclePlan, valuation: str, fleet: str) -> None:
-        self.plan = plan
-        self.done = False
+        super().__init__(plan, fleet)
         self._sent = False
 
     def step(
-        self, now: float, observations: Observations, inbox: list[Msg]
+        self, now: float, observations: Observations, inbox: Sequence[Msg]
     ) -> tuple[list[Command], list[Msg]]:
         cmds: list[Command] = [] if self._sent else [FollowPath(self.plan.lines, 0)]
         self._sent = True
