@@ -42,7 +42,7 @@ from common.types import Vehicle
 from companion.autopilot_link import densify_lines, is_orbit, join_limits, leg_at_position
 from mavlink_io.clock import Clock
 
-__all__ = ["InProcessAutopilot", "MemoryAutopilotLink", "path_waypoints"]
+__all__ = ["InProcessAutopilot", "MemoryAutopilotLink", "path_waypoints", "same_lines"]
 
 
 class InProcessAutopilot(Protocol):
@@ -80,6 +80,13 @@ def path_waypoints(lines: Sequence[Line], spacing_m: float) -> tuple[np.ndarray,
             pts.append(piece.end_m)
             leg_line.append(i)
     return np.asarray(pts, dtype=float).reshape(-1, 3), np.asarray(leg_line, dtype=np.intp)
+
+
+def same_lines(a: Sequence[Line], b: Sequence[Line]) -> bool:
+    """Whether two paths fly the same lines (kind, task, and the same points)."""
+    return len(a) == len(b) and all(
+        x is y or (x.kind == y.kind and x.task == y.task and np.array_equal(x.points(), y.points()))
+        for x, y in zip(a, b, strict=True))
 
 
 @dataclass
@@ -145,7 +152,7 @@ class MemoryAutopilotLink:
                 if not cmd.lines:
                     self.stats["empty_paths"] += 1
                     continue
-                if cmd.revision == 0 and self._uploaded is not None and tuple(cmd.lines) == self._uploaded:
+                if cmd.revision == 0 and self._uploaded is not None and same_lines(cmd.lines, self._uploaded):
                     self.path_revision = 0
                     continue
                 waiting = [a for a in self._queue if isinstance(a, _Upload) and a.done_at_s is None]
@@ -183,6 +190,22 @@ class MemoryAutopilotLink:
                     self._note("ReturnHome")
             elif self.autopilot.set_mode("AUTO.LOITER"):
                 self._note("Hold")
+
+    def start(self, lines: Sequence[Line]) -> None:
+        """The start-up of :meth:`~companion.autopilot_link.MavlinkAutopilotLink.start`, at once: upload
+        ``lines`` (the pre-plan) as the mission, arm, and fly it from its start (``AUTO.MISSION``). The
+        agent's first path (revision 0, the same lines) is then not uploaded again."""
+        if not lines:
+            return
+        ap = self.autopilot
+        ap.upload_mission(lines, 0)
+        self._uploaded = tuple(lines)
+        self.stats["uploads_ok"] += 1
+        ap.set_current(0)
+        ap.arm()
+        ap.set_mode("AUTO.MISSION")
+        self.path_revision = 0
+        self._note("FollowPath", 0)
 
     @property
     def busy(self) -> bool:

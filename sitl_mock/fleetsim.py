@@ -261,6 +261,7 @@ class FleetSim:
         self.autopilots = [SimAutopilot(self.flight, i) for i in range(n)]
         self.links = [MemoryAutopilotLink(v, ap, self.clock, upload_s=p.upload_s)
                       for v, ap in zip(self.vehicles, self.autopilots, strict=True)]
+        self._started = [False] * n
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
         tell_fleet(self.agents, self.vehicles, plan, scenario.areas)
         self.bus = MemoryBus(
@@ -361,8 +362,12 @@ class FleetSim:
             if self.flight.is_waiting(i):
                 outboxes.append([])
                 continue
-            commands, outbox = agent.step(t, self._observations(i), inboxes[i])
             link = self.links[i]
+            if not self._started[i]:  # its companion's start-up: the pre-plan uploaded and flown
+                self._started[i] = True
+                link.start(self.plan.vehicles[self.ids[i]].lines)
+                self._command_events(i, t)
+            commands, outbox = agent.step(t, self._observations(i), inboxes[i])
             link.apply(commands)
             link.poll()
             self._command_events(i, t)
