@@ -52,7 +52,8 @@ from companion.agent_protocol import AgentLike
 from companion.autopilot_link import AutopilotLink
 from mavlink_io.clock import Clock
 
-__all__ = ["CompanionService", "KeyedBus", "LinkClock", "ServiceConfig", "split_inbox", "sensor_reading"]
+__all__ = ["CompanionService", "KeyedBus", "LinkClock", "ServiceConfig", "agent_step", "split_inbox",
+           "sensor_reading"]
 
 
 class KeyedBus(Protocol):
@@ -144,6 +145,25 @@ def split_inbox(
     return inbox, list(seen_kt.values()), list(seen_ob.values())
 
 
+def agent_step(agent: AgentLike, link: AutopilotLink, now: float, observations: Observations,
+               inbox: Sequence[Msg], stats: Counter[str]) -> list[Msg]:
+    """One agent cycle, as the live service and the fleet simulator both run it: an operator's mode
+    change the link saw goes to the agent first, then ``agent.step``; a ground-station resume that reached
+    the agent unpauses the link; the commands go to the link (``link.apply``). Returns the outbox (to be
+    published on ``agent.keyed(outbox)``); an exception of the step is the caller's to count."""
+    mode = link.pop_override()
+    if mode is not None:
+        stats["operator_overrides"] += 1
+        agent.operator_override(now, mode)
+    commands, outbox = agent.step(now, observations, inbox)
+    stats["steps"] += 1
+    if link.paused and agent.paused is None:
+        link.resume()  # the ground station's resume reached the agent
+        stats["operator_resumes"] += 1
+    link.apply(commands)
+    return outbox
+
+
 def _event_dict(e: Event) -> dict[str, Any]:
     d: dict[str, Any] = {"t": float(e.t_s), "vehicle": e.vehicle, "kind": e.kind, "id": e.id}
     for k, v in e.data.items():
@@ -204,14 +224,6 @@ class CompanionService:
                 self._alive.discard(vid)
                 self._event({"t": now, "vehicle": self.config.vehicle_id, "kind": "peer_lost", "id": vid})
 
-    def _operator(self, now: float) -> None:
-        """An operator's mode change the link saw goes to the agent (before its step)."""
-        mode = self.link.pop_override()
-        if mode is None:
-            return
-        self.stats["operator_overrides"] += 1
-        self.agent.operator_override(now, mode)
-
     def cycle(self, now: float) -> None:
         """One agent step at fleet time ``now`` (errors counted, never raised)."""
         own = self.link.own_state(now)
@@ -226,18 +238,13 @@ class CompanionService:
             items = []
         inbox, kts, obs = split_inbox(items, self.config.vehicle_id, self.stats, self.agent.peers)
         self._liveliness(now)
-        self._operator(now)
         try:
-            commands, outbox = self.agent.step(now, Observations(own, tuple(kts), tuple(obs)), inbox)
+            outbox = agent_step(self.agent, self.link, now, Observations(own, tuple(kts), tuple(obs)), inbox,
+                                self.stats)
         except Exception:  # noqa: BLE001 - a bug in a step must not crash the vehicle's companion
             self.stats["step_errors"] += 1
             self.last_error = traceback.format_exc()
             return
-        self.stats["steps"] += 1
-        if self.link.paused and self.agent.paused is None:
-            self.link.resume()  # the ground station's resume reached the agent
-            self.stats["operator_resumes"] += 1
-        self.link.apply(commands)
         try:
             for key, msg in self.agent.keyed(outbox):
                 self.bus.publish(key, msg)

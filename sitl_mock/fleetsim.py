@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -48,6 +49,7 @@ from companion.agent import Agent, AgentParams
 from companion.agent_protocol import AgentLike
 from companion.fleet import Peer
 from companion.memory_link import MemoryAutopilotLink
+from companion.service import agent_step
 from mavlink_io.clock import ManualClock
 from mesh.bus import MemoryBus, MemoryEndpoint
 from sitl_mock.sim_autopilot import SimAutopilot
@@ -262,6 +264,7 @@ class FleetSim:
         self.links = [MemoryAutopilotLink(v, ap, self.clock, upload_s=p.upload_s)
                       for v, ap in zip(self.vehicles, self.autopilots, strict=True)]
         self._started = [False] * n
+        self.step_stats: Counter[str] = Counter()  # agent_step's counters (steps, operator overrides)
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
         tell_fleet(self.agents, self.vehicles, plan, scenario.areas)
         self.bus = MemoryBus(
@@ -367,8 +370,7 @@ class FleetSim:
                 self._started[i] = True
                 link.start(self.plan.vehicles[self.ids[i]].lines)
                 self._command_events(i, t)
-            commands, outbox = agent.step(t, self._observations(i), inboxes[i])
-            link.apply(commands)
+            outbox = agent_step(agent, link, t, self._observations(i), inboxes[i], self.step_stats)
             link.poll()
             self._command_events(i, t)
             outboxes.append(list(outbox))
