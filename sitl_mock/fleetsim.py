@@ -9,10 +9,14 @@ their start pose) and a :class:`mesh.bus.MemoryBus` that delivers a message only
 on the ground at home, out of the safety accounting, and its agent does not run (its first step, and
 so its mission time, is at its departure from the start pose). It runs on a fixed time step:
 
-1. every ``agent_period_s`` each agent steps: ``agent.step(now, observations, inbox)``; the inboxes of all
-   agents are drained before any agent steps and the outboxes published after all have stepped, so no
-   agent hears a message of the same cycle (the order of the vehicles does not matter);
-2. the commands are applied to the vehicles (:class:`~sitl_mock.sim_flight.FleetFlight`);
+1. every ``agent_period_s`` each agent runs the live service's cycle (``companion.service.agent_step``:
+   ``agent.step(now, observations, inbox)``, the commands to its link); the inboxes of all agents are
+   drained before any agent steps and the outboxes published after all have stepped, so no agent hears
+   a message of the same cycle (the order of the vehicles does not matter);
+2. each agent's :class:`~companion.memory_link.MemoryAutopilotLink` carries its commands out on the
+   vehicle's autopilot (:class:`~sitl_mock.sim_autopilot.SimAutopilot`: mission upload and current line,
+   flight mode, position target), which is all the flight model (:class:`~sitl_mock.sim_flight.FleetFlight`)
+   flies; a vehicle's first cycle starts it as a companion does (the pre-plan uploaded and flown);
 3. the fleet flies ``dt_s`` (one vectorised guidance and kinematics call);
 4. each vehicle senses: key targets within ``R^p`` (3D distance), obstacles whose surface is within
    ``R^p``; what was sensed since an agent's last step is in its next observations.

@@ -1,26 +1,29 @@
-"""Flight of a fleet in the in-process simulator: the agent's commands flown on model (1).
+"""Flight of a fleet in the in-process simulator: what each vehicle's autopilot holds, flown on model (1).
 
 The vehicles are the mock autopilot's (``sitl_mock.vehicle``): model (1) (``common.kinematics.step``)
 steered by the guidance laws of ``common.guidance``; here they start airborne at their start pose and
 fly at cruise speed. A vehicle given a launch wait (``wait_s``, from ``common.launch`` when it shares a
 launch site) is on the ground at home (``waiting``, frozen) until :meth:`FleetFlight.depart` puts it
-at its start pose, airborne (the take-off climb is not simulated). Commands (``common.agent_io``):
+at its start pose, airborne (the take-off climb is not simulated). The vehicle is told what to fly only by
+its autopilot (``sitl_mock.sim_autopilot``, which the agent reaches through ``companion.memory_link``):
 
-- :class:`~common.agent_io.FollowPath`: the lines, as one polyline (a line's sampled Dubins path or
-  orbit, or its two waypoints), followed with the L1 law of ``common.guidance.track_turn_rate``
-  generalised to a path: the aim point is ``L1`` (:data:`L1_TURN_RADII`) ahead, *along the path*, of the
-  vehicle's projection on it, and the heading rate is that of the arc through the aim point, ``2 V
-  sin(eta) / d`` (exact on a circular arc, so Dubins turns and orbits are held), clipped to the turn-
-  rate limit; ``eta`` behind the vehicle turns at the limit. The altitude target is the path's altitude
-  at the aim point (``common.guidance.climb_pitch_rate``). The projection only moves forward, within a
-  window, so a path that crosses itself (an orbit, a leg over an area) cannot make it jump. At the end
-  of the path the vehicle loiters around its end point; a path that ends above home ends the vehicle's
-  mission there (it "lands": out of the safety accounting, on the ground at home from the next step).
-- :class:`~common.agent_io.Setpoint`: pursuit of the point (``common.guidance.pursuit_turn_rate``),
-  then a loiter around it.
-- :class:`~common.agent_io.ReturnHome`: pursuit of the point above home at the start altitude; on
-  arrival the vehicle lands.
-- :class:`~common.agent_io.Hold`: loiter around where the vehicle is (``common.guidance.orbit_turn_rate``).
+- :meth:`FleetFlight.follow` (the mission, ``AUTO.MISSION``): the uploaded lines, as one polyline (a
+  line's sampled Dubins path or orbit, or its two waypoints), followed with the L1 law of
+  ``common.guidance.track_turn_rate`` generalised to a path: the aim point is ``L1``
+  (:data:`L1_TURN_RADII`) ahead, *along the path*, of the vehicle's projection on it, and the heading
+  rate is that of the arc through the aim point, ``2 V sin(eta) / d`` (exact on a circular arc, so Dubins
+  turns and orbits are held), clipped to the turn-rate limit; ``eta`` behind the vehicle turns at the
+  limit. The altitude target is the path's altitude at the aim point
+  (``common.guidance.climb_pitch_rate``). The projection only moves forward, within a window, so a path
+  that crosses itself (an orbit, a leg over an area) cannot make it jump. At the end of the path the
+  vehicle loiters around its end point; a path that ends above home ends the vehicle's mission there (it
+  "lands": out of the safety accounting, on the ground at home from the next step).
+- :meth:`FleetFlight.goto` (the position target, ``OFFBOARD``): pursuit of the point
+  (``common.guidance.pursuit_turn_rate``), then a loiter around it.
+- :meth:`FleetFlight.return_home` (``AUTO.RTL``): pursuit of the point above home at the start altitude;
+  on arrival the vehicle lands.
+- :meth:`FleetFlight.loiter` (``AUTO.LOITER``): loiter around where the vehicle is
+  (``common.guidance.orbit_turn_rate``).
 
 Each vehicle also records what it is flying: an activity code (:data:`ACTIVITY_NAMES`) and the task of
 the line being flown, which is what the run report's time accounting reads.
@@ -65,7 +68,7 @@ HOME_TOLERANCE_M = 1.0
 
 @dataclass(frozen=True, eq=False)
 class Path:
-    """The polyline of a :class:`FollowPath`: vertices, cumulative distance, line of each segment."""
+    """The polyline of an uploaded mission: vertices, cumulative distance, line of each segment."""
 
     pts: FloatArray  # (m, 3)
     s: FloatArray  # (m,) distance along the path at each vertex
