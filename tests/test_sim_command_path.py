@@ -11,12 +11,13 @@ import pytest
 
 from common.agent_io import Command, FollowPath, Hold, Observations, ReturnHome, Setpoint
 from common.lines import Line
-from common.messages import Msg
+from common.messages import Msg, VehicleState
 from common.plan import Plan
 from common.scenario import parse_scenario_yaml
 from common.types import Scenario, Vehicle
 from companion.agent import Agent, AgentParams
 from companion.memory_link import MemoryAutopilotLink
+from companion.service import CompanionService, ServiceConfig
 from experiments.runs import preplan
 from mavlink_io.clock import ManualClock
 from sitl_mock.fleetsim import FleetSim, SimParams
@@ -210,3 +211,34 @@ def test_a_path_for_a_landed_vehicle_relaunches_it_only_if_allowed(small: tuple[
     assert link.path_revision == 2
     assert ap.airborne is allow
     assert link.stats["launches" if allow else "relaunch_refused"] == 1
+
+
+# ---- the live service on a simulated clock --------------------------------------------------------------
+class _KeyedBus:
+    def __init__(self) -> None:
+        self.published: list[tuple[str, Msg]] = []
+
+    def publish(self, key: str, msg: Msg) -> None:
+        self.published.append((key, msg))
+
+    def drain_keyed(self) -> list[tuple[str, Msg]]:
+        return []
+
+
+def test_the_service_runs_the_agent_on_the_clock_it_is_given(small: tuple[Scenario, Plan]) -> None:
+    """The live service over the in-memory link on a manual clock: fleet time is the clock's (not the
+    wall's), and the agent's pre-plan reaches the vehicle's autopilot through the link."""
+    sc, plan = small
+    flight, ap, link, clock = _one(sc)
+    clock.set(5000.0)
+    agent = Agent(sc.vehicles[0], plan.vehicles["U1"], fleet="t")
+    bus = _KeyedBus()
+    svc = CompanionService(agent, link, bus, ServiceConfig(vehicle_id="U1", fleet="t"), clock=clock)
+    for _ in range(20):
+        svc.cycle(svc.now())
+        _fly(flight, link, clock, 1.0)
+    assert svc.stats["steps"] == 20 and clock.now() == 5020.0
+    assert ap.received["mission_uploads"] == 1 and flight.paths[0] is ap.mission
+    assert ap.mission is not None and ap.mission.revision == 0
+    states = [m for _, m in bus.published if isinstance(m, VehicleState)]
+    assert states and all(5000.0 <= m.t_s <= 5020.0 for m in states)
