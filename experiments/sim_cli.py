@@ -12,7 +12,8 @@
                    [--json results.jsonl] [--preplan-generations N]
 
 ``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline);
-``--no-launch-slots``: vehicles that share a launch site all start at t = 0 (``SimParams.launch_sequence``).
+``--no-launch-slots``: vehicles that share a launch site all start at t = 0 (``SimParams.launch_sequence``);
+``--upload-s S``: each mission upload takes ``S`` fleet seconds (``SimParams.upload_s``).
 
 ``SCENARIO`` is a path, ``builtin:NAME`` or a built-in's name. Bad input (an invalid scenario, a
 missing file, an infeasible pre-plan, a bad option) prints one ``error:`` line per fault to stderr and
@@ -139,11 +140,20 @@ def _sim_options(p: argparse.ArgumentParser) -> None:
         help="vehicles that share a launch site all start at t = 0 instead of at their slots (to show "
         "what the slots prevent)",
     )
+    p.add_argument(
+        "--upload-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="fleet seconds each mission upload takes (default 0: at once); the vehicle flies on meanwhile",
+    )
 
 
 def _params(args: argparse.Namespace) -> SimParams:
     if args.delay < 0 or not math.isfinite(args.delay):
         raise UsageError(f"--delay: must be >= 0, got {args.delay}")
+    if args.upload_s < 0 or not math.isfinite(args.upload_s):
+        raise UsageError(f"--upload-s: must be >= 0, got {args.upload_s}")
     if args.agent_period < args.dt:
         raise UsageError(f"--agent-period: must be >= --dt ({args.dt}), got {args.agent_period}")
     return SimParams(
@@ -153,6 +163,7 @@ def _params(args: argparse.Namespace) -> SimParams:
         comm_delay_s=args.delay,
         time_cap_s=args.time_cap,
         launch_sequence=not args.no_launch_slots,
+        upload_s=args.upload_s,
     )
 
 

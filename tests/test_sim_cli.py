@@ -137,6 +137,12 @@ def test_agent_period_below_dt_is_refused(capsys: pytest.CaptureFixture[str]) ->
     assert "--agent-period" in err
 
 
+@pytest.mark.parametrize("value", ["-1", "nan"])
+def test_a_negative_upload_time_is_refused(value: str, capsys: pytest.CaptureFixture[str]) -> None:
+    err = _returns_2(["run", "paper-4x12", "--upload-s", value], capsys)
+    assert "--upload-s" in err
+
+
 def test_experiments_page_sets_our_numbers_beside_the_papers(tmp_path: Path) -> None:
     runs = [
         Run(k, 0, v, mean, mean + 100, 0, 0, 0, 0.999, 1, 1.0, mean + 100, "agent")
