@@ -31,6 +31,11 @@ been drained)::
     rejected               copies refused by the receiver's security channel
     publish_refused        publish() calls of a secured endpoint none of whose identities may
                            publish on the key (nothing sent)
+    bytes_published        wire mode: bytes put on the medium, once per publish() (the encoded
+                           message, or its signed envelope for a secured endpoint); 0 otherwise
+    bytes_sent             wire mode: those bytes times the copies offered (``sent``)
+
+In wire mode :attr:`MemoryBus.bytes_by_type` also splits ``bytes_published`` by message type.
 
 A Zenoh implementation of :class:`Bus` lives elsewhere; it has the same two calls.
 """
@@ -40,6 +45,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -47,7 +53,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from common.messages import Msg, decode, encode
+from common.messages import Msg, decode, encode, type_name
 from mesh.security import Channel
 
 __all__ = ["Bus", "BusStats", "MemoryBus", "MemoryEndpoint", "key_matches"]
@@ -96,13 +102,16 @@ class BusStats:
     malformed: int = 0
     rejected: int = 0  # copies refused by a receiver's security channel
     publish_refused: int = 0  # publish() calls a secured sender may not make (nothing sent)
+    bytes_published: int = 0  # wire mode: bytes put on the medium, once per publish()
+    bytes_sent: int = 0  # wire mode: bytes of every copy offered
 
     def as_dict(self) -> dict[str, int]:
         return {
             "published": self.published, "sent": self.sent, "delivered": self.delivered,
             "dropped_out_of_range": self.dropped_out_of_range, "dropped_loss": self.dropped_loss,
             "duplicated": self.duplicated, "malformed": self.malformed, "rejected": self.rejected,
-            "publish_refused": self.publish_refused,
+            "publish_refused": self.publish_refused, "bytes_published": self.bytes_published,
+            "bytes_sent": self.bytes_sent,
         }
 
 
@@ -193,6 +202,7 @@ class MemoryBus:
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.now_s = 0.0
         self.stats = BusStats()
+        self.bytes_by_type: Counter[str] = Counter()  # wire mode: bytes_published by message type
         self._endpoints: dict[str, MemoryEndpoint] = {}
         self._positions: dict[str, tuple[float, float, float]] = {}
         self._order = itertools.count()
@@ -248,10 +258,15 @@ class MemoryBus:
                 st.publish_refused += 1
                 return
             payload = sealed
+        size = len(payload) if isinstance(payload, bytes) else 0
+        if size:
+            st.bytes_published += size
+            self.bytes_by_type[type_name(msg)] += size
         for rid, ep in self._endpoints.items():
             if ep is sender or not ep.wants(key):
                 continue
             st.sent += 1
+            st.bytes_sent += size
             if not self.in_range(sender.node_id, rid):
                 st.dropped_out_of_range += 1
                 continue
