@@ -5,7 +5,7 @@ so agreement is multi-hop), or on a line (the worst diameter); 6 key targets fou
 random vehicles (one of them by two vehicles at once, so two chains must merge); static random bids,
 a quarter of them ``+inf`` (unable). A round is one tick of every vehicle (1 s of fleet time); a
 message is one broadcast or addressed send (a broadcast heard by k neighbours counts once). Every
-message goes through the real JSON codec. "Agreement" is the first round from which every vehicle
+message goes through the real codec (MessagePack). "Agreement" is the first round from which every vehicle
 names the same holder for every task, that holder is the argmin of (bid, id) among able vehicles, and
 exactly that vehicle holds it.
 """
@@ -139,7 +139,7 @@ def rows() -> list[Row]:
             out.append(Row(SECTION, f"messages per task ({tag})",
                            statistics.mean(r[1] for r in results) / N_TASKS, "msgs", note))
             bytes_per_task = statistics.mean(r[2] for r in results) / N_TASKS
-            out.append(Row(SECTION, f"bytes per task ({tag})", bytes_per_task, "B", f"{note}; JSON"))
+            out.append(Row(SECTION, f"bytes per task ({tag})", bytes_per_task, "B", f"{note}; MessagePack"))
             if loss == 0.0 and topology == "geometric":
                 out.append(Row(SECTION, f"tick cost per vehicle (n={n})",
                                statistics.mean(r[3] for r in results), "us", note))

@@ -1,6 +1,6 @@
 """Mesh security: bytes the signed envelope adds to a message, and the cost to seal and to open one.
 
-Messages as the fleet sends them (``common.messages`` JSON): a ``VehicleState`` (the most frequent, a
+Messages as the fleet sends them (``common.messages`` MessagePack): a ``VehicleState`` (the most frequent, a
 few Hz per vehicle), a ``MarketState`` with 6 tasks (gossip), a ``TaskAnnouncement``. Seal = encode
 nothing, sign with Ed25519 (``cryptography``); open = parse the envelope, verify, authorise the key,
 check the replay window. Times are the best of 3 runs of N operations, one core.
@@ -58,7 +58,7 @@ def rows() -> list[Row]:
             assert env is not None
             extra = len(env) - len(payload)
             out.append(Row(SECTION, f"{label}: overhead", extra, "bytes/msg",
-                           f"on {len(payload)} bytes of JSON (+{100 * extra / len(payload):.0f} %)"))
+                           f"on {len(payload)} bytes of MessagePack (+{100 * extra / len(payload):.0f} %)"))
             sealed: list[bytes] = []
 
             def seal(key: str = key, payload: bytes = payload, sealed: list[bytes] = sealed) -> None:

@@ -1,25 +1,32 @@
-"""The one message schema of the comap mesh (STYLE.md 5): frozen dataclasses, compact JSON on the wire.
+"""The one message schema of the comap mesh: typed ``msgspec`` structs, MessagePack on the wire.
 
-Every message carries an envelope: ``sender`` (vehicle or ground-station id), ``seq`` (a sender-local
-sequence number, increasing), ``sent_s`` (the sender's fleet time at sending) and ``version`` (the
-schema version, :data:`SCHEMA_VERSION`). On the wire a message is one JSON object
-``{"type": <name>, "version": 1, "sender": ..., "seq": ..., "sent_s": ..., <fields>}``.
+Each message type is defined once, below, as a frozen :class:`msgspec.Struct`; the same definition
+encodes it, decodes it and validates it on decoding (field types, finite numbers, the allowed words
+of a status or a command, a non-empty sender, ``seq >= 0``): there is no other codec. The wire
+format is documented in ``docs/mesh.md``; in short, a message is the MessagePack array
 
-- Floats are JSON numbers; ``+inf`` / ``-inf`` (prices and bids only: an unable holder's price is
-  ``+inf``, a locked task's ``-inf``) travel as the strings ``"inf"`` / ``"-inf"``; NaN never travels.
-- Tuples are JSON arrays; ``frozenset[str]`` a sorted array; nested values are objects.
-- Decoding is strict: unknown type, other schema version, missing or extra field, wrong type,
-  (a field with a default, added to the schema later, may be missing: the default is used),
-  NaN, infinity where it is not allowed, bad UTF-8 or JSON, oversize input: each raises a typed
-  :class:`MessageError`. :class:`Decoder` counts and drops them instead (a service never crashes on
-  what the radio brings).
+    [SCHEMA_VERSION, [tag, sender, seq, sent_s, <the type's fields in order>]]
+
+with the type's integer ``tag`` (:data:`MESSAGE_TAGS`) first and nested values (records, claims,
+task descriptions, plan legs) arrays of their fields in order too. Trailing fields still at their
+default are not written, so a peer whose schema predates a field added at the end with a default
+decodes the message; decoding fills in the default.
+
+- Floats are IEEE doubles. NaN never travels; ``+inf`` / ``-inf`` only in prices and bids (an unable
+  holder's price is ``+inf``, a locked task's ``-inf``).
+- Tuples and ``frozenset[str]`` (sorted) are arrays; ``None`` is nil.
+- Decoding is strict: another schema version, unknown tag, missing or extra field, wrong type, NaN,
+  infinity where it is not allowed, bad UTF-8 or MessagePack, oversize input: each raises a typed
+  :class:`MessageError` naming the message type and the field (``market_state.records[0].price_s:
+  ...``). :class:`Decoder` counts and drops them instead (a service never crashes on what the radio
+  brings). :func:`encode` refuses what a receiver would refuse.
 
 ::
 
     ComapError
      +-- MessageError
-          +-- MalformedMessage       (not JSON, wrong shape, wrong field type, bad value)
-          +-- UnknownMessageType     (a "type" this build does not know)
+          +-- MalformedMessage       (not MessagePack, wrong shape, wrong field type, bad value)
+          +-- UnknownMessageType     (a tag this build does not know)
           +-- UnsupportedVersion     (a schema version this build does not speak)
 
 Messages: :class:`VehicleState`, :class:`PlanSummary`, :class:`TaskAnnouncement`,
@@ -30,28 +37,29 @@ described in ``docs/auction.md``.
 
 from __future__ import annotations
 
-import dataclasses
-import functools
-import json
-import math
-import types
-import typing
+import numbers
+import re
+import sys
 from collections import Counter
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal, Union, get_args, get_origin
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
+
+import msgspec
 
 from common.errors import ComapError
-from common.types import KeyTarget, Vec3
+from common.types import KeyTarget
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 1 was the JSON wire format (docs/mesh.md)
 MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: anything larger is refused before parsing
 
 TaskStatus = Literal["open", "locked", "done", "abandoned"]
 TASK_STATUSES: tuple[TaskStatus, ...] = ("open", "locked", "done", "abandoned")
 CommandKind = Literal["start", "hold", "resume", "return"]
 
-_INF = {"inf": True}  # field metadata: this float may be +inf / -inf
+_BIG = sys.float_info.max
+Finite = Annotated[float, msgspec.Meta(ge=-_BIG, le=_BIG)]  # refuses NaN and infinities
+Price = float  # a price or a bid: +inf / -inf allowed, NaN refused (checked after decoding)
+Vec3F = tuple[Finite, Finite, Finite]
+Id = Annotated[str, msgspec.Meta(min_length=1)]
 
 
 class MessageError(ComapError):
@@ -59,22 +67,34 @@ class MessageError(ComapError):
 
 
 class MalformedMessage(MessageError):
-    """Not JSON, not an object, a missing / extra / mistyped field, or a forbidden value."""
+    """Not MessagePack, not a message frame, a missing / extra / mistyped field, or a forbidden value."""
 
 
 class UnknownMessageType(MessageError):
-    """A ``type`` this build does not know (a newer peer, or garbage)."""
+    """A type tag this build does not know (a newer peer, or garbage)."""
 
 
 class UnsupportedVersion(MessageError):
     """A schema ``version`` this build does not speak."""
 
 
+class _Value(msgspec.Struct, frozen=True, array_like=True):
+    """A value of the schema: immutable, hashable, an array of its fields on the wire."""
+
+
+class _Message(_Value, frozen=True):
+    """What every message carries first: ``sender`` (vehicle or ground-station id), ``seq`` (a
+    sender-local sequence number, increasing) and ``sent_s`` (the sender's fleet time at sending)."""
+
+    sender: Id
+    seq: Annotated[int, msgspec.Meta(ge=0)]
+    sent_s: Finite
+
+
 # ----------------------------------------------------------------------------------------------- values
 
 
-@dataclass(frozen=True)
-class TaskInfo:
+class TaskInfo(_Value, frozen=True):
     """A key target as the fleet knows it once found: what a bidder needs to value it.
 
     The last three fields extend the schema (defaults: a key target) for a **ring survey** (docs/agent.md
@@ -87,14 +107,14 @@ class TaskInfo:
     """
 
     task_id: str
-    position_m: Vec3
+    position_m: Vec3F
     sensors: frozenset[str]
-    survey_radius_m: float
-    survey_time_s: float
+    survey_radius_m: Finite
+    survey_time_s: Finite
     discovered_by: str
-    discovered_at_s: float
-    survey_laps: float = 0.0
-    keep_clear_m: float = 0.0
+    discovered_at_s: Finite
+    survey_laps: Finite = 0.0
+    keep_clear_m: Finite = 0.0
     optional: bool = False
 
     @staticmethod
@@ -105,8 +125,7 @@ class TaskInfo:
                         float(discovered_at_s))
 
 
-@dataclass(frozen=True)
-class TaskRecord:
+class TaskRecord(_Value, frozen=True):
     """One vehicle's belief about one ownership chain of a task (see docs/auction.md).
 
     A chain is started by one discoverer (``origin``); ``epoch`` counts hand-overs (and the final
@@ -120,7 +139,7 @@ class TaskRecord:
     epoch: int
     rev: int
     holder: str | None
-    price_s: float = field(metadata=_INF)
+    price_s: Price
     status: TaskStatus = "open"
 
     @property
@@ -128,8 +147,7 @@ class TaskRecord:
         return (self.epoch, self.rev)
 
 
-@dataclass(frozen=True)
-class ClaimRecord:
+class ClaimRecord(_Value, frozen=True):
     """``claimant`` asks the holder of ``(task_id, origin, epoch)`` for the task at ``bid_s``.
 
     ``t_s`` is the claimant's fleet time when it (re)issued the claim: claims expire, and a newer claim
@@ -140,16 +158,15 @@ class ClaimRecord:
     origin: str
     epoch: int
     claimant: str
-    bid_s: float = field(metadata=_INF)
-    t_s: float = 0.0
+    bid_s: Price
+    t_s: Finite = 0.0
 
 
-@dataclass(frozen=True)
-class PlanLeg:
+class PlanLeg(_Value, frozen=True):
     """One remaining waypoint of a plan with the time the vehicle expects to pass it."""
 
-    position_m: Vec3
-    t_s: float
+    position_m: Vec3F
+    t_s: Finite
     kind: Literal["navigation", "mapping", "maneuver"]
     task: str | None
 
@@ -157,66 +174,45 @@ class PlanLeg:
 # --------------------------------------------------------------------------------------------- messages
 
 
-@dataclass(frozen=True)
-class VehicleState:
+class VehicleState(_Message, frozen=True, tag=1):
     """``vehicle/<id>/state``: pose, velocity and the vehicle's time, a few Hz."""
 
-    sender: str
-    seq: int
-    sent_s: float
-    t_s: float
-    position_m: Vec3
-    velocity_m_s: Vec3
-    heading_rad: float
-    pitch_rad: float
-    version: int = SCHEMA_VERSION
-    safety_radius_m: float | None = None  # the sender's R^s (optional: peers without it are judged by own)
+    t_s: Finite
+    position_m: Vec3F
+    velocity_m_s: Vec3F
+    heading_rad: Finite
+    pitch_rad: Finite
+    safety_radius_m: Finite | None = None  # the sender's R^s (optional: peers without it are judged by own)
     paused: bool | None = None  # True: the operator is in command of the sender (it flies no plan; optional)
 
 
-@dataclass(frozen=True)
-class PlanSummary:
+class PlanSummary(_Message, frozen=True, tag=2):
     """``vehicle/<id>/plan``: the remaining plan, on change (time-aligned for neighbours' safety checks)."""
 
-    sender: str
-    seq: int
-    sent_s: float
     plan_rev: int
     tasks: tuple[str, ...]
     legs: tuple[PlanLeg, ...]
-    remaining_time_s: float
-    flown_time_s: float
-    version: int = SCHEMA_VERSION
+    remaining_time_s: Finite
+    flown_time_s: Finite
 
 
-@dataclass(frozen=True)
-class TaskAnnouncement:
+class TaskAnnouncement(_Message, frozen=True, tag=3):
     """``vehicle/<id>/detections``: a key target found by ``sender`` (discovery)."""
 
-    sender: str
-    seq: int
-    sent_s: float
     task: TaskInfo
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class ObstacleReport:
+class ObstacleReport(_Message, frozen=True, tag=4):
     """``vehicle/<id>/detections``: an obstacle sensed by ``sender``."""
 
-    sender: str
-    seq: int
-    sent_s: float
     obstacle_id: str
-    center_m: Vec3
-    radius_m: float
-    height_m: float | None
-    seen_s: float
-    version: int = SCHEMA_VERSION
+    center_m: Vec3F
+    radius_m: Finite
+    height_m: Finite | None
+    seen_s: Finite
 
 
-@dataclass(frozen=True)
-class MarketState:
+class MarketState(_Message, frozen=True, tag=5):
     """``vehicle/<id>/market``: the sender's whole market belief (gossip; relayed by merging).
 
     ``records``: the latest record the sender knows of every chain of every task (held or not), so
@@ -224,41 +220,26 @@ class MarketState:
     description of every task it lists, so a vehicle that never heard the discovery can bid.
     """
 
-    sender: str
-    seq: int
-    sent_s: float
     records: tuple[TaskRecord, ...]
     claims: tuple[ClaimRecord, ...]
     tasks: tuple[TaskInfo, ...]
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class Claim:
+class Claim(_Message, frozen=True, tag=6):
     """``auction/<task>``: ``sender`` bids ``claim.bid_s`` for a task and asks holder ``to`` for it."""
 
-    sender: str
-    seq: int
-    sent_s: float
     to: str
     claim: ClaimRecord
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class Grant:
+class Grant(_Message, frozen=True, tag=7):
     """``auction/<task>``: the holder hands the task over: ``record`` is epoch + 1 with holder ``to``."""
 
-    sender: str
-    seq: int
-    sent_s: float
     to: str
     record: TaskRecord
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class Release:
+class Release(_Message, frozen=True, tag=8):
     """``auction/<task>``: the holder gives up a chain (``record.status == "abandoned"``).
 
     Sent when two discoverers' chains meet: the chain that loses the deterministic order is
@@ -266,67 +247,43 @@ class Release:
     task up (no vehicle of the fleet can fly it; ``Auction.give_up``).
     """
 
-    sender: str
-    seq: int
-    sent_s: float
     record: TaskRecord
     superseded_by: str
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class Reject:
+class Reject(_Message, frozen=True, tag=9):
     """``auction/<task>``: the holder (or anyone who knows better) refuses a claim.
 
     ``record`` is the refuser's current record of the claimed chain, so the claimant learns the fresh
     holder, epoch and price at once.
     """
 
-    sender: str
-    seq: int
-    sent_s: float
     to: str
     record: TaskRecord
     reason: str
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class Ack:
+class Ack(_Message, frozen=True, tag=10):
     """``auction/<task>``: the new holder confirms it accepted ``(task_id, origin, epoch)``."""
 
-    sender: str
-    seq: int
-    sent_s: float
     to: str
     task_id: str
     origin: str
     epoch: int
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class PrePlan:
+class PrePlan(_Message, frozen=True, tag=11):
     """``gcs/plan``: the ground station's pre-plan; ``plan_json`` is the plan file (common.plan's format)."""
 
-    sender: str
-    seq: int
-    sent_s: float
     plan_id: str
     plan_json: str
-    version: int = SCHEMA_VERSION
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(_Message, frozen=True, tag=12):
     """``gcs/command``: start, hold, resume or return; ``target`` one vehicle id, or None for all."""
 
-    sender: str
-    seq: int
-    sent_s: float
     command: CommandKind
     target: str | None
-    version: int = SCHEMA_VERSION
 
 
 Msg = Union[  # noqa: UP007 (a runtime alias used in isinstance checks and annotations)
@@ -349,11 +306,12 @@ MESSAGE_TYPES: dict[str, type[Any]] = {
     "command": Command,
 }
 _TYPE_NAME: dict[type[Any], str] = {cls: name for name, cls in MESSAGE_TYPES.items()}
-_ENVELOPE = ("version", "sender", "seq", "sent_s")
+MESSAGE_TAGS: dict[str, int] = {name: cls.__struct_config__.tag for name, cls in MESSAGE_TYPES.items()}
+_BY_TAG: dict[int, str] = {tag: name for name, tag in MESSAGE_TAGS.items()}
 
 
 def type_name(msg: Msg) -> str:
-    """The wire ``type`` of a message."""
+    """The name of a message's type (``vehicle_state``, ...; its wire tag is :data:`MESSAGE_TAGS`)."""
     return _TYPE_NAME[type(msg)]
 
 
@@ -365,396 +323,189 @@ def recipient(msg: Msg) -> str | None:
 # ------------------------------------------------------------------------------------------------ codec
 
 
-class _Fields:
-    """Resolved type hints and inf-permission of one dataclass (cached)."""
-
-    cache: ClassVar[dict[type[Any], _Fields]] = {}
-
-    def __init__(self, cls: type[Any]) -> None:
-        hints = typing.get_type_hints(cls)
-        self.names = tuple(f.name for f in dataclasses.fields(cls))
-        self.optional = {f.name for f in dataclasses.fields(cls)
-                         if f.default is not dataclasses.MISSING and f.name != "version"}
-        self.none_default = {f.name for f in dataclasses.fields(cls)
-                             if f.default is None and f.name in self.optional}
-        self.hints = {n: hints[n] for n in self.names}
-        self.inf_ok = {f.name for f in dataclasses.fields(cls) if f.metadata.get("inf")}
-
-    @classmethod
-    def of(cls, klass: type[Any]) -> _Fields:
-        if klass not in cls.cache:
-            cls.cache[klass] = _Fields(klass)
-        return cls.cache[klass]
+class _Frame(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=True):
+    version: int
+    msg: Msg
 
 
-def _enc(value: Any, hint: Any, inf_ok: bool) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return _enc_obj(value)
-    if isinstance(value, float) or (isinstance(value, int) and hint is float):
-        v = float(value)
-        if math.isnan(v):
-            raise MalformedMessage("NaN cannot be sent")
-        if math.isinf(v):
-            if not inf_ok:
-                raise MalformedMessage("infinity is only allowed in prices and bids")
-            return "inf" if v > 0 else "-inf"
-        return v
-    if isinstance(value, frozenset):
-        return sorted(value)
-    if isinstance(value, tuple):
-        args = get_args(hint)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return [_enc(v, args[0], inf_ok) for v in value]
-        return [_enc(v, a, inf_ok) for v, a in zip(value, args, strict=False)]
-    return value
+class _Header(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=True):
+    version: int
+    body: msgspec.Raw
 
 
-def _enc_obj(obj: Any) -> dict[str, Any]:
-    meta = _Fields.of(type(obj))
-    return {n: _enc(getattr(obj, n), meta.hints[n], n in meta.inf_ok) for n in meta.names}
+class _Tag(msgspec.Struct, frozen=True, array_like=True):  # the first item of a body; the rest unread
+    tag: int
 
 
-def _optional_of(hint: Any) -> Any:
-    """The one type of ``X | None`` (a union of more than one type is not in the schema)."""
-    inner = [a for a in get_args(hint) if a is not type(None)]
-    if len(inner) != 1:
-        raise _Mismatch
-    return inner[0]
+def _enc_hook(value: Any) -> Any:
+    """numpy scalars (and other ``numbers``) travel as the plain int / float they stand for."""
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    raise TypeError(f"a {type(value).__name__} cannot be sent")
 
 
-@functools.cache
-def _fast_enc(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per type
-    """An encoder of ``hint`` built once per type, giving what :func:`_enc` gives; anything it does not
-    expect raises (:func:`encode` then runs :func:`_enc_obj`, which says what is wrong)."""
-    origin = get_origin(hint)
-    isfinite = math.isfinite
-    if hint is float:
-        def number(v: Any) -> Any:
-            t = type(v)
-            if t is not float and t is not int:
-                raise _Mismatch
-            x = float(v)
-            if not isfinite(x):
-                if inf_ok and x == x:
-                    return "inf" if x > 0 else "-inf"
-                raise _Mismatch
-            return x
-        return number
-    if hint in (str, int, bool) or origin is Literal:
-        def plain(v: Any) -> Any:
-            t = type(v)
-            if t is not str and t is not int and t is not bool:
-                raise _Mismatch
-            return v
-        return plain
-    if origin in (Union, types.UnionType):
-        one = _fast_enc(_optional_of(hint), inf_ok)
-        return lambda v: None if v is None else one(v)
-    if origin is frozenset:
-        def fset(v: Any) -> list[Any]:
-            if type(v) is not frozenset:
-                raise _Mismatch
-            return sorted(v)
-        return fset
-    if origin is tuple:
-        args = get_args(hint)
-        if len(args) == 2 and args[1] is Ellipsis:
-            item = _fast_enc(args[0], inf_ok)
-
-            def variadic(v: Any) -> list[Any]:
-                if type(v) is not tuple:
-                    raise _Mismatch
-                return [item(x) for x in v]
-            return variadic
-        items = tuple(_fast_enc(a, inf_ok) for a in args)
-        n = len(items)
-
-        def fixed(v: Any) -> list[Any]:
-            if type(v) is not tuple or len(v) != n:
-                raise _Mismatch
-            return [f(x) for f, x in zip(items, v, strict=True)]
-        return fixed
-    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
-        meta = _Fields.of(hint)
-        cls: Any = hint
-        fields: list[tuple[str, Callable[[Any], Any]]] = []
-
-        def obj(v: Any) -> dict[str, Any]:
-            if type(v) is not cls:
-                raise _Mismatch
-            if not fields:  # built on first use (a dataclass may name a later one)
-                fields.extend((n, _fast_enc(meta.hints[n], n in meta.inf_ok)) for n in meta.names)
-            d = v.__dict__
-            return {n: f(d[n]) for n, f in fields}
-        return obj
-    raise _Mismatch
+_ENCODER = msgspec.msgpack.Encoder(enc_hook=_enc_hook, order="deterministic")
+_FRAME = msgspec.msgpack.Decoder(_Frame)
+_HEADER = msgspec.msgpack.Decoder(_Header)
+_TAG = msgspec.msgpack.Decoder(_Tag)
+_BODY: dict[int, msgspec.msgpack.Decoder[Any]] = {
+    MESSAGE_TAGS[name]: msgspec.msgpack.Decoder(cls) for name, cls in MESSAGE_TYPES.items()}
 
 
 def encode(msg: Msg) -> bytes:
-    """A message as compact UTF-8 JSON. Raises :class:`MalformedMessage` on NaN or misplaced infinity."""
+    """A message as its MessagePack frame. Raises :class:`MessageError` on anything a receiver would
+    refuse (NaN, a misplaced infinity, an empty sender, a value of the wrong type, ...)."""
     name = _TYPE_NAME.get(type(msg))
     if name is None:
         raise UnknownMessageType(f"not a comap message: {type(msg).__name__}")
     try:
-        kind: Any = type(msg)  # a class is hashable (functools.cache's key)
-        body = _fast_enc(kind, False)(msg)
-    except Exception:  # noqa: BLE001 - anything the fast path does not take: the checking encoder
-        body = _enc_obj(msg)
-    out = {"type": name, "version": body.pop("version")}
-    # an optional field left at None is not written: a peer whose schema predates the field still
-    # decodes the message (the decoder takes a missing optional field as its default)
-    meta = _Fields.of(type(msg))
-    out.update((k, v) for k, v in body.items() if not (v is None and k in meta.none_default))
-    return json.dumps(out, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
+        data = _ENCODER.encode((SCHEMA_VERSION, msg))
+    except Exception as exc:  # noqa: BLE001 - a value msgpack cannot carry (an int beyond 64 bits, ...)
+        raise MalformedMessage(f"{name}: cannot be encoded: {exc}") from None
+    decode(data)  # the receiver's checks, so that nothing leaves that a peer would drop
+    return data
 
 
-def _fail(path: str, what: str) -> MalformedMessage:
-    return MalformedMessage(f"{path}: {what}")
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>(?:\[\d+\])*)`)?$", re.S)
+_NOT_FINITE = re.compile(r"^Expected `float` [<>]= -?1\.7976931348623157e\+308$")
+_LENGTH = re.compile(r"^Expected `array` of (?P<bound>at least|at most) length (?P<n>\d+), got (?P<got>\d+)$")
 
 
-def _dec(raw: Any, hint: Any, path: str, inf_ok: bool) -> Any:
-    origin = get_origin(hint)
-    if hint is str:
-        if not isinstance(raw, str):
-            raise _fail(path, f"expected a string, got {type(raw).__name__}")
-        return raw
-    if hint is bool:
-        if not isinstance(raw, bool):
-            raise _fail(path, f"expected a boolean, got {type(raw).__name__}")
-        return raw
-    if hint is int:
-        if not isinstance(raw, int) or isinstance(raw, bool):
-            raise _fail(path, f"expected an integer, got {type(raw).__name__}")
-        return raw
-    if hint is float:
-        if isinstance(raw, str) and inf_ok and raw in ("inf", "-inf"):
-            return math.inf if raw == "inf" else -math.inf
-        if not isinstance(raw, (int, float)) or isinstance(raw, bool):
-            raise _fail(path, f"expected a number, got {type(raw).__name__}")
-        v = float(raw)
-        if not math.isfinite(v):
-            raise _fail(path, "not a finite number")
-        return v
-    if hint is type(None):
-        if raw is not None:
-            raise _fail(path, "expected null")
-        return None
-    if origin in (Union, types.UnionType):
-        args = get_args(hint)
-        if raw is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        if len(inner) != 1:
-            raise _fail(path, "unsupported union in schema")
-        return _dec(raw, inner[0], path, inf_ok)
-    if origin is Literal:
-        allowed = get_args(hint)
-        if not isinstance(raw, str) or raw not in allowed:
-            raise _fail(path, f"must be one of {list(allowed)}, got {raw!r}")
-        return raw
-    if origin is frozenset:
-        if not isinstance(raw, list):
-            raise _fail(path, "expected an array")
-        (arg,) = get_args(hint)
-        return frozenset(_dec(v, arg, f"{path}[{i}]", inf_ok) for i, v in enumerate(raw))
-    if origin is tuple:
-        if not isinstance(raw, list):
-            raise _fail(path, "expected an array")
-        args = get_args(hint)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_dec(v, args[0], f"{path}[{i}]", inf_ok) for i, v in enumerate(raw))
-        if len(raw) != len(args):
-            raise _fail(path, f"expected {len(args)} items, got {len(raw)}")
-        pairs = enumerate(zip(raw, args, strict=True))
-        return tuple(_dec(v, a, f"{path}[{i}]", inf_ok) for i, (v, a) in pairs)
-    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
-        if not isinstance(raw, dict):
-            raise _fail(path, "expected an object")
-        return _dec_obj(raw, hint, path)
-    raise _fail(path, f"unsupported schema type {hint!r}")  # pragma: no cover (a schema bug)
+def _strip(hint: Any) -> Any:
+    """``X`` of ``Annotated[X, ...]`` and of ``X | None``."""
+    while True:
+        origin = get_origin(hint)
+        if origin is Annotated:
+            hint = get_args(hint)[0]
+        elif origin is Union or type(hint).__name__ == "UnionType":
+            inner = [a for a in get_args(hint) if a is not type(None)]
+            if len(inner) != 1:
+                return hint
+            hint = inner[0]
+        else:
+            return hint
 
 
-def _dec_obj(raw: dict[str, Any], cls: type[Any], path: str) -> Any:
-    meta = _Fields.of(cls)
-    missing = [n for n in meta.names if n not in raw and n not in meta.optional]
-    extra = [k for k in raw if k not in meta.names]
-    if missing:
-        raise _fail(path or cls.__name__, f"missing field(s) {missing}")
-    if extra:
-        raise _fail(path or cls.__name__, f"unknown field(s) {extra}")
-    prefix = f"{path}." if path else ""
-    values = {n: _dec(raw[n], meta.hints[n], prefix + n, n in meta.inf_ok) for n in meta.names if n in raw}
-    return cls(**values)
+def _fields(cls: type[Any]) -> list[tuple[str, Any]]:
+    """``(name, type)`` of a struct's fields in wire order (after its tag, if it has one)."""
+    return [(f.name, f.type) for f in msgspec.structs.fields(cls)]
 
 
-class _Mismatch(Exception):
-    """The fast decoder met something it does not take: the checking decoder says what (or takes it)."""
+def _where(cls: type[Any], indices: list[int]) -> tuple[str, Any]:
+    """The field path (``records[0].price_s``) of a wire path (``[5][0][5]``) in ``cls``, and its type."""
+    path, tagged = "", True
+    hint: Any = cls
+    for i in indices:
+        hint = _strip(hint)
+        if isinstance(hint, type) and issubclass(hint, msgspec.Struct):
+            fields = _fields(hint)
+            j = i - 1 if tagged else i
+            tagged = False
+            if j < 0:
+                return path + ("." if path else "") + "<tag>", int
+            if j >= len(fields):
+                return path + f"[{i}]", None
+            name, hint = fields[j]
+            path += ("." if path else "") + name
+        else:
+            args = get_args(hint)
+            if get_origin(hint) is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+                hint = args[i] if i < len(args) else None
+            else:
+                hint = args[0] if args else None
+            path += f"[{i}]"
+    return path, hint
 
 
-@functools.cache
-def _fast(hint: Any, inf_ok: bool) -> Callable[[Any], Any]:  # noqa: C901 - one case per schema type
-    """A decoder of ``hint`` built once per type: the same checks as :func:`_dec` without the error
-    paths (it raises :class:`_Mismatch`; :func:`decode` then runs :func:`_dec_obj` for the message)."""
-    origin = get_origin(hint)
-    isfinite = math.isfinite
-    if hint in (str, bool, int):
-        exact = hint
+def _explain(name: str, cls: type[Any], error: str) -> str:
+    """msgspec's error (``Expected ... - at `$[5][0][5]```) with the message type and field names."""
+    m = _AT.match(error)
+    what, wire = (m.group("what"), m.group("path") or "") if m else (error, "")
+    indices = [int(x) for x in re.findall(r"\[(\d+)\]", wire)]
+    path, hint = _where(cls, indices)
+    inner = _strip(hint) if indices else cls
+    n = _LENGTH.match(what)
+    if n and isinstance(inner, type) and issubclass(inner, msgspec.Struct):
+        names = [f for f, _ in _fields(inner)]
+        shift = 1 if inner is cls else 0  # the tag
+        have, need = int(n.group("got")) - shift, int(n.group("n")) - shift
+        if n.group("bound") == "at least":
+            what = f"missing field(s) {names[max(have, 0):need]}"
+        else:
+            what = f"{have - len(names)} unknown field(s) after {names[-1] if names else 'the tag'}"
+    if _NOT_FINITE.match(what):
+        what = "expected a finite number (NaN and infinities are refused here)"
+    where = f"{name}.{path}" if path else name
+    return f"{where}: {what}"
 
-        def scalar(raw: Any) -> Any:
-            if type(raw) is not exact:
-                raise _Mismatch
-            return raw
-        return scalar
-    if hint is float:
-        def number(raw: Any) -> float:
-            t = type(raw)
-            if t is float:
-                if not isfinite(raw):
-                    raise _Mismatch
-                return raw
-            if t is int:
-                return float(raw)
-            if inf_ok and t is str and raw in ("inf", "-inf"):
-                return math.inf if raw == "inf" else -math.inf
-            raise _Mismatch
-        return number
-    if hint is type(None):
-        def none(raw: Any) -> None:
-            if raw is not None:
-                raise _Mismatch
-        return none
-    if origin in (Union, types.UnionType):
-        one = _fast(_optional_of(hint), inf_ok)
-        nullable = type(None) in get_args(hint)
 
-        def optional(raw: Any) -> Any:
-            if raw is None and nullable:
-                return None
-            return one(raw)
-        return optional
-    if origin is Literal:
-        allowed = frozenset(get_args(hint))
+def _check_prices(msg: Any) -> None:
+    """NaN is no price (infinities are): the one check the field types cannot say."""
+    fields: list[tuple[str, float]] = []
+    if isinstance(msg, MarketState):
+        fields += [(f"records[{i}].price_s", r.price_s) for i, r in enumerate(msg.records)]
+        fields += [(f"claims[{i}].bid_s", c.bid_s) for i, c in enumerate(msg.claims)]
+    elif isinstance(msg, Claim):
+        fields.append(("claim.bid_s", msg.claim.bid_s))
+    elif isinstance(msg, Grant | Release | Reject):
+        fields.append(("record.price_s", msg.record.price_s))
+    for path, value in fields:
+        if value != value:
+            raise MalformedMessage(f"{type_name(msg)}.{path}: not a number (NaN)")
 
-        def literal(raw: Any) -> Any:
-            if type(raw) is not str or raw not in allowed:
-                raise _Mismatch
-            return raw
-        return literal
-    if origin is frozenset:
-        (arg,) = get_args(hint)
-        item = _fast(arg, inf_ok)
 
-        def fset(raw: Any) -> frozenset[Any]:
-            if type(raw) is not list:
-                raise _Mismatch
-            return frozenset(map(item, raw))
-        return fset
-    if origin is tuple:
-        args = get_args(hint)
-        if len(args) == 2 and args[1] is Ellipsis:
-            item = _fast(args[0], inf_ok)
+def _reason(exc: Exception) -> str:
+    if isinstance(exc, UnicodeDecodeError):
+        return f"a string that is not UTF-8 ({exc.reason})"
+    if isinstance(exc, RecursionError):
+        return "nested too deeply"
+    return str(exc) if isinstance(exc, msgspec.DecodeError) else f"{type(exc).__name__}: {exc}"
 
-            def variadic(raw: Any) -> tuple[Any, ...]:
-                if type(raw) is not list:
-                    raise _Mismatch
-                return tuple(map(item, raw))
-            return variadic
-        items = tuple(_fast(a, inf_ok) for a in args)
-        n = len(items)
-        if all(a is float for a in args) and not inf_ok:
-            def floats(raw: Any) -> tuple[float, ...]:
-                if type(raw) is not list or len(raw) != n:
-                    raise _Mismatch
-                out = tuple(float(v) if type(v) is int else v for v in raw)
-                for v in out:
-                    if type(v) is not float or not isfinite(v):
-                        raise _Mismatch
-                return out
-            return floats
 
-        def fixed(raw: Any) -> tuple[Any, ...]:
-            if type(raw) is not list or len(raw) != n:
-                raise _Mismatch
-            return tuple(f(v) for f, v in zip(items, raw, strict=True))
-        return fixed
-    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
-        meta = _Fields.of(hint)
-        cls: Any = hint
-        names = frozenset(meta.names)
-        required = frozenset(n for n in meta.names if n not in meta.optional)
-        fields: dict[str, Callable[[Any], Any]] = {}
-        # plain frozen dataclasses (no __post_init__, no slots, defaults only by value) are filled directly
-        dfields = dataclasses.fields(cls)
-        direct = (not hasattr(cls, "__post_init__") and not hasattr(cls, "__slots__")
-                  and all(f.default_factory is dataclasses.MISSING for f in dfields))
-        defaults = {f.name: f.default for f in dfields if f.default is not dataclasses.MISSING}
-        new = object.__new__
-
-        def obj(raw: Any) -> Any:
-            if type(raw) is not dict:
-                raise _Mismatch
-            keys = raw.keys()
-            if not required <= keys or not keys <= names:
-                raise _Mismatch
-            if not fields:  # built on first use: a dataclass may name itself (or a later one)
-                fields.update({n: _fast(meta.hints[n], n in meta.inf_ok) for n in meta.names})
-            values = {k: fields[k](v) for k, v in raw.items()}
-            if direct:  # what the generated __init__ does, without its per-field object.__setattr__
-                out = new(cls)
-                d = out.__dict__
-                d.update(defaults)
-                d.update(values)
-                return out
-            return cls(**values)
-        return obj
-    raise _Mismatch
+def _diagnose(data: bytes) -> MessageError:
+    """Why ``data`` is no valid message: the frame, the version, the tag, then the type's own fields."""
+    if data[:1] == b"{":
+        return UnsupportedVersion(f"a JSON message (schema version 1); this build speaks version "
+                                  f"{SCHEMA_VERSION} (MessagePack)")
+    try:
+        header = _HEADER.decode(data)
+    except Exception as exc:  # noqa: BLE001 - whatever the parser says of these bytes
+        return MalformedMessage(f"not a message frame [version, body]: {_reason(exc)}")
+    if header.version != SCHEMA_VERSION:
+        return UnsupportedVersion(f"schema version {header.version} (this build speaks {SCHEMA_VERSION})")
+    body = bytes(header.body)
+    try:
+        tag = _TAG.decode(body).tag
+    except Exception as exc:  # noqa: BLE001
+        return MalformedMessage(f"the body is no [tag, ...] array: {_reason(exc)}")
+    name = _BY_TAG.get(tag)
+    if name is None:
+        return UnknownMessageType(f"unknown message type tag {tag}")
+    try:
+        _BODY[tag].decode(body)
+    except msgspec.ValidationError as exc:
+        return MalformedMessage(_explain(name, MESSAGE_TYPES[name], str(exc)))
+    except Exception as exc:  # noqa: BLE001
+        return MalformedMessage(f"{name}: {_reason(exc)}")
+    return MalformedMessage(f"{name}: refused")  # pragma: no cover (the frame decoder and this agree)
 
 
 def decode(data: bytes | bytearray | memoryview | str) -> Msg:
     """Parse one message. Raises :class:`MalformedMessage`, :class:`UnknownMessageType` or
     :class:`UnsupportedVersion`; never anything else."""
+    raw = data.encode("utf-8", errors="replace") if isinstance(data, str) else bytes(data)
+    if len(raw) > MAX_MESSAGE_BYTES:
+        raise MalformedMessage(f"message of {len(raw)} bytes exceeds {MAX_MESSAGE_BYTES}")
     try:
-        raw_bytes = data.encode("utf-8", errors="replace") if isinstance(data, str) else bytes(data)
-        size = len(raw_bytes)
-        if size > MAX_MESSAGE_BYTES:
-            raise MalformedMessage(f"message of {size} bytes exceeds {MAX_MESSAGE_BYTES}")
-        text = raw_bytes.decode("utf-8")
-        obj = json.loads(text, parse_constant=_no_constant)
-    except MessageError:
-        raise
-    except (UnicodeDecodeError, ValueError, RecursionError, TypeError) as exc:
-        raise MalformedMessage(f"not JSON: {exc}") from None
-    if not isinstance(obj, dict):
-        raise MalformedMessage("a message is a JSON object")
-    name = obj.pop("type", None)
-    if not isinstance(name, str):
-        raise MalformedMessage("missing or non-string 'type'")
-    cls = MESSAGE_TYPES.get(name)
-    if cls is None:
-        raise UnknownMessageType(f"unknown message type {name!r}")
-    version = obj.get("version")
-    if not isinstance(version, int) or isinstance(version, bool):
-        raise MalformedMessage("missing or non-integer 'version'")
-    if version != SCHEMA_VERSION:
-        raise UnsupportedVersion(f"{name} version {version} (this build speaks {SCHEMA_VERSION})")
-    try:
-        try:
-            schema: Any = cls
-            msg = _fast(schema, False)(obj)
-        except Exception:  # noqa: BLE001 - anything the fast path does not take: the checking decoder
-            # names the field at fault (or takes the message)
-            msg = _dec_obj(obj, cls, "")
-    except RecursionError:
-        raise MalformedMessage("nested too deeply") from None
-    if not msg.sender:
-        raise MalformedMessage("sender: must not be empty")
-    if msg.seq < 0:
-        raise MalformedMessage(f"seq: must be >= 0, got {msg.seq}")
-    return typing.cast(Msg, msg)
-
-
-def _no_constant(name: str) -> Any:
-    raise MalformedMessage(f"JSON constant {name} is not allowed")
+        frame = _FRAME.decode(raw)
+    except Exception:  # noqa: BLE001 - DecodeError, bad UTF-8, RecursionError, ...: say which and why
+        raise _diagnose(raw) from None
+    if frame.version != SCHEMA_VERSION:
+        raise UnsupportedVersion(f"schema version {frame.version} (this build speaks {SCHEMA_VERSION})")
+    _check_prices(frame.msg)
+    return frame.msg
 
 
 class Decoder:
@@ -793,6 +544,6 @@ __all__ = [
     "MessageError", "MalformedMessage", "UnknownMessageType", "UnsupportedVersion",
     "TaskInfo", "TaskRecord", "ClaimRecord", "PlanLeg",
     "VehicleState", "PlanSummary", "TaskAnnouncement", "ObstacleReport", "MarketState", "Claim", "Grant",
-    "Release", "Reject", "Ack", "PrePlan", "Command", "Msg", "MESSAGE_TYPES",
+    "Release", "Reject", "Ack", "PrePlan", "Command", "Msg", "MESSAGE_TYPES", "MESSAGE_TAGS",
     "type_name", "recipient", "encode", "decode", "Decoder",
 ]

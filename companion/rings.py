@@ -20,7 +20,9 @@ Pure functions; the agent calls them (``Agent.correct_trajectory``, ``Agent.valu
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+
+from msgspec.structs import replace
 
 from common.agent_io import SeenObstacle
 from common.coverage import polygon_distance_m

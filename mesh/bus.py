@@ -11,7 +11,7 @@ are within ``min(R^c_s, R^c_r)`` of each other (positions are supplied by the si
 :meth:`MemoryBus.set_positions`; a node without a position, e.g. the ground station, hears and is heard
 by everyone). On top of range it can lose, delay (fixed + uniform jitter, so messages may reorder) and
 duplicate copies, each with a seeded ``numpy.random.Generator``, so a run is repeatable for a seed.
-``wire=True`` sends every copy through the JSON codec (``common.messages.encode`` / ``decode``); an
+``wire=True`` sends every copy through the MessagePack codec (``common.messages.encode`` / ``decode``); an
 endpoint given a :class:`mesh.security.Channel` (``endpoint(..., security=)``, with ``wire=True``) also
 seals what it publishes and opens what it receives, exactly as :class:`~mesh.zenoh_bus.ZenohBus` does
 (refusals counted in the channel's ``rejected`` and in ``stats.rejected``). The simulator runs without:

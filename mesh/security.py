@@ -6,8 +6,9 @@ node, or the mock's world, which holds every sensor identity). ``comap-gcs keys 
 private identity file per identity (0600) and one **trust file** (``trust.json``: the fleet's members,
 their roles and public keys), the fleet's trust root, given to everybody.
 
-The envelope, put around the ``common.messages`` JSON by the mesh adapter (``ZenohBus``, ``MemoryBus``
-with ``wire=True``) and checked before anything reaches the agent::
+The envelope, put around the encoded ``common.messages`` frame (the MessagePack bytes, signed as they
+are) by the mesh adapter (``ZenohBus``, ``MemoryBus`` with ``wire=True``) and checked before anything
+reaches the agent::
 
     b"CMS1" | u8 len(name) | name (UTF-8) | u64 seq (big-endian) | Ed25519 signature (64) | payload
 

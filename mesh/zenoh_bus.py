@@ -4,7 +4,7 @@
 
     cfg = ZenohConfig(listen=("tcp/127.0.0.1:7447",), connect=("tcp/127.0.0.1:7448",))
     with ZenohBus("U1", fleet="demo", config=cfg) as bus:     # declares the liveliness token of U1
-        bus.publish(keys.vehicle_state("demo", "U1"), msg)    # common.messages JSON on the wire
+        bus.publish(keys.vehicle_state("demo", "U1"), msg)    # common.messages MessagePack on the wire
         for key, msg in bus.drain_keyed(): ...                # or bus.drain() (the Bus protocol)
         bus.alive()                                           # vehicle ids whose token is alive
 

@@ -70,7 +70,7 @@ class SimParams:
     comm_delay_s: float = 0.0
     comm_jitter_s: float = 0.0
     comm_duplicate: float = 0.0
-    wire: bool = False  # send every message through the JSON codec
+    wire: bool = False  # send every message through the codec (common.messages)
     fleet: str = "sim"
     l1_turn_radii: float = L1_TURN_RADII  # path-following look-ahead (sitl_mock.sim_flight)
     launch_sequence: bool = True  # shared launch sites depart in sequence (common.launch); False: all at 0

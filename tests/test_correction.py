@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -568,7 +569,8 @@ def test_a_landed_neighbour_is_not_in_the_way_however_its_plan_ends() -> None:
                                  safety_radius_m=60.0)}
     assert neighbour_tracks("U1", 10.0, landed, plans, 60.0, p).all == ()
     for pos, vel in (((8.0, 0.0, 30.0), (0.0, 0.0, 0.0)), ((8.0, 0.0, 0.5), (0.0, 0.0, 3.0))):
-        climbing = {"U2": replace(landed["U2"], position_m=pos, velocity_m_s=vel)}  # hovering / lifting off
+        # hovering / lifting off
+        climbing = {"U2": msgspec.structs.replace(landed["U2"], position_m=pos, velocity_m_s=vel)}
         assert [nb.id for nb in neighbour_tracks("U1", 10.0, climbing, plans, 60.0, p).all] == ["U2"]
 
 

@@ -14,11 +14,11 @@ import json
 import math
 import threading
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pytest
+from msgspec.structs import replace
 
 from common import keys
 from common.messages import (

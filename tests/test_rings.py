@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from msgspec.structs import replace
 from test_correction import fixed_wing, fly, multirotor, strip, world
 
 from common.agent_io import SeenObstacle
@@ -126,7 +127,7 @@ def test_a_ring_found_worth_flying_stays_so_when_the_neighbour_it_was_won_from_d
     assert agent.valuation(info).able  # ... but the ring stays worth this vehicle's time
     assert agent.deadline_s(info.task_id) == pytest.approx(holding)
     # another ring, never found worth flying, is judged by the deadline as it is
-    other = TaskInfo(**{**info.__dict__, "task_id": "ring-A1-O9"})
+    other = replace(info, task_id="ring-A1-O9")
     assert agent.valuation(other).reason == "deadline"
 
 

@@ -9,10 +9,11 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from common import keys
-from common.messages import Command, PrePlan, VehicleState
+from common.messages import SCHEMA_VERSION, Command, PrePlan, VehicleState
 from mesh.bus import Bus
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, ZenohConfigError, free_tcp_port, full_mesh
 
@@ -79,7 +80,7 @@ def test_malformed_payloads_are_counted_and_dropped(pair: tuple[ZenohBus, ZenohB
 
     def poke() -> None:
         a.publish_raw(key, b"\xff\xfe not json")
-        a.publish_raw(key, b'{"type":"no_such_type","version":1}')
+        a.publish_raw(key, msgspec.msgpack.encode([SCHEMA_VERSION, [99, "U1", 1, 0.0]]))  # no such tag
         a.publish(key, good)
         received.extend(b.drain())
 
