@@ -37,15 +37,16 @@ described in ``docs/auction.md``.
 
 from __future__ import annotations
 
+import math
 import numbers
 import re
-import sys
 from collections import Counter
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import msgspec
 
 from common.errors import ComapError
+from common.limits import MAX_PLAN_COORD_M, MAX_PLAN_SPEED_M_S
 from common.types import KeyTarget
 
 SCHEMA_VERSION = 2  # 1 was the JSON wire format (docs/mesh.md)
@@ -55,10 +56,23 @@ TaskStatus = Literal["open", "locked", "done", "abandoned"]
 TASK_STATUSES: tuple[TaskStatus, ...] = ("open", "locked", "done", "abandoned")
 CommandKind = Literal["start", "hold", "resume", "return"]
 
-_BIG = sys.float_info.max
-Finite = Annotated[float, msgspec.Meta(ge=-_BIG, le=_BIG)]  # refuses NaN and infinities
-Price = float  # a price or a bid: +inf / -inf allowed, NaN refused (checked after decoding)
-Vec3F = tuple[Finite, Finite, Finite]
+# Every float on the wire is finite and within a range its unit gives (a bound refuses NaN too): no
+# position beyond the local frame, no speed no airframe flies, no time past the year 2286. A price or
+# bid may also be +inf / -inf (NaN and other values beyond the time range are refused after decoding).
+MAX_COORD_M = MAX_PLAN_COORD_M  # 1e7 m: a position, a radius, a height
+MAX_SPEED_M_S = MAX_PLAN_SPEED_M_S  # 1000 m/s
+MAX_TIME_S = 1e10  # s: fleet time may be Unix time (GPS)
+MAX_ANGLE_RAD = 1e4
+MAX_NUMBER = 1e12  # any other float (a lap count)
+
+Metres = Annotated[float, msgspec.Meta(ge=-MAX_COORD_M, le=MAX_COORD_M)]
+Speed = Annotated[float, msgspec.Meta(ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)]
+Seconds = Annotated[float, msgspec.Meta(ge=-MAX_TIME_S, le=MAX_TIME_S)]
+Angle = Annotated[float, msgspec.Meta(ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)]
+Finite = Annotated[float, msgspec.Meta(ge=-MAX_NUMBER, le=MAX_NUMBER)]
+Price = float  # a price or a bid in seconds, or +inf / -inf (checked after decoding)
+Vec3M = tuple[Metres, Metres, Metres]
+Vec3V = tuple[Speed, Speed, Speed]
 Id = Annotated[str, msgspec.Meta(min_length=1)]
 
 
@@ -88,7 +102,7 @@ class _Message(_Value, frozen=True):
 
     sender: Id
     seq: Annotated[int, msgspec.Meta(ge=0)]
-    sent_s: Finite
+    sent_s: Seconds
 
 
 # ----------------------------------------------------------------------------------------------- values
@@ -107,14 +121,14 @@ class TaskInfo(_Value, frozen=True):
     """
 
     task_id: str
-    position_m: Vec3F
+    position_m: Vec3M
     sensors: frozenset[str]
-    survey_radius_m: Finite
-    survey_time_s: Finite
+    survey_radius_m: Metres
+    survey_time_s: Seconds
     discovered_by: str
-    discovered_at_s: Finite
+    discovered_at_s: Seconds
     survey_laps: Finite = 0.0
-    keep_clear_m: Finite = 0.0
+    keep_clear_m: Metres = 0.0
     optional: bool = False
 
     @staticmethod
@@ -159,14 +173,14 @@ class ClaimRecord(_Value, frozen=True):
     epoch: int
     claimant: str
     bid_s: Price
-    t_s: Finite = 0.0
+    t_s: Seconds = 0.0
 
 
 class PlanLeg(_Value, frozen=True):
     """One remaining waypoint of a plan with the time the vehicle expects to pass it."""
 
-    position_m: Vec3F
-    t_s: Finite
+    position_m: Vec3M
+    t_s: Seconds
     kind: Literal["navigation", "mapping", "maneuver"]
     task: str | None
 
@@ -177,12 +191,12 @@ class PlanLeg(_Value, frozen=True):
 class VehicleState(_Message, frozen=True, tag=1):
     """``vehicle/<id>/state``: pose, velocity and the vehicle's time, a few Hz."""
 
-    t_s: Finite
-    position_m: Vec3F
-    velocity_m_s: Vec3F
-    heading_rad: Finite
-    pitch_rad: Finite
-    safety_radius_m: Finite | None = None  # the sender's R^s (optional: peers without it are judged by own)
+    t_s: Seconds
+    position_m: Vec3M
+    velocity_m_s: Vec3V
+    heading_rad: Angle
+    pitch_rad: Angle
+    safety_radius_m: Metres | None = None  # the sender's R^s (optional: peers without it are judged by own)
     paused: bool | None = None  # True: the operator is in command of the sender (it flies no plan; optional)
 
 
@@ -192,8 +206,8 @@ class PlanSummary(_Message, frozen=True, tag=2):
     plan_rev: int
     tasks: tuple[str, ...]
     legs: tuple[PlanLeg, ...]
-    remaining_time_s: Finite
-    flown_time_s: Finite
+    remaining_time_s: Seconds
+    flown_time_s: Seconds
 
 
 class TaskAnnouncement(_Message, frozen=True, tag=3):
@@ -206,10 +220,10 @@ class ObstacleReport(_Message, frozen=True, tag=4):
     """``vehicle/<id>/detections``: an obstacle sensed by ``sender``."""
 
     obstacle_id: str
-    center_m: Vec3F
-    radius_m: Finite
-    height_m: Finite | None
-    seen_s: Finite
+    center_m: Vec3M
+    radius_m: Metres
+    height_m: Metres | None
+    seen_s: Seconds
 
 
 class MarketState(_Message, frozen=True, tag=5):
@@ -369,7 +383,7 @@ def encode(msg: Msg) -> bytes:
 
 
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>(?:\[\d+\])*)`)?$", re.S)
-_NOT_FINITE = re.compile(r"^Expected `float` [<>]= -?1\.7976931348623157e\+308$")
+_OUT_OF_RANGE = re.compile(r"^Expected `float` [<>]= (?P<bound>-?[0-9.e+]+)$")
 _LENGTH = re.compile(r"^Expected `array` of (?P<bound>at least|at most) length (?P<n>\d+), got (?P<got>\d+)$")
 
 
@@ -435,14 +449,16 @@ def _explain(name: str, cls: type[Any], error: str) -> str:
             what = f"missing field(s) {names[max(have, 0):need]}"
         else:
             what = f"{have - len(names)} unknown field(s) after {names[-1] if names else 'the tag'}"
-    if _NOT_FINITE.match(what):
-        what = "expected a finite number (NaN and infinities are refused here)"
+    r = _OUT_OF_RANGE.match(what)
+    if r:
+        what = f"expected a finite number within +-{abs(float(r.group('bound'))):g}"
     where = f"{name}.{path}" if path else name
     return f"{where}: {what}"
 
 
 def _check_prices(msg: Any) -> None:
-    """NaN is no price (infinities are): the one check the field types cannot say."""
+    """NaN is no price, nor a finite price beyond the time range (infinities are): the one check
+    the field types cannot say."""
     fields: list[tuple[str, float]] = []
     if isinstance(msg, MarketState):
         fields += [(f"records[{i}].price_s", r.price_s) for i, r in enumerate(msg.records)]
@@ -454,6 +470,9 @@ def _check_prices(msg: Any) -> None:
     for path, value in fields:
         if value != value:
             raise MalformedMessage(f"{type_name(msg)}.{path}: not a number (NaN)")
+        if MAX_TIME_S < abs(value) < math.inf:
+            raise MalformedMessage(f"{type_name(msg)}.{path}: expected +-inf or a number within "
+                                   f"+-{MAX_TIME_S:g}")
 
 
 def _reason(exc: Exception) -> str:

@@ -139,6 +139,13 @@ class MemoryEndpoint:
     def publish(self, key: str, msg: Msg) -> None:
         self.bus._publish(self, key, msg)
 
+    def publish_raw(self, key: str, payload: bytes) -> None:
+        """Put ``payload`` on ``key`` as it is (sealed when secured; wire mode only), as
+        :meth:`mesh.zenoh_bus.ZenohBus.publish_raw` does: how tests and the fuzzer send garbage."""
+        if not self.bus.wire:
+            raise ValueError("publish_raw needs wire=True (copies are bytes)")
+        self.bus._publish(self, key, bytes(payload))
+
     def _pop_ready(self) -> Msg | None:
         while self._queue and self._queue[0][0] <= self.bus.now_s + 1e-12:
             _, _, key, payload = heapq.heappop(self._queue)
@@ -248,10 +255,10 @@ class MemoryBus:
         return math.dist(pa, pb) <= reach
 
     # ---- sending -----------------------------------------------------------------------------------
-    def _publish(self, sender: MemoryEndpoint, key: str, msg: Msg) -> None:
+    def _publish(self, sender: MemoryEndpoint, key: str, msg: Msg | bytes) -> None:
         st = self.stats
         st.published += 1
-        payload: Msg | bytes = encode(msg) if self.wire else msg
+        payload: Msg | bytes = msg if isinstance(msg, bytes) else encode(msg) if self.wire else msg
         if sender.security is not None and isinstance(payload, bytes):
             sealed = sender.security.seal(key, payload)
             if sealed is None:  # none of its identities may publish here: nothing leaves
@@ -261,7 +268,7 @@ class MemoryBus:
         size = len(payload) if isinstance(payload, bytes) else 0
         if size:
             st.bytes_published += size
-            self.bytes_by_type[type_name(msg)] += size
+            self.bytes_by_type["raw" if isinstance(msg, bytes) else type_name(msg)] += size
         for rid, ep in self._endpoints.items():
             if ep is sender or not ep.wants(key):
                 continue

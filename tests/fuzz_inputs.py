@@ -1,6 +1,7 @@
-"""Seeded fuzzing of comap's hostile-input edges: scenario YAML, plan JSON and MAVLink datagrams.
+"""Seeded fuzzing of comap's hostile-input edges: scenario YAML, plan JSON, MAVLink datagrams and mesh
+messages.
 
-Three fuzzers, one seed each (the same seed gives the same inputs):
+Four fuzzers, one seed each (the same seed gives the same inputs):
 
 - **scenarios**: a valid scenario is parsed, mutated (type swaps, huge / tiny / NaN / inf numbers,
   physically absurd values of every numeric field, integers of thousands of digits, deep nesting,
@@ -13,14 +14,22 @@ Three fuzzers, one seed each (the same seed gives the same inputs):
   truncated and concatenated frames, valid frames with random payload bytes, and frames built field
   by field with hostile values (NaN, inf, denormals, out-of-range parameters) for every
   COMMAND_LONG / COMMAND_INT id the mock handles, PARAM_SET / PARAM_REQUEST_*, the mission protocol
-  (counts without items, items out of sequence, stale downloads) and offboard setpoints.
+  (counts without items, items out of sequence, stale downloads) and offboard setpoints;
+- **messages**: valid mesh messages of every type, their MessagePack frames damaged byte by byte or
+  with one item replaced (NaN, infinities, 1e308, 64-bit extremes, empty, 100 000-character and
+  bidi strings, wrong types, arrays too short or too long, nesting up to 100 000 deep, another type's
+  tag, other versions), each through ``common.messages.Decoder``, a secured ``MemoryBus`` endpoint
+  (signed by the member the message claims to be from) and a companion's agent in process.
 
 Invariants: a CLI exits 0 or 2 (``upload``: 1 too, a vehicle that did not answer) with a message and
 never a traceback, within ``--timeout`` seconds and a memory limit; the mock keeps sending heartbeats
 and answering a parameter read during and after the datagrams, returns to an idle mission protocol
-(a new ground station's download is served) and exits on SIGTERM.
+(a new ground station's download is served) and exits on SIGTERM; a message is decoded or refused with
+a typed error (naming its type once the frame and tag are readable), never raises in the decoder, the
+bus or the agent, the bus's counts balance and the agent still steps after them.
 
-``python tests/fuzz_inputs.py --scenarios 400 --plans 200 --datagrams 40000`` (``make fuzz``) runs
+``python tests/fuzz_inputs.py --scenarios 400 --plans 200 --datagrams 40000 --messages 20000``
+(``make fuzz``) runs
 every CLI as a subprocess; ``tests/test_fuzz.py`` runs a small subset in-process. Exit code 0 when
 no invariant broke, 1 otherwise; ``--json FILE`` writes the tallies.
 """
@@ -998,11 +1007,241 @@ def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_
 # ------------------------------------------------------------------------------------------------
 
 
+# ------------------------------------------------------------------------------------------------
+# mesh messages
+
+HOSTILE_ITEMS: tuple[Any, ...] = (
+    math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, 0.0, -0.0, 2**63 - 1, -(2**63), 2**64 - 1, -1, 0,
+    "", "\x00", "x" * 100_000, "\u202e\ufeff", "U1", "comap/v1/../..", None, True, False, b"\xff\xfe",
+    [], [None], {}, {"a": 1}, [1.0, 2.0], [1.0, 2.0, 3.0, 4.0], [math.nan] * 3, list(range(50_000)),
+)
+
+
+def base_messages(rng: random.Random, now_s: float = 0.0) -> list[Any]:
+    """One valid message of every type, with seeded values (prices infinite now and then), stamped
+    about ``now_s`` (up to a minute ahead: clocks of the fleet differ), so that a receiver takes the
+    states as fresh for a while."""
+    from common.messages import (
+        Ack,
+        Claim,
+        ClaimRecord,
+        Command,
+        Grant,
+        MarketState,
+        ObstacleReport,
+        PlanLeg,
+        PlanSummary,
+        PrePlan,
+        Reject,
+        Release,
+        TaskAnnouncement,
+        TaskInfo,
+        TaskRecord,
+        VehicleState,
+    )
+
+    def xyz() -> tuple[float, float, float]:  # near the builtin scenario's vehicles now and then
+        return (rng.uniform(-3000, 3000), rng.uniform(-3000, 3000), rng.uniform(0, 300))
+
+    def velocity() -> tuple[float, float, float]:
+        return (rng.uniform(-40, 40), rng.uniform(-40, 40), rng.uniform(-5, 5))
+
+    def price() -> float:
+        return rng.choice([math.inf, -math.inf, rng.uniform(0, 5000)])
+
+    sender, other, t = rng.choice(["U2", "U3"]), "U4", now_s + rng.uniform(-2.0, 60.0)
+    info = TaskInfo(f"K{rng.randrange(9)}", xyz(), frozenset(rng.sample(["rgb", "ir", "lidar"], 2)),
+                    rng.uniform(10, 200), rng.uniform(0, 120), sender, t, rng.uniform(0, 3), 0.0,
+                    rng.random() < 0.5)
+    rec = TaskRecord(info.task_id, sender, rng.randrange(4), rng.randrange(9), rng.choice([sender, None]),
+                     price(), rng.choice(["open", "locked", "done", "abandoned"]))
+    claim = ClaimRecord(info.task_id, sender, rec.epoch, other, price(), t)
+    legs = tuple(PlanLeg(xyz(), t + 10.0 * i, rng.choice(["navigation", "mapping", "maneuver"]),
+                         rng.choice([None, "A1", info.task_id])) for i in range(rng.randrange(1, 12)))
+    seq = rng.randrange(1 << 40)
+    return [
+        VehicleState(sender, seq, t, t, xyz(), velocity(), rng.uniform(-3, 3), rng.uniform(-0.3, 0.3),
+                     rng.choice([None, 60.0]), rng.choice([None, True, False])),
+        PlanSummary(sender, seq, t, rng.randrange(50), ("A1", info.task_id), legs, rng.uniform(0, 4000), t),
+        TaskAnnouncement(sender, seq, t, info),
+        ObstacleReport(sender, seq, t, "O1", xyz(), rng.uniform(1, 80), rng.choice([None, 120.0]), t),
+        MarketState(sender, seq, t, (rec,) * rng.randrange(1, 4), (claim,), (info,)),
+        Claim(other, seq, t, sender, claim),
+        Grant(sender, seq, t, other, rec),
+        Release(sender, seq, t, rec, other),
+        Reject(sender, seq, t, other, rec, "outbid"),
+        Ack(other, seq, t, sender, info.task_id, sender, rec.epoch),
+        PrePlan("gcs", seq, t, "p1", '{"version": 1}'),
+        Command("gcs", seq, t, rng.choice(["start", "hold", "resume", "return"]), rng.choice([None, "U1"])),
+    ]
+
+
+def _list_paths(node: Any, prefix: tuple[int, ...] = ()) -> Iterator[tuple[int, ...]]:
+    if isinstance(node, list):
+        for i, v in enumerate(node):
+            yield (*prefix, i)
+            yield from _list_paths(v, (*prefix, i))
+
+
+def _item(tree: Any, path: Sequence[int]) -> Any:
+    for i in path:
+        tree = tree[i]
+    return tree
+
+
+def message_mutant(rng: random.Random, msg: Any) -> tuple[str, bytes]:
+    """A hostile variant of ``msg``'s wire bytes: damaged bytes, or the frame with one item changed."""
+    import msgspec
+
+    from common.messages import encode
+
+    raw = encode(msg)
+    how = rng.choice(["bytes", "item", "item", "item", "magnitude", "magnitude", "delete", "extend", "deep",
+                      "version", "tag", "swap"])
+    if how == "bytes":
+        m = _bytes_mutant(rng, raw, "msgpack")
+        return m.cls, m.text or b""
+    frame = msgspec.msgpack.decode(raw)
+    paths = list(_list_paths(frame[1], (1,)))
+    if how == "magnitude":  # a number finite but absurd for what it measures (a speed of -1e308)
+        paths = [p for p in paths if type(_item(frame, p)) is float] or paths
+    path = rng.choice(paths)
+    parent: Any = frame
+    for i in path[:-1]:
+        parent = parent[i]
+    if how == "item":
+        parent[path[-1]] = rng.choice(HOSTILE_ITEMS)
+    elif how == "magnitude":
+        parent[path[-1]] = rng.choice([1e308, -1e308, 1e300, -1e200, 1e20, -1e12, 5e-324])
+    elif how == "delete":
+        del parent[path[-1]]
+    elif how == "extend":
+        target = parent[path[-1]] if isinstance(parent[path[-1]], list) else parent
+        target.extend(rng.choice(HOSTILE_ITEMS) for _ in range(rng.randint(1, 4)))
+    elif how == "deep":  # nested arrays, spliced in as bytes (too deep for any encoder)
+        parent[path[-1]] = "\x00deep\x00"
+        nested = b"\x91" * rng.choice([40, 1000, 100_000]) + b"\x90"
+        marker = msgspec.msgpack.encode("\x00deep\x00")
+        return "msg_deep", msgspec.msgpack.encode(frame).replace(marker, nested)
+    elif how == "version":
+        frame[0] = rng.choice([0, 1, 3, -1, 2**63 - 1, "2", None, 2.0])
+    elif how == "tag":
+        frame[1][0] = rng.choice([0, 13, 99, -1, "vehicle_state", None, 1.0, rng.randrange(1, 13)])
+    else:  # another type's tag on this body
+        frame[1][0] = rng.randrange(1, 13)
+    try:
+        return f"msg_{how}", msgspec.msgpack.encode(frame)
+    except (OverflowError, TypeError, ValueError):
+        return f"msg_{how}", raw[: len(raw) // 2]
+
+
+def fuzz_messages(n: int, seed: int, tally: Tally, *, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """``n`` hostile mesh messages, each through the three places bytes from the radio reach:
+    ``common.messages.Decoder``, a secured ``MemoryBus`` endpoint (sealed by the fleet member the
+    message claims to come from, as a ``ZenohBus`` receives it) and a companion's agent (whose inbox
+    takes bytes too). Invariants: nothing raises; a refusal of a frame whose version and tag are
+    readable names the message type; every copy on the bus is delivered, counted malformed or
+    refused; the agent still steps afterwards."""
+    from common import keys
+    from common.agent_io import Observations, OwnState
+    from common.messages import MESSAGE_TAGS, Command, Decoder, PrePlan
+    from common.scenario import builtin_scenario
+    from companion.agent import Agent
+    from experiments.runs import preplan
+    from mesh.bus import MemoryBus
+    from mesh.security import init_keys, load_channel
+    from sitl_mock.fleetsim import tell_fleet
+
+    rng = random.Random(seed)
+    sc = builtin_scenario()
+    plan, _ = preplan(sc, generations=2)
+    u1 = sc.vehicle("U1")
+    agent = Agent(u1, plan.vehicles["U1"], fleet="fuzz")
+    tell_fleet([agent], sc.vehicles, plan, sc.areas)
+    names = {tag: name for name, tag in MESSAGE_TAGS.items()}
+    verdicts: Counter[str] = Counter()
+
+    def own(t: float) -> Observations:
+        return Observations(OwnState(t, u1.start_m, u1.start_heading_rad, 0.0, u1.speed_m_s))
+
+    with tempfile.TemporaryDirectory(prefix="comap-fuzz-keys-") as keydir:
+        init_keys(keydir, "fuzz", [v.id for v in sc.vehicles])
+        bus = MemoryBus(wire=True)
+        endpoints = {
+            name: bus.endpoint(name, security=load_channel(fleet="fuzz", names=[name], keys_dir=keydir))
+            for name in [v.id for v in sc.vehicles] + ["gcs"]}
+        rx = endpoints["U1"]
+        agent.step(0.0, own(0.0), [])
+        pool: list[Any] = []
+        for i in range(n):
+            if i % 12 == 0:
+                pool = base_messages(rng, 1.0 + i)
+            msg = pool[i % len(pool)]
+            cls, data = message_mutant(rng, msg)
+            t0 = time.monotonic()
+            verdict, detail, stage = "ok", "", "decode"
+            try:
+                dec = Decoder()
+                if dec.decode(data) is None:
+                    verdict, detail = "refused", dec.last_error or ""
+                    tag = _readable_tag(data)
+                    if "InternalError" in dec.dropped:
+                        verdict = "crash"
+                    elif tag in names and not dec.dropped.get("UnsupportedVersion") \
+                            and not detail.startswith(names[tag]):
+                        verdict, detail = "crash", f"the refusal does not name {names[tag]}: {detail}"
+                stage = "bus"
+                signer = endpoints["gcs" if isinstance(msg, PrePlan | Command) else msg.sender]
+                signer.publish_raw(keys.key_for("fuzz", msg), data)
+                delivered = rx.drain()
+                stage = "agent"
+                agent.step(1.0 + i, own(1.0 + i), [data, *delivered])
+            except Exception as exc:  # noqa: BLE001 - the finding
+                verdict, detail = "crash", f"{stage}: {type(exc).__name__}: {exc}"
+            verdicts[verdict] += 1
+            tally.add(Result("messages", cls, "decode, bus, agent", None, time.monotonic() - t0, verdict,
+                             detail[:300]))
+            if verdict == "crash":
+                log(f"messages [{cls}]: {detail[:300]}")
+        for ep in endpoints.values():
+            ep.drain()
+        st = bus.stats
+        balanced = st.sent == (st.delivered + st.dropped_out_of_range + st.dropped_loss + st.malformed
+                               + st.rejected)
+        if not balanced:
+            tally.add(Result("messages", "bus_counts", "bus", None, 0.0, "crash", f"unbalanced: {st}"))
+        try:
+            agent.step(n + 2.0, own(n + 2.0), [])
+            steps_after = True
+        except Exception as exc:  # noqa: BLE001
+            steps_after = False
+            tally.add(Result("messages", "agent_after", "agent", None, 0.0, "crash", repr(exc)[:300]))
+    return {"messages": n, "verdicts": dict(verdicts), "bus": st.as_dict(), "bus_balanced": balanced,
+            "agent_malformed": agent.stats.malformed.total(), "agent_messages_in": agent.stats.messages_in,
+            "agent_steps_after": steps_after}
+
+
+def _readable_tag(data: bytes) -> int | None:
+    """The tag of a frame whose version and tag can be read (None: they cannot)."""
+    import msgspec
+
+    try:
+        frame = msgspec.msgpack.decode(data)
+    except Exception:  # noqa: BLE001
+        return None
+    if isinstance(frame, list) and len(frame) == 2 and frame[0] == 2 and type(frame[0]) is int \
+            and isinstance(frame[1], list) and frame[1] and type(frame[1][0]) is int:
+        return int(frame[1][0])
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="Seeded fuzzing of comap's scenario, plan and MAVLink inputs.")
+    p = argparse.ArgumentParser(
+        description="Seeded fuzzing of comap's scenario, plan, MAVLink and mesh message inputs.")
     p.add_argument("--scenarios", type=int, default=400)
     p.add_argument("--plans", type=int, default=200)
     p.add_argument("--datagrams", type=int, default=40_000)
+    p.add_argument("--messages", type=int, default=20_000)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="bound of one CLI run (s)")
     p.add_argument("--in-process", action="store_true", help="call the CLIs' main() here (no time bound)")
@@ -1023,6 +1262,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 t = time.monotonic()
                 fuzz_plans(args.plans, args.seed + 1, runner, work, tally)
                 summary["plan_seconds"] = round(time.monotonic() - t, 1)
+            if args.messages:
+                t = time.monotonic()
+                summary["message_paths"] = fuzz_messages(args.messages, args.seed + 3, tally)
+                summary["message_seconds"] = round(time.monotonic() - t, 1)
             if args.datagrams:
                 rep = fuzz_mavlink(args.datagrams, args.seed + 2, subprocess_mock=not args.in_process,
                                    work=work)

@@ -601,3 +601,20 @@ def test_a_target_lost_and_won_again_goes_back_into_the_plan() -> None:
     assert "D8" not in p3.tasks and p3.tasks[0] == "D3"
     p4 = insert_point_task(p3, v, "D8", (1500.0, 300.0, 0.0), 100.0, 30.0, len(p3.lines) - 1, here)
     assert "D8" in p4.point_tasks
+
+
+def test_a_state_with_an_absurd_velocity_on_the_wire_is_counted_and_the_agent_keeps_stepping() -> None:
+    """A neighbour's velocity of -1e308 (finite, so no NaN check catches it) once made the agent's
+    speed check overflow; the schema's range for speeds refuses it at decoding."""
+    import msgspec
+
+    v, plan = east_vehicle()
+    agent = Agent(v, plan)
+    near = VehicleState("U2", 1, 1.0, 1.0, (50.0, 0.0, 100.0), (18.0, 0.0, 0.0), 0.0, 0.0)
+    frame = msgspec.msgpack.decode(encode(near))
+    frame[1][6][2] = -1e308  # velocity_m_s[2]
+    agent.step(1.0, Observations(OwnState(1.0, v.start_m, 0.0, 0.0, SPEED)), [msgspec.msgpack.encode(frame)])
+    assert agent.stats.malformed.total() == 1 and "U2" not in agent.neighbours
+    assert "velocity_m_s[2]" in (agent.decoder.last_error or "")
+    agent.step(2.0, Observations(OwnState(2.0, (18.0, 0.0, 100.0), 0.0, 0.0, SPEED)), [encode(near)])
+    assert "U2" in agent.neighbours

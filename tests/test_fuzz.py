@@ -1,13 +1,14 @@
-"""A fast subset of ``make fuzz`` (tests/fuzz_inputs.py): seeded hostile scenarios, plans and MAVLink
-datagrams. Every CLI run in-process must end in exit 0 or 2 with a message, never a traceback; the
-mock autopilot must keep answering and hold no internal error."""
+"""A fast subset of ``make fuzz`` (tests/fuzz_inputs.py): seeded hostile scenarios, plans, MAVLink
+datagrams and mesh messages. Every CLI run in-process must end in exit 0 or 2 with a message, never a
+traceback; the mock autopilot must keep answering and hold no internal error; a hostile message is
+refused (or taken) by the decoder, the bus and the agent without raising."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-from fuzz_inputs import Runner, Tally, fuzz_mavlink, fuzz_plans, fuzz_scenarios, judge
+from fuzz_inputs import Runner, Tally, fuzz_mavlink, fuzz_messages, fuzz_plans, fuzz_scenarios, judge
 
 BOUND_S = 20.0  # a hang detector, not a speed test: a healthy run takes well under a second
 
@@ -51,3 +52,15 @@ def test_hostile_datagrams_leave_the_mock_autopilot_answering(tmp_path: Path) ->
     assert not rep.failures, rep.failures
     assert rep.mock_stats["messages_in"] > 1000  # the datagrams were decoded and handled, not all dropped
     assert rep.mock_stats["malformed"] > 0
+
+
+def test_hostile_mesh_messages_are_refused_by_decoder_bus_and_agent_without_a_crash() -> None:
+    tally = Tally()
+    rep = fuzz_messages(400, 14, tally, log=lambda s: None)
+    assert not tally.bad(), _report(tally)
+    assert len(tally.results) == 400
+    assert {"ok", "refused"} <= set(rep["verdicts"])  # the mutations reach both sides of the decoder
+    assert rep["verdicts"]["refused"] > 200
+    assert rep["bus_balanced"] and rep["bus"]["malformed"] > 0 and rep["bus"]["delivered"] > 0
+    assert rep["agent_malformed"] >= rep["verdicts"]["refused"]  # every refused frame counted there too
+    assert rep["agent_steps_after"]

@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.messages import (
+    MAX_TIME_S,
     MESSAGE_TAGS,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
@@ -42,21 +43,25 @@ from common.messages import (
 from common.types import KeyTarget
 
 ids = st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), min_size=1, max_size=8)
-finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-maybe_inf = st.one_of(finite, st.sampled_from([math.inf, -math.inf]))
+maybe_inf = st.one_of(st.floats(min_value=-MAX_TIME_S, max_value=MAX_TIME_S),
+                      st.sampled_from([math.inf, -math.inf]))  # a price or a bid
 PRICES = {"price_s", "bid_s"}  # the only fields that may be infinite
 
 
 def strategy_for(hint: Any, inf_ok: bool = False) -> st.SearchStrategy[Any]:
     origin = get_origin(hint)
     if origin is Annotated:
-        return strategy_for(get_args(hint)[0], inf_ok)
+        base, meta = get_args(hint)[:2]
+        if base is float:  # the field's range
+            return st.floats(min_value=meta.ge, max_value=meta.le)
+        return strategy_for(base, inf_ok)
     if hint is str:
         return ids
     if hint is int:
         return st.integers(0, 2**53)
     if hint is float:
-        return maybe_inf if inf_ok else finite
+        assert inf_ok, "every float of the schema but prices has a range"
+        return maybe_inf
     if hint is bool:
         return st.booleans()
     if origin in (Union, types.UnionType):
@@ -368,3 +373,55 @@ def test_the_wire_format_page_lists_every_type_tag_and_field_in_wire_order() -> 
         assert _documented(values[cls.__name__]) == [
             (f.name, not f.required) for f in msgspec.structs.fields(cls)], cls.__name__
     assert f"`SCHEMA_VERSION` = **{SCHEMA_VERSION}**" in text
+
+
+def state_frame() -> list[Any]:
+    return wire(VehicleState("U2", 4, 10.0, 10.0, (1.0, 2.0, 100.0), (12.0, 0.0, 0.0), 0.1, 0.0))
+
+
+# vehicle_state body: [tag, sender, seq, sent_s, t_s, position_m, velocity_m_s, heading_rad, pitch_rad, ...]
+@pytest.mark.parametrize(("path", "value", "says"), [
+    ([1, 6, 2], -1e308, "vehicle_state.velocity_m_s[2]: expected a finite number within +-1000"),
+    ([1, 5, 0], 2e7, "vehicle_state.position_m[0]: expected a finite number within +-1e+07"),
+    ([1, 4], 1e11, "vehicle_state.t_s: expected a finite number within +-1e+10"),
+    ([1, 7], 1e5, "vehicle_state.heading_rad: expected a finite number within +-10000"),
+])
+def test_a_number_beyond_what_its_unit_allows_is_refused_naming_field_and_range(
+    path: list[int], value: float, says: str,
+) -> None:
+    """A finite but absurd value (a velocity of -1e308 made a neighbour's speed overflow) never
+    reaches the agent."""
+    with pytest.raises(MalformedMessage) as got:
+        decode(mutate(state_frame(), path, value))
+    assert str(got.value) == says
+
+
+def test_a_finite_price_beyond_the_time_range_is_refused_and_infinite_ones_pass() -> None:
+    with pytest.raises(MalformedMessage, match=r"^market_state\.records\[0\]\.price_s: expected \+-inf"):
+        decode(mutate(wire(sample()), [1, 4, 0, 5], 1e300))
+    back = decode(mutate(wire(sample()), [1, 4, 0, 5], -math.inf))
+    assert isinstance(back, MarketState) and back.records[0].price_s == -math.inf
+
+
+def test_every_float_field_has_the_range_of_its_unit() -> None:
+    """Units are in the names (_m, _m_s, _s, _rad): the schema bounds each float by its unit, as
+    docs/mesh.md says."""
+    bound = {"_m_s": 1000.0, "_m": 1e7, "_s": 1e10, "_rad": 1e4}
+    structs = [*MESSAGE_TYPES.values(), TaskInfo, TaskRecord, ClaimRecord, PlanLeg]
+    seen = 0
+    for cls in structs:
+        for f in msgspec.structs.fields(cls):
+            hint = f.type
+            if get_origin(hint) in (Union, types.UnionType):
+                hint = next(a for a in get_args(hint) if a is not type(None))
+            leaves = get_args(hint) if get_origin(hint) is tuple else (hint,)
+            for leaf in leaves:
+                if get_origin(leaf) is not Annotated or get_args(leaf)[0] is not float:
+                    continue
+                meta = get_args(leaf)[1]
+                unit = next((u for u in bound if f.name.endswith(u)), None)
+                assert meta.le == -meta.ge == (bound[unit] if unit else 1e12), f"{cls.__name__}.{f.name}"
+                seen += 1
+            if f.name in PRICES:
+                assert hint is float  # unbounded in the type, checked after decoding
+    assert seen > 30
