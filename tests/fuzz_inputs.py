@@ -1194,6 +1194,8 @@ def fuzz_messages(n: int, seed: int, tally: Tally, *, log: Callable[[str], None]
                 signer = endpoints["gcs" if isinstance(msg, PrePlan | Command) else msg.sender]
                 signer.publish_raw(keys.key_for("fuzz", msg), data)
                 delivered = rx.drain()
+                for ep in endpoints.values():  # the others too, each as it arrives (a replay window is
+                    ep.drain()  # 120 s of the receiver's clock: a copy opened later is refused)
                 stage = "agent"
                 agent.step(1.0 + i, own(1.0 + i), [data, *delivered])
             except Exception as exc:  # noqa: BLE001 - the finding
