@@ -70,7 +70,9 @@ class Home:
 
 @dataclass(frozen=True)
 class MissionOptions:
-    """How a plan becomes items. ``trigger_distance_m`` None: ``swath * (1 - forward_overlap)``."""
+    """How a plan becomes items. ``trigger_distance_m`` None: the vehicle's camera's trigger distance
+    at each mapping line's altitude (``Vehicle.trigger_distance_m``); without a camera ``swath * (1 -
+    forward_overlap)``."""
 
     curve_waypoints: int | None = None  # None: adaptive (below); n: n waypoints spread by arc length
     curve_tolerance_m: float = 1.0  # a path within this of its chord counts as straight
@@ -186,12 +188,19 @@ def mission_from_lines(lines: Sequence[Line], vehicle: Vehicle, origin: Origin,
     ``speed_m_s`` (default: the vehicle's cruise speed)."""
     if not lines:
         raise PlanError(f"vehicle {vehicle.id} has no lines to turn into a mission")
-    trigger_m = options.trigger_distance_m
-    if trigger_m is None:
-        trigger_m = vehicle.swath_width_m * (1.0 - options.forward_overlap)
-    if not trigger_m > 0:
-        raise PlanError(f"camera trigger distance must be > 0, got {trigger_m}")
     home_z = vehicle.home_m[2]
+
+    def trigger_for(line: Line) -> float:
+        trigger_m = options.trigger_distance_m
+        if trigger_m is None and vehicle.camera is not None:
+            trigger_m = vehicle.trigger_distance_m(max(line.start_m[2] - home_z, 1.0))
+        if trigger_m is None:
+            trigger_m = vehicle.swath_width_m * (1.0 - options.forward_overlap)
+        if not trigger_m > 0:
+            raise PlanError(f"camera trigger distance must be > 0, got {trigger_m}")
+        return float(trigger_m)
+
+    trigger_for(lines[0])  # a bad distance is refused before any item is made
 
     # (kind, enu point or None, params) in mission order; coordinates converted in one call below
     specs: list[tuple[int, tuple[float, float, float] | None, tuple[float, float, float, float]]] = []
@@ -208,7 +217,7 @@ def mission_from_lines(lines: Sequence[Line], vehicle: Vehicle, origin: Origin,
         if last is None or math.dist(last, line.start_m) > options.join_tolerance_m:
             waypoint(line.start_m)
         if line.kind == "mapping":
-            specs.append((MavCmd.DO_SET_CAM_TRIGG_DIST, None, (trigger_m, 0.0, 1.0, 0.0)))
+            specs.append((MavCmd.DO_SET_CAM_TRIGG_DIST, None, (trigger_for(line), 0.0, 1.0, 0.0)))
         elif line.path_m is not None:
             if options.curve_waypoints is None:
                 dev = options.curve_deviation_m

@@ -31,7 +31,7 @@ import os
 import re
 import reprlib
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
@@ -40,6 +40,9 @@ from typing import Any
 import yaml
 
 import common
+from common.camera import MAX_OVERLAP as CAMERA_MAX_OVERLAP
+from common.camera import ORIENTATIONS as CAMERA_ORIENTATIONS
+from common.camera import Camera
 from common.errors import Fault, ScenarioError
 from common.inputs import read_bounded, scan_yaml
 from common.limits import (
@@ -131,14 +134,21 @@ VEHICLE_FIELDS = (
     "sensors",
     "endurance",
 )
-_OPTIONAL_VEHICLE_FIELDS = ("kind",)
+_OPTIONAL_VEHICLE_FIELDS = ("kind", "camera")
 _TOP_KEYS = ("version", "name", "seed", "origin", "region", "vehicles", "areas", "key_targets", "obstacles",
              "launch")
 _LAUNCH_KEYS = ("margin", "spacing", "climb_rate")
 _ORIGIN_KEYS = ("lat", "lon", "alt")
 _REGION_KEYS = ("width", "height")
 _VEHICLE_KEYS = ("id", "airframe", "start", *VEHICLE_FIELDS, *_OPTIONAL_VEHICLE_FIELDS)
-_AIRFRAME_KEYS = ("kind", "description", *VEHICLE_FIELDS)
+_AIRFRAME_KEYS = ("kind", "description", *VEHICLE_FIELDS, "camera")
+#: A survey camera (datasheet units: mm, px); it replaces ``swath_width`` (common.camera).
+_CAMERA_KEYS = ("name", "sensor_width", "sensor_height", "image_width", "image_height", "focal_length",
+                "orientation", "front_overlap")
+_CAMERA_REQUIRED = ("sensor_width", "sensor_height", "image_width", "image_height", "focal_length")
+_DEFAULT_FRONT_OVERLAP = 0.6
+_CAMERA_OR_SWATH = ("give a camera or a swath_width, not both (with a camera the swath is its footprint at "
+                    "the altitude of the areas it maps)")
 _AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap")
 _KEY_TARGET_KEYS = ("id", "position", "sensors", "survey_radius", "survey_time")
 _OBSTACLE_KEYS = ("id", "center", "radius", "height")
@@ -476,7 +486,40 @@ class _Reader:
                 self.f.add(path, f"must be one of {', '.join(VEHICLE_KINDS)}, got {_show(value)}")
                 return None
             return value
+        if key == "camera":
+            return self.camera(value, path)
         raise KeyError(key)  # pragma: no cover - the key lists above are the schema
+
+    def camera(self, value: Any, path: str) -> tuple[Camera, float] | None:
+        """A camera block: the :class:`~common.camera.Camera` and its front overlap."""
+        m = self.mapping(value, path, "a mapping {sensor_width, sensor_height, image_width, image_height, "
+                                      "focal_length, orientation, front_overlap}")
+        if m is None:
+            return None
+        self.keys(m, path, _CAMERA_KEYS, required=_CAMERA_REQUIRED)
+        mm = {k: self.number(m[k], _join(path, k), gt=0.0, le=1000.0) if k in m else None
+              for k in ("sensor_width", "sensor_height", "focal_length")}
+        px: dict[str, int | None] = {}
+        for k in ("image_width", "image_height"):
+            n = self.integer(m[k], _join(path, k), ge=1) if k in m else None
+            if n is not None and n > 1_000_000:
+                self.f.add(_join(path, k), f"must be <= 1000000 px, got {n}")
+                n = None
+            px[k] = n
+        orientation = m.get("orientation", "landscape")
+        if orientation not in CAMERA_ORIENTATIONS:
+            self.f.add(_join(path, "orientation"),
+                       f"must be one of {', '.join(CAMERA_ORIENTATIONS)}, got {_show(orientation)}")
+            orientation = None
+        front = self.number(m["front_overlap"], _join(path, "front_overlap"), ge=0.0, le=CAMERA_MAX_OVERLAP) \
+            if "front_overlap" in m else _DEFAULT_FRONT_OVERLAP
+        name = self.string(m["name"], _join(path, "name")) if "name" in m else None
+        sw, sh, fl, iw, ih = (mm["sensor_width"], mm["sensor_height"], mm["focal_length"], px["image_width"],
+                              px["image_height"])
+        if sw is None or sh is None or fl is None or iw is None or ih is None or orientation is None \
+                or front is None:
+            return None
+        return Camera(sw, sh, iw, ih, fl, orientation, name), front
 
 
 # ----------------------------------------------------------------------------------------------
@@ -627,7 +670,9 @@ def _parse_airframe(name: str, path: Path) -> tuple[Airframe | None, list[Fault]
     if "description" in m:
         description = r.string(m["description"], "description") or ""
     defaults: dict[str, Any] = {}
-    for key in VEHICLE_FIELDS:
+    if "camera" in m and "swath_width" in m:
+        f.add("swath_width", _CAMERA_OR_SWATH)
+    for key in (*VEHICLE_FIELDS, "camera"):
         if key in m and r.vehicle_field(key, m[key], key) is not None:
             value = m[key]
             defaults[key] = tuple(value) if isinstance(value, list) else value
@@ -754,8 +799,20 @@ class _ScenarioParser:
                 airframe_unknown = airframe is None
         values: dict[str, Any] = {}
         ok = vid is not None and not airframe_unknown
+        # a camera replaces the swath; the vehicle's own camera or swath overrides its profile's
+        has_camera = "camera" in m or (airframe is not None and "camera" in airframe.defaults
+                                       and "swath_width" not in m)
         for key in (*VEHICLE_FIELDS, *_OPTIONAL_VEHICLE_FIELDS):
             fpath = _join(path, key)
+            if key == "swath_width" and has_camera:  # the camera's footprint (set once areas are read)
+                if key in m:
+                    self.f.add(fpath, _CAMERA_OR_SWATH)
+                    ok = False
+                values[key] = 0.0
+                continue
+            if key == "camera" and not has_camera:
+                values[key] = None
+                continue
             if key in m:
                 values[key] = self.r.vehicle_field(key, m[key], fpath)
             elif key == "kind":
@@ -820,7 +877,27 @@ class _ScenarioParser:
             endurance_s=values["endurance"],
             airframe=airframe_name,
             kind=values["kind"],
+            camera=values["camera"][0] if values["camera"] is not None else None,
+            front_overlap=values["camera"][1] if values["camera"] is not None else _DEFAULT_FRONT_OVERLAP,
         ), sensors
+
+    def _camera_swath(self, v: Vehicle, path: str, areas: Sequence[Area]) -> Vehicle:
+        """A camera vehicle with its swath: the footprint across the track at the altitude of the
+        areas it may map (one altitude; its start altitude if it maps none)."""
+        if v.camera is None:
+            return v
+        alts = sorted({a.altitude_m for a in areas if a.mappable_by(v)})
+        if len(alts) > 1:
+            listed = ", ".join(f"{a.id} {_fmt(a.altitude_m)} m" for a in areas if a.mappable_by(v))
+            self.f.add(_join(path, "camera"), f"maps areas at different altitudes ({listed}): a camera's "
+                                              "swath is its footprint at one altitude; give them one")
+        alt = alts[0] if alts else v.start_m[2]
+        swath = v.camera.footprint(alt).across_m
+        if not MIN_SWATH_M <= swath <= MAX_SWATH_M:
+            self.f.add(_join(path, "camera"), f"gives a footprint of {_fmt(round(swath, 2))} m across at "
+                                              f"{_fmt(alt)} m, outside [{_fmt(MIN_SWATH_M)}, "
+                                              f"{_fmt(MAX_SWATH_M)}] m")
+        return replace(v, swath_width_m=swath)
 
     def area(self, value: Any, path: str) -> Area | None:
         m = self.r.mapping(value, path)
@@ -957,6 +1034,8 @@ class _ScenarioParser:
                                                  limit=MAX_OBSTACLES))]
 
         # cross checks ------------------------------------------------------------------------
+        vehicles = [(path, self._camera_swath(v, path, [a for _, a in areas if a is not None]))
+                    for path, v in vehicles]
         self._unique_ids(data)
         if fleet_sensors_known and fleet_sensors:
             for path, task in [*areas, *key_targets]:
@@ -1204,7 +1283,14 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         d["sensing_range"] = _num(v.sensing_range_m)
         d["comm_range"] = _num(v.comm_range_m)
         d["safety_radius"] = _num(v.safety_radius_m)
-        d["swath_width"] = _num(v.swath_width_m)
+        if v.camera is None:
+            d["swath_width"] = _num(v.swath_width_m)
+        else:  # the swath is the camera's footprint: written as the camera, read back the same
+            c = v.camera
+            d["camera"] = {**({"name": c.name} if c.name else {}), "sensor_width": _num(c.sensor_width_mm),
+                           "sensor_height": _num(c.sensor_height_mm), "image_width": c.image_width_px,
+                           "image_height": c.image_height_px, "focal_length": _num(c.focal_length_mm),
+                           "orientation": c.orientation, "front_overlap": _num(v.front_overlap)}
         d["sensors"] = sorted(v.sensors)
         d["endurance"] = _num(v.endurance_s)
         vehicles.append(d)

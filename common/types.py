@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from common.camera import Camera
+
 Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
 
@@ -50,6 +52,13 @@ class Vehicle:
     endurance_s: float
     airframe: str | None = None
     kind: str = "fixed_wing"  # "fixed_wing" | "multirotor" (from the airframe profile)
+    camera: Camera | None = None  # a survey camera: swath_width_m is then its footprint (common.scenario)
+    front_overlap: float = 0.6  # of consecutive photos along a line (a camera's trigger distance)
+
+    def trigger_distance_m(self, altitude_m: float) -> float | None:
+        """Distance between photos on a mapping line flown at ``altitude_m`` above the ground (None
+        without a camera)."""
+        return None if self.camera is None else self.camera.trigger_distance_m(altitude_m, self.front_overlap)
 
     @property
     def turn_radius_m(self) -> float:

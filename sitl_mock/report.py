@@ -229,6 +229,26 @@ class _Measure:
                 out.append(xy)
         return out
 
+    def photos(self, area: Area, i: int) -> tuple[int, float] | None:
+        """``(images, GSD in cm/px)`` of camera vehicle ``i`` over ``area``: one photo at the start of
+        each run mapping the area (the log's activity and task) and one per trigger distance along it,
+        as the mission's ``DO_SET_CAM_TRIGG_DIST`` has the autopilot take them; the GSD at the median
+        altitude flown on those runs. None without a camera or such a run."""
+        v = self.sc.vehicles[i]
+        names = self.res.log.task_names
+        if v.camera is None or area.id not in names:
+            return None
+        on = self.flying[:, i] & (self.act[:, i] == MAP) & (self.task[:, i] == names.index(area.id))
+        images, alts = 0, []
+        for a, b in _runs(on):
+            seg = self.pos[a - 1 : b + 1, i]
+            length = float(np.sum(np.linalg.norm(np.diff(seg[:, :2], axis=0), axis=1)))
+            images += v.camera.images_per_line(length, max(float(np.median(seg[:, 2])), 1.0), v.front_overlap)
+            alts.append(seg[:, 2])
+        if not alts:
+            return None
+        return images, v.camera.gsd_cm_px(max(float(np.median(np.concatenate(alts))), 1.0))
+
     def coverage(
         self,
         area: Area,
@@ -634,6 +654,10 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
             "reachable": None if by is None else round(bounds[by], 4),
             "fleet_reachable": round(max(bounds.values(), default=1.0), 4),
         }
+        shots = {ids[i]: s for i in all_i if (s := m.photos(area, i)) is not None}
+        if shots:  # camera airframes: photos taken and the ground sample distance achieved, per vehicle
+            areas[area.id]["images"] = {k: n for k, (n, _) in shots.items()}
+            areas[area.id]["gsd_cm_px"] = {k: round(g, 3) for k, (_, g) in shots.items()}
 
     # key targets
     key_targets: dict[str, Any] = {}

@@ -4,10 +4,22 @@ cameras, against numbers worked out by hand from their datasheets."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
+import yaml
 
 from common.camera import Camera, CameraError
+from common.coverage import layout_area
+from common.errors import ScenarioError
+from common.mavproto import MavCmd
+from common.mission import mission_from_lines
+from common.scenario import parse_scenario, scenario_to_dict
+from common.types import Origin
+from experiments.runs import simulate
+from sitl_mock.report import build_report
 
 # Sony RX1R II: full-frame 35.9 x 24.0 mm, 7952 x 5304 px, 35 mm lens
 RX1R2 = Camera(35.9, 24.0, 7952, 5304, 35.0, name="Sony RX1R II")
@@ -91,3 +103,134 @@ def test_a_bad_datasheet_value_is_refused_naming_the_field(kwargs: dict[str, obj
 def test_a_bad_survey_value_is_refused_naming_it(call: object, field: str) -> None:
     with pytest.raises(CameraError, match=f"^{field}: "):
         call()  # type: ignore[operator]
+
+
+# ---- a camera airframe in a scenario ----------------------------------------------------------------
+
+P4P_BLOCK = {"name": "DJI Phantom 4 Pro", "sensor_width": 13.2, "sensor_height": 8.8, "image_width": 5472,
+             "image_height": 3648, "focal_length": 8.8, "front_overlap": 0.75}
+
+
+def camera_scenario(**vehicle_over: Any) -> dict[str, Any]:
+    v: dict[str, Any] = {
+        "id": "U1", "start": [200, 150, 50, 45], "speed": 12, "max_turn_rate": 30, "max_pitch_rate": 20,
+        "pitch_limits": [-20, 20], "sensing_range": 150, "comm_range": 1200, "safety_radius": 10,
+        "camera": dict(P4P_BLOCK), "sensors": ["rgb"], "endurance": 1800, "kind": "multirotor",
+    }
+    v.update(vehicle_over)
+    return {"version": 1, "name": "cam", "seed": 1, "region": {"width": 2000, "height": 2000},
+            "vehicles": [v],
+            "areas": [{"id": "A1", "polygon": [[400, 300], [900, 300], [900, 700], [400, 700]],
+                       "altitude": 72.96, "sensors": ["rgb"], "overlap": 0.7}]}
+
+
+def test_a_camera_vehicle_lays_lines_at_the_footprint_spacing_and_triggers_at_the_front_overlap() -> None:
+    sc = parse_scenario(camera_scenario())
+    v = sc.vehicles[0]
+    assert v.camera == P4P and v.front_overlap == 0.75
+    assert v.swath_width_m == pytest.approx(109.44)  # the footprint across at the area's 72.96 m
+    lay = layout_area(sc.areas[0], v)
+    assert lay.spacing_m == pytest.approx(32.832)  # 109.44 * (1 - 0.7)
+    mapping = [ln for ln in lay.lines if ln.kind == "mapping"]
+    first = mapping[0]
+    d = np.subtract(first.end_m[:2], first.start_m[:2])
+    normal = np.array([-d[1], d[0]]) / np.hypot(*d)
+    offsets = np.sort([float(np.subtract(ln.start_m[:2], first.start_m[:2]) @ normal) for ln in mapping])
+    assert len(offsets) > 3 and np.allclose(np.diff(offsets), 32.832)  # neighbouring lines, whatever order
+    items = mission_from_lines(lay.lines, v, Origin(47.0, 8.0, 400.0))
+    triggers = [it.param1 for it in items if it.command == MavCmd.DO_SET_CAM_TRIGG_DIST and it.param1 > 0]
+    assert len(triggers) == len(mapping) and all(t == pytest.approx(18.24) for t in triggers)  # 72.96 * 0.25
+
+
+def test_a_swath_only_airframe_keeps_its_swath_and_the_old_trigger_distance() -> None:
+    d = camera_scenario(swath_width=60)
+    del d["vehicles"][0]["camera"]
+    v = parse_scenario(d).vehicles[0]
+    assert v.camera is None and v.swath_width_m == 60.0 and v.trigger_distance_m(100.0) is None
+    lay = layout_area(parse_scenario(d).areas[0], v)
+    items = mission_from_lines(lay.lines, v, Origin(47.0, 8.0, 400.0))
+    assert {round(it.param1, 6) for it in items if it.command == MavCmd.DO_SET_CAM_TRIGG_DIST} == {0.0, 24.0}
+
+
+def test_a_camera_scenario_reads_back_what_it_writes() -> None:
+    sc = parse_scenario(camera_scenario())
+    again = parse_scenario(scenario_to_dict(sc))
+    assert again == sc and "swath_width" not in scenario_to_dict(sc)["vehicles"][0]
+
+
+@pytest.mark.parametrize(("edit", "field", "says"), [
+    (lambda d: d["vehicles"][0].update(swath_width=100), "vehicles[0].swath_width", "not both"),
+    (lambda d: d["vehicles"][0]["camera"].update(image_width=5472.5), "vehicles[0].camera.image_width",
+     "integer"),
+    (lambda d: d["vehicles"][0]["camera"].pop("focal_length"), "vehicles[0].camera.focal_length", "missing"),
+    (lambda d: d["vehicles"][0]["camera"].update(orientation="diagonal"), "vehicles[0].camera.orientation",
+     "landscape"),
+    (lambda d: d["vehicles"][0]["camera"].update(front_overlap=1.0), "vehicles[0].camera.front_overlap",
+     "<= 0.95"),
+    (lambda d: d["vehicles"][0]["camera"].update(lens=35), "vehicles[0].camera.lens", "unknown key"),
+    (lambda d: d["areas"].append({"id": "A2", "polygon": [[1000, 300], [1400, 300], [1400, 700], [1000, 700]],
+                                  "altitude": 120, "sensors": ["rgb"]}),
+     "vehicles[0].camera", "different altitudes (A1 72.96 m, A2 120 m)"),
+    (lambda d: d["areas"][0].update(altitude=0.1), "vehicles[0].camera", "footprint of 0.15 m"),
+])
+def test_a_bad_camera_is_a_fault_naming_the_field(edit: Any, field: str, says: str) -> None:
+    d = camera_scenario()
+    edit(d)
+    with pytest.raises(ScenarioError) as got:
+        parse_scenario(d)
+    faults = {f.path: f.message for f in got.value.faults}
+    assert field in faults and says in faults[field], faults
+
+
+def test_an_airframe_profile_can_carry_the_camera(tmp_path: Path) -> None:
+    (tmp_path / "p4p.yaml").write_text(yaml.safe_dump({
+        "kind": "multirotor", "speed": 12, "max_turn_rate": 30, "max_pitch_rate": 20,
+        "pitch_limits": [-20, 20], "sensing_range": 150, "comm_range": 1200, "safety_radius": 10,
+        "sensors": ["rgb"], "endurance": 1800, "camera": P4P_BLOCK}))
+    d = camera_scenario()
+    d["vehicles"][0] = {"id": "U1", "airframe": "p4p", "start": [200, 150, 50, 45]}
+    v = parse_scenario(d, airframe_dirs=[tmp_path]).vehicles[0]
+    assert v.camera == P4P and v.swath_width_m == pytest.approx(109.44) and v.airframe == "p4p"
+
+
+def test_the_run_report_gives_the_photos_and_the_gsd_a_camera_vehicle_achieved_per_area() -> None:
+    sc = parse_scenario(camera_scenario())
+    res = simulate(sc, preplan_generations=5)
+    rep = build_report(res)
+    area = rep["areas"]["A1"]
+    assert area["coverage"] > 0.95
+    # the plan's mapping lines, each one photo at its start and one every 18.24 m
+    lines = [ln for ln in res.plan.vehicles["U1"].lines if ln.kind == "mapping" and ln.task == "A1"]
+    planned = sum(P4P.images_per_line(math.dist(ln.start_m[:2], ln.end_m[:2]), 72.96, 0.75) for ln in lines)
+    assert abs(area["images"]["U1"] - planned) <= len(lines)  # flown lines start and end within a step
+    assert area["gsd_cm_px"]["U1"] == pytest.approx(2.0, abs=0.02)  # flown at the area's 72.96 m
+
+
+def test_a_swath_only_run_report_has_no_photo_fields() -> None:
+    d = camera_scenario(swath_width=109.44)
+    del d["vehicles"][0]["camera"]
+    rep = build_report(simulate(parse_scenario(d), preplan_generations=5))
+    assert "images" not in rep["areas"]["A1"] and "gsd_cm_px" not in rep["areas"]["A1"]
+
+
+def test_a_vehicles_own_camera_or_swath_overrides_its_profiles() -> None:
+    d = camera_scenario()
+    d["vehicles"] = [
+        {"id": "U1", "airframe": "multirotor-a", "start": [200, 150, 50, 45], "camera": P4P_BLOCK},
+        {"id": "U2", "airframe": "multirotor-survey", "start": [300, 150, 50, 45]},
+        {"id": "U3", "airframe": "multirotor-survey", "start": [400, 150, 50, 45], "swath_width": 70},
+    ]
+    u1, u2, u3 = parse_scenario(d).vehicles
+    assert u1.camera == P4P and u1.swath_width_m == pytest.approx(109.44)  # multirotor-a's 60 m replaced
+    assert u2.camera is not None and u2.camera.name == "DJI Phantom 4 Pro" and u2.front_overlap == 0.75
+    assert u3.camera is None and u3.swath_width_m == 70.0
+
+
+def test_a_profile_with_both_a_camera_and_a_swath_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "both.yaml").write_text(yaml.safe_dump({"kind": "multirotor", "swath_width": 50,
+                                                        "camera": P4P_BLOCK}))
+    d = camera_scenario()
+    d["vehicles"][0] = {**d["vehicles"][0], "airframe": "both"}
+    del d["vehicles"][0]["camera"]
+    with pytest.raises(ScenarioError, match="not both"):
+        parse_scenario(d, airframe_dirs=[tmp_path])

@@ -49,7 +49,9 @@ def test_shipped_profiles_load_with_every_field() -> None:
     for name in names:
         af = load_airframe(name)
         assert af.kind in ("fixed_wing", "multirotor") and af.kind.split("_")[0] in name.replace("-", "_")
-        assert set(af.defaults) == set(VEHICLE_FIELDS), name
+        # every field; a camera profile has its camera instead of a swath
+        swath = {"swath_width"} if "camera" not in af.defaults else {"camera"}
+        assert set(af.defaults) == set(VEHICLE_FIELDS) - {"swath_width"} | swath, name
         assert af.source is not None and af.source.parent == DEFAULT_AIRFRAME_DIR
 
 
