@@ -149,7 +149,7 @@ _CAMERA_REQUIRED = ("sensor_width", "sensor_height", "image_width", "image_heigh
 _DEFAULT_FRONT_OVERLAP = 0.6
 _CAMERA_OR_SWATH = ("give a camera or a swath_width, not both (with a camera the swath is its footprint at "
                     "the altitude of the areas it maps)")
-_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap")
+_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap", "gsd")
 _KEY_TARGET_KEYS = ("id", "position", "sensors", "survey_radius", "survey_time")
 _OBSTACLE_KEYS = ("id", "center", "radius", "height")
 
@@ -903,11 +903,14 @@ class _ScenarioParser:
         m = self.r.mapping(value, path)
         if m is None:
             return None
-        self.r.keys(m, path, _AREA_KEYS, required=("id", "polygon", "altitude", "sensors"))
+        self.r.keys(m, path, _AREA_KEYS, required=("id", "polygon", "sensors"))
         aid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
         polygon = self.polygon(m["polygon"], _join(path, "polygon")) if "polygon" in m else None
         altitude = self.r.number(m["altitude"], _join(path, "altitude"), gt=0.0, le=MAX_ALTITUDE_M) \
             if "altitude" in m else None
+        gsd = self._target_gsd(m, path)
+        if gsd is not None and altitude is None and "altitude" not in m:
+            altitude = 0.0  # the cameras of the vehicles that map it give it (cross checks)
         sensors = self.r.tags(m["sensors"], _join(path, "sensors")) if "sensors" in m else None
         overlap: float | None = _DEFAULT_OVERLAP
         if "overlap" in m:
@@ -915,7 +918,39 @@ class _ScenarioParser:
                                     rule=f"in [0, {_fmt(MAX_OVERLAP)}]")
         if aid is None or polygon is None or altitude is None or sensors is None or overlap is None:
             return None
-        return Area(aid, polygon, altitude, sensors, overlap)
+        return Area(aid, polygon, altitude, sensors, overlap, gsd)
+
+    def _target_gsd(self, m: Mapping[str, Any], path: str) -> float | None:
+        """An area's ``gsd`` (cm/px), the alternative to its ``altitude``."""
+        if "gsd" not in m:
+            if "altitude" not in m:
+                self.f.add(_join(path, "altitude"), "missing (required unless the area gives a gsd)")
+            return None
+        if "altitude" in m:
+            self.f.add(_join(path, "gsd"), "give an altitude or a gsd, not both")
+            return None
+        return self.r.number(m["gsd"], _join(path, "gsd"), gt=0.0, le=1000.0)
+
+    def _gsd_altitude(self, area: Area, path: str, vehicles: Sequence[Vehicle]) -> Area:
+        """An area given by its target GSD, at the altitude the cameras that may map it give that GSD."""
+        if area.gsd_cm_px is None:
+            return area
+        cams = [v for v in vehicles if v.camera is not None and area.mappable_by(v)]
+        where = _join(path, "gsd")
+        if not cams:
+            self.f.add(where, "a target GSD needs a vehicle with a camera that may map the area (give an "
+                              "altitude instead)")
+            return area
+        alts = {v.id: v.camera.altitude_for_gsd_m(area.gsd_cm_px) for v in cams if v.camera is not None}
+        alt = min(alts.values())
+        if max(alts.values()) - alt > 0.01:
+            listed = ", ".join(f"{vid} {_fmt(round(a, 2))} m" for vid, a in alts.items())
+            self.f.add(where, f"the cameras of the vehicles that may map it give {_fmt(area.gsd_cm_px)} "
+                              f"cm/px at different altitudes ({listed}); give an altitude")
+        elif not 0.0 < alt <= MAX_ALTITUDE_M:
+            self.f.add(where, f"gives an altitude of {_fmt(round(alt, 2))} m, outside (0, "
+                              f"{_fmt(MAX_ALTITUDE_M)}] m")
+        return replace(area, altitude_m=alt)
 
     def polygon(self, value: Any, path: str) -> tuple[Vec2, ...] | None:
         if not isinstance(value, list) or len(value) < 3:
@@ -1034,6 +1069,8 @@ class _ScenarioParser:
                                                  limit=MAX_OBSTACLES))]
 
         # cross checks ------------------------------------------------------------------------
+        areas = [(path, None if a is None else self._gsd_altitude(a, path, [v for _, v in vehicles]))
+                 for path, a in areas]
         vehicles = [(path, self._camera_swath(v, path, [a for _, a in areas if a is not None]))
                     for path, v in vehicles]
         self._unique_ids(data)
@@ -1299,7 +1336,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         {
             "id": a.id,
             "polygon": [[_num(x), _num(y)] for x, y in a.polygon_m],
-            "altitude": _num(a.altitude_m),
+            # a target GSD is written as such (its altitude is the cameras' again on reading)
+            **({"altitude": _num(a.altitude_m)} if a.gsd_cm_px is None else {"gsd": _num(a.gsd_cm_px)}),
             "sensors": sorted(a.sensors),
             "overlap": _num(a.overlap),
         }

@@ -80,6 +80,7 @@ class Area:
     altitude_m: float
     sensors: frozenset[str]
     overlap: float = 0.2
+    gsd_cm_px: float | None = None  # the target GSD the altitude was derived from (a camera's), if given
 
     def mappable_by(self, vehicle: Vehicle) -> bool:
         return bool(self.sensors & vehicle.sensors)

@@ -234,3 +234,42 @@ def test_a_profile_with_both_a_camera_and_a_swath_is_refused(tmp_path: Path) -> 
     del d["vehicles"][0]["camera"]
     with pytest.raises(ScenarioError, match="not both"):
         parse_scenario(d, airframe_dirs=[tmp_path])
+
+
+def test_an_area_given_by_its_target_gsd_is_flown_at_the_altitude_its_cameras_give_it() -> None:
+    d = camera_scenario()
+    del d["areas"][0]["altitude"]
+    d["areas"][0]["gsd"] = 2.0
+    sc = parse_scenario(d)
+    area, v = sc.areas[0], sc.vehicles[0]
+    assert area.altitude_m == pytest.approx(72.96) and area.gsd_cm_px == 2.0
+    assert v.swath_width_m == pytest.approx(109.44)
+    assert all(ln.start_m[2] == pytest.approx(72.96) for ln in layout_area(area, v).lines)
+    assert parse_scenario(scenario_to_dict(sc)) == sc and "altitude" not in scenario_to_dict(sc)["areas"][0]
+
+
+@pytest.mark.parametrize(("edit", "says"), [
+    (lambda d: d["areas"][0].update(gsd=2.0), "not both"),
+    (lambda d: (d["areas"][0].pop("altitude"), d["vehicles"][0].pop("camera"),
+                d["vehicles"][0].update(swath_width=60), d["areas"][0].update(gsd=2.0)),
+     "needs a vehicle with a camera"),
+    (lambda d: (d["areas"][0].pop("altitude"), d["areas"][0].update(gsd=2.0),
+                d["vehicles"].append({**d["vehicles"][0], "id": "U2", "start": [300, 150, 50, 45],
+                                      "camera": {**P4P_BLOCK, "focal_length": 24.0}})),
+     "different altitudes (U1 72.96 m, U2 198.98 m)"),
+    (lambda d: (d["areas"][0].pop("altitude"), d["areas"][0].update(gsd=1000.0)), "outside (0, 10000] m"),
+])
+def test_a_target_gsd_that_gives_no_one_altitude_is_a_fault_on_it(edit: Any, says: str) -> None:
+    d = camera_scenario()
+    edit(d)
+    with pytest.raises(ScenarioError) as got:
+        parse_scenario(d)
+    faults = {f.path: f.message for f in got.value.faults}
+    assert "areas[0].gsd" in faults and says in faults["areas[0].gsd"], faults
+
+
+def test_an_area_without_altitude_or_gsd_names_both() -> None:
+    d = camera_scenario()
+    del d["areas"][0]["altitude"]
+    with pytest.raises(ScenarioError, match=r"areas\[0\]\.altitude: missing \(required unless the area gi"):
+        parse_scenario(d)
