@@ -156,10 +156,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             world.stop()
         fleet.stop()
         s = fleet.stats
+        photos = ", ".join(f"{ap.sim.vehicle.id} {len(ap.sim.camera_triggers)}" for ap in fleet.autopilots)
         print(
             f"comap-sitl: {int(s['steps'])} steps, {int(s['messages_in'])} messages in, "
             f"{int(s['messages_out'])} out, {int(s['malformed'])} malformed, "
-            f"{int(s['signing_rejected'])} refused by signing",
+            f"{int(s['signing_rejected'])} refused by signing; photos {photos}",
             file=sys.stderr,
         )
     return 0
