@@ -19,7 +19,10 @@ from common.mission import mission_from_lines
 from common.scenario import parse_scenario, scenario_to_dict
 from common.types import Origin
 from experiments.runs import simulate
+from sitl_mock.autopilot import Autopilot
+from sitl_mock.mission_server import RawItem
 from sitl_mock.report import build_report
+from sitl_mock.vehicle import Mode
 
 # Sony RX1R II: full-frame 35.9 x 24.0 mm, 7952 x 5304 px, 35 mm lens
 RX1R2 = Camera(35.9, 24.0, 7952, 5304, 35.0, name="Sony RX1R II")
@@ -273,3 +276,29 @@ def test_an_area_without_altitude_or_gsd_names_both() -> None:
     del d["areas"][0]["altitude"]
     with pytest.raises(ScenarioError, match=r"areas\[0\]\.altitude: missing \(required unless the area gi"):
         parse_scenario(d)
+
+
+def test_the_mock_autopilot_takes_the_photos_a_camera_mission_asks_for() -> None:
+    """The chain a real flight runs: the mission's DO_SET_CAM_TRIGG_DIST items, loaded into the mock
+    autopilot, make it take one photo per trigger distance along each mapping line."""
+    sc = parse_scenario(camera_scenario())
+    v = sc.vehicles[0]
+    lay = layout_area(sc.areas[0], v)
+    origin = Origin(47.0, 8.0, 400.0)
+    ap = Autopilot(v, 1, origin)
+    items = mission_from_lines(lay.lines, v, origin)
+    ap.sim.set_mission([ap.nav_item(RawItem(it.seq, it.frame, it.command, 0, 1, it.param1, it.param2,
+                                            it.param3, it.param4, it.x, it.y, it.z)) for it in items])
+    ap.sim.arm()
+    ap.sim.set_mode(Mode.MISSION)
+    for _ in range(40_000):
+        ap.sim.step(0.1)
+        if ap.sim.mission_complete:
+            break
+    assert ap.sim.mission_complete
+    mapping = [ln for ln in lay.lines if ln.kind == "mapping"]
+    expected = sum(P4P.images_per_line(math.dist(ln.start_m[:2], ln.end_m[:2]), 72.96, 0.75)
+                   for ln in mapping)  # 280 here
+    assert abs(len(ap.sim.camera_triggers) - expected) <= len(mapping)  # a photo more or less per line
+    # every photo on a mapping line, at the area's altitude
+    assert all(abs(p[2] - 72.96) < 1.0 for _, p in ap.sim.camera_triggers)
