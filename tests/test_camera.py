@@ -19,6 +19,7 @@ from common.mission import mission_from_lines
 from common.scenario import parse_scenario, scenario_to_dict
 from common.types import Origin
 from experiments.runs import simulate
+from gcs.commands.validate import summary_lines
 from sitl_mock.autopilot import Autopilot
 from sitl_mock.mission_server import RawItem
 from sitl_mock.report import build_report
@@ -302,3 +303,10 @@ def test_the_mock_autopilot_takes_the_photos_a_camera_mission_asks_for() -> None
     assert abs(len(ap.sim.camera_triggers) - expected) <= len(mapping)  # a photo more or less per line
     # every photo on a mapping line, at the area's altitude
     assert all(abs(p[2] - 72.96) < 1.0 for _, p in ap.sim.camera_triggers)
+
+
+def test_validate_says_what_a_camera_vehicles_survey_gives() -> None:
+    lines = summary_lines(parse_scenario(camera_scenario()))
+    cam = [ln for ln in lines if ln.startswith("camera U1:")]
+    assert cam == ["camera U1: DJI Phantom 4 Pro (landscape), 2.00 cm/px at 72.96 m, footprint 109.44 x "
+                   "72.96 m, lines 32.83 m at overlap 0.7, a photo every 18.24 m (front overlap 0.75)"]

@@ -62,6 +62,26 @@ def _latlon(lat: float, lon: float) -> str:
     return f"{abs(lat):.6f} {'N' if lat >= 0 else 'S'}, {abs(lon):.6f} {'E' if lon >= 0 else 'W'}"
 
 
+def camera_lines(s: Scenario) -> list[str]:
+    """What each camera vehicle's survey gives at the altitude of the areas it may map."""
+    out = []
+    for v in s.vehicles:
+        cam = v.camera
+        alts = sorted({a.altitude_m for a in s.areas if a.mappable_by(v)})
+        if cam is None or not alts:
+            continue
+        alt = alts[0]
+        fp = cam.footprint(alt)
+        overlaps = sorted({a.overlap for a in s.areas if a.mappable_by(v)})
+        spacing = ", ".join(f"{fp.across_m * (1 - o):.2f} m at overlap {o:g}" for o in overlaps)
+        trigger = cam.trigger_distance_m(alt, v.front_overlap)
+        out.append(f"camera {v.id}: {cam.name or 'camera'} ({cam.orientation}), "
+                   f"{cam.gsd_cm_px(alt):.2f} cm/px at {alt:g} m, footprint {fp.across_m:.2f} x "
+                   f"{fp.along_m:.2f} m, lines {spacing}, a photo every {trigger:.2f} m (front overlap "
+                   f"{v.front_overlap:g})")
+    return out
+
+
 def summary_lines(s: Scenario, *, source: str = "") -> list[str]:
     """The summary as lines of text (what ``validate`` prints for a valid scenario)."""
     head = f"{s.name}: valid scenario (version {s.version}, seed {s.seed})"
@@ -85,6 +105,7 @@ def summary_lines(s: Scenario, *, source: str = "") -> list[str]:
          "sensors", "endurance s"],
         rows,
     )
+    lines += camera_lines(s)
     total = sum(polygon_area_m2(a.polygon_m) for a in s.areas)
     lines.append(f"areas: {len(s.areas)} ({total / 1e6:.2f} km^2 in all)")
     rows = []
