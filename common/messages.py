@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 import numbers
 import re
+import types
 from collections import Counter
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
@@ -384,7 +385,7 @@ def encode(msg: Msg) -> bytes:
 
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>(?:\[\d+\])*)`)?$", re.S)
 _OUT_OF_RANGE = re.compile(r"^Expected `float` [<>]= (?P<bound>-?[0-9.e+]+)$")
-_LENGTH = re.compile(r"^Expected `array` of (?P<bound>at least|at most) length (?P<n>\d+), got (?P<got>\d+)$")
+_SHORT = re.compile(r"^Expected `array` of at least length (?P<n>\d+), got (?P<got>\d+)$")
 
 
 def _strip(hint: Any) -> Any:
@@ -393,7 +394,7 @@ def _strip(hint: Any) -> Any:
         origin = get_origin(hint)
         if origin is Annotated:
             hint = get_args(hint)[0]
-        elif origin is Union or type(hint).__name__ == "UnionType":
+        elif origin is Union or origin is types.UnionType:
             inner = [a for a in get_args(hint) if a is not type(None)]
             if len(inner) != 1:
                 return hint
@@ -440,15 +441,12 @@ def _explain(name: str, cls: type[Any], error: str) -> str:
     indices = [int(x) for x in re.findall(r"\[(\d+)\]", wire)]
     path, hint = _where(cls, indices)
     inner = _strip(hint) if indices else cls
-    n = _LENGTH.match(what)
-    if n and isinstance(inner, type) and issubclass(inner, msgspec.Struct):
+    n = _SHORT.match(what)
+    if n and isinstance(inner, type) and issubclass(inner, msgspec.Struct):  # trailing fields missing
         names = [f for f, _ in _fields(inner)]
-        shift = 1 if inner is cls else 0  # the tag
+        shift = 1 if inner is cls else 0  # the message's tag comes first
         have, need = int(n.group("got")) - shift, int(n.group("n")) - shift
-        if n.group("bound") == "at least":
-            what = f"missing field(s) {names[max(have, 0):need]}"
-        else:
-            what = f"{have - len(names)} unknown field(s) after {names[-1] if names else 'the tag'}"
+        what = f"missing field(s) {names[max(have, 0):need]}"
     r = _OUT_OF_RANGE.match(what)
     if r:
         what = f"expected a finite number within +-{abs(float(r.group('bound'))):g}"
