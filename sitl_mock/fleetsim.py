@@ -9,10 +9,14 @@ their start pose) and a :class:`mesh.bus.MemoryBus` that delivers a message only
 on the ground at home, out of the safety accounting, and its agent does not run (its first step, and
 so its mission time, is at its departure from the start pose). It runs on a fixed time step:
 
-1. every ``agent_period_s`` each agent steps: ``agent.step(now, observations, inbox)``; the inboxes of all
-   agents are drained before any agent steps and the outboxes published after all have stepped, so no
-   agent hears a message of the same cycle (the order of the vehicles does not matter);
-2. the commands are applied to the vehicles (:class:`~sitl_mock.sim_flight.FleetFlight`);
+1. every ``agent_period_s`` each agent runs the live service's cycle (``companion.service.agent_step``:
+   ``agent.step(now, observations, inbox)``, the commands to its link); the inboxes of all agents are
+   drained before any agent steps and the outboxes published after all have stepped, so no agent hears
+   a message of the same cycle (the order of the vehicles does not matter);
+2. each agent's :class:`~companion.memory_link.MemoryAutopilotLink` carries its commands out on the
+   vehicle's autopilot (:class:`~sitl_mock.sim_autopilot.SimAutopilot`: mission upload and current line,
+   flight mode, position target), which is all the flight model (:class:`~sitl_mock.sim_flight.FleetFlight`)
+   flies; a vehicle's first cycle starts it as a companion does (the pre-plan uploaded and flown);
 3. the fleet flies ``dt_s`` (one vectorised guidance and kinematics call);
 4. each vehicle senses: key targets within ``R^p`` (3D distance), obstacles whose surface is within
    ``R^p``; what was sensed since an agent's last step is in its next observations.
@@ -27,20 +31,17 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from common import keys
 from common.agent_io import (
-    Command,
     Event,
-    FollowPath,
     Observations,
-    OwnState,
     SeenKeyTarget,
     SeenObstacle,
 )
@@ -49,9 +50,14 @@ from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
 from companion.agent import Agent, AgentParams
+from companion.agent_protocol import AgentLike
 from companion.fleet import Peer
+from companion.memory_link import MemoryAutopilotLink
+from companion.service import agent_step
+from mavlink_io.clock import ManualClock
 from mesh.bus import MemoryBus, MemoryEndpoint
-from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, ON_GROUND, FleetFlight, TaskCodes
+from sitl_mock.sim_autopilot import SimAutopilot
+from sitl_mock.sim_flight import ACTIVITY_NAMES, L1_TURN_RADII, ON_GROUND, FleetFlight, TaskCodes
 
 FloatArray = NDArray[np.float64]
 
@@ -70,10 +76,11 @@ class SimParams:
     comm_delay_s: float = 0.0
     comm_jitter_s: float = 0.0
     comm_duplicate: float = 0.0
-    wire: bool = False  # send every message through the JSON codec
+    wire: bool = False  # send every message through the codec (common.messages)
     fleet: str = "sim"
     l1_turn_radii: float = L1_TURN_RADII  # path-following look-ahead (sitl_mock.sim_flight)
     launch_sequence: bool = True  # shared launch sites depart in sequence (common.launch); False: all at 0
+    upload_s: float = 0.0  # fleet seconds a mission upload takes (companion.memory_link); 0: at once
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
@@ -82,20 +89,8 @@ class SimParams:
             raise ValueError(f"agent_period_s must be >= dt_s, got {self.agent_period_s}")
         if self.time_cap_s is not None and not self.time_cap_s > 0:
             raise ValueError(f"time_cap_s must be > 0, got {self.time_cap_s}")
-
-
-class AgentLike(Protocol):
-    """What the simulator needs of an agent (``companion.agent.Agent``)."""
-
-    done: bool
-
-    def step(
-        self, now: float, observations: Observations, inbox: list[Msg],
-    ) -> tuple[list[Command], list[Any]]:
-        ...
-
-    def pop_events(self) -> list[Event]:
-        ...
+        if not (math.isfinite(self.upload_s) and self.upload_s >= 0):
+            raise ValueError(f"upload_s must be >= 0, got {self.upload_s}")
 
 
 AgentFactory = Callable[[Vehicle, VehiclePlan, str, str], AgentLike]
@@ -215,19 +210,15 @@ def _event_dict(e: Event) -> dict[str, Any]:
 
 
 # ---- the simulator ---------------------------------------------------------------------------------
-def tell_fleet(agents: Sequence[object], vehicles: Sequence[Vehicle], plan: Plan,
+def tell_fleet(agents: Sequence[AgentLike], vehicles: Sequence[Vehicle], plan: Plan,
                areas: Sequence[Area] = ()) -> None:
-    """Give each agent that can take it (``know_fleet``, ``know_areas``) the fleet's airframes and
-    pre-plan and the scenario's areas: what every companion knows before take-off (companion.fleet,
-    companion.rings)."""
+    """Give each agent the fleet's airframes and pre-plan and the scenario's areas: what every companion
+    knows before take-off (companion.fleet, companion.rings)."""
     peers = [Peer(v, plan.vehicles.get(v.id)) for v in vehicles]
     for agent in agents:
-        know = getattr(agent, "know_fleet", None)
-        if callable(know):
-            know(peers)
-        know_areas = getattr(agent, "know_areas", None)
-        if callable(know_areas) and areas:
-            know_areas(areas)
+        agent.know_fleet(peers)
+        if areas:
+            agent.know_areas(areas)
 
 
 class FleetSim:
@@ -270,6 +261,14 @@ class FleetSim:
             self.vehicles, frozenset(a.id for a in scenario.areas), self.codes, dt_s=p.dt_s,
             l1_turn_radii=p.l1_turn_radii, waiting=[w > 0.0 for w in self.wait_s],
         )
+        # every agent flies through its own in-memory autopilot link (companion.memory_link), as on an
+        # airframe through MAVLink: the flight model flies only what reached its autopilot
+        self.clock = ManualClock(0.0)
+        self.autopilots = [SimAutopilot(self.flight, i) for i in range(n)]
+        self.links = [MemoryAutopilotLink(v, ap, self.clock, upload_s=p.upload_s)
+                      for v, ap in zip(self.vehicles, self.autopilots, strict=True)]
+        self._started = [False] * n
+        self.step_stats: Counter[str] = Counter()  # agent_step's counters (steps, operator overrides)
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
         tell_fleet(self.agents, self.vehicles, plan, scenario.areas)
         self.bus = MemoryBus(
@@ -352,15 +351,8 @@ class FleetSim:
                     self._sim_event(t, self.ids[i], "sensed_obstacle", ob.id)
 
     def _observations(self, i: int) -> Observations:
-        st = self.flight.state[i]
-        v = self.vehicles[i]
-        home = self.flight.activity[i] == HOME
-        own = OwnState(
-            t_s=self.t_s, position_m=(float(st[0]), float(st[1]), float(st[2])), heading_rad=float(st[3]),
-            pitch_rad=float(st[4]), speed_m_s=0.0 if home else v.speed_m_s,
-            battery_frac=max(0.0, 1.0 - (self.t_s - self.departed_at_s.get(v.id, 0.0)) / v.endurance_s),
-            airborne=not home,
-        )
+        own = self.links[i].own_state(self.t_s)
+        assert own is not None  # an in-process autopilot always knows where its vehicle is
         obs = Observations(own, tuple(self._seen_kt[i].values()), tuple(self._seen_ob[i].values()))
         self._seen_kt[i] = {}
         self._seen_ob[i] = {}
@@ -372,25 +364,30 @@ class FleetSim:
         self.bus.set_positions({vid: self.flight.positions[i] for i, vid in enumerate(self.ids)})
         # a vehicle waiting for its launch slot keeps what reaches it for its agent's first step
         inboxes = [[] if self.flight.is_waiting(i) else ep.drain() for i, ep in enumerate(self.endpoints)]
-        outboxes: list[list[Any]] = []
+        outboxes: list[list[Msg]] = []
         for i, agent in enumerate(self.agents):
             if self.flight.is_waiting(i):
                 outboxes.append([])
                 continue
-            commands, outbox = agent.step(t, self._observations(i), inboxes[i])
-            for cmd in commands:
-                if self.flight.apply(i, cmd, t):
-                    extra = {"revision": cmd.revision} if isinstance(cmd, FollowPath) else {}
-                    self._sim_event(t, self.ids[i], "command", type(cmd).__name__, **extra)
+            link = self.links[i]
+            if not self._started[i]:  # its companion's start-up: the pre-plan uploaded and flown
+                self._started[i] = True
+                link.start(self.plan.vehicles[self.ids[i]].lines)
+                self._command_events(i, t)
+            outbox = agent_step(agent, link, t, self._observations(i), inboxes[i], self.step_stats)
+            link.poll()
+            self._command_events(i, t)
             outboxes.append(list(outbox))
             self.events.extend(_event_dict(e) for e in agent.pop_events())
         for i, outbox in enumerate(outboxes):
-            for item in outbox:
-                if isinstance(item, tuple):
-                    key, msg = item
-                else:
-                    key, msg = keys.key_for(self.params.fleet, item), item
+            for key, msg in self.agents[i].keyed(outbox):
                 self.endpoints[i].publish(key, msg)
+
+    def _command_events(self, i: int, t: float) -> None:
+        """A ``command`` event for each command that reached vehicle ``i``'s autopilot."""
+        for name, revision in self.links[i].pop_applied():
+            extra = {} if revision is None else {"revision": revision}
+            self._sim_event(t, self.ids[i], "command", name, **extra)
 
     def _all_done(self) -> bool:
         home = all(self.flight.is_home(i) for i in range(len(self.vehicles)))
@@ -407,8 +404,14 @@ class FleetSim:
         """One ``dt``: agents (on their period), flight, sensing. Returns False once the run is over."""
         if self.finished:
             return False
+        self.clock.set(self.t_s)
         if self.k % self._agent_every == 0:
             self._step_agents()
+        else:
+            for i, link in enumerate(self.links):
+                if link.busy:  # an upload under way (SimParams.upload_s)
+                    link.poll()
+                    self._command_events(i, self.t_s)
         if self._all_done():
             self.finished = True
             return False
@@ -428,6 +431,7 @@ class FleetSim:
             if self.flight.is_waiting(i) and self.t_s >= wait - 1e-9:
                 self.flight.depart(i)
                 self.departed_at_s[self.ids[i]] = self.t_s
+                self.autopilots[i].departed_at_s = self.t_s
                 self._sim_event(self.t_s, self.ids[i], "departed", "", wait_s=wait)
         self._record()
         self._sense()
@@ -448,8 +452,7 @@ class FleetSim:
         )
         final_plans: dict[str, VehiclePlan | None] = {}
         for vid, a in zip(self.ids, self.agents, strict=True):
-            plan = getattr(a, "plan", None)
-            final_plans[vid] = plan if isinstance(plan, VehiclePlan) else None
+            final_plans[vid] = a.plan
         events = sorted(self.events, key=lambda e: float(e["t"]))
         return SimResult(
             scenario=self.scenario, plan=self.plan, valuation=self.valuation, seed=self.seed,
