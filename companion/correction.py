@@ -125,6 +125,13 @@ class CorrectionParams:
     neighbour_turn_early: bool = True
     react_turn_radii: float = 1.0  # optimiser (Alg. 2) only when the conflict is within
     # react_turn_radii * (2 rho + R^s + margin) + the optimiser's reach (else wait: detours may appear)
+    # a re-join at the plan's end (home, where the vehicle lands whatever its heading) may arrive on any
+    # heading: the planned one first, then straight in and 45-degree steps from it (_end_headings)
+    free_end_heading: bool = True
+    # once blocked (no re-join safe for blocked_report_s), an optimiser sequence adopted is flown to its
+    # end (M dt) before the next replaces it, unless the plan flown conflicts before then (else a new
+    # plan every step, for good when nothing gets through)
+    hold_fallback: bool = True
 
     def __post_init__(self) -> None:
         if self.max_horizon_steps < self.rhc.horizon_steps:
@@ -382,6 +389,18 @@ def dubins_points(
         pts = np.asarray(path3.sample(step_m), dtype=float)[:, :3]
     pts[0], pts[-1] = a[:3], b[:3]
     return pts
+
+
+def _end_headings(q0: FloatArray, q1: FloatArray, steps: int = 8) -> list[float]:
+    """Arrival headings tried at the plan's end (home: the vehicle lands there whatever its heading):
+    the planned one, then the bearing from ``q0`` straight in, then that bearing turned by
+    ``360 / steps`` degree steps either way."""
+    bearing = math.atan2(float(q1[1] - q0[1]), float(q1[0] - q0[0]))
+    out = [float(q1[3]), bearing]
+    for k in range(1, steps // 2 + 1):
+        for sign in (1.0, -1.0) if 2 * k < steps else (1.0,):
+            out.append(math.remainder(bearing + sign * 2.0 * math.pi * k / steps, 2.0 * math.pi))
+    return out
 
 
 def _polyline_samples(pts: FloatArray, t0_s: float, speed: float) -> tuple[FloatArray, FloatArray]:
@@ -645,6 +664,7 @@ class Corrector:
         self._obstacles_clear: tuple[VehiclePlan, ObstacleSet, float, bool] | None = None
         # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
         self._cut_failed: dict[_CutKey, tuple[VehiclePlan, ObstacleSet]] = {}
+        self._hold_until_s: float | None = None  # the optimiser's sequence adopted is flown until then
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -738,6 +758,7 @@ class Corrector:
             return out  # not yet (or not from here, cutting mapping lines): fly on, look again next step
         if not self.active:
             self.active, self.since_s, self.blocked_reported = True, now, False
+            self._hold_until_s = None
             self.horizon = p.rhc.horizon_steps
             self.warm = None
             self.episodes += 1
@@ -791,13 +812,23 @@ class Corrector:
             out.active = False
             self.active = False
             return out
-        # still unsafe: fly the optimiser's whole sequence, then the Dubins path to the first candidate
-        seq_pts, seq_end = rollout_points(state, res.controls, dt, self.limits, p.sample_step_m)
-        fallback = self._candidate(plan, s_now, seq_pts, seq_end, cands[0], now, obs, nbs, judge=False,
-                                   pre_heading0=float(state[3]), pre_pitch0=float(state[4]))
-        if fallback is not None:
-            new_plan, new_prog = self._assemble(plan, progress, state, fallback)
-            out.plan, out.progress = new_plan, new_prog
+        # still unsafe: fly the optimiser's whole sequence, then the Dubins path to the first candidate.
+        # Once blocked (unsafe for blocked_report_s), a sequence adopted is flown to its end (it was
+        # judged safe) unless the plan now conflicts before that: one re-plan per sequence, not one per
+        # step, for as long as nothing gets through
+        blocked = self.since_s is not None and now - self.since_s >= p.blocked_report_s
+        holding = (p.hold_fallback and blocked and self._hold_until_s is not None
+                   and now < self._hold_until_s - _EPS and float(ahead.times_s[i1]) > self._hold_until_s)
+        if not holding:
+            seq_pts, seq_end = rollout_points(state, res.controls, dt, self.limits, p.sample_step_m)
+            fallback = self._candidate(plan, s_now, seq_pts, seq_end, cands[0], now, obs, nbs, judge=False,
+                                       pre_heading0=float(state[3]), pre_pitch0=float(state[4]))
+            self._hold_until_s = None
+            if fallback is not None:
+                new_plan, new_prog = self._assemble(plan, progress, state, fallback)
+                out.plan, out.progress = new_plan, new_prog
+                if res.feasible:
+                    self._hold_until_s = now + dt * len(res.controls)
         self.horizon = min(self.horizon + 1, p.max_horizon_steps)
         since = now if self.since_s is None else self.since_s
         if now - since >= p.blocked_report_s and not self.blocked_reported:
@@ -1399,20 +1430,37 @@ class Corrector:
         q1[4] = 0.0 if plan.lines[min(int(plan.cumulative_m.searchsorted(s_r, side="right")) - 1,
                                         len(plan.lines) - 1)].kind != "navigation" else q1[4]
         q0 = pre_end.copy()
-        try:
-            link = dubins_points(q0, q1, self.vehicle, p.sample_step_m, p.turn_radius_factor)
-        except GeometryError:
-            return None
         s_pre, t_pre = _polyline_samples(pre_pts, now, v)
-        s_link, t_link = _polyline_samples(link, float(t_pre[-1]), v)
         tail_lines, tail_pitches, _ = _tail(plan, s_r)
-        safe, worst = True, math.inf
-        if judge:
-            t_join = float(t_link[-1])
-            tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m, self._extra_at)
-            m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m, now, p)
-            worst = float(np.min(m)) if len(m) else math.inf
-            safe = worst >= 0.0
+        at_end = not tail_lines and p.free_end_heading
+        best: tuple[float, float, FloatArray, FloatArray, FloatArray] | None = None  # (-safe, -worst, ...)
+        for heading in _end_headings(q0, q1) if at_end else (float(q1[3]),):
+            q1h = q1.copy()
+            q1h[3] = heading
+            try:
+                link = dubins_points(q0, q1h, self.vehicle, p.sample_step_m, p.turn_radius_factor)
+            except GeometryError:
+                continue
+            s_link, t_link = _polyline_samples(link, float(t_pre[-1]), v)
+            worst = math.inf
+            if judge or at_end:
+                t_join = float(t_link[-1])
+                tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m,
+                                    self._extra_at)
+                m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m,
+                                      now, p)
+                worst = float(np.min(m)) if len(m) else math.inf
+            if best is None or (worst >= 0.0, worst) > (best[0] >= 0.0, best[0]):
+                best = (worst, heading, link, s_link, t_link)
+            if worst >= 0.0:
+                break  # the planned arrival, straight in, then 45-degree steps: the first safe one
+        if best is None:
+            return None
+        worst, heading, link, s_link, t_link = best
+        q1 = q1.copy()
+        q1[3] = heading
+        safe = worst >= 0.0 if judge else True
+        worst = worst if judge else math.inf
         task = tail_lines[0].task if tail_lines else None
         lines: list[Line] = []
         pitches: list[float] = []

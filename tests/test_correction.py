@@ -730,3 +730,57 @@ def test_a_detour_goes_round_the_pass_that_conflicts_first_not_a_closer_one_late
     # the new plan keeps R^s + margin over its first 1200 m: past the first pass (the second is ~2500 m on)
     clear = obs.clearance(found[0].points_at(np.arange(0.0, 1200.0, 2.0)))[:, 0]
     assert float(clear.min()) >= v.safety_radius_m + p.margin_m - 0.5
+
+
+# ---- bounded correction effort ---------------------------------------------------------------------------
+
+
+def _home_past_a_tower() -> tuple[Scenario, Plan]:
+    """A fixed wing maps a strip north-east of home and comes back; it must arrive home on its start
+    heading (132 deg), i.e. from the south-east, where a sphere stands 143 m from home: every approach
+    on that heading swings inside R^s + margin of it (the planned leg does too)."""
+    v = fixed_wing("U1", (0.0, 0.0, 110.0), 132.0)
+    ob = Obstacle("O1", (163.0, -160.0, 112.0), 85.0)
+    area = Area("A1", ((600.0, 850.0), (1100.0, 850.0), (1100.0, 950.0), (600.0, 950.0)), 110.0,
+                frozenset({"rgb"}))
+    return world([v], {"U1": [strip("A1", 600.0, 1100.0, 900.0, 110.0)]}, [area], (ob,))
+
+
+def _follow_paths_per_minute(rep: dict, vehicle: str) -> dict[int, int]:
+    out: dict[int, int] = {}
+    for e in rep["events"]:
+        if e["kind"] == "command" and e["vehicle"] == vehicle and e["id"] == "FollowPath":
+            out[int(e["t"] // 60.0)] = out.get(int(e["t"] // 60.0), 0) + 1
+    return out
+
+
+def test_a_vehicle_whose_planned_way_home_passes_a_tower_lands_on_another_heading_not_circling() -> None:
+    """The plan's end is home, where the vehicle lands whatever its heading: the correction re-joins it
+    on another heading (CorrectionParams.free_end_heading) instead of circling home for ever, trying
+    to arrive on the planned one (a new plan every step, until the endurance ran out)."""
+    sc, plan = _home_past_a_tower()
+    res, rep = fly(sc, plan, cap_s=900.0)
+    assert not rep["time_capped"] and rep["vehicles"]["U1"]["home"]
+    assert rep["makespan_s"] < 1.5 * plan.makespan_s
+    assert rep["safety_violations"] == 0 and rep["min_obstacle_clearance_m"] >= 60.0
+    assert kinds(rep, "correction_started") and not kinds(rep, "correction_blocked")
+    assert sum(_follow_paths_per_minute(rep, "U1").values()) <= 5
+    assert rep["areas"]["A1"]["coverage"] >= 0.97
+
+
+def test_a_blocked_correction_re_plans_once_per_optimiser_sequence_not_every_step() -> None:
+    """Arriving on the planned heading only (free_end_heading off), nothing gets through: the vehicle
+    holds off, safe, and reports ``correction_blocked``; from then on it flies each optimiser sequence
+    it adopted to its end (CorrectionParams.hold_fallback) instead of adopting a new plan every step."""
+    sc, plan = _home_past_a_tower()
+    cp = CorrectionParams(free_end_heading=False)
+    res, rep = fly(sc, plan, cap_s=540.0, correction_params=cp)
+    assert rep["safety_violations"] == 0 and rep["min_obstacle_clearance_m"] >= 60.0
+    (blocked,) = kinds(rep, "correction_blocked")
+    per_minute = _follow_paths_per_minute(rep, "U1")
+    after = [n for m, n in per_minute.items() if m * 60.0 >= blocked["t"] and (m + 1) * 60.0 <= 540.0]
+    assert len(after) >= 5
+    rhc = cp.rhc
+    assert max(after) <= math.ceil(60.0 / (rhc.horizon_steps * rhc.dt_s)) + 1  # one per sequence at most
+    _, every_step = fly(sc, plan, cap_s=240.0, correction_params=replace(cp, hold_fallback=False))
+    assert max(_follow_paths_per_minute(every_step, "U1").values()) >= 50  # what it does without
