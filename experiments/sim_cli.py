@@ -9,7 +9,7 @@
     comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
     comap-sim safety [--scenarios 20] [--first 0] [--out docs/EXPERIMENTS.md] [--jobs N]
     comap-sim soak [--scenarios N] [--jobs J] [--family F ...] [--seed S] [--out docs/EXPERIMENTS.md]
-                   [--json results.jsonl] [--preplan-generations N]
+                   [--json results.jsonl] [--preplan-generations N] [--budget S] [--wall-budget S]
 
 ``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline);
 ``--no-launch-slots``: vehicles that share a launch site all start at t = 0 (``SimParams.launch_sequence``).
@@ -45,7 +45,7 @@ from experiments import soak
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
 from experiments.sim_table1 import timed_table1
-from experiments.soak import DEFAULT_GENERATIONS
+from experiments.soak import DEFAULT_BUDGET_CPU_S, DEFAULT_BUDGET_WALL_FACTOR, DEFAULT_GENERATIONS
 from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
 
@@ -61,6 +61,16 @@ def _positive(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def _budget(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0: no budget), got {text}")
     return v
 
 
@@ -223,6 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"GA generations of each pre-plan (default {DEFAULT_GENERATIONS})")
     p.add_argument("--replay", type=Path, default=None, metavar="FILE",
                    help="fly nothing: the table (and --out section) of the runs in an earlier --json file")
+    p.add_argument("--budget", type=_budget, default=DEFAULT_BUDGET_CPU_S, metavar="S",
+                   help=f"CPU seconds per run, each in a process of its own; a run over it is killed "
+                        f"and counted 'slow' (default {DEFAULT_BUDGET_CPU_S:g}; 0: no budget, all in this "
+                        "process)")
+    p.add_argument("--wall-budget", type=_positive, default=None, metavar="S",
+                   help=f"wall seconds per run (default {DEFAULT_BUDGET_WALL_FACTOR:g} x --budget)")
     p.set_defaults(func=cmd_soak)
     return parser
 
@@ -456,7 +472,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
     else:
         runs = soak.run_soak(args.scenarios, families, seed=args.seed, jobs=args.jobs,
                              generations=args.preplan_generations,
-                             progress=lambda r: print(soak.progress_line(r), file=sys.stderr, flush=True))
+                             progress=lambda r: print(soak.progress_line(r), file=sys.stderr, flush=True),
+                             budget_cpu_s=args.budget or None, budget_wall_s=args.wall_budget)
         elapsed = time.perf_counter() - t0
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -465,8 +482,13 @@ def cmd_soak(args: argparse.Namespace) -> int:
         flags = f" --seed {seed}" if seed else ""
         flags += "".join(f" --family {f}" for f in args.family or ())
         command = f"comap-sim soak --scenarios {scenarios} --jobs {args.jobs}{flags}"
+        if args.budget != DEFAULT_BUDGET_CPU_S:
+            command += f" --budget {args.budget:g}"
+        if args.wall_budget is not None:
+            command += f" --wall-budget {args.wall_budget:g}"
         text = soak.soak_markdown(runs, seed=seed, generations=args.preplan_generations, jobs=args.jobs,
-                                  elapsed_s=elapsed, command=command)
+                                  elapsed_s=elapsed, command=command, budget_cpu_s=args.budget or None,
+                                  budget_wall_s=args.wall_budget)
         soak.write_soak_section(args.out, text)
     t = Table(title=f"comap-sim soak: {len(runs)} runs (a check's cell: runs with a violation (violations))")
     for col in soak.TABLE_HEADER:

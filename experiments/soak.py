@@ -28,6 +28,11 @@ so each can be tested on a hand-made report:
   keeping ``R^s`` + ``ORBIT_MARGIN_M`` from every obstacle.
 - ``loop``: no vehicle logs ``relaunched`` for the same task more than ``RELAUNCH_LIMIT`` times, and
   no task gets more than one ``plan_error`` event.
+- ``slow``: the run stayed within its budget. :func:`run_soak` flies each run in a child process of its
+  own with ``budget_cpu_s`` of CPU (``DEFAULT_BUDGET_CPU_S``; the kernel's ``RLIMIT_CPU`` stops it) and
+  ``budget_wall_s`` of wall time (``DEFAULT_BUDGET_WALL_FACTOR`` x the CPU budget; the parent kills it);
+  a run over either is status ``slow`` with one ``slow`` violation naming the scenario, and the soak
+  goes on. A soak never stalls on one run.
 
 A scenario the validator refuses (``ScenarioError``) or the pre-plan refuses (another ``ComapError``,
 e.g. infeasible within endurance) is counted as ``refused`` with the message; any other exception
@@ -41,14 +46,17 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import os
 import platform
+import resource
+import signal
 import time
 import traceback
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
@@ -66,11 +74,14 @@ from sitl_mock.report import build_report, jsonable
 __all__ = [
     "CHECKS",
     "CHECK_NAMES",
+    "DEFAULT_BUDGET_CPU_S",
+    "DEFAULT_BUDGET_WALL_FACTOR",
     "DEFAULT_GENERATIONS",
     "MAKESPAN_FACTOR",
     "ORBIT_MARGIN_M",
     "RELAUNCH_LIMIT",
     "SECTION_TITLE",
+    "VIOLATION_NAMES",
     "Preplan",
     "SoakRun",
     "Violation",
@@ -99,6 +110,13 @@ ORBIT_MARGIN_M = 5.0
 DEFAULT_GENERATIONS = 40
 """GA generations of a soak run's pre-plan: on these scenarios 40 find the same makespan as 100 in
 most runs, and the invariants compare the flight with its own pre-plan."""
+DEFAULT_BUDGET_CPU_S = 120.0
+"""CPU seconds one run may take (pre-plan, flight, report, judging): ~20x a typical run (2-6 s), ~4x the
+dearest seen; a run over it is killed and counted ``slow``."""
+DEFAULT_BUDGET_WALL_FACTOR = 5.0
+"""A run's wall budget is this many times its CPU budget: on a machine shared by other work a run gets
+a fraction of a core; a run blocked without using CPU is killed by it."""
+SLOW = "slow"
 
 TERMINAL_STATES: dict[str, frozenset[str]] = {
     "area": frozenset({"mapped", "abandoned"}),
@@ -316,6 +334,8 @@ CHECKS: dict[str, Check] = {
     "loop": check_loop,
 }
 CHECK_NAMES = tuple(CHECKS)
+VIOLATION_NAMES = (*CHECK_NAMES, SLOW)
+"""The table's columns of violations: the checks of a flown run, then ``slow`` (a run over its budget)."""
 
 
 def judge(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -> list[Violation]:
@@ -400,7 +420,8 @@ def _orbit_text(o: Mapping[str, Any]) -> str:
 # ---- one run ----------------------------------------------------------------------------------------
 @dataclass
 class SoakRun:
-    """One (family, index) run: ``status`` is ``flown``, ``refused`` or ``crashed``."""
+    """One (family, index) run: ``status`` is ``flown``, ``refused``, ``crashed`` or ``slow`` (killed
+    over its budget: one ``slow`` violation, nothing else known of it)."""
 
     family: str
     index: int
@@ -429,7 +450,7 @@ class SoakRun:
         return self.makespan_s / self.preplan_makespan_s if self.preplan_makespan_s > 0 else math.nan
 
     def by_check(self) -> dict[str, list[Violation]]:
-        return {name: [v for v in self.violations if v.check == name] for name in CHECK_NAMES}
+        return {name: [v for v in self.violations if v.check == name] for name in VIOLATION_NAMES}
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -508,7 +529,7 @@ def _crashed(run: SoakRun, exc: BaseException, t0: tuple[float, float]) -> SoakR
 def soak_job(family: str, index: int, seed: int = 0, generations: int = DEFAULT_GENERATIONS) -> SoakRun:
     """Scenario ``index`` of ``family`` (seed ``seed``): generated, then :func:`soak_scenario`."""
     t0 = _clock()
-    name = f"adv-{family.replace('_', '-')}-{index}"
+    name = _name(family, index)
     try:
         scenario = adversarial_scenario(family, index, seed)
     except ScenarioError as exc:
@@ -526,31 +547,127 @@ def soak_cases(scenarios: int, families: Sequence[str]) -> list[tuple[str, int]]
 
 def run_soak(scenarios: int, families: Sequence[str] | None = None, *, seed: int = 0, jobs: int = 1,
              generations: int = DEFAULT_GENERATIONS,
-             progress: Callable[[SoakRun], None] | None = None) -> list[SoakRun]:
-    """``scenarios`` runs over ``families`` (default all, :func:`soak_cases`), ``jobs`` processes."""
+             progress: Callable[[SoakRun], None] | None = None,
+             budget_cpu_s: float | None = DEFAULT_BUDGET_CPU_S, budget_wall_s: float | None = None,
+             job: Callable[[str, int, int, int], SoakRun] | None = None) -> list[SoakRun]:
+    """``scenarios`` runs over ``families`` (default all, :func:`soak_cases`), up to ``jobs`` at once,
+    each in a child process of its own within ``budget_cpu_s`` of CPU and ``budget_wall_s`` of wall
+    time (default ``DEFAULT_BUDGET_WALL_FACTOR`` x the CPU budget); a run over either is killed and
+    returned as status ``slow``. ``budget_cpu_s=None``: no budget, the runs in this process one after
+    the other (``jobs`` ignored). ``job``: what one run is (default :func:`soak_job`). Runs come back
+    in case order; ``progress`` sees each as it ends."""
     fams = list(families or FAMILIES)
     unknown = [f for f in fams if f not in FAMILIES]
     if unknown:
         raise ValueError(f"unknown families {unknown}; families: {', '.join(FAMILIES)}")
+    for name, value in (("budget_cpu_s", budget_cpu_s), ("budget_wall_s", budget_wall_s)):
+        if value is not None and not value > 0:
+            raise ValueError(f"{name} must be > 0, got {value}")
     cases = soak_cases(scenarios, fams)
-    runs: list[SoakRun] = []
-    if jobs <= 1:
+    run_one = job or soak_job
+    if budget_cpu_s is None:
+        runs: list[SoakRun] = []
         for fam, i in cases:
-            runs.append(soak_job(fam, i, seed, generations))
+            runs.append(run_one(fam, i, seed, generations))
             if progress:
                 progress(runs[-1])
         return runs
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futs = [pool.submit(soak_job, fam, i, seed, generations) for fam, i in cases]
-        for fut in futs:
-            runs.append(fut.result())
-            if progress:
-                progress(runs[-1])
-    return runs
+    wall_s = budget_wall_s if budget_wall_s is not None else DEFAULT_BUDGET_WALL_FACTOR * budget_cpu_s
+    return _run_budgeted(cases, seed, generations, max(1, jobs), budget_cpu_s, wall_s, run_one, progress)
+
+
+@dataclass
+class _Child:
+    k: int
+    family: str
+    index: int
+    proc: Any  # multiprocessing's Process of the fork context
+    conn: Connection
+    started_s: float
+    result: SoakRun | None = None
+
+
+def _child_main(conn: Connection, run_one: Callable[[str, int, int, int], SoakRun], family: str, index: int,
+                seed: int, generations: int, budget_cpu_s: float) -> None:
+    """One run in a child: the kernel stops it (SIGXCPU, then SIGKILL) past ``budget_cpu_s`` of CPU."""
+    soft = max(1, math.ceil(budget_cpu_s))
+    resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + 5))
+    try:
+        run = run_one(family, index, seed, generations)
+    except BaseException as exc:  # noqa: BLE001 - a finding, sent back as a crash
+        run = _crashed(SoakRun(family, index, seed, _name(family, index), "crashed"), exc, _clock())
+    conn.send(run)
+    conn.close()
+
+
+def _name(family: str, index: int) -> str:
+    return f"adv-{family.replace('_', '-')}-{index}"
+
+
+def slow_run(family: str, index: int, seed: int, detail: str, wall_s: float, cpu_s: float) -> SoakRun:
+    """The run of a child killed over its budget: status ``slow``, one ``slow`` violation."""
+    name = _name(family, index)
+    return SoakRun(family, index, seed, name, SLOW, reason=detail, violations=[Violation(SLOW, name, detail)],
+                   wall_s=wall_s, cpu_s=cpu_s)
+
+
+def _run_budgeted(cases: Sequence[tuple[str, int]], seed: int, generations: int, jobs: int,
+                  budget_cpu_s: float, budget_wall_s: float, run_one: Callable[[str, int, int, int], SoakRun],
+                  progress: Callable[[SoakRun], None] | None) -> list[SoakRun]:
+    ctx = multiprocessing.get_context("fork")
+    todo = list(enumerate(cases))[::-1]
+    live: list[_Child] = []
+    done: dict[int, SoakRun] = {}
+
+    def finish(ch: _Child, run: SoakRun) -> None:
+        live.remove(ch)
+        ch.conn.close()
+        ch.proc.join(5.0)
+        if ch.proc.is_alive():
+            ch.proc.kill()
+            ch.proc.join()
+        done[ch.k] = run
+        if progress:
+            progress(run)
+
+    while todo or live:
+        while todo and len(live) < jobs:
+            k, (fam, i) = todo.pop()
+            parent, child = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child_main, daemon=True,
+                               args=(child, run_one, fam, i, seed, generations, budget_cpu_s))
+            proc.start()
+            child.close()
+            live.append(_Child(k, fam, i, proc, parent, time.perf_counter()))
+        now = time.perf_counter()
+        timeout = max(0.0, min(ch.started_s + budget_wall_s for ch in live) - now)
+        wait([ch.conn for ch in live] + [ch.proc.sentinel for ch in live], timeout=min(timeout, 1.0))
+        for ch in list(live):
+            elapsed = time.perf_counter() - ch.started_s
+            if ch.conn.poll():
+                try:
+                    finish(ch, ch.conn.recv())
+                    continue
+                except (EOFError, OSError):
+                    pass  # died before it said anything: below
+            if not ch.proc.is_alive():
+                code = ch.proc.exitcode
+                if code in (-signal.SIGXCPU, -signal.SIGKILL):
+                    detail = f"over its CPU budget of {budget_cpu_s:g} s (killed)"
+                    finish(ch, slow_run(ch.family, ch.index, seed, detail, elapsed, budget_cpu_s))
+                else:
+                    run = SoakRun(ch.family, ch.index, seed, _name(ch.family, ch.index), "crashed",
+                                  reason=f"the run's process ended with exit code {code}", wall_s=elapsed)
+                    finish(ch, run)
+            elif elapsed >= budget_wall_s:
+                ch.proc.kill()
+                detail = f"over its wall budget of {budget_wall_s:g} s (killed)"
+                finish(ch, slow_run(ch.family, ch.index, seed, detail, elapsed, 0.0))
+    return [done[k] for k in range(len(cases))]
 
 
 def progress_line(r: SoakRun) -> str:
-    if r.status != "flown":
+    if r.status != "flown":  # refused, crashed, slow: the reason says it all
         return f"{r.scenario}: {r.status}: {r.reason}"
     per = Counter(v.check for v in r.violations)
     viol = ", ".join(f"{k} {per[k]}" for k in CHECK_NAMES if per[k]) or "no violation"
@@ -566,7 +683,7 @@ class FamilyRow:
     runs: int
     refused: int
     crashed: int
-    runs_with: dict[str, int]  # check -> flown runs with at least one violation
+    runs_with: dict[str, int]  # check (VIOLATION_NAMES) -> flown or slow runs with at least one violation
     violations: dict[str, int]  # check -> violations
     worst_ratio: float
     worst_preplan_ratio: float
@@ -581,12 +698,13 @@ def soak_table(runs: Sequence[SoakRun]) -> list[FamilyRow]:
 
     def row(name: str, rs: Sequence[SoakRun]) -> FamilyRow:
         flown = [r for r in rs if r.status == "flown"]
+        judged = [r for r in rs if r.status in ("flown", SLOW)]
         ratios = [r.ratio for r in flown if math.isfinite(r.ratio)]
         pre = [r.preplan_ratio for r in flown if math.isfinite(r.preplan_ratio)]
         return FamilyRow(
             name, len(rs), sum(r.status == "refused" for r in rs), sum(r.status == "crashed" for r in rs),
-            {c: sum(1 for r in flown if r.by_check()[c]) for c in CHECK_NAMES},
-            {c: sum(len(r.by_check()[c]) for r in flown) for c in CHECK_NAMES},
+            {c: sum(1 for r in judged if r.by_check()[c]) for c in VIOLATION_NAMES},
+            {c: sum(len(r.by_check()[c]) for r in judged) for c in VIOLATION_NAMES},
             max(ratios, default=math.nan), max(pre, default=math.nan), sum(r.wall_s for r in rs),
             sum(r.cpu_s for r in rs),
         )
@@ -599,7 +717,7 @@ def _cell(row: FamilyRow, check: str) -> str:
     return "0" if k == 0 else f"{n} ({k})"
 
 
-TABLE_HEADER = ("family", "runs", "refused", "crashed", *CHECK_NAMES, "worst makespan/B",
+TABLE_HEADER = ("family", "runs", "refused", "crashed", *VIOLATION_NAMES, "worst makespan/B",
                 "worst makespan/pre-plan", "wall s", "cpu s")
 
 
@@ -610,7 +728,7 @@ def _ratio(x: float) -> str:
 def table_rows(rows: Sequence[FamilyRow]) -> list[tuple[str, ...]]:
     """The table's cells: a check's cell is ``runs with a violation (violations)``."""
     return [
-        (r.family, str(r.runs), str(r.refused), str(r.crashed), *(_cell(r, c) for c in CHECK_NAMES),
+        (r.family, str(r.runs), str(r.refused), str(r.crashed), *(_cell(r, c) for c in VIOLATION_NAMES),
          _ratio(r.worst_ratio), _ratio(r.worst_preplan_ratio), f"{r.wall_s:.0f}",
          f"{r.cpu_s:.0f}" if r.cpu_s > 0 else "-")
         for r in rows
@@ -618,19 +736,21 @@ def table_rows(rows: Sequence[FamilyRow]) -> list[tuple[str, ...]]:
 
 
 def totals_line(runs: Sequence[SoakRun], elapsed_s: float | None = None) -> str:
-    """One line: runs, refused, crashed, violations per check."""
+    """One line: runs, refused, crashed, slow, violations per check."""
     total = soak_table(runs)[-1]
-    flown = total.runs - total.refused - total.crashed
+    slow = total.runs_with[SLOW]
+    flown = total.runs - total.refused - total.crashed - slow
     n_viol = sum(total.violations.values())
-    bad = sum(1 for r in runs if r.status == "flown" and r.violations)
-    per = ", ".join(f"{c} {total.violations[c]}" for c in CHECK_NAMES)
+    bad = sum(1 for r in runs if r.status in ("flown", SLOW) and r.violations)
+    per = ", ".join(f"{c} {total.violations[c]}" for c in VIOLATION_NAMES)
     took = "" if elapsed_s is None else f"; {elapsed_s:.0f} s wall"
-    return (f"soak: {total.runs} runs ({flown} flown, {total.refused} refused, {total.crashed} crashed): "
-            f"{n_viol} violations in {bad} runs ({per}){took}")
+    return (f"soak: {total.runs} runs ({flown} flown, {total.refused} refused, {total.crashed} crashed, "
+            f"{slow} slow): {n_viol} violations in {bad} runs ({per}){took}")
 
 
 def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs: int, elapsed_s: float | None,
-                  command: str, examples: int = 3) -> str:
+                  command: str, examples: int = 3, budget_cpu_s: float | None = DEFAULT_BUDGET_CPU_S,
+                  budget_wall_s: float | None = None) -> str:
     """The ``## Soak`` section: what was run, the families, the invariants, the table, examples.
     ``elapsed_s``: the soak's wall time (None: not known, e.g. replayed from a ``--json`` file)."""
     rows = soak_table(runs)
@@ -642,7 +762,11 @@ def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs:
         "3-6 vehicles of the shipped airframes, 4-10 areas, key targets and obstacles, each family breaking "
         f"one comfort of `random_scenario` on purpose), pre-planned by the GA ({generations} generations), "
         "flown in the in-process simulator with the real agent and the joint trajectory correction, its "
-        "run report judged by five invariants. `comap-sim soak` exits 0 whatever it finds: it measures.",
+        "run report judged by five invariants. `comap-sim soak` exits 0 whatever it finds: it measures. "
+        + (f"Each run has a budget of {budget_cpu_s:g} s of CPU and "
+           f"{budget_wall_s if budget_wall_s is not None else DEFAULT_BUDGET_WALL_FACTOR * budget_cpu_s:g} s "
+           "of wall time (`--budget`, `--wall-budget`) in a process of its own; one over it is killed "
+           "and counted `slow`." if budget_cpu_s is not None else "The runs had no budget (`--budget 0`)."),
         "",
         "Families (what each stresses):",
         "",
@@ -668,6 +792,8 @@ def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs:
         f"`R^p`) and keeping `R^s` + {ORBIT_MARGIN_M:g} m from every obstacle (sampled circles).",
         f"- `loop`: at most {RELAUNCH_LIMIT} `relaunched` of one vehicle for one task; at most one "
         "`plan_error` per task.",
+        "- `slow`: the run ended within its CPU and wall budget (a run killed over it has no other "
+        "verdict).",
         "",
         "A cell is `runs with a violation (violations)`; `refused`: the validator or the pre-plan refused "
         "the scenario; `crashed`: an exception while planning, flying or judging; `worst makespan/B`: the "
@@ -687,11 +813,12 @@ def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs:
     lines += ["", f"{totals_line(runs)}. {took}, on {platform.processor() or platform.machine()} "
                   f"({os.cpu_count()} cores)."]
     shown: list[str] = []
-    for check in CHECK_NAMES:
-        vs = [(r, v) for r in runs if r.status == "flown" for v in r.violations if v.check == check]
+    for check in VIOLATION_NAMES:
+        vs = [(r, v) for r in runs if r.status in ("flown", SLOW) for v in r.violations if v.check == check]
         for r, v in vs[:examples]:
-            shown.append(f"- `{check}` {r.scenario} {v.subject}: {v.detail}")
-    refusals = Counter((r.family, r.status, r.reason[:160]) for r in runs if r.status != "flown")
+            about = r.scenario if v.subject == r.scenario else f"{r.scenario} {v.subject}"
+            shown.append(f"- `{check}` {about}: {v.detail}")
+    refusals = Counter((r.family, r.status, r.reason[:160]) for r in runs if r.status not in ("flown", SLOW))
     for (fam, status, reason), n in sorted(refusals.items()):
         shown.append(f"- {status} `{fam}` x{n}: {reason}")
     if shown:

@@ -7,6 +7,8 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -418,15 +420,16 @@ def test_table_counts_violations_per_family_and_check(tmp_path: Path) -> None:
     assert (islands.runs, islands.refused) == (2, 0)
     assert (islands.violations["dropped"], islands.runs_with["dropped"]) == (2, 1)
     assert islands.worst_ratio == pytest.approx(1.6) and shared.refused == 1 and total.runs == 3
-    assert totals_line(runs).startswith("soak: 3 runs (2 flown, 1 refused, 0 crashed): 3 violations in 2 "
-                                        "runs (dropped 2, makespan 1, safety 0, unmeasured 0, loop 0)")
+    assert totals_line(runs).startswith("soak: 3 runs (2 flown, 1 refused, 0 crashed, 0 slow): 3 violations "
+                                        "in 2 runs (dropped 2, makespan 1, safety 0, unmeasured 0, loop 0, "
+                                        "slow 0)")
     out = tmp_path / "EXPERIMENTS.md"
     out.write_text("# Experiments\n\n## Soak\n\nSTALE TABLE\n\n## Later\n\nkept\n")
     text = soak_markdown(runs, seed=0, generations=40, jobs=1, elapsed_s=1.0, command="comap-sim soak")
     write_soak_section(out, text)
     doc = out.read_text()
     assert doc.count("## Soak") == 1 and "STALE" not in doc and doc.endswith("## Later\n\nkept\n")
-    assert "| radio_islands | 2 | 0 | 0 | 1 (2) | 1 (1) | 0 | 0 | 0 | 1.60 | - |" in doc
+    assert "| radio_islands | 2 | 0 | 0 | 1 (2) | 1 (1) | 0 | 0 | 0 | 0 | 1.60 | - |" in doc
     assert all(f"`{c}`" in doc for c in CHECK_NAMES)
 
 
@@ -462,14 +465,16 @@ def test_cli_soak_prints_the_table_writes_the_section_and_exits_0_with_violation
     monkeypatch.setattr(soak, "soak_job", fake_job)
     out, js = tmp_path / "EXPERIMENTS.md", tmp_path / "runs.jsonl"
     code = sim_cli.main(["soak", "--scenarios", "3", "--family", "shared_launch", "mixed",
-                         "--seed", "3", "--out", str(out), "--json", str(js)])
+                         "--seed", "3", "--out", str(out), "--json", str(js), "--budget", "0"])
     assert code == 0  # a measuring tool: violations are its output, not a failure
     assert asked == [("shared_launch", 0, 3), ("mixed", 0, 3), ("shared_launch", 1, 3)]
     printed = capsys.readouterr().out.strip().splitlines()
-    assert printed[-1].startswith("soak: 3 runs (1 flown, 2 refused, 0 crashed): 1 violations in 1 runs")
+    assert printed[-1].startswith("soak: 3 runs (1 flown, 2 refused, 0 crashed, 0 slow): 1 violations in 1 "
+                                  "runs")
     assert any("shared_launch" in line and "mixed" not in line for line in printed)
     doc = out.read_text()
     assert "## Soak" in doc and "comap-sim soak --scenarios 3 --jobs 1 --seed 3" in doc
+    assert "--budget 0" in doc and "The runs had no budget" in doc  # in this process: fake_job is asked
     assert "U1 relaunched for it 3 times" in doc
     lines = js.read_text().splitlines()
     assert len(lines) == 3 and json.loads(lines[1])["violations"][0]["check"] == "loop"
@@ -486,3 +491,54 @@ def test_cli_soak_refuses_an_unknown_family(capsys: pytest.CaptureFixture[str]) 
     with pytest.raises(SystemExit) as exc:
         sim_cli.main(["soak", "--family", "no_such_family"])
     assert exc.value.code == 2 and "no_such_family" in capsys.readouterr().err
+
+
+# ---- per-run budget ----------------------------------------------------------------------------------
+def _budget_job(family: str, index: int, seed: int = 0, generations: int = 40) -> SoakRun:
+    """A stand-in run: ``radio_islands`` spins on the CPU for good, ``shared_launch`` sleeps for good,
+    ``thin_tiny_areas`` index 0 dies without a word; the others fly at once."""
+    if family == "radio_islands":
+        x = 0
+        while True:
+            x += 1
+    if family == "shared_launch":
+        time.sleep(3600.0)
+    if family == "thin_tiny_areas" and index == 0:
+        os._exit(3)
+    return SoakRun(family, index, seed, f"adv-{family}-{index}", "flown", makespan_s=900.0, bound_s=1000.0)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_run_over_its_budget_is_killed_counted_slow_with_its_id_and_the_soak_goes_on(jobs: int) -> None:
+    fams = ["radio_islands", "mixed", "shared_launch", "thin_tiny_areas"]
+    runs = soak.run_soak(8, fams, jobs=jobs, budget_cpu_s=1.0, budget_wall_s=4.0, job=_budget_job)
+    assert [(r.family, r.index) for r in runs] == soak.soak_cases(8, fams)  # case order, whatever ended first
+    status = {(r.family, r.index): r.status for r in runs}
+    assert status == {("radio_islands", 0): "slow", ("mixed", 0): "flown", ("shared_launch", 0): "slow",
+                      ("thin_tiny_areas", 0): "crashed", ("radio_islands", 1): "slow", ("mixed", 1): "flown",
+                      ("shared_launch", 1): "slow", ("thin_tiny_areas", 1): "flown"}
+    spin = runs[0]
+    assert spin.violations == [Violation("slow", "adv-radio-islands-0", spin.reason)]
+    assert "CPU budget of 1 s" in spin.reason
+    sleep = runs[2]
+    assert "wall budget of 4 s" in sleep.reason and sleep.wall_s >= 4.0
+    assert "exit code 3" in runs[3].reason
+    rows = {row.family: row for row in soak_table(runs)}
+    assert rows["radio_islands"].runs_with["slow"] == 2 and rows["mixed"].runs_with["slow"] == 0
+    assert rows["all"].violations["slow"] == 4 and rows["all"].crashed == 1
+    line = totals_line(runs)
+    assert line.startswith("soak: 8 runs (3 flown, 0 refused, 1 crashed, 4 slow): 4 violations in 4 runs")
+    text = soak_markdown(runs, seed=0, generations=40, jobs=jobs, elapsed_s=1.0, command="comap-sim soak",
+                         budget_cpu_s=1.0, budget_wall_s=4.0)
+    assert "| radio_islands | 2 | 0 | 0 | 0 | 0 | 0 | 0 | 0 | 2 (2) |" in text
+    assert "- `slow` adv-radio-islands-0: over its CPU budget of 1 s (killed)" in text
+    assert "budget of 1 s of CPU and 4 s of wall time" in text
+
+
+def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> None:
+    for bad in (["--budget", "-1"], ["--budget", "x"], ["--wall-budget", "0"]):
+        with pytest.raises(SystemExit) as exc:
+            sim_cli.main(["soak", *bad])
+        assert exc.value.code == 2 and bad[0] in capsys.readouterr().err
+    with pytest.raises(ValueError, match="budget_wall_s must be > 0"):
+        soak.run_soak(1, budget_wall_s=0.0)
