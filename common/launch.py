@@ -23,6 +23,13 @@ it is ``D`` beyond its start after ``(pi r + 2 r + D) / V``, with ``D`` the larg
 ``climb_rate_m_s``; a fixed wing climbs straight ahead at its largest pitch and comes back to its
 start pose (half a turn and the climb-out distance back).
 
+**Taking off again.** A vehicle that has landed and is sent out again (a relaunch) leaves a shared
+site only while the site is clear: every airborne vehicle ``w`` of its group is at least
+``retakeoff_clearance_m(u, w)`` from ``u``'s start pose, i.e. the larger safety radius plus the margin,
+plus what ``w`` flies at cruise speed while ``u`` clears the site (``clear_s(u, sep + gap)``): ``w``
+may be heading for its own start right beside ``u``'s. Until then it waits on the ground
+(:func:`site_clear`).
+
 Everything is a pure function of the scenario (its vehicles and ``Scenario.launch``): every companion,
 the simulator and the ground station compute the same schedule with no message exchanged.
 
@@ -43,7 +50,7 @@ from common.types import LaunchParams, Scenario, Vehicle
 
 __all__ = [
     "LaunchParams", "LaunchSchedule", "Slot", "climb_s", "clear_s", "launch_groups", "launch_schedule",
-    "ground_gap_m", "launch_warnings", "shares_site",
+    "ground_gap_m", "launch_warnings", "retakeoff_clearance_m", "shares_site", "site_clear",
 ]
 
 
@@ -132,6 +139,26 @@ def clear_s(v: Vehicle, distance_m: float) -> float:
     then straight out at cruise speed)."""
     r = v.turn_radius_m
     return (math.pi * r + 2.0 * r + max(distance_m, 0.0)) / v.speed_m_s
+
+
+def retakeoff_clearance_m(u: Vehicle, w: Vehicle, params: LaunchParams) -> float:
+    """How far airborne ``w`` (of ``u``'s site) must be from ``u``'s start pose for ``u`` to take off
+    again: ``sep + V_w clear_s(u, sep + gap)``, ``sep`` the larger safety radius plus the margin,
+    ``gap`` the distance between the two starts."""
+    sep = max(u.safety_radius_m, w.safety_radius_m) + params.margin_m
+    return sep + w.speed_m_s * clear_s(u, sep + ground_gap_m(u, w))
+
+
+def site_clear(u: Vehicle, airborne: Sequence[tuple[Vehicle, Sequence[float]]], params: LaunchParams) -> bool:
+    """Whether ``u`` may take off again now: every airborne vehicle ``(w, position)`` that shares
+    ``u``'s site (:func:`shares_site`) is at least :func:`retakeoff_clearance_m` from ``u``'s start
+    pose (3D). Vehicles of other sites do not count (the correction keeps clear of them in flight)."""
+    for w, pos in airborne:
+        if w.id == u.id or not shares_site(u, w, params.margin_m):
+            continue
+        if math.dist(tuple(float(c) for c in pos[:3]), u.start_m) < retakeoff_clearance_m(u, w, params):
+            return False
+    return True
 
 
 def launch_schedule(scenario: Scenario) -> LaunchSchedule:

@@ -7,7 +7,12 @@ their start pose) and a :class:`mesh.bus.MemoryBus` that delivers a message only
 ``min(R^c_sender, R^c_receiver)``. Vehicles that share a launch site depart in sequence
 (:func:`common.launch.launch_schedule`; ``SimParams.launch_sequence``): until its ``wait_s`` a vehicle is
 on the ground at home, out of the safety accounting, and its agent does not run (its first step, and
-so its mission time, is at its departure from the start pose). It runs on a fixed time step:
+so its mission time, is at its departure from the start pose). A landed vehicle sent out again (a
+``FollowPath``, a relaunch) from a shared site takes off only while the site is clear
+(:func:`common.launch.site_clear`: every airborne vehicle of its site far enough from its start pose);
+until then it waits on the ground (``waiting``, its agent paused, event ``takeoff_held``), then takes
+off with the newest path its agent gave (event ``departed`` with ``wait_s`` and ``relaunch``). It
+runs on a fixed time step:
 
 1. every ``agent_period_s`` each agent steps: ``agent.step(now, observations, inbox)``; the inboxes of all
    agents are drained before any agent steps and the outboxes published after all have stepped, so no
@@ -44,7 +49,7 @@ from common.agent_io import (
     SeenKeyTarget,
     SeenObstacle,
 )
-from common.launch import launch_schedule
+from common.launch import launch_schedule, site_clear
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
@@ -264,6 +269,9 @@ class FleetSim:
             self.wait_s = [schedule.wait_s(v.id) for v in self.vehicles]
             self.launch = {"groups": [list(g) for g in schedule.groups],
                            "wait_s": {v.id: schedule.wait_s(v.id) for v in self.vehicles}}
+        self.launch_params = scenario.launch
+        self._site_shared = p.launch_sequence and schedule.shared
+        self._retakeoff: dict[int, tuple[FollowPath, float]] = {}  # held on the ground: command, since
         self.departed_at_s: dict[str, float] = {
             v.id: 0.0 for v, w in zip(self.vehicles, self.wait_s, strict=True) if w <= 0.0}
         self.flight = FleetFlight(
@@ -379,6 +387,16 @@ class FleetSim:
                 continue
             commands, outbox = agent.step(t, self._observations(i), inboxes[i])
             for cmd in commands:
+                if i in self._retakeoff:  # held on the ground this step: the newest path waits
+                    if isinstance(cmd, FollowPath):
+                        self._retakeoff[i] = (cmd, self._retakeoff[i][1])
+                    continue
+                if (self._site_shared and isinstance(cmd, FollowPath) and self.flight.is_home(i)
+                        and not self._site_clear(i)):
+                    self.flight.hold_on_ground(i)
+                    self._retakeoff[i] = (cmd, t)
+                    self._sim_event(t, self.ids[i], "takeoff_held", "")
+                    continue
                 if self.flight.apply(i, cmd, t):
                     extra = {"revision": cmd.revision} if isinstance(cmd, FollowPath) else {}
                     self._sim_event(t, self.ids[i], "command", type(cmd).__name__, **extra)
@@ -391,6 +409,11 @@ class FleetSim:
                 else:
                     key, msg = keys.key_for(self.params.fleet, item), item
                 self.endpoints[i].publish(key, msg)
+
+    def _site_clear(self, i: int) -> bool:
+        airborne = [(v, self.flight.positions[j]) for j, v in enumerate(self.vehicles)
+                    if j != i and self.flight.is_airborne(j)]
+        return site_clear(self.vehicles[i], airborne, self.launch_params)
 
     def _all_done(self) -> bool:
         home = all(self.flight.is_home(i) for i in range(len(self.vehicles)))
@@ -424,8 +447,14 @@ class FleetSim:
         for i, what in happenings:
             if what == "home":
                 self._sim_event(self.t_s, self.ids[i], "back_home", "")
+        for i, (cmd, since) in list(self._retakeoff.items()):
+            if self._site_clear(i):
+                del self._retakeoff[i]
+                self.flight.release_from_ground(i)
+                self.flight.apply(i, cmd, self.t_s)
+                self._sim_event(self.t_s, self.ids[i], "departed", "", wait_s=self.t_s - since, relaunch=True)
         for i, wait in enumerate(self.wait_s):
-            if self.flight.is_waiting(i) and self.t_s >= wait - 1e-9:
+            if self.flight.is_waiting(i) and i not in self._retakeoff and self.t_s >= wait - 1e-9:
                 self.flight.depart(i)
                 self.departed_at_s[self.ids[i]] = self.t_s
                 self._sim_event(self.t_s, self.ids[i], "departed", "", wait_s=wait)

@@ -219,6 +219,19 @@ class FleetFlight:
         """On the ground before its launch slot."""
         return bool(self.activity[i] == WAITING)
 
+    def hold_on_ground(self, i: int) -> None:
+        """A landed vehicle told to take off again waits on the ground at home (``waiting``) until
+        :meth:`release_from_ground` (its site is busy: ``common.launch.site_clear``)."""
+        self.activity[i] = WAITING
+        self._law[i] = _LAW_FROZEN
+
+    def release_from_ground(self, i: int) -> None:
+        """Back to landed at home, ready to apply the take-off command that waited."""
+        self.activity[i] = HOME
+
+    def is_airborne(self, i: int) -> bool:
+        return bool(self.activity[i] not in ON_GROUND)
+
     def depart(self, i: int) -> None:
         """The launch slot of a waiting vehicle: at its start pose, airborne, loitering until commanded."""
         v = self.vehicles[i]
