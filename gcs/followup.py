@@ -86,12 +86,14 @@ def _rounded(poly: Polygon) -> Polygon:
 
 
 def keep_out_discs(scenario: Scenario, area: Area) -> list[Polygon]:
-    """Round each obstacle, the disc that some vehicle able to map ``area`` must keep its centre out of
-    at the area's altitude (the largest keep-out radius among them: ``common.coverage.keep_out_radius_m``)."""
+    """Round each obstacle, the disc that every vehicle able to map ``area`` must keep its centre out of
+    at the area's altitude (the smallest keep-out radius among them: ``common.coverage.keep_out_radius_m``):
+    the ground beyond it is flyable by some capable vehicle (a multirotor with a small ``R^s`` beside a
+    tower a fixed wing must keep far from), so it is re-flown."""
     capable = [v for v in scenario.vehicles if area.mappable_by(v)]
     out = []
     for ob in scenario.obstacles:
-        r = max((keep_out_radius_m(ob, area.altitude_m, v.safety_radius_m) for v in capable), default=0.0)
+        r = min((keep_out_radius_m(ob, area.altitude_m, v.safety_radius_m) for v in capable), default=0.0)
         if r > 0.0:
             out.append(Point(ob.center_m[0], ob.center_m[1]).buffer(r, quad_segs=16))
     return out

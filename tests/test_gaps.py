@@ -306,3 +306,32 @@ def test_comap_sim_run_flies_a_plan_file_and_refuses_one_of_another_scenario(
     capsys.readouterr()
     assert sim_main(["run", str(scen), "--plan", str(out)]) == 2
     assert "--plan" in capsys.readouterr().err
+
+
+def test_a_follow_up_re_flies_the_ground_beside_a_tower_that_only_the_smaller_airframe_may_reach() -> None:
+    """A fixed wing (R^s 60 m) and a multirotor (R^s 30 m) can both map A1; round a tower the follow-up
+    leaves out only the disc neither may enter (the multirotor's keep-out), so the band between the two
+    keep-outs, mappable by the multirotor, is re-flown instead of dropped."""
+    from common.coverage import keep_out_radius_m
+    from gcs.followup import followup_scenario, keep_out_discs
+
+    sc = parse_scenario_yaml(ONE.replace(
+        "  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}",
+        "  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}\n"
+        "  - {id: U2, airframe: fixed-wing-a, start: [100, 400, 100, 0]}"))
+    tower = Obstacle("O1", (550.0, 500.0, 0.0), 20.0, 200.0)
+    sc = dataclasses.replace(sc, obstacles=(tower,))
+    (area,) = sc.areas
+    radii = {v.id: keep_out_radius_m(tower, area.altitude_m, v.safety_radius_m) for v in sc.vehicles}
+    assert radii["U1"] < radii["U2"]
+    (disc,) = keep_out_discs(sc, area)
+    assert math.sqrt(disc.area / math.pi) == pytest.approx(radii["U1"], rel=0.01)
+    # a gap: the ring between the two keep-outs, where only the multirotor may fly
+    ring = Point(550, 500).buffer(radii["U2"]).difference(Point(550, 500).buffer(radii["U1"]))
+    report = {"scenario": sc.name, "areas": {"A1": {"gaps": [
+        {"reason": "skipped_line", "polygon": [list(c) for c in ring.exterior.coords],
+         "holes": [[list(c) for c in ring.interiors[0].coords]]}]}}}
+    follow = followup_scenario(sc, report)
+    flown = unary_union([Polygon(a.polygon_m) for a in follow.scenario.areas])
+    assert flown.intersection(ring).area >= 0.8 * ring.area  # re-flown, not dropped as slivers
+    assert flown.intersection(Point(550, 500).buffer(radii["U1"] - 1.0)).area < 0.01 * ring.area
