@@ -22,6 +22,7 @@ from common.lines import Line
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.scenario import load_scenario
 from common.types import Area, Scenario, Vehicle
+from companion.agent_protocol import AgentBase
 from experiments.runs import simulate
 from experiments.sim_safety import factory_for
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult
@@ -161,12 +162,12 @@ def test_four_vehicles_back_at_one_site_at_once_keep_separation_until_landed() -
     assert blind["safety_violations"] >= 2  # what the four approaches do flown as planned
 
 
-class _Relauncher:
+class _Relauncher(AgentBase):
     """A stand-in agent: flies its plan; ``again_s`` after it landed, flies it once more (a relaunch)."""
 
     def __init__(self, plan: VehiclePlan, again_s: float | None) -> None:
-        self.plan, self.again_s = plan, again_s
-        self.done = False
+        super().__init__(plan)
+        self.again_s = again_s
         self._landed_at: float | None = None
         self._flew = False
         self._sent = 0
@@ -187,9 +188,6 @@ class _Relauncher:
             return [FollowPath(self.plan.lines, 2)], []
         self.done = self._sent == 2 or self.again_s is None
         return [], []
-
-    def pop_events(self) -> list[Any]:
-        return []
 
 
 def test_a_vehicle_sent_out_again_waits_on_the_ground_until_its_site_is_clear() -> None:
