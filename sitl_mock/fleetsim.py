@@ -7,7 +7,13 @@ their start pose) and a :class:`mesh.bus.MemoryBus` that delivers a message only
 ``min(R^c_sender, R^c_receiver)``. Vehicles that share a launch site depart in sequence
 (:func:`common.launch.launch_schedule`; ``SimParams.launch_sequence``): until its ``wait_s`` a vehicle is
 on the ground at home, out of the safety accounting, and its agent does not run (its first step, and
-so its mission time, is at its departure from the start pose). It runs on a fixed time step:
+so its mission time, is at its departure from the start pose). A landed vehicle sent out again (its
+autopilot put in ``AUTO.MISSION`` on the ground: a relaunch) from a shared site takes off only while
+the site is clear (:func:`common.launch.site_clear`: every airborne vehicle of its site far enough from
+its start pose; ``SimAutopilot.takeoff_gate``); until then it waits on the ground (``waiting``, its
+agent paused, event ``takeoff_held``), then takes off into the mission it holds (event ``departed``
+with ``wait_s`` and ``relaunch``). It
+runs on a fixed time step:
 
 1. every ``agent_period_s`` each agent runs the live service's cycle (``companion.service.agent_step``:
    ``agent.step(now, observations, inbox)``, the commands to its link); the inboxes of all agents are
@@ -45,7 +51,7 @@ from common.agent_io import (
     SeenKeyTarget,
     SeenObstacle,
 )
-from common.launch import launch_schedule
+from common.launch import launch_schedule, site_clear
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
@@ -255,6 +261,9 @@ class FleetSim:
             self.wait_s = [schedule.wait_s(v.id) for v in self.vehicles]
             self.launch = {"groups": [list(g) for g in schedule.groups],
                            "wait_s": {v.id: schedule.wait_s(v.id) for v in self.vehicles}}
+        self.launch_params = scenario.launch
+        self._site_shared = p.launch_sequence and schedule.shared
+        self._retakeoff: dict[int, float] = {}  # vehicles whose take-off waits on the ground: since
         self.departed_at_s: dict[str, float] = {
             v.id: 0.0 for v, w in zip(self.vehicles, self.wait_s, strict=True) if w <= 0.0}
         self.flight = FleetFlight(
@@ -265,6 +274,9 @@ class FleetSim:
         # airframe through MAVLink: the flight model flies only what reached its autopilot
         self.clock = ManualClock(0.0)
         self.autopilots = [SimAutopilot(self.flight, i) for i in range(n)]
+        if self._site_shared:  # a landed vehicle takes off again only while its site is clear
+            for ap in self.autopilots:
+                ap.takeoff_gate = self._site_clear
         self.links = [MemoryAutopilotLink(v, ap, self.clock, upload_s=p.upload_s)
                       for v, ap in zip(self.vehicles, self.autopilots, strict=True)]
         self._started = [False] * n
@@ -377,11 +389,23 @@ class FleetSim:
             outbox = agent_step(agent, link, t, self._observations(i), inboxes[i], self.step_stats)
             link.poll()
             self._command_events(i, t)
+            self._note_held_takeoff(i, t)
             outboxes.append(list(outbox))
             self.events.extend(_event_dict(e) for e in agent.pop_events())
         for i, outbox in enumerate(outboxes):
             for key, msg in self.agents[i].keyed(outbox):
                 self.endpoints[i].publish(key, msg)
+
+    def _note_held_takeoff(self, i: int, t: float) -> None:
+        """Vehicle ``i``'s autopilot held a take-off on the ground (its site busy): note since when."""
+        if self.autopilots[i].takeoff_held and i not in self._retakeoff:
+            self._retakeoff[i] = t
+            self._sim_event(t, self.ids[i], "takeoff_held", "")
+
+    def _site_clear(self, i: int) -> bool:
+        airborne = [(v, self.flight.positions[j]) for j, v in enumerate(self.vehicles)
+                    if j != i and self.flight.is_airborne(j)]
+        return site_clear(self.vehicles[i], airborne, self.launch_params)
 
     def _command_events(self, i: int, t: float) -> None:
         """A ``command`` event for each command that reached vehicle ``i``'s autopilot."""
@@ -412,6 +436,7 @@ class FleetSim:
                 if link.busy:  # an upload under way (SimParams.upload_s)
                     link.poll()
                     self._command_events(i, self.t_s)
+                    self._note_held_takeoff(i, self.t_s)
         if self._all_done():
             self.finished = True
             return False
@@ -427,8 +452,13 @@ class FleetSim:
         for i, what in happenings:
             if what == "home":
                 self._sim_event(self.t_s, self.ids[i], "back_home", "")
+        for i, since in list(self._retakeoff.items()):
+            if self._site_clear(i):
+                del self._retakeoff[i]
+                self.autopilots[i].release_takeoff()
+                self._sim_event(self.t_s, self.ids[i], "departed", "", wait_s=self.t_s - since, relaunch=True)
         for i, wait in enumerate(self.wait_s):
-            if self.flight.is_waiting(i) and self.t_s >= wait - 1e-9:
+            if self.flight.is_waiting(i) and i not in self._retakeoff and self.t_s >= wait - 1e-9:
                 self.flight.depart(i)
                 self.departed_at_s[self.ids[i]] = self.t_s
                 self.autopilots[i].departed_at_s = self.t_s

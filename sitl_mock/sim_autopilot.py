@@ -12,7 +12,7 @@ instead of messages. The vehicle flies only what it holds: the uploaded mission 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from common.agent_io import OwnState
 from common.lines import Line
@@ -35,6 +35,9 @@ class SimAutopilot:
         self.armed = False
         self.departed_at_s = 0.0  # mission time (and the battery) runs from here
         self.received: Counter[str] = Counter()
+        # may vehicle i take off from the ground now (a shared launch site: common.launch.site_clear)?
+        self.takeoff_gate: Callable[[int], bool] | None = None
+        self.takeoff_held = False  # a take-off waits on the ground for the gate (release_takeoff)
 
     @property
     def flight_mode(self) -> str:
@@ -99,6 +102,10 @@ class SimAutopilot:
                 return False
             self.mode = mode
             self.armed = False
+            if not self.airborne and self.takeoff_gate is not None and not self.takeoff_gate(i):
+                self.takeoff_held = True  # its site is busy: on the ground until release_takeoff
+                f.hold_on_ground(i)
+                return True
             f.follow(i, self.mission, self.current_line)  # from the ground: take off into it
             return True
         if mode == "AUTO.LOITER":
@@ -111,6 +118,15 @@ class SimAutopilot:
                 f.goto(i, self.target)
         self.mode = mode
         return changed
+
+    def release_takeoff(self) -> None:
+        """The take-off held on the ground goes: into the mission held, from its current line."""
+        if not self.takeoff_held:
+            return
+        self.takeoff_held = False
+        self.flight.release_from_ground(self.i)
+        if self.mission is not None:
+            self.flight.follow(self.i, self.mission, self.current_line)
 
     def set_position_target(self, position_m: tuple[float, float, float], heading_rad: float | None) -> bool:
         self.received["setpoints"] += 1
