@@ -83,12 +83,16 @@ class AuctionParams:
     send_rejects: bool = True  # answer a direct Claim that loses with the fresh record
     takeover_after_s: float | None = 20.0  # an able challenger whose claim on a task held at +inf (the
     # holder cannot fly it) has not been granted for this long starts a chain of its own (None: never)
+    grant_confirm_s: float | None = 60.0  # a granter that has no sign the grantee learnt its grant
+    # after this long takes the task back (the next epoch, naming itself; None: never)
 
     def __post_init__(self) -> None:
         if not (self.claim_ttl_s > self.claim_renew_s > 0 and self.gossip_period_s > 0):
             raise ValueError("need claim_ttl_s > claim_renew_s > 0 and gossip_period_s > 0")
         if self.min_gain_s < 0 or self.price_tolerance_s < 0 or self.grant_retries < 0:
             raise ValueError("min_gain_s, price_tolerance_s and grant_retries must be >= 0")
+        if self.grant_confirm_s is not None and not self.grant_confirm_s > 0:
+            raise ValueError("grant_confirm_s must be > 0 (or None)")
 
 
 @dataclass(frozen=True)
@@ -141,6 +145,14 @@ class _PendingGrant:
     last_sent_s: float
 
 
+@dataclass(frozen=True)
+class _Unconfirmed:
+    """A grant I wrote whose grantee has not yet shown that it learnt it."""
+
+    grantee: str
+    granted_s: float
+
+
 @dataclass
 class _Stats:
     sent: Counter[str] = field(default_factory=Counter)
@@ -151,6 +163,7 @@ class _Stats:
     rejects: int = 0
     bid_queries: int = 0
     takeovers: int = 0
+    grants_revoked: int = 0  # grants taken back for want of a sign the grantee learnt them
     refused: Counter[str] = field(default_factory=Counter)  # messages / records dropped by on_message, why
 
 
@@ -176,6 +189,10 @@ class Auction:
         self._my_claims: dict[str, ClaimRecord] = {}  # my outstanding claim per task
         self._to_answer: set[tuple[str, str, int, str]] = set()  # direct claims to reject if they lose
         self._pending_grants: dict[tuple[str, str, int], _PendingGrant] = {}
+        # (task, origin, epoch) of a grant I wrote -> its grantee, until it shows it learnt the grant
+        self._unconfirmed: dict[tuple[str, str, int], _Unconfirmed] = {}
+        # (task, origin, epoch) of a grant to me -> the granter (the only one who may revoke it)
+        self._granted_by: dict[tuple[str, str, int], str] = {}
         self._held: set[str] = set()
         self._unable_since: dict[str, float] = {}  # task -> since when I beat an unable (+inf) holder
         self._events: list[AuctionEvent] = []
@@ -280,6 +297,7 @@ class Auction:
                 self._learn(info)
             for rec in msg.records:
                 self._merge_record(rec)
+                self._confirm(rec, msg.sender)
             for claim in msg.claims:
                 if self._outsider(claim.claimant):
                     self._refuse("unknown_vehicle")
@@ -313,6 +331,9 @@ class Auction:
                 del self._my_claims[msg.record.task_id]  # re-evaluated against the fresh record next tick
         elif isinstance(msg, Ack):
             self._pending_grants.pop((msg.task_id, msg.origin, msg.epoch), None)
+            un = self._unconfirmed.get((msg.task_id, msg.origin, msg.epoch))
+            if un is not None and un.grantee == msg.sender:
+                del self._unconfirmed[(msg.task_id, msg.origin, msg.epoch)]
         self._sync_events(now)
 
     def tick(self, now: float) -> list[Msg]:
@@ -325,6 +346,7 @@ class Auction:
             self._challenger_duties(tid, now)
         self._answer_claims(now)
         self._resend_grants(now)
+        self._revoke_unconfirmed(now)
         if self._dirty or now - self._last_gossip_s >= self.params.gossip_period_s:
             self._send(self.market_state(now))
             self._last_gossip_s = now
@@ -453,7 +475,10 @@ class Auction:
         if cur is not None and rec.stamp <= cur.stamp:
             return
         me = self.self_id
-        if (cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
+        revoked = (cur is not None and cur.holder == me and cur.status == "open" and rec.epoch == cur.epoch + 1
+                   and rec.holder is not None
+                   and self._granted_by.get((rec.task_id, rec.origin, cur.epoch)) == rec.holder)
+        if (not revoked and cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
                 rec.holder == me and rec.status == "done") or (rec.origin == me and cur is None):
             self._refuse("not_the_writer")  # only I start my chains, write their next records and my done
             return
@@ -463,6 +488,8 @@ class Auction:
         self._write(rec)
         if rec.holder == me and rec.status == "open" and (cur is None or cur.holder != me):
             self.stats.accepted_grants += 1
+            if cur is not None and cur.epoch == rec.epoch - 1 and cur.holder is not None:
+                self._granted_by[(rec.task_id, rec.origin, rec.epoch)] = cur.holder
 
     def _expired(self, claim: ClaimRecord, now: float) -> bool:
         return now - claim.t_s > self.params.claim_ttl_s
@@ -582,7 +609,40 @@ class Auction:
         self._send(grant)
         key = (new.task_id, new.origin, new.epoch)
         self._pending_grants[key] = _PendingGrant(grant, self.params.grant_retries, now)
+        self._unconfirmed[key] = _Unconfirmed(claim.claimant, now)
         self.stats.grants += 1
+
+    def _confirm(self, rec: TaskRecord, sender: str) -> None:
+        """Drop an unconfirmed grant of mine once its grantee shows it learnt it: its own gossip names it
+        at that epoch or later, or anyone's gossip carries a later record (only the grantee writes those)."""
+        if not self._unconfirmed:
+            return
+        for key in [k for k in self._unconfirmed if k[:2] == (rec.task_id, rec.origin)]:
+            epoch = key[2]
+            if rec.stamp > (epoch, 0) or (sender == self._unconfirmed[key].grantee and rec.epoch >= epoch):
+                del self._unconfirmed[key]
+
+    def _revoke_unconfirmed(self, now: float) -> None:
+        """A grant whose grantee never showed it learnt it (it flew out of reach, or landed, before the
+        grant or any gossip carrying it reached it) would leave the task with a holder that does not know
+        it: nobody flies it. After ``grant_confirm_s`` the granter takes it back by writing the next epoch
+        naming itself (event ``Won``); the grantee accepts that record from its granter while it has not
+        started the task, so the chain keeps one holder in every belief."""
+        after = self.params.grant_confirm_s
+        for key, un in list(self._unconfirmed.items()):
+            tid, origin, epoch = key
+            rec = self._chains.get(tid, {}).get(origin)
+            if rec is None or rec.stamp != (epoch, 0) or rec.holder != un.grantee or rec.status != "open":
+                del self._unconfirmed[key]  # the grantee (or a later record) has written since
+                continue
+            if after is None or now - un.granted_s < after:
+                continue
+            del self._unconfirmed[key]
+            self._pending_grants.pop(key, None)
+            info = self._info.get(tid)
+            price = self._query(info) if info is not None else math.inf
+            self._write(TaskRecord(tid, origin, epoch + 1, 0, self.self_id, price, "open"))
+            self.stats.grants_revoked += 1
 
     def _abandon(self, rec: TaskRecord, superseded_by: str, now: float) -> None:
         new = replace(rec, epoch=rec.epoch + 1, rev=0, holder=None, status="abandoned")

@@ -347,3 +347,64 @@ def test_no_takeover_while_the_unable_holder_answers() -> None:
     assert a2.held_tasks() == ["D1"] and a2.stats.takeovers == 0  # an ordinary grant
     rec = a2.record("D1")
     assert rec is not None and rec.origin == "U1"
+
+
+# ------------------------------------------------------------------ a grant its grantee never hears
+
+
+def test_a_grant_the_grantee_never_hears_goes_back_to_the_granter() -> None:
+    """U2 claims, U1 grants, then U2 is out of reach before the grant or any gossip naming it arrives.
+    Without a check both believe the other holds the task and nobody flies it: U1 takes it back."""
+    params = AuctionParams(grant_confirm_s=30.0)
+    a = Auction("U1", lambda t: 100.0, params)
+    b = Auction("U2", lambda t: 50.0, params)
+    a.on_discover(task_info("D1", "U1"), 0.0)
+    _deliver(a.tick(0.0), b, 0.0)
+    _deliver([m for m in b.tick(1.0) if isinstance(m, Claim)], a, 1.0)
+    grant = next(m for m in a.tick(1.0) if isinstance(m, Grant))  # lost on the way, like all that follows
+    assert a.holder("D1") == "U2" and b.holder("D1") == "U1"  # the split belief: nobody holds it
+    for t in range(2, 31):
+        a.tick(float(t))
+        assert a.held_tasks() == []  # within the confirmation time the grant may still arrive
+    a.tick(32.0)
+    assert a.held_tasks() == ["D1"] and a.stats.grants_revoked == 1
+    assert any(isinstance(e, Won) for e in a.pop_events())
+    assert b.holder("D1") == "U1"  # now true
+    # the stale grant reaching U2 later changes nothing: the revocation outranks it once heard
+    b.on_message(grant, 33.0)
+    _deliver(a.tick(34.0), b, 34.0)
+    assert a.held_tasks() == ["D1"] and b.held_tasks() == []
+    assert a.holder("D1") == b.holder("D1") == "U1"
+
+
+def test_a_grantee_that_learnt_the_grant_late_yields_to_the_revocation() -> None:
+    params = AuctionParams(grant_confirm_s=30.0)
+    a = Auction("U1", lambda t: 100.0, params)
+    b = Auction("U2", lambda t: 50.0, params)
+    a.on_discover(task_info("D1", "U1"), 0.0)
+    _deliver(a.tick(0.0), b, 0.0)
+    _deliver([m for m in b.tick(1.0) if isinstance(m, Claim)], a, 1.0)
+    grant = next(m for m in a.tick(1.0) if isinstance(m, Grant))
+    for t in range(2, 33):
+        a.tick(float(t))
+    assert a.held_tasks() == ["D1"]
+    b.on_message(grant, 33.0)  # a relay delivers the grant after U1 took it back, before the revocation
+    assert b.held_tasks() == ["D1"]
+    _deliver(a.tick(34.0), b, 34.0)
+    assert b.held_tasks() == [] and a.holder("D1") == b.holder("D1") == "U1"
+    assert any(isinstance(e, Lost) for e in b.pop_events())
+
+
+def test_a_grant_the_grantee_confirms_is_never_taken_back() -> None:
+    params = AuctionParams(grant_confirm_s=5.0)
+    a = Auction("U1", lambda t: 100.0, params)
+    b = Auction("U2", lambda t: 50.0, params)
+    a.on_discover(task_info("D1", "U1"), 0.0)
+    for t in range(0, 3):
+        _deliver(a.tick(float(t)), b, float(t))
+        _deliver(b.tick(float(t)), a, float(t))
+    assert b.held_tasks() == ["D1"]
+    for t in range(3, 40):  # then apart for long: the grant was confirmed, U1 never takes it back
+        a.tick(float(t))
+        b.tick(float(t))
+    assert a.held_tasks() == [] and b.held_tasks() == ["D1"] and a.stats.grants_revoked == 0
