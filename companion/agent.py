@@ -124,7 +124,7 @@ _ALL_TYPES = (*_MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan
 
 
 def _default_auction() -> AuctionParams:
-    return AuctionParams(min_gain_s=1.0)
+    return AuctionParams(min_gain_s=1.0, grant_confirm_s=120.0)
 
 
 @dataclass(frozen=True)

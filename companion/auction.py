@@ -83,7 +83,7 @@ class AuctionParams:
     send_rejects: bool = True  # answer a direct Claim that loses with the fresh record
     takeover_after_s: float | None = 20.0  # an able challenger whose claim on a task held at +inf (the
     # holder cannot fly it) has not been granted for this long starts a chain of its own (None: never)
-    grant_confirm_s: float | None = 60.0  # a granter that has no sign the grantee learnt its grant
+    grant_confirm_s: float | None = None  # a granter that has no sign the grantee learnt its grant
     # after this long takes the task back (the next epoch, naming itself; None: never)
 
     def __post_init__(self) -> None:
@@ -490,6 +490,9 @@ class Auction:
             self.stats.accepted_grants += 1
             if cur is not None and cur.epoch == rec.epoch - 1 and cur.holder is not None:
                 self._granted_by[(rec.task_id, rec.origin, rec.epoch)] = cur.holder
+            if rec.rev == 0 and self.params.grant_confirm_s is not None:
+                # accepted: a record only I can write, so any relay tells my granter I learnt the grant
+                self._write(replace(rec, rev=1))
 
     def _expired(self, claim: ClaimRecord, now: float) -> bool:
         return now - claim.t_s > self.params.claim_ttl_s
