@@ -79,7 +79,9 @@ class TaskInfo:
 
     The last three fields extend the schema (defaults: a key target) for a **ring survey** (docs/agent.md
     "Ring surveys"): an orbit round an obstacle that stands at ``position_m`` to map what detours round
-    it left unmapped. ``keep_clear_m`` > 0: the obstacle's radius; each vehicle then orbits at
+    it left unmapped. ``area_lines`` marks an **area task** instead: what a lost vehicle left of an
+    area (``position_m``: the first line's start, ``survey_time_s``: their mapping time).
+    ``keep_clear_m`` > 0: the obstacle's radius; each vehicle then orbits at
     ``keep_clear_m`` + its own ``R^s`` + a clearance (``survey_radius_m`` is the discoverer's radius, for
     information). ``survey_laps``: the orbit lasts at least this many laps of the radius the vehicle
     flies (``survey_time_s`` is a minimum). ``optional``: worth flying only by a vehicle that still
@@ -96,6 +98,10 @@ class TaskInfo:
     survey_laps: float = 0.0
     keep_clear_m: float = 0.0
     optional: bool = False
+    # an **area task** (docs/agent.md "Losing a member"): the mapping lines a lost vehicle left of area
+    # ``task_id``, as (x0, y0, x1, y1), and that vehicle's swath; None: a point task
+    area_lines: tuple[tuple[float, float, float, float], ...] | None = None
+    area_swath_m: float | None = None
 
     @staticmethod
     def from_key_target(target: KeyTarget, discovered_by: str, discovered_at_s: float) -> TaskInfo:

@@ -42,12 +42,14 @@ from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
 from common import keys
 from common.agent_io import Command, Event, FollowPath, Hold, Observations, OwnState, ReturnHome, SeenObstacle
 from common.coverage import polygon_distance_m
+from common.dubins import dubins2d_length_batch
 from common.errors import PlanError
 from common.lines import Line
 from common.messages import (
@@ -68,6 +70,8 @@ from common.messages import (
     VehicleState,
 )
 from common.messages import Command as GcsCommand
+from common.messages import decode as decode_message
+from common.messages import encode as encode_message
 from common.orbits import OrbitAt, OrbitParams, SafeOrbit, safe_orbit
 from common.plan import (
     Progress,
@@ -81,6 +85,8 @@ from common.plan import (
     orbit_radius_m,
     remove_point_task,
     replace_area_lines,
+    vehicle_plan_from_json,
+    vehicle_plan_to_json,
 )
 from common.safety import ObstacleSet
 from common.types import Area, Vec3, Vehicle
@@ -104,9 +110,13 @@ from common.valuation import (
 from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
+from companion.lost import band_block, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
+# a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
+# the two radio ranges: its plan may be a few hundred metres off where it flies (corrections, relayouts)
+LOST_REACH_FRAC = 0.7
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 # flight modes that take the vehicle home or down: an override into one gives its key targets away
 RECALL_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
@@ -192,6 +202,11 @@ class AgentParams:
     # margins are taken from correction_params, the search knobs from ``orbit``); False: nominal orbits
     safe_orbits: bool = True
     orbit: OrbitParams = field(default_factory=OrbitParams)
+    # losing a member (docs/agent.md "Losing a member"): a peer heard before and silent this long (fleet
+    # seconds) while it should be heard (its announced position within radio reach, or its liveliness
+    # token gone) is lost: its open key targets are taken over and its unfinished areas re-auctioned
+    # (None: never). 30 x the 2 Hz state period of a neighbour, and well under a mission's length
+    lost_after_s: float | None = 60.0
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",
@@ -215,6 +230,8 @@ class AgentParams:
         if isinstance(self.max_relaunches, bool) or not isinstance(self.max_relaunches, int) \
                 or self.max_relaunches < 0:
             raise ValueError(f"max_relaunches: must be an integer >= 0, got {self.max_relaunches}")
+        if self.lost_after_s is not None and not (math.isfinite(self.lost_after_s) and self.lost_after_s > 0):
+            raise ValueError(f"lost_after_s: must be > 0 or None, got {self.lost_after_s}")
         if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
             raise ValueError(f"orbit_min_frac: must be in [0, 1], got {self.orbit_min_frac}")
         for name in ("sweep_reach_frac", "courier_reach_frac"):
@@ -472,6 +489,16 @@ class Agent:
         self.abandoned_areas: dict[str, str] = {}  # area -> why its lines were dropped
         self._area_started: set[str] = set()  # areas whose mapping lines the vehicle has flown
         self._started_at: dict[str, float] = {}  # point task -> when its orbit started
+        # losing a member (docs/agent.md "Losing a member")
+        self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
+        self.lost_peers: dict[str, float] = {}  # peer -> since when it is lost
+        self._gone: set[str] = set()  # peers whose liveliness token is gone (peer_gone)
+        self._in_reach_since: dict[str, float] = {}  # peer -> since when it is (by its plan) within reach
+        self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
+        self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
+        self._area_locked: set[str] = set()
+        self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
+        self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -596,6 +623,8 @@ class Agent:
         barred = self._barred(task.task_id)
         if barred is not None:
             return unable(barred)
+        if task.area_lines is not None:
+            return self._area_valuation(task)
         view = self.own_view(task)
         if self.paused is not None and (self._released_on_pause or view.task_id not in self._held()):
             return unable("operator")
@@ -802,11 +831,13 @@ class Agent:
         self._own = observations.own
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
+        self._check_lost()
         outbox.extend(self._sense(observations))
         if self._orbits_stale:
             self._recheck_orbits()
         self._handle_auction_events()
         self._execute()
+        self._execute_areas()
         self._watchdog()
         if self._urgent or self._now - self._last_tick_s >= self.params.cycle_period_s:
             outbox.extend(self.auction.tick(self._now))
@@ -994,6 +1025,17 @@ class Agent:
         p, offset = locate_offset(self.plan, own.position_m, self._progress,
                                   behind_m=self.params.locate_behind_m, ahead_m=ahead)
         x = np.asarray(own.position_m, dtype=float)
+        if self._relocate_all:  # restored from a journal: the vehicle flew on while nobody watched
+            self._relocate_all = False
+            near = self.params.relocate_offset_m
+            near = 0.5 * self.vehicle.turn_radius_m + 30.0 if near is None else near
+            s0 = self.plan.distance_m(self._progress)
+            found = find_ahead(self.plan, x, own.heading_rad, s0, self.plan.length_m, max_offset_m=near,
+                               max_turn_rad=math.radians(self.params.relocate_heading_deg))
+            if found is not None and self.plan.distance_m(found[0]) > s0:
+                p, offset = found
+                self._log("relocated", self.id, skipped_m=round(self.plan.distance_m(p) - s0, 1),
+                          offset_m=round(offset, 1), lost_s=0.0, line=p.line_index, restored=True)
         if self.plan.distance_m(p) >= self.plan.distance_m(self._progress):
             self._progress = p
             ln = self.plan.lines[min(p.line_index, len(self.plan.lines) - 1)]
@@ -1069,6 +1111,9 @@ class Agent:
         self.stats.last_malformed = f"{reason}: {detail}"
 
     def _dispatch(self, msg: Msg) -> list[Command]:
+        if msg.sender != self.id and (msg.sender in self.peers or not self._fleet_known) \
+                and not isinstance(msg, PrePlan | GcsCommand):
+            self._last_heard[msg.sender] = self._now
         if isinstance(msg, _MARKET_TYPES):
             self.auction.on_message(msg, self._now)
         elif isinstance(msg, VehicleState):
@@ -1147,6 +1192,8 @@ class Agent:
             for tid in sorted(self._held()):
                 if self.auction.release(tid, self._now):
                     self._log("released", tid, reason="recalled")
+            ahead = _areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
+            self._hand_areas_on(ahead, "recalled")
         self._urgent = True
 
     def _sense(self, obs: Observations) -> list[Msg]:
@@ -1205,13 +1252,19 @@ class Agent:
         held = set(self.auction.held_tasks())
         for tid in sorted(self.plan.point_tasks - held - self._completed - self._skip):
             self._remove(tid, "not held")
+        for aid in sorted(set(self._area_held) - held - self._completed):
+            self._remove_area(aid)
+        self._yield_areas()
         if self._finished and not self._relaunch(held):
             return
-        for tid in sorted(held - self.plan.point_tasks - self._completed):
+        for tid in sorted(held - self.plan.point_tasks - self._completed - set(self._area_held)):
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            self._insert(info)
+            if info.area_lines is not None:
+                self._insert_area(info)
+            else:
+                self._insert(info)
 
     def _relaunch(self, held: set[str]) -> bool:
         """A finished vehicle that holds a task it can fly is sent out again: its plan becomes
@@ -1386,10 +1439,12 @@ class Agent:
     def _drop_plan(self, reason: str) -> None:
         """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
         tasks it holds and has not flown are released (``reason``)."""
-        for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)):
+        ahead = _areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
+        handed = self._hand_areas_on(ahead, reason) if reason in ("vehicle_lost", "recalled") else set()
+        for aid in sorted(ahead - handed):
             self.abandoned_areas[aid] = reason
             self._log("area_abandoned", aid, reason=reason)
-        for tid in sorted(set(self.auction.held_tasks()) - self._completed - set(self.released)):
+        for tid in sorted(set(self.auction.held_tasks()) - self._completed - set(self.released) - handed):
             if not (self.auction.is_locked(tid) and tid in self._started):
                 self._release(tid, reason)
 
@@ -1686,6 +1741,338 @@ class Agent:
         self._progress = new.normalise(self._progress)
         self._plan_changed = True
         self._rem = None
+
+    # ------------------------------------------------------------------------------- state journal
+
+    JOURNAL_VERSION = 1
+
+    def journal(self, now: float) -> dict[str, object]:
+        """What a restarted companion needs to go on from where its vehicle is (JSON-ready): the plan
+        as it is now and the progress on it, the revision, what was measured, released, handed on, and
+        the market as this vehicle knew it (docs/agent.md "Losing a member")."""
+        obstacles = [[o.id, list(o.center_m), o.radius_m, o.height_m]
+                     for o in self.known_obstacles.values()]
+        return {
+            "version": self.JOURNAL_VERSION, "vehicle": self.id, "t_s": float(now),
+            "t0_s": self._t0, "revision": self.revision, "seq": self._seq,
+            "plan": vehicle_plan_to_json(self.plan),
+            "progress": [self._progress.line_index, self._progress.along_m],
+            "finished": self._finished, "recalled": self._recalled, "was_airborne": self._was_airborne,
+            "completed": sorted(self._completed), "locked": sorted(self._locked),
+            "started": sorted(self._started),
+            "seen_targets": sorted(self._seen_targets), "skip": sorted(self._skip),
+            "released": dict(self.released), "abandoned_areas": dict(self.abandoned_areas),
+            "unmeasurable": dict(self.unmeasurable), "area_held": dict(self._area_held),
+            "area_locked": sorted(self._area_locked), "handed_over": dict(self.handed_over),
+            "area_started": sorted(self._area_started), "relaunches": dict(self._relaunches),
+            "obstacles": obstacles,
+            "market": encode_message(self.auction.market_state(now)).decode("utf-8"),
+        }
+
+    @classmethod
+    def from_journal(cls, vehicle: Vehicle, preplan: VehiclePlan, journal: dict[str, object], *,
+                     fleet: str = "sim", params: AgentParams | None = None) -> Agent:
+        """An agent that goes on from ``journal`` (:meth:`journal`): the same plan and tasks, its first
+        step finds the vehicle wherever it has flown since on the plan ahead and lays the path from
+        there (never the pre-plan from its start); tasks others took meanwhile stay theirs.
+        ``ValueError`` if the journal is not this vehicle's or not readable."""
+        j: Any = journal
+        if j.get("version") != cls.JOURNAL_VERSION or j.get("vehicle") != vehicle.id:
+            raise ValueError(f"state journal: not a version-{cls.JOURNAL_VERSION} journal of {vehicle.id}")
+        agent = cls(vehicle, preplan, fleet=fleet, params=params)
+        try:
+            agent.plan = vehicle_plan_from_json(vehicle.id, j["plan"], "journal.plan")
+            line, along = j["progress"]
+            agent._progress = agent.plan.normalise(Progress(int(line), float(along)))
+            t0 = j.get("t0_s")
+            agent._t0 = None if t0 is None else float(t0)
+            agent.revision = int(j["revision"]) + 1
+            agent._seq = int(j["seq"]) + 1000
+            agent._finished = bool(j["finished"])
+            agent._recalled = bool(j["recalled"])
+            agent._was_airborne = bool(j["was_airborne"])
+            agent._completed = set(j["completed"])
+            agent._locked = set(j["locked"])
+            agent._started = set(j["started"])
+            agent._seen_targets = set(j["seen_targets"])
+            agent._skip = set(j["skip"])
+            agent.released = dict(j["released"])
+            agent.abandoned_areas = dict(j["abandoned_areas"])
+            agent.unmeasurable = dict(j["unmeasurable"])
+            agent._area_held = {k: float(v) for k, v in dict(j["area_held"]).items()}
+            agent._area_locked = set(j["area_locked"])
+            agent.handed_over = dict(j["handed_over"])
+            agent._area_started = set(j["area_started"])
+            agent._relaunches = Counter(dict(j["relaunches"]))
+            for oid, c, r, h in j["obstacles"]:
+                agent.known_obstacles[oid] = SeenObstacle(oid, tuple(c), r, h)
+            market = decode_message(str(j["market"]).encode("utf-8"))
+        except (KeyError, TypeError, ValueError, PlanError) as exc:
+            raise ValueError(f"state journal of {vehicle.id}: {type(exc).__name__}: {exc}") from None
+        if not isinstance(market, MarketState):
+            raise ValueError(f"state journal of {vehicle.id}: market is not a MarketState")
+        agent.auction.restore(market)
+        if agent.known_obstacles:
+            agent._obstacles_changed()
+        agent._relocate_all = not agent._finished
+        agent._plan_changed = not agent._finished
+        agent._urgent = True
+        agent._log("restored", vehicle.id, journal_t_s=j.get("t_s"), revision=agent.revision,
+                   line=agent._progress.line_index)
+        return agent
+
+    # -------------------------------------------------------------------------- losing a member
+
+    def peer_gone(self, vehicle_id: str, gone: bool = True) -> None:
+        """The mesh says ``vehicle_id``'s companion is gone (its Zenoh liveliness token was dropped), or
+        back (``gone=False``). A gone peer silent for ``lost_after_s`` is lost wherever it is."""
+        if gone:
+            self._gone.add(vehicle_id)
+        else:
+            self._gone.discard(vehicle_id)
+
+    def _out_of_reach(self, pid: str) -> bool:
+        """Silence is expected from ``pid``: where it said it would be now (its broadcast plan, else its
+        last state) is beyond ``LOST_REACH_FRAC`` of the two radio ranges from this vehicle."""
+        own = self._own
+        peer = self.peers.get(pid)
+        if own is None or peer is None:
+            return False
+        reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
+        if not math.isfinite(reach):
+            return False
+        where: Sequence[float] | None = None
+        ps = self.neighbour_plans.get(pid)
+        if ps is not None and ps.legs:
+            ts = [leg.t_s for leg in ps.legs]
+            j = int(np.searchsorted(ts, self._now))
+            if j <= 0:
+                where = ps.legs[0].position_m
+            elif j >= len(ts):
+                where = ps.legs[-1].position_m
+            else:
+                a, b = ps.legs[j - 1], ps.legs[j]
+                f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
+                where = [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
+        elif pid in self.neighbours:
+            where = self.neighbours[pid].position_m
+        return where is not None and math.dist(where, own.position_m) > LOST_REACH_FRAC * reach
+
+    def _check_lost(self) -> None:
+        """Declare lost the peers silent for ``lost_after_s`` that should be heard (event ``peer_lost``),
+        and found again those heard since (``peer_rejoined``); the auction takes their tasks over."""
+        after = self.params.lost_after_s
+        if after is None:
+            return
+        changed = False
+        for pid, t in sorted(self._last_heard.items()):
+            silent = self._now - t
+            if pid in self.lost_peers:
+                if silent < after:
+                    since = self.lost_peers.pop(pid)
+                    changed = True
+                    self._log("peer_rejoined", pid, lost_s=self._now - since)
+                continue
+            # it should have been heard all along: since it was last heard, or since it came within reach
+            if pid in self._gone or not self._out_of_reach(pid):
+                expected = max(t, self._in_reach_since.setdefault(pid, self._now))
+            else:
+                self._in_reach_since.pop(pid, None)
+                continue
+            if silent >= after and self._now - expected >= after:
+                self.lost_peers[pid] = self._now
+                changed = True
+                self._log("peer_lost", pid, silent_s=silent, liveliness=pid in self._gone)
+        if changed:
+            self.auction.set_lost(self.lost_peers)
+            self._urgent = True
+            for pid in sorted(self.lost_peers):
+                if self.lost_peers[pid] == self._now:
+                    self._take_areas(pid)
+
+    def _area_task(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float,
+                   speed_m_s: float) -> TaskInfo | None:
+        area = self.areas.get(aid)
+        if area is None or not band:
+            return None
+        length = sum(math.hypot(x1 - x0, y1 - y0) for x0, y0, x1, y1 in band)
+        x0, y0 = band[0][0], band[0][1]
+        return TaskInfo(aid, (float(x0), float(y0), float(area.altitude_m)), frozenset(area.sensors), 1.0,
+                        length / max(speed_m_s, 1e-6), self.id, self._now,
+                        area_lines=tuple((float(a), float(b), float(c), float(d)) for a, b, c, d in band),
+                        area_swath_m=float(swath_m))
+
+    def _take_areas(self, pid: str) -> None:
+        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid."""
+        peer = self.peers.get(pid)
+        if peer is None or peer.preplan is None or not self.areas:
+            return
+        left = unfinished_area_lines(peer.preplan, self.neighbour_plans.get(pid), self.areas)
+        for aid, band in left.items():
+            info = self._area_task(aid, band, peer.vehicle.swath_width_m, peer.vehicle.speed_m_s)
+            if info is not None and self.auction.take_over_area(info, pid, self._now):
+                self._log("area_taken_over", aid, origin=pid, lines=len(band))
+
+    def _hand_areas_on(self, ahead: set[str], reason: str) -> set[str]:
+        """The vehicle stops early (landing, recall): the lines it has not flown of each area ahead go
+        to the market, held by it at ``+inf`` (``released``), so any able vehicle's claim takes them."""
+        handed: set[str] = set()
+        if not self.areas:
+            return handed
+        k = self.plan.normalise(self._progress).line_index
+        for aid in sorted(ahead):
+            if self.auction.chains(aid):
+                continue
+            band = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
+                    for ln in self.plan.lines[k + 1:] if ln.kind == "mapping" and ln.task == aid]
+            info = self._area_task(aid, band, self.vehicle.swath_width_m, self.vehicle.speed_m_s)
+            if info is None:
+                continue
+            self.released[aid] = reason
+            self.auction.on_discover(info, self._now)
+            self._area_held.pop(aid, None)
+            handed.add(aid)
+            self._log("released", aid, reason=reason, task_kind="area", lines=len(band))
+        return handed
+
+    def _area_cost_of(self, task: TaskInfo) -> tuple[float, tuple[Line, ...]]:
+        """``(E in s, block)``: the area task's lines for this airframe flown before the way home."""
+        n = len(self.plan.lines)
+        hit = self._area_cost.get(task.task_id)
+        if hit is not None and hit[0] is self.plan and hit[1] == n:
+            return hit[2], hit[3]
+        area = self.areas[task.task_id]
+        home = self.plan.lines[-1]
+        q0 = self.plan.line_start_pose(n - 1)
+        block = band_block(area, self.vehicle, task.area_lines or (), task.area_swath_m or 0.0, q0)
+        extra = math.inf
+        if block:
+            first, last = block[0], block[-1]
+            a = [[q0.x_m, q0.y_m, q0.heading_rad], [last.end_m[0], last.end_m[1], last.end_heading_rad]]
+            b = [[first.start_m[0], first.start_m[1], first.start_heading_rad],
+                 [home.end_m[0], home.end_m[1], home.end_heading_rad]]
+            legs = dubins2d_length_batch(np.array(a), np.array(b), self.vehicle.turn_radius_m)
+            extra_m = float(legs.sum()) + sum(ln.length_m for ln in block) - home.length_m
+            extra = max(extra_m, 0.0) / self.plan.speed_m_s
+        self._area_cost[task.task_id] = (self.plan, n, extra, block)
+        return extra, block
+
+    def _area_valuation(self, task: TaskInfo) -> Bid:
+        """An area task's bid: the plan's time with the task's lines flown before the way home."""
+        aid = task.task_id
+        barred = self._barred(aid)
+        if barred is not None:
+            return unable(barred)
+        plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
+        area = self.areas.get(aid)
+        if area is None or not area.mappable_by(self.vehicle):
+            return unable("sensor")
+        if aid in self._area_held:
+            e = self._area_held[aid]
+            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+        if self._finished or self.paused is not None:
+            return unable("finished")
+        if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
+            return unable("behind", plan_s)
+        extra, _ = self._area_cost_of(task)
+        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+
+    def _insert_area(self, info: TaskInfo) -> bool:
+        """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
+        way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
+        aid = info.task_id
+        n = len(self.plan.lines)
+        if aid not in self.areas or self.plan.normalise(self._progress).line_index >= n - 1:
+            return self._release(aid, "plan_error")
+        extra, block = self._area_cost_of(info)
+        if not block or not math.isfinite(extra):
+            return self._release(aid, "plan_error")
+        step = self.params.step_m
+        home = self.plan.lines[-1]
+        q0 = self.plan.line_start_pose(n - 1)
+        first, last = block[0], block[-1]
+        lines = (*self.plan.lines[:n - 1],
+                 navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle, aid, step),
+                 *block,
+                 navigation_line((*last.end_m, last.end_heading_rad, 0.0),
+                                 (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
+        pitch = (*self.plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+        before = self.plan.flight_time_s
+        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
+                                   pitch))
+        self._area_held[aid] = extra
+        self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
+                  extra_s=extra, added_s=self.plan.flight_time_s - before)
+        return True
+
+    def _area_span(self, aid: str) -> tuple[int, int] | None:
+        """First and last index of the plan's lines of area ``aid`` (its way in included)."""
+        idx = [i for i, ln in enumerate(self.plan.lines) if ln.task == aid]
+        return (idx[0], idx[-1]) if idx else None
+
+    def _cut_area(self, aid: str) -> bool:
+        """Take the lines of area ``aid`` not yet entered out of the plan, one navigation leg joining
+        what was before them to the end of the leg after them. False if nothing could be cut."""
+        span = self._area_span(aid)
+        if span is None:
+            return False
+        i0, i1 = span
+        k = self.plan.normalise(self._progress).line_index
+        start = max(i0, k + 1)
+        if start > i1 or i1 + 1 >= len(self.plan.lines):
+            return False
+        out = self.plan.lines[i1 + 1]
+        if out.kind != "navigation":
+            return False
+        prev = self.plan.lines[start - 1]
+        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
+        leg = navigation_line(q0, (*out.end_m, out.end_heading_rad, 0.0), self.vehicle, out.task,
+                              self.params.step_m)
+        lines = (*self.plan.lines[:start], leg, *self.plan.lines[i1 + 2:])
+        sp = self.plan.start_pitch_rad
+        pitch = (*sp[:start], 0.0, *sp[i1 + 2:])
+        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
+                                   pitch))
+        return True
+
+    def _remove_area(self, aid: str) -> None:
+        """An area task no longer held (granted to a better bidder before it was entered) leaves the plan."""
+        self._area_held.pop(aid, None)
+        if aid not in self._area_locked and self._cut_area(aid):
+            self._log("removed", aid, task_kind="area")
+
+    def _yield_areas(self) -> None:
+        """A pre-planned area another vehicle holds in the market (it took it over while this one was
+        lost, or this one handed it on): its lines not yet entered leave the plan (``handed_over``)."""
+        for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self._area_held)
+                          - set(self.handed_over)):
+            rec = self.auction.record(aid)
+            if rec is None or rec.holder in (None, self.id) or rec.status not in ("open", "locked", "done"):
+                continue
+            self.handed_over[aid] = rec.holder
+            cut = self._cut_area(aid)
+            self._log("handed_over", aid, to=rec.holder, cut=cut)
+
+    def _execute_areas(self) -> None:
+        """An area task is locked once its way in is entered and complete once its lines are flown."""
+        k = self.plan.normalise(self._progress).line_index
+        for aid in sorted(set(self._area_held) - self._completed):
+            span = self._area_span(aid)
+            if span is None:
+                continue
+            if aid not in self._area_locked and k >= span[0]:
+                if not self.auction.lock(aid, self._now):
+                    self._log("lock_failed", aid, holder=self.auction.holder(aid))
+                    self._remove_area(aid)
+                    continue
+                self._area_locked.add(aid)
+                self._urgent = True
+                self._log("locked", aid, task_kind="area")
+            if aid in self._area_locked and k > span[1]:
+                self.auction.complete(aid, self._now)
+                self._completed.add(aid)
+                self._urgent = True
+                self._log("mapped_area", aid)
 
     def _execute(self) -> None:
         """Lock before each orbit, note its start, complete it after."""

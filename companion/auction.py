@@ -38,6 +38,8 @@ API for the agent::
     a.release(task_id)                 # cannot fly it after all: held at +inf, any able bidder takes it
     a.give_up(task_id)                 # nobody can: the chain is abandoned, the task leaves the market
     a.unable_holders(task_id)          # vehicles seen holding it at +inf (and not able since)
+    a.set_lost(ids)                    # vehicles silent too long: what they hold is taken over
+    a.take_over_area(info, origin, now)  # a lost vehicle's unfinished area enters the market
     a.held_tasks(); a.holder(t); a.price(t); a.record(t)
 """
 
@@ -149,6 +151,7 @@ class _Stats:
     rejects: int = 0
     bid_queries: int = 0
     takeovers: int = 0
+    lost_takeovers: int = 0  # records written for a lost holder (set_lost)
     refused: Counter[str] = field(default_factory=Counter)  # messages / records dropped by on_message, why
 
 
@@ -184,12 +187,41 @@ class Auction:
         # task -> vehicles seen holding it at +inf and not since holding or claiming it at a finite bid
         self._unable: dict[str, set[str]] = {}
         self.fleet: frozenset[str] | None = None  # set_fleet: the vehicles a message may name
+        self.lost: frozenset[str] = frozenset()  # set_lost: vehicles silent too long (their tasks move)
+        self._may_take: set[str] = set()  # vehicles ever lost to me: they may have taken over from me
         self.stats = _Stats()
 
     def set_fleet(self, vehicle_ids: Iterable[str]) -> None:
         """The fleet's vehicles (this one included): from then on :meth:`on_message` drops a message from
         any other sender, and claims, records and tasks naming a vehicle outside the fleet."""
         self.fleet = frozenset([*vehicle_ids, self.self_id])
+
+    def set_lost(self, vehicle_ids: Iterable[str]) -> None:
+        """The vehicles this one has lost (silent for the agent's ``lost_after_s``; docs/auction.md
+        "Losing a member"). An open chain held by one of them is taken over by the first tick of an able
+        bidder: it writes the chain's next epoch naming itself (no claim: the holder cannot answer). Two
+        survivors may both write it; records of one stamp are then ranked by the lower holder id, so all
+        come to one holder and the ordinary market moves the task on from there. A vehicle once lost
+        may also have taken over from this one while they were apart: its record advancing a chain of
+        mine is accepted (the only exception to the single-writer rule, :meth:`_merge_record`)."""
+        self.lost = frozenset(v for v in vehicle_ids if v != self.self_id)
+        self._may_take |= self.lost
+
+    def take_over_area(self, info: TaskInfo, origin: str, now: float) -> bool:
+        """A lost vehicle ``origin``'s unfinished area (``info``: the lines it left) enters the market as
+        its chain's epoch 1, held by this vehicle at its bid (its epoch 0, held by ``origin`` since the
+        pre-plan, was never written). False if the task is already in the market or this vehicle cannot
+        fly it."""
+        if self._chains.get(info.task_id):
+            return False
+        self._learn(info)
+        bid = self._query(info)
+        if not math.isfinite(bid):
+            return False
+        self._write(TaskRecord(info.task_id, origin, 1, 0, self.self_id, bid, "open"))
+        self.stats.lost_takeovers += 1
+        self._sync_events(now)
+        return True
 
     def _outsider(self, *names: str | None) -> bool:
         return self.fleet is not None and any(n is not None and n not in self.fleet for n in names)
@@ -391,6 +423,21 @@ class Auction:
         self._my_claims.pop(task_id, None)
         return True
 
+    def restore(self, state: MarketState) -> None:
+        """Start from a market journalled before a restart (:meth:`market_state`): its records and task
+        descriptions, as they were, without events (what was held is held again). Records written by
+        others since then are merged as usual; any vehicle may have taken over from this one while it
+        was down (:meth:`set_lost`)."""
+        for info in state.tasks:
+            self._learn(info)
+        for rec in state.records:
+            cur = self._chains.get(rec.task_id, {}).get(rec.origin)
+            if cur is None or rec.stamp > cur.stamp:
+                self._write(rec)
+        self._held = set(self.held_tasks())
+        self._may_take |= set(self.fleet or ()) - {self.self_id}
+        self._may_take.add("*")
+
     def market_state(self, now: float) -> MarketState:
         """The gossip message: every chain's latest record, the best live claims, the task descriptions."""
         records = tuple(r for tid in sorted(self._chains) for _, r in sorted(self._chains[tid].items()))
@@ -448,11 +495,16 @@ class Auction:
             self._refuse("unknown_vehicle")
             return
         cur = self._chains.get(rec.task_id, {}).get(rec.origin)
-        if cur is not None and rec.stamp <= cur.stamp:
+        if cur is not None and rec.stamp < cur.stamp:
             return
+        if cur is not None and rec.stamp == cur.stamp and not _wins_tie(rec, cur):
+            return  # the same record, or two takeovers of a lost holder's chain: the lower holder id wins
         me = self.self_id
-        if (cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
-                rec.holder == me and rec.status == "done") or (rec.origin == me and cur is None):
+        may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
+        taken = (may and rec.status == "open" and rec.epoch >= 1
+                 and (cur is None or (cur.status == "open" and rec.epoch > cur.epoch)))
+        if not taken and ((cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
+                rec.holder == me and rec.status == "done") or (rec.origin == me and cur is None)):
             self._refuse("not_the_writer")  # only I start my chains, write their next records and my done
             return
         if rec.epoch == 0 and rec.holder not in (None, rec.origin):
@@ -532,6 +584,12 @@ class Auction:
             self._withdraw(tid, now)
             return
         bid = self._query(info)
+        if eff.holder in self.lost and math.isfinite(bid):
+            # the holder is lost: nobody can grant; take the chain's next epoch (see set_lost)
+            self._withdraw(tid, now)
+            self._write(TaskRecord(tid, eff.origin, eff.epoch + 1, 0, self.self_id, bid, "open"))
+            self.stats.lost_takeovers += 1
+            return
         if not beats(bid, self.self_id, eff.price_s, eff.holder, self.params.min_gain_s):
             self._unable_since.pop(tid, None)
             self._withdraw(tid, now)
@@ -625,6 +683,12 @@ class Auction:
         for tid in sorted(self._held - held):
             self._events.append(Lost(tid, self._info.get(tid), self.holder(tid), now))
         self._held = held
+
+
+def _wins_tie(rec: TaskRecord, cur: TaskRecord) -> bool:
+    """Of two records with one stamp (only takeovers of a lost holder write them), the lower holder id
+    wins (``None`` last); a record equal to the one kept changes nothing."""
+    return rec != cur and (rec.holder or "\uffff") < (cur.holder or "\uffff")
 
 
 def _same_price(a: float, b: float, tol: float) -> bool:

@@ -12,6 +12,7 @@ from typing import Any
 from common.plan import Plan
 from common.types import Scenario
 from gcs.preplan import plan_scenario
+from sitl_mock.faults import Faults
 from sitl_mock.fleetsim import AgentFactory, FleetSim, SimParams, SimResult
 
 DEFAULT_PREPLAN_GENERATIONS = 100
@@ -43,6 +44,7 @@ def simulate(
     scenario: Scenario, *, valuation: str = "global", seed: int | None = None, plan: Plan | None = None,
     params: SimParams | None = None, preplan_time_s: float | None = None,
     preplan_generations: int | None = DEFAULT_PREPLAN_GENERATIONS, agent_factory: AgentFactory | None = None,
+    faults: Faults | None = None,
 ) -> SimResult:
     """Pre-plan (unless ``plan`` is given) and fly one run; ``wall_time_s`` counts the flight only."""
     summary: dict[str, Any] = {}
@@ -51,7 +53,7 @@ def simulate(
             scenario, seed=seed, time_limit_s=preplan_time_s, generations=preplan_generations
         )
     sim = FleetSim(scenario, plan, valuation=valuation, seed=seed, params=params, agent_factory=agent_factory,
-                   agent_kind=getattr(agent_factory, "agent_kind", None))
+                   agent_kind=getattr(agent_factory, "agent_kind", None), faults=faults)
     res = sim.run()
     res.preplan = summary or {"makespan_s": round(float(plan.makespan_s), 3)}
     return res

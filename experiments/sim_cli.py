@@ -46,6 +46,7 @@ from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
 from experiments.sim_table1 import timed_table1
 from experiments.soak import DEFAULT_GENERATIONS
+from sitl_mock.faults import Faults, parse_fail, parse_partition, parse_restart
 from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
 
@@ -91,6 +92,18 @@ def _int_from(low: int) -> Callable[[str], int]:
 
 _count = _int_from(1)
 _index = _int_from(0)
+
+
+def _fault(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """An argparse type from a :mod:`sitl_mock.faults` parser (a bad value: exit 2 naming the option)."""
+    def typed(text: str) -> Any:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[-1]) from None
+
+    typed.__name__ = parse.__name__.removeprefix("parse_")
+    return typed
 
 
 def _sim_options(p: argparse.ArgumentParser) -> None:
@@ -172,6 +185,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the areas' unmapped ground (the report's gaps) as GeoJSON (WGS84)")
     p.add_argument("--plan", type=Path, default=None, metavar="FILE",
                    help="fly this plan file (comap-gcs plan -o) instead of pre-planning")
+    p.add_argument("--fail", action="append", type=_fault(parse_fail), default=[], metavar="VEHICLE@T",
+                   help="lose the vehicle and its companion at fleet time T s (repeatable)")
+    p.add_argument("--restart", action="append", type=_fault(parse_restart), default=[],
+                   metavar="VEHICLE@T+D",
+                   help="stop the companion at T s (its vehicle flies on) and start it again D s later from "
+                        "its state journal (repeatable)")
+    p.add_argument("--partition", action="append", type=_fault(parse_partition), default=[],
+                   metavar="START:END:G1/G2", help="split the mesh into groups (U1,U2/U3,U4) from START to "
+                                                   "END s (repeatable)")
     _sim_options(p)
     p.set_defaults(func=cmd_run)
 
@@ -289,6 +311,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         refuse_clobber(args.report, inputs, "--report")
     scenario = resolve_scenario(args.scenario)
     params = _params(args)
+    faults = Faults(tuple(args.fail), tuple(args.restart), tuple(args.partition))
+    try:
+        faults.check([v.id for v in scenario.vehicles])
+    except ValueError as exc:
+        print(f"comap-sim run: {exc}", file=sys.stderr)
+        return 2
     plan = None if args.plan is None else _plan_for(args.plan, scenario)
     res = simulate(
         scenario,
@@ -299,6 +327,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         preplan_time_s=args.preplan_time,
         preplan_generations=args.preplan_generations,
         agent_factory=factory_for(scenario, not args.no_correction),
+        faults=faults,
     )
     report = build_report(res)
     if args.report is not None:

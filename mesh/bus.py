@@ -18,14 +18,16 @@ seals what it publishes and opens what it receives, exactly as :class:`~mesh.zen
 its participants are in one process.
 
 Counting, per copy offered to a subscriber other than the sender (so ``sent + duplicated ==
-delivered + dropped_out_of_range + dropped_loss + malformed + rejected`` once everything in flight has
-been drained)::
+delivered + dropped_out_of_range + dropped_loss + malformed + rejected + dropped_partition`` once
+everything in flight has been drained)::
 
     published              publish() calls
     sent                   copies offered (one per subscriber other than the sender, matching the key)
     delivered              copies handed to a receiver by drain() / receive()
     dropped_out_of_range   copies not sent: receiver beyond min(R^c) at send time
     dropped_loss           copies lost by the loss model
+    dropped_partition      copies not sent: ``MemoryBus.cut(sender, receiver)`` (a simulated partition;
+                           in ``as_dict`` only when > 0)
     duplicated             extra copies made by the duplication model (delivered on top)
     malformed              copies that do not decode (wire mode)
     rejected               copies refused by the receiver's security channel
@@ -40,7 +42,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Protocol, runtime_checkable
@@ -96,9 +98,11 @@ class BusStats:
     malformed: int = 0
     rejected: int = 0  # copies refused by a receiver's security channel
     publish_refused: int = 0  # publish() calls a secured sender may not make (nothing sent)
+    dropped_partition: int = 0  # copies not sent: the bus's ``cut`` keeps sender and receiver apart
 
     def as_dict(self) -> dict[str, int]:
-        return {
+        extra = {"dropped_partition": self.dropped_partition} if self.dropped_partition else {}
+        return {**extra,
             "published": self.published, "sent": self.sent, "delivered": self.delivered,
             "dropped_out_of_range": self.dropped_out_of_range, "dropped_loss": self.dropped_loss,
             "duplicated": self.duplicated, "malformed": self.malformed, "rejected": self.rejected,
@@ -196,6 +200,8 @@ class MemoryBus:
         self._endpoints: dict[str, MemoryEndpoint] = {}
         self._positions: dict[str, tuple[float, float, float]] = {}
         self._order = itertools.count()
+        # a simulated partition: cut(sender, receiver) True -> the copy is not sent (dropped_partition)
+        self.cut: Callable[[str, str], bool] | None = None
 
     # ---- participants and world state --------------------------------------------------------------
     def endpoint(
@@ -252,6 +258,9 @@ class MemoryBus:
             if ep is sender or not ep.wants(key):
                 continue
             st.sent += 1
+            if self.cut is not None and self.cut(sender.node_id, rid):
+                st.dropped_partition += 1
+                continue
             if not self.in_range(sender.node_id, rid):
                 st.dropped_out_of_range += 1
                 continue

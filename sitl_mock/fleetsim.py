@@ -51,6 +51,7 @@ from common.types import Area, Obstacle, Scenario, Vehicle
 from companion.agent import Agent, AgentParams
 from companion.fleet import Peer
 from mesh.bus import MemoryBus, MemoryEndpoint
+from sitl_mock.faults import Faults
 from sitl_mock.sim_flight import ACTIVITY_NAMES, HOME, L1_TURN_RADII, ON_GROUND, FleetFlight, TaskCodes
 
 FloatArray = NDArray[np.float64]
@@ -205,6 +206,7 @@ class SimResult:
     # shared launch sites (common.launch): {"groups": [[id, ...]], "wait_s": {id: s}}; empty: none
     launch: dict[str, Any] = field(default_factory=dict)
     departed_at_s: dict[str, float] = field(default_factory=dict)  # when each was at its start pose
+    faults: dict[str, Any] = field(default_factory=dict)  # the fault schedule (sitl_mock.faults), if any
 
 
 def _event_dict(e: Event) -> dict[str, Any]:
@@ -236,7 +238,7 @@ class FleetSim:
     def __init__(
         self, scenario: Scenario, plan: Plan, *, valuation: str = "global", seed: int | None = None,
         params: SimParams | None = None, agent_factory: AgentFactory | None = None,
-        agent_kind: str | None = None,
+        agent_kind: str | None = None, faults: Faults | None = None,
     ) -> None:
         if valuation not in VALUATIONS:
             raise ValueError(f"valuation must be one of {list(VALUATIONS)}, got {valuation!r}")
@@ -307,6 +309,15 @@ class FleetSim:
         self._sensed_kt = np.zeros((n, len(self.targets)), dtype=bool)
         self._sensed_ob = np.zeros((n, len(self.obstacles)), dtype=bool)
         self.events: list[dict[str, Any]] = []
+        # the fault schedule (sitl_mock.faults), applied at the agent steps
+        self.faults = faults or Faults()
+        self.faults.check(self.ids)
+        self._dead = [False] * n  # lost for good (--fail)
+        self._down: dict[int, tuple[float, dict[str, Any]]] = {}  # restarting: until when, its journal
+        self._fault_queue = sorted(
+            [(f.at_s, 0, self.ids.index(f.vehicle), 0.0) for f in self.faults.fails]
+            + [(r.at_s, 1, self.ids.index(r.vehicle), r.after_s) for r in self.faults.restarts])
+        self._cut_now: object = None
         self._all_home_since: float | None = None
         self.finished = False
         self.time_capped = False
@@ -366,15 +377,57 @@ class FleetSim:
         self._seen_ob[i] = {}
         return obs
 
+    def _apply_faults(self) -> None:
+        """The fault schedule's events due by now (sitl_mock.faults): a vehicle lost, a companion
+        stopped (its journal kept) or started again from its journal, the mesh cut or joined."""
+        t = self.t_s
+        while self._fault_queue and self._fault_queue[0][0] <= t + 1e-9:
+            _, kind, i, after = self._fault_queue.pop(0)
+            vid = self.ids[i]
+            if kind == 0:
+                self._dead[i] = True
+                self._down.pop(i, None)
+                self.flight.lose(i, t)
+                self._sim_event(t, vid, "vehicle_failed", vid)
+            else:
+                journal_of = getattr(self.agents[i], "journal", None)
+                if not callable(journal_of):
+                    raise ValueError(f"--restart: the {self.agent_kind} agent keeps no state journal")
+                self._down[i] = (t + after, journal_of(t))
+                self._sim_event(t, vid, "companion_stopped", vid, restart_in_s=after)
+        for i, (until, journal) in list(self._down.items()):
+            if t + 1e-9 >= until:
+                del self._down[i]
+                old = self.agents[i]
+                self.agents[i] = type(old).from_journal(  # type: ignore[attr-defined]
+                    self.vehicles[i], self.plan.vehicles[self.ids[i]], journal, fleet=self.params.fleet,
+                    params=getattr(old, "params", None))
+                tell_fleet([self.agents[i]], self.vehicles, self.plan, self.scenario.areas)
+                self._sim_event(t, self.ids[i], "companion_restarted", self.ids[i])
+        cut = self.faults.cut(t)
+        if cut is not self._cut_now:
+            self._cut_now = cut
+            self.bus.cut = None if cut is None else cut.cuts
+            if cut is None:
+                self._sim_event(t, "", "partition_end", "")
+            else:
+                self._sim_event(t, "", "partition", "", groups=[sorted(g) for g in cut.groups])
+
+    def _silent(self, i: int) -> bool:
+        """Vehicle ``i``'s companion does not run now (lost, or down for a restart)."""
+        return self._dead[i] or i in self._down
+
     def _step_agents(self) -> None:
         t = self.t_s
+        if self.faults:
+            self._apply_faults()
         self.bus.advance(t)
         self.bus.set_positions({vid: self.flight.positions[i] for i, vid in enumerate(self.ids)})
         # a vehicle waiting for its launch slot keeps what reaches it for its agent's first step
         inboxes = [[] if self.flight.is_waiting(i) else ep.drain() for i, ep in enumerate(self.endpoints)]
         outboxes: list[list[Any]] = []
         for i, agent in enumerate(self.agents):
-            if self.flight.is_waiting(i):
+            if self.flight.is_waiting(i) or self._silent(i):
                 outboxes.append([])
                 continue
             commands, outbox = agent.step(t, self._observations(i), inboxes[i])
@@ -399,7 +452,7 @@ class FleetSim:
             return False
         if self._all_home_since is None:
             self._all_home_since = self.t_s
-        if all(bool(a.done) for a in self.agents):
+        if all(bool(a.done) or self._dead[i] for i, a in enumerate(self.agents)) and not self._down:
             return True
         return self.t_s - self._all_home_since >= self.params.settle_s
 
@@ -459,6 +512,7 @@ class FleetSim:
             messages=self.bus.stats.as_dict(), sim_time_s=self.t_s, wall_time_s=wall_time_s,
             agent_kind=self.agent_kind, time_capped=self.time_capped, final_plans=final_plans,
             launch=self.launch, departed_at_s=dict(self.departed_at_s),
+            faults=self.faults.as_dict() if self.faults else {},
         )
 
 

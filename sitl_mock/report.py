@@ -423,20 +423,28 @@ def _pick_reason(reasons: Sequence[str]) -> str:
     return max(sorted(counts), key=lambda r: counts[r])
 
 
-def _owners(evs: Sequence[Mapping[str, Any]], start: Sequence[str] = ()) -> list[dict[str, Any]]:
+_AREA_LIFECYCLE = ("area_abandoned", "won", "lost", "released", "handed_over", "mapped_area")
+
+
+def _owners(evs: Sequence[Mapping[str, Any]], start: Sequence[str] = (), *,
+            single: bool = False) -> list[dict[str, Any]]:
     """Who held a task when: ``start`` (the pre-plan's owners) from 0, then an interval per ``won``,
-    closed by the holder's ``lost``, ``released``, ``unmeasurable`` or completion (``to_s`` null: held
-    to the end)."""
+    closed by the holder's ``lost``, ``released``, ``unmeasurable``, ``handed_over`` or completion
+    (``to_s`` null: held to the end). ``single`` (areas): a ``won`` also closes every other holder's
+    interval (an area taken over from a lost vehicle, which says nothing more)."""
     out: list[dict[str, Any]] = [{"vehicle": v, "from_s": 0.0, "to_s": None} for v in start]
     open_: dict[str, dict[str, Any]] = {o["vehicle"]: o for o in out}
     for e in evs:
         v, kind, t = e["vehicle"], e["kind"], _r(float(e["t"]))
         if kind == "won" and v not in open_:
+            if single:
+                for other in list(open_):
+                    open_.pop(other)["to_s"] = t
             o = {"vehicle": v, "from_s": t, "to_s": None}
             out.append(o)
             open_[v] = o
         elif kind in ("lost", "released", "unmeasurable", "measured_key_target", "surveyed_ring",
-                      "area_abandoned") and v in open_:
+                      "area_abandoned", "handed_over", "mapped_area") and v in open_:
             open_.pop(v)["to_s"] = t
     return out
 
@@ -472,6 +480,7 @@ def build_ledger(
     # vehicles whose agent flew its plan to the end (not recalled, not out of endurance, not landed early)
     finished = {e["vehicle"] for e in events if e.get("kind") == "finished" and e.get("source") != "sim"
                 and "reason" not in e and float(e.get("remaining_m") or 0.0) <= 2.0 * _FINISH_TOLERANCE_M}
+    failed = {e["vehicle"] for e in events if e.get("kind") == "vehicle_failed"}  # comap-sim --fail
     tasks: dict[str, dict[str, Any]] = {}
 
     def failure(tid: str, capable: Sequence[str]) -> str | None:
@@ -509,8 +518,12 @@ def build_ledger(
             state, reason = "abandoned", str(gone[0].get("reason"))
         elif flown_by and (set(flown_by) & finished):
             state = "mapped"
+        elif set(owners) & failed:
+            state, reason = "abandoned", "vehicle_lost"  # its vehicle was lost and nobody flew the rest
+        lifecycle = [e for e in evs if e["kind"] in _AREA_LIFECYCLE]
         tasks[area.id] = {
-            "kind": "area", "state": state, "reason": reason, "owners": _owners(gone, owners),
+            "kind": "area", "state": state, "reason": reason,
+            "owners": _owners(lifecycle, owners, single=True),
             "coverage": areas.get(area.id, {}).get("coverage"), "flown_by": flown_by,
         }
 
@@ -621,14 +634,21 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         contrib = {k: v for k, v in contrib.items() if v > 0.0}
         by = max(contrib, key=lambda k: contrib[k]) if contrib else None
         mapped_by = sorted(k for k, v in contrib.items() if v >= p.mapped_by_fraction)
+        overlap = 0.0
         if len(mapped_by) > 1:
-            conflicts += 1
+            # the share mapped twice: a hand-over (one vehicle took over the lines another left) maps
+            # each strip once; a conflict maps the same ground twice
+            union = m.coverage(area, [ids.index(k) for k in mapped_by], p, mapping_only=True)
+            overlap = max(0.0, sum(contrib[k] for k in mapped_by) - union)
+            if overlap >= p.mapped_by_fraction:
+                conflicts += 1
         bounds = reachable_fractions(area, sc.vehicles, sc.obstacles)
         areas[area.id] = {
             "by": by,
             "coverage": round(cov, 4),
             "mapped_by": mapped_by,
             "contribution": {k: round(v, 4) for k, v in contrib.items()},
+            **({"overlap": round(overlap, 4)} if len(mapped_by) > 1 else {}),
             # upper bounds while keeping R^s: for the vehicle that mapped the area, and for the best
             # airframe able to (common.coverage.reachable_fraction)
             "reachable": None if by is None else round(bounds[by], 4),
@@ -759,6 +779,8 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
                                abandoned=state == "abandoned")
     if res.launch:
         report["launch"] = jsonable(res.launch)
+    if getattr(res, "faults", None):
+        report["faults"] = jsonable(res.faults)
     return report
 
 

@@ -294,6 +294,12 @@ class FleetFlight:
         self.home_at_s[i] = t_s
         self.state[i, OMEGA] = 0.0
 
+    def lose(self, i: int, t_s: float) -> None:
+        """Vehicle ``i`` is lost (a simulated failure): it comes down where it is and stays there, out
+        of the flight and safety accounting, as a landed vehicle is."""
+        x, y = float(self.state[i, 0]), float(self.state[i, 1])
+        self._land(i, t_s, (x, y, 0.0))
+
     # ---- stepping ----------------------------------------------------------------------------------
     def step(self, dt_s: float, t_s: float) -> list[tuple[int, str]]:
         """Advance every vehicle by ``dt_s`` (``t_s`` is the time after the step); returns

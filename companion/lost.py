@@ -1,0 +1,104 @@
+"""Losing a member: what a silent vehicle left undone, and how a survivor flies an area it takes over.
+
+Pure functions; the agent calls them (docs/agent.md "Losing a member").
+
+- :func:`unfinished_area_lines`: the mapping lines of each area a lost vehicle had not flown, from its
+  pre-plan and its last broadcast plan (``PlanSummary``: the areas still ahead, and time-stamped points
+  that include every line end still ahead). A pre-plan line whose end is not among those points was
+  flown. An area whose pre-planned lines are all missing from the points (it was laid again round an
+  obstacle) is left whole.
+- :func:`band_block`: the survivor's own lines for what was left: the area laid for the survivor's
+  airframe at the lost vehicle's sweep angle, only the lines whose centre lies inside the strips the
+  lost vehicle's remaining lines would have mapped; of the layout's entry alternatives, the one nearest
+  the survivor's pose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from common.coverage import layouts_at_angle
+from common.errors import GeometryError
+from common.lines import Line
+from common.messages import PlanSummary
+from common.plan import VehiclePlan
+from common.types import Area, Vehicle
+
+Segment = tuple[float, float, float, float]  # x0, y0, x1, y1 of a mapping line
+LINE_END_TOLERANCE_M = 2.0  # a broadcast point this close to a pre-planned line's end: the line is ahead
+
+
+def unfinished_area_lines(
+    preplan: VehiclePlan, summary: PlanSummary | None, areas: Mapping[str, Area],
+) -> dict[str, tuple[Segment, ...]]:
+    """Area id -> the mapping lines (as segments) of ``preplan`` the vehicle had not flown, for every
+    known area still ahead in its last ``summary`` (its pre-plan's areas if it never sent one)."""
+    by_area: dict[str, list[Line]] = {}
+    for ln in preplan.lines:
+        if ln.kind == "mapping" and ln.task in areas:
+            by_area.setdefault(str(ln.task), []).append(ln)
+    ahead = set(by_area) if summary is None else set(summary.tasks) & set(by_area)
+    pts = np.empty((0, 3))
+    if summary is not None and summary.legs:
+        pts = np.array([leg.position_m for leg in summary.legs], dtype=float).reshape(-1, 3)
+    out: dict[str, tuple[Segment, ...]] = {}
+    for aid in sorted(ahead):
+        lines = by_area[aid]
+        if len(pts):
+            ends = np.array([ln.end_m for ln in lines], dtype=float)
+            d = np.min(np.linalg.norm(ends[:, None, :2] - pts[None, :, :2], axis=-1), axis=1)
+            keep = d <= LINE_END_TOLERANCE_M
+            if keep.any():
+                lines = [ln for ln, k in zip(lines, keep, strict=True) if k]
+        out[aid] = tuple((float(ln.start_m[0]), float(ln.start_m[1]), float(ln.end_m[0]), float(ln.end_m[1]))
+                         for ln in lines)
+    return out
+
+
+def _dist_to_segments(p: NDArray[np.float64], segs: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distance from points ``(m, 2)`` to the nearest of segments ``(k, 4)``."""
+    a, b = segs[:, :2], segs[:, 2:]
+    ab = b - a
+    denom = np.maximum(np.sum(ab * ab, axis=1), 1e-12)
+    t = np.clip(np.einsum("mkd,kd->mk", p[:, None, :] - a[None], ab) / denom, 0.0, 1.0)
+    q = a[None] + t[..., None] * ab[None]
+    return np.asarray(np.min(np.linalg.norm(p[:, None, :] - q, axis=-1), axis=1), dtype=float)
+
+
+def band_block(
+    area: Area, vehicle: Vehicle, band: Sequence[Segment], swath_m: float, here: Sequence[float],
+) -> tuple[Line, ...]:
+    """``vehicle``'s lines (mapping and the turns between them) over the part of ``area`` that the
+    segments ``band`` of a vehicle with swath ``swath_m`` would have mapped, entered nearest ``here``
+    (x, y, ...); empty if none (the vehicle cannot map the area, or nothing is left)."""
+    if not band or not area.mappable_by(vehicle):
+        return ()
+    segs = np.array(band, dtype=float).reshape(-1, 4)
+    dx, dy = segs[0, 2] - segs[0, 0], segs[0, 3] - segs[0, 1]
+    angle = math.atan2(dy, dx) % math.pi
+    try:
+        layouts = layouts_at_angle(area, vehicle, angle)
+    except (GeometryError, ValueError):
+        return ()
+    half = 0.5 * max(float(swath_m), 1.0) + 1.0
+    best: tuple[float, tuple[Line, ...]] | None = None
+    for lay in layouts:
+        lines = lay.lines
+        idx = [i for i, ln in enumerate(lines) if ln.kind == "mapping"]
+        if not idx:
+            continue
+        mids = np.array([[0.5 * (lines[i].start_m[0] + lines[i].end_m[0]),
+                          0.5 * (lines[i].start_m[1] + lines[i].end_m[1])] for i in idx])
+        inside = _dist_to_segments(mids, segs) <= half
+        kept = [i for i, k in zip(idx, inside, strict=True) if k]
+        if not kept:
+            continue
+        block = tuple(lines[kept[0]:kept[-1] + 1])
+        d = math.dist(block[0].start_m[:2], (float(here[0]), float(here[1])))
+        if best is None or d < best[0]:
+            best = (d, block)
+    return () if best is None else best[1]
