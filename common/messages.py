@@ -193,6 +193,10 @@ class PlanSummary:
     remaining_time_s: float
     flown_time_s: float
     version: int = SCHEMA_VERSION
+    # losing a member (optional): when the sender last heard each peer (fleet time), and the peers it
+    # holds lost (docs/agent.md "Losing a member")
+    heard: tuple[tuple[str, float], ...] | None = None
+    lost: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)

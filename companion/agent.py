@@ -115,8 +115,8 @@ from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_l
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
 # a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
-# the two radio ranges: its plan may be a few hundred metres off where it flies (corrections, relayouts)
-LOST_REACH_FRAC = 0.7
+# the two radio ranges (a margin for flying off the plan between two broadcasts)
+LOST_REACH_FRAC = 0.9
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 # flight modes that take the vehicle home or down: an override into one gives its key targets away
 RECALL_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
@@ -207,6 +207,9 @@ class AgentParams:
     # token gone) is lost: its open key targets are taken over and its unfinished areas re-auctioned
     # (None: never). 30 x the 2 Hz state period of a neighbour, and well under a mission's length
     lost_after_s: float | None = 60.0
+    # ... by this vehicle's own count only if it should have gone on hearing it for this long after it
+    # last did (30 states at 2 Hz): a vehicle that fell silent out of reach proves nothing
+    lost_evidence_s: float = 15.0
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",
@@ -218,7 +221,7 @@ class AgentParams:
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
-                     "watchdog_margin_s"):
+                     "watchdog_margin_s", "lost_evidence_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -493,12 +496,15 @@ class Agent:
         self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
         self.lost_peers: dict[str, float] = {}  # peer -> since when it is lost
         self._gone: set[str] = set()  # peers whose liveliness token is gone (peer_gone)
-        self._in_reach_since: dict[str, float] = {}  # peer -> since when it is (by its plan) within reach
+        # peer -> (when this vehicle last heard it, since when it has been within reach by its plan while
+        # silent, whether it was within reach that long: it should have been heard)
+        self._watch_silence: dict[str, tuple[float, float, bool]] = {}
         self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
         self._area_locked: set[str] = set()
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
+        self._restored = False  # started from a journal: what others took meanwhile stays theirs
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -1814,6 +1820,7 @@ class Agent:
         agent.auction.restore(market)
         if agent.known_obstacles:
             agent._obstacles_changed()
+        agent._restored = True
         agent._relocate_all = not agent._finished
         agent._plan_changed = not agent._finished
         agent._urgent = True
@@ -1831,64 +1838,113 @@ class Agent:
         else:
             self._gone.discard(vehicle_id)
 
-    def _out_of_reach(self, pid: str) -> bool:
-        """Silence is expected from ``pid``: where it said it would be now (its broadcast plan, else its
-        last state) is beyond ``LOST_REACH_FRAC`` of the two radio ranges from this vehicle."""
-        own = self._own
-        peer = self.peers.get(pid)
-        if own is None or peer is None:
-            return False
-        reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
-        if not math.isfinite(reach):
-            return False
-        where: Sequence[float] | None = None
+    def _where(self, pid: str) -> Sequence[float] | None:
+        """Where ``pid`` said it would be now: its broadcast plan interpolated, else its last state."""
         ps = self.neighbour_plans.get(pid)
         if ps is not None and ps.legs:
             ts = [leg.t_s for leg in ps.legs]
             j = int(np.searchsorted(ts, self._now))
             if j <= 0:
-                where = ps.legs[0].position_m
-            elif j >= len(ts):
-                where = ps.legs[-1].position_m
-            else:
-                a, b = ps.legs[j - 1], ps.legs[j]
-                f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
-                where = [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
-        elif pid in self.neighbours:
-            where = self.neighbours[pid].position_m
-        return where is not None and math.dist(where, own.position_m) > LOST_REACH_FRAC * reach
+                return ps.legs[0].position_m
+            if j >= len(ts):
+                return ps.legs[-1].position_m
+            a, b = ps.legs[j - 1], ps.legs[j]
+            f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
+            return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
+        st = self.neighbours.get(pid)
+        return None if st is None else st.position_m
+
+    def _reporters(self) -> list[tuple[str, PlanSummary]]:
+        """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
+        after = self.params.lost_after_s or math.inf
+        return [(nb, ps) for nb, ps in sorted(self.neighbour_plans.items())
+                if nb not in self.lost_peers and self._now - self._last_heard.get(nb, -math.inf) < after]
+
+    def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
+        """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
+        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges)."""
+        peer = self.peers.get(pid)
+        if peer is None:
+            return True
+        where = self._where(pid)
+        if where is None:
+            return True
+        for lid, pos in listeners:
+            lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
+            reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
+            if not math.isfinite(reach) or math.dist(where, pos) <= LOST_REACH_FRAC * reach:
+                return True
+        return False
 
     def _check_lost(self) -> None:
-        """Declare lost the peers silent for ``lost_after_s`` that should be heard (event ``peer_lost``),
-        and found again those heard since (``peer_rejoined``); the auction takes their tasks over."""
+        """Declare lost (event ``peer_lost``) a peer this vehicle stopped hearing while it should have
+        heard it, and has not heard since for ``lost_after_s``: for ``lost_evidence_s`` after it was last
+        heard, where it said it would be (its broadcast plan) stayed within ``LOST_REACH_FRAC`` of the two
+        radio ranges for ``lost_evidence_s`` at a stretch; or whose liveliness
+        token is gone; or that a neighbour holds lost (``PlanSummary.lost``) and that this vehicle has not
+        heard for ``lost_after_s`` either. Nobody must have heard it meanwhile (``PlanSummary.heard`` of
+        the neighbours). Found again once anyone has (``peer_rejoined``). A peer that went out of reach
+        is never lost by this vehicle's own count: where it flies then is a guess (its plan may have
+        changed since), and silence is what radio islands are made of."""
         after = self.params.lost_after_s
-        if after is None:
+        if after is None or self._own is None:
             return
+        reporters = self._reporters()
+        last: dict[str, float] = dict(self._last_heard)
+        said_lost: set[str] = set()
+        for _, ps in reporters:
+            for pid, t in ps.heard or ():
+                if pid != self.id and (pid in self.peers or not self._fleet_known):
+                    last[pid] = max(last.get(pid, -math.inf), float(t))
+            said_lost.update(ps.lost or ())
+        me = [(self.id, self._own.position_m)]
         changed = False
-        for pid, t in sorted(self._last_heard.items()):
+        for pid, t in sorted(last.items()):
             silent = self._now - t
+            own_t = self._last_heard.get(pid, -math.inf)
+            # (when last heard, since when it has been within reach by its plan while silent, suspect)
+            watch = self._watch_silence.get(pid)
+            if watch is None or watch[0] != own_t:
+                watch = (own_t, own_t, False)
+            if not watch[2] and self._now - own_t > self.params.contact_timeout_s:
+                if not self._expected(pid, me):
+                    watch = (own_t, math.inf, False)  # out of reach: its silence proves nothing (yet)
+                else:
+                    since = min(watch[1], self._now)
+                    watch = (own_t, since, self._now - since >= self.params.lost_evidence_s)
+            self._watch_silence[pid] = watch
             if pid in self.lost_peers:
                 if silent < after:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("peer_rejoined", pid, lost_s=self._now - since)
+                    self._give_areas_back(pid)
                 continue
-            # it should have been heard all along: since it was last heard, or since it came within reach
-            if pid in self._gone or not self._out_of_reach(pid):
-                expected = max(t, self._in_reach_since.setdefault(pid, self._now))
-            else:
-                self._in_reach_since.pop(pid, None)
+            if silent < after or self._now - own_t < after:
                 continue
-            if silent >= after and self._now - expected >= after:
+            gone = pid in self._gone
+            told = pid in said_lost
+            if gone or told or (watch[2] and math.isfinite(own_t)):
                 self.lost_peers[pid] = self._now
                 changed = True
-                self._log("peer_lost", pid, silent_s=silent, liveliness=pid in self._gone)
+                self._log("peer_lost", pid, silent_s=silent, liveliness=gone, told=told)
         if changed:
             self.auction.set_lost(self.lost_peers)
             self._urgent = True
             for pid in sorted(self.lost_peers):
                 if self.lost_peers[pid] == self._now:
                     self._take_areas(pid)
+
+    def _give_areas_back(self, pid: str) -> None:
+        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered yet go
+        back to it (their chains abandoned, their lines out of the plan): it still has them ahead."""
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
+            rec = self.auction.record(aid)
+            if rec is None or rec.origin != pid or aid in self.released:
+                continue
+            if self.auction.give_up(aid, self._now):
+                self._remove_area(aid)
+                self._log("given_back", aid, to=pid)
 
     def _area_task(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float,
                    speed_m_s: float) -> TaskInfo | None:
@@ -2042,12 +2098,16 @@ class Agent:
             self._log("removed", aid, task_kind="area")
 
     def _yield_areas(self) -> None:
-        """A pre-planned area another vehicle holds in the market (it took it over while this one was
-        lost, or this one handed it on): its lines not yet entered leave the plan (``handed_over``)."""
+        """A pre-planned area another vehicle has started flying (it took it over while this one was
+        lost, or this one handed it on), or, after a restart, holds at all: its lines not yet entered
+        leave the plan (``handed_over``). One it holds but has not entered goes back to this vehicle
+        (:meth:`_give_areas_back`)."""
         for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self._area_held)
                           - set(self.handed_over)):
             rec = self.auction.record(aid)
             if rec is None or rec.holder in (None, self.id) or rec.status not in ("open", "locked", "done"):
+                continue
+            if rec.status == "open" and not self._restored and aid not in self.released:
                 continue
             self.handed_over[aid] = rec.holder
             cut = self._cut_area(aid)
@@ -2166,8 +2226,10 @@ class Agent:
             ln = lines[li]
             legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
         tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
+        heard = tuple((pid, float(t)) for pid, t in sorted(self._last_heard.items()))
         return PlanSummary(self.id, self._next_seq(), self._now, self.revision, tasks, tuple(legs),
-                           plan.remaining_time_s(p), self.flown_s)
+                           plan.remaining_time_s(p), self.flown_s, heard=heard or None,
+                           lost=tuple(sorted(self.lost_peers)) or None)
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
         clean = {k: (_num(v) if isinstance(v, float) else v) for k, v in data.items()}

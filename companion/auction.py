@@ -212,13 +212,15 @@ class Auction:
         its chain's epoch 1, held by this vehicle at its bid (its epoch 0, held by ``origin`` since the
         pre-plan, was never written). False if the task is already in the market or this vehicle cannot
         fly it."""
-        if self._chains.get(info.task_id):
+        chains = self._chains.get(info.task_id, {})
+        if any(r.status != "abandoned" for r in chains.values()):
             return False
         self._learn(info)
         bid = self._query(info)
         if not math.isfinite(bid):
             return False
-        self._write(TaskRecord(info.task_id, origin, 1, 0, self.self_id, bid, "open"))
+        epoch = max([r.epoch for r in chains.values()], default=0) + 1  # after a give-back, a new epoch
+        self._write(TaskRecord(info.task_id, origin, epoch, 0, self.self_id, bid, "open"))
         self.stats.lost_takeovers += 1
         self._sync_events(now)
         return True
@@ -501,7 +503,7 @@ class Auction:
             return  # the same record, or two takeovers of a lost holder's chain: the lower holder id wins
         me = self.self_id
         may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
-        taken = (may and rec.status == "open" and rec.epoch >= 1
+        taken = (may and rec.status != "abandoned" and rec.epoch >= 1
                  and (cur is None or (cur.status == "open" and rec.epoch > cur.epoch)))
         if not taken and ((cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
                 rec.holder == me and rec.status == "done") or (rec.origin == me and cur is None)):

@@ -25,7 +25,7 @@ from common.coverage import layouts_at_angle
 from common.errors import GeometryError
 from common.lines import Line
 from common.messages import PlanSummary
-from common.plan import VehiclePlan
+from common.plan import VehiclePlan, navigation_line
 from common.types import Area, Vehicle
 
 Segment = tuple[float, float, float, float]  # x0, y0, x1, y1 of a mapping line
@@ -69,12 +69,32 @@ def _dist_to_segments(p: NDArray[np.float64], segs: NDArray[np.float64]) -> NDAr
     return np.asarray(np.min(np.linalg.norm(p[:, None, :] - q, axis=-1), axis=1), dtype=float)
 
 
+def _joined(lines: Sequence[Line], kept: Sequence[int], vehicle: Vehicle, task: str, step_m: float
+            ) -> tuple[Line, ...]:
+    """The mapping lines ``kept`` of a layout's ``lines``, in the layout's order: two that follow each
+    other in it keep the turn between them, any other two are joined by a 3D Dubins navigation line (a
+    layout that skips lines, as wide turns make it, interleaves the kept lines with others)."""
+    out: list[Line] = []
+    for a, b in zip([None, *kept[:-1]], kept, strict=True):
+        if a is not None:
+            between = lines[a + 1:b]
+            if between and all(ln.kind == "maneuver" for ln in between):
+                out.extend(between)
+            else:
+                p, q = lines[a], lines[b]
+                out.append(navigation_line((*p.end_m, p.end_heading_rad, 0.0),
+                                           (*q.start_m, q.start_heading_rad, 0.0), vehicle, task, step_m))
+        out.append(lines[b])
+    return tuple(out)
+
+
 def band_block(
     area: Area, vehicle: Vehicle, band: Sequence[Segment], swath_m: float, here: Sequence[float],
+    step_m: float = 5.0,
 ) -> tuple[Line, ...]:
-    """``vehicle``'s lines (mapping and the turns between them) over the part of ``area`` that the
-    segments ``band`` of a vehicle with swath ``swath_m`` would have mapped, entered nearest ``here``
-    (x, y, ...); empty if none (the vehicle cannot map the area, or nothing is left)."""
+    """``vehicle``'s lines (mapping, and the turns or legs between them) over the part of ``area``
+    that the segments ``band`` of a vehicle with swath ``swath_m`` would have mapped, entered nearest
+    ``here`` (x, y, ...); empty if none (the vehicle cannot map the area, or nothing is left)."""
     if not band or not area.mappable_by(vehicle):
         return ()
     segs = np.array(band, dtype=float).reshape(-1, 4)
@@ -97,7 +117,7 @@ def band_block(
         kept = [i for i, k in zip(idx, inside, strict=True) if k]
         if not kept:
             continue
-        block = tuple(lines[kept[0]:kept[-1] + 1])
+        block = _joined(lines, kept, vehicle, str(area.id), step_m)
         d = math.dist(block[0].start_m[:2], (float(here[0]), float(here[1])))
         if best is None or d < best[0]:
             best = (d, block)
