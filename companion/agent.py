@@ -210,6 +210,9 @@ class AgentParams:
     # ... by this vehicle's own count only if it should have gone on hearing it for this long after it
     # last did (30 states at 2 Hz): a vehicle that fell silent out of reach proves nothing
     lost_evidence_s: float = 15.0
+    # peers that fell silent within this long of each other are taken for the other side of a split mesh
+    # (a partition), not for lost members: leaving radio reach one by one does not happen in step
+    split_window_s: float = 3.0
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",
@@ -221,7 +224,7 @@ class AgentParams:
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
-                     "watchdog_margin_s", "lost_evidence_s"):
+                     "watchdog_margin_s", "lost_evidence_s", "split_window_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -505,6 +508,8 @@ class Agent:
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
         self._restored = False  # started from a journal: what others took meanwhile stays theirs
+        self._split_said: set[str] = set()  # silent peers held on the other side of a split (peer_split)
+        self._restored_from: tuple[float, int] | None = None  # (journal time, line): logged at the first step
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -786,6 +791,9 @@ class Agent:
                     total += self._held_extra_s(other)
                 except PlanError:
                     continue
+        for aid, extra in self._area_held.items():  # area tasks taken over later (losing a member)
+            if aid not in self._completed and self._order.get(aid, 0) > mine:
+                total += extra
         return total
 
     def _barred(self, tid: str) -> str | None:
@@ -835,6 +843,10 @@ class Agent:
             self._urgent = True
             self._plan_changed = False
         self._own = observations.own
+        if self._restored_from is not None:
+            t_j, line = self._restored_from
+            self._restored_from = None
+            self._log("restored", self.id, journal_t_s=t_j, revision=self.revision, line=line)
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
         self._check_lost()
@@ -1267,7 +1279,10 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            if info.area_lines is not None:
+            if info.area_lines is not None and info.task_id in _areas_ahead(self.plan, self._progress):
+                self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
+                self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
+            elif info.area_lines is not None:
                 self._insert_area(info)
             else:
                 self._insert(info)
@@ -1824,8 +1839,7 @@ class Agent:
         agent._relocate_all = not agent._finished
         agent._plan_changed = not agent._finished
         agent._urgent = True
-        agent._log("restored", vehicle.id, journal_t_s=j.get("t_s"), revision=agent.revision,
-                   line=agent._progress.line_index)
+        agent._restored_from = (float(j["t_s"]), agent._progress.line_index)
         return agent
 
     # -------------------------------------------------------------------------- losing a member
@@ -1913,6 +1927,8 @@ class Agent:
                     since = min(watch[1], self._now)
                     watch = (own_t, since, self._now - since >= self.params.lost_evidence_s)
             self._watch_silence[pid] = watch
+            if silent < after:
+                self._split_said.discard(pid)
             if pid in self.lost_peers:
                 if silent < after:
                     since = self.lost_peers.pop(pid)
@@ -1924,6 +1940,15 @@ class Agent:
                 continue
             gone = pid in self._gone
             told = pid in said_lost
+            # two or more peers that fell silent at the same moment (to everyone this vehicle hears
+            # from) are on the other side of a split mesh, not lost: a split is waited out
+            split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= self.params.split_window_s
+                     and self._now - tq >= after]
+            if split and not gone:
+                if pid not in self._split_said:
+                    self._split_said.add(pid)
+                    self._log("peer_split", pid, silent_s=silent, together=sorted(split))
+                continue
             if gone or told or (watch[2] and math.isfinite(own_t)):
                 self.lost_peers[pid] = self._now
                 changed = True
@@ -2023,8 +2048,9 @@ class Agent:
         area = self.areas.get(aid)
         if area is None or not area.mappable_by(self.vehicle):
             return unable("sensor")
-        if aid in self._area_held:
-            e = self._area_held[aid]
+        own = aid in _areas_ahead(self.plan, self._progress) and aid not in self.released
+        if aid in self._area_held or (own and aid not in self.handed_over):
+            e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
             return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
         if self._finished or self.paused is not None:
             return unable("finished")
@@ -2057,6 +2083,7 @@ class Agent:
         self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
                                    pitch))
         self._area_held[aid] = extra
+        self._order[aid] = max(self._order.values(), default=0) + 1
         self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
                   extra_s=extra, added_s=self.plan.flight_time_s - before)
         return True
