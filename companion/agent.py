@@ -508,7 +508,7 @@ class Agent:
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
         self._restored = False  # started from a journal: what others took meanwhile stays theirs
-        self._split_said: set[str] = set()  # silent peers held on the other side of a split (peer_split)
+        self._split_said: set[str] = set()  # silent peers held on the other side of a split (member_split)
         self._restored_from: tuple[float, int] | None = None  # (journal time, line): logged at the first step
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
@@ -1891,13 +1891,13 @@ class Agent:
         return False
 
     def _check_lost(self) -> None:
-        """Declare lost (event ``peer_lost``) a peer this vehicle stopped hearing while it should have
+        """Declare lost (event ``member_lost``) a peer this vehicle stopped hearing while it should have
         heard it, and has not heard since for ``lost_after_s``: for ``lost_evidence_s`` after it was last
         heard, where it said it would be (its broadcast plan) stayed within ``LOST_REACH_FRAC`` of the two
         radio ranges for ``lost_evidence_s`` at a stretch; or whose liveliness
         token is gone; or that a neighbour holds lost (``PlanSummary.lost``) and that this vehicle has not
         heard for ``lost_after_s`` either. Nobody must have heard it meanwhile (``PlanSummary.heard`` of
-        the neighbours). Found again once anyone has (``peer_rejoined``). A peer that went out of reach
+        the neighbours). Found again once anyone has (``member_rejoined``). A peer that went out of reach
         is never lost by this vehicle's own count: where it flies then is a guess (its plan may have
         changed since), and silence is what radio islands are made of."""
         after = self.params.lost_after_s
@@ -1933,7 +1933,7 @@ class Agent:
                 if silent < after:
                     since = self.lost_peers.pop(pid)
                     changed = True
-                    self._log("peer_rejoined", pid, lost_s=self._now - since)
+                    self._log("member_rejoined", pid, lost_s=self._now - since)
                     self._give_areas_back(pid)
                 continue
             if silent < after or self._now - own_t < after:
@@ -1947,12 +1947,12 @@ class Agent:
             if split and not gone:
                 if pid not in self._split_said:
                     self._split_said.add(pid)
-                    self._log("peer_split", pid, silent_s=silent, together=sorted(split))
+                    self._log("member_split", pid, silent_s=silent, together=sorted(split))
                 continue
             if gone or told or (watch[2] and math.isfinite(own_t)):
                 self.lost_peers[pid] = self._now
                 changed = True
-                self._log("peer_lost", pid, silent_s=silent, liveliness=gone, told=told)
+                self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
         if changed:
             self.auction.set_lost(self.lost_peers)
             self._urgent = True

@@ -41,7 +41,9 @@ from typing import Any
 from common import keys
 from common.errors import ComapError
 from common.fileio import OutputError, write_atomic
+from common.inputs import read_bounded
 from common.launch import launch_schedule
+from common.limits import MAX_PLAN_BYTES
 from common.mavproto import MESSAGE_IDS
 from common.messages import PrePlan
 from common.plan import plan_from_json
@@ -117,6 +119,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--settle", type=float, default=120.0, metavar="S",
                    help="finished and landed but holding a task no vehicle could take: exit after this long "
                         "(fleet seconds, with no peer flying)")
+    p.add_argument("--state-dir", type=Path, default=None, metavar="DIR",
+                   help="keep a state journal in DIR (<vehicle>.journal.json); a companion started with one "
+                        "there goes on from it: no start sequence, no pre-plan from its start")
+    p.add_argument("--lost-after", type=float, default=60.0, metavar="S",
+                   help="a peer silent this long (fleet seconds) while it should be heard, or whose "
+                        "liveliness is gone, is lost: its tasks are re-auctioned (default 60)")
     p.add_argument("--no-exit", action="store_true", help="keep running after the mission (until a signal)")
     p.add_argument("--max-time", type=float, default=None, metavar="S", help="stop after this fleet time")
     p.add_argument("--events", type=Path, default=None, metavar="FILE", help="append events as JSON lines")
@@ -156,6 +164,10 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
         v = getattr(args, name)
         if not v > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if not (math.isfinite(args.lost_after) and args.lost_after > 0):
+        raise ValueError(f"--lost-after must be > 0 s, got {args.lost_after}")
+    if args.state_dir is not None and args.state_dir.exists() and not args.state_dir.is_dir():
+        raise ValueError(f"--state-dir {args.state_dir}: not a directory")
     if not (math.isfinite(args.replan_lead) and args.replan_lead >= 0):
         raise ValueError(f"--replan-lead must be >= 0, got {args.replan_lead}")
     if args.launch_at is not None and not math.isfinite(args.launch_at):
@@ -276,7 +288,18 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         if args.fleet_clock == "local":
             link.fleet_time = lambda: None  # type: ignore[method-assign]
         _err(f"{args.vehicle}: autopilot system {target} on {spec} ({link.telemetry.flight_mode})")
-        if args.start:
+        if args.state_dir is not None:
+            try:
+                args.state_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                _err(f"--state-dir {args.state_dir}: {exc.strerror or exc}")
+                return 2
+        journal_path = None if args.state_dir is None else args.state_dir / f"{args.vehicle}.journal.json"
+        journal = _read_journal(journal_path) if journal_path is not None else None
+        if journal is not None:
+            _err(f"{args.vehicle}: rejoining from its state journal {journal_path} (fleet time "
+                 f"{journal.get('t_s')}): no start sequence")
+        if args.start and journal is None:
             takeoff_at = None
             if args.launch_at is not None:
                 slot = launch_schedule(scenario).slot(args.vehicle)
@@ -288,9 +311,16 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             if late > 0.0:
                 _err(f"{args.vehicle}: took off {late:.1f} s (fleet) after its launch slot")
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
-        agent = Agent(vehicle, vplan, fleet=args.fleet,
-                      params=AgentParams(valuation=args.valuation, allow_relaunch=args.allow_relaunch,
-                                         replan_lead_s=args.replan_lead * args.speed_factor))
+        params = AgentParams(valuation=args.valuation, allow_relaunch=args.allow_relaunch,
+                             replan_lead_s=args.replan_lead * args.speed_factor, lost_after_s=args.lost_after)
+        if journal is not None:
+            try:
+                agent = Agent.from_journal(vehicle, vplan, journal, fleet=args.fleet, params=params)
+            except ValueError as exc:
+                _err(f"--state-dir: {journal_path}: {exc}")
+                return 2
+        else:
+            agent = Agent(vehicle, vplan, fleet=args.fleet, params=params)
         agent.know_fleet(Peer(v, plan.vehicles.get(v.id)) for v in scenario.vehicles)
         agent.know_areas(scenario.areas)
         if args.events is not None:
@@ -304,7 +334,8 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         cfg = ServiceConfig(vehicle_id=args.vehicle, fleet=args.fleet, agent_period_s=args.agent_period,
                             speed_factor=args.speed_factor, linger_s=args.linger, settle_s=args.settle,
                             exit_when_done=not args.no_exit, max_time_s=args.max_time,
-                            status_period_s=args.status_period)
+                            status_period_s=args.status_period,
+                            journal_path=None if journal_path is None else str(journal_path))
         def status(s: str) -> None:
             refused = rejected_summary(bus.stats) if bus is not None else ""
             _err(f"{args.vehicle}: {s}" + (f" refused={refused}" if refused else ""))
@@ -314,6 +345,9 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         _err(f"{args.vehicle}: {reason} after {svc.stats['steps']} steps "
              f"({svc.stats['step_errors']} step errors, {bus.stats['malformed']} malformed messages"
              + (f"; refused {rejected_summary(bus.stats)}" if rejected_summary(bus.stats) else "") + ")")
+    except _BadJournal as exc:
+        _err(f"--state-dir: {exc}")
+        code = 2
     except (LinkError, _Setup) as exc:
         _err(str(exc))
         code = 1
@@ -330,6 +364,26 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         if bus is not None:
             bus.close()
     return code
+
+
+def _read_journal(path: Path) -> dict[str, Any] | None:
+    """The state journal at ``path`` (None: there is none yet); :class:`_BadJournal` if unreadable."""
+    if not path.exists():
+        return None
+    raw, why = read_bounded(path, MAX_PLAN_BYTES * 2, "state journal")
+    if raw is None:
+        raise _BadJournal(why)
+    try:
+        doc = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise _BadJournal(f"{path}: not a state journal ({exc})") from None
+    if not isinstance(doc, dict):
+        raise _BadJournal(f"{path}: not a state journal")
+    return doc
+
+
+class _BadJournal(Exception):
+    """An unreadable ``--state-dir`` journal (exit 2: the operator decides: move it away to start fresh)."""
 
 
 def _summary(svc: Any, link: Any, bus: Any) -> dict[str, Any]:

@@ -28,11 +28,15 @@ ground-station ``resume`` for this vehicle (``gcs/command``) unpauses the agent,
 Fleet time is the autopilot's (``MavlinkAutopilotLink.fleet_time``, from ``SYSTEM_TIME``) when it sends
 one, else this process's clock scaled by ``speed_factor``. Nothing that arrives can stop the loop: a
 failing step is counted (``stats["step_errors"]``, ``last_error``) and the next cycle runs. Liveliness
-changes of the other vehicles become events (``peer_alive`` / ``peer_lost``).
+changes of the other vehicles become events (``peer_alive`` / ``peer_lost``) and reach the agent
+(``agent.peer_gone``: a companion gone and silent for ``lost_after_s`` is a lost member). With
+``ServiceConfig.journal_path`` the agent's state journal is written atomically every
+``journal_period_s`` fleet seconds and at the end (docs/companion.md "Restart").
 """
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -44,6 +48,7 @@ from typing import Any, Protocol
 
 from common import keys
 from common.agent_io import Command, Event, Observations, OwnState, SeenKeyTarget, SeenObstacle
+from common.fileio import OutputError, write_atomic
 from common.messages import Msg, ObstacleReport, TaskAnnouncement
 from companion.autopilot_link import AutopilotLink
 
@@ -80,6 +85,10 @@ class ServiceConfig:
     exit_when_done: bool = True
     max_time_s: float | None = None  # stop after this much fleet time (None: no limit)
     status_period_s: float = 0.0  # wall seconds between status lines (0: none)
+    # the agent's state journal (Agent.journal), written atomically this often (fleet seconds) and at the
+    # end: what a restarted companion goes on from (comap-companion --state-dir); None: no journal
+    journal_path: str | None = None
+    journal_period_s: float = 10.0
 
 
 def sensor_reading(msg: Msg) -> SeenKeyTarget | SeenObstacle | None:
@@ -129,6 +138,16 @@ def split_inbox(
     return inbox, list(seen_kt.values()), list(seen_ob.values())
 
 
+def _jsonable(x: object) -> object:
+    """numpy scalars and sets in a journal as JSON."""
+    if isinstance(x, set | frozenset | tuple):
+        return sorted(x) if isinstance(x, set | frozenset) else list(x)
+    item = getattr(x, "item", None)
+    if callable(item):
+        return item()
+    raise TypeError(f"not JSON: {type(x).__name__}")
+
+
 def _event_dict(e: Event) -> dict[str, Any]:
     d: dict[str, Any] = {"t": float(e.t_s), "vehicle": e.vehicle, "kind": e.kind, "id": e.id}
     for k, v in e.data.items():
@@ -161,6 +180,7 @@ class CompanionService:
         self._quiet_since: float | None = None  # finished, landed, and no peer active since then
         self._last_status = -math.inf
         self._alive: set[str] = set()
+        self._journal_at = -math.inf
 
     # ------------------------------------------------------------------------------ time
     def now(self) -> float:
@@ -188,12 +208,17 @@ class CompanionService:
         for vid, alive in pop():
             if vid == self.config.vehicle_id:
                 continue
+            gone = getattr(self.agent, "peer_gone", None)
             if alive and vid not in self._alive:
                 self._alive.add(vid)
                 self._event({"t": now, "vehicle": self.config.vehicle_id, "kind": "peer_alive", "id": vid})
+                if gone is not None:
+                    gone(vid, False)
             elif not alive and vid in self._alive:
                 self._alive.discard(vid)
                 self._event({"t": now, "vehicle": self.config.vehicle_id, "kind": "peer_lost", "id": vid})
+                if gone is not None:
+                    gone(vid, True)  # its companion is gone: silent long enough, it is a lost member
 
     def _operator(self, now: float) -> None:
         """An operator's mode change the link saw goes to the agent (before its step)."""
@@ -242,6 +267,22 @@ class CompanionService:
             self.last_error = traceback.format_exc()
         for e in self.agent.pop_events():
             self._event(_event_dict(e))
+        if self.config.journal_path is not None and now - self._journal_at >= self.config.journal_period_s:
+            self.write_journal(now)
+
+    def write_journal(self, now: float) -> None:
+        """Write the agent's state journal (atomic: a kill mid-write leaves the previous one)."""
+        journal = getattr(self.agent, "journal", None)
+        path = self.config.journal_path
+        if journal is None or path is None:
+            return
+        self._journal_at = now
+        try:
+            write_atomic(path, json.dumps(journal(now), default=_jsonable))
+            self.stats["journal_writes"] += 1
+        except (OutputError, TypeError, ValueError):
+            self.stats["journal_errors"] += 1
+            self.last_error = traceback.format_exc()
 
     def _print_status(self, now: float) -> None:
         if self.status is None or self.config.status_period_s <= 0:
@@ -325,4 +366,6 @@ class CompanionService:
                 break
         else:
             self.finished_reason = "stopped"
+        if self.config.journal_path is not None and self._t_first is not None:
+            self.write_journal(self.now())
         return self.finished_reason

@@ -4,7 +4,7 @@
 ::
 
     python -m deploy.launch_fleet --scenario builtin:paper-4x12 --plan out/plan.json --out out/fleet \\
-        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh]
+        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh] [--kill U4@600 [--restart-after 60]]
 
     from deploy.launch_fleet import launch_fleet
     result = launch_fleet("builtin:paper-4x12", "out/plan.json", "out/fleet", speed_factor=40, timeout_s=600)
@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import signal
@@ -60,6 +61,7 @@ from common.scenario import resolve_scenario
 from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
 from mesh.tls import SENSORS_CN, init_tls, zenoh_config_file
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
+from sitl_mock.faults import parse_fail
 from sitl_mock.server import MockFleet
 from sitl_mock.world_zenoh import WorldPublisher
 
@@ -102,7 +104,8 @@ def _companion_cmd(scenario_arg: str, plan_path: Path | None, vid: str, mav_port
            "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--zenoh-listen", listen,
            "--speed-factor", f"{speed:g}", "--fleet", fleet, "--fleet-clock", "boot", "--start",
            "--valuation", valuation, "--events", str(out / f"{vid}.events.jsonl"),
-           "--summary", str(out / f"{vid}.summary.json"), "--status-period", "5", *security]
+           "--summary", str(out / f"{vid}.summary.json"), "--status-period", "5",
+           "--state-dir", str(out / "state"), *security]
     for c in connect:
         cmd += ["--zenoh-connect", c]
     return cmd + list(extra)
@@ -150,7 +153,8 @@ def launch_fleet(
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
     quiet: bool = False, plan_over_zenoh: bool = False, insecure: bool = False,
     attacker: Callable[[dict[str, Any]], None] | None = None, tls: bool = False,
-    launch_delay_s: float = LAUNCH_DELAY_S,
+    launch_delay_s: float = LAUNCH_DELAY_S, kills: Sequence[tuple[str, float]] = (),
+    restart_after_s: float | None = None,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
@@ -158,7 +162,12 @@ def launch_fleet(
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
-    first take-off given to every companion when vehicles share a launch site; else None)."""
+    first take-off given to every companion when vehicles share a launch site; else None).
+
+    ``kills``: ``(vehicle, T)``: that companion is killed (SIGKILL, no clean-up) at mission time ``T``
+    (fleet seconds since the companions were started) and, with ``restart_after_s``, started again that
+    many fleet seconds later with the same command line (it goes on from its ``--state-dir`` journal,
+    ``out/state``); ``kills`` in the result says when."""
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -172,6 +181,10 @@ def launch_fleet(
     for vid in ids:
         for suffix in (".events.jsonl", ".summary.json"):
             (out / f"{vid}{suffix}").unlink(missing_ok=True)
+        (out / "state" / f"{vid}.journal.json").unlink(missing_ok=True)  # a new run starts afresh
+    for vid, _ in kills:
+        if vid not in ids:
+            raise ValueError(f"--kill: {vid} is not a vehicle of this fleet ({', '.join(ids)})")
     if tls and insecure:
         raise ValueError("--tls needs the run's keys: it excludes --insecure")
     base = free_udp_block(len(order))
@@ -200,7 +213,9 @@ def launch_fleet(
     sitl_log: IO[bytes] | None = None
     gcs: subprocess.Popen[bytes] | None = None
     procs: dict[str, subprocess.Popen[bytes]] = {}
+    cmds: dict[str, list[str]] = {}
     logs: dict[str, IO[bytes]] = {}
+    killed: dict[str, dict[str, Any]] = {}
     t0 = time.monotonic()
     timed_out = False
     try:
@@ -246,6 +261,7 @@ def launch_fleet(
                                  list(earlier), speed_factor, fleet, out, valuation, extra,
                                  sec + _zc(vid))
             logs[vid] = (out / f"{vid}.log").open("wb")
+            cmds[vid] = cmd
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
             earlier.append(z_comp[vid])
             say(f"{vid}: companion pid {procs[vid].pid}, MAVLink udp {port}, zenoh {z_comp[vid]}, "
@@ -255,7 +271,31 @@ def launch_fleet(
         if attacker is not None:
             attacker({"fleet": fleet, "endpoints": list(earlier), "keys": None if insecure else keys_dir,
                       "vehicles": list(ids), "gcs": GCS_ID})
-        while any(p.poll() is None for p in procs.values()):
+        def fleet_now() -> float:
+            return mock.sim_time_s if mock is not None else (time.monotonic() - t0) * speed_factor
+
+        mission0 = fleet_now()
+        pending = sorted(((at, vid) for vid, at in kills), reverse=True)
+        restarts: list[tuple[float, str]] = []
+        while any(p.poll() is None for p in procs.values()) or restarts:
+            t_m = fleet_now() - mission0
+            while pending and t_m >= pending[-1][0]:
+                _, vid = pending.pop()
+                if procs[vid].poll() is None:
+                    procs[vid].send_signal(signal.SIGKILL)  # kill -9: no clean-up, no last journal
+                    procs[vid].wait()
+                    killed[vid] = {"at_s": round(t_m, 1), "restarted_at_s": None}
+                    say(f"{vid}: companion killed (SIGKILL) at mission time {t_m:.0f} s")
+                    if restart_after_s is not None:
+                        restarts.append((t_m + restart_after_s, vid))
+            for item in [r for r in restarts if t_m >= r[0]]:
+                restarts.remove(item)
+                vid = item[1]
+                logs[vid].write(f"\n--- launch_fleet: restarted at mission time {t_m:.0f} s ---\n".encode())
+                logs[vid].flush()
+                procs[vid] = subprocess.Popen(cmds[vid], stdout=logs[vid], stderr=subprocess.STDOUT)
+                killed[vid]["restarted_at_s"] = round(t_m, 1)
+                say(f"{vid}: companion restarted at mission time {t_m:.0f} s, pid {procs[vid].pid}")
             if time.monotonic() - t0 > timeout_s:
                 timed_out = True
                 say(f"timeout after {timeout_s:g} s: stopping")
@@ -295,7 +335,7 @@ def launch_fleet(
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
                               "gcs": None, "secure": not insecure,
-                              "launch_at_s": launch_at}
+                              "launch_at_s": launch_at, "kills": killed}
     if gcs is not None:
         log_text = (out / "gcs.log").read_text(errors="replace")
         m = re.search(r"stopped after answering (\d+) quer", log_text)
@@ -349,12 +389,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--allow-relaunch", action="store_true",
                    help="companions may arm and take off a landed vehicle again "
                         "(comap-companion --allow-relaunch)")
+    p.add_argument("--kill", action="append", default=[], metavar="VEHICLE@T",
+                   help="kill -9 that companion at mission time T (fleet s since the companions started)")
+    p.add_argument("--restart-after", type=float, default=None, metavar="S",
+                   help="start each killed companion again S fleet seconds later, same command line "
+                        "(it goes on from its --state-dir journal)")
     args = p.parse_args(argv)
+    try:
+        kills = [(k.vehicle, k.at_s) for k in (parse_fail(t, "--kill") for t in args.kill)]
+    except ValueError as exc:
+        print(f"launch_fleet: {exc}", file=sys.stderr)
+        return 2
+    if args.restart_after is not None and not (math.isfinite(args.restart_after) and args.restart_after > 0):
+        print(f"launch_fleet: --restart-after must be > 0 s, got {args.restart_after:g}", file=sys.stderr)
+        return 2
+    if args.restart_after is not None and not kills:
+        print("launch_fleet: --restart-after needs --kill", file=sys.stderr)
+        return 2
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
                            plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure, tls=args.tls,
-                           launch_delay_s=args.launch_delay,
+                           launch_delay_s=args.launch_delay, kills=kills, restart_after_s=args.restart_after,
                            companion_args=["--allow-relaunch"] if args.allow_relaunch else [])
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
@@ -368,7 +424,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"gcs: comap-gcs serve exit {g['exit_code']}, answered {g['queries_answered']} queries for the "
               f"pre-plan, log {g['log']}")
     print(f"fleet: {res['wall_s']:.1f} s wall, sim {res['sim_time_s']}, results in {args.out / 'fleet.json'}")
-    ok = not res["timed_out"] and all(v["exit_code"] == 0 for v in res["vehicles"].values())
+    gone = {vid for vid, k in res["kills"].items() if k["restarted_at_s"] is None}  # killed for good
+    ok = not res["timed_out"] and all(v["exit_code"] == 0 for vid, v in res["vehicles"].items()
+                                      if vid not in gone)
     ok = ok and (res["gcs"] is None or res["gcs"]["exit_code"] == 0)
     return 0 if ok else 1
 
