@@ -107,7 +107,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion.auction import Auction, AuctionParams, Lost, Won
+from companion.auction import Auction, AuctionParams, Lost, Won, beats
 from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.lost import band_block, unfinished_area_lines
@@ -1934,7 +1934,6 @@ class Agent:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
-                    self._give_areas_back(pid)
                 continue
             if silent < after or self._now - own_t < after:
                 continue
@@ -1959,17 +1958,6 @@ class Agent:
             for pid in sorted(self.lost_peers):
                 if self.lost_peers[pid] == self._now:
                     self._take_areas(pid)
-
-    def _give_areas_back(self, pid: str) -> None:
-        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered yet go
-        back to it (their chains abandoned, their lines out of the plan): it still has them ahead."""
-        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
-            rec = self.auction.record(aid)
-            if rec is None or rec.origin != pid or aid in self.released:
-                continue
-            if self.auction.give_up(aid, self._now):
-                self._remove_area(aid)
-                self._log("given_back", aid, to=pid)
 
     def _area_task(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float,
                    speed_m_s: float) -> TaskInfo | None:
@@ -2125,17 +2113,20 @@ class Agent:
             self._log("removed", aid, task_kind="area")
 
     def _yield_areas(self) -> None:
-        """A pre-planned area another vehicle has started flying (it took it over while this one was
-        lost, or this one handed it on), or, after a restart, holds at all: its lines not yet entered
-        leave the plan (``handed_over``). One it holds but has not entered goes back to this vehicle
-        (:meth:`_give_areas_back`)."""
+        """A pre-planned area another vehicle holds in the market (it took it over while this one was
+        lost, or this one handed it on) and this one cannot win back (the holder has started it, or this
+        vehicle's bid, its plan as it is, does not beat the holder's price; an area task is traded like
+        any task): its lines not yet entered leave the plan (``handed_over``)."""
         for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self._area_held)
                           - set(self.handed_over)):
             rec = self.auction.record(aid)
             if rec is None or rec.holder in (None, self.id) or rec.status not in ("open", "locked", "done"):
                 continue
-            if rec.status == "open" and not self._restored and aid not in self.released:
-                continue
+            info = self.auction.task(aid)
+            gain = self.auction.params.min_gain_s
+            if rec.status == "open" and aid not in self.released and info is not None and beats(
+                    self.valuation(info).value_s, self.id, rec.price_s, rec.holder, gain):
+                continue  # it claims it back (the auction's challenger duties)
             self.handed_over[aid] = rec.holder
             cut = self._cut_area(aid)
             self._log("handed_over", aid, to=rec.holder, cut=cut)

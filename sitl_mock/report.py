@@ -498,6 +498,9 @@ def build_ledger(
         per.update(released)  # what a vehicle gave the task back for says more than a bid
         if not capable:
             return "no_capable_vehicle"
+        if failed and not set(capable) - failed:
+            return "vehicle_lost"  # every vehicle able to fly it was lost (comap-sim --fail)
+        capable = [v for v in capable if v not in failed]
         if any(v not in heard for v in capable):
             return "out_of_radio_reach"
         reasons = [per[v] for v in capable if v in per]
