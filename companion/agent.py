@@ -1279,7 +1279,12 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            if info.area_lines is not None and info.task_id in _areas_ahead(self.plan, self._progress):
+            if info.area_lines is not None and self._flew_own_area(info.task_id):
+                self.auction.complete(info.task_id, self._now)  # already mapped: done, nobody flies it again
+                self._completed.add(info.task_id)
+                self._urgent = True
+                self._log("mapped_area", info.task_id, flown_before=True)
+            elif info.area_lines is not None and info.task_id in _areas_ahead(self.plan, self._progress):
                 self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
                 self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
             elif info.area_lines is not None:
@@ -1807,6 +1812,7 @@ class Agent:
             agent._progress = agent.plan.normalise(Progress(int(line), float(along)))
             t0 = j.get("t0_s")
             agent._t0 = None if t0 is None else float(t0)
+            agent._now = float(j["t_s"])
             agent.revision = int(j["revision"]) + 1
             agent._seq = int(j["seq"]) + 1000
             agent._finished = bool(j["finished"])
@@ -2004,6 +2010,14 @@ class Agent:
             self._log("released", aid, reason=reason, task_kind="area", lines=len(band))
         return handed
 
+    def _flew_own_area(self, aid: str) -> bool:
+        """Area ``aid`` is one of this vehicle's pre-planned areas and it has flown all of its lines (it
+        started it, and nothing of it is ahead, handed on or abandoned): an area task of it (taken over
+        while this vehicle was thought lost, from what it had broadcast before) asks for ground it mapped."""
+        gone = (self._area_held, self.handed_over, self.abandoned_areas, self.released)
+        return (aid in self.preplan.tasks and aid in self._area_started and not any(aid in g for g in gone)
+                and aid not in _areas_ahead(self.plan, self._progress))
+
     def _area_cost_of(self, task: TaskInfo) -> tuple[float, tuple[Line, ...]]:
         """``(E in s, block)``: the area task's lines for this airframe flown before the way home."""
         n = len(self.plan.lines)
@@ -2037,6 +2051,8 @@ class Agent:
         if area is None or not area.mappable_by(self.vehicle):
             return unable("sensor")
         own = aid in _areas_ahead(self.plan, self._progress) and aid not in self.released
+        if self._flew_own_area(aid):
+            return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
         if aid in self._area_held or (own and aid not in self.handed_over):
             e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
             return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)

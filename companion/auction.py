@@ -200,7 +200,7 @@ class Auction:
         """The vehicles this one has lost (silent for the agent's ``lost_after_s``; docs/auction.md
         "Losing a member"). An open chain held by one of them is taken over by the first tick of an able
         bidder: it writes the chain's next epoch naming itself (no claim: the holder cannot answer). Two
-        survivors may both write it; records of one stamp are then ranked by the lower holder id, so all
+        survivors may both write it; records of one epoch are then ranked by the lower holder id, so all
         come to one holder and the ordinary market moves the task on from there. A vehicle once lost
         may also have taken over from this one while they were apart: its record advancing a chain of
         mine is accepted (the only exception to the single-writer rule, :meth:`_merge_record`)."""
@@ -497,10 +497,13 @@ class Auction:
             self._refuse("unknown_vehicle")
             return
         cur = self._chains.get(rec.task_id, {}).get(rec.origin)
-        if cur is not None and rec.stamp < cur.stamp:
+        if cur is not None and rec.epoch == cur.epoch and rec.holder != cur.holder:
+            # two takeovers of a lost holder's chain wrote this epoch: the lower holder id wins
+            if _wins_tie(rec, cur):
+                self._write(rec)
             return
-        if cur is not None and rec.stamp == cur.stamp and not _wins_tie(rec, cur):
-            return  # the same record, or two takeovers of a lost holder's chain: the lower holder id wins
+        if cur is not None and rec.stamp <= cur.stamp:
+            return
         me = self.self_id
         may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
         taken = (may and rec.status != "abandoned" and rec.epoch >= 1
@@ -688,9 +691,9 @@ class Auction:
 
 
 def _wins_tie(rec: TaskRecord, cur: TaskRecord) -> bool:
-    """Of two records with one stamp (only takeovers of a lost holder write them), the lower holder id
-    wins (``None`` last); a record equal to the one kept changes nothing."""
-    return rec != cur and (rec.holder or "\uffff") < (cur.holder or "\uffff")
+    """Of two records of one epoch naming different holders (only takeovers of a lost holder's chain
+    write them: every other epoch has one writer), the lower holder id wins (``None`` last)."""
+    return (rec.holder or "\uffff") < (cur.holder or "\uffff")
 
 
 def _same_price(a: float, b: float, tol: float) -> bool:
