@@ -1940,6 +1940,7 @@ class Agent:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
+                    self._give_areas_back(pid)
                 continue
             if silent < after or self._now - own_t < after:
                 continue
@@ -1964,6 +1965,17 @@ class Agent:
             for pid in sorted(self.lost_peers):
                 if self.lost_peers[pid] == self._now:
                     self._take_areas(pid)
+
+    def _give_areas_back(self, pid: str) -> None:
+        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
+        to it (their chains abandoned, their lines out of the plan): it still flies them, or has."""
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
+            rec = self.auction.record(aid)
+            if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
+                continue
+            if self.auction.give_up(aid, self._now):
+                self._remove_area(aid)
+                self._log("given_back", aid, to=pid)
 
     def _area_task(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float,
                    speed_m_s: float) -> TaskInfo | None:

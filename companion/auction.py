@@ -508,6 +508,12 @@ class Auction:
         may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
         taken = (may and rec.status != "abandoned" and rec.epoch >= 1
                  and (cur is None or (cur.status == "open" and rec.epoch > cur.epoch)))
+        info = self._info.get(rec.task_id)
+        # an area of mine someone else has started or finished (it took it over while it could not hear
+        # me): I must know, to leave its lines to it
+        area = info is not None and info.area_lines is not None
+        taken = taken or (area and rec.origin == me and cur is None and rec.epoch >= 1
+                          and rec.holder is not None and rec.status in ("locked", "done"))
         if not taken and ((cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (
                 rec.holder == me and rec.status == "done") or (rec.origin == me and cur is None)):
             self._refuse("not_the_writer")  # only I start my chains, write their next records and my done

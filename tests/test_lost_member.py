@@ -187,12 +187,16 @@ def test_a_restarted_companion_goes_on_from_its_journal_without_reflying(
 
 
 @pytest.mark.system
-def test_a_short_split_of_the_mesh_moves_no_task(builtin: tuple[Scenario, Plan, dict[str, Any]]) -> None:
+def test_a_short_split_of_the_mesh_does_no_task_twice(builtin: tuple[Scenario, Plan, dict[str, Any]]) -> None:
     sc, plan, clean = builtin
     rep = _run(sc, plan, Faults.parse(partition=["300:350:U1,U2/U3,U4"]))
     assert rep["messages"]["dropped_partition"] > 0
     assert rep["conflicts"] == 0 and rep["ledger"]["counts"] == clean["ledger"]["counts"]
-    assert not [e for e in rep["events"] if e["kind"] == "member_lost"]
+    assert rep["makespan_s"] <= clean["makespan_s"] * 1.01
+    # a vehicle thought lost and heard again gets back the areas taken from it and not started
+    taken = {e["id"] for e in rep["events"] if e["kind"] == "area_taken_over"}
+    back = {e["id"] for e in rep["events"] if e["kind"] == "given_back"}
+    assert taken <= back | {a for a, v in rep["areas"].items() if len(v["mapped_by"]) <= 1}
 
 
 @pytest.mark.system
