@@ -107,7 +107,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion.auction import Auction, AuctionParams, Lost, Won, beats
+from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.lost import band_block, unfinished_area_lines
@@ -465,6 +465,7 @@ class Agent:
         self._sweeps: dict[str, Sweep] = {}
         self._heard_at: dict[str, float] = {}  # neighbour -> when its last VehicleState arrived (own clock)
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
+        self._deferred_info: dict[str, TaskInfo] = {}
         self._courier: _Courier | None = None
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
@@ -1481,12 +1482,14 @@ class Agent:
         cannot hear (companion.fleet); True if left."""
         if not (self.params.defer_to_sweeper and self.peers):
             return False
-        vehicles = {pid: p.vehicle for pid, p in self.peers.items()}
+        vehicles = {pid: p.vehicle for pid, p in self.peers.items() if pid not in self.lost_peers}
         vehicles[self.id] = self.vehicle
-        who = designated_sweeper(info, info.position_m, vehicles, self._sweeps, self.params.sweep_reach_frac)
+        sweeps = {pid: sw for pid, sw in self._sweeps.items() if pid not in self.lost_peers}
+        who = designated_sweeper(info, info.position_m, vehicles, sweeps, self.params.sweep_reach_frac)
         if who is None or who == self.id or self.in_contact(who):
             return False
         self.deferred[info.task_id] = who
+        self._deferred_info[info.task_id] = info
         self._log("deferred", info.task_id, to=who)
         return True
 
@@ -1965,6 +1968,10 @@ class Agent:
             for pid in sorted(self.lost_peers):
                 if self.lost_peers[pid] == self._now:
                     self._take_areas(pid)
+                    for tid in sorted(t for t, who in self.deferred.items() if who == pid):
+                        del self.deferred[tid]  # left to a sweeper now lost: into the market after all
+                        self.auction.on_discover(self._deferred_info[tid], self._now)
+                        self._log("undeferred", tid, lost=pid)
 
     def _give_areas_back(self, pid: str) -> None:
         """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
@@ -2141,20 +2148,15 @@ class Agent:
             self._log("removed", aid, task_kind="area")
 
     def _yield_areas(self) -> None:
-        """A pre-planned area another vehicle holds in the market (it took it over while this one was
-        lost, or this one handed it on) and this one cannot win back (the holder has started it, or this
-        vehicle's bid, its plan as it is, does not beat the holder's price; an area task is traded like
-        any task): its lines not yet entered leave the plan (``handed_over``)."""
+        """A pre-planned area another vehicle has started or finished (it took it over while it could not
+        hear this one, from what this one had broadcast): its lines not yet entered leave the plan
+        (``handed_over``). One taken over and not started goes back to this vehicle as soon as the taker
+        hears it (:meth:`_give_areas_back`), so it is kept meanwhile."""
         for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self._area_held)
                           - set(self.handed_over)):
             rec = self.auction.record(aid)
-            if rec is None or rec.holder in (None, self.id) or rec.status not in ("open", "locked", "done"):
+            if rec is None or rec.holder in (None, self.id) or rec.status not in ("locked", "done"):
                 continue
-            info = self.auction.task(aid)
-            gain = self.auction.params.min_gain_s
-            if rec.status == "open" and aid not in self.released and info is not None and beats(
-                    self.valuation(info).value_s, self.id, rec.price_s, rec.holder, gain):
-                continue  # it claims it back (the auction's challenger duties)
             self.handed_over[aid] = rec.holder
             cut = self._cut_area(aid)
             self._log("handed_over", aid, to=rec.holder, cut=cut)

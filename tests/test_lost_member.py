@@ -71,7 +71,7 @@ def test_a_lost_holders_task_goes_to_one_survivor_and_the_market_goes_on_when_it
 
     task = TaskInfo("K1", (0.0, 0.0, 0.0), frozenset(), 50.0, 30.0, "U1", 0.0)
     bids = {"U1": 100.0, "U2": 200.0, "U3": 150.0}
-    auctions = {v: Auction(v, lambda t, v=v: bids[v]) for v in bids}
+    auctions = {v: Auction(v, lambda t, v=v: bids[v]) for v in bids}  # type: ignore[misc]
     auctions["U1"].on_discover(task, 0.0)
 
     def holders(among: tuple[str, ...] = ("U1", "U2", "U3")) -> list[str]:
@@ -139,20 +139,23 @@ def _check_lost(sc: Scenario, rep: dict[str, Any], victim: str, at_s: float) -> 
     """Everything the survivors can do is done, once; the ledger shows who took what over."""
     assert rep["conflicts"] == 0
     tasks = rep["ledger"]["tasks"]
-    assert rep["ledger"]["counts"]["dropped"] == 0, {k: v for k, v in tasks.items() if v["state"] == "dropped"}
+    dropped = {k: v for k, v in tasks.items() if v["state"] == "dropped"}
+    assert rep["ledger"]["counts"]["dropped"] == 0, dropped
     survivors = [v for v in sc.vehicles if v.id != victim]
     for area in sc.areas:
         t = tasks[area.id]
         if any(area.mappable_by(v) for v in survivors):
-            assert t["state"] == "mapped" and rep["areas"][area.id]["coverage"] >= 0.95, (area.id, t)
+            assert t["state"] == "mapped", (area.id, t)
+            assert rep["areas"][area.id]["coverage"] >= 0.95, (area.id, t)
         else:
-            assert (t["state"], t["reason"]) in (("mapped", None), ("abandoned", "vehicle_lost")), (area.id, t)
+            assert (t["state"], t["reason"]) in (("mapped", None), ("abandoned", "vehicle_lost")), area.id
     for kt in sc.key_targets:
         t, entry = tasks[kt.id], rep["key_targets"][kt.id]
         able = [v for v in survivors if kt.sensors & v.sensors]
         if entry["measured_by"] is None and able:
             # only the lost vehicle ever knew of it (it found it and was lost before anyone heard)
-            assert t["state"] in ("unfound", "unmeasurable") and entry.get("found_by") in (None, victim), (kt.id, t)
+            assert t["state"] in ("unfound", "unmeasurable"), (kt.id, t)
+            assert entry.get("found_by") in (None, victim), (kt.id, t)
     handed = [o for t in tasks.values() for o in t["owners"] if o["vehicle"] != victim and o["from_s"] > at_s]
     assert handed, "the ledger shows no task taken over"
 
@@ -182,7 +185,8 @@ def test_a_restarted_companion_goes_on_from_its_journal_without_reflying(
     kinds = [e["kind"] for e in rep["events"] if e["vehicle"] == "U2" and e["t"] >= 660.0]
     assert "restored" in kinds and "relocated" in kinds
     # no mapped ground flown again: the same flight as without the restart, within 1 %
-    assert rep["vehicles"]["U2"]["distance_m"] == pytest.approx(clean["vehicles"]["U2"]["distance_m"], rel=0.01)
+    flown = rep["vehicles"]["U2"]["distance_m"]
+    assert flown == pytest.approx(clean["vehicles"]["U2"]["distance_m"], rel=0.01)
     assert rep["makespan_s"] <= clean["makespan_s"] * 1.01
 
 
