@@ -99,8 +99,8 @@ class TaskInfo:
     keep_clear_m: float = 0.0
     optional: bool = False
     # an **area task** (docs/agent.md "Losing a member"): the mapping lines a lost vehicle left of area
-    # ``task_id``, as (x0, y0, x1, y1), and that vehicle's swath; None: a point task
-    area_lines: tuple[tuple[float, float, float, float], ...] | None = None
+    # ``task_id`` and that vehicle's swath; None: a point task
+    area_lines: tuple[float, ...] | None = None  # x0, y0, x1, y1 of each line, one after the other
     area_swath_m: float | None = None
 
     @staticmethod
@@ -195,7 +195,8 @@ class PlanSummary:
     version: int = SCHEMA_VERSION
     # losing a member (optional): when the sender last heard each peer (fleet time), and the peers it
     # holds lost (docs/agent.md "Losing a member")
-    heard: tuple[tuple[str, float], ...] | None = None
+    heard: tuple[str, ...] | None = None
+    heard_s: tuple[float, ...] | None = None  # one per ``heard``
     lost: tuple[str, ...] | None = None
 
 
@@ -412,6 +413,8 @@ def _enc(value: Any, hint: Any, inf_ok: bool) -> Any:
     if isinstance(value, frozenset):
         return sorted(value)
     if isinstance(value, tuple):
+        if get_origin(hint) is not tuple and type(None) in get_args(hint):
+            hint = _optional_of(hint)  # ``tuple[...] | None``: its tuple's arguments, not the union's
         args = get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
             return [_enc(v, args[0], inf_ok) for v in value]

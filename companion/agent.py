@@ -110,7 +110,7 @@ from common.valuation import (
 from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
-from companion.lost import band_block, unfinished_area_lines
+from companion.lost import band_block, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
@@ -1916,7 +1916,7 @@ class Agent:
         last: dict[str, float] = dict(self._last_heard)
         said_lost: set[str] = set()
         for _, ps in reporters:
-            for pid, t in ps.heard or ():
+            for pid, t in zip(ps.heard or (), ps.heard_s or (), strict=False):
                 if pid != self.id and (pid in self.peers or not self._fleet_known):
                     last[pid] = max(last.get(pid, -math.inf), float(t))
             said_lost.update(ps.lost or ())
@@ -1993,7 +1993,7 @@ class Agent:
         x0, y0 = band[0][0], band[0][1]
         return TaskInfo(aid, (float(x0), float(y0), float(area.altitude_m)), frozenset(area.sensors), 1.0,
                         length / max(speed_m_s, 1e-6), self.id, self._now,
-                        area_lines=tuple((float(a), float(b), float(c), float(d)) for a, b, c, d in band),
+                        area_lines=tuple(float(v) for seg in band for v in seg),
                         area_swath_m=float(swath_m))
 
     def _take_areas(self, pid: str) -> None:
@@ -2046,7 +2046,7 @@ class Agent:
         area = self.areas[task.task_id]
         home = self.plan.lines[-1]
         q0 = self.plan.line_start_pose(n - 1)
-        block = band_block(area, self.vehicle, task.area_lines or (), task.area_swath_m or 0.0, q0)
+        block = band_block(area, self.vehicle, segments(task.area_lines), task.area_swath_m or 0.0, q0)
         extra = math.inf
         if block:
             first, last = block[0], block[-1]
@@ -2274,9 +2274,10 @@ class Agent:
             ln = lines[li]
             legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
         tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
-        heard = tuple((pid, float(t)) for pid, t in sorted(self._last_heard.items()))
+        heard = sorted(self._last_heard.items())
         return PlanSummary(self.id, self._next_seq(), self._now, self.revision, tasks, tuple(legs),
-                           plan.remaining_time_s(p), self.flown_s, heard=heard or None,
+                           plan.remaining_time_s(p), self.flown_s, heard=tuple(h for h, _ in heard) or None,
+                           heard_s=tuple(float(t) for _, t in heard) or None,
                            lost=tuple(sorted(self.lost_peers)) or None)
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
