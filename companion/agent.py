@@ -37,6 +37,8 @@ One step (docs/agent.md):
 
 from __future__ import annotations
 
+import base64
+import binascii
 import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
@@ -58,6 +60,7 @@ from common.messages import (
     Decoder,
     Grant,
     MarketState,
+    MessageError,
     Msg,
     ObstacleReport,
     PlanLeg,
@@ -1791,7 +1794,8 @@ class Agent:
             "area_locked": sorted(self._area_locked), "handed_over": dict(self.handed_over),
             "area_started": sorted(self._area_started), "relaunches": dict(self._relaunches),
             "obstacles": obstacles,
-            "market": encode_message(self.auction.market_state(now)).decode("utf-8"),
+            # the market as the mesh carries it (the message codec's bytes, base64)
+            "market": base64.b64encode(encode_message(self.auction.market_state(now))).decode("ascii"),
         }
 
     @classmethod
@@ -1832,8 +1836,8 @@ class Agent:
             agent._relaunches = Counter(dict(j["relaunches"]))
             for oid, c, r, h in j["obstacles"]:
                 agent.known_obstacles[oid] = SeenObstacle(oid, tuple(c), r, h)
-            market = decode_message(str(j["market"]).encode("utf-8"))
-        except (KeyError, TypeError, ValueError, PlanError) as exc:
+            market = decode_message(base64.b64decode(str(j["market"]), validate=True))
+        except (KeyError, TypeError, ValueError, PlanError, binascii.Error, MessageError) as exc:
             raise ValueError(f"state journal of {vehicle.id}: {type(exc).__name__}: {exc}") from None
         if not isinstance(market, MarketState):
             raise ValueError(f"state journal of {vehicle.id}: market is not a MarketState")
