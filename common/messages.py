@@ -114,7 +114,7 @@ class TaskInfo(_Value, frozen=True):
 
     The last three fields extend the schema (defaults: a key target) for a **ring survey** (docs/agent.md
     "Ring surveys"): an orbit round an obstacle that stands at ``position_m`` to map what detours round
-    it left unmapped. ``area_lines`` marks an **area task** instead: what a lost vehicle left of an
+    it left unmapped. ``area_lines_m`` marks an **area task** instead: what a lost vehicle left of an
     area (``position_m``: the first line's start, ``survey_time_s``: their mapping time).
     ``keep_clear_m`` > 0: the obstacle's radius; each vehicle then orbits at
     ``keep_clear_m`` + its own ``R^s`` + a clearance (``survey_radius_m`` is the discoverer's radius, for
@@ -135,7 +135,7 @@ class TaskInfo(_Value, frozen=True):
     optional: bool = False
     # an **area task** (docs/agent.md "Losing a member"): the mapping lines a lost vehicle left of area
     # ``task_id`` and that vehicle's swath; None: a point task
-    area_lines: tuple[Metres, ...] | None = None  # x0, y0, x1, y1 of each line, one after the other
+    area_lines_m: tuple[Metres, ...] | None = None  # x0, y0, x1, y1 of each line, one after the other
     area_swath_m: Metres | None = None
 
     @staticmethod

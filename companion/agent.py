@@ -634,7 +634,7 @@ class Agent:
         barred = self._barred(task.task_id)
         if barred is not None:
             return unable(barred)
-        if task.area_lines is not None:
+        if task.area_lines_m is not None:
             return self._area_valuation(task)
         view = self.own_view(task)
         if self.paused is not None and (self._released_on_pause or view.task_id not in self._held()):
@@ -1279,15 +1279,15 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            if info.area_lines is not None and self._flew_own_area(info.task_id):
+            if info.area_lines_m is not None and self._flew_own_area(info.task_id):
                 self.auction.complete(info.task_id, self._now)  # already mapped: done, nobody flies it again
                 self._completed.add(info.task_id)
                 self._urgent = True
                 self._log("mapped_area", info.task_id, flown_before=True)
-            elif info.area_lines is not None and info.task_id in _areas_ahead(self.plan, self._progress):
+            elif info.area_lines_m is not None and info.task_id in _areas_ahead(self.plan, self._progress):
                 self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
                 self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
-            elif info.area_lines is not None:
+            elif info.area_lines_m is not None:
                 self._insert_area(info)
             else:
                 self._insert(info)
@@ -1993,7 +1993,7 @@ class Agent:
         x0, y0 = band[0][0], band[0][1]
         return TaskInfo(aid, (float(x0), float(y0), float(area.altitude_m)), frozenset(area.sensors), 1.0,
                         length / max(speed_m_s, 1e-6), self.id, self._now,
-                        area_lines=tuple(float(v) for seg in band for v in seg),
+                        area_lines_m=tuple(float(v) for seg in band for v in seg),
                         area_swath_m=float(swath_m))
 
     def _take_areas(self, pid: str) -> None:
@@ -2046,7 +2046,7 @@ class Agent:
         area = self.areas[task.task_id]
         home = self.plan.lines[-1]
         q0 = self.plan.line_start_pose(n - 1)
-        block = band_block(area, self.vehicle, segments(task.area_lines), task.area_swath_m or 0.0, q0)
+        block = band_block(area, self.vehicle, segments(task.area_lines_m), task.area_swath_m or 0.0, q0)
         extra = math.inf
         if block:
             first, last = block[0], block[-1]

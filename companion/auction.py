@@ -499,7 +499,8 @@ class Auction:
             self._refuse("unknown_vehicle")
             return
         cur = self._chains.get(rec.task_id, {}).get(rec.origin)
-        if cur is not None and rec.epoch == cur.epoch and rec.holder != cur.holder:
+        if (cur is not None and rec.epoch == cur.epoch >= 1 and rec.holder != cur.holder
+                and rec.status == cur.status == "open"):
             # two takeovers of a lost holder's chain wrote this epoch: the lower holder id wins
             if _wins_tie(rec, cur):
                 self._write(rec)
@@ -513,7 +514,7 @@ class Auction:
         info = self._info.get(rec.task_id)
         # an area of mine someone else has started or finished (it took it over while it could not hear
         # me): I must know, to leave its lines to it
-        area = info is not None and info.area_lines is not None
+        area = info is not None and info.area_lines_m is not None
         taken = taken or (area and rec.origin == me and cur is None and rec.epoch >= 1
                           and rec.holder is not None and rec.status in ("locked", "done"))
         if not taken and ((cur is not None and cur.holder == me and cur.status in ("open", "locked")) or (

@@ -33,7 +33,7 @@ LINE_END_TOLERANCE_M = 2.0  # a broadcast point this close to a pre-planned line
 
 
 def segments(flat: Sequence[float] | None) -> tuple[Segment, ...]:
-    """An area task's ``area_lines`` (x0, y0, x1, y1 of each line, flattened) as segments."""
+    """An area task's ``area_lines_m`` (x0, y0, x1, y1 of each line, flattened) as segments."""
     v = [float(x) for x in flat or ()]
     return tuple((v[i], v[i + 1], v[i + 2], v[i + 3]) for i in range(0, len(v) - 3, 4))
 
