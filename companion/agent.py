@@ -1862,15 +1862,17 @@ class Agent:
             self._gone.discard(vehicle_id)
 
     def _where(self, pid: str) -> Sequence[float] | None:
-        """Where ``pid`` said it would be now: its broadcast plan interpolated, else its last state."""
+        """Where ``pid`` said it would be now: its broadcast plan interpolated (None once that plan is
+        older than ``plan_horizon_s`` or should be over: a plan it changed out of reach is not known, and
+        a late vehicle is not home on time), else its last state."""
         ps = self.neighbour_plans.get(pid)
         if ps is not None and ps.legs:
             ts = [leg.t_s for leg in ps.legs]
+            if self._now - ps.sent_s > self.params.plan_horizon_s or self._now > ts[-1]:
+                return None
             j = int(np.searchsorted(ts, self._now))
             if j <= 0:
                 return ps.legs[0].position_m
-            if j >= len(ts):
-                return ps.legs[-1].position_m
             a, b = ps.legs[j - 1], ps.legs[j]
             f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
             return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
@@ -1891,7 +1893,7 @@ class Agent:
             return True
         where = self._where(pid)
         if where is None:
-            return True
+            return False  # no telling where it is: its silence proves nothing
         for lid, pos in listeners:
             lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
             reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
