@@ -55,7 +55,7 @@ MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: anything larger is refused before parsing
 
 TaskStatus = Literal["open", "locked", "done", "abandoned"]
 TASK_STATUSES: tuple[TaskStatus, ...] = ("open", "locked", "done", "abandoned")
-CommandKind = Literal["start", "hold", "resume", "return"]
+CommandKind = Literal["start", "hold", "resume", "return", "land"]
 
 # Every float on the wire is finite and within a range its unit gives (a bound refuses NaN too): no
 # position beyond the local frame, no speed no airframe flies, no time past the year 2286. A price or
@@ -205,6 +205,14 @@ class VehicleState(_Message, frozen=True, tag=1):
     pitch_rad: Angle
     safety_radius_m: Metres | None = None  # the sender's R^s (optional: peers without it are judged by own)
     paused: bool | None = None  # True: the operator is in command of the sender (it flies no plan; optional)
+    # what the ground station's monitor shows (optional; absent from senders that do not know it)
+    mode: str | None = None  # the autopilot's flight mode, e.g. "AUTO.MISSION"
+    armed: bool | None = None
+    airborne: bool | None = None
+    battery_frac: Finite | None = None  # 0..1 from the sender (the schema bounds only its magnitude)
+    task: Id | None = None  # the task (area or key target) of the line being flown
+    progress_frac: Finite | None = None  # plan flown / (flown + remaining), 0..1
+    peers: tuple[Id, ...] | None = None  # vehicles heard within contact_timeout_s (in radio reach)
 
 
 class PlanSummary(_Message, frozen=True, tag=2):
@@ -306,7 +314,7 @@ class PrePlan(_Message, frozen=True, tag=11):
 
 
 class Command(_Message, frozen=True, tag=12):
-    """``gcs/command``: start, hold, resume or return; ``target`` one vehicle id, or None for all."""
+    """``gcs/command``: start, hold, resume, return or land; ``target`` one vehicle id, or None for all."""
 
     command: CommandKind
     target: str | None

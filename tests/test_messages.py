@@ -320,13 +320,14 @@ def test_a_peer_without_the_newest_trailing_fields_still_decodes_and_a_newer_one
     back = decode(encode(state))
     assert isinstance(back, VehicleState) and back.safety_radius_m == 30.0 and back.paused is True
     version, body = wire(state)
-    older = msgspec.msgpack.encode([version, body[:-2]])  # a peer built before the two fields existed
+    k = len(VehicleState.__struct_fields__) - VehicleState.__struct_fields__.index("safety_radius_m")
+    older = msgspec.msgpack.encode([version, body[:-k]])  # a peer built before these fields existed
     legacy = decode(older)
     assert isinstance(legacy, VehicleState) and legacy.safety_radius_m is None and legacy.paused is None
     newer = msgspec.msgpack.encode([version, [*body, 7.5, "a field added later"]])
     assert decode(newer) == state  # what this build does not know is skipped
     with pytest.raises(MalformedMessage, match=r"vehicle_state: missing field\(s\) \['pitch_rad'"):
-        decode(msgspec.msgpack.encode([version, body[:-3]]))  # a field without a default is required
+        decode(msgspec.msgpack.encode([version, body[:-(k + 1)]]))  # a field without a default is required
 
 
 def test_a_plan_summary_names_a_bad_leg() -> None:

@@ -38,6 +38,12 @@ _FROM_FILE = ("areas", "no_fly", "known_obstacles")
 _KIND_SECTION = {"area": "areas", "no_fly": "no_fly", "obstacle": "known_obstacles"}
 
 
+EPILOG = """examples:
+  comap-gcs scenario new --areas fields.geojson --fleet fleet.yaml -o scenario.yaml
+  comap-gcs scenario new --areas fields.kml --areas nofly.geojson --fleet fleet.yaml -o s.yaml --altitude 120
+"""
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("scenario", help="make scenarios: `scenario new` from GeoJSON / KML files",
                               description="Scenario tools.")
@@ -46,7 +52,8 @@ def register(subparsers: Any) -> None:
         "new", help="write a scenario from GeoJSON / KML areas and a fleet file",
         description="Write a scenario from GeoJSON / KML / KMZ files (areas, region, no-fly zones, known "
         "obstacles, homes: each feature's `kind` property) and a fleet file; lon/lat are placed in a local "
-        "ENU frame chosen from the input (or --origin).")
+        "ENU frame chosen from the input (or --origin).",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     n.add_argument("--areas", type=Path, action="append", required=True, metavar="FILE",
                    help="GeoJSON, KML or KMZ file (repeatable)")
     n.add_argument("--fleet", type=Path, required=True, metavar="FILE",
