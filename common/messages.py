@@ -114,7 +114,9 @@ class TaskInfo(_Value, frozen=True):
 
     The last three fields extend the schema (defaults: a key target) for a **ring survey** (docs/agent.md
     "Ring surveys"): an orbit round an obstacle that stands at ``position_m`` to map what detours round
-    it left unmapped. ``keep_clear_m`` > 0: the obstacle's radius; each vehicle then orbits at
+    it left unmapped. ``area_lines_m`` marks an **area task** instead: what a lost vehicle left of an
+    area (``position_m``: the first line's start, ``survey_time_s``: their mapping time).
+    ``keep_clear_m`` > 0: the obstacle's radius; each vehicle then orbits at
     ``keep_clear_m`` + its own ``R^s`` + a clearance (``survey_radius_m`` is the discoverer's radius, for
     information). ``survey_laps``: the orbit lasts at least this many laps of the radius the vehicle
     flies (``survey_time_s`` is a minimum). ``optional``: worth flying only by a vehicle that still
@@ -131,6 +133,10 @@ class TaskInfo(_Value, frozen=True):
     survey_laps: Finite = 0.0
     keep_clear_m: Metres = 0.0
     optional: bool = False
+    # an **area task** (docs/agent.md "Losing a member"): the mapping lines a lost vehicle left of area
+    # ``task_id`` and that vehicle's swath; None: a point task
+    area_lines_m: tuple[Metres, ...] | None = None  # x0, y0, x1, y1 of each line, one after the other
+    area_swath_m: Metres | None = None
 
     @staticmethod
     def from_key_target(target: KeyTarget, discovered_by: str, discovered_at_s: float) -> TaskInfo:
@@ -217,6 +223,11 @@ class PlanSummary(_Message, frozen=True, tag=2):
     legs: tuple[PlanLeg, ...]
     remaining_time_s: Seconds
     flown_time_s: Seconds
+    # losing a member (optional): when the sender last heard each peer (fleet time), and the peers it
+    # holds lost (docs/agent.md "Losing a member")
+    heard: tuple[Id, ...] | None = None
+    heard_s: tuple[Seconds, ...] | None = None  # one per ``heard``
+    lost: tuple[Id, ...] | None = None
 
 
 class TaskAnnouncement(_Message, frozen=True, tag=3):

@@ -31,11 +31,16 @@ process's clock scaled by ``speed_factor``; a test gives a ``ManualClock``. The 
 the one agent protocol (``companion.agent_protocol.AgentLike``) and the link through
 ``companion.autopilot_link.AutopilotLink``: nothing else of either is read. Nothing that arrives can
 stop the loop: a failing step is counted (``stats["step_errors"]``, ``last_error``) and the next cycle
-runs. Liveliness changes of the other vehicles become events (``peer_alive`` / ``peer_lost``).
+runs. Liveliness changes of the other vehicles become events (``peer_alive`` / ``peer_lost``) and
+reach an agent that takes them (``agent.peer_gone``: a companion gone and silent for ``lost_after_s``
+is a lost member). With ``ServiceConfig.journal_path`` the state journal of an agent that keeps one
+(``agent.journal``) is written atomically every ``journal_period_s`` fleet seconds and at the end
+(docs/companion.md "Losing a member, restarting").
 """
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -47,6 +52,7 @@ from typing import Any, Protocol
 
 from common import keys
 from common.agent_io import Event, Observations, OwnState, SeenKeyTarget, SeenObstacle
+from common.fileio import OutputError, write_atomic
 from common.messages import Msg, ObstacleReport, TaskAnnouncement
 from companion.agent_protocol import AgentLike
 from companion.autopilot_link import AutopilotLink
@@ -96,6 +102,10 @@ class ServiceConfig:
     exit_when_done: bool = True
     max_time_s: float | None = None  # stop after this much fleet time (None: no limit)
     status_period_s: float = 0.0  # wall seconds between status lines (0: none)
+    # the agent's state journal (Agent.journal), written atomically this often (fleet seconds) and at the
+    # end: what a restarted companion goes on from (comap-companion --state-dir); None: no journal
+    journal_path: str | None = None
+    journal_period_s: float = 10.0
 
 
 def sensor_reading(msg: Msg) -> SeenKeyTarget | SeenObstacle | None:
@@ -143,6 +153,16 @@ def split_inbox(
             continue
         inbox.append(msg)
     return inbox, list(seen_kt.values()), list(seen_ob.values())
+
+
+def _jsonable(x: object) -> object:
+    """numpy scalars and sets in a journal as JSON."""
+    if isinstance(x, set | frozenset | tuple):
+        return sorted(x) if isinstance(x, set | frozenset) else list(x)
+    item = getattr(x, "item", None)
+    if callable(item):
+        return item()
+    raise TypeError(f"not JSON: {type(x).__name__}")
 
 
 def agent_step(agent: AgentLike, link: AutopilotLink, now: float, observations: Observations,
@@ -195,6 +215,7 @@ class CompanionService:
         self._quiet_since: float | None = None  # finished, landed, and no peer active since then
         self._last_status = -math.inf
         self._alive: set[str] = set()
+        self._journal_at = -math.inf
 
     # ------------------------------------------------------------------------------ time
     def now(self) -> float:
@@ -217,12 +238,17 @@ class CompanionService:
         for vid, alive in pop():
             if vid == self.config.vehicle_id:
                 continue
+            gone = getattr(self.agent, "peer_gone", None)
             if alive and vid not in self._alive:
                 self._alive.add(vid)
                 self._event({"t": now, "vehicle": self.config.vehicle_id, "kind": "peer_alive", "id": vid})
+                if gone is not None:
+                    gone(vid, False)
             elif not alive and vid in self._alive:
                 self._alive.discard(vid)
                 self._event({"t": now, "vehicle": self.config.vehicle_id, "kind": "peer_lost", "id": vid})
+                if gone is not None:
+                    gone(vid, True)  # its companion is gone: silent long enough, it is a lost member
 
     def cycle(self, now: float) -> None:
         """One agent step at fleet time ``now`` (errors counted, never raised)."""
@@ -254,6 +280,22 @@ class CompanionService:
             self.last_error = traceback.format_exc()
         for e in self.agent.pop_events():
             self._event(_event_dict(e))
+        if self.config.journal_path is not None and now - self._journal_at >= self.config.journal_period_s:
+            self.write_journal(now)
+
+    def write_journal(self, now: float) -> None:
+        """Write the agent's state journal (atomic: a kill mid-write leaves the previous one)."""
+        journal = getattr(self.agent, "journal", None)
+        path = self.config.journal_path
+        if journal is None or path is None:
+            return
+        self._journal_at = now
+        try:
+            write_atomic(path, json.dumps(journal(now), default=_jsonable))
+            self.stats["journal_writes"] += 1
+        except (OutputError, TypeError, ValueError):
+            self.stats["journal_errors"] += 1
+            self.last_error = traceback.format_exc()
 
     def _print_status(self, now: float) -> None:
         if self.status is None or self.config.status_period_s <= 0:
@@ -336,4 +378,6 @@ class CompanionService:
                 break
         else:
             self.finished_reason = "stopped"
+        if self.config.journal_path is not None and self._t_first is not None:
+            self.write_journal(self.now())
         return self.finished_reason
