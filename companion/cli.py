@@ -22,6 +22,13 @@ The mesh is authenticated (docs/security.md): ``--keys DIR`` (``comap-gcs keys i
 trust file and this vehicle's identity) or ``--identity FILE --trust FILE``; without either the companion
 refuses to start, unless ``--insecure`` (warned about on stderr). Messages refused by the mesh layer are
 counted per reason in the status line and the summary (``security``).
+
+The autopilot link accepts only the autopilot: the system id (``--target-system``), its component and the
+address of its first heartbeat are locked (released after 10 s of silence from that address, so an
+autopilot that reboots onto another port is found again); anything else is counted and dropped
+(``mavlink`` in the summary, ``mav_refused=`` in the status line). ``--signing-key FILE`` (64 hex
+digits, as ``comap-sitl`` and ``comap-gcs upload``) signs the link and refuses unsigned, wrongly signed,
+replayed and stale frames (docs/mavlink.md, "Signing").
 """
 
 from __future__ import annotations
@@ -59,10 +66,12 @@ from companion.autopilot_link import (
 from companion.fleet import Peer
 from companion.service import CompanionService, ServiceConfig
 from mavlink_io.link import LinkSpecError, UdpLink, parse_link
+from mavlink_io.signing import read_signing_key
 from mesh.security import KeyFileError, add_security_arguments, rejected_summary, security_from_args
 from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 FLEET_CLOCKS = ("unix", "boot", "local")
+RELOCK_AFTER_S = 10.0  # wall seconds of silence from the locked autopilot address before it may change
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -83,6 +92,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--system-id", type=int, default=None, metavar="N",
                    help="our system id (default: the autopilot's; component 191, onboard computer)")
     p.add_argument("--tlog", type=Path, default=None, metavar="FILE", help="record the MAVLink link here")
+    p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing of the autopilot link: a file holding the key as 64 hex digits")
     add_zenoh_arguments(p)  # --zenoh-listen/-connect/-mode/-config, --multicast-scouting
     add_security_arguments(p)  # --keys DIR | --identity FILE --trust FILE | --insecure
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
@@ -221,6 +232,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         zcfg = zenoh_config_from_args(args)
         args.rates = _stream_rates(args.telemetry_rate)
         args.channel = security_from_args(args, args.fleet, [args.vehicle], warn=_err)
+        args.mav_key = read_signing_key(args.signing_key) if args.signing_key is not None else None
     except (ComapError, ValueError, KeyError, KeyFileError) as exc:
         _err(str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc))
         return 2
@@ -250,7 +262,8 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             return 2
         try:
             udp = UdpLink(spec, system_id=args.system_id or target, component_id=MAV_COMP_ID_ONBOARD_COMPUTER,
-                          tlog=args.tlog)
+                          tlog=args.tlog, signing_key=args.mav_key, lock_system=target,
+                          relock_after_s=RELOCK_AFTER_S)
         except (LinkSpecError, OSError) as exc:
             _err(f"--mavlink {args.mavlink}: {exc}")
             return 2
@@ -307,7 +320,9 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                             status_period_s=args.status_period)
         def status(s: str) -> None:
             refused = rejected_summary(bus.stats) if bus is not None else ""
-            _err(f"{args.vehicle}: {s}" + (f" refused={refused}" if refused else ""))
+            mav = _mavlink_refused(udp)
+            _err(f"{args.vehicle}: {s}" + (f" refused={refused}" if refused else "")
+                 + (f" mav_refused={mav}" if mav else ""))
 
         svc = CompanionService(agent, link, bus, cfg, on_event=sink, status=status)
         reason = svc.run(stop)
@@ -332,6 +347,16 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
     return code
 
 
+def _mavlink_refused(udp: UdpLink) -> str:
+    """``reason:count,...`` of what the autopilot link refused (the lock, signing); "" if nothing."""
+    st = udp.stats
+    parts = [f"{k.removeprefix('refused_')}:{v}" for k, v in sorted(st.items())
+             if k.startswith("refused_") and v]
+    parts += [f"{k.removeprefix('signing_')}:{v}" for k, v in sorted(st.items())
+              if k in ("signing_bad_signature", "signing_replay", "signing_stale") and v]
+    return ",".join(parts)
+
+
 def _summary(svc: Any, link: Any, bus: Any) -> dict[str, Any]:
     agent = svc.agent
     plan = agent.plan
@@ -340,6 +365,7 @@ def _summary(svc: Any, link: Any, bus: Any) -> dict[str, Any]:
         "completed": sorted(agent.completed), "point_tasks": sorted(plan.point_tasks),
         "revision": agent.revision, "events": svc.events, "service": dict(svc.stats),
         "link": dict(link.stats) if link is not None else {},
+        "mavlink": dict(link.link.stats) if link is not None else {},
         "link_log": [[round(w, 3), what, detail]
                      for w, what, detail in (link.log[-300:] if link is not None else [])],
         "bus": dict(bus.stats) if bus is not None else {},

@@ -64,3 +64,23 @@ def from_pymavlink(m: Any) -> Msg:
     """A :class:`Msg` with the fields of a decoded pymavlink message and its source ids."""
     fields = {name: getattr(m, name) for name in m.get_fieldnames()}
     return Msg(m.get_type(), fields, src_system=m.get_srcSystem(), src_component=m.get_srcComponent())
+
+
+class GuardedMAVLink(mavlink2.MAVLink):
+    """pymavlink's parser whose signature check is a :class:`mavlink_io.signing.SigningGuard`, shared by
+    every peer of an endpoint (pymavlink's own keeps streams per parser and moves a stream's timestamp
+    before it has checked the signature)."""
+
+    def __init__(self, guard: Any, src_system: int = 0, src_component: int = 0) -> None:
+        super().__init__(None, src_system, src_component)
+        self.guard = guard
+        self.robust_parsing = True
+        self.signing.secret_key = guard.key
+        self.signing.sign_outgoing = False
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+        ok = bool(self.guard.check(msgbuf, srcSystem, srcComponent))
+        if ok:
+            ts = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+            self.signing.timestamp = max(self.signing.timestamp, ts)
+        return ok

@@ -21,6 +21,7 @@ import os
 import re
 import struct
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from types import TracebackType
@@ -28,12 +29,13 @@ from typing import Any, BinaryIO, Literal
 
 from common.errors import ComapError
 from common.mavproto import Msg
-from mavlink_io.codec import MAVLink, from_pymavlink, to_pymavlink
+from mavlink_io.codec import GuardedMAVLink, MAVLink, from_pymavlink, to_pymavlink
+from mavlink_io.signing import SigningGuard, next_timestamp, signing_timestamp
 from mavlink_io.transport import Peer, Transport, open_transport
 
 GCS_SYSTEM_ID = 245
 MAV_COMP_ID_MISSIONPLANNER = 190
-SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01
+MAV_AUTOPILOT_INVALID = 8  # the autopilot field of a heartbeat from a GCS or companion, not an autopilot
 DEFAULT_BAUD = 57600
 LINK_FORMS = ("udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
               "serial:DEVICE[:BAUD] or DEVICE,BAUD")
@@ -132,12 +134,6 @@ def parse_link(spec: str, default_port: int | None = None) -> LinkSpec:
     return LinkSpec(mode, host=host, port=port)
 
 
-def signing_timestamp(now_unix_s: float | None = None) -> int:
-    """MAVLink 2 signing timestamp (10 us units since 2015-01-01) for a Unix time."""
-    t = time.time() if now_unix_s is None else now_unix_s
-    return int(max(t - SIGNING_EPOCH_UNIX_S, 0.0) * 100_000)
-
-
 def _setup_signing(mav: Any, key: bytes, link_id: int, sign_outgoing: bool,
                    allow_unsigned: Callable[[Any, int], bool] | None) -> None:
     mav.signing.secret_key = key
@@ -147,32 +143,82 @@ def _setup_signing(mav: Any, key: bytes, link_id: int, sign_outgoing: bool,
     mav.signing.timestamp = signing_timestamp()
 
 
-def _unsigned_v2_frames(data: bytes) -> list[bytes] | None:
-    """``data`` cut into MAVLink 2 frames if it is exactly a run of whole unsigned ones, else None (then
-    pymavlink's parser takes the datagram: MAVLink 1, signed frames, garbage, a frame cut short)."""
+def _v2_frames(data: bytes, signed_ok: bool) -> list[bytes] | None:
+    """``data`` cut into MAVLink 2 frames if it is exactly a run of whole ones (signed ones only when
+    ``signed_ok``), else None (then pymavlink's parser takes the datagram: MAVLink 1, garbage, a frame
+    cut short)."""
     out: list[bytes] = []
     i, n = 0, len(data)
     while i < n:
-        if data[i] != 0xFD or i + 12 > n or data[i + 2] != 0:  # marker; incompat flags (1 = signed)
+        if data[i] != 0xFD or i + 12 > n or data[i + 2] & ~1:  # marker; incompat flags (1 = signed)
             return None
-        size = 12 + data[i + 1]  # header 10, payload, CRC 2
-        if i + size > n:
+        size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)  # header 10, payload, CRC 2, signature
+        if (data[i + 2] & 1 and not signed_ok) or i + size > n:
             return None
         out.append(data[i:i + size])
         i += size
     return out
 
 
+class PeerLock:
+    """Which system, component and address this link accepts (``Link(..., lock_system=N)``).
+
+    The first HEARTBEAT of system ``N`` from an autopilot (its ``autopilot`` field is not
+    ``MAV_AUTOPILOT_INVALID``) locks that component and the address it came from; until then nothing of
+    ``N`` is taken. After it, a message of another system, of another component of ``N`` or from
+    another address is refused. ``relock_after_s``: a lock whose address has been silent that long
+    (wall seconds) is released, so an autopilot that comes back on another address (a reboot on a new
+    UDP port, a TCP client reconnecting) is found again; None keeps it for ever.
+    """
+
+    def __init__(self, system_id: int, relock_after_s: float | None = None) -> None:
+        self.system_id = int(system_id)
+        self.relock_after_s = relock_after_s
+        self.component: int | None = None
+        self.peer: Peer | None = None
+        self.last_heard = -float("inf")
+        self.locks = 0
+
+    @property
+    def locked(self) -> bool:
+        return self.peer is not None
+
+    def judge(self, msg: Msg, peer: Peer, now: float) -> str:
+        """``""`` to accept ``msg`` from ``peer``, else the reason it is refused."""
+        if msg.src_system != self.system_id:
+            return "foreign_system"
+        if (self.peer is not None and self.relock_after_s is not None
+                and now - self.last_heard > self.relock_after_s):
+            self.peer = self.component = None
+        if self.peer is None:
+            if msg.name != "HEARTBEAT" or msg.fields.get("autopilot") == MAV_AUTOPILOT_INVALID:
+                return "before_lock"
+            self.peer, self.component = peer, msg.src_component
+            self.locks += 1
+        elif peer != self.peer:
+            return "foreign_address"
+        elif msg.src_component != self.component:
+            return "foreign_component"
+        self.last_heard = now
+        return ""
+
+
 class Link:
     """Send and receive :class:`Msg` over one transport: UDP, TCP or serial (see the module docstring).
 
     ``connect_timeout_s``: how long a ``tcp:`` link waits for the server at opening.
+    ``signing_key``: sign every frame and accept only frames signed with it that pass the MAVLink 2
+    timestamp rule (:class:`mavlink_io.signing.SigningGuard`, one for every peer of the link;
+    ``signing_clock`` is its Unix clock). ``lock_system``: accept only that system's autopilot
+    (:class:`PeerLock`). Refused input is counted by reason in ``refused``.
     """
 
     def __init__(self, spec: str | LinkSpec, *, system_id: int = GCS_SYSTEM_ID,
                  component_id: int = MAV_COMP_ID_MISSIONPLANNER, signing_key: bytes | None = None,
                  link_id: int = 0, allow_unsigned: Callable[[Any, int], bool] | None = None,
-                 tlog: str | os.PathLike[str] | None = None, connect_timeout_s: float = 5.0) -> None:
+                 tlog: str | os.PathLike[str] | None = None, connect_timeout_s: float = 5.0,
+                 lock_system: int | None = None, relock_after_s: float | None = None,
+                 signing_clock: Callable[[], float] = time.time) -> None:
         self.spec = spec if isinstance(spec, LinkSpec) else parse_link(spec)
         if signing_key is not None and len(signing_key) != 32:
             raise LinkSpecError(f"signing key must be 32 bytes, got {len(signing_key)}")
@@ -182,8 +228,12 @@ class Link:
         self.transport: Transport = open_transport(self.spec, connect_timeout_s=connect_timeout_s)
         self._tx = MAVLink(None, system_id, component_id)
         self._signing = (signing_key, link_id, allow_unsigned)
+        self.guard = SigningGuard(signing_key, clock=signing_clock) if signing_key is not None else None
+        self._signing_clock = signing_clock
         if signing_key is not None:
             _setup_signing(self._tx, signing_key, link_id, True, allow_unsigned)
+        self.lock = PeerLock(lock_system, relock_after_s) if lock_system is not None else None
+        self.refused: Counter[str] = Counter()  # input refused by signing or the lock, by reason
         self._rx: dict[Peer, Any] = {}
         self._peers: dict[int, Peer] = {}  # system id -> peer (udpin, tcpin)
         try:
@@ -225,17 +275,21 @@ class Link:
     def _parser(self, peer: Peer) -> Any:
         p = self._rx.get(peer)
         if p is None:
-            p = MAVLink(None, self.system_id, self.component_id)
-            p.robust_parsing = True
-            key, link_id, allow = self._signing
-            if key is not None:
-                _setup_signing(p, key, link_id, False, allow)
+            if self.guard is not None:
+                p = GuardedMAVLink(self.guard, self.system_id, self.component_id)
+                p.signing.allow_unsigned_callback = self._signing[2]
+            else:
+                p = MAVLink(None, self.system_id, self.component_id)
+                p.robust_parsing = True
             self._rx[peer] = p
         return p
 
     # --- messages
     def send(self, msg: Msg) -> None:
         """Frame and send ``msg`` (to its ``target_system``'s peer, or to every known peer)."""
+        if self.guard is not None:  # never behind our clock, nor behind what we accepted (MAVLink 2)
+            sig = self._tx.signing
+            sig.timestamp = max(next_timestamp(sig.timestamp, self._signing_clock()), self.guard.newest + 1)
         buf = bytes(to_pymavlink(msg).pack(self._tx))
         self._tx.seq = (self._tx.seq + 1) % 256
         live = self.transport.peers()
@@ -274,17 +328,20 @@ class Link:
         parser = self._parser(peer)
         msgs: list[Any] | None = None
         datagram = self.transport.datagram
-        frames = _unsigned_v2_frames(data) if datagram and self._signing[0] is None else None
+        signed = self.guard is not None
+        frames = _v2_frames(data, signed) if datagram else None
         if frames is not None:
-            # whole unsigned MAVLink 2 frames (what a UDP datagram from PX4 or the mock carries): decoded
-            # one by one, without pymavlink's byte-at-a-time framing (~40 % of the receive cost at
-            # 40x); CRC and length are checked by decode as by the parser
+            # whole MAVLink 2 frames (what a UDP datagram from PX4 or the mock carries): decoded one by
+            # one, without pymavlink's byte-at-a-time framing (~40 % of the receive cost at 40x); CRC,
+            # length and signature are checked by decode as by the parser
             msgs = []
             for frame in frames:
                 try:
                     msgs.append(parser.decode(bytearray(frame)))
-                except Exception:  # noqa: BLE001 - a bad CRC or length: counted, the rest still taken
+                except Exception as exc:  # noqa: BLE001 - a bad CRC or length: counted, the rest taken
                     self.malformed += 1
+                    if signed and "signature" in str(exc).lower():
+                        self._refuse_signing(frame)
         if msgs is None:
             # a stream (TCP, serial) keeps a frame cut between two reads in the parser's buffer
             try:
@@ -299,13 +356,44 @@ class Link:
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.malformed += 1
+                if signed and "signature" in str(getattr(m, "reason", "")).lower():
+                    self._refuse_signing(bytes(getattr(m, "data", b"")))
                 continue
             msg = from_pymavlink(m)
+            if self.lock is not None:
+                why = self.lock.judge(msg, peer, time.monotonic())
+                if why:
+                    self.refused[why] += 1
+                    continue
             self.received += 1
             if not self.transport.fixed and msg.src_system:
                 self._peers[msg.src_system] = peer
             self._record(m.get_msgbuf())
             out.append(msg)
+        return out
+
+
+    def _refuse_signing(self, frame: bytes) -> None:
+        """Count a frame the signature check refused under its reason (unsigned, or the guard's)."""
+        if len(frame) > 2 and frame[0] == 0xFD and not frame[2] & 1:
+            self.refused["unsigned"] += 1
+        else:
+            self.refused["signing"] += 1  # the guard's counters say which: bad_signature, replay, stale
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters: ``sent``, ``received``, ``malformed``, ``unsendable``, refused input by reason
+        (``refused_<reason>``), the signature checks (``signing_<accepted|bad_signature|replay|stale>``)."""
+        out = {"sent": self.sent, "received": self.received, "malformed": self.malformed,
+               "unsendable": self.unsendable}
+        for k, v in self.refused.items():
+            if k != "signing":
+                out[f"refused_{k}"] = v
+        if self.guard is not None:
+            for k, v in self.guard.stats.items():
+                out[f"signing_{k}"] = v
+        if self.lock is not None:
+            out["locks"] = self.lock.locks
         return out
 
 

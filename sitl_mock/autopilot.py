@@ -206,8 +206,9 @@ class Autopilot:
 
     ``system_id``: 1..N. ``origin``: WGS84 of the local frame. ``param_overrides``: initial values
     by PX4 name. ``signing_key``: 32 bytes to sign what it sends (checking what arrives is done by
-    the receiving parser, :mod:`sitl_mock.server`). ``epoch_unix_s``: Unix time of boot, so
-    SYSTEM_TIME reads ``epoch + simulated time``.
+    the receiving parser, :mod:`sitl_mock.server`); ``signing_timestamp``: the least timestamp of
+    the next signed frame (its clock, or a newer timestamp it accepted), as MAVLink 2 asks.
+    ``epoch_unix_s``: Unix time of boot, so SYSTEM_TIME reads ``epoch + simulated time``.
     """
 
     def __init__(
@@ -243,6 +244,7 @@ class Autopilot:
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = 0
             self.mav.signing.timestamp = signing_timestamp() if signing_timestamp else 0
+        self._signing_timestamp = signing_timestamp if signing_key is not None else None
         self.missions: dict[int, list[RawItem]] = {TYPE_MISSION: [], TYPE_FENCE: [], TYPE_RALLY: []}
         self.mission_server = MissionServer(self)
         self.rates_hz: dict[str, float] = dict(DEFAULT_RATES_HZ)
@@ -313,6 +315,8 @@ class Autopilot:
 
     # ------------------------------------------------------------------ encoding
     def encode(self, msg: Any) -> bytes:
+        if self._signing_timestamp is not None:  # never behind the clock (a receiver refuses stale frames)
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, self._signing_timestamp())
         return bytes(msg.pack(self.mav))
 
     # ------------------------------------------------------------------ input

@@ -19,13 +19,15 @@ import argparse
 import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType
 
 from common.errors import ComapError
 from common.scenario import resolve_scenario
 from common.version import add_version_argument
+from mavlink_io.signing import read_signing_key
 from sitl_mock.params import SPEC_BY_NAME
-from sitl_mock.server import EndpointError, MockFleet, signing_key_from
+from sitl_mock.server import EndpointError, MockFleet
 from sitl_mock.world_zenoh import add_world_arguments, start_world
 
 
@@ -66,9 +68,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=0.1, help="simulation step, simulated seconds (default 0.1)")
     p.add_argument(
         "--signing-key",
+        type=Path,
         default=None,
-        metavar="HEX|PASSPHRASE",
-        help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256); unsigned input is refused",
+        metavar="FILE",
+        help="MAVLink 2 signing: a file holding the key as 64 hex digits; unsigned, wrongly signed, "
+        "replayed and stale input is refused, telemetry goes only to peers that sign",
     )
     p.add_argument("--tlog", default=None, metavar="FILE", help="append every frame in and out to this .tlog")
     p.add_argument(
@@ -98,7 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 )
                 return 2
             params[name.strip()] = float(value)
-        key = signing_key_from(args.signing_key) if args.signing_key else None
+        key = read_signing_key(args.signing_key) if args.signing_key is not None else None
         fleet = MockFleet.from_scenario(
             scenario,
             None if args.all else args.vehicle,
@@ -159,7 +163,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"comap-sitl: {int(s['steps'])} steps, {int(s['messages_in'])} messages in, "
             f"{int(s['messages_out'])} out, {int(s['malformed'])} malformed, "
-            f"{int(s['signing_rejected'])} refused by signing",
+            f"{int(s['signing_rejected'])} refused by signing ({int(s['signing_replay'])} replays, "
+            f"{int(s['signing_stale'])} stale, {int(s['signing_bad_signature'])} bad signatures, "
+            f"{int(s['signing_unsigned'])} unsigned)",
             file=sys.stderr,
         )
     return 0

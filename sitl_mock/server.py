@@ -27,8 +27,13 @@ paces itself on wall time (MAVSDK) is not declared lost at 20x, and one on simul
 either. A heartbeat also goes out at least once per wall second.
 
 Input that is not valid MAVLink 2 (random bytes, bad CRC, truncated frames) is counted in
-``stats["malformed"]``; with a signing key, unsigned or wrongly signed frames are refused and
-counted in ``stats["signing_rejected"]``. Nothing that arrives can stop the loop.
+``stats["malformed"]``. With a signing key, unsigned or wrongly signed frames, replays (a timestamp
+not newer than the last of its stream: link id, system id, component id, whatever address it comes
+from) and frames more than 60 s older than the endpoint's clock or newest accepted timestamp are
+refused (:class:`mavlink_io.signing.SigningGuard`, one per endpoint), counted in
+``stats["signing_rejected"]`` and by reason in ``stats["signing_<reason>"]``; telemetry then goes
+only to the peers that sent a correctly signed message in the last 10 s (an unsigned listener gets
+nothing: ``stats["unsigned_peers_skipped"]``). Nothing that arrives can stop the loop.
 """
 
 from __future__ import annotations
@@ -52,12 +57,13 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from common.types import Origin, Scenario, Vehicle  # noqa: E402
+from mavlink_io.codec import GuardedMAVLink  # noqa: E402
 from mavlink_io.link import LinkSpec, LinkSpecError, parse_link  # noqa: E402
+from mavlink_io.signing import SigningGuard, signing_timestamp  # noqa: E402
 from mavlink_io.transport import Peer, Transport, open_transport  # noqa: E402
 from sitl_mock.autopilot import Autopilot  # noqa: E402
 from sitl_mock.vehicle import step_fleet  # noqa: E402
 
-SIGNING_EPOCH_UNIX_S = 1420070400.0  # 2015-01-01, MAVLink 2 signing timestamps count from here
 PEER_TIMEOUT_S = 10.0
 
 
@@ -78,25 +84,27 @@ def signing_key_from(text: str) -> bytes:
     return hashlib.sha256(t.encode()).digest()
 
 
-def signing_timestamp_now() -> int:
-    return int(max(time.time() - SIGNING_EPOCH_UNIX_S, 0.0) * 100_000)
-
-
 class _Socket:
-    """One endpoint (a transport) and the autopilots it serves."""
+    """One endpoint (a transport), the autopilots it serves, and (signing) its guard and the peers
+    that have sent a correctly signed message."""
 
-    def __init__(self, spec: LinkSpec) -> None:
+    def __init__(self, spec: LinkSpec, guard: SigningGuard | None = None) -> None:
         self.spec = spec
         self.transport: Transport = open_transport(spec, reuse_address=True, buffer_bytes=1 << 20)
         self.autopilots: list[Autopilot] = []
         self.parsers: dict[Peer, Any] = {}
+        self.guard = guard
+        self.signed_peers: dict[Peer, float] = {}  # peer -> wall (monotonic) of its last signed message
 
     @property
     def address(self) -> tuple[str, int]:
         return self.transport.local_address
 
     def destinations(self, wall: float) -> list[Peer]:
-        return self.transport.peers(PEER_TIMEOUT_S)
+        peers = self.transport.peers(PEER_TIMEOUT_S)
+        if self.guard is None:
+            return peers
+        return [p for p in peers if wall - self.signed_peers.get(p, -math.inf) <= PEER_TIMEOUT_S]
 
 
 class MockFleet:
@@ -124,6 +132,7 @@ class MockFleet:
         first_system_id: int = 1,
         system_ids: Sequence[int] | None = None,
         record_track: bool = False,
+        signing_clock: Any = time.time,
     ) -> None:
         if not vehicles:
             raise ValueError("no vehicles to simulate")
@@ -136,6 +145,7 @@ class MockFleet:
         self.speed_factor = float(speed_factor)
         self.dt_s = float(dt_s)
         self.signing_key = signing_key
+        self.signing_clock = signing_clock
         self.epoch_unix_s = time.time()
         ids = (
             list(system_ids)
@@ -144,9 +154,14 @@ class MockFleet:
         )
         if len(ids) != len(vehicles) or len(set(ids)) != len(ids):
             raise ValueError("need one distinct system id per vehicle")
+        self._guards: list[SigningGuard] = []
+
+        def next_signing_ts() -> int:  # the clock, or the newest timestamp accepted (MAVLink 2)
+            return max([signing_timestamp(self.signing_clock())] + [g.newest + 1 for g in self._guards])
+
         self.autopilots = [
             Autopilot(
-                v, sid, origin, params, signing_key, self.epoch_unix_s, record_track, signing_timestamp_now
+                v, sid, origin, params, signing_key, self.epoch_unix_s, record_track, next_signing_ts
             )
             for v, sid in zip(vehicles, ids, strict=True)
         ]
@@ -166,7 +181,11 @@ class MockFleet:
                         spec = spec.with_port(base_port + idx)
                     s = shared.get(spec)
                     if s is None:
-                        s = _Socket(spec)
+                        guard = (SigningGuard(signing_key, clock=lambda: self.signing_clock())
+                                 if signing_key is not None else None)
+                        s = _Socket(spec, guard)
+                        if guard is not None:
+                            self._guards.append(guard)
                         shared[spec] = s
                         self._sockets.append(s)
                     s.autopilots.append(ap)
@@ -185,6 +204,11 @@ class MockFleet:
             "messages_in": 0,
             "malformed": 0,
             "signing_rejected": 0,
+            "signing_bad_signature": 0,
+            "signing_replay": 0,
+            "signing_stale": 0,
+            "signing_unsigned": 0,
+            "unsigned_peers_skipped": 0,
             "messages_out": 0,
             "bytes_out": 0,
             "unsendable": 0,
@@ -330,11 +354,13 @@ class MockFleet:
             self.stats["bytes_in"] += len(data)
             parser = s.parsers.get(addr)
             if parser is None:
-                parser = mavlink.MAVLink(None)
-                parser.robust_parsing = True
-                if self.signing_key is not None:
-                    parser.signing.secret_key = self.signing_key
-                    parser.signing.sign_outgoing = False
+                if s.guard is not None:
+                    parser = GuardedMAVLink(s.guard)
+                else:
+                    parser = mavlink.MAVLink(None)
+                    parser.robust_parsing = True
+                if len(s.parsers) > 4096:  # a flood from many addresses: forget the parsers, not the guard
+                    s.parsers.clear()
                 s.parsers[addr] = parser
             if datagram:
                 # a UDP datagram carries whole frames: what a truncated one left behind must not
@@ -364,9 +390,17 @@ class MockFleet:
             reason = str(getattr(msg, "reason", ""))
             if "signature" in reason.lower() or "unsigned" in reason.lower():
                 self.stats["signing_rejected"] += 1
+                data = bytes(getattr(msg, "data", b""))
+                if len(data) > 2 and data[0] == 0xFD and not data[2] & 1:
+                    self.stats["signing_unsigned"] += 1
+                self._signing_stats()
             else:
                 self.stats["malformed"] += 1
             return
+        if s.guard is not None:  # a correctly signed message: this peer may have telemetry
+            s.signed_peers[addr] = wall
+            if len(s.signed_peers) > 4096:
+                s.signed_peers = {p: t for p, t in s.signed_peers.items() if wall - t <= PEER_TIMEOUT_S}
         if self._tlog is not None:
             self._record(msg.get_msgbuf())
         self.stats["messages_in"] += 1
@@ -399,12 +433,18 @@ class MockFleet:
                 dests = [addr] if addr is not None else s.destinations(wall)
                 if not dests:
                     self.stats["unsendable"] += 1
+                    if s.guard is not None and s.transport.peers(PEER_TIMEOUT_S):
+                        self.stats["unsigned_peers_skipped"] += 1
                 for d in dests:
                     if s.transport.write(frame, d):
                         self.stats["messages_out"] += 1
                         self.stats["bytes_out"] += len(frame)
                     else:
                         self.stats["send_errors"] += 1
+
+    def _signing_stats(self) -> None:
+        for k in ("bad_signature", "replay", "stale"):
+            self.stats[f"signing_{k}"] = sum(g.stats[k] for g in self._guards)
 
     def _error(self) -> None:
         self.stats["errors"] += 1

@@ -49,6 +49,7 @@ from mavlink_io import (
     parse_link,
 )
 from mavlink_io.link import LinkSpec
+from mavlink_io.signing import read_signing_key
 
 TRANSIENT = (MissionStatus.TIMEOUT, MissionStatus.ERROR, MissionStatus.INVALID_SEQUENCE,
              MissionStatus.CANCELLED, MissionStatus.PROTOCOL_ERROR)
@@ -87,7 +88,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--system-id", type=int, default=GCS_SYSTEM_ID,
                    help=f"our system id (default {GCS_SYSTEM_ID})")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
-                   help="MAVLink 2 signing: a file holding the 32-byte key (raw, or 64 hex digits)")
+                   help="MAVLink 2 signing: a file holding the key as 64 hex digits")
     p.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR",
                    help="record <vehicle>.tlog files here")
     p.set_defaults(func=run)
@@ -155,21 +156,7 @@ def parse_links(specs: list[str], plan: Plan) -> dict[str, LinkSpec]:
 
 
 def _read_key(path: Path | None) -> bytes | None:
-    if path is None:
-        return None
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise LinkSpecError(f"--signing-key {path}: {exc.strerror}") from None
-    text = raw.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode())
-        except (UnicodeDecodeError, ValueError):
-            pass
-    if len(raw) == 32:
-        return raw
-    raise LinkSpecError(f"--signing-key {path}: must hold 32 raw bytes or 64 hex digits")
+    return None if path is None else read_signing_key(path)
 
 
 def upload_vehicle(client: MavlinkClient, vid: str, items: tuple[MissionItem, ...], vehicle: Vehicle,
