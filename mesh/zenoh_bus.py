@@ -120,6 +120,9 @@ def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="Zenoh JSON5 config (deploy/zenoh/*.json5), loaded first; options above override")
     p.add_argument("--multicast-scouting", action="store_true", help="turn Zenoh multicast scouting on")
+    p.add_argument("--zenoh-gossip", choices=("on", "off"), default=None,
+                   help="Zenoh gossip scouting (default: the config file's, else Zenoh's: on); off keeps "
+                        "this peer on the links it is given (a fault proxy between peers is not bypassed)")
 
 
 def zenoh_config_from_args(args: argparse.Namespace, default_listen: Sequence[str] = ()) -> ZenohConfig:
@@ -128,8 +131,10 @@ def zenoh_config_from_args(args: argparse.Namespace, default_listen: Sequence[st
     listen = tuple(args.zenoh_listen)
     if not listen and not args.zenoh_connect and args.zenoh_config is None:
         listen = tuple(default_listen)
+    gossip = getattr(args, "zenoh_gossip", None)
     return ZenohConfig(mode=args.zenoh_mode, listen=listen, connect=tuple(args.zenoh_connect),
-                       multicast_scouting=args.multicast_scouting, config_file=args.zenoh_config)
+                       multicast_scouting=args.multicast_scouting, config_file=args.zenoh_config,
+                       gossip=None if gossip is None else gossip == "on")
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
