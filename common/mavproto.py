@@ -388,6 +388,18 @@ class _Exchange:
     def _give_up(self, now: float) -> None:
         raise NotImplementedError
 
+    def seed_rtt(self, estimate: tuple[float, float] | None) -> None:
+        """Start from a round-trip estimate ``(srtt_s, rttvar_s)`` of an earlier exchange on the same link
+        (as TCP caches a route's metrics), instead of ``timeout_s`` until the first sample: a new exchange
+        recovers its first lost message in a round trip, not in a whole ``timeout_s``."""
+        if (estimate is not None and self.srtt_s is None
+                and all(math.isfinite(v) and v >= 0 for v in estimate)):
+            self.srtt_s, self._rttvar_s = float(estimate[0]), float(estimate[1])
+
+    def rtt_estimate(self) -> tuple[float, float] | None:
+        """``(srtt_s, rttvar_s)`` measured so far (None before the first sample): :meth:`seed_rtt`'s input."""
+        return None if self.srtt_s is None else (self.srtt_s, self._rttvar_s)
+
     def rto_s(self) -> float:
         """The resend timeout in force now."""
         t = self.timing

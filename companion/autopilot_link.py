@@ -330,6 +330,7 @@ class MavlinkAutopilotLink:
         self._setpoint: Setpoint | None = None
         self._next_setpoint = -math.inf
         self._extra: list[Machine] = []
+        self._rtt: tuple[float, float] | None = None  # the link's round trip, kept from exchange to exchange
         # the operator in command (module docstring)
         self.allow_relaunch = bool(allow_relaunch)
         self.override_grace_s = float(override_grace_s)
@@ -418,6 +419,12 @@ class MavlinkAutopilotLink:
         self._watch_mode(now)
         self._step_jobs(now)
         for m in self._machines():
+            seed = getattr(m, "seed_rtt", None)
+            if seed is not None:
+                if m.started_s is None:  # type: ignore[attr-defined]
+                    seed(self._rtt)
+                else:
+                    self._rtt = m.rtt_estimate() or self._rtt  # type: ignore[attr-defined]
             for out in m.poll(now):
                 self._send(out)
         self._stream_setpoint(now)

@@ -351,7 +351,7 @@ def _mavlink_refused(udp: UdpLink) -> str:
     """``reason:count,...`` of what the autopilot link refused (the lock, signing); "" if nothing."""
     st = udp.stats
     parts = [f"{k.removeprefix('refused_')}:{v}" for k, v in sorted(st.items())
-             if k.startswith("refused_") and v]
+             if k.startswith("refused_") and k != "refused_before_lock" and v]  # before the lock: benign
     parts += [f"{k.removeprefix('signing_')}:{v}" for k, v in sorted(st.items())
               if k in ("signing_bad_signature", "signing_replay", "signing_stale") and v]
     return ",".join(parts)

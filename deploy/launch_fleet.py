@@ -36,6 +36,18 @@ also runs the mesh over Zenoh mutual TLS with the run's per-identity certificate
 (:mod:`mesh.tls`): ``tls/`` endpoints, each participant with its ``OUT/keys/zenoh/<name>.json5`` (the
 world with ``sensors.json5``). ``attacker`` (a callable, tests) is called with the run's endpoints once
 the companions are started.
+
+Network faults (``--loss P``, ``--mavlink-loss P``, ``--delay S``, ``--duplicate P``, ``--partition
+START:END:A,B/C,D``, ``--fault-seed N``): a seeded :class:`mavlink_io.faultproxy.FaultProxy` in this
+process is put on every companion-to-companion Zenoh link (one TCP route per pair; the companions run
+with gossip off so they cannot go round it) and between each companion and its autopilot (a UDP
+route), never on the world's or the ground station's links. ``--loss`` applies to both, ``--mavlink-loss``
+overrides it on MAVLink; duplicates are MAVLink only (TCP has none). Delays and the TCP retransmission
+hold (0.2 s) are fleet seconds, divided by the speed factor, so a run at 40x sees the network a fleet at
+1x would; partition windows are in mission seconds (simulated time since the first vehicle took off, as
+``comap-sim run --partition``; with ``--sitl-process``, since the companions were started).
+``result["faults"]``: the settings and each route's counters. ``--mavlink-signing`` signs every
+autopilot link (a fresh key in ``OUT/keys/mavlink.key``, the mock and each companion ``--signing-key``).
 """
 
 from __future__ import annotations
@@ -57,6 +69,7 @@ from common.fileio import write_atomic
 from common.launch import launch_schedule
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
+from mavlink_io.faultproxy import FaultProxy, Faults, Partition
 from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
 from mesh.tls import SENSORS_CN, init_tls, zenoh_config_file
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
@@ -66,6 +79,7 @@ from sitl_mock.world_zenoh import WorldPublisher
 LAUNCH_DELAY_S = 10.0
 """Wall seconds from starting the companions to the first take-off from a shared launch site (each must
 have started, met its autopilot and uploaded its mission by its slot)."""
+TCP_RETRANSMIT_S = 0.2  # fleet seconds a lost TCP segment is held (Linux's minimum RTO)
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "heading_rad", "pitch_rad", "speed_m_s", "turn_rate_rad_s",
                  "pitch_rate_rad_s", "airborne", "mission_seq")
 
@@ -134,6 +148,25 @@ def wait_serving(proc: subprocess.Popen[bytes], log_path: Path, timeout_s: float
         time.sleep(0.05)
 
 
+def _mission_clock(mock: MockFleet | None, speed_factor: float) -> Callable[[], float]:
+    """Mission time for partition windows: simulated seconds since the first vehicle left the ground (-1
+    before), as ``comap-sim run --partition`` counts from the start; without an in-process mock, fleet
+    seconds since now."""
+    if mock is None:
+        t0 = time.monotonic()
+        return lambda: (time.monotonic() - t0) * speed_factor
+    first: list[float] = []
+
+    def clock() -> float:
+        if not first:
+            if not any(ap.sim.airborne for ap in mock.autopilots):
+                return -1.0
+            first.append(mock.sim_time_s)
+        return mock.sim_time_s - first[0]
+
+    return clock
+
+
 def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
@@ -150,7 +183,9 @@ def launch_fleet(
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
     quiet: bool = False, plan_over_zenoh: bool = False, insecure: bool = False,
     attacker: Callable[[dict[str, Any]], None] | None = None, tls: bool = False,
-    launch_delay_s: float = LAUNCH_DELAY_S,
+    launch_delay_s: float = LAUNCH_DELAY_S, loss: float = 0.0, mavlink_loss: float | None = None,
+    delay_s: float = 0.0, duplicate: float = 0.0, partitions: Sequence[str | Partition] = (),
+    fault_seed: int = 0, mavlink_signing: bool = False,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
@@ -158,7 +193,8 @@ def launch_fleet(
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
-    first take-off given to every companion when vehicles share a launch site; else None)."""
+    first take-off given to every companion when vehicles share a launch site; else None), ``faults``
+    (network faults, module docstring: the settings and each route's counters; else None)."""
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -174,6 +210,17 @@ def launch_fleet(
             (out / f"{vid}{suffix}").unlink(missing_ok=True)
     if tls and insecure:
         raise ValueError("--tls needs the run's keys: it excludes --insecure")
+    parts = [p if isinstance(p, Partition) else Partition.parse(p) for p in partitions]
+    for part in parts:
+        unknown = sorted(part.members() - set(ids))
+        if unknown:
+            raise ValueError(f"--partition: {', '.join(unknown)} is no vehicle of this run "
+                             f"({', '.join(ids)})")
+    mav_loss = loss if mavlink_loss is None else mavlink_loss
+    mesh_faults = Faults(loss=loss, delay_s=delay_s / speed_factor,
+                         retransmit_s=TCP_RETRANSMIT_S / speed_factor)
+    mav_faults = Faults(loss=mav_loss, delay_s=delay_s / speed_factor, duplicate=duplicate)
+    faulty = bool(parts) or not (mesh_faults.none and mav_faults.none)
     base = free_udp_block(len(order))
     proto = "tls" if tls else "tcp"
     z_world = f"{proto}/127.0.0.1:{free_tcp_port()}"
@@ -194,6 +241,17 @@ def launch_fleet(
     def _zc(name: str) -> list[str]:
         return ["--zenoh-config", str(zenoh_config_file(keys_dir, name))] if tls else []
 
+    mav_key_args: list[str] = []
+    mav_key: bytes | None = None
+    if mavlink_signing:
+        keys_dir.mkdir(parents=True, exist_ok=True)
+        mav_key = os.urandom(32)
+        write_atomic(keys_dir / "mavlink.key", mav_key.hex() + "\n")
+        os.chmod(keys_dir / "mavlink.key", 0o600)
+        mav_key_args = ["--signing-key", str(keys_dir / "mavlink.key")]
+    proxy: FaultProxy | None = None
+    gossip = ["--zenoh-gossip", "off"] if faulty else []
+
     mock: Any = None
     world: Any = None
     sitl: subprocess.Popen[bytes] | None = None
@@ -211,7 +269,7 @@ def launch_fleet(
             cmd = [sys.executable, "-m", "sitl_mock.cli", "--scenario", scenario_arg,
                    *sum((["--vehicle", v] for v in ids), []), "--listen", "udpin:127.0.0.1",
                    "--base-port", str(base), "--speed", f"{speed_factor:g}", "--world-zenoh", z_world,
-                   "--world-fleet", fleet,
+                   "--world-fleet", fleet, *mav_key_args,
                    *(["--world-insecure"] if insecure else ["--world-keys", str(keys_dir)])]
             if tls:
                 raise ValueError("--tls runs the mock in this process (no --sitl-process)")
@@ -219,9 +277,10 @@ def launch_fleet(
             say(f"comap-sitl pid {sitl.pid}, log {out / 'sitl.log'}")
         else:
             mock = MockFleet.from_scenario(scenario, ids, listen="udpin:127.0.0.1", base_port=base,
-                                           speed_factor=speed_factor, record_track=True)
+                                           speed_factor=speed_factor, record_track=True, signing_key=mav_key)
             wcfg = str(zenoh_config_file(keys_dir, SENSORS_CN)) if tls else None
-            bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,), config_file=wcfg),
+            bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,), config_file=wcfg,
+                                                                    gossip=False if faulty else None),
                            subscriptions=(),
                            announce=False, watch_liveliness=False, security=world_channel)
             mock.start()
@@ -239,15 +298,32 @@ def launch_fleet(
         if gcs is not None and z_gcs is not None:
             earlier.append(z_gcs)
             say(f"comap-gcs serve pid {gcs.pid}: pre-plan on gcs/plan, zenoh {z_gcs}, log {out / 'gcs.log'}")
+        if faulty:
+            proxy = FaultProxy(seed=fault_seed, clock=_mission_clock(mock, speed_factor), partitions=parts)
+        peers_before: list[str] = []
         for vid in ids:
             port = base + order.index(vid)
-            extra = [*companion_args, *(["--launch-at", f"{launch_at:g}"] if launch_at is not None else [])]
+            connect = list(earlier)
+            if proxy is not None:  # the links to the autopilot and to every earlier companion: via the proxy
+                port = proxy.add_udp(f"mavlink-{vid}", ("127.0.0.1", port), mav_faults,
+                                     ends=(vid, "autopilot"))
+                for other in peers_before:
+                    target_port = int(z_comp[other].rsplit(":", 1)[1])
+                    rp = proxy.add_tcp(f"mesh-{other}-{vid}", ("127.0.0.1", target_port), mesh_faults,
+                                       ends=(other, vid))
+                    connect.remove(z_comp[other])
+                    connect.append(f"{proto}/127.0.0.1:{rp}")
+                if vid == ids[0]:
+                    proxy.start()
+            extra = [*companion_args, *(["--launch-at", f"{launch_at:g}"] if launch_at is not None else []),
+                     *gossip, *mav_key_args]
             cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
-                                 list(earlier), speed_factor, fleet, out, valuation, extra,
+                                 connect, speed_factor, fleet, out, valuation, extra,
                                  sec + _zc(vid))
             logs[vid] = (out / f"{vid}.log").open("wb")
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
             earlier.append(z_comp[vid])
+            peers_before.append(vid)
             say(f"{vid}: companion pid {procs[vid].pid}, MAVLink udp {port}, zenoh {z_comp[vid]}, "
                 f"log {out / (vid + '.log')}")
         if gcs is not None:  # the companions ask again until it answers (--plan-timeout)
@@ -290,12 +366,20 @@ def launch_fleet(
             sitl_log.close()
         if gcs is not None:
             _stop(gcs)
+        if proxy is not None:
+            proxy.stop()
 
     result: dict[str, Any] = {"scenario": scenario.name, "plan": str(plan_path), "speed_factor": speed_factor,
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
                               "gcs": None, "secure": not insecure,
-                              "launch_at_s": launch_at}
+                              "launch_at_s": launch_at, "faults": None}
+    if proxy is not None:
+        result["faults"] = {"seed": fault_seed, "loss": loss, "mavlink_loss": mav_loss, "delay_s": delay_s,
+                            "duplicate": duplicate,
+                            "partitions": [[p.start_s, p.end_s, [sorted(g) for g in p.groups]]
+                                           for p in parts],
+                            "totals": proxy.totals(), "routes": proxy.stats, "errors": proxy.errors}
     if gcs is not None:
         log_text = (out / "gcs.log").read_text(errors="replace")
         m = re.search(r"stopped after answering (\d+) quer", log_text)
@@ -346,6 +430,20 @@ def main(argv: Sequence[str] | None = None) -> int:
                         f"(default {LAUNCH_DELAY_S:g})")
     p.add_argument("--plan-over-zenoh", action="store_true",
                    help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
+    p.add_argument("--loss", type=float, default=0.0, metavar="P",
+                   help="network faults: drop this fraction on MAVLink, hold it for a TCP retransmission on "
+                        "the companion-to-companion mesh (a seeded fault proxy)")
+    p.add_argument("--mavlink-loss", type=float, default=None, metavar="P",
+                   help="loss on the companion-autopilot links only (default: --loss)")
+    p.add_argument("--delay", type=float, default=0.0, metavar="S", help="fleet seconds added to each packet")
+    p.add_argument("--duplicate", type=float, default=0.0, metavar="P",
+                   help="fraction of MAVLink datagrams sent twice")
+    p.add_argument("--partition", action="append", default=[], metavar="START:END:A,B/C,D",
+                   help="mission seconds (since the first take-off) START to END the groups cannot reach "
+                        "one another (repeatable)")
+    p.add_argument("--fault-seed", type=int, default=0, metavar="N", help="seed of the fault proxy")
+    p.add_argument("--mavlink-signing", action="store_true",
+                   help="sign every autopilot link (MAVLink 2 signing, a fresh key per run)")
     p.add_argument("--allow-relaunch", action="store_true",
                    help="companions may arm and take off a landed vehicle again "
                         "(comap-companion --allow-relaunch)")
@@ -354,7 +452,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
                            plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure, tls=args.tls,
-                           launch_delay_s=args.launch_delay,
+                           launch_delay_s=args.launch_delay, loss=args.loss, mavlink_loss=args.mavlink_loss,
+                           delay_s=args.delay, duplicate=args.duplicate, partitions=args.partition,
+                           fault_seed=args.fault_seed, mavlink_signing=args.mavlink_signing,
                            companion_args=["--allow-relaunch"] if args.allow_relaunch else [])
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
@@ -367,6 +467,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         g = res["gcs"]
         print(f"gcs: comap-gcs serve exit {g['exit_code']}, answered {g['queries_answered']} queries for the "
               f"pre-plan, log {g['log']}")
+    if res["faults"] is not None:
+        t = res["faults"]["totals"]
+        print(f"faults: {t['packets']} packets, {t['dropped']} dropped, {t['delayed']} delayed, "
+              f"{t['duplicated']} duplicated, {t['partitioned']} cut and {t['resets']} links reset by "
+              "partitions")
     print(f"fleet: {res['wall_s']:.1f} s wall, sim {res['sim_time_s']}, results in {args.out / 'fleet.json'}")
     ok = not res["timed_out"] and all(v["exit_code"] == 0 for v in res["vehicles"].values())
     ok = ok and (res["gcs"] is None or res["gcs"]["exit_code"] == 0)

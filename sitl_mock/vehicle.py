@@ -464,7 +464,11 @@ class VehicleSim:
         self.current_seq = seq
         self.mission_complete = False
         self._jump_left = {}
-        if self.mode == Mode.MISSION and self.armed and self.airborne and self._phase == "items":
+        # flying the items, or the mission's own return (its NAV_RETURN_TO_LAUNCH item, a fixed wing then
+        # loitering over home): the vehicle turns to the new current item, as PX4 does
+        if self.mode == Mode.MISSION and self.armed and self.airborne and (
+                self._phase == "items" or self._phase in ("rtl_return_wait", "rtl_descend", "rtl_delay")):
+            self._phase = "items"
             self._leg_from = self.position_m
             self._enter_item()
         self._emit("mission_current", seq=seq)
