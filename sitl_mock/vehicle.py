@@ -464,10 +464,9 @@ class VehicleSim:
         self.current_seq = seq
         self.mission_complete = False
         self._jump_left = {}
-        # flying the items, or the mission's own return (its NAV_RETURN_TO_LAUNCH item, a fixed wing then
-        # loitering over home): the vehicle turns to the new current item, as PX4 does
-        if self.mode == Mode.MISSION and self.armed and self.airborne and (
-                self._phase == "items" or self._phase in ("rtl_return_wait", "rtl_descend", "rtl_delay")):
+        # flying the items, or holding where a finished mission left it (a finished vehicle sent out
+        # again with a new mission): the vehicle turns to the new current item, as PX4 does
+        if self.mode == Mode.MISSION and self.armed and self.airborne and self._phase in ("items", ""):
             self._phase = "items"
             self._leg_from = self.position_m
             self._enter_item()

@@ -414,3 +414,22 @@ def test_one_fleet_step_equals_stepping_each_vehicle_alone() -> None:
             s.step(DT, 0.0)
     for a, b in zip(together, alone, strict=True):
         np.testing.assert_allclose(a.state, b.state, atol=1e-9)
+
+
+def test_a_finished_mission_holding_in_the_air_flies_a_new_one_from_the_item_set_current() -> None:
+    v = fixed_wing()
+    sim = VehicleSim(v, record_track=True)
+    sim.set_mission([wp(900, 150, 100), wp(900, 600, 100)])
+    sim.arm()
+    sim.set_mode(Mode.MISSION)
+    run(sim, 600, until=lambda: sim.mission_complete)
+    assert sim.mission_complete and sim.airborne and sim.mode == Mode.MISSION
+    sim.set_mode(Mode.MISSION)  # a link asking for the plan's mode again: it holds (nothing left)
+    run(sim, 30)
+    held = sim.position_m
+    assert math.dist(held[:2], (900, 600)) < 3 * v.turn_radius_m
+    sim.set_mission([wp(200, 1200, 100), wp(1400, 1200, 100)])
+    assert sim.set_current(1)
+    run(sim, 600, until=lambda: sim.mission_complete)
+    assert sim.mission_complete  # it flew the new mission instead of holding on
+    assert math.dist(sim.position_m[:2], (1400, 1200)) < 60 + 1.2 * v.turn_radius_m
