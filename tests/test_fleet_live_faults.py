@@ -1,0 +1,144 @@
+"""A live fleet through a bad network: four comap-companion processes, real Zenoh, the mock autopilots in
+process, at 20x, with a seeded fault proxy dropping 20 % of every MAVLink datagram between each
+companion and its autopilot, holding 20 % of the Zenoh TCP chunks between companions for a
+retransmission, and a 120 s partition U1,U2 / U3,U4 while the key targets are being found.
+
+The fleet completes as a clean one does: every companion exits 0 with its mission done, every key target
+is measured by exactly one vehicle, no area's mapping lines are flown by two vehicles (0 conflicts), and
+every pre-plan mapping line is flown. The faults really happened: about a fifth of the datagrams were
+dropped, the four cross-group links were reset, and each side saw the other's vehicles lost and back."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from common.plan import plan_to_json
+from common.scenario import load_scenario
+from experiments.runs import preplan
+
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(400)]
+ROOT = Path(__file__).resolve().parents[1]
+PARTITION = (60.0, 180.0)  # mission seconds (since the first take-off)
+GROUPS = ({"U1", "U2"}, {"U3", "U4"})
+
+SCENARIO = """
+version: 1
+name: live-faults
+seed: 3
+region: {width: 2200, height: 1600}
+vehicles:
+  - {id: U1, airframe: fixed-wing-a, start: [100, 200, 100, 0]}
+  - {id: U2, airframe: fixed-wing-a, start: [100, 600, 100, 0]}
+  - {id: U3, airframe: fixed-wing-a, start: [100, 1000, 100, 0]}
+  - {id: U4, airframe: fixed-wing-a, start: [100, 1400, 100, 0]}
+areas:
+  - {id: A1, polygon: [[1500, 100], [1800, 100], [1800, 300], [1500, 300]], altitude: 100, sensors: [rgb]}
+  - {id: A2, polygon: [[1500, 500], [1800, 500], [1800, 700], [1500, 700]], altitude: 100, sensors: [rgb]}
+  - {id: A3, polygon: [[1500, 900], [1800, 900], [1800, 1100], [1500, 1100]], altitude: 100, sensors: [rgb]}
+  - {id: A4, polygon: [[1500, 1300], [1800, 1300], [1800, 1500], [1500, 1500]], altitude: 100, sensors: [rgb]}
+key_targets:
+  - {id: K1, position: [700, 200, 0], sensors: [rgb], survey_radius: 100, survey_time: 20}
+  - {id: K2, position: [1300, 1000, 0], sensors: [rgb], survey_radius: 100, survey_time: 20}
+  - {id: K3, position: [1650, 1400, 0], sensors: [rgb], survey_radius: 100, survey_time: 20}
+"""
+TARGETS = ("K1", "K2", "K3")
+
+
+def _launcher() -> Any:
+    spec = importlib.util.spec_from_file_location("comap_launch_faults", ROOT / "deploy" / "launch_fleet.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    d = tmp_path_factory.mktemp("faults")
+    (d / "s.yaml").write_text(SCENARIO)
+    sc = load_scenario(d / "s.yaml")
+    plan, _ = preplan(sc, generations=10)
+    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
+    res = _launcher().launch_fleet(
+        str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0, timeout_s=300.0, quiet=True,
+        loss=0.2, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"], fault_seed=1)
+    res["_plan"] = plan
+    res["_scenario"] = sc
+    return res
+
+
+def _events(res: dict[str, Any], kind: str) -> list[dict[str, Any]]:
+    return [e for v in res["vehicles"].values() for e in (v["summary"] or {}).get("events", [])
+            if e["kind"] == kind]
+
+
+def test_every_companion_finishes_its_mission_and_exits_cleanly(run: dict[str, Any]) -> None:
+    assert not run["timed_out"]
+    for vid, v in run["vehicles"].items():
+        s = v["summary"]
+        assert v["exit_code"] == 0, Path(v["log"]).read_text()[-3000:]
+        assert s["done"] and s["reason"] == "done", (vid, s["reason"])
+        assert s["service"].get("step_errors", 0) == 0, s["last_error"]
+        track = np.array(run["tracks"][vid])
+        assert track[:, 9].max() == 1.0  # it flew
+
+
+def test_every_key_target_is_measured_by_exactly_one_vehicle(run: dict[str, Any]) -> None:
+    measured = Counter(e["id"] for e in _events(run, "measured_key_target"))
+    assert measured == Counter(dict.fromkeys(TARGETS, 1)), measured
+    holders = {t: [vid for vid, v in run["vehicles"].items() if t in v["summary"]["completed"]]
+               for t in TARGETS}
+    assert all(len(h) == 1 for h in holders.values()), holders
+
+
+def test_no_area_is_mapped_twice_and_every_planned_mapping_line_is_flown(run: dict[str, Any]) -> None:
+    """A line is flown by a vehicle when its track passes within 25 m along 95 % of it."""
+    trees = {}
+    for vid, rows in run["tracks"].items():
+        track = np.array(rows)
+        trees[vid] = cKDTree(track[track[:, 9] > 0.5][:, 1:3])
+    flown_by: dict[str, set[str]] = {}
+    for owner, vp in run["_plan"].vehicles.items():
+        for ln in vp.lines:
+            if ln.kind != "mapping" or ln.task is None:
+                continue
+            pts = np.linspace(ln.start_m, ln.end_m, max(2, int(ln.length_m / 5.0)))[:, :2]
+            by = {vid for vid, tree in trees.items() if np.mean(tree.query(pts)[0] <= 25.0) >= 0.95}
+            assert owner in by, (owner, ln.task, ln.start_m, ln.end_m)
+            flown_by.setdefault(ln.task, set()).update(by)
+    assert all(len(v) == 1 for v in flown_by.values()), flown_by  # 0 conflicts
+
+
+def test_the_faults_happened(run: dict[str, Any]) -> None:
+    f = run["faults"]
+    routes = f["routes"]
+    for vid in ("U1", "U2", "U3", "U4"):
+        r = routes[f"mavlink-{vid}"]
+        assert r["packets"] > 2000 and 0.17 < r["dropped"] / r["packets"] < 0.23, (vid, r)
+    for name, r in routes.items():
+        if not name.startswith("mesh-"):
+            continue
+        a, b = name.split("-")[1:]
+        across = not any({a, b} <= g for g in GROUPS)
+        assert r["delayed"] > 50, (name, r)  # chunks held for a retransmission
+        assert (r["resets"] >= 1) == across, (name, r)  # only the links across the partition went down
+    # each side saw the other side's vehicles lost during the partition (fleet time: the mock's clock, the
+    # mission's start its first take-off) and back after it
+    t0 = min(float(np.array(rows)[np.array(rows)[:, 9] > 0.5][0, 0]) for rows in run["tracks"].values())
+    start, end = t0 + PARTITION[0], t0 + PARTITION[1]
+    for g, other in (GROUPS, GROUPS[::-1]):
+        seen = []
+        for vid in g:
+            evs = run["vehicles"][vid]["summary"]["events"]
+            lost = {e["id"] for e in evs if e["kind"] == "peer_lost" and start <= e["t"] <= end}
+            back = {e["id"] for e in evs if e["kind"] == "peer_alive" and e["t"] >= end}
+            seen.append(other <= lost and other <= back)
+        assert any(seen), (g, other)
