@@ -74,7 +74,8 @@ def read_signing_key(path: str | Path, option: str = "--signing-key") -> bytes:
     p = Path(path)
     try:
         if not p.is_file():
-            raise SigningKeyError(f"{option} {p}: not a readable file")
+            raise SigningKeyError(f"{option} {p}: not a readable file (the key is read from a file "
+                                  "holding 64 hexadecimal digits)")
         if p.stat().st_size > MAX_KEY_FILE_BYTES:
             raise SigningKeyError(f"{option} {p}: too big for a key file (64 hex digits expected)")
         raw = p.read_bytes()
