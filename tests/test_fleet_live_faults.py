@@ -1,12 +1,14 @@
 """A live fleet through a bad network: four comap-companion processes, real Zenoh, the mock autopilots in
 process, at 20x, with a seeded fault proxy dropping 20 % of every MAVLink datagram between each
-companion and its autopilot, holding 20 % of the Zenoh TCP chunks between companions for a
-retransmission, and a 120 s partition U1,U2 / U3,U4 while the key targets are being found.
+companion and its autopilot (and sending 5 % twice), holding 20 % of the Zenoh TCP chunks between
+companions for a retransmission, and a 120 s partition U1,U2 / U3,U4 while the key targets are being
+found. The autopilot links are signed, so every duplicate is a replay to refuse.
 
 The fleet completes as a clean one does: every companion exits 0 with its mission done, every key target
 is measured by exactly one vehicle, no area's mapping lines are flown by two vehicles (0 conflicts), and
 every pre-plan mapping line is flown. The faults really happened: about a fifth of the datagrams were
-dropped, the four cross-group links were reset, and each side saw the other's vehicles lost and back."""
+dropped, duplicates were refused as replays at both ends, the four cross-group links were reset, and
+each side saw the other's vehicles lost and back."""
 
 from __future__ import annotations
 
@@ -69,7 +71,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     res = _launcher().launch_fleet(
         str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0, timeout_s=300.0, quiet=True,
-        loss=0.2, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"], fault_seed=1)
+        loss=0.2, duplicate=0.05, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"],
+        fault_seed=1, mavlink_signing=True)
     res["_plan"] = plan
     res["_scenario"] = sc
     return res
@@ -123,6 +126,10 @@ def test_the_faults_happened(run: dict[str, Any]) -> None:
     for vid in ("U1", "U2", "U3", "U4"):
         r = routes[f"mavlink-{vid}"]
         assert r["packets"] > 2000 and 0.17 < r["dropped"] / r["packets"] < 0.23, (vid, r)
+        assert r["duplicated"] > 0.03 * r["packets"], (vid, r)
+        mav = run["vehicles"][vid]["summary"]["mavlink"]
+        assert mav["signing_replay"] > 0 and mav["signing_accepted"] > 1000, (vid, mav)
+    assert run["mock"]["signing_replay"] > 0 and run["mock"]["signing_bad_signature"] == 0
     for name, r in routes.items():
         if not name.startswith("mesh-"):
             continue
