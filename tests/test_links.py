@@ -172,12 +172,13 @@ def test_a_stream_link_parses_frames_cut_across_reads_and_counts_garbage() -> No
 @pytest.mark.integration
 @pytest.mark.parametrize("kind", ["serial", "tcp"])
 def test_signing_and_tlog_work_over_streams(kind: str, tmp_path: Path) -> None:
-    with endpoints(kind) as (vehicle, ground), mock_on(vehicle, signing_key=KEY):
+    with endpoints(kind) as (vehicle, ground), mock_on(vehicle, signing_key=KEY) as mock:
         with Link(ground, signing_key=bytes(32)) as wrong:  # another key: nothing gets through
             c = MavlinkClient(wrong, ScaledClock(SPEED))
             with pytest.raises(Exception, match="no heartbeat"):
                 c.wait_heartbeat(2.0 * SPEED)
-            assert wrong.malformed > 0 and wrong.received == 0
+            # its heartbeats are refused, and a peer that never signed correctly gets no telemetry
+            assert wrong.received == 0 and mock.stats["signing_bad_signature"] > 0
         with Link(ground, signing_key=KEY, tlog=tmp_path / "g.tlog") as link:
             c = MavlinkClient(link, ScaledClock(SPEED))
             assert c.wait_heartbeat(10 * SPEED) == 1
