@@ -576,8 +576,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stop.set()
         proxy._running.clear()
 
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     routes = ", ".join(f"{r.kind} {r.sock.getsockname()[1]} -> {r.target[0]}:{r.target[1]}"
                        for r in proxy.routes.values())
     print(f"comap-faultproxy: {routes}; loss {faults.loss:g}, delay {faults.delay_s:g} s, "
@@ -585,6 +584,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         proxy.run_forever(args.duration)
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         t = proxy.totals()
         proxy.stop()
         print(f"comap-faultproxy: {t['packets']} packets, {t['forwarded']} forwarded, "

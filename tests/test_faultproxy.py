@@ -10,7 +10,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 
 import pytest
 
@@ -252,3 +252,28 @@ def test_zenoh_peers_behind_the_proxy_lose_each_other_in_a_partition_and_meet_ag
             a.close()
             b.close()
         assert proxy.stats["U1-U2"]["resets"] >= 1 and proxy.stats["U1-U2"]["connections"] >= 2
+
+
+def test_the_cli_relays_and_reports_what_it_did(capsys: pytest.CaptureFixture[str]) -> None:
+    from sitl_mock.server import free_udp_port
+
+    port = free_udp_port()
+    got: list[bytes] = []
+    with udp_echo() as target, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as c:
+        c.settimeout(0.05)
+
+        def client() -> None:
+            time.sleep(0.3)
+            for i in range(100):
+                c.sendto(i.to_bytes(2, "big"), ("127.0.0.1", port))
+                with suppress(TimeoutError):
+                    got.append(c.recv(10))
+
+        t = threading.Thread(target=client)
+        t.start()
+        assert faultproxy.main(["--udp", f"{port}={target[0]}:{target[1]}", "--loss", "0.5", "--seed", "4",
+                                "--duration", "2.5"]) == 0
+        t.join()
+    err = capsys.readouterr().err
+    assert f"udp {port} -> 127.0.0.1:{target[1]}" in err and "dropped" in err
+    assert 10 < len(got) < 50  # about a quarter of the round trips survive 50 % loss each way

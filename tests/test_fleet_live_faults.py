@@ -149,3 +149,20 @@ def test_the_faults_happened(run: dict[str, Any]) -> None:
             back = {e["id"] for e in evs if e["kind"] == "peer_alive" and e["t"] >= end}
             seen.append(other <= lost and other <= back)
         assert any(seen), (g, other)
+
+
+def test_the_launcher_refuses_bad_fault_options_before_starting_anything(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "s.yaml").write_text(SCENARIO)
+    plan, _ = preplan(load_scenario(tmp_path / "s.yaml"), generations=1)
+    (tmp_path / "plan.json").write_text(json.dumps(plan_to_json(plan)))
+    base = ["--scenario", str(tmp_path / "s.yaml"), "--plan", str(tmp_path / "plan.json"),
+            "--out", str(tmp_path / "out")]
+    launcher = _launcher()
+    for extra, words in ((["--partition", "60:180:U1/U9"], ("--partition", "U9")),
+                         (["--partition", "180:60"], ("--partition", "START < END")),
+                         (["--loss", "1.5"], ("loss", "[0, 1)"))):
+        assert launcher.main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert all(w in err for w in words) and "Traceback" not in err, err
+        assert not (tmp_path / "out" / "U1.log").exists()  # no companion was started
