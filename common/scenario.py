@@ -31,23 +31,30 @@ import os
 import re
 import reprlib
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+import shapely
 import yaml
 
 import common
+from common.camera import MAX_OVERLAP as CAMERA_MAX_OVERLAP
+from common.camera import ORIENTATIONS as CAMERA_ORIENTATIONS
+from common.camera import Camera
 from common.errors import Fault, ScenarioError
+from common.geoinput import resolve_geography
 from common.inputs import read_bounded, scan_yaml
 from common.limits import (
     MAX_ALTITUDE_M,
     MAX_AREAS,
     MAX_ENDURANCE_S,
+    MAX_HOLES,
     MAX_KEY_TARGETS,
     MAX_LINES_PER_AREA,
+    MAX_NO_FLY_ZONES,
     MAX_OBSTACLE_RADIUS_M,
     MAX_OBSTACLES,
     MAX_ORIGIN_ALT_M,
@@ -75,6 +82,7 @@ from common.types import (
     Area,
     KeyTarget,
     LaunchParams,
+    NoFlyZone,
     Obstacle,
     Origin,
     Region,
@@ -131,15 +139,23 @@ VEHICLE_FIELDS = (
     "sensors",
     "endurance",
 )
-_OPTIONAL_VEHICLE_FIELDS = ("kind",)
+_OPTIONAL_VEHICLE_FIELDS = ("kind", "camera")
 _TOP_KEYS = ("version", "name", "seed", "origin", "region", "vehicles", "areas", "key_targets", "obstacles",
-             "launch")
+             "launch", "no_fly", "known_obstacles")
 _LAUNCH_KEYS = ("margin", "spacing", "climb_rate")
 _ORIGIN_KEYS = ("lat", "lon", "alt")
 _REGION_KEYS = ("width", "height")
 _VEHICLE_KEYS = ("id", "airframe", "start", *VEHICLE_FIELDS, *_OPTIONAL_VEHICLE_FIELDS)
-_AIRFRAME_KEYS = ("kind", "description", *VEHICLE_FIELDS)
-_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap")
+_AIRFRAME_KEYS = ("kind", "description", *VEHICLE_FIELDS, "camera")
+#: A survey camera (datasheet units: mm, px); it replaces ``swath_width`` (common.camera).
+_CAMERA_KEYS = ("name", "sensor_width", "sensor_height", "image_width", "image_height", "focal_length",
+                "orientation", "front_overlap")
+_CAMERA_REQUIRED = ("sensor_width", "sensor_height", "image_width", "image_height", "focal_length")
+_DEFAULT_FRONT_OVERLAP = 0.6
+_CAMERA_OR_SWATH = ("give a camera or a swath_width, not both (with a camera the swath is its footprint at "
+                    "the altitude of the areas it maps)")
+_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap", "holes", "gsd")
+_NO_FLY_KEYS = ("id", "polygon", "holes")
 _KEY_TARGET_KEYS = ("id", "position", "sensors", "survey_radius", "survey_time")
 _OBSTACLE_KEYS = ("id", "center", "radius", "height")
 
@@ -476,7 +492,40 @@ class _Reader:
                 self.f.add(path, f"must be one of {', '.join(VEHICLE_KINDS)}, got {_show(value)}")
                 return None
             return value
+        if key == "camera":
+            return self.camera(value, path)
         raise KeyError(key)  # pragma: no cover - the key lists above are the schema
+
+    def camera(self, value: Any, path: str) -> tuple[Camera, float] | None:
+        """A camera block: the :class:`~common.camera.Camera` and its front overlap."""
+        m = self.mapping(value, path, "a mapping {sensor_width, sensor_height, image_width, image_height, "
+                                      "focal_length, orientation, front_overlap}")
+        if m is None:
+            return None
+        self.keys(m, path, _CAMERA_KEYS, required=_CAMERA_REQUIRED)
+        mm = {k: self.number(m[k], _join(path, k), gt=0.0, le=1000.0) if k in m else None
+              for k in ("sensor_width", "sensor_height", "focal_length")}
+        px: dict[str, int | None] = {}
+        for k in ("image_width", "image_height"):
+            n = self.integer(m[k], _join(path, k), ge=1) if k in m else None
+            if n is not None and n > 1_000_000:
+                self.f.add(_join(path, k), f"must be <= 1000000 px, got {n}")
+                n = None
+            px[k] = n
+        orientation = m.get("orientation", "landscape")
+        if orientation not in CAMERA_ORIENTATIONS:
+            self.f.add(_join(path, "orientation"),
+                       f"must be one of {', '.join(CAMERA_ORIENTATIONS)}, got {_show(orientation)}")
+            orientation = None
+        front = self.number(m["front_overlap"], _join(path, "front_overlap"), ge=0.0, le=CAMERA_MAX_OVERLAP) \
+            if "front_overlap" in m else _DEFAULT_FRONT_OVERLAP
+        name = self.string(m["name"], _join(path, "name")) if "name" in m else None
+        sw, sh, fl, iw, ih = (mm["sensor_width"], mm["sensor_height"], mm["focal_length"], px["image_width"],
+                              px["image_height"])
+        if sw is None or sh is None or fl is None or iw is None or ih is None or orientation is None \
+                or front is None:
+            return None
+        return Camera(sw, sh, iw, ih, fl, orientation, name), front
 
 
 # ----------------------------------------------------------------------------------------------
@@ -494,8 +543,23 @@ def polygon_area_m2(polygon: Sequence[Vec2]) -> float:
     return 0.5 * s
 
 
+def _self_crossing(pts: Sequence[Vec2]) -> tuple[float, float] | None:
+    """A point where the closed boundary through ``pts`` touches or crosses itself, or None if it is
+    simple (GEOS)."""
+    ring = shapely.LinearRing(pts)
+    if ring.is_simple:
+        return None
+    reason = shapely.is_valid_reason(shapely.Polygon(ring))
+    m = re.search(r"\[(-?[0-9.eE+-]+) (-?[0-9.eE+-]+)\]", reason)
+    if m:
+        return float(m.group(1)), float(m.group(2))
+    x, y = ring.coords[0]
+    return float(x), float(y)
+
+
 def _normalise_polygon(points: list[Vec2], path: str, f: _Faults) -> tuple[Vec2, ...] | None:
-    """Closing duplicate and straight-through vertices dropped, convexity checked, made CCW."""
+    """Closing duplicate and straight-through vertices dropped, simplicity checked (any simple polygon,
+    convex or not), made CCW."""
     if len(points) > 3 and points[0] == points[-1]:
         points = points[:-1]
     for i in range(1, len(points)):
@@ -526,21 +590,10 @@ def _normalise_polygon(points: list[Vec2], path: str, f: _Faults) -> tuple[Vec2,
         f.add(path, f"is degenerate: it encloses {abs(area):.3g} m^2")
         return None
     sign = 1.0 if area > 0 else -1.0
-    n = len(pts)
-    turning = 0.0
-    for i in range(n):
-        (ax, ay), (bx, by), (cx, cy) = pts[i - 1], pts[i], pts[(i + 1) % n]
-        e1 = (bx - ax, by - ay)
-        e2 = (cx - bx, cy - by)
-        cross = e1[0] * e2[1] - e1[1] * e2[0]
-        dot = e1[0] * e2[0] + e1[1] * e2[1]
-        if sign * cross <= 0.0:
-            f.add(_join(path, i), f"makes the polygon non-convex at vertex {i} ({_fmt(bx)}, {_fmt(by)})"
-                                  if cross != 0.0 else f"folds the polygon back on itself at vertex {i}")
-            return None
-        turning += math.atan2(abs(cross), dot)
-    if turning > 2.0 * math.pi + 1e-6:
-        f.add(path, "is not a simple convex polygon: its boundary crosses itself")
+    crossing = _self_crossing(pts)
+    if crossing is not None:
+        f.add(path, "is not a simple polygon: its boundary crosses itself near "
+                    f"({_fmt(round(crossing[0], 1))}, {_fmt(round(crossing[1], 1))})")
         return None
     if sign < 0:
         pts = [pts[0], *reversed(pts[1:])]
@@ -549,6 +602,12 @@ def _normalise_polygon(points: list[Vec2], path: str, f: _Faults) -> tuple[Vec2,
 
 # ----------------------------------------------------------------------------------------------
 # geometry used by cross checks
+
+
+def _in_zone(point_m: Sequence[float], zone: NoFlyZone) -> bool:
+    """Whether ``point_m``'s (x, y) is inside (or on the edge of) a no-fly zone."""
+    poly = shapely.Polygon(zone.polygon_m, zone.holes_m)
+    return bool(poly.intersects(shapely.Point(float(point_m[0]), float(point_m[1]))))
 
 
 def obstacle_clearance_m(point_m: Sequence[float], obstacle: Obstacle) -> float:
@@ -627,7 +686,9 @@ def _parse_airframe(name: str, path: Path) -> tuple[Airframe | None, list[Fault]
     if "description" in m:
         description = r.string(m["description"], "description") or ""
     defaults: dict[str, Any] = {}
-    for key in VEHICLE_FIELDS:
+    if "camera" in m and "swath_width" in m:
+        f.add("swath_width", _CAMERA_OR_SWATH)
+    for key in (*VEHICLE_FIELDS, "camera"):
         if key in m and r.vehicle_field(key, m[key], key) is not None:
             value = m[key]
             defaults[key] = tuple(value) if isinstance(value, list) else value
@@ -754,8 +815,20 @@ class _ScenarioParser:
                 airframe_unknown = airframe is None
         values: dict[str, Any] = {}
         ok = vid is not None and not airframe_unknown
+        # a camera replaces the swath; the vehicle's own camera or swath overrides its profile's
+        has_camera = "camera" in m or (airframe is not None and "camera" in airframe.defaults
+                                       and "swath_width" not in m)
         for key in (*VEHICLE_FIELDS, *_OPTIONAL_VEHICLE_FIELDS):
             fpath = _join(path, key)
+            if key == "swath_width" and has_camera:  # the camera's footprint (set once areas are read)
+                if key in m:
+                    self.f.add(fpath, _CAMERA_OR_SWATH)
+                    ok = False
+                values[key] = 0.0
+                continue
+            if key == "camera" and not has_camera:
+                values[key] = None
+                continue
             if key in m:
                 values[key] = self.r.vehicle_field(key, m[key], fpath)
             elif key == "kind":
@@ -820,27 +893,138 @@ class _ScenarioParser:
             endurance_s=values["endurance"],
             airframe=airframe_name,
             kind=values["kind"],
+            camera=values["camera"][0] if values["camera"] is not None else None,
+            front_overlap=values["camera"][1] if values["camera"] is not None else _DEFAULT_FRONT_OVERLAP,
         ), sensors
+
+    def _camera_swath(self, v: Vehicle, path: str, areas: Sequence[Area]) -> Vehicle:
+        """A camera vehicle with its swath: the footprint across the track at the altitude of the
+        areas it may map (one altitude; its start altitude if it maps none)."""
+        if v.camera is None:
+            return v
+        alts = sorted({a.altitude_m for a in areas if a.mappable_by(v)})
+        if len(alts) > 1:
+            listed = ", ".join(f"{a.id} {_fmt(a.altitude_m)} m" for a in areas if a.mappable_by(v))
+            self.f.add(_join(path, "camera"), f"maps areas at different altitudes ({listed}): a camera's "
+                                              "swath is its footprint at one altitude; give them one")
+        alt = alts[0] if alts else v.start_m[2]
+        swath = v.camera.footprint(alt).across_m
+        if not MIN_SWATH_M <= swath <= MAX_SWATH_M:
+            self.f.add(_join(path, "camera"), f"gives a footprint of {_fmt(round(swath, 2))} m across at "
+                                              f"{_fmt(alt)} m, outside [{_fmt(MIN_SWATH_M)}, "
+                                              f"{_fmt(MAX_SWATH_M)}] m")
+        return replace(v, swath_width_m=swath)
 
     def area(self, value: Any, path: str) -> Area | None:
         m = self.r.mapping(value, path)
         if m is None:
             return None
-        self.r.keys(m, path, _AREA_KEYS, required=("id", "polygon", "altitude", "sensors"))
+        self.r.keys(m, path, _AREA_KEYS, required=("id", "polygon", "sensors"))
         aid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
         polygon = self.polygon(m["polygon"], _join(path, "polygon")) if "polygon" in m else None
         altitude = self.r.number(m["altitude"], _join(path, "altitude"), gt=0.0, le=MAX_ALTITUDE_M) \
             if "altitude" in m else None
+        gsd = self._target_gsd(m, path)
+        if gsd is not None and altitude is None and "altitude" not in m:
+            altitude = 0.0  # the cameras of the vehicles that map it give it (cross checks)
         sensors = self.r.tags(m["sensors"], _join(path, "sensors")) if "sensors" in m else None
         overlap: float | None = _DEFAULT_OVERLAP
         if "overlap" in m:
             overlap = self.r.number(m["overlap"], _join(path, "overlap"), ge=0.0, le=MAX_OVERLAP,
                                     rule=f"in [0, {_fmt(MAX_OVERLAP)}]")
-        if aid is None or polygon is None or altitude is None or sensors is None or overlap is None:
+        holes = self.holes(m.get("holes"), _join(path, "holes"), polygon) if "holes" in m else ()
+        if aid is None or polygon is None or altitude is None or sensors is None or overlap is None \
+                or holes is None:
             return None
-        return Area(aid, polygon, altitude, sensors, overlap)
+        return Area(aid, polygon, altitude, sensors, overlap, holes, gsd)
 
-    def polygon(self, value: Any, path: str) -> tuple[Vec2, ...] | None:
+    def _target_gsd(self, m: Mapping[str, Any], path: str) -> float | None:
+        """An area's ``gsd`` (cm/px), the alternative to its ``altitude``."""
+        if "gsd" not in m:
+            if "altitude" not in m:
+                self.f.add(_join(path, "altitude"), "missing (required unless the area gives a gsd)")
+            return None
+        if "altitude" in m:
+            self.f.add(_join(path, "gsd"), "give an altitude or a gsd, not both")
+            return None
+        return self.r.number(m["gsd"], _join(path, "gsd"), gt=0.0, le=1000.0)
+
+    def _gsd_altitude(self, area: Area, path: str, vehicles: Sequence[Vehicle]) -> Area:
+        """An area given by its target GSD, at the altitude the cameras that may map it give that GSD."""
+        if area.gsd_cm_px is None:
+            return area
+        cams = [v for v in vehicles if v.camera is not None and area.mappable_by(v)]
+        where = _join(path, "gsd")
+        if not cams:
+            self.f.add(where, "a target GSD needs a vehicle with a camera that may map the area (give an "
+                              "altitude instead)")
+            return area
+        alts = {v.id: v.camera.altitude_for_gsd_m(area.gsd_cm_px) for v in cams if v.camera is not None}
+        alt = min(alts.values())
+        if max(alts.values()) - alt > 0.01:
+            listed = ", ".join(f"{vid} {_fmt(round(a, 2))} m" for vid, a in alts.items())
+            self.f.add(where, f"the cameras of the vehicles that may map it give {_fmt(area.gsd_cm_px)} "
+                              f"cm/px at different altitudes ({listed}); give an altitude")
+        elif not 0.0 < alt <= MAX_ALTITUDE_M:
+            self.f.add(where, f"gives an altitude of {_fmt(round(alt, 2))} m, outside (0, "
+                              f"{_fmt(MAX_ALTITUDE_M)}] m")
+        return replace(area, altitude_m=alt)
+
+    def holes(self, value: Any, path: str, polygon: tuple[Vec2, ...] | None, *, in_region: bool = True
+              ) -> tuple[tuple[Vec2, ...], ...] | None:
+        """A polygon's holes: simple polygons strictly inside it, apart from each other (stored
+        clockwise). None on a fault."""
+        if value is None:
+            return ()
+        if not isinstance(value, list):
+            self.f.add(path, f"must be a list of polygons, got {_type_name(value)}")
+            return None
+        if len(value) > MAX_HOLES:
+            self.f.add(path, f"has {len(value)} holes, more than the limit of {MAX_HOLES}")
+            return None
+        rings = [self.polygon(h, _join(path, i), in_region=in_region) for i, h in enumerate(value)]
+        if any(r is None for r in rings) or polygon is None:
+            return None
+        shell = shapely.Polygon(polygon)
+        ok = True
+        done: list[shapely.Polygon] = []
+        for i, ring in enumerate(rings):
+            assert ring is not None
+            hole = shapely.Polygon(ring)
+            if not shell.contains(hole) or hole.exterior.intersects(shell.exterior):
+                out = hole.difference(shell)
+                where = out.representative_point() if not out.is_empty else hole.representative_point()
+                self.f.add(_join(path, i), "is not strictly inside the polygon: it reaches "
+                                           f"({_fmt(round(where.x, 1))}, {_fmt(round(where.y, 1))})")
+                ok = False
+                continue
+            for j, other in enumerate(done):
+                if other is not None and hole.intersects(other):
+                    self.f.add(_join(path, i), f"overlaps or touches hole {j}")
+                    ok = False
+            done.append(hole)
+        if not ok:
+            return None
+        if shell.area - sum(h.area for h in done) < _MIN_POLYGON_AREA_M2:
+            self.f.add(path, "leave nothing of the polygon to map")
+            return None
+        return tuple((r[0], *reversed(r[1:])) for r in rings if r is not None)
+
+    def no_fly(self, value: Any, path: str) -> NoFlyZone | None:
+        m = self.r.mapping(value, path)
+        if m is None:
+            return None
+        self.r.keys(m, path, _NO_FLY_KEYS, required=("id", "polygon"))
+        zid = self.r.ident(m["id"], _join(path, "id")) if "id" in m else None
+        polygon = self.polygon(m["polygon"], _join(path, "polygon"), in_region=False) \
+            if "polygon" in m else None
+        holes = self.holes(m.get("holes"), _join(path, "holes"), polygon, in_region=False) \
+            if "holes" in m else ()
+        if zid is None or polygon is None or holes is None:
+            return None
+        return NoFlyZone(zid, polygon, holes)
+
+    def polygon(self, value: Any, path: str, *, in_region: bool = True) -> tuple[Vec2, ...] | None:
         if not isinstance(value, list) or len(value) < 3:
             got = f"{len(value)} vertices" if isinstance(value, list) else _type_name(value)
             self.f.add(path, f"must be a list of at least 3 [x, y] vertices, got {got}")
@@ -853,7 +1037,7 @@ class _ScenarioParser:
             return None
         points: list[Vec2] = [(p[0], p[1]) for p in raw if p is not None]
         inside = True
-        if self.region is not None:
+        if self.region is not None and in_region:
             for i, (x, y) in enumerate(points):
                 if not self._in_region(x, y):
                     self.f.add(_join(path, i), "vertex " + self._outside(x, y))
@@ -955,8 +1139,17 @@ class _ScenarioParser:
         obstacles = [(f"obstacles[{i}]", self.obstacle(item, f"obstacles[{i}]")) for i, item in
                      enumerate(r.items(data.get("obstacles"), "obstacles", required=False,
                                                  limit=MAX_OBSTACLES))]
+        known = [(f"known_obstacles[{i}]", self.obstacle(item, f"known_obstacles[{i}]")) for i, item in
+                 enumerate(r.items(data.get("known_obstacles"), "known_obstacles", required=False,
+                                   limit=MAX_OBSTACLES))]
+        no_fly = [(f"no_fly[{i}]", self.no_fly(item, f"no_fly[{i}]")) for i, item in
+                  enumerate(r.items(data.get("no_fly"), "no_fly", required=False, limit=MAX_NO_FLY_ZONES))]
 
         # cross checks ------------------------------------------------------------------------
+        areas = [(path, None if a is None else self._gsd_altitude(a, path, [v for _, v in vehicles]))
+                 for path, a in areas]
+        vehicles = [(path, self._camera_swath(v, path, [a for _, a in areas if a is not None]))
+                    for path, v in vehicles]
         self._unique_ids(data)
         if fleet_sensors_known and fleet_sensors:
             for path, task in [*areas, *key_targets]:
@@ -974,8 +1167,13 @@ class _ScenarioParser:
             self.f.add("areas", f"would take up to {total_lines} coverage lines over every vehicle and "
                                 f"area it may map, more than the limit of {MAX_TOTAL_LINES}; fewer or "
                                 "smaller areas, or wider swaths")
-        good_obstacles = [o for _, o in obstacles if o is not None]
+        good_known = [o for _, o in known if o is not None]
+        good_obstacles = [o for _, o in obstacles if o is not None] + good_known
+        good_zones = [z for _, z in no_fly if z is not None]
         for path, v in vehicles:
+            for z in good_zones:
+                if _in_zone(v.start_m, z):
+                    self.f.add(_join(path, "start"), f"is inside no-fly zone {z.id}")
             for o in good_obstacles:
                 clearance = obstacle_clearance_m(v.start_m, o)
                 if clearance < v.safety_radius_m:
@@ -1002,6 +1200,8 @@ class _ScenarioParser:
             origin=origin,
             version=version,
             launch=launch,
+            no_fly=tuple(good_zones),
+            known_obstacles=tuple(good_known),
         )
 
     def _line_budget(self, area: Area, path: str, vehicles: Sequence[Vehicle]) -> int:
@@ -1028,7 +1228,7 @@ class _ScenarioParser:
 
     def _unique_ids(self, data: Mapping[str, Any]) -> None:
         first: dict[str, str] = {}
-        for section in ("vehicles", "areas", "key_targets", "obstacles"):
+        for section in ("vehicles", "areas", "key_targets", "obstacles", "known_obstacles", "no_fly"):
             items = data.get(section)
             if not isinstance(items, list):
                 continue
@@ -1038,7 +1238,7 @@ class _ScenarioParser:
                 ident, path = item["id"], f"{section}[{i}].id"
                 if ident in first:
                     self.f.add(path, f"duplicate id {_show(ident)} (also {first[ident]}); ids must be unique "
-                                     "across vehicles, areas, key targets and obstacles")
+                                     "across vehicles, areas, key targets, obstacles and no-fly zones")
                 else:
                     first[ident] = path
 
@@ -1048,7 +1248,7 @@ def _dirs(airframe_dirs: Sequence[str | os.PathLike[str]] | None) -> tuple[Path,
 
 
 def _parse(data: Any, lines: Mapping[str, int], pre_faults: Sequence[Fault], source: str,
-           airframe_dirs: Sequence[Path]) -> Scenario:
+           airframe_dirs: Sequence[Path], base_dir: str | os.PathLike[str] | None = None) -> Scenario:
     f = _Faults(lines)
     f.extend(pre_faults)
     if not isinstance(data, Mapping):
@@ -1056,10 +1256,21 @@ def _parse(data: Any, lines: Mapping[str, int], pre_faults: Sequence[Fault], sou
         f.add("", f"{source}: a scenario must be a YAML mapping (version, name, region, vehicles, ...), "
                   f"got {what}")
         raise ScenarioError(f.items)
+    geo = resolve_geography(data, base_dir)  # lon/lat entries and GeoJSON / KML files -> ENU
+    if geo.faults or geo.data is None:
+        for fault in geo.faults:
+            if ": " in fault.path or not fault.path:
+                f.extend([fault])  # in a referenced file: it names the file, feature and field
+            else:
+                f.add(fault.path, fault.message)
+        raise ScenarioError(f.items or [Fault("", f"{source}: invalid geographic input")])
+    if geo.data is not data:
+        f = _Faults(geo.remap_lines(lines))
+        f.extend(pre_faults)
     parser = _ScenarioParser(f, airframe_dirs)
-    scenario = parser.scenario(data)
+    scenario = parser.scenario(geo.data)
     if f.items or scenario is None:
-        raise ScenarioError(f.items or [Fault("", f"{source}: invalid scenario")])
+        raise ScenarioError(geo.annotate(f.items) or [Fault("", f"{source}: invalid scenario")])
     return scenario
 
 
@@ -1068,9 +1279,12 @@ def parse_scenario(
     *,
     source: str = "<memory>",
     airframe_dirs: Sequence[str | os.PathLike[str]] | None = None,
+    base_dir: str | os.PathLike[str] | None = None,
 ) -> Scenario:
-    """Validate a scenario given as plain data (the YAML's structure); raise every fault at once."""
-    return _parse(data, {}, (), source, _dirs(airframe_dirs))
+    """Validate a scenario given as plain data (the YAML's structure); raise every fault at once.
+    GeoJSON / KML files it names (``from:``) are read relative to ``base_dir`` (default: the working
+    directory)."""
+    return _parse(data, {}, (), source, _dirs(airframe_dirs), base_dir)
 
 
 def parse_scenario_yaml(
@@ -1078,12 +1292,14 @@ def parse_scenario_yaml(
     *,
     source: str = "<string>",
     airframe_dirs: Sequence[str | os.PathLike[str]] | None = None,
+    base_dir: str | os.PathLike[str] | None = None,
 ) -> Scenario:
-    """Validate scenario YAML text; faults carry the line they refer to."""
+    """Validate scenario YAML text; faults carry the line they refer to. Files it names (``from:``) are
+    relative to ``base_dir`` (default: the working directory)."""
     doc = _load_yaml(text, source)
     if doc.data is None and doc.faults and not doc.lines:
         raise ScenarioError(doc.faults)
-    return _parse(doc.data, doc.lines, doc.faults, source, _dirs(airframe_dirs))
+    return _parse(doc.data, doc.lines, doc.faults, source, _dirs(airframe_dirs), base_dir)
 
 
 def load_scenario(
@@ -1094,7 +1310,7 @@ def load_scenario(
     text, fault = _read_text(p)
     if text is None:
         raise ScenarioError([fault] if fault else [])
-    return parse_scenario_yaml(text, source=str(p), airframe_dirs=airframe_dirs)
+    return parse_scenario_yaml(text, source=str(p), airframe_dirs=airframe_dirs, base_dir=p.parent)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1204,21 +1420,31 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         d["sensing_range"] = _num(v.sensing_range_m)
         d["comm_range"] = _num(v.comm_range_m)
         d["safety_radius"] = _num(v.safety_radius_m)
-        d["swath_width"] = _num(v.swath_width_m)
+        if v.camera is None:
+            d["swath_width"] = _num(v.swath_width_m)
+        else:  # the swath is the camera's footprint: written as the camera, read back the same
+            c = v.camera
+            d["camera"] = {**({"name": c.name} if c.name else {}), "sensor_width": _num(c.sensor_width_mm),
+                           "sensor_height": _num(c.sensor_height_mm), "image_width": c.image_width_px,
+                           "image_height": c.image_height_px, "focal_length": _num(c.focal_length_mm),
+                           "orientation": c.orientation, "front_overlap": _num(v.front_overlap)}
         d["sensors"] = sorted(v.sensors)
         d["endurance"] = _num(v.endurance_s)
         vehicles.append(d)
     out["vehicles"] = vehicles
-    out["areas"] = [
-        {
+    out["areas"] = []
+    for a in s.areas:
+        ad: dict[str, Any] = {
             "id": a.id,
             "polygon": [[_num(x), _num(y)] for x, y in a.polygon_m],
-            "altitude": _num(a.altitude_m),
+            # a target GSD is written as such (its altitude is the cameras' again on reading)
+            **({"altitude": _num(a.altitude_m)} if a.gsd_cm_px is None else {"gsd": _num(a.gsd_cm_px)}),
             "sensors": sorted(a.sensors),
             "overlap": _num(a.overlap),
         }
-        for a in s.areas
-    ]
+        if a.holes_m:
+            ad["holes"] = [[[_num(x), _num(y)] for x, y in h] for h in a.holes_m]
+        out["areas"].append(ad)
     out["key_targets"] = [
         {
             "id": k.id,
@@ -1229,13 +1455,23 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         }
         for k in s.key_targets
     ]
-    obstacles = []
-    for o in s.obstacles:
+    def obstacle(o: Obstacle) -> dict[str, Any]:
         od: dict[str, Any] = {"id": o.id, "center": [_num(c) for c in o.center_m], "radius": _num(o.radius_m)}
         if o.height_m is not None:
             od["height"] = _num(o.height_m)
-        obstacles.append(od)
-    out["obstacles"] = obstacles
+        return od
+
+    known = {o.id for o in s.known_obstacles}
+    out["obstacles"] = [obstacle(o) for o in s.obstacles if o.id not in known]
+    if s.known_obstacles:
+        out["known_obstacles"] = [obstacle(o) for o in s.known_obstacles]
+    if s.no_fly:
+        out["no_fly"] = []
+        for z in s.no_fly:
+            zd: dict[str, Any] = {"id": z.id, "polygon": [[_num(x), _num(y)] for x, y in z.polygon_m]}
+            if z.holes_m:
+                zd["holes"] = [[[_num(x), _num(y)] for x, y in h] for h in z.holes_m]
+            out["no_fly"].append(zd)
     if s.launch != LaunchParams():
         lp = s.launch
         out["launch"] = {"margin": _num(lp.margin_m), "spacing": _num(lp.spacing_s),
