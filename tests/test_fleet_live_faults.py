@@ -2,7 +2,10 @@
 process, at 20x, with a seeded fault proxy dropping 20 % of every MAVLink datagram between each
 companion and its autopilot (and sending 5 % twice), holding 20 % of the Zenoh TCP chunks between
 companions for a retransmission, and a 120 s partition U1,U2 / U3,U4 while the key targets are being
-found. The autopilot links are signed, so every duplicate is a replay to refuse.
+found. The autopilot links are signed, so every duplicate is a replay to refuse. The companions may
+take a landed vehicle up again for a task it wins (``--allow-relaunch``, as ``make demo`` runs them): an
+upload slowed by the loss can outlast the old mission, and the vehicle holding a new orbit then lands
+before flying it.
 
 The fleet completes as a clean one does: every companion exits 0 with its mission done, every key target
 is measured by exactly one vehicle, no area's mapping lines are flown by two vehicles (0 conflicts), and
@@ -72,7 +75,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     res = _launcher().launch_fleet(
         str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0, timeout_s=300.0, quiet=True,
         loss=0.2, duplicate=0.05, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"],
-        fault_seed=1, mavlink_signing=True)
+        fault_seed=1, mavlink_signing=True, companion_args=("--allow-relaunch",))
     res["_plan"] = plan
     res["_scenario"] = sc
     return res
