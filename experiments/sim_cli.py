@@ -5,11 +5,11 @@
     comap-sim run SCENARIO [--valuation global|marginal] [--seed N] [--report out.json] [--plot DIR]
                            [--gaps-geojson gaps.geojson] [--geojson run.geojson] [--plan plan.json]
                            [--preplan-time S] [--preplan-generations N] [--dt S] [--loss P] [--time-cap S]
-    comap-sim batch DIR|FILE ... --out results.jsonl [--valuation global|marginal|both] [--jobs N]
-    comap-sim table1 [--seeds N] [--out docs/EXPERIMENTS.md] [--jobs N]
-    comap-sim safety [--scenarios 20] [--first 0] [--out docs/EXPERIMENTS.md] [--jobs N]
-    comap-sim soak [--scenarios N] [--jobs J] [--family F ...] [--seed S] [--out docs/EXPERIMENTS.md]
-                   [--json results.jsonl] [--preplan-generations N]
+    comap-sim batch DIR|FILE ... --output results.jsonl [--valuation global|marginal|both] [--jobs N]
+    comap-sim table1 [--seeds N] [--output docs/EXPERIMENTS.md] [--jobs N]
+    comap-sim safety [--scenarios 20] [--first 0] [--output docs/EXPERIMENTS.md] [--jobs N]
+    comap-sim soak [--scenarios N] [--jobs J] [--family F ...] [--seed S] [--output docs/EXPERIMENTS.md]
+                   [--jsonl results.jsonl] [--preplan-generations N] [--budget S] [--wall-budget S]
 
 ``run`` and ``batch`` take ``--no-correction``: the agents fly their plans blindly (Fig. 9 baseline);
 ``--no-launch-slots``: vehicles that share a launch site all start at t = 0 (``SimParams.launch_sequence``);
@@ -35,6 +35,7 @@ from rich.console import Console
 from rich.table import Table
 
 from common.adversarial import FAMILIES
+from common.cli_options import add_deprecated_alias
 from common.errors import ComapError, ScenarioError, describe_failure
 from common.fileio import atomic_open, refuse_clobber
 from common.gaps import gaps_geojson
@@ -47,7 +48,7 @@ from experiments import soak
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
 from experiments.sim_table1 import timed_table1
-from experiments.soak import DEFAULT_GENERATIONS
+from experiments.soak import DEFAULT_BUDGET_CPU_S, DEFAULT_BUDGET_WALL_FACTOR, DEFAULT_GENERATIONS
 from sitl_mock.fleetsim import VALUATIONS, SimParams
 from sitl_mock.report import build_report, report_line, write_report
 from sitl_mock.sim_flight import ACTIVITY_NAMES
@@ -64,6 +65,16 @@ def _positive(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def _budget(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0: no budget), got {text}")
     return v
 
 
@@ -194,8 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("batch", help="run many scenarios; one report per line")
     p.add_argument("inputs", nargs="+", metavar="DIR|FILE", help="scenario files, or directories of *.yaml")
     p.add_argument(
-        "--out", type=Path, required=True, metavar="FILE", help="results, one JSON report per line"
+        "-o", "--output", dest="out", type=Path, required=True, metavar="FILE",
+        help="results, one JSON report per line"
     )
+    add_deprecated_alias(p, "--out", "--output")
     p.add_argument("--valuation", choices=(*VALUATIONS, "both"), default="global")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     _sim_options(p)
@@ -205,7 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
         "table1", help="the paper's Table 1: global vs marginal on random paper-like scenarios"
     )
     p.add_argument("--seeds", type=_count, default=3, metavar="N", help="scenarios per key-target count")
-    p.add_argument("--out", type=Path, default=Path("docs/EXPERIMENTS.md"), metavar="FILE")
+    p.add_argument("-o", "--output", dest="out", type=Path, default=Path("docs/EXPERIMENTS.md"),
+                   metavar="FILE")
+    add_deprecated_alias(p, "--out", "--output")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_PREPLAN_GENERATIONS, metavar="N")
     p.add_argument("--correction", action="store_true",
@@ -218,7 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenarios", type=_count, default=20, metavar="N", help="random scenarios (default 20)")
     p.add_argument("--first", type=_index, default=0, metavar="K",
                    help="the first scenario: safety-sK (default 0; --first 20 --scenarios 80: s20 to s99)")
-    p.add_argument("--out", type=Path, default=Path("docs/EXPERIMENTS.md"), metavar="FILE")
+    p.add_argument("-o", "--output", dest="out", type=Path, default=Path("docs/EXPERIMENTS.md"),
+                   metavar="FILE")
+    add_deprecated_alias(p, "--out", "--output")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_PREPLAN_GENERATIONS, metavar="N")
     p.set_defaults(func=cmd_safety)
@@ -232,13 +249,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--family", action="extend", nargs="+", choices=tuple(FAMILIES), default=None, metavar="F",
                    help="only these families (default all: " + ", ".join(FAMILIES) + ")")
     p.add_argument("--seed", type=_index, default=0, metavar="S", help="seed of the scenario set (default 0)")
-    p.add_argument("--out", type=Path, default=None, metavar="FILE",
+    p.add_argument("-o", "--output", dest="out", type=Path, default=None, metavar="FILE",
                    help="write / replace the '## Soak' section of this markdown file")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="every run, one JSON line each")
+    add_deprecated_alias(p, "--out", "--output")
+    p.add_argument("--jsonl", dest="json", type=Path, default=None, metavar="FILE",
+                   help="every run, one JSON line each")
+    add_deprecated_alias(p, "--json", "--jsonl")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_GENERATIONS, metavar="N",
                    help=f"GA generations of each pre-plan (default {DEFAULT_GENERATIONS})")
     p.add_argument("--replay", type=Path, default=None, metavar="FILE",
-                   help="fly nothing: the table (and --out section) of the runs in an earlier --json file")
+                   help="fly nothing: the table (and --output section) of the runs in an earlier "
+                   "--jsonl file")
+    p.add_argument("--budget", type=_budget, default=DEFAULT_BUDGET_CPU_S, metavar="S",
+                   help=f"CPU seconds per run, each in a process of its own; a run over it is killed "
+                        f"and counted 'slow' (default {DEFAULT_BUDGET_CPU_S:g}; 0: no budget, all in this "
+                        "process)")
+    p.add_argument("--wall-budget", type=_positive, default=None, metavar="S",
+                   help=f"wall seconds per run (default {DEFAULT_BUDGET_WALL_FACTOR:g} x --budget)")
     p.set_defaults(func=cmd_soak)
     return parser
 
@@ -413,7 +440,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
     vals = list(VALUATIONS) if args.valuation == "both" else [args.valuation]
     jobs = [(sc, v) for sc in scenarios for v in vals]
     reports: list[dict[str, Any]] = []
-    refuse_clobber(args.out, paths, "--out")
+    refuse_clobber(args.out, paths, "--output")
     with atomic_open(args.out) as fh:
         if args.jobs <= 1:
             for sc, v in jobs:
@@ -485,7 +512,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
     else:
         runs = soak.run_soak(args.scenarios, families, seed=args.seed, jobs=args.jobs,
                              generations=args.preplan_generations,
-                             progress=lambda r: print(soak.progress_line(r), file=sys.stderr, flush=True))
+                             progress=lambda r: print(soak.progress_line(r), file=sys.stderr, flush=True),
+                             budget_cpu_s=args.budget or None, budget_wall_s=args.wall_budget)
         elapsed = time.perf_counter() - t0
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -494,8 +522,13 @@ def cmd_soak(args: argparse.Namespace) -> int:
         flags = f" --seed {seed}" if seed else ""
         flags += "".join(f" --family {f}" for f in args.family or ())
         command = f"comap-sim soak --scenarios {scenarios} --jobs {args.jobs}{flags}"
+        if args.budget != DEFAULT_BUDGET_CPU_S:
+            command += f" --budget {args.budget:g}"
+        if args.wall_budget is not None:
+            command += f" --wall-budget {args.wall_budget:g}"
         text = soak.soak_markdown(runs, seed=seed, generations=args.preplan_generations, jobs=args.jobs,
-                                  elapsed_s=elapsed, command=command)
+                                  elapsed_s=elapsed, command=command, budget_cpu_s=args.budget or None,
+                                  budget_wall_s=args.wall_budget)
         soak.write_soak_section(args.out, text)
     t = Table(title=f"comap-sim soak: {len(runs)} runs (a check's cell: runs with a violation (violations))")
     for col in soak.TABLE_HEADER:
