@@ -37,11 +37,14 @@ One step (docs/agent.md):
 
 from __future__ import annotations
 
+import base64
+import binascii
 import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -58,6 +61,7 @@ from common.agent_io import (
     SeenObstacle,
 )
 from common.coverage import polygon_distance_m
+from common.dubins import dubins2d_length_batch
 from common.errors import PlanError
 from common.lines import Line
 from common.messages import (
@@ -66,6 +70,7 @@ from common.messages import (
     Decoder,
     Grant,
     MarketState,
+    MessageError,
     Msg,
     ObstacleReport,
     PlanLeg,
@@ -78,6 +83,8 @@ from common.messages import (
     VehicleState,
 )
 from common.messages import Command as GcsCommand
+from common.messages import decode as decode_message
+from common.messages import encode as encode_message
 from common.orbits import OrbitAt, OrbitParams, SafeOrbit, safe_orbit
 from common.plan import (
     Progress,
@@ -91,6 +98,8 @@ from common.plan import (
     orbit_radius_m,
     remove_point_task,
     replace_area_lines,
+    vehicle_plan_from_json,
+    vehicle_plan_to_json,
 )
 from common.safety import ObstacleSet
 from common.types import Area, Vec3, Vehicle
@@ -114,9 +123,13 @@ from common.valuation import (
 from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
+from companion.lost import band_block, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
+# a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
+# the two radio ranges (a margin for flying off the plan between two broadcasts)
+LOST_REACH_FRAC = 0.9
 _MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 # flight modes that take the vehicle home or down: an override into one gives its key targets away
 RECALL_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
@@ -202,6 +215,17 @@ class AgentParams:
     # margins are taken from correction_params, the search knobs from ``orbit``); False: nominal orbits
     safe_orbits: bool = True
     orbit: OrbitParams = field(default_factory=OrbitParams)
+    # losing a member (docs/agent.md "Losing a member"): a peer heard before and silent this long (fleet
+    # seconds) while it should be heard (its announced position within radio reach, or its liveliness
+    # token gone) is lost: its open key targets are taken over and its unfinished areas re-auctioned
+    # (None: never). 30 x the 2 Hz state period of a neighbour, and well under a mission's length
+    lost_after_s: float | None = 60.0
+    # ... by this vehicle's own count only if it should have gone on hearing it for this long after it
+    # last did (30 states at 2 Hz): a vehicle that fell silent out of reach proves nothing
+    lost_evidence_s: float = 15.0
+    # peers that fell silent within this long of each other are taken for the other side of a split mesh
+    # (a partition), not for lost members: leaving radio reach one by one does not happen in step
+    split_window_s: float = 3.0
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",
@@ -213,7 +237,7 @@ class AgentParams:
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
-                     "watchdog_margin_s"):
+                     "watchdog_margin_s", "lost_evidence_s", "split_window_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -225,6 +249,8 @@ class AgentParams:
         if isinstance(self.max_relaunches, bool) or not isinstance(self.max_relaunches, int) \
                 or self.max_relaunches < 0:
             raise ValueError(f"max_relaunches: must be an integer >= 0, got {self.max_relaunches}")
+        if self.lost_after_s is not None and not (math.isfinite(self.lost_after_s) and self.lost_after_s > 0):
+            raise ValueError(f"lost_after_s: must be > 0 or None, got {self.lost_after_s}")
         if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
             raise ValueError(f"orbit_min_frac: must be in [0, 1], got {self.orbit_min_frac}")
         for name in ("sweep_reach_frac", "courier_reach_frac"):
@@ -452,6 +478,7 @@ class Agent:
         self._sweeps: dict[str, Sweep] = {}
         self._heard_at: dict[str, float] = {}  # neighbour -> when its last VehicleState arrived (own clock)
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
+        self._deferred_info: dict[str, TaskInfo] = {}
         self._courier: _Courier | None = None
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
@@ -482,6 +509,21 @@ class Agent:
         self.abandoned_areas: dict[str, str] = {}  # area -> why its lines were dropped
         self._area_started: set[str] = set()  # areas whose mapping lines the vehicle has flown
         self._started_at: dict[str, float] = {}  # point task -> when its orbit started
+        # losing a member (docs/agent.md "Losing a member")
+        self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
+        self.lost_peers: dict[str, float] = {}  # peer -> since when it is lost
+        self._gone: set[str] = set()  # peers whose liveliness token is gone (peer_gone)
+        # peer -> (when this vehicle last heard it, since when it has been within reach by its plan while
+        # silent, whether it was within reach that long: it should have been heard)
+        self._watch_silence: dict[str, tuple[float, float, bool]] = {}
+        self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
+        self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
+        self._area_locked: set[str] = set()
+        self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
+        self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
+        self._restored = False  # started from a journal: what others took meanwhile stays theirs
+        self._split_said: set[str] = set()  # silent peers held on the other side of a split (member_split)
+        self._restored_from: tuple[float, int] | None = None  # (journal time, line): logged at the first step
 
     def know_fleet(self, peers: Iterable[Peer]) -> None:
         """The rest of the fleet as the scenario and the pre-plan give it (:mod:`companion.fleet`):
@@ -602,6 +644,8 @@ class Agent:
         barred = self._barred(task.task_id)
         if barred is not None:
             return unable(barred)
+        if task.area_lines_m is not None:
+            return self._area_valuation(task)
         view = self.own_view(task)
         if self.paused is not None and (self._released_on_pause or view.task_id not in self._held()):
             return unable("operator")
@@ -757,6 +801,9 @@ class Agent:
                     total += self._held_extra_s(other)
                 except PlanError:
                     continue
+        for aid, extra in self._area_held.items():  # area tasks taken over later (losing a member)
+            if aid not in self._completed and self._order.get(aid, 0) > mine:
+                total += extra
         return total
 
     def _barred(self, tid: str) -> str | None:
@@ -806,13 +853,19 @@ class Agent:
             self._urgent = True
             self._plan_changed = False
         self._own = observations.own
+        if self._restored_from is not None:
+            t_j, line = self._restored_from
+            self._restored_from = None
+            self._log("restored", self.id, journal_t_s=t_j, revision=self.revision, line=line)
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
+        self._check_lost()
         outbox.extend(self._sense(observations))
         if self._orbits_stale:
             self._recheck_orbits()
         self._handle_auction_events()
         self._execute()
+        self._execute_areas()
         self._watchdog()
         if self._urgent or self._now - self._last_tick_s >= self.params.cycle_period_s:
             outbox.extend(self.auction.tick(self._now))
@@ -1000,6 +1053,17 @@ class Agent:
         p, offset = locate_offset(self.plan, own.position_m, self._progress,
                                   behind_m=self.params.locate_behind_m, ahead_m=ahead)
         x = np.asarray(own.position_m, dtype=float)
+        if self._relocate_all:  # restored from a journal: the vehicle flew on while nobody watched
+            self._relocate_all = False
+            near = self.params.relocate_offset_m
+            near = 0.5 * self.vehicle.turn_radius_m + 30.0 if near is None else near
+            s0 = self.plan.distance_m(self._progress)
+            found = find_ahead(self.plan, x, own.heading_rad, s0, self.plan.length_m, max_offset_m=near,
+                               max_turn_rad=math.radians(self.params.relocate_heading_deg))
+            if found is not None and self.plan.distance_m(found[0]) > s0:
+                p, offset = found
+                self._log("relocated", self.id, skipped_m=round(self.plan.distance_m(p) - s0, 1),
+                          offset_m=round(offset, 1), lost_s=0.0, line=p.line_index, restored=True)
         if self.plan.distance_m(p) >= self.plan.distance_m(self._progress):
             self._progress = p
             ln = self.plan.lines[min(p.line_index, len(self.plan.lines) - 1)]
@@ -1075,6 +1139,9 @@ class Agent:
         self.stats.last_malformed = f"{reason}: {detail}"
 
     def _dispatch(self, msg: Msg) -> list[Command]:
+        if msg.sender != self.id and (msg.sender in self.peers or not self._fleet_known) \
+                and not isinstance(msg, PrePlan | GcsCommand):
+            self._last_heard[msg.sender] = self._now
         if isinstance(msg, _MARKET_TYPES):
             self.auction.on_message(msg, self._now)
         elif isinstance(msg, VehicleState):
@@ -1153,6 +1220,8 @@ class Agent:
             for tid in sorted(self._held()):
                 if self.auction.release(tid, self._now):
                     self._log("released", tid, reason="recalled")
+            ahead = _areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
+            self._hand_areas_on(ahead, "recalled")
         self._urgent = True
 
     def _sense(self, obs: Observations) -> list[Msg]:
@@ -1211,13 +1280,27 @@ class Agent:
         held = set(self.auction.held_tasks())
         for tid in sorted(self.plan.point_tasks - held - self._completed - self._skip):
             self._remove(tid, "not held")
+        for aid in sorted(set(self._area_held) - held - self._completed):
+            self._remove_area(aid)
+        self._yield_areas()
         if self._finished and not self._relaunch(held):
             return
-        for tid in sorted(held - self.plan.point_tasks - self._completed):
+        for tid in sorted(held - self.plan.point_tasks - self._completed - set(self._area_held)):
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            self._insert(info)
+            if info.area_lines_m is not None and self._flew_own_area(info.task_id):
+                self.auction.complete(info.task_id, self._now)  # already mapped: done, nobody flies it again
+                self._completed.add(info.task_id)
+                self._urgent = True
+                self._log("mapped_area", info.task_id, flown_before=True)
+            elif info.area_lines_m is not None and info.task_id in _areas_ahead(self.plan, self._progress):
+                self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
+                self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
+            elif info.area_lines_m is not None:
+                self._insert_area(info)
+            else:
+                self._insert(info)
 
     def _relaunch(self, held: set[str]) -> bool:
         """A finished vehicle that holds a task it can fly is sent out again: its plan becomes
@@ -1392,10 +1475,12 @@ class Agent:
     def _drop_plan(self, reason: str) -> None:
         """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
         tasks it holds and has not flown are released (``reason``)."""
-        for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)):
+        ahead = _areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
+        handed = self._hand_areas_on(ahead, reason) if reason in ("vehicle_lost", "recalled") else set()
+        for aid in sorted(ahead - handed):
             self.abandoned_areas[aid] = reason
             self._log("area_abandoned", aid, reason=reason)
-        for tid in sorted(set(self.auction.held_tasks()) - self._completed - set(self.released)):
+        for tid in sorted(set(self.auction.held_tasks()) - self._completed - set(self.released) - handed):
             if not (self.auction.is_locked(tid) and tid in self._started):
                 self._release(tid, reason)
 
@@ -1406,12 +1491,14 @@ class Agent:
         cannot hear (companion.fleet); True if left."""
         if not (self.params.defer_to_sweeper and self.peers):
             return False
-        vehicles = {pid: p.vehicle for pid, p in self.peers.items()}
+        vehicles = {pid: p.vehicle for pid, p in self.peers.items() if pid not in self.lost_peers}
         vehicles[self.id] = self.vehicle
-        who = designated_sweeper(info, info.position_m, vehicles, self._sweeps, self.params.sweep_reach_frac)
+        sweeps = {pid: sw for pid, sw in self._sweeps.items() if pid not in self.lost_peers}
+        who = designated_sweeper(info, info.position_m, vehicles, sweeps, self.params.sweep_reach_frac)
         if who is None or who == self.id or self.in_contact(who):
             return False
         self.deferred[info.task_id] = who
+        self._deferred_info[info.task_id] = info
         self._log("deferred", info.task_id, to=who)
         return True
 
@@ -1693,6 +1780,420 @@ class Agent:
         self._plan_changed = True
         self._rem = None
 
+    # ------------------------------------------------------------------------------- state journal
+
+    JOURNAL_VERSION = 1
+
+    def journal(self, now: float) -> dict[str, object]:
+        """What a restarted companion needs to go on from where its vehicle is (JSON-ready): the plan
+        as it is now and the progress on it, the revision, what was measured, released, handed on, and
+        the market as this vehicle knew it (docs/agent.md "Losing a member")."""
+        obstacles = [[o.id, list(o.center_m), o.radius_m, o.height_m]
+                     for o in self.known_obstacles.values()]
+        return {
+            "version": self.JOURNAL_VERSION, "vehicle": self.id, "t_s": float(now),
+            "t0_s": self._t0, "revision": self.revision, "seq": self._seq,
+            "plan": vehicle_plan_to_json(self.plan),
+            "progress": [self._progress.line_index, self._progress.along_m],
+            "finished": self._finished, "recalled": self._recalled, "was_airborne": self._was_airborne,
+            "completed": sorted(self._completed), "locked": sorted(self._locked),
+            "started": sorted(self._started),
+            "seen_targets": sorted(self._seen_targets), "skip": sorted(self._skip),
+            "released": dict(self.released), "abandoned_areas": dict(self.abandoned_areas),
+            "unmeasurable": dict(self.unmeasurable), "area_held": dict(self._area_held),
+            "area_locked": sorted(self._area_locked), "handed_over": dict(self.handed_over),
+            "area_started": sorted(self._area_started), "relaunches": dict(self._relaunches),
+            "obstacles": obstacles,
+            # the market as the mesh carries it (the message codec's bytes, base64)
+            "market": base64.b64encode(encode_message(self.auction.market_state(now))).decode("ascii"),
+        }
+
+    @classmethod
+    def from_journal(cls, vehicle: Vehicle, preplan: VehiclePlan, journal: dict[str, object], *,
+                     fleet: str = "sim", params: AgentParams | None = None) -> Agent:
+        """An agent that goes on from ``journal`` (:meth:`journal`): the same plan and tasks, its first
+        step finds the vehicle wherever it has flown since on the plan ahead and lays the path from
+        there (never the pre-plan from its start); tasks others took meanwhile stay theirs.
+        ``ValueError`` if the journal is not this vehicle's or not readable."""
+        j: Any = journal
+        if j.get("version") != cls.JOURNAL_VERSION or j.get("vehicle") != vehicle.id:
+            raise ValueError(f"state journal: not a version-{cls.JOURNAL_VERSION} journal of {vehicle.id}")
+        agent = cls(vehicle, preplan, fleet=fleet, params=params)
+        try:
+            agent.plan = vehicle_plan_from_json(vehicle.id, j["plan"], "journal.plan")
+            line, along = j["progress"]
+            agent._progress = agent.plan.normalise(Progress(int(line), float(along)))
+            t0 = j.get("t0_s")
+            agent._t0 = None if t0 is None else float(t0)
+            agent._now = float(j["t_s"])
+            agent.revision = int(j["revision"]) + 1
+            agent._seq = int(j["seq"]) + 1000
+            agent._finished = bool(j["finished"])
+            agent._recalled = bool(j["recalled"])
+            agent._was_airborne = bool(j["was_airborne"])
+            agent._completed = set(j["completed"])
+            agent._locked = set(j["locked"])
+            agent._started = set(j["started"])
+            agent._seen_targets = set(j["seen_targets"])
+            agent._skip = set(j["skip"])
+            agent.released = dict(j["released"])
+            agent.abandoned_areas = dict(j["abandoned_areas"])
+            agent.unmeasurable = dict(j["unmeasurable"])
+            agent._area_held = {k: float(v) for k, v in dict(j["area_held"]).items()}
+            agent._area_locked = set(j["area_locked"])
+            agent.handed_over = dict(j["handed_over"])
+            agent._area_started = set(j["area_started"])
+            agent._relaunches = Counter(dict(j["relaunches"]))
+            for oid, c, r, h in j["obstacles"]:
+                agent.known_obstacles[oid] = SeenObstacle(oid, tuple(c), r, h)
+            market = decode_message(base64.b64decode(str(j["market"]), validate=True))
+        except (KeyError, TypeError, ValueError, PlanError, binascii.Error, MessageError) as exc:
+            raise ValueError(f"state journal of {vehicle.id}: {type(exc).__name__}: {exc}") from None
+        if not isinstance(market, MarketState):
+            raise ValueError(f"state journal of {vehicle.id}: market is not a MarketState")
+        agent.auction.restore(market)
+        if agent.known_obstacles:
+            agent._obstacles_changed()
+        agent._restored = True
+        agent._relocate_all = not agent._finished
+        agent._plan_changed = not agent._finished
+        agent._urgent = True
+        agent._restored_from = (float(j["t_s"]), agent._progress.line_index)
+        return agent
+
+    # -------------------------------------------------------------------------- losing a member
+
+    def peer_gone(self, vehicle_id: str, gone: bool = True) -> None:
+        """The mesh says ``vehicle_id``'s companion is gone (its Zenoh liveliness token was dropped), or
+        back (``gone=False``). A gone peer silent for ``lost_after_s`` is lost wherever it is."""
+        if gone:
+            self._gone.add(vehicle_id)
+        else:
+            self._gone.discard(vehicle_id)
+
+    def _where(self, pid: str) -> Sequence[float] | None:
+        """Where ``pid`` said it would be now: its broadcast plan interpolated (None once that plan is
+        older than ``plan_horizon_s`` or should be over: a plan it changed out of reach is not known, and
+        a late vehicle is not home on time), else its last state."""
+        ps = self.neighbour_plans.get(pid)
+        if ps is not None and ps.legs:
+            ts = [leg.t_s for leg in ps.legs]
+            if self._now - ps.sent_s > self.params.plan_horizon_s or self._now > ts[-1]:
+                return None
+            j = int(np.searchsorted(ts, self._now))
+            if j <= 0:
+                return ps.legs[0].position_m
+            a, b = ps.legs[j - 1], ps.legs[j]
+            f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
+            return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
+        st = self.neighbours.get(pid)
+        return None if st is None else st.position_m
+
+    def _reporters(self) -> list[tuple[str, PlanSummary]]:
+        """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
+        after = self.params.lost_after_s or math.inf
+        return [(nb, ps) for nb, ps in sorted(self.neighbour_plans.items())
+                if nb not in self.lost_peers and self._now - self._last_heard.get(nb, -math.inf) < after]
+
+    def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
+        """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
+        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges)."""
+        peer = self.peers.get(pid)
+        if peer is None:
+            return True
+        where = self._where(pid)
+        if where is None:
+            return False  # no telling where it is: its silence proves nothing
+        for lid, pos in listeners:
+            lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
+            reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
+            if not math.isfinite(reach) or math.dist(where, pos) <= LOST_REACH_FRAC * reach:
+                return True
+        return False
+
+    def _check_lost(self) -> None:
+        """Declare lost (event ``member_lost``) a peer this vehicle stopped hearing while it should have
+        heard it, and has not heard since for ``lost_after_s``: for ``lost_evidence_s`` after it was last
+        heard, where it said it would be (its broadcast plan) stayed within ``LOST_REACH_FRAC`` of the two
+        radio ranges for ``lost_evidence_s`` at a stretch; or whose liveliness
+        token is gone; or that a neighbour holds lost (``PlanSummary.lost``) and that this vehicle has not
+        heard for ``lost_after_s`` either. Nobody must have heard it meanwhile (``PlanSummary.heard`` of
+        the neighbours). Found again once anyone has (``member_rejoined``). A peer that went out of reach
+        is never lost by this vehicle's own count: where it flies then is a guess (its plan may have
+        changed since), and silence is what radio islands are made of."""
+        after = self.params.lost_after_s
+        if after is None or self._own is None:
+            return
+        reporters = self._reporters()
+        last: dict[str, float] = dict(self._last_heard)
+        said_lost: set[str] = set()
+        for _, ps in reporters:
+            for pid, t in zip(ps.heard or (), ps.heard_s or (), strict=False):
+                if pid != self.id and (pid in self.peers or not self._fleet_known):
+                    last[pid] = max(last.get(pid, -math.inf), float(t))
+            said_lost.update(ps.lost or ())
+        me = [(self.id, self._own.position_m)]
+        changed = False
+        for pid, t in sorted(last.items()):
+            silent = self._now - t
+            own_t = self._last_heard.get(pid, -math.inf)
+            # (when last heard, since when it has been within reach by its plan while silent, suspect)
+            watch = self._watch_silence.get(pid)
+            if watch is None or watch[0] != own_t:
+                watch = (own_t, own_t, False)
+            if not watch[2] and self._now - own_t > self.params.contact_timeout_s:
+                if not self._expected(pid, me):
+                    watch = (own_t, math.inf, False)  # out of reach: its silence proves nothing (yet)
+                else:
+                    since = min(watch[1], self._now)
+                    watch = (own_t, since, self._now - since >= self.params.lost_evidence_s)
+            self._watch_silence[pid] = watch
+            if silent < after:
+                self._split_said.discard(pid)
+            if pid in self.lost_peers:
+                if silent < after:
+                    since = self.lost_peers.pop(pid)
+                    changed = True
+                    self._log("member_rejoined", pid, lost_s=self._now - since)
+                    self._give_areas_back(pid)
+                continue
+            if silent < after or self._now - own_t < after:
+                continue
+            gone = pid in self._gone
+            told = pid in said_lost
+            # two or more peers that fell silent at the same moment (to everyone this vehicle hears
+            # from) are on the other side of a split mesh, not lost: a split is waited out
+            split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= self.params.split_window_s
+                     and self._now - tq >= after]
+            if split and not gone:
+                if pid not in self._split_said:
+                    self._split_said.add(pid)
+                    self._log("member_split", pid, silent_s=silent, together=sorted(split))
+                continue
+            if gone or told or (watch[2] and math.isfinite(own_t)):
+                self.lost_peers[pid] = self._now
+                changed = True
+                self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
+        if changed:
+            self.auction.set_lost(self.lost_peers)
+            self._urgent = True
+            for pid in sorted(self.lost_peers):
+                if self.lost_peers[pid] == self._now:
+                    self._take_areas(pid)
+                    for tid in sorted(t for t, who in self.deferred.items() if who == pid):
+                        del self.deferred[tid]  # left to a sweeper now lost: into the market after all
+                        self.auction.on_discover(self._deferred_info[tid], self._now)
+                        self._log("undeferred", tid, lost=pid)
+
+    def _give_areas_back(self, pid: str) -> None:
+        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
+        to it (their chains abandoned, their lines out of the plan): it still flies them, or has."""
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
+            rec = self.auction.record(aid)
+            if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
+                continue
+            if self.auction.give_up(aid, self._now):
+                self._remove_area(aid)
+                self._log("given_back", aid, to=pid)
+
+    def _area_task(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float,
+                   speed_m_s: float) -> TaskInfo | None:
+        area = self.areas.get(aid)
+        if area is None or not band:
+            return None
+        length = sum(math.hypot(x1 - x0, y1 - y0) for x0, y0, x1, y1 in band)
+        x0, y0 = band[0][0], band[0][1]
+        return TaskInfo(aid, (float(x0), float(y0), float(area.altitude_m)), frozenset(area.sensors), 1.0,
+                        length / max(speed_m_s, 1e-6), self.id, self._now,
+                        area_lines_m=tuple(float(v) for seg in band for v in seg),
+                        area_swath_m=float(swath_m))
+
+    def _take_areas(self, pid: str) -> None:
+        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid."""
+        peer = self.peers.get(pid)
+        if peer is None or peer.preplan is None or not self.areas:
+            return
+        left = unfinished_area_lines(peer.preplan, self.neighbour_plans.get(pid), self.areas)
+        for aid, band in left.items():
+            info = self._area_task(aid, band, peer.vehicle.swath_width_m, peer.vehicle.speed_m_s)
+            if info is not None and self.auction.take_over_area(info, pid, self._now):
+                self._log("area_taken_over", aid, origin=pid, lines=len(band))
+
+    def _hand_areas_on(self, ahead: set[str], reason: str) -> set[str]:
+        """The vehicle stops early (landing, recall): the lines it has not flown of each area ahead go
+        to the market, held by it at ``+inf`` (``released``), so any able vehicle's claim takes them."""
+        handed: set[str] = set()
+        if not self.areas:
+            return handed
+        k = self.plan.normalise(self._progress).line_index
+        for aid in sorted(ahead):
+            if self.auction.chains(aid):
+                continue
+            band = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
+                    for ln in self.plan.lines[k + 1:] if ln.kind == "mapping" and ln.task == aid]
+            info = self._area_task(aid, band, self.vehicle.swath_width_m, self.vehicle.speed_m_s)
+            if info is None:
+                continue
+            self.released[aid] = reason
+            self.auction.on_discover(info, self._now)
+            self._area_held.pop(aid, None)
+            handed.add(aid)
+            self._log("released", aid, reason=reason, task_kind="area", lines=len(band))
+        return handed
+
+    def _flew_own_area(self, aid: str) -> bool:
+        """Area ``aid`` is one of this vehicle's pre-planned areas and it has flown all of its lines (it
+        started it, and nothing of it is ahead, handed on or abandoned): an area task of it (taken over
+        while this vehicle was thought lost, from what it had broadcast before) asks for ground it mapped."""
+        gone = (self._area_held, self.handed_over, self.abandoned_areas, self.released)
+        return (aid in self.preplan.tasks and aid in self._area_started and not any(aid in g for g in gone)
+                and aid not in _areas_ahead(self.plan, self._progress))
+
+    def _area_cost_of(self, task: TaskInfo) -> tuple[float, tuple[Line, ...]]:
+        """``(E in s, block)``: the area task's lines for this airframe flown before the way home."""
+        n = len(self.plan.lines)
+        hit = self._area_cost.get(task.task_id)
+        if hit is not None and hit[0] is self.plan and hit[1] == n:
+            return hit[2], hit[3]
+        area = self.areas[task.task_id]
+        home = self.plan.lines[-1]
+        q0 = self.plan.line_start_pose(n - 1)
+        block = band_block(area, self.vehicle, segments(task.area_lines_m), task.area_swath_m or 0.0, q0)
+        extra = math.inf
+        if block:
+            first, last = block[0], block[-1]
+            a = [[q0.x_m, q0.y_m, q0.heading_rad], [last.end_m[0], last.end_m[1], last.end_heading_rad]]
+            b = [[first.start_m[0], first.start_m[1], first.start_heading_rad],
+                 [home.end_m[0], home.end_m[1], home.end_heading_rad]]
+            legs = dubins2d_length_batch(np.array(a), np.array(b), self.vehicle.turn_radius_m)
+            extra_m = float(legs.sum()) + sum(ln.length_m for ln in block) - home.length_m
+            extra = max(extra_m, 0.0) / self.plan.speed_m_s
+        self._area_cost[task.task_id] = (self.plan, n, extra, block)
+        return extra, block
+
+    def _area_valuation(self, task: TaskInfo) -> Bid:
+        """An area task's bid: the plan's time with the task's lines flown before the way home."""
+        aid = task.task_id
+        barred = self._barred(aid)
+        if barred is not None:
+            return unable(barred)
+        plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
+        area = self.areas.get(aid)
+        if area is None or not area.mappable_by(self.vehicle):
+            return unable("sensor")
+        own = aid in _areas_ahead(self.plan, self._progress) and aid not in self.released
+        if self._flew_own_area(aid):
+            return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
+        if aid in self._area_held or (own and aid not in self.handed_over):
+            e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
+            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+        if self._finished or self.paused is not None:
+            return unable("finished")
+        if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
+            return unable("behind", plan_s)
+        extra, _ = self._area_cost_of(task)
+        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+
+    def _insert_area(self, info: TaskInfo) -> bool:
+        """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
+        way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
+        aid = info.task_id
+        n = len(self.plan.lines)
+        if aid not in self.areas or self.plan.normalise(self._progress).line_index >= n - 1:
+            return self._release(aid, "plan_error")
+        extra, block = self._area_cost_of(info)
+        if not block or not math.isfinite(extra):
+            return self._release(aid, "plan_error")
+        step = self.params.step_m
+        home = self.plan.lines[-1]
+        q0 = self.plan.line_start_pose(n - 1)
+        first, last = block[0], block[-1]
+        lines = (*self.plan.lines[:n - 1],
+                 navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle, aid, step),
+                 *block,
+                 navigation_line((*last.end_m, last.end_heading_rad, 0.0),
+                                 (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
+        pitch = (*self.plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+        before = self.plan.flight_time_s
+        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
+                                   pitch))
+        self._area_held[aid] = extra
+        self._order[aid] = max(self._order.values(), default=0) + 1
+        self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
+                  extra_s=extra, added_s=self.plan.flight_time_s - before)
+        return True
+
+    def _area_span(self, aid: str) -> tuple[int, int] | None:
+        """First and last index of the plan's lines of area ``aid`` (its way in included)."""
+        idx = [i for i, ln in enumerate(self.plan.lines) if ln.task == aid]
+        return (idx[0], idx[-1]) if idx else None
+
+    def _cut_area(self, aid: str) -> bool:
+        """Take the lines of area ``aid`` not yet entered out of the plan, one navigation leg joining
+        what was before them to the end of the leg after them. False if nothing could be cut."""
+        span = self._area_span(aid)
+        if span is None:
+            return False
+        i0, i1 = span
+        k = self.plan.normalise(self._progress).line_index
+        start = max(i0, k + 1)
+        if start > i1 or i1 + 1 >= len(self.plan.lines):
+            return False
+        out = self.plan.lines[i1 + 1]
+        if out.kind != "navigation":
+            return False
+        prev = self.plan.lines[start - 1]
+        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
+        leg = navigation_line(q0, (*out.end_m, out.end_heading_rad, 0.0), self.vehicle, out.task,
+                              self.params.step_m)
+        lines = (*self.plan.lines[:start], leg, *self.plan.lines[i1 + 2:])
+        sp = self.plan.start_pitch_rad
+        pitch = (*sp[:start], 0.0, *sp[i1 + 2:])
+        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
+                                   pitch))
+        return True
+
+    def _remove_area(self, aid: str) -> None:
+        """An area task no longer held (granted to a better bidder before it was entered) leaves the plan."""
+        self._area_held.pop(aid, None)
+        if aid not in self._area_locked and self._cut_area(aid):
+            self._log("removed", aid, task_kind="area")
+
+    def _yield_areas(self) -> None:
+        """A pre-planned area another vehicle has started or finished (it took it over while it could not
+        hear this one, from what this one had broadcast): its lines not yet entered leave the plan
+        (``handed_over``). One taken over and not started goes back to this vehicle as soon as the taker
+        hears it (:meth:`_give_areas_back`), so it is kept meanwhile."""
+        for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self._area_held)
+                          - set(self.handed_over)):
+            rec = self.auction.record(aid)
+            if rec is None or rec.holder in (None, self.id) or rec.status not in ("locked", "done"):
+                continue
+            self.handed_over[aid] = rec.holder
+            cut = self._cut_area(aid)
+            self._log("handed_over", aid, to=rec.holder, cut=cut)
+
+    def _execute_areas(self) -> None:
+        """An area task is locked once its way in is entered and complete once its lines are flown."""
+        k = self.plan.normalise(self._progress).line_index
+        for aid in sorted(set(self._area_held) - self._completed):
+            span = self._area_span(aid)
+            if span is None:
+                continue
+            if aid not in self._area_locked and k >= span[0]:
+                if not self.auction.lock(aid, self._now):
+                    self._log("lock_failed", aid, holder=self.auction.holder(aid))
+                    self._remove_area(aid)
+                    continue
+                self._area_locked.add(aid)
+                self._urgent = True
+                self._log("locked", aid, task_kind="area")
+            if aid in self._area_locked and k > span[1]:
+                self.auction.complete(aid, self._now)
+                self._completed.add(aid)
+                self._urgent = True
+                self._log("mapped_area", aid)
+
     def _execute(self) -> None:
         """Lock before each orbit, note its start, complete it after."""
         lead_m = self.params.lock_lead_s * self.plan.speed_m_s
@@ -1801,8 +2302,11 @@ class Agent:
             ln = lines[li]
             legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
         tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
+        heard = sorted(self._last_heard.items())
         return PlanSummary(self.id, self._next_seq(), self._now, self.revision, tasks, tuple(legs),
-                           plan.remaining_time_s(p), self.flown_s)
+                           plan.remaining_time_s(p), self.flown_s, heard=tuple(h for h, _ in heard) or None,
+                           heard_s=tuple(float(t) for _, t in heard) or None,
+                           lost=tuple(sorted(self.lost_peers)) or None)
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
         clean = {k: (_num(v) if isinstance(v, float) else v) for k, v in data.items()}

@@ -4,7 +4,7 @@
 ::
 
     python -m deploy.launch_fleet --scenario builtin:paper-4x12 --plan out/plan.json --out out/fleet \\
-        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh]
+        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh] [--kill U4@600 [--restart-after 60]]
 
     from deploy.launch_fleet import launch_fleet
     result = launch_fleet("builtin:paper-4x12", "out/plan.json", "out/fleet", speed_factor=40, timeout_s=600)
@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import signal
@@ -73,6 +74,7 @@ from mavlink_io.faultproxy import FaultProxy, Faults, Partition
 from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
 from mesh.tls import SENSORS_CN, init_tls, zenoh_config_file
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
+from sitl_mock.faults import parse_fail
 from sitl_mock.server import MockFleet
 from sitl_mock.world_zenoh import WorldPublisher
 
@@ -116,7 +118,8 @@ def _companion_cmd(scenario_arg: str, plan_path: Path | None, vid: str, mav_port
            "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--zenoh-listen", listen,
            "--speed-factor", f"{speed:g}", "--fleet", fleet, "--fleet-clock", "boot", "--start",
            "--valuation", valuation, "--events", str(out / f"{vid}.events.jsonl"),
-           "--summary", str(out / f"{vid}.summary.json"), "--status-period", "5", *security]
+           "--summary", str(out / f"{vid}.summary.json"), "--status-period", "5",
+           "--state-dir", str(out / "state"), *security]
     for c in connect:
         cmd += ["--zenoh-connect", c]
     return cmd + list(extra)
@@ -183,7 +186,8 @@ def launch_fleet(
     sitl_process: bool = False, vehicles: Sequence[str] | None = None, companion_args: Sequence[str] = (),
     quiet: bool = False, plan_over_zenoh: bool = False, insecure: bool = False,
     attacker: Callable[[dict[str, Any]], None] | None = None, tls: bool = False,
-    launch_delay_s: float = LAUNCH_DELAY_S, loss: float = 0.0, mavlink_loss: float | None = None,
+    launch_delay_s: float = LAUNCH_DELAY_S, kills: Sequence[tuple[str, float]] = (),
+    restart_after_s: float | None = None, loss: float = 0.0, mavlink_loss: float | None = None,
     delay_s: float = 0.0, duplicate: float = 0.0, partitions: Sequence[str | Partition] = (),
     fault_seed: int = 0, mavlink_signing: bool = False,
 ) -> dict[str, Any]:
@@ -194,7 +198,12 @@ def launch_fleet(
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
     first take-off given to every companion when vehicles share a launch site; else None), ``faults``
-    (network faults, module docstring: the settings and each route's counters; else None)."""
+    (network faults, module docstring: the settings and each route's counters; else None).
+
+    ``kills``: ``(vehicle, T)``: that companion is killed (SIGKILL, no clean-up) at mission time ``T``
+    (fleet seconds since the companions were started) and, with ``restart_after_s``, started again that
+    many fleet seconds later with the same command line (it goes on from its ``--state-dir`` journal,
+    ``out/state``); ``kills`` in the result says when."""
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -208,6 +217,10 @@ def launch_fleet(
     for vid in ids:
         for suffix in (".events.jsonl", ".summary.json"):
             (out / f"{vid}{suffix}").unlink(missing_ok=True)
+        (out / "state" / f"{vid}.journal.json").unlink(missing_ok=True)  # a new run starts afresh
+    for vid, _ in kills:
+        if vid not in ids:
+            raise ValueError(f"--kill: {vid} is not a vehicle of this fleet ({', '.join(ids)})")
     if tls and insecure:
         raise ValueError("--tls needs the run's keys: it excludes --insecure")
     parts = [p if isinstance(p, Partition) else Partition.parse(p) for p in partitions]
@@ -258,7 +271,9 @@ def launch_fleet(
     sitl_log: IO[bytes] | None = None
     gcs: subprocess.Popen[bytes] | None = None
     procs: dict[str, subprocess.Popen[bytes]] = {}
+    cmds: dict[str, list[str]] = {}
     logs: dict[str, IO[bytes]] = {}
+    killed: dict[str, dict[str, Any]] = {}
     t0 = time.monotonic()
     timed_out = False
     try:
@@ -321,6 +336,7 @@ def launch_fleet(
                                  connect, speed_factor, fleet, out, valuation, extra,
                                  sec + _zc(vid))
             logs[vid] = (out / f"{vid}.log").open("wb")
+            cmds[vid] = cmd
             procs[vid] = subprocess.Popen(cmd, stdout=logs[vid], stderr=subprocess.STDOUT)
             earlier.append(z_comp[vid])
             peers_before.append(vid)
@@ -331,7 +347,31 @@ def launch_fleet(
         if attacker is not None:
             attacker({"fleet": fleet, "endpoints": list(earlier), "keys": None if insecure else keys_dir,
                       "vehicles": list(ids), "gcs": GCS_ID})
-        while any(p.poll() is None for p in procs.values()):
+        def fleet_now() -> float:
+            return mock.sim_time_s if mock is not None else (time.monotonic() - t0) * speed_factor
+
+        mission0 = fleet_now()
+        pending = sorted(((at, vid) for vid, at in kills), reverse=True)
+        restarts: list[tuple[float, str]] = []
+        while any(p.poll() is None for p in procs.values()) or restarts:
+            t_m = fleet_now() - mission0
+            while pending and t_m >= pending[-1][0]:
+                _, vid = pending.pop()
+                if procs[vid].poll() is None:
+                    procs[vid].send_signal(signal.SIGKILL)  # kill -9: no clean-up, no last journal
+                    procs[vid].wait()
+                    killed[vid] = {"at_s": round(t_m, 1), "restarted_at_s": None}
+                    say(f"{vid}: companion killed (SIGKILL) at mission time {t_m:.0f} s")
+                    if restart_after_s is not None:
+                        restarts.append((t_m + restart_after_s, vid))
+            for item in [r for r in restarts if t_m >= r[0]]:
+                restarts.remove(item)
+                vid = item[1]
+                logs[vid].write(f"\n--- launch_fleet: restarted at mission time {t_m:.0f} s ---\n".encode())
+                logs[vid].flush()
+                procs[vid] = subprocess.Popen(cmds[vid], stdout=logs[vid], stderr=subprocess.STDOUT)
+                killed[vid]["restarted_at_s"] = round(t_m, 1)
+                say(f"{vid}: companion restarted at mission time {t_m:.0f} s, pid {procs[vid].pid}")
             if time.monotonic() - t0 > timeout_s:
                 timed_out = True
                 say(f"timeout after {timeout_s:g} s: stopping")
@@ -373,7 +413,7 @@ def launch_fleet(
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
                               "gcs": None, "secure": not insecure,
-                              "launch_at_s": launch_at, "faults": None}
+                              "launch_at_s": launch_at, "kills": killed, "faults": None}
     if proxy is not None:
         result["faults"] = {"seed": fault_seed, "loss": loss, "mavlink_loss": mav_loss, "delay_s": delay_s,
                             "duplicate": duplicate,
@@ -447,12 +487,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--allow-relaunch", action="store_true",
                    help="companions may arm and take off a landed vehicle again "
                         "(comap-companion --allow-relaunch)")
+    p.add_argument("--kill", action="append", default=[], metavar="VEHICLE@T",
+                   help="kill -9 that companion at mission time T (fleet s since the companions started)")
+    p.add_argument("--restart-after", type=float, default=None, metavar="S",
+                   help="start each killed companion again S fleet seconds later, same command line "
+                        "(it goes on from its --state-dir journal)")
     args = p.parse_args(argv)
+    try:
+        kills = [(k.vehicle, k.at_s) for k in (parse_fail(t, "--kill") for t in args.kill)]
+    except ValueError as exc:
+        print(f"launch_fleet: {exc}", file=sys.stderr)
+        return 2
+    if args.restart_after is not None and not (math.isfinite(args.restart_after) and args.restart_after > 0):
+        print(f"launch_fleet: --restart-after must be > 0 s, got {args.restart_after:g}", file=sys.stderr)
+        return 2
+    if args.restart_after is not None and not kills:
+        print("launch_fleet: --restart-after needs --kill", file=sys.stderr)
+        return 2
     try:
         res = launch_fleet(args.scenario, args.plan, args.out, args.speed, args.timeout, fleet=args.fleet,
                            valuation=args.valuation, sitl_process=args.sitl_process,
                            plan_over_zenoh=args.plan_over_zenoh, insecure=args.insecure, tls=args.tls,
-                           launch_delay_s=args.launch_delay, loss=args.loss, mavlink_loss=args.mavlink_loss,
+                           launch_delay_s=args.launch_delay, kills=kills, restart_after_s=args.restart_after,
+                           loss=args.loss, mavlink_loss=args.mavlink_loss,
                            delay_s=args.delay, duplicate=args.duplicate, partitions=args.partition,
                            fault_seed=args.fault_seed, mavlink_signing=args.mavlink_signing,
                            companion_args=["--allow-relaunch"] if args.allow_relaunch else [])
@@ -473,7 +530,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{t['duplicated']} duplicated, {t['partitioned']} cut and {t['resets']} links reset by "
               "partitions")
     print(f"fleet: {res['wall_s']:.1f} s wall, sim {res['sim_time_s']}, results in {args.out / 'fleet.json'}")
-    ok = not res["timed_out"] and all(v["exit_code"] == 0 for v in res["vehicles"].values())
+    gone = {vid for vid, k in res["kills"].items() if k["restarted_at_s"] is None}  # killed for good
+    ok = not res["timed_out"] and all(v["exit_code"] == 0 for vid, v in res["vehicles"].items()
+                                      if vid not in gone)
     ok = ok and (res["gcs"] is None or res["gcs"]["exit_code"] == 0)
     return 0 if ok else 1
 
