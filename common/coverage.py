@@ -34,7 +34,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import shapely
 from numpy.typing import ArrayLike, NDArray
+from shapely import affinity
 
 from common.dubins import (
     _TURNS,
@@ -46,6 +48,7 @@ from common.dubins import (
     dubins2d_length_batch,
 )
 from common.errors import GeometryError
+from common.keepout import KeepOut, route_many
 from common.lines import Line
 from common.safety import _point_polyline_distance
 from common.types import Area, Obstacle, Scenario, Vehicle
@@ -591,16 +594,21 @@ def _maneuvers(task: str, q0s: FloatArray, q1s: FloatArray, radius: float, z: fl
 
 def layout_area(
     area: Area, vehicle: Vehicle, entry: int = 0, *, pattern: Pattern = "auto",
-    lead_in_m: float | None = None, sweep_angle_rad: float | None = None,
+    lead_in_m: float | None = None, sweep_angle_rad: float | None = None, keep_out: KeepOut | None = None,
 ) -> AreaLayout:
     """Lay one entry alternative of ``area`` for ``vehicle``.
 
     ``sweep_angle_rad`` forces the line direction (otherwise searched); ``lead_in_m`` extends every
     line at both ends beyond the exact swath-covering extent (default :data:`DEFAULT_LEAD_IN_M`).
+    ``keep_out``: where the vehicle may not fly (``common.keepout``); lines are clipped by it and
+    turns routed round it. A non-convex area, one with holes or one near a keep-out is laid in strip
+    pieces (:func:`_complex_layouts`); a plain convex one as always.
     """
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     lead = _lead(lead_in_m)
+    if needs_pieces(area, vehicle, keep_out):
+        return _complex_layouts(area, vehicle, pattern, lead, keep_out, sweep_angle_rad, [entry])[0]
     spacing, swath = _spacing(area, vehicle)
     if sweep_angle_rad is None:
         sw = _search(area, vehicle, pattern, lead, ANGLE_STEP_RAD)
@@ -611,11 +619,14 @@ def layout_area(
 
 def layout_alternatives(
     area: Area, vehicle: Vehicle, *, pattern: Pattern = "auto", lead_in_m: float | None = None,
+    keep_out: KeepOut | None = None,
 ) -> tuple[AreaLayout, ...]:
     """Every entry/exit alternative of ``area`` for ``vehicle``; ``result[e] == layout_area(..., e)``."""
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     lead = _lead(lead_in_m)
+    if needs_pieces(area, vehicle, keep_out):
+        return tuple(_complex_layouts(area, vehicle, pattern, lead, keep_out, None, None))
     spacing, swath = _spacing(area, vehicle)
     sw = _search(area, vehicle, pattern, lead, ANGLE_STEP_RAD)
     return tuple(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath))
@@ -623,16 +634,268 @@ def layout_alternatives(
 
 def layouts_at_angle(
     area: Area, vehicle: Vehicle, sweep_angle_rad: float, *, pattern: Pattern = "auto",
-    lead_in_m: float | None = None,
+    lead_in_m: float | None = None, keep_out: KeepOut | None = None,
 ) -> tuple[AreaLayout, ...]:
     """Every entry/exit alternative of ``area`` for ``vehicle`` with its lines at ``sweep_angle_rad``
     (an online re-layout round obstacles tries several angles: ``companion.relayout``)."""
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     lead = _lead(lead_in_m)
+    if needs_pieces(area, vehicle, keep_out):
+        return tuple(_complex_layouts(area, vehicle, pattern, lead, keep_out,
+                                      float(sweep_angle_rad) % math.pi, None))
     spacing, swath = _spacing(area, vehicle)
     sw = _sweep(_polygon(area), float(sweep_angle_rad) % math.pi, spacing, swath, lead)
     return tuple(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath))
+
+
+# ------------------------------------------------------------- non-convex areas, holes, keep-outs
+PIECE_ANGLE_STEP_RAD = math.radians(2.0)  # coarse grid of the strip-piece angle search
+TURN_ROOM_RADII = 1.5  # a line clipped by a keep-out ends this many turn radii before it
+_MIN_PIECE_M2 = 1e-2  # strip pieces of less ground than this are dropped
+
+
+def is_convex(polygon: Sequence[tuple[float, float]]) -> bool:
+    """Whether a simple polygon's vertices all turn the same way."""
+    p = np.asarray(polygon, dtype=float)
+    d = np.roll(p, -1, axis=0) - p
+    cross = d[:, 0] * np.roll(d[:, 1], -1) - d[:, 1] * np.roll(d[:, 0], -1)
+    return bool(np.all(cross >= -1e-9) or np.all(cross <= 1e-9))
+
+
+def area_geometry(area: Area) -> shapely.Polygon:
+    """The area's ground to map as a shapely polygon (its holes removed)."""
+    return shapely.Polygon(area.polygon_m, area.holes_m)
+
+
+def needs_pieces(area: Area, vehicle: Vehicle, keep_out: KeepOut | None) -> bool:
+    """Whether ``area`` is laid in strip pieces: it is non-convex, has holes, or the vehicle's
+    keep-out comes within two turn radii and a swath of it."""
+    if area.holes_m or not is_convex(area.polygon_m):
+        return True
+    if keep_out is None:
+        return False
+    reach = 2.0 * vehicle.turn_radius_m + vehicle.swath_width_m
+    return bool(shapely.dwithin(keep_out.geometry, shapely.Polygon(area.polygon_m), reach))
+
+
+@dataclass(frozen=True)
+class _PieceSweep:
+    """The strips of one angle that hold ground to map: a :class:`_Sweep` (each strip from its first
+    piece's start to its last piece's end) and the pieces ``(k, 2)`` (u intervals) of every strip."""
+
+    sweep: _Sweep
+    pieces: tuple[FloatArray, ...]
+
+
+def _rotated(geom: shapely.Geometry, angle: float) -> shapely.Geometry:
+    c, s = math.cos(angle), math.sin(angle)
+    return affinity.affine_transform(geom, [c, s, -s, c, 0.0, 0.0])  # (x, y) -> (u, v)
+
+
+def _intervals(geoms: NDArray[np.object_], n: int, min_area: float | None) -> list[FloatArray]:
+    """Per input geometry (``n`` of them), the sorted, merged u extents ``(k, 2)`` of its parts."""
+    parts, index = shapely.get_parts(geoms, return_index=True)
+    out: list[list[list[float]]] = [[] for _ in range(n)]
+    if len(parts):
+        b = shapely.bounds(parts)
+        keep = np.ones(len(parts), dtype=bool) if min_area is None else shapely.area(parts) > min_area
+        if min_area is None:
+            keep &= shapely.length(parts) > 0.0
+        for i, lo, hi in zip(index[keep].tolist(), b[keep, 0].tolist(), b[keep, 2].tolist(), strict=True):
+            out[i].append([lo, hi])
+    merged: list[FloatArray] = []
+    for iv in out:
+        iv.sort()
+        m: list[list[float]] = []
+        for lo, hi in iv:
+            if m and lo <= m[-1][1] + 1e-6:
+                m[-1][1] = max(m[-1][1], hi)
+            else:
+                m.append([lo, hi])
+        merged.append(np.asarray(m, dtype=float).reshape(-1, 2))
+    return merged
+
+
+def _subtract(iv: FloatArray, blocked: FloatArray) -> FloatArray:
+    """Intervals ``iv`` less the intervals ``blocked`` (both ``(k, 2)``, sorted)."""
+    out: list[tuple[float, float]] = []
+    for lo, hi in iv.tolist():
+        cur = lo
+        for b0, b1 in blocked.tolist():
+            if b1 <= cur or b0 >= hi:
+                continue
+            if b0 > cur:
+                out.append((cur, b0))
+            cur = max(cur, b1)
+        if cur < hi:
+            out.append((cur, hi))
+    return np.asarray([x for x in out if x[1] - x[0] > 1e-6], dtype=float).reshape(-1, 2)
+
+
+def _piece_sweep(target: shapely.Geometry, keep: shapely.Geometry | None, angle: float, spacing_m: float,
+                 swath_m: float, lead_in_m: float, room_m: float) -> _PieceSweep:
+    """The strip pieces of ``target`` (the ground to map) at ``angle``: strips centred on it, ``s``
+    apart; each strip's ground split into its connected parts, each part's along-track extent a
+    mapping line (its swath rectangle covers that part exactly); a line is clipped where it would
+    enter the keep-out ``keep``, ``room_m`` short of it."""
+    rt = _rotated(target, angle)
+    u0, v0, u1, v1 = rt.bounds
+    width = v1 - v0
+    n = max(1, math.ceil((width - swath_m) / spacing_m - 1e-9) + 1)
+    offsets = 0.5 * (v0 + v1) + (np.arange(n) - 0.5 * (n - 1)) * spacing_m
+    hw = 0.5 * swath_m
+    boxes = shapely.box(u0 - 1.0, offsets - hw, u1 + 1.0, offsets + hw)
+    pieces = _intervals(shapely.intersection(rt, boxes), n, _MIN_PIECE_M2)
+    pieces = [p + np.array([-lead_in_m, lead_in_m]) if len(p) else p for p in pieces]
+    if keep is not None:
+        rk = _rotated(keep, angle)
+        reach = room_m + lead_in_m + 1.0
+        lines = shapely.linestrings(np.stack([np.column_stack([np.full(n, u0 - reach), offsets]),
+                                              np.column_stack([np.full(n, u1 + reach), offsets])], axis=1))
+        blocked = _intervals(shapely.intersection(rk, lines), n, None)
+        pieces = [_subtract(p, b + np.array([-room_m, room_m])) if len(b) else p
+                  for p, b in zip(pieces, blocked, strict=True)]
+    keep_strip = [i for i, p in enumerate(pieces) if len(p)]
+    if not keep_strip:
+        raise GeometryError("no ground of the area can be mapped clear of the keep-out")
+    firsts = np.array([pieces[i][0, 0] for i in keep_strip])
+    lasts = np.array([pieces[i][-1, 1] for i in keep_strip])
+    sw = _Sweep(float(angle), offsets[keep_strip].astype(float), firsts, lasts)
+    return _PieceSweep(sw, tuple(pieces[i] for i in keep_strip))
+
+
+def _complex_search(target: shapely.Geometry, keep: shapely.Geometry | None, area: Area, vehicle: Vehicle,
+                    pattern: str, lead: float, room: float) -> _PieceSweep:
+    """Fewest strips over edge directions and a coarse grid, then the least length (lines, straight
+    gaps and Dubins turns, best route and entry), refined round the best at :data:`ANGLE_STEP_RAD`."""
+    spacing, swath = _spacing(area, vehicle)
+    radius = _radius(vehicle)
+    rings = [np.asarray(area.polygon_m, dtype=float), *(np.asarray(h, dtype=float) for h in area.holes_m)]
+    edges = np.unique(np.round(np.concatenate([_edge_angles(r) for r in rings]), 9))
+    grid = np.arange(0.0, math.pi, PIECE_ANGLE_STEP_RAD)
+    cand = np.concatenate([edges, grid])
+    ext = np.asarray(shapely.Polygon(area.polygon_m).exterior.coords, dtype=float)[:-1]
+    counts = _line_counts(ext, cand, spacing, swath)
+    cand = cand[counts == counts.min()]
+    cache: dict[float, tuple[float, _PieceSweep]] = {}
+
+    def cost(a: float) -> float:
+        a = float(a) % math.pi
+        if a not in cache:
+            ps = _piece_sweep(target, keep, a, spacing, swath, lead, room)
+            routes = _route_orders(ps.sweep.n, pattern, spacing, radius)
+            cache[a] = (float(_route_cost(ps.sweep, routes, radius).min()), ps)
+        return cache[a][0]
+
+    if len(cand) > 40:
+        cand = np.concatenate([edges[np.isin(edges, cand)], cand[len(edges):][::2]])
+    best = min(cand.tolist(), key=cost)
+    fine = best + ANGLE_STEP_RAD * np.arange(-3, 4)
+    best = min([best, *fine.tolist()], key=cost)
+    return cache[float(best) % math.pi][1]
+
+
+def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, keep_out: KeepOut | None,
+                     angle: float | None, entries: Sequence[int] | None) -> list[AreaLayout]:
+    """The entry alternatives of an area laid in strip pieces (see :func:`_piece_sweep`): within a
+    strip the vehicle flies on from piece to piece (straight across a hole or a bay of the area, sensor
+    off; round the keep-out if it is in the way), between strips it turns as in a convex area (turns
+    that would enter the keep-out or a hole are routed round them)."""
+    spacing, swath = _spacing(area, vehicle)
+    radius = _radius(vehicle)
+    target = area_geometry(area)
+    keep = None if keep_out is None else keep_out.geometry
+    room = TURN_ROOM_RADII * radius
+    if angle is None:
+        ps = _complex_search(target, keep, area, vehicle, pattern, lead, room)
+    else:
+        ps = _piece_sweep(target, keep, angle, spacing, swath, lead, room)
+    sw = ps.sweep
+    todo = list(range(n_entries(sw.n))) if entries is None else list(entries)
+    for e in todo:
+        _entry_bits(e, sw.n)
+    routes = _route_orders(sw.n, pattern, spacing, radius)
+    costs = _route_cost(sw, routes, radius)
+    holes = [shapely.Polygon(h) for h in area.holes_m]
+    turn_keep = None
+    if holes or keep is not None:
+        turn_keep = KeepOut(shapely.union_all([*holes, *([keep] if keep is not None else [])]))
+    z = float(area.altitude_m)
+    c, s_ = math.cos(sw.angle_rad), math.sin(sw.angle_rad)
+    plans: list[tuple[int, str, list[Line]]] = []  # (entry, route name, mapping lines in flight order)
+    q0s: list[tuple[float, float, float]] = []
+    q1s: list[tuple[float, float, float]] = []
+    along: list[bool] = []  # the connector goes on along a strip (else: a turn to the next strip)
+    for e in todo:
+        name, order = routes[int(np.argmin(costs[:, e]))]
+        idx, starts, _ = _sequence(sw, order, e)
+        maps: list[Line] = []
+        for k, i in enumerate(idx.tolist()):
+            heading = float(starts[k, 2])
+            forward = abs(wrap_angle(heading - sw.angle_rad)) < 0.5 * math.pi
+            iv = ps.pieces[i] if forward else ps.pieces[i][::-1, ::-1]
+            o = float(sw.offsets_m[i])
+            for j, (ua, ub) in enumerate(iv.tolist()):
+                a = (ua * c - o * s_, ua * s_ + o * c)
+                b = (ub * c - o * s_, ub * s_ + o * c)
+                if maps:
+                    last = maps[-1]
+                    q0s.append((last.end_m[0], last.end_m[1], heading if j else last.end_heading_rad))
+                    q1s.append((a[0], a[1], heading))
+                    along.append(j > 0)
+                maps.append(Line("mapping", area.id, (a[0], a[1], z), (b[0], b[1], z), heading, heading))
+        plans.append((e, name, maps))
+    conns = _connectors(area.id, q0s, q1s, along, vehicle, z, keep_out, turn_keep)
+    it = iter(conns)
+    out: list[AreaLayout] = []
+    for e, name, maps in plans:
+        lines: list[Line] = []
+        for k, ln in enumerate(maps):
+            if k:
+                lines.append(next(it))
+            lines.append(ln)
+        out.append(AreaLayout(area.id, vehicle.id, e, sw.angle_rad, spacing, tuple(lines), name, swath))
+    return out
+
+
+Pose2 = tuple[float, float, float]
+
+
+def _connectors(task: str, q0s: Sequence[Pose2], q1s: Sequence[Pose2], along: Sequence[bool],
+                vehicle: Vehicle, z: float, line_keep: KeepOut | None,
+                turn_keep: KeepOut | None) -> list[Line]:
+    """The maneuver lines ``q0s[i] -> q1s[i]`` (x, y, heading) at altitude ``z``: 2D Dubins paths (one
+    batch), those that would enter the keep-out (``line_keep`` on along a strip, ``turn_keep`` for a
+    turn, which holds the holes too) laid as chains round it (:func:`common.keepout.route_many`)."""
+    if not q0s:
+        return []
+    radius = _radius(vehicle)
+    direct = _maneuvers(task, np.array(q0s, dtype=float), np.array(q1s, dtype=float), radius, z)
+    out = list(direct)
+    for keep, want in ((line_keep, True), (turn_keep, False)):
+        if keep is None:
+            continue
+        idx = [i for i in range(len(out)) if along[i] == want and keep.touches_path(direct[i].points())]
+        if not idx:
+            continue
+        routed = route_many([(q0s[i][0], q0s[i][1], z, q0s[i][2]) for i in idx],
+                            [(q1s[i][0], q1s[i][1], z, q1s[i][2]) for i in idx], radius,
+                            vehicle.pitch_min_rad, vehicle.pitch_max_rad, keep,
+                            directs=[direct[i].points() for i in idx])
+        for i, r in zip(idx, routed, strict=True):
+            if r is None:
+                continue
+            pts = r.points_m.copy()
+            pts[:, 2] = z
+            q0, q1 = q0s[i], q1s[i]
+            out[i] = Line("maneuver", task, (q0[0], q0[1], z), (q1[0], q1[1], z), q0[2], q1[2], path_m=pts,
+                          length_m=r.length_m)
+    return out
+
+
+def wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # --------------------------------------------------------------------------------------- coverage

@@ -769,43 +769,58 @@ def dubins3d(
     """3D Dubins path from ``q0`` to ``q1`` (``(x, y, z, heading_rad, pitch_rad)``) with turn radius
     at least ``radius`` (curvature <= 1/radius in 3D) and pitch within ``[pitch_min, pitch_max]``."""
     a0, a1 = _as_pose(q0, 5, "q0"), _as_pose(q1, 5, "q1")
-    pp = _pairs3d(a0[None, :], a1[None, :], radius, pitch_min_rad, pitch_max_rad)
-    sol = _solve3d(pp)
-    if not math.isfinite(float(sol.length[0])):
-        raise GeometryError(f"no 3D Dubins path found from {tuple(a0)} to {tuple(a1)}")
-    phi = float(sol.phi[0])
-    loops = int(sol.loops[0])
-    r = float(pp.radius[0])
-    r_h = r / math.sin(phi)
-    r_v = r / math.cos(phi)
-    # horizontal path at r_h, loops added to its first arc
-    if bool(pp.same_xy_pose[0]):
-        word_h: Word = "LSL"
-        seg_h = np.zeros(3)
-    else:
-        params = _horizontal_params(pp, np.array([r_h]))[:, :, 0]
-        best = int(np.argmin(params.sum(axis=1)))
-        word_h, seg_h = WORDS[best], params[best] * r_h
-    seg_h[0] += loops * TWO_PI * r_h
-    pose0 = (float(a0[0]), float(a0[1]), float(a0[2]), float(a0[3]), float(pp.w0[0]))
-    pose1 = (float(a1[0]), float(a1[1]), float(a1[2]), float(a1[3]), float(pp.w1[0]))
-    horizontal = DubinsPath2D(
-        (pose0[0], pose0[1], pose0[3]), (pose1[0], pose1[1], pose1[3]), r_h, word_h,
-        (float(seg_h[0]), float(seg_h[1]), float(seg_h[2])),
-    )
-    span = np.array([horizontal.length])
-    lengths, segs = _vertical_csc(pp, span, np.array([r_v]), segments=True)
-    kv = int(np.argmin(lengths[:, 0]))
-    sv = segs[kv, 0]
-    vertical = DubinsPath2D(
-        (0.0, pose0[2], pose0[4]), (horizontal.length, pose1[2], pose1[4]), r_v, _V_WORDS[kv],
-        (float(sv[0]), float(sv[1]), float(sv[2])),
-    )
-    return DubinsPath3D(
-        q0=pose0, q1=pose1, radius_m=r, pitch_min_rad=float(pp.pmin[0]), pitch_max_rad=float(pp.pmax[0]),
-        horizontal=horizontal, vertical=vertical, loops=loops,
-        lower_bound=float(sol.lower[0]), upper_bound=float(sol.upper[0]),
-    )
+    return dubins3d_batch(a0[None, :], a1[None, :], radius, pitch_min_rad, pitch_max_rad)[0]
+
+
+def dubins3d_batch(
+    q0s: ArrayLike, q1s: ArrayLike, radius: float, pitch_min_rad: float, pitch_max_rad: float
+) -> list[DubinsPath3D]:
+    """:func:`dubins3d` of every pair of ``(n, 5)`` poses, the search over all of them at once."""
+    b0, b1 = _batch_args(q0s, q1s, 5)
+    if b0.shape[0] == 0:
+        return []
+    pp_all = _pairs3d(b0, b1, radius, pitch_min_rad, pitch_max_rad)
+    sol = _solve3d(pp_all)
+    out: list[DubinsPath3D] = []
+    for i in range(b0.shape[0]):
+        a0, a1 = b0[i], b1[i]
+        if not math.isfinite(float(sol.length[i])):
+            raise GeometryError(f"no 3D Dubins path found from {tuple(a0)} to {tuple(a1)}")
+        pp = pp_all.take(np.array([i]))
+        phi = float(sol.phi[i])
+        loops = int(sol.loops[i])
+        r = float(pp.radius[0])
+        r_h = r / math.sin(phi)
+        r_v = r / math.cos(phi)
+        # horizontal path at r_h, loops added to its first arc
+        if bool(pp.same_xy_pose[0]):
+            word_h: Word = "LSL"
+            seg_h = np.zeros(3)
+        else:
+            params = _horizontal_params(pp, np.array([r_h]))[:, :, 0]
+            best = int(np.argmin(params.sum(axis=1)))
+            word_h, seg_h = WORDS[best], params[best] * r_h
+        seg_h[0] += loops * TWO_PI * r_h
+        pose0 = (float(a0[0]), float(a0[1]), float(a0[2]), float(a0[3]), float(pp.w0[0]))
+        pose1 = (float(a1[0]), float(a1[1]), float(a1[2]), float(a1[3]), float(pp.w1[0]))
+        horizontal = DubinsPath2D(
+            (pose0[0], pose0[1], pose0[3]), (pose1[0], pose1[1], pose1[3]), r_h, word_h,
+            (float(seg_h[0]), float(seg_h[1]), float(seg_h[2])),
+        )
+        span = np.array([horizontal.length])
+        lengths, segs = _vertical_csc(pp, span, np.array([r_v]), segments=True)
+        kv = int(np.argmin(lengths[:, 0]))
+        sv = segs[kv, 0]
+        vertical = DubinsPath2D(
+            (0.0, pose0[2], pose0[4]), (horizontal.length, pose1[2], pose1[4]), r_v, _V_WORDS[kv],
+            (float(sv[0]), float(sv[1]), float(sv[2])),
+        )
+        out.append(DubinsPath3D(
+            q0=pose0, q1=pose1, radius_m=r, pitch_min_rad=float(pp.pmin[0]), pitch_max_rad=float(pp.pmax[0]),
+            horizontal=horizontal, vertical=vertical, loops=loops,
+            lower_bound=float(sol.lower[i]), upper_bound=float(sol.upper[i]),
+        ))
+    return out
 
 
 def dubins3d_lower_bound(

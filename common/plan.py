@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from common.arrays import clip
 from common.dubins import dubins2d_length_batch, dubins3d, dubins3d_length_batch
 from common.errors import PlanError
+from common.keepout import KeepOut, route
 from common.limits import (
     MAX_PLAN_COORD_M,
     MAX_PLAN_LENGTH_M,
@@ -666,15 +667,24 @@ def _q(pose: Pose | Sequence[float]) -> tuple[float, float, float, float, float]
 
 def navigation_line(
     q0: Sequence[float], q1: Sequence[float], vehicle: Vehicle, task: str | None = None, step_m: float = 5.0,
+    keep_out: KeepOut | None = None,
 ) -> Line:
     """A navigation line along the 3D Dubins path from pose ``q0`` to pose ``q1`` (x, y, z, heading
-    and optionally pitch; pitch 0 if left out)."""
+    and optionally pitch; pitch 0 if left out). With ``keep_out`` (known hazards), a path that would
+    enter it is replaced by the chain of Dubins paths round it (:func:`common.keepout.route`)."""
     a, b = _q(q0), _q(q1)
     start: Vec3 = (a[0], a[1], a[2])
     end: Vec3 = (b[0], b[1], b[2])
     if math.dist(start, end) <= _EPS_M and abs(wrap_angle_rad(b[3] - a[3])) <= 1e-12:
         return Line("navigation", task, start, end, a[3], b[3], None, 0.0)
     path = dubins3d(a, b, vehicle.turn_radius_m, vehicle.pitch_min_rad, vehicle.pitch_max_rad)
+    if keep_out is not None:
+        routed = route(a, b, vehicle.turn_radius_m, vehicle.pitch_min_rad, vehicle.pitch_max_rad, keep_out,
+                       step_m=step_m)
+        if routed is not None:
+            pts = routed.points_m.copy()
+            pts[0], pts[-1] = start, end
+            return Line("navigation", task, start, end, a[3], b[3], pts, float(routed.length_m))
     pts = np.array(path.sample(step_m), dtype=float)[:, :3]
     pts[0], pts[-1] = start, end
     return Line("navigation", task, start, end, a[3], b[3], pts, float(path.length))
@@ -691,6 +701,7 @@ def _layout_task(layout: LayoutLike, k: int) -> str:
 
 def build_vehicle_plan(
     vehicle: Vehicle, layouts: Sequence[LayoutLike], *, step_m: float = DEFAULT_STEP_M,
+    keep_out: KeepOut | None = None,
 ) -> VehiclePlan:
     """Fly ``layouts`` in order: start pose -> navigation -> area lines -> ... -> navigation home.
 
@@ -698,6 +709,7 @@ def build_vehicle_plan(
     limits, level at both ends) sampled every ``step_m``; the last one ends at the start position
     (above home, start altitude) with the start heading and ``task=None``. A vehicle without layouts
     gets one zero-length navigation line (it is home), which a point task can still be inserted in.
+    ``keep_out``: the vehicle's known hazards; navigation legs go round them.
     """
     if not (math.isfinite(step_m) and step_m > 0.0):
         raise PlanError(f"step_m: must be > 0, got {step_m}")
@@ -712,10 +724,10 @@ def build_vehicle_plan(
         first = layout.lines[0]
         if math.dist(first.start_m, entry[:3]) > JOINT_TOLERANCE_M:
             raise PlanError(f"layouts[{k}].entry_pose: is not the start of its first line")
-        lines.append(navigation_line(here, (*entry[:4], 0.0), vehicle, task, step_m))
+        lines.append(navigation_line(here, (*entry[:4], 0.0), vehicle, task, step_m, keep_out))
         lines.extend(layout.lines)
         here = (*layout.exit_pose[:4], 0.0)
-    lines.append(navigation_line(here, start, vehicle, None, step_m))
+    lines.append(navigation_line(here, start, vehicle, None, step_m, keep_out))
     return VehiclePlan(vehicle.id, tuple(lines), vehicle.speed_m_s)
 
 

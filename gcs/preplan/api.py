@@ -132,7 +132,7 @@ def build_plan(problem: Problem, result: GAResult, *, seed: int, lower_bound: fl
     vplans: list[VehiclePlan] = []
     for i, ve in enumerate(sc.vehicles):
         layouts = [problem.layout(i, a, k) for a, k in result.routes[i]]
-        vplans.append(build_vehicle_plan(ve, layouts))
+        vplans.append(build_vehicle_plan(ve, layouts, keep_out=problem.keep_out(i)))
     return Plan.of(sc.name, seed, vplans, lower_bound_s=lower_bound, metadata=metadata)
 
 

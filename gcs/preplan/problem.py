@@ -26,11 +26,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from common.coverage import AreaLayout, layout_alternatives
+from common.coverage import AreaLayout, Hole, coverage_fraction, layout_alternatives
 from common.dubins import dubins3d_length_batch, dubins3d_lower_bound_batch
 from common.errors import ComapError
+from common.keepout import KeepOut, direct_samples, keep_out_for, route_many
 from common.types import Area, Scenario, Vehicle
 from gcs.preplan.costs import CostModel
 
@@ -40,7 +42,10 @@ DEFAULT_EXACT_PAIRS = 400_000  # area-to-area pairs computed up front, over all 
 MIN_NEAR_AREAS = 6
 _CHUNK = 100_000  # pairs per batched Dubins call (bounds memory)
 
-GeometryKey = tuple[float, float, float, float]
+GeometryKey = tuple[float, float, float, float, float]
+REACH_TOLERANCE = 0.005
+"""Next to a known hazard, a vehicle whose layout of an area covers less of it than the best allowed
+vehicle's by more than this is not allowed to map it (the ground there goes to who can map it)."""
 MapFn = Callable[[Callable[..., object], Iterable[object]], Iterator[object]]
 """``map``-like: the seam through which a caller may spread the work over processes
 (``ProcessPoolExecutor.map``); the default is the builtin ``map`` (one core)."""
@@ -69,9 +74,16 @@ class Problem:
     _class_of: tuple[int, ...] = ()
     _length_batch: LengthBatch = dubins3d_length_batch
     refined: list[int] = field(default_factory=lambda: [0])  # legs made exact lazily (a counter)
+    _keep_outs: tuple[KeepOut | None, ...] = ()  # per geometry class (known hazards)
+    reach: Mapping[tuple[int, int], float] = field(default_factory=dict)
+    """(vehicle, area) -> measured coverage of its best layout, where known hazards are near."""
 
     def layout(self, vehicle: int, area: int, alternative: int) -> AreaLayout:
         return self.layouts[(vehicle, area)][alternative]
+
+    def keep_out(self, vehicle: int) -> KeepOut | None:
+        """Vehicle ``vehicle``'s keep-out from the scenario's known hazards (None: none known)."""
+        return self._keep_outs[self._class_of[vehicle]] if self._keep_outs else None
 
     def refine(self, legs: NDArray[np.intp]) -> int:
         """Make legs ``(L, 3)`` = (vehicle, from node, to node) exact in the cost model (in place, for
@@ -91,6 +103,9 @@ class Problem:
             lengths = self._length_batch(
                 gc.exit[pairs[:, 0]], gc.entry[pairs[:, 1]], gc.radius_m, gc.pitch_min_rad, gc.pitch_max_rad
             )
+            if self._keep_outs:
+                lengths = routed_lengths(gc, self._keep_outs[c], gc.exit[pairs[:, 0]], gc.entry[pairs[:, 1]],
+                                         lengths)
             for v in gc.members:
                 costs.transit_s[v, pairs[:, 0], pairs[:, 1]] = lengths / costs.speed_m_s[v]
                 costs.exact[v, pairs[:, 0], pairs[:, 1]] = True
@@ -99,8 +114,31 @@ class Problem:
         return count
 
 
-def _geometry_key(v: Vehicle) -> GeometryKey:
-    return (v.swath_width_m, v.turn_radius_m, v.pitch_min_rad, v.pitch_max_rad)
+def _geometry_key(v: Vehicle, hazards: bool = False) -> GeometryKey:
+    return (v.swath_width_m, v.turn_radius_m, v.pitch_min_rad, v.pitch_max_rad,
+            v.safety_radius_m if hazards else 0.0)
+
+
+def routed_lengths(gc: _Class, keep_out: KeepOut | None, q0: NDArray[np.float64], q1: NDArray[np.float64],
+                   lengths: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``lengths`` of the legs ``q0[i] -> q1[i]``, with those whose Dubins path would enter
+    ``keep_out`` replaced by the length of the path round it (:func:`common.keepout.route`, the path
+    :func:`common.plan.build_vehicle_plan` lays)."""
+    if keep_out is None or not len(q0):
+        return lengths
+    out = np.array(lengths, dtype=float, copy=True)
+    reach = 4.0 * gc.radius_m + 2.0 * np.abs(q1[:, 2] - q0[:, 2])
+    todo = [i for i in range(len(q0)) if np.isfinite(out[i]) and math.dist(q0[i, :3], q1[i, :3]) > 1e-9
+            and keep_out.near(q0[i, :2], q1[i, :2], float(reach[i]))]
+    if not todo:
+        return out
+    direct = direct_samples(q0[todo], q1[todo], gc.radius_m, gc.pitch_min_rad, gc.pitch_max_rad)
+    routed = route_many(q0[todo], q1[todo], gc.radius_m, gc.pitch_min_rad, gc.pitch_max_rad, keep_out,
+                        directs=direct)
+    for i, r in zip(todo, routed, strict=True):
+        if r is not None:
+            out[i] = r.length_m
+    return out
 
 
 def _q5(pose: tuple[float, ...]) -> list[float]:
@@ -126,8 +164,8 @@ def _batched(
     return np.concatenate([np.asarray(x, dtype=float) for x in map_fn(_call_batch, jobs)])
 
 
-def _layouts(job: tuple[Area, Vehicle]) -> tuple[AreaLayout, ...]:
-    return layout_alternatives(job[0], job[1])[:MAX_ALTERNATIVES]
+def _layouts(job: tuple[Area, Vehicle, KeepOut | None]) -> tuple[AreaLayout, ...]:
+    return layout_alternatives(job[0], job[1], keep_out=job[2])[:MAX_ALTERNATIVES]
 
 
 class CostModelTimeout(ComapError):
@@ -179,25 +217,32 @@ def build_problem(
     exact = np.ones((v_n, m, m), dtype=bool)
     layouts: dict[tuple[int, int], tuple[AreaLayout, ...]] = {}
 
+    hazards = bool(scenario.no_fly or scenario.known_obstacles)
     groups: dict[GeometryKey, list[int]] = {}
     for i, ve in enumerate(vehicles):
-        groups.setdefault(_geometry_key(ve), []).append(i)
+        groups.setdefault(_geometry_key(ve, hazards), []).append(i)
     centre = np.array([np.mean(np.asarray(ar.polygon_m, dtype=float), axis=0) for ar in areas])
     centre = centre.reshape(a_n, 2)
 
     # pass 1: layouts per class (one job per class and area it may need)
     members_of = list(groups.values())
+    keep_outs = tuple(keep_out_for(scenario, vehicles[members[0]]) for members in members_of) if hazards \
+        else ()
     jobs = [
         (ci, int(ai)) for ci, members in enumerate(members_of)
         for ai in np.flatnonzero(allowed[members].any(axis=0)).tolist()
     ]
-    laid = list(map_fn(_layouts, [(areas[ai], vehicles[members_of[ci][0]]) for ci, ai in jobs]))
+    laid = list(map_fn(_layouts, [(areas[ai], vehicles[members_of[ci][0]], keep_outs[ci] if hazards else None)
+                                  for ci, ai in jobs]))
     classes: list[_Class] = []
     class_of = [0] * v_n
     lengths: list[NDArray[np.float64]] = []
     alts_of: list[dict[int, tuple[AreaLayout, ...]]] = [{} for _ in members_of]
     for (ci, ai), lay in zip(jobs, laid, strict=True):
         alts_of[ci][ai] = lay  # type: ignore[assignment]
+    reach: dict[tuple[int, int], float] = {}
+    if hazards:
+        allowed, reach = _price_reach(scenario, members_of, keep_outs, alts_of, allowed)
     for ci, members in enumerate(members_of):
         rep = vehicles[members[0]]
         entry = np.full((m, 5), np.nan)
@@ -223,7 +268,8 @@ def build_problem(
         near = max(MIN_NEAR_AREAS, int(per_area))
 
     area_of = np.repeat(np.arange(a_n + 1), k_n)
-    for gc, length, alts in zip(classes, lengths, alts_of, strict=True):
+    for ci, (gc, length, alts) in enumerate(zip(classes, lengths, alts_of, strict=True)):
+        ko = keep_outs[ci] if hazards else None
         valid = np.zeros(m, dtype=bool)
         valid[:n] = np.isfinite(length).reshape(n)
         pair_ok = valid[:, None] & valid[None, :] & (area_of[:, None] != area_of[None, :])
@@ -241,14 +287,17 @@ def build_problem(
             s, t = np.nonzero(far)
             between[s, t] = _batched(dubins3d_lower_bound_batch, gc.exit[s], gc.entry[t], gc, serial)
         s, t = np.nonzero(close)
-        between[s, t] = _batched(lb, gc.exit[s], gc.entry[t], gc, map_fn)
+        between[s, t] = routed_lengths(gc, ko, gc.exit[s], gc.entry[t],
+                                       _batched(lb, gc.exit[s], gc.entry[t], gc, map_fn))
         nodes = np.flatnonzero(valid)
         for i in gc.members:
             ve = vehicles[i]
             start = np.array(_q5((*ve.start_m, ve.start_heading_rad)))
             starts = np.repeat(start[None, :], len(nodes), axis=0)
-            out_m = _batched(lb, starts, gc.entry[nodes], gc, serial)
-            back_m = _batched(lb, gc.exit[nodes], starts, gc, serial)
+            out_m = routed_lengths(gc, ko, starts, gc.entry[nodes],
+                                   _batched(lb, starts, gc.entry[nodes], gc, serial))
+            back_m = routed_lengths(gc, ko, gc.exit[nodes], starts,
+                                    _batched(lb, gc.exit[nodes], starts, gc, serial))
             transit[i] = between / ve.speed_m_s
             transit[i, depot, nodes] = out_m / ve.speed_m_s
             transit[i, nodes, depot] = back_m / ve.speed_m_s
@@ -272,7 +321,46 @@ def build_problem(
         exact=None if near >= a_n else exact,
     )
     costs.validate()
-    return Problem(scenario, costs, layouts, tuple(classes), tuple(class_of), lb)
+    return Problem(scenario, costs, layouts, tuple(classes), tuple(class_of), lb, _keep_outs=keep_outs,
+                   reach=reach)
+
+
+def _price_reach(scenario: Scenario, members_of: list[list[int]], keep_outs: tuple[KeepOut | None, ...],
+                 alts_of: list[dict[int, tuple[AreaLayout, ...]]], allowed: NDArray[np.bool_]
+                 ) -> tuple[NDArray[np.bool_], dict[tuple[int, int], float]]:
+    """Next to known hazards, the ground goes to the vehicles that can map it: of the areas whose
+    layout some class laid round its keep-out, each class's best alternative's mapping swaths are
+    measured over the area (less its holes and the known obstacles' footprints); vehicles more than
+    :data:`REACH_TOLERANCE` below the best allowed one lose the area. Returns the new ``allowed`` and
+    the measured coverage per (vehicle, area)."""
+    allowed = allowed.copy()
+    reach: dict[tuple[int, int], float] = {}
+    feet = [(float(o.center_m[0]), float(o.center_m[1]), float(o.radius_m)) for o in scenario.known_obstacles]
+    for a, area in enumerate(scenario.areas):
+        classes = [ci for ci, alts in enumerate(alts_of) if a in alts]
+        shell = shapely.Polygon(area.polygon_m)
+        near = [ci for ci in classes if (ko := keep_outs[ci]) is not None and shapely.dwithin(
+            ko.geometry, shell, 2.0 * scenario.vehicles[members_of[ci][0]].turn_radius_m
+            + scenario.vehicles[members_of[ci][0]].swath_width_m)]
+        if not near:
+            continue
+        mask: list[Hole] = [*feet, *(np.asarray(h, dtype=float) for h in area.holes_m)]
+        cov: dict[int, float] = {}
+        for ci in classes:
+            alts = alts_of[ci][a]
+            swath = alts[0].swath_width_m
+            cov[ci] = max(coverage_fraction(area.polygon_m, la.mapping_segments_xy(), swath, mask=mask)
+                          for la in alts)
+        for ci in classes:
+            for v in members_of[ci]:
+                if allowed[v, a]:
+                    reach[(v, a)] = cov[ci]
+        best = max((cov[ci] for ci in classes if allowed[members_of[ci], a].any()), default=1.0)
+        for ci in classes:
+            if cov[ci] < best - REACH_TOLERANCE:
+                allowed[members_of[ci], a] = False
+    return allowed, reach
+
 
 
 def single_trip_s(costs: CostModel) -> NDArray[np.float64]:

@@ -1,0 +1,272 @@
+"""Known hazards as keep-out zones, and paths routed round them (pure; GEOS through shapely).
+
+A vehicle keeps its safety radius ``R^s`` plus :data:`KEEP_OUT_MARGIN_M` from every known hazard of
+the scenario: a known obstacle's keep-out is the disc of radius ``radius + R^s + margin`` round its
+axis (at every altitude: a tower or a sphere is avoided whatever the height, which is conservative),
+a no-fly zone's is the zone grown by ``R^s + margin``. :func:`keep_out_for` gives one vehicle's
+:class:`KeepOut` (``None`` when the scenario knows no hazard).
+
+:func:`route` turns a Dubins path that would enter the keep-out into a chain of Dubins paths through
+waypoints round it: the shortest visibility path between the two ends over the corners of the
+keep-out grown by a clearance, each waypoint a pose heading along the bisector of its two segments,
+the altitude shared out along the way. The chain is checked against the keep-out (its sampled
+polyline, exactly); a chain that still touches it is laid again with a larger clearance. A path that
+stays clear is left alone, so scenarios without hazards plan exactly as before.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from common.dubins import dubins3d_batch
+from common.types import NoFlyZone, Obstacle, Scenario, Vehicle
+
+KEEP_OUT_MARGIN_M = 12.0
+"""Clearance kept above ``R^s`` from a known hazard: more than the in-flight check's planning margin
+plus its tight-turn margin (``companion.correction``: 6 + 4 m), so a vehicle that senses a known
+obstacle finds its planned path already clear and adopts no correction."""
+DISC_SEGMENTS = 16  # quarter-circle segments of a keep-out disc (shapely's quad_segs)
+CLEARANCES = (1.0, 2.0, 3.0, 5.0)  # clearances tried, in turn radii
+DEFAULT_STEP_M = 5.0
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class KeepOut:
+    """Where one vehicle may not fly (a shapely (Multi)Polygon in ENU x, y)."""
+
+    geometry: shapely.Geometry
+
+    def __post_init__(self) -> None:
+        shapely.prepare(self.geometry)
+
+    def touches_path(self, points: FloatArray) -> bool:
+        """Whether the polyline through ``points`` (``(n, 2|3)``) enters the keep-out."""
+        p = np.asarray(points, dtype=float)[:, :2]
+        if len(p) == 1:
+            return bool(shapely.intersects_xy(self.geometry, p[0, 0], p[0, 1]))
+        return bool(self.geometry.intersects(shapely.LineString(p)))
+
+    def near(self, a_xy: Sequence[float] | FloatArray, b_xy: Sequence[float] | FloatArray, reach_m: float) -> bool:
+        """Whether the segment ``a``-``b`` comes within ``reach_m`` of the keep-out (a cheap filter)."""
+        ax, ay, bx, by = float(a_xy[0]), float(a_xy[1]), float(b_xy[0]), float(b_xy[1])
+        seg = shapely.LineString([(ax, ay), (bx, by)]) if (ax, ay) != (bx, by) else shapely.Point(ax, ay)
+        return bool(shapely.dwithin(self.geometry, seg, reach_m))
+
+    def clip_intervals(self, a_xy: Sequence[float], b_xy: Sequence[float]) -> list[tuple[float, float]]:
+        """The parts ``[t0, t1]`` (fractions of the segment ``a``-``b``) outside the keep-out."""
+        seg = shapely.LineString([tuple(a_xy[:2]), tuple(b_xy[:2])])
+        free = seg.difference(self.geometry)
+        length = seg.length
+        out: list[tuple[float, float]] = []
+        for g in getattr(free, "geoms", [free]):
+            if g.is_empty or g.length <= 0.0:
+                continue
+            c = np.asarray(g.coords)
+            t = [seg.project(shapely.Point(c[0])) / length, seg.project(shapely.Point(c[-1])) / length]
+            out.append((min(t), max(t)))
+        return sorted(out)
+
+
+def keep_out_geometry(no_fly: Sequence[NoFlyZone], obstacles: Sequence[Obstacle], safety_radius_m: float,
+                      margin_m: float = KEEP_OUT_MARGIN_M) -> shapely.Geometry | None:
+    """The union of the hazards grown by ``R^s + margin_m`` (None without hazards)."""
+    grow = float(safety_radius_m) + float(margin_m)
+    parts = [shapely.Point(o.center_m[0], o.center_m[1]).buffer(o.radius_m + grow, quad_segs=DISC_SEGMENTS)
+             for o in obstacles]
+    parts += [shapely.Polygon(z.polygon_m, z.holes_m).buffer(grow, quad_segs=DISC_SEGMENTS) for z in no_fly]
+    if not parts:
+        return None
+    return shapely.union_all(parts)
+
+
+def keep_out_for(scenario: Scenario, vehicle: Vehicle, margin_m: float = KEEP_OUT_MARGIN_M) -> KeepOut | None:
+    """``vehicle``'s keep-out from the scenario's known hazards (None if it knows none)."""
+    g = keep_out_geometry(scenario.no_fly, scenario.known_obstacles, vehicle.safety_radius_m, margin_m)
+    return None if g is None else KeepOut(g)
+
+
+# ---- routing -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Routed:
+    """A path round the keep-out: its samples ``(n, 3)`` from start to end and its flown length."""
+
+    points_m: FloatArray
+    length_m: float
+    waypoints: int  # poses laid between the two ends
+
+
+def _shortest_path(nodes: FloatArray, ok: NDArray[np.bool_]) -> list[int] | None:
+    """Dijkstra from node 0 to node 1 over the visible pairs ``ok``."""
+    d = np.linalg.norm(nodes[:, None, :] - nodes[None, :, :], axis=-1)
+    n = len(nodes)
+    best = np.full(n, np.inf)
+    prev = np.full(n, -1)
+    best[0] = 0.0
+    heap = [(0.0, 0)]
+    while heap:
+        c, i = heapq.heappop(heap)
+        if c > best[i]:
+            continue
+        if i == 1:
+            break
+        for j in np.flatnonzero(ok[i]).tolist():
+            cj = c + float(d[i, j])
+            if cj < best[j]:
+                best[j], prev[j] = cj, i
+                heapq.heappush(heap, (cj, j))
+    if not math.isfinite(best[1]):
+        return None
+    path = [1]
+    while path[-1] != 0:
+        path.append(int(prev[path[-1]]))
+    return path[::-1]
+
+
+def _corners(geometry: shapely.Geometry) -> FloatArray:
+    rings: list[FloatArray] = []
+    for poly in getattr(geometry, "geoms", [geometry]):
+        if poly.is_empty:
+            continue
+        rings.append(np.asarray(poly.exterior.coords)[:-1, :2])
+        rings.extend(np.asarray(r.coords)[:-1, :2] for r in poly.interiors)
+    return np.vstack(rings) if rings else np.zeros((0, 2))
+
+
+def visibility_waypoints(a_xy: Sequence[float], b_xy: Sequence[float], keep_out: KeepOut,
+                         clearance_m: float) -> FloatArray | None:
+    """The corners (``(k, 2)``) of the shortest path from ``a`` to ``b`` over the corners of the
+    keep-out grown by ``clearance_m``; every segment keeps ``clearance_m / 2`` from the keep-out (the
+    two ends' own segments only keep out of it). None if there is no such path."""
+    c = float(clearance_m)
+    grown = keep_out.geometry.buffer(c, quad_segs=2).simplify(0.25 * c)
+    corners = _corners(grown)
+    nodes = np.vstack([np.asarray(a_xy, dtype=float)[:2], np.asarray(b_xy, dtype=float)[:2], corners])
+    n = len(nodes)
+    i, j = np.triu_indices(n, 1)
+    segs = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
+    blocked = keep_out.geometry.buffer(0.5 * c, quad_segs=4)
+    shapely.prepare(blocked)
+    hit = shapely.intersects(blocked, segs)
+    ends = (i < 2)
+    hit[ends] = shapely.intersects(keep_out.geometry, segs[ends])
+    ok = np.zeros((n, n), dtype=bool)
+    ok[i[~hit], j[~hit]] = True
+    ok |= ok.T
+    path = _shortest_path(nodes, ok)
+    return None if path is None else nodes[path[1:-1]]
+
+
+def _chain_poses(q0: Sequence[float], q1: Sequence[float], corners: FloatArray) -> list[tuple[float, ...]]:
+    """Poses ``q0 -> corners -> q1``: each corner heading along the bisector of its two segments, the
+    altitude shared out along the way in proportion to the horizontal distance."""
+    p0 = np.array([q0[0], q0[1]], dtype=float)
+    p1 = np.array([q1[0], q1[1]], dtype=float)
+    pts2 = np.vstack([p0, corners, p1])
+    seg = np.diff(pts2, axis=0)
+    run = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    frac = run / run[-1] if run[-1] > 0 else np.linspace(0.0, 1.0, len(run))
+    z = float(q0[2]) + frac * (float(q1[2]) - float(q0[2]))
+    poses: list[tuple[float, ...]] = [tuple(float(v) for v in q0[:5])]
+    for k in range(1, len(pts2) - 1):
+        d_in, d_out = seg[k - 1], seg[k]
+        u = d_in / max(np.hypot(*d_in), 1e-12) + d_out / max(np.hypot(*d_out), 1e-12)
+        heading = math.atan2(u[1], u[0]) if np.hypot(*u) > 1e-9 else math.atan2(d_out[1], d_out[0])
+        poses.append((float(pts2[k, 0]), float(pts2[k, 1]), float(z[k]), heading, 0.0))
+    poses.append(tuple(float(v) for v in q1[:5]))
+    return poses
+
+
+def direct_samples(q0s: FloatArray, q1s: FloatArray, radius_m: float, pitch_min_rad: float,
+                   pitch_max_rad: float, step_m: float = DEFAULT_STEP_M) -> list[FloatArray]:
+    """The samples ``(n, 3)`` of the plain 3D Dubins path of every pair of poses (one batched search)."""
+    return [np.asarray(p.sample(step_m), dtype=float)[:, :3]
+            for p in dubins3d_batch(q0s, q1s, radius_m, pitch_min_rad, pitch_max_rad)]
+
+
+def _q(q: Sequence[float]) -> tuple[float, float, float, float, float]:
+    v = [float(x) for x in q]
+    return (v[0], v[1], v[2], v[3], v[4] if len(v) > 4 else 0.0)
+
+
+def route(q0: Sequence[float], q1: Sequence[float], radius_m: float, pitch_min_rad: float,
+          pitch_max_rad: float, keep_out: KeepOut | None, *, step_m: float = DEFAULT_STEP_M,
+          direct: FloatArray | None = None) -> Routed | None:
+    """A path ``q0 -> q1`` (poses ``x, y, z, heading[, pitch]``) that stays out of ``keep_out``, or
+    None when the plain 3D Dubins path already does (or there is no keep-out). ``direct``: that
+    path's samples, when the caller has them. See :func:`route_many`."""
+    if keep_out is None:
+        return None
+    return route_many([q0], [q1], radius_m, pitch_min_rad, pitch_max_rad, keep_out, step_m=step_m,
+                      directs=None if direct is None else [direct])[0]
+
+
+def route_many(q0s: Sequence[Sequence[float]] | FloatArray, q1s: Sequence[Sequence[float]] | FloatArray,
+               radius_m: float,
+               pitch_min_rad: float, pitch_max_rad: float, keep_out: KeepOut, *,
+               step_m: float = DEFAULT_STEP_M, directs: Sequence[FloatArray] | None = None
+               ) -> list[Routed | None]:
+    """:func:`route` of every pair (the Dubins searches of all pairs and all chains batched). Of the
+    clearances :data:`CLEARANCES` (turn radii) the first whose chain stays clear is taken; if none
+    does, the chain that enters the keep-out least far is returned (a caller may check
+    :meth:`KeepOut.touches_path`)."""
+    a = [_q(q) for q in q0s]
+    b = [_q(q) for q in q1s]
+    n = len(a)
+    out: list[Routed | None] = [None] * n
+    if directs is None:
+        moving = [i for i in range(n) if not (math.dist(a[i][:3], b[i][:3]) <= 1e-9
+                                              and abs(a[i][3] - b[i][3]) <= 1e-12)]
+        samples = direct_samples(np.array([a[i] for i in moving]).reshape(-1, 5),
+                                 np.array([b[i] for i in moving]).reshape(-1, 5),
+                                 radius_m, pitch_min_rad, pitch_max_rad, step_m)
+        direct: dict[int, FloatArray] = dict(zip(moving, samples, strict=True))
+    else:
+        direct = dict(enumerate(directs))
+    todo = [i for i, pts in direct.items() if keep_out.touches_path(pts)]
+    fallback: dict[int, tuple[float, Routed]] = {}
+    for factor in CLEARANCES:
+        if not todo:
+            break
+        chains: list[tuple[int, list[tuple[float, ...]]]] = []
+        for i in todo:
+            corners = visibility_waypoints(a[i][:2], b[i][:2], keep_out, factor * max(radius_m, 1.0))
+            if corners is not None:
+                chains.append((i, _chain_poses(a[i], b[i], corners)))
+        if not chains:
+            continue
+        starts = np.array([p for _, poses in chains for p in poses[:-1]])
+        ends = np.array([p for _, poses in chains for p in poses[1:]])
+        paths = iter(dubins3d_batch(starts, ends, radius_m, pitch_min_rad, pitch_max_rad))
+        left: list[int] = []
+        for i, poses in chains:
+            pieces: list[FloatArray] = []
+            total = 0.0
+            for p0, p1 in zip(poses[:-1], poses[1:], strict=True):
+                path = next(paths)
+                smp = np.asarray(path.sample(step_m), dtype=float)[:, :3]
+                smp[0], smp[-1] = p0[:3], p1[:3]
+                pieces.append(smp if not pieces else smp[1:])
+                total += float(path.length)
+            pts = np.vstack(pieces)
+            routed = Routed(pts, total, len(poses) - 2)
+            if not keep_out.touches_path(pts):
+                out[i] = routed
+                continue
+            depth = float(keep_out.geometry.intersection(shapely.LineString(pts[:, :2])).length)
+            if i not in fallback or depth < fallback[i][0]:
+                fallback[i] = (depth, routed)
+            left.append(i)
+        todo = left + [i for i in todo if i not in {c for c, _ in chains}]
+    for i in todo:
+        if i in fallback:
+            out[i] = fallback[i][1]
+    return out
