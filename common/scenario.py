@@ -76,9 +76,9 @@ from common.limits import (
 )
 from common.types import (
     Area,
-    NoFlyZone,
     KeyTarget,
     LaunchParams,
+    NoFlyZone,
     Obstacle,
     Origin,
     Region,
