@@ -55,7 +55,8 @@ class KeepOut:
             return bool(shapely.intersects_xy(self.geometry, p[0, 0], p[0, 1]))
         return bool(self.geometry.intersects(shapely.LineString(p)))
 
-    def near(self, a_xy: Sequence[float] | FloatArray, b_xy: Sequence[float] | FloatArray, reach_m: float) -> bool:
+    def near(self, a_xy: Sequence[float] | FloatArray, b_xy: Sequence[float] | FloatArray,
+             reach_m: float) -> bool:
         """Whether the segment ``a``-``b`` comes within ``reach_m`` of the keep-out (a cheap filter)."""
         ax, ay, bx, by = float(a_xy[0]), float(a_xy[1]), float(b_xy[0]), float(b_xy[1])
         seg = shapely.LineString([(ax, ay), (bx, by)]) if (ax, ay) != (bx, by) else shapely.Point(ax, ay)
