@@ -1145,14 +1145,15 @@ def keep_out_radius_m(obstacle: Obstacle, altitude_m: float, safety_radius_m: fl
 def _mappable_cells(area: Area, obstacles: Sequence[Obstacle], resolution_m: float
                     ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """Cell centres ``(gx, gy)`` of a ``resolution_m`` grid over ``area``'s bounding box and which of
-    them are its mappable part: inside the polygon, outside every obstacle's ground footprint (as the
-    run report measures coverage)."""
+    them are its mappable part: inside the polygon, outside its holes and every obstacle's ground
+    footprint (as the run report measures coverage)."""
     poly = np.asarray(area.polygon_m, dtype=float)
     lo, hi = poly.min(axis=0), poly.max(axis=0)
     gx, gy = np.meshgrid(np.arange(lo[0] + 0.5 * resolution_m, hi[0], resolution_m),
                          np.arange(lo[1] + 0.5 * resolution_m, hi[1], resolution_m))
-    holes = [Disc((float(ob.center_m[0]), float(ob.center_m[1])), float(ob.radius_m)) for ob in obstacles
-             if _disc_reaches(ob, float(ob.radius_m), lo, hi)]
+    holes: list[Hole] = [Disc((float(ob.center_m[0]), float(ob.center_m[1])), float(ob.radius_m))
+                         for ob in obstacles if _disc_reaches(ob, float(ob.radius_m), lo, hi)]
+    holes += [np.asarray(h, dtype=float) for h in area.holes_m]
     return gx, gy, _in_polygon(gx, gy, poly) & ~_hole_mask(gx, gy, holes)
 
 

@@ -65,6 +65,7 @@ from shapely.geometry import Polygon as ShapelyPolygon
 from common.coverage import (
     CoverageRaster,
     Disc,
+    Hole,
     coverage_grid,
     coverage_raster,
     default_resolution_m,
@@ -198,6 +199,10 @@ class _Measure:
         self.areas = {a.id: a for a in self.sc.areas}
         self.holes = [Disc((ob.center_m[0], ob.center_m[1]), ob.radius_m) for ob in self.sc.obstacles]
 
+    def mask(self, area: Area) -> list[Hole]:
+        """What of ``area`` is not to be mapped: the obstacles' footprints and the area's holes."""
+        return [*self.holes, *(np.asarray(h, dtype=float) for h in area.holes_m)]
+
     # ---- coverage ---------------------------------------------------------------------------------
     def sensor_on(self, area: Area, i: int, params: ReportParams, mapping_only: bool) -> BoolArray:
         v = self.sc.vehicles[i]
@@ -262,14 +267,14 @@ class _Measure:
         if not parts:
             # nothing covered (1.0 when obstacles leave nothing to map)
             return coverage_grid(area.polygon_m, res or default_resolution_m(area.polygon_m, 100.0),
-                                 mask=self.holes)
+                                 mask=self.mask(area))
         widths = {w for w, _ in parts}
         if len(widths) == 1:
             return coverage_raster(
                 area.polygon_m,
                 [t for _, ts in parts for t in ts],
                 widths.pop(),
-                mask=self.holes,
+                mask=self.mask(area),
                 resolution_m=res,
             )
         return self._union_raster(area, parts, res)
@@ -313,7 +318,7 @@ class _Measure:
             label[rest & under] = REASONS.index("skipped_line")
             label[rest & ~under] = REASONS.index("unflown")
         out: list[dict[str, Any]] = []
-        outline = ShapelyPolygon(area.polygon_m)
+        outline = ShapelyPolygon(area.polygon_m, area.holes_m)
         for code, reason in enumerate(REASONS):
             cells = label == code
             if cells.any():
@@ -335,7 +340,7 @@ class _Measure:
         span = poly.max(axis=0) - poly.min(axis=0)
         min_w = min(w for w, _ in parts)
         res = resolution_m or min(min_w / 20.0, math.sqrt(float(span[0] * span[1])) / 100.0)
-        raster = coverage_grid(poly, res, mask=self.holes)
+        raster = coverage_grid(poly, res, mask=self.mask(area))
         if raster.mappable.any():
             for w, tracks in parts:
                 paint_swath(raster, tracks, w)
@@ -747,6 +752,9 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         "safety_episodes": episodes,
         "preplan": jsonable(res.preplan),
         "preplan_makespan_s": _r(res.plan.makespan_s),
+        # trajectory corrections the fleet adopted in flight (none is needed round hazards the
+        # pre-plan knew: common.keepout)
+        "corrections": sum(1 for e in res.events if e.get("kind") == "correction_started"),
     }
     # gaps: where the unmapped ground is, and why (an area abandoned in the task ledger, when there is one)
     ledger = report.get("ledger")
