@@ -19,7 +19,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -44,9 +44,32 @@ class KeepOut:
     """Where one vehicle may not fly (a shapely (Multi)Polygon in ENU x, y)."""
 
     geometry: shapely.Geometry
+    _graphs: dict[float, tuple[FloatArray, NDArray[np.bool_], shapely.Geometry]] = field(
+        default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         shapely.prepare(self.geometry)
+
+    def corner_graph(self, clearance_m: float) -> tuple[FloatArray, NDArray[np.bool_], shapely.Geometry]:
+        """The corners ``(k, 2)`` of the keep-out grown by ``clearance_m``, which pairs of them see each
+        other (their segment keeps ``clearance_m / 2`` from the keep-out), and that grown-by-half
+        geometry; computed once per clearance."""
+        c = float(clearance_m)
+        if c not in self._graphs:
+            grown = self.geometry.buffer(c, quad_segs=2).simplify(0.25 * c)
+            corners = _corners(grown)
+            blocked = self.geometry.buffer(0.5 * c, quad_segs=4)
+            shapely.prepare(blocked)
+            n = len(corners)
+            ok = np.zeros((n, n), dtype=bool)
+            if n > 1:
+                i, j = np.triu_indices(n, 1)
+                segs = shapely.linestrings(np.stack([corners[i], corners[j]], axis=1))
+                hit = shapely.intersects(blocked, segs)
+                ok[i[~hit], j[~hit]] = True
+                ok |= ok.T
+            self._graphs[c] = (corners, ok, blocked)
+        return self._graphs[c]
 
     def touches_path(self, points: FloatArray) -> bool:
         """Whether the polyline through ``points`` (``(n, 2|3)``) enters the keep-out."""
@@ -147,21 +170,20 @@ def visibility_waypoints(a_xy: Sequence[float], b_xy: Sequence[float], keep_out:
     """The corners (``(k, 2)``) of the shortest path from ``a`` to ``b`` over the corners of the
     keep-out grown by ``clearance_m``; every segment keeps ``clearance_m / 2`` from the keep-out (the
     two ends' own segments only keep out of it). None if there is no such path."""
-    c = float(clearance_m)
-    grown = keep_out.geometry.buffer(c, quad_segs=2).simplify(0.25 * c)
-    corners = _corners(grown)
-    nodes = np.vstack([np.asarray(a_xy, dtype=float)[:2], np.asarray(b_xy, dtype=float)[:2], corners])
+    corners, corner_ok, _ = keep_out.corner_graph(clearance_m)
+    ends = np.vstack([np.asarray(a_xy, dtype=float)[:2], np.asarray(b_xy, dtype=float)[:2]])
+    nodes = np.vstack([ends, corners])
     n = len(nodes)
-    i, j = np.triu_indices(n, 1)
-    segs = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
-    blocked = keep_out.geometry.buffer(0.5 * c, quad_segs=4)
-    shapely.prepare(blocked)
-    hit = shapely.intersects(blocked, segs)
-    ends = (i < 2)
-    hit[ends] = shapely.intersects(keep_out.geometry, segs[ends])
     ok = np.zeros((n, n), dtype=bool)
+    ok[2:, 2:] = corner_ok
+    # the two ends' own segments only keep out of the keep-out itself (an end may lie close to it)
+    i = np.repeat([0, 1], n)
+    j = np.tile(np.arange(n), 2)
+    sel = i != j
+    i, j = i[sel], j[sel]
+    hit = shapely.intersects(keep_out.geometry, shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1)))
     ok[i[~hit], j[~hit]] = True
-    ok |= ok.T
+    ok[j[~hit], i[~hit]] = True
     path = _shortest_path(nodes, ok)
     return None if path is None else nodes[path[1:-1]]
 

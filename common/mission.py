@@ -369,11 +369,14 @@ def _unnull(v: Any) -> float:
 def mission_to_qgc_plan(items: Sequence[MissionItem], home: Home, *, vehicle_type: int = MAV_TYPE_FIXED_WING,
                         firmware_type: int = MAV_AUTOPILOT_PX4, cruise_speed_m_s: float | None = None,
                         fence_polygon: Sequence[tuple[float, float]] = (),
-                        rally_points: Sequence[tuple[float, float, float]] = ()) -> dict[str, Any]:
+                        rally_points: Sequence[tuple[float, float, float]] = (),
+                        exclusion_polygons: Sequence[Sequence[tuple[float, float]]] = (),
+                        exclusion_circles: Sequence[tuple[float, float, float]] = ()) -> dict[str, Any]:
     """A QGroundControl ``.plan`` document (JSON-ready dict) holding ``items`` as SimpleItems.
 
     ``fence_polygon`` (lat, lon degrees) becomes the geofence's inclusion polygon; ``rally_points``
-    (lat, lon degrees, metres above home) the rally points."""
+    (lat, lon degrees, metres above home) the rally points; ``exclusion_polygons`` (lat, lon) and
+    ``exclusion_circles`` (lat, lon degrees, radius m) the geofence's exclusion zones."""
     qgc_items = []
     for i, it in enumerate(items):
         glob = _is_global(it.frame)
@@ -397,10 +400,14 @@ def mission_to_qgc_plan(items: Sequence[MissionItem], home: Home, *, vehicle_typ
     if fence_polygon:
         polygons.append({"inclusion": True, "version": 1,
                          "polygon": [[float(a), float(b)] for a, b in fence_polygon]})
+    polygons.extend({"inclusion": False, "version": 1, "polygon": [[float(a), float(b)] for a, b in poly]}
+                    for poly in exclusion_polygons)
+    circles = [{"circle": {"center": [float(a), float(b)], "radius": float(r)}, "inclusion": False,
+                "version": 1} for a, b, r in exclusion_circles]
     return {
         "fileType": "Plan", "version": 1, "groundStation": "comap",
         "mission": mission,
-        "geoFence": {"version": 2, "circles": [], "polygons": polygons},
+        "geoFence": {"version": 2, "circles": circles, "polygons": polygons},
         "rallyPoints": {"version": 2, "points": [[float(a), float(b), float(c)] for a, b, c in rally_points]},
     }
 

@@ -6,7 +6,8 @@
 the plan's lines as waypoints with the camera switched on over mapping lines, then RTL.
 ``--autopilot`` (px4 | ardupilot, default px4) sets the ``.plan``'s firmware type and the WPL's
 line 0 (ArduPilot: home; PX4: the take-off). A ``.plan`` also carries the scenario region (grown
-to hold the planned paths) as an inclusion geofence and every vehicle's start as a rally point.
+to hold the planned paths) as an inclusion geofence, the scenario's known no-fly zones and known
+obstacles as exclusion polygons and circles, and every vehicle's start as a rally point.
 Vehicles and the WGS84 origin come from the scenario: ``--scenario``, else the one the plan was
 made from (recorded in the plan's metadata), else the built-in of the plan's scenario name.
 """
@@ -75,6 +76,25 @@ def fence_polygon(scenario: Scenario, plan: Plan) -> list[tuple[float, float]]:
     return [(float(a), float(b)) for a, b in zip(lat, lon, strict=True)]
 
 
+LatLon = tuple[float, float]
+
+
+def exclusion_zones(scenario: Scenario) -> tuple[list[list[LatLon]], list[tuple[float, float, float]]]:
+    """The scenario's known hazards as geofence exclusion zones: each no-fly zone's outline (lat, lon
+    degrees; a zone's holes cannot be written, so the fence keeps out of them too) and each known
+    obstacle as a circle (lat, lon degrees, its radius in metres)."""
+    polygons = []
+    for z in scenario.no_fly:
+        x, y = zip(*z.polygon_m, strict=True)
+        lat, lon, _ = enu_to_geodetic(list(x), list(y), [0.0] * len(x), scenario.origin)
+        polygons.append([(float(a), float(b)) for a, b in zip(lat, lon, strict=True)])
+    circles = []
+    for o in scenario.known_obstacles:
+        lat, lon, _ = enu_to_geodetic(o.center_m[0], o.center_m[1], 0.0, scenario.origin)
+        circles.append((float(lat), float(lon), float(o.radius_m)))
+    return polygons, circles
+
+
 def rally_points(scenario: Scenario) -> list[tuple[float, float, float]]:
     """Every vehicle's start (launch site): lat, lon degrees and metres above its home."""
     out = []
@@ -96,6 +116,7 @@ def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path,
         refuse_clobber(out_dir / f"{vid}{SUFFIX[fmt]}", inputs, "-o")
     ensure_dir(out_dir)
     fence, rally = fence_polygon(scenario, plan), rally_points(scenario)
+    keep_polygons, keep_circles = exclusion_zones(scenario)
     written = []
     for vid, vp in plan.vehicles.items():
         vehicle = scenario.vehicle(vid)
@@ -107,7 +128,8 @@ def export_plan(plan: Plan, scenario: Scenario, fmt: str, out_dir: Path,
             vtype = MAV_TYPE_QUADROTOR if vehicle.kind == "multirotor" else MAV_TYPE_FIXED_WING
             doc = mission_to_qgc_plan(items, home, vehicle_type=vtype, firmware_type=FIRMWARE_TYPE[autopilot],
                                       cruise_speed_m_s=vehicle.speed_m_s, fence_polygon=fence,
-                                      rally_points=rally)
+                                      rally_points=rally, exclusion_polygons=keep_polygons,
+                                      exclusion_circles=keep_circles)
             write_atomic(path, json.dumps(doc, indent=1) + "\n")
         else:
             write_atomic(path, mission_to_wpl(items, home, autopilot=autopilot))

@@ -46,6 +46,7 @@ GeometryKey = tuple[float, float, float, float, float]
 REACH_TOLERANCE = 0.005
 """Next to a known hazard, a vehicle whose layout of an area covers less of it than the best allowed
 vehicle's by more than this is not allowed to map it (the ground there goes to who can map it)."""
+REACH_RESOLUTION_M = 4.0  # raster cell of that measurement
 MapFn = Callable[[Callable[..., object], Iterable[object]], Iterator[object]]
 """``map``-like: the seam through which a caller may spread the work over processes
 (``ProcessPoolExecutor.map``); the default is the builtin ``map`` (one core)."""
@@ -349,8 +350,8 @@ def _price_reach(scenario: Scenario, members_of: list[list[int]], keep_outs: tup
         for ci in classes:
             alts = alts_of[ci][a]
             swath = alts[0].swath_width_m
-            cov[ci] = max(coverage_fraction(area.polygon_m, la.mapping_segments_xy(), swath, mask=mask)
-                          for la in alts)
+            cov[ci] = max(coverage_fraction(area.polygon_m, la.mapping_segments_xy(), swath, mask=mask,
+                                            resolution_m=REACH_RESOLUTION_M) for la in alts)
         for ci in classes:
             for v in members_of[ci]:
                 if allowed[v, a]:
