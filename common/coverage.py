@@ -652,6 +652,9 @@ def layouts_at_angle(
 # ------------------------------------------------------------- non-convex areas, holes, keep-outs
 PIECE_ANGLE_STEP_RAD = math.radians(2.0)  # coarse grid of the strip-piece angle search
 TURN_ROOM_RADII = 1.5  # a line clipped by a keep-out ends this many turn radii before it
+COVER_MARGIN_M = 8.0
+"""Strip pieces cover the ground grown by this (holes shrunk by it): a flown track a few metres off
+its line, or late onto it after a turn, still covers the edges."""
 _MIN_PIECE_M2 = 1e-2  # strip pieces of less ground than this are dropped
 
 
@@ -804,7 +807,7 @@ def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, ke
     that would enter the keep-out or a hole are routed round them)."""
     spacing, swath = _spacing(area, vehicle)
     radius = _radius(vehicle)
-    target = area_geometry(area)
+    target = area_geometry(area).buffer(COVER_MARGIN_M, quad_segs=4, join_style="mitre", mitre_limit=2.0)
     keep = None if keep_out is None else keep_out.geometry
     room = TURN_ROOM_RADII * radius
     if angle is None:

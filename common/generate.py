@@ -28,7 +28,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import shapely
 
+from common.coverage import is_convex
 from common.scenario import load_airframe, parse_scenario, scenario_to_dict
 from common.types import Origin, Scenario
 
@@ -128,6 +130,46 @@ def _polygon_in_disc(rng: np.random.Generator, cx: float, cy: float, r: float) -
            for a, rr in zip(angles, radii, strict=True)]
     hull = _hull(pts)
     return [[x, y] for x, y in hull]
+
+
+def random_field(rng: np.random.Generator, size_m: float, *, n_vertices: int = 12, n_holes: int = 2,
+                 centre: tuple[float, float] = (0.0, 0.0)
+                 ) -> tuple[list[tuple[float, float]], list[list[tuple[float, float]]]]:
+    """A random field shaped as operators draw them: a simple, non-convex polygon about ``size_m``
+    across (a star-shaped outline: ``n_vertices`` vertices at random angles, each at a random distance
+    from ``centre``, so bays and spurs but never a crossing) and up to ``n_holes`` holes (small random
+    convex polygons well inside it and apart from each other). Coordinates rounded to 0.1 m."""
+    cx, cy = centre
+    for _ in range(100):
+        ang = (np.arange(n_vertices) + rng.uniform(-0.35, 0.35, n_vertices)) * (2.0 * math.pi / n_vertices)
+        rad = 0.5 * size_m * rng.uniform(0.4, 1.0, n_vertices)
+        outline = [(round(cx + r * math.cos(a), 1), round(cy + r * math.sin(a), 1))
+                   for a, r in zip(ang, rad, strict=True)]
+        shell = shapely.Polygon(outline)
+        if shell.is_valid and not is_convex(outline):
+            break
+    else:  # pragma: no cover - the loop finds one within a few tries
+        raise RuntimeError("no random field found")
+    holes: list[list[tuple[float, float]]] = []
+    placed: list[shapely.Polygon] = []
+    inner = shell.buffer(-0.08 * size_m)
+    for _ in range(20 * max(n_holes, 1)):
+        if len(holes) >= n_holes or inner.is_empty:
+            break
+        minx, miny, maxx, maxy = inner.bounds
+        hx, hy = rng.uniform(minx, maxx), rng.uniform(miny, maxy)
+        hr = size_m * rng.uniform(0.04, 0.1)
+        k = int(rng.integers(3, 7))
+        ha = np.sort(rng.uniform(0.0, 2.0 * math.pi, k))
+        ring = [(round(hx + hr * math.cos(a), 1), round(hy + hr * math.sin(a), 1)) for a in ha]
+        hole = shapely.Polygon(ring).convex_hull
+        if hole.area < 1.0 or not inner.contains(hole) or any(hole.buffer(0.05 * size_m).intersects(p)
+                                                             for p in placed):
+            continue
+        coords = [(round(float(x), 1), round(float(y), 1)) for x, y in list(hole.exterior.coords)[:-1]]
+        holes.append(coords)
+        placed.append(hole)
+    return outline, holes
 
 
 def _vehicle_values(
