@@ -19,7 +19,7 @@ from typing import Any, TextIO
 
 from common.launch import launch_schedule, launch_warnings
 from common.scenario import airframe_search_path, polygon_area_m2, resolve_scenario
-from common.types import Scenario
+from common.types import Area, Scenario
 
 
 def register(subparsers: Any) -> None:
@@ -85,7 +85,10 @@ def summary_lines(s: Scenario, *, source: str = "") -> list[str]:
          "sensors", "endurance s"],
         rows,
     )
-    total = sum(polygon_area_m2(a.polygon_m) for a in s.areas)
+    def ground_m2(a: Area) -> float:  # the polygon less its holes (stored clockwise: negative)
+        return polygon_area_m2(a.polygon_m) + sum(polygon_area_m2(h) for h in a.holes_m)
+
+    total = sum(ground_m2(a) for a in s.areas)
     lines.append(f"areas: {len(s.areas)} ({total / 1e6:.2f} km^2 in all)")
     rows = []
     for a in s.areas:
@@ -93,8 +96,9 @@ def summary_lines(s: Scenario, *, source: str = "") -> list[str]:
         ys = [p[1] for p in a.polygon_m]
         by = [v.id for v in s.vehicles if a.mappable_by(v)]
         rows.append([
-            a.id, f"{max(xs) - min(xs):.0f} x {max(ys) - min(ys):.0f}",
-            f"{polygon_area_m2(a.polygon_m) / 1e6:.3f}",
+            a.id, f"{max(xs) - min(xs):.0f} x {max(ys) - min(ys):.0f}"
+            + (f" ({len(a.holes_m)} holes)" if a.holes_m else ""),
+            f"{ground_m2(a) / 1e6:.3f}",
             f"{a.altitude_m:g}", f"{a.overlap:g}", ",".join(sorted(a.sensors)),
             " ".join(by) + ("" if len(by) == len(s.vehicles) else "  (only)"),
         ])
@@ -106,6 +110,9 @@ def summary_lines(s: Scenario, *, source: str = "") -> list[str]:
     cyl = sum(1 for o in s.obstacles if o.is_cylinder)
     ob = f"obstacles: {len(s.obstacles)} ({len(s.obstacles) - cyl} spheres, {cyl} cylinders)"
     lines.append(f"{kt}; {ob}")
+    if s.no_fly or s.known_obstacles:
+        lines.append(f"known hazards (kept out of by the pre-plan): no-fly zones {len(s.no_fly)}, "
+                     f"known obstacles {len(s.known_obstacles)} (of the obstacles above)")
     return lines
 
 
