@@ -116,8 +116,16 @@ class AreaLayout:
         return self.length_m / speed_m_s
 
     def mapping_segments_xy(self) -> FloatArray:
-        """The mapping lines as ``(n, 2, 2)`` segments, for :func:`coverage_fraction`."""
-        return np.array([[ln.start_m[:2], ln.end_m[:2]] for ln in self.mapping_lines], dtype=float)
+        """The mapping lines as ``(n, 2, 2)`` segments, for :func:`coverage_fraction` (a curved one, an
+        orbit round a keep-out, as the segments of its sampled path)."""
+        segs = []
+        for ln in self.mapping_lines:
+            if ln.path_m is None:
+                segs.append(np.array([[ln.start_m[:2], ln.end_m[:2]]], dtype=float))
+            else:
+                p = np.asarray(ln.path_m, dtype=float)[:, :2]
+                segs.append(np.stack([p[:-1], p[1:]], axis=1))
+        return np.concatenate(segs) if segs else np.zeros((0, 2, 2))
 
 
 @dataclass(frozen=True)
@@ -849,14 +857,20 @@ def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, ke
                     along.append(j > 0)
                 maps.append(Line("mapping", area.id, (a[0], a[1], z), (b[0], b[1], z), heading, heading))
         plans.append((e, name, maps))
-    conns = _connectors(area.id, q0s, q1s, along, vehicle, z, keep_out, turn_keep)
-    it = iter(conns)
+    conns, routed = _connectors(area.id, q0s, q1s, along, vehicle, z, keep_out, turn_keep)
+    discs = () if keep_out is None else keep_out.discs
     out: list[AreaLayout] = []
+    c_i = 0
     for e, name, maps in plans:
         lines: list[Line] = []
+        orbited: set[int] = set()
         for k, ln in enumerate(maps):
             if k:
-                lines.append(next(it))
+                detour = None
+                if c_i in routed and along[c_i] and keep_out is not None:
+                    detour = _orbit_detour(area.id, q0s[c_i], q1s[c_i], discs, orbited, vehicle, z, keep_out)
+                lines.extend(detour if detour is not None else [conns[c_i]])
+                c_i += 1
             lines.append(ln)
         out.append(AreaLayout(area.id, vehicle.id, e, sw.angle_rad, spacing, tuple(lines), name, swath))
     return out
@@ -867,15 +881,17 @@ Pose2 = tuple[float, float, float]
 
 def _connectors(task: str, q0s: Sequence[Pose2], q1s: Sequence[Pose2], along: Sequence[bool],
                 vehicle: Vehicle, z: float, line_keep: KeepOut | None,
-                turn_keep: KeepOut | None) -> list[Line]:
+                turn_keep: KeepOut | None) -> tuple[list[Line], set[int]]:
     """The maneuver lines ``q0s[i] -> q1s[i]`` (x, y, heading) at altitude ``z``: 2D Dubins paths (one
     batch), those that would enter the keep-out (``line_keep`` on along a strip, ``turn_keep`` for a
-    turn, which holds the holes too) laid as chains round it (:func:`common.keepout.route_many`)."""
+    turn, which holds the holes too) laid as chains round it (:func:`common.keepout.route_many`).
+    Also returns the indices of those laid round it."""
     if not q0s:
-        return []
+        return [], set()
     radius = _radius(vehicle)
     direct = _maneuvers(task, np.array(q0s, dtype=float), np.array(q1s, dtype=float), radius, z)
     out = list(direct)
+    done: set[int] = set()
     for keep, want in ((line_keep, True), (turn_keep, False)):
         if keep is None:
             continue
@@ -894,7 +910,76 @@ def _connectors(task: str, q0s: Sequence[Pose2], q1s: Sequence[Pose2], along: Se
             q0, q1 = q0s[i], q1s[i]
             out[i] = Line("maneuver", task, (q0[0], q0[1], z), (q1[0], q1[1], z), q0[2], q1[2], path_m=pts,
                           length_m=r.length_m)
-    return out
+            done.add(i)
+    return out, done
+
+
+ORBIT_CLEARANCES_M = (5.0, 10.0, 20.0)  # an orbit round a known obstacle flies this far outside its
+# keep-out (the first at which the vehicle can get on and off it clear of the keep-out)
+ORBIT_ENTRIES = 24
+
+
+def _orbit_detour(task: str, q0: Pose2, q1: Pose2, discs: Sequence[tuple[float, float, float]],
+                  orbited: set[int], vehicle: Vehicle, z: float, keep_out: KeepOut) -> list[Line] | None:
+    """In place of a connector routed round a known obstacle's keep-out disc on the way along a strip:
+    a maneuver onto a full orbit round it (a mapping line: its swath maps the ground beside the disc
+    that the clipped lines leave), the orbit, and a maneuver off it to the next piece. The first disc
+    the straight way crosses that this layout has not orbited yet; of :data:`ORBIT_ENTRIES` tangent
+    entries in each direction the shortest pair of 2D Dubins legs whose paths stay clear. None if no
+    disc or no clear way."""
+    a, b = np.array(q0[:2]), np.array(q1[:2])
+    d = b - a
+    hit = None
+    for j, (cx, cy, k) in enumerate(discs):
+        if j in orbited:
+            continue
+        t = float(np.clip(np.dot(np.array([cx, cy]) - a, d) / max(float(np.dot(d, d)), 1e-12), 0.0, 1.0))
+        if math.dist((cx, cy), a + t * d) < k:
+            hit = j
+            break
+    if hit is None:
+        return None
+    cx, cy, k = discs[hit]
+    r = _radius(vehicle)
+    for extra in ORBIT_CLEARANCES_M:
+        rho = max(k + extra, 1.05 * r)
+        found = _orbit_at(task, q0, q1, (cx, cy), rho, r, z, keep_out)
+        if found is not None:
+            orbited.add(hit)
+            return found
+    return None
+
+
+def _orbit_at(task: str, q0: Pose2, q1: Pose2, centre: tuple[float, float], rho: float, r: float, z: float,
+              keep_out: KeepOut) -> list[Line] | None:
+    """Maneuver in, full orbit of radius ``rho`` round ``centre``, maneuver out, all clear of the
+    keep-out (the shortest such of the tangent entries), or None."""
+    cx, cy = centre
+    theta = np.tile(np.linspace(0.0, 2.0 * math.pi, ORBIT_ENTRIES, endpoint=False), 2)
+    turn = np.repeat([1.0, -1.0], ORBIT_ENTRIES)
+    head = np.mod(theta + turn * 0.5 * math.pi + math.pi, 2.0 * math.pi) - math.pi
+    poses = np.column_stack([cx + rho * np.cos(theta), cy + rho * np.sin(theta), head])
+    n = len(theta)
+    start = np.repeat(np.array([q0], dtype=float), n, axis=0)
+    end = np.repeat(np.array([q1], dtype=float), n, axis=0)
+    cost = dubins2d_length_batch(start, poses, r) + dubins2d_length_batch(poses, end, r)
+    order = np.argsort(cost, kind="stable")
+    ins = _maneuvers(task, start[order], poses[order], r, z)
+    outs = _maneuvers(task, poses[order], end[order], r, z)
+    m = max(8, math.ceil(2.0 * math.pi * rho / 5.0))
+    for j, c in enumerate(order.tolist()):
+        if keep_out.touches_path(ins[j].points()) or keep_out.touches_path(outs[j].points()):
+            continue
+        th = theta[c] + turn[c] * np.linspace(0.0, 2.0 * math.pi, m + 1)
+        pts = np.column_stack([cx + rho * np.cos(th), cy + rho * np.sin(th), np.full(m + 1, z)])
+        pts[-1] = pts[0]
+        if keep_out.touches_path(pts):
+            return None
+        h = float(poses[c, 2])
+        start_xyz = (float(pts[0, 0]), float(pts[0, 1]), z)
+        orbit = Line("mapping", task, start_xyz, start_xyz, h, h, path_m=pts, length_m=2.0 * math.pi * rho)
+        return [ins[j], orbit, outs[j]]
+    return None
 
 
 def wrap_angle(a: float) -> float:

@@ -44,6 +44,8 @@ class KeepOut:
     """Where one vehicle may not fly (a shapely (Multi)Polygon in ENU x, y)."""
 
     geometry: shapely.Geometry
+    discs: tuple[tuple[float, float, float], ...] = ()
+    """The known obstacles' keep-out discs ``(cx, cy, radius)`` (inside ``geometry``)."""
     _graphs: dict[float, tuple[FloatArray, NDArray[np.bool_], shapely.Geometry]] = field(
         default_factory=dict, repr=False, compare=False)
 
@@ -115,7 +117,10 @@ def keep_out_geometry(no_fly: Sequence[NoFlyZone], obstacles: Sequence[Obstacle]
 def keep_out_for(scenario: Scenario, vehicle: Vehicle, margin_m: float = KEEP_OUT_MARGIN_M) -> KeepOut | None:
     """``vehicle``'s keep-out from the scenario's known hazards (None if it knows none)."""
     g = keep_out_geometry(scenario.no_fly, scenario.known_obstacles, vehicle.safety_radius_m, margin_m)
-    return None if g is None else KeepOut(g)
+    grow = float(vehicle.safety_radius_m) + float(margin_m)
+    discs = tuple((float(o.center_m[0]), float(o.center_m[1]), float(o.radius_m) + grow)
+                  for o in scenario.known_obstacles)
+    return None if g is None else KeepOut(g, discs)
 
 
 # ---- routing -------------------------------------------------------------------------------------

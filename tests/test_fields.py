@@ -174,9 +174,9 @@ def test_real_world_shaped_fields_fly_covered_round_a_known_tower_with_no_correc
     sc, res, rep = fields_flight
     for area in sc.areas:
         cov = _flown_coverage(sc, res, area)
-        # the fields (an L, a U, one with two holes) fully; the one round the tower loses the ground
-        # beside the lines clipped short of its keep-out (swaths of the connectors round it not counted)
-        assert cov >= (0.995 if area.id != "T_area" else 0.98), (area.id, cov, rep["areas"][area.id])
+        # an L, a U, one with two holes, and the square round the tower (its lines clipped short of
+        # the keep-out, an orbit round it maps the ground beside it)
+        assert cov >= 0.995, (area.id, cov, rep["areas"][area.id])
     assert rep["corrections"] == 0
     assert rep["safety_violations"] == 0 and rep["conflicts"] == 0
     assert any(seen for seen in res.obstacle_seen.values())  # the fleet did fly close enough to sense it
