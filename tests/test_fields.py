@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
+import yaml
 
 from common.coverage import is_convex, layout_alternatives
 from common.generate import random_field
@@ -20,6 +21,7 @@ from common.keepout import KEEP_OUT_MARGIN_M, keep_out_for
 from common.scenario import parse_scenario
 from common.types import Area, Scenario, Vehicle
 from experiments.runs import preplan
+from gcs.cli import main
 from gcs.commands.export import exclusion_zones
 from gcs.preplan.api import prepare
 from sitl_mock.fleetsim import FleetSim
@@ -243,3 +245,15 @@ def test_keep_out_is_none_without_hazards_and_grows_by_the_safety_radius() -> No
     plain = parse_scenario({k: v for k, v in _fields_yaml(True).items()
                             if k not in ("no_fly", "known_obstacles")})
     assert keep_out_for(plain, plain.vehicles[0]) is None
+
+
+def test_an_area_inside_a_no_fly_zone_is_a_clear_planning_error(tmp_path: Any, capsys: Any) -> None:
+    d = _fields_yaml(known_tower=True)
+    d["no_fly"].append({"id": "NF2", "polygon": [[250, 350], [1350, 350], [1350, 1350], [250, 1350]]})
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(d))
+    assert main(["plan", str(path), "-o", str(tmp_path / "p.json"), "--generations", "2",
+                 "--time-limit", "120"]) == 2
+    err = capsys.readouterr().err
+    assert "area L1: every vehicle able to map it would have to fly inside the keep-out" in err
+    assert "Traceback" not in err

@@ -31,8 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from common.coverage import AreaLayout, Hole, coverage_fraction, layout_alternatives
 from common.dubins import dubins3d_length_batch, dubins3d_lower_bound_batch
-from common.errors import ComapError
-from common.keepout import KeepOut, direct_samples, keep_out_for, route_many
+from common.errors import ComapError, GeometryError
+from common.keepout import KEEP_OUT_MARGIN_M, KeepOut, direct_samples, keep_out_for, route_many
 from common.types import Area, Scenario, Vehicle
 from gcs.preplan.costs import CostModel
 
@@ -166,7 +166,13 @@ def _batched(
 
 
 def _layouts(job: tuple[Area, Vehicle, KeepOut | None]) -> tuple[AreaLayout, ...]:
-    return layout_alternatives(job[0], job[1], keep_out=job[2])[:MAX_ALTERNATIVES]
+    """The area's alternatives for the vehicle; none when its keep-out leaves it nothing to map."""
+    try:
+        return layout_alternatives(job[0], job[1], keep_out=job[2])[:MAX_ALTERNATIVES]
+    except GeometryError:
+        if job[2] is None:
+            raise
+        return ()
 
 
 class CostModelTimeout(ComapError):
@@ -239,8 +245,18 @@ def build_problem(
     class_of = [0] * v_n
     lengths: list[NDArray[np.float64]] = []
     alts_of: list[dict[int, tuple[AreaLayout, ...]]] = [{} for _ in members_of]
+    allowed = allowed.copy()
     for (ci, ai), lay in zip(jobs, laid, strict=True):
-        alts_of[ci][ai] = lay  # type: ignore[assignment]
+        if lay:
+            alts_of[ci][ai] = lay  # type: ignore[assignment]
+        else:  # its keep-out covers the area: this class cannot map it
+            allowed[members_of[ci], ai] = False
+    capable = np.array([[ar.mappable_by(ve) for ar in areas] for ve in vehicles], dtype=bool)
+    capable = capable.reshape(v_n, a_n)
+    for lost in np.flatnonzero(~allowed.any(axis=0) & capable.any(axis=0)).tolist():
+        raise GeometryError(f"area {areas[lost].id}: every vehicle able to map it would have to fly "
+                            "inside the keep-out of a known hazard (R^s + "
+                            f"{KEEP_OUT_MARGIN_M:g} m from the no-fly zones and known obstacles)")
     reach: dict[tuple[int, int], float] = {}
     if hazards:
         allowed, reach = _price_reach(scenario, members_of, keep_outs, alts_of, allowed)
