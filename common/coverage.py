@@ -760,7 +760,7 @@ def _piece_sweep(target: shapely.Geometry, keep: shapely.Geometry | None, angle:
     pieces = _intervals(shapely.intersection(rt, boxes), n, _MIN_PIECE_M2)
     pieces = [p + np.array([-lead_in_m, lead_in_m]) if len(p) else p for p in pieces]
     if keep is not None:
-        rk = _rotated(keep, angle)
+        rk = _rotated(keep, angle).buffer(0.05, quad_segs=2)  # a line grazing the keep-out is cut too
         reach = room_m + lead_in_m + 1.0
         lines = shapely.linestrings(np.stack([np.column_stack([np.full(n, u0 - reach), offsets]),
                                               np.column_stack([np.full(n, u1 + reach), offsets])], axis=1))
@@ -859,18 +859,49 @@ def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, ke
         plans.append((e, name, maps))
     conns, routed = _connectors(area.id, q0s, q1s, along, vehicle, z, keep_out, turn_keep)
     discs = () if keep_out is None else keep_out.discs
+    # discs whose ground the area holds (within half a swath of it): each gets an orbit if it can
+    wanted = [j for j, (dx, dy, dk) in enumerate(discs)
+              if shapely.Point(dx, dy).buffer(dk + 0.5 * swath).intersects(target)]
     out: list[AreaLayout] = []
     c_i = 0
     for e, name, maps in plans:
+        slots = list(range(c_i, c_i + len(maps) - 1))  # this layout's connectors
+        c_i += len(maps) - 1
+        chosen: dict[int, list[Line]] = {}  # connector -> its replacement (maneuver, orbit, maneuver)
+        if keep_out is not None and wanted:
+            orbited: set[int] = set()
+            # first the connectors routed round a disc on the way along a strip
+            for i in slots:
+                if i in routed and along[i]:
+                    detour = _orbit_detour(area.id, q0s[i], q1s[i], discs, orbited, vehicle, z, keep_out)
+                    if detour is not None:
+                        chosen[i] = detour
+            # then any disc left: the connectors nearest it
+            for j in wanted:
+                if j in orbited:
+                    continue
+                cx, cy, k_out = discs[j]
+                near = sorted((i for i in slots if i not in chosen),
+                              key=lambda i: shapely.LineString([q0s[i][:2], q1s[i][:2]]).distance(
+                                  shapely.Point(cx, cy)) if q0s[i][:2] != q1s[i][:2] else
+                              math.dist(q0s[i][:2], (cx, cy)))
+                for i in near[:ORBIT_TRIES]:
+                    keep = keep_out if along[i] or turn_keep is None else turn_keep
+                    found = None
+                    for extra in ORBIT_CLEARANCES_M:
+                        rho = max(k_out + extra, 1.05 * radius)
+                        found = _orbit_at(area.id, q0s[i], q1s[i], (cx, cy), rho, radius, z, keep)
+                        if found is not None:
+                            break
+                    if found is not None:
+                        chosen[i] = found
+                        orbited.add(j)
+                        break
         lines: list[Line] = []
-        orbited: set[int] = set()
-        for k, ln in enumerate(maps):
-            if k:
-                detour = None
-                if c_i in routed and along[c_i] and keep_out is not None:
-                    detour = _orbit_detour(area.id, q0s[c_i], q1s[c_i], discs, orbited, vehicle, z, keep_out)
-                lines.extend(detour if detour is not None else [conns[c_i]])
-                c_i += 1
+        for k_, ln in enumerate(maps):
+            if k_:
+                i = slots[k_ - 1]
+                lines.extend(chosen.get(i, [conns[i]]))
             lines.append(ln)
         out.append(AreaLayout(area.id, vehicle.id, e, sw.angle_rad, spacing, tuple(lines), name, swath))
     return out
@@ -917,6 +948,7 @@ def _connectors(task: str, q0s: Sequence[Pose2], q1s: Sequence[Pose2], along: Se
 ORBIT_CLEARANCES_M = (5.0, 10.0, 20.0)  # an orbit round a known obstacle flies this far outside its
 # keep-out (the first at which the vehicle can get on and off it clear of the keep-out)
 ORBIT_ENTRIES = 24
+ORBIT_TRIES = 4  # connectors nearest a disc tried for its orbit when none went round it
 
 
 def _orbit_detour(task: str, q0: Pose2, q1: Pose2, discs: Sequence[tuple[float, float, float]],

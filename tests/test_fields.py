@@ -8,6 +8,7 @@ and intersected with the area less its holes.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -47,7 +48,7 @@ def _ground(area: Area) -> shapely.Geometry:
 Segment = tuple[tuple[float, ...], tuple[float, ...]]
 
 
-def _swath_union(segments: list[Segment], swath_m: float) -> shapely.Geometry:
+def _swath_union(segments: Sequence[Segment], swath_m: float) -> shapely.Geometry:
     return shapely.union_all([shapely.LineString([a[:2], b[:2]]).buffer(0.5 * swath_m, cap_style="flat")
                               for a, b in segments])
 
@@ -257,3 +258,22 @@ def test_an_area_inside_a_no_fly_zone_is_a_clear_planning_error(tmp_path: Any, c
     err = capsys.readouterr().err
     assert "area L1: every vehicle able to map it would have to fly inside the keep-out" in err
     assert "Traceback" not in err
+
+
+def test_an_orbit_round_a_known_tower_maps_the_ground_the_clipped_lines_leave() -> None:
+    sc = parse_scenario(_fields_yaml(known_tower=True))
+    area = sc.area("T_area")
+    tower = sc.known_obstacles[0]
+    ground = _ground(area).difference(shapely.Point(tower.center_m[:2]).buffer(tower.radius_m))
+    for v in sc.vehicles:
+        ko = keep_out_for(sc, v)
+        assert ko is not None
+        for la in layout_alternatives(area, v, keep_out=ko):
+            orbits = [ln for ln in la.mapping_lines if ln.path_m is not None]
+            assert len(orbits) == 1
+            assert not any(ko.touches_path(ln.points()) for ln in la.lines)
+            segs = la.mapping_segments_xy()
+            with_orbit = ground.intersection(_swath_union([tuple(s) for s in segs], v.swath_width_m)).area
+            straight = [(ln.start_m, ln.end_m) for ln in la.mapping_lines if ln.path_m is None]
+            without = ground.intersection(_swath_union(straight, v.swath_width_m)).area
+            assert with_orbit > without + 0.005 * ground.area, (v.id, with_orbit, without)
