@@ -7,6 +7,7 @@ and intersected with the area less its holes.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -23,7 +24,7 @@ from common.scenario import parse_scenario
 from common.types import Area, Scenario, Vehicle
 from experiments.runs import preplan
 from gcs.cli import main
-from gcs.commands.export import exclusion_zones
+from gcs.commands.export import exclusion_zones, export_plan
 from gcs.preplan.api import prepare
 from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import build_report
@@ -277,3 +278,17 @@ def test_an_orbit_round_a_known_tower_maps_the_ground_the_clipped_lines_leave() 
             straight = [(ln.start_m, ln.end_m) for ln in la.mapping_lines if ln.path_m is None]
             without = ground.intersection(_swath_union(straight, v.swath_width_m)).area
             assert with_orbit > without + 0.005 * ground.area, (v.id, with_orbit, without)
+
+
+def test_the_plan_file_geofence_holds_the_known_hazards(
+    fields_flight: tuple[Scenario, Any, dict[str, Any]], tmp_path: Any,
+) -> None:
+    sc, res, _ = fields_flight
+    written = export_plan(res.plan, sc, "qgc", tmp_path)
+    for path in written:
+        fence = json.loads(path.read_text())["geoFence"]
+        inclusion = [p for p in fence["polygons"] if p["inclusion"]]
+        exclusion = [p for p in fence["polygons"] if not p["inclusion"]]
+        assert len(inclusion) == 1 and len(exclusion) == 1 and len(exclusion[0]["polygon"]) == 4
+        assert [c["circle"]["radius"] for c in fence["circles"]] == [8.0]
+        assert all(c["inclusion"] is False for c in fence["circles"])
