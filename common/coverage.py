@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -622,7 +622,7 @@ def layout_area(
         sw = _search(area, vehicle, pattern, lead, ANGLE_STEP_RAD)
     else:
         sw = _sweep(_polygon(area), float(sweep_angle_rad) % math.pi, spacing, swath, lead)
-    return _build(area, vehicle, sw, [entry], pattern, spacing, swath)[0]
+    return _turns_kept_out(_build(area, vehicle, sw, [entry], pattern, spacing, swath), vehicle, keep_out)[0]
 
 
 def layout_alternatives(
@@ -637,7 +637,8 @@ def layout_alternatives(
         return tuple(_complex_layouts(area, vehicle, pattern, lead, keep_out, None, None))
     spacing, swath = _spacing(area, vehicle)
     sw = _search(area, vehicle, pattern, lead, ANGLE_STEP_RAD)
-    return tuple(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath))
+    return tuple(_turns_kept_out(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath),
+                                 vehicle, keep_out))
 
 
 def layouts_at_angle(
@@ -654,7 +655,8 @@ def layouts_at_angle(
                                       float(sweep_angle_rad) % math.pi, None))
     spacing, swath = _spacing(area, vehicle)
     sw = _sweep(_polygon(area), float(sweep_angle_rad) % math.pi, spacing, swath, lead)
-    return tuple(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath))
+    return tuple(_turns_kept_out(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath),
+                                 vehicle, keep_out))
 
 
 # ------------------------------------------------------------- non-convex areas, holes, keep-outs
@@ -681,13 +683,41 @@ def area_geometry(area: Area) -> shapely.Polygon:
 
 def needs_pieces(area: Area, vehicle: Vehicle, keep_out: KeepOut | None) -> bool:
     """Whether ``area`` is laid in strip pieces: it is non-convex, has holes, or the vehicle's
-    keep-out comes within two turn radii and a swath of it."""
+    keep-out comes near enough to cut its lines (within half a swath and the cover margin; further
+    out only turns can reach it, and :func:`_turns_kept_out` routes those)."""
     if area.holes_m or not is_convex(area.polygon_m):
         return True
     if keep_out is None:
         return False
-    reach = 2.0 * vehicle.turn_radius_m + vehicle.swath_width_m
+    reach = 0.5 * vehicle.swath_width_m + COVER_MARGIN_M
     return bool(shapely.dwithin(keep_out.geometry, shapely.Polygon(area.polygon_m), reach))
+
+
+def _turns_kept_out(layouts: list[AreaLayout], vehicle: Vehicle, keep_out: KeepOut | None
+                    ) -> list[AreaLayout]:
+    """Convex layouts with every maneuver that would enter the keep-out laid round it instead (a turn
+    at an area's edge swings up to two turn radii out); the mapping lines are untouched."""
+    if keep_out is None or not layouts:
+        return layouts
+    reach = 2.0 * vehicle.turn_radius_m + vehicle.swath_width_m
+    if not shapely.dwithin(keep_out.geometry, shapely.MultiPoint(
+            [ln.start_m[:2] for la in layouts for ln in la.lines]).convex_hull, reach):
+        return layouts
+    out = []
+    for la in layouts:
+        lines = list(la.lines)
+        bad = [i for i, ln in enumerate(lines)
+               if ln.kind == "maneuver" and keep_out.touches_path(ln.points())]
+        if bad:
+            z = float(lines[0].start_m[2])
+            q0s = [(lines[i].start_m[0], lines[i].start_m[1], lines[i].start_heading_rad) for i in bad]
+            q1s = [(lines[i].end_m[0], lines[i].end_m[1], lines[i].end_heading_rad) for i in bad]
+            fixed, _ = _connectors(la.area_id, q0s, q1s, [False] * len(bad), vehicle, z, None, keep_out)
+            for i, ln in zip(bad, fixed, strict=True):
+                lines[i] = ln
+            la = replace(la, lines=tuple(lines))
+        out.append(la)
+    return out
 
 
 @dataclass(frozen=True)
