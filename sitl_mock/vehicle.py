@@ -464,7 +464,10 @@ class VehicleSim:
         self.current_seq = seq
         self.mission_complete = False
         self._jump_left = {}
-        if self.mode == Mode.MISSION and self.armed and self.airborne and self._phase == "items":
+        # flying the items, or holding where a finished mission left it (a finished vehicle sent out
+        # again with a new mission): the vehicle turns to the new current item, as PX4 does
+        if self.mode == Mode.MISSION and self.armed and self.airborne and self._phase in ("items", ""):
+            self._phase = "items"
             self._leg_from = self.position_m
             self._enter_item()
         self._emit("mission_current", seq=seq)
