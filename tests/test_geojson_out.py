@@ -283,3 +283,43 @@ def test_any_polygon_is_written_by_the_right_hand_rule_and_comes_back(lat: float
     assert d.max() < 1e-3
     hole_back = _enu(np.asarray(geom.interiors[0].coords), o)
     assert Polygon(ext, [hole]).area == pytest.approx(Polygon(back, [hole_back]).area, rel=1e-6)
+
+
+# ---- non-convex fields with holes, from GeoJSON and from KML, flown ------------------------------------
+@pytest.fixture(scope="module", params=["lshaped.geojson", "beauce.kml"])
+def flown_field(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+                ) -> tuple[str, Scenario, dict[str, Any], dict[str, Any]]:
+    """A file of non-convex fields with holes (and a no-fly zone) imported with comap-gcs scenario new,
+    a fixed wing and a multirotor launched just south-west of them, flown by comap-sim run --geojson."""
+    source: str = request.param
+    tmp = tmp_path_factory.mktemp("field")
+    ring = np.array([c for f in read_geo_file(GEO / source)[0] if f.kind == "area"
+                     for poly in f.polygons for c in poly[0]], dtype=float)
+    lon, lat = ring[:, 0].min() - 0.002, ring[:, 1].min() - 0.0015
+    fleet = tmp / "fleet.yaml"
+    lo2 = lon + 0.001
+    fleet.write_text("name: field\nseed: 3\nvehicles:\n"
+                     f"  - {{id: U1, airframe: fixed-wing-a, start_lonlat: [{lon:.6f}, {lat:.6f}, 100, 0]}}\n"
+                     f"  - {{id: U2, airframe: multirotor-a, start_lonlat: [{lo2:.6f}, {lat:.6f}, 60, 0]}}\n")
+    scen = _new(tmp, GEO / source, fleet)
+    out, rep = tmp / "run.geojson", tmp / "run.json"
+    assert sim_main(["run", str(scen), "--preplan-generations", "10", "--geojson", str(out),
+                     "--report", str(rep)]) == 0
+    return source, load_scenario(scen), json.loads(out.read_text()), json.loads(rep.read_text())
+
+
+def test_non_convex_fields_with_holes_are_covered_by_the_flown_swaths(
+        flown_field: tuple[str, Scenario, dict[str, Any], dict[str, Any]]) -> None:
+    """The same independent measure on non-convex fields with holes: the shapely union of the flown
+    swaths covers >= 99.5 % of each field's ground (its outline less its holes, as the file gives them)."""
+    source, s, doc, report = flown_field
+    assert any(a.holes_m for a in s.areas)  # the fixture really has holes
+    if source == "lshaped.geojson":  # and really is non-convex
+        assert any(not Polygon(a.polygon_m).equals(Polygon(a.polygon_m).convex_hull) for a in s.areas)
+    for area in s.areas:
+        ground = Polygon(area.polygon_m, [list(h) for h in area.holes_m])
+        covered = unary_union(_swaths(doc, s, area.id, mapping_only=False)).intersection(ground).area
+        assert covered / ground.area >= 0.995, (source, area.id, covered / ground.area)
+        assert report["areas"][area.id]["coverage"] >= 0.995, (source, area.id)
+        lines = _swaths(doc, s, area.id, mapping_only=True)
+        assert unary_union(lines[::2]).intersection(ground).area / ground.area < 0.8
