@@ -234,25 +234,36 @@ class _Measure:
                 out.append(xy)
         return out
 
-    def photos(self, area: Area, i: int) -> tuple[int, float] | None:
-        """``(images, GSD in cm/px)`` of camera vehicle ``i`` over ``area``: one photo at the start of
-        each run mapping the area (the log's activity and task) and one per trigger distance along it,
-        as the mission's ``DO_SET_CAM_TRIGG_DIST`` has the autopilot take them; the GSD at the median
-        altitude flown on those runs. None without a camera or such a run."""
+    def photos(self, area: Area, i: int) -> tuple[int, float, list[dict[str, Any]]] | None:
+        """``(images, GSD in cm/px, shots)`` of camera vehicle ``i`` over ``area``: one photo at the
+        start of each run mapping the area (the log's activity and task) and one per trigger distance
+        along it, as the mission's ``DO_SET_CAM_TRIGG_DIST`` has the autopilot take them; the GSD at the
+        median altitude flown on those runs; each shot's ENU position and time, interpolated on the flown
+        track. None without a camera or such a run."""
         v = self.sc.vehicles[i]
         names = self.res.log.task_names
         if v.camera is None or area.id not in names:
             return None
         on = self.flying[:, i] & (self.act[:, i] == MAP) & (self.task[:, i] == names.index(area.id))
         images, alts = 0, []
+        shots: list[dict[str, Any]] = []
         for a, b in _runs(on):
             seg = self.pos[a - 1 : b + 1, i]
-            length = float(np.sum(np.linalg.norm(np.diff(seg[:, :2], axis=0), axis=1)))
-            images += v.camera.images_per_line(length, max(float(np.median(seg[:, 2])), 1.0), v.front_overlap)
+            step = np.linalg.norm(np.diff(seg[:, :2], axis=0), axis=1)
+            length = float(np.sum(step))
+            alt = max(float(np.median(seg[:, 2])), 1.0)
+            k = v.camera.images_per_line(length, alt, v.front_overlap)
+            images += k
             alts.append(seg[:, 2])
+            along = np.concatenate([[0.0], np.cumsum(step)])
+            at = np.minimum(np.arange(k) * v.camera.trigger_distance_m(alt, v.front_overlap), length)
+            xyz = np.column_stack([np.interp(at, along, seg[:, c]) for c in range(3)])
+            t_s = np.interp(at, along, (np.arange(a - 1, b + 1) * self.dt))
+            shots.extend({"vehicle": self.sc.vehicles[i].id, "area": area.id, "t_s": round(float(t), 2),
+                          "position": [round(float(c), 2) for c in q]} for q, t in zip(xyz, t_s, strict=True))
         if not alts:
             return None
-        return images, v.camera.gsd_cm_px(max(float(np.median(np.concatenate(alts))), 1.0))
+        return images, v.camera.gsd_cm_px(max(float(np.median(np.concatenate(alts))), 1.0)), shots
 
     def coverage(
         self,
@@ -650,6 +661,7 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
     areas: dict[str, Any] = {}
     conflicts = 0
     all_i = range(len(ids))
+    photos: list[dict[str, Any]] = []
     rasters: dict[str, CoverageRaster] = {}
     for area in sc.areas:
         rasters[area.id] = m.coverage_raster(area, all_i, p, mapping_only=False)
@@ -684,8 +696,9 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         }
         shots = {ids[i]: s for i in all_i if (s := m.photos(area, i)) is not None}
         if shots:  # camera airframes: photos taken and the ground sample distance achieved, per vehicle
-            areas[area.id]["images"] = {k: n for k, (n, _) in shots.items()}
-            areas[area.id]["gsd_cm_px"] = {k: round(g, 3) for k, (_, g) in shots.items()}
+            areas[area.id]["images"] = {k: n for k, (n, _, _) in shots.items()}
+            areas[area.id]["gsd_cm_px"] = {k: round(g, 3) for k, (_, g, _) in shots.items()}
+            photos.extend(q for _, _, qs in shots.values() for q in qs)
 
     # key targets
     key_targets: dict[str, Any] = {}
@@ -791,6 +804,8 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
         },
         "events": jsonable(res.events),
         "ledger": jsonable(task_ledger),
+        # camera airframes: every photo (ENU position, time, vehicle, area); absent without a camera
+        **({"photos": photos} if photos else {}),
         # extras
         "agent": res.agent_kind,
         "time_capped": res.time_capped,

@@ -10,10 +10,13 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from shapely.geometry import Point, Polygon
 
 from common.camera import Camera, CameraError
 from common.coverage import layout_area
 from common.errors import ScenarioError
+from common.frames import geodetic_to_enu
+from common.geojson import mission_geojson
 from common.mavproto import MavCmd
 from common.mission import mission_from_lines
 from common.scenario import parse_scenario, scenario_to_dict
@@ -208,6 +211,24 @@ def test_the_run_report_gives_the_photos_and_the_gsd_a_camera_vehicle_achieved_p
     planned = sum(P4P.images_per_line(math.dist(ln.start_m[:2], ln.end_m[:2]), 72.96, 0.75) for ln in lines)
     assert abs(area["images"]["U1"] - planned) <= len(lines)  # flown lines start and end within a step
     assert area["gsd_cm_px"]["U1"] == pytest.approx(2.0, abs=0.02)  # flown at the area's 72.96 m
+    # every photo's position: as many as counted, over the area at its altitude, one trigger distance
+    # (18.24 m) apart along a line, in time order
+    shots = [q for q in rep["photos"] if q["area"] == "A1" and q["vehicle"] == "U1"]
+    assert len(shots) == area["images"]["U1"]
+    xyz = np.array([q["position"] for q in shots])
+    assert np.all(np.abs(xyz[:, 2] - 72.96) < 2.0)
+    outline = Polygon(sc.area("A1").polygon_m).buffer(20.0)
+    assert all(outline.contains(Point(x, y)) for x, y, _ in xyz)
+    gaps = np.linalg.norm(np.diff(xyz[:, :2], axis=0), axis=1)
+    assert np.median(gaps) == pytest.approx(18.24, abs=0.3)
+    assert np.all(np.diff([q["t_s"] for q in shots]) >= 0.0)
+    # and they are the GIS output's photo points, in lon/lat
+    doc = mission_geojson(sc, report=rep)
+    pts = [f for f in doc["features"] if f["properties"]["kind"] == "photo"]
+    assert len(pts) == len(rep["photos"])
+    lon, lat = pts[0]["geometry"]["coordinates"][:2]
+    x, y, _ = geodetic_to_enu(lat, lon, 0.0, sc.origin)
+    assert math.hypot(float(x) - xyz[0, 0], float(y) - xyz[0, 1]) < 0.01
 
 
 def test_a_swath_only_run_report_has_no_photo_fields() -> None:
@@ -215,6 +236,7 @@ def test_a_swath_only_run_report_has_no_photo_fields() -> None:
     del d["vehicles"][0]["camera"]
     rep = build_report(simulate(parse_scenario(d), preplan_generations=5))
     assert "images" not in rep["areas"]["A1"] and "gsd_cm_px" not in rep["areas"]["A1"]
+    assert "photos" not in rep
 
 
 def test_a_vehicles_own_camera_or_swath_overrides_its_profiles() -> None:
