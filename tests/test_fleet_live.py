@@ -4,7 +4,6 @@ MAVLink/UDP at 40x. The key target on U1's transit leg is found, held by exactly
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -15,19 +14,12 @@ import pytest
 
 from common.plan import plan_to_json
 from common.scenario import load_scenario
+from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
 ROOT = Path(__file__).resolve().parents[1]
 
-
-def _launcher() -> Any:
-    """deploy/ is not an installed package: load the launcher from its file."""
-    spec = importlib.util.spec_from_file_location("comap_launch_fleet", ROOT / "deploy" / "launch_fleet.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 TINY = """
 version: 1
@@ -52,7 +44,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     sc = load_scenario(d / "tiny.yaml")
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = _launcher().launch_fleet(str(d / "tiny.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
+    res = fleet_launcher.launch_fleet(str(d / "tiny.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
                                    timeout_s=90.0, quiet=True)
     res["_plan"] = plan
     return res

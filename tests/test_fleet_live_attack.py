@@ -9,7 +9,6 @@ exits 0 and its summary counts what it refused and why."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import threading
@@ -33,6 +32,7 @@ from common.messages import (
 )
 from common.plan import plan_to_json
 from common.scenario import load_scenario
+from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 from mesh.security import Credentials, identity_file_name, seal_envelope
 from mesh.zenoh_bus import ZenohBus, ZenohConfig
@@ -57,14 +57,6 @@ key_targets:
   - {id: K2, position: [650, 950, 0], sensors: [rgb], survey_radius: 100, survey_time: 20}
 """
 TARGETS = ("K1", "K2")
-
-
-def _launcher() -> Any:
-    spec = importlib.util.spec_from_file_location("comap_launch_attack", ROOT / "deploy" / "launch_fleet.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _forgeries(now_s: float, n: int) -> list[tuple[str, Any]]:
@@ -137,7 +129,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     attacker = Attacker()
     try:
-        res = _launcher().launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
+        res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
                                        timeout_s=90.0, quiet=True, fleet=FLEET, attacker=attacker)
     finally:
         attacker.close()

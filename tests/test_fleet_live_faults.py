@@ -16,7 +16,6 @@ each side saw the other's vehicles lost and back."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from collections import Counter
 from pathlib import Path
@@ -27,6 +26,7 @@ import pytest
 
 from common.plan import plan_to_json
 from common.scenario import load_scenario
+from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(400)]
@@ -57,14 +57,6 @@ key_targets:
 TARGETS = ("K1", "K2", "K3")
 
 
-def _launcher() -> Any:
-    spec = importlib.util.spec_from_file_location("comap_launch_faults", ROOT / "deploy" / "launch_fleet.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("faults")
@@ -72,7 +64,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     sc = load_scenario(d / "s.yaml")
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = _launcher().launch_fleet(
+    res = fleet_launcher.launch_fleet(
         str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0, timeout_s=300.0, quiet=True,
         loss=0.2, duplicate=0.05, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"],
         fault_seed=1, mavlink_signing=True, companion_args=("--allow-relaunch",))
@@ -143,7 +135,7 @@ def test_the_launcher_refuses_bad_fault_options_before_starting_anything(
     (tmp_path / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     base = ["--scenario", str(tmp_path / "s.yaml"), "--plan", str(tmp_path / "plan.json"),
             "--out", str(tmp_path / "out")]
-    launcher = _launcher()
+    launcher = fleet_launcher
     for extra, words in ((["--partition", "60:180:U1/U9"], ("--partition", "U9")),
                          (["--partition", "180:60"], ("--partition", "START < END")),
                          (["--loss", "1.5"], ("loss", "[0, 1)"))):

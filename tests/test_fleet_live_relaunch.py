@@ -12,7 +12,6 @@ wrong item (turn-backs, mapping lines skipped, a new mission's RTL item flown).
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from common.plan import plan_to_json
 from common.scenario import load_scenario
+from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
@@ -46,14 +46,6 @@ key_targets:
 """
 
 
-def _launcher() -> Any:
-    spec = importlib.util.spec_from_file_location("comap_launch_fleet", ROOT / "deploy" / "launch_fleet.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("relaunch")
@@ -61,7 +53,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     sc = load_scenario(d / "s.yaml")
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = _launcher().launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
+    res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
                                    timeout_s=150.0, quiet=True, companion_args=["--allow-relaunch"])
     res["_plan"], res["_scenario"] = plan, sc
     return res

@@ -9,7 +9,6 @@ cleared the site."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -21,6 +20,7 @@ import pytest
 from common.launch import launch_schedule
 from common.plan import plan_to_json
 from common.scenario import load_scenario
+from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
@@ -42,14 +42,6 @@ areas:
 """
 
 
-def _launcher() -> Any:
-    spec = importlib.util.spec_from_file_location("comap_launch_fleet", ROOT / "deploy" / "launch_fleet.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("shared")
@@ -57,7 +49,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     sc = load_scenario(d / "s.yaml")
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = _launcher().launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
+    res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
                                    timeout_s=90.0, quiet=True, launch_delay_s=6.0)
     res["_scenario"] = sc
     return res

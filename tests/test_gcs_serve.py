@@ -4,7 +4,6 @@ file's plan; a companion started without ``--plan`` fetches it from the server a
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import signal
@@ -13,7 +12,6 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -21,6 +19,7 @@ from common.plan import plan_to_json
 from common.planfile import read_plan
 from common.scenario import parse_scenario_yaml
 from companion.cli import _fetch_plan
+from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 from gcs.cli import main as gcs_main
 from mesh.security import init_keys, load_channel
@@ -231,23 +230,14 @@ def test_a_companion_without_plan_fetches_it_from_comap_gcs_serve_and_flies_it(
         mock.stop()
 
 
-def _launcher() -> Any:
-    """deploy/ is not an installed package: load the launcher from its file (as tests/test_fleet_live.py)."""
-    spec = importlib.util.spec_from_file_location("launch_fleet_serve", ROOT / "deploy" / "launch_fleet.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.mark.integration
 @pytest.mark.system
 def test_launch_fleet_plan_over_zenoh_the_companion_flies_the_served_plan(
     files: tuple[Path, Path], tmp_path: Path,
 ) -> None:
     scenario, plan = files
-    res = _launcher().launch_fleet(str(scenario), plan, tmp_path / "out", speed_factor=40.0, timeout_s=90.0,
-                                   quiet=True, plan_over_zenoh=True)
+    res = fleet_launcher.launch_fleet(str(scenario), plan, tmp_path / "out", speed_factor=40.0,
+                                      timeout_s=90.0, quiet=True, plan_over_zenoh=True)
     g = res["gcs"]
     assert g["exit_code"] == 0 and g["queries_answered"] == 1, Path(g["log"]).read_text()
     v = res["vehicles"]["U1"]

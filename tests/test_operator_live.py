@@ -23,6 +23,7 @@ import pytest
 
 from common.plan import plan_to_json
 from common.scenario import parse_scenario_yaml
+from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 from gcs.cli import main as gcs_main
 from mesh.zenoh_bus import free_tcp_port
@@ -129,16 +130,6 @@ key_targets:
 """
 
 
-def _launcher() -> Any:
-    import importlib.util
-
-    root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("comap_launch_fleet", root / "deploy" / "launch_fleet.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 class Operator:
     """At the ground station while the fleet flies: once U2 has won K1 (its events), it sends
@@ -189,7 +180,7 @@ def rtl_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     operator = Operator(d / "out")
     try:
-        res = _launcher().launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0,
+        res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0,
                                        timeout_s=200.0, quiet=True, fleet="oprtl", attacker=operator,
                                        companion_args=["--allow-relaunch"])
     finally:
