@@ -29,7 +29,8 @@ from common.scenario import load_scenario
 from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 
-pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(400)]
+# in make soak, not make test: in one of four runs a key target went unmeasured (docs/companion.md)
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.soak, pytest.mark.timeout(400)]
 ROOT = Path(__file__).resolve().parents[1]
 PARTITION = (60.0, 180.0)  # mission seconds (since the first take-off)
 GROUPS = ({"U1", "U2"}, {"U3", "U4"})
