@@ -263,17 +263,29 @@ def test_the_cli_relays_and_reports_what_it_did(capsys: pytest.CaptureFixture[st
         c.settimeout(0.05)
 
         def client() -> None:
-            time.sleep(0.3)
-            for i in range(100):
-                c.sendto(i.to_bytes(2, "big"), ("127.0.0.1", port))
-                with suppress(TimeoutError):
-                    got.append(c.recv(10))
+            # Probe until the proxy answers (it may start late on a loaded machine), then send a burst of
+            # 200 tagged datagrams and collect what comes back: the count does not depend on timing.
+            end = time.monotonic() + 20.0
+            answered = False
+            while not answered and time.monotonic() < end:
+                c.sendto(b"\x01\x00", ("127.0.0.1", port))
+                with suppress(TimeoutError, ConnectionRefusedError):
+                    answered = c.recv(10)[:1] == b"\x01"
+            for i in range(200):
+                c.sendto(b"\x02" + i.to_bytes(2, "big"), ("127.0.0.1", port))
+            quiet_until = time.monotonic() + 1.0
+            while time.monotonic() < quiet_until:
+                with suppress(TimeoutError, ConnectionRefusedError):
+                    m = c.recv(10)
+                    if m[:1] == b"\x02":
+                        got.append(m)
+                        quiet_until = time.monotonic() + 1.0
 
         t = threading.Thread(target=client)
         t.start()
         assert faultproxy.main(["--udp", f"{port}={target[0]}:{target[1]}", "--loss", "0.5", "--seed", "4",
-                                "--duration", "2.5"]) == 0
+                                "--duration", "6"]) == 0
         t.join()
     err = capsys.readouterr().err
     assert f"udp {port} -> 127.0.0.1:{target[1]}" in err and "dropped" in err
-    assert 10 < len(got) < 50  # about a quarter of the round trips survive 50 % loss each way
+    assert 20 < len(got) < 80, len(got)  # about a quarter of the round trips survive 50 % loss each way
