@@ -167,6 +167,7 @@ class _Stats:
     takeovers: int = 0
     lost_takeovers: int = 0  # records written for a lost holder (set_lost)
     grants_revoked: int = 0  # grants taken back for want of a sign the grantee learnt them
+    forks_settled: int = 0  # older-epoch done records that outranked a take-over (docs/auction.md)
     refused: Counter[str] = field(default_factory=Counter)  # messages / records dropped by on_message, why
 
 
@@ -527,9 +528,17 @@ class Auction:
             if _wins_tie(rec, cur):
                 self._write(rec)
             return
-        if cur is not None and rec.stamp <= cur.stamp:
-            return
         me = self.self_id
+        if (cur is not None and rec.status == "done" and cur.status != "done" and rec.stamp < cur.stamp
+                and rec.holder is not None and rec.holder != me):
+            # a fork settled: the holder of an older epoch measured the task while the others, who had
+            # lost it (a split mesh), took the chain over. A done is terminal and no later record can
+            # legitimately follow one, so it outranks the take-over's line: the task is measured once
+            self._write(rec)
+            self.stats.forks_settled += 1
+            return
+        if cur is not None and (rec.stamp <= cur.stamp or (cur.status == "done" and rec.status != "done")):
+            return  # nothing follows a done (a take-over's line that reaches it later is a settled fork)
         may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
         taken = (may and rec.status != "abandoned" and rec.epoch >= 1
                  and (cur is None or (cur.status == "open" and rec.epoch > cur.epoch)))
