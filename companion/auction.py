@@ -209,6 +209,9 @@ class Auction:
         self.fleet: frozenset[str] | None = None  # set_fleet: the vehicles a message may name
         self.lost: frozenset[str] = frozenset()  # set_lost: vehicles silent too long (their tasks move)
         self._may_take: set[str] = set()  # vehicles ever lost to me: they may have taken over from me
+        # (task, origin) -> the record of a lost holder that a take-over line replaced here (the fork
+        # point): what that holder wrote after it (it was cut off, not lost) settles the fork
+        self._forks: dict[tuple[str, str], TaskRecord] = {}
         self.stats = _Stats()
 
     def set_fleet(self, vehicle_ids: Iterable[str]) -> None:
@@ -537,11 +540,27 @@ class Auction:
             self._write(rec)
             self.stats.forks_settled += 1
             return
+        fork = self._forks.get((rec.task_id, rec.origin))
+        if (cur is not None and fork is not None and rec.status == "locked" and cur.status == "open"
+                and rec.epoch < cur.epoch and rec.holder == fork.holder and rec.stamp > fork.stamp
+                and rec.holder != me):
+            # the holder taken over from locked the task after the fork point: it is measuring it (it was
+            # cut off, not lost); its lock outranks the take-over's open line
+            self._write(rec)
+            self.stats.forks_settled += 1
+            return
         if cur is not None and (rec.stamp <= cur.stamp or (cur.status == "done" and rec.status != "done")):
             return  # nothing follows a done (a take-over's line that reaches it later is a settled fork)
+        if cur is not None and cur.holder in self.lost and rec.epoch > cur.epoch:
+            self._forks[(rec.task_id, rec.origin)] = cur  # a take-over line replaces a lost holder's record
         may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
         taken = (may and rec.status != "abandoned" and rec.epoch >= 1
                  and (cur is None or (cur.status == "open" and rec.epoch > cur.epoch)))
+        # a later epoch of an open chain I hold that I did not write: only a take-over line (someone who
+        # lost me while the mesh was split, whether or not I lost it) or my granter's revocation can be
+        # one; the line further along wins, so the chain has one holder again
+        taken = taken or (cur is not None and cur.holder == me and cur.status == "open"
+                          and rec.epoch > cur.epoch and rec.holder is not None and rec.status != "abandoned")
         info = self._info.get(rec.task_id)
         # an area of mine someone else has started or finished (it took it over while it could not hear
         # me): I must know, to leave its lines to it
@@ -634,14 +653,21 @@ class Auction:
     def _challenger_duties(self, tid: str, now: float) -> None:
         info = self._info.get(tid)
         eff = self.record(tid)
-        if (info is None or eff is None or eff.status != "open" or eff.holder is None
+        # a key target whose orbit a lost holder had started: nobody will finish it (an area's lines are
+        # the agent's to split, from what the lost vehicle flew: docs/agent.md "Losing a member")
+        lost_lock = (eff is not None and eff.status == "locked" and eff.holder in self.lost
+                     and info is not None and info.area_lines_m is None)
+        if (info is None or eff is None or (eff.status != "open" and not lost_lock) or eff.holder is None
                 or eff.holder == self.self_id):
             self._withdraw(tid, now)
             return
         bid = self._query(info)
+        if lost_lock and not math.isfinite(bid):
+            return
         if eff.holder in self.lost and math.isfinite(bid):
             # the holder is lost: nobody can grant; take the chain's next epoch (see set_lost)
             self._withdraw(tid, now)
+            self._forks[(tid, eff.origin)] = eff
             self._write(TaskRecord(tid, eff.origin, eff.epoch + 1, 0, self.self_id, bid, "open"))
             self.stats.lost_takeovers += 1
             return
