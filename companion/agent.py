@@ -1970,10 +1970,12 @@ class Agent:
                     self._split_said.add(pid)
                     self._log("member_split", pid, silent_s=silent, together=sorted(split))
                 continue
-            if gone or told or (watch[2] and math.isfinite(own_t)):
+            overdue = self._overdue(pid, after)
+            if gone or told or overdue or (watch[2] and math.isfinite(own_t)):
                 self.lost_peers[pid] = self._now
                 changed = True
-                self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
+                self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told,
+                          **({"overdue": True} if overdue else {}))
         if changed:
             self.auction.set_lost(self.lost_peers)
             self._urgent = True
@@ -1984,6 +1986,15 @@ class Agent:
                         del self.deferred[tid]  # left to a sweeper now lost: into the market after all
                         self.auction.on_discover(self._deferred_info[tid], self._now)
                         self._log("undeferred", tid, lost=pid)
+
+    def _overdue(self, pid: str, after_s: float) -> bool:
+        """``pid``'s own last word says it is no longer flying: the plan it last broadcast, with work
+        still in it, should have ended more than ``after_s`` ago and it has not been heard since (a
+        vehicle out of everyone's reach is never lost by the radio evidence; a finished one says so)."""
+        ps = self.neighbour_plans.get(pid)
+        if ps is None or not ps.legs or not ps.tasks:
+            return False
+        return self._now > ps.legs[-1].t_s + after_s
 
     def _give_areas_back(self, pid: str) -> None:
         """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
