@@ -540,19 +540,34 @@ class Auction:
             self._write(rec)
             self.stats.forks_settled += 1
             return
-        fork = self._forks.get((rec.task_id, rec.origin))
+        key = (rec.task_id, rec.origin)
+        fork = self._forks.get(key)
         if (cur is not None and fork is not None and rec.status == "locked" and cur.status == "open"
-                and rec.epoch < cur.epoch and rec.holder == fork.holder and rec.stamp > fork.stamp
+                and rec.epoch == fork.epoch < cur.epoch and rec.holder == fork.holder and rec.stamp > fork.stamp
                 and rec.holder != me):
             # the holder taken over from locked the task after the fork point: it is measuring it (it was
             # cut off, not lost); its lock outranks the take-over's open line
             self._write(rec)
+            self._forks[key] = rec
             self.stats.forks_settled += 1
+            return
+        if (cur is not None and fork is not None and cur.status == "locked" and cur.holder == fork.holder
+                and cur.epoch == fork.epoch < rec.epoch and rec.status == "open"):
+            self._refuse("fork")  # the take-over's line, reaching a vehicle that settled the fork already
+            return
+        if (cur is not None and cur.status == "locked" and rec.status == "open" and rec.epoch > cur.epoch
+                and cur.holder != rec.holder and rec.holder in self._may_take):
+            # the other side of a split took over a chain whose holder I know is on its orbit
+            self._forks[key] = cur
+            self._refuse("fork")
             return
         if cur is not None and (rec.stamp <= cur.stamp or (cur.status == "done" and rec.status != "done")):
             return  # nothing follows a done (a take-over's line that reaches it later is a settled fork)
-        if cur is not None and cur.holder in self.lost and rec.epoch > cur.epoch:
-            self._forks[(rec.task_id, rec.origin)] = cur  # a take-over line replaces a lost holder's record
+        if (cur is not None and rec.epoch > cur.epoch and cur.holder is not None and cur.holder != rec.holder
+                and (cur.holder in self.lost or rec.holder in self._may_take)):
+            self._forks[key] = cur  # a take-over line replaces a lost holder's record: the fork point
+        elif fork is not None and rec.holder == fork.holder and rec.epoch == fork.epoch and rec.status == "open":
+            del self._forks[key]  # the holder released what it had locked: the ordinary market goes on
         may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
         taken = (may and rec.status != "abandoned" and rec.epoch >= 1
                  and (cur is None or (cur.status == "open" and rec.epoch > cur.epoch)))
