@@ -513,6 +513,9 @@ class Agent:
         self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
         self.lost_peers: dict[str, float] = {}  # peer -> since when it is lost
         self._gone: set[str] = set()  # peers whose liveliness token is gone (peer_gone)
+        # peer heard again -> since when it had been lost: the areas taken over from it go back once a
+        # plan it broadcast since shows them still ahead (_give_areas_back)
+        self._give_back: dict[str, tuple[float, float]] = {}  # ... (since when lost, when heard again)
         # peer -> (when this vehicle last heard it, since when it has been within reach by its plan while
         # silent, whether it was within reach that long: it should have been heard)
         self._watch_silence: dict[str, tuple[float, float, bool]] = {}
@@ -860,6 +863,7 @@ class Agent:
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
         self._check_lost()
+        self._settle_rejoined()
         outbox.extend(self._sense(observations))
         if self._orbits_stale:
             self._recheck_orbits()
@@ -1955,7 +1959,7 @@ class Agent:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
-                    self._give_areas_back(pid)
+                    self._give_back[pid] = (since, self._now)  # once its own plan says what it still flies
                 continue
             if silent < after or self._now - own_t < after:
                 continue
@@ -1970,14 +1974,16 @@ class Agent:
                     self._split_said.add(pid)
                     self._log("member_split", pid, silent_s=silent, together=sorted(split))
                 continue
-            overdue = self._overdue(pid, after)
-            if gone or told or overdue or (watch[2] and math.isfinite(own_t)):
+            if gone or told or (watch[2] and math.isfinite(own_t)):
                 self.lost_peers[pid] = self._now
                 changed = True
-                self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told,
-                          **({"overdue": True} if overdue else {}))
+                self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
         if changed:
-            self.auction.set_lost(self.lost_peers)
+            waits: dict[str, float] = {}
+            for pid in sorted(self.lost_peers):
+                if self.lost_peers[pid] == self._now:
+                    waits.update({t: ts for t, ts in self._plan_done_s(pid).items() if t not in self.areas})
+            self.auction.set_lost(self.lost_peers, waits)
             self._urgent = True
             for pid in sorted(self.lost_peers):
                 if self.lost_peers[pid] == self._now:
@@ -1987,21 +1993,38 @@ class Agent:
                         self.auction.on_discover(self._deferred_info[tid], self._now)
                         self._log("undeferred", tid, lost=pid)
 
-    def _overdue(self, pid: str, after_s: float) -> bool:
-        """``pid``'s own last word says it is no longer flying: the plan it last broadcast, with work
-        still in it, should have ended more than ``after_s`` ago and it has not been heard since (a
-        vehicle out of everyone's reach is never lost by the radio evidence; a finished one says so)."""
+    def _plan_done_s(self, pid: str) -> dict[str, float]:
+        """Task -> when lost ``pid``'s own last broadcast plan would have it done (its last point on the
+        task) plus ``lost_after_s``, for the tasks it had still ahead after now. Until then a peer that is
+        only cut off (a split mesh) does the task itself and its ``done`` settles the fork when the mesh
+        heals; a peer really lost loses the fleet that long at most."""
         ps = self.neighbour_plans.get(pid)
-        if ps is None or not ps.legs or not ps.tasks:
-            return False
-        return self._now > ps.legs[-1].t_s + after_s
+        after = self.params.lost_after_s or 0.0
+        out: dict[str, float] = {}
+        for leg in ps.legs if ps is not None else ():
+            if leg.task is not None and leg.t_s + after > self._now:
+                out[leg.task] = max(out.get(leg.task, -math.inf), leg.t_s + after)
+        return out
 
-    def _give_areas_back(self, pid: str) -> None:
-        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
-        to it (their chains abandoned, their lines out of the plan): it still flies them, or has."""
+    def _settle_rejoined(self) -> None:
+        """Give back the areas taken over from peers heard again once their plan is known (``_give_back``)."""
+        for pid, (since, back) in sorted(self._give_back.items()):
+            ps = self.neighbour_plans.get(pid)
+            fresh = ps is not None and ps.sent_s >= since
+            if fresh or pid in self.lost_peers or self._now - back > 2.0 * self.params.plan_period_s:
+                del self._give_back[pid]
+                if fresh and pid not in self.lost_peers:
+                    assert ps is not None
+                    self._give_areas_back(pid, set(ps.tasks))
+
+    def _give_areas_back(self, pid: str, ahead: set[str]) -> None:
+        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered and
+        that ``pid``'s own plan still has ``ahead`` go back to it (their chains abandoned, their lines out
+        of the plan): it still flies them. One it no longer has ahead (it flew it, or handed it on) stays."""
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
             rec = self.auction.record(aid)
-            if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
+            if (rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks
+                    or aid not in ahead):
                 continue
             if self.auction.give_up(aid, self._now):
                 self._remove_area(aid)

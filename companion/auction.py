@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 
 from msgspec.structs import replace
@@ -212,6 +212,8 @@ class Auction:
         # (task, origin) -> the record of a lost holder that a take-over line replaced here (the fork
         # point): what that holder wrote after it (it was cut off, not lost) settles the fork
         self._forks: dict[tuple[str, str], TaskRecord] = {}
+        # task -> fleet time before which a lost holder's chain is not taken over (set_lost ``wait``)
+        self._takeover_wait: dict[str, float] = {}
         self.stats = _Stats()
 
     def set_fleet(self, vehicle_ids: Iterable[str]) -> None:
@@ -219,16 +221,23 @@ class Auction:
         any other sender, and claims, records and tasks naming a vehicle outside the fleet."""
         self.fleet = frozenset([*vehicle_ids, self.self_id])
 
-    def set_lost(self, vehicle_ids: Iterable[str]) -> None:
+    def set_lost(self, vehicle_ids: Iterable[str], wait: Mapping[str, float] | None = None) -> None:
         """The vehicles this one has lost (silent for the agent's ``lost_after_s``; docs/auction.md
         "Losing a member"). An open chain held by one of them is taken over by the first tick of an able
         bidder: it writes the chain's next epoch naming itself (no claim: the holder cannot answer). Two
         survivors may both write it; records of one epoch are then ranked by the lower holder id, so all
         come to one holder and the ordinary market moves the task on from there. A vehicle once lost
         may also have taken over from this one while they were apart: its record advancing a chain of
-        mine is accepted (the only exception to the single-writer rule, :meth:`_merge_record`)."""
+        mine is accepted (the only exception to the single-writer rule, :meth:`_merge_record`). ``wait``:
+        task -> fleet time before which its lost holder's chain is not taken over (the holder's own plan
+        had it done by then: a holder only cut off does it, and its ``done`` settles the fork); merged
+        with the waits given before, dropped for tasks whose holder is no longer lost."""
         self.lost = frozenset(v for v in vehicle_ids if v != self.self_id)
         self._may_take |= self.lost
+        self._takeover_wait.update(wait or {})
+        for tid in list(self._takeover_wait):
+            if self.holder(tid) not in self.lost:
+                del self._takeover_wait[tid]
 
     def take_over_area(self, info: TaskInfo, origin: str, now: float) -> bool:
         """A lost vehicle ``origin``'s unfinished area (``info``: the lines it left) enters the market as
@@ -679,6 +688,8 @@ class Auction:
         bid = self._query(info)
         if lost_lock and not math.isfinite(bid):
             return
+        if eff.holder in self.lost and now < self._takeover_wait.get(tid, -math.inf):
+            return  # its holder's own plan has it done later: wait (see set_lost)
         if eff.holder in self.lost and math.isfinite(bid):
             # the holder is lost: nobody can grant; take the chain's next epoch (see set_lost)
             self._withdraw(tid, now)

@@ -204,6 +204,23 @@ def test_a_short_split_of_the_mesh_does_no_task_twice(builtin: tuple[Scenario, P
 
 
 @pytest.mark.system
+def test_a_split_longer_than_lost_after_s_leaves_no_task_twice_or_unowned(
+    builtin: tuple[Scenario, Plan, dict[str, Any]],
+) -> None:
+    # 120 s apart: each side finds members of the other lost (U1 had not heard U3 for 50 s when the
+    # split began, so it is not seen as a split) and would take their tasks over
+    sc, plan, clean = builtin
+    rep = _run(sc, plan, Faults.parse(partition=["300:420:U1,U2/U3,U4"]))
+    lost = {(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "member_lost"}
+    assert ("U1", "U3") in lost and ("U3", "U1") in lost
+    assert rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
+    assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
+    assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
+    for tid, t in rep["ledger"]["tasks"].items():  # every task ends with one owner, none dropped
+        assert t["state"] in ("mapped", "measured", "abandoned", "unmeasurable"), (tid, t)
+
+
+@pytest.mark.system
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_small_random_fleets_survive_losing_or_restarting_their_longest_flyer(seed: int) -> None:
     sc, plan = _small(seed)

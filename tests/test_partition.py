@@ -129,3 +129,28 @@ def test_a_key_target_whose_orbit_a_lost_member_had_started_is_taken_over() -> N
     assert _holders(auctions) == ["U4"]  # the best survivor
     assert auctions["U4"].lock("K1", t)
     assert dead.status("K1") == "locked"
+
+
+def test_a_lost_holders_target_is_taken_over_only_once_its_own_plan_had_it_done() -> None:
+    # U3's last plan had K1 measured by t = 40 (the agent passes that, plus lost_after_s, as the wait):
+    # cut off, it measures it on time, so the other side never flies it; really lost, it is taken then
+    auctions, t = _held_by_u3()
+    groups = [{"U1", "U2"}, {"U3", "U4"}]
+    for g in groups:
+        for v in g:
+            auctions[v].set_lost(set(auctions) - g, {"K1": 40.0} if "U3" not in g else None)
+    t = _split(auctions, groups, t, 10, lose=False)
+    assert _holders(auctions) == ["U3"] and t < 40.0
+    assert auctions["U3"].lock("K1", t) and auctions["U3"].complete("K1", t + 1.0)
+    _heal(auctions, t + 2.0)
+    assert _holders(auctions) == [] and all(a.status("K1") == "done" for a in auctions.values())
+    assert sum(a.stats.lost_takeovers for a in auctions.values()) == 0
+
+    auctions, t = _held_by_u3()
+    for v in ("U1", "U2", "U4"):
+        auctions[v].set_lost({"U3"}, {"K1": 40.0})
+    groups = [{"U1", "U2", "U4"}, {"U3"}]
+    t = _split(auctions, groups, t, 10, lose=False)
+    assert _holders(auctions) == ["U3"]  # still waiting
+    _split(auctions, groups, 40.0, 4, lose=False)
+    assert set(_holders(auctions)) == {"U3", "U4"}  # taken over by the best survivor once due
