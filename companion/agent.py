@@ -513,9 +513,6 @@ class Agent:
         self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
         self.lost_peers: dict[str, float] = {}  # peer -> since when it is lost
         self._gone: set[str] = set()  # peers whose liveliness token is gone (peer_gone)
-        # peer heard again -> since when it had been lost: the areas taken over from it go back once a
-        # plan it broadcast since shows them still ahead (_give_areas_back)
-        self._give_back: dict[str, tuple[float, float]] = {}  # ... (since when lost, when heard again)
         # peer -> (when this vehicle last heard it, since when it has been within reach by its plan while
         # silent, whether it was within reach that long: it should have been heard)
         self._watch_silence: dict[str, tuple[float, float, bool]] = {}
@@ -863,7 +860,6 @@ class Agent:
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
         self._check_lost()
-        self._settle_rejoined()
         outbox.extend(self._sense(observations))
         if self._orbits_stale:
             self._recheck_orbits()
@@ -1959,7 +1955,7 @@ class Agent:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
-                    self._give_back[pid] = (since, self._now)  # once its own plan says what it still flies
+                    self._give_areas_back(pid)
                 continue
             if silent < after or self._now - own_t < after:
                 continue
@@ -2006,25 +2002,12 @@ class Agent:
                 out[leg.task] = max(out.get(leg.task, -math.inf), leg.t_s + after)
         return out
 
-    def _settle_rejoined(self) -> None:
-        """Give back the areas taken over from peers heard again once their plan is known (``_give_back``)."""
-        for pid, (since, back) in sorted(self._give_back.items()):
-            ps = self.neighbour_plans.get(pid)
-            fresh = ps is not None and ps.sent_s >= since
-            if fresh or pid in self.lost_peers or self._now - back > 2.0 * self.params.plan_period_s:
-                del self._give_back[pid]
-                if fresh and pid not in self.lost_peers:
-                    assert ps is not None
-                    self._give_areas_back(pid, set(ps.tasks))
-
-    def _give_areas_back(self, pid: str, ahead: set[str]) -> None:
-        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered and
-        that ``pid``'s own plan still has ``ahead`` go back to it (their chains abandoned, their lines out
-        of the plan): it still flies them. One it no longer has ahead (it flew it, or handed it on) stays."""
+    def _give_areas_back(self, pid: str) -> None:
+        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
+        to it (their chains abandoned, their lines out of the plan): it still flies them, or has."""
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
             rec = self.auction.record(aid)
-            if (rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks
-                    or aid not in ahead):
+            if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
                 continue
             if self.auction.give_up(aid, self._now):
                 self._remove_area(aid)
