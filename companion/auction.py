@@ -552,8 +552,8 @@ class Auction:
         key = (rec.task_id, rec.origin)
         fork = self._forks.get(key)
         if (cur is not None and fork is not None and rec.status == "locked" and cur.status == "open"
-                and rec.epoch == fork.epoch < cur.epoch and rec.holder == fork.holder and rec.stamp > fork.stamp
-                and rec.holder != me):
+                and rec.epoch == fork.epoch < cur.epoch and rec.holder == fork.holder
+                and rec.stamp > fork.stamp and rec.holder != me):
             # the holder taken over from locked the task after the fork point: it is measuring it (it was
             # cut off, not lost); its lock outranks the take-over's open line
             self._write(rec)
@@ -575,7 +575,8 @@ class Auction:
         if (cur is not None and rec.epoch > cur.epoch and cur.holder is not None and cur.holder != rec.holder
                 and (cur.holder in self.lost or rec.holder in self._may_take)):
             self._forks[key] = cur  # a take-over line replaces a lost holder's record: the fork point
-        elif fork is not None and rec.holder == fork.holder and rec.epoch == fork.epoch and rec.status == "open":
+        elif (fork is not None and rec.holder == fork.holder and rec.epoch == fork.epoch
+              and rec.status == "open"):
             del self._forks[key]  # the holder released what it had locked: the ordinary market goes on
         may = rec.holder is not None and (rec.holder in self._may_take or "*" in self._may_take)
         taken = (may and rec.status != "abandoned" and rec.epoch >= 1
