@@ -97,8 +97,9 @@ def udp() -> Iterator[socket.socket]:
         s.close()
 
 
-def received(s: socket.socket, seconds: float, key: bytes | None = None) -> list[Any]:
-    """Messages decoded from what arrives at ``s`` within ``seconds``."""
+def received(s: socket.socket, seconds: float, key: bytes | None = None,
+             until_type: str | None = None) -> list[Any]:
+    """Messages decoded from what arrives at ``s`` within ``seconds`` (or until one of ``until_type``)."""
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
     if key is not None:
@@ -111,10 +112,12 @@ def received(s: socket.socket, seconds: float, key: bytes | None = None) -> list
         except (TimeoutError, BlockingIOError):
             continue
         out += [m for m in (parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        if until_type is not None and any(m.get_type() == until_type for m in out):
+            break
     return out
 
 
-def until(pred: Callable[[], bool], timeout_s: float = 5.0) -> bool:
+def until(pred: Callable[[], bool], timeout_s: float = 30.0) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if pred():
@@ -193,7 +196,7 @@ def test_telemetry_goes_only_to_peers_that_sign_when_signing_is_on() -> None:
                                .pack(mavlink.MAVLink(None, 247, 190))), ("127.0.0.1", port))
             signed.sendto(_frame(gcs), ("127.0.0.1", port))
             time.sleep(0.1)
-        got_signed = received(signed, 1.0, key=KEY)
+        got_signed = received(signed, 30.0, key=KEY, until_type="GLOBAL_POSITION_INT")
         got_plain = received(plain, 0.5)
         assert any(m.get_type() == "GLOBAL_POSITION_INT" for m in got_signed)
         assert got_plain == []
@@ -202,7 +205,8 @@ def test_telemetry_goes_only_to_peers_that_sign_when_signing_is_on() -> None:
     with mock_on(port, key=None), udp() as plain:  # without a key everyone who talks gets telemetry
         plain.sendto(bytes(mavlink.MAVLink(None, 247, 190).heartbeat_encode(6, 8, 0, 0, 0, 3)
                            .pack(mavlink.MAVLink(None, 247, 190))), ("127.0.0.1", port))
-        assert any(m.get_type() == "GLOBAL_POSITION_INT" for m in received(plain, 1.0))
+        got = received(plain, 30.0, until_type="GLOBAL_POSITION_INT")
+        assert any(m.get_type() == "GLOBAL_POSITION_INT" for m in got)
 
 
 # ------------------------------------------------------------------------------------------------ the lock

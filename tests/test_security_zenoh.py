@@ -131,8 +131,9 @@ def test_gcs_command_is_signed_by_the_ground_station_and_obeyed_only_so(
     assert gcs_main([*base, "--keys", str(kd)]) == 0
     assert gcs_main([*base, "--insecure"]) == 0
     assert "WARNING: --insecure" in capsys.readouterr().err
-    time.sleep(0.3)
-    got = rx.drain_keyed()
+    got: list[tuple[str, object]] = []
+    assert _wait(lambda: any(isinstance(m, Command) for _, m in got) and rx.stats["rejected_unsigned"] >= 1,
+                 lambda: got.extend(rx.drain_keyed()), timeout_s=30.0)
     assert got and {(k, m.sender, m.command) for k, m in got if isinstance(m, Command)} == {
         (keys.gcs_command(F), "gcs", "return")}
     assert rx.stats["rejected_unsigned"] >= 1  # the --insecure one

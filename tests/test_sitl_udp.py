@@ -66,7 +66,7 @@ def client(port: int, sysid: int = 245, key: bytes | None = None) -> Iterator[An
         c.close()
 
 
-def wait(c: Any, pred: Callable[[Any], bool], timeout_s: float = 3.0) -> Any:
+def wait(c: Any, pred: Callable[[Any], bool], timeout_s: float = 20.0) -> Any:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         m = c.recv_match(blocking=True, timeout=0.1)
@@ -75,7 +75,16 @@ def wait(c: Any, pred: Callable[[Any], bool], timeout_s: float = 3.0) -> Any:
     return None
 
 
-def ack_for(c: Any, command: int, timeout_s: float = 3.0) -> Any:
+def until(pred: Callable[[], bool], timeout_s: float = 20.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()
+
+
+def ack_for(c: Any, command: int, timeout_s: float = 20.0) -> Any:
     return wait(c, lambda m: m.get_type() == "COMMAND_ACK" and m.command == command, timeout_s)
 
 
@@ -97,9 +106,8 @@ def test_a_signed_link_works_and_unsigned_or_wrongly_signed_commands_are_refused
         ):
             plain.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
             wrong.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-            time.sleep(0.5)
+            assert until(lambda: mock.stats["signing_rejected"] >= 2)
             assert not mock.ap.sim.armed
-            assert mock.stats["signing_rejected"] >= 2
         good.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
         ack = ack_for(good, 400)
         assert ack is not None and ack.result == 0 and ack.target_system == 245
@@ -133,7 +141,7 @@ def test_integer_parameters_travel_bytewise_as_px4_does() -> None:
         assert mock.ap.params["NAV_DLL_ACT"] == 2
         c.mav.param_request_list_send(1, 1)
         seen: set[str] = set()
-        end = time.monotonic() + 3
+        end = time.monotonic() + 20
         while len(seen) < len(mock.ap.params) and time.monotonic() < end:
             m = wait(c, lambda m: m.get_type() == "PARAM_VALUE", 0.5)
             if m is not None:
@@ -166,9 +174,7 @@ def test_fuzzing_with_random_bytes_and_malformed_mavlink_never_stops_it_flying_o
             sim.set_mode(Mode.MISSION)
         with client(port) as c:
             sock = c.port
-            end = time.monotonic() + 2.0
-            sent = 0
-            while time.monotonic() < end:
+            for sent in range(1, 1501):  # a count, not a wall-clock window: the same datagrams loaded or not
                 kind = rng.randrange(4)
                 if kind == 0:  # random bytes
                     data = rng.randbytes(rng.randrange(1, 300))
@@ -184,10 +190,8 @@ def test_fuzzing_with_random_bytes_and_malformed_mavlink_never_stops_it_flying_o
                     n = rng.randrange(1, 255)
                     data = _frame(msgid, rng.randbytes(n), rng.randrange(256))
                 sock.sendto(data, ("127.0.0.1", port))
-                sent += 1
                 if sent % 20 == 0:
                     time.sleep(0.002)
-            assert sent > 300
             # a truncated frame must not swallow the next datagram's good frame
             sock.sendto(_frame(0, bytes(9))[:7], ("127.0.0.1", port))
             time.sleep(0.3)
@@ -196,8 +200,7 @@ def test_fuzzing_with_random_bytes_and_malformed_mavlink_never_stops_it_flying_o
             c.mav.param_request_read_send(1, 1, b"MIS_TAKEOFF_ALT", -1)
             assert wait(c, lambda m: m.get_type() == "PARAM_VALUE") is not None
             p0 = mock.ap.sim.position_m
-            time.sleep(0.5)
-            assert mock.ap.sim.position_m != p0, "still flying"
+            assert until(lambda: mock.ap.sim.position_m != p0), "still flying"
         assert mock.stats["malformed"] > 0
         assert mock.stats["errors"] == 0, mock.last_error
         assert mock._thread is not None and mock._thread.is_alive()
@@ -227,7 +230,7 @@ def test_several_vehicles_share_one_port_and_answer_only_for_themselves() -> Non
     ):
         c.mav.heartbeat_send(6, 8, 0, 0, 0)
         systems: set[int] = set()
-        end = time.monotonic() + 3
+        end = time.monotonic() + 20
         while len(systems) < 4 and time.monotonic() < end:
             m = wait(c, lambda m: m.get_type() == "HEARTBEAT", 0.5)
             if m is not None:
@@ -247,8 +250,10 @@ def test_tlog_records_timestamped_frames_readable_back(tmp_path: Path) -> None:
         client(port) as c,
     ):
         c.mav.heartbeat_send(6, 8, 0, 0, 0)
-        assert wait(c, lambda m: m.get_type() == "GLOBAL_POSITION_INT") is not None
-        time.sleep(0.3)
+        heard = 0  # the mock writes what it sends: hear 30 frames, then read at least 20 back
+        while heard < 30 and wait(c, lambda m: True) is not None:
+            heard += 1
+        assert heard == 30
     frames = tlog_frames(path)
     assert len(frames) > 20
     now = time.time()
@@ -266,16 +271,16 @@ def test_cli_runs_a_scenario_vehicle_for_a_while_and_rejects_bad_arguments(
     port = free_udp_port()
     got: list[Any] = []
 
+    listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")  # bound before the mock sends
+
     def listen() -> None:
-        c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
         try:
-            got.append(c.recv_match(type="HEARTBEAT", blocking=True, timeout=5))
+            got.append(listener.recv_match(type="HEARTBEAT", blocking=True, timeout=20))
         finally:
-            c.close()
+            listener.close()
 
     th = threading.Thread(target=listen)
     th.start()
-    time.sleep(0.2)
     rc = cli.main(
         [
             "--scenario",

@@ -84,8 +84,10 @@ def test_world_publisher_sends_each_vehicle_what_it_senses_over_zenoh() -> None:
     with mock, WorldPublisher(mock, SC, bus, fleet="f", period_s=0.5) as world, \
             ZenohBus("U1", fleet="f", config=ZenohConfig(connect=(ep,))) as u1:
         # on the ground: nothing sensed, nothing published
-        time.sleep(0.3)
-        assert world.stats["cycles"] > 0 and world.stats["published"] == 0
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and world.stats["cycles"] < 2:
+            time.sleep(0.05)
+        assert world.stats["cycles"] >= 2 and world.stats["published"] == 0
         with mock.lock:  # put the vehicle in the air next to K1
             sim = mock.autopilot("U1").sim
             sim.arm(force=True)
