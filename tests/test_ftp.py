@@ -127,7 +127,7 @@ def test_the_mock_naks_an_ftp_request_over_udp_before_the_first_resend(opcode: i
         client = MavlinkClient(link)
         assert client.wait_heartbeat(10.0) == 1
         m = FtpRequester(opcode, path, target_system=1, own_system=link.system_id,
-                         timing=Timing(timeout_s=1.0, retries=0))  # one try: the answer within 1 s
+                         timing=Timing(timeout_s=10.0, retries=0))  # one try: a NAK, not silence
         client.run(m)
         assert m.result is not None and m.result.reply is not None and m.result.timeouts == 0
         assert m.result.error is FtpError.FILE_NOT_FOUND

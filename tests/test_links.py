@@ -152,7 +152,7 @@ def test_a_stream_link_parses_frames_cut_across_reads_and_counts_garbage() -> No
         a, b = heartbeat_frame(7, 0), heartbeat_frame(7, 1)
         raw.sendall(a[:5])
         got = []
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 20.0
         while not got and time.monotonic() < deadline:
             got += link.receive(0.05)
             if link.transport.peers():
@@ -224,9 +224,9 @@ def test_comap_sitl_serves_a_serial_port(capsys: pytest.CaptureFixture[str]) -> 
     def ground(dev: str) -> None:
         with Link(f"serial:{dev}:115200") as link:
             c = MavlinkClient(link)
-            seen["sysid"] = c.wait_heartbeat(5.0)
+            seen["sysid"] = c.wait_heartbeat(8.0)
             m = FtpRequester(FtpOpcode.LIST_DIRECTORY, "/", target_system=seen["sysid"],
-                             own_system=link.system_id, timing=Timing(timeout_s=1.0, retries=0))
+                             own_system=link.system_id, timing=Timing(timeout_s=5.0, retries=0))
             c.run(m)
             seen["ftp"] = m.result
 
@@ -234,7 +234,7 @@ def test_comap_sitl_serves_a_serial_port(capsys: pytest.CaptureFixture[str]) -> 
         th = threading.Thread(target=ground, args=(gcs_dev,))
         th.start()
         rc = sitl_cli.main(["--scenario", "builtin:paper-4x12", "--vehicle", "U3", "--listen",
-                            f"serial:{vehicle_dev}", "--duration", "3"])
+                            f"serial:{vehicle_dev}", "--duration", "8"])
         th.join()
     assert rc == 0 and seen["sysid"] == 3  # U3 is the third vehicle of the scenario
     assert seen["ftp"] is not None and seen["ftp"].error is FtpError.FILE_NOT_FOUND

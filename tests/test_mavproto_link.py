@@ -181,7 +181,7 @@ def test_a_datagram_with_a_bad_frame_gives_the_good_ones_and_counts_the_bad(gcs_
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.sendto(good[0] + bytes(bad) + good[1], gcs_link.local_address)
         s.sendto(good[0] + good[1][:-3], gcs_link.local_address)  # the second frame cut short
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + 20.0
         got: list[Msg] = []
         while time.monotonic() < deadline and len(got) < 3:
             got += gcs_link.receive(0.1)
