@@ -9,24 +9,16 @@ import random
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 
 import pytest
+from waiting import until
 
 from mavlink_io import faultproxy
 from mavlink_io.faultproxy import FaultProxy, Faults, FaultSpecError, Partition, fate
 
 pytestmark = pytest.mark.integration
-
-
-def until(pred: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def test_fates_follow_the_rates_and_the_seed() -> None:
@@ -240,13 +232,13 @@ def test_zenoh_peers_behind_the_proxy_lose_each_other_in_a_partition_and_meet_ag
                 time.sleep(0.05)
                 return any(isinstance(m, VehicleState) and m.seq == n for m in a.drain())
 
-            assert until(lambda: hears(1), 10.0)
-            assert until(lambda: "U2" in a.alive(), 10.0)
+            assert until(lambda: hears(1))
+            assert until(lambda: "U2" in a.alive())
             clock[0] = 12.0
             assert until(lambda: "U2" not in a.alive(), 10.0)  # the link reset: liveliness gone at once
             assert not any(hears(2) for _ in range(10))
             clock[0] = 21.0
-            assert until(lambda: hears(3), 20.0)  # Zenoh reconnects to its endpoint after the window
+            assert until(lambda: hears(3))  # Zenoh reconnects to its endpoint after the window
             assert "U2" in a.alive()
         finally:
             a.close()

@@ -17,6 +17,7 @@ os.environ["MAVLINK20"] = "1"
 
 import pytest  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from waiting import until  # noqa: E402
 
 from common.frames import enu_to_geodetic  # noqa: E402
 from common.scenario import parse_scenario_yaml  # noqa: E402
@@ -115,15 +116,6 @@ def received(s: socket.socket, seconds: float, key: bytes | None = None,
         if until_type is not None and any(m.get_type() == until_type for m in out):
             break
     return out
-
-
-def until(pred: Callable[[], bool], timeout_s: float = 30.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 # ------------------------------------------------------------------------------------------------ the rule

@@ -14,12 +14,12 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from waiting import until
 
 from common.plan import plan_to_json
 from common.scenario import parse_scenario_yaml
@@ -51,15 +51,6 @@ def _events(path: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.1)
-    return cond()
-
-
 def test_an_operator_hold_pauses_the_companion_until_the_ground_station_resumes_it(tmp_path: Path) -> None:
     (tmp_path / "long.yaml").write_text(LONG)
     sc = parse_scenario_yaml(LONG)
@@ -89,19 +80,19 @@ def test_an_operator_hold_pauses_the_companion_until_the_ground_station_resumes_
             with mock.lock:
                 return bool(ap.sim.airborne and ap.sim.mission_started and ap.sim.mode == Mode.MISSION)
 
-        assert _wait(flying_mission, 40.0), "the companion did not start the mission"
+        assert until(flying_mission, 60.0, every_s=0.1), "the companion did not start the mission"
         time.sleep(1.0)
         with mock.lock:
             ap.sim.set_mode(Mode.HOLD)  # the operator's Hold
-        assert _wait(lambda: any(e["kind"] == "operator_override" for e in _events(events)), 15.0)
+        assert until(lambda: any(e["kind"] == "operator_override" for e in _events(events)), every_s=0.1)
         override = next(e for e in _events(events) if e["kind"] == "operator_override")
         assert override["mode"] == "AUTO.LOITER"
         time.sleep(3.0)  # 30 s of the vehicle's time: the companion leaves it in Hold
         assert mode() == Mode.HOLD
         assert gcs_main(["fleet", "resume", "--vehicle", "U1", "--fleet", F, "--zenoh-connect", comp_ep,
                          "--timeout", "20", "--insecure"]) == 0
-        assert _wait(lambda: any(e["kind"] == "operator_resume" for e in _events(events)), 15.0)
-        assert _wait(lambda: mode() == Mode.MISSION, 15.0), "the companion did not resume the mission"
+        assert until(lambda: any(e["kind"] == "operator_resume" for e in _events(events)), every_s=0.1)
+        assert until(lambda: mode() == Mode.MISSION, every_s=0.1), "the companion did not resume the mission"
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err

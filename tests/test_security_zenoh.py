@@ -5,10 +5,11 @@ genuine message. None reaches what the receiver hands its agent (``drain_keyed``
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from waiting import until
 
 from common import keys
 from common.messages import Command, TaskAnnouncement, TaskInfo, VehicleState, encode
@@ -22,16 +23,6 @@ F = "z"
 
 def _state(sender: str, seq: int, x: float) -> VehicleState:
     return VehicleState(sender, seq, float(seq), float(seq), (x, 2.0, 3.0), (0.0, 0.0, 0.0), 0.5, 0.0)
-
-
-def _wait(cond: Callable[[], bool], poke: Callable[[], None], timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        poke()
-        if cond():
-            return True
-        time.sleep(0.05)
-    return cond()
 
 
 @pytest.fixture
@@ -65,9 +56,9 @@ def test_attacks_have_no_effect_and_are_counted(mesh: tuple[Path, ZenohBus, Zeno
     # a genuine message arrives (and the attacker, on the same mesh, records its bytes)
     k2 = keys.vehicle_state(F, "U2")
     recorded: list[bytes] = []
-    assert _wait(lambda: any(m == _state("U2", 1, 1.0) for _, m in got) and bool(recorded),
-                 lambda: (u2.publish(k2, _state("U2", 1, 1.0)), drain(),
-                          recorded.extend(d for k, d in evil.drain_raw() if k == k2)))
+    assert until(lambda: any(m == _state("U2", 1, 1.0) for _, m in got) and bool(recorded),
+                 poke=lambda: (u2.publish(k2, _state("U2", 1, 1.0)), drain(),
+                               recorded.extend(d for k, d in evil.drain_raw() if k == k2)), every_s=0.05)
     assert recorded and recorded[0].startswith(b"CMS1")
     genuine = len(got)  # U2's copies, each with its own seq (the poke re-publishes)
     got.clear()
@@ -97,7 +88,7 @@ def test_attacks_have_no_effect_and_are_counted(mesh: tuple[Path, ZenohBus, Zeno
         s = rx.stats
         return (s["rejected_unsigned"] >= 3 and s["rejected_unauthorised"] >= 3 and s["rejected_replay"] >= 1)
 
-    assert _wait(counted, lambda: (attack(), drain()))
+    assert until(counted, poke=lambda: (attack(), drain()), every_s=0.05)
     drain()
     # nothing of it is handed on to the agent: only U2's genuine state (late copies of the first phase)
     assert all(k == k2 and m == _state("U2", 1, 1.0) for k, m in got), got
@@ -106,8 +97,8 @@ def test_attacks_have_no_effect_and_are_counted(mesh: tuple[Path, ZenohBus, Zeno
     assert rx.security is not None and rx.security.accepted == genuine + len(got)
 
     # the genuine sender still gets through afterwards
-    assert _wait(lambda: any(m == _state("U2", 2, 2.0) for _, m in got),
-                 lambda: (u2.publish(k2, _state("U2", 2, 2.0)), drain()))
+    assert until(lambda: any(m == _state("U2", 2, 2.0) for _, m in got),
+                 poke=lambda: (u2.publish(k2, _state("U2", 2, 2.0)), drain()), every_s=0.05)
 
 
 def test_a_signed_bus_refuses_to_publish_where_it_may_not(
@@ -132,8 +123,8 @@ def test_gcs_command_is_signed_by_the_ground_station_and_obeyed_only_so(
     assert gcs_main([*base, "--insecure"]) == 0
     assert "WARNING: --insecure" in capsys.readouterr().err
     got: list[tuple[str, object]] = []
-    assert _wait(lambda: any(isinstance(m, Command) for _, m in got) and rx.stats["rejected_unsigned"] >= 1,
-                 lambda: got.extend(rx.drain_keyed()), timeout_s=30.0)
+    assert until(lambda: any(isinstance(m, Command) for _, m in got) and rx.stats["rejected_unsigned"] >= 1,
+                 poke=lambda: got.extend(rx.drain_keyed()))
     assert got and {(k, m.sender, m.command) for k, m in got if isinstance(m, Command)} == {
         (keys.gcs_command(F), "gcs", "return")}
     assert rx.stats["rejected_unsigned"] >= 1  # the --insecure one

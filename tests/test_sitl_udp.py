@@ -19,6 +19,7 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from pymavlink.generator.mavcrc import x25crc  # noqa: E402
+from waiting import until  # noqa: E402
 
 from common.scenario import builtin_scenario  # noqa: E402
 from common.types import Origin, Vehicle  # noqa: E402
@@ -73,15 +74,6 @@ def wait(c: Any, pred: Callable[[Any], bool], timeout_s: float = 20.0) -> Any:
         if m is not None and m.get_type() != "BAD_DATA" and pred(m):
             return m
     return None
-
-
-def until(pred: Callable[[], bool], timeout_s: float = 20.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def ack_for(c: Any, command: int, timeout_s: float = 20.0) -> Any:

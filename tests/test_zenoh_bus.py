@@ -6,11 +6,12 @@ import subprocess
 import sys
 import textwrap
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import msgspec
 import pytest
+from waiting import until
 
 from common import keys
 from common.messages import SCHEMA_VERSION, Command, PrePlan, VehicleState
@@ -26,17 +27,6 @@ def _state(sender: str, seq: int, x: float = 1.0) -> VehicleState:
     return VehicleState(sender, seq, float(seq), float(seq), (x, 2.0, 3.0), (0.0, 0.0, 0.0), 0.5, 0.0)
 
 
-def _wait(cond: Callable[[], bool], timeout_s: float = 10.0, poke: Callable[[], None] | None = None) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if poke is not None:
-            poke()
-        if cond():
-            return True
-        time.sleep(0.05)
-    return cond()
-
-
 @pytest.fixture
 def pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
     ca, cb = full_mesh([free_tcp_port(), free_tcp_port()])
@@ -47,7 +37,7 @@ def pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
         a.close()
         raise
     try:
-        assert _wait(lambda: {"U1", "U2"} <= a.alive() and {"U1", "U2"} <= b.alive())
+        assert until(lambda: {"U1", "U2"} <= a.alive() and {"U1", "U2"} <= b.alive())
         yield a, b
     finally:
         b.close()
@@ -66,7 +56,8 @@ def test_round_trip_between_two_sessions_keeps_key_and_value(pair: tuple[ZenohBu
     got: list[tuple[str, object]] = []
     sent = _state("U1", 7, x=12.5)
     key = keys.key_for(FLEET, sent)
-    assert _wait(lambda: bool(got), poke=lambda: (a.publish(key, sent), got.extend(b.drain_keyed())))
+    assert until(lambda: bool(got), poke=lambda: (a.publish(key, sent), got.extend(b.drain_keyed())),
+                 every_s=0.05)
     assert got[0] == (key, sent)
     # a sender does not hear itself (like MemoryBus)
     assert a.drain() == []
@@ -84,7 +75,7 @@ def test_malformed_payloads_are_counted_and_dropped(pair: tuple[ZenohBus, ZenohB
         a.publish(key, good)
         received.extend(b.drain())
 
-    assert _wait(lambda: bool(received), poke=poke)
+    assert until(lambda: bool(received), poke=poke, every_s=0.05)
     time.sleep(0.2)
     received.extend(b.drain())
     assert all(m == good for m in received)
@@ -103,7 +94,7 @@ def test_liveliness_is_seen_and_lost_when_a_peer_closes(pair: tuple[ZenohBus, Ze
     a, b = pair
     assert "U1" in b.alive() and "U1" in b.query_alive()
     a.close()
-    assert _wait(lambda: "U1" not in b.alive())
+    assert until(lambda: "U1" not in b.alive())
     u1 = [c for c in b.pop_liveliness() if c[0] == "U1"]
     assert u1[0] == ("U1", True) and u1[-1] == ("U1", False)
 
@@ -118,7 +109,7 @@ def test_a_late_joiner_fetches_the_preplan_from_a_queryable() -> None:
         with ZenohBus("U1", fleet=FLEET, config=cb) as late:
             replies: list[object] = []
             key = keys.gcs_plan(FLEET)
-            assert _wait(lambda: bool(replies), poke=lambda: replies.extend(late.query(key, 0.5)))
+            assert until(lambda: bool(replies), poke=lambda: replies.extend(late.query(key, 0.5)))
             assert replies[0] == plan
 
 
@@ -176,7 +167,7 @@ def test_round_trip_between_two_processes() -> None:
                 bus.publish(keys.vehicle_state(FLEET, "U1"), _state("U1", 5, x=21.0))
                 answers.extend(m for m in bus.drain() if isinstance(m, VehicleState) and m.sender == "U2")
 
-            assert _wait(lambda: bool(answers), timeout_s=20.0, poke=poke)
+            assert until(lambda: bool(answers), poke=poke)
             assert answers[0].position_m[0] == 42.0 and answers[0].seq == 5
         assert child.wait(timeout=20) == 0
     finally:
@@ -200,7 +191,7 @@ def test_gcs_command_reaches_every_vehicle_of_a_three_node_mesh() -> None:
             seen["U1"].extend(u1.drain())
             seen["U2"].extend(u2.drain())
 
-        assert _wait(lambda: all(cmd in v for v in seen.values()), poke=poke)
+        assert until(lambda: all(cmd in v for v in seen.values()), poke=poke)
         assert gcs.alive() >= {"U1", "U2"} and "gcs" not in gcs.alive()
     finally:
         for b in buses:
