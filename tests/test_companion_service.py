@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from waiting import until
 
 from common import keys
 from common.messages import (
@@ -152,16 +153,15 @@ def test_cli_fetches_the_preplan_starts_the_vehicle_and_stops_on_sigterm(
                     break
                 time.sleep(0.1)
             assert airborne, proc.stderr.read() if proc.poll() is not None and proc.stderr else "not airborne"
-            time.sleep(1.0)
+            stepped: set[float] = set()  # the agent's times in U1's states: one per step, on the mesh
+            assert until(lambda: len(stepped) >= 8, every_s=0.05, poke=lambda: stepped.update(
+                m.t_s for m in gcs.drain() if isinstance(m, VehicleState) and m.sender == "U1"))
             proc.send_signal(signal.SIGTERM)
             _, err = proc.communicate(timeout=20)
             assert proc.returncode == 0, err
             assert "fetching the pre-plan" in err
             # the companion closed its session: its liveliness token is gone
-            deadline = time.monotonic() + 10
-            while "U1" in gcs.alive() and time.monotonic() < deadline:
-                time.sleep(0.05)
-            assert "U1" not in gcs.alive()
+            assert until(lambda: "U1" not in gcs.alive())
         s = json.loads(summary.read_text())
         assert s["reason"] == "stopped" and s["service"]["steps"] > 5
         assert s["service"].get("step_errors", 0) == 0

@@ -4,9 +4,8 @@ exit 2 naming the field."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
+from waiting import until
 
 from common import keys
 from common.messages import Command
@@ -24,10 +23,8 @@ def test_the_command_reaches_the_vehicle_it_names(action: str, kind: str) -> Non
         assert main(["fleet", action, "--vehicle", "U1", "--fleet", F, "--zenoh-connect", ep,
                      "--timeout", "20", "--insecure"]) == 0
         got: list[tuple[str, object]] = []
-        deadline = time.monotonic() + 10.0
-        while not got and time.monotonic() < deadline:
-            got = [(k, m) for k, m in vehicle.drain_keyed() if isinstance(m, Command)]
-            time.sleep(0.05)
+        until(lambda: bool(got), poke=lambda: got.extend((k, m) for k, m in vehicle.drain_keyed()
+                                                          if isinstance(m, Command)), every_s=0.05)
     assert got, "no gcs/command arrived"
     key, msg = got[0]
     assert key == keys.gcs_command(F)
@@ -41,10 +38,8 @@ def test_without_a_vehicle_the_command_is_for_every_vehicle() -> None:
         assert main(["fleet", "start", "--fleet", F, "--zenoh-connect", ep, "--timeout", "20",
                      "--insecure"]) == 0
         got: list[object] = []
-        deadline = time.monotonic() + 10.0
-        while not got and time.monotonic() < deadline:
-            got = [m for _, m in vehicle.drain_keyed() if isinstance(m, Command)]
-            time.sleep(0.05)
+        until(lambda: bool(got), poke=lambda: got.extend(m for _, m in vehicle.drain_keyed()
+                                                          if isinstance(m, Command)), every_s=0.05)
     assert got, "no gcs/command arrived"
     assert all(isinstance(m, Command) and m.command == "start" and m.target is None for m in got)
 

@@ -12,6 +12,7 @@ from collections.abc import Iterator
 
 import pytest
 from rich.console import Console
+from waiting import until
 
 from common import keys
 from common.messages import Command, VehicleState
@@ -192,10 +193,8 @@ def test_land_reaches_the_vehicle_it_names() -> None:
         assert main(["fleet", "land", "--vehicle", "U3", "--fleet", F, "--zenoh-connect", ep,
                      "--timeout", "20", "--insecure"]) == 0
         got: list[object] = []
-        deadline = time.monotonic() + 10.0
-        while not got and time.monotonic() < deadline:
-            got = [m for _, m in vehicle.drain_keyed() if isinstance(m, Command)]
-            time.sleep(0.05)
+        until(lambda: bool(got), poke=lambda: got.extend(m for _, m in vehicle.drain_keyed()
+                                                          if isinstance(m, Command)), every_s=0.05)
     assert got and all(isinstance(m, Command) and m.command == "land" and m.target == "U3" for m in got)
 
 
