@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -38,26 +37,9 @@ from deploy.launch_fleet import launch_fleet
 from experiments.sim_cli import main as sim_main
 from gcs.cli import main as gcs_main
 from gcs.draw import areas_from_metadata, plan_figure
+from sitl_mock.server import free_udp_block
 
 DEFAULT_SCENARIO = "builtin:paper-4x12"
-
-
-def _free_port_block(n: int, host: str = "127.0.0.1") -> int:
-    """A base port B such that B..B+n-1 are free UDP ports right now."""
-    for base in range(24540, 60000, 97):
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports")
 
 
 def _step(title: str) -> None:
@@ -107,7 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     _step("4. mock autopilots (comap-sitl process), upload and verify every mission over MAVLink")
     n = len(scenario.vehicles)
-    base = _free_port_block(n)
+    base = free_udp_block(n)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with (out / "sitl.log").open("w") as sitl_log:
         sitl = subprocess.Popen(

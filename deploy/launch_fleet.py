@@ -58,7 +58,6 @@ import math
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -75,7 +74,7 @@ from mesh.security import GCS_ID, init_keys, load_channel, sensor_id
 from mesh.tls import SENSORS_CN, init_tls, zenoh_config_file
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
 from sitl_mock.faults import parse_fail
-from sitl_mock.server import MockFleet
+from sitl_mock.server import MockFleet, free_udp_block
 from sitl_mock.world_zenoh import WorldPublisher
 
 LAUNCH_DELAY_S = 10.0
@@ -84,29 +83,6 @@ have started, met its autopilot and uploaded its mission by its slot)."""
 TCP_RETRANSMIT_S = 0.2  # fleet seconds a lost TCP segment is held (Linux's minimum RTO)
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "heading_rad", "pitch_rad", "speed_m_s", "turn_rate_rad_s",
                  "pitch_rate_rad_s", "airborne", "mission_seq")
-
-
-def free_udp_block(n: int, host: str = "127.0.0.1", tries: int = 200) -> int:
-    """A base port B such that UDP ports B .. B + n - 1 are free right now."""
-    for _ in range(tries):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind((host, 0))
-            base = int(s.getsockname()[1])
-        if base + n > 65535:
-            continue
-        socks: list[socket.socket] = []
-        try:
-            for k in range(n):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind((host, base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise RuntimeError(f"no block of {n} free UDP ports found")
 
 
 def _companion_cmd(scenario_arg: str, plan_path: Path | None, vid: str, mav_port: int, listen: str,

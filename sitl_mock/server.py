@@ -473,6 +473,30 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def free_udp_block(n: int, host: str = "127.0.0.1", tries: int = 200) -> int:
+    """A base port B such that UDP ports B .. B + n - 1 are free right now (``comap-sitl --base-port``).
+
+    B is the kernel's pick of a free port, so two runs at once on one machine do not race for the
+    same block."""
+    for _ in range(tries):
+        base = free_udp_port(host)
+        if base + n > 65535:
+            continue
+        socks: list[socket.socket] = []
+        try:
+            for k in range(n):
+                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(t)
+                t.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise RuntimeError(f"no block of {n} free UDP ports found")
+
+
 def free_tcp_port(host: str = "127.0.0.1") -> int:
     """A TCP port that is free right now (for tests and examples)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

@@ -4,7 +4,6 @@ fleet of paper-4x12) and ``comap-gcs upload --speed-factor 40 --start`` agree, a
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -16,25 +15,9 @@ from common.scenario import builtin_scenario
 from gcs.cli import main as gcs_main
 from gcs.preplan import plan_scenario
 from sitl_mock import cli as sitl_cli
+from sitl_mock.server import free_udp_block
 
 SPEED = 40.0
-
-
-def _free_port_block(n: int) -> int:
-    for base in range(31540, 60000, 89):
-        socks: list[socket.socket] = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports")
 
 
 def test_comap_sitl_takes_speed_factor_and_keeps_speed_as_an_alias() -> None:
@@ -51,7 +34,7 @@ def test_upload_with_speed_factor_against_a_mock_at_the_same_speed(
     plan, _ = plan_scenario(scenario, seed=7, time_limit_s=None, max_generations=5)
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan_to_json(plan)))
-    base = _free_port_block(len(scenario.vehicles))
+    base = free_udp_block(len(scenario.vehicles))
     sitl = subprocess.Popen(
         [sys.executable, "-m", "sitl_mock.cli", "--scenario", "builtin:paper-4x12", "--all",
          "--listen", "udpin:127.0.0.1", "--base-port", str(base), "--speed-factor", str(SPEED)],

@@ -25,7 +25,14 @@ from common.scenario import builtin_scenario  # noqa: E402
 from common.types import Origin, Vehicle  # noqa: E402
 from sitl_mock import cli  # noqa: E402
 from sitl_mock.params import decode  # noqa: E402
-from sitl_mock.server import MockAutopilot, MockFleet, free_udp_port, signing_key_from, tlog_frames  # noqa: E402
+from sitl_mock.server import (  # noqa: E402
+    MockAutopilot,
+    MockFleet,
+    free_udp_block,
+    free_udp_port,
+    signing_key_from,
+    tlog_frames,
+)
 from sitl_mock.vehicle import NAV_WAYPOINT, Mode, NavItem  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
@@ -200,7 +207,7 @@ def test_fuzzing_with_random_bytes_and_malformed_mavlink_never_stops_it_flying_o
 
 def test_several_vehicles_on_their_own_ports_with_system_ids_in_scenario_order() -> None:
     scenario = builtin_scenario("paper-4x12")
-    base = free_udp_port()
+    base = free_udp_block(len(scenario.vehicles))
     ports = [base + i for i in range(len(scenario.vehicles))]
     with MockFleet.from_scenario(scenario, listen="udpin:127.0.0.1", base_port=base, speed_factor=5) as fleet:
         assert [p for _, _, p in fleet.addresses()] == ports
