@@ -23,7 +23,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -137,8 +137,21 @@ def _flight_from_tlog(tlog: Path) -> list[tuple[int, float, int]]:
             out.append((seq, m.relative_alt / 1e3, landed))
 
 
+def _ftp_frames(tlog: Path) -> tuple[list[bytes], list[bytes]]:
+    """The MAVLink FTP payloads in the mock's tlog: (the ground station's requests, the mock's replies)."""
+    mlog = mavutil.mavlink_connection(str(tlog))
+    asked: list[bytes] = []
+    answered: list[bytes] = []
+    while (m := mlog.recv_match(type="FILE_TRANSFER_PROTOCOL")) is not None:
+        (answered if m.get_srcSystem() == 1 else asked).append(bytes(m.payload))
+    return asked, answered
+
+
+Session = tuple["MavProxy", Path, Callable[[], None]]
+
+
 @pytest.fixture()
-def session(tmp_path: Path) -> Iterator[tuple[MavProxy, Path]]:
+def session(tmp_path: Path) -> Iterator[Session]:
     if not MAVPROXY.exists():
         pytest.skip("mavproxy.py is not installed beside this Python")
     port = free_udp_port()
@@ -148,27 +161,30 @@ def session(tmp_path: Path) -> Iterator[tuple[MavProxy, Path]]:
          "--connect", f"udpout:127.0.0.1:{port}", "--speed-factor", str(SPEED), "--tlog", str(tlog)],
         stderr=subprocess.PIPE, text=True)
     mp = MavProxy(f"udpin:127.0.0.1:{port}", tmp_path)
+
+    def stop_sitl() -> None:  # SIGTERM: the mock closes its tlog, so all of it can be read
+        if sitl.poll() is None:
+            sitl.terminate()
+        sitl.wait(10)
+
     try:
-        yield mp, tlog
+        yield mp, tlog, stop_sitl
     finally:
         mp.close()
-        sitl.terminate()
-        sitl.wait(10)
+        stop_sitl()
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_mavproxy_fetches_parameters_at_once_and_round_trips_the_export(
-        session: tuple[MavProxy, Path], tmp_path: Path, autopilot: str) -> None:
-    mp, _ = session
+        session: Session, tmp_path: Path, autopilot: str) -> None:
+    mp, tlog, stop_sitl = session
     out = tmp_path / autopilot
     assert gcs_main(["export", str(_small_plan_file(tmp_path)), "--format", "wpl", "--autopilot", autopilot,
                      "-o", str(out)]) == 0
     exported = out / "U1.waypoints"
-    t_detect, _ = mp.expect(r"Detected vehicle 1:1", 30)
-    t_params, m = mp.expect(r"Received (\d+) parameters", 30)
+    mp.expect(r"Detected vehicle 1:1", 60)
+    _, m = mp.expect(r"Received (\d+) parameters$", 60)  # by the parameter protocol, not "(ftp)"
     assert int(m.group(1)) == len(SPECS)
-    # FTP NAKed at once: the parameter protocol's own ~2 s (12 s when FTP is left unanswered)
-    assert t_params - t_detect < 5.0, f"parameters after {t_params - t_detect:.1f} s"
     mp.send(f"wp load {exported}")
     mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 20)
     mp.send("wp list")
@@ -176,17 +192,24 @@ def test_mavproxy_fetches_parameters_at_once_and_round_trips_the_export(
     n = len([ln for ln in exported.read_text().splitlines()[1:] if ln.strip()])
     assert int(m.group(1)) == n  # every line of the file, line 0 (ardupilot: home) included
     saved = tmp_path / "listed.waypoints"
-    time.sleep(1.0)  # `wp list` downloads in the background: let it finish before saving what it read
+    for _ in range(n):  # `wp list` downloads in the background, then prints every item it read
+        mp.expect(r" p1=\S+ p2=\S+ p3=\S+ p4=\S+ cur=\d+ auto=\d+$", 60)
     mp.send(f"wp save {saved}")
     mp.expect(rf"Saved {n} waypoints", 20)
     _same_items(saved, exported)
+    # FTP NAKed at once: every request MAVProxy sent was answered and none was sent again (a request
+    # left unanswered is resent until MAVProxy's FTP timeouts run out, ~12 s before the parameters)
+    stop_sitl()
+    asked, answered = _ftp_frames(tlog)
+    assert asked and len(answered) == len(asked), (len(asked), len(answered))
+    assert len(set(asked)) == len(asked), "MAVProxy resent an FTP request: the mock did not answer it"
 
 
 def test_mavproxy_flies_the_px4_export_and_never_descends_below_takeoff(
-        session: tuple[MavProxy, Path], tmp_path: Path) -> None:
+        session: Session, tmp_path: Path) -> None:
     """The mock is PX4-flavoured: the px4 export is the one it flies (an ArduPilot file's line 0 is
     home, which only ArduPilot overwrites with its home)."""
-    mp, tlog = session
+    mp, tlog, stop_sitl = session
     out = tmp_path / "px4"
     assert gcs_main(["export", str(_small_plan_file(tmp_path)), "--format", "wpl", "--autopilot", "px4",
                      "-o", str(out)]) == 0
@@ -196,7 +219,7 @@ def test_mavproxy_flies_the_px4_export_and_never_descends_below_takeoff(
     takeoff_m = loader.wp(0).z
     assert loader.wp(0).command == mavutil.mavlink.MAV_CMD_NAV_TAKEOFF
     assert loader.wp(last).command == mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
-    mp.expect(r"Received \d+ parameters", 30)
+    mp.expect(r"Received \d+ parameters", 60)
     mp.send(f"wp load {out / 'U1.waypoints'}")
     mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 20)
     mp.send("arm throttle")
@@ -205,7 +228,7 @@ def test_mavproxy_flies_the_px4_export_and_never_descends_below_takeoff(
     mp.expect(r"Mode MISSION", 20)
     mp.expect(r"Mode RTL", 600 / SPEED)  # the final return item switches to Return, as PX4
     mp.expect(r"DISARMED", 600 / SPEED)  # landed at home
-    time.sleep(0.5)
+    stop_sitl()
     flight = _flight_from_tlog(tlog)
     assert flight, "no position in the mock's tlog"
     climbed = next(i for i, (_, z, _) in enumerate(flight) if z >= takeoff_m - 0.5)
