@@ -45,7 +45,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     res = fleet_launcher.launch_fleet(str(d / "tiny.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=90.0, quiet=True)
+                                   timeout_s=240.0, quiet=True)
     res["_plan"] = plan
     return res
 

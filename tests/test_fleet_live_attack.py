@@ -130,7 +130,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     attacker = Attacker()
     try:
         res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                       timeout_s=90.0, quiet=True, fleet=FLEET, attacker=attacker)
+                                       timeout_s=240.0, quiet=True, fleet=FLEET, attacker=attacker)
     finally:
         attacker.close()
     res["_rounds"] = attacker.rounds

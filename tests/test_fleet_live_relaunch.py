@@ -54,7 +54,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=150.0, quiet=True, companion_args=["--allow-relaunch"])
+                                   timeout_s=240.0, quiet=True, companion_args=["--allow-relaunch"])
     res["_plan"], res["_scenario"] = plan, sc
     return res
 

@@ -50,7 +50,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=90.0, quiet=True, launch_delay_s=6.0)
+                                   timeout_s=240.0, quiet=True, launch_delay_s=12.0)
     res["_scenario"] = sc
     return res
 

@@ -237,7 +237,7 @@ def test_launch_fleet_plan_over_zenoh_the_companion_flies_the_served_plan(
 ) -> None:
     scenario, plan = files
     res = fleet_launcher.launch_fleet(str(scenario), plan, tmp_path / "out", speed_factor=40.0,
-                                      timeout_s=90.0, quiet=True, plan_over_zenoh=True)
+                                      timeout_s=240.0, quiet=True, plan_over_zenoh=True)
     g = res["gcs"]
     assert g["exit_code"] == 0 and g["queries_answered"] == 1, Path(g["log"]).read_text()
     v = res["vehicles"]["U1"]

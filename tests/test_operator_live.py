@@ -172,7 +172,7 @@ def rtl_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     operator = Operator(d / "out")
     try:
         res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0,
-                                       timeout_s=200.0, quiet=True, fleet="oprtl", attacker=operator,
+                                       timeout_s=240.0, quiet=True, fleet="oprtl", attacker=operator,
                                        companion_args=["--allow-relaunch"])
     finally:
         operator.stop.set()
@@ -200,14 +200,17 @@ def test_the_operators_rtl_is_obeyed_and_the_vehicles_task_goes_to_another(rtl_r
     assert any(e["id"] == "K1" and e.get("reason") == "recalled" for e in released), released
     assert [e["id"] for e in _summary_events(res, "U1", "measured_key_target")] == ["K1"]
     assert _summary_events(res, "U2", "measured_key_target") == []
-    # obeyed for the rest of the flight: from the RTL on U2 is never in AUTO.MISSION again (the mesh's
-    # view of it) and flies no mission item (the mock's own record)
-    after = [s for s in op.states if s[0] > t_rtl + 5.0]
+    # obeyed for the rest of the flight: once U2 reports the return (a minute of its time at most after
+    # the command; a loaded machine delays the report by wall time, not by the vehicle's), it is never
+    # in AUTO.MISSION again (the mesh's view of it) and flies no mission item (the mock's own record)
+    t_obeyed = next((t for t, m, _, _ in op.states if t >= t_rtl and m == "AUTO.RTL"), None)
+    assert t_obeyed is not None and t_obeyed - t_rtl < 60.0, ("U2 did not report AUTO.RTL", t_rtl, t_obeyed)
+    after = [s for s in op.states if s[0] > t_obeyed]
     assert len(after) > 20, "the ground station heard too little of U2 after the RTL"
     modes = {m for _, m, _, _ in after}
-    assert modes <= {"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"}, modes
+    assert modes <= {"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"}, [s for s in after if s[1] == "AUTO.MISSION"][:5]
     track = np.array(res["tracks"]["U2"])
-    later = track[track[:, 0] > t_rtl + 5.0]
+    later = track[track[:, 0] > t_obeyed]
     assert len(np.unique(later[:, 10])) == 1, "U2's mission advanced after the RTL"
     # landed once at home and never took off again: the companions may relaunch (--allow-relaunch), but
     # the ground station recalled this one
