@@ -19,11 +19,11 @@ import shapely
 
 from common.generate import random_field
 from common.scenario import parse_scenario
-from common.types import Area, Scenario
+from common.types import Scenario
 from experiments.runs import preplan
-from sitl_mock.fleetsim import FleetSim, SimResult
+from sitl_mock.fleetsim import FleetSim
+from sitl_mock.flown import flown_coverage
 from sitl_mock.report import build_report
-from sitl_mock.sim_flight import ACTIVITY_NAMES
 
 CENTRES = ((900.0, 900.0), (2600.0, 900.0), (900.0, 2600.0), (2600.0, 2600.0))
 
@@ -50,29 +50,6 @@ def fields_scenario(seed: int, tower: bool) -> Scenario:
         d["known_obstacles"] = [{"id": "T1", "center": [round(p.x, 1), round(p.y, 1), 0], "radius": 8,
                                  "height": 180}]
     return parse_scenario(d)
-
-
-def flown_coverage(sc: Scenario, res: SimResult, area: Area) -> float:
-    """The union of every capable vehicle's flown swath while it maps, over the area less its holes
-    and the obstacles' footprints."""
-    log = res.log
-    mapping = ACTIVITY_NAMES.index("mapping")
-    swaths = []
-    for i, vid in enumerate(log.vehicle_ids):
-        v = sc.vehicle(vid)
-        if not area.mappable_by(v):
-            continue
-        on = log.activity[:, i] == mapping
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            xy = log.pos_m[max(a - 1, 0):b, i, :2]
-            if len(xy) >= 2:
-                swaths.append(shapely.LineString(xy).buffer(0.5 * v.swath_width_m, cap_style="flat"))
-    ground = shapely.Polygon(area.polygon_m, area.holes_m)
-    feet = [shapely.Point(o.center_m[:2]).buffer(o.radius_m) for o in sc.obstacles]
-    if feet:
-        ground = ground.difference(shapely.union_all(feet))
-    return float(ground.intersection(shapely.union_all(swaths)).area / ground.area) if swaths else 0.0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,8 +27,8 @@ from gcs.cli import main
 from gcs.commands.export import exclusion_zones, export_plan
 from gcs.preplan.api import prepare
 from sitl_mock.fleetsim import FleetSim
+from sitl_mock.flown import flown_coverage
 from sitl_mock.report import build_report
-from sitl_mock.sim_flight import ACTIVITY_NAMES
 
 
 def _vehicle(airframe: str, vid: str = "V") -> Vehicle:
@@ -152,32 +152,12 @@ def fields_flight() -> tuple[Scenario, Any, dict[str, Any]]:
     return sc, res, build_report(res)
 
 
-def _flown_coverage(sc: Scenario, res: Any, area: Area) -> float:
-    """Independent of the report: the union of every capable vehicle's flown swath while it maps."""
-    log = res.log
-    mapping = ACTIVITY_NAMES.index("mapping")
-    swaths = []
-    for i, vid in enumerate(log.vehicle_ids):
-        v = sc.vehicle(vid)
-        if not area.mappable_by(v):
-            continue
-        on = log.activity[:, i] == mapping
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            xy = log.pos_m[max(a - 1, 0):b, i, :2]
-            if len(xy) >= 2:
-                swaths.append(shapely.LineString(xy).buffer(0.5 * v.swath_width_m, cap_style="flat"))
-    feet = [shapely.Point(o.center_m[:2]).buffer(o.radius_m) for o in sc.obstacles]
-    ground = _ground(area).difference(shapely.union_all(feet)) if feet else _ground(area)
-    return float(ground.intersection(shapely.union_all(swaths)).area / ground.area)
-
-
 def test_real_world_shaped_fields_fly_covered_round_a_known_tower_with_no_correction(
     fields_flight: tuple[Scenario, Any, dict[str, Any]],
 ) -> None:
     sc, res, rep = fields_flight
     for area in sc.areas:
-        cov = _flown_coverage(sc, res, area)
+        cov = flown_coverage(sc, res, area)
         # an L, a U, one with two holes, and the square round the tower (its lines clipped short of
         # the keep-out, an orbit round it maps the ground beside it)
         assert cov >= 0.995, (area.id, cov, rep["areas"][area.id])
