@@ -25,7 +25,11 @@ Commands (``common.agent_io``):
   ``setpoint_period_s`` of wall time, and ``DO_SET_MODE OFFBOARD`` once the first one is out; a later
   ``FollowPath`` switches back to ``AUTO.MISSION`` after its upload.
 - :class:`ReturnHome` -> ``AUTO.RTL`` (:class:`Land`, a ``ReturnHome`` on the spot, -> ``AUTO.LAND``);
-  :class:`Hold` -> ``AUTO.LOITER`` (all stop a setpoint stream).
+  :class:`Hold` -> ``AUTO.LOITER`` (all stop a setpoint stream). Commands take effect in the order
+  given, as on the in-memory link: a path commanded before a ``ReturnHome`` whose upload is still
+  waiting is dropped, and one whose upload (or current item) completes after it no longer switches
+  the vehicle back to ``AUTO.MISSION`` nor relaunches it (``paths_after_return``); only a path
+  commanded after the return does.
 
 The operator in command: the link watches the flight mode of the autopilot's ``HEARTBEAT`` (PX4's
 custom mode, ``common.mavproto.decode_px4_mode``). A change it did not make -- not the mode it last
@@ -381,6 +385,8 @@ class MavlinkAutopilotLink:
         self._launch: _Launch | None = None
         self._uploaded: tuple[MissionItem, ...] | None = None
         self._flown = False  # the vehicle has been airborne (a path uploaded on the ground relaunches it)
+        self._last_path_rev = -1  # the newest FollowPath revision commanded
+        self._returned_rev = -1  # a ReturnHome came after every path up to this revision
         self.path_revision: int | None = None  # revision of the path the autopilot now flies
         # modes and setpoints
         self._mode_wanted: str | None = None
@@ -653,6 +659,7 @@ class MavlinkAutopilotLink:
             if self._pending is not None:
                 self.stats["paths_superseded"] += 1
             self._pending = _PathJob(cmd, items, 0, self._wall())
+            self._last_path_rev = max(self._last_path_rev, cmd.revision)
         elif isinstance(cmd, Setpoint):
             if self._setpoint is None:
                 self._next_setpoint = -math.inf
@@ -663,6 +670,10 @@ class MavlinkAutopilotLink:
         elif isinstance(cmd, ReturnHome):
             self._setpoint = None
             self._resume_mission = False
+            self._returned_rev = self._last_path_rev
+            if self._pending is not None:  # commanded before the return: not to be flown
+                self._pending = None
+                self.stats["paths_after_return"] += 1
             self._want_mode("AUTO.LAND" if isinstance(cmd, Land) else "AUTO.RTL")
         elif isinstance(cmd, Hold):
             self._setpoint = None
@@ -693,6 +704,11 @@ class MavlinkAutopilotLink:
                     seq, nav = self._current_for(job, now)
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, current {seq}")
                     self._set_current = (SetCurrentThrough(seq, nav, **self._kw()), cmd.revision)
+                elif cmd.revision > 0 and self._flown and cmd.revision <= self._returned_rev:
+                    self.stats["paths_after_return"] += 1
+                    self._note("path_after_return", f"rev {cmd.revision}: uploaded on the ground after a "
+                               "return, not flown")
+                    self.path_revision = cmd.revision
                 elif cmd.revision > 0 and self._flown and not self.allow_relaunch:
                     self.stats["relaunch_refused"] += 1
                     self._note("relaunch_refused", f"rev {cmd.revision}: on the ground, relaunch not allowed")
@@ -704,7 +720,7 @@ class MavlinkAutopilotLink:
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items")
                     self.path_revision = cmd.revision
                     if cmd.revision > 0:
-                        self._after_path()
+                        self._after_path(cmd.revision)
             else:
                 self.stats["upload_failures"] += 1
                 self._note("upload_failed", f"rev {cmd.revision}: {res.status.value if res else '?'}")
@@ -716,7 +732,7 @@ class MavlinkAutopilotLink:
             ok = sc.result is not None and sc.result.ok
             self.stats["set_current_ok" if ok else "set_current_failures"] += 1
             self.path_revision = rev
-            self._after_path()
+            self._after_path(rev)
         self._step_launch(now)
         if (self._upload is None and self._set_current is None and self._launch is None
                 and self._pending is not None):
@@ -738,9 +754,14 @@ class MavlinkAutopilotLink:
                 self._mode_cmd = (sender, mode)
                 self._commanded_mode = mode
 
-    def _after_path(self) -> None:
+    def _after_path(self, revision: int) -> None:
         """A new path (revision > 0) is installed: it is to be flown, so an airborne vehicle in any other
-        mode (held, offboard, returning: a finished vehicle sent out again) switches to AUTO.MISSION."""
+        mode (held, offboard, returning: a finished vehicle sent out again) switches to AUTO.MISSION --
+        unless a ReturnHome was commanded after this path (commands take effect in order)."""
+        if revision <= self._returned_rev:
+            self.stats["paths_after_return"] += 1
+            self._note("path_after_return", f"rev {revision}: installed after a return, not flown")
+            return
         self._setpoint = None
         self._resume_mission = False
         if self.airborne() and self.telemetry.flight_mode != "AUTO.MISSION":

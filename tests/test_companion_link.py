@@ -26,6 +26,7 @@ from companion.autopilot_link import (
     seq_at_position,
 )
 from experiments.runs import preplan
+from mavlink_io.faultproxy import FaultProxy, Faults
 from mavlink_io.link import UdpLink
 from sitl_mock.server import MockFleet, free_udp_port
 from sitl_mock.vehicle import Mode
@@ -70,7 +71,7 @@ def live(world: tuple[Scenario, VehiclePlan]) -> Iterator[tuple[MockFleet, Mavli
         mock.stop()
 
 
-def _pump(link: MavlinkAutopilotLink, cond: Callable[[], bool], timeout_s: float = 10.0) -> bool:
+def _pump(link: MavlinkAutopilotLink, cond: Callable[[], bool], timeout_s: float = 30.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         link.poll(0.01)
@@ -227,6 +228,51 @@ def test_setpoint_hold_and_return_home(
     assert _pump(link, lambda: link.telemetry.flight_mode == "AUTO.MISSION")
     link.apply([ReturnHome()])
     assert _pump(link, lambda: link.telemetry.flight_mode == "AUTO.RTL")
+
+
+@pytest.mark.parametrize("started", [False, True], ids=["waiting", "uploading"])
+def test_a_path_commanded_before_a_return_home_never_takes_the_vehicle_back_to_its_mission(
+    world: tuple[Scenario, VehiclePlan], started: bool,
+) -> None:
+    """The agent's new path, then the operator's recall: the recall is the last word, whether the
+    path's upload was still waiting or under way when the ReturnHome came (commands act in order).
+    A 30 ms relay each way makes the upload take seconds, as on a loaded machine, so the return is in
+    the telemetry long before the upload ends."""
+    sc, vp = world
+    port = free_udp_port()
+    mock = MockFleet.from_scenario(sc, ["U1"], listen=f"udpin:127.0.0.1:{port}", speed_factor=20.0)
+    proxy = FaultProxy()
+    relay = proxy.add_udp("mavlink", ("127.0.0.1", port), Faults(delay_s=0.03))
+    udp = UdpLink(f"udpout:127.0.0.1:{relay}", system_id=1, component_id=MAV_COMP_ID_ONBOARD_COMPUTER)
+    link = MavlinkAutopilotLink(udp, sc.vehicle("U1"), sc.origin, target_system=1, speed_factor=20.0,
+                                time_source="boot")
+    with mock, proxy:
+        try:
+            link.wait_heartbeat(30.0)
+            link.start(vp.lines)
+            assert _pump(link, lambda: link.telemetry.flight_mode == "AUTO.MISSION")
+            link.apply([FollowPath(vp.lines[2:], 1)])
+            if started:
+                assert _pump(link, lambda: link._upload is not None)
+            link.apply([ReturnHome()])
+            ap = mock.autopilot("U1")
+            modes: list[Mode] = []  # the autopilot's modes as they change
+
+            def settled() -> bool:
+                with mock.lock:
+                    if not modes or modes[-1] != ap.sim.mode:
+                        modes.append(ap.sim.mode)
+                return (link._pending is None and link._upload is None and link._set_current is None
+                        and link._mode_cmd is None and link._mode_wanted is None)
+
+            assert _pump(link, lambda: settled() and link.telemetry.flight_mode == "AUTO.RTL", 60.0), modes
+            _pump(link, lambda: not settled(), 1.0)  # a moment on: nothing left to switch it back
+            assert Mode.RTL in modes and Mode.MISSION not in modes[modes.index(Mode.RTL):], modes
+            assert link.telemetry.flight_mode == "AUTO.RTL" and ap.sim.mode == Mode.RTL
+            assert link.stats["paths_after_return"] == 1 and link.path_revision == (1 if started else 0)
+            assert not link.paused  # the return was the companion's own: no operator override
+        finally:
+            link.close()
 
 
 def test_garbage_on_the_link_is_counted_and_the_link_keeps_working(
