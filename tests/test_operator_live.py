@@ -208,7 +208,8 @@ def test_the_operators_rtl_is_obeyed_and_the_vehicles_task_goes_to_another(rtl_r
     after = [s for s in op.states if s[0] > t_obeyed]
     assert len(after) > 20, "the ground station heard too little of U2 after the RTL"
     modes = {m for _, m, _, _ in after}
-    assert modes <= {"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"}, [s for s in after if s[1] == "AUTO.MISSION"][:5]
+    assert modes <= {"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"}, (t_rtl, t_obeyed, [
+        (round(t, 1), m) for t, m, _, _ in op.states if t_rtl - 3.0 <= t <= t_obeyed + 30.0])
     track = np.array(res["tracks"]["U2"])
     later = track[track[:, 0] > t_obeyed]
     assert len(np.unique(later[:, 10])) == 1, "U2's mission advanced after the RTL"
