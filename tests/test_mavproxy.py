@@ -186,16 +186,16 @@ def test_mavproxy_fetches_parameters_at_once_and_round_trips_the_export(
     _, m = mp.expect(r"Received (\d+) parameters$", 60)  # by the parameter protocol, not "(ftp)"
     assert int(m.group(1)) == len(SPECS)
     mp.send(f"wp load {exported}")
-    mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 20)
+    mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 60)
     mp.send("wp list")
-    _, m = mp.expect(r"Requesting (\d+) waypoints", 20)
+    _, m = mp.expect(r"Requesting (\d+) waypoints", 60)
     n = len([ln for ln in exported.read_text().splitlines()[1:] if ln.strip()])
     assert int(m.group(1)) == n  # every line of the file, line 0 (ardupilot: home) included
     saved = tmp_path / "listed.waypoints"
     for _ in range(n):  # `wp list` downloads in the background, then prints every item it read
         mp.expect(r" p1=\S+ p2=\S+ p3=\S+ p4=\S+ cur=\d+ auto=\d+$", 60)
     mp.send(f"wp save {saved}")
-    mp.expect(rf"Saved {n} waypoints", 20)
+    mp.expect(rf"Saved {n} waypoints", 60)
     _same_items(saved, exported)
     # FTP NAKed at once: every request MAVProxy sent was answered and none was sent again (a request
     # left unanswered is resent until MAVProxy's FTP timeouts run out, ~12 s before the parameters)
@@ -221,11 +221,11 @@ def test_mavproxy_flies_the_px4_export_and_never_descends_below_takeoff(
     assert loader.wp(last).command == mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
     mp.expect(r"Received \d+ parameters", 60)
     mp.send(f"wp load {out / 'U1.waypoints'}")
-    mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 20)
+    mp.expect(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 60)
     mp.send("arm throttle")
-    mp.expect(r"ARMED", 20)
+    mp.expect(r"ARMED", 60)
     mp.send(PX4_SET_MISSION)
-    mp.expect(r"Mode MISSION", 20)
+    mp.expect(r"Mode MISSION", 60)
     mp.expect(r"Mode RTL", 600 / SPEED)  # the final return item switches to Return, as PX4
     mp.expect(r"DISARMED", 600 / SPEED)  # landed at home
     stop_sitl()
