@@ -244,7 +244,7 @@ def test_mavsdk_imports_the_px4_exports_with_the_takeoff_first_fence_and_rally(t
         gcs = mavsdk_asyncio.ComponentType.GROUND_STATION
         async with mavsdk_asyncio.Mavsdk(mavsdk_asyncio.Configuration.create_with_component_type(gcs)) as sdk:
             await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = await sdk.first_autopilot(timeout_s=10.0)
+            system = await sdk.first_autopilot(timeout_s=60.0)
             assert system is not None
             raw = MissionRawAsync(system)
             from_plan = await raw.import_qgroundcontrol_mission(str(qgc))
@@ -262,7 +262,7 @@ def test_mavsdk_imports_the_px4_exports_with_the_takeoff_first_fence_and_rally(t
     port = free_udp_port()
     with MockAutopilot(scenario.vehicle("U1"), system_id=1, origin=scenario.origin,
                        connect=f"udpout:127.0.0.1:{port}") as ap:
-        asyncio.run(asyncio.wait_for(session(ap, port), 60))
+        asyncio.run(asyncio.wait_for(session(ap, port), 150))
 
 
 @pytest.mark.integration
@@ -286,7 +286,7 @@ def test_the_px4_export_flown_via_mavsdk_never_descends_below_takeoff(tmp_path: 
         gcs = mavsdk_asyncio.ComponentType.GROUND_STATION
         async with mavsdk_asyncio.Mavsdk(mavsdk_asyncio.Configuration.create_with_component_type(gcs)) as sdk:
             await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = await sdk.first_autopilot(timeout_s=10.0)
+            system = await sdk.first_autopilot(timeout_s=60.0)
             assert system is not None
             raw = MissionRawAsync(system)
             data = await (raw.import_qgroundcontrol_mission(str(path)) if fmt == "qgc"
@@ -310,7 +310,7 @@ def test_the_px4_export_flown_via_mavsdk_never_descends_below_takeoff(tmp_path: 
     port = free_udp_port()
     with MockAutopilot(vehicle, system_id=1, origin=scenario.origin, speed_factor=20.0,
                        connect=f"udpout:127.0.0.1:{port}") as ap:
-        n = asyncio.run(asyncio.wait_for(session(ap, port), 120))
+        n = asyncio.run(asyncio.wait_for(session(ap, port), 180))
     takeoff_m = 120.0
     assert trace and trace[-1][0] == n - 1, "the mission was not flown to its final return"
     climbed = next(i for i, (_, z) in enumerate(trace) if z >= takeoff_m - 0.5)

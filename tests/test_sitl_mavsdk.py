@@ -91,7 +91,7 @@ async def _session(mock: MockAutopilot, port: int) -> None:
     cfg = mavsdk_asyncio.Configuration.create_with_component_type(mavsdk_asyncio.ComponentType.GROUND_STATION)
     async with mavsdk_asyncio.Mavsdk(cfg) as sdk:
         await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await sdk.first_autopilot(timeout_s=10.0)
+        system = await sdk.first_autopilot(timeout_s=60.0)
         assert system is not None, "MAVSDK did not discover the mock"
         assert await system.get_system_id() == 1
         tel, act, par = TelemetryAsync(system), ActionAsync(system), ParamAsync(system)

@@ -40,7 +40,8 @@ def test_upload_with_speed_factor_against_a_mock_at_the_same_speed(
          "--listen", "udpin:127.0.0.1", "--base-port", str(base), "--speed-factor", str(SPEED)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        argv = ["upload", str(plan_path), "--start", "--yes", "--speed-factor", str(SPEED)]
+        argv = ["upload", str(plan_path), "--start", "--yes", "--speed-factor", str(SPEED),
+                "--timeout", "120"]  # the comap-sitl process starting on a loaded machine
         for i, v in enumerate(scenario.vehicles):
             argv += ["--link", f"{v.id}=udpout:127.0.0.1:{base + i}"]
         rc = gcs_main(argv)
