@@ -34,7 +34,7 @@ test: lint typecheck unit
 # MAVLink datagrams at a comap-sitl over 127.0.0.1; exit 1 on any crash, hang or silent mock. ~20-40 min.
 FUZZ_ARGS ?= --scenarios 400 --plans 200 --datagrams 40000 --messages 20000
 fuzz: $(STAMP)
-	$(PY) tests/fuzz_inputs.py $(FUZZ_ARGS) --json $(OUT)/fuzz.json
+	$(PY) -u tests/fuzz_inputs.py $(FUZZ_ARGS) --json $(OUT)/fuzz.json
 
 soak: fuzz
 

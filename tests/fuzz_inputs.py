@@ -566,6 +566,8 @@ def _special(path: str, work: Path, self_path: Path | None = None) -> str:
 def fuzz_scenarios(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *, sim_every: int = 8,
                    log: Callable[[str], None] = print) -> None:
     for i in range(n):
+        if i and i % 50 == 0:
+            log(f"{i} scenarios done, verdicts so far {dict(Counter(r.verdict for r in tally.results))}")
         rng = random.Random(seed * 1_000_003 + i)  # input i is the same whatever the code did with i - 1
         m = scenario_mutant(rng, BASE_SCENARIO)
         if m.special_path is not None:
@@ -639,6 +641,8 @@ def fuzz_geo(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
              log: Callable[[str], None] = print) -> None:
     """Hostile GeoJSON / KML handed to ``comap-gcs scenario new``; what it writes to ``validate``."""
     for i in range(n):
+        if i and i % 50 == 0:
+            log(f"{i} GIS files done, verdicts so far {dict(Counter(r.verdict for r in tally.results))}")
         rng = random.Random(seed * 1_000_003 + i)
         m, suffix = geo_mutant(rng)
         if m.special_path is not None:
@@ -678,6 +682,8 @@ def fuzz_plans(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
                log: Callable[[str], None] = print) -> None:
     _, base = base_plan(work, runner)
     for i in range(n):
+        if i and i % 50 == 0:
+            log(f"{i} plans done, verdicts so far {dict(Counter(r.verdict for r in tally.results))}")
         rng = random.Random(seed * 1_000_003 + i)
         m = plan_mutant(rng, base)
         p = work / f"p{i}.json"
