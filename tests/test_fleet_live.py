@@ -4,18 +4,13 @@ MAVLink/UDP at 40x. The key target on U1's transit leg is found, held by exactly
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-
-from common.plan import plan_to_json
-from common.scenario import load_scenario
-from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
+from live_fleet import fly
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,15 +34,7 @@ key_targets:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    d = tmp_path_factory.mktemp("fleet")
-    (d / "tiny.yaml").write_text(TINY)
-    sc = load_scenario(d / "tiny.yaml")
-    plan, _ = preplan(sc, generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = fleet_launcher.launch_fleet(str(d / "tiny.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=240.0, quiet=True)
-    res["_plan"] = plan
-    return res
+    return fly(tmp_path_factory.mktemp("fleet"), TINY)
 
 
 def _events(res: dict[str, Any], kind: str, task: str = "K1") -> list[dict[str, Any]]:

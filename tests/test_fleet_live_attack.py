@@ -9,7 +9,6 @@ exits 0 and its summary counts what it refused and why."""
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -17,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from live_fleet import fly
 from msgspec.structs import replace
 
 from common import keys
@@ -30,10 +30,6 @@ from common.messages import (
     TaskRecord,
     encode,
 )
-from common.plan import plan_to_json
-from common.scenario import load_scenario
-from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
 from mesh.security import Credentials, identity_file_name, seal_envelope
 from mesh.zenoh_bus import ZenohBus, ZenohConfig
 
@@ -123,14 +119,9 @@ class Attacker:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    d = tmp_path_factory.mktemp("attack")
-    (d / "s.yaml").write_text(SCENARIO)
-    plan, _ = preplan(load_scenario(d / "s.yaml"), generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     attacker = Attacker()
     try:
-        res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                       timeout_s=240.0, quiet=True, fleet=FLEET, attacker=attacker)
+        res = fly(tmp_path_factory.mktemp("attack"), SCENARIO, fleet=FLEET, attacker=attacker)
     finally:
         attacker.close()
     res["_rounds"] = attacker.rounds

@@ -12,18 +12,13 @@ wrong item (turn-backs, mapping lines skipped, a new mission's RTL item flown).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import fly
 from scipy.spatial import cKDTree
-
-from common.plan import plan_to_json
-from common.scenario import load_scenario
-from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,15 +43,7 @@ key_targets:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    d = tmp_path_factory.mktemp("relaunch")
-    (d / "s.yaml").write_text(SCENARIO)
-    sc = load_scenario(d / "s.yaml")
-    plan, _ = preplan(sc, generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=240.0, quiet=True, companion_args=["--allow-relaunch"])
-    res["_plan"], res["_scenario"] = plan, sc
-    return res
+    return fly(tmp_path_factory.mktemp("relaunch"), SCENARIO, companion_args=["--allow-relaunch"])
 
 
 def _events(res: dict[str, Any], kind: str) -> list[dict[str, Any]]:

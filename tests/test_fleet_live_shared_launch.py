@@ -9,19 +9,15 @@ cleared the site."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import fly
 
 from common.launch import launch_schedule
-from common.plan import plan_to_json
-from common.scenario import load_scenario
-from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,15 +40,8 @@ areas:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    d = tmp_path_factory.mktemp("shared")
-    (d / "s.yaml").write_text(SCENARIO)
-    sc = load_scenario(d / "s.yaml")
-    plan, _ = preplan(sc, generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=240.0, quiet=True, launch_delay_s=12.0)
-    res["_scenario"] = sc
-    return res
+    # 12 s of wall time before the first slot: three companion processes start and upload on a loaded machine
+    return fly(tmp_path_factory.mktemp("shared"), SCENARIO, launch_delay_s=12.0)
 
 
 def _flights(track: np.ndarray) -> list[tuple[float, float]]:

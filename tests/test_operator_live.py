@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import fly
 from waiting import until
 
 from common.plan import plan_to_json
 from common.scenario import parse_scenario_yaml
-from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 from gcs.cli import main as gcs_main
 from mesh.zenoh_bus import free_tcp_port
@@ -165,15 +165,10 @@ class Operator:
 @pytest.fixture(scope="module")
 def rtl_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("operator_rtl")
-    (d / "s.yaml").write_text(RTL_SCENARIO)
-    sc = parse_scenario_yaml(RTL_SCENARIO)
-    plan, _ = preplan(sc, generations=5)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     operator = Operator(d / "out")
     try:
-        res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0,
-                                       timeout_s=240.0, quiet=True, fleet="oprtl", attacker=operator,
-                                       companion_args=["--allow-relaunch"])
+        res = fly(d, RTL_SCENARIO, generations=5, speed_factor=20.0, fleet="oprtl", attacker=operator,
+                  companion_args=["--allow-relaunch"])
     finally:
         operator.stop.set()
         if operator.thread is not None:
