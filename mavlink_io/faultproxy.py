@@ -55,6 +55,8 @@ from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
 
+from mavlink_io.loop import ThreadedLoop
+
 __all__ = ["FaultProxy", "Faults", "Partition", "fate", "main"]
 
 MAX_UDP_CLIENTS = 256
@@ -189,7 +191,9 @@ class _Conn:
     closed: bool = False
 
 
-class FaultProxy:
+class FaultProxy(ThreadedLoop):
+    thread_name = "comap-faultproxy"
+
     """The relays (see the module docstring): ``add_udp`` / ``add_tcp`` before ``start()``."""
 
     def __init__(self, *, seed: int = 0, clock: Callable[[], float] | None = None,
@@ -255,35 +259,14 @@ class FaultProxy:
         t = self.clock()
         return any(p.cuts(route.ends, t) for p in self.partitions)
 
-    # ------------------------------------------------------------------ lifecycle
-    def start(self) -> FaultProxy:
-        if self._thread is None:
-            self._running.set()
-            self._thread = threading.Thread(target=self._run, name="comap-faultproxy", daemon=True)
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+    # ------------------------------------------------------------------ lifecycle (ThreadedLoop)
+    def _release(self) -> None:
         for r in self.routes.values():
             for c in list(r.conns):
                 self._close(c)
             for u in r.clients.values():
                 u.close()
             r.sock.close()
-
-    def __enter__(self) -> FaultProxy:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def run_forever(self, duration_s: float | None = None) -> None:
-        self._running.set()
-        self._run(duration_s)
 
     # ------------------------------------------------------------------ loop
     def _schedule(self, due: float, action: Callable[[], None]) -> None:

@@ -59,6 +59,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from common.types import Origin, Scenario, Vehicle  # noqa: E402
 from mavlink_io.codec import GuardedMAVLink  # noqa: E402
 from mavlink_io.link import LinkSpec, LinkSpecError, parse_link  # noqa: E402
+from mavlink_io.loop import ThreadedLoop  # noqa: E402
 from mavlink_io.signing import SigningGuard, signing_timestamp  # noqa: E402
 from mavlink_io.transport import Peer, Transport, open_transport  # noqa: E402
 from sitl_mock.autopilot import Autopilot  # noqa: E402
@@ -107,7 +108,9 @@ class _Socket:
         return [p for p in peers if wall - self.signed_peers.get(p, -math.inf) <= PEER_TIMEOUT_S]
 
 
-class MockFleet:
+class MockFleet(ThreadedLoop):
+    thread_name = "comap-sitl"
+
     """Several mock autopilots in one thread (see the module docstring).
 
     ``vehicles``: in system-id order (system id ``first_system_id + index``). ``connect`` /
@@ -254,36 +257,13 @@ class MockFleet:
         """Local addresses of the sockets serving one vehicle."""
         return [s.address for s in self._by_ap[id(self.autopilot(key))]]
 
-    # ------------------------------------------------------------------ lifecycle
-    def start(self) -> MockFleet:
-        if self._thread is not None:
-            return self
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="comap-sitl", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+    # ------------------------------------------------------------------ lifecycle (ThreadedLoop)
+    def _release(self) -> None:
         for s in self._sockets:
             s.transport.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
-
-    def __enter__(self) -> MockFleet:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def run_forever(self, duration_s: float | None = None) -> None:
-        """Run the loop in the calling thread (the CLI), until ``stop()`` or ``duration_s`` wall seconds."""
-        self._running.set()
-        self._run(duration_s)
 
     # ------------------------------------------------------------------ loop
     def _run(self, duration_s: float | None = None) -> None:
