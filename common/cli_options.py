@@ -53,3 +53,21 @@ def add_deprecated_alias(parser: argparse.ArgumentParser, old: str, new: str) ->
     if target is None:
         raise ValueError(f"{parser.prog} has no option {new}")
     parser.add_argument(old, action=_DeprecatedAlias, target=target, new=new)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run a parsed sub-command (``args.func(args)``) at a CLI's edge: an operator's mistake
+    (:func:`common.errors.describe_failure`) prints its ``error: ...`` lines on stderr and returns its
+    exit code (2, or 130 on Ctrl-C); anything else is a bug and raises."""
+    from common.errors import describe_failure
+
+    try:
+        return int(args.func(args))
+    except (Exception, KeyboardInterrupt) as exc:
+        failure = describe_failure(exc)
+        if failure is None:
+            raise
+        code, lines = failure
+        for line in lines:
+            print(line, file=sys.stderr)
+        return code

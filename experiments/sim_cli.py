@@ -35,8 +35,8 @@ from rich.console import Console
 from rich.table import Table
 
 from common.adversarial import FAMILIES
-from common.cli_options import add_deprecated_alias
-from common.errors import ComapError, ScenarioError, describe_failure
+from common.cli_options import add_deprecated_alias, run_command
+from common.errors import ComapError, ScenarioError
 from common.fileio import atomic_open, refuse_clobber
 from common.gaps import gaps_geojson
 from common.geojson import mission_geojson, track_features
@@ -573,17 +573,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except (Exception, KeyboardInterrupt) as exc:
-        failure = describe_failure(exc)
-        if failure is None:
-            raise
-        code, lines = failure
-        for line in lines:
-            print(line, file=sys.stderr)
-        return code
+    return run_command(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

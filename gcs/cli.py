@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from common.errors import describe_failure
+from common.cli_options import run_command
 from common.version import add_version_argument
 
 COMMANDS = ("validate", "scenario", "plan", "show", "export", "upload", "serve", "keys", "fleet", "monitor")
@@ -38,17 +38,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)  # `comap-gcs CMD ...`: CMD's module only; else all
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except (Exception, KeyboardInterrupt) as exc:
-        failure = describe_failure(exc)
-        if failure is None:
-            raise
-        code, lines = failure
-        for line in lines:
-            print(line, file=sys.stderr)
-        return code
+    return run_command(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -672,7 +672,8 @@ def base_plan(work: Path, runner: Runner) -> tuple[Path, dict[str, Any]]:
     scen.write_text(BASE_SCENARIO)
     out = work / "base.plan.json"
     rc, err, _ = Runner(in_process=True).run(
-        "comap-gcs", ["plan", str(scen), "-o", str(out), "--generations", "20", "--quiet"])
+        "comap-gcs", ["plan", str(scen), "-o", str(out), "--generations", "20", "--time-limit", "600",
+                      "--quiet"])
     if rc != 0:
         raise RuntimeError(f"the base plan failed: {err}")
     return scen, json.loads(out.read_text())

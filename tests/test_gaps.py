@@ -232,6 +232,7 @@ def test_plan_gaps_writes_a_follow_up_plan_covering_every_gap(half_files: tuple[
     scen, report = half_files
     out = tmp_path / "fu" / "followup.json"
     assert gcs_main(["plan", str(scen), "--gaps", str(report), "-o", str(out), "--generations", "10",
+                     "--time-limit", "600",
                      "--quiet"]) == 0
     follow = load_scenario(out.with_name("followup.scenario.yaml"))  # beside the plan
     plan = json.loads(out.read_text())
@@ -249,7 +250,7 @@ def test_plan_gaps_writes_a_follow_up_plan_covering_every_gap(half_files: tuple[
     # --gaps-scenario puts it elsewhere
     other = tmp_path / "x" / "f.yaml"
     assert gcs_main(["plan", str(scen), "--gaps", str(report), "--gaps-scenario", str(other),
-                     "--generations", "3", "--quiet"]) == 0
+                     "--generations", "3", "--time-limit", "600", "--quiet"]) == 0
     assert load_scenario(other).areas == follow.areas
 
 
@@ -296,6 +297,7 @@ def test_comap_sim_run_flies_a_plan_file_and_refuses_one_of_another_scenario(
     scen, report = half_files
     out = tmp_path / "followup.json"
     assert gcs_main(["plan", str(scen), "--gaps", str(report), "-o", str(out), "--generations", "5",
+                     "--time-limit", "600",
                      "--quiet"]) == 0
     follow = out.with_name("followup.scenario.yaml")
     r2 = tmp_path / "r2.json"

@@ -34,7 +34,8 @@ def test_validate_json_of_a_valid_and_an_invalid_scenario(tmp_path: Path,
 
 def test_plan_json_summarises_the_plan_it_writes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "plan.json"
-    assert main(["plan", "builtin:paper-4x12", "--generations", "3", "-o", str(out), "--json"]) == 0
+    assert main(["plan", "builtin:paper-4x12", "--generations", "3",
+                 "--time-limit", "600", "-o", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     written = json.loads(out.read_text())
     assert doc["version"] == 1 and doc["output"] == str(out) and doc["plot"] is None

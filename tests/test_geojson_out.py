@@ -203,7 +203,8 @@ def test_geojson_in_scenario_plan_geojson_out_keeps_the_outlines(source: str, tm
                          "  - {id: U2, airframe: multirotor-a, start_lonlat: [1.7600, 48.2990, 60, 90]}\n")
     scen = _new(tmp_path, GEO / source, fleet)
     plan, out = tmp_path / "plan.json", tmp_path / "out.geojson"
-    assert gcs_main(["plan", str(scen), "-o", str(plan), "--generations", "5", "--quiet"]) == 0
+    assert gcs_main(["plan", str(scen), "-o", str(plan), "--generations", "5",
+                     "--time-limit", "600", "--quiet"]) == 0
     assert gcs_main(["export", str(plan), "--format", "geojson", "-o", str(out)]) == 0
     doc = json.loads(out.read_text())
     check_feature_collection(doc)
@@ -247,7 +248,8 @@ def test_export_geojson_takes_the_report_gaps(
                                       "holes": [], "area_m2": 900.0, "reason": "skipped_line"}]
     (tmp_path / "r.json").write_text(json.dumps(report))
     scen = _new(tmp_path, GEO / "flevoland.geojson", GEO / "fleet.yaml")
-    assert gcs_main(["plan", str(scen), "-o", str(tmp_path / "p.json"), "--generations", "3", "--quiet"]) == 0
+    assert gcs_main(["plan", str(scen), "-o", str(tmp_path / "p.json"), "--generations", "3",
+                     "--time-limit", "600", "--quiet"]) == 0
     assert gcs_main(["export", str(tmp_path / "p.json"), "--format", "geojson", "-o", str(tmp_path),
                      "--report", str(tmp_path / "r.json")]) == 0
     doc = json.loads((tmp_path / f"{s.name}.geojson").read_text())

@@ -116,7 +116,8 @@ def _plan_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Path:
     scen = tmp_path / "s.yaml"
     scen.write_text(BASE)
     out = tmp_path / "plan.json"
-    rc, err = _cli(capsys, "plan", str(scen), "-o", str(out), "--generations", "5", "--quiet")
+    rc, err = _cli(capsys, "plan", str(scen), "-o", str(out), "--generations", "5", "--time-limit", "600",
+                   "--quiet")
     assert rc == 0, err
     return out
 
@@ -144,7 +145,8 @@ def test_an_output_that_is_an_input_is_refused_and_left_alone(tmp_path: Path,
                                                               capsys: pytest.CaptureFixture[str]) -> None:
     scen = tmp_path / "s.yaml"
     scen.write_text(BASE)
-    rc, err = _cli(capsys, "plan", str(scen), "-o", str(scen), "--generations", "5", "--quiet")
+    rc, err = _cli(capsys, "plan", str(scen), "-o", str(scen), "--generations", "5", "--time-limit", "600",
+                   "--quiet")
     assert rc == 2 and "is an input" in err
     assert scen.read_text() == BASE
     plan = _plan_file(tmp_path, capsys)
@@ -167,7 +169,8 @@ def test_a_full_disk_keeps_the_old_plan_and_exits_2(tmp_path: Path, capsys: pyte
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
     monkeypatch.setattr(fileio.os, "fsync", no_space)
-    rc, err = _cli(capsys, "plan", str(scen), "-o", str(plan), "--generations", "5", "--quiet")
+    rc, err = _cli(capsys, "plan", str(scen), "-o", str(plan), "--generations", "5", "--time-limit", "600",
+                   "--quiet")
     assert rc == 2 and "No space left" in err and str(plan) in err
     assert plan.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.json", "s.yaml"]  # no temp file left

@@ -83,7 +83,8 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 def test_cli_plan_show_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     plan_file = tmp_path / "plan.json"
     costs_file = tmp_path / "costs.json"
-    argv = ["plan", "paper-4x12", "-o", str(plan_file), "--generations", "5", "--seed", "2", "--quiet",
+    argv = ["plan", "paper-4x12", "-o", str(plan_file), "--generations", "5",
+            "--time-limit", "600", "--seed", "2", "--quiet",
             "--export-costs", str(costs_file), "--plot", str(tmp_path / "p.png")]
     rc, out, _ = _run(argv, capsys)
     assert rc == 0
@@ -116,7 +117,7 @@ def test_cli_endurance_too_short_exits_2_with_the_reason(tmp_path: Path, capsys:
         v["endurance"] = 300
     path = tmp_path / "short.yaml"
     path.write_text(yaml.safe_dump(data))
-    rc, _, err = _run(["plan", str(path), "--generations", "2", "--quiet"], capsys)
+    rc, _, err = _run(["plan", str(path), "--generations", "2", "--time-limit", "600", "--quiet"], capsys)
     assert rc == 2
     assert "endurance" in err and "A1" in err
 
