@@ -1,5 +1,5 @@
 """A live fleet (mock autopilots + world in-process, two comap-companion processes over Zenoh and
-MAVLink/UDP at 40x) where the plan changes in flight and a landed vehicle is sent out again.
+MAVLink/UDP at 20x) where the plan changes in flight and a landed vehicle is sent out again.
 
 U1 (rgb) maps a far area; on its transit leg it finds K2 (rgb: only U1 can measure it) and inserts it
 in flight (a re-plan uploaded while flying a long mission); at the far end of its area it finds K1
@@ -43,7 +43,10 @@ key_targets:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return fly(tmp_path_factory.mktemp("relaunch"), SCENARIO, companion_args=["--allow-relaunch"])
+    # 20x, not 40x: a re-plan's upload that a loaded machine stretches to seconds of wall time must not
+    # outlast the rest of the old mission (seen at 40x: an 18 s upload, the old mission ended, U1 landed)
+    return fly(tmp_path_factory.mktemp("relaunch"), SCENARIO, speed_factor=20.0,
+               companion_args=["--allow-relaunch"])
 
 
 def _events(res: dict[str, Any], kind: str) -> list[dict[str, Any]]:
@@ -119,7 +122,7 @@ def test_the_flown_tracks_follow_the_plans(run: dict[str, Any]) -> None:
         assert len(finished) == len(flights), (vid, finished, flights)
         for (a, b), e in zip(flights, finished, strict=True):
             # take-off climb and RTL landing are not in the plan (about 70 s per flight), nor are the
-            # seconds a companion running late at 40x on a loaded machine loses; a mission flown twice or
+            # seconds a companion running late at 20x on a loaded machine loses; a mission flown twice or
             # a turn-back costs far more
             assert b - a <= float(e["plan_time_s"]) + 150.0, (vid, b - a, e)
         # the plans finished are the pre-plan and the inserted orbits, plus a loop at most for a correction

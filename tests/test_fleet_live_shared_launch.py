@@ -20,6 +20,7 @@ from live_fleet import fly
 from common.launch import launch_schedule
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
+SPEED_FACTOR = 40.0
 ROOT = Path(__file__).resolve().parents[1]
 
 SCENARIO = """
@@ -41,7 +42,7 @@ areas:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     # 12 s of wall time before the first slot: three companion processes start and upload on a loaded machine
-    return fly(tmp_path_factory.mktemp("shared"), SCENARIO, launch_delay_s=12.0)
+    return fly(tmp_path_factory.mktemp("shared"), SCENARIO, speed_factor=SPEED_FACTOR, launch_delay_s=12.0)
 
 
 def _flights(track: np.ndarray) -> list[tuple[float, float]]:
@@ -86,8 +87,11 @@ def test_they_take_off_in_slot_order_each_at_its_slot(run: dict[str, Any]) -> No
     order = sorted(takeoff, key=lambda v: takeoff[v])
     assert tuple(order) == sched.groups[0]
     for vid, t in takeoff.items():
-        # the first airborne sample: at the slot, within a few agent steps of the companion's clock
-        assert t == pytest.approx(run["launch_at_s"] + sched.slot(vid).takeoff_s, abs=5.0), vid
+        # the first airborne sample: at the slot, never before it (a few agent steps of the companion's
+        # clock), and after it by no more than the arm and take-off round trips: half a second of wall
+        # time on a loaded machine, 20 s of fleet time at 40x (the slots are 78 s apart)
+        late_s = t - (run["launch_at_s"] + sched.slot(vid).takeoff_s)
+        assert -5.0 <= late_s <= 0.5 * SPEED_FACTOR, (vid, late_s)
 
 
 def test_no_two_airborne_vehicles_come_closer_than_their_safety_radius(run: dict[str, Any]) -> None:
