@@ -495,44 +495,49 @@ def test_cli_soak_refuses_an_unknown_family(capsys: pytest.CaptureFixture[str]) 
 
 # ---- per-run budget ----------------------------------------------------------------------------------
 def _budget_job(family: str, index: int, seed: int = 0, generations: int = 40) -> SoakRun:
-    """A stand-in run: ``radio_islands`` spins on the CPU for good, ``shared_launch`` sleeps for good,
-    ``thin_tiny_areas`` index 0 dies without a word; the others fly at once."""
+    """A stand-in run: ``radio_islands`` spins on the CPU for good, ``shared_launch`` index 0 sleeps for
+    good, ``thin_tiny_areas`` index 0 dies without a word; the others fly at once."""
     if family == "radio_islands":
         x = 0
         while True:
             x += 1
-    if family == "shared_launch":
+    if family == "shared_launch" and index == 0:
         time.sleep(3600.0)
     if family == "thin_tiny_areas" and index == 0:
         os._exit(3)
     return SoakRun(family, index, seed, f"adv-{family}-{index}", "flown", makespan_s=900.0, bound_s=1000.0)
 
 
+WALL_S = 20.0
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_a_run_over_its_budget_is_killed_counted_slow_with_its_id_and_the_soak_goes_on(jobs: int) -> None:
     fams = ["radio_islands", "mixed", "shared_launch", "thin_tiny_areas"]
-    runs = soak.run_soak(8, fams, jobs=jobs, budget_cpu_s=1.0, budget_wall_s=4.0, job=_budget_job)
+    # the wall budget is far beyond the spinner's 1 s of CPU even when a loaded machine gives it a tenth
+    # of a core (at 4 s a loaded run killed it for its wall time, not its CPU); one run sleeps it out
+    runs = soak.run_soak(8, fams, jobs=jobs, budget_cpu_s=1.0, budget_wall_s=WALL_S, job=_budget_job)
     assert [(r.family, r.index) for r in runs] == soak.soak_cases(8, fams)  # case order, whatever ended first
     status = {(r.family, r.index): r.status for r in runs}
     assert status == {("radio_islands", 0): "slow", ("mixed", 0): "flown", ("shared_launch", 0): "slow",
                       ("thin_tiny_areas", 0): "crashed", ("radio_islands", 1): "slow", ("mixed", 1): "flown",
-                      ("shared_launch", 1): "slow", ("thin_tiny_areas", 1): "flown"}
+                      ("shared_launch", 1): "flown", ("thin_tiny_areas", 1): "flown"}
     spin = runs[0]
     assert spin.violations == [Violation("slow", "adv-radio-islands-0", spin.reason)]
     assert "CPU budget of 1 s" in spin.reason
     sleep = runs[2]
-    assert "wall budget of 4 s" in sleep.reason and sleep.wall_s >= 4.0
+    assert f"wall budget of {WALL_S:g} s" in sleep.reason and sleep.wall_s >= WALL_S
     assert "exit code 3" in runs[3].reason
     rows = {row.family: row for row in soak_table(runs)}
     assert rows["radio_islands"].runs_with["slow"] == 2 and rows["mixed"].runs_with["slow"] == 0
-    assert rows["all"].violations["slow"] == 4 and rows["all"].crashed == 1
+    assert rows["all"].violations["slow"] == 3 and rows["all"].crashed == 1
     line = totals_line(runs)
-    assert line.startswith("soak: 8 runs (3 flown, 0 refused, 1 crashed, 4 slow): 4 violations in 4 runs")
+    assert line.startswith("soak: 8 runs (4 flown, 0 refused, 1 crashed, 3 slow): 3 violations in 3 runs")
     text = soak_markdown(runs, seed=0, generations=40, jobs=jobs, elapsed_s=1.0, command="comap-sim soak",
-                         budget_cpu_s=1.0, budget_wall_s=4.0)
+                         budget_cpu_s=1.0, budget_wall_s=WALL_S)
     assert "| radio_islands | 2 | 0 | 0 | 0 | 0 | 0 | 0 | 0 | 2 (2) |" in text
     assert "- `slow` adv-radio-islands-0: over its CPU budget of 1 s (killed)" in text
-    assert "budget of 1 s of CPU and 4 s of wall time" in text
+    assert f"budget of 1 s of CPU and {WALL_S:g} s of wall time" in text
 
 
 def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> None:
