@@ -934,8 +934,9 @@ class MavReport:
 
 
 def _alive(sock: socket.socket, listener: _Listener, addr: tuple[str, int], target: int, what: str,
-           report: MavReport, wait_s: float = 3.0) -> None:
-    """Heartbeats still flowing and a PARAM_REQUEST_READ answered within ``wait_s``."""
+           report: MavReport, wait_s: float = 10.0) -> None:
+    """Heartbeats still flowing and a PARAM_REQUEST_READ answered within ``wait_s`` (it returns at the
+    answer: the bound only decides that the mock is stuck)."""
     from pymavlink.dialects.v20 import common as mavlink
 
     report.checks += 1
@@ -1022,7 +1023,9 @@ def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_
     listener = _Listener(sock, target=1)
     t0 = time.monotonic()
     try:
-        _alive(sock, listener, addr, 1, "before the fuzz", report, wait_s=10.0)
+        # a comap-sitl process starting on a loaded machine: seen to take over 10 s, after which the
+        # vehicle was never armed and the first checks failed though the mock then answered every one
+        _alive(sock, listener, addr, 1, "before the fuzz", report, wait_s=60.0)
         _fly(sock, addr, 1)
         gap = 1.0 / rate_hz
         next_t = time.monotonic()
