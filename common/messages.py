@@ -55,7 +55,7 @@ MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: anything larger is refused before parsing
 
 TaskStatus = Literal["open", "locked", "done", "abandoned"]
 TASK_STATUSES: tuple[TaskStatus, ...] = ("open", "locked", "done", "abandoned")
-CommandKind = Literal["start", "hold", "resume", "return", "land"]
+CommandKind = Literal["start", "hold", "resume", "return", "land", "relaunch"]
 
 # Every float on the wire is finite and within a range its unit gives (a bound refuses NaN too): no
 # position beyond the local frame, no speed no airframe flies, no time past the year 2286. A price or
@@ -213,6 +213,9 @@ class VehicleState(_Message, frozen=True, tag=1):
     task: Id | None = None  # the task (area or key target) of the line being flown
     progress_frac: Finite | None = None  # plan flown / (flown + remaining), 0..1
     peers: tuple[Id, ...] | None = None  # vehicles heard within contact_timeout_s (in radio reach)
+    # True: finished, it holds a task and waits on the ground for the ground station's ``relaunch``
+    # (optional; last, so the array on the wire only grows)
+    awaiting_approval: bool | None = None
 
 
 class PlanSummary(_Message, frozen=True, tag=2):
@@ -314,7 +317,8 @@ class PrePlan(_Message, frozen=True, tag=11):
 
 
 class Command(_Message, frozen=True, tag=12):
-    """``gcs/command``: start, hold, resume, return or land; ``target`` one vehicle id, or None for all."""
+    """``gcs/command``: start, hold, resume, return, land or relaunch (the approval of one relaunch of a
+    landed vehicle); ``target`` one vehicle id, or None for all."""
 
     command: CommandKind
     target: str | None

@@ -187,6 +187,12 @@ class AgentParams:
     sweep_reach_frac: float = 0.7  # ... whose pre-planned area lines pass within this x its R^p
     contact_timeout_s: float = 5.0  # a vehicle heard (VehicleState) this recently is in radio reach
     allow_relaunch: bool = True  # a finished vehicle on the ground may take off again for a task it wins
+    # ... and only once the ground station approved it (a gcs/command ``relaunch``; one approval, one
+    # relaunch): True in the live companion, False in the simulator (approval implied). A task won
+    # while waiting goes back to the market (released, reason ``not_approved``) after
+    # ``approval_wait_s`` fleet seconds without an approval
+    relaunch_needs_approval: bool = False
+    approval_wait_s: float = 300.0
     courier: bool = True  # finished holding a task it cannot fly: fly to an able vehicle's radio reach
     courier_wait_s: float = 10.0  # ... after this long finished with no able vehicle in reach
     courier_reach_frac: float = 0.8  # ... to this fraction of the two radio ranges from its home
@@ -237,7 +243,7 @@ class AgentParams:
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
-                     "watchdog_margin_s", "lost_evidence_s", "split_window_s"):
+                     "watchdog_margin_s", "lost_evidence_s", "split_window_s", "approval_wait_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -443,6 +449,10 @@ class Agent:
         self.paused: str | None = None  # the operator's flight mode while the operator is in command
         self._released_on_pause = False
         self._relaunch_released = False
+        # the ground station's approval of a relaunch (AgentParams.relaunch_needs_approval)
+        self._approved = False  # a gcs ``relaunch`` arrived since the last relaunch
+        self._awaiting: dict[str, float] = {}  # held task a relaunch would fly -> since when it waits
+        self._awaiting_said = False  # relaunch_awaiting_approval logged for this wait
         self._seq = 0
         self._events: list[Event] = []
         self._decoder = Decoder()
@@ -867,6 +877,7 @@ class Agent:
         self._execute()
         self._execute_areas()
         self._watchdog()
+        self._approval_timeouts()
         if self._urgent or self._now - self._last_tick_s >= self.params.cycle_period_s:
             outbox.extend(self.auction.tick(self._now))
             self._last_tick_s = self._now
@@ -1170,6 +1181,9 @@ class Agent:
         if msg.target is not None and msg.target != self.id:
             return []
         self._log("gcs_command", msg.command, sender=msg.sender)
+        if msg.command == "relaunch":
+            self._approve(msg)
+            return []
         if msg.command == "hold" and not self._finished:
             self.holding = True
             return [Hold("ground station")]
@@ -1190,6 +1204,7 @@ class Agent:
         if msg.command in ("return", "land") and not self._recalled:
             was_finished = self._finished
             self._finished = self._recalled = True
+            self._approved = False
             self._log("finished", self.id, flight_time_s=self.flown_s, reason=f"gcs {msg.command}")
             if not was_finished:
                 self._drop_plan("recalled")
@@ -1198,6 +1213,51 @@ class Agent:
 
     def _held(self) -> set[str]:
         return set(self.auction.held_tasks()) - self._completed
+
+    @property
+    def awaiting_approval(self) -> bool:
+        """Finished, holding a task a relaunch would fly, and waiting for the ground station's approval
+        (``AgentParams.relaunch_needs_approval``; ``VehicleState.awaiting_approval``)."""
+        return bool(self._awaiting)
+
+    def _approve(self, msg: GcsCommand) -> None:
+        """A ground-station ``relaunch``: this finished vehicle may be sent out again once (event
+        ``relaunch_approved``). Ignored (``relaunch_approval_ignored`` {reason}) without
+        ``allow_relaunch``, after a ground-station return, and while the vehicle flies its mission: an
+        approval is for a vehicle whose plan is over."""
+        why = None
+        if not self.params.allow_relaunch:
+            why = "relaunch_not_allowed"
+        elif self._recalled:
+            why = "recalled"
+        elif not self._finished:
+            why = "on_mission"
+        if why is not None:
+            self._log("relaunch_approval_ignored", self.id, reason=why, sender=msg.sender)
+            return
+        if self._approved:
+            return  # a repeat of the same approval
+        self._approved = True
+        self._urgent = True  # reconcile now: what waited goes
+        self._log("relaunch_approved", self.id, sender=msg.sender, tasks=sorted(self._awaiting),
+                  waited_s=round(self._now - min(self._awaiting.values()), 3) if self._awaiting else 0.0)
+
+    def _approval_timeouts(self) -> None:
+        """A task that waited ``approval_wait_s`` for the ground station's approval of a relaunch goes
+        back to the market (``released``, reason ``not_approved``): it is not stranded on a vehicle
+        that cannot go."""
+        if not self._awaiting:
+            return
+        held = self._held()
+        for tid in sorted(self._awaiting):
+            since = self._awaiting[tid]
+            if tid not in held or not self._finished or self._recalled:
+                del self._awaiting[tid]
+            elif self._now - since >= self.params.approval_wait_s:
+                del self._awaiting[tid]
+                self._release(tid, "not_approved", waited_s=round(self._now - since, 3))
+        if not self._awaiting:
+            self._awaiting_said = False
 
     def _relaunch_blocked(self) -> bool:
         """Finished and on the ground after flying, and relaunch is not allowed."""
@@ -1315,6 +1375,9 @@ class Agent:
             bid = self._standby_valuation(info)
             if not bid.able or bid.leg_index is None:
                 continue
+            if self.params.relaunch_needs_approval and not self._approved:
+                self._awaiting.setdefault(tid, self._now)  # on the ground until the ground station says go
+                continue
             standby = self.standby_plan()
             orbit = self._insertion_orbit(standby, info, bid.leg_index, None)
             if orbit is None:
@@ -1336,6 +1399,9 @@ class Agent:
                 self._release(tid, "plan_error")
                 continue
             self._relaunches[tid] += 1
+            self._approved = False  # one approval, one relaunch
+            self._awaiting.clear()
+            self._awaiting_said = False
             self._finished = False
             self._finished_at = None
             self._courier = None
@@ -1352,6 +1418,10 @@ class Agent:
             self._watch.pop(tid, None)  # a new flight out: its own budget (bounded by max_relaunches)
             self._watch_task(tid, 0.0, bid.extra_s)
             return True
+        if self._awaiting and not self._awaiting_said:
+            self._awaiting_said = True
+            self._log("relaunch_awaiting_approval", self.id, tasks=sorted(self._awaiting),
+                      wait_s=self.params.approval_wait_s)
         return False
 
     # ------------------------------------------------------------------------------ task ledger
@@ -1803,6 +1873,7 @@ class Agent:
             "unmeasurable": dict(self.unmeasurable), "area_held": dict(self._area_held),
             "area_locked": sorted(self._area_locked), "handed_over": dict(self.handed_over),
             "area_started": sorted(self._area_started), "relaunches": dict(self._relaunches),
+            "relaunch_approved": self._approved, "awaiting_approval": dict(self._awaiting),
             "obstacles": obstacles,
             # the market as the mesh carries it (the message codec's bytes, base64)
             "market": base64.b64encode(encode_message(self.auction.market_state(now))).decode("ascii"),
@@ -1844,6 +1915,8 @@ class Agent:
             agent.handed_over = dict(j["handed_over"])
             agent._area_started = set(j["area_started"])
             agent._relaunches = Counter(dict(j["relaunches"]))
+            agent._approved = bool(j.get("relaunch_approved", False))
+            agent._awaiting = {str(k): float(v) for k, v in dict(j.get("awaiting_approval", {})).items()}
             for oid, c, r, h in j["obstacles"]:
                 agent.known_obstacles[oid] = SeenObstacle(oid, tuple(c), r, h)
             market = decode_message(base64.b64decode(str(j["market"]), validate=True))
@@ -2255,6 +2328,7 @@ class Agent:
                                     own.heading_rad, own.pitch_rad,
                                     safety_radius_m=float(self.vehicle.safety_radius_m),
                                     paused=True if self.paused is not None else None,
+                                    awaiting_approval=True if self._awaiting else None,
                                     mode=own.mode, armed=own.armed, airborne=bool(own.airborne),
                                     battery_frac=min(1.0, max(0.0, float(own.battery_frac))),
                                     task=task, progress_frac=progress, peers=peers))
