@@ -14,7 +14,8 @@ Zenoh), waits for the autopilot's heartbeat, optionally arms / takes off / start
 the mission is over, the vehicle has landed and no peer is flying (``--linger`` later). The operator is
 in command: a flight mode the companion did not set pauses it until a ground-station ``resume``
 (docs/companion.md); a vehicle that has landed is armed and sent up again only with
-``--allow-relaunch``. Exit codes:
+``--allow-relaunch`` and once the ground station approved it (``comap-gcs fleet relaunch``; a task it
+won waits ``--approval-wait`` fleet seconds for that, then goes back to the market). Exit codes:
 0 finished or stopped, 1 the autopilot or the mesh failed us (no heartbeat, start refused, no
 pre-plan), 2 bad arguments or files.
 
@@ -117,8 +118,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--start", action="store_true",
                    help="upload the plan, arm, take off and start the mission before the loop")
     p.add_argument("--allow-relaunch", action="store_true",
-                   help="a finished vehicle that has landed may arm and take off again for a key target "
-                        "(default: it stays on the ground and bids for nothing)")
+                   help="a finished vehicle that has landed may arm and take off again for a key target it "
+                        "wins, once the ground station approves (comap-gcs fleet relaunch; default: it "
+                        "stays on the ground and bids for nothing)")
+    p.add_argument("--approval-wait", type=float, default=300.0, metavar="S",
+                   help="with --allow-relaunch: fleet seconds a task won on the ground waits for the ground "
+                        "station's approval before it goes back to the market (default 300)")
     p.add_argument("--launch-at", type=float, default=None, metavar="T",
                    help="fleet time (the --fleet-clock's seconds) of the first take-off from a shared launch "
                         "site: with --start the vehicle takes off at T + its slot (common.launch, from the "
@@ -175,6 +180,8 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, Any, int]:
         v = getattr(args, name)
         if not v > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if not (math.isfinite(args.approval_wait) and args.approval_wait > 0):
+        raise ValueError(f"--approval-wait must be > 0 s, got {args.approval_wait}")
     if not (math.isfinite(args.lost_after) and args.lost_after > 0):
         raise ValueError(f"--lost-after must be > 0 s, got {args.lost_after}")
     if args.state_dir is not None and args.state_dir.exists() and not args.state_dir.is_dir():
@@ -325,6 +332,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                 _err(f"{args.vehicle}: took off {late:.1f} s (fleet) after its launch slot")
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
         params = AgentParams(valuation=args.valuation, allow_relaunch=args.allow_relaunch,
+                             relaunch_needs_approval=True, approval_wait_s=args.approval_wait,
                              replan_lead_s=args.replan_lead * args.speed_factor, lost_after_s=args.lost_after)
         if journal is not None:
             try:

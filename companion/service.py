@@ -329,7 +329,7 @@ class CompanionService:
     def _should_stop(self, now: float) -> str:
         """Why the loop ends now ('' = go on): done, landed and no peer active for ``linger_s``; or
         finished and landed holding only tasks it cannot fly (no able vehicle took them) for ``settle_s``
-        with no peer active."""
+        with no peer active (not while it waits for the ground station's approval of a relaunch)."""
         cfg = self.config
         finished = self.agent.finished
         landed = self.last_own is not None and not self.last_own.airborne
@@ -341,6 +341,8 @@ class CompanionService:
         quiet = now - self._quiet_since
         if self.agent.done and quiet >= cfg.linger_s:
             return "done"
+        if getattr(self.agent, "awaiting_approval", False):
+            return ""  # waiting for the ground station's relaunch (bounded by the agent's approval_wait_s)
         if not self.agent.done and quiet >= cfg.settle_s:
             return "held_unflyable"
         return ""

@@ -11,7 +11,8 @@ status and monitor"). Alarms:
 - ``lost link``: the vehicle's liveliness token went away (the mesh lost it);
 - ``stale state``: no ``VehicleState`` for ``stale_s`` seconds (or never, from a vehicle on the mesh);
 - ``low battery``: the battery fraction is at or below ``low_battery_frac``;
-- ``paused by operator``: a flight mode the companion did not set paused it (docs/companion.md).
+- ``paused by operator``: a flight mode the companion did not set paused it (docs/companion.md);
+- ``awaiting approval``: landed, it holds a task and waits for ``comap-gcs fleet relaunch`` to take off.
 
 **Over MAVLink** (:class:`VehicleWatch`, :func:`watch_fleet`): one :class:`MavlinkClient` per vehicle link,
 pumped in turn;
@@ -81,6 +82,7 @@ class VehicleRow:
             "progress_frac": None if st is None else st.progress_frac,
             "peers": None if st is None or st.peers is None else list(st.peers),
             "paused": None if st is None else bool(st.paused),
+            "awaiting_approval": None if st is None else bool(st.awaiting_approval),
             "alarms": list(self.alarms),
         }
 
@@ -143,6 +145,8 @@ class FleetView:
                 alarms.append("low battery")
             if st is not None and st.paused:
                 alarms.append("paused by operator")
+            if st is not None and st.awaiting_approval:
+                alarms.append("awaiting approval")
             out.append(VehicleRow(vid, e.alive, age, st, tuple(alarms)))
         return out
 

@@ -4,6 +4,7 @@ exit 2 naming the field."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -17,7 +18,7 @@ F = "fleetcmd"
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize(("action", "kind"), [("resume", "resume"), ("rtl", "return")])
+@pytest.mark.parametrize(("action", "kind"), [("resume", "resume"), ("rtl", "return"), ("relaunch", "relaunch")])
 def test_the_command_reaches_the_vehicle_it_names(action: str, kind: str) -> None:
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     with ZenohBus("U1", fleet=F, config=ZenohConfig(listen=(ep,))) as vehicle:
@@ -47,6 +48,21 @@ def test_without_a_vehicle_the_command_is_for_every_vehicle() -> None:
             time.sleep(0.05)
     assert got, "no gcs/command arrived"
     assert all(isinstance(m, Command) and m.command == "start" and m.target is None for m in got)
+
+
+@pytest.mark.integration
+def test_json_says_what_was_sent(capsys: pytest.CaptureFixture[str]) -> None:
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    with ZenohBus("U2", fleet=F, config=ZenohConfig(listen=(ep,))):
+        assert main(["fleet", "relaunch", "--vehicle", "U2", "--json", "--fleet", F, "--zenoh-connect", ep,
+                     "--timeout", "20", "--repeat", "2", "--insecure"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc == {"fleet": F, "action": "relaunch", "command": "relaunch", "target": "U2",
+                   "key": keys.gcs_command(F), "repeat": 2, "sent": True, "error": None}
+    code = main(["fleet", "relaunch", "--vehicle", "U9", "--json", "--fleet", F, "--zenoh-listen",
+                 f"tcp/127.0.0.1:{free_tcp_port()}", "--timeout", "0.5", "--insecure"])
+    out = capsys.readouterr()
+    assert code == 1 and json.loads(out.out)["sent"] is False and "U9 is not on the mesh" in out.err
 
 
 @pytest.mark.integration

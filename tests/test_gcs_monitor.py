@@ -59,11 +59,13 @@ def test_alarms_say_what_the_operator_must_look_at() -> None:
     view.feed(_state("U1", 10.0), now_s=100.0)
     view.feed(_state("U2", 10.0, battery_frac=0.15), now_s=100.0)
     view.feed(_state("U3", 10.0, paused=True, mode="AUTO.RTL"), now_s=100.0)
+    view.feed(_state("U5", 10.0, awaiting_approval=True, airborne=False), now_s=100.0)
     view.liveliness("U1", True)
     rows = {r.id: r for r in view.rows(now_s=101.0)}
     assert rows["U1"].alarms == ()
     assert rows["U2"].alarms == ("low battery",)
     assert rows["U3"].alarms == ("paused by operator",)
+    assert rows["U5"].alarms == ("awaiting approval",)  # landed, waiting for comap-gcs fleet relaunch
     assert rows["U4"].alarms == ("stale state",)  # expected (the scenario), never heard
     view.liveliness("U1", False)  # the mesh lost it
     later = {r.id: r for r in view.rows(now_s=107.0)}
@@ -90,11 +92,11 @@ def test_the_json_shape_is_stable() -> None:
     u1, u2 = doc["vehicles"]
     assert list(u1) == ["id", "alive", "age_s", "t_s", "mode", "armed", "airborne", "battery_frac",
                         "position_m", "speed_m_s", "heading_deg", "task", "progress_frac", "peers", "paused",
-                        "alarms"]
+                        "awaiting_approval", "alarms"]
     assert u1 == {"id": "U1", "alive": None, "age_s": 0.5, "t_s": 12.5, "mode": "AUTO.MISSION", "armed": True,
                   "airborne": True, "battery_frac": 0.8, "position_m": [100.0, 200.0, 120.0],
                   "speed_m_s": 20.0, "heading_deg": 0.0, "task": "A1", "progress_frac": 0.25, "peers": ["U2"],
-                  "paused": False, "alarms": []}
+                  "paused": False, "awaiting_approval": False, "alarms": []}
     assert u2["mode"] is None and u2["alarms"] == ["stale state"]
     json.dumps(doc)  # strict JSON
 

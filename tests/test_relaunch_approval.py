@@ -6,6 +6,7 @@ for it, saying so on the mesh, and a task won meanwhile goes back to the market 
 from __future__ import annotations
 
 import math
+import time
 
 from test_agent import World
 from test_agent_market import THERMAL_D1, relaunch_world
@@ -108,3 +109,52 @@ def test_the_simulator_default_needs_no_approval() -> None:
     world.run(900.0, until="relaunched")
     assert relaunched(world) == ["D1"]
     assert not any(e.kind == "relaunch_awaiting_approval" for e in world.events)
+
+
+# ------------------------------------------------------------------------------ codec, authorisation
+def test_the_relaunch_command_is_the_ground_stations_and_survives_the_codec() -> None:
+    from common.messages import decode, encode
+    from gcs.commands.fleet import command_message
+
+    msg = command_message("relaunch", "U2", 7, 1.0)
+    assert msg.sender == "gcs" and msg.command == "relaunch" and msg.target == "U2"
+    assert decode(encode(msg)) == msg
+    assert decode(encode(command_message("relaunch", None, 8, 1.0))).target is None
+
+
+def test_a_forged_relaunch_is_dropped_and_counted_and_only_the_ground_stations_approves(
+        tmp_path: object) -> None:
+    from pathlib import Path
+
+    from common import keys
+    from common.messages import encode
+    from mesh.bus import MemoryBus
+    from mesh.security import Credentials, identity_file_name, init_keys, load_channel, seal_envelope
+
+    d = Path(str(tmp_path))
+    init_keys(d, "sim", ["U1", "U2"])
+    bus = MemoryBus(wire=True)
+    u2_side = bus.endpoint("U2", security=load_channel(fleet="sim", names=["U2"], keys_dir=d))
+    gcs = bus.endpoint("gcs", security=load_channel(fleet="sim", names=["gcs"], keys_dir=d))
+    rogue = bus.endpoint("U1", security=load_channel(fleet="sim", names=["U1"], keys_dir=d))
+    outsider = bus.endpoint("X")
+    key = keys.gcs_command("sim")
+    forged = GcsCommand("gcs", 1, 1.0, "relaunch", "U2")
+    rogue.publish(key, forged)  # a vehicle's identity may not publish there: nothing leaves
+    u1 = Credentials.load(d / identity_file_name("U1"))
+    seq = int(time.time() * 1e6)  # the receiver's replay window: its clock
+    outsider.publish_raw(key, seal_envelope(u1, key, seq, encode(forged)))  # U1's stolen key, by hand
+    outsider.publish(key, forged)  # unsigned
+    gcs.publish(key, GcsCommand("gcs", 2, 2.0, "relaunch", "U2"))
+    got = u2_side.drain()
+    assert got == [GcsCommand("gcs", 2, 2.0, "relaunch", "U2")]
+    sec = u2_side.security
+    assert sec is not None and sec.rejected["unauthorised"] == 1 and sec.rejected["unsigned"] == 1
+    assert bus.stats.publish_refused == 1
+
+    world, a1, a2 = approval_world()
+    world.run(900.0, until="relaunch_awaiting_approval")
+    world.inbox["U2"].extend(got)
+    world.run(world.t + 5.0, until="relaunched")
+    (ok,) = [e for e in world.events if e.kind == "relaunch_approved"]
+    assert ok.vehicle == "U2" and ok.data["sender"] == "gcs" and relaunched(world) == ["D1"]

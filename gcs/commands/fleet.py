@@ -1,4 +1,4 @@
-"""``comap-gcs fleet start|hold|resume|rtl|land|status [--vehicle ID] [--fleet F] [--zenoh-connect EP]
+"""``comap-gcs fleet start|hold|resume|rtl|land|relaunch|status [--vehicle ID] [--fleet F] [--zenoh-connect EP]
 (--keys DIR|...)``.
 
 The operator's word to the companions over Zenoh: a :class:`common.messages.Command` on
@@ -13,6 +13,12 @@ identity (docs/security.md); ``target`` is the vehicle given with ``--vehicle``,
 - ``rtl``: the companion's mission is over: it returns the vehicle to launch, hands back the tasks it
   holds, and is never sent out again;
 - ``land``: as ``rtl``, but the vehicle lands where it is (the autopilot's land mode);
+- ``relaunch``: the ground station's approval of one relaunch: a companion run with
+  ``--allow-relaunch`` whose vehicle has landed (its plan flown) takes off again for a task it won only
+  after this (``fleet status`` shows ``awaiting approval``); one approval is one relaunch (it stands until
+  the vehicle next takes off, and each later relaunch needs its own); a vehicle still on its mission, one
+  sent home with ``rtl``/``land``, and one without ``--allow-relaunch`` ignore it (docs/companion.md
+  "Relaunch: the companion and the ground station agree");
 - ``status``: nothing is sent: one line per vehicle from the ``VehicleState`` it publishes (mode,
   armed, battery, position, task and progress, peers, alarms; :mod:`gcs.monitor`), ``--json`` for the
   documented shape (docs/companion.md "Fleet status and monitor").
@@ -21,7 +27,8 @@ Zenoh keeps no history, so a command goes out only once the vehicle (without ``-
 vehicle of the fleet) is on the mesh (its liveliness token), then a few times (``--repeat``; each is
 idempotent at the companion). The Zenoh and security options are ``comap-companion``'s. Exit codes: 0
 sent (status: a state heard), 1 no such vehicle appeared within ``--timeout`` wall seconds, 2 bad input
-(vehicle id, fleet name, Zenoh endpoint or config, keys).
+(vehicle id, fleet name, Zenoh endpoint or config, keys). ``--json``: the status document, or for a
+command ``{"fleet", "action", "command", "target", "key", "repeat", "sent", "error"}`` on stdout.
 """
 
 from __future__ import annotations
@@ -40,27 +47,31 @@ from mesh.security import GCS_ID, KeyFileError, add_security_arguments, security
 from mesh.zenoh_bus import ZenohBus, ZenohConfigError, add_zenoh_arguments, zenoh_config_from_args
 
 SENDER = GCS_ID
-ACTIONS = {"start": "start", "resume": "resume", "hold": "hold", "rtl": "return", "land": "land"}
+ACTIONS = {"start": "start", "resume": "resume", "hold": "hold", "rtl": "return", "land": "land",
+           "relaunch": "relaunch"}
 
 EPILOG = """examples:
   comap-gcs fleet status --keys keys --zenoh-connect tcp/127.0.0.1:7447
   comap-gcs fleet status --json --keys keys --zenoh-connect tcp/127.0.0.1:7447 > status.json
   comap-gcs fleet rtl --vehicle U2 --keys keys --zenoh-connect tcp/127.0.0.1:7447
   comap-gcs fleet resume --vehicle U2 --keys keys --zenoh-connect tcp/127.0.0.1:7447
+  comap-gcs fleet relaunch --vehicle U2 --json --keys keys --zenoh-connect tcp/127.0.0.1:7447
   comap-gcs fleet land --vehicle U3 --fleet demo --keys keys --zenoh-connect tcp/10.0.0.2:7447
 """
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
-        "fleet", help="tell the companions (or one) to start, hold, resume, return or land; or their status",
+        "fleet", help="tell the companions (or one) to start, hold, resume, return or land, approve a "
+        "relaunch; or their status",
         description="Send a signed ground-station command to every companion, or one, over Zenoh; or "
         "(status) print what each vehicle says of itself on the mesh.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("action", choices=[*sorted(ACTIONS), "status"], help="start: begin the mission; resume: "
                    "fly the plan again; hold: loiter; rtl: return to launch, mission over; land: land where "
-                   "it is, mission over; status: one line per vehicle (nothing sent)")
+                   "it is, mission over; relaunch: approve one relaunch of a landed vehicle (companions run with "
+                   "--allow-relaunch); status: one line per vehicle (nothing sent)")
     p.add_argument("--vehicle", default=None, metavar="ID", help="one vehicle (default: every vehicle)")
     add_fleet_argument(p)
     add_zenoh_arguments(p)
@@ -71,7 +82,8 @@ def register(subparsers: Any) -> None:
                    help="send the command N times, 0.3 s apart (default 3)")
     p.add_argument("--wait", type=float, default=2.0, metavar="S",
                    help="status: wall seconds to listen for the other vehicles once one is heard (default 2)")
-    p.add_argument("--json", action="store_true", help="status: print the JSON document instead of lines")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON document (status: the vehicles; a command: what was sent) instead of lines")
     p.set_defaults(func=run)
 
 
@@ -153,8 +165,11 @@ def run(args: argparse.Namespace) -> int:
         who = f"vehicle {args.vehicle}" if args.vehicle is not None else "no vehicle"
         while not (args.vehicle in bus.alive() if args.vehicle is not None else bus.alive()):
             if time.monotonic() >= deadline:
-                print(f"error: {who} is not on the mesh of fleet {args.fleet} "
-                      f"(no liveliness within {args.timeout:g} s): nothing sent", file=sys.stderr)
+                error = (f"{who} is not on the mesh of fleet {args.fleet} "
+                         f"(no liveliness within {args.timeout:g} s): nothing sent")
+                print(f"error: {error}", file=sys.stderr)
+                if args.json:
+                    print(json.dumps(sent_json(args, key, False, error), indent=2))
                 return 1
             time.sleep(0.05)
         for i in range(args.repeat):
@@ -163,8 +178,18 @@ def run(args: argparse.Namespace) -> int:
                 time.sleep(0.3)
     finally:
         bus.close()
-    print(f"sent {ACTIONS[args.action]} to {args.vehicle or 'every vehicle'} on {key} ({args.repeat}x)")
+    if args.json:
+        print(json.dumps(sent_json(args, key, True), indent=2))
+    else:
+        print(f"sent {ACTIONS[args.action]} to {args.vehicle or 'every vehicle'} on {key} ({args.repeat}x)")
     return 0
+
+
+def sent_json(args: argparse.Namespace, key: str, sent: bool, error: str | None = None) -> dict[str, Any]:
+    """``comap-gcs fleet ACTION --json`` for a command: what was sent (or why nothing was)."""
+    return {"fleet": args.fleet, "action": args.action, "command": ACTIONS[args.action],
+            "target": args.vehicle, "key": key, "repeat": args.repeat if sent else 0, "sent": sent,
+            "error": error}
 
 
 def _status(args: argparse.Namespace, bus: ZenohBus) -> int:
