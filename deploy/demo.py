@@ -147,7 +147,8 @@ def _fly_fleet(scenario: Scenario, plan_path: Path, args: argparse.Namespace, ou
     plan = read_plan(plan_path)
     result = launch_fleet(args.scenario, plan_path, out / "fleet", speed_factor=args.speed_factor,
                           timeout_s=args.flight_timeout, plan_over_zenoh=True, tls=True,
-                          companion_args=["--allow-relaunch"])  # mock autopilots: a landed one may go again
+                          companion_args=["--allow-relaunch"],  # mock autopilots: a landed one may go again,
+                          approve_relaunch=True)  # ... once the ground station (the launcher) approves
     gcs = result.get("gcs") or {}
     logs = {vid: (result["vehicles"].get(vid) or {}).get("log") for vid in plan.vehicles}
     plan_id = str(gcs.get("plan_id"))

@@ -4,7 +4,8 @@
 ::
 
     python -m deploy.launch_fleet --scenario builtin:paper-4x12 --plan out/plan.json --out out/fleet \\
-        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh] [--kill U4@600 [--restart-after 60]]
+        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh] [--kill U4@600 [--restart-after 60]] \\
+        [--allow-relaunch]
 
     from deploy.launch_fleet import launch_fleet
     result = launch_fleet("builtin:paper-4x12", "out/plan.json", "out/fleet", speed_factor=40, timeout_s=600)
@@ -34,8 +35,8 @@ identity, the ground station its own and the world every vehicle's sensor identi
 (``insecure=True``) runs every participant unauthenticated, with their warnings. ``--tls`` (``tls=True``)
 also runs the mesh over Zenoh mutual TLS with the run's per-identity certificates and ACL
 (:mod:`mesh.tls`): ``tls/`` endpoints, each participant with its ``OUT/keys/zenoh/<name>.json5`` (the
-world with ``sensors.json5``). ``attacker`` (a callable, tests) is called with the run's endpoints once
-the companions are started.
+world with ``sensors.json5``). ``attacker`` (a callable, tests) is called with the run's endpoints, keys,
+output directory and fleet clock (``fleet_now``) once the companions are started.
 
 Network faults (``--loss P``, ``--mavlink-loss P``, ``--delay S``, ``--duplicate P``, ``--partition
 START:END:A,B/C,D``, ``--fault-seed N``): a seeded :class:`mavlink_io.faultproxy.FaultProxy` in this
@@ -66,8 +67,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from common import keys as mesh_keys
 from common.fileio import write_atomic
 from common.launch import launch_schedule
+from common.messages import Command, VehicleState
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from mavlink_io.faultproxy import FaultProxy, Faults, Partition
@@ -180,6 +183,41 @@ def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
         proc.wait()
 
 
+class RelaunchApprover:
+    """The ground station's operator who approves every relaunch (``approve_relaunch``): a ground-station
+    Zenoh session listening on ``endpoint`` (the companions connect to it) that sends ``relaunch`` to a
+    vehicle whose ``VehicleState`` says it is awaiting approval, as ``comap-gcs fleet relaunch --vehicle
+    ID`` would (at most every ``every_s`` wall seconds per vehicle). ``approvals`` counts them."""
+
+    def __init__(self, fleet: str, endpoint: str, security: Any, config_file: str | None = None,
+                 every_s: float = 0.5) -> None:
+        self.fleet = fleet
+        self.every_s = float(every_s)
+        self.bus = ZenohBus(GCS_ID, fleet=fleet, config=ZenohConfig(listen=(endpoint,), config_file=config_file),
+                            subscriptions=[mesh_keys.all_vehicles(fleet, "state")], announce=False,
+                            watch_liveliness=False, security=security)
+        self.approvals: dict[str, int] = {}
+        self._last: dict[str, float] = {}
+        self._seq = 0
+
+    def pump(self) -> None:
+        now = time.monotonic()
+        for msg in self.bus.drain():
+            if not (isinstance(msg, VehicleState) and msg.awaiting_approval):
+                continue
+            vid = msg.sender
+            if now - self._last.get(vid, -math.inf) < self.every_s:
+                continue
+            self._last[vid] = now
+            self._seq += 1
+            self.bus.publish(mesh_keys.gcs_command(self.fleet), Command(GCS_ID, self._seq, time.time(),
+                                                                        "relaunch", vid))
+            self.approvals[vid] = self.approvals.get(vid, 0) + 1
+
+    def close(self) -> None:
+        self.bus.close()
+
+
 def launch_fleet(
     scenario_arg: str, plan_path: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     speed_factor: float = 40.0, timeout_s: float = 600.0, *, fleet: str = "demo", valuation: str = "global",
@@ -189,7 +227,7 @@ def launch_fleet(
     launch_delay_s: float = LAUNCH_DELAY_S, kills: Sequence[tuple[str, float]] = (),
     restart_after_s: float | None = None, loss: float = 0.0, mavlink_loss: float | None = None,
     delay_s: float = 0.0, duplicate: float = 0.0, partitions: Sequence[str | Partition] = (),
-    fault_seed: int = 0, mavlink_signing: bool = False,
+    fault_seed: int = 0, mavlink_signing: bool = False, approve_relaunch: bool = False,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
@@ -203,7 +241,11 @@ def launch_fleet(
     ``kills``: ``(vehicle, T)``: that companion is killed (SIGKILL, no clean-up) at mission time ``T``
     (fleet seconds since the companions were started) and, with ``restart_after_s``, started again that
     many fleet seconds later with the same command line (it goes on from its ``--state-dir`` journal,
-    ``out/state``); ``kills`` in the result says when."""
+    ``out/state``); ``kills`` in the result says when.
+
+    ``approve_relaunch``: the launcher is also the ground station that approves every relaunch
+    (:class:`RelaunchApprover`; companions run with ``--allow-relaunch`` wait for that approval before a
+    landed vehicle takes off again); ``relaunch_approvals`` in the result counts them per vehicle."""
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -270,6 +312,7 @@ def launch_fleet(
     sitl: subprocess.Popen[bytes] | None = None
     sitl_log: IO[bytes] | None = None
     gcs: subprocess.Popen[bytes] | None = None
+    approver: RelaunchApprover | None = None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     cmds: dict[str, list[str]] = {}
     logs: dict[str, IO[bytes]] = {}
@@ -310,6 +353,13 @@ def launch_fleet(
             launch_at = round(now_sim + launch_delay_s * speed_factor, 1)
             say(f"shared launch site: first take-off at fleet time {launch_at:g} "
                 f"(in {launch_delay_s:g} s wall)")
+        if approve_relaunch:
+            z_ok = f"{proto}/127.0.0.1:{free_tcp_port()}"
+            gcs_channel = None if insecure else load_channel(fleet=fleet, keys_dir=keys_dir, names=[GCS_ID])
+            approver = RelaunchApprover(fleet, z_ok, gcs_channel,
+                                        str(zenoh_config_file(keys_dir, GCS_ID)) if tls else None)
+            earlier.append(z_ok)
+            say(f"relaunch approvals from the ground station on {z_ok}")
         if gcs is not None and z_gcs is not None:
             earlier.append(z_gcs)
             say(f"comap-gcs serve pid {gcs.pid}: pre-plan on gcs/plan, zenoh {z_gcs}, log {out / 'gcs.log'}")
@@ -344,11 +394,12 @@ def launch_fleet(
                 f"log {out / (vid + '.log')}")
         if gcs is not None:  # the companions ask again until it answers (--plan-timeout)
             wait_serving(gcs, out / "gcs.log")
-        if attacker is not None:
-            attacker({"fleet": fleet, "endpoints": list(earlier), "keys": None if insecure else keys_dir,
-                      "vehicles": list(ids), "gcs": GCS_ID})
         def fleet_now() -> float:
             return mock.sim_time_s if mock is not None else (time.monotonic() - t0) * speed_factor
+
+        if attacker is not None:
+            attacker({"fleet": fleet, "endpoints": list(earlier), "keys": None if insecure else keys_dir,
+                      "vehicles": list(ids), "gcs": GCS_ID, "out": out, "fleet_now": fleet_now})
 
         mission0 = fleet_now()
         pending = sorted(((at, vid) for vid, at in kills), reverse=True)
@@ -372,6 +423,8 @@ def launch_fleet(
                 procs[vid] = subprocess.Popen(cmds[vid], stdout=logs[vid], stderr=subprocess.STDOUT)
                 killed[vid]["restarted_at_s"] = round(t_m, 1)
                 say(f"{vid}: companion restarted at mission time {t_m:.0f} s, pid {procs[vid].pid}")
+            if approver is not None:
+                approver.pump()
             if time.monotonic() - t0 > timeout_s:
                 timed_out = True
                 say(f"timeout after {timeout_s:g} s: stopping")
@@ -408,12 +461,15 @@ def launch_fleet(
             _stop(gcs)
         if proxy is not None:
             proxy.stop()
+        if approver is not None:
+            approver.close()
 
     result: dict[str, Any] = {"scenario": scenario.name, "plan": str(plan_path), "speed_factor": speed_factor,
                               "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
                               "gcs": None, "secure": not insecure,
-                              "launch_at_s": launch_at, "kills": killed, "faults": None}
+                              "launch_at_s": launch_at, "kills": killed, "faults": None,
+                              "relaunch_approvals": None if approver is None else dict(approver.approvals)}
     if proxy is not None:
         result["faults"] = {"seed": fault_seed, "loss": loss, "mavlink_loss": mav_loss, "delay_s": delay_s,
                             "duplicate": duplicate,
@@ -486,7 +542,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="sign every autopilot link (MAVLink 2 signing, a fresh key per run)")
     p.add_argument("--allow-relaunch", action="store_true",
                    help="companions may arm and take off a landed vehicle again "
-                        "(comap-companion --allow-relaunch)")
+                        "(comap-companion --allow-relaunch), and this launcher, as the ground station, "
+                        "approves every relaunch they wait for (comap-gcs fleet relaunch)")
     p.add_argument("--kill", action="append", default=[], metavar="VEHICLE@T",
                    help="kill -9 that companion at mission time T (fleet s since the companions started)")
     p.add_argument("--restart-after", type=float, default=None, metavar="S",
@@ -512,7 +569,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                            loss=args.loss, mavlink_loss=args.mavlink_loss,
                            delay_s=args.delay, duplicate=args.duplicate, partitions=args.partition,
                            fault_seed=args.fault_seed, mavlink_signing=args.mavlink_signing,
-                           companion_args=["--allow-relaunch"] if args.allow_relaunch else [])
+                           companion_args=["--allow-relaunch"] if args.allow_relaunch else [],
+                           approve_relaunch=args.allow_relaunch)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2

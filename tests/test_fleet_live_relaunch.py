@@ -4,7 +4,8 @@ MAVLink/UDP at 40x) where the plan changes in flight and a landed vehicle is sen
 U1 (rgb) maps a far area; on its transit leg it finds K2 (rgb: only U1 can measure it) and inserts it
 in flight (a re-plan uploaded while flying a long mission); at the far end of its area it finds K1
 (thermal: only U2 can measure it). U2 (thermal) has a short mission and has landed by then: it must
-stay available, win K1, take off again, measure it and land. Caught: a landed, done companion exiting
+stay available, win K1, take off again once the ground station approves (the launcher approves
+every relaunch its companions wait for), measure it and land. Caught: a landed, done companion exiting
 while a peer still flies (the peer then held K1 for ever and the fleet never finished); a relaunch
 uploaded to a vehicle on the ground that never took off; after a re-plan the mission resumed at the
 wrong item (turn-backs, mapping lines skipped, a new mission's RTL item flown).
@@ -54,7 +55,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=150.0, quiet=True, companion_args=["--allow-relaunch"])
+                                   timeout_s=150.0, quiet=True, companion_args=["--allow-relaunch"],
+                                   approve_relaunch=True)  # the launcher approves as the ground station
     res["_plan"], res["_scenario"] = plan, sc
     return res
 
@@ -107,6 +109,7 @@ def test_the_landed_vehicle_is_sent_out_again_and_takes_off(run: dict[str, Any])
     assert len(flights) == 2, flights
     assert [e["vehicle"] for e in _events(run, "relaunched")] == ["U2"]
     assert run["vehicles"]["U2"]["summary"]["link"].get("launches") == 1
+    assert run["relaunch_approvals"].get("U2", 0) >= 1  # it waited for the ground station, which approved
     assert flights[1][0] > k1_seen
 
 
