@@ -4,8 +4,8 @@
 ::
 
     python -m deploy.launch_fleet --scenario builtin:paper-4x12 --plan out/plan.json --out out/fleet \\
-        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh] [--kill U4@600 [--restart-after 60]] \\
-        [--allow-relaunch]
+        --speed 40 [--timeout 600] [--sitl-process] [--plan-over-zenoh] \\
+        [--kill U4@600 [--restart-after 60]] [--allow-relaunch]
 
     from deploy.launch_fleet import launch_fleet
     result = launch_fleet("builtin:paper-4x12", "out/plan.json", "out/fleet", speed_factor=40, timeout_s=600)
@@ -193,7 +193,8 @@ class RelaunchApprover:
                  every_s: float = 0.5) -> None:
         self.fleet = fleet
         self.every_s = float(every_s)
-        self.bus = ZenohBus(GCS_ID, fleet=fleet, config=ZenohConfig(listen=(endpoint,), config_file=config_file),
+        zcfg = ZenohConfig(listen=(endpoint,), config_file=config_file)
+        self.bus = ZenohBus(GCS_ID, fleet=fleet, config=zcfg,
                             subscriptions=[mesh_keys.all_vehicles(fleet, "state")], announce=False,
                             watch_liveliness=False, security=security)
         self.approvals: dict[str, int] = {}

@@ -18,7 +18,8 @@ F = "fleetcmd"
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize(("action", "kind"), [("resume", "resume"), ("rtl", "return"), ("relaunch", "relaunch")])
+@pytest.mark.parametrize(("action", "kind"),
+                         [("resume", "resume"), ("rtl", "return"), ("relaunch", "relaunch")])
 def test_the_command_reaches_the_vehicle_it_names(action: str, kind: str) -> None:
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     with ZenohBus("U1", fleet=F, config=ZenohConfig(listen=(ep,))) as vehicle:

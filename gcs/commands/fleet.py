@@ -1,5 +1,5 @@
-"""``comap-gcs fleet start|hold|resume|rtl|land|relaunch|status [--vehicle ID] [--fleet F] [--zenoh-connect EP]
-(--keys DIR|...)``.
+"""``comap-gcs fleet start|hold|resume|rtl|land|relaunch|status [--vehicle ID] [--fleet F]
+[--zenoh-connect EP] (--keys DIR|...) [--json]``.
 
 The operator's word to the companions over Zenoh: a :class:`common.messages.Command` on
 ``comap/v1/<fleet>/gcs/command`` (:func:`common.keys.gcs_command`), signed with the ground station's
@@ -70,8 +70,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("action", choices=[*sorted(ACTIONS), "status"], help="start: begin the mission; resume: "
                    "fly the plan again; hold: loiter; rtl: return to launch, mission over; land: land where "
-                   "it is, mission over; relaunch: approve one relaunch of a landed vehicle (companions run with "
-                   "--allow-relaunch); status: one line per vehicle (nothing sent)")
+                   "it is, mission over; relaunch: approve one relaunch of a landed vehicle (companions "
+                   "run with --allow-relaunch); status: one line per vehicle (nothing sent)")
     p.add_argument("--vehicle", default=None, metavar="ID", help="one vehicle (default: every vehicle)")
     add_fleet_argument(p)
     add_zenoh_arguments(p)
@@ -83,7 +83,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--wait", type=float, default=2.0, metavar="S",
                    help="status: wall seconds to listen for the other vehicles once one is heard (default 2)")
     p.add_argument("--json", action="store_true",
-                   help="print a JSON document (status: the vehicles; a command: what was sent) instead of lines")
+                   help="print a JSON document (status: the vehicles; a command: what was sent) instead "
+                        "of lines")
     p.set_defaults(func=run)
 
 
