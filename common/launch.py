@@ -28,7 +28,20 @@ site only while the site is clear: every airborne vehicle ``w`` of its group is 
 ``retakeoff_clearance_m(u, w)`` from ``u``'s start pose, i.e. the larger safety radius plus the margin,
 plus what ``w`` flies at cruise speed while ``u`` clears the site (``clear_s(u, sep + gap)``): ``w``
 may be heading for its own start right beside ``u``'s. Until then it waits on the ground
-(:func:`site_clear`).
+(:func:`site_clear`). Where positions come from the mesh (a live companion), :func:`heard_airborne`
+gives the vehicles to judge from their last ``VehicleState`` (a state older than ``stale_s`` says
+nothing: that companion is gone).
+
+**Taking off off-schedule.** The slots hold only if everyone leaves at its own: a companion that
+started late, or one held on the ground, breaks the spacing for its neighbours. So a live first
+take-off is judged by :func:`departure_clear` on what the mesh says of the site's other vehicles
+(:class:`Heard`: position, airborne, and when it was first heard airborne): at its slot or later, ``u``
+leaves only when every airborne vehicle ``w`` of its site either left before it in the order at least
+the schedule's spacing ago (``takeoff_s(u) - takeoff_s(w)`` since it was first heard airborne: the
+schedule's own guarantee, counted from the real departure) or is :func:`retakeoff_clearance_m` away;
+and a late ``u`` yields to a vehicle after it in the order whose own slot is within ``spacing_s`` of
+now and that is still on the ground (it leaves first; ``u`` then judges it airborne). On schedule
+this is the slot itself; a late or held vehicle is slotted again behind the departures it finds.
 
 Everything is a pure function of the scenario (its vehicles and ``Scenario.launch``): every companion,
 the simulator and the ground station compute the same schedule with no message exchanged.
@@ -43,14 +56,16 @@ Public API::
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
+from common.messages import VehicleState
 from common.types import LaunchParams, Scenario, Vehicle
 
 __all__ = [
     "LaunchParams", "LaunchSchedule", "Slot", "climb_s", "clear_s", "launch_groups", "launch_schedule",
-    "ground_gap_m", "launch_warnings", "retakeoff_clearance_m", "shares_site", "site_clear",
+    "Heard", "departure_clear", "ground_gap_m", "heard_airborne", "launch_warnings", "retakeoff_clearance_m",
+    "shares_site", "site_clear",
 ]
 
 
@@ -157,6 +172,61 @@ def site_clear(u: Vehicle, airborne: Sequence[tuple[Vehicle, Sequence[float]]], 
         if w.id == u.id or not shares_site(u, w, params.margin_m):
             continue
         if math.dist(tuple(float(c) for c in pos[:3]), u.start_m) < retakeoff_clearance_m(u, w, params):
+            return False
+    return True
+
+
+def heard_airborne(
+    states: Iterable[VehicleState], vehicles: Mapping[str, Vehicle], now_s: float, stale_s: float,
+) -> list[tuple[Vehicle, Sequence[float]]]:
+    """The ``(vehicle, position)`` pairs :func:`site_clear` judges, from the last ``VehicleState`` heard of
+    each vehicle of ``vehicles``: those that say they are airborne (a sender that does not say: higher
+    than 2 m above its home), no older than ``stale_s`` by their fleet time against ``now_s``."""
+    out: list[tuple[Vehicle, Sequence[float]]] = []
+    for st in states:
+        v = vehicles.get(st.sender)
+        if v is None or now_s - st.t_s > stale_s:
+            continue
+        up = st.airborne if st.airborne is not None else float(st.position_m[2]) - float(v.home_m[2]) > 2.0
+        if up:
+            out.append((v, st.position_m))
+    return out
+
+
+@dataclass(frozen=True)
+class Heard:
+    """What the mesh says of another vehicle of the fleet (its last ``VehicleState``)."""
+
+    vehicle: Vehicle
+    position_m: Sequence[float]
+    airborne: bool
+    airborne_since_s: float | None = None  # fleet time it was first heard airborne (this flight)
+
+
+def departure_clear(u: Vehicle, schedule: LaunchSchedule, launch_at_s: float, now_s: float,
+                    heard: Iterable[Heard]) -> bool:
+    """Whether ``u`` may leave the ground now for its first take-off (module docstring, "Taking off
+    off-schedule"); ``launch_at_s`` is the fleet time of the group's first take-off, ``now_s`` fleet
+    time. Vehicles that do not share ``u``'s site, and vehicles never heard, do not count."""
+    params = schedule.params
+    su = schedule.slots.get(u.id)
+    if su is None or su.group is None:
+        return True
+    late = now_s > launch_at_s + su.takeoff_s
+    for h in heard:
+        w = h.vehicle
+        sw = schedule.slots.get(w.id)
+        if w.id == u.id or sw is None or sw.group != su.group or not shares_site(u, w, params.margin_m):
+            continue
+        if not h.airborne:
+            if late and sw.order > su.order and abs(now_s - (launch_at_s + sw.takeoff_s)) <= params.spacing_s:
+                return False  # its slot is now: it goes first
+            continue
+        since = h.airborne_since_s
+        if sw.order < su.order and since is not None and now_s - since >= su.takeoff_s - sw.takeoff_s:
+            continue  # it left before this one, the schedule's spacing ago
+        d_m = math.dist(tuple(float(c) for c in h.position_m[:3]), u.start_m)
+        if d_m < retakeoff_clearance_m(u, w, params):
             return False
     return True
 

@@ -41,6 +41,13 @@ to :meth:`pop_override` once. Only :meth:`resume` (a ground-station ``resume``) 
 Relaunch: a path (revision > 0) uploaded to a vehicle that has flown and is on the ground arms it and
 takes off again only with ``allow_relaunch``; otherwise the upload stays on the ground (``relaunch_refused``).
 
+Shared launch sites: with a :attr:`~MavlinkAutopilotLink.takeoff_gate` (the companion's: is the site
+clear, ``common.launch.site_clear`` on what the mesh says) a take-off -- the first one of :meth:`start`
+after its slot, and a relaunch -- waits disarmed on the ground while the gate says no (``takeoff_held``
+in the log and the stats, ``takeoff_hold_ms`` the longest wait). :attr:`~MavlinkAutopilotLink.on_poll`,
+if set, is called after every :meth:`poll` (the companion publishes its state and hears the mesh while
+:meth:`start` blocks).
+
 Frames: positions come from ``GLOBAL_POSITION_INT`` and are turned into the scenario's ENU frame
 (``common.frames`` around the scenario origin; z is the height above the origin's altitude, as
 ``common.mission`` writes altitudes) -- not the autopilot's home-centred local frame. Setpoints go the
@@ -59,7 +66,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -139,6 +146,7 @@ class StartOptions:
     timeout_s: float = 30.0  # wall seconds for each waiting step
     arm_tries: int = 10  # arming is retried while TEMPORARILY_REJECTED (pre-arm checks)
     min_rel_alt_m: float = 5.0  # airborne: IN_AIR, or this high above home
+    site_hold_s: float = 1800.0  # fleet seconds a take-off may wait for a busy launch site (takeoff_gate)
 
 
 # the modes an autopilot takes by itself after one the companion commanded (not the operator's doing)
@@ -398,6 +406,10 @@ class MavlinkAutopilotLink:
         self._commanded_mode: str | None = None  # the mode this link last asked for
         self._last_mode: str | None = None
         self._suspect: tuple[str, str, float] | None = None  # (from, to, wall seen): judged after the grace
+        # shared launch sites (module docstring): may the vehicle leave the ground now? None: always
+        self.takeoff_gate: Callable[[], bool] | None = None
+        self.on_poll: Callable[[], None] | None = None
+        self._held_since: float | None = None  # wall time a take-off began to wait for the gate
 
     # ------------------------------------------------------------------------------ I/O
     @staticmethod
@@ -446,6 +458,31 @@ class MavlinkAutopilotLink:
             if left <= 0:
                 break
             self._poll_once(min(0.002, left))
+        if self.on_poll is not None:
+            try:
+                self.on_poll()
+            except Exception:  # noqa: BLE001 - the companion's hook must not stop the link
+                self.stats["on_poll_errors"] += 1
+
+    def site_clear(self) -> bool:
+        """The take-off gate's answer (True without one); a wait that begins is noted once
+        (``takeoff_held``), its end measured (``takeoff_hold_ms``, the longest)."""
+        try:
+            clear = self.takeoff_gate is None or bool(self.takeoff_gate())
+        except Exception:  # noqa: BLE001 - a failing gate holds the vehicle (counted), never crashes
+            self.stats["takeoff_gate_errors"] += 1
+            clear = False
+        now = self._wall()
+        if not clear and self._held_since is None:
+            self._held_since = now
+            self.stats["takeoff_held"] += 1
+            self._note("takeoff_held", "the launch site is not clear")
+        elif clear and self._held_since is not None:
+            held_ms = round(1e3 * (now - self._held_since) * self.speed_factor)
+            self.stats["takeoff_hold_ms"] = max(self.stats["takeoff_hold_ms"], held_ms)
+            self._note("takeoff_released", f"site clear after {held_ms / 1e3:.1f} s (fleet)")
+            self._held_since = None
+        return clear
 
     def _poll_once(self, wait_s: float) -> None:
         now = self._wall()
@@ -793,7 +830,7 @@ class MavlinkAutopilotLink:
         opt = self.start_options
         if job.state == "arm":
             if status is None:
-                if now >= job.not_before:
+                if now >= job.not_before and self.site_clear():
                     job.cmd = CommandSender(MavCmd.COMPONENT_ARM_DISARM, (1.0, 0.0), **self._kw())
                 return
             if status is CommandStatus.ACCEPTED:
@@ -927,6 +964,11 @@ class MavlinkAutopilotLink:
             late_s = self.wait_until(takeoff_at_s)
             self.stats["launch_late_ms"] = round(1e3 * late_s)
             self._note("launch_slot", f"fleet time {takeoff_at_s:.1f}, late {late_s:.1f} s")
+        deadline = self._wall() + opt.site_hold_s / self.speed_factor
+        while not self.site_clear():  # a shared site still busy (a late start): wait on the ground
+            if self._wall() > deadline:
+                raise LinkError(f"the launch site was not clear within {opt.site_hold_s:g} s (fleet)")
+            self.poll(0.02)
         for attempt in range(opt.arm_tries):
             status = self.command(MavCmd.COMPONENT_ARM_DISARM, (1.0, 0.0))
             if status is CommandStatus.ACCEPTED:

@@ -50,10 +50,10 @@ from common import keys
 from common.errors import ComapError
 from common.fileio import OutputError, write_atomic
 from common.inputs import read_bounded
-from common.launch import launch_schedule
+from common.launch import Heard, departure_clear, heard_airborne, launch_schedule, site_clear
 from common.limits import MAX_PLAN_BYTES
 from common.mavproto import MESSAGE_IDS
-from common.messages import PrePlan
+from common.messages import Msg, PrePlan, VehicleState
 from common.plan import plan_from_json
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
@@ -220,6 +220,100 @@ def _fetch_plan(bus: Any, fleet: str, vehicle_id: str, timeout_s: float) -> Any:
     raise _Setup(f"no pre-plan on {keys.gcs_plan(fleet)} within {timeout_s:g} s")
 
 
+class _SiteWatch:
+    """A shared launch site as the companion sees it over the mesh (docs/companion.md "Shared launch
+    sites"): the take-off gate of the autopilot link. The first take-off (``launch_at_s`` the fleet time
+    of the group's first) is judged by ``common.launch.departure_clear`` on the states heard while
+    :meth:`MavlinkAutopilotLink.start` blocks (``link.on_poll`` = :meth:`pump`: it hears the mesh itself,
+    keeping what arrives for the agent, :meth:`kept`, and publishes this vehicle's own state, so a vehicle
+    climbing out of the site is seen before its agent runs); a relaunch, once the agent runs
+    (:attr:`agent`), by ``common.launch.site_clear`` on the agent's neighbours. A state older than
+    ``stale_s`` fleet seconds says nothing (``heard_airborne``)."""
+
+    STATE_PERIOD_S = 0.5  # fleet seconds, the agent's VehicleState rate
+    KEEP = 20000  # messages kept for the agent at most
+
+    def __init__(self, bus: Any, link: MavlinkAutopilotLink, scenario: Any, vehicle: Any, fleet: str,
+                 stale_s: float) -> None:
+        self.bus, self.link, self.vehicle, self.fleet = bus, link, vehicle, fleet
+        self.params = scenario.launch
+        self.vehicles = {v.id: v for v in scenario.vehicles if v.id != vehicle.id}
+        self.stale_s = float(stale_s)
+        self.schedule = launch_schedule(scenario)
+        self.launch_at_s: float | None = None
+        self.states: dict[str, VehicleState] = {}
+        self.airborne_since: dict[str, float] = {}
+        self.agent: Any = None
+        self._kept: list[tuple[str, Msg]] = []
+        self._next_pump = -math.inf
+        self._next_state = -math.inf
+        self._seq = 0
+
+    def now(self) -> float:
+        t = self.link.fleet_time()
+        return time.time() if t is None else t
+
+    def pump(self) -> None:
+        wall = time.monotonic()
+        if wall < self._next_pump:
+            return
+        self._next_pump = wall + 0.02
+        for key, msg in self.bus.drain_keyed():
+            if isinstance(msg, VehicleState) and msg.sender in self.vehicles:
+                cur = self.states.get(msg.sender)
+                if cur is None or msg.t_s >= cur.t_s:
+                    self.states[msg.sender] = msg
+                    if not msg.airborne:
+                        self.airborne_since.pop(msg.sender, None)
+                    else:
+                        self.airborne_since.setdefault(msg.sender, msg.t_s)  # no later than its take-off
+            if len(self._kept) < self.KEEP:
+                self._kept.append((key, msg))
+        now = self.now()
+        own = self.link.own_state(now)
+        if own is None or now < self._next_state:
+            return
+        self._next_state = now + self.STATE_PERIOD_S
+        self._seq += 1
+        v = own.speed_m_s * math.cos(own.pitch_rad)
+        vel = (v * math.cos(own.heading_rad), v * math.sin(own.heading_rad),
+               own.speed_m_s * math.sin(own.pitch_rad))
+        self.bus.publish(keys.vehicle_state(self.fleet, self.vehicle.id), VehicleState(
+            self.vehicle.id, self._seq, now, own.t_s, own.position_m, vel, own.heading_rad, own.pitch_rad,
+            safety_radius_m=float(self.vehicle.safety_radius_m), mode=own.mode, armed=own.armed,
+            airborne=bool(own.airborne), battery_frac=min(1.0, max(0.0, float(own.battery_frac)))))
+
+    def clear(self) -> bool:
+        """May this vehicle leave the ground now (its site clear of every airborne vehicle heard)?"""
+        now = self.now()
+        if self.agent is not None or self.launch_at_s is None:
+            states = self.agent.neighbours.values() if self.agent is not None else self.states.values()
+            airborne = heard_airborne(states, self.vehicles, now, self.stale_s)
+            return site_clear(self.vehicle, airborne, self.params)
+        heard = [Heard(self.vehicles[vid], st.position_m, bool(st.airborne), self.airborne_since.get(vid))
+                 for vid, st in self.states.items() if now - st.t_s <= self.stale_s]
+        return departure_clear(self.vehicle, self.schedule, self.launch_at_s, now, heard)
+
+    def kept(self) -> list[tuple[str, Msg]]:
+        out, self._kept = self._kept, []
+        return out
+
+
+class _Replay:
+    """The bus, whose first drain also gives what the site watch heard before the agent ran."""
+
+    def __init__(self, bus: Any, items: list[tuple[str, Msg]]) -> None:
+        self._bus = bus
+        self._items = items
+
+    def drain_keyed(self) -> list[tuple[str, Msg]]:
+        items, self._items = self._items, []
+        return items + list(self._bus.drain_keyed())
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._bus, name)
+
+
 def _stream_rates(values: Sequence[str] | None) -> dict[str, float]:
     """``--telemetry-rate`` values as ``{message: Hz}`` (the defaults when none, ``{}`` for 'none')."""
     if not values:
@@ -319,6 +413,10 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         if journal is not None:
             _err(f"{args.vehicle}: rejoining from its state journal {journal_path} (fleet time "
                  f"{journal.get('t_s')}): no start sequence")
+        watch: _SiteWatch | None = None
+        if launch_schedule(scenario).slot(args.vehicle).group is not None:
+            watch = _SiteWatch(bus, link, scenario, vehicle, args.fleet, args.lost_after)
+            link.takeoff_gate = watch.clear  # a late first take-off and every relaunch wait for a clear site
         if args.start and journal is None:
             takeoff_at = None
             if args.launch_at is not None:
@@ -327,9 +425,18 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                 where = "alone" if slot.group is None else f"slot {slot.order} of its shared launch site"
                 _err(f"{args.vehicle}: take-off at fleet time {takeoff_at:.1f} ({where}, "
                      f"+{slot.takeoff_s:.0f} s; at its start pose +{slot.wait_s:.0f} s)")
-            late = link.start(vplan.lines, StartOptions(timeout_s=args.timeout), takeoff_at_s=takeoff_at)
+            if watch is not None:
+                link.on_poll = watch.pump
+                watch.launch_at_s = args.launch_at
+            try:
+                late = link.start(vplan.lines, StartOptions(timeout_s=args.timeout), takeoff_at_s=takeoff_at)
+            finally:
+                link.on_poll = None
             if late > 0.0:
                 _err(f"{args.vehicle}: took off {late:.1f} s (fleet) after its launch slot")
+            if link.stats["takeoff_held"]:
+                held_s = link.stats["takeoff_hold_ms"] / 1e3
+                _err(f"{args.vehicle}: held on the ground {held_s:.1f} s (fleet) for its site to clear")
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
         params = AgentParams(valuation=args.valuation, allow_relaunch=args.allow_relaunch,
                              relaunch_needs_approval=True, approval_wait_s=args.approval_wait,
@@ -363,7 +470,14 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             _err(f"{args.vehicle}: {s}" + (f" refused={refused}" if refused else "")
                  + (f" mav_refused={mav}" if mav else ""))
 
-        svc = CompanionService(agent, link, bus, cfg, on_event=sink, status=status)
+        if watch is not None:
+            watch.agent = agent
+        mesh_in = bus if watch is None else _Replay(bus, watch.kept())
+        svc = CompanionService(agent, link, mesh_in, cfg, on_event=sink, status=status)
+        if watch is not None and link.stats["takeoff_held"]:
+            svc.events.append({"t": watch.now(), "vehicle": args.vehicle, "kind": "takeoff_held", "id": "",
+                               "wait_s": link.stats["takeoff_hold_ms"] / 1e3, "relaunch": False})
+            sink(svc.events[-1])
         reason = svc.run(stop)
         _err(f"{args.vehicle}: {reason} after {svc.stats['steps']} steps "
              f"({svc.stats['step_errors']} step errors, {bus.stats['malformed']} malformed messages"

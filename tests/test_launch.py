@@ -137,3 +137,125 @@ def test_the_slots_keep_every_pair_of_a_site_apart_while_it_takes_off(
                 assert ground.min() >= need + margin - 1e-6, (earlier, later, float(ground.min()))
                 sep = np.linalg.norm(where(earlier, flight) - where(later, flight), axis=1)
                 assert sep.min() >= need, (earlier, later, float(sep.min()))
+
+
+# ------------------------------------------------------------------------- off-schedule departures
+def _site() -> Scenario:
+    """The live shared-launch fleet: a fixed wing and two multirotors 8-56 m apart (order U2, U3, U1)."""
+    return _scenario([
+        {"id": "U1", "airframe": "multirotor-b", "start": [200, 200, 80, 45]},
+        {"id": "U2", "airframe": "fixed-wing-a", "start": [208, 200, 80, 45]},
+        {"id": "U3", "airframe": "multirotor-a", "start": [240, 240, 80, 45]},
+    ])
+
+
+def _at(sc: Scenario, vid: str, up_m: float = 40.0) -> tuple[float, float, float]:
+    x, y, z = sc.vehicle(vid).start_m
+    return (x, y, up_m)
+
+
+def test_on_schedule_the_departure_is_the_slot() -> None:
+    """Each vehicle at its slot, the one ahead having left at its own: clear although it is still near
+    (the schedule's spacing is the guarantee), as the simulator's slots fly."""
+    from common.launch import Heard, departure_clear
+
+    sc = _site()
+    sched = launch_schedule(sc)
+    t0 = 1000.0
+    u3, u2 = sc.vehicle("U3"), sc.vehicle("U2")
+    at_slot = t0 + sched.slot("U3").takeoff_s
+    ahead = Heard(u2, _at(sc, "U2"), True, t0 + sched.slot("U2").takeoff_s)
+    assert departure_clear(u3, sched, t0, at_slot, [ahead])
+    assert departure_clear(sc.vehicle("U2"), sched, t0, t0, [])  # the first, alone on the mesh
+
+
+def test_the_one_ahead_left_late_so_this_one_waits_the_spacing_from_its_real_departure() -> None:
+    from common.launch import Heard, departure_clear, retakeoff_clearance_m
+
+    sc = _site()
+    sched = launch_schedule(sc)
+    t0 = 1000.0
+    u3, u2 = sc.vehicle("U3"), sc.vehicle("U2")
+    spacing = sched.slot("U3").takeoff_s - sched.slot("U2").takeoff_s
+    left = t0 + sched.slot("U2").takeoff_s + 60.0  # U2's companion started a minute late
+    at_slot = t0 + sched.slot("U3").takeoff_s
+    near = Heard(u2, _at(sc, "U2"), True, left)
+    assert not departure_clear(u3, sched, t0, at_slot, [near])
+    assert departure_clear(u3, sched, t0, left + spacing, [near])  # re-slotted behind it
+    far_m = retakeoff_clearance_m(u3, u2, sched.params) + 1.0
+    gone = Heard(u2, (u3.start_m[0] + far_m, u3.start_m[1], 80.0), True, left)
+    assert departure_clear(u3, sched, t0, at_slot, [gone])  # or as soon as it is far enough
+
+
+def test_a_late_vehicle_waits_for_the_ones_after_it_that_left_or_leave_now() -> None:
+    """U2 (first in the order) starts late: U3 (after it) took off at its slot and climbs beside U2's
+    start, so U2 waits until U3 is far; and a late U2 does not leave on top of U3's slot while U3 is
+    still down. U1 and U3 are 57 m apart, more than their safety radius + margin: U3 ignores U1."""
+    from common.launch import Heard, departure_clear, retakeoff_clearance_m, shares_site
+
+    sc = _site()
+    sched = launch_schedule(sc)
+    t0 = 1000.0
+    u2, u3 = sc.vehicle("U2"), sc.vehicle("U3")
+    slot_u3 = t0 + sched.slot("U3").takeoff_s
+    climbing = Heard(u3, _at(sc, "U3"), True, slot_u3)
+    assert not departure_clear(u2, sched, t0, slot_u3 + 5.0, [climbing])
+    far_m = retakeoff_clearance_m(u2, u3, sched.params) + 1.0
+    away = Heard(u3, (u2.start_m[0], u2.start_m[1] + far_m, 80.0), True, slot_u3)
+    assert departure_clear(u2, sched, t0, slot_u3 + 200.0, [away])
+    down = Heard(u3, u3.home_m, False)
+    assert not departure_clear(u2, sched, t0, slot_u3, [down])  # U3's slot is now: it goes first
+    late_too = slot_u3 + sched.params.spacing_s + 1.0
+    assert departure_clear(u2, sched, t0, late_too, [down])  # U3 is late too: it will judge U2
+    assert departure_clear(u2, sched, t0, t0, [down])  # on time: the slot is the rule
+    u1 = sc.vehicle("U1")
+    assert not shares_site(u1, u3, sched.params.margin_m)
+    assert departure_clear(u3, sched, t0, slot_u3 + 300.0, [Heard(u1, _at(sc, "U1"), True, slot_u3)])
+
+
+@given(st.integers(0, 2**31 - 1))
+@settings(max_examples=40, deadline=None)
+def test_late_departures_judged_in_any_order_never_leave_two_climbing_beside_each_other(seed: int) -> None:
+    """Random lateness for every vehicle of the site: each leaves at the first step at or after its own
+    (late) readiness that ``departure_clear`` allows, judging the others as the mesh shows them (on
+    the ground, or climbing on the spot for ``climb_s`` and then flying straight out at cruise speed).
+    No vehicle leaves while another one of its site is airborne within ``retakeoff_clearance_m``,
+    unless that one left before it in the order at least the schedule's spacing earlier."""
+    from common.launch import Heard, departure_clear, retakeoff_clearance_m, shares_site
+
+    rng = np.random.default_rng(seed)
+    sc = _site()
+    sched = launch_schedule(sc)
+    t0 = 0.0
+    ready = {v.id: t0 + sched.slot(v.id).takeoff_s + float(rng.choice([0.0, rng.uniform(0.0, 300.0)]))
+             for v in sc.vehicles}
+    left: dict[str, float] = {}
+
+    def pos(vid: str, t: float) -> tuple[float, float, float]:
+        v = sc.vehicle(vid)
+        up = t - left[vid]
+        c = climb_s(v, sched.params)
+        x, y, z = v.start_m
+        if up <= c:
+            return (x, y, z * up / max(c, 1e-9))
+        out = (up - c) * v.speed_m_s
+        return (x + out * math.cos(v.start_heading_rad), y + out * math.sin(v.start_heading_rad), z)
+
+    t = 0.0
+    while len(left) < len(sc.vehicles) and t < 5000.0:
+        for v in sc.vehicles:
+            if v.id in left or t < ready[v.id]:
+                continue
+            heard = [Heard(w, pos(w.id, t), True, left[w.id]) if w.id in left else Heard(w, w.home_m, False)
+                     for w in sc.vehicles if w.id != v.id]
+            if departure_clear(v, sched, t0, t, heard):
+                for w in sc.vehicles:
+                    if w.id not in left or not shares_site(v, w, sched.params.margin_m):
+                        continue
+                    ahead = sched.slot(w.id).order < sched.slot(v.id).order
+                    spaced = t - left[w.id] >= sched.slot(v.id).takeoff_s - sched.slot(w.id).takeoff_s
+                    far = math.dist(pos(w.id, t), v.start_m) >= retakeoff_clearance_m(v, w, sched.params)
+                    assert (ahead and spaced) or far, (seed, v.id, w.id, t)
+                left[v.id] = t
+        t += 1.0
+    assert len(left) == len(sc.vehicles)  # nobody waits for ever
