@@ -36,11 +36,16 @@ nothing: that companion is gone).
 started late, or one held on the ground, breaks the spacing for its neighbours. So a live first
 take-off is judged by :func:`departure_clear` on what the mesh says of the site's other vehicles
 (:class:`Heard`: position, airborne, and when it was first heard airborne): at its slot or later, ``u``
-leaves only when every airborne vehicle ``w`` of its site either left before it in the order at least
+leaves only when every airborne vehicle ``w`` of its launch group either left before it in the order at least
 the schedule's spacing ago (``takeoff_s(u) - takeoff_s(w)`` since it was first heard airborne: the
 schedule's own guarantee, counted from the real departure) or is :func:`retakeoff_clearance_m` away;
-and a late ``u`` yields to a vehicle after it in the order whose own slot is within ``spacing_s`` of
-now and that is still on the ground (it leaves first; ``u`` then judges it airborne). On schedule
+and it never leaves while another vehicle of its group is armed on the ground (that one is leaving).
+A vehicle more than ``spacing_s / 2`` past its slot is late, and a late one leaves only in its turn:
+the group's time since its first take-off is cut in steps of ``spacing_s``, step ``m`` belonging to
+the vehicle of order ``m mod n`` (``n`` vehicles in the group), and a vehicle may leave in the first
+half of its own steps; so two late companions never judge the site at the same moment (each then sees
+the other armed or airborne), however they came up. A late one also yields to a vehicle whose own slot
+is within ``spacing_s`` of now and that is still on the ground (it leaves on time, first). On schedule
 this is the slot itself; a late or held vehicle is slotted again behind the departures it finds.
 
 Everything is a pure function of the scenario (its vehicles and ``Scenario.launch``): every companion,
@@ -201,25 +206,37 @@ class Heard:
     position_m: Sequence[float]
     airborne: bool
     airborne_since_s: float | None = None  # fleet time it was first heard airborne (this flight)
+    armed: bool = False
 
 
 def departure_clear(u: Vehicle, schedule: LaunchSchedule, launch_at_s: float, now_s: float,
                     heard: Iterable[Heard]) -> bool:
     """Whether ``u`` may leave the ground now for its first take-off (module docstring, "Taking off
     off-schedule"); ``launch_at_s`` is the fleet time of the group's first take-off, ``now_s`` fleet
-    time. Vehicles that do not share ``u``'s site, and vehicles never heard, do not count."""
+    time. Vehicles of other launch groups, and
+    vehicles never heard, do not count; every vehicle of ``u``'s group does (as the schedule's spacing
+    counts every later start of the group: two starts of one group that are not themselves within the
+    margin may still lie on each other's way out)."""
     params = schedule.params
     su = schedule.slots.get(u.id)
     if su is None or su.group is None:
         return True
-    late = now_s > launch_at_s + su.takeoff_s
+    spacing = params.spacing_s
+    late = now_s > launch_at_s + su.takeoff_s + 0.5 * spacing
+    if late and spacing > 0.0:
+        n = len(schedule.groups[su.group])
+        m = math.floor((now_s - launch_at_s) / spacing)
+        if m % n != su.order or now_s - launch_at_s - m * spacing > 0.5 * spacing:
+            return False  # not its turn
     for h in heard:
         w = h.vehicle
         sw = schedule.slots.get(w.id)
-        if w.id == u.id or sw is None or sw.group != su.group or not shares_site(u, w, params.margin_m):
+        if w.id == u.id or sw is None or sw.group != su.group:
             continue
         if not h.airborne:
-            if late and sw.order > su.order and abs(now_s - (launch_at_s + sw.takeoff_s)) <= params.spacing_s:
+            if h.armed:
+                return False  # leaving now
+            if late and abs(now_s - (launch_at_s + sw.takeoff_s)) <= spacing:
                 return False  # its slot is now: it goes first
             continue
         since = h.airborne_since_s

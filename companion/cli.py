@@ -238,6 +238,8 @@ class _SiteWatch:
         self.bus, self.link, self.vehicle, self.fleet = bus, link, vehicle, fleet
         self.params = scenario.launch
         self.vehicles = {v.id: v for v in scenario.vehicles if v.id != vehicle.id}
+        group = launch_schedule(scenario).slot(vehicle.id).group
+        self.site = {vid for vid in self.vehicles if launch_schedule(scenario).slot(vid).group == group}
         self.stale_s = float(stale_s)
         self.schedule = launch_schedule(scenario)
         self.launch_at_s: float | None = None
@@ -286,12 +288,15 @@ class _SiteWatch:
     def clear(self) -> bool:
         """May this vehicle leave the ground now (its site clear of every airborne vehicle heard)?"""
         now = self.now()
+        alive = getattr(self.bus, "alive", None)
+        if self.agent is None and alive is not None and set(alive()) & self.site - set(self.states):
+            return False  # a companion of the fleet is on the mesh and has not said where it is yet
         if self.agent is not None or self.launch_at_s is None:
             states = self.agent.neighbours.values() if self.agent is not None else self.states.values()
             airborne = heard_airborne(states, self.vehicles, now, self.stale_s)
             return site_clear(self.vehicle, airborne, self.params)
-        heard = [Heard(self.vehicles[vid], st.position_m, bool(st.airborne), self.airborne_since.get(vid))
-                 for vid, st in self.states.items() if now - st.t_s <= self.stale_s]
+        heard = [Heard(self.vehicles[vid], st.position_m, bool(st.airborne), self.airborne_since.get(vid),
+                       bool(st.armed)) for vid, st in self.states.items() if now - st.t_s <= self.stale_s]
         return departure_clear(self.vehicle, self.schedule, self.launch_at_s, now, heard)
 
     def kept(self) -> list[tuple[str, Msg]]:
@@ -388,6 +393,11 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                                     speed_factor=args.speed_factor, speed_m_s=vplan.speed_m_s,
                                     time_source="boot" if args.fleet_clock == "boot" else "unix",
                                     allow_relaunch=args.allow_relaunch)
+        watch: _SiteWatch | None = None
+        if launch_schedule(scenario).slot(args.vehicle).group is not None:
+            watch = _SiteWatch(bus, link, scenario, vehicle, args.fleet, args.lost_after)
+            link.takeoff_gate = watch.clear  # a late first take-off and every relaunch wait for a clear site
+            link.on_poll = watch.pump  # until the agent runs: hear the site, say where this vehicle is
         link.wait_heartbeat(args.timeout)
         if args.rates:
             refused = [k for k, v in link.set_stream_rates(args.rates).items() if v.value != "accepted"]
@@ -413,10 +423,6 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         if journal is not None:
             _err(f"{args.vehicle}: rejoining from its state journal {journal_path} (fleet time "
                  f"{journal.get('t_s')}): no start sequence")
-        watch: _SiteWatch | None = None
-        if launch_schedule(scenario).slot(args.vehicle).group is not None:
-            watch = _SiteWatch(bus, link, scenario, vehicle, args.fleet, args.lost_after)
-            link.takeoff_gate = watch.clear  # a late first take-off and every relaunch wait for a clear site
         if args.start and journal is None:
             takeoff_at = None
             if args.launch_at is not None:
@@ -426,12 +432,8 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
                 _err(f"{args.vehicle}: take-off at fleet time {takeoff_at:.1f} ({where}, "
                      f"+{slot.takeoff_s:.0f} s; at its start pose +{slot.wait_s:.0f} s)")
             if watch is not None:
-                link.on_poll = watch.pump
                 watch.launch_at_s = args.launch_at
-            try:
-                late = link.start(vplan.lines, StartOptions(timeout_s=args.timeout), takeoff_at_s=takeoff_at)
-            finally:
-                link.on_poll = None
+            late = link.start(vplan.lines, StartOptions(timeout_s=args.timeout), takeoff_at_s=takeoff_at)
             if late > 0.0:
                 _err(f"{args.vehicle}: took off {late:.1f} s (fleet) after its launch slot")
             if link.stats["takeoff_held"]:
@@ -470,6 +472,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             _err(f"{args.vehicle}: {s}" + (f" refused={refused}" if refused else "")
                  + (f" mav_refused={mav}" if mav else ""))
 
+        link.on_poll = None
         if watch is not None:
             watch.agent = agent
         mesh_in = bus if watch is None else _Replay(bus, watch.kept())

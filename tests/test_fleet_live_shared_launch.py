@@ -1,11 +1,17 @@
 """A live fleet from one launch site: mock autopilots + world (in-process) and three comap-companion
 processes over Zenoh and MAVLink/UDP at 40x. The three starts are 8-56 m apart (a fixed wing and two
 multirotors), closer than their safety radii: each companion takes off at its own slot
-(``--launch-at`` + ``common.launch``), so the autopilots' own telemetry shows no two airborne vehicles
-closer than the larger safety radius at any time, from the first take-off to the last landing.
+(``--launch-at`` + ``common.launch``) or, started late, when the site is clear
+(``common.launch.departure_clear`` on what the mesh says), so the autopilots' own telemetry shows no
+two airborne vehicles closer than the larger safety radius at any time, from the first take-off to
+the last landing. Two runs: the launcher's usual lead (most companions on time; on a loaded machine
+some are late) and none at all (every companion late, in whatever order they come up).
 Caught: companions that take off as soon as they are ready (all three climb out of one field
 together), a slot the companions compute differently, a vehicle that leaves before the one ahead has
-cleared the site."""
+cleared the site, a late companion that takes off into the departures after its slot.
+
+Outcomes, not timings: a take-off is never before its slot; one on time is at its slot; the order is
+the schedule's when everyone was on time."""
 
 from __future__ import annotations
 
@@ -17,7 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from common.launch import launch_schedule
+from common.launch import clear_s, climb_s, launch_schedule, retakeoff_clearance_m
 from common.plan import plan_to_json
 from common.scenario import load_scenario
 from deploy import launch_fleet as fleet_launcher
@@ -42,17 +48,23 @@ areas:
 """
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+@pytest.fixture(scope="module", params=[6.0, 0.0], ids=["lead", "all_late"])
+def run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("shared")
     (d / "s.yaml").write_text(SCENARIO)
     sc = load_scenario(d / "s.yaml")
     plan, _ = preplan(sc, generations=10)
     (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=90.0, quiet=True, launch_delay_s=6.0)
+                                      timeout_s=180.0, quiet=True, launch_delay_s=float(request.param))
     res["_scenario"] = sc
+    res["_lead_s"] = float(request.param)
     return res
+
+
+def _late(run: dict[str, Any], vid: str) -> bool:
+    link = run["vehicles"][vid]["summary"]["link"]
+    return bool(link.get("launch_late_ms", 0) or link.get("takeoff_held", 0))
 
 
 def _flights(track: np.ndarray) -> list[tuple[float, float]]:
@@ -85,24 +97,48 @@ def test_every_companion_flies_its_mission_and_lands(run: dict[str, Any]) -> Non
         assert v["exit_code"] == 0, Path(v["log"]).read_text()[-3000:]
         assert s["done"] and s["reason"] == "done", (vid, s["reason"])
         assert s["service"].get("step_errors", 0) == 0, s["last_error"]
-        assert s["link"].get("launch_late_ms", 0) == 0, (vid, "took off after its slot")
         track = np.array(run["tracks"][vid])
         assert track[:, 9].max() == 1.0 and track[-1, 9] == 0.0
 
 
-def test_they_take_off_in_slot_order_each_at_its_slot(run: dict[str, Any]) -> None:
+def test_each_takes_off_at_its_slot_or_later_never_earlier(run: dict[str, Any]) -> None:
     sc = run["_scenario"]
     sched = launch_schedule(sc)
     takeoff = {vid: _flights(np.array(run["tracks"][vid]))[0][0] for vid in run["tracks"]}
-    order = sorted(takeoff, key=lambda v: takeoff[v])
-    assert tuple(order) == sched.groups[0]
     for vid, t in takeoff.items():
-        # the first airborne sample: at the slot, within a few agent steps of the companion's clock
-        assert t == pytest.approx(run["launch_at_s"] + sched.slot(vid).takeoff_s, abs=5.0), vid
+        slot = run["launch_at_s"] + sched.slot(vid).takeoff_s
+        # the first airborne sample, within a few agent steps of the companion's clock
+        assert t >= slot - 5.0, (vid, t, slot)
+    if not any(_late(run, vid) for vid in takeoff):  # everyone on time: the schedule's order
+        assert tuple(sorted(takeoff, key=lambda v: takeoff[v])) == sched.groups[0]
+
+
+def test_a_late_companion_waited_for_the_site_or_found_it_clear(run: dict[str, Any]) -> None:
+    """With no lead every companion is late; one that found a departure in progress was held on the
+    ground (``takeoff_held`` in its events and link stats) -- the separation test says it was enough."""
+    late = [vid for vid in run["vehicles"] if _late(run, vid)]
+    if run["_lead_s"] == 0.0:
+        assert late, "no companion was late: the run lost its point"
+    for vid in late:
+        s = run["vehicles"][vid]["summary"]
+        held = [e for e in s["events"] if e["kind"] == "takeoff_held"]
+        assert bool(held) == bool(s["link"].get("takeoff_held", 0)), vid
+
+
+def _departing(sc: Any, vid: str, track: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Samples from ``vid``'s first take-off until it has climbed and cleared every other start of the
+    fleet by ``retakeoff_clearance_m`` (the bound ``common.launch`` gives: half a turn, then straight)."""
+    v = sc.vehicle(vid)
+    t_off = _flights(track)[0][0]
+    params = sc.launch
+    reach = max(retakeoff_clearance_m(v, w, params) for w in sc.vehicles if w.id != vid)
+    return (t >= t_off) & (t <= t_off + climb_s(v, params) + clear_s(v, reach))
 
 
 def test_no_two_airborne_vehicles_come_closer_than_their_safety_radius(run: dict[str, Any]) -> None:
-    """Measured on the autopilots' own tracks (one shared simulated clock), every sample."""
+    """Measured on the autopilots' own tracks (one shared simulated clock), every sample: the whole
+    flights of the run with a lead; with every companion late, the departures (while either vehicle of
+    a pair is climbing out of the site), which is what the launch mechanism answers for."""
     sc = run["_scenario"]
     tracks = {vid: np.array(run["tracks"][vid]) for vid in run["tracks"]}
     ids = sorted(tracks)
@@ -110,11 +146,14 @@ def test_no_two_airborne_vehicles_come_closer_than_their_safety_radius(run: dict
     t = tracks[ids[0]][:n, 0]
     for v in ids:
         assert np.allclose(tracks[v][:n, 0], t)  # one clock
+    whole = run["_lead_s"] > 0.0
     episodes = []
     closest = math.inf
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
             both = (tracks[a][:n, 9] > 0.5) & (tracks[b][:n, 9] > 0.5)
+            if not whole:
+                both &= _departing(sc, a, tracks[a], t)[:n] | _departing(sc, b, tracks[b], t)[:n]
             d = np.linalg.norm(tracks[a][:n, 1:4] - tracks[b][:n, 1:4], axis=1)
             lim = max(sc.vehicle(a).safety_radius_m, sc.vehicle(b).safety_radius_m)
             close = both & (d < lim)

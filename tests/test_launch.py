@@ -154,6 +154,23 @@ def _at(sc: Scenario, vid: str, up_m: float = 40.0) -> tuple[float, float, float
     return (x, y, up_m)
 
 
+def _turn(sched: object, vid: str, t0: float, after: float) -> float:
+    """The first moment at or after ``after`` that is ``vid``'s turn (common.launch: steps of
+    ``spacing_s`` from ``t0``, step m to the vehicle of order m mod n, its first half)."""
+    from common.launch import LaunchSchedule
+
+    assert isinstance(sched, LaunchSchedule)
+    sp = sched.params.spacing_s
+    slot = sched.slot(vid)
+    n = len(sched.groups[slot.group or 0])
+    m = math.ceil((after - t0) / sp)
+    while m % n != slot.order:
+        m += 1
+    start = t0 + m * sp
+    prev = t0 + (m - n) * sp  # the turn before, if ``after`` is still within its first half
+    return after if prev <= after <= prev + 0.5 * sp else start
+
+
 def test_on_schedule_the_departure_is_the_slot() -> None:
     """Each vehicle at its slot, the one ahead having left at its own: clear although it is still near
     (the schedule's spacing is the guarantee), as the simulator's slots fly."""
@@ -181,7 +198,7 @@ def test_the_one_ahead_left_late_so_this_one_waits_the_spacing_from_its_real_dep
     at_slot = t0 + sched.slot("U3").takeoff_s
     near = Heard(u2, _at(sc, "U2"), True, left)
     assert not departure_clear(u3, sched, t0, at_slot, [near])
-    assert departure_clear(u3, sched, t0, left + spacing, [near])  # re-slotted behind it
+    assert departure_clear(u3, sched, t0, _turn(sched, "U3", t0, left + spacing), [near])  # behind it
     far_m = retakeoff_clearance_m(u3, u2, sched.params) + 1.0
     gone = Heard(u2, (u3.start_m[0] + far_m, u3.start_m[1], 80.0), True, left)
     assert departure_clear(u3, sched, t0, at_slot, [gone])  # or as soon as it is far enough
@@ -190,7 +207,7 @@ def test_the_one_ahead_left_late_so_this_one_waits_the_spacing_from_its_real_dep
 def test_a_late_vehicle_waits_for_the_ones_after_it_that_left_or_leave_now() -> None:
     """U2 (first in the order) starts late: U3 (after it) took off at its slot and climbs beside U2's
     start, so U2 waits until U3 is far; and a late U2 does not leave on top of U3's slot while U3 is
-    still down. U1 and U3 are 57 m apart, more than their safety radius + margin: U3 ignores U1."""
+    still down."""
     from common.launch import Heard, departure_clear, retakeoff_clearance_m, shares_site
 
     sc = _site()
@@ -202,33 +219,60 @@ def test_a_late_vehicle_waits_for_the_ones_after_it_that_left_or_leave_now() -> 
     assert not departure_clear(u2, sched, t0, slot_u3 + 5.0, [climbing])
     far_m = retakeoff_clearance_m(u2, u3, sched.params) + 1.0
     away = Heard(u3, (u2.start_m[0], u2.start_m[1] + far_m, 80.0), True, slot_u3)
-    assert departure_clear(u2, sched, t0, slot_u3 + 200.0, [away])
+    assert departure_clear(u2, sched, t0, _turn(sched, "U2", t0, slot_u3 + 200.0), [away])
     down = Heard(u3, u3.home_m, False)
     assert not departure_clear(u2, sched, t0, slot_u3, [down])  # U3's slot is now: it goes first
-    late_too = slot_u3 + sched.params.spacing_s + 1.0
+    late_too = _turn(sched, "U2", t0, slot_u3 + sched.params.spacing_s + 1.0)
     assert departure_clear(u2, sched, t0, late_too, [down])  # U3 is late too: it will judge U2
+    armed = Heard(u3, u3.home_m, False, None, True)
+    assert not departure_clear(u2, sched, t0, late_too, [armed])  # ... unless it is leaving now
     assert departure_clear(u2, sched, t0, t0, [down])  # on time: the slot is the rule
+    # U1 and U3 are 57 m apart, more than their safety radius + margin, but one group: U1 flying out
+    # from its start at 45 degrees passes over U3's, so a late U3 waits for U1 too
     u1 = sc.vehicle("U1")
     assert not shares_site(u1, u3, sched.params.margin_m)
-    assert departure_clear(u3, sched, t0, slot_u3 + 300.0, [Heard(u1, _at(sc, "U1"), True, slot_u3)])
+    assert not departure_clear(u3, sched, t0, _turn(sched, "U3", t0, slot_u3 + 300.0),
+                               [Heard(u1, _at(sc, "U1"), True, slot_u3)])
+
+
+def test_late_vehicles_of_a_group_take_turns_so_they_never_judge_the_site_together() -> None:
+    from common.launch import departure_clear
+
+    sc = _site()
+    sched = launch_schedule(sc)
+    t0 = 0.0
+    late_from = max(s.takeoff_s for s in sched.slots.values()) + 20.0
+    turns: dict[float, list[str]] = {}
+    for step in range(600):
+        t = late_from + 0.5 * step
+        for v in sc.vehicles:
+            if departure_clear(v, sched, t0, t, []):
+                turns.setdefault(t, []).append(v.id)
+    assert turns and all(len(who) == 1 for who in turns.values())  # one vehicle at a time
+    assert {who[0] for who in turns.values()} == {"U1", "U2", "U3"}  # each gets its turns
 
 
 @given(st.integers(0, 2**31 - 1))
 @settings(max_examples=40, deadline=None)
 def test_late_departures_judged_in_any_order_never_leave_two_climbing_beside_each_other(seed: int) -> None:
-    """Random lateness for every vehicle of the site: each leaves at the first step at or after its own
-    (late) readiness that ``departure_clear`` allows, judging the others as the mesh shows them (on
-    the ground, or climbing on the spot for ``climb_s`` and then flying straight out at cruise speed).
-    No vehicle leaves while another one of its site is airborne within ``retakeoff_clearance_m``,
-    unless that one left before it in the order at least the schedule's spacing earlier."""
-    from common.launch import Heard, departure_clear, retakeoff_clearance_m, shares_site
+    """Random lateness for every vehicle of the site (several often ready at the same moment): at each
+    step every ready vehicle judges ``departure_clear`` on the same snapshot (the others on the ground,
+    or climbing on the spot for ``climb_s`` and then flying straight out at cruise speed), and those
+    cleared leave together. No vehicle leaves while another one of its group is airborne, or leaving
+    with it, within ``retakeoff_clearance_m``, unless that one left before it in the order at least the
+    schedule's spacing earlier; and everyone leaves."""
+    from common.launch import Heard, departure_clear, retakeoff_clearance_m
 
     rng = np.random.default_rng(seed)
     sc = _site()
     sched = launch_schedule(sc)
     t0 = 0.0
+    common_late = float(rng.uniform(0.0, 300.0))  # companions that come up together, late
     ready = {v.id: t0 + sched.slot(v.id).takeoff_s + float(rng.choice([0.0, rng.uniform(0.0, 300.0)]))
              for v in sc.vehicles}
+    for vid in ready:
+        if rng.random() < 0.5:
+            ready[vid] = max(ready[vid], common_late)
     left: dict[str, float] = {}
 
     def pos(vid: str, t: float) -> tuple[float, float, float]:
@@ -243,19 +287,27 @@ def test_late_departures_judged_in_any_order_never_leave_two_climbing_beside_eac
 
     t = 0.0
     while len(left) < len(sc.vehicles) and t < 5000.0:
+        going = []
         for v in sc.vehicles:
             if v.id in left or t < ready[v.id]:
                 continue
             heard = [Heard(w, pos(w.id, t), True, left[w.id]) if w.id in left else Heard(w, w.home_m, False)
                      for w in sc.vehicles if w.id != v.id]
             if departure_clear(v, sched, t0, t, heard):
-                for w in sc.vehicles:
-                    if w.id not in left or not shares_site(v, w, sched.params.margin_m):
-                        continue
+                going.append(v)
+        for v in going:
+            for w in sc.vehicles:
+                if w.id == v.id:
+                    continue
+                if w in going:
+                    assert math.dist(v.start_m, w.start_m) >= retakeoff_clearance_m(v, w, sched.params), \
+                        (seed, "together", v.id, w.id, t)
+                elif w.id in left:
                     ahead = sched.slot(w.id).order < sched.slot(v.id).order
                     spaced = t - left[w.id] >= sched.slot(v.id).takeoff_s - sched.slot(w.id).takeoff_s
                     far = math.dist(pos(w.id, t), v.start_m) >= retakeoff_clearance_m(v, w, sched.params)
                     assert (ahead and spaced) or far, (seed, v.id, w.id, t)
-                left[v.id] = t
+        for v in going:
+            left[v.id] = t
         t += 1.0
     assert len(left) == len(sc.vehicles)  # nobody waits for ever
