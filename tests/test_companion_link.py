@@ -314,3 +314,29 @@ def test_an_operator_rtl_on_the_autopilot_pauses_the_link_until_resume(
     link.apply([FollowPath(vp.lines[2:], 2)])
     assert _pump(link, lambda: link.telemetry.flight_mode == "AUTO.MISSION", timeout_s=15.0)
     assert link.stats["uploads_ok"] == 1 and not link.paused
+
+
+def test_a_take_off_waits_on_the_ground_while_the_gate_says_the_site_is_busy(
+    live: tuple[MockFleet, MavlinkAutopilotLink], world: tuple[Scenario, VehiclePlan],
+) -> None:
+    """``takeoff_gate`` (the companion's shared-site check): start() stays disarmed on the ground until
+    it opens, and says it waited (``takeoff_held``, ``takeoff_hold_ms``)."""
+    mock, link = live
+    _, vp = world
+    ap = mock.autopilot("U1")
+    asked: list[bool] = []
+
+    def gate() -> bool:
+        busy = len(asked) < 20  # the site is busy for the first 20 looks
+        if busy:
+            with mock.lock:
+                assert not ap.sim.armed and not ap.sim.airborne  # still on the ground meanwhile
+        asked.append(busy)
+        return not busy
+
+    link.takeoff_gate = gate
+    link.start(vp.lines)
+    assert asked[:20] == [True] * 20 and asked[-1] is False
+    assert link.stats["takeoff_held"] == 1 and link.stats["takeoff_hold_ms"] > 0
+    assert _pump(link, lambda: link.telemetry.flight_mode == "AUTO.MISSION")
+    assert [what for _, what, _ in link.log].count("takeoff_held") == 1
