@@ -74,7 +74,7 @@ class AreaLayout:
     sweep_angle_rad: float
     spacing_m: float
     lines: tuple[Line, ...]
-    pattern: str = "boustrophedon"  # the route actually used: "boustrophedon" | "skip"
+    pattern: str = "boustrophedon"  # the route actually used: "boustrophedon" | "skip" | "ring"
     swath_width_m: float = 0.0
 
     @property
@@ -614,6 +614,8 @@ def layout_area(
     """
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
+    if area.ring_m is not None:
+        return ring_layouts(area, vehicle)[entry % RING_ENTRIES]
     lead = _lead(lead_in_m)
     if needs_pieces(area, vehicle, keep_out):
         return _complex_layouts(area, vehicle, pattern, lead, keep_out, sweep_angle_rad, [entry])[0]
@@ -632,6 +634,8 @@ def layout_alternatives(
     """Every entry/exit alternative of ``area`` for ``vehicle``; ``result[e] == layout_area(..., e)``."""
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
+    if area.ring_m is not None:
+        return ring_layouts(area, vehicle)
     lead = _lead(lead_in_m)
     if needs_pieces(area, vehicle, keep_out):
         return tuple(_complex_layouts(area, vehicle, pattern, lead, keep_out, None, None))
@@ -649,6 +653,8 @@ def layouts_at_angle(
     (an online re-layout round obstacles tries several angles: ``companion.relayout``)."""
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
+    if area.ring_m is not None:  # an orbit has no line direction
+        return ring_layouts(area, vehicle)
     lead = _lead(lead_in_m)
     if needs_pieces(area, vehicle, keep_out):
         return tuple(_complex_layouts(area, vehicle, pattern, lead, keep_out,
@@ -657,6 +663,53 @@ def layouts_at_angle(
     sw = _sweep(_polygon(area), float(sweep_angle_rad) % math.pi, spacing, swath, lead)
     return tuple(_turns_kept_out(_build(area, vehicle, sw, range(n_entries(sw.n)), pattern, spacing, swath),
                                  vehicle, keep_out))
+
+
+# ------------------------------------------------------------------------------- ring areas
+RING_CLEARANCE_M = 14.0
+"""A ring area's orbit keeps this much above ``R^s`` from the obstacle's surface: the pre-plan's
+keep-out margin round known obstacles (``common.keepout.KEEP_OUT_MARGIN_M``, 12 m) and 2 m for the
+orbit's tracking error, so neither the pre-plan's routing nor the in-flight correction moves it."""
+RING_ENTRIES = 4
+"""Entry alternatives of a ring: the orbit starts at one of this many points, a quarter turn apart."""
+RING_SAMPLE_RAD = math.radians(5.0)
+
+
+def ring_radius_m(area: Area, vehicle: Vehicle) -> float:
+    """The orbit ``vehicle`` flies a ring area at: ``keep_clear + R^s +`` :data:`RING_CLEARANCE_M`,
+    at least its turn radius."""
+    if area.ring_m is None:
+        raise ValueError(f"area {area.id} is not a ring")
+    return max(float(area.ring_m[2]) + vehicle.safety_radius_m + RING_CLEARANCE_M, vehicle.turn_radius_m)
+
+
+def ring_band_m(area: Area, vehicle: Vehicle) -> tuple[float, float]:
+    """The annulus ``(inner, outer)`` round a ring area's centre that ``vehicle``'s orbit maps."""
+    r = ring_radius_m(area, vehicle)
+    return max(0.0, r - 0.5 * vehicle.swath_width_m), r + 0.5 * vehicle.swath_width_m
+
+
+def ring_layouts(area: Area, vehicle: Vehicle) -> tuple[AreaLayout, ...]:
+    """A ring area's :data:`RING_ENTRIES` alternatives: one curved mapping line, a full counter-clockwise
+    lap of :func:`ring_radius_m` at the area's altitude from entry ``k`` at angle ``k pi / 2``, a
+    little more than a lap (half a swath) so the swath's flat ends overlap."""
+    if area.ring_m is None:
+        raise ValueError(f"area {area.id} is not a ring")
+    cx, cy = float(area.ring_m[0]), float(area.ring_m[1])
+    r = ring_radius_m(area, vehicle)
+    z = float(area.altitude_m)
+    sweep = 2.0 * math.pi + 0.5 * vehicle.swath_width_m / r
+    n = max(8, math.ceil(sweep / RING_SAMPLE_RAD))
+    out = []
+    for k in range(RING_ENTRIES):
+        a0 = 0.5 * math.pi * k
+        t = a0 + np.linspace(0.0, sweep, n + 1)
+        path = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t), np.full(n + 1, z)])
+        line = Line("mapping", area.id, tuple(path[0]), tuple(path[-1]),
+                    wrap_angle(float(t[0]) + 0.5 * math.pi), wrap_angle(float(t[-1]) + 0.5 * math.pi),
+                    path_m=path)
+        out.append(AreaLayout(area.id, vehicle.id, k, 0.0, 0.0, (line,), "ring", vehicle.swath_width_m))
+    return tuple(out)
 
 
 # ------------------------------------------------------------- non-convex areas, holes, keep-outs
@@ -1319,19 +1372,52 @@ def mappable_area_m2(area: Area, obstacles: Sequence[Obstacle], resolution_m: fl
     return float(_mappable_cells(area, obstacles, resolution_m)[2].sum()) * resolution_m * resolution_m
 
 
-def reach_mask(gx: FloatArray, gy: FloatArray, area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle]
-               ) -> NDArray[np.bool_]:
-    """Which ground points ``(gx, gy)`` ``vehicle``'s swath can reach at ``area``'s altitude while keeping
-    its ``R^s``: no nearer an obstacle's axis than its keep-out radius there less half the swath (the
-    rest is ground no flight of this vehicle can map: :func:`reachable_fraction`)."""
-    poly = np.asarray(area.polygon_m, dtype=float)
-    lo, hi = poly.min(axis=0), poly.max(axis=0)
-    reach = np.ones(np.shape(gx), dtype=bool)
+REACH_MARGIN_M = RING_CLEARANCE_M
+"""What a flight can reach keeps this much above ``R^s`` from every obstacle's surface (the clearance a
+planned flight keeps: :data:`RING_CLEARANCE_M`); ground nearer is labelled ``keep_out``."""
+
+
+def keep_out_discs_m(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
+                     margin_m: float = REACH_MARGIN_M) -> list[tuple[float, float, float]]:
+    """``(cx, cy, r)`` round each obstacle that ``vehicle`` at ``area``'s altitude keeps its centre out of
+    to stay ``R^s + margin_m`` from its surface (:func:`keep_out_radius_m`; none where it passes clear)."""
+    out = []
     for ob in obstacles:
-        near = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m) - 0.5 * vehicle.swath_width_m
-        if _disc_reaches(ob, near, lo, hi):
-            reach &= np.hypot(gx - float(ob.center_m[0]), gy - float(ob.center_m[1])) >= near
-    return reach
+        r = keep_out_radius_m(ob, area.altitude_m, vehicle.safety_radius_m + margin_m)
+        if r > 0.0:
+            out.append((float(ob.center_m[0]), float(ob.center_m[1]), r))
+    return out
+
+
+def reach_geometry(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
+                   margin_m: float = REACH_MARGIN_M) -> shapely.Geometry | None:
+    """The ground round ``area`` that ``vehicle``'s swath can reach at the area's altitude: within half a
+    swath of a point outside every keep-out disc (:func:`keep_out_discs_m`), i.e. the free space grown
+    by half a swath (exact for overlapping discs too). None: nothing near the area is kept out."""
+    w2 = 0.5 * vehicle.swath_width_m
+    poly = np.asarray(area.polygon_m, dtype=float)
+    lo, hi = poly.min(axis=0) - 2.0 * w2, poly.max(axis=0) + 2.0 * w2
+    discs = [d for d in keep_out_discs_m(area, vehicle, obstacles, margin_m)
+             if d[2] > w2 and not (d[0] + d[2] < lo[0] or d[0] - d[2] > hi[0]
+                                   or d[1] + d[2] < lo[1] or d[1] - d[2] > hi[1])]
+    if not discs:
+        return None
+    blocked = shapely.union_all([shapely.Point(x, y).buffer(r, quad_segs=32) for x, y, r in discs])
+    free = shapely.box(lo[0] - w2, lo[1] - w2, hi[0] + w2, hi[1] + w2).difference(blocked)
+    return free.buffer(w2, quad_segs=32)
+
+
+def reach_mask(gx: FloatArray, gy: FloatArray, area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
+               margin_m: float = REACH_MARGIN_M) -> NDArray[np.bool_]:
+    """Which ground points ``(gx, gy)`` ``vehicle``'s swath can reach at ``area``'s altitude while keeping
+    ``R^s + margin_m`` from every obstacle (:func:`reach_geometry`; the rest is ground no flight of this
+    vehicle can map: :func:`reachable_fraction`)."""
+    geom = reach_geometry(area, vehicle, obstacles, margin_m)
+    if geom is None:
+        return np.ones(np.shape(gx), dtype=bool)
+    shapely.prepare(geom)
+    return np.asarray(shapely.intersects_xy(geom, np.asarray(gx, dtype=float), np.asarray(gy, dtype=float)),
+                      dtype=bool)
 
 
 def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacle],
@@ -1339,8 +1425,9 @@ def reachable_fraction(area: Area, vehicle: Vehicle, obstacles: Sequence[Obstacl
     """How much of ``area``'s mappable part (its polygon less the obstacles' footprints, as the run
     report measures it) ``vehicle`` can map at all while keeping its ``R^s``: flying at the area's
     altitude its swath reaches no nearer an obstacle's axis than the keep-out radius there
-    (:func:`keep_out_radius_m`) less half the swath. An upper bound of the area's coverage by that
-    vehicle, whatever way round it flies (raster of ``resolution_m`` cells)."""
+    (:func:`keep_out_radius_m`, with :data:`REACH_MARGIN_M`) less half the swath (:func:`reach_geometry`).
+    An upper bound of the area's coverage by that vehicle, whatever way round it flies (raster of
+    ``resolution_m`` cells)."""
     gx, gy, mappable = _mappable_cells(area, obstacles, resolution_m)
     reach = reach_mask(gx, gy, area, vehicle, obstacles)
     n = int(mappable.sum())

@@ -22,6 +22,7 @@ closed rings, exteriors counter-clockwise and holes clockwise.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -31,8 +32,9 @@ from numpy.typing import NDArray
 from shapely.geometry import MultiPolygon, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
+from common.coverage import REACH_MARGIN_M, keep_out_discs_m
 from common.geojson import feature_collection, gap_features
-from common.types import Origin
+from common.types import Area, Obstacle, Origin, Vehicle
 
 REASONS = ("keep_out", "abandoned", "skipped_line", "unflown")
 """Why ground is unmapped, in the order a cell takes them: ``keep_out`` (no capable vehicle's swath can
@@ -203,3 +205,37 @@ def convex_pieces(
         else:
             keep.append(c)
     return keep, dropped
+
+
+# ---- the check that keep-out ground is truly out of reach ----------------------------------------------
+CHECK_SPACING_M = 4.0
+""":func:`confirm_unreachable` samples a gap on a grid of this spacing (at most :data:`CHECK_MAX_POINTS`)."""
+CHECK_MAX_POINTS = 2000
+
+
+def confirm_unreachable(gap: Polygon, area: Area, vehicles: Sequence[Vehicle], obstacles: Sequence[Obstacle],
+                        margin_m: float = REACH_MARGIN_M) -> float:
+    """The share of ``gap``'s sample points that no vehicle able to map ``area`` can cover: for each, the
+    disc of half its swath round the point lies wholly inside the union of its keep-out discs (``R^s +
+    margin_m`` from every obstacle's surface at the area's altitude), so no safe pose of it has the
+    point under its swath. Independent of :func:`common.coverage.reach_geometry` (point by point, by
+    difference rather than by growing the free space); 1.0 confirms a ``keep_out`` gap."""
+    x0, y0, x1, y1 = gap.bounds
+    step = max(CHECK_SPACING_M, math.sqrt(max(gap.area, 1.0) / CHECK_MAX_POINTS))
+    gx, gy = np.meshgrid(np.arange(x0 + 0.5 * step, x1, step), np.arange(y0 + 0.5 * step, y1, step))
+    inside = shapely.contains_xy(gap, gx, gy)
+    pts = shapely.points(gx[inside], gy[inside])
+    if len(pts) == 0:
+        pts = np.array([gap.representative_point()], dtype=object)
+    out = np.ones(len(pts), dtype=bool)
+    for v in vehicles:
+        if not area.mappable_by(v):
+            continue
+        discs = [shapely.Point(x, y).buffer(r, quad_segs=32)
+                 for x, y, r in keep_out_discs_m(area, v, obstacles, margin_m)]
+        if not discs:
+            return 0.0
+        blocked = shapely.union_all(discs)
+        free = shapely.difference(shapely.buffer(pts, 0.5 * v.swath_width_m, quad_segs=16), blocked)
+        out &= shapely.area(free) <= 1e-6 * v.swath_width_m**2
+    return float(out.mean())

@@ -154,7 +154,7 @@ _CAMERA_REQUIRED = ("sensor_width", "sensor_height", "image_width", "image_heigh
 _DEFAULT_FRONT_OVERLAP = 0.6
 _CAMERA_OR_SWATH = ("give a camera or a swath_width, not both (with a camera the swath is its footprint at "
                     "the altitude of the areas it maps)")
-_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap", "holes", "gsd")
+_AREA_KEYS = ("id", "polygon", "altitude", "sensors", "overlap", "holes", "gsd", "ring")
 _NO_FLY_KEYS = ("id", "polygon", "holes")
 _KEY_TARGET_KEYS = ("id", "position", "sensors", "survey_radius", "survey_time")
 _OBSTACLE_KEYS = ("id", "center", "radius", "height")
@@ -933,10 +933,28 @@ class _ScenarioParser:
             overlap = self.r.number(m["overlap"], _join(path, "overlap"), ge=0.0, le=MAX_OVERLAP,
                                     rule=f"in [0, {_fmt(MAX_OVERLAP)}]")
         holes = self.holes(m.get("holes"), _join(path, "holes"), polygon) if "holes" in m else ()
+        ring = self.ring(m["ring"], _join(path, "ring")) if "ring" in m else None
         if aid is None or polygon is None or altitude is None or sensors is None or overlap is None \
-                or holes is None:
+                or holes is None or ("ring" in m and ring is None):
             return None
-        return Area(aid, polygon, altitude, sensors, overlap, holes, gsd)
+        return Area(aid, polygon, altitude, sensors, overlap, holes, gsd, ring)
+
+    def ring(self, value: Any, path: str) -> tuple[float, float, float] | None:
+        """An area's ``ring: {center: [x, y], keep_clear: m}``: flown as an orbit round the centre."""
+        m = self.r.mapping(value, path)
+        if m is None:
+            return None
+        self.r.keys(m, path, ("center", "keep_clear"), required=("center", "keep_clear"))
+        c = m.get("center")
+        if not (isinstance(c, list) and len(c) == 2):
+            self.f.add(_join(path, "center"), "must be [x, y] (m)")
+            return None
+        x = self.r.number(c[0], _join(_join(path, "center"), 0))
+        y = self.r.number(c[1], _join(_join(path, "center"), 1))
+        keep = self.r.number(m["keep_clear"], _join(path, "keep_clear"), ge=0.0)
+        if x is None or y is None or keep is None:
+            return None
+        return (float(x), float(y), float(keep))
 
     def _target_gsd(self, m: Mapping[str, Any], path: str) -> float | None:
         """An area's ``gsd`` (cm/px), the alternative to its ``altitude``."""
@@ -1444,6 +1462,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         }
         if a.holes_m:
             ad["holes"] = [[[_num(x), _num(y)] for x, y in h] for h in a.holes_m]
+        if a.ring_m is not None:
+            ad["ring"] = {"center": [_num(a.ring_m[0]), _num(a.ring_m[1])], "keep_clear": _num(a.ring_m[2])}
         out["areas"].append(ad)
     out["key_targets"] = [
         {

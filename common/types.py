@@ -83,6 +83,10 @@ class Area:
     overlap: float = 0.2
     holes_m: tuple[tuple[Vec2, ...], ...] = ()  # each clockwise after validation, inside the polygon
     gsd_cm_px: float | None = None  # the target GSD the altitude was derived from (a camera's), if given
+    ring_m: tuple[float, float, float] | None = None
+    """``(cx, cy, keep_clear)``: the area is flown as one orbit round ``(cx, cy)`` (an obstacle's axis
+    whose radius is ``keep_clear``) rather than in lines, each vehicle at its own radius
+    (``common.coverage.ring_radius_m``): a follow-up maps the ground beside an obstacle this way."""
 
     def mappable_by(self, vehicle: Vehicle) -> bool:
         return bool(self.sensors & vehicle.sensors)

@@ -17,17 +17,79 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+import shapely
+
+from common.adversarial import adversarial_scenario
+from common.coverage import reach_geometry
 from common.errors import ScenarioError
 from common.scenario import resolve_scenario
-from common.types import Scenario
+from common.types import Area, Scenario
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, preplan, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, safety_scenario
-from gcs.followup import followup_scenario
+from gcs.followup import best_ring, followup_scenario, ring_band_m
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult
-from sitl_mock.report import CombinedCoverage, build_report, combined_coverage
+from sitl_mock.report import CombinedCoverage, ReportParams, _Measure, build_report, combined_coverage
 
 TARGET = 0.995
 """The coverage a follow-up aims for, per area, of the part of the mappable ground physics allows."""
+
+
+@dataclass(frozen=True)
+class ShapelyCoverage:
+    """An area's coverage measured apart from the report's raster: the union of the flown swaths
+    (shapely buffers of the sensor-on tracks, flat ends) over the fleet-reachable mappable ground."""
+
+    first: float  # of the reachable part, the first flight
+    combined: float  # of the reachable part, both flights
+    left_m2: float  # reachable ground neither flight covered
+    left_beside_m2: float  # of it, inside the band the best ring round an obstacle maps
+
+
+def _swaths(res: SimResult, area: Area) -> shapely.Geometry:
+    m, p = _Measure(res), ReportParams()
+    parts = []
+    for i, v in enumerate(res.scenario.vehicles):
+        if not area.mappable_by(v):
+            continue
+        for tr in m.tracks(area, i, m.sensor_on(area, i, p, False)):
+            if len(tr) >= 2:
+                parts.append(shapely.LineString(tr).buffer(0.5 * v.swath_width_m, cap_style="flat"))
+    return shapely.union_all(parts) if parts else shapely.Polygon()
+
+
+def shapely_coverage(first: SimResult, followup: SimResult | None) -> dict[str, ShapelyCoverage]:
+    """Per area of ``first``'s scenario (:class:`ShapelyCoverage`); the reachable part is the mappable
+    ground (polygon less holes and obstacle footprints) within some capable vehicle's
+    ``common.coverage.reach_geometry``."""
+    sc = first.scenario
+    out: dict[str, ShapelyCoverage] = {}
+    for area in sc.areas:
+        ground = shapely.Polygon(area.polygon_m, area.holes_m)
+        for ob in sc.obstacles:
+            ground = ground.difference(shapely.Point(ob.center_m[0], ob.center_m[1]).buffer(ob.radius_m))
+        reach = []
+        for v in sc.vehicles:
+            if area.mappable_by(v):
+                g = reach_geometry(area, v, sc.obstacles)
+                reach.append(ground if g is None else ground.intersection(g))
+        target = shapely.union_all(reach) if reach else shapely.Polygon()
+        if target.area <= 0.0:
+            out[area.id] = ShapelyCoverage(1.0, 1.0, 0.0, 0.0)
+            continue
+        one = _swaths(first, area)
+        both = one if followup is None else one.union(_swaths(followup, area))
+        left = target.difference(both)
+        beside = []
+        for ob in sc.obstacles:
+            pick = best_ring(area, ob, sc.vehicles)
+            if pick is not None:
+                inner, outer = ring_band_m(pick[1], pick[0])
+                beside.append(shapely.Point(ob.center_m[0], ob.center_m[1]).buffer(outer + 20.0))
+        near = left.intersection(shapely.union_all(beside)).area if beside else 0.0
+        out[area.id] = ShapelyCoverage(target.intersection(one).area / target.area,
+                                       target.intersection(both).area / target.area, left.area, near)
+    return out
 
 
 @dataclass(frozen=True)
@@ -39,6 +101,7 @@ class FollowupRun:
     followup_makespan_s: float | None  # None: nothing to re-fly
     areas: dict[str, CombinedCoverage]
     followup_safety_violations: int
+    independent: dict[str, ShapelyCoverage] = None  # type: ignore[assignment]
 
     @property
     def worst_first(self) -> float:
@@ -72,16 +135,17 @@ class FollowupRun:
 
 def followup_run(
     scenario: Scenario, first: SimResult, *, generations: int = DEFAULT_PREPLAN_GENERATIONS,
-    params: SimParams | None = None,
+    params: SimParams | None = None, rings: bool = True,
 ) -> FollowupRun:
     """Re-fly ``first``'s gaps (see the module doc) and measure the coverage of both flights."""
     report = build_report(first)
     gaps = [g for a in report["areas"].values() for g in a["gaps"]]
     keep_out = sum(1 for g in gaps if g["reason"] == "keep_out")
     try:
-        follow = followup_scenario(scenario, report)
+        follow = followup_scenario(scenario, report, rings=rings)
     except ScenarioError:  # no gaps, or nothing that can be re-flown
-        return FollowupRun(scenario.name, len(gaps), keep_out, 0, None, combined_coverage(first, first), 0)
+        return FollowupRun(scenario.name, len(gaps), keep_out, 0, None, combined_coverage(first, first), 0,
+                           shapely_coverage(first, None))
     plan, _ = preplan(follow.scenario, seed=scenario.seed, generations=generations)
     fac = factory_for(follow.scenario, True)
     second = FleetSim(follow.scenario, plan, seed=scenario.seed, params=params, agent_factory=fac,
@@ -89,21 +153,51 @@ def followup_run(
     rep2 = build_report(second)
     return FollowupRun(scenario.name, len(gaps), keep_out, len(follow.scenario.areas),
                        float(rep2["makespan_s"]), combined_coverage(first, second),
-                       int(rep2["safety_violations"]))
+                       int(rep2["safety_violations"]), shapely_coverage(first, second))
 
 
-def builtin_run(name: str, generations: int = DEFAULT_PREPLAN_GENERATIONS) -> FollowupRun:
+def builtin_run(name: str, generations: int = DEFAULT_PREPLAN_GENERATIONS, rings: bool = True) -> FollowupRun:
     sc = resolve_scenario(name)
     first = simulate(sc, preplan_generations=generations, agent_factory=factory_for(sc, True))
-    return followup_run(sc, first, generations=generations)
+    return followup_run(sc, first, generations=generations, rings=rings)
 
 
-def safety_run(index: int, config: SafetyConfig | None = None) -> FollowupRun:
+def safety_run(index: int, config: SafetyConfig | None = None, rings: bool = True) -> FollowupRun:
     cfg = config or SafetyConfig()
     sc, plan = safety_scenario(cfg, index)
     fac = factory_for(sc, True)
     first = FleetSim(sc, plan, seed=sc.seed, agent_factory=fac, agent_kind=fac.agent_kind).run()
-    return followup_run(sc, first, generations=cfg.generations)
+    return followup_run(sc, first, generations=cfg.generations, rings=rings)
+
+
+def adversarial_run(family: str, index: int, generations: int = 40, rings: bool = True) -> FollowupRun:
+    sc = adversarial_scenario(family, index)
+    first = simulate(sc, preplan_generations=generations, agent_factory=factory_for(sc, True))
+    return followup_run(sc, first, generations=generations, rings=rings)
+
+
+def independent_table(runs: Sequence[FollowupRun]) -> str:
+    """Per run, the worst area by the shapely measure (of the fleet-reachable part)."""
+    rows = ["| scenario | worst area first (shapely, of reachable) | after follow-up | left m^2 "
+            "| of it beside an obstacle |", "|---|---|---|---|---|"]
+    for r in runs:
+        ind = r.independent or {}
+        if not ind:
+            continue
+        w1 = min(c.first for c in ind.values())
+        w2 = min(c.combined for c in ind.values())
+        left = sum(c.left_m2 for c in ind.values())
+        near = sum(c.left_beside_m2 for c in ind.values())
+        rows.append(f"| {r.scenario} | {w1:.4f} | {w2:.4f} | {left:.0f} | "
+                    f"{0 if left == 0 else 100 * near / left:.0f} % |")
+    firsts = [min(c.first for c in r.independent.values()) for r in runs if r.independent]
+    afters = [min(c.combined for c in r.independent.values()) for r in runs if r.independent]
+    if firsts:
+        rows.append(f"\n{len(firsts)} runs. Worst area first flight: min {min(firsts):.4f}, median "
+                    f"{float(np.median(firsts)):.4f}; after the follow-up: min {min(afters):.4f}, median "
+                    f"{float(np.median(afters)):.4f}; runs with every area >= 0.995 after: "
+                    f"{sum(a >= TARGET for a in afters)} of {len(afters)}.")
+    return "\n".join(rows)
 
 
 def table(runs: Sequence[FollowupRun]) -> str:
@@ -131,11 +225,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="a built-in scenario (repeatable; default paper-4x12 unless --safety)")
     ap.add_argument("--safety", type=int, default=0, metavar="N", help="comap-sim safety's scenarios")
     ap.add_argument("--first", type=int, default=0, metavar="K", help="the first safety scenario")
+    ap.add_argument("--adversarial", action="append", default=[], metavar="FAMILY:N",
+                    help="the first N scenarios of a common.adversarial family (repeatable)")
+    ap.add_argument("--no-rings", action="store_true",
+                    help="the follow-up without rings round obstacles and without known obstacles")
     args = ap.parse_args(argv)
-    names = args.builtin if args.builtin is not None else ([] if args.safety else ["paper-4x12"])
-    runs = [builtin_run(n) for n in names]
-    runs += [safety_run(k) for k in range(args.first, args.first + max(0, args.safety))]
+    rings = not args.no_rings
+    names = args.builtin if args.builtin is not None else (
+        [] if args.safety or args.adversarial else ["paper-4x12"])
+    runs = [builtin_run(n, rings=rings) for n in names]
+    runs += [safety_run(k, rings=rings) for k in range(args.first, args.first + max(0, args.safety))]
+    for spec in args.adversarial:
+        fam, _, n = spec.partition(":")
+        runs += [adversarial_run(fam, k, rings=rings) for k in range(int(n or 1))]
     print(table(runs))
+    print()
+    print(independent_table(runs))
     return 0
 
 

@@ -18,13 +18,24 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import shapely
 from shapely.geometry import Point, Polygon
+from shapely.geometry.base import BaseGeometry
 
-from common.coverage import keep_out_radius_m
+from common.coverage import keep_out_radius_m, ring_band_m
 from common.errors import Fault, ScenarioError
-from common.gaps import FOLLOWUP_MIN_PIECE_M2, REASONS, convex_pieces, gap_shape, polygons_of
+from common.gaps import (
+    FOLLOWUP_MARGIN_M,
+    FOLLOWUP_MIN_PIECE_M2,
+    REASONS,
+    confirm_unreachable,
+    convex_pieces,
+    gap_shape,
+    polygons_of,
+)
+from common.keepout import KEEP_OUT_MARGIN_M
 from common.scenario import parse_scenario, scenario_to_dict
-from common.types import Area, Scenario
+from common.types import Area, Obstacle, Scenario, Vehicle
 
 NOT_REFLOWN = ("keep_out",)
 """Gap reasons a follow-up does not re-fly (physics: no flight keeping ``R^s`` reaches them)."""
@@ -85,22 +96,96 @@ def _rounded(poly: Polygon) -> Polygon:
     return hull if isinstance(hull, Polygon) else poly
 
 
-def keep_out_discs(scenario: Scenario, area: Area) -> list[Polygon]:
+def keep_out_discs(scenario: Scenario, area: Area, margin_m: float = KEEP_OUT_MARGIN_M) -> list[Polygon]:
     """Round each obstacle, the disc that every vehicle able to map ``area`` must keep its centre out of
-    at the area's altitude (the smallest keep-out radius among them: ``common.coverage.keep_out_radius_m``):
-    the ground beyond it is flyable by some capable vehicle (a multirotor with a small ``R^s`` beside a
-    tower a fixed wing must keep far from), so it is re-flown."""
+    at the area's altitude, ``R^s + margin_m`` from its surface (the pre-plan's keep-out round a known
+    obstacle; the smallest among them: ``common.coverage.keep_out_radius_m``): the ground beyond it is
+    flyable by some capable vehicle (a multirotor with a small ``R^s`` beside a tower a fixed wing must
+    keep far from), so its lines are re-flown; the ground nearer is a ring's (:func:`ring_areas`)."""
     capable = [v for v in scenario.vehicles if area.mappable_by(v)]
     out = []
     for ob in scenario.obstacles:
-        r = min((keep_out_radius_m(ob, area.altitude_m, v.safety_radius_m) for v in capable), default=0.0)
+        r = min((keep_out_radius_m(ob, area.altitude_m, v.safety_radius_m + margin_m) for v in capable),
+                default=0.0)
         if r > 0.0:
             out.append(Point(ob.center_m[0], ob.center_m[1]).buffer(r, quad_segs=16))
     return out
 
 
+def best_ring(area: Area, obstacle: Obstacle, vehicles: Sequence[Vehicle]) -> tuple[Vehicle, Area] | None:
+    """The ring round ``obstacle`` for ``area`` (``Area.ring_m``: each vehicle orbits at its own radius,
+    ``common.coverage.ring_radius_m``) and the capable vehicle whose orbit's swath reaches nearest the
+    obstacle (ties: the wider band); None without a capable vehicle."""
+    cx, cy = float(obstacle.center_m[0]), float(obstacle.center_m[1])
+    ring = replace(area, ring_m=(cx, cy, float(obstacle.radius_m)))
+    capable = [v for v in vehicles if area.mappable_by(v)]
+    if not capable:
+        return None
+    best = min(capable, key=lambda v: (ring_band_m(ring, v)[0], -ring_band_m(ring, v)[1]))
+    return best, ring
+
+
+def ring_covers(ring: Area, gap: BaseGeometry) -> bool:
+    """Whether the ring area's ground overlaps ``gap``."""
+    return bool(Polygon(ring.polygon_m, ring.holes_m).intersects(gap))
+
+
+def ring_ground(area: Area, ring: Area, vehicle: Vehicle) -> BaseGeometry:
+    """The ground of ``area`` that ``vehicle``'s orbit of ``ring`` maps: its band, inside the area."""
+    assert ring.ring_m is not None
+    c = Point(ring.ring_m[0], ring.ring_m[1])
+    inner, outer = ring_band_m(ring, vehicle)
+    band = c.buffer(outer, quad_segs=16)
+    if inner > 0.0:
+        band = band.difference(c.buffer(inner, quad_segs=16))
+    return band.intersection(Polygon(area.polygon_m))
+
+
+def _ring_polygon(ground: BaseGeometry) -> tuple[tuple[tuple[float, float], ...],
+                                                  tuple[tuple[tuple[float, float], ...], ...]] | None:
+    """A ring area's polygon and holes (cm grid) from the ground its orbit maps: the largest piece."""
+    parts = polygons_of(ground)
+    if not parts:
+        return None
+    big = shapely.geometry.polygon.orient(max(parts, key=lambda p: p.area).simplify(0.05), 1.0)
+    if not isinstance(big, Polygon) or big.is_empty:
+        return None
+
+    def ring(coords: Any) -> tuple[tuple[float, float], ...]:
+        pts = [(round(float(x), 2), round(float(y), 2)) for x, y in coords]
+        return tuple(pts[:-1] if pts[0] == pts[-1] else pts)
+
+    return ring(big.exterior.coords), tuple(ring(h.coords) for h in big.interiors)
+
+
+def ring_areas(scenario: Scenario, area: Area, gaps: BaseGeometry, taken: set[str],
+               min_area_m2: float = FOLLOWUP_MIN_PIECE_M2) -> tuple[list[Area], BaseGeometry]:
+    """The ring areas that re-fly ``gaps`` (ground of ``area`` to re-fly) beside the obstacles: one per
+    obstacle whose best ring (:func:`best_ring`) maps at least ``min_area_m2`` of them, its polygon the
+    ground that ring maps. Returns them and the ground they map (shrunk by the follow-up margin: the
+    pieces re-fly its edges too)."""
+    out: list[Area] = []
+    mapped: list[BaseGeometry] = []
+    for ob in scenario.obstacles:
+        pick = best_ring(area, ob, scenario.vehicles)
+        if pick is None:
+            continue
+        vehicle, ring = pick
+        ground = ring_ground(area, ring, vehicle)
+        if ground.is_empty or ground.intersection(gaps).area < min_area_m2:
+            continue
+        shape = _ring_polygon(ground)
+        if shape is None:
+            continue
+        rid = _unique_id(f"{area.id}-ring-{ob.id}", taken)
+        out.append(replace(ring, id=rid, polygon_m=shape[0], holes_m=shape[1]))
+        mapped.append(ground.buffer(-FOLLOWUP_MARGIN_M))
+    return out, (shapely.union_all(mapped) if mapped else Polygon())
+
+
 def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = FOLLOWUP_MIN_PIECE_M2,
-                      airframe_dirs: Sequence[Path] | None = None, avoid_keep_outs: bool = True) -> FollowUp:
+                      airframe_dirs: Sequence[Path] | None = None, avoid_keep_outs: bool = True,
+                      rings: bool = True) -> FollowUp:
     """The follow-up of ``scenario`` that re-flies ``report``'s gaps; :class:`ScenarioError` (a field
     named ``report....``) for a report of another scenario, without gaps, or with nothing to re-fly."""
     areas = _check_report(scenario, report)
@@ -116,24 +201,42 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
             continue
         area_poly = Polygon(area.polygon_m)
         avoid = keep_out_discs(scenario, area) if avoid_keep_outs else []
+        shapes: list[tuple[int, Mapping[str, Any], Polygon]] = []
         for k, gap in enumerate(entry["gaps"]):
             path = f"report.areas.{area.id}.gaps[{k}]"
             if not isinstance(gap, Mapping) or gap.get("reason") not in REASONS:
                 raise _fail(f"{path}.reason", f"must be one of {list(REASONS)}")
             try:
-                shape = gap_shape(gap)
+                shapes.append((k, gap, gap_shape(gap)))
             except (ValueError, TypeError) as exc:
                 raise _fail(path, str(exc)) from None
-            n_gaps += 1
+        n_gaps += len(shapes)
+        refly = [sh for _, g, sh in shapes if g["reason"] not in NOT_REFLOWN]
+        laid, by_rings = ring_areas(scenario, area, shapely.union_all(refly), taken, min_piece_m2) \
+            if refly and avoid_keep_outs and rings else ([], Polygon())
+        for ring in laid:
+            pieces[ring.id] = area.id
+            new_areas.append(ring)
+        for k, gap, shape in shapes:
             record: dict[str, Any] = {"area": area.id, "index": k, "reason": gap["reason"],
                                       "area_m2": round(shape.area, 1), "pieces": []}
             gaps_out.append(record)
             if gap["reason"] in NOT_REFLOWN:
-                notes.append(f"{area.id} gap {k} ({shape.area:.0f} m^2) is {gap['reason']}: not re-flown")
+                share = confirm_unreachable(shape, area, scenario.vehicles, scenario.obstacles)
+                record["unreachable_confirmed"] = round(share, 4)
+                notes.append(f"{area.id} gap {k} ({shape.area:.0f} m^2) is {gap['reason']}: not re-flown "
+                             f"(no capable airframe's swath reaches {100 * share:.0f} % of it safely)")
                 continue
-            keep, dropped = convex_pieces(shape, area_poly, min_area_m2=min_piece_m2, avoid=avoid)
-            for d in dropped:
-                notes.append(f"{area.id} gap {k}: a piece of {d.area:.0f} m^2 (< {min_piece_m2:g}) dropped")
+            record["pieces"].extend(r.id for r in laid if ring_covers(r, shape))
+            rest = shape.difference(by_rings)
+            keep: list[Polygon] = []
+            for part in polygons_of(rest):
+                if part.area < min_piece_m2:
+                    continue
+                got, dropped = convex_pieces(part, area_poly, min_area_m2=min_piece_m2, avoid=avoid)
+                keep.extend(got)
+                notes.extend(f"{area.id} gap {k}: a piece of {d.area:.0f} m^2 (< {min_piece_m2:g}) dropped"
+                             for d in dropped)
             for piece in keep:
                 piece = _rounded(piece)
                 n_area = sum(1 for a in pieces.values() if a == area.id)
@@ -146,7 +249,10 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
         raise _fail("report.areas", "no gaps: every area's mappable part was mapped, nothing to re-fly")
     if not new_areas:
         raise _fail("report.areas", "no gap can be re-flown: " + "; ".join(notes))
-    follow = replace(scenario, name=f"{scenario.name}-followup", areas=tuple(new_areas), key_targets=())
+    # the first flight met the obstacles: the follow-up's pre-plan keeps out of them (known obstacles)
+    known = scenario.obstacles if avoid_keep_outs and rings else scenario.known_obstacles
+    follow = replace(scenario, name=f"{scenario.name}-followup", areas=tuple(new_areas), key_targets=(),
+                     known_obstacles=known)
     # the contract's checks (convex, inside the region, ...)
     follow = parse_scenario(scenario_to_dict(follow), airframe_dirs=airframe_dirs)
     return FollowUp(follow, pieces, gaps_out, notes)
