@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -233,11 +234,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     rings = not args.no_rings
     names = args.builtin if args.builtin is not None else (
         [] if args.safety or args.adversarial else ["paper-4x12"])
-    runs = [builtin_run(n, rings=rings) for n in names]
-    runs += [safety_run(k, rings=rings) for k in range(args.first, args.first + max(0, args.safety))]
+    jobs: list[tuple[str, Callable[..., FollowupRun], tuple[Any, ...]]] = [
+        (n, builtin_run, (n,)) for n in names]
+    jobs += [(f"safety-s{k}", safety_run, (k,)) for k in range(args.first, args.first + max(0, args.safety))]
     for spec in args.adversarial:
-        fam, _, n = spec.partition(":")
-        runs += [adversarial_run(fam, k, rings=rings) for k in range(int(n or 1))]
+        fam, _, count = spec.partition(":")
+        jobs += [(f"{fam}-{k}", adversarial_run, (fam, k)) for k in range(int(count or 1))]
+    runs = []
+    for name, job, job_args in jobs:
+        run = job(*job_args, rings=rings)
+        runs.append(run)
+        ind = run.independent or {}
+        print(f"{name}: worst area first {min((c.first for c in ind.values()), default=1.0):.4f}, after "
+              f"{min((c.combined for c in ind.values()), default=1.0):.4f} (shapely, of reachable)",
+              file=sys.stderr, flush=True)
     print(table(runs))
     print()
     print(independent_table(runs))

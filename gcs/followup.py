@@ -22,8 +22,8 @@ import shapely
 from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from common.coverage import keep_out_radius_m, ring_band_m
-from common.errors import Fault, ScenarioError
+from common.coverage import keep_out_radius_m, layout_alternatives, ring_band_m
+from common.errors import Fault, GeometryError, ScenarioError
 from common.gaps import (
     FOLLOWUP_MARGIN_M,
     FOLLOWUP_MIN_PIECE_M2,
@@ -33,7 +33,7 @@ from common.gaps import (
     gap_shape,
     polygons_of,
 )
-from common.keepout import KEEP_OUT_MARGIN_M
+from common.keepout import KEEP_OUT_MARGIN_M, keep_out_for
 from common.scenario import parse_scenario, scenario_to_dict
 from common.types import Area, Obstacle, Scenario, Vehicle
 
@@ -125,6 +125,34 @@ def best_ring(area: Area, obstacle: Obstacle, vehicles: Sequence[Vehicle]) -> tu
     return best, ring
 
 
+def _layable(scenario: Scenario, areas: list[Area], pieces: dict[str, str], gaps: list[dict[str, Any]],
+             notes: list[str]) -> list[Area]:
+    """``areas`` less those no capable vehicle can lay lines in outside its keep-out round the known
+    obstacles (a sliver of a piece between keep-outs): dropped from ``pieces`` and ``gaps``, noted."""
+    keep_outs = {v.id: keep_out_for(scenario, v) for v in scenario.vehicles}
+    out = []
+    for a in areas:
+        ok = False
+        for v in scenario.vehicles:
+            if not a.mappable_by(v):
+                continue
+            try:
+                ok = bool(layout_alternatives(a, v, keep_out=keep_outs[v.id]))
+            except GeometryError:
+                ok = False
+            if ok:
+                break
+        if ok:
+            out.append(a)
+            continue
+        notes.append(f"{pieces.pop(a.id)}: piece {a.id} ({Polygon(a.polygon_m).area:.0f} m^2) dropped: no "
+                     "capable vehicle can fly lines there outside its keep-out")
+        for g in gaps:
+            if a.id in g["pieces"]:
+                g["pieces"].remove(a.id)
+    return out
+
+
 def ring_covers(ring: Area, gap: BaseGeometry) -> bool:
     """Whether the ring area's ground overlaps ``gap``."""
     return bool(Polygon(ring.polygon_m, ring.holes_m).intersects(gap))
@@ -162,8 +190,9 @@ def ring_areas(scenario: Scenario, area: Area, gaps: BaseGeometry, taken: set[st
                min_area_m2: float = FOLLOWUP_MIN_PIECE_M2) -> tuple[list[Area], BaseGeometry]:
     """The ring areas that re-fly ``gaps`` (ground of ``area`` to re-fly) beside the obstacles: one per
     obstacle whose best ring (:func:`best_ring`) maps at least ``min_area_m2`` of them, its polygon the
-    ground that ring maps. Returns them and the ground they map (shrunk by the follow-up margin: the
-    pieces re-fly its edges too)."""
+    ground that ring maps. Returns them and the ground left to them: the discs out to each band's outer
+    edge less the follow-up margin (the pieces re-fly that edge too; nearer than the band's inner edge no
+    capable vehicle reaches)."""
     out: list[Area] = []
     mapped: list[BaseGeometry] = []
     for ob in scenario.obstacles:
@@ -179,7 +208,9 @@ def ring_areas(scenario: Scenario, area: Area, gaps: BaseGeometry, taken: set[st
             continue
         rid = _unique_id(f"{area.id}-ring-{ob.id}", taken)
         out.append(replace(ring, id=rid, polygon_m=shape[0], holes_m=shape[1]))
-        mapped.append(ground.buffer(-FOLLOWUP_MARGIN_M))
+        # its band and everything nearer (out of every ring's reach), less a margin at its outer edge
+        outer = ring_band_m(ring, vehicle)[1] - FOLLOWUP_MARGIN_M
+        mapped.append(Point(ob.center_m[0], ob.center_m[1]).buffer(outer, quad_segs=16))
     return out, (shapely.union_all(mapped) if mapped else Polygon())
 
 
@@ -251,6 +282,10 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
         raise _fail("report.areas", "no gap can be re-flown: " + "; ".join(notes))
     # the first flight met the obstacles: the follow-up's pre-plan keeps out of them (known obstacles)
     known = scenario.obstacles if avoid_keep_outs and rings else scenario.known_obstacles
+    if known:
+        new_areas = _layable(replace(scenario, known_obstacles=known), new_areas, pieces, gaps_out, notes)
+        if not new_areas:
+            raise _fail("report.areas", "no gap can be re-flown: " + "; ".join(notes))
     follow = replace(scenario, name=f"{scenario.name}-followup", areas=tuple(new_areas), key_targets=(),
                      known_obstacles=known)
     # the contract's checks (convex, inside the region, ...)

@@ -1,0 +1,208 @@
+"""Follow-up rings: the ground beside an obstacle re-flown by an orbit, and what no airframe can reach."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import shapely
+import yaml
+from shapely.geometry import Point, Polygon
+
+from common.coverage import (
+    REACH_MARGIN_M,
+    layout_alternatives,
+    reach_geometry,
+    reach_mask,
+    ring_radius_m,
+)
+from common.errors import ScenarioError
+from common.gaps import confirm_unreachable
+from common.planfile import read_plan
+from common.scenario import parse_scenario, parse_scenario_yaml, scenario_to_dict
+from common.types import Obstacle, Scenario
+from experiments.runs import preplan
+from experiments.sim_cli import main as sim_main
+from experiments.sim_safety import factory_for
+from gcs.cli import main as gcs_main
+from gcs.followup import followup_scenario
+from sitl_mock.fleetsim import FleetSim
+from sitl_mock.report import build_report, write_report
+
+ONE = """
+version: 1
+name: tower-site
+seed: 1
+origin: {lat: 47.397742, lon: 8.545594, alt: 488}
+region: {width: 1600, height: 1000}
+vehicles:
+  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}
+areas:
+  - {id: A1, polygon: [[300, 300], [800, 300], [800, 700], [300, 700]], altitude: 100, sensors: [rgb]}
+"""
+TOWER = Obstacle("O1", (550.0, 500.0, 0.0), 20.0, 200.0)
+
+
+def _site(*extra_vehicles: str) -> Scenario:
+    text = ONE
+    for line in extra_vehicles:
+        text = text.replace("areas:\n", f"  - {line}\nareas:\n")
+    return dataclasses.replace(parse_scenario_yaml(text), obstacles=(TOWER,))
+
+
+def _band_report(sc: Scenario, inner_m: float, outer_m: float, reason: str = "skipped_line") -> dict[str, Any]:
+    c = Point(TOWER.center_m[0], TOWER.center_m[1])
+    band = c.buffer(outer_m).difference(c.buffer(inner_m))
+    return {"scenario": sc.name, "areas": {"A1": {"gaps": [
+        {"reason": reason, "polygon": [list(p) for p in band.exterior.coords],
+         "holes": [[list(p) for p in band.interiors[0].coords]]}]}}}
+
+
+def _swath(res: Any) -> Any:
+    """What each vehicle's sensor swept at the area's altitude, with shapely (not the report's raster)."""
+    parts = []
+    for i, v in enumerate(res.scenario.vehicles):
+        xyz = res.log.pos_m[:, i]
+        on = np.abs(xyz[:, 2] - 100.0) <= 15.0
+        runs = np.split(np.arange(len(on)), np.flatnonzero(np.diff(on.astype(int))) + 1)
+        for r in runs:
+            if on[r[0]] and len(r) > 1:
+                parts.append(shapely.LineString(xyz[r, :2]).buffer(0.5 * v.swath_width_m, cap_style="flat"))
+    return shapely.union_all(parts)
+
+
+def test_a_gap_beside_a_tower_is_re_flown_by_a_ring_that_keeps_clear_and_maps_it() -> None:
+    """The band round a tower that straight lines cut by its keep-out leave unmapped: the follow-up flies
+    it as an orbit at R^s + the clearance from the tower's surface, whose swath maps the band down to
+    what any safe flight reaches, and the flight keeps every R^s."""
+    sc = _site()
+    u1 = sc.vehicles[0]
+    reach_edge = TOWER.radius_m + u1.safety_radius_m + REACH_MARGIN_M - 0.5 * u1.swath_width_m
+    follow = followup_scenario(sc, _band_report(sc, TOWER.radius_m, reach_edge + 40.0))
+    (ring,) = [a for a in follow.scenario.areas if a.ring_m is not None]
+    assert ring.ring_m == (550.0, 500.0, TOWER.radius_m)
+    assert follow.pieces[ring.id] == "A1" and ring.id in follow.gaps[0]["pieces"]
+    assert {o.id for o in follow.scenario.known_obstacles} == {"O1"}  # the follow-up plans round it
+    # laid as one orbit at the ring radius, in every entry alternative
+    alts = layout_alternatives(ring, u1)
+    radius = ring_radius_m(ring, u1)
+    assert radius == pytest.approx(TOWER.radius_m + u1.safety_radius_m + REACH_MARGIN_M)
+    for la in alts:
+        (line,) = la.lines
+        d = np.hypot(line.path_m[:, 0] - 550.0, line.path_m[:, 1] - 500.0)
+        assert np.allclose(d, radius, atol=0.01) and line.kind == "mapping"
+    plan, _ = preplan(follow.scenario, generations=5)
+    fac = factory_for(follow.scenario, True)
+    res = FleetSim(follow.scenario, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    rep = build_report(res)
+    assert rep["safety_violations"] == 0
+    assert rep["min_obstacle_clearance_m"] >= u1.safety_radius_m
+    reachable = Point(550, 500).buffer(reach_edge + 40.0).difference(Point(550, 500).buffer(reach_edge + 0.5))
+    assert reachable.difference(_swath(res)).area <= 0.005 * reachable.area
+
+
+def test_the_ring_goes_to_the_airframe_whose_swath_reaches_nearest() -> None:
+    """A fixed wing (R^s 60 m, turn radius 95 m) and a multirotor (R^s 30 m) can both map A1: the ring's
+    ground is the multirotor's band, and the pre-plan gives the ring to the multirotor."""
+    sc = _site("{id: U2, airframe: fixed-wing-a, start: [100, 400, 100, 0]}")
+    follow = followup_scenario(sc, _band_report(sc, TOWER.radius_m, 150.0))
+    (ring,) = [a for a in follow.scenario.areas if a.ring_m is not None]
+    by = {v.id: ring_radius_m(ring, v) for v in sc.vehicles}
+    assert by["U1"] < by["U2"]
+    inner = Polygon(ring.polygon_m, ring.holes_m)
+    assert inner.contains(Point(550 + by["U1"] - 25.0, 500))  # the multirotor's band, nearer than U2's
+    plan, _ = preplan(follow.scenario, generations=5)
+    assert ring.id in plan.vehicles["U1"].tasks and ring.id not in plan.vehicles["U2"].tasks
+
+
+def test_unreachable_ground_is_excluded_with_a_reason_and_the_check_confirms_it() -> None:
+    """Next to a tower, the ground no capable airframe's swath reaches from any pose R^s + the clearance
+    away is a keep_out gap; fleet_reachable leaves it out, the follow-up does not re-fly it and records
+    that the point-wise check confirms it; ground a little further out is reachable, and the check says so."""
+    sc = _site()
+    u1 = sc.vehicles[0]
+    edge = TOWER.radius_m + u1.safety_radius_m + REACH_MARGIN_M - 0.5 * u1.swath_width_m
+    plan, _ = preplan(sc, generations=5)
+    fac = factory_for(sc, True)
+    rep = build_report(FleetSim(sc, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run())
+    a1 = rep["areas"]["A1"]
+    keep = [g for g in a1["gaps"] if g["reason"] == "keep_out"]
+    assert len(keep) == 1
+    shape = Polygon(keep[0]["polygon"], keep[0]["holes"])
+    unreachable = math.pi * (edge**2 - TOWER.radius_m**2)
+    assert shape.area >= 100.0 and Point(550, 500).buffer(edge + 3.0).contains(shape)  # unmapped of it
+    mappable = 500 * 400 - math.pi * TOWER.radius_m**2
+    assert a1["fleet_reachable"] == pytest.approx(1.0 - unreachable / mappable, abs=0.002)
+    assert confirm_unreachable(shape, sc.areas[0], sc.vehicles, sc.obstacles) == 1.0
+    beyond = Point(550, 500).buffer(edge + 15.0).difference(Point(550, 500).buffer(edge + 5.0))
+    assert confirm_unreachable(beyond, sc.areas[0], sc.vehicles, sc.obstacles) == 0.0
+    farther = _band_report(sc, edge + 5.0, edge + 60.0)["areas"]["A1"]["gaps"]
+    follow = followup_scenario(sc, {"scenario": sc.name, "areas": {"A1": {"gaps": keep + farther}}})
+    rec = follow.gaps[0]
+    assert rec["reason"] == "keep_out" and rec["pieces"] == [] and rec["unreachable_confirmed"] == 1.0
+    assert any("keep_out: not re-flown" in n for n in follow.notes)
+
+
+def test_two_keep_outs_that_overlap_leave_unreachable_ground_neither_alone_would() -> None:
+    """Between two towers whose keep-out discs overlap, a point more than half a swath inside the lens
+    they make is reachable past either tower alone, but no safe pose has it under the swath: reach is
+    the free space grown by half a swath, not a test per obstacle."""
+    sc = _site()
+    u1 = sc.vehicles[0]
+    area = sc.areas[0]
+    r_k = TOWER.radius_m + u1.safety_radius_m + REACH_MARGIN_M
+    gap = 2.0 * r_k - 20.0  # the discs overlap by 20 m
+    a = dataclasses.replace(TOWER, id="Oa", center_m=(550.0 - gap / 2, 500.0, 0.0))
+    b = dataclasses.replace(TOWER, id="Ob", center_m=(550.0 + gap / 2, 500.0, 0.0))
+    # between them: farther than r_k - swath / 2 from each axis, more than swath / 2 from the lens's corners
+    corner = math.sqrt(r_k**2 - (gap / 2) ** 2)
+    y = 500.0 + 2.0
+    assert math.hypot(gap / 2, 2.0) > r_k - 0.5 * u1.swath_width_m and corner - 2.0 > 0.5 * u1.swath_width_m
+    for ob in (a, b):
+        assert reach_mask(np.array([550.0]), np.array([y]), area, u1, [ob])[0]
+    assert not reach_mask(np.array([550.0]), np.array([y]), area, u1, [a, b])[0]
+    assert confirm_unreachable(Point(550.0, y).buffer(1.0), area, [u1], [a, b]) == 1.0
+    geom = reach_geometry(area, u1, [a, b])
+    assert geom is not None and geom.contains(Point(550.0, 500.0 + r_k + 5.0))
+
+
+def test_a_ring_area_round_trips_in_the_scenario_file_and_a_bad_one_names_its_field() -> None:
+    sc = _site()
+    ring = dataclasses.replace(sc.areas[0], id="R1", ring_m=(550.0, 500.0, 20.0))
+    data = scenario_to_dict(dataclasses.replace(sc, areas=(*sc.areas, ring)))
+    assert data["areas"][1]["ring"] == {"center": [550, 500], "keep_clear": 20}
+    assert parse_scenario(data).areas[1].ring_m == (550.0, 500.0, 20.0)
+    data["areas"][1]["ring"] = {"center": [550], "keep_clear": 20}
+    with pytest.raises(ScenarioError, match=r"areas\[1\]\.ring\.center"):
+        parse_scenario(data)
+    data["areas"][1]["ring"] = {"center": [550, 500], "keep_clear": -1}
+    with pytest.raises(ScenarioError, match=r"areas\[1\]\.ring\.keep_clear"):
+        parse_scenario(data)
+
+
+def test_the_follow_up_plan_with_a_ring_is_a_normal_plan_file_the_simulator_flies(tmp_path: Path) -> None:
+    """comap-gcs plan --gaps writes a plan file (the ring as a curved mapping line) that reads back as
+    any plan, validates, and comap-sim run flies with --plan."""
+    sc = _site()
+    scen = tmp_path / "site.yaml"
+    scen.write_text(yaml.safe_dump(scenario_to_dict(sc)))
+    report = tmp_path / "r.json"
+    write_report(_band_report(sc, 34.0, 90.0), report)
+    out = tmp_path / "followup.json"
+    assert gcs_main(["plan", str(scen), "--gaps", str(report), "-o", str(out), "--generations", "5",
+                     "--time-limit", "120", "--quiet"]) == 0
+    follow = out.with_name("followup.scenario.yaml")
+    assert gcs_main(["validate", str(follow)]) == 0
+    plan = read_plan(out)
+    ring_id = json.loads(out.read_text())["metadata"]["followup"]["gaps"][0]["pieces"][0]
+    (line,) = [ln for vp in plan.vehicles.values() for ln in vp.lines
+               if ln.task == ring_id and ln.kind == "mapping"]
+    assert line.path_m is not None and line.length_m > 2 * math.pi * 60.0
+    r2 = tmp_path / "r2.json"
+    assert sim_main(["run", str(follow), "--plan", str(out), "--report", str(r2)]) == 0
+    assert json.loads(r2.read_text())["safety_violations"] == 0
