@@ -231,7 +231,8 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
         if entry is None:
             continue
         area_poly = Polygon(area.polygon_m)
-        avoid = keep_out_discs(scenario, area) if avoid_keep_outs else []
+        # without rings, the pieces keep out of R^s alone (the ground beside obstacles is theirs)
+        avoid = keep_out_discs(scenario, area, KEEP_OUT_MARGIN_M if rings else 0.0) if avoid_keep_outs else []
         shapes: list[tuple[int, Mapping[str, Any], Polygon]] = []
         for k, gap in enumerate(entry["gaps"]):
             path = f"report.areas.{area.id}.gaps[{k}]"

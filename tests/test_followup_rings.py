@@ -55,7 +55,8 @@ def _site(*extra_vehicles: str) -> Scenario:
     return dataclasses.replace(parse_scenario_yaml(text), obstacles=(TOWER,))
 
 
-def _band_report(sc: Scenario, inner_m: float, outer_m: float, reason: str = "skipped_line") -> dict[str, Any]:
+def _band_report(sc: Scenario, inner_m: float, outer_m: float, reason: str = "skipped_line"
+                 ) -> dict[str, Any]:
     c = Point(TOWER.center_m[0], TOWER.center_m[1])
     band = c.buffer(outer_m).difference(c.buffer(inner_m))
     return {"scenario": sc.name, "areas": {"A1": {"gaps": [

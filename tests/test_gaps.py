@@ -14,6 +14,7 @@ import shapely
 from shapely.geometry import LineString, Point, Polygon, shape
 from shapely.ops import unary_union
 
+from common.coverage import REACH_MARGIN_M
 from common.frames import enu_to_geodetic
 from common.gaps import cells_geometry, convex_pieces, gap_polygons, gaps_geojson
 from common.plan import Plan
@@ -111,8 +112,8 @@ def test_a_fully_mapped_area_has_no_gaps(one: tuple[Scenario, Plan]) -> None:
 
 
 def test_a_tower_in_the_area_leaves_a_keep_out_gap_round_it(one: tuple[Scenario, Plan]) -> None:
-    """R^s 60 and a 60 m swath: from the footprint (60 m) to 60 + 60 - 30 = 90 m round the tower's axis
-    no flight keeping R^s can map the ground."""
+    """R^s 60 and a 60 m swath: from the footprint (60 m) to 60 + 60 + 14 - 30 = 104 m round the tower's
+    axis no flight keeping R^s and the planned clearance (REACH_MARGIN_M) can map the ground."""
     sc, plan = one
     tower = Obstacle("O1", (550.0, 500.0, 0.0), 60.0, 300.0)
     wide = dataclasses.replace(sc.vehicles[0], safety_radius_m=60.0)
@@ -121,9 +122,10 @@ def test_a_tower_in_the_area_leaves_a_keep_out_gap_round_it(one: tuple[Scenario,
     keep = [g for g in rep["areas"]["A1"]["gaps"] if g["reason"] == "keep_out"]
     assert len(keep) == 1
     ring = Polygon(keep[0]["polygon"], keep[0]["holes"])
-    assert ring.area == pytest.approx(math.pi * (90.0**2 - 60.0**2), rel=0.1)
+    edge = 60.0 + 60.0 + REACH_MARGIN_M - 30.0
+    assert ring.area == pytest.approx(math.pi * (edge**2 - 60.0**2), rel=0.1)
     assert ring.centroid.distance(Point(550, 500)) < 5.0
-    assert ring.contains(Point(550 + 75.0, 500)) and not ring.contains(Point(550 + 110.0, 500))
+    assert ring.contains(Point(550 + edge - 15.0, 500)) and not ring.contains(Point(550 + edge + 20.0, 500))
     assert not ring.contains(Point(550, 500))  # the footprint itself is not mappable ground
 
 
@@ -310,9 +312,11 @@ def test_comap_sim_run_flies_a_plan_file_and_refuses_one_of_another_scenario(
 
 def test_a_follow_up_re_flies_the_ground_beside_a_tower_that_only_the_smaller_airframe_may_reach() -> None:
     """A fixed wing (R^s 60 m) and a multirotor (R^s 30 m) can both map A1; round a tower the follow-up
-    leaves out only the disc neither may enter (the multirotor's keep-out), so the band between the two
-    keep-outs, mappable by the multirotor, is re-flown instead of dropped."""
+    leaves out of its pieces only the disc neither may enter (the multirotor's keep-out, with the
+    pre-plan's margin), so the band between the two keep-outs, mappable by the multirotor, is re-flown
+    (by a ring and pieces) instead of dropped."""
     from common.coverage import keep_out_radius_m
+    from common.keepout import KEEP_OUT_MARGIN_M
     from gcs.followup import followup_scenario, keep_out_discs
 
     sc = parse_scenario_yaml(ONE.replace(
@@ -322,7 +326,8 @@ def test_a_follow_up_re_flies_the_ground_beside_a_tower_that_only_the_smaller_ai
     tower = Obstacle("O1", (550.0, 500.0, 0.0), 20.0, 200.0)
     sc = dataclasses.replace(sc, obstacles=(tower,))
     (area,) = sc.areas
-    radii = {v.id: keep_out_radius_m(tower, area.altitude_m, v.safety_radius_m) for v in sc.vehicles}
+    radii = {v.id: keep_out_radius_m(tower, area.altitude_m, v.safety_radius_m + KEEP_OUT_MARGIN_M)
+             for v in sc.vehicles}
     assert radii["U1"] < radii["U2"]
     (disc,) = keep_out_discs(sc, area)
     assert math.sqrt(disc.area / math.pi) == pytest.approx(radii["U1"], rel=0.01)
@@ -332,6 +337,9 @@ def test_a_follow_up_re_flies_the_ground_beside_a_tower_that_only_the_smaller_ai
         {"reason": "skipped_line", "polygon": [list(c) for c in ring.exterior.coords],
          "holes": [[list(c) for c in ring.interiors[0].coords]]}]}}}
     follow = followup_scenario(sc, report)
-    flown = unary_union([Polygon(a.polygon_m) for a in follow.scenario.areas])
+    flown = unary_union([Polygon(a.polygon_m, a.holes_m) for a in follow.scenario.areas])
     assert flown.intersection(ring).area >= 0.8 * ring.area  # re-flown, not dropped as slivers
-    assert flown.intersection(Point(550, 500).buffer(radii["U1"] - 1.0)).area < 0.01 * ring.area
+    rings = [a for a in follow.scenario.areas if a.ring_m is not None]
+    lines = unary_union([Polygon(a.polygon_m) for a in follow.scenario.areas if a.ring_m is None])
+    assert len(rings) == 1  # the ground nearest the tower is a ring's; the pieces keep out of the disc
+    assert lines.intersection(Point(550, 500).buffer(radii["U1"] - 1.0)).area < 0.01 * ring.area

@@ -175,19 +175,28 @@ def test_an_area_nobody_flew_is_uncovered(one: tuple[Scenario, Plan]) -> None:
 
 
 def test_an_area_reports_what_keeping_the_safety_radius_leaves_reachable(one: tuple[Scenario, Plan]) -> None:
-    """A tower in the middle: half the swath (30 m) reaches the footprint's edge from R^s 30, not from
-    R^s 60; the blind flight through it maps more than that bound (it breaks R^s)."""
+    """A tower in the middle: from R^s 30 + the planned clearance (REACH_MARGIN_M) half the swath (30 m)
+    reaches to 60 + 30 + 14 - 30 = 74 m of its axis, from R^s 60 to 104 m; the blind flight through it
+    maps more than that bound (it breaks R^s)."""
     import math
+
+    from common.coverage import REACH_MARGIN_M
 
     sc, plan = one
     tower = Obstacle("O1", (550.0, 500.0, 0.0), 60.0, 300.0)
     rep = build_report(_run(dataclasses.replace(sc, obstacles=(tower,)), plan))
     assert rep["areas"]["A1"]["by"] == "U1"
-    assert rep["areas"]["A1"]["reachable"] == rep["areas"]["A1"]["fleet_reachable"] == 1.0
+
+    def bound(r_s: float) -> float:  # the ring from the footprint (60 m) to the edge of reach is lost
+        edge = 60.0 + r_s + REACH_MARGIN_M - 30.0
+        return 1.0 - math.pi * (edge**2 - 60.0**2) / (500.0 * 400.0 - math.pi * 60.0**2)
+
+    assert rep["areas"]["A1"]["reachable"] == rep["areas"]["A1"]["fleet_reachable"]
+    assert rep["areas"]["A1"]["reachable"] == pytest.approx(bound(30.0), abs=0.005)
     wide = dataclasses.replace(sc.vehicles[0], safety_radius_m=60.0)
     rep = build_report(_run(dataclasses.replace(sc, vehicles=(wide,), obstacles=(tower,)), plan))
-    # the ring from the footprint (60 m) to 60 + 60 - 30 = 90 m round the axis is out of reach
-    want = 1.0 - math.pi * (90.0**2 - 60.0**2) / (500.0 * 400.0 - math.pi * 60.0**2)
+    want = bound(60.0)
+    assert want < bound(30.0) - 0.05
     a1 = rep["areas"]["A1"]
     assert a1["reachable"] == pytest.approx(want, abs=0.005) and a1["fleet_reachable"] == a1["reachable"]
     assert a1["coverage"] > a1["reachable"]

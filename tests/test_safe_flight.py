@@ -77,15 +77,18 @@ def test_the_fleet_can_reach_what_its_best_airframe_can() -> None:
 def test_what_a_vehicle_can_reach_round_a_tower_is_its_keep_out_less_half_its_swath() -> None:
     import math
 
-    from common.coverage import keep_out_radius_m, reachable_fraction
+    from common.coverage import REACH_MARGIN_M, keep_out_radius_m, reachable_fraction
     from common.types import Area, Obstacle
 
     v = fixed_wing_like()
     area = Area("A1", ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0)), 100.0, frozenset({"rgb"}))
     tower = Obstacle("T", (200.0, 200.0, 0.0), 20.0, 150.0)
     assert keep_out_radius_m(tower, 100.0, 60.0) == 80.0
-    # the ground from 20 m (the footprint, not mappable anyway) to 80 - 50 = 30 m from the axis is lost
-    want = 1.0 - math.pi * (30.0**2 - 20.0**2) / (400.0**2 - math.pi * 20.0**2)
+    # the ground from 20 m (the footprint, not mappable anyway) to 80 + the planned clearance - 50 m
+    # from the axis is lost
+    edge = keep_out_radius_m(tower, 100.0, 60.0 + REACH_MARGIN_M) - 50.0
+    assert edge == 80.0 + REACH_MARGIN_M - 50.0
+    want = 1.0 - math.pi * (edge**2 - 20.0**2) / (400.0**2 - math.pi * 20.0**2)
     assert reachable_fraction(area, v, [tower], resolution_m=1.0) == pytest.approx(want, abs=5e-4)
     # a tower the vehicle passes above, a sphere it passes beside at another altitude, one far away
     assert keep_out_radius_m(Obstacle("L", (200.0, 200.0, 0.0), 20.0, 30.0), 100.0, 60.0) == 0.0
