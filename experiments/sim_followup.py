@@ -157,24 +157,36 @@ def followup_run(
                        int(rep2["safety_violations"]), shapely_coverage(first, second))
 
 
-def builtin_run(name: str, generations: int = DEFAULT_PREPLAN_GENERATIONS, rings: bool = True) -> FollowupRun:
+FirstFlight = tuple[Scenario, SimResult, int]
+"""A flown first mission: its scenario, the flight, the GA generations its follow-up is planned with."""
+
+
+def builtin_first(name: str, generations: int = DEFAULT_PREPLAN_GENERATIONS) -> FirstFlight:
     sc = resolve_scenario(name)
-    first = simulate(sc, preplan_generations=generations, agent_factory=factory_for(sc, True))
-    return followup_run(sc, first, generations=generations, rings=rings)
+    return sc, simulate(sc, preplan_generations=generations, agent_factory=factory_for(sc, True)), generations
 
 
-def safety_run(index: int, config: SafetyConfig | None = None, rings: bool = True) -> FollowupRun:
+def safety_first(index: int, config: SafetyConfig | None = None) -> FirstFlight:
     cfg = config or SafetyConfig()
     sc, plan = safety_scenario(cfg, index)
     fac = factory_for(sc, True)
-    first = FleetSim(sc, plan, seed=sc.seed, agent_factory=fac, agent_kind=fac.agent_kind).run()
-    return followup_run(sc, first, generations=cfg.generations, rings=rings)
+    return sc, FleetSim(sc, plan, seed=sc.seed, agent_factory=fac, agent_kind=fac.agent_kind).run(), \
+        cfg.generations
 
 
-def adversarial_run(family: str, index: int, generations: int = 40, rings: bool = True) -> FollowupRun:
+def adversarial_first(family: str, index: int, generations: int = 40) -> FirstFlight:
     sc = adversarial_scenario(family, index)
-    first = simulate(sc, preplan_generations=generations, agent_factory=factory_for(sc, True))
-    return followup_run(sc, first, generations=generations, rings=rings)
+    return sc, simulate(sc, preplan_generations=generations, agent_factory=factory_for(sc, True)), generations
+
+
+def builtin_run(name: str, generations: int = DEFAULT_PREPLAN_GENERATIONS, rings: bool = True) -> FollowupRun:
+    sc, first, gens = builtin_first(name, generations)
+    return followup_run(sc, first, generations=gens, rings=rings)
+
+
+def safety_run(index: int, config: SafetyConfig | None = None, rings: bool = True) -> FollowupRun:
+    sc, first, gens = safety_first(index, config)
+    return followup_run(sc, first, generations=gens, rings=rings)
 
 
 def independent_table(runs: Sequence[FollowupRun]) -> str:
@@ -230,27 +242,34 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="the first N scenarios of a common.adversarial family (repeatable)")
     ap.add_argument("--no-rings", action="store_true",
                     help="the follow-up without rings round obstacles and without known obstacles")
+    ap.add_argument("--compare", action="store_true",
+                    help="both follow-ups of each first flight: without rings (first table), with")
     args = ap.parse_args(argv)
-    rings = not args.no_rings
+    variants = [False, True] if args.compare else [not args.no_rings]
     names = args.builtin if args.builtin is not None else (
         [] if args.safety or args.adversarial else ["paper-4x12"])
-    jobs: list[tuple[str, Callable[..., FollowupRun], tuple[Any, ...]]] = [
-        (n, builtin_run, (n,)) for n in names]
-    jobs += [(f"safety-s{k}", safety_run, (k,)) for k in range(args.first, args.first + max(0, args.safety))]
+    jobs: list[tuple[Callable[..., FirstFlight], tuple[Any, ...]]] = [(builtin_first, (n,)) for n in names]
+    jobs += [(safety_first, (k,)) for k in range(args.first, args.first + max(0, args.safety))]
     for spec in args.adversarial:
         fam, _, count = spec.partition(":")
-        jobs += [(f"{fam}-{k}", adversarial_run, (fam, k)) for k in range(int(count or 1))]
-    runs = []
-    for name, job, job_args in jobs:
-        run = job(*job_args, rings=rings)
-        runs.append(run)
-        ind = run.independent or {}
-        print(f"{name}: worst area first {min((c.first for c in ind.values()), default=1.0):.4f}, after "
-              f"{min((c.combined for c in ind.values()), default=1.0):.4f} (shapely, of reachable)",
-              file=sys.stderr, flush=True)
-    print(table(runs))
-    print()
-    print(independent_table(runs))
+        jobs += [(adversarial_first, (fam, k)) for k in range(int(count or 1))]
+    runs: dict[bool, list[FollowupRun]] = {v: [] for v in variants}
+    for job, job_args in jobs:
+        sc, first, gens = job(*job_args)
+        for rings in variants:
+            run = followup_run(sc, first, generations=gens, rings=rings)
+            runs[rings].append(run)
+            ind = run.independent or {}
+            print(f"{run.scenario} ({'rings' if rings else 'no rings'}): worst area first "
+                  f"{min((c.first for c in ind.values()), default=1.0):.4f}, after "
+                  f"{min((c.combined for c in ind.values()), default=1.0):.4f} (shapely, of reachable)",
+                  file=sys.stderr, flush=True)
+    for rings in variants:
+        if len(variants) > 1:
+            print(f"\n### follow-up {'with' if rings else 'without'} rings\n")
+        print(table(runs[rings]))
+        print()
+        print(independent_table(runs[rings]))
     return 0
 
 
