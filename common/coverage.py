@@ -1268,6 +1268,9 @@ def paint_swath(
         return slice(j0, j1), slice(i0, i1)
 
     for track in _tracks(track_xy):
+        if len(track) > 1:  # repeated samples (a hover) would make a join of no direction
+            step = np.any(np.diff(track, axis=0) != 0.0, axis=1)
+            track = track[np.concatenate([[True], step])]
         n = len(track)
         for i in range(n - 1):
             (xa, ya), (xb, yb) = track[i], track[i + 1]
@@ -1292,8 +1295,14 @@ def paint_swath(
         for i in joints:
             xa, ya = float(track[i, 0]), float(track[i, 1])
             win = window(xa, xa, ya, ya)
-            if win is not None:
-                covered[win] |= (gx[win] - xa) ** 2 + (gy[win] - ya) ** 2 <= hw2
+            if win is None:
+                continue
+            px, py = gx[win] - xa, gy[win] - ya
+            hit = px * px + py * py <= hw2
+            if ends == "flat":  # a round join: only the wedge past the incoming and before the outgoing
+                d0, d1 = track[i] - track[i - 1], track[i + 1] - track[i]  # segment (no disc past an end)
+                hit &= (px * d0[0] + py * d0[1] >= 0.0) & (px * d1[0] + py * d1[1] <= 0.0)
+            covered[win] |= hit
 
 
 def coverage_raster(

@@ -366,8 +366,9 @@ def _price_reach(scenario: Scenario, members_of: list[list[int]], keep_outs: tup
         for ci in classes:
             alts = alts_of[ci][a]
             swath = alts[0].swath_width_m
-            cov[ci] = max(coverage_fraction(area.polygon_m, la.mapping_segments_xy(), swath, mask=mask,
-                                            resolution_m=REACH_RESOLUTION_M) for la in alts)
+            # each mapping line as the polyline it is (a curved one, an orbit, with round joins: as flown)
+            cov[ci] = max(coverage_fraction(area.polygon_m, [ln.points()[:, :2] for ln in la.mapping_lines],
+                                            swath, mask=mask, resolution_m=REACH_RESOLUTION_M) for la in alts)
         for ci in classes:
             for v in members_of[ci]:
                 if allowed[v, a]:
