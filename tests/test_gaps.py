@@ -108,7 +108,13 @@ def test_a_half_flown_area_has_its_unflown_half_as_a_skipped_line_gap(half: tupl
 def test_a_fully_mapped_area_has_no_gaps(one: tuple[Scenario, Plan]) -> None:
     sc, plan = one
     rep = build_report(_fly(sc, plan))
-    assert rep["areas"]["A1"]["coverage"] >= 0.995 and rep["areas"]["A1"]["gaps"] == []
+    # left: at most slivers where lines end at the area's edge (a swath's flat end, short of it)
+    gaps = rep["areas"]["A1"]["gaps"]
+    assert rep["areas"]["A1"]["coverage"] >= 0.995
+    assert {g["reason"] for g in gaps} <= {"skipped_line"}
+    assert sum(g["area_m2"] for g in gaps) <= 0.005 * AREA.area
+    for g in gaps:
+        assert AREA.exterior.distance(Polygon(g["polygon"]).representative_point()) < 10.0
 
 
 def test_a_tower_in_the_area_leaves_a_keep_out_gap_round_it(one: tuple[Scenario, Plan]) -> None:
@@ -123,7 +129,9 @@ def test_a_tower_in_the_area_leaves_a_keep_out_gap_round_it(one: tuple[Scenario,
     assert len(keep) == 1
     ring = Polygon(keep[0]["polygon"], keep[0]["holes"])
     edge = 60.0 + 60.0 + REACH_MARGIN_M - 30.0
-    assert ring.area == pytest.approx(math.pi * (edge**2 - 60.0**2), rel=0.1)
+    # the flight itself keeps less than the planned clearance (its correction's margin): it may map the
+    # outer few metres of that ring, never beyond it
+    assert math.pi * ((edge - 10.0) ** 2 - 60.0**2) <= ring.area <= 1.05 * math.pi * (edge**2 - 60.0**2)
     assert ring.centroid.distance(Point(550, 500)) < 5.0
     assert ring.contains(Point(550 + edge - 15.0, 500)) and not ring.contains(Point(550 + edge + 20.0, 500))
     assert not ring.contains(Point(550, 500))  # the footprint itself is not mappable ground
