@@ -238,8 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="a built-in scenario (repeatable; default paper-4x12 unless --safety)")
     ap.add_argument("--safety", type=int, default=0, metavar="N", help="comap-sim safety's scenarios")
     ap.add_argument("--first", type=int, default=0, metavar="K", help="the first safety scenario")
-    ap.add_argument("--adversarial", action="append", default=[], metavar="FAMILY:N",
-                    help="the first N scenarios of a common.adversarial family (repeatable)")
+    ap.add_argument("--adversarial", action="append", default=[], metavar="FAMILY:N[@K]",
+                    help="N scenarios of a common.adversarial family from index K (default 0; repeatable)")
     ap.add_argument("--no-rings", action="store_true",
                     help="the follow-up without rings round obstacles and without known obstacles")
     ap.add_argument("--compare", action="store_true",
@@ -252,7 +252,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     jobs += [(safety_first, (k,)) for k in range(args.first, args.first + max(0, args.safety))]
     for spec in args.adversarial:
         fam, _, count = spec.partition(":")
-        jobs += [(adversarial_first, (fam, k)) for k in range(int(count or 1))]
+        n, _, start = count.partition("@")
+        jobs += [(adversarial_first, (fam, k)) for k in range(int(start or 0), int(start or 0) + int(n or 1))]
     runs: dict[bool, list[FollowupRun]] = {v: [] for v in variants}
     for job, job_args in jobs:
         sc, first, gens = job(*job_args)
