@@ -298,7 +298,7 @@ def test_a_neighbour_crossing_the_turn_ahead_is_let_by_by_turning_early_the_stan
     assert not [e for e in rep["events"] if e["vehicle"] == "U1" and e["kind"].startswith("correction")]
     out = res.log.t_s < 60.0  # U1 on its way north past U2's turn (at y ~ 220 m at 60 s)
     assert np.max(np.abs(res.log.pos_m[out, 0, 0] - 720.0)) < 1.0  # the stand-on vehicle's transit, straight
-    assert rep["areas"]["A2"]["coverage"] >= 0.99
+    assert rep["areas"]["A2"]["coverage"] >= 0.98  # swaths with flat ends: the early turn's corner costs ~1 %
     _, late = fly(sc, plan, correction_params=CorrectionParams(neighbour_turn_early=False))
     assert [e["vehicle"] for e in kinds(late, "correction_started")] == ["U1"]
 
@@ -647,7 +647,8 @@ def test_a_fixed_wing_passes_a_tower_on_a_mapping_line_by_a_bump_that_touches_it
     (circle, near_circle), (bump, near_bump) = out[False], out[True]
     assert near_bump < near_circle - 10.0  # its swath reaches nearer the tower
     assert bump["makespan_s"] < circle["makespan_s"] - 10.0
-    assert bump["areas"]["A1"]["coverage"] >= circle["areas"]["A1"]["coverage"]
+    # as much mapped (within 0.2 %: the flat swath ends where each shape leaves and rejoins the line)
+    assert bump["areas"]["A1"]["coverage"] >= circle["areas"]["A1"]["coverage"] - 0.002
 
 
 def test_the_mapping_a_detour_leaves_uncovered_is_measured_from_its_own_swath() -> None:
