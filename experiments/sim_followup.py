@@ -1,13 +1,16 @@
 """Coverage after a follow-up: fly a scenario, re-fly its report's gaps, measure both flights together.
 
 :func:`followup_run` takes a finished first flight, builds the follow-up scenario from its report
-(``gcs.followup``: the gaps' convex pieces, keep-outs left out), pre-plans it with the GA, flies it
-with the same agents (trajectory correction on: the pre-planner does not avoid obstacles) and
-measures each original area's coverage after both flights on the first flight's raster
-(:func:`sitl_mock.report.combined_coverage`).
+(``gcs.followup``: rings round obstacles, the gaps' convex pieces, known obstacles, keep-outs left
+out), pre-plans it with the GA, flies it with the same agents (trajectory correction on) and measures
+each original area's coverage after both flights on the first flight's raster
+(:func:`sitl_mock.report.combined_coverage`) and apart from it (:func:`shapely_coverage`: a shapely
+union of the sensor-on swaths over the fleet-reachable ground). ``rings=False`` is the follow-up of
+pieces only, obstacles unknown to its pre-plan.
 
-``python -m experiments.sim_followup [--builtin NAME] [--safety N] [--first K]`` prints the table for the
-built-in scenario and for ``comap-sim safety``'s scenarios (obstacles across the plan's lines).
+``python -m experiments.sim_followup [--builtin NAME] [--safety N] [--first K] [--adversarial
+FAMILY:N[@K]] [--compare | --no-rings]`` prints the tables (``--compare``: both follow-ups of each
+first flight).
 """
 
 from __future__ import annotations
