@@ -46,6 +46,7 @@ import math
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +66,7 @@ from companion.rhc import RhcParams, RhcResult, gives_way, solve
 FloatArray = NDArray[np.float64]
 
 _EPS = 1e-9
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -640,6 +642,95 @@ class CorrectionOutcome:
     active: bool = False
 
 
+@dataclass(frozen=True, eq=False)
+class Conflict:
+    """The first unsafe stretch of the plan ahead (:meth:`Corrector.judge`): samples ``i1..i2`` of
+    ``ahead`` have a negative margin; ``who`` (an obstacle's or a neighbour's id) is in the way at
+    ``i1``, on plan line ``line``."""
+
+    ahead: Samples
+    margin: FloatArray
+    i1: int
+    i2: int
+    who: str | None
+    line: int
+    obstacle: bool  # ``who`` is an obstacle (else a neighbour)
+
+    @property
+    def s_m(self) -> float:
+        """Plan distance where the conflict starts."""
+        return float(self.ahead.s_m[self.i1])
+
+    @property
+    def t_s(self) -> float:
+        """Time the plan reaches it."""
+        return float(self.ahead.times_s[self.i1])
+
+    def unsafe_end_m(self, step_m: float) -> float:
+        """Plan distance past the unsafe stretch (one sample step beyond its last unsafe sample)."""
+        return float(self.ahead.s_m[self.i2]) + step_m
+
+
+@dataclass(eq=False)
+class Step:
+    """One correction step as it goes through the stages: the input (first ten fields), what the
+    stages have found so far, and the outcome being built (``out``)."""
+
+    now: float
+    own: OwnState
+    plan: VehiclePlan
+    progress: Progress
+    obs: ObstacleSet
+    states: Mapping[str, VehicleState]
+    plans: Mapping[str, PlanSummary]
+    u0: tuple[float, float]  # the vehicle's current heading rate (and pitch rate): the optimiser's u_0
+    s_now: float  # plan distance flown
+    here: FloatArray  # the vehicle's position
+    out: CorrectionOutcome = field(default_factory=lambda: CorrectionOutcome())
+    nbs: Neighbours | None = None  # predict
+    conflict: Conflict | None = None  # judge
+    go_round: bool = False  # maneuver_cut: an obstacle conflict a detour is tried for
+    giving_up: bool = False  # rejoin_points
+    rejoins: list[float] = field(default_factory=list)  # rejoin_points: plan distances, in order
+    state: FloatArray | None = None  # optimise: the optimiser's start state (x, y, z, heading, pitch)
+    rollout: RhcResult | None = None  # optimise
+
+    @property
+    def v(self) -> float:
+        return self.plan.speed_m_s
+
+    @property
+    def neighbours(self) -> Neighbours:
+        return _need(self.nbs, "predict")
+
+    @property
+    def conflict_(self) -> Conflict:
+        return _need(self.conflict, "judge")
+
+    @property
+    def state_(self) -> FloatArray:
+        return _need(self.state, "optimise")
+
+    @property
+    def rollout_(self) -> RhcResult:
+        return _need(self.rollout, "optimise")
+
+
+def _need(value: _T | None, stage: str) -> _T:
+    if value is None:
+        raise RuntimeError(f"correction stage {stage!r} has not run on this step")
+    return value
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A named stage of the correction: ``run(corrector, step)`` returns the step's outcome when it
+    decides (the later stages do not run), or None to hand on."""
+
+    name: str
+    run: Callable[[Corrector, Step], CorrectionOutcome | None]
+
+
 class Corrector:
     """Alg. 2 for one vehicle: state across steps (the episode, ``M``, the optimiser's warm start)."""
 
@@ -680,162 +771,264 @@ class Corrector:
         obstacles: Sequence[ObstacleLike], states: Mapping[str, VehicleState],
         plans: Mapping[str, PlanSummary],
     ) -> CorrectionOutcome:
-        p = self.params
-        u0 = self._control(now, own)
-        out = CorrectionOutcome()
-        rs = self.vehicle.safety_radius_m
+        """One correction step: the stages of :data:`PIPELINE` in turn, until one decides."""
+        return self.run(self.begin(now, own, plan, progress, obstacles, states, plans))
+
+    def begin(
+        self, now: float, own: OwnState, plan: VehiclePlan, progress: Progress,
+        obstacles: Sequence[ObstacleLike], states: Mapping[str, VehicleState],
+        plans: Mapping[str, PlanSummary],
+    ) -> Step:
+        """The step's input (the heading rate is measured here, whatever the stages decide)."""
         obs = self._obstacle_set(obstacles)
-        v = plan.speed_m_s
-        s_now = plan.distance_m(progress)
         here = np.asarray(own.position_m, dtype=float)
-        if not self.active and self._clear_of_obstacles(plan, s_now, obs) and self._far_from_neighbours(
-                here, v, now, states, plans):
-            return out  # nothing can be in the way: the tracks below need not even be built
-        nbs = neighbour_tracks(self.vehicle.id, now, states, plans, rs, p, self._plan_arrays)
-        if not len(obs) and not nbs.all:
-            return self._finish(out, now, None)
-        if not self.active and self._clear_of_everything(here, plan, s_now, obs, nbs, now):
-            return out
-        ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * v, now, p.sample_step_m, self._extra_at)
-        margin, who = sample_margins(ahead, obs, nbs, rs, now, p)
+        return Step(now, own, plan, progress, obs, states, plans, self._control(now, own),
+                    plan.distance_m(progress), here)
+
+    def run(self, st: Step, stages: Sequence[Stage] | None = None) -> CorrectionOutcome:
+        """``stages`` (default :data:`PIPELINE`) on ``st`` until one returns the step's outcome."""
+        for stage in PIPELINE if stages is None else stages:
+            done = stage.run(self, st)
+            if done is not None:
+                return done
+        return st.out
+
+    # ---- the stages (PIPELINE below; docs/safety.md "The correction pipeline") --------------------------
+
+    def screen(self, st: Step) -> CorrectionOutcome | None:
+        """Outside an episode: nothing can be in the way (the plan ahead clears every obstacle by more
+        than the sampling could miss, every neighbour is farther than either can fly in the check
+        window, from its state report alone): fly on, no track built."""
+        if self.active or not self._clear_of_obstacles(st.plan, st.s_now, st.obs):
+            return None
+        return st.out if self._far_from_neighbours(st.here, st.v, st.now, st.states, st.plans) else None
+
+    def predict(self, st: Step) -> CorrectionOutcome | None:
+        """Neighbours' predicted tracks (:func:`neighbour_tracks`, split by the give-way rule); no
+        neighbour and no obstacle: the episode (if any) is over. Outside an episode, the screen again
+        with the tracks (:meth:`_clear_of_everything`)."""
+        st.nbs = nbs = neighbour_tracks(self.vehicle.id, st.now, st.states, st.plans,
+                                        self.vehicle.safety_radius_m, self.params, self._plan_arrays)
+        if not len(st.obs) and not nbs.all:
+            return self._finish(st.out, st.now, None)
+        if not self.active and self._clear_of_everything(st.here, st.plan, st.s_now, st.obs, nbs, st.now):
+            return st.out
+        return None
+
+    def judge(self, st: Step) -> CorrectionOutcome | None:
+        """The plan ahead (``check_horizon_s``) against obstacles and neighbours
+        (:func:`sample_margins`): the first unsafe stretch is the step's :class:`Conflict`; none: the
+        episode (if any) is over."""
+        p = self.params
+        ahead = plan_samples(st.plan, st.s_now, st.s_now + p.check_horizon_s * st.v, st.now, p.sample_step_m,
+                             self._extra_at)
+        margin, who = sample_margins(ahead, st.obs, st.neighbours, self.vehicle.safety_radius_m, st.now, p)
         bad = np.flatnonzero(margin < 0.0)
         if not len(bad):
-            return self._finish(out, now, None)
+            return self._finish(st.out, st.now, None)
         i1 = int(bad[0])
         i2 = i1
         while i2 + 1 < len(margin) and margin[i2 + 1] < 0.0:
             i2 += 1
-        k1 = self._line_at(plan, float(ahead.s_m[i1]))
-        retry = (who[i1], len(obs)) != self.last_detour[0] or now - self.last_detour[1] >= p.detour_retry_s
-        if p.detour and who[i1] in obs.ids and retry:
-            self.last_detour = ((who[i1], len(obs)), now)
-            st = state_of(own)
-            cut = self._maneuver_cut(now, plan, progress, st, k1, obs, nbs)
-            if cut is not None:
-                return self._take_detour(out, now, plan, cut, who[i1], float(ahead.times_s[i1]), k1)
-            found = self._detour(now, plan, progress, st, ahead, i1, who[i1] or "", obs, nbs)
-            if plan.lines[k1].kind == "navigation":
-                # the leg itself the other way round, skipping nothing, against going round the obstacle
-                # (whose leaving point may lie on the mapping line before the leg)
-                options = [o for o in (found, self._reroute_leg(now, plan, progress, k1, obs, nbs))
-                           if o is not None]
-                if options:
-                    found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[3])
-            if p.turn_early and plan.lines[k1].kind == "mapping":
-                # an obstacle near the end (start) of a mapping line: turning onto the next line before
-                # it (or joining this line after it) may skip less than going round it
-                s_i1, s_i2 = float(ahead.s_m[i1]), float(ahead.s_m[i2]) + p.sample_step_m
-                turns = [self._maneuver_cut(now, plan, progress, st, k1 + 1, obs, nbs,
-                                            leave_by_m=s_i1 - p.sample_step_m),
-                         self._maneuver_cut(now, plan, progress, st, k1 - 1, obs, nbs, join_after_m=s_i2)]
-                options = [o for o in (found, *turns) if o is not None]
-                if options:
-                    found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[3])
-            if found is not None:
-                return self._take_detour(out, now, plan, found, who[i1], float(ahead.times_s[i1]), k1)
-        rho = self.vehicle.turn_radius_m
-        react_m = p.react_turn_radii * (2.0 * rho + rs + p.margin_m) + (
-            v * p.rhc.dt_s * p.max_horizon_steps)
-        far = float(ahead.s_m[i1]) - s_now > react_m
-        c = progress.line_index
-        between = _skipped_mapping(plan, s_now, float(plan.cumulative_m[k1])) if k1 > c else 0.0
-        if not self.active and not far and p.neighbour_turn_early and who[i1] not in obs.ids:
-            # a neighbour on the turn ahead: turn onto the next line just before it (even from the
-            # mapping line before the turn, where the optimiser would wait for the turn to start)
-            cut = self._neighbour_turn(now, plan, progress, state_of(own), k1, float(ahead.s_m[i1]),
-                                       float(ahead.s_m[i2]) + p.sample_step_m, obs, nbs)
-            if cut is not None:
-                return self._take_detour(out, now, plan, cut, who[i1], float(ahead.times_s[i1]), k1)
-        # an obstacle no detour goes round, past the end of the mapping line being flown: waiting for the
-        # line's end may leave the optimiser no room (safety-s77: the tower 30 m past it), so it starts
-        # once the conflict is within two turn radii + R^s + margin, mapping line or not
-        room_m = p.react_turn_radii * (2.0 * rho + rs + p.margin_m)
-        wait_for_line = between > p.sample_step_m and (
-            who[i1] not in obs.ids or float(ahead.s_m[i1]) - s_now > room_m)
-        if not self.active and (far or wait_for_line):
-            # a neighbour conflict far ahead is not yet in the way either: its plan may change (it
-            # re-plans too) and a swerve now leaves the mapping line for nothing
-            return out  # not yet (or not from here, cutting mapping lines): fly on, look again next step
+        st.conflict = Conflict(ahead, margin, i1, i2, who[i1], self._line_at(st.plan, float(ahead.s_m[i1])),
+                               who[i1] in st.obs.ids)
+        return None
+
+    def maneuver_cut(self, st: Step) -> CorrectionOutcome | None:
+        """An obstacle conflict (not retried within ``detour_retry_s`` of the same obstacle set) on a
+        maneuver between two mapping lines: one Dubins path from the first line, left as late as
+        possible, to the second, re-joined as early as possible (:meth:`_maneuver_cut`). Marks the step
+        for :meth:`detour` when nothing is found."""
+        p, c = self.params, st.conflict_
+        key = (c.who, len(st.obs))
+        retry = key != self.last_detour[0] or st.now - self.last_detour[1] >= p.detour_retry_s
+        if not (p.detour and c.obstacle and retry):
+            return None
+        self.last_detour = (key, st.now)
+        st.go_round = True
+        cut = self._maneuver_cut(st.now, st.plan, st.progress, state_of(st.own), c.line, st.obs,
+                                 st.neighbours)
+        return None if cut is None else self._take(st, cut)
+
+    def detour(self, st: Step) -> CorrectionOutcome | None:
+        """After :meth:`maneuver_cut` found nothing: a detour round the obstacle (:meth:`_detour`); on a
+        navigation leg also the leg itself by its next shortest Dubins words (:meth:`_reroute_leg`); on
+        a mapping line also turning onto the next line before the obstacle or joining this one after it
+        (``turn_early``). The least added length + ``detour_skip_weight`` x mapping left uncovered."""
+        if not st.go_round:
+            return None
+        p, c = self.params, st.conflict_
+        now, plan, progress, obs, nbs = st.now, st.plan, st.progress, st.obs, st.neighbours
+        state = state_of(st.own)
+        found = self._detour(now, plan, progress, state, c.ahead, c.i1, c.who or "", obs, nbs)
+        kind = plan.lines[c.line].kind
+        others: list[tuple[VehiclePlan, Progress, float, float] | None] = []
+        if kind == "navigation":
+            others = [self._reroute_leg(now, plan, progress, c.line, obs, nbs)]
+        elif p.turn_early and kind == "mapping":
+            others = [self._maneuver_cut(now, plan, progress, state, c.line + 1, obs, nbs,
+                                         leave_by_m=c.s_m - p.sample_step_m),
+                      self._maneuver_cut(now, plan, progress, state, c.line - 1, obs, nbs,
+                                         join_after_m=c.unsafe_end_m(p.sample_step_m))]
+        if others:
+            options = [o for o in (found, *others) if o is not None]
+            if options:
+                found = min(options, key=lambda o: o[0].length_m + p.detour_skip_weight * o[3])
+        return None if found is None else self._take(st, found)
+
+    def neighbour_turn(self, st: Step) -> CorrectionOutcome | None:
+        """Outside an episode, a neighbour conflict within reach on the turn between two mapping lines:
+        turn onto the next line just before it (:meth:`_neighbour_turn`), even from the mapping line
+        before the turn, where the optimiser would wait for the turn to start."""
+        p, c = self.params, st.conflict_
+        if self.active or self._far(st) or not p.neighbour_turn_early or c.obstacle:
+            return None
+        cut = self._neighbour_turn(st.now, st.plan, st.progress, state_of(st.own), c.line, c.s_m,
+                                   c.unsafe_end_m(p.sample_step_m), st.obs, st.neighbours)
+        return None if cut is None else self._take(st, cut)
+
+    def wait(self, st: Step) -> CorrectionOutcome | None:
+        """Outside an episode, not yet: a conflict beyond the optimiser's reach (a detour may appear, a
+        neighbour re-plans too), or past the end of the mapping line being flown (the optimiser would cut
+        the line) unless it is an obstacle within ``react_turn_radii`` x (2 rho + R^s + margin)."""
+        if self.active:
+            return None
+        p, c = self.params, st.conflict_
+        k1 = c.line
+        between = (_skipped_mapping(st.plan, st.s_now, float(st.plan.cumulative_m[k1]))
+                   if k1 > st.progress.line_index else 0.0)
+        veh = self.vehicle
+        room_m = p.react_turn_radii * (2.0 * veh.turn_radius_m + veh.safety_radius_m + p.margin_m)
+        wait_for_line = between > p.sample_step_m and (not c.obstacle or c.s_m - st.s_now > room_m)
+        return st.out if self._far(st) or wait_for_line else None
+
+    def open_episode(self, st: Step) -> CorrectionOutcome | None:
+        """An optimiser episode starts (``correction_started``): ``M`` back to ``rhc.horizon_steps``,
+        no warm start, no sequence held."""
+        c = st.conflict_
         if not self.active:
-            self.active, self.since_s, self.blocked_reported = True, now, False
+            self.active, self.since_s, self.blocked_reported = True, st.now, False
             self._hold_until_s = None
-            self.horizon = p.rhc.horizon_steps
+            self.horizon = self.params.rhc.horizon_steps
             self.warm = None
             self.episodes += 1
-            out.events.append(("correction_started", who[i1] or "", {
-                "in_s": float(ahead.times_s[i1] - now), "margin_m": float(margin[i1]),
-                "line_kind": plan.lines[progress.line_index].kind}))
-        out.active = True
-        unsafe_end = float(ahead.s_m[i2]) + p.sample_step_m
-        giving_up = self.since_s is not None and now - self.since_s >= p.give_up_after_s
-        # nothing got back to the task for long: fly on to the next task, or home
-        hold = who[i1] not in obs.ids and k1 > progress.line_index  # a neighbour over an orbit ahead
-        cands = give_up_candidates(plan, k1) if giving_up else rejoin_candidates(
-            plan, k1, unsafe_end, p, skippable=self.optional_tasks, hold_for_orbit=hold)
-        if not cands:
-            cands = [plan.length_m]
-        target = plan.poses_at(np.array([cands[0]]))[0]
+            st.out.events.append(("correction_started", c.who or "", {
+                "in_s": c.t_s - st.now, "margin_m": float(c.margin[c.i1]),
+                "line_kind": st.plan.lines[st.progress.line_index].kind}))
+        st.out.active = True
+        return None
 
-        # the optimiser from the vehicle's state (with the margin; if that is infeasible, R^s alone)
-        state = state_of(own)
+    def rejoin_points(self, st: Step) -> CorrectionOutcome | None:
+        """The re-join candidates (:func:`rejoin_candidates`, Alg. 2's rule by line kind; a neighbour
+        over an orbit ahead holds the vehicle before it), or, unsafe for ``give_up_after_s``, the next
+        task's start or home (:func:`give_up_candidates`)."""
+        p, c, plan = self.params, st.conflict_, st.plan
+        st.giving_up = self.since_s is not None and st.now - self.since_s >= p.give_up_after_s
+        hold = not c.obstacle and c.line > st.progress.line_index
+        cands = give_up_candidates(plan, c.line) if st.giving_up else rejoin_candidates(
+            plan, c.line, c.unsafe_end_m(p.sample_step_m), p, skippable=self.optional_tasks,
+            hold_for_orbit=hold)
+        st.rejoins = cands or [plan.length_m]
+        return None
+
+    def optimise(self, st: Step) -> CorrectionOutcome | None:
+        """The receding-horizon optimiser (:func:`companion.rhc.solve`, horizon ``M``) from the vehicle's
+        state towards the first re-join point, keeping ``R^s + margin``; infeasible: ``R^s`` alone;
+        infeasible again: ``correction_no_safe_rollout`` (the sequence of largest clearance is flown)."""
+        p = self.params
+        rs = self.vehicle.safety_radius_m
+        target = st.plan.poses_at(np.array([st.rejoins[0]]))[0]
+        st.state = state = state_of(st.own)
         rhc_p = replace(p.rhc, horizon_steps=self.horizon)
-        nb_list = list(nbs.all)
+        nb_list = list(st.neighbours.all)
         nb_wide = [replace_sep(nb, p.margin_m) for nb in nb_list]
-        res = solve(state, self.limits, target[:3], obs, nb_wide, rs + p.margin_m, now, rhc_p,
-                    current_control=u0, own_id=self.vehicle.id, warm_start=self.warm)
+        res = solve(state, self.limits, target[:3], st.obs, nb_wide, rs + p.margin_m, st.now, rhc_p,
+                    current_control=st.u0, own_id=self.vehicle.id, warm_start=self.warm)
         self.solves += 1
         if not res.feasible:
-            res = solve(state, self.limits, target[:3], obs, nb_list, rs, now, rhc_p, current_control=u0,
-                        own_id=self.vehicle.id)
+            res = solve(state, self.limits, target[:3], st.obs, nb_list, rs, st.now, rhc_p,
+                        current_control=st.u0, own_id=self.vehicle.id)
             self.solves += 1
             if not res.feasible:
-                out.events.append(("correction_no_safe_rollout", self.vehicle.id,
-                                   {"min_clearance_m": float(res.min_clearance_m)}))
+                st.out.events.append(("correction_no_safe_rollout", self.vehicle.id,
+                                      {"min_clearance_m": float(res.min_clearance_m)}))
         self.warm = res if res.feasible else None
-        dt = rhc_p.dt_s
-        step_pts, step_end = rollout_points(state, res.controls[:1], dt, self.limits, p.sample_step_m)
-        best = self._try_candidates(now, plan, progress, state, step_pts, step_end, cands, obs, nbs,
-                                    any_skip=giving_up)
-        if best is not None:
-            if giving_up:
-                out.events.append(("correction_gave_up", who[i1] or "", {
-                    "unsafe_for_s": float(now - (self.since_s or now)),
-                    "skipped_mapping_m": float(best.skipped_mapping_m),
-                    "task": self._mapping_task(plan, progress.line_index)}))
-            new_plan, new_prog = self._assemble(plan, progress, state, best)
-            out.plan, out.progress = new_plan, new_prog
-            out.events.append(("correction_done", self.vehicle.id, {
-                "rejoin_m": float(best.rejoin_m - s_now), "horizon_steps": self.horizon,
+        st.rollout = res
+        return None
+
+    def rejoin(self, st: Step) -> CorrectionOutcome | None:
+        """The optimiser's first step, then a Dubins path to the first re-join candidate whose new plan
+        (path + ``rejoin_check_s`` of plan after it) is safe, skipping at most ``skip_slack_m`` +
+        ``skip_growth_m_s`` x the episode's age more mapping than the first: the plan replaced, the
+        episode over (``correction_done``; ``correction_gave_up`` when giving up)."""
+        p, c, res, state = self.params, st.conflict_, st.rollout_, st.state_
+        now, plan, progress = st.now, st.plan, st.progress
+        out = st.out
+        step_pts, step_end = rollout_points(state, res.controls[:1], p.rhc.dt_s, self.limits, p.sample_step_m)
+        best = self._try_candidates(now, plan, progress, state, step_pts, step_end, st.rejoins, st.obs,
+                                    st.neighbours, any_skip=st.giving_up)
+        if best is None:
+            return None
+        if st.giving_up:
+            out.events.append(("correction_gave_up", c.who or "", {
+                "unsafe_for_s": float(now - (self.since_s or now)),
                 "skipped_mapping_m": float(best.skipped_mapping_m),
-                "duration_s": float(now - (self.since_s or now)),
-                "cause": who[i1] or "", "task": self._mapping_task(plan, progress.line_index)}))
-            out.active = False
-            self.active = False
-            return out
-        # still unsafe: fly the optimiser's whole sequence, then the Dubins path to the first candidate.
-        # Once blocked (unsafe for blocked_report_s), a sequence adopted is flown to its end (it was
-        # judged safe) unless the plan now conflicts before that: one re-plan per sequence, not one per
-        # step, for as long as nothing gets through
+                "task": self._mapping_task(plan, progress.line_index)}))
+        out.plan, out.progress = self._assemble(plan, progress, state, best)
+        out.events.append(("correction_done", self.vehicle.id, {
+            "rejoin_m": float(best.rejoin_m - st.s_now), "horizon_steps": self.horizon,
+            "skipped_mapping_m": float(best.skipped_mapping_m),
+            "duration_s": float(now - (self.since_s or now)),
+            "cause": c.who or "", "task": self._mapping_task(plan, progress.line_index)}))
+        out.active = False
+        self.active = False
+        return out
+
+    def fallback(self, st: Step) -> CorrectionOutcome | None:
+        """Still unsafe: fly the optimiser's whole sequence, then the Dubins path to the first candidate.
+        Once blocked (``blocked_report_s``) with ``hold_fallback``, a sequence adopted is flown to its end
+        (it was judged safe) unless the plan now conflicts before that: one re-plan per sequence."""
+        p, c, res, state = self.params, st.conflict_, st.rollout_, st.state_
+        now = st.now
+        dt = p.rhc.dt_s
         blocked = self.since_s is not None and now - self.since_s >= p.blocked_report_s
         holding = (p.hold_fallback and blocked and self._hold_until_s is not None
-                   and now < self._hold_until_s - _EPS and float(ahead.times_s[i1]) > self._hold_until_s)
-        if not holding:
-            seq_pts, seq_end = rollout_points(state, res.controls, dt, self.limits, p.sample_step_m)
-            fallback = self._candidate(plan, s_now, seq_pts, seq_end, cands[0], now, obs, nbs, judge=False,
-                                       pre_heading0=float(state[3]), pre_pitch0=float(state[4]))
-            self._hold_until_s = None
-            if fallback is not None:
-                new_plan, new_prog = self._assemble(plan, progress, state, fallback)
-                out.plan, out.progress = new_plan, new_prog
-                if res.feasible:
-                    self._hold_until_s = now + dt * len(res.controls)
+                   and now < self._hold_until_s - _EPS and c.t_s > self._hold_until_s)
+        if holding:
+            return None
+        seq_pts, seq_end = rollout_points(state, res.controls, dt, self.limits, p.sample_step_m)
+        fb = self._candidate(st.plan, st.s_now, seq_pts, seq_end, st.rejoins[0], now, st.obs, st.neighbours,
+                             judge=False, pre_heading0=float(state[3]), pre_pitch0=float(state[4]))
+        self._hold_until_s = None
+        if fb is not None:
+            st.out.plan, st.out.progress = self._assemble(st.plan, st.progress, state, fb)
+            if res.feasible:
+                self._hold_until_s = now + dt * len(res.controls)
+        return None
+
+    def escalate(self, st: Step) -> CorrectionOutcome | None:
+        """The next step tries with ``M + 1`` (up to ``max_horizon_steps``); unsafe for
+        ``blocked_report_s``: ``correction_blocked`` (once per episode). Ends the step."""
+        p = self.params
         self.horizon = min(self.horizon + 1, p.max_horizon_steps)
-        since = now if self.since_s is None else self.since_s
-        if now - since >= p.blocked_report_s and not self.blocked_reported:
+        since = st.now if self.since_s is None else self.since_s
+        if st.now - since >= p.blocked_report_s and not self.blocked_reported:
             self.blocked_reported = True
-            out.events.append(("correction_blocked", who[i1] or "", {
-                "unsafe_for_s": float(now - since), "min_clearance_m": float(res.min_clearance_m)}))
-        return out
+            st.out.events.append(("correction_blocked", st.conflict_.who or "", {
+                "unsafe_for_s": float(st.now - since),
+                "min_clearance_m": float(st.rollout_.min_clearance_m)}))
+        return st.out
+
+    def _far(self, st: Step) -> bool:
+        """The conflict is beyond ``react_turn_radii`` x (2 rho + R^s + margin) + the optimiser's reach."""
+        p = self.params
+        react_m = p.react_turn_radii * (2.0 * self.vehicle.turn_radius_m + self.vehicle.safety_radius_m
+                                        + p.margin_m) + st.v * p.rhc.dt_s * p.max_horizon_steps
+        return st.conflict_.s_m - st.s_now > react_m
+
+    def _take(self, st: Step, found: tuple[VehiclePlan, Progress, float, float]) -> CorrectionOutcome:
+        c = st.conflict_
+        return self._take_detour(st.out, st.now, st.plan, found, c.who, c.t_s, c.line)
 
     def _obstacle_set(self, obstacles: Sequence[ObstacleLike]) -> ObstacleSet:
         """The known obstacles as arrays, built again only when the list holds other objects."""
@@ -1489,15 +1682,43 @@ class Corrector:
         return new, Progress(len(head), 0.0)
 
 
+PIPELINE: tuple[Stage, ...] = (
+    Stage("screen", Corrector.screen),
+    Stage("predict", Corrector.predict),
+    Stage("judge", Corrector.judge),
+    Stage("maneuver_cut", Corrector.maneuver_cut),
+    Stage("detour", Corrector.detour),
+    Stage("neighbour_turn", Corrector.neighbour_turn),
+    Stage("wait", Corrector.wait),
+    Stage("open_episode", Corrector.open_episode),
+    Stage("rejoin_points", Corrector.rejoin_points),
+    Stage("optimise", Corrector.optimise),
+    Stage("rejoin", Corrector.rejoin),
+    Stage("fallback", Corrector.fallback),
+    Stage("escalate", Corrector.escalate),
+)
+"""The correction, stage by stage (docs/safety.md "The correction pipeline"): each step runs them in
+turn until one returns the step's outcome."""
+
+
+def stages(*names: str) -> tuple[Stage, ...]:
+    """The stages of :data:`PIPELINE` named (all of them in order when none is), for tests and tools."""
+    by_name = {s.name: s for s in PIPELINE}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise KeyError(f"no correction stage {unknown}; stages: {', '.join(by_name)}")
+    return tuple(by_name[n] for n in names) if names else PIPELINE
+
+
 def replace_sep(nb: NeighbourTrack, margin_m: float) -> NeighbourTrack:
     """The same track with its separation raised by ``margin_m``."""
     return NeighbourTrack(nb.id, nb.times_s, nb.points_m, nb.safety_radius_m + margin_m)
 
 
 __all__ = [
-    "Candidate", "CorrectionOutcome", "CorrectionParams", "Corrector", "Neighbours", "Samples",
-    "dubins_points", "heard_neighbours", "judge_plan", "neighbour_tracks", "plan_arrays", "plan_samples",
-    "rejoin_candidates", "rollout_points", "sample_margins",
+    "PIPELINE", "Candidate", "Conflict", "CorrectionOutcome", "CorrectionParams", "Corrector", "Neighbours",
+    "Samples", "Stage", "Step", "dubins_points", "heard_neighbours", "judge_plan", "neighbour_tracks",
+    "plan_arrays", "plan_samples", "rejoin_candidates", "rollout_points", "sample_margins", "stages",
 ]
 
 
