@@ -57,7 +57,7 @@ from common.plan import plan_from_json
 from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from common.version import add_version_argument
-from companion.agent import Agent, AgentParams
+from companion.agent import Agent
 from companion.autopilot_link import (
     COMPANION_STREAM_RATES_HZ,
     MAV_COMP_ID_ONBOARD_COMPUTER,
@@ -66,6 +66,7 @@ from companion.autopilot_link import (
     StartOptions,
 )
 from companion.fleet import Peer
+from companion.params import agent_params_for, load_profile, profile_for_kind
 from companion.service import CompanionService, ServiceConfig
 from mavlink_io.link import LinkSpecError, UdpLink, parse_link
 from mavlink_io.signing import read_signing_key
@@ -100,6 +101,9 @@ def _parser() -> argparse.ArgumentParser:
     add_security_arguments(p)  # --keys DIR | --identity FILE --trust FILE | --insecure
     p.add_argument("--fleet", default="demo", help="fleet name: keys under comap/v1/FLEET/ (default demo)")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
+    p.add_argument("--profile", default=None, metavar="NAME|FILE",
+                   help="parameter profile: a shipped one (fixed_wing, multirotor) or a YAML file (default: "
+                        "the shipped profile of the vehicle's airframe kind; the flags here override it)")
     p.add_argument("--speed-factor", type=float, default=1.0, metavar="F",
                    help="fleet seconds per wall second (the mock autopilot's --speed; default 1)")
     p.add_argument("--fleet-clock", choices=FLEET_CLOCKS, default="unix",
@@ -239,6 +243,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         scenario, vehicle, plan, target = _load(args)
+        args.profile_params = (load_profile(args.profile) if args.profile is not None
+                               else profile_for_kind(vehicle.kind))
         keys.check_chunk(args.fleet, "fleet")
         spec = parse_link(args.mavlink)
         zcfg = zenoh_config_from_args(args)
@@ -324,8 +330,9 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             if late > 0.0:
                 _err(f"{args.vehicle}: took off {late:.1f} s (fleet) after its launch slot")
             _err(f"{args.vehicle}: armed, airborne, AUTO.MISSION")
-        params = AgentParams(valuation=args.valuation, allow_relaunch=args.allow_relaunch,
-                             replan_lead_s=args.replan_lead * args.speed_factor, lost_after_s=args.lost_after)
+        params = agent_params_for(vehicle, args.profile_params, valuation=args.valuation,
+                                  allow_relaunch=args.allow_relaunch, lost_after_s=args.lost_after,
+                                  replan_lead_s=args.replan_lead * args.speed_factor)
         if journal is not None:
             try:
                 agent = Agent.from_journal(vehicle, vplan, journal, fleet=args.fleet, params=params)

@@ -15,6 +15,9 @@
 ``--no-launch-slots``: vehicles that share a launch site all start at t = 0 (``SimParams.launch_sequence``);
 ``--upload-s S``: each mission upload takes ``S`` fleet seconds (``SimParams.upload_s``).
 
+``run``, ``safety`` and ``soak`` take ``--profile NAME|FILE``: every vehicle's parameters from that
+profile (companion.params; default: the shipped profile of each vehicle's airframe kind).
+
 ``SCENARIO`` is a path, ``builtin:NAME`` or a built-in's name. Bad input (an invalid scenario, a
 missing file, an infeasible pre-plan, a bad option) prints one ``error:`` line per fault to stderr and
 exits 2.
@@ -23,6 +26,7 @@ exits 2.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 import time
@@ -44,6 +48,7 @@ from common.planfile import read_plan
 from common.scenario import resolve_scenario
 from common.types import Scenario
 from common.version import add_version_argument
+from companion.params import Profile, load_profile
 from experiments import soak
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS, simulate
 from experiments.sim_safety import SafetyConfig, factory_for, save_min_distance, timed_safety
@@ -222,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="START:END:G1/G2", help="split the mesh into groups (U1,U2/U3,U4) from START to "
                                                    "END s (repeatable)")
     _sim_options(p)
+    _add_profile(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("batch", help="run many scenarios; one report per line")
@@ -260,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_deprecated_alias(p, "--out", "--output")
     p.add_argument("--jobs", type=_count, default=1, metavar="N", help="parallel processes")
     p.add_argument("--preplan-generations", type=_count, default=DEFAULT_PREPLAN_GENERATIONS, metavar="N")
+    _add_profile(p)
     p.set_defaults(func=cmd_safety)
 
     p = sub.add_parser(
@@ -288,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "process)")
     p.add_argument("--wall-budget", type=_positive, default=None, metavar="S",
                    help=f"wall seconds per run (default {DEFAULT_BUDGET_WALL_FACTOR:g} x --budget)")
+    _add_profile(p)
     p.set_defaults(func=cmd_soak)
     return parser
 
@@ -371,7 +379,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         params=params,
         preplan_time_s=args.preplan_time,
         preplan_generations=args.preplan_generations,
-        agent_factory=factory_for(scenario, not args.no_correction),
+        agent_factory=factory_for(scenario, not args.no_correction, _profile(args)),
         faults=faults,
     )
     report = build_report(res)
@@ -516,10 +524,22 @@ def cmd_table1(args: argparse.Namespace) -> int:
     return 0
 
 
+def _profile(args: argparse.Namespace) -> Profile | None:
+    """``--profile NAME|FILE`` loaded (ProfileError, exit 2, if it is not a valid profile); None: each
+    vehicle flies the shipped profile of its airframe kind."""
+    return None if args.profile is None else load_profile(args.profile)
+
+
+def _add_profile(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default=None, metavar="NAME|FILE",
+                   help="every vehicle's parameter profile: a shipped one (fixed_wing, multirotor) or a "
+                        "YAML file (default: the shipped profile of each vehicle's airframe kind)")
+
+
 # ---- safety ----------------------------------------------------------------------------------------
 def cmd_safety(args: argparse.Namespace) -> int:
     config = SafetyConfig(scenarios=args.scenarios, generations=args.preplan_generations,
-                          base_seed=args.first)
+                          base_seed=args.first, profile=_profile(args))
     path, runs = timed_safety(args.out, config, jobs=args.jobs, progress=lambda s: print(s, file=sys.stderr))
     print(f"wrote {path} ({len(runs)} scenarios)")
     return 0
@@ -539,10 +559,13 @@ def cmd_soak(args: argparse.Namespace) -> int:
         runs = [r for r in runs if r.family in families]
         scenarios, seed = len(runs), (runs[0].seed if runs else args.seed)
     else:
+        profile = _profile(args)
+        job = None if profile is None else functools.partial(soak.soak_job, profile=profile)
         runs = soak.run_soak(args.scenarios, families, seed=args.seed, jobs=args.jobs,
                              generations=args.preplan_generations,
                              progress=lambda r: print(soak.progress_line(r), file=sys.stderr, flush=True),
-                             budget_cpu_s=args.budget or None, budget_wall_s=args.wall_budget)
+                             budget_cpu_s=args.budget or None, budget_wall_s=args.wall_budget,
+                             job=job)
         elapsed = time.perf_counter() - t0
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -30,8 +30,8 @@ from common.generate import random_scenario
 from common.plan import Plan, VehiclePlan
 from common.scenario import polygon_area_m2
 from common.types import Obstacle, Scenario, Vehicle
-from companion.agent import Agent, AgentParams
-from companion.correction import CorrectionParams
+from companion.agent import Agent
+from companion.params import Profile, agent_params_for
 from experiments.runs import DEFAULT_PREPLAN_GENERATIONS
 from experiments.runs import preplan as ga_preplan
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, clearance_matrix
@@ -54,19 +54,22 @@ class CorrectionAgentFactory:
 
     correction: bool = True
     neighbour_safety_radius_m: float | None = None
+    profile: Profile | None = None  # None: the shipped profile of each vehicle's airframe kind
 
     @property
     def agent_kind(self) -> str:
         return "agent" if self.correction else "agent-no-correction"
 
     def __call__(self, vehicle: Vehicle, plan: VehiclePlan, valuation: str, fleet: str) -> Any:
-        cp = CorrectionParams(neighbour_safety_radius_m=self.neighbour_safety_radius_m)
-        params = AgentParams(valuation=valuation, correction=self.correction, correction_params=cp)
+        params = agent_params_for(vehicle, self.profile, valuation=valuation, correction=self.correction,
+                                  neighbour_safety_radius_m=self.neighbour_safety_radius_m)
         return Agent(vehicle, plan, fleet=fleet, params=params)
 
 
-def factory_for(scenario: Scenario, correction: bool = True) -> CorrectionAgentFactory:
-    return CorrectionAgentFactory(correction, max(v.safety_radius_m for v in scenario.vehicles))
+def factory_for(scenario: Scenario, correction: bool = True,
+                profile: Profile | None = None) -> CorrectionAgentFactory:
+    """The agents of ``scenario``'s runs: its vehicles' profiles (or ``profile`` for all of them)."""
+    return CorrectionAgentFactory(correction, max(v.safety_radius_m for v in scenario.vehicles), profile)
 
 
 # ---- obstacles across the pre-plan ------------------------------------------------------------------
@@ -160,6 +163,7 @@ class SafetyConfig:
     area_size_m: tuple[float, float] = (400.0, 750.0)
     generations: int = DEFAULT_PREPLAN_GENERATIONS
     base_seed: int = 0
+    profile: Profile | None = None  # every vehicle's parameters (None: by airframe kind)
 
 
 @dataclass(frozen=True)
@@ -223,8 +227,9 @@ def safety_scenario(config: SafetyConfig, index: int) -> tuple[Scenario, Plan]:
     return replace(base, obstacles=obstacles), plan
 
 
-def _fly(scenario: Scenario, plan: Plan, seed: int, correction: bool, params: SimParams) -> SimResult:
-    fac = factory_for(scenario, correction)
+def _fly(scenario: Scenario, plan: Plan, seed: int, correction: bool, params: SimParams,
+         profile: Profile | None = None) -> SimResult:
+    fac = factory_for(scenario, correction, profile)
     return FleetSim(
         scenario, plan, seed=seed, params=params, agent_factory=fac, agent_kind=fac.agent_kind
     ).run()
@@ -265,10 +270,11 @@ def safety_job(
     sp = params or SimParams()
     sc, plan = safety_scenario(config, index)
     seed = config.base_seed + index
-    ref = build_report(_fly(replace(sc, obstacles=()), plan, seed, True, sp))
-    res = _fly(sc, plan, seed, True, sp)
+    prof = config.profile
+    ref = build_report(_fly(replace(sc, obstacles=()), plan, seed, True, sp, prof))
+    res = _fly(sc, plan, seed, True, sp, prof)
     rep = build_report(res)
-    blind_res = _fly(sc, plan, seed, False, sp)
+    blind_res = _fly(sc, plan, seed, False, sp, prof)
     blind = build_report(blind_res)
     if img_dir is not None and index == 0:
         plot_min_distance_pair(res, blind_res, Path(img_dir))

@@ -66,6 +66,7 @@ from common.adversarial import FAMILIES, adversarial_scenario, family_doc
 from common.errors import ComapError, ScenarioError
 from common.plan import Plan
 from common.types import KeyTarget, Scenario, Vehicle
+from companion.params import Profile
 from experiments.runs import preplan
 from experiments.sim_safety import factory_for, replace_section
 from sitl_mock.fleetsim import FleetSim, SimParams, clearance_matrix
@@ -472,7 +473,7 @@ def soak_plan(scenario: Scenario, generations: int = DEFAULT_GENERATIONS) -> Pla
 
 def soak_scenario(scenario: Scenario, *, family: str = "-", index: int = 0, seed: int = 0,
                   generations: int = DEFAULT_GENERATIONS, params: SimParams | None = None,
-                  plan: Plan | None = None) -> SoakRun:
+                  plan: Plan | None = None, profile: Profile | None = None) -> SoakRun:
     """Pre-plan (unless ``plan``), fly with correction, report and judge one scenario; never raises
     for a refused pre-plan or a crash (they become the run's status)."""
     t0 = _clock()
@@ -486,7 +487,7 @@ def soak_scenario(scenario: Scenario, *, family: str = "-", index: int = 0, seed
     except Exception as exc:  # a finding: counted, the soak goes on
         return _crashed(run, exc, t0)
     try:
-        fac = factory_for(scenario, correction=True)
+        fac = factory_for(scenario, correction=True, profile=profile)
         res = FleetSim(scenario, plan, params=params, agent_factory=fac, agent_kind=fac.agent_kind).run()
         res.preplan = {"makespan_s": round(float(plan.makespan_s), 3)}
         report = build_report(res)
@@ -526,7 +527,8 @@ def _crashed(run: SoakRun, exc: BaseException, t0: tuple[float, float]) -> SoakR
     return _stamp(run, t0)
 
 
-def soak_job(family: str, index: int, seed: int = 0, generations: int = DEFAULT_GENERATIONS) -> SoakRun:
+def soak_job(family: str, index: int, seed: int = 0, generations: int = DEFAULT_GENERATIONS,
+             profile: Profile | None = None) -> SoakRun:
     """Scenario ``index`` of ``family`` (seed ``seed``): generated, then :func:`soak_scenario`."""
     t0 = _clock()
     name = _name(family, index)
@@ -537,7 +539,8 @@ def soak_job(family: str, index: int, seed: int = 0, generations: int = DEFAULT_
         return _stamp(run, t0)
     except Exception as exc:
         return _crashed(SoakRun(family, index, seed, name, "crashed"), exc, t0)
-    return soak_scenario(scenario, family=family, index=index, seed=seed, generations=generations)
+    return soak_scenario(scenario, family=family, index=index, seed=seed, generations=generations,
+                         profile=profile)
 
 
 def soak_cases(scenarios: int, families: Sequence[str]) -> list[tuple[str, int]]:

@@ -1,0 +1,203 @@
+"""Parameter profiles: the agent's, the correction's and the optimiser's knobs, one YAML file per
+airframe kind (docs/safety.md "Parameter profiles").
+
+The package ships one profile per airframe kind (``companion/profiles/<kind>.yaml``:
+``fixed_wing``, ``multirotor``); a vehicle flies the profile of its kind unless ``--profile NAME|FILE``
+picks another for every vehicle. A profile file::
+
+    profile: 1                 # the format's version
+    kind: fixed_wing           # what it was written for (informative)
+    agent:                     # AgentParams, less the run's own choices (see RUN_FIELDS)
+      endurance_margin_s: 60.0
+      auction: {gossip_period_s: 1.0, ...}   # the nested groups by name: auction, rings, relayout, orbit
+      ...
+    correction:                # CorrectionParams (companion.correction), less rhc
+      margin_m: 6.0
+      ...
+    rhc:                       # RhcParams (companion.rhc)
+      horizon_steps: 3
+      ...
+
+A key left out keeps its default; an unknown key, a value of the wrong type or one the parameters
+refuse is a :class:`ProfileError` naming the file and the key (exit 2 at the command line).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, is_dataclass, replace
+from importlib import resources
+from pathlib import Path
+from types import UnionType
+from typing import Any
+
+import yaml
+
+from common.errors import ComapError
+from common.inputs import read_bounded
+from common.types import Vehicle
+from companion.agent import AgentParams
+from companion.correction import CorrectionParams
+from companion.rhc import RhcParams
+
+__all__ = ["KINDS", "RUN_FIELDS", "Profile", "ProfileError", "agent_params_for", "dump_profile",
+           "load_profile", "profile_for_kind", "shipped_profile_path"]
+
+FORMAT = 1
+KINDS = ("fixed_wing", "multirotor")
+"""Airframe kinds with a shipped profile (``Vehicle.kind``)."""
+RUN_FIELDS = {"agent": ("valuation", "correction", "correction_params"),
+              "correction": ("rhc", "neighbour_safety_radius_m")}
+"""Fields a profile does not hold: the run's own choices (``--valuation``, ``--no-correction``), the
+sections of their own (``correction``, ``rhc``) and what the scenario decides (neighbours' ``R^s``)."""
+_MAX_BYTES = 1 << 20
+
+
+class ProfileError(ComapError):
+    """A profile could not be read or is invalid; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A loaded profile: its name (a shipped kind or the file's path) and the agent's parameters (the
+    correction's and optimiser's inside them)."""
+
+    name: str
+    agent: AgentParams
+
+
+def shipped_profile_path(kind: str) -> Path:
+    """The shipped profile of airframe kind ``kind`` (a file of the installed package)."""
+    return Path(str(resources.files("companion") / "profiles" / f"{kind}.yaml"))
+
+
+def profile_for_kind(kind: str) -> Profile:
+    """The shipped profile of ``kind`` (:data:`KINDS`), cached."""
+    if kind not in KINDS:
+        raise ProfileError(f"no shipped profile for airframe kind {kind!r}; kinds: {', '.join(KINDS)}")
+    hit = _SHIPPED.get(kind)
+    if hit is None:
+        hit = _SHIPPED[kind] = load_profile(str(shipped_profile_path(kind)))
+        hit = _SHIPPED[kind] = Profile(kind, hit.agent)
+    return hit
+
+
+_SHIPPED: dict[str, Profile] = {}
+
+
+def load_profile(name_or_path: str | os.PathLike[str]) -> Profile:
+    """A shipped profile by kind name (``fixed_wing``), or a profile file."""
+    name = os.fspath(name_or_path)
+    if name in KINDS:
+        return profile_for_kind(name)
+    data, reason = read_bounded(name, _MAX_BYTES, "profile")
+    if data is None:
+        hint = "" if os.sep in name or name.endswith((".yaml", ".yml")) else f" (shipped: {', '.join(KINDS)})"
+        raise ProfileError(f"profile {reason}{hint}")
+    try:
+        doc = yaml.safe_load(data.decode("utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ProfileError(f"{name}: not a YAML profile: {str(exc).splitlines()[0]}") from None
+    return Profile(name, parse_profile(doc, name))
+
+
+def parse_profile(doc: object, source: str = "profile") -> AgentParams:
+    """The agent's parameters of a profile document (see the module docstring)."""
+    if not isinstance(doc, Mapping):
+        raise ProfileError(f"{source}: a profile is a mapping with sections agent, correction, rhc")
+    unknown = sorted(set(map(str, doc)) - {"profile", "kind", "agent", "correction", "rhc"})
+    if unknown:
+        raise ProfileError(f"{source}: {unknown[0]}: unknown section (sections: profile, kind, agent, "
+                           "correction, rhc)")
+    if doc.get("profile", FORMAT) != FORMAT:
+        raise ProfileError(f"{source}: profile: format {doc.get('profile')!r} is not {FORMAT}")
+    if "kind" in doc and not isinstance(doc["kind"], str):
+        raise ProfileError(f"{source}: kind: must be a string")
+    rhc = _build(RhcParams, doc.get("rhc"), "rhc", source, ())
+    corr = _build(CorrectionParams, doc.get("correction"), "correction", source, RUN_FIELDS["correction"],
+                  rhc=rhc)
+    return _build(AgentParams, doc.get("agent"), "agent", source, RUN_FIELDS["agent"], correction_params=corr)
+
+
+def _build(cls: type[Any], section: object, path: str, source: str, excluded: tuple[str, ...],
+           **given: Any) -> Any:
+    if section is None:
+        section = {}
+    if not isinstance(section, Mapping):
+        raise ProfileError(f"{source}: {path}: must be a mapping of parameter names to values")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    kwargs = dict(given)
+    for key, value in section.items():
+        where = f"{path}.{key}"
+        if key in excluded or key not in names:
+            why = "set by the run, not a profile" if key in excluded else f"unknown key of {cls.__name__}"
+            raise ProfileError(f"{source}: {where}: {why}")
+        kind = hints[key]
+        if isinstance(kind, type) and is_dataclass(kind):
+            kwargs[key] = _build(kind, value, where, source, ())
+        else:
+            kwargs[key] = _value(kind, value, where, source)
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as exc:
+        raise ProfileError(f"{source}: {path}: {exc}") from None
+
+
+def _value(kind: Any, value: object, where: str, source: str) -> object:
+    """``value`` checked against the field's type (bool, int, float, str, ``X | None``, tuples)."""
+    args = typing.get_args(kind)
+    if isinstance(kind, UnionType) or typing.get_origin(kind) is typing.Union:
+        if value is None and type(None) in args:
+            return None
+        kind = next(a for a in args if a is not type(None))
+        args = typing.get_args(kind)
+    if typing.get_origin(kind) is tuple:
+        if not isinstance(value, list | tuple):
+            raise ProfileError(f"{source}: {where}: must be a list, got {value!r}")
+        return tuple(_value(args[0], v, f"{where}[{i}]", source) for i, v in enumerate(value))
+    ok = (isinstance(value, bool) if kind is bool
+          else isinstance(value, int) and not isinstance(value, bool) if kind is int
+          else isinstance(value, int | float) and not isinstance(value, bool) and not math.isnan(value)
+          if kind is float
+          else isinstance(value, str) if kind is str else False)
+    if not ok:
+        name = getattr(kind, "__name__", str(kind))
+        raise ProfileError(f"{source}: {where}: must be {_ARTICLE.get(name, 'a ' + name)}, got {value!r}")
+    return float(value) if kind is float else value  # type: ignore[arg-type]
+
+
+_ARTICLE = {"int": "an integer", "float": "a number", "bool": "true or false", "str": "a string"}
+
+
+def dump_profile(params: AgentParams, kind: str) -> dict[str, Any]:
+    """The profile document of ``params`` (every key; the inverse of :func:`parse_profile`)."""
+    def plain(obj: Any, excluded: tuple[str, ...]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in fields(obj):
+            if f.name in excluded:
+                continue
+            v = getattr(obj, f.name)
+            out[f.name] = (plain(v, ()) if dataclasses.is_dataclass(v)
+                           else list(v) if isinstance(v, tuple) else v)
+        return out
+
+    return {"profile": FORMAT, "kind": kind, "agent": plain(params, RUN_FIELDS["agent"]),
+            "correction": plain(params.correction_params, RUN_FIELDS["correction"]),
+            "rhc": plain(params.correction_params.rhc, ())}
+
+
+def agent_params_for(vehicle: Vehicle, profile: Profile | None = None, **run: Any) -> AgentParams:
+    """The agent's parameters for ``vehicle``: ``profile`` (default the shipped one of its kind) with
+    the run's own choices ``run`` (``valuation``, ``correction``, ``neighbour_safety_radius_m`` and
+    any other field the command sets) over it."""
+    base = (profile or profile_for_kind(vehicle.kind)).agent
+    corr_keys = {f.name for f in fields(CorrectionParams)}
+    corr_run = {k: run.pop(k) for k in list(run) if k in corr_keys}
+    if corr_run:
+        run["correction_params"] = replace(base.correction_params, **corr_run)
+    return replace(base, **run)

@@ -1,0 +1,151 @@
+"""Parameter profiles (companion.params): the shipped ones, refusing bad ones, --profile."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import replace
+from fnmatch import fnmatch
+from pathlib import Path
+
+import pytest
+import yaml
+
+from common.lines import Line
+from common.plan import Plan, VehiclePlan
+from common.types import Area, Obstacle, Region, Scenario, Vehicle
+from companion import params as cp
+from companion.agent import AgentParams
+from companion.correction import CorrectionParams
+from companion.params import (
+    KINDS, Profile, ProfileError, agent_params_for, dump_profile, load_profile, parse_profile, profile_for_kind,
+    shipped_profile_path,
+)
+from experiments.sim_safety import factory_for
+from sitl_mock.fleetsim import FleetSim, SimParams
+from sitl_mock.report import build_report
+
+ROOT = Path(__file__).resolve().parents[1]
+D = math.radians
+
+
+def vehicle(kind: str = "fixed_wing", vid: str = "U1") -> Vehicle:
+    return Vehicle(id=vid, start_m=(0.0, 0.0, 120.0), start_heading_rad=0.0, speed_m_s=20.0,
+                   max_turn_rate_rad_s=D(12), max_pitch_rate_rad_s=D(8), pitch_min_rad=D(-15),
+                   pitch_max_rad=D(20), sensing_range_m=300.0, comm_range_m=3000.0, safety_radius_m=60.0,
+                   swath_width_m=100.0, sensors=frozenset({"rgb"}), endurance_s=5400.0, kind=kind)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_shipped_profiles_hold_the_parameters_the_runs_fly(kind: str) -> None:
+    prof = load_profile(kind)
+    assert prof.agent == AgentParams()
+    assert load_profile(str(shipped_profile_path(kind))).agent == prof.agent  # by name or by file
+    # the simulator's agents (run, soak, safety) fly exactly these, with the run's own choices
+    sc = Scenario("one", Region(2000.0, 2000.0), (vehicle(kind),), (), (), ())
+    fac = factory_for(sc, correction=False)
+    home = (Line("navigation", None, (0.0, 0.0, 120.0), (500.0, 0.0, 120.0), 0.0, 0.0),)
+    built = fac(vehicle(kind), VehiclePlan("U1", home, 20.0), "marginal", "sim").params
+    assert built == AgentParams(valuation="marginal", correction=False,
+                                correction_params=CorrectionParams(neighbour_safety_radius_m=60.0))
+
+
+def test_the_shipped_profiles_are_package_data_and_name_every_key() -> None:
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    for kind in KINDS:
+        rel = f"profiles/{kind}.yaml"
+        assert any(fnmatch(rel, g) for g in data["companion"]), rel  # in a fresh install too
+        doc = yaml.safe_load(shipped_profile_path(kind).read_text())
+        assert doc == yaml.safe_load(yaml.safe_dump(dump_profile(AgentParams(), kind)))  # every key, in full
+
+
+def test_a_profile_round_trips_and_a_key_left_out_keeps_its_default() -> None:
+    changed = replace(AgentParams(), endurance_margin_s=90.0, correction_params=replace(
+        CorrectionParams(), margin_m=9.0, detour_turn_in=(1.0, 2.0)))
+    assert parse_profile(dump_profile(changed, "fixed_wing")) == changed
+    assert parse_profile({"correction": {"margin_m": 9.0}}).correction_params.margin_m == 9.0
+    assert parse_profile({}) == AgentParams()
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("correction:\n  margin_mm: 3\n", "correction.margin_mm: unknown key of CorrectionParams"),
+    ("rhc:\n  horizon_steps: 2.5\n", "rhc.horizon_steps: must be an integer, got 2.5"),
+    ("correction:\n  detour: 1\n", "correction.detour: must be true or false, got 1"),
+    ("agent:\n  auction:\n    claim_ttl_s: soon\n", "agent.auction.claim_ttl_s: must be a number, got 'soon'"),
+    ("correction:\n  detour_turn_in: 1.0\n", "correction.detour_turn_in: must be a list"),
+    ("agent:\n  valuation: marginal\n", "agent.valuation: set by the run, not a profile"),
+    ("correction:\n  max_horizon_steps: 1\n", "correction: max_horizon_steps must be >= rhc.horizon_steps"),
+    ("rhcs: {}\n", "rhcs: unknown section"),
+    ("- 1\n", "a profile is a mapping"),
+    ("rhc: [1\n", "not a YAML profile"),
+])
+def test_a_bad_profile_is_refused_naming_the_file_and_the_key(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ProfileError) as err:
+        load_profile(str(path))
+    assert str(path) in str(err.value) and message in str(err.value)
+    with pytest.raises(ProfileError, match="no such file"):
+        load_profile(str(tmp_path / "missing.yaml"))
+    with pytest.raises(ProfileError, match="shipped: fixed_wing, multirotor"):
+        load_profile("glider")
+
+
+def test_the_command_lines_refuse_a_bad_profile_with_exit_2(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    from companion.cli import main as companion_main
+    from experiments.sim_cli import main as sim_main
+
+    bad = tmp_path / "p.yaml"
+    bad.write_text("correction:\n  margin_m: -1.0\n")
+    for argv in (["run", "paper-4x12", "--profile", str(bad)], ["soak", "--scenarios", "1", "--profile", str(bad)],
+                 ["safety", "--scenarios", "1", "--profile", str(bad)]):
+        assert sim_main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"error: {bad}: correction: margin_m must be >= 0" in err, argv
+    assert companion_main(["--scenario", "builtin:paper-4x12", "--vehicle", "U1", "--profile", str(bad)]) == 2
+    assert f"{bad}: correction: margin_m must be >= 0" in capsys.readouterr().err
+
+
+def test_each_vehicle_flies_the_profile_of_its_airframe_kind(monkeypatch: pytest.MonkeyPatch) -> None:
+    slow = Profile("multirotor", replace(AgentParams(), endurance_margin_s=120.0))
+    monkeypatch.setitem(cp._SHIPPED, "multirotor", slow)
+    assert agent_params_for(vehicle("multirotor")).endurance_margin_s == 120.0
+    assert agent_params_for(vehicle("fixed_wing")).endurance_margin_s == 60.0
+    assert profile_for_kind("fixed_wing").agent == AgentParams()
+    # --profile: one profile for every vehicle, the run's choices over it
+    one = agent_params_for(vehicle("multirotor"), load_profile("fixed_wing"), valuation="marginal",
+                           neighbour_safety_radius_m=30.0)
+    assert one.endurance_margin_s == 60.0 and one.valuation == "marginal"
+    assert one.correction_params.neighbour_safety_radius_m == 30.0
+
+
+def _tower_on_a_line() -> tuple[Scenario, Plan]:
+    v = replace(vehicle(), start_m=(0.0, 0.0, 120.0))
+    lines = (Line("navigation", None, (0.0, 0.0, 120.0), (1000.0, 0.0, 120.0), 0.0, 0.0),
+             Line("mapping", "A1", (1000.0, 0.0, 120.0), (2200.0, 0.0, 120.0), 0.0, 0.0),
+             Line("navigation", None, (2200.0, 0.0, 120.0), (0.0, 0.0, 120.0), math.pi, math.pi))
+    area = Area("A1", ((1000.0, -50.0), (2200.0, -50.0), (2200.0, 50.0), (1000.0, 50.0)), 120.0,
+                frozenset({"rgb"}))
+    sc = Scenario("tower", Region(6000.0, 4000.0), (v,), (area,), (), (Obstacle("O1", (1600.0, 0.0, 0.0), 20.0,
+                                                                             200.0),))
+    return sc, Plan.of("tower", 0, [VehiclePlan("U1", lines, v.speed_m_s)], lower_bound_s=0.0)
+
+
+def test_profile_changes_what_the_vehicles_do(tmp_path: Path) -> None:
+    sc, plan = _tower_on_a_line()
+    no_detour = tmp_path / "no-detour.yaml"
+    no_detour.write_text("correction:\n  detour: false\n")
+
+    def events(profile: Profile | None) -> list[str]:
+        fac = factory_for(sc, True, profile)
+        res = FleetSim(sc, plan, params=SimParams(time_cap_s=400.0), agent_factory=fac,
+                       agent_kind=fac.agent_kind).run()
+        rep = build_report(res)
+        assert rep["safety_violations"] == 0
+        return [e["kind"] for e in rep["events"]]
+
+    default = events(None)
+    assert "detour" in default and "correction_started" not in default  # round the tower by a detour
+    optimiser = events(load_profile(str(no_detour)))
+    assert "detour" not in optimiser and "correction_started" in optimiser  # by the optimiser instead
