@@ -19,7 +19,15 @@ from common.plan import Progress, VehiclePlan
 from common.safety import ObstacleSet
 from common.types import Obstacle, Vehicle
 from companion.correction import (
-    PIPELINE, CorrectionParams, Corrector, Neighbours, Step, judge_plan, rollout_points, stages,
+    PIPELINE,
+    CorrectionOutcome,
+    CorrectionParams,
+    Corrector,
+    Neighbours,
+    Step,
+    judge_plan,
+    rollout_points,
+    stages,
 )
 
 D = math.radians
@@ -61,7 +69,8 @@ def tower(x: float, y: float = 0.0, r: float = 20.0, oid: str = "O1") -> Obstacl
 def at(plan: VehiclePlan, line: int, along_m: float, t_s: float = 0.0) -> tuple[OwnState, Progress]:
     s = float(plan.cumulative_m[line]) + along_m
     x, y, z, h, _ = plan.poses_at(np.array([s]))[0]
-    return OwnState(t_s, (float(x), float(y), float(z)), float(h), 0.0, plan.speed_m_s), Progress(line, along_m)
+    own = OwnState(t_s, (float(x), float(y), float(z)), float(h), 0.0, plan.speed_m_s)
+    return own, Progress(line, along_m)
 
 
 def hovering(vid: str, xyz: tuple[float, float, float], t_s: float = 0.0) -> VehicleState:
@@ -83,7 +92,7 @@ def run_until(corr: Corrector, st: Step, stage: str) -> Step:
     return st
 
 
-def run_stage(corr: Corrector, st: Step, stage: str) -> object:
+def run_stage(corr: Corrector, st: Step, stage: str) -> CorrectionOutcome | None:
     return stages(stage)[0].run(corr, st)
 
 

@@ -18,7 +18,14 @@ from companion import params as cp
 from companion.agent import AgentParams
 from companion.correction import CorrectionParams
 from companion.params import (
-    KINDS, Profile, ProfileError, agent_params_for, dump_profile, load_profile, parse_profile, profile_for_kind,
+    KINDS,
+    Profile,
+    ProfileError,
+    agent_params_for,
+    dump_profile,
+    load_profile,
+    parse_profile,
+    profile_for_kind,
     shipped_profile_path,
 )
 from experiments.sim_safety import factory_for
@@ -71,7 +78,8 @@ def test_a_profile_round_trips_and_a_key_left_out_keeps_its_default() -> None:
     ("correction:\n  margin_mm: 3\n", "correction.margin_mm: unknown key of CorrectionParams"),
     ("rhc:\n  horizon_steps: 2.5\n", "rhc.horizon_steps: must be an integer, got 2.5"),
     ("correction:\n  detour: 1\n", "correction.detour: must be true or false, got 1"),
-    ("agent:\n  auction:\n    claim_ttl_s: soon\n", "agent.auction.claim_ttl_s: must be a number, got 'soon'"),
+    ("agent:\n  auction:\n    claim_ttl_s: soon\n",
+     "agent.auction.claim_ttl_s: must be a number, got 'soon'"),
     ("correction:\n  detour_turn_in: 1.0\n", "correction.detour_turn_in: must be a list"),
     ("agent:\n  valuation: marginal\n", "agent.valuation: set by the run, not a profile"),
     ("correction:\n  max_horizon_steps: 1\n", "correction: max_horizon_steps must be >= rhc.horizon_steps"),
@@ -79,7 +87,8 @@ def test_a_profile_round_trips_and_a_key_left_out_keeps_its_default() -> None:
     ("- 1\n", "a profile is a mapping"),
     ("rhc: [1\n", "not a YAML profile"),
 ])
-def test_a_bad_profile_is_refused_naming_the_file_and_the_key(tmp_path: Path, text: str, message: str) -> None:
+def test_a_bad_profile_is_refused_naming_the_file_and_the_key(tmp_path: Path, text: str,
+                                                              message: str) -> None:
     path = tmp_path / "bad.yaml"
     path.write_text(text)
     with pytest.raises(ProfileError) as err:
@@ -98,7 +107,8 @@ def test_the_command_lines_refuse_a_bad_profile_with_exit_2(tmp_path: Path,
 
     bad = tmp_path / "p.yaml"
     bad.write_text("correction:\n  margin_m: -1.0\n")
-    for argv in (["run", "paper-4x12", "--profile", str(bad)], ["soak", "--scenarios", "1", "--profile", str(bad)],
+    for argv in (["run", "paper-4x12", "--profile", str(bad)],
+                 ["soak", "--scenarios", "1", "--profile", str(bad)],
                  ["safety", "--scenarios", "1", "--profile", str(bad)]):
         assert sim_main(argv) == 2
         err = capsys.readouterr().err
@@ -127,8 +137,8 @@ def _tower_on_a_line() -> tuple[Scenario, Plan]:
              Line("navigation", None, (2200.0, 0.0, 120.0), (0.0, 0.0, 120.0), math.pi, math.pi))
     area = Area("A1", ((1000.0, -50.0), (2200.0, -50.0), (2200.0, 50.0), (1000.0, 50.0)), 120.0,
                 frozenset({"rgb"}))
-    sc = Scenario("tower", Region(6000.0, 4000.0), (v,), (area,), (), (Obstacle("O1", (1600.0, 0.0, 0.0), 20.0,
-                                                                             200.0),))
+    tower = Obstacle("O1", (1600.0, 0.0, 0.0), 20.0, 200.0)
+    sc = Scenario("tower", Region(6000.0, 4000.0), (v,), (area,), (), (tower,))
     return sc, Plan.of("tower", 0, [VehiclePlan("U1", lines, v.speed_m_s)], lower_bound_s=0.0)
 
 
