@@ -275,9 +275,7 @@ def tight_turn_extra_m(plan: VehiclePlan, s_m: FloatArray, turn_radius_m: float,
     where the plan turns at the vehicle's turn radius, nothing where it turns no tighter than
     ``tight_turn_radii`` of it, linear in the curvature between (the turn between the chords to the
     points ``tight_turn_window_m`` either side, horizontally).
-    The follower holds a turn at its own radius only with an error outward (~8 m for a fixed wing in the
-    mock autopilot); a pre-planned U-turn that passes an obstacle 6 m beyond ``R^s`` was flown 1 m
-    inside it (safety-s68)."""
+    The follower holds a turn at its own radius only with an error outward (docs/safety.md)."""
     extra_max = params.tight_turn_margin_m
     s = np.asarray(s_m, dtype=float)
     if extra_max <= 0.0 or not len(s):
@@ -1194,7 +1192,7 @@ class Corrector:
         clear = one.clearance(ahead.points_m)[:, 0]
         # the closest approach of the pass that conflicts first (from i1 on, until the plan is clear of
         # this obstacle again): not a closer pass later in the horizon, whose detour would leave the
-        # plan after this one (safety-s13: a multirotor's next line passed the tower nearer)
+        # plan after this one (and leave the first pass unsafe)
         keep_m = rs + p.margin_m + (0.0 if ahead.extra_m is None else ahead.extra_m)
         clear_again = np.flatnonzero((clear >= keep_m)[i1 + 1:])
         end = i1 + 1 + int(clear_again[0]) if len(clear_again) else len(clear)
