@@ -1,7 +1,10 @@
 """Joint trajectory correction (PAPER.md section 9, Alg. 2): keep the plan ahead safe, re-join it.
 
-Every agent step (``Corrector.step``) the plan ahead of the vehicle is judged (:func:`judge_plan`)
-against the obstacles the vehicle knows (sensed or heard) with ``R^s + margin_m`` and, time-aligned,
+Every agent step ``Corrector.step`` runs the named stages of :data:`PIPELINE` (screen, predict,
+judge, maneuver_cut, detour, neighbour_turn, wait, open_episode, rejoin_points, optimise, rejoin,
+fallback, escalate; docs/safety.md "The correction pipeline") until one decides. The plan ahead of the
+vehicle is judged (:func:`judge_plan`) against the obstacles the vehicle knows (sensed or heard) with
+``R^s + margin_m`` and, time-aligned,
 against its neighbours' broadcast plans (``PlanSummary`` legs after their latest ``VehicleState``)
 with ``max(R^s, R^s_j) + margin_m``. While it is unsafe (Alg. 2):
 
