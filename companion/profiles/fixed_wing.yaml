@@ -41,6 +41,8 @@ agent:
   sweep_reach_frac: 0.7
   contact_timeout_s: 5.0
   allow_relaunch: true
+  relaunch_needs_approval: false
+  approval_wait_s: 300.0
   courier: true
   courier_wait_s: 10.0
   courier_reach_frac: 0.8
