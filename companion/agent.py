@@ -208,6 +208,10 @@ class AgentParams:
     # is no measurement: a plan error, and the task is released (the run report counts 95 % on the
     # circle); 0 (default): any orbit flown to its end counts, and the report's ledger names the miss
     orbit_min_frac: float = 0.0
+    # a plan replacement (a correction's re-join) that leaves a key target's orbit behind before
+    # ORBIT_DONE_FRAC of it was flown: the orbit is inserted again ahead (event ``orbit_skipped``), at
+    # most this often per task, then the task is released; 0: the skipped orbit counts as flown
+    max_orbit_reflies: int = 2
     # a vehicle whose flight home (straight, x 1.2, plus a turn) would leave less than the endurance margin
     # flies home now: the areas ahead are abandoned and the point tasks held released (beyond_endurance)
     endurance_guard: bool = True
@@ -246,9 +250,10 @@ class AgentParams:
             raise ValueError(f"lost_offset_m: must be > 0 or None, got {self.lost_offset_m}")
         if not (math.isfinite(self.relocate_heading_deg) and 0.0 < self.relocate_heading_deg <= 180.0):
             raise ValueError(f"relocate_heading_deg: must be in (0, 180], got {self.relocate_heading_deg}")
-        if isinstance(self.max_relaunches, bool) or not isinstance(self.max_relaunches, int) \
-                or self.max_relaunches < 0:
-            raise ValueError(f"max_relaunches: must be an integer >= 0, got {self.max_relaunches}")
+        for name in ("max_relaunches", "max_orbit_reflies"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name}: must be an integer >= 0, got {value}")
         if self.lost_after_s is not None and not (math.isfinite(self.lost_after_s) and self.lost_after_s > 0):
             raise ValueError(f"lost_after_s: must be > 0 or None, got {self.lost_after_s}")
         if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
@@ -391,6 +396,10 @@ _LEDGER_REASONS = {"sensor": "no_capable_vehicle", "endurance": "beyond_enduranc
                    "no_leg": "plan_error", "behind": "plan_error", "relaunch_limit": "watchdog"}
 
 
+ORBIT_DONE_FRAC = 0.95
+"""The fraction of an orbit's length that, flown, is its measurement (the run report counts 95 % of the
+circle): an orbit left behind earlier is flown again (``AgentParams.max_orbit_reflies``)."""
+
 # a bid's reasons that do not pass as the vehicle flies on (a ring's deadline, no leg ahead, can)
 _LASTING = frozenset({"sensor", "endurance", "finished"})
 
@@ -458,6 +467,7 @@ class Agent:
         self._seen_targets: set[str] = set()
         self._locked: set[str] = set()
         self._started: set[str] = set()
+        self._reflies: Counter[str] = Counter()  # task -> orbits of it skipped and inserted again
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
         # insertion E of tasks not held (valuation): task -> (plan, first line costed, legs, E, best leg
@@ -955,9 +965,59 @@ class Agent:
         self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
         self._abandon_areas(before, before_at, reason)
+        self._refly_skipped_orbits(before, before_at)
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
         return FollowPath(self.remaining().plan.lines, self.revision)
+
+    def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
+        """Key target orbits that were ahead in ``before`` (at ``before_at``, less than
+        ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves behind its progress
+        (a correction re-joined past the orbit being flown): the stub flown of each becomes navigation,
+        the orbit is inserted again ahead (event ``orbit_skipped``, then ``inserted``), at most
+        ``max_orbit_reflies`` times per task; past that, or if it no longer fits, it is released."""
+        if self.params.max_orbit_reflies <= 0:
+            return
+        at = self._progress.line_index
+        done = self._completed | self._skip | set(self.released) | set(self.unmeasurable)
+        skipped = []
+        for tid in sorted(before.point_tasks - done):
+            old = before.task_lines(tid)
+            if len(old) != 1 or old[0] < before_at.line_index or self._optional(tid):
+                continue
+            k = old[0]
+            length = float(before.lines[k].length_m)
+            flown = before_at.along_m if k == before_at.line_index else 0.0
+            if length > 0.0 and flown >= ORBIT_DONE_FRAC * length:
+                continue
+            if any(j >= at for j in self.plan.task_lines(tid)):
+                continue  # still ahead: not skipped
+            skipped.append((tid, flown / length if length > 0.0 else 0.0))
+        if not skipped:
+            return
+        gone = {tid for tid, _ in skipped}
+        lines = list(self.plan.lines)
+        for i in range(len(lines) - 1, -1, -1):  # the stubs flown lead on to what follows them
+            if lines[i].task in gone:
+                nxt = lines[i + 1].task if i + 1 < len(lines) else None
+                lines[i] = replace(lines[i], kind="navigation", task=nxt)
+        self._set_plan(replace(self.plan, lines=tuple(lines), point_tasks=self.plan.point_tasks - gone))
+        for tid, frac in skipped:
+            self._started.discard(tid)
+            self._started_at.pop(tid, None)
+            self._reflies[tid] += 1
+            self._log("orbit_skipped", tid, flown_frac=round(frac, 3), count=self._reflies[tid])
+            info = self.auction.task(tid)
+            if info is None:
+                continue
+            bid = self.valuation(self.own_view(info))
+            if self._reflies[tid] > self.params.max_orbit_reflies or not bid.able:
+                why = self._failure_reason(tid) if bid.able else ledger_reason(bid.reason or "plan_error")
+                self._release(tid, why)
+                continue
+            self._watch.pop(tid, None)  # a new orbit: its own watchdog budget
+            if not self._insert(info) and tid not in self.released:
+                self._release(tid, self._failure_reason(tid))
 
     def _relayout(self) -> FollowPath | None:
         """On the way to an area whose planned lines pass inside ``R^s`` + margin of a known obstacle:
