@@ -61,11 +61,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from shapely.geometry import Point as ShapelyPoint
+from shapely.geometry import Polygon as ShapelyPolygon
 
 from common.adversarial import FAMILIES, adversarial_scenario, family_doc
 from common.errors import ComapError, ScenarioError
 from common.plan import Plan
-from common.types import KeyTarget, Scenario, Vehicle
+from common.types import Area, KeyTarget, Scenario, Vehicle
 from experiments.runs import preplan
 from experiments.sim_safety import factory_for, replace_section
 from sitl_mock.fleetsim import FleetSim, SimParams, clearance_matrix
@@ -81,17 +83,22 @@ __all__ = [
     "ORBIT_MARGIN_M",
     "RELAUNCH_LIMIT",
     "SECTION_TITLE",
+    "UNCONFIRMED_REASONS",
     "VIOLATION_NAMES",
     "Preplan",
     "SoakRun",
     "Violation",
+    "area_reason_fault",
     "check_dropped",
     "check_loop",
     "check_makespan",
     "check_safety",
     "check_unmeasured",
     "clear_orbit",
+    "key_target_reason_fault",
+    "spare_endurance",
     "judge",
+    "keep_out_distance_m",
     "makespan_bound_s",
     "run_soak",
     "soak_job",
@@ -210,8 +217,13 @@ def check_dropped(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -
             elif tasks[kid].get("state") == "unfound":
                 by, at = found[kid]["found_by"], found[kid].get("found_at_s")
                 out.append(Violation("dropped", kid, f"ledger says unfound, but {by} sensed it at {at} s"))
+        areas = {a.id: a for a in scenario.areas}
         for tid in sorted(tasks):
             fault = _ledger_fault(tasks[tid])
+            entry = tasks[tid]
+            if fault is None and entry.get("state") == "abandoned" and tid in areas:
+                wrong = area_reason_fault(scenario, areas[tid], str(entry.get("reason")))
+                fault = None if wrong is None else f"abandoned {entry.get('reason')}, but {wrong}"
             if fault is not None:
                 out.append(Violation("dropped", tid, fault))
         return out
@@ -234,6 +246,46 @@ def check_dropped(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -
             out.append(Violation("dropped", kid, f"found by {by} at {at} s, never measured, no unmeasurable "
                                                  "event with a reason"))
     return out
+
+
+def area_reason_fault(scenario: Scenario, area: Area, reason: str) -> str | None:
+    """Why an area's ``abandoned`` ``reason`` does not hold (None: confirmed, or a reason no geometry can
+    refute): ``no_capable_vehicle`` is wrong if a vehicle can map it; ``keep_out`` is wrong if no
+    obstacle and no no-fly zone comes within reach of it (:func:`keep_out_reach_m` of its mappers' largest
+    ``R^s + 2 x turn radius``, plus ``ORBIT_MARGIN_M``: farther, no detour round a keep-out cuts its
+    lines)."""
+    mappers = [v for v in scenario.vehicles if area.mappable_by(v)]
+    if reason == "no_capable_vehicle":
+        return f"{mappers[0].id} can map it" if mappers else None
+    if reason == "keep_out" and mappers:
+        reach_m = max(v.safety_radius_m + 2.0 * v.turn_radius_m for v in mappers) + ORBIT_MARGIN_M
+        near = keep_out_distance_m(scenario, area)
+        if near > reach_m:
+            what = ("nothing to keep out of" if math.isinf(near)
+                    else f"the nearest keep-out is {near:.0f} m away")
+            return f"{what} (a detour cuts lines within {reach_m:.0f} m)"
+    return None
+
+
+def keep_out_distance_m(scenario: Scenario, area: Area, step_m: float = 10.0) -> float:
+    """The smallest distance from area ``area`` (its polygon sampled every ``step_m``, inside and on the
+    boundary, at its altitude) to an obstacle's surface or a no-fly zone's polygon (inf: none)."""
+    poly = ShapelyPolygon(area.polygon_m)
+    best = math.inf
+    for z in scenario.no_fly:
+        best = min(best, float(poly.distance(ShapelyPolygon(z.polygon_m))))
+    obstacles = [*scenario.obstacles, *scenario.known_obstacles]
+    if obstacles:
+        x0, y0, x1, y1 = poly.bounds
+        xs, ys = np.meshgrid(np.arange(x0, x1 + step_m, step_m), np.arange(y0, y1 + step_m, step_m))
+        pts = [(x, y) for x, y in zip(xs.ravel(), ys.ravel(), strict=True)
+               if poly.contains(ShapelyPoint(x, y))]
+        edge = poly.exterior
+        n = max(4, int(edge.length / step_m))
+        pts += [tuple(edge.interpolate(k * edge.length / n).coords[0]) for k in range(n)]
+        xyz = np.array([(x, y, area.altitude_m) for x, y in pts], dtype=float)
+        best = min(best, float(clearance_matrix(xyz, obstacles).min()))
+    return best
 
 
 def makespan_bound_s(report: Mapping[str, Any], pre: Preplan) -> tuple[float, str]:
@@ -298,11 +350,74 @@ def check_unmeasured(report: Mapping[str, Any], scenario: Scenario, pre: Preplan
             out.append(Violation("unmeasured", kid, f"found by {kt['found_by']} at {kt.get('found_at_s')} s, "
                                                     f"not measured, state {state or 'none'}, no reason"))
             continue
-        if reason == "obstructed" and kid in targets:
-            orbit = clear_orbit(scenario, targets[kid])
-            if orbit is not None:
-                out.append(Violation("unmeasured", kid, "said obstructed, but " + _orbit_text(orbit)))
+        if kid in targets:
+            fault = key_target_reason_fault(report, scenario, targets[kid], str(reason))
+            if fault is not None:
+                out.append(Violation("unmeasured", kid, f"said {reason}, but {fault}"))
     return out
+
+
+UNCONFIRMED_REASONS = frozenset({"plan_error"})
+"""Reasons that explain nothing: the system's own failure (an orbit the plan lost, a plan it could not
+lay). A found key target ``unmeasurable`` for one of them is a violation of ``unmeasured``."""
+
+
+def key_target_reason_fault(report: Mapping[str, Any], scenario: Scenario, target: KeyTarget,
+                            reason: str) -> str | None:
+    """Why ``reason`` does not hold for a found, unmeasured ``target`` (None: confirmed, or a reason
+    no geometry can refute: ``watchdog``, ``recalled``, ``vehicle_lost``, ``out_of_radio_reach``):
+
+    - ``plan_error`` (``UNCONFIRMED_REASONS``): never a reason;
+    - ``no_capable_vehicle``: wrong if a vehicle carries one of its sensors;
+    - ``obstructed`` / ``keep_out``: wrong if :func:`clear_orbit` finds a safe circle;
+    - ``beyond_endurance``: wrong if some capable vehicle had the time (:func:`spare_endurance`).
+    """
+    if reason in UNCONFIRMED_REASONS:
+        return "that is the planner's own failure, not a reason"
+    capable = [v for v in scenario.vehicles if v.sensors & target.sensors]
+    if reason == "no_capable_vehicle":
+        if not capable:
+            return None
+        return f"{capable[0].id} carries {sorted(capable[0].sensors & target.sensors)[0]}"
+    if reason in ("obstructed", "keep_out"):
+        orbit = clear_orbit(scenario, target)
+        return None if orbit is None else _orbit_text(orbit)
+    if reason == "beyond_endurance":
+        spare = spare_endurance(report, scenario, target)
+        if spare is not None:
+            vid, need_s, left_s = spare
+            return (f"{vid} had {left_s:.0f} s of endurance left after its flight, and flying out from "
+                    f"home, orbiting and back takes at most {need_s:.0f} s")
+    return None
+
+
+ENDURANCE_MARGIN_S = 60.0
+"""The reserve an agent keeps (``AgentParams.endurance_margin_s``): a vehicle had time for a task if its
+flight plus the task left this much of its endurance."""
+
+
+def spare_endurance(report: Mapping[str, Any], scenario: Scenario,
+                    target: KeyTarget) -> tuple[str, float, float] | None:
+    """A capable vehicle that could have measured ``target`` within its endurance, as ``(vehicle, the
+    time it needs, the endurance it had left)``, or None. What it needs is an upper bound: straight from
+    its start to the target and back (the vehicle is home at the end of its flight, any other point of
+    its route is no farther on a detour than home and back), plus the survey orbit's time (the target's
+    ``survey_time_s``, the orbit at most ``survey_radius_m`` or the turn radius from it), plus two full
+    turns; left is its endurance less its flight (``mission_time_s``) and ``ENDURANCE_MARGIN_S``."""
+    flights = report.get("vehicles", {})
+    best: tuple[str, float, float] | None = None
+    for v in scenario.vehicles:
+        if not v.sensors & target.sensors or v.id not in flights:
+            continue
+        flown_s = float(flights[v.id].get("mission_time_s") or 0.0)
+        r = max(v.turn_radius_m, target.survey_radius_m)
+        out_m = math.dist(v.start_m[:2], target.position_m[:2]) + r
+        turns_s = 2.0 * 2.0 * math.pi * v.turn_radius_m / v.speed_m_s
+        need_s = 2.0 * out_m / v.speed_m_s + target.survey_time_s + turns_s
+        left_s = v.endurance_s - flown_s - ENDURANCE_MARGIN_S
+        if need_s <= left_s and (best is None or left_s - need_s > best[2] - best[1]):
+            best = (v.id, need_s, left_s)
+    return best
 
 
 def check_loop(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -> list[Violation]:
