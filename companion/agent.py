@@ -89,6 +89,7 @@ from common.orbits import OrbitAt, OrbitParams, SafeOrbit, safe_orbit
 from common.plan import (
     Progress,
     VehiclePlan,
+    _leg_endpoints,
     chord_distances,
     current_pose,
     find_ahead,
@@ -518,6 +519,7 @@ class Agent:
         self.unmeasurable: dict[str, str] = {}  # key target -> why no vehicle known can measure it
         self.abandoned_areas: dict[str, str] = {}  # area -> why its lines were dropped
         self._area_started: set[str] = set()  # areas whose mapping lines the vehicle has flown
+        self._areas_kept: set[str] = set()  # areas a plan replacement left out, laid again before home
         self._started_at: dict[str, float] = {}  # point task -> when its orbit started
         # losing a member (docs/agent.md "Losing a member")
         self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
@@ -964,11 +966,69 @@ class Agent:
         self.plan = plan
         self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
+        self._keep_skipped_areas(before, before_at)
         self._abandon_areas(before, before_at, reason)
         self._refly_skipped_orbits(before, before_at)
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
         return FollowPath(self.remaining().plan.lines, self.revision)
+
+    def _keep_skipped_areas(self, before: VehiclePlan, before_at: Progress) -> None:
+        """Areas whose lines were ahead in ``before`` (at ``before_at``), none flown yet, that the plan
+        now in force leaves out (a correction that gave up on a blocked stretch and flew on to a later
+        task or home) and whose own lines keep ``R^s`` + the correction's margin from every known
+        obstacle: laid again, in their order, before the way home (event ``area_reinserted``), once per
+        area. An area whose lines a keep-out cuts, or one left out a second time, is abandoned."""
+        was = _areas_ahead(before, before_at)
+        lost = was - _areas_ahead(self.plan, self._progress) - self._area_started - set(self.abandoned_areas)
+        lost -= self._areas_kept
+        if not lost:
+            return
+        need_m = self.vehicle.safety_radius_m + self.params.correction_params.margin_m
+        obstacles = ObstacleSet.of(list(self.known_obstacles.values())) if self.known_obstacles else None
+        blocks: list[tuple[str, tuple[Line, ...]]] = []
+        for aid in sorted(lost, key=lambda a: min(i for i, ln in enumerate(before.lines) if ln.task == a)):
+            idx = [i for i, ln in enumerate(before.lines) if ln.task == aid and ln.kind != "navigation"]
+            block = before.lines[idx[0]:idx[-1] + 1]
+            if any(ln.task != aid for ln in block):
+                continue  # not one block (another task inside it): left as it is
+            if obstacles is not None:
+                pts = np.vstack([ln.points() for ln in block])
+                if float(np.min(obstacles.clearance(pts))) < need_m:
+                    continue  # the keep-out is on its lines
+            blocks.append((aid, block))
+        n = len(self.plan.lines)
+        if not blocks or self._progress.line_index > n - 1:
+            return
+        step = self.params.step_m
+        home = self.plan.lines[-1]
+        pieces, q0, q_home = _leg_endpoints(self.plan, self.vehicle, n - 1, self._progress, blocks[0][0])
+        lines = [ln for ln, _ in pieces]
+        pitch = [w for _, w in pieces]
+        pose: tuple[float, ...] = tuple(q0)
+        for aid, block in blocks:
+            first = block[0]
+            entry = (*first.start_m, first.start_heading_rad, 0.0)
+            lines.append(navigation_line(pose, entry, self.vehicle, aid, step))
+            pitch.append(float(pose[4]))
+            lines.extend(block)
+            pitch.extend([0.0] * len(block))
+            last = block[-1]
+            pose = (*last.end_m, last.end_heading_rad, 0.0)
+        lines.append(navigation_line(pose, q_home, self.vehicle, home.task, step))
+        pitch.append(0.0)
+        before_s = self.plan.flight_time_s
+        try:
+            new = VehiclePlan(self.plan.vehicle_id, tuple(lines), self.plan.speed_m_s, self.plan.point_tasks,
+                              tuple(pitch))
+        except PlanError as exc:
+            self.stats.plan_errors += 1
+            self._log("insert_failed", blocks[0][0], error=str(exc))
+            return
+        self._set_plan(new)
+        for aid, block in blocks:
+            self._areas_kept.add(aid)
+            self._log("area_reinserted", aid, lines=len(block), added_s=self.plan.flight_time_s - before_s)
 
     def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
         """Key target orbits that were ahead in ``before`` (at ``before_at``, less than
@@ -993,31 +1053,51 @@ class Agent:
             if any(j >= at for j in self.plan.task_lines(tid)):
                 continue  # still ahead: not skipped
             skipped.append((tid, flown / length if length > 0.0 else 0.0))
-        if not skipped:
-            return
-        gone = {tid for tid, _ in skipped}
+        for tid, frac in skipped:
+            self._refly(tid, frac)
+
+    def _refly(self, tid: str, flown_frac: float) -> None:
+        """The orbit of key target ``tid`` was left less than ``ORBIT_DONE_FRAC`` flown: its lines in
+        the plan (the stub flown) become navigation leading on, and it is inserted again ahead (event
+        ``orbit_skipped``, then ``inserted``), or released past ``max_orbit_reflies`` or if it no
+        longer fits."""
         lines = list(self.plan.lines)
         for i in range(len(lines) - 1, -1, -1):  # the stubs flown lead on to what follows them
-            if lines[i].task in gone:
+            if lines[i].task == tid:
                 nxt = lines[i + 1].task if i + 1 < len(lines) else None
                 lines[i] = replace(lines[i], kind="navigation", task=nxt)
-        self._set_plan(replace(self.plan, lines=tuple(lines), point_tasks=self.plan.point_tasks - gone))
-        for tid, frac in skipped:
-            self._started.discard(tid)
-            self._started_at.pop(tid, None)
-            self._reflies[tid] += 1
-            self._log("orbit_skipped", tid, flown_frac=round(frac, 3), count=self._reflies[tid])
-            info = self.auction.task(tid)
-            if info is None:
-                continue
-            bid = self.valuation(self.own_view(info))
-            if self._reflies[tid] > self.params.max_orbit_reflies or not bid.able:
-                why = self._failure_reason(tid) if bid.able else ledger_reason(bid.reason or "plan_error")
-                self._release(tid, why)
-                continue
-            self._watch.pop(tid, None)  # a new orbit: its own watchdog budget
-            if not self._insert(info) and tid not in self.released:
-                self._release(tid, self._failure_reason(tid))
+        self._set_plan(replace(self.plan, lines=tuple(lines), point_tasks=self.plan.point_tasks - {tid}))
+        self._started.discard(tid)
+        self._started_at.pop(tid, None)
+        self._reflies[tid] += 1
+        self._log("orbit_skipped", tid, flown_frac=round(flown_frac, 3), count=self._reflies[tid])
+        info = self.auction.task(tid)
+        if info is None:
+            return
+        bid = self.valuation(self.own_view(info))
+        if self._reflies[tid] > self.params.max_orbit_reflies or not bid.able:
+            why = self._failure_reason(tid) if bid.able else ledger_reason(bid.reason or "plan_error")
+            self._release(tid, why)
+            return
+        self._watch.pop(tid, None)  # a new orbit: its own watchdog budget
+        if not self._insert(info) and tid not in self.released:
+            self._release(tid, self._failure_reason(tid))
+
+    def _orbit_short(self, tid: str, k: int) -> float | None:
+        """The fraction of its survey flown, if the orbit of ``tid`` (line ``k``, now behind the
+        progress) was less than ``ORBIT_DONE_FRAC`` of it: the line is shorter than the survey (a
+        detour or re-join cut it), or the progress left it sooner than the survey time less one cycle
+        (it ran ahead along the circle while the vehicle flew a detour inside it), else None."""
+        info = self.auction.task(tid)
+        if info is None or self.params.max_orbit_reflies <= 0 or self._optional(tid):
+            return None
+        need_s = self.own_view(info).survey_time_s
+        if need_s <= 0.0:
+            return None
+        got_s = float(self.plan.lines[k].length_m) / self.plan.speed_m_s
+        if tid in self._started_at:
+            got_s = min(got_s, self._now - self._started_at[tid] + self.params.cycle_period_s)
+        return got_s / need_s if got_s < ORBIT_DONE_FRAC * need_s else None
 
     def _relayout(self) -> FollowPath | None:
         """On the way to an area whose planned lines pass inside ``R^s`` + margin of a known obstacle:
@@ -2291,6 +2371,10 @@ class Agent:
                     self._started.discard(tid)
                     if not self._release(tid, self._failure_reason(tid)):
                         self._skip.add(tid)
+                    return self._execute()
+                short = self._orbit_short(tid, k)
+                if short is not None:  # the orbit flown was cut shorter than the survey: fly it again
+                    self._refly(tid, short)
                     return self._execute()
                 self.auction.complete(tid, self._now)
                 self._completed.add(tid)

@@ -576,7 +576,7 @@ class SoakRun:
 
 
 _COUNTED = ("inserted", "relaunched", "plan_error", "unmeasurable", "area_abandoned", "unable", "released",
-            "correction_started", "found_key_target")
+            "correction_started", "found_key_target", "orbit_skipped")
 
 
 def soak_plan(scenario: Scenario, generations: int = DEFAULT_GENERATIONS) -> Plan:

@@ -363,7 +363,7 @@ def test_unmeasured_needs_a_reason_and_checks_obstructed_against_the_geometry() 
 
     open_sky = _scenario()
     assert [v.subject for v in check_unmeasured(_report(key_targets=unmeasured), open_sky, PRE)] == ["D1"]
-    explained = _report(key_targets=unmeasured, events=said("no_capable_vehicle"))
+    explained = _report(key_targets=unmeasured, events=said("out_of_radio_reach"))
     assert check_unmeasured(explained, open_sky, PRE) == []
     # "obstructed" with nothing near: wrong, and the witness orbit is named
     got = check_unmeasured(_report(key_targets=unmeasured, events=said("obstructed")), open_sky, PRE)
@@ -542,3 +542,60 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
         assert exc.value.code == 2 and bad[0] in capsys.readouterr().err
     with pytest.raises(ValueError, match="budget_wall_s must be > 0"):
         soak.run_soak(1, budget_wall_s=0.0)
+
+
+def test_clustered_targets_are_measured_even_when_corrections_cut_their_orbits() -> None:
+    """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and a
+    correction re-joins past the orbit being flown. The orbit is flown again (``orbit_skipped``), never
+    logged measured unflown: no found target ends ``unmeasurable`` for ``plan_error``, and every reason
+    given survives its check."""
+    runs = [soak.soak_job("targets_beyond_endurance", i, 0, 20) for i in (0, 1)]
+    assert [r.status for r in runs] == ["flown", "flown"], [r.reason for r in runs]
+    for r in runs:
+        assert [v for v in r.violations if v.check in ("dropped", "unmeasured")] == [], r.scenario
+    assert sum(r.counts.get("orbit_skipped", 0) for r in runs) >= 1  # the hazard happened
+
+
+def test_every_reason_is_checked_against_the_scenario() -> None:
+    unmeasured = {"D1": {"found_by": "U2", "found_at_s": 300.0, "measured_by": None}}
+
+    def said(reason: str, **vehicles: float) -> dict[str, Any]:
+        return _report(key_targets=unmeasured,
+                       vehicles={vid: {"tasks": [], "mission_time_s": t} for vid, t in vehicles.items()},
+                       events=[{"t": 9.0, "vehicle": "U2", "kind": "unmeasurable", "id": "D1", "reason": reason}])
+
+    sc = _scenario()
+    u1 = sc.vehicle("U1")  # the one vehicle carrying the target's sensor
+    # plan_error is the planner's own failure, never a reason
+    got = check_unmeasured(said("plan_error", U1=100.0), sc, PRE)
+    assert len(got) == 1 and "planner's own failure" in got[0].detail
+    # no_capable_vehicle: wrong while U1 carries the sensor
+    assert "U1 carries" in check_unmeasured(said("no_capable_vehicle", U1=100.0), sc, PRE)[0].detail
+    # beyond_endurance: wrong if U1 had time to fly out from home, orbit and back after its flight
+    roomy = said("beyond_endurance", U1=100.0)
+    got = check_unmeasured(roomy, sc, PRE)
+    assert len(got) == 1 and "U1 had" in got[0].detail
+    full = said("beyond_endurance", U1=u1.endurance_s - 60.0)  # nothing left after its flight
+    assert check_unmeasured(full, sc, PRE) == []
+    # an operational reason no geometry refutes passes
+    assert check_unmeasured(said("watchdog", U1=100.0), sc, PRE) == []
+
+
+def test_an_area_abandoned_keep_out_needs_a_keep_out_within_reach() -> None:
+    def ledger(reason: str) -> dict[str, Any]:
+        return {"tasks": {"A1": {"kind": "area", "state": "abandoned", "reason": reason, "owners": []},
+                          "D1": {"kind": "key_target", "state": "measured", "reason": None, "owners": []}}}
+
+    open_sky = _scenario()
+    got = check_dropped(_report(ledger=ledger("keep_out")), open_sky, PRE)
+    assert [v.subject for v in got] == ["A1"] and "nothing to keep out of" in got[0].detail
+    a1 = open_sky.areas[0]
+    x0 = max(x for x, _ in a1.polygon_m)
+    y = sum(y for _, y in a1.polygon_m) / len(a1.polygon_m)
+    beside = _scenario([{"id": "O1", "center": [x0 + 40, y, 0], "radius": 20, "height": 300}])
+    assert check_dropped(_report(ledger=ledger("keep_out")), beside, PRE) == []
+    far = _scenario([{"id": "O1", "center": [x0 + 900, y, 0], "radius": 20, "height": 300}])
+    got = check_dropped(_report(ledger=ledger("keep_out")), far, PRE)
+    assert len(got) == 1 and "the nearest keep-out is" in got[0].detail
+    # no_capable_vehicle is wrong while a vehicle can map the area
+    assert "can map it" in check_dropped(_report(ledger=ledger("no_capable_vehicle")), open_sky, PRE)[0].detail

@@ -265,3 +265,62 @@ def test_every_task_of_an_adversarial_run_ends_in_a_terminal_state(seed: int) ->
         assert v["home"]
     relaunches = [(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "relaunched"]
     assert len(relaunches) == len(set(relaunches))  # at most once per vehicle and task
+
+
+# ---- an orbit a correction re-joins past -----------------------------------------------------------
+class _SkipOrbit:
+    """A corrector that, ``skip`` times, re-joins the plan at the end of the key target orbit being
+    flown, a few seconds into it (as a correction meeting a neighbour on the orbit does)."""
+
+    def __init__(self, inner: Any, skip: int) -> None:
+        self.inner, self.skip = inner, skip
+        self.optional_tasks: frozenset[str] = frozenset()
+        self.active = False
+
+    def step(self, now: float, own: OwnState, plan: VehiclePlan, progress: Any, *args: Any) -> Any:
+        from companion.correction import CorrectionOutcome
+        from common.plan import Progress
+        ln = plan.lines[progress.line_index]
+        if self.skip > 0 and ln.task in plan.point_tasks and ln.kind == "mapping" and progress.along_m > 30.0:
+            self.skip -= 1
+            return CorrectionOutcome(plan, Progress(progress.line_index + 1, 0.0),
+                                     [("correction_done", "U1", {"rejoin_m": ln.length_m - progress.along_m})])
+        return CorrectionOutcome()
+
+
+def _skipping_world(skip: int, **params: Any) -> tuple[Agent, World]:
+    v1, p1 = east_vehicle("U1")
+    a1 = Agent(v1, p1, params=AgentParams(**params))
+    a1.know_fleet([])
+    a1.corrector = _SkipOrbit(a1.corrector, skip)  # type: ignore[assignment]
+    return a1, World([a1], key_targets=[D1])
+
+
+def test_an_orbit_a_correction_re_joins_past_is_flown_again_not_called_measured() -> None:
+    a1, world = _skipping_world(skip=1)
+    world.run(3000.0)
+    kinds = world.kinds("U1", "D1")
+    assert kinds.count("orbit_skipped") == 1 and kinds.count("started_close_in") == 2
+    assert kinds.index("orbit_skipped") < kinds.index("measured_key_target")
+    # measured once, after the second orbit was flown whole (its survey time, 40 s)
+    (measured,) = _events(world, "measured_key_target", "D1")
+    second = _events(world, "started_close_in", "D1")[1]
+    assert measured.t_s - second.t_s >= 0.95 * D1.survey_time_s
+    assert _events(world, "orbit_skipped", "D1")[0].data["flown_frac"] < 0.95
+    assert a1.done and "D1" not in a1.released
+    # the re-inserted orbit is valued like any insertion: the makespan check's bound grows by it
+    assert [float(str(e.data["added_s"])) > 0.0 for e in _events(world, "inserted", "D1")] == [True, True]
+
+
+def test_an_orbit_skipped_more_than_max_orbit_reflies_is_released_and_with_0_it_counts_as_flown() -> None:
+    a1, world = _skipping_world(skip=3, max_orbit_reflies=2)
+    world.run(4000.0)
+    kinds = world.kinds("U1", "D1")
+    assert kinds.count("orbit_skipped") == 3 and "measured_key_target" not in kinds
+    assert "D1" in a1.released and kinds[kinds.index("released") - 1] == "orbit_skipped"
+    # off: the skipped orbit is logged measured (the run report's ledger then names the miss)
+    _, off = _skipping_world(skip=1, max_orbit_reflies=0)
+    off.run(3000.0)
+    assert "orbit_skipped" not in off.kinds("U1", "D1") and "measured_key_target" in off.kinds("U1", "D1")
+    with pytest.raises(ValueError, match="max_orbit_reflies"):
+        AgentParams(max_orbit_reflies=-1)
