@@ -22,10 +22,15 @@ so each can be tested on a hand-made report:
 - ``safety``: the report's ``safety_violations`` is 0 (one violation per episode, obstacle or pair).
 - ``unmeasured``: every found key target is measured, or ``unmeasurable`` with a reason (the ledger's
   state, else an ``unmeasurable`` event); a ledger ``measured`` with no orbit in the flown tracks is a
-  violation; and ``obstructed`` is confirmed independently (:func:`clear_orbit`): it is wrong if some
-  vehicle carrying one of the target's sensors could fly a circle of radius >= its turn radius, at an
-  altitude the scenario flies at, from every point of which the target is within its sensing range,
-  keeping ``R^s`` + ``ORBIT_MARGIN_M`` from every obstacle.
+  violation; and the reason is checked independently (:func:`key_target_reason_fault`): ``plan_error``
+  is never one; ``no_capable_vehicle`` is wrong if a vehicle carries a sensor of the target;
+  ``obstructed`` / ``keep_out`` are wrong if :func:`clear_orbit` finds some vehicle carrying one of the
+  target's sensors a circle of radius >= its turn radius, at an altitude the scenario flies at, from
+  every point of which the target is within its sensing range, keeping ``R^s`` + ``ORBIT_MARGIN_M``
+  from every obstacle; ``beyond_endurance`` is wrong if :func:`spare_endurance` finds a capable vehicle
+  whose flight left time to fly out from its start, orbit and back.
+  In ``dropped``, an area ``abandoned`` for ``no_capable_vehicle`` or ``keep_out`` is checked the same
+  way (:func:`area_reason_fault`).
 - ``loop``: no vehicle logs ``relaunched`` for the same task more than ``RELAUNCH_LIMIT`` times, and
   no task gets more than one ``plan_error`` event.
 - ``slow``: the run stayed within its budget. :func:`run_soak` flies each run in a child process of its
@@ -895,16 +900,24 @@ def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs:
         "report's task ledger when it has one (area `mapped`/`abandoned`, key target "
         "`measured`/`unmeasurable`/`unfound`, ring `surveyed`/`abandoned`; `abandoned` and `unmeasurable` "
         "with a reason); otherwise an area mapped by no vehicle without an `area_abandoned` event, or a "
-        "found key target never measured without an `unmeasurable` event, is dropped.",
+        "found key target never measured without an `unmeasurable` event, is dropped. An area's reason is "
+        "checked: `no_capable_vehicle` is wrong if a vehicle can map it, `keep_out` if no obstacle or "
+        "no-fly zone comes within a detour's reach of it (the mappers' largest `R^s` + 2 turn radii + "
+        f"{ORBIT_MARGIN_M:g} m).",
         f"- `makespan`: `makespan_s <= {MAKESPAN_FACTOR:g} * B`, `B = max over vehicles v of (T_v + sum over "
         "v's inserted events of max(0, added_s))`, `T_v` v's pre-planned flight time: the pre-plan plus "
         "what the agents valued each inserted task at (a relaunch's `added_s` is its whole flight).",
         "- `safety`: no safety episode (inside `R^s` of an obstacle's surface, or a pair closer than the "
         "larger `R^s`).",
-        "- `unmeasured`: every found key target measured, or `unmeasurable` with a reason; `obstructed` "
-        "checked independently: wrong if a vehicle carrying its sensor could fly a circle of radius >= its "
-        "turn radius, at an altitude the scenario flies at, seeing the target from every point (within "
-        f"`R^p`) and keeping `R^s` + {ORBIT_MARGIN_M:g} m from every obstacle (sampled circles).",
+        "- `unmeasured`: every found key target measured, or `unmeasurable` with a reason each checked "
+        "independently: `plan_error` is never one (the planner's own failure); `no_capable_vehicle` is "
+        "wrong if a vehicle carries its sensor; `obstructed` / `keep_out` are wrong if a vehicle carrying "
+        "its sensor could fly a circle of radius >= its turn radius, at an altitude the scenario flies at, "
+        f"seeing the target from every point (within `R^p`) and keeping `R^s` + {ORBIT_MARGIN_M:g} m from "
+        "every obstacle (sampled circles); `beyond_endurance` is wrong if a capable vehicle's flight left "
+        f"time (less the agents' {ENDURANCE_MARGIN_S:g} s reserve) to fly from its start to the target, "
+        "orbit it for its survey time and fly back, plus two full turns. Operational reasons (`watchdog`, "
+        "`recalled`, `vehicle_lost`, `out_of_radio_reach`, `deadline`) are not refuted by geometry.",
         f"- `loop`: at most {RELAUNCH_LIMIT} `relaunched` of one vehicle for one task; at most one "
         "`plan_error` per task.",
         "- `slow`: the run ended within its CPU and wall budget (a run killed over it has no other "
