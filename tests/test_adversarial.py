@@ -544,12 +544,14 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
         soak.run_soak(1, budget_wall_s=0.0)
 
 
-def test_clustered_targets_are_measured_even_when_corrections_cut_their_orbits() -> None:
+def test_targets_are_measured_even_when_corrections_cut_their_orbits() -> None:
     """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and a
-    correction re-joins past the orbit being flown. The orbit is flown again (``orbit_skipped``), never
-    logged measured unflown: no found target ends ``unmeasurable`` for ``plan_error``, and every reason
-    given survives its check."""
-    runs = [soak.soak_job("targets_beyond_endurance", i, 0, 20) for i in (0, 1)]
+    correction re-joins past the orbit being flown; target_in_obstacle puts orbits across a keep-out: a
+    detour inside the circle lets the progress run ahead along it. Either way the orbit is flown again
+    (``orbit_skipped``) or handed on, never logged measured unflown: no found target ends
+    ``unmeasurable`` for ``plan_error``, and every reason given survives its check."""
+    runs = [soak.soak_job(family, i, 0) for family, i in (("targets_beyond_endurance", 0),
+                                                            ("target_in_obstacle", 1))]
     assert [r.status for r in runs] == ["flown", "flown"], [r.reason for r in runs]
     for r in runs:
         assert [v for v in r.violations if v.check in ("dropped", "unmeasured")] == [], r.scenario
@@ -562,7 +564,8 @@ def test_every_reason_is_checked_against_the_scenario() -> None:
     def said(reason: str, **vehicles: float) -> dict[str, Any]:
         return _report(key_targets=unmeasured,
                        vehicles={vid: {"tasks": [], "mission_time_s": t} for vid, t in vehicles.items()},
-                       events=[{"t": 9.0, "vehicle": "U2", "kind": "unmeasurable", "id": "D1", "reason": reason}])
+                       events=[{"t": 9.0, "vehicle": "U2", "kind": "unmeasurable", "id": "D1",
+                                "reason": reason}])
 
     sc = _scenario()
     u1 = sc.vehicle("U1")  # the one vehicle carrying the target's sensor
@@ -598,4 +601,5 @@ def test_an_area_abandoned_keep_out_needs_a_keep_out_within_reach() -> None:
     got = check_dropped(_report(ledger=ledger("keep_out")), far, PRE)
     assert len(got) == 1 and "the nearest keep-out is" in got[0].detail
     # no_capable_vehicle is wrong while a vehicle can map the area
-    assert "can map it" in check_dropped(_report(ledger=ledger("no_capable_vehicle")), open_sky, PRE)[0].detail
+    got = check_dropped(_report(ledger=ledger("no_capable_vehicle")), open_sky, PRE)
+    assert "can map it" in got[0].detail

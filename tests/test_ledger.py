@@ -278,13 +278,14 @@ class _SkipOrbit:
         self.active = False
 
     def step(self, now: float, own: OwnState, plan: VehiclePlan, progress: Any, *args: Any) -> Any:
-        from companion.correction import CorrectionOutcome
         from common.plan import Progress
+        from companion.correction import CorrectionOutcome
         ln = plan.lines[progress.line_index]
         if self.skip > 0 and ln.task in plan.point_tasks and ln.kind == "mapping" and progress.along_m > 30.0:
             self.skip -= 1
             return CorrectionOutcome(plan, Progress(progress.line_index + 1, 0.0),
-                                     [("correction_done", "U1", {"rejoin_m": ln.length_m - progress.along_m})])
+                                     [("correction_done", "U1",
+                                       {"rejoin_m": ln.length_m - progress.along_m})])
         return CorrectionOutcome()
 
 
