@@ -544,18 +544,17 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
         soak.run_soak(1, budget_wall_s=0.0)
 
 
-def test_targets_are_measured_even_when_corrections_cut_their_orbits() -> None:
+@pytest.mark.parametrize(("family", "index"), [("targets_beyond_endurance", 0), ("target_in_obstacle", 1)])
+def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str, index: int) -> None:
     """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and a
     correction re-joins past the orbit being flown; target_in_obstacle puts orbits across a keep-out: a
     detour inside the circle lets the progress run ahead along it. Either way the orbit is flown again
     (``orbit_skipped``) or handed on, never logged measured unflown: no found target ends
     ``unmeasurable`` for ``plan_error``, and every reason given survives its check."""
-    runs = [soak.soak_job(family, i, 0) for family, i in (("targets_beyond_endurance", 0),
-                                                            ("target_in_obstacle", 1))]
-    assert [r.status for r in runs] == ["flown", "flown"], [r.reason for r in runs]
-    for r in runs:
-        assert [v for v in r.violations if v.check in ("dropped", "unmeasured")] == [], r.scenario
-    assert sum(r.counts.get("orbit_skipped", 0) for r in runs) >= 1  # the hazard happened
+    run = soak.soak_job(family, index, 0)
+    assert run.status == "flown", run.reason
+    assert [v for v in run.violations if v.check in ("dropped", "unmeasured")] == []
+    assert run.counts.get("orbit_skipped", 0) >= 1  # the hazard happened, and was flown again
 
 
 def test_every_reason_is_checked_against_the_scenario() -> None:
