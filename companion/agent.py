@@ -469,6 +469,7 @@ class Agent:
         self._locked: set[str] = set()
         self._started: set[str] = set()
         self._reflies: Counter[str] = Counter()  # task -> orbits of it skipped and inserted again
+        self._disturbed: set[str] = set()  # point tasks whose orbit a plan replacement may have cut
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
         # insertion E of tasks not held (valuation): task -> (plan, first line costed, legs, E, best leg
@@ -966,6 +967,7 @@ class Agent:
         self.plan = plan
         self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
+        self._disturbed |= before.point_tasks
         self._keep_skipped_areas(before, before_at)
         self._abandon_areas(before, before_at, reason)
         self._refly_skipped_orbits(before, before_at)
@@ -1085,12 +1087,14 @@ class Agent:
 
     def _orbit_short(self, tid: str, k: int) -> float | None:
         """The fraction of its survey flown, if the orbit of ``tid`` (line ``k``, now behind the
-        progress) was less than ``ORBIT_DONE_FRAC`` of it: the line is shorter than the survey (a
-        detour or re-join cut it), or the progress left it sooner than the survey time less one cycle
-        (it ran ahead along the circle while the vehicle flew a detour inside it), else None."""
+        progress), in a plan replaced since it was inserted, was less than ``ORBIT_DONE_FRAC`` of it:
+        the line is shorter than the survey (a detour or re-join cut it), or the progress left it
+        sooner than the survey time less one cycle (it ran ahead along the circle while the vehicle
+        flew a detour inside it), else None."""
         info = self.auction.task(tid)
-        if info is None or self.params.max_orbit_reflies <= 0 or self._optional(tid):
-            return None
+        if (info is None or self.params.max_orbit_reflies <= 0 or self._optional(tid)
+                or tid not in self._disturbed):
+            return None  # only a plan replacement (a correction's detour or re-join) cuts an orbit
         need_s = self.own_view(info).survey_time_s
         if need_s <= 0.0:
             return None
@@ -1740,6 +1744,7 @@ class Agent:
             self._release(info.task_id, "plan_error")
             return False
         added_s = new.flight_time_s - self.plan.flight_time_s
+        self._disturbed.discard(info.task_id)
         self._watch_task(info.task_id, self.plan.remaining_time_s(self._progress), bid.extra_s)
         self._order[info.task_id] = max(self._order.values(), default=0) + 1
         self._set_plan(new)
