@@ -89,7 +89,6 @@ from common.orbits import OrbitAt, OrbitParams, SafeOrbit, safe_orbit
 from common.plan import (
     Progress,
     VehiclePlan,
-    _leg_endpoints,
     chord_distances,
     current_pose,
     find_ahead,
@@ -530,7 +529,6 @@ class Agent:
         self.unmeasurable: dict[str, str] = {}  # key target -> why no vehicle known can measure it
         self.abandoned_areas: dict[str, str] = {}  # area -> why its lines were dropped
         self._area_started: set[str] = set()  # areas whose mapping lines the vehicle has flown
-        self._areas_kept: set[str] = set()  # areas a plan replacement left out, laid again before home
         self._started_at: dict[str, float] = {}  # point task -> when its orbit started
         # losing a member (docs/agent.md "Losing a member")
         self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
@@ -979,69 +977,11 @@ class Agent:
         self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
         self._disturbed |= before.point_tasks
-        self._keep_skipped_areas(before, before_at)
         self._abandon_areas(before, before_at, reason)
         self._refly_skipped_orbits(before, before_at)
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
         return FollowPath(self.remaining().plan.lines, self.revision)
-
-    def _keep_skipped_areas(self, before: VehiclePlan, before_at: Progress) -> None:
-        """Areas whose lines were ahead in ``before`` (at ``before_at``), none flown yet, that the plan
-        now in force leaves out (a correction that gave up on a blocked stretch and flew on to a later
-        task or home) and whose own lines keep ``R^s`` + the correction's margin from every known
-        obstacle: laid again, in their order, before the way home (event ``area_reinserted``), once per
-        area. An area whose lines a keep-out cuts, or one left out a second time, is abandoned."""
-        was = _areas_ahead(before, before_at)
-        lost = was - _areas_ahead(self.plan, self._progress) - self._area_started - set(self.abandoned_areas)
-        lost -= self._areas_kept
-        if not lost:
-            return
-        need_m = self.vehicle.safety_radius_m + self.params.correction_params.margin_m
-        obstacles = ObstacleSet.of(list(self.known_obstacles.values())) if self.known_obstacles else None
-        blocks: list[tuple[str, tuple[Line, ...]]] = []
-        for aid in sorted(lost, key=lambda a: min(i for i, ln in enumerate(before.lines) if ln.task == a)):
-            idx = [i for i, ln in enumerate(before.lines) if ln.task == aid and ln.kind != "navigation"]
-            block = before.lines[idx[0]:idx[-1] + 1]
-            if any(ln.task != aid for ln in block):
-                continue  # not one block (another task inside it): left as it is
-            if obstacles is not None:
-                pts = np.vstack([ln.points() for ln in block])
-                if float(np.min(obstacles.clearance(pts))) < need_m:
-                    continue  # the keep-out is on its lines
-            blocks.append((aid, block))
-        n = len(self.plan.lines)
-        if not blocks or self._progress.line_index > n - 1:
-            return
-        step = self.params.step_m
-        home = self.plan.lines[-1]
-        pieces, q0, q_home = _leg_endpoints(self.plan, self.vehicle, n - 1, self._progress, blocks[0][0])
-        lines = [ln for ln, _ in pieces]
-        pitch = [w for _, w in pieces]
-        pose: tuple[float, ...] = tuple(q0)
-        for aid, block in blocks:
-            first = block[0]
-            entry = (*first.start_m, first.start_heading_rad, 0.0)
-            lines.append(navigation_line(pose, entry, self.vehicle, aid, step))
-            pitch.append(float(pose[4]))
-            lines.extend(block)
-            pitch.extend([0.0] * len(block))
-            last = block[-1]
-            pose = (*last.end_m, last.end_heading_rad, 0.0)
-        lines.append(navigation_line(pose, q_home, self.vehicle, home.task, step))
-        pitch.append(0.0)
-        before_s = self.plan.flight_time_s
-        try:
-            new = VehiclePlan(self.plan.vehicle_id, tuple(lines), self.plan.speed_m_s, self.plan.point_tasks,
-                              tuple(pitch))
-        except PlanError as exc:
-            self.stats.plan_errors += 1
-            self._log("insert_failed", blocks[0][0], error=str(exc))
-            return
-        self._set_plan(new)
-        for aid, block in blocks:
-            self._areas_kept.add(aid)
-            self._log("area_reinserted", aid, lines=len(block), added_s=self.plan.flight_time_s - before_s)
 
     def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
         """Key target orbits that were ahead in ``before`` (at ``before_at``, less than
