@@ -187,6 +187,12 @@ class AgentParams:
     sweep_reach_frac: float = 0.7  # ... whose pre-planned area lines pass within this x its R^p
     contact_timeout_s: float = 5.0  # a vehicle heard (VehicleState) this recently is in radio reach
     allow_relaunch: bool = True  # a finished vehicle on the ground may take off again for a task it wins
+    # ... and only once the ground station approved it (a gcs/command ``relaunch``; one approval, one
+    # relaunch): True in the live companion, False in the simulator (approval implied). A task won
+    # while waiting goes back to the market (released, reason ``not_approved``) after
+    # ``approval_wait_s`` fleet seconds without an approval
+    relaunch_needs_approval: bool = False
+    approval_wait_s: float = 300.0
     courier: bool = True  # finished holding a task it cannot fly: fly to an able vehicle's radio reach
     courier_wait_s: float = 10.0  # ... after this long finished with no able vehicle in reach
     courier_reach_frac: float = 0.8  # ... to this fraction of the two radio ranges from its home
@@ -208,6 +214,10 @@ class AgentParams:
     # is no measurement: a plan error, and the task is released (the run report counts 95 % on the
     # circle); 0 (default): any orbit flown to its end counts, and the report's ledger names the miss
     orbit_min_frac: float = 0.0
+    # a plan replacement (a correction's re-join) that leaves a key target's orbit behind before
+    # ORBIT_DONE_FRAC of it was flown: the orbit is inserted again ahead (event ``orbit_skipped``), at
+    # most this often per task, then the task is released; 0: the skipped orbit counts as flown
+    max_orbit_reflies: int = 2
     # a vehicle whose flight home (straight, x 1.2, plus a turn) would leave less than the endurance margin
     # flies home now: the areas ahead are abandoned and the point tasks held released (beyond_endurance)
     endurance_guard: bool = True
@@ -237,7 +247,7 @@ class AgentParams:
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
                      "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
-                     "watchdog_margin_s", "lost_evidence_s", "split_window_s"):
+                     "watchdog_margin_s", "lost_evidence_s", "split_window_s", "approval_wait_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {value}")
@@ -246,9 +256,10 @@ class AgentParams:
             raise ValueError(f"lost_offset_m: must be > 0 or None, got {self.lost_offset_m}")
         if not (math.isfinite(self.relocate_heading_deg) and 0.0 < self.relocate_heading_deg <= 180.0):
             raise ValueError(f"relocate_heading_deg: must be in (0, 180], got {self.relocate_heading_deg}")
-        if isinstance(self.max_relaunches, bool) or not isinstance(self.max_relaunches, int) \
-                or self.max_relaunches < 0:
-            raise ValueError(f"max_relaunches: must be an integer >= 0, got {self.max_relaunches}")
+        for name in ("max_relaunches", "max_orbit_reflies"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name}: must be an integer >= 0, got {value}")
         if self.lost_after_s is not None and not (math.isfinite(self.lost_after_s) and self.lost_after_s > 0):
             raise ValueError(f"lost_after_s: must be > 0 or None, got {self.lost_after_s}")
         if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
@@ -391,6 +402,10 @@ _LEDGER_REASONS = {"sensor": "no_capable_vehicle", "endurance": "beyond_enduranc
                    "no_leg": "plan_error", "behind": "plan_error", "relaunch_limit": "watchdog"}
 
 
+ORBIT_DONE_FRAC = 0.95
+"""The fraction of an orbit's length that, flown, is its measurement (the run report counts 95 % of the
+circle): an orbit left behind earlier is flown again (``AgentParams.max_orbit_reflies``)."""
+
 # a bid's reasons that do not pass as the vehicle flies on (a ring's deadline, no leg ahead, can)
 _LASTING = frozenset({"sensor", "endurance", "finished"})
 
@@ -443,6 +458,10 @@ class Agent:
         self.paused: str | None = None  # the operator's flight mode while the operator is in command
         self._released_on_pause = False
         self._relaunch_released = False
+        # the ground station's approval of a relaunch (AgentParams.relaunch_needs_approval)
+        self._approved = False  # a gcs ``relaunch`` arrived since the last relaunch
+        self._awaiting: dict[str, float] = {}  # held task a relaunch would fly -> since when it waits
+        self._awaiting_said = False  # relaunch_awaiting_approval logged for this wait
         self._seq = 0
         self._events: list[Event] = []
         self._decoder = Decoder()
@@ -458,6 +477,8 @@ class Agent:
         self._seen_targets: set[str] = set()
         self._locked: set[str] = set()
         self._started: set[str] = set()
+        self._reflies: Counter[str] = Counter()  # task -> orbits of it skipped and inserted again
+        self._disturbed: set[str] = set()  # point tasks whose orbit a plan replacement may have cut
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
         # insertion E of tasks not held (valuation): task -> (plan, first line costed, legs, E, best leg
@@ -867,6 +888,7 @@ class Agent:
         self._execute()
         self._execute_areas()
         self._watchdog()
+        self._approval_timeouts()
         if self._urgent or self._now - self._last_tick_s >= self.params.cycle_period_s:
             outbox.extend(self.auction.tick(self._now))
             self._last_tick_s = self._now
@@ -954,10 +976,83 @@ class Agent:
         self.plan = plan
         self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
+        self._disturbed |= before.point_tasks
         self._abandon_areas(before, before_at, reason)
+        self._refly_skipped_orbits(before, before_at)
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new plan this step
         return FollowPath(self.remaining().plan.lines, self.revision)
+
+    def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
+        """Key target orbits that were ahead in ``before`` (at ``before_at``, less than
+        ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves behind its progress
+        (a correction re-joined past the orbit being flown): the stub flown of each becomes navigation,
+        the orbit is inserted again ahead (event ``orbit_skipped``, then ``inserted``), at most
+        ``max_orbit_reflies`` times per task; past that, or if it no longer fits, it is released."""
+        if self.params.max_orbit_reflies <= 0:
+            return
+        at = self._progress.line_index
+        done = self._completed | self._skip | set(self.released) | set(self.unmeasurable)
+        skipped = []
+        for tid in sorted(before.point_tasks - done):
+            old = before.task_lines(tid)
+            if len(old) != 1 or old[0] < before_at.line_index or self._optional(tid):
+                continue
+            k = old[0]
+            length = float(before.lines[k].length_m)
+            flown = before_at.along_m if k == before_at.line_index else 0.0
+            if length > 0.0 and flown >= ORBIT_DONE_FRAC * length:
+                continue
+            if any(j >= at for j in self.plan.task_lines(tid)):
+                continue  # still ahead: not skipped
+            skipped.append((tid, flown / length if length > 0.0 else 0.0))
+        for tid, frac in skipped:
+            self._refly(tid, frac)
+
+    def _refly(self, tid: str, flown_frac: float) -> None:
+        """The orbit of key target ``tid`` was left less than ``ORBIT_DONE_FRAC`` flown: its lines in
+        the plan (the stub flown) become navigation leading on, and it is inserted again ahead (event
+        ``orbit_skipped``, then ``inserted``), or released past ``max_orbit_reflies`` or if it no
+        longer fits."""
+        lines = list(self.plan.lines)
+        for i in range(len(lines) - 1, -1, -1):  # the stubs flown lead on to what follows them
+            if lines[i].task == tid:
+                nxt = lines[i + 1].task if i + 1 < len(lines) else None
+                lines[i] = replace(lines[i], kind="navigation", task=nxt)
+        self._set_plan(replace(self.plan, lines=tuple(lines), point_tasks=self.plan.point_tasks - {tid}))
+        self._started.discard(tid)
+        self._started_at.pop(tid, None)
+        self._reflies[tid] += 1
+        self._log("orbit_skipped", tid, flown_frac=round(flown_frac, 3), count=self._reflies[tid])
+        info = self.auction.task(tid)
+        if info is None:
+            return
+        bid = self.valuation(self.own_view(info))
+        if self._reflies[tid] > self.params.max_orbit_reflies or not bid.able:
+            why = self._failure_reason(tid) if bid.able else ledger_reason(bid.reason or "plan_error")
+            self._release(tid, why)
+            return
+        self._watch.pop(tid, None)  # a new orbit: its own watchdog budget
+        if not self._insert(info) and tid not in self.released:
+            self._release(tid, self._failure_reason(tid))
+
+    def _orbit_short(self, tid: str, k: int) -> float | None:
+        """The fraction of its survey flown, if the orbit of ``tid`` (line ``k``, now behind the
+        progress), in a plan replaced since it was inserted, was less than ``ORBIT_DONE_FRAC`` of it:
+        the line is shorter than the survey (a detour or re-join cut it), or the progress left it
+        sooner than the survey time less one cycle (it ran ahead along the circle while the vehicle
+        flew a detour inside it), else None."""
+        info = self.auction.task(tid)
+        if (info is None or self.params.max_orbit_reflies <= 0 or self._optional(tid)
+                or tid not in self._disturbed):
+            return None  # only a plan replacement (a correction's detour or re-join) cuts an orbit
+        need_s = self.own_view(info).survey_time_s
+        if need_s <= 0.0:
+            return None
+        got_s = float(self.plan.lines[k].length_m) / self.plan.speed_m_s
+        if tid in self._started_at:
+            got_s = min(got_s, self._now - self._started_at[tid] + self.params.cycle_period_s)
+        return got_s / need_s if got_s < ORBIT_DONE_FRAC * need_s else None
 
     def _relayout(self) -> FollowPath | None:
         """On the way to an area whose planned lines pass inside ``R^s`` + margin of a known obstacle:
@@ -1170,6 +1265,9 @@ class Agent:
         if msg.target is not None and msg.target != self.id:
             return []
         self._log("gcs_command", msg.command, sender=msg.sender)
+        if msg.command == "relaunch":
+            self._approve(msg)
+            return []
         if msg.command == "hold" and not self._finished:
             self.holding = True
             return [Hold("ground station")]
@@ -1190,6 +1288,7 @@ class Agent:
         if msg.command in ("return", "land") and not self._recalled:
             was_finished = self._finished
             self._finished = self._recalled = True
+            self._approved = False
             self._log("finished", self.id, flight_time_s=self.flown_s, reason=f"gcs {msg.command}")
             if not was_finished:
                 self._drop_plan("recalled")
@@ -1198,6 +1297,51 @@ class Agent:
 
     def _held(self) -> set[str]:
         return set(self.auction.held_tasks()) - self._completed
+
+    @property
+    def awaiting_approval(self) -> bool:
+        """Finished, holding a task a relaunch would fly, and waiting for the ground station's approval
+        (``AgentParams.relaunch_needs_approval``; ``VehicleState.awaiting_approval``)."""
+        return bool(self._awaiting)
+
+    def _approve(self, msg: GcsCommand) -> None:
+        """A ground-station ``relaunch``: this finished vehicle may be sent out again once (event
+        ``relaunch_approved``). Ignored (``relaunch_approval_ignored`` {reason}) without
+        ``allow_relaunch``, after a ground-station return, and while the vehicle flies its mission: an
+        approval is for a vehicle whose plan is over."""
+        why = None
+        if not self.params.allow_relaunch:
+            why = "relaunch_not_allowed"
+        elif self._recalled:
+            why = "recalled"
+        elif not self._finished:
+            why = "on_mission"
+        if why is not None:
+            self._log("relaunch_approval_ignored", self.id, reason=why, sender=msg.sender)
+            return
+        if self._approved:
+            return  # a repeat of the same approval
+        self._approved = True
+        self._urgent = True  # reconcile now: what waited goes
+        self._log("relaunch_approved", self.id, sender=msg.sender, tasks=sorted(self._awaiting),
+                  waited_s=round(self._now - min(self._awaiting.values()), 3) if self._awaiting else 0.0)
+
+    def _approval_timeouts(self) -> None:
+        """A task that waited ``approval_wait_s`` for the ground station's approval of a relaunch goes
+        back to the market (``released``, reason ``not_approved``): it is not stranded on a vehicle
+        that cannot go."""
+        if not self._awaiting:
+            return
+        held = self._held()
+        for tid in sorted(self._awaiting):
+            since = self._awaiting[tid]
+            if tid not in held or not self._finished or self._recalled:
+                del self._awaiting[tid]
+            elif self._now - since >= self.params.approval_wait_s:
+                del self._awaiting[tid]
+                self._release(tid, "not_approved", waited_s=round(self._now - since, 3))
+        if not self._awaiting:
+            self._awaiting_said = False
 
     def _relaunch_blocked(self) -> bool:
         """Finished and on the ground after flying, and relaunch is not allowed."""
@@ -1315,6 +1459,9 @@ class Agent:
             bid = self._standby_valuation(info)
             if not bid.able or bid.leg_index is None:
                 continue
+            if self.params.relaunch_needs_approval and not self._approved:
+                self._awaiting.setdefault(tid, self._now)  # on the ground until the ground station says go
+                continue
             standby = self.standby_plan()
             orbit = self._insertion_orbit(standby, info, bid.leg_index, None)
             if orbit is None:
@@ -1336,6 +1483,9 @@ class Agent:
                 self._release(tid, "plan_error")
                 continue
             self._relaunches[tid] += 1
+            self._approved = False  # one approval, one relaunch
+            self._awaiting.clear()
+            self._awaiting_said = False
             self._finished = False
             self._finished_at = None
             self._courier = None
@@ -1352,6 +1502,10 @@ class Agent:
             self._watch.pop(tid, None)  # a new flight out: its own budget (bounded by max_relaunches)
             self._watch_task(tid, 0.0, bid.extra_s)
             return True
+        if self._awaiting and not self._awaiting_said:
+            self._awaiting_said = True
+            self._log("relaunch_awaiting_approval", self.id, tasks=sorted(self._awaiting),
+                      wait_s=self.params.approval_wait_s)
         return False
 
     # ------------------------------------------------------------------------------ task ledger
@@ -1600,6 +1754,7 @@ class Agent:
             self._release(info.task_id, "plan_error")
             return False
         added_s = new.flight_time_s - self.plan.flight_time_s
+        self._disturbed.discard(info.task_id)
         self._watch_task(info.task_id, self.plan.remaining_time_s(self._progress), bid.extra_s)
         self._order[info.task_id] = max(self._order.values(), default=0) + 1
         self._set_plan(new)
@@ -1803,6 +1958,7 @@ class Agent:
             "unmeasurable": dict(self.unmeasurable), "area_held": dict(self._area_held),
             "area_locked": sorted(self._area_locked), "handed_over": dict(self.handed_over),
             "area_started": sorted(self._area_started), "relaunches": dict(self._relaunches),
+            "relaunch_approved": self._approved, "awaiting_approval": dict(self._awaiting),
             "obstacles": obstacles,
             # the market as the mesh carries it (the message codec's bytes, base64)
             "market": base64.b64encode(encode_message(self.auction.market_state(now))).decode("ascii"),
@@ -1844,6 +2000,8 @@ class Agent:
             agent.handed_over = dict(j["handed_over"])
             agent._area_started = set(j["area_started"])
             agent._relaunches = Counter(dict(j["relaunches"]))
+            agent._approved = bool(j.get("relaunch_approved", False))
+            agent._awaiting = {str(k): float(v) for k, v in dict(j.get("awaiting_approval", {})).items()}
             for oid, c, r, h in j["obstacles"]:
                 agent.known_obstacles[oid] = SeenObstacle(oid, tuple(c), r, h)
             market = decode_message(base64.b64decode(str(j["market"]), validate=True))
@@ -2249,6 +2407,10 @@ class Agent:
                     if not self._release(tid, self._failure_reason(tid)):
                         self._skip.add(tid)
                     return self._execute()
+                short = self._orbit_short(tid, k)
+                if short is not None:  # the orbit flown was cut shorter than the survey: fly it again
+                    self._refly(tid, short)
+                    return self._execute()
                 self.auction.complete(tid, self._now)
                 self._completed.add(tid)
                 self._urgent = True
@@ -2272,6 +2434,7 @@ class Agent:
                                     own.heading_rad, own.pitch_rad,
                                     safety_radius_m=float(self.vehicle.safety_radius_m),
                                     paused=True if self.paused is not None else None,
+                                    awaiting_approval=True if self._awaiting else None,
                                     mode=own.mode, armed=own.armed, airborne=bool(own.airborne),
                                     battery_frac=min(1.0, max(0.0, float(own.battery_frac))),
                                     task=task, progress_frac=progress, peers=peers))

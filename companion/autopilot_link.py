@@ -25,7 +25,11 @@ Commands (``common.agent_io``):
   ``setpoint_period_s`` of wall time, and ``DO_SET_MODE OFFBOARD`` once the first one is out; a later
   ``FollowPath`` switches back to ``AUTO.MISSION`` after its upload.
 - :class:`ReturnHome` -> ``AUTO.RTL`` (:class:`Land`, a ``ReturnHome`` on the spot, -> ``AUTO.LAND``);
-  :class:`Hold` -> ``AUTO.LOITER`` (all stop a setpoint stream).
+  :class:`Hold` -> ``AUTO.LOITER`` (all stop a setpoint stream). Commands take effect in the order
+  given, as on the in-memory link: a path commanded before a ``ReturnHome`` whose upload is still
+  waiting is dropped, and one whose upload (or current item) completes after it no longer switches
+  the vehicle back to ``AUTO.MISSION`` nor relaunches it (``paths_after_return``); only a path
+  commanded after the return does.
 
 The operator in command: the link watches the flight mode of the autopilot's ``HEARTBEAT`` (PX4's
 custom mode, ``common.mavproto.decode_px4_mode``). A change it did not make -- not the mode it last
@@ -40,6 +44,13 @@ to :meth:`pop_override` once. Only :meth:`resume` (a ground-station ``resume``) 
 
 Relaunch: a path (revision > 0) uploaded to a vehicle that has flown and is on the ground arms it and
 takes off again only with ``allow_relaunch``; otherwise the upload stays on the ground (``relaunch_refused``).
+
+Shared launch sites: with a :attr:`~MavlinkAutopilotLink.takeoff_gate` (the companion's: is the site
+clear, ``common.launch.site_clear`` on what the mesh says) a take-off -- the first one of :meth:`start`
+after its slot, and a relaunch -- waits disarmed on the ground while the gate says no (``takeoff_held``
+in the log and the stats, ``takeoff_hold_ms`` the longest wait). :attr:`~MavlinkAutopilotLink.on_poll`,
+if set, is called after every :meth:`poll` (the companion publishes its state and hears the mesh while
+:meth:`start` blocks).
 
 Frames: positions come from ``GLOBAL_POSITION_INT`` and are turned into the scenario's ENU frame
 (``common.frames`` around the scenario origin; z is the height above the origin's altitude, as
@@ -59,7 +70,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -139,6 +150,7 @@ class StartOptions:
     timeout_s: float = 30.0  # wall seconds for each waiting step
     arm_tries: int = 10  # arming is retried while TEMPORARILY_REJECTED (pre-arm checks)
     min_rel_alt_m: float = 5.0  # airborne: IN_AIR, or this high above home
+    site_hold_s: float = 1800.0  # fleet seconds a take-off may wait for a busy launch site (takeoff_gate)
 
 
 # the modes an autopilot takes by itself after one the companion commanded (not the operator's doing)
@@ -381,6 +393,8 @@ class MavlinkAutopilotLink:
         self._launch: _Launch | None = None
         self._uploaded: tuple[MissionItem, ...] | None = None
         self._flown = False  # the vehicle has been airborne (a path uploaded on the ground relaunches it)
+        self._last_path_rev = -1  # the newest FollowPath revision commanded
+        self._returned_rev = -1  # a ReturnHome came after every path up to this revision
         self.path_revision: int | None = None  # revision of the path the autopilot now flies
         # modes and setpoints
         self._mode_wanted: str | None = None
@@ -398,6 +412,10 @@ class MavlinkAutopilotLink:
         self._commanded_mode: str | None = None  # the mode this link last asked for
         self._last_mode: str | None = None
         self._suspect: tuple[str, str, float] | None = None  # (from, to, wall seen): judged after the grace
+        # shared launch sites (module docstring): may the vehicle leave the ground now? None: always
+        self.takeoff_gate: Callable[[], bool] | None = None
+        self.on_poll: Callable[[], None] | None = None
+        self._held_since: float | None = None  # wall time a take-off began to wait for the gate
 
     # ------------------------------------------------------------------------------ I/O
     @staticmethod
@@ -446,6 +464,31 @@ class MavlinkAutopilotLink:
             if left <= 0:
                 break
             self._poll_once(min(0.002, left))
+        if self.on_poll is not None:
+            try:
+                self.on_poll()
+            except Exception:  # noqa: BLE001 - the companion's hook must not stop the link
+                self.stats["on_poll_errors"] += 1
+
+    def site_clear(self) -> bool:
+        """The take-off gate's answer (True without one); a wait that begins is noted once
+        (``takeoff_held``), its end measured (``takeoff_hold_ms``, the longest)."""
+        try:
+            clear = self.takeoff_gate is None or bool(self.takeoff_gate())
+        except Exception:  # noqa: BLE001 - a failing gate holds the vehicle (counted), never crashes
+            self.stats["takeoff_gate_errors"] += 1
+            clear = False
+        now = self._wall()
+        if not clear and self._held_since is None:
+            self._held_since = now
+            self.stats["takeoff_held"] += 1
+            self._note("takeoff_held", "the launch site is not clear")
+        elif clear and self._held_since is not None:
+            held_ms = round(1e3 * (now - self._held_since) * self.speed_factor)
+            self.stats["takeoff_hold_ms"] = max(self.stats["takeoff_hold_ms"], held_ms)
+            self._note("takeoff_released", f"site clear after {held_ms / 1e3:.1f} s (fleet)")
+            self._held_since = None
+        return clear
 
     def _poll_once(self, wait_s: float) -> None:
         now = self._wall()
@@ -653,6 +696,7 @@ class MavlinkAutopilotLink:
             if self._pending is not None:
                 self.stats["paths_superseded"] += 1
             self._pending = _PathJob(cmd, items, 0, self._wall())
+            self._last_path_rev = max(self._last_path_rev, cmd.revision)
         elif isinstance(cmd, Setpoint):
             if self._setpoint is None:
                 self._next_setpoint = -math.inf
@@ -663,6 +707,10 @@ class MavlinkAutopilotLink:
         elif isinstance(cmd, ReturnHome):
             self._setpoint = None
             self._resume_mission = False
+            self._returned_rev = self._last_path_rev
+            if self._pending is not None:  # commanded before the return: not to be flown
+                self._pending = None
+                self.stats["paths_after_return"] += 1
             self._want_mode("AUTO.LAND" if isinstance(cmd, Land) else "AUTO.RTL")
         elif isinstance(cmd, Hold):
             self._setpoint = None
@@ -693,6 +741,11 @@ class MavlinkAutopilotLink:
                     seq, nav = self._current_for(job, now)
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, current {seq}")
                     self._set_current = (SetCurrentThrough(seq, nav, **self._kw()), cmd.revision)
+                elif cmd.revision > 0 and self._flown and cmd.revision <= self._returned_rev:
+                    self.stats["paths_after_return"] += 1
+                    self._note("path_after_return", f"rev {cmd.revision}: uploaded on the ground after a "
+                               "return, not flown")
+                    self.path_revision = cmd.revision
                 elif cmd.revision > 0 and self._flown and not self.allow_relaunch:
                     self.stats["relaunch_refused"] += 1
                     self._note("relaunch_refused", f"rev {cmd.revision}: on the ground, relaunch not allowed")
@@ -704,7 +757,7 @@ class MavlinkAutopilotLink:
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items")
                     self.path_revision = cmd.revision
                     if cmd.revision > 0:
-                        self._after_path()
+                        self._after_path(cmd.revision)
             else:
                 self.stats["upload_failures"] += 1
                 self._note("upload_failed", f"rev {cmd.revision}: {res.status.value if res else '?'}")
@@ -716,7 +769,7 @@ class MavlinkAutopilotLink:
             ok = sc.result is not None and sc.result.ok
             self.stats["set_current_ok" if ok else "set_current_failures"] += 1
             self.path_revision = rev
-            self._after_path()
+            self._after_path(rev)
         self._step_launch(now)
         if (self._upload is None and self._set_current is None and self._launch is None
                 and self._pending is not None):
@@ -738,9 +791,14 @@ class MavlinkAutopilotLink:
                 self._mode_cmd = (sender, mode)
                 self._commanded_mode = mode
 
-    def _after_path(self) -> None:
+    def _after_path(self, revision: int) -> None:
         """A new path (revision > 0) is installed: it is to be flown, so an airborne vehicle in any other
-        mode (held, offboard, returning: a finished vehicle sent out again) switches to AUTO.MISSION."""
+        mode (held, offboard, returning: a finished vehicle sent out again) switches to AUTO.MISSION --
+        unless a ReturnHome was commanded after this path (commands take effect in order)."""
+        if revision <= self._returned_rev:
+            self.stats["paths_after_return"] += 1
+            self._note("path_after_return", f"rev {revision}: installed after a return, not flown")
+            return
         self._setpoint = None
         self._resume_mission = False
         if self.airborne() and self.telemetry.flight_mode != "AUTO.MISSION":
@@ -793,7 +851,7 @@ class MavlinkAutopilotLink:
         opt = self.start_options
         if job.state == "arm":
             if status is None:
-                if now >= job.not_before:
+                if now >= job.not_before and self.site_clear():
                     job.cmd = CommandSender(MavCmd.COMPONENT_ARM_DISARM, (1.0, 0.0), **self._kw())
                 return
             if status is CommandStatus.ACCEPTED:
@@ -927,6 +985,11 @@ class MavlinkAutopilotLink:
             late_s = self.wait_until(takeoff_at_s)
             self.stats["launch_late_ms"] = round(1e3 * late_s)
             self._note("launch_slot", f"fleet time {takeoff_at_s:.1f}, late {late_s:.1f} s")
+        deadline = self._wall() + opt.site_hold_s / self.speed_factor
+        while not self.site_clear():  # a shared site still busy (a late start): wait on the ground
+            if self._wall() > deadline:
+                raise LinkError(f"the launch site was not clear within {opt.site_hold_s:g} s (fleet)")
+            self.poll(0.02)
         for attempt in range(opt.arm_tries):
             status = self.command(MavCmd.COMPONENT_ARM_DISARM, (1.0, 0.0))
             if status is CommandStatus.ACCEPTED:

@@ -566,6 +566,8 @@ def _special(path: str, work: Path, self_path: Path | None = None) -> str:
 def fuzz_scenarios(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *, sim_every: int = 8,
                    log: Callable[[str], None] = print) -> None:
     for i in range(n):
+        if i and i % 50 == 0:
+            log(f"{i} scenarios done, verdicts so far {dict(Counter(r.verdict for r in tally.results))}")
         rng = random.Random(seed * 1_000_003 + i)  # input i is the same whatever the code did with i - 1
         m = scenario_mutant(rng, BASE_SCENARIO)
         if m.special_path is not None:
@@ -639,6 +641,8 @@ def fuzz_geo(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
              log: Callable[[str], None] = print) -> None:
     """Hostile GeoJSON / KML handed to ``comap-gcs scenario new``; what it writes to ``validate``."""
     for i in range(n):
+        if i and i % 50 == 0:
+            log(f"{i} GIS files done, verdicts so far {dict(Counter(r.verdict for r in tally.results))}")
         rng = random.Random(seed * 1_000_003 + i)
         m, suffix = geo_mutant(rng)
         if m.special_path is not None:
@@ -668,7 +672,8 @@ def base_plan(work: Path, runner: Runner) -> tuple[Path, dict[str, Any]]:
     scen.write_text(BASE_SCENARIO)
     out = work / "base.plan.json"
     rc, err, _ = Runner(in_process=True).run(
-        "comap-gcs", ["plan", str(scen), "-o", str(out), "--generations", "20", "--quiet"])
+        "comap-gcs", ["plan", str(scen), "-o", str(out), "--generations", "20", "--time-limit", "600",
+                      "--quiet"])
     if rc != 0:
         raise RuntimeError(f"the base plan failed: {err}")
     return scen, json.loads(out.read_text())
@@ -678,6 +683,8 @@ def fuzz_plans(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
                log: Callable[[str], None] = print) -> None:
     _, base = base_plan(work, runner)
     for i in range(n):
+        if i and i % 50 == 0:
+            log(f"{i} plans done, verdicts so far {dict(Counter(r.verdict for r in tally.results))}")
         rng = random.Random(seed * 1_000_003 + i)
         m = plan_mutant(rng, base)
         p = work / f"p{i}.json"
@@ -927,8 +934,9 @@ class MavReport:
 
 
 def _alive(sock: socket.socket, listener: _Listener, addr: tuple[str, int], target: int, what: str,
-           report: MavReport, wait_s: float = 3.0) -> None:
-    """Heartbeats still flowing and a PARAM_REQUEST_READ answered within ``wait_s``."""
+           report: MavReport, wait_s: float = 10.0) -> None:
+    """Heartbeats still flowing and a PARAM_REQUEST_READ answered within ``wait_s`` (it returns at the
+    answer: the bound only decides that the mock is stuck)."""
     from pymavlink.dialects.v20 import common as mavlink
 
     report.checks += 1
@@ -1015,7 +1023,9 @@ def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_
     listener = _Listener(sock, target=1)
     t0 = time.monotonic()
     try:
-        _alive(sock, listener, addr, 1, "before the fuzz", report, wait_s=10.0)
+        # a comap-sitl process starting on a loaded machine: seen to take over 10 s, after which the
+        # vehicle was never armed and the first checks failed though the mock then answered every one
+        _alive(sock, listener, addr, 1, "before the fuzz", report, wait_s=60.0)
         _fly(sock, addr, 1)
         gap = 1.0 / rate_hz
         next_t = time.monotonic()

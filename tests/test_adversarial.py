@@ -363,7 +363,7 @@ def test_unmeasured_needs_a_reason_and_checks_obstructed_against_the_geometry() 
 
     open_sky = _scenario()
     assert [v.subject for v in check_unmeasured(_report(key_targets=unmeasured), open_sky, PRE)] == ["D1"]
-    explained = _report(key_targets=unmeasured, events=said("no_capable_vehicle"))
+    explained = _report(key_targets=unmeasured, events=said("out_of_radio_reach"))
     assert check_unmeasured(explained, open_sky, PRE) == []
     # "obstructed" with nothing near: wrong, and the witness orbit is named
     got = check_unmeasured(_report(key_targets=unmeasured, events=said("obstructed")), open_sky, PRE)
@@ -495,44 +495,49 @@ def test_cli_soak_refuses_an_unknown_family(capsys: pytest.CaptureFixture[str]) 
 
 # ---- per-run budget ----------------------------------------------------------------------------------
 def _budget_job(family: str, index: int, seed: int = 0, generations: int = 40) -> SoakRun:
-    """A stand-in run: ``radio_islands`` spins on the CPU for good, ``shared_launch`` sleeps for good,
-    ``thin_tiny_areas`` index 0 dies without a word; the others fly at once."""
+    """A stand-in run: ``radio_islands`` spins on the CPU for good, ``shared_launch`` index 0 sleeps for
+    good, ``thin_tiny_areas`` index 0 dies without a word; the others fly at once."""
     if family == "radio_islands":
         x = 0
         while True:
             x += 1
-    if family == "shared_launch":
+    if family == "shared_launch" and index == 0:
         time.sleep(3600.0)
     if family == "thin_tiny_areas" and index == 0:
         os._exit(3)
     return SoakRun(family, index, seed, f"adv-{family}-{index}", "flown", makespan_s=900.0, bound_s=1000.0)
 
 
+WALL_S = 20.0
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_a_run_over_its_budget_is_killed_counted_slow_with_its_id_and_the_soak_goes_on(jobs: int) -> None:
     fams = ["radio_islands", "mixed", "shared_launch", "thin_tiny_areas"]
-    runs = soak.run_soak(8, fams, jobs=jobs, budget_cpu_s=1.0, budget_wall_s=4.0, job=_budget_job)
+    # the wall budget is far beyond the spinner's 1 s of CPU even when a loaded machine gives it a tenth
+    # of a core (at 4 s a loaded run killed it for its wall time, not its CPU); one run sleeps it out
+    runs = soak.run_soak(8, fams, jobs=jobs, budget_cpu_s=1.0, budget_wall_s=WALL_S, job=_budget_job)
     assert [(r.family, r.index) for r in runs] == soak.soak_cases(8, fams)  # case order, whatever ended first
     status = {(r.family, r.index): r.status for r in runs}
     assert status == {("radio_islands", 0): "slow", ("mixed", 0): "flown", ("shared_launch", 0): "slow",
                       ("thin_tiny_areas", 0): "crashed", ("radio_islands", 1): "slow", ("mixed", 1): "flown",
-                      ("shared_launch", 1): "slow", ("thin_tiny_areas", 1): "flown"}
+                      ("shared_launch", 1): "flown", ("thin_tiny_areas", 1): "flown"}
     spin = runs[0]
     assert spin.violations == [Violation("slow", "adv-radio-islands-0", spin.reason)]
     assert "CPU budget of 1 s" in spin.reason
     sleep = runs[2]
-    assert "wall budget of 4 s" in sleep.reason and sleep.wall_s >= 4.0
+    assert f"wall budget of {WALL_S:g} s" in sleep.reason and sleep.wall_s >= WALL_S
     assert "exit code 3" in runs[3].reason
     rows = {row.family: row for row in soak_table(runs)}
     assert rows["radio_islands"].runs_with["slow"] == 2 and rows["mixed"].runs_with["slow"] == 0
-    assert rows["all"].violations["slow"] == 4 and rows["all"].crashed == 1
+    assert rows["all"].violations["slow"] == 3 and rows["all"].crashed == 1
     line = totals_line(runs)
-    assert line.startswith("soak: 8 runs (3 flown, 0 refused, 1 crashed, 4 slow): 4 violations in 4 runs")
+    assert line.startswith("soak: 8 runs (4 flown, 0 refused, 1 crashed, 3 slow): 3 violations in 3 runs")
     text = soak_markdown(runs, seed=0, generations=40, jobs=jobs, elapsed_s=1.0, command="comap-sim soak",
-                         budget_cpu_s=1.0, budget_wall_s=4.0)
+                         budget_cpu_s=1.0, budget_wall_s=WALL_S)
     assert "| radio_islands | 2 | 0 | 0 | 0 | 0 | 0 | 0 | 0 | 2 (2) |" in text
     assert "- `slow` adv-radio-islands-0: over its CPU budget of 1 s (killed)" in text
-    assert "budget of 1 s of CPU and 4 s of wall time" in text
+    assert f"budget of 1 s of CPU and {WALL_S:g} s of wall time" in text
 
 
 def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> None:
@@ -542,3 +547,63 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
         assert exc.value.code == 2 and bad[0] in capsys.readouterr().err
     with pytest.raises(ValueError, match="budget_wall_s must be > 0"):
         soak.run_soak(1, budget_wall_s=0.0)
+
+
+@pytest.mark.parametrize(("family", "index"), [("targets_beyond_endurance", 0), ("target_in_obstacle", 1)])
+def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str, index: int) -> None:
+    """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and a
+    correction re-joins past the orbit being flown; target_in_obstacle puts orbits across a keep-out: a
+    detour inside the circle lets the progress run ahead along it. Either way the orbit is flown again
+    (``orbit_skipped``) or handed on, never logged measured unflown: no found target ends
+    ``unmeasurable`` for ``plan_error``, and every reason given survives its check."""
+    run = soak.soak_job(family, index, 0)
+    assert run.status == "flown", run.reason
+    assert [v for v in run.violations if v.check in ("dropped", "unmeasured")] == []
+    assert run.counts.get("orbit_skipped", 0) >= 1  # the hazard happened, and was flown again
+
+
+def test_every_reason_is_checked_against_the_scenario() -> None:
+    unmeasured = {"D1": {"found_by": "U2", "found_at_s": 300.0, "measured_by": None}}
+
+    def said(reason: str, **vehicles: float) -> dict[str, Any]:
+        return _report(key_targets=unmeasured,
+                       vehicles={vid: {"tasks": [], "mission_time_s": t} for vid, t in vehicles.items()},
+                       events=[{"t": 9.0, "vehicle": "U2", "kind": "unmeasurable", "id": "D1",
+                                "reason": reason}])
+
+    sc = _scenario()
+    u1 = sc.vehicle("U1")  # the one vehicle carrying the target's sensor
+    # plan_error is the planner's own failure, never a reason
+    got = check_unmeasured(said("plan_error", U1=100.0), sc, PRE)
+    assert len(got) == 1 and "planner's own failure" in got[0].detail
+    # no_capable_vehicle: wrong while U1 carries the sensor
+    assert "U1 carries" in check_unmeasured(said("no_capable_vehicle", U1=100.0), sc, PRE)[0].detail
+    # beyond_endurance: wrong if U1 had time to fly out from home, orbit and back after its flight
+    roomy = said("beyond_endurance", U1=100.0)
+    got = check_unmeasured(roomy, sc, PRE)
+    assert len(got) == 1 and "U1 had" in got[0].detail
+    full = said("beyond_endurance", U1=u1.endurance_s - 60.0)  # nothing left after its flight
+    assert check_unmeasured(full, sc, PRE) == []
+    # an operational reason no geometry refutes passes
+    assert check_unmeasured(said("watchdog", U1=100.0), sc, PRE) == []
+
+
+def test_an_area_abandoned_keep_out_needs_a_keep_out_within_reach() -> None:
+    def ledger(reason: str) -> dict[str, Any]:
+        return {"tasks": {"A1": {"kind": "area", "state": "abandoned", "reason": reason, "owners": []},
+                          "D1": {"kind": "key_target", "state": "measured", "reason": None, "owners": []}}}
+
+    open_sky = _scenario()
+    got = check_dropped(_report(ledger=ledger("keep_out")), open_sky, PRE)
+    assert [v.subject for v in got] == ["A1"] and "nothing to keep out of" in got[0].detail
+    a1 = open_sky.areas[0]
+    x0 = max(x for x, _ in a1.polygon_m)
+    y = sum(y for _, y in a1.polygon_m) / len(a1.polygon_m)
+    beside = _scenario([{"id": "O1", "center": [x0 + 40, y, 0], "radius": 20, "height": 300}])
+    assert check_dropped(_report(ledger=ledger("keep_out")), beside, PRE) == []
+    far = _scenario([{"id": "O1", "center": [x0 + 900, y, 0], "radius": 20, "height": 300}])
+    got = check_dropped(_report(ledger=ledger("keep_out")), far, PRE)
+    assert len(got) == 1 and "the nearest keep-out is" in got[0].detail
+    # no_capable_vehicle is wrong while a vehicle can map the area
+    got = check_dropped(_report(ledger=ledger("no_capable_vehicle")), open_sky, PRE)
+    assert "can map it" in got[0].detail

@@ -1,10 +1,11 @@
 """A live fleet (mock autopilots + world in-process, two comap-companion processes over Zenoh and
-MAVLink/UDP at 40x) where the plan changes in flight and a landed vehicle is sent out again.
+MAVLink/UDP at 20x) where the plan changes in flight and a landed vehicle is sent out again.
 
 U1 (rgb) maps a far area; on its transit leg it finds K2 (rgb: only U1 can measure it) and inserts it
 in flight (a re-plan uploaded while flying a long mission); at the far end of its area it finds K1
 (thermal: only U2 can measure it). U2 (thermal) has a short mission and has landed by then: it must
-stay available, win K1, take off again, measure it and land. Caught: a landed, done companion exiting
+stay available, win K1, take off again once the ground station approves (the launcher approves
+every relaunch its companions wait for), measure it and land. Caught: a landed, done companion exiting
 while a peer still flies (the peer then held K1 for ever and the fleet never finished); a relaunch
 uploaded to a vehicle on the ground that never took off; after a re-plan the mission resumed at the
 wrong item (turn-backs, mapping lines skipped, a new mission's RTL item flown).
@@ -12,18 +13,13 @@ wrong item (turn-backs, mapping lines skipped, a new mission's RTL item flown).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import fly
 from scipy.spatial import cKDTree
-
-from common.plan import plan_to_json
-from common.scenario import load_scenario
-from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,15 +44,11 @@ key_targets:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    d = tmp_path_factory.mktemp("relaunch")
-    (d / "s.yaml").write_text(SCENARIO)
-    sc = load_scenario(d / "s.yaml")
-    plan, _ = preplan(sc, generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                   timeout_s=150.0, quiet=True, companion_args=["--allow-relaunch"])
-    res["_plan"], res["_scenario"] = plan, sc
-    return res
+    # 20x, not 40x: a re-plan's upload that a loaded machine stretches to seconds of wall time must not
+    # outlast the rest of the old mission (seen at 40x: an 18 s upload, the old mission ended, U1 landed)
+    return fly(tmp_path_factory.mktemp("relaunch"), SCENARIO, speed_factor=20.0,
+               companion_args=["--allow-relaunch"],
+               approve_relaunch=True)  # the launcher approves as the ground station
 
 
 def _events(res: dict[str, Any], kind: str) -> list[dict[str, Any]]:
@@ -107,6 +99,7 @@ def test_the_landed_vehicle_is_sent_out_again_and_takes_off(run: dict[str, Any])
     assert len(flights) == 2, flights
     assert [e["vehicle"] for e in _events(run, "relaunched")] == ["U2"]
     assert run["vehicles"]["U2"]["summary"]["link"].get("launches") == 1
+    assert run["relaunch_approvals"].get("U2", 0) >= 1  # it waited for the ground station, which approved
     assert flights[1][0] > k1_seen
 
 
@@ -132,7 +125,7 @@ def test_the_flown_tracks_follow_the_plans(run: dict[str, Any]) -> None:
         assert len(finished) == len(flights), (vid, finished, flights)
         for (a, b), e in zip(flights, finished, strict=True):
             # take-off climb and RTL landing are not in the plan (about 70 s per flight), nor are the
-            # seconds a companion running late at 40x on a loaded machine loses; a mission flown twice or
+            # seconds a companion running late at 20x on a loaded machine loses; a mission flown twice or
             # a turn-back costs far more
             assert b - a <= float(e["plan_time_s"]) + 150.0, (vid, b - a, e)
         # the plans finished are the pre-plan and the inserted orbits, plus a loop at most for a correction

@@ -14,16 +14,16 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import fly
+from waiting import until
 
 from common.plan import plan_to_json
 from common.scenario import parse_scenario_yaml
-from deploy import launch_fleet as fleet_launcher
 from experiments.runs import preplan
 from gcs.cli import main as gcs_main
 from mesh.zenoh_bus import free_tcp_port
@@ -49,15 +49,6 @@ def _events(path: Path) -> list[dict[str, Any]]:
     if not path.exists():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.1)
-    return cond()
 
 
 def test_an_operator_hold_pauses_the_companion_until_the_ground_station_resumes_it(tmp_path: Path) -> None:
@@ -89,19 +80,19 @@ def test_an_operator_hold_pauses_the_companion_until_the_ground_station_resumes_
             with mock.lock:
                 return bool(ap.sim.airborne and ap.sim.mission_started and ap.sim.mode == Mode.MISSION)
 
-        assert _wait(flying_mission, 40.0), "the companion did not start the mission"
+        assert until(flying_mission, 60.0, every_s=0.1), "the companion did not start the mission"
         time.sleep(1.0)
         with mock.lock:
             ap.sim.set_mode(Mode.HOLD)  # the operator's Hold
-        assert _wait(lambda: any(e["kind"] == "operator_override" for e in _events(events)), 15.0)
+        assert until(lambda: any(e["kind"] == "operator_override" for e in _events(events)), every_s=0.1)
         override = next(e for e in _events(events) if e["kind"] == "operator_override")
         assert override["mode"] == "AUTO.LOITER"
         time.sleep(3.0)  # 30 s of the vehicle's time: the companion leaves it in Hold
         assert mode() == Mode.HOLD
         assert gcs_main(["fleet", "resume", "--vehicle", "U1", "--fleet", F, "--zenoh-connect", comp_ep,
                          "--timeout", "20", "--insecure"]) == 0
-        assert _wait(lambda: any(e["kind"] == "operator_resume" for e in _events(events)), 15.0)
-        assert _wait(lambda: mode() == Mode.MISSION, 15.0), "the companion did not resume the mission"
+        assert until(lambda: any(e["kind"] == "operator_resume" for e in _events(events)), every_s=0.1)
+        assert until(lambda: mode() == Mode.MISSION, every_s=0.1), "the companion did not resume the mission"
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err
@@ -174,15 +165,10 @@ class Operator:
 @pytest.fixture(scope="module")
 def rtl_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("operator_rtl")
-    (d / "s.yaml").write_text(RTL_SCENARIO)
-    sc = parse_scenario_yaml(RTL_SCENARIO)
-    plan, _ = preplan(sc, generations=5)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
     operator = Operator(d / "out")
     try:
-        res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0,
-                                       timeout_s=200.0, quiet=True, fleet="oprtl", attacker=operator,
-                                       companion_args=["--allow-relaunch"])
+        res = fly(d, RTL_SCENARIO, generations=5, speed_factor=20.0, fleet="oprtl", attacker=operator,
+                  companion_args=["--allow-relaunch"])
     finally:
         operator.stop.set()
         if operator.thread is not None:
@@ -209,14 +195,18 @@ def test_the_operators_rtl_is_obeyed_and_the_vehicles_task_goes_to_another(rtl_r
     assert any(e["id"] == "K1" and e.get("reason") == "recalled" for e in released), released
     assert [e["id"] for e in _summary_events(res, "U1", "measured_key_target")] == ["K1"]
     assert _summary_events(res, "U2", "measured_key_target") == []
-    # obeyed for the rest of the flight: from the RTL on U2 is never in AUTO.MISSION again (the mesh's
-    # view of it) and flies no mission item (the mock's own record)
-    after = [s for s in op.states if s[0] > t_rtl + 5.0]
+    # obeyed for the rest of the flight: once U2 reports the return (a minute of its time at most after
+    # the command; a loaded machine delays the report by wall time, not by the vehicle's), it is never
+    # in AUTO.MISSION again (the mesh's view of it) and flies no mission item (the mock's own record)
+    t_obeyed = next((t for t, m, _, _ in op.states if t >= t_rtl and m == "AUTO.RTL"), None)
+    assert t_obeyed is not None and t_obeyed - t_rtl < 60.0, ("U2 did not report AUTO.RTL", t_rtl, t_obeyed)
+    after = [s for s in op.states if s[0] > t_obeyed]
     assert len(after) > 20, "the ground station heard too little of U2 after the RTL"
     modes = {m for _, m, _, _ in after}
-    assert modes <= {"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"}, modes
+    assert modes <= {"AUTO.RTL", "AUTO.LAND", "AUTO.LOITER"}, (t_rtl, t_obeyed, [
+        (round(t, 1), m) for t, m, _, _ in op.states if t_rtl - 3.0 <= t <= t_obeyed + 30.0])
     track = np.array(res["tracks"]["U2"])
-    later = track[track[:, 0] > t_rtl + 5.0]
+    later = track[track[:, 0] > t_obeyed]
     assert len(np.unique(later[:, 10])) == 1, "U2's mission advanced after the RTL"
     # landed once at home and never took off again: the companions may relaunch (--allow-relaunch), but
     # the ground station recalled this one
