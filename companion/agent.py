@@ -63,6 +63,9 @@ from common.agent_io import (
 from common.coverage import polygon_distance_m
 from common.dubins import dubins2d_length_batch
 from common.errors import PlanError
+from common.guidance import climb_pitch_rate, pursuit_turn_rate
+from common.kinematics import Limits
+from common.kinematics import step as kin_step
 from common.lines import Line
 from common.messages import (
     Ack,
@@ -447,6 +450,7 @@ class Agent:
         self._progress = Progress(0, 0.0)
         self._finished = False  # the plan is flown (returning or landed); see ``done``
         self._recalled = False  # a ground-station return: never sent out again
+        self._landing = False  # told to land where it is (no flight home to broadcast)
         self.revision = 0
         self.auction = Auction(vehicle.id, self._bid, self.params.auction, seq_source=self._next_seq)
         self.stats = AgentStats()
@@ -913,6 +917,7 @@ class Agent:
             self._finished = True
             self._finished_at = self._now
             commands.append(ReturnHome())
+            self._last_plan_s = -math.inf  # neighbours hear of the flight home at once
             self._log("finished", self.id, flight_time_s=self.flown_s, plan_time_s=self.plan.flight_time_s,
                       remaining_m=self.plan.remaining_length_m(self._progress), landed=landed,
                       **({"reason": "beyond_endurance"} if low else {}))
@@ -1292,6 +1297,8 @@ class Agent:
             self._log("finished", self.id, flight_time_s=self.flown_s, reason=f"gcs {msg.command}")
             if not was_finished:
                 self._drop_plan("recalled")
+            self._landing = msg.command == "land"
+            self._last_plan_s = -math.inf  # neighbours hear of the flight home (or its end) at once
             return [Land("ground station") if msg.command == "land" else ReturnHome("ground station")]
         return []
 
@@ -2440,7 +2447,7 @@ class Agent:
                                     task=task, progress_frac=progress, peers=peers))
             self._last_state_s = self._now
         if self._now - self._last_plan_s >= self.params.plan_period_s:
-            out.append(self.plan_summary())
+            out.append(self.plan_summary(own))
             self._last_plan_s = self._now
         return out
 
@@ -2456,11 +2463,21 @@ class Agent:
         peers = tuple(sorted(v for v in self._heard_at if self.in_contact(v)))
         return task, None if progress is None else min(1.0, max(0.0, progress)), peers
 
-    def plan_summary(self) -> PlanSummary:
+    def plan_summary(self, own: OwnState | None = None) -> PlanSummary:
         """The remaining plan as time-stamped points: here, within ``plan_horizon_s`` one at least every
         ``plan_sample_s`` and as many on turns as keep the chords between them within
         ``plan_chord_tol_m`` of the path (:func:`common.plan.chord_distances`), and every line end
-        (expected times at the plan speed from now)."""
+        (expected times at the plan speed from now). A finished vehicle flying home (``own`` airborne)
+        broadcasts that flight instead (:meth:`_return_legs`): its plan is flown, but it is still in the
+        air, and neighbours must not take it for one flying straight on."""
+        legs_home = self._return_legs(own)
+        if legs_home is not None:
+            heard = sorted(self._last_heard.items())
+            return PlanSummary(self.id, self._next_seq(), self._now, self.revision, (), legs_home,
+                               float(legs_home[-1].t_s - self._now), self.flown_s,
+                               heard=tuple(h for h, _ in heard) or None,
+                               heard_s=tuple(float(t) for _, t in heard) or None,
+                               lost=tuple(sorted(self.lost_peers)) or None)
         plan, p = self.plan, self._progress
         prm = self.params
         v = plan.speed_m_s
@@ -2487,6 +2504,44 @@ class Agent:
                            plan.remaining_time_s(p), self.flown_s, heard=tuple(h for h, _ in heard) or None,
                            heard_s=tuple(float(t) for _, t in heard) or None,
                            lost=tuple(sorted(self.lost_peers)) or None)
+
+    def _return_legs(self, own: OwnState | None) -> tuple[PlanLeg, ...] | None:
+        """The flight home of a finished, airborne vehicle (not couriering, not landing where it is) as
+        time-stamped points: model (1) flown from ``own`` by pursuit of the point above home
+        (``common.guidance.pursuit_turn_rate``, the return-to-launch law) until it is there or
+        ``plan_horizon_s`` is up, one point every ``plan_fine_s`` turning, every ``plan_sample_s``
+        straight. None otherwise (the plan's own points are what it flies)."""
+        if (own is None or not own.airborne or not self._finished or self._landing
+                or self._courier is not None or self.paused is not None or not _finite(own.position_m)):
+            return None
+        v = self.vehicle
+        lim = Limits.of(v)
+        prm = self.params
+        dt = prm.plan_fine_s
+        home = np.asarray(v.start_m, dtype=float)
+        arrive_m = max(float(v.speed_m_s) * dt, 2.0)
+        state = np.array([*own.position_m, own.heading_rad, own.pitch_rad], dtype=float)
+
+        def leg(s: np.ndarray, t: float) -> PlanLeg:
+            return PlanLeg((float(s[0]), float(s[1]), float(s[2])), t, "navigation", None)
+
+        legs = [leg(state, self._now)]
+        t_last, turning = self._now, False
+        for k in range(1, max(1, int(prm.plan_horizon_s / dt)) + 1):
+            rate = float(pursuit_turn_rate(state[:2], state[3], home[:2], v.speed_m_s, v.max_turn_rate_rad_s))
+            pitch = float(climb_pitch_rate(state[2], state[4], home[2], v.speed_m_s, lim))
+            if rate != 0.0 and not turning and t_last < self._now + (k - 1) * dt:
+                legs.append(leg(state, self._now + (k - 1) * dt))  # where the straight run ends
+            turning = rate != 0.0
+            state = kin_step(state, np.array([rate, pitch]), dt, lim)
+            t = self._now + k * dt
+            there = math.hypot(state[0] - home[0], state[1] - home[1]) <= arrive_m
+            if there or turning or t - t_last >= prm.plan_sample_s - 1e-9:
+                legs.append(leg(state, t))
+                t_last = t
+            if there:
+                break
+        return tuple(legs) if len(legs) > 1 else None
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
         clean = {k: (_num(v) if isinstance(v, float) else v) for k, v in data.items()}
