@@ -37,6 +37,7 @@ from common.plan import Progress, VehiclePlan, build_vehicle_plan, insert_point_
 from common.safety import NeighbourTrack
 from common.types import KeyTarget, Obstacle, Vehicle
 from companion.agent import Agent, AgentParams
+from sitl_mock.sim_flight import FleetFlight
 
 SPEED = 18.0
 
@@ -356,6 +357,36 @@ def test_a_neighbour_predicts_a_turning_and_orbiting_vehicle_from_its_plan_summa
     assert np.max(np.linalg.norm(track.positions_at(summary.sent_s + t) - expected, axis=1)) <= 2.0
     # the orbit alone, one point every 10 s, would have been ~50 m inside the circle a neighbour avoids
     assert len(summary.legs) > 300.0 / AgentParams().plan_sample_s + 2 * len(with_orbit.lines)
+
+
+def test_a_finished_vehicle_still_in_the_air_broadcasts_its_flight_home_as_flown() -> None:
+    # nothing to do: the plan is flown at once, but the vehicle is airborne next to its start and turns
+    # back to land there; a neighbour predicting it from its plan summary sees that flight, not a
+    # vehicle flying straight on (nor one standing still)
+    v = make_vehicle("U1", (0.0, 0.0, 100.0))
+    agent = Agent(v, build_vehicle_plan(v, []), params=AgentParams(correction=False))
+    flight = FleetFlight([v], frozenset(), dt_s=0.5)
+    t = 0.0
+    for _ in range(8):  # 4 s loitering at the start pose, as at launch before the first command
+        t += 0.5
+        flight.step(0.5, t)
+    x, y, z, hd, pitch = (float(c) for c in flight.state[0])
+    commands, sent = agent.step(t, Observations(OwnState(t, (x, y, z), hd, pitch, SPEED)), [])
+    assert any(isinstance(c, ReturnHome) for c in commands)
+    summary = next(m for m in sent if isinstance(m, PlanSummary))
+    track = NeighbourTrack.from_legs("U1", summary.legs)
+    assert flight.return_home(0)
+    truth, times = [], []
+    while flight.is_airborne(0) and t < 600.0:
+        t += 0.5
+        flight.step(0.5, t)
+        truth.append(flight.state[0, :3].copy())
+        times.append(t)
+    assert not flight.is_airborne(0)  # it did land at home
+    err = np.linalg.norm(track.positions_at(np.array(times)) - np.array(truth), axis=1)
+    assert float(np.max(err)) <= 10.0  # the prediction follows the turn back home within metres
+    assert track.times_s[-1] == pytest.approx(times[-1], abs=2.0)  # ... and ends as it lands
+    assert np.linalg.norm(track.points_m[-1, :2] - np.array(v.start_m[:2])) <= 2.0 * SPEED * 0.5
 
 
 # ---- two vehicles trading ---------------------------------------------------------------------------
