@@ -2517,30 +2517,53 @@ class Agent:
         v = self.vehicle
         lim = Limits.of(v)
         prm = self.params
-        dt = prm.plan_fine_s
+        speed, max_rate = float(v.speed_m_s), float(v.max_turn_rate_rad_s)
+        fine = prm.plan_fine_s
         home = np.asarray(v.start_m, dtype=float)
-        arrive_m = max(float(v.speed_m_s) * dt, 2.0)
+        arrive_m = max(speed * fine, 2.0)
         state = np.array([*own.position_m, own.heading_rad, own.pitch_rad], dtype=float)
 
-        def leg(s: np.ndarray, t: float) -> PlanLeg:
-            return PlanLeg((float(s[0]), float(s[1]), float(s[2])), t, "navigation", None)
+        def leg(xyz: Sequence[float] | np.ndarray, t: float) -> PlanLeg:
+            return PlanLeg((float(xyz[0]), float(xyz[1]), float(xyz[2])), t, "navigation", None)
 
         legs = [leg(state, self._now)]
-        t_last, turning = self._now, False
-        for k in range(1, max(1, int(prm.plan_horizon_s / dt)) + 1):
-            rate = float(pursuit_turn_rate(state[:2], state[3], home[:2], v.speed_m_s, v.max_turn_rate_rad_s))
-            pitch = float(climb_pitch_rate(state[2], state[4], home[2], v.speed_m_s, lim))
-            if rate != 0.0 and not turning and t_last < self._now + (k - 1) * dt:
-                legs.append(leg(state, self._now + (k - 1) * dt))  # where the straight run ends
+        t, t_last, turning = self._now, self._now, False
+        while t - self._now < prm.plan_horizon_s:
+            dx, dy = home[0] - state[0], home[1] - state[1]
+            to_home = math.hypot(dx, dy)
+            if to_home <= arrive_m:
+                break
+            eta = (math.atan2(dy, dx) - state[3] + math.pi) % (2.0 * math.pi) - math.pi
+            arc_rate = 2.0 * speed * math.sin(eta) / to_home
+            if abs(eta) < 0.5 * math.pi and abs(arc_rate) <= max_rate:
+                # on the arc through home the pursuit law holds its rate: the rest is that arc, one
+                # point as often as keeps its chords within plan_chord_tol_m (the altitude: straight
+                # towards home's at the pitch limits)
+                arc_s = (to_home if abs(eta) < 1e-9 else to_home * eta / math.sin(eta)) / speed
+                radius = speed / max(abs(arc_rate), 1e-9)
+                half = math.acos(max(-1.0, 1.0 - prm.plan_chord_tol_m / radius))
+                step_s = min(max(2.0 * half * radius / speed, fine), prm.plan_sample_s)
+                n = max(1, math.ceil(arc_s / step_s))
+                flat = np.array([state[0], state[1], state[2], state[3], 0.0])
+                up, down = speed * math.sin(float(v.pitch_max_rad)), speed * math.sin(-float(v.pitch_min_rad))
+                for j in range(1, n + 1):
+                    tau = arc_s * j / n
+                    x, y = kin_step(flat, np.array([arc_rate, 0.0]), tau, lim)[:2]
+                    z = state[2] + min(max(home[2] - state[2], -down * tau), up * tau)
+                    legs.append(leg((x, y, z), t + tau))
+                return tuple(legs)
+            # turning onto that arc (or straight while home is inside the turning circle), as the
+            # autopilot steps it
+            rate = float(pursuit_turn_rate(state[:2], state[3], home[:2], speed, max_rate))
+            pitch = float(climb_pitch_rate(state[2], state[4], home[2], speed, lim))
+            if rate != 0.0 and not turning and t_last < t:
+                legs.append(leg(state, t))  # where the straight run ends
             turning = rate != 0.0
-            state = kin_step(state, np.array([rate, pitch]), dt, lim)
-            t = self._now + k * dt
-            there = math.hypot(state[0] - home[0], state[1] - home[1]) <= arrive_m
-            if there or turning or t - t_last >= prm.plan_sample_s - 1e-9:
+            state = kin_step(state, np.array([rate, pitch]), fine, lim)
+            t += fine
+            if turning or t - t_last >= prm.plan_sample_s - 1e-9:
                 legs.append(leg(state, t))
                 t_last = t
-            if there:
-                break
         return tuple(legs) if len(legs) > 1 else None
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
