@@ -2531,10 +2531,8 @@ class Agent:
         while t - self._now < prm.plan_horizon_s:
             dx, dy = home[0] - state[0], home[1] - state[1]
             to_home = math.hypot(dx, dy)
-            if to_home <= arrive_m:
-                break
             eta = (math.atan2(dy, dx) - state[3] + math.pi) % (2.0 * math.pi) - math.pi
-            arc_rate = 2.0 * speed * math.sin(eta) / to_home
+            arc_rate = 2.0 * speed * math.sin(eta) / max(to_home, 1e-6)
             if abs(eta) < 0.5 * math.pi and abs(arc_rate) <= max_rate:
                 # on the arc through home the pursuit law holds its rate: the rest is that arc, one
                 # point as often as keeps its chords within plan_chord_tol_m (the altitude: straight
@@ -2561,9 +2559,12 @@ class Agent:
             turning = rate != 0.0
             state = kin_step(state, np.array([rate, pitch]), fine, lim)
             t += fine
-            if turning or t - t_last >= prm.plan_sample_s - 1e-9:
+            there = math.hypot(state[0] - home[0], state[1] - home[1]) <= arrive_m  # checked after a step
+            if there or turning or t - t_last >= prm.plan_sample_s - 1e-9:
                 legs.append(leg(state, t))
                 t_last = t
+            if there:
+                break
         return tuple(legs) if len(legs) > 1 else None
 
     def _log(self, kind: str, ident: str, **data: object) -> None:

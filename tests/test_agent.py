@@ -359,7 +359,8 @@ def test_a_neighbour_predicts_a_turning_and_orbiting_vehicle_from_its_plan_summa
     assert len(summary.legs) > 300.0 / AgentParams().plan_sample_s + 2 * len(with_orbit.lines)
 
 
-def test_a_finished_vehicle_still_in_the_air_broadcasts_its_flight_home_as_flown() -> None:
+@pytest.mark.parametrize("loiter_s", [0.0, 4.0])  # 0: finished right at the point above home
+def test_a_finished_vehicle_still_in_the_air_broadcasts_its_flight_home_as_flown(loiter_s: float) -> None:
     # nothing to do: the plan is flown at once, but the vehicle is airborne next to its start and turns
     # back to land there; a neighbour predicting it from its plan summary sees that flight, not a
     # vehicle flying straight on (nor one standing still)
@@ -367,7 +368,7 @@ def test_a_finished_vehicle_still_in_the_air_broadcasts_its_flight_home_as_flown
     agent = Agent(v, build_vehicle_plan(v, []), params=AgentParams(correction=False))
     flight = FleetFlight([v], frozenset(), dt_s=0.5)
     t = 0.0
-    for _ in range(8):  # 4 s loitering at the start pose, as at launch before the first command
+    for _ in range(int(loiter_s / 0.5)):  # loitering at the start pose, as at launch before a command
         t += 0.5
         flight.step(0.5, t)
     x, y, z, hd, pitch = (float(c) for c in flight.state[0])
