@@ -441,6 +441,9 @@ LEDGER_TERMINAL = {
 }
 """Each task kind's terminal states; a task in none of them at the end is ``dropped``."""
 _FINISH_TOLERANCE_M = 10.0  # companion.agent.AgentParams.finish_tolerance_m
+# An area whose flyer stopped before its plan's end (out of endurance, recalled) is still ``mapped`` when the
+# flown swaths cover this share of the ground the fleet can reach: the flown-coverage goal per area.
+MAPPED_SHARE_OF_REACHABLE = 0.97
 LEDGER_STATES = ("mapped", "measured", "surveyed", "abandoned", "unmeasurable", "unfound", "dropped")
 # which reason names a key target's (or ring's) failure when the capable vehicles gave several
 _REASON_RANK = ("obstructed", "keep_out", "beyond_endurance", "watchdog", "plan_error", "recalled",
@@ -485,6 +488,17 @@ def _owners(evs: Sequence[Mapping[str, Any]], start: Sequence[str] = (), *,
     return out
 
 
+def _covered(entry: Mapping[str, Any] | None) -> bool:
+    """The report's area entry says its flown swaths cover ``MAPPED_SHARE_OF_REACHABLE`` of its
+    fleet-reachable ground."""
+    if not entry:
+        return False
+    cov, reach = entry.get("coverage"), entry.get("fleet_reachable", 1.0)
+    if not isinstance(cov, (int, float)) or not isinstance(reach, (int, float)) or reach <= 0.0:
+        return False
+    return float(cov) >= MAPPED_SHARE_OF_REACHABLE * float(reach)
+
+
 def build_ledger(
     sc: Scenario, preplan_tasks: Mapping[str, Sequence[str]], events: Sequence[Mapping[str, Any]],
     areas: Mapping[str, Any], key_targets: Mapping[str, Any], flown: Mapping[str, Sequence[str]],
@@ -496,9 +510,10 @@ def build_ledger(
     report's entries (what was measured); ``flown``: vehicle -> the tasks whose lines it flew.
 
     - area: ``abandoned`` (the first ``area_abandoned`` event's reason) or ``mapped`` (its lines were
-      flown by a vehicle whose agent finished its plan); if neither, ``dropped`` (as in a run stopped
-      by its time cap before the plan's end); an area no vehicle can map is ``abandoned``
-      ``no_capable_vehicle``.
+      flown by a vehicle whose agent finished its plan, or by one that stopped early after its swaths
+      covered ``MAPPED_SHARE_OF_REACHABLE`` of the area's fleet-reachable ground); if neither,
+      ``dropped`` (as in a run stopped by its time cap before the plan's end); an area no vehicle can
+      map is ``abandoned`` ``no_capable_vehicle``.
     - key target: ``unfound`` (nobody sensed it), ``measured`` (the report's ``measured_by``), else
       ``unmeasurable`` with the reason the capable vehicles gave (each one's last ``released`` or
       ``unable`` reason: ``_REASON_RANK`` picks among them); ``out_of_radio_reach`` if a capable vehicle
@@ -555,7 +570,7 @@ def build_ledger(
             state, reason = "abandoned", "no_capable_vehicle"
         elif gone:
             state, reason = "abandoned", str(gone[0].get("reason"))
-        elif flown_by and (set(flown_by) & finished):
+        elif flown_by and (set(flown_by) & finished or _covered(areas.get(area.id))):
             state = "mapped"
         elif set(owners) & failed:
             state, reason = "abandoned", "vehicle_lost"  # its vehicle was lost and nobody flew the rest

@@ -325,3 +325,21 @@ def test_an_orbit_skipped_more_than_max_orbit_reflies_is_released_and_with_0_it_
     assert "orbit_skipped" not in off.kinds("U1", "D1") and "measured_key_target" in off.kinds("U1", "D1")
     with pytest.raises(ValueError, match="max_orbit_reflies"):
         AgentParams(max_orbit_reflies=-1)
+
+
+@pytest.mark.parametrize(("coverage", "state"), [(0.9975, "mapped"), (0.60, "dropped")])
+def test_an_area_mapped_before_its_vehicle_ran_out_of_endurance_is_mapped(coverage: float,
+                                                                         state: str) -> None:
+    """A vehicle that stops before its plan's end (here: out of endurance) has still mapped the areas its
+    swaths covered; one it only began is not called mapped."""
+    from sitl_mock.report import MAPPED_SHARE_OF_REACHABLE, build_ledger
+
+    sc = builtin_scenario()
+    a = sc.areas[0]
+    v = next(x for x in sc.vehicles if a.mappable_by(x))
+    events = [{"t": 900.0, "vehicle": v.id, "kind": "finished", "id": v.id, "reason": "beyond_endurance",
+               "remaining_m": 1465.0}]
+    areas = {a.id: {"by": v.id, "coverage": coverage, "reachable": 1.0, "fleet_reachable": 1.0}}
+    ledger = build_ledger(sc, {v.id: [a.id]}, events, areas, {}, {v.id: [a.id]})
+    assert ledger["tasks"][a.id]["state"] == state
+    assert (coverage >= MAPPED_SHARE_OF_REACHABLE) == (state == "mapped")
