@@ -16,18 +16,15 @@ each side saw the other's vehicles lost and back."""
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import write_plan
 
-from common.plan import plan_to_json
-from common.scenario import load_scenario
 from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
 
 # in make soak, not make test: in one of four runs a key target went unmeasured (docs/companion.md)
 pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.soak, pytest.mark.timeout(400)]
@@ -61,12 +58,9 @@ TARGETS = ("K1", "K2", "K3")
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("faults")
-    (d / "s.yaml").write_text(SCENARIO)
-    sc = load_scenario(d / "s.yaml")
-    plan, _ = preplan(sc, generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
+    sc, plan, path, plan_path = write_plan(d, SCENARIO)
     res = fleet_launcher.launch_fleet(
-        str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=20.0, timeout_s=300.0, quiet=True,
+        str(path), plan_path, d / "out", speed_factor=20.0, timeout_s=300.0, quiet=True,
         loss=0.2, duplicate=0.05, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"],
         fault_seed=1, mavlink_signing=True, companion_args=("--allow-relaunch",))
     res["_plan"] = plan
@@ -131,9 +125,7 @@ def test_the_faults_happened(run: dict[str, Any]) -> None:
 
 def test_the_launcher_refuses_bad_fault_options_before_starting_anything(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "s.yaml").write_text(SCENARIO)
-    plan, _ = preplan(load_scenario(tmp_path / "s.yaml"), generations=1)
-    (tmp_path / "plan.json").write_text(json.dumps(plan_to_json(plan)))
+    write_plan(tmp_path, SCENARIO, generations=1)
     base = ["--scenario", str(tmp_path / "s.yaml"), "--plan", str(tmp_path / "plan.json"),
             "--out", str(tmp_path / "out")]
     launcher = fleet_launcher

@@ -20,12 +20,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import write_plan
 from test_fleet_live_relaunch import SCENARIO, _events, _flights
 
-from common.plan import plan_to_json
-from common.scenario import load_scenario
 from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
 
 pytestmark = [pytest.mark.integration, pytest.mark.system]
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,10 +75,7 @@ def _operator(info: dict[str, Any], seen: dict[str, Any]) -> None:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("approval")
-    (d / "s.yaml").write_text(SCENARIO)
-    sc = load_scenario(d / "s.yaml")
-    plan, _ = preplan(sc, generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
+    sc, _, path, plan_path = write_plan(d, SCENARIO)
     seen: dict[str, Any] = {}
     threads: list[threading.Thread] = []
 
@@ -90,7 +85,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         threads.append(t)
 
     # a bound far beyond the operator's wait: the task must not go back to the market meanwhile
-    res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
+    res = fleet_launcher.launch_fleet(str(path), plan_path, d / "out", speed_factor=40.0,
                                       timeout_s=300.0, quiet=True, attacker=hook,
                                       companion_args=["--allow-relaunch", "--approval-wait", "20000"])
     for t in threads:
