@@ -16,7 +16,8 @@ the strategy's value at the leg of least ``E`` (``P`` is the same for every leg 
 
 Strategies are chosen by name (:func:`get_strategy`, :func:`register_strategy`). A vehicle without
 one of the target's sensors, or whose total time with the task would exceed its endurance less a
-margin, bids ``+inf``.
+margin, bids ``+inf``. ``ground_s``: the part of ``P`` the vehicle spent landed (a vehicle sent out again
+after landing at home): it counts in the bid, not against the endurance, which only flight drains.
 
 **A task the vehicle already holds** (its orbit is in the plan) is valued against the plan without
 it, so a holder and a challenger compare like with like (docs/auction.md, ``bid_fn``): ``E`` is what
@@ -312,13 +313,14 @@ def current_leg_extra_s(
 
 def make_bid(
     extra_s: float, plan_s: float, leg: int | None, vehicle: Vehicle, params: ValuationParams,
-    committed_s: float = 0.0,
+    committed_s: float = 0.0, *, ground_s: float = 0.0,
 ) -> Bid:
     """The bid for ``E = extra_s`` at ``leg`` with ``P = plan_s`` (``committed_s``: more time the
-    vehicle has taken on, counted against its endurance only)."""
+    vehicle has taken on, counted against its endurance only; ``ground_s``: time of ``P`` spent landed,
+    counted in the bid only)."""
     if not math.isfinite(extra_s):
         return unable("no_leg", plan_s)
-    if plan_s + extra_s + committed_s > vehicle.endurance_s - params.endurance_margin_s:
+    if plan_s - ground_s + extra_s + committed_s > vehicle.endurance_s - params.endurance_margin_s:
         return Bid(math.inf, None, extra_s, plan_s, "endurance")
     value = float(get_strategy(params.strategy)(extra_s, plan_s))
     return Bid(value, leg, extra_s, plan_s)
@@ -327,10 +329,12 @@ def make_bid(
 def value_insertion(
     remaining: Remaining, vehicle: Vehicle, target: PointTarget, flown_s: float,
     params: ValuationParams = ValuationParams(), *, orbit_at: OrbitAt | None = None,
+    ground_s: float = 0.0,
 ) -> Bid:
     """The bid for a target not in the plan: least ``E`` over the legs ahead, and its leg. With
     ``orbit_at`` each leg is priced with the safe orbit at its altitude (:func:`leg_extra_times_s`);
-    none anywhere: ``+inf``, reason ``obstructed``."""
+    none anywhere: ``+inf``, reason ``obstructed``. ``ground_s``: of ``flown_s``, the time spent landed
+    (see :func:`make_bid`)."""
     plan_s = float(flown_s) + remaining.plan.flight_time_s
     if not can_sense(vehicle, target):
         return unable("sensor", plan_s)
@@ -340,7 +344,7 @@ def value_insertion(
     if len(legs) == 0 or not np.any(np.isfinite(extra)):
         return unable("no_leg", plan_s)
     j = int(np.argmin(extra))
-    return make_bid(float(extra[j]), plan_s, int(legs[j]), vehicle, params)
+    return make_bid(float(extra[j]), plan_s, int(legs[j]), vehicle, params, ground_s=ground_s)
 
 
 def _direct_length_m(q0: Sequence[float], q1: Sequence[float], vehicle: Vehicle, method: str) -> float:
@@ -383,7 +387,7 @@ def held_extra_s(remaining: Remaining, vehicle: Vehicle, task_id: str, method: s
 
 def value_held(
     remaining: Remaining, vehicle: Vehicle, task_id: str, target: PointTarget, flown_s: float,
-    params: ValuationParams = ValuationParams(), *, later_s: float = 0.0,
+    params: ValuationParams = ValuationParams(), *, later_s: float = 0.0, ground_s: float = 0.0,
 ) -> Bid:
     """The bid for a target whose orbit is in the plan, valued against the plan without it.
 
@@ -398,13 +402,14 @@ def value_held(
     if not can_sense(vehicle, target):
         return unable("sensor", total_s)
     extra_s = held_extra_s(remaining, vehicle, task_id, params.method)
-    return held_bid(extra_s, total_s, vehicle, params, later_s=later_s)
+    return held_bid(extra_s, total_s, vehicle, params, later_s=later_s, ground_s=ground_s)
 
 
 def held_bid(
     extra_s: float, total_s: float, vehicle: Vehicle, params: ValuationParams = ValuationParams(), *,
-    later_s: float = 0.0,
+    later_s: float = 0.0, ground_s: float = 0.0,
 ) -> Bid:
     """:func:`value_held` from its parts: ``E`` of the held task and ``total_s`` = flown + remaining."""
     later = max(float(later_s), 0.0)
-    return make_bid(extra_s, total_s - extra_s - later, None, vehicle, params, committed_s=later)
+    return make_bid(extra_s, total_s - extra_s - later, None, vehicle, params, committed_s=later,
+                    ground_s=ground_s)

@@ -418,6 +418,14 @@ def ledger_reason(reason: str) -> str:
     return _LEDGER_REASONS.get(reason, reason)
 
 
+def _altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
+    """The orbit altitudes ``v`` flies at: its start's and its plan's navigation legs'."""
+    zs = [orbit_altitude_m(v.start_m[2])]
+    if plan is not None:
+        zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
+    return zs
+
+
 @dataclass(frozen=True)
 class _Watch:
     """The watchdog of one point task: taken at ``since_s`` of flight, to be measured within ``budget_s``."""
@@ -430,6 +438,7 @@ class _Watch:
 class _Courier:
     peer: str
     until_s: float  # turn home at this time if nothing was handed over
+    tasks: frozenset[str] = frozenset()  # what it carries: back once none of them is held any more
 
 
 class Agent:
@@ -470,6 +479,11 @@ class Agent:
         self._events: list[Event] = []
         self._decoder = Decoder()
         self._t0: float | None = None
+        # flight time is what drains the endurance: the time since the first step less the time landed
+        # after a flight (a finished vehicle waiting at home to be sent out again)
+        self._ground_s = 0.0
+        self._flew = False  # airborne at some step
+        self._prev_step_s: float | None = None
         self._now = 0.0
         self._last_now: float | None = None
         self._fix_t: float | None = None  # when the vehicle was last within lost_offset_m of its progress
@@ -634,6 +648,17 @@ class Agent:
         return 0.0 if self._t0 is None else max(self._now - self._t0, 0.0)
 
     @property
+    def ground_s(self) -> float:
+        """Of :attr:`flown_s`, the time spent landed after a flight: it counts in the bids (the mission
+        time), not against the endurance (``airborne_s``)."""
+        return min(self._ground_s, self.flown_s)
+
+    @property
+    def airborne_s(self) -> float:
+        """The flight time so far: what the endurance is spent on."""
+        return self.flown_s - self.ground_s
+
+    @property
     def completed(self) -> frozenset[str]:
         return frozenset(self._completed)
 
@@ -704,7 +729,8 @@ class Agent:
             except PlanError:
                 return unable("behind")
             total_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s)
+            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s,
+                            ground_s=self.ground_s)
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         orbit_at = self._orbit_at(task)
@@ -714,7 +740,7 @@ class Agent:
         refresh = self.params.valuation_refresh_s
         if refresh <= 0.0:
             return value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams,
-                                   orbit_at=orbit_at)
+                                   orbit_at=orbit_at, ground_s=self.ground_s)
         # E of a leg depends on that leg alone: the legs after the current line are costed once per
         # plan; the leg being flown (its E changes as it is flown) is costed again every ``refresh``
         plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
@@ -737,7 +763,7 @@ class Agent:
                 best_e, best_leg = cur[3], k
         if best_leg is None or not math.isfinite(best_e):
             return unable("no_leg", plan_s)
-        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams)
+        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams, ground_s=self.ground_s)
 
     def _best_ahead(
         self, task: TaskInfo, line: int, orbit_at: OrbitAt | None = None,
@@ -809,7 +835,7 @@ class Agent:
             return too_late
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
         bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams,
-                              orbit_at=self._orbit_at(task))
+                              orbit_at=self._orbit_at(task), ground_s=self.ground_s)
         if bid.reason == "obstructed":
             self._note_unable(task.task_id)
         return self._ring_worth(task, bid)
@@ -878,6 +904,10 @@ class Agent:
             self._urgent = True
             self._plan_changed = False
         self._own = observations.own
+        if self._prev_step_s is not None and self._flew and not observations.own.airborne:
+            self._ground_s += max(self._now - self._prev_step_s, 0.0)
+        self._flew = self._flew or observations.own.airborne
+        self._prev_step_s = self._now
         if self._restored_from is not None:
             t_j, line = self._restored_from
             self._restored_from = None
@@ -1631,7 +1661,7 @@ class Agent:
             return False
         v = self.vehicle
         home_s = (1.2 * math.dist(own.position_m, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-        return self.flown_s + home_s > v.endurance_s - self.params.endurance_margin_s
+        return self.airborne_s + home_s > v.endurance_s - self.params.endurance_margin_s
 
     def _drop_plan(self, reason: str) -> None:
         """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
@@ -1664,17 +1694,36 @@ class Agent:
         return True
 
     def _stuck(self) -> list[TaskInfo]:
-        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance)."""
+        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance, or given
+        back: a released task stays held at ``+inf`` until an able vehicle claims it, and only its
+        holder can grant it, so it is as stuck as any other while no able vehicle hears it)."""
         out = []
         for tid in self.auction.held_tasks():
             info = self.auction.task(tid)
             if (info is None or info.optional or tid in self._completed or tid in self.unmeasurable
                     or self.auction.status(tid) != "open"):
                 continue
-            if tid in self.released:
-                continue  # tried and given back: the market has it, no courier flight for it
             if not self._standby_valuation(info).able:
                 out.append(info)
+        return out
+
+    def _courier_peers(self, stuck: Sequence[TaskInfo]) -> dict[str, set[str]]:
+        """Able peer -> the stuck tasks a courier flight to it would carry: a peer carrying one of a
+        task's sensors, not seen unable to fly it (holding it at ``+inf``), with a safe orbit of it at an
+        altitude it flies (against the obstacles known here), and not in contact: a peer in contact
+        hears the task held at ``+inf`` and claims it if it can (the market hands it over), so one in
+        contact that has not claimed it cannot fly it now."""
+        out: dict[str, set[str]] = {}
+        for info in stuck:
+            unable = self.auction.unable_holders(info.task_id)
+            for p in able_peers(info, self.peers.values()):
+                pid = p.vehicle.id
+                if pid in unable or self.in_contact(pid):
+                    continue
+                zs = _altitudes(p.vehicle, p.preplan)
+                if self.known_obstacles and not self._could_orbit(p.vehicle, zs, info):
+                    continue
+                out.setdefault(pid, set()).add(info.task_id)
         return out
 
     def _courier_step(self, own: OwnState) -> list[Command]:
@@ -1684,7 +1733,7 @@ class Agent:
         stuck = self._stuck()
         c = self._courier
         if c is not None:
-            handed = not stuck
+            handed = not {i.task_id for i in stuck} & c.tasks
             if handed or self._now >= c.until_s:
                 self._courier = None
                 self._log("courier_back", c.peer, handed_over=handed)
@@ -1694,15 +1743,14 @@ class Agent:
             return []
         if self._now - self._finished_at < self.params.courier_wait_s:
             return []
-        able = {p.vehicle.id: p for info in stuck for p in able_peers(info, self.peers.values())
-                if p.vehicle.id not in self.auction.unable_holders(info.task_id)}
-        if any(self.in_contact(pid) for pid in able):
-            return []  # the market is handing it over
+        if any(self.auction.claimed(i.task_id, self._now) for i in stuck):
+            return []  # an able vehicle in reach has claimed: the market is handing it over
+        able = self._courier_peers(stuck)
         v = self.vehicle
         here: Vec3 = own.position_m if own.airborne else v.start_m
         heading = own.heading_rad if own.airborne else v.start_heading_rad
         options = sorted(
-            (math.dist(here[:2], p.vehicle.start_m[:2]), pid) for pid, p in able.items()
+            (math.dist(here[:2], self.peers[pid].vehicle.start_m[:2]), pid) for pid in able
             if pid not in self._courier_tried
         )
         for _, pid in options:
@@ -1721,14 +1769,14 @@ class Agent:
                 continue
             out_s = line.length_m / v.speed_m_s
             back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-            left_s = v.endurance_s - self.flown_s - self.params.endurance_margin_s - out_s - back_s
+            left_s = v.endurance_s - self.airborne_s - self.params.endurance_margin_s - out_s - back_s
             loiter_s = min(self.params.courier_loiter_s, left_s)
             if loiter_s <= 0.0:
                 self._log("courier_unable", pid, reason="endurance", left_s=left_s)
                 continue
-            self._courier = _Courier(pid, self._now + out_s + loiter_s)
+            self._courier = _Courier(pid, self._now + out_s + loiter_s, frozenset(able[pid]))
             self.revision += 1
-            self._log("courier_out", pid, tasks=[i.task_id for i in stuck], to_m=list(dest),
+            self._log("courier_out", pid, tasks=sorted(able[pid]), to_m=list(dest),
                       loiter_s=loiter_s)
             return [FollowPath((line,), self.revision)]
         return []
@@ -1857,16 +1905,9 @@ class Agent:
         not known: another vehicle may be able)."""
         if info.optional or not self.params.safe_orbits or not self.known_obstacles or not self._fleet_known:
             return True
-
-        def altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
-            zs = [orbit_altitude_m(v.start_m[2])]
-            if plan is not None:
-                zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
-            return zs
-
-        if self._could_orbit(self.vehicle, altitudes(self.vehicle, self.plan), info):
+        if self._could_orbit(self.vehicle, _altitudes(self.vehicle, self.plan), info):
             return True
-        return any(self._could_orbit(p.vehicle, altitudes(p.vehicle, p.preplan), info)
+        return any(self._could_orbit(p.vehicle, _altitudes(p.vehicle, p.preplan), info)
                    for p in self.peers.values())
 
     def _declare_unmeasurable(self, tid: str) -> None:
@@ -1955,6 +1996,7 @@ class Agent:
         return {
             "version": self.JOURNAL_VERSION, "vehicle": self.id, "t_s": float(now),
             "t0_s": self._t0, "revision": self.revision, "seq": self._seq,
+            "ground_s": self._ground_s, "flew": self._flew,
             "plan": vehicle_plan_to_json(self.plan),
             "progress": [self._progress.line_index, self._progress.along_m],
             "finished": self._finished, "recalled": self._recalled, "was_airborne": self._was_airborne,
@@ -1989,6 +2031,8 @@ class Agent:
             t0 = j.get("t0_s")
             agent._t0 = None if t0 is None else float(t0)
             agent._now = float(j["t_s"])
+            agent._ground_s = float(j.get("ground_s", 0.0))
+            agent._flew = bool(j.get("flew", False))
             agent.revision = int(j["revision"]) + 1
             agent._seq = int(j["seq"]) + 1000
             agent._finished = bool(j["finished"])
@@ -2268,13 +2312,15 @@ class Agent:
             return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
         if aid in self._area_held or (own and aid not in self.handed_over):
             e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
-            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams,
+                            ground_s=self.ground_s)
         if self._finished or self.paused is not None:
             return unable("finished")
         if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
             return unable("behind", plan_s)
         extra, _ = self._area_cost_of(task)
-        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams,
+                        ground_s=self.ground_s)
 
     def _insert_area(self, info: TaskInfo) -> bool:
         """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the

@@ -38,6 +38,7 @@ API for the agent::
     a.release(task_id)                 # cannot fly it after all: held at +inf, any able bidder takes it
     a.give_up(task_id)                 # nobody can: the chain is abandoned, the task leaves the market
     a.unable_holders(task_id)          # vehicles seen holding it at +inf (and not able since)
+    a.claimed(task_id, now)            # another vehicle has a live finite claim on it
     a.set_lost(ids)                    # vehicles silent too long: what they hold is taken over
     a.take_over_area(info, origin, now)  # a lost vehicle's unfinished area enters the market
     a.held_tasks(); a.holder(t); a.price(t); a.record(t)
@@ -307,6 +308,13 @@ class Auction:
         """Vehicles this one has seen holding ``task_id`` at ``+inf`` (unable to fly it), less those
         seen holding or claiming it at a finite bid since."""
         return frozenset(self._unable.get(task_id, ()))
+
+    def claimed(self, task_id: str, now: float) -> bool:
+        """Some other vehicle has a live claim at a finite bid on ``task_id`` (the current epoch of one
+        of its chains): an able bidder is in the market for it."""
+        return any(c.task_id == task_id and c.claimant != self.self_id and math.isfinite(c.bid_s)
+                   and not self._expired(c, now) and (rec := self._chains.get(task_id, {}).get(c.origin))
+                   is not None and c.epoch == rec.epoch for c in self._claims.values())
 
     def is_locked(self, task_id: str) -> bool:
         return any(r.status == "locked" for r in self._mine(task_id))

@@ -163,7 +163,7 @@ def _sim_options(p: argparse.ArgumentParser) -> None:
         type=_positive,
         default=None,
         metavar="S",
-        help="stop at this simulated time (default: the longest endurance)",
+        help="stop at this simulated time (default: twice the longest endurance)",
     )
     p.add_argument(
         "--no-launch-slots",

@@ -15,10 +15,12 @@ so each can be tested on a hand-made report:
   Without a ledger: an area no vehicle mapped (``by`` null or coverage 0) is dropped unless an
   ``area_abandoned`` event with a reason names it; a found key target (``found_by`` set) with no
   ``measured_by`` is dropped unless an ``unmeasurable`` event with a reason names it.
-- ``makespan``: ``makespan_s <= 1.5 * B``, ``B = max over vehicles v of (T_v + sum of max(0, added_s)
-  over v's "inserted" events)``, ``T_v`` the flight time of v's pre-planned route: what the pre-plan
-  said plus what the agents themselves valued each inserted task at (a relaunch logs the whole
-  home-orbit-home flight as its ``added_s``). Removals do not lower ``B``.
+- ``makespan``: ``makespan_s <= 1.5 * B``, ``B = max over vehicles v of B_v``, ``B_v`` = ``T_v`` (the
+  flight time of v's pre-planned route) plus ``max(0, added_s)`` of each of v's "inserted" events, where
+  a ``relaunched`` event at ``t`` first raises ``B_v`` to ``t`` if it is below: what the pre-plan said
+  plus what the agents themselves valued each inserted task at (a relaunch logs the whole
+  home-orbit-home flight as its ``added_s``, and its global bid is ``t`` plus that flight: the vehicle
+  is sent out at ``t``, not at the start). Removals do not lower ``B``.
 - ``safety``: the report's ``safety_violations`` is 0 (one violation per episode, obstacle or pair).
 - ``unmeasured``: every found key target is measured, or ``unmeasurable`` with a reason (the ledger's
   state, else an ``unmeasurable`` event); a ledger ``measured`` with no orbit in the flown tracks is a
@@ -294,19 +296,34 @@ def keep_out_distance_m(scenario: Scenario, area: Area, step_m: float = 10.0) ->
     return best
 
 
+def _bounds_s(report: Mapping[str, Any], pre: Preplan) -> dict[str, tuple[float, float]]:
+    """Vehicle -> (its ``B_v``, the part of it spent waiting for a relaunch), in event order: its
+    pre-plan's flight time, each inserted task's ``added_s`` on top, and a relaunch at ``t`` starts a new
+    flight from home at ``t`` (``B_v`` is at least ``t`` before the relaunch's own ``added_s``): the global
+    bid the vehicle took the task at, the mission time since the start plus the flight out and back."""
+    out = {v: (t, 0.0) for v, t in pre.flight_time_s.items()}
+    evs = [e for e in report.get("events", []) if e.get("kind") in ("inserted", "relaunched")]
+    for e in sorted(evs, key=lambda e: (float(e.get("t") or 0.0), e.get("kind") != "relaunched")):
+        vid = str(e.get("vehicle"))
+        b, wait = out.get(vid, (0.0, 0.0))
+        if e["kind"] == "relaunched":
+            t = float(e.get("t") or 0.0)
+            b, wait = max(b, t), wait + max(0.0, t - b)
+        else:
+            added = e.get("added_s")
+            if isinstance(added, int | float) and math.isfinite(added):
+                b += max(0.0, float(added))
+        out[vid] = (b, wait)
+    return out
+
+
 def makespan_bound_s(report: Mapping[str, Any], pre: Preplan) -> tuple[float, str]:
     """``B`` of the ``makespan`` check (module docstring) and the vehicle that sets it."""
-    inserted: dict[str, float] = {}
-    for e in _events(report, "inserted"):
-        added = e.get("added_s")
-        if isinstance(added, int | float) and math.isfinite(added):
-            vid = str(e.get("vehicle"))
-            inserted[vid] = inserted.get(vid, 0.0) + max(0.0, float(added))
-    vids = set(pre.flight_time_s) | set(inserted)
-    if not vids:
+    bounds = _bounds_s(report, pre)
+    if not bounds:
         return 0.0, ""
-    best = max(sorted(vids), key=lambda v: pre.flight_time_s.get(v, 0.0) + inserted.get(v, 0.0))
-    return pre.flight_time_s.get(best, 0.0) + inserted.get(best, 0.0), best
+    best = max(sorted(bounds), key=lambda v: bounds[v][0])
+    return bounds[best][0], best
 
 
 def check_makespan(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -> list[Violation]:
@@ -316,10 +333,13 @@ def check_makespan(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) 
     if bound > 0.0 and makespan <= MAKESPAN_FACTOR * bound:
         return []
     planned = pre.flight_time_s.get(vid, 0.0)
+    wait = _bounds_s(report, pre).get(vid, (0.0, 0.0))[1]
+    waited = f" + {wait:.0f} s on the ground before a relaunch" if wait > 0.0 else ""
     ratio = makespan / bound if bound > 0 else math.inf
     return [Violation("makespan", vid or "-",
                       f"makespan {makespan:.0f} s > {MAKESPAN_FACTOR:g} x {bound:.0f} s (x{ratio:.2f}; "
-                      f"bound set by {vid}: planned {planned:.0f} s + inserted {bound - planned:.0f} s)")]
+                      f"bound set by {vid}: planned {planned:.0f} s{waited} + inserted "
+                      f"{bound - planned - wait:.0f} s)")]
 
 
 def check_safety(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -> list[Violation]:

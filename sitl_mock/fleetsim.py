@@ -71,13 +71,19 @@ FloatArray = NDArray[np.float64]
 VALUATIONS = ("global", "marginal")
 
 
+DEFAULT_CAP_ENDURANCES = 2.0
+"""The default time cap, in units of the fleet's longest endurance. An endurance bounds a vehicle's time in
+the air, not the mission's clock: a vehicle that landed at home may be sent out again (a relaunch) long
+after the start, and its flight must not be cut off by the cap."""
+
+
 @dataclass(frozen=True)
 class SimParams:
     """Every knob of a simulated run (defaults are the ones ``comap-sim`` uses)."""
 
     dt_s: float = 0.5
     agent_period_s: float = 1.0
-    time_cap_s: float | None = None  # None: the fleet's longest endurance
+    time_cap_s: float | None = None  # None: DEFAULT_CAP_ENDURANCES x the fleet's longest endurance
     settle_s: float = 30.0  # all home this long: stop even if an agent does not say done
     comm_loss: float = 0.0
     comm_delay_s: float = 0.0
@@ -292,7 +298,8 @@ class FleetSim:
         self.endpoints: list[MemoryEndpoint] = [
             self.bus.endpoint(v.id, v.comm_range_m) for v in self.vehicles
         ]
-        self.cap_s = p.time_cap_s if p.time_cap_s is not None else max(v.endurance_s for v in self.vehicles)
+        self.cap_s = p.time_cap_s if p.time_cap_s is not None else (
+            DEFAULT_CAP_ENDURANCES * max(v.endurance_s for v in self.vehicles))
         self._agent_every = max(1, round(p.agent_period_s / p.dt_s))
         cap_steps = math.ceil(self.cap_s / p.dt_s) + 2
         self._t = np.zeros(cap_steps)

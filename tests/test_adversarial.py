@@ -346,6 +346,25 @@ def test_makespan_bound_is_the_plan_plus_what_was_inserted() -> None:
     assert [(v.check, v.subject) for v in late] == [("makespan", "U2")] and "x1.55" in late[0].detail
 
 
+def test_a_relaunch_is_bounded_by_when_it_left_plus_its_flight() -> None:
+    """A vehicle sent out again at t = 800 s for a 600 s flight out and back was valued at 1400 s (its
+    global bid: the mission time since the start plus the flight): its bound is that, not its empty
+    pre-plan plus 600 s."""
+    sc = _scenario()
+    events = [{"t": 800.0, "vehicle": "U1", "kind": "relaunched", "id": "D1", "added_s": 600.0},
+              {"t": 800.0, "vehicle": "U1", "kind": "inserted", "id": "D1", "added_s": 600.0},
+              {"t": 900.0, "vehicle": "U1", "kind": "inserted", "id": "D2", "added_s": 100.0}]
+    pre = Preplan({"U1": 0.0, "U2": 800.0}, frozenset({"A1"}))
+    assert makespan_bound_s(_report(events=events), pre) == (1500.0, "U1")  # 800 + 600 + 100
+    assert check_makespan(_report(events=events, makespan_s=1500.0), sc, pre) == []
+    late = check_makespan(_report(events=events, makespan_s=2300.0), sc, pre)
+    assert "planned 0 s + 800 s on the ground before a relaunch + inserted 700 s" in late[0].detail
+    # a relaunch before the plan it follows was due to end adds no wait
+    early = [dict(e, t=100.0) for e in events[:2]]
+    pre2 = Preplan({"U1": 300.0, "U2": 800.0}, frozenset({"A1"}))
+    assert makespan_bound_s(_report(events=early), pre2) == (900.0, "U1")
+
+
 def test_safety_flags_every_episode() -> None:
     episodes = [{"t_start_s": 10.0, "t_end_s": 12.0, "vehicle": "U1", "other": "O1", "min_distance_m": 20.0,
                  "limit_m": 25.0},
@@ -550,9 +569,7 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
 
 
 @pytest.mark.parametrize(("family", "index"), [
-    pytest.param("targets_beyond_endurance", 0, marks=pytest.mark.xfail(strict=True, reason=(
-        "known fault: D5 ends unmeasurable 'beyond_endurance' while U5 had the endurance to measure it: "
-        "its cause is not yet traced (it came with the split-mesh settlement of the auction)"))),
+    ("targets_beyond_endurance", 0),
     ("target_in_obstacle", 1),
 ])
 def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str, index: int) -> None:

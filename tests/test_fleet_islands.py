@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from test_agent import make_vehicle, strip
 
-from common.agent_io import Observations, OwnState, SeenKeyTarget
-from common.messages import VehicleState
+from common.agent_io import FollowPath, Observations, OwnState, SeenKeyTarget
+from common.messages import Claim, ClaimRecord, TaskInfo, VehicleState
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.scenario import parse_scenario_yaml
 from common.types import Scenario, Vehicle
@@ -176,3 +176,75 @@ def test_without_the_courier_the_target_stays_unmeasured(islands: tuple[Scenario
     assert rep["unmeasured_key_targets"] == 1
     assert not any(e["kind"].startswith("courier") for e in events)
     assert np.isfinite(rep["makespan_s"])
+
+
+# ---- a released task, and peers in reach that do not claim it ----------------------------------------
+D9 = TaskInfo("D9", (600.0, 0.0, 0.0), frozenset({"rgb"}), 100.0, 40.0, "U1", 1.0)
+
+
+def _released_at_home() -> Agent:
+    """U1 (empty pre-plan, home at the origin) holds D9 and released it (a plan error); U3 (able) is in
+    its radio reach, U2 (able) is home 4 km away, out of it."""
+    u1 = make_vehicle("U1", (0.0, 0.0, 100.0), comm_range_m=1000.0)
+    u2 = make_vehicle("U2", (4000.0, 0.0, 100.0), comm_range_m=1000.0)
+    u3 = make_vehicle("U3", (300.0, 300.0, 100.0), comm_range_m=1000.0)
+    p1 = build_vehicle_plan(u1, [])
+    a1 = Agent(u1, p1)
+    a1.know_fleet([Peer(u1, p1), Peer(u2, build_vehicle_plan(u2, [strip("A2", 4100.0, 4600.0, 0.0)])),
+                   Peer(u3, build_vehicle_plan(u3, [strip("A3", 400.0, 900.0, 300.0)]))])
+    a1.step(0.0, Observations(OwnState(0.0, (0.0, 0.0, 100.0), 0.0, 0.0, 0.0, airborne=False)), [])
+    assert a1.finished
+    a1.auction.on_discover(D9, 1.0)
+    assert a1._release("D9", "plan_error")
+    return a1
+
+
+def _at_home(agent: Agent, t: float, inbox: list) -> list:
+    home = OwnState(t, (0.0, 0.0, 100.0), 0.0, 0.0, 0.0, airborne=False)
+    cmds, _ = agent.step(t, Observations(home), inbox)
+    return cmds
+
+
+def _u3_heard(t: float) -> VehicleState:
+    return VehicleState("U3", int(t) + 1, t, t, (300.0, 300.0, 100.0), (0.0, 0.0, 0.0), 0.0, 0.0)
+
+
+def test_a_released_task_no_peer_in_reach_claims_is_carried_to_an_able_peer_out_of_reach() -> None:
+    """The releasing vehicle stays its holder (at +inf) and only the holder can grant it: while the one
+    able vehicle out of its reach never hears it, nobody flies it. A peer in reach that does not claim it
+    cannot fly it either, so the courier does not wait for it."""
+    a1 = _released_at_home()
+    cmds: list = []
+    for t in range(2, 30):
+        cmds += _at_home(a1, float(t), [_u3_heard(float(t))])
+    out = [e for e in a1.pop_events() if e.kind == "courier_out"]
+    assert [(e.id, e.data["tasks"]) for e in out] == [("U2", ["D9"])]
+    assert any(isinstance(c, FollowPath) for c in cmds)
+    assert a1._bid(a1.auction.task("D9")) == math.inf  # it still does not bid for what it released
+
+
+def test_no_courier_while_a_peer_in_reach_claims_the_released_task() -> None:
+    a1 = _released_at_home()
+    for t in range(2, 30):
+        rec = a1.auction.record("D9")
+        assert rec is not None
+        claim = ClaimRecord("D9", rec.origin, rec.epoch, "U3", 500.0, float(t))
+        _at_home(a1, float(t), [_u3_heard(float(t)), Claim("U3", 1000 + t, float(t), "U1", claim)])
+        if a1.auction.holder("D9") == "U3":
+            break
+    assert a1.auction.holder("D9") == "U3"  # granted: the market handed it over
+    assert not [e for e in a1.pop_events() if e.kind == "courier_out"]
+
+
+def test_a_vehicle_landed_at_home_counts_only_its_flight_against_its_endurance() -> None:
+    """Endurance drains in the air: a vehicle that landed after 100 s and waits at home bids for a task
+    long after its endurance has passed in clock time, as long as the flight out and back fits."""
+    u1 = make_vehicle("U1", (0.0, 0.0, 100.0), endurance_s=1500.0)
+    a1 = Agent(u1, build_vehicle_plan(u1, []))
+    for t in range(0, 100):
+        a1.step(float(t), Observations(OwnState(float(t), (0.0, 0.0, 100.0), 0.0, 0.0, 18.0)), [])
+    for t in (100.0, 2400.0):
+        a1.step(t, Observations(OwnState(t, (0.0, 0.0, 100.0), 0.0, 0.0, 0.0, airborne=False)), [])
+    assert a1.airborne_s == pytest.approx(100.0, abs=1.0) and a1.flown_s == 2400.0
+    bid = a1.valuation(D9)
+    assert bid.able and bid.value_s > 2400.0  # its mission time grows from now: the bid says so
