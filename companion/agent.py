@@ -1019,9 +1019,10 @@ class Agent:
         return FollowPath(self.remaining().plan.lines, self.revision)
 
     def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
-        """Key target orbits that were ahead in ``before`` (at ``before_at``, less than
-        ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves behind its progress
-        (a correction re-joined past the orbit being flown): the stub flown of each becomes navigation,
+        """Point task orbits (key targets and ring surveys) that were ahead in ``before`` (at
+        ``before_at``, less than ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves
+        behind its progress or out (a correction re-joined past the orbit being flown, or past a ring it
+        may skip): the stub flown of each becomes navigation,
         the orbit is inserted again ahead (event ``orbit_skipped``, then ``inserted``), at most
         ``max_orbit_reflies`` times per task; past that, or if it no longer fits, it is released."""
         if self.params.max_orbit_reflies <= 0:
@@ -1031,7 +1032,7 @@ class Agent:
         skipped = []
         for tid in sorted(before.point_tasks - done):
             old = before.task_lines(tid)
-            if len(old) != 1 or old[0] < before_at.line_index or self._optional(tid):
+            if len(old) != 1 or old[0] < before_at.line_index:
                 continue
             k = old[0]
             length = float(before.lines[k].length_m)

@@ -216,3 +216,32 @@ def test_a_ring_is_started_for_the_vehicles_area_nearest_the_obstacle() -> None:
     assert agent.auction.known_tasks() == ["ring-A1-O1"]
     agent._start_ring(TOWER.id, 10.0, "A1")  # too little left unmapped: nothing more
     assert agent.auction.known_tasks() == ["ring-A1-O1"]
+
+
+def test_a_ring_a_correction_re_joins_past_is_inserted_again_not_a_plan_error() -> None:
+    """A re-join may skip a ring's orbit (it is optional), leaving the ring held with no orbit in the
+    plan: the agent flies it again later if it still fits before the fleet's finish (as a key target's
+    skipped orbit), or gives it back with the valuation's reason; never a plan error, which would send
+    it round the market from one vehicle's plan error to the next."""
+    import dataclasses
+
+    from common.plan import remove_point_task
+    v = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
+    _, plan = world([v], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA])
+    agent = Agent(v, plan.vehicles["U1"], params=AgentParams())
+    agent._fleet_finish_s = plan.vehicles["U1"].flight_time_s + 900.0
+    info = _ring()
+    agent.auction.on_discover(info, 0.0)
+    assert agent._insert(info)
+    rid = info.task_id
+    cut = remove_point_task(agent.plan, v, rid, agent.progress)
+    # the re-join's plan: the ring still named (on the leg that led to it), its orbit gone
+    lines = list(cut.lines)
+    k = next(i for i, ln in enumerate(lines) if ln.kind == "navigation" and i > 0)
+    lines[k] = dataclasses.replace(lines[k], task=rid)
+    agent._fly(dataclasses.replace(cut, lines=tuple(lines), point_tasks=cut.point_tasks | {rid}), None)
+    kinds = [e.kind for e in agent.pop_events() if e.id == rid]
+    assert "orbit_skipped" in kinds and "plan_error" not in kinds
+    assert len(agent.plan.task_lines(rid)) == 1  # laid again
+    agent._execute()
+    assert "plan_error" not in [e.kind for e in agent.pop_events()]
