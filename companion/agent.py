@@ -519,6 +519,7 @@ class Agent:
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
         self._deferred_info: dict[str, TaskInfo] = {}
         self._courier: _Courier | None = None
+        self._correcting_for: str | None = None  # what the last correction started for (obstacle, peer)
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
         self.areas: dict[str, Area] = {}  # Agent.know_areas: the areas ring surveys are started for
@@ -993,6 +994,8 @@ class Agent:
             return cmds
         for kind, ident, data in out.events:
             self._log(kind, ident, **data)
+            if kind == "correction_started":
+                self._correcting_for = ident
             if kind == "detour":
                 self._start_ring(ident, data.get("uncovered_mapping_m"), data.get("task"))
             elif kind == "correction_gave_up":
@@ -1001,7 +1004,11 @@ class Agent:
                 self._start_ring(str(data.get("cause")), data.get("skipped_mapping_m"), data.get("task"))
         if out.plan is None:
             return cmds
-        return [self._fly(out.plan, out.progress)]
+        # an area the replacement leaves out is abandoned for what the correction avoids: a keep-out,
+        # or (a neighbour) a stretch of its lines skipped to keep the separation
+        cause = self._correcting_for
+        why = "skipped_line" if cause is not None and cause in self.peers else "keep_out"
+        return [self._fly(out.plan, out.progress, why)]
 
     def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
         """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly

@@ -343,3 +343,38 @@ def test_an_area_mapped_before_its_vehicle_ran_out_of_endurance_is_mapped(covera
     ledger = build_ledger(sc, {v.id: [a.id]}, events, areas, {}, {v.id: [a.id]})
     assert ledger["tasks"][a.id]["state"] == state
     assert (coverage >= MAPPED_SHARE_OF_REACHABLE) == (state == "mapped")
+
+
+class _PassOver:
+    """A corrector that, once, starts an episode for ``cause`` and replaces the plan by the flight home,
+    passing over every area ahead (a re-join far ahead)."""
+
+    def __init__(self, cause: str, home: VehiclePlan) -> None:
+        self.cause, self.home = cause, home
+        self.optional_tasks: frozenset[str] = frozenset()
+        self.done = False
+
+    def step(self, now: float, own: OwnState, plan: VehiclePlan, progress: Any, *args: Any) -> Any:
+        from common.plan import Progress
+        from companion.correction import CorrectionOutcome
+        if self.done:
+            return CorrectionOutcome()
+        self.done = True
+        return CorrectionOutcome(self.home, Progress(0, 0.0), [("correction_started", self.cause, {})])
+
+
+@pytest.mark.parametrize(("cause", "reason"), [("U2", "skipped_line"), ("O1", "keep_out")])
+def test_an_area_a_correction_passes_over_is_abandoned_for_what_it_avoided(cause: str, reason: str) -> None:
+    """Passed over for a neighbour, an area's lines were skipped to keep the separation (``skipped_line``,
+    no keep-out near it); for an obstacle, it is a keep-out (which the soak checks against the
+    obstacles)."""
+    from companion.fleet import Peer
+    v1 = make_vehicle("U1", (0.0, 0.0, 100.0))
+    v2 = make_vehicle("U2", (0.0, 2000.0, 100.0))
+    p1 = build_vehicle_plan(v1, [strip("A1", 500.0, 1500.0, 0.0)])
+    a1 = Agent(v1, p1)
+    a1.know_fleet([Peer(v1, p1), Peer(v2, build_vehicle_plan(v2, [strip("A2", 500.0, 1500.0, 2000.0)]))])
+    a1.corrector = _PassOver(cause, build_vehicle_plan(v1, []))  # type: ignore[assignment]
+    a1.step(0.0, Observations(OwnState(0.0, (0.0, 0.0, 100.0), 0.0, 0.0, 18.0)), [])
+    a1.step(1.0, Observations(OwnState(1.0, (18.0, 0.0, 100.0), 0.0, 0.0, 18.0)), [])
+    assert a1.abandoned_areas == {"A1": reason}
