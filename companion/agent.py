@@ -1659,8 +1659,28 @@ class Agent:
             return
         now = _areas_ahead(self.plan, self._progress)
         for aid in sorted(was - now - self._area_started - set(self.abandoned_areas)):
-            self.abandoned_areas[aid] = reason
-            self._log("area_abandoned", aid, reason=reason)
+            why = reason
+            if why == "keep_out" and not self._near_keep_out(before, aid):
+                why = "skipped_line"  # passed over by a re-join far ahead: no detour cuts its lines
+            self.abandoned_areas[aid] = why
+            self._log("area_abandoned", aid, reason=why)
+
+    def _near_keep_out(self, plan: VehiclePlan, aid: str) -> bool:
+        """Some mapping line of area ``aid`` in ``plan`` comes within a detour's reach (``R^s`` + two turn
+        radii + the correction's margin) of a known obstacle: a keep-out may be what cut it."""
+        if not self.known_obstacles:
+            return False
+        v = self.vehicle
+        reach_m = v.safety_radius_m + 2.0 * v.turn_radius_m + self.params.correction_params.margin_m
+        obs = self._obstacle_set or ObstacleSet.of(list(self.known_obstacles.values()))
+        for k, ln in enumerate(plan.lines):
+            if ln.kind != "mapping" or ln.task != aid:
+                continue
+            a, b = float(plan.cumulative_m[k]), float(plan.cumulative_m[k + 1])
+            pts = plan.points_at(np.linspace(a, b, max(2, math.ceil((b - a) / self.params.step_m) + 1)))
+            if float(np.min(obs.clearance(pts))) < reach_m:
+                return True
+        return False
 
     def _endurance_low(self, own: OwnState) -> bool:
         """The flight home from here (straight x 1.2, plus a full turn) would leave less than

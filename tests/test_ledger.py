@@ -363,17 +363,23 @@ class _PassOver:
         return CorrectionOutcome(self.home, Progress(0, 0.0), [("correction_started", self.cause, {})])
 
 
-@pytest.mark.parametrize(("cause", "reason"), [("U2", "skipped_line"), ("O1", "keep_out")])
-def test_an_area_a_correction_passes_over_is_abandoned_for_what_it_avoided(cause: str, reason: str) -> None:
-    """Passed over for a neighbour, an area's lines were skipped to keep the separation (``skipped_line``,
-    no keep-out near it); for an obstacle, it is a keep-out (which the soak checks against the
-    obstacles)."""
+@pytest.mark.parametrize(("cause", "tower_y_m", "reason"), [
+    ("U2", None, "skipped_line"), ("O1", 150.0, "keep_out"), ("O1", 1500.0, "skipped_line")])
+def test_an_area_a_correction_passes_over_is_abandoned_for_what_it_avoided(
+        cause: str, tower_y_m: float | None, reason: str) -> None:
+    """Passed over for a neighbour, an area's lines were skipped to keep the separation (``skipped_line``);
+    for an obstacle, it is a keep-out (which the soak checks against the obstacles) only if a detour
+    round that obstacle could cut its lines; an area a give-up's re-join passes over far from it is
+    ``skipped_line`` too."""
+    from common.agent_io import SeenObstacle
     from companion.fleet import Peer
     v1 = make_vehicle("U1", (0.0, 0.0, 100.0))
     v2 = make_vehicle("U2", (0.0, 2000.0, 100.0))
     p1 = build_vehicle_plan(v1, [strip("A1", 500.0, 1500.0, 0.0)])
     a1 = Agent(v1, p1)
     a1.know_fleet([Peer(v1, p1), Peer(v2, build_vehicle_plan(v2, [strip("A2", 500.0, 1500.0, 2000.0)]))])
+    if tower_y_m is not None:
+        a1.known_obstacles["O1"] = SeenObstacle("O1", (1000.0, tower_y_m, 0.0), 20.0, 200.0)
     a1.corrector = _PassOver(cause, build_vehicle_plan(v1, []))  # type: ignore[assignment]
     a1.step(0.0, Observations(OwnState(0.0, (0.0, 0.0, 100.0), 0.0, 0.0, 18.0)), [])
     a1.step(1.0, Observations(OwnState(1.0, (18.0, 0.0, 100.0), 0.0, 0.0, 18.0)), [])
