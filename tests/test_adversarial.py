@@ -572,6 +572,7 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
     ("targets_beyond_endurance", 0),
     ("target_in_obstacle", 1),
 ])
+@pytest.mark.timeout(900)  # 3,700 s simulated with six vehicles: ~30 s of CPU, minutes on a loaded machine
 def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str, index: int) -> None:
     """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and a
     correction re-joins past the orbit being flown; target_in_obstacle puts orbits across a keep-out: a
