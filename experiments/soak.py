@@ -927,9 +927,10 @@ def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs:
         "checked: `no_capable_vehicle` is wrong if a vehicle can map it, `keep_out` if no obstacle or "
         "no-fly zone comes within a detour's reach of it (the mappers' largest `R^s` + 2 turn radii + "
         f"{ORBIT_MARGIN_M:g} m).",
-        f"- `makespan`: `makespan_s <= {MAKESPAN_FACTOR:g} * B`, `B = max over vehicles v of (T_v + sum over "
-        "v's inserted events of max(0, added_s))`, `T_v` v's pre-planned flight time: the pre-plan plus "
-        "what the agents valued each inserted task at (a relaunch's `added_s` is its whole flight).",
+        f"- `makespan`: `makespan_s <= {MAKESPAN_FACTOR:g} * B`, `B = max over vehicles v of B_v`, `B_v` = "
+        "`T_v` (v's pre-planned flight time) plus `max(0, added_s)` of each of v's inserted events, a "
+        "`relaunched` event at `t` first raising `B_v` to `t`: the pre-plan plus what the agents valued "
+        "each inserted task at (a relaunch's `added_s` is its whole flight, sent out at `t`).",
         "- `safety`: no safety episode (inside `R^s` of an obstacle's surface, or a pair closer than the "
         "larger `R^s`).",
         "- `unmeasured`: every found key target measured, or `unmeasurable` with a reason each checked "
