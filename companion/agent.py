@@ -124,7 +124,13 @@ from common.valuation import (
     value_insertion,
 )
 from companion.auction import Auction, AuctionParams, Lost, Won
-from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
+from companion.correction import (
+    CorrectionParams,
+    Corrector,
+    departure_conflict,
+    flight_plan,
+    tight_turn_extra_m,
+)
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.lost import band_block, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
@@ -432,6 +438,16 @@ class _Courier:
     until_s: float  # turn home at this time if nothing was handed over
 
 
+@dataclass
+class _Away:
+    """What a finished, airborne vehicle flies as a path (a courier's leg out, a corrected flight
+    home), tracked like the mission plan so the correction can keep judging it."""
+
+    plan: VehiclePlan
+    progress: Progress
+    home: bool  # it ends above home (the vehicle lands there)
+
+
 class Agent:
     """One vehicle's online planner: follows its plan, trades key targets, inserts what it wins."""
 
@@ -451,6 +467,8 @@ class Agent:
         self._finished = False  # the plan is flown (returning or landed); see ``done``
         self._recalled = False  # a ground-station return: never sent out again
         self._landing = False  # told to land where it is (no flight home to broadcast)
+        self._away: _Away | None = None  # finished and airborne: the path it flies (see _correct_away)
+        self._held_for: str | None = None  # a relaunch waits on the ground for this neighbour to pass
         self.revision = 0
         self.auction = Auction(vehicle.id, self._bid, self.params.auction, seq_source=self._next_seq)
         self.stats = AgentStats()
@@ -927,6 +945,8 @@ class Agent:
             commands.extend(self.correct_trajectory(self._now, observations))
         elif self.peers and self.params.courier:
             commands.extend(self._courier_step(observations.own))
+        if self._finished:
+            commands.extend(self._correct_away(self._now, observations))
         if self._finished and not self._relaunch_released and self._relaunch_blocked():
             self._relaunch_released = True  # on the ground for good: what it holds goes back to the market
             for tid in sorted(self._held()):
@@ -972,6 +992,70 @@ class Agent:
         if out.plan is None:
             return cmds
         return [self._fly(out.plan, out.progress)]
+
+    def _departure_held(self, plan: VehiclePlan) -> bool:
+        """A relaunch from the ground waits while a neighbour's predicted track crosses its departure
+        (:func:`companion.correction.departure_conflict`; event ``relaunch_held`` once per neighbour
+        waited for): airborne, it could give way; on the ground it cannot."""
+        own = self._own
+        if not self.params.correction or own is None or own.airborne:
+            return False
+        hit = departure_conflict(self.vehicle, plan, self._now, self.neighbours, self.neighbour_plans,
+                                 self.params.correction_params)
+        if hit is None:
+            self._held_for = None
+            return False
+        if hit[0] != self._held_for:
+            self._held_for = hit[0]
+            self._log("relaunch_held", hit[0], in_s=hit[1])
+        return True
+
+    def _correct_away(self, now: float, observations: Observations) -> list[Command]:
+        """The correction of a finished, airborne vehicle's flight (docs/safety.md "After the mission"):
+        a courier's leg out, or the flight home, which is the autopilot's return-to-launch predicted by
+        :meth:`_return_legs` until a correction replaces it by a path (flown as a ``FollowPath`` that
+        ends above home, where the vehicle lands). Not while told to land, recalled by the operator
+        (the ground station's return is flown as commanded), held or paused."""
+        own = observations.own
+        if (not self.params.correction or self.holding or self.paused is not None or self._landing
+                or self._recalled or not own.airborne or not _finite(own.position_m)):
+            return []
+        away = self._away
+        if away is not None:
+            pa, _ = locate_offset(away.plan, own.position_m, away.progress,
+                                  behind_m=self.params.locate_behind_m, ahead_m=self.params.locate_ahead_m)
+            if away.plan.distance_m(pa) > away.plan.distance_m(away.progress):
+                away.progress = pa
+            if away.plan.remaining_length_m(away.progress) <= self.params.finish_tolerance_m:
+                self._away = None  # flown: a courier loiters there; home: the autopilot's return lands it
+                return [ReturnHome()] if away.home else []
+            plan, progress, home = away.plan, away.progress, away.home
+        elif self._courier is not None:
+            return []  # loitering at the rendezvous
+        else:
+            legs = self._return_legs(own)
+            flight = None if legs is None else flight_plan(self.id, [lg.position_m for lg in legs],
+                                                           self.vehicle.speed_m_s, self.vehicle.start_m)
+            if flight is None:
+                return []
+            plan, progress, home = flight, Progress(0, 0.0), True
+        try:
+            out = self.corrector.step(now, own, plan, progress, list(self.known_obstacles.values()),
+                                      self.neighbours, self.neighbour_plans)
+        except (PlanError, ValueError) as exc:
+            self.stats.plan_errors += 1
+            self._log("correction_error", self.id, error=f"{type(exc).__name__}: {exc}")
+            return []
+        for kind, ident, data in out.events:
+            self._log(kind, ident, **data)
+        if out.plan is None:
+            return []
+        at = out.progress if out.progress is not None else out.plan.normalise(progress)
+        self._away = _Away(out.plan, at, home)
+        self.revision += 1
+        self._last_plan_s = -math.inf  # publish the new flight this step
+        k = self._away.progress.line_index
+        return [FollowPath(out.plan.lines[k:], self.revision)]
 
     def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
         """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
@@ -1489,6 +1573,8 @@ class Agent:
                 self._log("plan_error", tid, error=f"{len(new.task_lines(tid))} orbit lines in the relaunch")
                 self._release(tid, "plan_error")
                 continue
+            if self._departure_held(new):
+                return False  # on the ground until the way out is clear; tried again next step
             self._relaunches[tid] += 1
             self._approved = False  # one approval, one relaunch
             self._awaiting.clear()
@@ -1496,6 +1582,7 @@ class Agent:
             self._finished = False
             self._finished_at = None
             self._courier = None
+            self._away = None
             self._was_airborne = False  # the vehicle may still be on the ground this step
             self._progress = Progress(0, 0.0)
             self._fix_t = None
@@ -1687,6 +1774,7 @@ class Agent:
             handed = not stuck
             if handed or self._now >= c.until_s:
                 self._courier = None
+                self._away = None
                 self._log("courier_back", c.peer, handed_over=handed)
                 return [ReturnHome()]
             return []
@@ -1727,6 +1815,7 @@ class Agent:
                 self._log("courier_unable", pid, reason="endurance", left_s=left_s)
                 continue
             self._courier = _Courier(pid, self._now + out_s + loiter_s)
+            self._away = _Away(VehiclePlan(self.id, (line,), v.speed_m_s), Progress(0, 0.0), home=False)
             self.revision += 1
             self._log("courier_out", pid, tasks=[i.task_id for i in stuck], to_m=list(dest),
                       loiter_s=loiter_s)
@@ -2469,7 +2558,8 @@ class Agent:
         ``plan_chord_tol_m`` of the path (:func:`common.plan.chord_distances`), and every line end
         (expected times at the plan speed from now). A finished vehicle flying home (``own`` airborne)
         broadcasts that flight instead (:meth:`_return_legs`): its plan is flown, but it is still in the
-        air, and neighbours must not take it for one flying straight on."""
+        air, and neighbours must not take it for one flying straight on; one flying a path of its own
+        (a courier's leg, a corrected flight home: :meth:`_correct_away`) broadcasts that path."""
         legs_home = self._return_legs(own)
         if legs_home is not None:
             heard = sorted(self._last_heard.items())
@@ -2478,7 +2568,8 @@ class Agent:
                                heard=tuple(h for h, _ in heard) or None,
                                heard_s=tuple(float(t) for _, t in heard) or None,
                                lost=tuple(sorted(self.lost_peers)) or None)
-        plan, p = self.plan, self._progress
+        away = self._away if self._finished and own is not None and own.airborne else None
+        plan, p = (self.plan, self._progress) if away is None else (away.plan, away.progress)
         prm = self.params
         v = plan.speed_m_s
         d0 = plan.distance_m(p)
@@ -2511,7 +2602,7 @@ class Agent:
         (``common.guidance.pursuit_turn_rate``, the return-to-launch law) until it is there or
         ``plan_horizon_s`` is up, one point every ``plan_fine_s`` turning, every ``plan_sample_s``
         straight. None otherwise (the plan's own points are what it flies)."""
-        if (own is None or not own.airborne or not self._finished or self._landing
+        if (own is None or not own.airborne or not self._finished or self._landing or self._away is not None
                 or self._courier is not None or self.paused is not None or not _finite(own.position_m)):
             return None
         v = self.vehicle

@@ -137,6 +137,9 @@ class CorrectionParams:
     # end (M dt) before the next replaces it, unless the plan flown conflicts before then (else a new
     # plan every step, for good when nothing gets through)
     hold_fallback: bool = True
+    # a take-off from the ground (a relaunch) waits while a neighbour's predicted track comes within the
+    # separation of this much of the departure: on the ground the vehicle cannot give way
+    departure_check_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.max_horizon_steps < self.rhc.horizon_steps:
@@ -149,6 +152,7 @@ class CorrectionParams:
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
         for name in ("check_horizon_s", "neighbour_horizon_s", "neighbour_stale_s", "sample_step_m",
+                     "departure_check_s",
                      "rejoin_step_m", "blocked_report_s", "give_up_after_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
@@ -1683,6 +1687,52 @@ class Corrector:
         return new, Progress(len(head), 0.0)
 
 
+def departure_conflict(
+    vehicle: Vehicle, plan: VehiclePlan, now_s: float, states: Mapping[str, VehicleState],
+    plans: Mapping[str, PlanSummary], params: CorrectionParams | None = None,
+) -> tuple[str, float] | None:
+    """Before a take-off from the ground (a relaunch): ``(neighbour, seconds after take-off)`` of the
+    first conflict of ``plan``, flown from its start now for ``departure_check_s``, with a neighbour's
+    predicted track (:func:`neighbour_tracks`: ``max(R^s, R^s_j) + margin_m``); None if the departure is
+    clear. Every neighbour counts, whatever the priority rule says: on the ground a vehicle cannot give
+    way, and one that stands on would meet the other before either could turn."""
+    p = params or CorrectionParams()
+    nbs = neighbour_tracks(vehicle.id, now_s, states, plans, vehicle.safety_radius_m, p)
+    if not nbs.all:
+        return None
+    window = p.departure_check_s
+    p = replace(p, neighbour_horizon_s=max(window, p.neighbour_horizon_s))
+    ahead = plan_samples(plan, 0.0, window * plan.speed_m_s, now_s, p.sample_step_m)
+    margin, who = sample_margins(ahead, ObstacleSet.of([]), Neighbours(nbs.all, ()), vehicle.safety_radius_m,
+                                 now_s, p)
+    bad = np.flatnonzero(margin < 0.0)
+    if not len(bad):
+        return None
+    i = int(bad[0])
+    return str(who[i]), float(ahead.times_s[i] - now_s)
+
+
+def flight_plan(vehicle_id: str, points_m: Sequence[Sequence[float]], speed_m_s: float,
+                end_m: Sequence[float] | None = None) -> VehiclePlan | None:
+    """A flight that is not a mission plan (a finished vehicle's predicted flight home, a courier's
+    leg) as a one-line navigation plan the correction can judge and correct like any other: the
+    polyline ``points_m`` at ``speed_m_s``, ended exactly at ``end_m`` (home: a path that ends there
+    lands) when given. None for fewer than two distinct points."""
+    pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    if end_m is not None:
+        end = np.asarray(end_m, dtype=float)[None, :3]
+        pts = np.vstack([pts[:-1], end]) if len(pts) > 1 and np.linalg.norm(pts[-1] - end) < 1e-6 \
+            else np.vstack([pts, end])
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-3])
+    pts = pts[keep]
+    if len(pts) < 2:
+        return None
+    d0, d1 = pts[1] - pts[0], pts[-1] - pts[-2]
+    h0, h1 = math.atan2(float(d0[1]), float(d0[0])), math.atan2(float(d1[1]), float(d1[0]))
+    line = _path_line(None, pts, h0, h1)
+    return VehiclePlan(vehicle_id, (line,), speed_m_s)
+
+
 PIPELINE: tuple[Stage, ...] = (
     Stage("screen", Corrector.screen),
     Stage("predict", Corrector.predict),
@@ -1718,7 +1768,8 @@ def replace_sep(nb: NeighbourTrack, margin_m: float) -> NeighbourTrack:
 
 __all__ = [
     "PIPELINE", "Candidate", "Conflict", "CorrectionOutcome", "CorrectionParams", "Corrector", "Neighbours",
-    "Samples", "Stage", "Step", "dubins_points", "heard_neighbours", "judge_plan", "neighbour_tracks",
+    "Samples", "Stage", "Step", "departure_conflict", "dubins_points", "flight_plan", "heard_neighbours",
+    "judge_plan", "neighbour_tracks",
     "plan_arrays", "plan_samples", "rejoin_candidates", "rollout_points", "sample_margins", "stages",
 ]
 
