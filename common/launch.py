@@ -64,12 +64,16 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+from numpy.typing import NDArray
+
 from common.messages import VehicleState
 from common.types import LaunchParams, Scenario, Vehicle
 
 __all__ = [
     "LaunchParams", "LaunchSchedule", "Slot", "climb_s", "clear_s", "launch_groups", "launch_schedule",
-    "Heard", "departure_clear", "ground_gap_m", "heard_airborne", "launch_warnings", "retakeoff_clearance_m",
+    "DEPARTURE_HORIZON_S", "DEPARTURE_REACT_S", "Heard", "departure_clear", "departures_meet",
+    "ground_gap_m", "heard_airborne", "launch_warnings", "retakeoff_clearance_m",
     "shares_site", "site_clear",
 ]
 
@@ -119,9 +123,50 @@ def shares_site(u: Vehicle, w: Vehicle, margin_m: float) -> bool:
     return ground_gap_m(u, w) < max(u.safety_radius_m, w.safety_radius_m) + margin_m
 
 
+DEPARTURE_REACT_S = 1.0
+""":func:`departures_meet`: the vehicles fly straight on from their start poses this long (until each
+has heard the other: the agents' first step after the start) before they may turn."""
+DEPARTURE_HORIZON_S = 20.0
+""":func:`departures_meet` looks this far into the departure."""
+_DEPARTURE_DT_S = 0.25
+
+
+def _turning_away(v: Vehicle, react_s: float, horizon_s: float) -> NDArray[np.float64]:
+    """Horizontal positions ``(3, T, 2)`` of ``v`` from its start pose at cruise speed, straight on for
+    ``react_s`` and then turning left at its full rate, straight on, or turning right."""
+    t = np.arange(0.0, horizon_s + 1e-9, _DEPARTURE_DT_S)
+    signs = np.array([1.0, 0.0, -1.0])[:, None]
+    rate = signs * float(v.max_turn_rate_rad_s) * (t[None, :] >= react_s)
+    heading = float(v.start_heading_rad) + np.concatenate(
+        [np.zeros((3, 1)), np.cumsum(rate[:, :-1] * _DEPARTURE_DT_S, axis=1)], axis=1)
+    step = float(v.speed_m_s) * _DEPARTURE_DT_S
+    dx = np.concatenate([np.zeros((3, 1)), np.cumsum(step * np.cos(heading[:, :-1]), axis=1)], axis=1)
+    dy = np.concatenate([np.zeros((3, 1)), np.cumsum(step * np.sin(heading[:, :-1]), axis=1)], axis=1)
+    return np.stack([float(v.start_m[0]) + dx, float(v.start_m[1]) + dy], axis=-1)
+
+
+def departures_meet(u: Vehicle, w: Vehicle, react_s: float = DEPARTURE_REACT_S,
+                    horizon_s: float = DEPARTURE_HORIZON_S) -> bool:
+    """Whether two vehicles leaving their start poses at once come horizontally closer than the larger
+    safety radius (a violation, not the launch's comfort margin) within ``horizon_s`` however they
+    turn: each flies straight on for ``react_s`` (a plan's first leg leaves its start pose along the
+    start heading, and neither has heard the other yet), then turns left or right at its full rate or
+    flies on, and no such pair of manoeuvres keeps them apart. Starts farther apart than a shared site
+    but pointed at each other are such a pair: no correction can part them, so they take off in
+    sequence."""
+    sep = max(u.safety_radius_m, w.safety_radius_m)
+    if ground_gap_m(u, w) >= sep + (u.speed_m_s + w.speed_m_s) * horizon_s:
+        return False
+    a = _turning_away(u, react_s, horizon_s)[:, None]  # (3, 1, T, 2)
+    b = _turning_away(w, react_s, horizon_s)[None, :]  # (1, 3, T, 2)
+    closest = np.hypot(*np.moveaxis(a - b, -1, 0)).min(axis=-1)  # (3, 3): each pair of manoeuvres
+    return bool(closest.max() < sep)
+
+
 def launch_groups(vehicles: Sequence[Vehicle], margin_m: float) -> tuple[tuple[str, ...], ...]:
-    """Connected sets (>= 2) of vehicles sharing a site, each in departure order (fastest first, then
-    scenario order); the groups ordered by their first vehicle's scenario index."""
+    """Connected sets (>= 2) of vehicles sharing a site (:func:`shares_site`) or whose departures meet
+    (:func:`departures_meet`), each in departure order (fastest first, then scenario order); the groups
+    ordered by their first vehicle's scenario index."""
     n = len(vehicles)
     parent = list(range(n))
 
@@ -133,7 +178,7 @@ def launch_groups(vehicles: Sequence[Vehicle], margin_m: float) -> tuple[tuple[s
 
     for j in range(n):
         for i in range(j):
-            if shares_site(vehicles[i], vehicles[j], margin_m):
+            if shares_site(vehicles[i], vehicles[j], margin_m) or departures_meet(vehicles[i], vehicles[j]):
                 parent[root(j)] = root(i)
     members: dict[int, list[int]] = {}
     for i in range(n):
@@ -289,7 +334,8 @@ def launch_warnings(schedule: LaunchSchedule, vehicles: Sequence[Vehicle]) -> li
         )
         out.append(
             f"vehicles {', '.join(sorted(group))} share a launch site (starts "
-            f"{min(gaps):.0f}-{max(gaps):.0f} m apart, closer than their safety radius + {p.margin_m:g} m): "
+            f"{min(gaps):.0f}-{max(gaps):.0f} m apart, closer than their safety radius + {p.margin_m:g} m "
+            f"or on each other's way out): "
             f"they depart one after another, each at its start pose when the one before has cleared the "
             f"site: {order}"
         )

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from common.agent_io import FollowPath, Observations, OwnState, ReturnHome, SeenObstacle
+from common.agent_io import Command, FollowPath, Observations, OwnState, ReturnHome, SeenObstacle
 from common.messages import PlanLeg, PlanSummary, VehicleState
 from common.plan import build_vehicle_plan
 from common.safety import NeighbourTrack, ObstacleSet
@@ -56,7 +56,7 @@ def _tower_on_the_flight_home(v: Vehicle) -> Obstacle:
     return Obstacle("O1", (float(far[0]), float(far[1]), 0.0), 15.0, 200.0)
 
 
-def _fly_home(correction: bool) -> tuple[float, bool, list[object]]:
+def _fly_home(correction: bool) -> tuple[float, bool, list[Command]]:
     """The vehicle, its plan empty, turns back to land at home past a tower it sees: the smallest
     clearance flown, whether it landed at home, and the commands."""
     v = make_vehicle("U1", (0.0, 0.0, 100.0))
@@ -65,7 +65,8 @@ def _fly_home(correction: bool) -> tuple[float, bool, list[object]]:
     agent = Agent(v, build_vehicle_plan(v, []), params=AgentParams(correction=correction))
     flight = _loitering(v)
     obs = ObstacleSet.of([tower])
-    t, low, commands = LOITER_S, math.inf, []
+    t, low = LOITER_S, math.inf
+    commands: list[Command] = []
     while flight.is_airborne(0) and t < 600.0:
         if abs(t - round(t)) < 1e-9:  # the agent steps every second
             cmds, _ = agent.step(t, Observations(_own(flight, t), obstacles=seen), [])

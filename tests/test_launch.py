@@ -58,8 +58,9 @@ def test_groups_are_connected_sets_ordered_fastest_first() -> None:
 
 
 def test_the_margin_and_spacing_are_the_scenarios_to_set() -> None:
-    two = [{"id": "F1", "airframe": "fixed-wing-a", "start": [500, 500, 100, 0]},
-           {"id": "M1", "airframe": "multirotor-b", "start": [580, 500, 90, 0]}]  # 80 m apart, R^s 60
+    # 80 m apart, R^s 60; F1 heads north, not at M1's start (then their departures would meet)
+    two: list[dict[str, object]] = [{"id": "F1", "airframe": "fixed-wing-a", "start": [500, 500, 100, 90]},
+                                    {"id": "M1", "airframe": "multirotor-b", "start": [580, 500, 90, 0]}]
     assert not launch_schedule(_scenario(two)).shared  # 80 >= 60 + 20
     assert launch_schedule(_scenario(two, margin=25)).groups == (("F1", "M1"),)
     slow = launch_schedule(_scenario(two, margin=25, spacing=600)).wait_s("M1")
@@ -311,3 +312,37 @@ def test_late_departures_judged_in_any_order_never_leave_two_climbing_beside_eac
             left[v.id] = t
         t += 1.0
     assert len(left) == len(sc.vehicles)  # nobody waits for ever
+
+
+def test_starts_pointed_at_each_other_beyond_a_site_take_off_in_sequence() -> None:
+    """Two fixed wings 150 m apart (beyond the larger R^s + margin, so not a shared site) facing each
+    other meet in the first seconds whatever either does: they are one launch group and leave in turn.
+    The same starts facing apart, or 600 m apart, launch at once."""
+    from common.launch import departures_meet
+
+    def pair(heading_a: float, heading_b: float, gap: float) -> Scenario:
+        return _scenario([
+            {"id": "F1", "airframe": "fixed-wing-a", "start": [500, 500, 100, heading_a]},
+            {"id": "F2", "airframe": "fixed-wing-b", "start": [500 + gap, 500, 110, heading_b]},
+        ])
+
+    facing = pair(0, 180, 150.0)
+    a, b = facing.vehicles
+    assert not shares_site_of(facing) and departures_meet(a, b)
+    sched = launch_schedule(facing)
+    assert len(sched.groups) == 1 and set(sched.groups[0]) == {"F1", "F2"}
+    later = sched.groups[0][1]
+    assert sched.wait_s(later) > 0.0  # the second one leaves once the first has cleared its start
+    warn = launch_warnings(sched, facing.vehicles)
+    assert len(warn) == 1 and "on each other's way out" in warn[0]
+    for apart in (pair(180, 0, 150.0), pair(0, 180, 600.0), pair(90, 90, 150.0)):
+        u, w = apart.vehicles
+        assert not departures_meet(u, w)
+        assert launch_schedule(apart).groups == ()
+
+
+def shares_site_of(sc: Scenario) -> bool:
+    from common.launch import shares_site
+
+    a, b = sc.vehicles
+    return shares_site(a, b, sc.launch.margin_m)
