@@ -124,6 +124,7 @@ correction:
   react_turn_radii: 1.0
   free_end_heading: true
   hold_fallback: true
+  departure_check_s: 30.0
 rhc:
   horizon_steps: 3
   dt_s: 1.5
