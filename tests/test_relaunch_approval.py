@@ -158,3 +158,29 @@ def test_a_forged_relaunch_is_dropped_and_counted_and_only_the_ground_stations_a
     world.run(world.t + 5.0, until="relaunched")
     (ok,) = [e for e in world.events if e.kind == "relaunch_approved"]
     assert ok.vehicle == "U2" and ok.data["sender"] == "gcs" and relaunched(world) == ["D1"]
+
+
+def test_a_relaunch_waits_on_the_ground_while_a_neighbour_is_in_its_way_out() -> None:
+    """Approved, the landed U2 still stays down while a third vehicle hovers over its home (on the
+    ground it cannot give way: ``companion.correction.departure_conflict``), and goes once it left."""
+    world, a1, a2 = approval_world()
+    world.run(900.0, until="relaunch_awaiting_approval")
+    approve(world)
+    hx, hy, hz = a2.vehicle.start_m
+
+    def heard(t: float, y: float) -> VehicleState:  # U3, hovering at U2's start altitude
+        return VehicleState("U3", int(t), t, t, (hx, y, hz), (0.0, 0.0, 0.0), 0.0, 0.0, safety_radius_m=60.0,
+                            airborne=True)
+
+    t0 = world.t
+    while world.t < t0 + 20.0:
+        world.inbox["U2"].append(heard(world.t, hy + 30.0))
+        world.step()
+    held = [e for e in world.events if e.kind == "relaunch_held"]
+    assert [(e.vehicle, e.id) for e in held] == [("U2", "U3")]  # said once
+    assert relaunched(world) == [] and takeoffs(world, "U2") == 0 and world.followers["U2"].landed
+    while world.t < t0 + 40.0 and not relaunched(world):  # U3 has moved on, 3 km away
+        world.inbox["U2"].append(heard(world.t, hy + 3000.0))
+        world.step()
+    assert relaunched(world) == ["D1"] and takeoffs(world, "U2") == 1
+    assert world.t - t0 < 25.0  # at once
