@@ -300,9 +300,10 @@ class FleetFlight:
         return True
 
     def _takeoff(self, i: int) -> None:
-        if self.activity[i] == HOME:  # sent off again after landing: from its start pose (no climb)
-            self.home_at_s[i] = None
-            self.state[i, :3] = self.vehicles[i].start_m
+        if self.activity[i] == HOME:  # sent off again after landing: from its start pose (no climb),
+            self.home_at_s[i] = None  # heading as it started (its plan's first leg leaves along it), not
+            self.state[i, :3] = self.vehicles[i].start_m  # the heading it last landed on
+            self.state[i, PHI] = self.vehicles[i].start_heading_rad
 
     def _land(self, i: int, t_s: float, at_m: Sequence[float]) -> None:
         """Mission over: the vehicle is put down exactly at ``at_m`` (the point above home)."""

@@ -154,3 +154,24 @@ def test_departure_conflict_names_a_neighbour_crossing_the_way_out_and_clears_on
     assert departure_conflict(v, out, 0.0, states, plans) is None
     track = NeighbourTrack.from_legs("U1", plans["U1"].legs)
     assert track.points_m[0][2] == 0.0
+
+
+def test_a_vehicle_sent_off_again_leaves_its_start_pose_on_its_start_heading() -> None:
+    """A corrected flight home may arrive on any heading (home is a place); sent out again, the
+    simulated vehicle takes off from its start pose as it started, along the heading its relaunch plan
+    leaves on, not along the heading it landed on."""
+    v = make_vehicle("U1", (0.0, 0.0, 100.0), heading=math.radians(-70.0))
+    flight = FleetFlight([v], frozenset(), dt_s=0.5)
+    home_in = flight_plan("U1", [(300.0, 0.0, 100.0), (150.0, 10.0, 100.0)], SPEED, v.start_m)
+    assert home_in is not None
+    flight.state[0] = [300.0, 0.0, 100.0, math.pi, 0.0]
+    flight.follow(0, flight.build_path(0, home_in.lines, 1))
+    t = 0.0
+    while flight.is_airborne(0) and t < 120.0:
+        t += 0.5
+        flight.step(0.5, t)
+    assert not flight.is_airborne(0)  # it landed at the end of the path home, heading west
+    out = build_vehicle_plan(v, [])
+    flight.follow(0, flight.build_path(0, out.lines, 2))
+    assert float(flight.state[0, 3]) == pytest.approx(math.radians(-70.0))
+    assert tuple(flight.state[0, :3]) == pytest.approx(v.start_m)
