@@ -44,7 +44,7 @@ from companion.agent import AgentParams
 from companion.correction import CorrectionParams
 from companion.rhc import RhcParams
 
-__all__ = ["KINDS", "RUN_FIELDS", "Profile", "ProfileError", "agent_params_for", "dump_profile",
+__all__ = ["DERIVED", "KINDS", "RUN_FIELDS", "Profile", "ProfileError", "agent_params_for", "dump_profile",
            "load_profile", "profile_for_kind", "shipped_profile_path"]
 
 FORMAT = 1
@@ -54,6 +54,9 @@ RUN_FIELDS = {"agent": ("valuation", "correction", "correction_params"),
               "correction": ("rhc", "neighbour_safety_radius_m")}
 """Fields a profile does not hold: the run's own choices (``--valuation``, ``--no-correction``), the
 sections of their own (``correction``, ``rhc``) and what the scenario decides (neighbours' ``R^s``)."""
+DERIVED = {"agent.orbit": ("margin_m", "tight_turn_margin_m", "tight_turn_radii", "tight_turn_window_m")}
+"""Fields a profile does not hold because the agent derives them: a safe orbit keeps the correction's
+own margins (``correction.<the same name>``), so the correction leaves the orbit alone."""
 _MAX_BYTES = 1 << 20
 
 
@@ -120,7 +123,10 @@ def parse_profile(doc: object, source: str = "profile") -> AgentParams:
     rhc = _build(RhcParams, doc.get("rhc"), "rhc", source, ())
     corr = _build(CorrectionParams, doc.get("correction"), "correction", source, RUN_FIELDS["correction"],
                   rhc=rhc)
-    return _build(AgentParams, doc.get("agent"), "agent", source, RUN_FIELDS["agent"], correction_params=corr)
+    agent = _build(AgentParams, doc.get("agent"), "agent", source, RUN_FIELDS["agent"],
+                   correction_params=corr)
+    derived = {k: getattr(corr, k) for k in DERIVED["agent.orbit"]}
+    return replace(agent, orbit=replace(agent.orbit, **derived))
 
 
 def _build(cls: type[Any], section: object, path: str, source: str, excluded: tuple[str, ...],
@@ -135,11 +141,13 @@ def _build(cls: type[Any], section: object, path: str, source: str, excluded: tu
     for key, value in section.items():
         where = f"{path}.{key}"
         if key in excluded or key not in names:
-            why = "set by the run, not a profile" if key in excluded else f"unknown key of {cls.__name__}"
+            why = ("set by the run, not a profile" if key in RUN_FIELDS.get(path, ())
+                   else f"derived from correction.{key}, not a profile key" if key in excluded
+                   else f"unknown key of {cls.__name__}")
             raise ProfileError(f"{source}: {where}: {why}")
         kind = hints[key]
         if isinstance(kind, type) and is_dataclass(kind):
-            kwargs[key] = _build(kind, value, where, source, ())
+            kwargs[key] = _build(kind, value, where, source, DERIVED.get(where, ()))
         else:
             kwargs[key] = _value(kind, value, where, source)
     try:
@@ -176,19 +184,20 @@ _ARTICLE = {"int": "an integer", "float": "a number", "bool": "true or false", "
 
 def dump_profile(params: AgentParams, kind: str) -> dict[str, Any]:
     """The profile document of ``params`` (every key; the inverse of :func:`parse_profile`)."""
-    def plain(obj: Any, excluded: tuple[str, ...]) -> dict[str, Any]:
+    def plain(obj: Any, excluded: tuple[str, ...], path: str) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for f in fields(obj):
             if f.name in excluded:
                 continue
             v = getattr(obj, f.name)
-            out[f.name] = (plain(v, ()) if dataclasses.is_dataclass(v)
+            where = f"{path}.{f.name}"
+            out[f.name] = (plain(v, DERIVED.get(where, ()), where) if dataclasses.is_dataclass(v)
                            else list(v) if isinstance(v, tuple) else v)
         return out
 
-    return {"profile": FORMAT, "kind": kind, "agent": plain(params, RUN_FIELDS["agent"]),
-            "correction": plain(params.correction_params, RUN_FIELDS["correction"]),
-            "rhc": plain(params.correction_params.rhc, ())}
+    return {"profile": FORMAT, "kind": kind, "agent": plain(params, RUN_FIELDS["agent"], "agent"),
+            "correction": plain(params.correction_params, RUN_FIELDS["correction"], "correction"),
+            "rhc": plain(params.correction_params.rhc, (), "rhc")}
 
 
 def agent_params_for(vehicle: Vehicle, profile: Profile | None = None, **run: Any) -> AgentParams:

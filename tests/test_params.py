@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from common.lines import Line
+from common.orbits import OrbitParams
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Region, Scenario, Vehicle
 from companion import params as cp
@@ -68,9 +69,12 @@ def test_the_shipped_profiles_are_package_data_and_name_every_key() -> None:
 
 def test_a_profile_round_trips_and_a_key_left_out_keeps_its_default() -> None:
     changed = replace(AgentParams(), endurance_margin_s=90.0, correction_params=replace(
-        CorrectionParams(), margin_m=9.0, detour_turn_in=(1.0, 2.0)))
+        CorrectionParams(), margin_m=9.0, detour_turn_in=(1.0, 2.0)),
+        orbit=replace(OrbitParams(), margin_m=9.0))
     assert parse_profile(dump_profile(changed, "fixed_wing")) == changed
-    assert parse_profile({"correction": {"margin_m": 9.0}}).correction_params.margin_m == 9.0
+    wider = parse_profile({"correction": {"margin_m": 9.0}})
+    assert wider.correction_params.margin_m == 9.0
+    assert wider.orbit.margin_m == 9.0  # a safe orbit keeps the correction's own margin
     assert parse_profile({}) == AgentParams()
 
 
@@ -82,6 +86,7 @@ def test_a_profile_round_trips_and_a_key_left_out_keeps_its_default() -> None:
      "agent.auction.claim_ttl_s: must be a number, got 'soon'"),
     ("correction:\n  detour_turn_in: 1.0\n", "correction.detour_turn_in: must be a list"),
     ("agent:\n  valuation: marginal\n", "agent.valuation: set by the run, not a profile"),
+    ("agent:\n  orbit:\n    margin_m: 3\n", "agent.orbit.margin_m: derived from correction.margin_m"),
     ("correction:\n  max_horizon_steps: 1\n", "correction: max_horizon_steps must be >= rhc.horizon_steps"),
     ("rhcs: {}\n", "rhcs: unknown section"),
     ("- 1\n", "a profile is a mapping"),

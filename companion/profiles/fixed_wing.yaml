@@ -69,10 +69,6 @@ agent:
   endurance_guard: true
   safe_orbits: true
   orbit:
-    margin_m: 6.0
-    tight_turn_margin_m: 4.0
-    tight_turn_radii: 1.1
-    tight_turn_window_m: 20.0
     extra_clearance_m: 2.0
     sensing_margin_m: 10.0
     n_radii: 12
