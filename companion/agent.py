@@ -213,10 +213,6 @@ class AgentParams:
     watchdog_slack: float = 0.25
     watchdog_margin_s: float = 300.0
     max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
-    # > 0: an orbit left after less than this fraction of its survey time (a detour re-joined past it)
-    # is no measurement: a plan error, and the task is released (the run report counts 95 % on the
-    # circle); 0 (default): any orbit flown to its end counts, and the report's ledger names the miss
-    orbit_min_frac: float = 0.0
     # a plan replacement (a correction's re-join) that leaves a key target's orbit behind before
     # ORBIT_DONE_FRAC of it was flown: the orbit is inserted again ahead (event ``orbit_skipped``), at
     # most this often per task, then the task is released; 0: the skipped orbit counts as flown
@@ -265,8 +261,6 @@ class AgentParams:
                 raise ValueError(f"{name}: must be an integer >= 0, got {value}")
         if self.lost_after_s is not None and not (math.isfinite(self.lost_after_s) and self.lost_after_s > 0):
             raise ValueError(f"lost_after_s: must be > 0 or None, got {self.lost_after_s}")
-        if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
-            raise ValueError(f"orbit_min_frac: must be in [0, 1], got {self.orbit_min_frac}")
         for name in ("sweep_reach_frac", "courier_reach_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 1.0):
@@ -1548,18 +1542,6 @@ class Agent:
         clear = ObstacleSet.of(list(self.known_obstacles.values())).clearance(ring)
         return "obstructed" if float(np.min(clear)) < self.vehicle.safety_radius_m else "plan_error"
 
-    def _orbit_cut_s(self, tid: str) -> tuple[float, float] | None:
-        """``(flown, needed)`` seconds if the orbit of ``tid`` was left after less than
-        ``orbit_min_frac`` of its survey time (a detour that re-joined past it), else None."""
-        info = self.auction.task(tid)
-        if info is None or self.params.orbit_min_frac <= 0.0:
-            return None
-        need = self.own_view(info).survey_time_s
-        flown = self._now - self._started_at.get(tid, self._now)
-        if flown >= self.params.orbit_min_frac * need - self.params.cycle_period_s:
-            return None
-        return flown, need
-
     def _watch_task(self, tid: str, remaining_s: float, extra_s: float) -> None:
         """Start the watchdog of ``tid`` as it is taken (kept while it stays held): its budget is
         ``(1 + watchdog_slack) x (remaining_s + extra_s) + watchdog_margin_s`` of flight."""
@@ -2406,14 +2388,6 @@ class Agent:
                 self._started_at[tid] = self._now
                 self._log("started_close_in", tid, orbit_s=self.plan.lines[k].length_m / self.plan.speed_m_s)
             if line > k:
-                cut = self._orbit_cut_s(tid)
-                if cut is not None:  # progress left the orbit long before its time: not a measurement
-                    self.stats.plan_errors += 1
-                    self._log("plan_error", tid, error=f"orbit cut short: {cut[0]:.0f} s of {cut[1]:.0f} s")
-                    self._started.discard(tid)
-                    if not self._release(tid, self._failure_reason(tid)):
-                        self._skip.add(tid)
-                    return self._execute()
                 short = self._orbit_short(tid, k)
                 if short is not None:  # the orbit flown was cut shorter than the survey: fly it again
                     self._refly(tid, short)

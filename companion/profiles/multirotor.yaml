@@ -64,7 +64,6 @@ agent:
   watchdog_slack: 0.25
   watchdog_margin_s: 300.0
   max_relaunches: 1
-  orbit_min_frac: 0.0
   max_orbit_reflies: 2
   endurance_guard: true
   safe_orbits: true
