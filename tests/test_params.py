@@ -44,10 +44,16 @@ def vehicle(kind: str = "fixed_wing", vid: str = "U1") -> Vehicle:
                    swath_width_m=100.0, sensors=frozenset({"rgb"}), endurance_s=5400.0, kind=kind)
 
 
+# a multirotor flies about half as fast as a fixed wing: the correction's reach along a line and the
+# mapping line an optimiser re-join may skip are the same seconds of its flight (docs/safety.md)
+MULTIROTOR = {"maneuver_cut_max_m": 150.0, "skip_slack_m": 20.0, "skip_growth_m_s": 2.5}
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_the_shipped_profiles_hold_the_parameters_the_runs_fly(kind: str) -> None:
     prof = load_profile(kind)
-    assert prof.agent == AgentParams()
+    own = MULTIROTOR if kind == "multirotor" else {}
+    assert prof.agent == replace(AgentParams(), correction_params=replace(CorrectionParams(), **own))
     assert load_profile(str(shipped_profile_path(kind))).agent == prof.agent  # by name or by file
     # the simulator's agents (run, soak, safety) fly exactly these, with the run's own choices
     sc = Scenario("one", Region(2000.0, 2000.0), (vehicle(kind),), (), (), ())
@@ -55,7 +61,13 @@ def test_the_shipped_profiles_hold_the_parameters_the_runs_fly(kind: str) -> Non
     home = (Line("navigation", None, (0.0, 0.0, 120.0), (500.0, 0.0, 120.0), 0.0, 0.0),)
     built = fac(vehicle(kind), VehiclePlan("U1", home, 20.0), "marginal", "sim").params
     assert built == AgentParams(valuation="marginal", correction=False,
-                                correction_params=CorrectionParams(neighbour_safety_radius_m=60.0))
+                                correction_params=CorrectionParams(neighbour_safety_radius_m=60.0, **own))
+
+
+def test_a_multirotor_profile_reaches_as_many_seconds_along_a_line_as_a_fixed_wing_one() -> None:
+    fixed, multi = (load_profile(k).agent.correction_params for k in ("fixed_wing", "multirotor"))
+    for key in MULTIROTOR:
+        assert getattr(multi, key) == getattr(fixed, key) / 2, key  # ~10-12 m/s against ~18-20 m/s
 
 
 def test_the_shipped_profiles_are_package_data_and_name_every_key() -> None:
@@ -64,7 +76,8 @@ def test_the_shipped_profiles_are_package_data_and_name_every_key() -> None:
         rel = f"profiles/{kind}.yaml"
         assert any(fnmatch(rel, g) for g in data["companion"]), rel  # in a fresh install too
         doc = yaml.safe_load(shipped_profile_path(kind).read_text())
-        assert doc == yaml.safe_load(yaml.safe_dump(dump_profile(AgentParams(), kind)))  # every key, in full
+        full = dump_profile(load_profile(kind).agent, kind)
+        assert doc == yaml.safe_load(yaml.safe_dump(full))  # every key, in full
 
 
 def test_a_profile_round_trips_and_a_key_left_out_keeps_its_default() -> None:

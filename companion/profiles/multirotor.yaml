@@ -1,4 +1,5 @@
-# Parameters of a multirotor airframe's agent, trajectory correction and optimiser.
+# Parameters of a multirotor airframe's agent, trajectory correction and optimiser: the
+# defaults, with the correction's lengths along a line halved for its speed.
 # The format and every key: docs/safety.md "Parameter profiles"; a key left out keeps
 # its default, an unknown one is refused. Pick another with --profile NAME|FILE.
 profile: 1
@@ -107,10 +108,10 @@ correction:
   - 0
   - 5
   - 10
-  skip_slack_m: 40.0
-  skip_growth_m_s: 5.0
+  skip_slack_m: 20.0  # a multirotor flies ~half a fixed wing's speed: the same seconds of line
+  skip_growth_m_s: 2.5  # ... skipped per second of an optimiser episode
   maneuver_cut_step_m: 10.0
-  maneuver_cut_max_m: 300.0
+  maneuver_cut_max_m: 150.0  # ~15 s of line at 10-12 m/s, as 300 m is at 20 m/s
   maneuver_cut_tries: 120
   maneuver_cut_words: 3
   detour_skip_weight: 4.0
