@@ -64,15 +64,10 @@ agent:
   watchdog_slack: 0.25
   watchdog_margin_s: 300.0
   max_relaunches: 1
-  orbit_min_frac: 0.0
   max_orbit_reflies: 2
   endurance_guard: true
   safe_orbits: true
   orbit:
-    margin_m: 6.0
-    tight_turn_margin_m: 4.0
-    tight_turn_radii: 1.1
-    tight_turn_window_m: 20.0
     extra_clearance_m: 2.0
     sensing_margin_m: 10.0
     n_radii: 12
