@@ -47,6 +47,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from common import keys
 from common.agent_io import (
@@ -543,6 +544,8 @@ class Agent:
         self._watch_silence: dict[str, tuple[float, float, bool]] = {}
         self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
+        self._standby_plan: VehiclePlan | None = None
+        self._retake_s = -math.inf  # when the areas of lost members were last offered again
         self._area_locked: set[str] = set()
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
@@ -1462,6 +1465,10 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open" or self._barred(tid) is not None:
                 continue
+            if info.area_lines_m is not None:
+                if self._relaunch_area(info):
+                    return True
+                continue
             info = self.own_view(info)
             bid = self._standby_valuation(info)
             if not bid.able or bid.leg_index is None:
@@ -1514,6 +1521,37 @@ class Agent:
             self._log("relaunch_awaiting_approval", self.id, tasks=sorted(self._awaiting),
                       wait_s=self.params.approval_wait_s)
         return False
+
+    def _standby(self) -> VehiclePlan:
+        """:meth:`standby_plan`, one object (area bids are cached against the plan they price)."""
+        if self._standby_plan is None:
+            self._standby_plan = self.standby_plan()
+        return self._standby_plan
+
+    def _relaunch_area(self, info: TaskInfo) -> bool:
+        """A finished vehicle holding an area task (a lost member's lines) is sent out again for it: its
+        plan becomes ``home -> lines -> home`` (event ``relaunched`` {task_kind: area}). True if it went."""
+        aid = info.task_id
+        if self._flew_own_area(aid):
+            return False
+        extra, block = self._area_cost_of(info, self._standby())
+        if not block or not math.isfinite(extra):
+            return False
+        if self.params.relaunch_needs_approval and not self._approved:
+            self._awaiting.setdefault(aid, self._now)  # on the ground until the ground station says go
+            return False
+        self._relaunches[aid] += 1
+        self._approved = False
+        self._awaiting.clear()
+        self._awaiting_said = False
+        self._finished = False
+        self._finished_at = None
+        self._courier = None
+        self._was_airborne = False
+        self._progress = Progress(0, 0.0)
+        self._fix_t = None
+        self._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=self._relaunches[aid])
+        return self._insert_area_into(info, self._standby())
 
     # ------------------------------------------------------------------------------ task ledger
 
@@ -2037,22 +2075,40 @@ class Agent:
             self._gone.discard(vehicle_id)
 
     def _where(self, pid: str) -> Sequence[float] | None:
-        """Where ``pid`` said it would be now: its broadcast plan interpolated (None once that plan is
-        older than ``plan_horizon_s`` or should be over: a plan it changed out of reach is not known, and
-        a late vehicle is not home on time), else its last state."""
+        """Where ``pid`` said it would be now: its broadcast plan interpolated (its end, home, once the
+        plan should be over), else its last state; None when the plan is stale (``_plan_stale``)."""
+        track = self._track_of(pid)
+        if track is not None:
+            return [float(np.interp(self._now, track[0], track[1][:, k])) for k in range(3)]
         ps = self.neighbour_plans.get(pid)
-        if ps is not None and ps.legs:
-            ts = [leg.t_s for leg in ps.legs]
-            if self._now - ps.sent_s > self.params.plan_horizon_s or self._now > ts[-1]:
-                return None
-            j = int(np.searchsorted(ts, self._now))
-            if j <= 0:
-                return ps.legs[0].position_m
-            a, b = ps.legs[j - 1], ps.legs[j]
-            f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
-            return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
         st = self.neighbours.get(pid)
-        return None if st is None else st.position_m
+        return None if st is None or (ps is not None and ps.legs) else st.position_m
+
+    def _track_of(self, pid: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """``pid``'s broadcast plan as (times, positions), or None without one or when it is stale."""
+        ps = self.neighbour_plans.get(pid)
+        if ps is None or not ps.legs or self._plan_stale(pid, ps):
+            return None
+        ts = np.array([leg.t_s for leg in ps.legs], dtype=float)
+        return ts, np.array([leg.position_m for leg in ps.legs], dtype=float).reshape(-1, 3)
+
+    def _plan_stale(self, pid: str, ps: PlanSummary) -> bool:
+        """The market (gossiped multi-hop) says ``pid``'s plan changed since it broadcast ``ps``: it holds
+        a task ``ps`` does not fly (a key target or a lost member's area, won or taken over since), or
+        another vehicle holds or did one ``ps`` flies. Where it is then is not known: its silence proves
+        nothing."""
+        planned = set(ps.tasks)
+        for tid in self.auction.known_tasks():
+            rec = self.auction.record(tid)
+            if rec is None:
+                continue
+            flies = rec.holder == pid and (rec.status == "locked" or (rec.status == "open"
+                                                                        and math.isfinite(rec.price_s)))
+            if flies and tid not in planned:
+                return True
+            if tid in planned and rec.holder != pid and rec.holder is not None:
+                return True
+        return False
 
     def _reporters(self) -> list[tuple[str, PlanSummary]]:
         """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
@@ -2062,17 +2118,32 @@ class Agent:
 
     def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
         """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
-        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges)."""
+        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges) over
+        the whole lateness window: the times its broadcast plan gave from ``now - late`` to ``now``, ``late``
+        the plan's age up to ``lost_after_s`` (a vehicle is at most as late as the time since its plan,
+        and a longer delay comes from a task, which makes the plan stale in the market)."""
         peer = self.peers.get(pid)
         if peer is None:
             return True
-        where = self._where(pid)
-        if where is None:
-            return False  # no telling where it is: its silence proves nothing
+        track = self._track_of(pid)
+        if track is not None:
+            ps = self.neighbour_plans[pid]
+            late = min(max(self._now - ps.sent_s, 0.0), self.params.lost_after_s or 0.0)
+            n = 1 + int(math.ceil(late / self.params.plan_sample_s))
+            times = np.linspace(self._now - late, self._now, n)
+            where = np.stack([np.interp(times, track[0], track[1][:, k]) for k in range(3)], axis=1)
+        else:
+            w = self._where(pid)
+            if w is None:
+                return False  # no telling where it is: its silence proves nothing
+            where = np.array([w], dtype=float)
         for lid, pos in listeners:
             lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
             reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
-            if not math.isfinite(reach) or math.dist(where, pos) <= LOST_REACH_FRAC * reach:
+            if not math.isfinite(reach):
+                return True
+            d = np.linalg.norm(where - np.asarray(pos, dtype=float)[None, :3], axis=1)
+            if float(d.max()) <= LOST_REACH_FRAC * reach:
                 return True
         return False
 
@@ -2153,6 +2224,12 @@ class Agent:
                         del self.deferred[tid]  # left to a sweeper now lost: into the market after all
                         self.auction.on_discover(self._deferred_info[tid], self._now)
                         self._log("undeferred", tid, lost=pid)
+        elif self.lost_peers and self._now - self._retake_s >= self.params.plan_period_s:
+            # what a lost member left that nobody took (every survivor unable then: flying home, say)
+            # is offered again: a vehicle that has landed since bids as if sent out again
+            self._retake_s = self._now
+            for pid in sorted(self.lost_peers):
+                self._take_areas(pid, untaken_only=True)
 
     def _plan_done_s(self, pid: str) -> dict[str, float]:
         """Task -> when lost ``pid``'s own last broadcast plan would have it done (its last point on the
@@ -2190,13 +2267,16 @@ class Agent:
                         area_lines_m=tuple(float(v) for seg in band for v in seg),
                         area_swath_m=float(swath_m))
 
-    def _take_areas(self, pid: str) -> None:
-        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid."""
+    def _take_areas(self, pid: str, untaken_only: bool = False) -> None:
+        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid
+        (``untaken_only``: only areas of which the market has no chain at all)."""
         peer = self.peers.get(pid)
         if peer is None or peer.preplan is None or not self.areas:
             return
         left = unfinished_area_lines(peer.preplan, self.neighbour_plans.get(pid), self.areas)
         for aid, band in left.items():
+            if untaken_only and self.auction.chains(aid):
+                continue
             info = self._area_task(aid, band, peer.vehicle.swath_width_m, peer.vehicle.speed_m_s)
             if info is not None and self.auction.take_over_area(info, pid, self._now):
                 self._log("area_taken_over", aid, origin=pid, lines=len(band))
@@ -2231,15 +2311,18 @@ class Agent:
         return (aid in self.preplan.tasks and aid in self._area_started and not any(aid in g for g in gone)
                 and aid not in _areas_ahead(self.plan, self._progress))
 
-    def _area_cost_of(self, task: TaskInfo) -> tuple[float, tuple[Line, ...]]:
-        """``(E in s, block)``: the area task's lines for this airframe flown before the way home."""
-        n = len(self.plan.lines)
+    def _area_cost_of(self, task: TaskInfo, base: VehiclePlan | None = None
+                      ) -> tuple[float, tuple[Line, ...]]:
+        """``(E in s, block)``: the area task's lines for this airframe flown before the way home of
+        ``base`` (the plan; a finished vehicle: its standby plan, ``home -> lines -> home``)."""
+        plan = self.plan if base is None else base
+        n = len(plan.lines)
         hit = self._area_cost.get(task.task_id)
-        if hit is not None and hit[0] is self.plan and hit[1] == n:
+        if hit is not None and hit[0] is plan and hit[1] == n:
             return hit[2], hit[3]
         area = self.areas[task.task_id]
-        home = self.plan.lines[-1]
-        q0 = self.plan.line_start_pose(n - 1)
+        home = plan.lines[-1]
+        q0 = plan.line_start_pose(n - 1)
         block = band_block(area, self.vehicle, segments(task.area_lines_m), task.area_swath_m or 0.0, q0)
         extra = math.inf
         if block:
@@ -2249,8 +2332,8 @@ class Agent:
                  [home.end_m[0], home.end_m[1], home.end_heading_rad]]
             legs = dubins2d_length_batch(np.array(a), np.array(b), self.vehicle.turn_radius_m)
             extra_m = float(legs.sum()) + sum(ln.length_m for ln in block) - home.length_m
-            extra = max(extra_m, 0.0) / self.plan.speed_m_s
-        self._area_cost[task.task_id] = (self.plan, n, extra, block)
+            extra = max(extra_m, 0.0) / plan.speed_m_s
+        self._area_cost[task.task_id] = (plan, n, extra, block)
         return extra, block
 
     def _area_valuation(self, task: TaskInfo) -> Bid:
@@ -2269,6 +2352,9 @@ class Agent:
         if aid in self._area_held or (own and aid not in self.handed_over):
             e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
             return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+        if self._finished and self.paused is None and not (self._recalled or self._relaunch_blocked()):
+            extra, _ = self._area_cost_of(task, self._standby())  # sent out again: home -> lines -> home
+            return make_bid(extra, self.flown_s, 0, self.vehicle, self._vparams)
         if self._finished or self.paused is not None:
             return unable("finished")
         if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
@@ -2279,26 +2365,30 @@ class Agent:
     def _insert_area(self, info: TaskInfo) -> bool:
         """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
         way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
+        return self._insert_area_into(info, self.plan)
+
+    def _insert_area_into(self, info: TaskInfo, plan: VehiclePlan) -> bool:
+        """:meth:`_insert_area` before the way home of ``plan`` (the plan, or the standby plan)."""
         aid = info.task_id
-        n = len(self.plan.lines)
-        if aid not in self.areas or self.plan.normalise(self._progress).line_index >= n - 1:
+        n = len(plan.lines)
+        behind = plan is self.plan and plan.normalise(self._progress).line_index >= n - 1
+        if aid not in self.areas or behind:
             return self._release(aid, "plan_error")
-        extra, block = self._area_cost_of(info)
+        extra, block = self._area_cost_of(info, plan)
         if not block or not math.isfinite(extra):
             return self._release(aid, "plan_error")
         step = self.params.step_m
-        home = self.plan.lines[-1]
-        q0 = self.plan.line_start_pose(n - 1)
+        home = plan.lines[-1]
+        q0 = plan.line_start_pose(n - 1)
         first, last = block[0], block[-1]
-        lines = (*self.plan.lines[:n - 1],
+        lines = (*plan.lines[:n - 1],
                  navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle, aid, step),
                  *block,
                  navigation_line((*last.end_m, last.end_heading_rad, 0.0),
                                  (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
-        pitch = (*self.plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
-        before = self.plan.flight_time_s
-        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
-                                   pitch))
+        pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+        before = plan.flight_time_s
+        self._set_plan(VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch))
         self._area_held[aid] = extra
         self._order[aid] = max(self._order.values(), default=0) + 1
         self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
