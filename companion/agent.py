@@ -2162,32 +2162,39 @@ class Agent:
             return
         reporters = self._reporters()
         last: dict[str, float] = dict(self._last_heard)
-        said_lost: set[str] = set()
+        # peer -> the latest a neighbour that holds it lost had heard it: its verdict stands on silence
+        # from then on, so it is void once this vehicle knows the peer was heard later
+        said_lost: dict[str, float] = {}
         for _, ps in reporters:
-            for pid, t in zip(ps.heard or (), ps.heard_s or (), strict=False):
+            table = dict(zip(ps.heard or (), ps.heard_s or (), strict=False))
+            for pid, t in table.items():
                 if pid != self.id and (pid in self.peers or not self._fleet_known):
                     last[pid] = max(last.get(pid, -math.inf), float(t))
-            said_lost.update(ps.lost or ())
+            for pid in ps.lost or ():
+                said_lost[pid] = max(said_lost.get(pid, -math.inf), float(table.get(pid, -math.inf)))
         me = [(self.id, self._own.position_m)]
         changed = False
         for pid, t in sorted(last.items()):
             silent = self._now - t
             own_t = self._last_heard.get(pid, -math.inf)
             # (when last heard, since when it has been within reach by its plan while silent, suspect)
+            # the evidence counts from the latest anyone heard it (a sign of life voids what came before)
             watch = self._watch_silence.get(pid)
-            if watch is None or watch[0] != own_t:
-                watch = (own_t, own_t, False)
+            if watch is None or watch[0] != t:
+                watch = (t, t, False)
             if not watch[2] and self._now - own_t > self.params.contact_timeout_s:
                 if not self._expected(pid, me):
-                    watch = (own_t, math.inf, False)  # out of reach: its silence proves nothing (yet)
+                    watch = (t, math.inf, False)  # out of reach: its silence proves nothing (yet)
                 else:
                     since = min(watch[1], self._now)
-                    watch = (own_t, since, self._now - since >= self.params.lost_evidence_s)
+                    watch = (t, since, self._now - since >= self.params.lost_evidence_s)
             self._watch_silence[pid] = watch
             if silent < after:
                 self._split_said.discard(pid)
             if pid in self.lost_peers:
-                if silent < after:
+                # heard again, or heard (by anyone) later than this vehicle found it lost: the verdict
+                # stood on a silence that was not (the other side of a split mesh told of it late)
+                if silent < after or t > self.lost_peers[pid]:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
@@ -2196,7 +2203,7 @@ class Agent:
             if silent < after or self._now - own_t < after:
                 continue
             gone = pid in self._gone
-            told = pid in said_lost
+            told = said_lost.get(pid, -math.inf) + self.params.contact_timeout_s >= t
             # two or more peers that fell silent at the same moment (to everyone this vehicle hears
             # from) are on the other side of a split mesh, not lost: a split is waited out
             split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= self.params.split_window_s
@@ -2210,6 +2217,10 @@ class Agent:
                 self.lost_peers[pid] = self._now
                 changed = True
                 self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
+            owner = self._taken_from(aid)
+            if owner is not None and owner in self.peers and owner not in self.lost_peers:
+                self._give_areas_back(owner)  # won from a taker of a member that is not lost to this one
         if changed:
             waits: dict[str, float] = {}
             for pid in sorted(self.lost_peers):
@@ -2244,12 +2255,20 @@ class Agent:
                 out[leg.task] = max(out.get(leg.task, -math.inf), leg.t_s + after)
         return out
 
+    def _taken_from(self, aid: str) -> str | None:
+        """The vehicle whose area task ``aid`` is, if it is a take-over (a survivor put it in the market
+        for a member it found lost, not the member's own hand-on), else None."""
+        rec, info = self.auction.record(aid), self.auction.task(aid)
+        if rec is None or info is None or info.area_lines_m is None or info.discovered_by == rec.origin:
+            return None
+        return rec.origin
+
     def _give_areas_back(self, pid: str) -> None:
-        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
-        to it (their chains abandoned, their lines out of the plan): it still flies them, or has."""
+        """``pid`` is heard again, or is not lost to this vehicle: the areas taken over from it that this
+        vehicle holds and has not entered go back to it (their chains abandoned, their lines out of the
+        plan): it still flies them, or has."""
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
-            rec = self.auction.record(aid)
-            if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
+            if self._taken_from(aid) != pid or aid in self.released or aid in self.preplan.tasks:
                 continue
             if self.auction.give_up(aid, self._now):
                 self._remove_area(aid)
@@ -2352,6 +2371,9 @@ class Agent:
         if aid in self._area_held or (own and aid not in self.handed_over):
             e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
             return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+        owner = self._taken_from(aid)
+        if owner is not None and owner != self.id and owner in self.peers and owner not in self.lost_peers:
+            return unable("owner_alive", plan_s)  # taken over from a member this vehicle still counts on
         if self._finished and self.paused is None and not (self._recalled or self._relaunch_blocked()):
             extra, _ = self._area_cost_of(task, self._standby())  # sent out again: home -> lines -> home
             return make_bid(extra, self.flown_s, 0, self.vehicle, self._vparams)
