@@ -546,6 +546,7 @@ class Agent:
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
         self._standby_plan: VehiclePlan | None = None
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
+        self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
         self._area_locked: set[str] = set()
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
@@ -2085,10 +2086,14 @@ class Agent:
         return None if st is None or (ps is not None and ps.legs) else st.position_m
 
     def _track_of(self, pid: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """``pid``'s broadcast plan as (times, positions), or None without one or when it is stale."""
+        """``pid``'s broadcast plan as (times, positions), or None without one, when it is stale, or when
+        anyone heard ``pid`` more than ``plan_period_s`` after it sent it (it has sent a newer one since)."""
         ps = self.neighbour_plans.get(pid)
         if ps is None or not ps.legs or self._plan_stale(pid, ps):
             return None
+        if self._heard_any.get(pid, -math.inf) > ps.sent_s + self.params.plan_period_s + \
+                self.params.contact_timeout_s:
+            return None  # heard (by anyone) since it sent a newer plan this vehicle does not have
         ts = np.array([leg.t_s for leg in ps.legs], dtype=float)
         return ts, np.array([leg.position_m for leg in ps.legs], dtype=float).reshape(-1, 3)
 
@@ -2172,6 +2177,7 @@ class Agent:
                     last[pid] = max(last.get(pid, -math.inf), float(t))
             for pid in ps.lost or ():
                 said_lost[pid] = max(said_lost.get(pid, -math.inf), float(table.get(pid, -math.inf)))
+        self._heard_any = last
         me = [(self.id, self._own.position_m)]
         changed = False
         for pid, t in sorted(last.items()):
