@@ -2115,6 +2115,27 @@ class Agent:
                 return True
         return False
 
+    @property
+    def listening_until_s(self) -> float:
+        """Fleet time until which this vehicle should keep listening (and stepping) for a silent member
+        whose last plan ends within its radio reach (home, near this one's): once that plan is over and
+        it is still silent there, it is found lost (``_check_lost``) and what it left is taken over.
+        ``-inf``: none. The simulator runs on until then after every vehicle is home."""
+        after = self.params.lost_after_s
+        if after is None or self._own is None:
+            return -math.inf
+        until = -math.inf
+        for pid, peer in sorted(self.peers.items()):
+            if pid in self.lost_peers or self._now - self._heard_any.get(pid, -math.inf) <= after:
+                continue
+            track = self._track_of(pid)
+            if track is None:
+                continue
+            reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
+            if math.dist(track[1][-1][:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
+                until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
+        return until
+
     def _reporters(self) -> list[tuple[str, PlanSummary]]:
         """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
         after = self.params.lost_after_s or math.inf

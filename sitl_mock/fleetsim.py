@@ -330,6 +330,7 @@ class FleetSim:
             + [(r.at_s, 1, self.ids.index(r.vehicle), r.after_s) for r in self.faults.restarts])
         self._cut_now: object = None
         self._all_home_since: float | None = None
+        self._listened_s = -math.inf  # the last step an agent was listening for a silent member
         self.finished = False
         self.time_capped = False
         self._record()
@@ -473,9 +474,16 @@ class FleetSim:
             return False
         if self._all_home_since is None:
             self._all_home_since = self.t_s
+        # an agent still listening for a silent member whose last plan ends within its reach (it may
+        # yet find it lost and take over what it left) keeps the run going
+        listening = max((float(getattr(a, "listening_until_s", -math.inf)) for i, a in enumerate(self.agents)
+                         if not self._dead[i]), default=-math.inf)
+        if self.t_s < listening:
+            self._listened_s = self.t_s
+            return False
         if all(bool(a.done) or self._dead[i] for i, a in enumerate(self.agents)) and not self._down:
             return True
-        return self.t_s - self._all_home_since >= self.params.settle_s
+        return self.t_s - max(self._all_home_since, self._listened_s) >= self.params.settle_s
 
     def step(self) -> bool:
         """One ``dt``: agents (on their period), flight, sensing. Returns False once the run is over."""

@@ -233,3 +233,39 @@ def test_small_random_fleets_survive_losing_or_restarting_their_longest_flyer(se
     assert rep["unmeasured_key_targets"] == 0
     assert min(a["coverage"] for a in rep["areas"].values()) >= 0.95
     assert np.isfinite(rep["makespan_s"])
+
+
+@pytest.mark.system
+def test_two_members_lost_at_once_leave_nothing_a_survivor_can_map_undone(
+    builtin: tuple[Scenario, Plan, dict[str, Any]],
+) -> None:
+    # U2 fails at 600 s and U3, which took over what U2 left, at 700 s, out of every survivor's radio
+    # reach: its last plan brings it within reach of U4 (home) before anyone flies its areas, and the
+    # survivors, landed by then, are sent out again for them
+    sc, plan, _ = builtin
+    rep = _run(sc, plan, Faults.parse(fail=["U2@600", "U3@700"]))
+    lost = {(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "member_lost"}
+    assert {v for v, who in lost if who == "U3"} & {"U1", "U4"}, lost
+    survivors = [v for v in sc.vehicles if v.id in ("U1", "U4")]
+    tasks = rep["ledger"]["tasks"]
+    for area in sc.areas:
+        if any(area.mappable_by(v) for v in survivors):
+            assert tasks[area.id]["state"] == "mapped", (area.id, tasks[area.id])
+        else:
+            assert tasks[area.id]["reason"] == "vehicle_lost", (area.id, tasks[area.id])
+    relaunched = {e["id"] for e in rep["events"]
+                  if e["kind"] == "relaunched" and e.get("task_kind") == "area"}
+    assert relaunched and rep["unmeasured_key_targets"] == 0 and rep["ledger"]["counts"]["dropped"] == 0
+
+
+@pytest.mark.system
+def test_a_long_split_maps_no_area_twice(builtin: tuple[Scenario, Plan, dict[str, Any]]) -> None:
+    # 300 s apart (5 x lost_after_s): each side takes over the other's areas; once the mesh heals, a
+    # later sign of life voids each verdict and every area not entered goes back to its own vehicle
+    sc, plan, clean = builtin
+    rep = _run(sc, plan, Faults.parse(partition=["300:600:U1,U2/U3,U4"]))
+    assert {e["kind"] for e in rep["events"]} >= {"area_taken_over", "given_back", "member_rejoined"}
+    twice = {a: v["overlap"] for a, v in rep["areas"].items() if v.get("overlap", 0.0) >= 0.05}
+    assert twice == {} and rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
+    assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
+    assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
