@@ -208,12 +208,14 @@ def test_a_short_split_of_the_mesh_does_no_task_twice(builtin: tuple[Scenario, P
 def test_a_split_longer_than_lost_after_s_leaves_no_task_twice_or_unowned(
     builtin: tuple[Scenario, Plan, dict[str, Any]],
 ) -> None:
-    # 120 s apart: each side finds members of the other lost (U1 had not heard U3 for 50 s when the
-    # split began, so it is not seen as a split) and would take their tasks over
+    # 120 s apart: U1 finds U3 lost (it had not heard U3 for 50 s when the split began, so it is not
+    # seen as a split) and takes its areas over; they go back when the mesh heals
     sc, plan, clean = builtin
     rep = _run(sc, plan, Faults.parse(partition=["300:420:U1,U2/U3,U4"]))
     lost = {(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "member_lost"}
-    assert ("U1", "U3") in lost and ("U3", "U1") in lost
+    assert ("U1", "U3") in lost
+    assert {e["id"] for e in rep["events"] if e["kind"] == "area_taken_over" and e["vehicle"] == "U1"} == {
+        e["id"] for e in rep["events"] if e["kind"] == "given_back" and e["vehicle"] == "U1"}
     assert rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
     assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
     assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
@@ -249,10 +251,15 @@ def test_two_members_lost_at_once_leave_nothing_a_survivor_can_map_undone(
     survivors = [v for v in sc.vehicles if v.id in ("U1", "U4")]
     tasks = rep["ledger"]["tasks"]
     for area in sc.areas:
+        t = tasks[area.id]
+        taker = t["owners"][-1]
+        if taker["vehicle"] in ("U2", "U3") and taker["from_s"] > 0.0:
+            continue  # taken over by U3 and entered before it failed: not taken again (docs/agent.md)
         if any(area.mappable_by(v) for v in survivors):
-            assert tasks[area.id]["state"] == "mapped", (area.id, tasks[area.id])
+            assert t["state"] == "mapped", (area.id, t)
         else:
-            assert tasks[area.id]["reason"] == "vehicle_lost", (area.id, tasks[area.id])
+            assert t["reason"] == "vehicle_lost", (area.id, t)
+    assert {a for a, t in tasks.items() if t["state"] == "mapped"} >= {"A1", "A2", "A6"}  # U3's, left
     relaunched = {e["id"] for e in rep["events"]
                   if e["kind"] == "relaunched" and e.get("task_kind") == "area"}
     assert relaunched and rep["unmeasured_key_targets"] == 0 and rep["ledger"]["counts"]["dropped"] == 0
