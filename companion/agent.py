@@ -127,7 +127,7 @@ from common.valuation import (
 from companion.auction import Auction, AuctionParams, Lost, Won
 from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
-from companion.lost import band_block, segments, unfinished_area_lines
+from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
@@ -547,6 +547,8 @@ class Agent:
         self._standby_plan: VehiclePlan | None = None
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
+        # entered area take-over -> (its member, found lost at, heard again at): trimmed by its plan
+        self._trim_pending: dict[str, tuple[str, float, float]] = {}
         self._area_locked: set[str] = set()
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
@@ -2225,7 +2227,7 @@ class Agent:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
-                    self._give_areas_back(pid)
+                    self._give_areas_back(pid, since)
                 continue
             if silent < after or self._now - own_t < after:
                 continue
@@ -2248,6 +2250,17 @@ class Agent:
             owner = self._taken_from(aid)
             if owner is not None and owner in self.peers and owner not in self.lost_peers:
                 self._give_areas_back(owner)  # won from a taker of a member that is not lost to this one
+        for aid, (pid, lost_s, back_s) in sorted(self._trim_pending.items()):
+            fresh, peer = self.neighbour_plans.get(pid), self.peers.get(pid)
+            if aid in self._completed or peer is None or peer.preplan is None or pid in self.lost_peers:
+                del self._trim_pending[aid]
+            elif fresh is not None and fresh.sent_s > lost_s:  # its first plan since it was found lost
+                del self._trim_pending[aid]
+                if aid in fresh.tasks:
+                    band = unfinished_area_lines(peer.preplan, fresh, self.areas).get(aid, ())
+                    self._trim_area(aid, band, peer.vehicle.swath_width_m)
+                elif fresh.sent_s <= back_s:  # sent before it could hear this one's lock: it flew it all
+                    self._trim_area(aid, (), peer.vehicle.swath_width_m)
         if changed:
             waits: dict[str, float] = {}
             for pid in sorted(self.lost_peers):
@@ -2290,10 +2303,14 @@ class Agent:
             return None
         return rec.origin
 
-    def _give_areas_back(self, pid: str) -> None:
+    def _give_areas_back(self, pid: str, lost_since: float | None = None) -> None:
         """``pid`` is heard again, or is not lost to this vehicle: the areas taken over from it that this
         vehicle holds and has not entered go back to it (their chains abandoned, their lines out of the
-        plan): it still flies them, or has."""
+        plan): it still flies them, or has. One entered is trimmed to what ``pid``'s first plan since
+        it was found lost (``lost_since``) leaves (``_trim_area``)."""
+        for aid in sorted((self._area_locked & set(self._area_held)) - self._completed):
+            if lost_since is not None and self._taken_from(aid) == pid and aid not in self.preplan.tasks:
+                self._trim_pending[aid] = (pid, lost_since, self._now)
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
             if self._taken_from(aid) != pid or aid in self.released or aid in self.preplan.tasks:
                 continue
@@ -2472,6 +2489,48 @@ class Agent:
         pitch = (*sp[:start], 0.0, *sp[i1 + 2:])
         self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
                                    pitch))
+        return True
+
+    def _trim_area(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float) -> bool:
+        """Lay what is left ahead of area task ``aid`` again over the strips ``band`` (of a vehicle with
+        swath ``swath_m``) less those this vehicle has flown of it: the member it was taken over from is
+        heard again and has flown the rest meanwhile (a split mesh). Kept only if it is shorter."""
+        span, area = self._area_span(aid), self.areas.get(aid)
+        if span is None or area is None:
+            return False
+        i0, i1 = span
+        k = self.plan.normalise(self._progress).line_index
+        start = max(i0, k + 1)
+        if start > i1 or i1 + 1 >= len(self.plan.lines) or self.plan.lines[i1 + 1].kind != "navigation":
+            return False
+        flown = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
+                 for ln in self.plan.lines[i0:start] if ln.kind == "mapping"]
+        if flown:  # its own strips flown already are not flown again
+            mids = np.array([[0.5 * (a + c), 0.5 * (b + d)] for a, b, c, d in band]).reshape(-1, 2)
+            near = segment_distances(mids, np.array(flown, dtype=float)) <= 0.5 * self.vehicle.swath_width_m
+            band = [seg for seg, n in zip(band, near, strict=True) if not n]
+        prev, out = self.plan.lines[start - 1], self.plan.lines[i1 + 1]
+        step = self.params.step_m
+        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
+        q1 = (*out.end_m, out.end_heading_rad, 0.0)
+        block = band_block(area, self.vehicle, band, swath_m, prev.end_m) if band else ()
+        if block:
+            a, b = block[0], block[-1]
+            new: tuple[Line, ...] = (
+                navigation_line(q0, (*a.start_m, a.start_heading_rad, 0.0), self.vehicle, aid, step), *block,
+                navigation_line((*b.end_m, b.end_heading_rad, 0.0), q1, self.vehicle, out.task, step))
+        else:
+            new = (navigation_line(q0, q1, self.vehicle, out.task, step),)
+        if sum(ln.length_m for ln in new) >= sum(ln.length_m for ln in self.plan.lines[start:i1 + 2]) - 1.0:
+            return False
+        lines = (*self.plan.lines[:start], *new, *self.plan.lines[i1 + 2:])
+        sp = self.plan.start_pitch_rad
+        pitch = (*sp[:start], *(0.0,) * len(new), *sp[i1 + 2:])
+        before = self.plan.flight_time_s
+        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
+                                   pitch))
+        self._log("trimmed", aid, lines=len([ln for ln in block if ln.kind == "mapping"]),
+                  saved_s=before - self.plan.flight_time_s)
         return True
 
     def _remove_area(self, aid: str) -> None:

@@ -65,7 +65,7 @@ def unfinished_area_lines(
     return out
 
 
-def _dist_to_segments(p: NDArray[np.float64], segs: NDArray[np.float64]) -> NDArray[np.float64]:
+def segment_distances(p: NDArray[np.float64], segs: NDArray[np.float64]) -> NDArray[np.float64]:
     """Distance from points ``(m, 2)`` to the nearest of segments ``(k, 4)``."""
     a, b = segs[:, :2], segs[:, 2:]
     ab = b - a
@@ -119,7 +119,7 @@ def band_block(
             continue
         mids = np.array([[0.5 * (lines[i].start_m[0] + lines[i].end_m[0]),
                           0.5 * (lines[i].start_m[1] + lines[i].end_m[1])] for i in idx])
-        inside = _dist_to_segments(mids, segs) <= half
+        inside = segment_distances(mids, segs) <= half
         kept = [i for i, k in zip(idx, inside, strict=True) if k]
         if not kept:
             continue
