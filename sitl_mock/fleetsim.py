@@ -29,7 +29,8 @@ runs on a fixed time step:
 
 It stops when every vehicle is back home (landed) and every agent is done (or all have been home for
 ``settle_s``), or at ``time_cap_s``; not while an agent still listens for a silent member whose last plan
-ends within its reach (``listening_until_s``, docs/agent.md "Losing a member"). Everything random derives from the seed: a run is deterministic
+ends within its reach (``listening_until_s``, docs/agent.md "Losing a member"). Everything random
+derives from the seed: a run is deterministic
 for a scenario, a plan, a seed and the parameters. :mod:`sitl_mock.report` turns the :class:`SimResult`
 into the run report; ``experiments.runs.simulate`` pre-plans (GA) and runs.
 """
