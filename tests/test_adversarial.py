@@ -550,9 +550,7 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
 
 
 @pytest.mark.parametrize(("family", "index"), [
-    pytest.param("targets_beyond_endurance", 0, marks=pytest.mark.xfail(strict=True, reason=(
-        "known fault: D5 ends unmeasurable 'beyond_endurance' while U5 had the endurance to measure it: "
-        "its cause is not yet traced (it came with the split-mesh settlement of the auction)"))),
+    ("targets_beyond_endurance", 0),
     ("target_in_obstacle", 1),
 ])
 def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str, index: int) -> None:
