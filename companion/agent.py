@@ -47,6 +47,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from common import keys
 from common.agent_io import (
@@ -132,7 +133,7 @@ from companion.correction import (
     tight_turn_extra_m,
 )
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
-from companion.lost import band_block, segments, unfinished_area_lines
+from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import RingParams, over_deadline, own_view, ring_task
 
@@ -570,6 +571,11 @@ class Agent:
         self._watch_silence: dict[str, tuple[float, float, bool]] = {}
         self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
+        self._standby_plan: VehiclePlan | None = None
+        self._retake_s = -math.inf  # when the areas of lost members were last offered again
+        self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
+        # entered area take-over -> (its member, found lost at, heard again at): trimmed by its plan
+        self._trim_pending: dict[str, tuple[str, float, float]] = {}
         self._area_locked: set[str] = set()
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
@@ -1578,6 +1584,10 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open" or self._barred(tid) is not None:
                 continue
+            if info.area_lines_m is not None:
+                if self._relaunch_area(info):
+                    return True
+                continue
             info = self.own_view(info)
             bid = self._standby_valuation(info)
             if not bid.able or bid.leg_index is None:
@@ -1633,6 +1643,37 @@ class Agent:
             self._log("relaunch_awaiting_approval", self.id, tasks=sorted(self._awaiting),
                       wait_s=self.params.approval_wait_s)
         return False
+
+    def _standby(self) -> VehiclePlan:
+        """:meth:`standby_plan`, one object (area bids are cached against the plan they price)."""
+        if self._standby_plan is None:
+            self._standby_plan = self.standby_plan()
+        return self._standby_plan
+
+    def _relaunch_area(self, info: TaskInfo) -> bool:
+        """A finished vehicle holding an area task (a lost member's lines) is sent out again for it: its
+        plan becomes ``home -> lines -> home`` (event ``relaunched`` {task_kind: area}). True if it went."""
+        aid = info.task_id
+        if self._flew_own_area(aid):
+            return False
+        extra, block = self._area_cost_of(info, self._standby())
+        if not block or not math.isfinite(extra):
+            return False
+        if self.params.relaunch_needs_approval and not self._approved:
+            self._awaiting.setdefault(aid, self._now)  # on the ground until the ground station says go
+            return False
+        self._relaunches[aid] += 1
+        self._approved = False
+        self._awaiting.clear()
+        self._awaiting_said = False
+        self._finished = False
+        self._finished_at = None
+        self._courier = None
+        self._was_airborne = False
+        self._progress = Progress(0, 0.0)
+        self._fix_t = None
+        self._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=self._relaunches[aid])
+        return self._insert_area_into(info, self._standby())
 
     # ------------------------------------------------------------------------------ task ledger
 
@@ -2180,22 +2221,65 @@ class Agent:
             self._gone.discard(vehicle_id)
 
     def _where(self, pid: str) -> Sequence[float] | None:
-        """Where ``pid`` said it would be now: its broadcast plan interpolated (None once that plan is
-        older than ``plan_horizon_s`` or should be over: a plan it changed out of reach is not known, and
-        a late vehicle is not home on time), else its last state."""
+        """Where ``pid`` said it would be now: its broadcast plan interpolated (its end, home, once the
+        plan should be over), else its last state; None when the plan is stale (``_plan_stale``)."""
+        track = self._track_of(pid)
+        if track is not None:
+            return [float(np.interp(self._now, track[0], track[1][:, k])) for k in range(3)]
         ps = self.neighbour_plans.get(pid)
-        if ps is not None and ps.legs:
-            ts = [leg.t_s for leg in ps.legs]
-            if self._now - ps.sent_s > self.params.plan_horizon_s or self._now > ts[-1]:
-                return None
-            j = int(np.searchsorted(ts, self._now))
-            if j <= 0:
-                return ps.legs[0].position_m
-            a, b = ps.legs[j - 1], ps.legs[j]
-            f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
-            return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
         st = self.neighbours.get(pid)
-        return None if st is None else st.position_m
+        return None if st is None or (ps is not None and ps.legs) else st.position_m
+
+    def _track_of(self, pid: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """``pid``'s broadcast plan as (times, positions), or None without one, when it is stale, or when
+        anyone heard ``pid`` more than ``plan_period_s`` after it sent it (it has sent a newer one since)."""
+        ps = self.neighbour_plans.get(pid)
+        if ps is None or not ps.legs or self._plan_stale(pid, ps):
+            return None
+        if self._heard_any.get(pid, -math.inf) > ps.sent_s + self.params.plan_period_s + \
+                self.params.contact_timeout_s:
+            return None  # heard (by anyone) since it sent a newer plan this vehicle does not have
+        ts = np.array([leg.t_s for leg in ps.legs], dtype=float)
+        return ts, np.array([leg.position_m for leg in ps.legs], dtype=float).reshape(-1, 3)
+
+    def _plan_stale(self, pid: str, ps: PlanSummary) -> bool:
+        """The market (gossiped multi-hop) says ``pid``'s plan changed since it broadcast ``ps``: it holds
+        a task ``ps`` does not fly (a key target or a lost member's area, won or taken over since), or
+        another vehicle holds or did one ``ps`` flies. Where it is then is not known: its silence proves
+        nothing."""
+        planned = set(ps.tasks)
+        for tid in self.auction.known_tasks():
+            rec = self.auction.record(tid)
+            if rec is None:
+                continue
+            flies = rec.holder == pid and (rec.status == "locked" or (rec.status == "open"
+                                                                        and math.isfinite(rec.price_s)))
+            if flies and tid not in planned:
+                return True
+            if tid in planned and rec.holder != pid and rec.holder is not None:
+                return True
+        return False
+
+    @property
+    def listening_until_s(self) -> float:
+        """Fleet time until which this vehicle should keep listening (and stepping) for a silent member
+        whose last plan ends within its radio reach (home, near this one's): once that plan is over and
+        it is still silent there, it is found lost (``_check_lost``) and what it left is taken over.
+        ``-inf``: none. The simulator runs on until then after every vehicle is home."""
+        after = self.params.lost_after_s
+        if after is None or self._own is None:
+            return -math.inf
+        until = -math.inf
+        for pid, peer in sorted(self.peers.items()):
+            if pid in self.lost_peers or self._now - self._heard_any.get(pid, -math.inf) <= after:
+                continue
+            track = self._track_of(pid)
+            if track is None:
+                continue
+            reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
+            if math.dist(track[1][-1][:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
+                until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
+        return until
 
     def _reporters(self) -> list[tuple[str, PlanSummary]]:
         """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
@@ -2205,17 +2289,32 @@ class Agent:
 
     def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
         """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
-        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges)."""
+        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges) over
+        the whole lateness window: the times its broadcast plan gave from ``now - late`` to ``now``, ``late``
+        the plan's age up to ``lost_after_s`` (a vehicle is at most as late as the time since its plan,
+        and a longer delay comes from a task, which makes the plan stale in the market)."""
         peer = self.peers.get(pid)
         if peer is None:
             return True
-        where = self._where(pid)
-        if where is None:
-            return False  # no telling where it is: its silence proves nothing
+        track = self._track_of(pid)
+        if track is not None:
+            ps = self.neighbour_plans[pid]
+            late = min(max(self._now - ps.sent_s, 0.0), self.params.lost_after_s or 0.0)
+            n = 1 + int(math.ceil(late / self.params.plan_sample_s))
+            times = np.linspace(self._now - late, self._now, n)
+            where = np.stack([np.interp(times, track[0], track[1][:, k]) for k in range(3)], axis=1)
+        else:
+            w = self._where(pid)
+            if w is None:
+                return False  # no telling where it is: its silence proves nothing
+            where = np.array([w], dtype=float)
         for lid, pos in listeners:
             lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
             reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
-            if not math.isfinite(reach) or math.dist(where, pos) <= LOST_REACH_FRAC * reach:
+            if not math.isfinite(reach):
+                return True
+            d = np.linalg.norm(where - np.asarray(pos, dtype=float)[None, :3], axis=1)
+            if float(d.max()) <= LOST_REACH_FRAC * reach:
                 return True
         return False
 
@@ -2234,41 +2333,49 @@ class Agent:
             return
         reporters = self._reporters()
         last: dict[str, float] = dict(self._last_heard)
-        said_lost: set[str] = set()
+        # peer -> the latest a neighbour that holds it lost had heard it: its verdict stands on silence
+        # from then on, so it is void once this vehicle knows the peer was heard later
+        said_lost: dict[str, float] = {}
         for _, ps in reporters:
-            for pid, t in zip(ps.heard or (), ps.heard_s or (), strict=False):
+            table = dict(zip(ps.heard or (), ps.heard_s or (), strict=False))
+            for pid, t in table.items():
                 if pid != self.id and (pid in self.peers or not self._fleet_known):
                     last[pid] = max(last.get(pid, -math.inf), float(t))
-            said_lost.update(ps.lost or ())
+            for pid in ps.lost or ():
+                said_lost[pid] = max(said_lost.get(pid, -math.inf), float(table.get(pid, -math.inf)))
+        self._heard_any = last
         me = [(self.id, self._own.position_m)]
         changed = False
         for pid, t in sorted(last.items()):
             silent = self._now - t
             own_t = self._last_heard.get(pid, -math.inf)
             # (when last heard, since when it has been within reach by its plan while silent, suspect)
+            # the evidence counts from the latest anyone heard it (a sign of life voids what came before)
             watch = self._watch_silence.get(pid)
-            if watch is None or watch[0] != own_t:
-                watch = (own_t, own_t, False)
+            if watch is None or watch[0] != t:
+                watch = (t, t, False)
             if not watch[2] and self._now - own_t > self.params.contact_timeout_s:
                 if not self._expected(pid, me):
-                    watch = (own_t, math.inf, False)  # out of reach: its silence proves nothing (yet)
+                    watch = (t, math.inf, False)  # out of reach: its silence proves nothing (yet)
                 else:
                     since = min(watch[1], self._now)
-                    watch = (own_t, since, self._now - since >= self.params.lost_evidence_s)
+                    watch = (t, since, self._now - since >= self.params.lost_evidence_s)
             self._watch_silence[pid] = watch
             if silent < after:
                 self._split_said.discard(pid)
             if pid in self.lost_peers:
-                if silent < after:
+                # heard again, or heard (by anyone) later than this vehicle found it lost: the verdict
+                # stood on a silence that was not (the other side of a split mesh told of it late)
+                if silent < after or t > self.lost_peers[pid]:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
-                    self._give_areas_back(pid)
+                    self._give_areas_back(pid, since)
                 continue
             if silent < after or self._now - own_t < after:
                 continue
             gone = pid in self._gone
-            told = pid in said_lost
+            told = said_lost.get(pid, -math.inf) + self.params.contact_timeout_s >= t
             # two or more peers that fell silent at the same moment (to everyone this vehicle hears
             # from) are on the other side of a split mesh, not lost: a split is waited out
             split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= self.params.split_window_s
@@ -2282,6 +2389,21 @@ class Agent:
                 self.lost_peers[pid] = self._now
                 changed = True
                 self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
+            owner = self._taken_from(aid)
+            if owner is not None and owner in self.peers and owner not in self.lost_peers:
+                self._give_areas_back(owner)  # won from a taker of a member that is not lost to this one
+        for aid, (pid, lost_s, back_s) in sorted(self._trim_pending.items()):
+            fresh, peer = self.neighbour_plans.get(pid), self.peers.get(pid)
+            if aid in self._completed or peer is None or peer.preplan is None or pid in self.lost_peers:
+                del self._trim_pending[aid]
+            elif fresh is not None and fresh.sent_s > lost_s:  # its first plan since it was found lost
+                del self._trim_pending[aid]
+                if aid in fresh.tasks:
+                    band = unfinished_area_lines(peer.preplan, fresh, self.areas).get(aid, ())
+                    self._trim_area(aid, band, peer.vehicle.swath_width_m)
+                elif fresh.sent_s <= back_s:  # sent before it could hear this one's lock: it flew it all
+                    self._trim_area(aid, (), peer.vehicle.swath_width_m)
         if changed:
             waits: dict[str, float] = {}
             for pid in sorted(self.lost_peers):
@@ -2296,6 +2418,12 @@ class Agent:
                         del self.deferred[tid]  # left to a sweeper now lost: into the market after all
                         self.auction.on_discover(self._deferred_info[tid], self._now)
                         self._log("undeferred", tid, lost=pid)
+        elif self.lost_peers and self._now - self._retake_s >= self.params.plan_period_s:
+            # what a lost member left that nobody took (every survivor unable then: flying home, say)
+            # is offered again: a vehicle that has landed since bids as if sent out again
+            self._retake_s = self._now
+            for pid in sorted(self.lost_peers):
+                self._take_areas(pid, untaken_only=True)
 
     def _plan_done_s(self, pid: str) -> dict[str, float]:
         """Task -> when lost ``pid``'s own last broadcast plan would have it done (its last point on the
@@ -2310,12 +2438,24 @@ class Agent:
                 out[leg.task] = max(out.get(leg.task, -math.inf), leg.t_s + after)
         return out
 
-    def _give_areas_back(self, pid: str) -> None:
-        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
-        to it (their chains abandoned, their lines out of the plan): it still flies them, or has."""
+    def _taken_from(self, aid: str) -> str | None:
+        """The vehicle whose area task ``aid`` is, if it is a take-over (a survivor put it in the market
+        for a member it found lost, not the member's own hand-on), else None."""
+        rec, info = self.auction.record(aid), self.auction.task(aid)
+        if rec is None or info is None or info.area_lines_m is None or info.discovered_by == rec.origin:
+            return None
+        return rec.origin
+
+    def _give_areas_back(self, pid: str, lost_since: float | None = None) -> None:
+        """``pid`` is heard again, or is not lost to this vehicle: the areas taken over from it that this
+        vehicle holds and has not entered go back to it (their chains abandoned, their lines out of the
+        plan): it still flies them, or has. One entered is trimmed to what ``pid``'s first plan since
+        it was found lost (``lost_since``) leaves (``_trim_area``)."""
+        for aid in sorted((self._area_locked & set(self._area_held)) - self._completed):
+            if lost_since is not None and self._taken_from(aid) == pid and aid not in self.preplan.tasks:
+                self._trim_pending[aid] = (pid, lost_since, self._now)
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
-            rec = self.auction.record(aid)
-            if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
+            if self._taken_from(aid) != pid or aid in self.released or aid in self.preplan.tasks:
                 continue
             if self.auction.give_up(aid, self._now):
                 self._remove_area(aid)
@@ -2333,13 +2473,16 @@ class Agent:
                         area_lines_m=tuple(float(v) for seg in band for v in seg),
                         area_swath_m=float(swath_m))
 
-    def _take_areas(self, pid: str) -> None:
-        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid."""
+    def _take_areas(self, pid: str, untaken_only: bool = False) -> None:
+        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid
+        (``untaken_only``: only areas of which the market has no chain at all)."""
         peer = self.peers.get(pid)
         if peer is None or peer.preplan is None or not self.areas:
             return
         left = unfinished_area_lines(peer.preplan, self.neighbour_plans.get(pid), self.areas)
         for aid, band in left.items():
+            if untaken_only and self.auction.chains(aid):
+                continue
             info = self._area_task(aid, band, peer.vehicle.swath_width_m, peer.vehicle.speed_m_s)
             if info is not None and self.auction.take_over_area(info, pid, self._now):
                 self._log("area_taken_over", aid, origin=pid, lines=len(band))
@@ -2374,15 +2517,18 @@ class Agent:
         return (aid in self.preplan.tasks and aid in self._area_started and not any(aid in g for g in gone)
                 and aid not in _areas_ahead(self.plan, self._progress))
 
-    def _area_cost_of(self, task: TaskInfo) -> tuple[float, tuple[Line, ...]]:
-        """``(E in s, block)``: the area task's lines for this airframe flown before the way home."""
-        n = len(self.plan.lines)
+    def _area_cost_of(self, task: TaskInfo, base: VehiclePlan | None = None
+                      ) -> tuple[float, tuple[Line, ...]]:
+        """``(E in s, block)``: the area task's lines for this airframe flown before the way home of
+        ``base`` (the plan; a finished vehicle: its standby plan, ``home -> lines -> home``)."""
+        plan = self.plan if base is None else base
+        n = len(plan.lines)
         hit = self._area_cost.get(task.task_id)
-        if hit is not None and hit[0] is self.plan and hit[1] == n:
+        if hit is not None and hit[0] is plan and hit[1] == n:
             return hit[2], hit[3]
         area = self.areas[task.task_id]
-        home = self.plan.lines[-1]
-        q0 = self.plan.line_start_pose(n - 1)
+        home = plan.lines[-1]
+        q0 = plan.line_start_pose(n - 1)
         block = band_block(area, self.vehicle, segments(task.area_lines_m), task.area_swath_m or 0.0, q0)
         extra = math.inf
         if block:
@@ -2392,8 +2538,8 @@ class Agent:
                  [home.end_m[0], home.end_m[1], home.end_heading_rad]]
             legs = dubins2d_length_batch(np.array(a), np.array(b), self.vehicle.turn_radius_m)
             extra_m = float(legs.sum()) + sum(ln.length_m for ln in block) - home.length_m
-            extra = max(extra_m, 0.0) / self.plan.speed_m_s
-        self._area_cost[task.task_id] = (self.plan, n, extra, block)
+            extra = max(extra_m, 0.0) / plan.speed_m_s
+        self._area_cost[task.task_id] = (plan, n, extra, block)
         return extra, block
 
     def _area_valuation(self, task: TaskInfo) -> Bid:
@@ -2413,6 +2559,12 @@ class Agent:
             e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
             return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams,
                             ground_s=self.ground_s)
+        owner = self._taken_from(aid)
+        if owner is not None and owner != self.id and owner in self.peers and owner not in self.lost_peers:
+            return unable("owner_alive", plan_s)  # taken over from a member this vehicle still counts on
+        if self._finished and self.paused is None and not (self._recalled or self._relaunch_blocked()):
+            extra, _ = self._area_cost_of(task, self._standby())  # sent out again: home -> lines -> home
+            return make_bid(extra, self.flown_s, 0, self.vehicle, self._vparams, ground_s=self.ground_s)
         if self._finished or self.paused is not None:
             return unable("finished")
         if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
@@ -2424,26 +2576,30 @@ class Agent:
     def _insert_area(self, info: TaskInfo) -> bool:
         """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
         way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
+        return self._insert_area_into(info, self.plan)
+
+    def _insert_area_into(self, info: TaskInfo, plan: VehiclePlan) -> bool:
+        """:meth:`_insert_area` before the way home of ``plan`` (the plan, or the standby plan)."""
         aid = info.task_id
-        n = len(self.plan.lines)
-        if aid not in self.areas or self.plan.normalise(self._progress).line_index >= n - 1:
+        n = len(plan.lines)
+        behind = plan is self.plan and plan.normalise(self._progress).line_index >= n - 1
+        if aid not in self.areas or behind:
             return self._release(aid, "plan_error")
-        extra, block = self._area_cost_of(info)
+        extra, block = self._area_cost_of(info, plan)
         if not block or not math.isfinite(extra):
             return self._release(aid, "plan_error")
         step = self.params.step_m
-        home = self.plan.lines[-1]
-        q0 = self.plan.line_start_pose(n - 1)
+        home = plan.lines[-1]
+        q0 = plan.line_start_pose(n - 1)
         first, last = block[0], block[-1]
-        lines = (*self.plan.lines[:n - 1],
+        lines = (*plan.lines[:n - 1],
                  navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle, aid, step),
                  *block,
                  navigation_line((*last.end_m, last.end_heading_rad, 0.0),
                                  (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
-        pitch = (*self.plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
-        before = self.plan.flight_time_s
-        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
-                                   pitch))
+        pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+        before = plan.flight_time_s
+        self._set_plan(VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch))
         self._area_held[aid] = extra
         self._order[aid] = max(self._order.values(), default=0) + 1
         self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
@@ -2478,6 +2634,48 @@ class Agent:
         pitch = (*sp[:start], 0.0, *sp[i1 + 2:])
         self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
                                    pitch))
+        return True
+
+    def _trim_area(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float) -> bool:
+        """Lay what is left ahead of area task ``aid`` again over the strips ``band`` (of a vehicle with
+        swath ``swath_m``) less those this vehicle has flown of it: the member it was taken over from is
+        heard again and has flown the rest meanwhile (a split mesh). Kept only if it is shorter."""
+        span, area = self._area_span(aid), self.areas.get(aid)
+        if span is None or area is None:
+            return False
+        i0, i1 = span
+        k = self.plan.normalise(self._progress).line_index
+        start = max(i0, k + 1)
+        if start > i1 or i1 + 1 >= len(self.plan.lines) or self.plan.lines[i1 + 1].kind != "navigation":
+            return False
+        flown = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
+                 for ln in self.plan.lines[i0:start] if ln.kind == "mapping"]
+        if flown:  # its own strips flown already are not flown again
+            mids = np.array([[0.5 * (a + c), 0.5 * (b + d)] for a, b, c, d in band]).reshape(-1, 2)
+            near = segment_distances(mids, np.array(flown, dtype=float)) <= 0.5 * self.vehicle.swath_width_m
+            band = [seg for seg, n in zip(band, near, strict=True) if not n]
+        prev, out = self.plan.lines[start - 1], self.plan.lines[i1 + 1]
+        step = self.params.step_m
+        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
+        q1 = (*out.end_m, out.end_heading_rad, 0.0)
+        block = band_block(area, self.vehicle, band, swath_m, prev.end_m) if band else ()
+        if block:
+            a, b = block[0], block[-1]
+            new: tuple[Line, ...] = (
+                navigation_line(q0, (*a.start_m, a.start_heading_rad, 0.0), self.vehicle, aid, step), *block,
+                navigation_line((*b.end_m, b.end_heading_rad, 0.0), q1, self.vehicle, out.task, step))
+        else:
+            new = (navigation_line(q0, q1, self.vehicle, out.task, step),)
+        if sum(ln.length_m for ln in new) >= sum(ln.length_m for ln in self.plan.lines[start:i1 + 2]) - 1.0:
+            return False
+        lines = (*self.plan.lines[:start], *new, *self.plan.lines[i1 + 2:])
+        sp = self.plan.start_pitch_rad
+        pitch = (*sp[:start], *(0.0,) * len(new), *sp[i1 + 2:])
+        before = self.plan.flight_time_s
+        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
+                                   pitch))
+        self._log("trimmed", aid, lines=len([ln for ln in block if ln.kind == "mapping"]),
+                  saved_s=before - self.plan.flight_time_s)
         return True
 
     def _remove_area(self, aid: str) -> None:
