@@ -2036,10 +2036,12 @@ class Agent:
         else:
             self._gone.discard(vehicle_id)
 
-    def _where(self, pid: str) -> Sequence[float] | None:
-        """Where ``pid`` said it would be now: its broadcast plan interpolated (None once that plan is
-        older than ``plan_horizon_s`` or should be over: a plan it changed out of reach is not known, and
-        a late vehicle is not home on time), else its last state."""
+    def _where(self, pid: str) -> tuple[Sequence[float], float] | None:
+        """Where ``pid`` said it would be now, and how far from there it may be (m): its broadcast plan
+        interpolated, off by 0 (None once that plan is older than ``plan_horizon_s`` or should be over: a
+        plan it changed out of reach is not known, and a late vehicle is not home on time); else its last
+        state, off by as far as it can have flown since (0 on the ground): a state says where a vehicle
+        was, not where it went."""
         ps = self.neighbour_plans.get(pid)
         if ps is not None and ps.legs:
             ts = [leg.t_s for leg in ps.legs]
@@ -2047,12 +2049,18 @@ class Agent:
                 return None
             j = int(np.searchsorted(ts, self._now))
             if j <= 0:
-                return ps.legs[0].position_m
+                return ps.legs[0].position_m, 0.0
             a, b = ps.legs[j - 1], ps.legs[j]
             f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
-            return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
+            return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)], 0.0
         st = self.neighbours.get(pid)
-        return None if st is None else st.position_m
+        if st is None:
+            return None
+        if st.airborne is False:
+            return st.position_m, 0.0
+        peer = self.peers.get(pid)
+        speed = max(math.hypot(*st.velocity_m_s), peer.vehicle.speed_m_s if peer is not None else 0.0)
+        return st.position_m, speed * max(self._now - self._heard_at.get(pid, self._now), 0.0)
 
     def _reporters(self) -> list[tuple[str, PlanSummary]]:
         """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
@@ -2061,18 +2069,20 @@ class Agent:
                 if nb not in self.lost_peers and self._now - self._last_heard.get(nb, -math.inf) < after]
 
     def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
-        """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
-        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges)."""
+        """``pid`` should be heard by one of ``listeners`` (id, position): wherever it may be (where it said
+        it would be, give or take how far it may be from there) is within ``LOST_REACH_FRAC`` of the two
+        radio ranges of one of them (always, without ranges)."""
         peer = self.peers.get(pid)
         if peer is None:
             return True
-        where = self._where(pid)
-        if where is None:
+        guess = self._where(pid)
+        if guess is None:
             return False  # no telling where it is: its silence proves nothing
+        where, off_m = guess
         for lid, pos in listeners:
             lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
             reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
-            if not math.isfinite(reach) or math.dist(where, pos) <= LOST_REACH_FRAC * reach:
+            if not math.isfinite(reach) or math.dist(where, pos) + off_m <= LOST_REACH_FRAC * reach:
                 return True
         return False
 
