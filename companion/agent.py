@@ -885,6 +885,7 @@ class Agent:
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
         self._check_lost()
+        self._give_back_to_flying_origins()
         outbox.extend(self._sense(observations))
         if self._orbits_stale:
             self._recheck_orbits()
@@ -2183,6 +2184,26 @@ class Agent:
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
             rec = self.auction.record(aid)
             if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
+                continue
+            if self.auction.give_up(aid, self._now):
+                self._remove_area(aid)
+                self._log("given_back", aid, to=pid)
+
+    def _give_back_to_flying_origins(self) -> None:
+        """An area taken over from a peer (its chain's origin; the task's discoverer is a taker) that is
+        not lost to this vehicle, whose plan heard within ``lost_after_s`` still has the area ahead, goes
+        back to it if this vehicle has not entered it (``given_back``): the origin flies it. Who took it
+        over need not be who holds it when the origin is heard again (it may have changed hands while
+        the origin was away), so this is judged on every step, not only when a lost peer rejoins."""
+        after = self.params.lost_after_s or math.inf
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed - self._area_started):
+            rec, info = self.auction.record(aid), self.auction.task(aid)
+            if rec is None or info is None or rec.holder != self.id or aid in self.released:
+                continue
+            pid = rec.origin
+            ps = self.neighbour_plans.get(pid)
+            if (pid == self.id or info.discovered_by == pid or pid in self.lost_peers or ps is None
+                    or self._now - ps.sent_s >= after or aid not in ps.tasks or aid in self.preplan.tasks):
                 continue
             if self.auction.give_up(aid, self._now):
                 self._remove_area(aid)

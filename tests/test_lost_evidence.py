@@ -1,7 +1,8 @@
 """Evidence that a member is lost (docs/agent.md "Losing a member"): a vehicle falls silent where it
 should be heard. A peer whose plan this vehicle never heard is known only by its last state, which
 says where it was: a flying peer may be anywhere within what it can have flown since, so its
-silence is evidence only while all of that is within radio reach."""
+silence is evidence only while all of that is within radio reach. And an area taken over from a member
+goes back to it whenever its fresh plan still has the area ahead, whoever holds the take-over then."""
 
 from __future__ import annotations
 
@@ -10,8 +11,18 @@ from collections.abc import Callable
 from test_agent import SPEED, make_vehicle, strip
 
 from common.agent_io import Observations, OwnState
-from common.messages import VehicleState
+from common.messages import (
+    MarketState,
+    Msg,
+    PlanLeg,
+    PlanSummary,
+    TaskAnnouncement,
+    TaskInfo,
+    TaskRecord,
+    VehicleState,
+)
 from common.plan import build_vehicle_plan
+from common.types import Area
 from companion.agent import Agent
 from companion.fleet import Peer
 
@@ -63,3 +74,57 @@ def test_a_peer_that_falls_silent_where_it_cannot_have_left_reach_is_lost() -> N
     # a landed peer does not move: heard once 950 m off and silent while U2 is within reach of it
     agent = _listener()
     assert _fly(agent, _state(950.0, airborne=False), lambda t: max(0.0, 5.0 * (t - 100.0)), 200.0) == ["U1"]
+
+
+# ---- an area taken over from a member that is heard again -------------------------------------------
+
+A1 = Area("A1", ((1000.0, -200.0), (1400.0, -200.0), (1400.0, 200.0), (1000.0, 200.0)), 100.0,
+          frozenset({"rgb"}))
+A1_LINES = (1000.0, -110.0, 1400.0, -110.0, 1400.0, 70.0, 1000.0, 70.0)  # what U1 had left of A1
+
+
+def _taker() -> tuple[Agent, PlanSummary]:
+    """U3 (pre-plan: A2) hears U1, whose plan still has A1 ahead; U4 had lost U1, took A1 over and
+    grants it on to U3 (the better bidder): U3 now holds a take-over of an area its origin flies."""
+    u1 = make_vehicle("U1", (-1000.0, 0.0, 100.0))
+    u3 = make_vehicle("U3", (600.0, -400.0, 100.0))
+    u4 = make_vehicle("U4", (3000.0, 0.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    p3 = build_vehicle_plan(u3, [strip("A2", 700.0, 900.0, -400.0)])
+    p4 = build_vehicle_plan(u4, [strip("A3", 2500.0, 2900.0, 0.0)])
+    agent = Agent(u3, p3)
+    agent.know_fleet([Peer(u1, p1), Peer(u3, p3), Peer(u4, p4)])
+    agent.know_areas([A1])
+    legs = tuple(PlanLeg(ln.start_m, 100.0 + k * 20.0, ln.kind, ln.task)
+                 for k, ln in enumerate(p1.lines))
+    u1_plan = PlanSummary("U1", 1, 100.0, 0, ("A1",), legs, 600.0, 100.0)
+    return agent, u1_plan
+
+
+def _granted(hear_u1: bool) -> tuple[Agent, list[str]]:
+    """U3 is granted A1 by U4, and hears U1's plan (``hear_u1``) every step; the events about A1."""
+    agent, u1_plan = _taker()
+    info = TaskInfo("A1", (1000.0, -110.0, 100.0), frozenset({"rgb"}), 1.0, 45.0, "U4", 90.0,
+                    area_lines_m=A1_LINES, area_swath_m=180.0)
+    grant = MarketState("U4", 1, 100.0, (TaskRecord("A1", "U1", 2, 0, "U3", 500.0, "open"),), (), (info,))
+    kinds: list[str] = []
+    for k in range(6):
+        t = 100.0 + k
+        inbox: list[Msg] = [TaskAnnouncement("U4", 0, 99.0, info), grant] if k == 0 else []
+        if hear_u1:
+            inbox.append(u1_plan)
+        agent.step(t, Observations(OwnState(t, (600.0 + 18.0 * k, -400.0, 100.0), 0.0, 0.0, SPEED)), inbox)
+        kinds += [f"{e.kind}:{e.id}" for e in agent.pop_events() if e.id == "A1"]
+    return agent, kinds
+
+
+def test_an_area_taken_over_from_a_member_whose_plan_still_has_it_goes_back_to_it() -> None:
+    agent, kinds = _granted(True)
+    assert "won:A1" in kinds and "given_back:A1" in kinds
+    assert "A1" not in agent.plan.tasks and "A1" not in agent.auction.held_tasks()
+
+
+def test_an_area_taken_over_from_a_member_not_heard_is_kept_and_flown() -> None:
+    agent, kinds = _granted(False)  # nothing heard from U1: it may well be lost
+    assert "inserted:A1" in kinds and "given_back:A1" not in kinds
+    assert "A1" in agent.plan.tasks and "A1" in agent.auction.held_tasks()
