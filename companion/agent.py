@@ -934,6 +934,7 @@ class Agent:
         self._track(observations.own)
         commands.extend(self._read_inbox(inbox))
         self._check_lost()
+        self._give_back_to_flying_origins()
         outbox.extend(self._sense(observations))
         if self._orbits_stale:
             self._recheck_orbits()
@@ -2220,15 +2221,23 @@ class Agent:
         else:
             self._gone.discard(vehicle_id)
 
-    def _where(self, pid: str) -> Sequence[float] | None:
-        """Where ``pid`` said it would be now: its broadcast plan interpolated (its end, home, once the
-        plan should be over), else its last state; None when the plan is stale (``_plan_stale``)."""
+    def _where(self, pid: str) -> tuple[Sequence[float], float] | None:
+        """Where ``pid`` said it would be now, and how far from there it may be (m): its broadcast plan
+        interpolated (its end, home, once the plan should be over), off by 0; else its last state, off by
+        as far as it can have flown since (0 on the ground): a state says where a vehicle was, not where
+        it went. None when the plan is stale (``_plan_stale``)."""
         track = self._track_of(pid)
         if track is not None:
-            return [float(np.interp(self._now, track[0], track[1][:, k])) for k in range(3)]
+            return [float(np.interp(self._now, track[0], track[1][:, k])) for k in range(3)], 0.0
         ps = self.neighbour_plans.get(pid)
         st = self.neighbours.get(pid)
-        return None if st is None or (ps is not None and ps.legs) else st.position_m
+        if st is None or (ps is not None and ps.legs):
+            return None
+        if st.airborne is False:
+            return st.position_m, 0.0
+        peer = self.peers.get(pid)
+        speed = max(math.hypot(*st.velocity_m_s), peer.vehicle.speed_m_s if peer is not None else 0.0)
+        return st.position_m, speed * max(self._now - self._heard_at.get(pid, self._now), 0.0)
 
     def _track_of(self, pid: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """``pid``'s broadcast plan as (times, positions), or None without one, when it is stale, or when
@@ -2289,8 +2298,9 @@ class Agent:
 
     def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
         """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
-        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges) over
-        the whole lateness window: the times its broadcast plan gave from ``now - late`` to ``now``, ``late``
+        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges), give or
+        take how far it may be from there, over the whole lateness window: the times its broadcast plan
+        gave from ``now - late`` to ``now``, ``late``
         the plan's age up to ``lost_after_s`` (a vehicle is at most as late as the time since its plan,
         and a longer delay comes from a task, which makes the plan stale in the market)."""
         peer = self.peers.get(pid)
@@ -2303,18 +2313,19 @@ class Agent:
             n = 1 + int(math.ceil(late / self.params.plan_sample_s))
             times = np.linspace(self._now - late, self._now, n)
             where = np.stack([np.interp(times, track[0], track[1][:, k]) for k in range(3)], axis=1)
+            off_m = 0.0
         else:
             w = self._where(pid)
             if w is None:
                 return False  # no telling where it is: its silence proves nothing
-            where = np.array([w], dtype=float)
+            where, off_m = np.array([w[0]], dtype=float), w[1]
         for lid, pos in listeners:
             lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
             reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
             if not math.isfinite(reach):
                 return True
             d = np.linalg.norm(where - np.asarray(pos, dtype=float)[None, :3], axis=1)
-            if float(d.max()) <= LOST_REACH_FRAC * reach:
+            if float(d.max()) + off_m <= LOST_REACH_FRAC * reach:
                 return True
         return False
 
@@ -2456,6 +2467,26 @@ class Agent:
                 self._trim_pending[aid] = (pid, lost_since, self._now)
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
             if self._taken_from(aid) != pid or aid in self.released or aid in self.preplan.tasks:
+                continue
+            if self.auction.give_up(aid, self._now):
+                self._remove_area(aid)
+                self._log("given_back", aid, to=pid)
+
+    def _give_back_to_flying_origins(self) -> None:
+        """An area taken over from a peer (its chain's origin; the task's discoverer is a taker) that is
+        not lost to this vehicle, whose plan heard within ``lost_after_s`` still has the area ahead, goes
+        back to it if this vehicle has not entered it (``given_back``): the origin flies it. Who took it
+        over need not be who holds it when the origin is heard again (it may have changed hands while
+        the origin was away), so this is judged on every step, not only when a lost peer rejoins."""
+        after = self.params.lost_after_s or math.inf
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed - self._area_started):
+            rec, info = self.auction.record(aid), self.auction.task(aid)
+            if rec is None or info is None or rec.holder != self.id or aid in self.released:
+                continue
+            pid = rec.origin
+            ps = self.neighbour_plans.get(pid)
+            if (pid == self.id or info.discovered_by == pid or pid in self.lost_peers or ps is None
+                    or self._now - ps.sent_s >= after or aid not in ps.tasks or aid in self.preplan.tasks):
                 continue
             if self.auction.give_up(aid, self._now):
                 self._remove_area(aid)
