@@ -102,8 +102,11 @@ def _taker() -> tuple[Agent, PlanSummary]:
 
 
 def _granted(hear_u1: bool) -> tuple[Agent, list[str]]:
-    """U3 is granted A1 by U4, and hears U1's plan (``hear_u1``) every step; the events about A1."""
+    """U3 is granted A1 by U4, and hears U1's plan (``hear_u1``) every step; the events about A1. Not
+    hearing U1, U3 counts it lost as U4 does (found lost at 90 s)."""
     agent, u1_plan = _taker()
+    if not hear_u1:
+        agent.lost_peers["U1"] = 90.0
     info = TaskInfo("A1", (1000.0, -110.0, 100.0), frozenset({"rgb"}), 1.0, 45.0, "U4", 90.0,
                     area_lines_m=A1_LINES, area_swath_m=180.0)
     grant = MarketState("U4", 1, 100.0, (TaskRecord("A1", "U1", 2, 0, "U3", 500.0, "open"),), (), (info,))
@@ -125,6 +128,6 @@ def test_an_area_taken_over_from_a_member_whose_plan_still_has_it_goes_back_to_i
 
 
 def test_an_area_taken_over_from_a_member_not_heard_is_kept_and_flown() -> None:
-    agent, kinds = _granted(False)  # nothing heard from U1: it may well be lost
+    agent, kinds = _granted(False)  # nothing heard from U1, lost to U3 too
     assert "inserted:A1" in kinds and "given_back:A1" not in kinds
     assert "A1" in agent.plan.tasks and "A1" in agent.auction.held_tasks()
