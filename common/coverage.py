@@ -48,7 +48,7 @@ from common.dubins import (
     dubins2d_length_batch,
 )
 from common.errors import GeometryError
-from common.keepout import KeepOut, route_many
+from common.keepout import KEEP_OUT_MARGIN_M, KeepOut, route_many
 from common.lines import Line
 from common.safety import _point_polyline_distance
 from common.types import Area, Obstacle, Scenario, Vehicle
@@ -74,7 +74,7 @@ class AreaLayout:
     sweep_angle_rad: float
     spacing_m: float
     lines: tuple[Line, ...]
-    pattern: str = "boustrophedon"  # the route actually used: "boustrophedon" | "skip" | "ring"
+    pattern: str = "boustrophedon"  # the route used: "boustrophedon" | "skip" | "ring" | "tangent"
     swath_width_m: float = 0.0
 
     @property
@@ -615,7 +615,7 @@ def layout_area(
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     if area.ring_m is not None:
-        return ring_layouts(area, vehicle)[entry % RING_ENTRIES]
+        return ring_layouts(area, vehicle, keep_out)[entry % RING_ENTRIES]
     lead = _lead(lead_in_m)
     if needs_pieces(area, vehicle, keep_out):
         return _complex_layouts(area, vehicle, pattern, lead, keep_out, sweep_angle_rad, [entry])[0]
@@ -635,7 +635,7 @@ def layout_alternatives(
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     if area.ring_m is not None:
-        return ring_layouts(area, vehicle)
+        return ring_layouts(area, vehicle, keep_out)
     lead = _lead(lead_in_m)
     if needs_pieces(area, vehicle, keep_out):
         return tuple(_complex_layouts(area, vehicle, pattern, lead, keep_out, None, None))
@@ -654,7 +654,7 @@ def layouts_at_angle(
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     if area.ring_m is not None:  # an orbit has no line direction
-        return ring_layouts(area, vehicle)
+        return ring_layouts(area, vehicle, keep_out)
     lead = _lead(lead_in_m)
     if needs_pieces(area, vehicle, keep_out):
         return tuple(_complex_layouts(area, vehicle, pattern, lead, keep_out,
@@ -675,26 +675,62 @@ RING_ENTRIES = 4
 RING_SAMPLE_RAD = math.radians(5.0)
 
 
-def ring_radius_m(area: Area, vehicle: Vehicle) -> float:
-    """The orbit ``vehicle`` flies a ring area at: ``keep_clear + R^s +`` :data:`RING_CLEARANCE_M`,
-    at least its turn radius."""
+TANGENT_INNER_TOL_M = 2.0
+"""Tangent passes (:func:`ring_layouts`) are this many metres at most short of the reach of one straight
+pass tangent to the ring's circle: their number is the fewest that keeps the corners between them so
+close."""
+TANGENT_MIN_PASSES = 6
+TANGENT_MARGIN_M = 5.0  # each tangent pass runs this much beyond the ground its swath must cover
+
+
+def _ring_circle_m(area: Area, vehicle: Vehicle) -> float:
     if area.ring_m is None:
         raise ValueError(f"area {area.id} is not a ring")
-    return max(float(area.ring_m[2]) + vehicle.safety_radius_m + RING_CLEARANCE_M, vehicle.turn_radius_m)
+    return float(area.ring_m[2]) + vehicle.safety_radius_m + RING_CLEARANCE_M
+
+
+def tangent_passes(area: Area, vehicle: Vehicle) -> int:
+    """How many straight passes tangent to the ring's circle (``keep_clear + R^s +``
+    :data:`RING_CLEARANCE_M`) ``vehicle`` flies a ring area in, 0 for an orbit: a vehicle whose turn
+    radius is more than :data:`TANGENT_INNER_TOL_M` above that circle cannot orbit on it (its orbit's
+    swath would start ``turn radius - swath / 2`` from the centre), while ``n`` passes tangent to it
+    from ``n`` directions map from ``(circle - swath / 2) / cos(pi / n)`` outwards."""
+    rho = _ring_circle_m(area, vehicle)
+    if vehicle.turn_radius_m <= rho + TANGENT_INNER_TOL_M:
+        return 0
+    reach = max(rho - 0.5 * vehicle.swath_width_m, 0.0)
+    if reach <= 0.0:
+        return TANGENT_MIN_PASSES
+    n = math.ceil(math.pi / math.acos(reach / (reach + TANGENT_INNER_TOL_M)) - 1e-9)
+    return max(TANGENT_MIN_PASSES, n)
+
+
+def ring_radius_m(area: Area, vehicle: Vehicle) -> float:
+    """The orbit ``vehicle`` flies a ring area at: ``keep_clear + R^s +`` :data:`RING_CLEARANCE_M`,
+    at least its turn radius (the distance of its tangent passes from the centre when it flies them,
+    :func:`tangent_passes`)."""
+    rho = _ring_circle_m(area, vehicle)
+    return rho if tangent_passes(area, vehicle) else max(rho, vehicle.turn_radius_m)
 
 
 def ring_band_m(area: Area, vehicle: Vehicle) -> tuple[float, float]:
-    """The annulus ``(inner, outer)`` round a ring area's centre that ``vehicle``'s orbit maps."""
+    """The annulus ``(inner, outer)`` round a ring area's centre that ``vehicle``'s orbit (or its
+    tangent passes) maps."""
     r = ring_radius_m(area, vehicle)
-    return max(0.0, r - 0.5 * vehicle.swath_width_m), r + 0.5 * vehicle.swath_width_m
+    inner, outer = max(0.0, r - 0.5 * vehicle.swath_width_m), r + 0.5 * vehicle.swath_width_m
+    n = tangent_passes(area, vehicle)
+    return (inner / math.cos(math.pi / n), outer) if n else (inner, outer)
 
 
-def ring_layouts(area: Area, vehicle: Vehicle) -> tuple[AreaLayout, ...]:
+def ring_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = None) -> tuple[AreaLayout, ...]:
     """A ring area's :data:`RING_ENTRIES` alternatives: one curved mapping line, a full counter-clockwise
     lap of :func:`ring_radius_m` at the area's altitude from entry ``k`` at angle ``k pi / 2``, a
-    little more than a lap (half a swath) so the swath's flat ends overlap."""
+    little more than a lap (half a swath) so the swath's flat ends overlap; or, for a vehicle that
+    cannot turn on that circle, its tangent passes (:func:`tangent_layouts`)."""
     if area.ring_m is None:
         raise ValueError(f"area {area.id} is not a ring")
+    if tangent_passes(area, vehicle):
+        return tangent_layouts(area, vehicle, keep_out)
     cx, cy = float(area.ring_m[0]), float(area.ring_m[1])
     r = ring_radius_m(area, vehicle)
     z = float(area.altitude_m)
@@ -709,6 +745,61 @@ def ring_layouts(area: Area, vehicle: Vehicle) -> tuple[AreaLayout, ...]:
                     wrap_angle(float(t[0]) + 0.5 * math.pi), wrap_angle(float(t[-1]) + 0.5 * math.pi),
                     path_m=path)
         out.append(AreaLayout(area.id, vehicle.id, k, 0.0, 0.0, (line,), "ring", vehicle.swath_width_m))
+    return tuple(out)
+
+
+def tangent_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = None) -> tuple[AreaLayout, ...]:
+    """A ring area flown as :func:`tangent_passes` straight mapping lines, each tangent to the ring's
+    circle at angles ``2 pi j / n`` round the centre and long enough that its swath rectangle covers
+    its share of the band (:func:`ring_band_m`) out to the outer edge, joined by 2D Dubins turns
+    (laid round the obstacle's keep-out, ``keep_clear + R^s +`` ``KEEP_OUT_MARGIN_M``, and round
+    ``keep_out``). Each pass may be flown either way; from entry ``k``'s first pass (at ``k / 4`` of
+    the circle, counter-clockwise) the next is always the one (and the way) the shortest turn reaches,
+    a turn that would enter the keep-out counting a full circle more."""
+    assert area.ring_m is not None
+    n = tangent_passes(area, vehicle)
+    cx, cy, clear = (float(v) for v in area.ring_m)
+    rho = _ring_circle_m(area, vehicle)
+    z = float(area.altitude_m)
+    radius = _radius(vehicle)
+    half = ring_band_m(area, vehicle)[1] * math.tan(math.pi / n) + TANGENT_MARGIN_M
+    phi = 2.0 * math.pi * np.arange(n) / n
+    tx, ty = cx + rho * np.cos(phi), cy + rho * np.sin(phi)
+    # oriented passes: 0..n-1 counter-clockwise round the centre, n..2n-1 the same lines the other way
+    head = np.concatenate([phi + 0.5 * math.pi, phi - 0.5 * math.pi])
+    px, py = np.concatenate([tx, tx]), np.concatenate([ty, ty])
+    starts = np.column_stack([px - half * np.cos(head), py - half * np.sin(head), head])
+    ends = np.column_stack([px + half * np.cos(head), py + half * np.sin(head), head])
+    disc = shapely.Point(cx, cy).buffer(clear + vehicle.safety_radius_m + KEEP_OUT_MARGIN_M, quad_segs=16)
+    geom = disc if keep_out is None else shapely.union_all([disc, keep_out.geometry])
+    keep = KeepOut(geom, (keep_out.discs if keep_out is not None else ()))
+    m = 2 * n
+    i, j = np.divmod(np.arange(m * m), m)
+    turns = _maneuvers(area.id, ends[i], starts[j], radius, z)
+    cost = np.array([ln.length_m for ln in turns], dtype=float)
+    blocked = np.array([keep.touches_path(ln.points()) for ln in turns])
+    cost = (cost + np.where(blocked, 2.0 * math.pi * radius, 0.0)).reshape(m, m)
+    out = []
+    for e in range(RING_ENTRIES):
+        order = [round(e * n / RING_ENTRIES) % n]
+        flown = {order[0] % n}
+        while len(order) < n:
+            row = cost[order[-1]].copy()
+            row[[k for k in range(m) if k % n in flown]] = np.inf
+            nxt = int(np.argmin(row))
+            order.append(nxt)
+            flown.add(nxt % n)
+        q0s = [tuple(ends[a]) for a in order[:-1]]
+        q1s = [tuple(starts[b]) for b in order[1:]]
+        links, _ = _connectors(area.id, q0s, q1s, [False] * len(q0s), vehicle, z, None, keep)
+        lines: list[Line] = []
+        for k, a in enumerate(order):
+            lines.append(Line("mapping", area.id, (float(starts[a, 0]), float(starts[a, 1]), z),
+                              (float(ends[a, 0]), float(ends[a, 1]), z), float(head[a]), float(head[a])))
+            if k < len(links):
+                lines.append(links[k])
+        out.append(AreaLayout(area.id, vehicle.id, e, 0.0, 0.0, tuple(lines), "tangent",
+                              vehicle.swath_width_m))
     return tuple(out)
 
 

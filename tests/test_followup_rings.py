@@ -19,10 +19,13 @@ from common.coverage import (
     layout_alternatives,
     reach_geometry,
     reach_mask,
+    ring_band_m,
     ring_radius_m,
+    tangent_passes,
 )
 from common.errors import ScenarioError
 from common.gaps import confirm_unreachable
+from common.keepout import KEEP_OUT_MARGIN_M
 from common.planfile import read_plan
 from common.scenario import parse_scenario, parse_scenario_yaml, scenario_to_dict
 from common.types import Obstacle, Scenario
@@ -119,6 +122,53 @@ def test_the_ring_goes_to_the_airframe_whose_swath_reaches_nearest() -> None:
     assert inner.contains(Point(550 + by["U1"] - 25.0, 500))  # the multirotor's band, nearer than U2's
     plan, _ = preplan(follow.scenario, generations=5)
     assert ring.id in plan.vehicles["U1"].tasks and ring.id not in plan.vehicles["U2"].tasks
+
+
+def test_a_fixed_wing_that_cannot_turn_on_the_ring_flies_tangent_passes_that_map_nearer() -> None:
+    """A lidar fixed wing whose turn radius (102 m) is above the ring's circle (tower 8 m + R^s 60 m +
+    the clearance = 82 m) cannot orbit on it: its orbit's swath would start at 102 - 50 = 52 m from the
+    axis. It flies straight passes tangent to the circle from several directions instead, whose swaths
+    map the band from within 2 m of what one straight pass reaches (32 m); the turns between them keep
+    out of the tower's keep-out, and the flight keeps R^s and maps the band."""
+    tower = dataclasses.replace(TOWER, radius_m=8.0)
+    text = ONE.replace("multirotor-a, start: [100, 100, 100, 0]",
+                       "fixed-wing-a, start: [100, 100, 100, 0], max_turn_rate: 11.2")
+    text = text.replace("[rgb]", "[lidar]")
+    sc = dataclasses.replace(parse_scenario_yaml(text), obstacles=(tower,))
+    u1 = sc.vehicles[0]
+    ring = dataclasses.replace(sc.areas[0], id="R1", ring_m=(550.0, 500.0, 8.0))
+    rho = 8.0 + u1.safety_radius_m + REACH_MARGIN_M
+    assert u1.turn_radius_m > rho + 20.0
+    n = tangent_passes(ring, u1)
+    inner, outer = ring_band_m(ring, u1)
+    assert n >= 6 and rho - 0.5 * u1.swath_width_m < inner <= rho - 0.5 * u1.swath_width_m + 2.0
+    assert inner < u1.turn_radius_m - 0.5 * u1.swath_width_m - 15.0  # nearer than any orbit it can fly
+    band = Point(550, 500).buffer(outer, quad_segs=64).difference(Point(550, 500).buffer(inner, quad_segs=64))
+    keep = Point(550, 500).buffer(8.0 + u1.safety_radius_m + KEEP_OUT_MARGIN_M)
+    alts = layout_alternatives(ring, u1)
+    assert len(alts) == 4
+    for la in alts:
+        assert la.pattern == "tangent" and len(la.mapping_lines) == n
+        seen = set()
+        for ln in la.mapping_lines:  # straight, tangent to the circle
+            a, b = np.array(ln.start_m[:2]), np.array(ln.end_m[:2])
+            assert shapely.LineString([a, b]).distance(Point(550, 500)) == pytest.approx(rho, abs=0.01)
+            seen.add(round(math.degrees(math.atan2(*(0.5 * (a + b) - (550, 500))[::-1])) % 360))
+        assert len(seen) == n  # every direction once
+        rects = shapely.union_all([shapely.LineString([ln.start_m[:2], ln.end_m[:2]]).buffer(
+            0.5 * u1.swath_width_m, cap_style="flat") for ln in la.mapping_lines])
+        assert band.difference(rects).area <= 1e-3 * band.area
+        assert not any(shapely.LineString(ln.points()[:, :2]).intersects(keep) for ln in la.lines)
+    follow = followup_scenario(sc, _band_report(sc, 8.0, 140.0))
+    (fring,) = [a for a in follow.scenario.areas if a.ring_m is not None]
+    assert Polygon(fring.polygon_m, fring.holes_m).contains(Point(550 + inner + 2.0, 500))
+    plan, _ = preplan(follow.scenario, generations=5)
+    fac = factory_for(follow.scenario, True)
+    res = FleetSim(follow.scenario, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    rep = build_report(res)
+    assert rep["safety_violations"] == 0 and rep["min_obstacle_clearance_m"] >= u1.safety_radius_m
+    near = Point(550, 500).buffer(outer - 5.0).difference(Point(550, 500).buffer(inner + 1.0))
+    assert near.difference(_swath(res)).area <= 0.01 * near.area
 
 
 def test_unreachable_ground_is_excluded_with_a_reason_and_the_check_confirms_it() -> None:
