@@ -37,6 +37,10 @@ from common.geojson import feature_collection, gap_features
 from common.types import Area, Obstacle, Origin, Vehicle
 
 REASONS = ("keep_out", "abandoned", "skipped_line", "unflown")
+MAPPED_SHARE_OF_REACHABLE = 0.97
+"""The flown-coverage goal per area: an area is ``mapped`` when its flown swaths cover this share of the
+ground the fleet can reach (the run report's ledger); ground beside an obstacle worth more than the rest
+(``1 -`` this) of an area is worth a ring survey whatever it costs (``companion.rings.ring_needed``)."""
 """Why ground is unmapped, in the order a cell takes them: ``keep_out`` (no capable vehicle's swath can
 reach it while keeping its ``R^s`` round a known obstacle), ``abandoned`` (its area's task was
 abandoned), ``skipped_line`` (under a planned mapping line of the area that was not flown over it),

@@ -128,7 +128,15 @@ from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.lost import band_block, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
-from companion.rings import RingParams, over_deadline, own_view, ring_task
+from companion.rings import (
+    RingParams,
+    over_deadline,
+    own_view,
+    ring_area_id,
+    ring_needed,
+    ring_reach_m,
+    ring_task,
+)
 
 # a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
 # the two radio ranges (a margin for flying off the plan between two broadcasts)
@@ -509,6 +517,7 @@ class Agent:
         self.corrector = Corrector(vehicle, self.params.correction_params)
         self.areas: dict[str, Area] = {}  # Agent.know_areas: the areas ring surveys are started for
         self._fleet_finish_s = plan.flight_time_s  # the pre-plan's makespan once know_fleet is called
+        self._ring_needs: dict[str, bool] = {}  # ring -> its area needs it (companion.rings.ring_needed)
         self._ring_deadlines: dict[str, float] = {}  # optional task -> the deadline it was worth flying by
         self._views: dict[str, tuple[TaskInfo, TaskInfo]] = {}  # task -> (as told, as this vehicle flies it)
         self._relaid: set[tuple[str, frozenset[str]]] = set()  # (area, obstacles known) already weighed
@@ -585,6 +594,8 @@ class Agent:
     def _ring_worth(self, task: TaskInfo, bid: Bid) -> Bid:
         """``bid`` for optional ``task`` against its deadline (:meth:`deadline_s`); a bid found worth
         flying latches that deadline for the task."""
+        if self._ring_is_needed(task):
+            return bid
         deadline = self.deadline_s(task.task_id)
         out = over_deadline(task, bid, deadline)
         if task.optional and out.able:
@@ -682,6 +693,8 @@ class Agent:
             too_late = self._orbit_too_late(view, self.flown_s + self.plan.remaining_time_s(self._progress))
             if too_late is not None:
                 return too_late
+        if view.task_id not in self.plan.point_tasks and self._ring_nearer_peer(view) is not None:
+            return unable("reach", self.flown_s + self.plan.remaining_time_s(self._progress))
         return self._ring_worth(view, self._valuation(view))
 
     def _orbit_too_late(self, task: TaskInfo, plan_s: float) -> Bid | None:
@@ -689,8 +702,40 @@ class Agent:
         flight, already ends after :meth:`deadline_s`: a whole lap's entry pose is its exit pose, so no
         leg gets shorter and the orbit's time is a lower bound of ``E`` (most vehicles, most of the
         time, need cost no leg to say no). None if it might fit."""
-        if task.optional and plan_s + task.survey_time_s > self.deadline_s(task.task_id):
+        if (task.optional and plan_s + task.survey_time_s > self.deadline_s(task.task_id)
+                and not self._ring_is_needed(task)):
             return unable("deadline", plan_s)
+        return None
+
+    def _ring_is_needed(self, task: TaskInfo) -> bool:
+        """Ring ``task``'s area needs it to count as mapped (``companion.rings.ring_needed``), and
+        ``rings.needed_past_deadline``: worth flying past the deadline."""
+        if not (task.optional and self.params.rings.needed_past_deadline):
+            return False
+        hit = self._ring_needs.get(task.task_id)
+        if hit is None:
+            aid = ring_area_id(task.task_id, self.areas)
+            hit = self._ring_needs[task.task_id] = ring_needed(task, self.areas.get(aid) if aid else None)
+        return hit
+
+    def _ring_nearer_peer(self, task: TaskInfo) -> str | None:
+        """A peer in radio reach, not lost and not seen unable to fly ring ``task``, that can map its
+        area and whose ring's swath reaches more than ``rings.reach_tolerance_m`` nearer the obstacle
+        than this vehicle's (``companion.rings.ring_reach_m``): the ring is that peer's to fly."""
+        aid = ring_area_id(task.task_id, self.areas)
+        area = self.areas.get(aid) if aid else None
+        if area is None or task.keep_clear_m <= 0.0:
+            return None
+        rp = self.params.rings
+        mine = ring_reach_m(task, self.vehicle, rp.clearance_m)
+        unable_ = self.auction.unable_holders(task.task_id)
+        for pid in sorted(self.peers):
+            v = self.peers[pid].vehicle
+            if (pid in self.lost_peers or pid in unable_ or not area.mappable_by(v)
+                    or not self.in_contact(pid)):
+                continue
+            if ring_reach_m(task, v, rp.clearance_m) < mine - rp.reach_tolerance_m:
+                return pid
         return None
 
     def _valuation(self, task: TaskInfo) -> Bid:

@@ -20,12 +20,15 @@ Pure functions; the agent calls them (``Agent.correct_trajectory``, ``Agent.valu
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
+import shapely
 from msgspec.structs import replace
 
 from common.agent_io import SeenObstacle
 from common.coverage import polygon_distance_m
+from common.gaps import MAPPED_SHARE_OF_REACHABLE
 from common.messages import TaskInfo
 from common.plan import orbit_radius_m
 from common.types import Area, Vehicle
@@ -46,9 +49,14 @@ class RingParams:
     # a ring is worth flying only if the vehicle still finishes by the fleet's expected finish: the
     # latest of the pre-plan's flight times x (1 + this) and the neighbours' announced ones
     deadline_slack: float = 0.0
+    # a ring its area needs to count as mapped (ring_needed) is worth flying past that deadline
+    needed_past_deadline: bool = True
+    # a vehicle whose ring's swath reaches more than this much farther from the obstacle than that of a
+    # capable peer in radio reach (that has not said it cannot fly it) leaves the ring to that peer
+    reach_tolerance_m: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("min_uncovered_m", "clearance_m", "deadline_slack"):
+        for name in ("min_uncovered_m", "clearance_m", "deadline_slack", "reach_tolerance_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ring {name}: must be >= 0, got {value}")
@@ -68,6 +76,39 @@ def ring_radius_m(task: TaskInfo, vehicle: Vehicle, clearance_m: float) -> float
     if task.keep_clear_m > 0.0:
         return float(task.keep_clear_m + vehicle.safety_radius_m + clearance_m)
     return float(task.survey_radius_m)
+
+
+def ring_area_id(task_id: str, area_ids: Iterable[str]) -> str | None:
+    """The area a ring survey is for (its id is :func:`ring_task_id` of it), None if none is."""
+    hits = [a for a in area_ids if task_id.startswith(f"ring-{a}-")]
+    return max(hits, key=len) if hits else None
+
+
+def ring_share(task: TaskInfo, area: Area) -> float:
+    """How much of ``area`` (its polygon less holes) lies within the discoverer's ring radius of the
+    obstacle (``survey_radius_m``: its ``R^s`` + the clearance beyond the obstacle's surface): the
+    ground a detour round the obstacle cannot map, an estimate every vehicle makes alike."""
+    ground = shapely.Polygon(area.polygon_m, area.holes_m)
+    if ground.area <= 0.0:
+        return 0.0
+    disc = shapely.Point(task.position_m[0], task.position_m[1]).buffer(task.survey_radius_m, quad_segs=16)
+    return float(ground.intersection(disc).area / ground.area)
+
+
+def ring_needed(task: TaskInfo, area: Area | None) -> bool:
+    """A ring survey ``area`` needs to count as mapped: the ground beside its obstacle
+    (:func:`ring_share`) is more than ``1 -`` ``MAPPED_SHARE_OF_REACHABLE`` of the area. Such a ring is
+    worth flying even if it makes the mission longer (no deadline, :func:`over_deadline`)."""
+    if area is None or task.keep_clear_m <= 0.0:
+        return False
+    return ring_share(task, area) > 1.0 - MAPPED_SHARE_OF_REACHABLE
+
+
+def ring_reach_m(task: TaskInfo, vehicle: Vehicle, clearance_m: float) -> float:
+    """How near the obstacle's axis the swath of ``vehicle``'s ring reaches: its orbit (at least its
+    turn radius) less half its swath."""
+    radius = orbit_radius_m(vehicle, ring_radius_m(task, vehicle, clearance_m))
+    return max(0.0, radius - 0.5 * vehicle.swath_width_m)
 
 
 def own_view(task: TaskInfo, vehicle: Vehicle, speed_m_s: float, clearance_m: float) -> TaskInfo:

@@ -76,7 +76,7 @@ from common.coverage import (
     reachable_fractions,
 )
 from common.fileio import write_atomic
-from common.gaps import GAP_MIN_AREA_M2, REASONS, gap_entry, gap_polygons
+from common.gaps import GAP_MIN_AREA_M2, MAPPED_SHARE_OF_REACHABLE, REASONS, gap_entry, gap_polygons
 from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
@@ -442,8 +442,7 @@ LEDGER_TERMINAL = {
 """Each task kind's terminal states; a task in none of them at the end is ``dropped``."""
 _FINISH_TOLERANCE_M = 10.0  # companion.agent.AgentParams.finish_tolerance_m
 # An area whose flyer stopped before its plan's end (out of endurance, recalled) is still ``mapped`` when the
-# flown swaths cover this share of the ground the fleet can reach: the flown-coverage goal per area.
-MAPPED_SHARE_OF_REACHABLE = 0.97
+# flown swaths cover MAPPED_SHARE_OF_REACHABLE (common.gaps) of the ground the fleet can reach.
 LEDGER_STATES = ("mapped", "measured", "surveyed", "abandoned", "unmeasurable", "unfound", "dropped")
 # which reason names a key target's (or ring's) failure when the capable vehicles gave several
 _REASON_RANK = ("obstructed", "keep_out", "beyond_endurance", "watchdog", "plan_error", "recalled",

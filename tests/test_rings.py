@@ -18,7 +18,17 @@ from common.types import Area
 from common.valuation import Bid
 from companion.agent import Agent, AgentParams
 from companion.correction import CorrectionParams, rejoin_candidates
-from companion.rings import RingParams, over_deadline, own_view, ring_task
+from companion.fleet import Peer
+from companion.rings import (
+    RingParams,
+    over_deadline,
+    own_view,
+    ring_area_id,
+    ring_needed,
+    ring_reach_m,
+    ring_share,
+    ring_task,
+)
 
 SQUARE = ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0))
 AREA = Area("A1", SQUARE, 110.0, frozenset({"rgb"}))
@@ -216,3 +226,72 @@ def test_a_ring_is_started_for_the_vehicles_area_nearest_the_obstacle() -> None:
     assert agent.auction.known_tasks() == ["ring-A1-O1"]
     agent._start_ring(TOWER.id, 10.0, "A1")  # too little left unmapped: nothing more
     assert agent.auction.known_tasks() == ["ring-A1-O1"]
+
+
+BIG = Area("A-big", ((-1800.0, -1800.0), (2200.0, -1800.0), (2200.0, 2200.0), (-1800.0, 2200.0)), 110.0,
+           frozenset({"rgb"}))
+
+
+def test_a_ring_is_needed_when_the_ground_beside_its_obstacle_is_more_than_an_areas_allowance() -> None:
+    """An area counts as mapped at 0.97 of its reachable ground: a tower whose ring disc holds more than
+    3 % of the area (the 400 m square: 16 %) needs its ring flown whatever it costs; the same tower in a
+    4 km square (0.2 %) does not, and neither does a key target."""
+    info = _ring()
+    assert ring_share(info, AREA) == pytest.approx(math.pi * 90.0**2 / 400.0**2, rel=0.01)
+    assert ring_needed(info, AREA)
+    big = replace(info, task_id="ring-A-big-O1")
+    assert ring_share(big, BIG) < 0.03 and not ring_needed(big, BIG)
+    assert not ring_needed(info, None)
+    key = TaskInfo("K1", (200.0, 200.0, 110.0), frozenset({"rgb"}), 90.0, 30.0, "U1", 0.0)
+    assert not ring_needed(key, AREA)
+    # the ring's area is read from its id, the longest area id that prefixes it
+    assert ring_area_id("ring-A-big-O1", ["A", "A-big"]) == "A-big"
+    assert ring_area_id("ring-A1-O1", ["A1", "A10"]) == "A1"
+    assert ring_area_id("ring-A9-O1", ["A1"]) is None
+
+
+def test_a_needed_ring_is_bid_for_past_the_fleets_expected_finish_an_optional_one_is_not() -> None:
+    v = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
+    _, plan = world([v], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA, BIG])
+    agent = Agent(v, plan.vehicles["U1"], params=AgentParams())
+    agent.know_areas([AREA, BIG])
+    needed = _ring()
+    bid = agent.valuation(needed)
+    assert bid.able and bid.total_s > agent.deadline_s()  # past the deadline, and worth it
+    minor = replace(needed, task_id="ring-A-big-O1")
+    assert agent.valuation(minor).reason == "deadline"
+    off = Agent(v, plan.vehicles["U1"], params=AgentParams(rings=RingParams(needed_past_deadline=False)))
+    off.know_areas([AREA, BIG])
+    assert off.valuation(needed).reason == "deadline"
+
+
+def test_a_ring_is_left_to_a_peer_in_reach_whose_ring_maps_nearer_the_obstacle() -> None:
+    """A fixed wing's ring is at least its turn radius (95 m, swath from 45 m of the axis); a
+    multirotor's at 20 + 30 + 10 m (swath from 30 m). While such a multirotor is in radio reach, not
+    lost and not seen unable to fly the ring, the fixed wing bids +inf (reason ``reach``), so the ring
+    goes to the airframe that maps the ground beside the tower; otherwise it bids as before."""
+    fw = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
+    mr = multirotor("U2", (0.0, -700.0, 110.0), 90.0)
+    _, plan = world([fw, mr], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA])
+    agent = Agent(fw, plan.vehicles["U1"], params=AgentParams())
+    agent.know_areas([AREA])
+    agent.know_fleet([Peer(fw, plan.vehicles["U1"]), Peer(mr, plan.vehicles["U2"])])
+    info = _ring()
+    rp = RingParams()
+    near, far = (ring_reach_m(info, v, rp.clearance_m) for v in (mr, fw))
+    assert near < far - rp.reach_tolerance_m
+    assert agent.valuation(info).able  # U2 not heard: out of reach
+    agent._heard_at["U2"] = agent._now
+    bid = agent.valuation(info)
+    assert not bid.able and bid.reason == "reach"
+    agent.auction._unable.setdefault(info.task_id, set()).add("U2")  # U2 said it cannot
+    assert agent.valuation(info).able
+    agent.auction._unable.clear()
+    agent.lost_peers["U2"] = agent._now
+    assert agent.valuation(info).able
+    # the multirotor itself, with the fixed wing in reach, bids
+    other = Agent(mr, plan.vehicles["U2"], params=AgentParams())
+    other.know_areas([AREA])
+    other.know_fleet([Peer(fw, plan.vehicles["U1"]), Peer(mr, plan.vehicles["U2"])])
+    other._heard_at["U1"] = other._now
+    assert other.valuation(info).reason != "reach"
