@@ -719,9 +719,10 @@ class Agent:
         return hit
 
     def _ring_nearer_peer(self, task: TaskInfo) -> str | None:
-        """A peer in radio reach, not lost and not seen unable to fly ring ``task``, that can map its
-        area and whose ring's swath reaches more than ``rings.reach_tolerance_m`` nearer the obstacle
-        than this vehicle's (``companion.rings.ring_reach_m``): the ring is that peer's to fly."""
+        """A peer not lost and not seen unable to fly ring ``task``, in radio reach or the ring found
+        less than ``rings.reach_wait_s`` ago, that can map its area and whose ring's swath reaches more
+        than ``rings.reach_tolerance_m`` nearer the obstacle than this vehicle's
+        (``companion.rings.ring_reach_m``): the ring is that peer's to fly."""
         aid = ring_area_id(task.task_id, self.areas)
         area = self.areas.get(aid) if aid else None
         if area is None or task.keep_clear_m <= 0.0:
@@ -729,10 +730,11 @@ class Agent:
         rp = self.params.rings
         mine = ring_reach_m(task, self.vehicle, rp.clearance_m)
         unable_ = self.auction.unable_holders(task.task_id)
+        waiting = self._now - task.discovered_at_s < rp.reach_wait_s
         for pid in sorted(self.peers):
             v = self.peers[pid].vehicle
             if (pid in self.lost_peers or pid in unable_ or not area.mappable_by(v)
-                    or not self.in_contact(pid)):
+                    or not (waiting or self.in_contact(pid))):
                 continue
             if ring_reach_m(task, v, rp.clearance_m) < mine - rp.reach_tolerance_m:
                 return pid

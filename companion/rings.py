@@ -52,11 +52,13 @@ class RingParams:
     # a ring its area needs to count as mapped (ring_needed) is worth flying past that deadline
     needed_past_deadline: bool = True
     # a vehicle whose ring's swath reaches more than this much farther from the obstacle than that of a
-    # capable peer in radio reach (that has not said it cannot fly it) leaves the ring to that peer
+    # capable peer (not lost, not seen unable to fly it) leaves the ring to that peer: while the peer is
+    # in radio reach, and for reach_wait_s after the ring was found (the market carries it to the peer)
     reach_tolerance_m: float = 10.0
+    reach_wait_s: float = 300.0
 
     def __post_init__(self) -> None:
-        for name in ("min_uncovered_m", "clearance_m", "deadline_slack", "reach_tolerance_m"):
+        for name in ("min_uncovered_m", "clearance_m", "deadline_slack", "reach_tolerance_m", "reach_wait_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ring {name}: must be >= 0, got {value}")

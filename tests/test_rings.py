@@ -269,7 +269,8 @@ def test_a_ring_is_left_to_a_peer_in_reach_whose_ring_maps_nearer_the_obstacle()
     """A fixed wing's ring is at least its turn radius (95 m, swath from 45 m of the axis); a
     multirotor's at 20 + 30 + 10 m (swath from 30 m). While such a multirotor is in radio reach, not
     lost and not seen unable to fly the ring, the fixed wing bids +inf (reason ``reach``), so the ring
-    goes to the airframe that maps the ground beside the tower; otherwise it bids as before."""
+    goes to the airframe that maps the ground beside the tower, and so it does for ``reach_wait_s`` after
+    the ring was found while the market carries it to that peer; otherwise it bids as before."""
     fw = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
     mr = multirotor("U2", (0.0, -700.0, 110.0), 90.0)
     _, plan = world([fw, mr], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA])
@@ -280,7 +281,10 @@ def test_a_ring_is_left_to_a_peer_in_reach_whose_ring_maps_nearer_the_obstacle()
     rp = RingParams()
     near, far = (ring_reach_m(info, v, rp.clearance_m) for v in (mr, fw))
     assert near < far - rp.reach_tolerance_m
-    assert agent.valuation(info).able  # U2 not heard: out of reach
+    wait = rp.reach_wait_s
+    assert agent.valuation(info).reason == "reach"  # U2 out of reach, the ring just found: U2's to fly
+    agent._now = info.discovered_at_s + wait + 1.0
+    assert agent.valuation(info).able  # U2 still not heard long after: this vehicle flies it
     agent._heard_at["U2"] = agent._now
     bid = agent.valuation(info)
     assert not bid.able and bid.reason == "reach"
