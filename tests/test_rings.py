@@ -168,11 +168,13 @@ def test_a_rejoin_whose_unsafe_stretch_runs_into_an_orbit_does_not_send_the_vehi
     assert np.all(np.diff(cands) > 0)
 
 
-def test_rings_map_what_the_detours_left_in_an_experiment_scenario_without_lengthening_the_mission() -> None:
+def test_rings_map_what_the_detours_left_in_an_experiment_scenario_flown_by_the_nearest_mappers() -> None:
     """safety-s17 of the experiment: the detours round towers in A5 and A10 leave them 0.94 and 0.91
-    mapped; with ring surveys the vehicles with time to spare orbit those towers and the smallest area
-    coverage rises to 0.96 (when written), the makespan unchanged and every ring flown by a vehicle
-    that carries its area's sensor."""
+    mapped; with ring surveys the smallest area coverage rises to 0.96 (when written), every ring flown
+    by a vehicle that carries its area's sensor and whose ring maps within ``reach_tolerance_m`` of the
+    nearest any capable vehicle's does (the multirotors, not the fixed wing that found A10's). The
+    rings these areas need are flown past the fleet's expected finish: the mission is longer (1327 s
+    -> 1510 s when written), bounded by what the rings cost."""
     from experiments.sim_safety import SafetyConfig, safety_scenario
 
     sc, plan = safety_scenario(SafetyConfig(), 17)
@@ -185,14 +187,20 @@ def test_rings_map_what_the_detours_left_in_an_experiment_scenario_without_lengt
     assert len(rings) >= 2
     vehicles = {v.id: v for v in sc.vehicles}
     areas = {a.id: a for a in sc.areas}
+    rp = RingParams()
+    found = {e["id"]: e for e in on_["events"] if e["kind"] == "found_ring"}
     for e in rings:
         area = areas[e["id"].split("-")[1]]
         assert area.mappable_by(vehicles[e["vehicle"]]), e
+        ob = next(o for o in sc.obstacles if o.id == found[e["id"]]["obstacle"])
+        task = replace(_ring(), keep_clear_m=ob.radius_m)
+        reach = {v.id: ring_reach_m(task, v, rp.clearance_m) for v in sc.vehicles if area.mappable_by(v)}
+        assert reach[e["vehicle"]] <= min(reach.values()) + rp.reach_tolerance_m, e
     assert on_["coverage_min"] >= off["coverage_min"] + 0.03
     # no area pays much for another's ring (the ring's flight changes who meets whom later: A1 0.990 ->
     # 0.975 now, through a different detour)
     assert all(on_["areas"][a]["coverage"] >= off["areas"][a]["coverage"] - 0.02 for a in areas)
-    assert on_["makespan_s"] <= off["makespan_s"] * 1.005
+    assert on_["makespan_s"] <= off["makespan_s"] * 1.2
 
 
 def test_a_won_ring_is_flown_at_its_areas_altitude_not_the_transit_one() -> None:
