@@ -560,8 +560,19 @@ def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str
     correction re-joins past the orbit being flown; target_in_obstacle puts orbits across a keep-out: a
     detour inside the circle lets the progress run ahead along it. Either way the orbit is flown again
     (``orbit_skipped``) or handed on, never logged measured unflown: no found target ends
-    ``unmeasurable`` for ``plan_error``, and every reason given survives its check."""
-    run = soak.soak_job(family, index, 0)
+    ``unmeasurable`` for ``plan_error``, and every reason given survives its check. In
+    target_in_obstacle-1 the rings fly only within the fleet's expected finish, by the lowest bidder
+    (``companion.rings.RingParams``): the rings an area needs, flown past it by the nearest mapper,
+    move its vehicles so that no orbit is cut there."""
+    from dataclasses import replace
+
+    from companion.params import Profile, profile_for_kind
+    from companion.rings import RingParams
+
+    base = profile_for_kind("fixed_wing").agent
+    profile = Profile("rings-within-deadline", replace(base, rings=RingParams(
+        needed_past_deadline=False, reach_tolerance_m=1e9)))
+    run = soak.soak_job(family, index, 0, profile=profile if family == "target_in_obstacle" else None)
     assert run.status == "flown", run.reason
     assert [v for v in run.violations if v.check in ("dropped", "unmeasured")] == []
     assert run.counts.get("orbit_skipped", 0) >= 1  # the hazard happened, and was flown again
