@@ -18,6 +18,7 @@ from common.lines import Line
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.types import Area, Obstacle, Region, Scenario, Vehicle
 from companion.correction import CorrectionParams, rejoin_candidates
+from companion.rings import RingParams
 from experiments.sim_safety import factory_for
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult
 from sitl_mock.report import build_report
@@ -446,7 +447,8 @@ def test_a_tower_between_two_close_lines_near_their_ends_costs_the_stretches_by_
     plan, _ = preplan(base, generations=5)
     _, ref = fly(base, plan)
     sc = replace(base, obstacles=(Obstacle("O4", (679.8, 1874.8, 0.0), 19.6, 160.0),))
-    _, rep = fly(sc, plan)
+    # the ring round the tower, which A8 needs, would be flown past the mission's end: not this test's
+    _, rep = fly(sc, plan, rings=RingParams(needed_past_deadline=False))
     assert rep["safety_violations"] == 0
     assert not kinds(rep, "correction_started")  # Dubins paths round it, no optimiser episode
     assert rep["makespan_s"] <= ref["makespan_s"]  # 316 s against 329 s: stretches skipped, none added
@@ -634,8 +636,10 @@ def test_a_fixed_wing_passes_a_tower_on_a_mapping_line_by_a_bump_that_touches_it
     for tangent in (False, True):
         def make(v: Vehicle, vp: VehiclePlan, valuation: str, fleet: str, tangent: bool = tangent) -> Agent:
             # one re-join point, as in the circle's own test: the shapes compared, nothing else
+            # (and no ring round the tower flown past the mission's end, which the area needs)
             cp = CorrectionParams(detour_tangent=tangent, detour_rejoins=(0,))
-            return Agent(v, vp, fleet=fleet, params=AgentParams(valuation=valuation, correction_params=cp))
+            return Agent(v, vp, fleet=fleet, params=AgentParams(
+                valuation=valuation, correction_params=cp, rings=RingParams(needed_past_deadline=False)))
 
         res = FleetSim(sc, plan, agent_factory=make).run()
         rep = build_report(res)
@@ -685,8 +689,9 @@ def test_a_detour_that_would_re_join_just_before_the_plan_passes_the_tower_again
     for rejoins in ((0,), CorrectionParams().detour_rejoins):
         # (the maneuver cuts with the shortest Dubins words only, as when this was written: another
         # word round a tower also spares some of these detours, which would blur what is measured)
+        # (nor rings flown past the mission's end, which its areas need)
         cp = CorrectionParams(detour_rejoins=rejoins, maneuver_cut_words=1)
-        _, rep = fly(sc, plan, correction_params=cp)
+        _, rep = fly(sc, plan, correction_params=cp, rings=RingParams(needed_past_deadline=False))
         assert rep["safety_violations"] == 0
         out[rejoins] = rep
     first, several = out[(0,)], out[CorrectionParams().detour_rejoins]
