@@ -47,6 +47,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from common import keys
 from common.agent_io import (
@@ -124,9 +125,15 @@ from common.valuation import (
     value_insertion,
 )
 from companion.auction import Auction, AuctionParams, Lost, Won
-from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
+from companion.correction import (
+    CorrectionParams,
+    Corrector,
+    departure_conflict,
+    flight_plan,
+    tight_turn_extra_m,
+)
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
-from companion.lost import band_block, segments, unfinished_area_lines
+from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import (
     RingParams,
@@ -221,10 +228,6 @@ class AgentParams:
     watchdog_slack: float = 0.25
     watchdog_margin_s: float = 300.0
     max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
-    # > 0: an orbit left after less than this fraction of its survey time (a detour re-joined past it)
-    # is no measurement: a plan error, and the task is released (the run report counts 95 % on the
-    # circle); 0 (default): any orbit flown to its end counts, and the report's ledger names the miss
-    orbit_min_frac: float = 0.0
     # a plan replacement (a correction's re-join) that leaves a key target's orbit behind before
     # ORBIT_DONE_FRAC of it was flown: the orbit is inserted again ahead (event ``orbit_skipped``), at
     # most this often per task, then the task is released; 0: the skipped orbit counts as flown
@@ -273,8 +276,6 @@ class AgentParams:
                 raise ValueError(f"{name}: must be an integer >= 0, got {value}")
         if self.lost_after_s is not None and not (math.isfinite(self.lost_after_s) and self.lost_after_s > 0):
             raise ValueError(f"lost_after_s: must be > 0 or None, got {self.lost_after_s}")
-        if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
-            raise ValueError(f"orbit_min_frac: must be in [0, 1], got {self.orbit_min_frac}")
         for name in ("sweep_reach_frac", "courier_reach_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 1.0):
@@ -426,6 +427,14 @@ def ledger_reason(reason: str) -> str:
     return _LEDGER_REASONS.get(reason, reason)
 
 
+def _altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
+    """The orbit altitudes ``v`` flies at: its start's and its plan's navigation legs'."""
+    zs = [orbit_altitude_m(v.start_m[2])]
+    if plan is not None:
+        zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
+    return zs
+
+
 @dataclass(frozen=True)
 class _Watch:
     """The watchdog of one point task: taken at ``since_s`` of flight, to be measured within ``budget_s``."""
@@ -438,6 +447,17 @@ class _Watch:
 class _Courier:
     peer: str
     until_s: float  # turn home at this time if nothing was handed over
+    tasks: frozenset[str] = frozenset()  # what it carries: back once none of them is held any more
+
+
+@dataclass
+class _Away:
+    """What a finished, airborne vehicle flies as a path (a courier's leg out, a corrected flight
+    home), tracked like the mission plan so the correction can keep judging it."""
+
+    plan: VehiclePlan
+    progress: Progress
+    home: bool  # it ends above home (the vehicle lands there)
 
 
 class Agent:
@@ -459,6 +479,8 @@ class Agent:
         self._finished = False  # the plan is flown (returning or landed); see ``done``
         self._recalled = False  # a ground-station return: never sent out again
         self._landing = False  # told to land where it is (no flight home to broadcast)
+        self._away: _Away | None = None  # finished and airborne: the path it flies (see _correct_away)
+        self._held_for: str | None = None  # a relaunch waits on the ground for this neighbour to pass
         self.revision = 0
         self.auction = Auction(vehicle.id, self._bid, self.params.auction, seq_source=self._next_seq)
         self.stats = AgentStats()
@@ -478,6 +500,11 @@ class Agent:
         self._events: list[Event] = []
         self._decoder = Decoder()
         self._t0: float | None = None
+        # flight time is what drains the endurance: the time since the first step less the time landed
+        # after a flight (a finished vehicle waiting at home to be sent out again)
+        self._ground_s = 0.0
+        self._flew = False  # airborne at some step
+        self._prev_step_s: float | None = None
         self._now = 0.0
         self._last_now: float | None = None
         self._fix_t: float | None = None  # when the vehicle was last within lost_offset_m of its progress
@@ -513,6 +540,7 @@ class Agent:
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
         self._deferred_info: dict[str, TaskInfo] = {}
         self._courier: _Courier | None = None
+        self._correcting_for: str | None = None  # what the last correction started for (obstacle, peer)
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
         self.areas: dict[str, Area] = {}  # Agent.know_areas: the areas ring surveys are started for
@@ -552,6 +580,11 @@ class Agent:
         self._watch_silence: dict[str, tuple[float, float, bool]] = {}
         self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
+        self._standby_plan: VehiclePlan | None = None
+        self._retake_s = -math.inf  # when the areas of lost members were last offered again
+        self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
+        # entered area take-over -> (its member, found lost at, heard again at): trimmed by its plan
+        self._trim_pending: dict[str, tuple[str, float, float]] = {}
         self._area_locked: set[str] = set()
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
@@ -643,6 +676,17 @@ class Agent:
     def flown_s(self) -> float:
         """Time since the first step (the ``t_c`` of eq. 4)."""
         return 0.0 if self._t0 is None else max(self._now - self._t0, 0.0)
+
+    @property
+    def ground_s(self) -> float:
+        """Of :attr:`flown_s`, the time spent landed after a flight: it counts in the bids (the mission
+        time), not against the endurance (``airborne_s``)."""
+        return min(self._ground_s, self.flown_s)
+
+    @property
+    def airborne_s(self) -> float:
+        """The flight time so far: what the endurance is spent on."""
+        return self.flown_s - self.ground_s
 
     @property
     def completed(self) -> frozenset[str]:
@@ -751,7 +795,8 @@ class Agent:
             except PlanError:
                 return unable("behind")
             total_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s)
+            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s,
+                            ground_s=self.ground_s)
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         orbit_at = self._orbit_at(task)
@@ -761,7 +806,7 @@ class Agent:
         refresh = self.params.valuation_refresh_s
         if refresh <= 0.0:
             return value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams,
-                                   orbit_at=orbit_at)
+                                   orbit_at=orbit_at, ground_s=self.ground_s)
         # E of a leg depends on that leg alone: the legs after the current line are costed once per
         # plan; the leg being flown (its E changes as it is flown) is costed again every ``refresh``
         plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
@@ -784,7 +829,7 @@ class Agent:
                 best_e, best_leg = cur[3], k
         if best_leg is None or not math.isfinite(best_e):
             return unable("no_leg", plan_s)
-        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams)
+        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams, ground_s=self.ground_s)
 
     def _best_ahead(
         self, task: TaskInfo, line: int, orbit_at: OrbitAt | None = None,
@@ -856,7 +901,7 @@ class Agent:
             return too_late
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
         bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams,
-                              orbit_at=self._orbit_at(task))
+                              orbit_at=self._orbit_at(task), ground_s=self.ground_s)
         if bid.reason == "obstructed":
             self._note_unable(task.task_id)
         return self._ring_worth(task, bid)
@@ -925,6 +970,10 @@ class Agent:
             self._urgent = True
             self._plan_changed = False
         self._own = observations.own
+        if self._prev_step_s is not None and self._flew and not observations.own.airborne:
+            self._ground_s += max(self._now - self._prev_step_s, 0.0)
+        self._flew = self._flew or observations.own.airborne
+        self._prev_step_s = self._now
         if self._restored_from is not None:
             t_j, line = self._restored_from
             self._restored_from = None
@@ -974,6 +1023,8 @@ class Agent:
             commands.extend(self.correct_trajectory(self._now, observations))
         elif self.peers and self.params.courier:
             commands.extend(self._courier_step(observations.own))
+        if self._finished:
+            commands.extend(self._correct_away(self._now, observations))
         if self._finished and not self._relaunch_released and self._relaunch_blocked():
             self._relaunch_released = True  # on the ground for good: what it holds goes back to the market
             for tid in sorted(self._held()):
@@ -1010,6 +1061,8 @@ class Agent:
             return cmds
         for kind, ident, data in out.events:
             self._log(kind, ident, **data)
+            if kind == "correction_started":
+                self._correcting_for = ident
             if kind == "detour":
                 self._start_ring(ident, data.get("uncovered_mapping_m"), data.get("task"))
             elif kind == "correction_gave_up":
@@ -1018,7 +1071,75 @@ class Agent:
                 self._start_ring(str(data.get("cause")), data.get("skipped_mapping_m"), data.get("task"))
         if out.plan is None:
             return cmds
-        return [self._fly(out.plan, out.progress)]
+        # an area the replacement leaves out is abandoned for what the correction avoids: a keep-out,
+        # or (a neighbour) a stretch of its lines skipped to keep the separation
+        cause = self._correcting_for
+        why = "skipped_line" if cause is not None and cause in self.peers else "keep_out"
+        return [self._fly(out.plan, out.progress, why)]
+
+    def _departure_held(self, plan: VehiclePlan) -> bool:
+        """A relaunch from the ground waits while a neighbour's predicted track crosses its departure
+        (:func:`companion.correction.departure_conflict`; event ``relaunch_held`` once per neighbour
+        waited for): airborne, it could give way; on the ground it cannot."""
+        own = self._own
+        if not self.params.correction or own is None or own.airborne:
+            return False
+        hit = departure_conflict(self.vehicle, plan, self._now, self.neighbours, self.neighbour_plans,
+                                 self.params.correction_params)
+        if hit is None:
+            self._held_for = None
+            return False
+        if hit[0] != self._held_for:
+            self._held_for = hit[0]
+            self._log("relaunch_held", hit[0], in_s=hit[1])
+        return True
+
+    def _correct_away(self, now: float, observations: Observations) -> list[Command]:
+        """The correction of a finished, airborne vehicle's flight (docs/safety.md "After the mission"):
+        a courier's leg out, or the flight home, which is the autopilot's return-to-launch predicted by
+        :meth:`_return_legs` until a correction replaces it by a path (flown as a ``FollowPath`` that
+        ends above home, where the vehicle lands). Not while told to land, recalled by the operator
+        (the ground station's return is flown as commanded), held or paused."""
+        own = observations.own
+        if (not self.params.correction or self.holding or self.paused is not None or self._landing
+                or self._recalled or not own.airborne or not _finite(own.position_m)):
+            return []
+        away = self._away
+        if away is not None:
+            pa, _ = locate_offset(away.plan, own.position_m, away.progress,
+                                  behind_m=self.params.locate_behind_m, ahead_m=self.params.locate_ahead_m)
+            if away.plan.distance_m(pa) > away.plan.distance_m(away.progress):
+                away.progress = pa
+            if away.plan.remaining_length_m(away.progress) <= self.params.finish_tolerance_m:
+                self._away = None  # flown: a courier loiters there; home: the autopilot's return lands it
+                return [ReturnHome()] if away.home else []
+            plan, progress, home = away.plan, away.progress, away.home
+        elif self._courier is not None:
+            return []  # loitering at the rendezvous
+        else:
+            legs = self._return_legs(own)
+            flight = None if legs is None else flight_plan(self.id, [lg.position_m for lg in legs],
+                                                           self.vehicle.speed_m_s, self.vehicle.start_m)
+            if flight is None:
+                return []
+            plan, progress, home = flight, Progress(0, 0.0), True
+        try:
+            out = self.corrector.step(now, own, plan, progress, list(self.known_obstacles.values()),
+                                      self.neighbours, self.neighbour_plans)
+        except (PlanError, ValueError) as exc:
+            self.stats.plan_errors += 1
+            self._log("correction_error", self.id, error=f"{type(exc).__name__}: {exc}")
+            return []
+        for kind, ident, data in out.events:
+            self._log(kind, ident, **data)
+        if out.plan is None:
+            return []
+        at = out.progress if out.progress is not None else out.plan.normalise(progress)
+        self._away = _Away(out.plan, at, home)
+        self.revision += 1
+        self._last_plan_s = -math.inf  # publish the new flight this step
+        k = self._away.progress.line_index
+        return [FollowPath(out.plan.lines[k:], self.revision)]
 
     def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
         """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
@@ -1036,9 +1157,10 @@ class Agent:
         return FollowPath(self.remaining().plan.lines, self.revision)
 
     def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
-        """Key target orbits that were ahead in ``before`` (at ``before_at``, less than
-        ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves behind its progress
-        (a correction re-joined past the orbit being flown): the stub flown of each becomes navigation,
+        """Point task orbits (key targets and ring surveys) that were ahead in ``before`` (at
+        ``before_at``, less than ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves
+        behind its progress or out (a correction re-joined past the orbit being flown, or past a ring it
+        may skip): the stub flown of each becomes navigation,
         the orbit is inserted again ahead (event ``orbit_skipped``, then ``inserted``), at most
         ``max_orbit_reflies`` times per task; past that, or if it no longer fits, it is released."""
         if self.params.max_orbit_reflies <= 0:
@@ -1048,7 +1170,7 @@ class Agent:
         skipped = []
         for tid in sorted(before.point_tasks - done):
             old = before.task_lines(tid)
-            if len(old) != 1 or old[0] < before_at.line_index or self._optional(tid):
+            if len(old) != 1 or old[0] < before_at.line_index:
                 continue
             k = old[0]
             length = float(before.lines[k].length_m)
@@ -1509,6 +1631,10 @@ class Agent:
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open" or self._barred(tid) is not None:
                 continue
+            if info.area_lines_m is not None:
+                if self._relaunch_area(info):
+                    return True
+                continue
             info = self.own_view(info)
             bid = self._standby_valuation(info)
             if not bid.able or bid.leg_index is None:
@@ -1536,6 +1662,8 @@ class Agent:
                 self._log("plan_error", tid, error=f"{len(new.task_lines(tid))} orbit lines in the relaunch")
                 self._release(tid, "plan_error")
                 continue
+            if self._departure_held(new):
+                return False  # on the ground until the way out is clear; tried again next step
             self._relaunches[tid] += 1
             self._approved = False  # one approval, one relaunch
             self._awaiting.clear()
@@ -1543,6 +1671,7 @@ class Agent:
             self._finished = False
             self._finished_at = None
             self._courier = None
+            self._away = None
             self._was_airborne = False  # the vehicle may still be on the ground this step
             self._progress = Progress(0, 0.0)
             self._fix_t = None
@@ -1561,6 +1690,37 @@ class Agent:
             self._log("relaunch_awaiting_approval", self.id, tasks=sorted(self._awaiting),
                       wait_s=self.params.approval_wait_s)
         return False
+
+    def _standby(self) -> VehiclePlan:
+        """:meth:`standby_plan`, one object (area bids are cached against the plan they price)."""
+        if self._standby_plan is None:
+            self._standby_plan = self.standby_plan()
+        return self._standby_plan
+
+    def _relaunch_area(self, info: TaskInfo) -> bool:
+        """A finished vehicle holding an area task (a lost member's lines) is sent out again for it: its
+        plan becomes ``home -> lines -> home`` (event ``relaunched`` {task_kind: area}). True if it went."""
+        aid = info.task_id
+        if self._flew_own_area(aid):
+            return False
+        extra, block = self._area_cost_of(info, self._standby())
+        if not block or not math.isfinite(extra):
+            return False
+        if self.params.relaunch_needs_approval and not self._approved:
+            self._awaiting.setdefault(aid, self._now)  # on the ground until the ground station says go
+            return False
+        self._relaunches[aid] += 1
+        self._approved = False
+        self._awaiting.clear()
+        self._awaiting_said = False
+        self._finished = False
+        self._finished_at = None
+        self._courier = None
+        self._was_airborne = False
+        self._progress = Progress(0, 0.0)
+        self._fix_t = None
+        self._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=self._relaunches[aid])
+        return self._insert_area_into(info, self._standby())
 
     # ------------------------------------------------------------------------------ task ledger
 
@@ -1594,18 +1754,6 @@ class Agent:
         ring = np.column_stack([x + r * np.cos(a), y + r * np.sin(a), np.full(a.shape, alt)])
         clear = ObstacleSet.of(list(self.known_obstacles.values())).clearance(ring)
         return "obstructed" if float(np.min(clear)) < self.vehicle.safety_radius_m else "plan_error"
-
-    def _orbit_cut_s(self, tid: str) -> tuple[float, float] | None:
-        """``(flown, needed)`` seconds if the orbit of ``tid`` was left after less than
-        ``orbit_min_frac`` of its survey time (a detour that re-joined past it), else None."""
-        info = self.auction.task(tid)
-        if info is None or self.params.orbit_min_frac <= 0.0:
-            return None
-        need = self.own_view(info).survey_time_s
-        flown = self._now - self._started_at.get(tid, self._now)
-        if flown >= self.params.orbit_min_frac * need - self.params.cycle_period_s:
-            return None
-        return flown, need
 
     def _watch_task(self, tid: str, remaining_s: float, extra_s: float) -> None:
         """Start the watchdog of ``tid`` as it is taken (kept while it stays held): its budget is
@@ -1668,8 +1816,28 @@ class Agent:
             return
         now = _areas_ahead(self.plan, self._progress)
         for aid in sorted(was - now - self._area_started - set(self.abandoned_areas)):
-            self.abandoned_areas[aid] = reason
-            self._log("area_abandoned", aid, reason=reason)
+            why = reason
+            if why == "keep_out" and not self._near_keep_out(before, aid):
+                why = "skipped_line"  # passed over by a re-join far ahead: no detour cuts its lines
+            self.abandoned_areas[aid] = why
+            self._log("area_abandoned", aid, reason=why)
+
+    def _near_keep_out(self, plan: VehiclePlan, aid: str) -> bool:
+        """Some mapping line of area ``aid`` in ``plan`` comes within a detour's reach (``R^s`` + two turn
+        radii + the correction's margin) of a known obstacle: a keep-out may be what cut it."""
+        if not self.known_obstacles:
+            return False
+        v = self.vehicle
+        reach_m = v.safety_radius_m + 2.0 * v.turn_radius_m + self.params.correction_params.margin_m
+        obs = self._obstacle_set or ObstacleSet.of(list(self.known_obstacles.values()))
+        for k, ln in enumerate(plan.lines):
+            if ln.kind != "mapping" or ln.task != aid:
+                continue
+            a, b = float(plan.cumulative_m[k]), float(plan.cumulative_m[k + 1])
+            pts = plan.points_at(np.linspace(a, b, max(2, math.ceil((b - a) / self.params.step_m) + 1)))
+            if float(np.min(obs.clearance(pts))) < reach_m:
+                return True
+        return False
 
     def _endurance_low(self, own: OwnState) -> bool:
         """The flight home from here (straight x 1.2, plus a full turn) would leave less than
@@ -1678,7 +1846,7 @@ class Agent:
             return False
         v = self.vehicle
         home_s = (1.2 * math.dist(own.position_m, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-        return self.flown_s + home_s > v.endurance_s - self.params.endurance_margin_s
+        return self.airborne_s + home_s > v.endurance_s - self.params.endurance_margin_s
 
     def _drop_plan(self, reason: str) -> None:
         """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
@@ -1711,17 +1879,36 @@ class Agent:
         return True
 
     def _stuck(self) -> list[TaskInfo]:
-        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance)."""
+        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance, or given
+        back: a released task stays held at ``+inf`` until an able vehicle claims it, and only its
+        holder can grant it, so it is as stuck as any other while no able vehicle hears it)."""
         out = []
         for tid in self.auction.held_tasks():
             info = self.auction.task(tid)
             if (info is None or info.optional or tid in self._completed or tid in self.unmeasurable
                     or self.auction.status(tid) != "open"):
                 continue
-            if tid in self.released:
-                continue  # tried and given back: the market has it, no courier flight for it
             if not self._standby_valuation(info).able:
                 out.append(info)
+        return out
+
+    def _courier_peers(self, stuck: Sequence[TaskInfo]) -> dict[str, set[str]]:
+        """Able peer -> the stuck tasks a courier flight to it would carry: a peer carrying one of a
+        task's sensors, not seen unable to fly it (holding it at ``+inf``), with a safe orbit of it at an
+        altitude it flies (against the obstacles known here), and not in contact: a peer in contact
+        hears the task held at ``+inf`` and claims it if it can (the market hands it over), so one in
+        contact that has not claimed it cannot fly it now."""
+        out: dict[str, set[str]] = {}
+        for info in stuck:
+            unable = self.auction.unable_holders(info.task_id)
+            for p in able_peers(info, self.peers.values()):
+                pid = p.vehicle.id
+                if pid in unable or self.in_contact(pid):
+                    continue
+                zs = _altitudes(p.vehicle, p.preplan)
+                if self.known_obstacles and not self._could_orbit(p.vehicle, zs, info):
+                    continue
+                out.setdefault(pid, set()).add(info.task_id)
         return out
 
     def _courier_step(self, own: OwnState) -> list[Command]:
@@ -1731,9 +1918,10 @@ class Agent:
         stuck = self._stuck()
         c = self._courier
         if c is not None:
-            handed = not stuck
+            handed = not {i.task_id for i in stuck} & c.tasks
             if handed or self._now >= c.until_s:
                 self._courier = None
+                self._away = None
                 self._log("courier_back", c.peer, handed_over=handed)
                 return [ReturnHome()]
             return []
@@ -1741,15 +1929,14 @@ class Agent:
             return []
         if self._now - self._finished_at < self.params.courier_wait_s:
             return []
-        able = {p.vehicle.id: p for info in stuck for p in able_peers(info, self.peers.values())
-                if p.vehicle.id not in self.auction.unable_holders(info.task_id)}
-        if any(self.in_contact(pid) for pid in able):
-            return []  # the market is handing it over
+        if any(self.auction.claimed(i.task_id, self._now) for i in stuck):
+            return []  # an able vehicle in reach has claimed: the market is handing it over
+        able = self._courier_peers(stuck)
         v = self.vehicle
         here: Vec3 = own.position_m if own.airborne else v.start_m
         heading = own.heading_rad if own.airborne else v.start_heading_rad
         options = sorted(
-            (math.dist(here[:2], p.vehicle.start_m[:2]), pid) for pid, p in able.items()
+            (math.dist(here[:2], self.peers[pid].vehicle.start_m[:2]), pid) for pid in able
             if pid not in self._courier_tried
         )
         for _, pid in options:
@@ -1768,14 +1955,15 @@ class Agent:
                 continue
             out_s = line.length_m / v.speed_m_s
             back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-            left_s = v.endurance_s - self.flown_s - self.params.endurance_margin_s - out_s - back_s
+            left_s = v.endurance_s - self.airborne_s - self.params.endurance_margin_s - out_s - back_s
             loiter_s = min(self.params.courier_loiter_s, left_s)
             if loiter_s <= 0.0:
                 self._log("courier_unable", pid, reason="endurance", left_s=left_s)
                 continue
-            self._courier = _Courier(pid, self._now + out_s + loiter_s)
+            self._courier = _Courier(pid, self._now + out_s + loiter_s, frozenset(able[pid]))
+            self._away = _Away(VehiclePlan(self.id, (line,), v.speed_m_s), Progress(0, 0.0), home=False)
             self.revision += 1
-            self._log("courier_out", pid, tasks=[i.task_id for i in stuck], to_m=list(dest),
+            self._log("courier_out", pid, tasks=sorted(able[pid]), to_m=list(dest),
                       loiter_s=loiter_s)
             return [FollowPath((line,), self.revision)]
         return []
@@ -1904,16 +2092,9 @@ class Agent:
         not known: another vehicle may be able)."""
         if info.optional or not self.params.safe_orbits or not self.known_obstacles or not self._fleet_known:
             return True
-
-        def altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
-            zs = [orbit_altitude_m(v.start_m[2])]
-            if plan is not None:
-                zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
-            return zs
-
-        if self._could_orbit(self.vehicle, altitudes(self.vehicle, self.plan), info):
+        if self._could_orbit(self.vehicle, _altitudes(self.vehicle, self.plan), info):
             return True
-        return any(self._could_orbit(p.vehicle, altitudes(p.vehicle, p.preplan), info)
+        return any(self._could_orbit(p.vehicle, _altitudes(p.vehicle, p.preplan), info)
                    for p in self.peers.values())
 
     def _declare_unmeasurable(self, tid: str) -> None:
@@ -2002,6 +2183,7 @@ class Agent:
         return {
             "version": self.JOURNAL_VERSION, "vehicle": self.id, "t_s": float(now),
             "t0_s": self._t0, "revision": self.revision, "seq": self._seq,
+            "ground_s": self._ground_s, "flew": self._flew,
             "plan": vehicle_plan_to_json(self.plan),
             "progress": [self._progress.line_index, self._progress.along_m],
             "finished": self._finished, "recalled": self._recalled, "was_airborne": self._was_airborne,
@@ -2036,6 +2218,8 @@ class Agent:
             t0 = j.get("t0_s")
             agent._t0 = None if t0 is None else float(t0)
             agent._now = float(j["t_s"])
+            agent._ground_s = float(j.get("ground_s", 0.0))
+            agent._flew = bool(j.get("flew", False))
             agent.revision = int(j["revision"]) + 1
             agent._seq = int(j["seq"]) + 1000
             agent._finished = bool(j["finished"])
@@ -2084,22 +2268,65 @@ class Agent:
             self._gone.discard(vehicle_id)
 
     def _where(self, pid: str) -> Sequence[float] | None:
-        """Where ``pid`` said it would be now: its broadcast plan interpolated (None once that plan is
-        older than ``plan_horizon_s`` or should be over: a plan it changed out of reach is not known, and
-        a late vehicle is not home on time), else its last state."""
+        """Where ``pid`` said it would be now: its broadcast plan interpolated (its end, home, once the
+        plan should be over), else its last state; None when the plan is stale (``_plan_stale``)."""
+        track = self._track_of(pid)
+        if track is not None:
+            return [float(np.interp(self._now, track[0], track[1][:, k])) for k in range(3)]
         ps = self.neighbour_plans.get(pid)
-        if ps is not None and ps.legs:
-            ts = [leg.t_s for leg in ps.legs]
-            if self._now - ps.sent_s > self.params.plan_horizon_s or self._now > ts[-1]:
-                return None
-            j = int(np.searchsorted(ts, self._now))
-            if j <= 0:
-                return ps.legs[0].position_m
-            a, b = ps.legs[j - 1], ps.legs[j]
-            f = (self._now - a.t_s) / max(b.t_s - a.t_s, 1e-9)
-            return [pa + f * (pb - pa) for pa, pb in zip(a.position_m, b.position_m, strict=True)]
         st = self.neighbours.get(pid)
-        return None if st is None else st.position_m
+        return None if st is None or (ps is not None and ps.legs) else st.position_m
+
+    def _track_of(self, pid: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """``pid``'s broadcast plan as (times, positions), or None without one, when it is stale, or when
+        anyone heard ``pid`` more than ``plan_period_s`` after it sent it (it has sent a newer one since)."""
+        ps = self.neighbour_plans.get(pid)
+        if ps is None or not ps.legs or self._plan_stale(pid, ps):
+            return None
+        if self._heard_any.get(pid, -math.inf) > ps.sent_s + self.params.plan_period_s + \
+                self.params.contact_timeout_s:
+            return None  # heard (by anyone) since it sent a newer plan this vehicle does not have
+        ts = np.array([leg.t_s for leg in ps.legs], dtype=float)
+        return ts, np.array([leg.position_m for leg in ps.legs], dtype=float).reshape(-1, 3)
+
+    def _plan_stale(self, pid: str, ps: PlanSummary) -> bool:
+        """The market (gossiped multi-hop) says ``pid``'s plan changed since it broadcast ``ps``: it holds
+        a task ``ps`` does not fly (a key target or a lost member's area, won or taken over since), or
+        another vehicle holds or did one ``ps`` flies. Where it is then is not known: its silence proves
+        nothing."""
+        planned = set(ps.tasks)
+        for tid in self.auction.known_tasks():
+            rec = self.auction.record(tid)
+            if rec is None:
+                continue
+            flies = rec.holder == pid and (rec.status == "locked" or (rec.status == "open"
+                                                                        and math.isfinite(rec.price_s)))
+            if flies and tid not in planned:
+                return True
+            if tid in planned and rec.holder != pid and rec.holder is not None:
+                return True
+        return False
+
+    @property
+    def listening_until_s(self) -> float:
+        """Fleet time until which this vehicle should keep listening (and stepping) for a silent member
+        whose last plan ends within its radio reach (home, near this one's): once that plan is over and
+        it is still silent there, it is found lost (``_check_lost``) and what it left is taken over.
+        ``-inf``: none. The simulator runs on until then after every vehicle is home."""
+        after = self.params.lost_after_s
+        if after is None or self._own is None:
+            return -math.inf
+        until = -math.inf
+        for pid, peer in sorted(self.peers.items()):
+            if pid in self.lost_peers or self._now - self._heard_any.get(pid, -math.inf) <= after:
+                continue
+            track = self._track_of(pid)
+            if track is None:
+                continue
+            reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
+            if math.dist(track[1][-1][:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
+                until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
+        return until
 
     def _reporters(self) -> list[tuple[str, PlanSummary]]:
         """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
@@ -2109,17 +2336,32 @@ class Agent:
 
     def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
         """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
-        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges)."""
+        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges) over
+        the whole lateness window: the times its broadcast plan gave from ``now - late`` to ``now``, ``late``
+        the plan's age up to ``lost_after_s`` (a vehicle is at most as late as the time since its plan,
+        and a longer delay comes from a task, which makes the plan stale in the market)."""
         peer = self.peers.get(pid)
         if peer is None:
             return True
-        where = self._where(pid)
-        if where is None:
-            return False  # no telling where it is: its silence proves nothing
+        track = self._track_of(pid)
+        if track is not None:
+            ps = self.neighbour_plans[pid]
+            late = min(max(self._now - ps.sent_s, 0.0), self.params.lost_after_s or 0.0)
+            n = 1 + int(math.ceil(late / self.params.plan_sample_s))
+            times = np.linspace(self._now - late, self._now, n)
+            where = np.stack([np.interp(times, track[0], track[1][:, k]) for k in range(3)], axis=1)
+        else:
+            w = self._where(pid)
+            if w is None:
+                return False  # no telling where it is: its silence proves nothing
+            where = np.array([w], dtype=float)
         for lid, pos in listeners:
             lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
             reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
-            if not math.isfinite(reach) or math.dist(where, pos) <= LOST_REACH_FRAC * reach:
+            if not math.isfinite(reach):
+                return True
+            d = np.linalg.norm(where - np.asarray(pos, dtype=float)[None, :3], axis=1)
+            if float(d.max()) <= LOST_REACH_FRAC * reach:
                 return True
         return False
 
@@ -2138,41 +2380,49 @@ class Agent:
             return
         reporters = self._reporters()
         last: dict[str, float] = dict(self._last_heard)
-        said_lost: set[str] = set()
+        # peer -> the latest a neighbour that holds it lost had heard it: its verdict stands on silence
+        # from then on, so it is void once this vehicle knows the peer was heard later
+        said_lost: dict[str, float] = {}
         for _, ps in reporters:
-            for pid, t in zip(ps.heard or (), ps.heard_s or (), strict=False):
+            table = dict(zip(ps.heard or (), ps.heard_s or (), strict=False))
+            for pid, t in table.items():
                 if pid != self.id and (pid in self.peers or not self._fleet_known):
                     last[pid] = max(last.get(pid, -math.inf), float(t))
-            said_lost.update(ps.lost or ())
+            for pid in ps.lost or ():
+                said_lost[pid] = max(said_lost.get(pid, -math.inf), float(table.get(pid, -math.inf)))
+        self._heard_any = last
         me = [(self.id, self._own.position_m)]
         changed = False
         for pid, t in sorted(last.items()):
             silent = self._now - t
             own_t = self._last_heard.get(pid, -math.inf)
             # (when last heard, since when it has been within reach by its plan while silent, suspect)
+            # the evidence counts from the latest anyone heard it (a sign of life voids what came before)
             watch = self._watch_silence.get(pid)
-            if watch is None or watch[0] != own_t:
-                watch = (own_t, own_t, False)
+            if watch is None or watch[0] != t:
+                watch = (t, t, False)
             if not watch[2] and self._now - own_t > self.params.contact_timeout_s:
                 if not self._expected(pid, me):
-                    watch = (own_t, math.inf, False)  # out of reach: its silence proves nothing (yet)
+                    watch = (t, math.inf, False)  # out of reach: its silence proves nothing (yet)
                 else:
                     since = min(watch[1], self._now)
-                    watch = (own_t, since, self._now - since >= self.params.lost_evidence_s)
+                    watch = (t, since, self._now - since >= self.params.lost_evidence_s)
             self._watch_silence[pid] = watch
             if silent < after:
                 self._split_said.discard(pid)
             if pid in self.lost_peers:
-                if silent < after:
+                # heard again, or heard (by anyone) later than this vehicle found it lost: the verdict
+                # stood on a silence that was not (the other side of a split mesh told of it late)
+                if silent < after or t > self.lost_peers[pid]:
                     since = self.lost_peers.pop(pid)
                     changed = True
                     self._log("member_rejoined", pid, lost_s=self._now - since)
-                    self._give_areas_back(pid)
+                    self._give_areas_back(pid, since)
                 continue
             if silent < after or self._now - own_t < after:
                 continue
             gone = pid in self._gone
-            told = pid in said_lost
+            told = said_lost.get(pid, -math.inf) + self.params.contact_timeout_s >= t
             # two or more peers that fell silent at the same moment (to everyone this vehicle hears
             # from) are on the other side of a split mesh, not lost: a split is waited out
             split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= self.params.split_window_s
@@ -2186,6 +2436,21 @@ class Agent:
                 self.lost_peers[pid] = self._now
                 changed = True
                 self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
+        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
+            owner = self._taken_from(aid)
+            if owner is not None and owner in self.peers and owner not in self.lost_peers:
+                self._give_areas_back(owner)  # won from a taker of a member that is not lost to this one
+        for aid, (pid, lost_s, back_s) in sorted(self._trim_pending.items()):
+            fresh, peer = self.neighbour_plans.get(pid), self.peers.get(pid)
+            if aid in self._completed or peer is None or peer.preplan is None or pid in self.lost_peers:
+                del self._trim_pending[aid]
+            elif fresh is not None and fresh.sent_s > lost_s:  # its first plan since it was found lost
+                del self._trim_pending[aid]
+                if aid in fresh.tasks:
+                    band = unfinished_area_lines(peer.preplan, fresh, self.areas).get(aid, ())
+                    self._trim_area(aid, band, peer.vehicle.swath_width_m)
+                elif fresh.sent_s <= back_s:  # sent before it could hear this one's lock: it flew it all
+                    self._trim_area(aid, (), peer.vehicle.swath_width_m)
         if changed:
             waits: dict[str, float] = {}
             for pid in sorted(self.lost_peers):
@@ -2200,6 +2465,12 @@ class Agent:
                         del self.deferred[tid]  # left to a sweeper now lost: into the market after all
                         self.auction.on_discover(self._deferred_info[tid], self._now)
                         self._log("undeferred", tid, lost=pid)
+        elif self.lost_peers and self._now - self._retake_s >= self.params.plan_period_s:
+            # what a lost member left that nobody took (every survivor unable then: flying home, say)
+            # is offered again: a vehicle that has landed since bids as if sent out again
+            self._retake_s = self._now
+            for pid in sorted(self.lost_peers):
+                self._take_areas(pid, untaken_only=True)
 
     def _plan_done_s(self, pid: str) -> dict[str, float]:
         """Task -> when lost ``pid``'s own last broadcast plan would have it done (its last point on the
@@ -2214,12 +2485,24 @@ class Agent:
                 out[leg.task] = max(out.get(leg.task, -math.inf), leg.t_s + after)
         return out
 
-    def _give_areas_back(self, pid: str) -> None:
-        """``pid`` is heard again: the areas taken over from it that this vehicle has not entered go back
-        to it (their chains abandoned, their lines out of the plan): it still flies them, or has."""
+    def _taken_from(self, aid: str) -> str | None:
+        """The vehicle whose area task ``aid`` is, if it is a take-over (a survivor put it in the market
+        for a member it found lost, not the member's own hand-on), else None."""
+        rec, info = self.auction.record(aid), self.auction.task(aid)
+        if rec is None or info is None or info.area_lines_m is None or info.discovered_by == rec.origin:
+            return None
+        return rec.origin
+
+    def _give_areas_back(self, pid: str, lost_since: float | None = None) -> None:
+        """``pid`` is heard again, or is not lost to this vehicle: the areas taken over from it that this
+        vehicle holds and has not entered go back to it (their chains abandoned, their lines out of the
+        plan): it still flies them, or has. One entered is trimmed to what ``pid``'s first plan since
+        it was found lost (``lost_since``) leaves (``_trim_area``)."""
+        for aid in sorted((self._area_locked & set(self._area_held)) - self._completed):
+            if lost_since is not None and self._taken_from(aid) == pid and aid not in self.preplan.tasks:
+                self._trim_pending[aid] = (pid, lost_since, self._now)
         for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
-            rec = self.auction.record(aid)
-            if rec is None or rec.origin != pid or aid in self.released or aid in self.preplan.tasks:
+            if self._taken_from(aid) != pid or aid in self.released or aid in self.preplan.tasks:
                 continue
             if self.auction.give_up(aid, self._now):
                 self._remove_area(aid)
@@ -2237,13 +2520,16 @@ class Agent:
                         area_lines_m=tuple(float(v) for seg in band for v in seg),
                         area_swath_m=float(swath_m))
 
-    def _take_areas(self, pid: str) -> None:
-        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid."""
+    def _take_areas(self, pid: str, untaken_only: bool = False) -> None:
+        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid
+        (``untaken_only``: only areas of which the market has no chain at all)."""
         peer = self.peers.get(pid)
         if peer is None or peer.preplan is None or not self.areas:
             return
         left = unfinished_area_lines(peer.preplan, self.neighbour_plans.get(pid), self.areas)
         for aid, band in left.items():
+            if untaken_only and self.auction.chains(aid):
+                continue
             info = self._area_task(aid, band, peer.vehicle.swath_width_m, peer.vehicle.speed_m_s)
             if info is not None and self.auction.take_over_area(info, pid, self._now):
                 self._log("area_taken_over", aid, origin=pid, lines=len(band))
@@ -2278,15 +2564,18 @@ class Agent:
         return (aid in self.preplan.tasks and aid in self._area_started and not any(aid in g for g in gone)
                 and aid not in _areas_ahead(self.plan, self._progress))
 
-    def _area_cost_of(self, task: TaskInfo) -> tuple[float, tuple[Line, ...]]:
-        """``(E in s, block)``: the area task's lines for this airframe flown before the way home."""
-        n = len(self.plan.lines)
+    def _area_cost_of(self, task: TaskInfo, base: VehiclePlan | None = None
+                      ) -> tuple[float, tuple[Line, ...]]:
+        """``(E in s, block)``: the area task's lines for this airframe flown before the way home of
+        ``base`` (the plan; a finished vehicle: its standby plan, ``home -> lines -> home``)."""
+        plan = self.plan if base is None else base
+        n = len(plan.lines)
         hit = self._area_cost.get(task.task_id)
-        if hit is not None and hit[0] is self.plan and hit[1] == n:
+        if hit is not None and hit[0] is plan and hit[1] == n:
             return hit[2], hit[3]
         area = self.areas[task.task_id]
-        home = self.plan.lines[-1]
-        q0 = self.plan.line_start_pose(n - 1)
+        home = plan.lines[-1]
+        q0 = plan.line_start_pose(n - 1)
         block = band_block(area, self.vehicle, segments(task.area_lines_m), task.area_swath_m or 0.0, q0)
         extra = math.inf
         if block:
@@ -2296,8 +2585,8 @@ class Agent:
                  [home.end_m[0], home.end_m[1], home.end_heading_rad]]
             legs = dubins2d_length_batch(np.array(a), np.array(b), self.vehicle.turn_radius_m)
             extra_m = float(legs.sum()) + sum(ln.length_m for ln in block) - home.length_m
-            extra = max(extra_m, 0.0) / self.plan.speed_m_s
-        self._area_cost[task.task_id] = (self.plan, n, extra, block)
+            extra = max(extra_m, 0.0) / plan.speed_m_s
+        self._area_cost[task.task_id] = (plan, n, extra, block)
         return extra, block
 
     def _area_valuation(self, task: TaskInfo) -> Bid:
@@ -2315,37 +2604,49 @@ class Agent:
             return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
         if aid in self._area_held or (own and aid not in self.handed_over):
             e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
-            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams,
+                            ground_s=self.ground_s)
+        owner = self._taken_from(aid)
+        if owner is not None and owner != self.id and owner in self.peers and owner not in self.lost_peers:
+            return unable("owner_alive", plan_s)  # taken over from a member this vehicle still counts on
+        if self._finished and self.paused is None and not (self._recalled or self._relaunch_blocked()):
+            extra, _ = self._area_cost_of(task, self._standby())  # sent out again: home -> lines -> home
+            return make_bid(extra, self.flown_s, 0, self.vehicle, self._vparams, ground_s=self.ground_s)
         if self._finished or self.paused is not None:
             return unable("finished")
         if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
             return unable("behind", plan_s)
         extra, _ = self._area_cost_of(task)
-        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams,
+                        ground_s=self.ground_s)
 
     def _insert_area(self, info: TaskInfo) -> bool:
         """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
         way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
+        return self._insert_area_into(info, self.plan)
+
+    def _insert_area_into(self, info: TaskInfo, plan: VehiclePlan) -> bool:
+        """:meth:`_insert_area` before the way home of ``plan`` (the plan, or the standby plan)."""
         aid = info.task_id
-        n = len(self.plan.lines)
-        if aid not in self.areas or self.plan.normalise(self._progress).line_index >= n - 1:
+        n = len(plan.lines)
+        behind = plan is self.plan and plan.normalise(self._progress).line_index >= n - 1
+        if aid not in self.areas or behind:
             return self._release(aid, "plan_error")
-        extra, block = self._area_cost_of(info)
+        extra, block = self._area_cost_of(info, plan)
         if not block or not math.isfinite(extra):
             return self._release(aid, "plan_error")
         step = self.params.step_m
-        home = self.plan.lines[-1]
-        q0 = self.plan.line_start_pose(n - 1)
+        home = plan.lines[-1]
+        q0 = plan.line_start_pose(n - 1)
         first, last = block[0], block[-1]
-        lines = (*self.plan.lines[:n - 1],
+        lines = (*plan.lines[:n - 1],
                  navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle, aid, step),
                  *block,
                  navigation_line((*last.end_m, last.end_heading_rad, 0.0),
                                  (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
-        pitch = (*self.plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
-        before = self.plan.flight_time_s
-        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
-                                   pitch))
+        pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+        before = plan.flight_time_s
+        self._set_plan(VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch))
         self._area_held[aid] = extra
         self._order[aid] = max(self._order.values(), default=0) + 1
         self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
@@ -2380,6 +2681,48 @@ class Agent:
         pitch = (*sp[:start], 0.0, *sp[i1 + 2:])
         self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
                                    pitch))
+        return True
+
+    def _trim_area(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float) -> bool:
+        """Lay what is left ahead of area task ``aid`` again over the strips ``band`` (of a vehicle with
+        swath ``swath_m``) less those this vehicle has flown of it: the member it was taken over from is
+        heard again and has flown the rest meanwhile (a split mesh). Kept only if it is shorter."""
+        span, area = self._area_span(aid), self.areas.get(aid)
+        if span is None or area is None:
+            return False
+        i0, i1 = span
+        k = self.plan.normalise(self._progress).line_index
+        start = max(i0, k + 1)
+        if start > i1 or i1 + 1 >= len(self.plan.lines) or self.plan.lines[i1 + 1].kind != "navigation":
+            return False
+        flown = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
+                 for ln in self.plan.lines[i0:start] if ln.kind == "mapping"]
+        if flown:  # its own strips flown already are not flown again
+            mids = np.array([[0.5 * (a + c), 0.5 * (b + d)] for a, b, c, d in band]).reshape(-1, 2)
+            near = segment_distances(mids, np.array(flown, dtype=float)) <= 0.5 * self.vehicle.swath_width_m
+            band = [seg for seg, n in zip(band, near, strict=True) if not n]
+        prev, out = self.plan.lines[start - 1], self.plan.lines[i1 + 1]
+        step = self.params.step_m
+        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
+        q1 = (*out.end_m, out.end_heading_rad, 0.0)
+        block = band_block(area, self.vehicle, band, swath_m, prev.end_m) if band else ()
+        if block:
+            a, b = block[0], block[-1]
+            new: tuple[Line, ...] = (
+                navigation_line(q0, (*a.start_m, a.start_heading_rad, 0.0), self.vehicle, aid, step), *block,
+                navigation_line((*b.end_m, b.end_heading_rad, 0.0), q1, self.vehicle, out.task, step))
+        else:
+            new = (navigation_line(q0, q1, self.vehicle, out.task, step),)
+        if sum(ln.length_m for ln in new) >= sum(ln.length_m for ln in self.plan.lines[start:i1 + 2]) - 1.0:
+            return False
+        lines = (*self.plan.lines[:start], *new, *self.plan.lines[i1 + 2:])
+        sp = self.plan.start_pitch_rad
+        pitch = (*sp[:start], *(0.0,) * len(new), *sp[i1 + 2:])
+        before = self.plan.flight_time_s
+        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
+                                   pitch))
+        self._log("trimmed", aid, lines=len([ln for ln in block if ln.kind == "mapping"]),
+                  saved_s=before - self.plan.flight_time_s)
         return True
 
     def _remove_area(self, aid: str) -> None:
@@ -2453,14 +2796,6 @@ class Agent:
                 self._started_at[tid] = self._now
                 self._log("started_close_in", tid, orbit_s=self.plan.lines[k].length_m / self.plan.speed_m_s)
             if line > k:
-                cut = self._orbit_cut_s(tid)
-                if cut is not None:  # progress left the orbit long before its time: not a measurement
-                    self.stats.plan_errors += 1
-                    self._log("plan_error", tid, error=f"orbit cut short: {cut[0]:.0f} s of {cut[1]:.0f} s")
-                    self._started.discard(tid)
-                    if not self._release(tid, self._failure_reason(tid)):
-                        self._skip.add(tid)
-                    return self._execute()
                 short = self._orbit_short(tid, k)
                 if short is not None:  # the orbit flown was cut shorter than the survey: fly it again
                     self._refly(tid, short)
@@ -2516,7 +2851,8 @@ class Agent:
         ``plan_chord_tol_m`` of the path (:func:`common.plan.chord_distances`), and every line end
         (expected times at the plan speed from now). A finished vehicle flying home (``own`` airborne)
         broadcasts that flight instead (:meth:`_return_legs`): its plan is flown, but it is still in the
-        air, and neighbours must not take it for one flying straight on."""
+        air, and neighbours must not take it for one flying straight on; one flying a path of its own
+        (a courier's leg, a corrected flight home: :meth:`_correct_away`) broadcasts that path."""
         legs_home = self._return_legs(own)
         if legs_home is not None:
             heard = sorted(self._last_heard.items())
@@ -2525,7 +2861,8 @@ class Agent:
                                heard=tuple(h for h, _ in heard) or None,
                                heard_s=tuple(float(t) for _, t in heard) or None,
                                lost=tuple(sorted(self.lost_peers)) or None)
-        plan, p = self.plan, self._progress
+        away = self._away if self._finished and own is not None and own.airborne else None
+        plan, p = (self.plan, self._progress) if away is None else (away.plan, away.progress)
         prm = self.params
         v = plan.speed_m_s
         d0 = plan.distance_m(p)
@@ -2558,7 +2895,7 @@ class Agent:
         (``common.guidance.pursuit_turn_rate``, the return-to-launch law) until it is there or
         ``plan_horizon_s`` is up, one point every ``plan_fine_s`` turning, every ``plan_sample_s``
         straight. None otherwise (the plan's own points are what it flies)."""
-        if (own is None or not own.airborne or not self._finished or self._landing
+        if (own is None or not own.airborne or not self._finished or self._landing or self._away is not None
                 or self._courier is not None or self.paused is not None or not _finite(own.position_m)):
             return None
         v = self.vehicle

@@ -28,7 +28,9 @@ runs on a fixed time step:
    ``R^p``; what was sensed since an agent's last step is in its next observations.
 
 It stops when every vehicle is back home (landed) and every agent is done (or all have been home for
-``settle_s``), or at ``time_cap_s``. Everything random derives from the seed: a run is deterministic
+``settle_s``), or at ``time_cap_s``; not while an agent still listens for a silent member whose last plan
+ends within its reach (``listening_until_s``, docs/agent.md "Losing a member"). Everything random
+derives from the seed: a run is deterministic
 for a scenario, a plan, a seed and the parameters. :mod:`sitl_mock.report` turns the :class:`SimResult`
 into the run report; ``experiments.runs.simulate`` pre-plans (GA) and runs.
 """
@@ -71,13 +73,19 @@ FloatArray = NDArray[np.float64]
 VALUATIONS = ("global", "marginal")
 
 
+DEFAULT_CAP_ENDURANCES = 2.0
+"""The default time cap, in units of the fleet's longest endurance. An endurance bounds a vehicle's time in
+the air, not the mission's clock: a vehicle that landed at home may be sent out again (a relaunch) long
+after the start, and its flight must not be cut off by the cap."""
+
+
 @dataclass(frozen=True)
 class SimParams:
     """Every knob of a simulated run (defaults are the ones ``comap-sim`` uses)."""
 
     dt_s: float = 0.5
     agent_period_s: float = 1.0
-    time_cap_s: float | None = None  # None: the fleet's longest endurance
+    time_cap_s: float | None = None  # None: DEFAULT_CAP_ENDURANCES x the fleet's longest endurance
     settle_s: float = 30.0  # all home this long: stop even if an agent does not say done
     comm_loss: float = 0.0
     comm_delay_s: float = 0.0
@@ -292,7 +300,8 @@ class FleetSim:
         self.endpoints: list[MemoryEndpoint] = [
             self.bus.endpoint(v.id, v.comm_range_m) for v in self.vehicles
         ]
-        self.cap_s = p.time_cap_s if p.time_cap_s is not None else max(v.endurance_s for v in self.vehicles)
+        self.cap_s = p.time_cap_s if p.time_cap_s is not None else (
+            DEFAULT_CAP_ENDURANCES * max(v.endurance_s for v in self.vehicles))
         self._agent_every = max(1, round(p.agent_period_s / p.dt_s))
         cap_steps = math.ceil(self.cap_s / p.dt_s) + 2
         self._t = np.zeros(cap_steps)
@@ -330,6 +339,7 @@ class FleetSim:
             + [(r.at_s, 1, self.ids.index(r.vehicle), r.after_s) for r in self.faults.restarts])
         self._cut_now: object = None
         self._all_home_since: float | None = None
+        self._listened_s = -math.inf  # the last step an agent was listening for a silent member
         self.finished = False
         self.time_capped = False
         self._record()
@@ -473,9 +483,16 @@ class FleetSim:
             return False
         if self._all_home_since is None:
             self._all_home_since = self.t_s
+        # an agent still listening for a silent member whose last plan ends within its reach (it may
+        # yet find it lost and take over what it left) keeps the run going
+        listening = max((float(getattr(a, "listening_until_s", -math.inf)) for i, a in enumerate(self.agents)
+                         if not self._dead[i]), default=-math.inf)
+        if self.t_s < listening:
+            self._listened_s = self.t_s
+            return False
         if all(bool(a.done) or self._dead[i] for i, a in enumerate(self.agents)) and not self._down:
             return True
-        return self.t_s - self._all_home_since >= self.params.settle_s
+        return self.t_s - max(self._all_home_since, self._listened_s) >= self.params.settle_s
 
     def step(self) -> bool:
         """One ``dt``: agents (on their period), flight, sensing. Returns False once the run is over."""
