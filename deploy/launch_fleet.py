@@ -83,6 +83,9 @@ from sitl_mock.world_zenoh import WorldPublisher
 LAUNCH_DELAY_S = 10.0
 """Wall seconds from starting the companions to the first take-off from a shared launch site (each must
 have started, met its autopilot and uploaded its mission by its slot)."""
+START_WAIT_S = 90.0
+"""Longest wall wait for every companion to be up before the in-process mock's clock starts anyway; each
+companion's own start-up bound (``comap-companion --timeout``) is given this much more."""
 TCP_RETRANSMIT_S = 0.2  # fleet seconds a lost TCP segment is held (Linux's minimum RTO)
 TRACK_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "heading_rad", "pitch_rad", "speed_m_s", "turn_rate_rad_s",
                  "pitch_rate_rad_s", "airborne", "mission_seq")
@@ -147,6 +150,23 @@ def _mission_clock(mock: MockFleet | None, speed_factor: float) -> Callable[[], 
         return mock.sim_time_s - first[0]
 
     return clock
+
+
+def _start_clock(mock: MockFleet, bus: ZenohBus, ids: Sequence[str],
+                 procs: dict[str, subprocess.Popen[bytes]], timeout_s: float | None = None) -> frozenset[str]:
+    """Start the in-process mock's clock once every companion is up: its Zenoh liveliness token is on the
+    mesh (it has read its files, opened its session and is about to wait for its autopilot's heartbeat),
+    or it has exited, or :data:`START_WAIT_S` wall seconds have passed. Until then the mock is silent and
+    its clock reads 0, so no vehicle's time runs while another companion is still importing on a loaded
+    machine. Returns the companions that were up."""
+    deadline = time.monotonic() + (START_WAIT_S if timeout_s is None else timeout_s)
+    while True:
+        up = bus.alive() & frozenset(ids)
+        if all(vid in up or procs[vid].poll() is not None for vid in ids) or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    mock.start()
+    return up
 
 
 def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
@@ -216,7 +236,8 @@ def launch_fleet(
     (network faults, module docstring: the settings and each route's counters; else None).
 
     ``kills``: ``(vehicle, T)``: that companion is killed (SIGKILL, no clean-up) at mission time ``T``
-    (fleet seconds since the companions were started) and, with ``restart_after_s``, started again that
+    (fleet seconds since the companions were started: with the in-process mock, its own clock, which
+    starts once every companion is up) and, with ``restart_after_s``, started again that
     many fleet seconds later with the same command line (it goes on from its ``--state-dir`` journal,
     ``out/state``); ``kills`` in the result says when.
 
@@ -286,6 +307,7 @@ def launch_fleet(
 
     mock: Any = None
     world: Any = None
+    world_bus: ZenohBus | None = None
     sitl: subprocess.Popen[bytes] | None = None
     sitl_log: IO[bytes] | None = None
     gcs: subprocess.Popen[bytes] | None = None
@@ -317,13 +339,20 @@ def launch_fleet(
             bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,), config_file=wcfg,
                                                                     gossip=False if faulty else None),
                            subscriptions=(),
-                           announce=False, watch_liveliness=False, security=world_channel)
-            mock.start()
+                           announce=False, watch_liveliness=True, security=world_channel)
+            world_bus = bus
             world = WorldPublisher(mock, scenario, bus, fleet=fleet).start()
-            say(f"mock autopilots in-process (x{speed_factor:g}), world on {z_world}")
+            say(f"mock autopilots in-process (x{speed_factor:g}, clock held until every companion is up), "
+                f"world on {z_world}")
         earlier = [z_world]
         launch_at: float | None = None
-        if launch_schedule(scenario).shared:
+        if mock is not None:
+            # the mock's clock starts when every companion is up (_start_clock): one take-off time for all,
+            # on the mock's boot clock, so a companion that started slowly does not leave minutes late
+            launch_at = round(launch_delay_s * speed_factor, 1)
+            say(f"every companion takes off at fleet time {launch_at:g} "
+                f"({launch_delay_s:g} s wall after the mock's clock starts; shared sites: at its slot)")
+        elif launch_schedule(scenario).shared:
             # every companion takes off at its slot after one common fleet time (common.launch): far
             # enough ahead for all of them to start, connect and upload first
             now_sim = mock.sim_time_s if mock is not None else (time.monotonic() - t0) * speed_factor
@@ -357,7 +386,8 @@ def launch_fleet(
                     connect.append(f"{proto}/127.0.0.1:{rp}")
                 if vid == ids[0]:
                     proxy.start()
-            extra = [*companion_args, *(["--launch-at", f"{launch_at:g}"] if launch_at is not None else []),
+            extra = [*(["--timeout", f"{START_WAIT_S + 30.0:g}"] if mock is not None else []),
+                     *companion_args, *(["--launch-at", f"{launch_at:g}"] if launch_at is not None else []),
                      *gossip, *mav_key_args]
             cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
                                  connect, speed_factor, fleet, out, valuation, extra,
@@ -371,6 +401,10 @@ def launch_fleet(
                 f"log {out / (vid + '.log')}")
         if gcs is not None:  # the companions ask again until it answers (--plan-timeout)
             wait_serving(gcs, out / "gcs.log")
+        if mock is not None and world_bus is not None:
+            up = _start_clock(mock, world_bus, ids, procs)
+            say(f"mock clock started with {len(up)} of {len(ids)} companions up "
+                f"({time.monotonic() - t0:.1f} s wall after the launch)")
         def fleet_now() -> float:
             return mock.sim_time_s if mock is not None else (time.monotonic() - t0) * speed_factor
 
@@ -378,7 +412,7 @@ def launch_fleet(
             attacker({"fleet": fleet, "endpoints": list(earlier), "keys": None if insecure else keys_dir,
                       "vehicles": list(ids), "gcs": GCS_ID, "out": out, "fleet_now": fleet_now})
 
-        mission0 = fleet_now()
+        mission0 = 0.0 if mock is not None else fleet_now()  # the mock's clock started with the companions up
         pending = sorted(((at, vid) for vid, at in kills), reverse=True)
         restarts: list[tuple[float, str]] = []
         while any(p.poll() is None for p in procs.values()) or restarts:
