@@ -60,9 +60,9 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("faults")
     sc, plan, path, plan_path = write_plan(d, SCENARIO)
     res = fleet_launcher.launch_fleet(
-        str(path), plan_path, d / "out", speed_factor=20.0, timeout_s=300.0, quiet=True,
+        str(path), plan_path, d / "out", speed_factor=10.0, timeout_s=300.0, quiet=True,
         loss=0.2, duplicate=0.05, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"],
-        fault_seed=1, mavlink_signing=True, companion_args=("--allow-relaunch",))
+        fault_seed=1, mavlink_signing=True, companion_args=("--allow-relaunch",), approve_relaunch=True)
     res["_plan"] = plan
     res["_scenario"] = sc
     return res
