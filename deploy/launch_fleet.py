@@ -27,7 +27,9 @@ default each companion reads the plan file.
 
 By default the mock runs in this process (a :class:`sitl_mock.server.MockFleet` thread with the
 :class:`sitl_mock.world_zenoh.WorldPublisher`), so the flown tracks come back in the result;
-``--sitl-process`` runs the ``comap-sitl`` command instead (no tracks then).
+``--sitl-process`` runs the ``comap-sitl`` command instead (no tracks then). The in-process mock's clock
+starts once every companion is up (:func:`_start_clock`) and every companion takes off at one fleet time,
+``launch_delay_s`` wall seconds after that (from a shared launch site: at its slot after it).
 
 The mesh is authenticated (docs/security.md): the launcher makes the run's credentials
 (``comap-gcs keys init`` into ``OUT/keys``, fresh each run) and gives each companion its vehicle's
