@@ -46,9 +46,8 @@ experiment: $(STAMP)
 	$(VENV)/bin/comap-sim table1 --seeds 8 --jobs 2 --output docs/EXPERIMENTS.md
 	$(VENV)/bin/comap-sim safety --scenarios 20 --jobs 2 --output docs/EXPERIMENTS.md
 
-# The live fault-injection tests (pytest -m soak), then adversarial scenarios by family, flown and judged (docs/EXPERIMENTS.md "Soak"; docs/simulator.md).
+# Adversarial scenarios by family, flown and judged (docs/EXPERIMENTS.md "Soak"; docs/simulator.md).
 soak: $(STAMP)
-	$(VENV)/bin/pytest -q -m soak
 	$(VENV)/bin/comap-sim soak --scenarios 500 --jobs 2 --output docs/EXPERIMENTS.md
 
 clean:

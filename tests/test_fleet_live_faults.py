@@ -1,18 +1,19 @@
 """A live fleet through a bad network: four comap-companion processes, real Zenoh, the mock autopilots in
-process, at 20x, with a seeded fault proxy dropping 20 % of every MAVLink datagram between each
+process, at 10x, with a seeded fault proxy dropping 20 % of every MAVLink datagram between each
 companion and its autopilot (and sending 5 % twice), holding 20 % of the Zenoh TCP chunks between
 companions for a retransmission, and a 120 s partition U1,U2 / U3,U4 while the key targets are being
 found. The autopilot links are signed, so every duplicate is a replay to refuse. The companions may
-take a landed vehicle up again for a task it wins (``--allow-relaunch``, as ``make demo`` runs them): an
-upload slowed by the loss can outlast the old mission, and the vehicle holding a new orbit then lands
-before flying it.
+take a landed vehicle up again for a task it wins (``--allow-relaunch``, the launcher approving every
+relaunch as the ground station, as ``make demo`` runs them): an upload slowed by the loss can outlast the
+old mission, and the vehicle holding a new orbit then lands before flying it. 10x, not 20x: on a loaded
+2-core machine four companions stepping 20 times a wall second fell behind their vehicles.
 
-The fleet completes: every companion exits 0 with its mission done and every key target is measured by
-exactly one vehicle. (Areas are not checked line by line here: a partition longer than the member-loss
-timeout makes each side take over the other's areas, and the hand-back can leave a line unflown or fly
-one twice; docs/companion.md.) The faults really happened: about a fifth of the datagrams were
-dropped, duplicates were refused as replays at both ends, the four cross-group links were reset, and
-each side saw the other's vehicles lost and back."""
+The fleet completes: every companion exits 0 with its mission done, every key target is measured by
+exactly one vehicle and no task is completed by two (0 conflicts). (Areas are not checked line by line
+here: a partition longer than the member-loss timeout makes each side take over the other's areas, and
+the hand-back can leave a line unflown or fly one twice; docs/companion.md.) The faults really
+happened: about a fifth of the datagrams were dropped, duplicates were refused as replays at both ends,
+the four cross-group links were reset, and each side saw the other's vehicles lost and back."""
 
 from __future__ import annotations
 
@@ -26,8 +27,7 @@ from live_fleet import write_plan
 
 from deploy import launch_fleet as fleet_launcher
 
-# in make soak, not make test: in one of four runs a key target went unmeasured (docs/companion.md)
-pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.soak, pytest.mark.timeout(400)]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(400)]
 ROOT = Path(__file__).resolve().parents[1]
 PARTITION = (60.0, 180.0)  # mission seconds (since the first take-off)
 GROUPS = ({"U1", "U2"}, {"U3", "U4"})
@@ -90,6 +90,8 @@ def test_every_key_target_is_measured_by_exactly_one_vehicle(run: dict[str, Any]
     holders = {t: [vid for vid, v in run["vehicles"].items() if t in v["summary"]["completed"]]
                for t in TARGETS}
     assert all(len(h) == 1 for h in holders.values()), holders
+    done = Counter(t for v in run["vehicles"].values() for t in v["summary"]["completed"])
+    assert all(n == 1 for n in done.values()), done  # 0 conflicts: no area or target completed by two
 
 
 def test_the_faults_happened(run: dict[str, Any]) -> None:
