@@ -1193,6 +1193,19 @@ class Agent:
                 half = float(cum[k]) + 0.5 * float(self.plan.line_lengths_m[k])
                 if half > s0:
                     limit = min(limit, half)
+        # nor further than the vehicle can have flown since it was last on its plan (out by lost_m at most,
+        # speed x lost_s since, a turn's loop the autopilot may have cut, twice over): a part of the plan
+        # passing near it further on (its way home beside its way into an area) is not where it is
+        speed = max(self.plan.speed_m_s, float(own.speed_m_s))
+        limit = min(limit, s0 + 2.0 * (lost_m + speed * lost_s) + 2.0 * math.pi * self.vehicle.turn_radius_m)
+        # nor past the way into an area inserted in flight (taken over, won) and not yet entered: its lines
+        # were never in the pre-plan's mission, so a vehicle seen beyond them flew the old path while the
+        # new one was uploaded, and the link sends it back to them
+        preplanned = {ln.task for ln in self.preplan.lines if ln.kind == "mapping"}
+        for aid in set(self._area_held) - self._area_started - self._completed - preplanned:
+            span = self._area_span(aid)
+            if span is not None and float(cum[span[0]]) > s0:
+                limit = min(limit, float(cum[span[0]]))
         near_m = self.params.relocate_offset_m
         if near_m is None:
             near_m = 0.5 * self.vehicle.turn_radius_m + 30.0

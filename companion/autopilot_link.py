@@ -392,6 +392,8 @@ class MavlinkAutopilotLink:
         self._set_current: tuple[SetCurrent, int] | None = None  # machine, revision
         self._launch: _Launch | None = None
         self._uploaded: tuple[MissionItem, ...] | None = None
+        # the areas whose mapping lines the autopilot's mission holds (None: not known, e.g. rejoined)
+        self._mission_areas: frozenset[str] | None = None
         self._flown = False  # the vehicle has been airborne (a path uploaded on the ground relaunches it)
         self._last_path_rev = -1  # the newest FollowPath revision commanded
         self._returned_rev = -1  # a ReturnHome came after every path up to this revision
@@ -730,6 +732,8 @@ class MavlinkAutopilotLink:
             res = m.result
             if res is not None and res.ok:
                 self._uploaded = items
+                had_areas = self._mission_areas
+                self._mission_areas = _mapped_areas(cmd.lines)
                 self.stats["uploads_ok"] += 1
                 self.stats["upload_wall_ms_max"] = max(self.stats["upload_wall_ms_max"],
                                                        round(1e3 * (now - job.wall0)))
@@ -738,7 +742,7 @@ class MavlinkAutopilotLink:
                            f"{now - job.wall0:.2f} s wall ({res.elapsed_s:.2f} s exchanging), "
                            f"{res.timeouts} resends")
                 if cmd.revision > 0 and self.airborne():
-                    seq, nav = self._current_for(job, now)
+                    seq, nav = self._current_for(job, now, had_areas)
                     self._note("uploaded", f"rev {cmd.revision}, {len(items)} items, current {seq}")
                     self._set_current = (SetCurrentThrough(seq, nav, **self._kw()), cmd.revision)
                 elif cmd.revision > 0 and self._flown and cmd.revision <= self._returned_rev:
@@ -804,9 +808,11 @@ class MavlinkAutopilotLink:
         if self.airborne() and self.telemetry.flight_mode != "AUTO.MISSION":
             self._want_mode("AUTO.MISSION")
 
-    def _current_for(self, job: _PathJob, now: float) -> tuple[int, int]:
+    def _current_for(self, job: _PathJob, now: float,
+                     had_areas: frozenset[str] | None = None) -> tuple[int, int]:
         """The item to make current once ``job`` is uploaded: where the vehicle is on it now
-        (:func:`seq_at_position`; it flew on during the upload)."""
+        (:func:`seq_at_position`; it flew on during the upload), never past its first orbit or the first
+        line of an area the mission before it did not hold (``had_areas``, :meth:`_first_new_leg`)."""
         pos = self.position_enu()
         if pos is None:
             return first_seq_after_start(job.items)
@@ -814,20 +820,25 @@ class MavlinkAutopilotLink:
         lim = join_limits(self.vehicle, float(job.cmd.lines[0].length_m), elapsed_s,
                           speed_m_s=self.speed_m_s, speed_factor=self.speed_factor)
         return seq_at_position(job.items, self.origin, self.vehicle.home_m[2], pos, reach_m=lim.reach_m,
-                               margin_m=lim.margin_m, last_leg=self._orbit_leg(job),
+                               margin_m=lim.margin_m, last_leg=self._first_new_leg(job, had_areas),
                                max_offset_m=lim.max_offset_m, on_leg_m=lim.on_leg_m)
 
-    def _orbit_leg(self, job: _PathJob) -> int | None:
-        """The leg (as :func:`seq_at_position` counts them) that ends where the path's first orbit
-        starts, if one comes after the first line: a vehicle that flew past it during the upload is sent
-        back to fly it (a key target skipped is never measured; the agent's progress is in the orbit)."""
-        orbit = next((ln for ln in job.cmd.lines[1:] if is_orbit(ln)), None)
-        if orbit is None:
+    def _first_new_leg(self, job: _PathJob, had_areas: frozenset[str] | None) -> int | None:
+        """The leg (as :func:`seq_at_position` counts them) that ends where the path's first orbit starts,
+        or the first mapping line of an area the autopilot's mission before this upload did not hold
+        (``had_areas``; None: not known), whichever comes first after the first line: a vehicle that flew
+        past it during the upload is sent back to fly it. The old mission never had those lines, so the
+        vehicle cannot have flown them meanwhile (a key target skipped is never measured, an area taken
+        over is left unmapped; the agent's progress waits there)."""
+        first = next((ln for ln in job.cmd.lines[1:] if is_orbit(ln) or (
+            had_areas is not None and ln.kind == "mapping" and ln.task is not None
+            and ln.task not in had_areas)), None)
+        if first is None:
             return None
         wps = mission_waypoints_enu(job.items, self.origin, self.vehicle.home_m[2])
         if len(wps) < 2:
             return None
-        d = np.linalg.norm(wps - np.asarray(orbit.start_m, dtype=float), axis=1)
+        d = np.linalg.norm(wps - np.asarray(first.start_m, dtype=float), axis=1)
         j = int(np.argmin(d))
         return j - 1 if d[j] < 1.0 and j >= 1 else None
 
@@ -971,6 +982,9 @@ class MavlinkAutopilotLink:
         self._uploaded = tuple(items)
         self.path_revision = 0
 
+    def _start_areas(self, lines: Sequence[Line]) -> None:
+        self._mission_areas = _mapped_areas(lines)
+
     def start(self, lines: Sequence[Line], options: StartOptions | None = None, *,
               takeoff_at_s: float | None = None) -> float:
         """Upload ``lines`` as the mission, arm, take off to the first line's altitude, wait until
@@ -980,6 +994,7 @@ class MavlinkAutopilotLink:
         the take-off was for its slot (fleet seconds, 0 on time or without a slot)."""
         opt = options or StartOptions()
         self.upload(self.mission_items(lines), opt.timeout_s)
+        self._start_areas(lines)
         late_s = 0.0
         if takeoff_at_s is not None:
             late_s = self.wait_until(takeoff_at_s)
@@ -1032,6 +1047,11 @@ class MavlinkAutopilotLink:
 
     def close(self) -> None:
         self.link.close()
+
+
+def _mapped_areas(lines: Sequence[Line]) -> frozenset[str]:
+    """The areas whose mapping lines ``lines`` hold."""
+    return frozenset(ln.task for ln in lines if ln.kind == "mapping" and ln.task is not None)
 
 
 class _Sleep:

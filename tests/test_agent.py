@@ -529,6 +529,31 @@ def test_progress_is_not_moved_onto_a_leg_the_vehicle_crosses() -> None:
     assert agent.plan.distance_m(agent.progress) - agent.plan.distance_m(before) < 300.0
 
 
+def test_a_vehicle_seen_beside_its_way_home_on_its_way_out_is_not_taken_to_be_going_home() -> None:
+    # the way home runs back beside the way out: a vehicle off its line for a few seconds (a wide turn, a
+    # slow upload) near the way home has not flown the kilometres between; relocating it there would skip
+    # its area and end its mission half an hour early
+    v, plan = east_vehicle()
+    # lost once 100 m off its line (the way home here runs 2 turn radii beside the way out)
+    agent = Agent(v, plan, params=AgentParams(correction=False, lost_offset_m=100.0))
+    t = 0.0
+    for x in np.arange(0.0, 400.0, SPEED):  # on its way out
+        agent.step(t, Observations(OwnState(t, (float(x), 0.0, 100.0), 0.0, 0.0, SPEED)), [])
+        t += 1.0
+    home = agent.plan.lines[-1].points()
+    seg = np.linalg.norm(np.diff(home, axis=0), axis=1)
+    s_m = np.concatenate([[0.0], np.cumsum(seg)])
+    at = np.linspace(0.0, s_m[-1], 400)
+    pts = np.stack([np.interp(at, s_m, home[:, i]) for i in range(3)], axis=1)
+    near = pts[int(np.argmin(np.hypot(pts[:, 0] - 1000.0, pts[:, 1])))]  # on the way home, 1 km out
+    for k in range(10):  # seen on the way home, flying it, for 10 s
+        agent.step(t, Observations(OwnState(t, (float(near[0]) - SPEED * k, float(near[1]), 100.0), math.pi,
+                                            0.0, SPEED)), [])
+        t += 1.0
+    assert "relocated" not in [e.kind for e in agent.pop_events()]
+    assert agent.progress.line_index == 0 and not agent.finished
+
+
 def test_progress_is_not_found_again_past_an_orbit_the_vehicle_skipped() -> None:
     # D1 is won and put into the plan on the way home; at the orbit the autopilot flies straight home
     # instead (the new path was still being uploaded): the orbit must stay unmeasured (the link sends

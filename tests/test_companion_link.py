@@ -3,6 +3,7 @@ frame, FollowPath without stopping, offboard setpoints, RTL, loiter, garbage cou
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 import time
@@ -184,6 +185,40 @@ def test_a_path_laid_from_where_the_vehicle_was_resumes_where_it_is(
     assert math.dist(before, wps[j_before]) < 1.0  # the old target is on the new path
     # the same waypoint, or the next one (reached during the exchange, or a few metres short of it)
     assert j_before <= j_after <= j_before + 1, (before, after, j_before, j_after)
+    assert link.telemetry.flight_mode == "AUTO.MISSION"
+
+
+def test_a_vehicle_past_an_area_its_old_mission_did_not_hold_is_sent_back_to_it(
+    live: tuple[MockFleet, MavlinkAutopilotLink], world: tuple[Scenario, VehiclePlan],
+) -> None:
+    """An area taken over in flight: the new path's lines of it were never in the autopilot's mission, so
+    a vehicle that flew on past their start during the upload did not fly them; the link makes the first
+    of them current (sent back) instead of the item where the vehicle is, as it does for an orbit."""
+    mock, link = live
+    _, vp = world
+    link.start(vp.lines)
+    ap = mock.autopilot("U1")
+    # the same geometry as a new area: its lines are A2's, an area the mission held none of
+    new_lines = [dataclasses.replace(ln, task="A2") if ln.kind == "mapping" else ln for ln in vp.lines]
+    assert new_lines[0].kind != "mapping"  # the way in first, then the area's lines
+    first = next(ln for ln in new_lines if ln.kind == "mapping")
+    new_wps = mission_waypoints_enu(link.mission_items(vp.lines), link.origin)
+    k_first = int(np.argmin(np.linalg.norm(new_wps - np.asarray(first.start_m), axis=1)))
+
+    def past_first() -> bool:  # flying to a waypoint beyond the new area's first line
+        with mock.lock:
+            _, t = _target(ap)
+        return t is not None and bool(np.any(np.linalg.norm(new_wps[k_first + 2:-1] - np.array(t), axis=1)
+                                             < 1.0))
+
+    assert _pump(link, past_first, 60.0)
+    link.apply([FollowPath(new_lines, 1)])
+    assert _pump(link, lambda: link.path_revision == 1)
+    with mock.lock:
+        _, after = _target(ap)
+    assert after is not None
+    j_after = int(np.argmin(np.linalg.norm(new_wps - np.asarray(after), axis=1)))
+    assert j_after <= k_first, (j_after, k_first)  # back to the area's first line, not on from where it is
     assert link.telemetry.flight_mode == "AUTO.MISSION"
 
 

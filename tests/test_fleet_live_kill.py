@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import shapely
 from live_fleet import FLEET_TIMEOUT_S, write_plan
+from scipy.spatial import cKDTree
 
 from deploy import launch_fleet as fleet_launcher
 from deploy.launch_fleet import LAUNCH_DELAY_S
@@ -100,10 +101,8 @@ def _kill_t(res: dict[str, Any]) -> float:
     return float(res["kills"][VICTIM]["at_s"])
 
 
-def _swath(res: dict[str, Any], vid: str, area_id: str, t_from: float, t_to: float,
-           along: tuple[float, float] | None = None) -> shapely.Geometry:
-    """The ground of ``area_id`` under ``vid``'s swath while it flew between two fleet times (``along``: a
-    unit direction: only while it flew that way, within 30 degrees, as it flies a mapping line)."""
+def _swath(res: dict[str, Any], vid: str, area_id: str, t_from: float, t_to: float) -> shapely.Geometry:
+    """The ground of ``area_id`` under ``vid``'s swath while it flew between two fleet times."""
     sc = res["_scenario"]
     area = next(a for a in sc.areas if a.id == area_id)
     poly = shapely.Polygon(area.polygon_m)
@@ -113,25 +112,39 @@ def _swath(res: dict[str, Any], vid: str, area_id: str, t_from: float, t_to: flo
         return shapely.Polygon()
     half = 0.5 * sc.vehicle(vid).swath_width_m
     keep = shapely.contains_xy(poly.buffer(half), rows[:, 1], rows[:, 2])
-    if along is not None:
-        step = np.diff(rows[:, 1:3], axis=0)
-        norm = np.maximum(np.hypot(step[:, 0], step[:, 1]), 1e-9)
-        cos = (step @ np.asarray(along)) / norm
-        keep &= np.concatenate([[False], cos >= np.cos(np.radians(30.0))])
     edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(int), [0]])))
     strips = [shapely.LineString(rows[max(a - 1, 0):b, 1:3]).buffer(half, cap_style="flat")
               for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= 2]
     return shapely.union_all(strips).intersection(poly) if strips else shapely.Polygon()
 
 
-def _mapping_directions(res: dict[str, Any], vid: str, area_id: str) -> list[tuple[float, float]]:
-    """The unit directions of ``vid``'s pre-planned mapping lines over ``area_id``."""
-    out = []
-    for ln in res["_plan"].vehicles[vid].lines:
-        if ln.kind == "mapping" and ln.task == area_id:
-            d = np.asarray(ln.end_m[:2], float) - np.asarray(ln.start_m[:2], float)
-            out.append((float(d[0] / np.hypot(*d)), float(d[1] / np.hypot(*d))))
-    return out
+def _flown_again_m(res: dict[str, Any], vid: str, area_id: str, t_kill: float, t_restart: float) -> tuple[
+        float, float]:
+    """``(metres flown over area_id before the kill, metres of it flown again after the restart)``: a
+    stretch flown again runs along one flown before, in the same direction (within 15 degrees) and within
+    a quarter swath of it, as a mapping line flown a second time does; crossing the area to somewhere
+    else, or flying home along a line the other way, is not flying it again."""
+    sc = res["_scenario"]
+    poly = shapely.Polygon(next(a for a in sc.areas if a.id == area_id).polygon_m)
+    track = np.array(res["tracks"][vid])
+    track = track[track[:, 9] > 0.5]
+
+    def pieces(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # segment midpoints and unit directions
+        mid = 0.5 * (rows[1:, 1:3] + rows[:-1, 1:3])
+        step = np.diff(rows[:, 1:3], axis=0)
+        n = np.hypot(step[:, 0], step[:, 1])
+        ok = (n > 1e-6) & shapely.contains_xy(poly, mid[:, 0], mid[:, 1])
+        return mid[ok], step[ok] / n[ok, None]
+
+    mid0, dir0 = pieces(track[track[:, 0] <= t_kill])
+    mid1, dir1 = pieces(track[track[:, 0] >= t_restart])
+    seg = float(np.median(np.hypot(*np.diff(track[:, 1:3], axis=0).T)))
+    if len(mid0) == 0 or len(mid1) == 0:
+        return len(mid0) * seg, 0.0
+    d, k = cKDTree(mid0).query(mid1)
+    along = np.sum(dir1 * dir0[k], axis=1) > np.cos(np.radians(15.0))
+    again = (d < 0.25 * sc.vehicle(vid).swath_width_m) & along
+    return len(mid0) * seg, float(np.count_nonzero(again)) * seg
 
 
 def _common(res: dict[str, Any], survivors_only: bool) -> None:
@@ -183,13 +196,8 @@ def test_a_restarted_companion_rejoins_without_reflying_mapped_ground(restarted:
     assert "restored" in kinds, kinds
     log = Path(res["vehicles"][VICTIM]["log"]).read_text()
     assert "rejoining from its state journal" in log and log.count("armed, airborne, AUTO.MISSION") == 1
-    # no mapped ground flown again: where U4 flew along one of its mapping lines before the kill, it does
-    # not fly along it again after the restart (its flight home may cross the area: another direction)
-    t_restart = kill["restarted_at_s"]
-    mapped_before = 0.0
-    for along in _mapping_directions(res, VICTIM, "A4"):
-        before = _swath(res, VICTIM, "A4", -np.inf, kill["at_s"], along)
-        again = _swath(res, VICTIM, "A4", t_restart, np.inf, along).intersection(before)
-        mapped_before += before.area
-        assert again.area < 0.1 * max(before.area, 1.0), (along, again.area, before.area)
-    assert mapped_before > 0  # it had mapped some of A4 when it was killed
+    # no mapped ground flown again: where U4 flew over A4 before the kill, it does not fly along that
+    # path again after the restart (it may cross the area on its way to a target, or fly home over it)
+    before_m, again_m = _flown_again_m(res, VICTIM, "A4", kill["at_s"], kill["restarted_at_s"])
+    assert before_m > 200.0  # it had mapped some of A4 when it was killed
+    assert again_m < 0.1 * before_m, (again_m, before_m)
