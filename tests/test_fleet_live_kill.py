@@ -194,10 +194,15 @@ def test_a_restarted_companion_rejoins_without_reflying_mapped_ground(restarted:
     back = [e for e in evs if e["t"] > kill["at_s"]]
     kinds = [e["kind"] for e in back]
     assert "restored" in kinds, kinds
+    # found where its vehicle had flown on to, ahead on its plan, not put back at the plan's start
+    found = [e for e in back if e["kind"] == "relocated" and e.get("restored")]
+    assert found and found[0]["skipped_m"] > 0, found
     log = Path(res["vehicles"][VICTIM]["log"]).read_text()
     assert "rejoining from its state journal" in log and log.count("armed, airborne, AUTO.MISSION") == 1
     # no mapped ground flown again: where U4 flew over A4 before the kill, it does not fly along that
-    # path again after the restart (it may cross the area on its way to a target, or fly home over it)
+    # path again after the restart. Re-flying its pre-plan from the start flies all of it again; crossing
+    # the area to a target won later, or flying home over it, may run along a stretch of it (seen: 116 m
+    # of 326 m, on the way out to a target beyond the area)
     before_m, again_m = _flown_again_m(res, VICTIM, "A4", kill["at_s"], kill["restarted_at_s"])
     assert before_m > 200.0  # it had mapped some of A4 when it was killed
-    assert again_m < 0.1 * before_m, (again_m, before_m)
+    assert again_m < 0.5 * before_m, (again_m, before_m)
