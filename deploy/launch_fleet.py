@@ -83,8 +83,9 @@ from sitl_mock.server import MockFleet, free_udp_block
 from sitl_mock.world_zenoh import WorldPublisher
 
 LAUNCH_DELAY_S = 10.0
-"""Wall seconds from starting the companions to the first take-off from a shared launch site (each must
-have started, met its autopilot and uploaded its mission by its slot)."""
+"""Wall seconds from the start of the in-process mock's clock (with ``--sitl-process``: from starting the
+companions, shared launch sites only) to the first take-off (each companion must have met its autopilot
+and uploaded its mission by then)."""
 START_WAIT_S = 90.0
 """Longest wall wait for every companion to be up before the in-process mock's clock starts anyway; each
 companion's own start-up bound (``comap-companion --timeout``) is given this much more."""
@@ -234,7 +235,8 @@ def launch_fleet(
     target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
-    first take-off given to every companion when vehicles share a launch site; else None), ``faults``
+    first take-off given to every companion: always with the in-process mock, else when vehicles share a
+    launch site; else None), ``faults``
     (network faults, module docstring: the settings and each route's counters; else None).
 
     ``kills``: ``(vehicle, T)``: that companion is killed (SIGKILL, no clean-up) at mission time ``T``
@@ -534,9 +536,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--insecure", action="store_true",
                    help="run every participant unauthenticated (no keys; warned about)")
     p.add_argument("--launch-delay", type=float, default=LAUNCH_DELAY_S, metavar="S",
-                   help="shared launch sites: wall seconds from starting the companions to the first "
-                        "take-off "
-                        f"(default {LAUNCH_DELAY_S:g})")
+                   help="wall seconds from the start of the mock's clock (once every companion is up) to "
+                        "the fleet's take-off; with --sitl-process, from starting the companions, shared "
+                        f"launch sites only (default {LAUNCH_DELAY_S:g})")
     p.add_argument("--plan-over-zenoh", action="store_true",
                    help="serve the plan with comap-gcs serve; companions fetch it from gcs/plan (no --plan)")
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
