@@ -124,7 +124,13 @@ from common.valuation import (
     value_insertion,
 )
 from companion.auction import Auction, AuctionParams, Lost, Won
-from companion.correction import CorrectionParams, Corrector, tight_turn_extra_m
+from companion.correction import (
+    CorrectionParams,
+    Corrector,
+    departure_conflict,
+    flight_plan,
+    tight_turn_extra_m,
+)
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.lost import band_block, segments, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
@@ -213,10 +219,6 @@ class AgentParams:
     watchdog_slack: float = 0.25
     watchdog_margin_s: float = 300.0
     max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
-    # > 0: an orbit left after less than this fraction of its survey time (a detour re-joined past it)
-    # is no measurement: a plan error, and the task is released (the run report counts 95 % on the
-    # circle); 0 (default): any orbit flown to its end counts, and the report's ledger names the miss
-    orbit_min_frac: float = 0.0
     # a plan replacement (a correction's re-join) that leaves a key target's orbit behind before
     # ORBIT_DONE_FRAC of it was flown: the orbit is inserted again ahead (event ``orbit_skipped``), at
     # most this often per task, then the task is released; 0: the skipped orbit counts as flown
@@ -265,8 +267,6 @@ class AgentParams:
                 raise ValueError(f"{name}: must be an integer >= 0, got {value}")
         if self.lost_after_s is not None and not (math.isfinite(self.lost_after_s) and self.lost_after_s > 0):
             raise ValueError(f"lost_after_s: must be > 0 or None, got {self.lost_after_s}")
-        if not (math.isfinite(self.orbit_min_frac) and 0.0 <= self.orbit_min_frac <= 1.0):
-            raise ValueError(f"orbit_min_frac: must be in [0, 1], got {self.orbit_min_frac}")
         for name in ("sweep_reach_frac", "courier_reach_frac"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value <= 1.0):
@@ -418,6 +418,14 @@ def ledger_reason(reason: str) -> str:
     return _LEDGER_REASONS.get(reason, reason)
 
 
+def _altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
+    """The orbit altitudes ``v`` flies at: its start's and its plan's navigation legs'."""
+    zs = [orbit_altitude_m(v.start_m[2])]
+    if plan is not None:
+        zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
+    return zs
+
+
 @dataclass(frozen=True)
 class _Watch:
     """The watchdog of one point task: taken at ``since_s`` of flight, to be measured within ``budget_s``."""
@@ -430,6 +438,17 @@ class _Watch:
 class _Courier:
     peer: str
     until_s: float  # turn home at this time if nothing was handed over
+    tasks: frozenset[str] = frozenset()  # what it carries: back once none of them is held any more
+
+
+@dataclass
+class _Away:
+    """What a finished, airborne vehicle flies as a path (a courier's leg out, a corrected flight
+    home), tracked like the mission plan so the correction can keep judging it."""
+
+    plan: VehiclePlan
+    progress: Progress
+    home: bool  # it ends above home (the vehicle lands there)
 
 
 class Agent:
@@ -451,6 +470,8 @@ class Agent:
         self._finished = False  # the plan is flown (returning or landed); see ``done``
         self._recalled = False  # a ground-station return: never sent out again
         self._landing = False  # told to land where it is (no flight home to broadcast)
+        self._away: _Away | None = None  # finished and airborne: the path it flies (see _correct_away)
+        self._held_for: str | None = None  # a relaunch waits on the ground for this neighbour to pass
         self.revision = 0
         self.auction = Auction(vehicle.id, self._bid, self.params.auction, seq_source=self._next_seq)
         self.stats = AgentStats()
@@ -470,6 +491,11 @@ class Agent:
         self._events: list[Event] = []
         self._decoder = Decoder()
         self._t0: float | None = None
+        # flight time is what drains the endurance: the time since the first step less the time landed
+        # after a flight (a finished vehicle waiting at home to be sent out again)
+        self._ground_s = 0.0
+        self._flew = False  # airborne at some step
+        self._prev_step_s: float | None = None
         self._now = 0.0
         self._last_now: float | None = None
         self._fix_t: float | None = None  # when the vehicle was last within lost_offset_m of its progress
@@ -505,6 +531,7 @@ class Agent:
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
         self._deferred_info: dict[str, TaskInfo] = {}
         self._courier: _Courier | None = None
+        self._correcting_for: str | None = None  # what the last correction started for (obstacle, peer)
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
         self.areas: dict[str, Area] = {}  # Agent.know_areas: the areas ring surveys are started for
@@ -634,6 +661,17 @@ class Agent:
         return 0.0 if self._t0 is None else max(self._now - self._t0, 0.0)
 
     @property
+    def ground_s(self) -> float:
+        """Of :attr:`flown_s`, the time spent landed after a flight: it counts in the bids (the mission
+        time), not against the endurance (``airborne_s``)."""
+        return min(self._ground_s, self.flown_s)
+
+    @property
+    def airborne_s(self) -> float:
+        """The flight time so far: what the endurance is spent on."""
+        return self.flown_s - self.ground_s
+
+    @property
     def completed(self) -> frozenset[str]:
         return frozenset(self._completed)
 
@@ -704,7 +742,8 @@ class Agent:
             except PlanError:
                 return unable("behind")
             total_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s)
+            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s,
+                            ground_s=self.ground_s)
         if not can_sense(self.vehicle, task):
             return unable("sensor")
         orbit_at = self._orbit_at(task)
@@ -714,7 +753,7 @@ class Agent:
         refresh = self.params.valuation_refresh_s
         if refresh <= 0.0:
             return value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams,
-                                   orbit_at=orbit_at)
+                                   orbit_at=orbit_at, ground_s=self.ground_s)
         # E of a leg depends on that leg alone: the legs after the current line are costed once per
         # plan; the leg being flown (its E changes as it is flown) is costed again every ``refresh``
         plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
@@ -737,7 +776,7 @@ class Agent:
                 best_e, best_leg = cur[3], k
         if best_leg is None or not math.isfinite(best_e):
             return unable("no_leg", plan_s)
-        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams)
+        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams, ground_s=self.ground_s)
 
     def _best_ahead(
         self, task: TaskInfo, line: int, orbit_at: OrbitAt | None = None,
@@ -809,7 +848,7 @@ class Agent:
             return too_late
         rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
         bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams,
-                              orbit_at=self._orbit_at(task))
+                              orbit_at=self._orbit_at(task), ground_s=self.ground_s)
         if bid.reason == "obstructed":
             self._note_unable(task.task_id)
         return self._ring_worth(task, bid)
@@ -878,6 +917,10 @@ class Agent:
             self._urgent = True
             self._plan_changed = False
         self._own = observations.own
+        if self._prev_step_s is not None and self._flew and not observations.own.airborne:
+            self._ground_s += max(self._now - self._prev_step_s, 0.0)
+        self._flew = self._flew or observations.own.airborne
+        self._prev_step_s = self._now
         if self._restored_from is not None:
             t_j, line = self._restored_from
             self._restored_from = None
@@ -927,6 +970,8 @@ class Agent:
             commands.extend(self.correct_trajectory(self._now, observations))
         elif self.peers and self.params.courier:
             commands.extend(self._courier_step(observations.own))
+        if self._finished:
+            commands.extend(self._correct_away(self._now, observations))
         if self._finished and not self._relaunch_released and self._relaunch_blocked():
             self._relaunch_released = True  # on the ground for good: what it holds goes back to the market
             for tid in sorted(self._held()):
@@ -963,6 +1008,8 @@ class Agent:
             return cmds
         for kind, ident, data in out.events:
             self._log(kind, ident, **data)
+            if kind == "correction_started":
+                self._correcting_for = ident
             if kind == "detour":
                 self._start_ring(ident, data.get("uncovered_mapping_m"), data.get("task"))
             elif kind == "correction_gave_up":
@@ -971,7 +1018,75 @@ class Agent:
                 self._start_ring(str(data.get("cause")), data.get("skipped_mapping_m"), data.get("task"))
         if out.plan is None:
             return cmds
-        return [self._fly(out.plan, out.progress)]
+        # an area the replacement leaves out is abandoned for what the correction avoids: a keep-out,
+        # or (a neighbour) a stretch of its lines skipped to keep the separation
+        cause = self._correcting_for
+        why = "skipped_line" if cause is not None and cause in self.peers else "keep_out"
+        return [self._fly(out.plan, out.progress, why)]
+
+    def _departure_held(self, plan: VehiclePlan) -> bool:
+        """A relaunch from the ground waits while a neighbour's predicted track crosses its departure
+        (:func:`companion.correction.departure_conflict`; event ``relaunch_held`` once per neighbour
+        waited for): airborne, it could give way; on the ground it cannot."""
+        own = self._own
+        if not self.params.correction or own is None or own.airborne:
+            return False
+        hit = departure_conflict(self.vehicle, plan, self._now, self.neighbours, self.neighbour_plans,
+                                 self.params.correction_params)
+        if hit is None:
+            self._held_for = None
+            return False
+        if hit[0] != self._held_for:
+            self._held_for = hit[0]
+            self._log("relaunch_held", hit[0], in_s=hit[1])
+        return True
+
+    def _correct_away(self, now: float, observations: Observations) -> list[Command]:
+        """The correction of a finished, airborne vehicle's flight (docs/safety.md "After the mission"):
+        a courier's leg out, or the flight home, which is the autopilot's return-to-launch predicted by
+        :meth:`_return_legs` until a correction replaces it by a path (flown as a ``FollowPath`` that
+        ends above home, where the vehicle lands). Not while told to land, recalled by the operator
+        (the ground station's return is flown as commanded), held or paused."""
+        own = observations.own
+        if (not self.params.correction or self.holding or self.paused is not None or self._landing
+                or self._recalled or not own.airborne or not _finite(own.position_m)):
+            return []
+        away = self._away
+        if away is not None:
+            pa, _ = locate_offset(away.plan, own.position_m, away.progress,
+                                  behind_m=self.params.locate_behind_m, ahead_m=self.params.locate_ahead_m)
+            if away.plan.distance_m(pa) > away.plan.distance_m(away.progress):
+                away.progress = pa
+            if away.plan.remaining_length_m(away.progress) <= self.params.finish_tolerance_m:
+                self._away = None  # flown: a courier loiters there; home: the autopilot's return lands it
+                return [ReturnHome()] if away.home else []
+            plan, progress, home = away.plan, away.progress, away.home
+        elif self._courier is not None:
+            return []  # loitering at the rendezvous
+        else:
+            legs = self._return_legs(own)
+            flight = None if legs is None else flight_plan(self.id, [lg.position_m for lg in legs],
+                                                           self.vehicle.speed_m_s, self.vehicle.start_m)
+            if flight is None:
+                return []
+            plan, progress, home = flight, Progress(0, 0.0), True
+        try:
+            out = self.corrector.step(now, own, plan, progress, list(self.known_obstacles.values()),
+                                      self.neighbours, self.neighbour_plans)
+        except (PlanError, ValueError) as exc:
+            self.stats.plan_errors += 1
+            self._log("correction_error", self.id, error=f"{type(exc).__name__}: {exc}")
+            return []
+        for kind, ident, data in out.events:
+            self._log(kind, ident, **data)
+        if out.plan is None:
+            return []
+        at = out.progress if out.progress is not None else out.plan.normalise(progress)
+        self._away = _Away(out.plan, at, home)
+        self.revision += 1
+        self._last_plan_s = -math.inf  # publish the new flight this step
+        k = self._away.progress.line_index
+        return [FollowPath(out.plan.lines[k:], self.revision)]
 
     def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
         """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
@@ -989,9 +1104,10 @@ class Agent:
         return FollowPath(self.remaining().plan.lines, self.revision)
 
     def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
-        """Key target orbits that were ahead in ``before`` (at ``before_at``, less than
-        ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves behind its progress
-        (a correction re-joined past the orbit being flown): the stub flown of each becomes navigation,
+        """Point task orbits (key targets and ring surveys) that were ahead in ``before`` (at
+        ``before_at``, less than ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves
+        behind its progress or out (a correction re-joined past the orbit being flown, or past a ring it
+        may skip): the stub flown of each becomes navigation,
         the orbit is inserted again ahead (event ``orbit_skipped``, then ``inserted``), at most
         ``max_orbit_reflies`` times per task; past that, or if it no longer fits, it is released."""
         if self.params.max_orbit_reflies <= 0:
@@ -1001,7 +1117,7 @@ class Agent:
         skipped = []
         for tid in sorted(before.point_tasks - done):
             old = before.task_lines(tid)
-            if len(old) != 1 or old[0] < before_at.line_index or self._optional(tid):
+            if len(old) != 1 or old[0] < before_at.line_index:
                 continue
             k = old[0]
             length = float(before.lines[k].length_m)
@@ -1502,6 +1618,8 @@ class Agent:
                 self._log("plan_error", tid, error=f"{len(new.task_lines(tid))} orbit lines in the relaunch")
                 self._release(tid, "plan_error")
                 continue
+            if self._departure_held(new):
+                return False  # on the ground until the way out is clear; tried again next step
             self._relaunches[tid] += 1
             self._approved = False  # one approval, one relaunch
             self._awaiting.clear()
@@ -1509,6 +1627,7 @@ class Agent:
             self._finished = False
             self._finished_at = None
             self._courier = None
+            self._away = None
             self._was_airborne = False  # the vehicle may still be on the ground this step
             self._progress = Progress(0, 0.0)
             self._fix_t = None
@@ -1560,18 +1679,6 @@ class Agent:
         ring = np.column_stack([x + r * np.cos(a), y + r * np.sin(a), np.full(a.shape, alt)])
         clear = ObstacleSet.of(list(self.known_obstacles.values())).clearance(ring)
         return "obstructed" if float(np.min(clear)) < self.vehicle.safety_radius_m else "plan_error"
-
-    def _orbit_cut_s(self, tid: str) -> tuple[float, float] | None:
-        """``(flown, needed)`` seconds if the orbit of ``tid`` was left after less than
-        ``orbit_min_frac`` of its survey time (a detour that re-joined past it), else None."""
-        info = self.auction.task(tid)
-        if info is None or self.params.orbit_min_frac <= 0.0:
-            return None
-        need = self.own_view(info).survey_time_s
-        flown = self._now - self._started_at.get(tid, self._now)
-        if flown >= self.params.orbit_min_frac * need - self.params.cycle_period_s:
-            return None
-        return flown, need
 
     def _watch_task(self, tid: str, remaining_s: float, extra_s: float) -> None:
         """Start the watchdog of ``tid`` as it is taken (kept while it stays held): its budget is
@@ -1634,8 +1741,28 @@ class Agent:
             return
         now = _areas_ahead(self.plan, self._progress)
         for aid in sorted(was - now - self._area_started - set(self.abandoned_areas)):
-            self.abandoned_areas[aid] = reason
-            self._log("area_abandoned", aid, reason=reason)
+            why = reason
+            if why == "keep_out" and not self._near_keep_out(before, aid):
+                why = "skipped_line"  # passed over by a re-join far ahead: no detour cuts its lines
+            self.abandoned_areas[aid] = why
+            self._log("area_abandoned", aid, reason=why)
+
+    def _near_keep_out(self, plan: VehiclePlan, aid: str) -> bool:
+        """Some mapping line of area ``aid`` in ``plan`` comes within a detour's reach (``R^s`` + two turn
+        radii + the correction's margin) of a known obstacle: a keep-out may be what cut it."""
+        if not self.known_obstacles:
+            return False
+        v = self.vehicle
+        reach_m = v.safety_radius_m + 2.0 * v.turn_radius_m + self.params.correction_params.margin_m
+        obs = self._obstacle_set or ObstacleSet.of(list(self.known_obstacles.values()))
+        for k, ln in enumerate(plan.lines):
+            if ln.kind != "mapping" or ln.task != aid:
+                continue
+            a, b = float(plan.cumulative_m[k]), float(plan.cumulative_m[k + 1])
+            pts = plan.points_at(np.linspace(a, b, max(2, math.ceil((b - a) / self.params.step_m) + 1)))
+            if float(np.min(obs.clearance(pts))) < reach_m:
+                return True
+        return False
 
     def _endurance_low(self, own: OwnState) -> bool:
         """The flight home from here (straight x 1.2, plus a full turn) would leave less than
@@ -1644,7 +1771,7 @@ class Agent:
             return False
         v = self.vehicle
         home_s = (1.2 * math.dist(own.position_m, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-        return self.flown_s + home_s > v.endurance_s - self.params.endurance_margin_s
+        return self.airborne_s + home_s > v.endurance_s - self.params.endurance_margin_s
 
     def _drop_plan(self, reason: str) -> None:
         """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
@@ -1677,17 +1804,36 @@ class Agent:
         return True
 
     def _stuck(self) -> list[TaskInfo]:
-        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance)."""
+        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance, or given
+        back: a released task stays held at ``+inf`` until an able vehicle claims it, and only its
+        holder can grant it, so it is as stuck as any other while no able vehicle hears it)."""
         out = []
         for tid in self.auction.held_tasks():
             info = self.auction.task(tid)
             if (info is None or info.optional or tid in self._completed or tid in self.unmeasurable
                     or self.auction.status(tid) != "open"):
                 continue
-            if tid in self.released:
-                continue  # tried and given back: the market has it, no courier flight for it
             if not self._standby_valuation(info).able:
                 out.append(info)
+        return out
+
+    def _courier_peers(self, stuck: Sequence[TaskInfo]) -> dict[str, set[str]]:
+        """Able peer -> the stuck tasks a courier flight to it would carry: a peer carrying one of a
+        task's sensors, not seen unable to fly it (holding it at ``+inf``), with a safe orbit of it at an
+        altitude it flies (against the obstacles known here), and not in contact: a peer in contact
+        hears the task held at ``+inf`` and claims it if it can (the market hands it over), so one in
+        contact that has not claimed it cannot fly it now."""
+        out: dict[str, set[str]] = {}
+        for info in stuck:
+            unable = self.auction.unable_holders(info.task_id)
+            for p in able_peers(info, self.peers.values()):
+                pid = p.vehicle.id
+                if pid in unable or self.in_contact(pid):
+                    continue
+                zs = _altitudes(p.vehicle, p.preplan)
+                if self.known_obstacles and not self._could_orbit(p.vehicle, zs, info):
+                    continue
+                out.setdefault(pid, set()).add(info.task_id)
         return out
 
     def _courier_step(self, own: OwnState) -> list[Command]:
@@ -1697,9 +1843,10 @@ class Agent:
         stuck = self._stuck()
         c = self._courier
         if c is not None:
-            handed = not stuck
+            handed = not {i.task_id for i in stuck} & c.tasks
             if handed or self._now >= c.until_s:
                 self._courier = None
+                self._away = None
                 self._log("courier_back", c.peer, handed_over=handed)
                 return [ReturnHome()]
             return []
@@ -1707,15 +1854,14 @@ class Agent:
             return []
         if self._now - self._finished_at < self.params.courier_wait_s:
             return []
-        able = {p.vehicle.id: p for info in stuck for p in able_peers(info, self.peers.values())
-                if p.vehicle.id not in self.auction.unable_holders(info.task_id)}
-        if any(self.in_contact(pid) for pid in able):
-            return []  # the market is handing it over
+        if any(self.auction.claimed(i.task_id, self._now) for i in stuck):
+            return []  # an able vehicle in reach has claimed: the market is handing it over
+        able = self._courier_peers(stuck)
         v = self.vehicle
         here: Vec3 = own.position_m if own.airborne else v.start_m
         heading = own.heading_rad if own.airborne else v.start_heading_rad
         options = sorted(
-            (math.dist(here[:2], p.vehicle.start_m[:2]), pid) for pid, p in able.items()
+            (math.dist(here[:2], self.peers[pid].vehicle.start_m[:2]), pid) for pid in able
             if pid not in self._courier_tried
         )
         for _, pid in options:
@@ -1734,14 +1880,15 @@ class Agent:
                 continue
             out_s = line.length_m / v.speed_m_s
             back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-            left_s = v.endurance_s - self.flown_s - self.params.endurance_margin_s - out_s - back_s
+            left_s = v.endurance_s - self.airborne_s - self.params.endurance_margin_s - out_s - back_s
             loiter_s = min(self.params.courier_loiter_s, left_s)
             if loiter_s <= 0.0:
                 self._log("courier_unable", pid, reason="endurance", left_s=left_s)
                 continue
-            self._courier = _Courier(pid, self._now + out_s + loiter_s)
+            self._courier = _Courier(pid, self._now + out_s + loiter_s, frozenset(able[pid]))
+            self._away = _Away(VehiclePlan(self.id, (line,), v.speed_m_s), Progress(0, 0.0), home=False)
             self.revision += 1
-            self._log("courier_out", pid, tasks=[i.task_id for i in stuck], to_m=list(dest),
+            self._log("courier_out", pid, tasks=sorted(able[pid]), to_m=list(dest),
                       loiter_s=loiter_s)
             return [FollowPath((line,), self.revision)]
         return []
@@ -1870,16 +2017,9 @@ class Agent:
         not known: another vehicle may be able)."""
         if info.optional or not self.params.safe_orbits or not self.known_obstacles or not self._fleet_known:
             return True
-
-        def altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
-            zs = [orbit_altitude_m(v.start_m[2])]
-            if plan is not None:
-                zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
-            return zs
-
-        if self._could_orbit(self.vehicle, altitudes(self.vehicle, self.plan), info):
+        if self._could_orbit(self.vehicle, _altitudes(self.vehicle, self.plan), info):
             return True
-        return any(self._could_orbit(p.vehicle, altitudes(p.vehicle, p.preplan), info)
+        return any(self._could_orbit(p.vehicle, _altitudes(p.vehicle, p.preplan), info)
                    for p in self.peers.values())
 
     def _declare_unmeasurable(self, tid: str) -> None:
@@ -1968,6 +2108,7 @@ class Agent:
         return {
             "version": self.JOURNAL_VERSION, "vehicle": self.id, "t_s": float(now),
             "t0_s": self._t0, "revision": self.revision, "seq": self._seq,
+            "ground_s": self._ground_s, "flew": self._flew,
             "plan": vehicle_plan_to_json(self.plan),
             "progress": [self._progress.line_index, self._progress.along_m],
             "finished": self._finished, "recalled": self._recalled, "was_airborne": self._was_airborne,
@@ -2002,6 +2143,8 @@ class Agent:
             t0 = j.get("t0_s")
             agent._t0 = None if t0 is None else float(t0)
             agent._now = float(j["t_s"])
+            agent._ground_s = float(j.get("ground_s", 0.0))
+            agent._flew = bool(j.get("flew", False))
             agent.revision = int(j["revision"]) + 1
             agent._seq = int(j["seq"]) + 1000
             agent._finished = bool(j["finished"])
@@ -2281,13 +2424,15 @@ class Agent:
             return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
         if aid in self._area_held or (own and aid not in self.handed_over):
             e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
-            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams,
+                            ground_s=self.ground_s)
         if self._finished or self.paused is not None:
             return unable("finished")
         if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
             return unable("behind", plan_s)
         extra, _ = self._area_cost_of(task)
-        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams)
+        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams,
+                        ground_s=self.ground_s)
 
     def _insert_area(self, info: TaskInfo) -> bool:
         """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
@@ -2419,14 +2564,6 @@ class Agent:
                 self._started_at[tid] = self._now
                 self._log("started_close_in", tid, orbit_s=self.plan.lines[k].length_m / self.plan.speed_m_s)
             if line > k:
-                cut = self._orbit_cut_s(tid)
-                if cut is not None:  # progress left the orbit long before its time: not a measurement
-                    self.stats.plan_errors += 1
-                    self._log("plan_error", tid, error=f"orbit cut short: {cut[0]:.0f} s of {cut[1]:.0f} s")
-                    self._started.discard(tid)
-                    if not self._release(tid, self._failure_reason(tid)):
-                        self._skip.add(tid)
-                    return self._execute()
                 short = self._orbit_short(tid, k)
                 if short is not None:  # the orbit flown was cut shorter than the survey: fly it again
                     self._refly(tid, short)
@@ -2482,7 +2619,8 @@ class Agent:
         ``plan_chord_tol_m`` of the path (:func:`common.plan.chord_distances`), and every line end
         (expected times at the plan speed from now). A finished vehicle flying home (``own`` airborne)
         broadcasts that flight instead (:meth:`_return_legs`): its plan is flown, but it is still in the
-        air, and neighbours must not take it for one flying straight on."""
+        air, and neighbours must not take it for one flying straight on; one flying a path of its own
+        (a courier's leg, a corrected flight home: :meth:`_correct_away`) broadcasts that path."""
         legs_home = self._return_legs(own)
         if legs_home is not None:
             heard = sorted(self._last_heard.items())
@@ -2491,7 +2629,8 @@ class Agent:
                                heard=tuple(h for h, _ in heard) or None,
                                heard_s=tuple(float(t) for _, t in heard) or None,
                                lost=tuple(sorted(self.lost_peers)) or None)
-        plan, p = self.plan, self._progress
+        away = self._away if self._finished and own is not None and own.airborne else None
+        plan, p = (self.plan, self._progress) if away is None else (away.plan, away.progress)
         prm = self.params
         v = plan.speed_m_s
         d0 = plan.distance_m(p)
@@ -2524,7 +2663,7 @@ class Agent:
         (``common.guidance.pursuit_turn_rate``, the return-to-launch law) until it is there or
         ``plan_horizon_s`` is up, one point every ``plan_fine_s`` turning, every ``plan_sample_s``
         straight. None otherwise (the plan's own points are what it flies)."""
-        if (own is None or not own.airborne or not self._finished or self._landing
+        if (own is None or not own.airborne or not self._finished or self._landing or self._away is not None
                 or self._courier is not None or self.paused is not None or not _finite(own.position_m)):
             return None
         v = self.vehicle

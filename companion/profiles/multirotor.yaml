@@ -1,4 +1,5 @@
-# Parameters of a multirotor airframe's agent, trajectory correction and optimiser.
+# Parameters of a multirotor airframe's agent, trajectory correction and optimiser: the
+# defaults, with the correction's lengths along a line halved for its speed.
 # The format and every key: docs/safety.md "Parameter profiles"; a key left out keeps
 # its default, an unknown one is refused. Pick another with --profile NAME|FILE.
 profile: 1
@@ -64,15 +65,10 @@ agent:
   watchdog_slack: 0.25
   watchdog_margin_s: 300.0
   max_relaunches: 1
-  orbit_min_frac: 0.0
   max_orbit_reflies: 2
   endurance_guard: true
   safe_orbits: true
   orbit:
-    margin_m: 6.0
-    tight_turn_margin_m: 4.0
-    tight_turn_radii: 1.1
-    tight_turn_window_m: 20.0
     extra_clearance_m: 2.0
     sensing_margin_m: 10.0
     n_radii: 12
@@ -112,10 +108,10 @@ correction:
   - 0
   - 5
   - 10
-  skip_slack_m: 40.0
-  skip_growth_m_s: 5.0
+  skip_slack_m: 20.0  # a multirotor flies ~half a fixed wing's speed: the same seconds of line
+  skip_growth_m_s: 2.5  # ... skipped per second of an optimiser episode
   maneuver_cut_step_m: 10.0
-  maneuver_cut_max_m: 300.0
+  maneuver_cut_max_m: 150.0  # ~15 s of line at 10-12 m/s, as 300 m is at 20 m/s
   maneuver_cut_tries: 120
   maneuver_cut_words: 3
   detour_skip_weight: 4.0
@@ -124,6 +120,7 @@ correction:
   react_turn_radii: 1.0
   free_end_heading: true
   hold_fallback: true
+  departure_check_s: 30.0
 rhc:
   horizon_steps: 3
   dt_s: 1.5
