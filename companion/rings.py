@@ -50,7 +50,7 @@ class RingParams:
     # latest of the pre-plan's flight times x (1 + this) and the neighbours' announced ones
     deadline_slack: float = 0.0
     # a ring its area needs to count as mapped (ring_needed) is worth flying past that deadline
-    needed_past_deadline: bool = True
+    needed_past_deadline: bool = False
     # a vehicle whose ring's swath reaches more than this much farther from the obstacle than that of a
     # capable peer (not lost, not seen unable to fly it) leaves the ring to that peer: while the peer is
     # in radio reach, and for reach_wait_s after the ring was found (the market carries it to the peer)

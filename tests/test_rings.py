@@ -179,7 +179,8 @@ def test_rings_map_what_the_detours_left_in_an_experiment_scenario_flown_by_the_
 
     sc, plan = safety_scenario(SafetyConfig(), 17)
     cp = CorrectionParams(neighbour_safety_radius_m=max(v.safety_radius_m for v in sc.vehicles))
-    off, on_ = (fly(sc, plan, correction_params=cp, seed=17, rings=RingParams(enabled=on))[1]
+    off, on_ = (fly(sc, plan, correction_params=cp, seed=17,
+                    rings=RingParams(enabled=on, needed_past_deadline=on))[1]
                 for on in (False, True))
     assert off["safety_violations"] == on_["safety_violations"] == 0
     rings = [e for e in on_["events"] if e["kind"] == "surveyed_ring"]
@@ -261,7 +262,7 @@ def test_a_ring_is_needed_when_the_ground_beside_its_obstacle_is_more_than_an_ar
 def test_a_needed_ring_is_bid_for_past_the_fleets_expected_finish_an_optional_one_is_not() -> None:
     v = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
     _, plan = world([v], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA, BIG])
-    agent = Agent(v, plan.vehicles["U1"], params=AgentParams())
+    agent = Agent(v, plan.vehicles["U1"], params=AgentParams(rings=RingParams(needed_past_deadline=True)))
     agent.know_areas([AREA, BIG])
     needed = _ring()
     bid = agent.valuation(needed)
@@ -282,7 +283,7 @@ def test_a_ring_is_left_to_a_peer_in_reach_whose_ring_maps_nearer_the_obstacle()
     fw = fixed_wing("U1", (0.0, -600.0, 110.0), 90.0)
     mr = multirotor("U2", (0.0, -700.0, 110.0), 90.0)
     _, plan = world([fw, mr], {"U1": [strip("A1", 100.0, 300.0, 100.0, 110.0)]}, [AREA])
-    agent = Agent(fw, plan.vehicles["U1"], params=AgentParams())
+    agent = Agent(fw, plan.vehicles["U1"], params=AgentParams(rings=RingParams(needed_past_deadline=True)))
     agent.know_areas([AREA])
     agent.know_fleet([Peer(fw, plan.vehicles["U1"]), Peer(mr, plan.vehicles["U2"])])
     info = _ring()
@@ -302,7 +303,7 @@ def test_a_ring_is_left_to_a_peer_in_reach_whose_ring_maps_nearer_the_obstacle()
     agent.lost_peers["U2"] = agent._now
     assert agent.valuation(info).able
     # the multirotor itself, with the fixed wing in reach, bids
-    other = Agent(mr, plan.vehicles["U2"], params=AgentParams())
+    other = Agent(mr, plan.vehicles["U2"], params=AgentParams(rings=RingParams(needed_past_deadline=True)))
     other.know_areas([AREA])
     other.know_fleet([Peer(fw, plan.vehicles["U1"]), Peer(mr, plan.vehicles["U2"])])
     other._heard_at["U1"] = other._now

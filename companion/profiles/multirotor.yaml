@@ -54,7 +54,7 @@ agent:
     clearance_m: 10.0
     laps: 1.0
     deadline_slack: 0.0
-    needed_past_deadline: true
+    needed_past_deadline: false
     reach_tolerance_m: 10.0
     reach_wait_s: 300.0
   relayout:
