@@ -1678,17 +1678,7 @@ class Agent:
                 continue
             if self._departure_held(new):
                 return False  # on the ground until the way out is clear; tried again next step
-            self._relaunches[tid] += 1
-            self._approved = False  # one approval, one relaunch
-            self._awaiting.clear()
-            self._awaiting_said = False
-            self._finished = False
-            self._finished_at = None
-            self._courier = None
-            self._away = None
-            self._was_airborne = False  # the vehicle may still be on the ground this step
-            self._progress = Progress(0, 0.0)
-            self._fix_t = None
+            self._begin_relaunch(tid)
             self._order[tid] = max(self._order.values(), default=0) + 1
             self._set_plan(new)
             self.stats.insertions += 1
@@ -1723,18 +1713,25 @@ class Agent:
         if self.params.relaunch_needs_approval and not self._approved:
             self._awaiting.setdefault(aid, self._now)  # on the ground until the ground station says go
             return False
-        self._relaunches[aid] += 1
+        self._begin_relaunch(aid)
+        self._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=self._relaunches[aid])
+        return self._insert_area_into(info, self._standby())
+
+    def _begin_relaunch(self, tid: str) -> None:
+        """A finished vehicle goes out again for task ``tid``: one relaunch counted, the approval spent
+        (one approval, one relaunch), no longer finished, couriering or flying a path of its own, its
+        progress at the start of the plan it is about to get (it may still be on the ground this step)."""
+        self._relaunches[tid] += 1
         self._approved = False
         self._awaiting.clear()
         self._awaiting_said = False
         self._finished = False
         self._finished_at = None
         self._courier = None
+        self._away = None
         self._was_airborne = False
         self._progress = Progress(0, 0.0)
         self._fix_t = None
-        self._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=self._relaunches[aid])
-        return self._insert_area_into(info, self._standby())
 
     # ------------------------------------------------------------------------------ task ledger
 
