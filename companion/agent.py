@@ -133,7 +133,7 @@ from companion.correction import (
     tight_turn_extra_m,
 )
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
-from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
+from companion.lost import band_block, segment_distances, segments, taken_over_at, unfinished_area_lines
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
 from companion.rings import (
     RingParams,
@@ -2444,6 +2444,7 @@ class Agent:
                 continue
             gone = pid in self._gone
             told = said_lost.get(pid, -math.inf) + self.params.contact_timeout_s >= t
+            told = told or self._taken_over_at(pid) > t  # a survivor took over its areas since (market)
             # two or more peers that fell silent at the same moment (to everyone this vehicle hears
             # from) are on the other side of a split mesh, not lost: a split is waited out
             split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= self.params.split_window_s
@@ -2514,6 +2515,12 @@ class Agent:
             return None
         return rec.origin
 
+    def _taken_over_at(self, pid: str) -> float:
+        """The latest time another vehicle took over an area of ``pid`` (found it lost) in the market this
+        vehicle knows (gossiped multi-hop); ``-inf``: none."""
+        return taken_over_at(pid, self.id, ((self.auction.record(t), self.auction.task(t))
+                                            for t in self.auction.known_tasks()))
+
     def _give_areas_back(self, pid: str, lost_since: float | None = None) -> None:
         """``pid`` is heard again, or is not lost to this vehicle: the areas taken over from it that this
         vehicle holds and has not entered go back to it (their chains abandoned, their lines out of the
@@ -2567,7 +2574,10 @@ class Agent:
         peer = self.peers.get(pid)
         if peer is None or peer.preplan is None or not self.areas:
             return
-        left = unfinished_area_lines(peer.preplan, self.neighbour_plans.get(pid), self.areas)
+        summary = self.neighbour_plans.get(pid)
+        if summary is None and math.isfinite(self._taken_over_at(pid)):
+            return  # never heard its plan: a survivor that had it put what it left in the market
+        left = unfinished_area_lines(peer.preplan, summary, self.areas)
         for aid, band in left.items():
             if untaken_only and self.auction.chains(aid):
                 continue
@@ -2663,7 +2673,10 @@ class Agent:
 
     def _insert_area(self, info: TaskInfo) -> bool:
         """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
-        way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
+        way home: event ``inserted`` {kind: area}. Released if it cannot be laid. Not flown while it
+        would take the plan past the endurance (several won at once): held at ``+inf``, others claim it."""
+        if not math.isfinite(self._area_valuation(info).value_s):
+            return False
         return self._insert_area_into(info, self.plan)
 
     def _insert_area_into(self, info: TaskInfo, plan: VehiclePlan) -> bool:

@@ -11,12 +11,15 @@ Pure functions; the agent calls them (docs/agent.md "Losing a member").
   airframe at the lost vehicle's sweep angle, only the lines whose centre lies inside the strips the
   lost vehicle's remaining lines would have mapped; of the layout's entry alternatives, the one nearest
   the survivor's pose.
+- :func:`taken_over_at`: when another vehicle last took over an area of a member (the gossiped market
+  says so multi-hop): a survivor that never heard the member's plan, or was out of the taker's reach,
+  learns from it that the member was found lost.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +27,7 @@ from numpy.typing import NDArray
 from common.coverage import layouts_at_angle
 from common.errors import GeometryError
 from common.lines import Line
-from common.messages import PlanSummary
+from common.messages import PlanSummary, TaskInfo, TaskRecord
 from common.plan import VehiclePlan, navigation_line
 from common.types import Area, Vehicle
 
@@ -128,3 +131,16 @@ def band_block(
         if best is None or d < best[0]:
             best = (d, block)
     return () if best is None else best[1]
+
+
+def taken_over_at(member: str, me: str, market: Iterable[tuple[TaskRecord | None, TaskInfo | None]]) -> float:
+    """The latest ``discovered_at_s`` of an area task in ``market`` (each task's effective record and
+    description) whose chain ``member`` originated and that a vehicle other than ``member`` and ``me``
+    put there (a take-over: it found ``member`` lost); ``-inf``: none."""
+    best = -math.inf
+    for rec, info in market:
+        if (rec is None or info is None or info.area_lines_m is None or rec.origin != member
+                or info.discovered_by in (member, me)):
+            continue
+        best = max(best, float(info.discovered_at_s))
+    return best
