@@ -582,6 +582,7 @@ class Agent:
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
         self._standby_plan: VehiclePlan | None = None
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
+        self._retook_finished = False  # they were offered again once this vehicle had finished
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
         # entered area take-over -> (its member, found lost at, heard again at): trimmed by its plan
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
@@ -2345,6 +2346,10 @@ class Agent:
             reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
             if math.dist(track[1][-1][:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
                 until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
+        if self.lost_peers and not self._retook_finished:
+            # what a lost member left is offered again once this vehicle has finished (it bids as if
+            # sent out again then; flying its own plan it may have been unable)
+            until = max(until, self._now + self.params.plan_period_s)
         return until
 
     def _reporters(self) -> list[tuple[str, PlanSummary]]:
@@ -2491,6 +2496,7 @@ class Agent:
             # what a lost member left that nobody took (every survivor unable then: flying home, say)
             # is offered again: a vehicle that has landed since bids as if sent out again
             self._retake_s = self._now
+            self._retook_finished |= self._finished
             for pid in sorted(self.lost_peers):
                 self._take_areas(pid, untaken_only=True)
 

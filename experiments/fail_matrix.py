@@ -11,10 +11,11 @@ time) and a mode: ``fail`` (``--fail U@T``: the vehicle and its companion are lo
 (``--restart U@T+60``: the companion is stopped at ``T``, its vehicle flying on along its last path,
 and started again 60 s later from its state journal). :func:`judge_case` checks, per run:
 
-- ``coverage``: every area at least the clean run's coverage less ``COVERAGE_TOLERANCE`` (areas the
-  clean run itself leaves below that are held to the clean figure less the tolerance too);
+- ``coverage``: every area a survivor can map at least the clean run's coverage of it less
+  ``COVERAGE_TOLERANCE``;
 - ``unmeasured``: every found key target measured, or unmeasurable with a reason the soak's check
-  (``experiments.soak.key_target_reason_fault``) confirms, the failed vehicle not counted as able;
+  (``experiments.soak.key_target_reason_fault``) confirms, the failed vehicle not counted as able
+  (``vehicle_lost`` holds only if no survivor carries one of its sensors);
 - ``conflicts``: the report's conflicts (a key target measured by two, an area mapped twice) are 0;
 - ``mapped_twice``: no area whose vehicles' swaths overlap by ``mapped_by_fraction`` or more;
 - ``refly``: on restart, the restarted vehicle maps again at most ``REFLY_TOLERANCE`` of an area it had
@@ -130,7 +131,11 @@ def judge_case(report: Mapping[str, Any], clean: Mapping[str, Any], scenario: Sc
     messages, and counts of each."""
     faults: list[str] = []
     short = 0
+    survivors_v = [v for v in scenario.vehicles if v.id != failed]
+    areas = {a.id: a for a in scenario.areas}
     for aid, a in report["areas"].items():
+        if aid in areas and not any(areas[aid].mappable_by(v) for v in survivors_v):
+            continue  # only the failed vehicle could map it
         want = float(clean["areas"].get(aid, {}).get("coverage", 0.0)) - COVERAGE_TOLERANCE
         if float(a["coverage"]) < want:
             short += 1
@@ -150,6 +155,11 @@ def judge_case(report: Mapping[str, Any], clean: Mapping[str, Any], scenario: Sc
         reason = entry.get("reason") if entry.get("state") == "unmeasurable" else None
         fault = "no reason" if not reason else (
             key_target_reason_fault(judged, scenario, targets[kid], str(reason)) if kid in targets else None)
+        able = [v.id for v in survivors_v if kid in targets and v.sensors & targets[kid].sensors]
+        if reason == "vehicle_lost" and able:
+            fault = f"{able[0]} survived and carries its sensor"
+        elif reason == "vehicle_lost" and not able:
+            fault = None
         if fault is not None:
             unmeasured += 1
             faults.append(f"unmeasured {kid} ({reason}): {fault}")
