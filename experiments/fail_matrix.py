@@ -27,6 +27,7 @@ Pure computation on top of the in-process simulator; the CLI writes JSON and pri
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -48,8 +49,10 @@ from experiments.soak import key_target_reason_fault
 from sitl_mock.faults import Fail, Faults, Restart
 from sitl_mock.report import ReportParams, _Measure, build_report
 
-COVERAGE_TOLERANCE = 0.03
-"""An area of a faulted run may fall this far below the clean run's coverage of it."""
+COVERAGE_TOLERANCE = 0.05
+"""An area of a faulted run may fall this far below the clean run's coverage of it: where a taker goes
+on from lines another vehicle left, the two swaths' flat ends leave a seam (the lost-member tests hold
+every area to 0.95)."""
 REFLY_TOLERANCE = 0.05
 """A restarted vehicle may map again this share of an area it had mapped before it was stopped (the
 overlap of a turn back onto the line it was on)."""
@@ -88,10 +91,8 @@ def matrix_scenarios(n: int, seed: int = 0, builtin: bool = True) -> list[Scenar
                                        n_key_targets=4, seed=1000 * seed + k))
         else:
             fam = FAMILIES[(k // 2) % len(FAMILIES)]
-            try:
+            with contextlib.suppress(ComapError):  # a family draw the validator refuses: the next one
                 out.append(adversarial_scenario(fam, k // 2, seed))
-            except ComapError:
-                pass
         k += 1
     return out
 
@@ -191,7 +192,9 @@ def scenario_cases(scenario: Scenario, fractions: Sequence[float], modes: Sequen
                 t0 = time.perf_counter()
                 rep, res = run_case(scenario, plan, f)
                 msgs, counts = judge_case(rep, clean, scenario, v.id if mode == "fail" else "")
-                c = Case(scenario.name, v.id, t, mode, makespan_s=float(rep["makespan_s"]), **counts)
+                c = Case(scenario.name, v.id, t, mode, makespan_s=float(rep["makespan_s"]),
+                         conflicts=counts["conflicts"], mapped_twice=counts["mapped_twice"],
+                         unmeasured=counts["unmeasured"], coverage_short=counts["coverage_short"])
                 if mode == "restart":
                     c.refly = round(_refly(res, v.id, t, ReportParams()), 4)
                     if c.refly > REFLY_TOLERANCE:
@@ -208,7 +211,8 @@ def summary(cases: Sequence[Case]) -> dict[str, Any]:
     return {
         "runs": len(cases), "clean": sum(c.ok for c in cases),
         "conflicts": sum(c.conflicts for c in cases), "mapped_twice": sum(c.mapped_twice for c in cases),
-        "unmeasured": sum(c.unmeasured for c in cases), "coverage_short": sum(c.coverage_short for c in cases),
+        "unmeasured": sum(c.unmeasured for c in cases),
+        "coverage_short": sum(c.coverage_short for c in cases),
         "refly_runs": sum(c.refly > REFLY_TOLERANCE for c in cases),
     }
 

@@ -34,7 +34,8 @@ from sitl_mock.faults import Fail, Faults
 def _report() -> dict[str, Any]:
     """A clean two-area, one-target report of the built-in fleet (U3 failed)."""
     return {
-        "areas": {"A1": {"coverage": 0.99, "mapped_by": ["U1"]}, "A2": {"coverage": 0.98, "mapped_by": ["U2"]}},
+        "areas": {"A1": {"coverage": 0.99, "mapped_by": ["U1"]},
+                  "A2": {"coverage": 0.98, "mapped_by": ["U2"]}},
         "key_targets": {"D6": {"found_by": "U1", "measured_by": "U4"}},
         "vehicles": {v: {"mission_time_s": 1000.0} for v in ("U1", "U2", "U3", "U4")},
         "ledger": {"tasks": {"D6": {"state": "measured", "reason": None}}},
@@ -117,10 +118,17 @@ def test_a_restart_a_third_in_rejoins_without_reflying(builtin: tuple[Scenario, 
 
 @pytest.mark.system
 @pytest.mark.timeout(900)  # a corrected built-in run: ~25 s of CPU, minutes on a loaded machine
-def test_a_generated_fleet_loses_its_longest_flyer_a_third_in_and_finishes_clean() -> None:
-    sc = matrix_scenarios(1, seed=2, builtin=False)[0]
+@pytest.mark.parametrize(("seed", "victim"), [
+    (2, None),  # its longest flyer
+    # U1 fails at 290 s out of every survivor's reach; U3 finds it lost only on its way home, when it
+    # cannot bid: what U1 left is offered again once U3 has landed, and the run waits for that
+    (1, "U1"),
+])
+def test_a_generated_fleet_loses_a_member_a_third_in_and_finishes_clean(seed: int,
+                                                                        victim: str | None) -> None:
+    sc = matrix_scenarios(1, seed=seed, builtin=False)[0]
     plan, _ = preplan(sc)
-    victim = max(plan.vehicles, key=lambda v: plan.vehicles[v].flight_time_s)
+    victim = victim or max(plan.vehicles, key=lambda v: plan.vehicles[v].flight_time_s)
     clean, _ = run_case(sc, plan, Faults())
     (at,) = fault_times(plan, victim, (1.0 / 3.0,))
     rep, _ = run_case(sc, plan, Faults((Fail(victim, at),)))
