@@ -43,7 +43,6 @@ import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -68,11 +67,9 @@ from common.guidance import climb_pitch_rate, pursuit_turn_rate
 from common.kinematics import Limits
 from common.kinematics import step as kin_step
 from common.lines import Line
+from common.messages import Command as GcsCommand
 from common.messages import (
-    Ack,
-    Claim,
     Decoder,
-    Grant,
     MarketState,
     MessageError,
     Msg,
@@ -80,13 +77,9 @@ from common.messages import (
     PlanLeg,
     PlanSummary,
     PrePlan,
-    Reject,
-    Release,
-    TaskAnnouncement,
     TaskInfo,
     VehicleState,
 )
-from common.messages import Command as GcsCommand
 from common.messages import decode as decode_message
 from common.messages import encode as encode_message
 from common.orbits import OrbitAt, SafeOrbit, safe_orbit
@@ -131,6 +124,7 @@ from companion.correction import (
     flight_plan,
     tight_turn_extra_m,
 )
+from companion.faults import ALL_TYPES, MARKET_TYPES, chunk, finite, message_fault, num, task_info_fault
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
 from companion.relayout import area_block, best_layout, unsafe_length_m
@@ -146,10 +140,8 @@ from companion.rings import (
 # a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
 # the two radio ranges (a margin for flying off the plan between two broadcasts)
 LOST_REACH_FRAC = 0.9
-_MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
 # flight modes that take the vehicle home or down: an override into one gives its key targets away
 RECALL_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
-_ALL_TYPES = (*_MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand)
 
 
 @dataclass
@@ -170,66 +162,10 @@ class AgentStats:
     paused_dropped: int = 0  # commands not sent while the operator was in command
 
 
-def _finite(v: Sequence[float], n: int = 3) -> bool:
-    try:
-        return len(v) == n and all(isinstance(x, int | float) and math.isfinite(x) for x in v)
-    except TypeError:
-        return False
-
-
-def _num(x: object) -> float | None:
-    return float(x) if isinstance(x, int | float) and math.isfinite(x) else None
-
-
 def _same_task(a: TaskInfo, b: TaskInfo) -> bool:
     """The cached costs of ``a`` hold for ``b`` (the same description; usually the same object)."""
     return a is b or (a.position_m == b.position_m and a.survey_radius_m == b.survey_radius_m
                       and a.survey_time_s == b.survey_time_s)
-
-
-def _chunk(name: object) -> bool:
-    return isinstance(name, str) and _valid_chunk(name)
-
-
-@lru_cache(maxsize=4096)  # the same few ids in every message
-def _valid_chunk(name: str) -> bool:
-    try:
-        keys.check_chunk(name)
-    except keys.KeyNameError:
-        return False
-    return True
-
-
-def task_info_fault(t: TaskInfo) -> str | None:
-    """Why a task description cannot be valued or flown (None: it can)."""
-    if not _chunk(t.task_id):
-        return "task_id"
-    if not _finite(t.position_m):
-        return "position_m"
-    if not (isinstance(t.sensors, frozenset) and all(isinstance(s, str) for s in t.sensors)):
-        return "sensors"
-    r, s = _num(t.survey_radius_m), _num(t.survey_time_s)
-    if r is None or r <= 0.0:
-        return "survey_radius_m"
-    if s is None or s < 0.0:
-        return "survey_time_s"
-    return None
-
-
-def _legs_fault(legs: Sequence[PlanLeg]) -> str | None:
-    """What is wrong with a broadcast plan's legs (neighbours check their separation against them):
-    each a finite ``(x, y, z)`` and time, in time order. One array for all legs (a plan has hundreds)."""
-    if not legs:
-        return None
-    try:
-        a = np.array([(*leg.position_m, leg.t_s) for leg in legs], dtype=float)
-    except (TypeError, ValueError):
-        return "plan.legs"
-    if a.ndim != 2 or a.shape[1] != 4 or not bool(np.isfinite(a).all()):
-        return "plan.legs"
-    if bool((a[1:, 3] < a[:-1, 3]).any()):
-        return "plan.legs.t_s"
-    return None
 
 
 def _areas_ahead(plan: VehiclePlan, progress: Progress) -> set[str]:
@@ -237,42 +173,6 @@ def _areas_ahead(plan: VehiclePlan, progress: Progress) -> set[str]:
     k = plan.normalise(progress).line_index
     return {str(ln.task) for ln in plan.lines[k:]
             if ln.kind == "mapping" and ln.task is not None and ln.task not in plan.point_tasks}
-
-
-def _message_fault(msg: Msg) -> str | None:
-    if not _chunk(msg.sender):
-        return "sender"
-    tasks: tuple[TaskInfo, ...] = ()
-    if isinstance(msg, TaskAnnouncement):
-        tasks = (msg.task,)
-    elif isinstance(msg, MarketState):
-        tasks = msg.tasks
-        if not all(_chunk(r.task_id) for r in msg.records) or not all(_chunk(c.task_id) for c in msg.claims):
-            return "task_id"
-    elif isinstance(msg, Claim):
-        return None if _chunk(msg.claim.task_id) else "task_id"
-    elif isinstance(msg, Grant | Release | Reject):
-        return None if _chunk(msg.record.task_id) else "task_id"
-    elif isinstance(msg, Ack):
-        return None if _chunk(msg.task_id) else "task_id"
-    elif isinstance(msg, ObstacleReport):
-        r = _num(msg.radius_m)
-        h = msg.height_m
-        if not _finite(msg.center_m) or r is None or r <= 0.0 or (h is not None and (_num(h) or -1.0) <= 0.0):
-            return "obstacle"
-    elif isinstance(msg, VehicleState):
-        if not (_finite(msg.position_m) and _finite(msg.velocity_m_s)):
-            return "state"
-        rs = msg.safety_radius_m
-        if rs is not None and not ((_num(rs) or -1.0) > 0.0):
-            return "state.safety_radius_m"
-    elif isinstance(msg, PlanSummary):
-        return _legs_fault(msg.legs)
-    for t in tasks:
-        fault = task_info_fault(t)
-        if fault is not None:
-            return f"task.{fault}"
-    return None
 
 
 # a valuation's reason (common.valuation.unable, companion.rings) as the task ledger's reason code
@@ -913,7 +813,7 @@ class Agent:
         optimiser's first step, the Dubins path and the plan. Each replacement is flown as a new
         ``FollowPath`` (revision + 1) and published (``PlanSummary``) at once, so neighbours see it.
         """
-        if not self.params.correction or self.holding or not _finite(observations.own.position_m):
+        if not self.params.correction or self.holding or not finite(observations.own.position_m):
             return []
         relaid = self._relayout()
         cmds: list[Command] = [] if relaid is None else [relaid]
@@ -969,7 +869,7 @@ class Agent:
         (the ground station's return is flown as commanded), held or paused."""
         own = observations.own
         if (not self.params.correction or self.holding or self.paused is not None or self._landing
-                or self._recalled or not own.airborne or not _finite(own.position_m)):
+                or self._recalled or not own.airborne or not finite(own.position_m)):
             return []
         away = self._away
         if away is not None:
@@ -1180,7 +1080,7 @@ class Agent:
         is searched ahead (not past an orbit not yet measured) for the earliest point near the vehicle on
         a stretch flown in its direction of flight (:func:`common.plan.find_ahead`; event ``relocated``).
         """
-        if not _finite(own.position_m):
+        if not finite(own.position_m):
             self.stats.malformed["own_state"] += 1
             return
         dt = 0.0 if self._last_now is None else max(self._now - self._last_now, 0.0)
@@ -1268,11 +1168,11 @@ class Agent:
                 if msg is None:
                     self._malformed("decode", self._decoder.last_error or "")
                     continue
-            if not isinstance(msg, _ALL_TYPES):
+            if not isinstance(msg, ALL_TYPES):
                 self._malformed("type", type(raw).__name__)
                 continue
             try:
-                fault = _message_fault(msg)
+                fault = message_fault(msg)
                 if fault is not None:
                     self._malformed(fault, f"{type(msg).__name__} from {getattr(msg, 'sender', '?')}")
                     continue
@@ -1291,7 +1191,7 @@ class Agent:
         if msg.sender != self.id and (msg.sender in self.peers or not self._fleet_known) \
                 and not isinstance(msg, PrePlan | GcsCommand):
             self._last_heard[msg.sender] = self._now
-        if isinstance(msg, _MARKET_TYPES):
+        if isinstance(msg, MARKET_TYPES):
             self.auction.on_message(msg, self._now)
         elif isinstance(msg, VehicleState):
             cur = self.neighbours.get(msg.sender)
@@ -1448,7 +1348,7 @@ class Agent:
         for ob in obs.obstacles:
             if ob.id in self.known_obstacles and self.obstacle_sources.get(ob.id) == self.id:
                 continue
-            ok = _chunk(ob.id) and _finite(ob.center_m) and (_num(ob.radius_m) or 0.0) > 0.0
+            ok = chunk(ob.id) and finite(ob.center_m) and (num(ob.radius_m) or 0.0) > 0.0
             if not ok:
                 self._malformed("detection.obstacle", str(ob.id))
                 continue
@@ -1468,7 +1368,7 @@ class Agent:
     def _handle_auction_events(self) -> None:
         for ev in self.auction.pop_events():
             if isinstance(ev, Won):
-                self._log("won", ev.task_id, price_s=_num(ev.price_s))
+                self._log("won", ev.task_id, price_s=num(ev.price_s))
             elif isinstance(ev, Lost):
                 self._watch.pop(ev.task_id, None)
                 self._log("lost", ev.task_id, to=ev.to)
@@ -1719,7 +1619,7 @@ class Agent:
     def _endurance_low(self, own: OwnState) -> bool:
         """The flight home from here (straight x 1.2, plus a full turn) would leave less than
         ``endurance_margin_s`` of the endurance (``endurance_guard``)."""
-        if not (self.params.endurance_guard and own.airborne and _finite(own.position_m)):
+        if not (self.params.endurance_guard and own.airborne and finite(own.position_m)):
             return False
         v = self.vehicle
         home_s = (1.2 * math.dist(own.position_m, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
@@ -2556,7 +2456,7 @@ class Agent:
         self._set_plan(VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch))
         self._area_held[aid] = extra
         self._order[aid] = max(self._order.values(), default=0) + 1
-        self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
+        self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=num(self.auction.price(aid)),
                   extra_s=extra, added_s=self.plan.flight_time_s - before)
         return True
 
@@ -2720,7 +2620,7 @@ class Agent:
 
     def _publish(self, own: OwnState) -> list[Msg]:
         out: list[Msg] = []
-        if self._now - self._last_state_s >= self.params.state_period_s and _finite(own.position_m):
+        if self._now - self._last_state_s >= self.params.state_period_s and finite(own.position_m):
             v = own.speed_m_s
             cw = math.cos(own.pitch_rad)
             vel: Vec3 = (v * cw * math.cos(own.heading_rad), v * cw * math.sin(own.heading_rad),
@@ -2803,7 +2703,7 @@ class Agent:
         ``plan_horizon_s`` is up, one point every ``plan_fine_s`` turning, every ``plan_sample_s``
         straight. None otherwise (the plan's own points are what it flies)."""
         if (own is None or not own.airborne or not self._finished or self._landing or self._away is not None
-                or self._courier is not None or self.paused is not None or not _finite(own.position_m)):
+                or self._courier is not None or self.paused is not None or not finite(own.position_m)):
             return None
         v = self.vehicle
         lim = Limits.of(v)
@@ -2859,5 +2759,5 @@ class Agent:
         return tuple(legs) if len(legs) > 1 else None
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
-        clean = {k: (_num(v) if isinstance(v, float) else v) for k, v in data.items()}
+        clean = {k: (num(v) if isinstance(v, float) else v) for k, v in data.items()}
         self._events.append(Event(self._now, self.id, kind, ident, clean))
