@@ -82,7 +82,7 @@ from common.messages import (
 )
 from common.messages import decode as decode_message
 from common.messages import encode as encode_message
-from common.orbits import OrbitAt, SafeOrbit, safe_orbit
+from common.orbits import OrbitAt, SafeOrbit
 from common.plan import (
     Progress,
     VehiclePlan,
@@ -110,19 +110,17 @@ from common.valuation import (
     held_extra_s,
     leg_extra_times_s,
     make_bid,
-    orbit_altitude_m,
-    orbit_args,
     remaining_plan,
     unable,
     value_insertion,
 )
+from companion import safe_orbits
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
     Corrector,
     departure_conflict,
     flight_plan,
-    tight_turn_extra_m,
 )
 from companion.faults import ALL_TYPES, MARKET_TYPES, chunk, finite, message_fault, num, task_info_fault
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
@@ -136,6 +134,7 @@ from companion.rings import (
     ring_reach_m,
     ring_task,
 )
+from companion.safe_orbits import orbit_altitudes
 
 # a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
 # the two radio ranges (a margin for flying off the plan between two broadcasts)
@@ -191,14 +190,6 @@ _LASTING = frozenset({"sensor", "endurance", "finished"})
 def ledger_reason(reason: str) -> str:
     """The ledger's reason code (docs/agent.md "Task ledger and invariants") for a bid's reason."""
     return _LEDGER_REASONS.get(reason, reason)
-
-
-def _altitudes(v: Vehicle, plan: VehiclePlan | None) -> list[float]:
-    """The orbit altitudes ``v`` flies at: its start's and its plan's navigation legs'."""
-    zs = [orbit_altitude_m(v.start_m[2])]
-    if plan is not None:
-        zs += [orbit_altitude_m(plan.lines[i].start_m[2]) for i in plan.navigation_legs()]
-    return zs
 
 
 @dataclass(frozen=True)
@@ -1682,7 +1673,7 @@ class Agent:
                 pid = p.vehicle.id
                 if pid in unable or self.in_contact(pid):
                     continue
-                zs = _altitudes(p.vehicle, p.preplan)
+                zs = orbit_altitudes(p.vehicle, p.preplan)
                 if self.known_obstacles and not self._could_orbit(p.vehicle, zs, info):
                     continue
                 out.setdefault(pid, set()).add(info.task_id)
@@ -1784,136 +1775,15 @@ class Agent:
 
     # ---------------------------------------------------------------------------------- safe orbits
 
-    def _orbit_at(self, task: TaskInfo) -> OrbitAt | None:
-        """The safe orbit of key target ``task`` at an altitude (common.orbits.safe_orbit against the
-        known obstacles, cached per task and altitude); None (the nominal orbit) for a ring survey, with
-        safe orbits off, or while no obstacle is known."""
-        if task.optional or not self.params.safe_orbits or not self.known_obstacles:
-            return None
-        if self._obstacle_set is None:
-            self._obstacle_set = ObstacleSet.of(list(self.known_obstacles.values()))
-        obs = self._obstacle_set
-        geometry = (tuple(task.position_m), float(task.survey_radius_m), float(task.survey_time_s))
-
-        def at(z_m: float) -> SafeOrbit | None:
-            key = (task.task_id, *geometry, float(z_m))
-            if key not in self._orbits:
-                self._orbits[key] = safe_orbit(task.position_m, task.survey_radius_m, task.survey_time_s,
-                                               self.vehicle, obs, z_m, self._orbit_params)
-            return self._orbits[key]
-
-        return at
-
-    def _insertion_orbit(
-        self, plan: VehiclePlan, info: TaskInfo, leg: int, at: Progress | None,
-    ) -> tuple[Sequence[float], float, float | None] | None:
-        """``(centre, survey radius, altitude)`` to insert ``info`` into line ``leg`` of ``plan`` from
-        ``at`` with: its safe orbit at the altitude it is inserted at (the valuation's), or the nominal
-        one; None if there is no safe orbit there (event ``insert_failed``)."""
-        orbit_at = self._orbit_at(info)
-        if orbit_at is None:
-            return info.position_m, info.survey_radius_m, self._orbit_altitude(info)
-        z = plan.lines[leg].start_m[2]
-        if at is not None:
-            p = plan.normalise(at)
-            if p.line_index == leg and p.along_m > 0.0:
-                z = plan.position_at(p).z_m
-        orbit = orbit_at(orbit_altitude_m(z))
-        if orbit is None:
-            self._log("insert_failed", info.task_id, error="obstructed: no safe orbit at the leg's altitude")
-            return None
-        return orbit_args(orbit, info)
-
-    def _obstructed(self, orbit_at: OrbitAt) -> bool:
-        """:func:`common.valuation.obstructed` of the remaining plan without building it: the altitudes
-        of the navigation legs after the current line are kept per plan and line, the leg being flown
-        is taken at the (interpolated) pose, as the valuation prices it."""
-        p = self.plan.normalise(self._progress)
-        k = p.line_index
-        if self._alts_key is None or self._alts_key[0] is not self.plan or self._alts_key[1] != k:
-            self._alts_key = (self.plan, k)
-            self._alts_ahead = frozenset(orbit_altitude_m(self.plan.lines[i].start_m[2])
-                                         for i in self.plan.navigation_legs() if i > k)
-        zs = set(self._alts_ahead)
-        if self.plan.lines[k].kind == "navigation":
-            here = self.remaining().pose if self.params.exact_pose else self.plan.position_at(p)
-            zs.add(orbit_altitude_m(here.z_m))
-        return all(orbit_at(z) is None for z in zs)
-
-    def _note_unable(self, tid: str) -> None:
-        """Event ``unable`` (reason ``obstructed``) the first time this vehicle finds no safe orbit for
-        ``tid``."""
-        self._say_unable(tid, "obstructed")
-
-    def _obstacles_changed(self) -> None:
-        """A new obstacle is known: orbits and the insertion costs priced with them are stale, and the
-        orbits in the plan are checked again at the next step (:meth:`_recheck_orbits`)."""
-        self._obstacle_set = None
-        self._orbits.clear()
-        self._leg_costs.clear()
-        self._leg_now.clear()
-        self._orbits_stale = True
-
-    def _could_orbit(self, vehicle: Vehicle, altitudes: Iterable[float], info: TaskInfo) -> bool:
-        """``vehicle`` carries a sensor for ``info`` and has a safe orbit of it at one of ``altitudes``."""
-        if not can_sense(vehicle, info):
-            return False
-        obs = self._obstacle_set or ObstacleSet.of(list(self.known_obstacles.values()))
-        return any(safe_orbit(info.position_m, info.survey_radius_m, info.survey_time_s, vehicle, obs, z,
-                              self._orbit_params) is not None for z in sorted(set(altitudes)))
-
-    def _measurable(self, info: TaskInfo) -> bool:
-        """Some vehicle this agent knows of (itself, and its fleet once :meth:`know_fleet` is called)
-        could orbit key target ``info`` safely at an altitude it flies (its plan's navigation legs, its
-        start). True while nothing known could make it unmeasurable (no obstacle known, or the fleet
-        not known: another vehicle may be able)."""
-        if info.optional or not self.params.safe_orbits or not self.known_obstacles or not self._fleet_known:
-            return True
-        if self._could_orbit(self.vehicle, _altitudes(self.vehicle, self.plan), info):
-            return True
-        return any(self._could_orbit(p.vehicle, _altitudes(p.vehicle, p.preplan), info)
-                   for p in self.peers.values())
-
-    def _declare_unmeasurable(self, tid: str) -> None:
-        """Event ``unmeasurable`` (reason ``obstructed``), once: no vehicle known can orbit ``tid``."""
-        if tid not in self.unmeasurable:
-            self.unmeasurable[tid] = "obstructed"
-            self._log("unmeasurable", tid, reason="obstructed")
-
-    def _recheck_orbits(self) -> None:
-        """After a new obstacle is known: an orbit in the plan not yet started that now comes closer to a
-        known obstacle than the correction keeps (``R^s`` + margin + its tight-turn margin) is taken out
-        and inserted again with its safe orbit (none: it stays out, priced ``+inf``, reason
-        ``obstructed``, for the market to hand over); a held key target that no vehicle known could orbit
-        safely is ``unmeasurable``."""
-        self._orbits_stale = False
-        if not self.params.safe_orbits or not self.known_obstacles:
-            return
-        cp = self.params.correction_params
-        if self._obstacle_set is None:
-            self._obstacle_set = ObstacleSet.of(list(self.known_obstacles.values()))
-        obs = self._obstacle_set
-        need = self.vehicle.safety_radius_m + cp.margin_m
-        for tid in sorted(self.plan.point_tasks - self._completed - self._skip - self._started):
-            info = self.auction.task(tid)
-            idx = self.plan.task_lines(tid)
-            if info is None or info.optional or len(idx) != 1:
-                continue
-            k = idx[0]
-            a, b = float(self.plan.cumulative_m[k]), float(self.plan.cumulative_m[k + 1])
-            s = np.linspace(a, b, max(2, math.ceil((b - a) / self.params.step_m) + 1))
-            extra = tight_turn_extra_m(self.plan, s, self.vehicle.turn_radius_m, cp)
-            clear = np.min(obs.clearance(self.plan.points_at(s)), axis=1) - need - extra
-            if float(clear.min()) >= 0.0:
-                continue
-            if self._remove(tid, "obstructed"):
-                self._insert(info)
-        for tid in sorted(self.auction.held_tasks()):
-            info = self.auction.task(tid)
-            if info is None or info.optional or tid in self._completed or tid in self.plan.point_tasks:
-                continue
-            if not self._measurable(info):
-                self._declare_unmeasurable(tid)
+    _orbit_at = safe_orbits.orbit_at
+    _insertion_orbit = safe_orbits.insertion_orbit
+    _obstructed = safe_orbits.obstructed
+    _note_unable = safe_orbits.note_unable
+    _obstacles_changed = safe_orbits.obstacles_changed
+    _could_orbit = safe_orbits.could_orbit
+    _measurable = safe_orbits.measurable
+    _declare_unmeasurable = safe_orbits.declare_unmeasurable
+    _recheck_orbits = safe_orbits.recheck_orbits
 
     def _optional(self, tid: str) -> bool:
         """``tid`` is an optional task (a ring survey) as the market describes it."""
