@@ -114,7 +114,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion import safe_orbits
+from companion import courier, safe_orbits
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -122,8 +122,9 @@ from companion.correction import (
     departure_conflict,
     flight_plan,
 )
+from companion.courier import Away, Courier
 from companion.faults import ALL_TYPES, MARKET_TYPES, chunk, finite, message_fault, num, task_info_fault
-from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
+from companion.fleet import Peer, Sweep
 from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
 from companion.relayout import area_block, best_layout, unsafe_length_m
 from companion.rings import (
@@ -134,7 +135,6 @@ from companion.rings import (
     ring_reach_m,
     ring_task,
 )
-from companion.safe_orbits import orbit_altitudes
 
 # a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
 # the two radio ranges (a margin for flying off the plan between two broadcasts)
@@ -200,23 +200,6 @@ class _Watch:
     budget_s: float
 
 
-@dataclass(frozen=True)
-class _Courier:
-    peer: str
-    until_s: float  # turn home at this time if nothing was handed over
-    tasks: frozenset[str] = frozenset()  # what it carries: back once none of them is held any more
-
-
-@dataclass
-class _Away:
-    """What a finished, airborne vehicle flies as a path (a courier's leg out, a corrected flight
-    home), tracked like the mission plan so the correction can keep judging it."""
-
-    plan: VehiclePlan
-    progress: Progress
-    home: bool  # it ends above home (the vehicle lands there)
-
-
 class Agent:
     """One vehicle's online planner: follows its plan, trades key targets, inserts what it wins."""
 
@@ -236,7 +219,7 @@ class Agent:
         self._finished = False  # the plan is flown (returning or landed); see ``done``
         self._recalled = False  # a ground-station return: never sent out again
         self._landing = False  # told to land where it is (no flight home to broadcast)
-        self._away: _Away | None = None  # finished and airborne: the path it flies (see _correct_away)
+        self._away: Away | None = None  # finished and airborne: the path it flies (see _correct_away)
         self._held_for: str | None = None  # a relaunch waits on the ground for this neighbour to pass
         self.revision = 0
         self.auction = Auction(vehicle.id, self._bid, self.params.auction, seq_source=self._next_seq)
@@ -296,7 +279,7 @@ class Agent:
         self._heard_at: dict[str, float] = {}  # neighbour -> when its last VehicleState arrived (own clock)
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
         self._deferred_info: dict[str, TaskInfo] = {}
-        self._courier: _Courier | None = None
+        self._courier: Courier | None = None
         self._correcting_for: str | None = None  # what the last correction started for (obstacle, peer)
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
         self.corrector = Corrector(vehicle, self.params.correction_params)
@@ -893,7 +876,7 @@ class Agent:
         if out.plan is None:
             return []
         at = out.progress if out.progress is not None else out.plan.normalise(progress)
-        self._away = _Away(out.plan, at, home)
+        self._away = Away(out.plan, at, home)
         self.revision += 1
         self._last_plan_s = -math.inf  # publish the new flight this step
         k = self._away.progress.line_index
@@ -1630,111 +1613,12 @@ class Agent:
 
     # ------------------------------------------------------------------------------ radio islands
 
-    def _defer(self, info: TaskInfo) -> bool:
-        """Leave a newly found target to its designated sweeper if that is another vehicle this one
-        cannot hear (companion.fleet); True if left."""
-        if not (self.params.defer_to_sweeper and self.peers):
-            return False
-        vehicles = {pid: p.vehicle for pid, p in self.peers.items() if pid not in self.lost_peers}
-        vehicles[self.id] = self.vehicle
-        sweeps = {pid: sw for pid, sw in self._sweeps.items() if pid not in self.lost_peers}
-        who = designated_sweeper(info, info.position_m, vehicles, sweeps, self.params.sweep_reach_frac)
-        if who is None or who == self.id or self.in_contact(who):
-            return False
-        self.deferred[info.task_id] = who
-        self._deferred_info[info.task_id] = info
-        self._log("deferred", info.task_id, to=who)
-        return True
+    _defer = courier.defer
+    _stuck = courier.stuck
+    _courier_peers = courier.courier_peers
+    _courier_step = courier.courier_step
 
-    def _stuck(self) -> list[TaskInfo]:
-        """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance, or given
-        back: a released task stays held at ``+inf`` until an able vehicle claims it, and only its
-        holder can grant it, so it is as stuck as any other while no able vehicle hears it)."""
-        out = []
-        for tid in self.auction.held_tasks():
-            info = self.auction.task(tid)
-            if (info is None or info.optional or tid in self._completed or tid in self.unmeasurable
-                    or self.auction.status(tid) != "open"):
-                continue
-            if not self._standby_valuation(info).able:
-                out.append(info)
-        return out
-
-    def _courier_peers(self, stuck: Sequence[TaskInfo]) -> dict[str, set[str]]:
-        """Able peer -> the stuck tasks a courier flight to it would carry: a peer carrying one of a
-        task's sensors, not seen unable to fly it (holding it at ``+inf``), with a safe orbit of it at an
-        altitude it flies (against the obstacles known here), and not in contact: a peer in contact
-        hears the task held at ``+inf`` and claims it if it can (the market hands it over), so one in
-        contact that has not claimed it cannot fly it now."""
-        out: dict[str, set[str]] = {}
-        for info in stuck:
-            unable = self.auction.unable_holders(info.task_id)
-            for p in able_peers(info, self.peers.values()):
-                pid = p.vehicle.id
-                if pid in unable or self.in_contact(pid):
-                    continue
-                zs = orbit_altitudes(p.vehicle, p.preplan)
-                if self.known_obstacles and not self._could_orbit(p.vehicle, zs, info):
-                    continue
-                out.setdefault(pid, set()).add(info.task_id)
-        return out
-
-    def _courier_step(self, own: OwnState) -> list[Command]:
-        """A finished vehicle holding tasks it cannot fly, out of reach of every able vehicle, flies to
-        the radio reach of the nearest able vehicle's home and circles there until they are handed
-        over (docs/agent.md, "Radio islands")."""
-        stuck = self._stuck()
-        c = self._courier
-        if c is not None:
-            handed = not {i.task_id for i in stuck} & c.tasks
-            if handed or self._now >= c.until_s:
-                self._courier = None
-                self._away = None
-                self._log("courier_back", c.peer, handed_over=handed)
-                return [ReturnHome()]
-            return []
-        if not stuck or self._recalled or self._finished_at is None:
-            return []
-        if self._now - self._finished_at < self.params.courier_wait_s:
-            return []
-        if any(self.auction.claimed(i.task_id, self._now) for i in stuck):
-            return []  # an able vehicle in reach has claimed: the market is handing it over
-        able = self._courier_peers(stuck)
-        v = self.vehicle
-        here: Vec3 = own.position_m if own.airborne else v.start_m
-        heading = own.heading_rad if own.airborne else v.start_heading_rad
-        options = sorted(
-            (math.dist(here[:2], self.peers[pid].vehicle.start_m[:2]), pid) for pid in able
-            if pid not in self._courier_tried
-        )
-        for _, pid in options:
-            peer = self.peers[pid].vehicle
-            self._courier_tried.add(pid)
-            reach = self.params.courier_reach_frac * min(v.comm_range_m, peer.comm_range_m)
-            dest = rendezvous_point(here, peer.start_m, reach, v.start_m[2])
-            if dest is None:
-                continue  # already within its home's reach: it is away; nothing to fly to
-            towards = math.atan2(peer.start_m[1] - dest[1], peer.start_m[0] - dest[0])
-            try:
-                line = navigation_line((*here, heading, 0.0), (*dest, towards, 0.0), v, None,
-                                       self.params.step_m)
-            except (PlanError, ValueError) as exc:
-                self._log("courier_failed", pid, error=str(exc))
-                continue
-            out_s = line.length_m / v.speed_m_s
-            back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-            left_s = v.endurance_s - self.airborne_s - self.params.endurance_margin_s - out_s - back_s
-            loiter_s = min(self.params.courier_loiter_s, left_s)
-            if loiter_s <= 0.0:
-                self._log("courier_unable", pid, reason="endurance", left_s=left_s)
-                continue
-            self._courier = _Courier(pid, self._now + out_s + loiter_s, frozenset(able[pid]))
-            self._away = _Away(VehiclePlan(self.id, (line,), v.speed_m_s), Progress(0, 0.0), home=False)
-            self.revision += 1
-            self._log("courier_out", pid, tasks=sorted(able[pid]), to_m=list(dest),
-                      loiter_s=loiter_s)
-            return [FollowPath((line,), self.revision)]
-        return []
+    # ------------------------------------------------------------------------- inserting a point task
 
     def _insert(self, info: TaskInfo) -> bool:
         info = self.own_view(info)

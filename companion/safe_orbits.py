@@ -14,17 +14,10 @@ import numpy as np
 
 from common.messages import TaskInfo
 from common.orbits import OrbitAt, SafeOrbit, safe_orbit
-from common.plan import (
-    Progress,
-    VehiclePlan,
-)
+from common.plan import Progress, VehiclePlan
 from common.safety import ObstacleSet
 from common.types import Vehicle
-from common.valuation import (
-    can_sense,
-    orbit_altitude_m,
-    orbit_args,
-)
+from common.valuation import can_sense, orbit_altitude_m, orbit_args
 from companion.correction import tight_turn_extra_m
 
 if TYPE_CHECKING:

@@ -1,0 +1,149 @@
+"""Radio islands (docs/agent.md "Radio islands"): a newly found key target left to its designated
+sweeper out of reach, and the courier flight of a finished vehicle holding tasks it cannot fly to the
+radio reach of an able vehicle's home. Functions of the :class:`~companion.agent.Agent` they act on
+(bound as its methods)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from common.agent_io import Command, FollowPath, OwnState, ReturnHome
+from common.errors import PlanError
+from common.messages import TaskInfo
+from common.plan import Progress, VehiclePlan, navigation_line
+from common.types import Vec3
+from companion.fleet import able_peers, designated_sweeper, rendezvous_point
+from companion.safe_orbits import orbit_altitudes
+
+if TYPE_CHECKING:
+    from companion.agent import Agent
+
+
+@dataclass(frozen=True)
+class Courier:
+    peer: str
+    until_s: float  # turn home at this time if nothing was handed over
+    tasks: frozenset[str] = frozenset()  # what it carries: back once none of them is held any more
+
+
+@dataclass
+class Away:
+    """What a finished, airborne vehicle flies as a path (a courier's leg out, a corrected flight
+    home), tracked like the mission plan so the correction can keep judging it."""
+
+    plan: VehiclePlan
+    progress: Progress
+    home: bool  # it ends above home (the vehicle lands there)
+
+
+def defer(agent: Agent, info: TaskInfo) -> bool:
+    """Leave a newly found target to its designated sweeper if that is another vehicle this one
+    cannot hear (companion.fleet); True if left."""
+    if not (agent.params.defer_to_sweeper and agent.peers):
+        return False
+    vehicles = {pid: p.vehicle for pid, p in agent.peers.items() if pid not in agent.lost_peers}
+    vehicles[agent.id] = agent.vehicle
+    sweeps = {pid: sw for pid, sw in agent._sweeps.items() if pid not in agent.lost_peers}
+    who = designated_sweeper(info, info.position_m, vehicles, sweeps, agent.params.sweep_reach_frac)
+    if who is None or who == agent.id or agent.in_contact(who):
+        return False
+    agent.deferred[info.task_id] = who
+    agent._deferred_info[info.task_id] = info
+    agent._log("deferred", info.task_id, to=who)
+    return True
+
+
+def stuck(agent: Agent) -> list[TaskInfo]:
+    """Held tasks a finished vehicle cannot fly itself (no sensor, too little endurance, or given
+    back: a released task stays held at ``+inf`` until an able vehicle claims it, and only its
+    holder can grant it, so it is as stuck as any other while no able vehicle hears it)."""
+    out = []
+    for tid in agent.auction.held_tasks():
+        info = agent.auction.task(tid)
+        if (info is None or info.optional or tid in agent._completed or tid in agent.unmeasurable
+                or agent.auction.status(tid) != "open"):
+            continue
+        if not agent._standby_valuation(info).able:
+            out.append(info)
+    return out
+
+
+def courier_peers(agent: Agent, stuck: Sequence[TaskInfo]) -> dict[str, set[str]]:
+    """Able peer -> the stuck tasks a courier flight to it would carry: a peer carrying one of a
+    task's sensors, not seen unable to fly it (holding it at ``+inf``), with a safe orbit of it at an
+    altitude it flies (against the obstacles known here), and not in contact: a peer in contact
+    hears the task held at ``+inf`` and claims it if it can (the market hands it over), so one in
+    contact that has not claimed it cannot fly it now."""
+    out: dict[str, set[str]] = {}
+    for info in stuck:
+        unable = agent.auction.unable_holders(info.task_id)
+        for p in able_peers(info, agent.peers.values()):
+            pid = p.vehicle.id
+            if pid in unable or agent.in_contact(pid):
+                continue
+            zs = orbit_altitudes(p.vehicle, p.preplan)
+            if agent.known_obstacles and not agent._could_orbit(p.vehicle, zs, info):
+                continue
+            out.setdefault(pid, set()).add(info.task_id)
+    return out
+
+
+def courier_step(agent: Agent, own: OwnState) -> list[Command]:
+    """A finished vehicle holding tasks it cannot fly, out of reach of every able vehicle, flies to
+    the radio reach of the nearest able vehicle's home and circles there until they are handed
+    over (docs/agent.md, "Radio islands")."""
+    stuck = agent._stuck()
+    c = agent._courier
+    if c is not None:
+        handed = not {i.task_id for i in stuck} & c.tasks
+        if handed or agent._now >= c.until_s:
+            agent._courier = None
+            agent._away = None
+            agent._log("courier_back", c.peer, handed_over=handed)
+            return [ReturnHome()]
+        return []
+    if not stuck or agent._recalled or agent._finished_at is None:
+        return []
+    if agent._now - agent._finished_at < agent.params.courier_wait_s:
+        return []
+    if any(agent.auction.claimed(i.task_id, agent._now) for i in stuck):
+        return []  # an able vehicle in reach has claimed: the market is handing it over
+    able = agent._courier_peers(stuck)
+    v = agent.vehicle
+    here: Vec3 = own.position_m if own.airborne else v.start_m
+    heading = own.heading_rad if own.airborne else v.start_heading_rad
+    options = sorted(
+        (math.dist(here[:2], agent.peers[pid].vehicle.start_m[:2]), pid) for pid in able
+        if pid not in agent._courier_tried
+    )
+    for _, pid in options:
+        peer = agent.peers[pid].vehicle
+        agent._courier_tried.add(pid)
+        reach = agent.params.courier_reach_frac * min(v.comm_range_m, peer.comm_range_m)
+        dest = rendezvous_point(here, peer.start_m, reach, v.start_m[2])
+        if dest is None:
+            continue  # already within its home's reach: it is away; nothing to fly to
+        towards = math.atan2(peer.start_m[1] - dest[1], peer.start_m[0] - dest[0])
+        try:
+            line = navigation_line((*here, heading, 0.0), (*dest, towards, 0.0), v, None,
+                                   agent.params.step_m)
+        except (PlanError, ValueError) as exc:
+            agent._log("courier_failed", pid, error=str(exc))
+            continue
+        out_s = line.length_m / v.speed_m_s
+        back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
+        left_s = v.endurance_s - agent.airborne_s - agent.params.endurance_margin_s - out_s - back_s
+        loiter_s = min(agent.params.courier_loiter_s, left_s)
+        if loiter_s <= 0.0:
+            agent._log("courier_unable", pid, reason="endurance", left_s=left_s)
+            continue
+        agent._courier = Courier(pid, agent._now + out_s + loiter_s, frozenset(able[pid]))
+        agent._away = Away(VehiclePlan(agent.id, (line,), v.speed_m_s), Progress(0, 0.0), home=False)
+        agent.revision += 1
+        agent._log("courier_out", pid, tasks=sorted(able[pid]), to_m=list(dest),
+                  loiter_s=loiter_s)
+        return [FollowPath((line,), agent.revision)]
+    return []
