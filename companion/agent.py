@@ -92,7 +92,6 @@ from common.plan import (
     insert_point_task,
     locate_offset,
     navigation_line,
-    orbit_radius_m,
     remove_point_task,
     replace_area_lines,
     vehicle_plan_from_json,
@@ -114,7 +113,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion import courier, safe_orbits
+from companion import courier, ledger, safe_orbits
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -125,6 +124,7 @@ from companion.correction import (
 from companion.courier import Away, Courier
 from companion.faults import ALL_TYPES, MARKET_TYPES, chunk, finite, message_fault, num, task_info_fault
 from companion.fleet import Peer, Sweep
+from companion.ledger import Watch, areas_ahead, ledger_reason
 from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
 from companion.relayout import area_block, best_layout, unsafe_length_m
 from companion.rings import (
@@ -167,38 +167,9 @@ def _same_task(a: TaskInfo, b: TaskInfo) -> bool:
                       and a.survey_time_s == b.survey_time_s)
 
 
-def _areas_ahead(plan: VehiclePlan, progress: Progress) -> set[str]:
-    """Areas (not point tasks) with a mapping line at or after ``progress``."""
-    k = plan.normalise(progress).line_index
-    return {str(ln.task) for ln in plan.lines[k:]
-            if ln.kind == "mapping" and ln.task is not None and ln.task not in plan.point_tasks}
-
-
-# a valuation's reason (common.valuation.unable, companion.rings) as the task ledger's reason code
-_LEDGER_REASONS = {"sensor": "no_capable_vehicle", "endurance": "beyond_endurance", "finished": "recalled",
-                   "no_leg": "plan_error", "behind": "plan_error", "relaunch_limit": "watchdog"}
-
-
 ORBIT_DONE_FRAC = 0.95
 """The fraction of an orbit's length that, flown, is its measurement (the run report counts 95 % of the
 circle): an orbit left behind earlier is flown again (``AgentParams.max_orbit_reflies``)."""
-
-# a bid's reasons that do not pass as the vehicle flies on (a ring's deadline, no leg ahead, can)
-_LASTING = frozenset({"sensor", "endurance", "finished"})
-
-
-def ledger_reason(reason: str) -> str:
-    """The ledger's reason code (docs/agent.md "Task ledger and invariants") for a bid's reason."""
-    return _LEDGER_REASONS.get(reason, reason)
-
-
-@dataclass(frozen=True)
-class _Watch:
-    """The watchdog of one point task: taken at ``since_s`` of flight, to be measured within ``budget_s``."""
-
-    since_s: float
-    budget_s: float
-
 
 class Agent:
     """One vehicle's online planner: follows its plan, trades key targets, inserts what it wins."""
@@ -304,7 +275,7 @@ class Agent:
         # the task ledger (docs/agent.md "Task ledger and invariants")
         self.released: dict[str, str] = {}  # point task -> why this vehicle gave it back (never bids again)
         self._relaunches: Counter[str] = Counter()  # point task -> times sent out again for it
-        self._watch: dict[str, _Watch] = {}  # point task held in the plan -> its watchdog
+        self._watch: dict[str, Watch] = {}  # point task held in the plan -> its watchdog
         self._unable_said: set[tuple[str, str]] = set()  # (task, reason) already logged as ``unable``
         self._unable_now: dict[str, str] = {}  # task -> the reason of its last bid, while that is +inf
         self.unmeasurable: dict[str, str] = {}  # key target -> why no vehicle known can measure it
@@ -1294,7 +1265,7 @@ class Agent:
             for tid in sorted(self._held()):
                 if self.auction.release(tid, self._now):
                     self._log("released", tid, reason="recalled")
-            ahead = _areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
+            ahead = areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
             self._hand_areas_on(ahead, "recalled")
         self._urgent = True
 
@@ -1368,7 +1339,7 @@ class Agent:
                 self._completed.add(info.task_id)
                 self._urgent = True
                 self._log("mapped_area", info.task_id, flown_before=True)
-            elif info.area_lines_m is not None and info.task_id in _areas_ahead(self.plan, self._progress):
+            elif info.area_lines_m is not None and info.task_id in areas_ahead(self.plan, self._progress):
                 self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
                 self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
             elif info.area_lines_m is not None:
@@ -1475,141 +1446,15 @@ class Agent:
 
     # ------------------------------------------------------------------------------ task ledger
 
-    def _release(self, tid: str, reason: str, **data: object) -> bool:
-        """Give held point task ``tid`` back to the market (event ``released``): it is held at ``+inf``
-        until an able vehicle claims it, this vehicle never bids for it again, and its orbit leaves the
-        plan. True if the task is out of the plan."""
-        if tid in self.released or tid in self._completed:
-            return tid not in self.plan.point_tasks
-        self.released[tid] = reason
-        self._watch.pop(tid, None)
-        self._locked.discard(tid)
-        self._urgent = True
-        self._log("released", tid, reason=reason, **data)
-        self.auction.release(tid, self._now)
-        if tid in self.plan.point_tasks and tid not in self._skip and len(self.plan.task_lines(tid)) == 1:
-            return self._remove(tid, reason)
-        return tid not in self.plan.point_tasks
-
-    def _failure_reason(self, tid: str) -> str:
-        """``obstructed`` if the orbit ``tid`` asks for passes within ``R^s`` of a known obstacle (the
-        trajectory correction cuts such an orbit), else ``plan_error``."""
-        info = self.auction.task(tid)
-        if info is None or not self.known_obstacles:
-            return "plan_error"
-        info = self.own_view(info)
-        r = orbit_radius_m(self.vehicle, info.survey_radius_m)
-        a = np.linspace(0.0, 2.0 * math.pi, 72, endpoint=False)
-        x, y, z = (float(c) for c in info.position_m)
-        alt = float(self.plan.xyz_at(self._progress)[2]) if info.keep_clear_m <= 0.0 else z
-        ring = np.column_stack([x + r * np.cos(a), y + r * np.sin(a), np.full(a.shape, alt)])
-        clear = ObstacleSet.of(list(self.known_obstacles.values())).clearance(ring)
-        return "obstructed" if float(np.min(clear)) < self.vehicle.safety_radius_m else "plan_error"
-
-    def _watch_task(self, tid: str, remaining_s: float, extra_s: float) -> None:
-        """Start the watchdog of ``tid`` as it is taken (kept while it stays held): its budget is
-        ``(1 + watchdog_slack) x (remaining_s + extra_s) + watchdog_margin_s`` of flight."""
-        if tid in self._watch or not self.params.watchdog:
-            return
-        extra = extra_s if math.isfinite(extra_s) else 0.0
-        budget = (1.0 + self.params.watchdog_slack) * (remaining_s + extra) + self.params.watchdog_margin_s
-        self._watch[tid] = _Watch(self.flown_s, budget)
-
-    def _watchdog(self) -> None:
-        """Release (reason ``watchdog``) each watched task not measured within its budget."""
-        for tid in sorted(self._watch):
-            w = self._watch[tid]
-            if tid in self._completed or tid not in self.plan.point_tasks:
-                if tid in self._completed:
-                    del self._watch[tid]
-                continue
-            spent = self.flown_s - w.since_s
-            if spent <= w.budget_s or (self.auction.is_locked(tid) and tid in self._started):
-                continue
-            self._log("watchdog", tid, extra_s=spent, budget_s=w.budget_s)
-            self._release(tid, "watchdog")
-
-    def _check_unmeasurable(self) -> None:
-        """A point task this vehicle holds at ``+inf`` that every vehicle of the fleet able to sense
-        it has been seen unable to fly (holding it at ``+inf``) is given up (event ``unmeasurable``):
-        it leaves the market, and nobody is sent for it again."""
-        if not self._fleet_known:
-            return  # the fleet it knows may not be the whole fleet
-        for tid in self.auction.held_tasks():
-            if tid in self.unmeasurable or self.auction.price(tid) != math.inf or self._optional(tid):
-                continue
-            info = self.auction.task(tid)
-            if info is None:
-                continue
-            fleet = [self.vehicle, *(p.vehicle for p in self.peers.values())]
-            capable = {v.id for v in fleet if can_sense(v, info)}
-            if not capable <= self.auction.unable_holders(tid) | {self.id}:
-                continue
-            mine = self._barred(tid)
-            if self.id not in capable:
-                mine = "no_capable_vehicle"
-            elif mine is None:
-                mine = self._unable_now.get(tid)
-                if mine not in _LASTING:
-                    continue  # valued afresh next cycle: this vehicle may still fly it
-            assert mine is not None
-            reason = "no_capable_vehicle" if not capable else ledger_reason(mine)
-            self.unmeasurable[tid] = reason
-            self._watch.pop(tid, None)
-            self._log("unmeasurable", tid, reason=reason, vehicles=sorted(capable))
-            self.auction.give_up(tid, self._now)
-
-    def _abandon_areas(self, before: VehiclePlan, before_at: Progress, reason: str) -> None:
-        """Areas whose mapping lines were ahead in ``before`` (at ``before_at``), none of them flown yet,
-        and none of them ahead in the plan now: log ``area_abandoned`` (once per area)."""
-        was = _areas_ahead(before, before_at)
-        if not was:
-            return
-        now = _areas_ahead(self.plan, self._progress)
-        for aid in sorted(was - now - self._area_started - set(self.abandoned_areas)):
-            why = reason
-            if why == "keep_out" and not self._near_keep_out(before, aid):
-                why = "skipped_line"  # passed over by a re-join far ahead: no detour cuts its lines
-            self.abandoned_areas[aid] = why
-            self._log("area_abandoned", aid, reason=why)
-
-    def _near_keep_out(self, plan: VehiclePlan, aid: str) -> bool:
-        """Some mapping line of area ``aid`` in ``plan`` comes within a detour's reach (``R^s`` + two turn
-        radii + the correction's margin) of a known obstacle: a keep-out may be what cut it."""
-        if not self.known_obstacles:
-            return False
-        v = self.vehicle
-        reach_m = v.safety_radius_m + 2.0 * v.turn_radius_m + self.params.correction_params.margin_m
-        obs = self._obstacle_set or ObstacleSet.of(list(self.known_obstacles.values()))
-        for k, ln in enumerate(plan.lines):
-            if ln.kind != "mapping" or ln.task != aid:
-                continue
-            a, b = float(plan.cumulative_m[k]), float(plan.cumulative_m[k + 1])
-            pts = plan.points_at(np.linspace(a, b, max(2, math.ceil((b - a) / self.params.step_m) + 1)))
-            if float(np.min(obs.clearance(pts))) < reach_m:
-                return True
-        return False
-
-    def _endurance_low(self, own: OwnState) -> bool:
-        """The flight home from here (straight x 1.2, plus a full turn) would leave less than
-        ``endurance_margin_s`` of the endurance (``endurance_guard``)."""
-        if not (self.params.endurance_guard and own.airborne and finite(own.position_m)):
-            return False
-        v = self.vehicle
-        home_s = (1.2 * math.dist(own.position_m, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
-        return self.airborne_s + home_s > v.endurance_s - self.params.endurance_margin_s
-
-    def _drop_plan(self, reason: str) -> None:
-        """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
-        tasks it holds and has not flown are released (``reason``)."""
-        ahead = _areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
-        handed = self._hand_areas_on(ahead, reason) if reason in ("vehicle_lost", "recalled") else set()
-        for aid in sorted(ahead - handed):
-            self.abandoned_areas[aid] = reason
-            self._log("area_abandoned", aid, reason=reason)
-        for tid in sorted(set(self.auction.held_tasks()) - self._completed - set(self.released) - handed):
-            if not (self.auction.is_locked(tid) and tid in self._started):
-                self._release(tid, reason)
+    _release = ledger.release
+    _failure_reason = ledger.failure_reason
+    _watch_task = ledger.watch_task
+    _watchdog = ledger.watchdog
+    _check_unmeasurable = ledger.check_unmeasurable
+    _abandon_areas = ledger.abandon_areas
+    _near_keep_out = ledger.near_keep_out
+    _endurance_low = ledger.endurance_low
+    _drop_plan = ledger.drop_plan
 
     # ------------------------------------------------------------------------------ radio islands
 
@@ -2123,7 +1968,7 @@ class Agent:
         while this vehicle was thought lost, from what it had broadcast before) asks for ground it mapped."""
         gone = (self._area_held, self.handed_over, self.abandoned_areas, self.released)
         return (aid in self.preplan.tasks and aid in self._area_started and not any(aid in g for g in gone)
-                and aid not in _areas_ahead(self.plan, self._progress))
+                and aid not in areas_ahead(self.plan, self._progress))
 
     def _area_cost_of(self, task: TaskInfo, base: VehiclePlan | None = None
                       ) -> tuple[float, tuple[Line, ...]]:
@@ -2160,7 +2005,7 @@ class Agent:
         area = self.areas.get(aid)
         if area is None or not area.mappable_by(self.vehicle):
             return unable("sensor")
-        own = aid in _areas_ahead(self.plan, self._progress) and aid not in self.released
+        own = aid in areas_ahead(self.plan, self._progress) and aid not in self.released
         if self._flew_own_area(aid):
             return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
         if aid in self._area_held or (own and aid not in self.handed_over):
@@ -2297,7 +2142,7 @@ class Agent:
         hear this one, from what this one had broadcast): its lines not yet entered leave the plan
         (``handed_over``). One taken over and not started goes back to this vehicle as soon as the taker
         hears it (:meth:`_give_areas_back`), so it is kept meanwhile."""
-        for aid in sorted(_areas_ahead(self.plan, self._progress) - set(self._area_held)
+        for aid in sorted(areas_ahead(self.plan, self._progress) - set(self._area_held)
                           - set(self.handed_over)):
             rec = self.auction.record(aid)
             if rec is None or rec.holder in (None, self.id) or rec.status not in ("locked", "done"):
