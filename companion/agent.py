@@ -46,7 +46,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from common import keys
 from common.agent_io import (
@@ -113,7 +112,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion import courier, ledger, safe_orbits
+from companion import courier, ledger, members, safe_orbits
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -126,6 +125,7 @@ from companion.faults import ALL_TYPES, MARKET_TYPES, chunk, finite, message_fau
 from companion.fleet import Peer, Sweep
 from companion.ledger import Watch, areas_ahead, ledger_reason
 from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
+from companion.members import LOST_REACH_FRAC
 from companion.relayout import area_block, best_layout, unsafe_length_m
 from companion.rings import (
     over_deadline,
@@ -136,9 +136,6 @@ from companion.rings import (
     ring_task,
 )
 
-# a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
-# the two radio ranges (a margin for flying off the plan between two broadcasts)
-LOST_REACH_FRAC = 0.9
 # flight modes that take the vehicle home or down: an override into one gives its key targets away
 RECALL_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
 
@@ -1635,61 +1632,13 @@ class Agent:
 
     # -------------------------------------------------------------------------- losing a member
 
-    def peer_gone(self, vehicle_id: str, gone: bool = True) -> None:
-        """The mesh says ``vehicle_id``'s companion is gone (its Zenoh liveliness token was dropped), or
-        back (``gone=False``). A gone peer silent for ``lost_after_s`` is lost wherever it is."""
-        if gone:
-            self._gone.add(vehicle_id)
-        else:
-            self._gone.discard(vehicle_id)
-
-    def _where(self, pid: str) -> tuple[Sequence[float], float] | None:
-        """Where ``pid`` said it would be now, and how far from there it may be (m): its broadcast plan
-        interpolated (its end, home, once the plan should be over), off by 0; else its last state, off by
-        as far as it can have flown since (0 on the ground): a state says where a vehicle was, not where
-        it went. None when the plan is stale (``_plan_stale``)."""
-        track = self._track_of(pid)
-        if track is not None:
-            return [float(np.interp(self._now, track[0], track[1][:, k])) for k in range(3)], 0.0
-        ps = self.neighbour_plans.get(pid)
-        st = self.neighbours.get(pid)
-        if st is None or (ps is not None and ps.legs):
-            return None
-        if st.airborne is False:
-            return st.position_m, 0.0
-        peer = self.peers.get(pid)
-        speed = max(math.hypot(*st.velocity_m_s), peer.vehicle.speed_m_s if peer is not None else 0.0)
-        return st.position_m, speed * max(self._now - self._heard_at.get(pid, self._now), 0.0)
-
-    def _track_of(self, pid: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """``pid``'s broadcast plan as (times, positions), or None without one, when it is stale, or when
-        anyone heard ``pid`` more than ``plan_period_s`` after it sent it (it has sent a newer one since)."""
-        ps = self.neighbour_plans.get(pid)
-        if ps is None or not ps.legs or self._plan_stale(pid, ps):
-            return None
-        if self._heard_any.get(pid, -math.inf) > ps.sent_s + self.params.plan_period_s + \
-                self.params.contact_timeout_s:
-            return None  # heard (by anyone) since it sent a newer plan this vehicle does not have
-        ts = np.array([leg.t_s for leg in ps.legs], dtype=float)
-        return ts, np.array([leg.position_m for leg in ps.legs], dtype=float).reshape(-1, 3)
-
-    def _plan_stale(self, pid: str, ps: PlanSummary) -> bool:
-        """The market (gossiped multi-hop) says ``pid``'s plan changed since it broadcast ``ps``: it holds
-        a task ``ps`` does not fly (a key target or a lost member's area, won or taken over since), or
-        another vehicle holds or did one ``ps`` flies. Where it is then is not known: its silence proves
-        nothing."""
-        planned = set(ps.tasks)
-        for tid in self.auction.known_tasks():
-            rec = self.auction.record(tid)
-            if rec is None:
-                continue
-            flies = rec.holder == pid and (rec.status == "locked" or (rec.status == "open"
-                                                                        and math.isfinite(rec.price_s)))
-            if flies and tid not in planned:
-                return True
-            if tid in planned and rec.holder != pid and rec.holder is not None:
-                return True
-        return False
+    peer_gone = members.peer_gone
+    _where = members.where
+    _track_of = members.track_of
+    _plan_stale = members.plan_stale
+    _reporters = members.reporters
+    _expected = members.expected
+    _check_lost = members.check_lost
 
     @property
     def listening_until_s(self) -> float:
@@ -1711,152 +1660,6 @@ class Agent:
             if math.dist(track[1][-1][:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
                 until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
         return until
-
-    def _reporters(self) -> list[tuple[str, PlanSummary]]:
-        """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
-        after = self.params.lost_after_s or math.inf
-        return [(nb, ps) for nb, ps in sorted(self.neighbour_plans.items())
-                if nb not in self.lost_peers and self._now - self._last_heard.get(nb, -math.inf) < after]
-
-    def _expected(self, pid: str, listeners: Sequence[tuple[str, Sequence[float]]]) -> bool:
-        """``pid`` should be heard by one of ``listeners`` (id, position): where it said it would be is
-        within ``LOST_REACH_FRAC`` of the two radio ranges of one of them (always, without ranges), give or
-        take how far it may be from there, over the whole lateness window: the times its broadcast plan
-        gave from ``now - late`` to ``now``, ``late``
-        the plan's age up to ``lost_after_s`` (a vehicle is at most as late as the time since its plan,
-        and a longer delay comes from a task, which makes the plan stale in the market)."""
-        peer = self.peers.get(pid)
-        if peer is None:
-            return True
-        track = self._track_of(pid)
-        if track is not None:
-            ps = self.neighbour_plans[pid]
-            late = min(max(self._now - ps.sent_s, 0.0), self.params.lost_after_s or 0.0)
-            n = 1 + int(math.ceil(late / self.params.plan_sample_s))
-            times = np.linspace(self._now - late, self._now, n)
-            where = np.stack([np.interp(times, track[0], track[1][:, k]) for k in range(3)], axis=1)
-            off_m = 0.0
-        else:
-            w = self._where(pid)
-            if w is None:
-                return False  # no telling where it is: its silence proves nothing
-            where, off_m = np.array([w[0]], dtype=float), w[1]
-        for lid, pos in listeners:
-            lv = self.vehicle if lid == self.id else (self.peers[lid].vehicle if lid in self.peers else None)
-            reach = math.inf if lv is None else min(lv.comm_range_m, peer.vehicle.comm_range_m)
-            if not math.isfinite(reach):
-                return True
-            d = np.linalg.norm(where - np.asarray(pos, dtype=float)[None, :3], axis=1)
-            if float(d.max()) + off_m <= LOST_REACH_FRAC * reach:
-                return True
-        return False
-
-    def _check_lost(self) -> None:
-        """Declare lost (event ``member_lost``) a peer this vehicle stopped hearing while it should have
-        heard it, and has not heard since for ``lost_after_s``: for ``lost_evidence_s`` after it was last
-        heard, where it said it would be (its broadcast plan) stayed within ``LOST_REACH_FRAC`` of the two
-        radio ranges for ``lost_evidence_s`` at a stretch; or whose liveliness
-        token is gone; or that a neighbour holds lost (``PlanSummary.lost``) and that this vehicle has not
-        heard for ``lost_after_s`` either. Nobody must have heard it meanwhile (``PlanSummary.heard`` of
-        the neighbours). Found again once anyone has (``member_rejoined``). A peer that went out of reach
-        is never lost by this vehicle's own count: where it flies then is a guess (its plan may have
-        changed since), and silence is what radio islands are made of."""
-        after = self.params.lost_after_s
-        if after is None or self._own is None:
-            return
-        reporters = self._reporters()
-        last: dict[str, float] = dict(self._last_heard)
-        # peer -> the latest a neighbour that holds it lost had heard it: its verdict stands on silence
-        # from then on, so it is void once this vehicle knows the peer was heard later
-        said_lost: dict[str, float] = {}
-        for _, ps in reporters:
-            table = dict(zip(ps.heard or (), ps.heard_s or (), strict=False))
-            for pid, t in table.items():
-                if pid != self.id and (pid in self.peers or not self._fleet_known):
-                    last[pid] = max(last.get(pid, -math.inf), float(t))
-            for pid in ps.lost or ():
-                said_lost[pid] = max(said_lost.get(pid, -math.inf), float(table.get(pid, -math.inf)))
-        self._heard_any = last
-        me = [(self.id, self._own.position_m)]
-        changed = False
-        for pid, t in sorted(last.items()):
-            silent = self._now - t
-            own_t = self._last_heard.get(pid, -math.inf)
-            # (when last heard, since when it has been within reach by its plan while silent, suspect)
-            # the evidence counts from the latest anyone heard it (a sign of life voids what came before)
-            watch = self._watch_silence.get(pid)
-            if watch is None or watch[0] != t:
-                watch = (t, t, False)
-            if not watch[2] and self._now - own_t > self.params.contact_timeout_s:
-                if not self._expected(pid, me):
-                    watch = (t, math.inf, False)  # out of reach: its silence proves nothing (yet)
-                else:
-                    since = min(watch[1], self._now)
-                    watch = (t, since, self._now - since >= self.params.lost_evidence_s)
-            self._watch_silence[pid] = watch
-            if silent < after:
-                self._split_said.discard(pid)
-            if pid in self.lost_peers:
-                # heard again, or heard (by anyone) later than this vehicle found it lost: the verdict
-                # stood on a silence that was not (the other side of a split mesh told of it late)
-                if silent < after or t > self.lost_peers[pid]:
-                    since = self.lost_peers.pop(pid)
-                    changed = True
-                    self._log("member_rejoined", pid, lost_s=self._now - since)
-                    self._give_areas_back(pid, since)
-                continue
-            if silent < after or self._now - own_t < after:
-                continue
-            gone = pid in self._gone
-            told = said_lost.get(pid, -math.inf) + self.params.contact_timeout_s >= t
-            # two or more peers that fell silent at the same moment (to everyone this vehicle hears
-            # from) are on the other side of a split mesh, not lost: a split is waited out
-            split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= self.params.split_window_s
-                     and self._now - tq >= after]
-            if split and not gone:
-                if pid not in self._split_said:
-                    self._split_said.add(pid)
-                    self._log("member_split", pid, silent_s=silent, together=sorted(split))
-                continue
-            if gone or told or (watch[2] and math.isfinite(own_t)):
-                self.lost_peers[pid] = self._now
-                changed = True
-                self._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
-        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
-            owner = self._taken_from(aid)
-            if owner is not None and owner in self.peers and owner not in self.lost_peers:
-                self._give_areas_back(owner)  # won from a taker of a member that is not lost to this one
-        for aid, (pid, lost_s, back_s) in sorted(self._trim_pending.items()):
-            fresh, peer = self.neighbour_plans.get(pid), self.peers.get(pid)
-            if aid in self._completed or peer is None or peer.preplan is None or pid in self.lost_peers:
-                del self._trim_pending[aid]
-            elif fresh is not None and fresh.sent_s > lost_s:  # its first plan since it was found lost
-                del self._trim_pending[aid]
-                if aid in fresh.tasks:
-                    band = unfinished_area_lines(peer.preplan, fresh, self.areas).get(aid, ())
-                    self._trim_area(aid, band, peer.vehicle.swath_width_m)
-                elif fresh.sent_s <= back_s:  # sent before it could hear this one's lock: it flew it all
-                    self._trim_area(aid, (), peer.vehicle.swath_width_m)
-        if changed:
-            waits: dict[str, float] = {}
-            for pid in sorted(self.lost_peers):
-                if self.lost_peers[pid] == self._now:
-                    waits.update({t: ts for t, ts in self._plan_done_s(pid).items() if t not in self.areas})
-            self.auction.set_lost(self.lost_peers, waits)
-            self._urgent = True
-            for pid in sorted(self.lost_peers):
-                if self.lost_peers[pid] == self._now:
-                    self._take_areas(pid)
-                    for tid in sorted(t for t, who in self.deferred.items() if who == pid):
-                        del self.deferred[tid]  # left to a sweeper now lost: into the market after all
-                        self.auction.on_discover(self._deferred_info[tid], self._now)
-                        self._log("undeferred", tid, lost=pid)
-        elif self.lost_peers and self._now - self._retake_s >= self.params.plan_period_s:
-            # what a lost member left that nobody took (every survivor unable then: flying home, say)
-            # is offered again: a vehicle that has landed since bids as if sent out again
-            self._retake_s = self._now
-            for pid in sorted(self.lost_peers):
-                self._take_areas(pid, untaken_only=True)
 
     def _plan_done_s(self, pid: str) -> dict[str, float]:
         """Task -> when lost ``pid``'s own last broadcast plan would have it done (its last point on the
