@@ -60,7 +60,6 @@ from common.agent_io import (
     SeenObstacle,
 )
 from common.coverage import polygon_distance_m
-from common.dubins import dubins2d_length_batch
 from common.errors import PlanError
 from common.guidance import climb_pitch_rate, pursuit_turn_rate
 from common.kinematics import Limits
@@ -90,7 +89,6 @@ from common.plan import (
     find_ahead,
     insert_point_task,
     locate_offset,
-    navigation_line,
     remove_point_task,
     replace_area_lines,
     vehicle_plan_from_json,
@@ -112,7 +110,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion import courier, ledger, members, safe_orbits
+from companion import courier, ledger, members, safe_orbits, takeover
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -124,7 +122,6 @@ from companion.courier import Away, Courier
 from companion.faults import ALL_TYPES, MARKET_TYPES, chunk, finite, message_fault, num, task_info_fault
 from companion.fleet import Peer, Sweep
 from companion.ledger import Watch, areas_ahead, ledger_reason
-from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
 from companion.members import LOST_REACH_FRAC
 from companion.relayout import area_block, best_layout, unsafe_length_m
 from companion.rings import (
@@ -1661,319 +1658,28 @@ class Agent:
                 until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
         return until
 
-    def _plan_done_s(self, pid: str) -> dict[str, float]:
-        """Task -> when lost ``pid``'s own last broadcast plan would have it done (its last point on the
-        task) plus ``lost_after_s``, for the tasks it had still ahead after now. Until then a peer that is
-        only cut off (a split mesh) does the task itself and its ``done`` settles the fork when the mesh
-        heals; a peer really lost loses the fleet that long at most."""
-        ps = self.neighbour_plans.get(pid)
-        after = self.params.lost_after_s or 0.0
-        out: dict[str, float] = {}
-        for leg in ps.legs if ps is not None else ():
-            if leg.task is not None and leg.t_s + after > self._now:
-                out[leg.task] = max(out.get(leg.task, -math.inf), leg.t_s + after)
-        return out
+    # --------------------------------------------------------------------------- areas taken over
 
-    def _taken_from(self, aid: str) -> str | None:
-        """The vehicle whose area task ``aid`` is, if it is a take-over (a survivor put it in the market
-        for a member it found lost, not the member's own hand-on), else None."""
-        rec, info = self.auction.record(aid), self.auction.task(aid)
-        if rec is None or info is None or info.area_lines_m is None or info.discovered_by == rec.origin:
-            return None
-        return rec.origin
+    _plan_done_s = takeover.plan_done_s
+    _taken_from = takeover.taken_from
+    _give_areas_back = takeover.give_areas_back
+    _give_back_to_flying_origins = takeover.give_back_to_flying_origins
+    _area_task = takeover.area_task
+    _take_areas = takeover.take_areas
+    _hand_areas_on = takeover.hand_areas_on
+    _flew_own_area = takeover.flew_own_area
+    _area_cost_of = takeover.area_cost_of
+    _area_valuation = takeover.area_valuation
+    _insert_area = takeover.insert_area
+    _insert_area_into = takeover.insert_area_into
+    _area_span = takeover.area_span
+    _cut_area = takeover.cut_area
+    _trim_area = takeover.trim_area
+    _remove_area = takeover.remove_area
+    _yield_areas = takeover.yield_areas
+    _execute_areas = takeover.execute_areas
 
-    def _give_areas_back(self, pid: str, lost_since: float | None = None) -> None:
-        """``pid`` is heard again, or is not lost to this vehicle: the areas taken over from it that this
-        vehicle holds and has not entered go back to it (their chains abandoned, their lines out of the
-        plan): it still flies them, or has. One entered is trimmed to what ``pid``'s first plan since
-        it was found lost (``lost_since``) leaves (``_trim_area``)."""
-        for aid in sorted((self._area_locked & set(self._area_held)) - self._completed):
-            if lost_since is not None and self._taken_from(aid) == pid and aid not in self.preplan.tasks:
-                self._trim_pending[aid] = (pid, lost_since, self._now)
-        for aid in sorted(set(self._area_held) - self._area_locked - self._completed):
-            if self._taken_from(aid) != pid or aid in self.released or aid in self.preplan.tasks:
-                continue
-            if self.auction.give_up(aid, self._now):
-                self._remove_area(aid)
-                self._log("given_back", aid, to=pid)
-
-    def _give_back_to_flying_origins(self) -> None:
-        """An area taken over from a peer (its chain's origin; the task's discoverer is a taker) that is
-        not lost to this vehicle, whose plan heard within ``lost_after_s`` still has the area ahead, goes
-        back to it if this vehicle has not entered it (``given_back``): the origin flies it. Who took it
-        over need not be who holds it when the origin is heard again (it may have changed hands while
-        the origin was away), so this is judged on every step, not only when a lost peer rejoins."""
-        after = self.params.lost_after_s or math.inf
-        for aid in sorted(set(self._area_held) - self._area_locked - self._completed - self._area_started):
-            rec, info = self.auction.record(aid), self.auction.task(aid)
-            if rec is None or info is None or rec.holder != self.id or aid in self.released:
-                continue
-            pid = rec.origin
-            ps = self.neighbour_plans.get(pid)
-            if (pid == self.id or info.discovered_by == pid or pid in self.lost_peers or ps is None
-                    or self._now - ps.sent_s >= after or aid not in ps.tasks or aid in self.preplan.tasks):
-                continue
-            if self.auction.give_up(aid, self._now):
-                self._remove_area(aid)
-                self._log("given_back", aid, to=pid)
-
-    def _area_task(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float,
-                   speed_m_s: float) -> TaskInfo | None:
-        area = self.areas.get(aid)
-        if area is None or not band:
-            return None
-        length = sum(math.hypot(x1 - x0, y1 - y0) for x0, y0, x1, y1 in band)
-        x0, y0 = band[0][0], band[0][1]
-        return TaskInfo(aid, (float(x0), float(y0), float(area.altitude_m)), frozenset(area.sensors), 1.0,
-                        length / max(speed_m_s, 1e-6), self.id, self._now,
-                        area_lines_m=tuple(float(v) for seg in band for v in seg),
-                        area_swath_m=float(swath_m))
-
-    def _take_areas(self, pid: str, untaken_only: bool = False) -> None:
-        """Put what lost ``pid`` left of its areas in the market, held by this vehicle at its bid
-        (``untaken_only``: only areas of which the market has no chain at all)."""
-        peer = self.peers.get(pid)
-        if peer is None or peer.preplan is None or not self.areas:
-            return
-        left = unfinished_area_lines(peer.preplan, self.neighbour_plans.get(pid), self.areas)
-        for aid, band in left.items():
-            if untaken_only and self.auction.chains(aid):
-                continue
-            info = self._area_task(aid, band, peer.vehicle.swath_width_m, peer.vehicle.speed_m_s)
-            if info is not None and self.auction.take_over_area(info, pid, self._now):
-                self._log("area_taken_over", aid, origin=pid, lines=len(band))
-
-    def _hand_areas_on(self, ahead: set[str], reason: str) -> set[str]:
-        """The vehicle stops early (landing, recall): the lines it has not flown of each area ahead go
-        to the market, held by it at ``+inf`` (``released``), so any able vehicle's claim takes them."""
-        handed: set[str] = set()
-        if not self.areas:
-            return handed
-        k = self.plan.normalise(self._progress).line_index
-        for aid in sorted(ahead):
-            if self.auction.chains(aid):
-                continue
-            band = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
-                    for ln in self.plan.lines[k + 1:] if ln.kind == "mapping" and ln.task == aid]
-            info = self._area_task(aid, band, self.vehicle.swath_width_m, self.vehicle.speed_m_s)
-            if info is None:
-                continue
-            self.released[aid] = reason
-            self.auction.on_discover(info, self._now)
-            self._area_held.pop(aid, None)
-            handed.add(aid)
-            self._log("released", aid, reason=reason, task_kind="area", lines=len(band))
-        return handed
-
-    def _flew_own_area(self, aid: str) -> bool:
-        """Area ``aid`` is one of this vehicle's pre-planned areas and it has flown all of its lines (it
-        started it, and nothing of it is ahead, handed on or abandoned): an area task of it (taken over
-        while this vehicle was thought lost, from what it had broadcast before) asks for ground it mapped."""
-        gone = (self._area_held, self.handed_over, self.abandoned_areas, self.released)
-        return (aid in self.preplan.tasks and aid in self._area_started and not any(aid in g for g in gone)
-                and aid not in areas_ahead(self.plan, self._progress))
-
-    def _area_cost_of(self, task: TaskInfo, base: VehiclePlan | None = None
-                      ) -> tuple[float, tuple[Line, ...]]:
-        """``(E in s, block)``: the area task's lines for this airframe flown before the way home of
-        ``base`` (the plan; a finished vehicle: its standby plan, ``home -> lines -> home``)."""
-        plan = self.plan if base is None else base
-        n = len(plan.lines)
-        hit = self._area_cost.get(task.task_id)
-        if hit is not None and hit[0] is plan and hit[1] == n:
-            return hit[2], hit[3]
-        area = self.areas[task.task_id]
-        home = plan.lines[-1]
-        q0 = plan.line_start_pose(n - 1)
-        block = band_block(area, self.vehicle, segments(task.area_lines_m), task.area_swath_m or 0.0, q0)
-        extra = math.inf
-        if block:
-            first, last = block[0], block[-1]
-            a = [[q0.x_m, q0.y_m, q0.heading_rad], [last.end_m[0], last.end_m[1], last.end_heading_rad]]
-            b = [[first.start_m[0], first.start_m[1], first.start_heading_rad],
-                 [home.end_m[0], home.end_m[1], home.end_heading_rad]]
-            legs = dubins2d_length_batch(np.array(a), np.array(b), self.vehicle.turn_radius_m)
-            extra_m = float(legs.sum()) + sum(ln.length_m for ln in block) - home.length_m
-            extra = max(extra_m, 0.0) / plan.speed_m_s
-        self._area_cost[task.task_id] = (plan, n, extra, block)
-        return extra, block
-
-    def _area_valuation(self, task: TaskInfo) -> Bid:
-        """An area task's bid: the plan's time with the task's lines flown before the way home."""
-        aid = task.task_id
-        barred = self._barred(aid)
-        if barred is not None:
-            return unable(barred)
-        plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-        area = self.areas.get(aid)
-        if area is None or not area.mappable_by(self.vehicle):
-            return unable("sensor")
-        own = aid in areas_ahead(self.plan, self._progress) and aid not in self.released
-        if self._flew_own_area(aid):
-            return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
-        if aid in self._area_held or (own and aid not in self.handed_over):
-            e = self._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
-            return make_bid(e, plan_s - e, len(self.plan.lines) - 1, self.vehicle, self._vparams,
-                            ground_s=self.ground_s)
-        owner = self._taken_from(aid)
-        if owner is not None and owner != self.id and owner in self.peers and owner not in self.lost_peers:
-            return unable("owner_alive", plan_s)  # taken over from a member this vehicle still counts on
-        if self._finished and self.paused is None and not (self._recalled or self._relaunch_blocked()):
-            extra, _ = self._area_cost_of(task, self._standby())  # sent out again: home -> lines -> home
-            return make_bid(extra, self.flown_s, 0, self.vehicle, self._vparams, ground_s=self.ground_s)
-        if self._finished or self.paused is not None:
-            return unable("finished")
-        if self.plan.normalise(self._progress).line_index >= len(self.plan.lines) - 1:
-            return unable("behind", plan_s)
-        extra, _ = self._area_cost_of(task)
-        return make_bid(extra, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams,
-                        ground_s=self.ground_s)
-
-    def _insert_area(self, info: TaskInfo) -> bool:
-        """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
-        way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
-        return self._insert_area_into(info, self.plan)
-
-    def _insert_area_into(self, info: TaskInfo, plan: VehiclePlan) -> bool:
-        """:meth:`_insert_area` before the way home of ``plan`` (the plan, or the standby plan)."""
-        aid = info.task_id
-        n = len(plan.lines)
-        behind = plan is self.plan and plan.normalise(self._progress).line_index >= n - 1
-        if aid not in self.areas or behind:
-            return self._release(aid, "plan_error")
-        extra, block = self._area_cost_of(info, plan)
-        if not block or not math.isfinite(extra):
-            return self._release(aid, "plan_error")
-        step = self.params.step_m
-        home = plan.lines[-1]
-        q0 = plan.line_start_pose(n - 1)
-        first, last = block[0], block[-1]
-        lines = (*plan.lines[:n - 1],
-                 navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle, aid, step),
-                 *block,
-                 navigation_line((*last.end_m, last.end_heading_rad, 0.0),
-                                 (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
-        pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
-        before = plan.flight_time_s
-        self._set_plan(VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch))
-        self._area_held[aid] = extra
-        self._order[aid] = max(self._order.values(), default=0) + 1
-        self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=num(self.auction.price(aid)),
-                  extra_s=extra, added_s=self.plan.flight_time_s - before)
-        return True
-
-    def _area_span(self, aid: str) -> tuple[int, int] | None:
-        """First and last index of the plan's lines of area ``aid`` (its way in included)."""
-        idx = [i for i, ln in enumerate(self.plan.lines) if ln.task == aid]
-        return (idx[0], idx[-1]) if idx else None
-
-    def _cut_area(self, aid: str) -> bool:
-        """Take the lines of area ``aid`` not yet entered out of the plan, one navigation leg joining
-        what was before them to the end of the leg after them. False if nothing could be cut."""
-        span = self._area_span(aid)
-        if span is None:
-            return False
-        i0, i1 = span
-        k = self.plan.normalise(self._progress).line_index
-        start = max(i0, k + 1)
-        if start > i1 or i1 + 1 >= len(self.plan.lines):
-            return False
-        out = self.plan.lines[i1 + 1]
-        if out.kind != "navigation":
-            return False
-        prev = self.plan.lines[start - 1]
-        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
-        leg = navigation_line(q0, (*out.end_m, out.end_heading_rad, 0.0), self.vehicle, out.task,
-                              self.params.step_m)
-        lines = (*self.plan.lines[:start], leg, *self.plan.lines[i1 + 2:])
-        sp = self.plan.start_pitch_rad
-        pitch = (*sp[:start], 0.0, *sp[i1 + 2:])
-        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
-                                   pitch))
-        return True
-
-    def _trim_area(self, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float) -> bool:
-        """Lay what is left ahead of area task ``aid`` again over the strips ``band`` (of a vehicle with
-        swath ``swath_m``) less those this vehicle has flown of it: the member it was taken over from is
-        heard again and has flown the rest meanwhile (a split mesh). Kept only if it is shorter."""
-        span, area = self._area_span(aid), self.areas.get(aid)
-        if span is None or area is None:
-            return False
-        i0, i1 = span
-        k = self.plan.normalise(self._progress).line_index
-        start = max(i0, k + 1)
-        if start > i1 or i1 + 1 >= len(self.plan.lines) or self.plan.lines[i1 + 1].kind != "navigation":
-            return False
-        flown = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
-                 for ln in self.plan.lines[i0:start] if ln.kind == "mapping"]
-        if flown:  # its own strips flown already are not flown again
-            mids = np.array([[0.5 * (a + c), 0.5 * (b + d)] for a, b, c, d in band]).reshape(-1, 2)
-            near = segment_distances(mids, np.array(flown, dtype=float)) <= 0.5 * self.vehicle.swath_width_m
-            band = [seg for seg, n in zip(band, near, strict=True) if not n]
-        prev, out = self.plan.lines[start - 1], self.plan.lines[i1 + 1]
-        step = self.params.step_m
-        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
-        q1 = (*out.end_m, out.end_heading_rad, 0.0)
-        block = band_block(area, self.vehicle, band, swath_m, prev.end_m) if band else ()
-        if block:
-            a, b = block[0], block[-1]
-            new: tuple[Line, ...] = (
-                navigation_line(q0, (*a.start_m, a.start_heading_rad, 0.0), self.vehicle, aid, step), *block,
-                navigation_line((*b.end_m, b.end_heading_rad, 0.0), q1, self.vehicle, out.task, step))
-        else:
-            new = (navigation_line(q0, q1, self.vehicle, out.task, step),)
-        if sum(ln.length_m for ln in new) >= sum(ln.length_m for ln in self.plan.lines[start:i1 + 2]) - 1.0:
-            return False
-        lines = (*self.plan.lines[:start], *new, *self.plan.lines[i1 + 2:])
-        sp = self.plan.start_pitch_rad
-        pitch = (*sp[:start], *(0.0,) * len(new), *sp[i1 + 2:])
-        before = self.plan.flight_time_s
-        self._set_plan(VehiclePlan(self.plan.vehicle_id, lines, self.plan.speed_m_s, self.plan.point_tasks,
-                                   pitch))
-        self._log("trimmed", aid, lines=len([ln for ln in block if ln.kind == "mapping"]),
-                  saved_s=before - self.plan.flight_time_s)
-        return True
-
-    def _remove_area(self, aid: str) -> None:
-        """An area task no longer held (granted to a better bidder before it was entered) leaves the plan."""
-        self._area_held.pop(aid, None)
-        if aid not in self._area_locked and self._cut_area(aid):
-            self._log("removed", aid, task_kind="area")
-
-    def _yield_areas(self) -> None:
-        """A pre-planned area another vehicle has started or finished (it took it over while it could not
-        hear this one, from what this one had broadcast): its lines not yet entered leave the plan
-        (``handed_over``). One taken over and not started goes back to this vehicle as soon as the taker
-        hears it (:meth:`_give_areas_back`), so it is kept meanwhile."""
-        for aid in sorted(areas_ahead(self.plan, self._progress) - set(self._area_held)
-                          - set(self.handed_over)):
-            rec = self.auction.record(aid)
-            if rec is None or rec.holder in (None, self.id) or rec.status not in ("locked", "done"):
-                continue
-            self.handed_over[aid] = rec.holder
-            cut = self._cut_area(aid)
-            self._log("handed_over", aid, to=rec.holder, cut=cut)
-
-    def _execute_areas(self) -> None:
-        """An area task is locked once its way in is entered and complete once its lines are flown."""
-        k = self.plan.normalise(self._progress).line_index
-        for aid in sorted(set(self._area_held) - self._completed):
-            span = self._area_span(aid)
-            if span is None:
-                continue
-            if aid not in self._area_locked and k >= span[0]:
-                if not self.auction.lock(aid, self._now):
-                    self._log("lock_failed", aid, holder=self.auction.holder(aid))
-                    self._remove_area(aid)
-                    continue
-                self._area_locked.add(aid)
-                self._urgent = True
-                self._log("locked", aid, task_kind="area")
-            if aid in self._area_locked and k > span[1]:
-                self.auction.complete(aid, self._now)
-                self._completed.add(aid)
-                self._urgent = True
-                self._log("mapped_area", aid)
+    # ------------------------------------------------------------------------------ point tasks
 
     def _execute(self) -> None:
         """Lock before each orbit, note its start, complete it after."""

@@ -1,6 +1,6 @@
 """Losing a member (docs/agent.md "Losing a member"): where a silent peer is by its broadcast plan,
 whether this vehicle should have heard it, and the verdict that it is lost (its open key targets taken
-over and its unfinished areas offered again, :mod:`companion.areas`), split off, or back. Functions of
+over and its unfinished areas offered again, :mod:`companion.takeover`), split off, or back. Functions of
 the :class:`~companion.agent.Agent` they act on (bound as its methods)."""
 
 from __future__ import annotations
