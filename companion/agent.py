@@ -37,13 +37,10 @@ One step (docs/agent.md):
 
 from __future__ import annotations
 
-import base64
-import binascii
 import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 
@@ -68,8 +65,6 @@ from common.lines import Line
 from common.messages import Command as GcsCommand
 from common.messages import (
     Decoder,
-    MarketState,
-    MessageError,
     Msg,
     ObstacleReport,
     PlanLeg,
@@ -78,8 +73,6 @@ from common.messages import (
     TaskInfo,
     VehicleState,
 )
-from common.messages import decode as decode_message
-from common.messages import encode as encode_message
 from common.orbits import OrbitAt, SafeOrbit
 from common.plan import (
     Progress,
@@ -91,8 +84,6 @@ from common.plan import (
     locate_offset,
     remove_point_task,
     replace_area_lines,
-    vehicle_plan_from_json,
-    vehicle_plan_to_json,
 )
 from common.safety import ObstacleSet
 from common.types import Area, Vec3, Vehicle
@@ -110,7 +101,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion import courier, ledger, members, safe_orbits, takeover
+from companion import courier, ledger, members, safe_orbits, state_journal, takeover
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -1542,90 +1533,9 @@ class Agent:
 
     # ------------------------------------------------------------------------------- state journal
 
-    JOURNAL_VERSION = 1
-
-    def journal(self, now: float) -> dict[str, object]:
-        """What a restarted companion needs to go on from where its vehicle is (JSON-ready): the plan
-        as it is now and the progress on it, the revision, what was measured, released, handed on, and
-        the market as this vehicle knew it (docs/agent.md "Losing a member")."""
-        obstacles = [[o.id, list(o.center_m), o.radius_m, o.height_m]
-                     for o in self.known_obstacles.values()]
-        return {
-            "version": self.JOURNAL_VERSION, "vehicle": self.id, "t_s": float(now),
-            "t0_s": self._t0, "revision": self.revision, "seq": self._seq,
-            "ground_s": self._ground_s, "flew": self._flew,
-            "plan": vehicle_plan_to_json(self.plan),
-            "progress": [self._progress.line_index, self._progress.along_m],
-            "finished": self._finished, "recalled": self._recalled, "was_airborne": self._was_airborne,
-            "completed": sorted(self._completed), "locked": sorted(self._locked),
-            "started": sorted(self._started),
-            "seen_targets": sorted(self._seen_targets), "skip": sorted(self._skip),
-            "released": dict(self.released), "abandoned_areas": dict(self.abandoned_areas),
-            "unmeasurable": dict(self.unmeasurable), "area_held": dict(self._area_held),
-            "area_locked": sorted(self._area_locked), "handed_over": dict(self.handed_over),
-            "area_started": sorted(self._area_started), "relaunches": dict(self._relaunches),
-            "relaunch_approved": self._approved, "awaiting_approval": dict(self._awaiting),
-            "obstacles": obstacles,
-            # the market as the mesh carries it (the message codec's bytes, base64)
-            "market": base64.b64encode(encode_message(self.auction.market_state(now))).decode("ascii"),
-        }
-
-    @classmethod
-    def from_journal(cls, vehicle: Vehicle, preplan: VehiclePlan, journal: dict[str, object], *,
-                     fleet: str = "sim", params: AgentParams | None = None) -> Agent:
-        """An agent that goes on from ``journal`` (:meth:`journal`): the same plan and tasks, its first
-        step finds the vehicle wherever it has flown since on the plan ahead and lays the path from
-        there (never the pre-plan from its start); tasks others took meanwhile stay theirs.
-        ``ValueError`` if the journal is not this vehicle's or not readable."""
-        j: Any = journal
-        if j.get("version") != cls.JOURNAL_VERSION or j.get("vehicle") != vehicle.id:
-            raise ValueError(f"state journal: not a version-{cls.JOURNAL_VERSION} journal of {vehicle.id}")
-        agent = cls(vehicle, preplan, fleet=fleet, params=params)
-        try:
-            agent.plan = vehicle_plan_from_json(vehicle.id, j["plan"], "journal.plan")
-            line, along = j["progress"]
-            agent._progress = agent.plan.normalise(Progress(int(line), float(along)))
-            t0 = j.get("t0_s")
-            agent._t0 = None if t0 is None else float(t0)
-            agent._now = float(j["t_s"])
-            agent._ground_s = float(j.get("ground_s", 0.0))
-            agent._flew = bool(j.get("flew", False))
-            agent.revision = int(j["revision"]) + 1
-            agent._seq = int(j["seq"]) + 1000
-            agent._finished = bool(j["finished"])
-            agent._recalled = bool(j["recalled"])
-            agent._was_airborne = bool(j["was_airborne"])
-            agent._completed = set(j["completed"])
-            agent._locked = set(j["locked"])
-            agent._started = set(j["started"])
-            agent._seen_targets = set(j["seen_targets"])
-            agent._skip = set(j["skip"])
-            agent.released = dict(j["released"])
-            agent.abandoned_areas = dict(j["abandoned_areas"])
-            agent.unmeasurable = dict(j["unmeasurable"])
-            agent._area_held = {k: float(v) for k, v in dict(j["area_held"]).items()}
-            agent._area_locked = set(j["area_locked"])
-            agent.handed_over = dict(j["handed_over"])
-            agent._area_started = set(j["area_started"])
-            agent._relaunches = Counter(dict(j["relaunches"]))
-            agent._approved = bool(j.get("relaunch_approved", False))
-            agent._awaiting = {str(k): float(v) for k, v in dict(j.get("awaiting_approval", {})).items()}
-            for oid, c, r, h in j["obstacles"]:
-                agent.known_obstacles[oid] = SeenObstacle(oid, tuple(c), r, h)
-            market = decode_message(base64.b64decode(str(j["market"]), validate=True))
-        except (KeyError, TypeError, ValueError, PlanError, binascii.Error, MessageError) as exc:
-            raise ValueError(f"state journal of {vehicle.id}: {type(exc).__name__}: {exc}") from None
-        if not isinstance(market, MarketState):
-            raise ValueError(f"state journal of {vehicle.id}: market is not a MarketState")
-        agent.auction.restore(market)
-        if agent.known_obstacles:
-            agent._obstacles_changed()
-        agent._restored = True
-        agent._relocate_all = not agent._finished
-        agent._plan_changed = not agent._finished
-        agent._urgent = True
-        agent._restored_from = (float(j["t_s"]), agent._progress.line_index)
-        return agent
+    JOURNAL_VERSION = state_journal.JOURNAL_VERSION
+    journal = state_journal.journal
+    from_journal = classmethod(state_journal.from_journal)
 
     # -------------------------------------------------------------------------- losing a member
 
