@@ -49,8 +49,6 @@ from common.agent_io import (
     Command,
     Event,
     FollowPath,
-    Hold,
-    Land,
     Observations,
     OwnState,
     ReturnHome,
@@ -69,7 +67,6 @@ from common.messages import (
     ObstacleReport,
     PlanLeg,
     PlanSummary,
-    PrePlan,
     TaskInfo,
     VehicleState,
 )
@@ -101,7 +98,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion import courier, ledger, members, safe_orbits, state_journal, takeover
+from companion import courier, dispatch, ledger, members, safe_orbits, state_journal, takeover
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -110,7 +107,7 @@ from companion.correction import (
     flight_plan,
 )
 from companion.courier import Away, Courier
-from companion.faults import ALL_TYPES, MARKET_TYPES, chunk, finite, message_fault, num, task_info_fault
+from companion.faults import chunk, finite, num, task_info_fault
 from companion.fleet import Peer, Sweep
 from companion.ledger import Watch, areas_ahead, ledger_reason
 from companion.members import LOST_REACH_FRAC
@@ -123,9 +120,6 @@ from companion.rings import (
     ring_reach_m,
     ring_task,
 )
-
-# flight modes that take the vehicle home or down: an override into one gives its key targets away
-RECALL_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND"})
 
 
 @dataclass
@@ -1088,98 +1082,13 @@ class Agent:
             self._log("relocated", self.id, skipped_m=round(s1 - s0, 1), offset_m=round(off, 1),
                       lost_s=round(lost_s, 1), line=q.line_index)
 
-    def _read_inbox(self, inbox: Sequence[object]) -> list[Command]:
-        commands: list[Command] = []
-        for raw in inbox:
-            self.stats.messages_in += 1
-            msg: object = raw
-            if isinstance(raw, bytes | bytearray | memoryview | str):
-                msg = self._decoder.decode(raw)
-                if msg is None:
-                    self._malformed("decode", self._decoder.last_error or "")
-                    continue
-            if not isinstance(msg, ALL_TYPES):
-                self._malformed("type", type(raw).__name__)
-                continue
-            try:
-                fault = message_fault(msg)
-                if fault is not None:
-                    self._malformed(fault, f"{type(msg).__name__} from {getattr(msg, 'sender', '?')}")
-                    continue
-                if msg.sender == self.id:
-                    continue
-                commands.extend(self._dispatch(msg))
-            except Exception as exc:  # noqa: BLE001 - nothing from the radio may crash the agent
-                self._malformed("error", f"{type(exc).__name__}: {exc}")
-        return commands
+    # -------------------------------------------------------------- inbox and ground station
 
-    def _malformed(self, reason: str, detail: str) -> None:
-        self.stats.malformed[reason] += 1
-        self.stats.last_malformed = f"{reason}: {detail}"
-
-    def _dispatch(self, msg: Msg) -> list[Command]:
-        if msg.sender != self.id and (msg.sender in self.peers or not self._fleet_known) \
-                and not isinstance(msg, PrePlan | GcsCommand):
-            self._last_heard[msg.sender] = self._now
-        if isinstance(msg, MARKET_TYPES):
-            self.auction.on_message(msg, self._now)
-        elif isinstance(msg, VehicleState):
-            cur = self.neighbours.get(msg.sender)
-            if cur is None or msg.t_s >= cur.t_s:
-                self.neighbours[msg.sender] = msg
-            self._heard_at[msg.sender] = self._now
-        elif isinstance(msg, PlanSummary):
-            cur_plan = self.neighbour_plans.get(msg.sender)
-            if cur_plan is None or (msg.plan_rev, msg.sent_s) >= (cur_plan.plan_rev, cur_plan.sent_s):
-                self.neighbour_plans[msg.sender] = msg
-        elif isinstance(msg, ObstacleReport):
-            if msg.obstacle_id not in self.known_obstacles:
-                ob = SeenObstacle(msg.obstacle_id, msg.center_m, msg.radius_m, msg.height_m)
-                self.known_obstacles[msg.obstacle_id] = ob
-                self.obstacle_sources[msg.obstacle_id] = msg.sender
-                self._obstacles_changed()
-                self._log("heard_obstacle", msg.obstacle_id, source=msg.sender)
-        elif isinstance(msg, GcsCommand):
-            return self._gcs(msg)
-        else:
-            self.stats.ignored += 1
-        return []
-
-    def _gcs(self, msg: GcsCommand) -> list[Command]:
-        if msg.target is not None and msg.target != self.id:
-            return []
-        self._log("gcs_command", msg.command, sender=msg.sender)
-        if msg.command == "relaunch":
-            self._approve(msg)
-            return []
-        if msg.command == "hold" and not self._finished:
-            self.holding = True
-            return [Hold("ground station")]
-        if msg.command == "resume" and self.paused is not None:
-            if msg.target != self.id:
-                return []  # the operator took this vehicle over: only a resume naming it hands it back
-            self._log("operator_resume", self.id, mode=self.paused)
-            self.paused = None
-            self.holding = False
-            self._released_on_pause = False
-            self._urgent = True  # re-price what it still holds now
-            if not self._finished:
-                self._plan_changed = True  # a fresh FollowPath from here
-            return []
-        if msg.command == "resume" and self.holding and not self._finished:
-            self.holding = False
-            self._plan_changed = True  # a fresh FollowPath from here
-        if msg.command in ("return", "land") and not self._recalled:
-            was_finished = self._finished
-            self._finished = self._recalled = True
-            self._approved = False
-            self._log("finished", self.id, flight_time_s=self.flown_s, reason=f"gcs {msg.command}")
-            if not was_finished:
-                self._drop_plan("recalled")
-            self._landing = msg.command == "land"
-            self._last_plan_s = -math.inf  # neighbours hear of the flight home (or its end) at once
-            return [Land("ground station") if msg.command == "land" else ReturnHome("ground station")]
-        return []
+    _read_inbox = dispatch.read_inbox
+    _malformed = dispatch.malformed
+    _dispatch = dispatch.dispatch
+    _gcs = dispatch.gcs
+    operator_override = dispatch.operator_override
 
     def _held(self) -> set[str]:
         return set(self.auction.held_tasks()) - self._completed
@@ -1234,25 +1143,6 @@ class Agent:
         own = self._own
         return (not self.params.allow_relaunch and self._was_airborne and own is not None
                 and not own.airborne)
-
-    def operator_override(self, now: float, mode: str) -> None:
-        """The operator (or the autopilot's failsafe) took the vehicle into ``mode``: the agent stops
-        commanding it (every command of :meth:`step` is dropped until a ground-station ``resume``), bids
-        for nothing new and, returning or landing, gives its held key targets back to the market
-        (``released``, reason ``recalled``) so others can win them. docs/companion.md."""
-        self._now = max(self._now, float(now))
-        if self.paused is not None:
-            return
-        self.paused = mode
-        self._log("operator_override", self.id, mode=mode)
-        if mode in RECALL_MODES:
-            self._released_on_pause = True
-            for tid in sorted(self._held()):
-                if self.auction.release(tid, self._now):
-                    self._log("released", tid, reason="recalled")
-            ahead = areas_ahead(self.plan, self._progress) - set(self.abandoned_areas)
-            self._hand_areas_on(ahead, "recalled")
-        self._urgent = True
 
     def _sense(self, obs: Observations) -> list[Msg]:
         out: list[Msg] = []
