@@ -60,7 +60,6 @@ from common.guidance import climb_pitch_rate, pursuit_turn_rate
 from common.kinematics import Limits
 from common.kinematics import step as kin_step
 from common.lines import Line
-from common.messages import Command as GcsCommand
 from common.messages import (
     Decoder,
     Msg,
@@ -98,7 +97,7 @@ from common.valuation import (
     unable,
     value_insertion,
 )
-from companion import courier, dispatch, ledger, members, safe_orbits, state_journal, takeover
+from companion import courier, dispatch, ledger, members, relaunch, safe_orbits, state_journal, takeover
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -1090,6 +1089,16 @@ class Agent:
     _gcs = dispatch.gcs
     operator_override = dispatch.operator_override
 
+    # ----------------------------------------------------------------------------------- relaunch
+
+    _approve = relaunch.approve
+    _approval_timeouts = relaunch.approval_timeouts
+    _relaunch_blocked = relaunch.relaunch_blocked
+    _relaunch = relaunch.relaunch
+    _standby = relaunch.standby
+    _relaunch_area = relaunch.relaunch_area
+    _begin_relaunch = relaunch.begin_relaunch
+
     def _held(self) -> set[str]:
         return set(self.auction.held_tasks()) - self._completed
 
@@ -1099,50 +1108,7 @@ class Agent:
         (``AgentParams.relaunch_needs_approval``; ``VehicleState.awaiting_approval``)."""
         return bool(self._awaiting)
 
-    def _approve(self, msg: GcsCommand) -> None:
-        """A ground-station ``relaunch``: this finished vehicle may be sent out again once (event
-        ``relaunch_approved``). Ignored (``relaunch_approval_ignored`` {reason}) without
-        ``allow_relaunch``, after a ground-station return, and while the vehicle flies its mission: an
-        approval is for a vehicle whose plan is over."""
-        why = None
-        if not self.params.allow_relaunch:
-            why = "relaunch_not_allowed"
-        elif self._recalled:
-            why = "recalled"
-        elif not self._finished:
-            why = "on_mission"
-        if why is not None:
-            self._log("relaunch_approval_ignored", self.id, reason=why, sender=msg.sender)
-            return
-        if self._approved:
-            return  # a repeat of the same approval
-        self._approved = True
-        self._urgent = True  # reconcile now: what waited goes
-        self._log("relaunch_approved", self.id, sender=msg.sender, tasks=sorted(self._awaiting),
-                  waited_s=round(self._now - min(self._awaiting.values()), 3) if self._awaiting else 0.0)
-
-    def _approval_timeouts(self) -> None:
-        """A task that waited ``approval_wait_s`` for the ground station's approval of a relaunch goes
-        back to the market (``released``, reason ``not_approved``): it is not stranded on a vehicle
-        that cannot go."""
-        if not self._awaiting:
-            return
-        held = self._held()
-        for tid in sorted(self._awaiting):
-            since = self._awaiting[tid]
-            if tid not in held or not self._finished or self._recalled:
-                del self._awaiting[tid]
-            elif self._now - since >= self.params.approval_wait_s:
-                del self._awaiting[tid]
-                self._release(tid, "not_approved", waited_s=round(self._now - since, 3))
-        if not self._awaiting:
-            self._awaiting_said = False
-
-    def _relaunch_blocked(self) -> bool:
-        """Finished and on the ground after flying, and relaunch is not allowed."""
-        own = self._own
-        return (not self.params.allow_relaunch and self._was_airborne and own is not None
-                and not own.airborne)
+    # ---------------------------------------------------------------------- sensing and the market
 
     def _sense(self, obs: Observations) -> list[Msg]:
         out: list[Msg] = []
@@ -1221,103 +1187,6 @@ class Agent:
                 self._insert_area(info)
             else:
                 self._insert(info)
-
-    def _relaunch(self, held: set[str]) -> bool:
-        """A finished vehicle that holds a task it can fly is sent out again: its plan becomes
-        ``home -> orbit -> home`` (more held tasks are inserted into it as usual). True if it went."""
-        if self._recalled:
-            return False
-        for tid in sorted(held - self._completed):
-            info = self.auction.task(tid)
-            if info is None or self.auction.status(tid) != "open" or self._barred(tid) is not None:
-                continue
-            if info.area_lines_m is not None:
-                if self._relaunch_area(info):
-                    return True
-                continue
-            info = self.own_view(info)
-            bid = self._standby_valuation(info)
-            if not bid.able or bid.leg_index is None:
-                continue
-            if self.params.relaunch_needs_approval and not self._approved:
-                self._awaiting.setdefault(tid, self._now)  # on the ground until the ground station says go
-                continue
-            standby = self.standby_plan()
-            orbit = self._insertion_orbit(standby, info, bid.leg_index, None)
-            if orbit is None:
-                continue
-            centre, radius, altitude = orbit
-            try:
-                new = insert_point_task(
-                    standby, self.vehicle, tid, centre, radius, info.survey_time_s, bid.leg_index, None,
-                    step_m=self.params.step_m, n_entry=self.params.n_entry, altitude_m=altitude,
-                )
-            except PlanError as exc:
-                self.stats.plan_errors += 1
-                self._log("insert_failed", tid, error=str(exc))
-                self._release(tid, "plan_error")
-                continue
-            if len(new.task_lines(tid)) != 1:  # a flight out that cannot measure it: none
-                self.stats.plan_errors += 1
-                self._log("plan_error", tid, error=f"{len(new.task_lines(tid))} orbit lines in the relaunch")
-                self._release(tid, "plan_error")
-                continue
-            if self._departure_held(new):
-                return False  # on the ground until the way out is clear; tried again next step
-            self._begin_relaunch(tid)
-            self._order[tid] = max(self._order.values(), default=0) + 1
-            self._set_plan(new)
-            self.stats.insertions += 1
-            self._log("relaunched", tid, bid_s=bid.value_s, extra_s=bid.extra_s, added_s=new.flight_time_s,
-                      relaunches=self._relaunches[tid])
-            self._log("inserted", tid, leg=0, bid_s=bid.value_s, extra_s=bid.extra_s,
-                      added_s=new.flight_time_s)
-            self._watch.pop(tid, None)  # a new flight out: its own budget (bounded by max_relaunches)
-            self._watch_task(tid, 0.0, bid.extra_s)
-            return True
-        if self._awaiting and not self._awaiting_said:
-            self._awaiting_said = True
-            self._log("relaunch_awaiting_approval", self.id, tasks=sorted(self._awaiting),
-                      wait_s=self.params.approval_wait_s)
-        return False
-
-    def _standby(self) -> VehiclePlan:
-        """:meth:`standby_plan`, one object (area bids are cached against the plan they price)."""
-        if self._standby_plan is None:
-            self._standby_plan = self.standby_plan()
-        return self._standby_plan
-
-    def _relaunch_area(self, info: TaskInfo) -> bool:
-        """A finished vehicle holding an area task (a lost member's lines) is sent out again for it: its
-        plan becomes ``home -> lines -> home`` (event ``relaunched`` {task_kind: area}). True if it went."""
-        aid = info.task_id
-        if self._flew_own_area(aid):
-            return False
-        extra, block = self._area_cost_of(info, self._standby())
-        if not block or not math.isfinite(extra):
-            return False
-        if self.params.relaunch_needs_approval and not self._approved:
-            self._awaiting.setdefault(aid, self._now)  # on the ground until the ground station says go
-            return False
-        self._begin_relaunch(aid)
-        self._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=self._relaunches[aid])
-        return self._insert_area_into(info, self._standby())
-
-    def _begin_relaunch(self, tid: str) -> None:
-        """A finished vehicle goes out again for task ``tid``: one relaunch counted, the approval spent
-        (one approval, one relaunch), no longer finished, couriering or flying a path of its own, its
-        progress at the start of the plan it is about to get (it may still be on the ground this step)."""
-        self._relaunches[tid] += 1
-        self._approved = False
-        self._awaiting.clear()
-        self._awaiting_said = False
-        self._finished = False
-        self._finished_at = None
-        self._courier = None
-        self._away = None
-        self._was_airborne = False
-        self._progress = Progress(0, 0.0)
-        self._fix_t = None
 
     # ------------------------------------------------------------------------------ task ledger
 
