@@ -69,7 +69,7 @@ from common.messages import (
     TaskInfo,
     VehicleState,
 )
-from common.orbits import OrbitAt, SafeOrbit
+from common.orbits import SafeOrbit
 from common.plan import (
     Progress,
     VehiclePlan,
@@ -84,20 +84,10 @@ from common.plan import (
 from common.safety import ObstacleSet
 from common.types import Area, Vec3, Vehicle
 from common.valuation import (
-    Bid,
     Remaining,
-    can_sense,
-    current_leg_extra_s,
-    detour_start,
-    held_bid,
-    held_extra_s,
-    leg_extra_times_s,
-    make_bid,
     remaining_plan,
-    unable,
-    value_insertion,
 )
-from companion import courier, dispatch, ledger, members, relaunch, safe_orbits, state_journal, takeover
+from companion import bids, courier, dispatch, ledger, members, relaunch, safe_orbits, state_journal, takeover
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -112,11 +102,7 @@ from companion.ledger import Watch, areas_ahead, ledger_reason
 from companion.members import LOST_REACH_FRAC
 from companion.relayout import area_block, best_layout, unsafe_length_m
 from companion.rings import (
-    over_deadline,
     own_view,
-    ring_area_id,
-    ring_needed,
-    ring_reach_m,
     ring_task,
 )
 
@@ -137,12 +123,6 @@ class AgentStats:
     plan_errors: int = 0
     relocations: int = 0  # progress found again after the vehicle was lost off its plan (see _track)
     paused_dropped: int = 0  # commands not sent while the operator was in command
-
-
-def _same_task(a: TaskInfo, b: TaskInfo) -> bool:
-    """The cached costs of ``a`` hold for ``b`` (the same description; usually the same object)."""
-    return a is b or (a.position_m == b.position_m and a.survey_radius_m == b.survey_radius_m
-                      and a.survey_time_s == b.survey_time_s)
 
 
 ORBIT_DONE_FRAC = 0.95
@@ -296,33 +276,23 @@ class Agent:
         """The scenario's areas: turns on ring surveys (companion.rings) for the areas this vehicle maps."""
         self.areas = {a.id: a for a in areas}
 
-    def deadline_s(self, task_id: str | None = None) -> float:
-        """When the fleet is expected to finish: the latest of the pre-plan's flight times x (1 +
-        ``rings.deadline_slack``) and the neighbours' announced ones (flown + remaining; the slack is not
-        put on these, or a ring flown on the slack would raise every other vehicle's deadline). An
-        optional task that would make this vehicle finish later is not worth its time (companion.rings).
+    # ---------------------------------------------------------------------------- valuation and bids
 
-        With ``task_id``, an optional task's deadline never drops below the one it was last found worth
-        flying by: a neighbour's announced finish counts the ring it holds, so when this vehicle won
-        the ring from it, that neighbour's finish (and this deadline) fell, the ring was no longer worth
-        this vehicle's time, and the two traded it back and forth (safety-s87)."""
-        latest = self._fleet_finish_s * (1.0 + self.params.rings.deadline_slack)
-        for ps in self.neighbour_plans.values():
-            latest = max(latest, ps.flown_time_s + ps.remaining_time_s)
-        if task_id is not None:
-            latest = max(latest, self._ring_deadlines.get(task_id, -math.inf))
-        return latest
-
-    def _ring_worth(self, task: TaskInfo, bid: Bid) -> Bid:
-        """``bid`` for optional ``task`` against its deadline (:meth:`deadline_s`); a bid found worth
-        flying latches that deadline for the task."""
-        if self._ring_is_needed(task):
-            return bid
-        deadline = self.deadline_s(task.task_id)
-        out = over_deadline(task, bid, deadline)
-        if task.optional and out.able:
-            self._ring_deadlines[task.task_id] = deadline
-        return out
+    valuation = bids.valuation
+    _orbit_too_late = bids.orbit_too_late
+    _ring_is_needed = bids.ring_is_needed
+    _ring_nearer_peer = bids.ring_nearer_peer
+    _valuation = bids.plan_valuation
+    _best_ahead = bids.best_ahead
+    _held_extra_s = bids.plan_held_extra_s
+    standby_plan = bids.standby_plan
+    _standby_valuation = bids.standby_valuation
+    _later_s = bids.later_s
+    _barred = bids.barred
+    _bid = bids.auction_bid
+    _say_unable = bids.say_unable
+    deadline_s = bids.deadline_s
+    _ring_worth = bids.ring_worth
 
     def own_view(self, task: TaskInfo) -> TaskInfo:
         """``task`` as this vehicle would fly it (its own ring radius and laps; companion.rings.own_view)."""
@@ -401,246 +371,6 @@ class Agent:
                                        exact_pose=self.params.exact_pose)
             self._rem_key = key
         return self._rem
-
-    def valuation(self, task: TaskInfo) -> Bid:
-        """This vehicle's bid for ``task`` now (eqs. 3-5): held tasks against the plan without them.
-
-        Only a fresh insertion valuation (and the ``E`` of a held task whose in-leg is being flown)
-        needs the remaining plan from the vehicle's pose; everything else is cached per plan, and the
-        remaining time ``P`` is the plan's length ahead over the speed (the remaining plan's own). An
-        optional task (a ring survey) that would end after :meth:`deadline_s` is ``+inf``."""
-        self.stats.valuations += 1
-        barred = self._barred(task.task_id)
-        if barred is not None:
-            return unable(barred)
-        if task.area_lines_m is not None:
-            return self._area_valuation(task)
-        view = self.own_view(task)
-        if self.paused is not None and (self._released_on_pause or view.task_id not in self._held()):
-            return unable("operator")
-        if self._finished:
-            return self._standby_valuation(view)
-        if not view.optional:
-            return self._valuation(view)
-        if view.task_id not in self.plan.point_tasks:
-            too_late = self._orbit_too_late(view, self.flown_s + self.plan.remaining_time_s(self._progress))
-            if too_late is not None:
-                return too_late
-        if view.task_id not in self.plan.point_tasks and self._ring_nearer_peer(view) is not None:
-            return unable("reach", self.flown_s + self.plan.remaining_time_s(self._progress))
-        return self._ring_worth(view, self._valuation(view))
-
-    def _orbit_too_late(self, task: TaskInfo, plan_s: float) -> Bid | None:
-        """``+inf`` (reason ``deadline``) if the orbit of optional ``task`` alone, after ``plan_s`` of
-        flight, already ends after :meth:`deadline_s`: a whole lap's entry pose is its exit pose, so no
-        leg gets shorter and the orbit's time is a lower bound of ``E`` (most vehicles, most of the
-        time, need cost no leg to say no). None if it might fit."""
-        if (task.optional and plan_s + task.survey_time_s > self.deadline_s(task.task_id)
-                and not self._ring_is_needed(task)):
-            return unable("deadline", plan_s)
-        return None
-
-    def _ring_is_needed(self, task: TaskInfo) -> bool:
-        """Ring ``task``'s area needs it to count as mapped (``companion.rings.ring_needed``), and
-        ``rings.needed_past_deadline``: worth flying past the deadline."""
-        if not (task.optional and self.params.rings.needed_past_deadline):
-            return False
-        hit = self._ring_needs.get(task.task_id)
-        if hit is None:
-            aid = ring_area_id(task.task_id, self.areas)
-            hit = self._ring_needs[task.task_id] = ring_needed(task, self.areas.get(aid) if aid else None)
-        return hit
-
-    def _ring_nearer_peer(self, task: TaskInfo) -> str | None:
-        """A peer not lost and not seen unable to fly ring ``task``, in radio reach or the ring found
-        less than ``rings.reach_wait_s`` ago, that can map its area and whose ring's swath reaches more
-        than ``rings.reach_tolerance_m`` nearer the obstacle than this vehicle's
-        (``companion.rings.ring_reach_m``): the ring is that peer's to fly."""
-        aid = ring_area_id(task.task_id, self.areas)
-        area = self.areas.get(aid) if aid else None
-        if area is None or task.keep_clear_m <= 0.0:
-            return None
-        rp = self.params.rings
-        mine = ring_reach_m(task, self.vehicle, rp.clearance_m)
-        unable_ = self.auction.unable_holders(task.task_id)
-        waiting = self._now - task.discovered_at_s < rp.reach_wait_s
-        for pid in sorted(self.peers):
-            v = self.peers[pid].vehicle
-            if (pid in self.lost_peers or pid in unable_ or not area.mappable_by(v)
-                    or not (waiting or self.in_contact(pid))):
-                continue
-            if ring_reach_m(task, v, rp.clearance_m) < mine - rp.reach_tolerance_m:
-                return pid
-        return None
-
-    def _valuation(self, task: TaskInfo) -> Bid:
-        tid = task.task_id
-        if tid in self.plan.point_tasks and tid not in self._completed and tid not in self._skip:
-            if not can_sense(self.vehicle, task):
-                return unable("sensor", self.flown_s + self.plan.remaining_time_s(self._progress))
-            try:
-                extra_s = self._held_extra_s(tid)
-                later_s = self._later_s(tid)
-            except PlanError:
-                return unable("behind")
-            total_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-            return held_bid(extra_s, total_s, self.vehicle, self._vparams, later_s=later_s,
-                            ground_s=self.ground_s)
-        if not can_sense(self.vehicle, task):
-            return unable("sensor")
-        orbit_at = self._orbit_at(task)
-        if orbit_at is not None and self._obstructed(orbit_at):
-            self._note_unable(tid)
-            return unable("obstructed", self.flown_s + self.plan.remaining_time_s(self._progress))
-        refresh = self.params.valuation_refresh_s
-        if refresh <= 0.0:
-            return value_insertion(self.remaining(), self.vehicle, task, self.flown_s, self._vparams,
-                                   orbit_at=orbit_at, ground_s=self.ground_s)
-        # E of a leg depends on that leg alone: the legs after the current line are costed once per
-        # plan; the leg being flown (its E changes as it is flown) is costed again every ``refresh``
-        plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
-        k = self.plan.normalise(self._progress).line_index
-        best_e, best_leg = self._best_ahead(task, k, orbit_at)
-        if self.plan.lines[k].kind == "navigation":
-            cur = self._leg_now.get(tid)
-            # E of the leg being flown never falls as the leg is flown (from a pose further along,
-            # the way to the orbit and on is at most the way from here less the stretch flown, and
-            # the leg's own remaining length falls by exactly that): once it is above the best leg
-            # ahead it stays there, and need not be costed again on this leg
-            stale = (cur is None or cur[0] is not self.plan or cur[1] != k or not _same_task(cur[4], task)
-                     or (self._now - cur[2] >= refresh and cur[3] <= best_e))
-            if stale or cur is None:
-                e0 = current_leg_extra_s(self.plan, self.vehicle, self._progress, task, self._vparams,
-                                         exact_pose=self.params.exact_pose, orbit_at=orbit_at)
-                cur = (self.plan, k, self._now, e0, task)
-                self._leg_now[tid] = cur
-            if cur[3] <= best_e and math.isfinite(cur[3]):
-                best_e, best_leg = cur[3], k
-        if best_leg is None or not math.isfinite(best_e):
-            return unable("no_leg", plan_s)
-        return make_bid(best_e, plan_s, best_leg, self.vehicle, self._vparams, ground_s=self.ground_s)
-
-    def _best_ahead(
-        self, task: TaskInfo, line: int, orbit_at: OrbitAt | None = None,
-    ) -> tuple[float, int | None]:
-        """``(E in s, line index)`` of the cheapest navigation leg after ``line`` for ``task`` (``inf``,
-        None: none). The legs are costed once per plan (later lines of the same plan need a subset),
-        the best one found once per line (and again once a new obstacle is known: the orbits move)."""
-        hit = self._leg_costs.get(task.task_id)
-        if hit is None or hit[0] is not self.plan or line < hit[1] or not _same_task(hit[5], task):
-            legs_all = [i for i in self.plan.navigation_legs() if i > line]
-            whole = Remaining(self.plan, 0, self.plan.line_start_pose(0))
-            legs, extra = leg_extra_times_s(whole, self.vehicle, task, self._vparams, only=legs_all,
-                                            orbit_at=orbit_at)
-            hit = (self.plan, line, legs, extra, {}, task)
-            self._leg_costs[task.task_id] = hit
-        best = hit[4].get(line)
-        if best is None:
-            legs, extra = hit[2], hit[3]
-            ahead = legs > line
-            best = (math.inf, None)
-            if np.any(ahead):
-                j = int(np.argmin(np.where(ahead, extra, np.inf)))
-                best = (float(extra[j]), int(legs[j]))
-            hit[4][line] = best
-        return best
-
-    def _held_extra_s(self, tid: str) -> float:
-        """``E`` of a point task in the plan (:func:`held_extra_s`). While the vehicle has not reached
-        the task's in-leg, the detour's lines and the direct leg are the full plan's, so ``E`` is
-        computed once per plan; on the in-leg it is from the vehicle's pose (the remaining plan).
-        ``PlanError`` if the orbit is not ahead."""
-        line = self.plan.normalise(self._progress).line_index
-        hit = self._held_cache.get(tid)
-        if hit is None or hit[0] is not self.plan:
-            idx = self.plan.task_lines(tid)
-            first = detour_start(self.plan.lines, idx[0]) if len(idx) == 1 else -1
-            hit = (self.plan, first, None)
-            self._held_cache[tid] = hit
-        plan, first, extra = hit
-        if first <= line:
-            return held_extra_s(self.remaining(), self.vehicle, tid, self._vparams.method)
-        if extra is None:
-            whole = Remaining(plan, 0, plan.line_start_pose(0))
-            extra = held_extra_s(whole, self.vehicle, tid, self._vparams.method)
-            self._held_cache[tid] = (plan, first, extra)
-        return extra
-
-    def standby_plan(self) -> VehiclePlan:
-        """What a finished vehicle would fly: one zero-length navigation line at its start pose (home),
-        into which a task is inserted as ``home -> orbit -> home``."""
-        v = self.vehicle
-        home: Vec3 = (float(v.start_m[0]), float(v.start_m[1]), float(v.start_m[2]))
-        line = Line("navigation", None, home, home, v.start_heading_rad, v.start_heading_rad, None, 0.0)
-        return VehiclePlan(self.id, (line,), self.plan.speed_m_s)
-
-    def _standby_valuation(self, task: TaskInfo) -> Bid:
-        """A finished vehicle bids as if sent out again from home: ``E`` of ``home -> orbit -> home`` and
-        ``P`` = the time since the start (its mission time grows from now on if it goes)."""
-        if self._recalled or self._relaunch_blocked():
-            return unable("finished")
-        barred = self._barred(task.task_id)
-        if barred is not None:
-            return unable(barred)
-        if not can_sense(self.vehicle, task):
-            return unable("sensor")
-        task = self.own_view(task)
-        too_late = self._orbit_too_late(task, self.flown_s)
-        if too_late is not None:
-            return too_late
-        rem = remaining_plan(self.standby_plan(), self.vehicle, Progress(0, 0.0), exact_pose=False)
-        bid = value_insertion(rem, self.vehicle, task, self.flown_s, self._vparams,
-                              orbit_at=self._orbit_at(task), ground_s=self.ground_s)
-        if bid.reason == "obstructed":
-            self._note_unable(task.task_id)
-        return self._ring_worth(task, bid)
-
-    def _later_s(self, tid: str) -> float:
-        """Extra time of the point tasks inserted after ``tid`` (sequential valuation, docs/agent.md)."""
-        if not self.params.sequential_prices:
-            return 0.0
-        mine = self._order.get(tid, 0)
-        total = 0.0
-        for other in self.plan.point_tasks - self._completed - self._skip - {tid}:
-            if self._order.get(other, 0) > mine:
-                try:
-                    total += self._held_extra_s(other)
-                except PlanError:
-                    continue
-        for aid, extra in self._area_held.items():  # area tasks taken over later (losing a member)
-            if aid not in self._completed and self._order.get(aid, 0) > mine:
-                total += extra
-        return total
-
-    def _barred(self, tid: str) -> str | None:
-        """Why this vehicle bids ``+inf`` for ``tid`` whatever the geometry (None: it values it): it
-        released the task before, or it is finished and was sent out for it ``max_relaunches`` times."""
-        why = self.released.get(tid)
-        if why is None and self._finished and self._relaunches[tid] >= self.params.max_relaunches:
-            why = "relaunch_limit"
-        return why
-
-    def _bid(self, task: TaskInfo) -> float:
-        try:
-            bid = self.valuation(task)
-        except Exception as exc:  # noqa: BLE001 - a bad task must not stop the market
-            self.stats.valuation_errors += 1
-            self._log("valuation_error", task.task_id, error=f"{type(exc).__name__}: {exc}")
-            return math.inf
-        if bid.able:
-            self._unable_now.pop(task.task_id, None)
-        else:
-            self._unable_now[task.task_id] = bid.reason
-            self._say_unable(task.task_id, bid.reason)
-        return bid.value_s
-
-    def _say_unable(self, tid: str, why: str) -> None:
-        """Log ``unable`` (this vehicle valued ``tid`` and cannot fly it) once per task and reason."""
-        reason = ledger_reason(why or "plan_error")
-        if (tid, reason) in self._unable_said:
-            return
-        self._unable_said.add((tid, reason))
-        self._log("unable", tid, reason=reason, detail=why)
 
     # --------------------------------------------------------------------------------------- step
 
