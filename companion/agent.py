@@ -56,15 +56,11 @@ from common.agent_io import (
 )
 from common.coverage import polygon_distance_m
 from common.errors import PlanError
-from common.guidance import climb_pitch_rate, pursuit_turn_rate
-from common.kinematics import Limits
-from common.kinematics import step as kin_step
 from common.lines import Line
 from common.messages import (
     Decoder,
     Msg,
     ObstacleReport,
-    PlanLeg,
     PlanSummary,
     TaskInfo,
     VehicleState,
@@ -73,7 +69,6 @@ from common.orbits import SafeOrbit
 from common.plan import (
     Progress,
     VehiclePlan,
-    chord_distances,
     current_pose,
     find_ahead,
     insert_point_task,
@@ -87,7 +82,18 @@ from common.valuation import (
     Remaining,
     remaining_plan,
 )
-from companion import bids, courier, dispatch, ledger, members, relaunch, safe_orbits, state_journal, takeover
+from companion import (
+    bids,
+    courier,
+    dispatch,
+    ledger,
+    members,
+    publishing,
+    relaunch,
+    safe_orbits,
+    state_journal,
+    takeover,
+)
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import (
@@ -1125,145 +1131,10 @@ class Agent:
         self._seq += 1
         return self._seq
 
-    def _publish(self, own: OwnState) -> list[Msg]:
-        out: list[Msg] = []
-        if self._now - self._last_state_s >= self.params.state_period_s and finite(own.position_m):
-            v = own.speed_m_s
-            cw = math.cos(own.pitch_rad)
-            vel: Vec3 = (v * cw * math.cos(own.heading_rad), v * cw * math.sin(own.heading_rad),
-                         v * math.sin(own.pitch_rad))
-            task, progress, peers = self._monitor_fields()
-            out.append(VehicleState(self.id, self._next_seq(), self._now, own.t_s, own.position_m, vel,
-                                    own.heading_rad, own.pitch_rad,
-                                    safety_radius_m=float(self.vehicle.safety_radius_m),
-                                    paused=True if self.paused is not None else None,
-                                    awaiting_approval=True if self._awaiting else None,
-                                    mode=own.mode, armed=own.armed, airborne=bool(own.airborne),
-                                    battery_frac=min(1.0, max(0.0, float(own.battery_frac))),
-                                    task=task, progress_frac=progress, peers=peers))
-            self._last_state_s = self._now
-        if self._now - self._last_plan_s >= self.params.plan_period_s:
-            out.append(self.plan_summary(own))
-            self._last_plan_s = self._now
-        return out
-
-    def _monitor_fields(self) -> tuple[str | None, float | None, tuple[str, ...]]:
-        """The current task, the plan's progress and the peers in reach, for the ground station's view."""
-        task: str | None = None
-        progress: float | None = None
-        if self.plan.lines:
-            k = min(self.plan.normalise(self._progress).line_index, len(self.plan.lines) - 1)
-            task = None if self._finished else self.plan.lines[k].task
-            flown, left = self.flown_s, self.plan.remaining_time_s(self._progress)
-            progress = 1.0 if self._finished else (flown / (flown + left) if flown + left > 0 else 0.0)
-        peers = tuple(sorted(v for v in self._heard_at if self.in_contact(v)))
-        return task, None if progress is None else min(1.0, max(0.0, progress)), peers
-
-    def plan_summary(self, own: OwnState | None = None) -> PlanSummary:
-        """The remaining plan as time-stamped points: here, within ``plan_horizon_s`` one at least every
-        ``plan_sample_s`` and as many on turns as keep the chords between them within
-        ``plan_chord_tol_m`` of the path (:func:`common.plan.chord_distances`), and every line end
-        (expected times at the plan speed from now). A finished vehicle flying home (``own`` airborne)
-        broadcasts that flight instead (:meth:`_return_legs`): its plan is flown, but it is still in the
-        air, and neighbours must not take it for one flying straight on; one flying a path of its own
-        (a courier's leg, a corrected flight home: :meth:`_correct_away`) broadcasts that path."""
-        legs_home = self._return_legs(own)
-        if legs_home is not None:
-            heard = sorted(self._last_heard.items())
-            return PlanSummary(self.id, self._next_seq(), self._now, self.revision, (), legs_home,
-                               float(legs_home[-1].t_s - self._now), self.flown_s,
-                               heard=tuple(h for h, _ in heard) or None,
-                               heard_s=tuple(float(t) for _, t in heard) or None,
-                               lost=tuple(sorted(self.lost_peers)) or None)
-        away = self._away if self._finished and own is not None and own.airborne else None
-        plan, p = (self.plan, self._progress) if away is None else (away.plan, away.progress)
-        prm = self.params
-        v = plan.speed_m_s
-        d0 = plan.distance_m(p)
-        ends = plan.cumulative_m[p.line_index + 1:]
-        horizon = min(d0 + prm.plan_horizon_s * v, plan.length_m)
-        samples = chord_distances(plan, d0, horizon, max_step_m=prm.plan_sample_s * v,
-                                  fine_step_m=prm.plan_fine_s * v, tolerance_m=prm.plan_chord_tol_m)
-        dist = np.unique(np.concatenate([[d0], samples, ends]))
-        dist = dist[dist >= d0]
-        points = plan.points_at(dist).tolist()
-        line_of = np.clip(plan.cumulative_m.searchsorted(dist, side="left") - 1, p.line_index,
-                          len(plan.lines) - 1)
-        line_of[0] = p.line_index
-        times = (self._now + (dist - d0) / v).tolist()
-        lines = plan.lines
-        legs = []
-        for (x, y, z), t, li in zip(points, times, line_of.tolist(), strict=True):
-            ln = lines[li]
-            legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
-        tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
-        heard = sorted(self._last_heard.items())
-        return PlanSummary(self.id, self._next_seq(), self._now, self.revision, tasks, tuple(legs),
-                           plan.remaining_time_s(p), self.flown_s, heard=tuple(h for h, _ in heard) or None,
-                           heard_s=tuple(float(t) for _, t in heard) or None,
-                           lost=tuple(sorted(self.lost_peers)) or None)
-
-    def _return_legs(self, own: OwnState | None) -> tuple[PlanLeg, ...] | None:
-        """The flight home of a finished, airborne vehicle (not couriering, not landing where it is) as
-        time-stamped points: model (1) flown from ``own`` by pursuit of the point above home
-        (``common.guidance.pursuit_turn_rate``, the return-to-launch law) until it is there or
-        ``plan_horizon_s`` is up, one point every ``plan_fine_s`` turning, every ``plan_sample_s``
-        straight. None otherwise (the plan's own points are what it flies)."""
-        if (own is None or not own.airborne or not self._finished or self._landing or self._away is not None
-                or self._courier is not None or self.paused is not None or not finite(own.position_m)):
-            return None
-        v = self.vehicle
-        lim = Limits.of(v)
-        prm = self.params
-        speed, max_rate = float(v.speed_m_s), float(v.max_turn_rate_rad_s)
-        fine = prm.plan_fine_s
-        home = np.asarray(v.start_m, dtype=float)
-        arrive_m = max(speed * fine, 2.0)
-        state = np.array([*own.position_m, own.heading_rad, own.pitch_rad], dtype=float)
-
-        def leg(xyz: Sequence[float] | np.ndarray, t: float) -> PlanLeg:
-            return PlanLeg((float(xyz[0]), float(xyz[1]), float(xyz[2])), t, "navigation", None)
-
-        legs = [leg(state, self._now)]
-        t, t_last, turning = self._now, self._now, False
-        while t - self._now < prm.plan_horizon_s:
-            dx, dy = home[0] - state[0], home[1] - state[1]
-            to_home = math.hypot(dx, dy)
-            eta = (math.atan2(dy, dx) - state[3] + math.pi) % (2.0 * math.pi) - math.pi
-            arc_rate = 2.0 * speed * math.sin(eta) / max(to_home, 1e-6)
-            if abs(eta) < 0.5 * math.pi and abs(arc_rate) <= max_rate:
-                # on the arc through home the pursuit law holds its rate: the rest is that arc, one
-                # point as often as keeps its chords within plan_chord_tol_m (the altitude: straight
-                # towards home's at the pitch limits)
-                arc_s = (to_home if abs(eta) < 1e-9 else to_home * eta / math.sin(eta)) / speed
-                radius = speed / max(abs(arc_rate), 1e-9)
-                half = math.acos(max(-1.0, 1.0 - prm.plan_chord_tol_m / radius))
-                step_s = min(max(2.0 * half * radius / speed, fine), prm.plan_sample_s)
-                n = max(1, math.ceil(arc_s / step_s))
-                flat = np.array([state[0], state[1], state[2], state[3], 0.0])
-                up, down = speed * math.sin(float(v.pitch_max_rad)), speed * math.sin(-float(v.pitch_min_rad))
-                for j in range(1, n + 1):
-                    tau = arc_s * j / n
-                    x, y = kin_step(flat, np.array([arc_rate, 0.0]), tau, lim)[:2]
-                    z = state[2] + min(max(home[2] - state[2], -down * tau), up * tau)
-                    legs.append(leg((x, y, z), t + tau))
-                return tuple(legs)
-            # turning onto that arc (or straight while home is inside the turning circle), as the
-            # autopilot steps it
-            rate = float(pursuit_turn_rate(state[:2], state[3], home[:2], speed, max_rate))
-            pitch = float(climb_pitch_rate(state[2], state[4], home[2], speed, lim))
-            if rate != 0.0 and not turning and t_last < t:
-                legs.append(leg(state, t))  # where the straight run ends
-            turning = rate != 0.0
-            state = kin_step(state, np.array([rate, pitch]), fine, lim)
-            t += fine
-            there = math.hypot(state[0] - home[0], state[1] - home[1]) <= arrive_m  # checked after a step
-            if there or turning or t - t_last >= prm.plan_sample_s - 1e-9:
-                legs.append(leg(state, t))
-                t_last = t
-            if there:
-                break
-        return tuple(legs) if len(legs) > 1 else None
+    _publish = publishing.publish
+    _monitor_fields = publishing.monitor_fields
+    plan_summary = publishing.plan_summary
+    _return_legs = publishing.return_legs
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
         clean = {k: (num(v) if isinstance(v, float) else v) for k, v in data.items()}
