@@ -54,7 +54,6 @@ from common.agent_io import (
     ReturnHome,
     SeenObstacle,
 )
-from common.coverage import polygon_distance_m
 from common.errors import PlanError
 from common.lines import Line
 from common.messages import (
@@ -69,12 +68,10 @@ from common.orbits import SafeOrbit
 from common.plan import (
     Progress,
     VehiclePlan,
-    current_pose,
     find_ahead,
     insert_point_task,
     locate_offset,
     remove_point_task,
-    replace_area_lines,
 )
 from common.safety import ObstacleSet
 from common.types import Area, Vec3, Vehicle
@@ -93,24 +90,17 @@ from companion import (
     safe_orbits,
     state_journal,
     takeover,
+    trajectory,
 )
 from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
-from companion.correction import (
-    Corrector,
-    departure_conflict,
-    flight_plan,
-)
+from companion.correction import Corrector
 from companion.courier import Away, Courier
 from companion.faults import chunk, finite, num, task_info_fault
 from companion.fleet import Peer, Sweep
-from companion.ledger import Watch, areas_ahead, ledger_reason
+from companion.ledger import Watch, areas_ahead
 from companion.members import LOST_REACH_FRAC
-from companion.relayout import area_block, best_layout, unsafe_length_m
-from companion.rings import (
-    own_view,
-    ring_task,
-)
+from companion.rings import own_view
 
 
 @dataclass
@@ -130,10 +120,6 @@ class AgentStats:
     relocations: int = 0  # progress found again after the vehicle was lost off its plan (see _track)
     paused_dropped: int = 0  # commands not sent while the operator was in command
 
-
-ORBIT_DONE_FRAC = 0.95
-"""The fraction of an orbit's length that, flown, is its measurement (the run report counts 95 % of the
-circle): an orbit left behind earlier is flown again (``AgentParams.max_orbit_reflies``)."""
 
 class Agent:
     """One vehicle's online planner: follows its plan, trades key targets, inserts what it wins."""
@@ -462,269 +448,17 @@ class Agent:
             commands = []
         return commands, outbox
 
-    def correct_trajectory(self, now: float, observations: Observations) -> list[Command]:
-        """Joint trajectory correction (Alg. 2, :mod:`companion.correction`; off with
-        ``AgentParams(correction=False)``).
+    # -------------------------------------------------------------------- trajectory correction
 
-        The plan ahead is judged against ``known_obstacles`` and, time-aligned, against
-        ``neighbour_plans``; while it is unsafe the plan is replaced every step by the optimiser's safe
-        sequence, a Dubins path and the plan from the re-join point, and once a re-join is safe by the
-        optimiser's first step, the Dubins path and the plan. Each replacement is flown as a new
-        ``FollowPath`` (revision + 1) and published (``PlanSummary``) at once, so neighbours see it.
-        """
-        if not self.params.correction or self.holding or not finite(observations.own.position_m):
-            return []
-        relaid = self._relayout()
-        cmds: list[Command] = [] if relaid is None else [relaid]
-        self.corrector.optional_tasks = frozenset(t for t in self.plan.point_tasks if self._optional(t))
-        try:
-            out = self.corrector.step(now, observations.own, self.plan, self._progress,
-                                      list(self.known_obstacles.values()), self.neighbours,
-                                      self.neighbour_plans)
-        except (PlanError, ValueError) as exc:  # a geometry it cannot lay: keep the plan, say so
-            self.stats.plan_errors += 1
-            self._log("correction_error", self.id, error=f"{type(exc).__name__}: {exc}")
-            return cmds
-        for kind, ident, data in out.events:
-            self._log(kind, ident, **data)
-            if kind == "correction_started":
-                self._correcting_for = ident
-            if kind == "detour":
-                self._start_ring(ident, data.get("uncovered_mapping_m"), data.get("task"))
-            elif kind == "correction_gave_up":
-                self._start_ring(ident, data.get("skipped_mapping_m"), data.get("task"))
-            elif kind == "correction_done":
-                self._start_ring(str(data.get("cause")), data.get("skipped_mapping_m"), data.get("task"))
-        if out.plan is None:
-            return cmds
-        # an area the replacement leaves out is abandoned for what the correction avoids: a keep-out,
-        # or (a neighbour) a stretch of its lines skipped to keep the separation
-        cause = self._correcting_for
-        why = "skipped_line" if cause is not None and cause in self.peers else "keep_out"
-        return [self._fly(out.plan, out.progress, why)]
-
-    def _departure_held(self, plan: VehiclePlan) -> bool:
-        """A relaunch from the ground waits while a neighbour's predicted track crosses its departure
-        (:func:`companion.correction.departure_conflict`; event ``relaunch_held`` once per neighbour
-        waited for): airborne, it could give way; on the ground it cannot."""
-        own = self._own
-        if not self.params.correction or own is None or own.airborne:
-            return False
-        hit = departure_conflict(self.vehicle, plan, self._now, self.neighbours, self.neighbour_plans,
-                                 self.params.correction_params)
-        if hit is None:
-            self._held_for = None
-            return False
-        if hit[0] != self._held_for:
-            self._held_for = hit[0]
-            self._log("relaunch_held", hit[0], in_s=hit[1])
-        return True
-
-    def _correct_away(self, now: float, observations: Observations) -> list[Command]:
-        """The correction of a finished, airborne vehicle's flight (docs/safety.md "After the mission"):
-        a courier's leg out, or the flight home, which is the autopilot's return-to-launch predicted by
-        :meth:`_return_legs` until a correction replaces it by a path (flown as a ``FollowPath`` that
-        ends above home, where the vehicle lands). Not while told to land, recalled by the operator
-        (the ground station's return is flown as commanded), held or paused."""
-        own = observations.own
-        if (not self.params.correction or self.holding or self.paused is not None or self._landing
-                or self._recalled or not own.airborne or not finite(own.position_m)):
-            return []
-        away = self._away
-        if away is not None:
-            pa, _ = locate_offset(away.plan, own.position_m, away.progress,
-                                  behind_m=self.params.locate_behind_m, ahead_m=self.params.locate_ahead_m)
-            if away.plan.distance_m(pa) > away.plan.distance_m(away.progress):
-                away.progress = pa
-            if away.plan.remaining_length_m(away.progress) <= self.params.finish_tolerance_m:
-                self._away = None  # flown: a courier loiters there; home: the autopilot's return lands it
-                return [ReturnHome()] if away.home else []
-            plan, progress, home = away.plan, away.progress, away.home
-        elif self._courier is not None:
-            return []  # loitering at the rendezvous
-        else:
-            legs = self._return_legs(own)
-            flight = None if legs is None else flight_plan(self.id, [lg.position_m for lg in legs],
-                                                           self.vehicle.speed_m_s, self.vehicle.start_m)
-            if flight is None:
-                return []
-            plan, progress, home = flight, Progress(0, 0.0), True
-        try:
-            out = self.corrector.step(now, own, plan, progress, list(self.known_obstacles.values()),
-                                      self.neighbours, self.neighbour_plans)
-        except (PlanError, ValueError) as exc:
-            self.stats.plan_errors += 1
-            self._log("correction_error", self.id, error=f"{type(exc).__name__}: {exc}")
-            return []
-        for kind, ident, data in out.events:
-            self._log(kind, ident, **data)
-        if out.plan is None:
-            return []
-        at = out.progress if out.progress is not None else out.plan.normalise(progress)
-        self._away = Away(out.plan, at, home)
-        self.revision += 1
-        self._last_plan_s = -math.inf  # publish the new flight this step
-        k = self._away.progress.line_index
-        return [FollowPath(out.plan.lines[k:], self.revision)]
-
-    def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
-        """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
-        it: a new revision, published at once. An area whose lines it leaves out is abandoned
-        (``reason``)."""
-        before, before_at = self.plan, self._progress
-        self.plan = plan
-        self._progress = progress if progress is not None else plan.normalise(self._progress)
-        self._rem = None
-        self._disturbed |= before.point_tasks
-        self._abandon_areas(before, before_at, reason)
-        self._refly_skipped_orbits(before, before_at)
-        self.revision += 1
-        self._last_plan_s = -math.inf  # publish the new plan this step
-        return FollowPath(self.remaining().plan.lines, self.revision)
-
-    def _refly_skipped_orbits(self, before: VehiclePlan, before_at: Progress) -> None:
-        """Point task orbits (key targets and ring surveys) that were ahead in ``before`` (at
-        ``before_at``, less than ``ORBIT_DONE_FRAC`` of them flown) and that the plan now in force leaves
-        behind its progress or out (a correction re-joined past the orbit being flown, or past a ring it
-        may skip): the stub flown of each becomes navigation,
-        the orbit is inserted again ahead (event ``orbit_skipped``, then ``inserted``), at most
-        ``max_orbit_reflies`` times per task; past that, or if it no longer fits, it is released."""
-        if self.params.max_orbit_reflies <= 0:
-            return
-        at = self._progress.line_index
-        done = self._completed | self._skip | set(self.released) | set(self.unmeasurable)
-        skipped = []
-        for tid in sorted(before.point_tasks - done):
-            old = before.task_lines(tid)
-            if len(old) != 1 or old[0] < before_at.line_index:
-                continue
-            k = old[0]
-            length = float(before.lines[k].length_m)
-            flown = before_at.along_m if k == before_at.line_index else 0.0
-            if length > 0.0 and flown >= ORBIT_DONE_FRAC * length:
-                continue
-            if any(j >= at for j in self.plan.task_lines(tid)):
-                continue  # still ahead: not skipped
-            skipped.append((tid, flown / length if length > 0.0 else 0.0))
-        for tid, frac in skipped:
-            self._refly(tid, frac)
-
-    def _refly(self, tid: str, flown_frac: float) -> None:
-        """The orbit of key target ``tid`` was left less than ``ORBIT_DONE_FRAC`` flown: its lines in
-        the plan (the stub flown) become navigation leading on, and it is inserted again ahead (event
-        ``orbit_skipped``, then ``inserted``), or released past ``max_orbit_reflies`` or if it no
-        longer fits."""
-        lines = list(self.plan.lines)
-        for i in range(len(lines) - 1, -1, -1):  # the stubs flown lead on to what follows them
-            if lines[i].task == tid:
-                nxt = lines[i + 1].task if i + 1 < len(lines) else None
-                lines[i] = replace(lines[i], kind="navigation", task=nxt)
-        self._set_plan(replace(self.plan, lines=tuple(lines), point_tasks=self.plan.point_tasks - {tid}))
-        self._started.discard(tid)
-        self._started_at.pop(tid, None)
-        self._reflies[tid] += 1
-        self._log("orbit_skipped", tid, flown_frac=round(flown_frac, 3), count=self._reflies[tid])
-        info = self.auction.task(tid)
-        if info is None:
-            return
-        bid = self.valuation(self.own_view(info))
-        if self._reflies[tid] > self.params.max_orbit_reflies or not bid.able:
-            why = self._failure_reason(tid) if bid.able else ledger_reason(bid.reason or "plan_error")
-            self._release(tid, why)
-            return
-        self._watch.pop(tid, None)  # a new orbit: its own watchdog budget
-        if not self._insert(info) and tid not in self.released:
-            self._release(tid, self._failure_reason(tid))
-
-    def _orbit_short(self, tid: str, k: int) -> float | None:
-        """The fraction of its survey flown, if the orbit of ``tid`` (line ``k``, now behind the
-        progress), in a plan replaced since it was inserted, was less than ``ORBIT_DONE_FRAC`` of it:
-        the line is shorter than the survey (a detour or re-join cut it), or the progress left it
-        sooner than the survey time less one cycle (it ran ahead along the circle while the vehicle
-        flew a detour inside it), else None."""
-        info = self.auction.task(tid)
-        if (info is None or self.params.max_orbit_reflies <= 0 or self._optional(tid)
-                or tid not in self._disturbed):
-            return None  # only a plan replacement (a correction's detour or re-join) cuts an orbit
-        need_s = self.own_view(info).survey_time_s
-        if need_s <= 0.0:
-            return None
-        got_s = float(self.plan.lines[k].length_m) / self.plan.speed_m_s
-        if tid in self._started_at:
-            got_s = min(got_s, self._now - self._started_at[tid] + self.params.cycle_period_s)
-        return got_s / need_s if got_s < ORBIT_DONE_FRAC * need_s else None
-
-    def _relayout(self) -> FollowPath | None:
-        """On the way to an area whose planned lines pass inside ``R^s`` + margin of a known obstacle:
-        lay it again if another layout flies clear enough to be worth it (companion.relayout), once per
-        area and set of known obstacles. The new revision to fly, if the plan changed."""
-        rp = self.params.relayout
-        if not (rp.enabled and self.areas and self.known_obstacles) or self.corrector.active:
-            return None
-        p = self.plan.normalise(self._progress)
-        block = area_block(self.plan, p.line_index)
-        if block is None:
-            return None
-        in_leg, end = block
-        area = self.areas.get(str(self.plan.lines[in_leg + 1].task))
-        if area is None or not area.mappable_by(self.vehicle):
-            return None
-        key = (area.id, frozenset(self.known_obstacles))
-        if key in self._relaid:
-            return None
-        self._relaid.add(key)
-        obs = ObstacleSet.of(list(self.known_obstacles.values()))
-        need = self.vehicle.safety_radius_m + self.params.correction_params.margin_m
-        planned = self.plan.lines[in_leg + 1:end + 1]
-        if unsafe_length_m(planned, obs, need, rp.sample_step_m) <= 0.0:
-            return None
-        here = current_pose(self.plan, self.vehicle, p)
-        out_leg = self.plan.lines[end + 1]
-        found = best_layout(area, self.vehicle, (*here.xyz, here.heading_rad), planned,
-                            (*out_leg.end_m, out_leg.end_heading_rad), obs, need, rp)
-        if found is None:
-            return None
-        try:
-            new = replace_area_lines(self.plan, self.vehicle, in_leg, end, found.lines, p,
-                                     step_m=self.params.step_m)
-        except PlanError as exc:
-            self.stats.plan_errors += 1
-            self._log("relayout_failed", area.id, error=str(exc))
-            return None
-        self._log("relayout", area.id, sweep_angle_deg=found.sweep_angle_deg, unsafe_m=found.unsafe_m,
-                  planned_unsafe_m=found.planned_unsafe_m, gain_m=found.planned_score_m - found.score_m)
-        return self._fly(new, new.normalise(p), "skipped_line")
-
-    def _start_ring(self, obstacle_id: str, lost: object, area_id: object) -> None:
-        """A detour (or an optimiser episode) round ``obstacle_id`` that left ``lost`` m of area
-        ``area_id``'s mapping lines unmapped: start the ring survey round it for that area
-        (companion.rings), once per area and obstacle."""
-        rp = self.params.rings
-        ob = self.known_obstacles.get(obstacle_id)
-        if not (rp.enabled and ob is not None and isinstance(lost, float | int)
-                and lost >= rp.min_uncovered_m):
-            return
-        # the area the event names is the one the conflict was on; a detour on the leg into it may have
-        # cut the end of the area before, so the nearest of this vehicle's areas to the obstacle wins
-        mine = dict.fromkeys([str(area_id), *(ln.task for ln in self.preplan.lines if ln.kind == "mapping")])
-        best: tuple[float, TaskInfo, Area] | None = None
-        for aid in mine:
-            area = self.areas.get(str(aid))
-            if area is None or not area.mappable_by(self.vehicle):
-                continue
-            info = ring_task(area, ob, self.vehicle, self._now, rp)
-            if info is None:
-                continue
-            d = polygon_distance_m(area.polygon_m, ob.center_m)
-            if best is None or d < best[0]:
-                best = (d, info, area)
-        if best is None or best[1].task_id in self.auction.known_tasks():
-            return
-        _, info, area = best
-        self._log("found_ring", info.task_id, obstacle=ob.id, area=area.id, uncovered_m=float(lost),
-                  radius_m=info.survey_radius_m)
-        self.auction.on_discover(info, self._now)
-        self._urgent = True
+    correct_trajectory = trajectory.correct_trajectory
+    _departure_held = trajectory.departure_held
+    _correct_away = trajectory.correct_away
+    _fly = trajectory.fly
+    _refly_skipped_orbits = trajectory.refly_skipped_orbits
+    _refly = trajectory.refly
+    _orbit_short = trajectory.orbit_short
+    _relayout = trajectory.relayout
+    _start_ring = trajectory.start_ring
 
     # ------------------------------------------------------------------------------ step pieces
 
