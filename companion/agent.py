@@ -45,40 +45,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from common import keys
-from common.agent_io import (
-    Command,
-    Event,
-    FollowPath,
-    Observations,
-    OwnState,
-    ReturnHome,
-    SeenObstacle,
-)
+from common.agent_io import Command, Event, FollowPath, Observations, OwnState, ReturnHome, SeenObstacle
 from common.errors import PlanError
 from common.lines import Line
-from common.messages import (
-    Decoder,
-    Msg,
-    ObstacleReport,
-    PlanSummary,
-    TaskInfo,
-    VehicleState,
-)
+from common.messages import Decoder, Msg, ObstacleReport, PlanSummary, TaskInfo, VehicleState
 from common.orbits import SafeOrbit
-from common.plan import (
-    Progress,
-    VehiclePlan,
-    find_ahead,
-    insert_point_task,
-    locate_offset,
-    remove_point_task,
-)
+from common.plan import Progress, VehiclePlan, find_ahead, insert_point_task, locate_offset, remove_point_task
 from common.safety import ObstacleSet
 from common.types import Area, Vec3, Vehicle
-from common.valuation import (
-    Remaining,
-    remaining_plan,
-)
+from common.valuation import Remaining, remaining_plan
 from companion import (
     bids,
     courier,
@@ -96,11 +71,17 @@ from companion.agent_params import AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import Corrector
 from companion.courier import Away, Courier
+from companion.dispatch import RECALL_MODES
 from companion.faults import chunk, finite, num, task_info_fault
 from companion.fleet import Peer, Sweep
-from companion.ledger import Watch, areas_ahead
+from companion.ledger import Watch, areas_ahead, ledger_reason
 from companion.members import LOST_REACH_FRAC
 from companion.rings import own_view
+from companion.trajectory import ORBIT_DONE_FRAC
+
+# what other modules import from here (the mechanisms' own modules hold the rest)
+__all__ = ["LOST_REACH_FRAC", "ORBIT_DONE_FRAC", "RECALL_MODES", "Agent", "AgentParams", "AgentStats",
+           "ledger_reason", "task_info_fault"]
 
 
 @dataclass
