@@ -33,6 +33,15 @@ One step (docs/agent.md):
    that leave an area's lines unmapped start ring surveys (:mod:`companion.rings`).
 7. **Publishing**: ``VehicleState`` every ``state_period_s``; ``PlanSummary`` (time-stamped points of
    the remaining plan) on every change and every ``plan_period_s``.
+
+This module holds the state, the step and the wiring; each mechanism is a module of functions of the
+agent, bound as its methods (``_release = ledger.release``), so a call reads ``self._release(...)``
+wherever the code lives: :mod:`~companion.agent_params` (the knobs), :mod:`~companion.faults`
+(message checks), :mod:`~companion.bids` (valuation and bids), :mod:`~companion.trajectory` (the
+correction as the agent applies it), :mod:`~companion.dispatch` (inbox and ground station),
+:mod:`~companion.relaunch`, :mod:`~companion.ledger` (task ledger), :mod:`~companion.courier` (radio
+islands), :mod:`~companion.safe_orbits`, :mod:`~companion.state_journal`, :mod:`~companion.members`
+(losing a member), :mod:`~companion.takeover` (areas taken over), :mod:`~companion.publishing`.
 """
 
 from __future__ import annotations
