@@ -139,3 +139,39 @@ def test_the_cycle_finder_names_the_cycle() -> None:
     graph = {"gcs": {"common", "companion"}, "companion": {"common", "gcs"}, "common": set()}
     assert find_cycle(graph) == ["companion", "gcs", "companion"]
     assert find_cycle({"gcs": {"common"}, "common": set()}) is None
+
+
+def runtime_imports_of(source: str, module: str) -> list[int]:
+    """Lines of ``source`` that import ``module`` when run (not under ``if TYPE_CHECKING``)."""
+    tree = ast.parse(source)
+    guarded: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            guarded.update(id(n) for stmt in node.body for n in ast.walk(stmt))
+    return [node.lineno for node in ast.walk(tree) if id(node) not in guarded
+            and ((isinstance(node, ast.ImportFrom) and node.module == module)
+                 or (isinstance(node, ast.Import) and any(a.name == module for a in node.names)))]
+
+
+def test_the_agents_mechanism_modules_import_the_agent_only_for_annotations() -> None:
+    # companion/agent.py binds the functions of its mechanism modules as its methods, so it imports
+    # them first: one of them importing companion.agent when run would be a cycle that fails at import
+    agent_src = (ROOT / "companion" / "agent.py").read_text(encoding="utf-8")
+    bound = {name for line, name, _ in imported_packages(agent_src, "companion")} | {
+        f"companion.{alias.name}" for node in ast.walk(ast.parse(agent_src))
+        if isinstance(node, ast.ImportFrom) and node.module == "companion" for alias in node.names}
+    mechanisms = sorted(m for m in bound if (ROOT / (m.replace(".", "/") + ".py")).is_file())
+    assert "companion.ledger" in mechanisms and "companion.members" in mechanisms
+    bad = [f"{m.replace('.', '/')}.py:{line}" for m in mechanisms
+           for line in runtime_imports_of((ROOT / (m.replace(".", "/") + ".py")).read_text(encoding="utf-8"),
+                                          "companion.agent")]
+    assert not bad, "import companion.agent only under TYPE_CHECKING there:\n  " + "\n  ".join(bad)
+
+
+def test_the_runtime_import_finder_skips_type_checking_blocks() -> None:
+    src = ("from typing import TYPE_CHECKING\n"
+           "if TYPE_CHECKING:\n"
+           "    from companion.agent import Agent\n"
+           "def f():\n"
+           "    from companion.agent import Agent\n")
+    assert runtime_imports_of(src, "companion.agent") == [5]
