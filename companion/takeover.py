@@ -216,7 +216,8 @@ def insert_area(agent: Agent, info: TaskInfo) -> bool:
     """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
     way home: event ``inserted`` {kind: area}. Released if it cannot be laid. Not flown while it
     would take the plan past the endurance (several won at once): held at ``+inf``, others claim it."""
-    if not math.isfinite(agent._area_valuation(info).value_s):
+    bid = agent._area_valuation(info)
+    if not math.isfinite(bid.value_s) and bid.reason == "endurance":
         return False
     return agent._insert_area_into(info, agent.plan)
 
