@@ -183,7 +183,6 @@ def check_lost(agent: Agent) -> None:
             continue
         gone = pid in agent._gone
         told = said_lost.get(pid, -math.inf) + agent.params.contact_timeout_s >= t
-        told = told or agent._taken_over_at(pid) > t  # a survivor took over its areas since (market)
         # two or more peers that fell silent at the same moment (to everyone this vehicle hears
         # from) are on the other side of a split mesh, not lost: a split is waited out
         split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= agent.params.split_window_s

@@ -117,22 +117,3 @@ def test_a_neighbours_lost_counts_only_if_it_heard_the_member_as_lately_as_anyon
         events = _run(agent, 0.0, 125.0, inbox)
         assert bool([e for e in events if e[1] == "member_lost" and e[2] == "U2"]) is believed, events
 
-
-def _taken_over(t: float, by: str = "U3") -> MarketState:
-    """``by``'s market at ``t``: it took over area A1 from U2 at ``t`` (found U2 lost, put what U2 left
-    of A1 in the market), holding it."""
-    a1 = TaskInfo("A1", (0.0, 0.0, 100.0), frozenset({"rgb"}), 1.0, 50.0, by, t,
-                  area_lines_m=(0.0, 0.0, 500.0, 0.0), area_swath_m=50.0)
-    return MarketState(by, 7, t, (TaskRecord("A1", "U2", 1, 0, by, 900.0, "open"),), (), (a1,))
-
-
-def test_a_take_over_in_the_market_tells_a_survivor_out_of_the_takers_reach() -> None:
-    # U2 heard until 50 s, far away (its plan brings it near only at ~380 s); the gossiped market
-    # shows at 120 s that U3 took over U2's area: the survivor counts U2 lost then, not at ~400 s. A
-    # take-over older than the survivor's last hearing of U2 (U2 was heard after it) proves nothing.
-    for taken_at_s, believed in ((110.0, True), (40.0, False)):
-        agent = _fleet()
-        inbox = _heard_until(50.0)
-        inbox[120.0] = [_taken_over(taken_at_s)]
-        events = _run(agent, 0.0, 130.0, inbox)
-        assert bool([e for e in events if e[1] == "member_lost" and e[2] == "U2"]) is believed, events
