@@ -1617,24 +1617,39 @@ class Agent:
         for aid in sorted(set(self._area_held) - held - self._completed):
             self._remove_area(aid)
         self._yield_areas()
+        self._settle_held(held)
         if self._finished and not self._relaunch(held):
             return
         for tid in sorted(held - self.plan.point_tasks - self._completed - set(self._area_held)):
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            if info.area_lines_m is not None and self._flew_own_area(info.task_id):
-                self.auction.complete(info.task_id, self._now)  # already mapped: done, nobody flies it again
-                self._completed.add(info.task_id)
-                self._urgent = True
-                self._log("mapped_area", info.task_id, flown_before=True)
-            elif info.area_lines_m is not None and info.task_id in _areas_ahead(self.plan, self._progress):
+            if info.area_lines_m is not None and info.task_id in _areas_ahead(self.plan, self._progress):
                 self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
                 self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
             elif info.area_lines_m is not None:
                 self._insert_area(info)
             else:
                 self._insert(info)
+
+    def _settle_held(self, held: set[str]) -> None:
+        """Nothing held waits on what will not happen, flying or finished: an area task asking for lines
+        this vehicle mapped itself (taken over while it was thought lost, and won back) is done
+        (``mapped_area`` {flown_before}); a key target whose orbit it locked but never flew, now that it
+        is on the ground, goes back to the market (``released``) for the others."""
+        landed = self._finished and self._was_airborne and self._own is not None and not self._own.airborne
+        for tid in sorted(held - self._completed):
+            info = self.auction.task(tid)
+            if info is None:
+                continue
+            status = self.auction.status(tid)
+            if info.area_lines_m is not None and status == "open" and self._flew_own_area(tid):
+                self.auction.complete(tid, self._now)  # already mapped: done, nobody flies it again
+                self._completed.add(tid)
+                self._urgent = True
+                self._log("mapped_area", tid, flown_before=True)
+            elif landed and status == "locked" and info.area_lines_m is None:
+                self._release(tid, "recalled" if self._recalled else "vehicle_lost")
 
     def _relaunch(self, held: set[str]) -> bool:
         """A finished vehicle that holds a task it can fly is sent out again: its plan becomes
@@ -1659,6 +1674,7 @@ class Agent:
             standby = self.standby_plan()
             orbit = self._insertion_orbit(standby, info, bid.leg_index, None)
             if orbit is None:
+                self._release(tid, "obstructed")  # no safe orbit to go out for: another vehicle's may be
                 continue
             centre, radius, altitude = orbit
             try:
