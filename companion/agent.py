@@ -925,11 +925,24 @@ class Agent:
 
     def _barred(self, tid: str) -> str | None:
         """Why this vehicle bids ``+inf`` for ``tid`` whatever the geometry (None: it values it): it
-        released the task before, or it is finished and was sent out for it ``max_relaunches`` times."""
+        released the task before, or it is finished and was sent out for it ``max_relaunches`` times.
+        A key target it released because it landed early (``vehicle_lost``) bars it only until it stands
+        by on the ground (:meth:`_standing_by`): from home it may be sent out for it like any vehicle."""
         why = self.released.get(tid)
+        if why == "vehicle_lost" and self._standing_by():
+            info = self.auction.task(tid)
+            if info is not None and info.area_lines_m is None:
+                why = None  # given back as it landed early, not for want of ability: from home it may go
         if why is None and self._finished and self._relaunches[tid] >= self.params.max_relaunches:
             why = "relaunch_limit"
         return why
+
+    def _standing_by(self) -> bool:
+        """Finished, on the ground after flying, and free to be sent out again (relaunch allowed, not
+        recalled, not paused)."""
+        own = self._own
+        return (self._finished and self._was_airborne and own is not None and not own.airborne
+                and self.params.allow_relaunch and not self._recalled and self.paused is None)
 
     def _bid(self, task: TaskInfo) -> float:
         try:
@@ -1738,6 +1751,7 @@ class Agent:
         (one approval, one relaunch), no longer finished, couriering or flying a path of its own, its
         progress at the start of the plan it is about to get (it may still be on the ground this step)."""
         self._relaunches[tid] += 1
+        self.released.pop(tid, None)  # given back as it landed early, won again: its own task once more
         self._approved = False
         self._awaiting.clear()
         self._awaiting_said = False
@@ -1755,7 +1769,7 @@ class Agent:
         """Give held point task ``tid`` back to the market (event ``released``): it is held at ``+inf``
         until an able vehicle claims it, this vehicle never bids for it again, and its orbit leaves the
         plan. True if the task is out of the plan."""
-        if tid in self.released or tid in self._completed:
+        if (tid in self.released and self._barred(tid) is not None) or tid in self._completed:
             return tid not in self.plan.point_tasks
         self.released[tid] = reason
         self._watch.pop(tid, None)

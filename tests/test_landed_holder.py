@@ -12,7 +12,7 @@ import math
 
 from test_agent import D1, SPEED, Follower, World, east_vehicle, make_vehicle, strip
 
-from common.agent_io import Observations, OwnState
+from common.agent_io import FollowPath, Observations, OwnState
 from common.messages import (
     Claim,
     ClaimRecord,
@@ -96,10 +96,10 @@ def test_a_landed_vehicle_given_an_area_it_mapped_itself_closes_it_and_is_done()
 def test_a_vehicle_that_lands_on_an_orbit_it_started_hands_the_target_to_a_peer_that_claims_it() -> None:
     # the autopilot lands (its old mission ran out while the new one was uploaded) as the vehicle enters
     # the orbit of a target it won and locked: the orbit will never be flown, so the target goes back to
-    # the market, and a peer's claim gets it
+    # the market, and a peer's better claim gets it while this vehicle waits for leave to go again
     v, plan = east_vehicle()
     u2 = make_vehicle("U2", (0.0, 600.0, 100.0))
-    agent = Agent(v, plan)
+    agent = Agent(v, plan, params=AgentParams(relaunch_needs_approval=True))
     agent.know_fleet([Peer(v, plan), Peer(u2, build_vehicle_plan(u2, [strip("A2", 2000.0, 2500.0, 600.0)]))])
     world = World([agent], key_targets=[D1])
     world.run(600.0, until="started_close_in")
@@ -114,7 +114,7 @@ def test_a_vehicle_that_lands_on_an_orbit_it_started_hands_the_target_to_a_peer_
         own = OwnState(t + k, (float(here[0]), float(here[1]), 0.0), 0.0, 0.0, 0.0, airborne=False)
         inbox: list[Msg] = []
         if k >= 5:  # U2, in reach, claims it
-            inbox = [Claim("U2", k, t + k, "U1", ClaimRecord("D1", rec.origin, rec.epoch, "U2", 300.0, t + k))]
+            inbox = [Claim("U2", k, t + k, "U1", ClaimRecord("D1", rec.origin, rec.epoch, "U2", 60.0, t + k))]
         _, out = agent.step(t + k, Observations(own), inbox)
         grants += [m for m in out if isinstance(m, Grant) and m.to == "U2"]
         kinds += [f"{e.kind}:{e.data.get('reason')}" for e in agent.pop_events() if e.id == "D1"]
@@ -122,3 +122,25 @@ def test_a_vehicle_that_lands_on_an_orbit_it_started_hands_the_target_to_a_peer_
     assert "released:vehicle_lost" in kinds, kinds
     assert grants and grants[0].record.holder == "U2" and grants[0].record.task_id == "D1"
     assert "D1" not in agent.auction.held_tasks() and agent.done
+
+
+def test_a_vehicle_whose_autopilot_landed_before_a_won_orbit_is_sent_out_again_for_it() -> None:
+    # the autopilot flew the old mission home and landed while the plan with D1's orbit was being
+    # uploaded: the vehicle gives D1 back as it lands, and then, on the ground at home, is a standby
+    # vehicle like any other: nobody else can fly D1 here, so it goes out for it itself
+    v, plan = east_vehicle()
+    agent = Agent(v, plan)
+    world = World([agent], key_targets=[D1])
+    world.run(600.0, until="inserted")
+    t = world.t
+    kinds: list[str] = []
+    paths: list[FollowPath] = []
+    for k in range(30):
+        own = OwnState(t + k, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, airborne=False)
+        cmds, _ = agent.step(t + k, Observations(own), [])
+        paths += [c for c in cmds if isinstance(c, FollowPath)]
+        kinds += [f"{e.kind}:{e.data.get('reason', '')}" for e in agent.pop_events() if e.id in ("D1", "U1")]
+    assert "finished:" in kinds and "released:vehicle_lost" in kinds, kinds
+    assert "relaunched:" in kinds, kinds
+    assert not agent.finished and "D1" in agent.plan.point_tasks and paths
+    assert "D1" not in agent.released  # its own task again: a later failure releases it as any other
