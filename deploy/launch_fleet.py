@@ -228,11 +228,15 @@ def launch_fleet(
     restart_after_s: float | None = None, loss: float = 0.0, mavlink_loss: float | None = None,
     delay_s: float = 0.0, duplicate: float = 0.0, partitions: Sequence[str | Partition] = (),
     fault_seed: int = 0, mavlink_signing: bool = False, approve_relaunch: bool = False,
+    max_mission_s: float | None = None,
 ) -> dict[str, Any]:
-    """Run the fleet to completion (every companion exits) or ``timeout_s`` wall seconds; the result:
+    """Run the fleet to completion (every companion exits), or ``max_mission_s`` fleet seconds of mission
+    time (the mock's clock since it started: a bound on the mission, whatever the machine's speed), or
+    ``timeout_s`` wall seconds (a hang bound); the result:
     ``vehicles`` (per vehicle: ``exit_code``, ``summary`` = the companion's JSON summary, ``log``),
     ``tracks`` (per vehicle: rows of :data:`TRACK_COLUMNS`, in-process mock only), ``first_seen`` (key
-    target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out``, ``mock`` stats, and
+    target -> ``[(sim time, vehicle)]``), ``sim_time_s``, ``wall_s``, ``timed_out`` (and ``limit``: which
+    bound stopped it, ``mission`` or ``wall``; None), ``mock`` stats, and
     ``gcs`` (``plan_over_zenoh``: the ``comap-gcs serve`` process's ``exit_code``, ``log``, ``endpoint``,
     ``plan_id`` served, ``queries_answered``; else None), and ``launch_at_s`` (the fleet time of the
     first take-off given to every companion: always with the in-process mock, else when vehicles share a
@@ -322,6 +326,7 @@ def launch_fleet(
     killed: dict[str, dict[str, Any]] = {}
     t0 = time.monotonic()
     timed_out = False
+    limit: str | None = None
     try:
         if z_gcs is not None:  # started first: it imports while the mock and the companions start
             gcs = start_plan_server(scenario_arg, plan_path, z_gcs, fleet, out / "gcs.log", sec + _zc(GCS_ID))
@@ -440,9 +445,13 @@ def launch_fleet(
                 say(f"{vid}: companion restarted at mission time {t_m:.0f} s, pid {procs[vid].pid}")
             if approver is not None:
                 approver.pump()
+            if max_mission_s is not None and t_m > max_mission_s:
+                timed_out, limit = True, "mission"
+                say(f"mission time {t_m:.0f} s past {max_mission_s:g} s: stopping")
+                break
             if time.monotonic() - t0 > timeout_s:
-                timed_out = True
-                say(f"timeout after {timeout_s:g} s: stopping")
+                timed_out, limit = True, "wall"
+                say(f"timeout after {timeout_s:g} s wall: stopping")
                 break
             time.sleep(0.2)
     except KeyboardInterrupt:
@@ -480,7 +489,8 @@ def launch_fleet(
             approver.close()
 
     result: dict[str, Any] = {"scenario": scenario.name, "plan": str(plan_path), "speed_factor": speed_factor,
-                              "fleet": fleet, "timed_out": timed_out, "wall_s": time.monotonic() - t0,
+                              "fleet": fleet, "timed_out": timed_out, "limit": limit,
+                              "wall_s": time.monotonic() - t0,
                               "vehicles": {}, "tracks": {}, "first_seen": {}, "sim_time_s": None, "mock": {},
                               "gcs": None, "secure": not insecure,
                               "launch_at_s": launch_at, "kills": killed, "faults": None,
@@ -527,7 +537,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--plan", required=True, type=Path)
     p.add_argument("--out", type=Path, default=Path("out/fleet"))
     p.add_argument("--speed", type=float, default=40.0)
-    p.add_argument("--timeout", type=float, default=600.0, help="wall seconds")
+    p.add_argument("--timeout", type=float, default=600.0, help="wall seconds (a hang bound)")
+    p.add_argument("--max-mission-time", type=float, default=None, metavar="S",
+                   help="stop after S fleet seconds of mission time (the mock's clock), however long that "
+                        "takes on this machine")
     p.add_argument("--fleet", default="demo")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--sitl-process", action="store_true", help="run comap-sitl as a process (no tracks)")
@@ -573,6 +586,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.restart_after is not None and not (math.isfinite(args.restart_after) and args.restart_after > 0):
         print(f"launch_fleet: --restart-after must be > 0 s, got {args.restart_after:g}", file=sys.stderr)
         return 2
+    if args.max_mission_time is not None and not (math.isfinite(args.max_mission_time)
+                                                  and args.max_mission_time > 0):
+        print(f"launch_fleet: --max-mission-time must be > 0 s, got {args.max_mission_time:g}",
+              file=sys.stderr)
+        return 2
     if args.restart_after is not None and not kills:
         print("launch_fleet: --restart-after needs --kill", file=sys.stderr)
         return 2
@@ -585,7 +603,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            delay_s=args.delay, duplicate=args.duplicate, partitions=args.partition,
                            fault_seed=args.fault_seed, mavlink_signing=args.mavlink_signing,
                            companion_args=["--allow-relaunch"] if args.allow_relaunch else [],
-                           approve_relaunch=args.allow_relaunch)
+                           approve_relaunch=args.allow_relaunch, max_mission_s=args.max_mission_time)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from live_fleet import fly
+from live_fleet import LIVE_TIMEOUT_S, fly
 
-pytestmark = [pytest.mark.integration, pytest.mark.system]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from live_fleet import fly
+from live_fleet import LIVE_TIMEOUT_S, fly
 from msgspec.structs import replace
 
 from common import keys
@@ -33,7 +33,7 @@ from common.messages import (
 from mesh.security import Credentials, identity_file_name, seal_envelope
 from mesh.zenoh_bus import ZenohBus, ZenohConfig
 
-pytestmark = [pytest.mark.integration, pytest.mark.system]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = "demo"
 

@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from live_fleet import write_plan
+from live_fleet import LIVE_TIMEOUT_S, launch, write_plan
 
 from deploy import launch_fleet as fleet_launcher
 
-pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(400)]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 ROOT = Path(__file__).resolve().parents[1]
 PARTITION = (60.0, 180.0)  # mission seconds (since the first take-off)
 GROUPS = ({"U1", "U2"}, {"U3", "U4"})
@@ -59,13 +59,10 @@ TARGETS = ("K1", "K2", "K3")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("faults")
     sc, plan, path, plan_path = write_plan(d, SCENARIO)
-    res = fleet_launcher.launch_fleet(
-        str(path), plan_path, d / "out", speed_factor=10.0, timeout_s=300.0, quiet=True,
-        loss=0.2, duplicate=0.05, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"],
-        fault_seed=1, mavlink_signing=True, companion_args=("--allow-relaunch",), approve_relaunch=True)
-    res["_plan"] = plan
-    res["_scenario"] = sc
-    return res
+    return launch(sc, plan, path, plan_path, d / "out", speed_factor=10.0,
+                  loss=0.2, duplicate=0.05, partitions=[f"{PARTITION[0]:g}:{PARTITION[1]:g}:U1,U2/U3,U4"],
+                  fault_seed=1, mavlink_signing=True, companion_args=("--allow-relaunch",),
+                  approve_relaunch=True)
 
 
 def _events(res: dict[str, Any], kind: str) -> list[dict[str, Any]]:
@@ -133,7 +130,8 @@ def test_the_launcher_refuses_bad_fault_options_before_starting_anything(
     launcher = fleet_launcher
     for extra, words in ((["--partition", "60:180:U1/U9"], ("--partition", "U9")),
                          (["--partition", "180:60"], ("--partition", "START < END")),
-                         (["--loss", "1.5"], ("loss", "[0, 1)"))):
+                         (["--loss", "1.5"], ("loss", "[0, 1)")),
+                         (["--max-mission-time", "0"], ("--max-mission-time", "> 0"))):
         assert launcher.main(base + extra) == 2
         err = capsys.readouterr().err
         assert all(w in err for w in words) and "Traceback" not in err, err

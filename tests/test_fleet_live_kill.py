@@ -21,13 +21,12 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
-from live_fleet import FLEET_TIMEOUT_S, write_plan
+from live_fleet import LIVE_TIMEOUT_S, launch, write_plan
 from scipy.spatial import cKDTree
 
-from deploy import launch_fleet as fleet_launcher
 from deploy.launch_fleet import LAUNCH_DELAY_S
 
-pytestmark = [pytest.mark.integration, pytest.mark.system]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 SPEED = 10.0
 VICTIM = "U4"
 
@@ -59,10 +58,8 @@ def _fly(d: Path, restart_after_s: float | None) -> dict[str, Any]:
     # every companion takes off LAUNCH_DELAY_S wall seconds after the mock's clock starts (the kill's
     # clock, deploy.launch_fleet); the kill comes a third into U4's flight
     kill_s = LAUNCH_DELAY_S * SPEED + plan.vehicles[VICTIM].flight_time_s / 3.0
-    res = fleet_launcher.launch_fleet(str(path), plan_path, d / "out", speed_factor=SPEED,
-                                      timeout_s=FLEET_TIMEOUT_S, quiet=True, kills=[(VICTIM, kill_s)],
-                                      restart_after_s=restart_after_s)
-    res["_plan"], res["_scenario"] = plan, sc
+    res = launch(sc, plan, path, plan_path, d / "out", speed_factor=SPEED, kills=[(VICTIM, kill_s)],
+                 restart_after_s=restart_after_s)
     res["_events"] = {vid: _read_events(d / "out" / f"{vid}.events.jsonl") for vid in res["vehicles"]}
     return res
 

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from live_fleet import fly
+from live_fleet import LIVE_TIMEOUT_S, fly
 from scipy.spatial import cKDTree
 
-pytestmark = [pytest.mark.integration, pytest.mark.system]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 ROOT = Path(__file__).resolve().parents[1]
 
 SCENARIO = """

@@ -20,12 +20,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from live_fleet import write_plan
+from live_fleet import LIVE_TIMEOUT_S, launch, write_plan
 from test_fleet_live_relaunch import SCENARIO, _events, _flights
 
-from deploy import launch_fleet as fleet_launcher
-
-pytestmark = [pytest.mark.integration, pytest.mark.system]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 ROOT = Path(__file__).resolve().parents[1]
 HOLD_S = 200.0  # fleet seconds U2 is left waiting before the ground station approves
 WALL_LIMIT_S = 150.0  # generous: a loaded 2-core machine
@@ -75,7 +73,7 @@ def _operator(info: dict[str, Any], seen: dict[str, Any]) -> None:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("approval")
-    sc, _, path, plan_path = write_plan(d, SCENARIO)
+    sc, plan, path, plan_path = write_plan(d, SCENARIO)
     seen: dict[str, Any] = {}
     threads: list[threading.Thread] = []
 
@@ -85,12 +83,11 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         threads.append(t)
 
     # a bound far beyond the operator's wait: the task must not go back to the market meanwhile
-    res = fleet_launcher.launch_fleet(str(path), plan_path, d / "out", speed_factor=40.0,
-                                      timeout_s=300.0, quiet=True, attacker=hook,
-                                      companion_args=["--allow-relaunch", "--approval-wait", "20000"])
+    res = launch(sc, plan, path, plan_path, d / "out", speed_factor=40.0, attacker=hook,
+                 companion_args=["--allow-relaunch", "--approval-wait", "20000"])
     for t in threads:
         t.join(timeout=5.0)
-    res["_op"], res["_scenario"] = seen, sc
+    res["_op"] = seen
     return res
 
 

@@ -15,21 +15,17 @@ the schedule's when everyone was on time."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from live_fleet import LIVE_TIMEOUT_S, launch, write_plan
 
 from common.launch import clear_s, climb_s, launch_schedule, retakeoff_clearance_m
-from common.plan import plan_to_json
-from common.scenario import load_scenario
-from deploy import launch_fleet as fleet_launcher
-from experiments.runs import preplan
 
-pytestmark = [pytest.mark.integration, pytest.mark.system]
+pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 ROOT = Path(__file__).resolve().parents[1]
 
 SCENARIO = """
@@ -51,13 +47,8 @@ areas:
 @pytest.fixture(scope="module", params=[6.0, 0.0], ids=["lead", "all_late"])
 def run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("shared")
-    (d / "s.yaml").write_text(SCENARIO)
-    sc = load_scenario(d / "s.yaml")
-    plan, _ = preplan(sc, generations=10)
-    (d / "plan.json").write_text(json.dumps(plan_to_json(plan)))
-    res = fleet_launcher.launch_fleet(str(d / "s.yaml"), d / "plan.json", d / "out", speed_factor=40.0,
-                                      timeout_s=180.0, quiet=True, launch_delay_s=float(request.param))
-    res["_scenario"] = sc
+    sc, plan, path, plan_path = write_plan(d, SCENARIO)
+    res = launch(sc, plan, path, plan_path, d / "out", speed_factor=40.0, launch_delay_s=float(request.param))
     res["_lead_s"] = float(request.param)
     return res
 

@@ -47,8 +47,8 @@ def _landed(**params: object) -> tuple[Agent, float]:
     fly = Follower(u1)
     t = 0.0
     while not agent.finished and t < 2000.0:
-        heard = [VehicleState("U4", 1, t, t, (3000.0, 0.0, 100.0), (SPEED, 0.0, 0.0), 0.0, 0.0)] if t == 0.0 else []
-        cmds, _ = agent.step(t, Observations(fly.own(t)), heard)
+        u4 = VehicleState("U4", 1, t, t, (3000.0, 0.0, 100.0), (SPEED, 0.0, 0.0), 0.0, 0.0)
+        cmds, _ = agent.step(t, Observations(fly.own(t)), [u4] if t == 0.0 else [])
         fly.command(cmds)
         fly.advance(1.0)
         t += 1.0
@@ -75,7 +75,8 @@ def _given_back_area(agent: Agent, t0: float, steps: int = 30) -> list[str]:
         own = OwnState(t, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, airborne=False)
         _, outbox = agent.step(t, Observations(own), inbox)
         for m in outbox:
-            if isinstance(m, Claim) and m.to == "U4" and m.claim.task_id == "A1" and math.isfinite(m.claim.bid_s):
+            if (isinstance(m, Claim) and m.to == "U4" and m.claim.task_id == "A1"
+                    and math.isfinite(m.claim.bid_s)):
                 granted = TaskRecord("A1", "U1", 2, 0, "U1", m.claim.bid_s, "open")
                 seq += 1
                 agent.step(t + 0.5, Observations(own), [Grant("U4", seq, t + 0.5, "U1", granted)])

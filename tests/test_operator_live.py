@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from live_fleet import fly
+from live_fleet import LIVE_TIMEOUT_S, fly
 from waiting import until
 
 from common.plan import plan_to_json
@@ -30,7 +30,7 @@ from mesh.zenoh_bus import free_tcp_port
 from sitl_mock.server import MockFleet, free_udp_port
 from sitl_mock.vehicle import Mode
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 
 F = "op"
 LONG = """
