@@ -228,7 +228,7 @@ def launch_fleet(
     restart_after_s: float | None = None, loss: float = 0.0, mavlink_loss: float | None = None,
     delay_s: float = 0.0, duplicate: float = 0.0, partitions: Sequence[str | Partition] = (),
     fault_seed: int = 0, mavlink_signing: bool = False, approve_relaunch: bool = False,
-    max_mission_s: float | None = None,
+    max_mission_s: float | None = None, kill_after_takeoff: bool = False,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits), or ``max_mission_s`` fleet seconds of mission
     time (the mock's clock since it started: a bound on the mission, whatever the machine's speed), or
@@ -247,7 +247,9 @@ def launch_fleet(
     (fleet seconds since the companions were started: with the in-process mock, its own clock, which
     starts once every companion is up) and, with ``restart_after_s``, started again that
     many fleet seconds later with the same command line (it goes on from its ``--state-dir`` journal,
-    ``out/state``); ``kills`` in the result says when.
+    ``out/state``); ``kills`` in the result says when (mission time). ``kill_after_takeoff`` (in-process
+    mock only): each ``T`` counts from that vehicle's first take-off instead, so the kill comes as far
+    into its flight however late a loaded machine got it off the ground.
 
     ``approve_relaunch``: the launcher is also the ground station that approves every relaunch
     (:class:`RelaunchApprover`; companions run with ``--allow-relaunch`` wait for that approval before a
@@ -423,11 +425,19 @@ def launch_fleet(
 
         mission0 = 0.0 if mock is not None else fleet_now()  # the mock's clock started with the companions up
         pending = sorted(((at, vid) for vid, at in kills), reverse=True)
+        took_off: dict[str, float] = {}  # vehicle -> mission time of its first take-off (kill_after_takeoff)
         restarts: list[tuple[float, str]] = []
         while any(p.poll() is None for p in procs.values()) or restarts:
             t_m = fleet_now() - mission0
-            while pending and t_m >= pending[-1][0]:
-                _, vid = pending.pop()
+            if kill_after_takeoff and mock is not None:
+                for _, vid in pending:
+                    if vid not in took_off and mock.autopilot(vid).sim.airborne:
+                        took_off[vid] = t_m
+            due = [(at, vid) for at, vid in pending
+                   if t_m >= at + (took_off.get(vid, math.inf) if kill_after_takeoff else 0.0)]
+            for item in due:
+                pending.remove(item)
+                vid = item[1]
                 if procs[vid].poll() is None:
                     procs[vid].send_signal(signal.SIGKILL)  # kill -9: no clean-up, no last journal
                     procs[vid].wait()

@@ -24,8 +24,6 @@ import shapely
 from live_fleet import LIVE_TIMEOUT_S, launch, write_plan
 from scipy.spatial import cKDTree
 
-from deploy.launch_fleet import LAUNCH_DELAY_S
-
 pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 SPEED = 10.0
 VICTIM = "U4"
@@ -55,11 +53,11 @@ TARGETS = ("K1", "K2", "K3")
 
 def _fly(d: Path, restart_after_s: float | None) -> dict[str, Any]:
     sc, plan, path, plan_path = write_plan(d, SCENARIO)
-    # every companion takes off LAUNCH_DELAY_S wall seconds after the mock's clock starts (the kill's
-    # clock, deploy.launch_fleet); the kill comes a third into U4's flight
-    kill_s = LAUNCH_DELAY_S * SPEED + plan.vehicles[VICTIM].flight_time_s / 3.0
+    # the kill comes a third into U4's flight, counted from its take-off (the mock's track), not from the
+    # fleet's scheduled one: a companion late on a loaded machine is still killed while it maps A4
+    kill_s = plan.vehicles[VICTIM].flight_time_s / 3.0  # a third into its flight, however late it left
     res = launch(sc, plan, path, plan_path, d / "out", speed_factor=SPEED, kills=[(VICTIM, kill_s)],
-                 restart_after_s=restart_after_s)
+                 kill_after_takeoff=True, restart_after_s=restart_after_s)
     res["_events"] = {vid: _read_events(d / "out" / f"{vid}.events.jsonl") for vid in res["vehicles"]}
     return res
 
