@@ -130,6 +130,7 @@ from companion.correction import (
     Corrector,
     departure_conflict,
     flight_plan,
+    loiter_line,
     tight_turn_extra_m,
 )
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
@@ -1112,8 +1113,10 @@ class Agent:
             if away.plan.distance_m(pa) > away.plan.distance_m(away.progress):
                 away.progress = pa
             if away.plan.remaining_length_m(away.progress) <= self.params.finish_tolerance_m:
-                self._away = None  # flown: a courier loiters there; home: the autopilot's return lands it
-                return [ReturnHome()] if away.home else []
+                self._away = None  # flown: a courier loiters on; home: the autopilot's return lands it
+                if away.home:
+                    return [ReturnHome()]
+                return [] if self._courier is None else self._hold_here(own, self._courier.until_s)
             plan, progress, home = away.plan, away.progress, away.home
         elif self._courier is not None:
             return []  # loitering at the rendezvous
@@ -1972,12 +1975,32 @@ class Agent:
                 self._log("courier_unable", pid, reason="endurance", left_s=left_s)
                 continue
             self._courier = _Courier(pid, self._now + out_s + loiter_s, frozenset(able[pid]))
-            self._away = _Away(VehiclePlan(self.id, (line,), v.speed_m_s), Progress(0, 0.0), home=False)
+            lines = (line, self._loiter_line(line.end_m, line.end_heading_rad, loiter_s))
+            self._away = _Away(VehiclePlan(self.id, lines, v.speed_m_s), Progress(0, 0.0), home=False)
             self.revision += 1
+            self._last_plan_s = -math.inf  # neighbours hear of the flight out at once
             self._log("courier_out", pid, tasks=sorted(able[pid]), to_m=list(dest),
                       loiter_s=loiter_s)
-            return [FollowPath((line,), self.revision)]
+            return [FollowPath(lines, self.revision)]
         return []
+
+    def _loiter_line(self, start_m: Sequence[float], heading_rad: float, hold_s: float) -> Line:
+        """A hold of ``hold_s`` (and one lap more) flown as a path (``correction.loiter_line``): a
+        circle of ``turn_radius_factor`` turn radii, so what the vehicle flies while it waits is what it
+        broadcasts, and is corrected like any flight."""
+        v = self.vehicle
+        radius = self.corrector.params.turn_radius_factor * v.turn_radius_m
+        return loiter_line(start_m, heading_rad, radius,
+                           max(hold_s, 0.0) * v.speed_m_s + 2.0 * math.pi * radius)
+
+    def _hold_here(self, own: OwnState, until_s: float) -> list[Command]:
+        """Hold from where the vehicle is until ``until_s`` on a loiter path (:meth:`_loiter_line`)."""
+        line = self._loiter_line(own.position_m, own.heading_rad, until_s - self._now)
+        plan = VehiclePlan(self.id, (line,), self.vehicle.speed_m_s)
+        self._away = _Away(plan, Progress(0, 0.0), home=False)
+        self.revision += 1
+        self._last_plan_s = -math.inf  # publish the hold this step
+        return [FollowPath((line,), self.revision)]
 
     def _insert(self, info: TaskInfo) -> bool:
         info = self.own_view(info)

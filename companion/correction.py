@@ -1733,6 +1733,29 @@ def flight_plan(vehicle_id: str, points_m: Sequence[Sequence[float]], speed_m_s:
     return VehiclePlan(vehicle_id, (line,), speed_m_s)
 
 
+LOITER_STEP_RAD = math.radians(5.0)
+"""A loiter circle is laid as points this far apart round its centre (chords within 0.1 % of the
+radius of the arc)."""
+
+
+def loiter_line(start_m: Sequence[float], heading_rad: float, radius_m: float, length_m: float) -> Line:
+    """A hold flown as a path: the circle through ``start_m`` tangent to ``heading_rad``, turning left
+    (the centre ``radius_m`` abeam to the left, as an autopilot's loiter lays it), for ``length_m``
+    of flight (laps of it), at ``start_m``'s altitude, as one navigation line. A vehicle that holds
+    this way flies what it broadcasts, so its neighbours predict its circle, not a straight run out of
+    it, and its own correction judges it like any other flight."""
+    if not radius_m > 0.0 or not length_m > 0.0:
+        raise ValueError("a loiter needs radius_m > 0 and length_m > 0")
+    x0, y0, z0 = (float(c) for c in start_m[:3])
+    cx, cy = x0 - radius_m * math.sin(heading_rad), y0 + radius_m * math.cos(heading_rad)
+    sweep = length_m / radius_m
+    n = max(2, math.ceil(sweep / LOITER_STEP_RAD))
+    a = heading_rad - 0.5 * math.pi + np.linspace(0.0, sweep, n + 1)
+    pts = np.stack([cx + radius_m * np.cos(a), cy + radius_m * np.sin(a), np.full(n + 1, z0)], axis=1)
+    pts[0] = (x0, y0, z0)
+    return _path_line(None, pts, heading_rad, math.remainder(heading_rad + sweep, 2.0 * math.pi))
+
+
 PIPELINE: tuple[Stage, ...] = (
     Stage("screen", Corrector.screen),
     Stage("predict", Corrector.predict),

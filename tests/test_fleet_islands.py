@@ -10,7 +10,7 @@ import pytest
 from test_agent import make_vehicle, strip
 
 from common.agent_io import FollowPath, Observations, OwnState, SeenKeyTarget
-from common.messages import Claim, ClaimRecord, TaskInfo, VehicleState
+from common.messages import Claim, ClaimRecord, PlanSummary, TaskInfo, VehicleState
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.scenario import parse_scenario_yaml
 from common.types import Scenario, Vehicle
@@ -248,3 +248,69 @@ def test_a_vehicle_landed_at_home_counts_only_its_flight_against_its_endurance()
     assert a1.airborne_s == pytest.approx(100.0, abs=1.0) and a1.flown_s == 2400.0
     bid = a1.valuation(D9)
     assert bid.able and bid.value_s > 2400.0  # its mission time grows from now: the bid says so
+
+
+# ---- the courier's hold at the rendezvous: flown as a path, broadcast, predicted -----------------------
+def _courier_out(agent: Agent) -> tuple[float, FollowPath]:
+    for t in range(2, 30):
+        cmds = _at_home(agent, float(t), [_u3_heard(float(t))])
+        paths = [c for c in cmds if isinstance(c, FollowPath)]
+        if paths:
+            return float(t), paths[0]
+    raise AssertionError("no courier flight")
+
+
+def test_a_courier_holds_at_the_rendezvous_on_a_circle_it_broadcasts() -> None:
+    """The courier's flight is its leg out and then its hold there, a left-hand circle of
+    ``turn_radius_factor`` turn radii long enough for its whole wait: what it broadcasts while it
+    waits is that circle, so a neighbour predicts it circling there, not running straight out of it."""
+    from companion.correction import CorrectionParams, neighbour_tracks
+
+    a1 = _released_at_home()
+    t_out, cmd = _courier_out(a1)
+    leg, hold = cmd.lines
+    v = a1.vehicle
+    r = a1.corrector.params.turn_radius_factor * v.turn_radius_m
+    h = leg.end_heading_rad
+    centre = np.array([leg.end_m[0] - r * math.sin(h), leg.end_m[1] + r * math.cos(h)])
+    pts = hold.points()
+    assert np.allclose(np.hypot(*(pts[:, :2] - centre).T), r, atol=1e-6)
+    assert np.allclose(pts[0], leg.end_m) and hold.start_heading_rad == pytest.approx(h)
+    wait_s = float(next(e for e in a1.pop_events() if e.kind == "courier_out").data["loiter_s"])  # type: ignore[arg-type]
+    assert hold.length_m >= wait_s * v.speed_m_s
+    # flown out and a quarter of the way round the circle, the agent stepped along its path
+    flight = VehiclePlan("U1", cmd.lines, v.speed_m_s)
+    quarter = leg.length_m + 0.5 * math.pi * r
+    states: dict[str, VehicleState] = {}
+    plans: dict[str, PlanSummary] = {}
+    for d in np.arange(0.0, quarter, 2.0 * v.speed_m_s):
+        t = t_out + float(d) / v.speed_m_s
+        p0, p1 = flight.points_at(np.array([float(d), float(d) + 1.0]))
+        own = OwnState(t, (float(p0[0]), float(p0[1]), float(p0[2])),
+                       math.atan2(p1[1] - p0[1], p1[0] - p0[0]), 0.0, v.speed_m_s)
+        _, out = a1.step(t, Observations(own), [_u3_heard(t)])
+        states |= {m.sender: m for m in out if isinstance(m, VehicleState)}
+        plans |= {m.sender: m for m in out if isinstance(m, PlanSummary)}
+    assert "U1" in states and "U1" in plans
+    tracks = neighbour_tracks("U9", t, states, plans, 60.0, CorrectionParams()).all
+    (track,) = tracks
+    later = track.positions_at(np.array([t + 20.0, t + 60.0, t + 200.0]))
+    assert np.allclose(np.hypot(*(later[:, :2] - centre).T), r, atol=2.0)  # still on the circle
+
+
+def test_a_courier_whose_hold_is_flown_before_its_wait_ends_holds_again_from_where_it_is() -> None:
+    a1 = _released_at_home()
+    t_out, cmd = _courier_out(a1)
+    _, hold = cmd.lines
+    v = a1.vehicle
+    end = hold.end_m
+    t = t_out + (cmd.lines[0].length_m + hold.length_m) / v.speed_m_s - 5.0
+    courier = a1._courier
+    assert courier is not None
+    a1._courier = type(courier)(courier.peer, t + 500.0, courier.tasks)  # the wait goes on past the hold
+    a1._away.progress = a1._away.plan.progress_at(a1._away.plan.length_m)  # type: ignore[union-attr]
+    own = OwnState(t, end, hold.end_heading_rad, 0.0, v.speed_m_s)
+    cmds, _ = a1.step(t, Observations(own), [_u3_heard(t)])
+    (again,) = [c for c in cmds if isinstance(c, FollowPath)]
+    (line,) = again.lines
+    assert np.allclose(line.start_m, end) and line.length_m >= 500.0 * v.speed_m_s
