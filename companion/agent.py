@@ -1967,6 +1967,9 @@ class Agent:
             except (PlanError, ValueError) as exc:
                 self._log("courier_failed", pid, error=str(exc))
                 continue
+            if self._departure_held(VehiclePlan(self.id, (line,), v.speed_m_s)):
+                self._courier_tried.discard(pid)  # a take-off from the ground waits for the way out
+                return []
             out_s = line.length_m / v.speed_m_s
             back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
             left_s = v.endurance_s - self.airborne_s - self.params.endurance_margin_s - out_s - back_s

@@ -251,8 +251,8 @@ def test_a_vehicle_landed_at_home_counts_only_its_flight_against_its_endurance()
 
 
 # ---- the courier's hold at the rendezvous: flown as a path, broadcast, predicted -----------------------
-def _courier_out(agent: Agent) -> tuple[float, FollowPath]:
-    for t in range(2, 30):
+def _courier_out(agent: Agent, t0: int = 2) -> tuple[float, FollowPath]:
+    for t in range(t0, t0 + 28):
         cmds = _at_home(agent, float(t), [_u3_heard(float(t))])
         paths = [c for c in cmds if isinstance(c, FollowPath)]
         if paths:
@@ -314,3 +314,22 @@ def test_a_courier_whose_hold_is_flown_before_its_wait_ends_holds_again_from_whe
     (again,) = [c for c in cmds if isinstance(c, FollowPath)]
     (line,) = again.lines
     assert np.allclose(line.start_m, end) and line.length_m >= 500.0 * v.speed_m_s
+
+
+def test_a_courier_from_the_ground_waits_while_a_neighbour_is_in_its_way_out() -> None:
+    """On the ground a vehicle cannot give way: a courier flight from home waits (``relaunch_held``)
+    while a neighbour's predicted track crosses its first ``departure_check_s`` out, then goes."""
+    a1 = _released_at_home()
+
+    def u3_at(t: float, x: float, y: float) -> VehicleState:
+        return VehicleState("U3", int(t) + 1, t, t, (x, y, 100.0), (0.0, 0.0, 0.0), 0.0, 0.0,
+                            safety_radius_m=60.0, airborne=True)
+
+    for t in range(2, 40):
+        cmds = _at_home(a1, float(t), [u3_at(float(t), 150.0, 0.0)])  # hovering on its way out
+        assert not any(isinstance(c, FollowPath) for c in cmds)
+    events = a1.pop_events()
+    assert [(e.kind, e.id) for e in events if e.kind in ("relaunch_held", "courier_out")] == [
+        ("relaunch_held", "U3")]
+    t_out, _ = _courier_out(a1, 40)  # U3 back at (300, 300): clear of the way out
+    assert t_out <= 41.0
