@@ -131,6 +131,7 @@ from companion.correction import (
     departure_conflict,
     flight_plan,
     loiter_line,
+    loiter_track,
     tight_turn_extra_m,
 )
 from companion.fleet import Peer, Sweep, able_peers, designated_sweeper, rendezvous_point
@@ -532,6 +533,7 @@ class Agent:
         # task -> (the plan, index of its orbit's first line or in-leg, E once computed): _held_extra_s
         self._held_cache: dict[str, tuple[VehiclePlan, int, float | None]] = {}
         self._own: OwnState | None = None
+        self._turn_rate_rad_s = 0.0  # the heading rate between the last two own states
         self._was_airborne = False
         self._finished_at: float | None = None
         self.peers: dict[str, Peer] = {}
@@ -970,6 +972,10 @@ class Agent:
             commands.append(FollowPath(self.plan.lines, self.revision))
             self._urgent = True
             self._plan_changed = False
+        prev = self._own
+        if prev is not None and observations.own.t_s > prev.t_s:  # for a hold's prediction (loiter_track)
+            self._turn_rate_rad_s = math.remainder(observations.own.heading_rad - prev.heading_rad,
+                                                   2.0 * math.pi) / (observations.own.t_s - prev.t_s)
         self._own = observations.own
         if self._prev_step_s is not None and self._flew and not observations.own.airborne:
             self._ground_s += max(self._now - self._prev_step_s, 0.0)
@@ -1461,6 +1467,7 @@ class Agent:
             return []
         if msg.command == "hold" and not self._finished:
             self.holding = True
+            self._last_plan_s = -math.inf  # neighbours hear of the hold (loiter_track) at once
             return [Hold("ground station")]
         if msg.command == "resume" and self.paused is not None:
             if msg.target != self.id:
@@ -2949,6 +2956,13 @@ class Agent:
         for (x, y, z), t, li in zip(points, times, line_of.tolist(), strict=True):
             ln = lines[li]
             legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
+        if self.holding and own is not None and own.airborne and _finite(own.position_m):
+            # a ground-station hold: the autopilot loiters where it is, and that is what it flies
+            ts, ps = loiter_track(own.position_m, own.heading_rad, own.speed_m_s,
+                                  self.corrector.params.turn_radius_factor * self.vehicle.turn_radius_m,
+                                  self._now, prm.plan_horizon_s, self._turn_rate_rad_s)
+            legs = [PlanLeg((float(x), float(y), float(z)), float(t), "navigation", None)
+                    for (x, y, z), t in zip(ps.tolist(), ts.tolist(), strict=True)]
         tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
         heard = sorted(self._last_heard.items())
         return PlanSummary(self.id, self._next_seq(), self._now, self.revision, tasks, tuple(legs),

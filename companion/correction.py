@@ -1738,22 +1738,44 @@ LOITER_STEP_RAD = math.radians(5.0)
 radius of the arc)."""
 
 
-def loiter_line(start_m: Sequence[float], heading_rad: float, radius_m: float, length_m: float) -> Line:
+def loiter_line(start_m: Sequence[float], heading_rad: float, radius_m: float, length_m: float,
+                turn: float = 1.0) -> Line:
     """A hold flown as a path: the circle through ``start_m`` tangent to ``heading_rad``, turning left
-    (the centre ``radius_m`` abeam to the left, as an autopilot's loiter lays it), for ``length_m``
-    of flight (laps of it), at ``start_m``'s altitude, as one navigation line. A vehicle that holds
-    this way flies what it broadcasts, so its neighbours predict its circle, not a straight run out of
-    it, and its own correction judges it like any other flight."""
+    (``turn`` +1: the centre ``radius_m`` abeam to the left, as an autopilot's loiter lays it) or right
+    (-1), for ``length_m`` of flight (laps of it), at ``start_m``'s altitude, as one navigation line. A
+    vehicle that holds this way flies what it broadcasts, so its neighbours predict its circle, not a
+    straight run out of it, and its own correction judges it like any other flight."""
     if not radius_m > 0.0 or not length_m > 0.0:
         raise ValueError("a loiter needs radius_m > 0 and length_m > 0")
+    side = 1.0 if turn >= 0.0 else -1.0
     x0, y0, z0 = (float(c) for c in start_m[:3])
-    cx, cy = x0 - radius_m * math.sin(heading_rad), y0 + radius_m * math.cos(heading_rad)
+    cx, cy = x0 - side * radius_m * math.sin(heading_rad), y0 + side * radius_m * math.cos(heading_rad)
     sweep = length_m / radius_m
     n = max(2, math.ceil(sweep / LOITER_STEP_RAD))
-    a = heading_rad - 0.5 * math.pi + np.linspace(0.0, sweep, n + 1)
+    a = heading_rad - side * 0.5 * math.pi + side * np.linspace(0.0, sweep, n + 1)
     pts = np.stack([cx + radius_m * np.cos(a), cy + radius_m * np.sin(a), np.full(n + 1, z0)], axis=1)
     pts[0] = (x0, y0, z0)
-    return _path_line(None, pts, heading_rad, math.remainder(heading_rad + sweep, 2.0 * math.pi))
+    return _path_line(None, pts, heading_rad, math.remainder(heading_rad + side * sweep, 2.0 * math.pi))
+
+
+def loiter_track(position_m: Sequence[float], heading_rad: float, speed_m_s: float, radius_m: float,
+                 t0_s: float, horizon_s: float,
+                 turn_rate_rad_s: float = 0.0) -> tuple[FloatArray, FloatArray]:
+    """``(times (n,), points (n, 3))``: what a vehicle that holds where it is (an autopilot's loiter)
+    flies from ``t0_s`` for ``horizon_s``, as a neighbour should predict it: the circle through
+    ``position_m`` tangent to ``heading_rad`` (:func:`loiter_line`) at ``speed_m_s``, the one it is
+    turning on if ``turn_rate_rad_s`` (its measured heading rate) is at least half that of a circle of
+    ``radius_m``, else the left-hand circle of ``radius_m``; slower than ``GROUND_SPEED_M_S`` (a
+    multirotor hovering), that point held."""
+    here = np.asarray(position_m, dtype=float)[:3]
+    if not speed_m_s > GROUND_SPEED_M_S or not horizon_s > 0.0:
+        return np.array([t0_s, t0_s + max(horizon_s, 0.0)]), np.vstack([here, here])
+    turn, radius = 1.0, radius_m
+    if abs(turn_rate_rad_s) >= 0.5 * speed_m_s / radius_m:
+        turn, radius = math.copysign(1.0, turn_rate_rad_s), speed_m_s / abs(turn_rate_rad_s)
+    pts = loiter_line(_vec(here), heading_rad, radius, speed_m_s * horizon_s, turn).points()
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    return t0_s + along / speed_m_s, pts
 
 
 PIPELINE: tuple[Stage, ...] = (

@@ -14,6 +14,7 @@ from common.agent_io import (
     Command,
     Event,
     FollowPath,
+    Hold,
     Observations,
     OwnState,
     ReturnHome,
@@ -388,6 +389,53 @@ def test_a_finished_vehicle_still_in_the_air_broadcasts_its_flight_home_as_flown
     assert float(np.max(err)) <= 10.0  # the prediction follows the turn back home within metres
     assert track.times_s[-1] == pytest.approx(times[-1], abs=2.0)  # ... and ends as it lands
     assert np.linalg.norm(track.points_m[-1, :2] - np.array(v.start_m[:2])) <= 2.0 * SPEED * 0.5
+
+
+@pytest.mark.parametrize("heading_deg", [0.0, 135.0])
+def test_a_vehicle_held_by_the_ground_station_broadcasts_the_circle_it_loiters_on(heading_deg: float) -> None:
+    """A ground-station hold: the autopilot loiters where the vehicle is. What the vehicle broadcasts
+    from then on is that circle (``correction.loiter_track``, the one it is measured turning on), so
+    a neighbour predicts it circling, not flying on along its plan nor straight out of the circle."""
+    from common.messages import Command as GcsCommand
+
+    v = make_vehicle("U1", (0.0, 0.0, 100.0), start_heading_rad=math.radians(heading_deg))
+    h = math.radians(heading_deg)
+    far = (6000.0 * math.cos(h), 6000.0 * math.sin(h), 100.0)
+    plan = VehiclePlan("U1", (Line("navigation", None, v.start_m, far, h, h),), SPEED)
+    agent = Agent(v, plan, params=AgentParams(correction=False))
+    flight = FleetFlight([v], frozenset(), dt_s=0.5)
+    t, summaries = 0.0, []
+
+    def step(inbox: list) -> list:
+        x, y, z, hd, pitch = (float(c) for c in flight.state[0])
+        commands, sent = agent.step(t, Observations(OwnState(t, (x, y, z), hd, pitch, SPEED)), inbox)
+        summaries.extend(m for m in sent if isinstance(m, PlanSummary))
+        return commands
+
+    for c in step([]):
+        if isinstance(c, FollowPath):
+            flight.follow(0, flight.build_path(0, c.lines, c.revision))
+    while t < 30.0:
+        t += 0.5
+        flight.step(0.5, t)
+        step([])
+    assert any(isinstance(c, Hold) for c in step([GcsCommand("gcs", 1, t, "hold", None)]))
+    assert flight.loiter(0)
+    while t < 60.0:  # on its circle
+        t += 0.5
+        flight.step(0.5, t)
+        step([])
+    summary = summaries[-1]
+    assert summary.sent_s > 30.0
+    track = NeighbourTrack.from_legs("U1", summary.legs)
+    truth, times = [], []
+    while t < summary.sent_s + 120.0:
+        t += 0.5
+        flight.step(0.5, t)
+        truth.append(flight.state[0, :3].copy())
+        times.append(t)
+    err = np.linalg.norm(track.positions_at(np.array(times)) - np.array(truth), axis=1)
+    assert float(np.max(err)) <= 15.0  # two minutes (three laps) of the circle, within metres
 
 
 # ---- two vehicles trading ---------------------------------------------------------------------------
