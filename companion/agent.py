@@ -2956,19 +2956,39 @@ class Agent:
         for (x, y, z), t, li in zip(points, times, line_of.tolist(), strict=True):
             ln = lines[li]
             legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
-        if self.holding and own is not None and own.airborne and _finite(own.position_m):
-            # a ground-station hold: the autopilot loiters where it is, and that is what it flies
-            ts, ps = loiter_track(own.position_m, own.heading_rad, own.speed_m_s,
-                                  self.corrector.params.turn_radius_factor * self.vehicle.turn_radius_m,
-                                  self._now, prm.plan_horizon_s, self._turn_rate_rad_s)
-            legs = [PlanLeg((float(x), float(y), float(z)), float(t), "navigation", None)
-                    for (x, y, z), t in zip(ps.tolist(), ts.tolist(), strict=True)]
+        legs = self._off_plan_legs(own, away is not None) or legs
         tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
         heard = sorted(self._last_heard.items())
         return PlanSummary(self.id, self._next_seq(), self._now, self.revision, tasks, tuple(legs),
                            plan.remaining_time_s(p), self.flown_s, heard=tuple(h for h, _ in heard) or None,
                            heard_s=tuple(float(t) for _, t in heard) or None,
                            lost=tuple(sorted(self.lost_peers)) or None)
+
+    def _off_plan_legs(self, own: OwnState | None, flying_away: bool) -> list[PlanLeg] | None:
+        """What an airborne vehicle that does not fly its plan broadcasts instead (None: it flies it):
+        held by the ground station, or by its operator in a loiter mode, the circle the autopilot
+        loiters on (``correction.loiter_track``); flown by its operator otherwise, or finished with no
+        flight of its own to broadcast (landing where it is), where it is now, so that neighbours
+        predict it straight on at its velocity (``neighbour_horizon_s``), not from a plan it has left."""
+        if own is None or not own.airborne or not _finite(own.position_m):
+            return None
+        mode = (own.mode or "").upper()
+        loiter = self.holding or (self.paused is not None and ("LOITER" in mode or "HOLD" in mode))
+        if not loiter and self.paused is None and not (self._finished and not flying_away):
+            return None
+        if not loiter:
+            ahead_s = self.corrector.params.neighbour_horizon_s
+            v, cw = own.speed_m_s, math.cos(own.pitch_rad)
+            vel = (v * cw * math.cos(own.heading_rad), v * cw * math.sin(own.heading_rad),
+                   v * math.sin(own.pitch_rad))
+            return [PlanLeg((float(own.position_m[0] + k * vel[0]), float(own.position_m[1] + k * vel[1]),
+                             float(own.position_m[2] + k * vel[2])), self._now + k, "navigation", None)
+                    for k in (0.0, ahead_s)]
+        ts, ps = loiter_track(own.position_m, own.heading_rad, own.speed_m_s,
+                              self.corrector.params.turn_radius_factor * self.vehicle.turn_radius_m,
+                              self._now, self.params.plan_horizon_s, self._turn_rate_rad_s)
+        return [PlanLeg((float(x), float(y), float(z)), float(t), "navigation", None)
+                for (x, y, z), t in zip(ps.tolist(), ts.tolist(), strict=True)]
 
     def _return_legs(self, own: OwnState | None) -> tuple[PlanLeg, ...] | None:
         """The flight home of a finished, airborne vehicle (not couriering, not landing where it is) as

@@ -438,6 +438,26 @@ def test_a_vehicle_held_by_the_ground_station_broadcasts_the_circle_it_loiters_o
     assert float(np.max(err)) <= 15.0  # two minutes (three laps) of the circle, within metres
 
 
+def test_a_vehicle_told_to_land_where_it_is_broadcasts_its_way_on_not_its_plan() -> None:
+    """Told to land where it is, a vehicle has no flight of its own to broadcast: it broadcasts where
+    it is and its velocity, so a neighbour predicts it straight on from there, not along the plan it
+    dropped."""
+    from common.messages import Command as GcsCommand
+
+    v, plan = east_vehicle("U1", areas=[strip("A1", 2000.0, 4000.0, 0.0)])
+    agent = Agent(v, plan, params=AgentParams(correction=False))
+    agent.step(0.0, Observations(OwnState(0.0, (0.0, 0.0, 100.0), 0.0, 0.0, SPEED)), [])
+    for t in range(1, 100):  # along its plan, east
+        agent.step(float(t), Observations(OwnState(float(t), (t * SPEED, 0.0, 100.0), 0.0, 0.0, SPEED)), [])
+    at = (100.0 * SPEED, 40.0, 100.0)  # turning north, away from its plan, as it comes down
+    _, sent = agent.step(100.0, Observations(OwnState(100.0, at, 0.5 * math.pi, 0.0, SPEED)),
+                         [GcsCommand("gcs", 1, 100.0, "land", "U1")])
+    (summary,) = [m for m in sent if isinstance(m, PlanSummary)]
+    track = NeighbourTrack.from_legs("U1", summary.legs)
+    assert track.positions_at(np.array([100.0, 120.0])) == pytest.approx(
+        np.array([at, (100.0 * SPEED, 40.0 + 20.0 * SPEED, 100.0)]), abs=1e-6)
+
+
 # ---- two vehicles trading ---------------------------------------------------------------------------
 U1_AREAS = (strip("A1", 2000.0, 2500.0, 0.0), strip("A2", 2500.0, 8000.0, 0.0))
 
