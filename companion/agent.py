@@ -1995,13 +1995,14 @@ class Agent:
         return []
 
     def _loiter_line(self, start_m: Sequence[float], heading_rad: float, hold_s: float) -> Line:
-        """A hold of ``hold_s`` (and one lap more) flown as a path (``correction.loiter_line``): a
-        circle of ``turn_radius_factor`` turn radii, so what the vehicle flies while it waits is what it
-        broadcasts, and is corrected like any flight."""
+        """A hold of ``hold_s`` (at most ``plan_horizon_s``: a longer one is laid again when flown,
+        :meth:`_hold_here`, so an upload stays small) and one lap more, flown as a path
+        (``correction.loiter_line``): a circle of ``turn_radius_factor`` turn radii, so what the vehicle
+        flies while it waits is what it broadcasts, and is corrected like any flight."""
         v = self.vehicle
         radius = self.corrector.params.turn_radius_factor * v.turn_radius_m
-        return loiter_line(start_m, heading_rad, radius,
-                           max(hold_s, 0.0) * v.speed_m_s + 2.0 * math.pi * radius)
+        hold_s = min(max(hold_s, 0.0), self.params.plan_horizon_s)
+        return loiter_line(start_m, heading_rad, radius, hold_s * v.speed_m_s + 2.0 * math.pi * radius)
 
     def _hold_here(self, own: OwnState, until_s: float) -> list[Command]:
         """Hold from where the vehicle is until ``until_s`` on a loiter path (:meth:`_loiter_line`)."""

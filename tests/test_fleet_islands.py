@@ -262,8 +262,9 @@ def _courier_out(agent: Agent, t0: int = 2) -> tuple[float, FollowPath]:
 
 def test_a_courier_holds_at_the_rendezvous_on_a_circle_it_broadcasts() -> None:
     """The courier's flight is its leg out and then its hold there, a left-hand circle of
-    ``turn_radius_factor`` turn radii long enough for its whole wait: what it broadcasts while it
-    waits is that circle, so a neighbour predicts it circling there, not running straight out of it."""
+    ``turn_radius_factor`` turn radii for its wait (``plan_horizon_s`` of it at a time): what it
+    broadcasts while it waits is that circle, so a neighbour predicts it circling there, not running
+    straight out of it."""
     from companion.correction import CorrectionParams, neighbour_tracks
 
     a1 = _released_at_home()
@@ -277,7 +278,7 @@ def test_a_courier_holds_at_the_rendezvous_on_a_circle_it_broadcasts() -> None:
     assert np.allclose(np.hypot(*(pts[:, :2] - centre).T), r, atol=1e-6)
     assert np.allclose(pts[0], leg.end_m) and hold.start_heading_rad == pytest.approx(h)
     wait_s = float(next(e for e in a1.pop_events() if e.kind == "courier_out").data["loiter_s"])  # type: ignore[arg-type]
-    assert hold.length_m >= wait_s * v.speed_m_s
+    assert hold.length_m >= min(wait_s, a1.params.plan_horizon_s) * v.speed_m_s  # laid again when flown
     # flown out and a quarter of the way round the circle, the agent stepped along its path
     flight = VehiclePlan("U1", cmd.lines, v.speed_m_s)
     quarter = leg.length_m + 0.5 * math.pi * r
@@ -313,7 +314,8 @@ def test_a_courier_whose_hold_is_flown_before_its_wait_ends_holds_again_from_whe
     cmds, _ = a1.step(t, Observations(own), [_u3_heard(t)])
     (again,) = [c for c in cmds if isinstance(c, FollowPath)]
     (line,) = again.lines
-    assert np.allclose(line.start_m, end) and line.length_m >= 500.0 * v.speed_m_s
+    assert np.allclose(line.start_m, end)
+    assert line.length_m >= min(500.0, a1.params.plan_horizon_s) * v.speed_m_s
 
 
 def test_a_courier_from_the_ground_waits_while_a_neighbour_is_in_its_way_out() -> None:
