@@ -1774,8 +1774,7 @@ def loiter_track(position_m: Sequence[float], heading_rad: float, speed_m_s: flo
     if abs(turn_rate_rad_s) >= 0.5 * speed_m_s / radius_m:
         turn, radius = math.copysign(1.0, turn_rate_rad_s), speed_m_s / abs(turn_rate_rad_s)
     pts = loiter_line(_vec(here), heading_rad, radius, speed_m_s * horizon_s, turn).points()
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    return t0_s + along / speed_m_s, pts
+    return t0_s + np.linspace(0.0, horizon_s, len(pts)), pts  # evenly round the circle, at speed
 
 
 PIPELINE: tuple[Stage, ...] = (

@@ -15,7 +15,14 @@ from common.plan import build_vehicle_plan
 from common.safety import NeighbourTrack, ObstacleSet
 from common.types import Obstacle, Vehicle
 from companion.agent import Agent, AgentParams
-from companion.correction import CorrectionParams, Corrector, departure_conflict, flight_plan
+from companion.correction import (
+    CorrectionParams,
+    Corrector,
+    departure_conflict,
+    flight_plan,
+    loiter_line,
+    loiter_track,
+)
 from sitl_mock.sim_flight import FleetFlight
 
 SPEED = 18.0
@@ -122,6 +129,43 @@ def test_flight_plan_is_one_navigation_line_ending_exactly_at_home() -> None:
     tower = Obstacle("O1", (150.0, 40.0, 0.0), 10.0, 200.0)
     out = Corrector(v).step(0.0, OwnState(0.0, pts[0], math.pi, 0.0, SPEED), plan, plan.normalise(
         plan.progress_at(0.0)), [tower], {}, {})
+    assert out.plan is not None
+    flown = np.vstack([ln.points() for ln in out.plan.lines])
+    assert float(ObstacleSet.of([tower]).clearance(flown).min()) >= 60.0
+
+
+def test_a_loiter_track_is_the_circle_the_vehicle_is_measured_turning_on() -> None:
+    """``loiter_track``: turning right at 6 deg/s at 18 m/s it is the right-hand circle of 172 m
+    through where it is; turning at less than half the rate of the default circle, the left-hand
+    circle of the default radius; hovering, where it is."""
+    here, h = (100.0, 200.0, 90.0), 0.3
+    rate = -math.radians(6.0)
+    ts, ps = loiter_track(here, h, SPEED, 110.0, 50.0, 120.0, rate)
+    r = SPEED / abs(rate)
+    centre = np.array([here[0] + r * math.sin(h), here[1] - r * math.cos(h)])  # abeam to the right
+    assert np.allclose(np.hypot(*(ps[:, :2] - centre).T), r, atol=1e-6)
+    assert ts[0] == 50.0 and ts[-1] == pytest.approx(170.0, abs=1e-6) and np.allclose(ps[:, 2], 90.0)
+    step = np.diff(ps[:, :2], axis=0)[0]
+    assert math.atan2(step[1], step[0]) == pytest.approx(h, abs=0.05)  # it leaves along its heading
+    _, ps = loiter_track(here, h, SPEED, 110.0, 50.0, 120.0, 0.2 * SPEED / 110.0)
+    left = np.array([here[0] - 110.0 * math.sin(h), here[1] + 110.0 * math.cos(h)])
+    assert np.allclose(np.hypot(*(ps[:, :2] - left).T), 110.0, atol=1e-6)
+    ts, ps = loiter_track(here, h, 0.2, 110.0, 50.0, 120.0)
+    assert np.allclose(ps, [here, here]) and list(ts) == [50.0, 170.0]
+
+
+def test_a_hold_flown_as_a_path_is_corrected_round_a_tower_on_its_circle() -> None:
+    """A courier's hold (``loiter_line``) is a plan like any other: a tower sensed on the circle gets
+    a correction that keeps R^s from it."""
+    v = make_vehicle("U1", (0.0, 0.0, 100.0))
+    line = loiter_line(v.start_m, 0.0, 1.15 * v.turn_radius_m, 3000.0)
+    from common.plan import VehiclePlan
+
+    plan = VehiclePlan("U1", (line,), SPEED)
+    top = (0.0, 2.0 * 1.15 * v.turn_radius_m, 0.0)  # the far side of the circle
+    tower = Obstacle("O1", top, 10.0, 200.0)
+    own = OwnState(0.0, v.start_m, 0.0, 0.0, SPEED)
+    out = Corrector(v).step(0.0, own, plan, plan.normalise(plan.progress_at(0.0)), [tower], {}, {})
     assert out.plan is not None
     flown = np.vstack([ln.points() for ln in out.plan.lines])
     assert float(ObstacleSet.of([tower]).clearance(flown).min()) >= 60.0
