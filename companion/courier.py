@@ -12,9 +12,11 @@ from typing import TYPE_CHECKING
 
 from common.agent_io import Command, FollowPath, OwnState, ReturnHome
 from common.errors import PlanError
+from common.lines import Line
 from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, navigation_line
 from common.types import Vec3
+from companion.correction import loiter_line
 from companion.fleet import able_peers, designated_sweeper, rendezvous_point
 from companion.safe_orbits import orbit_altitudes
 
@@ -133,6 +135,9 @@ def courier_step(agent: Agent, own: OwnState) -> list[Command]:
         except (PlanError, ValueError) as exc:
             agent._log("courier_failed", pid, error=str(exc))
             continue
+        if agent._departure_held(VehiclePlan(agent.id, (line,), v.speed_m_s)):
+            agent._courier_tried.discard(pid)  # a take-off from the ground waits for the way out
+            return []
         out_s = line.length_m / v.speed_m_s
         back_s = (1.2 * math.dist(dest, v.start_m) + 2.0 * math.pi * v.turn_radius_m) / v.speed_m_s
         left_s = v.endurance_s - agent.airborne_s - agent.params.endurance_margin_s - out_s - back_s
@@ -141,9 +146,31 @@ def courier_step(agent: Agent, own: OwnState) -> list[Command]:
             agent._log("courier_unable", pid, reason="endurance", left_s=left_s)
             continue
         agent._courier = Courier(pid, agent._now + out_s + loiter_s, frozenset(able[pid]))
-        agent._away = Away(VehiclePlan(agent.id, (line,), v.speed_m_s), Progress(0, 0.0), home=False)
+        lines = (line, loiter(agent, line.end_m, line.end_heading_rad, loiter_s))
+        agent._away = Away(VehiclePlan(agent.id, lines, v.speed_m_s), Progress(0, 0.0), home=False)
         agent.revision += 1
+        agent._last_plan_s = -math.inf  # neighbours hear of the flight out at once
         agent._log("courier_out", pid, tasks=sorted(able[pid]), to_m=list(dest),
                   loiter_s=loiter_s)
-        return [FollowPath((line,), agent.revision)]
+        return [FollowPath(lines, agent.revision)]
     return []
+
+
+def loiter(agent: Agent, start_m: Sequence[float], heading_rad: float, hold_s: float) -> Line:
+    """A hold of ``hold_s`` (at most ``plan_horizon_s``: a longer one is laid again when flown,
+    :func:`hold_here`, so an upload stays small) and one lap more, flown as a path
+    (``correction.loiter_line``): a circle of ``turn_radius_factor`` turn radii, so what the vehicle
+    flies while it waits is what it broadcasts, and is corrected like any flight."""
+    v = agent.vehicle
+    radius = agent.corrector.params.turn_radius_factor * v.turn_radius_m
+    hold_s = min(max(hold_s, 0.0), agent.params.plan_horizon_s)
+    return loiter_line(start_m, heading_rad, radius, hold_s * v.speed_m_s + 2.0 * math.pi * radius)
+
+
+def hold_here(agent: Agent, own: OwnState, until_s: float) -> list[Command]:
+    """Hold from where the vehicle is until ``until_s`` on a loiter path (:func:`loiter`)."""
+    line = loiter(agent, own.position_m, own.heading_rad, until_s - agent._now)
+    agent._away = Away(VehiclePlan(agent.id, (line,), agent.vehicle.speed_m_s), Progress(0, 0.0), home=False)
+    agent.revision += 1
+    agent._last_plan_s = -math.inf  # publish the hold this step
+    return [FollowPath((line,), agent.revision)]

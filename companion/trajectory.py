@@ -111,8 +111,10 @@ def correct_away(agent: Agent, now: float, observations: Observations) -> list[C
         if away.plan.distance_m(pa) > away.plan.distance_m(away.progress):
             away.progress = pa
         if away.plan.remaining_length_m(away.progress) <= agent.params.finish_tolerance_m:
-            agent._away = None  # flown: a courier loiters there; home: the autopilot's return lands it
-            return [ReturnHome()] if away.home else []
+            agent._away = None  # flown: a courier loiters on; home: the autopilot's return lands it
+            if away.home:
+                return [ReturnHome()]
+            return [] if agent._courier is None else agent._hold_here(own, agent._courier.until_s)
         plan, progress, home = away.plan, away.progress, away.home
     elif agent._courier is not None:
         return []  # loitering at the rendezvous
