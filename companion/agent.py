@@ -563,6 +563,8 @@ class Agent:
     _standby = relaunch.standby
     _relaunch_area = relaunch.relaunch_area
     _begin_relaunch = relaunch.begin_relaunch
+    _settle_held = relaunch.settle_held
+    _standing_by = relaunch.standing_by
 
     def _held(self) -> set[str]:
         return set(self.auction.held_tasks()) - self._completed
@@ -634,18 +636,14 @@ class Agent:
         for aid in sorted(set(self._area_held) - held - self._completed):
             self._remove_area(aid)
         self._yield_areas()
+        self._settle_held(held)
         if self._finished and not self._relaunch(held):
             return
         for tid in sorted(held - self.plan.point_tasks - self._completed - set(self._area_held)):
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            if info.area_lines_m is not None and self._flew_own_area(info.task_id):
-                self.auction.complete(info.task_id, self._now)  # already mapped: done, nobody flies it again
-                self._completed.add(info.task_id)
-                self._urgent = True
-                self._log("mapped_area", info.task_id, flown_before=True)
-            elif info.area_lines_m is not None and info.task_id in areas_ahead(self.plan, self._progress):
+            if info.area_lines_m is not None and info.task_id in areas_ahead(self.plan, self._progress):
                 self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
                 self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
             elif info.area_lines_m is not None:

@@ -265,8 +265,14 @@ def later_s(agent: Agent, tid: str) -> float:
 
 def barred(agent: Agent, tid: str) -> str | None:
     """Why this vehicle bids ``+inf`` for ``tid`` whatever the geometry (None: it values it): it
-    released the task before, or it is finished and was sent out for it ``max_relaunches`` times."""
+    released the task before, or it is finished and was sent out for it ``max_relaunches`` times.
+    A key target it released because it landed early (``vehicle_lost``) bars it only until it stands
+    by on the ground (``Agent._standing_by``): from home it may be sent out for it like any vehicle."""
     why = agent.released.get(tid)
+    if why == "vehicle_lost" and agent._standing_by():
+        info = agent.auction.task(tid)
+        if info is not None and info.area_lines_m is None:
+            why = None  # given back as it landed early, not for want of ability: from home it may go
     if why is None and agent._finished and agent._relaunches[tid] >= agent.params.max_relaunches:
         why = "relaunch_limit"
     return why

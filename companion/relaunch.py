@@ -65,6 +65,34 @@ def relaunch_blocked(agent: Agent) -> bool:
             and not own.airborne)
 
 
+def standing_by(agent: Agent) -> bool:
+    """Finished, on the ground after flying, and free to be sent out again (relaunch allowed, not
+    recalled, not paused)."""
+    own = agent._own
+    return (agent._finished and agent._was_airborne and own is not None and not own.airborne
+            and agent.params.allow_relaunch and not agent._recalled and agent.paused is None)
+
+
+def settle_held(agent: Agent, held: set[str]) -> None:
+    """Nothing held waits on what will not happen, flying or finished: an area task asking for lines
+    this vehicle mapped itself (taken over while it was thought lost, and won back) is done
+    (``mapped_area`` {flown_before}); a key target whose orbit it locked but never flew, now that it
+    is on the ground, goes back to the market (``released``) for the others."""
+    landed = agent._finished and agent._was_airborne and agent._own is not None and not agent._own.airborne
+    for tid in sorted(held - agent._completed):
+        info = agent.auction.task(tid)
+        if info is None:
+            continue
+        status = agent.auction.status(tid)
+        if info.area_lines_m is not None and status == "open" and agent._flew_own_area(tid):
+            agent.auction.complete(tid, agent._now)  # already mapped: done, nobody flies it again
+            agent._completed.add(tid)
+            agent._urgent = True
+            agent._log("mapped_area", tid, flown_before=True)
+        elif landed and status == "locked" and info.area_lines_m is None:
+            agent._release(tid, "recalled" if agent._recalled else "vehicle_lost")
+
+
 def relaunch(agent: Agent, held: set[str]) -> bool:
     """A finished vehicle that holds a task it can fly is sent out again: its plan becomes
     ``home -> orbit -> home`` (more held tasks are inserted into it as usual). True if it went."""
@@ -88,6 +116,7 @@ def relaunch(agent: Agent, held: set[str]) -> bool:
         standby = agent.standby_plan()
         orbit = agent._insertion_orbit(standby, info, bid.leg_index, None)
         if orbit is None:
+            agent._release(tid, "obstructed")  # no safe orbit to go out for: another vehicle's may be
             continue
         centre, radius, altitude = orbit
         try:
@@ -154,6 +183,7 @@ def begin_relaunch(agent: Agent, tid: str) -> None:
     (one approval, one relaunch), no longer finished, couriering or flying a path of its own, its
     progress at the start of the plan it is about to get (it may still be on the ground this step)."""
     agent._relaunches[tid] += 1
+    agent.released.pop(tid, None)  # given back as it landed early, won again: its own task once more
     agent._approved = False
     agent._awaiting.clear()
     agent._awaiting_said = False
