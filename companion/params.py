@@ -1,5 +1,5 @@
 """Parameter profiles: the agent's, the correction's and the optimiser's knobs, one YAML file per
-airframe kind (docs/safety.md "Parameter profiles").
+airframe kind (docs/profiles.md).
 
 The package ships one profile per airframe kind (``companion/profiles/<kind>.yaml``:
 ``fixed_wing``, ``multirotor``); a vehicle flies the profile of its kind unless ``--profile NAME|FILE``
@@ -44,8 +44,8 @@ from companion.agent import AgentParams
 from companion.correction import CorrectionParams
 from companion.rhc import RhcParams
 
-__all__ = ["DERIVED", "KINDS", "RUN_FIELDS", "Profile", "ProfileError", "agent_params_for", "dump_profile",
-           "load_profile", "profile_for_kind", "shipped_profile_path"]
+__all__ = ["DERIVED", "KINDS", "REMOVED", "RUN_FIELDS", "Profile", "ProfileError", "agent_params_for",
+           "dump_profile", "load_profile", "profile_for_kind", "shipped_profile_path"]
 
 FORMAT = 1
 KINDS = ("fixed_wing", "multirotor")
@@ -57,6 +57,12 @@ sections of their own (``correction``, ``rhc``) and what the scenario decides (n
 DERIVED = {"agent.orbit": ("margin_m", "tight_turn_margin_m", "tight_turn_radii", "tight_turn_window_m")}
 """Fields a profile does not hold because the agent derives them: a safe orbit keeps the correction's
 own margins (``correction.<the same name>``), so the correction leaves the orbit alone."""
+REMOVED = {
+    "agent.orbit_min_frac": "an orbit left early was an error; max_orbit_reflies flies it again",
+}
+"""Keys a profile once held that are no longer parameters, each with what it was and what replaced it
+(docs/profiles.md "Removed keys"). A profile that still sets one is refused, naming the key, so that a
+value someone chose is not silently dropped: delete the key from the file."""
 _MAX_BYTES = 1 << 20
 
 
@@ -140,6 +146,8 @@ def _build(cls: type[Any], section: object, path: str, source: str, excluded: tu
     kwargs = dict(given)
     for key, value in section.items():
         where = f"{path}.{key}"
+        if where in REMOVED:
+            raise ProfileError(f"{source}: {where}: removed ({REMOVED[where]}); delete the key")
         if key in excluded or key not in names:
             why = ("set by the run, not a profile" if key in RUN_FIELDS.get(path, ())
                    else f"derived from correction.{key}, not a profile key" if key in excluded

@@ -118,6 +118,31 @@ def test_a_bad_profile_is_refused_naming_the_file_and_the_key(tmp_path: Path, te
         load_profile("glider")
 
 
+@pytest.mark.parametrize("key", sorted(cp.REMOVED))
+def test_a_profile_that_sets_a_removed_key_is_refused_naming_it(tmp_path: Path, key: str) -> None:
+    """A key that is no longer a parameter is refused with its name and what became of it, not read
+    as unknown and not silently dropped: a value someone chose must not vanish without a word."""
+    section, *inner, name = key.split(".")
+    text = f"{section}:\n" + "".join(f"{'  ' * (i + 1)}{k}:\n" for i, k in enumerate(inner))
+    text += f"{'  ' * (len(inner) + 1)}{name}: 1\n"
+    path = tmp_path / "old.yaml"
+    path.write_text(text)
+    with pytest.raises(ProfileError) as err:
+        load_profile(str(path))
+    assert f"{path}: {key}: removed (" in str(err.value) and "delete the key" in str(err.value)
+    assert cp.REMOVED[key] in str(err.value)
+    shipped = {k for kind in KINDS for k in _keys(yaml.safe_load(shipped_profile_path(kind).read_text()))}
+    assert key not in shipped  # the shipped profiles hold only what the parameters read
+
+
+def _keys(doc: dict[str, object], path: str = "") -> set[str]:
+    out: set[str] = set()
+    for k, v in doc.items():
+        where = f"{path}.{k}" if path else k
+        out |= _keys(v, where) if isinstance(v, dict) else {where}
+    return out
+
+
 def test_the_command_lines_refuse_a_bad_profile_with_exit_2(tmp_path: Path,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     from companion.cli import main as companion_main

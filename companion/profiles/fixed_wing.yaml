@@ -1,5 +1,5 @@
 # Parameters of a fixed-wing airframe's agent, trajectory correction and optimiser.
-# The format and every key: docs/safety.md "Parameter profiles"; a key left out keeps
+# The format and every key: docs/profiles.md; a key left out keeps
 # its default, an unknown one is refused. Pick another with --profile NAME|FILE.
 profile: 1
 kind: fixed_wing

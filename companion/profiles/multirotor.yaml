@@ -1,6 +1,6 @@
 # Parameters of a multirotor airframe's agent, trajectory correction and optimiser: the
 # defaults, with the correction's lengths along a line halved for its speed.
-# The format and every key: docs/safety.md "Parameter profiles"; a key left out keeps
+# The format and every key: docs/profiles.md; a key left out keeps
 # its default, an unknown one is refused. Pick another with --profile NAME|FILE.
 profile: 1
 kind: multirotor
