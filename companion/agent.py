@@ -92,6 +92,10 @@ from companion.trajectory import ORBIT_DONE_FRAC
 __all__ = ["LOST_REACH_FRAC", "ORBIT_DONE_FRAC", "RECALL_MODES", "Agent", "AgentParams", "AgentStats",
            "ledger_reason", "task_info_fault"]
 
+RELOCATE_HEADING_DEG = 60.0
+"""A vehicle off its plan is found again only at a point whose course is within this of its heading (a
+leg crossing the path, or flown the other way, is not where it is): ``_track``."""
+
 
 @dataclass
 class AgentStats:
@@ -478,7 +482,7 @@ class Agent:
             near = 0.5 * self.vehicle.turn_radius_m + 30.0 if near is None else near
             s0 = self.plan.distance_m(self._progress)
             found = find_ahead(self.plan, x, own.heading_rad, s0, self.plan.length_m, max_offset_m=near,
-                               max_turn_rad=math.radians(self.params.relocate_heading_deg))
+                               max_turn_rad=math.radians(RELOCATE_HEADING_DEG))
             if found is not None and self.plan.distance_m(found[0]) > s0:
                 p, offset = found
                 self._log("relocated", self.id, skipped_m=round(self.plan.distance_m(p) - s0, 1),
@@ -529,7 +533,7 @@ class Agent:
         if near_m is None:
             near_m = 0.5 * self.vehicle.turn_radius_m + 30.0
         found = find_ahead(self.plan, x, own.heading_rad, s0, limit, max_offset_m=min(near_m, lost_m),
-                           max_turn_rad=math.radians(self.params.relocate_heading_deg))
+                           max_turn_rad=math.radians(RELOCATE_HEADING_DEG))
         if found is not None and self.plan.distance_m(found[0]) > s0:
             q, off = found
             s1 = self.plan.distance_m(q)

@@ -47,11 +47,10 @@ class AgentParams:
     # lost: the vehicle farther than ``lost_offset_m`` (None: 2 turn radii + 50 m) from its progress point
     # for ``relocate_after_s``: progress moves to the earliest point ahead (not past the first half of an
     # unmeasured orbit) within ``relocate_offset_m`` (None: half a turn radius + 30 m) of it and
-    # ``relocate_heading_deg`` of its course
+    # ``agent.RELOCATE_HEADING_DEG`` of its course
     lost_offset_m: float | None = None
     relocate_offset_m: float | None = None
     relocate_after_s: float = 4.0
-    relocate_heading_deg: float = 60.0
     step_m: float = 5.0  # sampling of the Dubins legs laid by insertion / removal
     valuation_refresh_s: float = 2.0  # E of a task not held: cached per plan and line, refreshed this
     # often while on a navigation leg (the leg being flown changes as it is flown); 0: never cached
@@ -127,8 +126,6 @@ class AgentParams:
         lost = self.lost_offset_m
         if lost is not None and not (math.isfinite(lost) and lost > 0):
             raise ValueError(f"lost_offset_m: must be > 0 or None, got {self.lost_offset_m}")
-        if not (math.isfinite(self.relocate_heading_deg) and 0.0 < self.relocate_heading_deg <= 180.0):
-            raise ValueError(f"relocate_heading_deg: must be in (0, 180], got {self.relocate_heading_deg}")
         for name in ("max_relaunches", "max_orbit_reflies"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:

@@ -71,6 +71,9 @@ from common.messages import (
 BidFn = Callable[[TaskInfo], float]
 
 _STATUS_RANK = {"done": 0, "locked": 1, "open": 2, "abandoned": 3}
+PRICE_TOLERANCE_S = 1e-6
+"""Two prices this close are the same one: a holder re-publishes its price, and a challenger's bid counts
+as changed, only when it moved by more (float noise in re-computed costs is not news)."""
 
 
 @dataclass(frozen=True)
@@ -81,7 +84,6 @@ class AuctionParams:
     claim_renew_s: float = 20.0  # an outstanding Claim is re-issued this often while it still beats
     claim_ttl_s: float = 60.0  # a claim older than this (by its t_s) is void; must exceed mesh crossing time
     min_gain_s: float = 0.0  # a challenger must undercut the price by more than this (anti-thrash)
-    price_tolerance_s: float = 1e-6  # the holder re-publishes its price only when it moved by more
     grant_retries: int = 3  # direct Grant re-sends until Ack (gossip carries the grant anyway)
     send_rejects: bool = True  # answer a direct Claim that loses with the fresh record
     takeover_after_s: float | None = 20.0  # an able challenger whose claim on a task held at +inf (the
@@ -92,8 +94,8 @@ class AuctionParams:
     def __post_init__(self) -> None:
         if not (self.claim_ttl_s > self.claim_renew_s > 0 and self.gossip_period_s > 0):
             raise ValueError("need claim_ttl_s > claim_renew_s > 0 and gossip_period_s > 0")
-        if self.min_gain_s < 0 or self.price_tolerance_s < 0 or self.grant_retries < 0:
-            raise ValueError("min_gain_s, price_tolerance_s and grant_retries must be >= 0")
+        if self.min_gain_s < 0 or self.grant_retries < 0:
+            raise ValueError("min_gain_s and grant_retries must be >= 0")
         if self.grant_confirm_s is not None and not self.grant_confirm_s > 0:
             raise ValueError("grant_confirm_s must be > 0 (or None)")
 
@@ -663,7 +665,7 @@ class Auction:
             if rec.status != "open":
                 continue
             price = self._query(info) if info is not None else rec.price_s
-            if not _same_price(price, rec.price_s, self.params.price_tolerance_s):
+            if not _same_price(price, rec.price_s, PRICE_TOLERANCE_S):
                 rec = replace(rec, rev=rec.rev + 1, price_s=price)
                 self._write(rec)
             eff = self.record(tid)
@@ -714,7 +716,7 @@ class Auction:
         cur = self._my_claims.get(tid)
         fresh = (cur is not None and (cur.origin, cur.epoch) == (eff.origin, eff.epoch)
                  and now - cur.t_s < self.params.claim_renew_s
-                 and _same_price(bid, cur.bid_s, self.params.price_tolerance_s))
+                 and _same_price(bid, cur.bid_s, PRICE_TOLERANCE_S))
         if fresh:
             return
         claim = ClaimRecord(tid, eff.origin, eff.epoch, self.self_id, bid, now)

@@ -59,6 +59,8 @@ DERIVED = {"agent.orbit": ("margin_m", "tight_turn_margin_m", "tight_turn_radii"
 own margins (``correction.<the same name>``), so the correction leaves the orbit alone."""
 REMOVED = {
     "agent.orbit_min_frac": "an orbit left early was an error; max_orbit_reflies flies it again",
+    "agent.auction.price_tolerance_s": "a constant of the market now, auction.PRICE_TOLERANCE_S = 1e-6 s",
+    "agent.relocate_heading_deg": "a constant of the agent now, RELOCATE_HEADING_DEG = 60",
 }
 """Keys a profile once held that are no longer parameters, each with what it was and what replaced it
 (docs/profiles.md "Removed keys"). A profile that still sets one is refused, naming the key, so that a

@@ -24,7 +24,6 @@ agent:
   lost_offset_m: null
   relocate_offset_m: null
   relocate_after_s: 4.0
-  relocate_heading_deg: 60.0
   step_m: 5.0
   valuation_refresh_s: 2.0
   sequential_prices: true
@@ -33,7 +32,6 @@ agent:
     claim_renew_s: 20.0
     claim_ttl_s: 60.0
     min_gain_s: 1.0
-    price_tolerance_s: 1.0e-06
     grant_retries: 3
     send_rejects: true
     takeover_after_s: 20.0
