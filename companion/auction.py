@@ -85,7 +85,6 @@ class AuctionParams:
     claim_ttl_s: float = 60.0  # a claim older than this (by its t_s) is void; must exceed mesh crossing time
     min_gain_s: float = 0.0  # a challenger must undercut the price by more than this (anti-thrash)
     grant_retries: int = 3  # direct Grant re-sends until Ack (gossip carries the grant anyway)
-    send_rejects: bool = True  # answer a direct Claim that loses with the fresh record
     takeover_after_s: float | None = 20.0  # an able challenger whose claim on a task held at +inf (the
     # holder cannot fly it) has not been granted for this long starts a chain of its own (None: never)
     grant_confirm_s: float | None = None  # a granter that has no sign the grantee learnt its grant
@@ -798,9 +797,7 @@ class Auction:
         self.stats.releases += 1
 
     def _answer_claims(self, now: float) -> None:
-        pending, self._to_answer = self._to_answer, set()
-        if not self.params.send_rejects:
-            return
+        pending, self._to_answer = self._to_answer, set()  # a direct Claim that lost: the fresh record
         for tid, origin, epoch, claimant in sorted(pending):
             rec = self._chains.get(tid, {}).get(origin)
             if rec is None or rec.holder == claimant:

@@ -60,6 +60,7 @@ own margins (``correction.<the same name>``), so the correction leaves the orbit
 REMOVED = {
     "agent.orbit_min_frac": "an orbit left early was an error; max_orbit_reflies flies it again",
     "agent.auction.price_tolerance_s": "a constant of the market now, auction.PRICE_TOLERANCE_S = 1e-6 s",
+    "agent.auction.send_rejects": "a direct Claim that loses is always answered with a Reject now",
     "agent.relocate_heading_deg": "a constant of the agent now, RELOCATE_HEADING_DEG = 60",
 }
 """Keys a profile once held that are no longer parameters, each with what it was and what replaced it

@@ -33,7 +33,6 @@ agent:
     claim_ttl_s: 60.0
     min_gain_s: 1.0
     grant_retries: 3
-    send_rejects: true
     takeover_after_s: 20.0
     grant_confirm_s: 120.0
   defer_to_sweeper: true
