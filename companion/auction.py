@@ -74,6 +74,8 @@ _STATUS_RANK = {"done": 0, "locked": 1, "open": 2, "abandoned": 3}
 PRICE_TOLERANCE_S = 1e-6
 """Two prices this close are the same one: a holder re-publishes its price, and a challenger's bid counts
 as changed, only when it moved by more (float noise in re-computed costs is not news)."""
+GRANT_RETRIES = 3
+"""A direct Grant is sent again up to this often until its Ack (gossip carries the grant anyway)."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +86,6 @@ class AuctionParams:
     claim_renew_s: float = 20.0  # an outstanding Claim is re-issued this often while it still beats
     claim_ttl_s: float = 60.0  # a claim older than this (by its t_s) is void; must exceed mesh crossing time
     min_gain_s: float = 0.0  # a challenger must undercut the price by more than this (anti-thrash)
-    grant_retries: int = 3  # direct Grant re-sends until Ack (gossip carries the grant anyway)
     takeover_after_s: float | None = 20.0  # an able challenger whose claim on a task held at +inf (the
     # holder cannot fly it) has not been granted for this long starts a chain of its own (None: never)
     grant_confirm_s: float | None = None  # a granter that has no sign the grantee learnt its grant
@@ -93,8 +94,8 @@ class AuctionParams:
     def __post_init__(self) -> None:
         if not (self.claim_ttl_s > self.claim_renew_s > 0 and self.gossip_period_s > 0):
             raise ValueError("need claim_ttl_s > claim_renew_s > 0 and gossip_period_s > 0")
-        if self.min_gain_s < 0 or self.grant_retries < 0:
-            raise ValueError("min_gain_s and grant_retries must be >= 0")
+        if self.min_gain_s < 0:
+            raise ValueError("min_gain_s must be >= 0")
         if self.grant_confirm_s is not None and not self.grant_confirm_s > 0:
             raise ValueError("grant_confirm_s must be > 0 (or None)")
 
@@ -754,7 +755,7 @@ class Auction:
         grant = Grant(self.self_id, self._next_seq(), now, claim.claimant, new)
         self._send(grant)
         key = (new.task_id, new.origin, new.epoch)
-        self._pending_grants[key] = _PendingGrant(grant, self.params.grant_retries, now)
+        self._pending_grants[key] = _PendingGrant(grant, GRANT_RETRIES, now)
         self._unconfirmed[key] = _Unconfirmed(claim.claimant, now)
         self.stats.grants += 1
 

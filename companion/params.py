@@ -60,8 +60,10 @@ own margins (``correction.<the same name>``), so the correction leaves the orbit
 REMOVED = {
     "agent.orbit_min_frac": "an orbit left early was an error; max_orbit_reflies flies it again",
     "agent.auction.price_tolerance_s": "a constant of the market now, auction.PRICE_TOLERANCE_S = 1e-6 s",
+    "agent.auction.grant_retries": "a constant of the market now, auction.GRANT_RETRIES = 3",
     "agent.auction.send_rejects": "a direct Claim that loses is always answered with a Reject now",
     "agent.relocate_heading_deg": "a constant of the agent now, RELOCATE_HEADING_DEG = 60",
+    "rhc.min_altitude_m": "an altitude floor for the optimiser's rollouts, off in every profile",
 }
 """Keys a profile once held that are no longer parameters, each with what it was and what replaced it
 (docs/profiles.md "Removed keys"). A profile that still sets one is refused, naming the key, so that a

@@ -12,7 +12,7 @@ scored with ``J = chi1*J_A - chi2*J_B - chi3*J_C`` summed over the horizon (larg
 
 Rollouts that come closer than ``R^s`` to an obstacle or neighbour (checked at ``substeps`` points
 per step, with a Lipschitz margin for the gaps between them), break the pitch limits (a pitch rate
-the model would have to clip at the limit), or go below ``min_altitude_m`` are discarded; with
+the model would have to clip at the limit) are discarded; with
 ``terminal_escape`` the last state must also be able to circle at the maximum turn rate to the left
 or to the right without breaking ``R^s`` to an obstacle, so the next solve always has a safe option
 (static obstacles). The sequences form a tree, expanded level by level so that shared prefixes are
@@ -86,7 +86,6 @@ class RhcParams:
     repulse_cutoff_sigmas: float = 3.0
     substeps: int = 3
     terminal_escape: bool = True
-    min_altitude_m: float = -math.inf
     exhaustive_max_steps: int = 3
     beam_width: int = 128
     beam_retry: int = 4
@@ -302,8 +301,6 @@ def _expand(
             d = _dist(sub[:, None, :, :], ctx.nb_pos[None, :, k, :-1])  # (r, Nn, ns - 1)
             mr = np.minimum(mr, np.min(np.min(d, axis=2) - ctx.nb_req, axis=1))
         margin[rows] = mr
-    if math.isfinite(p.min_altitude_m):
-        margin = np.where(pe[:, 2] < p.min_altitude_m, -np.inf, margin)
 
     da2 = np.sum((end[:, :3] - ctx.target) ** 2, axis=1)
     ja = ctx.k_a * np.exp(-da2 / (2.0 * ctx.eps_a**2))

@@ -32,7 +32,6 @@ agent:
     claim_renew_s: 20.0
     claim_ttl_s: 60.0
     min_gain_s: 1.0
-    grant_retries: 3
     takeover_after_s: 20.0
     grant_confirm_s: 120.0
   defer_to_sweeper: true
@@ -139,7 +138,6 @@ rhc:
   repulse_cutoff_sigmas: 3.0
   substeps: 3
   terminal_escape: true
-  min_altitude_m: -.inf
   exhaustive_max_steps: 3
   beam_width: 128
   beam_retry: 4
