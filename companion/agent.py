@@ -76,7 +76,7 @@ from companion import (
     takeover,
     trajectory,
 )
-from companion.agent_params import AgentParams
+from companion.agent_params import LOCATE_BEHIND_M, AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import Corrector
 from companion.courier import Away, Courier
@@ -474,7 +474,7 @@ class Agent:
         self._last_now = self._now
         ahead = max(self.params.locate_ahead_m, 3.0 * self.plan.speed_m_s * dt)
         p, offset = locate_offset(self.plan, own.position_m, self._progress,
-                                  behind_m=self.params.locate_behind_m, ahead_m=ahead)
+                                  behind_m=LOCATE_BEHIND_M, ahead_m=ahead)
         x = np.asarray(own.position_m, dtype=float)
         if self._relocate_all:  # restored from a journal: the vehicle flew on while nobody watched
             self._relocate_all = False

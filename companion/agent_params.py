@@ -12,6 +12,11 @@ from companion.correction import CorrectionParams
 from companion.relayout import RelayoutParams
 from companion.rings import RingParams
 
+LOCATE_BEHIND_M = 50.0
+"""The vehicle's progress along its plan is searched for this far behind the last progress (and
+``AgentParams.locate_ahead_m`` ahead): a vehicle does not fly backwards along its path, so the window
+behind only absorbs the follower's error."""
+
 
 def _default_auction() -> AuctionParams:
     return AuctionParams(min_gain_s=1.0, grant_confirm_s=120.0)
@@ -42,8 +47,7 @@ class AgentParams:
     # turn-off while the path is still uploading (comap-companion: --replan-lead x the speed factor)
     replan_lead_s: float = 0.0
     finish_tolerance_m: float = 10.0  # the plan is over when less than this remains (or on landing)
-    locate_behind_m: float = 50.0  # progress search window behind the last progress
-    locate_ahead_m: float = 200.0  # ... and ahead (at least 3 steps of flight)
+    locate_ahead_m: float = 200.0  # progress search window ahead (at least 3 steps of flight)
     # lost: the vehicle farther than ``lost_offset_m`` (None: 2 turn radii + 50 m) from its progress point
     # for ``relocate_after_s``: progress moves to the earliest point ahead (not past the first half of an
     # unmeasured orbit) within ``relocate_offset_m`` (None: half a turn radius + 30 m) of it and
@@ -117,7 +121,7 @@ class AgentParams:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
-                     "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
+                     "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
                      "watchdog_margin_s", "lost_evidence_s", "split_window_s", "approval_wait_s"):
             value = getattr(self, name)

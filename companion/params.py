@@ -62,6 +62,7 @@ REMOVED = {
     "agent.auction.price_tolerance_s": "a constant of the market now, auction.PRICE_TOLERANCE_S = 1e-6 s",
     "agent.auction.grant_retries": "a constant of the market now, auction.GRANT_RETRIES = 3",
     "agent.auction.send_rejects": "a direct Claim that loses is always answered with a Reject now",
+    "agent.locate_behind_m": "a constant of the agent now, agent_params.LOCATE_BEHIND_M = 50 m",
     "agent.relocate_heading_deg": "a constant of the agent now, RELOCATE_HEADING_DEG = 60",
     "rhc.min_altitude_m": "an altitude floor for the optimiser's rollouts, off in every profile",
 }

@@ -18,6 +18,7 @@ from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, current_pose, locate_offset, replace_area_lines
 from common.safety import ObstacleSet
 from common.types import Area
+from companion.agent_params import LOCATE_BEHIND_M
 from companion.correction import departure_conflict, flight_plan
 from companion.courier import Away
 from companion.faults import finite
@@ -107,7 +108,7 @@ def correct_away(agent: Agent, now: float, observations: Observations) -> list[C
     away = agent._away
     if away is not None:
         pa, _ = locate_offset(away.plan, own.position_m, away.progress,
-                              behind_m=agent.params.locate_behind_m, ahead_m=agent.params.locate_ahead_m)
+                              behind_m=LOCATE_BEHIND_M, ahead_m=agent.params.locate_ahead_m)
         if away.plan.distance_m(pa) > away.plan.distance_m(away.progress):
             away.progress = pa
         if away.plan.remaining_length_m(away.progress) <= agent.params.finish_tolerance_m:

@@ -19,7 +19,6 @@ agent:
   lock_lead_s: 5.0
   replan_lead_s: 0.0
   finish_tolerance_m: 10.0
-  locate_behind_m: 50.0
   locate_ahead_m: 200.0
   lost_offset_m: null
   relocate_offset_m: null
