@@ -186,6 +186,7 @@ class Agent:
         # task -> (the plan, index of its orbit's first line or in-leg, E once computed): _held_extra_s
         self._held_cache: dict[str, tuple[VehiclePlan, int, float | None]] = {}
         self._own: OwnState | None = None
+        self._turn_rate_rad_s = 0.0  # the heading rate between the last two own states
         self._was_airborne = False
         self._finished_at: float | None = None
         self.peers: dict[str, Peer] = {}
@@ -374,6 +375,10 @@ class Agent:
             commands.append(FollowPath(self.plan.lines, self.revision))
             self._urgent = True
             self._plan_changed = False
+        prev = self._own
+        if prev is not None and observations.own.t_s > prev.t_s:  # for a hold's prediction (loiter_track)
+            self._turn_rate_rad_s = math.remainder(observations.own.heading_rad - prev.heading_rad,
+                                                   2.0 * math.pi) / (observations.own.t_s - prev.t_s)
         self._own = observations.own
         if self._prev_step_s is not None and self._flew and not observations.own.airborne:
             self._ground_s += max(self._now - self._prev_step_s, 0.0)
@@ -670,6 +675,7 @@ class Agent:
     _stuck = courier.stuck
     _courier_peers = courier.courier_peers
     _courier_step = courier.courier_step
+    _hold_here = courier.hold_here
 
     # ------------------------------------------------------------------------- inserting a point task
 
@@ -863,6 +869,7 @@ class Agent:
     _monitor_fields = publishing.monitor_fields
     plan_summary = publishing.plan_summary
     _return_legs = publishing.return_legs
+    _off_plan_legs = publishing.off_plan_legs
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
         clean = {k: (num(v) if isinstance(v, float) else v) for k, v in data.items()}
