@@ -76,7 +76,7 @@ from companion import (
     takeover,
     trajectory,
 )
-from companion.agent_params import AgentParams
+from companion.agent_params import LOCATE_BEHIND_M, AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import Corrector
 from companion.courier import Away, Courier
@@ -91,6 +91,10 @@ from companion.trajectory import ORBIT_DONE_FRAC
 # what other modules import from here (the mechanisms' own modules hold the rest)
 __all__ = ["LOST_REACH_FRAC", "ORBIT_DONE_FRAC", "RECALL_MODES", "Agent", "AgentParams", "AgentStats",
            "ledger_reason", "task_info_fault"]
+
+RELOCATE_HEADING_DEG = 60.0
+"""A vehicle off its plan is found again only at a point whose course is within this of its heading (a
+leg crossing the path, or flown the other way, is not where it is): ``_track``."""
 
 
 @dataclass
@@ -475,7 +479,7 @@ class Agent:
         self._last_now = self._now
         ahead = max(self.params.locate_ahead_m, 3.0 * self.plan.speed_m_s * dt)
         p, offset = locate_offset(self.plan, own.position_m, self._progress,
-                                  behind_m=self.params.locate_behind_m, ahead_m=ahead)
+                                  behind_m=LOCATE_BEHIND_M, ahead_m=ahead)
         x = np.asarray(own.position_m, dtype=float)
         if self._relocate_all:  # restored from a journal: the vehicle flew on while nobody watched
             self._relocate_all = False
@@ -483,7 +487,7 @@ class Agent:
             near = 0.5 * self.vehicle.turn_radius_m + 30.0 if near is None else near
             s0 = self.plan.distance_m(self._progress)
             found = find_ahead(self.plan, x, own.heading_rad, s0, self.plan.length_m, max_offset_m=near,
-                               max_turn_rad=math.radians(self.params.relocate_heading_deg))
+                               max_turn_rad=math.radians(RELOCATE_HEADING_DEG))
             if found is not None and self.plan.distance_m(found[0]) > s0:
                 p, offset = found
                 self._log("relocated", self.id, skipped_m=round(self.plan.distance_m(p) - s0, 1),
@@ -534,7 +538,7 @@ class Agent:
         if near_m is None:
             near_m = 0.5 * self.vehicle.turn_radius_m + 30.0
         found = find_ahead(self.plan, x, own.heading_rad, s0, limit, max_offset_m=min(near_m, lost_m),
-                           max_turn_rad=math.radians(self.params.relocate_heading_deg))
+                           max_turn_rad=math.radians(RELOCATE_HEADING_DEG))
         if found is not None and self.plan.distance_m(found[0]) > s0:
             q, off = found
             s1 = self.plan.distance_m(q)

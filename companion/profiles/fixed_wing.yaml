@@ -1,5 +1,5 @@
 # Parameters of a fixed-wing airframe's agent, trajectory correction and optimiser.
-# The format and every key: docs/safety.md "Parameter profiles"; a key left out keeps
+# The format and every key: docs/profiles.md; a key left out keeps
 # its default, an unknown one is refused. Pick another with --profile NAME|FILE.
 profile: 1
 kind: fixed_wing
@@ -18,12 +18,10 @@ agent:
   lock_lead_s: 5.0
   replan_lead_s: 0.0
   finish_tolerance_m: 10.0
-  locate_behind_m: 50.0
   locate_ahead_m: 200.0
   lost_offset_m: null
   relocate_offset_m: null
   relocate_after_s: 4.0
-  relocate_heading_deg: 60.0
   step_m: 5.0
   valuation_refresh_s: 2.0
   sequential_prices: true
@@ -32,9 +30,6 @@ agent:
     claim_renew_s: 20.0
     claim_ttl_s: 60.0
     min_gain_s: 1.0
-    price_tolerance_s: 1.0e-06
-    grant_retries: 3
-    send_rejects: true
     takeover_after_s: 20.0
     grant_confirm_s: 120.0
   defer_to_sweeper: true
@@ -141,7 +136,6 @@ rhc:
   repulse_cutoff_sigmas: 3.0
   substeps: 3
   terminal_escape: true
-  min_altitude_m: -.inf
   exhaustive_max_steps: 3
   beam_width: 128
   beam_retry: 4
