@@ -76,7 +76,7 @@ from companion import (
     takeover,
     trajectory,
 )
-from companion.agent_params import AgentParams
+from companion.agent_params import LOCATE_BEHIND_M, AgentParams
 from companion.auction import Auction, Lost, Won
 from companion.correction import Corrector
 from companion.courier import Away, Courier
@@ -91,6 +91,10 @@ from companion.trajectory import ORBIT_DONE_FRAC
 # what other modules import from here (the mechanisms' own modules hold the rest)
 __all__ = ["LOST_REACH_FRAC", "ORBIT_DONE_FRAC", "RECALL_MODES", "Agent", "AgentParams", "AgentStats",
            "ledger_reason", "task_info_fault"]
+
+RELOCATE_HEADING_DEG = 60.0
+"""A vehicle off its plan is found again only at a point whose course is within this of its heading (a
+leg crossing the path, or flown the other way, is not where it is): ``_track``."""
 
 
 @dataclass
@@ -182,6 +186,7 @@ class Agent:
         # task -> (the plan, index of its orbit's first line or in-leg, E once computed): _held_extra_s
         self._held_cache: dict[str, tuple[VehiclePlan, int, float | None]] = {}
         self._own: OwnState | None = None
+        self._turn_rate_rad_s = 0.0  # the heading rate between the last two own states
         self._was_airborne = False
         self._finished_at: float | None = None
         self.peers: dict[str, Peer] = {}
@@ -371,6 +376,10 @@ class Agent:
             commands.append(FollowPath(self.plan.lines, self.revision))
             self._urgent = True
             self._plan_changed = False
+        prev = self._own
+        if prev is not None and observations.own.t_s > prev.t_s:  # for a hold's prediction (loiter_track)
+            self._turn_rate_rad_s = math.remainder(observations.own.heading_rad - prev.heading_rad,
+                                                   2.0 * math.pi) / (observations.own.t_s - prev.t_s)
         self._own = observations.own
         if self._prev_step_s is not None and self._flew and not observations.own.airborne:
             self._ground_s += max(self._now - self._prev_step_s, 0.0)
@@ -471,7 +480,7 @@ class Agent:
         self._last_now = self._now
         ahead = max(self.params.locate_ahead_m, 3.0 * self.plan.speed_m_s * dt)
         p, offset = locate_offset(self.plan, own.position_m, self._progress,
-                                  behind_m=self.params.locate_behind_m, ahead_m=ahead)
+                                  behind_m=LOCATE_BEHIND_M, ahead_m=ahead)
         x = np.asarray(own.position_m, dtype=float)
         if self._relocate_all:  # restored from a journal: the vehicle flew on while nobody watched
             self._relocate_all = False
@@ -479,7 +488,7 @@ class Agent:
             near = 0.5 * self.vehicle.turn_radius_m + 30.0 if near is None else near
             s0 = self.plan.distance_m(self._progress)
             found = find_ahead(self.plan, x, own.heading_rad, s0, self.plan.length_m, max_offset_m=near,
-                               max_turn_rad=math.radians(self.params.relocate_heading_deg))
+                               max_turn_rad=math.radians(RELOCATE_HEADING_DEG))
             if found is not None and self.plan.distance_m(found[0]) > s0:
                 p, offset = found
                 self._log("relocated", self.id, skipped_m=round(self.plan.distance_m(p) - s0, 1),
@@ -530,7 +539,7 @@ class Agent:
         if near_m is None:
             near_m = 0.5 * self.vehicle.turn_radius_m + 30.0
         found = find_ahead(self.plan, x, own.heading_rad, s0, limit, max_offset_m=min(near_m, lost_m),
-                           max_turn_rad=math.radians(self.params.relocate_heading_deg))
+                           max_turn_rad=math.radians(RELOCATE_HEADING_DEG))
         if found is not None and self.plan.distance_m(found[0]) > s0:
             q, off = found
             s1 = self.plan.distance_m(q)
@@ -559,6 +568,8 @@ class Agent:
     _standby = relaunch.standby
     _relaunch_area = relaunch.relaunch_area
     _begin_relaunch = relaunch.begin_relaunch
+    _settle_held = relaunch.settle_held
+    _standing_by = relaunch.standing_by
 
     def _held(self) -> set[str]:
         return set(self.auction.held_tasks()) - self._completed
@@ -630,18 +641,14 @@ class Agent:
         for aid in sorted(set(self._area_held) - held - self._completed):
             self._remove_area(aid)
         self._yield_areas()
+        self._settle_held(held)
         if self._finished and not self._relaunch(held):
             return
         for tid in sorted(held - self.plan.point_tasks - self._completed - set(self._area_held)):
             info = self.auction.task(tid)
             if info is None or self.auction.status(tid) != "open":
                 continue
-            if info.area_lines_m is not None and self._flew_own_area(info.task_id):
-                self.auction.complete(info.task_id, self._now)  # already mapped: done, nobody flies it again
-                self._completed.add(info.task_id)
-                self._urgent = True
-                self._log("mapped_area", info.task_id, flown_before=True)
-            elif info.area_lines_m is not None and info.task_id in areas_ahead(self.plan, self._progress):
+            if info.area_lines_m is not None and info.task_id in areas_ahead(self.plan, self._progress):
                 self._area_held[info.task_id] = 0.0  # its own pre-planned lines: held as they are
                 self._log("inserted", info.task_id, task_kind="area", lines=0, own=True)
             elif info.area_lines_m is not None:
@@ -667,6 +674,7 @@ class Agent:
     _stuck = courier.stuck
     _courier_peers = courier.courier_peers
     _courier_step = courier.courier_step
+    _hold_here = courier.hold_here
 
     # ------------------------------------------------------------------------- inserting a point task
 
@@ -866,6 +874,7 @@ class Agent:
     _monitor_fields = publishing.monitor_fields
     plan_summary = publishing.plan_summary
     _return_legs = publishing.return_legs
+    _off_plan_legs = publishing.off_plan_legs
 
     def _log(self, kind: str, ident: str, **data: object) -> None:
         clean = {k: (num(v) if isinstance(v, float) else v) for k, v in data.items()}

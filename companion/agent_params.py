@@ -12,6 +12,11 @@ from companion.correction import CorrectionParams
 from companion.relayout import RelayoutParams
 from companion.rings import RingParams
 
+LOCATE_BEHIND_M = 50.0
+"""The vehicle's progress along its plan is searched for this far behind the last progress (and
+``AgentParams.locate_ahead_m`` ahead): a vehicle does not fly backwards along its path, so the window
+behind only absorbs the follower's error."""
+
 
 def _default_auction() -> AuctionParams:
     return AuctionParams(min_gain_s=1.0, grant_confirm_s=120.0)
@@ -42,16 +47,14 @@ class AgentParams:
     # turn-off while the path is still uploading (comap-companion: --replan-lead x the speed factor)
     replan_lead_s: float = 0.0
     finish_tolerance_m: float = 10.0  # the plan is over when less than this remains (or on landing)
-    locate_behind_m: float = 50.0  # progress search window behind the last progress
-    locate_ahead_m: float = 200.0  # ... and ahead (at least 3 steps of flight)
+    locate_ahead_m: float = 200.0  # progress search window ahead (at least 3 steps of flight)
     # lost: the vehicle farther than ``lost_offset_m`` (None: 2 turn radii + 50 m) from its progress point
     # for ``relocate_after_s``: progress moves to the earliest point ahead (not past the first half of an
     # unmeasured orbit) within ``relocate_offset_m`` (None: half a turn radius + 30 m) of it and
-    # ``relocate_heading_deg`` of its course
+    # ``agent.RELOCATE_HEADING_DEG`` of its course
     lost_offset_m: float | None = None
     relocate_offset_m: float | None = None
     relocate_after_s: float = 4.0
-    relocate_heading_deg: float = 60.0
     step_m: float = 5.0  # sampling of the Dubins legs laid by insertion / removal
     valuation_refresh_s: float = 2.0  # E of a task not held: cached per plan and line, refreshed this
     # often while on a navigation leg (the leg being flown changes as it is flown); 0: never cached
@@ -118,7 +121,7 @@ class AgentParams:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
-                     "locate_behind_m", "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
+                     "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
                      "watchdog_margin_s", "lost_evidence_s", "split_window_s", "approval_wait_s"):
             value = getattr(self, name)
@@ -127,8 +130,6 @@ class AgentParams:
         lost = self.lost_offset_m
         if lost is not None and not (math.isfinite(lost) and lost > 0):
             raise ValueError(f"lost_offset_m: must be > 0 or None, got {self.lost_offset_m}")
-        if not (math.isfinite(self.relocate_heading_deg) and 0.0 < self.relocate_heading_deg <= 180.0):
-            raise ValueError(f"relocate_heading_deg: must be in (0, 180], got {self.relocate_heading_deg}")
         for name in ("max_relaunches", "max_orbit_reflies"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:

@@ -93,6 +93,7 @@ def gcs(agent: Agent, msg: GcsCommand) -> list[Command]:
         return []
     if msg.command == "hold" and not agent._finished:
         agent.holding = True
+        agent._last_plan_s = -math.inf  # neighbours hear of the hold (loiter_track) at once
         return [Hold("ground station")]
     if msg.command == "resume" and agent.paused is not None:
         if msg.target != agent.id:

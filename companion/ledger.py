@@ -52,7 +52,7 @@ def release(agent: Agent, tid: str, reason: str, **data: object) -> bool:
     """Give held point task ``tid`` back to the market (event ``released``): it is held at ``+inf``
     until an able vehicle claims it, this vehicle never bids for it again, and its orbit leaves the
     plan. True if the task is out of the plan."""
-    if tid in agent.released or tid in agent._completed:
+    if (tid in agent.released and agent._barred(tid) is not None) or tid in agent._completed:
         return tid not in agent.plan.point_tasks
     agent.released[tid] = reason
     agent._watch.pop(tid, None)

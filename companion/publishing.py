@@ -18,6 +18,7 @@ from common.kinematics import step as kin_step
 from common.messages import Msg, PlanLeg, PlanSummary, VehicleState
 from common.plan import chord_distances
 from common.types import Vec3
+from companion.correction import loiter_track
 from companion.faults import finite
 
 if TYPE_CHECKING:
@@ -97,12 +98,40 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
     for (x, y, z), t, li in zip(points, times, line_of.tolist(), strict=True):
         ln = lines[li]
         legs.append(PlanLeg((x, y, z), t, ln.kind, ln.task))
+    legs = agent._off_plan_legs(own, away is not None) or legs
     tasks = tuple(t for t in dict.fromkeys(ln.task for ln in plan.lines[p.line_index:]) if t is not None)
     heard = sorted(agent._last_heard.items())
     return PlanSummary(agent.id, agent._next_seq(), agent._now, agent.revision, tasks, tuple(legs),
                        plan.remaining_time_s(p), agent.flown_s, heard=tuple(h for h, _ in heard) or None,
                        heard_s=tuple(float(t) for _, t in heard) or None,
                        lost=tuple(sorted(agent.lost_peers)) or None)
+
+
+def off_plan_legs(agent: Agent, own: OwnState | None, flying_away: bool) -> list[PlanLeg] | None:
+    """What an airborne vehicle that does not fly its plan broadcasts instead (None: it flies it):
+    held by the ground station, or by its operator in a loiter mode, the circle the autopilot
+    loiters on (``correction.loiter_track``); flown by its operator otherwise, or finished with no
+    flight of its own to broadcast (landing where it is), where it is now, so that neighbours
+    predict it straight on at its velocity (``neighbour_horizon_s``), not from a plan it has left."""
+    if own is None or not own.airborne or not finite(own.position_m):
+        return None
+    mode = (own.mode or "").upper()
+    loiter = agent.holding or (agent.paused is not None and ("LOITER" in mode or "HOLD" in mode))
+    if not loiter and agent.paused is None and not (agent._finished and not flying_away):
+        return None
+    if not loiter:
+        ahead_s = agent.corrector.params.neighbour_horizon_s
+        v, cw = own.speed_m_s, math.cos(own.pitch_rad)
+        vel = (v * cw * math.cos(own.heading_rad), v * cw * math.sin(own.heading_rad),
+               v * math.sin(own.pitch_rad))
+        return [PlanLeg((float(own.position_m[0] + k * vel[0]), float(own.position_m[1] + k * vel[1]),
+                         float(own.position_m[2] + k * vel[2])), agent._now + k, "navigation", None)
+                for k in (0.0, ahead_s)]
+    ts, ps = loiter_track(own.position_m, own.heading_rad, own.speed_m_s,
+                          agent.corrector.params.turn_radius_factor * agent.vehicle.turn_radius_m,
+                          agent._now, agent.params.plan_horizon_s, agent._turn_rate_rad_s)
+    return [PlanLeg((float(x), float(y), float(z)), float(t), "navigation", None)
+            for (x, y, z), t in zip(ps.tolist(), ts.tolist(), strict=True)]
 
 
 def return_legs(agent: Agent, own: OwnState | None) -> tuple[PlanLeg, ...] | None:
