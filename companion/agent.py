@@ -238,6 +238,7 @@ class Agent:
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
         self._standby_plan: VehiclePlan | None = None
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
+        self._retook_finished = False  # they were offered again once this vehicle had finished
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
         # entered area take-over -> (its member, found lost at, heard again at): trimmed by its plan
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
@@ -778,8 +779,9 @@ class Agent:
     def listening_until_s(self) -> float:
         """Fleet time until which this vehicle should keep listening (and stepping) for a silent member
         whose last plan ends within its radio reach (home, near this one's): once that plan is over and
-        it is still silent there, it is found lost (``_check_lost``) and what it left is taken over.
-        ``-inf``: none. The simulator runs on until then after every vehicle is home."""
+        it is still silent there, it is found lost (``_check_lost``) and what it left is taken over;
+        and, with a member lost, until what it left has been offered again once this vehicle has
+        finished. ``-inf``: none. The simulator runs on until then after every vehicle is home."""
         after = self.params.lost_after_s
         if after is None or self._own is None:
             return -math.inf
@@ -793,12 +795,17 @@ class Agent:
             reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
             if math.dist(track[1][-1][:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
                 until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
+        if self.lost_peers and not self._retook_finished:
+            # what a lost member left is offered again once this vehicle has finished (it bids as if
+            # sent out again then; flying its own plan it may have been unable)
+            until = max(until, self._now + self.params.plan_period_s)
         return until
 
     # --------------------------------------------------------------------------- areas taken over
 
     _plan_done_s = takeover.plan_done_s
     _taken_from = takeover.taken_from
+    _taken_over_at = takeover.taken_over_at_s
     _give_areas_back = takeover.give_areas_back
     _give_back_to_flying_origins = takeover.give_back_to_flying_origins
     _area_task = takeover.area_task

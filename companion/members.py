@@ -229,5 +229,6 @@ def check_lost(agent: Agent) -> None:
         # what a lost member left that nobody took (every survivor unable then: flying home, say)
         # is offered again: a vehicle that has landed since bids as if sent out again
         agent._retake_s = agent._now
+        agent._retook_finished |= agent._finished
         for pid in sorted(agent.lost_peers):
             agent._take_areas(pid, untaken_only=True)

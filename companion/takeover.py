@@ -18,7 +18,7 @@ from common.plan import VehiclePlan, navigation_line
 from common.valuation import Bid, make_bid, unable
 from companion.faults import num
 from companion.ledger import areas_ahead
-from companion.lost import band_block, segment_distances, segments, unfinished_area_lines
+from companion.lost import band_block, segment_distances, segments, taken_over_at, unfinished_area_lines
 
 if TYPE_CHECKING:
     from companion.agent import Agent
@@ -45,6 +45,13 @@ def taken_from(agent: Agent, aid: str) -> str | None:
     if rec is None or info is None or info.area_lines_m is None or info.discovered_by == rec.origin:
         return None
     return rec.origin
+
+
+def taken_over_at_s(agent: Agent, pid: str) -> float:
+    """The latest time another vehicle took over an area of ``pid`` (found it lost) in the market this
+    vehicle knows (gossiped multi-hop); ``-inf``: none."""
+    return taken_over_at(pid, agent.id, ((agent.auction.record(t), agent.auction.task(t))
+                                         for t in agent.auction.known_tasks()))
 
 
 def give_areas_back(agent: Agent, pid: str, lost_since: float | None = None) -> None:
@@ -103,7 +110,10 @@ def take_areas(agent: Agent, pid: str, untaken_only: bool = False) -> None:
     peer = agent.peers.get(pid)
     if peer is None or peer.preplan is None or not agent.areas:
         return
-    left = unfinished_area_lines(peer.preplan, agent.neighbour_plans.get(pid), agent.areas)
+    summary = agent.neighbour_plans.get(pid)
+    if summary is None and math.isfinite(agent._taken_over_at(pid)):
+        return  # never heard its plan: a survivor that had it put what it left in the market
+    left = unfinished_area_lines(peer.preplan, summary, agent.areas)
     for aid, band in left.items():
         if untaken_only and agent.auction.chains(aid):
             continue
@@ -204,7 +214,11 @@ def area_valuation(agent: Agent, task: TaskInfo) -> Bid:
 
 def insert_area(agent: Agent, info: TaskInfo) -> bool:
     """Fly a won area task's lines (this airframe's, :func:`companion.lost.band_block`) before the
-    way home: event ``inserted`` {kind: area}. Released if it cannot be laid."""
+    way home: event ``inserted`` {kind: area}. Released if it cannot be laid. Not flown while it
+    would take the plan past the endurance (several won at once): held at ``+inf``, others claim it."""
+    bid = agent._area_valuation(info)
+    if not math.isfinite(bid.value_s) and bid.reason == "endurance":
+        return False
     return agent._insert_area_into(info, agent.plan)
 
 

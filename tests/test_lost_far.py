@@ -116,3 +116,4 @@ def test_a_neighbours_lost_counts_only_if_it_heard_the_member_as_lately_as_anyon
         inbox[120.0] = [_state("U3", 120.0, 0, NEAR), u3]
         events = _run(agent, 0.0, 125.0, inbox)
         assert bool([e for e in events if e[1] == "member_lost" and e[2] == "U2"]) is believed, events
+
