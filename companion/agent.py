@@ -1713,6 +1713,9 @@ class Agent:
         if self.params.relaunch_needs_approval and not self._approved:
             self._awaiting.setdefault(aid, self._now)  # on the ground until the ground station says go
             return False
+        new = self._with_area(info, self._standby())
+        if new is None or self._departure_held(new):
+            return False  # on the ground until the way out is clear; tried again next step
         self._begin_relaunch(aid)
         self._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=self._relaunches[aid])
         return self._insert_area_into(info, self._standby())
@@ -2673,26 +2676,36 @@ class Agent:
         behind = plan is self.plan and plan.normalise(self._progress).line_index >= n - 1
         if aid not in self.areas or behind:
             return self._release(aid, "plan_error")
-        extra, block = self._area_cost_of(info, plan)
-        if not block or not math.isfinite(extra):
+        new = self._with_area(info, plan)
+        if new is None:
             return self._release(aid, "plan_error")
-        step = self.params.step_m
-        home = plan.lines[-1]
-        q0 = plan.line_start_pose(n - 1)
-        first, last = block[0], block[-1]
-        lines = (*plan.lines[:n - 1],
-                 navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle, aid, step),
-                 *block,
-                 navigation_line((*last.end_m, last.end_heading_rad, 0.0),
-                                 (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
-        pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+        extra, block = self._area_cost_of(info, plan)
         before = plan.flight_time_s
-        self._set_plan(VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch))
+        self._set_plan(new)
         self._area_held[aid] = extra
         self._order[aid] = max(self._order.values(), default=0) + 1
         self._log("inserted", aid, task_kind="area", lines=len(block), bid_s=_num(self.auction.price(aid)),
                   extra_s=extra, added_s=self.plan.flight_time_s - before)
         return True
+
+    def _with_area(self, info: TaskInfo, plan: VehiclePlan) -> VehiclePlan | None:
+        """``plan`` with area task ``info``'s lines for this airframe flown before its way home (None if
+        they cannot be laid)."""
+        extra, block = self._area_cost_of(info, plan)
+        if not block or not math.isfinite(extra):
+            return None
+        n, step = len(plan.lines), self.params.step_m
+        home = plan.lines[-1]
+        q0 = plan.line_start_pose(n - 1)
+        first, last = block[0], block[-1]
+        lines = (*plan.lines[:n - 1],
+                 navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), self.vehicle,
+                                 info.task_id, step),
+                 *block,
+                 navigation_line((*last.end_m, last.end_heading_rad, 0.0),
+                                 (*home.end_m, home.end_heading_rad, 0.0), self.vehicle, home.task, step))
+        pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+        return VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch)
 
     def _area_span(self, aid: str) -> tuple[int, int] | None:
         """First and last index of the plan's lines of area ``aid`` (its way in included)."""

@@ -131,3 +131,44 @@ def test_an_area_taken_over_from_a_member_not_heard_is_kept_and_flown() -> None:
     agent, kinds = _granted(False)  # nothing heard from U1, lost to U3 too
     assert "inserted:A1" in kinds and "given_back:A1" not in kinds
     assert "A1" in agent.plan.tasks and "A1" in agent.auction.held_tasks()
+
+
+# ---- a landed survivor sent out again for a lost member's area ---------------------------------------
+
+
+def test_a_relaunch_for_a_lost_members_area_waits_on_the_ground_while_a_neighbour_is_in_its_way_out() -> None:
+    """U3 has landed with nothing left to do and is granted A1 (U1 lost): it goes out again for the
+    area (``relaunched`` {task_kind: area}) only once U5, hovering over its home, has moved away (on the
+    ground it cannot give way: ``companion.correction.departure_conflict``, event ``relaunch_held``)."""
+    u1 = make_vehicle("U1", (-1000.0, 0.0, 100.0))
+    u3 = make_vehicle("U3", (600.0, -400.0, 100.0))
+    u4 = make_vehicle("U4", (3000.0, 0.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    agent = Agent(u3, build_vehicle_plan(u3, []))
+    agent.know_fleet([Peer(u1, p1), Peer(u3, agent.plan), Peer(u4, build_vehicle_plan(u4, []))])
+    agent.know_areas([A1])
+    agent.lost_peers["U1"] = 90.0
+    info = TaskInfo("A1", (1000.0, -110.0, 100.0), frozenset({"rgb"}), 1.0, 45.0, "U4", 90.0,
+                    area_lines_m=A1_LINES, area_swath_m=180.0)
+    grant = MarketState("U4", 1, 100.0, (TaskRecord("A1", "U1", 2, 0, "U3", 500.0, "open"),), (), (info,))
+    hx, hy, hz = u3.start_m
+
+    def run(t0: float, n: int, y_m: float, inbox0: list[Msg]) -> list[tuple[str, str, object]]:
+        out = []
+        for k in range(n):
+            t = t0 + k
+            hover = VehicleState("U5", int(t), t, t, (hx, y_m, hz), (0.0, 0.0, 0.0), 0.0, 0.0,
+                                 safety_radius_m=60.0, airborne=True)
+            inbox: list[Msg] = [*inbox0, hover] if k == 0 else [hover]
+            agent.step(t, Observations(OwnState(t, u3.start_m, 0.0, 0.0, 0.0, airborne=False)), inbox)
+            out += [(e.kind, e.id, e.data.get("task_kind")) for e in agent.pop_events()]
+        return out
+
+    run(0.0, 5, hy + 3000.0, [])  # an empty plan: finished at once, on the ground
+    assert agent.finished
+    held = run(100.0, 20, hy + 30.0, [TaskAnnouncement("U4", 0, 99.0, info), grant])
+    assert ("won", "A1", None) in held
+    assert [(k, i) for k, i, _ in held if k == "relaunch_held"] == [("relaunch_held", "U5")]  # said once
+    assert not any(k == "relaunched" for k, _, _ in held) and agent.finished and "A1" not in agent.plan.tasks
+    went = run(120.0, 5, hy + 3000.0, [])  # U5 has moved on, 3 km away
+    assert ("relaunched", "A1", "area") in went and not agent.finished and "A1" in agent.plan.tasks
