@@ -802,6 +802,31 @@ def replace_area_lines(
     return _assemble(plan, pieces, plan.point_tasks)
 
 
+def insert_lines_before_home(
+    plan: VehiclePlan, vehicle: Vehicle, lines: Sequence[Line], progress: Progress | None = None,
+    task: str | None = None, *, step_m: float = DEFAULT_STEP_M,
+) -> VehiclePlan:
+    """``lines`` (in order, each joined to the next by a 3D Dubins navigation line of ``task``) flown
+    before the plan's way home (its last line, which is laid again from the last of them). If
+    ``progress`` is on the way home already, from the vehicle's pose on it (the flown stub is kept, so
+    ``progress`` stays valid). Raises :class:`PlanError` if ``lines`` is empty."""
+    if not lines:
+        raise PlanError("lines: nothing to insert")
+    n = len(plan.lines)
+    home = plan.lines[-1]
+    before, q0, q1 = _leg_endpoints(plan, vehicle, n - 1, progress, task)
+    pieces = list(before)
+    prev: Sequence[float] = q0
+    pitch = q0[4]
+    for ln in lines:
+        pieces.append((navigation_line(prev, (*ln.start_m, ln.start_heading_rad, 0.0), vehicle, task, step_m),
+                       pitch))
+        pieces.append((ln, 0.0))
+        prev, pitch = (*ln.end_m, ln.end_heading_rad, 0.0), 0.0
+    pieces.append((navigation_line(prev, q1, vehicle, home.task, step_m), 0.0))
+    return _assemble(plan, pieces, plan.point_tasks)
+
+
 # ---- point tasks: insertion and removal (post-processing, PAPER.md section 7) ----------------------
 def orbit_radius_m(vehicle: Vehicle, survey_radius_m: float) -> float:
     """The orbit actually flown: ``survey_radius_m``, or the turn radius if that is larger."""

@@ -144,6 +144,7 @@ from companion.rings import (
     ring_reach_m,
     ring_task,
 )
+from companion.skipped import clear_lines, skipped_lines, with_lines_before_home
 
 # a silent peer is expected to be heard only while it is (by its broadcast plan) within this fraction of
 # the two radio ranges (a margin for flying off the plan between two broadcasts)
@@ -517,6 +518,7 @@ class Agent:
         self._locked: set[str] = set()
         self._started: set[str] = set()
         self._reflies: Counter[str] = Counter()  # task -> orbits of it skipped and inserted again
+        self._line_reflies: Counter[str] = Counter()  # area -> times a correction passed over its lines
         self._disturbed: set[str] = set()  # point tasks whose orbit a plan replacement may have cut
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
@@ -1076,7 +1078,7 @@ class Agent:
         # or (a neighbour) a stretch of its lines skipped to keep the separation
         cause = self._correcting_for
         why = "skipped_line" if cause is not None and cause in self.peers else "keep_out"
-        return [self._fly(out.plan, out.progress, why)]
+        return [self._fly(out.plan, out.progress, why, refly_lines=True)]
 
     def _departure_held(self, plan: VehiclePlan) -> bool:
         """A relaunch from the ground waits while a neighbour's predicted track crosses its departure
@@ -1142,15 +1144,19 @@ class Agent:
         k = self._away.progress.line_index
         return [FollowPath(out.plan.lines[k:], self.revision)]
 
-    def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
+    def _fly(self, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out",
+             refly_lines: bool = False) -> FollowPath:
         """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
-        it: a new revision, published at once. An area whose lines it leaves out is abandoned
-        (``reason``)."""
+        it: a new revision, published at once. With ``refly_lines`` (a correction's replacement) the
+        mapping lines it passes over are flown again later (:meth:`_refly_skipped_lines`); an area whose
+        lines it leaves out all the same is abandoned (``reason``)."""
         before, before_at = self.plan, self._progress
         self.plan = plan
         self._progress = progress if progress is not None else plan.normalise(self._progress)
         self._rem = None
         self._disturbed |= before.point_tasks
+        if refly_lines:
+            self._refly_skipped_lines(before, before_at)
         self._abandon_areas(before, before_at, reason)
         self._refly_skipped_orbits(before, before_at)
         self.revision += 1
@@ -1183,6 +1189,48 @@ class Agent:
             skipped.append((tid, flown / length if length > 0.0 else 0.0))
         for tid, frac in skipped:
             self._refly(tid, frac)
+
+    def _refly_skipped_lines(self, before: VehiclePlan, before_at: Progress) -> None:
+        """Mapping lines ahead in ``before`` (at ``before_at``) that the plan now in force passes over
+        (:func:`companion.skipped.skipped_lines`: a swath's length or more of a line the path ahead no
+        longer covers) and that keep ``R^s`` +
+        the correction's margin from every known obstacle (a keep-out does not cut them) are flown again
+        before the way home (event ``lines_skipped`` {lines, skipped_m, reflown, count}, then
+        ``inserted`` {task_kind: area}), at most ``max_orbit_reflies`` times per area and only while the
+        endurance allows; otherwise they stay unflown (``reflown`` 0, ``why``)."""
+        if self.params.max_orbit_reflies <= 0 or not self.areas:
+            return
+        mine = [a.id for a in self.areas.values() if a.mappable_by(self.vehicle)]
+        swath_m = self.vehicle.swath_width_m
+        found = skipped_lines(before, before_at, self.plan, self._progress, 0.5 * swath_m, swath_m, mine)
+        if not found:
+            return
+        obs = self._obstacle_set or ObstacleSet.of(list(self.known_obstacles.values()))
+        need = self.vehicle.safety_radius_m + self.params.correction_params.margin_m
+        for aid, got in found.items():
+            self._line_reflies[aid] += 1
+            n, count = len(got), self._line_reflies[aid]
+            skipped_m = round(sum(m for _, m in got), 1)
+            lines = clear_lines([ln for ln, _ in got], obs, need, self.params.step_m)
+            laid = with_lines_before_home(self.plan, self._progress, self.vehicle, aid, lines,
+                                          self.params.step_m)
+            why = ("keep_out" if not lines else "max_reflies" if count > self.params.max_orbit_reflies
+                   else None)
+            if why is None and laid is not None:
+                extra_s = laid[0].remaining_time_s(laid[1]) - self.plan.remaining_time_s(self._progress)
+                plan_s = self.flown_s + self.plan.remaining_time_s(self._progress)
+                bid = make_bid(extra_s, plan_s, len(self.plan.lines) - 1, self.vehicle, self._vparams,
+                               ground_s=self.ground_s)
+                why = None if bid.able else ledger_reason(bid.reason or "endurance")
+            if why is not None or laid is None:
+                self._log("lines_skipped", aid, lines=n, skipped_m=skipped_m, reflown=0, count=count,
+                          why=why or "plan_error")
+                continue
+            self.plan, self._progress = laid
+            self._rem = None
+            self._log("lines_skipped", aid, lines=n, skipped_m=skipped_m, reflown=len(lines), count=count)
+            self._log("inserted", aid, task_kind="area", lines=len(lines), extra_s=extra_s, added_s=extra_s,
+                      refly=True)
 
     def _refly(self, tid: str, flown_frac: float) -> None:
         """The orbit of key target ``tid`` was left less than ``ORBIT_DONE_FRAC`` flown: its lines in
