@@ -231,7 +231,8 @@ class AgentParams:
     max_relaunches: int = 1  # a finished vehicle is sent out again at most this often for one task
     # a plan replacement (a correction's re-join) that leaves a key target's orbit behind before
     # ORBIT_DONE_FRAC of it was flown: the orbit is inserted again ahead (event ``orbit_skipped``), at
-    # most this often per task, then the task is released; 0: the skipped orbit counts as flown
+    # most this often per task, then the task is released; 0: the skipped orbit counts as flown. Also how
+    # often per area the mapping lines a correction passes over are laid again (0: never)
     max_orbit_reflies: int = 2
     # a vehicle whose flight home (straight, x 1.2, plus a turn) would leave less than the endurance margin
     # flies home now: the areas ahead are abandoned and the point tasks held released (beyond_endurance)
