@@ -172,6 +172,7 @@ class Agent:
         self._locked: set[str] = set()
         self._started: set[str] = set()
         self._reflies: Counter[str] = Counter()  # task -> orbits of it skipped and inserted again
+        self._line_reflies: Counter[str] = Counter()  # area -> times a correction passed over its lines
         self._disturbed: set[str] = set()  # point tasks whose orbit a plan replacement may have cut
         self._completed: set[str] = set()
         self._skip: set[str] = set()  # in the plan but neither flyable nor removable (left alone)
@@ -455,6 +456,7 @@ class Agent:
     _correct_away = trajectory.correct_away
     _fly = trajectory.fly
     _refly_skipped_orbits = trajectory.refly_skipped_orbits
+    _refly_skipped_lines = trajectory.refly_skipped_lines
     _refly = trajectory.refly
     _orbit_short = trajectory.orbit_short
     _relayout = trajectory.relayout
@@ -816,6 +818,7 @@ class Agent:
     _area_valuation = takeover.area_valuation
     _insert_area = takeover.insert_area
     _insert_area_into = takeover.insert_area_into
+    _with_area = takeover.with_area
     _area_span = takeover.area_span
     _cut_area = takeover.cut_area
     _trim_area = takeover.trim_area

@@ -173,6 +173,9 @@ def relaunch_area(agent: Agent, info: TaskInfo) -> bool:
     if agent.params.relaunch_needs_approval and not agent._approved:
         agent._awaiting.setdefault(aid, agent._now)  # on the ground until the ground station says go
         return False
+    new = agent._with_area(info, agent._standby())
+    if new is None or agent._departure_held(new):
+        return False  # on the ground until the way out is clear; tried again next step
     agent._begin_relaunch(aid)
     agent._log("relaunched", aid, task_kind="area", extra_s=extra, relaunches=agent._relaunches[aid])
     return agent._insert_area_into(info, agent._standby())

@@ -229,26 +229,37 @@ def insert_area_into(agent: Agent, info: TaskInfo, plan: VehiclePlan) -> bool:
     behind = plan is agent.plan and plan.normalise(agent._progress).line_index >= n - 1
     if aid not in agent.areas or behind:
         return agent._release(aid, "plan_error")
-    extra, block = agent._area_cost_of(info, plan)
-    if not block or not math.isfinite(extra):
+    new = agent._with_area(info, plan)
+    if new is None:
         return agent._release(aid, "plan_error")
-    step = agent.params.step_m
-    home = plan.lines[-1]
-    q0 = plan.line_start_pose(n - 1)
-    first, last = block[0], block[-1]
-    lines = (*plan.lines[:n - 1],
-             navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), agent.vehicle, aid, step),
-             *block,
-             navigation_line((*last.end_m, last.end_heading_rad, 0.0),
-                             (*home.end_m, home.end_heading_rad, 0.0), agent.vehicle, home.task, step))
-    pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+    extra, block = agent._area_cost_of(info, plan)
     before = plan.flight_time_s
-    agent._set_plan(VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch))
+    agent._set_plan(new)
     agent._area_held[aid] = extra
     agent._order[aid] = max(agent._order.values(), default=0) + 1
     agent._log("inserted", aid, task_kind="area", lines=len(block), bid_s=num(agent.auction.price(aid)),
               extra_s=extra, added_s=agent.plan.flight_time_s - before)
     return True
+
+
+def with_area(agent: Agent, info: TaskInfo, plan: VehiclePlan) -> VehiclePlan | None:
+    """``plan`` with area task ``info``'s lines for this airframe flown before its way home (None if
+    they cannot be laid)."""
+    extra, block = agent._area_cost_of(info, plan)
+    if not block or not math.isfinite(extra):
+        return None
+    n, step = len(plan.lines), agent.params.step_m
+    home = plan.lines[-1]
+    q0 = plan.line_start_pose(n - 1)
+    first, last = block[0], block[-1]
+    lines = (*plan.lines[:n - 1],
+             navigation_line(q0, (*first.start_m, first.start_heading_rad, 0.0), agent.vehicle,
+                             info.task_id, step),
+             *block,
+             navigation_line((*last.end_m, last.end_heading_rad, 0.0),
+                             (*home.end_m, home.end_heading_rad, 0.0), agent.vehicle, home.task, step))
+    pitch = (*plan.start_pitch_rad[:n - 1], q0.pitch_rad, *(0.0,) * (len(block) + 1))
+    return VehiclePlan(plan.vehicle_id, lines, plan.speed_m_s, plan.point_tasks, pitch)
 
 
 def area_span(agent: Agent, aid: str) -> tuple[int, int] | None:

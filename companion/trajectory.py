@@ -18,6 +18,7 @@ from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, current_pose, locate_offset, replace_area_lines
 from common.safety import ObstacleSet
 from common.types import Area
+from common.valuation import make_bid
 from companion.agent_params import LOCATE_BEHIND_M
 from companion.correction import departure_conflict, flight_plan
 from companion.courier import Away
@@ -25,6 +26,7 @@ from companion.faults import finite
 from companion.ledger import ledger_reason
 from companion.relayout import area_block, best_layout, unsafe_length_m
 from companion.rings import ring_task
+from companion.skipped import clear_lines, skipped_lines, with_lines_before_home
 
 if TYPE_CHECKING:
     from companion.agent import Agent
@@ -74,7 +76,7 @@ def correct_trajectory(agent: Agent, now: float, observations: Observations) -> 
     # or (a neighbour) a stretch of its lines skipped to keep the separation
     cause = agent._correcting_for
     why = "skipped_line" if cause is not None and cause in agent.peers else "keep_out"
-    return [agent._fly(out.plan, out.progress, why)]
+    return [agent._fly(out.plan, out.progress, why, refly_lines=True)]
 
 
 def departure_held(agent: Agent, plan: VehiclePlan) -> bool:
@@ -145,15 +147,19 @@ def correct_away(agent: Agent, now: float, observations: Observations) -> list[C
     return [FollowPath(out.plan.lines[k:], agent.revision)]
 
 
-def fly(agent: Agent, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out") -> FollowPath:
+def fly(agent: Agent, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out",
+        refly_lines: bool = False) -> FollowPath:
     """Replace the plan by ``plan`` (``progress`` on it, or the current one normalised) and fly
-    it: a new revision, published at once. An area whose lines it leaves out is abandoned
-    (``reason``)."""
+    it: a new revision, published at once. With ``refly_lines`` (a correction's replacement) the
+    mapping lines it passes over are flown again later (:func:`refly_skipped_lines`); an area whose
+    lines it leaves out all the same is abandoned (``reason``)."""
     before, before_at = agent.plan, agent._progress
     agent.plan = plan
     agent._progress = progress if progress is not None else plan.normalise(agent._progress)
     agent._rem = None
     agent._disturbed |= before.point_tasks
+    if refly_lines:
+        agent._refly_skipped_lines(before, before_at)
     agent._abandon_areas(before, before_at, reason)
     agent._refly_skipped_orbits(before, before_at)
     agent.revision += 1
@@ -187,6 +193,49 @@ def refly_skipped_orbits(agent: Agent, before: VehiclePlan, before_at: Progress)
         skipped.append((tid, flown / length if length > 0.0 else 0.0))
     for tid, frac in skipped:
         agent._refly(tid, frac)
+
+
+def refly_skipped_lines(agent: Agent, before: VehiclePlan, before_at: Progress) -> None:
+    """Mapping lines ahead in ``before`` (at ``before_at``) that the plan now in force passes over
+    (:func:`companion.skipped.skipped_lines`: a swath's length or more of a line the path ahead no
+    longer covers) and that keep ``R^s`` + the correction's margin from every known obstacle (a
+    keep-out does not cut them) are flown again before the way home (event ``lines_skipped`` {lines,
+    skipped_m, reflown, count}, then ``inserted`` {task_kind: area}), at most ``max_orbit_reflies``
+    times per area and only while the endurance allows; otherwise they stay unflown (``reflown`` 0,
+    ``why``)."""
+    if agent.params.max_orbit_reflies <= 0 or not agent.areas:
+        return
+    mine = [a.id for a in agent.areas.values() if a.mappable_by(agent.vehicle)]
+    swath_m = agent.vehicle.swath_width_m
+    found = skipped_lines(before, before_at, agent.plan, agent._progress, 0.5 * swath_m, swath_m, mine)
+    if not found:
+        return
+    obs = agent._obstacle_set or ObstacleSet.of(list(agent.known_obstacles.values()))
+    need = agent.vehicle.safety_radius_m + agent.params.correction_params.margin_m
+    for aid, got in found.items():
+        agent._line_reflies[aid] += 1
+        n, count = len(got), agent._line_reflies[aid]
+        skipped_m = round(sum(m for _, m in got), 1)
+        lines = clear_lines([ln for ln, _ in got], obs, need, agent.params.step_m)
+        laid = with_lines_before_home(agent.plan, agent._progress, agent.vehicle, aid, lines,
+                                      agent.params.step_m)
+        why = ("keep_out" if not lines else "max_reflies" if count > agent.params.max_orbit_reflies
+               else None)
+        if why is None and laid is not None:
+            extra_s = laid[0].remaining_time_s(laid[1]) - agent.plan.remaining_time_s(agent._progress)
+            plan_s = agent.flown_s + agent.plan.remaining_time_s(agent._progress)
+            bid = make_bid(extra_s, plan_s, len(agent.plan.lines) - 1, agent.vehicle, agent._vparams,
+                           ground_s=agent.ground_s)
+            why = None if bid.able else ledger_reason(bid.reason or "endurance")
+        if why is not None or laid is None:
+            agent._log("lines_skipped", aid, lines=n, skipped_m=skipped_m, reflown=0, count=count,
+                       why=why or "plan_error")
+            continue
+        agent.plan, agent._progress = laid
+        agent._rem = None
+        agent._log("lines_skipped", aid, lines=n, skipped_m=skipped_m, reflown=len(lines), count=count)
+        agent._log("inserted", aid, task_kind="area", lines=len(lines), extra_s=extra_s, added_s=extra_s,
+                   refly=True)
 
 
 def refly(agent: Agent, tid: str, flown_frac: float) -> None:
