@@ -231,6 +231,9 @@ class PlanSummary(_Message, frozen=True, tag=2):
     heard: tuple[Id, ...] | None = None
     heard_s: tuple[Seconds, ...] | None = None  # one per ``heard``
     lost: tuple[Id, ...] | None = None
+    # (optional) the sender's pre-planned areas it has mapped itself, every line of them flown: a
+    # survivor that took one over while it thought the sender lost drops what it has not flown of it
+    mapped: tuple[Id, ...] | None = None
 
 
 class TaskAnnouncement(_Message, frozen=True, tag=3):

@@ -243,6 +243,7 @@ class Agent:
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
         # entered area take-over -> (its member, found lost at, heard again at): trimmed by its plan
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
+        self._home_now = False  # nothing but the way home is left ahead (trim_area): fly home from here
         self._area_locked: set[str] = set()
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
@@ -422,7 +423,8 @@ class Agent:
         landed = self._was_airborne and not observations.own.airborne
         self._was_airborne = self._was_airborne or observations.own.airborne
         low = not (self._finished or at_end or landed) and self._endurance_low(observations.own)
-        if not self._finished and (at_end or landed or low):
+        home_now, self._home_now = self._home_now, False
+        if not self._finished and (at_end or landed or low or home_now):
             self._finished = True
             self._finished_at = self._now
             commands.append(ReturnHome())
@@ -430,7 +432,7 @@ class Agent:
             self._log("finished", self.id, flight_time_s=self.flown_s, plan_time_s=self.plan.flight_time_s,
                       remaining_m=self.plan.remaining_length_m(self._progress), landed=landed,
                       **({"reason": "beyond_endurance"} if low else {}))
-            if not at_end:
+            if not (at_end or home_now):
                 self._drop_plan("beyond_endurance" if low else "vehicle_lost")
         if not self._finished:
             commands.extend(self.correct_trajectory(self._now, observations))

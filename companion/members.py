@@ -209,7 +209,8 @@ def check_lost(agent: Agent) -> None:
             if aid in fresh.tasks:
                 band = unfinished_area_lines(peer.preplan, fresh, agent.areas).get(aid, ())
                 agent._trim_area(aid, band, peer.vehicle.swath_width_m)
-            elif fresh.sent_s <= back_s:  # sent before it could hear this one's lock: it flew it all
+            elif fresh.sent_s <= back_s or aid in (fresh.mapped or ()):
+                # sent before it could hear this one's lock, or it says it mapped all of it: it flew it
                 agent._trim_area(aid, (), peer.vehicle.swath_width_m)
     if changed:
         waits: dict[str, float] = {}

@@ -61,6 +61,13 @@ def monitor_fields(agent: Agent) -> tuple[str | None, float | None, tuple[str, .
     return task, None if progress is None else min(1.0, max(0.0, progress)), peers
 
 
+def mapped_own(agent: Agent) -> tuple[str, ...] | None:
+    """The pre-planned areas this vehicle has mapped itself, every line flown (``PlanSummary.mapped``):
+    a survivor that took one over on a false "lost" learns from it that nothing of it is left."""
+    return tuple(sorted(a for a in agent.preplan.tasks if a in agent._area_started
+                        and agent._flew_own_area(a))) or None
+
+
 def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
     """The remaining plan as time-stamped points: here, within ``plan_horizon_s`` one at least every
     ``plan_sample_s`` and as many on turns as keep the chords between them within
@@ -76,7 +83,7 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
                            float(legs_home[-1].t_s - agent._now), agent.flown_s,
                            heard=tuple(h for h, _ in heard) or None,
                            heard_s=tuple(float(t) for _, t in heard) or None,
-                           lost=tuple(sorted(agent.lost_peers)) or None)
+                           lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent))
     away = agent._away if agent._finished and own is not None and own.airborne else None
     plan, p = (agent.plan, agent._progress) if away is None else (away.plan, away.progress)
     prm = agent.params
@@ -104,7 +111,7 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
     return PlanSummary(agent.id, agent._next_seq(), agent._now, agent.revision, tasks, tuple(legs),
                        plan.remaining_time_s(p), agent.flown_s, heard=tuple(h for h, _ in heard) or None,
                        heard_s=tuple(float(t) for _, t in heard) or None,
-                       lost=tuple(sorted(agent.lost_peers)) or None)
+                       lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent))
 
 
 def off_plan_legs(agent: Agent, own: OwnState | None, flying_away: bool) -> list[PlanLeg] | None:

@@ -336,6 +336,16 @@ def trim_area(
                                pitch))
     agent._log("trimmed", aid, lines=len([ln for ln in block if ln.kind == "mapping"]),
               saved_s=before - agent.plan.flight_time_s)
+    if not block and k <= i0 and all(ln.kind == "navigation" for ln in agent.plan.lines[k:]) \
+            and not agent.plan.point_tasks - agent._completed:
+        # nothing of it left and not entered yet (a relaunch for a member that was not lost): the task
+        # is done, and nothing but the way home is ahead, flown home from here, not by the area
+        agent.auction.complete(aid, agent._now)
+        agent._completed.add(aid)
+        agent._urgent = True
+        agent._home_now = True
+        rec = agent.auction.record(aid)
+        agent._log("mapped_area", aid, by=None if rec is None else rec.origin)
     return True
 
 

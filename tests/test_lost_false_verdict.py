@@ -1,0 +1,102 @@
+"""A member found lost by mistake (docs/agent.md "Losing a member"): it was only out of reach and late
+on its broadcast plan, and had mapped its area meanwhile. Its plans say which of its pre-planned areas
+it has mapped itself (``PlanSummary.mapped``); a survivor that took one over and is still on its way
+there drops the area and flies home from where it is, so the area is mapped once."""
+
+from __future__ import annotations
+
+from test_agent import SPEED, make_vehicle, strip
+from test_lost_evidence import A1, A1_LINES
+
+from common.agent_io import Observations, OwnState, ReturnHome
+from common.messages import (
+    MarketState,
+    Msg,
+    PlanLeg,
+    PlanSummary,
+    TaskAnnouncement,
+    TaskInfo,
+    TaskRecord,
+    VehicleState,
+)
+from common.plan import build_vehicle_plan
+from companion.agent import Agent
+from companion.fleet import Peer
+
+
+def _relaunched() -> tuple[Agent, tuple[float, float, float]]:
+    """U3 has landed with nothing left and is granted A1, taken over from U1 (found lost at 90 s):
+    it goes out again for it (as in tests/test_lost_evidence.py)."""
+    u1 = make_vehicle("U1", (-1000.0, 0.0, 100.0))
+    u3 = make_vehicle("U3", (600.0, -2400.0, 100.0))
+    u4 = make_vehicle("U4", (3000.0, 0.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    agent = Agent(u3, build_vehicle_plan(u3, []))
+    agent.know_fleet([Peer(u1, p1), Peer(u3, agent.plan), Peer(u4, build_vehicle_plan(u4, []))])
+    agent.know_areas([A1])
+    agent.lost_peers["U1"] = 90.0
+    info = TaskInfo("A1", (1000.0, -110.0, 100.0), frozenset({"rgb"}), 1.0, 45.0, "U4", 90.0,
+                    area_lines_m=A1_LINES, area_swath_m=180.0)
+    grant = MarketState("U4", 1, 100.0, (TaskRecord("A1", "U1", 2, 0, "U3", 500.0, "open"),), (), (info,))
+    home = u3.start_m
+    for k in range(5):
+        agent.step(float(k), Observations(OwnState(float(k), home, 0.0, 0.0, 0.0, airborne=False)), [])
+    agent.step(100.0, Observations(OwnState(100.0, home, 0.0, 0.0, 0.0, airborne=False)),
+               [TaskAnnouncement("U4", 0, 99.0, info), grant])
+    return agent, home
+
+
+def _member_back(agent: Agent, home: tuple[float, float, float], mapped: tuple[str, ...] | None
+                 ) -> tuple[list[str], list[object]]:
+    """U3 climbs out towards A1; U1 is heard again at 110 s, its first plan (home, nothing ahead)
+    arrives at 115 s, after it could hear U3's lock. The events about A1 and the commands."""
+    u1_home = (-1000.0, 0.0, 100.0)
+    kinds: list[str] = []
+    commands: list[object] = []
+    for k in range(1, 30):
+        t = 100.0 + k
+        inbox: list[Msg] = []
+        if t >= 110.0:
+            inbox.append(VehicleState("U1", int(t), t, t, u1_home, (0.0, 0.0, 0.0), 0.0, 0.0, airborne=False))
+        if t == 115.0:
+            inbox.append(PlanSummary("U1", 1000, t, 9, (), (PlanLeg(u1_home, t, "navigation", None),), 0.0,
+                                     1500.0, mapped=mapped))
+        pos = (home[0], home[1] + SPEED * k, home[2])
+        cmds, _ = agent.step(t, Observations(OwnState(t, pos, 0.5 * 3.141592653589793, 0.0, SPEED)), inbox)
+        commands += cmds
+        kinds += [f"{e.kind}:{e.id}" for e in agent.pop_events() if e.id in ("A1", "U1", "U3")]
+    return kinds, commands
+
+
+def test_a_survivor_sent_out_for_a_member_wrongly_lost_turns_home_once_it_says_it_mapped_the_area() -> None:
+    agent, home = _relaunched()
+    assert "A1" in agent.plan.tasks and not agent.finished  # relaunched for A1, locked on the way out
+    kinds, commands = _member_back(agent, home, mapped=("A1",))
+    assert "member_rejoined:U1" in kinds and "trimmed:A1" in kinds
+    assert agent.finished and any(isinstance(c, ReturnHome) for c in commands)
+    ahead = agent.plan.lines[agent.progress.line_index:]
+    assert not [ln for ln in ahead if ln.kind == "mapping"]  # nothing of A1 is flown
+    assert agent.auction.status("A1") == "done"  # nobody else takes it up again
+
+
+def test_a_survivor_keeps_flying_a_taken_over_area_the_member_does_not_say_it_mapped() -> None:
+    # the member's plan has A1 neither ahead nor mapped: it may have left it to this one on hearing
+    # its lock, so the survivor maps it
+    agent, home = _relaunched()
+    kinds, _ = _member_back(agent, home, mapped=None)
+    assert "member_rejoined:U1" in kinds and "trimmed:A1" not in kinds
+    assert not agent.finished and "A1" in agent.plan.tasks
+
+
+def test_a_vehicle_says_it_mapped_its_area_once_every_line_of_it_is_flown() -> None:
+    v = make_vehicle("U1", (0.0, 0.0, 100.0))
+    agent = Agent(v, build_vehicle_plan(v, [strip("A1", 400.0, 900.0, 0.0)]))
+    said: list[tuple[float, tuple[str, ...] | None]] = []
+    t, x = 0.0, 0.0
+    while x < 1400.0:
+        _, out = agent.step(t, Observations(OwnState(t, (x, 0.0, 100.0), 0.0, 0.0, SPEED)), [])
+        said += [(t, m.mapped) for m in out if isinstance(m, PlanSummary)]
+        t, x = t + 1.0, x + SPEED
+    end_s = 900.0 / SPEED
+    assert said and all(m is None for s, m in said if s < end_s - 1.0)
+    assert any(m == ("A1",) for s, m in said if s > end_s + 1.0)
