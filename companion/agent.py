@@ -391,6 +391,7 @@ class Agent:
             self._restored_from = None
             self._log("restored", self.id, journal_t_s=t_j, revision=self.revision, line=line)
         self._track(observations.own)
+        held_lines = self._held_area_lines()  # the ledger's guard: what a step must not drop silently
         commands.extend(self._read_inbox(inbox))
         self._check_lost()
         self._give_back_to_flying_origins()
@@ -399,6 +400,7 @@ class Agent:
             self._recheck_orbits()
         self._handle_auction_events()
         self._execute()
+        self._guard_held_areas(held_lines)
         self._execute_areas()
         self._watchdog()
         self._approval_timeouts()
@@ -412,6 +414,7 @@ class Agent:
                 outbox.extend(self.auction.tick(self._now))
                 self._urgent = False
                 self._handle_auction_events()
+            self._guard_held_areas(held_lines)
         if self._plan_changed:
             self._plan_changed = False
             self.revision += 1
@@ -669,6 +672,8 @@ class Agent:
     _near_keep_out = ledger.near_keep_out
     _endurance_low = ledger.endurance_low
     _drop_plan = ledger.drop_plan
+    _held_area_lines = ledger.held_area_lines
+    _guard_held_areas = ledger.guard_held_areas
 
     # ------------------------------------------------------------------------------ radio islands
 

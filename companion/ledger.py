@@ -152,6 +152,45 @@ def abandon_areas(agent: Agent, before: VehiclePlan, before_at: Progress, reason
         agent._log("area_abandoned", aid, reason=why)
 
 
+def held_area_lines(agent: Agent) -> dict[str, int]:
+    """Area tasks this vehicle holds (won on the market, not done, none of their lines flown yet) ->
+    how many of their mapping lines are at or after the progress: what :func:`guard_held_areas`
+    compares against."""
+    k = agent.plan.normalise(agent._progress).line_index
+    out = dict.fromkeys(sorted(set(agent._area_held) - agent._completed - agent._area_started), 0)
+    for ln in agent.plan.lines[k:]:
+        if ln.kind == "mapping" and ln.task in out:
+            out[str(ln.task)] += 1
+    return out
+
+
+def guard_held_areas(agent: Agent, before: dict[str, int]) -> None:
+    """The ledger's guard on area tasks (the plan holds what the market says this vehicle holds): a
+    held area task, none of its lines flown, whose mapping lines were ahead in ``before``
+    (:func:`held_area_lines` earlier in the same step, so the vehicle has not flown them since) and
+    that the plan now holds none of, while no step said where it went (given back, lost to another
+    bidder, handed over or on, released, abandoned) and the market still names this vehicle its
+    holder, is laid again before the way home (``lines_dropped`` {lines}, then ``inserted``): a plan
+    change that takes out an area's lines never completes it with nothing flown."""
+    if not before:
+        return
+    now = held_area_lines(agent)
+    for aid, n in sorted(before.items()):
+        if n <= 0 or now.get(aid, -1) != 0:
+            continue  # none ahead before, or no longer held (an exit that said so), or lines left
+        if aid in agent.released or aid in agent.abandoned_areas or aid in agent.handed_over:
+            continue
+        info = agent.auction.task(aid)
+        if info is None or info.area_lines_m is None or agent.auction.holder(aid) != agent.id:
+            continue  # another vehicle holds it: its lines are its to fly
+        agent._log("lines_dropped", aid, lines=n)
+        agent._trim_pending.pop(aid, None)
+        agent._insert_area_into(info, agent.plan)
+        if aid in agent.released:  # they cannot be laid (released plan_error): the market's again
+            agent._area_held.pop(aid, None)
+            agent._area_locked.discard(aid)
+
+
 def near_keep_out(agent: Agent, plan: VehiclePlan, aid: str) -> bool:
     """Some mapping line of area ``aid`` in ``plan`` comes within a detour's reach (``R^s`` + two turn
     radii + the correction's margin) of a known obstacle: a keep-out may be what cut it."""
