@@ -1,0 +1,69 @@
+"""The ledger's guard on area tasks (docs/agent.md "Task ledger and invariants"): a plan change that
+takes out all the lines of an area task this vehicle holds, with no step saying where the area went,
+never leaves it to be closed with nothing flown; its lines are laid again.
+
+The live case (soak mixed 26/28, thin_tiny_areas 30 at seed 0): U1 took over U4's area A1 while U4 was
+thought lost, entered it, and heard U4 again in the very step U4 heard U1's lock. U4 yields A1 to U1
+and cuts its lines; U4's first plan since then has no A1 in it, sent no later than U1 heard U4, which
+U1 reads as "U4 flew it all" and trims its own lines to nothing. Each left A1 to the other."""
+
+from __future__ import annotations
+
+import numpy as np
+from test_agent import SPEED, Follower, make_vehicle, strip
+
+from common.agent_io import Observations
+from common.messages import PlanLeg, PlanSummary, VehicleState
+from common.plan import build_vehicle_plan
+from common.types import Area
+from companion.agent import Agent, AgentParams
+from companion.fleet import Peer
+
+A1 = Area("A1", ((1000.0, -200.0), (1400.0, -200.0), (1400.0, 200.0), (1000.0, 200.0)), 100.0,
+          frozenset({"rgb"}))
+
+
+def _a1_mapped_share(track: list[tuple[float, float]], swath_m: float) -> float:
+    """The share of A1's ground within half a swath of the track flown."""
+    gx, gy = np.meshgrid(np.linspace(1010.0, 1390.0, 20), np.linspace(-190.0, 190.0, 20))
+    ground = np.column_stack([gx.ravel(), gy.ravel()])
+    pts = np.array(track, dtype=float)
+    d = np.min(np.linalg.norm(ground[:, None, :] - pts[None, :, :], axis=-1), axis=1)
+    return float(np.mean(d <= 0.5 * swath_m))
+
+
+def test_an_area_trimmed_to_nothing_on_a_rejoin_race_is_still_flown() -> None:
+    u1 = make_vehicle("U1", (0.0, 0.0, 100.0))
+    u4 = make_vehicle("U4", (3000.0, 600.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A3", 200.0, 1800.0, -600.0)])
+    p4 = build_vehicle_plan(u4, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    agent = Agent(u1, p1, params=AgentParams(correction=False))
+    agent.know_fleet([Peer(u1, p1), Peer(u4, p4)])
+    agent.know_areas([A1])
+    agent.peer_gone("U4")  # U4 lost to U1 once silent: U1 takes A1 over (U4 never sent a plan)
+    fly = Follower(u1)
+    track: list[tuple[float, float]] = []
+    kinds: list[tuple[str, str]] = []
+    t, seq, back_s = 0.0, 0, None
+    while not agent.finished and t < 2500.0:
+        inbox: list[object] = []
+        if back_s is None and ("locked", "A1") in kinds:
+            back_s = t  # U1 is on its way into A1: U4 is heard again, its plan has A1 no longer
+            agent.peer_gone("U4", False)
+        if back_s is not None or t == 0.0:  # heard at the start, then silent until back_s
+            seq += 1
+            inbox.append(VehicleState("U4", seq, t, t, (3000.0, 600.0, 100.0), (SPEED, 0.0, 0.0), 0.0, 0.0))
+            if t == back_s:
+                leg = PlanLeg((3000.0, 600.0, 100.0), t + 10.0, "navigation", "U4")
+                inbox.append(PlanSummary("U4", seq, t, 5, ("U4",), (leg,), 10.0, t))
+        cmds, _ = agent.step(t, Observations(fly.own(t)), inbox)  # type: ignore[arg-type]
+        kinds.extend((e.kind, e.id) for e in agent.pop_events())
+        fly.command(cmds)
+        fly.advance(1.0)
+        track.append((float(fly.pos[0]), float(fly.pos[1])))
+        t += 1.0
+    assert back_s is not None, "U1 never entered the area it took over"
+    assert ("member_rejoined", "U4") in kinds and ("trimmed", "A1") in kinds  # the race happened
+    assert ("mapped_area", "A1") in kinds
+    assert _a1_mapped_share(track, u1.swath_width_m) >= 0.95, "A1 closed with its ground not flown"
+    assert ("lines_dropped", "A1") in kinds  # the guard said why it laid them again
