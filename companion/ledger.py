@@ -156,8 +156,10 @@ def held_area_lines(agent: Agent) -> dict[str, int]:
     """Area tasks this vehicle holds (won on the market, not done, none of their lines flown yet) ->
     how many of their mapping lines are at or after the progress: what :func:`guard_held_areas`
     compares against."""
-    k = agent.plan.normalise(agent._progress).line_index
     out = dict.fromkeys(sorted(set(agent._area_held) - agent._completed - agent._area_started), 0)
+    if not out:
+        return out
+    k = agent.plan.normalise(agent._progress).line_index
     for ln in agent.plan.lines[k:]:
         if ln.kind == "mapping" and ln.task in out:
             out[str(ln.task)] += 1
