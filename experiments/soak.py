@@ -602,7 +602,7 @@ class SoakRun:
 
 
 _COUNTED = ("inserted", "relaunched", "plan_error", "unmeasurable", "area_abandoned", "unable", "released",
-            "correction_started", "found_key_target", "orbit_skipped")
+            "correction_started", "found_key_target", "orbit_skipped", "trimmed", "lines_dropped")
 
 
 def soak_plan(scenario: Scenario, generations: int = DEFAULT_GENERATIONS) -> Plan:
