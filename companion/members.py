@@ -209,8 +209,9 @@ def check_lost(agent: Agent) -> None:
             if aid in fresh.tasks:
                 band = unfinished_area_lines(peer.preplan, fresh, agent.areas).get(aid, ())
                 agent._trim_area(aid, band, peer.vehicle.swath_width_m)
-            elif fresh.sent_s <= back_s or aid in (fresh.mapped or ()):
-                # sent before it could hear this one's lock, or it says it mapped all of it: it flew it
+            elif aid in (fresh.mapped or ()):  # it says it mapped all of it: the task is done
+                agent._trim_area(aid, (), peer.vehicle.swath_width_m, done=True)
+            elif fresh.sent_s <= back_s:  # sent before it could hear this one's lock: it flew it all
                 agent._trim_area(aid, (), peer.vehicle.swath_width_m)
     if changed:
         waits: dict[str, float] = {}

@@ -296,6 +296,7 @@ def cut_area(agent: Agent, aid: str) -> bool:
 
 def trim_area(
     agent: Agent, aid: str, band: Sequence[tuple[float, float, float, float]], swath_m: float,
+    done: bool = False,
 ) -> bool:
     """Lay what is left ahead of area task ``aid`` again over the strips ``band`` (of a vehicle with
     swath ``swath_m``) less those this vehicle has flown of it: the member it was taken over from is
@@ -336,16 +337,18 @@ def trim_area(
                                pitch))
     agent._log("trimmed", aid, lines=len([ln for ln in block if ln.kind == "mapping"]),
               saved_s=before - agent.plan.flight_time_s)
-    if not block and k <= i0 and all(ln.kind == "navigation" for ln in agent.plan.lines[k:]) \
-            and not agent.plan.point_tasks - agent._completed:
-        # nothing of it left and not entered yet (a relaunch for a member that was not lost): the task
-        # is done, and nothing but the way home is ahead, flown home from here, not by the area
+    if done and not block:
+        # its owner says it mapped it all (``PlanSummary.mapped``): the task is done; not entered yet
+        # (a relaunch for a member that was not lost) with nothing but the way home ahead, that way
+        # is flown from here, not by the area
         agent.auction.complete(aid, agent._now)
         agent._completed.add(aid)
         agent._urgent = True
-        agent._home_now = True
         rec = agent.auction.record(aid)
         agent._log("mapped_area", aid, by=None if rec is None else rec.origin)
+        if k <= i0 and all(ln.kind == "navigation" for ln in agent.plan.lines[k:]) \
+                and not agent.plan.point_tasks - agent._completed:
+            agent._home_now = True
     return True
 
 
