@@ -30,11 +30,12 @@ touches the keep-out circle when it cannot hold that one), ranked by added lengt
 the mapping line its swath leaves uncovered (``_uncovered_mapping``). Conflicts (obstacles or
 neighbours) farther than the reach are left for later.
 
-Two vehicles on a collision course: the one with the higher id gives way
-(:func:`companion.rhc.gives_way`). The vehicle that stands on ignores the conflict in its plan check
-unless it is within ``stand_on_react_s`` (a give-way vehicle that failed to clear), and its
-optimiser only keeps the hard separation (no repulsion), so the two never mirror each other's
-swerves.
+Two vehicles on a collision course: one flying a key target's survey orbit stands on against one that
+is not (:func:`survey_orbit`, :func:`orbiting_ids`; the orbit is kept whole, the other goes round),
+otherwise the one with the higher id gives way (:func:`companion.rhc.gives_way`). The vehicle that
+stands on ignores the conflict in its plan check unless it is within ``stand_on_react_s`` (a give-way
+vehicle that failed to clear), and its optimiser only keeps the hard separation (no repulsion), so the
+two never mirror each other's swerves.
 
 No safe sequence at all (e.g. obstacles that leave no gap): the optimiser's sequences stay safe by
 construction (they always keep an escape circle), so the vehicle holds off, circling short of the
@@ -140,6 +141,16 @@ class CorrectionParams:
     # a take-off from the ground (a relaunch) waits while a neighbour's predicted track comes within the
     # separation of this much of the departure: on the ground the vehicle cannot give way
     departure_check_s: float = 30.0
+    # a vehicle flying a key target's survey orbit has right of way over one that is not
+    # (companion.rhc.gives_way): it says so in its state reports (``VehicleState.orbiting``), and claims
+    # it itself only once it has flown the orbit this long, so its neighbours have heard it first (until
+    # then both give way, never both stand on); False: the id rule alone
+    orbit_right_of_way: bool = True
+    orbit_right_of_way_after_s: float = 2.0
+    # a conflict on the survey orbit being flown re-joins along that orbit (orbit_rejoin_candidates),
+    # moved back by whole laps so the survey left is not cut; False: past the orbit (it is flown again
+    # later, companion.trajectory.refly)
+    rejoin_along_orbit: bool = True
 
     def __post_init__(self) -> None:
         if self.max_horizon_steps < self.rhc.horizon_steps:
@@ -148,7 +159,8 @@ class CorrectionParams:
             raise ValueError("tight_turn_radii must be > 1")
         if not self.tight_turn_window_m > 0.0:
             raise ValueError("tight_turn_window_m must be > 0")
-        for name in ("margin_m", "stand_on_react_s", "rejoin_check_s", "tight_turn_margin_m"):
+        for name in ("margin_m", "stand_on_react_s", "rejoin_check_s", "tight_turn_margin_m",
+                     "orbit_right_of_way_after_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
         for name in ("check_horizon_s", "neighbour_horizon_s", "neighbour_stale_s", "sample_step_m",
@@ -186,10 +198,11 @@ class Neighbours:
 def neighbour_tracks(
     own_id: str, now_s: float, states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary],
     safety_radius_m: float, params: CorrectionParams,
-    cache: dict[str, tuple[PlanSummary, LegArrays]] | None = None,
+    cache: dict[str, tuple[PlanSummary, LegArrays]] | None = None, orbiting: Collection[str] = (),
 ) -> Neighbours:
     """Each neighbour heard within ``neighbour_stale_s``: its broadcast plan after its latest state
-    (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan. ``cache`` (kept by
+    (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan, split by
+    :func:`companion.rhc.gives_way` (``orbiting``: the ids on a survey orbit). ``cache`` (kept by
     the caller) holds each neighbour's plan as arrays, converted once per plan received."""
     give: list[NeighbourTrack] = []
     stand: list[NeighbourTrack] = []
@@ -201,8 +214,34 @@ def neighbour_tracks(
         else:
             track = NeighbourTrack.constant_velocity(vid, st.t_s, st.position_m, st.velocity_m_s,
                                                      params.neighbour_horizon_s, sep)
-        (give if gives_way(own_id, vid) else stand).append(track)
+        (give if gives_way(own_id, vid, orbiting) else stand).append(track)
     return Neighbours(tuple(give), tuple(stand))
+
+
+def survey_orbit(plan: VehiclePlan, progress: Progress, optional: Collection[str] = ()) -> str | None:
+    """The key target whose survey orbit the line at ``progress`` is (a ``mapping`` line of a point
+    task not in ``optional``, e.g. not a ring survey a re-join may skip), else None."""
+    if not plan.lines:
+        return None
+    ln = plan.lines[min(progress.line_index, len(plan.lines) - 1)]
+    if ln.kind != "mapping" or ln.task not in plan.point_tasks or ln.task in optional:
+        return None
+    return ln.task
+
+
+def orbiting_ids(
+    own_id: str, own_since_s: float | None, now_s: float, states: Mapping[str, VehicleState],
+    params: CorrectionParams,
+) -> frozenset[str]:
+    """The vehicles on a survey orbit, for :func:`companion.rhc.gives_way`: each neighbour whose latest
+    state says ``orbiting``, and this one if it has been on its orbit since ``own_since_s`` for at least
+    ``orbit_right_of_way_after_s`` (empty without ``orbit_right_of_way``)."""
+    if not params.orbit_right_of_way:
+        return frozenset()
+    out = {vid for vid, st in states.items() if vid != own_id and st.orbiting}
+    if own_since_s is not None and now_s - own_since_s >= params.orbit_right_of_way_after_s - _EPS:
+        out.add(own_id)
+    return frozenset(out)
 
 
 GROUND_Z_M = 2.0
@@ -504,6 +543,63 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
     return out
 
 
+def orbit_lap_m(line: Line, tol_m: float = 2.0) -> float | None:
+    """The length of one lap of a circular orbit line (a sampled circle flown one lap or more), else
+    None: the circle fitted to its points, checked at a lap from its start within ``tol_m``."""
+    if line.path_m is None:
+        return None
+    pts = np.asarray(line.path_m, dtype=float)
+    n = len(pts)
+    if n < 4:
+        return None
+    xy = pts[:, :2]
+    fit = np.column_stack([2.0 * xy, np.ones(n)])  # least squares: |p|^2 = 2 p.u + (r^2 - |u|^2)
+    (ux, uy, c), *_ = np.linalg.lstsq(fit, np.sum(xy * xy, axis=1), rcond=None)
+    r2 = float(c + ux * ux + uy * uy)
+    if not r2 > 0.0:
+        return None
+    lap = 2.0 * math.pi * math.sqrt(r2)
+    acc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    if float(acc[-1]) < lap - tol_m:
+        return None
+    at = np.array([float(np.interp(lap, acc, pts[:, i])) for i in range(3)])
+    return lap if float(np.linalg.norm(at - pts[0])) <= tol_m else None
+
+
+def with_orbit_lap(plan: VehiclePlan, line_index: int) -> tuple[VehiclePlan, float] | None:
+    """``plan`` with one more lap at the end of the circular orbit at ``line_index`` (the points of
+    its last lap flown once more: it ends where and as it did), and the lap's length; None if the line
+    is no circle flown a lap or more (:func:`orbit_lap_m`)."""
+    ln = plan.lines[line_index]
+    lap = orbit_lap_m(ln)
+    if lap is None or ln.path_m is None:
+        return None
+    pts = np.asarray(ln.path_m, dtype=float)
+    acc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    again = pts[acc > float(acc[-1]) - lap + _EPS]
+    longer = replace(ln, path_m=np.vstack([pts, again]), length_m=-1.0)
+    lines = (*plan.lines[:line_index], longer, *plan.lines[line_index + 1:])
+    return replace(plan, lines=lines), lap
+
+
+def orbit_rejoin_candidates(plan: VehiclePlan, line_index: int, s_now_m: float, unsafe_end_m: float,
+                            lap_m: float, params: CorrectionParams) -> list[float]:
+    """Re-join points along the survey orbit (line ``line_index``, laps of ``lap_m``) the vehicle flies,
+    for a conflict on it: points of the circle past ``unsafe_end_m`` every ``rejoin_step_m``, up to
+    one lap on, each moved back by whole laps into the orbit's first lap. A go-round breaks the
+    measurement (a survey is flown without a break), so the orbit from the re-join point is the whole
+    survey again, flown on the same circle (the plan's orbit carries one lap more,
+    :func:`with_orbit_lap`, so from any point of its first lap at least the survey is left)."""
+    a = float(plan.cumulative_m[line_index])
+    out: list[float] = []
+    s = max(unsafe_end_m, s_now_m)
+    stop = s + lap_m
+    while s < stop - _EPS and len(out) < params.max_candidates:
+        out.append(a + math.fmod(s - a, lap_m))
+        s += params.rejoin_step_m
+    return out
+
+
 def _tail(plan: VehiclePlan, s_m: float) -> tuple[list[Line], list[float], int]:
     """The plan from distance ``s_m`` on: the line there cut to start at ``s_m``; (lines, pitches,
     index in ``plan`` of the first line kept)."""
@@ -678,7 +774,7 @@ class Conflict:
 
 @dataclass(eq=False)
 class Step:
-    """One correction step as it goes through the stages: the input (first ten fields), what the
+    """One correction step as it goes through the stages: the input (first eleven fields), what the
     stages have found so far, and the outcome being built (``out``)."""
 
     now: float
@@ -691,6 +787,7 @@ class Step:
     u0: tuple[float, float]  # the vehicle's current heading rate (and pitch rate): the optimiser's u_0
     s_now: float  # plan distance flown
     here: FloatArray  # the vehicle's position
+    orbiting: frozenset[str] = frozenset()  # vehicles on a survey orbit (orbiting_ids): right of way
     out: CorrectionOutcome = field(default_factory=lambda: CorrectionOutcome())
     nbs: Neighbours | None = None  # predict
     conflict: Conflict | None = None  # judge
@@ -761,6 +858,7 @@ class Corrector:
         # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
         self._cut_failed: dict[_CutKey, tuple[VehiclePlan, ObstacleSet]] = {}
         self._hold_until_s: float | None = None  # the optimiser's sequence adopted is flown until then
+        self._orbit_since: tuple[str, float] | None = None  # the survey orbit being flown, since when
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -787,8 +885,15 @@ class Corrector:
         """The step's input (the heading rate is measured here, whatever the stages decide)."""
         obs = self._obstacle_set(obstacles)
         here = np.asarray(own.position_m, dtype=float)
+        orbit = survey_orbit(plan, progress, self.optional_tasks)
+        if orbit is None:
+            self._orbit_since = None
+        elif self._orbit_since is None or self._orbit_since[0] != orbit:
+            self._orbit_since = (orbit, now)
+        since = None if self._orbit_since is None else self._orbit_since[1]
         return Step(now, own, plan, progress, obs, states, plans, self._control(now, own),
-                    plan.distance_m(progress), here)
+                    plan.distance_m(progress), here,
+                    orbiting_ids(self.vehicle.id, since, now, states, self.params))
 
     def run(self, st: Step, stages: Sequence[Stage] | None = None) -> CorrectionOutcome:
         """``stages`` (default :data:`PIPELINE`) on ``st`` until one returns the step's outcome."""
@@ -806,14 +911,16 @@ class Corrector:
         window, from its state report alone): fly on, no track built."""
         if self.active or not self._clear_of_obstacles(st.plan, st.s_now, st.obs):
             return None
-        return st.out if self._far_from_neighbours(st.here, st.v, st.now, st.states, st.plans) else None
+        return st.out if self._far_from_neighbours(st.here, st.v, st.now, st.states, st.plans,
+                                                    st.orbiting) else None
 
     def predict(self, st: Step) -> CorrectionOutcome | None:
         """Neighbours' predicted tracks (:func:`neighbour_tracks`, split by the give-way rule); no
         neighbour and no obstacle: the episode (if any) is over. Outside an episode, the screen again
         with the tracks (:meth:`_clear_of_everything`)."""
         st.nbs = nbs = neighbour_tracks(self.vehicle.id, st.now, st.states, st.plans,
-                                        self.vehicle.safety_radius_m, self.params, self._plan_arrays)
+                                        self.vehicle.safety_radius_m, self.params, self._plan_arrays,
+                                        st.orbiting)
         if not len(st.obs) and not nbs.all:
             return self._finish(st.out, st.now, None)
         if not self.active and self._clear_of_everything(st.here, st.plan, st.s_now, st.obs, nbs, st.now):
@@ -930,9 +1037,18 @@ class Corrector:
         p, c, plan = self.params, st.conflict_, st.plan
         st.giving_up = self.since_s is not None and st.now - self.since_s >= p.give_up_after_s
         hold = not c.obstacle and c.line > st.progress.line_index
-        cands = give_up_candidates(plan, c.line) if st.giving_up else rejoin_candidates(
-            plan, c.line, c.unsafe_end_m(p.sample_step_m), p, skippable=self.optional_tasks,
-            hold_for_orbit=hold)
+        on_orbit = (p.rejoin_along_orbit and c.line == st.progress.line_index
+                    and survey_orbit(plan, st.progress, self.optional_tasks) is not None)
+        longer = with_orbit_lap(plan, c.line) if on_orbit and not st.giving_up else None
+        if st.giving_up:
+            cands = give_up_candidates(plan, c.line)
+        elif longer is not None:
+            st.plan, lap = longer  # the same up to the orbit's end: distances and progress hold
+            cands = orbit_rejoin_candidates(st.plan, c.line, st.s_now, c.unsafe_end_m(p.sample_step_m),
+                                            lap, p)
+        else:
+            cands = rejoin_candidates(plan, c.line, c.unsafe_end_m(p.sample_step_m), p,
+                                      skippable=self.optional_tasks, hold_for_orbit=hold)
         st.rejoins = cands or [plan.length_m]
         return None
 
@@ -948,11 +1064,12 @@ class Corrector:
         nb_list = list(st.neighbours.all)
         nb_wide = [replace_sep(nb, p.margin_m) for nb in nb_list]
         res = solve(state, self.limits, target[:3], st.obs, nb_wide, rs + p.margin_m, st.now, rhc_p,
-                    current_control=st.u0, own_id=self.vehicle.id, warm_start=self.warm)
+                    current_control=st.u0, own_id=self.vehicle.id, warm_start=self.warm,
+                    orbiting=st.orbiting)
         self.solves += 1
         if not res.feasible:
             res = solve(state, self.limits, target[:3], st.obs, nb_list, rs, st.now, rhc_p,
-                        current_control=st.u0, own_id=self.vehicle.id)
+                        current_control=st.u0, own_id=self.vehicle.id, orbiting=st.orbiting)
             self.solves += 1
             if not res.feasible:
                 st.out.events.append(("correction_no_safe_rollout", self.vehicle.id,
@@ -1109,7 +1226,8 @@ class Corrector:
         return hit[2], hit[3]
 
     def _far_from_neighbours(self, here: FloatArray, v: float, now: float,
-                             states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary]) -> bool:
+                             states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary],
+                             orbiting: Collection[str] = ()) -> bool:
         """A cheaper bound of the neighbour half of :meth:`_clear_of_everything`, from the state reports
         alone (no track built): a neighbour reported at ``p0`` at ``t0`` is within ``V_n (t - t0)`` of it,
         ``V_n`` its track's fastest segment; True only if that passes for every neighbour."""
@@ -1128,7 +1246,7 @@ class Corrector:
                     vb = max(vmax, math.dist(ps[i], p0) / float(ts[i] - st.t_s))
             if math.isnan(vb):  # no plan ahead of the report: straight on at its velocity
                 vb = math.hypot(*st.velocity_m_s)
-            window = p.neighbour_horizon_s if gives_way(own_id, vid) else p.stand_on_react_s
+            window = p.neighbour_horizon_s if gives_way(own_id, vid, orbiting) else p.stand_on_react_s
             w = min(window, p.check_horizon_s) + 1.0
             age = max(now - st.t_s, 0.0)
             bound = math.dist(p0, here) - vb * (age + w) - v * w
@@ -1681,6 +1799,11 @@ class Corrector:
     def _assemble(self, plan: VehiclePlan, progress: Progress, state: FloatArray,
                   cand: Candidate) -> tuple[VehiclePlan, Progress]:
         head, head_p = _head(plan, progress, state)
+        stub = head[-1]
+        if (stub.kind == "mapping" and stub.task in plan.point_tasks
+                and any(ln.task == stub.task and ln.kind != "navigation" for ln in cand.lines)):
+            # a re-join along the orbit being flown: the part flown leads to it (one orbit line)
+            head[-1] = replace(stub, kind="navigation")
         lines = [*head, *cand.lines]
         pitches = [*head_p, *cand.pitches]
         new = replace(plan, lines=tuple(lines), start_pitch_rad=tuple(pitches))
