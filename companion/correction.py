@@ -147,9 +147,10 @@ class CorrectionParams:
     # then both give way, never both stand on); False: the id rule alone
     orbit_right_of_way: bool = True
     orbit_right_of_way_after_s: float = 2.0
-    # a conflict on the survey orbit being flown re-joins along that orbit (orbit_rejoin_candidates),
-    # moved back by whole laps so the survey left is not cut; False: past the orbit (it is flown again
-    # later, companion.trajectory.refly)
+    # a neighbour's conflict on the survey orbit being flown re-joins along that orbit
+    # (orbit_rejoin_candidates), the whole survey flown again from there; False: past the orbit (it is
+    # flown again later, companion.trajectory.refly). An obstacle on it (one sensed late: safe orbits
+    # keep clear of those known) is still left past the orbit, for a safe orbit laid again
     rejoin_along_orbit: bool = True
 
     def __post_init__(self) -> None:
@@ -1037,7 +1038,7 @@ class Corrector:
         p, c, plan = self.params, st.conflict_, st.plan
         st.giving_up = self.since_s is not None and st.now - self.since_s >= p.give_up_after_s
         hold = not c.obstacle and c.line > st.progress.line_index
-        on_orbit = (p.rejoin_along_orbit and c.line == st.progress.line_index
+        on_orbit = (p.rejoin_along_orbit and not c.obstacle and c.line == st.progress.line_index
                     and survey_orbit(plan, st.progress, self.optional_tasks) is not None)
         longer = with_orbit_lap(plan, c.line) if on_orbit and not st.giving_up else None
         if st.giving_up:

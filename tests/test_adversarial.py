@@ -574,10 +574,10 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
 ])
 @pytest.mark.timeout(900)  # 3,700 s simulated with six vehicles: ~30 s of CPU, minutes on a loaded machine
 def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str, index: int) -> None:
-    """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and a
-    correction re-joins past the orbit being flown; target_in_obstacle puts orbits across a keep-out: a
-    detour inside the circle lets the progress run ahead along it. Either way the orbit is flown again
-    (``orbit_skipped``) or handed on, never logged measured unflown: no found target ends
+    """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and the
+    correction goes round back onto the orbit being flown (no orbit cut); target_in_obstacle puts
+    orbits across a keep-out: a detour inside the circle lets the progress run ahead along it, and the
+    orbit is flown again (``orbit_skipped``) or handed on. Never is one logged measured unflown: no found target ends
     ``unmeasurable`` for ``plan_error``, and every reason given survives its check. In
     target_in_obstacle-1 the rings fly only within the fleet's expected finish, by the lowest bidder
     (``companion.rings.RingParams``): the rings an area needs, flown past it by the nearest mapper,
@@ -593,7 +593,14 @@ def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str
     run = soak.soak_job(family, index, 0, profile=profile if family == "target_in_obstacle" else None)
     assert run.status == "flown", run.reason
     assert [v for v in run.violations if v.check in ("dropped", "unmeasured")] == []
-    assert run.counts.get("orbit_skipped", 0) >= 1  # the hazard happened, and was flown again
+    if family == "targets_beyond_endurance":
+        # vehicles on neighbouring orbits meet (corrections), and each goes round back onto its own
+        # orbit (CorrectionParams.rejoin_along_orbit; an orbit keeps right of way over a vehicle not
+        # orbiting): no orbit is cut
+        assert run.counts.get("correction_started", 0) >= 1
+        assert run.counts.get("orbit_skipped", 0) == 0
+    else:
+        assert run.counts.get("orbit_skipped", 0) >= 1  # the hazard happened, and was flown again
 
 
 def test_every_reason_is_checked_against_the_scenario() -> None:
