@@ -577,8 +577,8 @@ def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str
     """targets_beyond_endurance packs orbits 150-200 m apart: vehicles orbiting neighbours meet, and the
     correction goes round back onto the orbit being flown (no orbit cut); target_in_obstacle puts
     orbits across a keep-out: a detour inside the circle lets the progress run ahead along it, and the
-    orbit is flown again (``orbit_skipped``) or handed on. Never is one logged measured unflown: no found target ends
-    ``unmeasurable`` for ``plan_error``, and every reason given survives its check. In
+    orbit is flown again (``orbit_skipped``) or handed on. Never is one logged measured unflown: no
+    found target ends ``unmeasurable`` for ``plan_error``, and every reason given survives its check. In
     target_in_obstacle-1 the rings fly only within the fleet's expected finish, by the lowest bidder
     (``companion.rings.RingParams``): the rings an area needs, flown past it by the nearest mapper,
     move its vehicles so that no orbit is cut there."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from test_correction import fixed_wing
 
 from common.agent_io import OwnState
 from common.lines import Line
@@ -28,7 +29,6 @@ from companion.correction import (
     with_orbit_lap,
 )
 from companion.rhc import gives_way
-from test_correction import fixed_wing
 
 
 def _state(vid: str, t: float, pos: tuple[float, float, float], vel: tuple[float, float, float],
@@ -45,7 +45,8 @@ def test_a_vehicle_on_a_survey_orbit_stands_on_against_one_that_is_not() -> None
     states = {"U1": _state("U1", 9.0, (0.0, 0.0, 100.0), (10.0, 0.0, 0.0), orbiting=True),
               "U2": _state("U2", 9.0, (500.0, 0.0, 100.0), (10.0, 0.0, 0.0))}
     p = CorrectionParams()
-    nbs = neighbour_tracks("U3", 10.0, states, {}, 60.0, p, orbiting=orbiting_ids("U3", None, 10.0, states, p))
+    heard = orbiting_ids("U3", None, 10.0, states, p)  # U3 itself is not orbiting
+    nbs = neighbour_tracks("U3", 10.0, states, {}, 60.0, p, orbiting=heard)
     assert {nb.id for nb in nbs.give_way} == {"U1", "U2"}
     own = orbiting_ids("U3", 5.0, 10.0, states, p)  # on its orbit for 5 s
     nbs = neighbour_tracks("U3", 10.0, states, {}, 60.0, p, orbiting=own)
