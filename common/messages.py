@@ -216,9 +216,6 @@ class VehicleState(_Message, frozen=True, tag=1):
     # True: finished, it holds a task and waits on the ground for the ground station's ``relaunch``
     # (optional; last, so the array on the wire only grows)
     awaiting_approval: bool | None = None
-    # True: it flies a key target's survey orbit, and has right of way over a vehicle that does not
-    # (companion.rhc.gives_way; optional, last)
-    orbiting: bool | None = None
 
 
 class PlanSummary(_Message, frozen=True, tag=2):

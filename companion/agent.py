@@ -875,7 +875,6 @@ class Agent:
 
     _publish = publishing.publish
     _monitor_fields = publishing.monitor_fields
-    _on_survey_orbit = publishing.on_survey_orbit
     plan_summary = publishing.plan_summary
     _return_legs = publishing.return_legs
     _off_plan_legs = publishing.off_plan_legs

@@ -30,12 +30,12 @@ touches the keep-out circle when it cannot hold that one), ranked by added lengt
 the mapping line its swath leaves uncovered (``_uncovered_mapping``). Conflicts (obstacles or
 neighbours) farther than the reach are left for later.
 
-Two vehicles on a collision course: one flying a key target's survey orbit stands on against one that
-is not (:func:`survey_orbit`, :func:`orbiting_ids`; the orbit is kept whole, the other goes round),
-otherwise the one with the higher id gives way (:func:`companion.rhc.gives_way`). The vehicle that
-stands on ignores the conflict in its plan check unless it is within ``stand_on_react_s`` (a give-way
-vehicle that failed to clear), and its optimiser only keeps the hard separation (no repulsion), so the
-two never mirror each other's swerves.
+Two vehicles on a collision course: the one with the higher id gives way
+(:func:`companion.rhc.gives_way`). The vehicle that stands on ignores the conflict in its plan check
+unless it is within ``stand_on_react_s`` (a give-way vehicle that failed to clear), and its
+optimiser only keeps the hard separation (no repulsion), so the two never mirror each other's
+swerves. A give-way vehicle on a key target's survey orbit goes round and re-joins the same orbit
+(:func:`orbit_rejoin_candidates`), so the survey is flown whole.
 
 No safe sequence at all (e.g. obstacles that leave no gap): the optimiser's sequences stay safe by
 construction (they always keep an escape circle), so the vehicle holds off, circling short of the
@@ -141,12 +141,6 @@ class CorrectionParams:
     # a take-off from the ground (a relaunch) waits while a neighbour's predicted track comes within the
     # separation of this much of the departure: on the ground the vehicle cannot give way
     departure_check_s: float = 30.0
-    # a vehicle flying a key target's survey orbit has right of way over one that is not
-    # (companion.rhc.gives_way): it says so in its state reports (``VehicleState.orbiting``), and claims
-    # it itself only once it has flown the orbit this long, so its neighbours have heard it first (until
-    # then both give way, never both stand on); False: the id rule alone
-    orbit_right_of_way: bool = True
-    orbit_right_of_way_after_s: float = 2.0
     # a neighbour's conflict on the survey orbit being flown re-joins along that orbit
     # (orbit_rejoin_candidates), the whole survey flown again from there; False: past the orbit (it is
     # flown again later, companion.trajectory.refly). An obstacle on it (one sensed late: safe orbits
@@ -160,8 +154,7 @@ class CorrectionParams:
             raise ValueError("tight_turn_radii must be > 1")
         if not self.tight_turn_window_m > 0.0:
             raise ValueError("tight_turn_window_m must be > 0")
-        for name in ("margin_m", "stand_on_react_s", "rejoin_check_s", "tight_turn_margin_m",
-                     "orbit_right_of_way_after_s"):
+        for name in ("margin_m", "stand_on_react_s", "rejoin_check_s", "tight_turn_margin_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
         for name in ("check_horizon_s", "neighbour_horizon_s", "neighbour_stale_s", "sample_step_m",
@@ -199,11 +192,10 @@ class Neighbours:
 def neighbour_tracks(
     own_id: str, now_s: float, states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary],
     safety_radius_m: float, params: CorrectionParams,
-    cache: dict[str, tuple[PlanSummary, LegArrays]] | None = None, orbiting: Collection[str] = (),
+    cache: dict[str, tuple[PlanSummary, LegArrays]] | None = None,
 ) -> Neighbours:
     """Each neighbour heard within ``neighbour_stale_s``: its broadcast plan after its latest state
-    (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan, split by
-    :func:`companion.rhc.gives_way` (``orbiting``: the ids on a survey orbit). ``cache`` (kept by
+    (``NeighbourTrack.from_legs``), or straight on at its velocity without a plan. ``cache`` (kept by
     the caller) holds each neighbour's plan as arrays, converted once per plan received."""
     give: list[NeighbourTrack] = []
     stand: list[NeighbourTrack] = []
@@ -215,7 +207,7 @@ def neighbour_tracks(
         else:
             track = NeighbourTrack.constant_velocity(vid, st.t_s, st.position_m, st.velocity_m_s,
                                                      params.neighbour_horizon_s, sep)
-        (give if gives_way(own_id, vid, orbiting) else stand).append(track)
+        (give if gives_way(own_id, vid) else stand).append(track)
     return Neighbours(tuple(give), tuple(stand))
 
 
@@ -228,21 +220,6 @@ def survey_orbit(plan: VehiclePlan, progress: Progress, optional: Collection[str
     if ln.kind != "mapping" or ln.task not in plan.point_tasks or ln.task in optional:
         return None
     return ln.task
-
-
-def orbiting_ids(
-    own_id: str, own_since_s: float | None, now_s: float, states: Mapping[str, VehicleState],
-    params: CorrectionParams,
-) -> frozenset[str]:
-    """The vehicles on a survey orbit, for :func:`companion.rhc.gives_way`: each neighbour whose latest
-    state says ``orbiting``, and this one if it has been on its orbit since ``own_since_s`` for at least
-    ``orbit_right_of_way_after_s`` (empty without ``orbit_right_of_way``)."""
-    if not params.orbit_right_of_way:
-        return frozenset()
-    out = {vid for vid, st in states.items() if vid != own_id and st.orbiting}
-    if own_since_s is not None and now_s - own_since_s >= params.orbit_right_of_way_after_s - _EPS:
-        out.add(own_id)
-    return frozenset(out)
 
 
 GROUND_Z_M = 2.0
@@ -775,7 +752,7 @@ class Conflict:
 
 @dataclass(eq=False)
 class Step:
-    """One correction step as it goes through the stages: the input (first eleven fields), what the
+    """One correction step as it goes through the stages: the input (first ten fields), what the
     stages have found so far, and the outcome being built (``out``)."""
 
     now: float
@@ -788,7 +765,6 @@ class Step:
     u0: tuple[float, float]  # the vehicle's current heading rate (and pitch rate): the optimiser's u_0
     s_now: float  # plan distance flown
     here: FloatArray  # the vehicle's position
-    orbiting: frozenset[str] = frozenset()  # vehicles on a survey orbit (orbiting_ids): right of way
     out: CorrectionOutcome = field(default_factory=lambda: CorrectionOutcome())
     nbs: Neighbours | None = None  # predict
     conflict: Conflict | None = None  # judge
@@ -859,7 +835,6 @@ class Corrector:
         # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
         self._cut_failed: dict[_CutKey, tuple[VehiclePlan, ObstacleSet]] = {}
         self._hold_until_s: float | None = None  # the optimiser's sequence adopted is flown until then
-        self._orbit_since: tuple[str, float] | None = None  # the survey orbit being flown, since when
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -886,15 +861,8 @@ class Corrector:
         """The step's input (the heading rate is measured here, whatever the stages decide)."""
         obs = self._obstacle_set(obstacles)
         here = np.asarray(own.position_m, dtype=float)
-        orbit = survey_orbit(plan, progress, self.optional_tasks)
-        if orbit is None:
-            self._orbit_since = None
-        elif self._orbit_since is None or self._orbit_since[0] != orbit:
-            self._orbit_since = (orbit, now)
-        since = None if self._orbit_since is None else self._orbit_since[1]
         return Step(now, own, plan, progress, obs, states, plans, self._control(now, own),
-                    plan.distance_m(progress), here,
-                    orbiting_ids(self.vehicle.id, since, now, states, self.params))
+                    plan.distance_m(progress), here)
 
     def run(self, st: Step, stages: Sequence[Stage] | None = None) -> CorrectionOutcome:
         """``stages`` (default :data:`PIPELINE`) on ``st`` until one returns the step's outcome."""
@@ -912,16 +880,14 @@ class Corrector:
         window, from its state report alone): fly on, no track built."""
         if self.active or not self._clear_of_obstacles(st.plan, st.s_now, st.obs):
             return None
-        return st.out if self._far_from_neighbours(st.here, st.v, st.now, st.states, st.plans,
-                                                    st.orbiting) else None
+        return st.out if self._far_from_neighbours(st.here, st.v, st.now, st.states, st.plans) else None
 
     def predict(self, st: Step) -> CorrectionOutcome | None:
         """Neighbours' predicted tracks (:func:`neighbour_tracks`, split by the give-way rule); no
         neighbour and no obstacle: the episode (if any) is over. Outside an episode, the screen again
         with the tracks (:meth:`_clear_of_everything`)."""
         st.nbs = nbs = neighbour_tracks(self.vehicle.id, st.now, st.states, st.plans,
-                                        self.vehicle.safety_radius_m, self.params, self._plan_arrays,
-                                        st.orbiting)
+                                        self.vehicle.safety_radius_m, self.params, self._plan_arrays)
         if not len(st.obs) and not nbs.all:
             return self._finish(st.out, st.now, None)
         if not self.active and self._clear_of_everything(st.here, st.plan, st.s_now, st.obs, nbs, st.now):
@@ -1065,12 +1031,11 @@ class Corrector:
         nb_list = list(st.neighbours.all)
         nb_wide = [replace_sep(nb, p.margin_m) for nb in nb_list]
         res = solve(state, self.limits, target[:3], st.obs, nb_wide, rs + p.margin_m, st.now, rhc_p,
-                    current_control=st.u0, own_id=self.vehicle.id, warm_start=self.warm,
-                    orbiting=st.orbiting)
+                    current_control=st.u0, own_id=self.vehicle.id, warm_start=self.warm)
         self.solves += 1
         if not res.feasible:
             res = solve(state, self.limits, target[:3], st.obs, nb_list, rs, st.now, rhc_p,
-                        current_control=st.u0, own_id=self.vehicle.id, orbiting=st.orbiting)
+                        current_control=st.u0, own_id=self.vehicle.id)
             self.solves += 1
             if not res.feasible:
                 st.out.events.append(("correction_no_safe_rollout", self.vehicle.id,
@@ -1227,8 +1192,7 @@ class Corrector:
         return hit[2], hit[3]
 
     def _far_from_neighbours(self, here: FloatArray, v: float, now: float,
-                             states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary],
-                             orbiting: Collection[str] = ()) -> bool:
+                             states: Mapping[str, VehicleState], plans: Mapping[str, PlanSummary]) -> bool:
         """A cheaper bound of the neighbour half of :meth:`_clear_of_everything`, from the state reports
         alone (no track built): a neighbour reported at ``p0`` at ``t0`` is within ``V_n (t - t0)`` of it,
         ``V_n`` its track's fastest segment; True only if that passes for every neighbour."""
@@ -1247,7 +1211,7 @@ class Corrector:
                     vb = max(vmax, math.dist(ps[i], p0) / float(ts[i] - st.t_s))
             if math.isnan(vb):  # no plan ahead of the report: straight on at its velocity
                 vb = math.hypot(*st.velocity_m_s)
-            window = p.neighbour_horizon_s if gives_way(own_id, vid, orbiting) else p.stand_on_react_s
+            window = p.neighbour_horizon_s if gives_way(own_id, vid) else p.stand_on_react_s
             w = min(window, p.check_horizon_s) + 1.0
             age = max(now - st.t_s, 0.0)
             bound = math.dist(p0, here) - vb * (age + w) - v * w

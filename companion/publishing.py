@@ -18,7 +18,7 @@ from common.kinematics import step as kin_step
 from common.messages import Msg, PlanLeg, PlanSummary, VehicleState
 from common.plan import chord_distances
 from common.types import Vec3
-from companion.correction import loiter_track, survey_orbit
+from companion.correction import loiter_track
 from companion.faults import finite
 
 if TYPE_CHECKING:
@@ -40,23 +40,12 @@ def publish(agent: Agent, own: OwnState) -> list[Msg]:
                                 awaiting_approval=True if agent._awaiting else None,
                                 mode=own.mode, armed=own.armed, airborne=bool(own.airborne),
                                 battery_frac=min(1.0, max(0.0, float(own.battery_frac))),
-                                task=task, progress_frac=progress, peers=peers,
-                                orbiting=True if agent._on_survey_orbit() else None))
+                                task=task, progress_frac=progress, peers=peers))
         agent._last_state_s = agent._now
     if agent._now - agent._last_plan_s >= agent.params.plan_period_s:
         out.append(agent.plan_summary(own))
         agent._last_plan_s = agent._now
     return out
-
-
-def on_survey_orbit(agent: Agent) -> bool:
-    """The line being flown is a key target's survey orbit (:func:`companion.correction.survey_orbit`;
-    not a ring survey, not once finished): the vehicle has right of way over one that is not, with
-    the correction's ``orbit_right_of_way``."""
-    if agent._finished or not agent.params.correction_params.orbit_right_of_way:
-        return False
-    at = agent.plan.normalise(agent._progress)
-    return survey_orbit(agent.plan, at, agent.corrector.optional_tasks) is not None
 
 
 def monitor_fields(agent: Agent) -> tuple[str | None, float | None, tuple[str, ...]]:

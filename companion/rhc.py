@@ -26,9 +26,8 @@ No safe sequence: ``feasible=False`` and the returned controls are the sequence 
 minimum clearance (an emergency manoeuvre, never a safe plan): the caller holds off and reports.
 
 Two vehicles on a collision course (:func:`classify_encounter`: straight-line closest approach within
-``cpa_horizon_s`` closer than ``cpa_margin * R^s``): the one :func:`gives_way` names gives way (one
-on a key target's survey orbit stands on against one that is not; otherwise the higher id yields).
-It adds ``chi_cpa * exp(-d_cpa^2 / (2 R^s^2))`` for the closest approach predicted from
+``cpa_horizon_s`` closer than ``cpa_margin * R^s``): the one with the higher id (:func:`gives_way`)
+gives way. It adds ``chi_cpa * exp(-d_cpa^2 / (2 R^s^2))`` for the closest approach predicted from
 each step's end state (so it starts bending its course early, while a few degrees suffice) and a
 tie-break ``chi_give_way`` towards the pass-astern side (towards where the other comes from; head-on
 or overtaking: to the right). The other stands on: no repulsion from the give-way vehicle, only the
@@ -41,7 +40,7 @@ from __future__ import annotations
 import functools
 import math
 import re
-from collections.abc import Collection, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -131,14 +130,8 @@ def priority_key(vehicle_id: str) -> tuple[tuple[int, int | str], ...]:
     return tuple((0, int(p)) if p.isdigit() else (1, p) for p in parts if p)
 
 
-def gives_way(own_id: str, other_id: str, orbiting: Collection[str] = ()) -> bool:
-    """The deterministic rule: of two vehicles on a collision course, one flying a key target's survey
-    orbit (its id in ``orbiting``) stands on against one that is not (it circles on a fixed spot for the
-    whole survey and cannot leave the circle without cutting the measurement; the other, transiting or
-    mapping, goes round and its skipped lines are flown again); otherwise the higher id gives way."""
-    own_orb, other_orb = own_id in orbiting, other_id in orbiting
-    if own_orb != other_orb:
-        return other_orb
+def gives_way(own_id: str, other_id: str) -> bool:
+    """The deterministic rule: of two vehicles on a collision course the higher id gives way."""
     return priority_key(own_id) > priority_key(other_id)
 
 
@@ -164,13 +157,11 @@ def classify_encounter(
     separation_m: float,
     horizon_s: float = 40.0,
     margin: float = 2.0,
-    orbiting: Collection[str] = (),
 ) -> Encounter:
     """Collision course: the straight-line CPA within ``horizon_s`` is closer than
     ``margin * separation_m``. The give-way vehicle passes astern of the other: it turns towards the
     side the other's track comes from; head-on (courses within 30 deg of opposite) or overtaking
-    (within 30 deg of parallel), to the right. Without ``own_id`` nobody gives way; who does is
-    :func:`gives_way` (``orbiting``: the ids on a survey orbit)."""
+    (within 30 deg of parallel), to the right. Without ``own_id`` nobody gives way."""
     p = np.asarray(other_position_m, dtype=float) - np.asarray(own_position_m, dtype=float)
     vo = np.asarray(own_velocity_m_s, dtype=float)
     vn = np.asarray(other_velocity_m_s, dtype=float)
@@ -180,7 +171,7 @@ def classify_encounter(
     t_cpa = min(t_cpa, horizon_s)
     d_cpa = float(np.linalg.norm(p + v * t_cpa))
     course = d_cpa < margin * separation_m
-    yields = course and own_id is not None and gives_way(own_id, other_id, orbiting)
+    yields = course and own_id is not None and gives_way(own_id, other_id)
     no, nn = float(np.linalg.norm(vo[:2])), float(np.linalg.norm(vn[:2]))
     sign = -1
     if no > 1e-9 and nn > 1e-9:
@@ -450,13 +441,11 @@ def solve(
     current_control: ArrayLike = (0.0, 0.0),
     own_id: str | None = None,
     warm_start: RhcResult | None = None,
-    orbiting: Collection[str] = (),
 ) -> RhcResult:
     """Best control sequence from ``state`` ``(5,)`` at time ``t_s`` towards ``target_m``.
 
     ``limits`` are one airframe's (scalars). ``neighbours`` are time-stamped predictions (their plans);
-    ``own_id`` enables the priority rule (``orbiting``: the ids on a survey orbit, :func:`gives_way`).
-    ``warm_start`` is the previous step's result (its tail is
+    ``own_id`` enables the priority rule. ``warm_start`` is the previous step's result (its tail is
     kept in the beam when ``M > exhaustive_max_steps``).
     """
     p = params or RhcParams()
@@ -499,7 +488,7 @@ def solve(
         sep = max(rs, nb.safety_radius_m)
         here = nb.positions_at(t_s)
         enc = classify_encounter(own_id, s0[:3], own_vel, nb.id, here, nb.velocity_at(t_s), sep,
-                                 p.cpa_horizon_s, p.cpa_margin, orbiting)
+                                 p.cpa_horizon_s, p.cpa_margin)
         encounters.append(enc)
         pos = nb.positions_at(times)
         stand_on = enc.collision_course and own_id is not None and not enc.give_way

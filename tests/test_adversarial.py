@@ -595,8 +595,7 @@ def test_targets_are_measured_even_when_corrections_cut_their_orbits(family: str
     assert [v for v in run.violations if v.check in ("dropped", "unmeasured")] == []
     if family == "targets_beyond_endurance":
         # vehicles on neighbouring orbits meet (corrections), and each goes round back onto its own
-        # orbit (CorrectionParams.rejoin_along_orbit; an orbit keeps right of way over a vehicle not
-        # orbiting): no orbit is cut
+        # orbit (CorrectionParams.rejoin_along_orbit): no orbit is cut
         assert run.counts.get("correction_started", 0) >= 1
         assert run.counts.get("orbit_skipped", 0) == 0
     else:

@@ -1,11 +1,11 @@
-"""A vehicle on a key target's survey orbit: right of way, and a re-join along the orbit it flies.
+"""A vehicle on a key target's survey orbit that gives way to a neighbour re-joins along that orbit.
 
 Clustered key targets put long survey orbits next to each other and across neighbours' mapping lines.
-A vehicle that leaves its orbit for a neighbour and re-joins past it has cut the measurement (the
-target is flown again, then released after ``max_orbit_reflies``), so the orbit keeps right of way over
-a vehicle that is not orbiting (``companion.rhc.gives_way``), and a conflict on the orbit being flown
-(another orbit's vehicle, who stands on by id) is gone round back onto the same orbit, moved back by
-whole laps so the survey left is not cut (``companion.correction.orbit_rejoin_candidates``).
+A vehicle that leaves its orbit for a neighbour (who stands on by id) and re-joins past it has cut the
+measurement (the target is flown again, then released after ``max_orbit_reflies``), so the correction
+goes round back onto the same orbit, at a point moved back by whole laps into its first lap, with one
+lap more on the orbit: the whole survey is flown again from there, unbroken
+(``companion.correction.orbit_rejoin_candidates``, ``with_orbit_lap``).
 """
 
 from __future__ import annotations
@@ -22,38 +22,15 @@ from common.plan import Progress, VehiclePlan, insert_point_task
 from companion.correction import (
     CorrectionParams,
     Corrector,
-    neighbour_tracks,
     orbit_lap_m,
     orbit_rejoin_candidates,
-    orbiting_ids,
     with_orbit_lap,
 )
-from companion.rhc import gives_way
 
 
-def _state(vid: str, t: float, pos: tuple[float, float, float], vel: tuple[float, float, float],
-           orbiting: bool | None = None) -> VehicleState:
-    return VehicleState(vid, 1, t, t, pos, vel, math.atan2(vel[1], vel[0]), 0.0, safety_radius_m=60.0,
-                        orbiting=orbiting)
-
-
-def test_a_vehicle_on_a_survey_orbit_stands_on_against_one_that_is_not() -> None:
-    assert gives_way("U3", "U1") and not gives_way("U1", "U3")  # the id rule
-    assert not gives_way("U3", "U1", {"U3"}) and gives_way("U1", "U3", {"U3"})  # U3 orbits
-    assert gives_way("U3", "U1", {"U1", "U3"})  # both orbit: the id rule again
-    # the split of the neighbours follows what their state reports say
-    states = {"U1": _state("U1", 9.0, (0.0, 0.0, 100.0), (10.0, 0.0, 0.0), orbiting=True),
-              "U2": _state("U2", 9.0, (500.0, 0.0, 100.0), (10.0, 0.0, 0.0))}
-    p = CorrectionParams()
-    heard = orbiting_ids("U3", None, 10.0, states, p)  # U3 itself is not orbiting
-    nbs = neighbour_tracks("U3", 10.0, states, {}, 60.0, p, orbiting=heard)
-    assert {nb.id for nb in nbs.give_way} == {"U1", "U2"}
-    own = orbiting_ids("U3", 5.0, 10.0, states, p)  # on its orbit for 5 s
-    nbs = neighbour_tracks("U3", 10.0, states, {}, 60.0, p, orbiting=own)
-    assert {nb.id for nb in nbs.give_way} == {"U1"} and {nb.id for nb in nbs.stand_on} == {"U2"}
-    # it claims its right of way only once its neighbours have heard it orbiting; never without the rule
-    assert "U3" not in orbiting_ids("U3", 9.5, 10.0, states, p)
-    assert orbiting_ids("U3", 5.0, 10.0, states, CorrectionParams(orbit_right_of_way=False)) == frozenset()
+def _state(vid: str, t: float, pos: tuple[float, float, float],
+           vel: tuple[float, float, float]) -> VehicleState:
+    return VehicleState(vid, 1, t, t, pos, vel, math.atan2(vel[1], vel[0]), 0.0, safety_radius_m=60.0)
 
 
 def orbit_plan() -> tuple[VehiclePlan, str]:
@@ -89,7 +66,7 @@ def test_the_lap_of_an_orbit_is_its_circle_and_an_orbit_re_joined_carries_the_wh
 
 
 def test_a_neighbour_across_the_orbit_being_flown_is_gone_round_back_onto_the_same_orbit() -> None:
-    """U2 (gives way to U1 by id: both orbit) meets U1 crossing its circle 15 s ahead. The correction
+    """U2 (gives way to U1 by id) meets U1 crossing its circle 15 s ahead. The correction
     goes round and re-joins the same orbit, with the whole survey ahead again (a survey is flown
     without a break); re-joined
     past the orbit (``rejoin_along_orbit=False``) the orbit is left behind, cut."""
@@ -104,7 +81,7 @@ def test_a_neighbour_across_the_orbit_being_flown_is_gone_round_back_onto_the_sa
     cross = here[1, :3]
     vel = np.array([-20.0 * math.sin(here[1, 3]), 20.0 * math.cos(here[1, 3]), 0.0])  # across the circle
     start = cross - 15.0 * vel
-    states = {"U1": _state("U1", 100.0, tuple(start), tuple(vel), orbiting=True)}
+    states = {"U1": _state("U1", 100.0, tuple(start), tuple(vel))}
 
     def corrected(params: CorrectionParams) -> tuple[VehiclePlan, Progress]:
         corr = Corrector(v, params)
