@@ -118,6 +118,7 @@ correction:
   free_end_heading: true
   hold_fallback: true
   departure_check_s: 30.0
+  rejoin_along_orbit: true
 rhc:
   horizon_steps: 3
   dt_s: 1.5
