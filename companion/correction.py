@@ -34,7 +34,8 @@ Two vehicles on a collision course: the one with the higher id gives way
 (:func:`companion.rhc.gives_way`). The vehicle that stands on ignores the conflict in its plan check
 unless it is within ``stand_on_react_s`` (a give-way vehicle that failed to clear), and its
 optimiser only keeps the hard separation (no repulsion), so the two never mirror each other's
-swerves.
+swerves. A give-way vehicle on a key target's survey orbit goes round and re-joins the same orbit
+(:func:`orbit_rejoin_candidates`), so the survey is flown whole.
 
 No safe sequence at all (e.g. obstacles that leave no gap): the optimiser's sequences stay safe by
 construction (they always keep an escape circle), so the vehicle holds off, circling short of the
@@ -140,6 +141,11 @@ class CorrectionParams:
     # a take-off from the ground (a relaunch) waits while a neighbour's predicted track comes within the
     # separation of this much of the departure: on the ground the vehicle cannot give way
     departure_check_s: float = 30.0
+    # a neighbour's conflict on the survey orbit being flown re-joins along that orbit
+    # (orbit_rejoin_candidates), the whole survey flown again from there; False: past the orbit (it is
+    # flown again later, companion.trajectory.refly). An obstacle on it (one sensed late: safe orbits
+    # keep clear of those known) is still left past the orbit, for a safe orbit laid again
+    rejoin_along_orbit: bool = True
 
     def __post_init__(self) -> None:
         if self.max_horizon_steps < self.rhc.horizon_steps:
@@ -203,6 +209,17 @@ def neighbour_tracks(
                                                      params.neighbour_horizon_s, sep)
         (give if gives_way(own_id, vid) else stand).append(track)
     return Neighbours(tuple(give), tuple(stand))
+
+
+def survey_orbit(plan: VehiclePlan, progress: Progress, optional: Collection[str] = ()) -> str | None:
+    """The key target whose survey orbit the line at ``progress`` is (a ``mapping`` line of a point
+    task not in ``optional``, e.g. not a ring survey a re-join may skip), else None."""
+    if not plan.lines:
+        return None
+    ln = plan.lines[min(progress.line_index, len(plan.lines) - 1)]
+    if ln.kind != "mapping" or ln.task not in plan.point_tasks or ln.task in optional:
+        return None
+    return ln.task
 
 
 GROUND_Z_M = 2.0
@@ -501,6 +518,63 @@ def rejoin_candidates(plan: VehiclePlan, line_index: int, unsafe_end_m: float,
             if at_start:
                 out.append(a)
             s = b
+    return out
+
+
+def orbit_lap_m(line: Line, tol_m: float = 2.0) -> float | None:
+    """The length of one lap of a circular orbit line (a sampled circle flown one lap or more), else
+    None: the circle fitted to its points, checked at a lap from its start within ``tol_m``."""
+    if line.path_m is None:
+        return None
+    pts = np.asarray(line.path_m, dtype=float)
+    n = len(pts)
+    if n < 4:
+        return None
+    xy = pts[:, :2]
+    fit = np.column_stack([2.0 * xy, np.ones(n)])  # least squares: |p|^2 = 2 p.u + (r^2 - |u|^2)
+    (ux, uy, c), *_ = np.linalg.lstsq(fit, np.sum(xy * xy, axis=1), rcond=None)
+    r2 = float(c + ux * ux + uy * uy)
+    if not r2 > 0.0:
+        return None
+    lap = 2.0 * math.pi * math.sqrt(r2)
+    acc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    if float(acc[-1]) < lap - tol_m:
+        return None
+    at = np.array([float(np.interp(lap, acc, pts[:, i])) for i in range(3)])
+    return lap if float(np.linalg.norm(at - pts[0])) <= tol_m else None
+
+
+def with_orbit_lap(plan: VehiclePlan, line_index: int) -> tuple[VehiclePlan, float] | None:
+    """``plan`` with one more lap at the end of the circular orbit at ``line_index`` (the points of
+    its last lap flown once more: it ends where and as it did), and the lap's length; None if the line
+    is no circle flown a lap or more (:func:`orbit_lap_m`)."""
+    ln = plan.lines[line_index]
+    lap = orbit_lap_m(ln)
+    if lap is None or ln.path_m is None:
+        return None
+    pts = np.asarray(ln.path_m, dtype=float)
+    acc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    again = pts[acc > float(acc[-1]) - lap + _EPS]
+    longer = replace(ln, path_m=np.vstack([pts, again]), length_m=-1.0)
+    lines = (*plan.lines[:line_index], longer, *plan.lines[line_index + 1:])
+    return replace(plan, lines=lines), lap
+
+
+def orbit_rejoin_candidates(plan: VehiclePlan, line_index: int, s_now_m: float, unsafe_end_m: float,
+                            lap_m: float, params: CorrectionParams) -> list[float]:
+    """Re-join points along the survey orbit (line ``line_index``, laps of ``lap_m``) the vehicle flies,
+    for a conflict on it: points of the circle past ``unsafe_end_m`` every ``rejoin_step_m``, up to
+    one lap on, each moved back by whole laps into the orbit's first lap. A go-round breaks the
+    measurement (a survey is flown without a break), so the orbit from the re-join point is the whole
+    survey again, flown on the same circle (the plan's orbit carries one lap more,
+    :func:`with_orbit_lap`, so from any point of its first lap at least the survey is left)."""
+    a = float(plan.cumulative_m[line_index])
+    out: list[float] = []
+    s = max(unsafe_end_m, s_now_m)
+    stop = s + lap_m
+    while s < stop - _EPS and len(out) < params.max_candidates:
+        out.append(a + math.fmod(s - a, lap_m))
+        s += params.rejoin_step_m
     return out
 
 
@@ -930,9 +1004,18 @@ class Corrector:
         p, c, plan = self.params, st.conflict_, st.plan
         st.giving_up = self.since_s is not None and st.now - self.since_s >= p.give_up_after_s
         hold = not c.obstacle and c.line > st.progress.line_index
-        cands = give_up_candidates(plan, c.line) if st.giving_up else rejoin_candidates(
-            plan, c.line, c.unsafe_end_m(p.sample_step_m), p, skippable=self.optional_tasks,
-            hold_for_orbit=hold)
+        on_orbit = (p.rejoin_along_orbit and not c.obstacle and c.line == st.progress.line_index
+                    and survey_orbit(plan, st.progress, self.optional_tasks) is not None)
+        longer = with_orbit_lap(plan, c.line) if on_orbit and not st.giving_up else None
+        if st.giving_up:
+            cands = give_up_candidates(plan, c.line)
+        elif longer is not None:
+            st.plan, lap = longer  # the same up to the orbit's end: distances and progress hold
+            cands = orbit_rejoin_candidates(st.plan, c.line, st.s_now, c.unsafe_end_m(p.sample_step_m),
+                                            lap, p)
+        else:
+            cands = rejoin_candidates(plan, c.line, c.unsafe_end_m(p.sample_step_m), p,
+                                      skippable=self.optional_tasks, hold_for_orbit=hold)
         st.rejoins = cands or [plan.length_m]
         return None
 
@@ -1681,6 +1764,11 @@ class Corrector:
     def _assemble(self, plan: VehiclePlan, progress: Progress, state: FloatArray,
                   cand: Candidate) -> tuple[VehiclePlan, Progress]:
         head, head_p = _head(plan, progress, state)
+        stub = head[-1]
+        if (stub.kind == "mapping" and stub.task in plan.point_tasks
+                and any(ln.task == stub.task and ln.kind != "navigation" for ln in cand.lines)):
+            # a re-join along the orbit being flown: the part flown leads to it (one orbit line)
+            head[-1] = replace(stub, kind="navigation")
         lines = [*head, *cand.lines]
         pitches = [*head_p, *cand.pitches]
         new = replace(plan, lines=tuple(lines), start_pitch_rad=tuple(pitches))
