@@ -19,7 +19,8 @@ and started again 60 s later from its state journal). :func:`judge_case` checks,
 - ``conflicts``: the report's conflicts (a key target measured by two, an area mapped twice) are 0;
 - ``mapped_twice``: no area whose vehicles' swaths overlap by ``mapped_by_fraction`` or more;
 - ``refly``: on restart, the restarted vehicle maps again at most ``REFLY_TOLERANCE`` of an area it had
-  already mapped before it was stopped.
+  already mapped before it was stopped (:func:`refly_share`: the side-lap of a line flown after the stop
+  beside one flown before it is not a re-fly).
 
 Pure computation on top of the in-process simulator; the CLI writes JSON and prints a table.
 """
@@ -38,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from common.adversarial import adversarial_scenario
+from common.coverage import coverage_grid, default_resolution_m, paint_swath
 from common.errors import ComapError
 from common.generate import random_scenario
 from common.plan import Plan
@@ -56,6 +58,9 @@ every area to 0.95)."""
 REFLY_TOLERANCE = 0.05
 """A restarted vehicle may map again this share of an area it had mapped before it was stopped (the
 overlap of a turn back onto the line it was on)."""
+REFLY_CORE = 0.9
+""":func:`refly_share` takes each swath as this share of the strip between neighbouring lines (room for
+the few metres a vehicle strays from its line)."""
 RESTART_AFTER_S = 60.0
 FRACTIONS = (0.25, 1.0 / 3.0, 0.5)
 FAMILIES = ("mixed", "radio_islands", "target_one_far_airframe", "obstacle_across_lines",
@@ -104,25 +109,42 @@ def fault_times(plan: Plan, vehicle: str, fractions: Iterable[float]) -> list[fl
     return [float(round(f * flight)) for f in fractions if flight > 0.0]
 
 
+def refly_share(polygon_m: Any, before: Sequence[Any], after: Sequence[Any], swath_width_m: float,
+                overlap: float, mask: Sequence[Any] | None = None) -> float:
+    """The share of the polygon mapped both along the tracks ``before`` and along ``after``, each swath
+    taken as the strip it alone is meant to map: ``REFLY_CORE`` of the line spacing
+    (``(1 - overlap)`` swaths). Lines of one area side by side, one flown before and its neighbour
+    after, overlap by the area's side-lap by design and share none of their strips; a line flown again
+    shares its whole strip (counted as ``1 / REFLY_CORE`` of it, its share of the area)."""
+    core_m = REFLY_CORE * max(1.0 - float(overlap), 0.05) * float(swath_width_m)
+    res = default_resolution_m(polygon_m, swath_width_m)
+    b, a = coverage_grid(polygon_m, res, mask=mask), coverage_grid(polygon_m, res, mask=mask)
+    if not b.mappable.any() or not before or not after:
+        return 0.0
+    paint_swath(b, list(before), core_m)
+    paint_swath(a, list(after), core_m)
+    both = int((b.covered & a.covered & b.mappable).sum())
+    return min(1.0, both / (REFLY_CORE * int(b.mappable.sum())))
+
+
 def _refly(res: Any, vehicle: str, at_s: float, params: ReportParams) -> float:
-    """The largest share of an area ``vehicle`` mapped both before ``at_s`` and after it."""
+    """The largest share of an area ``vehicle`` mapped both before ``at_s`` and after it
+    (:func:`refly_share`)."""
     ids = list(res.log.vehicle_ids)
     i = ids.index(vehicle)
     row = int(round(at_s / res.params.dt_s))
     before, after = _Measure(res), _Measure(res)
     before.flying[row + 1:, i] = False
     after.flying[:row + 1, i] = False
-    whole = _Measure(res)
+    v = res.scenario.vehicles[i]
     worst = 0.0
     for area in res.scenario.areas:
-        if not area.mappable_by(res.scenario.vehicles[i]):
+        if not area.mappable_by(v):
             continue
-        b = before.coverage(area, [i], params, mapping_only=True)
-        a = after.coverage(area, [i], params, mapping_only=True)
-        if b <= 0.0 or a <= 0.0:
-            continue
-        u = whole.coverage(area, [i], params, mapping_only=True)
-        worst = max(worst, b + a - u)
+        tb = before.tracks(area, i, before.sensor_on(area, i, params, mapping_only=True))
+        ta = after.tracks(area, i, after.sensor_on(area, i, params, mapping_only=True))
+        worst = max(worst, refly_share(area.polygon_m, tb, ta, v.swath_width_m, area.overlap,
+                                       mask=before.mask(area)))
     return worst
 
 

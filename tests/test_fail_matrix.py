@@ -11,8 +11,10 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+import numpy as np
 import pytest
 
+from common.coverage import coverage_raster
 from common.messages import TaskInfo, TaskRecord
 from common.scenario import builtin_scenario
 from common.types import Scenario
@@ -22,6 +24,7 @@ from experiments.fail_matrix import (
     fault_times,
     judge_case,
     matrix_scenarios,
+    refly_share,
     run_case,
     scenario_cases,
 )
@@ -80,6 +83,24 @@ def test_a_take_over_counts_only_when_another_vehicle_made_it_for_that_member() 
         == float("-inf")  # a key target is not a take-over of areas
 
 
+def test_a_line_flown_again_after_a_restart_is_a_refly_and_its_neighbour_is_not() -> None:
+    # a 400 m square mapped in five lines 80 m apart (swath 100 m, side-lap 0.2): the vehicle stopped
+    # after the first two lines
+    square = ((0.0, 0.0), (400.0, 0.0), (400.0, 400.0), (0.0, 400.0))
+    lines = [np.array([[0.0, y], [400.0, y]]) for y in (40.0, 120.0, 200.0, 280.0, 360.0)]
+    before, rest = lines[:2], lines[2:]
+    # going on with the third line: the swaths side by side overlap by design (a plain intersection of
+    # the swaths reads that as a re-fly), no ground is mapped again
+    both = coverage_raster(square, before, 100.0)
+    after = coverage_raster(square, rest, 100.0)
+    assert (both.covered & after.covered & both.mappable).sum() / both.mappable.sum() > REFLY_TOLERANCE
+    assert refly_share(square, before, rest, 100.0, 0.2) == 0.0
+    # starting again from the second line: one line of five, a fifth of the square, mapped again
+    assert refly_share(square, before, lines[1:], 100.0, 0.2) == pytest.approx(0.2, abs=0.02)
+    # from the first: two lines
+    assert refly_share(square, before, lines, 100.0, 0.2) == pytest.approx(0.4, abs=0.03)
+
+
 # ---- a fast subset of the matrix ------------------------------------------------------------------
 
 
@@ -112,8 +133,9 @@ def test_losing_u3_early_leaves_d6_measured_and_no_area_mapped_twice(
 @pytest.mark.timeout(900)  # a corrected built-in run: ~25 s of CPU, minutes on a loaded machine
 @pytest.mark.parametrize("vehicle", [
     "U2",
-    # restarted at 512 s, U1 maps 8.5 % of an area again (docs/EXPERIMENTS.md "Losing a member")
-    pytest.param("U1", marks=pytest.mark.xfail(strict=True, reason="known: a re-fly after U1's restart")),
+    # stopped at 513 s on A12's second line, U1 goes on with the lines beside it (their side-lap with
+    # the lines flown before is no re-fly)
+    "U1",
 ])
 def test_a_restart_a_third_in_rejoins_without_reflying(builtin: tuple[Scenario, Any, dict[str, Any]],
                                                        vehicle: str) -> None:
