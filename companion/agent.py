@@ -780,8 +780,9 @@ class Agent:
     @property
     def listening_until_s(self) -> float:
         """Fleet time until which this vehicle should keep listening (and stepping) for a silent member
-        whose last plan ends within its radio reach (home, near this one's): once that plan is over and
-        it is still silent there, it is found lost (``_check_lost``) and what it left is taken over;
+        whose last plan ends within its radio reach (home, near this one's; a copy it sent a newer plan
+        since from when it is due home, ``members.home_after``): once that plan is over and it is still
+        silent there, it is found lost (``_check_lost``) and what it left is taken over;
         and, with a member lost, until what it left has been offered again once this vehicle has
         finished. ``-inf``: none. The simulator runs on until then after every vehicle is home."""
         after = self.params.lost_after_s
@@ -792,11 +793,16 @@ class Agent:
             if pid in self.lost_peers or self._now - self._heard_any.get(pid, -math.inf) <= after:
                 continue
             track = self._track_of(pid)
-            if track is None:
+            home = None if track is not None else members.home_after(self, pid)
+            if track is not None:
+                end_m, end_s = track[1][-1], float(track[0][-1]) + after
+            elif home is not None:  # a copy it sent a newer plan since: its home, from when it is due
+                end_m, end_s = home[1], home[0]
+            else:
                 continue
             reach = min(self.vehicle.comm_range_m, peer.vehicle.comm_range_m)
-            if math.dist(track[1][-1][:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
-                until = max(until, float(track[0][-1]) + 2.0 * after + self.params.lost_evidence_s)
+            if math.dist(end_m[:2], self._own.position_m[:2]) <= LOST_REACH_FRAC * reach:
+                until = max(until, end_s + after + self.params.lost_evidence_s)
         if self.lost_peers and not self._retook_finished:
             # what a lost member left is offered again once this vehicle has finished (it bids as if
             # sent out again then; flying its own plan it may have been unable)

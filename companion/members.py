@@ -43,7 +43,10 @@ def where(agent: Agent, pid: str) -> tuple[Sequence[float], float] | None:
         return [float(np.interp(agent._now, track[0], track[1][:, k])) for k in range(3)], 0.0
     ps = agent.neighbour_plans.get(pid)
     st = agent.neighbours.get(pid)
-    if st is None or (ps is not None and ps.legs):
+    if ps is not None and ps.legs:
+        home = home_after(agent, pid)
+        return (home[1], 0.0) if home is not None and agent._now >= home[0] else None
+    if st is None:
         return None
     if st.airborne is False:
         return st.position_m, 0.0
@@ -63,6 +66,21 @@ def track_of(agent: Agent, pid: str) -> tuple[NDArray[np.float64], NDArray[np.fl
         return None  # heard (by anyone) since it sent a newer plan this vehicle does not have
     ts = np.array([leg.t_s for leg in ps.legs], dtype=float)
     return ts, np.array([leg.position_m for leg in ps.legs], dtype=float).reshape(-1, 3)
+
+
+def home_after(agent: Agent, pid: str) -> tuple[float, Sequence[float]] | None:
+    """Where ``pid``'s plan copy ends (home) and from when it should be there, for a copy it has sent
+    a newer plan since (:func:`track_of` is None) that the market does not show changed
+    (:func:`plan_stale`): the newer plan flies the same tasks, so where it is in flight is not known,
+    but it ends at the same home. It is there by the copy's end time plus how much later than the copy
+    the newer plans can be: the time from the copy to the latest anyone heard ``pid`` (each plan at
+    most as late as its age) and ``lost_after_s`` after that (the lateness window of :func:`expected`).
+    None without such a copy."""
+    ps = agent.neighbour_plans.get(pid)
+    if ps is None or not ps.legs or agent._plan_stale(pid, ps):
+        return None
+    late = max(agent._heard_any.get(pid, -math.inf) - ps.sent_s, 0.0) + (agent.params.lost_after_s or 0.0)
+    return float(ps.legs[-1].t_s) + late, ps.legs[-1].position_m
 
 
 def plan_stale(agent: Agent, pid: str, ps: PlanSummary) -> bool:
