@@ -172,3 +172,45 @@ def test_a_relaunch_for_a_lost_members_area_waits_on_the_ground_while_a_neighbou
     assert not any(k == "relaunched" for k, _, _ in held) and agent.finished and "A1" not in agent.plan.tasks
     went = run(120.0, 5, hy + 3000.0, [])  # U5 has moved on, 3 km away
     assert ("relaunched", "A1", "area") in went and not agent.finished and "A1" in agent.plan.tasks
+
+
+# ---- a member whose every plan copy here is superseded ------------------------------------------------
+
+
+def _due_home(home_x_m: float) -> list[tuple[float, str]]:
+    """U2 waits at (0, 0); U1, home at ``home_x_m``, sent its plan at 100 s (out to x = 3000 m and home
+    by 400 s), heard by U2 then; U3 says every second that it heard U1 at 150 s (so U1 has sent a newer
+    plan U2 lacks: U2's copy says nothing of where U1 flies); then nobody hears U1. The (time, peer) of
+    each ``member_lost`` until 700 s."""
+    u1 = make_vehicle("U1", (home_x_m, 0.0, 100.0), comm_range_m=REACH_M)
+    u2 = make_vehicle("U2", (0.0, 0.0, 100.0), comm_range_m=REACH_M)
+    u3 = make_vehicle("U3", (5000.0, 0.0, 100.0), comm_range_m=REACH_M)
+    p1 = build_vehicle_plan(u1, [strip("A1", 1500.0, 3000.0, 0.0)])
+    p2 = build_vehicle_plan(u2, [strip("A2", 100.0, 900.0, 300.0)])
+    p3 = build_vehicle_plan(u3, [strip("A3", 5100.0, 5900.0, 0.0)])
+    agent = Agent(u2, p2)
+    agent.know_fleet([Peer(u1, p1), Peer(u2, p2), Peer(u3, p3)])
+    legs = (PlanLeg((1500.0, 0.0, 100.0), 100.0, "mapping", "A1"), PlanLeg((3000.0, 0.0, 100.0), 200.0,
+            "navigation", None), PlanLeg((home_x_m, 0.0, 100.0), 400.0, "navigation", None))
+    u1_plan = PlanSummary("U1", 1, 100.0, 0, ("A1",), legs, 300.0, 100.0)
+    u3_legs = (PlanLeg((5000.0, 0.0, 100.0), 100.0, "navigation", None),
+               PlanLeg((5000.0, 0.0, 100.0), 900.0, "navigation", None))
+    lost: list[tuple[float, str]] = []
+    for k in range(100, 701):
+        t = float(k)
+        u3_plan = PlanSummary("U3", k, t, 0, ("A3",), u3_legs, 800.0, t - 100.0,
+                              heard=("U1",), heard_s=(150.0,))
+        inbox: list[Msg] = [u3_plan, u1_plan] if k == 100 else [u3_plan]
+        agent.step(t, Observations(OwnState(t, (0.0, 0.0, 100.0), 0.0, 0.0, SPEED)), inbox)
+        lost += [(t, e.id) for e in agent.pop_events() if e.kind == "member_lost"]
+    return lost
+
+
+def test_a_member_silent_at_its_home_within_reach_after_its_plan_is_due_is_lost() -> None:
+    # due home by the copy's end (400 s) + the 50 s it may be late since (heard at 150 s) + lost_after_s
+    # (60 s): silent there, within reach, for lost_evidence_s (15 s) more, it is lost
+    lost = _due_home(300.0)
+    assert [p for _, p in lost] == ["U1"]
+    assert lost[0][0] >= 400.0 + 50.0 + 60.0 + 15.0
+    # its home out of U2's reach: its silence proves nothing
+    assert _due_home(1500.0) == []
