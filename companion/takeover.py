@@ -280,7 +280,7 @@ def cut_area(agent: Agent, aid: str) -> bool:
     if start > i1 or i1 + 1 >= len(agent.plan.lines):
         return False
     out = agent.plan.lines[i1 + 1]
-    if out.kind != "navigation":
+    if out.kind != "navigation" or holds_point_task(agent.plan, start, i1 + 1):
         return False
     prev = agent.plan.lines[start - 1]
     q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
@@ -292,6 +292,12 @@ def cut_area(agent: Agent, aid: str) -> bool:
     agent._set_plan(VehiclePlan(agent.plan.vehicle_id, lines, agent.plan.speed_m_s, agent.plan.point_tasks,
                                pitch))
     return True
+
+
+def holds_point_task(plan: VehiclePlan, start: int, stop: int) -> bool:
+    """Some line of ``plan.lines[start:stop]`` is a key target's (a point task inserted between an
+    area's lines): splicing that stretch out would drop the target's orbit, so it is not cut."""
+    return any(ln.task in plan.point_tasks for ln in plan.lines[start:stop])
 
 
 def trim_area(
@@ -307,7 +313,8 @@ def trim_area(
     i0, i1 = span
     k = agent.plan.normalise(agent._progress).line_index
     start = max(i0, k + 1)
-    if start > i1 or i1 + 1 >= len(agent.plan.lines) or agent.plan.lines[i1 + 1].kind != "navigation":
+    if start > i1 or i1 + 1 >= len(agent.plan.lines) or agent.plan.lines[i1 + 1].kind != "navigation" \
+            or holds_point_task(agent.plan, start, i1 + 1):
         return False
     flown = [(ln.start_m[0], ln.start_m[1], ln.end_m[0], ln.end_m[1])
              for ln in agent.plan.lines[i0:start] if ln.kind == "mapping"]
