@@ -241,10 +241,12 @@ class Agent:
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
         self._retook_finished = False  # they were offered again once this vehicle had finished
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
-        # entered area take-over -> (its member, found lost at, heard again at): trimmed by its plan
+        # entered area take-over -> (its member, found lost at, heard again or locked at, the earlier):
+        # given back or trimmed by the member's first plan since
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
         self._home_now = False  # nothing but the way home is left ahead (trim_area): fly home from here
         self._area_locked: set[str] = set()
+        self._locked_s: dict[str, float] = {}  # area task -> when this vehicle locked it (this run)
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
         self._relocate_all = False  # restored from a journal: find the vehicle anywhere ahead first
         self._restored = False  # started from a journal: what others took meanwhile stays theirs

@@ -224,12 +224,17 @@ def check_lost(agent: Agent) -> None:
             del agent._trim_pending[aid]
         elif fresh is not None and fresh.sent_s > lost_s:  # its first plan since it was found lost
             del agent._trim_pending[aid]
-            if aid in fresh.tasks:
+            unflown = aid not in agent._area_locked  # a take-over is locked at its first mapping line
+            if aid in fresh.tasks and unflown:  # the member flies it (its plan is the newer word)
+                if agent.auction.give_up(aid, agent._now):
+                    agent._remove_area(aid)
+                    agent._log("given_back", aid, to=pid)
+            elif aid in fresh.tasks:
                 band = unfinished_area_lines(peer.preplan, fresh, agent.areas).get(aid, ())
                 agent._trim_area(aid, band, peer.vehicle.swath_width_m)
             elif aid in (fresh.mapped or ()):  # it says it mapped all of it: the task is done
                 agent._trim_area(aid, (), peer.vehicle.swath_width_m, done=True)
-            elif fresh.sent_s <= back_s:  # sent before it could hear this one's lock: it flew it all
+            elif not unflown and fresh.sent_s <= back_s:  # sent before this one locked it (no yield to it): it flew it all
                 agent._trim_area(aid, (), peer.vehicle.swath_width_m)
     if changed:
         waits: dict[str, float] = {}

@@ -14,7 +14,7 @@ import numpy as np
 from common.dubins import dubins2d_length_batch
 from common.lines import Line
 from common.messages import TaskInfo
-from common.plan import VehiclePlan, navigation_line
+from common.plan import Progress, VehiclePlan, navigation_line
 from common.valuation import Bid, make_bid, unable
 from companion.faults import num
 from companion.ledger import areas_ahead
@@ -56,18 +56,26 @@ def taken_over_at_s(agent: Agent, pid: str) -> float:
 
 def give_areas_back(agent: Agent, pid: str, lost_since: float | None = None) -> None:
     """``pid`` is heard again, or is not lost to this vehicle: the areas taken over from it that this
-    vehicle holds and has not entered go back to it (their chains abandoned, their lines out of the
-    plan): it still flies them, or has. One entered is trimmed to what ``pid``'s first plan since
-    it was found lost (``lost_since``) leaves (``_trim_area``)."""
-    for aid in sorted((agent._area_locked & set(agent._area_held)) - agent._completed):
-        if lost_since is not None and agent._taken_from(aid) == pid and aid not in agent.preplan.tasks:
-            agent._trim_pending[aid] = (pid, lost_since, agent._now)
-    for aid in sorted(set(agent._area_held) - agent._area_locked - agent._completed):
-        if agent._taken_from(aid) != pid or aid in agent.released or aid in agent.preplan.tasks:
+    vehicle holds and has flown no line of (a take-over is locked at its first mapping line) go back
+    to it (their chains abandoned, their lines out of the plan, the way in left where the vehicle is)
+    if its plan, heard within ``lost_after_s``, still has them ahead: it flies them. Its plan is the
+    newer word: the take-over was laid from an older copy of it. Otherwise each waits for ``pid``'s
+    first plan since it was found lost (``lost_since``): back if that plan has it ahead, done if it
+    lists it mapped (``PlanSummary.mapped``), else this vehicle flies it. One locked (a line flown) is
+    trimmed to what that plan leaves (``_trim_area``)."""
+    after = agent.params.lost_after_s or math.inf
+    ps = agent.neighbour_plans.get(pid)
+    ahead = set(ps.tasks) if ps is not None and agent._now - ps.sent_s < after else set()
+    for aid in sorted(set(agent._area_held) - agent._completed):
+        if agent._taken_from(aid) != pid or aid in agent.preplan.tasks:
             continue
-        if agent.auction.give_up(aid, agent._now):
-            agent._remove_area(aid)
-            agent._log("given_back", aid, to=pid)
+        if aid not in agent._area_locked and aid not in agent.released and aid in ahead:
+            if agent.auction.give_up(aid, agent._now):
+                agent._remove_area(aid)
+                agent._log("given_back", aid, to=pid)
+        elif lost_since is not None:
+            # a plan of pid's sent before this vehicle locked the area cannot be a yield to that lock
+            agent._trim_pending[aid] = (pid, lost_since, min(agent._now, agent._locked_s.get(aid, agent._now)))
 
 
 def give_back_to_flying_origins(agent: Agent) -> None:
@@ -270,27 +278,36 @@ def area_span(agent: Agent, aid: str) -> tuple[int, int] | None:
 
 def cut_area(agent: Agent, aid: str) -> bool:
     """Take the lines of area ``aid`` not yet entered out of the plan, one navigation leg joining
-    what was before them to the end of the leg after them. False if nothing could be cut."""
+    what was before them to the end of the leg after them. A vehicle on its way into the area (the
+    area's first line, a navigation leg) leaves that way where it is: the leg starts from there. False
+    if nothing could be cut."""
     span = agent._area_span(aid)
     if span is None:
         return False
     i0, i1 = span
-    k = agent.plan.normalise(agent._progress).line_index
-    start = max(i0, k + 1)
+    p = agent.plan.normalise(agent._progress)
+    k = p.line_index
+    on_way_in = k == i0 and agent.plan.lines[i0].kind == "navigation"
+    start = i0 if on_way_in else max(i0, k + 1)
     if start > i1 or i1 + 1 >= len(agent.plan.lines):
         return False
     out = agent.plan.lines[i1 + 1]
     if out.kind != "navigation" or holds_point_task(agent.plan, start, i1 + 1):
         return False
-    prev = agent.plan.lines[start - 1]
-    q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
+    if on_way_in:
+        q0: tuple[float, ...] = tuple(agent.plan.position_at(p))
+    else:
+        prev = agent.plan.lines[start - 1]
+        q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
     leg = navigation_line(q0, (*out.end_m, out.end_heading_rad, 0.0), agent.vehicle, out.task,
                           agent.params.step_m)
     lines = (*agent.plan.lines[:start], leg, *agent.plan.lines[i1 + 2:])
     sp = agent.plan.start_pitch_rad
-    pitch = (*sp[:start], 0.0, *sp[i1 + 2:])
+    pitch = (*sp[:start], q0[4] if on_way_in else 0.0, *sp[i1 + 2:])
     agent._set_plan(VehiclePlan(agent.plan.vehicle_id, lines, agent.plan.speed_m_s, agent.plan.point_tasks,
                                pitch))
+    if on_way_in:
+        agent._progress = Progress(start, 0.0)  # the new leg starts where the vehicle is
     return True
 
 
@@ -382,18 +399,26 @@ def yield_areas(agent: Agent) -> None:
 
 
 def execute_areas(agent: Agent) -> None:
-    """An area task is locked once its way in is entered and complete once its lines are flown."""
+    """An area task is locked once its way in is entered and complete once its lines are flown. A
+    take-over (made on a "lost" verdict) is locked only once its first mapping line is entered: until
+    then it goes back to its member if that member is heard again (:func:`give_areas_back`,
+    :func:`give_back_to_flying_origins`), and the member, seeing no lock, flies it itself."""
     k = agent.plan.normalise(agent._progress).line_index
     for aid in sorted(set(agent._area_held) - agent._completed):
         span = agent._area_span(aid)
         if span is None:
             continue
-        if aid not in agent._area_locked and k >= span[0]:
+        lock_at = span[0]
+        if agent._taken_from(aid) is not None:
+            lock_at = next((i for i in range(span[0], span[1] + 1)
+                            if agent.plan.lines[i].kind == "mapping"), span[0])
+        if aid not in agent._area_locked and k >= lock_at:
             if not agent.auction.lock(aid, agent._now):
                 agent._log("lock_failed", aid, holder=agent.auction.holder(aid))
                 agent._remove_area(aid)
                 continue
             agent._area_locked.add(aid)
+            agent._locked_s[aid] = agent._now
             agent._urgent = True
             agent._log("locked", aid, task_kind="area")
         if aid in agent._area_locked and k > span[1]:

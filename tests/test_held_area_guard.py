@@ -3,9 +3,9 @@ takes out all the lines of an area task this vehicle holds, with no step saying 
 never leaves it to be closed with nothing flown; its lines are laid again.
 
 The live case (soak mixed 26/28, thin_tiny_areas 30 at seed 0): U1 took over U4's area A1 while U4 was
-thought lost, entered it, and heard U4 again in the very step U4 heard U1's lock. U4 yields A1 to U1
-and cuts its lines; U4's first plan since then has no A1 in it, sent no later than U1 heard U4, which
-U1 reads as "U4 flew it all" and trims its own lines to nothing. Each left A1 to the other."""
+thought lost and heard U4 again in the very step U4 heard of U1's take-over; U4's first plan since
+then has no A1 in it (and does not list it mapped). U1 flies A1: it reads no "flew it all" into a plan
+that cannot be a yield to a lock it had not made yet. Each would otherwise leave A1 to the other."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from common.plan import build_vehicle_plan
 from common.types import Area
 from companion.agent import Agent, AgentParams
 from companion.fleet import Peer
+from companion.ledger import guard_held_areas, held_area_lines
 
 A1 = Area("A1", ((1000.0, -200.0), (1400.0, -200.0), (1400.0, 200.0), (1000.0, 200.0)), 100.0,
           frozenset({"rgb"}))
@@ -32,7 +33,8 @@ def _a1_mapped_share(track: list[tuple[float, float]], swath_m: float) -> float:
     return float(np.mean(d <= 0.5 * swath_m))
 
 
-def test_an_area_trimmed_to_nothing_on_a_rejoin_race_is_still_flown() -> None:
+def _taker() -> tuple[Agent, Follower, list[tuple[str, str]], list[tuple[float, float]]]:
+    """U1, flying A3, finds U4 lost (its liveliness gone, silent) and takes over A1 from U4's pre-plan."""
     u1 = make_vehicle("U1", (0.0, 0.0, 100.0))
     u4 = make_vehicle("U4", (3000.0, 600.0, 100.0))
     p1 = build_vehicle_plan(u1, [strip("A3", 200.0, 1800.0, -600.0)])
@@ -41,13 +43,16 @@ def test_an_area_trimmed_to_nothing_on_a_rejoin_race_is_still_flown() -> None:
     agent.know_fleet([Peer(u1, p1), Peer(u4, p4)])
     agent.know_areas([A1])
     agent.peer_gone("U4")  # U4 lost to U1 once silent: U1 takes A1 over (U4 never sent a plan)
-    fly = Follower(u1)
-    track: list[tuple[float, float]] = []
-    kinds: list[tuple[str, str]] = []
+    return agent, Follower(u1), [], []
+
+
+def test_a_taker_whose_member_is_heard_with_the_area_gone_from_its_plan_still_flies_it() -> None:
+    agent, fly, kinds, track = _taker()
     t, seq, back_s = 0.0, 0, None
     while not agent.finished and t < 2500.0:
         inbox: list[object] = []
-        if back_s is None and ("locked", "A1") in kinds:
+        span = agent._area_span("A1")
+        if back_s is None and span is not None and agent.progress.line_index >= span[0]:
             back_s = t  # U1 is on its way into A1: U4 is heard again, its plan has A1 no longer
             agent.peer_gone("U4", False)
         if back_s is not None or t == 0.0:  # heard at the start, then silent until back_s
@@ -63,7 +68,27 @@ def test_an_area_trimmed_to_nothing_on_a_rejoin_race_is_still_flown() -> None:
         track.append((float(fly.pos[0]), float(fly.pos[1])))
         t += 1.0
     assert back_s is not None, "U1 never entered the area it took over"
-    assert ("member_rejoined", "U4") in kinds and ("trimmed", "A1") in kinds  # the race happened
+    assert ("member_rejoined", "U4") in kinds
     assert ("mapped_area", "A1") in kinds
-    assert _a1_mapped_share(track, u1.swath_width_m) >= 0.95, "A1 closed with its ground not flown"
-    assert ("lines_dropped", "A1") in kinds  # the guard said why it laid them again
+    assert _a1_mapped_share(track, agent.vehicle.swath_width_m) >= 0.95, "A1 closed with its ground not flown"
+
+
+def test_a_held_area_task_whose_lines_a_step_drops_unexplained_is_laid_again() -> None:
+    agent, fly, kinds, _ = _taker()
+    t = 0.0
+    while ("inserted", "A1") not in kinds and t < 600.0:
+        heard = [VehicleState("U4", 1, t, t, (3000.0, 600.0, 100.0), (SPEED, 0.0, 0.0), 0.0, 0.0)] if t == 0.0 else []
+        cmds, _ = agent.step(t, Observations(fly.own(t)), heard)  # type: ignore[arg-type]
+        kinds.extend((e.kind, e.id) for e in agent.pop_events())
+        fly.command(cmds)
+        fly.advance(1.0)
+        t += 1.0
+    assert ("inserted", "A1") in kinds
+    before = held_area_lines(agent)
+    assert before.get("A1", 0) > 0
+    assert agent._cut_area("A1")  # a plan change that says nothing of where A1 went
+    assert not [ln for ln in agent.plan.lines if ln.task == "A1" and ln.kind == "mapping"]
+    guard_held_areas(agent, before)
+    events = [(e.kind, e.id) for e in agent.pop_events()]
+    assert ("lines_dropped", "A1") in events and ("inserted", "A1") in events
+    assert [ln for ln in agent.plan.lines if ln.task == "A1" and ln.kind == "mapping"]
