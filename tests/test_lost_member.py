@@ -209,13 +209,17 @@ def test_a_split_longer_than_lost_after_s_leaves_no_task_twice_or_unowned(
     builtin: tuple[Scenario, Plan, dict[str, Any]],
 ) -> None:
     # 120 s apart: U1 finds U3 lost (it had not heard U3 for 50 s when the split began, so it is not
-    # seen as a split) and takes its areas over; they go back when the mesh heals
+    # seen as a split) and takes its areas over; when the mesh heals they go back, or, for one U3's
+    # plan says it mapped meanwhile (A4), are closed as mapped by U3
     sc, plan, clean = builtin
     rep = _run(sc, plan, Faults.parse(partition=["300:420:U1,U2/U3,U4"]))
     lost = {(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "member_lost"}
     assert ("U1", "U3") in lost
-    assert {e["id"] for e in rep["events"] if e["kind"] == "area_taken_over" and e["vehicle"] == "U1"} == {
-        e["id"] for e in rep["events"] if e["kind"] == "given_back" and e["vehicle"] == "U1"}
+    mine = [e for e in rep["events"] if e["vehicle"] == "U1"]
+    assert {e["id"] for e in mine if e["kind"] == "area_taken_over"} == (
+        {e["id"] for e in mine if e["kind"] == "given_back"}
+        | {e["id"] for e in mine if e["kind"] == "mapped_area" and e.get("by") == "U3"})
+    assert all(rep["areas"][e["id"]]["mapped_by"] == ["U3"] for e in mine if e["kind"] == "area_taken_over")
     assert rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
     assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
     assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
