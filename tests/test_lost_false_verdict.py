@@ -100,3 +100,56 @@ def test_a_vehicle_says_it_mapped_its_area_once_every_line_of_it_is_flown() -> N
     end_s = 900.0 / SPEED
     assert said and all(m is None for s, m in said if s < end_s - 1.0)
     assert any(m == ("A1",) for s, m in said if s > end_s + 1.0)
+
+
+def test_a_survivor_on_its_way_to_a_taken_over_area_gives_it_back_to_the_member_heard_again() -> None:
+    # U1 is heard again (its plan: A1 still ahead) while U3 flies out to A1, no line of it flown yet:
+    # U1 maps its own area; U3 drops it at once and turns home from where it is
+    agent, home = _relaunched()
+    u1_home = (-1000.0, 0.0, 100.0)
+    kinds: list[str] = []
+    pos = home
+    for k in range(1, 30):
+        t = 100.0 + k
+        inbox: list[Msg] = []
+        if t >= 110.0:
+            inbox.append(VehicleState("U1", int(t), t, t, (900.0, -110.0, 100.0), (SPEED, 0.0, 0.0), 0.0, 0.0))
+        if t == 112.0:
+            legs = tuple(PlanLeg((x, y, 100.0), t + 20.0 * i, "mapping", "A1")
+                         for i, (x, y) in enumerate([(1000.0, -110.0), (1400.0, -110.0), (1400.0, 70.0),
+                                                     (1000.0, 70.0)]))
+            inbox.append(PlanSummary("U1", 1000, t, 9, ("A1",), (*legs, PlanLeg(u1_home, t + 200.0,
+                                                                                  "navigation", None)),
+                                     200.0, t - 10.0))
+        pos = (home[0], home[1] + SPEED * k, home[2])
+        agent.step(t, Observations(OwnState(t, pos, 0.5 * 3.141592653589793, 0.0, SPEED)), inbox)
+        kinds += [f"{e.kind}:{e.id}" for e in agent.pop_events() if e.id in ("A1", "U1", "U3")]
+    assert "member_rejoined:U1" in kinds and "given_back:A1" in kinds
+    assert "locked:A1" not in kinds  # no line of A1 was flown: it was never locked
+    ahead = agent.plan.lines[agent.progress.line_index:]
+    assert not [ln for ln in ahead if ln.task == "A1"]  # nothing of A1 is flown by U3
+    assert agent.auction.holder("A1") != "U3"
+    # home from where it is: what is left is about the straight way back, not out to A1 and back
+    left_m = agent.plan.remaining_length_m(agent.progress)
+    assert left_m < 1.5 * ((pos[0] - home[0]) ** 2 + (pos[1] - home[1]) ** 2) ** 0.5 + 2000.0
+
+
+def test_a_member_keeps_its_area_while_a_survivor_that_took_it_over_has_not_started_it() -> None:
+    # U1 (back) hears that U3 holds the take-over of A1, not locked: U1 keeps its lines
+    u1 = make_vehicle("U1", (-1000.0, 0.0, 100.0))
+    u3 = make_vehicle("U3", (600.0, -2400.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    agent = Agent(u1, p1)
+    agent.know_fleet([Peer(u1, p1), Peer(u3, build_vehicle_plan(u3, []))])
+    agent.know_areas([A1])
+    info = TaskInfo("A1", (1000.0, -110.0, 100.0), frozenset({"rgb"}), 1.0, 45.0, "U3", 90.0,
+                    area_lines_m=A1_LINES, area_swath_m=180.0)
+    taken = MarketState("U3", 1, 100.0, (TaskRecord("A1", "U1", 1, 3, "U3", 500.0, "open"),), (), (info,))
+    kinds: list[str] = []
+    for k in range(10):
+        t = 100.0 + k
+        pos = (-1000.0 + SPEED * k, 0.0, 100.0)
+        agent.step(t, Observations(OwnState(t, pos, 0.0, 0.0, SPEED)), [taken] if k == 1 else [])
+        kinds += [f"{e.kind}:{e.id}" for e in agent.pop_events()]
+    assert "handed_over:A1" not in kinds
+    assert [ln for ln in agent.plan.lines if ln.task == "A1" and ln.kind == "mapping"]
