@@ -6,7 +6,7 @@ Pure functions; the agent calls them (docs/agent.md "Losing a member").
   pre-plan and its last broadcast plan (``PlanSummary``: the areas still ahead, and time-stamped points
   that include every line end still ahead). A pre-plan line whose end is not among those points was
   flown. An area whose pre-planned lines are all missing from the points (it was laid again round an
-  obstacle) is left whole.
+  obstacle) is left whole. A state heard after that plan bounds it further (:func:`flown_until_s`).
 - :func:`band_block`: the survivor's own lines for what was left: the area laid for the survivor's
   airframe at the lost vehicle's sweep angle, only the lines whose centre lies inside the strips the
   lost vehicle's remaining lines would have mapped; of the layout's entry alternatives, the one nearest
@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from common.coverage import layouts_at_angle
 from common.errors import GeometryError
 from common.lines import Line
-from common.messages import PlanSummary, TaskInfo, TaskRecord
+from common.messages import PlanSummary, TaskInfo, TaskRecord, VehicleState
 from common.plan import VehiclePlan, navigation_line
 from common.types import Area, Vehicle
 
@@ -41,11 +41,51 @@ def segments(flat: Sequence[float] | None) -> tuple[Segment, ...]:
     return tuple((v[i], v[i + 1], v[i + 2], v[i + 3]) for i in range(0, len(v) - 3, 4))
 
 
+STATE_ON_PLAN_M = 50.0  # a state this close to a point of the broadcast plan is taken to be there
+STATE_SAMPLE_S = 1.0  # the broadcast plan is searched for a state at this step
+
+
+def flown_until_s(summary: PlanSummary, state: VehicleState | None) -> float:
+    """How far along ``summary``'s timeline a later ``state`` of its sender shows it: the time of the
+    point of the plan (sampled every ``STATE_SAMPLE_S`` up to the state's time: a vehicle flies its plan
+    at the plan's speed, so it is never ahead of it) nearest the state's position, on a line of the
+    state's task, within ``STATE_ON_PLAN_M``; every line of the plan ending by then was flown.
+    ``-inf``: no state after the plan, or none that places it on the plan."""
+    if state is None or state.sent_s <= summary.sent_s or len(summary.legs) < 2:
+        return -math.inf
+    ts = np.array([leg.t_s for leg in summary.legs], dtype=float)
+    if not np.all(np.diff(ts) >= 0.0):
+        return -math.inf
+    end = min(float(state.sent_s) + STATE_SAMPLE_S, float(ts[-1]))
+    if end <= ts[0]:
+        return -math.inf
+    times = np.arange(ts[0], end + 1e-9, STATE_SAMPLE_S)
+    pos = np.array([leg.position_m for leg in summary.legs], dtype=float).reshape(-1, 3)
+    xy = np.stack([np.interp(times, ts, pos[:, k]) for k in range(2)], axis=1)
+    # a point between two legs lies on the line the later one ends
+    seg = np.clip(np.searchsorted(ts, times, side="left"), 0, len(ts) - 1)
+    if state.task is not None:
+        tasks = np.array([leg.task == state.task for leg in summary.legs], dtype=bool)
+        ok = tasks[seg]
+        if not ok.any():
+            return -math.inf
+    else:
+        ok = np.ones(len(times), dtype=bool)
+    d = np.linalg.norm(xy - np.asarray(state.position_m[:2], dtype=float)[None, :], axis=1)
+    d[~ok] = np.inf
+    i = int(np.argmin(d))
+    return float(times[i]) if d[i] <= STATE_ON_PLAN_M else -math.inf
+
+
 def unfinished_area_lines(
     preplan: VehiclePlan, summary: PlanSummary | None, areas: Mapping[str, Area],
+    state: VehicleState | None = None,
 ) -> dict[str, tuple[Segment, ...]]:
     """Area id -> the mapping lines (as segments) of ``preplan`` the vehicle had not flown, for every
-    known area still ahead in its last ``summary`` (its pre-plan's areas if it never sent one)."""
+    known area still ahead in its last ``summary`` (its pre-plan's areas if it never sent one). A
+    ``state`` of the vehicle heard after the summary bounds it further (:func:`flown_until_s`): the
+    lines whose end the plan passed before where the state places it were flown, and an area with no
+    point of the plan left after that is not ahead."""
     by_area: dict[str, list[Line]] = {}
     for ln in preplan.lines:
         if ln.kind == "mapping" and ln.task in areas:
@@ -53,7 +93,12 @@ def unfinished_area_lines(
     ahead = set(by_area) if summary is None else set(summary.tasks) & set(by_area)
     pts = np.empty((0, 3))
     if summary is not None and summary.legs:
-        pts = np.array([leg.position_m for leg in summary.legs], dtype=float).reshape(-1, 3)
+        until = flown_until_s(summary, state)
+        legs = [leg for leg in summary.legs if leg.t_s > until + 1e-6]
+        if math.isfinite(until):
+            had = {leg.task for leg in summary.legs}
+            ahead -= had - {leg.task for leg in legs}  # every point of it passed: flown
+        pts = np.array([leg.position_m for leg in legs], dtype=float).reshape(-1, 3)
     out: dict[str, tuple[Segment, ...]] = {}
     for aid in sorted(ahead):
         lines = by_area[aid]

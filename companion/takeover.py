@@ -121,7 +121,8 @@ def take_areas(agent: Agent, pid: str, untaken_only: bool = False) -> None:
     summary = agent.neighbour_plans.get(pid)
     if summary is None and math.isfinite(agent._taken_over_at(pid)):
         return  # never heard its plan: a survivor that had it put what it left in the market
-    left = unfinished_area_lines(peer.preplan, summary, agent.areas)
+    # its last state, if heard after that plan, says how far along it it got
+    left = unfinished_area_lines(peer.preplan, summary, agent.areas, agent.neighbours.get(pid))
     for aid, band in left.items():
         if untaken_only and agent.auction.chains(aid):
             continue
