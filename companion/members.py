@@ -234,7 +234,8 @@ def check_lost(agent: Agent) -> None:
                 agent._trim_area(aid, band, peer.vehicle.swath_width_m)
             elif aid in (fresh.mapped or ()):  # it says it mapped all of it: the task is done
                 agent._trim_area(aid, (), peer.vehicle.swath_width_m, done=True)
-            elif not unflown and fresh.sent_s <= back_s:  # sent before this one locked it (no yield to it): it flew it all
+            elif not unflown and fresh.sent_s <= back_s:
+                # sent before this one locked it (no yield to that lock): it flew it all
                 agent._trim_area(aid, (), peer.vehicle.swath_width_m)
     if changed:
         waits: dict[str, float] = {}

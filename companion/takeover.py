@@ -75,7 +75,8 @@ def give_areas_back(agent: Agent, pid: str, lost_since: float | None = None) -> 
                 agent._log("given_back", aid, to=pid)
         elif lost_since is not None:
             # a plan of pid's sent before this vehicle locked the area cannot be a yield to that lock
-            agent._trim_pending[aid] = (pid, lost_since, min(agent._now, agent._locked_s.get(aid, agent._now)))
+            locked_s = agent._locked_s.get(aid, agent._now)
+            agent._trim_pending[aid] = (pid, lost_since, min(agent._now, locked_s))
 
 
 def give_back_to_flying_origins(agent: Agent) -> None:

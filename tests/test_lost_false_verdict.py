@@ -113,7 +113,8 @@ def test_a_survivor_on_its_way_to_a_taken_over_area_gives_it_back_to_the_member_
         t = 100.0 + k
         inbox: list[Msg] = []
         if t >= 110.0:
-            inbox.append(VehicleState("U1", int(t), t, t, (900.0, -110.0, 100.0), (SPEED, 0.0, 0.0), 0.0, 0.0))
+            inbox.append(VehicleState("U1", int(t), t, t, (900.0, -110.0, 100.0), (SPEED, 0.0, 0.0),
+                                      0.0, 0.0))
         if t == 112.0:
             legs = tuple(PlanLeg((x, y, 100.0), t + 20.0 * i, "mapping", "A1")
                          for i, (x, y) in enumerate([(1000.0, -110.0), (1400.0, -110.0), (1400.0, 70.0),

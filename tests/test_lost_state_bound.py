@@ -47,7 +47,8 @@ def test_a_state_heard_after_the_plan_copy_bounds_the_lines_taken_over() -> None
     areas = {"A1": A1, "A2": A2}
     whole = unfinished_area_lines(agent.preplan, summary, areas)
     assert len(whole["A1"]) == 3 and len(whole["A2"]) == 1  # the plan copy alone: all of A1 is left
-    on_third = next(s for s in states if s.task == "A1" and s.position_m[1] > 590.0 and s.position_m[0] > 700.0)
+    on_third = next(s for s in states
+                    if s.task == "A1" and s.position_m[1] > 590.0 and s.position_m[0] > 700.0)
     left = unfinished_area_lines(agent.preplan, summary, areas, on_third)
     assert len(left["A1"]) == 1 and left["A1"][0][1] == 600.0  # the two lines behind it were flown
     assert len(left["A2"]) == 1
