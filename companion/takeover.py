@@ -296,21 +296,41 @@ def cut_area(agent: Agent, aid: str) -> bool:
     out = agent.plan.lines[i1 + 1]
     if out.kind != "navigation" or holds_point_task(agent.plan, start, i1 + 1):
         return False
-    if on_way_in:
-        q0: tuple[float, ...] = tuple(agent.plan.position_at(p))
+    sp = agent.plan.start_pitch_rad
+    head: tuple[Line, ...] = ()
+    if on_way_in:  # the way in is kept as far as it is flown; the new leg starts where the vehicle is
+        here = agent.plan.position_at(p)
+        head = (head_of_line(agent.plan.lines[i0], p.along_m, here),)
+        q0: tuple[float, ...] = tuple(here)
     else:
         prev = agent.plan.lines[start - 1]
         q0 = (*prev.end_m, prev.end_heading_rad, 0.0)
     leg = navigation_line(q0, (*out.end_m, out.end_heading_rad, 0.0), agent.vehicle, out.task,
                           agent.params.step_m)
-    lines = (*agent.plan.lines[:start], leg, *agent.plan.lines[i1 + 2:])
-    sp = agent.plan.start_pitch_rad
-    pitch = (*sp[:start], q0[4] if on_way_in else 0.0, *sp[i1 + 2:])
+    lines = (*agent.plan.lines[:start], *head, leg, *agent.plan.lines[i1 + 2:])
+    pitch = (*sp[:start], *sp[start:start + len(head)], q0[4] if on_way_in else 0.0, *sp[i1 + 2:])
     agent._set_plan(VehiclePlan(agent.plan.vehicle_id, lines, agent.plan.speed_m_s, agent.plan.point_tasks,
                                pitch))
     if on_way_in:
-        agent._progress = Progress(start, 0.0)  # the new leg starts where the vehicle is
+        agent._progress = Progress(start + 1, 0.0)
     return True
+
+
+def head_of_line(line: Line, along_m: float, here: Sequence[float]) -> Line:
+    """The first ``along_m`` metres of ``line``, ending at ``here`` (x, y, z, heading, ...): what of it
+    was flown (its sampled path kept)."""
+    pts = None
+    if line.path_m is not None:
+        path = np.asarray(line.path_m, dtype=float)
+        chord = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        total = float(chord.sum())
+        s = np.concatenate([[0.0], np.cumsum(chord)]) * (line.length_m / total if total > 0.0 else 1.0)
+        pts = np.vstack([path[s < along_m - 1e-6], np.asarray(here[:3], dtype=float)[None, :]])
+        if len(pts) < 2:
+            pts = None
+    xyz = (float(here[0]), float(here[1]), float(here[2]))
+    return Line(line.kind, line.task, line.start_m, xyz, line.start_heading_rad, float(here[3]), pts,
+                max(min(along_m, line.length_m), 0.0))
 
 
 def holds_point_task(plan: VehiclePlan, start: int, stop: int) -> bool:

@@ -5,10 +5,13 @@ there drops the area and flies home from where it is, so the area is mapped once
 
 from __future__ import annotations
 
-from test_agent import SPEED, make_vehicle, strip
+import math
+
+from test_agent import SPEED, Follower, make_vehicle, strip
+from test_held_area_guard import _taker
 from test_lost_evidence import A1, A1_LINES
 
-from common.agent_io import Observations, OwnState, ReturnHome
+from common.agent_io import FollowPath, Observations, OwnState, ReturnHome
 from common.messages import (
     MarketState,
     Msg,
@@ -106,33 +109,42 @@ def test_a_survivor_on_its_way_to_a_taken_over_area_gives_it_back_to_the_member_
     # U1 is heard again (its plan: A1 still ahead) while U3 flies out to A1, no line of it flown yet:
     # U1 maps its own area; U3 drops it at once and turns home from where it is
     agent, home = _relaunched()
+    fly = Follower(agent.vehicle)
+    fly.command([FollowPath(agent.remaining().plan.lines, agent.revision)])
     u1_home = (-1000.0, 0.0, 100.0)
     kinds: list[str] = []
-    pos = home
-    for k in range(1, 30):
+    back = False
+    for k in range(1, 120):
         t = 100.0 + k
         inbox: list[Msg] = []
-        if t >= 110.0:
+        if back:
             inbox.append(VehicleState("U1", int(t), t, t, (900.0, -110.0, 100.0), (SPEED, 0.0, 0.0),
                                       0.0, 0.0))
-        if t == 112.0:
+        if not back and agent.plan.distance_m(agent.progress) > 300.0:  # well on its way out
+            back = True
             legs = tuple(PlanLeg((x, y, 100.0), t + 20.0 * i, "mapping", "A1")
                          for i, (x, y) in enumerate([(1000.0, -110.0), (1400.0, -110.0), (1400.0, 70.0),
                                                      (1000.0, 70.0)]))
             inbox.append(PlanSummary("U1", 1000, t, 9, ("A1",), (*legs, PlanLeg(u1_home, t + 200.0,
                                                                                   "navigation", None)),
                                      200.0, t - 10.0))
-        pos = (home[0], home[1] + SPEED * k, home[2])
-        agent.step(t, Observations(OwnState(t, pos, 0.5 * 3.141592653589793, 0.0, SPEED)), inbox)
+        cmds, _ = agent.step(t, Observations(fly.own(t)), inbox)
+        fly.command(cmds)
+        fly.advance(1.0)
         kinds += [f"{e.kind}:{e.id}" for e in agent.pop_events() if e.id in ("A1", "U1", "U3")]
-    assert "member_rejoined:U1" in kinds and "given_back:A1" in kinds
+        if "given_back:A1" in kinds:
+            break
+    assert back and "member_rejoined:U1" in kinds and "given_back:A1" in kinds
     assert "locked:A1" not in kinds  # no line of A1 was flown: it was never locked
     ahead = agent.plan.lines[agent.progress.line_index:]
     assert not [ln for ln in ahead if ln.task == "A1"]  # nothing of A1 is flown by U3
     assert agent.auction.holder("A1") != "U3"
-    # home from where it is: what is left is about the straight way back, not out to A1 and back
+    # home from where it is: the leg ahead starts at the vehicle and what is left is about the
+    # straight way back, not out to A1 and back
+    here = fly.pos
+    assert math.dist(ahead[0].start_m[:2], here[:2]) < 2.0 * SPEED
     left_m = agent.plan.remaining_length_m(agent.progress)
-    assert left_m < 1.5 * ((pos[0] - home[0]) ** 2 + (pos[1] - home[1]) ** 2) ** 0.5 + 2000.0
+    assert left_m < math.dist(here[:2], home[:2]) + 2.0 * math.pi * agent.vehicle.turn_radius_m + 100.0
 
 
 def test_a_member_keeps_its_area_while_a_survivor_that_took_it_over_has_not_started_it() -> None:
@@ -154,3 +166,37 @@ def test_a_member_keeps_its_area_while_a_survivor_that_took_it_over_has_not_star
         kinds += [f"{e.kind}:{e.id}" for e in agent.pop_events()]
     assert "handed_over:A1" not in kinds
     assert [ln for ln in agent.plan.lines if ln.task == "A1" and ln.kind == "mapping"]
+
+
+def test_a_survivor_in_its_own_mission_gives_a_taken_over_area_back_from_its_way_in() -> None:
+    # U1, mapping A3, took A1 over from U4 (found lost) and is on its way into A1 when U4 is heard
+    # again with A1 still ahead: U1 gives it back and flies on from where it is, its way in kept
+    # only as far as it flew it
+    agent, fly, kinds, _ = _taker()
+    t, back_s = 0.0, None
+    u4 = (3000.0, 600.0, 100.0)
+    while t < 2500.0 and "given_back:A1" not in kinds:
+        inbox: list[Msg] = []
+        span = agent._area_span("A1")
+        on_way_in = (span is not None and agent.progress.line_index == span[0]
+                     and agent.progress.along_m > 100.0)
+        if t == 0.0 or back_s is not None:
+            inbox.append(VehicleState("U4", int(t) + 1, t, t, u4, (SPEED, 0.0, 0.0), 0.0, 0.0))
+        if back_s is None and on_way_in:
+            back_s = t
+            agent.peer_gone("U4", False)
+            legs = (PlanLeg((1000.0, -110.0, 100.0), t + 100.0, "mapping", "A1"),
+                    PlanLeg((1400.0, -110.0, 100.0), t + 122.0, "mapping", "A1"),
+                    PlanLeg(u4, t + 300.0, "navigation", None))
+            inbox.append(PlanSummary("U4", 10_000, t, 5, ("A1",), legs, 300.0, t))
+        cmds, _ = agent.step(t, Observations(fly.own(t)), inbox)  # type: ignore[arg-type]
+        kinds.extend(f"{e.kind}:{e.id}" for e in agent.pop_events())
+        fly.command(cmds)
+        fly.advance(1.0)
+        t += 1.0
+    assert back_s is not None and "given_back:A1" in kinds and "locked:A1" not in kinds
+    ahead = agent.plan.lines[agent.progress.line_index:]
+    assert not [ln for ln in ahead if ln.task == "A1" and ln.kind == "mapping"]
+    assert math.dist(ahead[0].start_m[:2], fly.pos[:2]) < 2.0 * SPEED  # on from where it is
+    flown = agent.plan.lines[:agent.progress.line_index]
+    assert all(math.dist(a.end_m, b.start_m) < 0.01 for a, b in zip(flown, flown[1:], strict=False))
