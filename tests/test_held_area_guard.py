@@ -79,7 +79,7 @@ def test_a_held_area_task_whose_lines_a_step_drops_unexplained_is_laid_again() -
     while ("inserted", "A1") not in kinds and t < 600.0:
         u4 = VehicleState("U4", 1, t, t, (3000.0, 600.0, 100.0), (SPEED, 0.0, 0.0), 0.0, 0.0)
         heard = [u4] if t == 0.0 else []
-        cmds, _ = agent.step(t, Observations(fly.own(t)), heard)  # type: ignore[arg-type]
+        cmds, _ = agent.step(t, Observations(fly.own(t)), heard)
         kinds.extend((e.kind, e.id) for e in agent.pop_events())
         fly.command(cmds)
         fly.advance(1.0)

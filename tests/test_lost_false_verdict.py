@@ -172,7 +172,8 @@ def test_a_survivor_in_its_own_mission_gives_a_taken_over_area_back_from_its_way
     # U1, mapping A3, took A1 over from U4 (found lost) and is on its way into A1 when U4 is heard
     # again with A1 still ahead: U1 gives it back and flies on from where it is, its way in kept
     # only as far as it flew it
-    agent, fly, kinds, _ = _taker()
+    agent, fly, _, _ = _taker()
+    kinds: list[str] = []
     t, back_s = 0.0, None
     u4 = (3000.0, 600.0, 100.0)
     while t < 2500.0 and "given_back:A1" not in kinds:
@@ -189,7 +190,7 @@ def test_a_survivor_in_its_own_mission_gives_a_taken_over_area_back_from_its_way
                     PlanLeg((1400.0, -110.0, 100.0), t + 122.0, "mapping", "A1"),
                     PlanLeg(u4, t + 300.0, "navigation", None))
             inbox.append(PlanSummary("U4", 10_000, t, 5, ("A1",), legs, 300.0, t))
-        cmds, _ = agent.step(t, Observations(fly.own(t)), inbox)  # type: ignore[arg-type]
+        cmds, _ = agent.step(t, Observations(fly.own(t)), inbox)
         kinds.extend(f"{e.kind}:{e.id}" for e in agent.pop_events())
         fly.command(cmds)
         fly.advance(1.0)
