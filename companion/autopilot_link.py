@@ -105,8 +105,8 @@ from mavlink_io.link import UdpLink
 
 __all__ = [
     "AutopilotLink", "LinkError", "MAV_COMP_ID_ONBOARD_COMPUTER", "MavlinkAutopilotLink", "StartOptions",
-    "JoinLimits", "densify_lines", "first_seq_after_start", "is_orbit", "join_limits", "leg_at_position",
-    "seq_at_position",
+    "JoinLimits", "caught_up_s", "densify_lines", "first_seq_after_start", "is_orbit", "join_limits",
+    "leg_at_position", "seq_at_position",
 ]
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
@@ -115,6 +115,21 @@ MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 POSITION_YAW_MASK = 0b0000_1001_1111_1000  # use x, y, z and yaw (2552, as MAVSDK sends)
 POSITION_MASK = POSITION_YAW_MASK | 0b0000_0100_0000_0000  # ignore yaw too
 LINK_TIMING = Timing(timeout_s=1.0, retries=5, adaptive=True, min_timeout_s=0.05)
+
+
+PROGRESS_PERIOD_WALL_S = 0.25  # a progress report at least this often (wall), a new one at every step
+PROGRESS_HOLD_WALL_S = 3.0  # an upload holds the caught-up time back at most this long (wall)
+
+
+def caught_up_s(applied_s: float, job_fleet_s: float | None, job_wall_s: float | None, wall_s: float,
+                hold_wall_s: float = PROGRESS_HOLD_WALL_S) -> float:
+    """The fleet time the companion has caught up with: its latest step's commands applied
+    (``applied_s``), or, while a path commanded at ``job_fleet_s`` is still on its way to the autopilot
+    (the upload runs one round trip per item), that time: the vehicle still flies the old mission. An
+    upload stuck longer than ``hold_wall_s`` wall seconds (resends on a lossy link) holds it no longer."""
+    if job_fleet_s is None or job_wall_s is None or wall_s - job_wall_s > hold_wall_s:
+        return applied_s
+    return min(applied_s, job_fleet_s)
 
 
 class LinkError(Exception):
@@ -320,6 +335,7 @@ class _PathJob:
     items: tuple[MissionItem, ...]
     tries: int
     wall0: float
+    fleet0: float | None = None  # fleet time it was commanded (None: no clock yet)
 
 
 @dataclass
@@ -356,7 +372,7 @@ class MavlinkAutopilotLink:
         options: MissionOptions | None = None, time_source: str = "unix", upload_tries: int = 5,
         curve_spacing_m: float | None = None, exchange_budget_s: float = 0.03,
         start_options: StartOptions | None = None, allow_relaunch: bool = True,
-        override_grace_s: float = 2.5,
+        override_grace_s: float = 2.5, progress_reports: bool = False,
     ) -> None:
         if time_source not in ("unix", "boot"):
             raise ValueError(f"time_source must be 'unix' or 'boot', got {time_source!r}")
@@ -386,6 +402,12 @@ class MavlinkAutopilotLink:
         self._pos_cache: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
         self._time_sample: tuple[float, float] | None = None  # (autopilot seconds, wall at receipt)
         self._last_fleet_t = -math.inf
+        # progress reports (TIMESYNC requests whose ts1 is the fleet time this link has caught up with:
+        # an accelerated mock paces its clock by them, sitl_mock.pacing); the latest apply's fleet time
+        self.progress_reports = bool(progress_reports)
+        self._applied_t: float | None = None
+        self._next_report = -math.inf
+        self._last_report: float | None = None
         # mission job: pending path, running machine, what was uploaded
         self._pending: _PathJob | None = None
         self._upload: tuple[MissionUploader, _PathJob] | None = None
@@ -532,6 +554,30 @@ class MavlinkAutopilotLink:
             for out in m.poll(now):
                 self._send(out)
         self._stream_setpoint(now)
+        self._report_progress(now)
+
+    def caught_up(self, wall_s: float) -> float | None:
+        """The fleet time this link has caught up with (:func:`caught_up_s`), None before a step."""
+        if self._applied_t is None:
+            return None
+        job = self._pending or (self._upload[1] if self._upload is not None else None)
+        return caught_up_s(self._applied_t, None if job is None else job.fleet0,
+                           None if job is None else job.wall0, wall_s, PROGRESS_HOLD_WALL_S)
+
+    def _report_progress(self, wall: float) -> None:
+        """A TIMESYNC request with the caught-up fleet time as ``ts1`` (nanoseconds of the autopilot's
+        clock), when it moves on and at least every :data:`PROGRESS_PERIOD_WALL_S`."""
+        if not self.progress_reports:
+            return
+        t = self.caught_up(wall)
+        if t is None or (t == self._last_report and wall < self._next_report):
+            return
+        self._last_report, self._next_report = t, wall + PROGRESS_PERIOD_WALL_S
+        self._send(Msg("TIMESYNC", {"tc1": 0, "ts1": int(t * 1e9)}))
+        self.stats["progress_reports"] += 1
+        if self._time_sample is not None:
+            late_ms = round(1e3 * max(0.0, self._time_sample[0] - t))
+            self.stats["behind_ms_max"] = max(self.stats["behind_ms_max"], late_ms)
 
     def _on_system_time(self, msg: Msg, wall: float) -> None:
         if self.time_source == "unix":
@@ -673,6 +719,7 @@ class MavlinkAutopilotLink:
     def apply(self, commands: Sequence[Command]) -> None:
         """Queue the agent's commands; the MAVLink exchanges run in the following :meth:`poll` calls.
         While :attr:`paused` (the operator in command) every command is dropped (counted)."""
+        self._applied_t = self.fleet_time()
         if self.paused:
             self.stats["paused_dropped"] += len(commands)
             return
@@ -697,7 +744,7 @@ class MavlinkAutopilotLink:
                 items = tuple(replace(it, current=1) if it.seq == seq else it for it in items)
             if self._pending is not None:
                 self.stats["paths_superseded"] += 1
-            self._pending = _PathJob(cmd, items, 0, self._wall())
+            self._pending = _PathJob(cmd, items, 0, self._wall(), self._applied_t)
             self._last_path_rev = max(self._last_path_rev, cmd.revision)
         elif isinstance(cmd, Setpoint):
             if self._setpoint is None:
@@ -766,7 +813,7 @@ class MavlinkAutopilotLink:
                 self.stats["upload_failures"] += 1
                 self._note("upload_failed", f"rev {cmd.revision}: {res.status.value if res else '?'}")
                 if self._pending is None and job.tries + 1 < self.upload_tries:
-                    self._pending = _PathJob(cmd, items, job.tries + 1, job.wall0)
+                    self._pending = _PathJob(cmd, items, job.tries + 1, job.wall0, job.fleet0)
         if self._set_current is not None and self._set_current[0].done:
             sc, rev = self._set_current
             self._set_current = None

@@ -114,6 +114,10 @@ def _parser() -> argparse.ArgumentParser:
                         "GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE at 4 Hz, "
                         "GPS_RAW_INT, VFR_HUD at 1 Hz; "
                         "'none' keeps the autopilot's rates")
+    p.add_argument("--progress-reports", action="store_true",
+                   help="tell the autopilot the fleet time this companion has caught up with (TIMESYNC "
+                        "requests, ts1): a mock autopilot run faster than real time (comap-sitl "
+                        "--pace-lead) then waits for a companion the machine starves, not outrunning it")
     p.add_argument("--replan-lead", type=float, default=0.5, metavar="S",
                    help="wall seconds a new path takes to reach the autopilot (its upload); an orbit "
                         "inserted into the leg being flown turns off no sooner (x --speed-factor in fleet "
@@ -398,7 +402,8 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         link = MavlinkAutopilotLink(udp, vehicle, scenario.origin, target_system=target,
                                     speed_factor=args.speed_factor, speed_m_s=vplan.speed_m_s,
                                     time_source="boot" if args.fleet_clock == "boot" else "unix",
-                                    allow_relaunch=args.allow_relaunch)
+                                    allow_relaunch=args.allow_relaunch,
+                                    progress_reports=args.progress_reports)
         watch: _SiteWatch | None = None
         if launch_schedule(scenario).slot(args.vehicle).group is not None:
             watch = _SiteWatch(bus, link, scenario, vehicle, args.fleet, args.lost_after)

@@ -62,6 +62,9 @@ __all__ = ["CompanionService", "KeyedBus", "LinkClock", "ServiceConfig", "agent_
            "sensor_reading"]
 
 
+LATE_STEP_PERIODS = 2.0  # an agent step this many periods after the one before is late (stats)
+
+
 class KeyedBus(Protocol):
     def publish(self, key: str, msg: Msg) -> None: ...
 
@@ -216,6 +219,7 @@ class CompanionService:
         self._last_status = -math.inf
         self._alive: set[str] = set()
         self._journal_at = -math.inf
+        self._last_cycle: float | None = None
 
     # ------------------------------------------------------------------------------ time
     def now(self) -> float:
@@ -347,6 +351,18 @@ class CompanionService:
             return "held_unflyable"
         return ""
 
+    def _note_gap(self, now: float) -> None:
+        """Measure the companion's own lag: the fleet time since its last agent step (``step_gap_max_ms``)
+        and the steps that came more than ``LATE_STEP_PERIODS`` periods after the one before
+        (``late_steps``): meanwhile the autopilot flew the old commands and the mesh heard nothing."""
+        last, self._last_cycle = self._last_cycle, now
+        if last is None:
+            return
+        gap_ms = round(1e3 * (now - last))
+        self.stats["step_gap_max_ms"] = max(self.stats["step_gap_max_ms"], gap_ms)
+        if now - last > LATE_STEP_PERIODS * self.config.agent_period_s:
+            self.stats["late_steps"] += 1
+
     # ------------------------------------------------------------------------------ the loop
     def run(self, stop: threading.Event | None = None) -> str:
         """Loop until ``stop`` is set, or (``exit_when_done``, :meth:`_should_stop`) the agent is done, the
@@ -368,6 +384,7 @@ class CompanionService:
                 continue
             if self._t_first is None:
                 self._t_first = now
+            self._note_gap(now)
             self.cycle(now)
             next_step = (now if now - next_step > cfg.agent_period_s else next_step) + cfg.agent_period_s
             self._print_status(now)

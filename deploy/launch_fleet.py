@@ -83,6 +83,7 @@ from sitl_mock.server import MockFleet, free_udp_block
 from sitl_mock.world_zenoh import WorldPublisher
 
 LAUNCH_DELAY_S = 10.0
+PACE_LEAD_S = 2.0  # fleet seconds the mock's clock may run ahead of the slowest companion (pacing)
 """Wall seconds from the start of the in-process mock's clock (with ``--sitl-process``: from starting the
 companions, shared launch sites only) to the first take-off (each companion must have met its autopilot
 and uploaded its mission by then)."""
@@ -229,6 +230,7 @@ def launch_fleet(
     delay_s: float = 0.0, duplicate: float = 0.0, partitions: Sequence[str | Partition] = (),
     fault_seed: int = 0, mavlink_signing: bool = False, approve_relaunch: bool = False,
     max_mission_s: float | None = None, kill_after_takeoff: bool = False,
+    pace_lead_s: float | None = PACE_LEAD_S,
 ) -> dict[str, Any]:
     """Run the fleet to completion (every companion exits), or ``max_mission_s`` fleet seconds of mission
     time (the mock's clock since it started: a bound on the mission, whatever the machine's speed), or
@@ -253,7 +255,12 @@ def launch_fleet(
 
     ``approve_relaunch``: the launcher is also the ground station that approves every relaunch
     (:class:`RelaunchApprover`; companions run with ``--allow-relaunch`` wait for that approval before a
-    landed vehicle takes off again); ``relaunch_approvals`` in the result counts them per vehicle."""
+    landed vehicle takes off again); ``relaunch_approvals`` in the result counts them per vehicle.
+
+    ``pace_lead_s``: the mock's clock runs at ``speed_factor`` but never more than this many fleet
+    seconds ahead of the slowest companion (each runs with ``--progress-reports``, the mock with
+    ``--pace-lead``; :mod:`sitl_mock.pacing`), so a loaded machine slows the run down instead of letting
+    the autopilots outrun their companions; None or 0: the clock never waits."""
     say = (lambda s: None) if quiet else (lambda s: print(f"launch_fleet: {s}", file=sys.stderr))
     scenario = resolve_scenario(scenario_arg)
     plan_path = Path(plan_path).resolve()
@@ -338,6 +345,7 @@ def launch_fleet(
                    *sum((["--vehicle", v] for v in ids), []), "--listen", "udpin:127.0.0.1",
                    "--base-port", str(base), "--speed-factor", f"{speed_factor:g}", "--world-zenoh", z_world,
                    "--world-fleet", fleet, *mav_key_args,
+                   *(["--pace-lead", f"{pace_lead_s:g}"] if pace_lead_s else []),
                    *(["--world-insecure"] if insecure else ["--world-keys", str(keys_dir)])]
             if tls:
                 raise ValueError("--tls runs the mock in this process (no --sitl-process)")
@@ -345,7 +353,8 @@ def launch_fleet(
             say(f"comap-sitl pid {sitl.pid}, log {out / 'sitl.log'}")
         else:
             mock = MockFleet.from_scenario(scenario, ids, listen="udpin:127.0.0.1", base_port=base,
-                                           speed_factor=speed_factor, record_track=True, signing_key=mav_key)
+                                           speed_factor=speed_factor, record_track=True, signing_key=mav_key,
+                                           pace_lead_s=pace_lead_s or None)
             wcfg = str(zenoh_config_file(keys_dir, SENSORS_CN)) if tls else None
             bus = ZenohBus("world", fleet=fleet, config=ZenohConfig(listen=(z_world,), config_file=wcfg,
                                                                     gossip=False if faulty else None),
@@ -399,7 +408,7 @@ def launch_fleet(
                     proxy.start()
             extra = [*(["--timeout", f"{START_WAIT_S + 30.0:g}"] if mock is not None else []),
                      *companion_args, *(["--launch-at", f"{launch_at:g}"] if launch_at is not None else []),
-                     *gossip, *mav_key_args]
+                     *gossip, *mav_key_args, *(["--progress-reports"] if pace_lead_s else [])]
             cmd = _companion_cmd(scenario_arg, None if plan_over_zenoh else plan_path, vid, port, z_comp[vid],
                                  connect, speed_factor, fleet, out, valuation, extra,
                                  sec + _zc(vid))
@@ -551,6 +560,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--max-mission-time", type=float, default=None, metavar="S",
                    help="stop after S fleet seconds of mission time (the mock's clock), however long that "
                         "takes on this machine")
+    p.add_argument("--pace-lead", type=float, default=PACE_LEAD_S, metavar="S",
+                   help="fleet seconds the mock's clock may run ahead of the slowest companion "
+                        f"(default {PACE_LEAD_S:g}; 0: it never waits)")
     p.add_argument("--fleet", default="demo")
     p.add_argument("--valuation", choices=("global", "marginal"), default="global")
     p.add_argument("--sitl-process", action="store_true", help="run comap-sitl as a process (no tracks)")
@@ -596,6 +608,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.restart_after is not None and not (math.isfinite(args.restart_after) and args.restart_after > 0):
         print(f"launch_fleet: --restart-after must be > 0 s, got {args.restart_after:g}", file=sys.stderr)
         return 2
+    if not (math.isfinite(args.pace_lead) and args.pace_lead >= 0):
+        print(f"launch_fleet: --pace-lead must be >= 0 s, got {args.pace_lead:g}", file=sys.stderr)
+        return 2
     if args.max_mission_time is not None and not (math.isfinite(args.max_mission_time)
                                                   and args.max_mission_time > 0):
         print(f"launch_fleet: --max-mission-time must be > 0 s, got {args.max_mission_time:g}",
@@ -613,7 +628,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                            delay_s=args.delay, duplicate=args.duplicate, partitions=args.partition,
                            fault_seed=args.fault_seed, mavlink_signing=args.mavlink_signing,
                            companion_args=["--allow-relaunch"] if args.allow_relaunch else [],
-                           approve_relaunch=args.allow_relaunch, max_mission_s=args.max_mission_time)
+                           approve_relaunch=args.allow_relaunch, max_mission_s=args.max_mission_time,
+                           pace_lead_s=args.pace_lead)
     except Exception as exc:  # noqa: BLE001 - a CLI edge: one message, exit 2
         print(f"launch_fleet: {exc}", file=sys.stderr)
         return 2

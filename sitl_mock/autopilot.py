@@ -337,6 +337,10 @@ class Autopilot:
             elif msg.type == MAV_TYPE_ONBOARD_CONTROLLER or msg.get_srcComponent() in COMPANION_COMPONENTS:
                 self.sim.note_companion(link_t_s)
             return []
+        if name == "TIMESYNC":  # as PX4: a request (tc1 = 0) is answered with our time, ts1 echoed
+            if int(msg.tc1) != 0:
+                return []
+            return [mavlink.MAVLink_timesync_message(int(self.sim.time_s * 1e9), int(msg.ts1))]
         if not self.addressed_to_me(msg):
             self.counters.ignored += 1
             return []

@@ -67,6 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--speed-factor", dest="speed", type=float, default=1.0, metavar="F",
                    help="simulated seconds per wall second (default 1)")
     add_deprecated_alias(p, "--speed", "--speed-factor")
+    p.add_argument("--pace-lead", type=float, default=None, metavar="S",
+                   help="simulated seconds the clock may run ahead of the slowest companion's progress "
+                        "report (comap-companion --progress-reports); default: never wait")
     p.add_argument("--dt", type=float, default=0.1, help="simulation step, simulated seconds (default 0.1)")
     p.add_argument(
         "--signing-key",
@@ -116,6 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             signing_key=key,
             tlog=args.tlog,
             params=params,
+            pace_lead_s=args.pace_lead,
         )
     except ComapError as exc:
         print(f"comap-sitl: {exc}", file=sys.stderr)

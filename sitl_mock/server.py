@@ -63,9 +63,12 @@ from mavlink_io.loop import ThreadedLoop  # noqa: E402
 from mavlink_io.signing import SigningGuard, signing_timestamp  # noqa: E402
 from mavlink_io.transport import Peer, Transport, open_transport  # noqa: E402
 from sitl_mock.autopilot import Autopilot  # noqa: E402
+from sitl_mock.pacing import Pacer, report_seconds  # noqa: E402
 from sitl_mock.vehicle import step_fleet  # noqa: E402
 
 PEER_TIMEOUT_S = 10.0
+HELD_TIME_PERIOD_WALL_S = 0.05  # SYSTEM_TIME while the clock is held by a slow companion (pacing)
+HELD_WAIT_WALL_S = 0.02  # longest wait on the sockets while held (a companion's report ends it)
 
 
 EndpointError = LinkSpecError  # a malformed endpoint string, or one that cannot be opened
@@ -136,6 +139,7 @@ class MockFleet(ThreadedLoop):
         system_ids: Sequence[int] | None = None,
         record_track: bool = False,
         signing_clock: Any = time.time,
+        pace_lead_s: float | None = None,
     ) -> None:
         if not vehicles:
             raise ValueError("no vehicles to simulate")
@@ -219,11 +223,16 @@ class MockFleet(ThreadedLoop):
             "steps": 0,
             "lag_resets": 0,
             "errors": 0,
+            "pace_holds": 0,
+            "pace_hold_wall_ms": 0,
         }
         self.last_error = ""  # traceback of the last internal error (counted in stats["errors"])
         self.sim_time_s = 0.0
         self.link_time_s = 0.0
         self._last_wall_beat = -math.inf
+        # the simulated clock held by slow companions (sitl_mock.pacing); None: it runs at speed_factor
+        self.pacer = Pacer(float(pace_lead_s)) if pace_lead_s else None
+        self._held_time_sent = -math.inf
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
@@ -272,11 +281,23 @@ class MockFleet(ThreadedLoop):
         last_wall = wall0
         last_sim = 0.0
         sims = [ap.sim for ap in self.autopilots]
+        prev_now = wall0
         while self._running.is_set():
             now = time.monotonic()
             if duration_s is not None and now - wall0 >= duration_s:
                 break
             target = (now - sim_wall0) * self.speed_factor
+            if self.pacer is not None:
+                bound = self.pacer.bound(now)
+                if bound < target and self.sim_time_s + self.dt_s > bound + 1e-12:
+                    # a companion is behind: the clock waits for it (no backlog builds up meanwhile);
+                    # its next report (or its timeout) ends the wait
+                    self._hold(now, now - prev_now)
+                    sim_wall0 = now - self.sim_time_s / self.speed_factor
+                    prev_now = now
+                    self._wait_and_drain(HELD_WAIT_WALL_S)
+                    continue
+                target = min(target, bound)
             steps = 0
             with self.lock:
                 while self.sim_time_s + self.dt_s <= target + 1e-12 and self._running.is_set():
@@ -302,9 +323,24 @@ class MockFleet(ThreadedLoop):
                     # cannot keep up: drop the backlog rather than spiral (counted)
                     sim_wall0 = now - self.sim_time_s / self.speed_factor
                     self.stats["lag_resets"] += 1
+            prev_now = now
             next_step_wall = sim_wall0 + (self.sim_time_s + self.dt_s) / self.speed_factor
             timeout = max(0.0, min(next_step_wall - time.monotonic(), 0.05))
             self._wait_and_drain(timeout)
+
+    def _hold(self, wall: float, waited_s: float) -> None:
+        """One loop of the clock held by a slow companion (counted): the autopilots still tell their
+        time (SYSTEM_TIME, and a heartbeat each wall second), so a companion's clock waits too."""
+        with self.lock:
+            self.stats["pace_holds"] += 1
+            self.stats["pace_hold_wall_ms"] += round(1e3 * max(0.0, waited_s))
+            beat = wall - self._last_wall_beat >= 1.0
+            if beat:
+                self._last_wall_beat = wall
+            if beat or wall - self._held_time_sent >= HELD_TIME_PERIOD_WALL_S:
+                self._held_time_sent = wall
+                for ap in self.autopilots:
+                    self._send(ap, [ap.system_time()] + ([ap.heartbeat()] if beat else []), None, None, wall)
 
     def _wait_and_drain(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for input on any endpoint (a TCP server's clients come and go, so
@@ -384,6 +420,8 @@ class MockFleet(ThreadedLoop):
         if self._tlog is not None:
             self._record(msg.get_msgbuf())
         self.stats["messages_in"] += 1
+        if self.pacer is not None and msg.get_type() == "TIMESYNC" and int(getattr(msg, "tc1", 1)) == 0:
+            self._pace_report(s, msg, wall)
         ts = getattr(msg, "target_system", None)
         for ap in s.autopilots:
             if ts not in (None, 0) and ts != ap.system_id:
@@ -394,6 +432,17 @@ class MockFleet(ThreadedLoop):
                 self._error()
                 continue
             self._send(ap, out, s, addr, wall)
+
+    def _pace_report(self, s: _Socket, msg: Any, wall: float) -> None:
+        """A companion's TIMESYNC request: the fleet time it has caught up with (sitl_mock.pacing), for
+        the vehicle of its system id (every vehicle of the socket if none has it)."""
+        assert self.pacer is not None
+        aps = [ap for ap in s.autopilots if ap.system_id == msg.get_srcSystem()] or s.autopilots
+        t = report_seconds(getattr(msg, "ts1", 0), self.epoch_unix_s)
+        if t is None:
+            return
+        for ap in aps:
+            self.pacer.report(ap.system_id, t, wall)
 
     def _send(
         self, ap: Autopilot, msgs: list[Any], only: _Socket | None, addr: Peer | None, wall: float
