@@ -60,7 +60,8 @@ other way in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (z above home).
 Time: the protocol machines (resends, patience) run on wall time, as the mock's and PX4's link
 clocks do; :meth:`fleet_time` is the fleet's clock from the autopilot's ``SYSTEM_TIME`` (``unix``: GPS
 time on a real vehicle, boot wall time + simulated time on the mock; ``boot``: ``time_boot_ms``),
-extrapolated between samples at ``speed_factor``. The link sends its own heartbeat as an onboard
+extrapolated between samples at ``speed_factor``, at most ``max_extrapolation_s`` (3 fleet seconds)
+past the latest (:func:`extrapolated_s`). The link sends its own heartbeat as an onboard
 controller (type 18) once per wall second, which arms the autopilot's companion-loss failsafe
 (``COM_OBC_LOSS_ACT``).
 """
@@ -105,8 +106,8 @@ from mavlink_io.link import UdpLink
 
 __all__ = [
     "AutopilotLink", "LinkError", "MAV_COMP_ID_ONBOARD_COMPUTER", "MavlinkAutopilotLink", "StartOptions",
-    "JoinLimits", "caught_up_s", "densify_lines", "first_seq_after_start", "is_orbit", "join_limits",
-    "leg_at_position", "seq_at_position",
+    "JoinLimits", "caught_up_s", "densify_lines", "extrapolated_s", "first_seq_after_start", "is_orbit",
+    "join_limits", "leg_at_position", "seq_at_position",
 ]
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
@@ -119,6 +120,20 @@ LINK_TIMING = Timing(timeout_s=1.0, retries=5, adaptive=True, min_timeout_s=0.05
 
 PROGRESS_PERIOD_WALL_S = 0.25  # a progress report at least this often (wall), a new one at every step
 PROGRESS_HOLD_WALL_S = 3.0  # an upload holds the caught-up time back at most this long (wall)
+
+
+MAX_EXTRAPOLATION_S = 3.0  # fleet seconds the clock runs on past the autopilot's latest time sample
+
+
+def extrapolated_s(sample_s: float, sample_wall_s: float, wall_s: float, speed_factor: float,
+                   cap_s: float = MAX_EXTRAPOLATION_S) -> float:
+    """The fleet time now from the autopilot's latest ``SYSTEM_TIME`` (``sample_s``, read at
+    ``sample_wall_s``): run on at ``speed_factor`` x wall time, but at most ``cap_s`` past the sample.
+    A companion the machine starved reads its socket late: extrapolated without a bound, its first
+    look at the clock after the stall jumps the whole stall x the speed factor ahead of its vehicle
+    (the time never goes back, so its steps and the states it publishes would carry a time the
+    telemetry it holds is seconds older than); the newer samples waiting in the socket move it on."""
+    return sample_s + min(max(0.0, wall_s - sample_wall_s) * speed_factor, cap_s)
 
 
 def caught_up_s(applied_s: float, job_fleet_s: float | None, job_wall_s: float | None, wall_s: float,
@@ -373,6 +388,7 @@ class MavlinkAutopilotLink:
         curve_spacing_m: float | None = None, exchange_budget_s: float = 0.03,
         start_options: StartOptions | None = None, allow_relaunch: bool = True,
         override_grace_s: float = 2.5, progress_reports: bool = False,
+        max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
     ) -> None:
         if time_source not in ("unix", "boot"):
             raise ValueError(f"time_source must be 'unix' or 'boot', got {time_source!r}")
@@ -405,6 +421,7 @@ class MavlinkAutopilotLink:
         # progress reports (TIMESYNC requests whose ts1 is the fleet time this link has caught up with:
         # an accelerated mock paces its clock by them, sitl_mock.pacing); the latest apply's fleet time
         self.progress_reports = bool(progress_reports)
+        self.max_extrapolation_s = float(max_extrapolation_s)
         self._applied_t: float | None = None
         self._next_report = -math.inf
         self._last_report: float | None = None
@@ -594,7 +611,7 @@ class MavlinkAutopilotLink:
         if self._time_sample is None:
             return None
         t, wall = self._time_sample
-        est = t + (self._wall() - wall) * self.speed_factor
+        est = extrapolated_s(t, wall, self._wall(), self.speed_factor, self.max_extrapolation_s)
         self._last_fleet_t = max(self._last_fleet_t, est)
         return self._last_fleet_t
 

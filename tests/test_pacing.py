@@ -22,7 +22,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from common.scenario import builtin_scenario  # noqa: E402
-from companion.autopilot_link import caught_up_s  # noqa: E402
+from companion.autopilot_link import MavlinkAutopilotLink, caught_up_s, extrapolated_s  # noqa: E402
 from sitl_mock.autopilot import Autopilot  # noqa: E402
 from sitl_mock.pacing import Pacer, report_seconds  # noqa: E402
 from sitl_mock.server import MockFleet  # noqa: E402
@@ -115,3 +115,27 @@ def test_a_mock_fleet_does_not_outrun_a_slow_companion_and_goes_on_once_it_is_go
     finally:
         sock.close()
         mock.stop()
+
+
+def test_a_starved_companions_clock_does_not_jump_ahead_of_its_autopilot() -> None:
+    # the autopilot said 100 s; the companion (40x) is starved 0.25 s of wall time before it reads its
+    # socket again: unbounded, its first look at the clock would say 110 s with telemetry from ~100 s
+    assert extrapolated_s(100.0, 5.0, 5.25, 40.0, cap_s=3.0) == pytest.approx(103.0)
+    assert extrapolated_s(100.0, 5.0, 5.02, 40.0, cap_s=3.0) == pytest.approx(100.8)  # between samples
+    assert extrapolated_s(100.0, 5.0, 4.9, 40.0) == 100.0  # a sample read after the wall clock looked
+
+
+def test_the_links_clock_runs_on_from_the_autopilots_time_at_most_the_cap(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = builtin_scenario()
+    link = MavlinkAutopilotLink(None, sc.vehicle("U1"), sc.origin, target_system=1,  # type: ignore[arg-type]
+                                speed_factor=40.0)
+    wall = [10.0]
+    monkeypatch.setattr(link, "_wall", lambda: wall[0])
+    link._time_sample = (100.0, 10.0)
+    wall[0] = 10.5  # half a wall second with no SYSTEM_TIME read: 20 s at 40x
+    assert link.fleet_time() == pytest.approx(103.0)
+    link._time_sample = (101.0, 10.5)  # the samples waiting in the socket: the clock holds, never back
+    assert link.fleet_time() == pytest.approx(103.0)
+    wall[0] = 10.6
+    assert link.fleet_time() == pytest.approx(104.0)
