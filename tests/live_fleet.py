@@ -3,17 +3,22 @@ by ``deploy.launch_fleet`` (mock autopilots and world in-process, one ``comap-co
 vehicle over Zenoh and MAVLink/UDP).
 
 :func:`fly` returns the launcher's result with the pre-plan (``_plan``) and the scenario
-(``_scenario``) beside it. A live run is bounded by fleet time, not by the wall clock: the mission may
-last :func:`mission_bound_s` fleet seconds of the mock's clock (the take-off delay, three times the
-pre-plan's makespan, and time for relaunch approvals and settling), however slowly a loaded machine
-runs it. :data:`HANG_WALL_S` is only a hang bound, below pytest's :data:`LIVE_TIMEOUT_S` for a test
-that flies a fleet."""
+(``_scenario``) beside it; :func:`swath` and :func:`area_coverage` measure the ground of an area under
+the vehicles' swaths from the flown tracks (the in-process mock's). A live run is bounded by fleet
+time, not by the wall clock: the mission may last :func:`mission_bound_s` fleet seconds of the mock's
+clock (the take-off delay, three times the pre-plan's makespan, and time for relaunch approvals and
+settling), however slowly a loaded machine runs it. :data:`HANG_WALL_S` is only a hang bound, below
+pytest's :data:`LIVE_TIMEOUT_S` for a test that flies a fleet."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+import shapely
 
 from common.plan import Plan, plan_to_json
 from common.scenario import load_scenario
@@ -61,3 +66,30 @@ def fly(d: Path, scenario_text: str, *, generations: int = 10, speed_factor: flo
     """Pre-plan ``scenario_text`` in ``d`` and fly it live (``launch_args``: the launcher's other options)."""
     sc, plan, path, plan_path = write_plan(d, scenario_text, generations)
     return launch(sc, plan, path, plan_path, d / "out", speed_factor=speed_factor, **launch_args)
+
+
+def swath(res: dict[str, Any], vid: str, area_id: str, t_from_s: float = -math.inf,
+          t_to_s: float = math.inf) -> shapely.Geometry:
+    """The ground of ``area_id`` under ``vid``'s swath while it flew (airborne) between two fleet times,
+    from the result's tracks: each stretch of track within half a swath of the area, buffered by half a
+    swath with flat ends, cut to the area."""
+    sc = res["_scenario"]
+    area = next(a for a in sc.areas if a.id == area_id)
+    poly = shapely.Polygon(area.polygon_m)
+    track = np.array(res["tracks"][vid])
+    rows = track[(track[:, 0] >= t_from_s) & (track[:, 0] <= t_to_s) & (track[:, 9] > 0.5)]
+    if len(rows) < 3:
+        return shapely.Polygon()
+    half = 0.5 * sc.vehicle(vid).swath_width_m
+    keep = shapely.contains_xy(poly.buffer(half), rows[:, 1], rows[:, 2])
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(int), [0]])))
+    strips = [shapely.LineString(rows[max(a - 1, 0):b, 1:3]).buffer(half, cap_style="flat")
+              for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= 2]
+    return shapely.union_all(strips).intersection(poly) if strips else shapely.Polygon()
+
+
+def area_coverage(res: dict[str, Any]) -> dict[str, float]:
+    """Per area of the scenario, the fraction of it under any vehicle's swath over the whole run."""
+    sc = res["_scenario"]
+    return {a.id: float(shapely.union_all([swath(res, vid, a.id) for vid in res["tracks"]]).area
+                        / shapely.Polygon(a.polygon_m).area) for a in sc.areas}

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
-from live_fleet import LIVE_TIMEOUT_S, launch, write_plan
+from live_fleet import LIVE_TIMEOUT_S, launch, swath, write_plan
 from scipy.spatial import cKDTree
 
 pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
@@ -96,23 +96,6 @@ def _kill_t(res: dict[str, Any]) -> float:
     return float(res["kills"][VICTIM]["at_s"])
 
 
-def _swath(res: dict[str, Any], vid: str, area_id: str, t_from: float, t_to: float) -> shapely.Geometry:
-    """The ground of ``area_id`` under ``vid``'s swath while it flew between two fleet times."""
-    sc = res["_scenario"]
-    area = next(a for a in sc.areas if a.id == area_id)
-    poly = shapely.Polygon(area.polygon_m)
-    track = np.array(res["tracks"][vid])
-    rows = track[(track[:, 0] >= t_from) & (track[:, 0] <= t_to) & (track[:, 9] > 0.5)]
-    if len(rows) < 3:
-        return shapely.Polygon()
-    half = 0.5 * sc.vehicle(vid).swath_width_m
-    keep = shapely.contains_xy(poly.buffer(half), rows[:, 1], rows[:, 2])
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(int), [0]])))
-    strips = [shapely.LineString(rows[max(a - 1, 0):b, 1:3]).buffer(half, cap_style="flat")
-              for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= 2]
-    return shapely.union_all(strips).intersection(poly) if strips else shapely.Polygon()
-
-
 def _flown_again_m(res: dict[str, Any], vid: str, area_id: str, t_kill: float, t_restart: float) -> tuple[
         float, float]:
     """``(metres flown over area_id before the kill, metres of it flown again after the restart)``: a
@@ -174,8 +157,8 @@ def test_a_killed_companions_tasks_are_done_by_the_others(killed: dict[str, Any]
     # on alone, is not counted)
     sc = res["_scenario"]
     a4 = shapely.Polygon(next(a for a in sc.areas if a.id == "A4").polygon_m)
-    before = _swath(res, VICTIM, "A4", -np.inf, kill_t)
-    after = shapely.union_all([_swath(res, vid, "A4", kill_t, np.inf) for vid in survivors])
+    before = swath(res, VICTIM, "A4", -np.inf, kill_t)
+    after = shapely.union_all([swath(res, vid, "A4", kill_t, np.inf) for vid in survivors])
     assert before.area < 0.8 * a4.area  # it was killed with ground left to map
     assert shapely.union(before, after).area >= 0.95 * a4.area, (before.area, after.area, a4.area)
 
