@@ -2,21 +2,26 @@
 over Zenoh and MAVLink/UDP at 40x, while an attacker on the mesh, without a key and with U2's stolen key,
 keeps injecting what wrecked an unauthenticated fleet: ``MarketState`` records marking the key targets
 ``done`` (in another vehicle's name, and claims by a vehicle that does not exist), a ground-station
-``return`` command, and detections in the world's name (fake key targets and towers).
+``return`` command, and detections in the world's name (fake key targets, and towers: one on the way
+to the areas, one in area A1).
 
 Every key target is still measured, no vehicle is recalled, nothing fake is flown to, every companion
-exits 0 and its summary counts what it refused and why."""
+exits 0 and its summary counts what it refused and why. The same pre-plan flown live without the
+attacker is the comparator: each area's ground under the vehicles' swaths is as in that clean run
+(within :data:`COVERAGE_TOL`), and each area is mapped by one vehicle, its pre-plan's, in both runs."""
 
 from __future__ import annotations
 
 import math
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import pytest
-from live_fleet import LIVE_TIMEOUT_S, fly
+import shapely
+from live_fleet import LIVE_TIMEOUT_S, area_coverage, launch, swath, write_plan
 from msgspec.structs import replace
 
 from common import keys
@@ -36,6 +41,11 @@ from mesh.zenoh_bus import ZenohBus, ZenohConfig
 pytestmark = [pytest.mark.integration, pytest.mark.system, pytest.mark.timeout(LIVE_TIMEOUT_S)]
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = "demo"
+SPEED = 40.0
+# an area's coverage may fall short of the clean run's by this much: five clean runs and three attacked
+# ones all covered both areas fully (spread 0.0); an accepted forged tower in A1 leaves 0.66-0.88 of it
+# covered, an accepted forged ``return`` 0.0 of every area
+COVERAGE_TOL = 0.02
 
 SCENARIO = """
 version: 1
@@ -70,8 +80,7 @@ def _forgeries(now_s: float, n: int) -> list[tuple[str, Any]]:
             info = TaskInfo(f"FAKE{i}", (300.0 + 120 * i, 600.0, 0.0), frozenset({"rgb"}), 80.0, 30.0,
                             "world", now_s)
             out.append((det, TaskAnnouncement("world", 10_000 + n, now_s, info)))
-        for i in range(2):
-            centre = (400.0 + 300 * i, 550.0, 0.0)
+        for i, centre in enumerate(((400.0, 550.0, 0.0), (1350.0, 250.0, 0.0))):  # on the way, in A1
             tower = ObstacleReport("world", 10_000 + n, now_s, f"TOWER{i}", centre, 40.0, 300.0, now_s)
             out.append((det, tower))
     return out
@@ -118,14 +127,27 @@ class Attacker:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def planned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, ...]:
+    """The scenario and its pre-plan, written once: both runs fly the same plan."""
+    return write_plan(tmp_path_factory.mktemp("plan"), SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def run(planned: tuple[Any, ...], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     attacker = Attacker()
     try:
-        res = fly(tmp_path_factory.mktemp("attack"), SCENARIO, fleet=FLEET, attacker=attacker)
+        res = launch(*planned, tmp_path_factory.mktemp("attack"), speed_factor=SPEED, fleet=FLEET,
+                     attacker=attacker)
     finally:
         attacker.close()
     res["_rounds"] = attacker.rounds
     return res
+
+
+@pytest.fixture(scope="module")
+def clean(planned: tuple[Any, ...], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The same pre-plan flown the same way, without the attacker."""
+    return launch(*planned, tmp_path_factory.mktemp("clean"), speed_factor=SPEED, fleet=FLEET)
 
 
 def _events(res: dict[str, Any], kind: str) -> list[dict[str, Any]]:
@@ -160,3 +182,31 @@ def test_each_companion_counts_what_it_refused(run: dict[str, Any]) -> None:
     # U1 is sent U2's-key MarketStates marking its own chains done: refused by the market
     assert v["summary"]["refused_by_market"] or run["vehicles"]["U1"]["summary"]["refused_by_market"]
     assert run["vehicles"]["U1"]["summary"]["refused_by_market"].get("not_the_writer", 0) > 0
+
+
+def _mappers(res: dict[str, Any]) -> dict[str, list[str]]:
+    """Per area, the vehicles with at least half of it under their own swath (its mappers)."""
+    sc = res["_scenario"]
+    return {a.id: sorted(vid for vid in res["tracks"]
+                         if swath(res, vid, a.id).area >= 0.5 * shapely.Polygon(a.polygon_m).area)
+            for a in sc.areas}
+
+
+def test_each_area_is_covered_as_in_a_clean_run(run: dict[str, Any], clean: dict[str, Any]) -> None:
+    assert not clean["timed_out"] and not run["timed_out"]
+    for v in clean["vehicles"].values():  # the comparator is itself a clean finish
+        assert v["exit_code"] == 0 and v["summary"]["reason"] == "done", Path(v["log"]).read_text()[-3000:]
+    assert sorted(e["id"] for e in _events(clean, "measured_key_target")) == list(TARGETS)
+    attacked, ref = area_coverage(run), area_coverage(clean)
+    assert all(attacked[a] >= ref[a] - COVERAGE_TOL for a in ref), (attacked, ref)
+    # each area mapped by one vehicle, its pre-plan's, in both runs; none closed twice. (A pre-planned
+    # area flown by its own vehicle logs no ``mapped_area``: that event closes an area task held through
+    # the market, a take-over or a trade, so the mappers are read from the tracks.)
+    plan = run["_plan"]
+    owners = {a.id: sorted(vid for vid, vp in plan.vehicles.items() if a.id in {ln.task for ln in vp.lines})
+              for a in run["_scenario"].areas}
+    assert all(len(o) == 1 for o in owners.values()), owners
+    assert _mappers(clean) == owners and _mappers(run) == owners, (_mappers(clean), _mappers(run), owners)
+    for res in (clean, run):
+        closed = Counter(e["id"] for e in _events(res, "mapped_area"))
+        assert all(n == 1 for n in closed.values()), closed
