@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from common.agent_io import Command, FollowPath, Observations
+from common.generate import random_scenario
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan, insert_point_task
 from common.scenario import builtin_scenario, parse_scenario_yaml
@@ -17,6 +18,7 @@ from common.types import Scenario, Vehicle
 from companion.agent_protocol import AgentBase
 from experiments.runs import preplan
 from experiments.sim_safety import factory_for
+from sitl_mock.faults import Fail, Faults
 from sitl_mock.fleetsim import FleetSim, SimParams, SimResult, clearance_matrix
 from sitl_mock.report import build_report
 
@@ -226,6 +228,31 @@ def test_a_run_is_deterministic_for_a_seed(small: tuple[Scenario, Plan]) -> None
     c = build_report(FleetSim(sc, plan, seed=6, params=params).run())
     assert _strip(a) == _strip(b)
     assert a["messages"] != c["messages"]  # the loss draws follow the seed
+
+
+def _flown(sc: Scenario, faults: Faults) -> tuple[dict, list]:
+    """A run from scratch (its own pre-plan, the real agent with the correction on): report and events."""
+    plan, _ = preplan(sc, generations=15)
+    fac = factory_for(sc, correction=True)
+    res = FleetSim(sc, plan, agent_factory=fac, agent_kind=fac.agent_kind, faults=faults).run()
+    return _strip(build_report(res)), res.events
+
+
+def test_a_run_does_not_depend_on_the_runs_flown_before_it_in_the_process() -> None:
+    # Module-level state that outlives a run (a cache whose results are changed later or keyed on
+    # approximate values, a global counter or unseeded RNG, a class attribute set at run time) would
+    # make the same run give another result once a different one has been flown in the process.
+    # This one re-lays an area round an obstacle, detours round one and takes over from the member lost.
+    sc = random_scenario(np.random.default_rng(3), name="gen-3", n_vehicles=3, n_areas=4, n_key_targets=2,
+                         n_obstacles=2, width_m=2200.0, height_m=1600.0, area_size_m=(300.0, 500.0), seed=3)
+    first = _flown(sc, Faults((Fail("U1", 250.0),)))
+    between = _flown(parse_scenario_yaml(SMALL), Faults((Fail("U2", 200.0),)))
+    again = _flown(sc, Faults((Fail("U1", 250.0),)))
+    assert {"relayout", "detour", "area_taken_over"} <= {e["kind"] for e in first[1]}
+    assert between[0]["scenario"] != first[0]["scenario"]
+    assert again[0]["makespan_s"] == first[0]["makespan_s"]
+    assert again[1] == first[1]  # the same events, at the same times
+    assert again[0] == first[0]
 
 
 def test_bad_parameters_are_refused(small: tuple[Scenario, Plan]) -> None:
