@@ -145,12 +145,19 @@ def _unsafe_lengths(
 @lru_cache(maxsize=512)
 def _layouts(area: Area, vehicle: Vehicle, angle_deg: float) -> tuple[tuple[Line, ...], ...]:
     """The area's layouts at one angle (they depend on neither the obstacles nor where the vehicle is:
-    an area weighed again when another obstacle becomes known reuses them)."""
+    an area weighed again when another obstacle becomes known reuses them). Keyed by value on the whole
+    area and vehicle; the lines' paths are read-only, so what a hit returns, in this run or a later one
+    in the process, is what a fresh computation gives."""
     try:
         alts = layouts_at_angle(area, vehicle, math.radians(angle_deg))
-        return tuple(lay.lines for lay in alts if lay.lines)
     except GeometryError:
         return ()
+    out = tuple(lay.lines for lay in alts if lay.lines)
+    for lines in out:
+        for ln in lines:
+            if ln.path_m is not None:
+                ln.path_m.setflags(write=False)
+    return out
 
 
 def best_layout(
