@@ -844,7 +844,10 @@ class Agent:
     # ------------------------------------------------------------------------------ point tasks
 
     def _execute(self) -> None:
-        """Lock before each orbit, note its start, complete it after."""
+        """Lock before each orbit, note its start, complete it after. A finished vehicle flies home,
+        not its plan: nothing of the plan is locked or completed any more."""
+        if self._finished:
+            return
         lead_m = self.params.lock_lead_s * self.plan.speed_m_s
         here_m = self.plan.distance_m(self._progress)
         line = self._progress.line_index

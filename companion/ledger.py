@@ -230,5 +230,4 @@ def drop_plan(agent: Agent, reason: str) -> None:
         agent.abandoned_areas[aid] = reason
         agent._log("area_abandoned", aid, reason=reason)
     for tid in sorted(set(agent.auction.held_tasks()) - agent._completed - set(agent.released) - handed):
-        if not (agent.auction.is_locked(tid) and tid in agent._started):
-            agent._release(tid, reason)
+        agent._release(tid, reason)  # an orbit begun is not finished either: the vehicle turns home

@@ -384,3 +384,20 @@ def test_an_area_a_correction_passes_over_is_abandoned_for_what_it_avoided(
     a1.step(0.0, Observations(OwnState(0.0, (0.0, 0.0, 100.0), 0.0, 0.0, 18.0)), [])
     a1.step(1.0, Observations(OwnState(1.0, (18.0, 0.0, 100.0), 0.0, 0.0, 18.0)), [])
     assert a1.abandoned_areas == {"A1": reason}
+
+
+def test_a_vehicle_out_of_endurance_inside_an_orbit_releases_the_target_and_never_claims_it() -> None:
+    """The endurance runs out while the vehicle circles a key target: it turns home, gives the target
+    back with that reason (another vehicle may still measure it) and never says it measured it."""
+    v, plan = east_vehicle()
+    agent = Agent(v, plan)
+    world = World([agent], key_targets=[D1])
+    world.run(600.0, until="started_close_in")
+    assert _events(world, "started_close_in", "D1") and not _events(world, "measured_key_target")
+    # what is left of the endurance no longer covers the way home: as if the battery were older
+    agent.vehicle = dataclasses.replace(agent.vehicle, endurance_s=agent.airborne_s + 60.0)
+    world.run(world.t + 300.0)
+    (fin,) = _events(world, "finished")
+    assert fin.data["reason"] == "beyond_endurance"
+    assert [(e.id, e.data["reason"]) for e in _events(world, "released")] == [("D1", "beyond_endurance")]
+    assert not _events(world, "measured_key_target")
