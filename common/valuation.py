@@ -172,15 +172,24 @@ class Remaining:
     pose: Pose
 
 
+def sampled_path_along_m(line: Line) -> tuple[np.ndarray, np.ndarray] | None:
+    """``line``'s sampled path and each point's distance along it, scaled to ``line.length_m``
+    (None without a sampled path)."""
+    if line.path_m is None:
+        return None
+    p = np.asarray(line.path_m, dtype=float)
+    chord = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    total = float(chord.sum())
+    return p, np.concatenate([[0.0], np.cumsum(chord)]) * (line.length_m / total if total > 0.0 else 1.0)
+
+
 def rest_of_line(line: Line, along_m: float, here: Pose) -> Line:
     """What is left of ``line`` after ``along_m`` metres, starting at ``here`` (its sampled path kept)."""
     rest = max(line.length_m - along_m, 0.0)
     pts = None
-    if line.path_m is not None:
-        p = np.asarray(line.path_m, dtype=float)
-        chord = np.linalg.norm(np.diff(p, axis=0), axis=1)
-        total = float(chord.sum())
-        s = np.concatenate([[0.0], np.cumsum(chord)]) * (line.length_m / total if total > 0.0 else 1.0)
+    sampled = sampled_path_along_m(line)
+    if sampled is not None:
+        p, s = sampled
         ahead = p[s > along_m + 1e-6]
         pts = np.vstack([np.asarray(here.xyz, dtype=float), ahead]) if len(ahead) else None
         if pts is not None:

@@ -15,7 +15,7 @@ from common.dubins import dubins2d_length_batch
 from common.lines import Line
 from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, navigation_line
-from common.valuation import Bid, make_bid, unable
+from common.valuation import Bid, make_bid, sampled_path_along_m, unable
 from companion.faults import num
 from companion.ledger import areas_ahead
 from companion.lost import band_block, segment_distances, segments, taken_over_at, unfinished_area_lines
@@ -320,11 +320,9 @@ def head_of_line(line: Line, along_m: float, here: Sequence[float]) -> Line:
     """The first ``along_m`` metres of ``line``, ending at ``here`` (x, y, z, heading, ...): what of it
     was flown (its sampled path kept)."""
     pts = None
-    if line.path_m is not None:
-        path = np.asarray(line.path_m, dtype=float)
-        chord = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        total = float(chord.sum())
-        s = np.concatenate([[0.0], np.cumsum(chord)]) * (line.length_m / total if total > 0.0 else 1.0)
+    sampled = sampled_path_along_m(line)
+    if sampled is not None:
+        path, s = sampled
         pts = np.vstack([path[s < along_m - 1e-6], np.asarray(here[:3], dtype=float)[None, :]])
         if len(pts) < 2:
             pts = None
