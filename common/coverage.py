@@ -683,18 +683,29 @@ TANGENT_MIN_PASSES = 6
 TANGENT_MARGIN_M = 5.0  # each tangent pass runs this much beyond the ground its swath must cover
 
 
-def _ring_circle_m(area: Area, vehicle: Vehicle) -> float:
+def ring_keep_out_m(area: Area, clearance_m: float) -> float:
+    """The radius round a ring area's centre inside which a vehicle at the area's altitude comes within
+    ``clearance_m`` of the solid the ring keeps clear of: ``keep_clear + clearance_m`` round a vertical
+    cylinder of every height, :func:`keep_out_radius_m` of ``Area.ring_solid`` (a sphere, a cylinder of
+    finite height: narrower where the area flies near or over its top)."""
     if area.ring_m is None:
         raise ValueError(f"area {area.id} is not a ring")
-    return float(area.ring_m[2]) + vehicle.safety_radius_m + RING_CLEARANCE_M
+    if area.ring_solid is None:
+        return float(area.ring_m[2]) + float(clearance_m)
+    return keep_out_radius_m(area.ring_solid, float(area.altitude_m), float(clearance_m))
+
+
+def _ring_circle_m(area: Area, vehicle: Vehicle) -> float:
+    return ring_keep_out_m(area, vehicle.safety_radius_m + RING_CLEARANCE_M)
 
 
 def tangent_passes(area: Area, vehicle: Vehicle) -> int:
-    """How many straight passes tangent to the ring's circle (``keep_clear + R^s +``
-    :data:`RING_CLEARANCE_M`) ``vehicle`` flies a ring area in, 0 for an orbit: a vehicle whose turn
-    radius is more than :data:`TANGENT_INNER_TOL_M` above that circle cannot orbit on it (its orbit's
-    swath would start ``turn radius - swath / 2`` from the centre), while ``n`` passes tangent to it
-    from ``n`` directions map from ``(circle - swath / 2) / cos(pi / n)`` outwards."""
+    """How many straight passes tangent to the ring's circle (:func:`ring_keep_out_m` of ``R^s +``
+    :data:`RING_CLEARANCE_M`: ``keep_clear + R^s + 14 m`` round a tower) ``vehicle`` flies a ring area
+    in, 0 for an orbit: a vehicle whose turn radius is more than :data:`TANGENT_INNER_TOL_M` above that
+    circle cannot orbit on it (its orbit's swath would start ``turn radius - swath / 2`` from the
+    centre), while ``n`` passes tangent to it from ``n`` directions map from
+    ``(circle - swath / 2) / cos(pi / n)`` outwards."""
     rho = _ring_circle_m(area, vehicle)
     if vehicle.turn_radius_m <= rho + TANGENT_INNER_TOL_M:
         return 0
@@ -706,8 +717,9 @@ def tangent_passes(area: Area, vehicle: Vehicle) -> int:
 
 
 def ring_radius_m(area: Area, vehicle: Vehicle) -> float:
-    """The orbit ``vehicle`` flies a ring area at: ``keep_clear + R^s +`` :data:`RING_CLEARANCE_M`,
-    at least its turn radius (the distance of its tangent passes from the centre when it flies them,
+    """The orbit ``vehicle`` flies a ring area at: :func:`ring_keep_out_m` of ``R^s +``
+    :data:`RING_CLEARANCE_M` (``keep_clear + R^s + 14 m`` round a tower), at least its turn radius
+    (the distance of its tangent passes from the centre when it flies them,
     :func:`tangent_passes`)."""
     rho = _ring_circle_m(area, vehicle)
     return rho if tangent_passes(area, vehicle) else max(rho, vehicle.turn_radius_m)
@@ -752,13 +764,13 @@ def tangent_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = Non
     """A ring area flown as :func:`tangent_passes` straight mapping lines, each tangent to the ring's
     circle at angles ``2 pi j / n`` round the centre and long enough that its swath rectangle covers
     its share of the band (:func:`ring_band_m`) out to the outer edge, joined by 2D Dubins turns
-    (laid round the obstacle's keep-out, ``keep_clear + R^s +`` ``KEEP_OUT_MARGIN_M``, and round
+    (laid round the obstacle's keep-out, :func:`ring_keep_out_m` of ``R^s +`` ``KEEP_OUT_MARGIN_M``, and round
     ``keep_out``). Each pass may be flown either way; from entry ``k``'s first pass (at ``k / 4`` of
     the circle, counter-clockwise) the next is always the one (and the way) the shortest turn reaches,
     a turn that would enter the keep-out counting a full circle more."""
     assert area.ring_m is not None
     n = tangent_passes(area, vehicle)
-    cx, cy, clear = (float(v) for v in area.ring_m)
+    cx, cy = float(area.ring_m[0]), float(area.ring_m[1])
     rho = _ring_circle_m(area, vehicle)
     z = float(area.altitude_m)
     radius = _radius(vehicle)
@@ -770,7 +782,8 @@ def tangent_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = Non
     px, py = np.concatenate([tx, tx]), np.concatenate([ty, ty])
     starts = np.column_stack([px - half * np.cos(head), py - half * np.sin(head), head])
     ends = np.column_stack([px + half * np.cos(head), py + half * np.sin(head), head])
-    disc = shapely.Point(cx, cy).buffer(clear + vehicle.safety_radius_m + KEEP_OUT_MARGIN_M, quad_segs=16)
+    disc = shapely.Point(cx, cy).buffer(ring_keep_out_m(area, vehicle.safety_radius_m + KEEP_OUT_MARGIN_M),
+                                        quad_segs=16)
     geom = disc if keep_out is None else shapely.union_all([disc, keep_out.geometry])
     keep = KeepOut(geom, (keep_out.discs if keep_out is not None else ()))
     m = 2 * n

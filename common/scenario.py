@@ -933,28 +933,38 @@ class _ScenarioParser:
             overlap = self.r.number(m["overlap"], _join(path, "overlap"), ge=0.0, le=MAX_OVERLAP,
                                     rule=f"in [0, {_fmt(MAX_OVERLAP)}]")
         holes = self.holes(m.get("holes"), _join(path, "holes"), polygon) if "holes" in m else ()
-        ring = self.ring(m["ring"], _join(path, "ring")) if "ring" in m else None
+        ring = self.ring(m["ring"], _join(path, "ring"), aid or "") if "ring" in m else None
         if aid is None or polygon is None or altitude is None or sensors is None or overlap is None \
                 or holes is None or ("ring" in m and ring is None):
             return None
-        return Area(aid, polygon, altitude, sensors, overlap, holes, gsd, ring)
+        return Area(aid, polygon, altitude, sensors, overlap, holes, gsd, ring[0] if ring else None,
+                    ring[1] if ring else None)
 
-    def ring(self, value: Any, path: str) -> tuple[float, float, float] | None:
-        """An area's ``ring: {center: [x, y], keep_clear: m}``: flown as an orbit round the centre."""
+    def ring(self, value: Any, path: str, aid: str
+             ) -> tuple[tuple[float, float, float], Obstacle | None] | None:
+        """An area's ``ring: {center: [x, y] | [x, y, z], keep_clear: m, height: m}``: flown as an orbit
+        round the centre, clear of a vertical cylinder of radius ``keep_clear`` (``[x, y]``), a sphere
+        (``[x, y, z]``) or a cylinder from the ground to ``height``; ``(ring_m, ring_solid)``."""
         m = self.r.mapping(value, path)
         if m is None:
             return None
-        self.r.keys(m, path, ("center", "keep_clear"), required=("center", "keep_clear"))
+        self.r.keys(m, path, ("center", "keep_clear", "height"), required=("center", "keep_clear"))
         c = m.get("center")
-        if not (isinstance(c, list) and len(c) == 2):
-            self.f.add(_join(path, "center"), "must be [x, y] (m)")
+        if not (isinstance(c, list) and len(c) in (2, 3)):
+            self.f.add(_join(path, "center"), "must be [x, y] or [x, y, z] (m)")
             return None
-        x = self.r.number(c[0], _join(_join(path, "center"), 0))
-        y = self.r.number(c[1], _join(_join(path, "center"), 1))
+        xyz = [self.r.number(v, _join(_join(path, "center"), i)) for i, v in enumerate(c)]
         keep = self.r.number(m["keep_clear"], _join(path, "keep_clear"), ge=0.0)
-        if x is None or y is None or keep is None:
+        height = self.r.number(m["height"], _join(path, "height"), gt=0.0) if "height" in m else None
+        if any(v is None for v in xyz) or keep is None or ("height" in m and height is None):
             return None
-        return (float(x), float(y), float(keep))
+        x, y = float(xyz[0]), float(xyz[1])  # type: ignore[arg-type]
+        solid = None
+        if height is not None:
+            solid = Obstacle(f"{aid}-ring", (x, y, 0.0), float(keep), float(height))
+        elif len(xyz) == 3:
+            solid = Obstacle(f"{aid}-ring", (x, y, float(xyz[2])), float(keep))  # type: ignore[arg-type]
+        return (x, y, float(keep)), solid
 
     def _target_gsd(self, m: Mapping[str, Any], path: str) -> float | None:
         """An area's ``gsd`` (cm/px), the alternative to its ``altitude``."""
@@ -1463,7 +1473,13 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         if a.holes_m:
             ad["holes"] = [[[_num(x), _num(y)] for x, y in h] for h in a.holes_m]
         if a.ring_m is not None:
-            ad["ring"] = {"center": [_num(a.ring_m[0]), _num(a.ring_m[1])], "keep_clear": _num(a.ring_m[2])}
+            centre = [_num(a.ring_m[0]), _num(a.ring_m[1])]
+            solid = a.ring_solid
+            if solid is not None and solid.height_m is None:
+                centre.append(_num(solid.center_m[2]))
+            ad["ring"] = {"center": centre, "keep_clear": _num(a.ring_m[2])}
+            if solid is not None and solid.height_m is not None:
+                ad["ring"]["height"] = _num(solid.height_m)
         out["areas"].append(ad)
     out["key_targets"] = [
         {

@@ -87,6 +87,11 @@ class Area:
     """``(cx, cy, keep_clear)``: the area is flown as one orbit round ``(cx, cy)`` (an obstacle's axis
     whose radius is ``keep_clear``) rather than in lines, each vehicle at its own radius
     (``common.coverage.ring_radius_m``): a follow-up maps the ground beside an obstacle this way."""
+    ring_solid: Obstacle | None = None
+    """The solid a ring keeps clear of, when it is not a vertical cylinder of radius ``keep_clear`` at
+    every altitude: a sphere, or a cylinder from the ground to ``height_m`` (its radius ``keep_clear``,
+    round ``(cx, cy)``). Its keep-out at the area's altitude is then narrower (``common.coverage.
+    keep_out_radius_m``), and so is each vehicle's orbit."""
 
     def mappable_by(self, vehicle: Vehicle) -> bool:
         return bool(self.sensors & vehicle.sensors)

@@ -22,7 +22,7 @@ import shapely
 from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from common.coverage import keep_out_radius_m, layout_alternatives, ring_band_m
+from common.coverage import RING_CLEARANCE_M, keep_out_radius_m, layout_alternatives, ring_band_m
 from common.errors import Fault, GeometryError, ScenarioError
 from common.gaps import (
     FOLLOWUP_MARGIN_M,
@@ -114,12 +114,15 @@ def keep_out_discs(scenario: Scenario, area: Area, margin_m: float = KEEP_OUT_MA
 
 def best_ring(area: Area, obstacle: Obstacle, vehicles: Sequence[Vehicle]) -> tuple[Vehicle, Area] | None:
     """The ring round ``obstacle`` for ``area`` (``Area.ring_m``: each vehicle orbits at its own radius,
-    ``common.coverage.ring_radius_m``) and the capable vehicle whose orbit's swath reaches nearest the
-    obstacle (ties: the wider band); None without a capable vehicle."""
+    ``common.coverage.ring_radius_m``, clear of the obstacle's solid, ``Area.ring_solid``: round a
+    sphere below the area's altitude, nearer than round a tower of its radius) and the capable vehicle
+    whose orbit's swath reaches nearest the obstacle (ties: the wider band); None without a capable
+    vehicle, or when one flies clear above or below it (its lines cross the obstacle's ground)."""
     cx, cy = float(obstacle.center_m[0]), float(obstacle.center_m[1])
-    ring = replace(area, ring_m=(cx, cy, float(obstacle.radius_m)))
+    ring = replace(area, ring_m=(cx, cy, float(obstacle.radius_m)), ring_solid=obstacle)
     capable = [v for v in vehicles if area.mappable_by(v)]
-    if not capable:
+    if not capable or any(keep_out_radius_m(obstacle, area.altitude_m, v.safety_radius_m + RING_CLEARANCE_M)
+                          <= 0.0 for v in capable):
         return None
     best = min(capable, key=lambda v: (ring_band_m(ring, v)[0], -ring_band_m(ring, v)[1]))
     return best, ring

@@ -257,3 +257,61 @@ def test_the_follow_up_plan_with_a_ring_is_a_normal_plan_file_the_simulator_flie
     r2 = tmp_path / "r2.json"
     assert sim_main(["run", str(follow), "--plan", str(out), "--report", str(r2)]) == 0
     assert json.loads(r2.read_text())["safety_violations"] == 0
+
+
+SPHERE = Obstacle("O1", (550.0, 500.0, 70.0), 25.0)  # its top 5 m below the area's 100 m
+
+
+def test_a_ring_round_a_sphere_below_the_area_orbits_at_its_narrower_keep_out_and_maps_to_reach() -> None:
+    """A sphere whose centre is 30 m below the area's altitude keeps a vehicle out of a narrower disc
+    there than a tower of its radius would: the follow-up's ring orbits at that keep-out (R^s + the
+    clearance from the sphere's surface, in 3D), so its swath maps the band down to the fleet's reach,
+    the flight keeping R^s. A ring laid as if round a tower maps from 7 m further out."""
+    sc = dataclasses.replace(_site(), obstacles=(SPHERE,))
+    u1 = sc.vehicles[0]
+    (reach,) = [reach_geometry(sc.areas[0], u1, sc.obstacles)]
+    assert reach is not None
+    keep = math.sqrt((SPHERE.radius_m + u1.safety_radius_m + REACH_MARGIN_M) ** 2 - 30.0 ** 2)
+    reach_edge = keep - 0.5 * u1.swath_width_m
+    c = Point(550.0, 500.0)
+    band = c.buffer(reach_edge + 40.0).difference(c.buffer(SPHERE.radius_m))
+    report = {"scenario": sc.name, "areas": {"A1": {"gaps": [
+        {"reason": "skipped_line", "polygon": [list(p) for p in band.exterior.coords],
+         "holes": [[list(p) for p in band.interiors[0].coords]]}]}}}
+    follow = followup_scenario(sc, report)
+    (ring,) = [a for a in follow.scenario.areas if a.ring_m is not None]
+    assert ring_radius_m(ring, u1) == pytest.approx(keep)
+    assert ring_band_m(ring, u1)[0] == pytest.approx(reach_edge)
+    # the scenario file carries the sphere (its centre's height), so the planned orbit is the same
+    again = parse_scenario(scenario_to_dict(follow.scenario))
+    (ring2,) = [a for a in again.areas if a.ring_m is not None]
+    assert ring_radius_m(ring2, u1) == pytest.approx(keep)
+    plan, _ = preplan(follow.scenario, generations=5)
+    fac = factory_for(follow.scenario, True)
+    res = FleetSim(follow.scenario, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    rep = build_report(res)
+    assert rep["safety_violations"] == 0
+    reachable = band.intersection(reach)
+    assert reachable.difference(_swath(res)).area <= 0.005 * reachable.area
+
+
+def test_a_ring_keeps_clear_of_a_sphere_or_a_low_tower_in_the_scenario_file() -> None:
+    """`ring.center` [x, y, z]: a sphere of radius keep_clear; `ring.height`: a cylinder that high; the
+    orbit is each vehicle's keep-out of that solid at the area's altitude (a tower's below a low one)."""
+    sc = _site()
+    u1 = sc.vehicles[0]
+    base = dataclasses.replace(sc.areas[0], id="R1", ring_m=(550.0, 500.0, 20.0))
+    low = dataclasses.replace(base, ring_solid=Obstacle("x", (550.0, 500.0, 0.0), 20.0, 90.0))
+    data = scenario_to_dict(dataclasses.replace(sc, areas=(*sc.areas, low)))
+    assert data["areas"][1]["ring"] == {"center": [550, 500], "keep_clear": 20, "height": 90}
+    back = parse_scenario(data).areas[1]
+    over = 100.0 - 90.0
+    rs = u1.safety_radius_m + REACH_MARGIN_M
+    assert ring_radius_m(back, u1) == pytest.approx(max(20.0 + math.sqrt(rs * rs - over * over),
+                                                        u1.turn_radius_m))
+    assert ring_radius_m(back, u1) < ring_radius_m(base, u1)
+    data["areas"][1]["ring"] = {"center": [550, 500, 80], "keep_clear": 20}
+    assert parse_scenario(data).areas[1].ring_solid.center_m == (550.0, 500.0, 80.0)
+    data["areas"][1]["ring"] = {"center": [550, 500], "keep_clear": 20, "height": 0}
+    with pytest.raises(ScenarioError, match=r"areas\[1\]\.ring\.height"):
+        parse_scenario(data)
