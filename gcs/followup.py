@@ -27,6 +27,7 @@ from common.errors import Fault, GeometryError, ScenarioError
 from common.gaps import (
     FOLLOWUP_MARGIN_M,
     FOLLOWUP_MIN_PIECE_M2,
+    GAP_MIN_AREA_M2,
     REASONS,
     confirm_unreachable,
     convex_pieces,
@@ -266,7 +267,7 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
             rest = shape.difference(by_rings)
             keep: list[Polygon] = []
             for part in polygons_of(rest):
-                if part.area < min_piece_m2:
+                if part.area < GAP_MIN_AREA_M2:  # a crumb the rings left (a gap is at least this)
                     continue
                 got, dropped = convex_pieces(part, area_poly, min_area_m2=min_piece_m2, avoid=avoid)
                 keep.extend(got)

@@ -315,3 +315,18 @@ def test_a_ring_keeps_clear_of_a_sphere_or_a_low_tower_in_the_scenario_file() ->
     data["areas"][1]["ring"] = {"center": [550, 500], "keep_clear": 20, "height": 0}
     with pytest.raises(ScenarioError, match=r"areas\[1\]\.ring\.height"):
         parse_scenario(data)
+
+
+def test_a_gap_smaller_than_a_piece_is_re_flown_grown_by_the_margin() -> None:
+    """A report gap of 80 m^2 (a corner a line's end left) is below the smallest follow-up area, but the
+    piece that re-flies it is the gap grown by the follow-up margin: it gets one, covering the gap."""
+    sc = _site()
+    corner = shapely.box(300.0, 300.0, 308.0, 310.0)
+    far = shapely.box(650.0, 600.0, 750.0, 680.0)
+    report = {"scenario": sc.name, "areas": {"A1": {"gaps": [
+        {"reason": "skipped_line", "polygon": [list(p) for p in g.exterior.coords]} for g in (far, corner)]}}}
+    follow = followup_scenario(sc, report)
+    rec = follow.gaps[1]
+    assert rec["area_m2"] == pytest.approx(80.0) and rec["pieces"]
+    areas = {a.id: Polygon(a.polygon_m) for a in follow.scenario.areas}
+    assert shapely.union_all([areas[p] for p in rec["pieces"]]).contains(corner)
