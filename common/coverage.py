@@ -819,6 +819,9 @@ def tangent_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = Non
 # ------------------------------------------------------------- non-convex areas, holes, keep-outs
 PIECE_ANGLE_STEP_RAD = math.radians(2.0)  # coarse grid of the strip-piece angle search
 TURN_ROOM_RADII = 1.5  # a line clipped by a keep-out ends this many turn radii before it
+LAYOUT_MISS_TOLERANCE = 0.005
+"""Where the fewest strips run into a keep-out (:func:`_complex_search`), the line angle is the shortest
+of those whose swaths leave at most this share of the ground more unmapped than the best angle's."""
 COVER_MARGIN_M = 8.0
 """Strip pieces cover the ground grown by this (holes shrunk by it): a flown track a few metres off
 its line, or late onto it after a turn, still covers the edges."""
@@ -966,32 +969,72 @@ def _piece_sweep(target: shapely.Geometry, keep: shapely.Geometry | None, angle:
 def _complex_search(target: shapely.Geometry, keep: shapely.Geometry | None, area: Area, vehicle: Vehicle,
                     pattern: str, lead: float, room: float) -> _PieceSweep:
     """Fewest strips over edge directions and a coarse grid, then the least length (lines, straight
-    gaps and Dubins turns, best route and entry), refined round the best at :data:`ANGLE_STEP_RAD`."""
+    gaps and Dubins turns, best route and entry), refined round the best at :data:`ANGLE_STEP_RAD`.
+    Where some angle with the fewest strips has every line inside the keep-out (a sliver whose long
+    side points at it; the others may be stubs short of it), every angle is tried, and the shortest of
+    those whose swaths map the most ground (within :data:`LAYOUT_MISS_TOLERANCE`) is taken."""
     spacing, swath = _spacing(area, vehicle)
     radius = _radius(vehicle)
     rings = [np.asarray(area.polygon_m, dtype=float), *(np.asarray(h, dtype=float) for h in area.holes_m)]
     edges = np.unique(np.round(np.concatenate([_edge_angles(r) for r in rings]), 9))
     grid = np.arange(0.0, math.pi, PIECE_ANGLE_STEP_RAD)
-    cand = np.concatenate([edges, grid])
+    every = np.concatenate([edges, grid])
     ext = np.asarray(shapely.Polygon(area.polygon_m).exterior.coords, dtype=float)[:-1]
-    counts = _line_counts(ext, cand, spacing, swath)
-    cand = cand[counts == counts.min()]
-    cache: dict[float, tuple[float, _PieceSweep]] = {}
+    counts = _line_counts(ext, every, spacing, swath)
+    cand = every[counts == counts.min()]
+    cache: dict[float, tuple[float, _PieceSweep | None]] = {}
 
     def cost(a: float) -> float:
         a = float(a) % math.pi
         if a not in cache:
-            ps = _piece_sweep(target, keep, a, spacing, swath, lead, room)
+            try:
+                ps = _piece_sweep(target, keep, a, spacing, swath, lead, room)
+            except GeometryError:  # every line at this angle runs into the keep-out
+                cache[a] = (math.inf, None)
+                return math.inf
             routes = _route_orders(ps.sweep.n, pattern, spacing, radius)
             cache[a] = (float(_route_cost(ps.sweep, routes, radius).min()), ps)
         return cache[a][0]
 
     if len(cand) > 40:
         cand = np.concatenate([edges[np.isin(edges, cand)], cand[len(edges):][::2]])
-    best = min(cand.tolist(), key=cost)
-    fine = best + ANGLE_STEP_RAD * np.arange(-3, 4)
-    best = min([best, *fine.tolist()], key=cost)
-    return cache[float(best) % math.pi][1]
+    area_m2 = float(target.area)
+    left_m2: dict[float, float] = {}
+
+    def missed(a: float) -> float:
+        """The ground the swaths of the lines at ``a`` leave unmapped (lines clipped by the keep-out)."""
+        a = float(a) % math.pi
+        if math.isinf(cost(a)):
+            return math.inf
+        if a not in left_m2:
+            ps = cache[a][1]
+            assert ps is not None
+            hw = 0.5 * swath
+            boxes = [shapely.box(u0, o - hw, u1, o + hw)
+                     for o, iv in zip(ps.sweep.offsets_m, ps.pieces, strict=True) for u0, u1 in iv]
+            left_m2[a] = float(_rotated(target, a).difference(shapely.union_all(boxes)).area) if boxes \
+                else area_m2
+        return left_m2[a]
+
+    pool = cand.tolist()
+    if all(math.isfinite(cost(a)) for a in pool):
+        best = min(pool, key=cost)
+        fine = best + ANGLE_STEP_RAD * np.arange(-3, 4)
+        best = min([best, *fine.tolist()], key=cost)
+    else:
+        # some of the fewest lines run wholly into the keep-out (a sliver pointing at it): the others may
+        # be stubs that map nothing, so every angle is tried and judged by the ground its swaths map
+        pool = every.tolist()
+        least = min(missed(a) for a in pool)
+        if math.isinf(least):
+            raise GeometryError("no ground of the area can be mapped clear of the keep-out")
+        tol = LAYOUT_MISS_TOLERANCE * area_m2
+        best = min((a for a in pool if missed(a) <= least + tol), key=cost)
+        fine = best + ANGLE_STEP_RAD * np.arange(-3, 4)
+        best = min([a for a in [best, *fine.tolist()] if missed(a) <= least + tol], key=cost)
+    found = cache[float(best) % math.pi][1]
+    assert found is not None
+    return found
 
 
 def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, keep_out: KeepOut | None,

@@ -16,6 +16,7 @@ from shapely.geometry import Point, Polygon
 
 from common.coverage import (
     REACH_MARGIN_M,
+    coverage_fraction,
     layout_alternatives,
     reach_geometry,
     reach_mask,
@@ -25,7 +26,7 @@ from common.coverage import (
 )
 from common.errors import ScenarioError
 from common.gaps import confirm_unreachable
-from common.keepout import KEEP_OUT_MARGIN_M
+from common.keepout import KEEP_OUT_MARGIN_M, keep_out_for
 from common.planfile import read_plan
 from common.scenario import parse_scenario, parse_scenario_yaml, scenario_to_dict
 from common.types import Obstacle, Scenario
@@ -330,3 +331,23 @@ def test_a_gap_smaller_than_a_piece_is_re_flown_grown_by_the_margin() -> None:
     assert rec["area_m2"] == pytest.approx(80.0) and rec["pieces"]
     areas = {a.id: Polygon(a.polygon_m) for a in follow.scenario.areas}
     assert shapely.union_all([areas[p] for p in rec["pieces"]]).contains(corner)
+
+
+@pytest.mark.parametrize("x0", [535.0, 600.0])
+def test_a_sliver_pointing_at_a_keep_out_is_laid_across_so_a_fixed_wing_maps_it_all(x0: float) -> None:
+    """A follow-up piece 30 m wide and 70 m long whose long side points at a tower: a fixed wing's one
+    line along it would have to end 1.5 turn radii short of its keep-out, i.e. before the piece (a stub
+    mapping nothing, or no layout at all). Laid across it (two lines), the swaths map all of it, and
+    every line keeps out of the keep-out."""
+    sc = dataclasses.replace(_site("{id: U2, airframe: fixed-wing-a, start: [100, 400, 100, 0]}"),
+                             known_obstacles=(TOWER,))
+    fw = sc.vehicles[1]
+    piece = dataclasses.replace(sc.areas[0], id="A1-gap1", polygon_m=(
+        (x0, 620.0), (x0 + 30.0, 620.0), (x0 + 30.0, 690.0), (x0, 690.0)))
+    keep = keep_out_for(sc, fw)
+    assert keep is not None
+    alts = layout_alternatives(piece, fw, keep_out=keep)
+    for la in alts:
+        maps = [ln.points()[:, :2] for ln in la.lines if ln.kind == "mapping"]
+        assert coverage_fraction(piece.polygon_m, maps, fw.swath_width_m) >= 0.995
+        assert not any(keep.touches_path(ln.points()) for ln in la.lines if ln.kind == "mapping")
