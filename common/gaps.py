@@ -46,7 +46,11 @@ reach it while keeping its ``R^s`` round a known obstacle), ``abandoned`` (its a
 abandoned), ``skipped_line`` (under a planned mapping line of the area that was not flown over it),
 ``unflown`` (no mapping line of the area was planned over it, or nobody mapped the area)."""
 GAP_MIN_AREA_M2 = 50.0
-"""Gap pieces (and holes in them) smaller than this are dropped from the report."""
+"""Gap pieces (and holes in them) smaller than this are dropped from the report (in a small area, smaller
+than :data:`GAP_MIN_SHARE` of it: :func:`gap_min_area_m2`)."""
+GAP_MIN_SHARE = 0.001
+"""... or than this share of the area, when that is smaller: an area of 0.6 ha whose swaths miss 30 m^2
+at each end of its one line is 99 % mapped, which a gap list without them would not show."""
 GAP_SIMPLIFY_CELLS = 1.0
 """Simplification tolerance of a gap's outline, in raster cells (the outline is exact to one cell)."""
 FOLLOWUP_MARGIN_M = 10.0
@@ -60,6 +64,12 @@ FOLLOWUP_MIN_PIECE_M2 = 100.0
 _MAX_DEPTH = 12
 
 BoolArray = NDArray[np.bool_]
+
+
+def gap_min_area_m2(area_m2: float, min_area_m2: float = GAP_MIN_AREA_M2) -> float:
+    """The smallest gap piece worth reporting in an area of ``area_m2``: ``min_area_m2``, or
+    :data:`GAP_MIN_SHARE` of the area when that is smaller."""
+    return min(float(min_area_m2), GAP_MIN_SHARE * max(float(area_m2), 0.0))
 
 
 # ---- raster -> polygons ---------------------------------------------------------------------------

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import shapely
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
 from common.coverage import RING_CLEARANCE_M, keep_out_radius_m, layout_alternatives, ring_band_m
@@ -27,10 +27,10 @@ from common.errors import Fault, GeometryError, ScenarioError
 from common.gaps import (
     FOLLOWUP_MARGIN_M,
     FOLLOWUP_MIN_PIECE_M2,
-    GAP_MIN_AREA_M2,
     REASONS,
     confirm_unreachable,
     convex_pieces,
+    gap_min_area_m2,
     gap_shape,
     polygons_of,
 )
@@ -234,7 +234,11 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
         entry = areas.get(area.id)
         if entry is None:
             continue
-        area_poly = Polygon(area.polygon_m)
+        # the pieces reach past the area's edge by the margin (within the region): a line that ends at
+        # the edge leaves a sliver there when the vehicle tracks it a little off or turns the sensor on late
+        crumb_m2 = gap_min_area_m2(Polygon(area.polygon_m, area.holes_m).area)
+        area_poly = Polygon(area.polygon_m).buffer(FOLLOWUP_MARGIN_M, join_style="mitre").intersection(
+            box(0.0, 0.0, scenario.region.width_m, scenario.region.height_m))
         # without rings, the pieces keep out of R^s alone (the ground beside obstacles is theirs)
         avoid = keep_out_discs(scenario, area, KEEP_OUT_MARGIN_M if rings else 0.0) if avoid_keep_outs else []
         shapes: list[tuple[int, Mapping[str, Any], Polygon]] = []
@@ -267,7 +271,7 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
             rest = shape.difference(by_rings)
             keep: list[Polygon] = []
             for part in polygons_of(rest):
-                if part.area < GAP_MIN_AREA_M2:  # a crumb the rings left (a gap is at least this)
+                if part.area < crumb_m2:  # a crumb the rings left (a reported gap is at least this)
                     continue
                 got, dropped = convex_pieces(part, area_poly, min_area_m2=min_piece_m2, avoid=avoid)
                 keep.extend(got)

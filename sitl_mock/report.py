@@ -76,7 +76,14 @@ from common.coverage import (
     reachable_fractions,
 )
 from common.fileio import write_atomic
-from common.gaps import GAP_MIN_AREA_M2, MAPPED_SHARE_OF_REACHABLE, REASONS, gap_entry, gap_polygons
+from common.gaps import (
+    GAP_MIN_AREA_M2,
+    MAPPED_SHARE_OF_REACHABLE,
+    REASONS,
+    gap_entry,
+    gap_min_area_m2,
+    gap_polygons,
+)
 from common.plan import orbit_radius_m
 from common.scenario import polygon_area_m2
 from common.types import Area, Scenario
@@ -355,7 +362,8 @@ class _Measure:
             if cells.any():
                 out.extend(gap_entry(poly, reason) for poly in gap_polygons(
                     cells, raster.x0_m, raster.y0_m, raster.resolution_m,
-                    min_area_m2=params.gap_min_area_m2, simplify_m=params.gap_simplify_m, clip=outline))
+                    min_area_m2=gap_min_area_m2(outline.area, params.gap_min_area_m2),
+                    simplify_m=params.gap_simplify_m, clip=outline))
         return out
 
     def _union_coverage(

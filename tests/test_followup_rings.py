@@ -25,7 +25,7 @@ from common.coverage import (
     tangent_passes,
 )
 from common.errors import ScenarioError
-from common.gaps import confirm_unreachable
+from common.gaps import confirm_unreachable, gap_min_area_m2, gap_polygons
 from common.keepout import KEEP_OUT_MARGIN_M, keep_out_for
 from common.planfile import read_plan
 from common.scenario import parse_scenario, parse_scenario_yaml, scenario_to_dict
@@ -36,7 +36,7 @@ from experiments.sim_safety import factory_for
 from gcs.cli import main as gcs_main
 from gcs.followup import followup_scenario
 from sitl_mock.fleetsim import FleetSim
-from sitl_mock.report import build_report, write_report
+from sitl_mock.report import build_report, combined_coverage, write_report
 
 ONE = """
 version: 1
@@ -351,3 +351,63 @@ def test_a_sliver_pointing_at_a_keep_out_is_laid_across_so_a_fixed_wing_maps_it_
         maps = [ln.points()[:, :2] for ln in la.lines if ln.kind == "mapping"]
         assert coverage_fraction(piece.polygon_m, maps, fw.swath_width_m) >= 0.995
         assert not any(keep.touches_path(ln.points()) for ln in la.lines if ln.kind == "mapping")
+
+
+THIN = """
+version: 1
+name: thin-strip
+seed: 1
+origin: {lat: 47.397742, lon: 8.545594, alt: 488}
+region: {width: 1600, height: 1000}
+vehicles:
+  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}
+areas:
+  - {id: A2, polygon: [[400, 500], [858, 500], [858, 514], [400, 514]], altitude: 100, sensors: [rgb]}
+"""
+
+
+def test_a_thin_areas_unmapped_line_ends_are_gaps_a_follow_up_re_flies_past_its_edges() -> None:
+    """A 458 x 14 m strip (6,400 m^2) whose one line's swath missed 3 m at each end is 98.7 % mapped. The
+    report's gaps show both ends (each 42 m^2, under the 50 m^2 that is noise in a large area but not
+    0.1 % of this one), and the follow-up re-flies each end with a piece reaching past the strip's edge
+    by the margin, so a line flown to the piece's end covers the strip's end with room to spare."""
+    sc = parse_scenario_yaml(THIN)
+    area = Polygon(sc.areas[0].polygon_m)
+    res_m = 0.5
+    x0, y0 = 400.0, 500.0
+    nx, ny = int(458 / res_m), int(14 / res_m)
+    mask = np.zeros((ny, nx), dtype=bool)
+    mask[:, : int(3 / res_m)] = True
+    mask[:, -int(3 / res_m):] = True
+    floor = gap_min_area_m2(area.area)
+    assert floor == pytest.approx(0.001 * area.area)
+    polys = gap_polygons(mask, x0, y0, res_m, min_area_m2=floor, clip=area)
+    assert len(polys) == 2 and sum(p.area for p in polys) == pytest.approx(84.0, abs=1.0)
+    report = {"scenario": sc.name, "areas": {"A2": {"gaps": [
+        {"reason": "skipped_line", "polygon": [list(c) for c in p.exterior.coords]} for p in polys]}}}
+    follow = followup_scenario(sc, report)
+    pieces = [Polygon(a.polygon_m) for a in follow.scenario.areas]
+    assert len(pieces) == 2
+    for end_x, out_x in ((400.0, 392.0), (858.0, 866.0)):
+        (piece,) = [p for p in pieces if p.distance(Point(end_x, 507.0)) < 1.0]
+        assert piece.contains(Point(out_x, 507.0))  # past the strip's end
+        assert piece.contains(Point(end_x + (1.0 if end_x < 600 else -1.0), 515.0))  # and its side
+
+
+def test_a_thin_area_a_flight_leaves_under_0995_gets_gaps_and_a_follow_up_that_maps_it() -> None:
+    """Flown once, the strip's line ends leave 0.6 % of it (41 m^2) unmapped: the report lists a 31 m^2
+    gap there (a 50 m^2 floor would hide it), and the follow-up it plans brings the strip above 0.995."""
+    sc = parse_scenario_yaml(THIN)
+    plan, _ = preplan(sc, generations=5)
+    fac = factory_for(sc, True)
+    first = FleetSim(sc, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    rep = build_report(first)
+    entry = rep["areas"]["A2"]
+    assert entry["coverage"] < 0.995
+    missed_m2 = (1.0 - entry["coverage"]) * Polygon(sc.areas[0].polygon_m).area
+    assert sum(g["area_m2"] for g in entry["gaps"]) >= 0.5 * missed_m2
+    follow = followup_scenario(sc, rep)
+    plan2, _ = preplan(follow.scenario, generations=5)
+    fac2 = factory_for(follow.scenario, True)
+    second = FleetSim(follow.scenario, plan2, seed=1, agent_factory=fac2, agent_kind=fac2.agent_kind).run()
+    assert combined_coverage(first, second)["A2"].combined >= 0.995
