@@ -34,6 +34,10 @@ plus its tight-turn margin (``companion.correction``: 6 + 4 m), so a vehicle tha
 obstacle finds its planned path already clear and adopts no correction."""
 DISC_SEGMENTS = 16  # quarter-circle segments of a keep-out disc (shapely's quad_segs)
 CLEARANCES = (1.0, 2.0, 3.0, 5.0)  # clearances tried, in turn radii
+# ways out of / into a route's ends tried when no corner chain is clear: straight on for these turn radii,
+# or these turns on either turning circle
+LEAD_TURN_RADII = (2.0, 4.0)
+LEAD_TURNS_RAD = (0.5 * math.pi, math.pi)
 DEFAULT_STEP_M = 5.0
 
 FloatArray = NDArray[np.float64]
@@ -193,6 +197,30 @@ def visibility_waypoints(a_xy: Sequence[float], b_xy: Sequence[float], keep_out:
     return None if path is None else nodes[path[1:-1]]
 
 
+def _end_variants(q: Sequence[float], radius_m: float, arrive: bool) -> list[tuple[list[float], FloatArray]]:
+    """Ways to leave pose ``q`` (or, ``arrive``, to come into it) before routing round a keep-out: its
+    pose after :data:`LEAD_TURN_RADII` turn radii straight on, or after a quarter or half turn on its
+    left or right turning circle (flown backwards from ``q`` when arriving). Each with the horizontal
+    polyline flown between ``q`` and it."""
+    x, y, h = float(q[0]), float(q[1]), float(q[3])
+    sign = -1.0 if arrive else 1.0
+    out: list[tuple[list[float], FloatArray]] = []
+    for lead in LEAD_TURN_RADII:
+        d = lead * radius_m
+        end = [x + sign * d * math.cos(h), y + sign * d * math.sin(h), float(q[2]), h, 0.0]
+        out.append((end, np.array([[x, y], end[:2]])))
+    for side in (1.0, -1.0):  # left, right
+        cx, cy = x - side * radius_m * math.sin(h), y + side * radius_m * math.cos(h)
+        for turn in LEAD_TURNS_RAD:
+            th = np.linspace(0.0, sign * side * turn, 9)
+            hs = h + th
+            px = cx + side * radius_m * np.sin(hs)
+            py = cy - side * radius_m * np.cos(hs)
+            end = [float(px[-1]), float(py[-1]), float(q[2]), float(hs[-1]), 0.0]
+            out.append((end, np.stack([px, py], axis=1)))
+    return out
+
+
 def _chain_poses(q0: Sequence[float], q1: Sequence[float], corners: FloatArray) -> list[tuple[float, ...]]:
     """Poses ``q0 -> corners -> q1``: each corner heading along the bisector of its two segments, the
     altitude shared out along the way in proportion to the horizontal distance."""
@@ -261,20 +289,18 @@ def route_many(q0s: Sequence[Sequence[float]] | FloatArray, q1s: Sequence[Sequen
         direct = dict(enumerate(directs))
     todo = [i for i, pts in direct.items() if keep_out.touches_path(pts)]
     fallback: dict[int, tuple[float, Routed]] = {}
-    for factor in CLEARANCES:
-        if not todo:
-            break
-        chains: list[tuple[int, list[tuple[float, ...]]]] = []
-        for i in todo:
-            corners = visibility_waypoints(a[i][:2], b[i][:2], keep_out, factor * max(radius_m, 1.0))
-            if corners is not None:
-                chains.append((i, _chain_poses(a[i], b[i], corners)))
+
+    def lay(chains: list[tuple[int, list[tuple[float, ...]]]]) -> list[int]:
+        """Fly each chain (one batched Dubins search; a pair may have several): the shortest clear one of
+        a pair is its route; a pair with none keeps the shallowest so far as its fallback and is
+        returned."""
         if not chains:
-            continue
+            return []
         starts = np.array([p for _, poses in chains for p in poses[:-1]])
         ends = np.array([p for _, poses in chains for p in poses[1:]])
         paths = iter(dubins3d_batch(starts, ends, radius_m, pitch_min_rad, pitch_max_rad))
-        left: list[int] = []
+        left: set[int] = set()
+        clear: dict[int, Routed] = {}
         for i, poses in chains:
             pieces: list[FloatArray] = []
             total = 0.0
@@ -287,13 +313,59 @@ def route_many(q0s: Sequence[Sequence[float]] | FloatArray, q1s: Sequence[Sequen
             pts = np.vstack(pieces)
             routed = Routed(pts, total, len(poses) - 2)
             if not keep_out.touches_path(pts):
-                out[i] = routed
+                if i not in clear or total < clear[i].length_m:
+                    clear[i] = routed
                 continue
             depth = float(keep_out.geometry.intersection(shapely.LineString(pts[:, :2])).length)
             if i not in fallback or depth < fallback[i][0]:
                 fallback[i] = (depth, routed)
-            left.append(i)
+            left.add(i)
+        for i, routed in clear.items():
+            out[i] = routed
+        return sorted(left - set(clear))
+
+    for factor in CLEARANCES:
+        if not todo:
+            break
+        chains: list[tuple[int, list[tuple[float, ...]]]] = []
+        for i in todo:
+            corners = visibility_waypoints(a[i][:2], b[i][:2], keep_out, factor * max(radius_m, 1.0))
+            if corners is not None:
+                chains.append((i, _chain_poses(a[i], b[i], corners)))
+        left = lay(chains)
         todo = left + [i for i in todo if i not in {c for c, _ in chains}]
+    # Still in: a turn at an end swings into the keep-out (an end heading towards it, or the corner
+    # chain ignoring the ends' headings). Leave q0 and come into q1 by the ways of
+    # :func:`_end_variants` whose own stretch is clear and route between those: straight on at both
+    # ends first (2, then 4 turn radii), then every pairing of the ways; the shortest clear chain of
+    # the first stage that has one is taken.
+    if todo:
+        r = max(radius_m, 1.0)
+        ways: dict[int, tuple[list[int], list[int]]] = {}
+        var: dict[int, tuple[list[tuple[list[float], FloatArray]], ...]] = {}
+        for i in todo:
+            var[i] = (_end_variants(a[i], r, False), _end_variants(b[i], r, True))
+            out_ok, in_ok = ([k for k, v in enumerate(side) if not keep_out.touches_path(v[1])]
+                             for side in var[i])
+            ways[i] = (out_ok, in_ok)
+        n_lead = len(LEAD_TURN_RADII)
+        stages: list[list[tuple[int, int]]] = [[(k, k)] for k in range(n_lead)]
+        stages.append([(k0, k1) for k0 in range(len(var[todo[0]][0])) for k1 in range(len(var[todo[0]][1]))
+                       if not (k0 == k1 < n_lead)])
+        for stage in stages:
+            for factor in CLEARANCES:
+                if not todo:
+                    break
+                chains = []
+                for i in todo:
+                    for k0, k1 in stage:
+                        if k0 not in ways[i][0] or k1 not in ways[i][1]:
+                            continue
+                        e0, e1 = var[i][0][k0][0], var[i][1][k1][0]
+                        corners = visibility_waypoints(e0[:2], e1[:2], keep_out, factor * r)
+                        if corners is not None:
+                            chains.append((i, [a[i], *_chain_poses(_q(e0), _q(e1), corners), b[i]]))
+                todo = lay(chains) + [i for i in todo if i not in {c for c, _ in chains}]
     for i in todo:
         if i in fallback:
             out[i] = fallback[i][1]

@@ -199,11 +199,26 @@ def test_the_ground_next_to_the_tower_goes_to_who_can_map_it() -> None:
     assert problem.reach[(fixed_wing, t_area)] < best
 
 
-def test_an_unknown_tower_needs_corrections_that_a_known_one_does_not() -> None:
+def test_a_plan_blind_to_the_tower_passes_inside_its_keep_out_and_the_flight_keeps_clear() -> None:
+    # the control of the known-tower checks above: without the tower, the pre-plan's lines pass within
+    # R^s of it (so "every planned line keeps R^s" can fail), and the fleet finds it in flight and keeps
+    # R^s from it all the same
     sc = parse_scenario(_fields_yaml(known_tower=False))
     plan, _ = preplan(sc, generations=20)
-    rep = build_report(FleetSim(sc, plan).run())
-    assert rep["corrections"] > 0  # the check of the known-tower case can fail
+    tower = sc.obstacles[0]
+    axis = shapely.Point(tower.center_m[:2])
+    closest = {vid: min(axis.distance(shapely.LineString(ln.points()[:, :2])) if len(ln.points()) > 1
+                        else axis.distance(shapely.Point(ln.points()[0, :2])) for ln in vp.lines)
+               - tower.radius_m for vid, vp in plan.vehicles.items()}
+    assert any(d < sc.vehicle(vid).safety_radius_m for vid, d in closest.items()), closest
+    res = FleetSim(sc, plan).run()
+    rep = build_report(res)
+    assert any(res.obstacle_seen.values())
+    assert rep["safety_violations"] == 0
+    for i, vid in enumerate(res.log.vehicle_ids):
+        xy = res.log.pos_m[:, i, :2]
+        d = np.hypot(xy[:, 0] - tower.center_m[0], xy[:, 1] - tower.center_m[1]) - tower.radius_m
+        assert d.min() >= sc.vehicle(vid).safety_radius_m, (vid, d.min())
 
 
 def test_known_hazards_are_exported_as_geofence_exclusions() -> None:
