@@ -175,8 +175,9 @@ def test_every_planned_line_keeps_r_s_from_the_known_tower_and_out_of_the_no_fly
     for vid, vp in res.plan.vehicles.items():
         v = sc.vehicle(vid)
         pts = np.vstack([ln.points() for ln in vp.lines])
-        d = np.hypot(pts[:, 0] - tower.center_m[0], pts[:, 1] - tower.center_m[1]) - tower.radius_m
-        assert d.min() >= v.safety_radius_m + KEEP_OUT_MARGIN_M - 0.5, (vid, d.min())
+        track = shapely.LineString(pts[:, :2])  # a straight line's middle too, not only its ends
+        d = track.distance(shapely.Point(tower.center_m[:2])) - tower.radius_m
+        assert d >= v.safety_radius_m + KEEP_OUT_MARGIN_M - 0.5, (vid, d)
         assert zone.distance(shapely.LineString(pts[:, :2])) >= v.safety_radius_m + KEEP_OUT_MARGIN_M - 0.5
     # the flown tracks too
     for i, vid in enumerate(res.log.vehicle_ids):
