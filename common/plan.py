@@ -690,6 +690,28 @@ def navigation_line(
     return Line("navigation", task, start, end, a[3], b[3], pts, float(path.length))
 
 
+def route_round(plan: VehiclePlan, vehicle: Vehicle, keep_out: KeepOut | None, first: int = 0,
+                step_m: float = DEFAULT_STEP_M) -> VehiclePlan:
+    """``plan`` with every navigation line from index ``first`` on whose path enters ``keep_out`` laid
+    again round it between the same two poses (:func:`navigation_line`): the joints, tasks and the
+    other lines are kept. ``plan`` itself when no line needs it (or without a keep-out)."""
+    if keep_out is None:
+        return plan
+    lines = list(plan.lines)
+    changed = False
+    for k in range(max(first, 0), len(lines)):
+        ln = lines[k]
+        if ln.kind != "navigation" or ln.length_m <= 0.0 or not keep_out.touches_path(ln.points()):
+            continue
+        q0 = (*ln.start_m, ln.start_heading_rad, plan.start_pitch_rad[k])
+        q1 = (*ln.end_m, ln.end_heading_rad, 0.0)
+        new = navigation_line(q0, q1, vehicle, ln.task, step_m, keep_out)
+        if new.path_m is not None and not keep_out.touches_path(new.points()):
+            lines[k] = new
+            changed = True
+    return replace(plan, lines=tuple(lines)) if changed else plan
+
+
 def _layout_task(layout: LayoutLike, k: int) -> str:
     tasks = {ln.task for ln in layout.lines}
     if len(tasks) != 1 or None in tasks:

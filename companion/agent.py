@@ -56,12 +56,21 @@ import numpy as np
 from common import keys
 from common.agent_io import Command, Event, FollowPath, Observations, OwnState, ReturnHome, SeenObstacle
 from common.errors import PlanError
+from common.keepout import KeepOut, keep_out_geometry
 from common.lines import Line
 from common.messages import Decoder, Msg, ObstacleReport, PlanSummary, TaskInfo, VehicleState
 from common.orbits import SafeOrbit
-from common.plan import Progress, VehiclePlan, find_ahead, insert_point_task, locate_offset, remove_point_task
+from common.plan import (
+    Progress,
+    VehiclePlan,
+    find_ahead,
+    insert_point_task,
+    locate_offset,
+    remove_point_task,
+    route_round,
+)
 from common.safety import ObstacleSet
-from common.types import Area, Vec3, Vehicle
+from common.types import Area, NoFlyZone, Vec3, Vehicle
 from common.valuation import Remaining, remaining_plan
 from companion import (
     bids,
@@ -140,6 +149,7 @@ class Agent:
         self.auction = Auction(vehicle.id, self._bid, self.params.auction, seq_source=self._next_seq)
         self.stats = AgentStats()
         self.known_obstacles: dict[str, SeenObstacle] = {}
+        self.no_fly_keep_out: KeepOut | None = None  # the scenario's no-fly zones grown (know_no_fly)
         self.obstacle_sources: dict[str, str] = {}
         self.neighbours: dict[str, VehicleState] = {}
         self.neighbour_plans: dict[str, PlanSummary] = {}
@@ -267,6 +277,15 @@ class Agent:
     def know_areas(self, areas: Iterable[Area]) -> None:
         """The scenario's areas: turns on ring surveys (companion.rings) for the areas this vehicle maps."""
         self.areas = {a.id: a for a in areas}
+
+    def know_no_fly(self, zones: Sequence[NoFlyZone]) -> None:
+        """The scenario's no-fly zones: every plan this vehicle adopts in flight has its navigation legs
+        ahead laid round them, ``R^s`` + ``KEEP_OUT_MARGIN_M`` clear, as the pre-plan's are
+        (:func:`common.plan.route_round`; docs/safety.md "Joint trajectory correction in the agent")."""
+        g = keep_out_geometry(list(zones), [], self.vehicle.safety_radius_m)
+        self.no_fly_keep_out = None if g is None else KeepOut(g)
+        if self.no_fly_keep_out is not None:
+            self.plan = route_round(self.plan, self.vehicle, self.no_fly_keep_out, self._progress.line_index)
 
     # ---------------------------------------------------------------------------- valuation and bids
 
@@ -765,6 +784,10 @@ class Agent:
         return True
 
     def _set_plan(self, new: VehiclePlan) -> None:
+        at = new.normalise(self._progress)
+        if self.no_fly_keep_out is not None:  # legs ahead round the no-fly zones (not the line being flown)
+            first = at.line_index + (1 if at.along_m > 0.0 else 0)
+            new = route_round(new, self.vehicle, self.no_fly_keep_out, first)
         self.plan = new
         self._progress = new.normalise(self._progress)
         self._plan_changed = True

@@ -465,6 +465,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
             agent = Agent(vehicle, vplan, fleet=args.fleet, params=params)
         agent.know_fleet(Peer(v, plan.vehicles.get(v.id)) for v in scenario.vehicles)
         agent.know_areas(scenario.areas)
+        agent.know_no_fly(scenario.no_fly)
         if args.events is not None:
             events_file = args.events.open("a")
 

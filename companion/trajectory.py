@@ -15,7 +15,7 @@ from common.agent_io import Command, FollowPath, Observations, ReturnHome
 from common.coverage import polygon_distance_m
 from common.errors import PlanError
 from common.messages import TaskInfo
-from common.plan import Progress, VehiclePlan, current_pose, locate_offset, replace_area_lines
+from common.plan import Progress, VehiclePlan, current_pose, locate_offset, replace_area_lines, route_round
 from common.safety import ObstacleSet
 from common.types import Area
 from common.valuation import make_bid
@@ -154,8 +154,12 @@ def fly(agent: Agent, plan: VehiclePlan, progress: Progress | None, reason: str 
     mapping lines it passes over are flown again later (:func:`refly_skipped_lines`); an area whose
     lines it leaves out all the same is abandoned (``reason``)."""
     before, before_at = agent.plan, agent._progress
+    at = progress if progress is not None else plan.normalise(agent._progress)
+    if agent.no_fly_keep_out is not None:  # legs ahead round the no-fly zones (not the line being flown)
+        plan = route_round(plan, agent.vehicle, agent.no_fly_keep_out,
+                           at.line_index + (1 if at.along_m > 0.0 else 0))
     agent.plan = plan
-    agent._progress = progress if progress is not None else plan.normalise(agent._progress)
+    agent._progress = at
     agent._rem = None
     agent._disturbed |= before.point_tasks
     if refly_lines:

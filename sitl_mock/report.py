@@ -42,8 +42,9 @@ of ``SCENARIO.md`` are all there, with these definitions (every threshold is a :
 - **safety**, over samples while airborne: ``min_obstacle_clearance_m`` (distance to an obstacle's
   surface; ``null`` without obstacles), ``min_separation_m`` (``null`` for one vehicle),
   ``safety_violations``: episodes (maximal runs of samples) of a vehicle closer than its ``R^s`` to an
-  obstacle's surface, or of a pair closer than the larger of their ``R^s``; each is listed in
-  ``safety_episodes`` (extra).
+  obstacle's surface or to a no-fly zone (inside it: distance 0), or of a pair closer than the larger
+  of their ``R^s``; each is listed in ``safety_episodes`` (extra; ``other`` the obstacle, zone or
+  vehicle id).
 
 :func:`write_report` writes it as strict JSON (no NaN / Infinity: non-finite numbers become strings).
 """
@@ -59,6 +60,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 from shapely.geometry import Polygon as ShapelyPolygon
 
@@ -764,6 +766,14 @@ def build_report(res: SimResult, params: ReportParams | None = None) -> dict[str
                             "limit_m": v.safety_radius_m,
                         }
                     )
+    # no-fly zones: a vehicle closer than its R^s to a zone (or inside it) is an episode, as for an obstacle
+    for zone in sc.no_fly:
+        poly = shapely.Polygon(zone.polygon_m, zone.holes_m)
+        for i, v in enumerate(sc.vehicles):
+            d_nf = np.where(air[:, i], shapely.distance(poly, shapely.points(m.pos[:, i, :2])), np.inf)
+            for ta, tb, dmin in _episodes(d_nf < v.safety_radius_m, t, d_nf):
+                episodes.append({"t_start_s": ta, "t_end_s": tb, "vehicle": v.id, "other": zone.id,
+                                 "min_distance_m": round(dmin, 2), "limit_m": v.safety_radius_m})
     min_sep: float | None = None
     n = len(ids)
     if n > 1:
