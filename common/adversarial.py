@@ -35,8 +35,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import shapely
 
-from common.generate import _apart_heading, _polygon_in_disc, _vehicle_values
+from common.generate import _apart_heading, _polygon_in_disc, _vehicle_values, random_field
 from common.scenario import parse_scenario
 from common.types import Scenario
 
@@ -81,6 +82,8 @@ class _Draft:
     areas: list[dict[str, Any]] = field(default_factory=list)
     obstacles: list[dict[str, Any]] = field(default_factory=list)
     key_targets: list[dict[str, Any]] = field(default_factory=list)
+    known_obstacles: list[dict[str, Any]] = field(default_factory=list)  # the file's known_obstacles
+    no_fly: list[dict[str, Any]] = field(default_factory=list)  # the file's no_fly zones
 
     # -- the fleet's numbers ----------------------------------------------------------------------
     def rs(self, i: int) -> float:
@@ -180,7 +183,7 @@ class _Draft:
         return kt
 
     def data(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "version": 1,
             "name": self.name,
             "seed": int(self.rng.integers(0, 2**31 - 1)),
@@ -190,6 +193,11 @@ class _Draft:
             "key_targets": self.key_targets,
             "obstacles": self.obstacles,
         }
+        if self.known_obstacles:
+            out["known_obstacles"] = self.known_obstacles
+        if self.no_fly:
+            out["no_fly"] = self.no_fly
+        return out
 
 
 # ---- building blocks -----------------------------------------------------------------------------
@@ -705,6 +713,79 @@ def _shared_starts(d: _Draft) -> None:
         d.vehicles[i]["start"] = [x, y, int(rng.integers(80, 131)), int(rng.integers(-180, 180))]
 
 
+def _field_areas(d: _Draft) -> None:
+    """1-2 areas redrawn as fields are drawn (``common.generate.random_field``: non-convex, 0-2 holes)
+    inside their own discs."""
+    rng = d.rng
+    for a in [int(k) for k in rng.permutation(len(d.areas))[: int(rng.integers(1, 3))]]:
+        cx, cy, r = d.discs[a]
+        outline, holes = random_field(rng, 2.0 * r * 0.95, n_vertices=int(rng.integers(6, 13)),
+                                      n_holes=int(rng.integers(0, 3)), centre=(cx, cy))
+        d.areas[a]["polygon"] = [[round(x, 1), round(y, 1)] for x, y in outline]
+        if holes:
+            d.areas[a]["holes"] = [[[round(x, 1), round(y, 1)] for x, y in h] for h in holes]
+
+
+def _no_fly_across_transits(d: _Draft) -> None:
+    """1-3 no-fly zones (rectangles at a random angle, 150-600 m by 40-250 m) across the way from a start
+    to an area, 30 m off every area's disc; each start keeps the fleet's largest ``R^s``, the
+    pre-plan's margin and two turn radii from every zone (it can turn before it)."""
+    rng = d.rng
+    starts = d.starts_xy()
+    clear = d.max_rs + 12.0 + 2.0 * d.max_rho + 20.0
+    for _ in range(int(rng.integers(1, 4))):
+        for _attempt in range(_TRIES):
+            sx, sy = starts[int(rng.integers(0, len(starts)))]
+            ax, ay, _ = d.discs[int(rng.integers(0, len(d.discs)))]
+            t = rng.uniform(0.3, 0.7)
+            cx, cy = sx + t * (ax - sx), sy + t * (ay - sy)
+            across = math.atan2(ay - sy, ax - sx) + math.pi / 2.0 + rng.uniform(-0.6, 0.6)
+            half_l, half_w = rng.uniform(75.0, 300.0), rng.uniform(20.0, 125.0)
+            u = (math.cos(across), math.sin(across))
+            w = (-u[1], u[0])
+            signs = ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            corners = [(cx + i * half_l * u[0] + j * half_w * w[0],
+                        cy + i * half_l * u[1] + j * half_w * w[1]) for i, j in signs]
+            poly = shapely.Polygon(corners)
+            if any(poly.distance(shapely.Point(x, y)) < rr + 30.0 for x, y, rr in d.discs):
+                continue
+            if any(poly.distance(shapely.Point(float(x), float(y))) < clear for x, y in starts):
+                continue
+            if any(poly.distance(shapely.Polygon(z["polygon"])) < 60.0 for z in d.no_fly):
+                continue
+            d.no_fly.append({"id": f"NF{len(d.no_fly) + 1}",
+                             "polygon": [[round(x, 1), round(y, 1)] for x, y in corners]})
+            break
+
+
+def _known_towers(d: _Draft) -> None:
+    """1-2 known towers (cylinders above every flight altitude, radius 5-25 m) inside areas, off their
+    holes and edges, keeping the start rules of every obstacle."""
+    rng = d.rng
+    for _ in range(int(rng.integers(1, 3))):
+        for _attempt in range(_TRIES):
+            a = int(rng.integers(0, len(d.areas)))
+            area = d.areas[a]
+            shell = shapely.Polygon(area["polygon"], area.get("holes") or None)
+            radius = float(rng.integers(5, 26))
+            minx, miny, maxx, maxy = shell.bounds
+            x, y = float(rng.uniform(minx, maxx)), float(rng.uniform(miny, maxy))
+            if not shell.buffer(-(radius + 20.0)).contains(shapely.Point(x, y)):
+                continue
+            if any(math.hypot(x - o["center"][0], y - o["center"][1]) < radius + float(o["radius"]) + 150.0
+                   for o in d.known_obstacles):
+                continue
+            if any(shapely.Polygon(z["polygon"]).distance(shapely.Point(x, y)) < radius + 2.0 * d.max_rs
+                   for z in d.no_fly):
+                continue
+            if not d.obstacle_ok(x, y, radius, apart_m=100.0):
+                continue
+            d.known_obstacles.append({"id": f"T{len(d.known_obstacles) + 1}",
+                                      "center": [round(x), round(y), 0], "radius": round(radius),
+                                      "height": _TALL_M})
+            break
+
+
 # ---- the families ----------------------------------------------------------------------------------
 def target_in_obstacle(rng: np.random.Generator) -> dict[str, Any]:
     """1-2 key targets inside an obstacle's keep-out (within every able vehicle's ``R^s`` of a tower's
@@ -800,6 +881,20 @@ def single_mapper_area(rng: np.random.Generator) -> dict[str, Any]:
     return _finish(d)
 
 
+def known_hazards(rng: np.random.Generator) -> dict[str, Any]:
+    """Hazards the operator knows before take-off: 1-2 areas drawn as fields are (non-convex, with
+    holes), 1-3 no-fly zones across the ways from launch sites to areas and 1-2 known towers inside
+    areas. The pre-plan lays its lines and transits round them; what is inserted in flight keeps out
+    of the zones too."""
+    d = _base(rng, "known_hazards")
+    _field_areas(d)
+    _no_fly_across_transits(d)
+    _known_towers(d)
+    if not d.no_fly or not d.known_obstacles:
+        raise _NoRoom("known hazards")
+    return _finish(d)
+
+
 _MIX_PARTS: dict[str, Callable[[_Draft], None]] = {
     "target_in_obstacle": _put_target_in_obstacle,
     "target_beside_obstacle": _put_target_beside_obstacle,
@@ -840,6 +935,7 @@ FAMILIES: dict[str, Callable[[np.random.Generator], dict[str, Any]]] = {
         shared_launch,
         thin_tiny_areas,
         single_mapper_area,
+        known_hazards,
         mixed,
     )
 }

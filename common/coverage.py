@@ -837,6 +837,46 @@ def needs_pieces(area: Area, vehicle: Vehicle, keep_out: KeepOut | None) -> bool
     return bool(shapely.dwithin(keep_out.geometry, shapely.Polygon(area.polygon_m), reach))
 
 
+PULL_BACK_RADII = (0.5, 1.0, 1.5, 2.0, 3.0)
+"""A turn that finds no way round the keep-out between its two lines' ends is flown from ends pulled
+back along the lines by the first of these (turn radii) that lets it clear (:func:`_pull_back_turns`)."""
+MIN_PULLED_LINE_M = 10.0  # a line pulled back keeps at least this much
+
+
+def _pull_back_turns(task: str, lines: Sequence[Line], vehicle: Vehicle, keep: KeepOut | None
+                     ) -> tuple[Line, ...]:
+    """``lines`` with each maneuver between two straight mapping lines that still enters ``keep`` (a loop
+    swinging out past a line's end into it, with no way round) flown from the two lines' ends pulled
+    back along them by the first of :data:`PULL_BACK_RADII` turn radii whose turn is clear; the mapping
+    lines are shortened as much (each keeps :data:`MIN_PULLED_LINE_M`). A turn no pull-back clears is
+    left as it was."""
+    out = list(lines)
+    if keep is None:
+        return tuple(out)
+    radius = _radius(vehicle)
+    for i in range(1, len(out) - 1):
+        ln, a, b = out[i], out[i - 1], out[i + 1]
+        if (ln.kind != "maneuver" or a.kind != "mapping" or b.kind != "mapping" or a.path_m is not None
+                or b.path_m is not None or not keep.touches_path(ln.points())):
+            continue
+        z = float(a.end_m[2])
+        ha, hb = a.end_heading_rad, b.start_heading_rad
+        for f in PULL_BACK_RADII:
+            d = f * radius
+            if a.length_m - d < MIN_PULLED_LINE_M or b.length_m - d < MIN_PULLED_LINE_M:
+                break
+            end = (a.end_m[0] - d * math.cos(ha), a.end_m[1] - d * math.sin(ha))
+            start = (b.start_m[0] + d * math.cos(hb), b.start_m[1] + d * math.sin(hb))
+            conn, _ = _connectors(task, [(end[0], end[1], ha)], [(start[0], start[1], hb)], [False],
+                                  vehicle, z, None, keep)
+            if not keep.touches_path(conn[0].points()):
+                out[i - 1] = Line("mapping", a.task, a.start_m, (end[0], end[1], z), a.start_heading_rad, ha)
+                out[i] = conn[0]
+                out[i + 1] = Line("mapping", b.task, (start[0], start[1], z), b.end_m, hb, b.end_heading_rad)
+                break
+    return tuple(out)
+
+
 def _turns_kept_out(layouts: list[AreaLayout], vehicle: Vehicle, keep_out: KeepOut | None
                     ) -> list[AreaLayout]:
     """Convex layouts with every maneuver that would enter the keep-out laid round it instead (a turn
@@ -859,7 +899,7 @@ def _turns_kept_out(layouts: list[AreaLayout], vehicle: Vehicle, keep_out: KeepO
             fixed, _ = _connectors(la.area_id, q0s, q1s, [False] * len(bad), vehicle, z, None, keep_out)
             for i, ln in zip(bad, fixed, strict=True):
                 lines[i] = ln
-            la = replace(la, lines=tuple(lines))
+            la = replace(la, lines=_pull_back_turns(la.area_id, lines, vehicle, keep_out))
         out.append(la)
     return out
 
@@ -1077,7 +1117,8 @@ def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, ke
                 i = slots[k_ - 1]
                 lines.extend(chosen.get(i, [conns[i]]))
             lines.append(ln)
-        out.append(AreaLayout(area.id, vehicle.id, e, sw.angle_rad, spacing, tuple(lines), name, swath))
+        out.append(AreaLayout(area.id, vehicle.id, e, sw.angle_rad, spacing,
+                              _pull_back_turns(area.id, lines, vehicle, turn_keep), name, swath))
     return out
 
 

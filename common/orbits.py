@@ -26,8 +26,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 
+from common.keepout import KeepOut
 from common.safety import ObstacleLike, ObstacleSet
 from common.types import Vec3, Vehicle
 
@@ -115,13 +117,29 @@ def _obstacles(obstacles: ObstacleSet | Sequence[ObstacleLike]) -> ObstacleSet:
     return obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet.of(list(obstacles))
 
 
+def ring_clear(keep_out: KeepOut | None, centre: FloatArray, radius: FloatArray) -> NDArray[np.bool_]:
+    """Whether each circle (``centre`` ``(N, 2)``, ``radius`` ``(N,)``) stays out of ``keep_out`` (a
+    circle that encloses the keep-out whole does: the vehicle flies round it)."""
+    c = np.asarray(centre, dtype=float).reshape(-1, 2)
+    r = np.broadcast_to(np.asarray(radius, dtype=float), (len(c),))
+    if keep_out is None:
+        return np.ones(len(c), dtype=bool)
+    near = shapely.distance(keep_out.geometry, shapely.points(c))
+    verts = np.asarray(shapely.get_coordinates(keep_out.geometry), dtype=float)
+    far = np.max(np.hypot(c[:, None, 0] - verts[None, :, 0], c[:, None, 1] - verts[None, :, 1]), axis=1)
+    return np.asarray((r < near) | (r > far), dtype=bool)
+
+
 def safe_orbit(
     target_m: Sequence[float], survey_radius_m: float, survey_time_s: float, vehicle: Vehicle,
     obstacles: ObstacleSet | Sequence[ObstacleLike], altitude_m: float, params: OrbitParams = OrbitParams(),
+    keep_out: KeepOut | None = None,
 ) -> SafeOrbit | None:
     """The orbit ``vehicle`` should fly at ``altitude_m`` to measure the target at ``target_m``: the
     nominal one if it keeps :func:`keep_clearance_m` from every known obstacle, else the safe circle
-    nearest it that keeps the target within ``R^p - sensing_margin_m`` of every point, else None."""
+    nearest it that keeps the target within ``R^p - sensing_margin_m`` of every point, else None.
+    ``keep_out``: the no-fly zones grown for this vehicle (``common.keepout``); every circle returned
+    stays out of it too (:func:`ring_clear`)."""
     tx, ty, tz = (float(c) for c in target_m[:3])
     z = float(altitude_m)
     rho = vehicle.turn_radius_m
@@ -134,10 +152,12 @@ def safe_orbit(
         off = math.hypot(cx - tx, cy - ty)
         return SafeOrbit((cx, cy, z), r, time_s, nominal, clear, math.hypot(off + r, dz), off)
 
-    if not len(obs):
+    zone_ok = bool(ring_clear(keep_out, np.array([[tx, ty]]), np.array([r0]))[0])
+    if not len(obs) and zone_ok:
         return orbit(tx, ty, r0, math.inf, True)
-    c0 = float(np.min(obs.circle_clearance(np.array([tx, ty]), np.array(r0), np.array(z))))
-    if c0 >= float(keep_clearance_m(r0, vehicle, params)):
+    c0 = float(np.min(obs.circle_clearance(np.array([tx, ty]), np.array(r0), np.array(z)))) if len(obs) \
+        else math.inf
+    if zone_ok and c0 >= float(keep_clearance_m(r0, vehicle, params)):
         return orbit(tx, ty, r0, c0, True)
     reach = vehicle.sensing_range_m - params.sensing_margin_m
     if reach * reach - dz * dz <= 0.0:
@@ -155,8 +175,9 @@ def safe_orbit(
     d = np.repeat(d, params.n_bearings)
     b = np.tile(bearing, len(radii) * params.n_offsets)
     centre = np.column_stack([tx + d * np.cos(b), ty + d * np.sin(b)])
-    clear = np.min(obs.circle_clearance(centre, r, np.full(len(r), z)), axis=-1)
-    ok = clear >= keep_clearance_m(r, vehicle, params)
+    clear = np.min(obs.circle_clearance(centre, r, np.full(len(r), z)), axis=-1) if len(obs) \
+        else np.full(len(r), math.inf)
+    ok = (clear >= keep_clearance_m(r, vehicle, params)) & ring_clear(keep_out, centre, r)
     if not np.any(ok):
         return None
     # nearest the nominal orbit; ties to the wider margin

@@ -149,7 +149,9 @@ class Agent:
         self.auction = Auction(vehicle.id, self._bid, self.params.auction, seq_source=self._next_seq)
         self.stats = AgentStats()
         self.known_obstacles: dict[str, SeenObstacle] = {}
-        self.no_fly_keep_out: KeepOut | None = None  # the scenario's no-fly zones grown (know_no_fly)
+        self.no_fly_zones: tuple[NoFlyZone, ...] = ()  # the scenario's (know_no_fly)
+        self.no_fly_keep_out: KeepOut | None = None  # ... grown by this vehicle's R^s + the margin
+        self._no_fly_by_rs: dict[float, KeepOut | None] = {}
         self.obstacle_sources: dict[str, str] = {}
         self.neighbours: dict[str, VehicleState] = {}
         self.neighbour_plans: dict[str, PlanSummary] = {}
@@ -278,12 +280,24 @@ class Agent:
         """The scenario's areas: turns on ring surveys (companion.rings) for the areas this vehicle maps."""
         self.areas = {a.id: a for a in areas}
 
+    def no_fly_for(self, vehicle: Vehicle) -> KeepOut | None:
+        """The no-fly zones grown by ``vehicle``'s ``R^s`` + ``KEEP_OUT_MARGIN_M`` (None without zones)."""
+        if not self.no_fly_zones:
+            return None
+        rs = float(vehicle.safety_radius_m)
+        if rs not in self._no_fly_by_rs:
+            g = keep_out_geometry(list(self.no_fly_zones), [], rs)
+            self._no_fly_by_rs[rs] = None if g is None else KeepOut(g)
+        return self._no_fly_by_rs[rs]
+
     def know_no_fly(self, zones: Sequence[NoFlyZone]) -> None:
         """The scenario's no-fly zones: every plan this vehicle adopts in flight has its navigation legs
         ahead laid round them, ``R^s`` + ``KEEP_OUT_MARGIN_M`` clear, as the pre-plan's are
         (:func:`common.plan.route_round`; docs/safety.md "Joint trajectory correction in the agent")."""
-        g = keep_out_geometry(list(zones), [], self.vehicle.safety_radius_m)
-        self.no_fly_keep_out = None if g is None else KeepOut(g)
+        self.no_fly_zones = tuple(zones)
+        self._no_fly_by_rs.clear()
+        self.no_fly_keep_out = self.no_fly_for(self.vehicle)
+        self._orbits.clear()  # safe orbits keep out of the zones too
         if self.no_fly_keep_out is not None:
             self.plan = route_round(self.plan, self.vehicle, self.no_fly_keep_out, self._progress.line_index)
 

@@ -87,7 +87,7 @@ def courier_peers(agent: Agent, stuck: Sequence[TaskInfo]) -> dict[str, set[str]
             if pid in unable or agent.in_contact(pid):
                 continue
             zs = orbit_altitudes(p.vehicle, p.preplan)
-            if agent.known_obstacles and not agent._could_orbit(p.vehicle, zs, info):
+            if (agent.known_obstacles or agent.no_fly_zones) and not agent._could_orbit(p.vehicle, zs, info):
                 continue
             out.setdefault(pid, set()).add(info.task_id)
     return out

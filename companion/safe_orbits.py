@@ -36,7 +36,7 @@ def orbit_at(agent: Agent, task: TaskInfo) -> OrbitAt | None:
     """The safe orbit of key target ``task`` at an altitude (common.orbits.safe_orbit against the
     known obstacles, cached per task and altitude); None (the nominal orbit) for a ring survey, with
     safe orbits off, or while no obstacle is known."""
-    if task.optional or not agent.params.safe_orbits or not agent.known_obstacles:
+    if task.optional or not agent.params.safe_orbits or not (agent.known_obstacles or agent.no_fly_zones):
         return None
     if agent._obstacle_set is None:
         agent._obstacle_set = ObstacleSet.of(list(agent.known_obstacles.values()))
@@ -47,7 +47,8 @@ def orbit_at(agent: Agent, task: TaskInfo) -> OrbitAt | None:
         key = (task.task_id, *geometry, float(z_m))
         if key not in agent._orbits:
             agent._orbits[key] = safe_orbit(task.position_m, task.survey_radius_m, task.survey_time_s,
-                                           agent.vehicle, obs, z_m, agent._orbit_params)
+                                           agent.vehicle, obs, z_m, agent._orbit_params,
+                                           agent.no_fly_keep_out)
         return agent._orbits[key]
 
     return at
@@ -112,16 +113,18 @@ def could_orbit(agent: Agent, vehicle: Vehicle, altitudes: Iterable[float], info
     if not can_sense(vehicle, info):
         return False
     obs = agent._obstacle_set or ObstacleSet.of(list(agent.known_obstacles.values()))
+    keep = agent.no_fly_for(vehicle)
     return any(safe_orbit(info.position_m, info.survey_radius_m, info.survey_time_s, vehicle, obs, z,
-                          agent._orbit_params) is not None for z in sorted(set(altitudes)))
+                          agent._orbit_params, keep) is not None for z in sorted(set(altitudes)))
 
 
 def measurable(agent: Agent, info: TaskInfo) -> bool:
     """Some vehicle this agent knows of (itself, and its fleet once :meth:`know_fleet` is called)
     could orbit key target ``info`` safely at an altitude it flies (its plan's navigation legs, its
-    start). True while nothing known could make it unmeasurable (no obstacle known, or the fleet
-    not known: another vehicle may be able)."""
-    if info.optional or not agent.params.safe_orbits or not agent.known_obstacles or not agent._fleet_known:
+    start). True while nothing known could make it unmeasurable (no obstacle nor no-fly zone known, or
+    the fleet not known: another vehicle may be able)."""
+    if (info.optional or not agent.params.safe_orbits or not (agent.known_obstacles or agent.no_fly_zones)
+            or not agent._fleet_known):
         return True
     if agent._could_orbit(agent.vehicle, orbit_altitudes(agent.vehicle, agent.plan), info):
         return True

@@ -68,11 +68,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from shapely.geometry import Point as ShapelyPoint
 from shapely.geometry import Polygon as ShapelyPolygon
 
 from common.adversarial import FAMILIES, adversarial_scenario, family_doc
 from common.errors import ComapError, ScenarioError
+from common.keepout import KEEP_OUT_MARGIN_M, keep_out_for
 from common.plan import Plan
 from common.types import Area, KeyTarget, Scenario, Vehicle
 from companion.params import Profile
@@ -160,12 +162,16 @@ class Preplan:
 
     flight_time_s: Mapping[str, float]
     areas: frozenset[str]
+    keep_out_entries: tuple[tuple[str, int, str, float], ...] = ()
+    """(vehicle, line index, kind, metres inside) of each pre-planned line that enters the vehicle's
+    keep-out of the scenario's known hazards (``common.keepout.keep_out_for``)."""
 
     @classmethod
     def of(cls, plan: Plan, scenario: Scenario) -> Preplan:
         area_ids = {a.id for a in scenario.areas}
         planned = {t for vp in plan.vehicles.values() for t in vp.tasks if t in area_ids}
-        return cls({vid: float(vp.flight_time_s) for vid, vp in plan.vehicles.items()}, frozenset(planned))
+        return cls({vid: float(vp.flight_time_s) for vid, vp in plan.vehicles.items()}, frozenset(planned),
+                   keep_out_entries(plan, scenario))
 
 
 Check = Callable[[Mapping[str, Any], Scenario, Preplan], list[Violation]]
@@ -342,15 +348,34 @@ def check_makespan(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) 
                       f"{bound - planned - wait:.0f} s)")]
 
 
+def keep_out_entries(plan: Plan, scenario: Scenario) -> tuple[tuple[str, int, str, float], ...]:
+    """Each pre-planned line that enters its vehicle's keep-out (known obstacles and no-fly zones grown by
+    ``R^s`` + ``KEEP_OUT_MARGIN_M``, less 1 m of tolerance): (vehicle, line index, kind, metres inside)."""
+    out = []
+    for vid, vp in sorted(plan.vehicles.items()):
+        keep = keep_out_for(scenario, scenario.vehicle(vid), KEEP_OUT_MARGIN_M - 1.0)
+        if keep is None:
+            continue
+        for k, ln in enumerate(vp.lines):
+            pts = ln.points()
+            if len(pts) > 1 and ln.length_m > 0.0 and keep.touches_path(pts):
+                inside = float(keep.geometry.intersection(shapely.LineString(pts[:, :2])).length)
+                out.append((vid, k, ln.kind, round(inside, 1)))
+    return tuple(out)
+
+
 def check_safety(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -> list[Violation]:
-    """``safety``: no safety episode (obstacle or vehicle-vehicle)."""
+    """``safety``: no safety episode (obstacle, no-fly zone or vehicle-vehicle), and no pre-planned line
+    inside its vehicle's keep-out of the known hazards."""
+    plan_faults = [Violation("safety", f"{vid}/plan", f"line {k} ({kind}) enters the keep-out by {m:g} m")
+                   for vid, k, kind, m in pre.keep_out_entries]
     episodes = list(report.get("safety_episodes", ()))
     out = [Violation("safety", f"{e['vehicle']}/{e['other']}", f"{e['t_start_s']:.1f}-{e['t_end_s']:.1f} s, "
                      f"{e['min_distance_m']:.1f} m < {e['limit_m']:g} m") for e in episodes]
     missing = int(report.get("safety_violations", 0)) - len(out)
     if missing > 0:
         out.append(Violation("safety", "-", f"{missing} more safety violations without episodes listed"))
-    return out
+    return plan_faults + out
 
 
 def check_unmeasured(report: Mapping[str, Any], scenario: Scenario, pre: Preplan) -> list[Violation]:
@@ -516,7 +541,7 @@ def _vehicle_orbit(scenario: Scenario, target: KeyTarget, v: Vehicle, margin_m: 
     if not cand:
         return None
     c = np.unique(np.round(np.concatenate(cand), 3), axis=0)
-    if not scenario.obstacles:
+    if not scenario.obstacles and not scenario.no_fly:
         best = 0
         clearance = math.inf
     else:
@@ -524,7 +549,13 @@ def _vehicle_orbit(scenario: Scenario, target: KeyTarget, v: Vehicle, margin_m: 
         pts = np.stack([c[:, None, 0] + c[:, None, 3] * np.cos(phi),
                         c[:, None, 1] + c[:, None, 3] * np.sin(phi),
                         np.broadcast_to(c[:, None, 2], (len(c), n_points))], axis=-1)  # (C, P, 3)
-        low = clearance_matrix(pts, scenario.obstacles).min(axis=(1, 2))  # (C,)
+        low = np.full(len(c), math.inf)
+        if scenario.obstacles:
+            low = clearance_matrix(pts, scenario.obstacles).min(axis=(1, 2))  # (C,)
+        for zone in scenario.no_fly:  # a no-fly zone counts as an obstacle's surface (0 inside it)
+            poly = shapely.Polygon(zone.polygon_m, zone.holes_m)
+            d = shapely.distance(poly, shapely.points(pts[:, :, :2].reshape(-1, 2))).reshape(len(c), n_points)
+            low = np.minimum(low, d.min(axis=1))
         best = int(np.argmax(low))
         clearance = float(low[best])
         if clearance < v.safety_radius_m + margin_m:
@@ -541,8 +572,9 @@ def clear_orbit(scenario: Scenario, target: KeyTarget,
 
     A candidate is a horizontal circle of radius >= the vehicle's turn radius, at an altitude between
     the lowest and highest the scenario flies at (starts, areas), every point of which has the target
-    within the vehicle's sensing range (3D) and keeps ``R^s + margin_m`` from every obstacle's surface.
-    Sampled, not exhaustive: None means no sampled circle is clear, an orbit returned is a witness.
+    within the vehicle's sensing range (3D) and keeps ``R^s + margin_m`` from every obstacle's surface
+    and every no-fly zone. Sampled, not exhaustive: None means no sampled circle is clear, an orbit
+    returned is a witness.
     """
     for v in scenario.vehicles:
         if v.sensors & target.sensors:

@@ -14,12 +14,15 @@ from typing import Any
 
 import numpy as np
 import pytest
+import shapely
 
 from common.adversarial import FAMILIES, GAS_TAG, adversarial_data, adversarial_scenario
+from common.coverage import is_convex
 from common.errors import ScenarioError
 from common.scenario import obstacle_clearance_m, parse_scenario
 from common.types import KeyTarget, Scenario, Vehicle
 from experiments import sim_cli, soak
+from experiments.runs import preplan
 from experiments.soak import (
     CHECK_NAMES,
     MAKESPAN_FACTOR,
@@ -32,6 +35,7 @@ from experiments.soak import (
     check_safety,
     check_unmeasured,
     clear_orbit,
+    keep_out_entries,
     makespan_bound_s,
     soak_markdown,
     soak_scenario,
@@ -168,6 +172,18 @@ def _single_mapper(sc: Scenario) -> bool:
     return sum(1 for a in sc.areas if sum(a.mappable_by(v) for v in sc.vehicles) == 1) >= 2
 
 
+def _known_hazards(sc: Scenario) -> bool:
+    """No-fly zones and known towers, every tower inside an area, and an area drawn as a field."""
+    shaped = any(a.holes_m or not is_convex(list(a.polygon_m)) for a in sc.areas)
+    towers_in = all(any(_inside_any(o.center_m[0], o.center_m[1], a) for a in sc.areas)
+                    for o in sc.known_obstacles)
+    return bool(sc.no_fly) and bool(sc.known_obstacles) and towers_in and shaped
+
+
+def _inside_any(x: float, y: float, area: Any) -> bool:
+    return bool(shapely.Polygon(area.polygon_m, area.holes_m).contains(shapely.Point(x, y)))
+
+
 def _islands(sc: Scenario) -> bool:
     """At launch the fleet splits into groups that hear within and never across (min of the two ranges)."""
     vs = sc.vehicles
@@ -197,6 +213,7 @@ PROPERTIES = {
     "radio_islands": _islands,
     "thin_tiny_areas": _thin,
     "single_mapper_area": _single_mapper,
+    "known_hazards": _known_hazards,
 }
 
 
@@ -372,6 +389,26 @@ def test_safety_flags_every_episode() -> None:
                  "limit_m": 60.0}]
     got = check_safety(_report(safety_violations=2, safety_episodes=episodes), _scenario(), PRE)
     assert [v.subject for v in got] == ["U1/O1", "U1/U2"]
+
+
+def test_safety_flags_a_preplanned_line_inside_a_known_hazards_keep_out() -> None:
+    # a plan laid blind to a no-fly zone across its way out: the soak's safety check names the line
+    blind = _scenario()
+    plan, _ = preplan(blind, generations=5)
+    data = {"name": "judge-nf", "region": {"width": 2000, "height": 2000},
+            "vehicles": [{"id": v.id, "airframe": v.airframe,
+                          "start": [*v.start_m, math.degrees(v.start_heading_rad)]} for v in blind.vehicles],
+            "areas": [{"id": "A1", "polygon": [list(p) for p in blind.areas[0].polygon_m], "altitude": 120,
+                       "sensors": ["rgb"]}],
+            "no_fly": [{"id": "NF", "polygon": [[300, 250], [420, 250], [420, 700], [300, 700]]}]}
+    sc = parse_scenario(data)
+    entries = keep_out_entries(plan, sc)
+    assert entries and all(m > 0.0 for *_, m in entries)
+    pre = Preplan.of(plan, sc)
+    got = check_safety(_report(safety_violations=0, safety_episodes=[]), sc, pre)
+    assert {v.subject for v in got} == {f"{vid}/plan" for vid, *_ in entries}
+    clean = _report(safety_violations=0, safety_episodes=[])
+    assert check_safety(clean, blind, Preplan.of(plan, blind)) == []
 
 
 def test_unmeasured_needs_a_reason_and_checks_obstructed_against_the_geometry() -> None:

@@ -14,6 +14,7 @@ import shapely
 
 from common.keepout import KeepOut, keep_out_geometry
 from common.lines import Line
+from common.orbits import ring_clear, safe_orbit
 from common.plan import VehiclePlan, route_round
 from common.scenario import parse_scenario
 from common.types import NoFlyZone, Scenario
@@ -33,6 +34,9 @@ def _scenario() -> Scenario:
                    "altitude": 100, "sensors": ["rgb"]}],
         "no_fly": [{"id": "NF1", "polygon": ZONE}],
         "key_targets": [{"id": "D1", "position": [1250, 1155, 0], "sensors": ["rgb"], "survey_radius": 25,
+                         "survey_time": 30},
+                        # its nominal orbit (radius 25 m) comes within 55 m of the zone (R^s 30 + 12)
+                        {"id": "D2", "position": [1550, 1140, 0], "sensors": ["rgb"], "survey_radius": 25,
                          "survey_time": 30}]})
 
 
@@ -70,6 +74,7 @@ def test_a_target_beyond_a_no_fly_zone_is_measured_by_a_leg_round_it(
         flights: dict[bool, tuple[Any, dict[str, Any]]]) -> None:
     res, rep = flights[False]
     assert rep["key_targets"]["D1"]["measured_by"] == "U1"
+    assert rep["key_targets"]["D2"]["measured_by"] == "U1"  # on an orbit moved off the zone
     assert _inside_s(res) == 0.0
     zone = shapely.Polygon(ZONE)
     xy = res.log.pos_m[:, 0, :2]
@@ -110,3 +115,26 @@ def test_route_round_lays_only_the_legs_that_enter_the_keep_out_and_keeps_the_jo
     assert again.lines[k].start_m == ln.start_m and again.lines[k].end_m == ln.end_m
     assert all(a is b for i, (a, b) in enumerate(zip(again.lines, bent.lines, strict=True)) if i != k)
     assert route_round(bent, v, keep, first=k + 1) is bent  # the line being flown is left as it is
+
+
+def test_a_safe_orbit_keeps_out_of_a_no_fly_zone_or_there_is_none() -> None:
+    sc = _scenario()
+    v = sc.vehicles[0]
+    zone = NoFlyZone("NF1", tuple((float(x), float(y)) for x, y in ZONE))
+    g = keep_out_geometry([zone], [], v.safety_radius_m)
+    assert g is not None
+    keep = KeepOut(g)
+    target = (1550.0, 1140.0, 0.0)
+    assert not ring_clear(keep, np.array([target[:2]]), np.array([25.0]))[0]  # the nominal orbit
+    orbit = safe_orbit(target, 25.0, 30.0, v, [], 100.0, keep_out=keep)
+    assert orbit is not None and not orbit.nominal
+    phi = np.linspace(0.0, 2.0 * np.pi, 90)
+    ring = np.column_stack([orbit.centre_m[0] + orbit.radius_m * np.cos(phi),
+                            orbit.centre_m[1] + orbit.radius_m * np.sin(phi)])
+    assert not keep.touches_path(ring)
+    assert float(np.hypot(ring[:, 0] - target[0], ring[:, 1] - target[1]).max()) < v.sensing_range_m
+    # a zone round the whole target: no orbit in sensing range keeps out of it
+    big = NoFlyZone("NF2", ((1200.0, 800.0), (1900.0, 800.0), (1900.0, 1500.0), (1200.0, 1500.0)))
+    g2 = keep_out_geometry([big], [], v.safety_radius_m)
+    assert g2 is not None
+    assert safe_orbit(target, 25.0, 30.0, v, [], 100.0, keep_out=KeepOut(g2)) is None
