@@ -1117,8 +1117,9 @@ def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, ke
                 i = slots[k_ - 1]
                 lines.extend(chosen.get(i, [conns[i]]))
             lines.append(ln)
+        # a turn over a hole is allowed (sensor off); only one into the hazards' keep-out is pulled back
         out.append(AreaLayout(area.id, vehicle.id, e, sw.angle_rad, spacing,
-                              _pull_back_turns(area.id, lines, vehicle, turn_keep), name, swath))
+                              _pull_back_turns(area.id, lines, vehicle, keep_out), name, swath))
     return out
 
 
