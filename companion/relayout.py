@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from common.coverage import layouts_at_angle
 from common.dubins import dubins2d_length_batch
 from common.errors import GeometryError
+from common.keepout import KeepOut
 from common.lines import Line
 from common.plan import VehiclePlan
 from common.safety import ObstacleSet
@@ -162,12 +163,13 @@ def _layouts(area: Area, vehicle: Vehicle, angle_deg: float) -> tuple[tuple[Line
 
 def best_layout(
     area: Area, vehicle: Vehicle, here: Sequence[float], planned: Sequence[Line], next_pose: Sequence[float],
-    obstacles: ObstacleSet, need_m: float, params: RelayoutParams,
+    obstacles: ObstacleSet, need_m: float, params: RelayoutParams, no_fly: KeepOut | None = None,
 ) -> Relayout | None:
     """The best way to fly ``area`` from pose ``here`` (x, y, z, heading) to ``next_pose`` among its
     layouts at ``angle_step_deg`` steps and the ``planned`` lines; None if the planned lines are clear
     of the obstacles, or no layout with at most ``max_unsafe_ratio`` of their unsafe length beats
-    them by ``min_gain_m``."""
+    them by ``min_gain_m``. A layout with a line inside ``no_fly`` (the no-fly zones' keep-out) is never
+    chosen."""
     step = params.sample_step_m
     cands: list[tuple[tuple[Line, ...], float]] = [(tuple(planned), math.nan)]
     for a in np.arange(0.0, 180.0, params.angle_step_deg):
@@ -188,7 +190,8 @@ def best_layout(
     if unsafe[0] <= 0.0:
         return None  # the planned lines are clear: they stay (a re-layout is for obstacles only)
     limit = params.max_unsafe_ratio * unsafe[0]
-    ok = [j for j in range(1, m) if unsafe[j] <= limit]
+    ok = [j for j in range(1, m) if unsafe[j] <= limit
+          and (no_fly is None or not any(no_fly.touches_path(ln.points()) for ln in cands[j][0]))]
     if not ok:
         return None
     best = min(ok, key=lambda j: scores[j])

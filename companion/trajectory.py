@@ -316,7 +316,7 @@ def relayout(agent: Agent) -> FollowPath | None:
     here = current_pose(agent.plan, agent.vehicle, p)
     out_leg = agent.plan.lines[end + 1]
     found = best_layout(area, agent.vehicle, (*here.xyz, here.heading_rad), planned,
-                        (*out_leg.end_m, out_leg.end_heading_rad), obs, need, rp)
+                        (*out_leg.end_m, out_leg.end_heading_rad), obs, need, rp, agent.no_fly_keep_out)
     if found is None:
         return None
     try:

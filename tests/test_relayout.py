@@ -9,10 +9,11 @@ import pytest
 from test_correction import fixed_wing, fly
 
 from common.coverage import layout_area, layouts_at_angle
+from common.keepout import KeepOut, keep_out_geometry
 from common.lines import Line
 from common.plan import Progress, build_vehicle_plan, replace_area_lines
 from common.safety import ObstacleSet
-from common.types import Area, Obstacle, Vehicle
+from common.types import Area, NoFlyZone, Obstacle, Vehicle
 from companion.agent import Agent, AgentParams
 from companion.correction import CorrectionParams
 from companion.relayout import RelayoutParams, area_block, best_layout, unsafe_length_m
@@ -57,6 +58,24 @@ def test_the_layout_whose_turns_clear_the_towers_is_chosen() -> None:
     # without the towers the planned lines stay
     assert best_layout(AREA, v, (0.0, 250.0, 120.0, 0.0), planned.lines, (0.0, 250.0, 120.0, math.pi),
                        ObstacleSet.of([]), need, RelayoutParams()) is None
+
+
+def test_a_layout_whose_turns_would_enter_a_no_fly_zone_is_never_chosen() -> None:
+    # the same towers, and a no-fly zone just east of the area, where the east-west layouts turn
+    v = _vehicle()
+    planned = layout_area(AREA, v)
+    obs = ObstacleSet.of([NORTH, SOUTH])
+    need = v.safety_radius_m + 6.0
+    zone = NoFlyZone("NF1", ((1330.0, -300.0), (1600.0, -300.0), (1600.0, 800.0), (1330.0, 800.0)))
+    g = keep_out_geometry([zone], [], v.safety_radius_m)
+    assert g is not None
+    keep = KeepOut(g)
+    args = (AREA, v, (0.0, 250.0, 120.0, 0.0), planned.lines, (0.0, 250.0, 120.0, math.pi), obs, need,
+            RelayoutParams())
+    blind = best_layout(*args)
+    assert blind is not None and any(keep.touches_path(ln.points()) for ln in blind.lines)
+    found = best_layout(*args, keep)
+    assert found is None or not any(keep.touches_path(ln.points()) for ln in found.lines)
 
 
 def test_replacing_an_areas_lines_keeps_the_plan_whole_and_the_progress_valid() -> None:
