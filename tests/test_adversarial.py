@@ -605,6 +605,18 @@ def test_soak_budget_options_are_checked(capsys: pytest.CaptureFixture[str]) -> 
         soak.run_soak(1, budget_wall_s=0.0)
 
 
+@pytest.mark.parametrize("index", [2, 11])
+@pytest.mark.timeout(900)
+def test_known_hazards_runs_keep_out_of_no_fly_zones_in_plan_and_flight(index: int) -> None:
+    """known_hazards-2: a fixed wing's loop turns beside a no-fly zone had no way round it (the plan
+    flew 494 m inside the keep-out; the turns are now flown from pulled-back line ends);
+    known_hazards-11: a key target's orbit came within R^s of a zone and its way home crossed another
+    (orbits now keep out of the zones). Both fly with no violation of any check."""
+    run = soak.soak_job("known_hazards", index, 0)
+    assert run.status == "flown", run.reason
+    assert run.violations == [], [str(v) for v in run.violations]
+
+
 @pytest.mark.parametrize(("family", "index"), [
     ("targets_beyond_endurance", 0),
     ("target_in_obstacle", 1),
