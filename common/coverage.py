@@ -683,18 +683,29 @@ TANGENT_MIN_PASSES = 6
 TANGENT_MARGIN_M = 5.0  # each tangent pass runs this much beyond the ground its swath must cover
 
 
-def _ring_circle_m(area: Area, vehicle: Vehicle) -> float:
+def ring_keep_out_m(area: Area, clearance_m: float) -> float:
+    """The radius round a ring area's centre inside which a vehicle at the area's altitude comes within
+    ``clearance_m`` of the solid the ring keeps clear of: ``keep_clear + clearance_m`` round a vertical
+    cylinder of every height, :func:`keep_out_radius_m` of ``Area.ring_solid`` (a sphere, a cylinder of
+    finite height: narrower where the area flies near or over its top)."""
     if area.ring_m is None:
         raise ValueError(f"area {area.id} is not a ring")
-    return float(area.ring_m[2]) + vehicle.safety_radius_m + RING_CLEARANCE_M
+    if area.ring_solid is None:
+        return float(area.ring_m[2]) + float(clearance_m)
+    return keep_out_radius_m(area.ring_solid, float(area.altitude_m), float(clearance_m))
+
+
+def _ring_circle_m(area: Area, vehicle: Vehicle) -> float:
+    return ring_keep_out_m(area, vehicle.safety_radius_m + RING_CLEARANCE_M)
 
 
 def tangent_passes(area: Area, vehicle: Vehicle) -> int:
-    """How many straight passes tangent to the ring's circle (``keep_clear + R^s +``
-    :data:`RING_CLEARANCE_M`) ``vehicle`` flies a ring area in, 0 for an orbit: a vehicle whose turn
-    radius is more than :data:`TANGENT_INNER_TOL_M` above that circle cannot orbit on it (its orbit's
-    swath would start ``turn radius - swath / 2`` from the centre), while ``n`` passes tangent to it
-    from ``n`` directions map from ``(circle - swath / 2) / cos(pi / n)`` outwards."""
+    """How many straight passes tangent to the ring's circle (:func:`ring_keep_out_m` of ``R^s +``
+    :data:`RING_CLEARANCE_M`: ``keep_clear + R^s + 14 m`` round a tower) ``vehicle`` flies a ring area
+    in, 0 for an orbit: a vehicle whose turn radius is more than :data:`TANGENT_INNER_TOL_M` above that
+    circle cannot orbit on it (its orbit's swath would start ``turn radius - swath / 2`` from the
+    centre), while ``n`` passes tangent to it from ``n`` directions map from
+    ``(circle - swath / 2) / cos(pi / n)`` outwards."""
     rho = _ring_circle_m(area, vehicle)
     if vehicle.turn_radius_m <= rho + TANGENT_INNER_TOL_M:
         return 0
@@ -706,8 +717,9 @@ def tangent_passes(area: Area, vehicle: Vehicle) -> int:
 
 
 def ring_radius_m(area: Area, vehicle: Vehicle) -> float:
-    """The orbit ``vehicle`` flies a ring area at: ``keep_clear + R^s +`` :data:`RING_CLEARANCE_M`,
-    at least its turn radius (the distance of its tangent passes from the centre when it flies them,
+    """The orbit ``vehicle`` flies a ring area at: :func:`ring_keep_out_m` of ``R^s +``
+    :data:`RING_CLEARANCE_M` (``keep_clear + R^s + 14 m`` round a tower), at least its turn radius
+    (the distance of its tangent passes from the centre when it flies them,
     :func:`tangent_passes`)."""
     rho = _ring_circle_m(area, vehicle)
     return rho if tangent_passes(area, vehicle) else max(rho, vehicle.turn_radius_m)
@@ -752,13 +764,13 @@ def tangent_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = Non
     """A ring area flown as :func:`tangent_passes` straight mapping lines, each tangent to the ring's
     circle at angles ``2 pi j / n`` round the centre and long enough that its swath rectangle covers
     its share of the band (:func:`ring_band_m`) out to the outer edge, joined by 2D Dubins turns
-    (laid round the obstacle's keep-out, ``keep_clear + R^s +`` ``KEEP_OUT_MARGIN_M``, and round
+    (laid round the obstacle's keep-out, :func:`ring_keep_out_m` of ``R^s +`` ``KEEP_OUT_MARGIN_M``, and round
     ``keep_out``). Each pass may be flown either way; from entry ``k``'s first pass (at ``k / 4`` of
     the circle, counter-clockwise) the next is always the one (and the way) the shortest turn reaches,
     a turn that would enter the keep-out counting a full circle more."""
     assert area.ring_m is not None
     n = tangent_passes(area, vehicle)
-    cx, cy, clear = (float(v) for v in area.ring_m)
+    cx, cy = float(area.ring_m[0]), float(area.ring_m[1])
     rho = _ring_circle_m(area, vehicle)
     z = float(area.altitude_m)
     radius = _radius(vehicle)
@@ -770,7 +782,8 @@ def tangent_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = Non
     px, py = np.concatenate([tx, tx]), np.concatenate([ty, ty])
     starts = np.column_stack([px - half * np.cos(head), py - half * np.sin(head), head])
     ends = np.column_stack([px + half * np.cos(head), py + half * np.sin(head), head])
-    disc = shapely.Point(cx, cy).buffer(clear + vehicle.safety_radius_m + KEEP_OUT_MARGIN_M, quad_segs=16)
+    disc = shapely.Point(cx, cy).buffer(ring_keep_out_m(area, vehicle.safety_radius_m + KEEP_OUT_MARGIN_M),
+                                        quad_segs=16)
     geom = disc if keep_out is None else shapely.union_all([disc, keep_out.geometry])
     keep = KeepOut(geom, (keep_out.discs if keep_out is not None else ()))
     m = 2 * n
@@ -806,6 +819,9 @@ def tangent_layouts(area: Area, vehicle: Vehicle, keep_out: KeepOut | None = Non
 # ------------------------------------------------------------- non-convex areas, holes, keep-outs
 PIECE_ANGLE_STEP_RAD = math.radians(2.0)  # coarse grid of the strip-piece angle search
 TURN_ROOM_RADII = 1.5  # a line clipped by a keep-out ends this many turn radii before it
+LAYOUT_MISS_TOLERANCE = 0.005
+"""Where the fewest strips run into a keep-out (:func:`_complex_search`), the line angle is the shortest
+of those whose swaths leave at most this share of the ground more unmapped than the best angle's."""
 COVER_MARGIN_M = 8.0
 """Strip pieces cover the ground grown by this (holes shrunk by it): a flown track a few metres off
 its line, or late onto it after a turn, still covers the edges."""
@@ -993,32 +1009,72 @@ def _piece_sweep(target: shapely.Geometry, keep: shapely.Geometry | None, angle:
 def _complex_search(target: shapely.Geometry, keep: shapely.Geometry | None, area: Area, vehicle: Vehicle,
                     pattern: str, lead: float, room: float) -> _PieceSweep:
     """Fewest strips over edge directions and a coarse grid, then the least length (lines, straight
-    gaps and Dubins turns, best route and entry), refined round the best at :data:`ANGLE_STEP_RAD`."""
+    gaps and Dubins turns, best route and entry), refined round the best at :data:`ANGLE_STEP_RAD`.
+    Where some angle with the fewest strips has every line inside the keep-out (a sliver whose long
+    side points at it; the others may be stubs short of it), every angle is tried, and the shortest of
+    those whose swaths map the most ground (within :data:`LAYOUT_MISS_TOLERANCE`) is taken."""
     spacing, swath = _spacing(area, vehicle)
     radius = _radius(vehicle)
     rings = [np.asarray(area.polygon_m, dtype=float), *(np.asarray(h, dtype=float) for h in area.holes_m)]
     edges = np.unique(np.round(np.concatenate([_edge_angles(r) for r in rings]), 9))
     grid = np.arange(0.0, math.pi, PIECE_ANGLE_STEP_RAD)
-    cand = np.concatenate([edges, grid])
+    every = np.concatenate([edges, grid])
     ext = np.asarray(shapely.Polygon(area.polygon_m).exterior.coords, dtype=float)[:-1]
-    counts = _line_counts(ext, cand, spacing, swath)
-    cand = cand[counts == counts.min()]
-    cache: dict[float, tuple[float, _PieceSweep]] = {}
+    counts = _line_counts(ext, every, spacing, swath)
+    cand = every[counts == counts.min()]
+    cache: dict[float, tuple[float, _PieceSweep | None]] = {}
 
     def cost(a: float) -> float:
         a = float(a) % math.pi
         if a not in cache:
-            ps = _piece_sweep(target, keep, a, spacing, swath, lead, room)
+            try:
+                ps = _piece_sweep(target, keep, a, spacing, swath, lead, room)
+            except GeometryError:  # every line at this angle runs into the keep-out
+                cache[a] = (math.inf, None)
+                return math.inf
             routes = _route_orders(ps.sweep.n, pattern, spacing, radius)
             cache[a] = (float(_route_cost(ps.sweep, routes, radius).min()), ps)
         return cache[a][0]
 
     if len(cand) > 40:
         cand = np.concatenate([edges[np.isin(edges, cand)], cand[len(edges):][::2]])
-    best = min(cand.tolist(), key=cost)
-    fine = best + ANGLE_STEP_RAD * np.arange(-3, 4)
-    best = min([best, *fine.tolist()], key=cost)
-    return cache[float(best) % math.pi][1]
+    area_m2 = float(target.area)
+    left_m2: dict[float, float] = {}
+
+    def missed(a: float) -> float:
+        """The ground the swaths of the lines at ``a`` leave unmapped (lines clipped by the keep-out)."""
+        a = float(a) % math.pi
+        if math.isinf(cost(a)):
+            return math.inf
+        if a not in left_m2:
+            ps = cache[a][1]
+            assert ps is not None
+            hw = 0.5 * swath
+            boxes = [shapely.box(u0, o - hw, u1, o + hw)
+                     for o, iv in zip(ps.sweep.offsets_m, ps.pieces, strict=True) for u0, u1 in iv]
+            left_m2[a] = float(_rotated(target, a).difference(shapely.union_all(boxes)).area) if boxes \
+                else area_m2
+        return left_m2[a]
+
+    pool = cand.tolist()
+    if all(math.isfinite(cost(a)) for a in pool):
+        best = min(pool, key=cost)
+        fine = best + ANGLE_STEP_RAD * np.arange(-3, 4)
+        best = min([best, *fine.tolist()], key=cost)
+    else:
+        # some of the fewest lines run wholly into the keep-out (a sliver pointing at it): the others may
+        # be stubs that map nothing, so every angle is tried and judged by the ground its swaths map
+        pool = every.tolist()
+        least = min(missed(a) for a in pool)
+        if math.isinf(least):
+            raise GeometryError("no ground of the area can be mapped clear of the keep-out")
+        tol = LAYOUT_MISS_TOLERANCE * area_m2
+        best = min((a for a in pool if missed(a) <= least + tol), key=cost)
+        fine = best + ANGLE_STEP_RAD * np.arange(-3, 4)
+        best = min([a for a in [best, *fine.tolist()] if missed(a) <= least + tol], key=cost)
+    found = cache[float(best) % math.pi][1]
+    assert found is not None
+    return found
 
 
 def _complex_layouts(area: Area, vehicle: Vehicle, pattern: str, lead: float, keep_out: KeepOut | None,

@@ -19,10 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import shapely
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
-from common.coverage import keep_out_radius_m, layout_alternatives, ring_band_m
+from common.coverage import RING_CLEARANCE_M, keep_out_radius_m, layout_alternatives, ring_band_m
 from common.errors import Fault, GeometryError, ScenarioError
 from common.gaps import (
     FOLLOWUP_MARGIN_M,
@@ -30,6 +30,7 @@ from common.gaps import (
     REASONS,
     confirm_unreachable,
     convex_pieces,
+    gap_min_area_m2,
     gap_shape,
     polygons_of,
 )
@@ -114,12 +115,15 @@ def keep_out_discs(scenario: Scenario, area: Area, margin_m: float = KEEP_OUT_MA
 
 def best_ring(area: Area, obstacle: Obstacle, vehicles: Sequence[Vehicle]) -> tuple[Vehicle, Area] | None:
     """The ring round ``obstacle`` for ``area`` (``Area.ring_m``: each vehicle orbits at its own radius,
-    ``common.coverage.ring_radius_m``) and the capable vehicle whose orbit's swath reaches nearest the
-    obstacle (ties: the wider band); None without a capable vehicle."""
+    ``common.coverage.ring_radius_m``, clear of the obstacle's solid, ``Area.ring_solid``: round a
+    sphere below the area's altitude, nearer than round a tower of its radius) and the capable vehicle
+    whose orbit's swath reaches nearest the obstacle (ties: the wider band); None without a capable
+    vehicle, or when one flies clear above or below it (its lines cross the obstacle's ground)."""
     cx, cy = float(obstacle.center_m[0]), float(obstacle.center_m[1])
-    ring = replace(area, ring_m=(cx, cy, float(obstacle.radius_m)))
+    ring = replace(area, ring_m=(cx, cy, float(obstacle.radius_m)), ring_solid=obstacle)
     capable = [v for v in vehicles if area.mappable_by(v)]
-    if not capable:
+    if not capable or any(keep_out_radius_m(obstacle, area.altitude_m, v.safety_radius_m + RING_CLEARANCE_M)
+                          <= 0.0 for v in capable):
         return None
     best = min(capable, key=lambda v: (ring_band_m(ring, v)[0], -ring_band_m(ring, v)[1]))
     return best, ring
@@ -230,7 +234,11 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
         entry = areas.get(area.id)
         if entry is None:
             continue
-        area_poly = Polygon(area.polygon_m)
+        # the pieces reach past the area's edge by the margin (within the region): a line that ends at
+        # the edge leaves a sliver there when the vehicle tracks it a little off or turns the sensor on late
+        crumb_m2 = gap_min_area_m2(Polygon(area.polygon_m, area.holes_m).area)
+        area_poly = Polygon(area.polygon_m).buffer(FOLLOWUP_MARGIN_M, join_style="mitre").intersection(
+            box(0.0, 0.0, scenario.region.width_m, scenario.region.height_m))
         # without rings, the pieces keep out of R^s alone (the ground beside obstacles is theirs)
         avoid = keep_out_discs(scenario, area, KEEP_OUT_MARGIN_M if rings else 0.0) if avoid_keep_outs else []
         shapes: list[tuple[int, Mapping[str, Any], Polygon]] = []
@@ -263,7 +271,7 @@ def followup_scenario(scenario: Scenario, report: Any, *, min_piece_m2: float = 
             rest = shape.difference(by_rings)
             keep: list[Polygon] = []
             for part in polygons_of(rest):
-                if part.area < min_piece_m2:
+                if part.area < crumb_m2:  # a crumb the rings left (a reported gap is at least this)
                     continue
                 got, dropped = convex_pieces(part, area_poly, min_area_m2=min_piece_m2, avoid=avoid)
                 keep.extend(got)

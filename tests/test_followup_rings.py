@@ -16,6 +16,7 @@ from shapely.geometry import Point, Polygon
 
 from common.coverage import (
     REACH_MARGIN_M,
+    coverage_fraction,
     layout_alternatives,
     reach_geometry,
     reach_mask,
@@ -24,8 +25,8 @@ from common.coverage import (
     tangent_passes,
 )
 from common.errors import ScenarioError
-from common.gaps import confirm_unreachable
-from common.keepout import KEEP_OUT_MARGIN_M
+from common.gaps import confirm_unreachable, gap_min_area_m2, gap_polygons
+from common.keepout import KEEP_OUT_MARGIN_M, keep_out_for
 from common.planfile import read_plan
 from common.scenario import parse_scenario, parse_scenario_yaml, scenario_to_dict
 from common.types import Obstacle, Scenario
@@ -35,7 +36,7 @@ from experiments.sim_safety import factory_for
 from gcs.cli import main as gcs_main
 from gcs.followup import followup_scenario
 from sitl_mock.fleetsim import FleetSim
-from sitl_mock.report import build_report, write_report
+from sitl_mock.report import build_report, combined_coverage, write_report
 
 ONE = """
 version: 1
@@ -257,3 +258,156 @@ def test_the_follow_up_plan_with_a_ring_is_a_normal_plan_file_the_simulator_flie
     r2 = tmp_path / "r2.json"
     assert sim_main(["run", str(follow), "--plan", str(out), "--report", str(r2)]) == 0
     assert json.loads(r2.read_text())["safety_violations"] == 0
+
+
+SPHERE = Obstacle("O1", (550.0, 500.0, 70.0), 25.0)  # its top 5 m below the area's 100 m
+
+
+def test_a_ring_round_a_sphere_below_the_area_orbits_at_its_narrower_keep_out_and_maps_to_reach() -> None:
+    """A sphere whose centre is 30 m below the area's altitude keeps a vehicle out of a narrower disc
+    there than a tower of its radius would: the follow-up's ring orbits at that keep-out (R^s + the
+    clearance from the sphere's surface, in 3D), so its swath maps the band down to the fleet's reach,
+    the flight keeping R^s. A ring laid as if round a tower maps from 7 m further out."""
+    sc = dataclasses.replace(_site(), obstacles=(SPHERE,))
+    u1 = sc.vehicles[0]
+    (reach,) = [reach_geometry(sc.areas[0], u1, sc.obstacles)]
+    assert reach is not None
+    keep = math.sqrt((SPHERE.radius_m + u1.safety_radius_m + REACH_MARGIN_M) ** 2 - 30.0 ** 2)
+    reach_edge = keep - 0.5 * u1.swath_width_m
+    c = Point(550.0, 500.0)
+    band = c.buffer(reach_edge + 40.0).difference(c.buffer(SPHERE.radius_m))
+    report = {"scenario": sc.name, "areas": {"A1": {"gaps": [
+        {"reason": "skipped_line", "polygon": [list(p) for p in band.exterior.coords],
+         "holes": [[list(p) for p in band.interiors[0].coords]]}]}}}
+    follow = followup_scenario(sc, report)
+    (ring,) = [a for a in follow.scenario.areas if a.ring_m is not None]
+    assert ring_radius_m(ring, u1) == pytest.approx(keep)
+    assert ring_band_m(ring, u1)[0] == pytest.approx(reach_edge)
+    # the scenario file carries the sphere (its centre's height), so the planned orbit is the same
+    again = parse_scenario(scenario_to_dict(follow.scenario))
+    (ring2,) = [a for a in again.areas if a.ring_m is not None]
+    assert ring_radius_m(ring2, u1) == pytest.approx(keep)
+    plan, _ = preplan(follow.scenario, generations=5)
+    fac = factory_for(follow.scenario, True)
+    res = FleetSim(follow.scenario, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    rep = build_report(res)
+    assert rep["safety_violations"] == 0
+    reachable = band.intersection(reach)
+    assert reachable.difference(_swath(res)).area <= 0.005 * reachable.area
+
+
+def test_a_ring_keeps_clear_of_a_sphere_or_a_low_tower_in_the_scenario_file() -> None:
+    """`ring.center` [x, y, z]: a sphere of radius keep_clear; `ring.height`: a cylinder that high; the
+    orbit is each vehicle's keep-out of that solid at the area's altitude (a tower's below a low one)."""
+    sc = _site()
+    u1 = sc.vehicles[0]
+    base = dataclasses.replace(sc.areas[0], id="R1", ring_m=(550.0, 500.0, 20.0))
+    low = dataclasses.replace(base, ring_solid=Obstacle("x", (550.0, 500.0, 0.0), 20.0, 90.0))
+    data = scenario_to_dict(dataclasses.replace(sc, areas=(*sc.areas, low)))
+    assert data["areas"][1]["ring"] == {"center": [550, 500], "keep_clear": 20, "height": 90}
+    back = parse_scenario(data).areas[1]
+    over = 100.0 - 90.0
+    rs = u1.safety_radius_m + REACH_MARGIN_M
+    assert ring_radius_m(back, u1) == pytest.approx(max(20.0 + math.sqrt(rs * rs - over * over),
+                                                        u1.turn_radius_m))
+    assert ring_radius_m(back, u1) < ring_radius_m(base, u1)
+    data["areas"][1]["ring"] = {"center": [550, 500, 80], "keep_clear": 20}
+    assert parse_scenario(data).areas[1].ring_solid.center_m == (550.0, 500.0, 80.0)
+    data["areas"][1]["ring"] = {"center": [550, 500], "keep_clear": 20, "height": 0}
+    with pytest.raises(ScenarioError, match=r"areas\[1\]\.ring\.height"):
+        parse_scenario(data)
+
+
+def test_a_gap_smaller_than_a_piece_is_re_flown_grown_by_the_margin() -> None:
+    """A report gap of 80 m^2 (a corner a line's end left) is below the smallest follow-up area, but the
+    piece that re-flies it is the gap grown by the follow-up margin: it gets one, covering the gap."""
+    sc = _site()
+    corner = shapely.box(300.0, 300.0, 308.0, 310.0)
+    far = shapely.box(650.0, 600.0, 750.0, 680.0)
+    report = {"scenario": sc.name, "areas": {"A1": {"gaps": [
+        {"reason": "skipped_line", "polygon": [list(p) for p in g.exterior.coords]} for g in (far, corner)]}}}
+    follow = followup_scenario(sc, report)
+    rec = follow.gaps[1]
+    assert rec["area_m2"] == pytest.approx(80.0) and rec["pieces"]
+    areas = {a.id: Polygon(a.polygon_m) for a in follow.scenario.areas}
+    assert shapely.union_all([areas[p] for p in rec["pieces"]]).contains(corner)
+
+
+@pytest.mark.parametrize("x0", [535.0, 600.0])
+def test_a_sliver_pointing_at_a_keep_out_is_laid_across_so_a_fixed_wing_maps_it_all(x0: float) -> None:
+    """A follow-up piece 30 m wide and 70 m long whose long side points at a tower: a fixed wing's one
+    line along it would have to end 1.5 turn radii short of its keep-out, i.e. before the piece (a stub
+    mapping nothing, or no layout at all). Laid across it (two lines), the swaths map all of it, and
+    every line keeps out of the keep-out."""
+    sc = dataclasses.replace(_site("{id: U2, airframe: fixed-wing-a, start: [100, 400, 100, 0]}"),
+                             known_obstacles=(TOWER,))
+    fw = sc.vehicles[1]
+    piece = dataclasses.replace(sc.areas[0], id="A1-gap1", polygon_m=(
+        (x0, 620.0), (x0 + 30.0, 620.0), (x0 + 30.0, 690.0), (x0, 690.0)))
+    keep = keep_out_for(sc, fw)
+    assert keep is not None
+    alts = layout_alternatives(piece, fw, keep_out=keep)
+    for la in alts:
+        maps = [ln.points()[:, :2] for ln in la.lines if ln.kind == "mapping"]
+        assert coverage_fraction(piece.polygon_m, maps, fw.swath_width_m) >= 0.995
+        assert not any(keep.touches_path(ln.points()) for ln in la.lines if ln.kind == "mapping")
+
+
+THIN = """
+version: 1
+name: thin-strip
+seed: 1
+origin: {lat: 47.397742, lon: 8.545594, alt: 488}
+region: {width: 1600, height: 1000}
+vehicles:
+  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}
+areas:
+  - {id: A2, polygon: [[400, 500], [858, 500], [858, 514], [400, 514]], altitude: 100, sensors: [rgb]}
+"""
+
+
+def test_a_thin_areas_unmapped_line_ends_are_gaps_a_follow_up_re_flies_past_its_edges() -> None:
+    """A 458 x 14 m strip (6,400 m^2) whose one line's swath missed 3 m at each end is 98.7 % mapped. The
+    report's gaps show both ends (each 42 m^2, under the 50 m^2 that is noise in a large area but not
+    0.1 % of this one), and the follow-up re-flies each end with a piece reaching past the strip's edge
+    by the margin, so a line flown to the piece's end covers the strip's end with room to spare."""
+    sc = parse_scenario_yaml(THIN)
+    area = Polygon(sc.areas[0].polygon_m)
+    res_m = 0.5
+    x0, y0 = 400.0, 500.0
+    nx, ny = int(458 / res_m), int(14 / res_m)
+    mask = np.zeros((ny, nx), dtype=bool)
+    mask[:, : int(3 / res_m)] = True
+    mask[:, -int(3 / res_m):] = True
+    floor = gap_min_area_m2(area.area)
+    assert floor == pytest.approx(0.001 * area.area)
+    polys = gap_polygons(mask, x0, y0, res_m, min_area_m2=floor, clip=area)
+    assert len(polys) == 2 and sum(p.area for p in polys) == pytest.approx(84.0, abs=1.0)
+    report = {"scenario": sc.name, "areas": {"A2": {"gaps": [
+        {"reason": "skipped_line", "polygon": [list(c) for c in p.exterior.coords]} for p in polys]}}}
+    follow = followup_scenario(sc, report)
+    pieces = [Polygon(a.polygon_m) for a in follow.scenario.areas]
+    assert len(pieces) == 2
+    for end_x, out_x in ((400.0, 392.0), (858.0, 866.0)):
+        (piece,) = [p for p in pieces if p.distance(Point(end_x, 507.0)) < 1.0]
+        assert piece.contains(Point(out_x, 507.0))  # past the strip's end
+        assert piece.contains(Point(end_x + (1.0 if end_x < 600 else -1.0), 515.0))  # and its side
+
+
+def test_a_thin_area_a_flight_leaves_under_0995_gets_gaps_and_a_follow_up_that_maps_it() -> None:
+    """Flown once, the strip's line ends leave 0.6 % of it (41 m^2) unmapped: the report lists a 31 m^2
+    gap there (a 50 m^2 floor would hide it), and the follow-up it plans brings the strip above 0.995."""
+    sc = parse_scenario_yaml(THIN)
+    plan, _ = preplan(sc, generations=5)
+    fac = factory_for(sc, True)
+    first = FleetSim(sc, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    rep = build_report(first)
+    entry = rep["areas"]["A2"]
+    assert entry["coverage"] < 0.995
+    missed_m2 = (1.0 - entry["coverage"]) * Polygon(sc.areas[0].polygon_m).area
+    assert sum(g["area_m2"] for g in entry["gaps"]) >= 0.5 * missed_m2
+    follow = followup_scenario(sc, rep)
+    plan2, _ = preplan(follow.scenario, generations=5)
+    fac2 = factory_for(follow.scenario, True)
+    second = FleetSim(follow.scenario, plan2, seed=1, agent_factory=fac2, agent_kind=fac2.agent_kind).run()
+    assert combined_coverage(first, second)["A2"].combined >= 0.995
