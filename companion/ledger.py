@@ -222,8 +222,12 @@ def endurance_low(agent: Agent, own: OwnState) -> bool:
 
 
 def drop_plan(agent: Agent, reason: str) -> None:
-    """The vehicle stops before the end of its plan: the areas ahead are abandoned and the point
-    tasks it holds and has not flown are released (``reason``)."""
+    """The vehicle stops before the end of its plan: its pre-planned areas whose lines it has all
+    flown are stated mapped (``mapped_own_area``: the plan's end, which says so for a vehicle that
+    finishes, is never reached), the areas ahead are abandoned and the point tasks it holds and has
+    not flown are released (``reason``)."""
+    for aid in sorted(a for a in agent.preplan.tasks if agent._flew_own_area(a)):
+        agent._log("mapped_own_area", aid, reason=reason)
     ahead = areas_ahead(agent.plan, agent._progress) - set(agent.abandoned_areas)
     handed = agent._hand_areas_on(ahead, reason) if reason in ("vehicle_lost", "recalled") else set()
     for aid in sorted(ahead - handed):

@@ -461,7 +461,8 @@ def _pick_reason(reasons: Sequence[str]) -> str:
     return max(sorted(counts), key=lambda r: counts[r])
 
 
-_AREA_LIFECYCLE = ("area_abandoned", "won", "lost", "released", "handed_over", "mapped_area")
+_AREA_LIFECYCLE = ("area_abandoned", "won", "lost", "released", "handed_over", "mapped_area",
+                   "mapped_own_area")
 
 
 def _owners(evs: Sequence[Mapping[str, Any]], start: Sequence[str] = (), *,
@@ -482,7 +483,7 @@ def _owners(evs: Sequence[Mapping[str, Any]], start: Sequence[str] = (), *,
             out.append(o)
             open_[v] = o
         elif kind in ("lost", "released", "unmeasurable", "measured_key_target", "surveyed_ring",
-                      "area_abandoned", "handed_over", "mapped_area") and v in open_:
+                      "area_abandoned", "handed_over", "mapped_area", "mapped_own_area") and v in open_:
             open_.pop(v)["to_s"] = t
     return out
 
@@ -509,8 +510,9 @@ def build_ledger(
     report's entries (what was measured); ``flown``: vehicle -> the tasks whose lines it flew.
 
     - area: ``abandoned`` (the first ``area_abandoned`` event's reason) or ``mapped`` (its lines were
-      flown by a vehicle whose agent finished its plan, or by one that stopped early after its swaths
-      covered ``MAPPED_SHARE_OF_REACHABLE`` of the area's fleet-reachable ground); if neither,
+      flown by a vehicle whose agent finished its plan, or by one that stopped early after flying all
+      of them, its ``mapped_own_area``, or after its swaths covered ``MAPPED_SHARE_OF_REACHABLE`` of
+      the area's fleet-reachable ground); if neither,
       ``dropped`` (as in a run stopped by its time cap before the plan's end); an area no vehicle can
       map is ``abandoned`` ``no_capable_vehicle``.
     - key target: ``unfound`` (nobody sensed it), ``measured`` (the report's ``measured_by``), else
@@ -569,7 +571,8 @@ def build_ledger(
             state, reason = "abandoned", "no_capable_vehicle"
         elif gone:
             state, reason = "abandoned", str(gone[0].get("reason"))
-        elif flown_by and (set(flown_by) & finished or _covered(areas.get(area.id))):
+        elif flown_by and (set(flown_by) & finished or _covered(areas.get(area.id))
+                           or {e["vehicle"] for e in evs if e["kind"] == "mapped_own_area"} & set(flown_by)):
             state = "mapped"
         elif set(owners) & failed:
             state, reason = "abandoned", "vehicle_lost"  # its vehicle was lost and nobody flew the rest

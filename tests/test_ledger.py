@@ -327,11 +327,15 @@ def test_an_orbit_skipped_more_than_max_orbit_reflies_is_released_and_with_0_it_
         AgentParams(max_orbit_reflies=-1)
 
 
-@pytest.mark.parametrize(("coverage", "state"), [(0.9975, "mapped"), (0.60, "dropped")])
-def test_an_area_mapped_before_its_vehicle_ran_out_of_endurance_is_mapped(coverage: float,
+@pytest.mark.parametrize(("coverage", "said", "state"), [
+    (0.9975, False, "mapped"), (0.60, False, "dropped"), (0.9693, True, "mapped"),
+    (0.9693, False, "dropped")])
+def test_an_area_mapped_before_its_vehicle_ran_out_of_endurance_is_mapped(coverage: float, said: bool,
                                                                          state: str) -> None:
     """A vehicle that stops before its plan's end (here: out of endurance) has still mapped the areas its
-    swaths covered; one it only began is not called mapped."""
+    swaths covered, and those whose lines it says it had all flown (``mapped_own_area``: a correction
+    may have passed over a stretch, as a vehicle that finishes may); one it only began is not called
+    mapped."""
     from sitl_mock.report import MAPPED_SHARE_OF_REACHABLE, build_ledger
 
     sc = builtin_scenario()
@@ -339,10 +343,33 @@ def test_an_area_mapped_before_its_vehicle_ran_out_of_endurance_is_mapped(covera
     v = next(x for x in sc.vehicles if a.mappable_by(x))
     events = [{"t": 900.0, "vehicle": v.id, "kind": "finished", "id": v.id, "reason": "beyond_endurance",
                "remaining_m": 1465.0}]
+    if said:
+        events.append({"t": 900.0, "vehicle": v.id, "kind": "mapped_own_area", "id": a.id,
+                       "reason": "beyond_endurance"})
     areas = {a.id: {"by": v.id, "coverage": coverage, "reachable": 1.0, "fleet_reachable": 1.0}}
     ledger = build_ledger(sc, {v.id: [a.id]}, events, areas, {}, {v.id: [a.id]})
     assert ledger["tasks"][a.id]["state"] == state
-    assert (coverage >= MAPPED_SHARE_OF_REACHABLE) == (state == "mapped")
+    assert (coverage >= MAPPED_SHARE_OF_REACHABLE or said) == (state == "mapped")
+    if said:  # its holding ends at the stop
+        assert ledger["tasks"][a.id]["owners"] == [{"vehicle": v.id, "from_s": 0.0, "to_s": 900.0}]
+
+
+def test_a_vehicle_stopping_early_says_which_of_its_areas_it_had_flown_and_abandons_the_rest() -> None:
+    """Out of endurance after its first area: the area it flew every line of is stated mapped at the
+    stop (the ledger needs no plan's end for it), the one ahead is abandoned, nothing else is said."""
+    v, plan = east_vehicle(areas=[strip("A1", 200.0, 700.0, 0.0), strip("A2", 1500.0, 2000.0, 0.0)])
+    agent = Agent(v, plan)
+    world = World([agent])
+    world.run(60.0)  # A1 (x 200-700 m at 18 m/s) is behind, A2 ahead
+    assert not _events(world, "finished")
+    agent.vehicle = dataclasses.replace(agent.vehicle, endurance_s=agent.airborne_s + 60.0)
+    world.run(world.t + 5.0)
+    (fin,) = _events(world, "finished")
+    assert fin.data["reason"] == "beyond_endurance"
+    said = {k: [(e.id, e.data["reason"]) for e in _events(world, k)]
+            for k in ("mapped_own_area", "area_abandoned")}
+    assert said == {"mapped_own_area": [("A1", "beyond_endurance")],
+                    "area_abandoned": [("A2", "beyond_endurance")]}
 
 
 class _PassOver:
