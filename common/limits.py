@@ -21,6 +21,9 @@ MAX_PLAN_NODES = 2_000_000  #: values in a plan file (JSON)
 MAX_INT_DIGITS = 30  #: digits of one integer literal (Python refuses > 4300; a seed needs <= 20)
 MAX_STRING_CHARS = 4096  #: one string (an id, a tag, a path: PATH_MAX)
 
+# -- a simulated run ---------------------------------------------------------------------------
+MAX_SIM_SAMPLES = 50_000_000  #: steps x vehicles one run records (~2 GB; 32 vehicles, 48 h at 0.5 s: 22 M)
+
 # -- scenario counts ---------------------------------------------------------------------------
 MAX_VEHICLES = 32
 MAX_AREAS = 100

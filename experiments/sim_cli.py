@@ -126,7 +126,7 @@ def _fault(parse: Callable[[str], Any]) -> Callable[[str], Any]:
 
 
 def _sim_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=None, help="seed of the run (default: the scenario's)")
+    p.add_argument("--seed", type=_index, default=None, help="seed of the run (default: the scenario's)")
     p.add_argument(
         "--no-correction",
         action="store_true",

@@ -53,7 +53,9 @@ from common.agent_io import (
     SeenKeyTarget,
     SeenObstacle,
 )
+from common.errors import ComapError
 from common.launch import launch_schedule, site_clear
+from common.limits import MAX_SIM_SAMPLES
 from common.messages import Msg
 from common.plan import Plan, VehiclePlan
 from common.types import Area, Obstacle, Scenario, Vehicle
@@ -77,6 +79,11 @@ DEFAULT_CAP_ENDURANCES = 2.0
 """The default time cap, in units of the fleet's longest endurance. An endurance bounds a vehicle's time in
 the air, not the mission's clock: a vehicle that landed at home may be sent out again (a relaunch) long
 after the start, and its flight must not be cut off by the cap."""
+
+
+class SimLimitError(ComapError):
+    """A run's recorded steps x vehicles over :data:`common.limits.MAX_SIM_SAMPLES` (a tiny ``dt_s``
+    over a long time cap): refused before anything is allocated."""
 
 
 @dataclass(frozen=True)
@@ -304,6 +311,11 @@ class FleetSim:
             DEFAULT_CAP_ENDURANCES * max(v.endurance_s for v in self.vehicles))
         self._agent_every = max(1, round(p.agent_period_s / p.dt_s))
         cap_steps = math.ceil(self.cap_s / p.dt_s) + 2
+        if cap_steps * max(1, n) > MAX_SIM_SAMPLES:
+            raise SimLimitError(
+                f"--dt / --time-cap: the run would record {cap_steps} steps of {n} vehicles (time cap "
+                f"{self.cap_s:g} s / dt {p.dt_s:g} s), more than the limit of {MAX_SIM_SAMPLES} samples: "
+                "use a larger --dt or a shorter --time-cap")
         self._t = np.zeros(cap_steps)
         self._pos = np.zeros((cap_steps, n, 3))
         self._hd = np.zeros((cap_steps, n))

@@ -122,6 +122,7 @@ def test_batch_empty_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str
         ["run", "paper-4x12", "--valuation", "cheapest"],
         ["run", "paper-4x12", "--loss", "1.5"],
         ["run", "paper-4x12", "--dt", "-1"],
+        ["run", "paper-4x12", "--seed", "-1"],
         ["run", "paper-4x12", "--preplan-generations", "0"],
         ["batch", "x.yaml"],  # --out is required
         ["table1", "--seeds", "zero"],
@@ -130,6 +131,14 @@ def test_batch_empty_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str
 )
 def test_bad_options(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     _fails(argv, capsys)
+
+
+def test_a_time_step_too_fine_for_the_time_cap_is_refused_before_any_work(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """--dt 1e-9 over a 3 h cap would record 1e13 steps: refused naming both options, exit 2 (it
+    raised MemoryError)."""
+    err = _returns_2(["run", "paper-4x12", "--dt", "1e-9", "--agent-period", "1"], capsys)
+    assert "--dt / --time-cap" in err and "limit of" in err
 
 
 def test_agent_period_below_dt_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
