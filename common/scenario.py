@@ -331,6 +331,14 @@ def _load_yaml(text: str, source: str) -> _Document:
     return _Document(data, lines, [Fault(p, m) for p, m in dups])
 
 
+def load_yaml_checked(text: str, source: str) -> tuple[Any, list[Fault]]:
+    """``(data, faults)`` of an operator's YAML text read as a scenario is (another file of the same
+    trust, e.g. a parameter profile): over-limit nesting, size, integer digits or strings, syntax errors
+    (data None) and duplicate keys (data built) are faults naming the field path."""
+    doc = _load_yaml(text, source)
+    return doc.data, doc.faults
+
+
 def _read_text(path: Path, what: str = "scenario file") -> tuple[str | None, Fault | None]:
     """The file's text: a regular file of at most MAX_SCENARIO_BYTES, UTF-8 (a BOM is dropped)."""
     raw, why = read_bounded(path, MAX_SCENARIO_BYTES, what)

@@ -35,10 +35,9 @@ from pathlib import Path
 from types import UnionType
 from typing import Any
 
-import yaml
-
 from common.errors import ComapError
 from common.inputs import read_bounded
+from common.scenario import load_yaml_checked
 from common.types import Vehicle
 from companion.agent import AgentParams
 from companion.correction import CorrectionParams
@@ -114,9 +113,15 @@ def load_profile(name_or_path: str | os.PathLike[str]) -> Profile:
         hint = "" if os.sep in name or name.endswith((".yaml", ".yml")) else f" (shipped: {', '.join(KINDS)})"
         raise ProfileError(f"profile {reason}{hint}")
     try:
-        doc = yaml.safe_load(data.decode("utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise ProfileError(f"{name}: not a YAML profile: {str(exc).splitlines()[0]}") from None
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ProfileError(f"{name}: not a YAML profile: not UTF-8 text") from None
+    # scanned before it is built, as a scenario is: nesting, size, integer digits, duplicate keys
+    doc, faults = load_yaml_checked(text, name)
+    if faults:
+        first = faults[0]
+        where = f"{name}: " if name not in first.message else ""
+        raise ProfileError(f"{where}{first}") from None
     return Profile(name, parse_profile(doc, name))
 
 

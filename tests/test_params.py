@@ -103,7 +103,11 @@ def test_a_profile_round_trips_and_a_key_left_out_keeps_its_default() -> None:
     ("correction:\n  max_horizon_steps: 1\n", "correction: max_horizon_steps must be >= rhc.horizon_steps"),
     ("rhcs: {}\n", "rhcs: unknown section"),
     ("- 1\n", "a profile is a mapping"),
-    ("rhc: [1\n", "not a YAML profile"),
+    ("rhc: [1\n", "YAML syntax error"),
+    # read as a scenario is: scanned before it is built, duplicate keys refused
+    ("agent:\n  n_entry: " + "9" * 5000 + "\n", "agent.n_entry: is an integer of 5000 characters"),
+    ("agent:\n  x: " + "[" * 5000 + "]" * 5000 + "\n", "nested deeper than the limit"),
+    ("agent:\n  n_entry: 24\n  n_entry: 25\n", "agent.n_entry: duplicate key"),
 ])
 def test_a_bad_profile_is_refused_naming_the_file_and_the_key(tmp_path: Path, text: str,
                                                               message: str) -> None:
