@@ -43,8 +43,9 @@ from companion.agent import AgentParams
 from companion.correction import CorrectionParams
 from companion.rhc import RhcParams
 
-__all__ = ["DERIVED", "KINDS", "REMOVED", "RUN_FIELDS", "Profile", "ProfileError", "agent_params_for",
-           "dump_profile", "load_profile", "profile_for_kind", "shipped_profile_path"]
+__all__ = ["DERIVED", "KINDS", "RANGES", "REMOVED", "RUN_FIELDS", "UNIT_RANGES", "Profile", "ProfileError",
+           "agent_params_for", "dump_profile", "load_profile", "profile_for_kind", "shipped_profile_path",
+           "value_range"]
 
 FORMAT = 1
 KINDS = ("fixed_wing", "multirotor")
@@ -69,6 +70,41 @@ REMOVED = {
 (docs/profiles.md "Removed keys"). A profile that still sets one is refused, naming the key, so that a
 value someone chose is not silently dropped: delete the key from the file."""
 _MAX_BYTES = 1 << 20
+RANGES: dict[str, tuple[float, float]] = {
+    # sampling resolutions: finer than these, one step lays points without bound
+    "agent.plan_sample_s": (0.1, 3600.0), "agent.plan_fine_s": (0.05, 600.0),
+    "agent.step_m": (0.5, 1000.0), "agent.relayout.angle_step_deg": (1.0, 90.0),
+    "agent.relayout.sample_step_m": (1.0, 1000.0), "correction.sample_step_m": (0.5, 1000.0),
+    "correction.rejoin_step_m": (1.0, 1000.0), "correction.maneuver_cut_step_m": (1.0, 1000.0),
+    "rhc.dt_s": (0.1, 60.0),
+    # candidates a step searches or lays
+    "agent.n_entry": (1, 360), "agent.orbit.n_radii": (1, 100), "agent.orbit.n_offsets": (1, 100),
+    "agent.orbit.n_bearings": (1, 360), "correction.max_candidates": (1, 1000),
+    "correction.max_horizon_steps": (1, 50), "rhc.horizon_steps": (1, 50), "rhc.exhaustive_max_steps": (0, 6),
+    "rhc.n_turn": (1, 61), "rhc.n_pitch": (1, 31), "rhc.substeps": (1, 100), "rhc.beam_width": (1, 100_000),
+    # factors of a turn radius or a distance a grid is laid over
+    "correction.turn_radius_factor": (0.1, 10.0), "correction.tight_turn_radii": (0.1, 10.0),
+    "correction.react_turn_radii": (0.0, 10.0), "agent.rings.laps": (0.0, 100.0),
+}
+"""Ranges of the profile keys whose value sizes a step's work or memory (a sampling step, a count of
+candidates, a factor of a radius): a value outside is refused, naming the key and its range. Every other
+number is bounded by its unit (:data:`UNIT_RANGES`), an integer by ``(0, COUNT_MAX)``, a number with no
+unit by ``(0, PLAIN_MAX)``: beyond them a value means nothing physical and may make one step allocate
+without bound (a 1e-12 m sampling step lays 1e15 points)."""
+UNIT_RANGES: dict[str, tuple[float, float]] = {
+    "_m_s": (0.0, 1000.0), "_s": (0.0, 172_800.0), "_m": (0.0, 100_000.0), "_deg": (0.0, 360.0)}
+COUNT_MAX = 10_000
+PLAIN_MAX = 100.0
+
+
+def value_range(where: str, kind: type) -> tuple[float, float]:
+    """The range a profile value at key path ``where`` (``agent.relayout.angle_step_deg``) must lie in."""
+    if where in RANGES:
+        return RANGES[where]
+    if kind is int:
+        return (0, COUNT_MAX)
+    name = where.rsplit(".", 1)[-1]
+    return next((r for unit, r in UNIT_RANGES.items() if name.endswith(unit)), (0.0, PLAIN_MAX))
 
 
 class ProfileError(ComapError):
@@ -195,6 +231,10 @@ def _value(kind: Any, value: object, where: str, source: str) -> object:
     if not ok:
         name = getattr(kind, "__name__", str(kind))
         raise ProfileError(f"{source}: {where}: must be {_ARTICLE.get(name, 'a ' + name)}, got {value!r}")
+    if kind in (int, float):
+        lo, hi = value_range(where, kind)
+        if not lo <= value <= hi:  # type: ignore[operator]
+            raise ProfileError(f"{source}: {where}: must be in [{lo:g}, {hi:g}], got {value!r}")
     return float(value) if kind is float else value  # type: ignore[arg-type]
 
 

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import replace
 from fnmatch import fnmatch
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -28,6 +30,7 @@ from companion.params import (
     parse_profile,
     profile_for_kind,
     shipped_profile_path,
+    value_range,
 )
 from experiments.sim_safety import factory_for
 from sitl_mock.fleetsim import FleetSim, SimParams
@@ -159,9 +162,9 @@ def test_the_command_lines_refuse_a_bad_profile_with_exit_2(tmp_path: Path,
                  ["safety", "--scenarios", "1", "--profile", str(bad)]):
         assert sim_main(argv) == 2
         err = capsys.readouterr().err
-        assert f"error: {bad}: correction: margin_m must be >= 0" in err, argv
+        assert f"error: {bad}: correction.margin_m: must be in [0, 100000], got -1.0" in err, argv
     assert companion_main(["--scenario", "builtin:paper-4x12", "--vehicle", "U1", "--profile", str(bad)]) == 2
-    assert f"{bad}: correction: margin_m must be >= 0" in capsys.readouterr().err
+    assert f"{bad}: correction.margin_m: must be in [0, 100000]" in capsys.readouterr().err
 
 
 def test_each_vehicle_flies_the_profile_of_its_airframe_kind(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -206,3 +209,44 @@ def test_profile_changes_what_the_vehicles_do(tmp_path: Path) -> None:
     assert "detour" in default and "correction_started" not in default  # round the tower by a detour
     optimiser = events(load_profile(str(no_detour)))
     assert "detour" not in optimiser and "correction_started" in optimiser  # by the optimiser instead
+
+
+def _numbers(doc: dict[str, Any], path: str = "") -> list[tuple[str, float]]:
+    out: list[tuple[str, float]] = []
+    for k, v in doc.items():
+        where = f"{path}.{k}" if path else k
+        if isinstance(v, dict):
+            out += _numbers(v, where)
+        elif isinstance(v, int | float) and not isinstance(v, bool) and where != "profile":
+            out.append((where, v))
+    return out
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_number_of_a_profile_is_refused_outside_its_range_naming_the_key(tmp_path: Path,
+                                                                             kind: str) -> None:
+    """A sampling step of 1e-12 m, a candidate count of 1e9 or a turn-radius factor of 1e12 made one
+    agent step try to allocate petabytes (MemoryError, or the machine's memory); every number of the
+    shipped profiles now has a range (its own, or its unit's) and a value past either end is refused
+    with the key and the range, while the shipped values lie inside."""
+    doc = yaml.safe_load(shipped_profile_path(kind).read_text())
+    numbers = _numbers(doc)
+    assert len(numbers) > 90
+    for where, v in numbers:
+        lo, hi = value_range(where, int if isinstance(v, int) else float)
+        assert lo <= v <= hi, where
+        for bad in ([hi + 1, lo - 1] if isinstance(v, int) else [hi * 1.5 + 1.0, lo - 1.0, lo * 0.5]):
+            if bad == lo:  # lo 0: half of it is in range
+                continue
+            node: dict[str, Any] = {}
+            changed = {"profile": 1, where.split(".")[0]: node}
+            *parents, leaf = where.split(".")[1:]
+            for k in parents:
+                node = node.setdefault(k, {})
+            node[leaf] = bad
+            with pytest.raises(ProfileError, match=rf"{re.escape(where)}: must be in \["):
+                parse_profile(changed, "p")
+    path = tmp_path / "p.yaml"  # and from a file, at the command line's edge
+    path.write_text("agent:\n  relayout:\n    sample_step_m: 0.000000000001\n")
+    with pytest.raises(ProfileError, match=r"agent.relayout.sample_step_m: must be in \[1, 1000\]"):
+        load_profile(str(path))
