@@ -159,7 +159,7 @@ _NO_FLY_KEYS = ("id", "polygon", "holes")
 _KEY_TARGET_KEYS = ("id", "position", "sensors", "survey_radius", "survey_time")
 _OBSTACLE_KEYS = ("id", "center", "radius", "height")
 
-_ID_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+_ID_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*\Z")  # \Z: "$" would let a trailing newline in
 _ID_RULE = "letters, digits, '_', '-', '.' (not starting with '-' or '.')"
 
 

@@ -213,6 +213,7 @@ def test_round_trip_of_a_wrapped_heading_and_an_origin() -> None:
         (veh(start=[200, 150, 100]), "vehicles[0].start", "list of 4"),
         (veh(sensing_range=50), "vehicles[0].sensing_range", "safety_radius"),
         (veh(id="U 1"), "vehicles[0].id", "not a valid name"),
+        (veh(id="U1\n"), "vehicles[0].id", "not a valid name"),  # no key chunk can end in a newline
         (lambda d: d["vehicles"][0].pop("speed"), "vehicles[0].speed", "missing"),
         (veh(sped=3), "vehicles[0].sped", "unknown key; did you mean 'speed'"),
         (lambda d: d.update(regoin=1), "regoin", "unknown key; did you mean 'region'"),
