@@ -914,6 +914,22 @@ def _opt(value: float, unknown: float) -> float | None:
     return None if value == unknown else value
 
 
+_DEGREE_RANGES = {"lat_deg": 90.0, "lon_deg": 180.0, "home_lat_deg": 90.0, "home_lon_deg": 180.0}
+
+
+def _check_telemetry(changes: Mapping[str, Any]) -> None:
+    """``ValueError`` if a telemetry update holds a number no vehicle reports: a non-finite float (one
+    NaN pitch in an ATTITUDE would be every later step's pitch) or a latitude / longitude off the globe."""
+    for key, value in changes.items():
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{key}: {v}")
+        limit = _DEGREE_RANGES.get(key)
+        if limit is not None and not -limit <= value <= limit:
+            raise ValueError(f"{key}: {value} is off the globe")
+
+
 class TelemetryTracker:
     """Folds one vehicle's telemetry into a :class:`Telemetry` (read it at :attr:`value`)."""
 
@@ -930,8 +946,10 @@ class TelemetryTracker:
             return False
         try:
             changes = handler(msg.fields, now)
+            if changes:
+                _check_telemetry(changes)
         except (KeyError, TypeError, ValueError):
-            self.ignored += 1
+            self.ignored += 1  # malformed, or a value no vehicle reports (NaN, a latitude of 214 deg)
             return False
         if not changes:
             return False

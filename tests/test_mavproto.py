@@ -642,6 +642,30 @@ def test_telemetry_counts_malformed_messages_and_keeps_the_last_good_values() ->
     assert t.ignored == 2 and t.value.yaw_rad == 0.3
 
 
+@pytest.mark.parametrize("msg", [
+    Msg("ATTITUDE", {"roll": 0.1, "pitch": math.inf, "yaw": 0.3}),
+    Msg("ATTITUDE", {"roll": math.nan, "pitch": 0.2, "yaw": 0.3}),
+    Msg("LOCAL_POSITION_NED", {"x": math.nan, "y": 0.0, "z": 0.0, "vx": 0.0, "vy": 0.0, "vz": 0.0}),
+    Msg("LOCAL_POSITION_NED", {"x": 0.0, "y": 0.0, "z": 0.0, "vx": -math.inf, "vy": 0.0, "vz": 0.0}),
+    Msg("GLOBAL_POSITION_INT", {"lat": 2**31 - 1, "lon": 1_139_300_000, "alt": 0, "relative_alt": 0}),
+    Msg("GLOBAL_POSITION_INT", {"lat": 225_300_000, "lon": -(2**31), "alt": 0, "relative_alt": 0}),
+    Msg("HOME_POSITION", {"latitude": -(2**31), "longitude": 0, "altitude": 0}),
+])
+def test_telemetry_drops_a_value_no_vehicle_reports_and_keeps_the_last_good_one(msg: Msg) -> None:
+    """One ATTITUDE with an infinite pitch was every later step's pitch (the agent's step then raised
+    on cos(inf) until a good one came), and a latitude of 214 deg a position 1700 km away: such a
+    message is counted and dropped, the last good values stay."""
+    t = TelemetryTracker(VEH)
+    t.feed(Msg("ATTITUDE", {"roll": 0.1, "pitch": 0.2, "yaw": 0.3}), 0)
+    t.feed(Msg("LOCAL_POSITION_NED", {"x": 1.0, "y": 2.0, "z": -3.0, "vx": 1.0, "vy": 0.0, "vz": 0.0}), 0)
+    t.feed(Msg("GLOBAL_POSITION_INT", {"lat": 225_300_000, "lon": 1_139_300_000, "alt": 130_500,
+                                       "relative_alt": 100_250}), 0)
+    t.feed(Msg("HOME_POSITION", {"latitude": 225_300_000, "longitude": 1_139_300_000, "altitude": 0}), 0)
+    before = t.value
+    assert not t.feed(msg, 1)
+    assert t.ignored == 1 and t.value == before
+
+
 # ------------------------------------------------------------------------------- adaptive timing
 
 ADAPTIVE = Timing(timeout_s=1.0, retries=3, adaptive=True, min_timeout_s=0.05)
