@@ -32,7 +32,7 @@ test: lint typecheck unit
 
 # Seeded fuzzing of every hostile-input edge (docs/security.md): CLIs as bounded subprocesses, then
 # MAVLink datagrams at a comap-sitl over 127.0.0.1; exit 1 on any crash, hang or silent mock. ~20-40 min.
-FUZZ_ARGS ?= --scenarios 400 --plans 200 --datagrams 40000 --messages 20000
+FUZZ_ARGS ?= --scenarios 400 --semantic 200 --plans 200 --profiles 100 --datagrams 40000 --extreme-datagrams 10000 --messages 20000 --link-messages 5000
 fuzz: $(STAMP)
 	$(PY) -u tests/fuzz_inputs.py $(FUZZ_ARGS) --json $(OUT)/fuzz.json
 

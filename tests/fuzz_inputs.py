@@ -18,6 +18,14 @@ Four fuzzers, one seed each (the same seed gives the same inputs):
   by field with hostile values (NaN, inf, denormals, out-of-range parameters) for every
   COMMAND_LONG / COMMAND_INT id the mock handles, PARAM_SET / PARAM_REQUEST_*, the mission protocol
   (counts without items, items out of sequence, stale downloads) and offboard setpoints;
+- **semantic** (``--semantic``): scenarios of :data:`SEMANTIC_CLASSES` (ids in other scripts or
+  repeated, zero and negative values, an obstacle over an area, positions off the map, aliases inside
+  fields, explicit YAML tags) through the scenario pipeline;
+- **profiles** (``--profiles``): mutated parameter profiles through ``comap-sim run --profile``;
+- **extreme datagrams** (``--extreme-datagrams``): MAVLink messages with every field at an extreme of
+  its type, at the mock after the datagrams;
+- **link** (``--link-messages``): extreme-field telemetry through the companion's MAVLink link into
+  its agent (own states finite and on the map, the agent steps);
 - **messages**: valid mesh messages of every type, their MessagePack frames damaged byte by byte or
   with one item replaced (NaN, infinities, 1e308, 64-bit extremes, empty, 100 000-character and
   bidi strings, wrong types, arrays too short or too long, nesting up to 100 000 deep, another type's
@@ -348,6 +356,102 @@ def scenario_mutant(rng: random.Random, base_text: str) -> Mutant:
     return Mutant(cls, ph.apply(text, "'").encode(), note=note)
 
 
+SEMANTIC_CLASSES = ("unicode_id", "duplicate_id", "zero_or_negative", "obstacle_over_area", "outside_map",
+                    "alias_in_field", "yaml_tag")
+"""What a file an operator (or a converter) wrote may hold that is well formed YAML of the right shape but
+means nothing or something absurd: ids in other scripts or repeated, ranges, speeds and endurances of
+zero or below, an obstacle over a whole area or the whole region, a key target, start or vertex off the
+map, anchors and aliases inside real fields, explicit YAML tags."""
+
+UNICODE_IDS = ("U\u0301", "\u0414\u04101", "\U0001f3af", "A\u200b1", "\u202eU1", "U\ufeff1", "\u00e91",
+               "\uff35\uff11",
+               "U\u00001", "I\u0307", "\u2160", "x" * 300, "-U1", ".A1", "U 1", "U/1", "U*1", "U1\n")
+
+
+def semantic_mutant(rng: random.Random, base_text: str) -> Mutant:
+    """One scenario of :data:`SEMANTIC_CLASSES`: parsed, changed where it means something, written back."""
+    cls = rng.choice(SEMANTIC_CLASSES)
+    data = yaml.safe_load(base_text)
+    groups = ("vehicles", "areas", "key_targets", "obstacles")
+    if cls == "unicode_id":
+        g = rng.choice(groups)
+        i = rng.randrange(len(data[g]))
+        new = rng.choice(UNICODE_IDS)
+        data[g][i]["id"] = new
+        if rng.random() < 0.5 and g == "vehicles":  # the same id in a sensor tag or an area's sensors
+            data["areas"][0]["sensors"] = [new]
+        note = f"{g}[{i}].id <- {new!r}"
+    elif cls == "duplicate_id":
+        g1, g2 = rng.choice(groups), rng.choice(groups)
+        a, b = data[g1][0], data[g2][-1]
+        twin = rng.choice([a["id"], a["id"].lower(), a["id"] + " ", "\ufeff" + a["id"]])
+        b["id"] = twin
+        note = f"{g2}[-1].id <- {twin!r} (as {g1}[0])"
+    elif cls == "zero_or_negative":
+        where = rng.choice([("vehicles", 1, "speed"), ("vehicles", 1, "endurance"),
+                            ("vehicles", 1, "sensing_range"),
+                            ("vehicles", 1, "comm_range"), ("vehicles", 1, "safety_radius"),
+                            ("vehicles", 1, "swath_width"), ("vehicles", 1, "max_turn_rate"),
+                            ("vehicles", 1, "max_pitch_rate"), ("key_targets", 0, "survey_radius"),
+                            ("key_targets", 0, "survey_time"), ("obstacles", 0, "radius"),
+                            ("obstacles", 1, "height"), ("areas", 0, "altitude"), ("areas", 0, "overlap"),
+                            ("region", "width"), ("region", "height"), ("seed",), ("version",)])
+        value = rng.choice([0, -0.0, -1, -1e-9, -1e300, 0.0])
+        _set(data, where, value)
+        note = f"{'.'.join(map(str, where))} <- {value!r}"
+    elif cls == "obstacle_over_area":
+        w, h = float(data["region"]["width"]), float(data["region"]["height"])
+        area = rng.choice(data["areas"])
+        xs = [p[0] for p in area["polygon"]]
+        ys = [p[1] for p in area["polygon"]]
+        cx, cy = (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2
+        span = max(max(xs) - min(xs), max(ys) - min(ys))
+        r = rng.choice([0.75 * span, math.hypot(w, h), 10.0 * math.hypot(w, h)])
+        ob = {"id": "OBIG", "center": [cx, cy, 0], "radius": r, "height": rng.choice([50, 500, 5000])}
+        data["obstacles"].append(ob)
+        if rng.random() < 0.5:  # every key target inside it too
+            for k in data["key_targets"]:
+                k["position"] = [cx, cy, 0]
+        note = f"obstacle r={r:.0f} m over {area['id']}"
+    elif cls == "outside_map":
+        w, h = float(data["region"]["width"]), float(data["region"]["height"])
+        far = rng.choice([[w + 1, h / 2], [-1, 0], [w * 10, h * 10], [1e12, -1e12], [w / 2, h + 0.001]])
+        what = rng.choice(["target", "start", "vertex", "obstacle"])
+        if what == "target":
+            data["key_targets"][0]["position"] = [*far, 0]
+        elif what == "start":
+            data["vehicles"][0]["start"] = [*far, 100, 0]
+        elif what == "vertex":
+            data["areas"][0]["polygon"][1] = far
+        else:
+            data["obstacles"][0]["center"] = [*far, 100]
+        note = f"{what} at {far}"
+    else:
+        text = yaml.safe_dump(data, sort_keys=False, width=10_000)
+        if cls == "alias_in_field":
+            depth = rng.choice([3, 6, 9])
+            lines = ["x0: &x0 [[300, 400], [800, 400], [800, 800], [300, 800]]"]
+            lines += [f"x{i}: &x{i} [*x{i - 1}, *x{i - 1}, *x{i - 1}, *x{i - 1}, *x{i - 1}, *x{i - 1}]"
+                      for i in range(1, depth)]
+            target = rng.choice(["polygon", "sensors", "start"])
+            head = "\n".join(lines) + "\n"
+            # the bomb inside a real field: the alias replaces one area's polygon (or a list beside it)
+            text = head + text.replace(f"  {target}: ", f"  {target}: *x{depth - 1}\n  {target}_was: ", 1)
+            note = f"{target} <- alias {depth} deep"
+        else:  # yaml_tag
+            tag, value = rng.choice([("!!binary", "aGVsbG8="), ("!!timestamp", "2001-12-14"),
+                                     ("!!set", "{a, b}"),
+                                     ("!!omap", "[a: 1]"), ("!!python/tuple", "[1, 2]"), ("!!float", ".nan"),
+                                     ("!!int", "0x7fffffff"), ("!!str", "12"), ("!custom", "1"),
+                                     ("!!merge", "<<")])
+            key = rng.choice(["speed", "endurance", "id", "sensors", "altitude", "radius"])
+            text = text.replace(f"  {key}: ", f"  {key}: {tag} {value}\n  {key}_was: ", 1)
+            note = f"{key} <- {tag} {value}"
+        return Mutant(cls, text.encode(), note=note)
+    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=rng.random() < 0.5, width=10_000)
+    return Mutant(cls, text.encode("utf-8", "surrogatepass"), note=note)
+
+
 def _bytes_mutant(rng: random.Random, raw: bytes, kind: str) -> Mutant:
     how = rng.choice(["truncate", "flip", "nul", "bad_utf8", "bom", "empty", "anchors", "tag", "garbage"])
     b = bytearray(raw)
@@ -564,43 +668,49 @@ def _special(path: str, work: Path, self_path: Path | None = None) -> str:
 
 
 def fuzz_scenarios(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *, sim_every: int = 8,
-                   log: Callable[[str], None] = print) -> None:
+                   log: Callable[[str], None] = print,
+                   mutant: Callable[[random.Random, str], Mutant] | None = None,
+                   fuzzer: str = "scenario") -> None:
+    """``n`` mutated scenarios (``mutant``: default :func:`scenario_mutant`) through ``validate``, then
+    ``plan`` and every ``sim_every``-th ``comap-sim run``; results tallied under ``fuzzer``."""
+    make = mutant or scenario_mutant
     for i in range(n):
         if i and i % 50 == 0:
-            log(f"{i} scenarios done, verdicts so far {dict(Counter(r.verdict for r in tally.results))}")
+            so_far = dict(Counter(r.verdict for r in tally.results))
+            log(f"{i} {fuzzer} inputs done, verdicts so far {so_far}")
         rng = random.Random(seed * 1_000_003 + i)  # input i is the same whatever the code did with i - 1
-        m = scenario_mutant(rng, BASE_SCENARIO)
+        m = make(rng, BASE_SCENARIO)
         if m.special_path is not None:
             path = _special(m.special_path, work)
         else:
-            p = work / f"s{i}.yaml"
+            p = work / f"{fuzzer[0]}{i}.yaml"
             assert m.text is not None
             p.write_bytes(m.text)
             path = str(p)
         rc, err, dt = runner.run("comap-gcs", ["validate", path])
         verdict, detail = judge(rc, err, (0, 2))
-        tally.add(Result("scenario", m.cls, "validate", rc, dt, verdict, f"{m.note}: {detail}"))
+        tally.add(Result(fuzzer, m.cls, "validate", rc, dt, verdict, f"{m.note}: {detail}"))
         if verdict in ("crash", "hang"):
-            log(f"scenario {i} [{m.cls}] {m.note}: validate {verdict}: {detail}")
+            log(f"{fuzzer} {i} [{m.cls}] {m.note}: validate {verdict}: {detail}")
         if rc != 0:
             continue
-        out = work / f"s{i}.plan.json"
+        out = work / f"{fuzzer[0]}{i}.plan.json"
         argv = ["plan", path, "-o", str(out), "--generations", "15", "--time-limit", "5", "--quiet"]
         if rng.random() < 0.3:
             argv += ["--export-costs", str(work / f"s{i}.costs.json")]
         rc, err, dt = runner.run("comap-gcs", argv)
         verdict, detail = judge(rc, err, (0, 2))
-        tally.add(Result("scenario", m.cls, "plan", rc, dt, verdict, f"{m.note}: {detail}"))
+        tally.add(Result(fuzzer, m.cls, "plan", rc, dt, verdict, f"{m.note}: {detail}"))
         if verdict in ("crash", "hang"):
-            log(f"scenario {i} [{m.cls}] {m.note}: plan {verdict}: {detail}")
+            log(f"{fuzzer} {i} [{m.cls}] {m.note}: plan {verdict}: {detail}")
         if sim_every and i % sim_every == 0:
             argv = ["run", path, "--time-cap", "300", "--preplan-generations", "5",
                     "--report", str(work / f"s{i}.report.json")]
             rc, err, dt = runner.run("comap-sim", argv)
             verdict, detail = judge(rc, err, (0, 2))
-            tally.add(Result("scenario", m.cls, "sim run", rc, dt, verdict, f"{m.note}: {detail}"))
+            tally.add(Result(fuzzer, m.cls, "sim run", rc, dt, verdict, f"{m.note}: {detail}"))
             if verdict in ("crash", "hang"):
-                log(f"scenario {i} [{m.cls}] {m.note}: sim run {verdict}: {detail}")
+                log(f"{fuzzer} {i} [{m.cls}] {m.note}: sim run {verdict}: {detail}")
 
 
 GEO_DIR = REPO / "tests" / "data" / "geo"
@@ -715,6 +825,89 @@ def fuzz_plans(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *,
         tally.add(Result("plan", m.cls, cmd, rc, dt, verdict, f"{m.note}: {detail}"))
         if verdict in ("crash", "hang"):
             log(f"plan {i} [{m.cls}] {m.note}: {cmd} {verdict}: {detail}")
+
+
+# ------------------------------------------------------------------------------------------------
+# parameter profiles (--profile FILE)
+
+PROFILE_CLASSES = ("field_extreme", "type_swap", "huge_int", "deep_nesting", "duplicate_key", "alias_bomb",
+                   "unknown_key", "removed_key", "bytes", "null_value")
+PROFILE_EXTREMES: tuple[Any, ...] = (1e-12, 1e-6, 0.0, -0.0, -1.0, 1e6, 1e12, 1e300, float("nan"),
+                                     float("inf"))
+PROFILE_INT_EXTREMES: tuple[Any, ...] = (0, -1, 10**6, 10**9, 2**63)
+
+
+def profile_mutant(rng: random.Random, base_text: str) -> Mutant:
+    """One hostile parameter profile (a mutation of a shipped one) of :data:`PROFILE_CLASSES`."""
+    cls = rng.choice(PROFILE_CLASSES)
+    if cls == "bytes":
+        return _bytes_mutant(rng, base_text.encode(), "yaml")
+    data = yaml.safe_load(base_text)
+    nums = [q for q in _paths(data) if isinstance(_get(data, q), int | float)
+            and not isinstance(_get(data, q), bool) and q != ("profile",)]
+    ph = Placeholders()
+    if cls == "field_extreme":
+        path = rng.choice(nums)
+        value = rng.choice(PROFILE_INT_EXTREMES if isinstance(_get(data, path), int) else PROFILE_EXTREMES)
+        _set(data, path, value)
+        note = f"{'.'.join(map(str, path))} <- {value!r}"
+    elif cls in ("type_swap", "huge_int", "deep_nesting", "null_value"):
+        data, note = TreeMutator(rng).mutate(data, cls, ph)
+    elif cls in ("unknown_key", "removed_key"):
+        section = rng.choice(["agent", "correction", "rhc"])
+        key = rng.choice(["x" * rng.choice([1, 300]), "\u202eagent", "orbit_min_frac", "price_tolerance_s"]) \
+            if cls == "unknown_key" else rng.choice(["orbit_min_frac", "locate_behind_m", "min_altitude_m"])
+        data[section][key] = rng.choice([1, 1.5, "x", None, [1]])
+        note = f"{section}.{key}"
+    else:
+        text = yaml.safe_dump(data, sort_keys=False, width=10_000)
+        if cls == "duplicate_key":
+            path = rng.choice(nums)
+            key = str(path[-1])
+            text = text.replace(f"  {key}: ", f"  {key}: 1\n  {key}: ", 1)
+            note = f"{key} twice"
+        else:  # alias_bomb, inside a real section
+            lines = ['b0: &b0 ["x","x","x","x","x","x","x","x","x"]']
+            lines += [f"b{i}: &b{i} [*b{i - 1},*b{i - 1},*b{i - 1},*b{i - 1},*b{i - 1},*b{i - 1}]"
+                      for i in range(1, 10)]
+            text = text.replace("agent:\n", "agent:\n  detour_turn_in: *b9\n", 1)
+            text = "\n".join(lines) + "\n" + text
+            note = "alias bomb in agent"
+        return Mutant(cls, text.encode(), note=note)
+    text = yaml.safe_dump(data, sort_keys=False, width=10_000)
+    return Mutant(cls, ph.apply(text, "'").encode(), note=note)
+
+
+def fuzz_profiles(n: int, seed: int, runner: Runner, work: Path, tally: Tally, *, time_cap_s: float = 200.0,
+                  log: Callable[[str], None] = print) -> None:
+    """``n`` hostile profiles, each flown by ``comap-sim run builtin:paper-4x12 --plan P --profile F``
+    (one pre-plan for all, ``time_cap_s`` of flight: the profile's values reach the agent's first
+    steps, sensing, bids and corrections)."""
+    from companion.params import shipped_profile_path
+
+    plan = work / "profile-base.plan.json"
+    if not plan.exists():
+        rc, err, _ = Runner(in_process=True).run(
+            "comap-gcs", ["plan", "builtin:paper-4x12", "-o", str(plan), "--generations", "5", "--quiet"])
+        if rc != 0:
+            raise RuntimeError(f"the base plan failed: {err}")
+    bases = {k: shipped_profile_path(k).read_text() for k in ("fixed_wing", "multirotor")}
+    for i in range(n):
+        if i and i % 50 == 0:
+            so_far = dict(Counter(r.verdict for r in tally.results if r.fuzzer == "profile"))
+            log(f"{i} profiles done, verdicts so far {so_far}")
+        rng = random.Random(seed * 1_000_003 + i)
+        m = profile_mutant(rng, bases[rng.choice(sorted(bases))])
+        path = work / f"prof{i}.yaml"
+        assert m.text is not None
+        path.write_bytes(m.text)
+        argv = ["run", "builtin:paper-4x12", "--plan", str(plan), "--time-cap", f"{time_cap_s:g}",
+                "--profile", str(path), "--report", str(work / f"prof{i}.report.json")]
+        rc, err, dt = runner.run("comap-sim", argv)
+        verdict, detail = judge(rc, err, (0, 2))
+        tally.add(Result("profile", m.cls, "sim run", rc, dt, verdict, f"{m.note}: {detail}"))
+        if verdict in ("crash", "hang"):
+            log(f"profile {i} [{m.cls}] {m.note}: sim run {verdict}: {detail}")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -867,6 +1060,40 @@ class DatagramFactory:
         cls = self.rng.choice(self.CLASSES)
         return cls, self.make(cls)
 
+    INT_EXTREMES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535),
+                    "int16_t": (-32768, 32767), "uint32_t": (0, 2**32 - 1), "int32_t": (-(2**31), 2**31 - 1),
+                    "uint64_t": (0, 2**64 - 1), "int64_t": (-(2**63), 2**63 - 1)}
+    FLOAT_EXTREMES = (float("nan"), float("inf"), float("-inf"), 3.4028235e38, -3.4028235e38, 1.4e-45, -0.0)
+
+    def extreme_fields(self) -> tuple[str, bytes]:
+        """A message the mock handles (now and then any of the dialect) with every field at an extreme
+        of its type, all at once: the same end of every integer (0 / min or max), one non-finite or
+        extreme float for all floats (or each its own), char arrays all 0xFF or empty (class
+        ``extreme_fields``; not drawn by :meth:`datagram`)."""
+        rng, m = self.rng, self.mavlink
+        handled = [76, 75, 23, 20, 21, 39, 73, 44, 40, 51, 43, 45, 41, 47, 84, 86, 0, 111, 2, 4, 66, 69, 82]
+        msgid = rng.choice(handled) if rng.random() < 0.8 else rng.choice(self.msg_ids)
+        cls = m.mavlink_map[msgid]
+        end = rng.choice(["low", "high", "mixed"])
+        one_float = rng.choice(self.FLOAT_EXTREMES)
+        args: list[Any] = []
+        for ft, n in zip(cls.fieldtypes, cls.array_lengths, strict=True):
+            def one(ft: str = ft) -> Any:
+                if ft in ("float", "double"):
+                    return one_float if end != "mixed" else rng.choice(self.FLOAT_EXTREMES)
+                lo, hi = self.INT_EXTREMES.get(ft, (0, 255))
+                return lo if end == "low" else hi if end == "high" else rng.choice((lo, hi))
+            if ft == "char":
+                args.append(b"" if end == "low" else b"\xff" * max(n, 1))
+            elif n:
+                args.append([one() for _ in range(n)])
+            else:
+                args.append(one())
+        try:
+            return "extreme_fields", self._encode(cls(*args))
+        except (struct.error, TypeError, ValueError, OverflowError):
+            return "extreme_fields", self.frame_with_payload(msgid, b"\xff" * cls.unpacker.size)
+
 
 class _Listener:
     """Reads what the mock sends back to the fuzzer's socket: heartbeats, PARAM_VALUE, MISSION_COUNT."""
@@ -990,12 +1217,14 @@ def _idle(sock: socket.socket, listener: _Listener, addr: tuple[str, int], targe
 
 
 def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_every: int = 2000,
-                 rate_hz: float = 4000.0, idle_wait_s: float = 7.0, log: Callable[[str], None] = print
-                 ) -> MavReport:
-    """``n`` hostile datagrams to a mock autopilot (a ``comap-sitl`` process, or a thread here)."""
+                 rate_hz: float = 4000.0, idle_wait_s: float = 7.0, log: Callable[[str], None] = print,
+                 extreme: int = 0) -> MavReport:
+    """``n`` hostile datagrams to a mock autopilot (a ``comap-sitl`` process, or a thread here), then
+    ``extreme`` of class ``extreme_fields`` (their own seeded draw: the first ``n`` stay the same)."""
     rng = random.Random(seed)
     report = MavReport()
     factory = DatagramFactory(rng, target=1)
+    extreme_factory = DatagramFactory(random.Random(seed + 7), target=1)
     scen = work / "mav.yaml"
     scen.write_text(BASE_SCENARIO)
     proc: subprocess.Popen[bytes] | None = None
@@ -1029,8 +1258,8 @@ def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_
         _fly(sock, addr, 1)
         gap = 1.0 / rate_hz
         next_t = time.monotonic()
-        for i in range(n):
-            cls, data = factory.datagram()
+        for i in range(n + extreme):
+            cls, data = factory.datagram() if i < n else extreme_factory.extreme_fields()
             report.by_class[cls] += 1
             with contextlib.suppress(OSError):
                 sock.sendto(data[:65507], addr)
@@ -1079,6 +1308,100 @@ def fuzz_mavlink(n: int, seed: int, *, subprocess_mock: bool, work: Path, check_
 
 
 # ------------------------------------------------------------------------------------------------
+
+
+# ------------------------------------------------------------------------------------------------
+# telemetry at the companion's autopilot link
+
+LINK_MESSAGES = ("HEARTBEAT", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE",
+                 "SYS_STATUS", "BATTERY_STATUS", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "HOME_POSITION",
+                 "GPS_RAW_INT", "SYSTEM_TIME", "MISSION_REQUEST_INT", "MISSION_ACK", "COMMAND_ACK",
+                 "MISSION_COUNT", "MISSION_ITEM_INT", "TIMESYNC", "PARAM_VALUE", "STATUSTEXT")
+
+
+class _ScriptedLink:
+    """A MAVLink link whose receive() returns what the fuzzer queued (and which swallows sends)."""
+
+    def __init__(self) -> None:
+        self.queue: list[Any] = []
+
+    def receive(self, timeout_s: float = 0.0) -> list[Any]:
+        out, self.queue = self.queue, []
+        return out
+
+    def send(self, msg: Any) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def fuzz_link(n: int, seed: int, tally: Tally, *, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """``n`` telemetry messages from the autopilot's own system id, each of :data:`LINK_MESSAGES` with
+    every field at an extreme of its type (class ``extreme_telemetry``), a good position now and then,
+    through the companion's :class:`~companion.autopilot_link.MavlinkAutopilotLink` (poll, own state)
+    into a real agent's step. Invariants: nothing raises; every own state the link gives is finite and
+    within the region's reach (a latitude of 214 deg is no position); the agent steps on it."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from common.agent_io import Observations
+    from common.mavproto import Msg
+    from common.scenario import builtin_scenario
+    from companion.agent import Agent
+    from companion.autopilot_link import MavlinkAutopilotLink
+    from experiments.runs import preplan
+    from sitl_mock.fleetsim import tell_fleet
+
+    rng = random.Random(seed)
+    sc = builtin_scenario()
+    u1 = sc.vehicle("U1")
+    plan, _ = preplan(sc, generations=2)
+    agent = Agent(u1, plan.vehicles["U1"], fleet="fuzz")
+    tell_fleet([agent], sc.vehicles, plan, sc.areas)
+    scripted = _ScriptedLink()
+    link = MavlinkAutopilotLink(scripted, u1, sc.origin, target_system=1)  # type: ignore[arg-type]
+    by_name = {c.msgname: c for c in mavlink.mavlink_map.values()}
+    ints = DatagramFactory.INT_EXTREMES
+    floats = DatagramFactory.FLOAT_EXTREMES
+    reach_m = 10.0 * max(sc.region.width_m, sc.region.height_m)
+    lat_e7, lon_e7 = int(sc.origin.lat_deg * 1e7), int(sc.origin.lon_deg * 1e7)
+    good = Msg("GLOBAL_POSITION_INT", {"lat": lat_e7, "lon": lon_e7, "alt": 100_000, "relative_alt": 100_000,
+                                       "vx": 0, "vy": 0, "vz": 0, "hdg": 0, "time_boot_ms": 0}, 1, 1)
+    verdicts: Counter[str] = Counter()
+    t = 0.0
+    for _ in range(n):
+        name = rng.choice(LINK_MESSAGES)
+        cls = by_name[name]
+        fields: dict[str, Any] = {}
+        for fn, ft, k in zip(cls.fieldnames, cls.fieldtypes, cls.array_lengths, strict=True):
+            def one(ft: str = ft) -> Any:
+                return rng.choice(floats) if ft in ("float", "double") else rng.choice(ints.get(ft, (0, 255)))
+            fields[fn] = ("\xff" * k if rng.random() < 0.5 else "") if ft == "char" else \
+                [one() for _ in range(k)] if k else one()
+        scripted.queue.append(Msg(name, fields, 1, 1))
+        if rng.random() < 0.3:
+            scripted.queue.append(good)
+        verdict, detail = "ok", ""
+        try:
+            link.poll(0.0)
+            own = link.own_state(t)
+            if own is not None:
+                values = [*own.position_m, own.heading_rad, own.pitch_rad, own.speed_m_s, own.battery_frac]
+                if not all(math.isfinite(v) for v in values):
+                    verdict, detail = "crash", f"{name}: a non-finite own state {values}"
+                elif max(abs(own.position_m[0]), abs(own.position_m[1])) > reach_m:
+                    verdict, detail = "crash", f"{name}: an own state {own.position_m} off the map"
+                else:
+                    agent.step(t, Observations(own), [])
+        except Exception as exc:  # noqa: BLE001 - the finding
+            verdict, detail = "crash", f"{name}: {type(exc).__name__}: {exc}"
+        t += 1.0
+        verdicts[verdict] += 1
+        tally.add(Result("link", "extreme_telemetry", "link, agent", None, 0.0, verdict, detail[:300]))
+        if verdict == "crash" and verdicts["crash"] <= 20:
+            log(f"link [{name}]: {detail[:300]}")
+    return {"messages": n, "verdicts": dict(verdicts), "dropped": link.tracker.ignored,
+            "link_stats": dict(link.stats)}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -1319,6 +1642,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--datagrams", type=int, default=40_000)
     p.add_argument("--geo", type=int, default=100, help="hostile GeoJSON / KML files for scenario new")
     p.add_argument("--messages", type=int, default=20_000)
+    p.add_argument("--semantic", type=int, default=200,
+                   help="scenarios of the semantic classes (ids, zero ranges, off-map, aliases, tags)")
+    p.add_argument("--profiles", type=int, default=100, help="hostile parameter profiles for comap-sim run")
+    p.add_argument("--link-messages", type=int, default=5000,
+                   help="extreme-field telemetry at the companion's autopilot link, into its agent")
+    p.add_argument("--extreme-datagrams", type=int, default=10_000,
+                   help="MAVLink messages with every field at an extreme, after --datagrams")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="bound of one CLI run (s)")
     p.add_argument("--in-process", action="store_true", help="call the CLIs' main() here (no time bound)")
@@ -1335,10 +1665,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 t = time.monotonic()
                 fuzz_scenarios(args.scenarios, args.seed, runner, work, tally)
                 summary["scenario_seconds"] = round(time.monotonic() - t, 1)
+            if args.semantic:
+                t = time.monotonic()
+                fuzz_scenarios(args.semantic, args.seed + 5, runner, work, tally, mutant=semantic_mutant,
+                               fuzzer="semantic")
+                summary["semantic_seconds"] = round(time.monotonic() - t, 1)
             if args.plans:
                 t = time.monotonic()
                 fuzz_plans(args.plans, args.seed + 1, runner, work, tally)
                 summary["plan_seconds"] = round(time.monotonic() - t, 1)
+            if args.profiles:
+                t = time.monotonic()
+                fuzz_profiles(args.profiles, args.seed + 6, runner, work, tally)
+                summary["profile_seconds"] = round(time.monotonic() - t, 1)
             if args.geo:
                 t = time.monotonic()
                 fuzz_geo(args.geo, args.seed + 3, runner, work, tally)
@@ -1347,9 +1686,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 t = time.monotonic()
                 summary["message_paths"] = fuzz_messages(args.messages, args.seed + 4, tally)
                 summary["message_seconds"] = round(time.monotonic() - t, 1)
-            if args.datagrams:
+            if args.link_messages:
+                t = time.monotonic()
+                summary["link"] = fuzz_link(args.link_messages, args.seed + 8, tally)
+                summary["link_seconds"] = round(time.monotonic() - t, 1)
+            if args.datagrams or args.extreme_datagrams:
                 rep = fuzz_mavlink(args.datagrams, args.seed + 2, subprocess_mock=not args.in_process,
-                                   work=work)
+                                   work=work, extreme=args.extreme_datagrams)
                 summary["mavlink"] = {"datagrams": rep.datagrams, "by_class": dict(rep.by_class),
                                       "checks": rep.checks, "failures": rep.failures,
                                       "seconds": round(rep.seconds, 1), "sigterm_exit_s": rep.sigterm_exit_s}

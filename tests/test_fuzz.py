@@ -12,11 +12,14 @@ from fuzz_inputs import (
     Runner,
     Tally,
     fuzz_geo,
+    fuzz_link,
     fuzz_mavlink,
     fuzz_messages,
     fuzz_plans,
+    fuzz_profiles,
     fuzz_scenarios,
     judge,
+    semantic_mutant,
 )
 
 BOUND_S = 20.0  # a hang detector, not a speed test: a healthy run takes well under a second
@@ -44,6 +47,34 @@ def test_hostile_scenarios_are_refused_or_planned(tmp_path: Path) -> None:
     assert max(r.seconds for r in tally.results) < BOUND_S
 
 
+def test_scenarios_of_the_semantic_classes_are_refused_or_planned(tmp_path: Path) -> None:
+    """Ids in other scripts or repeated, zero and negative ranges, an obstacle over an area, targets
+    off the map, aliases inside fields, explicit YAML tags."""
+    tally = Tally()
+    fuzz_scenarios(40, 15, Runner(in_process=True), tmp_path, tally, sim_every=0, log=lambda s: None,
+                   mutant=semantic_mutant, fuzzer="semantic")
+    assert len([r for r in tally.results if r.command == "validate"]) == 40
+    assert not tally.bad(), _report(tally)
+    assert {"ok", "refused"} <= {r.verdict for r in tally.results}
+
+
+def test_hostile_profiles_are_refused_or_flown(tmp_path: Path) -> None:
+    tally = Tally()
+    fuzz_profiles(12, 16, Runner(in_process=True), tmp_path, tally, time_cap_s=60.0, log=lambda s: None)
+    assert len(tally.results) == 12
+    assert not tally.bad(), _report(tally)
+    assert "refused" in {r.verdict for r in tally.results}
+
+
+def test_extreme_telemetry_at_the_companion_link_never_reaches_the_agent() -> None:
+    """Every field of the autopilot's telemetry at an extreme of its type: the link drops what no
+    vehicle reports, its own state stays finite and on the map, the agent steps on it."""
+    tally = Tally()
+    rep = fuzz_link(300, 17, tally, log=lambda s: None)
+    assert not tally.bad(), _report(tally)
+    assert rep["verdicts"] == {"ok": 300} and rep["dropped"] > 0
+
+
 def test_hostile_plans_are_refused_or_shown(tmp_path: Path) -> None:
     tally = Tally()
     fuzz_plans(30, 12, Runner(in_process=True), tmp_path, tally, log=lambda s: None)
@@ -64,8 +95,8 @@ def test_hostile_gis_files_are_refused_or_imported(tmp_path: Path) -> None:
 @pytest.mark.integration
 def test_hostile_datagrams_leave_the_mock_autopilot_answering(tmp_path: Path) -> None:
     rep = fuzz_mavlink(3000, 13, subprocess_mock=False, work=tmp_path, check_every=1000, rate_hz=6000.0,
-                       idle_wait_s=5.5, log=lambda s: None)
-    assert rep.datagrams == 3000
+                       idle_wait_s=5.5, log=lambda s: None, extreme=500)
+    assert rep.datagrams == 3500 and rep.by_class["extreme_fields"] == 500
     assert rep.checks >= 5
     assert not rep.failures, rep.failures
     assert rep.mock_stats["messages_in"] > 1000  # the datagrams were decoded and handled, not all dropped
