@@ -31,6 +31,7 @@ from sitl_mock.geo import LocalFrame  # noqa: E402
 from sitl_mock.mission_server import (  # noqa: E402
     ACCEPTED,
     GLOBAL_FRAMES,
+    MAX_ITEM_ALT_M,
     TYPE_FENCE,
     TYPE_MISSION,
     TYPE_RALLY,
@@ -172,7 +173,8 @@ def command_values_ok(cmd: int, p: list[float], lat: float, lon: float, alt: flo
         return False
     lat_bad = _finite(lat) and not -90.0 <= lat <= 90.0
     lon_bad = _finite(lon) and not -180.0 <= lon <= 180.0
-    if cmd in POSITIONAL_COMMANDS and (lat_bad or lon_bad):
+    alt_bad = _finite(alt) and abs(alt) > MAX_ITEM_ALT_M  # as a mission item's (8.9e36 m: no int32 mm)
+    if cmd in POSITIONAL_COMMANDS and (lat_bad or lon_bad or alt_bad):
         return False
     p0, p1 = p[0], p[1]
     if cmd in (CMD_COMPONENT_ARM_DISARM, CMD_DO_PAUSE_CONTINUE):
@@ -725,8 +727,9 @@ class Autopilot:
 
     def sys_status(self) -> Any:
         mv, ca, pct = self._battery_numbers()
+        # a pack over 65.534 V (BAT1_N_CELLS up to 32) does not fit the uint16: UINT16_MAX, "not sent"
         return mavlink.MAVLink_sys_status_message(
-            SENSORS, SENSORS, SENSORS, 200, mv, ca, pct, 0, 0, 0, 0, 0, 0, 0, 0, 0
+            SENSORS, SENSORS, SENSORS, 200, mv if mv < 0xFFFF else 0xFFFF, ca, pct, 0, 0, 0, 0, 0, 0, 0, 0, 0
         )
 
     def gps_raw_int(self) -> Any:
@@ -762,7 +765,13 @@ class Autopilot:
             if self.sim.battery > self.params["BAT_LOW_THR"]
             else (2 if self.sim.battery > self.params["BAT_CRIT_THR"] else 3)
         )
-        voltages = [mv] + [65535] * 9
+        # the pack voltage in cell 0; over UINT16_MAX - 1 mV, cell 0 holds 65534 and the rest follows in
+        # cell 1 (the MAVLink rule for BATTERY_STATUS.voltages), and on in cell 2 past 131 V
+        voltages: list[int] = []
+        while mv >= 0xFFFF and len(voltages) < 9:
+            voltages.append(0xFFFE)
+            mv -= 0xFFFE
+        voltages = [*voltages, min(mv, 0xFFFE)] + [0xFFFF] * (9 - len(voltages))
         return mavlink.MAVLink_battery_status_message(
             0, 0, 1, 32767, voltages, ca, used_mah, -1, pct, left_s, state, [0, 0, 0, 0], 0, 0
         )

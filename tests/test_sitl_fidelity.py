@@ -86,3 +86,46 @@ def test_the_mock_flies_the_planned_path_in_the_planned_time(planned: tuple[Scen
     d = _distance_to_polyline(tr[on][:, 1:3], poly)
     assert np.mean(d <= 25.0) >= 0.95, f"only {np.mean(d <= 25.0):.1%} of the track within 25 m"
     assert d.max() <= 2.0 * vehicle.turn_radius_m, f"strays {d.max():.0f} m from the plan"
+
+
+@pytest.mark.parametrize("cells", [4, 16, 32])
+def test_a_battery_pack_over_65_volts_is_reported_as_mavlink_says_not_an_internal_error(cells: int) -> None:
+    """BAT1_N_CELLS may be up to 32 (134 V full): the pack voltage in mV no longer fits SYS_STATUS's and
+    BATTERY_STATUS's uint16, and every battery message raised inside the mock (found by the MAVLink
+    fuzzer, seed 9). SYS_STATUS says UINT16_MAX (not sent); BATTERY_STATUS splits it over cells 0 and 1,
+    which is what the companion's telemetry sums."""
+    from common.mavproto import Msg, TelemetryTracker
+
+    v = builtin_scenario().vehicles[0]
+    ap = Autopilot(v, 1, param_overrides={"BAT1_N_CELLS": cells})
+    full_mv = round(cells * 4.2 * 1000)
+    status, battery = ap.sys_status(), ap.battery_status()
+    assert ap.encode(status) and ap.encode(battery)  # packs: every field in its type's range
+    assert status.voltage_battery == (full_mv if full_mv < 0xFFFF else 0xFFFF)
+    t = TelemetryTracker(1)
+    t.feed(Msg("BATTERY_STATUS", {"battery_remaining": battery.battery_remaining,
+                                  "voltages": list(battery.voltages)}, 1, 1), 0.0)
+    assert t.value.battery_voltage_v == pytest.approx(full_mv / 1000.0)
+
+
+@pytest.mark.parametrize("alt_m", [-8.855e36, 1e6, -2.2e6])
+def test_a_home_or_reposition_at_an_absurd_altitude_is_denied_and_the_telemetry_still_packs(
+        alt_m: float) -> None:
+    """A DO_SET_HOME (COMMAND_INT) at -8.9e36 m was accepted: the home's altitude no longer fitted
+    GLOBAL_POSITION_INT's int32 millimetres and every position message raised inside the mock (found by
+    the MAVLink fuzzer, seed 9). A positional command's altitude is bounded as a mission item's is."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    sc = builtin_scenario()
+    ap = Autopilot(sc.vehicles[0], 1, origin=sc.origin)
+    home = ap.sim.home_m
+    lat, lon = round(sc.origin.lat_deg * 1e7), round(sc.origin.lon_deg * 1e7)
+    for cmd in (179, 192):  # DO_SET_HOME, DO_REPOSITION
+        (ack, *_) = ap.handle(mavlink.MAVLink_command_int_message(
+            1, 1, 0, cmd, 0, 0, 0.0, 0.0, 0.0, 0.0, lat, lon, alt_m), 0.0)
+        assert (ack.command, ack.result) == (cmd, mavlink.MAV_RESULT_DENIED)
+    assert ap.sim.home_m == home
+    assert ap.encode(ap.global_position_int()) and ap.encode(ap.home_position())
+    (ack, *_) = ap.handle(mavlink.MAVLink_command_int_message(
+        1, 1, 0, 179, 0, 0, 0.0, 0.0, 0.0, 0.0, lat, lon, 120.0), 0.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED  # a sane one still is
