@@ -159,7 +159,7 @@ _NO_FLY_KEYS = ("id", "polygon", "holes")
 _KEY_TARGET_KEYS = ("id", "position", "sensors", "survey_radius", "survey_time")
 _OBSTACLE_KEYS = ("id", "center", "radius", "height")
 
-_ID_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+_ID_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*\Z")  # \Z: "$" would let a trailing newline in
 _ID_RULE = "letters, digits, '_', '-', '.' (not starting with '-' or '.')"
 
 
@@ -329,6 +329,14 @@ def _load_yaml(text: str, source: str) -> _Document:
     finally:
         loader.dispose()
     return _Document(data, lines, [Fault(p, m) for p, m in dups])
+
+
+def load_yaml_checked(text: str, source: str) -> tuple[Any, list[Fault]]:
+    """``(data, faults)`` of an operator's YAML text read as a scenario is (another file of the same
+    trust, e.g. a parameter profile): over-limit nesting, size, integer digits or strings, syntax errors
+    (data None) and duplicate keys (data built) are faults naming the field path."""
+    doc = _load_yaml(text, source)
+    return doc.data, doc.faults
 
 
 def _read_text(path: Path, what: str = "scenario file") -> tuple[str | None, Fault | None]:
