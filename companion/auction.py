@@ -398,9 +398,16 @@ class Auction:
         gossip. Returns the messages to send (addressed ones carry ``to``)."""
         self._bid_cache = {}
         self._purge_claims(now)
+        grants: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         for tid in sorted(self._chains):
-            self._holder_duties(tid, now)
+            grants.extend(self._holder_duties(tid, now))
             self._challenger_duties(tid, now)
+        if grants:
+            # one grant a tick, the largest gain: the holder's other prices were computed on a plan
+            # that still had this task (a global valuation counts every task held), so the claims on
+            # them are judged again next tick, against the prices of the plan without it
+            _, _, rec, claim = min(grants, key=lambda g: (-g[0], g[1]))
+            self._grant(rec, claim, now)
         self._answer_claims(now)
         self._resend_grants(now)
         self._revoke_unconfirmed(now)
@@ -659,7 +666,10 @@ class Auction:
             if self._expired(c, now) or (rec is not None and (c.epoch < rec.epoch or rec.status != "open")):
                 del self._claims[key]
 
-    def _holder_duties(self, tid: str, now: float) -> None:
+    def _holder_duties(self, tid: str, now: float) -> list[tuple[float, str, TaskRecord, ClaimRecord]]:
+        """Re-price what this vehicle holds of ``tid``, release a chain outranked by another; the
+        grants due (a claim beating the fresh price): ``(gain, task, record, claim)``."""
+        due: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         info = self._info.get(tid)
         for rec in sorted(self._mine(tid), key=chain_rank):
             if rec.status != "open":
@@ -683,7 +693,8 @@ class Auction:
             gain = self.params.min_gain_s
             if (claim is not None and claim.epoch == rec.epoch and not self._expired(claim, now)
                     and beats(claim.bid_s, claim.claimant, rec.price_s, self.self_id, gain)):
-                self._grant(rec, claim, now)
+                due.append((rec.price_s - claim.bid_s, tid, rec, claim))
+        return due
 
     def _challenger_duties(self, tid: str, now: float) -> None:
         info = self._info.get(tid)
