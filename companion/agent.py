@@ -829,6 +829,7 @@ class Agent:
     _take_areas = takeover.take_areas
     _hand_areas_on = takeover.hand_areas_on
     _flew_own_area = takeover.flew_own_area
+    _area_flown = takeover.area_flown
     _area_cost_of = takeover.area_cost_of
     _area_valuation = takeover.area_valuation
     _insert_area = takeover.insert_area

@@ -84,11 +84,12 @@ def settle_held(agent: Agent, held: set[str]) -> None:
         if info is None:
             continue
         status = agent.auction.status(tid)
-        if info.area_lines_m is not None and status == "open" and agent._flew_own_area(tid):
+        if info.area_lines_m is not None and status == "open" and agent._area_flown(tid):
             agent.auction.complete(tid, agent._now)  # already mapped: done, nobody flies it again
             agent._completed.add(tid)
             agent._urgent = True
-            agent._log("mapped_area", tid, flown_before=True)
+            by = agent.id if agent._flew_own_area(tid) else agent._taken_from(tid)
+            agent._log("mapped_area", tid, flown_before=True, by=by)
         elif landed and status == "locked" and info.area_lines_m is None:
             agent._release(tid, "recalled" if agent._recalled else "vehicle_lost")
 
@@ -165,7 +166,7 @@ def relaunch_area(agent: Agent, info: TaskInfo) -> bool:
     """A finished vehicle holding an area task (a lost member's lines) is sent out again for it: its
     plan becomes ``home -> lines -> home`` (event ``relaunched`` {task_kind: area}). True if it went."""
     aid = info.task_id
-    if agent._flew_own_area(aid):
+    if agent._area_flown(aid):
         return False
     extra, block = agent._area_cost_of(info, agent._standby())
     if not block or not math.isfinite(extra):

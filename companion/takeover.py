@@ -164,6 +164,45 @@ def flew_own_area(agent: Agent, aid: str) -> bool:
             and aid not in areas_ahead(agent.plan, agent._progress))
 
 
+def member_band(agent: Agent, task: TaskInfo) -> tuple[tuple[float, float, float, float], ...]:
+    """The lines of area task ``task`` still to fly: its lines, less those this vehicle's own newest
+    word from the member it was taken over from (its plan copy, and a later state:
+    :func:`companion.lost.unfinished_area_lines`) shows flown. The taker laid the task from its own
+    copy, which may be older: a survivor that heard the member later knows more of what it mapped.
+    Its lines as they are for any other task, or without a plan copy of the member."""
+    band = segments(task.area_lines_m)
+    origin = agent._taken_from(task.task_id)
+    peer = agent.peers.get(origin) if origin is not None and origin != agent.id else None
+    summary = agent.neighbour_plans.get(origin) if peer is not None and origin is not None else None
+    if not band or peer is None or peer.preplan is None or summary is None or task.task_id not in agent.areas:
+        return band
+    left = unfinished_area_lines(peer.preplan, summary, agent.areas, agent.neighbours.get(origin)
+                                 ).get(task.task_id, ())
+    if not left:
+        return ()
+    segs = np.array(band, dtype=float).reshape(-1, 4)
+    mids = 0.5 * (segs[:, :2] + segs[:, 2:])
+    ahead = segment_distances(mids, np.array(left, dtype=float).reshape(-1, 4)) <= MEMBER_LINE_M
+    return tuple(seg for seg, k in zip(band, ahead, strict=True) if k)
+
+
+MEMBER_LINE_M = 1.0  # a task's line this close to a line the member had still ahead is that line
+
+
+def member_flew_area(agent: Agent, aid: str) -> bool:
+    """Area task ``aid`` is a take-over whose every line this vehicle's newest word from its member
+    shows flown (:func:`member_band`): the member mapped it before it was lost."""
+    info = agent.auction.task(aid)
+    return (info is not None and info.area_lines_m is not None and agent._taken_from(aid) is not None
+            and bool(segments(info.area_lines_m)) and not member_band(agent, info))
+
+
+def area_flown(agent: Agent, aid: str) -> bool:
+    """Area task ``aid`` asks for ground already mapped: this vehicle's own (:func:`flew_own_area`) or
+    its member's before it was lost (:func:`member_flew_area`)."""
+    return agent._flew_own_area(aid) or member_flew_area(agent, aid)
+
+
 def area_cost_of(agent: Agent, task: TaskInfo, base: VehiclePlan | None = None
                   ) -> tuple[float, tuple[Line, ...]]:
     """``(E in s, block)``: the area task's lines for this airframe flown before the way home of
@@ -176,7 +215,7 @@ def area_cost_of(agent: Agent, task: TaskInfo, base: VehiclePlan | None = None
     area = agent.areas[task.task_id]
     home = plan.lines[-1]
     q0 = plan.line_start_pose(n - 1)
-    block = band_block(area, agent.vehicle, segments(task.area_lines_m), task.area_swath_m or 0.0, q0)
+    block = band_block(area, agent.vehicle, member_band(agent, task), task.area_swath_m or 0.0, q0)
     extra = math.inf
     if block:
         first, last = block[0], block[-1]
@@ -201,8 +240,8 @@ def area_valuation(agent: Agent, task: TaskInfo) -> Bid:
     if area is None or not area.mappable_by(agent.vehicle):
         return unable("sensor")
     own = aid in areas_ahead(agent.plan, agent._progress) and aid not in agent.released
-    if agent._flew_own_area(aid):
-        return Bid(0.0, None, 0.0, plan_s)  # it mapped those lines itself (the others thought it lost)
+    if agent._area_flown(aid):
+        return Bid(0.0, None, 0.0, plan_s)  # mapped already, by itself or its member: nothing to fly
     if aid in agent._area_held or (own and aid not in agent.handed_over):
         e = agent._area_held.get(aid, 0.0)  # its own lines still ahead: it holds what it flies anyway
         return make_bid(e, plan_s - e, len(agent.plan.lines) - 1, agent.vehicle, agent._vparams,

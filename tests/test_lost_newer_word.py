@@ -1,0 +1,61 @@
+"""A take-over bounded by the newest word any survivor has (docs/agent.md "Losing a member"): the taker
+lays a lost member's area from its own copy of the member's plan, which may be older than another
+survivor's. A survivor whose newer copy shows lines flown does not fly them again; one that shows
+the whole area flown closes the task as mapped by the member when it wins it, and nobody flies it."""
+
+from __future__ import annotations
+
+from test_agent import make_vehicle, strip
+from test_lost_evidence import A1, A1_LINES
+
+from common.agent_io import Observations, OwnState
+from common.messages import MarketState, PlanLeg, PlanSummary, TaskAnnouncement, TaskInfo, TaskRecord
+from common.plan import build_vehicle_plan
+from companion.agent import Agent
+from companion.fleet import Peer
+
+U1_HOME = (-1000.0, 0.0, 100.0)
+
+
+def _granted(u1_tasks: tuple[str, ...]) -> tuple[Agent, list[str]]:
+    """U3, landed with nothing left, heard U1's plan at 2 s (``u1_tasks`` ahead); U1 is then lost
+    (90 s) and U4, which had only an older copy of U1's plan, took A1 over with both its lines and
+    grants it to U3. The events about A1."""
+    u1 = make_vehicle("U1", U1_HOME)
+    u3 = make_vehicle("U3", (600.0, -2400.0, 100.0))
+    u4 = make_vehicle("U4", (3000.0, 0.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    agent = Agent(u3, build_vehicle_plan(u3, []))
+    agent.know_fleet([Peer(u1, p1), Peer(u3, agent.plan), Peer(u4, build_vehicle_plan(u4, []))])
+    agent.know_areas([A1])
+    home = u3.start_m
+    legs = ((PlanLeg(U1_HOME, 2.0, "navigation", None),) if not u1_tasks else
+            (PlanLeg((1000.0, -110.0, 100.0), 20.0, "navigation", "A1"),
+             PlanLeg((1400.0, -110.0, 100.0), 40.0, "mapping", "A1"),
+             PlanLeg((1400.0, 70.0, 100.0), 50.0, "maneuver", "A1"),
+             PlanLeg((1000.0, 70.0, 100.0), 70.0, "mapping", "A1"),
+             PlanLeg(U1_HOME, 110.0, "navigation", None)))
+    said = PlanSummary("U1", 7, 2.0, 5, u1_tasks, legs, 0.0 if not u1_tasks else 108.0, 600.0)
+    for k in range(5):
+        inbox = [said] if k == 2 else []
+        agent.step(float(k), Observations(OwnState(float(k), home, 0.0, 0.0, 0.0, airborne=False)), inbox)
+    agent.lost_peers["U1"] = 90.0
+    info = TaskInfo("A1", (1000.0, -110.0, 100.0), frozenset({"rgb"}), 1.0, 45.0, "U4", 90.0,
+                    area_lines_m=A1_LINES, area_swath_m=180.0)
+    grant = MarketState("U4", 1, 100.0, (TaskRecord("A1", "U1", 2, 0, "U3", 500.0, "open"),), (), (info,))
+    agent.step(100.0, Observations(OwnState(100.0, home, 0.0, 0.0, 0.0, airborne=False)),
+               [TaskAnnouncement("U4", 0, 99.0, info), grant])
+    return agent, [f"{e.kind}:{e.id}" for e in agent.pop_events() if e.id == "A1"]
+
+
+def test_a_survivor_whose_newer_word_says_the_member_mapped_the_area_closes_it_without_flying() -> None:
+    agent, kinds = _granted(())
+    assert "mapped_area:A1" in kinds and "relaunched:A1" not in kinds
+    assert agent.finished and "A1" not in agent.plan.tasks
+    assert agent.auction.status("A1") == "done"
+
+
+def test_a_survivor_whose_copy_still_has_the_area_ahead_flies_it() -> None:
+    agent, kinds = _granted(("A1",))
+    assert "relaunched:A1" in kinds and "mapped_area:A1" not in kinds
+    assert "A1" in agent.plan.tasks
