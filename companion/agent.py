@@ -238,6 +238,7 @@ class Agent:
         self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
         self._standby_plan: VehiclePlan | None = None
+        self._standby_s = -math.inf  # when it was laid (a vehicle in the air: from where it was then)
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
         self._retook_finished = False  # they were offered again once this vehicle had finished
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it

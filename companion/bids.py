@@ -14,7 +14,7 @@ from common.errors import PlanError
 from common.lines import Line
 from common.messages import TaskInfo
 from common.orbits import OrbitAt
-from common.plan import Progress, VehiclePlan
+from common.plan import Progress, VehiclePlan, navigation_line
 from common.types import Vec3
 from common.valuation import (
     Bid,
@@ -216,9 +216,16 @@ def plan_held_extra_s(agent: Agent, tid: str) -> float:
 
 def standby_plan(agent: Agent) -> VehiclePlan:
     """What a finished vehicle would fly: one zero-length navigation line at its start pose (home),
-    into which a task is inserted as ``home -> orbit -> home``."""
+    into which a task is inserted as ``home -> orbit -> home``. One still in the air away from home
+    (flying home, or back from a courier's flight) flies from where it is: its way home, into which
+    a task is inserted as ``here -> orbit -> home`` (a plan from home would start where it is not)."""
     v = agent.vehicle
     home: Vec3 = (float(v.start_m[0]), float(v.start_m[1]), float(v.start_m[2]))
+    own = agent._own
+    if own is not None and own.airborne and math.dist(own.position_m[:2], home[:2]) > 2.0 * v.turn_radius_m:
+        here = (*(float(x) for x in own.position_m[:3]), float(own.heading_rad), 0.0)
+        way = navigation_line(here, (*home, v.start_heading_rad, 0.0), v, None, agent.params.step_m)
+        return VehiclePlan(agent.id, (way,), agent.plan.speed_m_s)
     line = Line("navigation", None, home, home, v.start_heading_rad, v.start_heading_rad, None, 0.0)
     return VehiclePlan(agent.id, (line,), agent.plan.speed_m_s)
 

@@ -156,9 +156,12 @@ def relaunch(agent: Agent, held: set[str]) -> bool:
 
 
 def standby(agent: Agent) -> VehiclePlan:
-    """:meth:`standby_plan`, one object (area bids are cached against the plan they price)."""
-    if agent._standby_plan is None:
+    """:meth:`standby_plan`, one object (area bids are cached against the plan they price); a new one
+    each step while the vehicle is in the air (it starts where the vehicle is)."""
+    airborne = agent._own is not None and agent._own.airborne
+    if agent._standby_plan is None or (airborne and agent._standby_s != agent._now):
         agent._standby_plan = agent.standby_plan()
+        agent._standby_s = agent._now
     return agent._standby_plan
 
 

@@ -1,9 +1,12 @@
 """A take-over bounded by the newest word any survivor has (docs/agent.md "Losing a member"): the taker
 lays a lost member's area from its own copy of the member's plan, which may be older than another
 survivor's. A survivor whose newer copy shows lines flown does not fly them again; one that shows
-the whole area flown closes the task as mapped by the member when it wins it, and nobody flies it."""
+the whole area flown closes the task as mapped by the member when it wins it, and nobody flies it.
+A finished vehicle still in the air when it wins a take-over goes out again from where it is."""
 
 from __future__ import annotations
+
+import math
 
 from test_agent import make_vehicle, strip
 from test_lost_evidence import A1, A1_LINES
@@ -59,3 +62,29 @@ def test_a_survivor_whose_copy_still_has_the_area_ahead_flies_it() -> None:
     agent, kinds = _granted(("A1",))
     assert "relaunched:A1" in kinds and "mapped_area:A1" not in kinds
     assert "A1" in agent.plan.tasks
+
+
+def test_a_finished_vehicle_still_in_the_air_goes_out_again_from_where_it_is() -> None:
+    """U3 has flown its plan and is on its way home, 1.5 km out (as back from a courier's flight),
+    when it is granted A1: its new flight starts where it is and ends at home, not at home."""
+    u1 = make_vehicle("U1", U1_HOME)
+    u3 = make_vehicle("U3", (600.0, -2400.0, 100.0))
+    u4 = make_vehicle("U4", (3000.0, 0.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    agent = Agent(u3, build_vehicle_plan(u3, []))
+    agent.know_fleet([Peer(u1, p1), Peer(u3, agent.plan), Peer(u4, build_vehicle_plan(u4, []))])
+    agent.know_areas([A1])
+    away = (600.0, -900.0, 100.0)
+    for k in range(5):
+        agent.step(float(k), Observations(OwnState(float(k), away, -1.5707963, 0.0, 0.0)), [])
+    assert agent.finished
+    agent.lost_peers["U1"] = 90.0
+    info = TaskInfo("A1", (1000.0, -110.0, 100.0), frozenset({"rgb"}), 1.0, 45.0, "U4", 90.0,
+                    area_lines_m=A1_LINES, area_swath_m=180.0)
+    grant = MarketState("U4", 1, 100.0, (TaskRecord("A1", "U1", 2, 0, "U3", 500.0, "open"),), (), (info,))
+    agent.step(100.0, Observations(OwnState(100.0, away, -1.5707963, 0.0, 0.0)),
+               [TaskAnnouncement("U4", 0, 99.0, info), grant])
+    assert "relaunched:A1" in [f"{e.kind}:{e.id}" for e in agent.pop_events()]
+    first, last = agent.plan.lines[0], agent.plan.lines[-1]
+    assert math.dist(first.start_m[:2], away[:2]) < 1.0 and math.dist(last.end_m[:2], u3.start_m[:2]) < 1.0
+    assert agent.plan.normalise(agent.progress).line_index == 0
