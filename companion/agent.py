@@ -231,6 +231,7 @@ class Agent:
         # losing a member (docs/agent.md "Losing a member")
         self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
         self.lost_peers: dict[str, float] = {}  # peer -> since when it is lost
+        self._lost_by_plan: dict[str, bool] = {}  # peer -> lost on where its plan copy put it
         self._gone: set[str] = set()  # peers whose liveliness token is gone (peer_gone)
         # peer -> (when this vehicle last heard it, since when it has been within reach by its plan while
         # silent, whether it was within reach that long: it should have been heard)

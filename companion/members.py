@@ -102,6 +102,20 @@ def plan_stale(agent: Agent, pid: str, ps: PlanSummary) -> bool:
     return False
 
 
+def won_since(agent: Agent, pid: str, ps: PlanSummary) -> bool:
+    """The market shows ``pid`` holding a task (open at a finite price, or locked) that its plan
+    ``ps`` does not fly: it won it after it sent ``ps`` (the first half of :func:`plan_stale`; the
+    second, another vehicle holding a task ``ps`` flies, is what a take-over of ``pid`` makes)."""
+    planned = set(ps.tasks)
+    for tid in agent.auction.known_tasks():
+        rec = agent.auction.record(tid)
+        if rec is None or rec.holder != pid or tid in planned:
+            continue
+        if rec.status == "locked" or (rec.status == "open" and math.isfinite(rec.price_s)):
+            return True
+    return False
+
+
 def reporters(agent: Agent) -> list[tuple[str, PlanSummary]]:
     """Neighbours whose broadcast plan (with its ``heard`` table) is fresh: within ``lost_after_s``."""
     after = agent.params.lost_after_s or math.inf
@@ -190,11 +204,18 @@ def check_lost(agent: Agent) -> None:
             agent._split_said.discard(pid)
         if pid in agent.lost_peers:
             # heard again, or heard (by anyone) later than this vehicle found it lost: the verdict
-            # stood on a silence that was not (the other side of a split mesh told of it late)
-            if silent < after or t > agent.lost_peers[pid]:
+            # stood on a silence that was not (the other side of a split mesh told of it late); or a
+            # verdict on where its plan copy put it, and the market now shows that plan changed since
+            # (it won a task the copy does not fly): where it was is not known, as before the verdict
+            ps = agent.neighbour_plans.get(pid)
+            moved = (agent._lost_by_plan.get(pid, False) and ps is not None
+                     and won_since(agent, pid, ps))
+            if silent < after or t > agent.lost_peers[pid] or moved:
                 since = agent.lost_peers.pop(pid)
+                agent._lost_by_plan.pop(pid, None)
+                agent._watch_silence.pop(pid, None)  # its evidence is judged again from scratch
                 changed = True
-                agent._log("member_rejoined", pid, lost_s=agent._now - since)
+                agent._log("member_rejoined", pid, lost_s=agent._now - since, plan_changed=moved)
                 agent._give_areas_back(pid, since)
             continue
         if silent < after or agent._now - own_t < after:
@@ -212,6 +233,7 @@ def check_lost(agent: Agent) -> None:
             continue
         if gone or told or (watch[2] and math.isfinite(own_t)):
             agent.lost_peers[pid] = agent._now
+            agent._lost_by_plan[pid] = not (gone or told)
             changed = True
             agent._log("member_lost", pid, silent_s=silent, liveliness=gone, told=told)
     for aid in sorted(set(agent._area_held) - agent._area_locked - agent._completed):

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from test_agent import SPEED, Follower, make_vehicle, strip
 from test_held_area_guard import _taker
 from test_lost_evidence import A1, A1_LINES
@@ -201,3 +203,23 @@ def test_a_survivor_in_its_own_mission_gives_a_taken_over_area_back_from_its_way
     assert math.dist(ahead[0].start_m[:2], fly.pos[:2]) < 2.0 * SPEED  # on from where it is
     flown = agent.plan.lines[:agent.progress.line_index]
     assert all(math.dist(a.end_m, b.start_m) < 0.01 for a, b in zip(flown, flown[1:], strict=False))
+
+
+@pytest.mark.system
+def test_a_verdict_on_a_plan_copy_the_market_shows_changed_is_withdrawn_before_a_take_over() -> None:
+    # Table 1 k=12 seed 7, marginal: U4 last heard U3 at 110 s and finds it lost at 1173 s by its plan
+    # copy of 100 s; U3 is only late (it won D7 and others since, which U4 had not heard of). At 1200 s
+    # U4 meets the market that shows U3 holding D7: the copy is stale, the verdict is withdrawn in
+    # that step, before its tick would take D7 over, and U3 measures D7 itself
+    from experiments.sim_table1 import agent_factory, table1_scenario
+    from sitl_mock.fleetsim import FleetSim
+    from sitl_mock.report import build_report
+
+    sc, plan = table1_scenario(12, 7)
+    rep = build_report(FleetSim(sc, plan, valuation="marginal", seed=7, agent_factory=agent_factory(False)).run())
+    said = [(e["vehicle"], e["kind"], e.get("plan_changed")) for e in rep["events"]
+            if e["id"] == "U3" and e["kind"] in ("member_lost", "member_rejoined")]
+    assert ("U4", "member_rejoined", True) in said
+    assert rep["key_targets"]["D7"]["measured_by_all"] == ["U3"]
+    assert not [e for e in rep["events"] if e["kind"] == "area_taken_over" and e.get("origin") == "U3"]
+    assert rep["conflicts"] == 0
