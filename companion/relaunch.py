@@ -85,6 +85,9 @@ def settle_held(agent: Agent, held: set[str]) -> None:
             continue
         status = agent.auction.status(tid)
         if info.area_lines_m is not None and status == "open" and agent._area_flown(tid):
+            if tid in agent._area_held:  # laid in the plan already: its lines ahead are cut, then done
+                agent._trim_area(tid, (), info.area_swath_m or agent.vehicle.swath_width_m, done=True)
+                continue
             agent.auction.complete(tid, agent._now)  # already mapped: done, nobody flies it again
             agent._completed.add(tid)
             agent._urgent = True

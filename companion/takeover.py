@@ -169,12 +169,15 @@ def member_band(agent: Agent, task: TaskInfo) -> tuple[tuple[float, float, float
     word from the member it was taken over from (its plan copy, and a later state:
     :func:`companion.lost.unfinished_area_lines`) shows flown. The taker laid the task from its own
     copy, which may be older: a survivor that heard the member later knows more of what it mapped.
-    Its lines as they are for any other task, or without a plan copy of the member."""
+    Its lines as they are for any other task, without a plan copy of the member, or with one sent
+    after the take-over was made (the member may have heard of it and left the area to it: a plan
+    without the area then says nothing of what it flew; the rules for a member heard again judge it)."""
     band = segments(task.area_lines_m)
     origin = agent._taken_from(task.task_id)
     peer = agent.peers.get(origin) if origin is not None and origin != agent.id else None
     summary = agent.neighbour_plans.get(origin) if peer is not None and origin is not None else None
-    if not band or peer is None or peer.preplan is None or summary is None or task.task_id not in agent.areas:
+    if (not band or peer is None or peer.preplan is None or summary is None or task.task_id not in agent.areas
+            or summary.sent_s >= task.discovered_at_s):
         return band
     left = unfinished_area_lines(peer.preplan, summary, agent.areas, agent.neighbours.get(origin)
                                  ).get(task.task_id, ())
