@@ -20,7 +20,7 @@ from companion.fleet import Peer
 U1_HOME = (-1000.0, 0.0, 100.0)
 
 
-def _granted(u1_tasks: tuple[str, ...]) -> tuple[Agent, list[str]]:
+def _granted(u1_tasks: tuple[str, ...], second_only: bool = False) -> tuple[Agent, list[str]]:
     """U3, landed with nothing left, heard U1's plan at 2 s (``u1_tasks`` ahead); U1 is then lost
     (90 s) and U4, which had only an older copy of U1's plan, took A1 over with both its lines and
     grants it to U3. The events about A1."""
@@ -38,6 +38,8 @@ def _granted(u1_tasks: tuple[str, ...]) -> tuple[Agent, list[str]]:
              PlanLeg((1400.0, 70.0, 100.0), 50.0, "maneuver", "A1"),
              PlanLeg((1000.0, 70.0, 100.0), 70.0, "mapping", "A1"),
              PlanLeg(U1_HOME, 110.0, "navigation", None)))
+    if second_only:  # on A1's turn: its first line flown, the second ahead
+        legs = legs[2:]
     said = PlanSummary("U1", 7, 2.0, 5, u1_tasks, legs, 0.0 if not u1_tasks else 108.0, 600.0)
     for k in range(5):
         inbox = [said] if k == 2 else []
@@ -88,3 +90,15 @@ def test_a_finished_vehicle_still_in_the_air_goes_out_again_from_where_it_is() -
     first, last = agent.plan.lines[0], agent.plan.lines[-1]
     assert math.dist(first.start_m[:2], away[:2]) < 1.0 and math.dist(last.end_m[:2], u3.start_m[:2]) < 1.0
     assert agent.plan.normalise(agent.progress).line_index == 0
+
+
+def test_a_survivor_whose_newer_word_shows_a_line_flown_lays_only_the_rest() -> None:
+    whole, _ = _granted(("A1",))
+    rest, kinds = _granted(("A1",), second_only=True)
+    assert "relaunched:A1" in kinds
+
+    def mapping(agent: Agent) -> list[float]:  # the y of each of A1's mapping lines it flies
+        return sorted(round(ln.start_m[1]) for ln in agent.plan.lines if ln.kind == "mapping" and ln.task == "A1")
+
+    assert mapping(rest) and len(mapping(rest)) < len(mapping(whole))
+    assert min(mapping(rest)) > -110.0 + 0.5 * 180.0 - 1.0  # nothing of the first strip (y = -110 m)
