@@ -207,9 +207,9 @@ def check_lost(agent: Agent) -> None:
             # stood on a silence that was not (the other side of a split mesh told of it late); or a
             # verdict on where its plan copy put it, and the market now shows that plan changed since
             # (it won a task the copy does not fly): where it was is not known, as before the verdict
-            ps = agent.neighbour_plans.get(pid)
-            moved = (agent._lost_by_plan.get(pid, False) and ps is not None
-                     and won_since(agent, pid, ps))
+            copy = agent.neighbour_plans.get(pid)
+            moved = (agent._lost_by_plan.get(pid, False) and copy is not None
+                     and won_since(agent, pid, copy))
             if silent < after or t > agent.lost_peers[pid] or moved:
                 since = agent.lost_peers.pop(pid)
                 agent._lost_by_plan.pop(pid, None)

@@ -174,8 +174,9 @@ def member_band(agent: Agent, task: TaskInfo) -> tuple[tuple[float, float, float
     without the area then says nothing of what it flew; the rules for a member heard again judge it)."""
     band = segments(task.area_lines_m)
     origin = agent._taken_from(task.task_id)
-    peer = agent.peers.get(origin) if origin is not None and origin != agent.id else None
-    summary = agent.neighbour_plans.get(origin) if peer is not None and origin is not None else None
+    if origin is None or origin == agent.id:
+        return band
+    peer, summary = agent.peers.get(origin), agent.neighbour_plans.get(origin)
     if (not band or peer is None or peer.preplan is None or summary is None or task.task_id not in agent.areas
             or summary.sent_s >= task.discovered_at_s):
         return band

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from test_agent import SPEED, Follower, make_vehicle, strip
 from test_held_area_guard import _taker
 from test_lost_evidence import A1, A1_LINES
@@ -216,7 +215,8 @@ def test_a_verdict_on_a_plan_copy_the_market_shows_changed_is_withdrawn_before_a
     from sitl_mock.report import build_report
 
     sc, plan = table1_scenario(12, 7)
-    rep = build_report(FleetSim(sc, plan, valuation="marginal", seed=7, agent_factory=agent_factory(False)).run())
+    sim = FleetSim(sc, plan, valuation="marginal", seed=7, agent_factory=agent_factory(False))
+    rep = build_report(sim.run())
     said = [(e["vehicle"], e["kind"], e.get("plan_changed")) for e in rep["events"]
             if e["id"] == "U3" and e["kind"] in ("member_lost", "member_rejoined")]
     assert ("U4", "member_rejoined", True) in said

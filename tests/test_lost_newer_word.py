@@ -98,7 +98,8 @@ def test_a_survivor_whose_newer_word_shows_a_line_flown_lays_only_the_rest() -> 
     assert "relaunched:A1" in kinds
 
     def mapping(agent: Agent) -> list[float]:  # the y of each of A1's mapping lines it flies
-        return sorted(round(ln.start_m[1]) for ln in agent.plan.lines if ln.kind == "mapping" and ln.task == "A1")
+        return sorted(round(ln.start_m[1]) for ln in agent.plan.lines
+                      if ln.kind == "mapping" and ln.task == "A1")
 
     assert mapping(rest) and len(mapping(rest)) < len(mapping(whole))
     assert min(mapping(rest)) > -110.0 + 0.5 * 180.0 - 1.0  # nothing of the first strip (y = -110 m)
