@@ -247,6 +247,7 @@ class Agent:
         # given back or trimmed by the member's first plan since
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
         self._home_now = False  # nothing but the way home is left ahead (trim_area): fly home from here
+        self._home_when_clear = False  # fly home from here once nothing but navigation is ahead
         self._area_locked: set[str] = set()
         self._locked_s: dict[str, float] = {}  # area task -> when this vehicle locked it (this run)
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
@@ -430,6 +431,11 @@ class Agent:
         landed = self._was_airborne and not observations.own.airborne
         self._was_airborne = self._was_airborne or observations.own.airborne
         low = not (self._finished or at_end or landed) and self._endurance_low(observations.own)
+        if self._home_when_clear and not self._finished and not self.plan.point_tasks - self._completed \
+                and all(ln.kind == "navigation" for ln in self.plan.lines[self.plan.normalise(self._progress)
+                                                                      .line_index:]):
+            self._home_when_clear = False
+            self._home_now = True
         home_now, self._home_now = self._home_now, False
         if not self._finished and (at_end or landed or low or home_now):
             self._finished = True

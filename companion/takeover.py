@@ -433,9 +433,8 @@ def trim_area(
         agent._urgent = True
         rec = agent.auction.record(aid)
         agent._log("mapped_area", aid, by=None if rec is None else rec.origin)
-        if k <= i0 and all(ln.kind == "navigation" for ln in agent.plan.lines[k:]) \
-                and not agent.plan.point_tasks - agent._completed:
-            agent._home_now = True
+        if k <= i0:  # once nothing but navigation is ahead (a key target held may leave it later)
+            agent._home_when_clear = True
     return True
 
 
