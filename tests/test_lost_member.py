@@ -215,11 +215,13 @@ def test_a_split_longer_than_lost_after_s_leaves_no_task_twice_or_unowned(
     rep = _run(sc, plan, Faults.parse(partition=["300:420:U1,U2/U3,U4"]))
     lost = {(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "member_lost"}
     assert ("U1", "U3") in lost
-    mine = [e for e in rep["events"] if e["vehicle"] == "U1"]
-    assert {e["id"] for e in mine if e["kind"] == "area_taken_over"} == (
-        {e["id"] for e in mine if e["kind"] == "given_back"}
-        | {e["id"] for e in mine if e["kind"] == "mapped_area" and e.get("by") == "U3"})
-    assert all(rep["areas"][e["id"]]["mapped_by"] == ["U3"] for e in mine if e["kind"] == "area_taken_over")
+    # whoever holds a take-over when U3 is heard again (U1, or a vehicle that won it from U1) gives it
+    # back or closes it as mapped by U3
+    evs = rep["events"]
+    taken = {e["id"] for e in evs if e["vehicle"] == "U1" and e["kind"] == "area_taken_over"}
+    assert taken and taken <= ({e["id"] for e in evs if e["kind"] == "given_back"}
+                               | {e["id"] for e in evs if e["kind"] == "mapped_area" and e.get("by") == "U3"})
+    assert all(rep["areas"][a]["mapped_by"] == ["U3"] for a in taken)
     assert rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
     assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
     assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
@@ -256,7 +258,9 @@ def test_two_members_lost_at_once_leave_nothing_a_survivor_can_map_undone(
     tasks = rep["ledger"]["tasks"]
     for area in sc.areas:
         t = tasks[area.id]
-        taker = t["owners"][-1]
+        # the last owner that held it for a while (one that won it and released it in the same step,
+        # unable to lay it, never flew it)
+        taker = [o for o in t["owners"] if o["to_s"] is None or o["to_s"] > o["from_s"]][-1]
         if taker["vehicle"] in ("U2", "U3") and taker["from_s"] > 0.0:
             continue  # taken over by U3 and entered before it failed: not taken again (docs/agent.md)
         if any(area.mappable_by(v) for v in survivors):
