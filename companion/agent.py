@@ -243,6 +243,7 @@ class Agent:
         # losing a member (docs/agent.md "Losing a member")
         self._last_heard: dict[str, float] = {}  # peer -> when any valid message of it last arrived
         self.lost_peers: dict[str, float] = {}  # peer -> since when it is lost
+        self._lost_by_plan: dict[str, bool] = {}  # peer -> lost on where its plan copy put it
         self._gone: set[str] = set()  # peers whose liveliness token is gone (peer_gone)
         # peer -> (when this vehicle last heard it, since when it has been within reach by its plan while
         # silent, whether it was within reach that long: it should have been heard)
@@ -250,6 +251,7 @@ class Agent:
         self._area_held: dict[str, float] = {}  # area task inserted into the plan -> its E (s)
         self._area_cost: dict[str, tuple[VehiclePlan, int, float, tuple[Line, ...]]] = {}
         self._standby_plan: VehiclePlan | None = None
+        self._standby_s = -math.inf  # when it was laid (a vehicle in the air: from where it was then)
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
         self._retook_finished = False  # they were offered again once this vehicle had finished
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
@@ -257,6 +259,7 @@ class Agent:
         # given back or trimmed by the member's first plan since
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
         self._home_now = False  # nothing but the way home is left ahead (trim_area): fly home from here
+        self._home_when_clear = False  # fly home from here once nothing but navigation is ahead
         self._area_locked: set[str] = set()
         self._locked_s: dict[str, float] = {}  # area task -> when this vehicle locked it (this run)
         self.handed_over: dict[str, str | None] = {}  # pre-planned area -> who took its lines over
@@ -461,6 +464,11 @@ class Agent:
         landed = self._was_airborne and not observations.own.airborne
         self._was_airborne = self._was_airborne or observations.own.airborne
         low = not (self._finished or at_end or landed) and self._endurance_low(observations.own)
+        if self._home_when_clear and not self._finished and not self.plan.point_tasks - self._completed \
+                and all(ln.kind == "navigation" for ln in self.plan.lines[self.plan.normalise(self._progress)
+                                                                      .line_index:]):
+            self._home_when_clear = False
+            self._home_now = True
         home_now, self._home_now = self._home_now, False
         if not self._finished and (at_end or landed or low or home_now):
             self._finished = True
@@ -866,6 +874,7 @@ class Agent:
     _take_areas = takeover.take_areas
     _hand_areas_on = takeover.hand_areas_on
     _flew_own_area = takeover.flew_own_area
+    _area_flown = takeover.area_flown
     _area_cost_of = takeover.area_cost_of
     _area_valuation = takeover.area_valuation
     _insert_area = takeover.insert_area

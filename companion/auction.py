@@ -398,9 +398,16 @@ class Auction:
         gossip. Returns the messages to send (addressed ones carry ``to``)."""
         self._bid_cache = {}
         self._purge_claims(now)
+        grants: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         for tid in sorted(self._chains):
-            self._holder_duties(tid, now)
+            grants.extend(self._holder_duties(tid, now))
             self._challenger_duties(tid, now)
+        if grants:
+            # one grant a tick, the largest gain: the holder's other prices were computed on a plan
+            # that still had this task (a global valuation counts every task held), so the claims on
+            # them are judged again next tick, against the prices of the plan without it
+            _, _, rec, claim = min(grants, key=lambda g: (-g[0], g[1]))
+            self._grant(rec, claim, now)
         self._answer_claims(now)
         self._resend_grants(now)
         self._revoke_unconfirmed(now)
@@ -551,11 +558,14 @@ class Auction:
                 self._write(rec)
             return
         me = self.self_id
-        if (cur is not None and rec.status == "done" and cur.status != "done" and rec.stamp < cur.stamp
+        if (cur is not None and rec.status == "done" and cur.status != "done"
+                and (rec.stamp < cur.stamp or (rec.epoch == cur.epoch and rec.holder != cur.holder))
                 and rec.holder is not None and rec.holder != me):
-            # a fork settled: the holder of an older epoch measured the task while the others, who had
-            # lost it (a split mesh), took the chain over. A done is terminal and no later record can
-            # legitimately follow one, so it outranks the take-over's line: the task is measured once
+            # a fork settled: the holder of an older epoch (or of the same one, granted it while a
+            # survivor that had lost the granter wrote that epoch too) measured the task while the
+            # others, who had lost it (a split mesh), took the chain over. A done is terminal and no
+            # later record can legitimately follow one, so it outranks the take-over's line: the task
+            # is measured once
             self._write(rec)
             self.stats.forks_settled += 1
             return
@@ -659,7 +669,10 @@ class Auction:
             if self._expired(c, now) or (rec is not None and (c.epoch < rec.epoch or rec.status != "open")):
                 del self._claims[key]
 
-    def _holder_duties(self, tid: str, now: float) -> None:
+    def _holder_duties(self, tid: str, now: float) -> list[tuple[float, str, TaskRecord, ClaimRecord]]:
+        """Re-price what this vehicle holds of ``tid``, release a chain outranked by another; the
+        grants due (a claim beating the fresh price): ``(gain, task, record, claim)``."""
+        due: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         info = self._info.get(tid)
         for rec in sorted(self._mine(tid), key=chain_rank):
             if rec.status != "open":
@@ -683,7 +696,8 @@ class Auction:
             gain = self.params.min_gain_s
             if (claim is not None and claim.epoch == rec.epoch and not self._expired(claim, now)
                     and beats(claim.bid_s, claim.claimant, rec.price_s, self.self_id, gain)):
-                self._grant(rec, claim, now)
+                due.append((rec.price_s - claim.bid_s, tid, rec, claim))
+        return due
 
     def _challenger_duties(self, tid: str, now: float) -> None:
         info = self._info.get(tid)

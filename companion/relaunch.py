@@ -84,11 +84,15 @@ def settle_held(agent: Agent, held: set[str]) -> None:
         if info is None:
             continue
         status = agent.auction.status(tid)
-        if info.area_lines_m is not None and status == "open" and agent._flew_own_area(tid):
+        if info.area_lines_m is not None and status == "open" and agent._area_flown(tid):
+            if tid in agent._area_held:  # laid in the plan already: its lines ahead are cut, then done
+                agent._trim_area(tid, (), info.area_swath_m or agent.vehicle.swath_width_m, done=True)
+                continue
             agent.auction.complete(tid, agent._now)  # already mapped: done, nobody flies it again
             agent._completed.add(tid)
             agent._urgent = True
-            agent._log("mapped_area", tid, flown_before=True)
+            by = agent.id if agent._flew_own_area(tid) else agent._taken_from(tid)
+            agent._log("mapped_area", tid, flown_before=True, by=by)
         elif landed and status == "locked" and info.area_lines_m is None:
             agent._release(tid, "recalled" if agent._recalled else "vehicle_lost")
 
@@ -155,9 +159,12 @@ def relaunch(agent: Agent, held: set[str]) -> bool:
 
 
 def standby(agent: Agent) -> VehiclePlan:
-    """:meth:`standby_plan`, one object (area bids are cached against the plan they price)."""
-    if agent._standby_plan is None:
+    """:meth:`standby_plan`, one object (area bids are cached against the plan they price); a new one
+    each step while the vehicle is in the air (it starts where the vehicle is)."""
+    airborne = agent._own is not None and agent._own.airborne
+    if agent._standby_plan is None or (airborne and agent._standby_s != agent._now):
         agent._standby_plan = agent.standby_plan()
+        agent._standby_s = agent._now
     return agent._standby_plan
 
 
@@ -165,7 +172,7 @@ def relaunch_area(agent: Agent, info: TaskInfo) -> bool:
     """A finished vehicle holding an area task (a lost member's lines) is sent out again for it: its
     plan becomes ``home -> lines -> home`` (event ``relaunched`` {task_kind: area}). True if it went."""
     aid = info.task_id
-    if agent._flew_own_area(aid):
+    if agent._area_flown(aid):
         return False
     extra, block = agent._area_cost_of(info, agent._standby())
     if not block or not math.isfinite(extra):

@@ -215,11 +215,13 @@ def test_a_split_longer_than_lost_after_s_leaves_no_task_twice_or_unowned(
     rep = _run(sc, plan, Faults.parse(partition=["300:420:U1,U2/U3,U4"]))
     lost = {(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "member_lost"}
     assert ("U1", "U3") in lost
-    mine = [e for e in rep["events"] if e["vehicle"] == "U1"]
-    assert {e["id"] for e in mine if e["kind"] == "area_taken_over"} == (
-        {e["id"] for e in mine if e["kind"] == "given_back"}
-        | {e["id"] for e in mine if e["kind"] == "mapped_area" and e.get("by") == "U3"})
-    assert all(rep["areas"][e["id"]]["mapped_by"] == ["U3"] for e in mine if e["kind"] == "area_taken_over")
+    # whoever holds a take-over when U3 is heard again (U1, or a vehicle that won it from U1) gives it
+    # back or closes it as mapped by U3
+    evs = rep["events"]
+    taken = {e["id"] for e in evs if e["vehicle"] == "U1" and e["kind"] == "area_taken_over"}
+    assert taken and taken <= ({e["id"] for e in evs if e["kind"] == "given_back"}
+                               | {e["id"] for e in evs if e["kind"] == "mapped_area" and e.get("by") == "U3"})
+    assert all(rep["areas"][a]["mapped_by"] == ["U3"] for a in taken)
     assert rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
     assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
     assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
@@ -256,7 +258,9 @@ def test_two_members_lost_at_once_leave_nothing_a_survivor_can_map_undone(
     tasks = rep["ledger"]["tasks"]
     for area in sc.areas:
         t = tasks[area.id]
-        taker = t["owners"][-1]
+        # the last owner that held it for a while (one that won it and released it in the same step,
+        # unable to lay it, never flew it)
+        taker = [o for o in t["owners"] if o["to_s"] is None or o["to_s"] > o["from_s"]][-1]
         if taker["vehicle"] in ("U2", "U3") and taker["from_s"] > 0.0:
             continue  # taken over by U3 and entered before it failed: not taken again (docs/agent.md)
         if any(area.mappable_by(v) for v in survivors):
@@ -280,3 +284,33 @@ def test_a_long_split_maps_no_area_twice(builtin: tuple[Scenario, Plan, dict[str
     assert twice == {} and rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
     assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
     assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
+
+
+@pytest.fixture(scope="module")
+def builtin_full() -> tuple[Scenario, Plan]:
+    sc = builtin_scenario()
+    plan, _ = preplan(sc)  # the plan `comap-sim run` flies (its two takers of U4's areas traded them)
+    return sc, plan
+
+
+@pytest.mark.system
+@pytest.mark.parametrize("split", ["U1,U3/U2,U4", "U4/U1,U2,U3"])
+def test_two_takers_of_a_members_areas_settle_them_during_a_split(
+    builtin_full: tuple[Scenario, Plan], split: str,
+) -> None:
+    # 120 s apart: U1 and U3 both find U4 lost; U3 takes its two areas over, U1 beats it on each alone
+    # but not on both. Each area changes hands a few times at most (it had traded every 5 s, 25 times),
+    # and every area is mapped once
+    sc, plan = builtin_full
+    rep = build_report(FleetSim(sc, plan, agent_factory=factory_for(sc),
+                                faults=Faults.parse(partition=[f"300:420:{split}"])).run())
+    assert {(e["vehicle"], e["id"]) for e in rep["events"] if e["kind"] == "member_lost"} >= {("U3", "U4")}
+    won: dict[str, int] = {}
+    for e in rep["events"]:
+        if e["kind"] == "won" and e["id"] in rep["areas"]:
+            won[e["id"]] = won.get(e["id"], 0) + 1
+    assert won and max(won.values()) <= 3, won
+    assert rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
+    assert rep["ledger"]["counts"]["mapped"] == len(sc.areas) and rep["ledger"]["counts"]["dropped"] == 0
+    twice = {a: v["overlap"] for a, v in rep["areas"].items() if v.get("overlap", 0.0) >= 0.05}
+    assert twice == {}
