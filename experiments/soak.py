@@ -963,14 +963,16 @@ def soak_markdown(runs: Sequence[SoakRun], *, seed: int, generations: int, jobs:
         "`T_v` (v's pre-planned flight time) plus `max(0, added_s)` of each of v's inserted events, a "
         "`relaunched` event at `t` first raising `B_v` to `t`: the pre-plan plus what the agents valued "
         "each inserted task at (a relaunch's `added_s` is its whole flight, sent out at `t`).",
-        "- `safety`: no safety episode (inside `R^s` of an obstacle's surface, or a pair closer than the "
-        "larger `R^s`).",
+        "- `safety`: no safety episode (inside `R^s` of an obstacle's surface or of a no-fly zone, or a "
+        "pair closer than the larger `R^s`), and no pre-planned line inside its vehicle's keep-out of the "
+        "known hazards (no-fly zones and known obstacles grown by `R^s` + 11 m).",
         "- `unmeasured`: every found key target measured, or `unmeasurable` with a reason each checked "
         "independently: `plan_error` is never one (the planner's own failure); `no_capable_vehicle` is "
         "wrong if a vehicle carries its sensor; `obstructed` / `keep_out` are wrong if a vehicle carrying "
         "its sensor could fly a circle of radius >= its turn radius, at an altitude the scenario flies at, "
         f"seeing the target from every point (within `R^p`) and keeping `R^s` + {ORBIT_MARGIN_M:g} m from "
-        "every obstacle (sampled circles); `beyond_endurance` is wrong if a capable vehicle's flight left "
+        "every obstacle and no-fly zone (sampled circles); `beyond_endurance` is wrong if a capable "
+        "vehicle's flight left "
         f"time (less the agents' {ENDURANCE_MARGIN_S:g} s reserve) to fly from its start to the target, "
         "orbit it for its survey time and fly back, plus two full turns. Operational reasons (`watchdog`, "
         "`recalled`, `vehicle_lost`, `out_of_radio_reach`, `deadline`) are not refuted by geometry.",
