@@ -398,16 +398,9 @@ class Auction:
         gossip. Returns the messages to send (addressed ones carry ``to``)."""
         self._bid_cache = {}
         self._purge_claims(now)
-        grants: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         for tid in sorted(self._chains):
-            grants.extend(self._holder_duties(tid, now))
+            self._holder_duties(tid, now)
             self._challenger_duties(tid, now)
-        if grants:
-            # one grant a tick, the largest gain: the holder's other prices were computed on a plan
-            # that still had this task (a global valuation counts every task held), so the claims on
-            # them are judged again next tick, against the prices of the plan without it
-            _, _, rec, claim = min(grants, key=lambda g: (-g[0], g[1]))
-            self._grant(rec, claim, now)
         self._answer_claims(now)
         self._resend_grants(now)
         self._revoke_unconfirmed(now)
@@ -669,10 +662,7 @@ class Auction:
             if self._expired(c, now) or (rec is not None and (c.epoch < rec.epoch or rec.status != "open")):
                 del self._claims[key]
 
-    def _holder_duties(self, tid: str, now: float) -> list[tuple[float, str, TaskRecord, ClaimRecord]]:
-        """Re-price what this vehicle holds of ``tid``, release a chain outranked by another; the
-        grants due (a claim beating the fresh price): ``(gain, task, record, claim)``."""
-        due: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
+    def _holder_duties(self, tid: str, now: float) -> None:
         info = self._info.get(tid)
         for rec in sorted(self._mine(tid), key=chain_rank):
             if rec.status != "open":
@@ -696,8 +686,7 @@ class Auction:
             gain = self.params.min_gain_s
             if (claim is not None and claim.epoch == rec.epoch and not self._expired(claim, now)
                     and beats(claim.bid_s, claim.claimant, rec.price_s, self.self_id, gain)):
-                due.append((rec.price_s - claim.bid_s, tid, rec, claim))
-        return due
+                self._grant(rec, claim, now)
 
     def _challenger_duties(self, tid: str, now: float) -> None:
         info = self._info.get(tid)

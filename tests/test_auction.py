@@ -408,26 +408,3 @@ def test_a_grant_the_grantee_confirms_is_never_taken_back() -> None:
         a.tick(float(t))
         b.tick(float(t))
     assert a.held_tasks() == [] and b.held_tasks() == ["D1"] and a.stats.grants_revoked == 0
-
-
-def test_a_holder_of_two_tasks_grants_one_a_tick_so_a_bundle_is_not_traded_back_and_forth() -> None:
-    """A global bid is the plan's total time: a holder's price for each of two tasks counts the other,
-    a challenger's bid for each counts only that one. U1 beats U2 on each task alone but not on both:
-    granting both at once would leave U1 worse off than U2 was, U2 would claim both back, and so on.
-    One grant a tick, then fresh prices: the tasks split and stay split."""
-    base = {"U1": 1600.0, "U2": 1500.0}
-    extra = {"U1": {"A": 340.0, "B": 440.0}, "U2": {"A": 270.0, "B": 370.0}}
-    ids = ["U1", "U2"]
-    net: Net
-
-    def total(v: str, t) -> float:  # type: ignore[no-untyped-def]
-        return base[v] + sum(extra[v][k] for k in net.agent_view[v] | {t.task_id})
-
-    net = Net(ids, total)
-    net.discover("U2", task_info("A", "U2"))
-    net.discover("U2", task_info("B", "U2"))
-    run(net, complete_graph(ids), 40)
-    moves = sum(isinstance(e, Won) for evs in net.events.values() for e in evs)
-    assert net.agent_view == {"U1": {"A"}, "U2": {"B"}}  # the larger gain moved, the other stayed
-    assert moves <= 3  # the two discoveries and one hand-over
-    assert not net.violations
