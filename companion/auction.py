@@ -551,14 +551,11 @@ class Auction:
                 self._write(rec)
             return
         me = self.self_id
-        if (cur is not None and rec.status == "done" and cur.status != "done"
-                and (rec.stamp < cur.stamp or (rec.epoch == cur.epoch and rec.holder != cur.holder))
+        if (cur is not None and rec.status == "done" and cur.status != "done" and rec.stamp < cur.stamp
                 and rec.holder is not None and rec.holder != me):
-            # a fork settled: the holder of an older epoch (or of the same one, granted it while a
-            # survivor that had lost the granter wrote that epoch too) measured the task while the
-            # others, who had lost it (a split mesh), took the chain over. A done is terminal and no
-            # later record can legitimately follow one, so it outranks the take-over's line: the task
-            # is measured once
+            # a fork settled: the holder of an older epoch measured the task while the others, who had
+            # lost it (a split mesh), took the chain over. A done is terminal and no later record can
+            # legitimately follow one, so it outranks the take-over's line: the task is measured once
             self._write(rec)
             self.stats.forks_settled += 1
             return

@@ -154,28 +154,3 @@ def test_a_lost_holders_target_is_taken_over_only_once_its_own_plan_had_it_done(
     assert _holders(auctions) == ["U3"]  # still waiting
     _split(auctions, groups, 40.0, 4, lose=False)
     assert set(_holders(auctions)) == {"U3", "U4"}  # taken over by the best survivor once due
-
-
-def test_a_done_by_the_grantee_outranks_a_take_over_of_the_same_epoch() -> None:
-    # U3 holds K1 (epoch 1). Cut off, U4 finds U3 lost and writes epoch 2 naming itself; meanwhile
-    # U3, its plan worse, grants K1 to U2: epoch 2 as well, naming U2, who measures it. Healed,
-    # U2's done settles the fork for U4 too: K1 is measured once, nobody flies it again
-    bids = {"U1": 300.0, "U2": 250.0, "U3": 100.0, "U4": 200.0}
-    auctions = {v: Auction(v, lambda t, v=v: bids[v]) for v in bids}  # type: ignore[misc]
-    auctions["U1"].on_discover(TASK, 0.0)
-    t = 0.0
-    for _ in range(6):
-        _round(auctions, t)
-        t += 1.0
-    assert _holders(auctions) == ["U3"]
-    bids["U3"] = 400.0
-    auctions["U4"].set_lost({"U3"})
-    t = _split(auctions, [{"U1", "U2", "U3"}, {"U4"}], t, 4, lose=False)
-    assert set(_holders(auctions)) == {"U2", "U4"}
-    assert auctions["U2"].record("K1").epoch == auctions["U4"].record("K1").epoch  # type: ignore[union-attr]
-    assert auctions["U2"].lock("K1", t) and auctions["U2"].complete("K1", t + 1.0)
-    auctions["U4"].set_lost(())
-    t = _heal(auctions, t + 2.0)
-    assert _holders(auctions) == []
-    for v, a in auctions.items():
-        assert a.status("K1") == "done" and a.holder("K1") == "U2", v
