@@ -13,6 +13,7 @@ import pytest
 import shapely
 import yaml
 from shapely.geometry import Point, Polygon
+from sites import one_area_site
 
 from common.coverage import (
     REACH_MARGIN_M,
@@ -27,28 +28,19 @@ from common.coverage import (
 from common.errors import ScenarioError
 from common.gaps import confirm_unreachable, gap_min_area_m2, gap_polygons
 from common.keepout import KEEP_OUT_MARGIN_M, keep_out_for
+from common.plan import Plan
 from common.planfile import read_plan
 from common.scenario import parse_scenario, parse_scenario_yaml, scenario_to_dict
 from common.types import Obstacle, Scenario
-from experiments.runs import preplan
+from experiments.runs import preplan, simulate
 from experiments.sim_cli import main as sim_main
 from experiments.sim_safety import factory_for
 from gcs.cli import main as gcs_main
 from gcs.followup import followup_scenario
-from sitl_mock.fleetsim import FleetSim
+from sitl_mock.fleetsim import SimResult
 from sitl_mock.report import build_report, combined_coverage, write_report
 
-ONE = """
-version: 1
-name: tower-site
-seed: 1
-origin: {lat: 47.397742, lon: 8.545594, alt: 488}
-region: {width: 1600, height: 1000}
-vehicles:
-  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}
-areas:
-  - {id: A1, polygon: [[300, 300], [800, 300], [800, 700], [300, 700]], altitude: 100, sensors: [rgb]}
-"""
+ONE = one_area_site("tower-site")
 TOWER = Obstacle("O1", (550.0, 500.0, 0.0), 20.0, 200.0)
 
 
@@ -66,6 +58,11 @@ def _band_report(sc: Scenario, inner_m: float, outer_m: float, reason: str = "sk
     return {"scenario": sc.name, "areas": {"A1": {"gaps": [
         {"reason": reason, "polygon": [list(p) for p in band.exterior.coords],
          "holes": [[list(p) for p in band.interiors[0].coords]]}]}}}
+
+
+def _fly(sc: Scenario, plan: Plan) -> SimResult:
+    """One flight of ``plan`` with the agents and the joint correction."""
+    return simulate(sc, plan=plan, seed=1, agent_factory=factory_for(sc, True))
 
 
 def _swath(res: Any) -> Any:
@@ -102,8 +99,7 @@ def test_a_gap_beside_a_tower_is_re_flown_by_a_ring_that_keeps_clear_and_maps_it
         d = np.hypot(line.path_m[:, 0] - 550.0, line.path_m[:, 1] - 500.0)
         assert np.allclose(d, radius, atol=0.01) and line.kind == "mapping"
     plan, _ = preplan(follow.scenario, generations=5)
-    fac = factory_for(follow.scenario, True)
-    res = FleetSim(follow.scenario, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    res = _fly(follow.scenario, plan)
     rep = build_report(res)
     assert rep["safety_violations"] == 0
     assert rep["min_obstacle_clearance_m"] >= u1.safety_radius_m
@@ -164,8 +160,7 @@ def test_a_fixed_wing_that_cannot_turn_on_the_ring_flies_tangent_passes_that_map
     (fring,) = [a for a in follow.scenario.areas if a.ring_m is not None]
     assert Polygon(fring.polygon_m, fring.holes_m).contains(Point(550 + inner + 2.0, 500))
     plan, _ = preplan(follow.scenario, generations=5)
-    fac = factory_for(follow.scenario, True)
-    res = FleetSim(follow.scenario, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    res = _fly(follow.scenario, plan)
     rep = build_report(res)
     assert rep["safety_violations"] == 0 and rep["min_obstacle_clearance_m"] >= u1.safety_radius_m
     near = Point(550, 500).buffer(outer - 5.0).difference(Point(550, 500).buffer(inner + 1.0))
@@ -180,8 +175,7 @@ def test_unreachable_ground_is_excluded_with_a_reason_and_the_check_confirms_it(
     u1 = sc.vehicles[0]
     edge = TOWER.radius_m + u1.safety_radius_m + REACH_MARGIN_M - 0.5 * u1.swath_width_m
     plan, _ = preplan(sc, generations=5)
-    fac = factory_for(sc, True)
-    rep = build_report(FleetSim(sc, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run())
+    rep = build_report(_fly(sc, plan))
     a1 = rep["areas"]["A1"]
     keep = [g for g in a1["gaps"] if g["reason"] == "keep_out"]
     assert len(keep) == 1
@@ -288,8 +282,7 @@ def test_a_ring_round_a_sphere_below_the_area_orbits_at_its_narrower_keep_out_an
     (ring2,) = [a for a in again.areas if a.ring_m is not None]
     assert ring_radius_m(ring2, u1) == pytest.approx(keep)
     plan, _ = preplan(follow.scenario, generations=5)
-    fac = factory_for(follow.scenario, True)
-    res = FleetSim(follow.scenario, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    res = _fly(follow.scenario, plan)
     rep = build_report(res)
     assert rep["safety_violations"] == 0
     reachable = band.intersection(reach)
@@ -353,17 +346,7 @@ def test_a_sliver_pointing_at_a_keep_out_is_laid_across_so_a_fixed_wing_maps_it_
         assert not any(keep.touches_path(ln.points()) for ln in la.lines if ln.kind == "mapping")
 
 
-THIN = """
-version: 1
-name: thin-strip
-seed: 1
-origin: {lat: 47.397742, lon: 8.545594, alt: 488}
-region: {width: 1600, height: 1000}
-vehicles:
-  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}
-areas:
-  - {id: A2, polygon: [[400, 500], [858, 500], [858, 514], [400, 514]], altitude: 100, sensors: [rgb]}
-"""
+THIN = one_area_site("thin-strip", "[[400, 500], [858, 500], [858, 514], [400, 514]]", "A2")
 
 
 def test_a_thin_areas_unmapped_line_ends_are_gaps_a_follow_up_re_flies_past_its_edges() -> None:
@@ -399,8 +382,7 @@ def test_a_thin_area_a_flight_leaves_under_0995_gets_gaps_and_a_follow_up_that_m
     gap there (a 50 m^2 floor would hide it), and the follow-up it plans brings the strip above 0.995."""
     sc = parse_scenario_yaml(THIN)
     plan, _ = preplan(sc, generations=5)
-    fac = factory_for(sc, True)
-    first = FleetSim(sc, plan, seed=1, agent_factory=fac, agent_kind=fac.agent_kind).run()
+    first = _fly(sc, plan)
     rep = build_report(first)
     entry = rep["areas"]["A2"]
     assert entry["coverage"] < 0.995
@@ -408,6 +390,5 @@ def test_a_thin_area_a_flight_leaves_under_0995_gets_gaps_and_a_follow_up_that_m
     assert sum(g["area_m2"] for g in entry["gaps"]) >= 0.5 * missed_m2
     follow = followup_scenario(sc, rep)
     plan2, _ = preplan(follow.scenario, generations=5)
-    fac2 = factory_for(follow.scenario, True)
-    second = FleetSim(follow.scenario, plan2, seed=1, agent_factory=fac2, agent_kind=fac2.agent_kind).run()
+    second = _fly(follow.scenario, plan2)
     assert combined_coverage(first, second)["A2"].combined >= 0.995

@@ -13,6 +13,7 @@ import pytest
 import shapely
 from shapely.geometry import LineString, Point, Polygon, shape
 from shapely.ops import unary_union
+from sites import one_area_site
 
 from common.coverage import REACH_MARGIN_M
 from common.frames import enu_to_geodetic
@@ -29,17 +30,7 @@ from sitl_mock.fleetsim import FleetSim, SimParams, SimResult
 from sitl_mock.report import build_report, write_report
 from sitl_mock.sim_flight import MAP
 
-ONE = """
-version: 1
-name: one-vehicle
-seed: 1
-origin: {lat: 47.397742, lon: 8.545594, alt: 488}
-region: {width: 1600, height: 1000}
-vehicles:
-  - {id: U1, airframe: multirotor-a, start: [100, 100, 100, 0]}
-areas:
-  - {id: A1, polygon: [[300, 300], [800, 300], [800, 700], [300, 700]], altitude: 100, sensors: [rgb]}
-"""
+ONE = one_area_site("one-vehicle")
 AREA = Polygon([(300, 300), (800, 300), (800, 700), (300, 700)])
 
 
