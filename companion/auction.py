@@ -15,7 +15,8 @@ What the paper leaves out and this module adds (full story in ``docs/auction.md`
 - **Claim / grant handshake.** A challenger whose ``(bid, id)`` beats the holder's ``(price, id)`` sends a
   :class:`~common.messages.Claim` for the current epoch; only the holder may give the task away: it
   writes epoch + 1 with the claimant as holder (a :class:`~common.messages.Grant`) and stops holding at
-  once; the claimant holds only when it learns that record (by the Grant or by gossip) and acks.
+  once; the claimant holds only when it learns that record (by the Grant or by gossip) and acks. A
+  holder grants one task a tick (the largest gain): its other prices change with it.
 - **Gossip.** Every vehicle broadcasts its whole market belief (records, best live claims, task
   descriptions) on change and every ``gossip_period_s``; receivers merge, so beliefs, claims and
   grants travel multi-hop and store-and-forward through a fleet that is never fully connected.
@@ -191,7 +192,9 @@ class Auction:
         # derived from _chains, dropped by _write (the only place that changes it)
         self._record_cache: dict[str, TaskRecord | None] = {}
         self._held_list: list[str] | None = None
-        self._claims: dict[tuple[str, str], ClaimRecord] = {}  # best live claim per (task, origin)
+        # the newest claim of each claimant per (task, origin, claimant): the holder grants the best live
+        # one, and a claimant's withdrawal leaves the others standing
+        self._claims: dict[tuple[str, str, str], ClaimRecord] = {}
         self._claim_seen: dict[tuple[str, str, str], float] = {}  # newest t_s per (task, origin, claimant)
         self._my_claims: dict[str, ClaimRecord] = {}  # my outstanding claim per task
         self._to_answer: set[tuple[str, str, int, str]] = set()  # direct claims to reject if they lose
@@ -398,9 +401,16 @@ class Auction:
         gossip. Returns the messages to send (addressed ones carry ``to``)."""
         self._bid_cache = {}
         self._purge_claims(now)
+        grants: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         for tid in sorted(self._chains):
-            self._holder_duties(tid, now)
+            grants.extend(self._holder_duties(tid, now))
             self._challenger_duties(tid, now)
+        if grants:
+            # one grant a tick, the largest gain: the holder's other prices were computed on a plan
+            # that still had this task (a global valuation counts every task held), so the claims on
+            # them are judged again next tick, against the prices of the plan without it
+            _, _, rec, claim = min(grants, key=lambda g: (-g[0], g[1]))
+            self._grant(rec, claim, now)
         self._answer_claims(now)
         self._resend_grants(now)
         self._revoke_unconfirmed(now)
@@ -637,21 +647,20 @@ class Auction:
         if c.t_s < newest:
             return  # the claimant has re-issued or withdrawn this claim since: a stale copy
         self._claim_seen[seen_key] = c.t_s
-        key = (c.task_id, c.origin)
-        cur = self._claims.get(key)
-        if cur is None or self._expired(cur, now) or c.epoch > cur.epoch:
-            take = True
-        elif c.epoch < cur.epoch:
-            take = False
-        elif c.claimant == cur.claimant:
-            take = c.t_s > cur.t_s
-        else:
-            take = (c.bid_s, c.claimant) < (cur.bid_s, cur.claimant)
+        cur = self._claims.get(seen_key)
+        take = (cur is None or self._expired(cur, now) or c.epoch > cur.epoch
+                or (c.epoch == cur.epoch and c.t_s > cur.t_s))
         if math.isfinite(c.bid_s):
             self._unable.get(c.task_id, set()).discard(c.claimant)
         if take:
-            self._claims[key] = c
+            self._claims[seen_key] = c
             self._dirty = True
+
+    def _best_claim(self, tid: str, origin: str, epoch: int, now: float) -> ClaimRecord | None:
+        """The best live claim (lowest ``(bid, claimant)``) on epoch ``epoch`` of chain ``(tid, origin)``."""
+        live = [c for (t, o, _), c in self._claims.items()
+                if t == tid and o == origin and c.epoch == epoch and not self._expired(c, now)]
+        return min(live, key=lambda c: (c.bid_s, c.claimant)) if live else None
 
     def _purge_claims(self, now: float) -> None:
         for key, c in list(self._claims.items()):
@@ -659,7 +668,10 @@ class Auction:
             if self._expired(c, now) or (rec is not None and (c.epoch < rec.epoch or rec.status != "open")):
                 del self._claims[key]
 
-    def _holder_duties(self, tid: str, now: float) -> None:
+    def _holder_duties(self, tid: str, now: float) -> list[tuple[float, str, TaskRecord, ClaimRecord]]:
+        """Re-price what this vehicle holds of ``tid``, release a chain outranked by another; the
+        grants due (a claim beating the fresh price): ``(gain, task, record, claim)``."""
+        due: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         info = self._info.get(tid)
         for rec in sorted(self._mine(tid), key=chain_rank):
             if rec.status != "open":
@@ -679,11 +691,11 @@ class Auction:
                 if mine_too or not can_win:
                     self._abandon(rec, eff.origin, now)
                 continue
-            claim = self._claims.get((tid, rec.origin))
+            claim = self._best_claim(tid, rec.origin, rec.epoch, now)
             gain = self.params.min_gain_s
-            if (claim is not None and claim.epoch == rec.epoch and not self._expired(claim, now)
-                    and beats(claim.bid_s, claim.claimant, rec.price_s, self.self_id, gain)):
-                self._grant(rec, claim, now)
+            if (claim is not None and beats(claim.bid_s, claim.claimant, rec.price_s, self.self_id, gain)):
+                due.append((rec.price_s - claim.bid_s, tid, rec, claim))
+        return due
 
     def _challenger_duties(self, tid: str, now: float) -> None:
         info = self._info.get(tid)
@@ -751,7 +763,9 @@ class Auction:
     def _grant(self, rec: TaskRecord, claim: ClaimRecord, now: float) -> None:
         new = TaskRecord(rec.task_id, rec.origin, rec.epoch + 1, 0, claim.claimant, claim.bid_s, "open")
         self._write(new)
-        self._claims.pop((rec.task_id, rec.origin), None)
+        for ckey in [k for k, c in self._claims.items() if k[:2] == (rec.task_id, rec.origin)
+                     and c.epoch <= rec.epoch]:
+            del self._claims[ckey]
         grant = Grant(self.self_id, self._next_seq(), now, claim.claimant, new)
         self._send(grant)
         key = (new.task_id, new.origin, new.epoch)
@@ -804,6 +818,12 @@ class Auction:
             if rec is None or rec.holder == claimant:
                 continue  # granted (or unknown to me): nothing to refuse
             i_hold = rec.holder == self.self_id and rec.epoch == epoch
+            claim = self._claims.get((tid, origin, claimant))
+            if (i_hold and rec.status == "open" and claim is not None and claim.epoch == epoch
+                    and not self._expired(claim, now)
+                    and beats(claim.bid_s, claimant, rec.price_s, self.self_id, self.params.min_gain_s)):
+                self._to_answer.add((tid, origin, epoch, claimant))  # due, waiting behind another grant
+                continue
             if i_hold or rec.epoch > epoch:
                 state = "outbid" if rec.status == "open" else rec.status
                 reason = "stale" if rec.epoch > epoch else state

@@ -6,7 +6,7 @@ import math
 
 from test_auction_net import Net, complete_graph, line_graph, task_info
 
-from common.messages import Claim, Grant, MarketState, Reject, Release, TaskAnnouncement
+from common.messages import Claim, ClaimRecord, Grant, MarketState, Reject, Release, TaskAnnouncement
 from companion.auction import Auction, AuctionParams, Lost, Won, beats
 
 INF = math.inf
@@ -408,3 +408,43 @@ def test_a_grant_the_grantee_confirms_is_never_taken_back() -> None:
         a.tick(float(t))
         b.tick(float(t))
     assert a.held_tasks() == [] and b.held_tasks() == ["D1"] and a.stats.grants_revoked == 0
+
+
+def test_a_holder_of_two_tasks_grants_one_a_tick_so_a_bundle_is_not_traded_back_and_forth() -> None:
+    """A global bid is the plan's total time: a holder's price for each of two tasks counts the other,
+    a challenger's bid for each counts only that one. U1 beats U2 on each task alone but not on both:
+    granting both at once would leave U1 worse off than U2 was, U2 would claim both back, and so on.
+    One grant a tick, then fresh prices: the tasks split and stay split."""
+    base = {"U1": 1600.0, "U2": 1500.0}
+    extra = {"U1": {"A": 340.0, "B": 440.0}, "U2": {"A": 270.0, "B": 370.0}}
+    ids = ["U1", "U2"]
+    net: Net
+
+    def total(v: str, t) -> float:  # type: ignore[no-untyped-def]
+        return base[v] + sum(extra[v][k] for k in net.agent_view[v] | {t.task_id})
+
+    net = Net(ids, total)
+    net.discover("U2", task_info("A", "U2"))
+    net.discover("U2", task_info("B", "U2"))
+    run(net, complete_graph(ids), 40)
+    moves = sum(isinstance(e, Won) for evs in net.events.values() for e in evs)
+    assert net.agent_view == {"U1": {"A"}, "U2": {"B"}}  # the larger gain moved, the other stayed
+    assert moves <= 3  # the two discoveries and one hand-over
+    assert not net.violations
+
+
+def test_a_withdrawn_claim_leaves_the_next_best_claim_standing() -> None:
+    """Two challengers beat the holder; the better one withdraws (its plan changed) before the holder's
+    tick. The holder grants the other at once, not a claim renewal (20 s) later: every claimant's
+    newest claim is kept, not only the best one of the chain."""
+    a = Auction("U2", lambda t: 10.0)
+    info = task_info("D1", "U2")
+    a.on_discover(info, 0.0)
+    a.tick(0.0)
+    a.on_message(Claim("U0", 1, 1.0, "U2", ClaimRecord("D1", "U2", 0, "U0", 5.0, 1.0)), 1.0)
+    a.on_message(Claim("U1", 1, 1.0, "U2", ClaimRecord("D1", "U2", 0, "U1", 6.0, 1.0)), 1.0)
+    a.on_message(MarketState("U0", 2, 1.5, (), (ClaimRecord("D1", "U2", 0, "U0", math.inf, 1.5),), ()), 1.5)
+    out = a.tick(2.0)
+    grants = [m for m in out if isinstance(m, Grant)]
+    assert [(g.to, g.record.holder, g.record.epoch) for g in grants] == [("U1", "U1", 1)]
+    assert a.held_tasks() == []

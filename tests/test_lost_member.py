@@ -284,3 +284,34 @@ def test_a_long_split_maps_no_area_twice(builtin: tuple[Scenario, Plan, dict[str
     assert twice == {} and rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
     assert rep["ledger"]["counts"] == clean["ledger"]["counts"]
     assert min(a["coverage"] for a in rep["areas"].values()) >= clean["coverage_min"] - 0.005
+
+
+@pytest.fixture(scope="module")
+def builtin_full() -> tuple[Scenario, Plan]:
+    sc = builtin_scenario()
+    plan, _ = preplan(sc)  # the plan `comap-sim run` flies (its two takers of U4's areas traded them)
+    return sc, plan
+
+
+@pytest.mark.system
+@pytest.mark.parametrize("split", ["300:420:U1,U3/U2,U4", "300:420:U4/U1,U2,U3", "200:400:U1,U2/U3,U4"])
+def test_two_takers_of_a_members_areas_settle_them_during_a_split(
+    builtin_full: tuple[Scenario, Plan], split: str,
+) -> None:
+    # two survivors on one side both find a member of the other lost (U1 and U3 find U4; U1 and U2 find
+    # U3); one takes its areas over, the other beats it on each area alone but not on all of them. Each
+    # area changes hands a few times at most (they had traded every 5 s, 25 times), and every area is
+    # mapped once
+    sc, plan = builtin_full
+    rep = build_report(FleetSim(sc, plan, agent_factory=factory_for(sc),
+                                faults=Faults.parse(partition=[split])).run())
+    assert any(e["kind"] == "area_taken_over" for e in rep["events"])
+    won: dict[str, int] = {}
+    for e in rep["events"]:
+        if e["kind"] == "won" and e["id"] in rep["areas"]:
+            won[e["id"]] = won.get(e["id"], 0) + 1
+    assert won and max(won.values()) <= 3, won
+    assert rep["conflicts"] == 0 and rep["unmeasured_key_targets"] == 0
+    assert rep["ledger"]["counts"]["mapped"] == len(sc.areas) and rep["ledger"]["counts"]["dropped"] == 0
+    twice = {a: v["overlap"] for a, v in rep["areas"].items() if v.get("overlap", 0.0) >= 0.05}
+    assert twice == {}
