@@ -356,7 +356,7 @@ class Auction:
                     continue
                 self._learn(info)
             for rec in msg.records:
-                self._merge_record(rec)
+                self._merge_record(rec, msg.sender)
                 self._confirm(rec, msg.sender)
             for claim in msg.claims:
                 if self._outsider(claim.claimant):
@@ -377,15 +377,15 @@ class Auction:
             if msg.to == self.self_id:
                 self._to_answer.add((c.task_id, c.origin, c.epoch, c.claimant))
         elif isinstance(msg, Grant):
-            self._merge_record(msg.record)
+            self._merge_record(msg.record, msg.sender)
             rec = msg.record
             if rec.holder == self.self_id and msg.to == self.self_id:
                 self._send(Ack(self.self_id, self._next_seq(), now, msg.sender, rec.task_id, rec.origin,
                                rec.epoch))
         elif isinstance(msg, Release):
-            self._merge_record(msg.record)
+            self._merge_record(msg.record, msg.sender)
         elif isinstance(msg, Reject):
-            self._merge_record(msg.record)
+            self._merge_record(msg.record, msg.sender)
             mine = self._my_claims.get(msg.record.task_id)
             if msg.to == self.self_id and mine is not None and mine.origin == msg.record.origin:
                 del self._my_claims[msg.record.task_id]  # re-evaluated against the fresh record next tick
@@ -544,7 +544,7 @@ class Auction:
         self._held_list = None
         self._dirty = True
 
-    def _merge_record(self, rec: TaskRecord) -> None:
+    def _merge_record(self, rec: TaskRecord, sender: str | None = None) -> None:
         """Merge a record heard from another vehicle. Dropped (``stats.refused``): one naming a vehicle
         outside the fleet; one that would advance a chain this vehicle holds, a ``done`` in this vehicle's
         name, or a chain it never started in its name (the holder is the only writer of its chain's next
@@ -561,6 +561,10 @@ class Auction:
                 self._write(rec)
             return
         me = self.self_id
+        if cur is not None and self._same_epoch_done(rec, cur, sender):
+            self._write(rec)
+            self.stats.forks_settled += 1
+            return
         if (cur is not None and rec.status == "done" and cur.status != "done" and rec.stamp < cur.stamp
                 and rec.holder is not None and rec.holder != me):
             # a fork settled: the holder of an older epoch measured the task while the others, who had
@@ -632,6 +636,24 @@ class Auction:
             if rec.rev == 0 and self.params.grant_confirm_s is not None:
                 # accepted: a record only I can write, so any relay tells my granter I learnt the grant
                 self._write(replace(rec, rev=1))
+
+    def _same_epoch_done(self, rec: TaskRecord, cur: TaskRecord, sender: str | None) -> bool:
+        """Does ``rec``, a ``done`` of the epoch of open record ``cur`` naming another holder, settle a
+        fork of that epoch? Two vehicles hold one epoch only when a take-over of a lost holder's chain
+        and that holder's own grant (it was cut off, not lost) both wrote it. The done is believed only
+        on the word of a vehicle that wrote one of the two lines: its own holder, when this vehicle
+        knows the chain's fork point (a take-over line of that epoch replaced the lost holder's record
+        here), or the holder of the open line, giving its own line up (it relays the done as it
+        accepted it). A record relayed by anyone else, or for a chain with no take-over, is not: a
+        member could forge it in another's name."""
+        if not (rec.status == "done" and cur.status == "open" and rec.epoch == cur.epoch >= 1
+                and rec.holder is not None and rec.holder not in (cur.holder, self.self_id)
+                and sender is not None):
+            return False
+        if sender == cur.holder and sender != self.self_id:
+            return True  # the open line's own holder accepted the done: its line is given up
+        fork = self._forks.get((rec.task_id, rec.origin))
+        return sender == rec.holder and fork is not None and fork.epoch == rec.epoch - 1
 
     def _expired(self, claim: ClaimRecord, now: float) -> bool:
         return now - claim.t_s > self.params.claim_ttl_s
