@@ -641,11 +641,11 @@ class Auction:
         """Does ``rec``, a ``done`` of the epoch of open record ``cur`` naming another holder, settle a
         fork of that epoch? Two vehicles hold one epoch only when a take-over of a lost holder's chain
         and that holder's own grant (it was cut off, not lost) both wrote it. The done is believed only
-        on the word of a vehicle that wrote one of the two lines: its own holder, when this vehicle
-        knows the chain's fork point (a take-over line of that epoch replaced the lost holder's record
-        here), or the holder of the open line, giving its own line up (it relays the done as it
-        accepted it). A record relayed by anyone else, or for a chain with no take-over, is not: a
-        member could forge it in another's name."""
+        on the word of a vehicle that wrote one of the two lines: its own holder or the cut-off holder
+        (its granter), when this vehicle knows the chain's fork point (a take-over line of that epoch
+        replaced the lost holder's record here), or the holder of the open line, giving its own line up
+        (it relays the done as it accepted it). A record relayed by anyone else, or for a chain with
+        no take-over, is not: a member could forge it in another's name."""
         if not (rec.status == "done" and cur.status == "open" and rec.epoch == cur.epoch >= 1
                 and rec.holder is not None and rec.holder not in (cur.holder, self.self_id)
                 and sender is not None):
@@ -653,7 +653,10 @@ class Auction:
         if sender == cur.holder and sender != self.self_id:
             return True  # the open line's own holder accepted the done: its line is given up
         fork = self._forks.get((rec.task_id, rec.origin))
-        return sender == rec.holder and fork is not None and fork.epoch == rec.epoch - 1
+        # the done's own holder, or the cut-off holder the take-over replaced (the epoch's other writer:
+        # it granted the epoch and relays its grantee's done)
+        return (fork is not None and fork.epoch == rec.epoch - 1
+                and sender in (rec.holder, fork.holder))
 
     def _expired(self, claim: ClaimRecord, now: float) -> bool:
         return now - claim.t_s > self.params.claim_ttl_s

@@ -204,3 +204,24 @@ def test_a_same_epoch_done_relayed_in_the_grantees_name_does_not_settle_the_fork
     assert done is not None and done.status == "done" and done.holder == "U2"
     auctions["U1"].on_message(MarketState("U4", 999, t, (done,), (), ()), t)
     assert _holders(auctions) == ["U1"] and auctions["U1"].stats.refused["not_the_writer"] >= 1
+
+
+def test_a_same_epoch_done_relayed_by_the_granter_settles_the_fork() -> None:
+    # the same fork; U2's done reaches U1 inside the gossip of U3, the holder U1 took the chain over
+    # from: the epoch's other writer (it granted the epoch to U2), so its word settles the fork
+    bids = {"U1": 200.0, "U2": 250.0, "U3": 100.0, "U4": 300.0}
+    auctions = _market(bids)
+    auctions["U4"].on_discover(replace(TASK, discovered_by="U4"), 0.0)
+    t = 0.0
+    for _ in range(6):
+        _round(auctions, t)
+        t += 1.0
+    bids["U3"] = 400.0
+    auctions["U1"].set_lost({"U3"})
+    t = _split(auctions, [{"U2", "U3", "U4"}, {"U1"}], t, 4, lose=False)
+    assert auctions["U2"].lock("K1", t) and auctions["U2"].complete("K1", t + 1.0)
+    t = _split(auctions, [{"U2", "U3", "U4"}, {"U1"}], t + 2.0, 3, lose=False)
+    done = auctions["U3"].record("K1")
+    assert done is not None and done.status == "done" and done.holder == "U2"
+    auctions["U1"].on_message(MarketState("U3", 999, t, (done,), (), ()), t)
+    assert _holders(auctions) == [] and auctions["U1"].status("K1") == "done"
