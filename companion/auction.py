@@ -15,7 +15,8 @@ What the paper leaves out and this module adds (full story in ``docs/auction.md`
 - **Claim / grant handshake.** A challenger whose ``(bid, id)`` beats the holder's ``(price, id)`` sends a
   :class:`~common.messages.Claim` for the current epoch; only the holder may give the task away: it
   writes epoch + 1 with the claimant as holder (a :class:`~common.messages.Grant`) and stops holding at
-  once; the claimant holds only when it learns that record (by the Grant or by gossip) and acks.
+  once; the claimant holds only when it learns that record (by the Grant or by gossip) and acks. A
+  holder grants one task a tick (the largest gain): its other prices change with it.
 - **Gossip.** Every vehicle broadcasts its whole market belief (records, best live claims, task
   descriptions) on change and every ``gossip_period_s``; receivers merge, so beliefs, claims and
   grants travel multi-hop and store-and-forward through a fleet that is never fully connected.
@@ -191,7 +192,9 @@ class Auction:
         # derived from _chains, dropped by _write (the only place that changes it)
         self._record_cache: dict[str, TaskRecord | None] = {}
         self._held_list: list[str] | None = None
-        self._claims: dict[tuple[str, str], ClaimRecord] = {}  # best live claim per (task, origin)
+        # the newest claim of each claimant per (task, origin, claimant): the holder grants the best live
+        # one, and a claimant's withdrawal leaves the others standing
+        self._claims: dict[tuple[str, str, str], ClaimRecord] = {}
         self._claim_seen: dict[tuple[str, str, str], float] = {}  # newest t_s per (task, origin, claimant)
         self._my_claims: dict[str, ClaimRecord] = {}  # my outstanding claim per task
         self._to_answer: set[tuple[str, str, int, str]] = set()  # direct claims to reject if they lose
@@ -353,7 +356,7 @@ class Auction:
                     continue
                 self._learn(info)
             for rec in msg.records:
-                self._merge_record(rec)
+                self._merge_record(rec, msg.sender)
                 self._confirm(rec, msg.sender)
             for claim in msg.claims:
                 if self._outsider(claim.claimant):
@@ -374,15 +377,15 @@ class Auction:
             if msg.to == self.self_id:
                 self._to_answer.add((c.task_id, c.origin, c.epoch, c.claimant))
         elif isinstance(msg, Grant):
-            self._merge_record(msg.record)
+            self._merge_record(msg.record, msg.sender)
             rec = msg.record
             if rec.holder == self.self_id and msg.to == self.self_id:
                 self._send(Ack(self.self_id, self._next_seq(), now, msg.sender, rec.task_id, rec.origin,
                                rec.epoch))
         elif isinstance(msg, Release):
-            self._merge_record(msg.record)
+            self._merge_record(msg.record, msg.sender)
         elif isinstance(msg, Reject):
-            self._merge_record(msg.record)
+            self._merge_record(msg.record, msg.sender)
             mine = self._my_claims.get(msg.record.task_id)
             if msg.to == self.self_id and mine is not None and mine.origin == msg.record.origin:
                 del self._my_claims[msg.record.task_id]  # re-evaluated against the fresh record next tick
@@ -398,9 +401,16 @@ class Auction:
         gossip. Returns the messages to send (addressed ones carry ``to``)."""
         self._bid_cache = {}
         self._purge_claims(now)
+        grants: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         for tid in sorted(self._chains):
-            self._holder_duties(tid, now)
+            grants.extend(self._holder_duties(tid, now))
             self._challenger_duties(tid, now)
+        if grants:
+            # one grant a tick, the largest gain: the holder's other prices were computed on a plan
+            # that still had this task (a global valuation counts every task held), so the claims on
+            # them are judged again next tick, against the prices of the plan without it
+            _, _, rec, claim = min(grants, key=lambda g: (-g[0], g[1]))
+            self._grant(rec, claim, now)
         self._answer_claims(now)
         self._resend_grants(now)
         self._revoke_unconfirmed(now)
@@ -534,7 +544,7 @@ class Auction:
         self._held_list = None
         self._dirty = True
 
-    def _merge_record(self, rec: TaskRecord) -> None:
+    def _merge_record(self, rec: TaskRecord, sender: str | None = None) -> None:
         """Merge a record heard from another vehicle. Dropped (``stats.refused``): one naming a vehicle
         outside the fleet; one that would advance a chain this vehicle holds, a ``done`` in this vehicle's
         name, or a chain it never started in its name (the holder is the only writer of its chain's next
@@ -551,6 +561,10 @@ class Auction:
                 self._write(rec)
             return
         me = self.self_id
+        if cur is not None and self._same_epoch_done(rec, cur, sender):
+            self._write(rec)
+            self.stats.forks_settled += 1
+            return
         if (cur is not None and rec.status == "done" and cur.status != "done" and rec.stamp < cur.stamp
                 and rec.holder is not None and rec.holder != me):
             # a fork settled: the holder of an older epoch measured the task while the others, who had
@@ -623,6 +637,27 @@ class Auction:
                 # accepted: a record only I can write, so any relay tells my granter I learnt the grant
                 self._write(replace(rec, rev=1))
 
+    def _same_epoch_done(self, rec: TaskRecord, cur: TaskRecord, sender: str | None) -> bool:
+        """Does ``rec``, a ``done`` of the epoch of open record ``cur`` naming another holder, settle a
+        fork of that epoch? Two vehicles hold one epoch only when a take-over of a lost holder's chain
+        and that holder's own grant (it was cut off, not lost) both wrote it. The done is believed only
+        on the word of a vehicle that wrote one of the two lines: its own holder or the cut-off holder
+        (its granter), when this vehicle knows the chain's fork point (a take-over line of that epoch
+        replaced the lost holder's record here), or the holder of the open line, giving its own line up
+        (it relays the done as it accepted it). A record relayed by anyone else, or for a chain with
+        no take-over, is not: a member could forge it in another's name."""
+        if not (rec.status == "done" and cur.status == "open" and rec.epoch == cur.epoch >= 1
+                and rec.holder is not None and rec.holder not in (cur.holder, self.self_id)
+                and sender is not None):
+            return False
+        if sender == cur.holder and sender != self.self_id:
+            return True  # the open line's own holder accepted the done: its line is given up
+        fork = self._forks.get((rec.task_id, rec.origin))
+        # the done's own holder, or the cut-off holder the take-over replaced (the epoch's other writer:
+        # it granted the epoch and relays its grantee's done)
+        return (fork is not None and fork.epoch == rec.epoch - 1
+                and sender in (rec.holder, fork.holder))
+
     def _expired(self, claim: ClaimRecord, now: float) -> bool:
         return now - claim.t_s > self.params.claim_ttl_s
 
@@ -637,21 +672,20 @@ class Auction:
         if c.t_s < newest:
             return  # the claimant has re-issued or withdrawn this claim since: a stale copy
         self._claim_seen[seen_key] = c.t_s
-        key = (c.task_id, c.origin)
-        cur = self._claims.get(key)
-        if cur is None or self._expired(cur, now) or c.epoch > cur.epoch:
-            take = True
-        elif c.epoch < cur.epoch:
-            take = False
-        elif c.claimant == cur.claimant:
-            take = c.t_s > cur.t_s
-        else:
-            take = (c.bid_s, c.claimant) < (cur.bid_s, cur.claimant)
+        cur = self._claims.get(seen_key)
+        take = (cur is None or self._expired(cur, now) or c.epoch > cur.epoch
+                or (c.epoch == cur.epoch and c.t_s > cur.t_s))
         if math.isfinite(c.bid_s):
             self._unable.get(c.task_id, set()).discard(c.claimant)
         if take:
-            self._claims[key] = c
+            self._claims[seen_key] = c
             self._dirty = True
+
+    def _best_claim(self, tid: str, origin: str, epoch: int, now: float) -> ClaimRecord | None:
+        """The best live claim (lowest ``(bid, claimant)``) on epoch ``epoch`` of chain ``(tid, origin)``."""
+        live = [c for (t, o, _), c in self._claims.items()
+                if t == tid and o == origin and c.epoch == epoch and not self._expired(c, now)]
+        return min(live, key=lambda c: (c.bid_s, c.claimant)) if live else None
 
     def _purge_claims(self, now: float) -> None:
         for key, c in list(self._claims.items()):
@@ -659,7 +693,10 @@ class Auction:
             if self._expired(c, now) or (rec is not None and (c.epoch < rec.epoch or rec.status != "open")):
                 del self._claims[key]
 
-    def _holder_duties(self, tid: str, now: float) -> None:
+    def _holder_duties(self, tid: str, now: float) -> list[tuple[float, str, TaskRecord, ClaimRecord]]:
+        """Re-price what this vehicle holds of ``tid``, release a chain outranked by another; the
+        grants due (a claim beating the fresh price): ``(gain, task, record, claim)``."""
+        due: list[tuple[float, str, TaskRecord, ClaimRecord]] = []
         info = self._info.get(tid)
         for rec in sorted(self._mine(tid), key=chain_rank):
             if rec.status != "open":
@@ -679,11 +716,11 @@ class Auction:
                 if mine_too or not can_win:
                     self._abandon(rec, eff.origin, now)
                 continue
-            claim = self._claims.get((tid, rec.origin))
+            claim = self._best_claim(tid, rec.origin, rec.epoch, now)
             gain = self.params.min_gain_s
-            if (claim is not None and claim.epoch == rec.epoch and not self._expired(claim, now)
-                    and beats(claim.bid_s, claim.claimant, rec.price_s, self.self_id, gain)):
-                self._grant(rec, claim, now)
+            if (claim is not None and beats(claim.bid_s, claim.claimant, rec.price_s, self.self_id, gain)):
+                due.append((rec.price_s - claim.bid_s, tid, rec, claim))
+        return due
 
     def _challenger_duties(self, tid: str, now: float) -> None:
         info = self._info.get(tid)
@@ -751,7 +788,9 @@ class Auction:
     def _grant(self, rec: TaskRecord, claim: ClaimRecord, now: float) -> None:
         new = TaskRecord(rec.task_id, rec.origin, rec.epoch + 1, 0, claim.claimant, claim.bid_s, "open")
         self._write(new)
-        self._claims.pop((rec.task_id, rec.origin), None)
+        for ckey in [k for k, c in self._claims.items() if k[:2] == (rec.task_id, rec.origin)
+                     and c.epoch <= rec.epoch]:
+            del self._claims[ckey]
         grant = Grant(self.self_id, self._next_seq(), now, claim.claimant, new)
         self._send(grant)
         key = (new.task_id, new.origin, new.epoch)
@@ -804,6 +843,12 @@ class Auction:
             if rec is None or rec.holder == claimant:
                 continue  # granted (or unknown to me): nothing to refuse
             i_hold = rec.holder == self.self_id and rec.epoch == epoch
+            claim = self._claims.get((tid, origin, claimant))
+            if (i_hold and rec.status == "open" and claim is not None and claim.epoch == epoch
+                    and not self._expired(claim, now)
+                    and beats(claim.bid_s, claimant, rec.price_s, self.self_id, self.params.min_gain_s)):
+                self._to_answer.add((tid, origin, epoch, claimant))  # due, waiting behind another grant
+                continue
             if i_hold or rec.epoch > epoch:
                 state = "outbid" if rec.status == "open" else rec.status
                 reason = "stale" if rec.epoch > epoch else state
