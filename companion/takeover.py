@@ -59,17 +59,24 @@ def give_areas_back(agent: Agent, pid: str, lost_since: float | None = None) -> 
     vehicle holds and has flown no line of (a take-over is locked at its first mapping line) go back
     to it (their chains abandoned, their lines out of the plan, the way in left where the vehicle is)
     if its plan, heard within ``lost_after_s``, still has them ahead: it flies them. Its plan is the
-    newer word: the take-over was laid from an older copy of it. Otherwise each waits for ``pid``'s
-    first plan since it was found lost (``lost_since``): back if that plan has it ahead, done if it
-    lists it mapped (``PlanSummary.mapped``), else this vehicle flies it. One locked (a line flown) is
-    trimmed to what that plan leaves (``_trim_area``)."""
+    newer word: the take-over was laid from an older copy of it. One whose way in this vehicle has not
+    entered goes back as well when that older copy has it ahead: ``pid``, seeing no lock, has kept
+    it (it flies it or has mapped it), and held meanwhile it would price this vehicle's bids. Otherwise
+    each waits for ``pid``'s first plan since it was found lost (``lost_since``): back if that plan has
+    it ahead, done if it lists it mapped (``PlanSummary.mapped``), else this vehicle flies it. One
+    locked (a line flown) is trimmed to what that plan leaves (``_trim_area``)."""
     after = agent.params.lost_after_s or math.inf
     ps = agent.neighbour_plans.get(pid)
     ahead = set(ps.tasks) if ps is not None and agent._now - ps.sent_s < after else set()
+    copy_ahead = set(ps.tasks) if ps is not None else set()
+    k = agent.plan.normalise(agent._progress).line_index
     for aid in sorted(set(agent._area_held) - agent._completed):
         if agent._taken_from(aid) != pid or aid in agent.preplan.tasks:
             continue
-        if aid not in agent._area_locked and aid not in agent.released and aid in ahead:
+        span = agent._area_span(aid)
+        entered = span is not None and k >= span[0]
+        if aid not in agent._area_locked and aid not in agent.released and (
+                aid in ahead or (not entered and aid in copy_ahead)):
             if agent.auction.give_up(aid, agent._now):
                 agent._remove_area(aid)
                 agent._log("given_back", aid, to=pid)

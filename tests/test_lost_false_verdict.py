@@ -223,3 +223,46 @@ def test_a_verdict_on_a_plan_copy_the_market_shows_changed_is_withdrawn_before_a
     assert rep["key_targets"]["D7"]["measured_by_all"] == ["U3"]
     assert not [e for e in rep["events"] if e["kind"] == "area_taken_over" and e.get("origin") == "U3"]
     assert rep["conflicts"] == 0
+
+
+def test_a_survivor_gives_back_a_take_over_it_has_not_entered_once_the_member_is_heard_again() -> None:
+    # U1, mapping A3, took A1 over from U4 (found lost; its last plan had A1 ahead). U4 is heard again
+    # (its state only, no new plan yet) while U1 is still on A3: the take-over goes back in that step,
+    # so it neither prices U1's bids meanwhile nor takes U1 out to A1
+    from companion.agent_params import AgentParams
+
+    u1 = make_vehicle("U1", (0.0, 0.0, 100.0))
+    u4 = make_vehicle("U4", (3000.0, 600.0, 100.0))
+    p1 = build_vehicle_plan(u1, [strip("A3", 200.0, 1800.0, -600.0)])
+    p4 = build_vehicle_plan(u4, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
+    agent = Agent(u1, p1, params=AgentParams(correction=False))
+    agent.know_fleet([Peer(u1, p1), Peer(u4, p4)])
+    agent.know_areas([A1])
+    fly = Follower(u1)
+    u4_at = (3000.0, 600.0, 100.0)
+    copy = PlanSummary("U4", 1, 0.0, 1, ("A1",), (
+        PlanLeg(u4_at, 0.0, "navigation", "A1"), PlanLeg((1000.0, -110.0, 100.0), 150.0, "mapping", "A1"),
+        PlanLeg((1000.0, 70.0, 100.0), 200.0, "mapping", "A1"), PlanLeg(u4_at, 400.0, "navigation", None)),
+        400.0, 0.0)
+    kinds: list[str] = []
+    t, back_s = 0.0, None
+    while t < 600.0 and "given_back:A1" not in kinds:
+        inbox: list[Msg] = []
+        if t == 0.0:
+            inbox += [VehicleState("U4", 1, t, t, u4_at, (0.0, 0.0, 0.0), 0.0, 0.0), copy]
+            agent.peer_gone("U4")  # its companion gone: lost once silent for lost_after_s
+        span = agent._area_span("A1")
+        if back_s is None and "inserted:A1" in kinds:
+            assert span is not None and agent.progress.line_index < span[0]  # still on A3
+            back_s = t
+            agent.peer_gone("U4", False)
+        if back_s is not None:
+            inbox.append(VehicleState("U4", int(t) + 2, t, t, u4_at, (SPEED, 0.0, 0.0), 0.0, 0.0))
+        cmds, _ = agent.step(t, Observations(fly.own(t)), inbox)
+        kinds += [f"{e.kind}:{e.id}" for e in agent.pop_events() if e.id in ("A1", "U4")]
+        fly.command(cmds)
+        fly.advance(1.0)
+        t += 1.0
+    assert "member_lost:U4" in kinds and back_s is not None
+    assert "given_back:A1" in kinds and t - 1.0 == back_s  # in the step U4 is heard again
+    assert "A1" not in agent.plan.tasks and agent.auction.holder("A1") != "U1"
