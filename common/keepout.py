@@ -106,6 +106,34 @@ class KeepOut:
         return sorted(out)
 
 
+@dataclass(frozen=True, eq=False)
+class ZoneSet:
+    """No-fly zones as prepared polygons, for the in-flight checks (``companion.correction``): the
+    horizontal distance from points to each zone's polygon, 0 inside it (a zone spans every
+    altitude), as :meth:`common.safety.ObstacleSet.clearance` gives it to an obstacle's surface."""
+
+    ids: tuple[str, ...]
+    polygons: tuple[shapely.Geometry, ...]
+
+    @classmethod
+    def of(cls, zones: Sequence[NoFlyZone]) -> ZoneSet:
+        polys = tuple(shapely.Polygon(z.polygon_m, z.holes_m or None) for z in zones)
+        for g in polys:
+            shapely.prepare(g)
+        return cls(tuple(z.id for z in zones), polys)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def distance(self, points_m: FloatArray) -> FloatArray:
+        """``(n, len(self))``: the distance from each of the points ``(n, 2|3)`` to each zone."""
+        p = np.asarray(points_m, dtype=float).reshape(-1, np.shape(points_m)[-1])
+        if not len(self.ids) or not len(p):
+            return np.zeros((len(p), len(self.ids)))
+        pts = shapely.points(p[:, 0], p[:, 1])
+        return np.stack([shapely.distance(g, pts) for g in self.polygons], axis=1).astype(float)
+
+
 def keep_out_geometry(no_fly: Sequence[NoFlyZone], obstacles: Sequence[Obstacle], safety_radius_m: float,
                       margin_m: float = KEEP_OUT_MARGIN_M) -> shapely.Geometry | None:
     """The union of the hazards grown by ``R^s + margin_m`` (None without hazards)."""

@@ -56,7 +56,7 @@ import numpy as np
 from common import keys
 from common.agent_io import Command, Event, FollowPath, Observations, OwnState, ReturnHome, SeenObstacle
 from common.errors import PlanError
-from common.keepout import KeepOut, keep_out_geometry
+from common.keepout import KEEP_OUT_MARGIN_M, KeepOut, ZoneSet, keep_out_geometry
 from common.lines import Line
 from common.messages import Decoder, Msg, ObstacleReport, PlanSummary, TaskInfo, VehicleState
 from common.orbits import SafeOrbit
@@ -70,7 +70,7 @@ from common.plan import (
     route_round,
 )
 from common.safety import ObstacleSet
-from common.types import Area, NoFlyZone, Vec3, Vehicle
+from common.types import Area, NoFlyZone, Obstacle, Vec3, Vehicle
 from common.valuation import Remaining, remaining_plan
 from companion import (
     bids,
@@ -152,6 +152,8 @@ class Agent:
         self.no_fly_zones: tuple[NoFlyZone, ...] = ()  # the scenario's (know_no_fly)
         self.no_fly_keep_out: KeepOut | None = None  # ... grown by this vehicle's R^s + the margin
         self._no_fly_by_rs: dict[float, KeepOut | None] = {}
+        self.known_hazards: tuple[Obstacle, ...] = ()  # the scenario's known obstacles (know_obstacles)
+        self._home_keep_out: tuple[tuple[str, ...], KeepOut | None] | None = None  # (found ids, keep-out)
         self.obstacle_sources: dict[str, str] = {}
         self.neighbours: dict[str, VehicleState] = {}
         self.neighbour_plans: dict[str, PlanSummary] = {}
@@ -296,13 +298,43 @@ class Agent:
     def know_no_fly(self, zones: Sequence[NoFlyZone]) -> None:
         """The scenario's no-fly zones: every plan this vehicle adopts in flight has its navigation legs
         ahead laid round them, ``R^s`` + ``KEEP_OUT_MARGIN_M`` clear, as the pre-plan's are
-        (:func:`common.plan.route_round`; docs/safety.md "Joint trajectory correction in the agent")."""
+        (:func:`common.plan.route_round`; docs/safety.md "Joint trajectory correction in the agent"), and
+        every path its correction lays keeps out of them too (``Corrector.zones``)."""
         self.no_fly_zones = tuple(zones)
         self._no_fly_by_rs.clear()
+        self.corrector.zones = ZoneSet.of(self.no_fly_zones) if self.no_fly_zones else None
         self.no_fly_keep_out = self.no_fly_for(self.vehicle)
         self._orbits.clear()  # safe orbits keep out of the zones too
         if self.no_fly_keep_out is not None:
             self.plan = route_round(self.plan, self.vehicle, self.no_fly_keep_out, self._progress.line_index)
+
+    def know_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """The scenario's known obstacles (the towers the pre-plan routes round): with the no-fly zones
+        and the obstacles found in flight they make the keep-out the flight home is laid round
+        (:meth:`home_keep_out`, ``companion.trajectory.home_path``)."""
+        self.known_hazards = tuple(obstacles)
+        self._home_keep_out = None
+
+    def home_keep_out(self) -> KeepOut | None:
+        """Everything this vehicle knows to keep out of, as the pre-plan does (``common.keepout``): the
+        no-fly zones, the known obstacles and those found in flight (sensed or heard), each grown by
+        its ``R^s`` + ``KEEP_OUT_MARGIN_M``; None when it knows none. Built again when an obstacle is
+        found."""
+        found = tuple(sorted(self.known_obstacles))
+        hit = self._home_keep_out
+        if hit is None or hit[0] != found:
+            known = {o.id for o in self.known_hazards}
+            obstacles = [*self.known_hazards,
+                         *(Obstacle(o.id, o.center_m, o.radius_m, o.height_m)
+                           for k, o in sorted(self.known_obstacles.items()) if k not in known)]
+            rs = float(self.vehicle.safety_radius_m)
+            g = keep_out_geometry(list(self.no_fly_zones), obstacles, rs)
+            grow = rs + KEEP_OUT_MARGIN_M
+            discs = tuple((float(o.center_m[0]), float(o.center_m[1]), float(o.radius_m) + grow)
+                          for o in obstacles)
+            hit = (found, None if g is None else KeepOut(g, discs))
+            self._home_keep_out = hit
+        return hit[1]
 
     # ---------------------------------------------------------------------------- valuation and bids
 

@@ -1,9 +1,9 @@
 """The one agent protocol: what the live service (``companion.service``) and the fleet simulator
 (``sitl_mock.fleetsim``) need of an agent, ``companion.agent.Agent`` being the product's.
 
-Both drive it the same way: tell it the fleet, the areas and the no-fly zones before take-off
-(``know_fleet``, ``know_areas``, ``know_no_fly``); every cycle ``step(now, observations, inbox) ->
-(commands, outbox)``, the commands to the
+Both drive it the same way: tell it the fleet, the areas, the no-fly zones and the known obstacles
+before take-off (``know_fleet``, ``know_areas``, ``know_no_fly``, ``know_obstacles``); every cycle
+``step(now, observations, inbox) -> (commands, outbox)``, the commands to the
 autopilot link (``companion.autopilot_link.AutopilotLink``), the outbox published on the keys of
 ``keyed(outbox)``, the events taken with ``pop_events()``. An operator's mode change is told with
 ``operator_override``; ``paused`` says the operator is in command. The read-only state (``done``,
@@ -22,7 +22,7 @@ from common import keys
 from common.agent_io import Command, Event, Observations
 from common.messages import Msg, VehicleState
 from common.plan import VehiclePlan
-from common.types import Area, NoFlyZone
+from common.types import Area, NoFlyZone, Obstacle
 from companion.fleet import Peer
 
 __all__ = ["AgentBase", "AgentLike"]
@@ -65,6 +65,8 @@ class AgentLike(Protocol):
 
     def know_no_fly(self, zones: Sequence[NoFlyZone]) -> None: ...
 
+    def know_obstacles(self, obstacles: Sequence[Obstacle]) -> None: ...
+
     def step(self, now: float, observations: Observations, inbox: Sequence[Msg]
              ) -> tuple[list[Command], list[Msg]]: ...
 
@@ -98,6 +100,9 @@ class AgentBase:
         return None
 
     def know_no_fly(self, zones: Sequence[NoFlyZone]) -> None:
+        return None
+
+    def know_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         return None
 
     def keyed(self, outbox: Sequence[Msg]) -> list[tuple[str, Msg]]:

@@ -466,6 +466,7 @@ def _run(args: argparse.Namespace, scenario: Any, vehicle: Any, plan: Any, targe
         agent.know_fleet(Peer(v, plan.vehicles.get(v.id)) for v in scenario.vehicles)
         agent.know_areas(scenario.areas)
         agent.know_no_fly(scenario.no_fly)
+        agent.know_obstacles(scenario.known_obstacles)
         if args.events is not None:
             events_file = args.events.open("a")
 

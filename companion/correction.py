@@ -59,6 +59,7 @@ from common.agent_io import OwnState
 from common.arrays import clip
 from common.dubins import dubins2d, dubins2d_sample_batch, dubins3d
 from common.errors import GeometryError
+from common.keepout import ZoneSet
 from common.kinematics import Limits, step
 from common.lines import Line
 from common.messages import PlanSummary, VehicleState
@@ -335,9 +336,12 @@ def _joined(link: FloatArray, t_link: FloatArray, tail: Samples) -> Samples:
 
 def sample_margins(
     samples: Samples, obstacles: ObstacleSet, neighbours: Neighbours, safety_radius_m: float, now_s: float,
-    params: CorrectionParams,
+    params: CorrectionParams, zones: ZoneSet | None = None,
 ) -> tuple[FloatArray, list[str | None]]:
-    """Per sample: the smallest clearance minus what it must keep (``< 0``: unsafe), and who."""
+    """Per sample: the smallest clearance minus what it must keep (``< 0``: unsafe), and who. With
+    ``zones`` (the no-fly zones), the distance to each zone's polygon keeps ``R^s + margin`` (+ the
+    tight-turn extra) as an obstacle's surface does: a path into a zone, or within ``R^s`` of it, is
+    as unsafe as one into an obstacle's keep-out."""
     p, t = samples.points_m, samples.times_s
     margin = np.full(len(p), np.inf)
     who: list[str | None] = [None] * len(p)
@@ -347,6 +351,9 @@ def sample_margins(
     if len(obstacles):
         cols.append(obstacles.clearance(p) - (safety_radius_m + params.margin_m) - extra[:, None])
         names.extend(obstacles.ids)
+    if zones is not None and len(zones):
+        cols.append(zones.distance(p) - (safety_radius_m + params.margin_m) - extra[:, None])
+        names.extend(zones.ids)
     for tracks, window in ((neighbours.give_way, params.neighbour_horizon_s),
                            (neighbours.stand_on, params.stand_on_react_s)):
         for nb in tracks:
@@ -835,6 +842,9 @@ class Corrector:
         # maneuver cuts that failed for obstacles alone: key -> (plan, obstacle set) they failed on
         self._cut_failed: dict[_CutKey, tuple[VehiclePlan, ObstacleSet]] = {}
         self._hold_until_s: float | None = None  # the optimiser's sequence adopted is flown until then
+        # the no-fly zones (Agent.know_no_fly): every path the correction lays keeps R^s + margin from
+        # them (sample_margins); the plan it judges is laid round them at adoption (route_round)
+        self.zones: ZoneSet | None = None
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -1554,11 +1564,11 @@ class Corrector:
                             self._extra_at)
         joined = _joined(link, t_link, tail)
         rs = self.vehicle.safety_radius_m
-        m, _ = sample_margins(joined, obs, nbs, rs, now, p)
+        m, _ = sample_margins(joined, obs, nbs, rs, now, p, self.zones)
         if len(m) and float(np.min(m)) < 0.0:
             nb_only = False
             if neighbour_blame and nbs.all:
-                alone, _ = sample_margins(joined, obs, Neighbours((), ()), rs, now, p)
+                alone, _ = sample_margins(joined, obs, Neighbours((), ()), rs, now, p, self.zones)
                 nb_only = not (len(alone) and float(np.min(alone)) < 0.0)
             return None, nb_only
         head, head_p = _front(plan, s_d)
@@ -1654,7 +1664,8 @@ class Corrector:
         s_link, t_link = _polyline_samples(link, t0, v)
         tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), float(t_link[-1]), p.sample_step_m,
                             self._extra_at)
-        m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m, now, p)
+        m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m, now, p,
+                              self.zones)
         if len(m) and float(np.min(m)) < 0.0:
             return None
         tail_lines, tail_p, _ = _tail(plan, s_r)
@@ -1729,7 +1740,7 @@ class Corrector:
                 tail = plan_samples(plan, s_r, self._tail_end(plan, s_r), t_join, p.sample_step_m,
                                     self._extra_at)
                 m, _ = sample_margins(_joined(link, t_link, tail), obs, nbs, self.vehicle.safety_radius_m,
-                                      now, p)
+                                      now, p, self.zones)
                 worst = float(np.min(m)) if len(m) else math.inf
             if best is None or (worst >= 0.0, worst) > (best[0] >= 0.0, best[0]):
                 best = (worst, heading, link, s_link, t_link)

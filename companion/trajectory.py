@@ -11,9 +11,13 @@ import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from common.agent_io import Command, FollowPath, Observations, ReturnHome
+import numpy as np
+import shapely
+
+from common.agent_io import Command, FollowPath, Observations, OwnState, ReturnHome
 from common.coverage import polygon_distance_m
-from common.errors import PlanError
+from common.errors import GeometryError, PlanError
+from common.keepout import direct_samples, route
 from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, current_pose, locate_offset, replace_area_lines, route_round
 from common.safety import ObstacleSet
@@ -127,6 +131,14 @@ def correct_away(agent: Agent, now: float, observations: Observations) -> list[C
                                                        agent.vehicle.speed_m_s, agent.vehicle.start_m)
         if flight is None:
             return []
+        laid = home_path(agent, own, flight)
+        if laid is not None:  # the autopilot's return would cross the keep-out: fly a path round it
+            agent._log("home_laid", agent.id, length_m=round(laid.length_m, 1),
+                       rtl_length_m=round(flight.length_m, 1))
+            agent._away = Away(laid, Progress(0, 0.0), True)
+            agent.revision += 1
+            agent._last_plan_s = -math.inf  # publish the flight home this step
+            return [FollowPath(laid.lines, agent.revision)]
         plan, progress, home = flight, Progress(0, 0.0), True
     try:
         out = agent.corrector.step(now, own, plan, progress, list(agent.known_obstacles.values()),
@@ -145,6 +157,41 @@ def correct_away(agent: Agent, now: float, observations: Observations) -> list[C
     agent._last_plan_s = -math.inf  # publish the new flight this step
     k = agent._away.progress.line_index
     return [FollowPath(out.plan.lines[k:], agent.revision)]
+
+
+def home_path(agent: Agent, own: OwnState, flight: VehiclePlan) -> VehiclePlan | None:
+    """The flight home as a path round the vehicle's known keep-out (:meth:`Agent.home_keep_out`: the
+    no-fly zones, the known and the found obstacles, ``R^s`` + ``KEEP_OUT_MARGIN_M`` as the pre-plan
+    keeps) when ``flight``, the autopilot's return predicted from ``own``, enters it: the 3D Dubins
+    path from the vehicle's pose to the point above home laid round it (:func:`common.keepout.route`),
+    arriving on the bearing from here to home (it lands whatever its heading). None when the straight
+    return stays clear (the autopilot's RTL is flown), or when the laid path would enter the keep-out
+    no less deep than it."""
+    keep = agent.home_keep_out()
+    if keep is None or not keep.touches_path(flight.lines[0].points()):
+        return None
+    v = agent.vehicle
+    x, y, z = (float(c) for c in own.position_m)
+    hx, hy, hz = (float(c) for c in v.start_m)
+    q0 = (x, y, z, float(own.heading_rad), float(own.pitch_rad))
+    q1 = (hx, hy, hz, math.atan2(hy - y, hx - x), 0.0)
+    try:
+        direct = direct_samples(np.array([q0]), np.array([q1]), v.turn_radius_m, v.pitch_min_rad,
+                                v.pitch_max_rad)[0]
+        routed = route(q0, q1, v.turn_radius_m, v.pitch_min_rad, v.pitch_max_rad, keep, direct=direct)
+    except (GeometryError, ValueError):
+        return None
+    pts = direct if routed is None else routed.points_m
+    laid = flight_plan(agent.id, pts.tolist(), v.speed_m_s, v.start_m)
+    if laid is None:
+        return None
+
+    def depth(p: np.ndarray) -> float:
+        return float(keep.geometry.intersection(shapely.LineString(np.asarray(p)[:, :2])).length)
+
+    if keep.touches_path(pts) and depth(pts) >= depth(flight.lines[0].points()) - 1.0:
+        return None
+    return laid
 
 
 def fly(agent: Agent, plan: VehiclePlan, progress: Progress | None, reason: str = "keep_out",

@@ -234,9 +234,10 @@ def _event_dict(e: Event) -> dict[str, Any]:
 
 # ---- the simulator ---------------------------------------------------------------------------------
 def tell_fleet(agents: Sequence[AgentLike], vehicles: Sequence[Vehicle], plan: Plan,
-               areas: Sequence[Area] = (), no_fly: Sequence[NoFlyZone] = ()) -> None:
-    """Give each agent the fleet's airframes and pre-plan, the scenario's areas and its no-fly zones:
-    what every companion knows before take-off (companion.fleet, companion.rings)."""
+               areas: Sequence[Area] = (), no_fly: Sequence[NoFlyZone] = (),
+               known_obstacles: Sequence[Obstacle] = ()) -> None:
+    """Give each agent the fleet's airframes and pre-plan, the scenario's areas, its no-fly zones and
+    its known obstacles: what every companion knows before take-off (companion.fleet, companion.rings)."""
     peers = [Peer(v, plan.vehicles.get(v.id)) for v in vehicles]
     for agent in agents:
         agent.know_fleet(peers)
@@ -244,6 +245,8 @@ def tell_fleet(agents: Sequence[AgentLike], vehicles: Sequence[Vehicle], plan: P
             agent.know_areas(areas)
         if no_fly:
             agent.know_no_fly(no_fly)
+        if known_obstacles:
+            agent.know_obstacles(known_obstacles)
 
 
 class FleetSim:
@@ -301,7 +304,8 @@ class FleetSim:
         self._started = [False] * n
         self.step_stats: Counter[str] = Counter()  # agent_step's counters (steps, operator overrides)
         self.agents = [agent_factory(v, plan.vehicles[v.id], valuation, p.fleet) for v in self.vehicles]
-        tell_fleet(self.agents, self.vehicles, plan, scenario.areas, scenario.no_fly)
+        tell_fleet(self.agents, self.vehicles, plan, scenario.areas, scenario.no_fly,
+                   scenario.known_obstacles)
         self.bus = MemoryBus(
             loss=p.comm_loss, delay_s=p.comm_delay_s, jitter_s=p.comm_jitter_s, duplicate=p.comm_duplicate,
             rng=np.random.default_rng([self.seed, 0xB05]), wire=p.wire,
@@ -431,7 +435,7 @@ class FleetSim:
                     self.vehicles[i], self.plan.vehicles[self.ids[i]], journal, fleet=self.params.fleet,
                     params=getattr(old, "params", None))
                 tell_fleet([self.agents[i]], self.vehicles, self.plan, self.scenario.areas,
-                           self.scenario.no_fly)
+                           self.scenario.no_fly, self.scenario.known_obstacles)
                 self._sim_event(t, self.ids[i], "companion_restarted", self.ids[i])
         cut = self.faults.cut(t)
         if cut is not self._cut_now:
