@@ -11,17 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 from test_agent import SPEED, Follower, make_vehicle, strip
+from test_lost_evidence import A1
 
 from common.agent_io import Observations
 from common.messages import PlanLeg, PlanSummary, VehicleState
 from common.plan import build_vehicle_plan
-from common.types import Area
 from companion.agent import Agent, AgentParams
 from companion.fleet import Peer
 from companion.ledger import guard_held_areas, held_area_lines
-
-A1 = Area("A1", ((1000.0, -200.0), (1400.0, -200.0), (1400.0, 200.0), (1000.0, 200.0)), 100.0,
-          frozenset({"rgb"}))
 
 
 def _a1_mapped_share(track: list[tuple[float, float]], swath_m: float) -> float:
@@ -33,8 +30,9 @@ def _a1_mapped_share(track: list[tuple[float, float]], swath_m: float) -> float:
     return float(np.mean(d <= 0.5 * swath_m))
 
 
-def _taker() -> tuple[Agent, Follower, list[tuple[str, str]], list[tuple[float, float]]]:
-    """U1, flying A3, finds U4 lost (its liveliness gone, silent) and takes over A1 from U4's pre-plan."""
+def _taker(lost: bool = True) -> tuple[Agent, Follower, list[tuple[str, str]], list[tuple[float, float]]]:
+    """U1, flying A3, finds U4 lost (its liveliness gone, silent) and takes over A1 from U4's pre-plan
+    (``lost`` False: U4's liveliness not yet gone)."""
     u1 = make_vehicle("U1", (0.0, 0.0, 100.0))
     u4 = make_vehicle("U4", (3000.0, 600.0, 100.0))
     p1 = build_vehicle_plan(u1, [strip("A3", 200.0, 1800.0, -600.0)])
@@ -42,7 +40,8 @@ def _taker() -> tuple[Agent, Follower, list[tuple[str, str]], list[tuple[float, 
     agent = Agent(u1, p1, params=AgentParams(correction=False))
     agent.know_fleet([Peer(u1, p1), Peer(u4, p4)])
     agent.know_areas([A1])
-    agent.peer_gone("U4")  # U4 lost to U1 once silent: U1 takes A1 over (U4 never sent a plan)
+    if lost:
+        agent.peer_gone("U4")  # U4 lost to U1 once silent: U1 takes A1 over (U4 never sent a plan)
     return agent, Follower(u1), [], []
 
 

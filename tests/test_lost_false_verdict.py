@@ -229,16 +229,7 @@ def test_a_survivor_gives_back_a_take_over_it_has_not_entered_once_the_member_is
     # U1, mapping A3, took A1 over from U4 (found lost; its last plan had A1 ahead). U4 is heard again
     # (its state only, no new plan yet) while U1 is still on A3: the take-over goes back in that step,
     # so it neither prices U1's bids meanwhile nor takes U1 out to A1
-    from companion.agent_params import AgentParams
-
-    u1 = make_vehicle("U1", (0.0, 0.0, 100.0))
-    u4 = make_vehicle("U4", (3000.0, 600.0, 100.0))
-    p1 = build_vehicle_plan(u1, [strip("A3", 200.0, 1800.0, -600.0)])
-    p4 = build_vehicle_plan(u4, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
-    agent = Agent(u1, p1, params=AgentParams(correction=False))
-    agent.know_fleet([Peer(u1, p1), Peer(u4, p4)])
-    agent.know_areas([A1])
-    fly = Follower(u1)
+    agent, fly, _, _ = _taker(lost=False)
     u4_at = (3000.0, 600.0, 100.0)
     copy = PlanSummary("U4", 1, 0.0, 1, ("A1",), (
         PlanLeg(u4_at, 0.0, "navigation", "A1"), PlanLeg((1000.0, -110.0, 100.0), 150.0, "mapping", "A1"),

@@ -158,11 +158,9 @@ def test_a_lost_holders_target_is_taken_over_only_once_its_own_plan_had_it_done(
     assert set(_holders(auctions)) == {"U3", "U4"}  # taken over by the best survivor once due
 
 
-def test_a_done_by_the_grantee_outranks_a_take_over_of_the_same_epoch() -> None:
-    # U3 holds K1 (epoch 1). Cut off, U1 finds U3 lost and writes epoch 2 naming itself; meanwhile U3,
-    # its plan worse, grants K1 to U2: epoch 2 as well, naming U2, who measures it. Healed, U2's done
-    # (heard from U2 itself) settles the fork for U1, whose lower id would win a tie of two open
-    # records: K1 is measured once, nobody flies it again
+def _fork() -> tuple[dict[str, Auction], float]:
+    """U3 holds K1 (epoch 1). Cut off, U1 finds U3 lost and writes epoch 2 naming itself; meanwhile U3,
+    its plan worse, grants K1 to U2: epoch 2 as well, naming U2, who measures it. Still split."""
     bids = {"U1": 200.0, "U2": 250.0, "U3": 100.0, "U4": 300.0}
     auctions = _market(bids)
     auctions["U4"].on_discover(replace(TASK, discovered_by="U4"), 0.0)
@@ -177,6 +175,13 @@ def test_a_done_by_the_grantee_outranks_a_take_over_of_the_same_epoch() -> None:
     assert set(_holders(auctions)) == {"U1", "U2"}
     assert auctions["U2"].record("K1").epoch == auctions["U1"].record("K1").epoch  # type: ignore[union-attr]
     assert auctions["U2"].lock("K1", t) and auctions["U2"].complete("K1", t + 1.0)
+    return auctions, t
+
+
+def test_a_done_by_the_grantee_outranks_a_take_over_of_the_same_epoch() -> None:
+    # healed, U2's done (heard from U2 itself) settles the fork for U1, whose lower id would win a tie
+    # of two open records: K1 is measured once, nobody flies it again
+    auctions, t = _fork()
     auctions["U1"].set_lost(())
     t = _heal(auctions, t + 2.0)
     assert _holders(auctions) == []
@@ -185,43 +190,25 @@ def test_a_done_by_the_grantee_outranks_a_take_over_of_the_same_epoch() -> None:
     assert not auctions["U1"].lock("K1", t)  # U1 does not start it again
 
 
-def test_a_same_epoch_done_relayed_in_the_grantees_name_does_not_settle_the_fork() -> None:
-    # the fork of the test above, but U2's done reaches U1 only inside U4's gossip: a relayer could
-    # have forged it (records carry the relayer's signature, not their writer's), so U1 keeps K1
-    bids = {"U1": 200.0, "U2": 250.0, "U3": 100.0, "U4": 300.0}
-    auctions = _market(bids)
-    auctions["U4"].on_discover(replace(TASK, discovered_by="U4"), 0.0)
-    t = 0.0
-    for _ in range(6):
-        _round(auctions, t)
-        t += 1.0
-    bids["U3"] = 400.0
-    auctions["U1"].set_lost({"U3"})
-    t = _split(auctions, [{"U2", "U3", "U4"}, {"U1"}], t, 4, lose=False)
-    assert auctions["U2"].lock("K1", t) and auctions["U2"].complete("K1", t + 1.0)
+def _done_relayed_by(relayer: str) -> tuple[dict[str, Auction], float]:
+    """The fork, with U2's done reaching U1 only inside ``relayer``'s gossip."""
+    auctions, t = _fork()
     t = _split(auctions, [{"U2", "U3", "U4"}, {"U1"}], t + 2.0, 3, lose=False)
-    done = auctions["U4"].record("K1")
+    done = auctions[relayer].record("K1")
     assert done is not None and done.status == "done" and done.holder == "U2"
-    auctions["U1"].on_message(MarketState("U4", 999, t, (done,), (), ()), t)
+    auctions["U1"].on_message(MarketState(relayer, 999, t, (done,), (), ()), t)
+    return auctions, t
+
+
+def test_a_same_epoch_done_relayed_in_the_grantees_name_does_not_settle_the_fork() -> None:
+    # a relayer could have forged it (records carry the relayer's signature, not their writer's),
+    # so U1 keeps K1
+    auctions, _ = _done_relayed_by("U4")
     assert _holders(auctions) == ["U1"] and auctions["U1"].stats.refused["not_the_writer"] >= 1
 
 
 def test_a_same_epoch_done_relayed_by_the_granter_settles_the_fork() -> None:
-    # the same fork; U2's done reaches U1 inside the gossip of U3, the holder U1 took the chain over
-    # from: the epoch's other writer (it granted the epoch to U2), so its word settles the fork
-    bids = {"U1": 200.0, "U2": 250.0, "U3": 100.0, "U4": 300.0}
-    auctions = _market(bids)
-    auctions["U4"].on_discover(replace(TASK, discovered_by="U4"), 0.0)
-    t = 0.0
-    for _ in range(6):
-        _round(auctions, t)
-        t += 1.0
-    bids["U3"] = 400.0
-    auctions["U1"].set_lost({"U3"})
-    t = _split(auctions, [{"U2", "U3", "U4"}, {"U1"}], t, 4, lose=False)
-    assert auctions["U2"].lock("K1", t) and auctions["U2"].complete("K1", t + 1.0)
-    t = _split(auctions, [{"U2", "U3", "U4"}, {"U1"}], t + 2.0, 3, lose=False)
-    done = auctions["U3"].record("K1")
-    assert done is not None and done.status == "done" and done.holder == "U2"
-    auctions["U1"].on_message(MarketState("U3", 999, t, (done,), (), ()), t)
+    # U3, the holder U1 took the chain over from, is the epoch's other writer (it granted the epoch
+    # to U2), so its word settles the fork
+    auctions, _ = _done_relayed_by("U3")
     assert _holders(auctions) == [] and auctions["U1"].status("K1") == "done"
