@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+from test_correction import fixed_wing, kinds, strip
 
 from common.keepout import keep_out_for
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.types import Area, NoFlyZone, Obstacle, Region, Scenario, Vehicle
 from sitl_mock.fleetsim import FleetSim
 from sitl_mock.report import build_report
-from tests.test_correction import fixed_wing, kinds, strip
 
 
 def _world(vehicles: list[Vehicle], layouts: dict[str, list[object]], areas: list[Area],
