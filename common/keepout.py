@@ -146,13 +146,19 @@ def keep_out_geometry(no_fly: Sequence[NoFlyZone], obstacles: Sequence[Obstacle]
     return shapely.union_all(parts)
 
 
+def keep_out_of(no_fly: Sequence[NoFlyZone], obstacles: Sequence[Obstacle], safety_radius_m: float,
+                margin_m: float = KEEP_OUT_MARGIN_M) -> KeepOut | None:
+    """The keep-out of these hazards grown by ``R^s + margin_m``, with the obstacles' grown discs
+    (None without hazards)."""
+    g = keep_out_geometry(no_fly, obstacles, safety_radius_m, margin_m)
+    grow = float(safety_radius_m) + float(margin_m)
+    discs = tuple((float(o.center_m[0]), float(o.center_m[1]), float(o.radius_m) + grow) for o in obstacles)
+    return None if g is None else KeepOut(g, discs)
+
+
 def keep_out_for(scenario: Scenario, vehicle: Vehicle, margin_m: float = KEEP_OUT_MARGIN_M) -> KeepOut | None:
     """``vehicle``'s keep-out from the scenario's known hazards (None if it knows none)."""
-    g = keep_out_geometry(scenario.no_fly, scenario.known_obstacles, vehicle.safety_radius_m, margin_m)
-    grow = float(vehicle.safety_radius_m) + float(margin_m)
-    discs = tuple((float(o.center_m[0]), float(o.center_m[1]), float(o.radius_m) + grow)
-                  for o in scenario.known_obstacles)
-    return None if g is None else KeepOut(g, discs)
+    return keep_out_of(scenario.no_fly, scenario.known_obstacles, vehicle.safety_radius_m, margin_m)
 
 
 # ---- routing -------------------------------------------------------------------------------------

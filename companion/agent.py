@@ -56,7 +56,7 @@ import numpy as np
 from common import keys
 from common.agent_io import Command, Event, FollowPath, Observations, OwnState, ReturnHome, SeenObstacle
 from common.errors import PlanError
-from common.keepout import KEEP_OUT_MARGIN_M, KeepOut, ZoneSet, keep_out_geometry
+from common.keepout import KeepOut, ZoneSet, keep_out_of
 from common.lines import Line
 from common.messages import Decoder, Msg, ObstacleReport, PlanSummary, TaskInfo, VehicleState
 from common.orbits import SafeOrbit
@@ -291,8 +291,7 @@ class Agent:
             return None
         rs = float(vehicle.safety_radius_m)
         if rs not in self._no_fly_by_rs:
-            g = keep_out_geometry(list(self.no_fly_zones), [], rs)
-            self._no_fly_by_rs[rs] = None if g is None else KeepOut(g)
+            self._no_fly_by_rs[rs] = keep_out_of(self.no_fly_zones, (), rs)
         return self._no_fly_by_rs[rs]
 
     def know_no_fly(self, zones: Sequence[NoFlyZone]) -> None:
@@ -327,12 +326,7 @@ class Agent:
             obstacles = [*self.known_hazards,
                          *(Obstacle(o.id, o.center_m, o.radius_m, o.height_m)
                            for k, o in sorted(self.known_obstacles.items()) if k not in known)]
-            rs = float(self.vehicle.safety_radius_m)
-            g = keep_out_geometry(list(self.no_fly_zones), obstacles, rs)
-            grow = rs + KEEP_OUT_MARGIN_M
-            discs = tuple((float(o.center_m[0]), float(o.center_m[1]), float(o.radius_m) + grow)
-                          for o in obstacles)
-            hit = (found, None if g is None else KeepOut(g, discs))
+            hit = (found, keep_out_of(self.no_fly_zones, obstacles, self.vehicle.safety_radius_m))
             self._home_keep_out = hit
         return hit[1]
 

@@ -17,7 +17,7 @@ What the paper leaves out and this module adds (full story in ``docs/auction.md`
   writes epoch + 1 with the claimant as holder (a :class:`~common.messages.Grant`) and stops holding at
   once; the claimant holds only when it learns that record (by the Grant or by gossip) and acks. A
   holder grants one task a tick (the largest gain): its other prices change with it.
-- **Gossip.** Every vehicle broadcasts its whole market belief (records, best live claims, task
+- **Gossip.** Every vehicle broadcasts its whole market belief (records, every live claim, task
   descriptions) on change and every ``gossip_period_s``; receivers merge, so beliefs, claims and
   grants travel multi-hop and store-and-forward through a fleet that is never fully connected.
 - **Double discovery.** Chains of one task are ranked ``(done < locked < open, then origin id)``; the
