@@ -171,7 +171,12 @@ def check_lost(agent: Agent) -> None:
     if after is None or agent._own is None:
         return
     reporters = agent._reporters()
-    last: dict[str, float] = dict(agent._last_heard)
+    # what a neighbour's heard table said stays true once that neighbour is no longer fresh: the
+    # latest anyone heard a peer never goes back (else a silence already judged would count again
+    # as evidence from an older hearing, and an old plan copy would pass for its newest plan)
+    last: dict[str, float] = dict(agent._heard_any)
+    for pid, t in agent._last_heard.items():
+        last[pid] = max(last.get(pid, -math.inf), t)
     # peer -> the latest a neighbour that holds it lost had heard it: its verdict stands on silence
     # from then on, so it is void once this vehicle knows the peer was heard later
     said_lost: dict[str, float] = {}

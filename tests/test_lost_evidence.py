@@ -6,6 +6,7 @@ goes back to it whenever its fresh plan still has the area ahead, whoever holds 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from test_agent import SPEED, make_vehicle, strip
@@ -177,11 +178,11 @@ def test_a_relaunch_for_a_lost_members_area_waits_on_the_ground_while_a_neighbou
 # ---- a member whose every plan copy here is superseded ------------------------------------------------
 
 
-def _due_home(home_x_m: float) -> list[tuple[float, str]]:
+def _due_home(home_x_m: float, u3_until_s: float = math.inf) -> list[tuple[float, str]]:
     """U2 waits at (0, 0); U1, home at ``home_x_m``, sent its plan at 100 s (out to x = 3000 m and home
-    by 400 s), heard by U2 then; U3 says every second that it heard U1 at 150 s (so U1 has sent a newer
-    plan U2 lacks: U2's copy says nothing of where U1 flies); then nobody hears U1. The (time, peer) of
-    each ``member_lost`` until 700 s."""
+    by 400 s), heard by U2 then; U3 says every second until ``u3_until_s`` that it heard U1 at 150 s (so
+    U1 has sent a newer plan U2 lacks: U2's copy says nothing of where U1 flies); then nobody hears U1.
+    The (time, peer) of each ``member_lost`` until 700 s."""
     u1 = make_vehicle("U1", (home_x_m, 0.0, 100.0), comm_range_m=REACH_M)
     u2 = make_vehicle("U2", (0.0, 0.0, 100.0), comm_range_m=REACH_M)
     u3 = make_vehicle("U3", (5000.0, 0.0, 100.0), comm_range_m=REACH_M)
@@ -200,7 +201,7 @@ def _due_home(home_x_m: float) -> list[tuple[float, str]]:
         t = float(k)
         u3_plan = PlanSummary("U3", k, t, 0, ("A3",), u3_legs, 800.0, t - 100.0,
                               heard=("U1",), heard_s=(150.0,))
-        inbox: list[Msg] = [u3_plan, u1_plan] if k == 100 else [u3_plan]
+        inbox: list[Msg] = [u3_plan, u1_plan] if k == 100 else [u3_plan] if t <= u3_until_s else []
         agent.step(t, Observations(OwnState(t, (0.0, 0.0, 100.0), 0.0, 0.0, SPEED)), inbox)
         lost += [(t, e.id) for e in agent.pop_events() if e.kind == "member_lost"]
     return lost
@@ -214,3 +215,11 @@ def test_a_member_silent_at_its_home_within_reach_after_its_plan_is_due_is_lost(
     assert lost[0][0] >= 400.0 + 50.0 + 60.0 + 15.0
     # its home out of U2's reach: its silence proves nothing
     assert _due_home(1500.0) == []
+
+
+def test_a_member_heard_by_a_neighbour_that_fell_quiet_since_is_not_judged_on_an_older_hearing() -> None:
+    # U3, which heard U1 at 150 s, is not heard after 200 s: what it said stays true, so U1 is still
+    # due home only at 400 + 50 + 60 s, not found lost on U2's own hearing (100 s) and its old copy
+    lost = _due_home(300.0, u3_until_s=200.0)
+    assert [p for _, p in lost] == ["U1"]
+    assert lost[0][0] >= 400.0 + 50.0 + 60.0 + 15.0
