@@ -234,6 +234,9 @@ class PlanSummary(_Message, frozen=True, tag=2):
     # (optional) the sender's pre-planned areas it has mapped itself, every line of them flown: a
     # survivor that took one over while it thought the sender lost drops what it has not flown of it
     mapped: tuple[Id, ...] | None = None
+    # (optional) one per ``lost``: the latest the sender knows anyone heard that peer; its verdict
+    # stands on the silence since (a receiver that knows of a later hearing judges for itself)
+    lost_s: tuple[Seconds, ...] | None = None
 
 
 class TaskAnnouncement(_Message, frozen=True, tag=3):

@@ -177,16 +177,23 @@ def check_lost(agent: Agent) -> None:
     last: dict[str, float] = dict(agent._heard_any)
     for pid, t in agent._last_heard.items():
         last[pid] = max(last.get(pid, -math.inf), t)
-    # peer -> the latest a neighbour that holds it lost had heard it: its verdict stands on silence
-    # from then on, so it is void once this vehicle knows the peer was heard later
+    # the same from this vehicle and its fresh neighbours alone (who it hears from now): the split rule
+    # judges on these, for a table of a neighbour no longer heard says nothing of the silence since
+    recent: dict[str, float] = dict(agent._last_heard)
+    # peer -> the latest a neighbour that holds it lost knew anyone had heard it (``PlanSummary.lost_s``;
+    # its own hearing, ``heard_s``, from a sender without it): its verdict stands on the silence from
+    # then on, so it is void once this vehicle knows the peer was heard later
     said_lost: dict[str, float] = {}
     for _, ps in reporters:
         table = dict(zip(ps.heard or (), ps.heard_s or (), strict=False))
         for pid, t in table.items():
             if pid != agent.id and (pid in agent.peers or not agent._fleet_known):
                 last[pid] = max(last.get(pid, -math.inf), float(t))
+                recent[pid] = max(recent.get(pid, -math.inf), float(t))
+        basis = dict(zip(ps.lost or (), ps.lost_s or (), strict=False))
         for pid in ps.lost or ():
-            said_lost[pid] = max(said_lost.get(pid, -math.inf), float(table.get(pid, -math.inf)))
+            said = basis.get(pid, table.get(pid, -math.inf))
+            said_lost[pid] = max(said_lost.get(pid, -math.inf), float(said))
     agent._heard_any = last
     me = [(agent.id, agent._own.position_m)]
     changed = False
@@ -229,7 +236,7 @@ def check_lost(agent: Agent) -> None:
         told = said_lost.get(pid, -math.inf) + agent.params.contact_timeout_s >= t
         # two or more peers that fell silent at the same moment (to everyone this vehicle hears
         # from) are on the other side of a split mesh, not lost: a split is waited out
-        split = [q for q, tq in last.items() if q != pid and abs(tq - t) <= agent.params.split_window_s
+        split = [q for q, tq in recent.items() if q != pid and abs(tq - t) <= agent.params.split_window_s
                  and agent._now - tq >= after]
         if split and not gone:
             if pid not in agent._split_said:

@@ -68,6 +68,13 @@ def mapped_own(agent: Agent) -> tuple[str, ...] | None:
                         and agent._flew_own_area(a))) or None
 
 
+def lost_basis(agent: Agent) -> tuple[float, ...] | None:
+    """``PlanSummary.lost_s``: for each peer this vehicle holds lost (sorted), the latest it knows anyone
+    heard it: what its verdict stands on."""
+    lost = agent.lost_peers
+    return tuple(float(agent._heard_any.get(p, lost[p])) for p in sorted(lost)) or None
+
+
 def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
     """The remaining plan as time-stamped points: here, within ``plan_horizon_s`` one at least every
     ``plan_sample_s`` and as many on turns as keep the chords between them within
@@ -83,7 +90,8 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
                            float(legs_home[-1].t_s - agent._now), agent.flown_s,
                            heard=tuple(h for h, _ in heard) or None,
                            heard_s=tuple(float(t) for _, t in heard) or None,
-                           lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent))
+                           lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent),
+                           lost_s=lost_basis(agent))
     away = agent._away if agent._finished and own is not None and own.airborne else None
     plan, p = (agent.plan, agent._progress) if away is None else (away.plan, away.progress)
     prm = agent.params
@@ -111,7 +119,8 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
     return PlanSummary(agent.id, agent._next_seq(), agent._now, agent.revision, tasks, tuple(legs),
                        plan.remaining_time_s(p), agent.flown_s, heard=tuple(h for h, _ in heard) or None,
                        heard_s=tuple(float(t) for _, t in heard) or None,
-                       lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent))
+                       lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent),
+                       lost_s=lost_basis(agent))
 
 
 def off_plan_legs(agent: Agent, own: OwnState | None, flying_away: bool) -> list[PlanLeg] | None:

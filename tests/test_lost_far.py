@@ -48,8 +48,8 @@ def _state(sender: str, t: float, seq: int, pos: tuple[float, float, float] = FA
     return VehicleState(sender, seq, t, t, pos, (0.0, 0.0, 0.0), 0.0, 0.0)
 
 
-def _run(agent: Agent, t0: float, t1: float,
-         inbox_at: dict[float, list[Msg]] | None = None) -> list[tuple[float, str, str]]:
+def _run(agent: Agent, t0: float, t1: float, inbox_at: dict[float, list[Msg]] | None = None,
+         kinds: tuple[str, ...] = ("member_lost", "member_rejoined")) -> list[tuple[float, str, str]]:
     """Step ``agent`` at NEAR once a second; ``inbox_at``: what arrives when. The member events."""
     out: list[tuple[float, str, str]] = []
     t = t0
@@ -57,7 +57,7 @@ def _run(agent: Agent, t0: float, t1: float,
         inbox = list((inbox_at or {}).get(t, []))
         agent.step(t, Observations(OwnState(t, NEAR, 0.0, 0.0, SPEED)), inbox)
         out.extend((e.t_s, e.kind, e.id) for e in agent.pop_events()
-                   if e.kind in ("member_lost", "member_rejoined"))
+                   if e.kind in kinds)
         t += 1.0
     return out
 
@@ -117,3 +117,54 @@ def test_a_neighbours_lost_counts_only_if_it_heard_the_member_as_lately_as_anyon
         events = _run(agent, 0.0, 125.0, inbox)
         assert bool([e for e in events if e[1] == "member_lost" and e[2] == "U2"]) is believed, events
 
+
+
+def test_a_neighbours_lost_stands_on_the_latest_hearing_it_knew_of_not_its_own() -> None:
+    # U3 itself last heard U2 at 10 s, but it knew (from another vehicle's table) that U2 was heard at
+    # 50 s, and its verdict stands on the silence since: the survivor, which heard U2 until 50 s too,
+    # believes it (a verdict judged on U3's own hearing would be taken for stale and U2's tasks left)
+    agent = _fleet()
+    inbox = _heard_until(50.0)
+    u3 = _neighbour(120.0, heard=("U2",), heard_s=(10.0,), lost=("U2",), lost_s=(50.0,))
+    inbox[120.0] = [_state("U3", 120.0, 0, NEAR), u3]
+    events = _run(agent, 0.0, 125.0, inbox)
+    assert [(k, w) for _, k, w in events] == [("member_lost", "U2")], events
+    # one that knew of nothing later than 10 s stands on a silence the survivor knows was not
+    agent = _fleet()
+    inbox = _heard_until(50.0)
+    inbox[120.0] = [_state("U3", 120.0, 0, NEAR), _neighbour(120.0, heard=("U2",), heard_s=(10.0,),
+                                                            lost=("U2",), lost_s=(10.0,))]
+    assert _run(agent, 0.0, 125.0, inbox) == []
+
+
+def test_a_member_silent_with_a_peer_only_a_quiet_neighbour_told_of_is_lost_not_split() -> None:
+    # U2's plan keeps it beside the survivor; it is heard until 400 s. U3, heard until 404 s, said it
+    # last heard U4 (which the survivor never heard) at 399 s. While U3 is heard, U2 and U4 silent
+    # together are taken for the other side of a split mesh; once U3 has not been heard for
+    # lost_after_s its table says nothing of U4's silence since, and U2, silent where it should be
+    # heard, is lost (were U4's old silence kept as a split partner, it would never be)
+    v1, p1 = east_vehicle("U1", start=(0.0, 1000.0, 100.0), comm_range_m=1000.0)
+    others = [make_vehicle(v, (0.0, 1000.0 + 50.0 * k, 100.0), comm_range_m=1000.0)
+              for k, v in ((1, "U2"), (2, "U3"), (3, "U4"))]
+    agent = Agent(v1, p1)
+    agent.know_fleet([Peer(v1, p1), *(Peer(v) for v in others)])
+    legs = (PlanLeg(NEAR, 0.0, "navigation", None), PlanLeg(NEAR, 2000.0, "navigation", None))
+    far = (PlanLeg(FAR, 0.0, "navigation", None), PlanLeg(FAR, 2000.0, "navigation", None))
+    inbox: dict[float, list[Msg]] = {}
+    for k in range(405):
+        t = float(k)
+        msgs: list[Msg] = []
+        if k <= 400:
+            msgs.append(_state("U2", t, 2 * k, NEAR))
+            if k % 10 == 0:
+                msgs.append(PlanSummary("U2", 2 * k + 1, t, 1, (), legs, 2000.0 - t, t))
+        # U3, far off (it flies out of reach), heard U2 until 400 s and U4 until 399 s
+        heard_s = (min(t, 400.0), min(t, 399.0))
+        msgs += [_state("U3", t, 2 * k),
+                 PlanSummary("U3", 2 * k + 1, t, 1, (), far, 600.0, t, heard=("U2", "U4"), heard_s=heard_s)]
+        inbox[t] = msgs
+    events = _run(agent, 0.0, 500.0, inbox, kinds=("member_lost", "member_split"))
+    lost = [t for t, kind, who in events if kind == "member_lost" and who == "U2"]
+    assert len(lost) == 1 and 464.0 <= lost[0] <= 480.0, events
+    split = [t for t, kind, who in events if kind == "member_split" and who == "U2"]
+    assert split and split[0] < 464.0, events
