@@ -7,6 +7,7 @@
     comap/v1/<fleet>/vehicle/<id>/market       MarketState (gossip of market beliefs)
     comap/v1/<fleet>/vehicle/<id>/detections   TaskAnnouncement, ObstacleReport
     comap/v1/<fleet>/vehicle/<id>/alive        liveliness token
+    comap/v1/<fleet>/vehicle/<id>/relay        PlanRelay (a silent peer's plan, as it sent it)
     comap/v1/<fleet>/auction/<task>            Claim, Grant, Release, Reject, Ack
     comap/v1/<fleet>/gcs/plan                  PrePlan
     comap/v1/<fleet>/gcs/command               Command
@@ -26,6 +27,7 @@ from common.messages import (
     MarketState,
     Msg,
     ObstacleReport,
+    PlanRelay,
     PlanSummary,
     PrePlan,
     Reject,
@@ -36,7 +38,7 @@ from common.messages import (
 
 ROOT = "comap/v1"
 _FORBIDDEN = set("/*$?#")
-VEHICLE_TOPICS = ("state", "plan", "market", "detections", "alive")
+VEHICLE_TOPICS = ("state", "plan", "market", "detections", "alive", "relay")
 GCS_TOPICS = ("plan", "command")
 
 
@@ -116,6 +118,8 @@ def key_for(fleet: str, msg: Msg) -> str:
         return vehicle_plan(fleet, msg.sender)
     if isinstance(msg, MarketState):
         return vehicle_market(fleet, msg.sender)
+    if isinstance(msg, PlanRelay):
+        return vehicle(fleet, msg.sender, "relay")
     if isinstance(msg, (TaskAnnouncement, ObstacleReport)):
         return vehicle_detections(fleet, msg.sender)
     if isinstance(msg, Claim):

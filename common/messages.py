@@ -31,8 +31,8 @@ decodes the message; decoding fills in the default.
 
 Messages: :class:`VehicleState`, :class:`PlanSummary`, :class:`TaskAnnouncement`,
 :class:`ObstacleReport`, :class:`MarketState`, :class:`Claim`, :class:`Grant`, :class:`Release`,
-:class:`Reject`, :class:`Ack`, :class:`PrePlan`, :class:`Command`. The auction's protocol is
-described in ``docs/auction.md``.
+:class:`Reject`, :class:`Ack`, :class:`PrePlan`, :class:`Command`, :class:`PlanRelay`. The auction's
+protocol is described in ``docs/auction.md``.
 """
 
 from __future__ import annotations
@@ -237,6 +237,10 @@ class PlanSummary(_Message, frozen=True, tag=2):
     # (optional) one per ``lost``: the latest the sender knows anyone heard that peer; its verdict
     # stands on the silence since (a receiver that knows of a later hearing judges for itself)
     lost_s: tuple[Seconds, ...] | None = None
+    # (optional) the peers whose plan the sender holds a copy of, and when each copy was sent (one per
+    # ``copies``): a neighbour holding a newer copy of a silent peer relays it (:class:`PlanRelay`)
+    copies: tuple[Id, ...] | None = None
+    copies_s: tuple[Seconds, ...] | None = None
 
 
 class TaskAnnouncement(_Message, frozen=True, tag=3):
@@ -330,9 +334,27 @@ class Command(_Message, frozen=True, tag=12):
     target: str | None
 
 
+class RelaySeal(_Value, frozen=True):
+    """The signature a plan's own sender put on it (its signed envelope's ``seq`` and Ed25519
+    ``signature``, docs/security.md), carried with a relayed copy so that the copy stays its words."""
+
+    seq: Annotated[int, msgspec.Meta(ge=0)]
+    signature: bytes
+
+
+class PlanRelay(_Message, frozen=True, tag=13):
+    """``vehicle/<id>/relay``: ``sender`` relays the newest plan it holds of a peer silent to it
+    (docs/agent.md "Losing a member"): ``plan`` exactly as that peer sent it, and on a signed mesh the
+    peer's own signature of it (``seal``; filled in by the sender's mesh adapter from the envelope it
+    received, checked by the receiver's: docs/security.md "Relayed plans")."""
+
+    plan: PlanSummary
+    seal: RelaySeal | None = None
+
+
 Msg = Union[  # noqa: UP007 (a runtime alias used in isinstance checks and annotations)
     VehicleState, PlanSummary, TaskAnnouncement, ObstacleReport, MarketState, Claim, Grant, Release,
-    Reject, Ack, PrePlan, Command,
+    Reject, Ack, PrePlan, Command, PlanRelay,
 ]
 
 MESSAGE_TYPES: dict[str, type[Any]] = {
@@ -348,6 +370,7 @@ MESSAGE_TYPES: dict[str, type[Any]] = {
     "ack": Ack,
     "preplan": PrePlan,
     "command": Command,
+    "plan_relay": PlanRelay,
 }
 _TYPE_NAME: dict[type[Any], str] = {cls: name for name, cls in MESSAGE_TYPES.items()}
 MESSAGE_TAGS: dict[str, int] = {name: cls.__struct_config__.tag for name, cls in MESSAGE_TYPES.items()}
@@ -590,6 +613,7 @@ __all__ = [
     "MessageError", "MalformedMessage", "UnknownMessageType", "UnsupportedVersion",
     "TaskInfo", "TaskRecord", "ClaimRecord", "PlanLeg",
     "VehicleState", "PlanSummary", "TaskAnnouncement", "ObstacleReport", "MarketState", "Claim", "Grant",
-    "Release", "Reject", "Ack", "PrePlan", "Command", "Msg", "MESSAGE_TYPES", "MESSAGE_TAGS",
+    "Release", "Reject", "Ack", "PrePlan", "Command", "PlanRelay", "RelaySeal", "Msg", "MESSAGE_TYPES",
+    "MESSAGE_TAGS",
     "type_name", "recipient", "encode", "decode", "Decoder",
 ]

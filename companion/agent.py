@@ -80,6 +80,7 @@ from companion import (
     members,
     publishing,
     relaunch,
+    relay,
     safe_orbits,
     state_journal,
     takeover,
@@ -257,6 +258,7 @@ class Agent:
         self._retake_s = -math.inf  # when the areas of lost members were last offered again
         self._retook_finished = False  # they were offered again once this vehicle had finished
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
+        self._relayed: dict[str, tuple[float, float]] = {}  # peer -> (its plan copy relayed: sent_s, when)
         # entered area take-over -> (its member, found lost at, heard again or locked at, the earlier):
         # given back or trimmed by the member's first plan since
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
@@ -964,6 +966,8 @@ class Agent:
         return self._seq
 
     _publish = publishing.publish
+    _relays = relay.relays
+    _relayed_plan = relay.relayed_plan
     _monitor_fields = publishing.monitor_fields
     plan_summary = publishing.plan_summary
     _return_legs = publishing.return_legs

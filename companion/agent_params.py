@@ -113,6 +113,9 @@ class AgentParams:
     # peers that fell silent within this long of each other are taken for the other side of a split mesh
     # (a partition), not for lost members: leaving radio reach one by one does not happen in step
     split_window_s: float = 3.0
+    # the newest plan copy this vehicle holds of a peer silent to it is relayed to a neighbour in reach
+    # whose copy is older (companion.relay; False: plan copies travel only from their own vehicle)
+    relay_plans: bool = True
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from common.agent_io import Command, Hold, Land, ReturnHome, SeenObstacle
 from common.messages import Command as GcsCommand
-from common.messages import Msg, ObstacleReport, PlanSummary, PrePlan, VehicleState
+from common.messages import Msg, ObstacleReport, PlanRelay, PlanSummary, PrePlan, VehicleState
 from companion.faults import ALL_TYPES, MARKET_TYPES, message_fault
 from companion.ledger import areas_ahead
 
@@ -70,6 +70,8 @@ def dispatch(agent: Agent, msg: Msg) -> list[Command]:
         cur_plan = agent.neighbour_plans.get(msg.sender)
         if cur_plan is None or (msg.plan_rev, msg.sent_s) >= (cur_plan.plan_rev, cur_plan.sent_s):
             agent.neighbour_plans[msg.sender] = msg
+    elif isinstance(msg, PlanRelay):
+        agent._relayed_plan(msg)
     elif isinstance(msg, ObstacleReport):
         if msg.obstacle_id not in agent.known_obstacles:
             ob = SeenObstacle(msg.obstacle_id, msg.center_m, msg.radius_m, msg.height_m)

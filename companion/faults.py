@@ -19,6 +19,7 @@ from common.messages import (
     Msg,
     ObstacleReport,
     PlanLeg,
+    PlanRelay,
     PlanSummary,
     PrePlan,
     Reject,
@@ -31,7 +32,7 @@ from common.messages import Command as GcsCommand
 
 # the mesh messages the agent reads: the market's (to the auction) and the rest
 MARKET_TYPES = (MarketState, TaskAnnouncement, Claim, Grant, Release, Reject, Ack)
-ALL_TYPES = (*MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand)
+ALL_TYPES = (*MARKET_TYPES, VehicleState, PlanSummary, ObstacleReport, PrePlan, GcsCommand, PlanRelay)
 
 
 def finite(v: Sequence[float], n: int = 3) -> bool:
@@ -119,6 +120,10 @@ def message_fault(msg: Msg) -> str | None:
             return "state.safety_radius_m"
     elif isinstance(msg, PlanSummary):
         return legs_fault(msg.legs)
+    elif isinstance(msg, PlanRelay):
+        if not chunk(msg.plan.sender) or msg.plan.sender == msg.sender:
+            return "relay.plan.sender"
+        return legs_fault(msg.plan.legs)
     for t in tasks:
         fault = task_info_fault(t)
         if fault is not None:

@@ -18,6 +18,7 @@ from common.kinematics import step as kin_step
 from common.messages import Msg, PlanLeg, PlanSummary, VehicleState
 from common.plan import chord_distances
 from common.types import Vec3
+from companion import relay
 from companion.correction import loiter_track
 from companion.faults import finite
 
@@ -45,6 +46,7 @@ def publish(agent: Agent, own: OwnState) -> list[Msg]:
     if agent._now - agent._last_plan_s >= agent.params.plan_period_s:
         out.append(agent.plan_summary(own))
         agent._last_plan_s = agent._now
+    out.extend(agent._relays())
     return out
 
 
@@ -75,6 +77,11 @@ def lost_basis(agent: Agent) -> tuple[float, ...] | None:
     return tuple(float(agent._heard_any.get(p, lost[p])) for p in sorted(lost)) or None
 
 
+def held_copies(agent: Agent) -> tuple[tuple[str, ...] | None, tuple[float, ...] | None]:
+    """``PlanSummary.copies`` / ``copies_s`` (:func:`companion.relay.copies`; None without relays)."""
+    return relay.copies(agent) if agent.params.relay_plans else (None, None)
+
+
 def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
     """The remaining plan as time-stamped points: here, within ``plan_horizon_s`` one at least every
     ``plan_sample_s`` and as many on turns as keep the chords between them within
@@ -83,6 +90,7 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
     broadcasts that flight instead (:meth:`_return_legs`): its plan is flown, but it is still in the
     air, and neighbours must not take it for one flying straight on; one flying a path of its own
     (a courier's leg, a corrected flight home: :meth:`_correct_away`) broadcasts that path."""
+    held, held_s = held_copies(agent)
     legs_home = agent._return_legs(own)
     if legs_home is not None:
         heard = sorted(agent._last_heard.items())
@@ -91,7 +99,7 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
                            heard=tuple(h for h, _ in heard) or None,
                            heard_s=tuple(float(t) for _, t in heard) or None,
                            lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent),
-                           lost_s=lost_basis(agent))
+                           lost_s=lost_basis(agent), copies=held, copies_s=held_s)
     away = agent._away if agent._finished and own is not None and own.airborne else None
     plan, p = (agent.plan, agent._progress) if away is None else (away.plan, away.progress)
     prm = agent.params
@@ -120,7 +128,7 @@ def plan_summary(agent: Agent, own: OwnState | None = None) -> PlanSummary:
                        plan.remaining_time_s(p), agent.flown_s, heard=tuple(h for h, _ in heard) or None,
                        heard_s=tuple(float(t) for _, t in heard) or None,
                        lost=tuple(sorted(agent.lost_peers)) or None, mapped=mapped_own(agent),
-                       lost_s=lost_basis(agent))
+                       lost_s=lost_basis(agent), copies=held, copies_s=held_s)
 
 
 def off_plan_legs(agent: Agent, own: OwnState | None, flying_away: bool) -> list[PlanLeg] | None:

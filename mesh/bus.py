@@ -32,7 +32,8 @@ everything in flight has been drained)::
     malformed              copies that do not decode (wire mode)
     rejected               copies refused by the receiver's security channel
     publish_refused        publish() calls of a secured endpoint none of whose identities may
-                           publish on the key (nothing sent)
+                           publish on the key, or a ``PlanRelay`` whose plan's own signature it
+                           does not hold (nothing sent)
     bytes_published        wire mode: bytes put on the medium, once per publish() (the encoded
                            message, or its signed envelope for a secured endpoint); 0 otherwise
     bytes_sent             wire mode: those bytes times the copies offered (``sent``)
@@ -55,7 +56,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from common.messages import Msg, decode, encode, type_name
+from common.messages import Msg, PlanRelay, decode, encode, type_name
 from mesh.security import Channel
 
 __all__ = ["Bus", "BusStats", "MemoryBus", "MemoryEndpoint", "key_matches"]
@@ -264,6 +265,12 @@ class MemoryBus:
     def _publish(self, sender: MemoryEndpoint, key: str, msg: Msg | bytes) -> None:
         st = self.stats
         st.published += 1
+        if isinstance(msg, PlanRelay) and sender.security is not None:
+            sealed_relay = sender.security.seal_relay(msg)
+            if sealed_relay is None:  # no signature of the plan's member held: nothing leaves
+                st.publish_refused += 1
+                return
+            msg = sealed_relay
         payload: Msg | bytes = msg if isinstance(msg, bytes) else encode(msg) if self.wire else msg
         if sender.security is not None and isinstance(payload, bytes):
             sealed = sender.security.seal(key, payload)

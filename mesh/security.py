@@ -34,6 +34,12 @@ in this order; else it is dropped and counted under the reason (:data:`REASONS`)
 Authorisation is derived from the membership: a vehicle ``V`` publishes under ``vehicle/V/*`` and
 ``auction/*``; the ground station under ``gcs/plan`` and ``gcs/command``; ``sensor:V`` under
 ``vehicle/V/detections`` only.
+
+A relayed plan (``PlanRelay`` on ``vehicle/R/relay``: vehicle R forwards vehicle V's plan) is sealed by R
+like any message, and carries V's own signature of the plan as V sent it (``seal``: V's envelope ``seq``
+and signature, kept from the envelope this channel opened, :meth:`Channel.seal_relay`); it is accepted only
+if that signature verifies with V's key over the plan on V's plan key and the plan is V's there
+(:meth:`Channel.relay_fault`). Nothing is ever signed again in another's name.
 """
 
 from __future__ import annotations
@@ -52,12 +58,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 from cryptography.hazmat.primitives.serialization import Encoding, NoEncryption, PrivateFormat, PublicFormat
 
 from common import keys
-from common.messages import Command, Msg, ObstacleReport, PrePlan, TaskAnnouncement
+from common.messages import (
+    Command,
+    Msg,
+    ObstacleReport,
+    PlanRelay,
+    PrePlan,
+    RelaySeal,
+    TaskAnnouncement,
+    encode,
+)
 
 __all__ = [
     "GCS_ID", "INSECURE_WARNING", "MAGIC", "REASONS", "SENSOR_PREFIX", "Channel", "Credentials",
@@ -74,6 +90,7 @@ SENSOR_PREFIX = "sensor:"
 ROLES = ("vehicle", "gcs", "sensor")
 REASONS = ("unsigned", "malformed_envelope", "unknown_identity", "bad_signature", "unauthorised", "replay")
 TRUST_FILE = "trust.json"
+RELAY_KEPT = 4  # signed plans kept per member for relays (the newest is what a relay carries)
 FORMAT = "comap-trust/1"
 ID_FORMAT = "comap-identity/1"
 
@@ -352,6 +369,11 @@ class Channel:
         self._seq = 0
         self._windows: dict[str, _Window] = {}
         self._signer_for: dict[str, Credentials | None] = {}
+        # member -> its latest signed plans opened here, (payload, seq, signature): what a relay of one
+        # of them carries as the member's own signature (:meth:`seal_relay`)
+        self._plans: dict[str, deque[tuple[bytes, int, bytes]]] = {}
+        self._vehicle_member = {m.vehicle: n for n, m in trust.members.items()
+                                if m.role == "vehicle" and m.vehicle}
 
     @property
     def names(self) -> list[str]:
@@ -401,7 +423,58 @@ class Channel:
             where = r.reason in ("unsigned", "malformed_envelope")
             self._reject(r.reason, f"{r} ({key})" if where else str(r))
             return None
+        if key.endswith("/plan") and self.trust.members[name].role == "vehicle":
+            self._remember(name, payload, seq, sig)
         return name, payload
+
+    def _remember(self, name: str, payload: bytes, seq: int, sig: bytes) -> None:
+        with self._lock:
+            kept = self._plans.setdefault(name, deque(maxlen=RELAY_KEPT))
+            if not any(p == payload for p, _, _ in kept):
+                kept.append((payload, seq, sig))
+
+    def seal_relay(self, msg: PlanRelay) -> PlanRelay | None:
+        """``msg`` with the relayed plan's own signature (``seal``), from the envelope its member sent it
+        in and this channel opened (or a relay of it verified here); None when none is held: a relay
+        that a receiver could not verify is not sent (docs/security.md "Relayed plans")."""
+        name = self._vehicle_member.get(msg.plan.sender)
+        if name is None:
+            return None
+        payload = encode(msg.plan)
+        with self._lock:
+            hit = next(((seq, sig) for p, seq, sig in self._plans.get(name, ()) if p == payload), None)
+        if hit is None:
+            return None
+        return msgspec.structs.replace(msg, seal=RelaySeal(hit[0], hit[1]))
+
+    def relay_fault(self, msg: PlanRelay) -> tuple[str, str] | None:
+        """Why the plan relayed in ``msg`` is not its member's own signed words (reason, detail), or
+        None: it carries a signature (``seal``) that verifies with that member's key over the plan on
+        the member's own plan key, and the plan belongs to the member there (sender, key). Not checked
+        for replay: a relayed plan is old by nature, and the agent keeps the newest copy it holds."""
+        plan, seal = msg.plan, msg.seal
+        name = self._vehicle_member.get(plan.sender)
+        if name is None:
+            return "unknown_identity", f"relayed plan of {plan.sender!r}"
+        if seal is None:
+            return "unsigned", f"relayed plan of {name} without its signature"
+        try:
+            inner = keys.key_for(self.trust.fleet, plan)
+        except keys.KeyNameError as exc:
+            return "unauthorised", f"relayed plan of {name}: {exc}"
+        fault = self.trust.message_fault(name, inner, plan)
+        if fault is not None or not self.trust.may_publish(name, inner):
+            return "unauthorised", f"relayed plan of {name}: {fault or 'not its key'}"
+        pub = self.trust.public_key(name)
+        payload = encode(plan)
+        try:
+            if pub is None:
+                raise InvalidSignature
+            pub.verify(seal.signature, _signed_bytes(inner, name.encode("utf-8"), seal.seq, payload))
+        except InvalidSignature:
+            return "bad_signature", f"relayed plan of {name} by {msg.sender}"
+        self._remember(name, payload, seal.seq, seal.signature)  # so it can be relayed on
+        return None
 
     def _admit(self, name: str, seq: int) -> None:
         now_us = int(self.clock() * 1e6)
@@ -420,8 +493,15 @@ class Channel:
             self.accepted += 1
 
     def check_message(self, name: str, key: str, msg: Msg) -> bool:
-        """Whether the decoded ``msg`` belongs to member ``name`` on ``key`` (else counted unauthorised)."""
+        """Whether the decoded ``msg`` belongs to member ``name`` on ``key`` (else counted unauthorised);
+        a :class:`PlanRelay` also only if its plan is its member's own signed words (:meth:`relay_fault`,
+        counted under that reason)."""
         fault = self.trust.message_fault(name, key, msg)
+        if fault is None and isinstance(msg, PlanRelay):
+            relayed = self.relay_fault(msg)
+            if relayed is not None:
+                self._reject(*relayed)
+                return False
         if fault is None:
             return True
         self._reject("unauthorised", f"{name} on {key}: {fault}")

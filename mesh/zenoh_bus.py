@@ -51,7 +51,7 @@ from typing import Any
 import zenoh
 
 from common import keys
-from common.messages import MAX_MESSAGE_BYTES, Decoder, Msg, encode
+from common.messages import MAX_MESSAGE_BYTES, Decoder, Msg, PlanRelay, encode
 from mesh.security import Channel
 
 __all__ = ["ZenohBus", "ZenohConfig", "ZenohConfigError", "add_zenoh_arguments", "free_tcp_port", "full_mesh",
@@ -238,6 +238,12 @@ class ZenohBus:
         if self._closed:
             self.stats["publish_after_close"] += 1
             return
+        if isinstance(msg, PlanRelay) and self.security is not None:
+            sealed = self.security.seal_relay(msg)
+            if sealed is None:  # no signature of the plan's member held: a relay nobody could verify
+                self.stats["publish_unauthorised"] += 1
+                return
+            msg = sealed
         try:
             payload = encode(msg)
         except Exception:  # noqa: BLE001 - NaN or a non-message: the caller's bug, counted

@@ -64,6 +64,8 @@ def strategy_for(hint: Any, inf_ok: bool = False) -> st.SearchStrategy[Any]:
         return maybe_inf
     if hint is bool:
         return st.booleans()
+    if hint is bytes:
+        return st.binary(max_size=64)
     if origin in (Union, types.UnionType):
         return st.one_of(*[st.none() if a is type(None) else strategy_for(a, inf_ok) for a in get_args(hint)])
     if origin is Literal:

@@ -18,7 +18,11 @@ from common.messages import (
     ClaimRecord,
     Command,
     MarketState,
+    PlanLeg,
+    PlanRelay,
+    PlanSummary,
     PrePlan,
+    RelaySeal,
     TaskAnnouncement,
     TaskInfo,
     TaskRecord,
@@ -248,6 +252,55 @@ def test_memory_bus_runs_the_same_envelope(keydir: Path) -> None:
     st = bus.stats
     assert st.sent + st.duplicated == (st.delivered + st.dropped_out_of_range + st.dropped_loss
                                        + st.malformed + st.rejected)
+
+
+def _plan(sender: str, tasks: tuple[str, ...] = ("A1",)) -> PlanSummary:
+    legs = (PlanLeg((0.0, 0.0, 100.0), 1.0, "mapping", "A1"),
+            PlanLeg((500.0, 0.0, 100.0), 30.0, "mapping", "A1"))
+    return PlanSummary(sender, 4, 1.0, 2, tasks, legs, 29.0, 1.0)
+
+
+def test_a_relayed_plan_travels_with_its_members_own_signature_and_nothing_else_passes(keydir: Path) -> None:
+    """U2 relays U1's plan to U3: U3 takes it only as U1 signed it. A plan U2 never got from U1 (made
+    up, or changed) is not sent at all; a seal that is not U1's over that plan, or none, is refused."""
+    bus = MemoryBus(wire=True)
+    u1, u2, u3 = (bus.endpoint(v, security=_ch(keydir, v)) for v in ("U1", "U2", "U3"))
+    plan = _plan("U1")
+    u1.publish(keys.vehicle_plan(F, "U1"), plan)
+    assert u2.drain() == [plan] and u3.drain() == [plan]
+    relay_key = keys.key_for(F, PlanRelay("U2", 1, 5.0, plan))
+    assert relay_key == f"comap/v1/{F}/vehicle/U2/relay"
+    u2.publish(relay_key, PlanRelay("U2", 1, 5.0, plan))
+    (got,) = u3.drain()
+    assert isinstance(got, PlanRelay) and got.plan == plan and got.seal is not None
+    assert u3.security is not None and sum(u3.security.rejected.values()) == 0
+    # U3 verified it, so it can relay it on (the same signature: U1's words, multi-hop)
+    u3.publish(keys.key_for(F, PlanRelay("U3", 1, 6.0, plan)), PlanRelay("U3", 1, 6.0, plan))
+    (again,) = u1.drain()[-1:]
+    assert isinstance(again, PlanRelay) and again.seal == got.seal
+    # U2 cannot relay a plan U1 did not send: made up, or changed on the way
+    refused = bus.stats.publish_refused
+    u2.publish(relay_key, PlanRelay("U2", 2, 7.0, _plan("U1", ("A1", "A2"))))
+    assert bus.stats.publish_refused == refused + 1 and u3.drain() == []
+    # a compromised U2 that puts its own envelope round a forged relay: refused by the receiver
+    u2_cred = _cred(keydir, "U2")
+    rx = _ch(keydir, "U3")
+    seq = int(Clock()() * 1e6)
+    forged_plan = _plan("U1", ("A2",))
+    for n, relay in enumerate((PlanRelay("U2", 3, 8.0, forged_plan, got.seal),  # U1's seal, another plan
+                               PlanRelay("U2", 4, 8.0, forged_plan),  # no seal
+                               PlanRelay("U2", 5, 8.0, forged_plan, RelaySeal(seq, bytes(64))))):
+        env = seal_envelope(u2_cred, relay_key, seq + n, encode(relay))
+        opened = rx.open(relay_key, env)
+        assert opened is not None and not rx.check_message(opened[0], relay_key, relay)
+    assert dict(rx.rejected) == {"bad_signature": 2, "unsigned": 1}
+    # a relay of U2's own plan, or one relayed in U3's name, is no relay
+    rx2 = _ch(keydir, "U1")
+    own = PlanRelay("U2", 6, 9.0, _plan("U2"))
+    assert rx2.open(relay_key, seal_envelope(u2_cred, relay_key, seq + 10, encode(own))) is not None
+    assert not rx2.check_message("U2", relay_key, own)
+    assert not rx2.check_message("U2", relay_key, PlanRelay("U3", 7, 9.0, plan, got.seal))
+    assert dict(rx2.rejected) == {"unsigned": 1, "unauthorised": 1}
 
 
 # ------------------------------------------------------------------------------------------ semantics

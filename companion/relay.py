@@ -1,0 +1,76 @@
+"""Plan copies relayed (docs/agent.md "Losing a member"): a vehicle forwards the newest plan it holds of
+a peer silent to it to a neighbour in reach whose own copy is older (``PlanSummary.copies``), so that a
+survivor that takes a lost member's work over lays it from the newest word anyone had of it, not from
+its own older copy. The copy travels as the member sent it (:class:`~common.messages.PlanRelay`; on a
+signed mesh with the member's own signature, docs/security.md "Relayed plans"): it is the member's
+word, never the relayer's. Functions of the :class:`~companion.agent.Agent` they act on (bound as its
+methods)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from common.messages import PlanRelay
+
+if TYPE_CHECKING:
+    from companion.agent import Agent
+
+
+def copies(agent: Agent) -> tuple[tuple[str, ...], tuple[float, ...]]:
+    """``PlanSummary.copies`` / ``copies_s``: the peers whose plan this vehicle holds a copy of (sorted)
+    and when each copy was sent."""
+    held = sorted((pid, float(ps.sent_s)) for pid, ps in agent.neighbour_plans.items() if pid != agent.id)
+    return tuple(p for p, _ in held), tuple(t for _, t in held)
+
+
+def relays(agent: Agent) -> list[PlanRelay]:
+    """The plan copies to relay now: for each peer not heard within ``contact_timeout_s`` (silent to this
+    vehicle), its newest copy here, when a neighbour in reach (heard within ``contact_timeout_s``) says
+    in a plan sent since this copy was last relayed that its own copy of that peer is older or that it
+    has none. One broadcast serves every neighbour in reach; a copy is sent again at most every
+    ``plan_period_s`` (a neighbour's next plan says whether it got it). Neighbours whose plans carry no
+    ``copies`` (a build without relays) are never relayed to."""
+    if not agent.params.relay_plans:
+        return []
+    ct = agent.params.contact_timeout_s
+    now = agent._now
+    near = [(nb, ps) for nb, ps in sorted(agent.neighbour_plans.items())
+            if ps.copies is not None and now - agent._last_heard.get(nb, -math.inf) <= ct]
+    if not near:
+        return []
+    out: list[PlanRelay] = []
+    for pid, ps in sorted(agent.neighbour_plans.items()):
+        if pid == agent.id or now - agent._last_heard.get(pid, -math.inf) <= ct:
+            continue  # heard now: it speaks for itself
+        sent_s, at_s = agent._relayed.get(pid, (-math.inf, -math.inf))
+        if sent_s == ps.sent_s and now - at_s < agent.params.plan_period_s:
+            continue
+        since = at_s if sent_s == ps.sent_s else -math.inf
+        wants = False
+        for nb, nps in near:
+            if nb == pid or nps.sent_s <= since:
+                continue  # its table does not tell yet whether the last relay reached it
+            held = dict(zip(nps.copies or (), nps.copies_s or (), strict=False))
+            if held.get(pid, -math.inf) < ps.sent_s:
+                wants = True
+                break
+        if wants:
+            agent._relayed[pid] = (ps.sent_s, now)
+            out.append(PlanRelay(agent.id, agent._next_seq(), now, ps))
+    return out
+
+
+def relayed_plan(agent: Agent, msg: PlanRelay) -> None:
+    """A neighbour relayed a peer's plan: kept as that peer's plan copy if newer than the one held
+    (event ``plan_relayed`` {by, sent_s}). It is that peer's word as of when it sent it; it is not a
+    hearing of the peer (the relayer's ``heard`` table says when it heard it)."""
+    ps = msg.plan
+    pid = ps.sender
+    if not agent.params.relay_plans or pid == agent.id or (agent._fleet_known and pid not in agent.peers):
+        return
+    cur = agent.neighbour_plans.get(pid)
+    if cur is not None and (ps.plan_rev, ps.sent_s) <= (cur.plan_rev, cur.sent_s):
+        return
+    agent.neighbour_plans[pid] = ps
+    agent._log("plan_relayed", pid, by=msg.sender, sent_s=ps.sent_s)
