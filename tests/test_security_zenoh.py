@@ -12,7 +12,16 @@ import pytest
 from waiting import until
 
 from common import keys
-from common.messages import Command, TaskAnnouncement, TaskInfo, VehicleState, encode
+from common.messages import (
+    Command,
+    PlanLeg,
+    PlanRelay,
+    PlanSummary,
+    TaskAnnouncement,
+    TaskInfo,
+    VehicleState,
+    encode,
+)
 from gcs.cli import main as gcs_main
 from mesh.security import Credentials, identity_file_name, init_keys, load_channel, seal_envelope
 from mesh.zenoh_bus import ZenohBus, ZenohConfig, free_tcp_port
@@ -128,3 +137,37 @@ def test_gcs_command_is_signed_by_the_ground_station_and_obeyed_only_so(
     assert got and {(k, m.sender, m.command) for k, m in got if isinstance(m, Command)} == {
         (keys.gcs_command(F), "gcs", "return")}
     assert rx.stats["rejected_unsigned"] >= 1  # the --insecure one
+
+
+def test_a_relayed_plan_crosses_zenoh_with_its_members_own_signature(tmp_path: Path) -> None:
+    """U1's plan reaches U2, which relays it to U3: U3 gets it with U1's signature, verified; a plan U2
+    never got from U1 is not sent at all."""
+    init_keys(tmp_path, F, ["U1", "U2", "U3"])
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    buses: list[ZenohBus] = []
+    try:
+        u2 = ZenohBus("U2", fleet=F, config=ZenohConfig(listen=(ep,)),
+                      security=load_channel(fleet=F, names=["U2"], keys_dir=tmp_path))
+        buses.append(u2)
+        u1, u3 = (ZenohBus(v, fleet=F, config=ZenohConfig(connect=(ep,)),
+                           security=load_channel(fleet=F, names=[v], keys_dir=tmp_path))
+                  for v in ("U1", "U3"))
+        buses += [u1, u3]
+        legs = (PlanLeg((0.0, 0.0, 100.0), 1.0, "mapping", "A1"),
+                PlanLeg((500.0, 0.0, 100.0), 30.0, "mapping", "A1"))
+        plan = PlanSummary("U1", 4, 1.0, 2, ("A1",), legs, 29.0, 1.0)
+        assert until(lambda: any(m == plan for _, m in u2.drain_keyed()),
+                     poke=lambda: u1.publish(keys.vehicle_plan(F, "U1"), plan), every_s=0.05)
+        relay = PlanRelay("U2", 1, 2.0, plan)
+        got: list[PlanRelay] = []
+        assert until(lambda: bool(got), poke=lambda: (
+            u2.publish(keys.key_for(F, relay), relay),
+            got.extend(m for _, m in u3.drain_keyed() if isinstance(m, PlanRelay))), every_s=0.05)
+        assert got[0].plan == plan and got[0].seal is not None
+        made_up = PlanRelay("U2", 2, 3.0, PlanSummary("U1", 5, 2.0, 3, ("A2",), legs, 29.0, 1.0))
+        before = u2.stats["publish_unauthorised"]
+        u2.publish(keys.key_for(F, made_up), made_up)
+        assert u2.stats["publish_unauthorised"] == before + 1
+    finally:
+        for b in reversed(buses):
+            b.close()
