@@ -259,6 +259,7 @@ class Agent:
         self._retook_finished = False  # they were offered again once this vehicle had finished
         self._heard_any: dict[str, float] = {}  # peer -> the latest anyone (its heard tables) heard it
         self._relayed: dict[str, tuple[float, float]] = {}  # peer -> (its plan copy relayed: sent_s, when)
+        self._relayed_plans: dict[str, PlanSummary] = {}  # peer -> its plan relayed by a neighbour
         # entered area take-over -> (its member, found lost at, heard again or locked at, the earlier):
         # given back or trimmed by the member's first plan since
         self._trim_pending: dict[str, tuple[str, float, float]] = {}
@@ -968,6 +969,7 @@ class Agent:
     _publish = publishing.publish
     _relays = relay.relays
     _relayed_plan = relay.relayed_plan
+    _newest_copy = relay.newest_copy
     _monitor_fields = publishing.monitor_fields
     plan_summary = publishing.plan_summary
     _return_legs = publishing.return_legs

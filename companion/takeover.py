@@ -126,7 +126,7 @@ def take_areas(agent: Agent, pid: str, untaken_only: bool = False) -> None:
     peer = agent.peers.get(pid)
     if peer is None or peer.preplan is None or not agent.areas:
         return
-    summary = agent.neighbour_plans.get(pid)
+    summary = agent._newest_copy(pid)  # its own or one relayed: the newest word of what it left
     if summary is None and math.isfinite(agent._taken_over_at(pid)):
         return  # never heard its plan: a survivor that had it put what it left in the market
     # its last state, if heard after that plan, says how far along it it got
@@ -183,7 +183,7 @@ def member_band(agent: Agent, task: TaskInfo) -> tuple[tuple[float, float, float
     origin = agent._taken_from(task.task_id)
     if origin is None or origin == agent.id:
         return band
-    peer, summary = agent.peers.get(origin), agent.neighbour_plans.get(origin)
+    peer, summary = agent.peers.get(origin), agent._newest_copy(origin)
     if (not band or peer is None or peer.preplan is None or summary is None or task.task_id not in agent.areas
             or summary.sent_s >= task.discovered_at_s):
         return band
