@@ -154,6 +154,7 @@ class Agent:
         self._no_fly_by_rs: dict[float, KeepOut | None] = {}
         self.known_hazards: tuple[Obstacle, ...] = ()  # the scenario's known obstacles (know_obstacles)
         self._home_keep_out: tuple[tuple[str, ...], KeepOut | None] | None = None  # (found ids, keep-out)
+        self._home_refused: tuple[KeepOut, float] | None = None  # (keep-out, when) a home path was refused
         self.obstacle_sources: dict[str, str] = {}
         self.neighbours: dict[str, VehicleState] = {}
         self.neighbour_plans: dict[str, PlanSummary] = {}

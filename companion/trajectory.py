@@ -17,7 +17,7 @@ import shapely
 from common.agent_io import Command, FollowPath, Observations, OwnState, ReturnHome
 from common.coverage import polygon_distance_m
 from common.errors import GeometryError, PlanError
-from common.keepout import direct_samples, route
+from common.keepout import KeepOut, direct_samples, route
 from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, current_pose, locate_offset, replace_area_lines, route_round
 from common.safety import ObstacleSet
@@ -37,6 +37,10 @@ if TYPE_CHECKING:
 
 
 ORBIT_DONE_FRAC = 0.95
+# after a flight home round the keep-out is refused (no better than the autopilot's return), the next
+# try waits this long unless the keep-out changes: the search is costly and one second's move
+# seldom opens a way the last one lacked
+HOME_RETRY_S = 10.0
 """The fraction of an orbit's length that, flown, is its measurement (the run report counts 95 % of the
 circle): an orbit left behind earlier is flown again (``AgentParams.max_orbit_reflies``)."""
 
@@ -170,6 +174,16 @@ def home_path(agent: Agent, own: OwnState, flight: VehiclePlan) -> VehiclePlan |
     keep = agent.home_keep_out()
     if keep is None or not keep.touches_path(flight.lines[0].points()):
         return None
+    refused = agent._home_refused
+    if refused is not None and refused[0] is keep and own.t_s < refused[1] + HOME_RETRY_S:
+        return None
+    laid = _lay_home(agent, own, flight, keep)
+    agent._home_refused = None if laid is not None else (keep, own.t_s)
+    return laid
+
+
+def _lay_home(agent: Agent, own: OwnState, flight: VehiclePlan, keep: KeepOut) -> VehiclePlan | None:
+    """:func:`home_path`'s search: the path round ``keep``, or None if it is no better than ``flight``."""
     v = agent.vehicle
     x, y, z = (float(c) for c in own.position_m)
     hx, hy, hz = (float(c) for c in v.start_m)

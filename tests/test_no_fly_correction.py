@@ -7,6 +7,8 @@ it counts one within ``R^s`` of an obstacle's surface.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import shapely
 from test_correction import fixed_wing, kinds, strip
@@ -135,3 +137,33 @@ def test_a_takers_lines_for_a_lost_members_area_keep_out_of_a_zone_on_the_way() 
     res_b, rep_b = out[Blind]
     assert [e for e in kinds(rep_b, "inserted") if e["vehicle"] == "U1" and e["id"] == "A2"]
     assert _zone_clearance(res_b, zone, 0) < u1.safety_radius_m and rep_b["safety_violations"] >= 1
+
+
+def test_a_refused_flight_home_is_searched_again_only_after_a_while_or_a_new_hazard(monkeypatch) -> None:
+    """While the autopilot's return crosses the keep-out and no path round it is better, the costly
+    search runs once every ``HOME_RETRY_S``, not every step; an obstacle found in flight (a new
+    keep-out) is searched for at once."""
+    from test_agent import make_vehicle
+
+    import companion.trajectory as trajectory
+    from common.agent_io import OwnState
+    from companion.agent import Agent
+
+    v = make_vehicle("U1", (0.0, 0.0, 120.0))
+    agent = Agent(v, build_vehicle_plan(v, []))
+    agent.know_no_fly([NoFlyZone("NF1", ((400.0, -200.0), (600.0, -200.0), (600.0, 200.0), (400.0, 200.0)))])
+    calls: list[float] = []
+
+    def refuse(agent_: object, own: OwnState, *_: object) -> None:
+        calls.append(own.t_s)
+
+    monkeypatch.setattr(trajectory, "_lay_home", refuse)
+    rtl = trajectory.flight_plan("U1", [(1000.0, 0.0, 120.0), (0.0, 0.0, 120.0)], v.speed_m_s, v.start_m)
+    assert rtl is not None  # straight home across the zone
+    for t in range(25):
+        own = OwnState(float(t), (1000.0, 0.0, 120.0), math.pi, 0.0, v.speed_m_s)
+        assert trajectory.home_path(agent, own, rtl) is None
+    assert calls == [0.0, 10.0, 20.0]
+    agent.known_obstacles["X1"] = Obstacle("X1", (2000.0, 2000.0, 0.0), 10.0, 100.0)
+    trajectory.home_path(agent, OwnState(25.0, (1000.0, 0.0, 120.0), math.pi, 0.0, v.speed_m_s), rtl)
+    assert calls[-1] == 25.0
