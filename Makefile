@@ -25,8 +25,11 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
+# test files spread over one worker per core (up to 4); a file's tests stay together on one worker,
+# so a module's fleet fixture is flown once. TEST_WORKERS=0 runs them all in this process.
+TEST_WORKERS ?= auto
 unit: $(STAMP)
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --maxprocesses 4 --dist loadfile
 
 test: lint typecheck unit
 
