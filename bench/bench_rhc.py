@@ -3,7 +3,9 @@
 A 20 m/s fixed wing (12 deg/s, R^s 60 m), default grid 5 x 3 (15 controls), dt 1.5 s. Two worlds
 of 20 obstacles (spheres and towers) and 10 neighbours (each with a broadcast plan of 20 points):
 *sensed* scatters the obstacles over 1.2 km x 1.2 km around the vehicle (what it has sensed so far);
-*crowded* packs them into 700 m x 700 m, all within the search's reach, off a 300 m corridor ahead.
+*crowded* packs them into 700 m x 700 m, all within the search's reach, off a 300 m corridor ahead;
+*crowded + zones* adds two no-fly zones (six-sided polygons) either side of that corridor, their edges
+70-90 m off it, within the search's reach and its escape circles.
 CPU time of this process (`time.process_time`), median over seeded worlds.
 """
 
@@ -16,9 +18,10 @@ import time
 import numpy as np
 
 from bench.run import Row
+from common.keepout import ZoneSet
 from common.kinematics import Limits
 from common.safety import NeighbourTrack, judge_safe, path_samples
-from common.types import Obstacle
+from common.types import NoFlyZone, Obstacle
 from companion.rhc import RhcParams, RhcResult, solve
 
 SECTION = "Receding-horizon optimiser"
@@ -55,16 +58,30 @@ def _world(seed: int, half_m: float, corridor_m: float) -> tuple[list[Obstacle],
     return obs, nbs
 
 
+def _zones(seed: int) -> ZoneSet:
+    """Two six-sided zones either side of the corridor ahead, their near edges 150-170 m off its axis."""
+    rng = np.random.default_rng(seed)
+    zones = []
+    for k, side in enumerate((1.0, -1.0)):
+        gap = rng.uniform(150.0, 170.0)
+        cx, r = rng.uniform(200.0, 300.0), rng.uniform(80.0, 140.0)
+        a = np.linspace(0.0, 2.0 * math.pi, 7)[:-1] + rng.uniform(0.0, 1.0)
+        pts = tuple((float(cx + r * math.cos(t)), float(side * (gap + r + r * math.sin(t)))) for t in a)
+        zones.append(NoFlyZone(f"NF{k + 1}", pts))
+    return ZoneSet.of(zones)
+
+
 def _median_ms(params: RhcParams, worlds: list[tuple[list[Obstacle], list[NeighbourTrack]]],
-               warm: bool = False) -> tuple[float, float]:
+               warm: bool = False, zones: list[ZoneSet] | None = None) -> tuple[float, float]:
     times, feasible = [], 0
-    for obs, nbs in worlds:
+    for i, (obs, nbs) in enumerate(worlds):
+        zs = None if zones is None else zones[i]
         prev: RhcResult | None = None
         if warm:  # the previous step's solution, one step shorter, as Alg. 2 grows M
             shorter = RhcParams(horizon_steps=params.horizon_steps - 1, beam_width=params.beam_width)
-            prev = solve(STATE, FW, TARGET, obs, nbs, RS, 0.0, shorter, own_id="U1")
+            prev = solve(STATE, FW, TARGET, obs, nbs, RS, 0.0, shorter, own_id="U1", zones=zs)
         t0 = time.process_time()
-        res = solve(STATE, FW, TARGET, obs, nbs, RS, 0.0, params, own_id="U1", warm_start=prev)
+        res = solve(STATE, FW, TARGET, obs, nbs, RS, 0.0, params, own_id="U1", warm_start=prev, zones=zs)
         times.append(time.process_time() - t0)
         feasible += res.feasible
     return statistics.median(times) * 1e3, feasible / len(worlds)
@@ -81,6 +98,10 @@ def rows() -> list[Row]:
         ms, frac = _median_ms(RhcParams(), worlds)
         out.append(Row(SECTION, f"one step, M=3 exhaustive, 20 obstacles + 10 neighbours ({name})", ms, "ms",
                        f"3375 rollouts; goal <= 5 ms; feasible in {frac:.0%} of {n} worlds"))
+    zones = [_zones(100 + s) for s in range(n)]
+    ms, frac = _median_ms(RhcParams(), crowded, zones=zones)
+    out.append(Row(SECTION, "one step, M=3 exhaustive, crowded + 2 no-fly zones", ms, "ms",
+                   f"3375 rollouts; zones within reach; feasible in {frac:.0%} of {n} worlds"))
     ms, _ = _median_ms(RhcParams(), [([], [])])
     out.append(Row(SECTION, "one step, M=3, empty sky", ms, "ms", "3375 rollouts, cost only"))
     for m in (4, 5):

@@ -20,10 +20,11 @@ import heapq
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import shapely
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from common.dubins import dubins3d_batch
 from common.types import NoFlyZone, Obstacle, Scenario, Vehicle
@@ -110,28 +111,98 @@ class KeepOut:
 class ZoneSet:
     """No-fly zones as prepared polygons, for the in-flight checks (``companion.correction``): the
     horizontal distance from points to each zone's polygon, 0 inside it (a zone spans every
-    altitude), as :meth:`common.safety.ObstacleSet.clearance` gives it to an obstacle's surface."""
+    altitude), as :meth:`common.safety.ObstacleSet.clearance` gives it to an obstacle's surface.
+
+    :meth:`signed_distance` is the same distance in numpy alone, negative inside (the depth to the
+    nearest edge), for the receding-horizon optimiser (``companion.rhc``), which scores thousands of
+    rollout samples a step and needs a way out of a zone it is in; :meth:`subset` keeps some zones."""
 
     ids: tuple[str, ...]
     polygons: tuple[shapely.Geometry, ...]
+    edges: FloatArray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
+    """``(E, 4)``: every ring edge ``(x0, y0, x1, y1)`` of every zone (exterior and holes), zone by zone."""
+    starts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
+    """``(len(self),)``: each zone's first row in :attr:`edges`."""
 
     @classmethod
     def of(cls, zones: Sequence[NoFlyZone]) -> ZoneSet:
         polys = tuple(shapely.Polygon(z.polygon_m, z.holes_m or None) for z in zones)
+        return cls._of(tuple(z.id for z in zones), polys)
+
+    @classmethod
+    def _of(cls, ids: tuple[str, ...], polys: tuple[shapely.Geometry, ...]) -> ZoneSet:
+        rows: list[FloatArray] = []
+        starts: list[int] = []
+        n = 0
         for g in polys:
             shapely.prepare(g)
-        return cls(tuple(z.id for z in zones), polys)
+            starts.append(n)
+            for ring in (g.exterior, *g.interiors):
+                c = np.asarray(ring.coords, dtype=float)[:, :2]
+                rows.append(np.hstack([c[:-1], c[1:]]))
+                n += len(c) - 1
+        edges = np.vstack(rows) if rows else np.zeros((0, 4))
+        return cls(ids, polys, edges, np.asarray(starts, dtype=np.int64))
 
     def __len__(self) -> int:
         return len(self.ids)
 
+    def subset(self, keep: NDArray[np.bool_]) -> ZoneSet:
+        """The zones where ``keep`` ``(len(self),)`` is true."""
+        idx = np.flatnonzero(np.asarray(keep, dtype=bool))
+        return ZoneSet._of(tuple(self.ids[i] for i in idx), tuple(self.polygons[i] for i in idx))
+
+    @cached_property
+    def _edge_terms(self) -> tuple[FloatArray, ...]:
+        """Per edge, as ``(E, 1)`` columns: start x, y, end y, direction x, y, 1 / length^2, dx / dy."""
+        x0, y0, x1, y1 = (self.edges[:, i][:, None] for i in range(4))
+        ex, ey = x1 - x0, y1 - y0
+        inv = 1.0 / np.maximum(ex * ex + ey * ey, 1e-18)
+        flat = ey == 0.0
+        slope = np.where(flat, 0.0, ex / np.where(flat, 1.0, ey))
+        return x0, y0, y1, ex, ey, inv, slope
+
     def distance(self, points_m: FloatArray) -> FloatArray:
-        """``(n, len(self))``: the distance from each of the points ``(n, 2|3)`` to each zone."""
+        """``(n, len(self))``: the distance from each of the points ``(n, 2|3)`` to each zone (0 inside)."""
         p = np.asarray(points_m, dtype=float).reshape(-1, np.shape(points_m)[-1])
-        if not len(self.ids) or not len(p):
-            return np.zeros((len(p), len(self.ids)))
-        pts = shapely.points(p[:, 0], p[:, 1])
-        return np.stack([shapely.distance(g, pts) for g in self.polygons], axis=1).astype(float)
+        return np.maximum(self.signed_distance(p), 0.0)
+
+    def signed_distance(self, points_m: ArrayLike) -> FloatArray:
+        """``(..., len(self))`` for points ``(..., 2|3)``: the horizontal distance to each zone's
+        boundary, negative inside the zone (even-odd over its rings: a hole is outside). Edges by
+        points, one zone's rows reduced at a time."""
+        p = np.asarray(points_m, dtype=float)
+        shape = p.shape[:-1]
+        x = p[..., 0].reshape(1, -1)
+        y = p[..., 1].reshape(1, -1)
+        nz = len(self.ids)
+        if not nz or not x.shape[1]:
+            return np.zeros((*shape, nz))
+        x0, y0, y1, ex, ey, inv, slope = self._edge_terms
+        px, py = x - x0, y - y0  # (E, n)
+        t = px * ex
+        t += py * ey
+        t *= inv
+        np.clip(t, 0.0, 1.0, out=t)
+        d2 = t * ex
+        np.subtract(px, d2, out=d2)
+        d2 *= d2
+        dy = t * ey
+        np.subtract(py, dy, out=dy)
+        dy *= dy
+        d2 += dy
+        # a ray to +x crosses the edge: y between its ends (half-open) and the crossing right of x
+        up = (y0 <= y) != (y1 <= y)
+        py *= slope
+        cross = py > px
+        cross &= up
+        out = np.empty((nz, x.shape[1]))
+        bounds = [*self.starts.tolist(), len(self.edges)]
+        for k in range(nz):
+            a, b = bounds[k], bounds[k + 1]
+            d = np.sqrt(d2[a:b].min(axis=0))
+            out[k] = np.where(np.logical_xor.reduce(cross[a:b], axis=0), -d, d)
+        return out.T.reshape(*shape, nz)
 
 
 def keep_out_geometry(no_fly: Sequence[NoFlyZone], obstacles: Sequence[Obstacle], safety_radius_m: float,

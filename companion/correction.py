@@ -3,8 +3,8 @@
 Every agent step ``Corrector.step`` runs the named stages of :data:`PIPELINE` (screen, predict,
 judge, maneuver_cut, detour, neighbour_turn, wait, open_episode, rejoin_points, optimise, rejoin,
 fallback, escalate; docs/safety.md "The correction pipeline") until one decides. The plan ahead of the
-vehicle is judged (:func:`judge_plan`) against the obstacles the vehicle knows (sensed or heard) with
-``R^s + margin_m`` and, time-aligned,
+vehicle is judged (:func:`judge_plan`) against the obstacles the vehicle knows (sensed or heard) and
+the no-fly zones (``Corrector.zones``) with ``R^s + margin_m`` and, time-aligned,
 against its neighbours' broadcast plans (``PlanSummary`` legs after their latest ``VehicleState``)
 with ``max(R^s, R^s_j) + margin_m``. While it is unsafe (Alg. 2):
 
@@ -731,7 +731,7 @@ class CorrectionOutcome:
 @dataclass(frozen=True, eq=False)
 class Conflict:
     """The first unsafe stretch of the plan ahead (:meth:`Corrector.judge`): samples ``i1..i2`` of
-    ``ahead`` have a negative margin; ``who`` (an obstacle's or a neighbour's id) is in the way at
+    ``ahead`` have a negative margin; ``who`` (an obstacle's, a zone's or a neighbour's id) is in the way at
     ``i1``, on plan line ``line``."""
 
     ahead: Samples
@@ -740,7 +740,7 @@ class Conflict:
     i2: int
     who: str | None
     line: int
-    obstacle: bool  # ``who`` is an obstacle (else a neighbour)
+    obstacle: bool  # ``who`` is an obstacle or a no-fly zone (else a neighbour)
 
     @property
     def s_m(self) -> float:
@@ -898,20 +898,21 @@ class Corrector:
         with the tracks (:meth:`_clear_of_everything`)."""
         st.nbs = nbs = neighbour_tracks(self.vehicle.id, st.now, st.states, st.plans,
                                         self.vehicle.safety_radius_m, self.params, self._plan_arrays)
-        if not len(st.obs) and not nbs.all:
+        if not len(st.obs) and not self._zones() and not nbs.all:
             return self._finish(st.out, st.now, None)
         if not self.active and self._clear_of_everything(st.here, st.plan, st.s_now, st.obs, nbs, st.now):
             return st.out
         return None
 
     def judge(self, st: Step) -> CorrectionOutcome | None:
-        """The plan ahead (``check_horizon_s``) against obstacles and neighbours
+        """The plan ahead (``check_horizon_s``) against obstacles, no-fly zones and neighbours
         (:func:`sample_margins`): the first unsafe stretch is the step's :class:`Conflict`; none: the
         episode (if any) is over."""
         p = self.params
         ahead = plan_samples(st.plan, st.s_now, st.s_now + p.check_horizon_s * st.v, st.now, p.sample_step_m,
                              self._extra_at)
-        margin, who = sample_margins(ahead, st.obs, st.neighbours, self.vehicle.safety_radius_m, st.now, p)
+        margin, who = sample_margins(ahead, st.obs, st.neighbours, self.vehicle.safety_radius_m, st.now, p,
+                                     self.zones)
         bad = np.flatnonzero(margin < 0.0)
         if not len(bad):
             return self._finish(st.out, st.now, None)
@@ -920,7 +921,7 @@ class Corrector:
         while i2 + 1 < len(margin) and margin[i2 + 1] < 0.0:
             i2 += 1
         st.conflict = Conflict(ahead, margin, i1, i2, who[i1], self._line_at(st.plan, float(ahead.s_m[i1])),
-                               who[i1] in st.obs.ids)
+                               who[i1] in st.obs.ids or who[i1] in (self.zones.ids if self.zones else ()))
         return None
 
     def maneuver_cut(self, st: Step) -> CorrectionOutcome | None:
@@ -931,7 +932,7 @@ class Corrector:
         p, c = self.params, st.conflict_
         key = (c.who, len(st.obs))
         retry = key != self.last_detour[0] or st.now - self.last_detour[1] >= p.detour_retry_s
-        if not (p.detour and c.obstacle and retry):
+        if not (p.detour and c.who in st.obs.ids and retry):
             return None
         self.last_detour = (key, st.now)
         st.go_round = True
@@ -1041,11 +1042,11 @@ class Corrector:
         nb_list = list(st.neighbours.all)
         nb_wide = [replace_sep(nb, p.margin_m) for nb in nb_list]
         res = solve(state, self.limits, target[:3], st.obs, nb_wide, rs + p.margin_m, st.now, rhc_p,
-                    current_control=st.u0, own_id=self.vehicle.id, warm_start=self.warm)
+                    current_control=st.u0, own_id=self.vehicle.id, warm_start=self.warm, zones=self.zones)
         self.solves += 1
         if not res.feasible:
             res = solve(state, self.limits, target[:3], st.obs, nb_list, rs, st.now, rhc_p,
-                        current_control=st.u0, own_id=self.vehicle.id)
+                        current_control=st.u0, own_id=self.vehicle.id, zones=self.zones)
             self.solves += 1
             if not res.feasible:
                 st.out.events.append(("correction_no_safe_rollout", self.vehicle.id,
@@ -1162,9 +1163,13 @@ class Corrector:
                     return False
         return True
 
+    def _zones(self) -> int:
+        return 0 if self.zones is None else len(self.zones)
+
     def _clear_of_obstacles(self, plan: VehiclePlan, s_now: float, obs: ObstacleSet) -> bool:
-        """The obstacle half of :meth:`_clear_of_everything` (True without obstacles)."""
-        if not len(obs):
+        """The static half of :meth:`_clear_of_everything`: the obstacles and the no-fly zones (True
+        without either)."""
+        if not len(obs) and not self._zones():
             return True
         last = self._obstacles_clear
         if last is not None and last[0] is plan and last[1] is obs and last[2] == s_now:
@@ -1189,15 +1194,20 @@ class Corrector:
 
     def _clearance_profile(self, plan: VehiclePlan, obs: ObstacleSet) -> tuple[FloatArray, FloatArray]:
         """``(plan distances, clearance - (R^s + margin))``: the plan's clearance from the known
-        obstacles every ``sample_step_m`` and at every line end, computed once per plan and set."""
+        obstacles and the no-fly zones every ``sample_step_m`` and at every line end, computed once per
+        plan, obstacle set and zones."""
         hit = self._profile
-        if hit is None or hit[0][0] is not obs or hit[1] is not plan:
+        if hit is None or hit[0][0] is not obs or hit[0][1] is not self.zones or hit[1] is not plan:
             p = self.params
             grid = _plan_grid(plan, p.sample_step_m)
             pts = plan.points_at(grid)
-            prof = (np.min(obs.clearance(pts), axis=1) - (self.vehicle.safety_radius_m + p.margin_m)
-                    - self._extra_at(plan, grid))
-            hit = ((obs,), plan, grid, prof)
+            clear = np.full(len(grid), np.inf)
+            if len(obs):
+                clear = np.min(obs.clearance(pts), axis=1)
+            if self.zones is not None and len(self.zones):
+                clear = np.minimum(clear, np.min(self.zones.distance(pts), axis=1))
+            prof = clear - (self.vehicle.safety_radius_m + p.margin_m) - self._extra_at(plan, grid)
+            hit = ((obs, self.zones), plan, grid, prof)
             self._profile = hit
         return hit[2], hit[3]
 
@@ -1920,11 +1930,14 @@ __all__ = [
 def judge_plan(
     plan: VehiclePlan, progress: Progress, now_s: float, obstacles: Sequence[ObstacleLike],
     neighbours: Neighbours, safety_radius_m: float, params: CorrectionParams | None = None,
+    zones: ZoneSet | None = None,
 ) -> tuple[bool, float]:
-    """Is the plan ahead (``check_horizon_s``) safe? ``(safe, smallest margin)``."""
+    """Is the plan ahead (``check_horizon_s``) safe (of obstacles, ``zones`` and neighbours)?
+    ``(safe, smallest margin)``."""
     p = params or CorrectionParams()
     s_now = plan.distance_m(progress)
     ahead = plan_samples(plan, s_now, s_now + p.check_horizon_s * plan.speed_m_s, now_s, p.sample_step_m)
-    m, _ = sample_margins(ahead, ObstacleSet.of(list(obstacles)), neighbours, safety_radius_m, now_s, p)
+    m, _ = sample_margins(ahead, ObstacleSet.of(list(obstacles)), neighbours, safety_radius_m, now_s, p,
+                          zones)
     worst = float(np.min(m)) if len(m) else math.inf
     return worst >= 0.0, worst

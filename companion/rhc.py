@@ -5,22 +5,24 @@ heading-rate and pitch-rate values is flown through model (1) (:func:`common.kin
 scored with ``J = chi1*J_A - chi2*J_B - chi3*J_C`` summed over the horizon (larger is better):
 
 - ``J_A = K_A exp(-d^2 / (2 eps_A^2))``, ``d`` the distance to the target waypoint;
-- ``J_B = sum K_B exp(-d^2 / (2 eps_B^2))`` over sensed obstacles (``d`` to the surface) and neighbours
-  (``d`` to their predicted position at the same time);
+- ``J_B = sum K_B exp(-d^2 / (2 eps_B^2))`` over sensed obstacles (``d`` to the surface), no-fly zones
+  (``d`` to the polygon, horizontally) and neighbours (``d`` to their predicted position at the same
+  time);
 - ``J_C = sum ((du_phi / phi'_max)^2 + (du_omega / omega'_max)^2)``: control change between steps,
   the first from the control being flown.
 
-Rollouts that come closer than ``R^s`` to an obstacle or neighbour (checked at ``substeps`` points
+Rollouts that come closer than ``R^s`` to an obstacle, a no-fly zone (``zones``: a vertical prism, the
+horizontal distance to its polygon) or a neighbour (checked at ``substeps`` points
 per step, with a Lipschitz margin for the gaps between them), break the pitch limits (a pitch rate
 the model would have to clip at the limit) are discarded; with
 ``terminal_escape`` the last state must also be able to circle at the maximum turn rate to the left
-or to the right without breaking ``R^s`` to an obstacle, so the next solve always has a safe option
-(static obstacles). The sequences form a tree, expanded level by level so that shared prefixes are
-flown once and unsafe branches are cut where they fail. Up to ``exhaustive_max_steps`` the search is
+or to the right without breaking ``R^s`` to an obstacle or a zone, so the next solve always has a
+safe option (static hazards). The sequences form a tree, expanded level by level so that shared prefixes
+are flown once and unsafe branches are cut where they fail. Up to ``exhaustive_max_steps`` the search is
 exhaustive; beyond it a beam keeps ``beam_width`` partial sequences per level (those that can still
-escape first; half the best by cost, half the safest by margin), always including the previous
-solution's tail (``warm_start``), and retries once with a ``beam_retry`` times wider beam before it
-declares the problem infeasible.
+escape first; half the best by cost, half the safest by margin), always including the previous solution's
+tail (``warm_start``), and retries once with a ``beam_retry`` times wider beam before it declares the
+problem infeasible.
 
 No safe sequence: ``feasible=False`` and the returned controls are the sequence with the largest
 minimum clearance (an emergency manoeuvre, never a safe plan): the caller holds off and reports.
@@ -46,6 +48,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.keepout import ZoneSet
 from common.kinematics import OMEGA, PHI, Limits, Z, step
 from common.safety import NeighbourTrack, ObstacleLike, ObstacleSet
 
@@ -189,7 +192,7 @@ def classify_encounter(
 class RhcResult:
     """The best sequence: ``controls`` ``(M, 2)`` (apply the first), predicted ``states`` ``(M, 5)`` at
     ``times_s`` ``(M,)``; ``indices`` its grid cells (for ``warm_start``); ``min_clearance_m`` the
-    smallest obstacle-surface or neighbour distance along it (sampled), ``min_margin_m`` the smallest
+    smallest obstacle-surface, zone or neighbour distance along it (sampled), ``min_margin_m`` the smallest
     clearance minus the separation it had to keep; ``objective`` is ``J`` (with the give-way bias)."""
 
     controls: FloatArray
@@ -230,6 +233,8 @@ class _Ctx:
     grid: FloatArray
     obs: ObstacleSet  # near enough to matter for a step's safety or repulsion
     obs_escape: ObstacleSet  # near enough for an escape circle
+    zones: ZoneSet  # no-fly zones near enough to matter for a step's safety or repulsion
+    zones_escape: ZoneSet  # near enough for an escape circle
     nb_pos: FloatArray  # (Nn, M, ns, 3)
     nb_req: FloatArray  # (Nn,) separation + sampling margin
     nb_w: FloatArray  # (Nn,) repulsion weight
@@ -282,6 +287,13 @@ def _expand(
         near |= cmin < ctx.obs_req + inner * ctx.speed
         ce = np.maximum(ce, 0.0)
         jb += p.k_repulse * np.sum(np.exp(-(ce * ce) / two_eb2), axis=1)
+    if len(ctx.zones):  # a zone is a vertical prism: horizontal distance to its polygon, < 0 inside
+        ze = ctx.zones.signed_distance(pe)  # (n, Z)
+        zmin = np.min(ze, axis=1)
+        margin = np.minimum(margin, zmin - ctx.obs_req)
+        near |= zmin < ctx.obs_req + inner * ctx.speed
+        ze = np.maximum(ze, 0.0)
+        jb += p.k_repulse * np.sum(np.exp(-(ze * ze) / two_eb2), axis=1)
     if len(ctx.nb_pos):
         de = _dist(pe[:, None, :], ctx.nb_pos[None, :, k, -1])  # (n, Nn)
         gap = de - ctx.nb_req
@@ -297,6 +309,8 @@ def _expand(
         mr = margin[rows]
         if len(ctx.obs):
             mr = np.minimum(mr, np.min(ctx.obs.clearance(sub), axis=(1, 2)) - ctx.obs_req)
+        if len(ctx.zones):
+            mr = np.minimum(mr, np.min(ctx.zones.signed_distance(sub), axis=(1, 2)) - ctx.obs_req)
         if len(ctx.nb_pos):
             d = _dist(sub[:, None, :, :], ctx.nb_pos[None, :, k, :-1])  # (r, Nn, ns - 1)
             mr = np.minimum(mr, np.min(np.min(d, axis=2) - ctx.nb_req, axis=1))
@@ -336,15 +350,22 @@ def _cpa_cost(ctx: _Ctx, k: int, end: FloatArray) -> FloatArray:
 
 def _escape_ok(ctx: _Ctx, states: FloatArray) -> NDArray[np.bool_]:
     """Can each state circle at the max turn rate, left or right, keeping R^s (+ the sampling margin,
-    as every step's samples must) to every obstacle?"""
-    if not len(ctx.obs_escape) or not math.isfinite(ctx.rho):
+    as every step's samples must) to every obstacle and no-fly zone? A circle keeps ``d(centre) -
+    rho`` from a zone (exact whenever it is positive: the zone's nearest point is outside the circle)."""
+    if not (len(ctx.obs_escape) or len(ctx.zones_escape)) or not math.isfinite(ctx.rho):
         return np.ones(len(states), dtype=bool)
     phi = states[:, PHI]
     xy = states[:, :2]
     side = ctx.rho * np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
     rho = np.full(len(states), ctx.rho)
-    left = np.min(ctx.obs_escape.circle_clearance(xy + side, rho, states[:, Z]), axis=1)
-    right = np.min(ctx.obs_escape.circle_clearance(xy - side, rho, states[:, Z]), axis=1)
+    left = np.full(len(states), np.inf)
+    right = np.full(len(states), np.inf)
+    if len(ctx.obs_escape):
+        left = np.min(ctx.obs_escape.circle_clearance(xy + side, rho, states[:, Z]), axis=1)
+        right = np.min(ctx.obs_escape.circle_clearance(xy - side, rho, states[:, Z]), axis=1)
+    if len(ctx.zones_escape):
+        zd = np.min(ctx.zones_escape.signed_distance(np.stack([xy + side, xy - side])), axis=2) - ctx.rho
+        left, right = np.minimum(left, zd[0]), np.minimum(right, zd[1])
     return np.asarray(np.maximum(left, right) >= ctx.obs_req, dtype=bool)
 
 
@@ -419,13 +440,15 @@ def _search(
     order = np.argsort(cost, kind="stable")
     if not p.terminal_escape:
         return hist[order[0]], float(cost[order[0]]), evaluated
-    chunk = 64  # escape circles of the best leaves only, until one can escape
-    for i in range(0, len(order), chunk):
+    # escape circles of the best leaves only, until one can escape: 64 first, each batch twice the last
+    i, chunk = 0, 64
+    while i < len(order):
         idx = order[i : i + chunk]
         ok = _escape_ok(ctx, states[idx])
         if np.any(ok):
             best = int(idx[int(np.argmax(ok))])
             return hist[best], float(cost[best]), evaluated
+        i, chunk = i + chunk, 2 * chunk
     return None
 
 
@@ -441,12 +464,15 @@ def solve(
     current_control: ArrayLike = (0.0, 0.0),
     own_id: str | None = None,
     warm_start: RhcResult | None = None,
+    zones: ZoneSet | None = None,
 ) -> RhcResult:
     """Best control sequence from ``state`` ``(5,)`` at time ``t_s`` towards ``target_m``.
 
     ``limits`` are one airframe's (scalars). ``neighbours`` are time-stamped predictions (their plans);
     ``own_id`` enables the priority rule. ``warm_start`` is the previous step's result (its tail is
-    kept in the beam when ``M > exhaustive_max_steps``).
+    kept in the beam when ``M > exhaustive_max_steps``). ``zones`` (no-fly zones, vertical prisms)
+    are kept out of as obstacles are: the horizontal distance to a zone's polygon (negative inside)
+    keeps ``R^s``, repels, and bounds the escape circles.
     """
     p = params or RhcParams()
     s0 = np.asarray(state, dtype=float).reshape(5)
@@ -477,6 +503,13 @@ def solve(
         obs = obs_all.subset(c0 <= reach + influence)
         circles = 2.0 * rho if p.terminal_escape and math.isfinite(rho) else 0.0
         obs_escape = obs_all.subset(c0 <= reach + circles + rs + gap_m)
+    zones_all = zones if zones is not None else ZoneSet.of(())
+    zs = zs_escape = zones_all
+    if len(zones_all):
+        z0 = zones_all.signed_distance(s0[:3])
+        circles = 2.0 * rho if p.terminal_escape and math.isfinite(rho) else 0.0
+        zs = zones_all.subset(z0 <= reach + influence)
+        zs_escape = zones_all.subset(z0 <= reach + circles + rs + gap_m)
 
     # neighbours at the sample times of every step, their encounters and weights
     times = t_s + p.dt_s * (np.arange(m)[:, None] + (np.arange(ns)[None, :] + 1) / ns)  # (M, ns)
@@ -509,6 +542,7 @@ def solve(
 
     ctx = _Ctx(
         limits=limits, params=p, grid=control_grid(limits, p), obs=obs, obs_escape=obs_escape,
+        zones=zs, zones_escape=zs_escape,
         nb_pos=np.array(nb_pos, dtype=float).reshape(-1, m, ns, 3), nb_req=np.array(nb_req, dtype=float),
         nb_w=np.array(nb_w, dtype=float), nb_vel=np.array(nb_vel, dtype=float).reshape(-1, m, 3),
         nb_cpa_w=np.array(nb_cpa_w, dtype=float), nb_sep=np.array(nb_sep, dtype=float),
@@ -545,6 +579,9 @@ def solve(
     clear = margin = math.inf
     if len(obs_all):
         c = float(np.min(obs_all.clearance(pts)))
+        clear, margin = min(clear, c), min(margin, c - rs)
+    if len(zones_all):
+        c = float(np.min(zones_all.signed_distance(pts)))
         clear, margin = min(clear, c), min(margin, c - rs)
     for nb in neighbours:
         c = float(np.min(np.linalg.norm(pts - nb.positions_at(times.reshape(-1)), axis=1)))

@@ -8,6 +8,7 @@ it counts one within ``R^s`` of an obstacle's surface.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import shapely
 from test_correction import fixed_wing, kinds, strip
 
@@ -64,6 +65,30 @@ def test_a_detour_round_an_obstacle_found_in_flight_does_not_go_into_a_zone_besi
     assert _zone_clearance(res, zone) >= v.safety_radius_m
     assert rep["min_obstacle_clearance_m"] >= v.safety_radius_m
     assert rep["vehicles"]["U1"]["home"]
+
+
+@pytest.mark.parametrize(("below_m", "gap_m", "radius_m", "sensing_m"),
+                         [(62.0, 130.0, 100.0, 150.0), (50.0, 150.0, 60.0, 140.0),
+                          (56.0, 135.0, 120.0, 130.0)])
+def test_a_tower_found_late_beside_a_zone_is_passed_without_entering_the_zone(
+        below_m: float, gap_m: float, radius_m: float, sensing_m: float) -> None:
+    """The transit runs through the gap between a no-fly zone (``R^s`` + 12 m above the line, as the
+    pre-plan keeps it) and a tower nobody knew of, its surface ``below_m`` under the line (inside
+    ``R^s`` + margin): sensed late, only ``sensing_m`` ahead, with no detour safe. The optimiser's
+    sequences, flown while no re-join is safe, and the plan they leave keep out of the zone as they
+    keep off the tower: nobody comes within ``R^s`` of either, the strip beyond is mapped."""
+    v = fixed_wing("U1", (0.0, 1000.0, 120.0), 0.0, sensing_range_m=sensing_m)
+    tower = Obstacle("O1", (1500.0, 1000.0 - below_m - radius_m, 0.0), radius_m, 300.0)
+    zb = 1000.0 - below_m + gap_m
+    zone = NoFlyZone("NF1", ((1200.0, zb), (1900.0, zb), (1900.0, zb + 400.0), (1200.0, zb + 400.0)))
+    sc, plan = _world([v], {"U1": [strip("A1", 2500.0, 3300.0, 1000.0, 120.0)]},
+                      [_box("A1", 2500.0, 3300.0, 1000.0, 50.0, 120.0)], (tower,), (zone,))
+    res, rep = _fly(sc, plan)
+    assert kinds(rep, "correction_started")  # the optimiser flew it through
+    assert rep["safety_violations"] == 0
+    assert _zone_clearance(res, zone) >= v.safety_radius_m
+    assert rep["min_obstacle_clearance_m"] >= v.safety_radius_m
+    assert rep["areas"]["A1"]["coverage"] > 0.95 and rep["vehicles"]["U1"]["home"]
 
 
 def test_the_flight_home_from_out_goes_round_the_zones_and_between_towers_beside_the_way() -> None:

@@ -11,9 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.keepout import ZoneSet
 from common.kinematics import Limits, rollout, step
 from common.safety import NeighbourTrack, judge_safe
-from common.types import Obstacle
+from common.types import NoFlyZone, Obstacle
 from companion.rhc import (
     RhcParams,
     RhcResult,
@@ -306,3 +307,61 @@ def test_bad_parameters_are_refused() -> None:
         RhcParams(dt_s=0.0)
     with pytest.raises(ValueError, match="eps_repulse_m"):
         RhcParams(eps_repulse_m=-1.0)
+
+
+# ------------------------------------------------------------------------------------- no-fly zones
+
+
+def _zone_fly(zones: ZoneSet, state: Sequence[float], target: Sequence[float], lim: Limits, rs: float,
+              steps: int) -> tuple[np.ndarray, list[RhcResult]]:
+    s = np.asarray(state, dtype=float)
+    u = np.zeros(2)
+    res: RhcResult | None = None
+    track, results = [s[:3]], []
+    for k in range(steps):
+        res = solve(s, lim, target, [], [], rs, k * P.dt_s, P, u, warm_start=res, zones=zones)
+        results.append(res)
+        u = res.first_control
+        track.extend(_fine(s, u, P.dt_s, lim))
+        s = step(s, u, P.dt_s, lim)
+        if np.linalg.norm(s[:3] - np.asarray(target)) < 40.0:
+            break
+    return np.array(track), results
+
+
+def test_a_no_fly_zone_across_the_way_is_gone_round_keeping_the_safety_radius() -> None:
+    """A zone (a vertical prism: every altitude) lies across the straight way to the target: the
+    optimiser's flight goes round it, ``R^s`` from its polygon, and gets there."""
+    zones = ZoneSet.of([NoFlyZone("NF1", ((500.0, -150.0), (800.0, -150.0), (800.0, 120.0), (500.0, 120.0)))])
+    track, results = _zone_fly(zones, [0, 0, 100, 0, 0], (1400.0, 0.0, 100.0), FW, RS_FW, 100)
+    d = zones.signed_distance(track)[:, 0]
+    assert float(d.min()) >= RS_FW - 1.0
+    assert all(r.feasible for r in results)
+    assert np.linalg.norm(track[-1] - (1400.0, 0.0, 100.0)) < 40.0
+    assert min(r.min_clearance_m for r in results) >= RS_FW - 1.0
+
+
+def test_from_inside_a_zone_the_emergency_manoeuvre_heads_out() -> None:
+    """Inside a zone nothing is safe; the sequence of largest clearance is the one that leaves it
+    soonest (the distance is signed: deeper in is worse)."""
+    zones = ZoneSet.of([NoFlyZone("NF1", ((-300.0, -40.0), (300.0, -40.0), (300.0, 300.0), (-300.0, 300.0)))])
+    res = solve([0, 0, 100, 0, 0], FW, (1000.0, 0.0, 100.0), [], [], RS_FW, 0.0, zones=zones)
+    assert not res.feasible
+    assert res.first_control[0] < 0.0  # turns right, towards the zone's edge 40 m to the right
+
+
+def test_zone_signed_distance_is_shapely_distance_to_the_boundary_negative_inside() -> None:
+    import shapely
+
+    zs = ZoneSet.of([NoFlyZone("A", ((0, 0), (100, 0), (100, 50), (60, 50), (60, 120), (0, 120)),
+                               (((10, 10), (30, 10), (30, 30), (10, 30)),)),
+                     NoFlyZone("B", ((300, 300), (400, 310), (350, 420)))])
+    p = np.random.default_rng(3).uniform(-50.0, 450.0, (2000, 3))
+    want = []
+    for g in zs.polygons:
+        d = shapely.distance(g.boundary, shapely.points(p[:, 0], p[:, 1]))
+        want.append(np.where(shapely.contains_xy(g, p[:, 0], p[:, 1]), -d, d))
+    np.testing.assert_allclose(zs.signed_distance(p), np.stack(want, axis=1), atol=1e-9)
+    assert zs.signed_distance(p.reshape(20, 100, 3)).shape == (20, 100, 2)
+    np.testing.assert_allclose(zs.distance(p), np.maximum(np.stack(want, axis=1), 0.0), atol=1e-9)
+    assert zs.subset(np.array([False, True])).ids == ("B",)
