@@ -32,10 +32,11 @@ neighbours) farther than the reach are left for later.
 
 Two vehicles on a collision course: the one with the higher id gives way
 (:func:`companion.rhc.gives_way`). The vehicle that stands on ignores the conflict in its plan check
-unless it is within ``stand_on_react_s`` (a give-way vehicle that failed to clear), and its
-optimiser only keeps the hard separation (no repulsion), so the two never mirror each other's
-swerves. A give-way vehicle on a key target's survey orbit goes round and re-joins the same orbit
-(:func:`orbit_rejoin_candidates`), so the survey is flown whole.
+unless it is within ``stand_on_react_s`` (a give-way vehicle that failed to clear), not even then
+in the first ``stand_on_hold_s`` after it first hears the other (whose plan it holds is from before
+that one heard it), and its optimiser only keeps the hard separation (no repulsion), so the two
+never mirror each other's swerves. A give-way vehicle on a key target's survey orbit goes round and
+re-joins the same orbit (:func:`orbit_rejoin_candidates`), so the survey is flown whole.
 
 No safe sequence at all (e.g. obstacles that leave no gap): the optimiser's sequences stay safe by
 construction (they always keep an escape circle), so the vehicle holds off, circling short of the
@@ -94,6 +95,10 @@ class CorrectionParams:
     check_horizon_s: float = 60.0  # the plan ahead is judged this far
     neighbour_horizon_s: float = 45.0  # ... against neighbours' plans only this far (predictions age)
     stand_on_react_s: float = 8.0  # a stand-on vehicle reacts to a conflict only this close in time
+    # ... and not in the first this-many seconds after it first hears the give-way vehicle: the plan it
+    # holds of it is from before that one heard it (it will give way, its next broadcast says how), so
+    # both reacting at once, each against the other's stale path, would mirror (both to one side)
+    stand_on_hold_s: float = 1.5
     neighbour_stale_s: float = 5.0  # neighbours not heard for this long are ignored
     neighbour_safety_radius_m: float | None = None  # R^s of neighbours whose state lacks it (None: own)
     sample_step_m: float = 5.0  # plan and path samples
@@ -155,7 +160,8 @@ class CorrectionParams:
             raise ValueError("tight_turn_radii must be > 1")
         if not self.tight_turn_window_m > 0.0:
             raise ValueError("tight_turn_window_m must be > 0")
-        for name in ("margin_m", "stand_on_react_s", "rejoin_check_s", "tight_turn_margin_m"):
+        for name in ("margin_m", "stand_on_react_s", "stand_on_hold_s", "rejoin_check_s",
+                     "tight_turn_margin_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
         for name in ("check_horizon_s", "neighbour_horizon_s", "neighbour_stale_s", "sample_step_m",
@@ -184,10 +190,13 @@ class Neighbours:
 
     give_way: tuple[NeighbourTrack, ...]  # this vehicle yields to them: their whole plan counts
     stand_on: tuple[NeighbourTrack, ...]  # they yield to this vehicle: only imminent conflicts count
+    # they yield to this vehicle and were first heard less than ``stand_on_hold_s`` ago: no conflict
+    # with them counts yet (the optimiser still keeps the separation from them)
+    held: tuple[NeighbourTrack, ...] = ()
 
     @property
     def all(self) -> tuple[NeighbourTrack, ...]:
-        return self.give_way + self.stand_on
+        return self.give_way + self.stand_on + self.held
 
 
 def neighbour_tracks(
@@ -845,6 +854,7 @@ class Corrector:
         # the no-fly zones (Agent.know_no_fly): every path the correction lays keeps R^s + margin from
         # them (sample_margins); the plan it judges is laid round them at adoption (route_round)
         self.zones: ZoneSet | None = None
+        self._heard_since: dict[str, float] = {}  # neighbour -> when this run of hearing it began
 
     def _control(self, now: float, own: OwnState) -> tuple[float, float]:
         prev = self.last_heading
@@ -868,11 +878,33 @@ class Corrector:
         obstacles: Sequence[ObstacleLike], states: Mapping[str, VehicleState],
         plans: Mapping[str, PlanSummary],
     ) -> Step:
-        """The step's input (the heading rate is measured here, whatever the stages decide)."""
+        """The step's input (the heading rate is measured here, and who is heard since when, whatever
+        the stages decide)."""
+        self._hear(now, states)
         obs = self._obstacle_set(obstacles)
         here = np.asarray(own.position_m, dtype=float)
         return Step(now, own, plan, progress, obs, states, plans, self._control(now, own),
                     plan.distance_m(progress), here)
+
+    def _hear(self, now: float, states: Mapping[str, VehicleState]) -> None:
+        """When each neighbour heard within ``neighbour_stale_s`` was first heard in this run of hearing
+        it (a neighbour not heard for that long is heard anew when it comes back)."""
+        stale = self.params.neighbour_stale_s
+        fresh = {vid for vid, s in states.items() if vid != self.vehicle.id and now - s.t_s <= stale}
+        for vid in list(self._heard_since):
+            if vid not in fresh:
+                del self._heard_since[vid]
+        for vid in fresh:
+            self._heard_since.setdefault(vid, now)
+
+    def _hold_new(self, now: float, nbs: Neighbours) -> Neighbours:
+        """The stand-on tracks of neighbours first heard less than ``stand_on_hold_s`` ago, held."""
+        hold = self.params.stand_on_hold_s
+        new = tuple(t for t in nbs.stand_on if now - self._heard_since.get(t.id, -math.inf) < hold)
+        if not new:
+            return nbs
+        ids = {t.id for t in new}
+        return Neighbours(nbs.give_way, tuple(t for t in nbs.stand_on if t.id not in ids), nbs.held + new)
 
     def run(self, st: Step, stages: Sequence[Stage] | None = None) -> CorrectionOutcome:
         """``stages`` (default :data:`PIPELINE`) on ``st`` until one returns the step's outcome."""
@@ -896,8 +928,9 @@ class Corrector:
         """Neighbours' predicted tracks (:func:`neighbour_tracks`, split by the give-way rule); no
         neighbour and no obstacle: the episode (if any) is over. Outside an episode, the screen again
         with the tracks (:meth:`_clear_of_everything`)."""
-        st.nbs = nbs = neighbour_tracks(self.vehicle.id, st.now, st.states, st.plans,
-                                        self.vehicle.safety_radius_m, self.params, self._plan_arrays)
+        st.nbs = nbs = self._hold_new(st.now, neighbour_tracks(
+            self.vehicle.id, st.now, st.states, st.plans, self.vehicle.safety_radius_m, self.params,
+            self._plan_arrays))
         if not len(st.obs) and not self._zones() and not nbs.all:
             return self._finish(st.out, st.now, None)
         if not self.active and self._clear_of_everything(st.here, st.plan, st.s_now, st.obs, nbs, st.now):

@@ -134,15 +134,44 @@ def test_predict_builds_the_tracks_of_neighbours_heard_lately_split_by_the_give_
     corr = Corrector(v)
     states = {"U1": hovering("U1", (500.0, 0.0, Z), 9.0), "U3": hovering("U3", (600.0, 30.0, Z), 9.0),
               "U4": hovering("U4", (700.0, 0.0, Z), 0.0)}  # U4 not heard for 10 s: stale
+    begin(corr, plan, 1, 180.0, [], states, t_s=8.0)  # heard for 2 s (> stand_on_hold_s) by t = 10
     st = begin(corr, plan, 1, 200.0, [], states, t_s=10.0)
     assert run_stage(corr, st, "predict") is None
     nbs = st.neighbours
     assert [t.id for t in nbs.give_way] == ["U1"]  # U2 gives way to the lower id
-    assert [t.id for t in nbs.stand_on] == ["U3"]
+    assert [t.id for t in nbs.stand_on] == ["U3"] and nbs.held == ()
     # nothing heard and no obstacle: the step is decided (no conflict possible)
     alone = begin(corr, plan, 1, 200.0, [], {"U4": hovering("U4", (700.0, 0.0, Z), 0.0)}, t_s=10.0)
     out = run_stage(corr, alone, "predict")
     assert out is not None and out.plan is None and alone.neighbours.all == ()
+
+
+def test_a_stand_on_vehicle_holds_its_course_against_a_give_way_neighbour_it_has_just_heard() -> None:
+    """U1 stands on to U2, which hovers on U1's line 150 m ahead (a conflict within ``stand_on_react_s``).
+    Heard first this step, U2's track is held: no conflict counts, U1 flies on (U2's plan is from
+    before it heard U1; its next broadcast says how it gives way); the optimiser would still keep
+    clear of it. Heard
+    ``stand_on_hold_s`` later, the imminent conflict counts; a neighbour gone quiet for
+    ``neighbour_stale_s`` is heard anew."""
+    v = fixed_wing("U1")
+    plan = long_line(v)
+    corr = Corrector(v)
+    hold = corr.params.stand_on_hold_s
+    near = {"U2": hovering("U2", (350.0, 0.0, Z), 10.0)}
+    st = run_until(corr, begin(corr, plan, 1, 200.0, [], near, t_s=10.0), "predict")
+    out = run_stage(corr, st, "predict")  # nothing counts in the way: fly on
+    assert out is not None and out.plan is None and not out.events
+    assert [t.id for t in st.neighbours.held] == ["U2"] and st.neighbours.stand_on == ()
+    assert [t.id for t in st.neighbours.all] == ["U2"]
+    later = {"U2": hovering("U2", (350.0, 0.0, Z), 10.0 + hold)}
+    st = run_until(corr, begin(corr, plan, 1, 200.0, [], later, t_s=10.0 + hold), "judge")
+    assert [t.id for t in st.neighbours.stand_on] == ["U2"]
+    assert run_stage(corr, st, "judge") is None and st.conflict_.who == "U2"
+    gone = 10.0 + hold + corr.params.neighbour_stale_s + 1.0
+    begin(corr, plan, 1, 200.0, [], {}, t_s=gone)
+    back = {"U2": hovering("U2", (350.0, 0.0, Z), gone + 1.0)}
+    st = run_until(corr, begin(corr, plan, 1, 200.0, [], back, t_s=gone + 1.0), "predict")
+    assert run_stage(corr, st, "predict") is not None and [t.id for t in st.neighbours.held] == ["U2"]
 
 
 def test_judge_finds_where_the_plan_first_comes_within_the_safety_radius_and_margin() -> None:

@@ -84,6 +84,7 @@ correction:
   check_horizon_s: 60.0
   neighbour_horizon_s: 45.0
   stand_on_react_s: 8.0
+  stand_on_hold_s: 1.5
   neighbour_stale_s: 5.0
   sample_step_m: 5.0
   rejoin_step_m: 20.0
