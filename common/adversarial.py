@@ -3,9 +3,10 @@
 :func:`common.generate.random_scenario` keeps every key target's orbit 30 m from obstacles, spreads
 the starts and keeps obstacles away from areas. Each family here breaks one of those comforts on
 purpose (a key target inside a keep-out, an orbit across a tower, a tag one distant vehicle carries,
-a tower beside a launch site, radio islands, ...), in a scenario of the paper's shape: 3-6 vehicles
-of the shipped airframes (fixed wings and multirotors, speeds and ranges jittered by up to 10 %),
-4-9 areas, key targets, obstacles, in a 2.8-4 km by 2.2-3 km region; missions of ~1000-2500 s.
+a tower beside a launch site, radio islands, two starts facing each other, ...), in a scenario of the
+paper's shape: 3-6 vehicles of the shipped airframes (fixed wings and multirotors, speeds and ranges
+jittered by up to 10 %), 4-9 areas, key targets, obstacles, in a 2.8-4 km by 2.2-3 km region;
+missions of ~1000-2500 s.
 
 Public API::
 
@@ -37,7 +38,14 @@ from typing import Any
 import numpy as np
 import shapely
 
-from common.generate import _apart_heading, _polygon_in_disc, _vehicle_values, random_field
+from common.generate import (
+    _START_APART_M,
+    _apart_heading,
+    _polygon_in_disc,
+    _turned_apart_m,
+    _vehicle_values,
+    random_field,
+)
 from common.scenario import parse_scenario
 from common.types import Scenario
 
@@ -713,6 +721,49 @@ def _shared_starts(d: _Draft) -> None:
         d.vehicles[i]["start"] = [x, y, int(rng.integers(80, 131)), int(rng.integers(-180, 180))]
 
 
+def _facing_starts(d: _Draft) -> None:
+    """The default starts, then one vehicle's start moved 150-450 m ahead of another's, headed back at
+    it (within 25 degrees): the two can still turn apart (``common.generate``'s rule: both turning away
+    at their full rates keeps more than the larger ``R^s`` + ``_START_APART_M``), by at most 60 m more
+    than that, and the moved start keeps that rule and ``2 max R^s`` with every other start."""
+    _default_starts(d)
+    rng = d.rng
+    n = len(d.vehicles)
+    margin = 0.03 * min(d.width_m, d.height_m)
+    gap = max(2.0 * d.max_rs, 100.0)
+
+    def motion(k: int, h_deg: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        r = d.resolved[k]
+        v, omega = float(r["speed"]), math.radians(float(r["max_turn_rate"]))
+        return (v * math.cos(math.radians(h_deg)), v * math.sin(math.radians(h_deg))), (v / omega, omega)
+
+    def apart(i: int, x: float, y: float, h: float, k: int) -> float:
+        sx, sy, _, hk = d.start(k)
+        vel, gain = motion(i, h)
+        other, other_gain = motion(k, hk)
+        return _turned_apart_m((x - sx, y - sy), other, vel, other_gain, gain) - (
+            _START_APART_M + max(d.rs(i), d.rs(k)))
+
+    for _ in range(_TRIES):
+        a, b = (int(k) for k in rng.permutation(n)[:2])
+        ax, ay, _, ah = d.start(a)
+        bearing = ah + rng.uniform(-20.0, 20.0)
+        dist = rng.uniform(150.0, 450.0)
+        x = ax + dist * math.cos(math.radians(bearing))
+        y = ay + dist * math.sin(math.radians(bearing))
+        h = (bearing + 180.0 + rng.uniform(-25.0, 25.0) + 180.0) % 360.0 - 180.0
+        if not d.inside(x, y, margin):
+            continue
+        others = [k for k in range(n) if k not in (a, b)]
+        if any(math.hypot(x - d.start(k)[0], y - d.start(k)[1]) < gap for k in others):
+            continue
+        if not 0.0 <= apart(b, x, y, h, a) <= 60.0 or any(apart(b, x, y, h, k) < 0.0 for k in others):
+            continue
+        d.vehicles[b]["start"] = [round(x), round(y), int(rng.integers(80, 131)), round(h)]
+        return
+    raise _NoRoom("facing starts")
+
+
 def _field_areas(d: _Draft) -> None:
     """1-2 areas redrawn as fields are drawn (``common.generate.random_field``: non-convex, 0-2 holes)
     inside their own discs."""
@@ -881,6 +932,15 @@ def single_mapper_area(rng: np.random.Generator) -> dict[str, Any]:
     return _finish(d)
 
 
+def facing_starts(rng: np.random.Generator) -> dict[str, Any]:
+    """Two vehicles launched 150-450 m apart headed at each other (within 25 degrees), at the edge of
+    what the start rule allows (both turning away at once keeps at most 60 m more than the larger
+    ``R^s`` + 20 m), with 4-6 areas (so a vehicle may have nothing to do at the start): each hears
+    the other a second after take-off, seconds before they would meet."""
+    d = _base(rng, "facing_starts", n_areas=(4, 6), starts=_facing_starts)
+    return _finish(d)
+
+
 def known_hazards(rng: np.random.Generator) -> dict[str, Any]:
     """Hazards the operator knows before take-off: 1-2 areas drawn as fields are (non-convex, with
     holes), 1-3 no-fly zones across the ways from launch sites to areas and 1-2 known towers inside
@@ -936,6 +996,7 @@ FAMILIES: dict[str, Callable[[np.random.Generator], dict[str, Any]]] = {
         thin_tiny_areas,
         single_mapper_area,
         known_hazards,
+        facing_starts,
         mixed,
     )
 }

@@ -180,6 +180,19 @@ def _known_hazards(sc: Scenario) -> bool:
     return bool(sc.no_fly) and bool(sc.known_obstacles) and towers_in and shaped
 
 
+def _facing(sc: Scenario) -> bool:
+    """Two starts 150-450 m apart, each headed within 45 degrees of the other's bearing."""
+    for i, u in enumerate(sc.vehicles):
+        for w in sc.vehicles[i + 1:]:
+            dx, dy = w.start_m[0] - u.start_m[0], w.start_m[1] - u.start_m[1]
+            bearing = math.atan2(dy, dx)
+            off_u = abs(math.remainder(u.start_heading_rad - bearing, 2.0 * math.pi))
+            off_w = abs(math.remainder(w.start_heading_rad - bearing - math.pi, 2.0 * math.pi))
+            if 150.0 - 1.0 <= math.hypot(dx, dy) <= 450.0 + 1.0 and max(off_u, off_w) <= math.radians(45.0):
+                return True
+    return False
+
+
 def _inside_any(x: float, y: float, area: Any) -> bool:
     return bool(shapely.Polygon(area.polygon_m, area.holes_m).contains(shapely.Point(x, y)))
 
@@ -214,6 +227,7 @@ PROPERTIES = {
     "thin_tiny_areas": _thin,
     "single_mapper_area": _single_mapper,
     "known_hazards": _known_hazards,
+    "facing_starts": _facing,
 }
 
 
