@@ -68,6 +68,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from common.messages import VehicleState
+from common.priority import gives_way
 from common.types import LaunchParams, Scenario, Vehicle
 
 __all__ = [
@@ -128,7 +129,29 @@ DEPARTURE_REACT_S = 1.0
 has heard the other: the agents' first step after the start) before they may turn."""
 DEPARTURE_HORIZON_S = 20.0
 """:func:`departures_meet` looks this far into the departure."""
+DEPARTURE_HOLD_S = 1.5
+""":func:`departures_meet`: the vehicle that stands on (:func:`common.priority.gives_way`) holds its
+course this much longer before it may turn (the correction's ``stand_on_hold_s``: it counts no
+conflict with a give-way neighbour it has just heard)."""
 _DEPARTURE_DT_S = 0.25
+
+
+def _turning_then(v: Vehicle, react_s: float, switch_s: float, horizon_s: float) -> NDArray[np.float64]:
+    """Horizontal positions ``(3, 3, T, 2)`` of ``v`` from its start pose at cruise speed: straight on
+    for ``react_s``, then turning left at its full rate, straight on or turning right (first axis)
+    until ``switch_s``, then each of those again (second axis)."""
+    t = np.arange(0.0, horizon_s + 1e-9, _DEPARTURE_DT_S)
+    signs = np.array([1.0, 0.0, -1.0])
+    first = signs[:, None, None] * ((t >= react_s) & (t < switch_s))[None, None, :]
+    then = signs[None, :, None] * (t >= switch_s)[None, None, :]
+    rate = float(v.max_turn_rate_rad_s) * (first + then)
+    zero = np.zeros((3, 3, 1))
+    heading = float(v.start_heading_rad) + np.concatenate(
+        [zero, np.cumsum(rate[..., :-1] * _DEPARTURE_DT_S, axis=-1)], axis=-1)
+    step = float(v.speed_m_s) * _DEPARTURE_DT_S
+    dx = np.concatenate([zero, np.cumsum(step * np.cos(heading[..., :-1]), axis=-1)], axis=-1)
+    dy = np.concatenate([zero, np.cumsum(step * np.sin(heading[..., :-1]), axis=-1)], axis=-1)
+    return np.stack([float(v.start_m[0]) + dx, float(v.start_m[1]) + dy], axis=-1)
 
 
 def _turning_away(v: Vehicle, react_s: float, horizon_s: float) -> NDArray[np.float64]:
@@ -146,21 +169,25 @@ def _turning_away(v: Vehicle, react_s: float, horizon_s: float) -> NDArray[np.fl
 
 
 def departures_meet(u: Vehicle, w: Vehicle, react_s: float = DEPARTURE_REACT_S,
-                    horizon_s: float = DEPARTURE_HORIZON_S) -> bool:
-    """Whether two vehicles leaving their start poses at once come horizontally closer than the larger
-    safety radius (a violation, not the launch's comfort margin) within ``horizon_s`` however they
-    turn: each flies straight on for ``react_s`` (a plan's first leg leaves its start pose along the
-    start heading, and neither has heard the other yet), then turns left or right at its full rate or
-    flies on, and no such pair of manoeuvres keeps them apart. Starts farther apart than a shared site
-    but pointed at each other are such a pair: no correction can part them, so they take off in
-    sequence."""
+                    horizon_s: float = DEPARTURE_HORIZON_S, hold_s: float = DEPARTURE_HOLD_S) -> bool:
+    """Whether two vehicles leaving their start poses at once can come horizontally closer than the
+    larger safety radius (a violation, not the launch's comfort margin) within ``horizon_s``, as the
+    priority rule has them react: each flies straight on for ``react_s`` (a plan's first leg leaves
+    its start pose along the start heading, and neither has heard the other yet); then the give-way
+    vehicle (the higher id) turns left or right at its full rate or flies on, while the stand-on one
+    flies on its course, whichever of those it is, for ``hold_s`` more (it holds its course when it
+    first hears the other) before it too may turn. They meet if for some course of the stand-on
+    vehicle no manoeuvre of the give-way one and no later turn of the stand-on one keeps them apart.
+    Starts farther apart than a shared site but pointed at each other are such a pair: no correction
+    can part them, so they take off in sequence."""
     sep = max(u.safety_radius_m, w.safety_radius_m)
     if ground_gap_m(u, w) >= sep + (u.speed_m_s + w.speed_m_s) * horizon_s:
         return False
-    a = _turning_away(u, react_s, horizon_s)[:, None]  # (3, 1, T, 2)
-    b = _turning_away(w, react_s, horizon_s)[None, :]  # (1, 3, T, 2)
-    closest = np.hypot(*np.moveaxis(a - b, -1, 0)).min(axis=-1)  # (3, 3): each pair of manoeuvres
-    return bool(closest.max() < sep)
+    stand, give = (w, u) if gives_way(u.id, w.id) else (u, w)
+    a = _turning_then(stand, react_s, react_s + hold_s, horizon_s)[:, :, None]  # (3, 3, 1, T, 2)
+    b = _turning_away(give, react_s, horizon_s)[None, None]  # (1, 1, 3, T, 2)
+    closest = np.hypot(*np.moveaxis(a - b, -1, 0)).min(axis=-1)  # (course, later turn, give-way's)
+    return bool(closest.reshape(3, -1).max(axis=1).min() < sep)
 
 
 def launch_groups(vehicles: Sequence[Vehicle], margin_m: float) -> tuple[tuple[str, ...], ...]:

@@ -39,9 +39,7 @@ gives way (and turns right head-on). See ``docs/safety.md``.
 
 from __future__ import annotations
 
-import functools
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -50,6 +48,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from common.keepout import ZoneSet
 from common.kinematics import OMEGA, PHI, Limits, Z, step
+from common.priority import gives_way as gives_way
+from common.priority import priority_key as priority_key
 from common.safety import NeighbourTrack, ObstacleLike, ObstacleSet
 
 FloatArray = NDArray[np.float64]
@@ -124,18 +124,6 @@ class RhcParams:
 
 
 # ----------------------------------------------------------------------------------------- priority rule
-
-
-@functools.lru_cache(maxsize=1024)
-def priority_key(vehicle_id: str) -> tuple[tuple[int, int | str], ...]:
-    """Natural sort key: ``U2 < U10``; the same total order on every vehicle."""
-    parts = re.split(r"(\d+)", vehicle_id)
-    return tuple((0, int(p)) if p.isdigit() else (1, p) for p in parts if p)
-
-
-def gives_way(own_id: str, other_id: str) -> bool:
-    """The deterministic rule: of two vehicles on a collision course the higher id gives way."""
-    return priority_key(own_id) > priority_key(other_id)
 
 
 @dataclass(frozen=True)

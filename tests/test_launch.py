@@ -341,6 +341,28 @@ def test_starts_pointed_at_each_other_beyond_a_site_take_off_in_sequence() -> No
         assert launch_schedule(apart).groups == ()
 
 
+def test_a_pair_the_give_way_vehicle_alone_cannot_part_while_the_other_holds_on_leaves_in_turn() -> None:
+    """Two fixed wings 218 m apart converging (soak facing_starts-3, seed 2): both turning away at once
+    would part them, but the stand-on one (U1, the lower id) holds its course for
+    ``DEPARTURE_HOLD_S`` after it hears the other, and whatever that course, U5 alone cannot keep
+    ``R^s`` meanwhile: their departures meet, so they are one launch group. With no hold (both free
+    to turn at once) they would not."""
+    from common.launch import departures_meet
+
+    sc = _scenario([
+        {"id": "U1", "airframe": "fixed-wing-b", "start": [3899, 616, 106, -118],
+         "speed": 18.8},
+        {"id": "U5", "airframe": "fixed-wing-b", "start": [3727, 483, 87, 29],
+         "speed": 19.0},
+    ])
+    a, b = sc.vehicles
+    assert departures_meet(a, b) and departures_meet(b, a)  # the same whichever is asked first
+    assert not departures_meet(a, b, hold_s=0.0)
+    sched = launch_schedule(sc)
+    assert len(sched.groups) == 1 and set(sched.groups[0]) == {"U1", "U5"}
+    assert sched.wait_s(sched.groups[0][1]) > 0.0
+
+
 def shares_site_of(sc: Scenario) -> bool:
     from common.launch import shares_site
 

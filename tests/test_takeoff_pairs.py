@@ -10,6 +10,7 @@ path, turn to one side: known_hazards-23 seed 1 of the soak).
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 
 def _closest(res: object, a: int = 0, b: int = 1) -> float:
@@ -33,3 +34,30 @@ def test_the_soaks_take_off_pair_keeps_the_safety_radius() -> None:
                    agent_kind=fac.agent_kind).run()
     ids = [v.id for v in sc.vehicles]
     assert _closest(res, ids.index("U2"), ids.index("U5")) >= 60.0
+
+
+@pytest.mark.parametrize(("index", "pair"), [(3, ("U1", "U5")), (22, ("U1", "U2"))])
+def test_facing_starts_the_give_way_vehicle_alone_cannot_part_take_off_in_sequence(
+        index: int, pair: tuple[str, str]) -> None:
+    """facing_starts (seed 2): two fixed wings ~200 m apart converging at take-off, where both turning
+    away at once would part them but the give-way vehicle alone, while the stand-on one holds its
+    course, cannot. The launch rule sequences them (``common.launch.departures_meet``), and flown
+    (pre-planned with 5 generations) the pair keeps ``R^s``."""
+    from common.adversarial import adversarial_scenario
+    from common.launch import launch_schedule
+    from experiments.sim_safety import factory_for
+    from experiments.soak import soak_plan
+    from sitl_mock.fleetsim import FleetSim, SimParams
+
+    sc = adversarial_scenario("facing_starts", index, 2)
+    assert any(set(pair) <= set(g) for g in launch_schedule(sc).groups)
+    plan = soak_plan(sc, 5)
+    fac = factory_for(sc, correction=True)
+    res = FleetSim(sc, plan, params=SimParams(time_cap_s=40.0), agent_factory=fac,
+                   agent_kind=fac.agent_kind).run()
+    ids = [v.id for v in sc.vehicles]
+    a, b = ids.index(pair[0]), ids.index(pair[1])
+    p = res.log.pos_m
+    up = (p[:, a, 2] > 5.0) & (p[:, b, 2] > 5.0)
+    sep = max(sc.vehicles[a].safety_radius_m, sc.vehicles[b].safety_radius_m)
+    assert float(np.min(np.linalg.norm(p[up, a] - p[up, b], axis=1))) >= sep
