@@ -50,14 +50,17 @@ def test_facing_starts_the_give_way_vehicle_alone_cannot_part_take_off_in_sequen
     from sitl_mock.fleetsim import FleetSim, SimParams
 
     sc = adversarial_scenario("facing_starts", index, 2)
-    assert any(set(pair) <= set(g) for g in launch_schedule(sc).groups)
+    sched = launch_schedule(sc)
+    assert any(set(pair) <= set(g) for g in sched.groups)
     plan = soak_plan(sc, 5)
     fac = factory_for(sc, correction=True)
-    res = FleetSim(sc, plan, params=SimParams(time_cap_s=40.0), agent_factory=fac,
+    cap = max(sched.slot(v).wait_s for v in pair) + 40.0  # both in the air for 40 s at least
+    res = FleetSim(sc, plan, params=SimParams(time_cap_s=cap), agent_factory=fac,
                    agent_kind=fac.agent_kind).run()
     ids = [v.id for v in sc.vehicles]
     a, b = ids.index(pair[0]), ids.index(pair[1])
     p = res.log.pos_m
     up = (p[:, a, 2] > 5.0) & (p[:, b, 2] > 5.0)
+    assert up.any()
     sep = max(sc.vehicles[a].safety_radius_m, sc.vehicles[b].safety_radius_m)
     assert float(np.min(np.linalg.norm(p[up, a] - p[up, b], axis=1))) >= sep
