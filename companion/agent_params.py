@@ -115,7 +115,7 @@ class AgentParams:
     split_window_s: float = 3.0
     # the newest plan copy this vehicle holds of a peer silent to it is relayed to a neighbour in reach
     # whose copy is older (companion.relay; False: plan copies travel only from their own vehicle)
-    relay_plans: bool = True
+    relay_plans: bool = False
 
     def __post_init__(self) -> None:
         positive = ("cycle_period_s", "state_period_s", "plan_period_s", "plan_sample_s", "step_m",

@@ -192,17 +192,20 @@ def judge_case(report: Mapping[str, Any], clean: Mapping[str, Any], scenario: Sc
                     "conflicts": int(report["conflicts"])}
 
 
-def run_case(scenario: Scenario, plan: Plan, faults: Faults) -> tuple[dict[str, Any], Any]:
-    res = simulate(scenario, plan=plan, agent_factory=factory_for(scenario, True), faults=faults)
+def run_case(scenario: Scenario, plan: Plan, faults: Faults,
+             **overrides: Any) -> tuple[dict[str, Any], Any]:
+    """One run, the agents' parameters their profiles' with ``overrides`` (e.g. ``relay_plans=True``)."""
+    res = simulate(scenario, plan=plan, agent_factory=factory_for(scenario, True, **overrides), faults=faults)
     return build_report(res), res
 
 
 def scenario_cases(scenario: Scenario, fractions: Sequence[float], modes: Sequence[str],
                    vehicles: Sequence[str] | None = None,
-                   progress: Any = None) -> tuple[dict[str, Any], list[Case]]:
-    """The clean report and every case of ``scenario``."""
+                   progress: Any = None, **overrides: Any) -> tuple[dict[str, Any], list[Case]]:
+    """The clean report and every case of ``scenario`` (agent parameters ``overrides`` over the
+    profiles, in every run)."""
     plan, _ = preplan(scenario)
-    clean, _ = run_case(scenario, plan, Faults())
+    clean, _ = run_case(scenario, plan, Faults(), **overrides)
     cases: list[Case] = []
     for v in scenario.vehicles:
         if vehicles is not None and v.id not in vehicles:
@@ -212,7 +215,7 @@ def scenario_cases(scenario: Scenario, fractions: Sequence[float], modes: Sequen
                 f = Faults((Fail(v.id, t),)) if mode == "fail" else Faults(
                     (), (Restart(v.id, t, RESTART_AFTER_S),))
                 t0 = time.perf_counter()
-                rep, res = run_case(scenario, plan, f)
+                rep, res = run_case(scenario, plan, f, **overrides)
                 msgs, counts = judge_case(rep, clean, scenario, v.id if mode == "fail" else "")
                 c = Case(scenario.name, v.id, t, mode, makespan_s=float(rep["makespan_s"]),
                          conflicts=counts["conflicts"], mapped_twice=counts["mapped_twice"],
@@ -248,6 +251,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--modes", default="fail,restart")
     ap.add_argument("--vehicles", default=None, help="comma-separated ids (default: every vehicle)")
     ap.add_argument("--out", default=None, help="write the cases as JSON")
+    ap.add_argument("--relay-plans", action="store_true",
+                    help="the agents relay plan copies of silent peers (relay_plans, off by default)")
     a = ap.parse_args(argv)
     try:
         fractions = [float(x) for x in a.fractions.split(",")]
@@ -266,7 +271,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{c.makespan_s:6.0f} {'; '.join(c.faults)}", flush=True)
 
     for sc in matrix_scenarios(a.scenarios, a.seed, builtin=not a.no_builtin):
-        _, cs = scenario_cases(sc, fractions, modes, vehicles, progress=show)
+        _, cs = scenario_cases(sc, fractions, modes, vehicles, progress=show,
+                               **({"relay_plans": True} if a.relay_plans else {}))
         cases += cs
     s = summary(cases)
     print(json.dumps(s))

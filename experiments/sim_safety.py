@@ -55,6 +55,7 @@ class CorrectionAgentFactory:
     correction: bool = True
     neighbour_safety_radius_m: float | None = None
     profile: Profile | None = None  # None: the shipped profile of each vehicle's airframe kind
+    overrides: tuple[tuple[str, Any], ...] = ()  # agent parameters set over the profile: (name, value)
 
     @property
     def agent_kind(self) -> str:
@@ -62,14 +63,17 @@ class CorrectionAgentFactory:
 
     def __call__(self, vehicle: Vehicle, plan: VehiclePlan, valuation: str, fleet: str) -> Any:
         params = agent_params_for(vehicle, self.profile, valuation=valuation, correction=self.correction,
-                                  neighbour_safety_radius_m=self.neighbour_safety_radius_m)
+                                  neighbour_safety_radius_m=self.neighbour_safety_radius_m,
+                                  **dict(self.overrides))
         return Agent(vehicle, plan, fleet=fleet, params=params)
 
 
-def factory_for(scenario: Scenario, correction: bool = True,
-                profile: Profile | None = None) -> CorrectionAgentFactory:
-    """The agents of ``scenario``'s runs: its vehicles' profiles (or ``profile`` for all of them)."""
-    return CorrectionAgentFactory(correction, max(v.safety_radius_m for v in scenario.vehicles), profile)
+def factory_for(scenario: Scenario, correction: bool = True, profile: Profile | None = None,
+                **overrides: Any) -> CorrectionAgentFactory:
+    """The agents of ``scenario``'s runs: its vehicles' profiles (or ``profile`` for all of them), with
+    ``overrides`` (agent parameters) set over them."""
+    return CorrectionAgentFactory(correction, max(v.safety_radius_m for v in scenario.vehicles), profile,
+                                  tuple(sorted(overrides.items())))
 
 
 # ---- obstacles across the pre-plan ------------------------------------------------------------------

@@ -52,7 +52,7 @@ def _relays(u3_copies: tuple[str, ...] | None, u3_copies_s: tuple[float, ...] | 
     """U2 heard U1's plan of 45 s (and U1's state each second until ``u1_heard_until_s``); from 50 s
     U3 is in reach and says which plan copies it holds (from ``got_s`` on: U1's of 45 s). The relays
     U2 sends until 100 s."""
-    agent = _agent("U2", (0.0, -2400.0, 100.0))
+    agent = _agent("U2", (0.0, -2400.0, 100.0), relay_plans=True)
     plan = _u1_plan(45.0, True)
     out: list[tuple[float, PlanRelay]] = []
     for k in range(101):

@@ -74,7 +74,7 @@ agent:
   lost_after_s: 60.0
   lost_evidence_s: 15.0
   split_window_s: 3.0
-  relay_plans: true
+  relay_plans: false
 correction:
   max_horizon_steps: 6
   margin_m: 6.0
