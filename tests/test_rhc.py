@@ -44,6 +44,7 @@ def _fly(
     params: RhcParams = P,
     max_steps: int = 200,
     seen: Callable[[np.ndarray], list[Obstacle]] | None = None,
+    zones: ZoneSet | None = None,
 ) -> tuple[np.ndarray, list[RhcResult], np.ndarray]:
     """Closed loop: solve, apply the first control through model (1), repeat until at the target."""
     s = np.asarray(state, dtype=float)
@@ -52,7 +53,7 @@ def _fly(
     track, results = [s[:3]], []
     for k in range(max_steps):
         known = obstacles if seen is None else seen(s)
-        res = solve(s, lim, target, known, [], rs, k * params.dt_s, params, u, warm_start=res)
+        res = solve(s, lim, target, known, [], rs, k * params.dt_s, params, u, warm_start=res, zones=zones)
         results.append(res)
         u = res.first_control
         track.extend(_fine(s, u, params.dt_s, lim))
@@ -312,28 +313,12 @@ def test_bad_parameters_are_refused() -> None:
 # ------------------------------------------------------------------------------------- no-fly zones
 
 
-def _zone_fly(zones: ZoneSet, state: Sequence[float], target: Sequence[float], lim: Limits, rs: float,
-              steps: int) -> tuple[np.ndarray, list[RhcResult]]:
-    s = np.asarray(state, dtype=float)
-    u = np.zeros(2)
-    res: RhcResult | None = None
-    track, results = [s[:3]], []
-    for k in range(steps):
-        res = solve(s, lim, target, [], [], rs, k * P.dt_s, P, u, warm_start=res, zones=zones)
-        results.append(res)
-        u = res.first_control
-        track.extend(_fine(s, u, P.dt_s, lim))
-        s = step(s, u, P.dt_s, lim)
-        if np.linalg.norm(s[:3] - np.asarray(target)) < 40.0:
-            break
-    return np.array(track), results
-
-
 def test_a_no_fly_zone_across_the_way_is_gone_round_keeping_the_safety_radius() -> None:
     """A zone (a vertical prism: every altitude) lies across the straight way to the target: the
     optimiser's flight goes round it, ``R^s`` from its polygon, and gets there."""
     zones = ZoneSet.of([NoFlyZone("NF1", ((500.0, -150.0), (800.0, -150.0), (800.0, 120.0), (500.0, 120.0)))])
-    track, results = _zone_fly(zones, [0, 0, 100, 0, 0], (1400.0, 0.0, 100.0), FW, RS_FW, 100)
+    track, results, _ = _fly([0, 0, 100, 0, 0], (1400.0, 0.0, 100.0), [], FW, RS_FW, max_steps=100,
+                             zones=zones)
     d = zones.signed_distance(track)[:, 0]
     assert float(d.min()) >= RS_FW - 1.0
     assert all(r.feasible for r in results)
