@@ -1,4 +1,4 @@
-# The example of /work/shared/design/SCENARIO.md, verbatim: the contract's own example must validate.
+# The scenario contract's own example, verbatim: it must validate.
 version: 1
 name: paper-4x12-k6
 seed: 7                              # every random choice of a run derives from it
