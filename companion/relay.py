@@ -58,15 +58,12 @@ def relays(agent: Agent) -> list[PlanRelay]:
         if sent_s == ps.sent_s and now - at_s < agent.params.plan_period_s:
             continue
         since = at_s if sent_s == ps.sent_s else -math.inf
-        wants = False
-        for nb, nps in near:
-            if nb == pid or nps.sent_s <= since:
-                continue  # its table does not tell yet whether the last relay reached it
-            held = dict(zip(nps.copies or (), nps.copies_s or (), strict=False))
-            if held.get(pid, -math.inf) < ps.sent_s:
-                wants = True
-                break
-        if wants:
+        # a neighbour wants it if a plan it sent since the last relay (its table tells whether that
+        # relay reached it) shows an older copy of pid, or none
+        if any(nb != pid and nps.sent_s > since
+               and dict(zip(nps.copies or (), nps.copies_s or (), strict=False)).get(pid, -math.inf)
+               < ps.sent_s
+               for nb, nps in near):
             agent._relayed[pid] = (ps.sent_s, now)
             out.append(PlanRelay(agent.id, agent._next_seq(), now, ps))
     return out
