@@ -170,7 +170,8 @@ class ZoneSet:
     def signed_distance(self, points_m: ArrayLike) -> FloatArray:
         """``(..., len(self))`` for points ``(..., 2|3)``: the horizontal distance to each zone's
         boundary, negative inside the zone (even-odd over its rings: a hole is outside). Edges by
-        points, one zone's rows reduced at a time."""
+        points, reduced zone by zone (``reduceat`` over
+        :attr:`starts`)."""
         p = np.asarray(points_m, dtype=float)
         shape = p.shape[:-1]
         x = p[..., 0].reshape(1, -1)
@@ -196,12 +197,10 @@ class ZoneSet:
         py *= slope
         cross = py > px
         cross &= up
-        out = np.empty((nz, x.shape[1]))
-        bounds = [*self.starts.tolist(), len(self.edges)]
-        for k in range(nz):
-            a, b = bounds[k], bounds[k + 1]
-            d = np.sqrt(d2[a:b].min(axis=0))
-            out[k] = np.where(np.logical_xor.reduce(cross[a:b], axis=0), -d, d)
+        # every zone has at least 3 edges, so its rows start strictly after the previous zone's
+        d = np.sqrt(np.minimum.reduceat(d2, self.starts, axis=0))
+        inside = np.logical_xor.reduceat(cross, self.starts, axis=0)
+        out = np.where(inside, -d, d)
         return out.T.reshape(*shape, nz)
 
 
