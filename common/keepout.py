@@ -170,8 +170,7 @@ class ZoneSet:
     def signed_distance(self, points_m: ArrayLike) -> FloatArray:
         """``(..., len(self))`` for points ``(..., 2|3)``: the horizontal distance to each zone's
         boundary, negative inside the zone (even-odd over its rings: a hole is outside). Edges by
-        points, reduced zone by zone (``reduceat`` over
-        :attr:`starts`)."""
+        points, reduced zone by zone (``reduceat`` over :attr:`starts`)."""
         p = np.asarray(points_m, dtype=float)
         shape = p.shape[:-1]
         x = p[..., 0].reshape(1, -1)

@@ -34,6 +34,14 @@ def copies(agent: Agent) -> tuple[tuple[str, ...], tuple[float, ...]]:
     return tuple(p for p, _ in held), tuple(t for _, t in held)
 
 
+def copy_sent_s(ps: PlanSummary, pid: str) -> float:
+    """When the newest copy of ``pid``'s plan that ``ps``'s sender says it holds was sent (``-inf``: none)."""
+    for p, t in zip(ps.copies or (), ps.copies_s or (), strict=False):
+        if p == pid:
+            return float(t)
+    return -math.inf
+
+
 def relays(agent: Agent) -> list[PlanRelay]:
     """The plan copies to relay now: for each peer not heard within ``contact_timeout_s`` (silent to this
     vehicle), its newest copy here, when a neighbour in reach (heard within ``contact_timeout_s``) says
@@ -60,10 +68,7 @@ def relays(agent: Agent) -> list[PlanRelay]:
         since = at_s if sent_s == ps.sent_s else -math.inf
         # a neighbour wants it if a plan it sent since the last relay (its table tells whether that
         # relay reached it) shows an older copy of pid, or none
-        if any(nb != pid and nps.sent_s > since
-               and dict(zip(nps.copies or (), nps.copies_s or (), strict=False)).get(pid, -math.inf)
-               < ps.sent_s
-               for nb, nps in near):
+        if any(nb != pid and nps.sent_s > since and copy_sent_s(nps, pid) < ps.sent_s for nb, nps in near):
             agent._relayed[pid] = (ps.sent_s, now)
             out.append(PlanRelay(agent.id, agent._next_seq(), now, ps))
     return out
