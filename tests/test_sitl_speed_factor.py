@@ -1,5 +1,6 @@
-"""``--speed-factor`` end to end: ``comap-sitl --speed-factor 40`` (a separate process, the whole
-fleet of paper-4x12) and ``comap-gcs upload --speed-factor 40 --start`` agree, as in ``make demo``."""
+"""``--speed-factor`` end to end: ``comap-sitl --speed-factor 20`` (a separate process, the whole
+fleet of paper-4x12) and ``comap-gcs upload --speed-factor 20 --start`` agree, at the speed ``make demo``
+flies (``deploy.demo --speed-factor``, default 20)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from gcs.preplan import plan_scenario
 from sitl_mock import cli as sitl_cli
 from sitl_mock.server import free_udp_block
 
-SPEED = 40.0
+SPEED = 20.0
 
 
 def test_comap_sitl_takes_speed_factor_and_keeps_speed_as_an_alias() -> None:
