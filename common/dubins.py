@@ -823,6 +823,94 @@ def dubins3d_batch(
     return out
 
 
+def dubins3d_sample_batch(
+    q0s: ArrayLike, q1s: ArrayLike, radius: float, pitch_min_rad: float, pitch_max_rad: float, step_m: float
+) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.float64]]:
+    """Every pair's path of :func:`dubins3d_batch` sampled as its ``sample(step_m)`` does, all at once,
+    without building the path objects: ``(poses (N, 5), offsets (n + 1,), lengths (n,))``; path ``i``
+    is ``poses[offsets[i]:offsets[i + 1]]``, its length ``lengths[i]``. The same arithmetic as the
+    paths' own (equal to the last bit): a caller that only needs points and lengths, such as a
+    keep-out router checking hundreds of candidate legs, skips a Python object and two 2D paths per
+    leg."""
+    b0, b1 = _batch_args(q0s, q1s, 5)
+    n = b0.shape[0]
+    if n == 0:
+        return np.zeros((0, 5)), np.zeros(1, dtype=np.intp), np.zeros(0)
+    if not step_m > 0.0 or not math.isfinite(step_m):
+        raise GeometryError(f"sampling step must be finite and > 0, got {step_m!r}")
+    pp = _pairs3d(b0, b1, radius, pitch_min_rad, pitch_max_rad)
+    sol = _solve3d(pp)
+    bad = ~np.isfinite(sol.length)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise GeometryError(f"no 3D Dubins path found from {tuple(b0[i])} to {tuple(b1[i])}")
+    r = pp.radius
+    # per pair as dubins3d_batch does it (math.sin, not np.sin: the same radii to the last bit)
+    r_h = np.array([float(r[i]) / math.sin(float(sol.phi[i])) for i in range(n)])
+    r_v = np.array([float(r[i]) / math.cos(float(sol.phi[i])) for i in range(n)])
+    params = _horizontal_params(pp, r_h)  # (6, 3, n)
+    best_h = np.argmin(params.sum(axis=1), axis=0)
+    seg_h = params[best_h, :, np.arange(n)] * r_h[:, None]  # (n, 3)
+    same = np.asarray(pp.same_xy_pose, dtype=bool)
+    seg_h[same] = 0.0
+    best_h[same] = 0  # LSL
+    seg_h[:, 0] += sol.loops.astype(int) * TWO_PI * r_h
+    span = seg_h[:, 0] + seg_h[:, 1] + seg_h[:, 2]
+    v_len, v_segs = _vertical_csc(pp, span, r_v, segments=True)
+    kv = np.argmin(v_len, axis=0)
+    seg_v = v_segs[kv, np.arange(n)]  # (n, 3)
+    lengths = seg_v[:, 0] + seg_v[:, 1] + seg_v[:, 2]
+    counts = np.maximum(2, np.ceil(lengths / step_m - 1e-9).astype(np.intp) + 1)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.intp)
+    owner = np.repeat(np.arange(n), counts)
+    k = np.arange(offsets[-1]) - offsets[owner]
+    last = offsets[1:] - 1
+    s = k * (lengths / (counts - 1))[owner]  # np.linspace(0, length, count) of each path
+    s[last] = lengths
+    v_turns = np.array([_TURNS[w] for w in _V_WORDS], dtype=float)[kv]
+    h_turns = np.array([_TURNS[w] for w in WORDS], dtype=float)[best_h]
+    v0 = np.column_stack([np.zeros(n), b0[:, 2], pp.w0])
+    h_at, z_at, pitch = _along(v0, seg_v, v_turns, r_v, owner, s).T
+    x_at, y_at, head = _along(b0[:, [0, 1, 3]], seg_h, h_turns, r_h, owner, h_at).T
+    out = np.column_stack([x_at, y_at, z_at, wrap_pi(head), wrap_pi(pitch)])
+    first = offsets[:-1]
+    out[first] = np.column_stack([b0[:, 0], b0[:, 1], b0[:, 2], wrap_pi(b0[:, 3]), pp.w0])
+    out[last] = np.column_stack([b1[:, 0], b1[:, 1], b1[:, 2], wrap_pi(b1[:, 3]), pp.w1])
+    return out, offsets, lengths
+
+
+def _along(q0: NDArray[np.float64], seg: NDArray[np.float64], turns: NDArray[np.float64],
+           r: NDArray[np.float64], owner: NDArray[np.intp], s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Poses ``(m, 3)`` (unwrapped heading) at arc lengths ``s`` along 2D Dubins paths given by their
+    start poses ``q0 (n, 3)``, segment lengths ``seg (n, 3)``, turns ``(n, 3)`` and radii ``r (n,)``;
+    sample ``j`` is on path ``owner[j]``, ``s`` clipped to that path's length as
+    :meth:`DubinsPath2D.pose_at` does, and advanced through every segment as it does (one not reached
+    adds exactly nothing)."""
+    total = seg[:, 0] + seg[:, 1] + seg[:, 2]
+    s = np.clip(s, 0.0, total[owner])
+    q = q0[owner]
+    rr = r[owner]
+    done = np.zeros(len(s))
+    for j in range(3):
+        sj = seg[owner, j]
+        ds = np.clip(s - done, 0.0, sj)
+        q = _advance_segment_r(q, ds, turns[owner, j], rr)
+        done = done + sj
+    return q
+
+
+def _advance_segment_r(q: NDArray[np.float64], ds: NDArray[np.float64], t: NDArray[np.float64],
+                       r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_advance` of each row (its own turn and radius): the same operations, element by element."""
+    x, y, h = q[:, 0], q[:, 1], q[:, 2]
+    straight = t == 0.0
+    safe_t = np.where(straight, 1.0, t)
+    h1 = np.where(straight, h, h + safe_t * ds / r)
+    x1 = np.where(straight, x + ds * np.cos(h), x + safe_t * r * (np.sin(h1) - np.sin(h)))
+    y1 = np.where(straight, y + ds * np.sin(h), y - safe_t * r * (np.cos(h1) - np.cos(h)))
+    return np.column_stack([x1, y1, h1])
+
+
 def dubins3d_lower_bound(
     q0: ArrayLike, q1: ArrayLike, radius: float, pitch_min_rad: float, pitch_max_rad: float
 ) -> float:

@@ -26,7 +26,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from common.dubins import dubins3d_batch
+from common.dubins import dubins3d_sample_batch
 from common.types import NoFlyZone, Obstacle, Scenario, Vehicle
 
 KEEP_OUT_MARGIN_M = 12.0
@@ -347,8 +347,8 @@ def _chain_poses(q0: Sequence[float], q1: Sequence[float], corners: FloatArray) 
 def direct_samples(q0s: FloatArray, q1s: FloatArray, radius_m: float, pitch_min_rad: float,
                    pitch_max_rad: float, step_m: float = DEFAULT_STEP_M) -> list[FloatArray]:
     """The samples ``(n, 3)`` of the plain 3D Dubins path of every pair of poses (one batched search)."""
-    return [np.asarray(p.sample(step_m), dtype=float)[:, :3]
-            for p in dubins3d_batch(q0s, q1s, radius_m, pitch_min_rad, pitch_max_rad)]
+    pts, offsets, _ = dubins3d_sample_batch(q0s, q1s, radius_m, pitch_min_rad, pitch_max_rad, step_m)
+    return [pts[offsets[i]:offsets[i + 1], :3] for i in range(len(offsets) - 1)]
 
 
 def _q(q: Sequence[float]) -> tuple[float, float, float, float, float]:
@@ -401,18 +401,20 @@ def route_many(q0s: Sequence[Sequence[float]] | FloatArray, q1s: Sequence[Sequen
             return []
         starts = np.array([p for _, poses in chains for p in poses[:-1]])
         ends = np.array([p for _, poses in chains for p in poses[1:]])
-        paths = iter(dubins3d_batch(starts, ends, radius_m, pitch_min_rad, pitch_max_rad))
+        all_pts, offsets, lengths = dubins3d_sample_batch(starts, ends, radius_m, pitch_min_rad,
+                                                          pitch_max_rad, step_m)
+        leg = 0
         left: set[int] = set()
         clear: dict[int, Routed] = {}
         for i, poses in chains:
             pieces: list[FloatArray] = []
             total = 0.0
             for p0, p1 in zip(poses[:-1], poses[1:], strict=True):
-                path = next(paths)
-                smp = np.asarray(path.sample(step_m), dtype=float)[:, :3]
+                smp = all_pts[offsets[leg]:offsets[leg + 1], :3].copy()
                 smp[0], smp[-1] = p0[:3], p1[:3]
                 pieces.append(smp if not pieces else smp[1:])
-                total += float(path.length)
+                total += float(lengths[leg])
+                leg += 1
             pts = np.vstack(pieces)
             routed = Routed(pts, total, len(poses) - 2)
             if not keep_out.touches_path(pts):

@@ -14,10 +14,12 @@ from common.dubins import (
     _pairs3d,
     dubins2d,
     dubins3d,
+    dubins3d_batch,
     dubins3d_bounds_batch,
     dubins3d_length_batch,
     dubins3d_lower_bound,
     dubins3d_lower_bound_batch,
+    dubins3d_sample_batch,
     dubins3d_upper_bound,
 )
 from common.errors import GeometryError
@@ -249,3 +251,28 @@ def test_invalid_input_raises():
         dubins3d((0, 0, 0, 0), (100, 0, 0, 0, 0), R40, PMIN, PMAX)
     with pytest.raises(GeometryError):
         dubins3d_length_batch(np.zeros((2, 5)), np.zeros((3, 5)), R40, PMIN, PMAX)
+
+
+@settings(max_examples=40)
+@given(st.integers(min_value=0, max_value=2**32 - 1), st.floats(min_value=15.0, max_value=150.0),
+       st.sampled_from([2.0, 7.5, 25.0]))
+def test_batch_sampling_gives_each_paths_own_samples_and_length_to_the_last_bit(
+        seed: int, radius: float, step: float) -> None:
+    """The keep-out router samples hundreds of candidate legs at once without building path objects:
+    every pose and length must be the path's own, also for a pair on one spot, one straight above
+    another (a helix) and a steep climb."""
+    rng = np.random.default_rng(seed)
+    n = 24
+    q0 = np.column_stack([rng.uniform(-900, 900, (n, 2)), rng.uniform(40, 250, n), rng.uniform(-4, 4, n),
+                          rng.uniform(-0.2, 0.2, n)])
+    q1 = np.column_stack([rng.uniform(-900, 900, (n, 2)), rng.uniform(40, 250, n), rng.uniform(-4, 4, n),
+                          rng.uniform(-0.2, 0.2, n)])
+    q1[0] = q0[0]  # the same pose
+    q1[1, :2], q1[1, 2] = q0[1, :2], q0[1, 2] + 300.0  # straight above: loops
+    q1[2, :2], q1[2, 3] = q0[2, :2] + 5.0, q0[2, 3]  # nearly on the spot, same heading
+    pts, offsets, lengths = dubins3d_sample_batch(q0, q1, radius, -0.3, 0.3, step)
+    paths = dubins3d_batch(q0, q1, radius, -0.3, 0.3)
+    assert offsets[0] == 0 and offsets[-1] == len(pts) and len(lengths) == n
+    for i, path in enumerate(paths):
+        assert lengths[i] == path.length
+        np.testing.assert_array_equal(pts[offsets[i]:offsets[i + 1]], path.sample(step))
