@@ -335,6 +335,40 @@ def make_bid(
     return Bid(value, leg, extra_s, plan_s)
 
 
+InsertionExtra = tuple[float, int | None, str]
+"""``(E in s, line index, "")`` of an insertion, or ``(inf, None, why)`` (:func:`insertion_extra_s`)."""
+
+
+def insertion_extra_s(
+    remaining: Remaining, vehicle: Vehicle, target: PointTarget, params: ValuationParams = ValuationParams(),
+    *, orbit_at: OrbitAt | None = None,
+) -> InsertionExtra:
+    """``(E in s, line index, "")`` of the cheapest navigation leg ahead for a target not in the plan,
+    or ``(inf, None, why)`` when there is none: ``sensor``, ``obstructed`` (with ``orbit_at``, no safe
+    orbit on any leg) or ``no_leg``. What :func:`value_insertion` bids from, without ``P``: it depends
+    on the remaining plan's geometry, the target and the orbits alone, not on the time flown."""
+    if not can_sense(vehicle, target):
+        return math.inf, None, "sensor"
+    if orbit_at is not None and obstructed(remaining, orbit_at):
+        return math.inf, None, "obstructed"
+    legs, extra = leg_extra_times_s(remaining, vehicle, target, params, orbit_at=orbit_at)
+    if len(legs) == 0 or not np.any(np.isfinite(extra)):
+        return math.inf, None, "no_leg"
+    j = int(np.argmin(extra))
+    return float(extra[j]), int(legs[j]), ""
+
+
+def insertion_bid(
+    extra: InsertionExtra, plan_s: float, vehicle: Vehicle,
+    params: ValuationParams = ValuationParams(), *, ground_s: float = 0.0,
+) -> Bid:
+    """The bid from :func:`insertion_extra_s`'s ``extra`` with ``P = plan_s`` (see :func:`make_bid`)."""
+    extra_s, leg, why = extra
+    if why:
+        return unable(why, plan_s)
+    return make_bid(extra_s, plan_s, leg, vehicle, params, ground_s=ground_s)
+
+
 def value_insertion(
     remaining: Remaining, vehicle: Vehicle, target: PointTarget, flown_s: float,
     params: ValuationParams = ValuationParams(), *, orbit_at: OrbitAt | None = None,
@@ -345,15 +379,8 @@ def value_insertion(
     none anywhere: ``+inf``, reason ``obstructed``. ``ground_s``: of ``flown_s``, the time spent landed
     (see :func:`make_bid`)."""
     plan_s = float(flown_s) + remaining.plan.flight_time_s
-    if not can_sense(vehicle, target):
-        return unable("sensor", plan_s)
-    if orbit_at is not None and obstructed(remaining, orbit_at):
-        return unable("obstructed", plan_s)
-    legs, extra = leg_extra_times_s(remaining, vehicle, target, params, orbit_at=orbit_at)
-    if len(legs) == 0 or not np.any(np.isfinite(extra)):
-        return unable("no_leg", plan_s)
-    j = int(np.argmin(extra))
-    return make_bid(float(extra[j]), plan_s, int(legs[j]), vehicle, params, ground_s=ground_s)
+    extra = insertion_extra_s(remaining, vehicle, target, params, orbit_at=orbit_at)
+    return insertion_bid(extra, plan_s, vehicle, params, ground_s=ground_s)
 
 
 def _direct_length_m(q0: Sequence[float], q1: Sequence[float], vehicle: Vehicle, method: str) -> float:

@@ -71,7 +71,7 @@ from common.plan import (
 )
 from common.safety import ObstacleSet
 from common.types import Area, NoFlyZone, Obstacle, Vec3, Vehicle
-from common.valuation import Remaining, remaining_plan
+from common.valuation import InsertionExtra, Remaining, remaining_plan
 from companion import (
     bids,
     courier,
@@ -197,6 +197,10 @@ class Agent:
         self._leg_costs: dict[str, tuple[VehiclePlan, int, np.ndarray, np.ndarray,
                                          dict[int, tuple[float, int | None]], TaskInfo]] = {}
         self._leg_now: dict[str, tuple[VehiclePlan, int, float, float, TaskInfo]] = {}
+        # a finished vehicle's standby plan ((pose or None at home, speed), plan) and, per task, the
+        # insertion E into it: task -> (standby plan, task, its flight time, (E, leg, why))
+        self._standby_memo: tuple[tuple[tuple[float, ...] | None, float], VehiclePlan] | None = None
+        self._standby_costs: dict[str, tuple[VehiclePlan, TaskInfo, float, InsertionExtra]] = {}
         self._order: dict[str, int] = {}  # insertion order of point tasks (sequential valuation)
         self._rem_key: tuple[int, Progress] | None = None
         self._rem: Remaining | None = None
@@ -308,6 +312,7 @@ class Agent:
         self.corrector.zones = ZoneSet.of(self.no_fly_zones) if self.no_fly_zones else None
         self.no_fly_keep_out = self.no_fly_for(self.vehicle)
         self._orbits.clear()  # safe orbits keep out of the zones too
+        self._standby_costs.clear()
         if self.no_fly_keep_out is not None:
             self.plan = route_round(self.plan, self.vehicle, self.no_fly_keep_out, self._progress.line_index)
 

@@ -24,6 +24,8 @@ from common.valuation import (
     detour_start,
     held_bid,
     held_extra_s,
+    insertion_bid,
+    insertion_extra_s,
     leg_extra_times_s,
     make_bid,
     remaining_plan,
@@ -218,21 +220,33 @@ def standby_plan(agent: Agent) -> VehiclePlan:
     """What a finished vehicle would fly: one zero-length navigation line at its start pose (home),
     into which a task is inserted as ``home -> orbit -> home``. One still in the air away from home
     (flying home, or back from a courier's flight) flies from where it is: its way home, into which
-    a task is inserted as ``here -> orbit -> home`` (a plan from home would start where it is not)."""
+    a task is inserted as ``here -> orbit -> home`` (a plan from home would start where it is not).
+    The same pose gives the same plan object (built once: every task valued from it shares it)."""
     v = agent.vehicle
     home: Vec3 = (float(v.start_m[0]), float(v.start_m[1]), float(v.start_m[2]))
     own = agent._own
+    here: tuple[float, ...] | None = None
     if own is not None and own.airborne and math.dist(own.position_m[:2], home[:2]) > 2.0 * v.turn_radius_m:
         here = (*(float(x) for x in own.position_m[:3]), float(own.heading_rad), 0.0)
+    key = (here, agent.plan.speed_m_s)
+    hit = agent._standby_memo
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    if here is not None:
         way = navigation_line(here, (*home, v.start_heading_rad, 0.0), v, None, agent.params.step_m)
-        return VehiclePlan(agent.id, (way,), agent.plan.speed_m_s)
-    line = Line("navigation", None, home, home, v.start_heading_rad, v.start_heading_rad, None, 0.0)
-    return VehiclePlan(agent.id, (line,), agent.plan.speed_m_s)
+        plan = VehiclePlan(agent.id, (way,), agent.plan.speed_m_s)
+    else:
+        line = Line("navigation", None, home, home, v.start_heading_rad, v.start_heading_rad, None, 0.0)
+        plan = VehiclePlan(agent.id, (line,), agent.plan.speed_m_s)
+    agent._standby_memo = (key, plan)
+    return plan
 
 
 def standby_valuation(agent: Agent, task: TaskInfo) -> Bid:
     """A finished vehicle bids as if sent out again from home: ``E`` of ``home -> orbit -> home`` and
-    ``P`` = the time since the start (its mission time grows from now on if it goes)."""
+    ``P`` = the time since the start (its mission time grows from now on if it goes). ``E`` is
+    computed once per standby plan, task and known obstacles (on the ground: once, until an obstacle
+    is found); only ``P`` grows with the time on the ground."""
     if agent._recalled or agent._relaunch_blocked():
         return unable("finished")
     barred = agent._barred(task.task_id)
@@ -244,9 +258,15 @@ def standby_valuation(agent: Agent, task: TaskInfo) -> Bid:
     too_late = agent._orbit_too_late(task, agent.flown_s)
     if too_late is not None:
         return too_late
-    rem = remaining_plan(agent.standby_plan(), agent.vehicle, Progress(0, 0.0), exact_pose=False)
-    bid = value_insertion(rem, agent.vehicle, task, agent.flown_s, agent._vparams,
-                          orbit_at=agent._orbit_at(task), ground_s=agent.ground_s)
+    plan = agent.standby_plan()
+    hit = agent._standby_costs.get(task.task_id)
+    if hit is None or hit[0] is not plan or not same_task(hit[1], task):
+        rem = remaining_plan(plan, agent.vehicle, Progress(0, 0.0), exact_pose=False)
+        extra = insertion_extra_s(rem, agent.vehicle, task, agent._vparams, orbit_at=agent._orbit_at(task))
+        hit = (plan, task, rem.plan.flight_time_s, extra)
+        agent._standby_costs[task.task_id] = hit
+    bid = insertion_bid(hit[3], float(agent.flown_s) + hit[2], agent.vehicle, agent._vparams,
+                        ground_s=agent.ground_s)
     if bid.reason == "obstructed":
         agent._note_unable(task.task_id)
     return agent._ring_worth(task, bid)

@@ -105,6 +105,7 @@ def obstacles_changed(agent: Agent) -> None:
     agent._orbits.clear()
     agent._leg_costs.clear()
     agent._leg_now.clear()
+    agent._standby_costs.clear()
     agent._orbits_stale = True
 
 
