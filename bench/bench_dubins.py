@@ -12,7 +12,14 @@ from collections.abc import Callable
 import numpy as np
 
 from bench.run import Row
-from common.dubins import dubins2d, dubins2d_length_batch, dubins3d, dubins3d_length_batch
+from common.dubins import (
+    dubins2d,
+    dubins2d_length_batch,
+    dubins3d,
+    dubins3d_batch,
+    dubins3d_length_batch,
+    dubins3d_sample_batch,
+)
 
 SECTION = "Dubins paths"
 RADIUS_M = 40.0
@@ -68,6 +75,16 @@ def rows() -> list[Row]:
     t = _best_time(lambda: dubins3d_length_batch(q0, q1, RADIUS_M, PMIN, PMAX), repeats=2)
     out.append(Row(SECTION, "3D batch length", t / n_batch * 1e6, "us/path", f"{n_batch} transits, one call"))
     out.append(Row(SECTION, "3D batch throughput", n_batch / t, "paths/s", f"{n_batch} transits, one core"))
+
+    # sampled legs (what the keep-out router checks): path objects sampled one by one, or one batch
+    n_s, step = 1000, 5.0
+    t = _best_time(lambda: [p.sample(step) for p in dubins3d_batch(q0[:n_s], q1[:n_s], RADIUS_M, PMIN, PMAX)],
+                   repeats=2)
+    out.append(Row(SECTION, "3D sampled legs, path objects", t / n_s * 1e6, "us/path",
+                   f"{n_s} pairs, dubins3d_batch + sample({step:g} m)"))
+    t = _best_time(lambda: dubins3d_sample_batch(q0[:n_s], q1[:n_s], RADIUS_M, PMIN, PMAX, step), repeats=2)
+    out.append(Row(SECTION, "3D sampled legs, one batch", t / n_s * 1e6, "us/path",
+                   f"{n_s} pairs, dubins3d_sample_batch({step:g} m), the same samples"))
 
     # steep case: climbs of 200-600 m over short distances (loops and large radii)
     rng = np.random.default_rng(2)
