@@ -905,6 +905,7 @@ class Agent:
     _taken_over_at = takeover.taken_over_at_s
     _give_areas_back = takeover.give_areas_back
     _give_back_to_flying_origins = takeover.give_back_to_flying_origins
+    _origin_flies = takeover.origin_flies
     _area_task = takeover.area_task
     _take_areas = takeover.take_areas
     _hand_areas_on = takeover.hand_areas_on

@@ -75,9 +75,12 @@ def standing_by(agent: Agent) -> bool:
 
 def settle_held(agent: Agent, held: set[str]) -> None:
     """Nothing held waits on what will not happen, flying or finished: an area task asking for lines
-    this vehicle mapped itself (taken over while it was thought lost, and won back) is done
-    (``mapped_area`` {flown_before}); a key target whose orbit it locked but never flew, now that it
-    is on the ground, goes back to the market (``released``) for the others."""
+    this vehicle mapped itself (taken over while it was thought lost, and won back), or that its
+    member mapped (its newest plan lists it ``mapped``, or shows every line flown), is done
+    (``mapped_area`` {flown_before}); one won and not laid yet whose member flies it itself
+    (:func:`companion.takeover.origin_flies`) goes back to it (``given_back``); a key target whose
+    orbit it locked but never flew, now that it is on the ground, goes back to the market
+    (``released``) for the others."""
     landed = agent._finished and agent._was_airborne and agent._own is not None and not agent._own.airborne
     for tid in sorted(held - agent._completed):
         info = agent.auction.task(tid)
@@ -93,6 +96,11 @@ def settle_held(agent: Agent, held: set[str]) -> None:
             agent._urgent = True
             by = agent.id if agent._flew_own_area(tid) else agent._taken_from(tid)
             agent._log("mapped_area", tid, flown_before=True, by=by)
+        elif (info.area_lines_m is not None and status == "open" and tid not in agent._area_held
+              and tid not in agent.released):
+            pid = agent._origin_flies(tid)  # won, not laid yet: its origin flies it, it goes back
+            if pid is not None and agent.auction.give_up(tid, agent._now):
+                agent._log("given_back", tid, to=pid)
         elif landed and status == "locked" and info.area_lines_m is None:
             agent._release(tid, "recalled" if agent._recalled else "vehicle_lost")
 

@@ -86,23 +86,34 @@ def give_areas_back(agent: Agent, pid: str, lost_since: float | None = None) -> 
             agent._trim_pending[aid] = (pid, lost_since, min(agent._now, locked_s))
 
 
-def give_back_to_flying_origins(agent: Agent) -> None:
-    """An area taken over from a peer (its chain's origin; the task's discoverer is a taker) that is
-    not lost to this vehicle, whose plan heard within ``lost_after_s`` still has the area ahead, goes
-    back to it if this vehicle has not entered it (``given_back``): the origin flies it. Who took it
-    over need not be who holds it when the origin is heard again (it may have changed hands while
-    the origin was away), so this is judged on every step, not only when a lost peer rejoins."""
+def origin_flies(agent: Agent, aid: str) -> str | None:
+    """The origin of area task ``aid`` (its chain's origin; the task's discoverer is a taker: a
+    take-over) when it flies the area itself: it is not lost to this vehicle and its plan, heard within
+    ``lost_after_s``, has the area ahead. None otherwise, and for this vehicle's own pre-planned areas."""
+    rec, info = agent.auction.record(aid), agent.auction.task(aid)
+    if rec is None or info is None or info.area_lines_m is None:
+        return None
+    pid = rec.origin
+    ps = agent.neighbour_plans.get(pid)
     after = agent.params.lost_after_s or math.inf
+    if (pid == agent.id or info.discovered_by == pid or pid in agent.lost_peers or ps is None
+            or agent._now - ps.sent_s >= after or aid not in ps.tasks or aid in agent.preplan.tasks):
+        return None
+    return pid
+
+
+def give_back_to_flying_origins(agent: Agent) -> None:
+    """An area taken over from a peer that flies it itself (:func:`origin_flies`) goes back to it if
+    this vehicle has not entered it (``given_back``). Who took it over need not be who holds it when
+    the origin is heard again (it may have changed hands while the origin was away), so this is judged
+    on every step, not only when a lost peer rejoins; one won and not yet laid is judged before it is
+    (:func:`companion.relaunch.settle_held`): a finished vehicle is not sent out for it."""
     for aid in sorted(set(agent._area_held) - agent._area_locked - agent._completed - agent._area_started):
-        rec, info = agent.auction.record(aid), agent.auction.task(aid)
-        if rec is None or info is None or rec.holder != agent.id or aid in agent.released:
+        rec = agent.auction.record(aid)
+        if rec is None or rec.holder != agent.id or aid in agent.released:
             continue
-        pid = rec.origin
-        ps = agent.neighbour_plans.get(pid)
-        if (pid == agent.id or info.discovered_by == pid or pid in agent.lost_peers or ps is None
-                or agent._now - ps.sent_s >= after or aid not in ps.tasks or aid in agent.preplan.tasks):
-            continue
-        if agent.auction.give_up(aid, agent._now):
+        pid = origin_flies(agent, aid)
+        if pid is not None and agent.auction.give_up(aid, agent._now):
             agent._remove_area(aid)
             agent._log("given_back", aid, to=pid)
 
@@ -178,12 +189,16 @@ def member_band(agent: Agent, task: TaskInfo) -> tuple[tuple[float, float, float
     copy, which may be older: a survivor that heard the member later knows more of what it mapped.
     Its lines as they are for any other task, without a plan copy of the member, or with one sent
     after the take-over was made (the member may have heard of it and left the area to it: a plan
-    without the area then says nothing of what it flew; the rules for a member heard again judge it)."""
+    without the area then says nothing of what it flew; the rules for a member heard again judge it).
+    None at all when that copy, whenever it was sent, lists the area ``mapped``
+    (``PlanSummary.mapped``): the member's own word that it flew every line of it itself."""
     band = segments(task.area_lines_m)
     origin = agent._taken_from(task.task_id)
     if origin is None or origin == agent.id:
         return band
     peer, summary = agent.peers.get(origin), agent._newest_copy(origin)
+    if summary is not None and task.task_id in (summary.mapped or ()):
+        return ()  # the member's own word, whenever it was sent: it mapped every line of it itself
     if (not band or peer is None or peer.preplan is None or summary is None or task.task_id not in agent.areas
             or summary.sent_s >= task.discovered_at_s):
         return band
@@ -202,7 +217,7 @@ MEMBER_LINE_M = 1.0  # a task's line this close to a line the member had still a
 
 def member_flew_area(agent: Agent, aid: str) -> bool:
     """Area task ``aid`` is a take-over whose every line this vehicle's newest word from its member
-    shows flown (:func:`member_band`): the member mapped it before it was lost."""
+    shows flown (:func:`member_band`): the member mapped it (before it was lost, or since: it says so)."""
     info = agent.auction.task(aid)
     return (info is not None and info.area_lines_m is not None and agent._taken_from(aid) is not None
             and bool(segments(info.area_lines_m)) and not member_band(agent, info))
