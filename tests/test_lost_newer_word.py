@@ -20,10 +20,9 @@ from companion.fleet import Peer
 U1_HOME = (-1000.0, 0.0, 100.0)
 
 
-def _granted(u1_tasks: tuple[str, ...], second_only: bool = False) -> tuple[Agent, list[str]]:
-    """U3, landed with nothing left, heard U1's plan at 2 s (``u1_tasks`` ahead); U1 is then lost
-    (90 s) and U4, which had only an older copy of U1's plan, took A1 over with both its lines and
-    grants it to U3. The events about A1."""
+def _landed_u3() -> Agent:
+    """U3's agent, with nothing of its own to fly, in a fleet of U1 (two strips of A1 pre-planned) and
+    U4."""
     u1 = make_vehicle("U1", U1_HOME)
     u3 = make_vehicle("U3", (600.0, -2400.0, 100.0))
     u4 = make_vehicle("U4", (3000.0, 0.0, 100.0))
@@ -31,7 +30,15 @@ def _granted(u1_tasks: tuple[str, ...], second_only: bool = False) -> tuple[Agen
     agent = Agent(u3, build_vehicle_plan(u3, []))
     agent.know_fleet([Peer(u1, p1), Peer(u3, agent.plan), Peer(u4, build_vehicle_plan(u4, []))])
     agent.know_areas([A1])
-    home = u3.start_m
+    return agent
+
+
+def _granted(u1_tasks: tuple[str, ...], second_only: bool = False) -> tuple[Agent, list[str]]:
+    """U3, landed with nothing left, heard U1's plan at 2 s (``u1_tasks`` ahead); U1 is then lost
+    (90 s) and U4, which had only an older copy of U1's plan, took A1 over with both its lines and
+    grants it to U3. The events about A1."""
+    agent = _landed_u3()
+    home = agent.vehicle.start_m
     legs = ((PlanLeg(U1_HOME, 2.0, "navigation", None),) if not u1_tasks else
             (PlanLeg((1000.0, -110.0, 100.0), 20.0, "navigation", "A1"),
              PlanLeg((1400.0, -110.0, 100.0), 40.0, "mapping", "A1"),
@@ -115,14 +122,8 @@ def _won_with_member_heard(u1_tasks: tuple[str, ...], u1_mapped: tuple[str, ...]
     lost and took A1 over at 90 s. U1 is alive: U3 hears its plan, sent at 95 s (after the
     take-over), with ``u1_tasks`` ahead and ``u1_mapped`` mapped. The events about A1 over five
     steps."""
-    u1 = make_vehicle("U1", U1_HOME)
-    u3 = make_vehicle("U3", (600.0, -2400.0, 100.0))
-    u4 = make_vehicle("U4", (3000.0, 0.0, 100.0))
-    p1 = build_vehicle_plan(u1, [strip("A1", 1000.0, 1400.0, -110.0), strip("A1", 1400.0, 1000.0, 70.0)])
-    agent = Agent(u3, build_vehicle_plan(u3, []))
-    agent.know_fleet([Peer(u1, p1), Peer(u3, agent.plan), Peer(u4, build_vehicle_plan(u4, []))])
-    agent.know_areas([A1])
-    home = u3.start_m
+    agent = _landed_u3()
+    home = agent.vehicle.start_m
     for k in range(5):
         agent.step(float(k), Observations(OwnState(float(k), home, 0.0, 0.0, 0.0, airborne=False)), [])
     assert agent.finished
