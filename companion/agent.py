@@ -213,9 +213,11 @@ class Agent:
         self.peers: dict[str, Peer] = {}
         self._fleet_known = False  # know_fleet was called: peers is the whole fleet
         self._sweeps: dict[str, Sweep] = {}
+        self._transit_sweeps: dict[str, Sweep] = {}
         self._heard_at: dict[str, float] = {}  # neighbour -> when its last VehicleState arrived (own clock)
         self.deferred: dict[str, str] = {}  # key target -> the designated sweeper it is left to
         self._deferred_info: dict[str, TaskInfo] = {}
+        self._deferred_heard: dict[str, float] = {}  # deferred target -> since when its sweeper is in reach
         self._courier: Courier | None = None
         self._correcting_for: str | None = None  # what the last correction started for (obstacle, peer)
         self._courier_tried: set[str] = set()  # peers a courier flight went to (once each)
@@ -286,6 +288,9 @@ class Agent:
         self.auction.set_fleet(self.peers)  # market messages naming a vehicle outside the fleet are refused
         self._sweeps = {pid: Sweep.of(p.preplan) for pid, p in self.peers.items()}
         self._sweeps[self.id] = Sweep.of(self.preplan)
+        if self.params.sweep_transit:  # the area lines and the legs between tasks
+            self._transit_sweeps = {pid: Sweep.of(p.preplan, transit=True) for pid, p in self.peers.items()}
+            self._transit_sweeps[self.id] = Sweep.of(self.preplan, transit=True)
         times = [p.preplan.flight_time_s for p in self.peers.values() if p.preplan is not None]
         self._fleet_finish_s = max([self.preplan.flight_time_s, *times])
 
@@ -468,6 +473,7 @@ class Agent:
         held_lines = self._held_area_lines()  # the ledger's guard: what a step must not drop silently
         commands.extend(self._read_inbox(inbox))
         self._check_lost()
+        self._recheck_deferred()
         self._give_back_to_flying_origins()
         outbox.extend(self._sense(observations))
         if self._orbits_stale:
@@ -758,6 +764,7 @@ class Agent:
     # ------------------------------------------------------------------------------ radio islands
 
     _defer = courier.defer
+    _recheck_deferred = courier.recheck_deferred
     _stuck = courier.stuck
     _courier_peers = courier.courier_peers
     _courier_step = courier.courier_step

@@ -65,6 +65,9 @@ class AgentParams:
     # radio islands (companion.fleet; used once the agent knows its fleet, Agent.know_fleet)
     defer_to_sweeper: bool = True  # leave a found target to the designated sweeper out of radio reach
     sweep_reach_frac: float = 0.7  # ... whose pre-planned area lines pass within this x its R^p
+    sweep_transit: bool = True  # ... or its pre-planned navigation legs between tasks
+    sweeper_heard_s: float = 5.0  # a left target the market does not know once its sweeper has been in
+    # reach this long goes on the market (its gossip would have carried it)
     contact_timeout_s: float = 5.0  # a vehicle heard (VehicleState) this recently is in radio reach
     allow_relaunch: bool = True  # a finished vehicle on the ground may take off again for a task it wins
     # ... and only once the ground station approved it (a gcs/command ``relaunch``; one approval, one
@@ -125,7 +128,7 @@ class AgentParams:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: must be > 0, got {value}")
         for name in ("valuation_refresh_s", "plan_horizon_s", "lock_lead_s", "finish_tolerance_m",
-                     "locate_ahead_m", "contact_timeout_s", "courier_wait_s",
+                     "locate_ahead_m", "contact_timeout_s", "sweeper_heard_s", "courier_wait_s",
                      "courier_loiter_s", "relocate_after_s", "replan_lead_s", "watchdog_slack",
                      "watchdog_margin_s", "lost_evidence_s", "split_window_s", "approval_wait_s"):
             value = getattr(self, name)

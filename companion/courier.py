@@ -10,6 +10,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from common.agent_io import Command, FollowPath, OwnState, ReturnHome
 from common.errors import PlanError
 from common.lines import Line
@@ -17,7 +19,7 @@ from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, navigation_line
 from common.types import Vec3
 from companion.correction import loiter_line
-from companion.fleet import able_peers, designated_sweeper, rendezvous_point
+from companion.fleet import Sweep, able_peers, designated_sweeper, rendezvous_point
 from companion.safe_orbits import orbit_altitudes
 
 if TYPE_CHECKING:
@@ -43,19 +45,80 @@ class Away:
 
 def defer(agent: Agent, info: TaskInfo) -> bool:
     """Leave a newly found target to its designated sweeper if that is another vehicle this one
-    cannot hear (companion.fleet); True if left."""
+    cannot hear (companion.fleet); True if left. The sweeper is the first able vehicle to pass within
+    ``sweep_reach_frac`` of its ``R^p`` of the target in its pre-plan: on its area lines; or, with
+    ``sweep_transit``, on its area lines or its navigation legs between tasks, when that first pass
+    is by now (fleet time past its pre-plan time: it has been there, found the target and traded it
+    in its own island) and not this vehicle (the first to pass never leaves a target to another)."""
     if not (agent.params.defer_to_sweeper and agent.peers):
         return False
     vehicles = {pid: p.vehicle for pid, p in agent.peers.items() if pid not in agent.lost_peers}
     vehicles[agent.id] = agent.vehicle
+    frac = agent.params.sweep_reach_frac
     sweeps = {pid: sw for pid, sw in agent._sweeps.items() if pid not in agent.lost_peers}
-    who = designated_sweeper(info, info.position_m, vehicles, sweeps, agent.params.sweep_reach_frac)
+    who = designated_sweeper(info, info.position_m, vehicles, sweeps, frac)
+    if agent._transit_sweeps:
+        transit = {pid: sw for pid, sw in agent._transit_sweeps.items() if pid not in agent.lost_peers}
+        first = designated_sweeper(info, info.position_m, vehicles, transit, frac)
+        if first == agent.id:
+            return False
+        if first is not None and first != who:
+            t = transit[first].first_pass_s(info.position_m, frac * vehicles[first].sensing_range_m)
+            if t is not None and t <= agent._now:
+                who = first
     if who is None or who == agent.id or agent.in_contact(who):
         return False
     agent.deferred[info.task_id] = who
     agent._deferred_info[info.task_id] = info
     agent._log("deferred", info.task_id, to=who)
     return True
+
+
+def passes_ahead(agent: Agent, who: str, info: TaskInfo) -> bool:
+    """Whether ``who``'s plan as it last broadcast it (``PlanSummary.legs``, its remaining waypoints)
+    passes within ``sweep_reach_frac`` of its ``R^p`` of the target; True when no plan of it was heard
+    (nothing says it will not)."""
+    ps = agent.neighbour_plans.get(who)
+    peer = agent.peers.get(who)
+    if ps is None or peer is None:
+        return True
+    if not ps.legs:
+        return False
+    pts = np.array([leg.position_m for leg in ps.legs], dtype=float).reshape(-1, 3)
+    if len(pts) == 1:
+        pts = np.vstack([pts, pts])
+    sweep = Sweep(pts[:-1], pts[1:], np.zeros(len(pts) - 1), 1.0)
+    reach = agent.params.sweep_reach_frac * peer.vehicle.sensing_range_m
+    return sweep.first_pass_s(info.position_m, reach) is not None
+
+
+def recheck_deferred(agent: Agent) -> None:
+    """A target left to its sweeper that the market has meanwhile learnt (the sweeper, or anyone,
+    announced it) is no longer left: the market holds it. One the market still does not know once the
+    sweeper has been in reach for ``sweeper_heard_s`` (long enough for its gossip, which carries
+    every task it knows, to have come in) and whose plan, as it last broadcast it, no longer passes
+    the target (within ``sweep_reach_frac`` of its ``R^p``) goes on the market (event ``undeferred``,
+    ``heard``): the sweeper flew past without finding it, or its way was laid elsewhere in flight."""
+    if not agent.deferred:
+        return
+    known = set(agent.auction.known_tasks())
+    for tid, who in sorted(agent.deferred.items()):
+        if tid in known:
+            del agent.deferred[tid]
+            agent._deferred_heard.pop(tid, None)
+            continue
+        if not agent.in_contact(who):
+            agent._deferred_heard.pop(tid, None)
+            continue
+        since = agent._deferred_heard.setdefault(tid, agent._now)
+        if agent._now - since < agent.params.sweeper_heard_s or passes_ahead(
+                agent, who, agent._deferred_info[tid]):
+            continue
+        del agent.deferred[tid]
+        agent._deferred_heard.pop(tid, None)
+        agent.auction.on_discover(agent._deferred_info[tid], agent._now)
+        agent._urgent = True
+        agent._log("undeferred", tid, heard=who)
 
 
 def stuck(agent: Agent) -> list[TaskInfo]:

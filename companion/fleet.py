@@ -12,7 +12,9 @@ connected (two launch sites further apart than the radio reaches, say):
   online, unlike transit legs) pass within ``reach_frac`` of their sensing range of the target, and the
   one among them that passes first in its pre-plan (then by id) is designated: every other finder that
   cannot hear it leaves the target to it and does not announce it. All finders compute the same answer
-  from the same pre-plan, so nobody defers in a circle.
+  from the same pre-plan, so nobody defers in a circle. ``Sweep.of(plan, transit=True)`` adds the
+  navigation legs between tasks, for the agent's rule on a pass already behind
+  (:func:`companion.courier.defer`).
 - **The courier** (:func:`rendezvous_point`). A vehicle that finished its plan holding a task it cannot
   fly (no sensor for it, or too little endurance), with no able vehicle within radio reach, flies
   towards the home of the nearest able vehicle until its radio reaches it, circles there until the task
@@ -35,6 +37,7 @@ from common.types import Vec3, Vehicle
 from common.valuation import PointTarget, can_sense
 
 SWEEP_KINDS = ("mapping", "maneuver")
+TRANSIT_KIND = "navigation"
 
 
 @dataclass(frozen=True)
@@ -55,15 +58,21 @@ class Sweep:
     speed_m_s: float
 
     @classmethod
-    def of(cls, plan: VehiclePlan | None) -> Sweep:
+    def of(cls, plan: VehiclePlan | None, transit: bool = False) -> Sweep:
+        """The area lines of ``plan``; with ``transit``, its navigation legs between tasks too (every
+        navigation line before the plan's last area or point-task line: the way home after it is laid
+        again by whatever the vehicle takes on in flight)."""
         a: list[NDArray[np.float64]] = []
         b: list[NDArray[np.float64]] = []
         t0: list[NDArray[np.float64]] = []
         speed = plan.speed_m_s if plan is not None else 1.0
         if plan is not None:
             cum = plan.cumulative_m
+            last_task = max((k for k, line in enumerate(plan.lines) if line.kind != TRANSIT_KIND),
+                            default=-1)
             for k, line in enumerate(plan.lines):
-                if line.kind not in SWEEP_KINDS or line.task is None:
+                on_transit = transit and line.kind == TRANSIT_KIND and k < last_task
+                if not on_transit and (line.kind not in SWEEP_KINDS or line.task is None):
                     continue
                 pts = line.points()
                 if len(pts) < 2:

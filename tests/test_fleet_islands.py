@@ -10,7 +10,7 @@ import pytest
 from test_agent import make_vehicle, strip
 
 from common.agent_io import FollowPath, Observations, OwnState, SeenKeyTarget
-from common.messages import Claim, ClaimRecord, PlanSummary, TaskInfo, VehicleState
+from common.messages import Claim, ClaimRecord, PlanLeg, PlanSummary, TaskInfo, VehicleState
 from common.plan import Plan, VehiclePlan, build_vehicle_plan
 from common.scenario import parse_scenario_yaml
 from common.types import Scenario, Vehicle
@@ -110,6 +110,103 @@ def test_the_designated_sweeper_takes_what_it_finds_and_the_rule_can_be_turned_o
     a1.params = AgentParams(defer_to_sweeper=False)
     _see(a1, 100.0)
     assert a1.deferred == {} and "D1" in a1.auction.known_tasks()
+
+
+def test_a_transit_sweep_counts_the_legs_between_tasks_but_not_the_way_home() -> None:
+    u2 = make_vehicle("U2", (300.0, 150.0, 100.0))
+    plan = build_vehicle_plan(u2, [strip("A2", 400.0, 1400.0, 150.0), strip("A3", 3400.0, 4400.0, 150.0)])
+    between = (2400.0, 150.0, 0.0)  # under the leg A2 -> A3, 1000 m from either area's lines
+    assert Sweep.of(plan).first_pass_s(between, 175.0) is None
+    t = Sweep.of(plan, transit=True).first_pass_s(between, 175.0)
+    assert t is not None and 2400.0 - 300.0 - 175.0 < t * u2.speed_m_s < 2400.0 - 300.0  # straight from 300
+    one = build_vehicle_plan(make_vehicle("U2", (300.0, -600.0, 100.0)), [strip("A2", 400.0, 1400.0, 150.0)])
+    home_leg = one.lines[-1]
+    assert home_leg.kind == "navigation" and home_leg.task is None
+    pts = home_leg.points()
+    mid = tuple(float(c) for c in pts[len(pts) // 2])
+    assert Sweep.of(one, transit=True).first_pass_s(mid, 1.0) is None  # the way home is laid again in flight
+    assert Sweep.of(one, transit=True).first_pass_s(tuple(float(c) for c in one.lines[0].points()[1]), 1.0)
+
+
+def _transit_pair(params: AgentParams | None = None) -> tuple[Agent, Agent]:
+    """U2 flies from A2 to A3 over (2400, 150) early in its pre-plan; U1's area lines pass nowhere near."""
+    u1 = make_vehicle("U1", (-1100.0, 0.0, 100.0), comm_range_m=800.0)
+    u2 = make_vehicle("U2", (300.0, 150.0, 100.0), comm_range_m=800.0)
+    p1 = build_vehicle_plan(u1, [strip("A1", -1000.0, 1000.0, 0.0)])
+    p2 = build_vehicle_plan(u2, [strip("A2", 400.0, 1400.0, 150.0), strip("A3", 3400.0, 4400.0, 150.0)])
+    a1, a2 = Agent(u1, p1, params=params), Agent(u2, p2, params=params)
+    peers = [Peer(u1, p1), Peer(u2, p2)]
+    a1.know_fleet(peers)
+    a2.know_fleet(peers)
+    return a1, a2
+
+
+D5 = SeenKeyTarget("D5", (2400.0, 150.0, 0.0), frozenset({"rgb"}), 100.0, 40.0)
+
+
+def _see_d5(agent: Agent, t: float, inbox: list | None = None) -> list:
+    own = OwnState(t, (2400.0, -100.0, 100.0), 0.0, 0.0, 18.0)
+    _, out = agent.step(t, Observations(own, key_targets=(D5,)), inbox or [])
+    return out
+
+
+def test_a_target_under_a_peers_earlier_transit_leg_is_left_to_that_peer() -> None:
+    """The peer out of reach passed over it on its way between two areas long before, found it then and
+    measured it: announcing it again would have it measured twice."""
+    a1, _ = _transit_pair()
+    _see_d5(a1, 900.0)
+    assert a1.deferred == {"D5": "U2"}
+    assert "D5" not in a1.auction.known_tasks() and a1.plan.point_tasks == frozenset()
+    a1, _ = _transit_pair(AgentParams(sweep_transit=False))
+    _see_d5(a1, 900.0)
+    assert a1.deferred == {} and "D5" in a1.auction.known_tasks()
+    a1, _ = _transit_pair()
+    _see_d5(a1, 60.0)  # U2 passes it ~107 s into its pre-plan: not there yet, the market decides
+    assert a1.deferred == {} and "D5" in a1.auction.known_tasks()
+
+
+def _u2_heard(t: float) -> VehicleState:
+    return VehicleState("U2", 1, t, t, (2000.0, 150.0, 100.0), (18.0, 0.0, 0.0), 0.0, 0.0)
+
+
+def _u2_plan(t: float, rev: int, x0: float) -> PlanSummary:
+    """U2's remaining plan as it broadcasts it: along y = 150 from x0 to the end of A3."""
+    legs = (PlanLeg((x0, 150.0, 100.0), t, "navigation", "A3"),
+            PlanLeg((3400.0, 150.0, 100.0), t + (3400.0 - x0) / 18.0, "mapping", "A3"),
+            PlanLeg((4400.0, 150.0, 100.0), t + (4400.0 - x0) / 18.0, "mapping", "A3"))
+    return PlanSummary("U2", 1000 + rev, t, rev, ("A3",), legs, (4400.0 - x0) / 18.0, t)
+
+
+def test_a_left_target_goes_on_the_market_once_its_sweeper_is_heard_past_it() -> None:
+    """Heard again, the sweeper gossips a market without the target: while its plan still passes the
+    target it will find it; once its plan no longer does (it flew past without finding it, or its way
+    was laid elsewhere in flight) the finder announces it after all."""
+    a1, _ = _transit_pair()
+    _see_d5(a1, 900.0)
+    assert a1.deferred == {"D5": "U2"}
+    t = 901.0
+    for _ in range(3 * round(a1.params.sweeper_heard_s)):
+        _see_d5(a1, t, [_u2_heard(t), _u2_plan(t, 5, 2000.0)])
+        t += 1.0
+    assert a1.deferred == {"D5": "U2"} and "D5" not in a1.auction.known_tasks()  # it is on its way there
+    for _ in range(3):
+        _see_d5(a1, t, [_u2_heard(t), _u2_plan(t, 6, 3000.0)])
+        t += 1.0
+    assert a1.deferred == {}
+    assert "D5" in a1.auction.known_tasks()
+    assert any(e.kind == "undeferred" and e.data.get("heard") == "U2" for e in a1.pop_events())
+
+
+def test_a_left_target_the_sweepers_gossip_carries_stays_the_sweepers() -> None:
+    a1, a2 = _transit_pair()
+    _see_d5(a1, 900.0)
+    own2 = OwnState(400.0, (2400.0, 150.0, 100.0), 0.0, 0.0, 18.0)
+    _, out2 = a2.step(400.0, Observations(own2, key_targets=(D5,)), [])  # U2 found it on its way
+    assert a2.deferred == {} and "D5" in a2.auction.known_tasks()
+    _see_d5(a1, 901.0, [_u2_heard(901.0), *out2])
+    assert a1.deferred == {}
+    assert set(a1.auction.chains("D5")) == {"U2"}  # one chain, the sweeper's: nothing announced twice
+    assert not any(e.kind == "undeferred" for e in a1.pop_events())
 
 
 def test_agent_params_refuse_bad_island_knobs() -> None:

@@ -35,6 +35,8 @@ agent:
     grant_confirm_s: 120.0
   defer_to_sweeper: true
   sweep_reach_frac: 0.7
+  sweep_transit: true
+  sweeper_heard_s: 5.0
   contact_timeout_s: 5.0
   allow_relaunch: true
   relaunch_needs_approval: false
