@@ -67,7 +67,8 @@ class AgentParams:
     sweep_reach_frac: float = 0.7  # ... whose pre-planned area lines pass within this x its R^p
     sweep_transit: bool = True  # ... or its pre-planned navigation legs between tasks
     sweeper_heard_s: float = 5.0  # a left target the market does not know once its sweeper has been in
-    # reach this long goes on the market (its gossip would have carried it)
+    # reach this long (its gossip would have carried it) goes on the market if the sweeper's plan, as
+    # broadcast since, no longer passes it
     contact_timeout_s: float = 5.0  # a vehicle heard (VehicleState) this recently is in radio reach
     allow_relaunch: bool = True  # a finished vehicle on the ground may take off again for a task it wins
     # ... and only once the ground station approved it (a gcs/command ``relaunch``; one approval, one

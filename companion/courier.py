@@ -74,13 +74,13 @@ def defer(agent: Agent, info: TaskInfo) -> bool:
     return True
 
 
-def passes_ahead(agent: Agent, who: str, info: TaskInfo) -> bool:
+def passes_ahead(agent: Agent, who: str, info: TaskInfo, since_s: float = -math.inf) -> bool:
     """Whether ``who``'s plan as it last broadcast it (``PlanSummary.legs``, its remaining waypoints)
-    passes within ``sweep_reach_frac`` of its ``R^p`` of the target; True when no plan of it was heard
-    (nothing says it will not)."""
+    passes within ``sweep_reach_frac`` of its ``R^p`` of the target; True when no plan of it sent at or
+    after ``since_s`` was heard (nothing says it will not; a plan is re-sent every ``plan_period_s``)."""
     ps = agent.neighbour_plans.get(who)
     peer = agent.peers.get(who)
-    if ps is None or peer is None:
+    if ps is None or peer is None or ps.sent_s < since_s:
         return True
     if not ps.legs:
         return False
@@ -96,7 +96,7 @@ def recheck_deferred(agent: Agent) -> None:
     """A target left to its sweeper that the market has meanwhile learnt (the sweeper, or anyone,
     announced it) is no longer left: the market holds it. One the market still does not know once the
     sweeper has been in reach for ``sweeper_heard_s`` (long enough for its gossip, which carries
-    every task it knows, to have come in) and whose plan, as it last broadcast it, no longer passes
+    every task it knows, to have come in) and whose plan, as it broadcast it since, no longer passes
     the target (within ``sweep_reach_frac`` of its ``R^p``) goes on the market (event ``undeferred``,
     ``heard``): the sweeper flew past without finding it, or its way was laid elsewhere in flight."""
     if not agent.deferred:
@@ -112,7 +112,7 @@ def recheck_deferred(agent: Agent) -> None:
             continue
         since = agent._deferred_heard.setdefault(tid, agent._now)
         if agent._now - since < agent.params.sweeper_heard_s or passes_ahead(
-                agent, who, agent._deferred_info[tid]):
+                agent, who, agent._deferred_info[tid], since):
             continue
         del agent.deferred[tid]
         agent._deferred_heard.pop(tid, None)

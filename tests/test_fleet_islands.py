@@ -182,9 +182,13 @@ def test_a_left_target_goes_on_the_market_once_its_sweeper_is_heard_past_it() ->
     target it will find it; once its plan no longer does (it flew past without finding it, or its way
     was laid elsewhere in flight) the finder announces it after all."""
     a1, _ = _transit_pair()
-    _see_d5(a1, 900.0)
+    _see_d5(a1, 900.0, [_u2_plan(100.0, 4, 3000.0)])  # an old plan, heard before it was out of reach
     assert a1.deferred == {"D5": "U2"}
     t = 901.0
+    for _ in range(3 * round(a1.params.sweeper_heard_s)):
+        _see_d5(a1, t, [_u2_heard(t)])  # heard, but no plan of it since: nothing says it flew past
+        t += 1.0
+    assert a1.deferred == {"D5": "U2"}
     for _ in range(3 * round(a1.params.sweeper_heard_s)):
         _see_d5(a1, t, [_u2_heard(t), _u2_plan(t, 5, 2000.0)])
         t += 1.0
