@@ -19,7 +19,7 @@ from common.messages import TaskInfo
 from common.plan import Progress, VehiclePlan, navigation_line
 from common.types import Vec3
 from companion.correction import loiter_line
-from companion.fleet import Sweep, able_peers, designated_sweeper, rendezvous_point
+from companion.fleet import Sweep, able_peers, designated_sweeper, first_sweep, rendezvous_point
 from companion.safe_orbits import orbit_altitudes
 
 if TYPE_CHECKING:
@@ -59,13 +59,11 @@ def defer(agent: Agent, info: TaskInfo) -> bool:
     who = designated_sweeper(info, info.position_m, vehicles, sweeps, frac)
     if agent._transit_sweeps:
         transit = {pid: sw for pid, sw in agent._transit_sweeps.items() if pid not in agent.lost_peers}
-        first = designated_sweeper(info, info.position_m, vehicles, transit, frac)
-        if first == agent.id:
+        first = first_sweep(info, info.position_m, vehicles, transit, frac)
+        if first is not None and first[1] == agent.id:
             return False
-        if first is not None and first != who:
-            t = transit[first].first_pass_s(info.position_m, frac * vehicles[first].sensing_range_m)
-            if t is not None and t <= agent._now:
-                who = first
+        if first is not None and first[1] != who and first[0] <= agent._now:
+            who = first[1]
     if who is None or who == agent.id or agent.in_contact(who):
         return False
     agent.deferred[info.task_id] = who

@@ -112,6 +112,15 @@ def designated_sweeper(
 ) -> str | None:
     """The able vehicle whose pre-planned area lines pass within ``reach_frac * sensing_range`` of the
     target first (ties by id), or None if no able vehicle's area lines pass that close."""
+    first = first_sweep(target, position_m, vehicles, sweeps, reach_frac)
+    return None if first is None else first[1]
+
+
+def first_sweep(
+    target: PointTarget, position_m: Vec3, vehicles: Mapping[str, Vehicle], sweeps: Mapping[str, Sweep],
+    reach_frac: float,
+) -> tuple[float, str] | None:
+    """``(pre-plan time, vehicle)`` of :func:`designated_sweeper`'s first pass, or None."""
     best: tuple[float, str] | None = None
     for vid in sorted(sweeps):
         v = vehicles.get(vid)
@@ -120,7 +129,7 @@ def designated_sweeper(
         t = sweeps[vid].first_pass_s(position_m, reach_frac * v.sensing_range_m)
         if t is not None and (best is None or (t, vid) < best):
             best = (t, vid)
-    return None if best is None else best[1]
+    return best
 
 
 def rendezvous_point(here_m: Vec3, peer_home_m: Vec3, reach_m: float, altitude_m: float) -> Vec3 | None:
